@@ -1,0 +1,516 @@
+"""Gaussian mixtures on ℝᵐ × Sⁿ: product (eq. 7–8), merging (eq. 9), reduction, pdf, sampling, mode.
+
+Periodic dimensions (angles, radians, period 2π) are *wrapped* Gaussians: a component stands for the
+density Σ_k N(x + 2πk; μ, Σ) restricted to [0, 2π). Weights are kept as log-weights and need not sum
+to one: a feature likelihood is a *scaled* mixture.
+
+The module-level private functions broadcast over leading batch dimensions, so the planner can
+multiply all candidate viewpoints × features × component pairs in one array expression.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+LOG_2PI = np.log(TWO_PI)
+#: 2π-shifts kept per periodic dimension in a product: {-1, 0, +1} around the nearest alignment.
+PRODUCT_SHIFTS = 1
+#: 2π-shifts summed per periodic dimension when evaluating a wrapped density.
+PDF_SHIFTS = 2
+#: A shifted copy in a product is dropped when its weight is below this share of the total.
+NEGLIGIBLE_COPY = 1e-12
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angle(s) in radians wrapped to [-π, π)."""
+    return (np.asarray(a) + np.pi) % TWO_PI - np.pi
+
+
+def _wrap_diff(d: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """Differences (..., D) with periodic dimensions wrapped to [-π, π) (a new array)."""
+    d = np.array(d, dtype=float)
+    pidx = np.flatnonzero(periodic)
+    if pidx.size:
+        d[..., pidx] = wrap_angle(d[..., pidx])
+    return d
+
+
+def _wrap_point(x: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """Points (..., D) with periodic dimensions wrapped to [0, 2π) (in place when x is a float array)."""
+    x = np.asarray(x, dtype=float)
+    pidx = np.flatnonzero(periodic)
+    if pidx.size:
+        a = np.mod(x[..., pidx], TWO_PI)
+        a[a >= TWO_PI] = 0.0  # np.mod(-tiny, 2π) rounds to 2π
+        x[..., pidx] = a
+    return x
+
+
+def logsumexp(a: np.ndarray, axis=None, keepdims: bool = False) -> np.ndarray:
+    """log Σ exp(a) along `axis`, stable, −inf for an all −inf slice (scipy's is slow on small arrays)."""
+    a = np.asarray(a, dtype=float)
+    m = np.max(a, axis=axis, keepdims=True) if a.size else np.array(-np.inf)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
+    return out if keepdims else (np.squeeze(out, axis=axis) if axis is not None else out.reshape(()))[()]
+
+
+def _shift_grid(periodic: np.ndarray, n: int) -> np.ndarray:
+    """(S, D) array of 2π-shifts: every combination of {-n..n}·2π over the periodic dimensions, zero first."""
+    return _cached_shift_grid(tuple(bool(p) for p in periodic), n)
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_shift_grid(periodic: tuple[bool, ...], n: int) -> np.ndarray:
+    idx = np.flatnonzero(periodic)
+    ks = np.array(list(itertools.product(range(-n, n + 1), repeat=len(idx))), dtype=float)
+    shifts = np.zeros((len(ks), len(periodic)))
+    if len(idx):
+        shifts[:, idx] = TWO_PI * ks
+    shifts = shifts[np.argsort(np.abs(shifts).sum(axis=1), kind="stable")]
+    shifts.setflags(write=False)
+    return shifts
+
+
+def _inv_logdet(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse and log-determinant of symmetric positive-definite matrices (..., D, D)."""
+    d = s.shape[-1]
+    if d == 1:
+        return 1.0 / s, np.log(s[..., 0, 0])
+    if d == 2:
+        a, b, c = s[..., 0, 0], s[..., 0, 1], s[..., 1, 1]
+        det = a * c - b * b
+        inv = np.stack([np.stack([c, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
+        return inv, np.log(det)
+    if d == 3:
+        # Cofactors of a symmetric 3×3 matrix: several times faster than batched LAPACK for small matrices.
+        a, b, c, _, e, f, _, _, i = np.moveaxis(s.reshape(*s.shape[:-2], 9), -1, 0)
+        A = e * i - f * f
+        B = c * f - b * i
+        C = b * f - c * e
+        E = a * i - c * c
+        F = b * c - a * f
+        I = a * e - b * b
+        det = a * A + b * B + c * C
+        inv = np.stack([A, B, C, B, E, F, C, F, I], -1) / det[..., None]
+        return inv.reshape(s.shape), np.log(det)
+    sign, logdet = np.linalg.slogdet(s)
+    return np.linalg.inv(s), logdet
+
+
+def _symmetrize(c: np.ndarray) -> np.ndarray:
+    return 0.5 * (c + np.swapaxes(c, -1, -2))
+
+
+def log_gaussian_overlap(
+    m1: np.ndarray, c1: np.ndarray, m2: np.ndarray, c2: np.ndarray, periodic: np.ndarray, n_shifts: int
+) -> np.ndarray:
+    """log Σ_shifts N(m1; m2 + shift, c1 + c2) for broadcastable (..., D) means and (..., D, D) covariances.
+
+    This is log ∫ N(x; m1, c1) N(x; m2, c2) dx for wrapped Gaussians (periodic dims).
+    """
+    d = _wrap_diff(m1 - m2, periodic)
+    inv, logdet = _inv_logdet(c1 + c2)
+    shifts = _shift_grid(periodic, n_shifts)
+    ds = d[..., None, :] + shifts  # (..., S, D)
+    maha = np.einsum("...sd,...de,...se->...s", ds, inv, ds)
+    return logsumexp(-0.5 * maha, axis=-1) - 0.5 * (m1.shape[-1] * LOG_2PI + logdet)
+
+
+def _mv(a: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Batched matrix–vector product (..., D, D) × (..., D) → (..., D), unrolled over D (small D is fast)."""
+    out = a[..., :, 0] * v[..., None, 0]
+    for j in range(1, v.shape[-1]):
+        out = out + a[..., :, j] * v[..., None, j]
+    return out
+
+
+def _mm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched matrix product (..., D, D) × (..., D, D), unrolled over D."""
+    out = a[..., :, 0, None] * b[..., None, 0, :]
+    for j in range(1, a.shape[-1]):
+        out = out + a[..., :, j, None] * b[..., None, j, :]
+    return out
+
+
+def _pair_evidence(m1, c1, m2, c2, periodic):
+    """log N(μ₂ + shift; μ₁, Σ₁ + Σ₂) for aligned pairs of components and their 2π-shifted copies.
+
+    Args: means (..., D), covariances (..., D, D) of the two factors of each pair (any common batch
+    shape); periodic (D,) bool. Returns (log-overlap (..., S), (Σ₁+Σ₂)⁻¹ (..., D, D), aligned
+    difference μ₂ − μ₁ (..., D)). The S = 3^P copies (P periodic dims) are the second factor aligned
+    to the nearest 2π-copy of the first, then shifted by {-2π, 0, +2π}; index 0 is the nearest. Summed
+    over the copies this is ∫ N_wrapped(x; μ₁, Σ₁) N_wrapped(x; μ₂, Σ₂) dx, exact up to the truncated copies.
+    """
+    pidx = np.flatnonzero(periodic)
+    d = m2 - m1
+    d[..., pidx] = wrap_angle(d[..., pidx])
+    inv, logdet = _inv_logdet(c1 + c2)
+    inv_d = _mv(inv, d)
+    maha = (d * inv_d).sum(-1)[..., None]
+    if pidx.size:
+        ks = _shift_grid(periodic, PRODUCT_SHIFTS)[:, pidx]  # (S, P)
+        sub = inv[..., pidx[:, None], pidx]  # (..., P, P)
+        maha = maha + 2.0 * (inv_d[..., pidx] @ ks.T) + ((ks @ sub) * ks).sum(-1)
+    return -0.5 * (m1.shape[-1] * LOG_2PI + logdet)[..., None] - 0.5 * maha, inv, d
+
+
+def _pair_posterior(m1, c1, inv, d, periodic):
+    """Mean (..., D) and covariance (..., D, D) of N(μ₁, Σ₁)·N(μ₁ + d, Σ₂) given inv = (Σ₁+Σ₂)⁻¹ (eq. 8)."""
+    gain = _mm(c1, inv)
+    mean = _wrap_point(m1 + _mv(gain, d), periodic)
+    return mean, _symmetrize(c1 - _mm(gain, c1))
+
+
+def _pair_products(lw1, m1, c1, lw2, m2, c2, periodic):
+    """Products of aligned pairs of components (eq. 8), with every 2π-shifted copy (see `_pair_evidence`).
+
+    Returns log-weights (..., S), means (..., S, D), covariances (..., D, D) (shared by the copies).
+    """
+    log_n, inv, d = _pair_evidence(m1, c1, m2, c2, periodic)
+    shifts = _shift_grid(periodic, PRODUCT_SHIFTS)  # (S, D)
+    gain = _mm(c1, inv)
+    mean = (m1 + _mv(gain, d))[..., None, :] + np.swapaxes(gain @ shifts.T, -1, -2)
+    return (lw1 + lw2)[..., None] + log_n, _wrap_point(mean, periodic), _symmetrize(c1 - _mm(gain, c1))
+
+
+def _product(lw1, m1, c1, lw2, m2, c2, periodic):
+    """Componentwise product of two mixtures (eq. 7–8), batched over leading dimensions.
+
+    Args: log-weights (..., K1) and (..., K2), means (..., K, D), covariances (..., K, D, D);
+    periodic (D,) bool. Returns log-weights (..., K1·K2·S), means (..., K1·K2·S, D), covariances of the
+    product, pairs in row-major (i, j) order, each with its S shifted copies (see `_pair_products`).
+    """
+    lw, mean, cov = _pair_products(
+        lw1[..., :, None], m1[..., :, None, :], c1[..., :, None, :, :],
+        lw2[..., None, :], m2[..., None, :, :], c2[..., None, :, :, :], periodic,
+    )
+    n_s, dim = lw.shape[-1], m1.shape[-1]
+    batch = lw.shape[:-3]
+    k = lw.shape[-3] * lw.shape[-2] * n_s
+    cov = np.broadcast_to(cov[..., None, :, :], (*cov.shape[:-2], n_s, dim, dim))
+    return lw.reshape(*batch, k), mean.reshape(*batch, k, dim), cov.reshape(*batch, k, dim, dim)
+
+
+def _moments(lw, m, c, periodic, ref):
+    """Total log-weight, mean and covariance (eq. 9) of mixtures (..., K), periodic dims about `ref` (..., D).
+
+    Deviations in periodic dims are taken as wrap(μ_k − ref), i.e. eq. 9 in the frame unwrapped at `ref`.
+    """
+    total = logsumexp(lw, axis=-1)
+    w = np.exp(lw - total[..., None])[..., None, :]  # (..., 1, K); exp(−inf) = 0 for padding
+    d = _wrap_diff(m - ref[..., None, :], periodic)
+    shift = (w @ d)[..., 0, :]
+    dev = d - shift[..., None, :]
+    dim = c.shape[-1]
+    cov = (w @ c.reshape(*c.shape[:-2], dim * dim))[..., 0, :].reshape(*c.shape[:-3], dim, dim)
+    cov = cov + (w * np.swapaxes(dev, -1, -2)) @ dev  # Σ_k w_k dev_k dev_kᵀ
+    return total, _wrap_point(ref + shift, periodic), _symmetrize(cov)
+
+
+def _circular_reference(lw, m, periodic):
+    """A reference point (..., D) for moments: weighted circular mean in periodic dims, 0 elsewhere."""
+    ref = np.zeros(m.shape[:-2] + m.shape[-1:])
+    pidx = np.flatnonzero(periodic)
+    if pidx.size:
+        w = np.exp(lw - np.max(lw, axis=-1, keepdims=True))[..., None, :]
+        ang = m[..., pidx]
+        ref[..., pidx] = np.arctan2((w @ np.sin(ang))[..., 0, :], (w @ np.cos(ang))[..., 0, :])
+    return ref
+
+
+def merged_moments(lw, m, c, periodic):
+    """Batched eq. 9: (total log-weight (...), mean (..., D), covariance (..., D, D)) of mixtures (..., K)."""
+    return _moments(lw, m, c, periodic, _circular_reference(lw, m, periodic))
+
+
+class GaussianMixture:
+    """A weighted sum of (wrapped) Gaussians over a D-dimensional space ℝᵐ × Sⁿ.
+
+    Args:
+        weights: (K,) non-negative weights (need not sum to 1).
+        means: (K, D); periodic dimensions in radians (stored wrapped to [0, 2π)).
+        covariances: (K, D, D) symmetric positive definite.
+        periodic: (D,) bool, True for angular dimensions (period 2π); default all False.
+    """
+
+    __slots__ = ("_log_weights", "_means", "_covariances", "_periodic")
+
+    def __init__(self, weights, means, covariances, periodic=None):
+        weights = np.asarray(weights, dtype=float)
+        means = np.asarray(means, dtype=float)
+        covariances = np.asarray(covariances, dtype=float)
+        if weights.ndim != 1:
+            raise ValueError(f"weights must have shape (K,), got {weights.shape}")
+        if means.ndim != 2 or means.shape[0] != weights.shape[0]:
+            raise ValueError(f"means must have shape (K, D) with K={weights.shape[0]}, got {means.shape}")
+        k, dim = means.shape
+        if covariances.shape != (k, dim, dim):
+            raise ValueError(f"covariances must have shape {(k, dim, dim)}, got {covariances.shape}")
+        if not np.all(np.isfinite(weights)) or np.any(weights < 0):
+            raise ValueError(f"weights must be finite and non-negative, got {weights}")
+        if not np.all(np.isfinite(means)) or not np.all(np.isfinite(covariances)):
+            raise ValueError("means and covariances must be finite")
+        scale = np.maximum(np.abs(covariances).max(axis=(1, 2)), 1e-300)
+        asym = np.abs(covariances - np.swapaxes(covariances, 1, 2)).max(axis=(1, 2)) / scale
+        if np.any(asym > 1e-8):
+            bad = int(np.argmax(asym))
+            raise ValueError(f"covariance {bad} is not symmetric (relative asymmetry {asym[bad]:.3g})")
+        covariances = _symmetrize(covariances)
+        try:
+            np.linalg.cholesky(covariances)
+        except np.linalg.LinAlgError:
+            eig = np.linalg.eigvalsh(covariances).min(axis=1)
+            bad = int(np.argmin(eig))
+            raise ValueError(
+                f"covariance {bad} is not positive definite (smallest eigenvalue {eig[bad]:.3g})"
+            ) from None
+        periodic = _as_periodic(periodic, dim)
+        with np.errstate(divide="ignore"):
+            lw = np.log(weights)
+        self._init(lw, means, covariances, periodic)
+
+    def _init(self, lw, means, covs, periodic):
+        self._log_weights = lw
+        self._means = _wrap_point(means, periodic)
+        self._covariances = covs
+        self._periodic = periodic
+
+    @classmethod
+    def from_log_weights(cls, log_weights, means, covariances, periodic=None) -> GaussianMixture:
+        """Build from log-weights (K,) without validation (internal fast path; inputs must be valid)."""
+        self = cls.__new__(cls)
+        means = np.asarray(means, dtype=float)
+        self._init(np.asarray(log_weights, dtype=float), means, np.asarray(covariances, dtype=float),
+                   _as_periodic(periodic, means.shape[-1]))
+        return self
+
+    # -- properties ---------------------------------------------------------------------------
+    @property
+    def log_weights(self) -> np.ndarray:
+        """(K,) natural-log weights (−inf for a zero weight)."""
+        return self._log_weights
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(K,) weights."""
+        return np.exp(self._log_weights)
+
+    @property
+    def means(self) -> np.ndarray:
+        """(K, D) means; periodic dims in [0, 2π)."""
+        return self._means
+
+    @property
+    def covariances(self) -> np.ndarray:
+        """(K, D, D) covariances."""
+        return self._covariances
+
+    @property
+    def periodic(self) -> np.ndarray:
+        """(D,) bool mask of the periodic (angular) dimensions."""
+        return self._periodic
+
+    @property
+    def n_components(self) -> int:
+        return self._log_weights.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self._means.shape[1]
+
+    @property
+    def log_total_weight(self) -> float:
+        return float(logsumexp(self._log_weights)) if self.n_components else -np.inf
+
+    @property
+    def total_weight(self) -> float:
+        """Σ weights: for a product, the evidence ∫ p·l (eq. 2)."""
+        return float(np.exp(self.log_total_weight))
+
+    def normalized(self) -> GaussianMixture:
+        """The same mixture with weights summing to 1."""
+        return self._with(self._log_weights - self.log_total_weight)
+
+    def scaled(self, log_factor: float) -> GaussianMixture:
+        """The mixture with every weight multiplied by exp(log_factor)."""
+        return self._with(self._log_weights + log_factor)
+
+    def _with(self, lw, means=None, covs=None) -> GaussianMixture:
+        return GaussianMixture.from_log_weights(
+            lw, self._means if means is None else means, self._covariances if covs is None else covs,
+            self._periodic,
+        )
+
+    def __repr__(self) -> str:
+        return f"GaussianMixture(n_components={self.n_components}, dim={self.dim}, total_weight={self.total_weight:.4g})"
+
+    # -- densities ----------------------------------------------------------------------------
+    def logpdf(self, x) -> np.ndarray:
+        """log of Σ_k w_k N_wrapped(x; μ_k, Σ_k) at points x (N, D) → (N,)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        if x.shape[-1] != self.dim:
+            raise ValueError(f"points must have shape (N, {self.dim}), got {x.shape}")
+        inv, logdet = _inv_logdet(self._covariances)  # (K, D, D), (K,)
+        d = _wrap_diff(x[:, None, :] - self._means[None], self._periodic)  # (N, K, D)
+        ds = d[:, :, None, :] + _shift_grid(self._periodic, PDF_SHIFTS)  # (N, K, S, D)
+        maha = np.einsum("nksd,kde,nkse->nks", ds, inv, ds)
+        comp = logsumexp(-0.5 * maha, axis=-1) - 0.5 * (self.dim * LOG_2PI + logdet)
+        return logsumexp(comp + self._log_weights, axis=-1)
+
+    def pdf(self, x) -> np.ndarray:
+        """Σ_k w_k N_wrapped(x; μ_k, Σ_k) at points x (N, D) → (N,), weights included."""
+        return np.exp(self.logpdf(x))
+
+    # -- Bayesian operations ------------------------------------------------------------------
+    def _check_compatible(self, other: GaussianMixture) -> None:
+        if other.dim != self.dim:
+            raise ValueError(f"dimension mismatch: {self.dim} vs {other.dim}")
+        if not np.array_equal(other.periodic, self.periodic):
+            raise ValueError(f"periodic masks differ: {self.periodic.tolist()} vs {other.periodic.tolist()}")
+
+    def product(self, other: GaussianMixture) -> GaussianMixture:
+        """The unnormalized mixture with pdf = self.pdf × other.pdf (eq. 7–8); its total weight is ∫ self·other.
+
+        Exact across the 0/2π cut: every pair keeps its copies at the nearest alignment and ±2π,
+        copies below NEGLIGIBLE_COPY of the total weight are dropped.
+        """
+        self._check_compatible(other)
+        lw, m, c = _product(
+            self._log_weights, self._means, self._covariances,
+            other._log_weights, other._means, other._covariances, self._periodic,
+        )
+        n_s = _shift_grid(self._periodic, PRODUCT_SHIFTS).shape[0]
+        is_copy = (np.arange(lw.size) % n_s) != 0
+        keep = ~(is_copy & (lw < logsumexp(lw) + np.log(NEGLIGIBLE_COPY)))
+        return GaussianMixture.from_log_weights(lw[keep], m[keep], c[keep], self._periodic)
+
+    def merged(self) -> GaussianMixture:
+        """One component with the same total weight, mean and covariance (eq. 9); circular mean in periodic dims."""
+        lw, mean, cov = merged_moments(self._log_weights, self._means, self._covariances, self._periodic)
+        return GaussianMixture.from_log_weights(np.array([lw]), mean[None], cov[None], self._periodic)
+
+    def concatenated(self, other: GaussianMixture) -> GaussianMixture:
+        """The sum of two mixtures (components of both)."""
+        self._check_compatible(other)
+        return GaussianMixture.from_log_weights(
+            np.concatenate([self._log_weights, other._log_weights]),
+            np.concatenate([self._means, other._means]),
+            np.concatenate([self._covariances, other._covariances]),
+            self._periodic,
+        )
+
+    def reduced(self, max_components: int, prune_below: float = 1e-4, merge_distance: float = 0.5) -> GaussianMixture:
+        """Prune → merge → cap, preserving the total weight (Salmond's Mahalanobis-gate reduction).
+
+        1. Prune: drop components whose weight is below `prune_below` × total weight (the heaviest stays);
+           the survivors are rescaled to the original total.
+        2. Merge: in order of decreasing weight, the heaviest unassigned component gathers every unassigned
+           component whose Mahalanobis distance to it, under its own covariance, is ≤ `merge_distance`
+           (in standard deviations); each group is merged moment-preservingly (eq. 9, periodic dims about
+           the group's leader).
+        3. Cap: if more than `max_components` groups remain, the members of the lightest groups join the
+           nearest (Mahalanobis) of the `max_components` heaviest leaders.
+        """
+        if max_components < 1:
+            raise ValueError(f"max_components must be ≥ 1, got {max_components}")
+        lw, m, c, p = self._log_weights, self._means, self._covariances, self._periodic
+        total = self.log_total_weight
+        if self.n_components == 0 or not np.isfinite(total):
+            return self
+        keep = lw >= total + np.log(prune_below) if prune_below > 0 else np.isfinite(lw)
+        keep[np.argmax(lw)] = True
+        order = np.flatnonzero(keep)[np.argsort(-lw[keep], kind="stable")]
+        lw, m, c = lw[order], m[order], c[order]
+        lw = lw + (total - logsumexp(lw))
+        k = lw.size
+        inv, _ = _inv_logdet(c)
+        d = _wrap_diff(m[None, :, :] - m[:, None, :], p)  # d[i, j] = μ_j − μ_i
+        dist2 = np.einsum("ijd,ide,ije->ij", d, inv, d)  # under leader i's covariance
+        within = dist2 <= merge_distance**2
+        group = np.full(k, -1)
+        leaders = []
+        free = np.ones(k, dtype=bool)
+        while free.any():
+            leader = int(np.argmax(free))
+            members = free & within[leader]
+            members[leader] = True
+            group[members] = len(leaders)
+            leaders.append(leader)
+            free &= ~members
+        leaders = np.asarray(leaders)
+        if leaders.size > max_components:
+            glw = np.full(leaders.size, -np.inf)
+            np.logaddexp.at(glw, group, lw)
+            kept = np.sort(np.argsort(-glw, kind="stable")[:max_components])
+            is_kept = np.zeros(leaders.size, dtype=bool)
+            is_kept[kept] = True
+            loose = ~is_kept[group]
+            nearest = kept[np.argmin(dist2[leaders[kept]][:, loose], axis=0)]
+            group[loose] = nearest
+            remap = np.full(leaders.size, -1)
+            remap[kept] = np.arange(kept.size)
+            group, leaders = remap[group], leaders[kept]
+        return GaussianMixture.from_log_weights(*_merge_groups(lw, m, c, p, group, leaders), p)
+
+    # -- sampling and point estimates ---------------------------------------------------------
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """n points (n, D) drawn from the normalized mixture; periodic dims wrapped to [0, 2π)."""
+        w = np.exp(self._log_weights - self.log_total_weight)
+        comp = rng.choice(self.n_components, size=n, p=w / w.sum())
+        chol = np.linalg.cholesky(self._covariances)
+        z = rng.standard_normal((n, self.dim))
+        x = self._means[comp] + np.einsum("nde,ne->nd", chol[comp], z)
+        return _wrap_point(x, self._periodic)
+
+    def mode(self, iterations: int = 100, tol: float = 1e-10) -> np.ndarray:
+        """The global maximum (D,) of the pdf: fixed-point iteration from every component mean.
+
+        x ← (Σ_k r_k Σ_k⁻¹)⁻¹ Σ_k r_k Σ_k⁻¹ μ_k with responsibilities r_k(x) (Carreira-Perpiñán 2000),
+        means aligned to the nearest 2π-copy of x; the best converged point by pdf wins.
+        """
+        p = self._periodic
+        inv, logdet = _inv_logdet(self._covariances)  # (K, D, D)
+        x = self._means.copy()  # (S=K starts, D)
+        base = self._log_weights - 0.5 * logdet
+        for _ in range(iterations):
+            d = _wrap_diff(self._means[None] - x[:, None], p)  # (S, K, D)
+            maha = np.einsum("skd,kde,ske->sk", d, inv, d)
+            r = base - 0.5 * maha
+            r = np.exp(r - r.max(axis=1, keepdims=True))  # (S, K)
+            a = np.einsum("sk,kde->sde", r, inv)
+            b = np.einsum("sk,kde,ske->sd", r, inv, d)
+            step = np.linalg.solve(a, b[..., None])[..., 0]
+            x = _wrap_point(x + step, p)
+            if np.max(np.abs(step)) < tol:
+                break
+        return x[int(np.argmax(self.logpdf(x)))]
+
+
+def _merge_groups(lw, m, c, periodic, group, leaders):
+    """Merge components (K,) into groups (G,) moment-preservingly, periodic dims about each leader's mean."""
+    g = leaders.size
+    total = np.full(g, -np.inf)
+    np.logaddexp.at(total, group, lw)
+    w = np.exp(lw - total[group])  # weight within its group
+    d = _wrap_diff(m - m[leaders][group], periodic)
+    shift = np.zeros((g, m.shape[1]))
+    np.add.at(shift, group, w[:, None] * d)
+    dev = d - shift[group]
+    cov = np.zeros((g, m.shape[1], m.shape[1]))
+    np.add.at(cov, group, w[:, None, None] * (c + dev[:, :, None] * dev[:, None, :]))
+    return total, _wrap_point(m[leaders] + shift, periodic), _symmetrize(cov)
+
+
+def _as_periodic(periodic, dim: int) -> np.ndarray:
+    if periodic is None:
+        return np.zeros(dim, dtype=bool)
+    periodic = np.asarray(periodic, dtype=bool)
+    if periodic.shape != (dim,):
+        raise ValueError(f"periodic must have shape ({dim},), got {periodic.shape}")
+    return periodic
