@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
 from avp_cli import entropy
 from avp_cli.mixture import GaussianMixture, logsumexp, merged_moments
 

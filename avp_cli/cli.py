@@ -5,8 +5,7 @@ Each command lives in `avp_cli/commands/<name>.py` and is registered here.
 
 import typer
 
-from avp_cli.commands import report
-from avp_cli.commands import train
+from avp_cli.commands import report, train
 
 app = typer.Typer(
     help="Active object detection experiments: train feature likelihoods, run planned and random "

@@ -8,6 +8,7 @@ one-mixture functions wrap them.
 from __future__ import annotations
 
 import numpy as np
+
 from avp_cli.mixture import (
     LOG_2PI,
     PRODUCT_SHIFTS,
@@ -47,8 +48,12 @@ def batched_huber_lower_bound(lw, m, c, periodic) -> np.ndarray:
     """Huber et al. (2008): −Σᵢ wᵢ log Σⱼ wⱼ N(μᵢ; μⱼ, Σᵢ + Σⱼ) (wrapped in periodic dims), batched → (...)."""
     lw, w = _normalized_weights(lw)
     overlap = log_gaussian_overlap(
-        m[..., :, None, :], c[..., :, None, :, :], m[..., None, :, :], c[..., None, :, :, :],
-        periodic, PRODUCT_SHIFTS,
+        m[..., :, None, :],
+        c[..., :, None, :, :],
+        m[..., None, :, :],
+        c[..., None, :, :, :],
+        periodic,
+        PRODUCT_SHIFTS,
     )  # (..., K, K)
     inner = logsumexp(overlap + lw[..., None, :], axis=-1)
     return -np.where(w > 0, w * inner, 0.0).sum(axis=-1)

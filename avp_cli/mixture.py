@@ -187,8 +187,13 @@ def _product(lw1, m1, c1, lw2, m2, c2, periodic):
     product, pairs in row-major (i, j) order, each with its S shifted copies (see `_pair_products`).
     """
     lw, mean, cov = _pair_products(
-        lw1[..., :, None], m1[..., :, None, :], c1[..., :, None, :, :],
-        lw2[..., None, :], m2[..., None, :, :], c2[..., None, :, :, :], periodic,
+        lw1[..., :, None],
+        m1[..., :, None, :],
+        c1[..., :, None, :, :],
+        lw2[..., None, :],
+        m2[..., None, :, :],
+        c2[..., None, :, :, :],
+        periodic,
     )
     n_s, dim = lw.shape[-1], m1.shape[-1]
     batch = lw.shape[:-3]
@@ -286,8 +291,12 @@ class GaussianMixture:
         """Build from log-weights (K,) without validation (internal fast path; inputs must be valid)."""
         self = cls.__new__(cls)
         means = np.asarray(means, dtype=float)
-        self._init(np.asarray(log_weights, dtype=float), means, np.asarray(covariances, dtype=float),
-                   _as_periodic(periodic, means.shape[-1]))
+        self._init(
+            np.asarray(log_weights, dtype=float),
+            means,
+            np.asarray(covariances, dtype=float),
+            _as_periodic(periodic, means.shape[-1]),
+        )
         return self
 
     # -- properties ---------------------------------------------------------------------------
@@ -343,12 +352,16 @@ class GaussianMixture:
 
     def _with(self, lw, means=None, covs=None) -> GaussianMixture:
         return GaussianMixture.from_log_weights(
-            lw, self._means if means is None else means, self._covariances if covs is None else covs,
+            lw,
+            self._means if means is None else means,
+            self._covariances if covs is None else covs,
             self._periodic,
         )
 
     def __repr__(self) -> str:
-        return f"GaussianMixture(n_components={self.n_components}, dim={self.dim}, total_weight={self.total_weight:.4g})"
+        return (
+            f"GaussianMixture(n_components={self.n_components}, dim={self.dim}, total_weight={self.total_weight:.4g})"
+        )
 
     # -- densities ----------------------------------------------------------------------------
     def logpdf(self, x) -> np.ndarray:
@@ -382,8 +395,13 @@ class GaussianMixture:
         """
         self._check_compatible(other)
         lw, m, c = _product(
-            self._log_weights, self._means, self._covariances,
-            other._log_weights, other._means, other._covariances, self._periodic,
+            self._log_weights,
+            self._means,
+            self._covariances,
+            other._log_weights,
+            other._means,
+            other._covariances,
+            self._periodic,
         )
         n_s = _shift_grid(self._periodic, PRODUCT_SHIFTS).shape[0]
         is_copy = (np.arange(lw.size) % n_s) != 0

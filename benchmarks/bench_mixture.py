@@ -68,7 +68,7 @@ def main() -> None:
     print(f"{'operation (D=3, one periodic dim)':58s} {'median ms':>10s} {'target':>8s}")
     for name, value in rows.items():
         t = targets.get(name)
-        print(f"{name:58s} {value:10.4f} {('≤ %.1f' % t) if t else '':>8s}")
+        print(f"{name:58s} {value:10.4f} {f'≤ {t:.1f}' if t else '':>8s}")
 
 
 if __name__ == "__main__":

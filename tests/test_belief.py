@@ -29,8 +29,9 @@ def test_update_class_probabilities_follow_bayes_rule_by_hand():
 
 def test_posterior_moments_match_grid_integration():
     prior = GaussianMixture([1.0], [[0.0, np.pi]], [np.diag([1.0, 2.0**2])], [False, True])
-    lik_mix = GaussianMixture([0.6, 0.3], [[0.5, 0.2], [-1.0, 3.0]], [np.diag([0.3, 0.5]), np.diag([0.4, 0.3])],
-                              [False, True])
+    lik_mix = GaussianMixture(
+        [0.6, 0.3], [[0.5, 0.2], [-1.0, 3.0]], [np.diag([0.3, 0.5]), np.diag([0.4, 0.3])], [False, True]
+    )
     lik = FeatureLikelihood(0.05, lik_mix)
     post, _ = Belief.uniform(prior, ["o"]).update([lik])
     xs = np.linspace(-6, 6, 401)

@@ -89,8 +89,9 @@ def test_naive_linear_product_across_the_cut_would_be_wrong():
 def test_product_3d_against_grid_integration():
     p = np.array([False, False, True])
     rng = np.random.default_rng(3)
-    a = GaussianMixture([0.6, 0.4], [[0.1, -0.2, 6.0], [0.5, 0.3, 0.5]],
-                        [np.diag([0.3, 0.2, 0.5]), np.diag([0.2, 0.4, 0.8])], p)
+    a = GaussianMixture(
+        [0.6, 0.4], [[0.1, -0.2, 6.0], [0.5, 0.3, 0.5]], [np.diag([0.3, 0.2, 0.5]), np.diag([0.2, 0.4, 0.8])], p
+    )
     b = GaussianMixture([1.5], [[0.3, 0.0, 0.2]], [np.array([[0.5, 0.1, 0], [0.1, 0.4, 0.05], [0, 0.05, 1.2]])], p)
     prod = a.product(b)
     xs = np.linspace(-3, 3, 61)
@@ -191,8 +192,9 @@ def test_broad_likelihood_leaves_the_prior_nearly_unchanged(gm, angle):
     post = gm.product(broad).normalized()
     prior = gm.normalized()
     np.testing.assert_allclose(post.merged().means[0, :2], prior.merged().means[0, :2], atol=1e-4)
-    np.testing.assert_allclose(post.merged().covariances[0, :2, :2], prior.merged().covariances[0, :2, :2],
-                               rtol=1e-3, atol=1e-5)
+    np.testing.assert_allclose(
+        post.merged().covariances[0, :2, :2], prior.merged().covariances[0, :2, :2], rtol=1e-3, atol=1e-5
+    )
 
 
 def test_tiny_weights_and_near_singular_covariances_stay_finite():
@@ -208,12 +210,24 @@ def test_tiny_weights_and_near_singular_covariances_stay_finite():
 @pytest.mark.parametrize(
     "kwargs, message",
     [
-        (dict(weights=[1.0], means=[[0.0, 0.0]], covariances=[[[1.0, 0.5], [0.4, 1.0]]]), "covariance 0 is not symmetric"),
-        (dict(weights=[1.0], means=[[0.0, 0.0]], covariances=[[[1.0, 2.0], [2.0, 1.0]]]), "covariance 0 is not positive definite"),
-        (dict(weights=[1.0, 1.0], means=[[0.0, 0.0]], covariances=[np.eye(2)]), "means must have shape (K, D) with K=2"),
+        (
+            dict(weights=[1.0], means=[[0.0, 0.0]], covariances=[[[1.0, 0.5], [0.4, 1.0]]]),
+            "covariance 0 is not symmetric",
+        ),
+        (
+            dict(weights=[1.0], means=[[0.0, 0.0]], covariances=[[[1.0, 2.0], [2.0, 1.0]]]),
+            "covariance 0 is not positive definite",
+        ),
+        (
+            dict(weights=[1.0, 1.0], means=[[0.0, 0.0]], covariances=[np.eye(2)]),
+            "means must have shape (K, D) with K=2",
+        ),
         (dict(weights=[1.0], means=[[0.0, 0.0]], covariances=[np.eye(3)]), "covariances must have shape (1, 2, 2)"),
         (dict(weights=[-1.0], means=[[0.0, 0.0]], covariances=[np.eye(2)]), "weights must be finite and non-negative"),
-        (dict(weights=[1.0], means=[[0.0, 0.0]], covariances=[np.eye(2)], periodic=[True]), "periodic must have shape (2,)"),
+        (
+            dict(weights=[1.0], means=[[0.0, 0.0]], covariances=[np.eye(2)], periodic=[True]),
+            "periodic must have shape (2,)",
+        ),
     ],
 )
 def test_bad_input_is_a_clear_value_error(kwargs, message):

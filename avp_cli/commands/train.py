@@ -1,0 +1,62 @@
+"""`avp train-likelihoods`: fit the feature likelihoods of a config offline (issue 3 §3)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from avp_cli.errors import reported_as_exit
+
+
+def train_likelihoods(
+    config: Annotated[
+        Path,
+        typer.Argument(
+            help="Experiment config (YAML), e.g. configs/octagon.yaml.", metavar="CONFIG", show_default=False
+        ),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Likelihood file to write (default: data/likelihoods/NAME.npz, NAME from the config).",
+            metavar="FILE",
+            show_default=False,
+        ),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            "--plot",
+            help="Also write one PNG per object × feature "
+            "(2σ ellipses over the viewpoint ring, angular extent) into DIR.",
+            metavar="DIR",
+            show_default=False,
+        ),
+    ] = None,
+) -> None:
+    """Sample the state space, fit every object × feature × viewpoint likelihood by EM (BIC picks the number
+    of components) and write them with their calibration to one .npz file.
+
+    Progress goes to stderr; the summary table (components, spread, worst calibration) to stdout.
+    """
+    with reported_as_exit():
+        from avp_cli.config import load_config
+        from avp_cli.training import plot_likelihoods, summary
+        from avp_cli.training import train_likelihoods as train
+
+        cfg = load_config(config)
+        target = out if out is not None else Path("data") / "likelihoods" / f"{cfg.name}.npz"
+        start = time.perf_counter()
+        table = train(cfg, progress=True)
+        table.save(target)
+        elapsed = time.perf_counter() - start
+        typer.echo(summary(table))
+        typer.echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
+        if plot is not None:
+            paths = plot_likelihoods(table, cfg, plot)
+            print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)

@@ -1,0 +1,88 @@
+"""The paper's estimator: a Gaussian-mixture `Belief` updated by the trained scaled-mixture likelihoods."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from avp_cli.belief import Belief, FeatureLikelihood
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.mixture import GaussianMixture
+
+
+class GmmEstimator:
+    """Belief + likelihood table + reduction settings (`filter.*` of the config).
+
+    Args:
+        belief: the prior belief (one mixture per class, in the table's class order).
+        table: trained likelihoods.
+        max_components, prune_below, merge_distance: see `GaussianMixture.reduced`.
+        criterion: entropy criterion of `entropy()` (a name of `avp_cli.entropy.BATCHED_CRITERIA`).
+    """
+
+    kind = "gmm"
+
+    def __init__(
+        self,
+        belief: Belief,
+        table: LikelihoodTable,
+        max_components: int,
+        prune_below: float,
+        merge_distance: float,
+        criterion: str = "merged_upper_bound",
+    ):
+        self.belief = belief
+        self.table = table
+        self.reduction = (max_components, prune_below, merge_distance)
+        self.criterion = criterion
+
+    def likelihoods(self, viewpoint: int, feature: int) -> list[FeatureLikelihood]:
+        """P(f | q, c, a) for every class c, as scaled mixtures over the false-positive floor."""
+        t = self.table
+        out = []
+        for c in range(len(t.objects)):
+            lw = t.log_weights[c, viewpoint, feature]
+            keep = np.isfinite(lw)
+            gm = GaussianMixture.from_log_weights(
+                lw[keep],
+                t.means[c, viewpoint, feature][keep],
+                t.covariances[c, viewpoint, feature][keep],
+                t.periodic,
+            )
+            out.append(FeatureLikelihood(float(t.floor[feature]), gm))
+        return out
+
+    def update(self, viewpoint: int, detected: np.ndarray) -> None:
+        """Multiply in the likelihood of each detected feature (eq. 4), reducing after each product.
+
+        Reducing between features keeps every product at (max_components × (1 + 3L)) components
+        instead of letting them multiply.
+        """
+        for f in np.flatnonzero(detected):
+            belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
+            self.belief = belief.reduced(*self.reduction)
+
+    @property
+    def class_probabilities(self) -> np.ndarray:
+        return self.belief.class_probabilities
+
+    def merged(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.belief.merged()
+
+    def pose_estimate(self) -> tuple[int, np.ndarray]:
+        return self.belief.pose_estimate()
+
+    def entropy(self) -> float:
+        return self.belief.entropy(self.criterion)
+
+    def posterior_record(self) -> list[dict]:
+        p = self.belief.class_probabilities
+        return [
+            {
+                "object": name,
+                "probability": float(pc),
+                "weights": gm.normalized().weights.tolist(),
+                "means": gm.means.tolist(),
+                "covariances": gm.covariances.tolist(),
+            }
+            for name, pc, gm in zip(self.belief.names, p, self.belief.mixtures, strict=True)
+        ]

@@ -1,0 +1,179 @@
+"""The trained feature likelihoods P(f detected | q, class c, viewpoint v) and their file format.
+
+A likelihood is a *scaled* Gaussian mixture above a floor (paper §VI.A):
+
+    P(f | q, c, v) = floor[f] + Σ_l exp(log_weights[c, v, f, l]) · N_wrapped(q; means[c, v, f, l],
+    covariances[c, v, f, l])
+
+with the floor the false-positive probability and the mixture's total weight carrying the scale
+(detection − false positive)·s (see `avp_cli.training`). It is not a density in q.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.special import logsumexp
+
+from avp_cli.errors import UserError
+from avp_cli.mixture import GaussianMixture
+
+FORMAT_VERSION = 1
+_CHUNK = 1024
+_SHIFTS = [-2.0, -1.0, 0.0, 1.0, 2.0]  # 2π-shifts summed per periodic dim (as GaussianMixture.pdf)
+_ARRAYS = ("floor", "log_weights", "means", "covariances", "periodic")
+
+
+def _wrapped_log_gauss(
+    x: np.ndarray, means: np.ndarray, covs: np.ndarray, periodic: np.ndarray
+) -> np.ndarray:
+    """log N_wrapped(x_n; μ_k, Σ_k) for x (N, D), means (K, D), covs (K, D, D) → (N, K).
+
+    Periodic dims: the wrapped difference plus the 2π-shifts −4π..+4π of every periodic dim.
+    """
+    D = means.shape[-1]
+    chol = np.linalg.cholesky(covs)  # (K, D, D)
+    logdet = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1)
+    d = x[:, None, :] - means[None]  # (N, K, D)
+    d = np.where(periodic, np.mod(d + np.pi, 2.0 * np.pi) - np.pi, d)
+    idx = np.flatnonzero(periodic)
+    ks = np.array(np.meshgrid(*[_SHIFTS] * len(idx), indexing="ij")).reshape(len(idx), -1).T
+    shifts = np.zeros((len(ks), D))
+    shifts[:, idx] = 2.0 * np.pi * ks
+    ds = d[:, :, None, :] + shifts  # (N, K, S, D)
+    inv = np.linalg.inv(chol)  # (K, D, D) lower-triangular inverse: |L⁻¹ d|² = dᵀ Σ⁻¹ d
+    z = np.einsum("kde,nkse->nksd", inv, ds)
+    maha = (z**2).sum(-1)
+    return logsumexp(-0.5 * maha, axis=-1) - 0.5 * (D * np.log(2.0 * np.pi) + logdet)
+
+
+def mahalanobis_nearest(
+    x: np.ndarray, means: np.ndarray, covs: np.ndarray, periodic: np.ndarray
+) -> np.ndarray:
+    """(N,) Mahalanobis distance of x (N, D) to the nearest component (K, D)/(K, D, D), periodic dims
+    wrapped.
+    """
+    chol = np.linalg.cholesky(covs)
+    d = x[:, None, :] - means[None]
+    d = np.where(periodic, np.mod(d + np.pi, 2.0 * np.pi) - np.pi, d)
+    idx = np.flatnonzero(periodic)
+    ks = np.array(np.meshgrid(*[_SHIFTS] * len(idx), indexing="ij")).reshape(len(idx), -1).T
+    shifts = np.zeros((len(ks), means.shape[-1]))
+    shifts[:, idx] = 2.0 * np.pi * ks
+    z = np.einsum("kde,nkse->nksd", np.linalg.inv(chol), d[:, :, None, :] + shifts)
+    return np.sqrt((z**2).sum(-1).min(axis=(1, 2)))
+
+
+@dataclass(frozen=True)
+class LikelihoodTable:
+    """P(f detected | q, class c, viewpoint v) = floor[f] + Σ_l exp(log_weights[c,v,f,l]) N(q; means[c,v,f,l],
+    covariances[c,v,f,l]) (periodic dims wrapped).
+
+    Shapes: C classes, V viewpoints, F features, L components (padded), D state dims.
+    """
+
+    objects: tuple[str, ...]  # C class names
+    features: tuple[str, ...]  # F feature names
+    floor: np.ndarray  # (F,) false-positive probability
+    log_weights: np.ndarray  # (C, V, F, L); -inf pads (a feature absent from an object: all -inf, P = floor)
+    means: np.ndarray  # (C, V, F, L, D), periodic dims in [0, 2π)
+    covariances: np.ndarray  # (C, V, F, L, D, D), symmetric positive definite (pads: identity)
+    periodic: np.ndarray  # (D,) bool
+    metadata: dict = field(
+        default_factory=dict
+    )  # config_hash, versions, per-likelihood components/calibration
+
+    @property
+    def n_viewpoints(self) -> int:
+        return self.log_weights.shape[1]
+
+    def mixture(self, c: int, v: int, f: int) -> GaussianMixture:
+        """The scaled mixture (total weight = its scale, not 1) of class c, viewpoint v, feature f; pads
+        dropped
+        (zero components when the object does not carry the feature)."""
+        keep = np.isfinite(self.log_weights[c, v, f])
+        return GaussianMixture.from_log_weights(
+            self.log_weights[c, v, f][keep],
+            self.means[c, v, f][keep],
+            self.covariances[c, v, f][keep],
+            self.periodic,
+        )
+
+    def probability(self, c: int, v: int, f: int, states: np.ndarray) -> np.ndarray:
+        """(N,) P(f detected | states (N, D), c, v) = floor + scaled mixture pdf."""
+        return self.probabilities(c, states)[:, v, f]
+
+    def probabilities(self, c: int, states: np.ndarray) -> np.ndarray:
+        """(N, V, F) P(f detected | states (N, D), c, v) for every viewpoint and feature at once."""
+        states = np.atleast_2d(np.asarray(states, dtype=float))
+        _, V, F, L = self.log_weights.shape
+        D = self.periodic.size
+        means, covs = self.means[c].reshape(-1, D), self.covariances[c].reshape(-1, D, D)
+        out = np.empty((len(states), V, F))
+        for start in range(
+            0, len(states), _CHUNK
+        ):  # blocks of states bound the (n, V·F·L, 3^P, D) temporaries
+            x = states[start : start + _CHUNK]
+            lg = _wrapped_log_gauss(x, means, covs, self.periodic).reshape(len(x), V, F, L)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mix = np.exp(logsumexp(lg + self.log_weights[c], axis=-1))
+            out[start : start + _CHUNK] = self.floor + np.nan_to_num(mix, nan=0.0)
+        return out
+
+    # ---- file format: one .npz (stored zip, fixed timestamps) with a JSON metadata entry -------------------
+    def save(self, path: str | Path) -> None:
+        """Write atomically (temp file + os.replace); byte-identical for identical contents."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = dict(
+            self.metadata,
+            format_version=FORMAT_VERSION,
+            objects=list(self.objects),
+            features=list(self.features),
+        )
+        entries = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
+        entries["metadata"] = np.array(json.dumps(meta, sort_keys=True))
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
+                for name, arr in entries.items():
+                    buf = io.BytesIO()
+                    np.lib.format.write_array(buf, arr, allow_pickle=False)
+                    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                    info.external_attr = 0o644 << 16
+                    zf.writestr(info, buf.getvalue())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def load(cls, path: str | Path) -> LikelihoodTable:
+        """Read a file written by `save`; a missing or unreadable file raises `UserError`."""
+        path = Path(path)
+        if not path.exists():
+            raise UserError(
+                f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)"
+            )
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {name: z[name] for name in _ARRAYS}
+                meta = json.loads(str(z["metadata"]))
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+            raise UserError(
+                f"{path}: not a likelihood file written by `avp train-likelihoods` ({exc})"
+            ) from None
+        return cls(
+            objects=tuple(meta["objects"]),
+            features=tuple(meta["features"]),
+            periodic=arrays.pop("periodic").astype(bool),
+            metadata=meta,
+            **arrays,
+        )

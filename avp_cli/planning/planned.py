@@ -1,0 +1,151 @@
+"""The paper's planner (section V): argmin over viewpoints of the entropy bound of the estimated posterior.
+
+For every candidate viewpoint a, the estimated observation Ô(a) holds the features whose predicted
+detection probability ∫ P(f | q, a) p(q) dq (the evidence of a product, eq. 2) is ≥ 0.5; the estimated
+posterior (eq. 5) multiplies those likelihoods into the belief; its entropy bound plus
+`revisit_penalty` × earlier visits is minimized (eq. 13). All candidates × features × component pairs
+are computed in batched array expressions; the estimated posteriors are not reduced, only truncated to
+their `cap` heaviest components between the features of a multi-feature Ô(a).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from avp_cli.belief import Belief
+from avp_cli.entropy import BATCHED_CRITERIA, gaussian_entropy
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.mixture import _pair_evidence, _pair_posterior, _shift_grid, logsumexp, merged_moments
+
+
+def padded(belief: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The class mixtures as arrays: log-weights (C, K), means (C, K, D), covariances (C, K, D, D); −inf pads."""
+    k = max(gm.n_components for gm in belief.mixtures)
+    dim = belief.mixtures[0].dim
+    lw = np.full((belief.n_classes, k), -np.inf)
+    m = np.zeros((belief.n_classes, k, dim))
+    c = np.broadcast_to(np.eye(dim), (belief.n_classes, k, dim, dim)).copy()
+    for i, gm in enumerate(belief.mixtures):
+        n = gm.n_components
+        lw[i, :n], m[i, :n], c[i, :n] = gm.log_weights, gm.means, gm.covariances
+    return lw, m, c
+
+
+def predicted_detection_probability(lw, m, c, table: LikelihoodTable) -> np.ndarray:
+    """P(f detected from a) = Σ_c ∫ P(f | q, c, a) p(q, c) dq for every viewpoint and feature → (V, F).
+
+    Args: the normalized belief as padded arrays (see `padded`).
+    """
+    log_n, _, _ = _pair_evidence(
+        m[:, None, None, :, None],
+        c[:, None, None, :, None],
+        table.means[:, :, :, None],
+        table.covariances[:, :, :, None],
+        table.periodic,
+    )  # (C, V, F, K, L, S)
+    pair = lw[:, None, None, :, None, None] + table.log_weights[:, :, :, None, :, None] + log_n
+    gaussian_part = np.exp(logsumexp(pair.reshape(*pair.shape[:3], -1), axis=-1)).sum(axis=0)  # (V, F)
+    return table.floor[None, :] * np.exp(logsumexp(lw)) + gaussian_part
+
+
+def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray, cap: int):
+    """Eq. 5 for every candidate viewpoint: the belief × Π_{f ∈ Ô(a)} P(f | q, a), unnormalized.
+
+    Args: the belief as padded arrays (C, K, …); detected (V, F) bool, the estimated observations;
+    cap: components kept per class between features. Returns padded arrays (V, C, M, …).
+    """
+    periodic = table.periodic
+    n_v = detected.shape[0]
+    s_lw = np.broadcast_to(lw, (n_v, *lw.shape)).copy()
+    s_m = np.broadcast_to(m, (n_v, *m.shape)).copy()
+    s_c = np.broadcast_to(c, (n_v, *c.shape)).copy()
+    shifts = _shift_grid(periodic, 1)
+    n_s = shifts.shape[0]
+    for f in np.flatnonzero(detected.any(axis=0)):
+        a = np.flatnonzero(detected[:, f])
+        x_lw, x_m, x_c = s_lw[a], s_m[a], s_c[a]  # (A, C, M, …)
+        l_lw = np.swapaxes(table.log_weights[:, a, f], 0, 1)  # (A, C, L)
+        l_m = np.swapaxes(table.means[:, a, f], 0, 1)
+        l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
+        log_n, inv, d = _pair_evidence(
+            x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
+        )  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
+        n_m, n_l = x_lw.shape[-1], l_lw.shape[-1]
+        prod_lw = x_lw[..., :, None, None] + l_lw[..., None, :, None] + log_n
+        with np.errstate(divide="ignore"):
+            floor_lw = x_lw + np.log(table.floor[f])
+        all_lw = np.concatenate([floor_lw, prod_lw.reshape(*x_lw.shape[:2], -1)], axis=-1)
+        keep = min(cap, all_lw.shape[-1])
+        top = np.argpartition(-all_lw, keep - 1, axis=-1)[..., :keep]  # (A, C, keep)
+        new_lw = np.take_along_axis(all_lw, top, axis=-1)
+        is_prod = top >= n_m
+        p = np.where(is_prod, top - n_m, 0)
+        kk = np.where(is_prod, p // (n_l * n_s), top)
+        ll, ss = (p // n_s) % n_l, p % n_s
+        ai = np.arange(a.size)[:, None, None]
+        ci = np.arange(x_lw.shape[1])[None, :, None]
+        m1, c1 = x_m[ai, ci, kk], x_c[ai, ci, kk]
+        mean, cov = _pair_posterior(m1, c1, inv[ai, ci, kk, ll], d[ai, ci, kk, ll] + shifts[ss], periodic)
+        new_m = np.where(is_prod[..., None], mean, m1)
+        new_c = np.where(is_prod[..., None, None], cov, c1)
+        if keep > s_lw.shape[-1]:
+            s_lw, s_m, s_c = _pad(s_lw, s_m, s_c, keep)
+        s_lw[a], s_m[a], s_c[a] = _pad(new_lw, new_m, new_c, s_lw.shape[-1])
+    return s_lw, s_m, s_c
+
+
+def _pad(lw, m, c, k):
+    """Pad mixtures (..., M) to (..., k) components with −inf weights and identity covariances."""
+    extra = k - lw.shape[-1]
+    if extra <= 0:
+        return lw, m, c
+    dim = m.shape[-1]
+    lw = np.concatenate([lw, np.full((*lw.shape[:-1], extra), -np.inf)], axis=-1)
+    m = np.concatenate([m, np.zeros((*m.shape[:-2], extra, dim))], axis=-2)
+    eye = np.broadcast_to(np.eye(dim), (*c.shape[:-3], extra, dim, dim))
+    return lw, m, np.concatenate([c, eye], axis=-3)
+
+
+def mixed_state_entropy(lw, m, c, periodic, criterion: str) -> np.ndarray:
+    """H(class) + Σ_c P(c) h_c for padded beliefs (..., C, M, …) → (...); h_c by `criterion` (eq. 12)."""
+    total = logsumexp(lw, axis=-1)  # (..., C)
+    p = np.exp(total - logsumexp(total, axis=-1, keepdims=True))
+    if criterion == "merged_upper_bound":
+        h = gaussian_entropy(merged_moments(lw, m, c, periodic)[2])
+    else:
+        h = BATCHED_CRITERIA[criterion](lw, m, c, periodic)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        class_term = -np.where(p > 0, p * np.log(p), 0.0).sum(axis=-1)
+    return class_term + (p * h).sum(axis=-1)
+
+
+class EntropyPlanner:
+    """The paper's `planned` strategy for the Gaussian-mixture estimator.
+
+    Args:
+        criterion: entropy bound of the estimated posterior (`merged_upper_bound` is the paper's eq. 12,
+            `huber_upper_bound`, `huber_lower_bound`).
+        revisit_penalty: nats added per earlier visit of a viewpoint.
+        cap: components kept per class between the features of one estimated observation.
+    """
+
+    name = "planned"
+
+    def __init__(self, criterion: str = "merged_upper_bound", revisit_penalty: float = 1.0, cap: int = 40):
+        if criterion not in BATCHED_CRITERIA:
+            raise ValueError(f"unknown criterion {criterion!r}; known: {', '.join(BATCHED_CRITERIA)}")
+        self.planner = criterion
+        self.revisit_penalty = revisit_penalty
+        self.cap = cap
+
+    def scores(self, estimator) -> tuple[np.ndarray, np.ndarray]:
+        """(entropy bound (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
+        lw, m, c = padded(estimator.belief)
+        table = estimator.table
+        detected = predicted_detection_probability(lw, m, c, table) >= 0.5
+        post = estimated_posteriors(lw, m, c, table, detected, self.cap)
+        return mixed_state_entropy(*post, table.periodic, self.planner), detected
+
+    def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
+        h, _ = self.scores(estimator)
+        return int(np.argmin(h + self.revisit_penalty * visits))

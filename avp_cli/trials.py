@@ -1,0 +1,241 @@
+"""One trial of the perception–action loop (sections III–V): a pure function of (setup, trial index).
+
+The truth (class, pose, starting viewpoint) is drawn first from `numpy.random.default_rng([seed, trial])`;
+the same stream then drives the observations and any random choice, so trial i has the same truth
+under every strategy and threshold (the paired design).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from avp_cli.belief import Belief
+from avp_cli.config import Config
+from avp_cli.estimators import GmmEstimator
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.mixture import wrap_angle
+from avp_cli.planning import EntropyPlanner, RandomStrategy
+from avp_cli.sensors.synthetic import SyntheticSensor
+
+
+@dataclass(frozen=True)
+class Method:
+    """What a trial runs: estimator kind and strategy (its planner criterion follows from the config)."""
+
+    estimator: str  # "gmm"
+    strategy: str  # "random" | "planned"
+
+
+@dataclass
+class TrialSetup:
+    """Everything a trial needs, built once per process from the resolved config and the likelihoods."""
+
+    config: Config
+    table: LikelihoodTable
+    sensor: SyntheticSensor
+
+    @classmethod
+    def build(cls, config: Config, table: LikelihoodTable) -> TrialSetup:
+        return cls(config, table, SyntheticSensor.from_config(config))
+
+    def estimator(self, kind: str):
+        cfg = self.config
+        if kind != "gmm":
+            raise ValueError(f"unknown estimator {kind!r}")
+        belief = Belief.uniform(cfg.prior_mixture(), cfg.object_names)
+        f = cfg.filter
+        return GmmEstimator(
+            belief, self.table, f.max_components, f.prune_below, f.merge_distance, criterion=self.criterion
+        )
+
+    @property
+    def criterion(self) -> str:
+        c = self.config.planner.criterion
+        return c if c in ("merged_upper_bound", "huber_upper_bound", "huber_lower_bound") else "merged_upper_bound"
+
+    def strategy(self, name: str):
+        cfg = self.config
+        if name == "random":
+            return RandomStrategy(cfg.viewpoints.ring.count)
+        if name == "planned":
+            return EntropyPlanner(self.criterion, cfg.planner.revisit_penalty, cap=2 * cfg.filter.max_components)
+        raise ValueError(f"unknown strategy {name!r}")
+
+
+@dataclass(frozen=True)
+class Truth:
+    object_index: int
+    pose: np.ndarray  # (D,) metres / radians
+    start_viewpoint: int
+
+
+def draw_truth(cfg: Config, rng: np.random.Generator) -> Truth:
+    """True class uniform over objects, position uniform in `trials.true_pose_region`, angles uniform, start uniform."""
+    obj = int(rng.integers(len(cfg.objects)))
+    region = cfg.trials.true_pose_region
+    pose = np.array(
+        [
+            rng.uniform(0.0, 2 * np.pi) if periodic else rng.uniform(*region[name])
+            for name, periodic in zip(cfg.dim_names, cfg.periodic, strict=True)
+        ]
+    )
+    return Truth(obj, pose, int(rng.integers(cfg.viewpoints.ring.count)))
+
+
+def _dim_columns(cfg: Config, prefix: str) -> list[str]:
+    return [f"{prefix}_{n}_deg" if p else f"{prefix}_{n}" for n, p in zip(cfg.dim_names, cfg.periodic, strict=True)]
+
+
+def _to_output(cfg: Config, values: np.ndarray, is_std: bool = False) -> list[float]:
+    """State-space values (radians) → output units (degrees for angles; means in [0, 360))."""
+    out = np.where(cfg.periodic, np.rad2deg(values if is_std else np.mod(values, 2 * np.pi)), values)
+    return [float(v) for v in out]
+
+
+def result_columns(cfg: Config) -> list[str]:
+    """The columns of the results CSV, in order."""
+    return (
+        ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial", "true_object"]
+        + _dim_columns(cfg, "true")
+        + ["est_object", "est_class_probability"]
+        + _dim_columns(cfg, "est")
+        + _dim_columns(cfg, "est_std")
+        + [
+            "class_correct",
+            "views",
+            "viewpoint_sequence",
+            "translational_error_m",
+            "angular_error_deg",
+            "stopped_by",
+            "step_ms_median",
+            "step_ms_max",
+        ]
+    )
+
+
+def step_columns(cfg: Config) -> list[str]:
+    """The columns of the per-step CSV (`--steps`), in order."""
+    return (
+        [
+            "config",
+            "estimator",
+            "strategy",
+            "planner",
+            "stop_angular_std_deg",
+            "trial",
+            "step",
+            "viewpoint",
+            "viewpoint_x",
+            "viewpoint_y",
+            "viewpoint_heading_deg",
+            "detected",
+            "class_probabilities",
+        ]
+        + _dim_columns(cfg, "mean")
+        + _dim_columns(cfg, "std")
+        + ["entropy", "step_ms", "posterior"]
+    )
+
+
+#: Columns that hold wall times: they differ between runs; everything else is reproducible.
+TIMING_COLUMNS = ("step_ms_median", "step_ms_max", "step_ms")
+
+
+def run_trial(
+    setup: TrialSetup,
+    trial: int,
+    method: Method,
+    threshold_deg: float,
+    config_hash: str = "",
+    record_steps: bool = False,
+) -> tuple[dict, list[dict]]:
+    """Run trial `trial` with one method and stop threshold → (results row, per-step rows if recorded)."""
+    cfg = setup.config
+    rng = np.random.default_rng([cfg.seed, trial])
+    truth = draw_truth(cfg, rng)
+    estimator = setup.estimator(method.estimator)
+    strategy = setup.strategy(method.strategy)
+    n_views = cfg.viewpoints.ring.count
+    ang = int(np.flatnonzero(cfg.periodic)[0])
+    lin = np.flatnonzero(~cfg.periodic)
+    threshold = np.deg2rad(threshold_deg)
+    stop = cfg.trials.stop
+    visits = np.zeros(n_views)
+    viewpoint = truth.start_viewpoint
+    sequence, step_ms, steps = [], [], []
+    stopped_by = "max_views"
+    poses = setup.sensor.viewpoints
+    for step in range(1, cfg.trials.max_views + 1):
+        detected = setup.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
+        t0 = time.perf_counter()
+        estimator.update(viewpoint, detected)
+        sequence.append(viewpoint)
+        visits[viewpoint] += 1
+        p = estimator.class_probabilities
+        best = int(np.argmax(p))
+        means, covs = estimator.merged()
+        std = np.sqrt(np.diagonal(covs[best]))
+        done = p[best] >= stop.class_probability and std[ang] <= threshold
+        if done:
+            stopped_by = "threshold"
+        elif step < cfg.trials.max_views:
+            nxt = strategy.choose(estimator, visits, viewpoint, rng)
+        step_ms.append(1e3 * (time.perf_counter() - t0))
+        if record_steps:
+            steps.append(
+                {
+                    "config": cfg.name,
+                    "estimator": method.estimator,
+                    "strategy": method.strategy,
+                    "planner": strategy.planner,
+                    "stop_angular_std_deg": threshold_deg,
+                    "trial": trial,
+                    "step": step,
+                    "viewpoint": viewpoint,
+                    "viewpoint_x": float(poses[viewpoint, 0]),
+                    "viewpoint_y": float(poses[viewpoint, 1]),
+                    "viewpoint_heading_deg": float(np.rad2deg(poses[viewpoint, 2])),
+                    "detected": ";".join(f for f, d in zip(cfg.feature_names, detected, strict=True) if d),
+                    "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, p), strict=True))),
+                    **dict(zip(_dim_columns(cfg, "mean"), _to_output(cfg, means[best]), strict=True)),
+                    **dict(zip(_dim_columns(cfg, "std"), _to_output(cfg, std, is_std=True), strict=True)),
+                    "entropy": estimator.entropy(),
+                    "step_ms": step_ms[-1],
+                    "posterior": json.dumps(estimator.posterior_record()),
+                }
+            )
+        if done:
+            break
+        viewpoint = nxt
+    est_class, est_pose = estimator.pose_estimate()
+    p = estimator.class_probabilities
+    means, covs = estimator.merged()
+    est_std = np.sqrt(np.diagonal(covs[est_class]))
+    row = {
+        "config": cfg.name,
+        "config_hash": config_hash,
+        "estimator": method.estimator,
+        "strategy": method.strategy,
+        "planner": strategy.planner,
+        "stop_angular_std_deg": threshold_deg,
+        "trial": trial,
+        "true_object": cfg.object_names[truth.object_index],
+        **dict(zip(_dim_columns(cfg, "true"), _to_output(cfg, truth.pose), strict=True)),
+        "est_object": cfg.object_names[est_class],
+        "est_class_probability": float(p[est_class]),
+        **dict(zip(_dim_columns(cfg, "est"), _to_output(cfg, est_pose), strict=True)),
+        **dict(zip(_dim_columns(cfg, "est_std"), _to_output(cfg, est_std, is_std=True), strict=True)),
+        "class_correct": est_class == truth.object_index,
+        "views": len(sequence),
+        "viewpoint_sequence": "-".join(map(str, sequence)),
+        "translational_error_m": float(np.linalg.norm(est_pose[lin] - truth.pose[lin])),
+        "angular_error_deg": float(np.rad2deg(np.abs(wrap_angle(est_pose[ang] - truth.pose[ang])))),
+        "stopped_by": stopped_by,
+        "step_ms_median": float(np.median(step_ms)),
+        "step_ms_max": float(np.max(step_ms)),
+    }
+    return row, steps

@@ -1,0 +1,207 @@
+"""Offline likelihood training (issue 3 §3): wrap-around, calibration against Monte Carlo truth, determinism,
+file format and the `avp train-likelihoods` command."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from avp_cli.cli import app
+from avp_cli.config import load_config
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.sensors.synthetic import SyntheticSensor
+from avp_cli.training import fit_wrapped_mixture, train_likelihoods, working_point
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text())
+
+
+def small_config_dict():
+    """The octagon with few samples; 'point' only on face 4, 'cross' on no face."""
+    d = copy.deepcopy(BASE)
+    d["likelihood"].update(samples=6000, max_components=3)
+    d["objects"][0]["faces"] = {
+        0: ["green"],
+        1: ["green"],
+        2: ["red"],
+        3: ["green"],
+        4: ["green", "point"],
+        5: ["red"],
+        6: ["green"],
+        7: ["green"],
+    }
+    return d
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cfg") / "small.yaml"
+    path.write_text(yaml.safe_dump(small_config_dict()))
+    cfg = load_config(path)
+    return path, cfg, train_likelihoods(cfg)
+
+
+def circ_dist(a, b):
+    return np.abs((np.asarray(a) - b + np.pi) % (2 * np.pi) - np.pi)
+
+
+def test_working_point_lies_in_the_gap():
+    rng = np.random.default_rng(0)
+    angles = np.mod(rng.uniform(-np.deg2rad(40), np.deg2rad(40), 5000), 2 * np.pi)
+    assert circ_dist(working_point(angles), np.pi) < np.deg2rad(10)
+
+
+def test_fit_straddling_the_cut_gives_a_component_at_zero():
+    rng = np.random.default_rng(1)
+    n = 4000
+    X = np.column_stack(
+        [
+            rng.normal(0, 0.5, n),
+            rng.normal(0, 0.5, n),
+            np.mod(rng.uniform(-np.deg2rad(40), np.deg2rad(40), n), 2 * np.pi),
+        ]
+    )
+    w, m, S, info = fit_wrapped_mixture(X, np.array([False, False, True]), 1, random_state=0)
+    assert info["n_components"] == 1
+    assert 0 <= m[0, 2] < 2 * np.pi
+    assert circ_dist(m[0, 2], 0.0) < np.deg2rad(3)
+    # a uniform block of 80° has std 80°/√12 ≈ 23.1°; a fit across the cut would give ~170°
+    np.testing.assert_allclose(np.rad2deg(np.sqrt(S[0, 2, 2])), 80 / np.sqrt(12), rtol=0.1)
+
+
+def test_trained_likelihood_is_continuous_across_the_cut(small):
+    _, cfg, table = small
+    point = cfg.feature_names.index("point")
+    v = 5  # camera at (−2.5, 0) looking along +x: face 4 faces it when θ ≈ 0
+    assert cfg.viewpoint_poses()[v, 2] == pytest.approx(0.0)
+    gm = table.mixture(0, v, point)
+    assert circ_dist(gm.merged().means[0, 2], 0.0) < np.deg2rad(15)  # circular mean of the scaled mixture
+    eps = 1e-4
+    p = table.probability(
+        0, v, point, np.array([[0, 0, eps], [0, 0, 2 * np.pi - eps], [0, 0, 0], [0, 0, np.pi]])
+    )
+    np.testing.assert_allclose(p[0], p[1], rtol=1e-3)
+    assert p[2] > p[3] + 0.4  # seen at θ ≈ 0, not at 180°
+    assert p[3] == pytest.approx(cfg.false_positive_probability[point], abs=0.02)
+
+
+def test_calibration_against_monte_carlo_truth(small):
+    _, cfg, table = small
+    sensor = SyntheticSensor.from_config(cfg)
+    rng = np.random.default_rng(12345)  # independent of the training streams
+    q = np.column_stack([rng.uniform(-2, 2, (3000, 2)), rng.uniform(0, 2 * np.pi, 3000)])
+    vis = sensor.visible(0, q)
+    truth = np.where(vis, sensor.detection_probability, sensor.false_positive_probability)
+    P = table.probabilities(0, q)
+    assert np.all(P >= table.floor - 1e-12) and np.all(P <= 1.0 + 1e-9)
+    present = [cfg.feature_names.index(f) for f in ("red", "green", "point")]
+    mae = np.abs(P - truth).mean(axis=0)[:, present]  # (V, 3)
+    assert mae.max() < 0.4 and mae.mean() < 0.3
+    # the figure stored in the file is an honest held-out estimate
+    stored = np.array(
+        [
+            [e["calibration"]["mae"][v] for e in table.metadata["likelihoods"] if e["n_components"]]
+            for v in range(10)
+        ]
+    )
+    np.testing.assert_allclose(stored, mae, atol=0.03)
+    # informative: the likelihood is clearly higher where the feature is visible
+    for f in present:
+        gap = [P[vis[:, v, f], v, f].mean() - P[~vis[:, v, f], v, f].mean() for v in range(10)]
+        assert min(gap) > 0.2
+    assert table.metadata["worst"]["coverage_2sigma"] > 0.9
+
+
+def test_feature_absent_from_object_is_the_floor(small):
+    _, cfg, table = small
+    cross = cfg.feature_names.index("cross")
+    assert np.all(np.isneginf(table.log_weights[0, :, cross]))
+    q = np.array([[0.1, -0.2, 1.0], [1.5, 1.5, 4.0]])
+    np.testing.assert_allclose(table.probabilities(0, q)[:, :, cross], 0.05)
+    assert table.mixture(0, 3, cross).n_components == 0
+
+
+def test_probability_is_floor_plus_the_scaled_mixture(small):
+    _, cfg, table = small
+    rng = np.random.default_rng(7)
+    q = np.column_stack([rng.uniform(-2, 2, (50, 2)), rng.uniform(0, 2 * np.pi, 50)])
+    for v, f in [(0, 0), (3, 1), (7, 2)]:
+        expected = table.floor[f] + table.mixture(0, v, f).pdf(q)
+        np.testing.assert_allclose(table.probability(0, v, f, q), expected, rtol=1e-9, atol=1e-12)
+
+
+def test_metadata_and_round_trip(small, tmp_path):
+    _, cfg, table = small
+    assert table.metadata["config_hash"] == cfg.likelihood_hash()
+    assert {"numpy", "scikit-learn"} <= set(table.metadata["versions"])
+    path = tmp_path / "l.npz"
+    table.save(path)
+    back = LikelihoodTable.load(path)
+    assert back.objects == ("octagon",) and back.features == ("red", "green", "point", "cross")
+    for name in ("floor", "log_weights", "means", "covariances", "periodic"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(table, name))
+    assert back.metadata["likelihoods"] == table.metadata["likelihoods"]
+    covs = back.covariances
+    np.testing.assert_allclose(covs, np.swapaxes(covs, -1, -2))
+    assert np.all(np.linalg.eigvalsh(covs) > 0)
+    assert np.all((back.means[..., 2] >= 0) & (back.means[..., 2] < 2 * np.pi))
+
+
+def test_training_is_byte_identical_for_the_same_config(small, tmp_path):
+    _, cfg, table = small
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    table.save(a)
+    train_likelihoods(cfg).save(b)
+    assert a.read_bytes() == b.read_bytes()
+    other = cfg.model_copy(update={"seed": cfg.seed + 1})
+    c = tmp_path / "c.npz"
+    train_likelihoods(other).save(c)
+    assert c.read_bytes() != a.read_bytes()
+
+
+def test_load_rejects_missing_and_foreign_files(tmp_path):
+    from avp_cli.errors import UserError
+
+    with pytest.raises(UserError, match="no such likelihood file"):
+        LikelihoodTable.load(tmp_path / "none.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_text("hello")
+    with pytest.raises(UserError, match="not a likelihood file"):
+        LikelihoodTable.load(bad)
+
+
+def test_cli_trains_writes_the_file_and_figures(small, tmp_path):
+    path, _, _ = small
+    out, plots = tmp_path / "lik" / "small.npz", tmp_path / "plots"
+    result = CliRunner().invoke(
+        app, ["train-likelihoods", str(path), "--out", str(out), "--plot", str(plots)]
+    )
+    assert result.exit_code == 0, result.output
+    assert out.exists()
+    assert "30 likelihoods fitted" in result.stdout
+    assert sorted(p.name for p in plots.iterdir()) == [
+        "octagon_green.png",
+        "octagon_point.png",
+        "octagon_red.png",
+    ]
+
+
+def test_cli_help_mentions_the_options():
+    result = CliRunner().invoke(app, ["train-likelihoods", "--help"])
+    assert result.exit_code == 0
+    for word in ("--out", "--plot", "CONFIG"):
+        assert word in result.stdout
+
+
+@pytest.mark.slow
+def test_octagon_training_is_calibrated(tmp_path):
+    cfg = load_config(ROOT / "configs" / "octagon.yaml")
+    table = train_likelihoods(cfg)
+    assert table.metadata["worst"]["coverage_2sigma"] > 0.95
+    assert table.metadata["worst"]["mae"] < 0.35
+    assert all(e["n_components"] >= 1 for e in table.metadata["likelihoods"])
