@@ -105,12 +105,16 @@ class LikelihoodConfig(_Model):
     """Offline training: ``samples`` (state, viewpoint) pairs per fitted mixture, drawn uniformly in
     ``region``
     (linear dims, metres) × [0°, 360°); EM fits 1..``max_components`` components, chosen by BIC.
-    ``holdout`` (added key) is the share of extra samples drawn for the calibration figures."""
+    ``holdout`` (added key) is the share of extra samples drawn for the calibration figures.
+    ``covariance_inflation`` (added key): factors κ ≥ 1 tried on the EM covariances, the one fitting the
+    visibility indicator best kept; the default [1.0] is the paper's (the EM covariances as fitted) — wider
+    likelihoods fit the indicator's plateau better but carry less information per detection."""
 
     samples: int = Field(ge=100)
     region: dict[str, Range]
     max_components: int = Field(ge=1, le=16)
     holdout: float = Field(default=0.25, gt=0.0, le=1.0)
+    covariance_inflation: list[Annotated[float, Field(ge=1.0, le=10.0)]] = Field(default=[1.0], min_length=1)
 
 
 class Prior(_Model):

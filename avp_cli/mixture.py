@@ -26,8 +26,9 @@ NEGLIGIBLE_COPY = 1e-12
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angle(s) in radians wrapped to [-π, π)."""
-    return (np.asarray(a) + np.pi) % TWO_PI - np.pi
+    """Angle(s) in radians wrapped to [-π, π] (rint is an order of magnitude faster than np.mod)."""
+    a = np.asarray(a, dtype=float)
+    return a - TWO_PI * np.rint(a * (1.0 / TWO_PI))
 
 
 def _wrap_diff(d: np.ndarray, periodic: np.ndarray) -> np.ndarray:
@@ -44,8 +45,9 @@ def _wrap_point(x: np.ndarray, periodic: np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     pidx = np.flatnonzero(periodic)
     if pidx.size:
-        a = np.mod(x[..., pidx], TWO_PI)
-        a[a >= TWO_PI] = 0.0  # np.mod(-tiny, 2π) rounds to 2π
+        a = x[..., pidx]
+        a = a - TWO_PI * np.floor(a * (1.0 / TWO_PI))
+        a[a >= TWO_PI] = 0.0  # a = -tiny rounds to 2π
         x[..., pidx] = a
     return x
 
@@ -156,7 +158,9 @@ def _pair_evidence(m1, c1, m2, c2, periodic):
     if pidx.size:
         ks = _shift_grid(periodic, PRODUCT_SHIFTS)[:, pidx]  # (S, P)
         sub = inv[..., pidx[:, None], pidx]  # (..., P, P)
-        maha = maha + 2.0 * (inv_d[..., pidx] @ ks.T) + ((ks @ sub) * ks).sum(-1)
+        cross = (inv_d[..., pidx, None] * ks.T).sum(-2)  # (..., S): shiftᵀ Σ⁻¹ d
+        quad = (sub[..., None, :, :] * (ks[:, :, None] * ks[:, None, :])).sum((-1, -2))  # shiftᵀ Σ⁻¹ shift
+        maha = maha + 2.0 * cross + quad
     return -0.5 * (m1.shape[-1] * LOG_2PI + logdet)[..., None] - 0.5 * maha, inv, d
 
 
@@ -428,12 +432,12 @@ class GaussianMixture:
 
         1. Prune: drop components whose weight is below `prune_below` × total weight (the heaviest stays);
            the survivors are rescaled to the original total.
-        2. Merge: in order of decreasing weight, the heaviest unassigned component gathers every unassigned
-           component whose Mahalanobis distance to it, under its own covariance, is ≤ `merge_distance`
-           (in standard deviations); each group is merged moment-preservingly (eq. 9, periodic dims about
-           the group's leader).
-        3. Cap: if more than `max_components` groups remain, the members of the lightest groups join the
-           nearest (Mahalanobis) of the `max_components` heaviest leaders.
+        2. Merge: in order of decreasing weight, the heaviest unassigned component leads a group of every
+           unassigned component whose Mahalanobis distance to it, under the leader's covariance, is
+           ≤ `merge_distance` (in standard deviations).
+        3. Cap: once `max_components` groups exist, every component still unassigned joins the group whose
+           leader is nearest (same distance).
+        Each group is merged moment-preservingly (eq. 9, periodic dims about the group's leader).
         """
         if max_components < 1:
             raise ValueError(f"max_components must be ≥ 1, got {max_components}")
@@ -448,32 +452,30 @@ class GaussianMixture:
         lw = lw + (total - logsumexp(lw))
         k = lw.size
         inv, _ = _inv_logdet(c)
-        d = _wrap_diff(m[None, :, :] - m[:, None, :], p)  # d[i, j] = μ_j − μ_i
-        dist2 = np.einsum("ijd,ide,ije->ij", d, inv, d)  # under leader i's covariance
-        within = dist2 <= merge_distance**2
+
+        def distance2(rows: np.ndarray) -> np.ndarray:
+            """Squared Mahalanobis distances (R, K) from components `rows` under their own covariances."""
+            d = _wrap_diff(m[None, :, :] - m[rows, None, :], p)
+            return (d * _mv(inv[rows, None], d)).sum(-1)
+
+        # Leaders are taken in weight order, so the first rows are computed in one block, others on demand.
+        n_block = min(k, 2 * max_components)
+        block = distance2(np.arange(n_block))
         group = np.full(k, -1)
-        leaders = []
         free = np.ones(k, dtype=bool)
-        while free.any():
+        leaders, rows = [], []
+        while len(leaders) < max_components and free.any():  # at most max_components groups
             leader = int(np.argmax(free))
-            members = free & within[leader]
+            row = block[leader] if leader < n_block else distance2(np.array([leader]))[0]
+            members = free & (row <= merge_distance**2)
             members[leader] = True
             group[members] = len(leaders)
             leaders.append(leader)
+            rows.append(row)
             free &= ~members
         leaders = np.asarray(leaders)
-        if leaders.size > max_components:
-            glw = np.full(leaders.size, -np.inf)
-            np.logaddexp.at(glw, group, lw)
-            kept = np.sort(np.argsort(-glw, kind="stable")[:max_components])
-            is_kept = np.zeros(leaders.size, dtype=bool)
-            is_kept[kept] = True
-            loose = ~is_kept[group]
-            nearest = kept[np.argmin(dist2[leaders[kept]][:, loose], axis=0)]
-            group[loose] = nearest
-            remap = np.full(leaders.size, -1)
-            remap[kept] = np.arange(kept.size)
-            group, leaders = remap[group], leaders[kept]
+        if free.any():
+            group[free] = np.argmin(np.stack(rows)[:, free], axis=0)
         return GaussianMixture.from_log_weights(*_merge_groups(lw, m, c, p, group, leaders), p)
 
     # -- sampling and point estimates ---------------------------------------------------------
@@ -511,17 +513,19 @@ class GaussianMixture:
 
 
 def _merge_groups(lw, m, c, periodic, group, leaders):
-    """Merge components (K,) into groups (G,) moment-preservingly, periodic dims about each leader's mean."""
-    g = leaders.size
-    total = np.full(g, -np.inf)
-    np.logaddexp.at(total, group, lw)
-    w = np.exp(lw - total[group])  # weight within its group
+    """Merge components (K,) into groups (G,) moment-preservingly (eq. 9), periodic dims about each leader."""
+    g, dim = leaders.size, m.shape[1]
+    onehot = group[None, :] == np.arange(g)[:, None]  # (G, K)
+    # No member outweighs its leader (leaders are taken in weight order): exp(lw − lw_leader) ≤ 1, no underflow.
+    rel = np.where(onehot, np.exp(lw - lw[leaders][group])[None, :], 0.0)
+    sums = rel.sum(axis=1)
+    total = lw[leaders] + np.log(sums)
+    w = rel / sums[:, None]  # (G, K), rows sum to 1
     d = _wrap_diff(m - m[leaders][group], periodic)
-    shift = np.zeros((g, m.shape[1]))
-    np.add.at(shift, group, w[:, None] * d)
+    shift = w @ d  # (G, D)
     dev = d - shift[group]
-    cov = np.zeros((g, m.shape[1], m.shape[1]))
-    np.add.at(cov, group, w[:, None, None] * (c + dev[:, :, None] * dev[:, None, :]))
+    second = c + dev[:, :, None] * dev[:, None, :]
+    cov = (w @ second.reshape(-1, dim * dim)).reshape(g, dim, dim)
     return total, _wrap_point(m[leaders] + shift, periodic), _symmetrize(cov)
 
 

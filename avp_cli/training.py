@@ -13,8 +13,8 @@ For every object c and feature f:
    lowest BIC; rotate the means back and wrap them to [0, 2π).
 3. Scale ("raise the weights", paper §VI.A): ĝ(q) = Σ_l a_l N(q; μ_l, κΣ_l) with amplitudes a ≥ 0 from a
    non-negative least-squares fit of the visibility indicator at the sampled pairs, capped so that max ĝ ≤
-   1, and the covariance inflation κ ∈ `KAPPAS` (1 = the EM covariances; angular std capped at 2 rad) with
-   the smallest mean |ĝ − 1[visible]| (EM fits a *density* to a uniform block, which is narrower and peakier
+   1, and the covariance inflation κ among ``likelihood.covariance_inflation`` (default [1] = the paper's EM
+   covariances; angular std capped at 2 rad) with the smallest mean |ĝ − 1[visible]| (EM fits a *density* to a uniform block, which is narrower and peakier
    than the block's indicator; a single global scale would push P above 1 at the peak). Then P(f | q, v) =
    fp + (d − fp)·ĝ(q): log-weights log((d − fp)·a_l); components whose amplitude is 0 are dropped. See
    `scale_to_indicator`.
@@ -45,7 +45,7 @@ TWO_PI = 2.0 * np.pi
 _BINS = 72  # working-point histogram: 5° bins
 EM_POINTS = 10_000  # visible pairs given to EM (a deterministic subsample when more are visible)
 SCALE_POINTS = 10_000  # sampled pairs used to fit the amplitudes to the visibility indicator
-KAPPAS = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0)  # covariance inflations tried by `scale_to_indicator`
+KAPPAS = (1.0,)  # covariance inflations tried by `scale_to_indicator` (config: likelihood.covariance_inflation)
 MAX_ANGULAR_STD = 2.0  # rad: inflation stops here (GaussianMixture.product is exact to ~1e-3 up to ~2 rad)
 
 
@@ -136,7 +136,12 @@ def fit_wrapped_mixture(
 
 
 def scale_to_indicator(
-    X: np.ndarray, y: np.ndarray, means: np.ndarray, covs: np.ndarray, periodic: np.ndarray
+    X: np.ndarray,
+    y: np.ndarray,
+    means: np.ndarray,
+    covs: np.ndarray,
+    periodic: np.ndarray,
+    kappas: tuple[float, ...] = KAPPAS,
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Turn a fitted density into ĝ(q) = Σ_l a_l N(q; μ_l, κΣ_l) ≈ 1[visible] with 0 ≤ ĝ ≤ 1.
 
@@ -152,7 +157,7 @@ def scale_to_indicator(
     idx = np.flatnonzero(periodic)
     ang_var = covs[:, idx, idx].max(axis=1) if len(idx) else np.zeros(len(covs))  # (L,)
     best = None
-    for kappa in KAPPAS:  # a handful of candidate widths
+    for kappa in kappas:  # a handful of candidate widths
         # never inflate an angular std beyond MAX_ANGULAR_STD (wrapped products stay exact, see mixture.py)
         k_l = np.maximum(1.0, np.minimum(kappa, MAX_ANGULAR_STD**2 / np.maximum(ang_var, 1e-300)))
         wide = k_l[:, None, None] * covs
@@ -245,7 +250,8 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
             if len(scale_idx) > SCALE_POINTS:
                 scale_idx = np.sort(sub.choice(scale_idx, SCALE_POINTS, replace=False))
             a, S, kappa, err = scale_to_indicator(
-                cam[scale_idx], shown[scale_idx].astype(float), m, S, periodic
+                cam[scale_idx], shown[scale_idx].astype(float), m, S, periodic,
+                tuple(cfg.likelihood.covariance_inflation),
             )
             m, S, w = m[a > 0], S[a > 0], w[a > 0]
             a = a[a > 0]

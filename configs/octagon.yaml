@@ -11,7 +11,7 @@ state:                        # continuous part of the state, the same for every
 sensors:                      # binary feature detectors
   - {name: color, detects: [red, green], detection_probability: 0.9, false_positive_probability: 0.05}
   - {name: shape, detects: [point, cross], detection_probability: 0.85, false_positive_probability: 0.05}
-camera: {aperture_deg: 90, max_range: 4.5, max_incidence_deg: 70}
+camera: {aperture_deg: 90, max_range: 4.5, max_incidence_deg: 60}
 viewpoints:
   ring: {count: 10, radius: 2.5, center: [0, 0]}   # evenly spaced, each looking at the centre
 objects:
@@ -28,7 +28,8 @@ objects:
       7: [green]
 likelihood:
   samples: 40000              # (state, viewpoint) pairs sampled per fitted likelihood
-  region: {x: [-2, 2], y: [-2, 2]}   # theta always covers the whole circle
+  region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}   # theta always covers the whole circle; wide, so the
+                                           # likelihoods are broad in x-y like the paper's
   max_components: 4           # EM fits 1..max_components, the number chosen by BIC
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}

@@ -11,7 +11,7 @@ state:
 sensors:
   - {name: color, detects: [red, green], detection_probability: 0.9, false_positive_probability: 0.05}
   - {name: shape, detects: [point, cross], detection_probability: 0.85, false_positive_probability: 0.05}
-camera: {aperture_deg: 90, max_range: 4.5, max_incidence_deg: 70}
+camera: {aperture_deg: 90, max_range: 4.5, max_incidence_deg: 60}
 viewpoints:
   ring: {count: 10, radius: 2.5, center: [0, 0]}
 objects:
@@ -37,7 +37,7 @@ objects:
       5: [cross]
 likelihood:
   samples: 40000
-  region: {x: [-2, 2], y: [-2, 2]}
+  region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}
   max_components: 4
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}

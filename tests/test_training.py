@@ -24,7 +24,11 @@ BASE = yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text())
 def small_config_dict():
     """The octagon with few samples; 'point' only on face 4, 'cross' on no face."""
     d = copy.deepcopy(BASE)
-    d["likelihood"].update(samples=6000, max_components=3)
+    d["camera"]["max_incidence_deg"] = 70
+    d["likelihood"].update(
+        samples=6000, max_components=3, region={"x": [-2, 2], "y": [-2, 2]},
+        covariance_inflation=[1.0, 1.25, 1.5, 2.0, 2.5, 3.0],
+    )
     d["objects"][0]["faces"] = {
         0: ["green"],
         1: ["green"],

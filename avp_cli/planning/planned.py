@@ -31,12 +31,15 @@ def padded(belief: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return lw, m, c
 
 
-def predicted_detection_probability(lw, m, c, table: LikelihoodTable) -> np.ndarray:
-    """P(f detected from a) = Σ_c ∫ P(f | q, c, a) p(q, c) dq for every viewpoint and feature → (V, F).
+def predicted_detection_probability(lw, m, c, table: LikelihoodTable):
+    """P(f detected from a) = Σ_c ∫ P(f | q, c, a) p(q, c) dq for every viewpoint and feature (eq. 2).
 
     Args: the normalized belief as padded arrays (see `padded`).
+    Returns (probabilities (V, F), pairs): `pairs` = (log-overlaps (C, V, F, K, L, S), inverses
+    (C, V, F, K, L, D, D), aligned differences (C, V, F, K, L, D)) of every belief × likelihood component
+    pair, which `estimated_posteriors` reuses for the first feature of each candidate.
     """
-    log_n, _, _ = _pair_evidence(
+    log_n, inv, d = _pair_evidence(
         m[:, None, None, :, None],
         c[:, None, None, :, None],
         table.means[:, :, :, None],
@@ -45,14 +48,17 @@ def predicted_detection_probability(lw, m, c, table: LikelihoodTable) -> np.ndar
     )  # (C, V, F, K, L, S)
     pair = lw[:, None, None, :, None, None] + table.log_weights[:, :, :, None, :, None] + log_n
     gaussian_part = np.exp(logsumexp(pair.reshape(*pair.shape[:3], -1), axis=-1)).sum(axis=0)  # (V, F)
-    return table.floor[None, :] * np.exp(logsumexp(lw)) + gaussian_part
+    return table.floor[None, :] * np.exp(logsumexp(lw)) + gaussian_part, (log_n, inv, d)
 
 
-def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray, cap: int):
+def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray, cap: int, pairs=None):
     """Eq. 5 for every candidate viewpoint: the belief × Π_{f ∈ Ô(a)} P(f | q, a), unnormalized.
 
     Args: the belief as padded arrays (C, K, …); detected (V, F) bool, the estimated observations;
-    cap: components kept per class between features. Returns padded arrays (V, C, M, …).
+    cap: components kept per class after each feature; pairs: the belief × likelihood pair terms of
+    `predicted_detection_probability` (recomputed if None). The features of each Ô(a) are multiplied in
+    rounds: round r multiplies the r-th detected feature of every candidate that has one.
+    Returns padded arrays (V, C, M, …).
     """
     periodic = table.periodic
     n_v = detected.shape[0]
@@ -61,19 +67,23 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
     s_c = np.broadcast_to(c, (n_v, *c.shape)).copy()
     shifts = _shift_grid(periodic, 1)
     n_s = shifts.shape[0]
-    for f in np.flatnonzero(detected.any(axis=0)):
-        a = np.flatnonzero(detected[:, f])
+    rank = np.cumsum(detected, axis=1) * detected  # (V, F): 1, 2, … for the detected features
+    for r in range(1, int(rank.max(initial=0)) + 1):
+        a, f = np.nonzero(rank == r)  # one feature per candidate that has an r-th one
         x_lw, x_m, x_c = s_lw[a], s_m[a], s_c[a]  # (A, C, M, …)
         l_lw = np.swapaxes(table.log_weights[:, a, f], 0, 1)  # (A, C, L)
-        l_m = np.swapaxes(table.means[:, a, f], 0, 1)
-        l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
-        log_n, inv, d = _pair_evidence(
-            x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
-        )  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
+        if r == 1 and pairs is not None:  # the state is still the belief: reuse its pair terms
+            log_n, inv, d = (np.swapaxes(p[:, a, f], 0, 1) for p in pairs)
+        else:
+            l_m = np.swapaxes(table.means[:, a, f], 0, 1)
+            l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
+            log_n, inv, d = _pair_evidence(
+                x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
+            )  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
         n_m, n_l = x_lw.shape[-1], l_lw.shape[-1]
         prod_lw = x_lw[..., :, None, None] + l_lw[..., None, :, None] + log_n
         with np.errstate(divide="ignore"):
-            floor_lw = x_lw + np.log(table.floor[f])
+            floor_lw = x_lw + np.log(table.floor[f])[:, None, None]
         all_lw = np.concatenate([floor_lw, prod_lw.reshape(*x_lw.shape[:2], -1)], axis=-1)
         keep = min(cap, all_lw.shape[-1])
         top = np.argpartition(-all_lw, keep - 1, axis=-1)[..., :keep]  # (A, C, keep)
@@ -142,8 +152,9 @@ class EntropyPlanner:
         """(entropy bound (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
         lw, m, c = padded(estimator.belief)
         table = estimator.table
-        detected = predicted_detection_probability(lw, m, c, table) >= 0.5
-        post = estimated_posteriors(lw, m, c, table, detected, self.cap)
+        probability, pairs = predicted_detection_probability(lw, m, c, table)
+        detected = probability >= 0.5
+        post = estimated_posteriors(lw, m, c, table, detected, self.cap, pairs)
         return mixed_state_entropy(*post, table.periodic, self.planner), detected
 
     def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
