@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avp_cli.belief import Belief
-from avp_cli.trials import Method, TrialSetup, draw_truth
+from avp_cli.trials import TrialSetup, draw_truth
 
 
 @dataclass(frozen=True)
@@ -74,10 +74,11 @@ def bench_steps(setup: TrialSetup, n_steps: int = 300, repeat: int = 3) -> dict:
             belief, _ = belief.update(lik)
             products.append(belief)
             belief = belief.reduced(*reduction)
-        t_upd = _median_ms(lambda: [b.update(lik) for b, lik in zip(starts, likelihoods, strict=True)], repeat)
-        t_red = _median_ms(lambda: [p.reduced(*reduction) for p in products], repeat)
+        pairs = list(zip(starts, likelihoods, strict=True))
+        t_upd = _median_ms(lambda pairs=pairs: [b.update(lik) for b, lik in pairs], repeat)
+        t_red = _median_ms(lambda products=products: [p.reduced(*reduction) for p in products], repeat)
         est.belief = belief
-        t_plan = _median_ms(lambda: planner.choose(est, s.visits, s.viewpoint, None), repeat)
+        t_plan = _median_ms(lambda s=s: planner.choose(est, s.visits, s.viewpoint, None), repeat)
         update_ms.append(t_upd)
         reduce_ms.append(t_red)
         plan_ms.append(t_plan)
@@ -94,7 +95,3 @@ def bench_steps(setup: TrialSetup, n_steps: int = 300, repeat: int = 3) -> dict:
         "components_median": float(np.median(components)),
         "detected_per_step": float(np.mean([s.detected.sum() for s in steps])),
     }
-
-
-def method_for(strategy: str) -> Method:
-    return Method("gmm", strategy)

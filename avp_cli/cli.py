@@ -5,7 +5,7 @@ Each command lives in `avp_cli/commands/<name>.py` and is registered here.
 
 import typer
 
-from avp_cli.commands import report, train
+from avp_cli.commands import bench, report, run_trials, train
 
 app = typer.Typer(
     help="Active object detection experiments: train feature likelihoods, run planned and random "
@@ -23,3 +23,5 @@ def main() -> None:
 
 app.command("report")(report.report)
 app.command("train-likelihoods")(train.train_likelihoods)
+app.command("run-trials")(run_trials.run_trials)
+app.command("bench")(bench.bench)

@@ -177,3 +177,29 @@ class LikelihoodTable:
             metadata=meta,
             **arrays,
         )
+
+
+def default_path(cfg) -> Path:
+    """Where `avp train-likelihoods` writes the likelihoods of `cfg` by default."""
+    return Path("data") / "likelihoods" / f"{cfg.name}.npz"
+
+
+def load_trained(cfg, config_path: str | Path, path: str | Path | None = None) -> LikelihoodTable:
+    """The likelihood file of `cfg` (default `default_path`), refused if missing or trained for another config.
+
+    The messages name the exact command that (re)trains it.
+    """
+    path = default_path(cfg) if path is None else Path(path)
+    train_cmd = f"avp train-likelihoods {config_path}"
+    if path != default_path(cfg):
+        train_cmd += f" --out {path}"
+    if not path.is_file():
+        raise UserError(f"likelihood file {path} does not exist; run: {train_cmd}")
+    table = LikelihoodTable.load(path)
+    want, got = cfg.likelihood_hash(), str(table.metadata.get("config_hash", ""))
+    if got != want:
+        raise UserError(
+            f"likelihood file {path} is stale: it was trained for another config (its config hash "
+            f"{got[:12] or 'missing'}, this config's {want[:12]}); retrain it with: {train_cmd}"
+        )
+    return table

@@ -488,26 +488,32 @@ class GaussianMixture:
         x = self._means[comp] + np.einsum("nde,ne->nd", chol[comp], z)
         return _wrap_point(x, self._periodic)
 
-    def mode(self, iterations: int = 100, tol: float = 1e-10) -> np.ndarray:
-        """The global maximum (D,) of the pdf: fixed-point iteration from every component mean.
+    def mode(self, iterations: int = 200, tol: float = 1e-9, starts: int = 8) -> np.ndarray:
+        """The global maximum (D,) of the pdf: fixed-point iteration from the `starts` highest component peaks.
 
         x ← (Σ_k r_k Σ_k⁻¹)⁻¹ Σ_k r_k Σ_k⁻¹ μ_k with responsibilities r_k(x) (Carreira-Perpiñán 2000),
-        means aligned to the nearest 2π-copy of x; the best converged point by pdf wins.
+        means aligned to the nearest 2π-copy of x; the converged point with the highest pdf wins.
         """
         p = self._periodic
+        dim = self.dim
         inv, logdet = _inv_logdet(self._covariances)  # (K, D, D)
-        x = self._means.copy()  # (S=K starts, D)
-        base = self._log_weights - 0.5 * logdet
+        base = self._log_weights - 0.5 * logdet  # log peak height of each component
+        order = np.argsort(-base, kind="stable")[:starts]
+        x = self._means[order].copy()  # (S, D)
+        active = np.ones(len(x), dtype=bool)
+        inv_flat = inv.reshape(-1, dim * dim)
         for _ in range(iterations):
-            d = _wrap_diff(self._means[None] - x[:, None], p)  # (S, K, D)
-            maha = np.einsum("skd,kde,ske->sk", d, inv, d)
-            r = base - 0.5 * maha
+            xa = x[active]
+            d = _wrap_diff(self._means[None] - xa[:, None], p)  # (S, K, D)
+            inv_d = _mv(inv[None], d)
+            r = base - 0.5 * (d * inv_d).sum(-1)
             r = np.exp(r - r.max(axis=1, keepdims=True))  # (S, K)
-            a = np.einsum("sk,kde->sde", r, inv)
-            b = np.einsum("sk,kde,ske->sd", r, inv, d)
-            step = np.linalg.solve(a, b[..., None])[..., 0]
-            x = _wrap_point(x + step, p)
-            if np.max(np.abs(step)) < tol:
+            a_inv, _ = _inv_logdet((r @ inv_flat).reshape(-1, dim, dim))
+            step = _mv(a_inv, (r[..., None] * inv_d).sum(1))
+            x[active] = _wrap_point(xa + step, p)
+            moving = np.abs(step).max(axis=1) >= tol
+            active[np.flatnonzero(active)[~moving]] = False
+            if not active.any():
                 break
         return x[int(np.argmax(self.logpdf(x)))]
 

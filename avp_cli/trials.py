@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,6 +37,7 @@ class TrialSetup:
     config: Config
     table: LikelihoodTable
     sensor: SyntheticSensor
+    likelihood_cache: dict = field(default_factory=dict)
 
     @classmethod
     def build(cls, config: Config, table: LikelihoodTable) -> TrialSetup:
@@ -62,7 +63,7 @@ class TrialSetup:
         if name == "random":
             return RandomStrategy(cfg.viewpoints.ring.count)
         if name == "planned":
-            return EntropyPlanner(self.criterion, cfg.planner.revisit_penalty, cap=2 * cfg.filter.max_components)
+            return EntropyPlanner(self.criterion, cfg.planner.revisit_penalty, cap=cfg.filter.max_components)
         raise ValueError(f"unknown strategy {name!r}")
 
 

@@ -38,6 +38,13 @@ def train_likelihoods(
             show_default=False,
         ),
     ] = None,
+    if_needed: Annotated[
+        bool,
+        typer.Option(
+            "--if-needed",
+            help="Do nothing when FILE exists and was trained for this config (same config hash).",
+        ),
+    ] = False,
 ) -> None:
     """Sample the state space, fit every object × feature × viewpoint likelihood by EM (BIC picks the number
     of components) and write them with their calibration to one .npz file.
@@ -46,11 +53,17 @@ def train_likelihoods(
     """
     with reported_as_exit():
         from avp_cli.config import load_config
+        from avp_cli.likelihood import LikelihoodTable, default_path
         from avp_cli.training import plot_likelihoods, summary
         from avp_cli.training import train_likelihoods as train
 
         cfg = load_config(config)
-        target = out if out is not None else Path("data") / "likelihoods" / f"{cfg.name}.npz"
+        target = out if out is not None else default_path(cfg)
+        if if_needed and target.is_file():
+            if LikelihoodTable.load(target).metadata.get("config_hash") == cfg.likelihood_hash():
+                print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
+                return
+            print(f"{target} is stale: retraining", file=sys.stderr)
         start = time.perf_counter()
         table = train(cfg, progress=True)
         table.save(target)

@@ -17,6 +17,7 @@ class GmmEstimator:
         table: trained likelihoods.
         max_components, prune_below, merge_distance: see `GaussianMixture.reduced`.
         criterion: entropy criterion of `entropy()` (a name of `avp_cli.entropy.BATCHED_CRITERIA`).
+        cache: a dict shared by the estimators of one table, holding its per-(viewpoint, feature) likelihoods.
     """
 
     kind = "gmm"
@@ -29,14 +30,22 @@ class GmmEstimator:
         prune_below: float,
         merge_distance: float,
         criterion: str = "merged_upper_bound",
+        cache: dict | None = None,
     ):
         self.belief = belief
         self.table = table
         self.reduction = (max_components, prune_below, merge_distance)
         self.criterion = criterion
+        self._likelihoods: dict[tuple[int, int], list[FeatureLikelihood]] = {} if cache is None else cache
 
     def likelihoods(self, viewpoint: int, feature: int) -> list[FeatureLikelihood]:
-        """P(f | q, c, a) for every class c, as scaled mixtures over the false-positive floor."""
+        """P(f | q, c, a) for every class c, as scaled mixtures over the false-positive floor (cached)."""
+        key = (viewpoint, feature)
+        if key not in self._likelihoods:
+            self._likelihoods[key] = self._build_likelihoods(viewpoint, feature)
+        return self._likelihoods[key]
+
+    def _build_likelihoods(self, viewpoint: int, feature: int) -> list[FeatureLikelihood]:
         t = self.table
         out = []
         for c in range(len(t.objects)):

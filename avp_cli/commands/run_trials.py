@@ -1,0 +1,182 @@
+"""`avp run-trials`: the perception–action loop over many trials in parallel, CSV out (issue 4 §2)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from avp_cli.errors import UserError, reported_as_exit
+
+EXIT_INTERRUPTED = 130
+
+
+def run_trials(
+    config: Annotated[
+        Path,
+        typer.Argument(
+            help="Experiment config (YAML), e.g. configs/octagon.yaml.", metavar="CONFIG", show_default=False
+        ),
+    ],
+    likelihoods: Annotated[
+        Path | None,
+        typer.Option(
+            "--likelihoods",
+            help="Trained likelihood file (default: data/likelihoods/NAME.npz, where `avp train-likelihoods` "
+            "writes it). Refused if it was trained for another config.",
+            metavar="FILE",
+            show_default=False,
+        ),
+    ] = None,
+    trials: Annotated[
+        int | None,
+        typer.Option(
+            "--trials",
+            help="Number of trials, numbered 0..N-1 (default: trials.count of the config). Trial i has the "
+            "same truth and starting viewpoint under every strategy and threshold.",
+            metavar="N",
+            show_default=False,
+        ),
+    ] = None,
+    strategy: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--strategy",
+            help="Viewpoint strategy: random or planned; repeat for several (default: trials.strategies).",
+            metavar="S",
+            show_default=False,
+        ),
+    ] = None,
+    threshold: Annotated[
+        list[float] | None,
+        typer.Option(
+            "--threshold",
+            help="Stop threshold on the merged angular std in degrees (> 0); repeat for several (default: "
+            "trials.stop.angular_std_deg).",
+            metavar="DEG",
+            show_default=False,
+        ),
+    ] = None,
+    estimator: Annotated[
+        str | None,
+        typer.Option(
+            "--estimator",
+            help="State estimator: gmm (the paper's) or particles (default: estimator.kind).",
+            metavar="gmm|particles",
+            show_default=False,
+        ),
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            help="Worker processes (default: all cores); 1 runs in this process. The results do not depend on it.",
+            metavar="N",
+            show_default=False,
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Results CSV (default: results/NAME.csv); NAME.config.yaml and NAME.provenance.json are "
+            "written next to it. An existing file is refused unless --resume or --force.",
+            metavar="FILE",
+            show_default=False,
+        ),
+    ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option(
+            "--resume",
+            help="Finish an interrupted run: keep the trials already complete in --out (and --steps), redo "
+            "the rest. Refused if the file is of another config, likelihood file or column set.",
+        ),
+    ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing --out (and --steps) file.")] = False,
+    steps: Annotated[
+        Path | None,
+        typer.Option(
+            "--steps",
+            help="Also write a per-step CSV (viewpoint, detections, class probabilities, merged mean and std, "
+            "entropy, posterior), for the figures of `avp report --steps`.",
+            metavar="FILE",
+            show_default=False,
+        ),
+    ] = None,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar on stderr.")] = True,
+) -> None:
+    """Run every strategy × threshold over the same N trials and write one CSV row per trial × strategy ×
+    threshold, sorted by strategy, threshold and trial.
+
+    Rows are appended as trials finish: Ctrl-C or a kill keeps the finished
+    trials, and the same command with --resume finishes the run.
+    Errors, progress and the summary go to stderr; an existing output file
+    is refused unless --resume or --force.
+    """
+    with reported_as_exit():
+        from avp_cli import runner
+        from avp_cli.config import load_config
+
+        if trials is not None and trials < 1:
+            raise UserError(f"--trials must be at least 1 (got {trials})")
+        if workers is not None and workers < 1:
+            raise UserError(f"--workers must be at least 1 (got {workers})")
+        if resume and force:
+            raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
+        cfg = load_config(config)
+        default_lik = Path("data") / "likelihoods" / f"{cfg.name}.npz"
+        plan = runner.prepare(
+            cfg,
+            likelihoods if likelihoods is not None else default_lik,
+            config_path=config,
+            trials=trials,
+            strategies=strategy,
+            thresholds=threshold,
+            estimator=estimator,
+            workers=workers,
+            out=out,
+            steps_out=steps,
+            resume=resume,
+            force=force,
+            default_likelihoods=default_lik,
+        )
+        for note in plan.notes:
+            print(f"note: {note}", file=sys.stderr)
+        try:
+            summary = runner.execute(plan, progress=progress)
+        except (runner.Interrupted, runner.WorkerDied) as exc:
+            s = exc.summary
+            done = s.trials_run + s.trials_reused
+            what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
+            print(f"{what} after {done} of {s.trials} trials; finish with: {_resume_command(plan, likelihoods)}",
+                  file=sys.stderr)  # fmt: skip
+            raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
+        per_trial = len(plan.combos)
+        steps_note = f" and {summary.step_rows} step rows to {summary.steps_out}" if summary.steps_out else ""
+        reused = f", {summary.trials_reused} trials kept from the earlier run" if summary.trials_reused else ""
+        print(
+            f"wrote {summary.rows} rows ({summary.trials} trials × {per_trial} strategy/threshold) to "
+            f"{summary.out}{steps_note} in {summary.wall_s:.1f} s{reused}",
+            file=sys.stderr,
+        )
+
+
+def _resume_command(plan, likelihoods: Path | None) -> str:
+    """The command line that finishes `plan` (every selection spelled out)."""
+    parts = ["avp", "run-trials", plan.config_path]
+    if likelihoods is not None:
+        parts += ["--likelihoods", str(plan.likelihoods)]
+    parts += ["--trials", str(plan.trials)]
+    for m in plan.methods:
+        parts += ["--strategy", m.strategy]
+    for t in plan.thresholds:
+        parts += ["--threshold", f"{t:g}" if float(f"{t:g}") == t else repr(t)]
+    parts += ["--estimator", plan.methods[0].estimator, "--out", str(plan.out)]
+    if plan.steps_out is not None:
+        parts += ["--steps", str(plan.steps_out)]
+    parts += ["--resume"]
+    return shlex.join(parts)
