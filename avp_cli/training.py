@@ -14,8 +14,9 @@ For every object c and feature f:
 3. Scale ("raise the weights", paper §VI.A): ĝ(q) = Σ_l a_l N(q; μ_l, κΣ_l) with amplitudes a ≥ 0 from a
    non-negative least-squares fit of the visibility indicator at the sampled pairs, capped so that max ĝ ≤
    1, and the covariance inflation κ among ``likelihood.covariance_inflation`` (default [1] = the paper's EM
-   covariances; angular std capped at 2 rad) with the smallest mean |ĝ − 1[visible]| (EM fits a *density* to a uniform block, which is narrower and peakier
-   than the block's indicator; a single global scale would push P above 1 at the peak). Then P(f | q, v) =
+   covariances; angular std capped at 2 rad) with the smallest mean |ĝ − 1[visible]| (EM fits a *density*
+   to a uniform block, which is narrower and peakier than the block's indicator; a single global scale
+   would push P above 1 at the peak; wider κ fit the plateau better but carry less information). Then P(f | q, v) =
    fp + (d − fp)·ĝ(q): log-weights log((d − fp)·a_l); components whose amplitude is 0 are dropped. See
    `scale_to_indicator`.
 4. Calibration on held-out states (``default_rng([seed, 2, c])``, ``holdout`` × samples pairs): per
