@@ -14,6 +14,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import shlex
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -190,9 +191,9 @@ def load_trained(cfg, config_path: str | Path, path: str | Path | None = None) -
     The messages name the exact command that (re)trains it.
     """
     path = default_path(cfg) if path is None else Path(path)
-    train_cmd = f"avp train-likelihoods {config_path}"
+    train_cmd = f"avp train-likelihoods {shlex.quote(str(config_path))}"
     if path != default_path(cfg):
-        train_cmd += f" --out {path}"
+        train_cmd += f" --out {shlex.quote(str(path))}"
     if not path.is_file():
         raise UserError(f"likelihood file {path} does not exist; run: {train_cmd}")
     table = LikelihoodTable.load(path)

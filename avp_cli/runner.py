@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -47,7 +48,7 @@ import numpy as np
 
 from avp_cli.config import Config, Estimator
 from avp_cli.errors import UserError
-from avp_cli.likelihood import LikelihoodTable
+from avp_cli.likelihood import LikelihoodTable, load_trained
 from avp_cli.trials import Method, TrialSetup, result_columns, run_trial, step_columns
 
 #: Config keys that only select which rows a run produces; they are left out of `config_hash`, so a
@@ -195,7 +196,6 @@ def prepare(
     steps_out: Path | None = None,
     resume: bool = False,
     force: bool = False,
-    default_likelihoods: Path | None = None,
 ) -> RunPlan:
     """Validate a run (options, likelihood file, existing outputs) without writing anything.
 
@@ -225,19 +225,7 @@ def prepare(
     _check_output_paths(out, steps_out)
 
     likelihoods = Path(likelihoods)
-    train_cmd = f"avp train-likelihoods {_quote(config_path)}"
-    if default_likelihoods is None or likelihoods != Path(default_likelihoods):
-        train_cmd += f" --out {_quote(str(likelihoods))}"
-    if not likelihoods.is_file():
-        raise UserError(f"likelihood file {likelihoods} does not exist; run: {train_cmd}")
-    table = LikelihoodTable.load(likelihoods)
-    want = cfg.likelihood_hash()
-    got = str(table.metadata.get("config_hash", ""))
-    if got != want:
-        raise UserError(
-            f"likelihood file {likelihoods} is stale: it was trained for another config (its config hash "
-            f"{got[:12] or 'missing'}, this config's {want[:12]}); retrain it with: {train_cmd}"
-        )
+    table = load_trained(cfg, config_path, likelihoods)
     eff = effective_config(cfg, trials, strategies, thresholds, estimator)
     setup = TrialSetup.build(eff, table)
     try:
@@ -276,20 +264,8 @@ def prepare(
                 f"the avp source code changed since {out} was started; the {int(reuse.sum())} kept trials "
                 "come from the older code (use --force to redo them)",
             )
-        plan = _replace(plan, reuse=reuse, previous_provenance=prev, notes=notes)
+        plan = dataclasses.replace(plan, reuse=reuse, previous_provenance=prev, notes=notes)
     return plan
-
-
-def _replace(plan: RunPlan, **changes) -> RunPlan:
-    import dataclasses
-
-    return dataclasses.replace(plan, **changes)
-
-
-def _quote(s: str) -> str:
-    import shlex
-
-    return shlex.quote(s)
 
 
 def _check_output_paths(out: Path, steps_out: Path | None) -> None:

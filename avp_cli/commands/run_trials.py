@@ -120,6 +120,7 @@ def run_trials(
     with reported_as_exit():
         from avp_cli import runner
         from avp_cli.config import load_config
+        from avp_cli.likelihood import default_path
 
         if trials is not None and trials < 1:
             raise UserError(f"--trials must be at least 1 (got {trials})")
@@ -128,10 +129,9 @@ def run_trials(
         if resume and force:
             raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
         cfg = load_config(config)
-        default_lik = Path("data") / "likelihoods" / f"{cfg.name}.npz"
         plan = runner.prepare(
             cfg,
-            likelihoods if likelihoods is not None else default_lik,
+            likelihoods if likelihoods is not None else default_path(cfg),
             config_path=config,
             trials=trials,
             strategies=strategy,
@@ -142,7 +142,6 @@ def run_trials(
             steps_out=steps,
             resume=resume,
             force=force,
-            default_likelihoods=default_lik,
         )
         for note in plan.notes:
             print(f"note: {note}", file=sys.stderr)
