@@ -13,7 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from avp_cli.belief import Belief
-from avp_cli.trials import TrialSetup, draw_truth
+from avp_cli.trials import Method, TrialSetup, draw_truth
+
+PAPER = Method("gmm", "planned", "merged_upper_bound")
 
 
 @dataclass(frozen=True)
@@ -29,11 +31,11 @@ def record_steps(setup: TrialSetup, n_steps: int, first_trial: int = 0) -> list[
     cfg = setup.config
     out: list[RecordedStep] = []
     trial = first_trial
-    strategy = setup.strategy("planned")
+    strategy = setup.strategy(PAPER)
     while len(out) < n_steps:
         rng = np.random.default_rng([cfg.seed, trial])
         truth = draw_truth(cfg, rng)
-        est = setup.estimator("gmm")
+        est = setup.estimator(PAPER)
         visits = np.zeros(cfg.viewpoints.ring.count)
         viewpoint = truth.start_viewpoint
         for _ in range(cfg.trials.max_views):
@@ -60,8 +62,8 @@ def _median_ms(fn, repeat: int) -> float:
 def bench_steps(setup: TrialSetup, n_steps: int = 300, repeat: int = 3) -> dict:
     """Median ms per phase over `n_steps` recorded steps: update, reduce, plan, and their sum per step."""
     steps = record_steps(setup, n_steps)
-    est = setup.estimator("gmm")
-    planner = setup.strategy("planned")
+    est = setup.estimator(PAPER)
+    planner = setup.strategy(PAPER)
     reduction = est.reduction
     update_ms, reduce_ms, plan_ms, step_ms, components = [], [], [], [], []
     for s in steps:

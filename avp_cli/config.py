@@ -20,11 +20,11 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from avp_cli.errors import UserError
 
-CRITERIA = (
+CRITERIA = (  # planner criteria: entropy bounds of the core, the particles' Parzen entropy, MC mutual information
     "merged_upper_bound",
     "huber_upper_bound",
     "huber_lower_bound",
-    "monte_carlo",
+    "parzen",
     "mutual_information",
 )
 STRATEGIES = ("random", "planned")
@@ -136,9 +136,9 @@ class FilterConfig(_Model):
 
 
 class Planner(_Model):
-    """Next-best-view criterion (eq. 13) and the penalty for revisiting a viewpoint. ``mc_samples``
-    (added key)
-    is the sample count of the ``monte_carlo`` criterion."""
+    """Next-best-view criterion (eq. 13) and the penalty (nats per earlier visit) for revisiting a viewpoint.
+    ``mc_samples`` (added key) is the number of belief samples of the ``mutual_information`` criterion on
+    the Gaussian-mixture estimator (the particle estimator uses every particle); ``parzen`` is for particles."""
 
     criterion: Literal[CRITERIA] = "merged_upper_bound"  # type: ignore[valid-type]
     revisit_penalty: float = Field(default=1.0, ge=0.0)

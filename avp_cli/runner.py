@@ -35,7 +35,6 @@ import sys
 import tempfile
 import threading
 import time
-import typing
 from array import array
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -46,10 +45,11 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.config import Config, Estimator
+from avp_cli.config import Config
 from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable, load_trained
-from avp_cli.trials import Method, TrialSetup, result_columns, run_trial, step_columns
+from avp_cli.trials import ESTIMATORS, Method, TrialSetup, result_columns, run_trial, step_columns
+from avp_cli.trials import methods as trial_methods
 
 #: Config keys that only select which rows a run produces; they are left out of `config_hash`, so a
 #: resumed run may add trials, strategies, thresholds or estimators to a file.
@@ -58,9 +58,9 @@ ROW_SELECTING_KEYS = (
     ("trials", "strategies"),
     ("trials", "stop", "angular_std_deg"),
     ("estimator", "kind"),
+    ("planner", "criterion"),
 )
 HASH_CHARS = 16  # hex digits of the run hash stored in every row (the provenance has all 64)
-ESTIMATORS: tuple[str, ...] = typing.get_args(Estimator.model_fields["kind"].annotation)
 RESULT_SORT = (("strategy", str), ("estimator", str), ("planner", str), ("stop_angular_std_deg", float),
                ("trial", int))  # fmt: skip
 STEP_SORT = (("estimator", str), ("strategy", str), ("planner", str), ("stop_angular_std_deg", float),
@@ -94,14 +94,17 @@ def run_hash(cfg: Config, likelihood_sha256: str) -> str:
 
 
 def effective_config(
-    cfg: Config, trials: int, strategies: Sequence[str], thresholds: Sequence[float], estimator: str
+    cfg: Config, trials: int, strategies: Sequence[str], thresholds: Sequence[float], estimators: Sequence[str],
+    planners: Sequence[str],
 ) -> Config:
-    """The config as run: the command-line selections written into `trials.*` and `estimator.kind`."""
+    """The config as run: the command-line selections written into `trials.*`, `estimator.kind` and
+    `planner.criterion` (the first of several; the rows carry each)."""
     d = cfg.model_dump(mode="json")
     d["trials"]["count"] = int(trials)
     d["trials"]["strategies"] = list(strategies)
     d["trials"]["stop"]["angular_std_deg"] = [float(t) for t in thresholds]
-    d["estimator"]["kind"] = estimator
+    d["estimator"]["kind"] = estimators[0]
+    d["planner"]["criterion"] = planners[0]
     return Config.model_validate(d)
 
 
@@ -122,8 +125,7 @@ class RunPlan:
     likelihoods: Path
     likelihood_sha256: str
     run_hash: str  # full sha256; rows carry its first HASH_CHARS digits
-    methods: tuple[Method, ...]
-    planners: tuple[str, ...]  # per method
+    methods: tuple[Method, ...]  # (estimator, strategy, planner); random has planner "random"
     thresholds: tuple[float, ...]
     trials: int
     workers: int
@@ -142,11 +144,7 @@ class RunPlan:
     @property
     def combos(self) -> list[tuple[str, str, str, float]]:
         """(estimator, strategy, planner, threshold) of every row of one trial, in run order."""
-        return [
-            (m.estimator, m.strategy, p, t)
-            for m, p in zip(self.methods, self.planners, strict=True)
-            for t in self.thresholds
-        ]
+        return [(m.estimator, m.strategy, m.planner, t) for m in self.methods for t in self.thresholds]
 
 
 @dataclass(frozen=True)
@@ -190,7 +188,8 @@ def prepare(
     trials: int | None = None,
     strategies: Sequence[str] | None = None,
     thresholds: Sequence[float] | None = None,
-    estimator: str | None = None,
+    estimators: Sequence[str] | None = None,
+    planners: Sequence[str] | None = None,
     workers: int | None = None,
     out: Path | None = None,
     steps_out: Path | None = None,
@@ -217,22 +216,22 @@ def prepare(
     bad = [t for t in thresholds if not (np.isfinite(t) and t > 0)]
     if bad:
         raise UserError(f"--threshold must be a positive angle in degrees (got {bad[0]:g})")
-    estimator = cfg.estimator.kind if estimator is None else estimator
-    if estimator not in ESTIMATORS:
-        raise UserError(f"unknown estimator {estimator!r} (known: {', '.join(ESTIMATORS)})")
+    estimators = _dedupe([cfg.estimator.kind] if not estimators else estimators)
+    unknown = [e for e in estimators if e not in ESTIMATORS]
+    if unknown:
+        raise UserError(f"unknown estimator {unknown[0]!r} (known: {', '.join(ESTIMATORS)})")
+    planners = _dedupe([cfg.planner.criterion] if not planners else planners)
+    try:
+        methods = trial_methods(estimators, strategies, planners)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     out = Path("results") / f"{cfg.name}.csv" if out is None else Path(out)
     steps_out = None if steps_out is None else Path(steps_out)
     _check_output_paths(out, steps_out)
 
     likelihoods = Path(likelihoods)
-    table = load_trained(cfg, config_path, likelihoods)
-    eff = effective_config(cfg, trials, strategies, thresholds, estimator)
-    setup = TrialSetup.build(eff, table)
-    try:
-        setup.estimator(estimator)
-    except (ValueError, NotImplementedError) as exc:
-        raise UserError(f"estimator {estimator!r} is not available in this version ({exc})") from None
-    planners = tuple(setup.strategy(s).planner for s in strategies)
+    load_trained(cfg, config_path, likelihoods)  # refuses a missing or stale file
+    eff = effective_config(cfg, trials, strategies, thresholds, estimators, planners)
     sha = file_sha256(likelihoods)
     plan = RunPlan(
         config=eff,
@@ -240,8 +239,7 @@ def prepare(
         likelihoods=likelihoods,
         likelihood_sha256=sha,
         run_hash=run_hash(eff, sha),
-        methods=tuple(Method(estimator, s) for s in strategies),
-        planners=planners,
+        methods=tuple(methods),
         thresholds=tuple(thresholds),
         trials=trials,
         workers=workers,
@@ -552,7 +550,7 @@ class _TrialRunner:
         self.columns = result_columns(cfg)
         self.step_columns = step_columns(cfg)
         self.config_hash = config_hash
-        self.runs = [(Method(e, s), t) for e, s, _, t in combos]
+        self.runs = [(Method(e, s, p), t) for e, s, p, t in combos]
         self.record_steps = record_steps
 
     def __call__(self, trial: int) -> tuple[int, str, str]:
@@ -721,8 +719,7 @@ def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows:
         "likelihood_config_hash": cfg.likelihood_hash(),
         "trials": plan.trials,
         "methods": [
-            {"estimator": m.estimator, "strategy": m.strategy, "planner": p}
-            for m, p in zip(plan.methods, plan.planners, strict=True)
+            {"estimator": m.estimator, "strategy": m.strategy, "planner": m.planner} for m in plan.methods
         ],
         "thresholds_deg": list(plan.thresholds),
         "workers": plan.workers,

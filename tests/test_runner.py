@@ -202,7 +202,7 @@ def test_provenance_and_resolved_config(reference, trained):
 def test_run_hash_ignores_row_selection_only(trained):
     cfg = load_config(trained[0])
     h = rn.run_hash(cfg, "a" * 64)
-    same = rn.effective_config(cfg, 99, ["planned"], [5.0], "particles")
+    same = rn.effective_config(cfg, 99, ["planned"], [5.0], ["particles"], ["parzen"])
     assert rn.run_hash(same, "a" * 64) == h
     assert rn.run_hash(cfg, "b" * 64) != h
     d = cfg.model_dump(mode="json")
@@ -304,20 +304,30 @@ def test_stale_likelihood_file_is_refused(work):
     assert listing(work) == before
 
 
-def test_unavailable_estimator_is_refused(work, monkeypatch):
-    from avp_cli.trials import TrialSetup
-
-    def no_such(self, kind):
-        raise ValueError(f"unknown estimator {kind!r}")
-
-    monkeypatch.setattr(TrialSetup, "estimator", no_such)
+def test_planner_without_its_estimator_is_refused(work):
     before = listing(work)
-    res = run("--estimator", "particles")
+    res = run("--estimator", "gmm", "--planner", "parzen")
     assert res.exit_code == 2
-    assert (
-        res.stderr == "error: estimator 'particles' is not available in this version (unknown estimator 'particles')\n"
+    assert res.stderr == (
+        "error: planner 'parzen' is not available for estimator gmm (known: huber_lower_bound, "
+        "huber_upper_bound, merged_upper_bound, mutual_information)\n"
     )
     assert listing(work) == before
+
+
+def test_estimators_and_planners_make_the_methods(work):
+    res = run("--estimator", "gmm", "--estimator", "particles", "--particles", "50", "--planner",
+              "merged_upper_bound", "--planner", "parzen", "--strategy", "random", "--strategy", "planned",
+              "--threshold", "30", "--trials", "2", "--workers", "1")
+    assert res.exit_code == 0, res.stderr
+    rows = list(csv.DictReader((work / "results" / "tiny.csv").open()))
+    methods = sorted({(r["estimator"], r["strategy"], r["planner"]) for r in rows})
+    assert methods == [
+        ("gmm", "planned", "merged_upper_bound"), ("gmm", "random", "random"),
+        ("particles", "planned", "merged_upper_bound"), ("particles", "planned", "parzen"),
+        ("particles", "random", "random"),
+    ]
+    assert len(rows) == 2 * len(methods)
 
 
 # ---------------------------------------------------------------------------------------------- resume
@@ -468,8 +478,8 @@ def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work,
     assert res.exit_code == 130
     assert res.stderr.strip().splitlines()[-1] == (
         "interrupted after 3 of 6 trials; finish with: avp run-trials tiny.yaml --trials 6 --strategy random "
-        "--strategy planned --threshold 17.5 --threshold 27.5 --estimator gmm --out results/tiny.csv "
-        "--steps results/steps.csv --resume"
+        "--strategy planned --estimator gmm --planner merged_upper_bound --threshold 17.5 --threshold 27.5 "
+        "--out results/tiny.csv --steps results/steps.csv --resume"
     )
     out = work / "results" / "tiny.csv"
     assert sorted({int(r["trial"]) for r in rows(out)}) == [0, 1, 2] and len(rows(out)) == 12

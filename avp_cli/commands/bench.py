@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -18,11 +19,26 @@ def bench(
     ] = None,
     steps: Annotated[int, typer.Option(help="Realistic steps to time, taken from planned trials.")] = 300,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
+    compare: Annotated[
+        bool,
+        typer.Option(
+            "--compare",
+            help="Compare the peers on the same steps: GMM + paper criterion, GMM + MC mutual information, "
+            "particles + Parzen entropy, particles + MC mutual information (step ms, ratio to the GMM, accuracy).",
+        ),
+    ] = False,
+    particles: Annotated[
+        str, typer.Option(help="With --compare: particle counts, comma-separated.", metavar="N,N,…")
+    ] = "500,2000,5000,20000",
+    trials: Annotated[
+        int, typer.Option(help="With --compare: trials per method for the accuracy columns.", metavar="N")
+    ] = 20,
 ) -> None:
     """Time the perception–action step phase by phase: update (eq. 1–8), reduction, planning (eq. 5, 12, 13).
 
     Steps come from real planned trials of CONFIG; each is re-run and the medians (ms, one process) are
-    printed: update_ms, reduce_ms, plan_ms, step_ms (their sum per step).
+    printed: update_ms, reduce_ms, plan_ms, step_ms (their sum per step). With --compare, the same steps are
+    replayed into each estimator × planner and a short trial run of each gives its accuracy.
     """
     from avp_cli.benchmark import bench_steps
     from avp_cli.config import load_config
@@ -34,6 +50,15 @@ def bench(
             raise UserError(f"--steps must be ≥ 1 (got {steps})")
         cfg = load_config(config)
         table = load_trained(cfg, config, likelihoods)
+        if compare:
+            try:
+                counts = [int(n) for n in particles.split(",") if n.strip()]
+            except ValueError:
+                raise UserError(f"--particles must be comma-separated whole numbers (got {particles!r})") from None
+            if not counts or min(counts) < 1 or trials < 0:
+                raise UserError("--particles needs counts ≥ 1 and --trials must be ≥ 0")
+            _compare(cfg, table, steps, counts, trials, as_json)
+            return
         result = bench_steps(TrialSetup.build(cfg, table), steps)
     if as_json:
         print(json.dumps(result))
@@ -45,3 +70,21 @@ def bench(
         print(f"  {label:40s} {result[key]:8.3f} ms")
     print(f"  components after reduction (median)      {result['components_median']:8.0f}")
     print(f"  detected features per step (mean)        {result['detected_per_step']:8.2f}")
+
+
+def _compare(cfg, table, steps: int, counts: list[int], trials: int, as_json: bool) -> None:
+    from avp_cli.compare import compare_methods
+
+    rows = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials,
+                           progress=lambda line: print(line, file=sys.stderr))
+    if as_json:
+        print(json.dumps({"rows": rows}))
+        return
+    print(f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} trials "
+          f"(stop at {cfg.trials.stop.angular_std_deg[0]:g}°)")
+    print("| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | "
+              f"{r['ratio_to_gmm']:.1f} | {r['views']:.2f} | {r['translational_error_m']:.3f} | "
+              f"{r['angular_error_deg']:.2f} |")

@@ -61,11 +61,31 @@ def run_trials(
         ),
     ] = None,
     estimator: Annotated[
-        str | None,
+        list[str] | None,
         typer.Option(
             "--estimator",
-            help="State estimator: gmm (the paper's) or particles (default: estimator.kind).",
+            help="State estimator: gmm (the paper's) or particles; repeat for several (default: estimator.kind).",
             metavar="gmm|particles",
+            show_default=False,
+        ),
+    ] = None,
+    planner: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--planner",
+            help="Criterion of the planned strategy, repeat for several (default: planner.criterion): "
+            "merged_upper_bound (the paper's eq. 12), huber_upper_bound, huber_lower_bound, mutual_information "
+            "(Monte Carlo, both estimators), parzen (particles only). Each estimator runs the ones it supports.",
+            metavar="P",
+            show_default=False,
+        ),
+    ] = None,
+    particles: Annotated[
+        int | None,
+        typer.Option(
+            "--particles",
+            help="Particles per class of the particle estimator (default: estimator.count).",
+            metavar="N",
             show_default=False,
         ),
     ] = None,
@@ -129,6 +149,10 @@ def run_trials(
         if resume and force:
             raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
         cfg = load_config(config)
+        if particles is not None:
+            if particles < 1:
+                raise UserError(f"--particles must be at least 1 (got {particles})")
+            cfg = cfg.model_copy(update={"estimator": cfg.estimator.model_copy(update={"count": particles})})
         plan = runner.prepare(
             cfg,
             likelihoods if likelihoods is not None else default_path(cfg),
@@ -136,7 +160,8 @@ def run_trials(
             trials=trials,
             strategies=strategy,
             thresholds=threshold,
-            estimator=estimator,
+            estimators=estimator,
+            planners=planner,
             workers=workers,
             out=out,
             steps_out=steps,
@@ -170,11 +195,18 @@ def _resume_command(plan, likelihoods: Path | None) -> str:
     if likelihoods is not None:
         parts += ["--likelihoods", str(plan.likelihoods)]
     parts += ["--trials", str(plan.trials)]
-    for m in plan.methods:
-        parts += ["--strategy", m.strategy]
+    for option, values in (
+        ("--strategy", [m.strategy for m in plan.methods]),
+        ("--estimator", [m.estimator for m in plan.methods]),
+        ("--planner", [m.planner for m in plan.methods if m.strategy != "random"]),
+    ):
+        for v in dict.fromkeys(values):
+            parts += [option, v]
+    if any(m.estimator == "particles" for m in plan.methods):
+        parts += ["--particles", str(plan.config.estimator.count)]
     for t in plan.thresholds:
         parts += ["--threshold", f"{t:g}" if float(f"{t:g}") == t else repr(t)]
-    parts += ["--estimator", plan.methods[0].estimator, "--out", str(plan.out)]
+    parts += ["--out", str(plan.out)]
     if plan.steps_out is not None:
         parts += ["--steps", str(plan.steps_out)]
     parts += ["--resume"]

@@ -1,0 +1,64 @@
+"""`compare_methods`: the rows of `avp bench --compare`, on a small trained octagon."""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from avp_cli.compare import MethodSpec, compare_methods, setup_for
+from avp_cli.config import load_config
+from avp_cli.training import train_likelihoods
+from avp_cli.trials import TrialSetup, run_trial
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = ["estimator", "planner", "particles", "step_ms", "ratio_to_gmm", "views", "translational_error_m"]
+KEYS += ["angular_error_deg"]
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    d = copy.deepcopy(yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text()))
+    d["likelihood"].update(samples=3000, max_components=2)
+    d["trials"]["max_views"] = 4
+    path = tmp_path_factory.mktemp("cfg") / "small.yaml"
+    path.write_text(yaml.safe_dump(d))
+    cfg = load_config(path)
+    return cfg, train_likelihoods(cfg)
+
+
+def test_compare_rows_have_the_documented_columns_and_reference(small):
+    cfg, table = small
+    rows = compare_methods(cfg, table, n_steps=6, particle_counts=[300], n_trials=2)
+    assert [(r["estimator"], r["planner"], r["particles"]) for r in rows] == [
+        ("gmm", "merged_upper_bound", None),
+        ("gmm", "mutual_information", None),
+        ("particles", "parzen", 300),
+        ("particles", "mutual_information", 300),
+    ]
+    assert all(list(r) == KEYS for r in rows)
+    assert rows[0]["ratio_to_gmm"] == 1.0
+    assert all(r["step_ms"] > 0 and math.isfinite(r["ratio_to_gmm"]) for r in rows)
+    assert len({r["step_ms"] for r in rows}) == len(rows)
+    assert all(1 <= r["views"] <= 4 for r in rows)
+
+
+def test_method_trials_are_deterministic_and_share_the_truth(small):
+    cfg, table = small
+    base = TrialSetup.build(cfg, table)
+    spec = MethodSpec("particles", "mutual_information", 300)
+
+    def run(spec):
+        return run_trial(setup_for(base, spec), 5, spec.method, 17.5, record_steps=True)
+
+    (a, sa), (b, sb) = run(spec), run(spec)
+    assert a["views"] == b["views"] and a["angular_error_deg"] == b["angular_error_deg"]
+    assert a["viewpoint_sequence"] == b["viewpoint_sequence"]
+    assert [s["detected"] for s in sa] == [s["detected"] for s in sb]
+    # the first observation (same truth, same start, same stream) is the same for every method
+    g, sg = run(MethodSpec("gmm", "merged_upper_bound"))
+    assert (sg[0]["viewpoint"], sg[0]["detected"]) == (sa[0]["viewpoint"], sa[0]["detected"])
+    assert g["true_x"] == a["true_x"]
