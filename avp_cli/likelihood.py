@@ -17,6 +17,7 @@ import os
 import shlex
 import tempfile
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,10 +25,11 @@ import numpy as np
 from scipy.special import logsumexp
 
 from avp_cli.errors import UserError
-from avp_cli.mixture import GaussianMixture
+from avp_cli.mixture import LOG_2PI, PDF_SHIFTS, GaussianMixture, _inv_logdet, _shift_grid
 
 FORMAT_VERSION = 1
-_CHUNK = 1024
+#: Evaluate pointwise likelihoods in blocks bounding the (states × components) temporaries.
+_BLOCK_ELEMENTS = 2_000_000
 _SHIFTS = [-2.0, -1.0, 0.0, 1.0, 2.0]  # 2π-shifts summed per periodic dim (as GaussianMixture.pdf)
 _ARRAYS = ("floor", "log_weights", "means", "covariances", "periodic")
 
@@ -111,22 +113,9 @@ class LikelihoodTable:
         """(N,) P(f detected | states (N, D), c, v) = floor + scaled mixture pdf."""
         return self.probabilities(c, states)[:, v, f]
 
-    def probabilities(self, c: int, states: np.ndarray) -> np.ndarray:
-        """(N, V, F) P(f detected | states (N, D), c, v) for every viewpoint and feature at once."""
-        states = np.atleast_2d(np.asarray(states, dtype=float))
-        _, V, F, L = self.log_weights.shape
-        D = self.periodic.size
-        means, covs = self.means[c].reshape(-1, D), self.covariances[c].reshape(-1, D, D)
-        out = np.empty((len(states), V, F))
-        for start in range(
-            0, len(states), _CHUNK
-        ):  # blocks of states bound the (n, V·F·L, 3^P, D) temporaries
-            x = states[start : start + _CHUNK]
-            lg = _wrapped_log_gauss(x, means, covs, self.periodic).reshape(len(x), V, F, L)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                mix = np.exp(logsumexp(lg + self.log_weights[c], axis=-1))
-            out[start : start + _CHUNK] = self.floor + np.nan_to_num(mix, nan=0.0)
-        return out
+    def probabilities(self, c: int, states: np.ndarray, viewpoints=None, features=None) -> np.ndarray:
+        """(N, V', F') P(f detected | states (N, D), c, v) for the given viewpoints and features (default all)."""
+        return feature_probabilities(self, c, states, viewpoints, features)
 
     # ---- file format: one .npz (stored zip, fixed timestamps) with a JSON metadata entry -------------------
     def save(self, path: str | Path) -> None:
@@ -204,3 +193,62 @@ def load_trained(cfg, config_path: str | Path, path: str | Path | None = None) -
             f"{got[:12] or 'missing'}, this config's {want[:12]}); retrain it with: {train_cmd}"
         )
     return table
+
+
+def feature_probabilities(
+    table: LikelihoodTable,
+    c: int,
+    states: np.ndarray,
+    viewpoints: Sequence[int] | np.ndarray | None = None,
+    features: Sequence[int] | np.ndarray | None = None,
+) -> np.ndarray:
+    """P(f detected | states, class c, viewpoint v) → (N, V', F') for the chosen viewpoints and features.
+
+    floor + scaled wrapped mixture (2π-shifts −2..+2 per periodic dimension, as `GaussianMixture.pdf`):
+    the shifted Mahalanobis distances are expanded from the unshifted one, and the per-feature sums over
+    the components are one matrix product.
+
+    Args:
+        table: the trained likelihoods.
+        c: class index.
+        states: (N, D) points (periodic dims in radians, any representative).
+        viewpoints, features: indices (default: all).
+    """
+    x = np.atleast_2d(np.asarray(states, dtype=float))
+    n_v_all, n_f_all = table.log_weights.shape[1:3]
+    vi = np.arange(n_v_all) if viewpoints is None else np.atleast_1d(np.asarray(viewpoints, dtype=int))
+    fi = np.arange(n_f_all) if features is None else np.atleast_1d(np.asarray(features, dtype=int))
+    periodic = table.periodic
+    dim = periodic.size
+    lw = table.log_weights[c][np.ix_(vi, fi)]  # (V', F', L)
+    n_l = lw.shape[-1]
+    out = np.empty((x.shape[0], vi.size, fi.size))
+    out[...] = table.floor[fi]
+    flat = lw.reshape(-1)
+    keep = np.flatnonzero(np.isfinite(flat))
+    if keep.size == 0 or x.shape[0] == 0:
+        return out
+    means = table.means[c][np.ix_(vi, fi)].reshape(-1, dim)[keep]  # (K, D)
+    inv, logdet = _inv_logdet(table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep])
+    scale = np.exp(flat[keep] - 0.5 * (dim * LOG_2PI + logdet))  # (K,) weight × Gaussian normalizer
+    assign = np.zeros((keep.size, vi.size * fi.size))
+    assign[np.arange(keep.size), keep // n_l] = 1.0  # component → its (viewpoint, feature) cell
+    pidx = np.flatnonzero(periodic)
+    ks = _shift_grid(periodic, PDF_SHIFTS)[:, pidx]  # (S, P)
+    quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
+    n_s = ks.shape[0]
+    block = max(1, _BLOCK_ELEMENTS // keep.size)
+    for start in range(0, x.shape[0], block):
+        xb = x[start : start + block]
+        # per-dimension (n, K) planes: reductions over a short last axis are slow in numpy
+        d = [xb[:, j, None] - means[None, :, j] for j in range(dim)]
+        for j in pidx:
+            d[j] = (d[j] + np.pi) % (2.0 * np.pi) - np.pi
+        inv_d = [sum(inv[None, :, i, j] * d[j] for j in range(dim)) for i in range(dim)]
+        maha0 = sum(d[i] * inv_d[i] for i in range(dim))  # (n, K)
+        g = np.zeros_like(maha0)
+        for s_ in range(n_s):  # the 5^P 2π-shifts (−2..+2) of the periodic dims
+            cross = sum(ks[s_, j] * inv_d[p] for j, p in enumerate(pidx)) if pidx.size else 0.0
+            g += np.exp(-0.5 * (maha0 + 2.0 * cross + quad[None, :, s_]))
+        out[start : start + block] += ((g * scale) @ assign).reshape(-1, vi.size, fi.size)
+    return out

@@ -8,13 +8,12 @@ from avp_cli import Belief, GaussianMixture
 from avp_cli.belief import FeatureLikelihood
 from avp_cli.estimators.particles import (
     ParticleEstimator,
-    feature_probabilities,
     parzen_entropy,
     silverman_factor,
     systematic_indices,
     weighted_moments,
 )
-from avp_cli.likelihood import LikelihoodTable
+from avp_cli.likelihood import LikelihoodTable, feature_probabilities
 from avp_cli.mixture import merged_moments, wrap_angle
 
 PERIODIC = np.array([False, True])
@@ -64,12 +63,17 @@ def _weighted_se(lw, x, periodic):
     return se_mean, se_cov
 
 
-def test_feature_probabilities_match_the_table_reference():
+def test_feature_probabilities_match_the_mixture_pdf():
     table = _table()
     x = np.random.default_rng(0).uniform([-3, 0], [3, 2 * np.pi], size=(300, 2))
+    n_v, n_f = table.log_weights.shape[1:3]
     for c in range(2):
-        ref = table.probabilities(c, x)
-        np.testing.assert_allclose(feature_probabilities(table, c, x), ref, rtol=1e-12, atol=1e-15)
+        ref = np.stack([
+            np.stack([table.floor[f] + (table.mixture(c, v, f).pdf(x) if table.mixture(c, v, f).n_components
+                                        else np.zeros(len(x))) for f in range(n_f)], -1)
+            for v in range(n_v)
+        ], 1)  # (N, V, F) through GaussianMixture.pdf
+        np.testing.assert_allclose(feature_probabilities(table, c, x), ref, rtol=1e-10, atol=1e-15)
         np.testing.assert_allclose(feature_probabilities(table, c, x, [1], [1, 0]), ref[:, [1]][:, :, [1, 0]])
     # a class without the feature gets exactly the floor
     assert np.all(feature_probabilities(table, 1, x, [0], [1]) == 0.1)

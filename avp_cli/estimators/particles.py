@@ -23,84 +23,20 @@ from collections.abc import Sequence
 import numpy as np
 
 from avp_cli.entropy import gaussian_entropy
-from avp_cli.likelihood import LikelihoodTable
+from avp_cli.likelihood import LikelihoodTable, feature_probabilities
 from avp_cli.mixture import (
     LOG_2PI,
-    PDF_SHIFTS,
     GaussianMixture,
     _inv_logdet,
-    _shift_grid,
     _wrap_diff,
     _wrap_point,
     logsumexp,
 )
 
 CRITERIA = ("merged_upper_bound", "parzen")
-#: Evaluate pointwise likelihoods in blocks bounding the (states × components × shifts) temporaries.
-_BLOCK_ELEMENTS = 2_000_000
 
 
 # ---- pointwise likelihoods -----------------------------------------------------------------------------
-def feature_probabilities(
-    table: LikelihoodTable,
-    c: int,
-    states: np.ndarray,
-    viewpoints: Sequence[int] | np.ndarray | None = None,
-    features: Sequence[int] | np.ndarray | None = None,
-) -> np.ndarray:
-    """P(f detected | states, class c, viewpoint v) → (N, V', F') for the chosen viewpoints and features.
-
-    The same values as `LikelihoodTable.probabilities` (floor + scaled wrapped mixture, 2π-shifts
-    −2..+2 per periodic dimension), for a subset of (viewpoint, feature) pairs and several times faster:
-    the shifted Mahalanobis distances are expanded from the unshifted one and the per-feature sums over
-    the components are one matrix product.
-
-    Args:
-        table: the trained likelihoods.
-        c: class index.
-        states: (N, D) points (periodic dims in radians, any representative).
-        viewpoints, features: indices (default: all).
-    """
-    x = np.atleast_2d(np.asarray(states, dtype=float))
-    n_v_all, n_f_all = table.log_weights.shape[1:3]
-    vi = np.arange(n_v_all) if viewpoints is None else np.atleast_1d(np.asarray(viewpoints, dtype=int))
-    fi = np.arange(n_f_all) if features is None else np.atleast_1d(np.asarray(features, dtype=int))
-    periodic = table.periodic
-    dim = periodic.size
-    lw = table.log_weights[c][np.ix_(vi, fi)]  # (V', F', L)
-    n_l = lw.shape[-1]
-    out = np.empty((x.shape[0], vi.size, fi.size))
-    out[...] = table.floor[fi]
-    flat = lw.reshape(-1)
-    keep = np.flatnonzero(np.isfinite(flat))
-    if keep.size == 0 or x.shape[0] == 0:
-        return out
-    means = table.means[c][np.ix_(vi, fi)].reshape(-1, dim)[keep]  # (K, D)
-    inv, logdet = _inv_logdet(table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep])
-    scale = np.exp(flat[keep] - 0.5 * (dim * LOG_2PI + logdet))  # (K,) weight × Gaussian normalizer
-    assign = np.zeros((keep.size, vi.size * fi.size))
-    assign[np.arange(keep.size), keep // n_l] = 1.0  # component → its (viewpoint, feature) cell
-    pidx = np.flatnonzero(periodic)
-    ks = _shift_grid(periodic, PDF_SHIFTS)[:, pidx]  # (S, P)
-    quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
-    n_s = ks.shape[0]
-    block = max(1, _BLOCK_ELEMENTS // keep.size)
-    for start in range(0, x.shape[0], block):
-        xb = x[start : start + block]
-        # per-dimension (n, K) planes: reductions over a short last axis are slow in numpy
-        d = [xb[:, j, None] - means[None, :, j] for j in range(dim)]
-        for j in pidx:
-            d[j] = (d[j] + np.pi) % (2.0 * np.pi) - np.pi
-        inv_d = [sum(inv[None, :, i, j] * d[j] for j in range(dim)) for i in range(dim)]
-        maha0 = sum(d[i] * inv_d[i] for i in range(dim))  # (n, K)
-        g = np.zeros_like(maha0)
-        for s_ in range(n_s):  # the 5^P 2π-shifts (−2..+2) of the periodic dims
-            cross = sum(ks[s_, j] * inv_d[p] for j, p in enumerate(pidx)) if pidx.size else 0.0
-            g += np.exp(-0.5 * (maha0 + 2.0 * cross + quad[None, :, s_]))
-        out[start : start + block] += ((g * scale) @ assign).reshape(-1, vi.size, fi.size)
-    return out
-
-
 # ---- weighted particle statistics ------------------------------------------------------------------------
 def weighted_moments(lw: np.ndarray, x: np.ndarray, periodic: np.ndarray):
     """Eq. 9 on weighted points: (total log-weight (...), mean (..., D), covariance (..., D, D)).
