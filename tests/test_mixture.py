@@ -241,3 +241,13 @@ def test_product_refuses_mismatched_periodic_masks():
     b = GaussianMixture([1.0], [[0.0, 0.0]], [np.eye(2)], [False, False])
     with pytest.raises(ValueError, match=r"periodic masks differ: \[False, True\] vs \[False, False\]"):
         a.product(b)
+
+
+@given(mixtures(max_k=40, periodic=(False, False, False)), st.integers(1, 10), st.floats(0.0, 3.0))
+@settings(max_examples=60, deadline=None)
+def test_reduced_preserves_the_overall_mean_and_covariance(gm, cap, gate):
+    # Every group merge is moment-preserving (eq. 9), so without pruning the whole mixture's first two
+    # moments survive the reduction exactly (linear dimensions: no wrapping involved).
+    r = gm.reduced(cap, prune_below=0.0, merge_distance=gate)
+    np.testing.assert_allclose(r.merged().means, gm.merged().means, atol=1e-9)
+    np.testing.assert_allclose(r.merged().covariances, gm.merged().covariances, rtol=1e-7, atol=1e-9)
