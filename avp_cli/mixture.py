@@ -177,9 +177,12 @@ def _pair_products(lw1, m1, c1, lw2, m2, c2, periodic):
     Returns log-weights (..., S), means (..., S, D), covariances (..., D, D) (shared by the copies).
     """
     log_n, inv, d = _pair_evidence(m1, c1, m2, c2, periodic)
-    shifts = _shift_grid(periodic, PRODUCT_SHIFTS)  # (S, D)
+    pidx = np.flatnonzero(periodic)
+    ks = _shift_grid(periodic, PRODUCT_SHIFTS)[:, pidx]  # (S, P)
     gain = _mm(c1, inv)
-    mean = (m1 + _mv(gain, d))[..., None, :] + np.swapaxes(gain @ shifts.T, -1, -2)
+    mean = (m1 + _mv(gain, d))[..., None, :]  # the nearest alignment; the copies add gain · shift
+    for j, p in enumerate(pidx):
+        mean = mean + gain[..., None, :, p] * ks[:, j, None]
     return (lw1 + lw2)[..., None] + log_n, _wrap_point(mean, periodic), _symmetrize(c1 - _mm(gain, c1))
 
 
