@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.special import logsumexp
 
 from avp_cli.errors import UserError
 from avp_cli.mixture import LOG_2PI, PDF_SHIFTS, GaussianMixture, _inv_logdet, _shift_grid
@@ -30,48 +29,7 @@ from avp_cli.mixture import LOG_2PI, PDF_SHIFTS, GaussianMixture, _inv_logdet, _
 FORMAT_VERSION = 1
 #: Evaluate pointwise likelihoods in blocks bounding the (states × components) temporaries.
 _BLOCK_ELEMENTS = 2_000_000
-_SHIFTS = [-2.0, -1.0, 0.0, 1.0, 2.0]  # 2π-shifts summed per periodic dim (as GaussianMixture.pdf)
 _ARRAYS = ("floor", "log_weights", "means", "covariances", "periodic")
-
-
-def _wrapped_log_gauss(
-    x: np.ndarray, means: np.ndarray, covs: np.ndarray, periodic: np.ndarray
-) -> np.ndarray:
-    """log N_wrapped(x_n; μ_k, Σ_k) for x (N, D), means (K, D), covs (K, D, D) → (N, K).
-
-    Periodic dims: the wrapped difference plus the 2π-shifts −4π..+4π of every periodic dim.
-    """
-    D = means.shape[-1]
-    chol = np.linalg.cholesky(covs)  # (K, D, D)
-    logdet = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1)
-    d = x[:, None, :] - means[None]  # (N, K, D)
-    d = np.where(periodic, np.mod(d + np.pi, 2.0 * np.pi) - np.pi, d)
-    idx = np.flatnonzero(periodic)
-    ks = np.array(np.meshgrid(*[_SHIFTS] * len(idx), indexing="ij")).reshape(len(idx), -1).T
-    shifts = np.zeros((len(ks), D))
-    shifts[:, idx] = 2.0 * np.pi * ks
-    ds = d[:, :, None, :] + shifts  # (N, K, S, D)
-    inv = np.linalg.inv(chol)  # (K, D, D) lower-triangular inverse: |L⁻¹ d|² = dᵀ Σ⁻¹ d
-    z = np.einsum("kde,nkse->nksd", inv, ds)
-    maha = (z**2).sum(-1)
-    return logsumexp(-0.5 * maha, axis=-1) - 0.5 * (D * np.log(2.0 * np.pi) + logdet)
-
-
-def mahalanobis_nearest(
-    x: np.ndarray, means: np.ndarray, covs: np.ndarray, periodic: np.ndarray
-) -> np.ndarray:
-    """(N,) Mahalanobis distance of x (N, D) to the nearest component (K, D)/(K, D, D), periodic dims
-    wrapped.
-    """
-    chol = np.linalg.cholesky(covs)
-    d = x[:, None, :] - means[None]
-    d = np.where(periodic, np.mod(d + np.pi, 2.0 * np.pi) - np.pi, d)
-    idx = np.flatnonzero(periodic)
-    ks = np.array(np.meshgrid(*[_SHIFTS] * len(idx), indexing="ij")).reshape(len(idx), -1).T
-    shifts = np.zeros((len(ks), means.shape[-1]))
-    shifts[:, idx] = 2.0 * np.pi * ks
-    z = np.einsum("kde,nkse->nksd", np.linalg.inv(chol), d[:, :, None, :] + shifts)
-    return np.sqrt((z**2).sum(-1).min(axis=(1, 2)))
 
 
 @dataclass(frozen=True)

@@ -371,17 +371,28 @@ class GaussianMixture:
         )
 
     # -- densities ----------------------------------------------------------------------------
-    def logpdf(self, x) -> np.ndarray:
-        """log of Σ_k w_k N_wrapped(x; μ_k, Σ_k) at points x (N, D) → (N,)."""
+    def _squared_distances(self, x) -> np.ndarray:
+        """(N, K, S) squared Mahalanobis distances of points x (N, D) to every 2π-copy of every component."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         if x.shape[-1] != self.dim:
             raise ValueError(f"points must have shape (N, {self.dim}), got {x.shape}")
-        inv, logdet = _inv_logdet(self._covariances)  # (K, D, D), (K,)
+        inv, _ = _inv_logdet(self._covariances)  # (K, D, D)
         d = _wrap_diff(x[:, None, :] - self._means[None], self._periodic)  # (N, K, D)
         ds = d[:, :, None, :] + _shift_grid(self._periodic, PDF_SHIFTS)  # (N, K, S, D)
-        maha = np.einsum("nksd,kde,nkse->nks", ds, inv, ds)
-        comp = logsumexp(-0.5 * maha, axis=-1) - 0.5 * (self.dim * LOG_2PI + logdet)
-        return logsumexp(comp + self._log_weights, axis=-1)
+        return np.einsum("nksd,kde,nkse->nks", ds, inv, ds)
+
+    def component_logpdf(self, x) -> np.ndarray:
+        """log N_wrapped(x; μ_k, Σ_k) at points x (N, D) → (N, K), weights excluded."""
+        _, logdet = _inv_logdet(self._covariances)
+        return logsumexp(-0.5 * self._squared_distances(x), axis=-1) - 0.5 * (self.dim * LOG_2PI + logdet)
+
+    def mahalanobis(self, x) -> np.ndarray:
+        """Mahalanobis distance of points x (N, D) to each component's nearest 2π-copy → (N, K)."""
+        return np.sqrt(self._squared_distances(x).min(axis=-1))
+
+    def logpdf(self, x) -> np.ndarray:
+        """log of Σ_k w_k N_wrapped(x; μ_k, Σ_k) at points x (N, D) → (N,)."""
+        return logsumexp(self.component_logpdf(x) + self._log_weights, axis=-1)
 
     def pdf(self, x) -> np.ndarray:
         """Σ_k w_k N_wrapped(x; μ_k, Σ_k) at points x (N, D) → (N,), weights included."""

@@ -38,7 +38,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture as SkGaussianMixture
 
 from avp_cli.config import Config
-from avp_cli.likelihood import LikelihoodTable, _wrapped_log_gauss, mahalanobis_nearest
+from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
 from avp_cli.sensors.synthetic import SyntheticSensor
 
@@ -162,7 +162,7 @@ def scale_to_indicator(
         # never inflate an angular std beyond MAX_ANGULAR_STD (wrapped products stay exact, see mixture.py)
         k_l = np.maximum(1.0, np.minimum(kappa, MAX_ANGULAR_STD**2 / np.maximum(ang_var, 1e-300)))
         wide = k_l[:, None, None] * covs
-        A = np.exp(_wrapped_log_gauss(pts, means, wide, periodic))  # (M + L, L)
+        A = np.exp(GaussianMixture(np.ones(len(means)), means, wide, periodic).component_logpdf(pts))  # (M+L, L)
         a = nnls(A[: len(X)], y)[0]
         a = a / max(1.0, float((A @ a).max()))
         err = float(np.abs(A[: len(X)] @ a - y).mean())
@@ -343,12 +343,7 @@ def calibrate(
             for f in range(F):
                 keep = np.isfinite(table.log_weights[c, v, f])
                 if keep.any() and vis[:, v, f].any():
-                    dist = mahalanobis_nearest(
-                        states[vis[:, v, f]],
-                        table.means[c, v, f][keep],
-                        table.covariances[c, v, f][keep],
-                        table.periodic,
-                    )
+                    dist = table.mixture(c, v, f).mahalanobis(states[vis[:, v, f]]).min(axis=1)
                     cov[c, v, f] = float((dist <= 2.0).mean())
     return {"mae": mae, "coverage": cov}
 
