@@ -48,7 +48,7 @@ import numpy as np
 from avp_cli.config import Config
 from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable, load_trained
-from avp_cli.trials import ESTIMATORS, Method, TrialSetup, result_columns, run_trial, step_columns
+from avp_cli.trials import ESTIMATORS, Method, TrialSetup, result_columns, run_trial_thresholds, step_columns
 from avp_cli.trials import methods as trial_methods
 
 #: Config keys that only select which rows a run produces; they are left out of `config_hash`, so a
@@ -550,17 +550,20 @@ class _TrialRunner:
         self.columns = result_columns(cfg)
         self.step_columns = step_columns(cfg)
         self.config_hash = config_hash
-        self.runs = [(Method(e, s, p), t) for e, s, p, t in combos]
+        self.runs: dict[Method, list[float]] = {}  # every threshold of a method in one pass
+        for e, s, p, t in combos:
+            self.runs.setdefault(Method(e, s, p), []).append(t)
         self.record_steps = record_steps
 
     def __call__(self, trial: int) -> tuple[int, str, str]:
         res, stp = io.StringIO(), io.StringIO()
         rw, sw = csv.writer(res, lineterminator="\n"), csv.writer(stp, lineterminator="\n")
-        for method, threshold in self.runs:
-            row, steps = run_trial(self.setup, trial, method, threshold, self.config_hash, self.record_steps)
-            rw.writerow([row[c] for c in self.columns])
-            for s in steps:
-                sw.writerow([s[c] for c in self.step_columns])
+        for method, thresholds in self.runs.items():
+            runs = run_trial_thresholds(self.setup, trial, method, thresholds, self.config_hash, self.record_steps)
+            for row, steps in runs:
+                rw.writerow([row[c] for c in self.columns])
+                for s in steps:
+                    sw.writerow([s[c] for c in self.step_columns])
         return trial, res.getvalue(), stp.getvalue()
 
 

@@ -195,21 +195,65 @@ def run_trial(
     record_steps: bool = False,
 ) -> tuple[dict, list[dict]]:
     """Run trial `trial` with one method and stop threshold → (results row, per-step rows if recorded)."""
+    return run_trial_thresholds(setup, trial, method, [threshold_deg], config_hash, record_steps)[0]
+
+
+def run_trial_thresholds(
+    setup: TrialSetup,
+    trial: int,
+    method: Method,
+    thresholds_deg: Sequence[float],
+    config_hash: str = "",
+    record_steps: bool = False,
+) -> list[tuple[dict, list[dict]]]:
+    """Trial `trial` of one method for several stop thresholds in one pass → [(row, step rows)] per threshold.
+
+    Up to its stop, a run with a looser threshold is the same run as with a tighter one (same stream, same
+    observations and choices), so each threshold's row is taken at the step where that threshold stops
+    the loop, and the rows equal those of separate runs (the wall times aside). A stopping step is timed
+    without the planning that only the still running thresholds need.
+    """
     cfg = setup.config
     rng = np.random.default_rng([cfg.seed, trial])
     truth = draw_truth(cfg, rng)
     estimator = setup.estimator(method, rng.spawn(1)[0])  # spawning draws nothing from the trial stream
     strategy = setup.strategy(method)
-    n_views = cfg.viewpoints.ring.count
     ang = int(np.flatnonzero(cfg.periodic)[0])
     lin = np.flatnonzero(~cfg.periodic)
-    threshold = np.deg2rad(threshold_deg)
     stop = cfg.trials.stop
-    visits = np.zeros(n_views)
+    visits = np.zeros(cfg.viewpoints.ring.count)
     viewpoint = truth.start_viewpoint
-    sequence, step_ms, steps = [], [], []
-    stopped_by = "max_views"
     poses = setup.sensor.viewpoints
+    sequence, update_ms, plan_ms, steps = [], [], [], []
+    results: dict[int, tuple[dict, list[dict]]] = {}
+    pending = list(range(len(thresholds_deg)))
+
+    def finish(k: int, stopped_by: str) -> tuple[dict, list[dict]]:
+        """The row (and step rows) of threshold k, stopping after the current step."""
+        times = [u + p for u, p in zip(update_ms[:-1], plan_ms, strict=False)] + [update_ms[-1]]
+        est_class, est_pose = estimator.pose_estimate()
+        p = estimator.class_probabilities
+        _, covs = estimator.merged()
+        est_std = np.sqrt(np.diagonal(covs[est_class]))
+        row = {
+            "config": cfg.name, "config_hash": config_hash, "estimator": method.estimator,
+            "strategy": method.strategy, "planner": strategy.planner, "stop_angular_std_deg": thresholds_deg[k],
+            "trial": trial, "true_object": cfg.object_names[truth.object_index],
+            **dict(zip(_dim_columns(cfg, "true"), _to_output(cfg, truth.pose), strict=True)),
+            "est_object": cfg.object_names[est_class], "est_class_probability": float(p[est_class]),
+            **dict(zip(_dim_columns(cfg, "est"), _to_output(cfg, est_pose), strict=True)),
+            **dict(zip(_dim_columns(cfg, "est_std"), _to_output(cfg, est_std, is_std=True), strict=True)),
+            "class_correct": est_class == truth.object_index, "views": len(sequence),
+            "viewpoint_sequence": "-".join(map(str, sequence)),
+            "translational_error_m": float(np.linalg.norm(est_pose[lin] - truth.pose[lin])),
+            "angular_error_deg": float(np.rad2deg(np.abs(wrap_angle(est_pose[ang] - truth.pose[ang])))),
+            "stopped_by": stopped_by, "step_ms_median": float(np.median(times)), "step_ms_max": float(np.max(times)),
+        }
+        if not record_steps:
+            return row, []
+        threshold = thresholds_deg[k]
+        return row, [dict(s, stop_angular_std_deg=threshold, step_ms=t) for s, t in zip(steps, times, strict=True)]
+
     for step in range(1, cfg.trials.max_views + 1):
         detected = setup.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
         t0 = time.perf_counter()
@@ -220,63 +264,31 @@ def run_trial(
         best = int(np.argmax(p))
         means, covs = estimator.merged()
         std = np.sqrt(np.diagonal(covs[best]))
-        done = p[best] >= stop.class_probability and std[ang] <= threshold
-        if done:
-            stopped_by = "threshold"
-        elif step < cfg.trials.max_views:
-            nxt = strategy.choose(estimator, visits, viewpoint, rng)
-        step_ms.append(1e3 * (time.perf_counter() - t0))
+        update_ms.append(1e3 * (time.perf_counter() - t0))
         if record_steps:
-            steps.append(
-                {
-                    "config": cfg.name,
-                    "estimator": method.estimator,
-                    "strategy": method.strategy,
-                    "planner": strategy.planner,
-                    "stop_angular_std_deg": threshold_deg,
-                    "trial": trial,
-                    "step": step,
-                    "viewpoint": viewpoint,
-                    "viewpoint_x": float(poses[viewpoint, 0]),
-                    "viewpoint_y": float(poses[viewpoint, 1]),
-                    "viewpoint_heading_deg": float(np.rad2deg(poses[viewpoint, 2])),
-                    "detected": ";".join(f for f, d in zip(cfg.feature_names, detected, strict=True) if d),
-                    "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, p), strict=True))),
-                    **dict(zip(_dim_columns(cfg, "mean"), _to_output(cfg, means[best]), strict=True)),
-                    **dict(zip(_dim_columns(cfg, "std"), _to_output(cfg, std, is_std=True), strict=True)),
-                    "entropy": estimator.entropy(),
-                    "step_ms": step_ms[-1],
-                    "posterior": json.dumps(estimator.posterior_record()),
-                }
-            )
-        if done:
+            steps.append({
+                "config": cfg.name, "estimator": method.estimator, "strategy": method.strategy,
+                "planner": strategy.planner, "trial": trial, "step": step, "viewpoint": viewpoint,
+                "viewpoint_x": float(poses[viewpoint, 0]), "viewpoint_y": float(poses[viewpoint, 1]),
+                "viewpoint_heading_deg": float(np.rad2deg(poses[viewpoint, 2])),
+                "detected": ";".join(f for f, d in zip(cfg.feature_names, detected, strict=True) if d),
+                "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, p), strict=True))),
+                **dict(zip(_dim_columns(cfg, "mean"), _to_output(cfg, means[best]), strict=True)),
+                **dict(zip(_dim_columns(cfg, "std"), _to_output(cfg, std, is_std=True), strict=True)),
+                "entropy": estimator.entropy(), "posterior": json.dumps(estimator.posterior_record()),
+            })
+        confident = p[best] >= stop.class_probability
+        for k in list(pending):
+            if confident and std[ang] <= np.deg2rad(thresholds_deg[k]):
+                results[k] = finish(k, "threshold")
+                pending.remove(k)
+        if not pending:
             break
-        viewpoint = nxt
-    est_class, est_pose = estimator.pose_estimate()
-    p = estimator.class_probabilities
-    means, covs = estimator.merged()
-    est_std = np.sqrt(np.diagonal(covs[est_class]))
-    row = {
-        "config": cfg.name,
-        "config_hash": config_hash,
-        "estimator": method.estimator,
-        "strategy": method.strategy,
-        "planner": strategy.planner,
-        "stop_angular_std_deg": threshold_deg,
-        "trial": trial,
-        "true_object": cfg.object_names[truth.object_index],
-        **dict(zip(_dim_columns(cfg, "true"), _to_output(cfg, truth.pose), strict=True)),
-        "est_object": cfg.object_names[est_class],
-        "est_class_probability": float(p[est_class]),
-        **dict(zip(_dim_columns(cfg, "est"), _to_output(cfg, est_pose), strict=True)),
-        **dict(zip(_dim_columns(cfg, "est_std"), _to_output(cfg, est_std, is_std=True), strict=True)),
-        "class_correct": est_class == truth.object_index,
-        "views": len(sequence),
-        "viewpoint_sequence": "-".join(map(str, sequence)),
-        "translational_error_m": float(np.linalg.norm(est_pose[lin] - truth.pose[lin])),
-        "angular_error_deg": float(np.rad2deg(np.abs(wrap_angle(est_pose[ang] - truth.pose[ang])))),
-        "stopped_by": stopped_by,
-        "step_ms_median": float(np.median(step_ms)),
-        "step_ms_max": float(np.max(step_ms)),
-    }
-    return row, steps
+        if step == cfg.trials.max_views:
+            for k in pending:
+                results[k] = finish(k, "max_views")
+            break
+        t0 = time.perf_counter()
+        viewpoint = strategy.choose(estimator, visits, viewpoint, rng)
+        plan_ms.append(1e3 * (time.perf_counter() - t0))
+    return [results[k] for k in range(len(thresholds_deg))]

@@ -17,7 +17,7 @@ from avp_cli.likelihood import LikelihoodTable
 from avp_cli.planning import EntropyPlanner, RandomStrategy
 from avp_cli.planning.planned import estimated_posteriors, padded, predicted_detection_probability
 from avp_cli.training import train_likelihoods
-from avp_cli.trials import Method, TrialSetup, run_trial
+from avp_cli.trials import Method, TrialSetup, run_trial, run_trial_thresholds
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIODIC = np.array([False, False, True])
@@ -178,3 +178,21 @@ def test_paired_truth_and_viewpoint_sequence_start(small_setup):
     assert len({r["viewpoint_sequence"].split("-")[0] for r in rows}) == 1
     other = run_trial(setup, 5, Method("gmm", "random"), 17.5)[0]
     assert other["true_x"] != rows[0]["true_x"]
+
+
+@pytest.mark.parametrize("strategy", ["random", "planned"])
+def test_one_pass_over_thresholds_equals_separate_runs(small_setup, strategy):
+    setup = with_stop(small_setup, 0.5)
+    thresholds = [60.0, 10.0, 30.0]
+    method = Method("gmm", strategy, "merged_upper_bound" if strategy == "planned" else "random")
+    together = run_trial_thresholds(setup, 3, method, thresholds, record_steps=True)
+    for threshold, (row, steps) in zip(thresholds, together, strict=True):
+        alone, alone_steps = run_trial(setup, 3, method, threshold, record_steps=True)
+        timing = ("step_ms_median", "step_ms_max", "step_ms")
+        assert {k: v for k, v in row.items() if k not in timing} == {
+            k: v for k, v in alone.items() if k not in timing
+        }
+        assert [{k: v for k, v in s.items() if k != "step_ms"} for s in steps] == [
+            {k: v for k, v in s.items() if k != "step_ms"} for s in alone_steps
+        ]
+    assert len({row["views"] for row, _ in together}) > 1  # the thresholds did stop at different steps

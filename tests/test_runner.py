@@ -466,14 +466,14 @@ def test_resume_refuses_rows_this_run_would_not_produce(reference, work):
 
 
 def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work, monkeypatch):
-    real = rn.run_trial
+    real = rn.run_trial_thresholds
 
     def interrupted_at_trial_3(setup, trial, *args, **kwargs):
         if trial == 3:
             raise KeyboardInterrupt
         return real(setup, trial, *args, **kwargs)
 
-    monkeypatch.setattr(rn, "run_trial", interrupted_at_trial_3)
+    monkeypatch.setattr(rn, "run_trial_thresholds", interrupted_at_trial_3)
     res = run("--workers", "1", "--steps", "results/steps.csv")
     assert res.exit_code == 130
     assert res.stderr.strip().splitlines()[-1] == (
@@ -485,7 +485,7 @@ def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work,
     assert sorted({int(r["trial"]) for r in rows(out)}) == [0, 1, 2] and len(rows(out)) == 12
     prov = json.loads(rn.sidecar_paths(out)[1].read_text())
     assert prov["complete"] is False and prov["interrupted"] is True and prov["trials_finished"] == 3
-    monkeypatch.setattr(rn, "run_trial", real)
+    monkeypatch.setattr(rn, "run_trial_thresholds", real)
     res = run("--workers", "2", "--steps", "results/steps.csv", "--resume")
     assert res.exit_code == 0, res.output
     assert without_timing(out) == without_timing(reference[0])
