@@ -502,11 +502,13 @@ class GaussianMixture:
         x = self._means[comp] + np.einsum("nde,ne->nd", chol[comp], z)
         return _wrap_point(x, self._periodic)
 
-    def mode(self, iterations: int = 200, tol: float = 1e-9, starts: int = 8) -> np.ndarray:
-        """The global maximum (D,) of the pdf: fixed-point iteration from the `starts` highest component peaks.
+    def mode(self, iterations: int = 100, tol: float = 1e-9, starts: int = 8) -> np.ndarray:
+        """The global maximum (D,) of the pdf, searched from the `starts` highest component peaks.
 
-        x ← (Σ_k r_k Σ_k⁻¹)⁻¹ Σ_k r_k Σ_k⁻¹ μ_k with responsibilities r_k(x) (Carreira-Perpiñán 2000),
-        means aligned to the nearest 2π-copy of x; the converged point with the highest pdf wins.
+        Each step is Newton's on log p where its Hessian is negative definite (quadratic convergence near
+        a maximum), else the fixed-point step x ← (Σ_k r_k Σ_k⁻¹)⁻¹ Σ_k r_k Σ_k⁻¹ μ_k with responsibilities
+        r_k(x) (Carreira-Perpiñán 2000), an ascent step everywhere; means are aligned to the nearest 2π-copy
+        of x. The converged point with the highest pdf wins.
         """
         p = self._periodic
         dim = self.dim
@@ -519,11 +521,19 @@ class GaussianMixture:
         for _ in range(iterations):
             xa = x[active]
             d = _wrap_diff(self._means[None] - xa[:, None], p)  # (S, K, D)
-            inv_d = _mv(inv[None], d)
+            inv_d = _mv(inv[None], d)  # Σ_k⁻¹ (μ_k − x)
             r = base - 0.5 * (d * inv_d).sum(-1)
-            r = np.exp(r - r.max(axis=1, keepdims=True))  # (S, K)
-            a_inv, _ = _inv_logdet((r @ inv_flat).reshape(-1, dim, dim))
-            step = _mv(a_inv, (r[..., None] * inv_d).sum(1))
+            r = np.exp(r - r.max(axis=1, keepdims=True))
+            r /= r.sum(axis=1, keepdims=True)  # (S, K) responsibilities
+            grad = (r[..., None] * inv_d).sum(1)  # ∇ log p
+            precision = (r @ inv_flat).reshape(-1, dim, dim)  # Σ_k r_k Σ_k⁻¹
+            a_inv, _ = _inv_logdet(precision)
+            step = _mv(a_inv, grad)  # fixed-point step
+            outer = (r[..., None, None] * inv_d[..., :, None] * inv_d[..., None, :]).sum(1)
+            hessian = outer - precision - grad[:, :, None] * grad[:, None, :]  # ∇² log p
+            newton = np.linalg.eigvalsh(hessian).max(axis=1) < 0
+            if newton.any():
+                step[newton] = -np.linalg.solve(hessian[newton], grad[newton][..., None])[..., 0]
             x[active] = _wrap_point(xa + step, p)
             moving = np.abs(step).max(axis=1) >= tol
             active[np.flatnonzero(active)[~moving]] = False
