@@ -473,7 +473,7 @@ class GaussianMixture:
             return (d * _mv(inv[rows, None], d)).sum(-1)
 
         # Leaders are taken in weight order, so the first rows are computed in one block, others on demand.
-        n_block = min(k, 2 * max_components)
+        n_block = min(k, max_components + 4)
         block = distance2(np.arange(n_block))
         group = np.full(k, -1)
         free = np.ones(k, dtype=bool)
