@@ -51,6 +51,8 @@ class Belief:
         if not np.isfinite(log_total):
             raise ValueError("a belief needs a positive total weight")
         self.mixtures = tuple(gm.scaled(-log_total) for gm in mixtures)
+        lt = np.array([gm.log_total_weight for gm in self.mixtures])
+        self._class_probabilities = np.exp(lt - logsumexp(lt))
         self.names = tuple(names) if names is not None else tuple(str(i) for i in range(len(mixtures)))
         if len(self.names) != len(self.mixtures):
             raise ValueError(f"{len(self.names)} names for {len(self.mixtures)} classes")
@@ -71,8 +73,7 @@ class Belief:
     @property
     def class_probabilities(self) -> np.ndarray:
         """(C,) P(Ωᵢ | observations)."""
-        lt = np.array([gm.log_total_weight for gm in self.mixtures])
-        return np.exp(lt - logsumexp(lt))
+        return self._class_probabilities.copy()
 
     @property
     def most_probable_class(self) -> int:

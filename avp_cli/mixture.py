@@ -251,7 +251,7 @@ class GaussianMixture:
         periodic: (D,) bool, True for angular dimensions (period 2π); default all False.
     """
 
-    __slots__ = ("_log_weights", "_means", "_covariances", "_periodic")
+    __slots__ = ("_log_weights", "_means", "_covariances", "_periodic", "_log_total")
 
     def __init__(self, weights, means, covariances, periodic=None):
         weights = np.asarray(weights, dtype=float)
@@ -288,6 +288,7 @@ class GaussianMixture:
         self._init(lw, means, covariances, periodic)
 
     def _init(self, lw, means, covs, periodic):
+        self._log_total = None  # computed on first use; a mixture is immutable
         self._log_weights = lw
         self._means = _wrap_point(means, periodic)
         self._covariances = covs
@@ -342,7 +343,10 @@ class GaussianMixture:
 
     @property
     def log_total_weight(self) -> float:
-        return float(logsumexp(self._log_weights)) if self.n_components else -np.inf
+        """log Σ weights."""
+        if self._log_total is None:
+            self._log_total = float(logsumexp(self._log_weights)) if self.n_components else -np.inf
+        return self._log_total
 
     @property
     def total_weight(self) -> float:
@@ -351,11 +355,14 @@ class GaussianMixture:
 
     def normalized(self) -> GaussianMixture:
         """The same mixture with weights summing to 1."""
-        return self._with(self._log_weights - self.log_total_weight)
+        return self.scaled(-self.log_total_weight)
 
     def scaled(self, log_factor: float) -> GaussianMixture:
         """The mixture with every weight multiplied by exp(log_factor)."""
-        return self._with(self._log_weights + log_factor)
+        out = self._with(self._log_weights + log_factor)
+        if self._log_total is not None:
+            out._log_total = self._log_total + log_factor
+        return out
 
     def _with(self, lw, means=None, covs=None) -> GaussianMixture:
         return GaussianMixture.from_log_weights(
