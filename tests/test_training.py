@@ -206,6 +206,8 @@ def test_cli_help_mentions_the_options():
 def test_octagon_training_is_calibrated(tmp_path):
     cfg = load_config(ROOT / "configs" / "octagon.yaml")
     table = train_likelihoods(cfg)
-    assert table.metadata["worst"]["coverage_2sigma"] > 0.95
-    assert table.metadata["worst"]["mae"] < 0.35
+    # With the EM covariances (the default), a visible sample falls inside the 2σ ellipsoid about as often
+    # as a Gaussian sample does inside its own (chi-square, 3 dof: 73.9 %).
+    assert table.metadata["worst"]["coverage_2sigma"] > 0.70
+    assert table.metadata["worst"]["mae"] < 0.25
     assert all(e["n_components"] >= 1 for e in table.metadata["likelihoods"])
