@@ -5,13 +5,14 @@ The class probabilities are the classes' shares of the total weight; a belief is
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from avp_cli import entropy
-from avp_cli.mixture import GaussianMixture, logsumexp, merged_moments
+from avp_cli.mixture import GaussianMixture, merged_moments
 
 
 @dataclass(frozen=True)
@@ -47,12 +48,12 @@ class Belief:
             raise ValueError("a belief needs at least one class")
         for gm in mixtures[1:]:
             mixtures[0]._check_compatible(gm)
-        log_total = logsumexp([gm.log_total_weight for gm in mixtures])
+        log_total = _log_sum([gm.log_total_weight for gm in mixtures])
         if not np.isfinite(log_total):
             raise ValueError("a belief needs a positive total weight")
         self.mixtures = tuple(gm.scaled(-log_total) for gm in mixtures)
         lt = np.array([gm.log_total_weight for gm in self.mixtures])
-        self._class_probabilities = np.exp(lt - logsumexp(lt))
+        self._class_probabilities = np.exp(lt - _log_sum(lt))
         self.names = tuple(names) if names is not None else tuple(str(i) for i in range(len(mixtures)))
         if len(self.names) != len(self.mixtures):
             raise ValueError(f"{len(self.names)} names for {len(self.mixtures)} classes")
@@ -92,7 +93,7 @@ class Belief:
             if parts is None:
                 raise ValueError("a likelihood with zero floor and no components annihilates the belief")
             new.append(parts)
-        log_evidence = float(logsumexp([gm.log_total_weight for gm in new]))
+        log_evidence = _log_sum([gm.log_total_weight for gm in new])
         return Belief(new, self.names), log_evidence
 
     def reduced(self, max_components: int, prune_below: float, merge_distance: float) -> Belief:
@@ -120,3 +121,11 @@ class Belief:
         h = np.array([fn(gm.log_weights, gm.means, gm.covariances, gm.periodic) for gm in self.mixtures])
         nz = p > 0
         return float(-(p[nz] * np.log(p[nz])).sum() + (p * h).sum())
+
+
+def _log_sum(values) -> float:
+    """log Σ exp(v) of a few class totals (plain floats: numpy's per-call cost dominates at this size)."""
+    top = max(values)
+    if not math.isfinite(top):
+        return float(top)
+    return top + math.log(sum(math.exp(v - top) for v in values))
