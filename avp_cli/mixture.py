@@ -21,7 +21,7 @@ LOG_2PI = np.log(TWO_PI)
 PRODUCT_SHIFTS = 1
 #: 2π-shifts summed per periodic dimension when evaluating a wrapped density.
 PDF_SHIFTS = 2
-#: A shifted copy in a product is dropped when its weight is below this share of the total.
+#: A shifted copy in a product is dropped when its weight is below this share of the heaviest component's.
 NEGLIGIBLE_COPY = 1e-12
 
 
@@ -416,7 +416,7 @@ class GaussianMixture:
         """The unnormalized mixture with pdf = self.pdf × other.pdf (eq. 7–8); its total weight is ∫ self·other.
 
         Exact across the 0/2π cut: every pair keeps its copies at the nearest alignment and ±2π,
-        copies below NEGLIGIBLE_COPY of the total weight are dropped.
+        copies below NEGLIGIBLE_COPY of the heaviest component's weight are dropped.
         """
         self._check_compatible(other)
         lw, m, c = _product(
@@ -430,7 +430,7 @@ class GaussianMixture:
         )
         n_s = _shift_grid(self._periodic, PRODUCT_SHIFTS).shape[0]
         is_copy = (np.arange(lw.size) % n_s) != 0
-        keep = ~(is_copy & (lw < logsumexp(lw) + np.log(NEGLIGIBLE_COPY)))
+        keep = ~(is_copy & (lw < lw.max(initial=-np.inf) + np.log(NEGLIGIBLE_COPY)))
         return GaussianMixture.from_log_weights(lw[keep], m[keep], c[keep], self._periodic)
 
     def merged(self) -> GaussianMixture:
