@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avp_cli.belief import Belief
-from avp_cli.trials import Method, TrialSetup, draw_truth
+from avp_cli.trials import Method, TrialSetup, run_trial
 
 PAPER = Method("gmm", "planned", "merged_upper_bound")
 
@@ -26,28 +26,33 @@ class RecordedStep:
     visits: np.ndarray  # (V,) visits including this step
 
 
-def record_steps(setup: TrialSetup, n_steps: int, first_trial: int = 0) -> list[RecordedStep]:
-    """Run planned trials from `first_trial` on until `n_steps` steps are recorded."""
+def recorded_histories(setup: TrialSetup, n_steps: int, threshold_deg: float | None = None):
+    """Observation histories [(trial, [(viewpoint, detected (F,) bool), …]), …] of GMM + paper trials 0, 1, …
+    (stopping at `threshold_deg`, default the first configured threshold) totalling ≥ n_steps steps."""
     cfg = setup.config
+    threshold_deg = cfg.trials.stop.angular_std_deg[0] if threshold_deg is None else threshold_deg
+    features = cfg.feature_names
+    out, total, trial = [], 0, 0
+    while total < n_steps:
+        _, steps = run_trial(setup, trial, PAPER, threshold_deg, record_steps=True)
+        history = [(s["viewpoint"], np.isin(features, s["detected"].split(";"))) for s in steps]
+        out.append((trial, history))
+        total += len(history)
+        trial += 1
+    return out
+
+
+def record_steps(setup: TrialSetup, n_steps: int) -> list[RecordedStep]:
+    """The first `n_steps` steps of `recorded_histories`, each with the belief before its update."""
     out: list[RecordedStep] = []
-    trial = first_trial
-    strategy = setup.strategy(PAPER)
-    while len(out) < n_steps:
-        rng = np.random.default_rng([cfg.seed, trial])
-        truth = draw_truth(cfg, rng)
+    for _, history in recorded_histories(setup, n_steps):
         est = setup.estimator(PAPER)
-        visits = np.zeros(cfg.viewpoints.ring.count)
-        viewpoint = truth.start_viewpoint
-        for _ in range(cfg.trials.max_views):
-            detected = setup.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
+        visits = np.zeros(setup.config.viewpoints.ring.count)
+        for viewpoint, detected in history:
             visits[viewpoint] += 1
             out.append(RecordedStep(est.belief, viewpoint, detected, visits.copy()))
             est.update(viewpoint, detected)
-            if len(out) >= n_steps:
-                break
-            viewpoint = strategy.choose(est, visits, viewpoint, rng)
-        trial += 1
-    return out
+    return out[:n_steps]
 
 
 def _median_ms(fn, repeat: int) -> float:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from avp_cli.benchmark import recorded_histories
 from avp_cli.config import Config
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.trials import Method, TrialSetup, draw_truth, run_trial
@@ -55,21 +56,6 @@ def setup_for(base: TrialSetup, spec: MethodSpec) -> TrialSetup:
         update={"estimator": base.config.estimator.model_copy(update={"count": spec.particles})}
     )
     return TrialSetup(cfg, base.table, base.sensor, base.likelihood_cache)
-
-
-def recorded_histories(setup: TrialSetup, n_steps: int, threshold_deg: float):
-    """Observation histories [(trial, [(viewpoint, detected (F,) bool), …]), …] of GMM + paper trials 0, 1, …
-    totalling ≥ n_steps steps: realistic belief states for every method to be timed on."""
-    features = setup.config.feature_names
-    out, total, trial = [], 0, 0
-    while total < n_steps:
-        _, steps = run_trial(setup, trial, MethodSpec("gmm", "merged_upper_bound").method, threshold_deg,
-                             record_steps=True)
-        history = [(s["viewpoint"], np.isin(features, s["detected"].split(";"))) for s in steps]
-        out.append((trial, history))
-        total += len(history)
-        trial += 1
-    return out
 
 
 def replay_step_ms(setup: TrialSetup, spec: MethodSpec, histories, n_steps: int) -> list[float]:

@@ -202,6 +202,8 @@ def prepare(
     from avp_cli.planning import STRATEGIES
 
     config_path = str(config_path)
+    if resume and force:
+        raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
     trials = cfg.trials.count if trials is None else trials
     if trials < 1:
         raise UserError(f"--trials must be at least 1 (got {trials})")

@@ -142,12 +142,6 @@ def run_trials(
         from avp_cli.config import load_config
         from avp_cli.likelihood import default_path
 
-        if trials is not None and trials < 1:
-            raise UserError(f"--trials must be at least 1 (got {trials})")
-        if workers is not None and workers < 1:
-            raise UserError(f"--workers must be at least 1 (got {workers})")
-        if resume and force:
-            raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
         cfg = load_config(config)
         if particles is not None:
             if particles < 1:
