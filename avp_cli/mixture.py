@@ -219,9 +219,10 @@ def _moments(lw, m, c, periodic, ref):
     d = _wrap_diff(m - ref[..., None, :], periodic)
     shift = (w @ d)[..., 0, :]
     dev = d - shift[..., None, :]
-    dim = c.shape[-1]
-    cov = (w @ c.reshape(*c.shape[:-2], dim * dim))[..., 0, :].reshape(*c.shape[:-3], dim, dim)
-    cov = cov + (w * np.swapaxes(dev, -1, -2)) @ dev  # Σ_k w_k dev_k dev_kᵀ
+    cov = (w * np.swapaxes(dev, -1, -2)) @ dev  # Σ_k w_k dev_k dev_kᵀ
+    if c is not None:
+        dim = c.shape[-1]
+        cov = cov + (w @ c.reshape(*c.shape[:-2], dim * dim))[..., 0, :].reshape(*c.shape[:-3], dim, dim)
     return total, _wrap_point(ref + shift, periodic), _symmetrize(cov)
 
 
@@ -237,7 +238,10 @@ def _circular_reference(lw, m, periodic):
 
 
 def merged_moments(lw, m, c, periodic):
-    """Batched eq. 9: (total log-weight (...), mean (..., D), covariance (..., D, D)) of mixtures (..., K)."""
+    """Batched eq. 9: (total log-weight (...), mean (..., D), covariance (..., D, D)) of mixtures (..., K).
+
+    With c None the components are points (weighted samples, particles).
+    """
     return _moments(lw, m, c, periodic, _circular_reference(lw, m, periodic))
 
 

@@ -31,6 +31,7 @@ from avp_cli.mixture import (
     _wrap_diff,
     _wrap_point,
     logsumexp,
+    merged_moments,
 )
 
 CRITERIA = ("merged_upper_bound", "parzen")
@@ -45,19 +46,8 @@ def weighted_moments(lw: np.ndarray, x: np.ndarray, periodic: np.ndarray):
     against them. Periodic dims: the weighted circular mean is the reference, deviations are wrapped about
     it, and the mean is the reference plus the mean wrapped deviation (as `avp_cli.mixture.merged_moments`).
     """
-    total = logsumexp(lw, axis=-1)
-    w = np.exp(lw - total[..., None])  # (..., N)
-    x = np.broadcast_to(x, (*w.shape, x.shape[-1]))
-    pidx = np.flatnonzero(periodic)
-    ref = np.zeros((*w.shape[:-1], x.shape[-1]))
-    if pidx.size:
-        ang = x[..., pidx]
-        ref[..., pidx] = np.arctan2((w[..., None] * np.sin(ang)).sum(-2), (w[..., None] * np.cos(ang)).sum(-2))
-    d = _wrap_diff(x - ref[..., None, :], periodic)
-    shift = (w[..., None, :] @ d)[..., 0, :]
-    dev = d - shift[..., None, :]
-    cov = np.swapaxes(w[..., None] * dev, -1, -2) @ dev
-    return total, _wrap_point(ref + shift, periodic), 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    x = np.broadcast_to(x, (*np.shape(lw), x.shape[-1]))
+    return merged_moments(lw, x, None, periodic)
 
 
 def effective_sample_size(lw: np.ndarray) -> np.ndarray:
