@@ -37,14 +37,13 @@ from avp_cli.mixture import (
 CRITERIA = ("merged_upper_bound", "parzen")
 
 
-# ---- pointwise likelihoods -----------------------------------------------------------------------------
 # ---- weighted particle statistics ------------------------------------------------------------------------
 def weighted_moments(lw: np.ndarray, x: np.ndarray, periodic: np.ndarray):
     """Eq. 9 on weighted points: (total log-weight (...), mean (..., D), covariance (..., D, D)).
 
     Args: log-weights (..., N) (need not be normalized; −inf allowed), points (..., N, D) broadcastable
     against them. Periodic dims: the weighted circular mean is the reference, deviations are wrapped about
-    it, and the mean is the reference plus the mean wrapped deviation (as `avp_cli.mixture.merged_moments`).
+    it, and the mean is the reference plus the mean wrapped deviation (`avp_cli.mixture.merged_moments`).
     """
     x = np.broadcast_to(x, (*np.shape(lw), x.shape[-1]))
     return merged_moments(lw, x, None, periodic)
