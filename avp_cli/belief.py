@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from avp_cli import entropy
-from avp_cli.mixture import GaussianMixture, merged_moments
+from avp_cli.arrays import merged_moments
+from avp_cli.mixture import GaussianMixture
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.mixture import (
-    LOG_2PI,
-    PRODUCT_SHIFTS,
-    GaussianMixture,
-    log_gaussian_overlap,
-    logsumexp,
-    merged_moments,
-)
+from avp_cli.arrays import LOG_2PI, PRODUCT_SHIFTS, log_gaussian_overlap, logsumexp, merged_moments
+from avp_cli.mixture import GaussianMixture
 
 LOG_2PI_E = LOG_2PI + 1.0
 

@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from avp_cli.arrays import LOG_2PI, PDF_SHIFTS, inv_logdet, shift_grid
 from avp_cli.errors import UserError
-from avp_cli.mixture import LOG_2PI, PDF_SHIFTS, GaussianMixture, _inv_logdet, _shift_grid
+from avp_cli.mixture import GaussianMixture
 
 FORMAT_VERSION = 1
 #: Evaluate pointwise likelihoods in blocks bounding the (states × components) temporaries.
@@ -187,12 +188,12 @@ def feature_probabilities(
     if keep.size == 0 or x.shape[0] == 0:
         return out
     means = table.means[c][np.ix_(vi, fi)].reshape(-1, dim)[keep]  # (K, D)
-    inv, logdet = _inv_logdet(table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep])
+    inv, logdet = inv_logdet(table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep])
     scale = np.exp(flat[keep] - 0.5 * (dim * LOG_2PI + logdet))  # (K,) weight × Gaussian normalizer
     assign = np.zeros((keep.size, vi.size * fi.size))
     assign[np.arange(keep.size), keep // n_l] = 1.0  # component → its (viewpoint, feature) cell
     pidx = np.flatnonzero(periodic)
-    ks = _shift_grid(periodic, PDF_SHIFTS)[:, pidx]  # (S, P)
+    ks = shift_grid(periodic, PDF_SHIFTS)[:, pidx]  # (S, P)
     quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
     n_s = ks.shape[0]
     block = max(1, _BLOCK_ELEMENTS // keep.size)

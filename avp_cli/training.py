@@ -159,7 +159,7 @@ def scale_to_indicator(
     ang_var = covs[:, idx, idx].max(axis=1) if len(idx) else np.zeros(len(covs))  # (L,)
     best = None
     for kappa in kappas:  # a handful of candidate widths
-        # never inflate an angular std beyond MAX_ANGULAR_STD (wrapped products stay exact, see mixture.py)
+        # never inflate an angular std beyond MAX_ANGULAR_STD (wrapped products stay exact, see arrays.py)
         k_l = np.maximum(1.0, np.minimum(kappa, MAX_ANGULAR_STD**2 / np.maximum(ang_var, 1e-300)))
         wide = k_l[:, None, None] * covs
         A = np.exp(GaussianMixture(np.ones(len(means)), means, wide, periodic).component_logpdf(pts))  # (M+L, L)

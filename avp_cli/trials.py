@@ -14,13 +14,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from avp_cli.arrays import wrap_angle
 from avp_cli.belief import Belief
 from avp_cli.config import Config
 from avp_cli.entropy import BATCHED_CRITERIA
 from avp_cli.estimators import GmmEstimator
 from avp_cli.estimators.particles import ParticleEstimator
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.mixture import wrap_angle
 from avp_cli.planning import EntropyPlanner, RandomStrategy
 from avp_cli.planning.mutual_information import MutualInformationPlanner, ParticleEntropyPlanner
 from avp_cli.sensors.synthetic import SyntheticSensor

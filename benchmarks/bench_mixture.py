@@ -12,7 +12,8 @@ import timeit
 import numpy as np
 
 from avp_cli import entropy
-from avp_cli.mixture import GaussianMixture, _product, merged_moments
+from avp_cli.arrays import merged_moments, product
+from avp_cli.mixture import GaussianMixture
 
 PERIODIC = np.array([False, False, True])
 
@@ -41,7 +42,7 @@ def main() -> None:
     big = random_mixture(100, rng, scale=0.5)
 
     def batched():
-        lw, m, c = _product(prior.log_weights, prior.means, prior.covariances, lw2, m2, c2, PERIODIC)
+        lw, m, c = product(prior.log_weights, prior.means, prior.covariances, lw2, m2, c2, PERIODIC)
         return entropy.batched_merged_upper_bound(lw, m, c, PERIODIC)
 
     rows = {

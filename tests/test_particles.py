@@ -5,6 +5,7 @@ import pytest
 from scipy import stats
 
 from avp_cli import Belief, GaussianMixture
+from avp_cli.arrays import merged_moments, wrap_angle
 from avp_cli.belief import FeatureLikelihood
 from avp_cli.estimators.particles import (
     ParticleEstimator,
@@ -14,7 +15,6 @@ from avp_cli.estimators.particles import (
     weighted_moments,
 )
 from avp_cli.likelihood import LikelihoodTable, feature_probabilities
-from avp_cli.mixture import merged_moments, wrap_angle
 
 PERIODIC = np.array([False, True])
 

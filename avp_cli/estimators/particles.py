@@ -22,17 +22,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from avp_cli.arrays import LOG_2PI, inv_logdet, logsumexp, merged_moments, wrap_diff, wrap_point
 from avp_cli.entropy import gaussian_entropy
 from avp_cli.likelihood import LikelihoodTable, feature_probabilities
-from avp_cli.mixture import (
-    LOG_2PI,
-    GaussianMixture,
-    _inv_logdet,
-    _wrap_diff,
-    _wrap_point,
-    logsumexp,
-    merged_moments,
-)
+from avp_cli.mixture import GaussianMixture
 
 CRITERIA = ("merged_upper_bound", "parzen")
 
@@ -43,7 +36,7 @@ def weighted_moments(lw: np.ndarray, x: np.ndarray, periodic: np.ndarray):
 
     Args: log-weights (..., N) (need not be normalized; −inf allowed), points (..., N, D) broadcastable
     against them. Periodic dims: the weighted circular mean is the reference, deviations are wrapped about
-    it, and the mean is the reference plus the mean wrapped deviation (`avp_cli.mixture.merged_moments`).
+    it, and the mean is the reference plus the mean wrapped deviation (`avp_cli.arrays.merged_moments`).
     """
     x = np.broadcast_to(x, (*np.shape(lw), x.shape[-1]))
     return merged_moments(lw, x, None, periodic)
@@ -76,7 +69,7 @@ def _regularized(cov: np.ndarray) -> np.ndarray:
 
 def kde_kernel_matrix(points: np.ndarray, sources: np.ndarray, bandwidth: np.ndarray, periodic) -> np.ndarray:
     """K[i, j] = N(points_i − sources_j; 0, bandwidth) (nearest 2π-copy in angles) → (M, J)."""
-    inv, logdet = _inv_logdet(_regularized(bandwidth))
+    inv, logdet = inv_logdet(_regularized(bandwidth))
     dim = points.shape[-1]
     d = [points[:, j, None] - sources[None, :, j] for j in range(dim)]  # (M, J) planes
     for j in np.flatnonzero(periodic):
@@ -199,7 +192,7 @@ class ParticleEstimator:
             scale = self.roughening * silverman_factor(n, dim)
             chol = np.linalg.cholesky(_regularized(cov))
             x = x + scale * self.rng.standard_normal((n, dim)) @ chol.T
-        self.particles[c] = _wrap_point(x, self.periodic)
+        self.particles[c] = wrap_point(x, self.periodic)
         self.log_weights[c] = mass - np.log(n)
         self.resample_count += 1
 
@@ -248,14 +241,14 @@ class ParticleEstimator:
         w = np.exp(lw)
         dens = w @ kde_kernel_matrix(x, x, bw, self.periodic)
         best = x[int(np.argmax(dens))].copy()
-        inv, _ = _inv_logdet(_regularized(bw))
+        inv, _ = inv_logdet(_regularized(bw))
         for _ in range(mean_shift_steps):
-            d = _wrap_diff(x - best, self.periodic)  # (M, D)
+            d = wrap_diff(x - best, self.periodic)  # (M, D)
             r = w * np.exp(-0.5 * (d * (d @ inv)).sum(-1))
             if r.sum() <= 0:
                 break
             step = (r @ d) / r.sum()
-            best = _wrap_point(best + step, self.periodic)
+            best = wrap_point(best + step, self.periodic)
             if np.max(np.abs(step)) < 1e-9:
                 break
         return c, best

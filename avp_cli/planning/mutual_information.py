@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from avp_cli.arrays import logsumexp
 from avp_cli.entropy import gaussian_entropy
 from avp_cli.estimators.particles import (
     class_entropy_term,
@@ -37,7 +38,6 @@ from avp_cli.estimators.particles import (
     systematic_indices,
     weighted_moments,
 )
-from avp_cli.mixture import logsumexp
 
 PARTICLE_CRITERIA = ("merged_upper_bound", "parzen")
 _EPS = 1e-12

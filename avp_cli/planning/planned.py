@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from avp_cli.arrays import logsumexp, merged_moments, pair_evidence, pair_posterior, shift_grid
 from avp_cli.belief import Belief
 from avp_cli.entropy import BATCHED_CRITERIA, gaussian_entropy
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.mixture import _pair_evidence, _pair_posterior, _shift_grid, logsumexp, merged_moments
 
 
 def padded(belief: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -39,7 +39,7 @@ def predicted_detection_probability(lw, m, c, table: LikelihoodTable):
     (C, V, F, K, L, D, D), aligned differences (C, V, F, K, L, D)) of every belief × likelihood component
     pair, which `estimated_posteriors` reuses for the first feature of each candidate.
     """
-    log_n, inv, d = _pair_evidence(
+    log_n, inv, d = pair_evidence(
         m[:, None, None, :, None],
         c[:, None, None, :, None],
         table.means[:, :, :, None],
@@ -65,7 +65,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
     s_lw = np.broadcast_to(lw, (n_v, *lw.shape)).copy()
     s_m = np.broadcast_to(m, (n_v, *m.shape)).copy()
     s_c = np.broadcast_to(c, (n_v, *c.shape)).copy()
-    shifts = _shift_grid(periodic, 1)
+    shifts = shift_grid(periodic, 1)
     n_s = shifts.shape[0]
     rank = np.cumsum(detected, axis=1) * detected  # (V, F): 1, 2, … for the detected features
     for r in range(1, int(rank.max(initial=0)) + 1):
@@ -77,7 +77,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
         else:
             l_m = np.swapaxes(table.means[:, a, f], 0, 1)
             l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
-            log_n, inv, d = _pair_evidence(
+            log_n, inv, d = pair_evidence(
                 x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
             )  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
         n_m, n_l = x_lw.shape[-1], l_lw.shape[-1]
@@ -95,7 +95,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
         ai = np.arange(a.size)[:, None, None]
         ci = np.arange(x_lw.shape[1])[None, :, None]
         m1, c1 = x_m[ai, ci, kk], x_c[ai, ci, kk]
-        mean, cov = _pair_posterior(m1, c1, inv[ai, ci, kk, ll], d[ai, ci, kk, ll] + shifts[ss], periodic)
+        mean, cov = pair_posterior(m1, c1, inv[ai, ci, kk, ll], d[ai, ci, kk, ll] + shifts[ss], periodic)
         new_m = np.where(is_prod[..., None], mean, m1)
         new_c = np.where(is_prod[..., None, None], cov, c1)
         if keep > s_lw.shape[-1]:
