@@ -31,11 +31,10 @@ def recorded_histories(setup: TrialSetup, n_steps: int, threshold_deg: float | N
     (stopping at `threshold_deg`, default the first configured threshold) totalling ≥ n_steps steps."""
     cfg = setup.config
     threshold_deg = cfg.trials.stop.angular_std_deg[0] if threshold_deg is None else threshold_deg
-    features = cfg.feature_names
     out, total, trial = [], 0, 0
     while total < n_steps:
-        _, steps = run_trial(setup, trial, PAPER, threshold_deg, record_steps=True)
-        history = [(s["viewpoint"], np.isin(features, s["detected"].split(";"))) for s in steps]
+        steps = run_trial(setup, trial, PAPER, threshold_deg, record_steps=True).steps
+        history = [(s.viewpoint, s.detected) for s in steps]
         out.append((trial, history))
         total += len(history)
         trial += 1

@@ -22,6 +22,7 @@ import numpy as np
 from avp_cli.benchmark import recorded_histories
 from avp_cli.config import Config
 from avp_cli.likelihood import LikelihoodTable
+from avp_cli.records import result_row
 from avp_cli.trials import Method, TrialSetup, draw_truth, run_trial
 
 DEFAULT_PARTICLE_COUNTS = (500, 2000, 5000, 20000)
@@ -110,7 +111,7 @@ def compare_methods(
     for spec in methods:
         setup = setup_for(base, spec)
         step = float(np.median(replay_step_ms(setup, spec, histories, n_steps)))
-        acc = [run_trial(setup, t, spec.method, threshold_deg)[0] for t in range(n_trials)]
+        acc = [result_row(cfg, run_trial(setup, t, spec.method, threshold_deg)) for t in range(n_trials)]
 
         def mean(key, acc=acc):
             return float(np.mean([a[key] for a in acc])) if acc else float("nan")

@@ -48,7 +48,8 @@ import numpy as np
 from avp_cli.config import Config
 from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable, load_trained
-from avp_cli.trials import ESTIMATORS, Method, TrialSetup, result_columns, run_trial_thresholds, step_columns
+from avp_cli.records import RESULT_SORT, STEP_SORT, csv_values, result_columns, result_row, step_columns, step_rows
+from avp_cli.trials import ESTIMATORS, Method, TrialSetup, run_trial_thresholds
 from avp_cli.trials import methods as trial_methods
 
 #: Config keys that only select which rows a run produces; they are left out of `config_hash`, so a
@@ -61,10 +62,6 @@ ROW_SELECTING_KEYS = (
     ("planner", "criterion"),
 )
 HASH_CHARS = 16  # hex digits of the run hash stored in every row (the provenance has all 64)
-RESULT_SORT = (("strategy", str), ("estimator", str), ("planner", str), ("stop_angular_std_deg", float),
-               ("trial", int))  # fmt: skip
-STEP_SORT = (("estimator", str), ("strategy", str), ("planner", str), ("stop_angular_std_deg", float),
-             ("trial", int), ("step", int))  # fmt: skip
 IN_FLIGHT_PER_WORKER = 4
 
 
@@ -558,14 +555,14 @@ class _TrialRunner:
         self.record_steps = record_steps
 
     def __call__(self, trial: int) -> tuple[int, str, str]:
+        cfg = self.setup.config
         res, stp = io.StringIO(), io.StringIO()
         rw, sw = csv.writer(res, lineterminator="\n"), csv.writer(stp, lineterminator="\n")
         for method, thresholds in self.runs.items():
-            runs = run_trial_thresholds(self.setup, trial, method, thresholds, self.config_hash, self.record_steps)
-            for row, steps in runs:
-                rw.writerow([row[c] for c in self.columns])
-                for s in steps:
-                    sw.writerow([s[c] for c in self.step_columns])
+            for outcome in run_trial_thresholds(self.setup, trial, method, thresholds, self.record_steps):
+                rw.writerow(csv_values(result_row(cfg, outcome, self.config_hash), self.columns))
+                for s in step_rows(cfg, outcome, self.config_hash):
+                    sw.writerow(csv_values(s, self.step_columns))
         return trial, res.getvalue(), stp.getvalue()
 
 

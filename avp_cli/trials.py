@@ -7,7 +7,6 @@ under every strategy and threshold (the paired design).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -20,9 +19,9 @@ from avp_cli.entropy import BATCHED_CRITERIA
 from avp_cli.estimators import GmmEstimator
 from avp_cli.estimators.particles import ParticleEstimator
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.mixture import wrap_angle
 from avp_cli.planning import EntropyPlanner, RandomStrategy
 from avp_cli.planning.mutual_information import MutualInformationPlanner, ParticleEntropyPlanner
+from avp_cli.records import Outcome, StepRecord
 from avp_cli.sensors.synthetic import SyntheticSensor
 
 #: Planner criteria available per estimator; the first is the paper's (eq. 12).
@@ -127,91 +126,23 @@ def draw_truth(cfg: Config, rng: np.random.Generator) -> Truth:
     return Truth(obj, pose, int(rng.integers(cfg.viewpoints.ring.count)))
 
 
-def _dim_columns(cfg: Config, prefix: str) -> list[str]:
-    return [f"{prefix}_{n}_deg" if p else f"{prefix}_{n}" for n, p in zip(cfg.dim_names, cfg.periodic, strict=True)]
-
-
-def _to_output(cfg: Config, values: np.ndarray, is_std: bool = False) -> list[float]:
-    """State-space values (radians) → output units (degrees for angles; means in [0, 360))."""
-    out = np.where(cfg.periodic, np.rad2deg(values if is_std else np.mod(values, 2 * np.pi)), values)
-    return [float(v) for v in out]
-
-
-def result_columns(cfg: Config) -> list[str]:
-    """The columns of the results CSV, in order."""
-    return (
-        ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial", "true_object"]
-        + _dim_columns(cfg, "true")
-        + ["est_object", "est_class_probability"]
-        + _dim_columns(cfg, "est")
-        + _dim_columns(cfg, "est_std")
-        + [
-            "class_correct",
-            "views",
-            "viewpoint_sequence",
-            "translational_error_m",
-            "angular_error_deg",
-            "stopped_by",
-            "step_ms_median",
-            "step_ms_max",
-        ]
-    )
-
-
-def step_columns(cfg: Config) -> list[str]:
-    """The columns of the per-step CSV (`--steps`), in order."""
-    return (
-        [
-            "config",
-            "estimator",
-            "strategy",
-            "planner",
-            "stop_angular_std_deg",
-            "trial",
-            "step",
-            "viewpoint",
-            "viewpoint_x",
-            "viewpoint_y",
-            "viewpoint_heading_deg",
-            "detected",
-            "class_probabilities",
-        ]
-        + _dim_columns(cfg, "mean")
-        + _dim_columns(cfg, "std")
-        + ["entropy", "step_ms", "posterior"]
-    )
-
-
-#: Columns that hold wall times: they differ between runs; everything else is reproducible.
-TIMING_COLUMNS = ("step_ms_median", "step_ms_max", "step_ms")
-
-
-def run_trial(
-    setup: TrialSetup,
-    trial: int,
-    method: Method,
-    threshold_deg: float,
-    config_hash: str = "",
-    record_steps: bool = False,
-) -> tuple[dict, list[dict]]:
-    """Run trial `trial` with one method and stop threshold → (results row, per-step rows if recorded)."""
-    return run_trial_thresholds(setup, trial, method, [threshold_deg], config_hash, record_steps)[0]
+def run_trial(setup: TrialSetup, trial: int, method: Method, threshold_deg: float,
+              record_steps: bool = False) -> Outcome:  # fmt: skip
+    """Run trial `trial` with one method and stop threshold (degrees) → its outcome."""
+    return run_trial_thresholds(setup, trial, method, [threshold_deg], record_steps)[0]
 
 
 def run_trial_thresholds(
-    setup: TrialSetup,
-    trial: int,
-    method: Method,
-    thresholds_deg: Sequence[float],
-    config_hash: str = "",
-    record_steps: bool = False,
-) -> list[tuple[dict, list[dict]]]:
-    """Trial `trial` of one method for several stop thresholds in one pass → [(row, step rows)] per threshold.
+    setup: TrialSetup, trial: int, method: Method, thresholds_deg: Sequence[float], record_steps: bool = False
+) -> list[Outcome]:
+    """Trial `trial` of one method for several stop thresholds (degrees) in one pass → one outcome each.
 
     Up to its stop, a run with a looser threshold is the same run as with a tighter one (same stream, same
-    observations and choices), so each threshold's row is taken at the step where that threshold stops
-    the loop, and the rows equal those of separate runs (the wall times aside). A stopping step is timed
-    without the planning that only the still running thresholds need.
+    observations and choices), so each threshold's outcome is taken at the step where that threshold stops
+    the loop, and the outcomes equal those of separate runs (the wall times aside). A stopping step is timed
+    without the planning that only the still running thresholds need. The loop stops at the first step
+    where the most probable class has probability ≥ `trials.stop.class_probability` and its merged angular
+    standard deviation is ≤ the threshold, or after `trials.max_views` views.
     """
     cfg = setup.config
     rng = np.random.default_rng([cfg.seed, trial])
@@ -219,40 +150,31 @@ def run_trial_thresholds(
     estimator = setup.estimator(method, rng.spawn(1)[0])  # spawning draws nothing from the trial stream
     strategy = setup.strategy(method)
     ang = int(np.flatnonzero(cfg.periodic)[0])
-    lin = np.flatnonzero(~cfg.periodic)
     stop = cfg.trials.stop
     visits = np.zeros(cfg.viewpoints.ring.count)
     viewpoint = truth.start_viewpoint
     poses = setup.sensor.viewpoints
-    sequence, update_ms, plan_ms, steps = [], [], [], []
-    results: dict[int, tuple[dict, list[dict]]] = {}
+    sequence: list[int] = []
+    update_s: list[float] = []
+    plan_s: list[float] = []
+    steps: list[dict] = []
+    results: dict[int, Outcome] = {}
     pending = list(range(len(thresholds_deg)))
 
-    def finish(k: int, stopped_by: str) -> tuple[dict, list[dict]]:
-        """The row (and step rows) of threshold k, stopping after the current step."""
-        times = [u + p for u, p in zip(update_ms[:-1], plan_ms, strict=False)] + [update_ms[-1]]
+    def finish(k: int, stopped_by: str) -> Outcome:
+        """The outcome of threshold k, stopping after the current step."""
+        times = np.array([u + p for u, p in zip(update_s[:-1], plan_s, strict=False)] + [update_s[-1]])
         est_class, est_pose = estimator.pose_estimate()
-        p = estimator.class_probabilities
         _, covs = estimator.merged()
-        est_std = np.sqrt(np.diagonal(covs[est_class]))
-        row = {
-            "config": cfg.name, "config_hash": config_hash, "estimator": method.estimator,
-            "strategy": method.strategy, "planner": strategy.planner, "stop_angular_std_deg": thresholds_deg[k],
-            "trial": trial, "true_object": cfg.object_names[truth.object_index],
-            **dict(zip(_dim_columns(cfg, "true"), _to_output(cfg, truth.pose), strict=True)),
-            "est_object": cfg.object_names[est_class], "est_class_probability": float(p[est_class]),
-            **dict(zip(_dim_columns(cfg, "est"), _to_output(cfg, est_pose), strict=True)),
-            **dict(zip(_dim_columns(cfg, "est_std"), _to_output(cfg, est_std, is_std=True), strict=True)),
-            "class_correct": est_class == truth.object_index, "views": len(sequence),
-            "viewpoint_sequence": "-".join(map(str, sequence)),
-            "translational_error_m": float(np.linalg.norm(est_pose[lin] - truth.pose[lin])),
-            "angular_error_deg": float(np.rad2deg(np.abs(wrap_angle(est_pose[ang] - truth.pose[ang])))),
-            "stopped_by": stopped_by, "step_ms_median": float(np.median(times)), "step_ms_max": float(np.max(times)),
-        }
-        if not record_steps:
-            return row, []
-        threshold = thresholds_deg[k]
-        return row, [dict(s, stop_angular_std_deg=threshold, step_ms=t) for s, t in zip(steps, times, strict=True)]
+        return Outcome(
+            trial=trial, estimator=method.estimator, strategy=method.strategy, planner=strategy.planner,
+            threshold_deg=thresholds_deg[k], true_object=truth.object_index, true_pose=truth.pose,
+            est_object=est_class, est_class_probability=float(estimator.class_probabilities[est_class]),
+            est_pose=est_pose, est_std=np.sqrt(np.diagonal(covs[est_class])), sequence=tuple(sequence),
+            stopped_by=stopped_by, step_seconds=times,
+            steps=tuple(StepRecord(**s, seconds=float(t)) for s, t in zip(steps, times, strict=True))
+            if record_steps else (),
+        )  # fmt: skip
 
     for step in range(1, cfg.trials.max_views + 1):
         detected = setup.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
@@ -264,19 +186,13 @@ def run_trial_thresholds(
         best = int(np.argmax(p))
         means, covs = estimator.merged()
         std = np.sqrt(np.diagonal(covs[best]))
-        update_ms.append(1e3 * (time.perf_counter() - t0))
+        update_s.append(time.perf_counter() - t0)
         if record_steps:
             steps.append({
-                "config": cfg.name, "estimator": method.estimator, "strategy": method.strategy,
-                "planner": strategy.planner, "trial": trial, "step": step, "viewpoint": viewpoint,
-                "viewpoint_x": float(poses[viewpoint, 0]), "viewpoint_y": float(poses[viewpoint, 1]),
-                "viewpoint_heading_deg": float(np.rad2deg(poses[viewpoint, 2])),
-                "detected": ";".join(f for f, d in zip(cfg.feature_names, detected, strict=True) if d),
-                "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, p), strict=True))),
-                **dict(zip(_dim_columns(cfg, "mean"), _to_output(cfg, means[best]), strict=True)),
-                **dict(zip(_dim_columns(cfg, "std"), _to_output(cfg, std, is_std=True), strict=True)),
-                "entropy": estimator.entropy(), "posterior": json.dumps(estimator.posterior_record()),
-            })
+                "step": step, "viewpoint": viewpoint, "viewpoint_pose": poses[viewpoint], "detected": detected,
+                "class_probabilities": p, "mean": means[best], "std": std, "entropy": estimator.entropy(),
+                "posterior": estimator.posterior(),
+            })  # fmt: skip
         confident = p[best] >= stop.class_probability
         for k in list(pending):
             if confident and std[ang] <= np.deg2rad(thresholds_deg[k]):
@@ -290,5 +206,5 @@ def run_trial_thresholds(
             break
         t0 = time.perf_counter()
         viewpoint = strategy.choose(estimator, visits, viewpoint, rng)
-        plan_ms.append(1e3 * (time.perf_counter() - t0))
+        plan_s.append(time.perf_counter() - t0)
     return [results[k] for k in range(len(thresholds_deg))]

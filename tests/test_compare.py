@@ -11,6 +11,7 @@ import yaml
 
 from avp_cli.compare import MethodSpec, compare_methods, setup_for
 from avp_cli.config import load_config
+from avp_cli.records import rows
 from avp_cli.training import train_likelihoods
 from avp_cli.trials import TrialSetup, run_trial
 
@@ -28,6 +29,11 @@ def small(tmp_path_factory):
     path.write_text(yaml.safe_dump(d))
     cfg = load_config(path)
     return cfg, train_likelihoods(cfg)
+
+
+def _rows(setup, *args, **kw):
+    """(results row, steps rows) of `run_trial`."""
+    return rows(setup.config, run_trial(setup, *args, **kw))
 
 
 def test_compare_rows_have_the_documented_columns_and_reference(small):
@@ -52,7 +58,7 @@ def test_method_trials_are_deterministic_and_share_the_truth(small):
     spec = MethodSpec("particles", "mutual_information", 300)
 
     def run(spec):
-        return run_trial(setup_for(base, spec), 5, spec.method, 17.5, record_steps=True)
+        return _rows(setup_for(base, spec), 5, spec.method, 17.5, record_steps=True)
 
     (a, sa), (b, sb) = run(spec), run(spec)
     assert a["views"] == b["views"] and a["angular_error_deg"] == b["angular_error_deg"]

@@ -16,11 +16,17 @@ from avp_cli.estimators import GmmEstimator
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.planning import EntropyPlanner, RandomStrategy
 from avp_cli.planning.planned import estimated_posteriors, padded, predicted_detection_probability
+from avp_cli.records import rows
 from avp_cli.training import train_likelihoods
 from avp_cli.trials import Method, TrialSetup, run_trial, run_trial_thresholds
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIODIC = np.array([False, False, True])
+
+
+def _rows(setup, *args, **kw):
+    """(results row, steps rows) of `run_trial`."""
+    return rows(setup.config, run_trial(setup, *args, **kw))
 
 
 def random_table(rng, n_v=3, n_f=2, n_l=2, n_c=1, peak=0.4) -> LikelihoodTable:
@@ -152,31 +158,31 @@ def with_stop(setup, class_probability):
 
 def test_stop_rule_threshold_and_max_views(small_setup):
     setup = with_stop(small_setup, 0.5)
-    row, steps = run_trial(setup, 0, Method("gmm", "planned"), 360.0, record_steps=True)
+    row, steps = _rows(setup, 0, Method("gmm", "planned"), 360.0, record_steps=True)
     assert (row["views"], row["stopped_by"]) == (1, "threshold")  # any spread is below 360°
-    row, steps = run_trial(setup, 0, Method("gmm", "planned"), 0.01, record_steps=True)
+    row, steps = _rows(setup, 0, Method("gmm", "planned"), 0.01, record_steps=True)
     assert (row["views"], row["stopped_by"]) == (6, "max_views")
     assert [s["step"] for s in steps] == [1, 2, 3, 4, 5, 6]
     # It stops at the first step whose merged angular std is at or below the threshold, not before.
     stds = np.array([s["std_theta_deg"] for s in steps])
     k = next(i for i in range(1, len(stds)) if stds[i] < stds[:i].min())
-    row, _ = run_trial(setup, 0, Method("gmm", "planned"), (stds[k] + stds[:k].min()) / 2)
+    row, _ = _rows(setup, 0, Method("gmm", "planned"), (stds[k] + stds[:k].min()) / 2)
     assert (row["views"], row["stopped_by"]) == (k + 1, "threshold")
 
 
 def test_class_probability_gates_the_stop(small_setup):
     setup = with_stop(small_setup, 1.0)  # two classes: never certain, so only max_views can stop
-    row, _ = run_trial(setup, 1, Method("gmm", "random"), 360.0)
+    row, _ = _rows(setup, 1, Method("gmm", "random"), 360.0)
     assert (row["views"], row["stopped_by"]) == (6, "max_views")
 
 
 def test_paired_truth_and_viewpoint_sequence_start(small_setup):
     _, setup = small_setup
-    rows = [run_trial(setup, 4, Method("gmm", s), t)[0] for s in ("random", "planned") for t in (17.5, 27.5)]
+    rows = [_rows(setup, 4, Method("gmm", s), t)[0] for s in ("random", "planned") for t in (17.5, 27.5)]
     keys = ("true_object", "true_x", "true_y", "true_theta_deg")
     assert len({tuple(r[k] for k in keys) for r in rows}) == 1
     assert len({r["viewpoint_sequence"].split("-")[0] for r in rows}) == 1
-    other = run_trial(setup, 5, Method("gmm", "random"), 17.5)[0]
+    other = _rows(setup, 5, Method("gmm", "random"), 17.5)[0]
     assert other["true_x"] != rows[0]["true_x"]
 
 
@@ -185,9 +191,9 @@ def test_one_pass_over_thresholds_equals_separate_runs(small_setup, strategy):
     setup = with_stop(small_setup, 0.5)
     thresholds = [60.0, 10.0, 30.0]
     method = Method("gmm", strategy, "merged_upper_bound" if strategy == "planned" else "random")
-    together = run_trial_thresholds(setup, 3, method, thresholds, record_steps=True)
+    together = [rows(setup.config, o) for o in run_trial_thresholds(setup, 3, method, thresholds, record_steps=True)]
     for threshold, (row, steps) in zip(thresholds, together, strict=True):
-        alone, alone_steps = run_trial(setup, 3, method, threshold, record_steps=True)
+        alone, alone_steps = _rows(setup, 3, method, threshold, record_steps=True)
         timing = ("step_ms_median", "step_ms_max", "step_ms")
         assert {k: v for k, v in row.items() if k not in timing} == {
             k: v for k, v in alone.items() if k not in timing

@@ -23,9 +23,9 @@ from typer.testing import CliRunner
 from avp_cli import runner as rn
 from avp_cli.cli import app
 from avp_cli.config import load_config
+from avp_cli.records import TIMING_COLUMNS, result_columns, step_columns
 from avp_cli.report import RESULTS_COLUMNS, STEPS_COLUMNS, load_results, load_steps
 from avp_cli.training import train_likelihoods
-from avp_cli.trials import TIMING_COLUMNS, result_columns, step_columns
 
 ROOT = Path(__file__).resolve().parents[1]
 cli = CliRunner()

@@ -28,5 +28,5 @@ class Estimator(Protocol):
     def entropy(self) -> float:
         """The entropy bound (nats) of the current belief by the planner's criterion."""
 
-    def posterior_record(self) -> list[dict]:
-        """Per class {object, probability, weights, means, covariances} for the steps file."""
+    def posterior(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per class its normalized pose density as a mixture: (weights (K,), means (K, D), covariances (K, D, D))."""

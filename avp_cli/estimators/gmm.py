@@ -83,15 +83,6 @@ class GmmEstimator:
     def entropy(self) -> float:
         return self.belief.entropy(self.criterion)
 
-    def posterior_record(self) -> list[dict]:
-        p = self.belief.class_probabilities
-        return [
-            {
-                "object": name,
-                "probability": float(pc),
-                "weights": gm.normalized().weights.tolist(),
-                "means": gm.means.tolist(),
-                "covariances": gm.covariances.tolist(),
-            }
-            for name, pc, gm in zip(self.belief.names, p, self.belief.mixtures, strict=True)
-        ]
+    def posterior(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per class its normalized mixture: (weights (K,), means (K, D), covariances (K, D, D))."""
+        return [(gm.normalized().weights, gm.means, gm.covariances) for gm in self.belief.mixtures]

@@ -273,16 +273,7 @@ class ParticleEstimator:
                 h[c] = parzen_entropy(x, lw, self.kde_bandwidth(c, x.shape[0]), self.periodic)
         return float(class_term + (p * h).sum())
 
-    def posterior_record(self) -> list[dict]:
-        """Per class: its probability and the moment-matched Gaussian of its particles (one component)."""
+    def posterior(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per class the moment-matched Gaussian of its particles, as a one-component mixture."""
         mean, cov = self.merged()
-        return [
-            {
-                "object": name,
-                "probability": float(pc),
-                "weights": [1.0],
-                "means": [m.tolist()],
-                "covariances": [s.tolist()],
-            }
-            for name, pc, m, s in zip(self.names, self.class_probabilities, mean, cov, strict=True)
-        ]
+        return [(np.ones(1), m[None], s[None]) for m, s in zip(mean, cov, strict=True)]

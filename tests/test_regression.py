@@ -1,0 +1,46 @@
+"""Regression: 50 paired trials of `configs/octagon.yaml` reproduce the rows recorded before the restructuring.
+
+`tests/data/octagon_50_trials.csv` was written by `avp run-trials configs/octagon.yaml --trials 50
+--workers 2` with the code as it was before (see tests/data/README.md); every reproducible column must
+come out the same: exactly for the discrete ones, within 1e-9 for the floats.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from avp_cli.config import load_config
+from avp_cli.records import TIMING_COLUMNS
+from avp_cli.runner import run_trials
+from avp_cli.training import train_likelihoods
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORDED = ROOT / "tests" / "data" / "octagon_50_trials.csv"
+EXACT = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial", "true_object",
+         "est_object", "class_correct", "views", "viewpoint_sequence", "stopped_by"]  # fmt: skip
+KEY = ["strategy", "estimator", "planner", "stop_angular_std_deg", "trial"]
+
+
+@pytest.fixture(scope="module")
+def rerun(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("regression")
+    cfg = load_config(ROOT / "configs" / "octagon.yaml")
+    lik = tmp / "octagon.npz"
+    train_likelihoods(cfg).save(lik)
+    out = tmp / "octagon.csv"
+    run_trials(cfg, lik, config_path=ROOT / "configs" / "octagon.yaml", trials=50, workers=2, out=out)
+    return pd.read_csv(out).sort_values(KEY, ignore_index=True)
+
+
+def test_same_rows_as_before(rerun):
+    before = pd.read_csv(RECORDED).sort_values(KEY, ignore_index=True)
+    assert list(rerun.columns) == list(before.columns)
+    assert len(rerun) == len(before) == 200
+    pd.testing.assert_frame_equal(rerun[EXACT], before[EXACT])
+    floats = [c for c in before.columns if c not in EXACT and c not in TIMING_COLUMNS and c != "config_hash"]
+    assert len(floats) == 12  # true, est, est_std × (x, y, θ); class probability; two errors
+    np.testing.assert_allclose(rerun[floats].to_numpy(float), before[floats].to_numpy(float), rtol=0, atol=1e-9)
