@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from avp_cli.arrays import wrap_angle
 from avp_cli.config import Config
-from avp_cli.mixture import wrap_angle
 
 #: Columns that hold wall times: they differ between runs; everything else is reproducible.
 TIMING_COLUMNS = ("step_ms_median", "step_ms_max", "step_ms")

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from avp_cli.arrays import wrap_angle
 from avp_cli.belief import Belief
 from avp_cli.config import Config
 from avp_cli.entropy import BATCHED_CRITERIA
