@@ -23,6 +23,10 @@ PRODUCT_SHIFTS = 1
 PDF_SHIFTS = 2
 #: A shifted copy in a product is dropped when its weight is below this share of the heaviest component's.
 NEGLIGIBLE_COPY = 1e-12
+#: Orders and choices among log-weights or squared distances compare them rounded to 1/TIE_SCALE, ties
+#: going to the lower index: values equal up to rounding noise (e.g. the mirror images of a symmetric
+#: prior, whose last bits depend on the libm) then give the same choices on every backend.
+TIE_SCALE = 1e9
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
@@ -60,6 +64,27 @@ def logsumexp(a: np.ndarray, axis=None, keepdims: bool = False) -> np.ndarray:
     with np.errstate(divide="ignore"):
         out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
     return out if keepdims else (np.squeeze(out, axis=axis) if axis is not None else out.reshape(()))[()]
+
+
+def tie_key(x: np.ndarray) -> np.ndarray:
+    """x (...) rounded to the grid 1/TIE_SCALE (as floats): the sort key of tie-robust orders."""
+    return np.rint(np.asarray(x, dtype=float) * TIE_SCALE)
+
+
+def descending_order(x: np.ndarray) -> np.ndarray:
+    """Indices (N,) sorting x (N,) by decreasing `tie_key`, ties (after rounding) in index order."""
+    return np.argsort(-tie_key(x), kind="stable")
+
+
+def top_indices(x: np.ndarray, k: int) -> np.ndarray:
+    """Indices (..., k), ascending, of the k largest of x (..., N) along the last axis by `tie_key`, ties
+    after rounding going to the lower index: a deterministic, tie-robust `argpartition`."""
+    return np.sort(np.argsort(-tie_key(x), axis=-1, kind="stable")[..., :k], axis=-1)
+
+
+def nearest(d2: np.ndarray) -> np.ndarray:
+    """Row index (N,) of the smallest `tie_key` in each column of d2 (G, N), the first on ties."""
+    return np.argmin(tie_key(d2), axis=0)
 
 
 def shift_grid(periodic: np.ndarray, n: int) -> np.ndarray:

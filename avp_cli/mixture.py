@@ -17,11 +17,13 @@ from avp_cli.arrays import (
     NEGLIGIBLE_COPY,
     PDF_SHIFTS,
     PRODUCT_SHIFTS,
+    descending_order,
     inv_logdet,
     logsumexp,
     matvec,
     merge_groups,
     merged_moments,
+    nearest,
     product,
     shift_grid,
     symmetrize,
@@ -240,6 +242,8 @@ class GaussianMixture:
     def reduced(self, max_components: int, prune_below: float = 1e-4, merge_distance: float = 0.5) -> GaussianMixture:
         """Prune → merge → cap, preserving the total weight (Salmond's Mahalanobis-gate reduction).
 
+        Orders and nearest leaders compare weights and distances rounded to 1/TIE_SCALE (see `tie_key`).
+
         1. Prune: drop components whose weight is below `prune_below` × total weight (the heaviest stays);
            the survivors are rescaled to the original total.
         2. Merge: in order of decreasing weight, the heaviest unassigned component leads a group of every
@@ -257,7 +261,7 @@ class GaussianMixture:
             return self
         keep = lw >= total + np.log(prune_below) if prune_below > 0 else np.isfinite(lw)
         keep[np.argmax(lw)] = True
-        order = np.flatnonzero(keep)[np.argsort(-lw[keep], kind="stable")]
+        order = np.flatnonzero(keep)[descending_order(lw[keep])]
         lw, m, c = lw[order], m[order], c[order]
         lw = lw + (total - logsumexp(lw))
         k = lw.size
@@ -285,7 +289,7 @@ class GaussianMixture:
             free &= ~members
         leaders = np.asarray(leaders)
         if free.any():
-            group[free] = np.argmin(np.stack(rows)[:, free], axis=0)
+            group[free] = nearest(np.stack(rows)[:, free])
         return GaussianMixture.from_log_weights(*merge_groups(lw, m, c, p, group, leaders), p)
 
     # -- sampling and point estimates ---------------------------------------------------------

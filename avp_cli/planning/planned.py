@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp, merged_moments, pair_evidence, pair_posterior, shift_grid
+from avp_cli.arrays import logsumexp, merged_moments, pair_evidence, pair_posterior, shift_grid, top_indices
 from avp_cli.belief import Belief
 from avp_cli.entropy import BATCHED_CRITERIA, gaussian_entropy
 from avp_cli.likelihood import LikelihoodTable
@@ -86,7 +86,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
             floor_lw = x_lw + np.log(table.floor[f])[:, None, None]
         all_lw = np.concatenate([floor_lw, prod_lw.reshape(*x_lw.shape[:2], -1)], axis=-1)
         keep = min(cap, all_lw.shape[-1])
-        top = np.argpartition(-all_lw, keep - 1, axis=-1)[..., :keep]  # (A, C, keep)
+        top = top_indices(all_lw, keep)  # (A, C, keep)
         new_lw = np.take_along_axis(all_lw, top, axis=-1)
         is_prod = top >= n_m
         p = np.where(is_prod, top - n_m, 0)
