@@ -27,6 +27,7 @@ from avp_cli.arrays import (
     product,
     shift_grid,
     symmetrize,
+    tie_key,
     wrap_diff,
     wrap_point,
 )
@@ -308,13 +309,13 @@ class GaussianMixture:
         Each step is Newton's on log p where its Hessian is negative definite (quadratic convergence near
         a maximum), else the fixed-point step x ← (Σ_k r_k Σ_k⁻¹)⁻¹ Σ_k r_k Σ_k⁻¹ μ_k with responsibilities
         r_k(x) (Carreira-Perpiñán 2000), an ascent step everywhere; means are aligned to the nearest 2π-copy
-        of x. The converged point with the highest pdf wins.
+        of x. The converged point with the highest pdf wins (compared by `tie_key`, the first on ties).
         """
         p = self._periodic
         dim = self.dim
         inv, logdet = inv_logdet(self._covariances)  # (K, D, D)
         base = self._log_weights - 0.5 * logdet  # log peak height of each component
-        order = np.argsort(-base, kind="stable")[:starts]
+        order = descending_order(base)[:starts]
         x = self._means[order].copy()  # (S, D)
         active = np.ones(len(x), dtype=bool)
         inv_flat = inv.reshape(-1, dim * dim)
@@ -339,7 +340,7 @@ class GaussianMixture:
             active[np.flatnonzero(active)[~moving]] = False
             if not active.any():
                 break
-        return x[int(np.argmax(self.logpdf(x)))]
+        return x[int(np.argmax(tie_key(self.logpdf(x))))]
 
 
 def _as_periodic(periodic, dim: int) -> np.ndarray:

@@ -1,0 +1,240 @@
+"""One filter step, the planner's scores, merged moments and the mode on either backend.
+
+`numba` runs the compiled kernels of `avp_cli.kernels`; `numpy` runs the reference implementation
+(`Belief.update` + `GaussianMixture.reduced`, `planning.planned`, `arrays.merged_moments`,
+`GaussianMixture.mode`). Both take and return a `BeliefArrays` (the belief as padded arrays) and agree
+to rounding (≤ 1e-12); what the kernels do not cover (criteria other than the merged upper bound) runs
+on numpy with a one-line note (a `BackendNote` warning, shown once per message).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from avp_cli.arrays import PDF_SHIFTS, PRODUCT_SHIFTS, merged_moments, shift_grid
+from avp_cli.belief import Belief, FeatureLikelihood
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.mixture import GaussianMixture
+
+BACKENDS = ("numba", "numpy")
+#: The criteria `planner_scores` computes with a kernel.
+KERNEL_CRITERIA = ("merged_upper_bound",)
+
+
+class BackendNote(UserWarning):
+    """A computation asked of the numba backend runs on numpy instead."""
+
+
+def note(message: str) -> None:
+    warnings.warn(message, BackendNote, stacklevel=3)
+
+
+@dataclass(frozen=True)
+class BeliefArrays:
+    """A normalized belief as padded arrays; components 0..counts[c]−1 of class c are used.
+
+    log_weights (C, K) joint log P(class, φ) weights (−inf pads), means (C, K, D) (periodic dims in
+    [0, 2π)), covariances (C, K, D, D) (identity pads), counts (C,) int64, log_totals (C,) the classes'
+    log total weights, periodic (D,) bool, names (C,).
+    """
+
+    log_weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    counts: np.ndarray
+    log_totals: np.ndarray
+    periodic: np.ndarray
+    names: tuple[str, ...]
+
+    @classmethod
+    def from_belief(cls, belief: Belief) -> BeliefArrays:
+        counts = np.array([gm.n_components for gm in belief.mixtures], dtype=np.int64)
+        dim, n_c, k = belief.mixtures[0].dim, belief.n_classes, max(1, int(counts.max()))
+        lw = np.full((n_c, k), -np.inf)
+        m = np.zeros((n_c, k, dim))
+        c = np.zeros((n_c, k, dim, dim))
+        c[:] = np.eye(dim)
+        for i, gm in enumerate(belief.mixtures):
+            n = gm.n_components
+            lw[i, :n], m[i, :n], c[i, :n] = gm.log_weights, gm.means, gm.covariances
+        totals = np.array([gm.log_total_weight for gm in belief.mixtures])
+        return cls(lw, m, c, counts, totals, belief.periodic.copy(), belief.names)
+
+    def to_belief(self) -> Belief:
+        return Belief([self.mixture(i) for i in range(len(self.names))], self.names)
+
+    def mixture(self, c: int) -> GaussianMixture:
+        """Class c's mixture (its weights are joint class × pose weights)."""
+        n = int(self.counts[c])
+        return GaussianMixture.from_log_weights(
+            self.log_weights[c, :n], self.means[c, :n], self.covariances[c, :n], self.periodic
+        )
+
+    @property
+    def class_probabilities(self) -> np.ndarray:
+        """(C,) P(class), as `Belief.class_probabilities`."""
+        lt = [float(v) for v in self.log_totals]
+        top = max(lt)
+        log_sum = top + math.log(sum(math.exp(v - top) for v in lt))
+        return np.exp(self.log_totals - log_sum)
+
+
+@dataclass(frozen=True)
+class _Table:
+    """A `LikelihoodTable`'s arrays as the kernels take them (C-contiguous, writable, float64)."""
+
+    log_weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    floor: np.ndarray
+    log_floor: np.ndarray
+    pidx: np.ndarray
+    product_shifts: np.ndarray  # (S, P)
+    pdf_shifts: np.ndarray  # (S', P)
+
+
+_TABLES: dict[int, tuple[LikelihoodTable, _Table]] = {}
+
+
+def _kernel_table(table: LikelihoodTable) -> _Table:
+    """The kernels' view of `table`, built once per table (the entry keeps the table alive, so its id
+    cannot be reused; at most 8 are kept)."""
+    hit = _TABLES.get(id(table))
+    if hit is not None and hit[0] is table:
+        return hit[1]
+    pidx = np.flatnonzero(table.periodic).astype(np.int64)
+    with np.errstate(divide="ignore"):
+        log_floor = np.log(table.floor)
+    arrays = _Table(
+        *(np.array(a, dtype=float, order="C") for a in (table.log_weights, table.means, table.covariances)),
+        floor=np.array(table.floor, dtype=float),
+        log_floor=np.array(log_floor, dtype=float),
+        pidx=pidx,
+        product_shifts=np.array(shift_grid(table.periodic, PRODUCT_SHIFTS)[:, pidx], order="C"),
+        pdf_shifts=np.array(shift_grid(table.periodic, PDF_SHIFTS)[:, pidx], order="C"),
+    )
+    if len(_TABLES) >= 8:
+        _TABLES.pop(next(iter(_TABLES)))
+    _TABLES[id(table)] = (table, arrays)
+    return arrays
+
+
+def _check(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r} (known: {', '.join(BACKENDS)})")
+
+
+def _belief_args(state: BeliefArrays):
+    return (
+        np.ascontiguousarray(state.log_weights, dtype=float),
+        np.ascontiguousarray(state.means, dtype=float),
+        np.ascontiguousarray(state.covariances, dtype=float),
+        np.ascontiguousarray(state.counts, dtype=np.int64),
+    )
+
+
+def gmm_update(
+    state: BeliefArrays,
+    table: LikelihoodTable,
+    viewpoint: int,
+    detected: np.ndarray,
+    reduction: tuple[int, float, float],
+    backend: str = "numba",
+) -> BeliefArrays:
+    """The belief after multiplying in the likelihood of each detected feature (detected (F,) bool) seen
+    from `viewpoint`, reduced after each product (reduction = (max_components, prune_below,
+    merge_distance), see `GaussianMixture.reduced`): `GmmEstimator.update`."""
+    _check(backend)
+    features = np.flatnonzero(detected).astype(np.int64)
+    if features.size == 0:
+        return state
+    max_components, prune_below, merge_distance = reduction
+    if backend == "numpy":
+        belief = state.to_belief()
+        for f in features:
+            likelihoods = [FeatureLikelihood(float(table.floor[f]), table.mixture(c, viewpoint, int(f)))
+                           for c in range(len(state.names))]  # fmt: skip
+            belief, _ = belief.update(likelihoods)
+            belief = belief.reduced(max_components, prune_below, merge_distance)
+        return BeliefArrays.from_belief(belief)
+    from avp_cli import kernels
+
+    t = _kernel_table(table)
+    log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
+    lw, m, c, counts, totals = kernels.gmm_update(
+        *_belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
+        t.covariances, t.log_floor, int(viewpoint), features, t.pidx, t.product_shifts, int(max_components),
+        log_prune, float(merge_distance**2),
+    )  # fmt: skip
+    return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
+
+
+def planner_scores(
+    state: BeliefArrays,
+    table: LikelihoodTable,
+    cap: int,
+    criterion: str = "merged_upper_bound",
+    backend: str = "numba",
+) -> tuple[np.ndarray, np.ndarray]:
+    """`EntropyPlanner.scores`: (entropy bound (V,) of each candidate's estimated posterior, estimated
+    observations (V, F) bool), components capped at `cap` per class between features."""
+    _check(backend)
+    if backend == "numba" and criterion not in KERNEL_CRITERIA:
+        note(f"numba backend: no kernel for criterion {criterion!r}; its scores run on numpy")
+        backend = "numpy"
+    if backend == "numpy":
+        from avp_cli.planning.planned import estimated_posteriors, mixed_state_entropy
+        from avp_cli.planning.planned import predicted_detection_probability as predicted
+
+        lw, m, c = state.log_weights, state.means, state.covariances
+        probability, pairs = predicted(lw, m, c, table)
+        detected = probability >= 0.5
+        post = estimated_posteriors(lw, m, c, table, detected, cap, pairs)
+        return mixed_state_entropy(*post, table.periodic, criterion), detected
+    from avp_cli import kernels
+
+    t = _kernel_table(table)
+    return kernels.planner_scores(
+        *_belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
+        t.product_shifts, int(cap),
+    )  # fmt: skip
+
+
+def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.ndarray]:
+    """Per-class merged mean (C, D) and covariance (C, D, D) (eq. 9), as `Belief.merged`."""
+    _check(backend)
+    if backend == "numpy":
+        out = [merged_moments(gm.log_weights, gm.means, gm.covariances, gm.periodic)
+               for gm in map(state.mixture, range(len(state.names)))]  # fmt: skip
+        return np.array([o[1] for o in out]), np.array([o[2] for o in out])
+    from avp_cli import kernels
+
+    pidx = np.flatnonzero(state.periodic).astype(np.int64)
+    _, means, covs = kernels.merged_moments(*_belief_args(state), pidx)
+    return means, covs
+
+
+def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 100, tol: float = 1e-9,
+         starts: int = 8) -> np.ndarray:  # fmt: skip
+    """The global maximum (D,) of class c's mixture (see `GaussianMixture.mode`)."""
+    _check(backend)
+    if backend == "numpy":
+        return state.mixture(c).mode(iterations, tol, starts)
+    from avp_cli import kernels
+
+    lw, m, cov, counts = _belief_args(state)
+    n = int(counts[c])
+    pidx = np.flatnonzero(state.periodic).astype(np.int64)
+    pdf = np.array(shift_grid(state.periodic, PDF_SHIFTS)[:, pidx], order="C")
+    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, pdf, int(iterations),
+                        float(tol), int(starts))  # fmt: skip
+
+
+def pose_estimate(state: BeliefArrays, backend: str = "numba") -> tuple[int, np.ndarray]:
+    """(most probable class, mode (D,) of its mixture), as `Belief.pose_estimate`."""
+    c = int(np.argmax(state.class_probabilities))
+    return c, mode(state, c, backend)

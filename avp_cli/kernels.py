@@ -1,0 +1,770 @@
+"""Compiled (numba) kernels of one filter step and of the planner's scores, over padded arrays.
+
+Each kernel mirrors a numpy reference, which stays the readable definition and the tests' oracle:
+`gmm_update` is `Belief.update` + `GaussianMixture.reduced` for each detected feature (eq. 1–9, as
+`GmmEstimator.update`), `planner_scores` is `planning.planned` (predicted detection probabilities,
+estimated posteriors with the `cap` truncation, H(class) + Σ P(c)·h_c with the merged upper bound,
+eq. 2, 5, 12), `merged_moments` is `arrays.merged_moments` (eq. 9), `mode` is `GaussianMixture.mode`.
+They agree to rounding (≤ 1e-12): sums run in numpy's order where that order is fixed (pairwise sums),
+but numpy's SIMD exp/log and BLAS products differ from libm in the last bits, so every discrete choice
+compares rounded values (`arrays.tie_key`) exactly as the reference does.
+
+Arrays: a belief is log-weights (C, K), means (C, K, D), covariances (C, K, D, D) and counts (C,)
+(components 0..counts[c]−1 of class c are used, the rest is padding); the likelihoods are the
+`LikelihoodTable` arrays; periodic dims come as their indices pidx (P,) and 2π-shift grids ks (S, P)
+(`arrays.shift_grid` restricted to pidx). `@njit(cache=True)`; no fastmath (the −inf pads need IEEE
+semantics), no parallel (results must not depend on the worker count). `warm_up` compiles or loads them.
+This module is long because each kernel needs its small linear-algebra helpers inlined to be fast.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from avp_cli.arrays import LOG_2PI, NEGLIGIBLE_COPY, TIE_SCALE, TWO_PI
+
+_INV_2PI = 1.0 / TWO_PI
+_LOG_NEGLIGIBLE = float(np.log(NEGLIGIBLE_COPY))
+_LOG_2PI_E = LOG_2PI + 1.0
+
+
+# ---- scalar helpers ---------------------------------------------------------------------------------
+@njit(cache=True)
+def _wrap_angle(a):
+    return a - TWO_PI * np.rint(a * _INV_2PI)
+
+
+@njit(cache=True)
+def _wrap_point(a):
+    a = a - TWO_PI * np.floor(a * _INV_2PI)
+    return 0.0 if a >= TWO_PI else a
+
+
+@njit(cache=True)
+def _tie_key(x):
+    return np.rint(x * TIE_SCALE)
+
+
+@njit(cache=True)
+def _psum(x, n):
+    """Σ x[:n] in numpy's pairwise order (what np.sum does along a contiguous axis)."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += x[i]
+        return res
+    if n <= 128:
+        r = x[:8].copy()
+        i = 8
+        while i < n - n % 8:
+            for j in range(8):
+                r[j] += x[i + j]
+            i += 8
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        while i < n:
+            res += x[i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _psum(x, n2) + _psum(x[n2:], n - n2)
+
+
+@njit(cache=True)
+def _lse(x, n):
+    """log Σ exp(x[:n]) as `arrays.logsumexp`: −inf when empty or all −inf."""
+    mx = -np.inf
+    for i in range(n):
+        if x[i] > mx:
+            mx = x[i]
+    if not np.isfinite(mx):
+        mx = 0.0
+    buf = np.empty(n)
+    for i in range(n):
+        buf[i] = np.exp(x[i] - mx)
+    return np.log(_psum(buf, n)) + mx
+
+
+@njit(cache=True)
+def _log_sum(v, n):
+    """log Σ exp(v[:n]) of a few class totals as `belief._log_sum` (sequential)."""
+    top = -np.inf
+    for i in range(n):
+        top = max(top, v[i])
+    if not np.isfinite(top):
+        return top
+    s = 0.0
+    for i in range(n):
+        s += np.exp(v[i] - top)
+    return top + np.log(s)
+
+
+# ---- small matrices ---------------------------------------------------------------------------------
+@njit(cache=True)
+def _cholesky(a, low):
+    """Lower Cholesky factor of a (D, D) into low; False if a is not positive definite."""
+    d = a.shape[0]
+    for j in range(d):
+        v = a[j, j]
+        for k in range(j):
+            v -= low[j, k] * low[j, k]
+        if not v > 0.0:
+            return False
+        low[j, j] = np.sqrt(v)
+        for i in range(j + 1, d):
+            u = a[i, j]
+            for k in range(j):
+                u -= low[i, k] * low[j, k]
+            low[i, j] = u / low[j, j]
+        for i in range(j):
+            low[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _cholesky_solve(low, b, out):
+    """out = (L Lᵀ)⁻¹ b."""
+    d = b.shape[0]
+    for i in range(d):
+        u = b[i]
+        for k in range(i):
+            u -= low[i, k] * out[k]
+        out[i] = u / low[i, i]
+    for i in range(d - 1, -1, -1):
+        u = out[i]
+        for k in range(i + 1, d):
+            u -= low[k, i] * out[k]
+        out[i] = u / low[i, i]
+
+
+@njit(cache=True)
+def _inv_logdet(s, inv):
+    """Inverse of a symmetric positive-definite s (D, D) into inv; returns log det s (`arrays.inv_logdet`:
+    cofactors up to D = 3, Cholesky above)."""
+    d = s.shape[0]
+    if d == 1:
+        inv[0, 0] = 1.0 / s[0, 0]
+        return np.log(s[0, 0])
+    if d == 2:
+        a, b, c = s[0, 0], s[0, 1], s[1, 1]
+        det = a * c - b * b
+        inv[0, 0] = c / det
+        inv[0, 1] = -b / det
+        inv[1, 0] = -b / det
+        inv[1, 1] = a / det
+        return np.log(det)
+    if d == 3:
+        a, b, c, e, f, i = s[0, 0], s[0, 1], s[0, 2], s[1, 1], s[1, 2], s[2, 2]
+        A = e * i - f * f
+        B = c * f - b * i
+        C = b * f - c * e
+        E = a * i - c * c
+        F = b * c - a * f
+        Ii = a * e - b * b
+        det = a * A + b * B + c * C
+        inv[0, 0], inv[0, 1], inv[0, 2] = A / det, B / det, C / det
+        inv[1, 0], inv[1, 1], inv[1, 2] = B / det, E / det, F / det
+        inv[2, 0], inv[2, 1], inv[2, 2] = C / det, F / det, Ii / det
+        return np.log(det)
+    low = np.zeros((d, d))
+    if not _cholesky(s, low):
+        inv[:, :] = np.nan
+        return np.nan
+    e = np.zeros(d)
+    col = np.empty(d)
+    logdet = 0.0
+    for j in range(d):
+        logdet += 2.0 * np.log(low[j, j])
+        e[:] = 0.0
+        e[j] = 1.0
+        _cholesky_solve(low, e, col)
+        inv[:, j] = col
+    return logdet
+
+
+@njit(cache=True)
+def _matvec(a, v, out):
+    """out = a v, summed over j in order (`arrays.matvec`)."""
+    d = v.shape[0]
+    for i in range(d):
+        u = a[i, 0] * v[0]
+        for j in range(1, d):
+            u = u + a[i, j] * v[j]
+        out[i] = u
+    return out
+
+
+@njit(cache=True)
+def _quad(a, v, tmp):
+    """vᵀ a v as (v * matvec(a, v)).sum()."""
+    _matvec(a, v, tmp)
+    q = 0.0
+    for i in range(v.shape[0]):
+        q += v[i] * tmp[i]
+    return q
+
+
+@njit(cache=True)
+def _posterior(m1, c1, inv, dd, pidx, mean, cov):
+    """`arrays.pair_posterior` for one pair: mean (D,) and covariance (D, D) of N(m1, c1)·N(m1 + dd, ·)."""
+    d = m1.shape[0]
+    gain = np.empty((d, d))
+    for i in range(d):
+        for k in range(d):
+            u = c1[i, 0] * inv[0, k]
+            for j in range(1, d):
+                u = u + c1[i, j] * inv[j, k]
+            gain[i, k] = u
+    _matvec(gain, dd, mean)
+    for i in range(d):
+        mean[i] = m1[i] + mean[i]
+    for p in pidx:
+        mean[p] = _wrap_point(mean[p])
+    _covariance_update(gain, c1, cov)
+    return gain
+
+
+@njit(cache=True)
+def _covariance_update(gain, c1, cov):
+    """cov = sym(c1 − gain c1)."""
+    d = c1.shape[0]
+    for i in range(d):
+        for k in range(d):
+            u = gain[i, 0] * c1[0, k]
+            for j in range(1, d):
+                u = u + gain[i, j] * c1[j, k]
+            cov[i, k] = c1[i, k] - u
+    for i in range(d):
+        for k in range(i + 1, d):
+            s = 0.5 * (cov[i, k] + cov[k, i])
+            cov[i, k] = s
+            cov[k, i] = s
+        cov[i, i] = 0.5 * (cov[i, i] + cov[i, i])
+
+
+@njit(cache=True)
+def _evidence(m1, c1, m2, c2, pidx, ks, inv, d, log_n, tmp):
+    """`arrays.pair_evidence` for one pair: log-overlaps log_n (S,) of the 2π-copies, (c1+c2)⁻¹ into inv,
+    aligned difference m2 − m1 into d."""
+    dim = m1.shape[0]
+    s = np.empty((dim, dim))
+    for i in range(dim):
+        d[i] = m2[i] - m1[i]
+        for j in range(dim):
+            s[i, j] = c1[i, j] + c2[i, j]
+    for p in pidx:
+        d[p] = _wrap_angle(d[p])
+    logdet = _inv_logdet(s, inv)
+    maha = _quad(inv, d, tmp)  # tmp = inv d
+    base = -0.5 * (dim * LOG_2PI + logdet)
+    n_p = pidx.shape[0]
+    for k in range(ks.shape[0]):
+        cross = 0.0
+        quad = 0.0
+        for a in range(n_p):
+            cross += tmp[pidx[a]] * ks[k, a]
+            for b in range(n_p):
+                quad += inv[pidx[a], pidx[b]] * (ks[k, a] * ks[k, b])
+        log_n[k] = base - 0.5 * (maha + 2.0 * cross + quad)
+
+
+@njit(cache=True)
+def _moments(lw, m, c, n, pidx, mean, cov):
+    """`arrays.merged_moments` of one mixture (n components): mean (D,), covariance (D, D) about the
+    weighted circular mean; returns the total log-weight."""
+    dim = m.shape[1]
+    ref = np.zeros(dim)
+    if pidx.shape[0]:
+        mx = -np.inf
+        for k in range(n):
+            mx = max(mx, lw[k])
+        for p in pidx:
+            sn = 0.0
+            cs = 0.0
+            for k in range(n):
+                w = np.exp(lw[k] - mx)
+                sn += w * np.sin(m[k, p])
+                cs += w * np.cos(m[k, p])
+            ref[p] = np.arctan2(sn, cs)
+    total = _lse(lw, n)
+    w = np.empty(n)
+    dev = np.empty((n, dim))
+    shift = np.zeros(dim)
+    for k in range(n):
+        w[k] = np.exp(lw[k] - total)
+        for i in range(dim):
+            dev[k, i] = m[k, i] - ref[i]
+        for p in pidx:
+            dev[k, p] = _wrap_angle(dev[k, p])
+        for i in range(dim):
+            shift[i] += w[k] * dev[k, i]
+    for i in range(dim):
+        for j in range(dim):
+            a = 0.0
+            b = 0.0
+            for k in range(n):
+                a += (w[k] * (dev[k, i] - shift[i])) * (dev[k, j] - shift[j])
+                b += w[k] * c[k, i, j]
+            cov[i, j] = a + b
+    for i in range(dim):
+        mean[i] = ref[i] + shift[i]
+        for j in range(i + 1, dim):
+            s = 0.5 * (cov[i, j] + cov[j, i])
+            cov[i, j] = s
+            cov[j, i] = s
+        cov[i, i] = 0.5 * (cov[i, i] + cov[i, i])
+    for p in pidx:
+        mean[p] = _wrap_point(mean[p])
+    return total
+
+
+@njit(cache=True)
+def merged_moments(lw, m, c, counts, pidx):
+    """Eq. 9 per class of a padded belief → totals (C,), means (C, D), covariances (C, D, D)."""
+    n_c, dim = lw.shape[0], m.shape[2]
+    totals = np.empty(n_c)
+    means = np.empty((n_c, dim))
+    covs = np.empty((n_c, dim, dim))
+    for i in range(n_c):
+        totals[i] = _moments(lw[i], m[i], c[i], counts[i], pidx, means[i], covs[i])
+    return totals, means, covs
+
+
+# ---- the filter step --------------------------------------------------------------------------------
+@njit(cache=True)
+def _distance2(m_from, inv, m_to, pidx, d, tmp):
+    for i in range(m_from.shape[0]):
+        d[i] = m_to[i] - m_from[i]
+    for p in pidx:
+        d[p] = _wrap_angle(d[p])
+    return _quad(inv, d, tmp)
+
+
+@njit(cache=True)
+def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx, o_lw, o_m, o_c):
+    """`GaussianMixture.reduced` of one class (n parts) into o_*; returns the number of components.
+
+    log_prune = log(prune_below), −inf for prune_below = 0 (then only −inf weights are dropped)."""
+    dim = m.shape[1]
+    if n == 0 or not np.isfinite(total):
+        g = min(n, o_lw.shape[0])
+        o_lw[:g], o_m[:g], o_c[:g] = lw[:g], m[:g], c[:g]
+        return g
+    top = 0
+    for i in range(1, n):
+        if lw[i] > lw[top]:
+            top = i
+    prune = np.isfinite(log_prune)
+    threshold = total + log_prune
+    idx = np.empty(n, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        if i == top or (lw[i] >= threshold if prune else np.isfinite(lw[i])):
+            idx[k] = i
+            k += 1
+    keys = np.empty(k)
+    for i in range(k):
+        keys[i] = -_tie_key(lw[idx[i]])
+    sel = idx[:k][np.argsort(keys, kind="mergesort")]
+    s_lw, s_m, s_c = lw[sel], m[sel], c[sel]
+    adjust = total - _lse(s_lw, k)
+    for i in range(k):
+        s_lw[i] = s_lw[i] + adjust
+    inv = np.empty((k, dim, dim))
+    for i in range(k):
+        _inv_logdet(s_c[i], inv[i])
+    group = np.full(k, -1, dtype=np.int64)
+    leaders = np.empty(max_components, dtype=np.int64)
+    rows = np.empty((max_components, k))
+    d, tmp = np.empty(dim), np.empty(dim)
+    n_groups, n_free, first_free = 0, k, 0
+    while n_groups < max_components and n_free > 0:
+        while group[first_free] >= 0:
+            first_free += 1
+        leader = first_free
+        for j in range(k):
+            rows[n_groups, j] = _distance2(s_m[leader], inv[leader], s_m[j], pidx, d, tmp)
+        for j in range(k):
+            if group[j] < 0 and (j == leader or rows[n_groups, j] <= merge_distance2):
+                group[j] = n_groups
+                n_free -= 1
+        leaders[n_groups] = leader
+        n_groups += 1
+    if n_free > 0:
+        for j in range(k):
+            if group[j] < 0:
+                best, best_key = 0, _tie_key(rows[0, j])
+                for g in range(1, n_groups):
+                    key = _tie_key(rows[g, j])
+                    if key < best_key:
+                        best, best_key = g, key
+                group[j] = best
+    # merge each group about its leader (`arrays.merge_groups`)
+    rel = np.empty(k)
+    dev = np.empty((k, dim))
+    for g in range(n_groups):
+        lead = leaders[g]
+        for j in range(k):
+            rel[j] = np.exp(s_lw[j] - s_lw[lead]) if group[j] == g else 0.0
+        sums = _psum(rel, k)
+        o_lw[g] = s_lw[lead] + np.log(sums)
+        shift = np.zeros(dim)
+        for j in range(k):
+            if group[j] == g:
+                for i in range(dim):
+                    dev[j, i] = s_m[j, i] - s_m[lead, i]
+                for p in pidx:
+                    dev[j, p] = _wrap_angle(dev[j, p])
+                w = rel[j] / sums
+                for i in range(dim):
+                    shift[i] += w * dev[j, i]
+        cov = o_c[g]
+        cov[:, :] = 0.0
+        for j in range(k):
+            if group[j] == g:
+                w = rel[j] / sums
+                for a in range(dim):
+                    for b in range(dim):
+                        cov[a, b] += w * (s_c[j, a, b] + (dev[j, a] - shift[a]) * (dev[j, b] - shift[b]))
+        for a in range(dim):
+            o_m[g, a] = s_m[lead, a] + shift[a]
+            for b in range(a + 1, dim):
+                s = 0.5 * (cov[a, b] + cov[b, a])
+                cov[a, b] = s
+                cov[b, a] = s
+            cov[a, a] = 0.5 * (cov[a, a] + cov[a, a])
+        for p in pidx:
+            o_m[g, p] = _wrap_point(o_m[g, p])
+    return n_groups
+
+
+@njit(cache=True)
+def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, pidx, ks, max_components, log_prune, md2):
+    """One feature's `Belief.update` then `Belief.reduced`; t_* are the (C, L, …) likelihoods of the feature,
+    log_floor the log of its false-positive floor (−inf: no floor term)."""
+    n_c, k_max, dim = lw.shape[0], lw.shape[1], m.shape[2]
+    n_l, n_s = t_lw.shape[1], ks.shape[0]
+    size = k_max * (1 + n_l * n_s)
+    p_lw = np.full((n_c, size), -np.inf)
+    p_m = np.zeros((n_c, size, dim))
+    p_c = np.zeros((n_c, size, dim, dim))
+    p_n = np.zeros(n_c, dtype=np.int64)
+    totals = np.empty(n_c)
+    inv, d, tmp = np.empty((dim, dim)), np.empty(dim), np.empty(dim)
+    log_n = np.empty(n_s)
+    for cls in range(n_c):
+        n, j = counts[cls], 0
+        if np.isfinite(log_floor):
+            for k in range(n):
+                p_lw[cls, j] = lw[cls, k] + log_floor
+                p_m[cls, j] = m[cls, k]
+                p_c[cls, j] = c[cls, k]
+                j += 1
+        start = j
+        for k in range(n):
+            for lc in range(n_l):
+                if not np.isfinite(t_lw[cls, lc]):
+                    continue
+                _evidence(m[cls, k], c[cls, k], t_m[cls, lc], t_c[cls, lc], pidx, ks, inv, d, log_n, tmp)
+                gain = _posterior(m[cls, k], c[cls, k], inv, d, pidx[:0], p_m[cls, j], p_c[cls, j])
+                for s in range(n_s):
+                    p_lw[cls, j + s] = (lw[cls, k] + t_lw[cls, lc]) + log_n[s]
+                    if s > 0:
+                        p_m[cls, j + s] = p_m[cls, j]
+                        p_c[cls, j + s] = p_c[cls, j]
+                    for a in range(pidx.shape[0]):  # the copies add gain · shift (`arrays.pair_products`)
+                        for i in range(dim):
+                            p_m[cls, j + s, i] = p_m[cls, j + s, i] + gain[i, pidx[a]] * ks[s, a]
+                    for p in pidx:
+                        p_m[cls, j + s, p] = _wrap_point(p_m[cls, j + s, p])
+                j += n_s
+        # drop the shifted copies below NEGLIGIBLE_COPY of the heaviest product component
+        top = -np.inf
+        for i in range(start, j):
+            top = max(top, p_lw[cls, i])
+        kept = start
+        for i in range(start, j):
+            if (i - start) % n_s == 0 or not p_lw[cls, i] < top + _LOG_NEGLIGIBLE:
+                p_lw[cls, kept], p_m[cls, kept], p_c[cls, kept] = p_lw[cls, i], p_m[cls, i], p_c[cls, i]
+                kept += 1
+        if kept == 0:
+            raise ValueError("a likelihood with zero floor and no components annihilates the belief")
+        p_n[cls] = kept
+        totals[cls] = _lse(p_lw[cls], kept)
+    log_total = _log_sum(totals, n_c)
+    if not np.isfinite(log_total):
+        raise ValueError("a belief needs a positive total weight")
+    width = max_components
+    for cls in range(n_c):
+        totals[cls] = totals[cls] + -log_total
+        for i in range(p_n[cls]):
+            p_lw[cls, i] = p_lw[cls, i] + -log_total
+        if not np.isfinite(totals[cls]):
+            width = max(width, p_n[cls])
+    o_lw = np.full((n_c, width), -np.inf)
+    o_m = np.zeros((n_c, width, dim))
+    o_c = np.zeros((n_c, width, dim, dim))
+    for i in range(width):
+        for a in range(dim):
+            o_c[:, i, a, a] = 1.0
+    o_n = np.empty(n_c, dtype=np.int64)
+    for cls in range(n_c):
+        o_n[cls] = _reduce(p_lw[cls], p_m[cls], p_c[cls], p_n[cls], totals[cls], max_components, log_prune, md2,
+                           pidx, o_lw[cls], o_m[cls], o_c[cls])  # fmt: skip
+    for cls in range(n_c):
+        totals[cls] = _lse(o_lw[cls], o_n[cls])
+    log_total = _log_sum(totals, n_c)
+    for cls in range(n_c):
+        totals[cls] = totals[cls] + -log_total
+        for i in range(o_n[cls]):
+            o_lw[cls, i] = o_lw[cls, i] + -log_total
+    return o_lw, o_m, o_c, o_n, totals
+
+
+@njit(cache=True)
+def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, features, pidx, ks,
+               max_components, log_prune, merge_distance2):  # fmt: skip
+    """`GmmEstimator.update`: multiply in each detected feature's likelihood (features (N,) int, in
+    order) and reduce after each → the new belief (log-weights, means, covariances, counts, log class
+    totals (C,)). t_* are the table arrays (C, V, F, L, …), log_floor (F,) the log floors; totals are
+    the input's log class totals; log_prune = log(prune_below); merge_distance2 = merge_distance²."""
+    for f in features:
+        lw, m, c, counts, totals = _update_feature(
+            lw, m, c, counts, t_lw[:, viewpoint, f].copy(), t_m[:, viewpoint, f].copy(),
+            t_c[:, viewpoint, f].copy(), log_floor[f], pidx, ks, max_components, log_prune, merge_distance2,
+        )  # fmt: skip
+    return lw, m, c, counts, totals
+
+
+# ---- the planner ------------------------------------------------------------------------------------
+@njit(cache=True)
+def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks):
+    """`planned.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
+    n_c, k_max, dim = lw.shape[0], lw.shape[1], m.shape[2]
+    n_v, n_f, n_l, n_s = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3], ks.shape[0]
+    floor_scale = np.exp(_lse(lw.ravel(), lw.size))
+    prob = np.empty((n_v, n_f))
+    buf = np.empty(k_max * n_l * n_s)
+    inv, d, tmp, log_n = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty(n_s)
+    for v in range(n_v):
+        for f in range(n_f):
+            gaussian = 0.0
+            for cls in range(n_c):
+                buf[:] = -np.inf
+                for k in range(counts[cls]):
+                    for lc in range(n_l):
+                        if not np.isfinite(t_lw[cls, v, f, lc]):
+                            continue
+                        _evidence(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, ks, inv, d,
+                                  log_n, tmp)  # fmt: skip
+                        for s in range(n_s):
+                            buf[(k * n_l + lc) * n_s + s] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n[s]
+                gaussian += np.exp(_lse(buf, buf.size))
+            prob[v, f] = floor[f] * floor_scale + gaussian
+    return prob
+
+
+@njit(cache=True)
+def _select(keys, n, cap, out):
+    """Indices (ascending) of the cap largest keys[:n], ties to the lower index (`arrays.top_indices`)."""
+    if n <= cap:
+        for i in range(n):
+            out[i] = i
+        return n
+    threshold = np.partition(keys[:n], n - cap)[n - cap]
+    above = 0
+    for i in range(n):
+        if keys[i] > threshold:
+            above += 1
+    equal_left = cap - above
+    j = 0
+    for i in range(n):
+        if keys[i] > threshold or (keys[i] == threshold and equal_left > 0):
+            if keys[i] == threshold:
+                equal_left -= 1
+            out[j] = i
+            j += 1
+    return j
+
+
+@njit(cache=True)
+def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, detected, pidx, ks, cap):
+    """Eq. 5 then the mixed-state merged upper bound of one candidate (t_* are its (C, F, L, …) likelihoods)."""
+    n_c, dim = lw.shape[0], m.shape[2]
+    n_f, n_l, n_s = t_lw.shape[1], t_lw.shape[2], ks.shape[0]
+    width = max(cap, lw.shape[1])
+    x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
+    x_n = counts.copy()
+    for cls in range(n_c):
+        for k in range(x_n[cls]):
+            x_lw[cls, k], x_m[cls, k], x_c[cls, k] = lw[cls, k], m[cls, k], c[cls, k]
+    size = width * (1 + n_l * n_s)
+    cand = np.empty(size)
+    keys = np.empty(size)
+    chosen = np.empty(cap, dtype=np.int64)
+    code = np.empty(size, dtype=np.int64)
+    pair_inv = np.empty((width * n_l, dim, dim))
+    pair_d = np.empty((width * n_l, dim))
+    log_n, tmp, dd = np.empty(n_s), np.empty(dim), np.empty(dim)
+    y_lw, y_m, y_c = np.empty(cap), np.empty((cap, dim)), np.empty((cap, dim, dim))
+    for f in range(n_f):
+        if not detected[f]:
+            continue
+        for cls in range(n_c):
+            n = x_n[cls]
+            # candidates: floor part k (code −1 − k), then product (k, l, s) (code (k·L + l)·S + s), finite only
+            j = 0
+            if np.isfinite(log_floor[f]):
+                for k in range(n):
+                    cand[j] = x_lw[cls, k] + log_floor[f]
+                    code[j] = -1 - k
+                    j += 1
+            for k in range(n):
+                for lc in range(n_l):
+                    if not np.isfinite(t_lw[cls, f, lc]):
+                        continue
+                    q = k * n_l + lc
+                    _evidence(x_m[cls, k], x_c[cls, k], t_m[cls, f, lc], t_c[cls, f, lc], pidx, ks, pair_inv[q],
+                              pair_d[q], log_n, tmp)  # fmt: skip
+                    for s in range(n_s):
+                        cand[j] = (x_lw[cls, k] + t_lw[cls, f, lc]) + log_n[s]
+                        code[j] = q * n_s + s
+                        j += 1
+            for i in range(j):
+                keys[i] = _tie_key(cand[i])
+            kept = _select(keys, j, cap, chosen)
+            for i in range(kept):
+                e = code[chosen[i]]
+                y_lw[i] = cand[chosen[i]]
+                if e < 0:
+                    y_m[i], y_c[i] = x_m[cls, -1 - e], x_c[cls, -1 - e]
+                    continue
+                q, s = e // n_s, e % n_s
+                k = q // n_l
+                for a in range(dim):
+                    dd[a] = pair_d[q, a]
+                for a in range(pidx.shape[0]):
+                    dd[pidx[a]] = dd[pidx[a]] + ks[s, a]
+                _posterior(x_m[cls, k], x_c[cls, k], pair_inv[q], dd, pidx, y_m[i], y_c[i])
+            x_lw[cls, :kept] = y_lw[:kept]
+            x_m[cls, :kept] = y_m[:kept]
+            x_c[cls, :kept] = y_c[:kept]
+            x_n[cls] = kept
+    totals, h = np.empty(n_c), np.empty(n_c)
+    mean, cov, inv = np.empty(dim), np.empty((dim, dim)), np.empty((dim, dim))
+    for cls in range(n_c):
+        totals[cls] = _moments(x_lw[cls], x_m[cls], x_c[cls], x_n[cls], pidx, mean, cov)
+        h[cls] = 0.5 * (dim * _LOG_2PI_E + _inv_logdet(cov, inv))
+    log_total = _lse(totals, n_c)
+    class_term, mixed = 0.0, 0.0
+    for cls in range(n_c):
+        p = np.exp(totals[cls] - log_total)
+        if p > 0:
+            class_term += p * np.log(p)
+        mixed += p * h[cls]
+    return -class_term + mixed
+
+
+@njit(cache=True)
+def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, ks, cap):
+    """`EntropyPlanner.scores` with the merged upper bound: (H(class) + Σ P(c)·h_c of each candidate's
+    estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log."""
+    detected = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks) >= 0.5
+    scores = np.empty(t_lw.shape[1])
+    for v in range(t_lw.shape[1]):
+        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw[:, v].copy(), t_m[:, v].copy(), t_c[:, v].copy(),
+                                       log_floor, detected[v], pidx, ks, cap)  # fmt: skip
+    return scores, detected
+
+
+# ---- point estimate ---------------------------------------------------------------------------------
+@njit(cache=True)
+def _logpdf(x, lw, m, inv, logdet, pidx, pdf_ks, d, tmp):
+    """log Σ_k w_k N_wrapped(x; μ_k, Σ_k) (`GaussianMixture.logpdf`, the pdf's 2π-copies pdf_ks)."""
+    n, dim, n_s = lw.shape[0], x.shape[0], pdf_ks.shape[0]
+    comp = np.empty(n)
+    per_copy = np.empty(n_s)
+    for k in range(n):
+        for i in range(dim):
+            d[i] = x[i] - m[k, i]
+        for p in pidx:
+            d[p] = _wrap_angle(d[p])
+        for s in range(n_s):
+            ds = d.copy()
+            for a in range(pidx.shape[0]):
+                ds[pidx[a]] += pdf_ks[s, a]
+            per_copy[s] = -0.5 * _quad(inv[k], ds, tmp)
+        comp[k] = _lse(per_copy, n_s) - 0.5 * (dim * LOG_2PI + logdet[k]) + lw[k]
+    return _lse(comp, n)
+
+
+@njit(cache=True)
+def mode(lw, m, c, pidx, pdf_ks, iterations, tol, starts):
+    """`GaussianMixture.mode` of one mixture lw (K,), m (K, D), c (K, D, D) → the global maximum (D,)."""
+    n, dim = lw.shape[0], m.shape[1]
+    inv, logdet, base = np.empty((n, dim, dim)), np.empty(n), np.empty(n)
+    keys = np.empty(n)
+    for k in range(n):
+        logdet[k] = _inv_logdet(c[k], inv[k])
+        base[k] = lw[k] - 0.5 * logdet[k]
+        keys[k] = -_tie_key(base[k])
+    order = np.argsort(keys, kind="mergesort")[:starts]
+    x = m[order].copy()
+    active = np.ones(order.shape[0], dtype=np.bool_)
+    d, inv_d = np.empty((n, dim)), np.empty((n, dim))
+    r = np.empty(n)
+    grad, step, tmp = np.empty(dim), np.empty(dim), np.empty(dim)
+    precision, a_inv = np.empty((dim, dim)), np.empty((dim, dim))
+    hessian, low = np.empty((dim, dim)), np.empty((dim, dim))
+    for _ in range(iterations):
+        for s in range(x.shape[0]):
+            if not active[s]:
+                continue
+            for k in range(n):
+                for i in range(dim):
+                    d[k, i] = m[k, i] - x[s, i]
+                for p in pidx:
+                    d[k, p] = _wrap_angle(d[k, p])
+                _matvec(inv[k], d[k], inv_d[k])
+                q = 0.0
+                for i in range(dim):
+                    q += d[k, i] * inv_d[k, i]
+                r[k] = base[k] - 0.5 * q
+            top = r.max()
+            for k in range(n):
+                r[k] = np.exp(r[k] - top)
+            total = _psum(r, n)
+            grad[:] = 0.0
+            precision[:, :] = 0.0
+            hessian[:, :] = 0.0
+            for k in range(n):
+                r[k] = r[k] / total
+                for i in range(dim):
+                    grad[i] += r[k] * inv_d[k, i]
+                    for j in range(dim):
+                        precision[i, j] += r[k] * inv[k, i, j]
+                        hessian[i, j] += r[k] * inv_d[k, i] * inv_d[k, j]
+            _inv_logdet(precision, a_inv)
+            _matvec(a_inv, grad, step)
+            for i in range(dim):
+                for j in range(dim):
+                    hessian[i, j] = -(hessian[i, j] - precision[i, j] - grad[i] * grad[j])  # −∇² log p
+            if _cholesky(hessian, low):  # ∇² log p negative definite: Newton's step
+                _cholesky_solve(low, grad, step)
+            moving = False
+            for i in range(dim):
+                x[s, i] = x[s, i] + step[i]
+                moving = moving or abs(step[i]) >= tol
+            for p in pidx:
+                x[s, p] = _wrap_point(x[s, p])
+            active[s] = moving
+        if not active.any():
+            break
+    best, best_key = 0, -np.inf
+    dk = np.empty(dim)
+    for s in range(x.shape[0]):
+        key = _tie_key(_logpdf(x[s], lw, m, inv, logdet, pidx, pdf_ks, dk, tmp))
+        if key > best_key:
+            best, best_key = s, key
+    return x[best].copy()
