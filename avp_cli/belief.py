@@ -116,11 +116,10 @@ class Belief:
         With one class this is the paper's eq. 12. The class term and the P(c) weights make the
         criterion of several classes reward telling them apart (the paper's plain sum ignores them).
         """
-        p = self.class_probabilities
         fn = entropy.BATCHED_CRITERIA[criterion]
         h = np.array([fn(gm.log_weights, gm.means, gm.covariances, gm.periodic) for gm in self.mixtures])
-        nz = p > 0
-        return float(-(p[nz] * np.log(p[nz])).sum() + (p * h).sum())
+        with np.errstate(divide="ignore"):
+            return float(entropy.mixed_state_entropy(np.log(self.class_probabilities), h))
 
 
 def _log_sum(values) -> float:

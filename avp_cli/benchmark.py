@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from avp_cli.belief import Belief
-from avp_cli.trials import Method, TrialSetup, run_trial
+from avp_cli.methods import Method
+from avp_cli.trials import TrialSetup, run_trial
 
 PAPER = Method("gmm", "planned", "merged_upper_bound")
 

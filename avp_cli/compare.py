@@ -22,8 +22,9 @@ import numpy as np
 from avp_cli.benchmark import recorded_histories
 from avp_cli.config import Config
 from avp_cli.likelihood import LikelihoodTable
+from avp_cli.methods import Method
 from avp_cli.records import result_row
-from avp_cli.trials import Method, TrialSetup, draw_truth, run_trial
+from avp_cli.trials import TrialSetup, draw_truth, run_trial
 
 DEFAULT_PARTICLE_COUNTS = (500, 2000, 5000, 20000)
 

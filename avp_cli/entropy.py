@@ -59,6 +59,24 @@ def batched_huber_lower_bound(lw, m, c, periodic) -> np.ndarray:
     return -np.where(w > 0, w * inner, 0.0).sum(axis=-1)
 
 
+def class_entropy(class_log_mass: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """H(class) in nats and the class probabilities from per-class log masses (..., C) → ((...), (..., C))."""
+    p = np.exp(class_log_mass - logsumexp(class_log_mass, axis=-1, keepdims=True))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return -np.where(p > 0, p * np.log(p), 0.0).sum(axis=-1), p
+
+
+def mixed_state_entropy(class_log_mass: np.ndarray, class_entropies: np.ndarray) -> np.ndarray:
+    """Entropy (nats) of the mixed state class × pose: H(class) + Σ_c P(c)·h_c, batched → (...).
+
+    Args: per-class log masses (..., C) (unnormalized) and pose entropies h_c (..., C) by any criterion.
+    With one class this is the paper's eq. 12; with several, the chain rule of entropy — the class term and
+    the P(c) weights reward telling the classes apart (the paper's plain sum over classes ignores them).
+    """
+    class_term, p = class_entropy(class_log_mass)
+    return class_term + (p * class_entropies).sum(axis=-1)
+
+
 def _unpack(gm: GaussianMixture):
     return gm.log_weights, gm.means, gm.covariances, gm.periodic
 

@@ -48,9 +48,10 @@ import numpy as np
 from avp_cli.config import Config
 from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable, load_trained
+from avp_cli.methods import ESTIMATORS, STRATEGIES, Method
+from avp_cli.methods import expand as trial_methods
 from avp_cli.records import RESULT_SORT, STEP_SORT, csv_values, result_columns, result_row, step_columns, step_rows
-from avp_cli.trials import ESTIMATORS, Method, TrialSetup, run_trial_thresholds
-from avp_cli.trials import methods as trial_methods
+from avp_cli.trials import TrialSetup, run_trial_thresholds
 
 #: Config keys that only select which rows a run produces; they are left out of `config_hash`, so a
 #: resumed run may add trials, strategies, thresholds or estimators to a file.
@@ -196,8 +197,6 @@ def prepare(
     """Validate a run (options, likelihood file, existing outputs) without writing anything.
 
     Raises `UserError` with one message saying what to do."""
-    from avp_cli.planning import STRATEGIES
-
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")

@@ -13,50 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from avp_cli.belief import Belief
 from avp_cli.config import Config
-from avp_cli.entropy import BATCHED_CRITERIA
-from avp_cli.estimators import GmmEstimator
-from avp_cli.estimators.particles import ParticleEstimator
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.planning import EntropyPlanner, RandomStrategy
-from avp_cli.planning.mutual_information import MutualInformationPlanner, ParticleEntropyPlanner
+from avp_cli.methods import Method, build_estimator, build_strategy
 from avp_cli.records import Outcome, StepRecord
 from avp_cli.sensors.synthetic import SyntheticSensor
-
-#: Planner criteria available per estimator; the first is the paper's (eq. 12).
-PLANNERS = {
-    "gmm": ("merged_upper_bound", "huber_upper_bound", "huber_lower_bound", "mutual_information"),
-    "particles": ("merged_upper_bound", "parzen", "mutual_information"),
-}
-ESTIMATORS = tuple(PLANNERS)
-
-
-@dataclass(frozen=True)
-class Method:
-    """What a trial runs: an estimator, a strategy and, for `planned`, its criterion (`random` for random)."""
-
-    estimator: str  # "gmm" | "particles"
-    strategy: str  # "random" | "planned"
-    planner: str = "merged_upper_bound"
-
-
-def methods(estimators: Sequence[str], strategies: Sequence[str], planners: Sequence[str]) -> list[Method]:
-    """Every valid (estimator, strategy, planner): random once per estimator, planned with each planner the
-    estimator supports (see `PLANNERS`). Raises ValueError for a planner no given estimator supports."""
-    for p in planners:
-        if not any(p in PLANNERS[e] for e in estimators):
-            known = sorted({q for e in estimators for q in PLANNERS[e]})
-            raise ValueError(f"planner {p!r} is not available for estimator {', '.join(estimators)} "
-                             f"(known: {', '.join(known)})")
-    out = []
-    for e in estimators:
-        for s in strategies:
-            if s == "random":
-                out.append(Method(e, "random", "random"))
-            else:
-                out += [Method(e, s, p) for p in planners if p in PLANNERS[e]]
-    return out
 
 
 @dataclass
@@ -73,37 +34,12 @@ class TrialSetup:
         return cls(config, table, SyntheticSensor.from_config(config))
 
     def estimator(self, method: Method, rng: np.random.Generator | None = None):
-        """A fresh estimator at the prior; `rng` drives a particle filter (resampling, roughening)."""
-        cfg = self.config
-        if method.estimator == "gmm":
-            belief = Belief.uniform(cfg.prior_mixture(), cfg.object_names)
-            f = cfg.filter
-            criterion = method.planner if method.planner in BATCHED_CRITERIA else "merged_upper_bound"
-            return GmmEstimator(belief, self.table, f.max_components, f.prune_below, f.merge_distance,
-                                criterion=criterion, cache=self.likelihood_cache)
-        if method.estimator == "particles":
-            criterion = "parzen" if method.planner == "parzen" else "merged_upper_bound"
-            rng = np.random.default_rng([cfg.seed]) if rng is None else rng
-            return ParticleEstimator(cfg.prior_mixture(), cfg.object_names, self.table, cfg.estimator.count, rng,
-                                     criterion=criterion)
-        raise ValueError(f"unknown estimator {method.estimator!r} (known: {', '.join(ESTIMATORS)})")
+        """A fresh estimator at the prior (`avp_cli.methods`); `rng` drives a particle filter."""
+        return build_estimator(self, method, np.random.default_rng([self.config.seed]) if rng is None else rng)
 
     def strategy(self, method: Method):
-        """The viewpoint strategy of `method` with the config's revisit penalty."""
-        cfg = self.config
-        if method.strategy == "random":
-            return RandomStrategy(cfg.viewpoints.ring.count)
-        if method.strategy != "planned":
-            raise ValueError(f"unknown strategy {method.strategy!r}")
-        if method.planner not in PLANNERS.get(method.estimator, ()):
-            raise ValueError(f"planner {method.planner!r} is not available for estimator {method.estimator!r}")
-        penalty = cfg.planner.revisit_penalty
-        if method.planner == "mutual_information":
-            samples = cfg.planner.mc_samples if method.estimator == "gmm" else None
-            return MutualInformationPlanner(samples, penalty)
-        if method.estimator == "particles":
-            return ParticleEntropyPlanner(method.planner, penalty)
-        return EntropyPlanner(method.planner, penalty, cap=cfg.filter.max_components)
+        """The viewpoint strategy of `method` with the config's revisit penalty (`avp_cli.methods`)."""
+        return build_strategy(self, method)
 
 
 @dataclass(frozen=True)

@@ -8,11 +8,9 @@ from avp_cli import Belief, GaussianMixture
 from avp_cli.estimators import GmmEstimator
 from avp_cli.estimators.particles import ParticleEstimator
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.planning.mutual_information import (
-    MutualInformationPlanner,
-    ParticleEntropyPlanner,
-    detection_mutual_information,
-)
+from avp_cli.planning import GreedyChooser
+from avp_cli.planning.mutual_information import MutualInformationCriterion, detection_mutual_information
+from avp_cli.planning.particle_entropy import ParticleEntropyCriterion
 
 
 def hb(p):
@@ -61,7 +59,7 @@ def test_gmm_monte_carlo_mutual_information_matches_quadrature():
     prior = GaussianMixture([1.0], [[0.0]], [[[1.0]]])
     est = GmmEstimator(Belief.uniform(prior, ["o"]), table, 10, 1e-4, 0.5)
     n = 20000
-    mi = MutualInformationPlanner(samples=n).scores(est, np.random.default_rng(0))
+    mi = MutualInformationCriterion(samples=n).information(est, np.random.default_rng(0))
 
     def phi(x):
         return np.exp(-0.5 * x**2) / np.sqrt(2 * np.pi)
@@ -100,7 +98,7 @@ def test_particle_mutual_information_on_a_two_point_belief_by_hand():
         for o in ([0, 0], [0, 1], [1, 0], [1, 1])
     ]
     exact = -sum(m * np.log(m) for m in marg) - (wa * hb(pa).sum() + wb * hb(pb).sum())
-    mi = MutualInformationPlanner(samples=None).scores(est, np.random.default_rng(0))
+    mi = MutualInformationCriterion(samples=None).information(est, np.random.default_rng(0))
     assert exact > 0.05
     assert mi[0] == pytest.approx(exact, rel=1e-10)
 
@@ -130,10 +128,12 @@ def test_mutual_information_planner_is_deterministic_and_penalizes_revisits():
     table = _linear_table()
     prior = GaussianMixture([1.0], [[0.0]], [[[1.0]]])
     est = GmmEstimator(Belief.uniform(prior, ["o"]), table, 10, 1e-4, 0.5)
-    planner = MutualInformationPlanner(samples=300, revisit_penalty=1.0)
-    a = planner.scores(est, np.random.default_rng(5))
-    b = planner.scores(est, np.random.default_rng(5))
-    assert np.array_equal(a, b) and not np.array_equal(a, planner.scores(est, np.random.default_rng(6)))
+    criterion = MutualInformationCriterion(samples=300)
+    planner = GreedyChooser(criterion, revisit_penalty=1.0)
+    a = criterion.information(est, np.random.default_rng(5))
+    b = criterion.information(est, np.random.default_rng(5))
+    assert np.array_equal(a, b) and not np.array_equal(a, criterion.information(est, np.random.default_rng(6)))
+    assert np.array_equal(criterion.scores(est, np.random.default_rng(5)), -a)
     best = int(np.argmax(a))
     assert planner.choose(est, np.zeros(2), 0, np.random.default_rng(5)) == best
     visits = np.zeros(2)
@@ -148,7 +148,7 @@ def test_particle_entropy_planner_scores_equal_the_estimated_posterior_entropy(c
     est = ParticleEstimator(
         prior, ["o"], table, 800, np.random.default_rng(3), resample_threshold=0.0, criterion=criterion
     )
-    h, detected = ParticleEntropyPlanner(criterion).scores(est)
+    h, detected = ParticleEntropyCriterion(criterion).estimated(est)
     # the estimated observation: predicted detection probability ≥ 0.5, by the table's own evaluator
     w = np.exp(est.log_weights[0])
     pred = w @ table.probabilities(0, est.particles[0])[:, 0, :]

@@ -6,15 +6,10 @@ from scipy import stats
 
 from avp_cli import Belief, GaussianMixture
 from avp_cli.belief import FeatureLikelihood
-from avp_cli.estimators.particles import (
-    ParticleEstimator,
-    parzen_entropy,
-    silverman_factor,
-    systematic_indices,
-    weighted_moments,
-)
+from avp_cli.estimators.particles import ParticleEstimator
 from avp_cli.likelihood import LikelihoodTable, feature_probabilities
 from avp_cli.mixture import merged_moments, wrap_angle
+from avp_cli.particle_stats import parzen_entropy, silverman_factor, systematic_indices, weighted_moments
 
 PERIODIC = np.array([False, True])
 

@@ -14,11 +14,17 @@ from avp_cli import Belief, GaussianMixture
 from avp_cli.config import load_config
 from avp_cli.estimators import GmmEstimator
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.planning import EntropyPlanner, RandomStrategy
-from avp_cli.planning.planned import estimated_posteriors, padded, predicted_detection_probability
+from avp_cli.methods import Method
+from avp_cli.planning import GreedyChooser, RandomChooser
+from avp_cli.planning.gmm_entropy import (
+    GmmEntropyCriterion,
+    estimated_posteriors,
+    padded,
+    predicted_detection_probability,
+)
 from avp_cli.records import rows
 from avp_cli.training import train_likelihoods
-from avp_cli.trials import Method, TrialSetup, run_trial, run_trial_thresholds
+from avp_cli.trials import TrialSetup, run_trial, run_trial_thresholds
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIODIC = np.array([False, False, True])
@@ -103,15 +109,15 @@ def test_revisit_penalty_trades_information_against_repetition():
     covs = np.array([np.diag([0.02, 0.02, 0.02])] * 2)
     belief = Belief([GaussianMixture([0.6, 0.4], means, covs, PERIODIC)], ["o0"])
     est = planner_estimator(table, belief)
-    h, _ = EntropyPlanner(revisit_penalty=0.0).scores(est)
+    h, _ = GmmEntropyCriterion().estimated(est)
     order = np.argsort(h)
     best, second = order[0], order[1]
     gap = h[second] - h[best]
     assert gap > 0
     visits = np.zeros(3)
     visits[best] = 1
-    assert EntropyPlanner(revisit_penalty=0.5 * gap).choose(est, visits, best, None) == best
-    assert EntropyPlanner(revisit_penalty=2.0 * gap).choose(est, visits, best, None) == second
+    assert GreedyChooser(GmmEntropyCriterion(), 0.5 * gap).choose(est, visits, best, None) == best
+    assert GreedyChooser(GmmEntropyCriterion(), 2.0 * gap).choose(est, visits, best, None) == second
 
 
 def test_identical_viewpoints_rank_by_visits():
@@ -123,14 +129,14 @@ def test_identical_viewpoints_rank_by_visits():
         covariances=np.repeat(one.covariances, 4, axis=1), periodic=PERIODIC, metadata={},
     )
     est = planner_estimator(same, Belief([belief_mixture(rng)], ["o0"]))
-    h, _ = EntropyPlanner().scores(est)
+    h, _ = GmmEntropyCriterion().estimated(est)
     np.testing.assert_allclose(h, h[0])
-    assert EntropyPlanner(revisit_penalty=1.0).choose(est, np.array([2.0, 1.0, 0.0, 1.0]), 0, None) == 2
+    assert GreedyChooser(GmmEntropyCriterion(), 1.0).choose(est, np.array([2.0, 1.0, 0.0, 1.0]), 0, None) == 2
 
 
 def test_random_strategy_is_uniform_over_the_other_viewpoints():
     rng = np.random.default_rng(7)
-    s = RandomStrategy(5)
+    s = RandomChooser(5)
     picks = np.array([s.choose(None, np.zeros(5), 2, rng) for _ in range(5000)])
     assert not np.any(picks == 2)
     counts = np.bincount(picks, minlength=5)[[0, 1, 3, 4]]

@@ -16,7 +16,7 @@ class GmmEstimator:
         belief: the prior belief (one mixture per class, in the table's class order).
         table: trained likelihoods.
         max_components, prune_below, merge_distance: see `GaussianMixture.reduced`.
-        criterion: entropy criterion of `entropy()` (a name of `avp_cli.entropy.BATCHED_CRITERIA`).
+        criterion: entropy bound of `entropy()` (a name of `avp_cli.entropy.BATCHED_CRITERIA`).
         cache: a dict shared by the estimators of one table, holding its per-(viewpoint, feature) likelihoods.
     """
 
@@ -82,6 +82,19 @@ class GmmEstimator:
 
     def entropy(self) -> float:
         return self.belief.entropy(self.criterion)
+
+    def sample(self, n: int | None, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n states of the joint belief → (classes (n,), poses (n, D), log-weights (n,), equal).
+
+        Class counts are multinomial in the class probabilities, poses `GaussianMixture.sample` of each
+        class's normalized mixture; n None means 200.
+        """
+        belief = self.belief
+        n = 200 if n is None else n
+        counts = rng.multinomial(n, belief.class_probabilities)
+        states = [gm.normalized().sample(int(k), rng) for gm, k in zip(belief.mixtures, counts, strict=True) if k]
+        classes = np.repeat(np.arange(belief.n_classes), counts)
+        return classes, np.concatenate(states), np.full(n, -np.log(n))
 
     def posterior(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Per class its normalized mixture: (weights (K,), means (K, D), covariances (K, D, D))."""

@@ -22,90 +22,26 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from avp_cli.entropy import gaussian_entropy
+from avp_cli.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.likelihood import LikelihoodTable, feature_probabilities
 from avp_cli.mixture import (
-    LOG_2PI,
     GaussianMixture,
     _inv_logdet,
     _wrap_diff,
     _wrap_point,
     logsumexp,
-    merged_moments,
+)
+from avp_cli.particle_stats import (
+    effective_sample_size,
+    kde_kernel_matrix,
+    parzen_entropy,
+    regularized,
+    silverman_factor,
+    systematic_indices,
+    weighted_moments,
 )
 
 CRITERIA = ("merged_upper_bound", "parzen")
-
-
-# ---- weighted particle statistics ------------------------------------------------------------------------
-def weighted_moments(lw: np.ndarray, x: np.ndarray, periodic: np.ndarray):
-    """Eq. 9 on weighted points: (total log-weight (...), mean (..., D), covariance (..., D, D)).
-
-    Args: log-weights (..., N) (need not be normalized; −inf allowed), points (..., N, D) broadcastable
-    against them. Periodic dims: the weighted circular mean is the reference, deviations are wrapped about
-    it, and the mean is the reference plus the mean wrapped deviation (`avp_cli.mixture.merged_moments`).
-    """
-    x = np.broadcast_to(x, (*np.shape(lw), x.shape[-1]))
-    return merged_moments(lw, x, None, periodic)
-
-
-def effective_sample_size(lw: np.ndarray) -> np.ndarray:
-    """(Σw)² / Σw² of log-weights (..., N) → (...)."""
-    return np.exp(2.0 * logsumexp(lw, axis=-1) - logsumexp(2.0 * lw, axis=-1))
-
-
-def systematic_indices(lw: np.ndarray, n: int, offset: float) -> np.ndarray:
-    """Systematic resampling: n indices into log-weights (N,) at the points (offset + k)/n, offset ∈ [0, 1)."""
-    w = np.exp(lw - logsumexp(lw))
-    cdf = np.cumsum(w)
-    cdf[-1] = 1.0
-    return np.minimum(np.searchsorted(cdf, (offset + np.arange(n)) / n, side="right"), lw.size - 1)
-
-
-def silverman_factor(n: int, dim: int) -> float:
-    """Silverman's rule of thumb for a Gaussian kernel: h = (4 / (n (D + 2)))^(1/(D + 4)) (times the std)."""
-    return float((4.0 / (max(n, 1) * (dim + 2))) ** (1.0 / (dim + 4)))
-
-
-def _regularized(cov: np.ndarray) -> np.ndarray:
-    """cov with a tiny ridge so that a collapsed particle set still has a Cholesky factor."""
-    dim = cov.shape[-1]
-    ridge = 1e-12 * np.maximum(np.trace(cov, axis1=-2, axis2=-1)[..., None, None], 1e-12)
-    return cov + ridge * np.eye(dim)
-
-
-def kde_kernel_matrix(points: np.ndarray, sources: np.ndarray, bandwidth: np.ndarray, periodic) -> np.ndarray:
-    """K[i, j] = N(points_i − sources_j; 0, bandwidth) (nearest 2π-copy in angles) → (M, J)."""
-    inv, logdet = _inv_logdet(_regularized(bandwidth))
-    dim = points.shape[-1]
-    d = [points[:, j, None] - sources[None, :, j] for j in range(dim)]  # (M, J) planes
-    for j in np.flatnonzero(periodic):
-        d[j] = (d[j] + np.pi) % (2.0 * np.pi) - np.pi
-    maha = sum(inv[i, i] * d[i] * d[i] for i in range(dim))
-    maha = maha + sum(2.0 * inv[i, j] * d[i] * d[j] for i in range(dim) for j in range(i + 1, dim))
-    return np.exp(-0.5 * maha - 0.5 * (dim * LOG_2PI + logdet))
-
-
-def parzen_entropy(x: np.ndarray, lw: np.ndarray, bandwidth: np.ndarray, periodic: np.ndarray) -> np.ndarray:
-    """Parzen (resubstitution) estimate of −E[log p] in nats of weighted points, batched over weight sets.
-
-    h = −Σ_i w_i log p̂(x_i), p̂(x) = Σ_j w_j N(x − x_j; 0, bandwidth).
-
-    Args: points (M, D); log-weights (..., M) (normalized here); bandwidth (D, D), shared by the batch.
-    """
-    k = kde_kernel_matrix(x, x, bandwidth, periodic)  # (M, M), symmetric
-    w = np.exp(lw - logsumexp(lw, axis=-1, keepdims=True))
-    dens = w @ k  # (..., M): p̂(x_i) = Σ_j w_j K[j, i]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = np.where(w > 0, w * np.log(dens), 0.0)
-    return -terms.sum(axis=-1)
-
-
-def class_entropy_term(class_log_mass: np.ndarray) -> np.ndarray:
-    """H(class) in nats from per-class log masses (..., C)."""
-    p = np.exp(class_log_mass - logsumexp(class_log_mass, axis=-1, keepdims=True))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return -np.where(p > 0, p * np.log(p), 0.0).sum(axis=-1), p
 
 
 class ParticleEstimator:
@@ -197,7 +133,7 @@ class ParticleEstimator:
         x = self.particles[c][systematic_indices(lw, n, float(self.rng.random()))]
         if self.roughening > 0:
             scale = self.roughening * silverman_factor(n, dim)
-            chol = np.linalg.cholesky(_regularized(cov))
+            chol = np.linalg.cholesky(regularized(cov))
             x = x + scale * self.rng.standard_normal((n, dim)) @ chol.T
         self.particles[c] = _wrap_point(x, self.periodic)
         self.log_weights[c] = mass - np.log(n)
@@ -234,7 +170,7 @@ class ParticleEstimator:
     def kde_bandwidth(self, c: int, n_points: int) -> np.ndarray:
         """(D, D) Gaussian kernel covariance: Silverman's factor² × the class's weighted covariance."""
         _, _, cov = weighted_moments(self.log_weights[c], self.particles[c], self.periodic)
-        return silverman_factor(n_points, self.periodic.size) ** 2 * _regularized(cov)
+        return silverman_factor(n_points, self.periodic.size) ** 2 * regularized(cov)
 
     def pose_estimate(self, mean_shift_steps: int = 30) -> tuple[int, np.ndarray]:
         """(most probable class, mode (D,) of its particles' kernel density).
@@ -248,7 +184,7 @@ class ParticleEstimator:
         w = np.exp(lw)
         dens = w @ kde_kernel_matrix(x, x, bw, self.periodic)
         best = x[int(np.argmax(dens))].copy()
-        inv, _ = _inv_logdet(_regularized(bw))
+        inv, _ = _inv_logdet(regularized(bw))
         for _ in range(mean_shift_steps):
             d = _wrap_diff(x - best, self.periodic)  # (M, D)
             r = w * np.exp(-0.5 * (d * (d @ inv)).sum(-1))
@@ -262,8 +198,6 @@ class ParticleEstimator:
 
     def entropy(self) -> float:
         """H(class) + Σ_c P(c) h_c, h_c by `criterion` (nats)."""
-        mass = logsumexp(self.log_weights, axis=-1)
-        class_term, p = class_entropy_term(mass)
         if self.criterion == "merged_upper_bound":
             h = gaussian_entropy(self.merged()[1])
         else:
@@ -271,7 +205,22 @@ class ParticleEstimator:
             for c in range(len(self.names)):
                 x, lw = self.kde_sample(c)
                 h[c] = parzen_entropy(x, lw, self.kde_bandwidth(c, x.shape[0]), self.periodic)
-        return float(class_term + (p * h).sum())
+        return float(mixed_state_entropy(logsumexp(self.log_weights, axis=-1), h))
+
+    def sample(self, n: int | None, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """States of the joint belief → (classes (S,), poses (S, D), log-weights (S,), normalized).
+
+        Every particle with its joint log-weight when n is None or ≥ C·N, else n particles by systematic
+        resampling (offset from `rng`) with equal weights.
+        """
+        x, lw = self.particles, self.log_weights
+        n_c, n_p = lw.shape
+        classes = np.repeat(np.arange(n_c), n_p)
+        flat_x, flat_lw = x.reshape(n_c * n_p, -1), lw.reshape(-1)
+        if n is None or n >= n_c * n_p:
+            return classes, flat_x, flat_lw - logsumexp(flat_lw)
+        idx = systematic_indices(flat_lw, n, float(rng.random()))
+        return classes[idx], flat_x[idx], np.full(n, -np.log(n))
 
     def posterior(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Per class the moment-matched Gaussian of its particles, as a one-component mixture."""

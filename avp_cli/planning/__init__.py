@@ -1,9 +1,11 @@
-"""Viewpoint strategies behind one interface: `random` (the baseline) and `planned` (the paper's eq. 13)."""
+"""Viewpoint planning: criteria that score candidate viewpoints, apart from the choosers that pick one.
 
-from avp_cli.planning.base import Strategy
-from avp_cli.planning.baseline import RandomStrategy
-from avp_cli.planning.planned import EntropyPlanner, predicted_detection_probability
+`choosers` (the greedy rule of eq. 13 and the random baseline), `gmm_entropy` (the paper's criterion),
+`particle_entropy` (the same on particles), `mutual_information` (Monte Carlo, either estimator). Names and
+factories: `avp_cli.methods`.
+"""
 
-STRATEGIES = ("random", "planned")
+from avp_cli.planning.base import Criterion, Strategy
+from avp_cli.planning.choosers import GreedyChooser, RandomChooser
 
-__all__ = ["STRATEGIES", "EntropyPlanner", "RandomStrategy", "Strategy", "predicted_detection_probability"]
+__all__ = ["Criterion", "GreedyChooser", "RandomChooser", "Strategy"]

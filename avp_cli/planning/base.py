@@ -1,4 +1,10 @@
-"""The interface of a viewpoint strategy."""
+"""The two parts of a viewpoint strategy: a criterion that scores every candidate, and a chooser.
+
+A criterion knows the estimator's representation and computes one number per candidate viewpoint, lower
+is better (an expected entropy in nats, or minus an information gain). A chooser turns scores into the
+next viewpoint (greedy argmin plus a revisit penalty) or, for the random baseline, draws one without a
+criterion. `avp_cli.methods` names every criterion once and builds the pairs.
+"""
 
 from __future__ import annotations
 
@@ -7,11 +13,20 @@ from typing import Protocol
 import numpy as np
 
 
+class Criterion(Protocol):
+    """Scores every candidate viewpoint from the current estimate."""
+
+    name: str  # the registry's name ("merged_upper_bound", "mutual_information", …)
+
+    def scores(self, estimator, rng: np.random.Generator) -> np.ndarray:
+        """(V,) score of each candidate viewpoint in nats, lower is better; `rng` for Monte Carlo criteria."""
+
+
 class Strategy(Protocol):
     """Chooses the next viewpoint from the current estimate."""
 
     name: str  # the strategy ("random", "planned")
-    planner: str  # the criterion it ranks by ("random", "merged_upper_bound", …)
+    planner: str  # the criterion it ranks by ("random" for none)
 
     def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
         """Next viewpoint index, given the estimator, visits (V,) per viewpoint so far and the current one."""

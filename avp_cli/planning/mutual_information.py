@@ -1,12 +1,6 @@
-"""Sampling-based planners, the paper's related work (section II), beside its parametric rule (eq. 13).
+"""Monte Carlo mutual information between the state and a candidate's observation, for either estimator.
 
-`ParticleEntropyPlanner` is the `planned` rule on a particle belief: for each candidate viewpoint a the
-predicted detection probability of each feature is Σ_i w_i P(f | q_i, c_i, a), the estimated observation
-Ô(a) holds the features with probability ≥ 0.5, the estimated posterior (eq. 5) reweights the particles by
-Π_{f ∈ Ô(a)} P(f | q_i, a), and its entropy (the weighted-covariance bound of eq. 12, or a Parzen estimate)
-plus `revisit_penalty` × earlier visits is minimized.
-
-`MutualInformationPlanner` is Denzler & Brown's criterion: the expected reduction of the state entropy
+Denzler & Brown's criterion (section II): the expected reduction of the state entropy
 over the possible observations of a candidate viewpoint, which is the mutual information
 
     I(q; O(a)) = H(O(a)) − E_q[H(O(a) | q)],
@@ -29,17 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.entropy import gaussian_entropy
-from avp_cli.estimators.particles import (
-    class_entropy_term,
-    feature_probabilities,
-    parzen_entropy,
-    systematic_indices,
-    weighted_moments,
-)
+from avp_cli.likelihood import feature_probabilities
 from avp_cli.mixture import logsumexp
 
-PARTICLE_CRITERIA = ("merged_upper_bound", "parzen")
 _EPS = 1e-12
 _SIM_BLOCK = 4_000_000  # elements of one block of simulated-observation likelihoods
 
@@ -47,31 +33,6 @@ _SIM_BLOCK = 4_000_000  # elements of one block of simulated-observation likelih
 def _binary_entropy(p: np.ndarray) -> np.ndarray:
     p = np.clip(p, _EPS, 1.0 - _EPS)
     return -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
-
-
-def belief_samples(estimator, n: int | None, rng: np.random.Generator):
-    """States drawn from the estimator's joint belief over (class, pose) → (classes (S,), states (S, D), log-w (S,)).
-
-    Particle estimators (`particles`, `log_weights` (C, N)): every particle with its joint log-weight when
-    n is None or ≥ C·N, else n particles by systematic resampling (offset from `rng`), equal weights.
-    Gaussian-mixture estimators (`belief`): n states, class counts multinomial in the class probabilities,
-    poses by `GaussianMixture.sample`; n None means 200.
-    """
-    if hasattr(estimator, "particles"):
-        x, lw = estimator.particles, estimator.log_weights
-        n_c, n_p = lw.shape
-        classes = np.repeat(np.arange(n_c), n_p)
-        flat_x, flat_lw = x.reshape(n_c * n_p, -1), lw.reshape(-1)
-        if n is None or n >= n_c * n_p:
-            return classes, flat_x, flat_lw - logsumexp(flat_lw)
-        idx = systematic_indices(flat_lw, n, float(rng.random()))
-        return classes[idx], flat_x[idx], np.full(n, -np.log(n))
-    belief = estimator.belief
-    n = 200 if n is None else n
-    counts = rng.multinomial(n, belief.class_probabilities)
-    states = [gm.normalized().sample(int(k), rng) for gm, k in zip(belief.mixtures, counts, strict=True) if k]
-    classes = np.repeat(np.arange(belief.n_classes), counts)
-    return classes, np.concatenate(states), np.full(n, -np.log(n))
 
 
 def sample_probabilities(table, classes: np.ndarray, states: np.ndarray) -> np.ndarray:
@@ -125,77 +86,29 @@ def detection_mutual_information(
     return np.maximum(h_obs - conditional, 0.0)
 
 
-class MutualInformationPlanner:
-    """argmax_a I(q; O(a)) − `revisit_penalty` × visits (Denzler & Brown), for either estimator.
-
-    Maximizing I is minimizing the expected posterior entropy h(q) − I(a), so the penalty (nats per
-    earlier visit) enters as in the paper's rule.
+class MutualInformationCriterion:
+    """Score −I(q; O(a)) (nats) of every candidate: maximizing I is minimizing the expected posterior entropy
+    h(q) − I(a), so the greedy chooser's revisit penalty enters as in the paper's rule (eq. 13).
 
     Args:
-        samples: states per Monte Carlo estimate; None: every particle of a particle belief (weighted),
-            200 for a Gaussian-mixture belief.
-        revisit_penalty: nats subtracted per earlier visit of a viewpoint.
+        samples: states per Monte Carlo estimate (`Estimator.sample`); None: every particle of a particle
+            belief (weighted), 200 for a Gaussian-mixture belief.
         max_enumerated_features: see `detection_mutual_information`.
     """
 
-    name = "planned"
-    planner = "mutual_information"
+    name = "mutual_information"
 
-    def __init__(self, samples: int | None = 200, revisit_penalty: float = 1.0, max_enumerated_features: int = 12):
+    def __init__(self, samples: int | None = 200, max_enumerated_features: int = 12):
         if samples is not None and samples < 1:
             raise ValueError(f"samples must be ≥ 1 (or None for every particle), got {samples}")
         self.samples = samples
-        self.revisit_penalty = revisit_penalty
         self.max_enumerated_features = max_enumerated_features
 
-    def scores(self, estimator, rng: np.random.Generator) -> np.ndarray:
+    def information(self, estimator, rng: np.random.Generator) -> np.ndarray:
         """(V,) Monte Carlo mutual information (nats) of every candidate viewpoint."""
-        classes, states, log_w = belief_samples(estimator, self.samples, rng)
+        classes, states, log_w = estimator.sample(self.samples, rng)
         p = sample_probabilities(estimator.table, classes, states)
         return detection_mutual_information(p, log_w, self.max_enumerated_features, rng)
 
-    def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
-        return int(np.argmax(self.scores(estimator, rng) - self.revisit_penalty * visits))
-
-
-class ParticleEntropyPlanner:
-    """The paper's `planned` rule (eq. 5, 13) on a `ParticleEstimator`.
-
-    Args:
-        criterion: "merged_upper_bound" (eq. 12 on each class's weighted covariance: cheap) or "parzen"
-            (resubstitution kernel density estimate of −E[log p] on the estimator's KDE points, bandwidth
-            from the current belief, shared by all candidates).
-        revisit_penalty: nats added per earlier visit of a viewpoint.
-    """
-
-    name = "planned"
-
-    def __init__(self, criterion: str = "merged_upper_bound", revisit_penalty: float = 1.0):
-        if criterion not in PARTICLE_CRITERIA:
-            raise ValueError(f"unknown particle criterion {criterion!r}; known: {', '.join(PARTICLE_CRITERIA)}")
-        self.planner = criterion
-        self.revisit_penalty = revisit_penalty
-
-    def scores(self, estimator) -> tuple[np.ndarray, np.ndarray]:
-        """(entropy (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
-        table, x, lw = estimator.table, estimator.particles, estimator.log_weights
-        n_c = lw.shape[0]
-        prob = np.stack([feature_probabilities(table, c, x[c]) for c in range(n_c)])  # (C, N, V, F)
-        detected = np.einsum("cn,cnvf->vf", np.exp(lw), prob) >= 0.5
-        loglik = np.einsum("cnvf,vf->vcn", np.log(prob), detected.astype(float))  # (V, C, N)
-        post = lw[None] + loglik
-        mass = logsumexp(post, axis=-1)  # (V, C)
-        class_term, p = class_entropy_term(mass)
-        if self.planner == "merged_upper_bound":
-            h = gaussian_entropy(weighted_moments(post, x[None], estimator.periodic)[2])  # (V, C)
-        else:
-            h = np.empty(mass.shape)
-            for c in range(n_c):  # a loop over classes (few)
-                idx, base = estimator.kde_indices(c)
-                bw = estimator.kde_bandwidth(c, idx.size)
-                h[:, c] = parzen_entropy(x[c][idx], base[None] + loglik[:, c, idx], bw, estimator.periodic)
-        return class_term + (p * h).sum(-1), detected
-
-    def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
-        h, _ = self.scores(estimator)
-        return int(np.argmin(h + self.revisit_penalty * visits))
+    def scores(self, estimator, rng: np.random.Generator) -> np.ndarray:
+        return -self.information(estimator, rng)

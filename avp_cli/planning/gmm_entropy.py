@@ -1,9 +1,9 @@
-"""The paper's planner (section V): argmin over viewpoints of the entropy bound of the estimated posterior.
+"""The paper's criterion (section V) for the Gaussian-mixture estimator: the entropy bound of the estimated posterior.
 
 For every candidate viewpoint a, the estimated observation Ô(a) holds the features whose predicted
 detection probability ∫ P(f | q, a) p(q) dq (the evidence of a product, eq. 2) is ≥ 0.5; the estimated
-posterior (eq. 5) multiplies those likelihoods into the belief; its entropy bound plus
-`revisit_penalty` × earlier visits is minimized (eq. 13). All candidates × features × component pairs
+posterior (eq. 5) multiplies those likelihoods into the belief; its entropy bound is the score that
+`GreedyChooser` minimizes with the revisit penalty (eq. 13). All candidates × features × component pairs
 are computed in batched array expressions; the estimated posteriors are not reduced, only truncated to
 their `cap` heaviest components between the features of a multi-feature Ô(a).
 """
@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from avp_cli.belief import Belief
-from avp_cli.entropy import BATCHED_CRITERIA, gaussian_entropy
+from avp_cli.entropy import BATCHED_CRITERIA, mixed_state_entropy
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.mixture import _pair_evidence, _pair_posterior, _shift_grid, logsumexp, merged_moments
+from avp_cli.mixture import _pair_evidence, _pair_posterior, _shift_grid, logsumexp
 
 
 def padded(belief: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -116,47 +116,34 @@ def _pad(lw, m, c, k):
     return lw, m, np.concatenate([c, eye], axis=-3)
 
 
-def mixed_state_entropy(lw, m, c, periodic, criterion: str) -> np.ndarray:
-    """H(class) + Σ_c P(c) h_c for padded beliefs (..., C, M, …) → (...); h_c by `criterion` (eq. 12)."""
-    total = logsumexp(lw, axis=-1)  # (..., C)
-    p = np.exp(total - logsumexp(total, axis=-1, keepdims=True))
-    if criterion == "merged_upper_bound":
-        h = gaussian_entropy(merged_moments(lw, m, c, periodic)[2])
-    else:
-        h = BATCHED_CRITERIA[criterion](lw, m, c, periodic)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        class_term = -np.where(p > 0, p * np.log(p), 0.0).sum(axis=-1)
-    return class_term + (p * h).sum(axis=-1)
+def estimated_entropy(lw, m, c, periodic, bound: str) -> np.ndarray:
+    """Mixed-state entropy of padded beliefs (..., C, M, …) → (...); each class's h_c by `bound` (eq. 12)."""
+    return mixed_state_entropy(logsumexp(lw, axis=-1), BATCHED_CRITERIA[bound](lw, m, c, periodic))
 
 
-class EntropyPlanner:
-    """The paper's `planned` strategy for the Gaussian-mixture estimator.
+class GmmEntropyCriterion:
+    """The paper's score of every candidate: the entropy bound of its estimated posterior (eq. 5, 12).
 
     Args:
-        criterion: entropy bound of the estimated posterior (`merged_upper_bound` is the paper's eq. 12,
-            `huber_upper_bound`, `huber_lower_bound`).
-        revisit_penalty: nats added per earlier visit of a viewpoint.
+        bound: entropy bound per class (`merged_upper_bound` is the paper's eq. 12, `huber_upper_bound`,
+            `huber_lower_bound`; see `avp_cli.entropy.BATCHED_CRITERIA`).
         cap: components kept per class between the features of one estimated observation.
     """
 
-    name = "planned"
-
-    def __init__(self, criterion: str = "merged_upper_bound", revisit_penalty: float = 1.0, cap: int = 40):
-        if criterion not in BATCHED_CRITERIA:
-            raise ValueError(f"unknown criterion {criterion!r}; known: {', '.join(BATCHED_CRITERIA)}")
-        self.planner = criterion
-        self.revisit_penalty = revisit_penalty
+    def __init__(self, bound: str = "merged_upper_bound", cap: int = 40):
+        if bound not in BATCHED_CRITERIA:
+            raise ValueError(f"unknown entropy bound {bound!r}; known: {', '.join(BATCHED_CRITERIA)}")
+        self.name = bound
         self.cap = cap
 
-    def scores(self, estimator) -> tuple[np.ndarray, np.ndarray]:
+    def estimated(self, estimator) -> tuple[np.ndarray, np.ndarray]:
         """(entropy bound (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
         lw, m, c = padded(estimator.belief)
         table = estimator.table
         probability, pairs = predicted_detection_probability(lw, m, c, table)
         detected = probability >= 0.5
         post = estimated_posteriors(lw, m, c, table, detected, self.cap, pairs)
-        return mixed_state_entropy(*post, table.periodic, self.planner), detected
+        return estimated_entropy(*post, table.periodic, self.name), detected
 
-    def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
-        h, _ = self.scores(estimator)
-        return int(np.argmin(h + self.revisit_penalty * visits))
+    def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
+        return self.estimated(estimator)[0]
