@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from scipy import stats
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.config import load_config
 from avp_cli.estimators import GmmEstimator
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.methods import Method
 from avp_cli.planning import GreedyChooser, RandomChooser
 from avp_cli.planning.gmm_entropy import (
     GmmEntropyCriterion,
@@ -23,8 +19,7 @@ from avp_cli.planning.gmm_entropy import (
     predicted_detection_probability,
 )
 from avp_cli.records import rows
-from avp_cli.training import train_likelihoods
-from avp_cli.trials import TrialSetup, run_trial, run_trial_thresholds
+from avp_cli.trials import run_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIODIC = np.array([False, False, True])
@@ -143,68 +138,21 @@ def test_random_strategy_is_uniform_over_the_other_viewpoints():
     assert stats.chisquare(counts).pvalue > 1e-3
 
 
-@pytest.fixture(scope="module")
-def small_setup(tmp_path_factory):
-    d = yaml.safe_load((ROOT / "configs" / "two_objects.yaml").read_text())
-    d["likelihood"].update(samples=3000, max_components=2)
-    d["trials"].update(max_views=6)
-    path = tmp_path_factory.mktemp("cfg") / "small.yaml"
-    path.write_text(yaml.safe_dump(d))
-    cfg = load_config(path)
-    return d, TrialSetup.build(cfg, train_likelihoods(cfg))
-
-
-def with_stop(setup, class_probability):
-    d, base = setup
-    d = copy.deepcopy(d)
-    d["trials"]["stop"]["class_probability"] = class_probability
-    cfg = base.config.model_validate(d)
-    return TrialSetup(cfg, base.table, base.sensor)
-
-
-def test_stop_rule_threshold_and_max_views(small_setup):
-    setup = with_stop(small_setup, 0.5)
-    row, steps = _rows(setup, 0, Method("gmm", "planned"), 360.0, record_steps=True)
-    assert (row["views"], row["stopped_by"]) == (1, "threshold")  # any spread is below 360°
-    row, steps = _rows(setup, 0, Method("gmm", "planned"), 0.01, record_steps=True)
-    assert (row["views"], row["stopped_by"]) == (6, "max_views")
-    assert [s["step"] for s in steps] == [1, 2, 3, 4, 5, 6]
-    # It stops at the first step whose merged angular std is at or below the threshold, not before.
-    stds = np.array([s["std_theta_deg"] for s in steps])
-    k = next(i for i in range(1, len(stds)) if stds[i] < stds[:i].min())
-    row, _ = _rows(setup, 0, Method("gmm", "planned"), (stds[k] + stds[:k].min()) / 2)
-    assert (row["views"], row["stopped_by"]) == (k + 1, "threshold")
-
-
-def test_class_probability_gates_the_stop(small_setup):
-    setup = with_stop(small_setup, 1.0)  # two classes: never certain, so only max_views can stop
-    row, _ = _rows(setup, 1, Method("gmm", "random"), 360.0)
-    assert (row["views"], row["stopped_by"]) == (6, "max_views")
-
-
-def test_paired_truth_and_viewpoint_sequence_start(small_setup):
-    _, setup = small_setup
-    rows = [_rows(setup, 4, Method("gmm", s), t)[0] for s in ("random", "planned") for t in (17.5, 27.5)]
-    keys = ("true_object", "true_x", "true_y", "true_theta_deg")
-    assert len({tuple(r[k] for k in keys) for r in rows}) == 1
-    assert len({r["viewpoint_sequence"].split("-")[0] for r in rows}) == 1
-    other = _rows(setup, 5, Method("gmm", "random"), 17.5)[0]
-    assert other["true_x"] != rows[0]["true_x"]
-
-
-@pytest.mark.parametrize("strategy", ["random", "planned"])
-def test_one_pass_over_thresholds_equals_separate_runs(small_setup, strategy):
-    setup = with_stop(small_setup, 0.5)
-    thresholds = [60.0, 10.0, 30.0]
-    method = Method("gmm", strategy, "merged_upper_bound" if strategy == "planned" else "random")
-    together = [rows(setup.config, o) for o in run_trial_thresholds(setup, 3, method, thresholds, record_steps=True)]
-    for threshold, (row, steps) in zip(thresholds, together, strict=True):
-        alone, alone_steps = _rows(setup, 3, method, threshold, record_steps=True)
-        timing = ("step_ms_median", "step_ms_max", "step_ms")
-        assert {k: v for k, v in row.items() if k not in timing} == {
-            k: v for k, v in alone.items() if k not in timing
-        }
-        assert [{k: v for k, v in s.items() if k != "step_ms"} for s in steps] == [
-            {k: v for k, v in s.items() if k != "step_ms"} for s in alone_steps
-        ]
-    assert len({row["views"] for row, _ in together}) > 1  # the thresholds did stop at different steps
+def test_scores_of_a_two_class_belief_equal_the_entropy_of_the_updated_belief():
+    """Each candidate's score is `Belief.entropy` (class term + P(c)-weighted bounds) of the belief really
+    updated with its estimated observation by Bayes' rule (no reduction, no truncation)."""
+    rng = np.random.default_rng(11)
+    table = random_table(rng, n_v=4, n_f=3, n_l=1, n_c=2, peak=0.9)
+    means = table.means[:, :2, 0, 0]  # near the likelihood peaks, so that features are predicted
+    covs = np.array([np.diag([0.02, 0.02, 0.02])] * 2)
+    belief = Belief([GaussianMixture([0.7, 0.3], means[0], covs, PERIODIC),
+                     GaussianMixture([0.5, 0.5], means[1], covs, PERIODIC).scaled(np.log(0.4))], ["o0", "o1"])
+    est = planner_estimator(table, belief)
+    for bound in ("merged_upper_bound", "huber_upper_bound"):
+        h, detected = GmmEntropyCriterion(bound, cap=10_000).estimated(est)
+        assert detected.any() and not detected.all()
+        for a in range(4):
+            post = belief
+            for f in np.flatnonzero(detected[a]):
+                post, _ = post.update(est.likelihoods(a, int(f)))
+            assert h[a] == pytest.approx(post.entropy(bound), rel=1e-9, abs=1e-9)

@@ -1,0 +1,60 @@
+"""Shared fixtures: small trained configs, built once per test session.
+
+`tiny_two_objects` is `configs/two_objects.yaml` with few likelihood samples (3000), two components and at
+most 6 views: two classes, so class probabilities and the mixed-state entropy are exercised.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import yaml
+
+from avp_cli.config import Config, load_config
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.training import train_likelihoods
+from avp_cli.trials import TrialSetup
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Trained:
+    """A small config written to disk, its trained likelihoods (in memory and saved) and the raw YAML data."""
+
+    data: dict
+    config_path: Path
+    config: Config
+    table: LikelihoodTable
+    likelihoods: Path
+
+    def setup(self, **trials) -> TrialSetup:
+        """A trial setup, with `trials.*` keys (e.g. max_views) or `stop` keys overridden."""
+        d = copy.deepcopy(self.data)
+        stop = trials.pop("stop", {})
+        d["trials"].update(trials)
+        d["trials"]["stop"].update(stop)
+        cfg = Config.model_validate(d)
+        return TrialSetup.build(cfg, self.table)
+
+
+def _trained(tmp_path_factory, name: str, **likelihood) -> Trained:
+    d = yaml.safe_load((ROOT / "configs" / f"{name}.yaml").read_text())
+    d["likelihood"].update(likelihood)
+    d["trials"]["max_views"] = 6
+    work = tmp_path_factory.mktemp(f"tiny_{name}")
+    path = work / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(d))
+    cfg = load_config(path)
+    table = train_likelihoods(cfg)
+    lik = work / f"{name}.npz"
+    table.save(lik)
+    return Trained(d, path, cfg, table, lik)
+
+
+@pytest.fixture(scope="session")
+def tiny_two_objects(tmp_path_factory) -> Trained:
+    return _trained(tmp_path_factory, "two_objects", samples=3000, max_components=2)
