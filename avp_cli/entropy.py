@@ -40,7 +40,8 @@ def _normalized_weights(lw):
 def batched_huber_upper_bound(lw, m, c, periodic) -> np.ndarray:
     """Huber et al. (2008): Σ wᵢ(−log wᵢ + ½ log((2πe)^D |Σᵢ|)), batched → (...)."""
     lw, w = _normalized_weights(lw)
-    terms = np.where(w > 0, w * (-lw + gaussian_entropy(c)), 0.0)
+    with np.errstate(invalid="ignore"):  # 0 · inf of −inf-weight pads, masked
+        terms = np.where(w > 0, w * (-lw + gaussian_entropy(c)), 0.0)
     return terms.sum(axis=-1)
 
 

@@ -38,7 +38,7 @@ def rerun(tmp_path_factory):
 
 def test_same_rows_as_before(rerun):
     before = pd.read_csv(RECORDED).sort_values(KEY, ignore_index=True)
-    assert list(rerun.columns) == list(before.columns)
+    assert set(before.columns) <= set(rerun.columns)  # later versions may add columns
     assert len(rerun) == len(before) == 200
     pd.testing.assert_frame_equal(rerun[EXACT], before[EXACT])
     floats = [c for c in before.columns if c not in EXACT and c not in TIMING_COLUMNS and c != "config_hash"]
