@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.mixture import LOG_2PI, _inv_logdet, logsumexp, merged_moments
+from avp_cli.arrays import LOG_2PI, inv_logdet, logsumexp, merged_moments
 
 
 def weighted_moments(lw: np.ndarray, x: np.ndarray, periodic: np.ndarray):
@@ -15,7 +15,7 @@ def weighted_moments(lw: np.ndarray, x: np.ndarray, periodic: np.ndarray):
 
     Args: log-weights (..., N) (need not be normalized; −inf allowed), points (..., N, D) broadcastable
     against them. Periodic dims: the weighted circular mean is the reference, deviations are wrapped about
-    it, and the mean is the reference plus the mean wrapped deviation (`avp_cli.mixture.merged_moments`).
+    it, and the mean is the reference plus the mean wrapped deviation (`avp_cli.arrays.merged_moments`).
     """
     x = np.broadcast_to(x, (*np.shape(lw), x.shape[-1]))
     return merged_moments(lw, x, None, periodic)
@@ -48,7 +48,7 @@ def regularized(cov: np.ndarray) -> np.ndarray:
 
 def kde_kernel_matrix(points: np.ndarray, sources: np.ndarray, bandwidth: np.ndarray, periodic) -> np.ndarray:
     """K[i, j] = N(points_i − sources_j; 0, bandwidth) (nearest 2π-copy in angles) → (M, J)."""
-    inv, logdet = _inv_logdet(regularized(bandwidth))
+    inv, logdet = inv_logdet(regularized(bandwidth))
     dim = points.shape[-1]
     d = [points[:, j, None] - sources[None, :, j] for j in range(dim)]  # (M, J) planes
     for j in np.flatnonzero(periodic):

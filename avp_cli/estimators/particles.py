@@ -22,15 +22,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from avp_cli.arrays import inv_logdet, logsumexp, wrap_diff, wrap_point
 from avp_cli.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.likelihood import LikelihoodTable, feature_probabilities
-from avp_cli.mixture import (
-    GaussianMixture,
-    _inv_logdet,
-    _wrap_diff,
-    _wrap_point,
-    logsumexp,
-)
+from avp_cli.mixture import GaussianMixture
 from avp_cli.particle_stats import (
     effective_sample_size,
     kde_kernel_matrix,
@@ -135,7 +130,7 @@ class ParticleEstimator:
             scale = self.roughening * silverman_factor(n, dim)
             chol = np.linalg.cholesky(regularized(cov))
             x = x + scale * self.rng.standard_normal((n, dim)) @ chol.T
-        self.particles[c] = _wrap_point(x, self.periodic)
+        self.particles[c] = wrap_point(x, self.periodic)
         self.log_weights[c] = mass - np.log(n)
         self.resample_count += 1
 
@@ -184,14 +179,14 @@ class ParticleEstimator:
         w = np.exp(lw)
         dens = w @ kde_kernel_matrix(x, x, bw, self.periodic)
         best = x[int(np.argmax(dens))].copy()
-        inv, _ = _inv_logdet(regularized(bw))
+        inv, _ = inv_logdet(regularized(bw))
         for _ in range(mean_shift_steps):
-            d = _wrap_diff(x - best, self.periodic)  # (M, D)
+            d = wrap_diff(x - best, self.periodic)  # (M, D)
             r = w * np.exp(-0.5 * (d * (d @ inv)).sum(-1))
             if r.sum() <= 0:
                 break
             step = (r @ d) / r.sum()
-            best = _wrap_point(best + step, self.periodic)
+            best = wrap_point(best + step, self.periodic)
             if np.max(np.abs(step)) < 1e-9:
                 break
         return c, best

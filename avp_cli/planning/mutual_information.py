@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from avp_cli.arrays import logsumexp
 from avp_cli.likelihood import feature_probabilities
-from avp_cli.mixture import logsumexp
 
 _EPS = 1e-12
 _SIM_BLOCK = 4_000_000  # elements of one block of simulated-observation likelihoods

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from avp_cli.arrays import logsumexp
 from avp_cli.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.likelihood import feature_probabilities
-from avp_cli.mixture import logsumexp
 from avp_cli.particle_stats import parzen_entropy, weighted_moments
 
 BOUNDS = ("merged_upper_bound", "parzen")
