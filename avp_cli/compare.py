@@ -1,4 +1,4 @@
-"""The peers side by side (issue 6): step time and accuracy of each estimator × planner in one run.
+"""The peers side by side: step time and accuracy of each estimator × planner, at matched accuracy.
 
 `compare_methods` (behind `avp bench CONFIG --compare`) measures the paper's GMM + entropy bound, the
 GMM + Monte Carlo mutual information, and particles + Parzen entropy / + Monte Carlo mutual information
@@ -7,26 +7,35 @@ at several particle counts:
 * `step_ms`: the median wall time of one step (update + merged moments + planning) over the *same* steps
   for every method: the observation histories of GMM + paper trials (trial 0, 1, … until `n_steps` steps),
   replayed into each method's estimator, each step planned;
-* `views`, `translational_error_m`, `angular_error_deg`: means over `n_trials` trials of the method itself
-  (`trials.run_trial`: trial i has the same truth for every method), at the first configured threshold.
+* `views`, `translational_error_m`, `angular_error_deg`: means with 95 % Student-t intervals over trials
+  0..n_trials−1 of the method itself, at the first configured threshold. Trial i has the same truth for
+  every method (`trials.run_trial`), so each method is compared with GMM + paper *paired*: for every metric
+  the one-sided Wilcoxon signed-rank test of "the method's value is larger" (`worse_p_*`).
+* matched accuracy: per particle planner, the smallest particle count none of whose three metrics is
+  significantly worse than GMM + paper (every `worse_p` ≥ `ALPHA`); its `ratio_to_gmm` is the headline.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
 
 from avp_cli.benchmark import recorded_histories
 from avp_cli.config import Config
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.methods import Method
 from avp_cli.records import result_row
+from avp_cli.report import mean_ci
 from avp_cli.trials import TrialSetup, draw_truth, run_trial
 
-DEFAULT_PARTICLE_COUNTS = (500, 2000, 5000, 20000)
+DEFAULT_PARTICLE_COUNTS = (250, 500, 1000, 2000, 5000)
+METRICS = ("views", "translational_error_m", "angular_error_deg")
+ALPHA = 0.05  # one-sided level of "significantly worse"
 
 
 @dataclass(frozen=True)
@@ -82,53 +91,111 @@ def replay_step_ms(setup: TrialSetup, spec: MethodSpec, histories, n_steps: int)
     return out
 
 
+def _accuracy(setup: TrialSetup, spec: MethodSpec, trials: Sequence[int], threshold_deg: float) -> np.ndarray:
+    """(len(trials), 3) views, translational error (m), angular error (°) of `spec` on the given trials."""
+    out = []
+    for t in trials:
+        row = result_row(setup.config, run_trial(setup, t, spec.method, threshold_deg))
+        out.append([row[k] for k in METRICS])
+    return np.array(out, dtype=float).reshape(-1, len(METRICS))
+
+
+_POOL_SETUP: TrialSetup | None = None
+
+
+def _pool_init(setup: TrialSetup) -> None:
+    global _POOL_SETUP
+    _POOL_SETUP = setup
+
+
+def _pool_accuracy(spec: MethodSpec, trials: list[int], threshold_deg: float) -> np.ndarray:
+    assert _POOL_SETUP is not None
+    return _accuracy(setup_for(_POOL_SETUP, spec), spec, trials, threshold_deg)
+
+
+def _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress) -> list[np.ndarray]:
+    """Per method its (n_trials, 3) metrics; trials in chunks over `workers` processes (same values)."""
+    if n_trials == 0:
+        return [np.zeros((0, len(METRICS))) for _ in methods]
+    if workers <= 1:
+        return [_accuracy(setup_for(base, spec), spec, range(n_trials), threshold_deg) for spec in methods]
+    import multiprocessing
+
+    chunks = [list(range(i, min(i + 10, n_trials))) for i in range(0, n_trials, 10)]
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(base,)) as pool:
+        futures = [[pool.submit(_pool_accuracy, spec, c, threshold_deg) for c in chunks] for spec in methods]
+        out = []
+        for spec, fs in zip(methods, futures, strict=True):
+            out.append(np.concatenate([f.result() for f in fs]))
+            if progress is not None:
+                progress(f"accuracy {spec.estimator} {spec.planner} {spec.particles or ''}: {n_trials} trials")
+        return out
+
+
+def worse_p(diff: np.ndarray) -> float:
+    """One-sided Wilcoxon signed-rank p-value of "the differences are positive" (1.0 when all are zero)."""
+    diff = diff[diff != 0]
+    if diff.size == 0:
+        return 1.0
+    return float(stats.wilcoxon(diff, alternative="greater").pvalue)
+
+
 def compare_methods(
     cfg: Config,
     table: LikelihoodTable,
     n_steps: int = 200,
     particle_counts: Sequence[int] = DEFAULT_PARTICLE_COUNTS,
-    n_trials: int = 20,
+    n_trials: int = 200,
     threshold_deg: float | None = None,
     methods: Sequence[MethodSpec] | None = None,
     progress: Callable[[str], None] | None = None,
-) -> list[dict]:
-    """One row per method: {estimator, planner, particles, step_ms, ratio_to_gmm, views,
-    translational_error_m, angular_error_deg} (see the module docstring).
+    workers: int = 1,
+) -> dict:
+    """Rows per method and the matched-accuracy summary (see the module docstring).
+
+    Returns {"rows": [...], "matched": {planner: {particles, ratio_to_gmm} or None}, "trials", "threshold_deg",
+    "alpha"}; each row: estimator, planner, particles, step_ms, ratio_to_gmm, for each metric its mean and
+    95 % interval (`views`, `views_low`, `views_high`, …) and, but for the reference, `worse_p_<metric>`,
+    and `matched` (no metric significantly worse than the reference).
 
     Args:
         n_steps: steps timed per method (the same recorded steps for all).
         particle_counts: particle counts of the particle methods (ignored when `methods` is given).
         n_trials: trials 0..n_trials−1 per method for the accuracy columns (0: skip, NaN columns).
         threshold_deg: stop threshold (default: the first of `trials.stop.angular_std_deg`).
-        methods: explicit list (default `default_methods(particle_counts)`); `ratio_to_gmm` is relative to
-            the GMM + merged_upper_bound row, measured in this run (None when it is not among them).
+        methods: explicit list (default `default_methods(particle_counts)`); `ratio_to_gmm` and the paired
+            tests are relative to the GMM + merged_upper_bound row, measured in this run.
         progress: called with a line of text per finished method (e.g. print to stderr).
+        workers: processes for the accuracy trials (the step times are always measured in this process).
     """
     base = TrialSetup.build(cfg, table)
     threshold_deg = cfg.trials.stop.angular_std_deg[0] if threshold_deg is None else float(threshold_deg)
     methods = list(methods) if methods is not None else default_methods(particle_counts)
     histories = recorded_histories(base, n_steps, threshold_deg)
-    rows = []
+    steps = []
     for spec in methods:
-        setup = setup_for(base, spec)
-        step = float(np.median(replay_step_ms(setup, spec, histories, n_steps)))
-        acc = [result_row(cfg, run_trial(setup, t, spec.method, threshold_deg)) for t in range(n_trials)]
-
-        def mean(key, acc=acc):
-            return float(np.mean([a[key] for a in acc])) if acc else float("nan")
-
-        rows.append({
-            "estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles, "step_ms": step,
-            "ratio_to_gmm": None, "views": mean("views"), "translational_error_m": mean("translational_error_m"),
-            "angular_error_deg": mean("angular_error_deg"),
-        })
+        steps.append(float(np.median(replay_step_ms(setup_for(base, spec), spec, histories, n_steps))))
         if progress is not None:
-            r = rows[-1]
-            progress(
-                f"{spec.estimator:9s} {spec.planner:18s} {spec.particles or '':>6} {step:9.2f} ms  "
-                f"views {r['views']:.2f}  err {r['translational_error_m']:.3f} m {r['angular_error_deg']:.2f}°"
-            )
-    ref = [r["step_ms"] for r in rows if r["estimator"] == "gmm" and r["planner"] == "merged_upper_bound"]
-    for r in rows:
-        r["ratio_to_gmm"] = r["step_ms"] / ref[0] if ref else None
-    return rows
+            progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[-1]:.2f} ms")
+    acc = _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress)
+    ref_i = next((i for i, s in enumerate(methods) if s.estimator == "gmm" and s.planner == "merged_upper_bound"),
+                 None)  # fmt: skip
+    rows = []
+    for i, (spec, step, a) in enumerate(zip(methods, steps, acc, strict=True)):
+        row = {"estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles, "step_ms": step,
+               "ratio_to_gmm": None if ref_i is None else step / steps[ref_i]}  # fmt: skip
+        for j, key in enumerate(METRICS):
+            row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
+        if ref_i is not None and i != ref_i and n_trials:
+            ps = [worse_p(a[:, j] - acc[ref_i][:, j]) for j in range(len(METRICS))]
+            row.update({f"worse_p_{k}": p for k, p in zip(METRICS, ps, strict=True)})
+            row["matched"] = bool(min(ps) >= ALPHA)
+        rows.append(row)
+    matched = {}
+    for planner in dict.fromkeys(s.planner for s in methods if s.particles is not None):
+        ok = [r for r in rows if r["planner"] == planner and r["particles"] is not None and r.get("matched")]
+        best = min(ok, key=lambda r: r["particles"]) if ok else None
+        matched[planner] = None if best is None else {"particles": best["particles"],
+                                                      "ratio_to_gmm": best["ratio_to_gmm"]}  # fmt: skip
+    return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA}

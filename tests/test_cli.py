@@ -63,7 +63,7 @@ def test_bench_json_has_the_phase_medians(tiny):
 def test_bench_compare_json_rows(tiny):
     cfg, lik, _ = tiny
     args = ["bench", str(cfg), "--likelihoods", str(lik), "--compare", "--steps", "4", "--trials", "1",
-            "--particles", "60", "--json"]
+            "--particles", "60", "--workers", "1", "--json"]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.stderr
     rows = json.loads(res.stdout)["rows"]

@@ -6,18 +6,19 @@ import copy
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
-from avp_cli.compare import MethodSpec, compare_methods, setup_for
+from avp_cli.compare import METRICS, MethodSpec, compare_methods, setup_for, worse_p
 from avp_cli.config import load_config
 from avp_cli.records import rows
 from avp_cli.training import train_likelihoods
 from avp_cli.trials import TrialSetup, run_trial
 
 ROOT = Path(__file__).resolve().parents[1]
-KEYS = ["estimator", "planner", "particles", "step_ms", "ratio_to_gmm", "views", "translational_error_m"]
-KEYS += ["angular_error_deg"]
+KEYS = ["estimator", "planner", "particles", "step_ms", "ratio_to_gmm"]
+KEYS += [f"{k}{s}" for k in ("views", "translational_error_m", "angular_error_deg") for s in ("", "_low", "_high")]
 
 
 @pytest.fixture(scope="module")
@@ -38,18 +39,41 @@ def _rows(setup, *args, **kw):
 
 def test_compare_rows_have_the_documented_columns_and_reference(small):
     cfg, table = small
-    rows = compare_methods(cfg, table, n_steps=6, particle_counts=[300], n_trials=2)
+    res = compare_methods(cfg, table, n_steps=6, particle_counts=[300], n_trials=3)
+    rows = res["rows"]
     assert [(r["estimator"], r["planner"], r["particles"]) for r in rows] == [
         ("gmm", "merged_upper_bound", None),
         ("gmm", "mutual_information", None),
         ("particles", "parzen", 300),
         ("particles", "mutual_information", 300),
     ]
-    assert all(list(r) == KEYS for r in rows)
+    assert list(rows[0]) == KEYS
+    assert all(list(r) == KEYS + [f"worse_p_{k}" for k in METRICS] + ["matched"] for r in rows[1:])
     assert rows[0]["ratio_to_gmm"] == 1.0
     assert all(r["step_ms"] > 0 and math.isfinite(r["ratio_to_gmm"]) for r in rows)
     assert len({r["step_ms"] for r in rows}) == len(rows)
-    assert all(1 <= r["views"] <= 4 for r in rows)
+    assert all(1 <= r["views_low"] <= r["views"] <= r["views_high"] <= 4 for r in rows)
+    assert set(res["matched"]) == {"parzen", "mutual_information"} and res["trials"] == 3
+
+
+def test_accuracy_is_the_same_for_any_worker_count_and_a_copy_of_the_reference_matches(small):
+    cfg, table = small
+    specs = [MethodSpec("gmm", "merged_upper_bound"), MethodSpec("gmm", "merged_upper_bound"),
+             MethodSpec("particles", "mutual_information", 200)]  # fmt: skip
+    one = compare_methods(cfg, table, n_steps=3, n_trials=12, methods=specs, workers=1)["rows"]
+    two = compare_methods(cfg, table, n_steps=3, n_trials=12, methods=specs, workers=2)["rows"]
+    for a, b in zip(one, two, strict=True):
+        assert [a[k] for k in METRICS] == [b[k] for k in METRICS]
+    assert [one[1][f"worse_p_{k}"] for k in METRICS] == [1.0, 1.0, 1.0] and one[1]["matched"]
+
+
+def test_worse_p_is_one_sided():
+    rng = np.random.default_rng(0)
+    d = rng.normal(0.5, 1.0, 200)
+    assert worse_p(d) < 1e-4 < 0.5 < worse_p(-d)
+    assert worse_p(np.zeros(5)) == 1.0
+    # against the exact null distribution by enumeration: n = 4 differences 1, 2, 3, 4 all positive
+    assert worse_p(np.array([1.0, 2.0, 3.0, 4.0])) == pytest.approx(1 / 16)
 
 
 def test_method_trials_are_deterministic_and_share_the_truth(small):

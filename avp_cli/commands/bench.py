@@ -1,4 +1,4 @@
-"""`avp bench`: per-phase step timings on realistic states (and, with --compare, the peers of issue 6)."""
+"""`avp bench`: per-phase step timings on realistic states (and, with --compare, the peers at matched accuracy)."""
 
 from __future__ import annotations
 
@@ -24,15 +24,19 @@ def bench(
         typer.Option(
             "--compare",
             help="Compare the peers on the same steps: GMM + paper criterion, GMM + MC mutual information, "
-            "particles + Parzen entropy, particles + MC mutual information (step ms, ratio to the GMM, accuracy).",
+            "particles + Parzen entropy, particles + MC mutual information (step ms, ratio to the GMM, accuracy "
+            "with 95 % CIs, paired tests against the GMM, the smallest particle count of matched accuracy).",
         ),
     ] = False,
     particles: Annotated[
         str, typer.Option(help="With --compare: particle counts, comma-separated.", metavar="N,N,…")
-    ] = "500,2000,5000,20000",
+    ] = "250,500,1000,2000,5000",
     trials: Annotated[
-        int, typer.Option(help="With --compare: trials per method for the accuracy columns.", metavar="N")
-    ] = 20,
+        int, typer.Option(help="With --compare: paired trials per method for the accuracy columns.", metavar="N")
+    ] = 200,
+    workers: Annotated[
+        int, typer.Option(help="With --compare: processes for the accuracy trials (step times use one).")
+    ] = 2,
 ) -> None:
     """Time the perception–action step phase by phase: update (eq. 1–8), reduction, planning (eq. 5, 12, 13).
 
@@ -55,9 +59,9 @@ def bench(
                 counts = [int(n) for n in particles.split(",") if n.strip()]
             except ValueError:
                 raise UserError(f"--particles must be comma-separated whole numbers (got {particles!r})") from None
-            if not counts or min(counts) < 1 or trials < 0:
-                raise UserError("--particles needs counts ≥ 1 and --trials must be ≥ 0")
-            _compare(cfg, table, steps, counts, trials, as_json)
+            if not counts or min(counts) < 1 or trials < 0 or workers < 1:
+                raise UserError("--particles needs counts ≥ 1, --trials must be ≥ 0 and --workers ≥ 1")
+            _compare(cfg, table, steps, counts, trials, workers, as_json)
             return
         result = bench_steps(TrialSetup.build(cfg, table), steps)
     if as_json:
@@ -72,19 +76,30 @@ def bench(
     print(f"  detected features per step (mean)        {result['detected_per_step']:8.2f}")
 
 
-def _compare(cfg, table, steps: int, counts: list[int], trials: int, as_json: bool) -> None:
-    from avp_cli.compare import compare_methods
+def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool) -> None:
+    from avp_cli.compare import METRICS, compare_methods
 
-    rows = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials,
-                           progress=lambda line: print(line, file=sys.stderr))
+    res = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials, workers=workers,
+                          progress=lambda line: print(line, file=sys.stderr))  # fmt: skip
     if as_json:
-        print(json.dumps({"rows": rows}))
+        print(json.dumps(res))
         return
-    print(f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} trials "
-          f"(stop at {cfg.trials.stop.angular_std_deg[0]:g}°)")
-    print("| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | "
-              f"{r['ratio_to_gmm']:.1f} | {r['views']:.2f} | {r['translational_error_m']:.3f} | "
-              f"{r['angular_error_deg']:.2f} |")
+    print(f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} paired trials "
+          f"(stop at {res['threshold_deg']:g}°), mean [95 % CI]; p: one-sided Wilcoxon signed-rank test that "
+          f"the method is worse than GMM + merged_upper_bound on the same trials")  # fmt: skip
+    print("| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) "
+          "| p views / transl. / angular | matched |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in res["rows"]:
+        cells = [f"{r[k]:.3g} [{r[k + '_low']:.3g}, {r[k + '_high']:.3g}]" for k in METRICS]
+        ps = " / ".join(f"{r['worse_p_' + k]:.2g}" for k in METRICS) if "worse_p_views" in r else "reference"
+        ratio = "" if r["ratio_to_gmm"] is None else f"{r['ratio_to_gmm']:.1f}"
+        print(f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | {ratio} | "
+              f"{' | '.join(cells)} | {ps} | {'yes' if r.get('matched') else ''} |")
+    for planner, m in res["matched"].items():
+        if m is None:
+            print(f"particles + {planner}: no count up to {max(counts)} matches GMM + paper's accuracy "
+                  f"(α = {res['alpha']:g})")
+        else:
+            print(f"particles + {planner}: matched accuracy from {m['particles']} particles, "
+                  f"{m['ratio_to_gmm']:.1f}× the GMM + paper step time")
