@@ -1,14 +1,21 @@
-"""YAML experiment configs (issue 3 §1): pydantic v2 models, `load_config(path)`, readable errors.
+"""YAML experiment configs: pydantic v2 models, `load_config(path)`, readable errors.
 
 Degrees appear only in the YAML; every accessor on `Config` returns radians and metres. A bad config raises
 `avp_cli.errors.UserError` with one line per problem: ``<file>: <dotted.key.path>: <what is wrong /
 allowed>``.
+
+Beyond each key's own range: every number is finite (no ``.nan`` or ``.inf``) and at most `MAX_MAGNITUDE`
+in size, ``true``/``false`` never stand for a number, names are 1–64 letters, digits, ``_ . -``, sizes have
+upper bounds (the ``MAX_*`` constants: far above any real experiment, low enough that a typo cannot ask for
+terabytes), and the cross-field checks of `avp_cli.config_checks` refuse geometry that cannot work. The YAML
+itself is read by `avp_cli.yaml_input.read_yaml` (no repeated keys, no alias bombs).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 import types
 import typing
 from pathlib import Path
@@ -16,9 +23,10 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
-from avp_cli.errors import UserError
+from avp_cli.errors import UserError, shown
+from avp_cli.yaml_input import read_yaml
 
 CRITERIA = (  # planner criteria: entropy bounds of the core, the particles' Parzen entropy, MC mutual information
     "merged_upper_bound",
@@ -30,13 +38,46 @@ CRITERIA = (  # planner criteria: entropy bounds of the core, the particles' Par
 STRATEGIES = ("random", "planned")
 SYNTHETIC_DIMS = (("x", "linear"), ("y", "linear"), ("theta", "angular"))
 
-Probability = Annotated[float, Field(ge=0.0, le=1.0)]
-Positive = Annotated[float, Field(gt=0.0)]
-Range = tuple[float, float]
+# ---- bounds -----------------------------------------------------------------------------------------------
+MAX_MAGNITUDE = 1.0e6  # any number (metres, degrees, nats): squares and products stay far from overflow
+MAX_TRIALS = 1_000_000  # trials.count (Table I: 1000)
+MAX_VIEWS = 1_000  # trials.max_views (Table I: 20)
+MAX_THRESHOLDS = 16  # trials.stop.angular_std_deg entries (Table I: 2)
+MAX_SAMPLES = 2_000_000  # likelihood.samples (octagon: 40 000; memory ≈ 200 bytes per sample)
+MAX_PARTICLES = 100_000  # estimator.count, per class
+MAX_MC_SAMPLES = 100_000  # planner.mc_samples
+MAX_VIEWPOINTS = 360  # viewpoints.ring.count
+MAX_SIDES = 64  # objects[].prism.sides
+MAX_ITEMS = 64  # objects, sensors, features of one sensor, features on one face
+MAX_FILTER_COMPONENTS = 1_000  # filter.max_components, per class
+MIN_PRIOR_STD = 1.0e-3  # prior.std (m or degrees): narrower is a singular covariance in practice
+MAX_REPORTED = 20  # problems listed in one error message
+NAME_PATTERN = re.compile(r"[\w.-]{1,64}")
+
+
+def _not_bool(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("a number is required, not true/false")
+    return value
+
+
+def _name(value: str) -> str:
+    if not NAME_PATTERN.fullmatch(value):
+        raise ValueError("a name is 1 to 64 letters, digits, '_', '.' or '-'")
+    return value
+
+
+_NO_BOOL = BeforeValidator(_not_bool)
+Int = Annotated[int, _NO_BOOL]
+Float = Annotated[float, _NO_BOOL, Field(ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
+Name = Annotated[str, AfterValidator(_name)]
+Probability = Annotated[Float, Field(ge=0.0, le=1.0)]
+Positive = Annotated[Float, Field(gt=0.0)]
+Range = tuple[Float, Float]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=False)
+    model_config = ConfigDict(extra="forbid", strict=False, allow_inf_nan=False)
 
 
 class Dim(_Model):
@@ -44,22 +85,22 @@ class Dim(_Model):
     inside).
     """
 
-    name: str
+    name: Name
     kind: Literal["linear", "angular"]
 
 
 class State(_Model):
     """The continuous part of the state, shared by every object class."""
 
-    dims: list[Dim]
+    dims: list[Dim] = Field(max_length=MAX_ITEMS)
 
 
 class SensorConfig(_Model):
     """A binary feature detector: reports each feature type in ``detects`` with ``detection_probability``
     when visible, with ``false_positive_probability`` when not."""
 
-    name: str
-    detects: list[str] = Field(min_length=1)
+    name: Name
+    detects: list[Name] = Field(min_length=1, max_length=MAX_ITEMS)
     detection_probability: Probability
     false_positive_probability: Probability
 
@@ -68,17 +109,18 @@ class Camera(_Model):
     """View cone (full aperture, degrees, in (0, 180)), range (m) and the largest angle (degrees) between a
     face's outward normal and the direction to the camera at which the face is still seen."""
 
-    aperture_deg: float = Field(gt=0.0, lt=180.0)
+    aperture_deg: Float = Field(gt=0.0, lt=180.0)
     max_range: Positive
-    max_incidence_deg: float = Field(gt=0.0, le=90.0)
+    max_incidence_deg: Float = Field(gt=0.0, le=90.0)
 
 
 class Ring(_Model):
-    """``count`` viewpoints evenly spaced on a circle; viewpoint 0 at angle 0; each looks at the centre."""
+    """``count`` viewpoints evenly spaced on a circle; viewpoint 0 at angle 0; each looks at the centre. At
+    least 2: the random baseline moves to another viewpoint, a planner chooses among them."""
 
-    count: int = Field(ge=1)
+    count: Int = Field(ge=2, le=MAX_VIEWPOINTS)
     radius: Positive
-    center: tuple[float, float] = (0.0, 0.0)
+    center: Range = (0.0, 0.0)
 
 
 class Viewpoints(_Model):
@@ -88,33 +130,34 @@ class Viewpoints(_Model):
 class Prism(_Model):
     """A regular prism seen from above: ``sides`` faces, circumradius in metres."""
 
-    sides: int = Field(ge=3)
+    sides: Int = Field(ge=3, le=MAX_SIDES)
     circumradius: Positive
 
 
 class ObjectConfig(_Model):
     """One object class. ``faces`` maps face index (0..sides-1) to the feature names on that face; face k's
-    outward normal points along theta + k·360°/sides."""
+    outward normal points along theta + k·360°/sides. At least one face carries a feature."""
 
-    name: str
+    name: Name
     prism: Prism
-    faces: dict[int, list[str]]
+    faces: dict[Int, Annotated[list[Name], Field(max_length=MAX_ITEMS)]]
 
 
 class LikelihoodConfig(_Model):
     """Offline training: ``samples`` (state, viewpoint) pairs per fitted mixture, drawn uniformly in
-    ``region``
-    (linear dims, metres) × [0°, 360°); EM fits 1..``max_components`` components, chosen by BIC.
+    ``region`` (linear dims, metres) × [0°, 360°); EM fits 1..``max_components`` components, chosen by BIC.
     ``holdout`` (added key) is the share of extra samples drawn for the calibration figures.
     ``covariance_inflation`` (added key): factors κ ≥ 1 tried on the EM covariances, the one fitting the
     visibility indicator best kept; the default [1.0] is the paper's (the EM covariances as fitted) — wider
     likelihoods fit the indicator's plateau better but carry less information per detection."""
 
-    samples: int = Field(ge=100)
+    samples: Int = Field(ge=100, le=MAX_SAMPLES)
     region: dict[str, Range]
-    max_components: int = Field(ge=1, le=16)
-    holdout: float = Field(default=0.25, gt=0.0, le=1.0)
-    covariance_inflation: list[Annotated[float, Field(ge=1.0, le=10.0)]] = Field(default=[1.0], min_length=1)
+    max_components: Int = Field(ge=1, le=16)
+    holdout: Float = Field(default=0.25, gt=0.0, le=1.0)
+    covariance_inflation: list[Annotated[Float, Field(ge=1.0, le=10.0)]] = Field(
+        default=[1.0], min_length=1, max_length=16
+    )
 
 
 class Prior(_Model):
@@ -122,16 +165,16 @@ class Prior(_Model):
     (added key): when an angular std is ≥ 60°, the angular part is that many components spread evenly around
     the circle (a "uniform" angle is badly served by one wide Gaussian)."""
 
-    mean: dict[str, float]
-    std: dict[str, Positive]
-    angular_components: int = Field(default=8, ge=2, le=64)
+    mean: dict[str, Float]
+    std: dict[str, Annotated[Float, Field(ge=MIN_PRIOR_STD)]]
+    angular_components: Int = Field(default=8, ge=2, le=64)
 
 
 class FilterConfig(_Model):
     """Mixture reduction after each real update (paper §IV.D)."""
 
-    max_components: int = Field(default=20, ge=1)
-    prune_below: float = Field(default=1.0e-4, ge=0.0, lt=1.0)
+    max_components: Int = Field(default=20, ge=1, le=MAX_FILTER_COMPONENTS)
+    prune_below: Float = Field(default=1.0e-4, ge=0.0, lt=1.0)
     merge_distance: Positive = 0.5
 
 
@@ -141,16 +184,16 @@ class Planner(_Model):
     the Gaussian-mixture estimator (the particle estimator uses every particle); ``parzen`` is for particles."""
 
     criterion: Literal[CRITERIA] = "merged_upper_bound"  # type: ignore[valid-type]
-    revisit_penalty: float = Field(default=1.0, ge=0.0)
-    mc_samples: int = Field(default=200, ge=1)
+    revisit_penalty: Float = Field(default=1.0, ge=0.0)
+    mc_samples: Int = Field(default=200, ge=1, le=MAX_MC_SAMPLES)
 
 
 class Stop(_Model):
     """Stop when every angular std of the merged posterior (degrees, one experiment per threshold) is below
     the threshold and the best class probability reaches ``class_probability``."""
 
-    angular_std_deg: list[Positive] = Field(min_length=1)
-    class_probability: float = Field(default=0.95, gt=0.0, le=1.0)
+    angular_std_deg: list[Positive] = Field(min_length=1, max_length=MAX_THRESHOLDS)
+    class_probability: Float = Field(default=0.95, gt=0.0, le=1.0)
 
 
 class Trials(_Model):
@@ -158,33 +201,33 @@ class Trials(_Model):
     uniform.
     """
 
-    count: int = Field(ge=1)
+    count: Int = Field(ge=1, le=MAX_TRIALS)
     true_pose_region: dict[str, Range]
-    max_views: int = Field(ge=1)
+    max_views: Int = Field(ge=1, le=MAX_VIEWS)
     stop: Stop
-    strategies: list[Literal[STRATEGIES]] = Field(min_length=1)  # type: ignore[valid-type]
+    strategies: list[Literal[STRATEGIES]] = Field(min_length=1, max_length=8)  # type: ignore[valid-type]
 
 
 class Estimator(_Model):
-    """State estimator (added key, issue 6): ``gmm`` (the paper's) or ``particles`` with ``count``
-    particles.
+    """State estimator (added key): ``gmm`` (the paper's) or ``particles`` with ``count`` particles per
+    class.
     """
 
     kind: Literal["gmm", "particles"] = "gmm"
-    count: int = Field(default=5000, ge=1)
+    count: Int = Field(default=5000, ge=1, le=MAX_PARTICLES)
 
 
 class Config(_Model):
-    """A whole experiment (issue 3 §1). Accessors convert to radians and metres."""
+    """A whole experiment. Accessors convert to radians and metres."""
 
-    config_version: Literal[1]
-    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
-    seed: int = Field(ge=0)
+    config_version: Annotated[Literal[1], _NO_BOOL]
+    name: Name
+    seed: Int = Field(ge=0)
     state: State
-    sensors: list[SensorConfig]
+    sensors: list[SensorConfig] = Field(max_length=MAX_ITEMS)
     camera: Camera
     viewpoints: Viewpoints
-    objects: list[ObjectConfig]
+    objects: list[ObjectConfig] = Field(max_length=MAX_ITEMS)
     likelihood: LikelihoodConfig
     prior: Prior
     filter: FilterConfig = FilterConfig()
@@ -292,7 +335,8 @@ def _fmt_path(loc: tuple[Any, ...]) -> str:
         if isinstance(part, int) and out and not out.endswith("faces"):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + str(part)
+            text = str(part)
+            out += ("." if out else "") + (text if len(text) <= 64 else shown(text))
     return out or "<top level>"
 
 
@@ -321,148 +365,51 @@ def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
 
 
 def _fmt_error(err: dict[str, Any]) -> tuple[str, str]:
+    """(dotted key path, message) of one pydantic error; offending values through the bounded `shown`."""
     loc, kind, msg = tuple(err["loc"]), err["type"], err["msg"]
     if kind == "extra_forbidden":
         parent = _model_at(loc[:-1])
         allowed = ", ".join(parent.model_fields) if parent else "?"
-        return _fmt_path(loc), f"unknown key '{loc[-1]}' (allowed: {allowed})"
+        return _fmt_path(loc), f"unknown key {shown(loc[-1])} (allowed: {allowed})"
     if kind == "missing":
         return _fmt_path(loc), "required key is missing"
     if kind.startswith("literal_error"):
-        return _fmt_path(loc), f"{err['input']!r} is not allowed; {msg[0].lower() + msg[1:]}"
+        return _fmt_path(loc), f"{shown(err['input'])} is not allowed; {msg[0].lower() + msg[1:]}"
     msg = msg.removeprefix("Value error, ")
-    shown = err.get("input")
-    if isinstance(shown, dict | list):
+    value = err.get("input")
+    if isinstance(value, dict | list):
         return _fmt_path(loc), msg
-    return _fmt_path(loc), f"{msg} (got {shown!r})"
+    if isinstance(value, bool) and kind == "string_type":
+        msg += "; YAML reads unquoted yes/no/on/off/true/false as booleans: quote the name"
+    return _fmt_path(loc), f"{msg} (got {shown(value)})"
 
 
-def _check(cfg: Config) -> list[tuple[str, str]]:
-    """Cross-field checks pydantic cannot express field by field: (dotted path, message) pairs."""
-    errs: list[tuple[str, str]] = []
-    dims = [(d.name, d.kind) for d in cfg.state.dims]
-    if tuple(dims) != SYNTHETIC_DIMS:
-        got = ", ".join(f"{n} ({k})" for n, k in dims)
-        errs.append(
-            (
-                "state.dims",
-                f"the synthetic sensor model needs exactly the dims x (linear), y (linear), "
-                f"theta (angular) in this order; got {got or 'none'}",
-            )
-        )
-        return errs
-    names = cfg.dim_names
-    linear = [d.name for d in cfg.state.dims if d.kind == "linear"]
-    if not cfg.sensors:
-        errs.append(("sensors", "the sensor list is empty (at least one sensor is required)"))
-    owner: dict[str, str] = {}
-    for i, s in enumerate(cfg.sensors):
-        if s.name in [t.name for t in cfg.sensors[:i]]:
-            errs.append(
-                (f"sensors[{i}].name", f"duplicate sensor name '{s.name}' (sensor names must be unique)")
-            )
-        for j, f in enumerate(s.detects):
-            if f in owner:
-                errs.append(
-                    (
-                        f"sensors[{i}].detects[{j}]",
-                        f"feature '{f}' is already detected by sensor "
-                        f"'{owner[f]}' (each feature needs exactly one sensor)",
-                    )
-                )
-            else:
-                owner[f] = s.name
-        if s.false_positive_probability >= s.detection_probability:
-            errs.append(
-                (
-                    f"sensors[{i}].false_positive_probability",
-                    f"{s.false_positive_probability} must be below detection_probability "
-                    f"{s.detection_probability}",
-                )
-            )
-    if not cfg.objects:
-        errs.append(("objects", "the object list is empty (at least one object class is required)"))
-    detected = ", ".join(owner)
-    for i, o in enumerate(cfg.objects):
-        if o.name in [p.name for p in cfg.objects[:i]]:
-            errs.append(
-                (f"objects[{i}].name", f"duplicate object name '{o.name}' (object names must be unique)")
-            )
-        n = o.prism.sides
-        for k, feats in o.faces.items():
-            if not 0 <= k < n:
-                errs.append(
-                    (
-                        f"objects[{i}].faces.{k}",
-                        f"face index {k} is out of range for a prism with {n} sides (allowed 0..{n - 1})",
-                    )
-                )
-            for j, f in enumerate(feats):
-                if f not in owner:
-                    errs.append(
-                        (
-                            f"objects[{i}].faces.{k}[{j}]",
-                            f"feature '{f}' is not detected by any sensor (detected: {detected})",
-                        )
-                    )
-    for where, region in (
-        ("likelihood.region", cfg.likelihood.region),
-        ("trials.true_pose_region", cfg.trials.true_pose_region),
-    ):
-        if sorted(region) != sorted(linear):
-            errs.append(
-                (
-                    where,
-                    f"needs exactly the linear dims {', '.join(linear)} as keys; "
-                    f"got {', '.join(region) or 'none'}",
-                )
-            )
-        for k, (lo, hi) in region.items():
-            if not lo < hi:
-                errs.append((f"{where}.{k}", f"lower bound {lo} must be below upper bound {hi}"))
-    for where, values in (("prior.mean", cfg.prior.mean), ("prior.std", cfg.prior.std)):
-        if sorted(values) != sorted(names):
-            errs.append(
-                (
-                    where,
-                    f"needs exactly the dims {', '.join(names)} as keys; got {', '.join(values) or 'none'}",
-                )
-            )
-    if len(set(cfg.trials.strategies)) != len(cfg.trials.strategies):
-        errs.append(
-            ("trials.strategies", f"a strategy is listed twice (allowed once each: {', '.join(STRATEGIES)})")
-        )
-    return errs
+def _refuse(source: str, problems: list[tuple[str, str]]) -> UserError:
+    """One `UserError`, a line per problem (at most `MAX_REPORTED`)."""
+    lines = [f"{source}: {p}: {m}" for p, m in problems[:MAX_REPORTED]]
+    if len(problems) > MAX_REPORTED:
+        lines.append(f"{source}: ... and {len(problems) - MAX_REPORTED} more problems")
+    return UserError("\n".join(lines))
+
+
+def validated(data: Any, source: str | Path) -> Config:
+    """`Config` of the parsed YAML ``data`` after every check; `UserError` naming ``source`` and key paths."""
+    if not isinstance(data, dict):
+        raise UserError(f"{source}: <top level>: the config must be a mapping of keys (see configs/octagon.yaml)")
+    try:
+        cfg = Config.model_validate(data)
+    except ValidationError as exc:
+        raise _refuse(str(source), [_fmt_error(e) for e in exc.errors(include_url=False)]) from None
+    from avp_cli.config_checks import check
+
+    problems = check(cfg)
+    if problems:
+        raise _refuse(str(source), problems)
+    return cfg
 
 
 def load_config(path: str | Path) -> Config:
     """Read and validate a YAML config. Raises `UserError` (one line per problem, naming file and key
     path).
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such config file") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read the config file ({exc.strerror})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise UserError(f"{path}: invalid YAML at {where}: {problem}") from None
-    if not isinstance(data, dict):
-        raise UserError(
-            f"{path}: <top level>: the config must be a mapping of keys (see configs/octagon.yaml)"
-        )
-    try:
-        cfg = Config.model_validate(data)
-    except ValidationError as exc:
-        lines = [": ".join((str(path), *_fmt_error(e))) for e in exc.errors()]
-        raise UserError("\n".join(lines)) from None
-    errs = _check(cfg)
-    if errs:
-        raise UserError("\n".join(f"{path}: {p}: {m}" for p, m in errs))
-    return cfg
+    return validated(read_yaml(path, "config file"), path)

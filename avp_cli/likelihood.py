@@ -15,15 +15,17 @@ import io
 import json
 import os
 import shlex
+import struct
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from avp_cli.errors import UserError
+from avp_cli.errors import UserError, shown
 from avp_cli.mixture import LOG_2PI, PDF_SHIFTS, GaussianMixture, _inv_logdet, _shift_grid
 
 FORMAT_VERSION = 1
@@ -104,27 +106,140 @@ class LikelihoodTable:
 
     @classmethod
     def load(cls, path: str | Path) -> LikelihoodTable:
-        """Read a file written by `save`; a missing or unreadable file raises `UserError`."""
+        """Read a file written by `save`, checked by `table_problems`; `UserError` naming the file when it is
+        missing, a directory, unreadable, not such a file, or inconsistent (shapes, NaN, covariances)."""
         path = Path(path)
+        if path.is_dir():
+            raise UserError(f"{path}: is a directory, not a likelihood file")
         if not path.exists():
             raise UserError(
                 f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)"
             )
         try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {name: z[name] for name in _ARRAYS}
-                meta = json.loads(str(z["metadata"]))
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+            arrays, meta = _read_entries(path)
+        except PermissionError:
+            raise UserError(f"{path}: cannot read the likelihood file (permission denied)") from None
+        except _NOT_AN_NPZ as exc:
             raise UserError(
-                f"{path}: not a likelihood file written by `avp train-likelihoods` ({exc})"
+                f"{path}: not a likelihood file written by `avp train-likelihoods` ({shown(str(exc))})"
             ) from None
+        problem = table_problem(arrays, meta)
+        if problem:
+            raise UserError(f"{path}: not a valid likelihood file: {problem}")
         return cls(
             objects=tuple(meta["objects"]),
             features=tuple(meta["features"]),
-            periodic=arrays.pop("periodic").astype(bool),
+            periodic=arrays.pop("periodic"),
             metadata=meta,
             **arrays,
         )
+
+
+#: what reading a damaged or foreign file can raise (truncated, bit-flipped, another format, hand-edited)
+_NOT_AN_NPZ = (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile, zlib.error, struct.error)
+#: largest uncompressed entry accepted (a compressed "zip bomb" cannot fill the memory)
+MAX_ENTRY_BYTES = 1 << 30
+
+
+def _read_entries(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays and the metadata of a likelihood file (no pickles, entry sizes bounded)."""
+    arrays: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(path) as zf:
+        for name in (*_ARRAYS, "metadata"):
+            info = zf.getinfo(f"{name}.npy")  # KeyError when missing
+            if info.file_size > MAX_ENTRY_BYTES:
+                raise ValueError(f"entry {name}.npy holds {info.file_size:,} bytes (at most {MAX_ENTRY_BYTES:,})")
+            with zf.open(info) as fh:
+                arrays[name] = np.lib.format.read_array(fh, allow_pickle=False)
+    meta = json.loads(str(arrays.pop("metadata")))
+    if not isinstance(meta, dict):
+        raise ValueError("its metadata is not a JSON object")
+    return arrays, meta
+
+
+def table_problem(arrays: dict[str, np.ndarray], meta: dict) -> str | None:
+    """What is wrong with the arrays and metadata of a likelihood file on their own (None when sound).
+
+    Checks the format version, the names, the dtypes, the shapes (C, V, F, L) / (…, D) / (…, D, D) / (F,) /
+    (D,) against each other and the names, and the values: floor in [0, 1], log-weights finite or −inf
+    (padding), means and covariances finite, covariances symmetric positive definite.
+    """
+    if meta.get("format_version") != FORMAT_VERSION:
+        return f"format_version {shown(meta.get('format_version'))}, this avp reads {FORMAT_VERSION}"
+    for key in ("objects", "features"):
+        names = meta.get(key)
+        if not (isinstance(names, list) and names and all(isinstance(n, str) and n for n in names)):
+            return f"metadata {key} is not a list of names ({shown(names)})"
+    for name, arr in arrays.items():
+        kind = "b" if name == "periodic" else "f"
+        if arr.dtype.kind != kind:
+            return f"{name} has dtype {arr.dtype}, not {'bool' if kind == 'b' else 'float'}"
+    lw, means, covs = arrays["log_weights"], arrays["means"], arrays["covariances"]
+    if lw.ndim != 4:
+        return f"log_weights has shape {lw.shape}, not (objects, viewpoints, features, components)"
+    D = arrays["periodic"].size
+    C, V, F, L = lw.shape
+    want = {
+        "log_weights": (len(meta["objects"]), V, len(meta["features"]), L),
+        "means": (C, V, F, L, D),
+        "covariances": (C, V, F, L, D, D),
+        "floor": (F,),
+        "periodic": (D,),
+    }
+    for name, shape in want.items():
+        if arrays[name].shape != shape:
+            return (
+                f"{name} has shape {arrays[name].shape}, expected {shape} ({len(meta['objects'])} objects and "
+                f"{len(meta['features'])} features named, {L} components, {D} dims)"
+            )
+    floor = arrays["floor"]
+    checks = (
+        ("floor", ~((floor >= 0.0) & (floor <= 1.0)), "outside [0, 1] or NaN"),
+        ("log_weights", np.isnan(lw) | (lw == np.inf), "NaN or +inf (only -inf pads)"),
+        ("means", ~np.isfinite(means), "not finite"),
+        ("covariances", ~np.isfinite(covs).all(axis=(-2, -1)), "not finite"),
+    )
+    for name, bad, what in checks:
+        if bad.any():
+            return f"{name} is {what} at index {_first(bad)}"
+    if covs.size:
+        scale = np.maximum(np.abs(covs).max(axis=(-2, -1)), 1e-300)
+        asym = np.abs(covs - np.swapaxes(covs, -1, -2)).max(axis=(-2, -1)) > 1e-9 * scale
+        if asym.any():
+            return f"covariances is not symmetric at index {_first(asym)}"
+        not_pd = np.linalg.eigvalsh(covs.reshape(-1, D, D)).min(axis=-1).reshape(covs.shape[:-2]) <= 0.0
+        if not_pd.any():
+            return f"covariances is not positive definite at index {_first(not_pd)}"
+    return None
+
+
+def _first(mask: np.ndarray) -> tuple[int, ...]:
+    """The index of the first True of ``mask``."""
+    return tuple(int(i) for i in np.argwhere(mask)[0])
+
+
+def config_mismatch(table: LikelihoodTable, cfg) -> str | None:
+    """What makes a sound `table` unfit for `cfg` beyond its config hash (None when it fits): the object and
+    feature names, the shape (objects × viewpoints × features × components, D), the floors (the sensors'
+    false-positive probabilities), the periodic dims and the viewpoint poses recorded in the metadata."""
+    want = (len(cfg.objects), cfg.viewpoints.ring.count, len(cfg.feature_names), cfg.likelihood.max_components)
+    if table.objects != tuple(cfg.object_names):
+        return f"objects {shown(list(table.objects))}, the config has {shown(cfg.object_names)}"
+    if table.features != tuple(cfg.feature_names):
+        return f"features {shown(list(table.features))}, the config has {shown(cfg.feature_names)}"
+    if table.log_weights.shape != want or table.periodic.tolist() != cfg.periodic.tolist():
+        got = " × ".join(map(str, table.log_weights.shape))
+        return (
+            f"{got} (objects × viewpoints × features × components) in {table.periodic.size} dims, the config "
+            f"needs {' × '.join(map(str, want))} in {cfg.periodic.size}"
+        )
+    if not np.array_equal(table.floor, cfg.false_positive_probability):
+        fp = cfg.false_positive_probability.tolist()
+        return f"floor {shown(table.floor.tolist())}, the sensors' false-positive probabilities {shown(fp)}"
+    vps = np.asarray(table.metadata.get("viewpoints", []), dtype=float)
+    if vps.shape != (want[1], 3) or not np.allclose(vps, cfg.viewpoint_poses(), rtol=0.0, atol=1e-9):
+        return "its metadata viewpoints are not the config's viewpoint ring"
+    return None
 
 
 def default_path(cfg) -> Path:
@@ -132,8 +247,16 @@ def default_path(cfg) -> Path:
     return Path("data") / "likelihoods" / f"{cfg.name}.npz"
 
 
+def _stale(table: LikelihoodTable, cfg) -> str | None:
+    want, got = cfg.likelihood_hash(), str(table.metadata.get("config_hash", ""))
+    if got == want:
+        return None
+    return f"it was trained for another config (its config hash {got[:12] or 'missing'}, this config's {want[:12]})"
+
+
 def load_trained(cfg, config_path: str | Path, path: str | Path | None = None) -> LikelihoodTable:
-    """The likelihood file of `cfg` (default `default_path`), refused if missing or trained for another config.
+    """The likelihood file of `cfg` (default `default_path`), refused if missing, unreadable, trained for
+    another config (hash) or not fitting it (`config_mismatch`).
 
     The messages name the exact command that (re)trains it.
     """
@@ -141,16 +264,37 @@ def load_trained(cfg, config_path: str | Path, path: str | Path | None = None) -
     train_cmd = f"avp train-likelihoods {shlex.quote(str(config_path))}"
     if path != default_path(cfg):
         train_cmd += f" --out {shlex.quote(str(path))}"
-    if not path.is_file():
+    if path.is_dir():
+        raise UserError(f"likelihood file {path} is a directory, not a likelihood file")
+    if not path.exists():
         raise UserError(f"likelihood file {path} does not exist; run: {train_cmd}")
-    table = LikelihoodTable.load(path)
-    want, got = cfg.likelihood_hash(), str(table.metadata.get("config_hash", ""))
-    if got != want:
+    try:
+        table = LikelihoodTable.load(path)
+    except UserError as exc:
+        raise UserError(f"{exc}; retrain it with: {train_cmd}") from None
+    stale = _stale(table, cfg)
+    if stale:
+        raise UserError(f"likelihood file {path} is stale: {stale}; retrain it with: {train_cmd}")
+    mismatch = config_mismatch(table, cfg)
+    if mismatch:
         raise UserError(
-            f"likelihood file {path} is stale: it was trained for another config (its config hash "
-            f"{got[:12] or 'missing'}, this config's {want[:12]}); retrain it with: {train_cmd}"
+            f"likelihood file {path} does not fit the config its hash names (edited or damaged?): {mismatch}; "
+            f"retrain it with: {train_cmd}"
         )
     return table
+
+
+def retrain_reason(cfg, path: str | Path) -> str | None:
+    """Why the existing file at ``path`` cannot serve `cfg` ("is stale", "cannot be read (…)", "does not fit
+    the config (…)"), or None when it is up to date: what `avp train-likelihoods --if-needed` asks."""
+    try:
+        table = LikelihoodTable.load(path)
+    except UserError as exc:
+        return f"cannot be read ({str(exc).removeprefix(f'{path}: ')})"
+    if _stale(table, cfg):
+        return "is stale"
+    mismatch = config_mismatch(table, cfg)
+    return f"does not fit the config ({mismatch})" if mismatch else None
 
 
 def feature_probabilities(

@@ -1,4 +1,4 @@
-"""Offline training of the feature likelihoods (paper §VI.A, issue 3 §3).
+"""Offline training of the feature likelihoods (paper §VI.A).
 
 For every object c and feature f:
 
@@ -31,13 +31,14 @@ import math
 import platform
 import sys
 import warnings
-from pathlib import Path
+from dataclasses import dataclass, replace
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture as SkGaussianMixture
 
 from avp_cli.config import Config
+from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
 from avp_cli.sensors.synthetic import SyntheticSensor
@@ -188,11 +189,11 @@ def _versions() -> dict[str, str]:
 
 def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable:
     """Fit every object × feature likelihood of ``cfg`` (see the module docstring); returns the table with its
-    calibration in ``metadata``. Deterministic for a given config and seed.
+    calibration in ``metadata``. Deterministic for a given config and seed. Raises `UserError` (before any
+    file is written) when some object is never seen from any viewpoint: nothing could be learnt about it.
 
     BLAS runs single-threaded here: EM works on 3×3 matrices, where a multi-threaded BLAS only spins (5×
-    slower
-    on a busy 2-core machine) and thread counts could change the last bits of the result.
+    slower on a busy 2-core machine) and thread counts could change the last bits of the result.
     """
     from threadpoolctl import threadpool_limits
 
@@ -200,99 +201,138 @@ def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable
         return _train(cfg, progress)
 
 
+@dataclass(frozen=True)
+class _Fit:
+    """One object × feature likelihood in the camera frame, scaled: ĝ(q) = Σ_l amplitudes[l] N(q; means[l],
+    covariances[l]); ``info`` is what EM and the scaling report (BIC, working point, κ, indicator error)."""
+
+    amplitudes: np.ndarray  # (k,) > 0
+    means: np.ndarray  # (k, D)
+    covariances: np.ndarray  # (k, D, D), inflated by κ
+    info: dict
+
+
 def _train(cfg: Config, progress: bool) -> LikelihoodTable:
+    """Sample, fit and place every object × feature likelihood (steps 1–3), then calibrate (step 4)."""
     from tqdm import tqdm
 
     sensor = SyntheticSensor.from_config(cfg)
-    vps = sensor.viewpoints
-    V, F, C = len(vps), len(sensor.feature_names), len(cfg.objects)
-    L, D = cfg.likelihood.max_components, 3
-    periodic = cfg.periodic
-    d, fp = sensor.detection_probability, sensor.false_positive_probability
-    n_fit = math.ceil(cfg.likelihood.samples / V)
-    n_hold = math.ceil(cfg.likelihood.samples * cfg.likelihood.holdout / V)
-    region = cfg.likelihood.region
-
-    log_w = np.full((C, V, F, L), -np.inf)
-    means = np.zeros((C, V, F, L, D))
-    covs = np.broadcast_to(np.eye(D), (C, V, F, L, D, D)).copy()
-    entries = []
-    jobs = [(c, f) for c in range(C) for f in range(F) if sensor.face_features[c][:, f].any()]
-    bar = tqdm(
-        total=len(jobs), desc="fitting likelihoods", unit="mixture", file=sys.stderr, disable=not progress
-    )
-    for c in range(C):  # object classes
-        states = sample_states(np.random.default_rng([cfg.seed, 1, c]), n_fit, region)
-        vis = sensor.visible(c, states)  # (N, V, F)
-        cam = to_camera_frame(states, vps).reshape(-1, D)  # (N·V, 3)
-        for f in range(F):  # feature types
-            if not sensor.face_features[c][:, f].any():
-                continue
-            bar.set_postfix_str(f"{cfg.objects[c].name}/{sensor.feature_names[f]}")
-            shown = vis[:, :, f].reshape(-1)
-            seed = int(np.random.default_rng([cfg.seed, 3, c, f]).integers(2**31 - 1))
-            if shown.sum() < 10 * D:
+    table = _empty_table(cfg, sensor)
+    carried = [np.flatnonzero(incidence.any(axis=0)) for incidence in sensor.face_features]  # per object
+    bar = tqdm(total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr,
+               disable=not progress)
+    entries: list[dict] = []
+    with bar:
+        for c, features in enumerate(carried):  # object classes
+            cam, visible = _camera_frame_samples(cfg, sensor, c)
+            for f in map(int, features):  # the feature types object c carries
+                bar.set_postfix_str(f"{cfg.objects[c].name}/{sensor.feature_names[f]}")
+                fit = _fit_feature(cfg, c, f, cam, visible[:, :, f].reshape(-1))
+                if fit is not None:
+                    _place(table, c, f, fit, sensor)
+                entries.append(_entry(cfg, sensor, c, f, fit))
                 bar.update()
-                entries.append(
-                    {
-                        "object": cfg.objects[c].name,
-                        "feature": sensor.feature_names[f],
-                        "n_components": 0,
-                        "note": "never visible in the region: P = floor",
-                    }
-                )
-                continue
-            sub = np.random.default_rng([cfg.seed, 4, c, f])
-            fit_idx = np.flatnonzero(shown)
-            if len(fit_idx) > EM_POINTS:
-                fit_idx = np.sort(sub.choice(fit_idx, EM_POINTS, replace=False))
-            w, m, S, info = fit_wrapped_mixture(cam[fit_idx], periodic, L, seed)
-            scale_idx = np.arange(len(cam))
-            if len(scale_idx) > SCALE_POINTS:
-                scale_idx = np.sort(sub.choice(scale_idx, SCALE_POINTS, replace=False))
-            a, S, kappa, err = scale_to_indicator(
-                cam[scale_idx], shown[scale_idx].astype(float), m, S, periodic,
-                tuple(cfg.likelihood.covariance_inflation),
-            )
-            m, S, w = m[a > 0], S[a > 0], w[a > 0]
-            a = a[a > 0]
-            k = len(a)
-            mw, Sw = to_world_frame(m, S, vps)
-            log_w[c, :, f, :k] = np.log((d[f] - fp[f]) * a)
-            means[c, :, f, :k], covs[c, :, f, :k] = mw, Sw
-            merged = GaussianMixture(a, m, S, periodic=periodic).merged()
-            sd = np.sqrt(np.diag(merged.covariances[0]))
-            entries.append(
-                {
-                    "object": cfg.objects[c].name,
-                    "feature": sensor.feature_names[f],
-                    "n_components": k,
-                    "bic": info["bic"],
-                    "working_point_deg": float(np.rad2deg(info["working_point"][0])),
-                    "scale": float(a.sum()),
-                    "covariance_inflation": kappa,
-                    "indicator_l1_error": err,
-                    "spread": {
-                        "x_std_m": float(sd[0]),
-                        "y_std_m": float(sd[1]),
-                        "theta_std_deg": float(np.rad2deg(sd[2])),
-                    },
-                }
-            )
-            bar.update()
-    bar.close()
+            _refuse_unseen(cfg, c, entries)
+    n_hold = math.ceil(cfg.likelihood.samples * cfg.likelihood.holdout / len(sensor.viewpoints))
+    cal = calibrate(table, sensor, cfg, n_hold)
+    return replace(table, metadata=_metadata(cfg, sensor, entries, cal))
 
-    table = LikelihoodTable(
+
+def _empty_table(cfg: Config, sensor: SyntheticSensor) -> LikelihoodTable:
+    """Every likelihood at its floor: log-weights −inf, means 0, covariances identity (C, V, F, L, …)."""
+    C, V, F = len(cfg.objects), len(sensor.viewpoints), len(sensor.feature_names)
+    L, D = cfg.likelihood.max_components, cfg.periodic.size
+    return LikelihoodTable(
         objects=tuple(cfg.object_names),
         features=tuple(sensor.feature_names),
-        floor=fp.astype(float),
-        log_weights=log_w,
-        means=means,
-        covariances=covs,
-        periodic=periodic,
+        floor=sensor.false_positive_probability.astype(float),
+        log_weights=np.full((C, V, F, L), -np.inf),
+        means=np.zeros((C, V, F, L, D)),
+        covariances=np.broadcast_to(np.eye(D), (C, V, F, L, D, D)).copy(),
+        periodic=cfg.periodic,
         metadata={},
     )
-    cal = calibrate(table, sensor, cfg, n_hold)
+
+
+def _camera_frame_samples(cfg: Config, sensor: SyntheticSensor, c: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1 for object c: (camera-frame pairs (N·V, D), visibility (N, V, F)) of ceil(samples / V) states
+    drawn with ``default_rng([seed, 1, c])``."""
+    n_fit = math.ceil(cfg.likelihood.samples / len(sensor.viewpoints))
+    states = sample_states(np.random.default_rng([cfg.seed, 1, c]), n_fit, cfg.likelihood.region)
+    cam = to_camera_frame(states, sensor.viewpoints).reshape(-1, cfg.periodic.size)
+    return cam, sensor.visible(c, states)
+
+
+def _fit_feature(cfg: Config, c: int, f: int, cam: np.ndarray, shown: np.ndarray) -> _Fit | None:
+    """Steps 2–3 for object c, feature f from the camera-frame pairs ``cam`` (M, D) and their visibility
+    ``shown`` (M,): EM on (a subsample of) the visible pairs, then the amplitudes and κ fitted to the
+    indicator on (a subsample of) all pairs; components of amplitude 0 dropped. None when f is visible at
+    fewer than 10·D pairs (the likelihood stays at its floor)."""
+    periodic = cfg.periodic
+    seed = int(np.random.default_rng([cfg.seed, 3, c, f]).integers(2**31 - 1))
+    if shown.sum() < 10 * periodic.size:
+        return None
+    sub = np.random.default_rng([cfg.seed, 4, c, f])  # the EM subsample first, then the scaling subsample
+    fit_idx = np.flatnonzero(shown)
+    if len(fit_idx) > EM_POINTS:
+        fit_idx = np.sort(sub.choice(fit_idx, EM_POINTS, replace=False))
+    _, m, S, info = fit_wrapped_mixture(cam[fit_idx], periodic, cfg.likelihood.max_components, seed)
+    scale_idx = np.arange(len(cam))
+    if len(scale_idx) > SCALE_POINTS:
+        scale_idx = np.sort(sub.choice(scale_idx, SCALE_POINTS, replace=False))
+    a, S, kappa, err = scale_to_indicator(
+        cam[scale_idx], shown[scale_idx].astype(float), m, S, periodic, tuple(cfg.likelihood.covariance_inflation)
+    )
+    keep = a > 0
+    return _Fit(a[keep], m[keep], S[keep], dict(info, covariance_inflation=kappa, indicator_l1_error=err))
+
+
+def _place(table: LikelihoodTable, c: int, f: int, fit: _Fit, sensor: SyntheticSensor) -> None:
+    """Write one fit, moved to every viewpoint, into the table's arrays: log-weights log((d − fp)·a_l)."""
+    k = len(fit.amplitudes)
+    d, fp = sensor.detection_probability[f], sensor.false_positive_probability[f]
+    table.log_weights[c, :, f, :k] = np.log((d - fp) * fit.amplitudes)
+    table.means[c, :, f, :k], table.covariances[c, :, f, :k] = to_world_frame(
+        fit.means, fit.covariances, sensor.viewpoints
+    )
+
+
+def _entry(cfg: Config, sensor: SyntheticSensor, c: int, f: int, fit: _Fit | None) -> dict:
+    """The metadata entry of one likelihood: components, BIC, working point, scale, κ, indicator error and
+    the spread (std of the moment-matched single Gaussian, eq. 9, of the camera-frame mixture)."""
+    entry = {"object": cfg.objects[c].name, "feature": sensor.feature_names[f]}
+    if fit is None:
+        return dict(entry, n_components=0, note="never visible in the region: P = floor")
+    merged = GaussianMixture(fit.amplitudes, fit.means, fit.covariances, periodic=cfg.periodic).merged()
+    sd = np.sqrt(np.diag(merged.covariances[0]))
+    return dict(
+        entry,
+        n_components=len(fit.amplitudes),
+        bic=fit.info["bic"],
+        working_point_deg=float(np.rad2deg(fit.info["working_point"][0])),
+        scale=float(fit.amplitudes.sum()),
+        covariance_inflation=fit.info["covariance_inflation"],
+        indicator_l1_error=fit.info["indicator_l1_error"],
+        spread={"x_std_m": float(sd[0]), "y_std_m": float(sd[1]), "theta_std_deg": float(np.rad2deg(sd[2]))},
+    )
+
+
+def _refuse_unseen(cfg: Config, c: int, entries: list[dict]) -> None:
+    """`UserError` when no feature of object c was fitted: it is never seen, nothing could be learnt."""
+    name = cfg.objects[c].name
+    if any(e["n_components"] for e in entries if e["object"] == name):
+        return
+    cam = cfg.camera
+    raise UserError(
+        f"objects[{c}]: no feature of object '{name}' is visible from any viewpoint often enough to fit a "
+        f"likelihood (placed in likelihood.region, with camera.max_range {cam.max_range:g} m, aperture_deg "
+        f"{cam.aperture_deg:g}, max_incidence_deg {cam.max_incidence_deg:g}): trials could learn nothing of it"
+    )
+
+
+def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: dict[str, np.ndarray]) -> dict:
+    """The file's metadata: config hash and provenance, the per-likelihood entries with their held-out
+    calibration over the viewpoints, and the worst calibration over the fitted likelihoods."""
     for e in entries:
         c, f = cfg.object_names.index(e["object"]), sensor.feature_names.index(e["feature"])
         e["calibration"] = {
@@ -300,7 +340,7 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
             "coverage_2sigma": cal["coverage"][c, :, f].tolist(),
         }
     fitted = [e for e in entries if e["n_components"]]
-    metadata = {
+    return {
         "config_hash": cfg.likelihood_hash(),
         "config_name": cfg.name,
         "seed": cfg.seed,
@@ -308,23 +348,13 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
         "method": "EM (scikit-learn) in the camera frame pooled over viewpoints, BIC, working point, "
         "NNLS amplitudes + covariance inflation fitted to the visibility indicator, peak <= 1",
         "dims": cfg.dim_names,
-        "viewpoints": vps.tolist(),
+        "viewpoints": sensor.viewpoints.tolist(),
         "likelihoods": entries,
         "worst": {
-            "mae": max((max(e["calibration"]["mae"]) for e in fitted), default=0.0),
-            "coverage_2sigma": min((min(e["calibration"]["coverage_2sigma"]) for e in fitted), default=1.0),
+            "mae": max(max(e["calibration"]["mae"]) for e in fitted),
+            "coverage_2sigma": min(min(e["calibration"]["coverage_2sigma"]) for e in fitted),
         },
     }
-    return LikelihoodTable(
-        objects=table.objects,
-        features=table.features,
-        floor=table.floor,
-        log_weights=log_w,
-        means=means,
-        covariances=covs,
-        periodic=periodic,
-        metadata=metadata,
-    )
 
 
 def calibrate(
@@ -373,85 +403,3 @@ def summary(table: LikelihoodTable) -> str:
         f"worst 2σ coverage {w['coverage_2sigma']:.1%}"
     )
     return "\n".join(rows)
-
-
-def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -> list[Path]:
-    """One PNG per object × feature like the paper's Figure 3: the 2σ ellipses of every component of every
-    viewpoint's likelihood in the x–y plane over the viewpoint ring, and their angular extent (μθ ± 2σθ)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Ellipse, Rectangle
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    vps = np.asarray(table.metadata["viewpoints"])
-    V = len(vps)
-    colours = plt.get_cmap("tab10")(np.arange(V) % 10)
-    paths = []
-    (x0, x1), (y0, y1) = cfg.likelihood.region["x"], cfg.likelihood.region["y"]
-    for c, obj in enumerate(table.objects):
-        for f, feat in enumerate(table.features):
-            if not np.isfinite(table.log_weights[c, :, f]).any():
-                continue
-            fig = plt.figure(figsize=(11, 5.2))
-            ax = fig.add_subplot(1, 2, 1)
-            pax = fig.add_subplot(1, 2, 2, projection="polar")
-            ax.add_patch(
-                Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label="region")
-            )
-            for v in range(V):
-                mix = table.mixture(c, v, f)
-                merged = mix.merged()
-                parts = [(mix, 0.35, 0.8, "--")] if v == 0 else []
-                for gm, a, lw, ls in [*parts, (merged, 1.0, 1.8, "-")]:
-                    for m, S in zip(gm.means, gm.covariances, strict=True):
-                        ev, evec = np.linalg.eigh(S[:2, :2])
-                        ang = np.degrees(np.arctan2(evec[1, 1], evec[0, 1]))
-                        ax.add_patch(
-                            Ellipse(
-                                m[:2],
-                                4 * np.sqrt(ev[1]),
-                                4 * np.sqrt(ev[0]),
-                                angle=ang,
-                                fill=False,
-                                color=colours[v],
-                                alpha=a,
-                                lw=lw,
-                                ls=ls,
-                            )
-                        )
-                        sd = 2 * np.sqrt(S[2, 2])
-                        arc = np.linspace(m[2] - min(sd, np.pi), m[2] + min(sd, np.pi), 90)
-                        pax.plot(
-                            arc,
-                            np.full_like(arc, v + 1.0 - (0.3 if ls == "--" else 0.0)),
-                            color=colours[v],
-                            alpha=a,
-                            lw=lw * 1.6,
-                            ls=ls,
-                        )
-                hx, hy = np.cos(vps[v, 2]), np.sin(vps[v, 2])
-                ax.annotate(
-                    "",
-                    xy=(vps[v, 0] + 0.4 * hx, vps[v, 1] + 0.4 * hy),
-                    xytext=(vps[v, 0], vps[v, 1]),
-                    arrowprops={"arrowstyle": "->", "color": colours[v]},
-                )
-                ax.text(
-                    vps[v, 0] * 1.12, vps[v, 1] * 1.12, str(v), color=colours[v], ha="center", va="center"
-                )
-            r = cfg.viewpoints.ring.radius + 2.5
-            ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", xlabel="x (m)", ylabel="y (m)")
-            ax.set_title("2σ ellipse per viewpoint (merged; dashed: components of viewpoint 0)", fontsize=9)
-            pax.set_title("angular extent μθ ± 2σθ per viewpoint (radius: viewpoint index + 1)", fontsize=9)
-            pax.set_rticks(np.arange(1, V + 1))
-            pax.tick_params(labelsize=7)
-            fig.suptitle(f"{obj}: likelihood P({feat} detected | q, viewpoint)")
-            fig.tight_layout()
-            path = out_dir / f"{obj}_{feat}.png"
-            fig.savefig(path, dpi=90)
-            plt.close(fig)
-            paths.append(path)
-    return paths

@@ -145,7 +145,11 @@ BAD = [
         _set(("camera", "aperture_deg"), 0),
         "camera.aperture_deg: Input should be greater than 0 (got 0)",
     ),
-    ("negative std", _set(("prior", "std", "x"), -1), "prior.std.x: Input should be greater than 0 (got -1)"),
+    (
+        "negative std",
+        _set(("prior", "std", "x"), -1),
+        "prior.std.x: Input should be greater than or equal to 0.001 (got -1)",
+    ),
     (
         "negative radius",
         _set(("objects", 0, "prism", "circumradius"), -0.3),

@@ -1,4 +1,4 @@
-"""`avp train-likelihoods`: fit the feature likelihoods of a config offline (issue 3 §3)."""
+"""`avp train-likelihoods`: fit the feature likelihoods of a config offline ."""
 
 from __future__ import annotations
 
@@ -42,7 +42,8 @@ def train_likelihoods(
         bool,
         typer.Option(
             "--if-needed",
-            help="Do nothing when FILE exists and was trained for this config (same config hash).",
+            help="Do nothing when FILE exists, was trained for this config (same config hash) and fits it; "
+            "retrain a stale, damaged or unreadable FILE.",
         ),
     ] = False,
 ) -> None:
@@ -53,19 +54,25 @@ def train_likelihoods(
     """
     with reported_as_exit():
         from avp_cli.config import load_config
-        from avp_cli.likelihood import LikelihoodTable, default_path
-        from avp_cli.training import plot_likelihoods, summary
+        from avp_cli.errors import UserError
+        from avp_cli.likelihood import default_path, retrain_reason
+        from avp_cli.likelihood_plots import plot_likelihoods
+        from avp_cli.training import summary
         from avp_cli.training import train_likelihoods as train
 
         cfg = load_config(config)
         target = out if out is not None else default_path(cfg)
         if if_needed and target.is_file():
-            if LikelihoodTable.load(target).metadata.get("config_hash") == cfg.likelihood_hash():
+            reason = retrain_reason(cfg, target)
+            if reason is None:
                 print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
                 return
-            print(f"{target} is stale: retraining", file=sys.stderr)
+            print(f"{target} {reason}: retraining", file=sys.stderr)
         start = time.perf_counter()
-        table = train(cfg, progress=True)
+        try:
+            table = train(cfg, progress=True)
+        except UserError as exc:  # a config that validates but from which nothing can be learnt
+            raise UserError(f"{config}: {exc}") from None
         table.save(target)
         elapsed = time.perf_counter() - start
         typer.echo(summary(table))
