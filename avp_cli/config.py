@@ -25,17 +25,13 @@ import numpy as np
 import yaml
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
+from avp_cli import methods
 from avp_cli.errors import UserError, shown
 from avp_cli.yaml_input import read_yaml
 
-CRITERIA = (  # planner criteria: entropy bounds of the core, the particles' Parzen entropy, MC mutual information
-    "merged_upper_bound",
-    "huber_upper_bound",
-    "huber_lower_bound",
-    "parzen",
-    "mutual_information",
-)
-STRATEGIES = ("random", "planned")
+CRITERIA = methods.criterion_names()  # every planner criterion of any estimator (the registry's)
+STRATEGIES = methods.STRATEGIES
+ESTIMATOR_KINDS = methods.estimator_names()
 SYNTHETIC_DIMS = (("x", "linear"), ("y", "linear"), ("theta", "angular"))
 
 # ---- bounds -----------------------------------------------------------------------------------------------
@@ -213,7 +209,7 @@ class Estimator(_Model):
     class.
     """
 
-    kind: Literal["gmm", "particles"] = "gmm"
+    kind: Literal[ESTIMATOR_KINDS] = "gmm"  # type: ignore[valid-type]
     count: Int = Field(default=5000, ge=1, le=MAX_PARTICLES)
 
 

@@ -193,7 +193,7 @@ BAD = [
         _set(("planner", "criterion"), "entropy"),
         "planner.criterion: 'entropy' is not allowed; input should be 'merged_upper_bound', "
         "'huber_upper_bound', "
-        "'huber_lower_bound', 'parzen' or 'mutual_information'",
+        "'huber_lower_bound', 'mutual_information' or 'parzen'",
     ),
     (
         "unknown strategy",
