@@ -145,7 +145,11 @@ BAD = [
         _set(("camera", "aperture_deg"), 0),
         "camera.aperture_deg: Input should be greater than 0 (got 0)",
     ),
-    ("negative std", _set(("prior", "std", "x"), -1), "prior.std.x: Input should be greater than 0 (got -1)"),
+    (
+        "negative std",
+        _set(("prior", "std", "x"), -1),
+        "prior.std.x: Input should be greater than or equal to 0.001 (got -1)",
+    ),
     (
         "negative radius",
         _set(("objects", 0, "prism", "circumradius"), -0.3),
@@ -189,7 +193,7 @@ BAD = [
         _set(("planner", "criterion"), "entropy"),
         "planner.criterion: 'entropy' is not allowed; input should be 'merged_upper_bound', "
         "'huber_upper_bound', "
-        "'huber_lower_bound', 'parzen' or 'mutual_information'",
+        "'huber_lower_bound', 'mutual_information' or 'parzen'",
     ),
     (
         "unknown strategy",
