@@ -1,10 +1,10 @@
 """One filter step, the planner's scores, merged moments and the mode on either backend.
 
 `numba` runs the compiled kernels of `avp_cli.kernels`; `numpy` runs the reference implementation
-(`Belief.update` + `GaussianMixture.reduced`, `planning.planned`, `arrays.merged_moments`,
-`GaussianMixture.mode`). Both take and return a `BeliefArrays` (the belief as padded arrays) and agree
-to rounding (≤ 1e-12); what the kernels do not cover (criteria other than the merged upper bound) runs
-on numpy with a one-line note (a `BackendNote` warning, shown once per message).
+(`GmmEstimator.update`: `Belief.update` + `GaussianMixture.reduced`; `planning.gmm_entropy`;
+`arrays.merged_moments`; `GaussianMixture.mode`). Both take and return a `BeliefArrays` (the belief as
+padded arrays) and agree to rounding (≤ 1e-12); what the kernels do not cover (criteria other than the
+merged upper bound) runs on numpy with a one-line note (a `BackendNote` warning, once per message).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avp_cli.arrays import PDF_SHIFTS, PRODUCT_SHIFTS, merged_moments, shift_grid
-from avp_cli.belief import Belief, FeatureLikelihood
+from avp_cli.belief import Belief
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
 
@@ -154,13 +154,11 @@ def gmm_update(
         return state
     max_components, prune_below, merge_distance = reduction
     if backend == "numpy":
-        belief = state.to_belief()
-        for f in features:
-            likelihoods = [FeatureLikelihood(float(table.floor[f]), table.mixture(c, viewpoint, int(f)))
-                           for c in range(len(state.names))]  # fmt: skip
-            belief, _ = belief.update(likelihoods)
-            belief = belief.reduced(max_components, prune_below, merge_distance)
-        return BeliefArrays.from_belief(belief)
+        from avp_cli.estimators.gmm import GmmEstimator
+
+        estimator = GmmEstimator(state.to_belief(), table, *reduction)
+        estimator.update(viewpoint, detected)
+        return BeliefArrays.from_belief(estimator.belief)
     from avp_cli import kernels
 
     t = _kernel_table(table)
@@ -187,14 +185,13 @@ def planner_scores(
         note(f"numba backend: no kernel for criterion {criterion!r}; its scores run on numpy")
         backend = "numpy"
     if backend == "numpy":
-        from avp_cli.planning.planned import estimated_posteriors, mixed_state_entropy
-        from avp_cli.planning.planned import predicted_detection_probability as predicted
+        from avp_cli.planning import gmm_entropy as reference
 
         lw, m, c = state.log_weights, state.means, state.covariances
-        probability, pairs = predicted(lw, m, c, table)
+        probability, pairs = reference.predicted_detection_probability(lw, m, c, table)
         detected = probability >= 0.5
-        post = estimated_posteriors(lw, m, c, table, detected, cap, pairs)
-        return mixed_state_entropy(*post, table.periodic, criterion), detected
+        post = reference.estimated_posteriors(lw, m, c, table, detected, cap, pairs)
+        return reference.estimated_entropy(*post, table.periodic, criterion), detected
     from avp_cli import kernels
 
     t = _kernel_table(table)

@@ -66,7 +66,7 @@ def setup_for(base: TrialSetup, spec: MethodSpec) -> TrialSetup:
     cfg = base.config.model_copy(
         update={"estimator": base.config.estimator.model_copy(update={"count": spec.particles})}
     )
-    return TrialSetup(cfg, base.table, base.sensor, base.likelihood_cache)
+    return TrialSetup(cfg, base.table, base.sensor, base.likelihood_cache, base.backend)
 
 
 def replay_step_ms(setup: TrialSetup, spec: MethodSpec, histories, n_steps: int) -> list[float]:

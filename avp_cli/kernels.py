@@ -47,28 +47,73 @@ def _tie_key(x):
 
 
 @njit(cache=True)
-def _psum(x, n):
-    """Σ x[:n] in numpy's pairwise order (what np.sum does along a contiguous axis)."""
+def _copy1(src, dst):
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True)
+def _copy2(src, dst):
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@njit(cache=True)
+def _term(v, shift, expo):
+    return np.exp(v - shift) if expo else v
+
+
+@njit(cache=True)
+def _pairwise(x, n, shift, expo):
+    """Σ x[:n] (Σ exp(x[:n] − shift) when expo) in numpy's pairwise order (np.sum along a contiguous axis)."""
     if n < 8:
         res = 0.0
         for i in range(n):
-            res += x[i]
+            res += _term(x[i], shift, expo)
         return res
     if n <= 128:
-        r = x[:8].copy()
+        r0, r1 = _term(x[0], shift, expo), _term(x[1], shift, expo)
+        r2, r3 = _term(x[2], shift, expo), _term(x[3], shift, expo)
+        r4, r5 = _term(x[4], shift, expo), _term(x[5], shift, expo)
+        r6, r7 = _term(x[6], shift, expo), _term(x[7], shift, expo)
         i = 8
         while i < n - n % 8:
-            for j in range(8):
-                r[j] += x[i + j]
+            r0 += _term(x[i], shift, expo)
+            r1 += _term(x[i + 1], shift, expo)
+            r2 += _term(x[i + 2], shift, expo)
+            r3 += _term(x[i + 3], shift, expo)
+            r4 += _term(x[i + 4], shift, expo)
+            r5 += _term(x[i + 5], shift, expo)
+            r6 += _term(x[i + 6], shift, expo)
+            r7 += _term(x[i + 7], shift, expo)
             i += 8
-        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
         while i < n:
-            res += x[i]
+            res += _term(x[i], shift, expo)
             i += 1
         return res
     n2 = n // 2
     n2 -= n2 % 8
-    return _psum(x, n2) + _psum(x[n2:], n - n2)
+    return _pairwise(x, n2, shift, expo) + _pairwise(x[n2:], n - n2, shift, expo)
+
+
+@njit(cache=True)
+def _descending(keys, n):
+    """Indices (n,) sorting keys[:n] decreasingly, ties in index order (a stable insertion sort: n is small)."""
+    order = np.arange(n)
+    for i in range(1, n):
+        j, item = i, order[i]
+        while j > 0 and keys[order[j - 1]] < keys[item]:
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = item
+    return order
+
+
+@njit(cache=True)
+def _psum(x, n):
+    return _pairwise(x, n, 0.0, False)
 
 
 @njit(cache=True)
@@ -80,10 +125,7 @@ def _lse(x, n):
             mx = x[i]
     if not np.isfinite(mx):
         mx = 0.0
-    buf = np.empty(n)
-    for i in range(n):
-        buf[i] = np.exp(x[i] - mx)
-    return np.log(_psum(buf, n)) + mx
+    return np.log(_pairwise(x, n, mx, True)) + mx
 
 
 @njit(cache=True)
@@ -169,17 +211,21 @@ def _inv_logdet(s, inv):
         return np.log(det)
     low = np.zeros((d, d))
     if not _cholesky(s, low):
-        inv[:, :] = np.nan
+        for i in range(d):
+            for j in range(d):
+                inv[i, j] = np.nan
         return np.nan
     e = np.zeros(d)
     col = np.empty(d)
     logdet = 0.0
     for j in range(d):
         logdet += 2.0 * np.log(low[j, j])
-        e[:] = 0.0
+        for i in range(d):
+            e[i] = 0.0
         e[j] = 1.0
         _cholesky_solve(low, e, col)
-        inv[:, j] = col
+        for i in range(d):
+            inv[i, j] = col[i]
     return logdet
 
 
@@ -206,10 +252,10 @@ def _quad(a, v, tmp):
 
 
 @njit(cache=True)
-def _posterior(m1, c1, inv, dd, pidx, mean, cov):
-    """`arrays.pair_posterior` for one pair: mean (D,) and covariance (D, D) of N(m1, c1)·N(m1 + dd, ·)."""
+def _posterior(m1, c1, inv, dd, pidx, mean, cov, gain):
+    """`arrays.pair_posterior` for one pair: mean (D,) and covariance (D, D) of N(m1, c1)·N(m1 + dd, ·);
+    the gain c1 (c1 + c2)⁻¹ into gain (D, D)."""
     d = m1.shape[0]
-    gain = np.empty((d, d))
     for i in range(d):
         for k in range(d):
             u = c1[i, 0] * inv[0, k]
@@ -222,7 +268,6 @@ def _posterior(m1, c1, inv, dd, pidx, mean, cov):
     for p in pidx:
         mean[p] = _wrap_point(mean[p])
     _covariance_update(gain, c1, cov)
-    return gain
 
 
 @njit(cache=True)
@@ -244,11 +289,10 @@ def _covariance_update(gain, c1, cov):
 
 
 @njit(cache=True)
-def _evidence(m1, c1, m2, c2, pidx, ks, inv, d, log_n, tmp):
+def _evidence(m1, c1, m2, c2, pidx, ks, inv, d, log_n, tmp, s):
     """`arrays.pair_evidence` for one pair: log-overlaps log_n (S,) of the 2π-copies, (c1+c2)⁻¹ into inv,
-    aligned difference m2 − m1 into d."""
+    aligned difference m2 − m1 into d (tmp (D,), s (D, D) are work space)."""
     dim = m1.shape[0]
-    s = np.empty((dim, dim))
     for i in range(dim):
         d[i] = m2[i] - m1[i]
         for j in range(dim):
@@ -349,7 +393,10 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
     dim = m.shape[1]
     if n == 0 or not np.isfinite(total):
         g = min(n, o_lw.shape[0])
-        o_lw[:g], o_m[:g], o_c[:g] = lw[:g], m[:g], c[:g]
+        for i in range(g):
+            o_lw[i] = lw[i]
+            _copy1(m[i], o_m[i])
+            _copy2(c[i], o_c[i])
         return g
     top = 0
     for i in range(1, n):
@@ -365,16 +412,22 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
             k += 1
     keys = np.empty(k)
     for i in range(k):
-        keys[i] = -_tie_key(lw[idx[i]])
-    sel = idx[:k][np.argsort(keys, kind="mergesort")]
-    s_lw, s_m, s_c = lw[sel], m[sel], c[sel]
+        keys[i] = _tie_key(lw[idx[i]])
+    order = _descending(keys, k)
+    s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
+    for i in range(k):
+        s_lw[i] = lw[idx[order[i]]]
+        _copy1(m[idx[order[i]]], s_m[i])
+        _copy2(c[idx[order[i]]], s_c[i])
     adjust = total - _lse(s_lw, k)
     for i in range(k):
         s_lw[i] = s_lw[i] + adjust
     inv = np.empty((k, dim, dim))
     for i in range(k):
         _inv_logdet(s_c[i], inv[i])
-    group = np.full(k, -1, dtype=np.int64)
+    group = np.empty(k, dtype=np.int64)
+    for j in range(k):
+        group[j] = -1
     leaders = np.empty(max_components, dtype=np.int64)
     rows = np.empty((max_components, k))
     d, tmp = np.empty(dim), np.empty(dim)
@@ -420,7 +473,9 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
                 for i in range(dim):
                     shift[i] += w * dev[j, i]
         cov = o_c[g]
-        cov[:, :] = 0.0
+        for a in range(dim):
+            for b in range(dim):
+                cov[a, b] = 0.0
         for j in range(k):
             if group[j] == g:
                 w = rel[j] / sums
@@ -440,44 +495,49 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
 
 
 @njit(cache=True)
-def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, pidx, ks, max_components, log_prune, md2):
-    """One feature's `Belief.update` then `Belief.reduced`; t_* are the (C, L, …) likelihoods of the feature,
-    log_floor the log of its false-positive floor (−inf: no floor term)."""
+def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, ks, max_components, log_prune,
+                    md2):  # fmt: skip
+    """Feature f's `Belief.update` from viewpoint v, then `Belief.reduced`; t_* are the table arrays
+    (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term)."""
     n_c, k_max, dim = lw.shape[0], lw.shape[1], m.shape[2]
-    n_l, n_s = t_lw.shape[1], ks.shape[0]
+    n_l, n_s = t_lw.shape[3], ks.shape[0]
     size = k_max * (1 + n_l * n_s)
-    p_lw = np.full((n_c, size), -np.inf)
-    p_m = np.zeros((n_c, size, dim))
-    p_c = np.zeros((n_c, size, dim, dim))
-    p_n = np.zeros(n_c, dtype=np.int64)
+    p_lw = np.empty((n_c, size))
+    p_m = np.empty((n_c, size, dim))
+    p_c = np.empty((n_c, size, dim, dim))
+    p_n = np.empty(n_c, dtype=np.int64)
     totals = np.empty(n_c)
-    inv, d, tmp = np.empty((dim, dim)), np.empty(dim), np.empty(dim)
+    inv, d, tmp, mean0 = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty(dim)
+    work, gain = np.empty((dim, dim)), np.empty((dim, dim))
     log_n = np.empty(n_s)
+    no_wrap = np.empty(0, dtype=np.int64)
     for cls in range(n_c):
         n, j = counts[cls], 0
         if np.isfinite(log_floor):
             for k in range(n):
                 p_lw[cls, j] = lw[cls, k] + log_floor
-                p_m[cls, j] = m[cls, k]
-                p_c[cls, j] = c[cls, k]
+                _copy1(m[cls, k], p_m[cls, j])
+                _copy2(c[cls, k], p_c[cls, j])
                 j += 1
         start = j
         for k in range(n):
             for lc in range(n_l):
-                if not np.isfinite(t_lw[cls, lc]):
+                if not np.isfinite(t_lw[cls, v, f, lc]):
                     continue
-                _evidence(m[cls, k], c[cls, k], t_m[cls, lc], t_c[cls, lc], pidx, ks, inv, d, log_n, tmp)
-                gain = _posterior(m[cls, k], c[cls, k], inv, d, pidx[:0], p_m[cls, j], p_c[cls, j])
+                _evidence(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, ks, inv, d, log_n, tmp,
+                          work)  # fmt: skip
+                _posterior(m[cls, k], c[cls, k], inv, d, no_wrap, mean0, p_c[cls, j], gain)  # mean0 unwrapped
                 for s in range(n_s):
-                    p_lw[cls, j + s] = (lw[cls, k] + t_lw[cls, lc]) + log_n[s]
+                    p_lw[cls, j + s] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n[s]
+                    out = p_m[cls, j + s]
+                    _copy1(mean0, out)
                     if s > 0:
-                        p_m[cls, j + s] = p_m[cls, j]
-                        p_c[cls, j + s] = p_c[cls, j]
+                        _copy2(p_c[cls, j], p_c[cls, j + s])
                     for a in range(pidx.shape[0]):  # the copies add gain · shift (`arrays.pair_products`)
                         for i in range(dim):
-                            p_m[cls, j + s, i] = p_m[cls, j + s, i] + gain[i, pidx[a]] * ks[s, a]
+                            out[i] = out[i] + gain[i, pidx[a]] * ks[s, a]
                     for p in pidx:
-                        p_m[cls, j + s, p] = _wrap_point(p_m[cls, j + s, p])
+                        out[p] = _wrap_point(out[p])
                 j += n_s
         # drop the shifted copies below NEGLIGIBLE_COPY of the heaviest product component
         top = -np.inf
@@ -486,7 +546,10 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, pidx, ks, max_c
         kept = start
         for i in range(start, j):
             if (i - start) % n_s == 0 or not p_lw[cls, i] < top + _LOG_NEGLIGIBLE:
-                p_lw[cls, kept], p_m[cls, kept], p_c[cls, kept] = p_lw[cls, i], p_m[cls, i], p_c[cls, i]
+                if kept < i:
+                    p_lw[cls, kept] = p_lw[cls, i]
+                    _copy1(p_m[cls, i], p_m[cls, kept])
+                    _copy2(p_c[cls, i], p_c[cls, kept])
                 kept += 1
         if kept == 0:
             raise ValueError("a likelihood with zero floor and no components annihilates the belief")
@@ -502,12 +565,14 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, pidx, ks, max_c
             p_lw[cls, i] = p_lw[cls, i] + -log_total
         if not np.isfinite(totals[cls]):
             width = max(width, p_n[cls])
-    o_lw = np.full((n_c, width), -np.inf)
+    o_lw = np.empty((n_c, width))
     o_m = np.zeros((n_c, width, dim))
     o_c = np.zeros((n_c, width, dim, dim))
-    for i in range(width):
-        for a in range(dim):
-            o_c[:, i, a, a] = 1.0
+    for cls in range(n_c):
+        for i in range(width):
+            o_lw[cls, i] = -np.inf
+            for a in range(dim):
+                o_c[cls, i, a, a] = 1.0
     o_n = np.empty(n_c, dtype=np.int64)
     for cls in range(n_c):
         o_n[cls] = _reduce(p_lw[cls], p_m[cls], p_c[cls], p_n[cls], totals[cls], max_components, log_prune, md2,
@@ -530,10 +595,8 @@ def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, f
     totals (C,)). t_* are the table arrays (C, V, F, L, …), log_floor (F,) the log floors; totals are
     the input's log class totals; log_prune = log(prune_below); merge_distance2 = merge_distance²."""
     for f in features:
-        lw, m, c, counts, totals = _update_feature(
-            lw, m, c, counts, t_lw[:, viewpoint, f].copy(), t_m[:, viewpoint, f].copy(),
-            t_c[:, viewpoint, f].copy(), log_floor[f], pidx, ks, max_components, log_prune, merge_distance2,
-        )  # fmt: skip
+        lw, m, c, counts, totals = _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor[f], viewpoint, f, pidx,
+                                                   ks, max_components, log_prune, merge_distance2)  # fmt: skip
     return lw, m, c, counts, totals
 
 
@@ -547,17 +610,19 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks):
     prob = np.empty((n_v, n_f))
     buf = np.empty(k_max * n_l * n_s)
     inv, d, tmp, log_n = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty(n_s)
+    work = np.empty((dim, dim))
     for v in range(n_v):
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                buf[:] = -np.inf
+                for i in range(buf.shape[0]):
+                    buf[i] = -np.inf
                 for k in range(counts[cls]):
                     for lc in range(n_l):
                         if not np.isfinite(t_lw[cls, v, f, lc]):
                             continue
                         _evidence(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, ks, inv, d,
-                                  log_n, tmp)  # fmt: skip
+                                  log_n, tmp, work)  # fmt: skip
                         for s in range(n_s):
                             buf[(k * n_l + lc) * n_s + s] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n[s]
                 gaussian += np.exp(_lse(buf, buf.size))
@@ -567,38 +632,42 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks):
 
 @njit(cache=True)
 def _select(keys, n, cap, out):
-    """Indices (ascending) of the cap largest keys[:n], ties to the lower index (`arrays.top_indices`)."""
-    if n <= cap:
-        for i in range(n):
-            out[i] = i
-        return n
-    threshold = np.partition(keys[:n], n - cap)[n - cap]
-    above = 0
-    for i in range(n):
-        if keys[i] > threshold:
-            above += 1
-    equal_left = cap - above
-    j = 0
-    for i in range(n):
-        if keys[i] > threshold or (keys[i] == threshold and equal_left > 0):
-            if keys[i] == threshold:
-                equal_left -= 1
-            out[j] = i
-            j += 1
-    return j
+    """Indices (ascending) of the cap largest keys[:n], ties to the lower index (`arrays.top_indices`);
+    returns how many (min(n, cap))."""
+    kept = 0
+    for i in range(n):  # out[:kept] by decreasing key, ties in index order
+        if kept == cap and not keys[i] > keys[out[kept - 1]]:
+            continue
+        j = kept if kept < cap else cap - 1
+        while j > 0 and keys[out[j - 1]] < keys[i]:
+            out[j] = out[j - 1]
+            j -= 1
+        out[j] = i
+        kept = min(kept + 1, cap)
+    for i in range(1, kept):  # back to index order
+        j, item = i, out[i]
+        while j > 0 and out[j - 1] > item:
+            out[j] = out[j - 1]
+            j -= 1
+        out[j] = item
+    return kept
 
 
 @njit(cache=True)
-def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, detected, pidx, ks, cap):
-    """Eq. 5 then the mixed-state merged upper bound of one candidate (t_* are its (C, F, L, …) likelihoods)."""
+def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, ks, cap):
+    """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
+    (F,) its estimated observation)."""
     n_c, dim = lw.shape[0], m.shape[2]
-    n_f, n_l, n_s = t_lw.shape[1], t_lw.shape[2], ks.shape[0]
+    n_f, n_l, n_s = t_lw.shape[2], t_lw.shape[3], ks.shape[0]
     width = max(cap, lw.shape[1])
     x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
-    x_n = counts.copy()
+    x_n = np.empty(n_c, dtype=np.int64)
     for cls in range(n_c):
+        x_n[cls] = counts[cls]
         for k in range(x_n[cls]):
-            x_lw[cls, k], x_m[cls, k], x_c[cls, k] = lw[cls, k], m[cls, k], c[cls, k]
+            x_lw[cls, k] = lw[cls, k]
+            _copy1(m[cls, k], x_m[cls, k])
+            _copy2(c[cls, k], x_c[cls, k])
     size = width * (1 + n_l * n_s)
     cand = np.empty(size)
     keys = np.empty(size)
@@ -607,6 +676,7 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, detected, pi
     pair_inv = np.empty((width * n_l, dim, dim))
     pair_d = np.empty((width * n_l, dim))
     log_n, tmp, dd = np.empty(n_s), np.empty(dim), np.empty(dim)
+    work, gain = np.empty((dim, dim)), np.empty((dim, dim))
     y_lw, y_m, y_c = np.empty(cap), np.empty((cap, dim)), np.empty((cap, dim, dim))
     for f in range(n_f):
         if not detected[f]:
@@ -622,13 +692,13 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, detected, pi
                     j += 1
             for k in range(n):
                 for lc in range(n_l):
-                    if not np.isfinite(t_lw[cls, f, lc]):
+                    if not np.isfinite(t_lw[cls, v, f, lc]):
                         continue
                     q = k * n_l + lc
-                    _evidence(x_m[cls, k], x_c[cls, k], t_m[cls, f, lc], t_c[cls, f, lc], pidx, ks, pair_inv[q],
-                              pair_d[q], log_n, tmp)  # fmt: skip
+                    _evidence(x_m[cls, k], x_c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, ks,
+                              pair_inv[q], pair_d[q], log_n, tmp, work)  # fmt: skip
                     for s in range(n_s):
-                        cand[j] = (x_lw[cls, k] + t_lw[cls, f, lc]) + log_n[s]
+                        cand[j] = (x_lw[cls, k] + t_lw[cls, v, f, lc]) + log_n[s]
                         code[j] = q * n_s + s
                         j += 1
             for i in range(j):
@@ -638,7 +708,8 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, detected, pi
                 e = code[chosen[i]]
                 y_lw[i] = cand[chosen[i]]
                 if e < 0:
-                    y_m[i], y_c[i] = x_m[cls, -1 - e], x_c[cls, -1 - e]
+                    _copy1(x_m[cls, -1 - e], y_m[i])
+                    _copy2(x_c[cls, -1 - e], y_c[i])
                     continue
                 q, s = e // n_s, e % n_s
                 k = q // n_l
@@ -646,10 +717,11 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, detected, pi
                     dd[a] = pair_d[q, a]
                 for a in range(pidx.shape[0]):
                     dd[pidx[a]] = dd[pidx[a]] + ks[s, a]
-                _posterior(x_m[cls, k], x_c[cls, k], pair_inv[q], dd, pidx, y_m[i], y_c[i])
-            x_lw[cls, :kept] = y_lw[:kept]
-            x_m[cls, :kept] = y_m[:kept]
-            x_c[cls, :kept] = y_c[:kept]
+                _posterior(x_m[cls, k], x_c[cls, k], pair_inv[q], dd, pidx, y_m[i], y_c[i], gain)
+            for i in range(kept):
+                x_lw[cls, i] = y_lw[i]
+                _copy1(y_m[i], x_m[cls, i])
+                _copy2(y_c[i], x_c[cls, i])
             x_n[cls] = kept
     totals, h = np.empty(n_c), np.empty(n_c)
     mean, cov, inv = np.empty(dim), np.empty((dim, dim)), np.empty((dim, dim))
@@ -670,11 +742,14 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, detected, pi
 def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, ks, cap):
     """`EntropyPlanner.scores` with the merged upper bound: (H(class) + Σ P(c)·h_c of each candidate's
     estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log."""
-    detected = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks) >= 0.5
-    scores = np.empty(t_lw.shape[1])
-    for v in range(t_lw.shape[1]):
-        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw[:, v].copy(), t_m[:, v].copy(), t_c[:, v].copy(),
-                                       log_floor, detected[v], pidx, ks, cap)  # fmt: skip
+    prob = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks)
+    n_v, n_f = prob.shape
+    detected = np.empty((n_v, n_f), dtype=np.bool_)
+    scores = np.empty(n_v)
+    for v in range(n_v):
+        for f in range(n_f):
+            detected[v, f] = prob[v, f] >= 0.5
+        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, ks, cap)
     return scores, detected
 
 
@@ -685,13 +760,14 @@ def _logpdf(x, lw, m, inv, logdet, pidx, pdf_ks, d, tmp):
     n, dim, n_s = lw.shape[0], x.shape[0], pdf_ks.shape[0]
     comp = np.empty(n)
     per_copy = np.empty(n_s)
+    ds = np.empty(dim)
     for k in range(n):
         for i in range(dim):
             d[i] = x[i] - m[k, i]
         for p in pidx:
             d[p] = _wrap_angle(d[p])
         for s in range(n_s):
-            ds = d.copy()
+            _copy1(d, ds)
             for a in range(pidx.shape[0]):
                 ds[pidx[a]] += pdf_ks[s, a]
             per_copy[s] = -0.5 * _quad(inv[k], ds, tmp)
@@ -708,10 +784,13 @@ def mode(lw, m, c, pidx, pdf_ks, iterations, tol, starts):
     for k in range(n):
         logdet[k] = _inv_logdet(c[k], inv[k])
         base[k] = lw[k] - 0.5 * logdet[k]
-        keys[k] = -_tie_key(base[k])
-    order = np.argsort(keys, kind="mergesort")[:starts]
-    x = m[order].copy()
-    active = np.ones(order.shape[0], dtype=np.bool_)
+        keys[k] = _tie_key(base[k])
+    order = _descending(keys, n)
+    n_starts = min(starts, n)
+    x = np.empty((n_starts, dim))
+    for s in range(n_starts):
+        _copy1(m[order[s]], x[s])
+    active = np.ones(n_starts, dtype=np.bool_)
     d, inv_d = np.empty((n, dim)), np.empty((n, dim))
     r = np.empty(n)
     grad, step, tmp = np.empty(dim), np.empty(dim), np.empty(dim)
@@ -735,9 +814,11 @@ def mode(lw, m, c, pidx, pdf_ks, iterations, tol, starts):
             for k in range(n):
                 r[k] = np.exp(r[k] - top)
             total = _psum(r, n)
-            grad[:] = 0.0
-            precision[:, :] = 0.0
-            hessian[:, :] = 0.0
+            for i in range(dim):
+                grad[i] = 0.0
+                for j in range(dim):
+                    precision[i, j] = 0.0
+                    hessian[i, j] = 0.0
             for k in range(n):
                 r[k] = r[k] / total
                 for i in range(dim):
@@ -767,4 +848,34 @@ def mode(lw, m, c, pidx, pdf_ks, iterations, tol, starts):
         key = _tie_key(_logpdf(x[s], lw, m, inv, logdet, pidx, pdf_ks, dk, tmp))
         if key > best_key:
             best, best_key = s, key
-    return x[best].copy()
+    out = np.empty(dim)
+    _copy1(x[best], out)
+    return out
+
+
+# ---- compilation ------------------------------------------------------------------------------------
+KERNELS = (gmm_update, planner_scores, detection_probabilities, merged_moments, mode)
+
+
+def warm_up() -> dict[str, int]:
+    """Compile (or load from numba's cache) every kernel for the argument types the backend passes, on tiny
+    inputs; returns {kernel: cache hits} (0 when it was compiled here). Call before forking workers."""
+    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
+    pidx = np.array([1], dtype=np.int64)
+    ks = np.array([[0.0], [-TWO_PI], [TWO_PI]])
+    lw = np.log(np.full((n_c, k), 0.5))
+    m = np.zeros((n_c, k, dim))
+    c = np.zeros((n_c, k, dim, dim))
+    c[...] = np.eye(dim)
+    counts = np.full(n_c, k, dtype=np.int64)
+    t_lw = np.zeros((n_c, n_v, n_f, n_l))
+    t_m = np.zeros((n_c, n_v, n_f, n_l, dim))
+    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
+    t_c[...] = np.eye(dim)
+    floor = np.full(n_f, 0.05)
+    gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
+               pidx, ks, 4, np.log(1e-4), 0.25)  # fmt: skip
+    planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, ks, 4)
+    merged_moments(lw, m, c, counts, pidx)
+    mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, ks, 100, 1e-9, 8)
+    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

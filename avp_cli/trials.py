@@ -28,10 +28,11 @@ class TrialSetup:
     table: LikelihoodTable
     sensor: SyntheticSensor
     likelihood_cache: dict = field(default_factory=dict)
+    backend: str = "numpy"  # of the GMM estimator and its entropy criterion: numpy | numba (`avp_cli.backend`)
 
     @classmethod
-    def build(cls, config: Config, table: LikelihoodTable) -> TrialSetup:
-        return cls(config, table, SyntheticSensor.from_config(config))
+    def build(cls, config: Config, table: LikelihoodTable, backend: str = "numpy") -> TrialSetup:
+        return cls(config, table, SyntheticSensor.from_config(config), backend=backend)
 
     def estimator(self, method: Method, rng: np.random.Generator | None = None):
         """A fresh estimator at the prior (`avp_cli.methods`); `rng` drives a particle filter."""

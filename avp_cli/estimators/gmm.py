@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from avp_cli.backend import BeliefArrays, gmm_update, merged, pose_estimate
 from avp_cli.belief import Belief, FeatureLikelihood
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
@@ -18,6 +19,8 @@ class GmmEstimator:
         max_components, prune_below, merge_distance: see `GaussianMixture.reduced`.
         criterion: entropy bound of `entropy()` (a name of `avp_cli.entropy.BATCHED_CRITERIA`).
         cache: a dict shared by the estimators of one table, holding its per-(viewpoint, feature) likelihoods.
+        backend: `numpy` (the `Belief` operations) or `numba` (the compiled kernels on `BeliefArrays`), see
+            `avp_cli.backend`; the other form of the belief is built when asked for.
     """
 
     kind = "gmm"
@@ -31,12 +34,31 @@ class GmmEstimator:
         merge_distance: float,
         criterion: str = "merged_upper_bound",
         cache: dict | None = None,
+        backend: str = "numpy",
     ):
+        self.backend = backend
         self.belief = belief
         self.table = table
         self.reduction = (max_components, prune_below, merge_distance)
         self.criterion = criterion
         self._likelihoods: dict[tuple[int, int], list[FeatureLikelihood]] = {} if cache is None else cache
+
+    @property
+    def belief(self) -> Belief:
+        if self._belief is None:
+            self._belief = self._arrays.to_belief()
+        return self._belief
+
+    @belief.setter
+    def belief(self, belief: Belief) -> None:
+        self._belief, self._arrays = belief, None
+
+    @property
+    def arrays(self) -> BeliefArrays:
+        """The belief as padded arrays (the numba backend's own form)."""
+        if self._arrays is None:
+            self._arrays = BeliefArrays.from_belief(self._belief)
+        return self._arrays
 
     def likelihoods(self, viewpoint: int, feature: int) -> list[FeatureLikelihood]:
         """P(f | q, c, a) for every class c, as scaled mixtures over the false-positive floor (cached)."""
@@ -66,18 +88,29 @@ class GmmEstimator:
         Reducing between features keeps every product at (max_components × (1 + 3L)) components
         instead of letting them multiply.
         """
+        if self.backend == "numba":
+            if np.any(detected):
+                self._arrays = gmm_update(self.arrays, self.table, viewpoint, detected, self.reduction, "numba")
+                self._belief = None
+            return
         for f in np.flatnonzero(detected):
             belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
             self.belief = belief.reduced(*self.reduction)
 
     @property
     def class_probabilities(self) -> np.ndarray:
+        if self.backend == "numba":
+            return self.arrays.class_probabilities
         return self.belief.class_probabilities
 
     def merged(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.backend == "numba":
+            return merged(self.arrays, "numba")
         return self.belief.merged()
 
     def pose_estimate(self) -> tuple[int, np.ndarray]:
+        if self.backend == "numba":
+            return pose_estimate(self.arrays, "numba")
         return self.belief.pose_estimate()
 
     def entropy(self) -> float:

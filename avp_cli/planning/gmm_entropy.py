@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, shift_grid, top_indices
+from avp_cli.backend import planner_scores
 from avp_cli.belief import Belief
 from avp_cli.entropy import BATCHED_CRITERIA, mixed_state_entropy
 from avp_cli.likelihood import LikelihoodTable
@@ -128,22 +129,19 @@ class GmmEntropyCriterion:
         bound: entropy bound per class (`merged_upper_bound` is the paper's eq. 12, `huber_upper_bound`,
             `huber_lower_bound`; see `avp_cli.entropy.BATCHED_CRITERIA`).
         cap: components kept per class between the features of one estimated observation.
+        backend: `numpy` (the functions above) or `numba` (`avp_cli.kernels`), see `avp_cli.backend`.
     """
 
-    def __init__(self, bound: str = "merged_upper_bound", cap: int = 40):
+    def __init__(self, bound: str = "merged_upper_bound", cap: int = 40, backend: str = "numpy"):
         if bound not in BATCHED_CRITERIA:
             raise ValueError(f"unknown entropy bound {bound!r}; known: {', '.join(BATCHED_CRITERIA)}")
         self.name = bound
         self.cap = cap
+        self.backend = backend
 
     def estimated(self, estimator) -> tuple[np.ndarray, np.ndarray]:
         """(entropy bound (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
-        lw, m, c = padded(estimator.belief)
-        table = estimator.table
-        probability, pairs = predicted_detection_probability(lw, m, c, table)
-        detected = probability >= 0.5
-        post = estimated_posteriors(lw, m, c, table, detected, self.cap, pairs)
-        return estimated_entropy(*post, table.periodic, self.name), detected
+        return planner_scores(estimator.arrays, estimator.table, self.cap, self.name, self.backend)
 
     def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
         return self.estimated(estimator)[0]
