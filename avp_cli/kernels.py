@@ -876,6 +876,7 @@ def warm_up() -> dict[str, int]:
     gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
                pidx, ks, 4, np.log(1e-4), 0.25)  # fmt: skip
     planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, ks, 4)
+    detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks)
     merged_moments(lw, m, c, counts, pidx)
     mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, ks, 100, 1e-9, 8)
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

@@ -2,7 +2,7 @@
 
 `tests/data/octagon_50_trials.csv` was written by `avp run-trials configs/octagon.yaml --trials 50
 --workers 2` with the code as it was before (see tests/data/README.md); every reproducible column must
-come out the same: exactly for the discrete ones, within 1e-9 for the floats.
+come out the same: exactly for the discrete ones, within 1e-9 for the floats, on both backends.
 """
 
 from __future__ import annotations
@@ -13,10 +13,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from avp_cli.backend import BACKENDS
 from avp_cli.config import load_config
-from avp_cli.records import TIMING_COLUMNS
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.methods import Method
+from avp_cli.records import TIMING_COLUMNS, result_row
 from avp_cli.runner import run_trials
 from avp_cli.training import train_likelihoods
+from avp_cli.trials import TrialSetup, run_trial_thresholds
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDED = ROOT / "tests" / "data" / "octagon_50_trials.csv"
@@ -26,14 +30,28 @@ KEY = ["strategy", "estimator", "planner", "stop_angular_std_deg", "trial"]
 
 
 @pytest.fixture(scope="module")
-def rerun(tmp_path_factory):
+def octagon(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("regression")
     cfg = load_config(ROOT / "configs" / "octagon.yaml")
     lik = tmp / "octagon.npz"
     train_likelihoods(cfg).save(lik)
-    out = tmp / "octagon.csv"
-    run_trials(cfg, lik, config_path=ROOT / "configs" / "octagon.yaml", trials=50, workers=2, out=out)
-    return pd.read_csv(out).sort_values(KEY, ignore_index=True)
+    return cfg, lik, tmp
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def rerun(request, octagon):
+    """The 200 rows on each backend: numpy through `run_trials` and its two workers, numba from the trial
+    loop in this process (same trials, methods and thresholds)."""
+    cfg, lik, tmp = octagon
+    if request.param == "numpy":
+        out = tmp / "octagon.csv"
+        run_trials(cfg, lik, config_path=ROOT / "configs" / "octagon.yaml", trials=50, workers=2, out=out)
+        return pd.read_csv(out).sort_values(KEY, ignore_index=True)
+    setup = TrialSetup.build(cfg, LikelihoodTable.load(lik), request.param)
+    thresholds = cfg.trials.stop.angular_std_deg
+    rows = [result_row(cfg, o) for trial in range(50) for strategy in ("random", "planned")
+            for o in run_trial_thresholds(setup, trial, Method("gmm", strategy), thresholds)]  # fmt: skip
+    return pd.DataFrame(rows).sort_values(KEY, ignore_index=True)
 
 
 def test_same_rows_as_before(rerun):

@@ -1,0 +1,216 @@
+"""The compiled kernels against the numpy reference: recorded steps of real trials, generated mixtures
+(components across the 0/2π cut, weights down to 1e-300, D = 1…4 with the periodic dimension anywhere),
+the tie-robust orders, numpy's pairwise summation, the fallback note and the on-disk cache."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from avp_cli import backend as B
+from avp_cli import kernels
+from avp_cli.arrays import descending_order, tie_key, top_indices
+from avp_cli.belief import Belief
+from avp_cli.benchmark import record_steps
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.methods import Method
+from avp_cli.mixture import GaussianMixture
+from avp_cli.trials import run_trial_thresholds
+
+ROOT = Path(__file__).resolve().parents[1]
+TOL = dict(rtol=1e-12, atol=1e-12)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled():
+    kernels.warm_up()
+
+
+def assert_same_belief(a: B.BeliefArrays, b: B.BeliefArrays) -> None:
+    np.testing.assert_array_equal(a.counts, b.counts)
+    np.testing.assert_allclose(a.log_totals, b.log_totals, **TOL)
+    for c, n in enumerate(b.counts):
+        np.testing.assert_allclose(a.log_weights[c, :n], b.log_weights[c, :n], **TOL)
+        np.testing.assert_allclose(a.means[c, :n], b.means[c, :n], **TOL)
+        np.testing.assert_allclose(a.covariances[c, :n], b.covariances[c, :n], **TOL)
+
+
+def assert_same_everything(state: B.BeliefArrays, table: LikelihoodTable, viewpoint: int, detected: np.ndarray,
+                           reduction, cap: int) -> B.BeliefArrays:  # fmt: skip
+    """Every kernel against numpy on one state; returns the (numpy) updated state."""
+    want = B.gmm_update(state, table, viewpoint, detected, reduction, "numpy")
+    assert_same_belief(B.gmm_update(state, table, viewpoint, detected, reduction, "numba"), want)
+    h_np, det_np = B.planner_scores(want, table, cap, backend="numpy")
+    h_nb, det_nb = B.planner_scores(want, table, cap, backend="numba")
+    np.testing.assert_array_equal(det_nb, det_np)
+    np.testing.assert_allclose(h_nb, h_np, **TOL)
+    for (x, y) in zip(B.merged(want, "numba"), B.merged(want, "numpy"), strict=True):
+        np.testing.assert_allclose(x, y, **TOL)
+    np.testing.assert_allclose(want.class_probabilities, want.to_belief().class_probabilities, **TOL)
+    c = int(np.argmax(want.class_probabilities))
+    np.testing.assert_allclose(B.mode(want, c, "numba"), B.mode(want, c, "numpy"), rtol=0, atol=1e-12)
+    return want
+
+
+# ---- recorded steps of real trials -------------------------------------------------------------------
+def test_recorded_steps_of_planned_trials(tiny_two_objects):
+    setup = tiny_two_objects.setup()
+    f = setup.config.filter
+    reduction, cap = (f.max_components, f.prune_below, f.merge_distance), f.max_components
+    steps = record_steps(setup, 40)
+    assert len(steps) == 40 and sum(s.detected.sum() for s in steps) >= 30
+    choices = []
+    for s in steps:
+        state = B.BeliefArrays.from_belief(s.belief)
+        after = assert_same_everything(state, setup.table, s.viewpoint, s.detected, reduction, cap)
+        h, _ = B.planner_scores(after, setup.table, cap, backend="numba")
+        h_np, _ = B.planner_scores(after, setup.table, cap, backend="numpy")
+        choices.append((int(np.argmin(h + s.visits)), int(np.argmin(h_np + s.visits))))
+    assert all(a == b for a, b in choices)
+
+
+def test_whole_trials_are_the_same_on_both_backends(tiny_two_objects):
+    cfg = tiny_two_objects.setup().config
+    runs = {}
+    for backend in B.BACKENDS:
+        setup = tiny_two_objects.setup()
+        setup.backend = backend
+        runs[backend] = [run_trial_thresholds(setup, t, Method("gmm", s), [10.0, 30.0])
+                         for t in range(6) for s in ("planned", "random")]  # fmt: skip
+    assert cfg.trials.max_views == 6
+    for a, b in zip(*runs.values(), strict=True):
+        for x, y in zip(a, b, strict=True):
+            assert x.sequence == y.sequence and x.stopped_by == y.stopped_by and x.est_object == y.est_object
+            np.testing.assert_allclose(x.est_pose, y.est_pose, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(x.est_std, y.est_std, rtol=0, atol=1e-12)
+
+
+# ---- generated mixtures ----------------------------------------------------------------------------------
+def _spd(rng, dim, low, high):
+    q, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
+    return (q * rng.uniform(low, high, dim)) @ q.T
+
+
+@st.composite
+def problems(draw):
+    """A belief, a likelihood table and an observation over D = 1…4 dims with any periodic mask."""
+    dim = draw(st.integers(1, 4))
+    periodic = np.array(draw(st.lists(st.booleans(), min_size=dim, max_size=dim)))
+    seed = draw(st.integers(0, 2**32 - 1))
+    n_c, n_v, n_f, n_l = (draw(st.integers(1, n)) for n in (2, 3, 3, 3))
+    rng = np.random.default_rng(seed)
+
+    def means(shape):
+        x = rng.uniform(-1.0, 1.0, (*shape, dim))
+        cut = rng.uniform(-0.3, 0.3, shape)[..., None]  # angles near the 0/2π cut
+        return np.where(periodic, np.mod(np.where(rng.random((*shape, 1)) < 0.5, cut, x * np.pi), 2 * np.pi), x)
+
+    k = draw(st.integers(1, 12))
+    counts = rng.integers(1, k + 1, n_c)
+    counts[0] = k
+    lw = np.full((n_c, k), -np.inf)
+    for c in range(n_c):
+        lw[c, : counts[c]] = np.log(10.0 ** rng.uniform(-300, 0, counts[c]))
+    m = means((n_c, k))
+    cov = np.array([[_spd(rng, dim, 0.02, 1.5) for _ in range(k)] for _ in range(n_c)])
+    mixtures = [GaussianMixture.from_log_weights(lw[c, : counts[c]], m[c, : counts[c]], cov[c, : counts[c]], periodic)
+                for c in range(n_c)]  # fmt: skip
+    belief = B.BeliefArrays.from_belief(Belief(mixtures, [str(c) for c in range(n_c)]))
+    t_lw = np.log(rng.uniform(0.05, 1.0, (n_c, n_v, n_f, n_l)) * 0.5)
+    t_lw[rng.random(t_lw.shape) < 0.25] = -np.inf  # padding and features an object does not carry
+    t_cov = np.array([_spd(rng, dim, 0.05, 3.0) for _ in range(t_lw.size)]).reshape(*t_lw.shape, dim, dim)
+    table = LikelihoodTable(tuple(map(str, range(n_c))), tuple(map(str, range(n_f))),
+                            rng.uniform(0.0, 0.2, n_f) * (rng.random(n_f) < 0.8), t_lw, means(t_lw.shape), t_cov,
+                            periodic)  # fmt: skip
+    detected = rng.random(n_f) < 0.7
+    reduction = (int(rng.integers(1, 8)), float(rng.choice([0.0, 1e-4, 1e-2])), float(rng.uniform(0.2, 2.0)))
+    return belief, table, int(rng.integers(n_v)), detected, reduction, int(rng.integers(1, 30))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(problems())
+def test_generated_mixtures(problem):
+    state, table, viewpoint, detected, reduction, cap = problem
+    if not (table.floor > 0).all():  # zero floor: an absent feature annihilates its class
+        present = np.isfinite(table.log_weights[:, viewpoint]).any(axis=-1)  # (C, F)
+        if detected[~present.all(axis=0) & (table.floor == 0)].any():
+            with pytest.raises(ValueError):
+                B.gmm_update(state, table, viewpoint, detected, reduction, "numpy")
+            with pytest.raises(ValueError):
+                B.gmm_update(state, table, viewpoint, detected, reduction, "numba")
+            return
+    assert_same_everything(state, table, viewpoint, detected, reduction, cap)
+
+
+# ---- orders and sums -----------------------------------------------------------------------------------
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from([-3.0, -1.0, -1.0 + 1e-13, -1.0 - 4e-14, 0.0, -np.inf, -2.5]), min_size=1,
+                max_size=60), st.integers(1, 70))  # fmt: skip
+def test_tie_robust_orders_match_brute_force(values, cap):
+    x = np.array(values)
+    brute = sorted(range(len(x)), key=lambda i: (-tie_key(x[i]), i))
+    np.testing.assert_array_equal(descending_order(x), brute)
+    np.testing.assert_array_equal(kernels._descending(tie_key(x), len(x)), brute)
+    want = sorted(brute[:cap])
+    np.testing.assert_array_equal(top_indices(x, cap), want)
+    out = np.empty(cap, dtype=np.int64)
+    n = kernels._select(tie_key(x), len(x), cap, out)
+    np.testing.assert_array_equal(out[:n], want)
+
+
+def test_reduction_leaders_do_not_depend_on_the_last_bits():
+    """Mirror-image components (a symmetric prior) whose weights differ only by rounding noise: the
+    reduction picks the same leaders, in the same order, whichever of the two is heavier in the last bits."""
+    periodic = np.array([False, True])
+    means = np.array([[0.0, 1.0], [0.0, 2 * np.pi - 1.0], [0.0, 0.0], [0.0, np.pi]])
+    cov = np.broadcast_to(np.diag([0.1, 0.05]), (4, 2, 2))
+    base = np.log([0.3, 0.3, 0.2, 0.2])
+    out = []
+    for noise in (0.0, 1e-15, -1e-15):
+        lw = base + np.array([0.0, noise, 0.0, -noise])
+        red = GaussianMixture.from_log_weights(lw, means, cov, periodic).reduced(2, 1e-4, 0.5)
+        out.append(red.means)
+    for means_ in out[1:]:
+        np.testing.assert_allclose(means_, out[0], rtol=0, atol=1e-12)
+    # component 0 leads and the cap gives it both components equidistant from the two leaders (θ = 0, π)
+    assert out[0][0, 1] == pytest.approx(1.0 + (0.2 * (np.pi - 1.0) - 0.2) / 0.7, abs=1e-12)
+    assert out[0][1, 1] == pytest.approx(2 * np.pi - 1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 3, 7, 8, 9, 15, 16, 17, 100, 128, 129, 200, 300, 1000])
+def test_pairwise_sum_is_numpys(n):
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=n) * 10.0 ** rng.uniform(-8, 8, n)
+    assert kernels._psum(x, n) == np.sum(x)
+    shift = float(x.max())
+    np.testing.assert_allclose(kernels._pairwise(x, n, shift, True), np.sum(np.exp(x - shift)), rtol=1e-14)
+
+
+# ---- dispatch, fallback and cache ------------------------------------------------------------------------
+def test_unknown_backend_and_fallback_note(tiny_two_objects):
+    setup = tiny_two_objects.setup()
+    state = B.BeliefArrays.from_belief(setup.estimator(Method("gmm", "planned")).belief)
+    with pytest.raises(ValueError, match=r"unknown backend 'cuda' \(known: numba, numpy\)"):
+        B.merged(state, "cuda")
+    with pytest.warns(B.BackendNote, match="no kernel for criterion 'huber_upper_bound'; its scores run on numpy"):
+        h, det = B.planner_scores(state, setup.table, 20, "huber_upper_bound", "numba")
+    h_np, det_np = B.planner_scores(state, setup.table, 20, "huber_upper_bound", "numpy")
+    np.testing.assert_array_equal(h, h_np)
+    np.testing.assert_array_equal(det, det_np)
+
+
+def test_a_second_process_loads_the_kernels_from_the_cache():
+    code = "import json; from avp_cli import kernels; print(json.dumps(kernels.warm_up()))"
+    env = dict(os.environ, NUMBA_DEBUG_CACHE="0")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env, cwd=ROOT)
+    hits = json.loads(out.stdout.strip().splitlines()[-1])
+    assert set(hits) == {k.__name__ for k in kernels.KERNELS}
+    assert all(v >= 1 for v in hits.values()), hits
