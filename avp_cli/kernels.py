@@ -30,36 +30,36 @@ _LOG_2PI_E = LOG_2PI + 1.0
 
 
 # ---- scalar helpers ---------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wrap_angle(a):
     return a - TWO_PI * np.rint(a * _INV_2PI)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _wrap_point(a):
     a = a - TWO_PI * np.floor(a * _INV_2PI)
     return 0.0 if a >= TWO_PI else a
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tie_key(x):
     return np.rint(x * TIE_SCALE)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _copy1(src, dst):
     for i in range(src.shape[0]):
         dst[i] = src[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _copy2(src, dst):
     for i in range(src.shape[0]):
         for j in range(src.shape[1]):
             dst[i, j] = src[i, j]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _term(v, shift, expo):
     return np.exp(v - shift) if expo else v
 
@@ -180,7 +180,7 @@ def _cholesky_solve(low, b, out):
         out[i] = u / low[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _inv_logdet(s, inv):
     """Inverse of a symmetric positive-definite s (D, D) into inv; returns log det s (`arrays.inv_logdet`:
     cofactors up to D = 3, Cholesky above)."""
@@ -209,6 +209,12 @@ def _inv_logdet(s, inv):
         inv[1, 0], inv[1, 1], inv[1, 2] = B / det, E / det, F / det
         inv[2, 0], inv[2, 1], inv[2, 2] = C / det, F / det, Ii / det
         return np.log(det)
+    return _inv_logdet_cholesky(s, inv)
+
+
+@njit(cache=True)
+def _inv_logdet_cholesky(s, inv):
+    d = s.shape[0]
     low = np.zeros((d, d))
     if not _cholesky(s, low):
         for i in range(d):
@@ -229,7 +235,7 @@ def _inv_logdet(s, inv):
     return logdet
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _matvec(a, v, out):
     """out = a v, summed over j in order (`arrays.matvec`)."""
     d = v.shape[0]
@@ -241,7 +247,7 @@ def _matvec(a, v, out):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _quad(a, v, tmp):
     """vᵀ a v as (v * matvec(a, v)).sum()."""
     _matvec(a, v, tmp)
@@ -251,7 +257,7 @@ def _quad(a, v, tmp):
     return q
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _posterior(m1, c1, inv, dd, pidx, mean, cov, gain):
     """`arrays.pair_posterior` for one pair: mean (D,) and covariance (D, D) of N(m1, c1)·N(m1 + dd, ·);
     the gain c1 (c1 + c2)⁻¹ into gain (D, D)."""
@@ -270,7 +276,7 @@ def _posterior(m1, c1, inv, dd, pidx, mean, cov, gain):
     _covariance_update(gain, c1, cov)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _covariance_update(gain, c1, cov):
     """cov = sym(c1 − gain c1)."""
     d = c1.shape[0]
@@ -288,7 +294,7 @@ def _covariance_update(gain, c1, cov):
         cov[i, i] = 0.5 * (cov[i, i] + cov[i, i])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _evidence(m1, c1, m2, c2, pidx, ks, inv, d, log_n, tmp, s):
     """`arrays.pair_evidence` for one pair: log-overlaps log_n (S,) of the 2π-copies, (c1+c2)⁻¹ into inv,
     aligned difference m2 − m1 into d (tmp (D,), s (D, D) are work space)."""
@@ -376,7 +382,7 @@ def merged_moments(lw, m, c, counts, pidx):
 
 
 # ---- the filter step --------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _distance2(m_from, inv, m_to, pidx, d, tmp):
     for i in range(m_from.shape[0]):
         d[i] = m_to[i] - m_from[i]

@@ -1,4 +1,6 @@
-"""Benchmarks of the core mixture operations (issue 2): D = 3 with one periodic dimension.
+"""Benchmarks of the core mixture operations (D = 3 with one periodic dimension), then numpy vs the numba
+kernels on recorded steps of planned octagon trials (needs `make likelihoods`; `--likelihoods PATH`
+for another file): update of one step, the planner's scores, merged moments and the mode, with ratios.
 
 Prints median wall times; `--json` prints one JSON object. Not a test: the figures go in the notes.
 """
@@ -7,11 +9,13 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 import timeit
+from pathlib import Path
 
 import numpy as np
 
-from avp_cli import entropy
+from avp_cli import backend, entropy
 from avp_cli.arrays import merged_moments, product
 from avp_cli.mixture import GaussianMixture
 
@@ -63,13 +67,64 @@ def main() -> None:
         "batched_product_10x(20x4)_plus_merged_upper_bound_ms": 0.5,
         "reduced_100_to_20_ms": 0.5,
     }
+    kernels = kernel_rows(_option("--likelihoods", "data/likelihoods/octagon.npz"), int(_option("--steps", "60")))
     if "--json" in sys.argv:
-        print(json.dumps(rows))
+        print(json.dumps({**rows, "kernels": kernels}))
         return
     print(f"{'operation (D=3, one periodic dim)':58s} {'median ms':>10s} {'target':>8s}")
     for name, value in rows.items():
         t = targets.get(name)
         print(f"{name:58s} {value:10.4f} {f'≤ {t:.1f}' if t else '':>8s}")
+    if "note" in kernels:
+        print(kernels["note"])
+        return
+    print(f"\nkernels on {kernels['steps']} recorded octagon steps (median ms per call; warm_up "
+          f"{kernels['warm_up_s']:.2f} s, cache hits {kernels['cache_hits']})")
+    print(f"{'function':40s} {'numpy':>9s} {'numba':>9s} {'ratio':>7s}")
+    for name, (t_np, t_nb) in kernels["ms"].items():
+        print(f"{name:40s} {t_np:9.4f} {t_nb:9.4f} {t_np / t_nb:7.1f}")
+
+
+def _option(name: str, default: str) -> str:
+    return sys.argv[sys.argv.index(name) + 1] if name in sys.argv else default
+
+
+def kernel_rows(likelihoods: str, n_steps: int) -> dict:
+    """numpy and numba median ms per call of each backend function over recorded planned steps."""
+    from avp_cli import kernels
+    from avp_cli.benchmark import record_steps
+    from avp_cli.config import load_config
+    from avp_cli.likelihood import LikelihoodTable
+    from avp_cli.trials import TrialSetup
+
+    if not Path(likelihoods).is_file():
+        return {"note": f"(no {likelihoods}: run `make likelihoods` for the numpy vs numba figures)"}
+    t0 = time.perf_counter()
+    hits = kernels.warm_up()
+    warm = time.perf_counter() - t0
+    cfg = load_config("configs/octagon.yaml")
+    table = LikelihoodTable.load(likelihoods)
+    f = cfg.filter
+    reduction, cap = (f.max_components, f.prune_below, f.merge_distance), f.max_components
+    steps = record_steps(TrialSetup.build(cfg, table), n_steps)
+    states = [backend.BeliefArrays.from_belief(s.belief) for s in steps]
+    after = [backend.gmm_update(x, table, s.viewpoint, s.detected, reduction, "numpy") for x, s in zip(states, steps)]
+    calls = {
+        "gmm_update (update + reduction of a step)": lambda b, i: backend.gmm_update(
+            states[i], table, steps[i].viewpoint, steps[i].detected, reduction, b
+        ),
+        "planner_scores (all 10 viewpoints)": lambda b, i: backend.planner_scores(after[i], table, cap, backend=b),
+        "merged (eq. 9 per class)": lambda b, i: backend.merged(after[i], b),
+        "mode": lambda b, i: backend.mode(after[i], 0, b),
+    }
+    ms = {}
+    for name, call in calls.items():
+        per = {b: [] for b in ("numpy", "numba")}
+        for i in range(len(steps)):
+            for b in per:
+                per[b].append(median_ms(lambda b=b, i=i: call(b, i), number=3, repeat=3))
+        ms[name] = (float(np.median(per["numpy"])), float(np.median(per["numba"])))
+    return {"steps": len(steps), "warm_up_s": warm, "cache_hits": int(sum(hits.values())), "ms": ms}
 
 
 if __name__ == "__main__":
