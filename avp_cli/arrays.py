@@ -4,7 +4,8 @@ A mixture here is three arrays: log-weights (..., K), means (..., K, D), covaria
 plus a periodic mask (D,) bool marking the angular dimensions (radians, period 2π). Leading batch
 dimensions broadcast, so the planner can multiply all candidate viewpoints × features × component
 pairs in one expression; padding components carry a −inf log-weight. Periodic dimensions are
-*wrapped* Gaussians: a component stands for Σ_k N(x + 2πk; μ, Σ) restricted to [0, 2π).
+*wrapped* Gaussians: a component stands for Σ_k N(x + 2πk; μ, Σ) restricted to [0, 2π); the sums over
+the copies k keep as many as the width needs (`copies_per_side`), so they are exact for any variance.
 The compiled kernels (`avp_cli.kernels`) mirror these functions; these stay the reference.
 """
 
@@ -17,10 +18,11 @@ import numpy as np
 
 TWO_PI = 2.0 * np.pi
 LOG_2PI = np.log(TWO_PI)
-#: 2π-shifts kept per periodic dimension in a product: {-1, 0, +1} around the nearest alignment.
-PRODUCT_SHIFTS = 1
-#: 2π-shifts summed per periodic dimension when evaluating a wrapped density.
-PDF_SHIFTS = 2
+#: The 2π-copies a wrapped-Gaussian sum leaves out add up to less than this share of its copy at the
+#: nearest alignment (see `copies_per_side`).
+WRAP_TOLERANCE = 1e-16
+#: Each left-out copy is below e^−WRAP_LOG of that copy; the factor 64 covers the sum over the tails.
+WRAP_LOG = float(np.log(64.0 / WRAP_TOLERANCE))
 #: A shifted copy in a product is dropped when its weight is below this share of the heaviest component's.
 NEGLIGIBLE_COPY = 1e-12
 #: Orders and choices among log-weights or squared distances compare them rounded to 1/TIE_SCALE, ties
@@ -88,20 +90,53 @@ def nearest(d2: np.ndarray) -> np.ndarray:
 
 
 def shift_grid(periodic: np.ndarray, n: int) -> np.ndarray:
-    """(S, D) array of 2π-shifts: every combination of {-n..n}·2π over the periodic dimensions, zero first."""
+    """(S, D) array of 2π-shifts: every combination of {-n..n}·2π over the periodic dimensions, ordered by
+    the sum of |multiples| (zero first), ties in lexicographic order (-1 before +1)."""
     return _cached_shift_grid(tuple(bool(p) for p in periodic), n)
 
 
 @functools.lru_cache(maxsize=64)
 def _cached_shift_grid(periodic: tuple[bool, ...], n: int) -> np.ndarray:
     idx = np.flatnonzero(periodic)
-    ks = np.array(list(itertools.product(range(-n, n + 1), repeat=len(idx))), dtype=float)
+    combos = list(itertools.product(range(-n, n + 1), repeat=len(idx)))
+    ks = np.array(combos, dtype=np.int64).reshape(len(combos), len(idx))
     shifts = np.zeros((len(ks), len(periodic)))
     if len(idx):
-        shifts[:, idx] = TWO_PI * ks
-    shifts = shifts[np.argsort(np.abs(shifts).sum(axis=1), kind="stable")]
+        shifts[:, idx] = TWO_PI * ks.astype(float)
+    shifts = shifts[np.argsort(np.abs(ks).sum(axis=1), kind="stable")]
     shifts.setflags(write=False)
     return shifts
+
+
+def wrap_precision(cov: np.ndarray, inv: np.ndarray, periodic: np.ndarray) -> np.ndarray:
+    """λ (...) ≤ the smallest eigenvalue of the periodic block (Σ⁻¹)_PP of inverses inv (..., D, D) of
+    covariances cov: exact for one periodic dim, 1/trace Σ_PP for more ((Σ⁻¹)_PP⁻¹ ≤ Σ_PP)."""
+    pidx = np.flatnonzero(periodic)
+    if pidx.size == 1:
+        return inv[..., pidx[0], pidx[0]]
+    return 1.0 / np.trace(cov[..., pidx[:, None], pidx], axis1=-2, axis2=-1)
+
+
+def copies_per_side(lam: np.ndarray, beta: np.ndarray) -> int:
+    """How many 2π-shifts n per periodic dimension (copies k ∈ {−n..n}^P) the sums
+    Σ_k exp(−½ (d + 2πk)ᵀ Σ⁻¹ (d + 2πk)) of a batch need, the largest over it; λ (...) from
+    `wrap_precision`, β (...) = |(Σ⁻¹ d)_P| with the periodic dims of d wrapped to [−π, π].
+
+    Copy k's exponent exceeds copy 0's by at least ½(λt² − 2βt), t = 2π|k|: n is the least integer with
+    that ≥ WRAP_LOG at t = 2π(n + 1), so every left-out copy is below e^−WRAP_LOG of copy 0 and (one
+    periodic dim) all of them together below WRAP_TOLERANCE of it.
+    """
+    t = (beta + np.sqrt(beta * beta + 2.0 * lam * WRAP_LOG)) / lam
+    return int(max(0.0, np.max(np.ceil(t / TWO_PI - 1.0), initial=0.0)))
+
+
+def batch_copies(cov, inv, inv_d, periodic) -> int:
+    """`copies_per_side` of covariances cov (..., D, D), inverses inv and inv_d = Σ⁻¹ d (..., D)."""
+    pidx = np.flatnonzero(periodic)
+    if pidx.size == 0:
+        return 0
+    b = inv_d[..., pidx]
+    return copies_per_side(wrap_precision(cov, inv, periodic), np.sqrt((b * b).sum(-1)))
 
 
 def inv_logdet(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,16 +173,16 @@ def symmetrize(c: np.ndarray) -> np.ndarray:
     return 0.5 * (c + np.swapaxes(c, -1, -2))
 
 
-def log_gaussian_overlap(
-    m1: np.ndarray, c1: np.ndarray, m2: np.ndarray, c2: np.ndarray, periodic: np.ndarray, n_shifts: int
-) -> np.ndarray:
+def log_gaussian_overlap(m1: np.ndarray, c1: np.ndarray, m2: np.ndarray, c2: np.ndarray, periodic: np.ndarray):
     """log Σ_shifts N(m1; m2 + shift, c1 + c2) for broadcastable (..., D) means and (..., D, D) covariances.
 
-    This is log ∫ N(x; m1, c1) N(x; m2, c2) dx for wrapped Gaussians (periodic dims).
+    This is log ∫ N(x; m1, c1) N(x; m2, c2) dx for wrapped Gaussians (periodic dims), every copy that
+    matters summed (`copies_per_side`).
     """
     d = wrap_diff(m1 - m2, periodic)
-    inv, logdet = inv_logdet(c1 + c2)
-    shifts = shift_grid(periodic, n_shifts)
+    s = c1 + c2
+    inv, logdet = inv_logdet(s)
+    shifts = shift_grid(periodic, batch_copies(s, inv, matvec(inv, d), periodic))
     ds = d[..., None, :] + shifts  # (..., S, D)
     maha = np.einsum("...sd,...de,...se->...s", ds, inv, ds)
     return logsumexp(-0.5 * maha, axis=-1) - 0.5 * (m1.shape[-1] * LOG_2PI + logdet)
@@ -174,23 +209,26 @@ def pair_evidence(m1, c1, m2, c2, periodic):
 
     Args: means (..., D), covariances (..., D, D) of the two factors of each pair (any common batch
     shape); periodic (D,) bool. Returns (log-overlap (..., S), (Σ₁+Σ₂)⁻¹ (..., D, D), aligned
-    difference μ₂ − μ₁ (..., D)). The S = 3^P copies (P periodic dims) are the second factor aligned
-    to the nearest 2π-copy of the first, then shifted by {-2π, 0, +2π}; index 0 is the nearest. Summed
-    over the copies this is ∫ N_wrapped(x; μ₁, Σ₁) N_wrapped(x; μ₂, Σ₂) dx, exact up to the truncated copies.
+    difference μ₂ − μ₁ (..., D), shifts (S, D)). The S = (2n+1)^P copies (P periodic dims) are the second
+    factor aligned to the nearest 2π-copy of the first, then shifted by `shift_grid(periodic, n)` with n
+    from `copies_per_side` for the batch; index 0 is the nearest. Summed over the copies this is
+    ∫ N_wrapped(x; μ₁, Σ₁) N_wrapped(x; μ₂, Σ₂) dx, to WRAP_TOLERANCE.
     """
     pidx = np.flatnonzero(periodic)
     d = m2 - m1
     d[..., pidx] = wrap_angle(d[..., pidx])
-    inv, logdet = inv_logdet(c1 + c2)
+    s = c1 + c2
+    inv, logdet = inv_logdet(s)
     inv_d = matvec(inv, d)
     maha = (d * inv_d).sum(-1)[..., None]
+    shifts = shift_grid(periodic, batch_copies(s, inv, inv_d, periodic))
     if pidx.size:
-        ks = shift_grid(periodic, PRODUCT_SHIFTS)[:, pidx]  # (S, P)
+        ks = shifts[:, pidx]  # (S, P)
         sub = inv[..., pidx[:, None], pidx]  # (..., P, P)
         cross = (inv_d[..., pidx, None] * ks.T).sum(-2)  # (..., S): shiftᵀ Σ⁻¹ d
         quad = (sub[..., None, :, :] * (ks[:, :, None] * ks[:, None, :])).sum((-1, -2))  # shiftᵀ Σ⁻¹ shift
         maha = maha + 2.0 * cross + quad
-    return -0.5 * (m1.shape[-1] * LOG_2PI + logdet)[..., None] - 0.5 * maha, inv, d
+    return -0.5 * (m1.shape[-1] * LOG_2PI + logdet)[..., None] - 0.5 * maha, inv, d, shifts
 
 
 def pair_posterior(m1, c1, inv, d, periodic):
@@ -209,16 +247,16 @@ def pair_products(lw1, m1, c1, lw2, m2, c2, periodic):
 
     Args: log-weights (...), means (..., D), covariances (..., D, D) of both factors (broadcastable);
     periodic (D,) bool. Returns log-weights (..., S), means (..., S, D), covariances (..., D, D)
-    (shared by the copies).
+    (shared by the copies), shifts (S, D).
     """
-    log_n, inv, d = pair_evidence(m1, c1, m2, c2, periodic)
+    log_n, inv, d, shifts = pair_evidence(m1, c1, m2, c2, periodic)
     pidx = np.flatnonzero(periodic)
-    ks = shift_grid(periodic, PRODUCT_SHIFTS)[:, pidx]  # (S, P)
+    ks = shifts[:, pidx]  # (S, P)
     gain = matmul(c1, inv)
     mean = (m1 + matvec(gain, d))[..., None, :]  # the nearest alignment; the copies add gain · shift
     for j, p in enumerate(pidx):
         mean = mean + gain[..., None, :, p] * ks[:, j, None]
-    return (lw1 + lw2)[..., None] + log_n, wrap_point(mean, periodic), symmetrize(c1 - matmul(gain, c1))
+    return (lw1 + lw2)[..., None] + log_n, wrap_point(mean, periodic), symmetrize(c1 - matmul(gain, c1)), shifts
 
 
 def product(lw1, m1, c1, lw2, m2, c2, periodic):
@@ -226,9 +264,10 @@ def product(lw1, m1, c1, lw2, m2, c2, periodic):
 
     Args: log-weights (..., K1) and (..., K2), means (..., K, D), covariances (..., K, D, D);
     periodic (D,) bool. Returns log-weights (..., K1·K2·S), means (..., K1·K2·S, D), covariances of the
-    product, pairs in row-major (i, j) order, each with its S shifted copies (see `pair_products`).
+    product, pairs in row-major (i, j) order, each with its S shifted copies (see `pair_products`), and
+    the number of copies S (the first of each pair's copies is its nearest alignment).
     """
-    lw, mean, cov = pair_products(
+    lw, mean, cov, _ = pair_products(
         lw1[..., :, None],
         m1[..., :, None, :],
         c1[..., :, None, :, :],
@@ -241,7 +280,7 @@ def product(lw1, m1, c1, lw2, m2, c2, periodic):
     batch = lw.shape[:-3]
     k = lw.shape[-3] * lw.shape[-2] * n_s
     cov = np.broadcast_to(cov[..., None, :, :], (*cov.shape[:-2], n_s, dim, dim))
-    return lw.reshape(*batch, k), mean.reshape(*batch, k, dim), cov.reshape(*batch, k, dim, dim)
+    return lw.reshape(*batch, k), mean.reshape(*batch, k, dim), cov.reshape(*batch, k, dim, dim), n_s
 
 
 def moments_about(lw, m, c, periodic, ref):

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.arrays import PDF_SHIFTS, PRODUCT_SHIFTS, merged_moments, shift_grid
+from avp_cli.arrays import merged_moments
 from avp_cli.belief import Belief
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
@@ -93,8 +93,6 @@ class _Table:
     floor: np.ndarray
     log_floor: np.ndarray
     pidx: np.ndarray
-    product_shifts: np.ndarray  # (S, P)
-    pdf_shifts: np.ndarray  # (S', P)
 
 
 _TABLES: dict[int, tuple[LikelihoodTable, _Table]] = {}
@@ -114,8 +112,6 @@ def _kernel_table(table: LikelihoodTable) -> _Table:
         floor=np.array(table.floor, dtype=float),
         log_floor=np.array(log_floor, dtype=float),
         pidx=pidx,
-        product_shifts=np.array(shift_grid(table.periodic, PRODUCT_SHIFTS)[:, pidx], order="C"),
-        pdf_shifts=np.array(shift_grid(table.periodic, PDF_SHIFTS)[:, pidx], order="C"),
     )
     if len(_TABLES) >= 8:
         _TABLES.pop(next(iter(_TABLES)))
@@ -165,8 +161,8 @@ def gmm_update(
     log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
     lw, m, c, counts, totals = kernels.gmm_update(
         *_belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
-        t.covariances, t.log_floor, int(viewpoint), features, t.pidx, t.product_shifts, int(max_components),
-        log_prune, float(merge_distance**2),
+        t.covariances, t.log_floor, int(viewpoint), features, t.pidx, int(max_components), log_prune,
+        float(merge_distance**2),
     )  # fmt: skip
     return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
 
@@ -196,8 +192,7 @@ def planner_scores(
 
     t = _kernel_table(table)
     return kernels.planner_scores(
-        *_belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
-        t.product_shifts, int(cap),
+        *_belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx, int(cap),
     )  # fmt: skip
 
 
@@ -226,9 +221,8 @@ def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 
     lw, m, cov, counts = _belief_args(state)
     n = int(counts[c])
     pidx = np.flatnonzero(state.periodic).astype(np.int64)
-    pdf = np.array(shift_grid(state.periodic, PDF_SHIFTS)[:, pidx], order="C")
-    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, pdf, int(iterations),
-                        float(tol), int(starts))  # fmt: skip
+    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, int(iterations), float(tol),
+                        int(starts))  # fmt: skip
 
 
 def pose_estimate(state: BeliefArrays, backend: str = "numba") -> tuple[int, np.ndarray]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.arrays import LOG_2PI, PRODUCT_SHIFTS, log_gaussian_overlap, logsumexp, merged_moments
+from avp_cli.arrays import LOG_2PI, log_gaussian_overlap, logsumexp, merged_moments
 from avp_cli.mixture import GaussianMixture
 
 LOG_2PI_E = LOG_2PI + 1.0
@@ -48,7 +48,6 @@ def batched_huber_lower_bound(lw, m, c, periodic) -> np.ndarray:
         m[..., None, :, :],
         c[..., None, :, :, :],
         periodic,
-        PRODUCT_SHIFTS,
     )  # (..., K, K)
     inner = logsumexp(overlap + lw[..., None, :], axis=-1)
     return -np.where(w > 0, w * inner, 0.0).sum(axis=-1)

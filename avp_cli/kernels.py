@@ -11,9 +11,11 @@ compares rounded values (`arrays.tie_key`) exactly as the reference does.
 
 Arrays: a belief is log-weights (C, K), means (C, K, D), covariances (C, K, D, D) and counts (C,)
 (components 0..counts[c]−1 of class c are used, the rest is padding); the likelihoods are the
-`LikelihoodTable` arrays; periodic dims come as their indices pidx (P,) and 2π-shift grids ks (S, P)
-(`arrays.shift_grid` restricted to pidx). `@njit(cache=True)`; no fastmath (the −inf pads need IEEE
-semantics), no parallel (results must not depend on the worker count). `warm_up` compiles or loads them.
+`LikelihoodTable` arrays; periodic dims come as their indices pidx (P,). Each wrapped sum keeps the
+2π-copies its own width needs (`arrays.copies_per_side`, per pair or component where numpy takes the
+largest number of a batch: the extra copies there are below WRAP_TOLERANCE). `@njit(cache=True)`; no
+fastmath (the −inf pads need IEEE semantics), no parallel (results must not depend on the worker count).
+`warm_up` compiles or loads them.
 This module is long because each kernel needs its small linear-algebra helpers inlined to be fast.
 """
 
@@ -22,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, NEGLIGIBLE_COPY, TIE_SCALE, TWO_PI
+from avp_cli.arrays import LOG_2PI, NEGLIGIBLE_COPY, TIE_SCALE, TWO_PI, WRAP_LOG
 
 _INV_2PI = 1.0 / TWO_PI
 _LOG_NEGLIGIBLE = float(np.log(NEGLIGIBLE_COPY))
@@ -295,9 +297,10 @@ def _covariance_update(gain, c1, cov):
 
 
 @njit(cache=True, inline="always")
-def _evidence(m1, c1, m2, c2, pidx, ks, inv, d, log_n, tmp, s):
-    """`arrays.pair_evidence` for one pair: log-overlaps log_n (S,) of the 2π-copies, (c1+c2)⁻¹ into inv,
-    aligned difference m2 − m1 into d (tmp (D,), s (D, D) are work space)."""
+def _pair_setup(m1, c1, m2, c2, pidx, inv, d, inv_d, s):
+    """The shift-independent part of `arrays.pair_evidence` for one pair: (c1+c2)⁻¹ into inv, the aligned
+    difference m2 − m1 into d, inv·d into inv_d (s (D, D) is work space); returns (−½(D log 2π + log|Σ|),
+    dᵀΣ⁻¹d, copies per side)."""
     dim = m1.shape[0]
     for i in range(dim):
         d[i] = m2[i] - m1[i]
@@ -306,17 +309,72 @@ def _evidence(m1, c1, m2, c2, pidx, ks, inv, d, log_n, tmp, s):
     for p in pidx:
         d[p] = _wrap_angle(d[p])
     logdet = _inv_logdet(s, inv)
-    maha = _quad(inv, d, tmp)  # tmp = inv d
-    base = -0.5 * (dim * LOG_2PI + logdet)
+    maha = _quad(inv, d, inv_d)
+    return -0.5 * (dim * LOG_2PI + logdet), maha, _copies(s, inv, inv_d, pidx)
+
+
+@njit(cache=True, inline="always")
+def _copies(cov, inv, inv_d, pidx):
+    """`arrays.copies_per_side` of one sum: cov, inv (D, D), inv_d = Σ⁻¹ d (D,)."""
     n_p = pidx.shape[0]
-    for k in range(ks.shape[0]):
-        cross = 0.0
-        quad = 0.0
-        for a in range(n_p):
-            cross += tmp[pidx[a]] * ks[k, a]
-            for b in range(n_p):
-                quad += inv[pidx[a], pidx[b]] * (ks[k, a] * ks[k, b])
-        log_n[k] = base - 0.5 * (maha + 2.0 * cross + quad)
+    if n_p == 0:
+        return 0
+    if n_p == 1:
+        lam = inv[pidx[0], pidx[0]]
+    else:
+        trace = 0.0
+        for p in pidx:
+            trace += cov[p, p]
+        lam = 1.0 / trace
+    beta = 0.0
+    for p in pidx:
+        beta += inv_d[p] * inv_d[p]
+    beta = np.sqrt(beta)
+    t = (beta + np.sqrt(beta * beta + 2.0 * lam * WRAP_LOG)) / lam
+    return max(0, int(np.ceil(t / TWO_PI - 1.0)))
+
+
+@njit(cache=True, inline="always")
+def _copy_log(inv, inv_d, pidx, grid, g, base, maha):
+    """log N of copy g of a pair set up by `_pair_setup`: base − ½(dᵀΣ⁻¹d + 2 sᵀΣ⁻¹d + sᵀΣ⁻¹s), s = 2π grid[g]."""
+    n_p = pidx.shape[0]
+    cross = 0.0
+    quad = 0.0
+    for a in range(n_p):
+        ka = TWO_PI * grid[g, a]
+        cross += inv_d[pidx[a]] * ka
+        for b in range(n_p):
+            quad += inv[pidx[a], pidx[b]] * (ka * (TWO_PI * grid[g, b]))
+    return base - 0.5 * (maha + 2.0 * cross + quad)
+
+
+@njit(cache=True)
+def shift_grid(n_p, n):
+    """The multiples k (G, P) of 2π of `arrays.shift_grid(periodic, n)` in its order (|k|₁, then
+    lexicographic) and their largest |k_a| (G,): a sum with n' ≤ n copies per side uses the entries
+    whose largest |k_a| ≤ n', in this order."""
+    side = 2 * n + 1
+    total = side**n_p
+    lex = np.empty((total, n_p), dtype=np.int64)
+    l1 = np.empty(total, dtype=np.int64)
+    for g in range(total):
+        r, norm = g, 0
+        for a in range(n_p - 1, -1, -1):
+            lex[g, a] = r % side - n
+            r //= side
+            norm += abs(lex[g, a])
+        l1[g] = norm
+    grid = np.empty((total, n_p), dtype=np.int64)
+    largest = np.zeros(total, dtype=np.int64)
+    j = 0
+    for level in range(n * n_p + 1):
+        for g in range(total):
+            if l1[g] == level:
+                for a in range(n_p):
+                    grid[j, a] = lex[g, a]
+                    largest[j] = max(largest[j], abs(lex[g, a]))
+                j += 1
+    return grid, largest
 
 
 @njit(cache=True)
@@ -501,21 +559,37 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
 
 
 @njit(cache=True)
-def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, ks, max_components, log_prune,
-                    md2):  # fmt: skip
+def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max_components, log_prune, md2):
     """Feature f's `Belief.update` from viewpoint v, then `Belief.reduced`; t_* are the table arrays
     (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term)."""
-    n_c, k_max, dim = lw.shape[0], lw.shape[1], m.shape[2]
-    n_l, n_s = t_lw.shape[3], ks.shape[0]
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
+    n_l = t_lw.shape[3]
+    # the pairs' shift-independent terms, then the copies they need
+    q_inv, q_d, q_inv_d = np.empty((n_c, k_max * n_l, dim, dim)), np.empty((n_c, k_max * n_l, dim)), np.empty(
+        (n_c, k_max * n_l, dim))
+    q_base, q_maha = np.empty((n_c, k_max * n_l)), np.empty((n_c, k_max * n_l))
+    q_n = np.full((n_c, k_max * n_l), -1, dtype=np.int64)
+    work = np.empty((dim, dim))
+    n_max = 0
+    for cls in range(n_c):
+        for k in range(counts[cls]):
+            for lc in range(n_l):
+                if np.isfinite(t_lw[cls, v, f, lc]):
+                    q = k * n_l + lc
+                    q_base[cls, q], q_maha[cls, q], q_n[cls, q] = _pair_setup(
+                        m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, q_inv[cls, q],
+                        q_d[cls, q], q_inv_d[cls, q], work)  # fmt: skip
+                    n_max = max(n_max, q_n[cls, q])
+    grid, largest = shift_grid(n_p, n_max)
+    n_s = grid.shape[0]
     size = k_max * (1 + n_l * n_s)
     p_lw = np.empty((n_c, size))
     p_m = np.empty((n_c, size, dim))
     p_c = np.empty((n_c, size, dim, dim))
+    first = np.zeros((n_c, size), dtype=np.bool_)
     p_n = np.empty(n_c, dtype=np.int64)
     totals = np.empty(n_c)
-    inv, d, tmp, mean0 = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty(dim)
-    work, gain = np.empty((dim, dim)), np.empty((dim, dim))
-    log_n = np.empty(n_s)
+    mean0, gain = np.empty(dim), np.empty((dim, dim))
     no_wrap = np.empty(0, dtype=np.int64)
     for cls in range(n_c):
         n, j = counts[cls], 0
@@ -528,30 +602,35 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, ks,
         start = j
         for k in range(n):
             for lc in range(n_l):
-                if not np.isfinite(t_lw[cls, v, f, lc]):
+                q = k * n_l + lc
+                if q_n[cls, q] < 0:
                     continue
-                _evidence(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, ks, inv, d, log_n, tmp,
-                          work)  # fmt: skip
+                inv, d = q_inv[cls, q], q_d[cls, q]
                 _posterior(m[cls, k], c[cls, k], inv, d, no_wrap, mean0, p_c[cls, j], gain)  # mean0 unwrapped
-                for s in range(n_s):
-                    p_lw[cls, j + s] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n[s]
-                    out = p_m[cls, j + s]
+                j0 = j
+                for g in range(n_s):
+                    if largest[g] > q_n[cls, q]:
+                        continue
+                    log_n = _copy_log(inv, q_inv_d[cls, q], pidx, grid, g, q_base[cls, q], q_maha[cls, q])
+                    p_lw[cls, j] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n
+                    first[cls, j] = g == 0
+                    out = p_m[cls, j]
                     _copy1(mean0, out)
-                    if s > 0:
-                        _copy2(p_c[cls, j], p_c[cls, j + s])
-                    for a in range(pidx.shape[0]):  # the copies add gain · shift (`arrays.pair_products`)
+                    if j > j0:
+                        _copy2(p_c[cls, j0], p_c[cls, j])
+                    for a in range(n_p):  # the copies add gain · shift (`arrays.pair_products`)
                         for i in range(dim):
-                            out[i] = out[i] + gain[i, pidx[a]] * ks[s, a]
+                            out[i] = out[i] + gain[i, pidx[a]] * (TWO_PI * grid[g, a])
                     for p in pidx:
                         out[p] = _wrap_point(out[p])
-                j += n_s
+                    j += 1
         # drop the shifted copies below NEGLIGIBLE_COPY of the heaviest product component
         top = -np.inf
         for i in range(start, j):
             top = max(top, p_lw[cls, i])
         kept = start
         for i in range(start, j):
-            if (i - start) % n_s == 0 or not p_lw[cls, i] < top + _LOG_NEGLIGIBLE:
+            if first[cls, i] or not p_lw[cls, i] < top + _LOG_NEGLIGIBLE:
                 if kept < i:
                     p_lw[cls, kept] = p_lw[cls, i]
                     _copy1(p_m[cls, i], p_m[cls, kept])
@@ -594,44 +673,61 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, ks,
 
 
 @njit(cache=True)
-def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, features, pidx, ks,
-               max_components, log_prune, merge_distance2):  # fmt: skip
+def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, features, pidx, max_components,
+               log_prune, merge_distance2):  # fmt: skip
     """`GmmEstimator.update`: multiply in each detected feature's likelihood (features (N,) int, in
     order) and reduce after each → the new belief (log-weights, means, covariances, counts, log class
     totals (C,)). t_* are the table arrays (C, V, F, L, …), log_floor (F,) the log floors; totals are
     the input's log class totals; log_prune = log(prune_below); merge_distance2 = merge_distance²."""
     for f in features:
         lw, m, c, counts, totals = _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor[f], viewpoint, f, pidx,
-                                                   ks, max_components, log_prune, merge_distance2)  # fmt: skip
+                                                   max_components, log_prune, merge_distance2)  # fmt: skip
     return lw, m, c, counts, totals
 
 
 # ---- the planner ------------------------------------------------------------------------------------
 @njit(cache=True)
-def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks):
-    """`planned.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
-    n_c, k_max, dim = lw.shape[0], lw.shape[1], m.shape[2]
-    n_v, n_f, n_l, n_s = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3], ks.shape[0]
+def _grown(buf, size):
+    """buf, or a copy of it with room for `size` values."""
+    if size <= buf.shape[0]:
+        return buf
+    out = np.empty(max(size, 2 * buf.shape[0]))
+    out[: buf.shape[0]] = buf
+    return out
+
+
+@njit(cache=True)
+def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx):
+    """`gmm_entropy.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
+    n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     prob = np.empty((n_v, n_f))
-    buf = np.empty(k_max * n_l * n_s)
-    inv, d, tmp, log_n = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty(n_s)
-    work = np.empty((dim, dim))
+    grid, largest = shift_grid(n_p, 1)
+    grid_n = 1
+    buf = np.empty(k_max * n_l * grid.shape[0])
+    inv, d, inv_d, work = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty((dim, dim))
     for v in range(n_v):
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                for i in range(buf.shape[0]):
-                    buf[i] = -np.inf
+                j = 0
                 for k in range(counts[cls]):
                     for lc in range(n_l):
                         if not np.isfinite(t_lw[cls, v, f, lc]):
                             continue
-                        _evidence(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, ks, inv, d,
-                                  log_n, tmp, work)  # fmt: skip
-                        for s in range(n_s):
-                            buf[(k * n_l + lc) * n_s + s] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n[s]
-                gaussian += np.exp(_lse(buf, buf.size))
+                        base, maha, n = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx,
+                                                    inv, d, inv_d, work)  # fmt: skip
+                        if n > grid_n:
+                            grid, largest = shift_grid(n_p, n)
+                            grid_n = n
+                        buf = _grown(buf, j + grid.shape[0])
+                        for g in range(grid.shape[0]):
+                            if largest[g] <= n:
+                                buf[j] = (lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(inv, inv_d, pidx, grid, g, base,
+                                                                                         maha)  # fmt: skip
+                                j += 1
+                gaussian += np.exp(_lse(buf, j))
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
 
@@ -660,11 +756,11 @@ def _select(keys, n, cap, out):
 
 
 @njit(cache=True)
-def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, ks, cap):
+def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap):
     """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
     (F,) its estimated observation)."""
-    n_c, dim = lw.shape[0], m.shape[2]
-    n_f, n_l, n_s = t_lw.shape[2], t_lw.shape[3], ks.shape[0]
+    n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
+    n_f, n_l = t_lw.shape[2], t_lw.shape[3]
     width = max(cap, lw.shape[1])
     x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
     x_n = np.empty(n_c, dtype=np.int64)
@@ -674,14 +770,17 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
             x_lw[cls, k] = lw[cls, k]
             _copy1(m[cls, k], x_m[cls, k])
             _copy2(c[cls, k], x_c[cls, k])
-    size = width * (1 + n_l * n_s)
-    cand = np.empty(size)
-    keys = np.empty(size)
+    grid, largest = shift_grid(n_p, 1)
+    grid_n = 1
+    size = width * (1 + n_l * grid.shape[0])
+    cand, keys = np.empty(size), np.empty(size)
+    code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
     chosen = np.empty(cap, dtype=np.int64)
-    code = np.empty(size, dtype=np.int64)
-    pair_inv = np.empty((width * n_l, dim, dim))
-    pair_d = np.empty((width * n_l, dim))
-    log_n, tmp, dd = np.empty(n_s), np.empty(dim), np.empty(dim)
+    pair_inv, pair_d, pair_inv_d = np.empty((width * n_l, dim, dim)), np.empty((width * n_l, dim)), np.empty(
+        (width * n_l, dim))
+    pair_base, pair_maha = np.empty(width * n_l), np.empty(width * n_l)
+    pair_n = np.empty(width * n_l, dtype=np.int64)
+    dd = np.empty(dim)
     work, gain = np.empty((dim, dim)), np.empty((dim, dim))
     y_lw, y_m, y_c = np.empty(cap), np.empty((cap, dim)), np.empty((cap, dim, dim))
     for f in range(n_f):
@@ -689,7 +788,23 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
             continue
         for cls in range(n_c):
             n = x_n[cls]
-            # candidates: floor part k (code −1 − k), then product (k, l, s) (code (k·L + l)·S + s), finite only
+            n_max = 0
+            for k in range(n):
+                for lc in range(n_l):
+                    q = k * n_l + lc
+                    pair_n[q] = -1
+                    if np.isfinite(t_lw[cls, v, f, lc]):
+                        pair_base[q], pair_maha[q], pair_n[q] = _pair_setup(
+                            x_m[cls, k], x_c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, pair_inv[q],
+                            pair_d[q], pair_inv_d[q], work)  # fmt: skip
+                        n_max = max(n_max, pair_n[q])
+            if n_max > grid_n:
+                grid, largest = shift_grid(n_p, n_max)
+                grid_n = n_max
+                size = width * (1 + n_l * grid.shape[0])
+                cand, keys = np.empty(size), np.empty(size)
+                code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+            # candidates: floor part k (code −1 − k), then product copy g of pair q = k·L + l (code q), finite only
             j = 0
             if np.isfinite(log_floor[f]):
                 for k in range(n):
@@ -698,15 +813,15 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
                     j += 1
             for k in range(n):
                 for lc in range(n_l):
-                    if not np.isfinite(t_lw[cls, v, f, lc]):
-                        continue
                     q = k * n_l + lc
-                    _evidence(x_m[cls, k], x_c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, ks,
-                              pair_inv[q], pair_d[q], log_n, tmp, work)  # fmt: skip
-                    for s in range(n_s):
-                        cand[j] = (x_lw[cls, k] + t_lw[cls, v, f, lc]) + log_n[s]
-                        code[j] = q * n_s + s
-                        j += 1
+                    if pair_n[q] < 0:
+                        continue
+                    for g in range(grid.shape[0]):
+                        if largest[g] <= pair_n[q]:
+                            cand[j] = (x_lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(
+                                pair_inv[q], pair_inv_d[q], pidx, grid, g, pair_base[q], pair_maha[q])
+                            code[j], code_g[j] = q, g
+                            j += 1
             for i in range(j):
                 keys[i] = _tie_key(cand[i])
             kept = _select(keys, j, cap, chosen)
@@ -717,12 +832,12 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
                     _copy1(x_m[cls, -1 - e], y_m[i])
                     _copy2(x_c[cls, -1 - e], y_c[i])
                     continue
-                q, s = e // n_s, e % n_s
+                q, g = e, code_g[chosen[i]]
                 k = q // n_l
                 for a in range(dim):
                     dd[a] = pair_d[q, a]
-                for a in range(pidx.shape[0]):
-                    dd[pidx[a]] = dd[pidx[a]] + ks[s, a]
+                for a in range(n_p):
+                    dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
                 _posterior(x_m[cls, k], x_c[cls, k], pair_inv[q], dd, pidx, y_m[i], y_c[i], gain)
             for i in range(kept):
                 x_lw[cls, i] = y_lw[i]
@@ -745,44 +860,56 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
 
 
 @njit(cache=True)
-def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, ks, cap):
+def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap):
     """`EntropyPlanner.scores` with the merged upper bound: (H(class) + Σ P(c)·h_c of each candidate's
     estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log."""
-    prob = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks)
+    prob = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx)
     n_v, n_f = prob.shape
     detected = np.empty((n_v, n_f), dtype=np.bool_)
     scores = np.empty(n_v)
     for v in range(n_v):
         for f in range(n_f):
             detected[v, f] = prob[v, f] >= 0.5
-        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, ks, cap)
+        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap)
     return scores, detected
 
 
 # ---- point estimate ---------------------------------------------------------------------------------
 @njit(cache=True)
-def _logpdf(x, lw, m, inv, logdet, pidx, pdf_ks, d, tmp):
-    """log Σ_k w_k N_wrapped(x; μ_k, Σ_k) (`GaussianMixture.logpdf`, the pdf's 2π-copies pdf_ks)."""
-    n, dim, n_s = lw.shape[0], x.shape[0], pdf_ks.shape[0]
+def _logpdf(x, lw, m, c, inv, logdet, pidx, d, tmp):
+    """log Σ_k w_k N_wrapped(x; μ_k, Σ_k) (`GaussianMixture.logpdf`), each component with the 2π-copies it
+    needs at x."""
+    n, dim, n_p = lw.shape[0], x.shape[0], pidx.shape[0]
     comp = np.empty(n)
-    per_copy = np.empty(n_s)
     ds = np.empty(dim)
+    grid, largest = shift_grid(n_p, 1)
+    grid_n = 1
+    per_copy = np.empty(grid.shape[0])
     for k in range(n):
         for i in range(dim):
             d[i] = x[i] - m[k, i]
         for p in pidx:
             d[p] = _wrap_angle(d[p])
-        for s in range(n_s):
-            _copy1(d, ds)
-            for a in range(pidx.shape[0]):
-                ds[pidx[a]] += pdf_ks[s, a]
-            per_copy[s] = -0.5 * _quad(inv[k], ds, tmp)
-        comp[k] = _lse(per_copy, n_s) - 0.5 * (dim * LOG_2PI + logdet[k]) + lw[k]
+        _matvec(inv[k], d, tmp)
+        n_k = _copies(c[k], inv[k], tmp, pidx)
+        if n_k > grid_n:
+            grid, largest = shift_grid(n_p, n_k)
+            grid_n = n_k
+            per_copy = np.empty(grid.shape[0])
+        j = 0
+        for g in range(grid.shape[0]):
+            if largest[g] <= n_k:
+                _copy1(d, ds)
+                for a in range(n_p):
+                    ds[pidx[a]] += TWO_PI * grid[g, a]
+                per_copy[j] = -0.5 * _quad(inv[k], ds, tmp)
+                j += 1
+        comp[k] = _lse(per_copy, j) - 0.5 * (dim * LOG_2PI + logdet[k]) + lw[k]
     return _lse(comp, n)
 
 
 @njit(cache=True)
-def mode(lw, m, c, pidx, pdf_ks, iterations, tol, starts):
+def mode(lw, m, c, pidx, iterations, tol, starts):
     """`GaussianMixture.mode` of one mixture lw (K,), m (K, D), c (K, D, D) → the global maximum (D,)."""
     n, dim = lw.shape[0], m.shape[1]
     inv, logdet, base = np.empty((n, dim, dim)), np.empty(n), np.empty(n)
@@ -851,7 +978,7 @@ def mode(lw, m, c, pidx, pdf_ks, iterations, tol, starts):
     best, best_key = 0, -np.inf
     dk = np.empty(dim)
     for s in range(x.shape[0]):
-        key = _tie_key(_logpdf(x[s], lw, m, inv, logdet, pidx, pdf_ks, dk, tmp))
+        key = _tie_key(_logpdf(x[s], lw, m, c, inv, logdet, pidx, dk, tmp))
         if key > best_key:
             best, best_key = s, key
     out = np.empty(dim)
@@ -868,7 +995,6 @@ def warm_up() -> dict[str, int]:
     inputs; returns {kernel: cache hits} (0 when it was compiled here). Call before forking workers."""
     dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
     pidx = np.array([1], dtype=np.int64)
-    ks = np.array([[0.0], [-TWO_PI], [TWO_PI]])
     lw = np.log(np.full((n_c, k), 0.5))
     m = np.zeros((n_c, k, dim))
     c = np.zeros((n_c, k, dim, dim))
@@ -880,9 +1006,9 @@ def warm_up() -> dict[str, int]:
     t_c[...] = np.eye(dim)
     floor = np.full(n_f, 0.05)
     gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
-               pidx, ks, 4, np.log(1e-4), 0.25)  # fmt: skip
-    planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, ks, 4)
-    detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, ks)
+               pidx, 4, np.log(1e-4), 0.25)  # fmt: skip
+    planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4)
+    detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx)
     merged_moments(lw, m, c, counts, pidx)
-    mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, ks, 100, 1e-9, 8)
+    mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8)
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.arrays import LOG_2PI, PDF_SHIFTS, inv_logdet, shift_grid
+from avp_cli.arrays import LOG_2PI, copies_per_side, inv_logdet, shift_grid, wrap_precision
 from avp_cli.errors import UserError, shown
 from avp_cli.mixture import GaussianMixture
 
@@ -307,9 +307,9 @@ def feature_probabilities(
 ) -> np.ndarray:
     """P(f detected | states, class c, viewpoint v) → (N, V', F') for the chosen viewpoints and features.
 
-    floor + scaled wrapped mixture (2π-shifts −2..+2 per periodic dimension, as `GaussianMixture.pdf`):
-    the shifted Mahalanobis distances are expanded from the unshifted one, and the per-feature sums over
-    the components are one matrix product.
+    floor + scaled wrapped mixture (as `GaussianMixture.pdf`, the 2π-shifts each block of states needs,
+    `copies_per_side`): the shifted Mahalanobis distances are expanded from the unshifted one, and the
+    per-feature sums over the components are one matrix product.
 
     Args:
         table: the trained likelihoods.
@@ -332,14 +332,13 @@ def feature_probabilities(
     if keep.size == 0 or x.shape[0] == 0:
         return out
     means = table.means[c][np.ix_(vi, fi)].reshape(-1, dim)[keep]  # (K, D)
-    inv, logdet = inv_logdet(table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep])
+    covs = table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep]
+    inv, logdet = inv_logdet(covs)
     scale = np.exp(flat[keep] - 0.5 * (dim * LOG_2PI + logdet))  # (K,) weight × Gaussian normalizer
     assign = np.zeros((keep.size, vi.size * fi.size))
     assign[np.arange(keep.size), keep // n_l] = 1.0  # component → its (viewpoint, feature) cell
     pidx = np.flatnonzero(periodic)
-    ks = shift_grid(periodic, PDF_SHIFTS)[:, pidx]  # (S, P)
-    quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
-    n_s = ks.shape[0]
+    lam = wrap_precision(covs, inv, periodic) if pidx.size else None
     block = max(1, _BLOCK_ELEMENTS // keep.size)
     for start in range(0, x.shape[0], block):
         xb = x[start : start + block]
@@ -349,8 +348,11 @@ def feature_probabilities(
             d[j] = (d[j] + np.pi) % (2.0 * np.pi) - np.pi
         inv_d = [sum(inv[None, :, i, j] * d[j] for j in range(dim)) for i in range(dim)]
         maha0 = sum(d[i] * inv_d[i] for i in range(dim))  # (n, K)
+        n = copies_per_side(lam, np.sqrt(sum(inv_d[p] ** 2 for p in pidx))) if pidx.size else 0
+        ks = shift_grid(periodic, n)[:, pidx]  # (S, P)
+        quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
         g = np.zeros_like(maha0)
-        for s_ in range(n_s):  # the 5^P 2π-shifts (−2..+2) of the periodic dims
+        for s_ in range(ks.shape[0]):  # the (2n+1)^P 2π-shifts of the periodic dims
             cross = sum(ks[s_, j] * inv_d[p] for j, p in enumerate(pidx)) if pidx.size else 0.0
             g += np.exp(-0.5 * (maha0 + 2.0 * cross + quad[None, :, s_]))
         out[start : start + block] += ((g * scale) @ assign).reshape(-1, vi.size, fi.size)

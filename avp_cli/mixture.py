@@ -15,8 +15,7 @@ import numpy as np
 from avp_cli.arrays import (
     LOG_2PI,
     NEGLIGIBLE_COPY,
-    PDF_SHIFTS,
-    PRODUCT_SHIFTS,
+    batch_copies,
     descending_order,
     inv_logdet,
     logsumexp,
@@ -171,13 +170,15 @@ class GaussianMixture:
 
     # -- densities ----------------------------------------------------------------------------
     def _squared_distances(self, x) -> np.ndarray:
-        """(N, K, S) squared Mahalanobis distances of points x (N, D) to every 2π-copy of every component."""
+        """(N, K, S) squared Mahalanobis distances of points x (N, D) to the 2π-copies of every component that
+        its wrapped density needs (`copies_per_side`)."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         if x.shape[-1] != self.dim:
             raise ValueError(f"points must have shape (N, {self.dim}), got {x.shape}")
         inv, _ = inv_logdet(self._covariances)  # (K, D, D)
         d = wrap_diff(x[:, None, :] - self._means[None], self._periodic)  # (N, K, D)
-        ds = d[:, :, None, :] + shift_grid(self._periodic, PDF_SHIFTS)  # (N, K, S, D)
+        n = batch_copies(self._covariances[None], inv[None], matvec(inv[None], d), self._periodic)
+        ds = d[:, :, None, :] + shift_grid(self._periodic, n)  # (N, K, S, D)
         return np.einsum("nksd,kde,nkse->nks", ds, inv, ds)
 
     def component_logpdf(self, x) -> np.ndarray:
@@ -207,11 +208,12 @@ class GaussianMixture:
     def product(self, other: GaussianMixture) -> GaussianMixture:
         """The unnormalized mixture with pdf = self.pdf × other.pdf (eq. 7–8); its total weight is ∫ self·other.
 
-        Exact across the 0/2π cut: every pair keeps its copies at the nearest alignment and ±2π,
-        copies below NEGLIGIBLE_COPY of the heaviest component's weight are dropped.
+        Exact across the 0/2π cut and for any width: every pair keeps its copies at the nearest alignment
+        and the 2π-shifts its summed covariance needs (`copies_per_side`); shifted copies below
+        NEGLIGIBLE_COPY of the heaviest component's weight are dropped.
         """
         self._check_compatible(other)
-        lw, m, c = product(
+        lw, m, c, n_s = product(
             self._log_weights,
             self._means,
             self._covariances,
@@ -220,7 +222,6 @@ class GaussianMixture:
             other._covariances,
             self._periodic,
         )
-        n_s = shift_grid(self._periodic, PRODUCT_SHIFTS).shape[0]
         is_copy = (np.arange(lw.size) % n_s) != 0
         keep = ~(is_copy & (lw < lw.max(initial=-np.inf) + np.log(NEGLIGIBLE_COPY)))
         return GaussianMixture.from_log_weights(lw[keep], m[keep], c[keep], self._periodic)

@@ -46,7 +46,7 @@ def main() -> None:
     big = random_mixture(100, rng, scale=0.5)
 
     def batched():
-        lw, m, c = product(prior.log_weights, prior.means, prior.covariances, lw2, m2, c2, PERIODIC)
+        lw, m, c, _ = product(prior.log_weights, prior.means, prior.covariances, lw2, m2, c2, PERIODIC)
         return entropy.batched_merged_upper_bound(lw, m, c, PERIODIC)
 
     rows = {
@@ -108,7 +108,8 @@ def kernel_rows(likelihoods: str, n_steps: int) -> dict:
     reduction, cap = (f.max_components, f.prune_below, f.merge_distance), f.max_components
     steps = record_steps(TrialSetup.build(cfg, table), n_steps)
     states = [backend.BeliefArrays.from_belief(s.belief) for s in steps]
-    after = [backend.gmm_update(x, table, s.viewpoint, s.detected, reduction, "numpy") for x, s in zip(states, steps)]
+    after = [backend.gmm_update(x, table, s.viewpoint, s.detected, reduction, "numpy")
+             for x, s in zip(states, steps, strict=True)]  # fmt: skip
     calls = {
         "gmm_update (update + reduction of a step)": lambda b, i: backend.gmm_update(
             states[i], table, steps[i].viewpoint, steps[i].detected, reduction, b
@@ -122,7 +123,7 @@ def kernel_rows(likelihoods: str, n_steps: int) -> dict:
         per = {b: [] for b in ("numpy", "numba")}
         for i in range(len(steps)):
             for b in per:
-                per[b].append(median_ms(lambda b=b, i=i: call(b, i), number=3, repeat=3))
+                per[b].append(median_ms(lambda b=b, i=i, call=call: call(b, i), number=3, repeat=3))
         ms[name] = (float(np.median(per["numpy"])), float(np.median(per["numba"])))
     return {"steps": len(steps), "warm_up_s": warm, "cache_hits": int(sum(hits.values())), "ms": ms}
 

@@ -120,13 +120,17 @@ def problems(draw):
     for c in range(n_c):
         lw[c, : counts[c]] = np.log(10.0 ** rng.uniform(-300, 0, counts[c]))
     m = means((n_c, k))
+    wide = 1.0 + 99.0 * periodic * (rng.random((n_c, k, dim)) < 0.2)  # some components up to 10 rad wide
     cov = np.array([[_spd(rng, dim, 0.02, 1.5) for _ in range(k)] for _ in range(n_c)])
+    cov = cov * np.sqrt(wide[..., :, None] * wide[..., None, :])
     mixtures = [GaussianMixture.from_log_weights(lw[c, : counts[c]], m[c, : counts[c]], cov[c, : counts[c]], periodic)
                 for c in range(n_c)]  # fmt: skip
     belief = B.BeliefArrays.from_belief(Belief(mixtures, [str(c) for c in range(n_c)]))
     t_lw = np.log(rng.uniform(0.05, 1.0, (n_c, n_v, n_f, n_l)) * 0.5)
     t_lw[rng.random(t_lw.shape) < 0.25] = -np.inf  # padding and features an object does not carry
     t_cov = np.array([_spd(rng, dim, 0.05, 3.0) for _ in range(t_lw.size)]).reshape(*t_lw.shape, dim, dim)
+    t_wide = 1.0 + 24.0 * periodic * (rng.random((*t_lw.shape, dim)) < 0.2)
+    t_cov = t_cov * np.sqrt(t_wide[..., :, None] * t_wide[..., None, :])
     table = LikelihoodTable(tuple(map(str, range(n_c))), tuple(map(str, range(n_f))),
                             rng.uniform(0.0, 0.2, n_f) * (rng.random(n_f) < 0.8), t_lw, means(t_lw.shape), t_cov,
                             periodic)  # fmt: skip
@@ -148,6 +152,39 @@ def test_generated_mixtures(problem):
                 B.gmm_update(state, table, viewpoint, detected, reduction, "numba")
             return
     assert_same_everything(state, table, viewpoint, detected, reduction, cap)
+
+
+# ---- wide components: the copies each sum needs -----------------------------------------------------------
+def test_kernel_pdf_and_evidence_of_wide_components():
+    from test_mixture import fourier_wrapped_normal, periodic_grid
+
+    pidx = np.array([0], dtype=np.int64)
+    t = np.linspace(0.0, 2 * np.pi, 25)
+    for sigma in (0.3, 3.0, 100.0):
+        c = np.full((1, 1, 1), sigma**2)
+        inv, logdet = 1.0 / c, np.log(c[:, 0, 0])
+        got = [kernels._logpdf(np.array([x]), np.zeros(1), np.array([[0.4]]), c, inv, logdet, pidx, np.empty(1),
+                               np.empty(1)) for x in t]  # fmt: skip
+        np.testing.assert_allclose(np.exp(got), fourier_wrapped_normal(t, 0.4, sigma), rtol=1e-12, atol=1e-15)
+    # P(f) of a σ = 2.5 rad belief under a σ = 2.5 rad likelihood without floor: their overlap
+    lw, m, c = np.zeros((1, 1)), np.array([[[0.3]]]), np.full((1, 1, 1, 1), 2.5**2)
+    t_lw, t_m, t_c = np.zeros((1, 1, 1, 1)), np.full((1, 1, 1, 1, 1), 2.0), np.full((1, 1, 1, 1, 1, 1), 2.5**2)
+    prob = kernels.detection_probabilities(lw, m, c, np.ones(1, dtype=np.int64), t_lw, t_m, t_c, np.zeros(1), pidx)
+    g = periodic_grid(4096)
+    overlap = (fourier_wrapped_normal(g, 0.3, 2.5) * fourier_wrapped_normal(g, 2.0, 2.5)).sum() * (2 * np.pi / g.size)
+    assert prob[0, 0] == pytest.approx(overlap, rel=1e-12)
+
+
+def test_shift_grids_are_the_reference_order():
+    from avp_cli.arrays import shift_grid
+
+    for mask in ([True], [True, False, True], [True, True, True]):
+        periodic = np.array(mask)
+        pidx = np.flatnonzero(periodic)
+        for n in range(4):
+            grid, largest = kernels.shift_grid(pidx.size, n)
+            np.testing.assert_array_equal(2 * np.pi * grid, shift_grid(periodic, n)[:, pidx])
+            np.testing.assert_array_equal(largest, np.abs(grid).max(axis=1))
 
 
 # ---- orders and sums -----------------------------------------------------------------------------------

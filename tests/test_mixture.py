@@ -71,9 +71,9 @@ def test_periodic_product_is_pointwise_product_and_evidence_is_integral(ma, sa, 
     t = np.linspace(0, TWO_PI, 721)[:, None]
     ra = ref_pdf(t, a.weights, a.means, a.covariances, a.periodic)
     rb = ref_pdf(t, b.weights, b.means, b.covariances, b.periodic)
-    np.testing.assert_allclose(prod.pdf(t), ra * rb, rtol=2e-3, atol=1e-9)
+    np.testing.assert_allclose(prod.pdf(t), ra * rb, rtol=1e-10, atol=1e-12 * (ra * rb).max())  # NEGLIGIBLE_COPY
     evidence = integrate.trapezoid(ra * rb, t[:, 0])
-    assert prod.total_weight == pytest.approx(evidence, rel=2e-3)
+    assert prod.total_weight == pytest.approx(evidence, rel=1e-10)
 
 
 def test_naive_linear_product_across_the_cut_would_be_wrong():
@@ -251,3 +251,71 @@ def test_reduced_preserves_the_overall_mean_and_covariance(gm, cap, gate):
     r = gm.reduced(cap, prune_below=0.0, merge_distance=gate)
     np.testing.assert_allclose(r.merged().means, gm.merged().means, atol=1e-9)
     np.testing.assert_allclose(r.merged().covariances, gm.merged().covariances, rtol=1e-7, atol=1e-9)
+
+
+# ---- wrapped sums exact for any width ------------------------------------------------------------------
+def fourier_wrapped_normal(t, mu, sigma):
+    """Independent reference (the theta-function series): (1/2π)(1 + 2 Σ_p e^{−p²σ²/2} cos p(t − μ))."""
+    p = np.arange(1, int(12.0 / sigma) + 40)
+    terms = np.exp(-0.5 * (p * sigma) ** 2) * np.cos(np.outer(np.asarray(t) - mu, p))
+    return (1.0 + 2.0 * terms.sum(-1)) / TWO_PI
+
+
+def periodic_grid(n):
+    return np.arange(n) * (TWO_PI / n)  # the trapezoid rule on it is spectrally accurate for smooth periodic f
+
+
+def test_a_very_wide_wrapped_normal_is_uniform():
+    t = np.linspace(0, TWO_PI, 37)
+    np.testing.assert_allclose(gm1([1.0], [1.0], [100.0], True).pdf(t[:, None]), 1 / TWO_PI, rtol=1e-13)
+
+
+@pytest.mark.parametrize("sigma", [0.3, 1.0, 2.0, 2.5, 3.0, 5.0, 10.0, 100.0])
+def test_wrapped_pdf_against_the_fourier_series(sigma):
+    t = np.linspace(0, TWO_PI, 73)
+    # the series cancels down to ~1e-16 absolute in the tails of a narrow component
+    np.testing.assert_allclose(gm1([1.0], [0.4], [sigma], True).pdf(t[:, None]), fourier_wrapped_normal(t, 0.4, sigma),
+                               rtol=1e-12, atol=1e-15)  # fmt: skip
+
+
+@pytest.mark.parametrize("sigma", np.geomspace(0.01, 100.0, 9))
+def test_wrapped_pdf_integrates_to_one(sigma):
+    n = int(np.clip(2 ** np.ceil(np.log2(40 * TWO_PI / sigma)), 256, 65536))
+    t = periodic_grid(n)
+    total = gm1([1.0], [6.0], [sigma], True).pdf(t[:, None]).sum() * (TWO_PI / n)
+    assert total == pytest.approx(1.0, abs=1e-12)
+
+
+def test_huber_lower_bound_of_a_wide_component_is_at_most_log_2pi():
+    from avp_cli import entropy
+
+    gm = gm1([1.0], [2.0], [3.0], True)
+    # one component: −log N_wrapped(μ; μ, 2σ²), here from the Fourier series
+    assert entropy.huber_lower_bound(gm) == pytest.approx(-np.log(fourier_wrapped_normal(0.0, 0.0, 3.0 * np.sqrt(2))),
+                                                         rel=1e-12)  # fmt: skip
+    t = periodic_grid(4096)
+    p = fourier_wrapped_normal(t, 2.0, 3.0)
+    true_entropy = -(p * np.log(p)).sum() * (TWO_PI / t.size)
+    assert entropy.huber_lower_bound(gm) <= true_entropy <= np.log(TWO_PI)
+
+
+def test_evidence_of_two_wide_factors_is_their_overlap():
+    a, b = gm1([1.0], [0.3], [2.5], True), gm1([1.0], [2.0], [2.5], True)
+    prod = a.product(b)
+    t = periodic_grid(4096)
+    fa, fb = fourier_wrapped_normal(t, 0.3, 2.5), fourier_wrapped_normal(t, 2.0, 2.5)
+    assert prod.total_weight == pytest.approx((fa * fb).sum() * (TWO_PI / t.size), rel=1e-12)
+    np.testing.assert_allclose(prod.pdf(t[::64, None]), (fa * fb)[::64], rtol=1e-11)
+
+
+def test_wrapped_sums_with_a_correlated_linear_dimension():
+    """θ wide and correlated with x: far along x the copies that matter are not the ones next to θ − μ."""
+    p = np.array([False, True])
+    c = np.array([[[1.0, 0.9 * 3.0], [0.9 * 3.0, 3.0**2]]])
+    gm = GaussianMixture([1.0], [[0.0, 1.0]], c, p)
+    x = np.column_stack([np.linspace(-4, 4, 33), np.linspace(0, TWO_PI, 33)])
+    np.testing.assert_allclose(gm.pdf(x), ref_pdf(x, [1.0], gm.means, c, p, n_wrap=40), rtol=1e-11)
+    xs, ts = np.linspace(-9, 9, 721), periodic_grid(256)
+    g = np.stack(np.meshgrid(xs, ts, indexing="ij"), -1).reshape(-1, 2)
+    total = gm.pdf(g).sum() * (xs[1] - xs[0]) * (TWO_PI / ts.size)
+    assert total == pytest.approx(1.0, abs=1e-9)

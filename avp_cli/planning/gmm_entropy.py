@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, shift_grid, top_indices
+from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, top_indices
 from avp_cli.backend import planner_scores
 from avp_cli.belief import Belief
 from avp_cli.entropy import BATCHED_CRITERIA, mixed_state_entropy
@@ -37,10 +37,11 @@ def predicted_detection_probability(lw, m, c, table: LikelihoodTable):
 
     Args: the normalized belief as padded arrays (see `padded`).
     Returns (probabilities (V, F), pairs): `pairs` = (log-overlaps (C, V, F, K, L, S), inverses
-    (C, V, F, K, L, D, D), aligned differences (C, V, F, K, L, D)) of every belief × likelihood component
-    pair, which `estimated_posteriors` reuses for the first feature of each candidate.
+    (C, V, F, K, L, D, D), aligned differences (C, V, F, K, L, D), 2π-shifts of the copies (S, D)) of every
+    belief × likelihood component pair, which `estimated_posteriors` reuses for the first feature of each
+    candidate.
     """
-    log_n, inv, d = pair_evidence(
+    log_n, inv, d, shifts = pair_evidence(
         m[:, None, None, :, None],
         c[:, None, None, :, None],
         table.means[:, :, :, None],
@@ -49,7 +50,7 @@ def predicted_detection_probability(lw, m, c, table: LikelihoodTable):
     )  # (C, V, F, K, L, S)
     pair = lw[:, None, None, :, None, None] + table.log_weights[:, :, :, None, :, None] + log_n
     gaussian_part = np.exp(logsumexp(pair.reshape(*pair.shape[:3], -1), axis=-1)).sum(axis=0)  # (V, F)
-    return table.floor[None, :] * np.exp(logsumexp(lw)) + gaussian_part, (log_n, inv, d)
+    return table.floor[None, :] * np.exp(logsumexp(lw)) + gaussian_part, (log_n, inv, d, shifts)
 
 
 def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray, cap: int, pairs=None):
@@ -66,22 +67,21 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
     s_lw = np.broadcast_to(lw, (n_v, *lw.shape)).copy()
     s_m = np.broadcast_to(m, (n_v, *m.shape)).copy()
     s_c = np.broadcast_to(c, (n_v, *c.shape)).copy()
-    shifts = shift_grid(periodic, 1)
-    n_s = shifts.shape[0]
     rank = np.cumsum(detected, axis=1) * detected  # (V, F): 1, 2, … for the detected features
     for r in range(1, int(rank.max(initial=0)) + 1):
         a, f = np.nonzero(rank == r)  # one feature per candidate that has an r-th one
         x_lw, x_m, x_c = s_lw[a], s_m[a], s_c[a]  # (A, C, M, …)
         l_lw = np.swapaxes(table.log_weights[:, a, f], 0, 1)  # (A, C, L)
         if r == 1 and pairs is not None:  # the state is still the belief: reuse its pair terms
-            log_n, inv, d = (np.swapaxes(p[:, a, f], 0, 1) for p in pairs)
+            log_n, inv, d = (np.swapaxes(p[:, a, f], 0, 1) for p in pairs[:3])
+            shifts = pairs[3]
         else:
             l_m = np.swapaxes(table.means[:, a, f], 0, 1)
             l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
-            log_n, inv, d = pair_evidence(
+            log_n, inv, d, shifts = pair_evidence(
                 x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
             )  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
-        n_m, n_l = x_lw.shape[-1], l_lw.shape[-1]
+        n_m, n_l, n_s = x_lw.shape[-1], l_lw.shape[-1], shifts.shape[0]
         prod_lw = x_lw[..., :, None, None] + l_lw[..., None, :, None] + log_n
         with np.errstate(divide="ignore"):
             floor_lw = x_lw + np.log(table.floor[f])[:, None, None]
