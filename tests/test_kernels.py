@@ -120,7 +120,8 @@ def problems(draw):
     for c in range(n_c):
         lw[c, : counts[c]] = np.log(10.0 ** rng.uniform(-300, 0, counts[c]))
     m = means((n_c, k))
-    wide = 1.0 + 99.0 * periodic * (rng.random((n_c, k, dim)) < 0.2)  # some components up to 10 rad wide
+    # with one periodic dim some components up to 10 rad wide (copies grow as (2n + 1)^P with P periodic dims)
+    wide = 1.0 + 99.0 * periodic * (periodic.sum() == 1) * (rng.random((n_c, k, dim)) < 0.2)
     cov = np.array([[_spd(rng, dim, 0.02, 1.5) for _ in range(k)] for _ in range(n_c)])
     cov = cov * np.sqrt(wide[..., :, None] * wide[..., None, :])
     mixtures = [GaussianMixture.from_log_weights(lw[c, : counts[c]], m[c, : counts[c]], cov[c, : counts[c]], periodic)
@@ -129,7 +130,7 @@ def problems(draw):
     t_lw = np.log(rng.uniform(0.05, 1.0, (n_c, n_v, n_f, n_l)) * 0.5)
     t_lw[rng.random(t_lw.shape) < 0.25] = -np.inf  # padding and features an object does not carry
     t_cov = np.array([_spd(rng, dim, 0.05, 3.0) for _ in range(t_lw.size)]).reshape(*t_lw.shape, dim, dim)
-    t_wide = 1.0 + 24.0 * periodic * (rng.random((*t_lw.shape, dim)) < 0.2)
+    t_wide = 1.0 + 24.0 * periodic * (periodic.sum() == 1) * (rng.random((*t_lw.shape, dim)) < 0.2)
     t_cov = t_cov * np.sqrt(t_wide[..., :, None] * t_wide[..., None, :])
     table = LikelihoodTable(tuple(map(str, range(n_c))), tuple(map(str, range(n_f))),
                             rng.uniform(0.0, 0.2, n_f) * (rng.random(n_f) < 0.8), t_lw, means(t_lw.shape), t_cov,
