@@ -162,7 +162,7 @@ def gmm_update(
     lw, m, c, counts, totals = kernels.gmm_update(
         *_belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
         t.covariances, t.log_floor, int(viewpoint), features, t.pidx, int(max_components), log_prune,
-        float(merge_distance**2),
+        float(merge_distance**2), kernels.constants(),
     )  # fmt: skip
     return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
 
@@ -193,6 +193,7 @@ def planner_scores(
     t = _kernel_table(table)
     return kernels.planner_scores(
         *_belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx, int(cap),
+        kernels.constants(),
     )  # fmt: skip
 
 
@@ -222,7 +223,7 @@ def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 
     n = int(counts[c])
     pidx = np.flatnonzero(state.periodic).astype(np.int64)
     return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, int(iterations), float(tol),
-                        int(starts))  # fmt: skip
+                        int(starts), kernels.constants())  # fmt: skip
 
 
 def pose_estimate(state: BeliefArrays, backend: str = "numba") -> tuple[int, np.ndarray]:

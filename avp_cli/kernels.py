@@ -2,7 +2,7 @@
 
 Each kernel mirrors a numpy reference, which stays the readable definition and the tests' oracle:
 `gmm_update` is `Belief.update` + `GaussianMixture.reduced` for each detected feature (eq. 1–9, as
-`GmmEstimator.update`), `planner_scores` is `planning.planned` (predicted detection probabilities,
+`GmmEstimator.update`), `planner_scores` is `planning.gmm_entropy` (predicted detection probabilities,
 estimated posteriors with the `cap` truncation, H(class) + Σ P(c)·h_c with the merged upper bound,
 eq. 2, 5, 12), `merged_moments` is `arrays.merged_moments` (eq. 9), `mode` is `GaussianMixture.mode`.
 They agree to rounding (≤ 1e-12): sums run in numpy's order where that order is fixed (pairwise sums),
@@ -13,10 +13,15 @@ Arrays: a belief is log-weights (C, K), means (C, K, D), covariances (C, K, D, D
 (components 0..counts[c]−1 of class c are used, the rest is padding); the likelihoods are the
 `LikelihoodTable` arrays; periodic dims come as their indices pidx (P,). Each wrapped sum keeps the
 2π-copies its own width needs (`arrays.copies_per_side`, per pair or component where numpy takes the
-largest number of a batch: the extra copies there are below WRAP_TOLERANCE). `@njit(cache=True)`; no
-fastmath (the −inf pads need IEEE semantics), no parallel (results must not depend on the worker count).
-`warm_up` compiles or loads them.
-This module is long because each kernel needs its small linear-algebra helpers inlined to be fast.
+largest number of a batch: the extra copies there are below WRAP_TOLERANCE).
+
+`@njit(cache=True)`; no fastmath (the −inf pads need IEEE semantics), no parallel (results must not
+depend on the worker count). The reference's tunable constants come in as an argument (`constants()`),
+not as globals, which a cached kernel would keep. `warm_up` compiles or loads every kernel.
+
+One long module on purpose: numba invalidates a cached function only when the file defining it changes,
+so helpers split into other files could leave stale compiled callers behind. The small helpers are
+inlined (`inline="always"`: no array reference counting per call), which is what makes the kernels fast.
 """
 
 from __future__ import annotations
@@ -24,10 +29,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, NEGLIGIBLE_COPY, TIE_SCALE, TWO_PI, WRAP_LOG
+from avp_cli import arrays
+from avp_cli.arrays import LOG_2PI, TWO_PI
 
 _INV_2PI = 1.0 / TWO_PI
-_LOG_NEGLIGIBLE = float(np.log(NEGLIGIBLE_COPY))
 _LOG_2PI_E = LOG_2PI + 1.0
 
 
@@ -44,8 +49,8 @@ def _wrap_point(a):
 
 
 @njit(cache=True, inline="always")
-def _tie_key(x):
-    return np.rint(x * TIE_SCALE)
+def _tie_key(x, scale):
+    return np.rint(x * scale)
 
 
 @njit(cache=True, inline="always")
@@ -297,7 +302,7 @@ def _covariance_update(gain, c1, cov):
 
 
 @njit(cache=True, inline="always")
-def _pair_setup(m1, c1, m2, c2, pidx, inv, d, inv_d, s):
+def _pair_setup(m1, c1, m2, c2, pidx, inv, d, inv_d, s, wrap_log):
     """The shift-independent part of `arrays.pair_evidence` for one pair: (c1+c2)⁻¹ into inv, the aligned
     difference m2 − m1 into d, inv·d into inv_d (s (D, D) is work space); returns (−½(D log 2π + log|Σ|),
     dᵀΣ⁻¹d, copies per side)."""
@@ -310,11 +315,11 @@ def _pair_setup(m1, c1, m2, c2, pidx, inv, d, inv_d, s):
         d[p] = _wrap_angle(d[p])
     logdet = _inv_logdet(s, inv)
     maha = _quad(inv, d, inv_d)
-    return -0.5 * (dim * LOG_2PI + logdet), maha, _copies(s, inv, inv_d, pidx)
+    return -0.5 * (dim * LOG_2PI + logdet), maha, _copies(s, inv, inv_d, pidx, wrap_log)
 
 
 @njit(cache=True, inline="always")
-def _copies(cov, inv, inv_d, pidx):
+def _copies(cov, inv, inv_d, pidx, wrap_log):
     """`arrays.copies_per_side` of one sum: cov, inv (D, D), inv_d = Σ⁻¹ d (D,)."""
     n_p = pidx.shape[0]
     if n_p == 0:
@@ -330,7 +335,7 @@ def _copies(cov, inv, inv_d, pidx):
     for p in pidx:
         beta += inv_d[p] * inv_d[p]
     beta = np.sqrt(beta)
-    t = (beta + np.sqrt(beta * beta + 2.0 * lam * WRAP_LOG)) / lam
+    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
     return max(0, int(np.ceil(t / TWO_PI - 1.0)))
 
 
@@ -450,7 +455,7 @@ def _distance2(m_from, inv, m_to, pidx, d, tmp):
 
 
 @njit(cache=True)
-def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx, o_lw, o_m, o_c):
+def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx, o_lw, o_m, o_c, tie_scale):
     """`GaussianMixture.reduced` of one class (n parts) into o_*; returns the number of components.
 
     log_prune = log(prune_below), −inf for prune_below = 0 (then only −inf weights are dropped)."""
@@ -476,7 +481,7 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
             k += 1
     keys = np.empty(k)
     for i in range(k):
-        keys[i] = _tie_key(lw[idx[i]])
+        keys[i] = _tie_key(lw[idx[i]], tie_scale)
     order = _descending(keys, k)
     s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
     for i in range(k):
@@ -511,9 +516,9 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
     if n_free > 0:
         for j in range(k):
             if group[j] < 0:
-                best, best_key = 0, _tie_key(rows[0, j])
+                best, best_key = 0, _tie_key(rows[0, j], tie_scale)
                 for g in range(1, n_groups):
-                    key = _tie_key(rows[g, j])
+                    key = _tie_key(rows[g, j], tie_scale)
                     if key < best_key:
                         best, best_key = g, key
                 group[j] = best
@@ -559,7 +564,8 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
 
 
 @njit(cache=True)
-def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max_components, log_prune, md2):
+def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max_components, log_prune, md2,
+                    consts):  # fmt: skip
     """Feature f's `Belief.update` from viewpoint v, then `Belief.reduced`; t_* are the table arrays
     (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term)."""
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
@@ -578,7 +584,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
                     q = k * n_l + lc
                     q_base[cls, q], q_maha[cls, q], q_n[cls, q] = _pair_setup(
                         m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, q_inv[cls, q],
-                        q_d[cls, q], q_inv_d[cls, q], work)  # fmt: skip
+                        q_d[cls, q], q_inv_d[cls, q], work, consts[1])  # fmt: skip
                     n_max = max(n_max, q_n[cls, q])
     grid, largest = shift_grid(n_p, n_max)
     n_s = grid.shape[0]
@@ -630,7 +636,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             top = max(top, p_lw[cls, i])
         kept = start
         for i in range(start, j):
-            if first[cls, i] or not p_lw[cls, i] < top + _LOG_NEGLIGIBLE:
+            if first[cls, i] or not p_lw[cls, i] < top + consts[2]:
                 if kept < i:
                     p_lw[cls, kept] = p_lw[cls, i]
                     _copy1(p_m[cls, i], p_m[cls, kept])
@@ -661,7 +667,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
     o_n = np.empty(n_c, dtype=np.int64)
     for cls in range(n_c):
         o_n[cls] = _reduce(p_lw[cls], p_m[cls], p_c[cls], p_n[cls], totals[cls], max_components, log_prune, md2,
-                           pidx, o_lw[cls], o_m[cls], o_c[cls])  # fmt: skip
+                           pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0])  # fmt: skip
     for cls in range(n_c):
         totals[cls] = _lse(o_lw[cls], o_n[cls])
     log_total = _log_sum(totals, n_c)
@@ -674,14 +680,15 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
 
 @njit(cache=True)
 def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, features, pidx, max_components,
-               log_prune, merge_distance2):  # fmt: skip
+               log_prune, merge_distance2, consts):  # fmt: skip
     """`GmmEstimator.update`: multiply in each detected feature's likelihood (features (N,) int, in
     order) and reduce after each → the new belief (log-weights, means, covariances, counts, log class
     totals (C,)). t_* are the table arrays (C, V, F, L, …), log_floor (F,) the log floors; totals are
-    the input's log class totals; log_prune = log(prune_below); merge_distance2 = merge_distance²."""
+    the input's log class totals; log_prune = log(prune_below); merge_distance2 = merge_distance²;
+    consts = `constants()`."""
     for f in features:
         lw, m, c, counts, totals = _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor[f], viewpoint, f, pidx,
-                                                   max_components, log_prune, merge_distance2)  # fmt: skip
+                                                   max_components, log_prune, merge_distance2, consts)  # fmt: skip
     return lw, m, c, counts, totals
 
 
@@ -697,7 +704,7 @@ def _grown(buf, size):
 
 
 @njit(cache=True)
-def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx):
+def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts):
     """`gmm_entropy.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
@@ -717,7 +724,7 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx):
                         if not np.isfinite(t_lw[cls, v, f, lc]):
                             continue
                         base, maha, n = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx,
-                                                    inv, d, inv_d, work)  # fmt: skip
+                                                    inv, d, inv_d, work, consts[1])  # fmt: skip
                         if n > grid_n:
                             grid, largest = shift_grid(n_p, n)
                             grid_n = n
@@ -756,7 +763,7 @@ def _select(keys, n, cap, out):
 
 
 @njit(cache=True)
-def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap):
+def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts):
     """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
     (F,) its estimated observation)."""
     n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
@@ -796,7 +803,7 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
                     if np.isfinite(t_lw[cls, v, f, lc]):
                         pair_base[q], pair_maha[q], pair_n[q] = _pair_setup(
                             x_m[cls, k], x_c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, pair_inv[q],
-                            pair_d[q], pair_inv_d[q], work)  # fmt: skip
+                            pair_d[q], pair_inv_d[q], work, consts[1])  # fmt: skip
                         n_max = max(n_max, pair_n[q])
             if n_max > grid_n:
                 grid, largest = shift_grid(n_p, n_max)
@@ -823,7 +830,7 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
                             code[j], code_g[j] = q, g
                             j += 1
             for i in range(j):
-                keys[i] = _tie_key(cand[i])
+                keys[i] = _tie_key(cand[i], consts[0])
             kept = _select(keys, j, cap, chosen)
             for i in range(kept):
                 e = code[chosen[i]]
@@ -860,23 +867,24 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
 
 
 @njit(cache=True)
-def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap):
+def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap, consts):
     """`EntropyPlanner.scores` with the merged upper bound: (H(class) + Σ P(c)·h_c of each candidate's
     estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log."""
-    prob = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx)
+    prob = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
     n_v, n_f = prob.shape
     detected = np.empty((n_v, n_f), dtype=np.bool_)
     scores = np.empty(n_v)
     for v in range(n_v):
         for f in range(n_f):
             detected[v, f] = prob[v, f] >= 0.5
-        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap)
+        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap,
+                                       consts)  # fmt: skip
     return scores, detected
 
 
 # ---- point estimate ---------------------------------------------------------------------------------
 @njit(cache=True)
-def _logpdf(x, lw, m, c, inv, logdet, pidx, d, tmp):
+def _logpdf(x, lw, m, c, inv, logdet, pidx, d, tmp, wrap_log):
     """log Σ_k w_k N_wrapped(x; μ_k, Σ_k) (`GaussianMixture.logpdf`), each component with the 2π-copies it
     needs at x."""
     n, dim, n_p = lw.shape[0], x.shape[0], pidx.shape[0]
@@ -891,7 +899,7 @@ def _logpdf(x, lw, m, c, inv, logdet, pidx, d, tmp):
         for p in pidx:
             d[p] = _wrap_angle(d[p])
         _matvec(inv[k], d, tmp)
-        n_k = _copies(c[k], inv[k], tmp, pidx)
+        n_k = _copies(c[k], inv[k], tmp, pidx, wrap_log)
         if n_k > grid_n:
             grid, largest = shift_grid(n_p, n_k)
             grid_n = n_k
@@ -909,7 +917,7 @@ def _logpdf(x, lw, m, c, inv, logdet, pidx, d, tmp):
 
 
 @njit(cache=True)
-def mode(lw, m, c, pidx, iterations, tol, starts):
+def mode(lw, m, c, pidx, iterations, tol, starts, consts):
     """`GaussianMixture.mode` of one mixture lw (K,), m (K, D), c (K, D, D) → the global maximum (D,)."""
     n, dim = lw.shape[0], m.shape[1]
     inv, logdet, base = np.empty((n, dim, dim)), np.empty(n), np.empty(n)
@@ -917,7 +925,7 @@ def mode(lw, m, c, pidx, iterations, tol, starts):
     for k in range(n):
         logdet[k] = _inv_logdet(c[k], inv[k])
         base[k] = lw[k] - 0.5 * logdet[k]
-        keys[k] = _tie_key(base[k])
+        keys[k] = _tie_key(base[k], consts[0])
     order = _descending(keys, n)
     n_starts = min(starts, n)
     x = np.empty((n_starts, dim))
@@ -978,7 +986,7 @@ def mode(lw, m, c, pidx, iterations, tol, starts):
     best, best_key = 0, -np.inf
     dk = np.empty(dim)
     for s in range(x.shape[0]):
-        key = _tie_key(_logpdf(x[s], lw, m, c, inv, logdet, pidx, dk, tmp))
+        key = _tie_key(_logpdf(x[s], lw, m, c, inv, logdet, pidx, dk, tmp, consts[1]), consts[0])
         if key > best_key:
             best, best_key = s, key
     out = np.empty(dim)
@@ -987,6 +995,12 @@ def mode(lw, m, c, pidx, iterations, tol, starts):
 
 
 # ---- compilation ------------------------------------------------------------------------------------
+def constants() -> np.ndarray:
+    """The reference's tunable constants, passed to the kernels as an argument (a cached kernel would keep
+    a module constant it was compiled with): [arrays.TIE_SCALE, arrays.WRAP_LOG, log arrays.NEGLIGIBLE_COPY]."""
+    return np.array([arrays.TIE_SCALE, arrays.WRAP_LOG, np.log(arrays.NEGLIGIBLE_COPY)])
+
+
 KERNELS = (gmm_update, planner_scores, detection_probabilities, merged_moments, mode)
 
 
@@ -1005,10 +1019,11 @@ def warm_up() -> dict[str, int]:
     t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
     t_c[...] = np.eye(dim)
     floor = np.full(n_f, 0.05)
+    consts = constants()
     gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
-               pidx, 4, np.log(1e-4), 0.25)  # fmt: skip
-    planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4)
-    detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx)
+               pidx, 4, np.log(1e-4), 0.25, consts)  # fmt: skip
+    planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, consts)
+    detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
     merged_moments(lw, m, c, counts, pidx)
-    mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8)
+    mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

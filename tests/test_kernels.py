@@ -165,12 +165,13 @@ def test_kernel_pdf_and_evidence_of_wide_components():
         c = np.full((1, 1, 1), sigma**2)
         inv, logdet = 1.0 / c, np.log(c[:, 0, 0])
         got = [kernels._logpdf(np.array([x]), np.zeros(1), np.array([[0.4]]), c, inv, logdet, pidx, np.empty(1),
-                               np.empty(1)) for x in t]  # fmt: skip
+                               np.empty(1), kernels.constants()[1]) for x in t]  # fmt: skip
         np.testing.assert_allclose(np.exp(got), fourier_wrapped_normal(t, 0.4, sigma), rtol=1e-12, atol=1e-15)
     # P(f) of a σ = 2.5 rad belief under a σ = 2.5 rad likelihood without floor: their overlap
     lw, m, c = np.zeros((1, 1)), np.array([[[0.3]]]), np.full((1, 1, 1, 1), 2.5**2)
     t_lw, t_m, t_c = np.zeros((1, 1, 1, 1)), np.full((1, 1, 1, 1, 1), 2.0), np.full((1, 1, 1, 1, 1, 1), 2.5**2)
-    prob = kernels.detection_probabilities(lw, m, c, np.ones(1, dtype=np.int64), t_lw, t_m, t_c, np.zeros(1), pidx)
+    prob = kernels.detection_probabilities(lw, m, c, np.ones(1, dtype=np.int64), t_lw, t_m, t_c, np.zeros(1), pidx,
+                                           kernels.constants())  # fmt: skip
     g = periodic_grid(4096)
     overlap = (fourier_wrapped_normal(g, 0.3, 2.5) * fourier_wrapped_normal(g, 2.0, 2.5)).sum() * (2 * np.pi / g.size)
     assert prob[0, 0] == pytest.approx(overlap, rel=1e-12)
