@@ -1,12 +1,14 @@
-"""`avp run-trials` and `avp_cli.runner` (issue 4 §2): paired seeding, worker-count independence, resume after
-a kill, stale/missing likelihoods, bad input (exact messages, exit 2, nothing written), the steps file and the
-provenance record."""
+"""`avp run-trials` and `avp_cli.runner`: paired seeding, worker-count independence, resume after a kill (torn
+lines, hand-edited cells, files of other runs), stale/missing likelihoods, bad input and sizes (exact messages,
+exit 2, nothing written), failed writes, the steps file and the provenance record.
+
+The output policy and the lock are tested in test_outputs.py, the CSV utilities in test_csvfiles.py, the
+engines (and orphaned workers) in test_engines.py."""
 
 from __future__ import annotations
 
-import copy
 import csv
-import io
+import errno
 import json
 import os
 import shutil
@@ -18,39 +20,24 @@ from pathlib import Path
 
 import pytest
 import yaml
+from tiny_run import digest, listing, rows, tiny_config_dict, trained_tiny, tree_digests, without_timing
 from typer.testing import CliRunner
 
 from avp_cli import runner as rn
 from avp_cli.cli import app
 from avp_cli.config import load_config
-from avp_cli.records import TIMING_COLUMNS, result_columns, step_columns
+from avp_cli.engines import base as engine_base
+from avp_cli.provenance import file_sha256
+from avp_cli.records import result_columns, step_columns
 from avp_cli.report import RESULTS_COLUMNS, STEPS_COLUMNS, load_results, load_steps
-from avp_cli.training import train_likelihoods
 
-ROOT = Path(__file__).resolve().parents[1]
 cli = CliRunner()
-
-
-def tiny_config_dict() -> dict:
-    """Two classes, 4 viewpoints, at most 3 views, few training samples: a trial takes a few ms."""
-    d = copy.deepcopy(yaml.safe_load((ROOT / "configs" / "two_objects.yaml").read_text()))
-    d["name"] = "tiny"
-    d["viewpoints"]["ring"]["count"] = 4
-    d["likelihood"].update(samples=1500, max_components=2)
-    d["filter"]["max_components"] = 6
-    d["trials"].update(count=6, max_views=3)
-    return d
 
 
 @pytest.fixture(scope="session")
 def trained(tmp_path_factory):
     """(config path, likelihood path) of the tiny config, trained once per session."""
-    base = tmp_path_factory.mktemp("tiny")
-    cfg_path = base / "tiny.yaml"
-    cfg_path.write_text(yaml.safe_dump(tiny_config_dict()))
-    lik = base / "tiny.npz"
-    train_likelihoods(load_config(cfg_path)).save(lik)
-    return cfg_path, lik
+    return trained_tiny(tmp_path_factory)
 
 
 @pytest.fixture
@@ -66,25 +53,6 @@ def work(tmp_path, trained, monkeypatch):
 
 def run(*args: str):
     return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", *args])
-
-
-def rows(path: Path) -> list[dict]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def without_timing(path: Path) -> str:
-    """The CSV text with the timing columns removed (everything else must be reproducible)."""
-    with open(path, newline="") as f:
-        table = list(csv.reader(f))
-    keep = [i for i, c in enumerate(table[0]) if c not in TIMING_COLUMNS]
-    buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerows([[r[i] for i in keep] for r in table])
-    return buf.getvalue()
-
-
-def listing(directory: Path) -> set[str]:
-    return {str(p.relative_to(directory)) for p in directory.rglob("*")}
 
 
 @pytest.fixture(scope="session")
@@ -181,7 +149,7 @@ def test_steps_file_columns_and_one_row_per_view(reference, trained):
 def test_provenance_and_resolved_config(reference, trained):
     out, steps, _ = reference
     config_yaml, prov_path = rn.sidecar_paths(out)
-    assert config_yaml.name == "ref.config.yaml" and prov_path.name == "ref.provenance.json"
+    assert config_yaml.name == "ref.csv.config.yaml" and prov_path.name == "ref.csv.provenance.json"
     prov = json.loads(prov_path.read_text())
     for key in ("avp_version", "git_commit", "python", "libraries", "seed", "config_hash", "likelihood_file",
                 "likelihood_sha256", "trials", "methods", "thresholds_deg", "workers", "started", "ended",
@@ -192,7 +160,7 @@ def test_provenance_and_resolved_config(reference, trained):
     assert prov["seed"] == 2008 and prov["trials"] == 6 and prov["workers"] == 2
     assert prov["thresholds_deg"] == [17.5, 27.5]
     assert [m["strategy"] for m in prov["methods"]] == ["random", "planned"]
-    assert prov["likelihood_sha256"] == rn.file_sha256(trained[1])
+    assert prov["likelihood_sha256"] == file_sha256(trained[1])
     assert prov["config_hash"][: rn.HASH_CHARS] == rows(out)[0]["config_hash"]
     assert prov["started"] <= prov["ended"]
     resolved = load_config(config_yaml)  # a runnable config: the run as it was made
@@ -213,15 +181,6 @@ def test_run_hash_ignores_row_selection_only(trained):
     assert rn.run_hash(type(cfg).model_validate(d), "a" * 64) != h
 
 
-def test_sort_csv_streams_quoted_fields(tmp_path):
-    path = tmp_path / "x.csv"
-    lines = ["k,n,v\n", 'b,2,"x,1"\n', 'a,10,"{""a"": 1}"\n', "a,2,plain\n", 'b,1,"q\n']
-    path.write_text("".join(lines[:4]) + 'b,1,"y,2"\n')
-    assert rn.sort_csv(path, (("k", str), ("n", int))) == 4
-    assert path.read_text() == 'k,n,v\na,2,plain\na,10,"{""a"": 1}"\nb,1,"y,2"\nb,2,"x,1"\n'
-    assert listing(tmp_path) == {"x.csv"}  # the temp file was moved, not left behind
-
-
 # ---------------------------------------------------------------------------------------------- the command
 
 
@@ -236,7 +195,7 @@ def test_cli_default_paths_and_summary(work):
     )
     assert res.stdout == ""
     assert {r["stop_angular_std_deg"] for r in rows(out)} == {"20.0"}
-    assert (work / "results" / "tiny.config.yaml").is_file() and (work / "results" / "tiny.provenance.json").is_file()
+    assert listing(work / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}  # no lock
     # an existing output is refused without --resume/--force, and left alone
     before = out.read_bytes()
     res = run("--trials", "2", "--strategy", "random", "--threshold", "20")
@@ -265,13 +224,27 @@ def test_cli_default_paths_and_summary(work):
         (["--resume", "--force"], "--resume keeps the finished trials and --force overwrites them; give one of them"),
         (["--out", "data"], "--out data is a directory; give a CSV file name"),
         (["--steps", "results/tiny.csv"], "--steps results/tiny.csv is the results file; give another file name"),
+        (["--trials", "1000000000000"], "--trials must be at most 1000000 (got 1000000000000); split a larger "
+                                        "study into runs"),
+        (["--workers", "1000000"], f"--workers must be at most {rn.max_workers()} (4 per core; this machine has "
+                                   f"{os.cpu_count()}; got 1000000)"),
     ],
-)
+)  # fmt: skip
 def test_bad_input_exits_2_and_writes_nothing(work, args, message):
     before = listing(work)
     res = run(*args)
     assert res.exit_code == 2, res.output
     assert res.stderr == f"error: {message}\n"
+    assert listing(work) == before
+
+
+def test_counts_are_whole_numbers_with_a_bound(work):
+    before = listing(work)
+    res = run("--trials", "1e12")
+    assert res.exit_code == 2
+    assert res.stderr == "error: --trials must be at most 1000000 (got 1000000000000); split a larger study into runs\n"
+    res = run("--workers", "2.5")
+    assert res.exit_code == 2 and "Invalid value for '--workers': must be a whole number (got '2.5')" in res.stderr
     assert listing(work) == before
 
 
@@ -433,13 +406,13 @@ def _edit_csv(path: Path, column: str, value: str) -> None:
         ),
         (
             lambda p: p.write_text(p.read_text().replace("step_ms_max", "step_ms_p99", 1)),
-            "cannot resume {out}: its columns differ from this run's (missing step_ms_max; extra step_ms_p99); "
-            "use another --out, or --force to overwrite it",
+            "cannot resume {out}: its columns differ from this run's results columns (missing step_ms_max; extra "
+            "step_ms_p99); use another --out, or --force to overwrite it",
         ),
         (
             lambda p: p.write_text(p.read_text().replace(",config_hash", "", 1)),
-            "cannot resume {out}: its columns differ from this run's (missing config_hash); use another "
-            "--out, or --force to overwrite it",
+            "cannot resume {out}: its columns differ from this run's results columns (missing config_hash); use "
+            "another --out, or --force to overwrite it",
         ),
     ],
     ids=["config_hash", "config", "renamed column", "missing column"],
@@ -459,21 +432,177 @@ def test_resume_refuses_rows_this_run_would_not_produce(reference, work):
     _copy_reference(reference, work)
     res = run("--workers", "1", "--resume", "--strategy", "random")
     assert res.exit_code == 2
-    assert res.stderr.startswith(f"error: cannot resume {Path('results/tiny.csv')}: it has rows this run would "
-                                 "not produce, e.g. gmm planned/merged_upper_bound at threshold 17.5°")  # fmt: skip
+    assert res.stderr.startswith(f"error: cannot resume {Path('results/tiny.csv')}: it has results rows this "
+                                 "run would not produce, e.g. gmm planned/merged_upper_bound at threshold 17.5°")
     res = run("--workers", "1", "--resume", "--trials", "3")
     assert "e.g. trial 3 (this run has trials 0..2)" in res.stderr and res.exit_code == 2
 
 
+def test_resume_redoes_a_trial_torn_inside_its_last_field(reference, work):
+    """A kill that cut a trial's last row inside its last field leaves a line with every field: it is still
+    torn (no newline), so that trial is redone, not kept with a truncated value."""
+    ref_out, _, _ = reference
+    out, _ = _copy_reference(reference, work)
+    header, *body = out.read_text().splitlines(keepends=True)
+    trial_col = next(csv.reader([header])).index("trial")
+    of = lambda t: [line for line in body if next(csv.reader([line]))[trial_col] == str(t)]  # noqa: E731
+    torn = of(2)[-1][:-4]  # the newline and the last 3 digits of step_ms_max
+    assert len(next(csv.reader([torn]))) == len(next(csv.reader([header])))  # the field count still matches
+    out.write_text(header + "".join(of(0) + of(1) + of(3) + of(2)[:-1]) + torn)
+    res = run("--workers", "1", "--resume")
+    assert res.exit_code == 0, res.output
+    assert "3 trials kept from the earlier run" in res.stderr  # trials 0, 1, 3; not 2
+    assert without_timing(out) == without_timing(ref_out)
+    assert torn not in out.read_text()
+
+
+def test_resume_redoes_a_trial_whose_last_step_is_torn(reference, work):
+    """The same in the steps file, whose last field is the posterior (quoted JSON with commas)."""
+    ref_out, ref_steps, _ = reference
+    out, steps = _copy_reference(reference, work)
+    text = steps.read_text()
+    assert text.endswith(']"\n')
+    steps.write_text(text[:-6])  # cut inside the posterior of trial 5's last step
+    res = run("--workers", "1", "--steps", str(steps), "--resume")
+    assert res.exit_code == 0, res.output
+    assert "5 trials kept from the earlier run" in res.stderr
+    assert without_timing(steps) == without_timing(ref_steps) and without_timing(out) == without_timing(ref_out)
+
+
+def _edit_cell(path: Path, line: int, column: str, value: str) -> None:
+    with open(path, newline="") as f:
+        table = list(csv.reader(f))
+    table[line - 1][table[0].index(column)] = value
+    with open(path, "w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerows(table)
+
+
+@pytest.mark.parametrize(
+    "which, line, column, value, message",
+    [
+        ("out", 5, "views", "7.5", "column views must be a whole number ≥ 1 (got '7.5')"),
+        ("out", 25, "views", "7.5", "column views must be a whole number ≥ 1 (got '7.5')"),
+        ("out", 3, "trial", "x", "column trial must be a whole number ≥ 0 (got 'x')"),
+        ("out", 4, "class_correct", "yes", "column class_correct must be True or False (got 'yes')"),
+        ("out", 6, "est_theta_deg", "", "column est_theta_deg must be a number (got '')"),
+        ("out", 7, "views", "9", "column views is 9 but viewpoint_sequence has 3 viewpoints"),
+        ("steps", 8, "step", "x", "column step must be a whole number ≥ 1 (got 'x')"),
+        ("steps", 9, "posterior", "oops", "column posterior must be JSON in [] (got 'oops')"),
+    ],
+    ids=["views 7.5", "last line views 7.5", "trial x", "bool", "empty float", "views vs sequence", "step x",
+         "posterior"],
+)  # fmt: skip
+def test_resume_refuses_hand_edited_cells(reference, work, which, line, column, value, message):
+    out, steps = _copy_reference(reference, work)
+    path = out if which == "out" else steps
+    if column == "views" and value == "9":
+        _edit_cell(path, line, "viewpoint_sequence", "0-1-2")
+    _edit_cell(path, line, column, value)
+    before = tree_digests(work / "results")
+    res = run("--workers", "1", "--steps", str(steps), "--resume")
+    assert res.exit_code == 2
+    option = "--out" if which == "out" else "--steps"
+    shown = Path("results/tiny.csv") if which == "out" else steps
+    assert res.stderr == (f"error: cannot resume {shown}: line {line}: {message}; use another {option}, or --force "
+                          "to overwrite it\n")  # fmt: skip
+    assert tree_digests(work / "results") == before
+
+
+def test_resume_refuses_a_steps_file_of_another_run(reference, work):
+    """The steps file is part of the run: a --steps file of another config, or with trials this run would not
+    produce, is refused byte for byte, whether or not --out exists (it used to be truncated)."""
+    _, ref_steps, _ = reference
+    steps = work / "theirs.csv"
+    shutil.copy(ref_steps, steps)
+    before = digest(steps)
+    d = tiny_config_dict()
+    d["trials"]["max_views"] = 2  # another config, same likelihoods
+    (work / "other.yaml").write_text(yaml.safe_dump(d))
+    res = cli.invoke(app, ["run-trials", "other.yaml", "--likelihoods", "data/likelihoods/tiny.npz", "--no-progress",
+                           "--workers", "1", "--out", "new.csv", "--steps", str(steps), "--resume"])  # fmt: skip
+    assert res.exit_code == 2
+    theirs = rows(steps)[0]["config_hash"]
+    assert res.stderr.startswith(f"error: cannot resume {steps}: it was written with another config or likelihood "
+                                 f"file (config_hash {theirs}, this run's ")  # fmt: skip
+    assert res.stderr.endswith("); use another --steps, or --force to overwrite it\n")
+    res = run("--workers", "1", "--trials", "2", "--out", "new.csv", "--steps", str(steps), "--resume")
+    assert res.exit_code == 2
+    assert res.stderr.startswith(f"error: cannot resume {steps}: it has steps rows this run would not produce, e.g. "
+                                 "trial 2 (this run has trials 0..1)")  # fmt: skip
+    assert digest(steps) == before and not (work / "new.csv").exists()
+
+
+class _FillsUp:
+    """A file on a disk that fills up: write number `fail_at` writes half its text, then fails (ENOSPC)."""
+
+    def __init__(self, f, fail_at: int):
+        self.f, self.left = f, fail_at
+
+    def write(self, text: str) -> int:
+        self.left -= 1
+        if self.left == 0:
+            self.f.write(text[: len(text) // 2])
+            self.f.flush()
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return self.f.write(text)
+
+    def flush(self) -> None:
+        self.f.flush()
+
+    def close(self) -> None:
+        self.f.close()
+
+
+RESUME = ("finish with: avp run-trials tiny.yaml --trials 6 --strategy random --strategy planned --estimator gmm "
+          "--planner merged_upper_bound --threshold 17.5 --threshold 27.5 --out results/tiny.csv --resume")  # fmt: skip
+
+
+def test_a_full_disk_during_the_trials_keeps_the_finished_ones(reference, work, monkeypatch):
+    real = rn._open_append
+    monkeypatch.setattr(rn, "_open_append", lambda path: _FillsUp(real(path), fail_at=4))
+    res = run("--workers", "1")
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; 3 of 6 trials "
+                          f"are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
+    out = work / "results" / "tiny.csv"
+    assert out.read_text()[-1] != "\n"  # the failed write left a torn line
+    assert sorted({r["trial"] for r in rows(out)[:12]}) == ["0", "1", "2"]
+    prov = json.loads(rn.sidecar_paths(out)[1].read_text())
+    assert prov["complete"] is False and prov["trials_finished"] == 3
+    monkeypatch.setattr(rn, "_open_append", real)
+    res = run("--workers", "1", "--resume")
+    assert res.exit_code == 0, res.output
+    assert "3 trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
+
+
+def test_a_full_disk_while_sorting_keeps_every_row(reference, work, monkeypatch):
+    real = rn.sort_csv
+
+    def full(path, keys):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(rn, "sort_csv", full)
+    res = run("--workers", "1")
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; 6 of 6 trials "
+                          f"are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
+    out = work / "results" / "tiny.csv"
+    assert len(rows(out)) == 24
+    monkeypatch.setattr(rn, "sort_csv", real)
+    res = run("--workers", "1", "--resume")
+    assert res.exit_code == 0, res.output
+    assert "6 trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
+
+
 def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work, monkeypatch):
-    real = rn.run_trial_thresholds
+    real = engine_base.run_trial_thresholds
 
     def interrupted_at_trial_3(setup, trial, *args, **kwargs):
         if trial == 3:
             raise KeyboardInterrupt
         return real(setup, trial, *args, **kwargs)
 
-    monkeypatch.setattr(rn, "run_trial_thresholds", interrupted_at_trial_3)
+    monkeypatch.setattr(engine_base, "run_trial_thresholds", interrupted_at_trial_3)
     res = run("--workers", "1", "--steps", "results/steps.csv")
     assert res.exit_code == 130
     assert res.stderr.strip().splitlines()[-1] == (
@@ -485,7 +614,7 @@ def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work,
     assert sorted({int(r["trial"]) for r in rows(out)}) == [0, 1, 2] and len(rows(out)) == 12
     prov = json.loads(rn.sidecar_paths(out)[1].read_text())
     assert prov["complete"] is False and prov["interrupted"] is True and prov["trials_finished"] == 3
-    monkeypatch.setattr(rn, "run_trial_thresholds", real)
+    monkeypatch.setattr(engine_base, "run_trial_thresholds", real)
     res = run("--workers", "2", "--steps", "results/steps.csv", "--resume")
     assert res.exit_code == 0, res.output
     assert without_timing(out) == without_timing(reference[0])

@@ -10,6 +10,9 @@ import typer
 
 from avp_cli.errors import UserError, reported_as_exit
 
+#: The files `--out` receives (tables, then figures).
+REPORT_FILES = ("table1.md", "table1.csv", "paired.csv", "views.png", "errors.png", "figure4.png", "figure5.png")
+
 
 class Format(StrEnum):
     markdown = "markdown"
@@ -70,8 +73,11 @@ def report(
 
         if trial is not None and steps is None:
             raise UserError("--trial chooses the trial of Figures 4 and 5 and needs --steps STEPS.csv")
-        if out is not None and out.exists() and not out.is_dir():
-            raise UserError(f"--out {out} is a file; give a directory (it is created if missing)")
+        if out is not None:
+            from avp_cli.outputs import Input, check_directory
+
+            check_directory(out, "--out", REPORT_FILES, [Input(p, "a results file") for p in results]
+                            + ([Input(steps, "the steps file")] if steps is not None else []))  # fmt: skip
         df = rep.load_results(results)
         steps_df = rep.load_steps(steps, df) if steps is not None else None
         if steps_df is not None:

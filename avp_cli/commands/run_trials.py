@@ -1,4 +1,4 @@
-"""`avp run-trials`: the perception–action loop over many trials in parallel, CSV out (issue 4 §2)."""
+"""`avp run-trials`: the perception–action loop over many trials in parallel, CSV out."""
 
 from __future__ import annotations
 
@@ -12,6 +12,21 @@ import typer
 from avp_cli.errors import UserError, reported_as_exit
 
 EXIT_INTERRUPTED = 130
+
+
+def whole_number(text: str) -> int:
+    """A count as typed: 1000, 1_000 or 1e3 (whole numbers only); the limits are checked by the runner."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text.replace("_", ""))
+    except ValueError:
+        value = float("nan")
+    if not value.is_integer():
+        raise typer.BadParameter(f"must be a whole number (got {text!r})")
+    return int(value)
 
 
 def run_trials(
@@ -38,6 +53,7 @@ def run_trials(
             help="Number of trials, numbered 0..N-1 (default: trials.count of the config). Trial i has the "
             "same truth and starting viewpoint under every strategy and threshold.",
             metavar="N",
+            parser=whole_number,
             show_default=False,
         ),
     ] = None,
@@ -86,6 +102,7 @@ def run_trials(
             "--particles",
             help="Particles per class of the particle estimator (default: estimator.count).",
             metavar="N",
+            parser=whole_number,
             show_default=False,
         ),
     ] = None,
@@ -95,6 +112,7 @@ def run_trials(
             "--workers",
             help="Worker processes (default: all cores); 1 runs in this process. The results do not depend on it.",
             metavar="N",
+            parser=whole_number,
             show_default=False,
         ),
     ] = None,
@@ -102,8 +120,9 @@ def run_trials(
         Path | None,
         typer.Option(
             "--out",
-            help="Results CSV (default: results/NAME.csv); NAME.config.yaml and NAME.provenance.json are "
-            "written next to it. An existing file is refused unless --resume or --force.",
+            help="Results CSV (default: results/NAME.csv); FILE.config.yaml (the resolved config) and "
+            "FILE.provenance.json are written beside it. An existing file is refused unless --resume or --force; "
+            "a second run on the same file is refused while the first runs.",
             metavar="FILE",
             show_default=False,
         ),
@@ -144,9 +163,7 @@ def run_trials(
 
         cfg = load_config(config)
         if particles is not None:
-            if particles < 1:
-                raise UserError(f"--particles must be at least 1 (got {particles})")
-            cfg = cfg.model_copy(update={"estimator": cfg.estimator.model_copy(update={"count": particles})})
+            cfg = _with_particles(cfg, particles)
         plan = runner.prepare(
             cfg,
             likelihoods if likelihoods is not None else default_path(cfg),
@@ -173,6 +190,11 @@ def run_trials(
             print(f"{what} after {done} of {s.trials} trials; finish with: {_resume_command(plan, likelihoods)}",
                   file=sys.stderr)  # fmt: skip
             raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
+        except runner.WriteFailed as exc:
+            s = exc.summary
+            kept = f"{s.trials_run + s.trials_reused} of {s.trials} trials are finished in {plan.out}"
+            raise UserError(f"{exc}; {kept}; once it can be written, finish with: "
+                            f"{_resume_command(plan, likelihoods)}") from None  # fmt: skip
         per_trial = len(plan.combos)
         steps_note = f" and {summary.step_rows} step rows to {summary.steps_out}" if summary.steps_out else ""
         reused = f", {summary.trials_reused} trials kept from the earlier run" if summary.trials_reused else ""
@@ -181,6 +203,20 @@ def run_trials(
             f"{summary.out}{steps_note} in {summary.wall_s:.1f} s{reused}",
             file=sys.stderr,
         )
+
+
+def _with_particles(cfg, particles: int):
+    """`cfg` with `estimator.count` set, validated like the config file's value."""
+    from pydantic import ValidationError
+
+    if particles < 1:
+        raise UserError(f"--particles must be at least 1 (got {particles})")
+    d = cfg.model_dump(mode="json")
+    d["estimator"]["count"] = particles
+    try:
+        return type(cfg).model_validate(d)
+    except ValidationError as exc:
+        raise UserError(f"--particles {particles}: {exc.errors()[0]['msg']}") from None
 
 
 def _resume_command(plan, likelihoods: Path | None) -> str:

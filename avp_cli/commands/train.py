@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from avp_cli.errors import reported_as_exit
+from avp_cli.errors import UserError, reported_as_exit
 
 
 def train_likelihoods(
@@ -45,6 +45,9 @@ def train_likelihoods(
             help="Do nothing when FILE exists and was trained for this config (same config hash).",
         ),
     ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite an existing FILE (without it, an existing FILE is refused).")
+    ] = False,
 ) -> None:
     """Sample the state space, fit every object × feature × viewpoint likelihood by EM (BIC picks the number
     of components) and write them with their calibration to one .npz file.
@@ -59,17 +62,42 @@ def train_likelihoods(
 
         cfg = load_config(config)
         target = out if out is not None else default_path(cfg)
+        lock = _check_outputs(config, target, plot, replace=force or if_needed)
         if if_needed and target.is_file():
             if LikelihoodTable.load(target).metadata.get("config_hash") == cfg.likelihood_hash():
                 print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
                 return
             print(f"{target} is stale: retraining", file=sys.stderr)
-        start = time.perf_counter()
-        table = train(cfg, progress=True)
-        table.save(target)
-        elapsed = time.perf_counter() - start
+        with lock:
+            start = time.perf_counter()
+            table = train(cfg, progress=True)
+            elapsed = time.perf_counter() - start
+            try:
+                table.save(target)
+            except OSError as exc:
+                kept = "the existing file is unchanged" if target.exists() else "nothing was written"
+                raise UserError(f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training "
+                                f"were not saved and {kept}") from None  # fmt: skip
         typer.echo(summary(table))
         typer.echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
         if plot is not None:
-            paths = plot_likelihoods(table, cfg, plot)
+            try:
+                paths = plot_likelihoods(table, cfg, plot)
+            except OSError as exc:
+                raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
+                                f"likelihoods are saved in {target}") from None  # fmt: skip
             print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)
+
+
+def _check_outputs(config: Path, target: Path, plot: Path | None, replace: bool):
+    """The output policy for the likelihood file and the figures, before any training; returns the lock to
+    hold while training and saving."""
+    from avp_cli.outputs import Input, Output, OutputLock, check_directory, check_outputs, check_unlocked
+
+    inputs = [Input(config, "the config")]
+    hint = "add --force to overwrite it, or --if-needed to keep it when it is up to date"
+    check_unlocked([(target, "--out")])
+    check_outputs([Output(target, "the likelihood file", "--out", replace, hint, ".npz file")], inputs)
+    if plot is not None:
+        check_directory(plot, "--plot", [], [*inputs, Input(target, "the likelihood file")])
+    return OutputLock([(target, "--out")])

@@ -1,0 +1,89 @@
+"""The engine interface: run these trial indices of one job, yield each trial's finished rows.
+
+A job (`TrialJob`) is everything a trial needs, small and picklable: it is sent once to each worker, which
+builds its `TrialRunner` (the `TrialSetup` of the config and likelihood file) once. An engine decides only
+where and in which order trials run; every row is a pure function of (job, trial index), so the rows do not
+depend on the engine or its number of workers.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+from avp_cli.config import Config
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.records import csv_values, result_columns, result_row, step_columns, step_rows
+from avp_cli.trials import Method, TrialSetup, run_trial_thresholds
+
+
+@dataclass(frozen=True)
+class TrialJob:
+    """The trials of one run: the same for every trial index."""
+
+    config: dict  # the resolved config, `Config.model_dump(mode="json")`
+    likelihoods: str  # path of the likelihood file
+    config_hash: str  # the value of every row's config_hash column
+    combos: tuple[tuple[str, str, str, float], ...]  # (estimator, strategy, planner, threshold) of each row
+    record_steps: bool  # also produce the steps rows
+
+
+@dataclass(frozen=True)
+class TrialRows:
+    """The finished rows of one trial: CSV lines (with newlines) in the column order of `avp_cli.records`."""
+
+    trial: int
+    results: str  # one line per combo
+    steps: str  # one line per view of each combo ("" without record_steps)
+
+
+class TrialRunner:
+    """Runs every method × threshold of one trial of a job (all thresholds of a method in one pass)."""
+
+    def __init__(self, job: TrialJob, setup: TrialSetup | None = None):
+        cfg = Config.model_validate(job.config)
+        self.setup = setup if setup is not None else TrialSetup.build(cfg, LikelihoodTable.load(job.likelihoods))
+        self.job = job
+        self.columns = result_columns(cfg)
+        self.step_columns = step_columns(cfg)
+        self.runs: dict[Method, list[float]] = {}
+        for e, s, p, t in job.combos:
+            self.runs.setdefault(Method(e, s, p), []).append(t)
+
+    def __call__(self, trial: int) -> TrialRows:
+        cfg, chash = self.setup.config, self.job.config_hash
+        res, stp = io.StringIO(), io.StringIO()
+        rw, sw = csv.writer(res, lineterminator="\n"), csv.writer(stp, lineterminator="\n")
+        for method, thresholds in self.runs.items():
+            for outcome in run_trial_thresholds(self.setup, trial, method, thresholds, self.job.record_steps):
+                rw.writerow(csv_values(result_row(cfg, outcome, chash), self.columns))
+                for s in step_rows(cfg, outcome, chash):
+                    sw.writerow(csv_values(s, self.step_columns))
+        return TrialRows(trial, res.getvalue(), stp.getvalue())
+
+
+class WorkerLost(Exception):
+    """A worker died (killed, out of memory) before finishing its trials."""
+
+
+class Engine(ABC):
+    """Runs the trials of one `TrialJob`.
+
+    Use: ``for rows in engine.run(trials): …`` then ``engine.close()``; after an interrupt (KeyboardInterrupt
+    raised while iterating) `finished` returns the rows done but not yet yielded, and ``close(cancel=True)``
+    stops the rest."""
+
+    @abstractmethod
+    def run(self, trials: Sequence[int]) -> Iterator[TrialRows]:
+        """Run `trials` (indices), yielding each one's rows as it finishes, in any order. Raises `WorkerLost`
+        if a worker dies; the rows yielded until then are final."""
+
+    def finished(self) -> list[TrialRows]:
+        """Rows of trials that finished but were not yielded (read after an interrupt)."""
+        return []
+
+    def close(self, cancel: bool = False) -> None:  # noqa: B027 - engines without workers need nothing
+        """Release the workers; `cancel` stops the trials still running instead of waiting for them."""

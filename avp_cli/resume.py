@@ -1,0 +1,193 @@
+"""Which trials of an interrupted run can be kept: one scan of its results file and of its steps file.
+
+A trial is kept when the results file has exactly one row for each of its (method, threshold) and, with a
+steps file, the steps file has one row per view of each of them. Both files are read by the same loop and
+must belong to this run — same columns, config name and `config_hash` (so a steps file of another run or
+config is refused, never truncated), only rows this run would produce, every cell of the type its column
+holds — or `UserError` says ``cannot resume FILE: line N: …``. A torn last line (no newline: a kill in the
+middle of a write, wherever in the line) is dropped and its trial redone.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from avp_cli.csvfiles import column_diff, is_torn, numbered_lines, read_header, split_fields
+from avp_cli.errors import UserError
+from avp_cli.outputs import sidecar_paths
+from avp_cli.records import result_columns, step_columns
+
+if TYPE_CHECKING:
+    from avp_cli.runner import RunPlan
+
+#: Cell types of the columns of `records.result_columns` and `records.step_columns`; any other column
+#: holds a float. Integer columns map to their smallest allowed value.
+TEXT_COLUMNS = frozenset({"config", "config_hash", "estimator", "strategy", "planner", "true_object", "est_object",
+                          "stopped_by", "detected"})  # fmt: skip
+INT_COLUMNS = {"trial": 0, "views": 1, "step": 1, "viewpoint": 0}
+BOOL_COLUMNS = frozenset({"class_correct"})
+JSON_COLUMNS = {"class_probabilities": "{}", "posterior": "[]"}  # column -> its opening and closing bracket
+_SHOWN = 40  # characters of a bad cell quoted in a message
+
+
+class _BadLine(Exception):
+    """What is wrong with one line (the message after ``line N:``)."""
+
+
+def _show(value: str) -> str:
+    return repr(value if len(value) <= _SHOWN else value[:_SHOWN] + "…")
+
+
+def _parse_int(name: str, low: int) -> Callable[[str], object]:
+    def parse(v: str) -> int:
+        try:
+            n = int(v)
+        except ValueError:
+            n = None
+        if n is None or n < low:
+            raise _BadLine(f"column {name} must be a whole number ≥ {low} (got {_show(v)})")
+        return n
+
+    return parse
+
+
+def _parse_float(name: str) -> Callable[[str], object]:
+    def parse(v: str) -> float:
+        try:
+            return float(v)
+        except ValueError:
+            raise _BadLine(f"column {name} must be a number (got {_show(v)})") from None
+
+    return parse
+
+
+def _parse_bool(name: str) -> Callable[[str], object]:
+    def parse(v: str) -> bool:
+        if v not in ("True", "False"):
+            raise _BadLine(f"column {name} must be True or False (got {_show(v)})")
+        return v == "True"
+
+    return parse
+
+
+def _parse_json(name: str, brackets: str) -> Callable[[str], object]:
+    def parse(v: str) -> str:
+        if not (v.startswith(brackets[0]) and v.endswith(brackets[1])):
+            raise _BadLine(f"column {name} must be JSON in {brackets} (got {_show(v)})")
+        return v
+
+    return parse
+
+
+def _parser(name: str) -> Callable[[str], object]:
+    if name in TEXT_COLUMNS:
+        return str
+    if name in INT_COLUMNS:
+        return _parse_int(name, INT_COLUMNS[name])
+    if name in BOOL_COLUMNS:
+        return _parse_bool(name)
+    if name in JSON_COLUMNS:
+        return _parse_json(name, JSON_COLUMNS[name])
+    if name == "viewpoint_sequence":
+        return _parse_sequence
+    return _parse_float(name)
+
+
+def _parse_sequence(v: str) -> tuple[int, ...]:
+    try:
+        seq = tuple(int(x) for x in v.split("-"))
+    except ValueError:
+        raise _BadLine(f"column viewpoint_sequence must be viewpoint numbers joined by - (got {_show(v)})") from None
+    return seq
+
+
+class _Lines:
+    """Typed values of the lines of a file with header `columns`."""
+
+    def __init__(self, columns: list[str]):
+        self.columns = columns
+        self.parsers = [_parser(c) for c in columns]
+
+    def __call__(self, line: bytes, last: bool) -> dict[str, object]:
+        fields = split_fields(line)
+        if len(fields) != len(self.columns):
+            raise _BadLine(f"it has {len(fields)} fields, expected {len(self.columns)}; the file was not written "
+                           "by `avp run-trials` alone")  # fmt: skip
+        row = {c: p(v) for c, p, v in zip(self.columns, self.parsers, fields, strict=True)}
+        if "posterior" in row and last:  # where a write can be cut: the whole last field must parse
+            try:
+                json.loads(str(row["posterior"]))
+            except ValueError:
+                raise _BadLine("column posterior is not valid JSON") from None
+        if "views" in row and len(row["viewpoint_sequence"]) != row["views"]:  # type: ignore[arg-type]
+            raise _BadLine(f"column views is {row['views']} but viewpoint_sequence has "
+                           f"{len(row['viewpoint_sequence'])} viewpoints")  # type: ignore[arg-type]  # fmt: skip
+        return row
+
+
+@dataclass
+class _Scan:
+    counts: np.ndarray  # (trials, combos) rows seen per trial and (method, threshold)
+    views: np.ndarray  # (trials, combos) the results rows' views (zeros for a steps file)
+
+
+def _scan(plan: RunPlan, path: Path, option: str, what: str, columns: list[str]) -> _Scan:
+    """Read one file of the run (results or steps) and count its rows per (trial, combo)."""
+    index = {c: k for k, c in enumerate(plan.combos)}
+    counts = np.zeros((plan.trials, len(plan.combos)), dtype=np.int64)
+    views = np.zeros_like(counts)
+    header = read_header(path) if path.is_file() else None
+    if header is None:
+        return _Scan(counts, views)
+    again = f"use another {option}, or --force to overwrite it"
+    if header != columns:
+        raise UserError(f"cannot resume {path}: its columns differ from this run's {what} columns "
+                        f"({column_diff(header, columns)}); {again}")  # fmt: skip
+    parse = _Lines(header)
+    name, chash = plan.config.name, plan.config_hash
+    for _, line, number, last in numbered_lines(path):
+        if last and is_torn(line):
+            continue  # cut short by a kill: that trial is redone
+        try:
+            row = parse(line, last)
+        except _BadLine as exc:
+            raise UserError(f"cannot resume {path}: line {number}: {exc}; {again}") from None
+        if row["config"] != name:
+            raise UserError(f"cannot resume {path}: it holds {what} of config {row['config']!r}, this run is of "
+                            f"{name!r}; {again}")  # fmt: skip
+        if row["config_hash"] != chash:
+            raise UserError(f"cannot resume {path}: it was written with another config or likelihood file "
+                            f"(config_hash {row['config_hash']}, this run's {chash}); {again}")  # fmt: skip
+        est, strat, planner, thr, t = (row[c] for c in ("estimator", "strategy", "planner", "stop_angular_std_deg",
+                                                       "trial"))  # fmt: skip
+        k = index.get((est, strat, planner, thr))
+        if k is None or not t < plan.trials:  # type: ignore[operator]
+            example = (f"trial {t} (this run has trials 0..{plan.trials - 1})" if k is not None
+                       else f"{est} {strat}/{planner} at threshold {thr:g}°")  # fmt: skip
+            raise UserError(f"cannot resume {path}: it has {what} rows this run would not produce, e.g. {example}; "
+                            f"resume with the options of the first run (see {sidecar_paths(plan.out)[1].name}) "
+                            f"or {again}")  # fmt: skip
+        counts[t, k] += 1
+        if "views" in row:
+            if counts[t, k] > 1:
+                raise UserError(f"cannot resume {path}: line {number} repeats trial {t} of {est} {strat} at "
+                                f"{thr:g}°; {again}")  # fmt: skip
+            views[t, k] = row["views"]
+    return _Scan(counts, views)
+
+
+def reusable_trials(plan: RunPlan) -> np.ndarray:
+    """(trials,) bool: the trials whose rows the existing files of `plan` hold completely (see the module
+    docstring). Raises `UserError` when a file does not belong to this run."""
+    results = _scan(plan, plan.out, "--out", "results", result_columns(plan.config))
+    done = (results.counts == 1).all(axis=1)
+    if plan.steps_out is not None:
+        steps = _scan(plan, plan.steps_out, "--steps", "steps", step_columns(plan.config))
+        done &= (steps.counts == results.views).all(axis=1)
+    return done

@@ -1,0 +1,102 @@
+"""`avp_cli.engines`: the in-process and process-pool engines yield the same rows, and pool workers do not
+outlive a killed run."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from tiny_run import trained_tiny
+
+from avp_cli.config import load_config
+from avp_cli.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine
+from avp_cli.records import TIMING_COLUMNS, result_columns
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    return trained_tiny(tmp_path_factory)
+
+
+def _job(trained, steps: bool = False) -> TrialJob:
+    cfg_path, lik = trained
+    cfg = load_config(cfg_path)
+    combos = (("gmm", "random", "random", 20.0), ("gmm", "planned", "merged_upper_bound", 20.0),
+              ("gmm", "planned", "merged_upper_bound", 35.0))  # fmt: skip
+    return TrialJob(cfg.model_dump(mode="json"), str(lik), "0" * 16, combos, steps)
+
+
+def _reproducible(text: str, columns: list[str]) -> list[list[str]]:
+    keep = [i for i, c in enumerate(columns) if c not in TIMING_COLUMNS]
+    return [[f[i] for i in keep] for f in (line.split(",") for line in text.splitlines())]
+
+
+def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(trained):
+    job = _job(trained)
+    columns = result_columns(load_config(trained[0]))
+    trials = [4, 0, 3, 1, 2]
+    here = {r.trial: _reproducible(r.results, columns) for r in InProcessEngine(job).run(trials)}
+    pool = ProcessPoolEngine(job, workers=2, window=3)
+    try:
+        got = list(pool.run(trials))
+    finally:
+        pool.close()
+    assert sorted(r.trial for r in got) == sorted(trials)
+    assert {r.trial: _reproducible(r.results, columns) for r in got} == here
+    assert all(len(rows) == len(job.combos) for rows in here.values())
+    assert isinstance(local_engine(job, 1), InProcessEngine)
+
+
+def _children(pid: int) -> dict[int, str]:
+    """{pid: start time} of the live processes whose parent is `pid` (from /proc)."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                out[int(entry.name)] = fields[19]
+    return out
+
+
+def _alive(pid: int, started: str) -> bool:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return fields[19] == started and fields[0] != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_pool_workers_exit_when_the_run_is_killed(trained, tmp_path):
+    """`kill -9` of a real `avp run-trials --workers 2`: its workers are gone within seconds (no orphans)."""
+    cfg_path, lik = trained
+    avp = Path(sys.executable).with_name("avp")
+    out = tmp_path / "killed.csv"
+    proc = subprocess.Popen([str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--trials", "100000",
+                             "--workers", "2", "--no-progress", "--out", str(out)],
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 60
+    workers: dict[int, str] = {}
+    while time.monotonic() < deadline and len(workers) < 2:
+        workers = _children(proc.pid)
+        time.sleep(0.05)
+    assert len(workers) >= 2, "the workers did not start"
+    while time.monotonic() < deadline and (not out.exists() or out.read_text().count("\n") < 10):
+        time.sleep(0.05)  # trials are running in the workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(p, s) for p, s in workers.items()):
+        time.sleep(0.05)
+    orphans = [p for p, s in workers.items() if _alive(p, s)]
+    for p in orphans:  # do not leave them running if the test fails
+        os.kill(p, signal.SIGKILL)
+    assert orphans == []

@@ -1,0 +1,378 @@
+"""The output policy, the lock and atomic writes (`avp_cli.outputs`), through the real commands.
+
+Every refusal is checked for its exit code (2), its exact message and that no file changed (sha256 of every
+file before and after)."""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from tiny_run import digest, listing, rows, trained_tiny, tree_digests, without_timing
+from typer.testing import CliRunner
+
+from avp_cli import outputs
+from avp_cli.cli import app
+from avp_cli.config import load_config
+from avp_cli.errors import UserError
+from avp_cli.likelihood import LikelihoodTable
+from avp_cli.outputs import Output, OutputLock, atomic_output, check_outputs, lock_path, sidecar_paths
+from avp_cli.runner import run_trials
+
+cli = CliRunner()
+ENOSPC = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    return trained_tiny(tmp_path_factory)
+
+
+@pytest.fixture
+def work(tmp_path, trained, monkeypatch):
+    """tiny.yaml and data/likelihoods/tiny.npz (the default paths) in the working directory."""
+    cfg_path, lik = trained
+    shutil.copy(cfg_path, tmp_path / "tiny.yaml")
+    (tmp_path / "data" / "likelihoods").mkdir(parents=True)
+    shutil.copy(lik, tmp_path / "data" / "likelihoods" / "tiny.npz")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def run(*args: str):
+    return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2", *args])
+
+
+def refused(work: Path, args: list[str], message: str) -> None:
+    """`args` exit 2 with `error: message` and leave every file under `work` as it was."""
+    before = tree_digests(work)
+    res = cli.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    assert res.stderr == f"error: {message}\n"
+    assert tree_digests(work) == before
+
+
+RUN = ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2"]
+LIK = "data/likelihoods/tiny.npz"
+INPUT = "an input of this command; give another file name"
+
+
+# ------------------------------------------------------------------------------------------ inputs, links
+
+
+@pytest.mark.parametrize(
+    "make, args, message",
+    [
+        (None, ["--likelihoods", LIK, "--out", LIK, "--force"],
+         f"--out {LIK} is the likelihood file {LIK}, {INPUT}"),
+        (None, ["--out", "tiny.yaml", "--force"], f"--out tiny.yaml is the config tiny.yaml, {INPUT}"),
+        (None, ["--steps", LIK, "--force"], f"--steps {LIK} is the likelihood file {LIK}, {INPUT}"),
+        (lambda w: (w / "link.csv").symlink_to(w / LIK), ["--out", "link.csv", "--force"],
+         f"--out link.csv is the likelihood file {LIK}, {INPUT}"),
+        (lambda w: os.link(w / "tiny.yaml", w / "hard.csv"), ["--out", "hard.csv", "--force"],
+         f"--out hard.csv is the config tiny.yaml, {INPUT}"),
+        (None, ["--steps", "results/tiny.csv.provenance.json"],
+         "--steps results/tiny.csv.provenance.json is the run's provenance record; give another file name"),
+    ],
+    ids=["out=likelihoods", "out=config", "steps=likelihoods", "symlink", "hard link", "steps=sidecar"],
+)  # fmt: skip
+def test_run_trials_never_writes_an_input_or_another_output(work, make, args, message):
+    if make is not None:
+        make(work)
+    refused(work, [*RUN, *args], message)
+
+
+def _device(tmp: Path) -> Path:
+    """A character device that may safely be targeted: a /dev/null twin in `tmp` as root (who could replace
+    a node), else /dev/null itself (whose directory others cannot write)."""
+    if os.geteuid() != 0:
+        return Path("/dev/null")
+    node = tmp / "null"
+    try:
+        os.mknod(node, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    except PermissionError:
+        pytest.skip("no permission to create a device node")
+    return node
+
+
+@pytest.mark.parametrize("kind", ["device", "fifo", "symlink to fifo", "dangling symlink"])
+def test_run_trials_refuses_special_files_and_keeps_them(work, kind):
+    if kind == "device":
+        target = _device(work)
+        path, what = str(target), "a character device"
+    else:
+        os.mkfifo(work / "fifo")
+        path, what = "fifo", "a FIFO"
+        if kind != "fifo":
+            (work / "link").symlink_to(work / ("fifo" if kind == "symlink to fifo" else "missing"))
+            path = "link"
+    message = f"--out {path} is {what}, not a regular file; give a CSV file name"
+    if kind == "dangling symlink":
+        message = f"--out link is a symbolic link to {work / 'missing'}, which does not exist; give a file name"
+    modes = {p: os.lstat(p).st_mode for p in (path, "fifo") if os.path.lexists(p)}
+    refused(work, [*RUN, "--out", path, "--force"], message)
+    assert {p: os.lstat(p).st_mode for p in modes} == modes  # still the same kind of file
+
+
+def test_policy_refuses_dev_null():
+    with pytest.raises(UserError, match="^--out /dev/null is a character device, not a regular file; give a file"):
+        check_outputs([Output(Path("/dev/null"), "the results file", "--out", replace=True)])
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+# ------------------------------------------------------------------------------------------ files beside results
+
+
+def test_sidecars_never_replace_an_unrelated_file(work):
+    (work / "results").mkdir()
+    (work / "results" / "tiny.csv.config.yaml").write_text("my notes\n")
+    refused(work, RUN, "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
+                       "overwrite it, or give another --out")  # fmt: skip
+
+
+def test_outputs_of_one_stem_have_their_own_sidecars(work):
+    """Sidecars are named after the whole file name: r.csv and r.txt in one directory do not share them, and a
+    config named r.config.yaml (the stem-named sidecar of r.csv) is not touched."""
+    shutil.copy(work / "tiny.yaml", work / "r.config.yaml")
+    config = digest(work / "r.config.yaml")
+    base = ["run-trials", "r.config.yaml", "--likelihoods", LIK, "--no-progress", "--workers", "1", "--trials", "2"]
+    for out in ("r.csv", "r.txt"):
+        res = cli.invoke(app, [*base, "--out", out])
+        assert res.exit_code == 0, res.output
+    assert digest(work / "r.config.yaml") == config
+    import json
+
+    for out in ("r.csv", "r.txt"):
+        cfg_yaml, prov = sidecar_paths(work / out)
+        assert cfg_yaml.is_file() and json.loads(prov.read_text())["results"] == out
+    assert {"r.csv.config.yaml", "r.txt.config.yaml", "r.csv.provenance.json", "r.txt.provenance.json"} <= listing(
+        work
+    )
+
+
+# ------------------------------------------------------------------------------------------ writability
+
+
+@pytest.mark.parametrize(
+    "out, message",
+    [
+        ("tiny.yaml/r.csv", "--out tiny.yaml/r.csv: tiny.yaml is not a directory"),
+        ("x" * 300 + ".csv", f"--out {'x' * 300}.csv: the name {'x' * 40}… is too long (304 bytes; this file system "
+                             "allows 255)"),
+        ("y" * 245 + ".csv", f"the run's resolved config {'y' * 245}.csv.config.yaml: the name {'y' * 40}… is too "
+                             "long (261 bytes; this file system allows 255)"),
+    ],
+    ids=["parent is a file", "name too long", "sidecar name too long"],
+)  # fmt: skip
+def test_unwritable_outputs_are_refused_before_any_trial(work, out, message):
+    refused(work, [*RUN, "--out", out], message)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_a_read_only_directory_is_refused(work):
+    (work / "ro").mkdir()
+    os.chmod(work / "ro", 0o555)
+    try:
+        refused(work, [*RUN, "--out", "ro/r.csv"], "--out ro/r.csv: cannot create files in ro (permission denied)")
+    finally:
+        os.chmod(work / "ro", 0o755)
+
+
+def test_too_little_free_space_is_refused_before_any_trial(work, monkeypatch):
+    real = shutil.disk_usage
+    monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=5000))
+    refused(work, RUN, f"--out results/tiny.csv: only 5 KB free on the file system of {work}; writing needs at "
+                       "least 1 MB")  # fmt: skip
+
+
+def test_outputs_get_the_umask_permissions(work):
+    old = os.umask(0o027)
+    try:
+        res = run("--steps", "results/steps.csv")
+        assert res.exit_code == 0, res.output
+        written = ["tiny.csv", "steps.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"]
+        assert {n: stat.S_IMODE(os.stat(work / "results" / n).st_mode) for n in written} == dict.fromkeys(
+            written, 0o640
+        )
+        os.chmod(work / "results" / "tiny.csv", 0o604)  # a replaced file keeps its own permissions
+        assert run("--force").exit_code == 0
+        assert stat.S_IMODE(os.stat(work / "results" / "tiny.csv").st_mode) == 0o604
+    finally:
+        os.umask(old)
+
+
+def test_atomic_output_leaves_the_file_or_nothing(tmp_path):
+    path = tmp_path / "f.txt"
+    path.write_text("old\n")
+    with pytest.raises(RuntimeError), atomic_output(path, "w") as f:
+        f.write("new\n")
+        raise RuntimeError
+    assert path.read_text() == "old\n" and listing(tmp_path) == {"f.txt"}
+    link = tmp_path / "link.txt"
+    link.symlink_to(path)
+    outputs.write_atomic(link, "new\n")  # through the link: the target is replaced, the link stays a link
+    assert link.is_symlink() and path.read_text() == "new\n" and listing(tmp_path) == {"f.txt", "link.txt"}
+
+
+# ------------------------------------------------------------------------------------------ train-likelihoods
+
+
+@pytest.fixture
+def train_work(work, monkeypatch):
+    """`work` where training is replaced by loading the trained file (the policy is what is tested)."""
+    from avp_cli import training
+
+    table = LikelihoodTable.load(work / LIK)
+    calls = []
+    monkeypatch.setattr(training, "train_likelihoods", lambda cfg, progress=False: calls.append(1) or table)
+    return work, calls
+
+
+@pytest.mark.parametrize("extra", [[], ["--force"], ["--if-needed"]])
+def test_train_never_writes_its_config(train_work, extra):
+    work, calls = train_work
+    refused(work, ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
+            f"--out tiny.yaml is the config tiny.yaml, {INPUT}")  # fmt: skip
+    assert calls == []
+
+
+def test_train_refuses_an_existing_out_without_force(train_work):
+    work, calls = train_work
+    (work / "old.npz").write_bytes(b"an older file\n")
+    refused(work, ["train-likelihoods", "tiny.yaml", "--out", "old.npz"],
+            "old.npz already exists; add --force to overwrite it, or --if-needed to keep it when it is up to date")
+    res = cli.invoke(app, ["train-likelihoods", "tiny.yaml", "--out", "old.npz", "--force"])
+    assert res.exit_code == 0, res.output
+    assert LikelihoodTable.load(work / "old.npz").metadata == LikelihoodTable.load(work / LIK).metadata
+    assert calls == [1]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--out", "tiny.yaml/x.npz"], "--out tiny.yaml/x.npz: tiny.yaml is not a directory"),
+        (["--out", "data"], "--out data is a directory; give a .npz file name"),
+        (["--out", "x.npz", "--plot", "tiny.yaml"], "--plot tiny.yaml is a file; give a directory (it is created "
+                                                    "if missing)"),
+        (["--out", "x.npz", "--plot", "tiny.yaml/plots"], "--plot tiny.yaml/plots: tiny.yaml is not a directory"),
+    ],
+)  # fmt: skip
+def test_train_checks_its_outputs_before_training(train_work, args, message):
+    work, calls = train_work
+    refused(work, ["train-likelihoods", "tiny.yaml", *args], message)
+    assert calls == []
+
+
+def test_train_disk_full_on_save_keeps_the_old_file(train_work, monkeypatch):
+    work, _ = train_work
+    before = digest(work / LIK)
+
+    def full(self, path):
+        raise ENOSPC
+
+    monkeypatch.setattr(LikelihoodTable, "save", full)
+    res = cli.invoke(app, ["train-likelihoods", "tiny.yaml", "--force"])
+    assert res.exit_code == 2
+    assert res.stderr.startswith(f"error: cannot write {LIK}: No space left on device; the ")
+    assert res.stderr.endswith(" s of training were not saved and the existing file is unchanged\n")
+    assert digest(work / LIK) == before and not (work / "data" / "likelihoods" / ".tiny.npz.lock").exists()
+
+
+# ------------------------------------------------------------------------------------------ report --out
+
+
+def test_report_out_never_writes_its_inputs(work):
+    assert run().exit_code == 0
+    (work / "rep").mkdir()
+    shutil.copy(work / "results" / "tiny.csv", work / "rep" / "table1.csv")
+    refused(work, ["report", "rep/table1.csv", "--out", "rep"],
+            f"the file written into --out rep/table1.csv is a results file rep/table1.csv, {INPUT}")  # fmt: skip
+    refused(work, ["report", "results/tiny.csv", "--out", "tiny.yaml"],
+            "--out tiny.yaml is a file; give a directory (it is created if missing)")  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------ the lock
+
+
+def _in_use(path: str, pid: int, option: str = "--out") -> str:
+    return f"{path} is in use by another avp run (PID {pid}); wait for it to finish, or give another {option}"
+
+
+@pytest.mark.parametrize("extra", [[], ["--force"], ["--resume"]])
+def test_a_locked_output_is_refused_naming_the_holder(work, extra):
+    (work / "results").mkdir()
+    with OutputLock([(Path("results/tiny.csv"), "--out")]):
+        assert lock_path(Path("results/tiny.csv")).read_text() == f"{os.getpid()}\n"
+        refused(work, [*RUN, *extra], _in_use("results/tiny.csv", os.getpid()))
+    assert listing(work / "results") == set()  # the lock file goes with its lock
+    with OutputLock([(Path("s.csv"), "--steps")]):
+        refused(work, [*RUN, "--steps", "s.csv"], _in_use("s.csv", os.getpid(), "--steps"))
+
+
+def test_a_stale_lock_does_not_block(work):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (work / "results").mkdir()
+    (work / "results" / ".tiny.csv.lock").write_text(f"{dead.pid}\n")  # left by a killed run
+    res = run()
+    assert res.exit_code == 0, res.output
+    assert listing(work / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}
+
+
+def test_an_unrelated_file_named_like_the_lock_is_kept(work):
+    (work / "results").mkdir()
+    (work / "results" / ".tiny.csv.lock").write_text("my notes\n")
+    refused(work, RUN, f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or give "
+                       "another --out")  # fmt: skip
+
+
+def test_outputs_are_checked_again_under_the_lock(work):
+    """A file created between `prepare` and `execute` (by a run that has finished since) is not replaced."""
+    from avp_cli import runner
+
+    plan = runner.prepare(load_config("tiny.yaml"), Path(LIK), trials=2, workers=1)
+    (work / "results").mkdir()
+    (work / "results" / "tiny.csv").write_text("another run's rows\n")
+    with pytest.raises(UserError, match="already exists; add --resume to finish that run or --force"):
+        runner.execute(plan)
+    assert (work / "results" / "tiny.csv").read_text() == "another run's rows\n"
+
+
+def test_a_second_run_on_the_same_out_is_refused_at_once(trained, tmp_path):
+    """Two real `avp run-trials` processes on one --out: the second (with --force, or --resume) is refused
+    while the first runs, naming its PID; the first then completes with all its rows."""
+    cfg_path, lik = trained
+    avp = Path(sys.executable).with_name("avp")
+    out = tmp_path / "r.csv"
+    base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--workers", "1", "--no-progress",
+            "--trials", "30", "--out", str(out)]  # fmt: skip
+    first = subprocess.Popen(base, stderr=subprocess.PIPE, text=True)
+    lock = lock_path(out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (lock.exists() and lock.read_text() == f"{first.pid}\n"):
+        time.sleep(0.002)
+    first.send_signal(signal.SIGSTOP)  # hold it inside its run while the second ones start
+    try:
+        assert lock.exists(), "the first run finished before it could be held"
+        seconds = [subprocess.Popen([*base, extra], stderr=subprocess.PIPE, text=True)
+                   for extra in ("--force", "--resume")]  # fmt: skip
+        for second in seconds:
+            _, err = second.communicate(timeout=60)
+            assert second.returncode == 2
+            assert err == f"error: {_in_use(str(out), first.pid)}\n"
+    finally:
+        first.send_signal(signal.SIGCONT)
+    _, err = first.communicate(timeout=60)
+    assert first.returncode == 0, err
+    ref = tmp_path / "ref.csv"
+    run_trials(load_config(cfg_path), lik, trials=30, workers=1, out=ref)
+    assert len(rows(out)) == 30 * 4 and without_timing(out) == without_timing(ref)
+    assert not lock.exists()
