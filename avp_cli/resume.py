@@ -24,7 +24,7 @@ from avp_cli.outputs import sidecar_paths
 from avp_cli.records import result_columns, step_columns
 
 if TYPE_CHECKING:
-    from avp_cli.runner import RunPlan
+    from avp_cli.run_plan import RunPlan
 
 #: Cell types of the columns of `records.result_columns` and `records.step_columns`; any other column
 #: holds a float. Integer columns map to their smallest allowed value.
@@ -182,12 +182,19 @@ def _scan(plan: RunPlan, path: Path, option: str, what: str, columns: list[str])
     return _Scan(counts, views)
 
 
+def _scan_file(plan: RunPlan, path: Path, option: str, what: str, columns: list[str]) -> _Scan:
+    try:
+        return _scan(plan, path, option, what, columns)
+    except OSError as exc:
+        raise UserError(f"cannot resume {path}: cannot read it ({exc.strerror or exc})") from None
+
+
 def reusable_trials(plan: RunPlan) -> np.ndarray:
     """(trials,) bool: the trials whose rows the existing files of `plan` hold completely (see the module
     docstring). Raises `UserError` when a file does not belong to this run."""
-    results = _scan(plan, plan.out, "--out", "results", result_columns(plan.config))
+    results = _scan_file(plan, plan.out, "--out", "results", result_columns(plan.config))
     done = (results.counts == 1).all(axis=1)
     if plan.steps_out is not None:
-        steps = _scan(plan, plan.steps_out, "--steps", "steps", step_columns(plan.config))
+        steps = _scan_file(plan, plan.steps_out, "--steps", "steps", step_columns(plan.config))
         done &= (steps.counts == results.views).all(axis=1)
     return done

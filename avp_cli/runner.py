@@ -3,9 +3,7 @@
     plan = prepare(load_config("configs/octagon.yaml"), Path("data/likelihoods/octagon.npz"), workers=2)
     summary = execute(plan, progress=True)          # or run_trials(...) for both steps
 
-* `prepare` validates everything and writes nothing: the options (with upper bounds), the outputs (the
-  policy of `avp_cli.outputs`: no input, directory, device or unrelated existing file is ever replaced;
-  writable, with room), the likelihood file and, with ``resume``, the existing files (`avp_cli.resume`).
+* `prepare` (`avp_cli.run_plan`) validates everything and writes nothing.
 * `execute` holds an exclusive lock on the results and steps files for its lifetime (a second run on them
   is refused at once, naming the holder's PID), re-checks the outputs under it, then runs the trials on an
   engine (`avp_cli.engines`: one trial index is one work unit, every method × threshold of it).
@@ -24,16 +22,13 @@
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import hashlib
 import json
-import os
 import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,104 +38,20 @@ from avp_cli.config import Config
 from avp_cli.csvfiles import csv_line, keep_rows, sort_csv
 from avp_cli.engines import TrialJob, TrialRows, WorkerLost, local_engine
 from avp_cli.engines.local import one_blas_thread
-from avp_cli.errors import UserError
-from avp_cli.likelihood import load_trained
-from avp_cli.outputs import Input, Output, OutputLock, check_outputs, check_unlocked, sidecar_paths, write_atomic
-from avp_cli.provenance import file_sha256, source_sha256
+from avp_cli.outputs import OutputLock, check_outputs, sidecar_paths, write_atomic
+from avp_cli.provenance import file_sha256
 from avp_cli.records import RESULT_SORT, STEP_SORT, result_columns, step_columns
-from avp_cli.resume import reusable_trials
-from avp_cli.trials import ESTIMATORS, Method
-from avp_cli.trials import methods as trial_methods
-
-#: Config keys that only select which rows a run produces; they are left out of `config_hash`, so a
-#: resumed run may add trials, strategies, thresholds or estimators to a file.
-ROW_SELECTING_KEYS = (
-    ("trials", "count"),
-    ("trials", "strategies"),
-    ("trials", "stop", "angular_std_deg"),
-    ("estimator", "kind"),
-    ("planner", "criterion"),
+from avp_cli.run_plan import (
+    HASH_CHARS,
+    RunPlan,
+    effective_config,
+    max_workers,
+    prepare,
+    run_hash,
+    run_inputs,
+    run_outputs,
+    with_resume_state,
 )
-HASH_CHARS = 16  # hex digits of the run hash stored in every row (the provenance has all 64)
-MAX_TRIALS = 1_000_000  # a results file of ~1.4 GB per method × threshold pair
-WORKERS_PER_CORE = 4  # the most worker processes per core (each holds a trial setup)
-RESULT_ROW_BYTES, STEP_ROW_BYTES = 200, 300  # lower bounds of a row's size, for the free-space check
-
-
-def max_workers() -> int:
-    return WORKERS_PER_CORE * (os.cpu_count() or 1)
-
-
-# ------------------------------------------------------------------------------------------ hashes, config
-
-
-def run_hash(cfg: Config, likelihood_sha256: str) -> str:
-    """sha256 hex of the resolved config without `ROW_SELECTING_KEYS`, plus the likelihood file's sha256.
-
-    Two runs with the same hash produce the same row for the same (trial, method, threshold)."""
-    d = cfg.model_dump(mode="json")
-    for *parents, key in ROW_SELECTING_KEYS:
-        node = d
-        for p in parents:
-            node = node[p]
-        node.pop(key, None)
-    text = json.dumps(d, sort_keys=True, separators=(",", ":")) + "\n" + likelihood_sha256
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def effective_config(
-    cfg: Config, trials: int, strategies: Sequence[str], thresholds: Sequence[float], estimators: Sequence[str],
-    planners: Sequence[str],
-) -> Config:
-    """The config as run: the command-line selections written into `trials.*`, `estimator.kind` and
-    `planner.criterion` (the first of several; the rows carry each)."""
-    d = cfg.model_dump(mode="json")
-    d["trials"]["count"] = int(trials)
-    d["trials"]["strategies"] = list(strategies)
-    d["trials"]["stop"]["angular_std_deg"] = [float(t) for t in thresholds]
-    d["estimator"]["kind"] = estimators[0]
-    d["planner"]["criterion"] = planners[0]
-    return Config.model_validate(d)
-
-
-# ------------------------------------------------------------------------------------------ the plan
-
-
-@dataclass(frozen=True)
-class RunPlan:
-    """A validated run: everything `execute` needs; building it writes nothing."""
-
-    config: Config  # the effective config (`effective_config`)
-    config_path: str  # for messages and provenance
-    likelihoods: Path
-    likelihood_sha256: str
-    run_hash: str  # full sha256; rows carry its first HASH_CHARS digits
-    methods: tuple[Method, ...]  # (estimator, strategy, planner); random has planner "random"
-    thresholds: tuple[float, ...]
-    trials: int
-    workers: int
-    out: Path
-    steps_out: Path | None
-    resume: bool
-    force: bool
-    reuse: np.ndarray = field(repr=False)  # (trials,) bool: trials whose rows are kept from the files
-    previous_provenance: list = field(default_factory=list, repr=False)
-    notes: tuple[str, ...] = ()  # warnings for the user (e.g. kept rows from other code)
-
-    @property
-    def config_hash(self) -> str:
-        return self.run_hash[:HASH_CHARS]
-
-    @property
-    def combos(self) -> list[tuple[str, str, str, float]]:
-        """(estimator, strategy, planner, threshold) of every row of one trial, in run order."""
-        return [(m.estimator, m.strategy, m.planner, t) for m in self.methods for t in self.thresholds]
-
-    @property
-    def locked(self) -> list[tuple[Path | None, str]]:
-        """The files the run's lock covers (with their options): the results file (and so the files beside
-        it) and the steps file."""
-        return [(self.out, "--out"), (self.steps_out, "--steps")]
 
 
 @dataclass(frozen=True)
@@ -178,140 +89,6 @@ class WriteFailed(Exception):
     def __init__(self, summary: RunSummary, path: Path, cause: OSError):
         super().__init__(f"cannot write {path}: {cause.strerror or cause}")
         self.summary, self.path, self.cause = summary, path, cause
-
-
-def _dedupe(values):
-    return list(dict.fromkeys(values))
-
-
-def prepare(
-    cfg: Config,
-    likelihoods: Path,
-    *,
-    config_path: str | Path = "CONFIG",
-    trials: int | None = None,
-    strategies: Sequence[str] | None = None,
-    thresholds: Sequence[float] | None = None,
-    estimators: Sequence[str] | None = None,
-    planners: Sequence[str] | None = None,
-    workers: int | None = None,
-    out: Path | None = None,
-    steps_out: Path | None = None,
-    resume: bool = False,
-    force: bool = False,
-) -> RunPlan:
-    """Validate a run (options, outputs, likelihood file, existing files) without writing anything.
-
-    Raises `UserError` with one message saying what to do."""
-    from avp_cli.planning import STRATEGIES
-
-    config_path = str(config_path)
-    if resume and force:
-        raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
-    source = "--trials" if trials is not None else f"{config_path}: trials.count"
-    trials = cfg.trials.count if trials is None else trials
-    if trials < 1:
-        raise UserError(f"{source} must be at least 1 (got {trials})")
-    if trials > MAX_TRIALS:
-        raise UserError(f"{source} must be at most {MAX_TRIALS} (got {trials}); split a larger study into runs")
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if workers < 1:
-        raise UserError(f"--workers must be at least 1 (got {workers})")
-    if workers > max_workers():
-        raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this machine "
-                        f"has {os.cpu_count() or 1}; got {workers})")  # fmt: skip
-    strategies = _dedupe(cfg.trials.strategies if not strategies else strategies)
-    unknown = [s for s in strategies if s not in STRATEGIES]
-    if unknown:
-        raise UserError(f"unknown strategy {unknown[0]!r} (known: {', '.join(STRATEGIES)})")
-    thresholds = _dedupe(float(t) for t in (cfg.trials.stop.angular_std_deg if not thresholds else thresholds))
-    bad = [t for t in thresholds if not (np.isfinite(t) and t > 0)]
-    if bad:
-        raise UserError(f"--threshold must be a positive angle in degrees (got {bad[0]:g})")
-    estimators = _dedupe([cfg.estimator.kind] if not estimators else estimators)
-    unknown = [e for e in estimators if e not in ESTIMATORS]
-    if unknown:
-        raise UserError(f"unknown estimator {unknown[0]!r} (known: {', '.join(ESTIMATORS)})")
-    planners = _dedupe([cfg.planner.criterion] if not planners else planners)
-    try:
-        methods = trial_methods(estimators, strategies, planners)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
-
-    plan = RunPlan(
-        config=effective_config(cfg, trials, strategies, thresholds, estimators, planners),
-        config_path=config_path,
-        likelihoods=Path(likelihoods),
-        likelihood_sha256="",
-        run_hash="",
-        methods=tuple(methods),
-        thresholds=tuple(thresholds),
-        trials=trials,
-        workers=workers,
-        out=Path("results") / f"{cfg.name}.csv" if out is None else Path(out),
-        steps_out=None if steps_out is None else Path(steps_out),
-        resume=resume,
-        force=force,
-        reuse=np.zeros(trials, dtype=bool),
-    )
-    check_unlocked(plan.locked)
-    check_outputs(_outputs(plan), _inputs(plan))
-    load_trained(cfg, config_path, plan.likelihoods)  # refuses a missing or stale file
-    sha = file_sha256(plan.likelihoods)
-    plan = dataclasses.replace(plan, likelihood_sha256=sha, run_hash=run_hash(plan.config, sha))
-    return _with_resume_state(plan) if resume else plan
-
-
-def _inputs(plan: RunPlan) -> list[Input]:
-    ins = [Input(plan.likelihoods, "the likelihood file")]
-    if os.path.lexists(plan.config_path):
-        ins.append(Input(Path(plan.config_path), "the config"))
-    return ins
-
-
-def _outputs(plan: RunPlan) -> list[Output]:
-    """Every file the run writes (the lock files aside), with what it may replace and the room it needs."""
-    replace = plan.resume or plan.force
-    rows = int((~plan.reuse).sum()) * len(plan.combos)
-    hint = "add --resume to finish that run or --force to overwrite it"
-    config_yaml, prov = sidecar_paths(plan.out)
-    beside = "add --force to overwrite it, or give another --out"
-    outs = [Output(plan.out, "the results file", "--out", replace, hint, "CSV file", 2 * rows * RESULT_ROW_BYTES)]
-    if plan.steps_out is not None:
-        outs.append(Output(plan.steps_out, "the steps file", "--steps", replace, hint, "CSV file",
-                           2 * rows * STEP_ROW_BYTES))  # fmt: skip
-    outs += [Output(config_yaml, "the run's resolved config", None, replace, beside),
-             Output(prov, "the run's provenance record", None, replace, beside)]  # fmt: skip
-    return outs
-
-
-def _with_resume_state(plan: RunPlan) -> RunPlan:
-    """`plan` with the trials its existing files hold complete, their earlier provenance and notes."""
-    reuse = reusable_trials(plan)
-    prev = _previous_provenance(plan.out) if reuse.any() else []
-    notes = ()
-    if prev and prev[-1].get("source_sha256") not in (None, source_sha256()):
-        notes = (
-            f"the avp source code changed since {plan.out} was started; the {int(reuse.sum())} kept trials "
-            "come from the older code (use --force to redo them)",
-        )
-    return dataclasses.replace(plan, reuse=reuse, previous_provenance=prev, notes=notes)
-
-
-def _previous_provenance(out: Path) -> list:
-    """The provenance records of earlier runs into `out` (that of files named `<stem>.provenance.json`
-    by older versions too, when it names `out`)."""
-    legacy = out.with_name(f"{out.stem}.provenance.json")
-    for path in (sidecar_paths(out)[1], legacy):
-        try:
-            prov = json.loads(path.read_text())
-        except (OSError, ValueError):
-            continue
-        if not isinstance(prov, dict) or (path == legacy and prov.get("results") != str(out)):
-            continue
-        earlier = prov.pop("previous_runs", [])
-        return [*earlier, prov] if isinstance(earlier, list) else [prov]
-    return []
 
 
 # ------------------------------------------------------------------------------------------ execute
@@ -526,9 +303,9 @@ def execute(plan: RunPlan, progress: bool = False) -> RunSummary:
     worker is killed and `WriteFailed` if a write fails — each after the finished rows are safely in the
     files (resume to finish)."""
     with OutputLock(plan.locked):
-        check_outputs(_outputs(plan), _inputs(plan))  # again, under the lock: another run may have finished
+        check_outputs(run_outputs(plan), run_inputs(plan))  # again, under the lock: another run may have finished
         if plan.resume:
-            plan = _with_resume_state(plan)
+            plan = with_resume_state(plan)
         return _Run(plan, progress).run()
 
 
@@ -538,13 +315,16 @@ def run_trials(cfg: Config, likelihoods: Path, *, progress: bool = False, **opti
 
 
 __all__ = [
+    "HASH_CHARS",
     "Interrupted",
     "RunPlan",
     "RunSummary",
     "WorkerDied",
     "WriteFailed",
+    "effective_config",
     "execute",
     "file_sha256",
+    "max_workers",
     "prepare",
     "run_hash",
     "run_trials",

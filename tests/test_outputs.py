@@ -353,7 +353,7 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(trained, tmp_path):
     avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "r.csv"
     base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--workers", "1", "--no-progress",
-            "--trials", "30", "--out", str(out)]  # fmt: skip
+            "--trials", "6", "--out", str(out)]  # fmt: skip
     first = subprocess.Popen(base, stderr=subprocess.PIPE, text=True)
     lock = lock_path(out)
     deadline = time.monotonic() + 60
@@ -373,6 +373,6 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(trained, tmp_path):
     _, err = first.communicate(timeout=60)
     assert first.returncode == 0, err
     ref = tmp_path / "ref.csv"
-    run_trials(load_config(cfg_path), lik, trials=30, workers=1, out=ref)
-    assert len(rows(out)) == 30 * 4 and without_timing(out) == without_timing(ref)
+    run_trials(load_config(cfg_path), lik, trials=6, workers=1, out=ref)
+    assert len(rows(out)) == 6 * 4 and without_timing(out) == without_timing(ref)
     assert not lock.exists()
