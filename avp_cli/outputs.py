@@ -68,8 +68,8 @@ class Input:
 def sidecar_paths(out: Path) -> tuple[Path, Path]:
     """(`<name>.config.yaml`, `<name>.provenance.json`) beside a results file.
 
-    Named after the full file name, not the stem: `a.csv` and `a.tsv` in one directory have their own, and
-    neither can be a config named `a.config.yaml`."""
+    Named after the full file name, not the stem: `a.csv` and `a.tsv` in one directory have their own, and a
+    config named `a.config.yaml` is never taken for the resolved config of `a.csv`."""
     out = Path(out)
     return out.with_name(f"{out.name}.config.yaml"), out.with_name(f"{out.name}.provenance.json")
 
@@ -133,7 +133,6 @@ def _check_kind(o: Output) -> None:
     except OSError as exc:
         if exc.errno == errno.ENAMETOOLONG:
             return  # reported by _check_writable, with the limit
-
         raise UserError(f"{o.label}: cannot access it ({exc.strerror})") from None
     if stat.S_ISDIR(st.st_mode):
         raise UserError(f"{o.label} is a directory; give a {o.kind} name")

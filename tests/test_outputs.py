@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
-from tiny_run import digest, listing, rows, trained_tiny, tree_digests, without_timing
+from tiny_run import digest, listing, rows, tiny_work, trained_tiny, tree_digests, without_timing
 from typer.testing import CliRunner
 
 from avp_cli import outputs
@@ -38,13 +38,7 @@ def trained(tmp_path_factory):
 
 @pytest.fixture
 def work(tmp_path, trained, monkeypatch):
-    """tiny.yaml and data/likelihoods/tiny.npz (the default paths) in the working directory."""
-    cfg_path, lik = trained
-    shutil.copy(cfg_path, tmp_path / "tiny.yaml")
-    (tmp_path / "data" / "likelihoods").mkdir(parents=True)
-    shutil.copy(lik, tmp_path / "data" / "likelihoods" / "tiny.npz")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
+    return tiny_work(tmp_path, trained, monkeypatch)
 
 
 def run(*args: str):

@@ -20,7 +20,16 @@ from pathlib import Path
 
 import pytest
 import yaml
-from tiny_run import digest, listing, rows, tiny_config_dict, trained_tiny, tree_digests, without_timing
+from tiny_run import (
+    digest,
+    listing,
+    rows,
+    tiny_config_dict,
+    tiny_work,
+    trained_tiny,
+    tree_digests,
+    without_timing,
+)
 from typer.testing import CliRunner
 
 from avp_cli import runner as rn
@@ -43,12 +52,7 @@ def trained(tmp_path_factory):
 @pytest.fixture
 def work(tmp_path, trained, monkeypatch):
     """A working directory with tiny.yaml and data/likelihoods/tiny.npz (the default paths)."""
-    cfg_path, lik = trained
-    shutil.copy(cfg_path, tmp_path / "tiny.yaml")
-    (tmp_path / "data" / "likelihoods").mkdir(parents=True)
-    shutil.copy(lik, tmp_path / "data" / "likelihoods" / "tiny.npz")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
+    return tiny_work(tmp_path, trained, monkeypatch)
 
 
 def run(*args: str):
@@ -557,41 +561,36 @@ RESUME = ("finish with: avp run-trials tiny.yaml --trials 6 --strategy random --
           "--planner merged_upper_bound --threshold 17.5 --threshold 27.5 --out results/tiny.csv --resume")  # fmt: skip
 
 
-def test_a_full_disk_during_the_trials_keeps_the_finished_ones(reference, work, monkeypatch):
-    real = rn._open_append
-    monkeypatch.setattr(rn, "_open_append", lambda path: _FillsUp(real(path), fail_at=4))
+def _sort_on_a_full_disk(path, keys):
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+@pytest.mark.parametrize(
+    "name, failing, finished",
+    [
+        ("_open_append", lambda real: lambda path: _FillsUp(real(path), fail_at=4), 3),
+        ("sort_csv", lambda real: _sort_on_a_full_disk, 6),
+    ],
+    ids=["during the trials", "while sorting"],
+)
+def test_a_full_disk_keeps_the_finished_trials(reference, work, monkeypatch, name, failing, finished):
+    """A write that fails after the checks (disk full): exit 2, a message naming the file and the command that
+    finishes the run; the finished trials are in the file, and that command completes it."""
+    real = getattr(rn, name)
+    monkeypatch.setattr(rn, name, failing(real))
     res = run("--workers", "1")
     assert res.exit_code == 2
-    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; 3 of 6 trials "
-                          f"are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
+    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; {finished} of "
+                          f"6 trials are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
     out = work / "results" / "tiny.csv"
-    assert out.read_text()[-1] != "\n"  # the failed write left a torn line
-    assert sorted({r["trial"] for r in rows(out)[:12]}) == ["0", "1", "2"]
+    assert {r["trial"] for r in rows(out)[: 4 * finished]} == {str(t) for t in range(finished)}
+    assert out.read_text().endswith("\n") == (finished == 6)  # a write cut short leaves a torn line
     prov = json.loads(rn.sidecar_paths(out)[1].read_text())
-    assert prov["complete"] is False and prov["trials_finished"] == 3
-    monkeypatch.setattr(rn, "_open_append", real)
+    assert prov["complete"] is False and prov["trials_finished"] == finished
+    monkeypatch.setattr(rn, name, real)
     res = run("--workers", "1", "--resume")
     assert res.exit_code == 0, res.output
-    assert "3 trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
-
-
-def test_a_full_disk_while_sorting_keeps_every_row(reference, work, monkeypatch):
-    real = rn.sort_csv
-
-    def full(path, keys):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    monkeypatch.setattr(rn, "sort_csv", full)
-    res = run("--workers", "1")
-    assert res.exit_code == 2
-    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; 6 of 6 trials "
-                          f"are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
-    out = work / "results" / "tiny.csv"
-    assert len(rows(out)) == 24
-    monkeypatch.setattr(rn, "sort_csv", real)
-    res = run("--workers", "1", "--resume")
-    assert res.exit_code == 0, res.output
-    assert "6 trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
+    assert f"{finished} trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
 
 
 def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work, monkeypatch):

@@ -10,6 +10,7 @@ import copy
 import csv
 import hashlib
 import io
+import shutil
 from pathlib import Path
 
 import yaml
@@ -44,6 +45,16 @@ def trained_tiny(tmp_path_factory) -> tuple[Path, Path]:
         train_likelihoods(load_config(cfg_path)).save(lik)
         _TRAINED[key] = (cfg_path, lik)
     return _TRAINED[key]
+
+
+def tiny_work(tmp_path: Path, trained: tuple[Path, Path], monkeypatch) -> Path:
+    """`tmp_path` as the working directory, with tiny.yaml and data/likelihoods/tiny.npz (the default paths)."""
+    cfg_path, lik = trained
+    shutil.copy(cfg_path, tmp_path / "tiny.yaml")
+    (tmp_path / "data" / "likelihoods").mkdir(parents=True)
+    shutil.copy(lik, tmp_path / "data" / "likelihoods" / "tiny.npz")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
 
 
 def rows(path: Path) -> list[dict]:

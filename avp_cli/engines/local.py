@@ -96,7 +96,8 @@ class ProcessPoolEngine(Engine):
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                             initargs=(job, os.getpid()))  # fmt: skip
         self.window = window
-        self.pending: set[Future] = set()
+        self.pending: set[Future] = set()  # submitted, not yet finished
+        self.ready: list[Future] = []  # finished, not yet yielded
 
     def run(self, trials: Sequence[int]) -> Iterator[TrialRows]:
         it = iter(trials)
@@ -106,9 +107,12 @@ class ProcessPoolEngine(Engine):
                 if len(self.pending) >= self.window:
                     break
             while self.pending:
-                finished, self.pending = wait(self.pending, return_when=FIRST_COMPLETED)
-                for f in sorted(finished, key=lambda f: f.result().trial if f.exception() is None else -1):
-                    yield f.result()
+                done, self.pending = wait(self.pending, return_when=FIRST_COMPLETED)
+                self.ready = sorted(done, key=lambda f: f.result().trial if f.exception() is None else -1)
+                while self.ready:
+                    rows = self.ready[0].result()
+                    self.ready.pop(0)
+                    yield rows
                     nxt = next(it, None)
                     if nxt is not None:
                         self.pending.add(self.executor.submit(_work, nxt))
@@ -116,7 +120,8 @@ class ProcessPoolEngine(Engine):
             raise WorkerLost(str(exc)) from exc
 
     def finished(self) -> list[TrialRows]:
-        return [f.result() for f in self.pending if f.done() and not f.cancelled() and f.exception() is None]
+        done = [*self.ready, *(f for f in self.pending if f.done())]
+        return [f.result() for f in done if not f.cancelled() and f.exception() is None]
 
     def close(self, cancel: bool = False) -> None:
         if not cancel:
