@@ -332,7 +332,9 @@ class Config(_Model):
 def _fmt_path(loc: tuple[Any, ...]) -> str:
     out = ""
     for part in loc:
-        if isinstance(part, int) and out and not out.endswith("faces"):
+        if part == "[key]":  # the key itself of a mapping is wrong
+            out += " (key)"
+        elif isinstance(part, int) and out and not out.endswith("faces"):
             out += f"[{part}]"
         else:
             text = str(part)

@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.config import Config
+from avp_cli.config import Config, validated
 from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable, load_trained
 from avp_cli.trials import ESTIMATORS, Method, TrialSetup, result_columns, run_trial_thresholds, step_columns
@@ -105,7 +105,7 @@ def effective_config(
     d["trials"]["stop"]["angular_std_deg"] = [float(t) for t in thresholds]
     d["estimator"]["kind"] = estimators[0]
     d["planner"]["criterion"] = planners[0]
-    return Config.model_validate(d)
+    return validated(d, "the config with the command-line options")
 
 
 def sidecar_paths(out: Path) -> tuple[Path, Path]:

@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 from yaml.nodes import MappingNode, Node, SequenceNode
 
-from avp_cli.errors import UserError, shown
+from avp_cli.errors import MAX_SHOWN, UserError, shown
 
 MAX_BYTES = 1_000_000  # a config is a few kilobytes
 MAX_VALUES = 100_000  # scalars + lists + mappings after alias expansion (octagon.yaml: about 150)
@@ -119,8 +119,9 @@ def read_yaml(path: str | Path, what: str = "config file") -> Any:
     """The Python value of the YAML file at ``path``; `UserError` naming the file (see the module docstring)."""
     path = Path(path)
     text = _read_text(path, what)
-    loader = _StrictLoader(text)
+    loader = None
     try:
+        loader = _StrictLoader(text)  # the reader refuses control characters here
         return loader.get_single_data()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
@@ -133,6 +134,7 @@ def read_yaml(path: str | Path, what: str = "config file") -> Any:
     except RecursionError:
         raise UserError(f"{path}: invalid YAML: lists or mappings nested too deeply") from None
     except ValueError as exc:  # e.g. an integer of more than 4300 digits
-        raise UserError(f"{path}: invalid YAML: {shown(str(exc))}") from None
+        raise UserError(f"{path}: invalid YAML: {str(exc)[:MAX_SHOWN]}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
