@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.errors import UserError, shown
+from avp_cli.errors import MAX_SHOWN, UserError, shown
 from avp_cli.mixture import LOG_2PI, PDF_SHIFTS, GaussianMixture, _inv_logdet, _shift_grid
 
 FORMAT_VERSION = 1
@@ -49,9 +49,7 @@ class LikelihoodTable:
     means: np.ndarray  # (C, V, F, L, D), periodic dims in [0, 2π)
     covariances: np.ndarray  # (C, V, F, L, D, D), symmetric positive definite (pads: identity)
     periodic: np.ndarray  # (D,) bool
-    metadata: dict = field(
-        default_factory=dict
-    )  # config_hash, versions, per-likelihood components/calibration
+    metadata: dict = field(default_factory=dict)  # config_hash, versions, per-likelihood components/calibration
 
     @property
     def n_viewpoints(self) -> int:
@@ -106,23 +104,20 @@ class LikelihoodTable:
 
     @classmethod
     def load(cls, path: str | Path) -> LikelihoodTable:
-        """Read a file written by `save`, checked by `table_problems`; `UserError` naming the file when it is
+        """Read a file written by `save`, checked by `table_problem`; `UserError` naming the file when it is
         missing, a directory, unreadable, not such a file, or inconsistent (shapes, NaN, covariances)."""
         path = Path(path)
         if path.is_dir():
             raise UserError(f"{path}: is a directory, not a likelihood file")
         if not path.exists():
-            raise UserError(
-                f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)"
-            )
+            raise UserError(f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)")
         try:
             arrays, meta = _read_entries(path)
         except PermissionError:
             raise UserError(f"{path}: cannot read the likelihood file (permission denied)") from None
         except _NOT_AN_NPZ as exc:
-            raise UserError(
-                f"{path}: not a likelihood file written by `avp train-likelihoods` ({shown(str(exc))})"
-            ) from None
+            why = str(exc)[:MAX_SHOWN]
+            raise UserError(f"{path}: not a likelihood file written by `avp train-likelihoods` ({why})") from None
         problem = table_problem(arrays, meta)
         if problem:
             raise UserError(f"{path}: not a valid likelihood file: {problem}")

@@ -37,9 +37,7 @@ def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -
             fig = plt.figure(figsize=(11, 5.2))
             ax = fig.add_subplot(1, 2, 1)
             pax = fig.add_subplot(1, 2, 2, projection="polar")
-            ax.add_patch(
-                Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label="region")
-            )
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label="region"))
             for v in range(V):
                 mix = table.mixture(c, v, f)
                 merged = mix.merged()
@@ -78,9 +76,7 @@ def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -
                     xytext=(vps[v, 0], vps[v, 1]),
                     arrowprops={"arrowstyle": "->", "color": colours[v]},
                 )
-                ax.text(
-                    vps[v, 0] * 1.12, vps[v, 1] * 1.12, str(v), color=colours[v], ha="center", va="center"
-                )
+                ax.text(vps[v, 0] * 1.12, vps[v, 1] * 1.12, str(v), color=colours[v], ha="center", va="center")
             r = cfg.viewpoints.ring.radius + 2.5
             ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", xlabel="x (m)", ylabel="y (m)")
             ax.set_title("2σ ellipse per viewpoint (merged; dashed: components of viewpoint 0)", fontsize=9)

@@ -70,9 +70,7 @@ def to_camera_frame(states: np.ndarray, viewpoints: np.ndarray) -> np.ndarray:
     return np.stack([x, y, t], axis=-1)
 
 
-def to_world_frame(
-    means: np.ndarray, covs: np.ndarray, viewpoints: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def to_world_frame(means: np.ndarray, covs: np.ndarray, viewpoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame components (L, 3), (L, 3, 3) moved to each viewpoint: (V, L, 3), (V, L, 3, 3)."""
     ch, sh = np.cos(viewpoints[:, 2]), np.sin(viewpoints[:, 2])
     T = np.zeros((len(viewpoints), 3, 3))
@@ -219,8 +217,9 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
     sensor = SyntheticSensor.from_config(cfg)
     table = _empty_table(cfg, sensor)
     carried = [np.flatnonzero(incidence.any(axis=0)) for incidence in sensor.face_features]  # per object
-    bar = tqdm(total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr,
-               disable=not progress)
+    bar = tqdm(
+        total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr, disable=not progress
+    )
     entries: list[dict] = []
     with bar:
         for c, features in enumerate(carried):  # object classes
@@ -357,9 +356,7 @@ def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: di
     }
 
 
-def calibrate(
-    table: LikelihoodTable, sensor: SyntheticSensor, cfg: Config, n_states: int
-) -> dict[str, np.ndarray]:
+def calibrate(table: LikelihoodTable, sensor: SyntheticSensor, cfg: Config, n_states: int) -> dict[str, np.ndarray]:
     """Held-out calibration: ``mae`` (C, V, F) mean |P_model − P_true| and ``coverage`` (C, V, F) share of
     visible held-out pairs within Mahalanobis 2 of the nearest component (NaN when nothing is visible)."""
     C, V, F, _ = table.log_weights.shape
@@ -383,8 +380,7 @@ def summary(table: LikelihoodTable) -> str:
     viewpoints).
     """
     rows = [
-        f"{'object':<12} {'feature':<10} {'K':>2} {'σx m':>6} {'σy m':>6} {'σθ °':>6} "
-        f"{'MAE max':>8} {'2σ cov min':>10}"
+        f"{'object':<12} {'feature':<10} {'K':>2} {'σx m':>6} {'σy m':>6} {'σθ °':>6} {'MAE max':>8} {'2σ cov min':>10}"
     ]
     for e in table.metadata["likelihoods"]:
         if not e["n_components"]:

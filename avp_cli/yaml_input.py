@@ -3,8 +3,9 @@
 `read_yaml` accepts UTF-8 text of at most `MAX_BYTES` and refuses, as `UserError` naming the file (and the
 line where there is one): undecodable bytes, directories and unreadable files, YAML syntax errors, a mapping
 that repeats a key, and documents that hold more than `MAX_VALUES` values once their aliases are expanded
-(an "alias bomb" of nested ``*refs`` expands to billions of values without being long to write) or that
-refer to themselves. Anchors and aliases within the limit (``<<: *defaults``) work as usual.
+(an "alias bomb" of nested ``*refs`` expands to billions of values without being long to write), that
+refer to themselves, or that nest more than `MAX_DEPTH` levels (PyYAML's parser would recurse). Anchors and
+aliases within the limits (``<<: *defaults``) work as usual.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from avp_cli.errors import MAX_SHOWN, UserError, shown
 
 MAX_BYTES = 1_000_000  # a config is a few kilobytes
 MAX_VALUES = 100_000  # scalars + lists + mappings after alias expansion (octagon.yaml: about 150)
+MAX_DEPTH = 100  # nesting of lists and mappings (octagon.yaml: 5)
 _MERGE = "tag:yaml.org,2002:merge"
 
 
@@ -28,6 +30,17 @@ class _StrictLoader(yaml.SafeLoader):
     def __init__(self, stream: str):
         super().__init__(stream)
         self._checked: set[int] = set()
+        self._depth = 0
+
+    def compose_node(self, parent: Node | None, index: Any) -> Node:
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                problem = f"lists or mappings nested more than {MAX_DEPTH} levels deep"
+                raise yaml.composer.ComposerError(None, None, problem, self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def get_single_node(self) -> Node | None:
         node = super().get_single_node()

@@ -12,7 +12,7 @@ import yaml
 from typer.testing import CliRunner
 
 from avp_cli.cli import app
-from avp_cli.config import load_config
+from avp_cli.config import load_config, validated
 from avp_cli.errors import UserError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,9 +50,7 @@ def test_viewpoint_poses_are_on_the_ring_looking_at_the_centre():
     assert poses.shape == (10, 3)
     np.testing.assert_allclose(poses[0], [2.5, 0.0, np.pi], atol=1e-12)
     np.testing.assert_allclose(poses[5], [-2.5, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(
-        poses[1, :2], [2.5 * np.cos(0.2 * np.pi), 2.5 * np.sin(0.2 * np.pi)], atol=1e-12
-    )
+    np.testing.assert_allclose(poses[1, :2], [2.5 * np.cos(0.2 * np.pi), 2.5 * np.sin(0.2 * np.pi)], atol=1e-12)
     # the heading points from the camera to the centre
     to_centre = -poses[:, :2] / np.linalg.norm(poses[:, :2], axis=1, keepdims=True)
     np.testing.assert_allclose(np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], 1), to_centre, atol=1e-12)
@@ -181,8 +179,7 @@ BAD = [
     (
         "undetected feature",
         _set(("objects", 0, "faces", 1), ["green", "blue"]),
-        "objects[0].faces.1[1]: feature 'blue' is not detected by any sensor (detected: red, green, "
-        "point, cross)",
+        "objects[0].faces.1[1]: feature 'blue' is not detected by any sensor (detected: red, green, point, cross)",
     ),
     (
         "empty object list",
@@ -377,13 +374,13 @@ BAD = [
     # ---- empty names
     (
         "empty object name",
-        _set(("objects", 0, "name"),
-        ""), "objects[0].name: a name is 1 to 64 letters, digits, '_', '.' or '-' (got '')",
+        _set(("objects", 0, "name"), ""),
+        "objects[0].name: a name is 1 to 64 letters, digits, '_', '.' or '-' (got '')",
     ),
     (
         "blank sensor name",
-        _set(("sensors", 1, "name"),
-        "  "), "sensors[1].name: a name is 1 to 64 letters, digits, '_', '.' or '-' (got '  ')",
+        _set(("sensors", 1, "name"), "  "),
+        "sensors[1].name: a name is 1 to 64 letters, digits, '_', '.' or '-' (got '  ')",
     ),
     (
         "empty feature",
@@ -499,26 +496,24 @@ def test_the_walk_covers_every_section():
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")], ids=["nan", "inf", "-inf"])
-def test_no_number_of_the_model_accepts_nan_or_inf(tmp_path, bad):
+def test_no_number_of_the_model_accepts_nan_or_inf(bad):
     for path in LEAVES:
         data = copy.deepcopy(RESOLVED)
         _set(path, bad)(data)
         with pytest.raises(UserError) as err:
-            _load(tmp_path, data)
+            validated(data, "c.yaml")  # what the YAML reader returns for `.nan` / `.inf`
         first = str(err.value).splitlines()[0]
-        assert first.startswith(f"{tmp_path / 'c.yaml'}: {_dotted(path)}: "), first
+        assert first.startswith(f"c.yaml: {_dotted(path)}: "), first
         assert repr(bad) in first, first
 
 
-def test_no_number_of_the_model_accepts_a_boolean(tmp_path):
+def test_no_number_of_the_model_accepts_a_boolean():
     for path in LEAVES:
         data = copy.deepcopy(RESOLVED)
         _set(path, True)(data)
         with pytest.raises(UserError) as err:
-            _load(tmp_path, data)
-        assert str(err.value) == (
-            f"{tmp_path / 'c.yaml'}: {_dotted(path)}: a number is required, not true/false (got True)"
-        )
+            validated(data, "c.yaml")
+        assert str(err.value) == f"c.yaml: {_dotted(path)}: a number is required, not true/false (got True)"
 
 
 def test_a_boolean_face_index_is_refused(tmp_path):
@@ -562,7 +557,11 @@ TEXT_CASES = [
         "a: &a [1, *a]\n",
         "invalid YAML at line 1, column 4: an alias refers to a node that contains it (a recursive structure)",
     ),
-    ("nested too deeply", "a: " + "[" * 1000 + "]" * 1000 + "\n", "invalid YAML: lists or mappings nested too deeply"),
+    (
+        "nested too deeply",
+        "a: " + "[" * 150 + "]" * 150 + "\n",
+        "invalid YAML at line 1, column 103: lists or mappings nested more than 100 levels deep",
+    ),
     (
         "control character",
         "name: a\x00b\n",

@@ -1,5 +1,5 @@
-"""Offline likelihood training (issue 3 §3): wrap-around, calibration against Monte Carlo truth, determinism,
-file format and the `avp train-likelihoods` command."""
+"""Offline likelihood training: wrap-around, calibration against Monte Carlo truth, determinism, and the
+`avp train-likelihoods` command (the file format is tested in test_likelihood.py)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ from typer.testing import CliRunner
 
 from avp_cli.cli import app
 from avp_cli.config import load_config
-from avp_cli.likelihood import LikelihoodTable
 from avp_cli.sensors.synthetic import SyntheticSensor
 from avp_cli.training import fit_wrapped_mixture, train_likelihoods, working_point
 
@@ -26,7 +25,9 @@ def small_config_dict():
     d = copy.deepcopy(BASE)
     d["camera"]["max_incidence_deg"] = 70
     d["likelihood"].update(
-        samples=6000, max_components=3, region={"x": [-2, 2], "y": [-2, 2]},
+        samples=6000,
+        max_components=3,
+        region={"x": [-2, 2], "y": [-2, 2]},
         covariance_inflation=[1.0, 1.25, 1.5, 2.0, 2.5, 3.0],
     )
     d["objects"][0]["faces"] = {
@@ -84,11 +85,9 @@ def test_trained_likelihood_is_continuous_across_the_cut(small):
     v = 5  # camera at (−2.5, 0) looking along +x: face 4 faces it when θ ≈ 0
     assert cfg.viewpoint_poses()[v, 2] == pytest.approx(0.0)
     gm = table.mixture(0, v, point)
-    assert circ_dist(gm.merged().means[0, 2], 0.0) < np.deg2rad(15)  # circular mean of the scaled mixture
+    assert circ_dist(gm.merged().means[0, 2], 0.0) < np.deg2rad(15)  # moment-matched mean (eq. 9), near the cut
     eps = 1e-4
-    p = table.probability(
-        0, v, point, np.array([[0, 0, eps], [0, 0, 2 * np.pi - eps], [0, 0, 0], [0, 0, np.pi]])
-    )
+    p = table.probability(0, v, point, np.array([[0, 0, eps], [0, 0, 2 * np.pi - eps], [0, 0, 0], [0, 0, np.pi]]))
     np.testing.assert_allclose(p[0], p[1], rtol=1e-3)
     assert p[2] > p[3] + 0.4  # seen at θ ≈ 0, not at 180°
     assert p[3] == pytest.approx(cfg.false_positive_probability[point], abs=0.02)
@@ -108,10 +107,7 @@ def test_calibration_against_monte_carlo_truth(small):
     assert mae.max() < 0.4 and mae.mean() < 0.3
     # the figure stored in the file is an honest held-out estimate
     stored = np.array(
-        [
-            [e["calibration"]["mae"][v] for e in table.metadata["likelihoods"] if e["n_components"]]
-            for v in range(10)
-        ]
+        [[e["calibration"]["mae"][v] for e in table.metadata["likelihoods"] if e["n_components"]] for v in range(10)]
     )
     np.testing.assert_allclose(stored, mae, atol=0.03)
     # informative: the likelihood is clearly higher where the feature is visible
@@ -139,23 +135,6 @@ def test_probability_is_floor_plus_the_scaled_mixture(small):
         np.testing.assert_allclose(table.probability(0, v, f, q), expected, rtol=1e-9, atol=1e-12)
 
 
-def test_metadata_and_round_trip(small, tmp_path):
-    _, cfg, table = small
-    assert table.metadata["config_hash"] == cfg.likelihood_hash()
-    assert {"numpy", "scikit-learn"} <= set(table.metadata["versions"])
-    path = tmp_path / "l.npz"
-    table.save(path)
-    back = LikelihoodTable.load(path)
-    assert back.objects == ("octagon",) and back.features == ("red", "green", "point", "cross")
-    for name in ("floor", "log_weights", "means", "covariances", "periodic"):
-        np.testing.assert_array_equal(getattr(back, name), getattr(table, name))
-    assert back.metadata["likelihoods"] == table.metadata["likelihoods"]
-    covs = back.covariances
-    np.testing.assert_allclose(covs, np.swapaxes(covs, -1, -2))
-    assert np.all(np.linalg.eigvalsh(covs) > 0)
-    assert np.all((back.means[..., 2] >= 0) & (back.means[..., 2] < 2 * np.pi))
-
-
 def test_training_is_byte_identical_for_the_same_config(small, tmp_path):
     _, cfg, table = small
     a, b = tmp_path / "a.npz", tmp_path / "b.npz"
@@ -168,23 +147,10 @@ def test_training_is_byte_identical_for_the_same_config(small, tmp_path):
     assert c.read_bytes() != a.read_bytes()
 
 
-def test_load_rejects_missing_and_foreign_files(tmp_path):
-    from avp_cli.errors import UserError
-
-    with pytest.raises(UserError, match="no such likelihood file"):
-        LikelihoodTable.load(tmp_path / "none.npz")
-    bad = tmp_path / "bad.npz"
-    bad.write_text("hello")
-    with pytest.raises(UserError, match="not a likelihood file"):
-        LikelihoodTable.load(bad)
-
-
 def test_cli_trains_writes_the_file_and_figures(small, tmp_path):
     path, _, _ = small
     out, plots = tmp_path / "lik" / "small.npz", tmp_path / "plots"
-    result = CliRunner().invoke(
-        app, ["train-likelihoods", str(path), "--out", str(out), "--plot", str(plots)]
-    )
+    result = CliRunner().invoke(app, ["train-likelihoods", str(path), "--out", str(out), "--plot", str(plots)])
     assert result.exit_code == 0, result.output
     assert out.exists()
     assert "30 likelihoods fitted" in result.stdout
@@ -211,3 +177,41 @@ def test_octagon_training_is_calibrated(tmp_path):
     assert table.metadata["worst"]["coverage_2sigma"] > 0.70
     assert table.metadata["worst"]["mae"] < 0.25
     assert all(e["n_components"] >= 1 for e in table.metadata["likelihoods"])
+
+
+def test_an_object_never_seen_is_refused_before_anything_is_written(tmp_path):
+    # a face is seen only within 0.01° of facing the camera: fewer than 30 of the 2000 pairs, for every feature
+    d = small_config_dict()
+    d["camera"]["max_incidence_deg"] = 0.01
+    d["likelihood"]["samples"] = 2000
+    cfg = tmp_path / "blind.yaml"
+    cfg.write_text(yaml.safe_dump(d))
+    before = sorted(tmp_path.iterdir())
+    out = tmp_path / "blind.npz"
+    result = CliRunner().invoke(app, ["train-likelihoods", str(cfg), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.endswith(
+        f"error: {cfg}: objects[0]: no feature of object 'octagon' is visible from any viewpoint often enough to "
+        "fit a likelihood (placed in likelihood.region, with camera.max_range 4.5 m, aperture_deg 90, "
+        "max_incidence_deg 0.01): trials could learn nothing of it\n"
+    )
+    assert "likelihoods fitted" not in result.stdout
+    assert sorted(tmp_path.iterdir()) == before
+    # the same count the refusal relies on, from the sensor itself
+    sensor = SyntheticSensor.from_config(load_config(cfg))
+    states = np.random.default_rng([d["seed"], 1, 0]).random((200, 3)) * [4, 4, 2 * np.pi] - [2, 2, 0]
+    assert sensor.visible(0, states).sum(axis=(0, 1)).max() < 30
+
+
+def test_an_object_without_features_is_refused_by_the_config_not_fitted_as_perfect(tmp_path):
+    d = small_config_dict()
+    d["objects"][0]["faces"] = {}
+    cfg = tmp_path / "bare.yaml"
+    cfg.write_text(yaml.safe_dump(d))
+    result = CliRunner().invoke(app, ["train-likelihoods", str(cfg), "--out", str(tmp_path / "bare.npz")])
+    assert result.exit_code == 2
+    assert result.stderr == (
+        f"error: {cfg}: objects[0].faces: object 'octagon' carries no feature, so no detection could tell anything "
+        "about it; put at least one of red, green, point, cross on a face\n"
+    )
+    assert result.stdout == "" and sorted(tmp_path.iterdir()) == [cfg]
