@@ -7,6 +7,10 @@ A likelihood is a *scaled* Gaussian mixture above a floor (paper §VI.A):
 
 with the floor the false-positive probability and the mixture's total weight carrying the scale
 (detection − false positive)·s (see `avp_cli.training`). It is not a density in q.
+
+A file is trusted only after checks: on its own (`table_problem`: names, dtypes, shapes, finite values,
+symmetric positive definite covariances) and against the config it serves (`load_trained`: the config hash,
+then `config_mismatch`: names, shape, floors, viewpoints).
 """
 
 from __future__ import annotations
@@ -56,8 +60,7 @@ class LikelihoodTable:
         return self.log_weights.shape[1]
 
     def mixture(self, c: int, v: int, f: int) -> GaussianMixture:
-        """The scaled mixture (total weight = its scale, not 1) of class c, viewpoint v, feature f; pads
-        dropped
+        """The scaled mixture (total weight = its scale, not 1) of class c, viewpoint v, feature f; pads dropped
         (zero components when the object does not carry the feature)."""
         keep = np.isfinite(self.log_weights[c, v, f])
         return GaussianMixture.from_log_weights(

@@ -145,9 +145,9 @@ def scale_to_indicator(
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Turn a fitted density into ĝ(q) = Σ_l a_l N(q; μ_l, κΣ_l) ≈ 1[visible] with 0 ≤ ĝ ≤ 1.
 
-    For each inflation κ in `KAPPAS`: amplitudes a ≥ 0 by non-negative least squares of the indicator y
-    (M,) at
-    the sampled pairs X (M, D), then all divided by max(1, peak ĝ) (peak over X and the means) so that
+    For each inflation κ in ``kappas`` (default `KAPPAS`): amplitudes a ≥ 0 by non-negative least squares of
+    the indicator y (M,) at the sampled pairs X (M, D), then all divided by max(1, peak ĝ) (peak over X and
+    the means) so that
     P = fp + (d − fp)·ĝ stays a probability; keep the κ with the smallest mean |ĝ − y| (which is the MAE of P
     divided by d − fp). Returns a (L,), the inflated covariances (L, D, D), κ and that error.
     """
