@@ -402,7 +402,7 @@ def validated(data: Any, source: str | Path) -> Config:
         cfg = Config.model_validate(data)
     except ValidationError as exc:
         raise _refuse(str(source), [_fmt_error(e) for e in exc.errors(include_url=False)]) from None
-    from avp_cli.config_checks import check
+    from avp_cli.config_checks import check  # here: config_checks imports this module
 
     problems = check(cfg)
     if problems:

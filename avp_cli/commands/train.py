@@ -1,4 +1,4 @@
-"""`avp train-likelihoods`: fit the feature likelihoods of a config offline ."""
+"""`avp train-likelihoods`: fit the feature likelihoods of a config offline."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from avp_cli.errors import reported_as_exit
+from avp_cli.errors import UserError, reported_as_exit
 
 
 def train_likelihoods(
@@ -54,7 +54,6 @@ def train_likelihoods(
     """
     with reported_as_exit():
         from avp_cli.config import load_config
-        from avp_cli.errors import UserError
         from avp_cli.likelihood import default_path, retrain_reason
         from avp_cli.likelihood_plots import plot_likelihoods
         from avp_cli.training import summary
