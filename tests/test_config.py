@@ -670,8 +670,8 @@ def test_aliases_under_the_limit_reach_pydantic_but_the_message_stays_short(tmp_
     criterion = next(line for line in lines if ": planner.criterion: " in line)
     assert criterion.startswith(f"{cfg}: planner.criterion: [[[[...], [...], [...], [...], [...], [...], ...], ")
     assert criterion.endswith(
-        "is not allowed; input should be 'merged_upper_bound', 'huber_upper_bound', 'huber_lower_bound', 'parzen' "
-        "or 'mutual_information'"
+        "is not allowed; input should be 'merged_upper_bound', 'huber_upper_bound', 'huber_lower_bound', "
+        "'mutual_information' or 'parzen'"
     )
     assert len(criterion) < len(str(cfg)) + 450
 
