@@ -18,14 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.config import Config
+from avp_cli.config import Config, validated
 from avp_cli.errors import UserError
 from avp_cli.likelihood import load_trained
+from avp_cli.methods import ESTIMATORS, STRATEGIES, Method
+from avp_cli.methods import expand as trial_methods
 from avp_cli.outputs import Input, Output, check_outputs, check_unlocked, sidecar_paths
 from avp_cli.provenance import file_sha256, source_sha256
 from avp_cli.resume import reusable_trials
-from avp_cli.trials import ESTIMATORS, Method
-from avp_cli.trials import methods as trial_methods
 
 #: Config keys that only select which rows a run produces; they are left out of `config_hash`, so a
 #: resumed run may add trials, strategies, thresholds or estimators to a file.
@@ -76,7 +76,7 @@ def effective_config(
     d["trials"]["stop"]["angular_std_deg"] = [float(t) for t in thresholds]
     d["estimator"]["kind"] = estimators[0]
     d["planner"]["criterion"] = planners[0]
-    return Config.model_validate(d)
+    return validated(d, "the config with the command-line options")
 
 
 # ------------------------------------------------------------------------------------------ the plan
@@ -142,8 +142,6 @@ def prepare(
     """Validate a run (options, outputs, likelihood file, existing files) without writing anything.
 
     Raises `UserError` with one message saying what to do."""
-    from avp_cli.planning import STRATEGIES
-
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")

@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 from avp_cli.config import Config
 from avp_cli.likelihood import LikelihoodTable
+from avp_cli.methods import Method
 from avp_cli.records import csv_values, result_columns, result_row, step_columns, step_rows
-from avp_cli.trials import Method, TrialSetup, run_trial_thresholds
+from avp_cli.trials import TrialSetup, run_trial_thresholds
 
 
 @dataclass(frozen=True)
