@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.config import Config, validated
+from avp_cli.config import MAX_TRIALS, Config, validated
 from avp_cli.errors import UserError
 from avp_cli.likelihood import load_trained
 from avp_cli.methods import ESTIMATORS, STRATEGIES, Method
@@ -37,7 +37,6 @@ ROW_SELECTING_KEYS = (
     ("planner", "criterion"),
 )
 HASH_CHARS = 16  # hex digits of the run hash stored in every row (the provenance has all 64)
-MAX_TRIALS = 1_000_000  # a results file of ~1.4 GB per method × threshold pair
 WORKERS_PER_CORE = 4  # the most worker processes per core (each holds a trial setup)
 RESULT_ROW_BYTES, STEP_ROW_BYTES = 200, 300  # lower bounds of a row's size, for the free-space check
 

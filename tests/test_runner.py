@@ -232,6 +232,8 @@ def test_cli_default_paths_and_summary(work):
                                         "study into runs"),
         (["--workers", "1000000"], f"--workers must be at most {rn.max_workers()} (4 per core; this machine has "
                                    f"{os.cpu_count()}; got 1000000)"),
+        (["--particles", "1e10"], "--particles 10000000000: estimator.count: Input should be less than or equal to "
+                                  "100000 (got 10000000000)"),
     ],
 )  # fmt: skip
 def test_bad_input_exits_2_and_writes_nothing(work, args, message):

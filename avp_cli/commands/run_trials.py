@@ -207,16 +207,11 @@ def run_trials(
 
 def _with_particles(cfg, particles: int):
     """`cfg` with `estimator.count` set, validated like the config file's value."""
-    from pydantic import ValidationError
+    from avp_cli.config import validated
 
-    if particles < 1:
-        raise UserError(f"--particles must be at least 1 (got {particles})")
     d = cfg.model_dump(mode="json")
     d["estimator"]["count"] = particles
-    try:
-        return type(cfg).model_validate(d)
-    except ValidationError as exc:
-        raise UserError(f"--particles {particles}: {exc.errors()[0]['msg']}") from None
+    return validated(d, f"--particles {particles}")
 
 
 def _resume_command(plan, likelihoods: Path | None) -> str:
