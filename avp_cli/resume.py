@@ -107,28 +107,40 @@ def _parse_sequence(v: str) -> tuple[int, ...]:
     return seq
 
 
+_KEY = ("config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial")
+
+
 class _Lines:
-    """Typed values of the lines of a file with header `columns`."""
+    """Check the lines of a file with header `columns`; return what the scan needs of each."""
 
     def __init__(self, columns: list[str]):
-        self.columns = columns
-        self.parsers = [_parser(c) for c in columns]
+        self.n = len(columns)
+        self.checks = [(i, _parser(c)) for i, c in enumerate(columns) if c not in TEXT_COLUMNS]
+        self.key = [columns.index(c) for c in _KEY]
+        self.views = columns.index("views") if "views" in columns else None
+        self.sequence = columns.index("viewpoint_sequence") if "viewpoint_sequence" in columns else None
+        self.posterior = columns.index("posterior") if "posterior" in columns else None
 
-    def __call__(self, line: bytes, last: bool) -> dict[str, object]:
+    def __call__(self, line: bytes, last: bool) -> tuple[list, int | None]:
+        """(the values of `_KEY`, typed; the row's views or None) — or `_BadLine`."""
         fields = split_fields(line)
-        if len(fields) != len(self.columns):
-            raise _BadLine(f"it has {len(fields)} fields, expected {len(self.columns)}; the file was not written "
-                           "by `avp run-trials` alone")  # fmt: skip
-        row = {c: p(v) for c, p, v in zip(self.columns, self.parsers, fields, strict=True)}
-        if "posterior" in row and last:  # where a write can be cut: the whole last field must parse
+        if len(fields) != self.n:
+            raise _BadLine(f"it has {len(fields)} fields, expected {self.n}; the file was not written by "
+                           "`avp run-trials` alone")  # fmt: skip
+        values: list = list(fields)
+        for i, parse in self.checks:
+            values[i] = parse(fields[i])
+        if self.posterior is not None and last:  # where a write can be cut: the whole last field must parse
             try:
-                json.loads(str(row["posterior"]))
+                json.loads(fields[self.posterior])
             except ValueError:
                 raise _BadLine("column posterior is not valid JSON") from None
-        if "views" in row and len(row["viewpoint_sequence"]) != row["views"]:  # type: ignore[arg-type]
-            raise _BadLine(f"column views is {row['views']} but viewpoint_sequence has "
-                           f"{len(row['viewpoint_sequence'])} viewpoints")  # type: ignore[arg-type]  # fmt: skip
-        return row
+        views = None
+        if self.views is not None:
+            views, seq = values[self.views], values[self.sequence]  # type: ignore[index]
+            if len(seq) != views:
+                raise _BadLine(f"column views is {views} but viewpoint_sequence has {len(seq)} viewpoints")
+        return [values[i] for i in self.key], views
 
 
 @dataclass
@@ -155,30 +167,28 @@ def _scan(plan: RunPlan, path: Path, option: str, what: str, columns: list[str])
         if last and is_torn(line):
             continue  # cut short by a kill: that trial is redone
         try:
-            row = parse(line, last)
+            (config, chash_row, est, strat, planner, thr, t), nviews = parse(line, last)
         except _BadLine as exc:
             raise UserError(f"cannot resume {path}: line {number}: {exc}; {again}") from None
-        if row["config"] != name:
-            raise UserError(f"cannot resume {path}: it holds {what} of config {row['config']!r}, this run is of "
+        if config != name:
+            raise UserError(f"cannot resume {path}: it holds {what} of config {config!r}, this run is of "
                             f"{name!r}; {again}")  # fmt: skip
-        if row["config_hash"] != chash:
+        if chash_row != chash:
             raise UserError(f"cannot resume {path}: it was written with another config or likelihood file "
-                            f"(config_hash {row['config_hash']}, this run's {chash}); {again}")  # fmt: skip
-        est, strat, planner, thr, t = (row[c] for c in ("estimator", "strategy", "planner", "stop_angular_std_deg",
-                                                       "trial"))  # fmt: skip
+                            f"(config_hash {chash_row}, this run's {chash}); {again}")  # fmt: skip
         k = index.get((est, strat, planner, thr))
-        if k is None or not t < plan.trials:  # type: ignore[operator]
+        if k is None or not t < plan.trials:
             example = (f"trial {t} (this run has trials 0..{plan.trials - 1})" if k is not None
                        else f"{est} {strat}/{planner} at threshold {thr:g}°")  # fmt: skip
             raise UserError(f"cannot resume {path}: it has {what} rows this run would not produce, e.g. {example}; "
                             f"resume with the options of the first run (see {sidecar_paths(plan.out)[1].name}) "
                             f"or {again}")  # fmt: skip
         counts[t, k] += 1
-        if "views" in row:
+        if nviews is not None:
             if counts[t, k] > 1:
                 raise UserError(f"cannot resume {path}: line {number} repeats trial {t} of {est} {strat} at "
                                 f"{thr:g}°; {again}")  # fmt: skip
-            views[t, k] = row["views"]
+            views[t, k] = nviews
     return _Scan(counts, views)
 
 

@@ -39,6 +39,7 @@ ROW_SELECTING_KEYS = (
 HASH_CHARS = 16  # hex digits of the run hash stored in every row (the provenance has all 64)
 WORKERS_PER_CORE = 4  # the most worker processes per core (each holds a trial setup)
 RESULT_ROW_BYTES, STEP_ROW_BYTES = 200, 300  # lower bounds of a row's size, for the free-space check
+_STAMP_BYTES = 1 << 16
 
 
 def max_workers() -> int:
@@ -101,6 +102,7 @@ class RunPlan:
     reuse: np.ndarray = field(repr=False)  # (trials,) bool: trials whose rows are kept from the files
     previous_provenance: list = field(default_factory=list, repr=False)
     notes: tuple[str, ...] = ()  # warnings for the user (e.g. kept rows from other code)
+    scanned: tuple = field(default=(), repr=False)  # `_stamp` of the files when `reuse` was found
 
     @property
     def config_hash(self) -> str:
@@ -223,7 +225,11 @@ def run_outputs(plan: RunPlan) -> list[Output]:
 
 
 def with_resume_state(plan: RunPlan) -> RunPlan:
-    """`plan` with the trials its existing files hold complete, their earlier provenance and notes."""
+    """`plan` with the trials its existing files hold complete, their earlier provenance and notes (as it
+    is when the files have not changed since that was found)."""
+    stamp = _stamp(plan)
+    if plan.scanned == stamp:
+        return plan
     reuse = reusable_trials(plan)
     prev = previous_provenance(plan.out) if reuse.any() else []
     notes = ()
@@ -232,7 +238,28 @@ def with_resume_state(plan: RunPlan) -> RunPlan:
             f"the avp source code changed since {plan.out} was started; the {int(reuse.sum())} kept trials "
             "come from the older code (use --force to redo them)",
         )
-    return dataclasses.replace(plan, reuse=reuse, previous_provenance=prev, notes=notes)
+    return dataclasses.replace(plan, reuse=reuse, previous_provenance=prev, notes=notes, scanned=stamp)
+
+
+def _stamp(plan: RunPlan) -> tuple:
+    """What identifies the contents of the files a resume reads: (device, inode, size, mtime, digest of the
+    first and last 64 KiB) of each — a rewrite, an append or an edit changes it."""
+    out = []
+    for path in (plan.out, plan.steps_out, sidecar_paths(plan.out)[1]):
+        if path is None:
+            out.append(None)
+            continue
+        try:
+            with open(path, "rb") as f:
+                st = os.fstat(f.fileno())
+                h = hashlib.sha256(f.read(_STAMP_BYTES))
+                f.seek(max(st.st_size - _STAMP_BYTES, 0))
+                h.update(f.read(_STAMP_BYTES))
+        except OSError:
+            out.append(None)
+            continue
+        out.append((st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, h.hexdigest()))
+    return tuple(out)
 
 
 def previous_provenance(out: Path) -> list:

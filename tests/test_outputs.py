@@ -340,6 +340,20 @@ def test_outputs_are_checked_again_under_the_lock(work):
     assert (work / "results" / "tiny.csv").read_text() == "another run's rows\n"
 
 
+def test_a_resume_scans_again_under_the_lock_if_the_files_changed(work):
+    from avp_cli import runner
+
+    assert run().exit_code == 0
+    plan = runner.prepare(load_config("tiny.yaml"), Path(LIK), trials=2, workers=1, resume=True)
+    assert plan.reuse.all()
+    out = work / "results" / "tiny.csv"
+    out.write_text(out.read_text().replace(plan.config_hash, "0123456789abcdef"))  # another run, since
+    before = tree_digests(work)
+    with pytest.raises(UserError, match="it was written with another config or likelihood file"):
+        runner.execute(plan)
+    assert tree_digests(work) == before
+
+
 def test_a_second_run_on_the_same_out_is_refused_at_once(trained, tmp_path):
     """Two real `avp run-trials` processes on one --out: the second (with --force, or --resume) is refused
     while the first runs, naming its PID; the first then completes with all its rows."""
