@@ -21,6 +21,7 @@ from avp_cli.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
 _TRAINED: dict[Path, tuple[Path, Path]] = {}
+_REFERENCE: dict[Path, tuple] = {}
 
 
 def tiny_config_dict() -> dict:
@@ -45,6 +46,21 @@ def trained_tiny(tmp_path_factory) -> tuple[Path, Path]:
         train_likelihoods(load_config(cfg_path)).save(lik)
         _TRAINED[key] = (cfg_path, lik)
     return _TRAINED[key]
+
+
+def reference_run(tmp_path_factory) -> tuple:
+    """(results, steps, summary) of an uninterrupted run of the tiny config: trials 0..5, both strategies, both
+    thresholds, with a steps file, 2 workers; once per session."""
+    from avp_cli.runner import run_trials
+
+    key = tmp_path_factory.getbasetemp()
+    if key not in _REFERENCE:
+        cfg_path, lik = trained_tiny(tmp_path_factory)
+        out = tmp_path_factory.mktemp("ref") / "ref.csv"
+        steps = out.with_name("ref_steps.csv")
+        summary = run_trials(load_config(cfg_path), lik, config_path=cfg_path, workers=2, out=out, steps_out=steps)
+        _REFERENCE[key] = (out, steps, summary)
+    return _REFERENCE[key]
 
 
 def tiny_work(tmp_path: Path, trained: tuple[Path, Path], monkeypatch) -> Path:
