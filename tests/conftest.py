@@ -58,3 +58,30 @@ def _trained(tmp_path_factory, name: str, **likelihood) -> Trained:
 @pytest.fixture(scope="session")
 def tiny_two_objects(tmp_path_factory) -> Trained:
     return _trained(tmp_path_factory, "two_objects", samples=3000, max_components=2)
+
+
+# ---- the runner's tiny config (tests/tiny_run.py): run-trials, resume, outputs, engines
+
+
+@pytest.fixture(scope="session")
+def tiny_trained(tmp_path_factory) -> tuple[Path, Path]:
+    """(config path, likelihood path) of `tiny_run.tiny_config_dict`, trained once per session."""
+    from tiny_run import trained_tiny
+
+    return trained_tiny(tmp_path_factory)
+
+
+@pytest.fixture
+def tiny_dir(tmp_path, tiny_trained, monkeypatch) -> Path:
+    """The working directory, with tiny.yaml and data/likelihoods/tiny.npz (the default paths)."""
+    from tiny_run import tiny_work
+
+    return tiny_work(tmp_path, tiny_trained, monkeypatch)
+
+
+@pytest.fixture(scope="session")
+def tiny_reference(tmp_path_factory, tiny_trained) -> tuple:
+    """(results, steps, summary) of an uninterrupted run of trials 0..5 with a steps file, 2 workers."""
+    from tiny_run import reference_run
+
+    return reference_run(tmp_path_factory)

@@ -11,20 +11,14 @@ import time
 from pathlib import Path
 
 import pytest
-from tiny_run import trained_tiny
 
 from avp_cli.config import load_config
 from avp_cli.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine
 from avp_cli.records import TIMING_COLUMNS, result_columns
 
 
-@pytest.fixture(scope="session")
-def trained(tmp_path_factory):
-    return trained_tiny(tmp_path_factory)
-
-
-def _job(trained, steps: bool = False) -> TrialJob:
-    cfg_path, lik = trained
+def _job(tiny_trained, steps: bool = False) -> TrialJob:
+    cfg_path, lik = tiny_trained
     cfg = load_config(cfg_path)
     combos = (("gmm", "random", "random", 20.0), ("gmm", "planned", "merged_upper_bound", 20.0),
               ("gmm", "planned", "merged_upper_bound", 35.0))  # fmt: skip
@@ -36,9 +30,9 @@ def _reproducible(text: str, columns: list[str]) -> list[list[str]]:
     return [[f[i] for i in keep] for f in (line.split(",") for line in text.splitlines())]
 
 
-def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(trained):
-    job = _job(trained)
-    columns = result_columns(load_config(trained[0]))
+def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(tiny_trained):
+    job = _job(tiny_trained)
+    columns = result_columns(load_config(tiny_trained[0]))
     trials = [4, 0, 3, 1, 2]
     here = {r.trial: _reproducible(r.results, columns) for r in InProcessEngine(job).run(trials)}
     pool = ProcessPoolEngine(job, workers=2, window=3)
@@ -75,9 +69,9 @@ def _alive(pid: int, started: str) -> bool:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_pool_workers_exit_when_the_run_is_killed(trained, tmp_path):
+def test_pool_workers_exit_when_the_run_is_killed(tiny_trained, tmp_path):
     """`kill -9` of a real `avp run-trials --workers 2`: its workers are gone within seconds (no orphans)."""
-    cfg_path, lik = trained
+    cfg_path, lik = tiny_trained
     avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "killed.csv"
     proc = subprocess.Popen([str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--trials", "100000",

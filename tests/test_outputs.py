@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
-from tiny_run import digest, listing, rows, tiny_work, trained_tiny, tree_digests, without_timing
+from tiny_run import digest, listing, rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
 from avp_cli import outputs
@@ -31,27 +31,17 @@ cli = CliRunner()
 ENOSPC = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
 
-@pytest.fixture(scope="session")
-def trained(tmp_path_factory):
-    return trained_tiny(tmp_path_factory)
-
-
-@pytest.fixture
-def work(tmp_path, trained, monkeypatch):
-    return tiny_work(tmp_path, trained, monkeypatch)
-
-
 def run(*args: str):
     return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2", *args])
 
 
-def refused(work: Path, args: list[str], message: str) -> None:
-    """`args` exit 2 with `error: message` and leave every file under `work` as it was."""
-    before = tree_digests(work)
+def refused(tiny_dir: Path, args: list[str], message: str) -> None:
+    """`args` exit 2 with `error: message` and leave every file under `tiny_dir` as it was."""
+    before = tree_digests(tiny_dir)
     res = cli.invoke(app, args)
     assert res.exit_code == 2, res.output
     assert res.stderr == f"error: {message}\n"
-    assert tree_digests(work) == before
+    assert tree_digests(tiny_dir) == before
 
 
 RUN = ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2"]
@@ -78,10 +68,10 @@ INPUT = "an input of this command; give another file name"
     ],
     ids=["out=likelihoods", "out=config", "steps=likelihoods", "symlink", "hard link", "steps=sidecar"],
 )  # fmt: skip
-def test_run_trials_never_writes_an_input_or_another_output(work, make, args, message):
+def test_run_trials_never_writes_an_input_or_another_output(tiny_dir, make, args, message):
     if make is not None:
-        make(work)
-    refused(work, [*RUN, *args], message)
+        make(tiny_dir)
+    refused(tiny_dir, [*RUN, *args], message)
 
 
 def _device(tmp: Path) -> Path:
@@ -98,21 +88,21 @@ def _device(tmp: Path) -> Path:
 
 
 @pytest.mark.parametrize("kind", ["device", "fifo", "symlink to fifo", "dangling symlink"])
-def test_run_trials_refuses_special_files_and_keeps_them(work, kind):
+def test_run_trials_refuses_special_files_and_keeps_them(tiny_dir, kind):
     if kind == "device":
-        target = _device(work)
+        target = _device(tiny_dir)
         path, what = str(target), "a character device"
     else:
-        os.mkfifo(work / "fifo")
+        os.mkfifo(tiny_dir / "fifo")
         path, what = "fifo", "a FIFO"
         if kind != "fifo":
-            (work / "link").symlink_to(work / ("fifo" if kind == "symlink to fifo" else "missing"))
+            (tiny_dir / "link").symlink_to(tiny_dir / ("fifo" if kind == "symlink to fifo" else "missing"))
             path = "link"
     message = f"--out {path} is {what}, not a regular file; give a CSV file name"
     if kind == "dangling symlink":
-        message = f"--out link is a symbolic link to {work / 'missing'}, which does not exist; give a file name"
+        message = f"--out link is a symbolic link to {tiny_dir / 'missing'}, which does not exist; give a file name"
     modes = {p: os.lstat(p).st_mode for p in (path, "fifo") if os.path.lexists(p)}
-    refused(work, [*RUN, "--out", path, "--force"], message)
+    refused(tiny_dir, [*RUN, "--out", path, "--force"], message)
     assert {p: os.lstat(p).st_mode for p in modes} == modes  # still the same kind of file
 
 
@@ -125,30 +115,30 @@ def test_policy_refuses_dev_null():
 # ------------------------------------------------------------------------------------------ files beside results
 
 
-def test_sidecars_never_replace_an_unrelated_file(work):
-    (work / "results").mkdir()
-    (work / "results" / "tiny.csv.config.yaml").write_text("my notes\n")
-    refused(work, RUN, "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
+def test_sidecars_never_replace_an_unrelated_file(tiny_dir):
+    (tiny_dir / "results").mkdir()
+    (tiny_dir / "results" / "tiny.csv.config.yaml").write_text("my notes\n")
+    refused(tiny_dir, RUN, "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
                        "overwrite it, or give another --out")  # fmt: skip
 
 
-def test_outputs_of_one_stem_have_their_own_sidecars(work):
+def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
     """Sidecars are named after the whole file name: r.csv and r.txt in one directory do not share them, and a
     config named r.config.yaml (the stem-named sidecar of r.csv) is not touched."""
-    shutil.copy(work / "tiny.yaml", work / "r.config.yaml")
-    config = digest(work / "r.config.yaml")
+    shutil.copy(tiny_dir / "tiny.yaml", tiny_dir / "r.config.yaml")
+    config = digest(tiny_dir / "r.config.yaml")
     base = ["run-trials", "r.config.yaml", "--likelihoods", LIK, "--no-progress", "--workers", "1", "--trials", "2"]
     for out in ("r.csv", "r.txt"):
         res = cli.invoke(app, [*base, "--out", out])
         assert res.exit_code == 0, res.output
-    assert digest(work / "r.config.yaml") == config
+    assert digest(tiny_dir / "r.config.yaml") == config
     import json
 
     for out in ("r.csv", "r.txt"):
-        cfg_yaml, prov = sidecar_paths(work / out)
+        cfg_yaml, prov = sidecar_paths(tiny_dir / out)
         assert cfg_yaml.is_file() and json.loads(prov.read_text())["results"] == out
     assert {"r.csv.config.yaml", "r.txt.config.yaml", "r.csv.provenance.json", "r.txt.provenance.json"} <= listing(
-        work
+        tiny_dir
     )
 
 
@@ -166,39 +156,39 @@ def test_outputs_of_one_stem_have_their_own_sidecars(work):
     ],
     ids=["parent is a file", "name too long", "sidecar name too long"],
 )  # fmt: skip
-def test_unwritable_outputs_are_refused_before_any_trial(work, out, message):
-    refused(work, [*RUN, "--out", out], message)
+def test_unwritable_outputs_are_refused_before_any_trial(tiny_dir, out, message):
+    refused(tiny_dir, [*RUN, "--out", out], message)
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
-def test_a_read_only_directory_is_refused(work):
-    (work / "ro").mkdir()
-    os.chmod(work / "ro", 0o555)
+def test_a_read_only_directory_is_refused(tiny_dir):
+    (tiny_dir / "ro").mkdir()
+    os.chmod(tiny_dir / "ro", 0o555)
     try:
-        refused(work, [*RUN, "--out", "ro/r.csv"], "--out ro/r.csv: cannot create files in ro (permission denied)")
+        refused(tiny_dir, [*RUN, "--out", "ro/r.csv"], "--out ro/r.csv: cannot create files in ro (permission denied)")
     finally:
-        os.chmod(work / "ro", 0o755)
+        os.chmod(tiny_dir / "ro", 0o755)
 
 
-def test_too_little_free_space_is_refused_before_any_trial(work, monkeypatch):
+def test_too_little_free_space_is_refused_before_any_trial(tiny_dir, monkeypatch):
     real = shutil.disk_usage
     monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=5000))
-    refused(work, RUN, f"--out results/tiny.csv: only 5 KB free on the file system of {work}; writing needs at "
-                       "least 1 MB")  # fmt: skip
+    refused(tiny_dir, RUN, f"--out results/tiny.csv: only 5 KB free on the file system of {tiny_dir}; writing "
+                           "needs at least 1 MB")  # fmt: skip
 
 
-def test_outputs_get_the_umask_permissions(work):
+def test_outputs_get_the_umask_permissions(tiny_dir):
     old = os.umask(0o027)
     try:
         res = run("--steps", "results/steps.csv")
         assert res.exit_code == 0, res.output
         written = ["tiny.csv", "steps.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"]
-        assert {n: stat.S_IMODE(os.stat(work / "results" / n).st_mode) for n in written} == dict.fromkeys(
+        assert {n: stat.S_IMODE(os.stat(tiny_dir / "results" / n).st_mode) for n in written} == dict.fromkeys(
             written, 0o640
         )
-        os.chmod(work / "results" / "tiny.csv", 0o604)  # a replaced file keeps its own permissions
+        os.chmod(tiny_dir / "results" / "tiny.csv", 0o604)  # a replaced file keeps its own permissions
         assert run("--force").exit_code == 0
-        assert stat.S_IMODE(os.stat(work / "results" / "tiny.csv").st_mode) == 0o604
+        assert stat.S_IMODE(os.stat(tiny_dir / "results" / "tiny.csv").st_mode) == 0o604
     finally:
         os.umask(old)
 
@@ -220,32 +210,32 @@ def test_atomic_output_leaves_the_file_or_nothing(tmp_path):
 
 
 @pytest.fixture
-def train_work(work, monkeypatch):
-    """`work` where training is replaced by loading the trained file (the policy is what is tested)."""
+def train_work(tiny_dir, monkeypatch):
+    """`tiny_dir` where training is replaced by loading the trained file (the policy is what is tested)."""
     from avp_cli import training
 
-    table = LikelihoodTable.load(work / LIK)
+    table = LikelihoodTable.load(tiny_dir / LIK)
     calls = []
     monkeypatch.setattr(training, "train_likelihoods", lambda cfg, progress=False: calls.append(1) or table)
-    return work, calls
+    return tiny_dir, calls
 
 
 @pytest.mark.parametrize("extra", [[], ["--force"], ["--if-needed"]])
 def test_train_never_writes_its_config(train_work, extra):
-    work, calls = train_work
-    refused(work, ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
+    tiny_dir, calls = train_work
+    refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
             f"--out tiny.yaml is the config tiny.yaml, {INPUT}")  # fmt: skip
     assert calls == []
 
 
 def test_train_refuses_an_existing_out_without_force(train_work):
-    work, calls = train_work
-    (work / "old.npz").write_bytes(b"an older file\n")
-    refused(work, ["train-likelihoods", "tiny.yaml", "--out", "old.npz"],
+    tiny_dir, calls = train_work
+    (tiny_dir / "old.npz").write_bytes(b"an older file\n")
+    refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "old.npz"],
             "old.npz already exists; add --force to overwrite it, or --if-needed to keep it when it is up to date")
     res = cli.invoke(app, ["train-likelihoods", "tiny.yaml", "--out", "old.npz", "--force"])
     assert res.exit_code == 0, res.output
-    assert LikelihoodTable.load(work / "old.npz").metadata == LikelihoodTable.load(work / LIK).metadata
+    assert LikelihoodTable.load(tiny_dir / "old.npz").metadata == LikelihoodTable.load(tiny_dir / LIK).metadata
     assert calls == [1]
 
 
@@ -260,14 +250,14 @@ def test_train_refuses_an_existing_out_without_force(train_work):
     ],
 )  # fmt: skip
 def test_train_checks_its_outputs_before_training(train_work, args, message):
-    work, calls = train_work
-    refused(work, ["train-likelihoods", "tiny.yaml", *args], message)
+    tiny_dir, calls = train_work
+    refused(tiny_dir, ["train-likelihoods", "tiny.yaml", *args], message)
     assert calls == []
 
 
 def test_train_disk_full_on_save_keeps_the_old_file(train_work, monkeypatch):
-    work, _ = train_work
-    before = digest(work / LIK)
+    tiny_dir, _ = train_work
+    before = digest(tiny_dir / LIK)
 
     def full(self, path):
         raise ENOSPC
@@ -277,19 +267,19 @@ def test_train_disk_full_on_save_keeps_the_old_file(train_work, monkeypatch):
     assert res.exit_code == 2
     assert res.stderr.startswith(f"error: cannot write {LIK}: No space left on device; the ")
     assert res.stderr.endswith(" s of training were not saved and the existing file is unchanged\n")
-    assert digest(work / LIK) == before and not (work / "data" / "likelihoods" / ".tiny.npz.lock").exists()
+    assert digest(tiny_dir / LIK) == before and not (tiny_dir / "data" / "likelihoods" / ".tiny.npz.lock").exists()
 
 
 # ------------------------------------------------------------------------------------------ report --out
 
 
-def test_report_out_never_writes_its_inputs(work):
+def test_report_out_never_writes_its_inputs(tiny_dir):
     assert run().exit_code == 0
-    (work / "rep").mkdir()
-    shutil.copy(work / "results" / "tiny.csv", work / "rep" / "table1.csv")
-    refused(work, ["report", "rep/table1.csv", "--out", "rep"],
+    (tiny_dir / "rep").mkdir()
+    shutil.copy(tiny_dir / "results" / "tiny.csv", tiny_dir / "rep" / "table1.csv")
+    refused(tiny_dir, ["report", "rep/table1.csv", "--out", "rep"],
             f"the file written into --out rep/table1.csv is a results file rep/table1.csv, {INPUT}")  # fmt: skip
-    refused(work, ["report", "results/tiny.csv", "--out", "tiny.yaml"],
+    refused(tiny_dir, ["report", "results/tiny.csv", "--out", "tiny.yaml"],
             "--out tiny.yaml is a file; give a directory (it is created if missing)")  # fmt: skip
 
 
@@ -301,63 +291,63 @@ def _in_use(path: str, pid: int, option: str = "--out") -> str:
 
 
 @pytest.mark.parametrize("extra", [[], ["--force"], ["--resume"]])
-def test_a_locked_output_is_refused_naming_the_holder(work, extra):
-    (work / "results").mkdir()
+def test_a_locked_output_is_refused_naming_the_holder(tiny_dir, extra):
+    (tiny_dir / "results").mkdir()
     with OutputLock([(Path("results/tiny.csv"), "--out")]):
         assert lock_path(Path("results/tiny.csv")).read_text() == f"{os.getpid()}\n"
-        refused(work, [*RUN, *extra], _in_use("results/tiny.csv", os.getpid()))
-    assert listing(work / "results") == set()  # the lock file goes with its lock
+        refused(tiny_dir, [*RUN, *extra], _in_use("results/tiny.csv", os.getpid()))
+    assert listing(tiny_dir / "results") == set()  # the lock file goes with its lock
     with OutputLock([(Path("s.csv"), "--steps")]):
-        refused(work, [*RUN, "--steps", "s.csv"], _in_use("s.csv", os.getpid(), "--steps"))
+        refused(tiny_dir, [*RUN, "--steps", "s.csv"], _in_use("s.csv", os.getpid(), "--steps"))
 
 
-def test_a_stale_lock_does_not_block(work):
+def test_a_stale_lock_does_not_block(tiny_dir):
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    (work / "results").mkdir()
-    (work / "results" / ".tiny.csv.lock").write_text(f"{dead.pid}\n")  # left by a killed run
+    (tiny_dir / "results").mkdir()
+    (tiny_dir / "results" / ".tiny.csv.lock").write_text(f"{dead.pid}\n")  # left by a killed run
     res = run()
     assert res.exit_code == 0, res.output
-    assert listing(work / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}
+    assert listing(tiny_dir / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}
 
 
-def test_an_unrelated_file_named_like_the_lock_is_kept(work):
-    (work / "results").mkdir()
-    (work / "results" / ".tiny.csv.lock").write_text("my notes\n")
-    refused(work, RUN, f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or give "
-                       "another --out")  # fmt: skip
+def test_an_unrelated_file_named_like_the_lock_is_kept(tiny_dir):
+    (tiny_dir / "results").mkdir()
+    (tiny_dir / "results" / ".tiny.csv.lock").write_text("my notes\n")
+    refused(tiny_dir, RUN, f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or "
+                           "give another --out")  # fmt: skip
 
 
-def test_outputs_are_checked_again_under_the_lock(work):
+def test_outputs_are_checked_again_under_the_lock(tiny_dir):
     """A file created between `prepare` and `execute` (by a run that has finished since) is not replaced."""
     from avp_cli import runner
 
     plan = runner.prepare(load_config("tiny.yaml"), Path(LIK), trials=2, workers=1)
-    (work / "results").mkdir()
-    (work / "results" / "tiny.csv").write_text("another run's rows\n")
+    (tiny_dir / "results").mkdir()
+    (tiny_dir / "results" / "tiny.csv").write_text("another run's rows\n")
     with pytest.raises(UserError, match="already exists; add --resume to finish that run or --force"):
         runner.execute(plan)
-    assert (work / "results" / "tiny.csv").read_text() == "another run's rows\n"
+    assert (tiny_dir / "results" / "tiny.csv").read_text() == "another run's rows\n"
 
 
-def test_a_resume_scans_again_under_the_lock_if_the_files_changed(work):
+def test_a_resume_scans_again_under_the_lock_if_the_files_changed(tiny_dir):
     from avp_cli import runner
 
     assert run().exit_code == 0
     plan = runner.prepare(load_config("tiny.yaml"), Path(LIK), trials=2, workers=1, resume=True)
     assert plan.reuse.all()
-    out = work / "results" / "tiny.csv"
+    out = tiny_dir / "results" / "tiny.csv"
     out.write_text(out.read_text().replace(plan.config_hash, "0123456789abcdef"))  # another run, since
-    before = tree_digests(work)
+    before = tree_digests(tiny_dir)
     with pytest.raises(UserError, match="it was written with another config or likelihood file"):
         runner.execute(plan)
-    assert tree_digests(work) == before
+    assert tree_digests(tiny_dir) == before
 
 
-def test_a_second_run_on_the_same_out_is_refused_at_once(trained, tmp_path):
+def test_a_second_run_on_the_same_out_is_refused_at_once(tiny_trained, tmp_path):
     """Two real `avp run-trials` processes on one --out: the second (with --force, or --resume) is refused
     while the first runs, naming its PID; the first then completes with all its rows."""
-    cfg_path, lik = trained
+    cfg_path, lik = tiny_trained
     avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "r.csv"
     base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--workers", "1", "--no-progress",

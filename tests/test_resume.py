@@ -19,11 +19,8 @@ import pytest
 import yaml
 from tiny_run import (
     digest,
-    reference_run,
     rows,
     tiny_config_dict,
-    tiny_work,
-    trained_tiny,
     tree_digests,
     without_timing,
 )
@@ -36,34 +33,16 @@ from avp_cli.engines import base as engine_base
 cli = CliRunner()
 
 
-@pytest.fixture(scope="session")
-def trained(tmp_path_factory):
-    """(config path, likelihood path) of the tiny config, trained once per session."""
-    return trained_tiny(tmp_path_factory)
-
-
-@pytest.fixture
-def work(tmp_path, trained, monkeypatch):
-    """A working directory with tiny.yaml and data/likelihoods/tiny.npz (the default paths)."""
-    return tiny_work(tmp_path, trained, monkeypatch)
-
-
 def run(*args: str):
     return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", *args])
-
-
-@pytest.fixture(scope="session")
-def reference(tmp_path_factory, trained):
-    """An uninterrupted run of trials 0..5 (both strategies, both thresholds) with a steps file, 2 workers."""
-    return reference_run(tmp_path_factory)
 
 
 # ---------------------------------------------------------------------------------------------- resume
 
 
-def _copy_reference(reference, work: Path) -> tuple[Path, Path]:
-    ref_out, ref_steps, _ = reference
-    out, steps = work / "results" / "tiny.csv", work / "results" / "tiny_steps.csv"
+def _copy_reference(tiny_reference, tiny_dir: Path) -> tuple[Path, Path]:
+    ref_out, ref_steps, _ = tiny_reference
+    out, steps = tiny_dir / "results" / "tiny.csv", tiny_dir / "results" / "tiny_steps.csv"
     out.parent.mkdir(exist_ok=True)
     shutil.copy(ref_out, out)
     shutil.copy(ref_steps, steps)
@@ -87,9 +66,9 @@ def _simulate_kill(path: Path, keep_trials: set[int], partial_trial: int, cut: i
 
 
 @pytest.mark.parametrize("with_steps", [False, True])
-def test_resume_after_a_kill_equals_an_uninterrupted_run(reference, work, with_steps):
-    ref_out, ref_steps, _ = reference
-    out, steps = _copy_reference(reference, work)
+def test_resume_after_a_kill_equals_an_uninterrupted_run(tiny_reference, tiny_dir, with_steps):
+    ref_out, ref_steps, _ = tiny_reference
+    out, steps = _copy_reference(tiny_reference, tiny_dir)
     _simulate_kill(out, {0, 1, 3}, partial_trial=2)
     _simulate_kill(steps, {0, 1, 2, 3}, partial_trial=4)  # steps of trial 2 are complete, its results are not
     kept = {(r["strategy"], r["stop_angular_std_deg"], r["trial"]): r["step_ms_median"] for r in rows(out)}
@@ -109,9 +88,9 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(reference, work, with_s
     assert len(prov["previous_runs"]) == 1 and prov["previous_runs"][0]["complete"] is True
 
 
-def test_resume_with_missing_steps_redoes_those_trials(reference, work):
-    ref_out, ref_steps, _ = reference
-    out, steps = _copy_reference(reference, work)
+def test_resume_with_missing_steps_redoes_those_trials(tiny_reference, tiny_dir):
+    ref_out, ref_steps, _ = tiny_reference
+    out, steps = _copy_reference(tiny_reference, tiny_dir)
     _simulate_kill(steps, {0, 5}, partial_trial=1)
     res = run("--workers", "1", "--out", str(out), "--steps", str(steps), "--resume")
     assert res.exit_code == 0, res.output
@@ -120,9 +99,9 @@ def test_resume_with_missing_steps_redoes_those_trials(reference, work):
     assert without_timing(out) == without_timing(ref_out)
 
 
-def test_resume_can_extend_the_trials(reference, work):
-    ref_out, _, _ = reference
-    out = work / "results" / "tiny.csv"
+def test_resume_can_extend_the_trials(tiny_reference, tiny_dir):
+    ref_out, _, _ = tiny_reference
+    out = tiny_dir / "results" / "tiny.csv"
     assert run("--trials", "4", "--workers", "1").exit_code == 0
     res = run("--trials", "6", "--workers", "2", "--resume")
     assert res.exit_code == 0, res.output
@@ -130,10 +109,10 @@ def test_resume_can_extend_the_trials(reference, work):
     assert without_timing(out) == without_timing(ref_out)
 
 
-def test_resume_of_nothing_starts_a_run(reference, work):
+def test_resume_of_nothing_starts_a_run(tiny_reference, tiny_dir):
     res = run("--workers", "1", "--resume")
     assert res.exit_code == 0, res.output
-    assert without_timing(work / "results" / "tiny.csv") == without_timing(reference[0])
+    assert without_timing(tiny_dir / "results" / "tiny.csv") == without_timing(tiny_reference[0])
 
 
 def _edit_csv(path: Path, column: str, value: str) -> None:
@@ -172,19 +151,19 @@ def _edit_csv(path: Path, column: str, value: str) -> None:
     ],
     ids=["config_hash", "config", "renamed column", "missing column"],
 )
-def test_resume_refuses_other_files(reference, work, edit, message):
-    out, _ = _copy_reference(reference, work)
+def test_resume_refuses_other_files(tiny_reference, tiny_dir, edit, message):
+    out, _ = _copy_reference(tiny_reference, tiny_dir)
     edit(out)
-    before = {p: p.read_bytes() for p in (work / "results").iterdir()}
+    before = {p: p.read_bytes() for p in (tiny_dir / "results").iterdir()}
     res = run("--workers", "1", "--resume")
     assert res.exit_code == 2
-    h = rows(reference[0])[0]["config_hash"]
+    h = rows(tiny_reference[0])[0]["config_hash"]
     assert res.stderr == "error: " + message.format(out=Path("results/tiny.csv"), h=h) + "\n"
-    assert {p: p.read_bytes() for p in (work / "results").iterdir()} == before
+    assert {p: p.read_bytes() for p in (tiny_dir / "results").iterdir()} == before
 
 
-def test_resume_refuses_rows_this_run_would_not_produce(reference, work):
-    _copy_reference(reference, work)
+def test_resume_refuses_rows_this_run_would_not_produce(tiny_reference, tiny_dir):
+    _copy_reference(tiny_reference, tiny_dir)
     res = run("--workers", "1", "--resume", "--strategy", "random")
     assert res.exit_code == 2
     assert res.stderr.startswith(f"error: cannot resume {Path('results/tiny.csv')}: it has results rows this "
@@ -193,11 +172,11 @@ def test_resume_refuses_rows_this_run_would_not_produce(reference, work):
     assert "e.g. trial 3 (this run has trials 0..2)" in res.stderr and res.exit_code == 2
 
 
-def test_resume_redoes_a_trial_torn_inside_its_last_field(reference, work):
+def test_resume_redoes_a_trial_torn_inside_its_last_field(tiny_reference, tiny_dir):
     """A kill that cut a trial's last row inside its last field leaves a line with every field: it is still
     torn (no newline), so that trial is redone, not kept with a truncated value."""
-    ref_out, _, _ = reference
-    out, _ = _copy_reference(reference, work)
+    ref_out, _, _ = tiny_reference
+    out, _ = _copy_reference(tiny_reference, tiny_dir)
     header, *body = out.read_text().splitlines(keepends=True)
     trial_col = next(csv.reader([header])).index("trial")
     of = lambda t: [line for line in body if next(csv.reader([line]))[trial_col] == str(t)]  # noqa: E731
@@ -211,10 +190,10 @@ def test_resume_redoes_a_trial_torn_inside_its_last_field(reference, work):
     assert torn not in out.read_text()
 
 
-def test_resume_redoes_a_trial_whose_last_step_is_torn(reference, work):
+def test_resume_redoes_a_trial_whose_last_step_is_torn(tiny_reference, tiny_dir):
     """The same in the steps file, whose last field is the posterior (quoted JSON with commas)."""
-    ref_out, ref_steps, _ = reference
-    out, steps = _copy_reference(reference, work)
+    ref_out, ref_steps, _ = tiny_reference
+    out, steps = _copy_reference(tiny_reference, tiny_dir)
     text = steps.read_text()
     assert text.endswith(']"\n')
     steps.write_text(text[:-6])  # cut inside the posterior of trial 5's last step
@@ -247,32 +226,32 @@ def _edit_cell(path: Path, line: int, column: str, value: str) -> None:
     ids=["views 7.5", "last line views 7.5", "trial x", "bool", "empty float", "views vs sequence", "step x",
          "posterior"],
 )  # fmt: skip
-def test_resume_refuses_hand_edited_cells(reference, work, which, line, column, value, message):
-    out, steps = _copy_reference(reference, work)
+def test_resume_refuses_hand_edited_cells(tiny_reference, tiny_dir, which, line, column, value, message):
+    out, steps = _copy_reference(tiny_reference, tiny_dir)
     path = out if which == "out" else steps
     if column == "views" and value == "9":
         _edit_cell(path, line, "viewpoint_sequence", "0-1-2")
     _edit_cell(path, line, column, value)
-    before = tree_digests(work / "results")
+    before = tree_digests(tiny_dir / "results")
     res = run("--workers", "1", "--steps", str(steps), "--resume")
     assert res.exit_code == 2
     option = "--out" if which == "out" else "--steps"
     shown = Path("results/tiny.csv") if which == "out" else steps
     assert res.stderr == (f"error: cannot resume {shown}: line {line}: {message}; use another {option}, or --force "
                           "to overwrite it\n")  # fmt: skip
-    assert tree_digests(work / "results") == before
+    assert tree_digests(tiny_dir / "results") == before
 
 
-def test_resume_refuses_a_steps_file_of_another_run(reference, work):
+def test_resume_refuses_a_steps_file_of_another_run(tiny_reference, tiny_dir):
     """The steps file is part of the run: a --steps file of another config, or with trials this run would not
     produce, is refused byte for byte, whether or not --out exists (it used to be truncated)."""
-    _, ref_steps, _ = reference
-    steps = work / "theirs.csv"
+    _, ref_steps, _ = tiny_reference
+    steps = tiny_dir / "theirs.csv"
     shutil.copy(ref_steps, steps)
     before = digest(steps)
     d = tiny_config_dict()
     d["trials"]["max_views"] = 2  # another config, same likelihoods
-    (work / "other.yaml").write_text(yaml.safe_dump(d))
+    (tiny_dir / "other.yaml").write_text(yaml.safe_dump(d))
     res = cli.invoke(app, ["run-trials", "other.yaml", "--likelihoods", "data/likelihoods/tiny.npz", "--no-progress",
                            "--workers", "1", "--out", "new.csv", "--steps", str(steps), "--resume"])  # fmt: skip
     assert res.exit_code == 2
@@ -284,7 +263,7 @@ def test_resume_refuses_a_steps_file_of_another_run(reference, work):
     assert res.exit_code == 2
     assert res.stderr.startswith(f"error: cannot resume {steps}: it has steps rows this run would not produce, e.g. "
                                  "trial 2 (this run has trials 0..1)")  # fmt: skip
-    assert digest(steps) == before and not (work / "new.csv").exists()
+    assert digest(steps) == before and not (tiny_dir / "new.csv").exists()
 
 
 class _FillsUp:
@@ -324,7 +303,7 @@ def _sort_on_a_full_disk(path, keys):
     ],
     ids=["during the trials", "while sorting"],
 )
-def test_a_full_disk_keeps_the_finished_trials(reference, work, monkeypatch, name, failing, finished):
+def test_a_full_disk_keeps_the_finished_trials(tiny_reference, tiny_dir, monkeypatch, name, failing, finished):
     """A write that fails after the checks (disk full): exit 2, a message naming the file and the command that
     finishes the run; the finished trials are in the file, and that command completes it."""
     real = getattr(rn, name)
@@ -333,7 +312,7 @@ def test_a_full_disk_keeps_the_finished_trials(reference, work, monkeypatch, nam
     assert res.exit_code == 2
     assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; {finished} of "
                           f"6 trials are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
-    out = work / "results" / "tiny.csv"
+    out = tiny_dir / "results" / "tiny.csv"
     assert {r["trial"] for r in rows(out)[: 4 * finished]} == {str(t) for t in range(finished)}
     assert out.read_text().endswith("\n") == (finished == 6)  # a write cut short leaves a torn line
     prov = json.loads(rn.sidecar_paths(out)[1].read_text())
@@ -341,10 +320,10 @@ def test_a_full_disk_keeps_the_finished_trials(reference, work, monkeypatch, nam
     monkeypatch.setattr(rn, name, real)
     res = run("--workers", "1", "--resume")
     assert res.exit_code == 0, res.output
-    assert f"{finished} trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
+    assert f"{finished} trials kept" in res.stderr and without_timing(out) == without_timing(tiny_reference[0])
 
 
-def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work, monkeypatch):
+def test_interrupt_keeps_finished_trials_and_says_how_to_resume(tiny_reference, tiny_dir, monkeypatch):
     real = engine_base.run_trial_thresholds
 
     def interrupted_at_trial_3(setup, trial, *args, **kwargs):
@@ -360,22 +339,22 @@ def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work,
         "--strategy planned --estimator gmm --planner merged_upper_bound --threshold 17.5 --threshold 27.5 "
         "--out results/tiny.csv --steps results/steps.csv --resume"
     )
-    out = work / "results" / "tiny.csv"
+    out = tiny_dir / "results" / "tiny.csv"
     assert sorted({int(r["trial"]) for r in rows(out)}) == [0, 1, 2] and len(rows(out)) == 12
     prov = json.loads(rn.sidecar_paths(out)[1].read_text())
     assert prov["complete"] is False and prov["interrupted"] is True and prov["trials_finished"] == 3
     monkeypatch.setattr(engine_base, "run_trial_thresholds", real)
     res = run("--workers", "2", "--steps", "results/steps.csv", "--resume")
     assert res.exit_code == 0, res.output
-    assert without_timing(out) == without_timing(reference[0])
-    assert without_timing(work / "results" / "steps.csv") == without_timing(reference[1])
+    assert without_timing(out) == without_timing(tiny_reference[0])
+    assert without_timing(tiny_dir / "results" / "steps.csv") == without_timing(tiny_reference[1])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_real_kill_of_a_parallel_run_then_resume(trained, tmp_path, sig):
+def test_real_kill_of_a_parallel_run_then_resume(tiny_trained, tmp_path, sig):
     """A real `avp run-trials --workers 2` process stopped by a signal, then resumed."""
-    cfg_path, lik = trained
+    cfg_path, lik = tiny_trained
     avp = Path(sys.executable).with_name("avp")
     out, full = tmp_path / "killed.csv", tmp_path / "full.csv"
     base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--trials", "120", "--workers", "2",

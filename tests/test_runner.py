@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from tiny_run import listing, reference_run, rows, tiny_config_dict, tiny_work, trained_tiny, without_timing
+from tiny_run import listing, rows, tiny_config_dict, without_timing
 from typer.testing import CliRunner
 
 from avp_cli import runner as rn
@@ -26,33 +26,15 @@ from avp_cli.report import RESULTS_COLUMNS, STEPS_COLUMNS, load_results, load_st
 cli = CliRunner()
 
 
-@pytest.fixture(scope="session")
-def trained(tmp_path_factory):
-    """(config path, likelihood path) of the tiny config, trained once per session."""
-    return trained_tiny(tmp_path_factory)
-
-
-@pytest.fixture
-def work(tmp_path, trained, monkeypatch):
-    """A working directory with tiny.yaml and data/likelihoods/tiny.npz (the default paths)."""
-    return tiny_work(tmp_path, trained, monkeypatch)
-
-
 def run(*args: str):
     return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", *args])
-
-
-@pytest.fixture(scope="session")
-def reference(tmp_path_factory, trained):
-    """An uninterrupted run of trials 0..5 (both strategies, both thresholds) with a steps file, 2 workers."""
-    return reference_run(tmp_path_factory)
 
 
 # ---------------------------------------------------------------------------------------------- the results
 
 
-def test_paired_seeding(reference):
-    out, _, _ = reference
+def test_paired_seeding(tiny_reference):
+    out, _, _ = tiny_reference
     by_trial: dict[int, list[dict]] = {}
     for r in rows(out):
         by_trial.setdefault(int(r["trial"]), []).append(r)
@@ -72,8 +54,8 @@ def test_paired_seeding(reference):
     assert len({f[0][0] for f in firsts}) == 2 and len({f[1] for f in firsts}) > 1
 
 
-def test_rows_sorted_by_strategy_threshold_trial(reference):
-    out, steps, summary = reference
+def test_rows_sorted_by_strategy_threshold_trial(tiny_reference):
+    out, steps, summary = tiny_reference
     rs = rows(out)
     assert summary.rows == len(rs) == 6 * 4 and summary.complete
     keys = [
@@ -87,9 +69,9 @@ def test_rows_sorted_by_strategy_threshold_trial(reference):
     assert sk == sorted(sk)
 
 
-def test_one_and_two_workers_give_identical_files(reference, trained, tmp_path):
-    ref_out, ref_steps, _ = reference
-    cfg_path, lik = trained
+def test_one_and_two_workers_give_identical_files(tiny_reference, tiny_trained, tmp_path):
+    ref_out, ref_steps, _ = tiny_reference
+    cfg_path, lik = tiny_trained
     out, steps = tmp_path / "w1.csv", tmp_path / "w1_steps.csv"
     rn.run_trials(load_config(cfg_path), lik, workers=1, out=out, steps_out=steps)
     assert without_timing(out) == without_timing(ref_out)
@@ -98,9 +80,9 @@ def test_one_and_two_workers_give_identical_files(reference, trained, tmp_path):
     assert [r["step_ms_median"] for r in rows(out)] != [r["step_ms_median"] for r in rows(ref_out)]
 
 
-def test_results_columns_and_report_reads_them(reference, trained):
-    out, steps, _ = reference
-    cfg = load_config(trained[0])
+def test_results_columns_and_report_reads_them(tiny_reference, tiny_trained):
+    out, steps, _ = tiny_reference
+    cfg = load_config(tiny_trained[0])
     header = next(csv.reader(open(out)))
     assert header == result_columns(cfg)
     assert set(RESULTS_COLUMNS) <= set(header) and "config_hash" in header
@@ -109,9 +91,9 @@ def test_results_columns_and_report_reads_them(reference, trained):
     assert len(load_steps(steps, df)) == df["views"].sum()
 
 
-def test_steps_file_columns_and_one_row_per_view(reference, trained):
-    out, steps, summary = reference
-    cfg = load_config(trained[0])
+def test_steps_file_columns_and_one_row_per_view(tiny_reference, tiny_trained):
+    out, steps, summary = tiny_reference
+    cfg = load_config(tiny_trained[0])
     header = next(csv.reader(open(steps)))
     assert header == step_columns(cfg)
     assert set(STEPS_COLUMNS) <= set(header)
@@ -129,8 +111,8 @@ def test_steps_file_columns_and_one_row_per_view(reference, trained):
         assert max(probs.values()) == pytest.approx(float(r["est_class_probability"]))
 
 
-def test_provenance_and_resolved_config(reference, trained):
-    out, steps, _ = reference
+def test_provenance_and_resolved_config(tiny_reference, tiny_trained):
+    out, steps, _ = tiny_reference
     config_yaml, prov_path = rn.sidecar_paths(out)
     assert config_yaml.name == "ref.csv.config.yaml" and prov_path.name == "ref.csv.provenance.json"
     prov = json.loads(prov_path.read_text())
@@ -143,15 +125,15 @@ def test_provenance_and_resolved_config(reference, trained):
     assert prov["seed"] == 2008 and prov["trials"] == 6 and prov["workers"] == 2
     assert prov["thresholds_deg"] == [17.5, 27.5]
     assert [m["strategy"] for m in prov["methods"]] == ["random", "planned"]
-    assert prov["likelihood_sha256"] == file_sha256(trained[1])
+    assert prov["likelihood_sha256"] == file_sha256(tiny_trained[1])
     assert prov["config_hash"][: rn.HASH_CHARS] == rows(out)[0]["config_hash"]
     assert prov["started"] <= prov["ended"]
     resolved = load_config(config_yaml)  # a runnable config: the run as it was made
-    assert resolved.model_dump() == load_config(trained[0]).model_dump()
+    assert resolved.model_dump() == load_config(tiny_trained[0]).model_dump()
 
 
-def test_run_hash_ignores_row_selection_only(trained):
-    cfg = load_config(trained[0])
+def test_run_hash_ignores_row_selection_only(tiny_trained):
+    cfg = load_config(tiny_trained[0])
     h = rn.run_hash(cfg, "a" * 64)
     same = rn.effective_config(cfg, 99, ["planned"], [5.0], ["particles"], ["parzen"])
     assert rn.run_hash(same, "a" * 64) == h
@@ -167,18 +149,18 @@ def test_run_hash_ignores_row_selection_only(trained):
 # ---------------------------------------------------------------------------------------------- the command
 
 
-def test_cli_default_paths_and_summary(work):
+def test_cli_default_paths_and_summary(tiny_dir):
     res = run("--trials", "2", "--strategy", "random", "--threshold", "20", "--workers", "1")
     assert res.exit_code == 0, res.output
-    out = work / "results" / "tiny.csv"
+    out = tiny_dir / "results" / "tiny.csv"
     assert (
         res.stderr.strip()
         .splitlines()[-1]
-        .startswith(f"wrote 2 rows (2 trials × 1 strategy/threshold) to {out.relative_to(work)} in ")
+        .startswith(f"wrote 2 rows (2 trials × 1 strategy/threshold) to {out.relative_to(tiny_dir)} in ")
     )
     assert res.stdout == ""
     assert {r["stop_angular_std_deg"] for r in rows(out)} == {"20.0"}
-    assert listing(work / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}  # no lock
+    assert listing(tiny_dir / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}  # no lock
     # an existing output is refused without --resume/--force, and left alone
     before = out.read_bytes()
     res = run("--trials", "2", "--strategy", "random", "--threshold", "20")
@@ -215,27 +197,27 @@ def test_cli_default_paths_and_summary(work):
                                   "100000 (got 10000000000)"),
     ],
 )  # fmt: skip
-def test_bad_input_exits_2_and_writes_nothing(work, args, message):
-    before = listing(work)
+def test_bad_input_exits_2_and_writes_nothing(tiny_dir, args, message):
+    before = listing(tiny_dir)
     res = run(*args)
     assert res.exit_code == 2, res.output
     assert res.stderr == f"error: {message}\n"
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_counts_are_whole_numbers_with_a_bound(work):
-    before = listing(work)
+def test_counts_are_whole_numbers_with_a_bound(tiny_dir):
+    before = listing(tiny_dir)
     res = run("--trials", "1e12")
     assert res.exit_code == 2
     assert res.stderr == "error: --trials must be at most 1000000 (got 1000000000000); split a larger study into runs\n"
     res = run("--workers", "2.5")
     assert res.exit_code == 2 and "Invalid value for '--workers': must be a whole number (got '2.5')" in res.stderr
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_missing_likelihood_file_says_how_to_train(work):
-    os.remove(work / "data" / "likelihoods" / "tiny.npz")
-    before = listing(work)
+def test_missing_likelihood_file_says_how_to_train(tiny_dir):
+    os.remove(tiny_dir / "data" / "likelihoods" / "tiny.npz")
+    before = listing(tiny_dir)
     res = run()
     assert res.exit_code == 2
     assert res.stderr == (
@@ -246,39 +228,39 @@ def test_missing_likelihood_file_says_how_to_train(work):
     assert res.stderr == (
         "error: likelihood file other.npz does not exist; run: avp train-likelihoods tiny.yaml --out other.npz\n"
     )
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_stale_likelihood_file_is_refused(work):
+def test_stale_likelihood_file_is_refused(tiny_dir):
     d = tiny_config_dict()
     d["likelihood"]["samples"] += 1  # the trained file no longer matches
-    (work / "tiny.yaml").write_text(yaml.safe_dump(d))
-    before = listing(work)
+    (tiny_dir / "tiny.yaml").write_text(yaml.safe_dump(d))
+    before = listing(tiny_dir)
     res = run()
     assert res.exit_code == 2
     assert res.stderr.startswith(f"error: likelihood file {Path('data/likelihoods/tiny.npz')} is stale: it was "
                                  "trained for another config (its config hash ")  # fmt: skip
     assert res.stderr.endswith("; retrain it with: avp train-likelihoods tiny.yaml\n")
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_planner_without_its_estimator_is_refused(work):
-    before = listing(work)
+def test_planner_without_its_estimator_is_refused(tiny_dir):
+    before = listing(tiny_dir)
     res = run("--estimator", "gmm", "--planner", "parzen")
     assert res.exit_code == 2
     assert res.stderr == (
         "error: planner 'parzen' is not available for estimator gmm (known: huber_lower_bound, "
         "huber_upper_bound, merged_upper_bound, mutual_information)\n"
     )
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_estimators_and_planners_make_the_methods(work):
+def test_estimators_and_planners_make_the_methods(tiny_dir):
     res = run("--estimator", "gmm", "--estimator", "particles", "--particles", "50", "--planner",
               "merged_upper_bound", "--planner", "parzen", "--strategy", "random", "--strategy", "planned",
               "--threshold", "30", "--trials", "2", "--workers", "1")
     assert res.exit_code == 0, res.stderr
-    rows = list(csv.DictReader((work / "results" / "tiny.csv").open()))
+    rows = list(csv.DictReader((tiny_dir / "results" / "tiny.csv").open()))
     methods = sorted({(r["estimator"], r["strategy"], r["planner"]) for r in rows})
     assert methods == [
         ("gmm", "planned", "merged_upper_bound"), ("gmm", "random", "random"),
