@@ -143,6 +143,12 @@ def criteria_of(estimator: str) -> tuple[str, ...]:
     return tuple(ESTIMATORS[estimator].criteria)
 
 
+def criteria_help() -> str:
+    """Each criterion with the estimators that support it, for help texts: "merged_upper_bound (gmm, …), …"."""
+    return ", ".join(f"{c} ({', '.join(e for e, k in ESTIMATORS.items() if c in k.criteria)})"
+                     for c in criterion_names())  # fmt: skip
+
+
 # ------------------------------------------------------------------------------------------------ lookups
 
 

@@ -28,7 +28,6 @@ For every object c and feature f:
 from __future__ import annotations
 
 import math
-import platform
 import sys
 import warnings
 from dataclasses import dataclass, replace
@@ -41,6 +40,7 @@ from avp_cli.config import Config
 from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
+from avp_cli.provenance import versions
 from avp_cli.sensors.synthetic import SyntheticSensor
 
 TWO_PI = 2.0 * np.pi
@@ -168,21 +168,6 @@ def scale_to_indicator(
         if best is None or err < best[3]:
             best = (a, wide, kappa, err)
     return best
-
-
-def _versions() -> dict[str, str]:
-    import scipy
-    import sklearn
-
-    import avp_cli
-
-    return {
-        "avp_cli": avp_cli.__version__,
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "scikit-learn": sklearn.__version__,
-        "python": platform.python_version(),
-    }
 
 
 def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable:
@@ -343,7 +328,7 @@ def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: di
         "config_hash": cfg.likelihood_hash(),
         "config_name": cfg.name,
         "seed": cfg.seed,
-        "versions": _versions(),
+        "versions": versions(),
         "method": "EM (scikit-learn) in the camera frame pooled over viewpoints, BIC, working point, "
         "NNLS amplitudes + covariance inflation fitted to the visibility indicator, peak <= 1",
         "dims": cfg.dim_names,
