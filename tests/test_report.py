@@ -1,130 +1,19 @@
-"""`avp report`: statistics against hand computations, input validation, figures, and the CLI."""
+"""`avp report`: statistics against hand computations, rendering, figures, and the CLI."""
 
 from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
+from report_data import make_run, resolved_config, small_table
 from scipy import integrate, stats
 from typer.testing import CliRunner
 
 from avp_cli import report as rep
 from avp_cli.cli import app
-from avp_cli.errors import UserError
-
-RING = 10
-RADIUS = 2.5
-
-
-# --------------------------------------------------------------------------------------------- fixtures
-
-
-def _row(config, estimator, strategy, planner, thr, trial, views, **kw):
-    row = {
-        "config": config, "estimator": estimator, "strategy": strategy, "planner": planner,
-        "stop_angular_std_deg": thr, "trial": trial, "true_object": "octagon", "true_x": 0.0,
-        "true_y": 0.0, "true_theta_deg": 180.0, "est_object": "octagon", "est_class_probability": 0.99,
-        "est_x": 0.1, "est_y": 0.0, "est_theta_deg": 185.0, "est_std_x": 0.2, "est_std_y": 0.2,
-        "est_std_theta_deg": 10.0, "class_correct": True, "views": views, "viewpoint_sequence": "1-2",
-        "translational_error_m": 0.1, "angular_error_deg": 5.0, "stopped_by": "threshold",
-        "step_ms_median": 0.5, "step_ms_max": 1.0,
-    }  # fmt: skip
-    row.update(kw)
-    return row
-
-
-def small_table() -> pd.DataFrame:
-    """Four trials at one threshold: random needs 5, 7, 9, 11 views; planned 3, 5, 7, 9 ... minus a bit."""
-    rows = []
-    random_views = [5, 7, 9, 11]
-    planned_views = [3, 5, 7, 9]
-    for t, (r, p) in enumerate(zip(random_views, planned_views, strict=True)):
-        rows.append(_row("octagon", "gmm", "random", "random", 17.5, t, r,
-                         stopped_by="max_views" if t == 3 else "threshold"))  # fmt: skip
-        rows.append(_row("octagon", "gmm", "planned", "merged_upper_bound", 17.5, t, p,
-                         translational_error_m=[0.1, 0.2, 0.3, 0.4][t],
-                         angular_error_deg=[2.0, 4.0, 6.0, 170.0][t],
-                         class_correct=t != 1))  # fmt: skip
-    return pd.DataFrame(rows)
-
-
-def _pose_gaussian(rng, true, step):
-    """A two-component posterior that narrows around the truth as steps go on (theta in radians)."""
-    sx = 1.2 / math.sqrt(step)
-    st = math.radians(max(150.0 / step, 8.0))
-    m1 = [true[0] + rng.normal(0, sx / 3), true[1] + rng.normal(0, sx / 3), math.radians(true[2]) + 0.1]
-    m2 = [true[0] + 0.6 / step, true[1] - 0.5 / step, math.radians(true[2]) + math.pi]
-    cov = np.diag([sx**2, (0.8 * sx) ** 2, st**2]).tolist()
-    w2 = 0.4 / step
-    return {"weights": [1 - w2, w2], "means": [m1, m2], "covariances": [cov, cov]}
-
-
-def make_run(directory: Path, trials: int = 5, config: str = "octagon", seed: int = 0, with_config=True):
-    """Write a small synthetic `results.csv`, `steps.csv` and `results.config.yaml`; return their paths."""
-    rng = np.random.default_rng(seed)
-    angles = 2 * np.pi * np.arange(RING) / RING
-    vp_xy = np.column_stack([RADIUS * np.cos(angles), RADIUS * np.sin(angles)])
-    headings = np.rad2deg(angles + np.pi) % 360
-    rows, steps = [], []
-    methods = [("gmm", "random", "random"), ("gmm", "planned", "merged_upper_bound")]
-    for trial in range(trials):
-        true = (rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(0, 360))
-        start = int(rng.integers(RING))
-        for thr in (17.5, 27.5):
-            for est, strategy, planner in methods:
-                views = int(rng.integers(3, 7)) + (2 if strategy == "random" else 0)
-                others = [v for v in range(RING) if v != start]
-                seq = [start] + [int(v) for v in rng.choice(others, views - 1)]
-                err = rng.normal(0, 0.3, 2)
-                ang = rng.normal(0, 6.0) + (180.0 if rng.random() < 0.1 else 0.0)  # some flips
-                rows.append(_row(
-                    config, est, strategy, planner, thr, trial, views,
-                    true_x=true[0], true_y=true[1], true_theta_deg=true[2],
-                    est_x=true[0] + err[0], est_y=true[1] + err[1], est_theta_deg=(true[2] + ang) % 360,
-                    est_std_x=0.3, est_std_y=0.3, est_std_theta_deg=thr * 0.9,
-                    viewpoint_sequence="-".join(map(str, seq)),
-                    translational_error_m=float(np.hypot(*err)),
-                    angular_error_deg=float(abs(rep.wrapped_deg(ang))),
-                    stopped_by="max_views" if views >= 8 else "threshold",
-                ))  # fmt: skip
-                for step, vp in enumerate(seq, start=1):
-                    g = _pose_gaussian(rng, true, step)
-                    p = min(0.5 + 0.1 * step, 0.99)
-                    steps.append({
-                        "config": config, "estimator": est, "strategy": strategy, "planner": planner,
-                        "stop_angular_std_deg": thr, "trial": trial, "step": step, "viewpoint": vp,
-                        "viewpoint_x": vp_xy[vp, 0], "viewpoint_y": vp_xy[vp, 1],
-                        "viewpoint_heading_deg": headings[vp],
-                        "detected": ";".join(f for f in ("green", "cross") if rng.random() < 0.6),
-                        "class_probabilities": json.dumps({"octagon": p, "decoy": 1 - p}),
-                        "mean_x": g["means"][0][0], "mean_y": g["means"][0][1],
-                        "mean_theta_deg": math.degrees(g["means"][0][2]),
-                        "std_x": 1.2 / math.sqrt(step), "std_y": 1.0 / math.sqrt(step),
-                        "std_theta_deg": max(150.0 / step, 8.0), "entropy": 1.0 / step, "step_ms": 0.4,
-                        "posterior": json.dumps([
-                            {"object": "octagon", "probability": p, **g},
-                            {"object": "decoy", "probability": 1 - p, **_pose_gaussian(rng, (1, 1, 0), 1)},
-                        ]),
-                    })  # fmt: skip
-    directory.mkdir(parents=True, exist_ok=True)
-    results_path, steps_path = directory / "results.csv", directory / "steps.csv"
-    pd.DataFrame(rows).to_csv(results_path, index=False)
-    pd.DataFrame(steps).to_csv(steps_path, index=False)
-    if with_config:
-        cfg = {
-            "name": config,
-            "viewpoints": {"ring": {"count": RING, "radius": RADIUS, "center": [0, 0]}},
-            "objects": [{"name": "octagon", "prism": {"sides": 8, "circumradius": 0.3}},
-                        {"name": "decoy", "prism": {"sides": 4, "circumradius": 0.3}}],
-        }  # fmt: skip
-        (directory / "results.config.yaml").write_text(yaml.safe_dump(cfg))
-    return results_path, steps_path
-
 
 # --------------------------------------------------------------------------------------------- statistics
 
@@ -244,112 +133,11 @@ def test_marginals_integrate_to_one_and_match_a_reference():
     w = np.array([0.3, 0.7])
     mu = np.array([[0.0, 0.5, 3.0], [1.0, -0.5, 6.0]])  # second angle beyond 2π: wrapped
     cov = np.array([np.diag([0.3, 0.2, 0.5]), [[0.4, 0.1, 0.0], [0.1, 0.3, 0.0], [0.0, 0.0, 2.0]]])
-    total, _ = integrate.quad(
-        lambda t: rep.angular_marginal(w, mu, cov, np.array([t]))[0], 0, 2 * np.pi, limit=200
-    )
+    total, _ = integrate.quad(lambda t: rep.angular_marginal(w, mu, cov, np.array([t]))[0], 0, 2 * np.pi, limit=200)
     assert total == pytest.approx(1.0, abs=1e-6)
     pts = np.array([[0.2, 0.1], [1.0, -1.0]])
-    ref = sum(
-        wk * stats.multivariate_normal(mu[k, :2], cov[k, :2, :2]).pdf(pts) for k, wk in enumerate(w)
-    )
+    ref = sum(wk * stats.multivariate_normal(mu[k, :2], cov[k, :2, :2]).pdf(pts) for k, wk in enumerate(w))
     np.testing.assert_allclose(rep.xy_marginal(w, mu, cov, pts), ref, rtol=1e-10)
-
-
-# --------------------------------------------------------------------------------------------- input errors
-
-
-def test_missing_file(tmp_path):
-    with pytest.raises(UserError, match=r"results file .*nope\.csv does not exist"):
-        rep.load_results([tmp_path / "nope.csv"])
-
-
-def test_empty_csv_and_header_only(tmp_path):
-    (tmp_path / "empty.csv").write_text("")
-    with pytest.raises(UserError, match=r"empty\.csv is empty"):
-        rep.load_results([tmp_path / "empty.csv"])
-    (tmp_path / "header.csv").write_text(",".join(rep.RESULTS_COLUMNS) + "\n")
-    with pytest.raises(UserError, match="has a header but no rows"):
-        rep.load_results([tmp_path / "header.csv"])
-
-
-def test_missing_columns_are_named_exactly(tmp_path):
-    df = small_table().drop(columns=["views", "angular_error_deg"])
-    df.to_csv(tmp_path / "r.csv", index=False)
-    with pytest.raises(UserError) as err:
-        rep.load_results([tmp_path / "r.csv"])
-    message = str(err.value)
-    assert "lacks the required columns views, angular_error_deg;" in message
-    listed = message.split("required columns ")[1].split(";")[0].split(", ")
-    assert listed == ["views", "angular_error_deg"]
-
-
-def test_optional_method_columns_default(tmp_path):
-    small_table().drop(columns=["estimator", "planner"]).to_csv(tmp_path / "r.csv", index=False)
-    df = rep.load_results([tmp_path / "r.csv"])
-    assert set(df["estimator"]) == {"gmm"}
-    assert set(df["planner"]) == {"random", "planned"}
-
-
-def test_non_numeric_and_bad_bool(tmp_path):
-    df = small_table()
-    df["views"] = df["views"].astype(object)
-    df.loc[2, "views"] = "many"
-    df.to_csv(tmp_path / "r.csv", index=False)
-    with pytest.raises(UserError, match=r"column views must be numeric, row 4 has 'many'"):
-        rep.load_results([tmp_path / "r.csv"])
-    df = small_table()
-    df["class_correct"] = df["class_correct"].astype(object)
-    df.loc[0, "class_correct"] = "maybe"
-    df.to_csv(tmp_path / "b.csv", index=False)
-    with pytest.raises(UserError, match="class_correct must be True or False, found 'maybe'"):
-        rep.load_results([tmp_path / "b.csv"])
-
-
-def test_duplicate_trials_across_files(tmp_path):
-    small_table().to_csv(tmp_path / "a.csv", index=False)
-    small_table().to_csv(tmp_path / "b.csv", index=False)
-    expected = r"trial 0 of config octagon, gmm random, threshold 17.5° appears more than once"
-    with pytest.raises(UserError, match=expected):
-        rep.load_results([tmp_path / "a.csv", tmp_path / "b.csv"])
-
-
-def test_several_files_are_grouped_by_config(tmp_path):
-    small_table().to_csv(tmp_path / "a.csv", index=False)
-    small_table().assign(config="two_objects").to_csv(tmp_path / "b.csv", index=False)
-    df = rep.load_results([tmp_path / "a.csv", tmp_path / "b.csv"])
-    t = rep.table1(df)
-    assert list(t["config"]) == ["octagon", "octagon", "two_objects", "two_objects"]
-    assert len(rep.paired_comparison(df)) == 2
-
-
-def test_steps_of_another_config_or_other_trials(tmp_path):
-    results, steps = make_run(tmp_path, trials=3)
-    df = rep.load_results([results])
-    s = pd.read_csv(steps)
-    s.assign(config="other").to_csv(tmp_path / "s1.csv", index=False)
-    expected = "steps file .*s1.csv is of config other but the results are of octagon"
-    with pytest.raises(UserError, match=expected):
-        rep.load_steps(tmp_path / "s1.csv", df)
-    s.assign(trial=s["trial"] + 10).to_csv(tmp_path / "s2.csv", index=False)
-    with pytest.raises(UserError, match=r"trial\(s\) that are not in the results, e.g. trial 10"):
-        rep.load_steps(tmp_path / "s2.csv", df)
-    s.drop(columns=["posterior"]).to_csv(tmp_path / "s3.csv", index=False)
-    with pytest.raises(UserError, match="lacks the required column posterior;"):
-        rep.load_steps(tmp_path / "s3.csv", df)
-
-
-def test_select_trial_default_and_missing(tmp_path):
-    results, steps = make_run(tmp_path, trials=3)
-    df = rep.load_results([results])
-    s = rep.load_steps(steps, df)
-    ts = rep.select_trial(df, s)
-    assert ts.key["strategy"] == "planned" and ts.key["trial"] == 0
-    assert ts.key["stop_angular_std_deg"] == 17.5
-    assert list(ts.steps["step"]) == list(range(1, len(ts.steps) + 1))
-    assert len(ts.steps) == ts.result["views"]
-    assert rep.select_trial(df, s, 2).key["trial"] == 2
-    with pytest.raises(UserError, match="trial 7 is not in the steps file; it has trials 0, 1, 2"):
-        rep.select_trial(df, s, 7)
 
 
 # --------------------------------------------------------------------------------------------- rendering
@@ -369,6 +157,51 @@ def test_render_formats():
     assert data["table1"][0]["mean_views"] == pytest.approx(8.0)
     one = rep.report_tables(small_table()[small_table()["trial"] == 0])
     assert json.loads(rep.render(one, "json"))["table1"][0]["views_ci_low"] is None  # NaN → null
+
+
+def test_markdown_columns_follow_each_tables_spec():
+    df = small_table()
+    guess = rep.constant_guess(df, {"octagon": resolved_config()})
+    tables = rep.report_tables(df, paper=True, guess=guess)
+    header, rows = rep.markdown_rows("table1", tables["table1"])
+    assert header == [
+        "config",
+        "method",
+        "threshold (°)",
+        "trials",
+        "mean views (95 % CI)",
+        "transl. error (m)",
+        "angular error (°)",
+        "guess transl. (m)",
+        "guess angular (°)",
+        "class accuracy",
+        "stopped by max_views",
+        "step ms (median)",
+        "paper views",
+        "paper transl. (m)",
+        "paper angular (°)",
+    ]
+    # every truth of small_table is (0, 0, 180°), the prior mean: the constant guess is exact
+    assert rows[1][:9] == [
+        "octagon",
+        "gmm planned/merged_upper_bound",
+        "17.5",
+        "4",
+        rows[1][4],
+        "0.25",
+        "45.50",
+        "0.00",
+        "0.00",
+    ]
+    plain = rep.report_tables(df)
+    assert rep.markdown_rows("table1", plain["table1"])[0] == header[:7] + header[9:12]
+    assert rep.markdown_rows("paired", plain["paired"])[0][-2:] == ["Wilcoxon p", "ratio"]
+    assert rep.markdown_rows("paired", tables["paired"])[0][-2:] == ["paper Δ views", "paper ratio"]
+    assert len(rep.markdown_rows("accuracy", tables["accuracy"])[0]) == 13
+    odd = pd.DataFrame({"a": [1], "b": ["x"]})  # a table without a spec shows its columns as they are
+    assert rep.markdown_rows("other", odd) == (["a", "b"], [["1", "x"]])
+    md = rep.render({"table1": tables["table1"]}, notes={"table1": ["first", "second"]})
+    assert md.endswith(" |\n\n- first.\n- second.\n")
 
 
 # --------------------------------------------------------------------------------------------- figures
@@ -406,8 +239,7 @@ def test_cli_prints_tables_and_writes_outputs(tmp_path):
     assert res.exit_code == 0, res.output
     assert "## Table I" in res.stdout and "Paired comparison" in res.stdout and "8.03" in res.stdout
     assert "wrote" not in res.stdout
-    for name in ("table1.md", "table1.csv", "paired.csv", "views.png", "errors.png", "figure4.png",
-                 "figure5.png"):  # fmt: skip
+    for name in ("table1.md", "table1.csv", "paired.csv", "views.png", "errors.png", "figure4.png", "figure5.png"):
         assert (out / name).stat().st_size > 0
         assert f"wrote {out / name}" in res.stderr
     assert (out / "table1.md").read_text() == res.stdout  # the file holds what was printed
@@ -424,42 +256,6 @@ def test_cli_formats(tmp_path):
     assert "note: --format csv" in res.stderr
     res = runner.invoke(app, ["report", str(results), "--format", "xml"])
     assert res.exit_code == 2
-
-
-@pytest.mark.parametrize(
-    ("setup", "message"),
-    [
-        ("missing", "does not exist"),
-        ("empty", "is empty"),
-        ("columns", "lacks the required column stopped_by;"),
-        ("steps_config", "is of config other"),
-        ("trial", "trial 99 is not in the steps file"),
-        ("trial_without_steps", "--trial chooses the trial of Figures 4 and 5 and needs --steps"),
-    ],
-)
-def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, setup, message):
-    results, steps = make_run(tmp_path / "run", trials=2)
-    args = ["report", str(results), "--steps", str(steps)]
-    if setup == "missing":
-        args[1] = str(tmp_path / "missing.csv")
-    elif setup == "empty":
-        (tmp_path / "empty.csv").write_text("")
-        args[1] = str(tmp_path / "empty.csv")
-    elif setup == "columns":
-        pd.read_csv(results).drop(columns=["stopped_by"]).to_csv(results, index=False)
-    elif setup == "steps_config":
-        pd.read_csv(steps).assign(config="other").to_csv(steps, index=False)
-    elif setup == "trial":
-        args += ["--trial", "99"]
-    elif setup == "trial_without_steps":
-        args = ["report", str(results), "--trial", "1"]
-    out = tmp_path / "out"
-    res = runner.invoke(app, args + ["--out", str(out)])
-    assert res.exit_code == 2
-    assert res.stderr.startswith("error: ") and message in res.stderr
-    assert "Traceback" not in res.output
-    assert res.stdout == ""
-    assert not out.exists()
 
 
 def test_cli_help():

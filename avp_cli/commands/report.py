@@ -30,8 +30,7 @@ def report(
         Path | None,
         typer.Option(
             "--steps",
-            help="Per-step CSV from `avp run-trials --steps`; with --out, draws Figures 4 and 5 of one "
-            "trial.",
+            help="Per-step CSV from `avp run-trials --steps`; with --out, draws Figures 4 and 5 of one trial.",
         ),
     ] = None,
     out: Annotated[
@@ -51,9 +50,7 @@ def report(
             "or json (all tables).",
         ),
     ] = Format.markdown,
-    paper: Annotated[
-        bool, typer.Option("--paper", help="Add the paper's Table I figures beside ours.")
-    ] = False,
+    paper: Annotated[bool, typer.Option("--paper", help="Add the paper's Table I figures beside ours.")] = False,
     trial: Annotated[
         int | None,
         typer.Option(
@@ -63,8 +60,12 @@ def report(
         ),
     ] = None,
 ) -> None:
-    """Print Table I (views with 95 % CI, errors, accuracy, calibration, step time) and the paired
-    comparison of each planned method with random; with --out, write the tables and figures."""
+    """Print Table I (views with 95 % CI, errors beside those of always answering the prior mean, accuracy,
+    calibration, step time) and the paired comparison of each planned method with random; with --out,
+    write the tables and figures.
+
+    The constant guess needs the resolved config `<stem>.config.yaml` that `avp run-trials` writes beside
+    the results; without it the report says so and leaves the baseline out."""
     with reported_as_exit():
         from avp_cli import report as rep
 
@@ -76,17 +77,26 @@ def report(
         steps_df = rep.load_steps(steps, df) if steps is not None else None
         if steps_df is not None:
             rep.select_trial(df, steps_df, trial)  # a bad --trial fails before anything is printed or written
-        tables = rep.report_tables(df, paper=paper)
+        configs = rep.load_configs(results)
+        guess = rep.constant_guess(df, configs)
+        tables = rep.report_tables(df, paper=paper, guess=guess)
+        notes = {"table1": guess.notes}
+        if format is not Format.markdown:  # markdown prints the notes under Table I
+            for note in guess.left_out:
+                typer.echo(f"note: {note}", err=True)
         if tables["paired"].empty:
             typer.echo("note: no planned method has a random baseline on the same trials", err=True)
         if format is Format.csv:
-            typer.echo("note: --format csv prints Table I only; the paired comparison is in markdown, json "
-                       "and paired.csv (--out)", err=True)  # fmt: skip
-        typer.echo(rep.render(tables, format.value), nl=False)
+            typer.echo(
+                "note: --format csv prints Table I only; the paired comparison is in markdown, json "
+                "and paired.csv (--out)",
+                err=True,
+            )
+        typer.echo(rep.render(tables, format.value, notes), nl=False)
         if out is not None:
             if steps_df is None:
                 typer.echo("note: without --steps, Figures 4 and 5 are not drawn", err=True)
-            written = rep.write_tables(tables, out)
-            written += rep.write_figures(df, steps_df, out, trial, configs=rep.load_configs(results))
+            written = rep.write_tables(tables, out, notes)
+            written += rep.write_figures(df, steps_df, out, trial, configs=configs)
             for path in written:
                 typer.echo(f"wrote {path}", err=True)

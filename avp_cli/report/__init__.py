@@ -1,0 +1,94 @@
+"""Statistics, tables and figures from the CSVs that `avp run-trials` writes.
+
+Everything here reads CSV (and, if present, the resolved config YAML next to a results file); it knows
+nothing of the filter's internals. The functions are pure apart from the loaders and the writers:
+
+    paths = [Path("results/octagon.csv")]
+    df = load_results(paths)
+    guess = constant_guess(df, load_configs(paths))
+    print(render(report_tables(df, guess=guess), notes={"table1": guess.notes}))
+
+A *method* is the triple (estimator, strategy, planner); a *group* is (config, method, threshold).
+
+| module | holds |
+|---|---|
+| `load` | reading the results and steps CSVs, checked against the schema of `avp_cli.records` |
+| `stats` | confidence intervals, the Wilcoxon test, Table I, accuracy and paired tables |
+| `baseline` | the constant guess: the error of always answering the prior mean |
+| `render` | markdown (one column spec per table), CSV and JSON; writing the table files |
+| `trial` | one trial of a steps file and the marginals of its posteriors |
+| `figures` | the PNG figures |
+"""
+
+from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
+from avp_cli.report.baseline import GUESS_COLUMNS, ConstantGuess, constant_guess, guess_errors, prior_guess
+from avp_cli.report.figures import figure_errors, figure_posteriors, figure_viewpoints, figure_views, write_figures
+from avp_cli.report.load import (
+    GROUP,
+    METHOD,
+    RANDOM,
+    config_path,
+    load_configs,
+    load_results,
+    load_steps,
+    method_label,
+)
+from avp_cli.report.render import COLUMNS, TITLES, markdown_rows, markdown_table, merged_table, render, write_tables
+from avp_cli.report.stats import (
+    FLIP_DEG,
+    PAPER_TABLE1,
+    accuracy_table,
+    iter_groups,
+    mean_ci,
+    paired_comparison,
+    report_tables,
+    table1,
+    wilcoxon_p,
+    wrapped_deg,
+)
+from avp_cli.report.trial import TrialSteps, angular_marginal, select_trial, xy_marginal
+
+__all__ = [
+    "COLUMNS",
+    "FLIP_DEG",
+    "GROUP",
+    "GUESS_COLUMNS",
+    "METHOD",
+    "OPTIONAL_DEFAULTS",
+    "PAPER_TABLE1",
+    "RANDOM",
+    "RESULTS_COLUMNS",
+    "STEPS_COLUMNS",
+    "TITLES",
+    "ConstantGuess",
+    "TrialSteps",
+    "accuracy_table",
+    "angular_marginal",
+    "config_path",
+    "constant_guess",
+    "figure_errors",
+    "figure_posteriors",
+    "figure_viewpoints",
+    "figure_views",
+    "guess_errors",
+    "iter_groups",
+    "load_configs",
+    "load_results",
+    "load_steps",
+    "markdown_rows",
+    "markdown_table",
+    "mean_ci",
+    "merged_table",
+    "method_label",
+    "paired_comparison",
+    "prior_guess",
+    "render",
+    "report_tables",
+    "select_trial",
+    "table1",
+    "wilcoxon_p",
+    "wrapped_deg",
+    "write_figures",
+    "write_tables",
+    "xy_marginal",
+]

@@ -1,0 +1,367 @@
+"""Reading the CSVs of a run and checking them against the schema of `avp_cli.records`.
+
+Every problem with a file is a `UserError` of the form ``file: line N: column: what is wrong`` (exit 2 at
+the CLI), never a traceback, a silently dropped row or a phantom group: a torn last line, bytes that are
+not UTF-8, a row with the wrong number of fields, a non-numeric cell, a fractional or negative trial index
+or view count, a stop threshold that is not a finite positive number, a `class_correct` that is not a
+boolean, a trial given twice, and steps that belong to another run (their `config_hash`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from avp_cli.errors import UserError
+from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
+
+GROUP = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg"]
+"""A group of rows: one method at one threshold of one config."""
+METHOD = ["estimator", "strategy", "planner"]
+RANDOM = "random"
+HASH = "config_hash"
+
+_RESULTS_TEXT = {"config", "strategy", "true_object", "est_object", "class_correct", "viewpoint_sequence", "stopped_by"}
+_STEPS_TEXT = {"config", "strategy", "detected", "class_probabilities", "posterior"}
+NUMERIC_RESULTS = tuple(c for c in RESULTS_COLUMNS if c not in _RESULTS_TEXT)
+NUMERIC_STEPS = tuple(c for c in STEPS_COLUMNS if c not in _STEPS_TEXT)
+
+#: Integer columns and their smallest allowed value (a fractional trial index would merge two trials).
+_WHOLE_RESULTS = {"trial": 0, "views": 1}
+_WHOLE_STEPS = {"trial": 0, "step": 1, "viewpoint": 0}
+_THRESHOLD = "stop_angular_std_deg"
+
+
+def method_label(row: Mapping) -> str:
+    """`estimator strategy`, with `/planner` when the planner is not the strategy's name."""
+    label = f"{row['estimator']} {row['strategy']}"
+    if row["strategy"] != RANDOM and row["planner"] != row["strategy"]:
+        label += f"/{row['planner']}"
+    return label
+
+
+# ------------------------------------------------------------------------------------------------ one file
+
+
+class _Rows:
+    """The data rows of one CSV file as `pandas` reads them, with the physical line of each row."""
+
+    def __init__(self, path: Path, what: str):
+        self.path, self.what = path, what
+        self.lines = self._scan()
+        self.df = self._read()
+
+    def error(self, row: int, column: str, problem: str, hint: str = "") -> UserError:
+        """`file: line N: column: problem, found 'cell'[; hint]` for data row `row` (0-based)."""
+        cell = self._cell(row, column)
+        hint = f"; {hint}" if hint else ""
+        return UserError(f"{self.path}: line {self.line(row)}: {column}: {problem}, found {cell!r}{hint}")
+
+    def line(self, row: int) -> int:
+        return int(self.lines[row])
+
+    def _records(self) -> Iterator[tuple[int, list[str]]]:
+        """(line number, fields) of each non-blank record, the header first."""
+        with open(self.path, newline="", encoding="utf-8") as f, _large_fields():
+            reader = csv.reader(f)
+            for record in reader:
+                if record:
+                    yield reader.line_num, record
+
+    def _scan(self) -> np.ndarray:
+        path, what = self.path, self.what
+        if not path.exists():
+            raise UserError(f"{what} file {path} does not exist; give the CSV that `avp run-trials` wrote")
+        if path.is_dir():
+            raise UserError(f"{what} file {path} is a directory, not a CSV")
+        if not path.is_file():
+            raise UserError(f"{what} file {path} is not a regular file; give the CSV that `avp run-trials` wrote")
+        try:
+            size = path.stat().st_size
+            with open(path, "rb") as f:
+                if size:
+                    f.seek(size - 1)
+                    torn = f.read(1) != b"\n"
+        except OSError as exc:
+            raise UserError(f"{what} file {path} cannot be read: {exc.strerror or exc}") from None
+        if size == 0:
+            raise UserError(f"{what} file {path} is empty; run `avp run-trials` to fill it")
+        if torn:
+            raise UserError(
+                f"{path}: line {_count_lines(path)}: the last line is torn (the file does not end with a "
+                "newline): the run was stopped while writing it; finish it with `avp run-trials … --resume`, "
+                "which drops the torn line"
+            )
+        lines, fields = [], None
+        try:
+            for number, record in self._records():
+                if fields is None:
+                    fields = len(record)
+                elif len(record) != fields:
+                    raise UserError(
+                        f"{path}: line {number}: has {len(record)} field{'s' * (len(record) != 1)}, the header "
+                        f"has {fields}; give the CSV as `avp run-trials` wrote it"
+                    )
+                else:
+                    lines.append(number)
+        except UnicodeDecodeError:
+            number, byte = _undecodable(path)
+            raise UserError(
+                f"{path}: line {number}: not UTF-8 text (byte 0x{byte:02x}); give the CSV that `avp run-trials` wrote"
+            ) from None
+        except csv.Error as exc:
+            raise UserError(f"{what} file {path} is not a readable CSV: {exc}") from None
+        if not lines:
+            raise UserError(f"{what} file {path} has a header but no rows; run `avp run-trials` to fill it")
+        return np.asarray(lines)
+
+    def _read(self) -> pd.DataFrame:
+        try:
+            df = pd.read_csv(
+                self.path,
+                keep_default_na=False,
+                na_values=["", "nan", "NaN"],
+                dtype={"detected": str, HASH: str},
+            )
+        except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
+            raise UserError(f"{self.what} file {self.path} is not a readable CSV: {exc}") from None
+        if len(df) != len(self.lines):  # pandas and csv disagree on records: name rows by position
+            self.lines = np.arange(2, len(df) + 2)
+        return df
+
+    def _cell(self, row: int, column: str) -> str:
+        records = self._records()
+        header = next(records)[1]
+        for i, (_, record) in enumerate(records):
+            if i == row:
+                return record[header.index(column)]
+        return str(self.df[column].iloc[row])
+
+
+@contextlib.contextmanager
+def _large_fields() -> Iterator[None]:
+    """Allow the long JSON posteriors of a steps file (the csv module stops at 128 kB per field)."""
+    old = csv.field_size_limit()
+    csv.field_size_limit(max(old, 1 << 30))
+    try:
+        yield
+    finally:
+        csv.field_size_limit(old)
+
+
+def _count_lines(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(chunk.count(b"\n") for chunk in iter(lambda: f.read(1 << 20), b"")) + 1
+
+
+def _undecodable(path: Path) -> tuple[int, int]:
+    """(line number, byte) of the first byte that is not UTF-8."""
+    with open(path, "rb") as f:
+        for number, line in enumerate(f, start=1):
+            try:
+                line.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                return number, line[exc.start]
+    return 1, 0
+
+
+# ------------------------------------------------------------------------------------------------ columns
+
+
+def _check_columns(rows: _Rows, required: Sequence[str]) -> None:
+    missing = [c for c in required if c not in rows.df.columns]
+    if missing:
+        raise UserError(
+            f"{rows.what} file {rows.path} lacks the required column{'s' if len(missing) > 1 else ''} "
+            f"{', '.join(missing)}; was it written by `avp run-trials`"
+            f"{' --steps' if rows.what == 'steps' else ''}?"
+        )
+
+
+def _first(mask: pd.Series | np.ndarray) -> int | None:
+    hits = np.flatnonzero(np.asarray(mask))
+    return int(hits[0]) if hits.size else None
+
+
+def _coerce_numeric(rows: _Rows, columns: Sequence[str], whole: Mapping[str, int]) -> None:
+    """Numbers where numbers belong (empty cells are missing values), whole numbers ≥ their minimum in
+    `whole`, and a finite positive stop threshold: these are the keys of a row."""
+    df = rows.df
+    for col in columns:
+        converted = pd.to_numeric(df[col], errors="coerce")
+        bad = _first(converted.isna() & df[col].notna())
+        if bad is not None:
+            raise rows.error(bad, col, "must be a number")
+        values = converted.to_numpy(dtype=float)
+        if col in whole:
+            low = whole[col]
+            bad = _first(~np.isfinite(values) | (values != np.round(values)) | (values < low))
+            if bad is not None:
+                raise rows.error(bad, col, f"must be a whole number ≥ {low}")
+            converted = converted.astype(int)
+        elif col == _THRESHOLD:
+            bad = _first(~np.isfinite(values) | (values <= 0))
+            if bad is not None:
+                raise rows.error(bad, col, "must be a finite stop threshold > 0 (degrees)")
+        df[col] = converted
+
+
+def _fill_method_columns(df: pd.DataFrame) -> None:
+    for col, default in OPTIONAL_DEFAULTS.items():
+        if col not in df.columns:
+            df[col] = default
+    if "planner" not in df.columns:
+        df["planner"] = df["strategy"]
+    for col in ("config", "estimator", "strategy", "planner"):
+        df[col] = df[col].astype(str)
+    df.loc[df["strategy"] == RANDOM, "planner"] = RANDOM
+
+
+_BOOLEANS = {"true": True, "1": True, "1.0": True, "yes": True, "false": False, "0": False, "0.0": False, "no": False}
+
+
+def _parse_bool(rows: _Rows, col: str) -> None:
+    series = rows.df[col]
+    if series.dtype == bool:
+        return
+    parsed = series.astype(str).str.strip().str.lower().map(_BOOLEANS)
+    bad = _first(parsed.isna())
+    if bad is not None:
+        raise rows.error(bad, col, "must be True or False")
+    rows.df[col] = parsed.astype(bool)
+
+
+# ------------------------------------------------------------------------------------------------ results
+
+
+def load_results(paths: Sequence[Path]) -> pd.DataFrame:
+    """Read and validate one or more results CSVs into one DataFrame (grouped later by `config`).
+
+    Adds a `source` column (the file of each row). Raises `UserError` for a missing, unreadable, empty or
+    torn file, missing columns (all named), a bad cell (named by file, line and column) and a
+    (config, method, threshold, trial) that appears twice.
+    """
+    if not paths:
+        raise UserError("give at least one results CSV")
+    frames = []
+    for path in paths:
+        rows = _Rows(Path(path), "results")
+        _check_columns(rows, RESULTS_COLUMNS)
+        _coerce_numeric(rows, NUMERIC_RESULTS, _WHOLE_RESULTS)
+        _fill_method_columns(rows.df)
+        _parse_bool(rows, "class_correct")
+        rows.df["source"] = str(path)
+        frames.append(rows.df)
+    df = pd.concat(frames, ignore_index=True)
+    key = GROUP + ["trial"]
+    dup = df.duplicated(key, keep=False)
+    if dup.any():
+        first = df[dup].iloc[0]
+        sources = sorted(set(df[dup & (df[key] == first[key]).all(axis=1)]["source"]))
+        raise UserError(
+            f"trial {first['trial']} of config {first['config']}, {method_label(first)}, threshold "
+            f"{first['stop_angular_std_deg']:g}° appears more than once (in {', '.join(sources)}); "
+            "give each run once, or rename the config of a second run"
+        )
+    return df
+
+
+def load_configs(paths: Sequence[Path]) -> dict[str, dict]:
+    """The resolved configs `<stem>.config.yaml` next to the results files, by config name (if present)."""
+    import yaml
+
+    configs: dict[str, dict] = {}
+    for path in paths:
+        candidate = config_path(path)
+        if not candidate.is_file():
+            continue
+        try:
+            cfg = yaml.safe_load(candidate.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, OSError, UnicodeDecodeError):
+            continue
+        if isinstance(cfg, dict) and "name" in cfg:
+            configs.setdefault(str(cfg["name"]), cfg)
+    return configs
+
+
+def config_path(results: Path) -> Path:
+    """Where `avp run-trials` writes the resolved config of a results file: `<stem>.config.yaml` beside it."""
+    results = Path(results)
+    return results.with_name(f"{results.stem}.config.yaml")
+
+
+# ------------------------------------------------------------------------------------------------ steps
+
+
+def load_steps(path: Path, results: pd.DataFrame) -> pd.DataFrame:
+    """Read a steps CSV and check that it belongs to `results`: the same run (`config_hash` of each
+    config), and only configs, methods, thresholds and trials that the results have."""
+    rows = _Rows(Path(path), "steps")
+    _check_columns(rows, STEPS_COLUMNS)
+    _coerce_numeric(rows, NUMERIC_STEPS, _WHOLE_STEPS)
+    _fill_method_columns(rows.df)
+    df = rows.df
+    df["detected"] = df["detected"].fillna("").astype(str)
+
+    configs = set(results["config"])
+    other = sorted(set(df["config"]) - configs)
+    if other:
+        raise UserError(
+            f"steps file {path} is of config {', '.join(other)} but the results are of "
+            f"{', '.join(sorted(configs))}; give the --steps file written by the same `avp run-trials`"
+        )
+    _check_same_run(rows, results)
+    key = GROUP + ["trial"]
+    known = set(map(tuple, round_thresholds(results)[key].itertuples(index=False)))
+    keys = round_thresholds(df)[key].drop_duplicates()
+    unknown = [k for k in map(tuple, keys.itertuples(index=False)) if k not in known]
+    if unknown:
+        c, e, s, p, t, n = unknown[0]
+        raise UserError(
+            f"steps file {path} has {len(unknown)} trial(s) that are not in the results, e.g. trial {n} of "
+            f"config {c}, {e} {s}{'' if s == p else '/' + p}, threshold {t:g}°; "
+            "give the --steps file written by the same `avp run-trials`"
+        )
+    return df
+
+
+def _check_same_run(rows: _Rows, results: pd.DataFrame) -> None:
+    """Each steps row's `config_hash` must be one the results have for its config."""
+    again = "run `avp run-trials` with --steps again to record steps that match the results"
+    if HASH not in rows.df.columns:
+        raise UserError(
+            f"steps file {rows.path} has no {HASH} column: it is from an older run of avp, whose steps cannot "
+            f"be matched to results; {again}"
+        )
+    if HASH not in results.columns:
+        sources = ", ".join(sorted(set(results.get("source", pd.Series(["the results"])))))
+        raise UserError(
+            f"results file {sources} has no {HASH} column: it is from an older run of avp, so the steps file "
+            f"{rows.path} cannot be matched to it; {again}"
+        )
+    known = results[["config", HASH]].astype(str).drop_duplicates()
+    pairs = set(map(tuple, known.itertuples(index=False)))
+    steps = rows.df[["config", HASH]].astype(str)
+    bad = _first([pair not in pairs for pair in steps.itertuples(index=False)])
+    if bad is not None:
+        config = steps["config"].iloc[bad]
+        theirs = ", ".join(sorted(known[known["config"] == config][HASH]))
+        raise rows.error(
+            bad,
+            HASH,
+            f"must be that of the results of config {config} ({theirs})",
+            "these steps are from another run (another config, seed or likelihood file): give the --steps "
+            "file written by the same `avp run-trials`",
+        )
+
+
+def round_thresholds(df: pd.DataFrame) -> pd.DataFrame:
+    """A copy with the thresholds rounded to 6 decimals, to match rows of two files."""
+    out = df.copy()
+    out[_THRESHOLD] = out[_THRESHOLD].round(6)
+    return out

@@ -1,0 +1,199 @@
+"""The report's tables as text — markdown (titled tables), CSV, JSON — and as files.
+
+Each table's markdown columns are one spec (`COLUMNS`): a header and a cell formatter, and, for columns
+that are there only when the table has them (the paper's figures, the constant guess), the table column
+that shows them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from avp_cli.errors import UserError
+from avp_cli.report.load import GROUP, method_label
+
+TITLES = {
+    "table1": "Table I: views and errors per method and threshold",
+    "accuracy": "Accuracy: error quantiles, flipped angles, calibration (truth within 2σ)",
+    "paired": "Paired comparison with random (same trials): method − random",
+}
+EMPTY = {"paired": "(no planned method with a random baseline on the same trials)"}
+
+
+def _num(x: float, digits: int = 2) -> str:
+    return "–" if pd.isna(x) else f"{x:.{digits}f}"
+
+
+def _pct(x: float) -> str:
+    return "–" if pd.isna(x) else f"{100 * x:.1f} %"
+
+
+def _p(x: float) -> str:
+    if pd.isna(x):
+        return "–"
+    return f"{x:.3f}" if x >= 1e-3 else f"{x:.1e}"
+
+
+def _ci(mean: float, low: float, high: float, digits: int = 2) -> str:
+    if pd.isna(low):
+        return _num(mean, digits)
+    return f"{_num(mean, digits)} [{_num(low, digits)}, {_num(high, digits)}]"
+
+
+@dataclass(frozen=True)
+class Column:
+    """One markdown column: its header and its cell; shown only if the table has `when` (if set)."""
+
+    header: str
+    cell: Callable[[pd.Series], str]
+    when: str | None = None
+
+
+def num(header: str, col: str, digits: int = 2, when: str | None = None) -> Column:
+    """A number with `digits` decimals."""
+    return Column(header, lambda r: _num(r[col], digits), when=when)
+
+
+def pct(header: str, col: str) -> Column:
+    """A share as a percentage."""
+    return Column(header, lambda r: _pct(r[col]))
+
+
+LEAD = (
+    Column("config", lambda r: str(r["config"])),
+    Column("method", method_label),
+    Column("threshold (°)", lambda r: f"{r['stop_angular_std_deg']:g}"),
+)
+
+COLUMNS: dict[str, tuple[Column, ...]] = {
+    "table1": (
+        *LEAD,
+        Column("trials", lambda r: str(r["trials"])),
+        Column("mean views (95 % CI)", lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"])),
+        num("transl. error (m)", "mean_translational_error_m"),
+        num("angular error (°)", "mean_angular_error_deg"),
+        num("guess transl. (m)", "guess_translational_error_m", when="guess_translational_error_m"),
+        num("guess angular (°)", "guess_angular_error_deg", when="guess_angular_error_deg"),
+        pct("class accuracy", "class_accuracy"),
+        pct("stopped by max_views", "share_max_views"),
+        num("step ms (median)", "step_ms_median", 3),
+        num("paper views", "paper_mean_views", when="paper_mean_views"),
+        num("paper transl. (m)", "paper_translational_error_m", when="paper_mean_views"),
+        num("paper angular (°)", "paper_angular_error_deg", when="paper_mean_views"),
+    ),
+    "accuracy": (
+        *LEAD,
+        Column("trials", lambda r: str(r["trials"])),
+        num("transl. median (m)", "median_translational_error_m"),
+        num("transl. p90 (m)", "p90_translational_error_m"),
+        num("angular median (°)", "median_angular_error_deg"),
+        num("angular p90 (°)", "p90_angular_error_deg"),
+        pct("flipped > 90°", "share_flipped"),
+        pct("x within 2σ", "within_2sigma_x"),
+        pct("y within 2σ", "within_2sigma_y"),
+        pct("θ within 2σ", "within_2sigma_theta"),
+        pct("all within 2σ", "within_2sigma_joint"),
+    ),
+    "paired": (
+        *LEAD,
+        Column("baseline", lambda r: f"{r['baseline_estimator']} random"),
+        Column("pairs", lambda r: str(r["pairs"])),
+        num("views", "mean_views"),
+        num("views (random)", "mean_views_random"),
+        Column(
+            "Δ views (95 % CI)",
+            lambda r: _ci(r["mean_difference"], r["difference_ci_low"], r["difference_ci_high"]),
+        ),
+        Column("Wilcoxon p", lambda r: _p(r["wilcoxon_p"])),
+        num("ratio", "ratio", 3),
+        num("paper Δ views", "paper_mean_difference", when="paper_mean_difference"),
+        num("paper ratio", "paper_ratio", 3, when="paper_mean_difference"),
+    ),
+}
+"""The markdown columns of each table, in order."""
+
+
+def markdown_rows(name: str, t: pd.DataFrame) -> tuple[list[str], list[list[str]]]:
+    """(header, rows of cells) of a table by its spec; a table without a spec shows every column as is."""
+    spec = COLUMNS.get(name)
+    if spec is None:
+        return [str(c) for c in t.columns], [[str(v) for v in r] for r in t.itertuples(index=False)]
+    shown = [c for c in spec if c.when is None or c.when in t.columns]
+    return [c.header for c in shown], [[c.cell(r) for c in shown] for _, r in t.iterrows()]
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    def esc(s: str) -> str:
+        return s.replace("|", "\\|")
+
+    lines = ["| " + " | ".join(map(esc, header)) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(map(esc, r)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _json_ready(t: pd.DataFrame) -> list[dict]:
+    records = []
+    for rec in t.to_dict(orient="records"):
+        clean = {}
+        for k, v in rec.items():
+            if isinstance(v, np.generic):
+                v = v.item()
+            if isinstance(v, float) and math.isnan(v):
+                v = None
+            clean[k] = v
+        records.append(clean)
+    return records
+
+
+def merged_table(tables: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """Table I and the accuracy table side by side, one row per (config, method, threshold)."""
+    t1 = tables["table1"]
+    acc = tables.get("accuracy")
+    if acc is None or acc.empty or t1.empty:
+        return t1
+    return t1.merge(acc.drop(columns=["trials"]), on=GROUP, how="left")
+
+
+def render(
+    tables: Mapping[str, pd.DataFrame], fmt: str = "markdown", notes: Mapping[str, Sequence[str]] | None = None
+) -> str:
+    """The tables as text: `markdown` (titled tables, each followed by its `notes`), `csv` (Table I merged
+    with the accuracy columns, one CSV) or `json` (one object, a list of records per table; NaN → null)."""
+    if fmt == "markdown":
+        parts = []
+        for name, t in tables.items():
+            parts.append(f"## {TITLES.get(name, name)}\n")
+            if t.empty:
+                parts.append(EMPTY.get(name, "(empty)") + "\n")
+            else:
+                parts.append(markdown_table(*markdown_rows(name, t)) + "\n")
+            if notes and notes.get(name):
+                parts.append("".join(f"- {n}.\n" for n in notes[name]))
+        return "\n".join(parts)
+    if fmt == "csv":
+        return merged_table(tables).to_csv(index=False)
+    if fmt == "json":
+        return json.dumps({name: _json_ready(t) for name, t in tables.items()}, indent=2) + "\n"
+    raise UserError(f"unknown format {fmt!r}; use markdown, csv or json")
+
+
+def write_tables(
+    tables: Mapping[str, pd.DataFrame], out_dir: Path, notes: Mapping[str, Sequence[str]] | None = None
+) -> list[Path]:
+    """Write `table1.md` (all tables, with their notes), `table1.csv` (merged Table I) and `paired.csv`."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [out_dir / "table1.md", out_dir / "table1.csv"]
+    paths[0].write_text(render(tables, "markdown", notes))
+    paths[1].write_text(render(tables, "csv"))
+    if "paired" in tables:
+        paths.append(out_dir / "paired.csv")
+        tables["paired"].to_csv(paths[-1], index=False)
+    return paths

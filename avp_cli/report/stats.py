@@ -1,0 +1,216 @@
+"""Statistics of the loaded results: confidence intervals, the Wilcoxon test, Table I, the accuracy
+table and the paired comparison of each planned method with random on the same trials.
+
+Pure functions of DataFrames (as `avp_cli.report.load` returns them); nothing here reads or writes files.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Iterator, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from avp_cli.report.load import GROUP, METHOD, RANDOM
+
+if TYPE_CHECKING:
+    from avp_cli.report.baseline import ConstantGuess
+
+PAPER_TABLE1 = pd.DataFrame(
+    {
+        "strategy": ["random", "planned", "random", "planned"],
+        "stop_angular_std_deg": [17.5, 17.5, 27.5, 27.5],
+        "paper_mean_views": [8.03, 6.92, 6.08, 4.88],
+        "paper_translational_error_m": [0.44, 0.47, 0.45, 0.44],
+        "paper_angular_error_deg": [5.48, 5.93, 5.96, 6.01],
+    }
+)
+"""Table I of the paper (1000 trials, octagon, thresholds on the merged angular spread)."""
+
+FLIP_DEG = 90.0
+"""An angular error above this counts as a flipped estimate."""
+
+
+def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and the two-sided Student-t confidence interval (nan bounds for fewer than two values)."""
+    x = np.asarray(values, dtype=float)
+    x = x[~np.isnan(x)]
+    n = x.size
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    mean = float(x.mean())
+    if n < 2:
+        return mean, math.nan, math.nan
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * x.std(ddof=1) / math.sqrt(n))
+    return mean, mean - half, mean + half
+
+
+def wilcoxon_p(differences: Sequence[float]) -> float:
+    """Two-sided Wilcoxon signed-rank p-value; 1.0 when every difference is zero, nan when there are none."""
+    d = np.asarray(differences, dtype=float)
+    d = d[~np.isnan(d)]
+    if d.size == 0:
+        return math.nan
+    if np.all(d == 0):
+        return 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return float(stats.wilcoxon(d).pvalue)
+
+
+def wrapped_deg(delta: np.ndarray | pd.Series) -> np.ndarray:
+    """An angle difference in degrees wrapped to [-180, 180)."""
+    return (np.asarray(delta, dtype=float) + 180.0) % 360.0 - 180.0
+
+
+def iter_groups(df: pd.DataFrame) -> Iterator[tuple[dict, pd.DataFrame]]:
+    """(key, rows) per (config, method, threshold): by config and threshold, random first."""
+    order = df.assign(_random_first=df["strategy"] != RANDOM).sort_values(
+        ["config", "stop_angular_std_deg", "estimator", "_random_first", "strategy", "planner"]
+    )
+    keys = order[GROUP].drop_duplicates()
+    for key in keys.itertuples(index=False):
+        mask = (df[GROUP] == pd.Series(tuple(key), index=GROUP)).all(axis=1)
+        yield dict(zip(GROUP, key, strict=True)), df[mask]
+
+
+def table1(df: pd.DataFrame, paper: bool = False, guess: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Table I, one row per (config, method, threshold): views with a 95 % t-interval, mean errors,
+    class accuracy, share stopped by `max_views`, median step time; with `guess` (per-row errors of the
+    constant guess, `avp_cli.report.baseline`) its mean errors beside the method's; with `paper`, the
+    paper's figures."""
+    rows = []
+    for key, g in iter_groups(df):
+        mean, low, high = mean_ci(g["views"])
+        row = {
+            **key,
+            "trials": len(g),
+            "mean_views": mean,
+            "views_ci_low": low,
+            "views_ci_high": high,
+            "mean_translational_error_m": g["translational_error_m"].mean(),
+            "mean_angular_error_deg": g["angular_error_deg"].mean(),
+        }
+        if guess is not None:
+            row.update(guess.loc[g.index].mean().to_dict())
+        row.update(
+            {
+                "class_accuracy": g["class_correct"].mean(),
+                "share_max_views": (g["stopped_by"].astype(str) == "max_views").mean(),
+                "step_ms_median": g["step_ms_median"].median(),
+                "step_ms_max": g["step_ms_max"].max(),
+            }
+        )
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    return _with_paper(out) if paper else out
+
+
+def _paper_rows(strategy: str, threshold: float) -> pd.DataFrame:
+    same = PAPER_TABLE1["strategy"] == strategy
+    return PAPER_TABLE1[same & np.isclose(PAPER_TABLE1["stop_angular_std_deg"], threshold)]
+
+
+def _with_paper(out: pd.DataFrame) -> pd.DataFrame:
+    paper_cols = [c for c in PAPER_TABLE1.columns if c.startswith("paper_")]
+    values = {c: [] for c in paper_cols}
+    for _, row in out.iterrows():
+        match = _paper_rows(row["strategy"], row["stop_angular_std_deg"])
+        for c in paper_cols:
+            values[c].append(float(match[c].iloc[0]) if len(match) else math.nan)
+    return out.assign(**values)
+
+
+def accuracy_table(df: pd.DataFrame) -> pd.DataFrame:
+    """Median and 90th-percentile errors, the share of flipped angles (> 90°), and the calibration: the
+    share of trials whose truth lies within 2σ of the final merged estimate, per dimension and jointly."""
+    rows = []
+    for key, g in iter_groups(df):
+        within_x = (g["true_x"] - g["est_x"]).abs() <= 2 * g["est_std_x"]
+        within_y = (g["true_y"] - g["est_y"]).abs() <= 2 * g["est_std_y"]
+        within_t = np.abs(wrapped_deg(g["true_theta_deg"] - g["est_theta_deg"])) <= 2 * g["est_std_theta_deg"]
+        rows.append(
+            {
+                **key,
+                "trials": len(g),
+                "median_translational_error_m": g["translational_error_m"].median(),
+                "p90_translational_error_m": g["translational_error_m"].quantile(0.9),
+                "median_angular_error_deg": g["angular_error_deg"].median(),
+                "p90_angular_error_deg": g["angular_error_deg"].quantile(0.9),
+                "share_flipped": (g["angular_error_deg"] > FLIP_DEG).mean(),
+                "within_2sigma_x": within_x.mean(),
+                "within_2sigma_y": within_y.mean(),
+                "within_2sigma_theta": within_t.mean(),
+                "within_2sigma_joint": (within_x & within_y & within_t).mean(),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def paired_comparison(df: pd.DataFrame, paper: bool = False) -> pd.DataFrame:
+    """Each non-random method against random, per config and threshold, on the trials both ran.
+
+    The baseline is the random strategy with the same estimator if there is one, else the random rows of
+    another estimator (gmm first). Difference = method − random in views: mean with a paired-t 95 % CI,
+    the Wilcoxon signed-rank p-value, and the ratio of mean views method / random.
+    """
+    rows = []
+    for (config, thr), g in df.groupby(["config", "stop_angular_std_deg"], sort=True):
+        randoms = g[g["strategy"] == RANDOM]
+        if randoms.empty:
+            continue
+        random_estimators = sorted(set(randoms["estimator"]), key=lambda e: (e != "gmm", e))
+        methods = g[g["strategy"] != RANDOM][METHOD].drop_duplicates().sort_values(METHOD)
+        for est, strategy, planner in methods.itertuples(index=False):
+            base_est = est if est in random_estimators else random_estimators[0]
+            m = g[(g["estimator"] == est) & (g["strategy"] == strategy) & (g["planner"] == planner)]
+            b = randoms[randoms["estimator"] == base_est]
+            pairs = m[["trial", "views"]].merge(b[["trial", "views"]], on="trial", suffixes=("", "_random"))
+            if pairs.empty:
+                continue
+            d = (pairs["views"] - pairs["views_random"]).to_numpy(dtype=float)
+            mean_d, low, high = mean_ci(d)
+            mean_m, mean_r = pairs["views"].mean(), pairs["views_random"].mean()
+            rows.append(
+                {
+                    "config": config,
+                    "stop_angular_std_deg": thr,
+                    "estimator": est,
+                    "strategy": strategy,
+                    "planner": planner,
+                    "baseline_estimator": base_est,
+                    "pairs": len(pairs),
+                    "mean_views": mean_m,
+                    "mean_views_random": mean_r,
+                    "mean_difference": mean_d,
+                    "difference_ci_low": low,
+                    "difference_ci_high": high,
+                    "wilcoxon_p": wilcoxon_p(d),
+                    "ratio": mean_m / mean_r if mean_r else math.nan,
+                }
+            )
+    out = pd.DataFrame(rows)
+    if paper and not out.empty:
+        diff, ratio = [], []
+        for _, row in out.iterrows():
+            planned = _paper_rows(row["strategy"], row["stop_angular_std_deg"])["paper_mean_views"]
+            rnd = _paper_rows(RANDOM, row["stop_angular_std_deg"])["paper_mean_views"]
+            ok = len(planned) and len(rnd)
+            diff.append(float(planned.iloc[0] - rnd.iloc[0]) if ok else math.nan)
+            ratio.append(float(planned.iloc[0] / rnd.iloc[0]) if ok else math.nan)
+        out = out.assign(paper_mean_difference=diff, paper_ratio=ratio)
+    return out
+
+
+def report_tables(df: pd.DataFrame, paper: bool = False, guess: ConstantGuess | None = None) -> dict[str, pd.DataFrame]:
+    """The three tables of the report, in the order they are printed; `guess` (from
+    `avp_cli.report.baseline.constant_guess`) adds the constant-guess columns to Table I."""
+    return {
+        "table1": table1(df, paper=paper, guess=guess.errors if guess is not None else None),
+        "accuracy": accuracy_table(df),
+        "paired": paired_comparison(df, paper=paper),
+    }
