@@ -321,3 +321,30 @@ def test_cli_refuses_steps_for_results_of_an_older_run(tmp_path):
     _refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
     res = runner.invoke(app, ["report", str(results)])  # without --steps an older results file is fine
     assert res.exit_code == 0 and "## Table I" in res.stdout
+
+
+@pytest.mark.parametrize(("results_name", "steps_name"), [("table1.csv", "steps.csv"), ("r.csv", "paired.csv")])
+def test_cli_refuses_an_out_directory_that_would_replace_an_input(tmp_path, results_name, steps_name):
+    results, steps = make_run(tmp_path, trials=2)
+    results = results.rename(tmp_path / results_name)
+    steps = steps.rename(tmp_path / steps_name)
+    before = _digest(results, steps)
+    res = runner.invoke(app, ["report", str(results), "--steps", str(steps), "--out", str(tmp_path)])
+    assert res.exit_code == 2 and res.stdout == ""
+    hit = results if results_name == "table1.csv" else steps
+    assert f"error: --out {tmp_path} would replace the input {hit} by its {hit.name}" in res.stderr
+    assert _digest(results, steps) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([results_name, steps_name, "results.config.yaml"])
+
+
+def test_cli_names_the_line_of_a_broken_posterior(tmp_path):
+    results, steps = make_run(tmp_path / "run", trials=2)
+    s = pd.read_csv(steps, dtype=str)
+    drawn = (s["strategy"] == "planned") & (s["trial"] == "0") & (s["stop_angular_std_deg"] == "17.5")
+    line = _edit_cell(steps, int(s.index[drawn & (s["step"] == "2")][0]), "posterior", '[{"object": "octagon"')
+    _refused(
+        tmp_path,
+        [str(results), "--steps", str(steps)],
+        f"{steps}: line {line}: class_probabilities or posterior is not JSON",
+        (results, steps),
+    )

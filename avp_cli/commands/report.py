@@ -11,6 +11,20 @@ import typer
 from avp_cli.errors import UserError, reported_as_exit
 
 
+def _check_out(out: Path, inputs: list[Path], rep) -> None:
+    """--out must be a directory (or a new path) and none of the files written into it an input."""
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file; give a directory (it is created if missing)")
+    names = [*rep.TABLE_FILES, *rep.FIGURE_FILES, *rep.TRIAL_FIGURE_FILES]
+    given = {path.resolve(): path for path in inputs}
+    for name in names:
+        hit = given.get((out / name).resolve())
+        if hit is not None:
+            raise UserError(
+                f"--out {out} would replace the input {hit} by its {name}; give another directory for the report"
+            )
+
+
 class Format(StrEnum):
     markdown = "markdown"
     csv = "csv"
@@ -71,8 +85,8 @@ def report(
 
         if trial is not None and steps is None:
             raise UserError("--trial chooses the trial of Figures 4 and 5 and needs --steps STEPS.csv")
-        if out is not None and out.exists() and not out.is_dir():
-            raise UserError(f"--out {out} is a file; give a directory (it is created if missing)")
+        if out is not None:
+            _check_out(out, [*results, *([steps] if steps else [])], rep)
         df = rep.load_results(results)
         steps_df = rep.load_steps(steps, df) if steps is not None else None
         if steps_df is not None:

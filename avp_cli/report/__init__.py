@@ -22,7 +22,15 @@ A *method* is the triple (estimator, strategy, planner); a *group* is (config, m
 
 from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
 from avp_cli.report.baseline import GUESS_COLUMNS, ConstantGuess, constant_guess, guess_errors, prior_guess
-from avp_cli.report.figures import figure_errors, figure_posteriors, figure_viewpoints, figure_views, write_figures
+from avp_cli.report.figures import (
+    FIGURE_FILES,
+    TRIAL_FIGURE_FILES,
+    figure_errors,
+    figure_posteriors,
+    figure_viewpoints,
+    figure_views,
+    write_figures,
+)
 from avp_cli.report.load import (
     GROUP,
     METHOD,
@@ -33,7 +41,16 @@ from avp_cli.report.load import (
     load_steps,
     method_label,
 )
-from avp_cli.report.render import COLUMNS, TITLES, markdown_rows, markdown_table, merged_table, render, write_tables
+from avp_cli.report.render import (
+    COLUMNS,
+    TABLE_FILES,
+    TITLES,
+    markdown_rows,
+    markdown_table,
+    merged_table,
+    render,
+    write_tables,
+)
 from avp_cli.report.stats import (
     FLIP_DEG,
     PAPER_TABLE1,
@@ -50,6 +67,7 @@ from avp_cli.report.trial import TrialSteps, angular_marginal, select_trial, xy_
 
 __all__ = [
     "COLUMNS",
+    "FIGURE_FILES",
     "FLIP_DEG",
     "GROUP",
     "GUESS_COLUMNS",
@@ -59,7 +77,9 @@ __all__ = [
     "RANDOM",
     "RESULTS_COLUMNS",
     "STEPS_COLUMNS",
+    "TABLE_FILES",
     "TITLES",
+    "TRIAL_FIGURE_FILES",
     "ConstantGuess",
     "TrialSteps",
     "accuracy_table",

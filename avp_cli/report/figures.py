@@ -378,6 +378,11 @@ def _circle(center: tuple[float, float], radius: float):
     return Circle(center, radius, fill=False, ls=":", color="grey")
 
 
+FIGURE_FILES = ("views.png", "errors.png")
+"""What `write_figures` writes into its directory; with a steps table also `TRIAL_FIGURE_FILES`."""
+TRIAL_FIGURE_FILES = ("figure4.png", "figure5.png")
+
+
 def write_figures(
     df: pd.DataFrame,
     steps_df: pd.DataFrame | None,
@@ -390,9 +395,11 @@ def write_figures(
     out_dir = Path(out_dir)
     ts = select_trial(df, steps_df, trial) if steps_df is not None else None  # validate before writing
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [figure_views(df, out_dir / "views.png"), figure_errors(df, out_dir / "errors.png")]
+    views, errors = (out_dir / name for name in FIGURE_FILES)
+    paths = [figure_views(df, views), figure_errors(df, errors)]
     if ts is not None:
         cfg = (configs or {}).get(str(ts.key["config"]))
-        paths.append(figure_posteriors(ts, steps_df, cfg, out_dir / "figure4.png"))
-        paths.append(figure_viewpoints(ts, steps_df, cfg, out_dir / "figure5.png"))
+        posteriors, sequence = (out_dir / name for name in TRIAL_FIGURE_FILES)
+        paths.append(figure_posteriors(ts, steps_df, cfg, posteriors))
+        paths.append(figure_viewpoints(ts, steps_df, cfg, sequence))
     return paths

@@ -128,7 +128,7 @@ class _Rows:
                 na_values=["", "nan", "NaN"],
                 dtype={"detected": str, HASH: str},
             )
-        except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
+        except (pd.errors.ParserError, UnicodeDecodeError, ValueError, OSError) as exc:
             raise UserError(f"{self.what} file {self.path} is not a readable CSV: {exc}") from None
         if len(df) != len(self.lines):  # pandas and csv disagree on records: name rows by position
             self.lines = np.arange(2, len(df) + 2)
@@ -242,9 +242,9 @@ def _parse_bool(rows: _Rows, col: str) -> None:
 def load_results(paths: Sequence[Path]) -> pd.DataFrame:
     """Read and validate one or more results CSVs into one DataFrame (grouped later by `config`).
 
-    Adds a `source` column (the file of each row). Raises `UserError` for a missing, unreadable, empty or
-    torn file, missing columns (all named), a bad cell (named by file, line and column) and a
-    (config, method, threshold, trial) that appears twice.
+    Adds the columns `source` and `source_line` (the file and line of each row). Raises `UserError` for a
+    missing, unreadable, empty or torn file, missing columns (all named), a bad cell (named by file, line
+    and column) and a (config, method, threshold, trial) that appears twice.
     """
     if not paths:
         raise UserError("give at least one results CSV")
@@ -256,6 +256,7 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
         _fill_method_columns(rows.df)
         _parse_bool(rows, "class_correct")
         rows.df["source"] = str(path)
+        rows.df["source_line"] = rows.lines
         frames.append(rows.df)
     df = pd.concat(frames, ignore_index=True)
     key = GROUP + ["trial"]
@@ -300,13 +301,15 @@ def config_path(results: Path) -> Path:
 
 def load_steps(path: Path, results: pd.DataFrame) -> pd.DataFrame:
     """Read a steps CSV and check that it belongs to `results`: the same run (`config_hash` of each
-    config), and only configs, methods, thresholds and trials that the results have."""
+    config), and only configs, methods, thresholds and trials that the results have. Adds `source` and
+    `source_line` as `load_results` does."""
     rows = _Rows(Path(path), "steps")
     _check_columns(rows, STEPS_COLUMNS)
     _coerce_numeric(rows, NUMERIC_STEPS, _WHOLE_STEPS)
     _fill_method_columns(rows.df)
     df = rows.df
     df["detected"] = df["detected"].fillna("").astype(str)
+    df["source"], df["source_line"] = str(path), rows.lines
 
     configs = set(results["config"])
     other = sorted(set(df["config"]) - configs)
@@ -338,19 +341,22 @@ def _check_same_run(rows: _Rows, results: pd.DataFrame) -> None:
             f"steps file {rows.path} has no {HASH} column: it is from an older run of avp, whose steps cannot "
             f"be matched to results; {again}"
         )
-    if HASH not in results.columns:
-        sources = ", ".join(sorted(set(results.get("source", pd.Series(["the results"])))))
-        raise UserError(
-            f"results file {sources} has no {HASH} column: it is from an older run of avp, so the steps file "
-            f"{rows.path} cannot be matched to it; {again}"
-        )
-    known = results[["config", HASH]].astype(str).drop_duplicates()
-    pairs = set(map(tuple, known.itertuples(index=False)))
+    hashes = results[HASH] if HASH in results.columns else pd.Series(np.nan, index=results.index)
     steps = rows.df[["config", HASH]].astype(str)
+    for config in sorted(set(steps["config"])):
+        if hashes[results["config"] == config].isna().all():
+            of = results["config"] == config
+            sources = ", ".join(sorted(set(results.loc[of, "source"]))) if "source" in results else "of " + config
+            raise UserError(
+                f"results file {sources} has no {HASH} column: it is from an older run of avp, so the steps "
+                f"file {rows.path} cannot be matched to it; {again}"
+            )
+    known = pd.DataFrame({"config": results["config"], HASH: hashes})[hashes.notna()].astype(str)
+    pairs = set(map(tuple, known.drop_duplicates().itertuples(index=False)))
     bad = _first([pair not in pairs for pair in steps.itertuples(index=False)])
     if bad is not None:
         config = steps["config"].iloc[bad]
-        theirs = ", ".join(sorted(known[known["config"] == config][HASH]))
+        theirs = ", ".join(sorted(set(known[known["config"] == config][HASH])))
         raise rows.error(
             bad,
             HASH,

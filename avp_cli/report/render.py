@@ -24,6 +24,8 @@ TITLES = {
     "accuracy": "Accuracy: error quantiles, flipped angles, calibration (truth within 2σ)",
     "paired": "Paired comparison with random (same trials): method − random",
 }
+TABLE_FILES = ("table1.md", "table1.csv", "paired.csv")
+"""What `write_tables` writes into its directory."""
 EMPTY = {"paired": "(no planned method with a random baseline on the same trials)"}
 
 
@@ -190,10 +192,11 @@ def write_tables(
     """Write `table1.md` (all tables, with their notes), `table1.csv` (merged Table I) and `paired.csv`."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / "table1.md", out_dir / "table1.csv"]
-    paths[0].write_text(render(tables, "markdown", notes))
-    paths[1].write_text(render(tables, "csv"))
+    md, csv, paired = (out_dir / name for name in TABLE_FILES)
+    md.write_text(render(tables, "markdown", notes))
+    csv.write_text(render(tables, "csv"))
+    paths = [md, csv]
     if "paired" in tables:
-        paths.append(out_dir / "paired.csv")
-        tables["paired"].to_csv(paths[-1], index=False)
+        tables["paired"].to_csv(paired, index=False)
+        paths.append(paired)
     return paths

@@ -45,14 +45,23 @@ def select_trial(results: pd.DataFrame, steps: pd.DataFrame, trial: int | None =
 
     posteriors, best = [], []
     for _, row in rows.iterrows():
-        where = f"steps file, trial {key['trial']} step {row['step']}"
+        where = (
+            f"{row['source']}: line {row['source_line']}"
+            if "source_line" in row
+            else f"steps file, trial {key['trial']} step {row['step']}"
+        )
         try:
             probs = json.loads(row["class_probabilities"])
             post = json.loads(row["posterior"])
         except (TypeError, json.JSONDecodeError) as exc:
             raise UserError(f"{where}: class_probabilities or posterior is not JSON ({exc})") from None
-        if not isinstance(probs, dict) or not probs or not isinstance(post, list):
-            raise UserError(f"{where}: class_probabilities must be an object and posterior a list")
+        if (
+            not isinstance(probs, dict)
+            or not probs
+            or not all(isinstance(p, int | float) for p in probs.values())
+            or not isinstance(post, list)
+        ):
+            raise UserError(f"{where}: class_probabilities must be an object of numbers and posterior a list")
         name = max(probs, key=lambda k: probs[k])
         entry = next((e for e in post if isinstance(e, dict) and e.get("object") == name), None)
         if entry is None:
