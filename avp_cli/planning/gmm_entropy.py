@@ -1,9 +1,9 @@
-"""The paper's planner (section V): argmin over viewpoints of the entropy bound of the estimated posterior.
+"""The paper's criterion (section V) for the Gaussian-mixture estimator: the entropy bound of the estimated posterior.
 
 For every candidate viewpoint a, the estimated observation Ô(a) holds the features whose predicted
 detection probability ∫ P(f | q, a) p(q) dq (the evidence of a product, eq. 2) is ≥ 0.5; the estimated
-posterior (eq. 5) multiplies those likelihoods into the belief; its entropy bound plus
-`revisit_penalty` × earlier visits is minimized (eq. 13). All candidates × features × component pairs
+posterior (eq. 5) multiplies those likelihoods into the belief; its entropy bound is the score that
+`GreedyChooser` minimizes with the revisit penalty (eq. 13). All candidates × features × component pairs
 are computed in batched array expressions; the estimated posteriors are not reduced, only truncated to
 their `cap` heaviest components between the features of a multi-feature Ô(a).
 """
@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, shift_grid, top_indices
 from avp_cli.belief import Belief
-from avp_cli.entropy import BATCHED_CRITERIA, gaussian_entropy
+from avp_cli.entropy import BATCHED_CRITERIA, mixed_state_entropy
 from avp_cli.likelihood import LikelihoodTable
-from avp_cli.mixture import _pair_evidence, _pair_posterior, _shift_grid, logsumexp, merged_moments
 
 
 def padded(belief: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -39,7 +39,7 @@ def predicted_detection_probability(lw, m, c, table: LikelihoodTable):
     (C, V, F, K, L, D, D), aligned differences (C, V, F, K, L, D)) of every belief × likelihood component
     pair, which `estimated_posteriors` reuses for the first feature of each candidate.
     """
-    log_n, inv, d = _pair_evidence(
+    log_n, inv, d = pair_evidence(
         m[:, None, None, :, None],
         c[:, None, None, :, None],
         table.means[:, :, :, None],
@@ -65,7 +65,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
     s_lw = np.broadcast_to(lw, (n_v, *lw.shape)).copy()
     s_m = np.broadcast_to(m, (n_v, *m.shape)).copy()
     s_c = np.broadcast_to(c, (n_v, *c.shape)).copy()
-    shifts = _shift_grid(periodic, 1)
+    shifts = shift_grid(periodic, 1)
     n_s = shifts.shape[0]
     rank = np.cumsum(detected, axis=1) * detected  # (V, F): 1, 2, … for the detected features
     for r in range(1, int(rank.max(initial=0)) + 1):
@@ -77,7 +77,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
         else:
             l_m = np.swapaxes(table.means[:, a, f], 0, 1)
             l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
-            log_n, inv, d = _pair_evidence(
+            log_n, inv, d = pair_evidence(
                 x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
             )  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
         n_m, n_l = x_lw.shape[-1], l_lw.shape[-1]
@@ -86,7 +86,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
             floor_lw = x_lw + np.log(table.floor[f])[:, None, None]
         all_lw = np.concatenate([floor_lw, prod_lw.reshape(*x_lw.shape[:2], -1)], axis=-1)
         keep = min(cap, all_lw.shape[-1])
-        top = np.argpartition(-all_lw, keep - 1, axis=-1)[..., :keep]  # (A, C, keep)
+        top = top_indices(all_lw, keep)  # (A, C, keep)
         new_lw = np.take_along_axis(all_lw, top, axis=-1)
         is_prod = top >= n_m
         p = np.where(is_prod, top - n_m, 0)
@@ -95,7 +95,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
         ai = np.arange(a.size)[:, None, None]
         ci = np.arange(x_lw.shape[1])[None, :, None]
         m1, c1 = x_m[ai, ci, kk], x_c[ai, ci, kk]
-        mean, cov = _pair_posterior(m1, c1, inv[ai, ci, kk, ll], d[ai, ci, kk, ll] + shifts[ss], periodic)
+        mean, cov = pair_posterior(m1, c1, inv[ai, ci, kk, ll], d[ai, ci, kk, ll] + shifts[ss], periodic)
         new_m = np.where(is_prod[..., None], mean, m1)
         new_c = np.where(is_prod[..., None, None], cov, c1)
         if keep > s_lw.shape[-1]:
@@ -116,47 +116,34 @@ def _pad(lw, m, c, k):
     return lw, m, np.concatenate([c, eye], axis=-3)
 
 
-def mixed_state_entropy(lw, m, c, periodic, criterion: str) -> np.ndarray:
-    """H(class) + Σ_c P(c) h_c for padded beliefs (..., C, M, …) → (...); h_c by `criterion` (eq. 12)."""
-    total = logsumexp(lw, axis=-1)  # (..., C)
-    p = np.exp(total - logsumexp(total, axis=-1, keepdims=True))
-    if criterion == "merged_upper_bound":
-        h = gaussian_entropy(merged_moments(lw, m, c, periodic)[2])
-    else:
-        h = BATCHED_CRITERIA[criterion](lw, m, c, periodic)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        class_term = -np.where(p > 0, p * np.log(p), 0.0).sum(axis=-1)
-    return class_term + (p * h).sum(axis=-1)
+def estimated_entropy(lw, m, c, periodic, bound: str) -> np.ndarray:
+    """Mixed-state entropy of padded beliefs (..., C, M, …) → (...); each class's h_c by `bound` (eq. 12)."""
+    return mixed_state_entropy(logsumexp(lw, axis=-1), BATCHED_CRITERIA[bound](lw, m, c, periodic))
 
 
-class EntropyPlanner:
-    """The paper's `planned` strategy for the Gaussian-mixture estimator.
+class GmmEntropyCriterion:
+    """The paper's score of every candidate: the entropy bound of its estimated posterior (eq. 5, 12).
 
     Args:
-        criterion: entropy bound of the estimated posterior (`merged_upper_bound` is the paper's eq. 12,
-            `huber_upper_bound`, `huber_lower_bound`).
-        revisit_penalty: nats added per earlier visit of a viewpoint.
+        bound: entropy bound per class (`merged_upper_bound` is the paper's eq. 12, `huber_upper_bound`,
+            `huber_lower_bound`; see `avp_cli.entropy.BATCHED_CRITERIA`).
         cap: components kept per class between the features of one estimated observation.
     """
 
-    name = "planned"
-
-    def __init__(self, criterion: str = "merged_upper_bound", revisit_penalty: float = 1.0, cap: int = 40):
-        if criterion not in BATCHED_CRITERIA:
-            raise ValueError(f"unknown criterion {criterion!r}; known: {', '.join(BATCHED_CRITERIA)}")
-        self.planner = criterion
-        self.revisit_penalty = revisit_penalty
+    def __init__(self, bound: str = "merged_upper_bound", cap: int = 40):
+        if bound not in BATCHED_CRITERIA:
+            raise ValueError(f"unknown entropy bound {bound!r}; known: {', '.join(BATCHED_CRITERIA)}")
+        self.name = bound
         self.cap = cap
 
-    def scores(self, estimator) -> tuple[np.ndarray, np.ndarray]:
+    def estimated(self, estimator) -> tuple[np.ndarray, np.ndarray]:
         """(entropy bound (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
         lw, m, c = padded(estimator.belief)
         table = estimator.table
         probability, pairs = predicted_detection_probability(lw, m, c, table)
         detected = probability >= 0.5
         post = estimated_posteriors(lw, m, c, table, detected, self.cap, pairs)
-        return mixed_state_entropy(*post, table.periodic, self.planner), detected
+        return estimated_entropy(*post, table.periodic, self.name), detected
 
-    def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
-        h, _ = self.scores(estimator)
-        return int(np.argmin(h + self.revisit_penalty * visits))
+    def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
+        return self.estimated(estimator)[0]
