@@ -348,3 +348,12 @@ def test_cli_names_the_line_of_a_broken_posterior(tmp_path):
         f"{steps}: line {line}: class_probabilities or posterior is not JSON",
         (results, steps),
     )
+
+
+def test_cli_shows_a_huge_cell_shortened(tmp_path):
+    results, _ = make_run(tmp_path / "run", trials=2)
+    line = _edit_cell(results, 1, "views", "9" * 100 + "x" * 100_000)
+    message = _refused(
+        tmp_path, [str(results)], f"{results}: line {line}: views: must be a number, found '999", (results,)
+    )
+    assert len(message) < 400 and "..." in message  # elided in the middle

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from avp_cli.errors import UserError
+from avp_cli.errors import UserError, shown
 from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
 
 GROUP = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg"]
@@ -60,7 +60,7 @@ class _Rows:
         """`file: line N: column: problem, found 'cell'[; hint]` for data row `row` (0-based)."""
         cell = self._cell(row, column)
         hint = f"; {hint}" if hint else ""
-        return UserError(f"{self.path}: line {self.line(row)}: {column}: {problem}, found {cell!r}{hint}")
+        return UserError(f"{self.path}: line {self.line(row)}: {column}: {problem}, found {shown(cell)}{hint}")
 
     def line(self, row: int) -> int:
         return int(self.lines[row])
