@@ -28,7 +28,6 @@ For every object c and feature f:
 from __future__ import annotations
 
 import math
-import platform
 import sys
 import warnings
 from dataclasses import dataclass, replace
@@ -41,6 +40,7 @@ from avp_cli.config import Config
 from avp_cli.errors import UserError
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
+from avp_cli.provenance import versions
 from avp_cli.sensors.synthetic import SyntheticSensor
 
 TWO_PI = 2.0 * np.pi
@@ -70,9 +70,7 @@ def to_camera_frame(states: np.ndarray, viewpoints: np.ndarray) -> np.ndarray:
     return np.stack([x, y, t], axis=-1)
 
 
-def to_world_frame(
-    means: np.ndarray, covs: np.ndarray, viewpoints: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def to_world_frame(means: np.ndarray, covs: np.ndarray, viewpoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame components (L, 3), (L, 3, 3) moved to each viewpoint: (V, L, 3), (V, L, 3, 3)."""
     ch, sh = np.cos(viewpoints[:, 2]), np.sin(viewpoints[:, 2])
     T = np.zeros((len(viewpoints), 3, 3))
@@ -147,9 +145,9 @@ def scale_to_indicator(
 ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Turn a fitted density into ĝ(q) = Σ_l a_l N(q; μ_l, κΣ_l) ≈ 1[visible] with 0 ≤ ĝ ≤ 1.
 
-    For each inflation κ in `KAPPAS`: amplitudes a ≥ 0 by non-negative least squares of the indicator y
-    (M,) at
-    the sampled pairs X (M, D), then all divided by max(1, peak ĝ) (peak over X and the means) so that
+    For each inflation κ in ``kappas`` (default `KAPPAS`): amplitudes a ≥ 0 by non-negative least squares of
+    the indicator y (M,) at the sampled pairs X (M, D), then all divided by max(1, peak ĝ) (peak over X and
+    the means) so that
     P = fp + (d − fp)·ĝ stays a probability; keep the κ with the smallest mean |ĝ − y| (which is the MAE of P
     divided by d − fp). Returns a (L,), the inflated covariances (L, D, D), κ and that error.
     """
@@ -170,21 +168,6 @@ def scale_to_indicator(
         if best is None or err < best[3]:
             best = (a, wide, kappa, err)
     return best
-
-
-def _versions() -> dict[str, str]:
-    import scipy
-    import sklearn
-
-    import avp_cli
-
-    return {
-        "avp_cli": avp_cli.__version__,
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "scikit-learn": sklearn.__version__,
-        "python": platform.python_version(),
-    }
 
 
 def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable:
@@ -219,8 +202,9 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
     sensor = SyntheticSensor.from_config(cfg)
     table = _empty_table(cfg, sensor)
     carried = [np.flatnonzero(incidence.any(axis=0)) for incidence in sensor.face_features]  # per object
-    bar = tqdm(total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr,
-               disable=not progress)
+    bar = tqdm(
+        total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr, disable=not progress
+    )
     entries: list[dict] = []
     with bar:
         for c, features in enumerate(carried):  # object classes
@@ -344,7 +328,7 @@ def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: di
         "config_hash": cfg.likelihood_hash(),
         "config_name": cfg.name,
         "seed": cfg.seed,
-        "versions": _versions(),
+        "versions": versions(),
         "method": "EM (scikit-learn) in the camera frame pooled over viewpoints, BIC, working point, "
         "NNLS amplitudes + covariance inflation fitted to the visibility indicator, peak <= 1",
         "dims": cfg.dim_names,
@@ -357,9 +341,7 @@ def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: di
     }
 
 
-def calibrate(
-    table: LikelihoodTable, sensor: SyntheticSensor, cfg: Config, n_states: int
-) -> dict[str, np.ndarray]:
+def calibrate(table: LikelihoodTable, sensor: SyntheticSensor, cfg: Config, n_states: int) -> dict[str, np.ndarray]:
     """Held-out calibration: ``mae`` (C, V, F) mean |P_model − P_true| and ``coverage`` (C, V, F) share of
     visible held-out pairs within Mahalanobis 2 of the nearest component (NaN when nothing is visible)."""
     C, V, F, _ = table.log_weights.shape
@@ -383,8 +365,7 @@ def summary(table: LikelihoodTable) -> str:
     viewpoints).
     """
     rows = [
-        f"{'object':<12} {'feature':<10} {'K':>2} {'σx m':>6} {'σy m':>6} {'σθ °':>6} "
-        f"{'MAE max':>8} {'2σ cov min':>10}"
+        f"{'object':<12} {'feature':<10} {'K':>2} {'σx m':>6} {'σy m':>6} {'σθ °':>6} {'MAE max':>8} {'2σ cov min':>10}"
     ]
     for e in table.metadata["likelihoods"]:
         if not e["n_components"]:

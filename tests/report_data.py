@@ -111,7 +111,7 @@ def resolved_config(config: str = "octagon", prior_mean=None) -> dict:
 
 
 def make_run(directory: Path, trials: int = 5, config: str = "octagon", seed: int = 0, with_config=True):
-    """Write a small synthetic `results.csv`, `steps.csv` and `results.config.yaml`; return their paths."""
+    """Write a small synthetic `results.csv`, `steps.csv` and `results.csv.config.yaml`; return their paths."""
     rng = np.random.default_rng(seed)
     angles = 2 * np.pi * np.arange(RING) / RING
     vp_xy = np.column_stack([RADIUS * np.cos(angles), RADIUS * np.sin(angles)])
@@ -192,5 +192,5 @@ def make_run(directory: Path, trials: int = 5, config: str = "octagon", seed: in
     pd.DataFrame(rows).to_csv(results_path, index=False)
     pd.DataFrame(steps).to_csv(steps_path, index=False)
     if with_config:
-        (directory / "results.config.yaml").write_text(yaml.safe_dump(resolved_config(config)))
+        (directory / "results.csv.config.yaml").write_text(yaml.safe_dump(resolved_config(config)))
     return results_path, steps_path

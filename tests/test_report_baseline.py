@@ -128,14 +128,27 @@ def test_cli_says_so_when_the_resolved_config_is_missing(tmp_path):
     results, _ = make_run(tmp_path, trials=3, with_config=False)
     expected = (
         f"no constant guess for config octagon: no readable resolved config of that name beside its "
-        f"results (looked for {tmp_path / 'results.config.yaml'}), so the baseline is left out"
+        f"results (looked for {tmp_path / 'results.csv.config.yaml'}), so the baseline is left out"
     )
     res = runner.invoke(app, ["report", str(results)])
     assert res.exit_code == 0
     assert f"- {expected}." in res.stdout and "guess transl." not in res.stdout
     res = runner.invoke(app, ["report", str(results), "-f", "csv"])
     assert f"note: {expected}" in res.stderr and "guess_" not in res.stdout
-    (tmp_path / "results.config.yaml").write_bytes(b"name: \xff\n")  # unreadable: the same note
+    (tmp_path / "results.csv.config.yaml").write_bytes(b"name: \xff\n")  # unreadable: the same note
     assert expected in runner.invoke(app, ["report", str(results)]).stdout
-    (tmp_path / "results.config.yaml").write_text(yaml.safe_dump(resolved_config("another_name")))
+    (tmp_path / "results.csv.config.yaml").write_text(yaml.safe_dump(resolved_config("another_name")))
     assert expected in runner.invoke(app, ["report", str(results)]).stdout
+
+
+def test_cli_finds_the_resolved_config_under_its_older_name(tmp_path):
+    """Older versions wrote `<stem>.config.yaml`; the current name `<name>.config.yaml` wins if both exist."""
+    results, _ = make_run(tmp_path, trials=3, with_config=False)
+    older = tmp_path / "results.config.yaml"
+    older.write_text(yaml.safe_dump(resolved_config(prior_mean={"x": 0.0, "y": 0.0, "theta": 90.0})))
+    assert rep.config_path(results) == older
+    assert "(x = 0, y = 0, theta = 90°)" in runner.invoke(app, ["report", str(results)]).stdout
+    current = tmp_path / "results.csv.config.yaml"
+    current.write_text(yaml.safe_dump(resolved_config(prior_mean={"x": 0.0, "y": 0.0, "theta": 45.0})))
+    assert rep.config_path(results) == current
+    assert "(x = 0, y = 0, theta = 45°)" in runner.invoke(app, ["report", str(results)]).stdout

@@ -332,9 +332,12 @@ def test_cli_refuses_an_out_directory_that_would_replace_an_input(tmp_path, resu
     res = runner.invoke(app, ["report", str(results), "--steps", str(steps), "--out", str(tmp_path)])
     assert res.exit_code == 2 and res.stdout == ""
     hit = results if results_name == "table1.csv" else steps
-    assert f"error: --out {tmp_path} would replace the input {hit} by its {hit.name}" in res.stderr
+    assert res.stderr == (
+        f"error: the file written into --out {hit} is {'a results file' if hit == results else 'the steps file'} "
+        f"{hit}, an input of this command; give another file name\n"
+    )
     assert _digest(results, steps) == before
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([results_name, steps_name, "results.config.yaml"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([results_name, steps_name, "results.csv.config.yaml"])
 
 
 def test_cli_names_the_line_of_a_broken_posterior(tmp_path):

@@ -50,7 +50,7 @@ class ConstantGuess:
 
 
 def prior_guess(cfg: Mapping) -> PriorGuess | str:
-    """The prior mean of a resolved config (a dict read from `<stem>.config.yaml`), or what is missing."""
+    """The prior mean of a resolved config (a dict read from `<name>.config.yaml`), or what is missing."""
     try:
         dims = cfg["state"]["dims"]
         mean = cfg["prior"]["mean"]

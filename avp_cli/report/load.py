@@ -18,7 +18,9 @@ import numpy as np
 import pandas as pd
 
 from avp_cli.errors import UserError, shown
+from avp_cli.outputs import sidecar_paths
 from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
+from avp_cli.yaml_input import read_yaml
 
 GROUP = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg"]
 """A group of rows: one method at one threshold of one config."""
@@ -273,17 +275,14 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
 
 
 def load_configs(paths: Sequence[Path]) -> dict[str, dict]:
-    """The resolved configs `<stem>.config.yaml` next to the results files, by config name (if present)."""
-    import yaml
-
+    """The resolved configs written beside the results files (`config_path`), by config name; a missing or
+    unreadable one is skipped (the report says what it leaves out for want of it)."""
     configs: dict[str, dict] = {}
     for path in paths:
         candidate = config_path(path)
-        if not candidate.is_file():
-            continue
         try:
-            cfg = yaml.safe_load(candidate.read_text(encoding="utf-8"))
-        except (yaml.YAMLError, OSError, UnicodeDecodeError):
+            cfg = read_yaml(candidate, "resolved config") if candidate.is_file() else None
+        except UserError:
             continue
         if isinstance(cfg, dict) and "name" in cfg:
             configs.setdefault(str(cfg["name"]), cfg)
@@ -291,9 +290,11 @@ def load_configs(paths: Sequence[Path]) -> dict[str, dict]:
 
 
 def config_path(results: Path) -> Path:
-    """Where `avp run-trials` writes the resolved config of a results file: `<stem>.config.yaml` beside it."""
-    results = Path(results)
-    return results.with_name(f"{results.stem}.config.yaml")
+    """The resolved config of a results file: `<name>.config.yaml` beside it (`avp_cli.outputs.sidecar_paths`),
+    or `<stem>.config.yaml` as older versions wrote it, if only that exists."""
+    current = sidecar_paths(Path(results))[0]
+    older = Path(results).with_name(f"{Path(results).stem}.config.yaml")
+    return older if older.is_file() and not current.is_file() else current
 
 
 # ------------------------------------------------------------------------------------------------ steps
