@@ -3,6 +3,8 @@
 Each command lives in `avp_cli/commands/<name>.py` and is registered here.
 """
 
+from typing import Annotated
+
 import typer
 
 from avp_cli.commands import bench, report, run_trials, train
@@ -16,8 +18,22 @@ app = typer.Typer(
 )
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        from avp_cli.provenance import version_string
+
+        typer.echo(f"avp {version_string()}")
+        raise typer.Exit()
+
+
 @app.callback()
-def main() -> None:
+def main(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_print_version, is_eager=True,
+                     help="Print the package version (and the git commit of a checkout) and exit."),
+    ] = False,
+) -> None:
     """avp — fast parametric viewpoint estimation for active object detection."""
 
 

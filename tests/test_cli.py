@@ -82,3 +82,15 @@ def test_bench_refuses_a_missing_likelihood_file(tiny, tmp_path):
     assert res.stderr == (
         f"error: likelihood file {missing} does not exist; run: avp train-likelihoods {cfg} --out {missing}\n"
     )
+
+
+def test_version_names_the_package_and_the_commit_of_the_checkout():
+    import avp_cli
+    from avp_cli.provenance import git_commit
+
+    res = CliRunner().invoke(app, ["--version"])
+    assert res.exit_code == 0
+    commit, _ = git_commit()
+    assert res.stdout.startswith(f"avp {avp_cli.__version__}")
+    if commit is not None:
+        assert f"(git {commit[:12]}" in res.stdout

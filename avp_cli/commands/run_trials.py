@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from avp_cli import methods
 from avp_cli.errors import UserError, reported_as_exit
 
 EXIT_INTERRUPTED = 130
@@ -61,7 +62,8 @@ def run_trials(
         list[str] | None,
         typer.Option(
             "--strategy",
-            help="Viewpoint strategy: random or planned; repeat for several (default: trials.strategies).",
+            help=f"Viewpoint strategy: {' or '.join(methods.STRATEGIES)}; repeat for several (default: "
+            "trials.strategies).",
             metavar="S",
             show_default=False,
         ),
@@ -80,8 +82,9 @@ def run_trials(
         list[str] | None,
         typer.Option(
             "--estimator",
-            help="State estimator: gmm (the paper's) or particles; repeat for several (default: estimator.kind).",
-            metavar="gmm|particles",
+            help=f"State estimator: {' or '.join(methods.estimator_names())} (gmm is the paper's); repeat for "
+            "several (default: estimator.kind).",
+            metavar="|".join(methods.estimator_names()),
             show_default=False,
         ),
     ] = None,
@@ -89,9 +92,9 @@ def run_trials(
         list[str] | None,
         typer.Option(
             "--planner",
-            help="Criterion of the planned strategy, repeat for several (default: planner.criterion): "
-            "merged_upper_bound (the paper's eq. 12), huber_upper_bound, huber_lower_bound, mutual_information "
-            "(Monte Carlo, both estimators), parzen (particles only). Each estimator runs the ones it supports.",
+            help="Criterion of the planned strategy, repeat for several (default: planner.criterion; "
+            f"{methods.PAPER_CRITERION} is the paper's eq. 12): {methods.criteria_help()}. Each estimator runs "
+            "the ones it supports.",
             metavar="P",
             show_default=False,
         ),
