@@ -32,13 +32,13 @@ bench: likelihoods
 # The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run.
 table1: likelihoods
 	$(AVP) run-trials $(CONFIG) --workers $(WORKERS) --out results/octagon.csv --resume
-	$(AVP) report results/octagon.csv --paper --out results/table1
+	$(AVP) report results/octagon.csv --paper --out results/table1 --force
 
 # Figures 4 and 5 of the paper for one planned trial, plus the distributions of the Table I run if present.
 figures: likelihoods
 	$(AVP) run-trials $(CONFIG) --trials 1 --strategy planned --threshold 17.5 --workers 1 \
 		--out results/figures/trial.csv --steps results/figures/steps.csv --force
-	$(AVP) report results/figures/trial.csv --steps results/figures/steps.csv --out results/figures
+	$(AVP) report results/figures/trial.csv --steps results/figures/steps.csv --out results/figures --force
 
 clean:
 	rm -rf .venv results .pytest_cache

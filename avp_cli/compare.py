@@ -17,6 +17,7 @@ at several particle counts:
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -103,7 +104,10 @@ def _accuracy(setup: TrialSetup, spec: MethodSpec, trials: Sequence[int], thresh
 _POOL_SETUP: TrialSetup | None = None
 
 
-def _pool_init(setup: TrialSetup) -> None:
+def _pool_init(setup: TrialSetup, parent: int) -> None:
+    from avp_cli.engines.local import exit_with_parent
+
+    exit_with_parent(parent)
     global _POOL_SETUP
     _POOL_SETUP = setup
 
@@ -123,7 +127,8 @@ def _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress) -
 
     chunks = [list(range(i, min(i + 10, n_trials))) for i in range(0, n_trials, 10)]
     ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(base,)) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init,
+                             initargs=(base, os.getpid())) as pool:
         futures = [[pool.submit(_pool_accuracy, spec, c, threshold_deg) for c in chunks] for spec in methods]
         out = []
         for spec, fs in zip(methods, futures, strict=True):

@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import shlex
 import struct
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Sequence
@@ -81,7 +79,8 @@ class LikelihoodTable:
 
     # ---- file format: one .npz (stored zip, fixed timestamps) with a JSON metadata entry -------------------
     def save(self, path: str | Path) -> None:
-        """Write atomically (temp file + os.replace); byte-identical for identical contents."""
+        """Write atomically (temp file renamed over `path`, the umask's permissions); byte-identical for
+        identical contents."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(
@@ -92,19 +91,15 @@ class LikelihoodTable:
         )
         entries = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
         entries["metadata"] = np.array(json.dumps(meta, sort_keys=True))
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
-                for name, arr in entries.items():
-                    buf = io.BytesIO()
-                    np.lib.format.write_array(buf, arr, allow_pickle=False)
-                    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                    info.external_attr = 0o644 << 16
-                    zf.writestr(info, buf.getvalue())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        from avp_cli.outputs import atomic_output
+
+        with atomic_output(path) as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
+            for name, arr in entries.items():
+                buf = io.BytesIO()
+                np.lib.format.write_array(buf, arr, allow_pickle=False)
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())
 
     @classmethod
     def load(cls, path: str | Path) -> LikelihoodTable:

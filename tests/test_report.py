@@ -245,6 +245,19 @@ def test_cli_prints_tables_and_writes_outputs(tmp_path):
     assert (out / "table1.md").read_text() == res.stdout  # the file holds what was printed
 
 
+def test_cli_replaces_an_earlier_report_only_with_force(tmp_path):
+    results, _ = make_run(tmp_path / "run", trials=3)
+    out = tmp_path / "out"
+    assert runner.invoke(app, ["report", str(results), "--out", str(out)]).exit_code == 0
+    before = (out / "table1.md").read_bytes()
+    (out / "table1.md").write_text("kept")
+    res = runner.invoke(app, ["report", str(results), "--out", str(out)])
+    assert res.exit_code == 2 and "add --force to overwrite it" in res.stderr and res.stdout == ""
+    assert (out / "table1.md").read_text() == "kept"
+    assert runner.invoke(app, ["report", str(results), "--out", str(out), "--force"]).exit_code == 0
+    assert (out / "table1.md").read_bytes() == before
+
+
 def test_cli_formats(tmp_path):
     results, _ = make_run(tmp_path, trials=3)
     res = runner.invoke(app, ["report", str(results), "--format", "json"])

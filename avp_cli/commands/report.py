@@ -59,6 +59,9 @@ def report(
             "planned method in the steps file).",
         ),
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the tables and figures of an earlier report in --out.")
+    ] = False,
 ) -> None:
     """Print Table I (views with 95 % CI, errors beside those of always answering the prior mean, accuracy,
     calibration, step time) and the paired comparison of each planned method with random; with --out,
@@ -77,7 +80,7 @@ def report(
             written = [*rep.TABLE_FILES, *rep.FIGURE_FILES, *rep.TRIAL_FIGURE_FILES]
             inputs = [Input(p, "a results file") for p in results]
             inputs += [Input(steps, "the steps file")] if steps is not None else []
-            check_directory(out, "--out", written, inputs)
+            check_directory(out, "--out", written, inputs, replace=force)
         df = rep.load_results(results)
         steps_df = rep.load_steps(steps, df) if steps is not None else None
         if steps_df is not None:
