@@ -26,6 +26,8 @@ CRITERIA = (  # planner criteria: entropy bounds of the core, the particles' Par
     "huber_lower_bound",
     "parzen",
     "mutual_information",
+    "expected_entropy",
+    "lookahead_expected_entropy",
 )
 STRATEGIES = ("random", "planned")
 SYNTHETIC_DIMS = (("x", "linear"), ("y", "linear"), ("theta", "angular"))
@@ -128,21 +130,32 @@ class Prior(_Model):
 
 
 class FilterConfig(_Model):
-    """Mixture reduction after each real update (paper §IV.D)."""
+    """Mixture reduction after each real update (paper §IV.D). ``negative_information`` (added key): also
+    multiply in 1 − P(f | q, a) for every feature not detected (`avp_cli.negative`); false is the paper's."""
 
     max_components: int = Field(default=20, ge=1)
     prune_below: float = Field(default=1.0e-4, ge=0.0, lt=1.0)
     merge_distance: Positive = 0.5
+    negative_information: bool = False
 
 
 class Planner(_Model):
     """Next-best-view criterion (eq. 13) and the penalty (nats per earlier visit) for revisiting a viewpoint.
     ``mc_samples`` (added key) is the number of belief samples of the ``mutual_information`` criterion on
-    the Gaussian-mixture estimator (the particle estimator uses every particle); ``parzen`` is for particles."""
+    the Gaussian-mixture estimator (the particle estimator uses every particle); ``parzen`` is for particles.
+    Added keys: ``movement_cost`` (nats per metre of straight-line travel between viewpoints, added to each
+    candidate's score); ``enumerated_features`` (``expected_entropy``: most features whose detection outcomes
+    are enumerated per candidate) and ``outcome_epsilon`` (features predicted with probability ≤ ε or ≥ 1 − ε
+    are not enumerated); ``lookahead_candidates`` (``lookahead_expected_entropy``: first viewpoints tried, all
+    when there are at most this many, else the best by the one-step score)."""
 
     criterion: Literal[CRITERIA] = "merged_upper_bound"  # type: ignore[valid-type]
     revisit_penalty: float = Field(default=1.0, ge=0.0)
     mc_samples: int = Field(default=200, ge=1)
+    movement_cost: float = Field(default=0.0, ge=0.0)
+    enumerated_features: int = Field(default=6, ge=1, le=12)
+    outcome_epsilon: float = Field(default=1.0e-3, ge=0.0, lt=0.5)
+    lookahead_candidates: int = Field(default=12, ge=1)
 
 
 class Stop(_Model):

@@ -53,7 +53,7 @@ def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
     belief = Belief.uniform(cfg.prior_mixture(), cfg.object_names)
     return GmmEstimator(belief, setup.table, f.max_components, f.prune_below, f.merge_distance,
                         criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
-                        cache=setup.likelihood_cache)  # fmt: skip
+                        cache=setup.likelihood_cache, negative_information=f.negative_information)  # fmt: skip
 
 
 def _particle_estimator(setup, method: Method, rng: np.random.Generator):

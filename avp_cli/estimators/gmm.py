@@ -7,6 +7,7 @@ import numpy as np
 from avp_cli.belief import Belief, FeatureLikelihood
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
+from avp_cli.negative import non_detection_update
 
 
 class GmmEstimator:
@@ -18,6 +19,7 @@ class GmmEstimator:
         max_components, prune_below, merge_distance: see `GaussianMixture.reduced`.
         criterion: entropy bound of `entropy()` (a name of `avp_cli.entropy.BATCHED_CRITERIA`).
         cache: a dict shared by the estimators of one table, holding its per-(viewpoint, feature) likelihoods.
+        negative_information: also multiply in 1 − P for every feature not detected (`avp_cli.negative`).
     """
 
     kind = "gmm"
@@ -31,11 +33,13 @@ class GmmEstimator:
         merge_distance: float,
         criterion: str = "merged_upper_bound",
         cache: dict | None = None,
+        negative_information: bool = False,
     ):
         self.belief = belief
         self.table = table
         self.reduction = (max_components, prune_below, merge_distance)
         self.criterion = criterion
+        self.negative_information = negative_information
         self._likelihoods: dict[tuple[int, int], list[FeatureLikelihood]] = {} if cache is None else cache
 
     def likelihoods(self, viewpoint: int, feature: int) -> list[FeatureLikelihood]:
@@ -64,11 +68,16 @@ class GmmEstimator:
         """Multiply in the likelihood of each detected feature (eq. 4), reducing after each product.
 
         Reducing between features keeps every product at (max_components × (1 + 3L)) components
-        instead of letting them multiply.
+        instead of letting them multiply. With `negative_information`, each feature not detected then
+        multiplies in 1 − P (moment-matched, `avp_cli.negative.non_detection_update`), reduced likewise.
         """
         for f in np.flatnonzero(detected):
             belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
             self.belief = belief.reduced(*self.reduction)
+        if self.negative_information:
+            for f in np.flatnonzero(~np.asarray(detected, dtype=bool)):
+                self.belief = non_detection_update(self.belief, self.likelihoods(viewpoint, int(f))).reduced(
+                    *self.reduction)  # fmt: skip
 
     @property
     def class_probabilities(self) -> np.ndarray:
