@@ -8,7 +8,8 @@ so adding a criterion is one factory plus one line in its estimator's `criteria`
     ESTIMATORS["gmm"].criteria["my_criterion"] = lambda setup: MyCriterion(setup.config.filter.max_components)
 
 A factory takes the trial setup (`avp_cli.trials.TrialSetup`: the resolved config, the likelihood table
-and its caches) and returns a `avp_cli.planning.base.Criterion`. Classes are imported inside the factories,
+and its caches) and returns a `avp_cli.planning.base.Criterion`, or a whole `Strategy` when the criterion
+needs the choice's context (the two-step lookahead). Classes are imported inside the factories,
 so that importing this module (as `config.py` does) costs nothing.
 """
 
@@ -82,11 +83,37 @@ def _particle_entropy(bound: str):
     return build
 
 
-def _mutual_information(samples: Callable):
+def _mutual_information(samples: Callable, negative_information: Callable):
     def build(setup):
         from avp_cli.planning.mutual_information import MutualInformationCriterion
 
-        return MutualInformationCriterion(samples(setup.config))
+        cfg = setup.config
+        return MutualInformationCriterion(samples(cfg), negative_information=negative_information(cfg))
+
+    return build
+
+
+def _expected_entropy(setup):
+    from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion
+
+    cfg = setup.config
+    return ExpectedEntropyCriterion(cfg.filter.negative_information, cap=cfg.filter.max_components,
+                                    max_features=cfg.planner.enumerated_features,
+                                    epsilon=cfg.planner.outcome_epsilon)  # fmt: skip
+
+
+def _lookahead(inner: Callable):
+    """A chooser of its own: the two-step lookahead over the criterion `inner` builds."""
+
+    def build(setup):
+        from avp_cli.planning.choosers import StepCosts
+        from avp_cli.planning.lookahead import LookaheadChooser
+
+        cfg = setup.config
+        costs = StepCosts(cfg.planner.revisit_penalty, cfg.planner.movement_cost, cfg.viewpoint_poses()[:, :2])
+        criterion = inner(setup)
+        outcomes = criterion if hasattr(criterion, "outcomes") else _expected_entropy(setup)
+        return LookaheadChooser(criterion, outcomes, costs, cfg.planner.lookahead_candidates)
 
     return build
 
@@ -114,7 +141,10 @@ ESTIMATORS: dict[str, EstimatorKind] = {
             "merged_upper_bound": _gmm_entropy("merged_upper_bound"),
             "huber_upper_bound": _gmm_entropy("huber_upper_bound"),
             "huber_lower_bound": _gmm_entropy("huber_lower_bound"),
-            "mutual_information": _mutual_information(lambda cfg: cfg.planner.mc_samples),
+            "mutual_information": _mutual_information(lambda cfg: cfg.planner.mc_samples,
+                                                      lambda cfg: cfg.filter.negative_information),
+            "expected_entropy": _expected_entropy,
+            "lookahead_expected_entropy": _lookahead(_expected_entropy),
         },
         bounds=("merged_upper_bound", "huber_upper_bound", "huber_lower_bound"),
     ),
@@ -123,7 +153,8 @@ ESTIMATORS: dict[str, EstimatorKind] = {
         {
             "merged_upper_bound": _particle_entropy("merged_upper_bound"),
             "parzen": _particle_entropy("parzen"),
-            "mutual_information": _mutual_information(lambda cfg: None),  # every particle, weighted
+            # every particle, weighted; the particle filter never multiplies in non-detections
+            "mutual_information": _mutual_information(lambda cfg: None, lambda cfg: False),
         },
         bounds=("merged_upper_bound", "parzen"),
     ),
@@ -188,11 +219,15 @@ def build_estimator(setup, method: Method, rng: np.random.Generator):
 
 def build_strategy(setup, method: Method):
     """The viewpoint strategy of `method`: the random chooser, or the greedy chooser over its criterion
-    with the config's revisit penalty."""
+    with the config's revisit penalty and movement cost."""
     from avp_cli.planning.choosers import GreedyChooser, RandomChooser
 
     check(method)
+    cfg = setup.config
     if method.strategy == RANDOM:
-        return RandomChooser(setup.config.viewpoints.ring.count)
+        return RandomChooser(cfg.viewpoints.ring.count)
     criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
-    return GreedyChooser(criterion, setup.config.planner.revisit_penalty)
+    if hasattr(criterion, "choose"):  # a factory that builds its own chooser (the lookahead)
+        return criterion
+    return GreedyChooser(criterion, cfg.planner.revisit_penalty, cfg.planner.movement_cost,
+                         cfg.viewpoint_poses()[:, :2])  # fmt: skip

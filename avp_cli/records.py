@@ -91,6 +91,7 @@ class Outcome:
     stopped_by: str  # "threshold" | "max_views"
     step_seconds: np.ndarray  # (views,) wall time per step
     steps: tuple[StepRecord, ...] = ()  # when recorded
+    path_length_m: float = 0.0  # straight lines between consecutive viewpoint positions
 
 
 # ------------------------------------------------------------------------------------------------ columns
@@ -119,7 +120,7 @@ def result_columns(cfg: Config) -> list[str]:
         + _dim_columns(cfg, "est")
         + _dim_columns(cfg, "est_std")
         + ["class_correct", "views", "viewpoint_sequence", "translational_error_m", "angular_error_deg",
-           "stopped_by", "step_ms_median", "step_ms_max"]  # fmt: skip
+           "stopped_by", "step_ms_median", "step_ms_max", "path_length_m"]  # fmt: skip
     )
 
 
@@ -175,6 +176,7 @@ def result_row(cfg: Config, o: Outcome, config_hash: str = "") -> dict:
         "stopped_by": o.stopped_by,
         "step_ms_median": float(np.median(ms)),
         "step_ms_max": float(np.max(ms)),
+        "path_length_m": float(o.path_length_m),
     }
 
 

@@ -62,6 +62,12 @@ def draw_truth(cfg: Config, rng: np.random.Generator) -> Truth:
     return Truth(obj, pose, int(rng.integers(cfg.viewpoints.ring.count)))
 
 
+def path_length(poses: np.ndarray, sequence: Sequence[int]) -> float:
+    """Metres travelled along straight lines between the positions (V, ≥2) of consecutive viewpoints."""
+    xy = poses[np.asarray(sequence, dtype=int), :2]
+    return float(np.sqrt(((xy[1:] - xy[:-1]) ** 2).sum(-1)).sum())
+
+
 def run_trial(setup: TrialSetup, trial: int, method: Method, threshold_deg: float,
               record_steps: bool = False) -> Outcome:  # fmt: skip
     """Run trial `trial` with one method and stop threshold (degrees) → its outcome."""
@@ -107,7 +113,7 @@ def run_trial_thresholds(
             threshold_deg=thresholds_deg[k], true_object=truth.object_index, true_pose=truth.pose,
             est_object=est_class, est_class_probability=float(estimator.class_probabilities[est_class]),
             est_pose=est_pose, est_std=np.sqrt(np.diagonal(covs[est_class])), sequence=tuple(sequence),
-            stopped_by=stopped_by, step_seconds=times,
+            path_length_m=path_length(poses, sequence), stopped_by=stopped_by, step_seconds=times,
             steps=tuple(StepRecord(**s, seconds=float(t)) for s, t in zip(steps, times, strict=True))
             if record_steps else (),
         )  # fmt: skip

@@ -189,7 +189,7 @@ BAD = [
         _set(("planner", "criterion"), "entropy"),
         "planner.criterion: 'entropy' is not allowed; input should be 'merged_upper_bound', "
         "'huber_upper_bound', "
-        "'huber_lower_bound', 'parzen' or 'mutual_information'",
+        "'huber_lower_bound', 'parzen', 'mutual_information', 'expected_entropy' or 'lookahead_expected_entropy'",
     ),
     (
         "unknown strategy",

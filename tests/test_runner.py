@@ -309,8 +309,8 @@ def test_planner_without_its_estimator_is_refused(work):
     res = run("--estimator", "gmm", "--planner", "parzen")
     assert res.exit_code == 2
     assert res.stderr == (
-        "error: planner 'parzen' is not available for estimator gmm (known: huber_lower_bound, "
-        "huber_upper_bound, merged_upper_bound, mutual_information)\n"
+        "error: planner 'parzen' is not available for estimator gmm (known: expected_entropy, huber_lower_bound, "
+        "huber_upper_bound, lookahead_expected_entropy, merged_upper_bound, mutual_information)\n"
     )
     assert listing(work) == before
 

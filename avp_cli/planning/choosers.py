@@ -1,4 +1,5 @@
-"""Choosers: the greedy rule of the paper (eq. 13) over any criterion, and the random baseline of Table I."""
+"""Choosers: the greedy rule of the paper (eq. 13) over any criterion, with a revisit penalty and a cost of
+moving, and the random baseline of Table I."""
 
 from __future__ import annotations
 
@@ -7,21 +8,64 @@ import numpy as np
 from avp_cli.planning.base import Criterion
 
 
+class StepCosts:
+    """What a move to each candidate costs besides its score, in nats: the revisit penalty and the travel.
+
+        cost(a) = (revisit_penalty + 2λD) · visits(a) + λ · ‖x_a − x_current‖
+
+    λ = `movement_cost` (nats per metre of straight line between viewpoint positions), D the largest
+    distance between two viewpoints. The 2λD per earlier visit makes a revisit cost more than any move
+    to an unvisited viewpoint, so that as λ → ∞ the chooser takes the nearest unvisited viewpoint (staying
+    put would otherwise be free); with λ = 0 the cost is the paper's penalty alone.
+
+    Args: positions (V, 2) of the viewpoints in metres (needed when λ > 0).
+    """
+
+    def __init__(self, revisit_penalty: float = 1.0, movement_cost: float = 0.0, positions: np.ndarray | None = None):
+        if movement_cost < 0 or revisit_penalty < 0:
+            raise ValueError(f"revisit_penalty and movement_cost must be ≥ 0 (got {revisit_penalty}, {movement_cost})")
+        if movement_cost > 0 and positions is None:
+            raise ValueError("a movement cost needs the viewpoint positions")
+        self.revisit_penalty = float(revisit_penalty)
+        self.movement_cost = float(movement_cost)
+        self.distances = None
+        if positions is not None:
+            p = np.asarray(positions, dtype=float)
+            self.distances = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))  # (V, V) metres
+
+    def __call__(self, visits: np.ndarray, current: int) -> np.ndarray:
+        """(V,) cost of moving from viewpoint `current` to each candidate, given the visits (V,) so far."""
+        if self.movement_cost == 0:
+            return self.revisit_penalty * visits
+        lam = self.movement_cost
+        penalty = self.revisit_penalty + 2.0 * lam * self.distances.max()
+        return penalty * visits + lam * self.distances[current]
+
+
 class GreedyChooser:
-    """argmin_a score(a) + `revisit_penalty` × visits(a) (eq. 13; the penalty in nats per earlier visit)."""
+    """argmin_a score(a) + cost(a) (eq. 13; `StepCosts`: the paper's revisit penalty, in nats per earlier
+    visit, plus the optional movement cost).
+
+    Args: positions (V, 2) of the viewpoints (metres), needed with a movement cost.
+    """
 
     name = "planned"
 
-    def __init__(self, criterion: Criterion, revisit_penalty: float = 1.0):
+    def __init__(self, criterion: Criterion, revisit_penalty: float = 1.0, movement_cost: float = 0.0,
+                 positions: np.ndarray | None = None):  # fmt: skip
         self.criterion = criterion
-        self.revisit_penalty = float(revisit_penalty)
+        self.costs = StepCosts(revisit_penalty, movement_cost, positions)
 
     @property
     def planner(self) -> str:
         return self.criterion.name
 
+    @property
+    def revisit_penalty(self) -> float:
+        return self.costs.revisit_penalty
+
     def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
-        return int(np.argmin(self.criterion.scores(estimator, rng) + self.revisit_penalty * visits))
+        return int(np.argmin(self.criterion.scores(estimator, rng) + self.costs(visits, current)))
 
 
 class RandomChooser:

@@ -14,9 +14,13 @@ P(o | a) = Σ_s w_s Π_f p_f^{o_f} (1 − p_f)^{1−o_f} is enumerated over all 
 then exactly the mutual information between the sample index and O(a), hence ≥ 0 (clipped at 0 against
 round-off, and in the simulated case against noise). Units: nats.
 
-Note: it scores the information in the sensor's full binary vector, non-detections included, while the
-trial loop's update only multiplies in the detected features (as in the paper); a viewpoint whose value
-lies in likely non-detections is over-credited relative to what the filter will extract.
+Consistency with the filter. I(q; O(a)) = H(S) − E_o H(π_o) with π_o ∝ w_s P(o | q_s) the Bayesian
+posterior of the samples: what a filter that uses every outcome extracts. A filter without negative
+information (the paper's, `filter.negative_information: false`) holds π_o ∝ w_s Π_{f: o_f = 1} P(f | q_s)
+instead, so with `negative_information=False` the score is the expected entropy reduction of *that*
+belief, H(S) − Σ_o P(o | a) H(π_o^det), P(o | a) still the true predictive probability: the missed features
+count only through the probabilities of the outcomes, never as evidence. It is not a mutual information
+(it can be negative: a detection may spread the filter's belief) and is not clipped.
 """
 
 from __future__ import annotations
@@ -50,8 +54,10 @@ def detection_mutual_information(
     max_enumerated_features: int = 12,
     rng: np.random.Generator | None = None,
     n_simulated: int = 1000,
+    negative_information: bool = True,
 ) -> np.ndarray:
-    """I(q; O(a)) in nats for binary naive-Bayes features, per candidate → (V,).
+    """I(q; O(a)) in nats for binary naive-Bayes features, per candidate → (V,); with
+    `negative_information=False` the expected entropy reduction of a detections-only filter (see module).
 
     Args:
         p: (S, V, F) detection probabilities P(f | q_s, a) of the sampled states.
@@ -63,6 +69,8 @@ def detection_mutual_information(
     p = np.clip(p, _EPS, 1.0 - _EPS)
     w = np.exp(log_w - logsumexp(log_w))  # (S,)
     n_s, n_v, n_f = p.shape
+    if not negative_information:
+        return _detections_only_gain(p, w, max_enumerated_features, rng, n_simulated)
     conditional = np.einsum("s,sv->v", w, _binary_entropy(p).sum(-1))  # E_q H(O | q)
     lp, lq = np.log(p), np.log1p(-p)
     if n_f <= max_enumerated_features:
@@ -86,6 +94,35 @@ def detection_mutual_information(
     return np.maximum(h_obs - conditional, 0.0)
 
 
+def _sample_entropy(log_post: np.ndarray) -> np.ndarray:
+    """Entropy (nats) of the normalized weights exp(log_post) over the samples axis 0 → the other axes."""
+    log_post = log_post - logsumexp(log_post, axis=0)
+    return -(np.exp(log_post) * log_post).sum(0)
+
+
+def _detections_only_gain(p, w, max_enumerated_features, rng, n_simulated) -> np.ndarray:
+    """H(S) − E_o H(π_o^det), π_o^det ∝ w_s Π_{f: o_f=1} p_sf, o drawn from the true predictive (see module)."""
+    n_s, n_v, n_f = p.shape
+    log_w = np.log(np.maximum(w, 1e-300))
+    prior_h = float(_sample_entropy(log_w[:, None])[0])
+    lp, lq = np.log(p), np.log1p(-p)
+    if n_f <= max_enumerated_features:
+        o = ((np.arange(2**n_f)[:, None] >> np.arange(n_f)) & 1).astype(float)  # (2^F, F)
+        log_det = lp @ o.T  # (S, V, 2^F): the detected features only
+        marginal = np.einsum("s,svo->vo", w, np.exp(log_det + lq @ (1.0 - o).T))
+        return prior_h - (marginal * _sample_entropy(log_w[:, None, None] + log_det)).sum(-1)
+    if rng is None:
+        raise ValueError(f"{n_f} features: simulated observations need an rng")
+    src = rng.choice(n_s, size=n_simulated, p=w)
+    obs = (rng.random((n_simulated, n_v, n_f)) < p[src]).astype(float)  # (M, V, F)
+    h = np.zeros(n_v)
+    step = max(1, _SIM_BLOCK // (n_v * n_s))
+    for start in range(0, n_simulated, step):  # blocks of observations bound the (S, M, V) temporaries
+        log_det = np.einsum("mvf,svf->smv", obs[start : start + step], lp)
+        h += _sample_entropy(log_w[:, None, None] + log_det).sum(0)
+    return prior_h - h / n_simulated
+
+
 class MutualInformationCriterion:
     """Score −I(q; O(a)) (nats) of every candidate: maximizing I is minimizing the expected posterior entropy
     h(q) − I(a), so the greedy chooser's revisit penalty enters as in the paper's rule (eq. 13).
@@ -94,21 +131,27 @@ class MutualInformationCriterion:
         samples: states per Monte Carlo estimate (`Estimator.sample`); None: every particle of a particle
             belief (weighted), 200 for a Gaussian-mixture belief.
         max_enumerated_features: see `detection_mutual_information`.
+        negative_information: whether the filter multiplies in non-detections (else the detections-only
+            expected entropy reduction, see the module docstring).
     """
 
     name = "mutual_information"
 
-    def __init__(self, samples: int | None = 200, max_enumerated_features: int = 12):
+    def __init__(self, samples: int | None = 200, max_enumerated_features: int = 12,
+                 negative_information: bool = True):  # fmt: skip
         if samples is not None and samples < 1:
             raise ValueError(f"samples must be ≥ 1 (or None for every particle), got {samples}")
         self.samples = samples
         self.max_enumerated_features = max_enumerated_features
+        self.negative_information = negative_information
 
     def information(self, estimator, rng: np.random.Generator) -> np.ndarray:
-        """(V,) Monte Carlo mutual information (nats) of every candidate viewpoint."""
+        """(V,) Monte Carlo mutual information (nats) of every candidate viewpoint (or the detections-only
+        expected entropy reduction)."""
         classes, states, log_w = estimator.sample(self.samples, rng)
         p = sample_probabilities(estimator.table, classes, states)
-        return detection_mutual_information(p, log_w, self.max_enumerated_features, rng)
+        return detection_mutual_information(p, log_w, self.max_enumerated_features, rng,
+                                            negative_information=self.negative_information)  # fmt: skip
 
     def scores(self, estimator, rng: np.random.Generator) -> np.ndarray:
         return -self.information(estimator, rng)
