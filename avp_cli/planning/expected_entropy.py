@@ -6,26 +6,32 @@ expectation over the outcomes instead:
 
     score(a) = Σ_o P(o | a) · h(p(q | o, a)),    P(o | a) = ∫ p(q) Π_f P(f | q, a)^{o_f} (1 − P(f | q, a))^{1−o_f} dq
 
-with h the mixed-state entropy bound (eq. 12 per class, `avp_cli.entropy.mixed_state_entropy`) of the
+with h the mixed-state entropy bound (eq. 12 per class: the Gaussian of the merged moments, eq. 9) of the
 posterior *the filter will hold*: the belief × the detected features' likelihoods (eq. 5), and, when the
-filter uses negative information, × 1 − P of the missed ones as well (`avp_cli.negative`), so that
-criterion and filter agree.
+filter uses negative information, × 1 − P of the missed ones too (`avp_cli.negative`), so that criterion
+and filter agree.
 
 Enumeration. Per candidate the features whose predicted probability lies in (ε, 1 − ε) are enumerated, the
 `max_features` most uncertain of them (largest binary entropy): 2^n outcomes. The others are fixed at their
-most probable outcome, as the paper fixes all of them (the detected ones multiply in, the missed ones carry
-no update); `Outcomes.truncation` bounds the probability that a fixed feature comes out otherwise (union
+most probable outcome, as the paper fixes all of them (detected ones multiply in, missed ones carry no
+update); `Outcomes.truncation` bounds the probability that a fixed feature comes out otherwise (union
 bound Σ min(p_f, 1 − p_f)), so the score is off by at most that times the spread of the entropies. With
-nothing enumerated (ε ≥ ½) the score is the paper's.
+nothing enumerated (ε = ½) the score is the paper's.
 
-Computation, batched over candidates × outcomes. The detection posteriors of every subset U of the
-enumerated features form a lattice: node U is its parent U ∖ {last feature} × that feature's likelihood,
-truncated to the `cap` heaviest components as in `gmm_entropy.estimated_posteriors` (n rounds, one per
-subset size). Without negative information the node U is the posterior of the outcome "exactly U
-detected", and P(o) follows from the nodes' masses M(U) = ∫ p Π_{f∈U} P_f by Möbius inversion,
-P(o) = Σ_{U ⊇ o} (−1)^{|U|−|o|} M(U) / M(∅) (negative values from the truncation are clipped to 0). With
-negative information each node is then multiplied by 1 − P of each enumerated feature it lacks (moment
-matched, n more rounds), and P(o) is the final posterior's mass, normalized over the outcomes.
+Computation, batched over candidates × outcomes. With P_f = φ_f + g_f (floor + scaled mixture), every
+posterior is a signed sum of the products G_T = root × Π_{f∈T} g_f over the subsets T of the enumerated
+features (the root: the belief × the fixed detected features, the paper's Ô(a)):
+
+    root × Π_{f∈o} P_f                     = Σ_{T⊆o} Π_{f∈o∖T} φ_f · G_T                        (detected o)
+    root × Π_{f∈o} P_f Π_{f∉o} (1 − P_f)   = Σ_T Π_{o∖T} φ_f Π_{T∖o} (−1) Π_{∁(o∪T)} (1 − φ_f) · G_T
+
+The G_T form a lattice (G_T = G_{T∖f} × g_f, f the last feature of T), each truncated to its `cap` heaviest
+components with their weights rescaled to the whole product's mass (n rounds, one per subset size). Mass
+and moments are linear in the density, so every outcome's mass, mean and covariance (about its own
+circular mean, as `mixture.merged_moments`) follow from the G_T's components exactly: P(o) is the mass of
+the full (signed) posterior, normalized over the outcomes; h(o) from the detected-only or the full
+posterior's moments. The only approximation is the truncation inside each G_T; a full posterior that it
+leaves with a non-positive mass or covariance (rare outcomes only) falls back to the detected-only one.
 """
 
 from __future__ import annotations
@@ -35,9 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.entropy import BATCHED_CRITERIA, mixed_state_entropy
-from avp_cli.mixture import _pair_evidence, _pair_posterior, _shift_grid, logsumexp
-from avp_cli.negative import non_detection_moments
+from avp_cli.entropy import class_entropy, gaussian_entropy
+from avp_cli.mixture import _pair_evidence, _pair_posterior, _shift_grid, logsumexp, wrap_angle
 from avp_cli.planning.gmm_entropy import estimated_posteriors, padded, predicted_detection_probability
 
 _EPS = 1e-12
@@ -56,7 +61,7 @@ class Outcomes:
     @property
     def expected(self) -> np.ndarray:
         """(V,) Σ_o P(o) h(o) in nats."""
-        return np.where(self.probability > 0, self.probability * self.entropy, 0.0).sum(-1)
+        return (self.probability * self.entropy).sum(-1)
 
 
 def binary_entropy(p: np.ndarray) -> np.ndarray:
@@ -65,27 +70,45 @@ def binary_entropy(p: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=16)
-def subset_tables(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Subsets of n slots as bit masks 0..2^n − 1: (highest bit (2^n,), size (2^n,), Möbius matrix
-    μ[o, U] = (−1)^{|U|−|o|} for o ⊆ U, else 0 (2^n, 2^n)); the highest bit of ∅ is −1."""
+def subset_bits(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Subsets of n slots as bit masks 0..2^n − 1: (membership (2^n, n) bool, highest bit (2^n,) with −1
+    for ∅, size (2^n,))."""
     idx = np.arange(2**n)
+    member = ((idx[:, None] >> np.arange(n)) & 1).astype(bool)
     top = np.array([int(i).bit_length() - 1 for i in idx])
-    size = np.array([int(i).bit_count() for i in idx])
-    inside = (idx[:, None] & idx[None, :]) == idx[:, None]
-    mobius = np.where(inside, (-1.0) ** (size[None, :] - size[:, None]), 0.0)
-    for a in (top, size, mobius):
+    size = member.sum(1)
+    for a in (member, top, size):
         a.setflags(write=False)
-    return top, size, mobius
+    return member, top, size
 
 
-def times_feature(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
-    """Mixtures x (A, C, M, …) times P(f_i | q, c, a_i) for each row i, each class truncated to the `cap`
-    heaviest components (the product of eq. 7–8 with the floor and every 2π copy).
+def outcome_coefficients(floors: np.ndarray, valid: np.ndarray, negative: bool) -> np.ndarray:
+    """(V, O, T) coefficient of G_T in the posterior of outcome o (see the module docstring).
+
+    Args: floors (V, n) false-positive floors φ of the enumerated slots; valid (V, n) whether a slot holds a
+    feature; negative: the full posterior (× 1 − P of the missed) rather than the detected-only one.
+    Per slot the factor is, for (o_j, T_j) = (0,0), (1,0), (0,1), (1,1): (1 − φ, φ, −1, 1) with negative
+    information, (1, φ, 0, 1) without; a slot without feature allows only (0, 0), with factor 1.
+    """
+    n = floors.shape[1]
+    member, _, _ = subset_bits(n)
+    o = member[None, :, None, :]  # (1, O, 1, n)
+    t = member[None, None, :, :]  # (1, 1, T, n)
+    phi = floors[:, None, None, :]
+    absent = 1.0 - phi if negative else 1.0
+    factor = np.where(o, np.where(t, 1.0, phi), np.where(t, -1.0 if negative else 0.0, absent))
+    factor = np.where(valid[:, None, None, :], factor, np.where(o | t, 0.0, 1.0))
+    return factor.prod(-1)
+
+
+def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
+    """Mixtures x (A, C, M, …) times the scaled mixture g of P(f_i | q, c, a_i) (the floor left out), for each
+    row i; each class truncated to its `cap` heaviest components, rescaled to the whole product's mass.
 
     Args: padded mixtures (A, C, M), (A, C, M, D), (A, C, M, D, D); a, f (A,) viewpoint and feature of each
     row; pair_terms: the rows' (log-overlaps, inverses, differences) with the likelihood components when
     already known (as `predicted_detection_probability` returns them for the belief).
-    Returns padded arrays (A, C, keep, …), keep = min(cap, M·(1 + L·S)).
+    Returns padded arrays (A, C, keep, …), keep = min(cap, M·L·S).
     """
     periodic = table.periodic
     shifts = _shift_grid(periodic, 1)
@@ -97,26 +120,20 @@ def times_feature(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
         pair_terms = _pair_evidence(x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :],
                                     l_c[..., None, :, :, :], periodic)  # fmt: skip
     log_n, inv, d = pair_terms  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
-    n_m, n_l = x_lw.shape[-1], l_lw.shape[-1]
-    prod_lw = x_lw[..., :, None, None] + l_lw[..., None, :, None] + log_n
-    with np.errstate(divide="ignore"):
-        floor_lw = x_lw + np.log(table.floor[f])[:, None, None]
-    all_lw = np.concatenate([floor_lw, prod_lw.reshape(*x_lw.shape[:2], -1)], axis=-1)
+    n_l = l_lw.shape[-1]
+    all_lw = (x_lw[..., :, None, None] + l_lw[..., None, :, None] + log_n).reshape(*x_lw.shape[:2], -1)
     keep = min(cap, all_lw.shape[-1])
     top = np.argpartition(-all_lw, keep - 1, axis=-1)[..., :keep]  # (A, C, keep)
     new_lw = np.take_along_axis(all_lw, top, axis=-1)
-    if keep < all_lw.shape[-1]:  # the kept components carry the whole product's mass (its evidence, eq. 2)
+    if keep < all_lw.shape[-1]:  # the kept components carry the whole product's mass
         gap = logsumexp(all_lw, axis=-1) - logsumexp(new_lw, axis=-1)
         new_lw = new_lw + np.where(np.isfinite(gap), gap, 0.0)[..., None]
-    is_prod = top >= n_m
-    p = np.where(is_prod, top - n_m, 0)
-    kk = np.where(is_prod, p // (n_l * n_s), top)
-    ll, ss = (p // n_s) % n_l, p % n_s
+    kk, ll, ss = top // (n_l * n_s), (top // n_s) % n_l, top % n_s
     ai = np.arange(len(a))[:, None, None]
     ci = np.arange(x_lw.shape[1])[None, :, None]
-    m1, c1 = x_m[ai, ci, kk], x_c[ai, ci, kk]
-    mean, cov = _pair_posterior(m1, c1, inv[ai, ci, kk, ll], d[ai, ci, kk, ll] + shifts[ss], periodic)
-    return new_lw, np.where(is_prod[..., None], mean, m1), np.where(is_prod[..., None, None], cov, c1)
+    mean, cov = _pair_posterior(x_m[ai, ci, kk], x_c[ai, ci, kk], inv[ai, ci, kk, ll],
+                                d[ai, ci, kk, ll] + shifts[ss], periodic)  # fmt: skip
+    return new_lw, mean, cov
 
 
 def _padded_to(lw, m, c, k):
@@ -130,28 +147,71 @@ def _padded_to(lw, m, c, k):
             np.concatenate([c, np.broadcast_to(np.eye(dim), (*c.shape[:-3], extra, dim, dim))], -3))  # fmt: skip
 
 
+def outcome_moments(coef, w, m, c, periodic):
+    """Mass and covariance of every outcome's posterior Σ_T coef[o, T] G_T, per class.
+
+    Args: coef (V, O, T); the G_T as weights (V, T, C, M) (linear scale, 0 for pads), means (V, T, C, M, D),
+    covariances (V, T, C, M, D, D). Periodic dims are taken about each posterior's circular reference (the
+    weighted circular mean of the component means, as `mixture.merged_moments`), linear ones about 0.
+    Returns mass (V, O, C), covariance (V, O, C, D, D).
+    """
+    pidx = np.flatnonzero(periodic)
+    lin = np.setdiff1d(np.arange(m.shape[-1]), pidx)
+    per_t = np.einsum("vtcm,vtcmde->vtcde", w, c + m[..., :, None] * m[..., None, :])  # about 0, per G_T
+    mass = np.einsum("vot,vtc->voc", coef, w.sum(-1))
+    first = np.einsum("vot,vtcd->vocd", coef, np.einsum("vtcm,vtcmd->vtcd", w, m))
+    second = np.einsum("vot,vtcde->vocde", coef, per_t)
+    if pidx.size:
+        ang = m[..., pidx]  # (V, T, C, M, P)
+        ref = np.arctan2(np.einsum("vot,vtcp->vocp", coef, np.einsum("vtcm,vtcmp->vtcp", w, np.sin(ang))),
+                         np.einsum("vot,vtcp->vocp", coef, np.einsum("vtcm,vtcmp->vtcp", w, np.cos(ang))))
+        dev = wrap_angle(ang[:, None] - ref[:, :, None, :, None, :])  # (V, O, T, C, M, P) about each reference
+        wdev = (coef[..., None, None] * w[:, None])[..., None] * dev  # coef · w · dev
+        first[..., pidx] = wdev.sum((2, 4))
+        own = np.einsum("vot,vtcde->vocde", coef, np.einsum("vtcm,vtcmde->vtcde", w, c))  # Σ coef w Σ_k
+        second[..., pidx[:, None], pidx] = own[..., pidx[:, None], pidx] + np.einsum("votcmp,votcmq->vocpq", wdev,
+                                                                                    dev)  # fmt: skip
+        cross = own[..., lin[:, None], pidx] + np.einsum("votcmp,vtcml->voclp", wdev, m[..., lin])
+        second[..., lin[:, None], pidx] = cross
+        second[..., pidx[:, None], lin] = np.swapaxes(cross, -1, -2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = first / mass[..., None]
+        cov = second / mass[..., None, None] - mean[..., :, None] * mean[..., None, :]
+    return mass, 0.5 * (cov + np.swapaxes(cov, -1, -2))
+
+
+def _mixed_entropy(mass, cov):
+    """(V, O) mixed-state entropy (nats) from class masses (V, O, C) and covariances (V, O, C, D, D): the class
+    entropy + Σ_c P(c) h_c (eq. 12 per class); nan where a class has a negative mass or a class with mass
+    has a covariance that is not positive definite."""
+    eye = np.eye(cov.shape[-1])
+    positive = mass > 0
+    definite = np.all(np.linalg.eigvalsh(np.where(positive[..., None, None], cov, eye)) > 0, axis=-1)
+    ok = np.all((positive & definite) | (mass == 0), axis=-1) & positive.any(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        class_term, p = class_entropy(np.log(np.maximum(mass, 0.0)))
+        h = class_term + np.where(p > 0, p * gaussian_entropy(np.where((positive & definite)[..., None, None],
+                                                                          cov, eye)), 0.0).sum(-1)  # fmt: skip
+    return np.where(ok, h, np.nan)
+
+
 class ExpectedEntropyCriterion:
     """Σ_o P(o | a) h(posterior after o) for every candidate (see the module docstring).
 
     Args:
         negative_information: whether the filter multiplies in the missed features (the estimator's setting).
-        bound: entropy bound per class (a name of `avp_cli.entropy.BATCHED_CRITERIA`; the paper's eq. 12 by
-            default).
-        cap: components kept per class after each product (as the paper's criterion).
+        cap: components kept per class in each product G_T (as the paper's criterion).
         max_features: most features enumerated per candidate (2^max_features outcomes).
         epsilon: features predicted with probability ≤ ε or ≥ 1 − ε are fixed, not enumerated.
     """
 
     name = "expected_entropy"
 
-    def __init__(self, negative_information: bool = False, bound: str = "merged_upper_bound", cap: int = 20,
-                 max_features: int = 6, epsilon: float = 1e-3):  # fmt: skip
-        if bound not in BATCHED_CRITERIA:
-            raise ValueError(f"unknown entropy bound {bound!r}; known: {', '.join(BATCHED_CRITERIA)}")
-        if max_features < 1 or not 0 <= epsilon < 0.5 + 1e-12:
+    def __init__(self, negative_information: bool = False, cap: int = 20, max_features: int = 6,
+                 epsilon: float = 1e-3):  # fmt: skip
+        if max_features < 1 or not 0 <= epsilon <= 0.5:
             raise ValueError(f"need max_features ≥ 1 and 0 ≤ epsilon ≤ ½ (got {max_features}, {epsilon})")
         self.negative_information = negative_information
-        self.bound = bound
         self.cap = cap
         self.max_features = max_features
         self.epsilon = epsilon
@@ -159,78 +219,76 @@ class ExpectedEntropyCriterion:
     def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
         return self.outcomes(estimator).expected
 
+    def enumerated(self, prob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(features (V, n) enumerated per candidate, most uncertain first, −1 pads; the fixed features'
+        truncation bound (V,)) from the predicted probabilities (V, F)."""
+        uncertain = (prob > self.epsilon) & (prob < 1.0 - self.epsilon)
+        rank = np.where(uncertain, binary_entropy(prob), -1.0)
+        n = int(min(self.max_features, uncertain.sum(1).max(initial=0)))
+        order = np.argsort(-rank, axis=1, kind="stable")[:, :n]
+        features = np.where(np.take_along_axis(rank, order, 1) >= 0, order, -1)
+        fixed = np.ones(prob.shape, dtype=bool)
+        rows, slots = np.nonzero(features >= 0)
+        fixed[rows, features[rows, slots]] = False
+        return features, np.where(fixed, np.minimum(prob, 1.0 - prob), 0.0).sum(1)
+
     def outcomes(self, estimator) -> Outcomes:
         """Every candidate's enumerated outcomes, their probabilities and posterior entropy bounds."""
         lw, m, c = padded(estimator.belief)
         table = estimator.table
-        n_v, n_f = table.n_viewpoints, table.floor.size
+        n_v = table.n_viewpoints
         prob, pairs = predicted_detection_probability(lw, m, c, table)  # (V, F)
-        uncertain = (prob > self.epsilon) & (prob < 1.0 - self.epsilon)
-        rank = np.where(uncertain, binary_entropy(prob), -1.0)
-        n = int(min(self.max_features, uncertain.sum(1).max(initial=0)))
-        order = np.argsort(-rank, axis=1, kind="stable")[:, :n]  # (V, n) most uncertain first
-        features = np.where(np.take_along_axis(rank, order, 1) >= 0, order, -1)
-        enumerated = np.zeros((n_v, n_f), dtype=bool)
-        rows, slots = np.nonzero(features >= 0)
-        enumerated[rows, features[rows, slots]] = True
-        fixed_detected = (prob >= 0.5) & ~enumerated
-        truncation = np.where(enumerated, 0.0, np.minimum(prob, 1.0 - prob)).sum(1)
+        features, truncation = self.enumerated(prob)
+        n = features.shape[1]
+        valid = features >= 0
+        fixed_detected = prob >= 0.5
+        fixed_detected[np.nonzero(valid)[0], features[valid]] = False
 
-        # the root of each candidate's lattice: the belief × its fixed detected features (the paper's Ô(a))
+        # G_∅: the belief × the fixed detected features (the paper's estimated posterior for them)
         k = max(lw.shape[-1], self.cap)
         root = _padded_to(*estimated_posteriors(lw, m, c, table, fixed_detected, self.cap, pairs), k)
-        reuse = ~fixed_detected.any(1)  # candidates whose root is still the belief: its pair terms apply
-        n_o = 2**n
-        state = [np.repeat(x[:, None], n_o, axis=1) for x in root]  # (V, O, C, k, …)
-        valid = np.zeros((n_v, n_o), dtype=bool)
-        valid[:, 0] = True
-        bits = np.arange(n_o)
-        top_bit, sizes, mobius = subset_tables(n)
+        reuse = not fixed_detected.any()  # then G_∅ is the belief and its pair terms apply in round 1
+        n_t = 2**n
+        g = [np.repeat(x[:, None], n_t, axis=1) for x in root]  # (V, T, C, k, …)
+        computed = np.zeros((n_v, n_t), dtype=bool)
+        computed[:, 0] = True
+        member, top_bit, sizes = subset_bits(n)
         for r in range(1, n + 1):  # round r: the subsets of r features, each from its parent
-            nodes = bits[sizes == r]
-            v, b = (x.ravel() for x in np.meshgrid(np.arange(n_v), nodes, indexing="ij"))
-            f = features[v, top_bit[b]]
-            parent = b ^ (1 << top_bit[b])
-            ok = (f >= 0) & valid[v, parent]
-            v, b, f, parent = v[ok], b[ok], f[ok], parent[ok]
-            valid[v, b] = True
+            v, t = (x.ravel() for x in np.meshgrid(np.arange(n_v), np.flatnonzero(sizes == r), indexing="ij"))
+            f = features[v, top_bit[t]]
+            parent = t ^ (1 << top_bit[t])
+            ok = (f >= 0) & computed[v, parent]
+            v, t, f, parent = v[ok], t[ok], f[ok], parent[ok]
             if v.size == 0:
                 continue
-            x = [s[v, parent] for s in state]
+            computed[v, t] = True
+            x = [s[v, parent] for s in g]
             terms = None
-            if r == 1 and reuse[v].all():
+            if r == 1 and reuse:
                 terms = tuple(np.swapaxes(p[:, v, f], 0, 1) for p in pairs)
-                x = [a[:, :, : lw.shape[-1]] for a in x]  # the belief's own components, as the pair terms
-            new = _padded_to(*times_feature(*x, table, v, f, self.cap, terms), k)
-            for s, value in zip(state, new, strict=True):
-                s[v, b] = value
+                x = [a[:, :, : lw.shape[-1]] for a in x]  # the belief's own components, as in the pair terms
+            new = _padded_to(*times_gaussian_part(*x, table, v, f, self.cap, terms), k)
+            for s, value in zip(g, new, strict=True):
+                s[v, t] = value
+        w = np.where(computed[..., None, None], np.exp(g[0]), 0.0)  # (V, T, C, k)
+
+        floors = np.where(valid, table.floor[np.maximum(features, 0)], 0.0)
+        full = outcome_coefficients(floors, valid, negative=True)
         if self.negative_information:
-            for j in range(n):  # multiply 1 − P of slot j into every node that lacks it
-                nodes = bits[(bits >> j) & 1 == 0]
-                v, b = (x.ravel() for x in np.meshgrid(np.arange(n_v), nodes, indexing="ij"))
-                ok = valid[v, b] & (features[v, j] >= 0)
-                v, b = v[ok], b[ok]
-                if v.size == 0:
-                    continue
-                f = features[v, j]
-                x_lw, x_m, x_c = (s[v, b] for s in state)
-                state[0][v, b], state[1][v, b], state[2][v, b] = non_detection_moments(
-                    x_lw, x_m, x_c, table.floor[f][:, None], np.swapaxes(table.log_weights[:, v, f], 0, 1),
-                    np.swapaxes(table.means[:, v, f], 0, 1), np.swapaxes(table.covariances[:, v, f], 0, 1),
-                    table.periodic)  # fmt: skip
-        class_mass = logsumexp(state[0], axis=-1)  # (V, O, C)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            h = BATCHED_CRITERIA[self.bound](*state, table.periodic)  # (V, O, C)
-            entropy = mixed_state_entropy(class_mass, h)  # (V, O)
-        mass = np.where(valid, np.exp(logsumexp(class_mass, axis=-1)), 0.0)  # (V, O)
-        if self.negative_information:
-            probability = mass
+            mass, cov = outcome_moments(full, w, g[1], g[2], table.periodic)
+            entropy = _mixed_entropy(mass, cov)
+            total = mass.sum(-1)
         else:
-            probability = np.clip(mass @ mobius.T, 0.0, None)
+            total = np.einsum("vot,vtcm->vo", full, w)  # the masses P(o | a) of the full posteriors
+            entropy = np.full(total.shape, np.nan)
+        probability = np.clip(total, 0.0, None)
         probability = probability / probability.sum(1, keepdims=True)
-        detected = np.repeat(fixed_detected[:, None], n_o, axis=1)
-        for j in range(n):
-            has = ((bits >> j) & 1).astype(bool)[None, :] & (features[:, j] >= 0)[:, None]  # (V, O)
-            vv, oo = np.nonzero(has)
-            detected[vv, oo, features[vv, j]] = True
+        missing = np.isnan(entropy) & (probability > 0)
+        if missing.any():  # the detected-only posteriors (proper mixtures)
+            det_mass, det_cov = outcome_moments(outcome_coefficients(floors, valid, negative=False), w, g[1], g[2],
+                                                table.periodic)  # fmt: skip
+            entropy = np.where(missing, _mixed_entropy(det_mass, det_cov), entropy)
+        detected = np.repeat(fixed_detected[:, None], n_t, axis=1)
+        vv, oo, jj = np.nonzero(member[None] & valid[:, None, :])
+        detected[vv, oo, features[vv, jj]] = True
         return Outcomes(features, detected, probability, np.where(probability > 0, entropy, 0.0), truncation)
