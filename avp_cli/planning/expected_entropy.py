@@ -245,8 +245,11 @@ class ExpectedEntropyCriterion:
         fixed_detected[np.nonzero(valid)[0], features[valid]] = False
 
         # G_∅: the belief × the fixed detected features (the paper's estimated posterior for them)
-        k = max(lw.shape[-1], self.cap)
-        root = _padded_to(*estimated_posteriors(lw, m, c, table, fixed_detected, self.cap, pairs), k)
+        root = estimated_posteriors(lw, m, c, table, fixed_detected, self.cap, pairs)
+        n_ls = table.log_weights.shape[-1] * _shift_grid(table.periodic, 1).shape[0]  # components per product
+        root_k = root[0].shape[-1]
+        k = max(root_k, min(self.cap, root_k * n_ls ** features.shape[1]))
+        root = _padded_to(*root, k)
         reuse = not fixed_detected.any()  # then G_∅ is the belief and its pair terms apply in round 1
         n_t = 2**n
         g = [np.repeat(x[:, None], n_t, axis=1) for x in root]  # (V, T, C, k, …)
@@ -262,7 +265,8 @@ class ExpectedEntropyCriterion:
             if v.size == 0:
                 continue
             computed[v, t] = True
-            x = [s[v, parent] for s in g]
+            width = min(k, root_k * n_ls ** (r - 1))  # the parents' components, without padding
+            x = [s[v, parent][:, :, :width] for s in g]
             terms = None
             if r == 1 and reuse:
                 terms = tuple(np.swapaxes(p[:, v, f], 0, 1) for p in pairs)
