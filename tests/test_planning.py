@@ -11,6 +11,7 @@ from scipy import stats
 from avp_cli import Belief, GaussianMixture
 from avp_cli.estimators import GmmEstimator
 from avp_cli.likelihood import LikelihoodTable
+from avp_cli.methods import Method
 from avp_cli.planning import GreedyChooser, RandomChooser
 from avp_cli.planning.gmm_entropy import (
     GmmEntropyCriterion,
@@ -156,3 +157,93 @@ def test_scores_of_a_two_class_belief_equal_the_entropy_of_the_updated_belief():
             for f in np.flatnonzero(detected[a]):
                 post, _ = post.update(est.likelihoods(a, int(f)))
             assert h[a] == pytest.approx(post.entropy(bound), rel=1e-9, abs=1e-9)
+
+
+class _RandomScores:
+    """A criterion with random scores in [0, 5) nats (drawn from the chooser's rng)."""
+
+    name = "random_scores"
+
+    def scores(self, estimator, rng):
+        return rng.uniform(0, 5, 10)
+
+
+def test_infinite_movement_cost_takes_the_nearest_unvisited_viewpoint(tiny_two_objects):
+    setup = tiny_two_objects.setup()
+    positions = setup.config.viewpoint_poses()[:, :2]
+    dist = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+    chooser = GreedyChooser(_RandomScores(), revisit_penalty=1.0, movement_cost=1e9, positions=positions)
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        visits = (rng.random(10) < rng.uniform(0.1, 0.9)).astype(float) * rng.integers(1, 3, 10)
+        current = int(rng.integers(10))
+        visits[current] = max(visits[current], 1)
+        if visits.all():
+            continue
+        choice = chooser.choose(None, visits, current, rng)
+        unvisited = np.flatnonzero(visits == 0)
+        assert visits[choice] == 0
+        assert dist[current, choice] == pytest.approx(dist[current, unvisited].min())
+
+
+def test_movement_cost_adds_the_distance_and_zero_is_the_papers_rule():
+    rng = np.random.default_rng(9)
+    angles = 2 * np.pi * np.arange(10) / 10
+    positions = 2.5 * np.column_stack([np.cos(angles), np.sin(angles)])
+    dist = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+    crit = _RandomScores()
+    for _ in range(50):
+        visits = rng.integers(0, 2, 10).astype(float)
+        current = int(rng.integers(10))
+        seed = int(rng.integers(1 << 30))
+        scores = crit.scores(None, np.random.default_rng(seed))
+        paper = GreedyChooser(crit, 0.7).choose(None, visits, current, np.random.default_rng(seed))
+        assert paper == int(np.argmin(scores + 0.7 * visits))
+        zero = GreedyChooser(crit, 0.7, 0.0, positions).choose(None, visits, current, np.random.default_rng(seed))
+        assert zero == paper
+        lam = float(rng.uniform(0.05, 2.0))
+        moved = GreedyChooser(crit, 0.7, lam, positions).choose(None, visits, current, np.random.default_rng(seed))
+        by_hand = scores + (0.7 + 2 * lam * 5.0) * visits + lam * dist[current]  # diameter 5 m
+        assert moved == int(np.argmin(by_hand))
+
+
+def test_path_length_is_the_sum_of_the_moves(tiny_two_objects):
+    setup = tiny_two_objects.setup()
+    poses = setup.config.viewpoint_poses()
+    for strategy in ("random", "planned"):
+        row, _ = _rows(setup, 3, Method("gmm", strategy), 20.0)
+        seq = [int(v) for v in row["viewpoint_sequence"].split("-")]
+        moves = sum(np.linalg.norm(poses[b, :2] - poses[a, :2]) for a, b in zip(seq, seq[1:], strict=False))
+        assert row["path_length_m"] == pytest.approx(moves, rel=1e-12)
+        assert (row["path_length_m"] > 0) == (len(seq) > 1)
+
+
+def test_mutual_information_without_negative_information_credits_detections_only():
+    """H(w) − Σ_o P(o) H(π_o), π_o ∝ w_s Π_{f detected} p_sf, by hand on two states; the full mutual
+    information when the filter uses non-detections; simulated outcomes agree with the enumeration."""
+    from avp_cli.planning.mutual_information import detection_mutual_information
+
+    p = np.array([[[0.9, 0.2]], [[0.1, 0.6]]])  # (S=2, V=1, F=2)
+    w = np.array([0.7, 0.3])
+
+    def h(x):
+        x = x / x.sum()
+        return -np.sum(x * np.log(x))
+
+    gain, mi = h(w), h(w)
+    for o in ([0, 0], [0, 1], [1, 0], [1, 1]):
+        o = np.array(o, dtype=bool)
+        like = np.prod(np.where(o, p[:, 0], 1 - p[:, 0]), axis=1)
+        prob = (w * like).sum()
+        gain -= prob * h(w * np.prod(np.where(o, p[:, 0], 1.0), axis=1))
+        mi -= prob * h(w * like)
+    got = detection_mutual_information(p, np.log(w), negative_information=False)
+    assert got[0] == pytest.approx(gain, rel=1e-12)
+    assert detection_mutual_information(p, np.log(w))[0] == pytest.approx(mi, rel=1e-12)
+    assert gain < mi  # the missed features' evidence is not credited
+    rng = np.random.default_rng(0)
+    many = rng.uniform(0.05, 0.95, (30, 3, 4))
+    exact = detection_mutual_information(many, np.zeros(30), negative_information=False)
+    sim = detection_mutual_information(many, np.zeros(30), max_enumerated_features=0, rng=rng, n_simulated=20000,
+                                       negative_information=False)  # fmt: skip
+    np.testing.assert_allclose(sim, exact, atol=0.03)
