@@ -3,7 +3,7 @@ AVP := .venv/bin/avp
 CONFIG ?= configs/octagon.yaml
 WORKERS ?= 2
 
-.PHONY: install test test-all lint likelihoods bench table1 figures clean
+.PHONY: install test test-all lint likelihoods bench table1 figures zoo clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -39,6 +39,22 @@ figures: likelihoods
 	$(AVP) run-trials $(CONFIG) --trials 1 --strategy planned --threshold 17.5 --workers 1 \
 		--out results/figures/trial.csv --steps results/figures/steps.csv --force
 	$(AVP) report results/figures/trial.csv --steps results/figures/steps.csv --out results/figures
+
+# The zoo: every planner × filter variant on each configs/zoo/*.yaml (trained once, cached), then one table.
+# Resumes an interrupted run; ZOO_TRIALS, ZOO_LAMBDA (movement cost, nats/m) and ZOO_LOOKAHEAD (config names
+# that also run the two-step lookahead) can be overridden. Prints the wall time.
+ZOO_CONFIGS ?= $(wildcard configs/zoo/*.yaml)
+ZOO_OUT ?= results/zoo
+ZOO_TRIALS ?= 300
+ZOO_LAMBDA ?= 0.05
+ZOO_LOOKAHEAD ?= zoo_octagon
+zoo: .venv/installed
+	@mkdir -p $(ZOO_OUT)
+	$(PY) -m avp_cli.zoo plan $(ZOO_CONFIGS) --out $(ZOO_OUT) --trials $(ZOO_TRIALS) --movement-cost $(ZOO_LAMBDA) \
+		--workers $(WORKERS) --avp $(AVP) $(foreach c,$(ZOO_LOOKAHEAD),--lookahead $(c)) > $(ZOO_OUT)/plan.sh
+	@start=$$(date +%s); sh -e $(ZOO_OUT)/plan.sh && echo "zoo: $$(( $$(date +%s) - start )) s wall" >&2
+	@mkdir -p $(ZOO_OUT)/table
+	$(PY) -m avp_cli.zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
 
 clean:
 	rm -rf .venv results .pytest_cache

@@ -1,0 +1,247 @@
+"""The zoo: every planner on several objects, one table (`make zoo`).
+
+A zoo config (``configs/zoo/*.yaml``) is an ordinary experiment config. `plan` writes, per config, the
+variants of the filter and the chooser into ``<out>/configs/`` — ``<name>.base`` (the paper's filter),
+``<name>.neg`` (`filter.negative_information`), ``<name>.move`` (`planner.movement_cost`) and
+``<name>.neg_move`` — and prints the shell commands that train each config once (``avp train-likelihoods
+--if-needed``) and run the planners of each variant with ``avp run-trials`` (`VARIANT_PLANNERS`; random in
+the two filters, since the random chooser ignores the movement cost). The variants share the trained
+likelihoods (training does not depend on the filter or planner keys) and the trials: trial i has the same
+truth in every variant, so every row is paired with random on the paper's filter.
+
+`zoo_table` reads the results CSVs (and the resolved configs next to them) and gives one row per object ×
+threshold × variant × planner: mean views and the ratio to random's views on the same trials with a
+paired 95 % interval (delta method: d_i = m_i − R r_i), the translational and angular errors beside those
+of the constant guess (the prior mean), the share of flipped estimates (angular error > 90°), the 2σ
+coverage (truth within 2 merged standard deviations in every dimension), class accuracy, path length and
+the median step time.
+
+    python -m avp_cli.zoo plan configs/zoo/*.yaml --out results/zoo > results/zoo/plan.sh && sh results/zoo/plan.sh
+    python -m avp_cli.zoo table results/zoo/*.csv
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import pandas as pd
+import typer
+import yaml
+from scipy import stats
+
+from avp_cli.errors import UserError, reported_as_exit
+
+#: Planned criteria run in each variant (random runs in "base" and "neg").
+VARIANT_PLANNERS = {
+    "base": ("merged_upper_bound", "expected_entropy", "mutual_information"),
+    "neg": ("merged_upper_bound", "expected_entropy", "mutual_information"),
+    "move": ("merged_upper_bound", "expected_entropy"),
+    "neg_move": ("expected_entropy",),
+}
+WITH_RANDOM = ("base", "neg")
+FLIP_DEG = 90.0
+_KEY = ["object", "stop_angular_std_deg"]
+
+
+def variant_config(cfg, variant: str, movement_cost: float):
+    """The config `cfg` as variant `variant` (named ``<name>.<variant>``)."""
+    negative = variant in ("neg", "neg_move")
+    cost = movement_cost if variant in ("move", "neg_move") else 0.0
+    return cfg.model_copy(update={
+        "name": f"{cfg.name}.{variant}",
+        "filter": cfg.filter.model_copy(update={"negative_information": negative}),
+        "planner": cfg.planner.model_copy(update={"movement_cost": cost}),
+    })  # fmt: skip
+
+
+def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int,
+                  avp: str = "avp", lookahead: Sequence[str] = (), lookahead_trials: int = 60,
+                  lookahead_candidates: int = 4) -> list[str]:  # fmt: skip
+    """Write the variant configs into ``out/configs`` and return the shell commands of the zoo.
+
+    `lookahead`: config names (e.g. ``zoo_octagon``) whose base variant also runs the two-step lookahead on
+    its first `lookahead_trials` trials, searching the `lookahead_candidates` best first viewpoints (its own
+    config file, same config name; a step costs about candidates × outcomes expected-entropy evaluations).
+    """
+    from avp_cli.config import load_config
+    from avp_cli.likelihood import default_path
+
+    if movement_cost < 0 or trials < 1 or workers < 1:
+        raise UserError("--movement-cost must be ≥ 0, --trials and --workers ≥ 1")
+    (out / "configs").mkdir(parents=True, exist_ok=True)
+    lines, last = [], []  # the lookahead runs go last
+    for path in config_paths:
+        cfg = load_config(path)
+        lik = default_path(cfg)
+        lines.append(shlex.join([avp, "train-likelihoods", str(path), "--if-needed"]))
+        for variant, planners in VARIANT_PLANNERS.items():
+            v = variant_config(cfg, variant, movement_cost)
+            vpath = out / "configs" / f"{v.name}.yaml"
+            vpath.write_text(v.resolved_yaml())
+            strategies = ["random", "planned"] if variant in WITH_RANDOM else ["planned"]
+            runs = [(planners, strategies, trials, out / f"{v.name}.csv")]
+            if variant == "base" and cfg.name in lookahead:
+                la = v.model_copy(update={"planner": v.planner.model_copy(
+                    update={"lookahead_candidates": lookahead_candidates})})  # fmt: skip
+                la_path = out / "configs" / f"{v.name}.lookahead.yaml"
+                la_path.write_text(la.resolved_yaml())
+                runs.append((("lookahead_expected_entropy",), ["planned"], min(trials, lookahead_trials),
+                             out / f"{v.name}.lookahead.csv", la_path))  # fmt: skip
+            for names, strats, n, csv, *where in runs:
+                args = [avp, "run-trials", str(where[0] if where else vpath), "--likelihoods", str(lik),
+                        "--trials", str(n)]  # fmt: skip
+                args += [a for s in strats for a in ("--strategy", s)]
+                args += [a for p in names for a in ("--planner", p)]
+                args += ["--workers", str(workers), "--out", str(csv), "--resume", "--no-progress"]
+                (last if where else lines).append(shlex.join(args))
+    return lines + last
+
+
+# ------------------------------------------------------------------------------------------------ the table
+
+
+def _settings(csv: Path, config_name: str) -> tuple[bool, float]:
+    """(negative information, movement cost) of a run, from its resolved config, else from its name."""
+    side = csv.with_name(f"{csv.stem}.config.yaml")
+    if side.is_file():
+        d = yaml.safe_load(side.read_text())
+        return bool(d["filter"].get("negative_information", False)), float(d["planner"].get("movement_cost", 0.0))
+    variant = config_name.rsplit(".", 1)[-1]
+    return variant in ("neg", "neg_move"), math.nan if variant in ("move", "neg_move") else 0.0
+
+
+def load_zoo(paths: Sequence[Path]) -> pd.DataFrame:
+    """The rows of every results CSV, with `object` (the config name before its variant), `negative` and
+    `movement_cost` columns."""
+    frames = []
+    for p in map(Path, paths):
+        if not p.is_file():
+            raise UserError(f"results file {p} does not exist; run `make zoo` first")
+        df = pd.read_csv(p)
+        for name in df["config"].unique():
+            neg, cost = _settings(p, name)
+            part = df[df["config"] == name].copy()
+            part["object"] = name.rsplit(".", 1)[0] if "." in name else name
+            part["negative"] = neg
+            part["movement_cost"] = cost
+            frames.append(part)
+    if not frames:
+        raise UserError("no results files given")
+    return pd.concat(frames, ignore_index=True)
+
+
+def _within_2sigma(g: pd.DataFrame) -> pd.Series:
+    dtheta = (g["true_theta_deg"] - g["est_theta_deg"] + 180.0) % 360.0 - 180.0
+    return ((g["true_x"] - g["est_x"]).abs() <= 2 * g["est_std_x"]) & (
+        (g["true_y"] - g["est_y"]).abs() <= 2 * g["est_std_y"]) & (dtheta.abs() <= 2 * g["est_std_theta_deg"])
+
+
+def ratio_ci(method: np.ndarray, random: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Ratio of mean views method / random on paired trials and its delta-method interval."""
+    n = method.size
+    r = method.mean() / random.mean()
+    if n < 2:
+        return r, math.nan, math.nan
+    d = method - r * random
+    half = stats.t.ppf(0.5 + level / 2, n - 1) * d.std(ddof=1) / math.sqrt(n) / random.mean()
+    return r, r - half, r + half
+
+
+def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per object × threshold × (filter, movement cost, planner): see the module docstring."""
+    rows = []
+    for (obj, thr), g in df.groupby(_KEY, sort=True):
+        base = g[(g["strategy"] == "random") & ~g["negative"]].drop_duplicates("trial").set_index("trial")
+        if base.empty:
+            continue
+        guess_t = float(np.hypot(base["true_x"], base["true_y"]).mean())  # the prior mean (0, 0)
+        guess_a = float((((base["true_theta_deg"] - 180.0) + 180.0) % 360.0 - 180.0).abs().mean())
+        methods = g[["negative", "movement_cost", "planner"]].drop_duplicates()
+        for neg, cost, planner in methods.itertuples(index=False):
+            m = g[(g["negative"] == neg) & (g["movement_cost"] == cost) & (g["planner"] == planner)]
+            m = m.drop_duplicates("trial").set_index("trial")
+            common = m.index.intersection(base.index)
+            mm, bb = m.loc[common], base.loc[common]
+            r, lo, hi = ratio_ci(mm["views"].to_numpy(float), bb["views"].to_numpy(float))
+            rows.append({
+                "object": obj, "stop_angular_std_deg": thr, "negative_information": bool(neg),
+                "movement_cost": cost, "planner": planner, "trials": len(common), "views": mm["views"].mean(),
+                "views_random": bb["views"].mean(), "ratio": r, "ratio_ci_low": lo, "ratio_ci_high": hi,
+                "translational_error_m": mm["translational_error_m"].mean(), "guess_translational_m": guess_t,
+                "angular_error_deg": mm["angular_error_deg"].mean(), "guess_angular_deg": guess_a,
+                "flipped": (mm["angular_error_deg"] > FLIP_DEG).mean(),
+                "within_2sigma": _within_2sigma(mm).mean(), "class_accuracy": mm["class_correct"].mean(),
+                "path_length_m": mm["path_length_m"].mean() if "path_length_m" in mm else math.nan,
+                "step_ms": mm["step_ms_median"].median(),
+            })  # fmt: skip
+    out = pd.DataFrame(rows)
+    if out.empty:
+        raise UserError("no object has random rows on the paper's filter to compare with")
+    order = {"random": 0, "merged_upper_bound": 1}
+    out["_o"] = out["planner"].map(lambda p: order.get(p, 2))
+    return out.sort_values(["object", "stop_angular_std_deg", "negative_information", "movement_cost", "_o",
+                            "planner"]).drop(columns="_o").reset_index(drop=True)  # fmt: skip
+
+
+def render_markdown(t: pd.DataFrame) -> str:
+    """The zoo table as markdown."""
+    header = ["object", "stop (°)", "filter", "λ (nats/m)", "planner", "trials", "views", "× random (95 % CI)",
+              "transl. m (guess)", "angular ° (guess)", "flipped", "within 2σ", "class acc.", "path m", "step ms"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in t.itertuples(index=False):
+        lines.append("| " + " | ".join([
+            r.object, f"{r.stop_angular_std_deg:g}", "negative" if r.negative_information else "paper",
+            f"{r.movement_cost:g}", r.planner, str(r.trials), f"{r.views:.2f}",
+            f"{r.ratio:.3f} [{r.ratio_ci_low:.3f}, {r.ratio_ci_high:.3f}]",
+            f"{r.translational_error_m:.2f} ({r.guess_translational_m:.2f})",
+            f"{r.angular_error_deg:.1f} ({r.guess_angular_deg:.1f})", f"{100 * r.flipped:.1f} %",
+            f"{100 * r.within_2sigma:.1f} %", f"{100 * r.class_accuracy:.1f} %", f"{r.path_length_m:.1f}",
+            f"{r.step_ms:.1f}"]) + " |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------ commands
+
+app = typer.Typer(add_completion=False, help="The zoo of objects (make zoo).")
+
+
+@app.command()
+def plan(
+    configs: Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)],
+    out: Annotated[Path, typer.Option(help="Directory for the variant configs and the results.")] = Path(
+        "results/zoo"),
+    trials: Annotated[int, typer.Option(help="Trials per config.")] = 300,
+    movement_cost: Annotated[float, typer.Option(help="λ of the move variants, nats per metre.")] = 0.05,
+    workers: Annotated[int, typer.Option(help="Worker processes of each run.")] = 2,
+    avp: Annotated[str, typer.Option(help="The avp executable.")] = "avp",
+    lookahead: Annotated[list[str] | None, typer.Option(help="Config names that also run the lookahead.")] = None,
+    lookahead_trials: Annotated[int, typer.Option(help="Trials of the lookahead runs.")] = 60,
+    lookahead_candidates: Annotated[int, typer.Option(help="First viewpoints the lookahead searches.")] = 4,
+) -> None:
+    """Write the variant configs and print the shell commands of the zoo (one per line)."""
+    with reported_as_exit():
+        for line in plan_commands(configs, out, trials, movement_cost, workers, avp, lookahead or (),
+                                  lookahead_trials, lookahead_candidates):  # fmt: skip
+            print(line)
+
+
+@app.command()
+def table(
+    results: Annotated[list[Path], typer.Argument(help="Results CSVs of the zoo.", show_default=False)],
+    csv: Annotated[Path | None, typer.Option(help="Also write the table as CSV.")] = None,
+) -> None:
+    """Print the zoo table (markdown) of the results CSVs."""
+    with reported_as_exit():
+        t = zoo_table(load_zoo(results))
+        print(render_markdown(t), end="")
+        if csv is not None:
+            t.to_csv(csv, index=False)
+
+
+if __name__ == "__main__":
+    app()

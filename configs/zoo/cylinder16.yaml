@@ -1,0 +1,34 @@
+# Zoo: a 16-sided near-cylinder; about five faces are seen at once, so single detections say little.
+config_version: 1
+name: zoo_cylinder16
+seed: 2008
+state:
+  dims:
+    - {name: x, kind: linear}
+    - {name: y, kind: linear}
+    - {name: theta, kind: angular}
+sensors:
+  - {name: color, detects: [red, green], detection_probability: 0.9, false_positive_probability: 0.05}
+  - {name: shape, detects: [point, cross], detection_probability: 0.85, false_positive_probability: 0.05}
+camera: {aperture_deg: 90, max_range: 4.5, max_incidence_deg: 60}
+viewpoints:
+  ring: {count: 10, radius: 2.5, center: [0, 0]}
+objects:
+  - name: cylinder
+    prism: {sides: 16, circumradius: 0.3}
+    faces: {0: [green, point], 1: [green], 2: [green], 3: [red], 4: [green, point], 5: [green], 6: [green], 7: [cross],
+            8: [green, point], 9: [green], 10: [green], 11: [red], 12: [green, point], 13: [green], 14: [green],
+            15: [green]}
+likelihood:
+  samples: 40000
+  region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}
+  max_components: 4
+prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
+filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
+planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
+trials:
+  count: 300
+  true_pose_region: {x: [-0.5, 0.5], y: [-0.5, 0.5]}
+  max_views: 20
+  stop: {angular_std_deg: [17.5, 27.5], class_probability: 0.95}
+  strategies: [random, planned]

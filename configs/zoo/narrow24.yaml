@@ -1,0 +1,33 @@
+# Zoo: the octagon seen by a narrow 50° camera from 24 viewpoints.
+config_version: 1
+name: zoo_narrow24
+seed: 2008
+state:
+  dims:
+    - {name: x, kind: linear}
+    - {name: y, kind: linear}
+    - {name: theta, kind: angular}
+sensors:
+  - {name: color, detects: [red, green], detection_probability: 0.9, false_positive_probability: 0.05}
+  - {name: shape, detects: [point, cross], detection_probability: 0.85, false_positive_probability: 0.05}
+camera: {aperture_deg: 50, max_range: 4.5, max_incidence_deg: 60}
+viewpoints:
+  ring: {count: 24, radius: 2.5, center: [0, 0]}
+objects:
+  - name: octagon
+    prism: {sides: 8, circumradius: 0.3}
+    faces: {0: [green, point], 1: [green], 2: [red, cross], 3: [green], 4: [green, point], 5: [red], 6: [green],
+            7: [green]}
+likelihood:
+  samples: 40000
+  region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}
+  max_components: 4
+prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
+filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
+planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
+trials:
+  count: 300
+  true_pose_region: {x: [-0.5, 0.5], y: [-0.5, 0.5]}
+  max_views: 20
+  stop: {angular_std_deg: [17.5, 27.5], class_probability: 0.95}
+  strategies: [random, planned]
