@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from avp_cli.cli import app
 from avp_cli.config import load_config, validated
 from avp_cli.errors import UserError
+from avp_cli.methods import criterion_names
 
 ROOT = Path(__file__).resolve().parents[1]
 OCTAGON = ROOT / "configs" / "octagon.yaml"
@@ -198,7 +199,7 @@ BAD = [
         _set(("planner", "criterion"), "entropy"),
         "planner.criterion: 'entropy' is not allowed; input should be 'merged_upper_bound', "
         "'huber_upper_bound', "
-        "'huber_lower_bound', 'mutual_information' or 'parzen'",
+        "'huber_lower_bound', 'mutual_information', 'expected_entropy', 'lookahead_expected_entropy' or 'parzen'",
     ),
     (
         "unknown strategy",
@@ -668,10 +669,8 @@ def test_aliases_under_the_limit_reach_pydantic_but_the_message_stays_short(tmp_
     lines = str(err.value).splitlines()
     criterion = next(line for line in lines if ": planner.criterion: " in line)
     assert criterion.startswith(f"{cfg}: planner.criterion: [[[[...], [...], [...], [...], [...], [...], ...], ")
-    assert criterion.endswith(
-        "is not allowed; input should be 'merged_upper_bound', 'huber_upper_bound', 'huber_lower_bound', "
-        "'mutual_information' or 'parzen'"
-    )
+    names = [repr(c) for c in criterion_names()]
+    assert criterion.endswith(f"is not allowed; input should be {', '.join(names[:-1])} or {names[-1]}")
     assert len(criterion) < len(str(cfg)) + 450
 
 

@@ -8,6 +8,7 @@ from avp_cli.backend import BeliefArrays, gmm_update, merged, pose_estimate
 from avp_cli.belief import Belief, FeatureLikelihood
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
+from avp_cli.negative import non_detection_update
 
 
 class GmmEstimator:
@@ -21,6 +22,7 @@ class GmmEstimator:
         cache: a dict shared by the estimators of one table, holding its per-(viewpoint, feature) likelihoods.
         backend: `numpy` (the `Belief` operations) or `numba` (the compiled kernels on `BeliefArrays`), see
             `avp_cli.backend`; the other form of the belief is built when asked for.
+        negative_information: also multiply in 1 − P for every feature not detected (`avp_cli.negative`).
     """
 
     kind = "gmm"
@@ -35,12 +37,14 @@ class GmmEstimator:
         criterion: str = "merged_upper_bound",
         cache: dict | None = None,
         backend: str = "numpy",
+        negative_information: bool = False,
     ):
         self.backend = backend
         self.belief = belief
         self.table = table
         self.reduction = (max_components, prune_below, merge_distance)
         self.criterion = criterion
+        self.negative_information = negative_information
         self._likelihoods: dict[tuple[int, int], list[FeatureLikelihood]] = {} if cache is None else cache
 
     @property
@@ -86,7 +90,8 @@ class GmmEstimator:
         """Multiply in the likelihood of each detected feature (eq. 4), reducing after each product.
 
         Reducing between features keeps every product at (max_components × (1 + 3L)) components
-        instead of letting them multiply.
+        instead of letting them multiply. With `negative_information`, each feature not detected then
+        multiplies in 1 − P (moment-matched, `avp_cli.negative.non_detection_update`), reduced likewise.
         """
         if self.backend == "numba":
             if np.any(detected):
@@ -96,6 +101,10 @@ class GmmEstimator:
         for f in np.flatnonzero(detected):
             belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
             self.belief = belief.reduced(*self.reduction)
+        if self.negative_information:
+            for f in np.flatnonzero(~np.asarray(detected, dtype=bool)):
+                self.belief = non_detection_update(self.belief, self.likelihoods(viewpoint, int(f))).reduced(
+                    *self.reduction)  # fmt: skip
 
     @property
     def class_probabilities(self) -> np.ndarray:
