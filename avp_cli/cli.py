@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from avp_cli.commands import bench, report, run_trials, train
+from avp_cli.commands import bench, report, run_trials, sweep, train
 
 app = typer.Typer(
     help="Active object detection experiments: train feature likelihoods, run planned and random "
@@ -41,3 +41,4 @@ app.command("report")(report.report)
 app.command("train-likelihoods")(train.train_likelihoods)
 app.command("run-trials")(run_trials.run_trials)
 app.command("bench")(bench.bench)
+app.command("sweep")(sweep.sweep)

@@ -94,7 +94,7 @@ class RunPlan:
     methods: tuple[Method, ...]  # (estimator, strategy, planner); random has planner "random"
     thresholds: tuple[float, ...]
     trials: int
-    workers: int
+    workers: int  # local worker processes (0: those of a remote `scheduler`)
     out: Path
     steps_out: Path | None
     resume: bool
@@ -102,6 +102,7 @@ class RunPlan:
     reuse: np.ndarray = field(repr=False)  # (trials,) bool: trials whose rows are kept from the files
     previous_provenance: list = field(default_factory=list, repr=False)
     notes: tuple[str, ...] = ()  # warnings for the user (e.g. kept rows from other code)
+    scheduler: str | None = None  # a Dask scheduler address or local:N (`avp_cli.engines.dask`); None: local
 
     @property
     def config_hash(self) -> str:
@@ -138,6 +139,7 @@ def prepare(
     steps_out: Path | None = None,
     resume: bool = False,
     force: bool = False,
+    scheduler: str | None = None,
 ) -> RunPlan:
     """Validate a run (options, outputs, likelihood file, existing files) without writing anything.
 
@@ -152,12 +154,15 @@ def prepare(
         raise UserError(f"{source} must be at least 1 (got {trials})")
     if trials > MAX_TRIALS:
         raise UserError(f"{source} must be at most {MAX_TRIALS} (got {trials}); split a larger study into runs")
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if workers < 1:
-        raise UserError(f"--workers must be at least 1 (got {workers})")
-    if workers > max_workers():
-        raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this machine "
-                        f"has {os.cpu_count() or 1}; got {workers})")  # fmt: skip
+    if scheduler is not None:
+        workers = cluster_workers(scheduler, workers)
+    else:
+        workers = (os.cpu_count() or 1) if workers is None else workers
+        if workers < 1:
+            raise UserError(f"--workers must be at least 1 (got {workers})")
+        if workers > max_workers():
+            raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this "
+                            f"machine has {os.cpu_count() or 1}; got {workers})")  # fmt: skip
     strategies = _dedupe(cfg.trials.strategies if not strategies else strategies)
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown:
@@ -192,6 +197,7 @@ def prepare(
         resume=resume,
         force=force,
         reuse=np.zeros(trials, dtype=bool),
+        scheduler=scheduler,
     )
     check_unlocked(plan.locked)
     check_outputs(run_outputs(plan), run_inputs(plan))
@@ -199,6 +205,22 @@ def prepare(
     sha = file_sha256(plan.likelihoods)
     plan = dataclasses.replace(plan, likelihood_sha256=sha, run_hash=run_hash(plan.config, sha))
     return with_resume_state(plan) if resume else plan
+
+
+def cluster_workers(scheduler: str, workers: int | None) -> int:
+    """The worker processes of a run on a cluster: N of local:N (bounded like --workers), else 0 (those the
+    scheduler has). Checks the address's form only: connecting is `execute`'s."""
+    from avp_cli.engines.dask import check_address, local_workers  # imports no dask
+
+    if workers is not None:
+        raise UserError("--workers sizes the local process pool and --scheduler runs on a Dask cluster; give one "
+                        "of them (local:N starts N worker processes here)")  # fmt: skip
+    check_address(scheduler)
+    n = local_workers(scheduler)
+    if n is not None and n > max_workers():
+        raise UserError(f"--scheduler {scheduler}: at most local:{max_workers()} ({WORKERS_PER_CORE} worker "
+                        f"processes per core; this machine has {os.cpu_count() or 1})")  # fmt: skip
+    return 0 if n is None else n
 
 
 def run_inputs(plan: RunPlan) -> list[Input]:

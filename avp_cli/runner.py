@@ -212,7 +212,7 @@ class _Run:
                     stp_f = _open_append(plan.steps_out)
             with _sigterm_as_interrupt(), one_blas_thread():
                 try:
-                    engine = local_engine(job, min(plan.workers, max(len(self.todo), 1)))
+                    engine = _engine(plan, job, len(self.todo))
                     for rows in engine.run(self.todo):
                         self.write(rows, res_f, stp_f)
                     clean = True
@@ -262,6 +262,24 @@ class _Run:
         return True
 
 
+def _engine(plan: RunPlan, job: TrialJob, todo: int):
+    """The local pool (or this process), or the Dask cluster of `plan.scheduler` (its session is open)."""
+    if plan.scheduler is None:
+        return local_engine(job, min(plan.workers, max(todo, 1)))
+    from avp_cli.engines.dask import DaskEngine
+
+    return DaskEngine(job, plan.scheduler, plan.likelihoods, plan.likelihood_sha256)
+
+
+def _cluster(plan: RunPlan):
+    """A context holding the Dask session of `plan.scheduler` (connected and checked before any write)."""
+    if plan.scheduler is None:
+        return contextlib.nullcontext()
+    from avp_cli.engines.dask import session
+
+    return session(plan.scheduler)
+
+
 def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows: int, complete: bool,
                 interrupted: bool) -> dict:  # fmt: skip
     cfg = plan.config
@@ -281,6 +299,7 @@ def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows:
         ],
         "thresholds_deg": list(plan.thresholds),
         "workers": plan.workers,
+        "scheduler": plan.scheduler,
         "results": str(plan.out),
         "steps": None if plan.steps_out is None else str(plan.steps_out),
         "resumed": plan.resume and bool(plan.reuse.any()),
@@ -302,7 +321,7 @@ def execute(plan: RunPlan, progress: bool = False) -> RunSummary:
     changed since `prepare` in a way it would refuse; `Interrupted` on Ctrl-C/SIGTERM, `WorkerDied` if a
     worker is killed and `WriteFailed` if a write fails — each after the finished rows are safely in the
     files (resume to finish)."""
-    with OutputLock(plan.locked):
+    with _cluster(plan), OutputLock(plan.locked):
         check_outputs(run_outputs(plan), run_inputs(plan))  # again, under the lock: another run may have finished
         if plan.resume:
             plan = with_resume_state(plan)

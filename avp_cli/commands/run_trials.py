@@ -119,6 +119,17 @@ def run_trials(
             show_default=False,
         ),
     ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Run the trials on a Dask cluster: a scheduler address (tcp://HOST:8786, started with `dask "
+            "scheduler`), or local:N to start N worker processes on this machine (127.0.0.1 only). Needs "
+            "avp-cli[cluster]; workers must run the same avp source. The results do not depend on it.",
+            metavar="ADDRESS",
+            show_default=False,
+        ),
+    ] = None,
     out: Annotated[
         Path | None,
         typer.Option(
@@ -177,6 +188,7 @@ def run_trials(
             estimators=estimator,
             planners=planner,
             workers=workers,
+            scheduler=scheduler,
             out=out,
             steps_out=steps,
             resume=resume,
@@ -239,6 +251,8 @@ def _resume_command(plan, likelihoods: Path | None) -> str:
         parts += ["--particles", str(plan.config.estimator.count)]
     for t in plan.thresholds:
         parts += ["--threshold", f"{t:g}" if float(f"{t:g}") == t else repr(t)]
+    if plan.scheduler is not None:
+        parts += ["--scheduler", plan.scheduler]
     parts += ["--out", str(plan.out)]
     if plan.steps_out is not None:
         parts += ["--steps", str(plan.steps_out)]

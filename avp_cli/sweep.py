@@ -1,0 +1,542 @@
+"""A sweep: one run of trials for every point of the Cartesian product of `--set KEY=V1,V2,…` values.
+
+    sweep = plan_sweep(load_config("configs/octagon.yaml"), ["planner.revisit_penalty=0,1,2"],
+                       config_path="configs/octagon.yaml", out=Path("results/sweep.csv"))
+    run_sweep(sweep)            # results/sweep.csv: one column per swept key, then the run-trials columns
+
+* Keys are config paths as in the error messages: ``planner.revisit_penalty``,
+  ``sensors[0].detection_probability`` (or ``sensors.0.…``), ``objects[0].faces.3``. Values are split at commas outside brackets and read as
+  numbers, else as YAML (``true``, ``[1.0, 1.5]``, names); a scalar given for a list key (``trials.strategies=
+  random,planned``, ``trials.stop.angular_std_deg=17.5,27.5``) is a one-element list. Each point is
+  validated like a config file; a bad key or value is a `UserError` naming its ``--set``, before anything
+  is written.
+* Points that differ only in what selects rows (`run_plan.ROW_SELECTING_KEYS`: thresholds, strategies,
+  estimator kind, planner criterion, trial count) share one run: its rows are those of each point's own run
+  (the run hash ignores those keys, and all thresholds of a trial run in one pass), so a threshold sweep
+  costs one pass. A run's files are ``OUT.runs/run-NNN.csv`` with their resolved config and provenance.
+* Likelihoods: a run whose training keys (`Config.likelihood_hash`) are the config's uses the given
+  likelihood file; any other is trained once into ``DIR/NAME-HASH.npz`` beside it (HASH: the first 12 hex
+  digits of its config hash) and found there by later sweeps.
+* ``OUT`` is rebuilt from the runs' files at the end (point order, then `records.RESULT_SORT`); with
+  ``OUT.config.yaml`` (the base config) and ``OUT.provenance.json`` (the points, runs and likelihood files).
+  ``resume`` continues every run (`runner`), so a killed sweep finishes with the same command + ``--resume``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import itertools
+import json
+import re
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from avp_cli import provenance
+from avp_cli.config import Config, validated
+from avp_cli.csvfiles import RowReader, complete_lines, csv_line, read_header
+from avp_cli.errors import UserError, shown
+from avp_cli.likelihood import default_path, load_trained, retrain_reason
+from avp_cli.methods import Method, expand
+from avp_cli.outputs import Input, Output, OutputLock, atomic_output, check_outputs, sidecar_paths, write_atomic
+from avp_cli.records import result_columns
+from avp_cli.run_plan import ROW_SELECTING_KEYS, cluster_workers, max_workers
+
+MAX_POINTS = 4096  # points of one sweep (each is at least one trial per method)
+HASH_DIGITS = 12  # of a trained likelihood file's config hash in its name
+_SEGMENT = re.compile(r"([A-Za-z_][\w-]*)((?:\[\d+\])*)|(\d+)")
+#: --set keys that a run-trials option also sets: key -> (option, its `plan_sweep` argument).
+OPTION_KEYS = {"trials.count": ("--trials", "trials"), "trials.strategies": ("--strategy", "strategies"),
+               "trials.stop.angular_std_deg": ("--threshold", "thresholds"),
+               "estimator.kind": ("--estimator", "estimators"), "planner.criterion": ("--planner", "planners")}  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------------ --set
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One ``--set KEY=V1,V2,…``: the key's path in the config (list indices int, mapping keys str)."""
+
+    text: str  # as typed
+    key: str  # canonical: planner.revisit_penalty, sensors[0].detection_probability
+    path: tuple[str | int, ...]
+    values: tuple  # as parsed; a list key's scalars not yet wrapped
+    is_list: bool  # the config holds a list at the key (scalar values become one-element lists)
+
+    def column(self, value) -> str:
+        """A value as written in the swept column."""
+        if isinstance(value, str):
+            return value
+        return json.dumps(value, separators=(",", ":"))
+
+
+def split_values(text: str) -> list[str]:
+    """`text` split at the commas outside brackets, braces and quotes. ValueError when unbalanced."""
+    out, cur, depth, quote = [], "", 0, None
+    for ch in text:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+            if depth < 0:
+                raise ValueError(f"an unmatched {ch!r}")
+        elif ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+            continue
+        cur += ch
+    if depth or quote:
+        raise ValueError("an unclosed bracket or quote")
+    return [*out, cur]
+
+
+def parse_value(text: str):
+    """A number (int, else float), else the YAML value: true/false, null, [lists], {maps}, names."""
+    t = text.strip()
+    if not t:
+        raise ValueError("an empty value")
+    for number in (int, float):
+        with contextlib.suppress(ValueError):
+            return number(t)
+    try:
+        return yaml.safe_load(t)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{shown(t)} is not a valid value ({getattr(exc, 'problem', None) or exc})") from None
+
+
+def parse_key(key: str) -> tuple[str | int, ...]:
+    """``a.b[0].c`` or ``a.b.0.c`` → ("a", "b", 0, "c"); ValueError for anything else."""
+    path: list[str | int] = []
+    for seg in key.split("."):
+        m = _SEGMENT.fullmatch(seg)
+        if m is None:
+            raise ValueError(f"{shown(key)} is not a key path (names joined by '.', list entries as [i])")
+        if m[3] is not None:
+            path.append(int(m[3]))
+        else:
+            path += [m[1], *(int(i) for i in re.findall(r"\d+", m[2]))]
+    return tuple(path)
+
+
+def _resolve(base: dict, path: Sequence[str | int]) -> tuple[tuple[str | int, ...], str, object]:
+    """(path typed as the config's nodes, canonical key, the node's value); ValueError when no such key."""
+    node: object = base
+    out: list[str | int] = []
+    key = ""
+    for part in path:
+        where = key or "the config"
+        if isinstance(node, list):
+            if not isinstance(part, int):
+                raise ValueError(f"{where} is a list: give an entry as {where}[i]")
+            if not 0 <= part < len(node):
+                raise ValueError(f"{where} has {len(node)} entries (indices 0 to {len(node) - 1}), not [{part}]")
+            out.append(part)
+            key += f"[{part}]"
+            node = node[part]
+        elif isinstance(node, dict):
+            name = str(part)
+            if name not in node:
+                raise ValueError(f"unknown key {name!r} in {where} (allowed: {', '.join(map(str, node))})")
+            out.append(name)
+            key += ("." if key else "") + name
+            node = node[name]
+        else:
+            raise ValueError(f"{where} is {shown(node)}, not a mapping or a list")
+    return tuple(out), key, node
+
+
+def parse_set(text: str, base: dict) -> Setting:
+    """One ``--set`` against the resolved config `base` (`Config.model_dump(mode="json")`)."""
+    key, eq, values = text.partition("=")
+    try:
+        if not eq:
+            raise ValueError("give KEY=VALUE[,VALUE…], e.g. planner.revisit_penalty=0,0.5,1")
+        path, canonical, node = _resolve(base, parse_key(key.strip()))
+        parsed = tuple(parse_value(v) for v in split_values(values))
+    except ValueError as exc:
+        raise UserError(f"--set {text}: {exc}") from None
+    s = Setting(text, canonical, path, parsed, isinstance(node, list))
+    seen = [s.column(v) for v in parsed]
+    twice = next((v for i, v in enumerate(seen) if v in seen[:i]), None)
+    if twice is not None:
+        raise UserError(f"--set {text}: the value {twice} is given twice")
+    return s
+
+
+def parse_sets(texts: Sequence[str], base: dict) -> list[Setting]:
+    """Every ``--set``; a key set twice (or inside another set key) is refused."""
+    if not texts:
+        raise UserError("give at least one --set KEY=V1,V2,… (e.g. --set planner.revisit_penalty=0,1,2)")
+    settings = [parse_set(t, base) for t in texts]
+    for a, b in itertools.combinations(settings, 2):
+        short, long_ = sorted((a, b), key=lambda s: len(s.path))
+        if long_.path[: len(short.path)] == short.path:
+            raise UserError(f"--set {long_.text}: {long_.key} is already set by --set {short.text}")
+    n = 1
+    for s in settings:
+        n *= len(s.values)
+    if n > MAX_POINTS:
+        raise UserError(f"--set: {n} points; a sweep has at most {MAX_POINTS} (split it into several)")
+    return settings
+
+
+# ------------------------------------------------------------------------------------------------ points
+
+
+@dataclass(frozen=True)
+class Selection:
+    """What rows a point's own run has: the run-trials options or its config's keys."""
+
+    trials: int
+    strategies: tuple[str, ...]
+    thresholds: tuple[float, ...]
+    estimators: tuple[str, ...]
+    planners: tuple[str, ...]
+
+    @property
+    def methods(self) -> list[Method]:
+        return expand(self.estimators, self.strategies, self.planners)
+
+
+@dataclass(frozen=True)
+class Point:
+    values: tuple  # one per setting, as given
+    config: Config
+    selection: Selection
+    run: int = -1  # index of the run that makes its rows
+
+
+def _assign(base: dict, settings: Sequence[Setting], values: Sequence) -> dict:
+    d = copy.deepcopy(base)
+    for s, v in zip(settings, values, strict=True):
+        node = d
+        for part in s.path[:-1]:
+            node = node[part]
+        node[s.path[-1]] = [v] if s.is_list and not isinstance(v, list) else v
+    return d
+
+
+def _culprits(path: str, settings: Sequence[Setting]) -> list[Setting]:
+    return [s for s in settings if path == s.key or path.startswith((s.key + ".", s.key + "["))
+            or s.key.startswith((path + ".", path + "["))]  # fmt: skip
+
+
+def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, config_path: str) -> Config:
+    """The config of one point; `UserError` naming the ``--set`` a problem's key path is under (or every
+    value of the point for a problem across keys)."""
+    mark = "\x00point"
+    try:
+        return validated(_assign(base, settings, values), mark)
+    except UserError as exc:
+        lines = []
+        for line in str(exc).splitlines():
+            rest = line.removeprefix(mark + ": ")
+            culprits = _culprits(rest.split(": ", 1)[0], settings)
+            if len(culprits) == 1:
+                source = f"--set {culprits[0].text}"
+            else:
+                point = " ".join(f"{s.key}={s.column(v)}" for s, v in zip(settings, values, strict=True))
+                source = f"{config_path} with --set {point}"
+            lines.append(f"{source}: {rest}")
+        raise UserError("\n".join(lines)) from None
+
+
+def selection(cfg: Config, options: dict) -> Selection:
+    """The rows of a run of `cfg` with the run-trials `options` (trials, strategies, thresholds, estimators,
+    planners; None or empty: the config's)."""
+    return Selection(
+        trials=options.get("trials") or cfg.trials.count,
+        strategies=tuple(options.get("strategies") or cfg.trials.strategies),
+        thresholds=tuple(float(t) for t in (options.get("thresholds") or cfg.trials.stop.angular_std_deg)),
+        estimators=tuple(options.get("estimators") or [cfg.estimator.kind]),
+        planners=tuple(options.get("planners") or [cfg.planner.criterion]),
+    )
+
+
+def _row_key(cfg: Config) -> str:
+    """The config without `ROW_SELECTING_KEYS`: points with the same key share a run."""
+    d = cfg.model_dump(mode="json")
+    for *parents, key in ROW_SELECTING_KEYS:
+        node = d
+        for p in parents:
+            node = node[p]
+        node.pop(key, None)
+    return json.dumps(d, sort_keys=True)
+
+
+# ------------------------------------------------------------------------------------------------ the sweep
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """One run of trials serving one or more points."""
+
+    index: int  # 1, 2, …
+    config: Config  # of its first point
+    points: tuple[int, ...]
+    options: dict  # the run-trials selections (unions over its points)
+    likelihoods: Path
+    train: bool  # its likelihood file is to be trained (and cached)
+    out: Path
+
+
+@dataclass(frozen=True)
+class Sweep:
+    config: Config
+    config_path: str
+    settings: tuple[Setting, ...]
+    points: tuple[Point, ...]
+    runs: tuple[SweepRun, ...]
+    out: Path
+    columns: tuple[str, ...]  # of OUT: the swept keys, then the results columns
+    workers: int | None
+    scheduler: str | None
+    resume: bool
+    force: bool
+    plans: tuple = ()  # per run its `RunPlan`, None until its likelihoods are trained
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.out.with_name(f"{self.out.name}.runs")
+
+
+def _union(lists) -> list:
+    return list(dict.fromkeys(v for values in lists for v in values))
+
+
+def _points(base: dict, settings: Sequence[Setting], options: dict, config_path: str) -> list[Point]:
+    """Every point, validated, with the index of its run (points differing only in rows share one)."""
+    points, runs = [], {}
+    for values in itertools.product(*(s.values for s in settings)):
+        pc = validate_point(base, settings, values, config_path)
+        sel = selection(pc, options)
+        try:
+            expand(sel.estimators, sel.strategies, sel.planners)
+        except ValueError as exc:
+            point = " ".join(f"{s.key}={s.column(v)}" for s, v in zip(settings, values, strict=True))
+            raise UserError(f"{config_path} with --set {point}: {exc}") from None
+        points.append(Point(tuple(values), pc, sel, runs.setdefault(_row_key(pc), len(runs))))
+    columns = result_columns(points[0].config)
+    if any(result_columns(p.config) != columns for p in points):
+        raise UserError("--set: the points have different results columns (state dims, objects); sweep them in "
+                        "separate sweeps")  # fmt: skip
+    return points
+
+
+def _run_options(options: dict, selections: Sequence[Selection]) -> dict:
+    """The run-trials selections of a run: the options given, else the union of its points'."""
+    out = dict(options)
+    out["trials"] = options["trials"] or max(s.trials for s in selections)
+    for name in ("strategies", "thresholds", "estimators", "planners"):
+        out[name] = options[name] or _union(getattr(s, name) for s in selections)
+    return out
+
+
+def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, index: int) -> Path:
+    """The likelihood file of a run of config `rc` in a sweep of `cfg`: the base file, or the cache file
+    named by `rc`'s training hash (refused when it exists but does not serve `rc`)."""
+    if rc.likelihood_hash() == cfg.likelihood_hash():
+        load_trained(rc, config_path, base)
+        return base
+    path = base.parent / f"{rc.name}-{rc.likelihood_hash()[:HASH_DIGITS]}.npz"
+    if path.exists() and (reason := retrain_reason(rc, path)) is not None:
+        raise UserError(f"{path} (the likelihoods of sweep run {index}) {reason}; delete it to retrain it")
+    return path
+
+
+def _outputs(out: Path, runs: Sequence[SweepRun], replace: bool) -> list[Output]:
+    hint = "add --resume to finish that sweep or --force to overwrite it"
+    outputs = [Output(out, "the sweep's results file", "--out", replace, hint, "CSV file"),
+               *(Output(p, "a file beside --out", None, replace, hint) for p in sidecar_paths(out))]  # fmt: skip
+    for r in runs:
+        if r.train:
+            outputs.append(Output(r.likelihoods, f"the likelihood file of sweep run {r.index}"))
+        noun = f"a file of sweep run {r.index}"
+        outputs += [Output(p, noun, None, replace, hint) for p in (r.out, *sidecar_paths(r.out))]
+    return outputs
+
+
+def plan_sweep(
+    cfg: Config, sets: Sequence[str], *, config_path: str | Path = "CONFIG", likelihoods: Path | None = None,
+    out: Path | None = None, trials: int | None = None, strategies: Sequence[str] | None = None,
+    thresholds: Sequence[float] | None = None, estimators: Sequence[str] | None = None,
+    planners: Sequence[str] | None = None, workers: int | None = None, scheduler: str | None = None,
+    resume: bool = False, force: bool = False,
+) -> Sweep:  # fmt: skip
+    """Validate a sweep (every point, its runs, outputs and likelihood files) without writing anything.
+
+    The run-trials options (`trials` … `planners`) apply to every point; a `--set` of the key an option
+    also sets is refused."""
+    config_path = str(config_path)
+    if resume and force:
+        raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
+    if scheduler is not None:
+        cluster_workers(scheduler, workers)
+    elif workers is not None and not 1 <= workers <= max_workers():
+        raise UserError(f"--workers must be from 1 to {max_workers()} (got {workers})")
+    base = cfg.model_dump(mode="json")
+    settings = parse_sets(sets, base)
+    options = {"trials": trials, "strategies": strategies, "thresholds": thresholds, "estimators": estimators,
+               "planners": planners}  # fmt: skip
+    for s in settings:
+        option, name = OPTION_KEYS.get(s.key, (None, None))
+        if option is not None and options[name]:
+            raise UserError(f"--set {s.text} and {option} both choose {s.key}; give one of them")
+    points = _points(base, settings, options, config_path)
+    out = Path("results") / f"{cfg.name}_sweep.csv" if out is None else Path(out)
+    base_lik = default_path(cfg) if likelihoods is None else Path(likelihoods)
+    runs: list[SweepRun] = []
+    for k in range(max(p.run for p in points) + 1):
+        members = tuple(i for i, p in enumerate(points) if p.run == k)
+        rc = points[members[0]].config
+        lik = _likelihood_file(cfg, rc, base_lik, config_path, k + 1)
+        train = not lik.exists() and all(r.likelihoods != lik for r in runs)  # the first run needing it trains
+        runs.append(SweepRun(k + 1, rc, members, _run_options(options, [points[i].selection for i in members]),
+                             lik, train, out.with_name(f"{out.name}.runs") / f"run-{k + 1:03d}.csv"))  # fmt: skip
+    inputs = [Input(base_lik, "the likelihood file")]
+    if Path(config_path).exists():
+        inputs.append(Input(Path(config_path), "the config"))
+    check_outputs(_outputs(out, runs, resume or force), inputs)
+    sweep = Sweep(cfg, config_path, tuple(settings), tuple(points), tuple(runs), out,
+                  tuple([s.key for s in settings] + result_columns(points[0].config)), workers, scheduler, resume,
+                  force)  # fmt: skip
+    # every run whose likelihoods exist is validated in full now, the others once they are trained
+    plans = tuple(prepare_run(sweep, r) if r.likelihoods.exists() else None for r in runs)
+    return dataclasses.replace(sweep, plans=plans)
+
+
+def prepare_run(sweep: Sweep, run: SweepRun):
+    """The `runner.RunPlan` of one run of `sweep` (its likelihood file must exist)."""
+    from avp_cli.run_plan import prepare
+
+    return prepare(run.config, run.likelihoods, config_path=sweep.config_path, out=run.out, workers=sweep.workers,
+                   scheduler=sweep.scheduler, resume=sweep.resume, force=sweep.force, **run.options)  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------------------ running
+
+
+@dataclass(frozen=True)
+class SweepSummary:
+    out: Path
+    rows: int
+    points: int
+    runs: int
+    trained: int  # likelihood files trained by this call
+    wall_s: float
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr)
+
+
+def _train(run: SweepRun, progress: bool) -> bool:
+    """Train and save the likelihoods of `run` unless another sweep did meanwhile; True if trained."""
+    from avp_cli.training import train_likelihoods
+
+    with OutputLock([(run.likelihoods, "--likelihoods")]):
+        if run.likelihoods.exists() and retrain_reason(run.config, run.likelihoods) is None:
+            return False
+        if progress:
+            _log(f"sweep run {run.index}: training its likelihoods into {run.likelihoods}")
+        train_likelihoods(run.config, progress=progress).save(run.likelihoods)
+    return True
+
+
+def _describe(sweep: Sweep, run: SweepRun) -> str:
+    """The swept values of a run's points: "planner.revisit_penalty=0.5 trials.stop.angular_std_deg=10,20"."""
+    return " ".join(f"{s.key}=" + ",".join(dict.fromkeys(s.column(sweep.points[i].values[j]) for i in run.points))
+                    for j, s in enumerate(sweep.settings))  # fmt: skip
+
+
+def _provenance(sweep: Sweep, plans: list, started: str, wall: float, complete: bool) -> dict:
+    return {
+        **provenance.environment(),
+        "config": sweep.config.name,
+        "config_file": sweep.config_path,
+        "sweep": [{"key": s.key, "values": [s.column(v) for v in s.values]} for s in sweep.settings],
+        "points": [{"values": {s.key: s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)},
+                    "run": p.run + 1} for p in sweep.points],  # fmt: skip
+        "runs": [{"run": r.index, "results": str(r.out), "likelihood_file": str(r.likelihoods),
+                  "likelihood_config_hash": r.config.likelihood_hash(),
+                  "config_hash_column": plans[r.index - 1].config_hash if len(plans) >= r.index else None}
+                 for r in sweep.runs],  # fmt: skip
+        "scheduler": sweep.scheduler,
+        "workers": sweep.workers,
+        "results": str(sweep.out),
+        "started": started,
+        "wall_s": round(wall, 3),
+        "complete": complete,
+    }
+
+
+def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
+    """Train what is missing, run (or resume) every run of `sweep` under the lock of OUT, then write OUT.
+    Raises what `runner.execute` raises (`Interrupted`, `WorkerDied`, `WriteFailed`): the finished trials
+    are in the runs' files and the same sweep with ``resume`` finishes it."""
+    from avp_cli import runner
+
+    t0, started = time.perf_counter(), provenance.now()
+    config_yaml, prov = sidecar_paths(sweep.out)
+    plans: list = []
+    cluster = contextlib.nullcontext()
+    if sweep.scheduler is not None:
+        from avp_cli.engines.dask import session
+
+        cluster = session(sweep.scheduler)
+    with cluster, OutputLock([(sweep.out, "--out")]):
+        header = "".join(f"# --set {s.text}\n" for s in sweep.settings)
+        write_atomic(config_yaml, header + sweep.config.resolved_yaml())
+        write_atomic(prov, json.dumps(_provenance(sweep, plans, started, 0.0, False), indent=2) + "\n")
+        trained = sum(_train(r, progress) for r in sweep.runs if r.train)
+        plans += [plan if plan is not None else prepare_run(sweep, r)
+                  for r, plan in zip(sweep.runs, sweep.plans, strict=True)]  # fmt: skip
+        for r, plan in zip(sweep.runs, plans, strict=True):
+            for note in plan.notes:
+                _log(f"note: sweep run {r.index}: {note}")
+            if progress:
+                _log(f"sweep run {r.index}/{len(sweep.runs)}: {_describe(sweep, r)}")
+            runner.execute(plan, progress=progress)
+        rows = combine(sweep)
+        write_atomic(prov, json.dumps(_provenance(sweep, plans, started, time.perf_counter() - t0, True),
+                                      indent=2) + "\n")  # fmt: skip
+    return SweepSummary(sweep.out, rows, len(sweep.points), len(sweep.runs), trained, time.perf_counter() - t0)
+
+
+def combine(sweep: Sweep) -> int:
+    """Write OUT from the runs' files: each point's rows (in point order) after its swept values; returns
+    the rows written. Raises RuntimeError if a point's rows are not all there (a run not complete)."""
+    keys = ("estimator", "strategy", "planner", "stop_angular_std_deg", "trial")
+    total = 0
+    with atomic_output(sweep.out) as dst:
+        dst.write(csv_line(sweep.columns).encode())
+        for p in sweep.points:
+            run = sweep.runs[p.run]
+            read = RowReader(read_header(run.out) or [], keys)
+            sel = p.selection
+            wanted = {(m.estimator, m.strategy, m.planner, t) for m in sel.methods for t in sel.thresholds}
+            prefix = csv_line([s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)]).rstrip("\n")
+            n = 0
+            for _, line, number in complete_lines(run.out):
+                vals = read(line)
+                if vals is None:
+                    raise RuntimeError(f"{run.out}: line {number} has a wrong number of fields")
+                e, s, pl, t, trial = vals
+                if int(trial) < sel.trials and (e, s, pl, float(t)) in wanted:
+                    dst.write(prefix.encode() + b"," + line)
+                    n += 1
+            if n != sel.trials * len(wanted):
+                raise RuntimeError(f"{run.out} has {n} rows of a point that needs {sel.trials * len(wanted)}")
+            total += n
+    return total
