@@ -5,11 +5,11 @@
     run_sweep(sweep)            # results/sweep.csv: one column per swept key, then the run-trials columns
 
 * Keys are config paths as in the error messages: ``planner.revisit_penalty``,
-  ``sensors[0].detection_probability`` (or ``sensors.0.…``), ``objects[0].faces.3``. Values are split at commas outside brackets and read as
-  numbers, else as YAML (``true``, ``[1.0, 1.5]``, names); a scalar given for a list key (``trials.strategies=
-  random,planned``, ``trials.stop.angular_std_deg=17.5,27.5``) is a one-element list. Each point is
-  validated like a config file; a bad key or value is a `UserError` naming its ``--set``, before anything
-  is written.
+  ``sensors[0].detection_probability`` (or ``sensors.0.…``), ``objects[0].faces.3``. Values are split at
+  commas outside brackets and read as numbers, else as YAML (``true``, ``[1.0, 1.5]``, names); a scalar
+  given for a list key (``trials.strategies=random,planned``, ``trials.stop.angular_std_deg=17.5,27.5``)
+  is a one-element list. Each point is validated like a config file; a bad key or value is a `UserError`
+  naming its ``--set``, before anything is written.
 * Points that differ only in what selects rows (`run_plan.ROW_SELECTING_KEYS`: thresholds, strategies,
   estimator kind, planner criterion, trial count) share one run: its rows are those of each point's own run
   (the run hash ignores those keys, and all thresholds of a trial run in one pass), so a threshold sweep
@@ -52,9 +52,13 @@ MAX_POINTS = 4096  # points of one sweep (each is at least one trial per method)
 HASH_DIGITS = 12  # of a trained likelihood file's config hash in its name
 _SEGMENT = re.compile(r"([A-Za-z_][\w-]*)((?:\[\d+\])*)|(\d+)")
 #: --set keys that a run-trials option also sets: key -> (option, its `plan_sweep` argument).
-OPTION_KEYS = {"trials.count": ("--trials", "trials"), "trials.strategies": ("--strategy", "strategies"),
-               "trials.stop.angular_std_deg": ("--threshold", "thresholds"),
-               "estimator.kind": ("--estimator", "estimators"), "planner.criterion": ("--planner", "planners")}  # fmt: skip
+OPTION_KEYS = {
+    "trials.count": ("--trials", "trials"),
+    "trials.strategies": ("--strategy", "strategies"),
+    "trials.stop.angular_std_deg": ("--threshold", "thresholds"),
+    "estimator.kind": ("--estimator", "estimators"),
+    "planner.criterion": ("--planner", "planners"),
+}
 
 
 # ------------------------------------------------------------------------------------------------ --set
@@ -167,11 +171,18 @@ def parse_set(text: str, base: dict) -> Setting:
     except ValueError as exc:
         raise UserError(f"--set {text}: {exc}") from None
     s = Setting(text, canonical, path, parsed, isinstance(node, list))
-    seen = [s.column(v) for v in parsed]
-    twice = next((v for i, v in enumerate(seen) if v in seen[:i]), None)
+    seen = [_same(v) for v in parsed]
+    twice = next((s.column(v) for i, v in enumerate(parsed) if seen[i] in seen[:i]), None)
     if twice is not None:
         raise UserError(f"--set {text}: the value {twice} is given twice")
     return s
+
+
+def _same(value) -> str:
+    """Equal for values the config reads alike (1 and 1.0; not true and 1)."""
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        value = float(value)
+    return json.dumps(value, sort_keys=True)
 
 
 def parse_sets(texts: Sequence[str], base: dict) -> list[Setting]:

@@ -124,7 +124,7 @@ def sweep(
         except runner.WriteFailed as exc:
             raise UserError(f"{exc}; the finished trials are kept; once it can be written, finish with: "
                             f"{again}") from None  # fmt: skip
-        trained = f", {summary.trained} likelihood files trained" if summary.trained else ""
+        trained = f", {summary.trained} likelihood file{'s' * (summary.trained > 1)} trained" if summary.trained else ""
         print(f"wrote {summary.rows} rows ({summary.points} points, {summary.runs} runs{trained}) to {summary.out} "
               f"in {summary.wall_s:.1f} s", file=sys.stderr)  # fmt: skip
         table = sweep_report.sweep_table(sweep_report.load_sweep(summary.out))
