@@ -36,7 +36,7 @@ def load_sweep(path: Path) -> tuple[pd.DataFrame, list[str]]:
 
 def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
     """(mean, half width of its two-sided Student-t interval); nan half width below two values."""
-    from scipy import stats
+    from scipy.special import stdtrit  # the t quantile (scipy.stats costs a second to import)
 
     x = np.asarray(values, dtype=float)
     x = x[~np.isnan(x)]
@@ -44,7 +44,7 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float]
         return math.nan, math.nan
     if x.size < 2:
         return float(x.mean()), math.nan
-    return float(x.mean()), float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return float(x.mean()), float(stdtrit(x.size - 1, 0.5 + level / 2) * x.std(ddof=1) / math.sqrt(x.size))
 
 
 def sweep_table(loaded: tuple[pd.DataFrame, list[str]]) -> pd.DataFrame:

@@ -73,8 +73,8 @@ def test_key_paths_into_lists_and_mappings(base):
         with pytest.raises(ValueError, match="not a key path"):
             sw.parse_key(bad)
     s = sw.parse_set("sensors.1.detection_probability=0.7,0.8", base)
-    assert (s.key, s.path, s.values, s.is_list) == ("sensors[1].detection_probability",
-                                                    ("sensors", 1, "detection_probability"), (0.7, 0.8), False)  # fmt: skip
+    assert (s.key, s.path, s.values, s.is_list) == (
+        "sensors[1].detection_probability", ("sensors", 1, "detection_probability"), (0.7, 0.8), False)
     faces = sw.parse_set("objects[0].faces.3=[green],[red, point]", base)
     assert faces.key == "objects[0].faces.3" and faces.path == ("objects", 0, "faces", "3")
     assert faces.values == (["green"], ["red", "point"]) and faces.is_list
@@ -91,8 +91,9 @@ def test_a_scalar_for_a_list_key_is_a_one_element_list(base, trained):
 
 
 def test_points_are_the_cartesian_product_and_row_keys_share_runs(work):
-    plan = sw.plan_sweep(load_config("tiny.yaml"), ["planner.revisit_penalty=0,1,2", "trials.stop.angular_std_deg="
-                         "17.5,27.5", "trials.strategies=random,planned"], config_path="tiny.yaml", trials=2)  # fmt: skip
+    sets = ["planner.revisit_penalty=0,1,2", "trials.stop.angular_std_deg=17.5,27.5",
+            "trials.strategies=random,planned"]  # fmt: skip
+    plan = sw.plan_sweep(load_config("tiny.yaml"), sets, config_path="tiny.yaml", trials=2)
     assert [p.values for p in plan.points][:5] == [(0, 17.5, "random"), (0, 17.5, "planned"), (0, 27.5, "random"),
                                                    (0, 27.5, "planned"), (1, 17.5, "random")]  # fmt: skip
     assert len(plan.points) == 12
@@ -180,9 +181,9 @@ def test_each_points_rows_equal_its_own_run(work):
     """A sweep over a penalty × thresholds (one run per penalty) gives, for each point, the rows of
     `avp run-trials` on the config with that value at that threshold."""
     res = sweep("--set", "planner.revisit_penalty=0,2", "--set", "trials.stop.angular_std_deg=17.5,27.5",
-                "--trials", "4", "--workers", "2")  # fmt: skip
+                "--trials", "3", "--workers", "1")  # fmt: skip
     assert res.exit_code == 0, res.output
-    assert "wrote 32 rows (4 points, 2 runs) to results/tiny_sweep.csv" in res.stderr
+    assert "wrote 24 rows (4 points, 2 runs) to results/tiny_sweep.csv" in res.stderr
     out = work / "results" / "tiny_sweep.csv"
     got = _strip(out, 2)
     swept = [(r["planner.revisit_penalty"], r["trials.stop.angular_std_deg"]) for r in rows(out)]
@@ -194,24 +195,25 @@ def test_each_points_rows_equal_its_own_run(work):
         Path("point.yaml").write_text(yaml.safe_dump(d))
         for t in ("17.5", "27.5"):
             own = work / f"own_{penalty}_{t}.csv"
-            r = cli.invoke(app, ["run-trials", "point.yaml", "--likelihoods", "data/likelihoods/tiny.npz", "--trials",
-                                 "4", "--threshold", t, "--workers", "1", "--out", str(own), "--no-progress"])  # fmt: skip
+            r = cli.invoke(app, ["run-trials", "point.yaml", "--likelihoods", "data/likelihoods/tiny.npz",
+                                 "--trials", "3", "--threshold", t, "--workers", "1", "--out", str(own),
+                                 "--no-progress"])  # fmt: skip
             assert r.exit_code == 0, r.output
             expected += _strip(own, 0)[1:]
     assert got == expected
     report = sweep_report.sweep_table(sweep_report.load_sweep(out))
     assert list(report.columns[:2]) == ["planner.revisit_penalty", "trials.stop.angular_std_deg"]
-    assert len(report) == 8 and set(report["trials"]) == {4}
+    assert len(report) == 8 and set(report["trials"]) == {3}
     views = [int(r["views"]) for r in rows(out) if r["planner.revisit_penalty"] == "2" and r["strategy"] == "planned"
              and r["trials.stop.angular_std_deg"] == "17.5"]  # fmt: skip
     row = report[(report["planner.revisit_penalty"] == 2) & (report["strategy"] == "planned")
                  & (report["stop_angular_std_deg"] == 17.5)].iloc[0]  # fmt: skip
-    assert row["mean_views"] == pytest.approx(sum(views) / 4)
+    assert row["mean_views"] == pytest.approx(sum(views) / 3)
 
 
 def test_a_training_key_gets_its_own_likelihood_file_once(work):
     base_digest = digest(work / "data" / "likelihoods" / "tiny.npz")
-    args = ("--set", "likelihood.samples=1500,1600", "--set", "planner.revisit_penalty=0,1", "--trials", "2",
+    args = ("--set", "likelihood.samples=1500,1600", "--set", "planner.revisit_penalty=0,1", "--trials", "1",
             "--workers", "1")  # fmt: skip
     res = sweep(*args)
     assert res.exit_code == 0, res.output
@@ -238,7 +240,7 @@ def test_a_training_key_gets_its_own_likelihood_file_once(work):
 
 def test_a_killed_sweep_resumes_to_the_uninterrupted_file(work):
     args = ("--set", "planner.revisit_penalty=0,1", "--set", "trials.strategies=random,planned", "--trials", "5",
-            "--workers", "2")  # fmt: skip
+            "--workers", "1")  # fmt: skip
     assert sweep(*args, "--out", "full.csv").exit_code == 0
     assert sweep(*args, "--out", "killed.csv").exit_code == 0
     # a kill during run 2: its file holds some trials unsorted and a torn line; OUT is not written yet
@@ -258,10 +260,20 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_file(work):
 
 
 def test_report_files(work):
-    res = sweep("--set", "planner.revisit_penalty=0,1", "--trials", "3", "--workers", "1", "--report", "rep")
+    res = sweep("--set", "planner.revisit_penalty=0,1", "--trials", "2", "--workers", "1", "--report", "rep")
     assert res.exit_code == 0, res.output
     assert sorted(p.name for p in (work / "rep").iterdir()) == sorted(sweep_report.REPORT_FILES)
     table = (work / "rep" / "sweep.md").read_text().splitlines()
     assert table[0].startswith("| planner.revisit_penalty | method | stop σθ (°) | trials | views |")
     assert len(table) == 2 + 2 * 2 * 2  # header, rule, 2 penalties × 2 strategies × 2 thresholds
     assert res.stdout == (work / "rep" / "sweep.md").read_text()
+
+
+def test_confidence_interval_is_students_t():
+    from scipy import stats
+
+    x = [3.0, 4.0, 4.0, 5.0, 7.0, 2.0]
+    mean, half = sweep_report.mean_ci(x)
+    low, high = stats.t.interval(0.95, len(x) - 1, loc=sum(x) / len(x), scale=stats.sem(x))
+    assert mean == pytest.approx(25 / 6) and (mean - half, mean + half) == pytest.approx((low, high))
+    assert sweep_report.mean_ci([2.0])[1] != sweep_report.mean_ci([2.0])[1]  # nan below two values

@@ -106,13 +106,13 @@ def _version(name: str) -> str | None:
 def identity_problem(worker: dict, client: dict) -> str | None:
     """How a worker's `identity` differs from the client's in what makes rows (None when it does not)."""
     if (worker["avp"], worker["source"]) != (client["avp"], client["source"]):
-        return (f"runs avp {worker['version']} (source sha256 {worker['source'][:12]}), this client avp "
-                f"{client['version']} (source sha256 {client['source'][:12]})")  # fmt: skip
+        return (f"runs avp {worker['version']} with source sha256 {worker['source'][:12]}, not avp "
+                f"{client['version']} with source sha256 {client['source'][:12]} as this client")  # fmt: skip
     if worker["python"] != client["python"]:
-        return f"runs Python {worker['python']}, this client {client['python']}"
+        return f"runs Python {worker['python']}, not {client['python']} as this client"
     for name in NUMERIC_LIBRARIES:
         if worker["libraries"].get(name) != client["libraries"].get(name):
-            return f"has {name} {worker['libraries'].get(name)}, this client {client['libraries'].get(name)}"
+            return f"has {name} {worker['libraries'].get(name)}, not {client['libraries'].get(name)} as this client"
     return None
 
 

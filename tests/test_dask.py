@@ -1,0 +1,313 @@
+"""`avp run-trials --scheduler` and `avp sweep --scheduler` on Dask: the rows of the process pool, resume,
+a worker killed mid-run, the client killed, an unreachable scheduler and a worker of other code refused
+(exact messages, exit 2, nothing written), and no dask import without --scheduler.
+
+Clusters are `distributed.LocalCluster`s on 127.0.0.1 (or a scheduler of one with a `dask worker` process on
+127.0.0.1), started and shut down by the tests; every wait is bounded. The fast tests share one local:2
+cluster (a `session` held for the module: the runs with --scheduler local:2 use it)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from tiny_run import rows, trained_tiny, tree_digests, without_timing
+from typer.testing import CliRunner
+
+import avp_cli
+from avp_cli import provenance
+from avp_cli import runner as rn
+from avp_cli.cli import app
+from avp_cli.config import load_config
+from avp_cli.engines import dask as dask_engine
+
+pytest.importorskip("distributed")
+
+cli = CliRunner()
+LONG = 60  # trials of the runs that are killed
+
+
+@pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    return trained_tiny(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A local:2 cluster (two worker processes on 127.0.0.1) for the module, shut down at its end."""
+    with dask_engine.session("local:2") as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, trained):
+    """A process-pool run (2 workers) of the tiny config's 6 trials with a steps file."""
+    cfg_path, lik = trained
+    out = tmp_path_factory.mktemp("dask_ref") / "ref.csv"
+    rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, workers=2, out=out,
+                  steps_out=out.with_name("ref_steps.csv"))  # fmt: skip
+    return out, out.with_name("ref_steps.csv")
+
+
+@pytest.fixture(scope="module")
+def reference_long(tmp_path_factory, trained):
+    cfg_path, lik = trained
+    out = tmp_path_factory.mktemp("dask_ref_long") / "ref.csv"
+    rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, trials=LONG, workers=2, out=out)
+    return out
+
+
+@pytest.fixture
+def work(tmp_path, trained, monkeypatch):
+    cfg_path, lik = trained
+    shutil.copy(cfg_path, tmp_path / "tiny.yaml")
+    (tmp_path / "data" / "likelihoods").mkdir(parents=True)
+    shutil.copy(lik, tmp_path / "data" / "likelihoods" / "tiny.npz")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def run(*args: str):
+    return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", *args])
+
+
+# ---------------------------------------------------------------------------------------------- same rows
+
+
+def test_rows_and_steps_identical_to_the_process_pool(cluster, reference, trained, tmp_path):
+    cfg_path, lik = trained
+    out = tmp_path / "dask.csv"
+    summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, scheduler="local:2", out=out,
+                            steps_out=tmp_path / "dask_steps.csv")  # fmt: skip
+    assert summary.complete and summary.trials_run == 6
+    assert without_timing(out) == without_timing(reference[0])
+    assert without_timing(tmp_path / "dask_steps.csv") == without_timing(reference[1])
+    prov = json.loads(rn.sidecar_paths(out)[1].read_text())
+    assert prov["scheduler"] == "local:2" and prov["workers"] == 2 and prov["complete"]
+
+
+def test_resume_on_the_cluster_equals_an_uninterrupted_run(cluster, reference, work):
+    out = work / "results" / "tiny.csv"
+    out.parent.mkdir()
+    shutil.copy(reference[0], out)
+    for src, dst in zip(rn.sidecar_paths(reference[0]), rn.sidecar_paths(out), strict=True):
+        shutil.copy(src, dst)
+    header, *body = out.read_text().splitlines(keepends=True)
+    keep = [line for line in body if line.split(",")[6] in ("1", "4")]  # the trial column
+    out.write_text(header + "".join(keep[::-1]) + body[0][:-12])  # finished out of order, then a torn line
+    res = run("--scheduler", "local:2", "--resume")
+    assert res.exit_code == 0, res.output
+    assert "2 trials kept from the earlier run" in res.stderr
+    assert without_timing(out) == without_timing(reference[0])
+
+
+def test_a_sweep_on_the_cluster_equals_one_run_here(cluster, work):
+    args = ["sweep", "tiny.yaml", "--set", "planner.revisit_penalty=0,2", "--trials", "3", "--no-progress"]
+    here = cli.invoke(app, [*args, "--workers", "1", "--out", "here.csv"])
+    there = cli.invoke(app, [*args, "--scheduler", "local:2", "--out", "there.csv"])
+    assert here.exit_code == 0 and there.exit_code == 0, there.output
+    assert without_timing(work / "here.csv") == without_timing(work / "there.csv")
+    assert len(rows(work / "there.csv")) == 2 * 3 * 4
+
+
+# ---------------------------------------------------------------------------------------------- refusals
+
+
+def _closed_port() -> int:
+    """A loopback port nothing listens on (bound, then released)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_an_unreachable_scheduler_exits_2_naming_it_and_writes_nothing(work, monkeypatch):
+    monkeypatch.setattr(dask_engine, "CONNECT_TIMEOUT_S", 1.0)
+    port = _closed_port()
+    before = tree_digests(work)
+    res = run("--scheduler", f"tcp://127.0.0.1:{port}")
+    assert res.exit_code == 2
+    err = res.stderr.strip()
+    assert err.startswith(f"error: --scheduler tcp://127.0.0.1:{port}: cannot reach the Dask scheduler (")
+    assert err.endswith("); start it with `dask scheduler` and give its address (tcp://HOST:8786)")
+    assert tree_digests(work) == before
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scheduler", "local:0"], "--scheduler local:0: local:N needs a whole number N ≥ 1 of worker processes "
+                                 "(e.g. local:2)"),
+    (["--scheduler", "10.0.0.5"], "--scheduler 10.0.0.5: give a Dask scheduler address such as tcp://10.0.0.5:8786, "
+                                  "or local:N to start N worker processes on this machine"),
+    (["--scheduler", "local:2", "--workers", "2"], "--workers sizes the local process pool and --scheduler runs on a "
+                                                   "Dask cluster; give one of them (local:N starts N worker "
+                                                   "processes here)"),
+    (["--scheduler", "local:1000"], f"--scheduler local:1000: at most local:{rn.max_workers()} (4 worker processes "
+                                    f"per core; this machine has {os.cpu_count()})"),
+])  # fmt: skip
+def test_bad_scheduler_options_exit_2_and_write_nothing(work, args, message):
+    before = tree_digests(work)
+    res = run(*args)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == f"error: {message}"
+    assert tree_digests(work) == before
+
+
+def test_worker_identity_differences_are_named():
+    mine = dask_engine.identity()
+    assert dask_engine.identity_problem(dict(mine), mine) is None
+    other = {**mine, "source": "f" * 64, "version": "0.0.9"}
+    assert dask_engine.identity_problem(other, mine) == (
+        f"runs avp 0.0.9 with source sha256 ffffffffffff, not avp {mine['version']} with source sha256 "
+        f"{mine['source'][:12]} as this client")  # fmt: skip
+    numpy = {**mine, "libraries": {**mine["libraries"], "numpy": "1.0.0"}}
+    assert dask_engine.identity_problem(numpy, mine) == (
+        f"has numpy 1.0.0, not {mine['libraries']['numpy']} as this client")  # fmt: skip
+    assert dask_engine.chunk_size(1000, 2) == dask_engine.MAX_CHUNK and dask_engine.chunk_size(6, 2) == 1
+    assert dask_engine.chunk_size(160, 2) == 10  # about 8 tasks per worker thread
+
+
+def test_no_dask_import_without_scheduler(trained, tmp_path):
+    cfg_path, lik = trained
+    code = (
+        "import sys\n"
+        "from typer.testing import CliRunner\n"
+        "from avp_cli.cli import app\n"
+        f"r = CliRunner().invoke(app, ['run-trials', {str(cfg_path)!r}, '--likelihoods', {str(lik)!r}, '--trials', "
+        f"'1', '--workers', '1', '--no-progress', '--out', {str(tmp_path / 'x.csv')!r}])\n"
+        "assert r.exit_code == 0, r.output\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]"
+
+
+# ---------------------------------------------------------------------------------------------- faults
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster, reference_long, trained,
+                                                                         tmp_path):  # fmt: skip
+    cfg_path, lik = trained
+    client = cluster.client
+    pids = client.run(os.getpid)  # {worker address: its process id}
+    out = tmp_path / "killed_worker.csv"
+    killed: dict = {}
+
+    def kill_a_busy_worker():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            lines = len(out.read_text().splitlines()) - 1 if out.exists() else 0
+            if lines >= 3 * 4:  # a few trials written
+                busy = [w for w, keys in client.processing().items() if keys]
+                if busy:
+                    killed.update(rows=lines, pid=pids[busy[0]])
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+            time.sleep(0.05)
+
+    watcher = threading.Thread(target=kill_a_busy_worker, daemon=True)
+    watcher.start()
+    summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, trials=LONG, scheduler="local:2",
+                            out=out)  # fmt: skip
+    watcher.join(timeout=10)
+    assert killed and killed["rows"] < LONG * 4, "the worker was not killed during the run"
+    assert summary.complete and summary.trials_run == LONG
+    assert without_timing(out) == without_timing(reference_long)
+    client.wait_for_workers(2, timeout=60)  # the nanny restarted it
+    assert killed["pid"] not in client.run(os.getpid).values()
+
+
+def _descendants(pid: int) -> set[int]:
+    """Live processes descending from `pid` (from /proc)."""
+    parent = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != "Z":
+                parent[int(entry.name)] = int(fields[1])
+    out, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, pp in parent.items() if pp in frontier} - out
+        out |= frontier
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_resume_after_the_client_is_killed(cluster, reference_long, work):
+    """`kill -9` of `avp run-trials --scheduler local:2`: its cluster goes with it, --resume finishes the run."""
+    avp = Path(sys.executable).with_name("avp")
+    args = ["tiny.yaml", "--trials", str(LONG), "--no-progress"]
+    proc = subprocess.Popen([str(avp), "run-trials", *args, "--scheduler", "local:2"], stderr=subprocess.DEVNULL)
+    out = work / "results" / "tiny.csv"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 1 + 3 * 4):
+        time.sleep(0.05)
+    children = _descendants(proc.pid)
+    proc.kill()
+    proc.wait(timeout=30)
+    done = {r["trial"] for r in rows(out)}
+    assert 0 < len(done) < LONG
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(map(_alive, children)):
+        time.sleep(0.1)
+    assert len(children) >= 2 and not [p for p in children if _alive(p)], "the cluster outlived its client"
+    res = run(*args[1:], "--scheduler", "local:2", "--resume")
+    assert res.exit_code == 0, res.output
+    assert "trials kept from the earlier run" in res.stderr
+    assert without_timing(out) == without_timing(reference_long)
+
+
+@pytest.mark.slow
+def test_a_worker_of_other_source_code_is_refused(work, monkeypatch):
+    """A real `dask worker` process running a copy of avp_cli with one changed file."""
+    from distributed import Client, LocalCluster
+
+    src = work / "other" / "avp_cli"
+    shutil.copytree(Path(avp_cli.__file__).parent, src, ignore=shutil.ignore_patterns("__pycache__"))
+    with open(src / "records.py", "a") as f:
+        f.write("# another version of the code\n")
+    with monkeypatch.context() as m:
+        m.setattr(provenance, "_SOURCE", src)
+        other = provenance.source_sha256()
+    mine = dask_engine.identity()
+    assert other != mine["source"]
+    before = {k: v for k, v in tree_digests(work).items() if not k.startswith("other/")}
+    with LocalCluster(n_workers=0, host="127.0.0.1", scheduler_port=0, dashboard_address="127.0.0.1:0") as lc:
+        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", lc.scheduler_address,
+                                   "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard"],
+                                  env={**os.environ, "PYTHONPATH": str(src.parent)}, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)  # fmt: skip
+        try:
+            with Client(lc, set_as_default=False) as c:
+                c.wait_for_workers(1, timeout=120)
+                (address,) = c.scheduler_info()["workers"]
+            res = run("--scheduler", lc.scheduler_address)
+        finally:
+            worker.terminate()
+            worker.wait(timeout=30)
+    assert res.exit_code == 2
+    assert res.stderr.strip() == (
+        f"error: --scheduler {lc.scheduler_address}: refused: worker {address} runs avp {avp_cli.__version__} with "
+        f"source sha256 {other[:12]}, not avp {mine['version']} with source sha256 {mine['source'][:12]} as this "
+        f"client; {dask_engine.INSTALL_HINT}"
+    )
+    assert {k: v for k, v in tree_digests(work).items() if not k.startswith("other/")} == before
