@@ -29,6 +29,7 @@ import itertools
 import logging
 import os
 import platform
+import signal
 import tempfile
 import threading
 import time
@@ -196,6 +197,7 @@ def connect(address: str) -> Session:
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", scheduler_port=0,
                                dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)  # fmt: skip
         s = Session(address, Client(cluster, set_as_default=False), cluster)
+        s.client.register_plugin(_ignore_interrupts())  # Ctrl-C reaches them too: the client stops the run
     else:
         try:
             client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
@@ -210,6 +212,19 @@ def connect(address: str) -> Session:
         s.close()
         raise
     return s
+
+
+def _ignore_interrupts():
+    """A worker plugin: SIGINT ignored in the worker processes of a local:N cluster (as in the local pool)."""
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class IgnoreInterrupts(WorkerPlugin):
+        name = "avp-ignore-interrupts"
+
+        def setup(self, worker):
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    return IgnoreInterrupts()
 
 
 def _wait_for_workers(s: Session) -> None:

@@ -1,0 +1,156 @@
+"""Benchmarks of trials on a Dask cluster (local:N on 127.0.0.1) against the local process pool.
+
+    python benchmarks/bench_cluster.py table1 [--trials 1000] [--rounds 2]   # --workers 2 vs --scheduler local:2
+    python benchmarks/bench_cluster.py throughput [--trials 200] [--rounds 2] # in process, local:1, local:2
+    python benchmarks/bench_cluster.py overhead [--tasks 2000]   # no-op tasks on local:1 and local:2: ms/task
+    python benchmarks/bench_cluster.py sweep [--trials 200]      # the 24-point octagon sweep: wall time
+
+Wall times are of whole `avp` commands (cluster start and shutdown included) unless said otherwise; pairs
+are run one after the other, so compare them as a ratio. Not a test: the figures go in docs/cluster.md.
+Needs `make likelihoods` (data/likelihoods/octagon.npz).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+CONFIG = "configs/octagon.yaml"
+AVP = str(Path(sys.executable).with_name("avp"))
+TIMING = {"step_ms_median", "step_ms_max", "step_ms"}
+
+
+def timed(args: list[str]) -> float:
+    t0 = time.perf_counter()
+    res = subprocess.run([AVP, *args], capture_output=True, text=True)
+    if res.returncode != 0:
+        sys.exit(f"avp {' '.join(args)} failed:\n{res.stderr}")
+    return time.perf_counter() - t0
+
+
+def reproducible(path: Path) -> str:
+    table = list(csv.reader(path.open(newline="")))
+    keep = [i for i, c in enumerate(table[0]) if c not in TIMING]
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerows([[r[i] for i in keep] for r in table])
+    return buf.getvalue()
+
+
+def run_wall(path: Path) -> float:
+    """The run's own wall time (trials and sort, no start-up or cluster start) from its provenance."""
+    return json.loads(path.with_name(path.name + ".provenance.json").read_text())["wall_s"]
+
+
+def _median(values: list[float]) -> float:
+    v = sorted(values)
+    return v[len(v) // 2] if len(v) % 2 else (v[len(v) // 2 - 1] + v[len(v) // 2]) / 2
+
+
+def table1(trials: int, rounds: int, tmp: Path) -> None:
+    """`--workers 2` and `--scheduler local:2`, alternating for `rounds` rounds."""
+    base = ["run-trials", CONFIG, "--trials", str(trials), "--no-progress", "--force"]
+    pool, dask = tmp / "pool.csv", tmp / "dask.csv"
+    walls: dict[str, list[float]] = {"pool": [], "dask": []}
+    runs: dict[str, list[float]] = {"pool": [], "dask": []}
+    for _ in range(rounds):
+        walls["pool"].append(timed([*base, "--workers", "2", "--out", str(pool)]))
+        runs["pool"].append(run_wall(pool))
+        walls["dask"].append(timed([*base, "--scheduler", "local:2", "--out", str(dask)]))
+        runs["dask"].append(run_wall(dask))
+    same = reproducible(pool) == reproducible(dask)
+    print(f"Table I run, {trials} trials × 4 methods/thresholds, {rounds} alternating rounds (median, all)")
+    for name, label in (("pool", "--workers 2        "), ("dask", "--scheduler local:2")):
+        print(f"  {label}: {_median(walls[name]):7.1f} s wall {[round(w, 1) for w in walls[name]]}, trials "
+              f"{_median(runs[name]):.1f} s")  # fmt: skip
+    ratios = [d / p for d, p in zip(walls["dask"], walls["pool"], strict=True)]
+    each = ", ".join(f"{100 * (r - 1):+.1f} %" for r in ratios)
+    print(f"  overhead of local:2: {100 * (_median(ratios) - 1):+.1f} % wall (per round: {each}); rows identical "
+          f"(timing aside): {same}")  # fmt: skip
+
+
+def throughput(trials: int, rounds: int, tmp: Path) -> None:
+    """In process, local:1 and local:2, alternating for `rounds` rounds: trials per second of the runs."""
+    from avp_cli.engines.dask import chunk_size
+
+    base = ["run-trials", CONFIG, "--trials", str(trials), "--no-progress", "--force"]
+    modes = {"in process (--workers 1)": ["--workers", "1"], "local:1": ["--scheduler", "local:1"],
+             "local:2": ["--scheduler", "local:2"]}  # fmt: skip
+    rates: dict[str, list[float]] = {m: [] for m in modes}
+    for _ in range(rounds):
+        for m, opts in modes.items():
+            out = tmp / "t.csv"
+            timed([*base, *opts, "--out", str(out)])
+            rates[m].append(trials / run_wall(out))
+    print(f"{trials} Table I trials (4 methods/thresholds each), {rounds} alternating rounds; trials/s of the run "
+          f"itself (from its provenance: no start-up, no cluster start)")  # fmt: skip
+    for m, r in rates.items():
+        print(f"  {m:25s}: {_median(r):6.2f} trials/s {[round(x, 2) for x in r]}")
+    med = {m: _median(r) for m, r in rates.items()}
+    tasks = -(-trials // chunk_size(trials, 1))
+    per_task = (1 / med["local:1"] - 1 / med["in process (--workers 1)"]) * trials / tasks
+    print(f"  local:2 / local:1: {med['local:2'] / med['local:1']:.2f}×; local:1 vs in process: "
+          f"{1e3 * per_task:+.0f} ms per task ({tasks} tasks of {chunk_size(trials, 1)} trials)")  # fmt: skip
+
+
+def _noop(x):
+    return x
+
+
+def overhead(tasks: int) -> None:
+    from avp_cli.engines.dask import session
+
+    for n in (1, 2):
+        with session(f"local:{n}") as s:
+            s.client.gather(s.client.map(_noop, range(10), pure=False))  # warm
+            t0 = time.perf_counter()
+            futures = s.client.map(_noop, range(tasks), pure=False)
+            s.client.gather(futures)
+            dt = time.perf_counter() - t0
+            print(f"local:{n}: {tasks} no-op tasks in {dt:.2f} s: {1e3 * dt / tasks:.2f} ms per task "
+                  f"({tasks / dt:.0f} tasks/s through one scheduler)")  # fmt: skip
+
+
+def sweep(trials: int, tmp: Path, scheduler: str | None) -> None:
+    out = tmp / "sweep.csv"
+    args = ["sweep", CONFIG, "--set", "planner.revisit_penalty=0,0.5,1,2", "--set",
+            "trials.stop.angular_std_deg=10,17.5,27.5", "--set", "trials.strategies=random,planned", "--trials",
+            str(trials), "--no-progress", "--out", str(out), "--report", str(tmp / "report")]  # fmt: skip
+    args += ["--scheduler", scheduler] if scheduler else ["--workers", "2"]
+    wall = timed(args)
+    rows = sum(1 for _ in out.open()) - 1
+    print(f"24-point sweep (4 penalties × 3 thresholds × 2 strategies, {trials} trials each, "
+          f"{scheduler or '--workers 2'}): {wall:.1f} s wall, {rows} rows")  # fmt: skip
+    print((tmp / "report" / "sweep.md").read_text())
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("what", choices=("table1", "throughput", "overhead", "sweep"))
+    p.add_argument("--trials", type=int, default=None)
+    p.add_argument("--tasks", type=int, default=2000)
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--scheduler", default=None, help="for sweep: run it on this cluster")
+    p.add_argument("--keep", type=Path, default=None, help="keep the outputs in this directory")
+    a = p.parse_args()
+    with tempfile.TemporaryDirectory() as t:
+        tmp = a.keep or Path(t)
+        tmp.mkdir(parents=True, exist_ok=True)
+        if a.what == "table1":
+            table1(a.trials or 1000, a.rounds, tmp)
+        elif a.what == "throughput":
+            throughput(a.trials or 200, a.rounds, tmp)
+        elif a.what == "overhead":
+            overhead(a.tasks)
+        else:
+            sweep(a.trials or 200, tmp, a.scheduler)
+
+
+if __name__ == "__main__":
+    main()
