@@ -4,12 +4,9 @@
                        config_path="configs/octagon.yaml", out=Path("results/sweep.csv"))
     run_sweep(sweep)            # results/sweep.csv: one column per swept key, then the run-trials columns
 
-* Keys are config paths as in the error messages: ``planner.revisit_penalty``,
-  ``sensors[0].detection_probability`` (or ``sensors.0.…``), ``objects[0].faces.3``. Values are split at
-  commas outside brackets and read as numbers, else as YAML (``true``, ``[1.0, 1.5]``, names); a scalar
-  given for a list key (``trials.strategies=random,planned``, ``trials.stop.angular_std_deg=17.5,27.5``)
-  is a one-element list. Each point is validated like a config file; a bad key or value is a `UserError`
-  naming its ``--set``, before anything is written.
+* ``--set`` keys and values: `avp_cli.overrides` (config key paths, numbers, booleans, YAML lists; a scalar
+  for a list key is a one-element list). Each point is validated like a config file; a bad key or value is
+  a `UserError` naming its ``--set``, before anything is written.
 * Points that differ only in what selects rows (`run_plan.ROW_SELECTING_KEYS`: thresholds, strategies,
   estimator kind, planner criterion, trial count) share one run: its rows are those of each point's own run
   (the run hash ignores those keys, and all thresholds of a trial run in one pass), so a threshold sweep
@@ -25,32 +22,27 @@
 from __future__ import annotations
 
 import contextlib
-import copy
 import dataclasses
 import itertools
 import json
-import re
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from avp_cli import provenance
 from avp_cli.config import Config, validated
 from avp_cli.csvfiles import RowReader, complete_lines, csv_line, read_header
-from avp_cli.errors import UserError, shown
+from avp_cli.errors import UserError
 from avp_cli.likelihood import default_path, load_trained, retrain_reason
 from avp_cli.methods import Method, expand
 from avp_cli.outputs import Input, Output, OutputLock, atomic_output, check_outputs, sidecar_paths, write_atomic
+from avp_cli.overrides import Setting, assign, parse_sets
 from avp_cli.records import result_columns
 from avp_cli.run_plan import ROW_SELECTING_KEYS, cluster_workers, max_workers
 
-MAX_POINTS = 4096  # points of one sweep (each is at least one trial per method)
 HASH_DIGITS = 12  # of a trained likelihood file's config hash in its name
-_SEGMENT = re.compile(r"([A-Za-z_][\w-]*)((?:\[\d+\])*)|(\d+)")
 #: --set keys that a run-trials option also sets: key -> (option, its `plan_sweep` argument).
 OPTION_KEYS = {
     "trials.count": ("--trials", "trials"),
@@ -59,147 +51,6 @@ OPTION_KEYS = {
     "estimator.kind": ("--estimator", "estimators"),
     "planner.criterion": ("--planner", "planners"),
 }
-
-
-# ------------------------------------------------------------------------------------------------ --set
-
-
-@dataclass(frozen=True)
-class Setting:
-    """One ``--set KEY=V1,V2,…``: the key's path in the config (list indices int, mapping keys str)."""
-
-    text: str  # as typed
-    key: str  # canonical: planner.revisit_penalty, sensors[0].detection_probability
-    path: tuple[str | int, ...]
-    values: tuple  # as parsed; a list key's scalars not yet wrapped
-    is_list: bool  # the config holds a list at the key (scalar values become one-element lists)
-
-    def column(self, value) -> str:
-        """A value as written in the swept column."""
-        if isinstance(value, str):
-            return value
-        return json.dumps(value, separators=(",", ":"))
-
-
-def split_values(text: str) -> list[str]:
-    """`text` split at the commas outside brackets, braces and quotes. ValueError when unbalanced."""
-    out, cur, depth, quote = [], "", 0, None
-    for ch in text:
-        if quote:
-            quote = None if ch == quote else quote
-        elif ch in "'\"":
-            quote = ch
-        elif ch in "[{":
-            depth += 1
-        elif ch in "]}":
-            depth -= 1
-            if depth < 0:
-                raise ValueError(f"an unmatched {ch!r}")
-        elif ch == "," and depth == 0:
-            out.append(cur)
-            cur = ""
-            continue
-        cur += ch
-    if depth or quote:
-        raise ValueError("an unclosed bracket or quote")
-    return [*out, cur]
-
-
-def parse_value(text: str):
-    """A number (int, else float), else the YAML value: true/false, null, [lists], {maps}, names."""
-    t = text.strip()
-    if not t:
-        raise ValueError("an empty value")
-    for number in (int, float):
-        with contextlib.suppress(ValueError):
-            return number(t)
-    try:
-        return yaml.safe_load(t)
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{shown(t)} is not a valid value ({getattr(exc, 'problem', None) or exc})") from None
-
-
-def parse_key(key: str) -> tuple[str | int, ...]:
-    """``a.b[0].c`` or ``a.b.0.c`` → ("a", "b", 0, "c"); ValueError for anything else."""
-    path: list[str | int] = []
-    for seg in key.split("."):
-        m = _SEGMENT.fullmatch(seg)
-        if m is None:
-            raise ValueError(f"{shown(key)} is not a key path (names joined by '.', list entries as [i])")
-        if m[3] is not None:
-            path.append(int(m[3]))
-        else:
-            path += [m[1], *(int(i) for i in re.findall(r"\d+", m[2]))]
-    return tuple(path)
-
-
-def _resolve(base: dict, path: Sequence[str | int]) -> tuple[tuple[str | int, ...], str, object]:
-    """(path typed as the config's nodes, canonical key, the node's value); ValueError when no such key."""
-    node: object = base
-    out: list[str | int] = []
-    key = ""
-    for part in path:
-        where = key or "the config"
-        if isinstance(node, list):
-            if not isinstance(part, int):
-                raise ValueError(f"{where} is a list: give an entry as {where}[i]")
-            if not 0 <= part < len(node):
-                raise ValueError(f"{where} has {len(node)} entries (indices 0 to {len(node) - 1}), not [{part}]")
-            out.append(part)
-            key += f"[{part}]"
-            node = node[part]
-        elif isinstance(node, dict):
-            name = str(part)
-            if name not in node:
-                raise ValueError(f"unknown key {name!r} in {where} (allowed: {', '.join(map(str, node))})")
-            out.append(name)
-            key += ("." if key else "") + name
-            node = node[name]
-        else:
-            raise ValueError(f"{where} is {shown(node)}, not a mapping or a list")
-    return tuple(out), key, node
-
-
-def parse_set(text: str, base: dict) -> Setting:
-    """One ``--set`` against the resolved config `base` (`Config.model_dump(mode="json")`)."""
-    key, eq, values = text.partition("=")
-    try:
-        if not eq:
-            raise ValueError("give KEY=VALUE[,VALUE…], e.g. planner.revisit_penalty=0,0.5,1")
-        path, canonical, node = _resolve(base, parse_key(key.strip()))
-        parsed = tuple(parse_value(v) for v in split_values(values))
-    except ValueError as exc:
-        raise UserError(f"--set {text}: {exc}") from None
-    s = Setting(text, canonical, path, parsed, isinstance(node, list))
-    seen = [_same(v) for v in parsed]
-    twice = next((s.column(v) for i, v in enumerate(parsed) if seen[i] in seen[:i]), None)
-    if twice is not None:
-        raise UserError(f"--set {text}: the value {twice} is given twice")
-    return s
-
-
-def _same(value) -> str:
-    """Equal for values the config reads alike (1 and 1.0; not true and 1)."""
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        value = float(value)
-    return json.dumps(value, sort_keys=True)
-
-
-def parse_sets(texts: Sequence[str], base: dict) -> list[Setting]:
-    """Every ``--set``; a key set twice (or inside another set key) is refused."""
-    if not texts:
-        raise UserError("give at least one --set KEY=V1,V2,… (e.g. --set planner.revisit_penalty=0,1,2)")
-    settings = [parse_set(t, base) for t in texts]
-    for a, b in itertools.combinations(settings, 2):
-        short, long_ = sorted((a, b), key=lambda s: len(s.path))
-        if long_.path[: len(short.path)] == short.path:
-            raise UserError(f"--set {long_.text}: {long_.key} is already set by --set {short.text}")
-    n = 1
-    for s in settings:
-        n *= len(s.values)
-    if n > MAX_POINTS:
-        raise UserError(f"--set: {n} points; a sweep has at most {MAX_POINTS} (split it into several)")
-    return settings
 
 
 # ------------------------------------------------------------------------------------------------ points
@@ -228,16 +79,6 @@ class Point:
     run: int = -1  # index of the run that makes its rows
 
 
-def _assign(base: dict, settings: Sequence[Setting], values: Sequence) -> dict:
-    d = copy.deepcopy(base)
-    for s, v in zip(settings, values, strict=True):
-        node = d
-        for part in s.path[:-1]:
-            node = node[part]
-        node[s.path[-1]] = [v] if s.is_list and not isinstance(v, list) else v
-    return d
-
-
 def _culprits(path: str, settings: Sequence[Setting]) -> list[Setting]:
     return [s for s in settings if path == s.key or path.startswith((s.key + ".", s.key + "["))
             or s.key.startswith((path + ".", path + "["))]  # fmt: skip
@@ -248,7 +89,7 @@ def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, co
     value of the point for a problem across keys)."""
     mark = "\x00point"
     try:
-        return validated(_assign(base, settings, values), mark)
+        return validated(assign(base, settings, values), mark)
     except UserError as exc:
         lines = []
         for line in str(exc).splitlines():
@@ -316,10 +157,6 @@ class Sweep:
     resume: bool
     force: bool
     plans: tuple = ()  # per run its `RunPlan`, None until its likelihoods are trained
-
-    @property
-    def runs_dir(self) -> Path:
-        return self.out.with_name(f"{self.out.name}.runs")
 
 
 def _union(lists) -> list:

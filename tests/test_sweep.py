@@ -1,4 +1,4 @@
-"""`avp sweep` and `avp_cli.sweep`: --set parsing, bad --set (exact messages, exit 2, nothing written), the
+"""`avp sweep`, `avp_cli.sweep` and `avp_cli.overrides`: --set parsing, bad --set (exact messages, exit 2, nothing written), the
 rows of each point equal to its own `avp run-trials`, likelihoods trained only for a changed training key,
 resume of the whole sweep, and the sweep's report."""
 
@@ -14,6 +14,7 @@ import yaml
 from tiny_run import digest, listing, rows, trained_tiny, tree_digests, without_timing
 from typer.testing import CliRunner
 
+from avp_cli import overrides as ov
 from avp_cli import sweep as sw
 from avp_cli import sweep_report
 from avp_cli.cli import app
@@ -54,34 +55,34 @@ def base(trained) -> dict:
 
 
 def test_values_split_at_top_level_commas_and_read_as_numbers_booleans_lists_names():
-    parts = sw.split_values("0,0.5,1e3,true,[1.0, 1.5],{x: 0, y: 1},planned,'a,b'")
+    parts = ov.split_values("0,0.5,1e3,true,[1.0, 1.5],{x: 0, y: 1},planned,'a,b'")
     assert parts == ["0", "0.5", "1e3", "true", "[1.0, 1.5]", "{x: 0, y: 1}", "planned", "'a,b'"]
-    values = [sw.parse_value(p) for p in parts]
+    values = [ov.parse_value(p) for p in parts]
     assert values == [0, 0.5, 1000.0, True, [1.0, 1.5], {"x": 0, "y": 1}, "planned", "a,b"]
     assert [type(v) for v in values[:4]] == [int, float, float, bool]
     with pytest.raises(ValueError, match="unclosed"):
-        sw.split_values("[1,2")
+        ov.split_values("[1,2")
     with pytest.raises(ValueError, match="empty"):
-        sw.parse_value("  ")
+        ov.parse_value("  ")
 
 
 def test_key_paths_into_lists_and_mappings(base):
-    assert sw.parse_key("sensors[0].detection_probability") == ("sensors", 0, "detection_probability")
-    assert sw.parse_key("sensors.0.detection_probability") == ("sensors", 0, "detection_probability")
-    assert sw.parse_key("objects[1].faces.3") == ("objects", 1, "faces", 3)
+    assert ov.parse_key("sensors[0].detection_probability") == ("sensors", 0, "detection_probability")
+    assert ov.parse_key("sensors.0.detection_probability") == ("sensors", 0, "detection_probability")
+    assert ov.parse_key("objects[1].faces.3") == ("objects", 1, "faces", 3)
     for bad in ("planner..criterion", "planner.", "a b", "x[y]"):
         with pytest.raises(ValueError, match="not a key path"):
-            sw.parse_key(bad)
-    s = sw.parse_set("sensors.1.detection_probability=0.7,0.8", base)
+            ov.parse_key(bad)
+    s = ov.parse_set("sensors.1.detection_probability=0.7,0.8", base)
     assert (s.key, s.path, s.values, s.is_list) == (
         "sensors[1].detection_probability", ("sensors", 1, "detection_probability"), (0.7, 0.8), False)
-    faces = sw.parse_set("objects[0].faces.3=[green],[red, point]", base)
+    faces = ov.parse_set("objects[0].faces.3=[green],[red, point]", base)
     assert faces.key == "objects[0].faces.3" and faces.path == ("objects", 0, "faces", "3")
     assert faces.values == (["green"], ["red", "point"]) and faces.is_list
 
 
 def test_a_scalar_for_a_list_key_is_a_one_element_list(base, trained):
-    settings = sw.parse_sets(["trials.strategies=random,planned", "planner.revisit_penalty=0,2.5"], base)
+    settings = ov.parse_sets(["trials.strategies=random,planned", "planner.revisit_penalty=0,2.5"], base)
     assert settings[0].is_list and not settings[1].is_list
     cfg = sw.validate_point(base, settings, ("planned", 2.5), str(trained[0]))
     assert cfg.trials.strategies == ["planned"] and cfg.planner.revisit_penalty == 2.5
