@@ -1,0 +1,82 @@
+"""A user's turntable photographs of one object, loaded into the same pipeline as the rendered views.
+
+``objects[i].images`` names a folder, the azimuth of each image and the camera distance; the images must
+have the training intrinsics' size. The turntable axis is taken to project onto the image's centre column
+(the object stands on the optical axis), as the training views of a rendered tin do. Every problem raises
+`UserError` naming the config, the key and the file; nothing is read past the first problem and nothing is
+written.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from avp_cli.errors import UserError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+
+
+@dataclass(frozen=True)
+class PhotoSet:
+    """Grey images (uint8, H × W) in azimuth order, their azimuths (rad) and the camera distance (m)."""
+
+    images: list[np.ndarray]
+    azimuths: np.ndarray
+    distance: float
+    paths: list[Path]
+
+
+def photo_files(cfg, index: int) -> tuple[list[Path], np.ndarray]:
+    """The files and azimuths (degrees) of ``objects[index].images`` (checks that they exist)."""
+    im = cfg.objects[index].images
+    key = f"{cfg.source}: objects[{index}].images"
+    folder = cfg.path(im.dir)
+    if not folder.is_dir():
+        raise UserError(f"{key}.dir: {folder}: no such folder")
+    if im.azimuths_deg is not None:
+        az = np.asarray(im.azimuths_deg, dtype=float)
+    else:
+        az = np.rad2deg(cfg.training_azimuths)
+    if im.pattern is None:
+        files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        if len(files) != len(az):
+            raise UserError(f"{key}.azimuths_deg: {folder} holds {len(files)} image files "
+                            f"({', '.join(IMAGE_SUFFIXES)}) but azimuths_deg lists {len(az)} azimuths")
+        return files, az
+    files = []
+    for a in az:
+        try:
+            name = im.pattern.format(azimuth=a)
+        except (ValueError, KeyError, IndexError) as exc:
+            raise UserError(f"{key}.pattern: {im.pattern!r} cannot format azimuth {a:g} ({exc})") from None
+        path = folder / name
+        if not path.is_file():
+            raise UserError(f"{key}: {path}: missing image for azimuth {a:g}°")
+        files.append(path)
+    return files, az
+
+
+def load_photos(cfg, index: int) -> PhotoSet:
+    """Read ``objects[index].images``: grey images sorted by azimuth, checked against the training
+    intrinsics."""
+    files, az = photo_files(cfg, index)
+    key = f"{cfg.source}: objects[{index}].images"
+    want = (cfg.camera.training.height, cfg.camera.training.width)
+    if len(np.unique(np.round(np.mod(az, 360.0), 9))) != len(az):
+        raise UserError(f"{key}.azimuths_deg: an azimuth is listed twice (mod 360°)")
+    images = []
+    for path in files:
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise UserError(f"{key}: {path}: not a readable image")
+        if img.shape != want:
+            raise UserError(f"{key}: {path}: the image is {img.shape[1]}×{img.shape[0]} pixels but "
+                            f"camera.training is {want[1]}×{want[0]}")
+        images.append(img)
+    order = np.argsort(np.mod(az, 360.0), kind="stable")
+    return PhotoSet([images[i] for i in order], np.deg2rad(np.mod(az[order], 360.0)),
+                    float(cfg.objects[index].images.distance_m), [files[i] for i in order])

@@ -1,0 +1,82 @@
+"""The scenes an image config describes: its tins, the training conditions and the drawn bad test conditions.
+
+A *condition variant* (test views) is drawn from ``test.*`` with ``default_rng([seed, 7, object, variant])``:
+light azimuth/elevation, diffuse and ambient strengths, blur, noise, and an occluding card standing beside
+the tin at a random azimuth, fixed to the object (so in a trial it hides the same part of the tin from every
+viewpoint that looks past it). The backdrop (a photograph) is placed with an offset drawn per view.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from avp_cli.sensors.image.render import Card, Conditions, Light, PinholeCamera, Tin, load_grey
+
+TEXTURES = Path(__file__).resolve().parents[3] / "data" / "labels"
+
+
+@cache
+def texture(name: str) -> np.ndarray:
+    """A shipped texture of data/labels/ (``backdrop.png``, ``occluder.png``) as float32 grey."""
+    return load_grey(TEXTURES / name)
+
+
+def tins(cfg) -> list[Tin | None]:
+    """The rendered tin of each object (None for a photographed object); labels loaded (UserError if not)."""
+    out = []
+    for o in cfg.objects:
+        out.append(None if o.tin is None else Tin.from_config(o.tin, load_grey(cfg.path(o.tin.label))))
+    return out
+
+
+def training_camera(cfg) -> PinholeCamera:
+    return PinholeCamera.from_config(cfg.camera.training, cfg.camera)
+
+
+def test_camera(cfg) -> PinholeCamera:
+    return PinholeCamera.from_config(cfg.camera.test, cfg.camera)
+
+
+def training_conditions(cfg) -> Conditions:
+    """The training views' light, noise and plain backdrop."""
+    t = cfg.training
+    light = Light(float(np.deg2rad(t.light.azimuth_deg)), float(np.deg2rad(t.light.elevation_deg)),
+                  t.light.diffuse, t.light.ambient)
+    return Conditions(light=light, noise_std=t.noise_std, backdrop_grey=t.backdrop_grey)
+
+
+def _uniform(rng: np.random.Generator, bounds) -> float:
+    lo, hi = bounds
+    return float(rng.uniform(lo, hi)) if hi > lo else float(lo)
+
+
+def variant_conditions(cfg, obj: int, variant: int) -> Conditions:
+    """Condition variant `variant` of object `obj` (see the module docstring); backdrop offset (0, 0)."""
+    rng = np.random.default_rng([cfg.seed, 7, obj, variant])
+    t = cfg.test
+    light = Light(float(np.deg2rad(_uniform(rng, t.light_azimuth_deg))),
+                  float(np.deg2rad(_uniform(rng, t.light_elevation_deg))),
+                  _uniform(rng, t.diffuse), _uniform(rng, t.ambient))
+    blur, noise = _uniform(rng, t.blur_px), _uniform(rng, t.noise_std)
+    card = None
+    tin = cfg.objects[obj].tin
+    if t.occluder is not None and tin is not None:
+        at = float(rng.uniform(0.0, 2.0 * np.pi))
+        radius = tin.radius_m + tin.lid_overhang_m + _uniform(rng, t.occluder.gap_m)
+        card = Card((radius * np.cos(at), radius * np.sin(at)), at + np.pi / 2, _uniform(rng, t.occluder.width_m),
+                    _uniform(rng, t.occluder.height_m), texture("occluder.png"))
+    return Conditions(light=light, blur_px=blur, noise_std=noise,
+                      backdrop=texture("backdrop.png") if t.backdrop else None, card=card)
+
+
+def with_backdrop_offset(conditions: Conditions, rng: np.random.Generator) -> Conditions:
+    """The same conditions with the backdrop shifted by a random offset (pixels)."""
+    if conditions.backdrop is None:
+        return conditions
+    h, w = conditions.backdrop.shape
+    from dataclasses import replace
+
+    return replace(conditions, backdrop_offset=(int(rng.integers(w)), int(rng.integers(h))))

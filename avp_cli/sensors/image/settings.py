@@ -1,0 +1,402 @@
+"""The YAML of an image experiment (the paper's §VI.B): pydantic models, `load_image_config(path)`, errors.
+
+An image config describes the objects (a rendered tin, or a user's folder of turntable photographs), the
+camera, the training views, the SIFT and correspondence settings, the likelihood fit, the "bad viewing
+conditions" of test views and the precomputed detection grid; the trial sections (viewpoints, prior, filter,
+planner, trials, estimator) are those of `avp_cli.config.Config`, with the same models and accessors.
+
+Degrees appear only in the YAML; accessors return radians and metres. Relative paths (labels, photo folders)
+are relative to the config file's directory. A bad config raises `UserError` with one line per problem:
+``<file>: <dotted.key.path>: <what is wrong / allowed>``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import types
+import typing
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, Field, PrivateAttr, ValidationError
+
+from avp_cli.config import (
+    SYNTHETIC_DIMS,
+    Config,
+    Dim,
+    Estimator,
+    FilterConfig,
+    Planner,
+    Prior,
+    State,
+    Trials,
+    Viewpoints,
+    _fmt_error,
+    _fmt_path,
+    _Model,
+    _unwrap,
+)
+from avp_cli.errors import UserError
+
+Positive = Annotated[float, Field(gt=0.0)]
+NonNegative = Annotated[float, Field(ge=0.0)]
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
+Range = tuple[float, float]
+
+
+class Intrinsics(_Model):
+    """A pinhole camera: image size (pixels) and focal length (pixels); the principal point is the centre."""
+
+    width: int = Field(ge=16, le=8192)
+    height: int = Field(ge=16, le=8192)
+    focal_px: Positive
+
+
+class ImageCamera(_Model):
+    """The camera's optical centre ``height_m`` above the table, tilted down by ``pitch_deg``; ``training``
+    intrinsics for the training views (and a user's photographs), ``test`` for the running sensor."""
+
+    height_m: Positive
+    pitch_deg: float = Field(default=0.0, ge=-60.0, le=60.0)
+    training: Intrinsics
+    test: Intrinsics
+
+
+class Tin(_Model):
+    """A rendered tin standing on the table: a body cylinder and a lid cylinder (radius + overhang) on top.
+
+    The label (a grey PNG) wraps the body between ``label_bottom_m`` and ``label_top_m``; its column 0 (the
+    seam) sits at object azimuth ``label_seam_deg``, its columns running counter-clockwise seen from above.
+    ``body_grey``/``lid_grey`` are the albedos (0..1) of the bare metal and the lid."""
+
+    radius_m: Positive
+    body_height_m: Positive
+    lid_height_m: NonNegative = 0.01
+    lid_overhang_m: NonNegative = 0.002
+    label: str
+    label_bottom_m: NonNegative
+    label_top_m: Positive
+    label_seam_deg: float = 0.0
+    body_grey: Unit = 0.55
+    lid_grey: Unit = 0.45
+
+
+class ImageFolder(_Model):
+    """A user's turntable photographs of one object, taken from ``distance_m`` with the training intrinsics.
+
+    ``azimuths_deg`` lists the azimuth of each image (the files of ``dir`` in name order, or the names
+    ``pattern`` formats, e.g. ``view_{azimuth:03.0f}.png``); without it the azimuths are the training views'
+    (``training.views`` evenly spaced from 0°), formatted into ``pattern``."""
+
+    dir: str
+    azimuths_deg: list[float] | None = None
+    pattern: str | None = None
+    distance_m: Positive
+
+
+class ImageObject(_Model):
+    """One object class: exactly one of ``tin`` (rendered) or ``images`` (a user's photographs)."""
+
+    name: str
+    tin: Tin | None = None
+    images: ImageFolder | None = None
+
+
+class Lighting(_Model):
+    """A distant light in the camera frame: azimuth (0° = from the camera, positive to its left) and
+    elevation (degrees), diffuse and ambient strengths (Lambertian shading)."""
+
+    azimuth_deg: float = 0.0
+    elevation_deg: float = Field(default=30.0, ge=-90.0, le=90.0)
+    diffuse: NonNegative = 0.75
+    ambient: NonNegative = 0.3
+
+
+class Training(_Model):
+    """``views`` training views evenly spaced in azimuth (the paper: 36, 10° steps) from ``distance_m``,
+    lit by ``light``, with Gaussian pixel noise of ``noise_std`` grey levels, on a plain backdrop."""
+
+    views: int = Field(default=36, ge=4, le=720)
+    distance_m: Positive
+    light: Lighting = Lighting()
+    noise_std: NonNegative = 1.0
+    backdrop_grey: Unit = 0.3
+
+
+class Features(_Model):
+    """SIFT (``cv2.SIFT_create``) and the grouping into physical features and feature types.
+
+    ``surface_tolerance_m``: two keypoints of neighbouring rendered views are the same physical feature when
+    their back-projected surface points are this close (and their descriptors within
+    ``descriptor_max_distance``, mutual nearest neighbours); ``ratio`` (Lowe) and ``ransac_px`` (the
+    epipolar check) serve photographs. ``type_distance`` cuts the average-linkage tree of the mean
+    descriptors (one per physical feature) into feature types; ``match_ratio`` is the test-time ratio test
+    (nearest database keypoint against the nearest of another type)."""
+
+    n_octave_layers: int = Field(default=3, ge=1, le=8)
+    contrast_threshold: Positive = 0.04
+    edge_threshold: Positive = 10.0
+    sigma: Positive = 1.6
+    surface_tolerance_m: Positive = 0.003
+    descriptor_max_distance: Positive = 300.0
+    ratio: float = Field(default=0.8, gt=0.0, le=1.0)
+    ransac_px: Positive = 3.0
+    type_distance: Positive = 180.0
+    match_ratio: float = Field(default=0.8, gt=0.0, le=1.0)
+
+
+class MinStd(_Model):
+    """Floors of the fitted standard deviations: azimuth (degrees), lateral offset (m), log keypoint size."""
+
+    azimuth_deg: Positive = 3.0
+    lateral_m: Positive = 0.001
+    log_size: Positive = 0.15
+
+
+class ImageLikelihood(_Model):
+    """Per feature type and class, EM (scikit-learn) fits up to ``max_components`` components over (azimuth,
+    lateral offset, log size); ``min_std`` floors their spread. ``calibration_views`` degraded renders per
+    object (other azimuths and seeds than the detection grid) measure the detection probability and clutter
+    rate per type, shrunk towards the global rates with ``prior_views`` pseudo-observations."""
+
+    max_components: int = Field(default=3, ge=1, le=16)
+    min_std: MinStd = MinStd()
+    calibration_views: int = Field(default=24, ge=1, le=720)
+    prior_views: Positive = 10.0
+
+
+class Occluder(_Model):
+    """A textured card standing upright beside the object, fixed to it (so it persists over a trial's views):
+    width and height (m) and its gap from the object's surface (m), each drawn uniformly from its range."""
+
+    width_m: Range = (0.03, 0.06)
+    height_m: Range = (0.05, 0.12)
+    gap_m: Range = (0.01, 0.04)
+
+
+class Degradation(_Model):
+    """The bad viewing conditions of test views: each quantity drawn uniformly from its range once per
+    condition variant. A cluttered photograph backdrop (``backdrop``) and one occluding card per variant."""
+
+    light_azimuth_deg: Range = (-70.0, 70.0)
+    light_elevation_deg: Range = (5.0, 60.0)
+    diffuse: Range = (0.4, 0.8)
+    ambient: Range = (0.1, 0.25)
+    blur_px: Range = (0.8, 1.8)
+    noise_std: Range = (3.0, 8.0)
+    backdrop: bool = True
+    occluder: Occluder | None = Occluder()
+
+
+class DetectionGrid(_Model):
+    """Real detections precomputed on relative poses: azimuths every ``azimuth_step_deg`` from
+    ``azimuth_offset_deg`` (off the training azimuths) × ``distances_m`` × ``variants`` condition variants,
+    cached under data/detections/."""
+
+    azimuth_step_deg: float = Field(default=2.5, gt=0.0, le=90.0)
+    azimuth_offset_deg: float = 1.25
+    distances_m: list[Positive] = Field(min_length=1)
+    variants: int = Field(default=2, ge=1, le=64)
+
+
+class ImageConfig(_Model):
+    """A whole image experiment. The trial sections and their accessors are `Config`'s."""
+
+    config_version: Literal[1]
+    name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
+    seed: int = Field(ge=0)
+    state: State = State(dims=[Dim(name=n, kind=k) for n, k in SYNTHETIC_DIMS])
+    camera: ImageCamera
+    objects: list[ImageObject] = Field(min_length=1)
+    training: Training
+    features: Features = Features()
+    likelihood: ImageLikelihood = ImageLikelihood()
+    test: Degradation = Degradation()
+    detection: DetectionGrid
+    viewpoints: Viewpoints
+    prior: Prior
+    filter: FilterConfig = FilterConfig()
+    planner: Planner = Planner()
+    trials: Trials
+    estimator: Estimator = Estimator()
+    workers: int = Field(default=2, ge=1, le=64)  # processes building the database and the grid (no effect on results)
+
+    _source: Path = PrivateAttr(default=Path("<config>"))
+
+    # the trial sections' accessors, shared with the synthetic experiment's config
+    dim_names = Config.dim_names
+    periodic = Config.periodic
+    object_names = Config.object_names
+    viewpoint_poses = Config.viewpoint_poses
+    prior_mixture = Config.prior_mixture
+    _in_radians = Config._in_radians
+    resolved_yaml = Config.resolved_yaml
+
+    @property
+    def source(self) -> Path:
+        """The config file this was loaded from (names it in error messages)."""
+        return self._source
+
+    def path(self, value: str) -> Path:
+        """A path of the config (label, photo folder) resolved against the config file's directory."""
+        p = Path(value).expanduser()
+        return p if p.is_absolute() else self._source.resolve().parent / p
+
+    @property
+    def training_azimuths(self) -> np.ndarray:
+        """(V,) training azimuths (rad), evenly spaced from 0."""
+        return 2.0 * np.pi * np.arange(self.training.views) / self.training.views
+
+    def _hash(self, keys: tuple[str, ...], extra: dict[str, Any] | None = None) -> str:
+        d = self.model_dump(mode="json")
+        payload = {k: d[k] for k in keys}
+        payload["files"] = {str(i): _file_digest(self, o) for i, o in enumerate(self.objects)}
+        payload.update(extra or {})
+        text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def likelihood_hash(self) -> str:
+        """sha256 hex of what the feature database and likelihoods depend on (seed, camera, objects and the
+        contents of their label or photo files, training, features, likelihood, test conditions)."""
+        return self._hash(("seed", "camera", "objects", "training", "features", "likelihood", "test"))
+
+    def grid_hash(self) -> str:
+        """sha256 hex of what the detection grid depends on: the database's settings and the grid's."""
+        return self._hash(("seed", "camera", "objects", "training", "features", "test", "detection"),
+                          {"database": self.likelihood_hash()})
+
+
+def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:
+    """sha256 of an object's label PNG or of its photo folder's files (names and bytes); '' if unreadable
+    (loading the files reports the problem)."""
+    h = hashlib.sha256()
+    try:
+        if obj.tin is not None:
+            h.update(cfg.path(obj.tin.label).read_bytes())
+        elif obj.images is not None:
+            folder = cfg.path(obj.images.dir)
+            for f in sorted(p for p in folder.iterdir() if p.is_file()):
+                h.update(f.name.encode() + b"\0" + f.read_bytes())
+    except OSError:
+        return ""
+    return h.hexdigest()
+
+
+# ---- loading and error messages ---------------------------------------------------------------------------
+def _plain(ann: Any) -> Any:
+    """``ann`` without ``Annotated`` and without an ``| None``."""
+    ann = _unwrap(ann)
+    if isinstance(ann, types.UnionType) or typing.get_origin(ann) is typing.Union:
+        rest = [a for a in typing.get_args(ann) if a is not type(None)]
+        if len(rest) == 1:
+            return _unwrap(rest[0])
+    return ann
+
+
+def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The model class reached by following ``loc`` from `ImageConfig` (for listing allowed keys)."""
+    ann: Any = ImageConfig
+    for part in loc:
+        ann = _plain(ann)
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            if part not in ann.model_fields:
+                return None
+            ann = ann.model_fields[part].annotation
+        elif typing.get_origin(ann) in (list, dict, tuple):
+            ann = typing.get_args(ann)[-1]
+        else:
+            return None
+    ann = _plain(ann)
+    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+
+
+def _format(err: dict[str, Any]) -> tuple[str, str]:
+    loc = tuple(err["loc"])
+    if err["type"] == "extra_forbidden":
+        parent = _model_at(loc[:-1])
+        allowed = ", ".join(parent.model_fields) if parent else "?"
+        return _fmt_path(loc), f"unknown key '{loc[-1]}' (allowed: {allowed})"
+    return _fmt_error(err)
+
+
+def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
+    """Cross-field checks: (dotted path, message) pairs."""
+    errs: list[tuple[str, str]] = []
+    dims = tuple((d.name, d.kind) for d in cfg.state.dims)
+    if dims != SYNTHETIC_DIMS:
+        errs.append(("state.dims", "the image sensor needs exactly the dims x (linear), y (linear), "
+                     "theta (angular) in this order"))
+        return errs
+    for i, o in enumerate(cfg.objects):
+        where = f"objects[{i}]"
+        if o.name in [p.name for p in cfg.objects[:i]]:
+            errs.append((f"{where}.name", f"duplicate object name '{o.name}' (object names must be unique)"))
+        if (o.tin is None) == (o.images is None):
+            errs.append((where, "needs exactly one of 'tin' (a rendered tin) or 'images' (a folder of photographs)"))
+        if o.tin is not None:
+            t = o.tin
+            if not t.label_bottom_m < t.label_top_m <= t.body_height_m:
+                errs.append((f"{where}.tin.label_top_m", f"the label band must satisfy label_bottom_m "
+                             f"({t.label_bottom_m}) < label_top_m ({t.label_top_m}) <= body_height_m "
+                             f"({t.body_height_m})"))
+        if o.images is not None:
+            im = o.images
+            if im.azimuths_deg is None and im.pattern is None:
+                errs.append((f"{where}.images", "needs 'azimuths_deg' (one per image file of dir, in name "
+                             "order), 'pattern' (file names formatted from {azimuth}), or both"))
+            if im.pattern is not None and "{azimuth" not in im.pattern:
+                errs.append((f"{where}.images.pattern", f"must contain '{{azimuth}}' or a formatted "
+                             f"'{{azimuth:...}}' (got {im.pattern!r})"))
+            if im.azimuths_deg is not None and len(im.azimuths_deg) < 2:
+                errs.append((f"{where}.images.azimuths_deg", "needs at least 2 azimuths"))
+    for name, value in cfg.test.model_dump().items():
+        if isinstance(value, list | tuple) and len(value) == 2 and not value[0] <= value[1]:
+            errs.append((f"test.{name}", f"lower bound {value[0]} must not exceed upper bound {value[1]}"))
+    if cfg.test.occluder is not None:
+        for name, (lo, hi) in cfg.test.occluder.model_dump().items():
+            if not 0 <= lo <= hi:
+                errs.append((f"test.occluder.{name}", f"needs 0 <= lower bound <= upper bound (got [{lo}, {hi}])"))
+    dist = cfg.detection.distances_m
+    if sorted(dist) != dist or len(set(dist)) != len(dist):
+        errs.append(("detection.distances_m", f"must be strictly increasing (got {dist})"))
+    n_az = 360.0 / cfg.detection.azimuth_step_deg
+    if abs(n_az - round(n_az)) > 1e-9:
+        errs.append(("detection.azimuth_step_deg", f"must divide 360 (got {cfg.detection.azimuth_step_deg})"))
+    linear = [n for n, k in SYNTHETIC_DIMS if k == "linear"]
+    region = cfg.trials.true_pose_region
+    if sorted(region) != sorted(linear):
+        errs.append(("trials.true_pose_region", f"needs exactly the keys {', '.join(linear)}"))
+    for where, values in (("prior.mean", cfg.prior.mean), ("prior.std", cfg.prior.std)):
+        if sorted(values) != sorted(cfg.dim_names):
+            errs.append((where, f"needs exactly the dims {', '.join(cfg.dim_names)} as keys"))
+    return errs
+
+
+def load_image_config(path: str | Path) -> ImageConfig:
+    """Read and validate an image-experiment YAML. Raises `UserError` (one line per problem, naming the file
+    and the key path)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read the config file ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
+        raise UserError(f"{path}: invalid YAML at {where}: {getattr(exc, 'problem', None) or exc}") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: <top level>: the config must be a mapping of keys (see configs/jam_tin.yaml)")
+    try:
+        cfg = ImageConfig.model_validate(data)
+    except ValidationError as exc:
+        raise UserError("\n".join(": ".join((str(path), *_format(e))) for e in exc.errors())) from None
+    errs = _check(cfg)
+    if errs:
+        raise UserError("\n".join(f"{path}: {p}: {m}" for p, m in errs))
+    cfg._source = path
+    return cfg
