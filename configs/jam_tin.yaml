@@ -44,6 +44,7 @@ test:                         # the bad viewing conditions of the running sensor
   blur_px: [0.8, 1.8]
   noise_std: [3, 8]
   backdrop: true
+  backdrop_blur_px: [2, 4]     # the backdrop stands far behind the tin: out of focus
   occluder: {width_m: [0.03, 0.06], height_m: [0.05, 0.12], gap_m: [0.01, 0.04]}
 detection:
   azimuth_step_deg: 2.5

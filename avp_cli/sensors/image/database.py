@@ -3,7 +3,8 @@
 For every object: its training views (``training.views`` renders of the tin in azimuth steps from
 ``training.distance_m``, or the user's photographs), SIFT keypoints of each, correspondences between
 neighbouring views (see `features`), physical features as chains of correspondences, the single-view ones
-suppressed; then one mean descriptor per physical feature of every object, clustered into feature types
+suppressed (SIFT on a rendered view runs on the tin's image box plus `CROP_MARGIN_PX` of its plain backdrop:
+the same keypoints at a third of the cost); then one mean descriptor per physical feature of every object, clustered into feature types
 shared by all objects. Views are processed by ``workers`` processes; the result does not depend on them.
 """
 
@@ -19,13 +20,14 @@ from avp_cli.sensors.image import features as ft
 from avp_cli.sensors.image import scenes
 from avp_cli.sensors.image.parallel import parallel_map
 from avp_cli.sensors.image.photos import load_photos
-from avp_cli.sensors.image.render import relative_pose, render, surface_points
+from avp_cli.sensors.image.render import relative_pose, render, scene_box, surface_points
 from avp_cli.sensors.image.store import load_npz, save_npz
 
 FORMAT = "avp image feature database"
 KEYPOINT_ARRAYS = ("object_index", "view", "azimuth", "distance", "xy", "size", "angle", "bearing", "descriptors",
                    "feature")
 FEATURE_ARRAYS = ("feature_object", "feature_type", "feature_surface", "feature_descriptor")
+CROP_MARGIN_PX = 48  # SIFT runs on the tin's image box + this margin of the plain training backdrop
 SUPPRESSED_ARRAYS = ("suppressed_object", "suppressed_view", "suppressed_xy", "suppressed_size")
 ARRAYS = KEYPOINT_ARRAYS + FEATURE_ARRAYS + SUPPRESSED_ARRAYS
 
@@ -100,13 +102,17 @@ def _view(item) -> tuple[ft.Keypoints, np.ndarray]:
     """SIFT keypoints of one training view and their surface points (NaN for photographs)."""
     obj, k, azimuth, image = item
     cfg, tin, cam = _STATE["cfg"], _STATE["tins"][obj], _STATE["camera"]
-    pose = None
-    if image is None:
-        pose = relative_pose(azimuth, cfg.training.distance_m)
-        image = render(tin, cam, pose, _STATE["conditions"], np.random.default_rng([cfg.seed, 10, obj, k]))
-    kp = ft.detect(image, _STATE["sift"])
-    surf = np.full((len(kp), 3), np.nan) if pose is None else surface_points(tin, cam, pose, kp.xy)
-    return kp, surf
+    if image is not None:
+        kp = ft.detect(image, _STATE["sift"])
+        return kp, np.full((len(kp), 3), np.nan)
+    pose = relative_pose(azimuth, cfg.training.distance_m)
+    image = render(tin, cam, pose, _STATE["conditions"], np.random.default_rng([cfg.seed, 10, obj, k]))
+    u0, u1, v0, v1 = scene_box(tin, cam, pose, None)
+    u0, v0 = (max(x - CROP_MARGIN_PX, 0) // 64 * 64 for x in (u0, v0))  # keep the pyramid's sampling phase
+    crop = image[v0:v1 + CROP_MARGIN_PX, u0:u1 + CROP_MARGIN_PX]
+    kp = ft.detect(crop, _STATE["sift"])
+    kp = ft.Keypoints(kp.xy + [u0, v0], kp.size, kp.angle, kp.response, kp.octave, kp.descriptors)
+    return kp, surface_points(tin, cam, pose, kp.xy)
 
 
 def training_images(cfg, obj: int) -> tuple[np.ndarray, float, list[np.ndarray | None]]:

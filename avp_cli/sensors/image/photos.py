@@ -44,8 +44,8 @@ def photo_files(cfg, index: int) -> tuple[list[Path], np.ndarray]:
     if im.pattern is None:
         files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
         if len(files) != len(az):
-            raise UserError(f"{key}.azimuths_deg: {folder} holds {len(files)} image files "
-                            f"({', '.join(IMAGE_SUFFIXES)}) but azimuths_deg lists {len(az)} azimuths")
+            raise UserError(f"{key}.azimuths_deg: {folder} holds {len(files)} image files but azimuths_deg "
+                            f"lists {len(az)} azimuths (image files end in {', '.join(IMAGE_SUFFIXES)})")
         return files, az
     files = []
     for a in az:

@@ -246,7 +246,7 @@ def _card_hit(card: Card, origin: np.ndarray, dirs: np.ndarray) -> tuple[np.ndar
     return np.where(ok, t, np.inf), s, z
 
 
-def _scene_box(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, card: Card | None) -> tuple[int, ...] | None:
+def scene_box(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, card: Card | None) -> tuple[int, ...] | None:
     """Pixel box (u0, u1, v0, v1) (exclusive ends) holding the tin and the card, None if outside the image."""
     reach = tin.lid_radius
     height = tin.top
@@ -282,7 +282,7 @@ def render(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Co
            rng: np.random.Generator) -> np.ndarray:
     """(height, width) uint8 grey image of `tin` at `rel_pose` (x', y', θ') under `conditions`."""
     img = _backdrop(camera, conditions)
-    box = _scene_box(tin, camera, rel_pose, conditions.card)
+    box = scene_box(tin, camera, rel_pose, conditions.card)
     if box is not None:
         u0, u1, v0, v1 = box
         uu, vv = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))

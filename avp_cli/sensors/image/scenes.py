@@ -1,7 +1,8 @@
 """The scenes an image config describes: its tins, the training conditions and the drawn bad test conditions.
 
 A *condition variant* (test views) is drawn from ``test.*`` with ``default_rng([seed, 7, object, variant])``:
-light azimuth/elevation, diffuse and ambient strengths, blur, noise, and an occluding card standing beside
+light azimuth/elevation, diffuse and ambient strengths, blur, noise, the backdrop's defocus, and an occluding
+card standing beside
 the tin at a random azimuth, fixed to the object (so in a trial it hides the same part of the tin from every
 viewpoint that looks past it). The backdrop (a photograph) is placed with an offset drawn per view.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from avp_cli.sensors.image.render import Card, Conditions, Light, PinholeCamera, Tin, load_grey
@@ -68,8 +70,11 @@ def variant_conditions(cfg, obj: int, variant: int) -> Conditions:
         radius = tin.radius_m + tin.lid_overhang_m + _uniform(rng, t.occluder.gap_m)
         card = Card((radius * np.cos(at), radius * np.sin(at)), at + np.pi / 2, _uniform(rng, t.occluder.width_m),
                     _uniform(rng, t.occluder.height_m), texture("occluder.png"))
-    return Conditions(light=light, blur_px=blur, noise_std=noise,
-                      backdrop=texture("backdrop.png") if t.backdrop else None, card=card)
+    backdrop = None
+    if t.backdrop:
+        defocus = _uniform(rng, t.backdrop_blur_px)
+        backdrop = cv2.GaussianBlur(texture("backdrop.png"), (0, 0), defocus) if defocus > 0 else texture("backdrop.png")
+    return Conditions(light=light, blur_px=blur, noise_std=noise, backdrop=backdrop, card=card)
 
 
 def with_backdrop_offset(conditions: Conditions, rng: np.random.Generator) -> Conditions:

@@ -159,13 +159,17 @@ class MinStd(_Model):
 class ImageLikelihood(_Model):
     """Per feature type and class, EM (scikit-learn) fits up to ``max_components`` components over (azimuth,
     lateral offset, log size); ``min_std`` floors their spread. ``calibration_views`` degraded renders per
-    object (other azimuths and seeds than the detection grid) measure the detection probability and clutter
-    rate per type, shrunk towards the global rates with ``prior_views`` pseudo-observations."""
+    tin (other azimuths and seeds than the detection grid) measure the detection probability and clutter
+    rate per type, shrunk towards the global rates by ``shrinkage`` pseudo-counts. Without a rendered object
+    (photographs only) the rates are ``detection_probability`` and ``clutter_per_view`` false matches per
+    view, shared among the types by their numbers of keypoints."""
 
     max_components: int = Field(default=3, ge=1, le=16)
     min_std: MinStd = MinStd()
     calibration_views: int = Field(default=24, ge=1, le=720)
-    prior_views: Positive = 10.0
+    shrinkage: Positive = 10.0
+    detection_probability: float = Field(default=0.2, gt=0.0, le=1.0)
+    clutter_per_view: Positive = 5.0
 
 
 class Occluder(_Model):
@@ -179,7 +183,8 @@ class Occluder(_Model):
 
 class Degradation(_Model):
     """The bad viewing conditions of test views: each quantity drawn uniformly from its range once per
-    condition variant. A cluttered photograph backdrop (``backdrop``) and one occluding card per variant."""
+    condition variant. A cluttered photograph backdrop (``backdrop``, defocused by ``backdrop_blur_px``: it
+    stands far behind the object) and one occluding card per variant."""
 
     light_azimuth_deg: Range = (-70.0, 70.0)
     light_elevation_deg: Range = (5.0, 60.0)
@@ -188,6 +193,7 @@ class Degradation(_Model):
     blur_px: Range = (0.8, 1.8)
     noise_std: Range = (3.0, 8.0)
     backdrop: bool = True
+    backdrop_blur_px: Range = (2.0, 4.0)
     occluder: Occluder | None = Occluder()
 
 

@@ -1,0 +1,127 @@
+"""A user's folder of turntable photographs and the image config: bad input names the path, exits 2 and
+writes nothing."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import typer
+from image_helpers import tiny_dict, write_config
+from typer.testing import CliRunner
+
+from avp_cli.errors import UserError, reported_as_exit
+from avp_cli.sensors.image.photos import load_photos
+from avp_cli.sensors.image.settings import load_image_config
+
+
+def folder_config(tmp_path, images: dict, n_files: int = 4, size=(320, 240)):
+    """A tiny config whose second object is a folder of `n_files` grey PNGs named view_000.png, …"""
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(n_files):
+        cv2.imwrite(str(photos / f"view_{k * 90:03d}.png"), rng.integers(0, 255, size[::-1], dtype=np.uint8))
+    d = tiny_dict()
+    d["objects"][1] = {"name": "mug", "images": {"dir": "photos", "distance_m": 0.4, **images}}
+    return write_config(tmp_path, d), photos
+
+
+def snapshot(folder):
+    return sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in folder.iterdir())
+
+
+def test_a_folder_with_a_listed_azimuth_per_file_loads_in_azimuth_order(tmp_path):
+    cfg, _ = folder_config(tmp_path, {"azimuths_deg": [270, 0, 90, 180]})
+    photos = load_photos(cfg, 1)
+    assert np.allclose(np.rad2deg(photos.azimuths), [0, 90, 180, 270])
+    # files are taken in name order (view_000, view_090, view_180, view_270) → azimuths 270, 0, 90, 180
+    assert [p.name for p in photos.paths] == ["view_090.png", "view_180.png", "view_270.png", "view_000.png"]
+    assert photos.images[0].shape == (240, 320) and photos.distance == 0.4
+
+
+def test_a_pattern_names_the_files(tmp_path):
+    cfg, _ = folder_config(tmp_path, {"azimuths_deg": [0, 90, 180, 270], "pattern": "view_{azimuth:03.0f}.png"})
+    assert [p.name for p in load_photos(cfg, 1).paths] == [f"view_{a:03d}.png" for a in (0, 90, 180, 270)]
+
+
+@pytest.mark.parametrize(
+    ("images", "break_it", "expected"),
+    [
+        ({"azimuths_deg": [0, 90, 180]}, None, "holds 4 image files but azimuths_deg lists 3 azimuths"),
+        ({"azimuths_deg": [0, 90, 180, 270], "pattern": "view_{azimuth:03.0f}.png"}, "delete",
+         "view_180.png: missing image for azimuth 180°"),
+        ({"azimuths_deg": [0, 90, 180, 270]}, "garble", "view_180.png: not a readable image"),
+        ({"azimuths_deg": [0, 90, 180, 270]}, "resize", "view_180.png: the image is 100×80 pixels but camera.training "
+         "is 320×240"),
+        ({"azimuths_deg": [0, 90, 90, 270]}, None, "an azimuth is listed twice"),
+    ],
+)
+def test_folder_problems_name_the_file_exit_2_and_write_nothing(tmp_path, images, break_it, expected):
+    cfg, photos = folder_config(tmp_path, images)
+    victim = photos / "view_180.png"
+    if break_it == "delete":
+        victim.unlink()
+    elif break_it == "garble":
+        victim.write_bytes(b"this is not a PNG")
+    elif break_it == "resize":
+        cv2.imwrite(str(victim), np.zeros((80, 100), np.uint8))
+    before = snapshot(tmp_path), snapshot(photos)
+    with pytest.raises(UserError) as err:
+        load_photos(cfg, 1)
+    assert expected in str(err.value) and str(tmp_path / "tiny.yaml") in str(err.value)
+    assert "objects[1].images" in str(err.value)
+    # through the CLI's error handling: exit code 2, the message on stderr
+    app = typer.Typer()
+
+    @app.command()
+    def main() -> None:
+        with reported_as_exit():
+            load_photos(cfg, 1)
+
+    result = CliRunner().invoke(app, [])
+    assert result.exit_code == 2 and expected in result.output
+    assert (snapshot(tmp_path), snapshot(photos)) == before
+
+
+def test_a_missing_folder_is_named(tmp_path):
+    d = tiny_dict()
+    d["objects"][1] = {"name": "mug", "images": {"dir": "nowhere", "azimuths_deg": [0, 90], "distance_m": 0.4}}
+    cfg = write_config(tmp_path, d)
+    with pytest.raises(UserError, match=r"objects\[1\]\.images\.dir: .*nowhere: no such folder"):
+        load_photos(cfg, 1)
+
+
+@pytest.mark.parametrize(
+    ("edit", "expected"),
+    [
+        (lambda d: d["objects"][0].update(images={"dir": "x", "distance_m": 1, "azimuths_deg": [0, 1]}),
+         "objects[0]: needs exactly one of 'tin' (a rendered tin) or 'images'"),
+        (lambda d: d["objects"][0]["tin"].update(colour=3),
+         "objects[0].tin.colour: unknown key 'colour' (allowed: radius_m, body_height_m"),
+        (lambda d: d["camera"].update(lens=1), "camera.lens: unknown key 'lens' (allowed: height_m, pitch_deg, "
+         "training, test)"),
+        (lambda d: d["objects"][0]["tin"].update(label_top_m=0.5), "objects[0].tin.label_top_m: the label band"),
+        (lambda d: d["detection"].update(distances_m=[0.6, 0.5]), "detection.distances_m: must be strictly increasing"),
+        (lambda d: d["detection"].update(azimuth_step_deg=7), "detection.azimuth_step_deg: must divide 360"),
+        (lambda d: d["test"].update(blur_px=[2, 1]), "test.blur_px: lower bound 2"),
+        (lambda d: d["objects"][1].update(name="jam_tin"), "objects[1].name: duplicate object name 'jam_tin'"),
+        (lambda d: d["objects"][1].pop("tin") and d["objects"][1].update(images={"dir": "p", "distance_m": 1}),
+         "objects[1].images: needs 'azimuths_deg'"),
+    ],
+)
+def test_config_errors_name_the_key_path(tmp_path, edit, expected):
+    d = tiny_dict()
+    edit(d)
+    with pytest.raises(UserError) as err:
+        write_config(tmp_path, d)
+    assert expected in str(err.value) and "tiny.yaml" in str(err.value)
+
+
+def test_the_shipped_config_loads_and_its_trial_accessors_work():
+    from image_helpers import ROOT
+
+    cfg = load_image_config(ROOT / "configs" / "jam_tin.yaml")
+    assert cfg.path(cfg.objects[0].tin.label).is_file()
+    assert cfg.viewpoint_poses().shape == (10, 3) and cfg.prior_mixture().dim == 3
+    assert len(cfg.training_azimuths) == 36 and cfg.likelihood_hash() != cfg.grid_hash()
