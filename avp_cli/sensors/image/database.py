@@ -3,8 +3,9 @@
 For every object: its training views (``training.views`` renders of the tin in azimuth steps from
 ``training.distance_m``, or the user's photographs), SIFT keypoints of each, correspondences between
 neighbouring views (see `features`), physical features as chains of correspondences, the single-view ones
-suppressed (SIFT on a rendered view runs on the tin's image box plus `CROP_MARGIN_PX` of its plain backdrop:
-the same keypoints at a third of the cost); then one mean descriptor per physical feature of every object, clustered into feature types
+suppressed (SIFT on a rendered view runs on the tin's image box plus `CROP_MARGIN_PX` of its plain
+backdrop, its origin on a multiple of 64 px: nearly the same keypoints as on the whole image, at a fraction of
+the cost); then one mean descriptor per physical feature of every object, clustered into feature types
 shared by all objects. Views are processed by ``workers`` processes; the result does not depend on them.
 """
 

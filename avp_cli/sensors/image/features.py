@@ -107,7 +107,9 @@ def match_turntable(kp_a: Keypoints, kp_b: Keypoints, ratio: float, ransac_px: f
     """Correspondences (ia, ib) between two photographs of a turntable: mutual nearest neighbours (exact L2)
     passing the ratio test both ways, sizes within `SCALE_RATIO`, then the inliers of a RANSAC fundamental
     matrix (`ransac_px` pixels; OpenCV's RNG seeded with `seed`). Fewer than 8 candidates cannot be checked
-    and give no correspondences."""
+    and give no correspondences. Keypoints whose appearance does not move with the object — on the
+    silhouette, or on patterns symmetric about the turntable's axis such as a lid's rings — pass the check
+    too (nothing in two photographs tells them apart); they become physical features that carry little."""
     if len(kp_a) < 2 or len(kp_b) < 2:
         return np.zeros(0, int), np.zeros(0, int)
     bf = cv2.BFMatcher(cv2.NORM_L2)

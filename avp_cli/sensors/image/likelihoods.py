@@ -11,9 +11,9 @@ pitched camera, `render.PinholeCamera.bearing`). For the object at the camera-fr
 
 which, for one physical feature, depend on the azimuth only. From the training views (r = r₀, β = 0: α is the
 view's azimuth, ℓ = r₀ tan b, a = log(r₀ s / f_train)) scikit-learn EM fits, per feature type t and class c,
-a density g_tc over z = (α, ℓ, a) (one component per physical feature up to ``max_components``; the
-spreads floored by ``min_std``, the azimuth floor being the view step / √12 of a feature seen between
-views); ρ_tc = N_tc · (2π/V) · g_tc is then the expected number of type-t keypoints per view at azimuth α per
+a density g_tc over z = (α, ℓ, a) (one component per run of at most 4 views of a physical feature, up to
+``max_components``; the spreads floored by ``min_std``, the azimuth floor being the view step / √12 of a
+feature seen between views); ρ_tc = N_tc · (2π/V) · g_tc is then the expected number of type-t keypoints per view at azimuth α per
 unit (ℓ, a) (N_tc training keypoints, V views). The measurement model of one match at y = (u, log s) is
 
     p(y, t | q', c) = λ_t κ + p_t ρ_tc(z(q'; y)) |∂ℓ/∂u|
@@ -58,6 +58,7 @@ from avp_cli.training import working_point
 TWO_PI = 2.0 * np.pi
 PERIODIC = np.array([False, False, True])  # the state (x, y, θ)
 Z_PERIODIC = np.array([True, False, False])  # z = (α, ℓ, a)
+SEGMENT_VIEWS = 4  # a physical feature's component spans at most this many consecutive training views
 ARRAYS = ("log_weights", "means", "covariances", "detection", "clutter", "counts")
 
 
@@ -152,37 +153,70 @@ def fit_densities(z: np.ndarray, obj: np.ndarray, ftype: np.ndarray, feature: np
                   seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
     """ρ_tc per class and type from training keypoints z (M, 3) with their object, type and physical feature.
 
-    One component per physical feature (up to `max_components`, then k-means++ initialisation) by
-    scikit-learn EM in units of `min_std` (3,) with reg_covar = 1, i.e. every covariance gains
-    diag(min_std²); the azimuth is unwrapped at its working point (the emptiest 5° bin). A single component
-    is EM's fixed point, the sample moments (+ the floor), computed directly. n_views (C,) training views.
+    A physical feature's keypoints, in azimuth order, are cut into *segments* of at most `SEGMENT_VIEWS`
+    (along a wide azimuth range its lateral offset follows a sine, which one Gaussian would only chord),
+    or into `max_components` equal ones.
+    For a type with several physical features in a class, scikit-learn EM fits one component per segment
+    (up to `max_components`, else k-means++ initialisation), in units of `min_std` (3,) with reg_covar = 1,
+    i.e. every covariance gains diag(min_std²); the azimuth is unwrapped at its working point (the emptiest
+    5° bin). For a single physical feature (most types) the components are its segments' sample moments
+    (+ the same floor), weighted by their sizes: the hard-assignment fixed point of that EM, computed
+    directly (≈ 100× faster than a scikit-learn fit of a few points). n_views (C,) training views.
     Returns log-weights (C, T, L), means (C, T, L, 3), covariances (C, T, L, 3, 3), counts (C, T), info.
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):  # 3×3 BLAS calls: threads only spin (10× slower on a busy machine)
+        return _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed)
+
+
+def _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed):
     n_obj = len(n_views)
     lw = np.full((n_obj, n_types, max_components), -np.inf)
     means = np.zeros((n_obj, n_types, max_components, 3))
     covs = np.broadcast_to(np.diag(min_std**2), (n_obj, n_types, max_components, 3, 3)).copy()
     counts = np.zeros((n_obj, n_types), dtype=np.int64)
     key = obj.astype(np.int64) * n_types + ftype
-    order = np.lexsort((feature, key))
-    z, key, feature = z[order], key[order], feature[order]
+    segment = _segments(z[:, 0], feature, max_components)
+    order = np.lexsort((segment, key))
+    z, key, segment, feature = z[order], key[order], segment[order], feature[order]
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     ends = np.r_[starts[1:], len(key)]
     n_em = 0
     for s0, s1 in zip(starts, ends, strict=True):  # one (class, type) group each
         c, t = divmod(int(key[s0]), n_types)
-        zs, fs = z[s0:s1], feature[s0:s1]
-        n_phys = int(np.count_nonzero(np.r_[True, fs[1:] != fs[:-1]]))
-        k = min(n_phys, max_components)
+        zs, seg = z[s0:s1], segment[s0:s1]
+        n_seg = int(np.count_nonzero(np.r_[True, seg[1:] != seg[:-1]]))
+        k = min(n_seg, max_components)
         if k == 1:
             w, m, S = _moments(zs, min_std)
+        elif feature[s0] == feature[s1 - 1]:  # one physical feature
+            w, m, S = _segment_moments(zs, seg, min_std)
         else:
-            w, m, S = _em(zs, fs, k, min_std, seed + int(key[s0]))
+            w, m, S = _em(zs, seg, k, min_std, seed + int(key[s0]))
             n_em += 1
         counts[c, t] = len(zs)
         lw[c, t, : len(w)] = np.log(len(zs) * TWO_PI / n_views[c] * w)
         means[c, t, : len(w)], covs[c, t, : len(w)] = m, S
     return lw, means, covs, counts, {"groups": len(starts), "em_fits": n_em}
+
+
+def _segments(azimuth: np.ndarray, feature: np.ndarray, max_components: int) -> np.ndarray:
+    """(M,) segment id: each physical feature's keypoints, ordered by azimuth unwrapped at its circular mean,
+    in consecutive runs of at most `SEGMENT_VIEWS` (as equal as possible), at most `max_components` runs."""
+    out = np.empty(len(feature), dtype=np.int64)
+    ids, inverse, n = np.unique(feature, return_inverse=True, return_counts=True)
+    c = np.zeros(len(ids)), np.zeros(len(ids))
+    np.add.at(c[0], inverse, np.cos(azimuth))
+    np.add.at(c[1], inverse, np.sin(azimuth))
+    rel = np.mod(azimuth - np.arctan2(c[1], c[0])[inverse] + np.pi, TWO_PI)
+    order = np.lexsort((rel, inverse))
+    rank = np.empty(len(feature), dtype=np.int64)
+    first = np.r_[0, np.cumsum(n)[:-1]]
+    rank[order] = np.arange(len(feature)) - first[inverse[order]]
+    pieces = np.minimum(np.ceil(n / SEGMENT_VIEWS), max_components).astype(np.int64)  # per feature
+    out[:] = (ids[inverse] * 64 + rank * pieces[inverse] // n[inverse])
+    return out
 
 
 def _moments(z: np.ndarray, min_std: np.ndarray):
@@ -197,14 +231,22 @@ def _moments(z: np.ndarray, min_std: np.ndarray):
     return np.ones(1), m[None], S[None]
 
 
-def _em(z: np.ndarray, feature: np.ndarray, k: int, min_std: np.ndarray, seed: int):
+def _segment_moments(z: np.ndarray, segment: np.ndarray, min_std: np.ndarray):
+    """One component per segment (ids sorted): its `_moments`, weighted by its share of the points."""
+    cuts = np.flatnonzero(np.r_[True, segment[1:] != segment[:-1], True])
+    parts = [_moments(z[a:b], min_std) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    w = np.diff(cuts) / len(z)
+    return w, np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts])
+
+
+def _em(z: np.ndarray, segment: np.ndarray, k: int, min_std: np.ndarray, seed: int):
     wp = working_point(z[:, 0])
     y = z.copy()
     y[:, 0] = np.mod(z[:, 0] - wp, TWO_PI)
     y /= min_std
-    ids, inverse = np.unique(feature, return_inverse=True)
+    ids, inverse = np.unique(segment, return_inverse=True)
     init = None
-    if len(ids) == k:  # one component per physical feature, started at its mean
+    if len(ids) == k:  # one component per segment, started at its mean
         init = np.zeros((k, 3))
         np.add.at(init, inverse, y)
         init /= np.bincount(inverse, minlength=k)[:, None]
@@ -229,6 +271,7 @@ def calibrate(expected: np.ndarray, hits: np.ndarray, false: np.ndarray, n_views
     lam_bar = false.sum() / max(n_views, 1) * type_keypoints / max(type_keypoints.sum(), 1)
     p = np.clip((hits + shrinkage * p_bar) / (expected + shrinkage), 0.0, 1.0)
     lam = (false + shrinkage * lam_bar) / (n_views + shrinkage)
-    info = {"global_detection_probability": float(p_bar), "false_matches_per_view": float(false.sum() / max(n_views, 1)),
+    info = {"global_detection_probability": float(p_bar),
+            "false_matches_per_view": float(false.sum() / max(n_views, 1)),
             "correct_matches_per_view": float(hits.sum() / max(n_views, 1)), "views": int(n_views)}
     return p, lam, info

@@ -73,7 +73,8 @@ def variant_conditions(cfg, obj: int, variant: int) -> Conditions:
     backdrop = None
     if t.backdrop:
         defocus = _uniform(rng, t.backdrop_blur_px)
-        backdrop = cv2.GaussianBlur(texture("backdrop.png"), (0, 0), defocus) if defocus > 0 else texture("backdrop.png")
+        backdrop = texture("backdrop.png")
+        backdrop = cv2.GaussianBlur(backdrop, (0, 0), defocus) if defocus > 0 else backdrop
     return Conditions(light=light, blur_px=blur, noise_std=noise, backdrop=backdrop, card=card)
 
 
