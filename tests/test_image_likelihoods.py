@@ -48,7 +48,7 @@ def fitted(per_type):
     """ρ per type, fitted from 36 training views at 0.4 m; types of `per_type` physical features each."""
     feats = make_features()
     rows = []
-    for k, az in enumerate(np.deg2rad(np.arange(0, 360, 10.0))):
+    for az in np.deg2rad(np.arange(0, 360, 10.0)):
         idx, u, v, s = observe(feats, relative_pose(az, 0.4))
         rows.append(np.column_stack([np.full(len(idx), az), idx, CAM.bearing(u, v), s]))
     t = np.concatenate(rows)

@@ -10,11 +10,12 @@ pitched camera, `render.PinholeCamera.bearing`). For the object at the camera-fr
     a = log(r · s / f)      its log size at unit distance (scale ∝ 1/distance; f the focal length, px)
 
 which, for one physical feature, depend on the azimuth only. From the training views (r = r₀, β = 0: α is the
-view's azimuth, ℓ = r₀ tan b, a = log(r₀ s / f_train)) scikit-learn EM fits, per feature type t and class c,
-a density g_tc over z = (α, ℓ, a) (one component per run of at most 4 views of a physical feature, up to
-``max_components``; the spreads floored by ``min_std``, the azimuth floor being the view step / √12 of a
-feature seen between views); ρ_tc = N_tc · (2π/V) · g_tc is then the expected number of type-t keypoints per view at azimuth α per
-unit (ℓ, a) (N_tc training keypoints, V views). The measurement model of one match at y = (u, log s) is
+view's azimuth, ℓ = r₀ tan b, a = log(r₀ s / f_train)) a mixture g_tc over z = (α, ℓ, a) is fitted per
+feature type t and class c (`fit_densities`: one component per run of at most 4 views of a physical
+feature, up to ``max_components``, by scikit-learn EM where a type has several physical features; the
+spreads floored by ``min_std``, the azimuth floor being the view step / √12 of a feature seen between
+views); ρ_tc = N_tc · (2π/V) · g_tc is then the expected number of type-t keypoints per view at azimuth α
+per unit (ℓ, a) (N_tc training keypoints, V views). The measurement model of one match at y = (u, log s) is
 
     p(y, t | q', c) = λ_t κ + p_t ρ_tc(z(q'; y)) |∂ℓ/∂u|
 
