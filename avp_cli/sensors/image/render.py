@@ -202,7 +202,8 @@ def _cylinder_entry(o: np.ndarray, d: np.ndarray, radius: float, z0: float, z1: 
 
 
 def intersect(tin: Tin, origin: np.ndarray, dirs: np.ndarray, card: Card | None = None):
-    """Nearest hits of rays (object frame) → (t (...), surface id (...) in {0, BODY, LID_SIDE, LID_TOP, CARD})."""
+    """Nearest hits of rays (object frame) → (t (...), surface id (...) in {0, BODY, LID_SIDE, LID_TOP, CARD},
+    the card's (across, height) coordinates (..., 2) or None)."""
     cands = [
         _cylinder_entry(origin, dirs, tin.radius, 0.0, tin.body_height),
         _cylinder_entry(origin, dirs, tin.lid_radius, tin.body_height, tin.top),
@@ -211,13 +212,16 @@ def intersect(tin: Tin, origin: np.ndarray, dirs: np.ndarray, card: Card | None 
         t_top = (tin.top - origin[2]) / dirs[..., 2]
         px, py = origin[0] + t_top * dirs[..., 0], origin[1] + t_top * dirs[..., 1]
     cands.append(np.where((t_top > 0) & (px * px + py * py <= tin.lid_radius**2), t_top, np.inf))
+    card_st = None
     if card is not None:
-        cands.append(_card_hit(card, origin, dirs)[0])
+        t_card, cs, cz = _card_hit(card, origin, dirs)
+        cands.append(t_card)
+        card_st = np.stack([cs, cz], -1)
     t_all = np.stack(cands)
     best = np.argmin(t_all, axis=0)
     t = np.take_along_axis(t_all, best[None], 0)[0]
     surface = np.where(np.isfinite(t), best + 1, 0)
-    return t, surface
+    return t, surface, card_st
 
 
 def surface_points(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, uv: np.ndarray,
@@ -226,7 +230,7 @@ def surface_points(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, uv: np
     the tin at `rel_pose`; NaN where the ray misses the tin or meets the card first."""
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
     origin, dirs = _to_object(rel_pose, camera, camera.rays(uv[:, 0], uv[:, 1]))
-    t, surface = intersect(tin, origin, dirs, card)
+    t, surface, _ = intersect(tin, origin, dirs, card)
     p = origin + t[:, None] * dirs
     p[(surface == 0) | (surface == CARD)] = np.nan
     return p
@@ -268,14 +272,28 @@ def scene_box(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, card: Card 
 
 
 def _label_level(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray) -> np.ndarray:
-    """The label pre-scaled to about one texel per pixel at the tin's distance (never enlarged)."""
+    """The label pre-scaled to about one texel per pixel at the tin's distance (never enlarged; scales rounded
+    to quarter octaves and cached)."""
     dist = max(float(np.hypot(rel_pose[0], rel_pose[1])), 1e-6)
     pixels_around = 2.0 * np.pi * tin.radius * camera.focal_px / dist
-    scale = min(1.0, pixels_around / tin.label.shape[1])
-    if scale > 0.8:
+    octaves = np.log2(tin.label.shape[1] / pixels_around)
+    if octaves < 0.33:
         return tin.label
-    size = (max(2, round(tin.label.shape[1] * scale)), max(2, round(tin.label.shape[0] * scale)))
-    return cv2.resize(tin.label, size, interpolation=cv2.INTER_AREA)
+    return _scaled(tin.label, round(4 * octaves) / 4)
+
+
+_MIPS: dict[tuple[int, float], np.ndarray] = {}
+
+
+def _scaled(label: np.ndarray, octaves: float) -> np.ndarray:
+    key = (id(label), octaves)
+    if key not in _MIPS:
+        if len(_MIPS) > 64:
+            _MIPS.clear()
+        k = 2.0**-octaves
+        size = (max(2, round(label.shape[1] * k)), max(2, round(label.shape[0] * k)))
+        _MIPS[key] = cv2.resize(label, size, interpolation=cv2.INTER_AREA)
+    return _MIPS[key]
 
 
 def render(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Conditions,
@@ -287,15 +305,16 @@ def render(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Co
         u0, u1, v0, v1 = box
         uu, vv = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))
         origin, dirs = _to_object(rel_pose, camera, camera.rays(uu, vv))
-        t, surface = intersect(tin, origin, dirs, conditions.card)
+        t, surface, card_st = intersect(tin, origin, dirs, conditions.card)
         hit = surface > 0
         if hit.any():
             patch = img[v0:v1, u0:u1]
-            patch[hit] = _shade(tin, camera, rel_pose, conditions, origin, dirs[hit], t[hit], surface[hit])
+            patch[hit] = _shade(tin, camera, rel_pose, conditions, origin, dirs[hit], t[hit], surface[hit],
+                                None if card_st is None else card_st[hit])
     sigma = float(np.hypot(OPTICS_BLUR_PX, conditions.blur_px))
     img = cv2.GaussianBlur(img, (0, 0), sigma)
     if conditions.noise_std > 0:
-        img = img + rng.normal(0.0, conditions.noise_std / 255.0, img.shape).astype(np.float32)
+        img += np.float32(conditions.noise_std / 255.0) * rng.standard_normal(img.shape, dtype=np.float32)
     return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
 
 
@@ -322,9 +341,9 @@ def _sample(tex: np.ndarray, col: np.ndarray, row: np.ndarray, border: int) -> n
 
 
 def _shade(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Conditions, origin: np.ndarray,
-           dirs: np.ndarray, t: np.ndarray, surface: np.ndarray) -> np.ndarray:
-    """Grey values (n,) of the n hit rays (dirs (n, 3), t (n,), surface (n,) > 0): albedo × (ambient +
-    diffuse · max(0, n·l)); the card is lit from either side."""
+           dirs: np.ndarray, t: np.ndarray, surface: np.ndarray, card_st: np.ndarray | None) -> np.ndarray:
+    """Grey values (n,) of the n hit rays (dirs (n, 3), t (n,), surface (n,) > 0, card coordinates (n, 2)):
+    albedo × (ambient + diffuse · max(0, n·l)); the card is lit from either side."""
     th = rel_pose[2]
     c, s = np.cos(th), np.sin(th)
     lc = conditions.light.direction()
@@ -339,8 +358,8 @@ def _shade(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Co
     if body.any():
         col, row = tin.label_coordinates(p[body])
         label = _label_level(tin, camera, rel_pose)
-        k = label.shape[1] / tin.label.shape[1]
-        col, row = (col + 0.5) * k - 0.5, (row + 0.5) * k - 0.5
+        kc, kr = label.shape[1] / tin.label.shape[1], label.shape[0] / tin.label.shape[0]
+        col, row = (col + 0.5) * kc - 0.5, (row + 0.5) * kr - 0.5
         on = (row >= -0.5) & (row <= label.shape[0] - 0.5)
         tex = _sample(label, col, np.clip(row, 0, label.shape[0] - 1), cv2.BORDER_WRAP)
         albedo[body] = np.where(on, 0.05 + 0.9 * tex, tin.body_grey)
@@ -352,7 +371,7 @@ def _shade(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Co
     lam = np.maximum(0.0, normal @ light)
     if card.any():
         cd = conditions.card
-        _, cs, cz = _card_hit(cd, origin, dirs[card])
+        cs, cz = card_st[card, 0], card_st[card, 1]
         tex = cd.texture
         col = (np.clip(cs, 0, 1) * (tex.shape[1] - 1)).astype(np.float32)
         row = ((1 - np.clip(cz / cd.height, 0, 1)) * (tex.shape[0] - 1)).astype(np.float32)

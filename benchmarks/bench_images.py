@@ -1,0 +1,136 @@
+"""Benchmark of the image experiment: training, the detection grid, lookups, and what one belief learns.
+
+    python benchmarks/bench_images.py [CONFIG] [--retrain] [--figures DIR] [--trials N]
+
+Prints: database + likelihood time and counts (keypoints, suppressed share, physical features, types),
+the detection grid's build time (built once, then cached under data/detections/), the lookup time per
+observation and the likelihood construction time per view, matches per view (correct / false), and for N
+random trials the translational and angular error of the Gaussian-mixture belief after k random ring views
+(all of each view's matches multiplied in, reduced after each) beside the constant guess (the prior mean).
+Writes data/likelihoods/NAME.npz (the training's default output) and the grid cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from avp_cli.belief import Belief  # noqa: E402
+from avp_cli.sensors.image.grid import grid_path, load_or_build_grid  # noqa: E402
+from avp_cli.sensors.image.sensor import ImageSensor  # noqa: E402
+from avp_cli.sensors.image.settings import load_image_config  # noqa: E402
+from avp_cli.sensors.image.train import ImageModel, default_path, summary, train_image_model  # noqa: E402
+
+
+def draw_trial(cfg, sensor, rng):
+    obj = int(rng.integers(len(cfg.objects)))
+    region = cfg.trials.true_pose_region
+    state = np.array([rng.uniform(*region["x"]), rng.uniform(*region["y"]), rng.uniform(0, 2 * np.pi)])
+    return obj, state, sensor.draw_variant(rng)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("config", nargs="?", default=str(ROOT / "configs" / "jam_tin.yaml"))
+    ap.add_argument("--retrain", action="store_true", help="train even if the likelihood file is up to date")
+    ap.add_argument("--figures", metavar="DIR", help="also write Figures 6 and 7 into DIR")
+    ap.add_argument("--trials", type=int, default=100, help="random trials of the belief evaluation")
+    args = ap.parse_args()
+    cfg = load_image_config(args.config)
+    path = default_path(cfg)
+
+    model = None
+    if path.is_file() and not args.retrain:
+        model = ImageModel.load(path)
+        if model.metadata.get("config_hash") != cfg.likelihood_hash():
+            model = None
+    if model is None:
+        t0 = time.perf_counter()
+        model = train_image_model(cfg, progress=True)
+        model.save(path)
+        print(f"database + likelihoods: {time.perf_counter() - t0:.1f} s with {cfg.workers} workers (target ≤ 60 s)")
+    else:
+        print(f"database + likelihoods: up to date in {path} (measured then: "
+              f"{model.likelihoods.metadata['timings_s']['total']:.1f} s; --retrain to measure again)")
+    print(summary(model))
+
+    cached = grid_path(cfg).is_file()
+    t0 = time.perf_counter()
+    grid = load_or_build_grid(cfg, model, progress=True)
+    took = time.perf_counter() - t0
+    m = grid.metadata
+    print(f"detection grid: {m['cells']} cells, {m['detections_per_cell']:.1f} detections "
+          f"({m['correct_per_cell']:.1f} correct) per cell; built in {m['build_s']:.1f} s with {m['workers']} "
+          f"workers (target ≤ 300 s){'; loaded from the cache in %.2f s' % took if cached else ''}")
+
+    sensor = ImageSensor(cfg, model, grid)
+    rng = np.random.default_rng([cfg.seed, 99])
+    draws = [draw_trial(cfg, sensor, rng) for _ in range(2000)]
+    vps = sensor.viewpoints
+    t0 = time.perf_counter()
+    obs = [sensor.observe(o, s, vps[k % len(vps)], g) for k, (o, s, g) in enumerate(draws)]
+    lookup_us = (time.perf_counter() - t0) / len(draws) * 1e6
+    t0 = time.perf_counter()
+    for k, ob in enumerate(obs[:300]):
+        sensor.likelihoods(ob, vps[k % len(vps)])
+    lik_ms = (time.perf_counter() - t0) / 300 * 1e3
+    n = np.array([len(o) for o in obs])
+    good = np.array([o.correct.sum() for o in obs])
+    print(f"lookup: {lookup_us:.1f} µs per observation; likelihoods of one view's matches: {lik_ms:.2f} ms; "
+          f"matches per view {n.mean():.1f} ({good.mean():.1f} correct, {(n - good).mean():.1f} false)")
+
+    evaluate(cfg, sensor, args.trials)
+    if args.figures:
+        from avp_cli.sensors.image.figures import figure6, figure7
+
+        out = Path(args.figures)
+        print(f"wrote {figure6(cfg, model, out / 'figure6.png')} and {figure7(model, out / 'figure7.png')}")
+    return 0
+
+
+def evaluate(cfg, sensor, trials: int) -> None:
+    """Errors of the belief after k random distinct ring views, beside the constant guess (prior mean)."""
+    f = cfg.filter
+    prior = cfg.prior_mixture()
+    guess = cfg._in_radians(cfg.prior.mean)
+    rows = {k: [] for k in (1, 3, 5)}
+    step_ms = []
+    for trial in range(trials):
+        rng = np.random.default_rng([cfg.seed, trial])
+        obj, state, variant = draw_trial(cfg, sensor, rng)
+        order = rng.permutation(len(sensor.viewpoints))
+        belief = Belief.uniform(prior, cfg.object_names)
+        for k in range(1, max(rows) + 1):
+            pose = sensor.viewpoints[order[k - 1]]
+            t0 = time.perf_counter()
+            for row in sensor.likelihoods(sensor.observe(obj, state, pose, variant), pose):
+                belief, _ = belief.update(row)
+                belief = belief.reduced(f.max_components, f.prune_below, f.merge_distance)
+            step_ms.append((time.perf_counter() - t0) * 1e3)
+            if k in rows:
+                c, est = belief.pose_estimate()
+                ang = abs((est[2] - state[2] + np.pi) % (2 * np.pi) - np.pi)
+                rows[k].append((np.hypot(*(est[:2] - state[:2])), np.rad2deg(ang), c == obj))
+        rows.setdefault("guess", []).append((np.hypot(*(guess[:2] - state[:2])),
+                                             np.rad2deg(abs((guess[2] - state[2] + np.pi) % (2 * np.pi) - np.pi)),
+                                             False))
+    print(f"belief after k random views, {trials} trials (update of one view: median {np.median(step_ms):.1f} ms):")
+    print(f"{'views':>8} {'transl. mean m':>15} {'median m':>9} {'angle median °':>15} {'p90 °':>7} "
+          f"{'flipped':>8} {'class ok':>9}")
+    for k, r in rows.items():
+        a = np.array(r, dtype=float)
+        label = "constant" if k == "guess" else str(k)
+        cls = "" if k == "guess" else f"{a[:, 2].mean():>9.1%}"
+        print(f"{label:>8} {a[:, 0].mean():>15.3f} {np.median(a[:, 0]):>9.3f} {np.median(a[:, 1]):>15.1f} "
+              f"{np.percentile(a[:, 1], 90):>7.1f} {np.mean(a[:, 1] > 90):>8.1%} {cls}")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

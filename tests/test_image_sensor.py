@@ -1,0 +1,88 @@
+"""The running sensor: type-level ratio test, grid lookup and the warp to the exact pose, the grid itself."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from image_helpers import tiny_dict, write_config
+
+from avp_cli.frames import camera_to_world
+from avp_cli.sensors.image import grid as gridm
+from avp_cli.sensors.image.detect import TypeMatcher
+from avp_cli.sensors.image.render import relative_pose
+from avp_cli.sensors.image.sensor import ImageSensor
+
+
+def test_the_ratio_test_compares_the_nearest_type_with_the_nearest_other_type():
+    rng = np.random.default_rng(0)
+    centres = rng.uniform(0, 100, (3, 128))
+    db = np.vstack([centres[0], centres[0] + 2.0, centres[1], centres[2]])  # type 0 twice (two views)
+    matcher = TypeMatcher(db, np.array([0, 0, 1, 2]), ratio=0.8, seed=0)
+    queries = np.vstack([centres[0] + 1.0, (centres[0] + centres[1]) / 2, centres[2] + 0.5])
+    q, idx = matcher.match(queries)
+    # query 0: its two nearest are both type 0 — unambiguous as a type; query 1: halfway between two types
+    assert q.tolist() == [0, 2] and matcher.types[idx].tolist() == [0, 2]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return write_config(tmp_path_factory.mktemp("tiny_sensor"), tiny_dict(views=12))
+
+
+def hand_grid(cfg):
+    """One detection per cell, 10 px right of the image centre, size 8 px, type = cell index."""
+    az, dist, objs = gridm.grid_axes(cfg)
+    n = len(objs) * cfg.detection.variants * len(az) * len(dist)
+    cu, cv = (cfg.camera.test.width - 1) / 2, (cfg.camera.test.height - 1) / 2
+    return gridm.DetectionGrid(az, dist, objs, np.arange(n + 1), np.arange(n, dtype=np.int32),
+                               np.full(n, cu + 10.0, np.float32), np.full(n, cv, np.float32),
+                               np.full(n, 8.0, np.float32), np.ones(n, bool))
+
+
+def test_a_lookup_takes_the_nearest_cell_and_moves_its_detections_to_the_exact_pose(tiny):
+    grid = hand_grid(tiny)
+    sensor = ImageSensor(tiny, None, grid)
+    camera_pose = np.array([0.6, 0.0, np.pi])
+    azimuth = np.deg2rad(15 + 30 * 3 + 4)  # 4° from grid azimuth 3
+    rel = relative_pose(azimuth, 0.55, 0.1)
+    obs = sensor.observe(1, camera_to_world(rel, camera_pose), camera_pose, 0)
+    j = 1  # 0.55 m is nearer to 0.6 than to 0.5 in log distance
+    assert obs.type.tolist() == [grid.cell_index(1, 0, 3, j)]
+    cam = sensor.camera
+    b_grid = cam.bearing(cam.centre[0] + 10.0, cam.centre[1])
+    want_b = 0.1 + np.arctan(0.6 * np.tan(b_grid) / 0.55)
+    # the reported pixel lies on the ray of that bearing (found here by bisection, not the closed form)
+    lo, hi = 0.0, cam.width - 1.0
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if cam.bearing(mid, obs.v[0]) < want_b else (mid, hi)
+    assert np.isclose(obs.u[0], lo, atol=1e-6) and np.isclose(obs.v[0], cam.centre[1])
+    assert np.isclose(obs.size[0], 8.0 * 0.6 / 0.55)
+
+
+def test_objects_out_of_view_give_no_detections(tiny):
+    sensor = ImageSensor(tiny, None, hand_grid(tiny))
+    camera_pose = np.array([0.0, 0.0, 0.0])
+    behind = camera_to_world(relative_pose(0.0, 0.5, np.pi), camera_pose)
+    far_left = camera_to_world(relative_pose(0.0, 0.5, np.deg2rad(60.0)), camera_pose)
+    assert len(sensor.observe(0, behind, camera_pose, 0)) == 0
+    assert len(sensor.observe(0, far_left, camera_pose, 0)) == 0
+
+
+@pytest.mark.slow
+def test_the_grid_is_real_detections_and_does_not_depend_on_the_workers(tiny, tmp_path):
+    from avp_cli.sensors.image.train import train_image_model
+
+    model = train_image_model(tiny)
+    one = gridm.build_grid(tiny, model)
+    d = tiny_dict(views=12)
+    d["workers"] = 2
+    two = gridm.build_grid(write_config(tmp_path, d), model)
+    for name in gridm.ARRAYS:
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    assert one.offsets[-1] > 0 and one.correct.any() and (~one.correct).any()
+    sensor = ImageSensor(tiny, model, one)
+    pose = sensor.viewpoints[0]
+    obs = sensor.observe(0, np.array([0.0, 0.0, 1.0]), pose, 0)
+    liks = sensor.likelihoods(obs, pose)
+    assert len(liks) == len(obs) and all(len(row) == 2 for row in liks)
