@@ -66,9 +66,10 @@ def main() -> int:
     grid = load_or_build_grid(cfg, model, progress=True)
     took = time.perf_counter() - t0
     m = grid.metadata
+    note = f"; loaded from the cache in {took:.2f} s" if cached else ""
     print(f"detection grid: {m['cells']} cells, {m['detections_per_cell']:.1f} detections "
           f"({m['correct_per_cell']:.1f} correct) per cell; built in {m['build_s']:.1f} s with {m['workers']} "
-          f"workers (target ≤ 300 s){'; loaded from the cache in %.2f s' % took if cached else ''}")
+          f"workers (target ≤ 300 s){note}")
 
     sensor = ImageSensor(cfg, model, grid)
     rng = np.random.default_rng([cfg.seed, 99])
