@@ -29,6 +29,15 @@ from avp_cli.sensors.image.settings import load_image_config  # noqa: E402
 from avp_cli.sensors.image.train import ImageModel, default_path, summary, train_image_model  # noqa: E402
 
 
+def cpu_seconds() -> float:
+    """User + system CPU time of this process and its finished children (s): what a run costs whatever the
+    machine's load."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def draw_trial(cfg, sensor, rng):
     obj = int(rng.integers(len(cfg.objects)))
     region = cfg.trials.true_pose_region
@@ -52,21 +61,22 @@ def main() -> int:
         if model.metadata.get("config_hash") != cfg.likelihood_hash():
             model = None
     if model is None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_seconds()
         model = train_image_model(cfg, progress=True)
         model.save(path)
-        print(f"database + likelihoods: {time.perf_counter() - t0:.1f} s with {cfg.workers} workers (target ≤ 60 s)")
+        print(f"database + likelihoods: {time.perf_counter() - t0:.1f} s with {cfg.workers} workers, "
+              f"{cpu_seconds() - c0:.1f} CPU s (target ≤ 60 s)")
     else:
         print(f"database + likelihoods: up to date in {path} (measured then: "
               f"{model.likelihoods.metadata['timings_s']['total']:.1f} s; --retrain to measure again)")
     print(summary(model))
 
     cached = grid_path(cfg).is_file()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds()
     grid = load_or_build_grid(cfg, model, progress=True)
     took = time.perf_counter() - t0
     m = grid.metadata
-    note = f"; loaded from the cache in {took:.2f} s" if cached else ""
+    note = f"; loaded from the cache in {took:.2f} s" if cached else f", {cpu_seconds() - c0:.0f} CPU s"
     print(f"detection grid: {m['cells']} cells, {m['detections_per_cell']:.1f} detections "
           f"({m['correct_per_cell']:.1f} correct) per cell; built in {m['build_s']:.1f} s with {m['workers']} "
           f"workers (target ≤ 300 s){note}")

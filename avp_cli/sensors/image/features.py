@@ -106,7 +106,9 @@ def match_turntable(kp_a: Keypoints, kp_b: Keypoints, ratio: float, ransac_px: f
                     seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Correspondences (ia, ib) between two photographs of a turntable: mutual nearest neighbours (exact L2)
     passing the ratio test both ways, sizes within `SCALE_RATIO`, then the inliers of a RANSAC fundamental
-    matrix (`ransac_px` pixels; OpenCV's RNG seeded with `seed`). Fewer than 8 candidates cannot be checked
+    matrix (`ransac_px` pixels; OpenCV's RNG seeded with `seed`) that also move like their 6 nearest
+    neighbours (within `ransac_px` or 20 % of their median displacement: a surface moves smoothly, and a
+    match sliding along its epipolar line does not). Fewer than 8 candidates cannot be checked
     and give no correspondences. Keypoints whose appearance does not move with the object — on the
     silhouette, or on patterns symmetric about the turntable's axis such as a lid's rings — pass the check
     too (nothing in two photographs tells them apart); they become physical features that carry little."""
@@ -131,8 +133,23 @@ def match_turntable(kp_a: Keypoints, kp_b: Keypoints, ratio: float, ransac_px: f
     if mask is None:
         return np.zeros(0, int), np.zeros(0, int)
     inl = mask.ravel().astype(bool)
-    order = np.argsort(ia[inl], kind="stable")
-    return ia[inl][order], ib[inl][order]
+    ia, ib = ia[inl], ib[inl]
+    keep = _moves_with_neighbours(kp_a.xy[ia], kp_b.xy[ib], ransac_px)
+    order = np.argsort(ia[keep], kind="stable")
+    return ia[keep][order], ib[keep][order]
+
+
+def _moves_with_neighbours(xa: np.ndarray, xb: np.ndarray, tolerance_px: float, k: int = 6) -> np.ndarray:
+    """(n,) bool: the match's displacement xb − xa is within `tolerance_px` (or 20 %) of the median
+    displacement of its k nearest other matches in the first image (a surface moves smoothly)."""
+    n = len(xa)
+    if n <= k:
+        return np.ones(n, dtype=bool)
+    disp = xb - xa
+    _, nn = cKDTree(xa).query(xa, k + 1)
+    med = np.median(disp[nn[:, 1:]], axis=1)
+    dev = np.linalg.norm(disp - med, axis=1)
+    return dev <= np.maximum(tolerance_px, 0.2 * np.linalg.norm(med, axis=1))
 
 
 def chain_features(offsets: np.ndarray, edges: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
