@@ -112,13 +112,14 @@ def evaluate(cfg, sensor, trials: int) -> None:
     prior = cfg.prior_mixture()
     guess = cfg._in_radians(cfg.prior.mean)
     rows = {k: [] for k in (1, 3, 5)}
+    n_views = max(rows)
     step_ms = []
     for trial in range(trials):
         rng = np.random.default_rng([cfg.seed, trial])
         obj, state, variant = draw_trial(cfg, sensor, rng)
         order = rng.permutation(len(sensor.viewpoints))
         belief = Belief.uniform(prior, cfg.object_names)
-        for k in range(1, max(rows) + 1):
+        for k in range(1, n_views + 1):
             pose = sensor.viewpoints[order[k - 1]]
             t0 = time.perf_counter()
             for row in sensor.likelihoods(sensor.observe(obj, state, pose, variant), pose):
