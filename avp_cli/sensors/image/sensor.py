@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from avp_cli.sensors.image import scenes
 from avp_cli.sensors.image.grid import DetectionGrid
 from avp_cli.sensors.image.train import ImageModel
