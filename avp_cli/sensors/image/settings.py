@@ -266,8 +266,10 @@ class ImageConfig(_Model):
 
     def likelihood_hash(self) -> str:
         """sha256 hex of what the feature database and likelihoods depend on (seed, camera, objects and the
-        contents of their label or photo files, training, features, likelihood, test conditions)."""
-        return self._hash(("seed", "camera", "objects", "training", "features", "likelihood", "test"))
+        contents of their label or photo files, training, features, likelihood, test conditions, and the
+        detection grid's distances, whose range the calibration views span)."""
+        return self._hash(("seed", "camera", "objects", "training", "features", "likelihood", "test"),
+                          {"calibration_distances": self.detection.distances_m})
 
     def grid_hash(self) -> str:
         """sha256 hex of what the detection grid depends on: the database's settings and the grid's."""
