@@ -2,8 +2,9 @@
 
 Matching (FLANN kd-trees, OpenCV's RNG seeded so that the index and the result are reproducible): a query
 keypoint is a detection of feature type t when its nearest database keypoint has type t and is nearer than
-``match_ratio`` × the nearest database keypoint of another type among its `NEIGHBOURS` nearest (Lowe's ratio
-test at the level of types: two database keypoints of one physical feature or one type do not compete).
+``match_ratio`` × the nearest database keypoint of another type among its `NEIGHBOURS` nearest, or than
+``match_ratio`` × the farthest of them when all have type t (Lowe's ratio test at the level of types: two
+database keypoints of one physical feature or one type do not compete).
 A detection is *correct* when the matched type has a physical feature of the viewed object within
 `TRUE_MATCH_M` of the keypoint's back-projected surface point (the renderer knows it); every other detection —
 on the backdrop, on the occluding card, or a wrong type — is clutter.
