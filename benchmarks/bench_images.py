@@ -26,16 +26,13 @@ from avp_cli.belief import Belief  # noqa: E402
 from avp_cli.sensors.image.grid import grid_path, load_or_build_grid  # noqa: E402
 from avp_cli.sensors.image.sensor import ImageSensor  # noqa: E402
 from avp_cli.sensors.image.settings import load_image_config  # noqa: E402
-from avp_cli.sensors.image.train import ImageModel, default_path, summary, train_image_model  # noqa: E402
-
-
-def cpu_seconds() -> float:
-    """User + system CPU time of this process and its finished children (s): what a run costs whatever the
-    machine's load."""
-    import resource
-
-    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+from avp_cli.sensors.image.train import (  # noqa: E402
+    ImageModel,
+    cpu_seconds,
+    default_path,
+    summary,
+    train_image_model,
+)
 
 
 def draw_trial(cfg, sensor, rng):

@@ -90,13 +90,21 @@ def calibration_items(cfg) -> list[tuple]:
     return items
 
 
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and its finished children (worker pools)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def train_image_model(cfg, progress: bool = False) -> ImageModel:
     """Database, likelihoods and calibration of `cfg` (module docstring). Deterministic for a config."""
     from threadpoolctl import threadpool_limits
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds()
     db = dbm.build_database(cfg, progress=progress)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), cpu_seconds()
     f_train = cfg.camera.training.focal_px
     z = canonical(db.azimuth, db.distance, db.bearing, db.size, f_train)
     n_views = np.array([o["views"] for o in db.counts["per_object"]])
@@ -106,7 +114,7 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
         lw, means, covs, counts, fit_info = fit_densities(
             z, db.object_index, db.keypoint_type, db.feature, db.n_types, n_views, min_std,
             cfg.likelihood.max_components, cfg.seed)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), cpu_seconds()
     T = db.n_types
     lik = TypeLikelihoods(lw, means, covs, np.zeros(T), np.zeros(T), counts, 1.0)
     items = calibration_items(cfg)
@@ -132,10 +140,11 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
         cal = {"views": 0, "note": "no rendered object: likelihood.detection_probability and clutter_per_view"}
         log_range = float(np.log(cfg.camera.test.width / 8.0))
     kappa = 1.0 / (cfg.camera.test.width * max(log_range, 1e-3))
-    t3 = time.perf_counter()
+    t3, c3 = time.perf_counter(), cpu_seconds()
     meta = {"config_hash": cfg.likelihood_hash(), "fit": fit_info, "calibration": cal,
             "log_size_range": log_range, "min_std": min_std.tolist(),
             "timings_s": {"database": t1 - t0, "densities": t2 - t1, "calibration": t3 - t2, "total": t3 - t0},
+            "cpu_s": {"database": c1 - c0, "densities": c2 - c1, "calibration": c3 - c2, "total": c3 - c0},
             "detection_probability": {"median": float(np.median(p)), "mean": float(np.mean(p))},
             "clutter_per_view": float(lam.sum())}
     lik = TypeLikelihoods(lw, means, covs, p, lam, counts, kappa, meta)
@@ -152,5 +161,6 @@ def summary(model: ImageModel) -> str:
              f"{cal.get('correct_matches_per_view', float('nan')):.1f} correct and "
              f"{cal.get('false_matches_per_view', float('nan')):.1f} false matches per view, detection "
              f"probability {cal.get('global_detection_probability', float('nan')):.3f} per training keypoint",
-             "times: " + ", ".join(f"{k} {v:.1f} s" for k, v in m["timings_s"].items())]
+             "times: " + ", ".join(f"{k} {v:.1f} s" for k, v in m["timings_s"].items()),
+             "CPU: " + ", ".join(f"{k} {v:.1f} s" for k, v in m.get("cpu_s", {}).items())]
     return "\n".join(lines)
