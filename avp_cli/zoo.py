@@ -243,5 +243,44 @@ def table(
             t.to_csv(csv, index=False)
 
 
+@app.command()
+def diagnose(
+    configs: Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)],
+    zoo_csv: Annotated[Path | None, typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the "
+                                                 "paper planner's views ratio.")] = None,  # fmt: skip
+    figure: Annotated[Path | None, typer.Option(help="Write the diagnosis figure (PNG) here.")] = None,
+    steps: Annotated[int, typer.Option(help="Replayed steps of paper-planned trials per config.")] = 200,
+    threshold: Annotated[float, typer.Option(help="Stop threshold (°) of the ratio shown.")] = 17.5,
+) -> None:
+    """Why the paper's planner gains or not (`avp_cli.diagnosis`): a markdown table, optionally a figure."""
+    from avp_cli import diagnosis
+    from avp_cli.config import load_config
+    from avp_cli.likelihood import load_trained
+    from avp_cli.trials import TrialSetup
+
+    with reported_as_exit():
+        ratios = {}
+        if zoo_csv is not None:
+            t = pd.read_csv(zoo_csv)
+            sel = t[(t["planner"] == "merged_upper_bound") & ~t["negative_information"].astype(bool)
+                    & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]  # fmt: skip
+            ratios = dict(zip(sel["object"], sel["ratio"], strict=True))
+        found = []
+        print("| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
+              "same choice as expected entropy | paper × random |")
+        print("|---|---|---|---|---|---|---|---|")
+        for path in configs:
+            cfg = load_config(path)
+            d = diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
+            found.append(d)
+            mid = float(((d.probabilities >= 0.2) & (d.probabilities < 0.5)).mean())
+            ratio = f"{ratios[cfg.name]:.3f}" if cfg.name in ratios else "–"
+            print(f"| {cfg.name} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
+                  f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
+                  f"{ratio} |")  # fmt: skip
+        if figure is not None:
+            diagnosis.figure(found, ratios, figure)
+
+
 if __name__ == "__main__":
     app()

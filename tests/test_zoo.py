@@ -1,0 +1,102 @@
+"""The zoo: its configs, the variant configs and commands of `make zoo`, and the table's statistics."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+from typer.testing import CliRunner
+
+from avp_cli.config import load_config
+from avp_cli.errors import UserError
+from avp_cli.zoo import app, load_zoo, plan_commands, ratio_ci, zoo_table
+
+ROOT = Path(__file__).resolve().parents[1]
+ZOO = sorted((ROOT / "configs" / "zoo").glob("*.yaml"))
+
+
+def test_the_zoo_has_seven_valid_configs_and_the_papers_octagon():
+    cfgs = {p.stem: load_config(p) for p in ZOO}
+    assert len(cfgs) >= 7 and all(c.trials.count >= 300 for c in cfgs.values())
+    assert cfgs["octagon"].likelihood_hash() == load_config(ROOT / "configs" / "octagon.yaml").likelihood_hash()
+    assert len({c.likelihood_hash() for c in cfgs.values()}) == len(cfgs)  # each a different object or sensor
+    assert cfgs["narrow24"].camera.aperture_deg == 50 and cfgs["narrow24"].viewpoints.ring.count == 24
+    assert len(cfgs["pair_one_face"].objects) == 2
+
+
+def test_plan_writes_the_variants_and_the_commands(tmp_path):
+    lines = plan_commands([ROOT / "configs/zoo/square.yaml", ROOT / "configs/zoo/octagon.yaml"], tmp_path, 300,
+                          0.07, 2, avp="avp", lookahead=["zoo_octagon"], lookahead_trials=50)  # fmt: skip
+    base = load_config(ROOT / "configs/zoo/square.yaml")
+    for variant, neg, cost in [("base", False, 0.0), ("neg", True, 0.0), ("move", False, 0.07),
+                               ("neg_move", True, 0.07)]:  # fmt: skip
+        v = load_config(tmp_path / "configs" / f"zoo_square.{variant}.yaml")
+        assert v.name == f"zoo_square.{variant}"
+        assert (v.filter.negative_information, v.planner.movement_cost) == (neg, cost)
+        assert v.likelihood_hash() == base.likelihood_hash()  # one training serves every variant
+    runs = [shlex.split(line) for line in lines if "run-trials" in line]
+    assert len(runs) == 9 and runs[-1][runs[-1].index("--planner") + 1] == "lookahead_expected_entropy"
+    for args in runs:
+        assert args[args.index("--likelihoods") + 1].endswith(f"{load_config(args[2]).name.split('.')[0]}.npz")
+        strategies = {args[i + 1] for i, a in enumerate(args) if a == "--strategy"}
+        assert ("random" in strategies) == any(s in args[2] for s in (".base.yaml", ".neg.yaml"))
+    la = load_config(runs[-1][2])
+    assert la.name == "zoo_octagon.base" and la.planner.lookahead_candidates == 4
+    assert runs[-1][runs[-1].index("--trials") + 1] == "50"
+    with pytest.raises(UserError, match="movement-cost"):
+        plan_commands([ROOT / "configs/zoo/square.yaml"], tmp_path, 300, -1.0, 2)
+
+
+def test_ratio_interval_against_a_paired_bootstrap():
+    rng = np.random.default_rng(0)
+    random = rng.integers(3, 15, 400).astype(float)
+    method = np.maximum(1, np.round(0.8 * random + rng.normal(0, 1.5, 400)))
+    r, lo, hi = ratio_ci(method, random)
+    assert r == pytest.approx(method.mean() / random.mean())
+    boot = stats.bootstrap((method, random), lambda m, b: m.mean() / b.mean(), paired=True, n_resamples=4000,
+                           random_state=1, method="percentile").confidence_interval  # fmt: skip
+    assert lo == pytest.approx(boot.low, abs=0.01) and hi == pytest.approx(boot.high, abs=0.01)
+    assert ratio_ci(2 * random, random) == pytest.approx((2.0, 2.0, 2.0))
+
+
+def _rows(config, planner, strategy, views, theta_err, std_theta=10.0):
+    n = len(views)
+    return pd.DataFrame({
+        "config": config, "estimator": "gmm", "strategy": strategy, "planner": planner,
+        "stop_angular_std_deg": 17.5, "trial": np.arange(n), "views": views, "true_x": 0.3, "true_y": -0.4,
+        "true_theta_deg": 100.0, "est_x": 0.1, "est_y": -0.4, "est_theta_deg": 100.0 + np.asarray(theta_err),
+        "est_std_x": 0.2, "est_std_y": 0.2, "est_std_theta_deg": std_theta, "class_correct": True,
+        "translational_error_m": 0.2, "angular_error_deg": np.abs(theta_err), "path_length_m": 3.0,
+        "step_ms_median": 5.0,
+    })  # fmt: skip
+
+
+def test_zoo_table_pairs_every_variant_with_random_on_the_papers_filter(tmp_path):
+    base = pd.concat([_rows("zoo_x.base", "random", "random", [10, 8, 6, 12], [5, 150, 5, 5]),
+                      _rows("zoo_x.base", "merged_upper_bound", "planned", [8, 8, 5, 9], [5, 5, 25, 5])])
+    neg = pd.concat([_rows("zoo_x.neg", "random", "random", [9, 7, 6, 10], [5, 5, 5, 5]),
+                     _rows("zoo_x.neg", "expected_entropy", "planned", [5, 6, 4, 5], [1, 1, 1, 1])])
+    base.to_csv(tmp_path / "zoo_x.base.csv", index=False)
+    neg.to_csv(tmp_path / "zoo_x.neg.csv", index=False)
+    t = zoo_table(load_zoo([tmp_path / "zoo_x.base.csv", tmp_path / "zoo_x.neg.csv"]))
+    assert t["object"].unique().tolist() == ["zoo_x"] and len(t) == 4
+    row = t[(t["planner"] == "expected_entropy")].iloc[0]
+    assert bool(row["negative_information"]) and row["ratio"] == pytest.approx(20 / 36)
+    paper = t[t["planner"] == "merged_upper_bound"].iloc[0]
+    assert paper["ratio"] == pytest.approx(30 / 36)
+    assert paper["within_2sigma"] == pytest.approx(0.75)  # 25° off with a 10° std: outside 2σ
+    rnd = t[(t["planner"] == "random") & ~t["negative_information"]].iloc[0]
+    assert rnd["flipped"] == pytest.approx(0.25) and rnd["ratio"] == 1.0
+    assert rnd["guess_translational_m"] == pytest.approx(0.5) and rnd["guess_angular_deg"] == pytest.approx(80.0)
+    res = CliRunner().invoke(app, ["table", str(tmp_path / "zoo_x.base.csv"), str(tmp_path / "zoo_x.neg.csv")])
+    assert res.exit_code == 0 and "| zoo_x | 17.5 | negative | 0 | expected_entropy | 4 | 5.00 |" in res.stdout
+
+
+def test_a_missing_results_file_is_an_error_that_names_it(tmp_path):
+    res = CliRunner().invoke(app, ["table", str(tmp_path / "nope.csv")])
+    assert res.exit_code == 2
+    assert f"results file {tmp_path / 'nope.csv'} does not exist" in res.stderr
