@@ -1,6 +1,6 @@
 """`avp sweep`, `avp_cli.sweep` and `avp_cli.overrides`: --set parsing, bad --set (exact messages, exit 2,
-nothing written), the rows of each point equal to its own `avp run-trials`, likelihoods trained only for a changed training key,
-resume of the whole sweep, and the sweep's report."""
+nothing written), the rows of each point equal to its own `avp run-trials`, likelihoods trained only for a
+changed training key, resume of the whole sweep, and the sweep's report."""
 
 from __future__ import annotations
 
