@@ -34,7 +34,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from avp_cli.arrays import PRODUCT_SHIFTS, matmul, matvec, pair_evidence, shift_grid, symmetrize, wrap_point
+from avp_cli.arrays import matmul, matvec, pair_evidence, symmetrize, wrap_point
 from avp_cli.belief import Belief, FeatureLikelihood
 from avp_cli.mixture import GaussianMixture
 
@@ -51,11 +51,11 @@ def non_detection_moments(lw, m, c, floor, l_lw, l_m, l_c, periodic):
     Returns (log-weights (..., K), means, covariances) of the unnormalized posterior (pads stay −inf).
     """
     keep_mass = 1.0 - np.asarray(floor, dtype=float)[..., None]  # (..., 1)
-    # (..., K, L, S), (..., K, L, D, D), (..., K, L, D)
-    log_n, inv, d = pair_evidence(m[..., :, None, :], c[..., :, None, :, :], l_m[..., None, :, :],
+    # (..., K, L, S), (..., K, L, D, D), (..., K, L, D), (S, D)
+    log_n, inv, d, shifts = pair_evidence(m[..., :, None, :], c[..., :, None, :, :], l_m[..., None, :, :],
                                   l_c[..., None, :, :, :], periodic)
     gain = matmul(c[..., :, None, :, :], inv)  # (..., K, L, D, D)
-    delta = matvec(gain[..., None, :, :], d[..., None, :] + shift_grid(periodic, PRODUCT_SHIFTS))  # (..., K, L, S, D)
+    delta = matvec(gain[..., None, :, :], d[..., None, :] + shifts)  # (..., K, L, S, D)
     pcov = symmetrize(c[..., :, None, :, :] - matmul(gain, c[..., :, None, :, :]))  # (..., K, L, D, D)
     alpha = np.exp(l_lw[..., None, :, None] + log_n)  # (..., K, L, S): share of component k removed
     rho = keep_mass - alpha.sum((-1, -2))  # (..., K)

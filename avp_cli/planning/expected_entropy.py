@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, shift_grid, wrap_angle
+from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, wrap_angle
 from avp_cli.entropy import class_entropy, gaussian_entropy
 from avp_cli.planning.gmm_entropy import estimated_posteriors, padded, predicted_detection_probability
 
@@ -106,20 +106,19 @@ def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
     row i; each class truncated to its `cap` heaviest components, rescaled to the whole product's mass.
 
     Args: padded mixtures (A, C, M), (A, C, M, D), (A, C, M, D, D); a, f (A,) viewpoint and feature of each
-    row; pair_terms: the rows' (log-overlaps, inverses, differences) with the likelihood components when
+    row; pair_terms: the rows' (log-overlaps, inverses, differences, shifts) with the likelihood components when
     already known (as `predicted_detection_probability` returns them for the belief).
     Returns padded arrays (A, C, keep, …), keep = min(cap, M·L·S).
     """
     periodic = table.periodic
-    shifts = shift_grid(periodic, 1)
-    n_s = shifts.shape[0]
     l_lw = np.swapaxes(table.log_weights[:, a, f], 0, 1)  # (A, C, L)
     if pair_terms is None:
         l_m = np.swapaxes(table.means[:, a, f], 0, 1)
         l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
         pair_terms = pair_evidence(x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :],
                                     l_c[..., None, :, :, :], periodic)  # fmt: skip
-    log_n, inv, d = pair_terms  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D)
+    log_n, inv, d, shifts = pair_terms  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D), (S, D)
+    n_s = shifts.shape[0]
     n_l = l_lw.shape[-1]
     all_lw = (x_lw[..., :, None, None] + l_lw[..., None, :, None] + log_n).reshape(*x_lw.shape[:2], -1)
     keep = min(cap, all_lw.shape[-1])
@@ -246,9 +245,8 @@ class ExpectedEntropyCriterion:
 
         # G_∅: the belief × the fixed detected features (the paper's estimated posterior for them)
         root = estimated_posteriors(lw, m, c, table, fixed_detected, self.cap, pairs)
-        n_ls = table.log_weights.shape[-1] * shift_grid(table.periodic, 1).shape[0]  # components per product
         root_k = root[0].shape[-1]
-        k = max(root_k, min(self.cap, root_k * n_ls ** features.shape[1]))
+        k = max(root_k, self.cap) if features.shape[1] else root_k  # a product keeps ≤ cap components
         root = _padded_to(*root, k)
         reuse = not fixed_detected.any()  # then G_∅ is the belief and its pair terms apply in round 1
         n_t = 2**n
@@ -265,11 +263,10 @@ class ExpectedEntropyCriterion:
             if v.size == 0:
                 continue
             computed[v, t] = True
-            width = min(k, root_k * n_ls ** (r - 1))  # the parents' components, without padding
-            x = [s[v, parent][:, :, :width] for s in g]
+            x = [s[v, parent] for s in g]
             terms = None
             if r == 1 and reuse:
-                terms = tuple(np.swapaxes(p[:, v, f], 0, 1) for p in pairs)
+                terms = (*(np.swapaxes(p[:, v, f], 0, 1) for p in pairs[:3]), pairs[3])
                 x = [a[:, :, : lw.shape[-1]] for a in x]  # the belief's own components, as in the pair terms
             new = _padded_to(*times_gaussian_part(*x, table, v, f, self.cap, terms), k)
             for s, value in zip(g, new, strict=True):
