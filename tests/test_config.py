@@ -21,11 +21,22 @@ OCTAGON = ROOT / "configs" / "octagon.yaml"
 BASE = yaml.safe_load(OCTAGON.read_text())
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.name)
+IMAGE_CONFIGS = ("jam_tin.yaml",)  # the image experiment's schema (`avp_cli.sensors.image.settings`)
+
+
+@pytest.mark.parametrize("path", sorted(p for p in (ROOT / "configs").glob("*.yaml") if p.name not in IMAGE_CONFIGS),
+                         ids=lambda p: p.name)  # fmt: skip
 def test_every_shipped_config_loads(path):
     cfg = load_config(path)
     assert cfg.name == path.stem
     assert load_config(path).likelihood_hash() == cfg.likelihood_hash()
+
+
+@pytest.mark.parametrize("name", IMAGE_CONFIGS)
+def test_every_shipped_image_config_loads(name):
+    from avp_cli.sensors.image.settings import load_image_config
+
+    assert load_image_config(ROOT / "configs" / name).name == Path(name).stem
 
 
 def test_octagon_config_loads_with_the_papers_experiment():
