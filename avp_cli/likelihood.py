@@ -15,7 +15,6 @@ then `config_mismatch`: names, shape, floors, viewpoints).
 
 from __future__ import annotations
 
-import io
 import json
 import shlex
 import struct
@@ -30,6 +29,7 @@ import numpy as np
 from avp_cli.arrays import LOG_2PI, copies_per_side, inv_logdet, shift_grid, wrap_precision
 from avp_cli.errors import MAX_SHOWN, UserError, shown
 from avp_cli.mixture import GaussianMixture
+from avp_cli.npz import save_npz
 
 FORMAT_VERSION = 1
 #: Evaluate pointwise likelihoods in blocks bounding the (states × components) temporaries.
@@ -89,17 +89,7 @@ class LikelihoodTable:
             objects=list(self.objects),
             features=list(self.features),
         )
-        entries = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
-        entries["metadata"] = np.array(json.dumps(meta, sort_keys=True))
-        from avp_cli.outputs import atomic_output
-
-        with atomic_output(path) as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
-            for name, arr in entries.items():
-                buf = io.BytesIO()
-                np.lib.format.write_array(buf, arr, allow_pickle=False)
-                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                info.external_attr = 0o644 << 16
-                zf.writestr(info, buf.getvalue())
+        save_npz(path, {name: getattr(self, name) for name in _ARRAYS}, meta)
 
     @classmethod
     def load(cls, path: str | Path) -> LikelihoodTable:

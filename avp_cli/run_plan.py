@@ -50,17 +50,22 @@ def max_workers() -> int:
 # ------------------------------------------------------------------------------------------ hashes, config
 
 
-def run_hash(cfg: Config, likelihood_sha256: str) -> str:
-    """sha256 hex of the resolved config without `ROW_SELECTING_KEYS`, plus the likelihood file's sha256.
-
-    Two runs with the same hash produce the same row for the same (trial, method, threshold)."""
+def row_defining(cfg: Config) -> dict:
+    """The resolved config as data without `ROW_SELECTING_KEYS`: what decides the value of every row."""
     d = cfg.model_dump(mode="json")
     for *parents, key in ROW_SELECTING_KEYS:
         node = d
         for p in parents:
             node = node[p]
         node.pop(key, None)
-    text = json.dumps(d, sort_keys=True, separators=(",", ":")) + "\n" + likelihood_sha256
+    return d
+
+
+def run_hash(cfg: Config, likelihood_sha256: str) -> str:
+    """sha256 hex of the resolved config without `ROW_SELECTING_KEYS`, plus the likelihood file's sha256.
+
+    Two runs with the same hash produce the same row for the same (trial, method, threshold)."""
+    text = json.dumps(row_defining(cfg), sort_keys=True, separators=(",", ":")) + "\n" + likelihood_sha256
     return hashlib.sha256(text.encode()).hexdigest()
 
 

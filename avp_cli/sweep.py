@@ -40,7 +40,7 @@ from avp_cli.methods import Method, expand
 from avp_cli.outputs import Input, Output, OutputLock, atomic_output, check_outputs, sidecar_paths, write_atomic
 from avp_cli.overrides import Setting, assign, parse_sets
 from avp_cli.records import result_columns
-from avp_cli.run_plan import ROW_SELECTING_KEYS, cluster_workers, max_workers
+from avp_cli.run_plan import cluster_workers, max_workers, row_defining
 
 HASH_DIGITS = 12  # of a trained likelihood file's config hash in its name
 #: --set keys that a run-trials option also sets: key -> (option, its `plan_sweep` argument).
@@ -118,13 +118,7 @@ def selection(cfg: Config, options: dict) -> Selection:
 
 def _row_key(cfg: Config) -> str:
     """The config without `ROW_SELECTING_KEYS`: points with the same key share a run."""
-    d = cfg.model_dump(mode="json")
-    for *parents, key in ROW_SELECTING_KEYS:
-        node = d
-        for p in parents:
-            node = node[p]
-        node.pop(key, None)
-    return json.dumps(d, sort_keys=True)
+    return json.dumps(row_defining(cfg), sort_keys=True)
 
 
 # ------------------------------------------------------------------------------------------------ the sweep

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
+from avp_cli.npz import load_npz, save_npz
 from avp_cli.sensors.image import features as ft
 from avp_cli.sensors.image import scenes
 from avp_cli.sensors.image.parallel import parallel_map
 from avp_cli.sensors.image.photos import load_photos
 from avp_cli.sensors.image.render import relative_pose, render, scene_box, surface_points
-from avp_cli.sensors.image.store import load_npz, save_npz
 
 FORMAT = "avp image feature database"
 KEYPOINT_ARRAYS = ("object_index", "view", "azimuth", "distance", "xy", "size", "angle", "bearing", "descriptors",

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from avp_cli.errors import UserError
+from avp_cli.npz import load_npz, save_npz
 from avp_cli.sensors.image import detect
 from avp_cli.sensors.image.parallel import parallel_map
 from avp_cli.sensors.image.render import relative_pose
-from avp_cli.sensors.image.store import load_npz, save_npz
 
 FORMAT = "avp image detection grid"
 ARRAYS = ("azimuths", "distances", "objects", "offsets", "type", "u", "v", "size", "correct")

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from avp_cli.errors import UserError
+from avp_cli.npz import load_npz, save_npz
 from avp_cli.sensors.image import database as dbm
 from avp_cli.sensors.image import detect
 from avp_cli.sensors.image.likelihoods import ARRAYS as LIK_ARRAYS
 from avp_cli.sensors.image.likelihoods import TypeLikelihoods, calibrate, canonical, fit_densities
 from avp_cli.sensors.image.parallel import parallel_map
 from avp_cli.sensors.image.render import relative_pose
-from avp_cli.sensors.image.store import load_npz, save_npz
 
 FORMAT = "avp image likelihoods"
 CALIBRATION_VARIANTS = 1_000_000  # calibration views use condition variants from here on (the grid's are 0..G-1)
