@@ -35,7 +35,16 @@ from collections.abc import Sequence
 import numpy as np
 
 from avp_cli.belief import Belief, FeatureLikelihood
-from avp_cli.mixture import PRODUCT_SHIFTS, GaussianMixture, _mm, _mv, _pair_evidence, _shift_grid, _symmetrize, _wrap_point
+from avp_cli.mixture import (
+    PRODUCT_SHIFTS,
+    GaussianMixture,
+    _mm,
+    _mv,
+    _pair_evidence,
+    _shift_grid,
+    _symmetrize,
+    _wrap_point,
+)
 
 #: The smallest mass ratio ρ_k kept, as a share of (1 − fp); below it a component keeps its mean and covariance.
 MIN_MASS_RATIO = 1e-9
@@ -50,8 +59,9 @@ def non_detection_moments(lw, m, c, floor, l_lw, l_m, l_c, periodic):
     Returns (log-weights (..., K), means, covariances) of the unnormalized posterior (pads stay −inf).
     """
     keep_mass = 1.0 - np.asarray(floor, dtype=float)[..., None]  # (..., 1)
+    # (..., K, L, S), (..., K, L, D, D), (..., K, L, D)
     log_n, inv, d = _pair_evidence(m[..., :, None, :], c[..., :, None, :, :], l_m[..., None, :, :],
-                                   l_c[..., None, :, :, :], periodic)  # (..., K, L, S), (..., K, L, D, D), (..., K, L, D)
+                                   l_c[..., None, :, :, :], periodic)  # fmt: skip
     gain = _mm(c[..., :, None, :, :], inv)  # (..., K, L, D, D)
     delta = _mv(gain[..., None, :, :], d[..., None, :] + _shift_grid(periodic, PRODUCT_SHIFTS))  # (..., K, L, S, D)
     pcov = _symmetrize(c[..., :, None, :, :] - _mm(gain, c[..., :, None, :, :]))  # (..., K, L, D, D)

@@ -2,7 +2,8 @@
 
 The value of a first viewpoint a₁ is the cost of going there plus the expected best second step:
 
-    J(a₁) = cost(a₁ | visits, current) + Σ_{o₁} P(o₁ | a₁) · min_{a₂} [score(a₂ | b(a₁, o₁)) + cost(a₂ | visits + 1_{a₁}, a₁)]
+    J(a₁) = cost(a₁ | visits, current)
+            + Σ_{o₁} P(o₁ | a₁) · min_{a₂} [score(a₂ | b(a₁, o₁)) + cost(a₂ | visits + 1_{a₁}, a₁)]
 
 with `StepCosts` the revisit penalty and movement cost, b(a₁, o₁) the belief *the filter* holds after
 observing o₁ from a₁ (a copy of the estimator updated by its own rule: reduction, negative information),
