@@ -194,14 +194,18 @@ def connect(address: str) -> Session:
         raise UserError(f"--scheduler {address} needs Dask distributed: pip install 'avp-cli[cluster]'") from None
     n = local_workers(address)
     if n is not None:
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", scheduler_port=0,
-                               dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)  # fmt: skip
+        try:
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   scheduler_port=0, dashboard_address="127.0.0.1:0",
+                                   silence_logs=logging.ERROR)  # fmt: skip
+        except Exception as exc:  # a worker process that cannot start (memory, limits)
+            raise UserError(f"--scheduler {address}: cannot start the local cluster ({exc})") from None
         s = Session(address, Client(cluster, set_as_default=False), cluster)
         s.client.register_plugin(_ignore_interrupts())  # Ctrl-C reaches them too: the client stops the run
     else:
         try:
             client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a protocol Dask does not know
             raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler ({exc}); start it with "
                             f"`dask scheduler` and give its address (tcp://HOST:8786)") from None  # fmt: skip
         s = Session(address, client)
@@ -229,7 +233,7 @@ def _ignore_interrupts():
 
 def _wait_for_workers(s: Session) -> None:
     try:
-        s.client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+        s.client.wait_for_workers(local_workers(s.address) or 1, timeout=WORKER_WAIT_S)
     except (OSError, TimeoutError):
         raise UserError(f"--scheduler {s.address}: the scheduler has no workers after {WORKER_WAIT_S:g} s; start "
                         f"them with `dask worker {s.address} --nthreads 1 --nworkers N`") from None  # fmt: skip
