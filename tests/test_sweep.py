@@ -1,6 +1,6 @@
-"""`avp sweep`, `avp_cli.sweep` and `avp_cli.overrides`: --set parsing, bad --set (exact messages, exit 2, nothing written), the
-rows of each point equal to its own `avp run-trials`, likelihoods trained only for a changed training key,
-resume of the whole sweep, and the sweep's report."""
+"""`avp sweep`, `avp_cli.sweep` and `avp_cli.overrides`: --set parsing, bad --set (exact messages, exit 2,
+nothing written), the rows of each point equal to its own `avp run-trials`, likelihoods trained only for a
+changed training key, resume of the whole sweep, and the sweep's report."""
 
 from __future__ import annotations
 
@@ -278,3 +278,28 @@ def test_confidence_interval_is_students_t():
     low, high = stats.t.interval(0.95, len(x) - 1, loc=sum(x) / len(x), scale=stats.sem(x))
     assert mean == pytest.approx(25 / 6) and (mean - half, mean + half) == pytest.approx((low, high))
     assert sweep_report.mean_ci([2.0])[1] != sweep_report.mean_ci([2.0])[1]  # nan below two values
+
+
+def test_an_interrupted_sweep_says_how_to_finish_it(work, monkeypatch):
+    from avp_cli.engines import base as engine_base
+
+    real = engine_base.run_trial_thresholds
+
+    def interrupted_in_the_second_run(setup, trial, *args, **kwargs):
+        if setup.config.planner.revisit_penalty == 1.0 and trial == 2:
+            raise KeyboardInterrupt
+        return real(setup, trial, *args, **kwargs)
+
+    args = ("--set", "planner.revisit_penalty=0,1", "--trials", "4", "--workers", "1", "--strategy", "planned")
+    assert sweep(*args, "--out", "full.csv").exit_code == 0
+    monkeypatch.setattr(engine_base, "run_trial_thresholds", interrupted_in_the_second_run)
+    res = sweep(*args, "--out", "cut.csv")
+    assert res.exit_code == 130
+    assert res.stderr.strip().splitlines()[-1] == (
+        "interrupted; finish the sweep with: avp sweep tiny.yaml --set planner.revisit_penalty=0,1 --trials 4 "
+        "--strategy planned --workers 1 --out cut.csv --resume")
+    assert not (work / "cut.csv").exists() and len(rows(work / "cut.csv.runs" / "run-002.csv")) == 2 * 2
+    monkeypatch.setattr(engine_base, "run_trial_thresholds", real)
+    res = sweep(*args, "--out", "cut.csv", "--resume")
+    assert res.exit_code == 0, res.output
+    assert without_timing(work / "cut.csv") == without_timing(work / "full.csv")
