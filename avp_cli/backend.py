@@ -163,7 +163,7 @@ def gmm_update(
         *_belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
         t.covariances, t.log_floor, int(viewpoint), features, t.pidx, int(max_components), log_prune,
         float(merge_distance**2),
-    )  # fmt: skip
+    )
     return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
 
 
@@ -193,7 +193,7 @@ def planner_scores(
     t = _kernel_table(table)
     return kernels.planner_scores(
         *_belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx, int(cap),
-    )  # fmt: skip
+    )
 
 
 def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.ndarray]:
@@ -201,7 +201,7 @@ def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.
     _check(backend)
     if backend == "numpy":
         out = [merged_moments(gm.log_weights, gm.means, gm.covariances, gm.periodic)
-               for gm in map(state.mixture, range(len(state.names)))]  # fmt: skip
+               for gm in map(state.mixture, range(len(state.names)))]
         return np.array([o[1] for o in out]), np.array([o[2] for o in out])
     from avp_cli import kernels
 
@@ -211,7 +211,7 @@ def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.
 
 
 def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 100, tol: float = 1e-9,
-         starts: int = 8) -> np.ndarray:  # fmt: skip
+         starts: int = 8) -> np.ndarray:
     """The global maximum (D,) of class c's mixture (see `GaussianMixture.mode`)."""
     _check(backend)
     if backend == "numpy":
@@ -222,7 +222,7 @@ def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 
     n = int(counts[c])
     pidx = np.flatnonzero(state.periodic).astype(np.int64)
     return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, int(iterations), float(tol),
-                        int(starts))  # fmt: skip
+                        int(starts))
 
 
 def pose_estimate(state: BeliefArrays, backend: str = "numba") -> tuple[int, np.ndarray]:

@@ -185,11 +185,11 @@ def compare_methods(
             progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[-1]:.2f} ms")
     acc = _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress)
     ref_i = next((i for i, s in enumerate(methods) if s.estimator == "gmm" and s.planner == "merged_upper_bound"),
-                 None)  # fmt: skip
+                 None)
     rows = []
     for i, (spec, step, a) in enumerate(zip(methods, steps, acc, strict=True)):
         row = {"estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles, "step_ms": step,
-               "ratio_to_gmm": None if ref_i is None else step / steps[ref_i]}  # fmt: skip
+               "ratio_to_gmm": None if ref_i is None else step / steps[ref_i]}
         for j, key in enumerate(METRICS):
             row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
         if ref_i is not None and i != ref_i and n_trials:
@@ -202,5 +202,5 @@ def compare_methods(
         ok = [r for r in rows if r["planner"] == planner and r["particles"] is not None and r.get("matched")]
         best = min(ok, key=lambda r: r["particles"]) if ok else None
         matched[planner] = None if best is None else {"particles": best["particles"],
-                                                      "ratio_to_gmm": best["ratio_to_gmm"]}  # fmt: skip
+                                                      "ratio_to_gmm": best["ratio_to_gmm"]}
     return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA}

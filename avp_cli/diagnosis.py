@@ -38,7 +38,7 @@ class Diagnosis:
 def diagnose(setup, n_steps: int = 200) -> Diagnosis:
     """Replay ≥ `n_steps` steps of paper-planned trials of `setup` and measure the above."""
     paper, expected = GmmEntropyCriterion(cap=setup.config.filter.max_components), ExpectedEntropyCriterion(
-        cap=setup.config.filter.max_components)  # fmt: skip
+        cap=setup.config.filter.max_components)
     penalty = setup.config.planner.revisit_penalty
     probs, empty, all_empty, identical, same = [], [], [], [], []
     for _, history in recorded_histories(setup, n_steps):
@@ -58,7 +58,7 @@ def diagnose(setup, n_steps: int = 200) -> Diagnosis:
             b = int(np.argmin(expected.scores(est) + penalty * visits))
             same.append(float(a == b))
     return Diagnosis(setup.config.name, len(empty), np.concatenate(probs), float(np.mean(empty)),
-                     float(np.mean(all_empty)), float(np.mean(identical)), float(np.mean(same)))  # fmt: skip
+                     float(np.mean(all_empty)), float(np.mean(identical)), float(np.mean(same)))
 
 
 def figure(diagnoses: list[Diagnosis], ratios: dict[str, float], path) -> None:
@@ -76,15 +76,15 @@ def figure(diagnoses: list[Diagnosis], ratios: dict[str, float], path) -> None:
     left.axvline(0.5, color="k", ls="--", lw=1)
     left.text(0.51, left.get_ylim()[1] * 0.92, "Ô(a) threshold", fontsize=8)
     left.set(xlabel="predicted detection probability p_f(a) (all candidates, features, steps)", ylabel="density",
-             title="What the paper's planner predicts")  # fmt: skip
+             title="What the paper's planner predicts")
     left.legend(fontsize=7)
     for d in diagnoses:
         if d.config in ratios:
             right.scatter(d.share_empty, ratios[d.config], s=30)
             right.annotate(d.config, (d.share_empty, ratios[d.config]), fontsize=7, xytext=(4, 3),
-                           textcoords="offset points")  # fmt: skip
+                           textcoords="offset points")
     right.axhline(1.0, color="k", lw=0.8, ls=":")
     right.set(xlabel="share of candidates with an empty Ô(a) (same score: the prior's)",
-              ylabel="paper planner's views / random's", title="No predicted feature, no preference")  # fmt: skip
+              ylabel="paper planner's views / random's", title="No predicted feature, no preference")
     fig.savefig(path, dpi=120)
     plt.close(fig)

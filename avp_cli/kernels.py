@@ -578,7 +578,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
                     q = k * n_l + lc
                     q_base[cls, q], q_maha[cls, q], q_n[cls, q] = _pair_setup(
                         m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, q_inv[cls, q],
-                        q_d[cls, q], q_inv_d[cls, q], work)  # fmt: skip
+                        q_d[cls, q], q_inv_d[cls, q], work)
                     n_max = max(n_max, q_n[cls, q])
     grid, largest = shift_grid(n_p, n_max)
     n_s = grid.shape[0]
@@ -661,7 +661,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
     o_n = np.empty(n_c, dtype=np.int64)
     for cls in range(n_c):
         o_n[cls] = _reduce(p_lw[cls], p_m[cls], p_c[cls], p_n[cls], totals[cls], max_components, log_prune, md2,
-                           pidx, o_lw[cls], o_m[cls], o_c[cls])  # fmt: skip
+                           pidx, o_lw[cls], o_m[cls], o_c[cls])
     for cls in range(n_c):
         totals[cls] = _lse(o_lw[cls], o_n[cls])
     log_total = _log_sum(totals, n_c)
@@ -674,14 +674,14 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
 
 @njit(cache=True)
 def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, features, pidx, max_components,
-               log_prune, merge_distance2):  # fmt: skip
+               log_prune, merge_distance2):
     """`GmmEstimator.update`: multiply in each detected feature's likelihood (features (N,) int, in
     order) and reduce after each → the new belief (log-weights, means, covariances, counts, log class
     totals (C,)). t_* are the table arrays (C, V, F, L, …), log_floor (F,) the log floors; totals are
     the input's log class totals; log_prune = log(prune_below); merge_distance2 = merge_distance²."""
     for f in features:
         lw, m, c, counts, totals = _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor[f], viewpoint, f, pidx,
-                                                   max_components, log_prune, merge_distance2)  # fmt: skip
+                                                   max_components, log_prune, merge_distance2)
     return lw, m, c, counts, totals
 
 
@@ -717,7 +717,7 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx):
                         if not np.isfinite(t_lw[cls, v, f, lc]):
                             continue
                         base, maha, n = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx,
-                                                    inv, d, inv_d, work)  # fmt: skip
+                                                    inv, d, inv_d, work)
                         if n > grid_n:
                             grid, largest = shift_grid(n_p, n)
                             grid_n = n
@@ -725,7 +725,7 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx):
                         for g in range(grid.shape[0]):
                             if largest[g] <= n:
                                 buf[j] = (lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(inv, inv_d, pidx, grid, g, base,
-                                                                                         maha)  # fmt: skip
+                                                                                         maha)
                                 j += 1
                 gaussian += np.exp(_lse(buf, j))
             prob[v, f] = floor[f] * floor_scale + gaussian
@@ -796,7 +796,7 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
                     if np.isfinite(t_lw[cls, v, f, lc]):
                         pair_base[q], pair_maha[q], pair_n[q] = _pair_setup(
                             x_m[cls, k], x_c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, pair_inv[q],
-                            pair_d[q], pair_inv_d[q], work)  # fmt: skip
+                            pair_d[q], pair_inv_d[q], work)
                         n_max = max(n_max, pair_n[q])
             if n_max > grid_n:
                 grid, largest = shift_grid(n_p, n_max)
@@ -1006,7 +1006,7 @@ def warm_up() -> dict[str, int]:
     t_c[...] = np.eye(dim)
     floor = np.full(n_f, 0.05)
     gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
-               pidx, 4, np.log(1e-4), 0.25)  # fmt: skip
+               pidx, 4, np.log(1e-4), 0.25)
     planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4)
     detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx)
     merged_moments(lw, m, c, counts, pidx)

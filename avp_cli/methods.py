@@ -55,7 +55,7 @@ def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
     return GmmEstimator(belief, setup.table, f.max_components, f.prune_below, f.merge_distance,
                         criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
                         cache=setup.likelihood_cache, backend=setup.backend,
-                        negative_information=f.negative_information)  # fmt: skip
+                        negative_information=f.negative_information)
 
 
 def _particle_estimator(setup, method: Method, rng: np.random.Generator):
@@ -63,7 +63,7 @@ def _particle_estimator(setup, method: Method, rng: np.random.Generator):
 
     cfg = setup.config
     return ParticleEstimator(cfg.prior_mixture(), cfg.object_names, setup.table, cfg.estimator.count, rng,
-                             criterion=ESTIMATORS["particles"].entropy_bound(method.planner))  # fmt: skip
+                             criterion=ESTIMATORS["particles"].entropy_bound(method.planner))
 
 
 def _gmm_entropy(bound: str):
@@ -100,7 +100,7 @@ def _expected_entropy(setup):
     cfg = setup.config
     return ExpectedEntropyCriterion(cfg.filter.negative_information, cap=cfg.filter.max_components,
                                     max_features=cfg.planner.enumerated_features,
-                                    epsilon=cfg.planner.outcome_epsilon)  # fmt: skip
+                                    epsilon=cfg.planner.outcome_epsilon)
 
 
 def _lookahead(inner: Callable):
@@ -178,7 +178,7 @@ def criteria_of(estimator: str) -> tuple[str, ...]:
 def criteria_help() -> str:
     """Each criterion with the estimators that support it, for help texts: "merged_upper_bound (gmm, …), …"."""
     return ", ".join(f"{c} ({', '.join(e for e, k in ESTIMATORS.items() if c in k.criteria)})"
-                     for c in criterion_names())  # fmt: skip
+                     for c in criterion_names())
 
 
 # ------------------------------------------------------------------------------------------------ lookups
@@ -192,7 +192,7 @@ def check(method: Method) -> None:
         raise ValueError(f"unknown strategy {method.strategy!r} (known: {', '.join(STRATEGIES)})")
     if method.strategy == PLANNED and method.planner not in ESTIMATORS[method.estimator].criteria:
         raise ValueError(f"planner {method.planner!r} is not available for estimator {method.estimator!r} "
-                         f"(known: {', '.join(criteria_of(method.estimator))})")  # fmt: skip
+                         f"(known: {', '.join(criteria_of(method.estimator))})")
 
 
 def expand(estimators: Sequence[str], strategies: Sequence[str], planners: Sequence[str]) -> list[Method]:
@@ -207,7 +207,7 @@ def expand(estimators: Sequence[str], strategies: Sequence[str], planners: Seque
         if not any(p in ESTIMATORS[e].criteria for e in estimators):
             known = sorted({q for e in estimators for q in ESTIMATORS[e].criteria})
             raise ValueError(f"planner {p!r} is not available for estimator {', '.join(estimators)} "
-                             f"(known: {', '.join(known)})")  # fmt: skip
+                             f"(known: {', '.join(known)})")
     out = []
     for e in estimators:
         for s in strategies:
@@ -237,4 +237,4 @@ def build_strategy(setup, method: Method):
     if hasattr(criterion, "choose"):  # a factory that builds its own chooser (the lookahead)
         return criterion
     return GreedyChooser(criterion, cfg.planner.revisit_penalty, cfg.planner.movement_cost,
-                         cfg.viewpoint_poses()[:, :2])  # fmt: skip
+                         cfg.viewpoint_poses()[:, :2])

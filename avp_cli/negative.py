@@ -63,7 +63,7 @@ def non_detection_moments(lw, m, c, floor, l_lw, l_m, l_c, periodic):
     safe = np.where(ok, rho, MIN_MASS_RATIO * keep_mass)
     shift = -np.einsum("...kls,...klsd->...kd", alpha, delta) / safe[..., None]
     second = (keep_mass[..., None, None] * c - np.einsum("...kls,...klde->...kde", alpha, pcov)
-              - np.einsum("...kls,...klsd,...klse->...kde", alpha, delta, delta))  # fmt: skip
+              - np.einsum("...kls,...klsd,...klse->...kde", alpha, delta, delta))
     cov = symmetrize(second / safe[..., None, None] - shift[..., :, None] * shift[..., None, :])
     definite = np.linalg.eigvalsh(cov)[..., 0] > 0
     cov = np.where((ok & definite)[..., None, None], cov, c)
@@ -84,6 +84,6 @@ def non_detection_update(belief: Belief, likelihoods: Sequence[FeatureLikelihood
             new.append(gm.scaled(np.log(max(1.0 - lik.floor, MIN_MASS_RATIO))))
             continue
         lw, m, c = non_detection_moments(gm.log_weights, gm.means, gm.covariances, lik.floor, like.log_weights,
-                                         like.means, like.covariances, periodic)  # fmt: skip
+                                         like.means, like.covariances, periodic)
         new.append(GaussianMixture.from_log_weights(lw, m, c, periodic))
     return Belief(new, belief.names)

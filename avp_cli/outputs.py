@@ -114,7 +114,7 @@ def _exists(path: Path) -> bool:
 
 def _special(mode: int) -> str | None:
     for test, name in ((stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
-                       (stat.S_ISFIFO, "FIFO"), (stat.S_ISSOCK, "socket")):  # fmt: skip
+                       (stat.S_ISFIFO, "FIFO"), (stat.S_ISSOCK, "socket")):
         if test(mode):
             return name
     return None
@@ -126,7 +126,7 @@ def _check_kind(o: Output) -> None:
     except FileNotFoundError:
         if os.path.islink(o.path):
             raise UserError(f"{o.label} is a symbolic link to {os.readlink(o.path)}, which does not exist; "
-                            "give a file name") from None  # fmt: skip
+                            "give a file name") from None
         return
     except NotADirectoryError:
         return  # reported by _check_writable, naming the component that is not a directory
@@ -190,7 +190,7 @@ def _check_writable(outputs: Sequence[Output]) -> None:
         free = shutil.disk_usage(anc).free
         if free < total:
             raise UserError(f"{o.label}: only {_size(free)} free on the file system of {os.path.abspath(anc)}; "
-                            f"writing needs at least {_size(total)}")  # fmt: skip
+                            f"writing needs at least {_size(total)}")
 
 
 def _creatable(path: Path, label: str) -> Path:
@@ -207,7 +207,7 @@ def _creatable(path: Path, label: str) -> Path:
         n = len(os.fsencode(name))
         if n > name_max:
             raise UserError(f"{label}: the name {name[:40]}… is too long ({n} bytes; this file system allows "
-                            f"{name_max})")  # fmt: skip
+                            f"{name_max})")
     path_max = _pathconf(anc, "PC_PATH_MAX", 4096)
     if len(os.fsencode(os.path.abspath(path))) >= path_max:
         raise UserError(f"{label}: the path is too long (this system allows {path_max - 1} bytes)")
@@ -325,7 +325,7 @@ def _read_pid(fd: int) -> str:
 
 def _in_use(path: Path, option: str, pid: str) -> UserError:
     return UserError(f"{path} is in use by another avp run (PID {pid}); wait for it to finish, or give "
-                     f"another {option}")  # fmt: skip
+                     f"another {option}")
 
 
 def _acquire(lp: Path, path: Path, option: str) -> int:

@@ -25,9 +25,9 @@ TIMING_COLUMNS = ("step_ms_median", "step_ms_max", "step_ms")
 
 #: Sort keys (column, type) of the finished files.
 RESULT_SORT = (("strategy", str), ("estimator", str), ("planner", str), ("stop_angular_std_deg", float),
-               ("trial", int))  # fmt: skip
+               ("trial", int))
 STEP_SORT = (("estimator", str), ("strategy", str), ("planner", str), ("stop_angular_std_deg", float),
-             ("trial", int), ("step", int))  # fmt: skip
+             ("trial", int), ("step", int))
 
 #: Columns a results CSV must have whatever the config (the synthetic x, y, θ state); `estimator` and
 #: `planner` may be missing in files of older versions (see `OPTIONAL_DEFAULTS`).
@@ -38,14 +38,14 @@ RESULTS_COLUMNS: tuple[str, ...] = (
     "est_std_x", "est_std_y", "est_std_theta_deg",
     "class_correct", "views", "viewpoint_sequence", "translational_error_m", "angular_error_deg",
     "stopped_by", "step_ms_median", "step_ms_max",
-)  # fmt: skip
+)
 
 #: Columns of a steps CSV that the figures use (other columns are allowed and ignored).
 STEPS_COLUMNS: tuple[str, ...] = (
     "config", "strategy", "stop_angular_std_deg", "trial", "step",
     "viewpoint", "viewpoint_x", "viewpoint_y", "viewpoint_heading_deg", "detected",
     "class_probabilities", "mean_x", "mean_y", "mean_theta_deg", "posterior",
-)  # fmt: skip
+)
 
 #: Filled in when a file lacks the column; a missing `planner` is the strategy's name.
 OPTIONAL_DEFAULTS = {"estimator": "gmm"}
@@ -120,7 +120,7 @@ def result_columns(cfg: Config) -> list[str]:
         + _dim_columns(cfg, "est")
         + _dim_columns(cfg, "est_std")
         + ["class_correct", "views", "viewpoint_sequence", "translational_error_m", "angular_error_deg",
-           "stopped_by", "step_ms_median", "step_ms_max", "path_length_m"]  # fmt: skip
+           "stopped_by", "step_ms_median", "step_ms_max", "path_length_m"]
     )
 
 
@@ -129,7 +129,7 @@ def step_columns(cfg: Config) -> list[str]:
     return (
         _METHOD
         + ["step", "viewpoint", "viewpoint_x", "viewpoint_y", "viewpoint_heading_deg", "detected",
-           "class_probabilities"]  # fmt: skip
+           "class_probabilities"]
         + _dim_columns(cfg, "mean")
         + _dim_columns(cfg, "std")
         + ["entropy", "step_ms", "posterior"]
@@ -153,7 +153,7 @@ def angular_error(cfg: Config, outcome: Outcome) -> float:
 
 def _method_values(cfg: Config, o: Outcome, config_hash: str) -> dict:
     return {"config": cfg.name, "config_hash": config_hash, "estimator": o.estimator, "strategy": o.strategy,
-            "planner": o.planner, "stop_angular_std_deg": o.threshold_deg, "trial": o.trial}  # fmt: skip
+            "planner": o.planner, "stop_angular_std_deg": o.threshold_deg, "trial": o.trial}
 
 
 def result_row(cfg: Config, o: Outcome, config_hash: str = "") -> dict:
@@ -186,7 +186,7 @@ def posterior_json(cfg: Config, s: StepRecord) -> str:
         {"object": name, "probability": float(p), "weights": w.tolist(), "means": m.tolist(),
          "covariances": c.tolist()}
         for name, p, (w, m, c) in zip(cfg.object_names, s.class_probabilities, s.posterior, strict=True)
-    ])  # fmt: skip
+    ])
 
 
 def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
@@ -202,7 +202,7 @@ def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
             "viewpoint_heading_deg": float(np.rad2deg(s.viewpoint_pose[2])),
             "detected": ";".join(f for f, d in zip(cfg.feature_names, s.detected, strict=True) if d),
             "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, s.class_probabilities),
-                                                       strict=True))),  # fmt: skip
+                                                       strict=True))),
             **_dims(cfg, "mean", s.mean),
             **_dims(cfg, "std", s.std, is_std=True),
             "entropy": s.entropy,

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 #: Cell types of the columns of `records.result_columns` and `records.step_columns`; any other column
 #: holds a float. Integer columns map to their smallest allowed value.
 TEXT_COLUMNS = frozenset({"config", "config_hash", "estimator", "strategy", "planner", "true_object", "est_object",
-                          "stopped_by", "detected"})  # fmt: skip
+                          "stopped_by", "detected"})
 INT_COLUMNS = {"trial": 0, "views": 1, "step": 1, "viewpoint": 0}
 BOOL_COLUMNS = frozenset({"class_correct"})
 JSON_COLUMNS = {"class_probabilities": "{}", "posterior": "[]"}  # column -> its opening and closing bracket
@@ -126,7 +126,7 @@ class _Lines:
         fields = split_fields(line)
         if len(fields) != self.n:
             raise _BadLine(f"it has {len(fields)} fields, expected {self.n}; the file was not written by "
-                           "`avp run-trials` alone")  # fmt: skip
+                           "`avp run-trials` alone")
         values: list = list(fields)
         for i, parse in self.checks:
             values[i] = parse(fields[i])
@@ -160,7 +160,7 @@ def _scan(plan: RunPlan, path: Path, option: str, what: str, columns: list[str])
     again = f"use another {option}, or --force to overwrite it"
     if header != columns:
         raise UserError(f"cannot resume {path}: its columns differ from this run's {what} columns "
-                        f"({column_diff(header, columns)}); {again}")  # fmt: skip
+                        f"({column_diff(header, columns)}); {again}")
     parse = _Lines(header)
     name, chash = plan.config.name, plan.config_hash
     for _, line, number, last in numbered_lines(path):
@@ -172,22 +172,22 @@ def _scan(plan: RunPlan, path: Path, option: str, what: str, columns: list[str])
             raise UserError(f"cannot resume {path}: line {number}: {exc}; {again}") from None
         if config != name:
             raise UserError(f"cannot resume {path}: it holds {what} of config {config!r}, this run is of "
-                            f"{name!r}; {again}")  # fmt: skip
+                            f"{name!r}; {again}")
         if chash_row != chash:
             raise UserError(f"cannot resume {path}: it was written with another config or likelihood file "
-                            f"(config_hash {chash_row}, this run's {chash}); {again}")  # fmt: skip
+                            f"(config_hash {chash_row}, this run's {chash}); {again}")
         k = index.get((est, strat, planner, thr))
         if k is None or not t < plan.trials:
             example = (f"trial {t} (this run has trials 0..{plan.trials - 1})" if k is not None
-                       else f"{est} {strat}/{planner} at threshold {thr:g}°")  # fmt: skip
+                       else f"{est} {strat}/{planner} at threshold {thr:g}°")
             raise UserError(f"cannot resume {path}: it has {what} rows this run would not produce, e.g. {example}; "
                             f"resume with the options of the first run (see {sidecar_paths(plan.out)[1].name}) "
-                            f"or {again}")  # fmt: skip
+                            f"or {again}")
         counts[t, k] += 1
         if nviews is not None:
             if counts[t, k] > 1:
                 raise UserError(f"cannot resume {path}: line {number} repeats trial {t} of {est} {strat} at "
-                                f"{thr:g}°; {again}")  # fmt: skip
+                                f"{thr:g}°; {again}")
             views[t, k] = nviews
     return _Scan(counts, views)
 

@@ -167,7 +167,7 @@ def prepare(
             raise UserError(f"--workers must be at least 1 (got {workers})")
         if workers > max_workers():
             raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this "
-                            f"machine has {os.cpu_count() or 1}; got {workers})")  # fmt: skip
+                            f"machine has {os.cpu_count() or 1}; got {workers})")
     strategies = _dedupe(cfg.trials.strategies if not strategies else strategies)
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown:
@@ -219,12 +219,12 @@ def cluster_workers(scheduler: str, workers: int | None) -> int:
 
     if workers is not None:
         raise UserError("--workers sizes the local process pool and --scheduler runs on a Dask cluster; give one "
-                        "of them (local:N starts N worker processes here)")  # fmt: skip
+                        "of them (local:N starts N worker processes here)")
     check_address(scheduler)
     n = local_workers(scheduler)
     if n is not None and n > max_workers():
         raise UserError(f"--scheduler {scheduler}: at most local:{max_workers()} ({WORKERS_PER_CORE} worker "
-                        f"processes per core; this machine has {os.cpu_count() or 1})")  # fmt: skip
+                        f"processes per core; this machine has {os.cpu_count() or 1})")
     return 0 if n is None else n
 
 
@@ -245,9 +245,9 @@ def run_outputs(plan: RunPlan) -> list[Output]:
     outs = [Output(plan.out, "the results file", "--out", replace, hint, "CSV file", 2 * rows * RESULT_ROW_BYTES)]
     if plan.steps_out is not None:
         outs.append(Output(plan.steps_out, "the steps file", "--steps", replace, hint, "CSV file",
-                           2 * rows * STEP_ROW_BYTES))  # fmt: skip
+                           2 * rows * STEP_ROW_BYTES))
     outs += [Output(config_yaml, "the run's resolved config", None, replace, beside),
-             Output(prov, "the run's provenance record", None, replace, beside)]  # fmt: skip
+             Output(prov, "the run's provenance record", None, replace, beside)]
     return outs
 
 

@@ -145,11 +145,11 @@ class _Run:
     def summary(self, complete: bool) -> RunSummary:
         p = self.plan
         return RunSummary(p.out, p.steps_out, self.rows, self.step_rows, p.trials, self.trials_run, self.reused,
-                          time.perf_counter() - self.t0, complete)  # fmt: skip
+                          time.perf_counter() - self.t0, complete)
 
     def record(self, complete: bool, interrupted: bool) -> None:
         prov = _provenance(self.plan, self.started, time.perf_counter() - self.t0, self.trials_run, self.rows,
-                           complete, interrupted)  # fmt: skip
+                           complete, interrupted)
         with _writing(self.provenance_path):
             write_atomic(self.provenance_path, json.dumps(prov, indent=2) + "\n")
 
@@ -197,7 +197,7 @@ class _Run:
 
         plan = self.plan
         job = TrialJob(plan.config.model_dump(mode="json"), str(plan.likelihoods), plan.config_hash,
-                       tuple(plan.combos), plan.steps_out is not None)  # fmt: skip
+                       tuple(plan.combos), plan.steps_out is not None)
         with _writing(plan.out):
             res_f = _open_append(plan.out)
         stp_f = None
@@ -205,7 +205,7 @@ class _Run:
         clean = False
         self.bar = tqdm(total=plan.trials, initial=self.reused, desc=f"run-trials {plan.config.name}",
                         unit="trial", file=sys.stderr, disable=not self.progress, dynamic_ncols=True,
-                        mininterval=0.5)  # fmt: skip
+                        mininterval=0.5)
         try:
             if plan.steps_out is not None:
                 with _writing(plan.steps_out):
@@ -281,7 +281,7 @@ def _cluster(plan: RunPlan):
 
 
 def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows: int, complete: bool,
-                interrupted: bool) -> dict:  # fmt: skip
+                interrupted: bool) -> dict:
     cfg = plan.config
     return {
         **provenance.environment(),

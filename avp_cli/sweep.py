@@ -81,7 +81,7 @@ class Point:
 
 def _culprits(path: str, settings: Sequence[Setting]) -> list[Setting]:
     return [s for s in settings if path == s.key or path.startswith((s.key + ".", s.key + "["))
-            or s.key.startswith((path + ".", path + "["))]  # fmt: skip
+            or s.key.startswith((path + ".", path + "["))]
 
 
 def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, config_path: str) -> Config:
@@ -172,7 +172,7 @@ def _points(base: dict, settings: Sequence[Setting], options: dict, config_path:
     columns = result_columns(points[0].config)
     if any(result_columns(p.config) != columns for p in points):
         raise UserError("--set: the points have different results columns (state dims, objects); sweep them in "
-                        "separate sweeps")  # fmt: skip
+                        "separate sweeps")
     return points
 
 
@@ -200,7 +200,7 @@ def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, inde
 def _outputs(out: Path, runs: Sequence[SweepRun], replace: bool) -> list[Output]:
     hint = "add --resume to finish that sweep or --force to overwrite it"
     outputs = [Output(out, "the sweep's results file", "--out", replace, hint, "CSV file"),
-               *(Output(p, "a file beside --out", None, replace, hint) for p in sidecar_paths(out))]  # fmt: skip
+               *(Output(p, "a file beside --out", None, replace, hint) for p in sidecar_paths(out))]
     for r in runs:
         if r.train:
             outputs.append(Output(r.likelihoods, f"the likelihood file of sweep run {r.index}"))
@@ -215,7 +215,7 @@ def plan_sweep(
     thresholds: Sequence[float] | None = None, estimators: Sequence[str] | None = None,
     planners: Sequence[str] | None = None, workers: int | None = None, scheduler: str | None = None,
     resume: bool = False, force: bool = False,
-) -> Sweep:  # fmt: skip
+) -> Sweep:
     """Validate a sweep (every point, its runs, outputs and likelihood files) without writing anything.
 
     The run-trials options (`trials` … `planners`) apply to every point; a `--set` of the key an option
@@ -230,7 +230,7 @@ def plan_sweep(
     base = cfg.model_dump(mode="json")
     settings = parse_sets(sets, base)
     options = {"trials": trials, "strategies": strategies, "thresholds": thresholds, "estimators": estimators,
-               "planners": planners}  # fmt: skip
+               "planners": planners}
     for s in settings:
         option, name = OPTION_KEYS.get(s.key, (None, None))
         if option is not None and options[name]:
@@ -245,14 +245,14 @@ def plan_sweep(
         lik = _likelihood_file(cfg, rc, base_lik, config_path, k + 1)
         train = not lik.exists() and all(r.likelihoods != lik for r in runs)  # the first run needing it trains
         runs.append(SweepRun(k + 1, rc, members, _run_options(options, [points[i].selection for i in members]),
-                             lik, train, out.with_name(f"{out.name}.runs") / f"run-{k + 1:03d}.csv"))  # fmt: skip
+                             lik, train, out.with_name(f"{out.name}.runs") / f"run-{k + 1:03d}.csv"))
     inputs = [Input(base_lik, "the likelihood file")]
     if Path(config_path).exists():
         inputs.append(Input(Path(config_path), "the config"))
     check_outputs(_outputs(out, runs, resume or force), inputs)
     sweep = Sweep(cfg, config_path, tuple(settings), tuple(points), tuple(runs), out,
                   tuple([s.key for s in settings] + result_columns(points[0].config)), workers, scheduler, resume,
-                  force)  # fmt: skip
+                  force)
     # every run whose likelihoods exist is validated in full now, the others once they are trained
     plans = tuple(prepare_run(sweep, r) if r.likelihoods.exists() else None for r in runs)
     return dataclasses.replace(sweep, plans=plans)
@@ -263,7 +263,7 @@ def prepare_run(sweep: Sweep, run: SweepRun):
     from avp_cli.run_plan import prepare
 
     return prepare(run.config, run.likelihoods, config_path=sweep.config_path, out=run.out, workers=sweep.workers,
-                   scheduler=sweep.scheduler, resume=sweep.resume, force=sweep.force, **run.options)  # fmt: skip
+                   scheduler=sweep.scheduler, resume=sweep.resume, force=sweep.force, **run.options)
 
 
 # ------------------------------------------------------------------------------------------------ running
@@ -299,7 +299,7 @@ def _train(run: SweepRun, progress: bool) -> bool:
 def _describe(sweep: Sweep, run: SweepRun) -> str:
     """The swept values of a run's points: "planner.revisit_penalty=0.5 trials.stop.angular_std_deg=10,20"."""
     return " ".join(f"{s.key}=" + ",".join(dict.fromkeys(s.column(sweep.points[i].values[j]) for i in run.points))
-                    for j, s in enumerate(sweep.settings))  # fmt: skip
+                    for j, s in enumerate(sweep.settings))
 
 
 def _provenance(sweep: Sweep, plans: list, started: str, wall: float, complete: bool) -> dict:
@@ -309,11 +309,11 @@ def _provenance(sweep: Sweep, plans: list, started: str, wall: float, complete: 
         "config_file": sweep.config_path,
         "sweep": [{"key": s.key, "values": [s.column(v) for v in s.values]} for s in sweep.settings],
         "points": [{"values": {s.key: s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)},
-                    "run": p.run + 1} for p in sweep.points],  # fmt: skip
+                    "run": p.run + 1} for p in sweep.points],
         "runs": [{"run": r.index, "results": str(r.out), "likelihood_file": str(r.likelihoods),
                   "likelihood_config_hash": r.config.likelihood_hash(),
                   "config_hash_column": plans[r.index - 1].config_hash if len(plans) >= r.index else None}
-                 for r in sweep.runs],  # fmt: skip
+                 for r in sweep.runs],
         "scheduler": sweep.scheduler,
         "workers": sweep.workers,
         "results": str(sweep.out),
@@ -343,7 +343,7 @@ def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
         write_atomic(prov, json.dumps(_provenance(sweep, plans, started, 0.0, False), indent=2) + "\n")
         trained = sum(_train(r, progress) for r in sweep.runs if r.train)
         plans += [plan if plan is not None else prepare_run(sweep, r)
-                  for r, plan in zip(sweep.runs, sweep.plans, strict=True)]  # fmt: skip
+                  for r, plan in zip(sweep.runs, sweep.plans, strict=True)]
         for r, plan in zip(sweep.runs, plans, strict=True):
             for note in plan.notes:
                 _log(f"note: sweep run {r.index}: {note}")
@@ -352,7 +352,7 @@ def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
             runner.execute(plan, progress=progress)
         rows = combine(sweep)
         write_atomic(prov, json.dumps(_provenance(sweep, plans, started, time.perf_counter() - t0, True),
-                                      indent=2) + "\n")  # fmt: skip
+                                      indent=2) + "\n")
     return SweepSummary(sweep.out, rows, len(sweep.points), len(sweep.runs), trained, time.perf_counter() - t0)
 
 

@@ -20,9 +20,9 @@ REPORT_FILES = ("sweep.md", "sweep.csv", "sweep.png")
 METHOD = ["estimator", "strategy", "planner", "stop_angular_std_deg"]
 #: A swept key that a results column repeats (its figure does not split lines by that column).
 SAME_AS = {"trials.stop.angular_std_deg": "stop_angular_std_deg", "trials.strategies": "strategy",
-           "estimator.kind": "estimator", "planner.criterion": "planner"}  # fmt: skip
+           "estimator.kind": "estimator", "planner.criterion": "planner"}
 MEASURES = (("views", "views"), ("translational_error_m", "translational error (m)"),
-            ("angular_error_deg", "angular error (°)"))  # fmt: skip
+            ("angular_error_deg", "angular error (°)"))
 
 
 def load_sweep(path: Path) -> tuple[pd.DataFrame, list[str]]:
@@ -74,7 +74,7 @@ def render(table: pd.DataFrame) -> str:
     """The table as markdown (± the 95 % CI half width)."""
     lead = list(table.columns)[: list(table.columns).index("estimator")]  # the swept keys
     header = [*lead, "method", "stop σθ (°)", "trials", "views", "transl. error (m)", "angular error (°)",
-              "median ang. (°)", "class acc."]  # fmt: skip
+              "median ang. (°)", "class acc."]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in table.to_dict("records"):
         method = r["strategy"] if r["strategy"] == "random" else f"{r['strategy']}/{r['planner']}"
@@ -84,7 +84,7 @@ def render(table: pd.DataFrame) -> str:
             _pm(r["mean_translational_error_m"], r["translational_error_m_ci"], 3),
             _pm(r["mean_angular_error_deg"], r["angular_error_deg_ci"], 1),
             f"{r['median_angular_error_deg']:.1f}", f"{r['class_accuracy']:.3f}",
-        ]  # fmt: skip
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -133,7 +133,7 @@ def figure(table: pd.DataFrame, swept: Sequence[str], path: Path) -> Path:
                 x, ticks = _positions(g[key])
                 ax.errorbar(x + spread * (n - (len(lines) - 1) / 2), g[f"mean_{col}"], yerr=g[f"{col}_ci"],
                             marker="o", ms=4, capsize=3, lw=1.2,
-                            label=_line_label(dict(zip(others, line, strict=True)), table))  # fmt: skip
+                            label=_line_label(dict(zip(others, line, strict=True)), table))
                 if ticks is not None:
                     ax.set_xticks(range(len(ticks)), ticks)
             ax.set_xlabel(key)

@@ -70,7 +70,7 @@ def path_length(poses: np.ndarray, sequence: Sequence[int]) -> float:
 
 
 def run_trial(setup: TrialSetup, trial: int, method: Method, threshold_deg: float,
-              record_steps: bool = False) -> Outcome:  # fmt: skip
+              record_steps: bool = False) -> Outcome:
     """Run trial `trial` with one method and stop threshold (degrees) → its outcome."""
     return run_trial_thresholds(setup, trial, method, [threshold_deg], record_steps)[0]
 
@@ -117,7 +117,7 @@ def run_trial_thresholds(
             path_length_m=path_length(poses, sequence), stopped_by=stopped_by, step_seconds=times,
             steps=tuple(StepRecord(**s, seconds=float(t)) for s, t in zip(steps, times, strict=True))
             if record_steps else (),
-        )  # fmt: skip
+        )
 
     for step in range(1, cfg.trials.max_views + 1):
         detected = setup.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
@@ -135,7 +135,7 @@ def run_trial_thresholds(
                 "step": step, "viewpoint": viewpoint, "viewpoint_pose": poses[viewpoint], "detected": detected,
                 "class_probabilities": p, "mean": means[best], "std": std, "entropy": estimator.entropy(),
                 "posterior": estimator.posterior(),
-            })  # fmt: skip
+            })
         confident = p[best] >= stop.class_probability
         for k in list(pending):
             if confident and std[ang] <= np.deg2rad(thresholds_deg[k]):

@@ -56,12 +56,12 @@ def variant_config(cfg, variant: str, movement_cost: float):
         "name": f"{cfg.name}.{variant}",
         "filter": cfg.filter.model_copy(update={"negative_information": negative}),
         "planner": cfg.planner.model_copy(update={"movement_cost": cost}),
-    })  # fmt: skip
+    })
 
 
 def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int,
                   avp: str = "avp", lookahead: Sequence[str] = (), lookahead_trials: int = 60,
-                  lookahead_candidates: int = 4) -> list[str]:  # fmt: skip
+                  lookahead_candidates: int = 4) -> list[str]:
     """Write the variant configs into ``out/configs`` and return the shell commands of the zoo.
 
     `lookahead`: config names (e.g. ``zoo_octagon``) whose base variant also runs the two-step lookahead on
@@ -87,14 +87,14 @@ def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement
             runs = [(planners, strategies, trials, out / f"{v.name}.csv")]
             if variant == "base" and cfg.name in lookahead:
                 la = v.model_copy(update={"planner": v.planner.model_copy(
-                    update={"lookahead_candidates": lookahead_candidates})})  # fmt: skip
+                    update={"lookahead_candidates": lookahead_candidates})})
                 la_path = out / "configs" / f"{v.name}.lookahead.yaml"
                 la_path.write_text(la.resolved_yaml())
                 runs.append((("lookahead_expected_entropy",), ["planned"], min(trials, lookahead_trials),
-                             out / f"{v.name}.lookahead.csv", la_path))  # fmt: skip
+                             out / f"{v.name}.lookahead.csv", la_path))
             for names, strats, n, csv, *where in runs:
                 args = [avp, "run-trials", str(where[0] if where else vpath), "--likelihoods", str(lik),
-                        "--trials", str(n)]  # fmt: skip
+                        "--trials", str(n)]
                 args += [a for s in strats for a in ("--strategy", s)]
                 args += [a for p in names for a in ("--planner", p)]
                 args += ["--workers", str(workers), "--out", str(csv), "--resume", "--no-progress"]
@@ -178,14 +178,14 @@ def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
                 "within_2sigma": _within_2sigma(mm).mean(), "class_accuracy": mm["class_correct"].mean(),
                 "path_length_m": mm["path_length_m"].mean() if "path_length_m" in mm else math.nan,
                 "step_ms": mm["step_ms_median"].median(),
-            })  # fmt: skip
+            })
     out = pd.DataFrame(rows)
     if out.empty:
         raise UserError("no object has random rows on the paper's filter to compare with")
     order = {"random": 0, "merged_upper_bound": 1}
     out["_o"] = out["planner"].map(lambda p: order.get(p, 2))
     return out.sort_values(["object", "stop_angular_std_deg", "negative_information", "movement_cost", "_o",
-                            "planner"]).drop(columns="_o").reset_index(drop=True)  # fmt: skip
+                            "planner"]).drop(columns="_o").reset_index(drop=True)
 
 
 def render_markdown(t: pd.DataFrame) -> str:
@@ -201,7 +201,7 @@ def render_markdown(t: pd.DataFrame) -> str:
             f"{r.translational_error_m:.2f} ({r.guess_translational_m:.2f})",
             f"{r.angular_error_deg:.1f} ({r.guess_angular_deg:.1f})", f"{100 * r.flipped:.1f} %",
             f"{100 * r.within_2sigma:.1f} %", f"{100 * r.class_accuracy:.1f} %", f"{r.path_length_m:.1f}",
-            f"{r.step_ms:.1f}"]) + " |")  # fmt: skip
+            f"{r.step_ms:.1f}"]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -226,7 +226,7 @@ def plan(
     """Write the variant configs and print the shell commands of the zoo (one per line)."""
     with reported_as_exit():
         for line in plan_commands(configs, out, trials, movement_cost, workers, avp, lookahead or (),
-                                  lookahead_trials, lookahead_candidates):  # fmt: skip
+                                  lookahead_trials, lookahead_candidates):
             print(line)
 
 
@@ -247,7 +247,7 @@ def table(
 def diagnose(
     configs: Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)],
     zoo_csv: Annotated[Path | None, typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the "
-                                                 "paper planner's views ratio.")] = None,  # fmt: skip
+                                                 "paper planner's views ratio.")] = None,
     figure: Annotated[Path | None, typer.Option(help="Write the diagnosis figure (PNG) here.")] = None,
     steps: Annotated[int, typer.Option(help="Replayed steps of paper-planned trials per config.")] = 200,
     threshold: Annotated[float, typer.Option(help="Stop threshold (°) of the ratio shown.")] = 17.5,
@@ -263,7 +263,7 @@ def diagnose(
         if zoo_csv is not None:
             t = pd.read_csv(zoo_csv)
             sel = t[(t["planner"] == "merged_upper_bound") & ~t["negative_information"].astype(bool)
-                    & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]  # fmt: skip
+                    & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]
             ratios = dict(zip(sel["object"], sel["ratio"], strict=True))
         found = []
         print("| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
@@ -277,7 +277,7 @@ def diagnose(
             ratio = f"{ratios[cfg.name]:.3f}" if cfg.name in ratios else "–"
             print(f"| {cfg.name} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
                   f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
-                  f"{ratio} |")  # fmt: skip
+                  f"{ratio} |")
         if figure is not None:
             diagnosis.figure(found, ratios, figure)
 

@@ -68,11 +68,11 @@ def table1(trials: int, rounds: int, tmp: Path) -> None:
     print(f"Table I run, {trials} trials × 4 methods/thresholds, {rounds} alternating rounds (median, all)")
     for name, label in (("pool", "--workers 2        "), ("dask", "--scheduler local:2")):
         print(f"  {label}: {_median(walls[name]):7.1f} s wall {[round(w, 1) for w in walls[name]]}, trials "
-              f"{_median(runs[name]):.1f} s")  # fmt: skip
+              f"{_median(runs[name]):.1f} s")
     ratios = [d / p for d, p in zip(walls["dask"], walls["pool"], strict=True)]
     each = ", ".join(f"{100 * (r - 1):+.1f} %" for r in ratios)
     print(f"  overhead of local:2: {100 * (_median(ratios) - 1):+.1f} % wall (per round: {each}); rows identical "
-          f"(timing aside): {same}")  # fmt: skip
+          f"(timing aside): {same}")
 
 
 def throughput(trials: int, rounds: int, tmp: Path) -> None:
@@ -81,7 +81,7 @@ def throughput(trials: int, rounds: int, tmp: Path) -> None:
 
     base = ["run-trials", CONFIG, "--trials", str(trials), "--no-progress", "--force"]
     modes = {"in process (--workers 1)": ["--workers", "1"], "local:1": ["--scheduler", "local:1"],
-             "local:2": ["--scheduler", "local:2"]}  # fmt: skip
+             "local:2": ["--scheduler", "local:2"]}
     rates: dict[str, list[float]] = {m: [] for m in modes}
     for _ in range(rounds):
         for m, opts in modes.items():
@@ -89,14 +89,14 @@ def throughput(trials: int, rounds: int, tmp: Path) -> None:
             timed([*base, *opts, "--out", str(out)])
             rates[m].append(trials / run_wall(out))
     print(f"{trials} Table I trials (4 methods/thresholds each), {rounds} alternating rounds; trials/s of the run "
-          f"itself (from its provenance: no start-up, no cluster start)")  # fmt: skip
+          f"itself (from its provenance: no start-up, no cluster start)")
     for m, r in rates.items():
         print(f"  {m:25s}: {_median(r):6.2f} trials/s {[round(x, 2) for x in r]}")
     med = {m: _median(r) for m, r in rates.items()}
     tasks = -(-trials // chunk_size(trials, 1))
     per_task = (1 / med["local:1"] - 1 / med["in process (--workers 1)"]) * trials / tasks
     print(f"  local:2 / local:1: {med['local:2'] / med['local:1']:.2f}×; local:1 vs in process: "
-          f"{1e3 * per_task:+.0f} ms per task ({tasks} tasks of {chunk_size(trials, 1)} trials)")  # fmt: skip
+          f"{1e3 * per_task:+.0f} ms per task ({tasks} tasks of {chunk_size(trials, 1)} trials)")
 
 
 def _noop(x):
@@ -114,19 +114,19 @@ def overhead(tasks: int) -> None:
             s.client.gather(futures)
             dt = time.perf_counter() - t0
             print(f"local:{n}: {tasks} no-op tasks in {dt:.2f} s: {1e3 * dt / tasks:.2f} ms per task "
-                  f"({tasks / dt:.0f} tasks/s through one scheduler)")  # fmt: skip
+                  f"({tasks / dt:.0f} tasks/s through one scheduler)")
 
 
 def sweep(trials: int, tmp: Path, scheduler: str | None) -> None:
     out = tmp / "sweep.csv"
     args = ["sweep", CONFIG, "--set", "planner.revisit_penalty=0,0.5,1,2", "--set",
             "trials.stop.angular_std_deg=10,17.5,27.5", "--set", "trials.strategies=random,planned", "--trials",
-            str(trials), "--no-progress", "--out", str(out), "--report", str(tmp / "report")]  # fmt: skip
+            str(trials), "--no-progress", "--out", str(out), "--report", str(tmp / "report")]
     args += ["--scheduler", scheduler] if scheduler else ["--workers", "2"]
     wall = timed(args)
     rows = sum(1 for _ in out.open()) - 1
     print(f"24-point sweep (4 penalties × 3 thresholds × 2 strategies, {trials} trials each, "
-          f"{scheduler or '--workers 2'}): {wall:.1f} s wall, {rows} rows")  # fmt: skip
+          f"{scheduler or '--workers 2'}): {wall:.1f} s wall, {rows} rows")
     print((tmp / "report" / "sweep.md").read_text())
 
 

@@ -109,7 +109,7 @@ def kernel_rows(likelihoods: str, n_steps: int) -> dict:
     steps = record_steps(TrialSetup.build(cfg, table), n_steps)
     states = [backend.BeliefArrays.from_belief(s.belief) for s in steps]
     after = [backend.gmm_update(x, table, s.viewpoint, s.detected, reduction, "numpy")
-             for x, s in zip(states, steps, strict=True)]  # fmt: skip
+             for x, s in zip(states, steps, strict=True)]
     calls = {
         "gmm_update (update + reduction of a step)": lambda b, i: backend.gmm_update(
             states[i], table, steps[i].viewpoint, steps[i].detected, reduction, b

@@ -59,7 +59,7 @@ def test_compare_rows_have_the_documented_columns_and_reference(small):
 def test_accuracy_is_the_same_for_any_worker_count_and_a_copy_of_the_reference_matches(small):
     cfg, table = small
     specs = [MethodSpec("gmm", "merged_upper_bound"), MethodSpec("gmm", "merged_upper_bound"),
-             MethodSpec("particles", "mutual_information", 200)]  # fmt: skip
+             MethodSpec("particles", "mutual_information", 200)]
     one = compare_methods(cfg, table, n_steps=3, n_trials=12, methods=specs, workers=1)["rows"]
     two = compare_methods(cfg, table, n_steps=3, n_trials=12, methods=specs, workers=2)["rows"]
     for a, b in zip(one, two, strict=True):

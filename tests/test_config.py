@@ -25,7 +25,7 @@ IMAGE_CONFIGS = ("jam_tin.yaml",)  # the image experiment's schema (`avp_cli.sen
 
 
 @pytest.mark.parametrize("path", sorted(p for p in (ROOT / "configs").glob("*.yaml") if p.name not in IMAGE_CONFIGS),
-                         ids=lambda p: p.name)  # fmt: skip
+                         ids=lambda p: p.name)
 def test_every_shipped_config_loads(path):
     cfg = load_config(path)
     assert cfg.name == path.stem

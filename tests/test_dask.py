@@ -54,7 +54,7 @@ def reference(tmp_path_factory, trained):
     cfg_path, lik = trained
     out = tmp_path_factory.mktemp("dask_ref") / "ref.csv"
     rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, workers=2, out=out,
-                  steps_out=out.with_name("ref_steps.csv"))  # fmt: skip
+                  steps_out=out.with_name("ref_steps.csv"))
     return out, out.with_name("ref_steps.csv")
 
 
@@ -87,7 +87,7 @@ def test_rows_and_steps_identical_to_the_process_pool(cluster, reference, traine
     cfg_path, lik = trained
     out = tmp_path / "dask.csv"
     summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, scheduler="local:2", out=out,
-                            steps_out=tmp_path / "dask_steps.csv")  # fmt: skip
+                            steps_out=tmp_path / "dask_steps.csv")
     assert summary.complete and summary.trials_run == 6
     assert without_timing(out) == without_timing(reference[0])
     assert without_timing(tmp_path / "dask_steps.csv") == without_timing(reference[1])
@@ -151,7 +151,7 @@ def test_an_unreachable_scheduler_exits_2_naming_it_and_writes_nothing(work, mon
                                                    "processes here)"),
     (["--scheduler", "local:1000"], f"--scheduler local:1000: at most local:{rn.max_workers()} (4 worker processes "
                                     f"per core; this machine has {os.cpu_count()})"),
-])  # fmt: skip
+])
 def test_bad_scheduler_options_exit_2_and_write_nothing(work, args, message):
     before = tree_digests(work)
     res = run(*args)
@@ -166,10 +166,10 @@ def test_worker_identity_differences_are_named():
     other = {**mine, "source": "f" * 64, "version": "0.0.9"}
     assert dask_engine.identity_problem(other, mine) == (
         f"runs avp 0.0.9 with source sha256 ffffffffffff, not avp {mine['version']} with source sha256 "
-        f"{mine['source'][:12]} as this client")  # fmt: skip
+        f"{mine['source'][:12]} as this client")
     numpy = {**mine, "libraries": {**mine["libraries"], "numpy": "1.0.0"}}
     assert dask_engine.identity_problem(numpy, mine) == (
-        f"has numpy 1.0.0, not {mine['libraries']['numpy']} as this client")  # fmt: skip
+        f"has numpy 1.0.0, not {mine['libraries']['numpy']} as this client")
     assert dask_engine.chunk_size(1000, 2) == dask_engine.MAX_CHUNK and dask_engine.chunk_size(6, 2) == 1
     assert dask_engine.chunk_size(160, 2) == 10  # about 8 tasks per worker thread
 
@@ -195,7 +195,7 @@ def test_no_dask_import_without_scheduler(trained, tmp_path):
 
 @pytest.mark.slow
 def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster, reference_long, trained,
-                                                                         tmp_path):  # fmt: skip
+                                                                         tmp_path):
     cfg_path, lik = trained
     client = cluster.client
     pids = client.run(os.getpid)  # {worker address: its process id}
@@ -216,7 +216,7 @@ def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster
     watcher = threading.Thread(target=kill_a_busy_worker, daemon=True)
     watcher.start()
     summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, trials=LONG, scheduler="local:2",
-                            out=out)  # fmt: skip
+                            out=out)
     watcher.join(timeout=10)
     assert killed and killed["rows"] < LONG * 4, "the worker was not killed during the run"
     assert summary.complete and summary.trials_run == LONG
@@ -295,7 +295,7 @@ def test_a_worker_of_other_source_code_is_refused(work, monkeypatch):
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", lc.scheduler_address,
                                    "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard"],
                                   env={**os.environ, "PYTHONPATH": str(src.parent)}, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL)  # fmt: skip
+                                  stderr=subprocess.DEVNULL)
         try:
             with Client(lc, set_as_default=False) as c:
                 c.wait_for_workers(1, timeout=120)

@@ -44,7 +44,7 @@ def assert_same_belief(a: B.BeliefArrays, b: B.BeliefArrays) -> None:
 
 
 def assert_same_everything(state: B.BeliefArrays, table: LikelihoodTable, viewpoint: int, detected: np.ndarray,
-                           reduction, cap: int) -> B.BeliefArrays:  # fmt: skip
+                           reduction, cap: int) -> B.BeliefArrays:
     """Every kernel against numpy on one state; returns the (numpy) updated state."""
     want = B.gmm_update(state, table, viewpoint, detected, reduction, "numpy")
     assert_same_belief(B.gmm_update(state, table, viewpoint, detected, reduction, "numba"), want)
@@ -84,7 +84,7 @@ def test_whole_trials_are_the_same_on_both_backends(tiny_two_objects):
         setup = tiny_two_objects.setup()
         setup.backend = backend
         runs[backend] = [run_trial_thresholds(setup, t, Method("gmm", s), [10.0, 30.0])
-                         for t in range(6) for s in ("planned", "random")]  # fmt: skip
+                         for t in range(6) for s in ("planned", "random")]
     assert cfg.trials.max_views == 6
     for a, b in zip(*runs.values(), strict=True):
         for x, y in zip(a, b, strict=True):
@@ -125,7 +125,7 @@ def problems(draw):
     cov = np.array([[_spd(rng, dim, 0.02, 1.5) for _ in range(k)] for _ in range(n_c)])
     cov = cov * np.sqrt(wide[..., :, None] * wide[..., None, :])
     mixtures = [GaussianMixture.from_log_weights(lw[c, : counts[c]], m[c, : counts[c]], cov[c, : counts[c]], periodic)
-                for c in range(n_c)]  # fmt: skip
+                for c in range(n_c)]
     belief = B.BeliefArrays.from_belief(Belief(mixtures, [str(c) for c in range(n_c)]))
     t_lw = np.log(rng.uniform(0.05, 1.0, (n_c, n_v, n_f, n_l)) * 0.5)
     t_lw[rng.random(t_lw.shape) < 0.25] = -np.inf  # padding and features an object does not carry
@@ -134,7 +134,7 @@ def problems(draw):
     t_cov = t_cov * np.sqrt(t_wide[..., :, None] * t_wide[..., None, :])
     table = LikelihoodTable(tuple(map(str, range(n_c))), tuple(map(str, range(n_f))),
                             rng.uniform(0.0, 0.2, n_f) * (rng.random(n_f) < 0.8), t_lw, means(t_lw.shape), t_cov,
-                            periodic)  # fmt: skip
+                            periodic)
     detected = rng.random(n_f) < 0.7
     reduction = (int(rng.integers(1, 8)), float(rng.choice([0.0, 1e-4, 1e-2])), float(rng.uniform(0.2, 2.0)))
     return belief, table, int(rng.integers(n_v)), detected, reduction, int(rng.integers(1, 30))
@@ -165,7 +165,7 @@ def test_kernel_pdf_and_evidence_of_wide_components():
         c = np.full((1, 1, 1), sigma**2)
         inv, logdet = 1.0 / c, np.log(c[:, 0, 0])
         got = [kernels._logpdf(np.array([x]), np.zeros(1), np.array([[0.4]]), c, inv, logdet, pidx, np.empty(1),
-                               np.empty(1)) for x in t]  # fmt: skip
+                               np.empty(1)) for x in t]
         np.testing.assert_allclose(np.exp(got), fourier_wrapped_normal(t, 0.4, sigma), rtol=1e-12, atol=1e-15)
     # P(f) of a σ = 2.5 rad belief under a σ = 2.5 rad likelihood without floor: their overlap
     lw, m, c = np.zeros((1, 1)), np.array([[[0.3]]]), np.full((1, 1, 1, 1), 2.5**2)
@@ -191,7 +191,7 @@ def test_shift_grids_are_the_reference_order():
 # ---- orders and sums -----------------------------------------------------------------------------------
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.sampled_from([-3.0, -1.0, -1.0 + 1e-13, -1.0 - 4e-14, 0.0, -np.inf, -2.5]), min_size=1,
-                max_size=60), st.integers(1, 70))  # fmt: skip
+                max_size=60), st.integers(1, 70))
 def test_tie_robust_orders_match_brute_force(values, cap):
     x = np.array(values)
     brute = sorted(range(len(x)), key=lambda i: (-tie_key(x[i]), i))

@@ -50,7 +50,7 @@ def _compare(prior: GaussianMixture, lik: FeatureLikelihood):
     non-detection."""
     g = lik.mixture
     lw, m, c = non_detection_moments(prior.log_weights, prior.means, prior.covariances, lik.floor, g.log_weights,
-                                     g.means, g.covariances, P2)  # fmt: skip
+                                     g.means, g.covariances, P2)
     post = GaussianMixture.from_log_weights(lw, m, c, P2)
     exact = prior.pdf(GRID) * (1.0 - lik.probability(GRID))
     approx = post.pdf(GRID)
@@ -103,10 +103,10 @@ def test_stays_a_proper_density_after_reduction():
     for _ in range(20):
         k = int(rng.integers(1, 12))
         prior = _mixture(rng.uniform(0.1, 1, k), np.column_stack([rng.normal(0, 1, k), rng.uniform(0, 2 * np.pi, k)]),
-                         rng.uniform(0.1, 2.0, (k, 2)))  # fmt: skip
+                         rng.uniform(0.1, 2.0, (k, 2)))
         n_l = int(rng.integers(1, 4))
         lik = _likelihood(np.column_stack([rng.normal(0, 1, n_l), rng.uniform(0, 2 * np.pi, n_l)]),
-                          rng.uniform(0.2, 1.5, (n_l, 2)), peak=0.9 / n_l)  # fmt: skip
+                          rng.uniform(0.2, 1.5, (n_l, 2)), peak=0.9 / n_l)
         post = non_detection_update(Belief([prior]), [lik]).reduced(5, 1e-4, 0.5).mixtures[0]
         assert np.all(post.weights >= 0) and post.total_weight > 0
         assert np.all(np.linalg.eigvalsh(post.covariances) > 0)

@@ -67,7 +67,7 @@ INPUT = "an input of this command; give another file name"
          "--steps results/tiny.csv.provenance.json is the run's provenance record; give another file name"),
     ],
     ids=["out=likelihoods", "out=config", "steps=likelihoods", "symlink", "hard link", "steps=sidecar"],
-)  # fmt: skip
+)
 def test_run_trials_never_writes_an_input_or_another_output(tiny_dir, make, args, message):
     if make is not None:
         make(tiny_dir)
@@ -119,7 +119,7 @@ def test_sidecars_never_replace_an_unrelated_file(tiny_dir):
     (tiny_dir / "results").mkdir()
     (tiny_dir / "results" / "tiny.csv.config.yaml").write_text("my notes\n")
     refused(tiny_dir, RUN, "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
-                       "overwrite it, or give another --out")  # fmt: skip
+                       "overwrite it, or give another --out")
 
 
 def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
@@ -155,7 +155,7 @@ def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
                              "long (261 bytes; this file system allows 255)"),
     ],
     ids=["parent is a file", "name too long", "sidecar name too long"],
-)  # fmt: skip
+)
 def test_unwritable_outputs_are_refused_before_any_trial(tiny_dir, out, message):
     refused(tiny_dir, [*RUN, "--out", out], message)
 
@@ -174,7 +174,7 @@ def test_too_little_free_space_is_refused_before_any_trial(tiny_dir, monkeypatch
     real = shutil.disk_usage
     monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=5000))
     refused(tiny_dir, RUN, f"--out results/tiny.csv: only 5 KB free on the file system of {tiny_dir}; writing "
-                           "needs at least 1 MB")  # fmt: skip
+                           "needs at least 1 MB")
 
 
 def test_outputs_get_the_umask_permissions(tiny_dir):
@@ -224,7 +224,7 @@ def train_work(tiny_dir, monkeypatch):
 def test_train_never_writes_its_config(train_work, extra):
     tiny_dir, calls = train_work
     refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
-            f"--out tiny.yaml is the config tiny.yaml, {INPUT}")  # fmt: skip
+            f"--out tiny.yaml is the config tiny.yaml, {INPUT}")
     assert calls == []
 
 
@@ -248,7 +248,7 @@ def test_train_refuses_an_existing_out_without_force(train_work):
                                                     "if missing)"),
         (["--out", "x.npz", "--plot", "tiny.yaml/plots"], "--plot tiny.yaml/plots: tiny.yaml is not a directory"),
     ],
-)  # fmt: skip
+)
 def test_train_checks_its_outputs_before_training(train_work, args, message):
     tiny_dir, calls = train_work
     refused(tiny_dir, ["train-likelihoods", "tiny.yaml", *args], message)
@@ -278,9 +278,9 @@ def test_report_out_never_writes_its_inputs(tiny_dir):
     (tiny_dir / "rep").mkdir()
     shutil.copy(tiny_dir / "results" / "tiny.csv", tiny_dir / "rep" / "table1.csv")
     refused(tiny_dir, ["report", "rep/table1.csv", "--out", "rep"],
-            f"the file written into --out rep/table1.csv is a results file rep/table1.csv, {INPUT}")  # fmt: skip
+            f"the file written into --out rep/table1.csv is a results file rep/table1.csv, {INPUT}")
     refused(tiny_dir, ["report", "results/tiny.csv", "--out", "tiny.yaml"],
-            "--out tiny.yaml is a file; give a directory (it is created if missing)")  # fmt: skip
+            "--out tiny.yaml is a file; give a directory (it is created if missing)")
 
 
 # ------------------------------------------------------------------------------------------ the lock
@@ -315,7 +315,7 @@ def test_an_unrelated_file_named_like_the_lock_is_kept(tiny_dir):
     (tiny_dir / "results").mkdir()
     (tiny_dir / "results" / ".tiny.csv.lock").write_text("my notes\n")
     refused(tiny_dir, RUN, f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or "
-                           "give another --out")  # fmt: skip
+                           "give another --out")
 
 
 def test_outputs_are_checked_again_under_the_lock(tiny_dir):
@@ -351,7 +351,7 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(tiny_trained, tmp_path)
     avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "r.csv"
     base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--workers", "1", "--no-progress",
-            "--trials", "6", "--out", str(out)]  # fmt: skip
+            "--trials", "6", "--out", str(out)]
     first = subprocess.Popen(base, stderr=subprocess.PIPE, text=True)
     lock = lock_path(out)
     deadline = time.monotonic() + 60
@@ -361,7 +361,7 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(tiny_trained, tmp_path)
     try:
         assert lock.exists(), "the first run finished before it could be held"
         seconds = [subprocess.Popen([*base, extra], stderr=subprocess.PIPE, text=True)
-                   for extra in ("--force", "--resume")]  # fmt: skip
+                   for extra in ("--force", "--resume")]
         for second in seconds:
             _, err = second.communicate(timeout=60)
             assert second.returncode == 2

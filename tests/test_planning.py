@@ -245,5 +245,5 @@ def test_mutual_information_without_negative_information_credits_detections_only
     many = rng.uniform(0.05, 0.95, (30, 3, 4))
     exact = detection_mutual_information(many, np.zeros(30), negative_information=False)
     sim = detection_mutual_information(many, np.zeros(30), max_enumerated_features=0, rng=rng, n_simulated=20000,
-                                       negative_information=False)  # fmt: skip
+                                       negative_information=False)
     np.testing.assert_allclose(sim, exact, atol=0.03)

@@ -25,7 +25,7 @@ from avp_cli.trials import TrialSetup, run_trial_thresholds
 ROOT = Path(__file__).resolve().parents[1]
 RECORDED = ROOT / "tests" / "data" / "octagon_50_trials.csv"
 EXACT = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial", "true_object",
-         "est_object", "class_correct", "views", "viewpoint_sequence", "stopped_by"]  # fmt: skip
+         "est_object", "class_correct", "views", "viewpoint_sequence", "stopped_by"]
 KEY = ["strategy", "estimator", "planner", "stop_angular_std_deg", "trial"]
 
 
@@ -50,7 +50,7 @@ def rerun(request, octagon):
     setup = TrialSetup.build(cfg, LikelihoodTable.load(lik), request.param)
     thresholds = cfg.trials.stop.angular_std_deg
     rows = [result_row(cfg, o) for trial in range(50) for strategy in ("random", "planned")
-            for o in run_trial_thresholds(setup, trial, Method("gmm", strategy), thresholds)]  # fmt: skip
+            for o in run_trial_thresholds(setup, trial, Method("gmm", strategy), thresholds)]
     return pd.DataFrame(rows).sort_values(KEY, ignore_index=True)
 
 

@@ -225,7 +225,7 @@ def _edit_cell(path: Path, line: int, column: str, value: str) -> None:
     ],
     ids=["views 7.5", "last line views 7.5", "trial x", "bool", "empty float", "views vs sequence", "step x",
          "posterior"],
-)  # fmt: skip
+)
 def test_resume_refuses_hand_edited_cells(tiny_reference, tiny_dir, which, line, column, value, message):
     out, steps = _copy_reference(tiny_reference, tiny_dir)
     path = out if which == "out" else steps
@@ -238,7 +238,7 @@ def test_resume_refuses_hand_edited_cells(tiny_reference, tiny_dir, which, line,
     option = "--out" if which == "out" else "--steps"
     shown = Path("results/tiny.csv") if which == "out" else steps
     assert res.stderr == (f"error: cannot resume {shown}: line {line}: {message}; use another {option}, or --force "
-                          "to overwrite it\n")  # fmt: skip
+                          "to overwrite it\n")
     assert tree_digests(tiny_dir / "results") == before
 
 
@@ -253,16 +253,16 @@ def test_resume_refuses_a_steps_file_of_another_run(tiny_reference, tiny_dir):
     d["trials"]["max_views"] = 2  # another config, same likelihoods
     (tiny_dir / "other.yaml").write_text(yaml.safe_dump(d))
     res = cli.invoke(app, ["run-trials", "other.yaml", "--likelihoods", "data/likelihoods/tiny.npz", "--no-progress",
-                           "--workers", "1", "--out", "new.csv", "--steps", str(steps), "--resume"])  # fmt: skip
+                           "--workers", "1", "--out", "new.csv", "--steps", str(steps), "--resume"])
     assert res.exit_code == 2
     theirs = rows(steps)[0]["config_hash"]
     assert res.stderr.startswith(f"error: cannot resume {steps}: it was written with another config or likelihood "
-                                 f"file (config_hash {theirs}, this run's ")  # fmt: skip
+                                 f"file (config_hash {theirs}, this run's ")
     assert res.stderr.endswith("); use another --steps, or --force to overwrite it\n")
     res = run("--workers", "1", "--trials", "2", "--out", "new.csv", "--steps", str(steps), "--resume")
     assert res.exit_code == 2
     assert res.stderr.startswith(f"error: cannot resume {steps}: it has steps rows this run would not produce, e.g. "
-                                 "trial 2 (this run has trials 0..1)")  # fmt: skip
+                                 "trial 2 (this run has trials 0..1)")
     assert digest(steps) == before and not (tiny_dir / "new.csv").exists()
 
 
@@ -288,7 +288,7 @@ class _FillsUp:
 
 
 RESUME = ("finish with: avp run-trials tiny.yaml --trials 6 --strategy random --strategy planned --estimator gmm "
-          "--planner merged_upper_bound --threshold 17.5 --threshold 27.5 --out results/tiny.csv --resume")  # fmt: skip
+          "--planner merged_upper_bound --threshold 17.5 --threshold 27.5 --out results/tiny.csv --resume")
 
 
 def _sort_on_a_full_disk(path, keys):
@@ -358,7 +358,7 @@ def test_real_kill_of_a_parallel_run_then_resume(tiny_trained, tmp_path, sig):
     avp = Path(sys.executable).with_name("avp")
     out, full = tmp_path / "killed.csv", tmp_path / "full.csv"
     base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--trials", "120", "--workers", "2",
-            "--no-progress"]  # fmt: skip
+            "--no-progress"]
     proc = subprocess.Popen([*base, "--out", str(out)], stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
     while time.time() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 20):

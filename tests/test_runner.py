@@ -65,7 +65,7 @@ def test_rows_sorted_by_strategy_threshold_trial(tiny_reference):
     assert keys[0] == ("planned", "gmm", "merged_upper_bound", 17.5, 0)
     assert keys[-1] == ("random", "gmm", "random", 27.5, 5)
     sk = [(r["estimator"], r["strategy"], r["planner"], float(r["stop_angular_std_deg"]), int(r["trial"]),
-           int(r["step"])) for r in rows(steps)]  # fmt: skip
+           int(r["step"])) for r in rows(steps)]
     assert sk == sorted(sk)
 
 
@@ -103,7 +103,7 @@ def test_steps_file_columns_and_one_row_per_view(tiny_reference, tiny_trained):
     assert summary.step_rows == len(srows)
     for r in rows(out):
         mine = [s for s in srows if (s["strategy"], s["stop_angular_std_deg"], s["trial"])
-                == (r["strategy"], r["stop_angular_std_deg"], r["trial"])]  # fmt: skip
+                == (r["strategy"], r["stop_angular_std_deg"], r["trial"])]
         assert [int(s["step"]) for s in mine] == list(range(1, int(r["views"]) + 1))
         assert "-".join(s["viewpoint"] for s in mine) == r["viewpoint_sequence"]
         probs = json.loads(mine[-1]["class_probabilities"])
@@ -118,7 +118,7 @@ def test_provenance_and_resolved_config(tiny_reference, tiny_trained):
     prov = json.loads(prov_path.read_text())
     for key in ("avp_version", "git_commit", "python", "libraries", "seed", "config_hash", "likelihood_file",
                 "likelihood_sha256", "trials", "methods", "thresholds_deg", "workers", "started", "ended",
-                "complete", "results", "steps", "source_sha256"):  # fmt: skip
+                "complete", "results", "steps", "source_sha256"):
         assert key in prov, key
     assert set(prov["libraries"]) >= {"numpy", "scipy", "scikit-learn", "pandas"}
     assert prov["complete"] is True and prov["interrupted"] is False
@@ -196,7 +196,7 @@ def test_cli_default_paths_and_summary(tiny_dir):
         (["--particles", "1e10"], "--particles 10000000000: estimator.count: Input should be less than or equal to "
                                   "100000 (got 10000000000)"),
     ],
-)  # fmt: skip
+)
 def test_bad_input_exits_2_and_writes_nothing(tiny_dir, args, message):
     before = listing(tiny_dir)
     res = run(*args)
@@ -239,7 +239,7 @@ def test_stale_likelihood_file_is_refused(tiny_dir):
     res = run()
     assert res.exit_code == 2
     assert res.stderr.startswith(f"error: likelihood file {Path('data/likelihoods/tiny.npz')} is stale: it was "
-                                 "trained for another config (its config hash ")  # fmt: skip
+                                 "trained for another config (its config hash ")
     assert res.stderr.endswith("; retrain it with: avp train-likelihoods tiny.yaml\n")
     assert listing(tiny_dir) == before
 

@@ -93,17 +93,17 @@ def test_a_scalar_for_a_list_key_is_a_one_element_list(base, trained):
 
 def test_points_are_the_cartesian_product_and_row_keys_share_runs(work):
     sets = ["planner.revisit_penalty=0,1,2", "trials.stop.angular_std_deg=17.5,27.5",
-            "trials.strategies=random,planned"]  # fmt: skip
+            "trials.strategies=random,planned"]
     plan = sw.plan_sweep(load_config("tiny.yaml"), sets, config_path="tiny.yaml", trials=2)
     assert [p.values for p in plan.points][:5] == [(0, 17.5, "random"), (0, 17.5, "planned"), (0, 27.5, "random"),
-                                                   (0, 27.5, "planned"), (1, 17.5, "random")]  # fmt: skip
+                                                   (0, 27.5, "planned"), (1, 17.5, "random")]
     assert len(plan.points) == 12
     assert len(plan.runs) == 3  # one per penalty: thresholds and strategies only select rows
     assert all(r.options["thresholds"] == [17.5, 27.5] and r.options["strategies"] == ["random", "planned"]
-               for r in plan.runs)  # fmt: skip
+               for r in plan.runs)
     assert [r.points for r in plan.runs] == [tuple(range(4 * k, 4 * k + 4)) for k in range(3)]
     assert plan.columns[:4] == ("planner.revisit_penalty", "trials.stop.angular_std_deg", "trials.strategies",
-                                "config")  # fmt: skip
+                                "config")
     assert listing(work) == {"tiny.yaml", "data", "data/likelihoods", "data/likelihoods/tiny.npz"}
 
 
@@ -141,7 +141,7 @@ def test_points_are_the_cartesian_product_and_row_keys_share_runs(work):
     (["--set", "objects[0].prism.sides=3"],
      "tiny.yaml with --set objects[0].prism.sides=3: objects[0].faces.3: face index 3 is out of range for a prism "
      "with 3 sides (allowed 0..2)"),
-])  # fmt: skip
+])
 def test_bad_set_exits_2_names_it_and_writes_nothing(work, args, message):
     before = tree_digests(work)
     res = sweep(*args)
@@ -163,7 +163,7 @@ def test_an_existing_sweep_is_refused_without_resume_or_force(work):
     res = sweep("--set", "planner.revisit_penalty=0,1", "--trials", "2", "--workers", "1")
     assert res.exit_code == 2
     assert res.stderr.strip() == ("error: results/tiny_sweep.csv already exists; add --resume to finish that sweep or "
-                                  "--force to overwrite it")  # fmt: skip
+                                  "--force to overwrite it")
     assert tree_digests(work) == before
 
 
@@ -182,7 +182,7 @@ def test_each_points_rows_equal_its_own_run(work):
     """A sweep over a penalty × thresholds (one run per penalty) gives, for each point, the rows of
     `avp run-trials` on the config with that value at that threshold."""
     res = sweep("--set", "planner.revisit_penalty=0,2", "--set", "trials.stop.angular_std_deg=17.5,27.5",
-                "--trials", "3", "--workers", "1")  # fmt: skip
+                "--trials", "3", "--workers", "1")
     assert res.exit_code == 0, res.output
     assert "wrote 24 rows (4 points, 2 runs) to results/tiny_sweep.csv" in res.stderr
     out = work / "results" / "tiny_sweep.csv"
@@ -198,7 +198,7 @@ def test_each_points_rows_equal_its_own_run(work):
             own = work / f"own_{penalty}_{t}.csv"
             r = cli.invoke(app, ["run-trials", "point.yaml", "--likelihoods", "data/likelihoods/tiny.npz",
                                  "--trials", "3", "--threshold", t, "--workers", "1", "--out", str(own),
-                                 "--no-progress"])  # fmt: skip
+                                 "--no-progress"])
             assert r.exit_code == 0, r.output
             expected += _strip(own, 0)[1:]
     assert got == expected
@@ -206,16 +206,16 @@ def test_each_points_rows_equal_its_own_run(work):
     assert list(report.columns[:2]) == ["planner.revisit_penalty", "trials.stop.angular_std_deg"]
     assert len(report) == 8 and set(report["trials"]) == {3}
     views = [int(r["views"]) for r in rows(out) if r["planner.revisit_penalty"] == "2" and r["strategy"] == "planned"
-             and r["trials.stop.angular_std_deg"] == "17.5"]  # fmt: skip
+             and r["trials.stop.angular_std_deg"] == "17.5"]
     row = report[(report["planner.revisit_penalty"] == 2) & (report["strategy"] == "planned")
-                 & (report["stop_angular_std_deg"] == 17.5)].iloc[0]  # fmt: skip
+                 & (report["stop_angular_std_deg"] == 17.5)].iloc[0]
     assert row["mean_views"] == pytest.approx(sum(views) / 3)
 
 
 def test_a_training_key_gets_its_own_likelihood_file_once(work):
     base_digest = digest(work / "data" / "likelihoods" / "tiny.npz")
     args = ("--set", "likelihood.samples=1500,1600", "--set", "planner.revisit_penalty=0,1", "--trials", "1",
-            "--workers", "1")  # fmt: skip
+            "--workers", "1")
     res = sweep(*args)
     assert res.exit_code == 0, res.output
     assert "(4 points, 4 runs, 1 likelihood file trained)" in res.stderr
@@ -241,7 +241,7 @@ def test_a_training_key_gets_its_own_likelihood_file_once(work):
 
 def test_a_killed_sweep_resumes_to_the_uninterrupted_file(work):
     args = ("--set", "planner.revisit_penalty=0,1", "--set", "trials.strategies=random,planned", "--trials", "5",
-            "--workers", "1")  # fmt: skip
+            "--workers", "1")
     assert sweep(*args, "--out", "full.csv").exit_code == 0
     assert sweep(*args, "--out", "killed.csv").exit_code == 0
     # a kill during run 2: its file holds some trials unsorted and a torn line; OUT is not written yet

@@ -112,7 +112,7 @@ def test_expand_runs_each_estimator_with_the_criteria_it_supports():
         Method("gmm", "random"), Method("gmm", "planned", "mutual_information"),
         Method("particles", "random"), Method("particles", "planned", "parzen"),
         Method("particles", "planned", "mutual_information"),
-    ]  # fmt: skip
+    ]
     with pytest.raises(ValueError, match=r"planner 'parzen' is not available for estimator gmm \(known: "):
         methods.expand(["gmm"], ["planned"], ["parzen"])
     with pytest.raises(ValueError, match=r"unknown estimator 'kalman' \(known: gmm, particles\)"):

@@ -30,10 +30,10 @@ def test_the_zoo_has_seven_valid_configs_and_the_papers_octagon():
 
 def test_plan_writes_the_variants_and_the_commands(tmp_path):
     lines = plan_commands([ROOT / "configs/zoo/square.yaml", ROOT / "configs/zoo/octagon.yaml"], tmp_path, 300,
-                          0.07, 2, avp="avp", lookahead=["zoo_octagon"], lookahead_trials=50)  # fmt: skip
+                          0.07, 2, avp="avp", lookahead=["zoo_octagon"], lookahead_trials=50)
     base = load_config(ROOT / "configs/zoo/square.yaml")
     for variant, neg, cost in [("base", False, 0.0), ("neg", True, 0.0), ("move", False, 0.07),
-                               ("neg_move", True, 0.07)]:  # fmt: skip
+                               ("neg_move", True, 0.07)]:
         v = load_config(tmp_path / "configs" / f"zoo_square.{variant}.yaml")
         assert v.name == f"zoo_square.{variant}"
         assert (v.filter.negative_information, v.planner.movement_cost) == (neg, cost)
@@ -58,7 +58,7 @@ def test_ratio_interval_against_a_paired_bootstrap():
     r, lo, hi = ratio_ci(method, random)
     assert r == pytest.approx(method.mean() / random.mean())
     boot = stats.bootstrap((method, random), lambda m, b: m.mean() / b.mean(), paired=True, n_resamples=4000,
-                           random_state=1, method="percentile").confidence_interval  # fmt: skip
+                           random_state=1, method="percentile").confidence_interval
     assert lo == pytest.approx(boot.low, abs=0.01) and hi == pytest.approx(boot.high, abs=0.01)
     assert ratio_ci(2 * random, random) == pytest.approx((2.0, 2.0, 2.0))
 
@@ -72,7 +72,7 @@ def _rows(config, planner, strategy, views, theta_err, std_theta=10.0):
         "est_std_x": 0.2, "est_std_y": 0.2, "est_std_theta_deg": std_theta, "class_correct": True,
         "translational_error_m": 0.2, "angular_error_deg": np.abs(theta_err), "path_length_m": 3.0,
         "step_ms_median": 5.0,
-    })  # fmt: skip
+    })
 
 
 def test_zoo_table_pairs_every_variant_with_random_on_the_papers_filter(tmp_path):

@@ -80,13 +80,13 @@ def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: in
     from avp_cli.compare import METRICS, compare_methods
 
     res = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials, workers=workers,
-                          progress=lambda line: print(line, file=sys.stderr))  # fmt: skip
+                          progress=lambda line: print(line, file=sys.stderr))
     if as_json:
         print(json.dumps(res))
         return
     print(f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} paired trials "
           f"(stop at {res['threshold_deg']:g}°), mean [95 % CI]; p: one-sided Wilcoxon signed-rank test that "
-          f"the method is worse than GMM + merged_upper_bound on the same trials")  # fmt: skip
+          f"the method is worse than GMM + merged_upper_bound on the same trials")
     print("| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) "
           "| p views / transl. / angular | matched |")
     print("|---|---|---|---|---|---|---|---|---|---|")

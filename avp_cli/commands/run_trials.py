@@ -203,13 +203,13 @@ def run_trials(
             done = s.trials_run + s.trials_reused
             what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
             print(f"{what} after {done} of {s.trials} trials; finish with: {_resume_command(plan, likelihoods)}",
-                  file=sys.stderr)  # fmt: skip
+                  file=sys.stderr)
             raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
         except runner.WriteFailed as exc:
             s = exc.summary
             kept = f"{s.trials_run + s.trials_reused} of {s.trials} trials are finished in {plan.out}"
             raise UserError(f"{exc}; {kept}; once it can be written, finish with: "
-                            f"{_resume_command(plan, likelihoods)}") from None  # fmt: skip
+                            f"{_resume_command(plan, likelihoods)}") from None
         per_trial = len(plan.combos)
         steps_note = f" and {summary.step_rows} step rows to {summary.steps_out}" if summary.steps_out else ""
         reused = f", {summary.trials_reused} trials kept from the earlier run" if summary.trials_reused else ""

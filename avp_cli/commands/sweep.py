@@ -109,11 +109,11 @@ def sweep(
             check_directory(report, "--report", sweep_report.REPORT_FILES, replace=True)
         again = _resume_command(config, sets, likelihoods=likelihoods, trials=trials, strategy=strategy,
                                 threshold=threshold, estimator=estimator, planner=planner, workers=workers,
-                                scheduler=scheduler, out=out)  # fmt: skip
+                                scheduler=scheduler, out=out)
         plan = plan_sweep(load_config(config), sets, config_path=config, likelihoods=likelihoods, out=out,
                           trials=trials, strategies=strategy, thresholds=threshold, estimators=estimator,
                           planners=planner, workers=workers, scheduler=scheduler, resume=resume,
-                          force=force)  # fmt: skip
+                          force=force)
         print(f"sweep of {len(plan.points)} points in {len(plan.runs)} runs into {plan.out}", file=sys.stderr)
         try:
             summary = run_sweep(plan, progress=progress)
@@ -123,10 +123,10 @@ def sweep(
             raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
         except runner.WriteFailed as exc:
             raise UserError(f"{exc}; the finished trials are kept; once it can be written, finish with: "
-                            f"{again}") from None  # fmt: skip
+                            f"{again}") from None
         trained = f", {summary.trained} likelihood file{'s' * (summary.trained > 1)} trained" if summary.trained else ""
         print(f"wrote {summary.rows} rows ({summary.points} points, {summary.runs} runs{trained}) to {summary.out} "
-              f"in {summary.wall_s:.1f} s", file=sys.stderr)  # fmt: skip
+              f"in {summary.wall_s:.1f} s", file=sys.stderr)
         table = sweep_report.sweep_table(sweep_report.load_sweep(summary.out))
         typer.echo(sweep_report.render(table), nl=False)
         if report is not None:

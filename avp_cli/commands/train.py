@@ -83,7 +83,7 @@ def train_likelihoods(
             except OSError as exc:
                 kept = "the existing file is unchanged" if target.exists() else "nothing was written"
                 raise UserError(f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training "
-                                f"were not saved and {kept}") from None  # fmt: skip
+                                f"were not saved and {kept}") from None
         typer.echo(summary(table))
         typer.echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
         if plot is not None:
@@ -91,7 +91,7 @@ def train_likelihoods(
                 paths = plot_likelihoods(table, cfg, plot)
             except OSError as exc:
                 raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
-                                f"likelihoods are saved in {target}") from None  # fmt: skip
+                                f"likelihoods are saved in {target}") from None
             print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)
 
 

@@ -14,4 +14,4 @@ def local_engine(job: TrialJob, workers: int) -> Engine:
 
 
 __all__ = ["Engine", "InProcessEngine", "ProcessPoolEngine", "TrialJob", "TrialRows", "TrialRunner",
-           "WorkerLost", "local_engine"]  # fmt: skip
+           "WorkerLost", "local_engine"]

@@ -65,7 +65,7 @@ def local_workers(address: str) -> int | None:
     text = address[len(LOCAL_PREFIX):]
     if not text.isdigit() or int(text) < 1:
         raise UserError(f"--scheduler {address}: local:N needs a whole number N ≥ 1 of worker processes "
-                        f"(e.g. local:2)")  # fmt: skip
+                        f"(e.g. local:2)")
     return int(text)
 
 
@@ -77,7 +77,7 @@ def check_address(address: str) -> None:
     host, _, port = rest.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() for c in address):
         raise UserError(f"--scheduler {address}: give a Dask scheduler address such as tcp://10.0.0.5:8786, or "
-                        f"local:N to start N worker processes on this machine")  # fmt: skip
+                        f"local:N to start N worker processes on this machine")
 
 
 # ------------------------------------------------------------------------------------------------ identity
@@ -92,7 +92,7 @@ def identity() -> dict:
     libs = provenance.library_versions()
     numeric = {name: _version(name) if name not in libs else libs[name] for name in NUMERIC_LIBRARIES}
     return {"avp": avp_cli.__version__, "version": provenance.version_string(), "source": provenance.source_sha256(),
-            "python": platform.python_version(), "libraries": numeric}  # fmt: skip
+            "python": platform.python_version(), "libraries": numeric}
 
 
 def _version(name: str) -> str | None:
@@ -108,7 +108,7 @@ def identity_problem(worker: dict, client: dict) -> str | None:
     """How a worker's `identity` differs from the client's in what makes rows (None when it does not)."""
     if (worker["avp"], worker["source"]) != (client["avp"], client["source"]):
         return (f"runs avp {worker['version']} with source sha256 {worker['source'][:12]}, not avp "
-                f"{client['version']} with source sha256 {client['source'][:12]} as this client")  # fmt: skip
+                f"{client['version']} with source sha256 {client['source'][:12]} as this client")
     if worker["python"] != client["python"]:
         return f"runs Python {worker['python']}, not {client['python']} as this client"
     for name in NUMERIC_LIBRARIES:
@@ -140,7 +140,7 @@ class Session:
             got = hashlib.sha256(data).hexdigest()
             if got != sha256:
                 raise UserError(f"likelihood file {path} changed since the run was prepared (sha256 {got[:12]}, "
-                                f"expected {sha256[:12]}); start the run again")  # fmt: skip
+                                f"expected {sha256[:12]}); start the run again")
             key = f"avp-likelihoods-{sha256[:16]}-{uuid.uuid4().hex[:8]}"
             self.likelihoods[sha256] = self.client.submit(_checked_bytes, data, sha256, pure=False, key=key)
         return self.likelihoods[sha256]
@@ -197,7 +197,7 @@ def connect(address: str) -> Session:
         try:
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    scheduler_port=0, dashboard_address="127.0.0.1:0",
-                                   silence_logs=logging.ERROR)  # fmt: skip
+                                   silence_logs=logging.ERROR)
         except Exception as exc:  # a worker process that cannot start (memory, limits)
             raise UserError(f"--scheduler {address}: cannot start the local cluster ({exc})") from None
         s = Session(address, Client(cluster, set_as_default=False), cluster)
@@ -207,7 +207,7 @@ def connect(address: str) -> Session:
             client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a protocol Dask does not know
             raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler ({exc}); start it with "
-                            f"`dask scheduler` and give its address (tcp://HOST:8786)") from None  # fmt: skip
+                            f"`dask scheduler` and give its address (tcp://HOST:8786)") from None
         s = Session(address, client)
     try:
         _wait_for_workers(s)
@@ -236,7 +236,7 @@ def _wait_for_workers(s: Session) -> None:
         s.client.wait_for_workers(local_workers(s.address) or 1, timeout=WORKER_WAIT_S)
     except (OSError, TimeoutError):
         raise UserError(f"--scheduler {s.address}: the scheduler has no workers after {WORKER_WAIT_S:g} s; start "
-                        f"them with `dask worker {s.address} --nthreads 1 --nworkers N`") from None  # fmt: skip
+                        f"them with `dask worker {s.address} --nthreads 1 --nworkers N`") from None
 
 
 def check_workers(s: Session) -> None:

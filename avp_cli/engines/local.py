@@ -94,7 +94,7 @@ class ProcessPoolEngine(Engine):
 
         ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
         self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                            initargs=(job, os.getpid()))  # fmt: skip
+                                            initargs=(job, os.getpid()))
         self.window = window
         self.pending: set[Future] = set()  # submitted, not yet finished
         self.ready: list[Future] = []  # finished, not yet yielded

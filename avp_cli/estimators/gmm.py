@@ -104,7 +104,7 @@ class GmmEstimator:
         if self.negative_information:
             for f in np.flatnonzero(~np.asarray(detected, dtype=bool)):
                 self.belief = non_detection_update(self.belief, self.likelihoods(viewpoint, int(f))).reduced(
-                    *self.reduction)  # fmt: skip
+                    *self.reduction)
 
     @property
     def class_probabilities(self) -> np.ndarray:

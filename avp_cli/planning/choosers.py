@@ -52,7 +52,7 @@ class GreedyChooser:
     name = "planned"
 
     def __init__(self, criterion: Criterion, revisit_penalty: float = 1.0, movement_cost: float = 0.0,
-                 positions: np.ndarray | None = None):  # fmt: skip
+                 positions: np.ndarray | None = None):
         self.criterion = criterion
         self.costs = StepCosts(revisit_penalty, movement_cost, positions)
 

@@ -116,7 +116,7 @@ def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
         l_m = np.swapaxes(table.means[:, a, f], 0, 1)
         l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
         pair_terms = pair_evidence(x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :],
-                                    l_c[..., None, :, :, :], periodic)  # fmt: skip
+                                    l_c[..., None, :, :, :], periodic)
     log_n, inv, d, shifts = pair_terms  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D), (S, D)
     n_s = shifts.shape[0]
     n_l = l_lw.shape[-1]
@@ -131,7 +131,7 @@ def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
     ai = np.arange(len(a))[:, None, None]
     ci = np.arange(x_lw.shape[1])[None, :, None]
     mean, cov = pair_posterior(x_m[ai, ci, kk], x_c[ai, ci, kk], inv[ai, ci, kk, ll],
-                                d[ai, ci, kk, ll] + shifts[ss], periodic)  # fmt: skip
+                                d[ai, ci, kk, ll] + shifts[ss], periodic)
     return new_lw, mean, cov
 
 
@@ -143,7 +143,7 @@ def _padded_to(lw, m, c, k):
     dim = m.shape[-1]
     return (np.concatenate([lw, np.full((*lw.shape[:-1], extra), -np.inf)], -1),
             np.concatenate([m, np.zeros((*m.shape[:-2], extra, dim))], -2),
-            np.concatenate([c, np.broadcast_to(np.eye(dim), (*c.shape[:-3], extra, dim, dim))], -3))  # fmt: skip
+            np.concatenate([c, np.broadcast_to(np.eye(dim), (*c.shape[:-3], extra, dim, dim))], -3))
 
 
 def outcome_moments(coef, w, m, c, periodic):
@@ -169,7 +169,7 @@ def outcome_moments(coef, w, m, c, periodic):
         first[..., pidx] = wdev.sum((2, 4))
         own = np.einsum("vot,vtcde->vocde", coef, np.einsum("vtcm,vtcmde->vtcde", w, c))  # Σ coef w Σ_k
         second[..., pidx[:, None], pidx] = own[..., pidx[:, None], pidx] + np.einsum("votcmp,votcmq->vocpq", wdev,
-                                                                                    dev)  # fmt: skip
+                                                                                    dev)
         cross = own[..., lin[:, None], pidx] + np.einsum("votcmp,vtcml->voclp", wdev, m[..., lin])
         second[..., lin[:, None], pidx] = cross
         second[..., pidx[:, None], lin] = np.swapaxes(cross, -1, -2)
@@ -190,7 +190,7 @@ def _mixed_entropy(mass, cov):
     with np.errstate(divide="ignore", invalid="ignore"):
         class_term, p = class_entropy(np.log(np.maximum(mass, 0.0)))
         h = class_term + np.where(p > 0, p * gaussian_entropy(np.where((positive & definite)[..., None, None],
-                                                                          cov, eye)), 0.0).sum(-1)  # fmt: skip
+                                                                          cov, eye)), 0.0).sum(-1)
     return np.where(ok, h, np.nan)
 
 
@@ -207,7 +207,7 @@ class ExpectedEntropyCriterion:
     name = "expected_entropy"
 
     def __init__(self, negative_information: bool = False, cap: int = 20, max_features: int = 6,
-                 epsilon: float = 1e-3):  # fmt: skip
+                 epsilon: float = 1e-3):
         if max_features < 1 or not 0 <= epsilon <= 0.5:
             raise ValueError(f"need max_features ≥ 1 and 0 ≤ epsilon ≤ ½ (got {max_features}, {epsilon})")
         self.negative_information = negative_information
@@ -287,7 +287,7 @@ class ExpectedEntropyCriterion:
         missing = np.isnan(entropy) & (probability > 0)
         if missing.any():  # the detected-only posteriors (proper mixtures)
             det_mass, det_cov = outcome_moments(outcome_coefficients(floors, valid, negative=False), w, g[1], g[2],
-                                                table.periodic)  # fmt: skip
+                                                table.periodic)
             entropy = np.where(missing, _mixed_entropy(det_mass, det_cov), entropy)
         detected = np.repeat(fixed_detected[:, None], n_t, axis=1)
         vv, oo, jj = np.nonzero(member[None] & valid[:, None, :])

@@ -138,7 +138,7 @@ class MutualInformationCriterion:
     name = "mutual_information"
 
     def __init__(self, samples: int | None = 200, max_enumerated_features: int = 12,
-                 negative_information: bool = True):  # fmt: skip
+                 negative_information: bool = True):
         if samples is not None and samples < 1:
             raise ValueError(f"samples must be ≥ 1 (or None for every particle), got {samples}")
         self.samples = samples
@@ -151,7 +151,7 @@ class MutualInformationCriterion:
         classes, states, log_w = estimator.sample(self.samples, rng)
         p = sample_probabilities(estimator.table, classes, states)
         return detection_mutual_information(p, log_w, self.max_enumerated_features, rng,
-                                            negative_information=self.negative_information)  # fmt: skip
+                                            negative_information=self.negative_information)
 
     def scores(self, estimator, rng: np.random.Generator) -> np.ndarray:
         return -self.information(estimator, rng)
