@@ -7,16 +7,17 @@ A likelihood is a *scaled* Gaussian mixture above a floor (paper §VI.A):
 
 with the floor the false-positive probability and the mixture's total weight carrying the scale
 (detection − false positive)·s (see `avp_cli.training`). It is not a density in q.
+
+A file is trusted only after checks: on its own (`table_problem`: names, dtypes, shapes, finite values,
+symmetric positive definite covariances) and against the config it serves (`load_trained`: the config hash,
+then `config_mismatch`: names, shape, floors, viewpoints).
 """
 
 from __future__ import annotations
 
-import io
 import json
-import os
 import shlex
 import struct
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Sequence
@@ -26,8 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from avp_cli.arrays import LOG_2PI, copies_per_side, inv_logdet, shift_grid, wrap_precision
-from avp_cli.errors import UserError, shown
+from avp_cli.errors import MAX_SHOWN, UserError, shown
 from avp_cli.mixture import GaussianMixture
+from avp_cli.npz import save_npz
 
 FORMAT_VERSION = 1
 #: Evaluate pointwise likelihoods in blocks bounding the (states × components) temporaries.
@@ -50,17 +52,14 @@ class LikelihoodTable:
     means: np.ndarray  # (C, V, F, L, D), periodic dims in [0, 2π)
     covariances: np.ndarray  # (C, V, F, L, D, D), symmetric positive definite (pads: identity)
     periodic: np.ndarray  # (D,) bool
-    metadata: dict = field(
-        default_factory=dict
-    )  # config_hash, versions, per-likelihood components/calibration
+    metadata: dict = field(default_factory=dict)  # config_hash, versions, per-likelihood components/calibration
 
     @property
     def n_viewpoints(self) -> int:
         return self.log_weights.shape[1]
 
     def mixture(self, c: int, v: int, f: int) -> GaussianMixture:
-        """The scaled mixture (total weight = its scale, not 1) of class c, viewpoint v, feature f; pads
-        dropped
+        """The scaled mixture (total weight = its scale, not 1) of class c, viewpoint v, feature f; pads dropped
         (zero components when the object does not carry the feature)."""
         keep = np.isfinite(self.log_weights[c, v, f])
         return GaussianMixture.from_log_weights(
@@ -80,7 +79,8 @@ class LikelihoodTable:
 
     # ---- file format: one .npz (stored zip, fixed timestamps) with a JSON metadata entry -------------------
     def save(self, path: str | Path) -> None:
-        """Write atomically (temp file + os.replace); byte-identical for identical contents."""
+        """Write atomically (temp file renamed over `path`, the umask's permissions); byte-identical for
+        identical contents."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(
@@ -89,41 +89,24 @@ class LikelihoodTable:
             objects=list(self.objects),
             features=list(self.features),
         )
-        entries = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
-        entries["metadata"] = np.array(json.dumps(meta, sort_keys=True))
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
-                for name, arr in entries.items():
-                    buf = io.BytesIO()
-                    np.lib.format.write_array(buf, arr, allow_pickle=False)
-                    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                    info.external_attr = 0o644 << 16
-                    zf.writestr(info, buf.getvalue())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        save_npz(path, {name: getattr(self, name) for name in _ARRAYS}, meta)
 
     @classmethod
     def load(cls, path: str | Path) -> LikelihoodTable:
-        """Read a file written by `save`, checked by `table_problems`; `UserError` naming the file when it is
+        """Read a file written by `save`, checked by `table_problem`; `UserError` naming the file when it is
         missing, a directory, unreadable, not such a file, or inconsistent (shapes, NaN, covariances)."""
         path = Path(path)
         if path.is_dir():
             raise UserError(f"{path}: is a directory, not a likelihood file")
         if not path.exists():
-            raise UserError(
-                f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)"
-            )
+            raise UserError(f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)")
         try:
             arrays, meta = _read_entries(path)
         except PermissionError:
             raise UserError(f"{path}: cannot read the likelihood file (permission denied)") from None
         except _NOT_AN_NPZ as exc:
-            raise UserError(
-                f"{path}: not a likelihood file written by `avp train-likelihoods` ({shown(str(exc))})"
-            ) from None
+            why = str(exc)[:MAX_SHOWN]
+            raise UserError(f"{path}: not a likelihood file written by `avp train-likelihoods` ({why})") from None
         problem = table_problem(arrays, meta)
         if problem:
             raise UserError(f"{path}: not a valid likelihood file: {problem}")
