@@ -9,6 +9,7 @@ WORKERS ?= 2
 	python3 -m venv .venv
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"  # compile the numba kernels once (cached on disk)
 	touch $@
 
 install: .venv/installed
