@@ -34,6 +34,7 @@ from avp_cli.arrays import LOG_2PI, TWO_PI
 
 _INV_2PI = 1.0 / TWO_PI
 _LOG_2PI_E = LOG_2PI + 1.0
+_NEGLIGIBLE_TERM = 80.0  # terms below e⁻⁸⁰ of a sum's largest are skipped (far below rounding)
 
 
 # ---- scalar helpers ---------------------------------------------------------------------------------
@@ -71,38 +72,68 @@ def _term(v, shift, expo):
     return np.exp(v - shift) if expo else v
 
 
-@njit(cache=True)
-def _pairwise(x, n, shift, expo):
-    """Σ x[:n] (Σ exp(x[:n] − shift) when expo) in numpy's pairwise order (np.sum along a contiguous axis)."""
+@njit(cache=True, inline="always")
+def _block(x, lo, n, shift, expo):
+    """numpy's pairwise sum of a block of n ≤ 128 terms x[lo:lo+n] (8 accumulators)."""
     if n < 8:
         res = 0.0
-        for i in range(n):
+        for i in range(lo, lo + n):
             res += _term(x[i], shift, expo)
         return res
+    r0, r1 = _term(x[lo], shift, expo), _term(x[lo + 1], shift, expo)
+    r2, r3 = _term(x[lo + 2], shift, expo), _term(x[lo + 3], shift, expo)
+    r4, r5 = _term(x[lo + 4], shift, expo), _term(x[lo + 5], shift, expo)
+    r6, r7 = _term(x[lo + 6], shift, expo), _term(x[lo + 7], shift, expo)
+    i = 8
+    while i < n - n % 8:
+        r0 += _term(x[lo + i], shift, expo)
+        r1 += _term(x[lo + i + 1], shift, expo)
+        r2 += _term(x[lo + i + 2], shift, expo)
+        r3 += _term(x[lo + i + 3], shift, expo)
+        r4 += _term(x[lo + i + 4], shift, expo)
+        r5 += _term(x[lo + i + 5], shift, expo)
+        r6 += _term(x[lo + i + 6], shift, expo)
+        r7 += _term(x[lo + i + 7], shift, expo)
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += _term(x[lo + i], shift, expo)
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def _pairwise(x, n, shift, expo):
+    """Σ x[:n] (Σ exp(x[:n] − shift) when expo) in numpy's pairwise order (np.sum along a contiguous axis):
+    blocks of ≤ 128, halves (rounded to multiples of 8) added as numpy's recursion adds them (here with an
+    explicit stack)."""
     if n <= 128:
-        r0, r1 = _term(x[0], shift, expo), _term(x[1], shift, expo)
-        r2, r3 = _term(x[2], shift, expo), _term(x[3], shift, expo)
-        r4, r5 = _term(x[4], shift, expo), _term(x[5], shift, expo)
-        r6, r7 = _term(x[6], shift, expo), _term(x[7], shift, expo)
-        i = 8
-        while i < n - n % 8:
-            r0 += _term(x[i], shift, expo)
-            r1 += _term(x[i + 1], shift, expo)
-            r2 += _term(x[i + 2], shift, expo)
-            r3 += _term(x[i + 3], shift, expo)
-            r4 += _term(x[i + 4], shift, expo)
-            r5 += _term(x[i + 5], shift, expo)
-            r6 += _term(x[i + 6], shift, expo)
-            r7 += _term(x[i + 7], shift, expo)
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += _term(x[i], shift, expo)
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _pairwise(x, n2, shift, expo) + _pairwise(x[n2:], n - n2, shift, expo)
+        return _block(x, 0, n, shift, expo)
+    lo_s, n_s, state = np.empty(64, dtype=np.int64), np.empty(64, dtype=np.int64), np.empty(64, dtype=np.int64)
+    values = np.empty(64)
+    top, n_values = 0, 0
+    lo_s[0], n_s[0], state[0] = 0, n, 0
+    while top >= 0:
+        lo, size = lo_s[top], n_s[top]
+        half = size // 2
+        half -= half % 8
+        if size <= 128:
+            values[n_values] = _block(x, lo, size, shift, expo)
+            n_values += 1
+            top -= 1
+        elif state[top] == 0:
+            state[top] = 1
+            top += 1
+            lo_s[top], n_s[top], state[top] = lo, half, 0
+        elif state[top] == 1:
+            state[top] = 2
+            top += 1
+            lo_s[top], n_s[top], state[top] = lo + half, size - half, 0
+        else:
+            values[n_values - 2] = values[n_values - 2] + values[n_values - 1]
+            n_values -= 1
+            top -= 1
+    return values[0]
 
 
 @njit(cache=True)
@@ -694,31 +725,20 @@ def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, f
 
 # ---- the planner ------------------------------------------------------------------------------------
 @njit(cache=True)
-def _grown(buf, size):
-    """buf, or a copy of it with room for `size` values."""
-    if size <= buf.shape[0]:
-        return buf
-    out = np.empty(max(size, 2 * buf.shape[0]))
-    out[: buf.shape[0]] = buf
-    return out
-
-
-@njit(cache=True)
 def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts):
     """`gmm_entropy.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
-    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
+    n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     prob = np.empty((n_v, n_f))
     grid, largest = shift_grid(n_p, 1)
     grid_n = 1
-    buf = np.empty(k_max * n_l * grid.shape[0])
     inv, d, inv_d, work = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty((dim, dim))
     for v in range(n_v):
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                j = 0
+                top, total = -np.inf, 0.0  # log Σ exp(terms) = top + log(total), in one pass
                 for k in range(counts[cls]):
                     for lc in range(n_l):
                         if not np.isfinite(t_lw[cls, v, f, lc]):
@@ -728,13 +748,16 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, const
                         if n > grid_n:
                             grid, largest = shift_grid(n_p, n)
                             grid_n = n
-                        buf = _grown(buf, j + grid.shape[0])
                         for g in range(grid.shape[0]):
                             if largest[g] <= n:
-                                buf[j] = (lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(inv, inv_d, pidx, grid, g, base,
-                                                                                         maha)
-                                j += 1
-                gaussian += np.exp(_lse(buf, j))
+                                x = (lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(inv, inv_d, pidx, grid, g, base,
+                                                                                   maha)
+                                if x > top:
+                                    total = total * np.exp(top - x) + 1.0
+                                    top = x
+                                elif x > top - _NEGLIGIBLE_TERM:  # below: < e⁻⁸⁰ of the sum, no exp needed
+                                    total += np.exp(x - top)
+                gaussian += np.exp(top + np.log(total)) if total > 0.0 else 0.0
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
 
