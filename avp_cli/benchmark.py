@@ -1,4 +1,4 @@
-"""Per-phase timing of the perception–action step on realistic states (issue 4 §3).
+"""Per-phase timing of the perception–action step on realistic states.
 
 Steps are taken from real planned trials; each recorded step is then re-run phase by phase — the
 Bayesian update of the detected features (eq. 1–8), the reduction (merge and prune), and the planning

@@ -8,7 +8,7 @@ from avp_cli import Belief
 from avp_cli.methods import Method
 
 
-def _same_belief(a: Belief, b: Belief) -> None:
+def _assert_same_belief(a: Belief, b: Belief) -> None:
     for x, y in zip(a.mixtures, b.mixtures, strict=True):
         np.testing.assert_array_equal(x.log_weights, y.log_weights)
         np.testing.assert_array_equal(x.means, y.means)
@@ -26,7 +26,7 @@ def test_gmm_update_multiplies_in_the_detected_features_only(tiny_two_objects):
         est = setup.estimator(Method("gmm", "planned"))
         est.update(3, detected)
         by_hand, _ = prior.update(est.likelihoods(3, f))
-        _same_belief(est.belief, by_hand.reduced(*est.reduction))
+        _assert_same_belief(est.belief, by_hand.reduced(*est.reduction))
 
 
 def test_gmm_update_with_two_detections_is_two_sequential_updates(tiny_two_objects):
@@ -36,7 +36,7 @@ def test_gmm_update_with_two_detections_is_two_sequential_updates(tiny_two_objec
     est.update(1, np.array([False, True, False, True]))
     one, _ = prior.update(est.likelihoods(1, 1))
     two, _ = one.reduced(*est.reduction).update(est.likelihoods(1, 3))
-    _same_belief(est.belief, two.reduced(*est.reduction))
+    _assert_same_belief(est.belief, two.reduced(*est.reduction))
 
 
 def test_no_detection_leaves_the_belief_unchanged(tiny_two_objects):

@@ -35,7 +35,7 @@ def run(*args: str):
     return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2", *args])
 
 
-def refused(tiny_dir: Path, args: list[str], message: str) -> None:
+def assert_refused(tiny_dir: Path, args: list[str], message: str) -> None:
     """`args` exit 2 with `error: message` and leave every file under `tiny_dir` as it was."""
     before = tree_digests(tiny_dir)
     res = cli.invoke(app, args)
@@ -71,7 +71,7 @@ INPUT = "an input of this command; give another file name"
 def test_run_trials_never_writes_an_input_or_another_output(tiny_dir, make, args, message):
     if make is not None:
         make(tiny_dir)
-    refused(tiny_dir, [*RUN, *args], message)
+    assert_refused(tiny_dir, [*RUN, *args], message)
 
 
 def _device(tmp: Path) -> Path:
@@ -102,7 +102,7 @@ def test_run_trials_refuses_special_files_and_keeps_them(tiny_dir, kind):
     if kind == "dangling symlink":
         message = f"--out link is a symbolic link to {tiny_dir / 'missing'}, which does not exist; give a file name"
     modes = {p: os.lstat(p).st_mode for p in (path, "fifo") if os.path.lexists(p)}
-    refused(tiny_dir, [*RUN, "--out", path, "--force"], message)
+    assert_refused(tiny_dir, [*RUN, "--out", path, "--force"], message)
     assert {p: os.lstat(p).st_mode for p in modes} == modes  # still the same kind of file
 
 
@@ -118,7 +118,8 @@ def test_policy_refuses_dev_null():
 def test_sidecars_never_replace_an_unrelated_file(tiny_dir):
     (tiny_dir / "results").mkdir()
     (tiny_dir / "results" / "tiny.csv.config.yaml").write_text("my notes\n")
-    refused(tiny_dir, RUN, "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
+    assert_refused(
+        tiny_dir, RUN, "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
                        "overwrite it, or give another --out")
 
 
@@ -157,7 +158,7 @@ def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
     ids=["parent is a file", "name too long", "sidecar name too long"],
 )
 def test_unwritable_outputs_are_refused_before_any_trial(tiny_dir, out, message):
-    refused(tiny_dir, [*RUN, "--out", out], message)
+    assert_refused(tiny_dir, [*RUN, "--out", out], message)
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
@@ -165,7 +166,8 @@ def test_a_read_only_directory_is_refused(tiny_dir):
     (tiny_dir / "ro").mkdir()
     os.chmod(tiny_dir / "ro", 0o555)
     try:
-        refused(tiny_dir, [*RUN, "--out", "ro/r.csv"], "--out ro/r.csv: cannot create files in ro (permission denied)")
+        assert_refused(
+            tiny_dir, [*RUN, "--out", "ro/r.csv"], "--out ro/r.csv: cannot create files in ro (permission denied)")
     finally:
         os.chmod(tiny_dir / "ro", 0o755)
 
@@ -173,7 +175,7 @@ def test_a_read_only_directory_is_refused(tiny_dir):
 def test_too_little_free_space_is_refused_before_any_trial(tiny_dir, monkeypatch):
     real = shutil.disk_usage
     monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=5000))
-    refused(tiny_dir, RUN, f"--out results/tiny.csv: only 5 KB free on the file system of {tiny_dir}; writing "
+    assert_refused(tiny_dir, RUN, f"--out results/tiny.csv: only 5 KB free on the file system of {tiny_dir}; writing "
                            "needs at least 1 MB")
 
 
@@ -223,7 +225,7 @@ def train_work(tiny_dir, monkeypatch):
 @pytest.mark.parametrize("extra", [[], ["--force"], ["--if-needed"]])
 def test_train_never_writes_its_config(train_work, extra):
     tiny_dir, calls = train_work
-    refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
+    assert_refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
             f"--out tiny.yaml is the config tiny.yaml, {INPUT}")
     assert calls == []
 
@@ -231,7 +233,7 @@ def test_train_never_writes_its_config(train_work, extra):
 def test_train_refuses_an_existing_out_without_force(train_work):
     tiny_dir, calls = train_work
     (tiny_dir / "old.npz").write_bytes(b"an older file\n")
-    refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "old.npz"],
+    assert_refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "old.npz"],
             "old.npz already exists; add --force to overwrite it, or --if-needed to keep it when it is up to date")
     res = cli.invoke(app, ["train-likelihoods", "tiny.yaml", "--out", "old.npz", "--force"])
     assert res.exit_code == 0, res.output
@@ -251,7 +253,7 @@ def test_train_refuses_an_existing_out_without_force(train_work):
 )
 def test_train_checks_its_outputs_before_training(train_work, args, message):
     tiny_dir, calls = train_work
-    refused(tiny_dir, ["train-likelihoods", "tiny.yaml", *args], message)
+    assert_refused(tiny_dir, ["train-likelihoods", "tiny.yaml", *args], message)
     assert calls == []
 
 
@@ -277,9 +279,9 @@ def test_report_out_never_writes_its_inputs(tiny_dir):
     assert run().exit_code == 0
     (tiny_dir / "rep").mkdir()
     shutil.copy(tiny_dir / "results" / "tiny.csv", tiny_dir / "rep" / "table1.csv")
-    refused(tiny_dir, ["report", "rep/table1.csv", "--out", "rep"],
+    assert_refused(tiny_dir, ["report", "rep/table1.csv", "--out", "rep"],
             f"the file written into --out rep/table1.csv is a results file rep/table1.csv, {INPUT}")
-    refused(tiny_dir, ["report", "results/tiny.csv", "--out", "tiny.yaml"],
+    assert_refused(tiny_dir, ["report", "results/tiny.csv", "--out", "tiny.yaml"],
             "--out tiny.yaml is a file; give a directory (it is created if missing)")
 
 
@@ -295,10 +297,10 @@ def test_a_locked_output_is_refused_naming_the_holder(tiny_dir, extra):
     (tiny_dir / "results").mkdir()
     with OutputLock([(Path("results/tiny.csv"), "--out")]):
         assert lock_path(Path("results/tiny.csv")).read_text() == f"{os.getpid()}\n"
-        refused(tiny_dir, [*RUN, *extra], _in_use("results/tiny.csv", os.getpid()))
+        assert_refused(tiny_dir, [*RUN, *extra], _in_use("results/tiny.csv", os.getpid()))
     assert listing(tiny_dir / "results") == set()  # the lock file goes with its lock
     with OutputLock([(Path("s.csv"), "--steps")]):
-        refused(tiny_dir, [*RUN, "--steps", "s.csv"], _in_use("s.csv", os.getpid(), "--steps"))
+        assert_refused(tiny_dir, [*RUN, "--steps", "s.csv"], _in_use("s.csv", os.getpid(), "--steps"))
 
 
 def test_a_stale_lock_does_not_block(tiny_dir):
@@ -314,7 +316,8 @@ def test_a_stale_lock_does_not_block(tiny_dir):
 def test_an_unrelated_file_named_like_the_lock_is_kept(tiny_dir):
     (tiny_dir / "results").mkdir()
     (tiny_dir / "results" / ".tiny.csv.lock").write_text("my notes\n")
-    refused(tiny_dir, RUN, f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or "
+    assert_refused(
+        tiny_dir, RUN, f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or "
                            "give another --out")
 
 

@@ -151,7 +151,7 @@ def _digest(*paths: Path) -> list[str]:
     return [hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir" for p in paths]
 
 
-def _refused(tmp_path: Path, args: list[str], message: str, inputs: tuple[Path, ...]) -> str:
+def _assert_refused(tmp_path: Path, args: list[str], message: str, inputs: tuple[Path, ...]) -> str:
     """Run `avp report ARGS --out OUT`; assert exit 2, the message, nothing on stdout or written, inputs kept."""
     before = _digest(*inputs)
     out = tmp_path / "out"
@@ -200,13 +200,13 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, setup, message):
         args += ["--trial", "99"]
     elif setup == "trial_without_steps":
         args = [str(results), "--trial", "1"]
-    _refused(tmp_path, args, message, (results, steps))
+    _assert_refused(tmp_path, args, message, (results, steps))
 
 
 def test_cli_refuses_a_fractional_view_count(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
     line = _edit_cell(results, 3, "views", "7.5")
-    _refused(
+    _assert_refused(
         tmp_path, [str(results)], f"{results}: line {line}: views: must be a whole number ≥ 1, found '7.5'", (results,)
     )
 
@@ -214,7 +214,7 @@ def test_cli_refuses_a_fractional_view_count(tmp_path):
 def test_cli_refuses_a_non_numeric_trial(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
     line = _edit_cell(results, 5, "trial", "x")
-    _refused(tmp_path, [str(results)], f"{results}: line {line}: trial: must be a number, found 'x'", (results,))
+    _assert_refused(tmp_path, [str(results)], f"{results}: line {line}: trial: must be a number, found 'x'", (results,))
 
 
 @pytest.mark.parametrize("value", ["nan", "", "inf", "-17.5", "0"])
@@ -225,14 +225,14 @@ def test_cli_refuses_a_threshold_that_is_not_finite_and_positive(tmp_path, value
     expected = (
         f"{results}: line {line}: stop_angular_std_deg: must be a finite stop threshold > 0 (degrees), found {value!r}"
     )
-    _refused(tmp_path, [str(results)], expected, (results,))
+    _assert_refused(tmp_path, [str(results)], expected, (results,))
 
 
 def test_cli_refuses_a_fractional_trial_index(tmp_path):
     """Trial 1.5 would otherwise be read as trial 1 and reported as a duplicate of it (or counted twice)."""
     results, _ = make_run(tmp_path / "run", trials=2)
     line = _edit_cell(results, 4, "trial", "1.5")
-    _refused(
+    _assert_refused(
         tmp_path, [str(results)], f"{results}: line {line}: trial: must be a whole number ≥ 0, found '1.5'", (results,)
     )
 
@@ -240,7 +240,7 @@ def test_cli_refuses_a_fractional_trial_index(tmp_path):
 def test_cli_refuses_a_bad_step_cell(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     line = _edit_cell(steps, 1, "step", "2.5")
-    _refused(
+    _assert_refused(
         tmp_path,
         [str(results), "--steps", str(steps)],
         f"{steps}: line {line}: step: must be a whole number ≥ 1, found '2.5'",
@@ -251,7 +251,7 @@ def test_cli_refuses_a_bad_step_cell(tmp_path):
 def test_cli_refuses_a_bad_boolean(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
     line = _edit_cell(results, 0, "class_correct", "")
-    _refused(
+    _assert_refused(
         tmp_path, [str(results)], f"{results}: line {line}: class_correct: must be True or False, found ''", (results,)
     )
 
@@ -263,7 +263,7 @@ def test_cli_reports_a_torn_last_line_as_torn(tmp_path, cut):
     data = results.read_bytes()
     lines = data.count(b"\n")
     results.write_bytes(data[:-cut])
-    message = _refused(tmp_path, [str(results)], f"{results}: line {lines}: the last line is torn", (results,))
+    message = _assert_refused(tmp_path, [str(results)], f"{results}: line {lines}: the last line is torn", (results,))
     assert "class_correct" not in message and "--resume" in message
 
 
@@ -273,7 +273,7 @@ def test_cli_reports_a_row_with_a_wrong_field_count(tmp_path):
     lines[3] = lines[3].rsplit(",", 2)[0]  # a middle row short of two fields
     results.write_text("\n".join(lines))
     fields = len(rep.RESULTS_COLUMNS) + 3  # with config_hash, estimator and planner
-    _refused(
+    _assert_refused(
         tmp_path, [str(results)], f"{results}: line 4: has {fields - 2} fields, the header has {fields}", (results,)
     )
 
@@ -283,15 +283,15 @@ def test_cli_reports_undecodable_bytes(tmp_path):
     lines = results.read_bytes().split(b"\n")
     lines[2] = lines[2].replace(b"octagon", b"oct\xffgon", 1)
     results.write_bytes(b"\n".join(lines))
-    _refused(tmp_path, [str(results)], f"{results}: line 3: not UTF-8 text (byte 0xff)", (results,))
+    _assert_refused(tmp_path, [str(results)], f"{results}: line 3: not UTF-8 text (byte 0xff)", (results,))
 
 
 def test_cli_reports_a_directory_as_results_or_steps(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     folder = tmp_path / "folder.csv"
     folder.mkdir()
-    _refused(tmp_path, [str(folder)], f"results file {folder} is a directory, not a CSV", ())
-    _refused(
+    _assert_refused(tmp_path, [str(folder)], f"results file {folder} is a directory, not a CSV", ())
+    _assert_refused(
         tmp_path, [str(results), "--steps", str(folder)], f"steps file {folder} is a directory, not a CSV", (results,)
     )
 
@@ -304,21 +304,21 @@ def test_cli_refuses_steps_of_another_run(tmp_path):
         f"{steps}: line {line}: config_hash: must be that of the results of config octagon ({HASH}), found "
         "'ffffeeeeddddcccc'; these steps are from another run"
     )
-    _refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
+    _assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
 
 
 def test_cli_refuses_steps_of_an_older_run(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     pd.read_csv(steps, dtype=str).drop(columns=["config_hash"]).to_csv(steps, index=False)
     expected = f"steps file {steps} has no config_hash column: it is from an older run of avp"
-    _refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
+    _assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
 
 
 def test_cli_refuses_steps_for_results_of_an_older_run(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     pd.read_csv(results, dtype=str).drop(columns=["config_hash"]).to_csv(results, index=False)
     expected = f"results file {results} has no config_hash column: it is from an older run of avp"
-    _refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
+    _assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
     res = runner.invoke(app, ["report", str(results)])  # without --steps an older results file is fine
     assert res.exit_code == 0 and "## Table I" in res.stdout
 
@@ -345,7 +345,7 @@ def test_cli_names_the_line_of_a_broken_posterior(tmp_path):
     s = pd.read_csv(steps, dtype=str)
     drawn = (s["strategy"] == "planned") & (s["trial"] == "0") & (s["stop_angular_std_deg"] == "17.5")
     line = _edit_cell(steps, int(s.index[drawn & (s["step"] == "2")][0]), "posterior", '[{"object": "octagon"')
-    _refused(
+    _assert_refused(
         tmp_path,
         [str(results), "--steps", str(steps)],
         f"{steps}: line {line}: class_probabilities or posterior is not JSON",
@@ -356,7 +356,7 @@ def test_cli_names_the_line_of_a_broken_posterior(tmp_path):
 def test_cli_shows_a_huge_cell_shortened(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
     line = _edit_cell(results, 1, "views", "9" * 100 + "x" * 100_000)
-    message = _refused(
+    message = _assert_refused(
         tmp_path, [str(results)], f"{results}: line {line}: views: must be a number, found '999", (results,)
     )
     assert len(message) < 400 and "..." in message  # elided in the middle

@@ -1,4 +1,4 @@
-"""The synthetic prism sensor of the paper's §VI.A (issue 3 §2): geometry only, no images.
+"""The synthetic prism sensor of the paper's §VI.A: geometry only, no images.
 
 Object pose q = (x, y, θ) in metres and radians. Face k of an object with S sides has its outward normal
 along θ + 2πk/S and its centre at apothem = circumradius·cos(π/S) from the object centre. A face is visible
