@@ -253,3 +253,19 @@ def test_a_second_process_loads_the_kernels_from_the_cache():
     hits = json.loads(out.stdout.strip().splitlines()[-1])
     assert set(hits) == {k.__name__ for k in kernels.KERNELS}
     assert all(v >= 1 for v in hits.values()), hits
+
+
+def test_negative_information_runs_on_numpy_after_the_kernel_update(tiny_two_objects):
+    from avp_cli.estimators import GmmEstimator
+
+    setup = tiny_two_objects.setup()
+    f = setup.config.filter
+    prior = setup.estimator(Method("gmm", "planned")).belief
+    ests = {b: GmmEstimator(prior, setup.table, f.max_components, f.prune_below, f.merge_distance, backend=b,
+                            negative_information=True) for b in B.BACKENDS}
+    detected = np.array([True, False, False, True])
+    with pytest.warns(B.BackendNote, match="no kernel for the non-detection update"):
+        ests["numba"].update(2, detected)
+    ests["numpy"].update(2, detected)
+    assert_same_belief(ests["numba"].arrays, ests["numpy"].arrays)
+    assert ests["numba"].arrays.counts.sum() > 0

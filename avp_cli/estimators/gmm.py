@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.backend import BeliefArrays, gmm_update, merged, pose_estimate
+from avp_cli.backend import BeliefArrays, gmm_update, merged, note, pose_estimate
 from avp_cli.belief import Belief, FeatureLikelihood
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
@@ -97,10 +97,13 @@ class GmmEstimator:
             if np.any(detected):
                 self._arrays = gmm_update(self.arrays, self.table, viewpoint, detected, self.reduction, "numba")
                 self._belief = None
-            return
-        for f in np.flatnonzero(detected):
-            belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
-            self.belief = belief.reduced(*self.reduction)
+            if not self.negative_information:
+                return
+            note("numba backend: no kernel for the non-detection update; it runs on numpy")
+        else:
+            for f in np.flatnonzero(detected):
+                belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
+                self.belief = belief.reduced(*self.reduction)
         if self.negative_information:
             for f in np.flatnonzero(~np.asarray(detected, dtype=bool)):
                 self.belief = non_detection_update(self.belief, self.likelihoods(viewpoint, int(f))).reduced(
