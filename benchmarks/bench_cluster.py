@@ -16,6 +16,7 @@ import argparse
 import csv
 import io
 import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -27,12 +28,20 @@ AVP = str(Path(sys.executable).with_name("avp"))
 TIMING = {"step_ms_median", "step_ms_max", "step_ms"}
 
 
+CPU: list[float] = []  # CPU seconds (user + system) of each `timed` command and all its processes
+
+
 def timed(args: list[str]) -> float:
+    """Wall seconds of `avp args`; its CPU seconds (worker processes included) are appended to `CPU`."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     res = subprocess.run([AVP, *args], capture_output=True, text=True)
     if res.returncode != 0:
         sys.exit(f"avp {' '.join(args)} failed:\n{res.stderr}")
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+    return wall
 
 
 def reproducible(path: Path) -> str:
@@ -59,20 +68,24 @@ def table1(trials: int, rounds: int, tmp: Path) -> None:
     pool, dask = tmp / "pool.csv", tmp / "dask.csv"
     walls: dict[str, list[float]] = {"pool": [], "dask": []}
     runs: dict[str, list[float]] = {"pool": [], "dask": []}
+    cpu: dict[str, list[float]] = {"pool": [], "dask": []}
     for _ in range(rounds):
-        walls["pool"].append(timed([*base, "--workers", "2", "--out", str(pool)]))
-        runs["pool"].append(run_wall(pool))
-        walls["dask"].append(timed([*base, "--scheduler", "local:2", "--out", str(dask)]))
-        runs["dask"].append(run_wall(dask))
+        for name, opts, out in (("pool", ["--workers", "2"], pool), ("dask", ["--scheduler", "local:2"], dask)):
+            walls[name].append(timed([*base, *opts, "--out", str(out)]))
+            runs[name].append(run_wall(out))
+            cpu[name].append(CPU[-1])
     same = reproducible(pool) == reproducible(dask)
     print(f"Table I run, {trials} trials × 4 methods/thresholds, {rounds} alternating rounds (median, all)")
     for name, label in (("pool", "--workers 2        "), ("dask", "--scheduler local:2")):
         print(f"  {label}: {_median(walls[name]):7.1f} s wall {[round(w, 1) for w in walls[name]]}, trials "
-              f"{_median(runs[name]):.1f} s")  # fmt: skip
+              f"{_median(runs[name]):.1f} s, CPU {_median(cpu[name]):.1f} s "
+              f"{[round(c, 1) for c in cpu[name]]}")  # fmt: skip
     ratios = [d / p for d, p in zip(walls["dask"], walls["pool"], strict=True)]
     each = ", ".join(f"{100 * (r - 1):+.1f} %" for r in ratios)
     print(f"  overhead of local:2: {100 * (_median(ratios) - 1):+.1f} % wall (per round: {each}); rows identical "
           f"(timing aside): {same}")  # fmt: skip
+    print(f"  CPU seconds of local:2 over --workers 2 (all processes; less sensitive to other load): "
+          f"{100 * (_median(cpu['dask']) / _median(cpu['pool']) - 1):+.1f} %")  # fmt: skip
 
 
 def throughput(trials: int, rounds: int, tmp: Path) -> None:
@@ -83,15 +96,18 @@ def throughput(trials: int, rounds: int, tmp: Path) -> None:
     modes = {"in process (--workers 1)": ["--workers", "1"], "local:1": ["--scheduler", "local:1"],
              "local:2": ["--scheduler", "local:2"]}  # fmt: skip
     rates: dict[str, list[float]] = {m: [] for m in modes}
+    cpu: dict[str, list[float]] = {m: [] for m in modes}
     for _ in range(rounds):
         for m, opts in modes.items():
             out = tmp / "t.csv"
             timed([*base, *opts, "--out", str(out)])
             rates[m].append(trials / run_wall(out))
+            cpu[m].append(CPU[-1])
     print(f"{trials} Table I trials (4 methods/thresholds each), {rounds} alternating rounds; trials/s of the run "
           f"itself (from its provenance: no start-up, no cluster start)")  # fmt: skip
     for m, r in rates.items():
-        print(f"  {m:25s}: {_median(r):6.2f} trials/s {[round(x, 2) for x in r]}")
+        print(f"  {m:25s}: {_median(r):6.2f} trials/s {[round(x, 2) for x in r]}; CPU of the command "
+              f"{_median(cpu[m]):.1f} s ({1e3 * _median(cpu[m]) / trials:.0f} ms per trial)")  # fmt: skip
     med = {m: _median(r) for m, r in rates.items()}
     tasks = -(-trials // chunk_size(trials, 1))
     per_task = (1 / med["local:1"] - 1 / med["in process (--workers 1)"]) * trials / tasks
