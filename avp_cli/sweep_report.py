@@ -89,27 +89,32 @@ def render(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _positions(values: pd.Series) -> tuple[np.ndarray, list[str] | None]:
-    """x positions of a swept key's values: the numbers, or 0..n-1 with their labels."""
-    numeric = pd.to_numeric(values, errors="coerce")
-    if not numeric.isna().any():
-        return numeric.to_numpy(dtype=float), None
-    labels = list(dict.fromkeys(values.astype(str)))
-    return np.array([labels.index(v) for v in values.astype(str)], dtype=float), labels
+def _axis(values: pd.Series) -> list[str] | None:
+    """None when a swept key's values are numbers (drawn at their value), else their labels in order."""
+    if not pd.to_numeric(values, errors="coerce").isna().any():
+        return None
+    return list(dict.fromkeys(values.astype(str)))
+
+
+def _x(values: pd.Series, labels: list[str] | None) -> np.ndarray:
+    if labels is None:
+        return pd.to_numeric(values).to_numpy(dtype=float)
+    return np.array([labels.index(v) for v in values.astype(str)], dtype=float)
 
 
 def _line_label(key: dict, table: pd.DataFrame) -> str:
-    """A line's legend: the other swept values, the method and (when not swept) the threshold."""
+    """A line's legend: the other swept values, then the method and threshold where they vary."""
     parts = [f"{k.split('.')[-1]}={_short(v)}" for k, v in key.items() if k not in METHOD]
-    method = key.get("strategy", "")
-    if "planner" in key and method != "random" and table["planner"].nunique() > 1:
-        method += f"/{key['planner']}"
     if "estimator" in key and table["estimator"].nunique() > 1:
-        method = f"{key['estimator']} {method}"
-    parts.append(method.strip())
+        parts.append(key["estimator"])
+    if "strategy" in key:
+        parts.append(key["strategy"])
+    planners = set(table["planner"]) - {"random"}
+    if key.get("planner", "random") != "random" and len(planners) > 1:
+        parts.append(key["planner"])
     if "stop_angular_std_deg" in key:
         parts.append(f"σθ≤{key['stop_angular_std_deg']:g}°")
-    return ", ".join(p for p in parts if p)
+    return ", ".join(parts)
 
 
 def _short(v) -> str:
@@ -117,25 +122,28 @@ def _short(v) -> str:
 
 
 def figure(table: pd.DataFrame, swept: Sequence[str], path: Path) -> Path:
-    """Views and errors (mean, 95 % CI bars) against each swept key's values: a row of panels per key."""
+    """Views and errors (mean, 95 % CI bars) against each swept key's values: a row of panels per key, a line
+    per combination of the other keys and methods."""
     from matplotlib.figure import Figure
 
     repeated = {SAME_AS[k] for k in swept if k in SAME_AS}  # results columns a swept key already names
     fig = Figure(figsize=(16, 3.4 * len(swept) + 0.6), layout="constrained")
     axes = fig.subplots(len(swept), len(MEASURES), squeeze=False)
     for i, key in enumerate(swept):
-        others = [k for k in (*swept, *METHOD) if k != key and k not in repeated]
+        tied = {"planner"} if SAME_AS.get(key) == "strategy" else set()  # the planner follows the strategy
+        others = [k for k in (*swept, *METHOD) if k != key and k not in repeated | tied]
         lines = list(table.groupby(others, sort=False, dropna=False))
-        spread = 0.015 * (np.ptp(_positions(table[key])[0]) or 1.0)  # lines side by side, bars readable
+        labels = _axis(table[key])
+        xs = _x(table[key], labels)
+        spread = 0.012 * (np.ptp(xs) or 1.0)  # lines side by side, so that the bars stay readable
         for j, (col, label) in enumerate(MEASURES):
             ax = axes[i][j]
             for n, (line, g) in enumerate(lines):
-                x, ticks = _positions(g[key])
-                ax.errorbar(x + spread * (n - (len(lines) - 1) / 2), g[f"mean_{col}"], yerr=g[f"{col}_ci"],
-                            marker="o", ms=4, capsize=3, lw=1.2,
+                ax.errorbar(_x(g[key], labels) + spread * (n - (len(lines) - 1) / 2), g[f"mean_{col}"],
+                            yerr=g[f"{col}_ci"], marker="o", ms=4, capsize=3, lw=1.2,
                             label=_line_label(dict(zip(others, line, strict=True)), table))  # fmt: skip
-                if ticks is not None:
-                    ax.set_xticks(range(len(ticks)), ticks)
+            if labels is not None:
+                ax.set_xticks(range(len(labels)), labels)
             ax.set_xlabel(key)
             ax.set_ylabel(f"mean {label}")
             ax.grid(alpha=0.3)
