@@ -6,7 +6,9 @@
 * `prepare` (`avp_cli.run_plan`) validates everything and writes nothing.
 * `execute` holds an exclusive lock on the results and steps files for its lifetime (a second run on them
   is refused at once, naming the holder's PID), re-checks the outputs under it, then runs the trials on an
-  engine (`avp_cli.engines`: one trial index is one work unit, every method × threshold of it).
+  engine (`avp_cli.engines`: one trial index is one work unit, every method × threshold of it) — the local
+  pool, or with ``scheduler`` a Dask cluster (`avp_cli.engines.dask`), connected and checked before
+  anything is written.
 * Rows are appended as trials finish (header first, flushed after each trial; the steps rows of a trial
   before its result rows). At the end both files are rewritten sorted by `records.RESULT_SORT` /
   `records.STEP_SORT` in bounded memory (`csvfiles.sort_csv`) and replaced atomically.
