@@ -110,6 +110,7 @@ def test_resume_on_the_cluster_equals_an_uninterrupted_run(cluster, reference, w
     assert without_timing(out) == without_timing(reference[0])
 
 
+@pytest.mark.slow
 def test_a_sweep_on_the_cluster_equals_one_run_here(cluster, work):
     args = ["sweep", "tiny.yaml", "--set", "planner.revisit_penalty=0,2", "--trials", "3", "--no-progress"]
     here = cli.invoke(app, [*args, "--workers", "1", "--out", "here.csv"])

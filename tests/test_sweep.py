@@ -239,6 +239,7 @@ def test_a_training_key_gets_its_own_likelihood_file_once(work):
     assert "likelihood files trained" not in res.stderr and digest(own) == trained_once
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_resumes_to_the_uninterrupted_file(work):
     args = ("--set", "planner.revisit_penalty=0,1", "--set", "trials.strategies=random,planned", "--trials", "5",
             "--workers", "1")  # fmt: skip
