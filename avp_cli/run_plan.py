@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.config import Config, validated
+from avp_cli.config import MAX_TRIALS, Config, validated
 from avp_cli.errors import UserError
 from avp_cli.likelihood import load_trained
 from avp_cli.methods import ESTIMATORS, STRATEGIES, Method
@@ -37,9 +37,9 @@ ROW_SELECTING_KEYS = (
     ("planner", "criterion"),
 )
 HASH_CHARS = 16  # hex digits of the run hash stored in every row (the provenance has all 64)
-MAX_TRIALS = 1_000_000  # a results file of ~1.4 GB per method × threshold pair
 WORKERS_PER_CORE = 4  # the most worker processes per core (each holds a trial setup)
 RESULT_ROW_BYTES, STEP_ROW_BYTES = 200, 300  # lower bounds of a row's size, for the free-space check
+_STAMP_BYTES = 1 << 16
 
 
 def max_workers() -> int:
@@ -50,17 +50,22 @@ def max_workers() -> int:
 # ------------------------------------------------------------------------------------------ hashes, config
 
 
-def run_hash(cfg: Config, likelihood_sha256: str) -> str:
-    """sha256 hex of the resolved config without `ROW_SELECTING_KEYS`, plus the likelihood file's sha256.
-
-    Two runs with the same hash produce the same row for the same (trial, method, threshold)."""
+def row_defining(cfg: Config) -> dict:
+    """The resolved config as data without `ROW_SELECTING_KEYS`: what decides the value of every row."""
     d = cfg.model_dump(mode="json")
     for *parents, key in ROW_SELECTING_KEYS:
         node = d
         for p in parents:
             node = node[p]
         node.pop(key, None)
-    text = json.dumps(d, sort_keys=True, separators=(",", ":")) + "\n" + likelihood_sha256
+    return d
+
+
+def run_hash(cfg: Config, likelihood_sha256: str) -> str:
+    """sha256 hex of the resolved config without `ROW_SELECTING_KEYS`, plus the likelihood file's sha256.
+
+    Two runs with the same hash produce the same row for the same (trial, method, threshold)."""
+    text = json.dumps(row_defining(cfg), sort_keys=True, separators=(",", ":")) + "\n" + likelihood_sha256
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -102,6 +107,7 @@ class RunPlan:
     reuse: np.ndarray = field(repr=False)  # (trials,) bool: trials whose rows are kept from the files
     previous_provenance: list = field(default_factory=list, repr=False)
     notes: tuple[str, ...] = ()  # warnings for the user (e.g. kept rows from other code)
+    scanned: tuple = field(default=(), repr=False)  # `_stamp` of the files when `reuse` was found
     scheduler: str | None = None  # a Dask scheduler address or local:N (`avp_cli.engines.dask`); None: local
 
     @property
@@ -144,7 +150,6 @@ def prepare(
     """Validate a run (options, outputs, likelihood file, existing files) without writing anything.
 
     Raises `UserError` with one message saying what to do."""
-
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
@@ -162,7 +167,7 @@ def prepare(
             raise UserError(f"--workers must be at least 1 (got {workers})")
         if workers > max_workers():
             raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this "
-                            f"machine has {os.cpu_count() or 1}; got {workers})")  # fmt: skip
+                            f"machine has {os.cpu_count() or 1}; got {workers})")
     strategies = _dedupe(cfg.trials.strategies if not strategies else strategies)
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown:
@@ -214,12 +219,12 @@ def cluster_workers(scheduler: str, workers: int | None) -> int:
 
     if workers is not None:
         raise UserError("--workers sizes the local process pool and --scheduler runs on a Dask cluster; give one "
-                        "of them (local:N starts N worker processes here)")  # fmt: skip
+                        "of them (local:N starts N worker processes here)")
     check_address(scheduler)
     n = local_workers(scheduler)
     if n is not None and n > max_workers():
         raise UserError(f"--scheduler {scheduler}: at most local:{max_workers()} ({WORKERS_PER_CORE} worker "
-                        f"processes per core; this machine has {os.cpu_count() or 1})")  # fmt: skip
+                        f"processes per core; this machine has {os.cpu_count() or 1})")
     return 0 if n is None else n
 
 
@@ -240,14 +245,18 @@ def run_outputs(plan: RunPlan) -> list[Output]:
     outs = [Output(plan.out, "the results file", "--out", replace, hint, "CSV file", 2 * rows * RESULT_ROW_BYTES)]
     if plan.steps_out is not None:
         outs.append(Output(plan.steps_out, "the steps file", "--steps", replace, hint, "CSV file",
-                           2 * rows * STEP_ROW_BYTES))  # fmt: skip
+                           2 * rows * STEP_ROW_BYTES))
     outs += [Output(config_yaml, "the run's resolved config", None, replace, beside),
-             Output(prov, "the run's provenance record", None, replace, beside)]  # fmt: skip
+             Output(prov, "the run's provenance record", None, replace, beside)]
     return outs
 
 
 def with_resume_state(plan: RunPlan) -> RunPlan:
-    """`plan` with the trials its existing files hold complete, their earlier provenance and notes."""
+    """`plan` with the trials its existing files hold complete, their earlier provenance and notes (as it
+    is when the files have not changed since that was found)."""
+    stamp = _stamp(plan)
+    if plan.scanned == stamp:
+        return plan
     reuse = reusable_trials(plan)
     prev = previous_provenance(plan.out) if reuse.any() else []
     notes = ()
@@ -256,7 +265,28 @@ def with_resume_state(plan: RunPlan) -> RunPlan:
             f"the avp source code changed since {plan.out} was started; the {int(reuse.sum())} kept trials "
             "come from the older code (use --force to redo them)",
         )
-    return dataclasses.replace(plan, reuse=reuse, previous_provenance=prev, notes=notes)
+    return dataclasses.replace(plan, reuse=reuse, previous_provenance=prev, notes=notes, scanned=stamp)
+
+
+def _stamp(plan: RunPlan) -> tuple:
+    """What identifies the contents of the files a resume reads: (device, inode, size, mtime, digest of the
+    first and last 64 KiB) of each — a rewrite, an append or an edit changes it."""
+    out = []
+    for path in (plan.out, plan.steps_out, sidecar_paths(plan.out)[1]):
+        if path is None:
+            out.append(None)
+            continue
+        try:
+            with open(path, "rb") as f:
+                st = os.fstat(f.fileno())
+                h = hashlib.sha256(f.read(_STAMP_BYTES))
+                f.seek(max(st.st_size - _STAMP_BYTES, 0))
+                h.update(f.read(_STAMP_BYTES))
+        except OSError:
+            out.append(None)
+            continue
+        out.append((st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, h.hexdigest()))
+    return tuple(out)
 
 
 def previous_provenance(out: Path) -> list:

@@ -14,17 +14,29 @@ from typer.testing import CliRunner
 from avp_cli.cli import app
 from avp_cli.config import load_config, validated
 from avp_cli.errors import UserError
+from avp_cli.methods import criterion_names
 
 ROOT = Path(__file__).resolve().parents[1]
 OCTAGON = ROOT / "configs" / "octagon.yaml"
 BASE = yaml.safe_load(OCTAGON.read_text())
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.name)
+IMAGE_CONFIGS = ("jam_tin.yaml",)  # the image experiment's schema (`avp_cli.sensors.image.settings`)
+
+
+@pytest.mark.parametrize("path", sorted(p for p in (ROOT / "configs").glob("*.yaml") if p.name not in IMAGE_CONFIGS),
+                         ids=lambda p: p.name)
 def test_every_shipped_config_loads(path):
     cfg = load_config(path)
     assert cfg.name == path.stem
     assert load_config(path).likelihood_hash() == cfg.likelihood_hash()
+
+
+@pytest.mark.parametrize("name", IMAGE_CONFIGS)
+def test_every_shipped_image_config_loads(name):
+    from avp_cli.sensors.image.settings import load_image_config
+
+    assert load_image_config(ROOT / "configs" / name).name == Path(name).stem
 
 
 def test_octagon_config_loads_with_the_papers_experiment():
@@ -198,7 +210,7 @@ BAD = [
         _set(("planner", "criterion"), "entropy"),
         "planner.criterion: 'entropy' is not allowed; input should be 'merged_upper_bound', "
         "'huber_upper_bound', "
-        "'huber_lower_bound', 'mutual_information' or 'parzen'",
+        "'huber_lower_bound', 'mutual_information', 'expected_entropy', 'lookahead_expected_entropy' or 'parzen'",
     ),
     (
         "unknown strategy",
@@ -668,10 +680,8 @@ def test_aliases_under_the_limit_reach_pydantic_but_the_message_stays_short(tmp_
     lines = str(err.value).splitlines()
     criterion = next(line for line in lines if ": planner.criterion: " in line)
     assert criterion.startswith(f"{cfg}: planner.criterion: [[[[...], [...], [...], [...], [...], [...], ...], ")
-    assert criterion.endswith(
-        "is not allowed; input should be 'merged_upper_bound', 'huber_upper_bound', 'huber_lower_bound', "
-        "'mutual_information' or 'parzen'"
-    )
+    names = [repr(c) for c in criterion_names()]
+    assert criterion.endswith(f"is not allowed; input should be {', '.join(names[:-1])} or {names[-1]}")
     assert len(criterion) < len(str(cfg)) + 450
 
 

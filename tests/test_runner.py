@@ -1,32 +1,24 @@
-"""`avp run-trials` and `avp_cli.runner`: paired seeding, worker-count independence, resume after a kill (torn
-lines, hand-edited cells, files of other runs), stale/missing likelihoods, bad input and sizes (exact messages,
-exit 2, nothing written), failed writes, the steps file and the provenance record.
+"""`avp run-trials` and `avp_cli.runner`: paired seeding, worker-count independence, stale/missing likelihoods,
+bad input and sizes (exact messages, exit 2, nothing written), the steps file and the provenance record.
 
-The output policy and the lock are tested in test_outputs.py, the CSV utilities in test_csvfiles.py, the
-engines (and orphaned workers) in test_engines.py."""
+Resume, interrupts and failed writes are tested in test_resume.py, the output policy and the lock in
+test_outputs.py, the CSV utilities in test_csvfiles.py, the engines (and orphaned workers) in test_engines.py."""
 
 from __future__ import annotations
 
 import csv
-import errno
 import json
 import os
-import shutil
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 import yaml
-from tiny_run import digest, listing, rows, tiny_config_dict, trained_tiny, tree_digests, without_timing
+from tiny_run import listing, rows, tiny_config_dict, without_timing
 from typer.testing import CliRunner
 
 from avp_cli import runner as rn
 from avp_cli.cli import app
 from avp_cli.config import load_config
-from avp_cli.engines import base as engine_base
 from avp_cli.provenance import file_sha256
 from avp_cli.records import result_columns, step_columns
 from avp_cli.report import RESULTS_COLUMNS, STEPS_COLUMNS, load_results, load_steps
@@ -34,42 +26,15 @@ from avp_cli.report import RESULTS_COLUMNS, STEPS_COLUMNS, load_results, load_st
 cli = CliRunner()
 
 
-@pytest.fixture(scope="session")
-def trained(tmp_path_factory):
-    """(config path, likelihood path) of the tiny config, trained once per session."""
-    return trained_tiny(tmp_path_factory)
-
-
-@pytest.fixture
-def work(tmp_path, trained, monkeypatch):
-    """A working directory with tiny.yaml and data/likelihoods/tiny.npz (the default paths)."""
-    cfg_path, lik = trained
-    shutil.copy(cfg_path, tmp_path / "tiny.yaml")
-    (tmp_path / "data" / "likelihoods").mkdir(parents=True)
-    shutil.copy(lik, tmp_path / "data" / "likelihoods" / "tiny.npz")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
-
-
 def run(*args: str):
     return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", *args])
-
-
-@pytest.fixture(scope="session")
-def reference(tmp_path_factory, trained):
-    """An uninterrupted run of trials 0..5 (both strategies, both thresholds) with a steps file, 2 workers."""
-    cfg_path, lik = trained
-    out = tmp_path_factory.mktemp("ref") / "ref.csv"
-    steps = out.with_name("ref_steps.csv")
-    summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, workers=2, out=out, steps_out=steps)
-    return out, steps, summary
 
 
 # ---------------------------------------------------------------------------------------------- the results
 
 
-def test_paired_seeding(reference):
-    out, _, _ = reference
+def test_paired_seeding(tiny_reference):
+    out, _, _ = tiny_reference
     by_trial: dict[int, list[dict]] = {}
     for r in rows(out):
         by_trial.setdefault(int(r["trial"]), []).append(r)
@@ -89,8 +54,8 @@ def test_paired_seeding(reference):
     assert len({f[0][0] for f in firsts}) == 2 and len({f[1] for f in firsts}) > 1
 
 
-def test_rows_sorted_by_strategy_threshold_trial(reference):
-    out, steps, summary = reference
+def test_rows_sorted_by_strategy_threshold_trial(tiny_reference):
+    out, steps, summary = tiny_reference
     rs = rows(out)
     assert summary.rows == len(rs) == 6 * 4 and summary.complete
     keys = [
@@ -100,13 +65,13 @@ def test_rows_sorted_by_strategy_threshold_trial(reference):
     assert keys[0] == ("planned", "gmm", "merged_upper_bound", 17.5, 0)
     assert keys[-1] == ("random", "gmm", "random", 27.5, 5)
     sk = [(r["estimator"], r["strategy"], r["planner"], float(r["stop_angular_std_deg"]), int(r["trial"]),
-           int(r["step"])) for r in rows(steps)]  # fmt: skip
+           int(r["step"])) for r in rows(steps)]
     assert sk == sorted(sk)
 
 
-def test_one_and_two_workers_give_identical_files(reference, trained, tmp_path):
-    ref_out, ref_steps, _ = reference
-    cfg_path, lik = trained
+def test_one_and_two_workers_give_identical_files(tiny_reference, tiny_trained, tmp_path):
+    ref_out, ref_steps, _ = tiny_reference
+    cfg_path, lik = tiny_trained
     out, steps = tmp_path / "w1.csv", tmp_path / "w1_steps.csv"
     rn.run_trials(load_config(cfg_path), lik, workers=1, out=out, steps_out=steps)
     assert without_timing(out) == without_timing(ref_out)
@@ -115,9 +80,9 @@ def test_one_and_two_workers_give_identical_files(reference, trained, tmp_path):
     assert [r["step_ms_median"] for r in rows(out)] != [r["step_ms_median"] for r in rows(ref_out)]
 
 
-def test_results_columns_and_report_reads_them(reference, trained):
-    out, steps, _ = reference
-    cfg = load_config(trained[0])
+def test_results_columns_and_report_reads_them(tiny_reference, tiny_trained):
+    out, steps, _ = tiny_reference
+    cfg = load_config(tiny_trained[0])
     header = next(csv.reader(open(out)))
     assert header == result_columns(cfg)
     assert set(RESULTS_COLUMNS) <= set(header) and "config_hash" in header
@@ -126,9 +91,9 @@ def test_results_columns_and_report_reads_them(reference, trained):
     assert len(load_steps(steps, df)) == df["views"].sum()
 
 
-def test_steps_file_columns_and_one_row_per_view(reference, trained):
-    out, steps, summary = reference
-    cfg = load_config(trained[0])
+def test_steps_file_columns_and_one_row_per_view(tiny_reference, tiny_trained):
+    out, steps, summary = tiny_reference
+    cfg = load_config(tiny_trained[0])
     header = next(csv.reader(open(steps)))
     assert header == step_columns(cfg)
     assert set(STEPS_COLUMNS) <= set(header)
@@ -138,7 +103,7 @@ def test_steps_file_columns_and_one_row_per_view(reference, trained):
     assert summary.step_rows == len(srows)
     for r in rows(out):
         mine = [s for s in srows if (s["strategy"], s["stop_angular_std_deg"], s["trial"])
-                == (r["strategy"], r["stop_angular_std_deg"], r["trial"])]  # fmt: skip
+                == (r["strategy"], r["stop_angular_std_deg"], r["trial"])]
         assert [int(s["step"]) for s in mine] == list(range(1, int(r["views"]) + 1))
         assert "-".join(s["viewpoint"] for s in mine) == r["viewpoint_sequence"]
         probs = json.loads(mine[-1]["class_probabilities"])
@@ -146,29 +111,29 @@ def test_steps_file_columns_and_one_row_per_view(reference, trained):
         assert max(probs.values()) == pytest.approx(float(r["est_class_probability"]))
 
 
-def test_provenance_and_resolved_config(reference, trained):
-    out, steps, _ = reference
+def test_provenance_and_resolved_config(tiny_reference, tiny_trained):
+    out, steps, _ = tiny_reference
     config_yaml, prov_path = rn.sidecar_paths(out)
     assert config_yaml.name == "ref.csv.config.yaml" and prov_path.name == "ref.csv.provenance.json"
     prov = json.loads(prov_path.read_text())
     for key in ("avp_version", "git_commit", "python", "libraries", "seed", "config_hash", "likelihood_file",
                 "likelihood_sha256", "trials", "methods", "thresholds_deg", "workers", "started", "ended",
-                "complete", "results", "steps", "source_sha256"):  # fmt: skip
+                "complete", "results", "steps", "source_sha256"):
         assert key in prov, key
     assert set(prov["libraries"]) >= {"numpy", "scipy", "scikit-learn", "pandas"}
     assert prov["complete"] is True and prov["interrupted"] is False
     assert prov["seed"] == 2008 and prov["trials"] == 6 and prov["workers"] == 2
     assert prov["thresholds_deg"] == [17.5, 27.5]
     assert [m["strategy"] for m in prov["methods"]] == ["random", "planned"]
-    assert prov["likelihood_sha256"] == file_sha256(trained[1])
+    assert prov["likelihood_sha256"] == file_sha256(tiny_trained[1])
     assert prov["config_hash"][: rn.HASH_CHARS] == rows(out)[0]["config_hash"]
     assert prov["started"] <= prov["ended"]
     resolved = load_config(config_yaml)  # a runnable config: the run as it was made
-    assert resolved.model_dump() == load_config(trained[0]).model_dump()
+    assert resolved.model_dump() == load_config(tiny_trained[0]).model_dump()
 
 
-def test_run_hash_ignores_row_selection_only(trained):
-    cfg = load_config(trained[0])
+def test_run_hash_ignores_row_selection_only(tiny_trained):
+    cfg = load_config(tiny_trained[0])
     h = rn.run_hash(cfg, "a" * 64)
     same = rn.effective_config(cfg, 99, ["planned"], [5.0], ["particles"], ["parzen"])
     assert rn.run_hash(same, "a" * 64) == h
@@ -184,18 +149,18 @@ def test_run_hash_ignores_row_selection_only(trained):
 # ---------------------------------------------------------------------------------------------- the command
 
 
-def test_cli_default_paths_and_summary(work):
+def test_cli_default_paths_and_summary(tiny_dir):
     res = run("--trials", "2", "--strategy", "random", "--threshold", "20", "--workers", "1")
     assert res.exit_code == 0, res.output
-    out = work / "results" / "tiny.csv"
+    out = tiny_dir / "results" / "tiny.csv"
     assert (
         res.stderr.strip()
         .splitlines()[-1]
-        .startswith(f"wrote 2 rows (2 trials × 1 strategy/threshold) to {out.relative_to(work)} in ")
+        .startswith(f"wrote 2 rows (2 trials × 1 strategy/threshold) to {out.relative_to(tiny_dir)} in ")
     )
     assert res.stdout == ""
     assert {r["stop_angular_std_deg"] for r in rows(out)} == {"20.0"}
-    assert listing(work / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}  # no lock
+    assert listing(tiny_dir / "results") == {"tiny.csv", "tiny.csv.config.yaml", "tiny.csv.provenance.json"}  # no lock
     # an existing output is refused without --resume/--force, and left alone
     before = out.read_bytes()
     res = run("--trials", "2", "--strategy", "random", "--threshold", "20")
@@ -228,29 +193,31 @@ def test_cli_default_paths_and_summary(work):
                                         "study into runs"),
         (["--workers", "1000000"], f"--workers must be at most {rn.max_workers()} (4 per core; this machine has "
                                    f"{os.cpu_count()}; got 1000000)"),
+        (["--particles", "1e10"], "--particles 10000000000: estimator.count: Input should be less than or equal to "
+                                  "100000 (got 10000000000)"),
     ],
-)  # fmt: skip
-def test_bad_input_exits_2_and_writes_nothing(work, args, message):
-    before = listing(work)
+)
+def test_bad_input_exits_2_and_writes_nothing(tiny_dir, args, message):
+    before = listing(tiny_dir)
     res = run(*args)
     assert res.exit_code == 2, res.output
     assert res.stderr == f"error: {message}\n"
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_counts_are_whole_numbers_with_a_bound(work):
-    before = listing(work)
+def test_counts_are_whole_numbers_with_a_bound(tiny_dir):
+    before = listing(tiny_dir)
     res = run("--trials", "1e12")
     assert res.exit_code == 2
     assert res.stderr == "error: --trials must be at most 1000000 (got 1000000000000); split a larger study into runs\n"
     res = run("--workers", "2.5")
     assert res.exit_code == 2 and "Invalid value for '--workers': must be a whole number (got '2.5')" in res.stderr
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_missing_likelihood_file_says_how_to_train(work):
-    os.remove(work / "data" / "likelihoods" / "tiny.npz")
-    before = listing(work)
+def test_missing_likelihood_file_says_how_to_train(tiny_dir):
+    os.remove(tiny_dir / "data" / "likelihoods" / "tiny.npz")
+    before = listing(tiny_dir)
     res = run()
     assert res.exit_code == 2
     assert res.stderr == (
@@ -261,39 +228,39 @@ def test_missing_likelihood_file_says_how_to_train(work):
     assert res.stderr == (
         "error: likelihood file other.npz does not exist; run: avp train-likelihoods tiny.yaml --out other.npz\n"
     )
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_stale_likelihood_file_is_refused(work):
+def test_stale_likelihood_file_is_refused(tiny_dir):
     d = tiny_config_dict()
     d["likelihood"]["samples"] += 1  # the trained file no longer matches
-    (work / "tiny.yaml").write_text(yaml.safe_dump(d))
-    before = listing(work)
+    (tiny_dir / "tiny.yaml").write_text(yaml.safe_dump(d))
+    before = listing(tiny_dir)
     res = run()
     assert res.exit_code == 2
     assert res.stderr.startswith(f"error: likelihood file {Path('data/likelihoods/tiny.npz')} is stale: it was "
-                                 "trained for another config (its config hash ")  # fmt: skip
+                                 "trained for another config (its config hash ")
     assert res.stderr.endswith("; retrain it with: avp train-likelihoods tiny.yaml\n")
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_planner_without_its_estimator_is_refused(work):
-    before = listing(work)
+def test_planner_without_its_estimator_is_refused(tiny_dir):
+    before = listing(tiny_dir)
     res = run("--estimator", "gmm", "--planner", "parzen")
     assert res.exit_code == 2
     assert res.stderr == (
-        "error: planner 'parzen' is not available for estimator gmm (known: huber_lower_bound, "
-        "huber_upper_bound, merged_upper_bound, mutual_information)\n"
+        "error: planner 'parzen' is not available for estimator gmm (known: expected_entropy, huber_lower_bound, "
+        "huber_upper_bound, lookahead_expected_entropy, merged_upper_bound, mutual_information)\n"
     )
-    assert listing(work) == before
+    assert listing(tiny_dir) == before
 
 
-def test_estimators_and_planners_make_the_methods(work):
+def test_estimators_and_planners_make_the_methods(tiny_dir):
     res = run("--estimator", "gmm", "--estimator", "particles", "--particles", "50", "--planner",
               "merged_upper_bound", "--planner", "parzen", "--strategy", "random", "--strategy", "planned",
               "--threshold", "30", "--trials", "2", "--workers", "1")
     assert res.exit_code == 0, res.stderr
-    rows = list(csv.DictReader((work / "results" / "tiny.csv").open()))
+    rows = list(csv.DictReader((tiny_dir / "results" / "tiny.csv").open()))
     methods = sorted({(r["estimator"], r["strategy"], r["planner"]) for r in rows})
     assert methods == [
         ("gmm", "planned", "merged_upper_bound"), ("gmm", "random", "random"),
@@ -301,345 +268,3 @@ def test_estimators_and_planners_make_the_methods(work):
         ("particles", "random", "random"),
     ]
     assert len(rows) == 2 * len(methods)
-
-
-# ---------------------------------------------------------------------------------------------- resume
-
-
-def _copy_reference(reference, work: Path) -> tuple[Path, Path]:
-    ref_out, ref_steps, _ = reference
-    out, steps = work / "results" / "tiny.csv", work / "results" / "tiny_steps.csv"
-    out.parent.mkdir(exist_ok=True)
-    shutil.copy(ref_out, out)
-    shutil.copy(ref_steps, steps)
-    for src, dst in zip(rn.sidecar_paths(ref_out), rn.sidecar_paths(out), strict=True):
-        shutil.copy(src, dst)
-    return out, steps
-
-
-def _simulate_kill(path: Path, keep_trials: set[int], partial_trial: int, cut: int = 17) -> None:
-    """Rewrite `path` as a killed run leaves it: the rows of `keep_trials` in finishing order (not sorted), some
-    rows of `partial_trial`, and a last line cut `cut` characters short (no newline)."""
-    header, *body = path.read_text().splitlines(keepends=True)
-    trial_col = next(csv.reader([header])).index("trial")
-    by_trial = lambda t: [line for line in body if next(csv.reader([line]))[trial_col] == str(t)]  # noqa: E731
-    text = header
-    for t in sorted(keep_trials, reverse=True):
-        text += "".join(by_trial(t))
-    partial = by_trial(partial_trial)
-    text += "".join(partial[:2]) + partial[2][:-cut]
-    path.write_text(text)
-
-
-@pytest.mark.parametrize("with_steps", [False, True])
-def test_resume_after_a_kill_equals_an_uninterrupted_run(reference, work, with_steps):
-    ref_out, ref_steps, _ = reference
-    out, steps = _copy_reference(reference, work)
-    _simulate_kill(out, {0, 1, 3}, partial_trial=2)
-    _simulate_kill(steps, {0, 1, 2, 3}, partial_trial=4)  # steps of trial 2 are complete, its results are not
-    kept = {(r["strategy"], r["stop_angular_std_deg"], r["trial"]): r["step_ms_median"] for r in rows(out)}
-    res = run("--workers", "2", "--out", str(out), *(["--steps", str(steps)] if with_steps else []), "--resume")
-    assert res.exit_code == 0, res.output
-    assert "3 trials kept from the earlier run" in res.stderr
-    assert without_timing(out) == without_timing(ref_out)
-    if with_steps:
-        assert without_timing(steps) == without_timing(ref_steps)
-    # the complete trials were kept, not redone (their timings are those of the file)
-    for r in rows(out):
-        key = (r["strategy"], r["stop_angular_std_deg"], r["trial"])
-        if r["trial"] in {"0", "1", "3"}:
-            assert r["step_ms_median"] == kept[key]
-    prov = json.loads(rn.sidecar_paths(out)[1].read_text())
-    assert prov["complete"] and prov["trials_reused"] == 3 and prov["trials_run"] == 3
-    assert len(prov["previous_runs"]) == 1 and prov["previous_runs"][0]["complete"] is True
-
-
-def test_resume_with_missing_steps_redoes_those_trials(reference, work):
-    ref_out, ref_steps, _ = reference
-    out, steps = _copy_reference(reference, work)
-    _simulate_kill(steps, {0, 5}, partial_trial=1)
-    res = run("--workers", "1", "--out", str(out), "--steps", str(steps), "--resume")
-    assert res.exit_code == 0, res.output
-    assert "2 trials kept" in res.stderr
-    assert without_timing(steps) == without_timing(ref_steps)
-    assert without_timing(out) == without_timing(ref_out)
-
-
-def test_resume_can_extend_the_trials(reference, work):
-    ref_out, _, _ = reference
-    out = work / "results" / "tiny.csv"
-    assert run("--trials", "4", "--workers", "1").exit_code == 0
-    res = run("--trials", "6", "--workers", "2", "--resume")
-    assert res.exit_code == 0, res.output
-    assert "4 trials kept" in res.stderr
-    assert without_timing(out) == without_timing(ref_out)
-
-
-def test_resume_of_nothing_starts_a_run(reference, work):
-    res = run("--workers", "1", "--resume")
-    assert res.exit_code == 0, res.output
-    assert without_timing(work / "results" / "tiny.csv") == without_timing(reference[0])
-
-
-def _edit_csv(path: Path, column: str, value: str) -> None:
-    with open(path, newline="") as f:
-        table = list(csv.reader(f))
-    i = table[0].index(column)
-    for r in table[1:]:
-        r[i] = value
-    with open(path, "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerows(table)
-
-
-@pytest.mark.parametrize(
-    "edit, message",
-    [
-        (
-            lambda p: _edit_csv(p, "config_hash", "0123456789abcdef"),
-            "cannot resume {out}: it was written with another config or likelihood file (config_hash "
-            "0123456789abcdef, this run's {h}); use another --out, or --force to overwrite it",
-        ),
-        (
-            lambda p: _edit_csv(p, "config", "octagon"),
-            "cannot resume {out}: it holds results of config 'octagon', this run is of 'tiny'; use another "
-            "--out, or --force to overwrite it",
-        ),
-        (
-            lambda p: p.write_text(p.read_text().replace("step_ms_max", "step_ms_p99", 1)),
-            "cannot resume {out}: its columns differ from this run's results columns (missing step_ms_max; extra "
-            "step_ms_p99); use another --out, or --force to overwrite it",
-        ),
-        (
-            lambda p: p.write_text(p.read_text().replace(",config_hash", "", 1)),
-            "cannot resume {out}: its columns differ from this run's results columns (missing config_hash); use "
-            "another --out, or --force to overwrite it",
-        ),
-    ],
-    ids=["config_hash", "config", "renamed column", "missing column"],
-)
-def test_resume_refuses_other_files(reference, work, edit, message):
-    out, _ = _copy_reference(reference, work)
-    edit(out)
-    before = {p: p.read_bytes() for p in (work / "results").iterdir()}
-    res = run("--workers", "1", "--resume")
-    assert res.exit_code == 2
-    h = rows(reference[0])[0]["config_hash"]
-    assert res.stderr == "error: " + message.format(out=Path("results/tiny.csv"), h=h) + "\n"
-    assert {p: p.read_bytes() for p in (work / "results").iterdir()} == before
-
-
-def test_resume_refuses_rows_this_run_would_not_produce(reference, work):
-    _copy_reference(reference, work)
-    res = run("--workers", "1", "--resume", "--strategy", "random")
-    assert res.exit_code == 2
-    assert res.stderr.startswith(f"error: cannot resume {Path('results/tiny.csv')}: it has results rows this "
-                                 "run would not produce, e.g. gmm planned/merged_upper_bound at threshold 17.5°")
-    res = run("--workers", "1", "--resume", "--trials", "3")
-    assert "e.g. trial 3 (this run has trials 0..2)" in res.stderr and res.exit_code == 2
-
-
-def test_resume_redoes_a_trial_torn_inside_its_last_field(reference, work):
-    """A kill that cut a trial's last row inside its last field leaves a line with every field: it is still
-    torn (no newline), so that trial is redone, not kept with a truncated value."""
-    ref_out, _, _ = reference
-    out, _ = _copy_reference(reference, work)
-    header, *body = out.read_text().splitlines(keepends=True)
-    trial_col = next(csv.reader([header])).index("trial")
-    of = lambda t: [line for line in body if next(csv.reader([line]))[trial_col] == str(t)]  # noqa: E731
-    torn = of(2)[-1][:-4]  # the newline and the last 3 digits of step_ms_max
-    assert len(next(csv.reader([torn]))) == len(next(csv.reader([header])))  # the field count still matches
-    out.write_text(header + "".join(of(0) + of(1) + of(3) + of(2)[:-1]) + torn)
-    res = run("--workers", "1", "--resume")
-    assert res.exit_code == 0, res.output
-    assert "3 trials kept from the earlier run" in res.stderr  # trials 0, 1, 3; not 2
-    assert without_timing(out) == without_timing(ref_out)
-    assert torn not in out.read_text()
-
-
-def test_resume_redoes_a_trial_whose_last_step_is_torn(reference, work):
-    """The same in the steps file, whose last field is the posterior (quoted JSON with commas)."""
-    ref_out, ref_steps, _ = reference
-    out, steps = _copy_reference(reference, work)
-    text = steps.read_text()
-    assert text.endswith(']"\n')
-    steps.write_text(text[:-6])  # cut inside the posterior of trial 5's last step
-    res = run("--workers", "1", "--steps", str(steps), "--resume")
-    assert res.exit_code == 0, res.output
-    assert "5 trials kept from the earlier run" in res.stderr
-    assert without_timing(steps) == without_timing(ref_steps) and without_timing(out) == without_timing(ref_out)
-
-
-def _edit_cell(path: Path, line: int, column: str, value: str) -> None:
-    with open(path, newline="") as f:
-        table = list(csv.reader(f))
-    table[line - 1][table[0].index(column)] = value
-    with open(path, "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerows(table)
-
-
-@pytest.mark.parametrize(
-    "which, line, column, value, message",
-    [
-        ("out", 5, "views", "7.5", "column views must be a whole number ≥ 1 (got '7.5')"),
-        ("out", 25, "views", "7.5", "column views must be a whole number ≥ 1 (got '7.5')"),
-        ("out", 3, "trial", "x", "column trial must be a whole number ≥ 0 (got 'x')"),
-        ("out", 4, "class_correct", "yes", "column class_correct must be True or False (got 'yes')"),
-        ("out", 6, "est_theta_deg", "", "column est_theta_deg must be a number (got '')"),
-        ("out", 7, "views", "9", "column views is 9 but viewpoint_sequence has 3 viewpoints"),
-        ("steps", 8, "step", "x", "column step must be a whole number ≥ 1 (got 'x')"),
-        ("steps", 9, "posterior", "oops", "column posterior must be JSON in [] (got 'oops')"),
-    ],
-    ids=["views 7.5", "last line views 7.5", "trial x", "bool", "empty float", "views vs sequence", "step x",
-         "posterior"],
-)  # fmt: skip
-def test_resume_refuses_hand_edited_cells(reference, work, which, line, column, value, message):
-    out, steps = _copy_reference(reference, work)
-    path = out if which == "out" else steps
-    if column == "views" and value == "9":
-        _edit_cell(path, line, "viewpoint_sequence", "0-1-2")
-    _edit_cell(path, line, column, value)
-    before = tree_digests(work / "results")
-    res = run("--workers", "1", "--steps", str(steps), "--resume")
-    assert res.exit_code == 2
-    option = "--out" if which == "out" else "--steps"
-    shown = Path("results/tiny.csv") if which == "out" else steps
-    assert res.stderr == (f"error: cannot resume {shown}: line {line}: {message}; use another {option}, or --force "
-                          "to overwrite it\n")  # fmt: skip
-    assert tree_digests(work / "results") == before
-
-
-def test_resume_refuses_a_steps_file_of_another_run(reference, work):
-    """The steps file is part of the run: a --steps file of another config, or with trials this run would not
-    produce, is refused byte for byte, whether or not --out exists (it used to be truncated)."""
-    _, ref_steps, _ = reference
-    steps = work / "theirs.csv"
-    shutil.copy(ref_steps, steps)
-    before = digest(steps)
-    d = tiny_config_dict()
-    d["trials"]["max_views"] = 2  # another config, same likelihoods
-    (work / "other.yaml").write_text(yaml.safe_dump(d))
-    res = cli.invoke(app, ["run-trials", "other.yaml", "--likelihoods", "data/likelihoods/tiny.npz", "--no-progress",
-                           "--workers", "1", "--out", "new.csv", "--steps", str(steps), "--resume"])  # fmt: skip
-    assert res.exit_code == 2
-    theirs = rows(steps)[0]["config_hash"]
-    assert res.stderr.startswith(f"error: cannot resume {steps}: it was written with another config or likelihood "
-                                 f"file (config_hash {theirs}, this run's ")  # fmt: skip
-    assert res.stderr.endswith("); use another --steps, or --force to overwrite it\n")
-    res = run("--workers", "1", "--trials", "2", "--out", "new.csv", "--steps", str(steps), "--resume")
-    assert res.exit_code == 2
-    assert res.stderr.startswith(f"error: cannot resume {steps}: it has steps rows this run would not produce, e.g. "
-                                 "trial 2 (this run has trials 0..1)")  # fmt: skip
-    assert digest(steps) == before and not (work / "new.csv").exists()
-
-
-class _FillsUp:
-    """A file on a disk that fills up: write number `fail_at` writes half its text, then fails (ENOSPC)."""
-
-    def __init__(self, f, fail_at: int):
-        self.f, self.left = f, fail_at
-
-    def write(self, text: str) -> int:
-        self.left -= 1
-        if self.left == 0:
-            self.f.write(text[: len(text) // 2])
-            self.f.flush()
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        return self.f.write(text)
-
-    def flush(self) -> None:
-        self.f.flush()
-
-    def close(self) -> None:
-        self.f.close()
-
-
-RESUME = ("finish with: avp run-trials tiny.yaml --trials 6 --strategy random --strategy planned --estimator gmm "
-          "--planner merged_upper_bound --threshold 17.5 --threshold 27.5 --out results/tiny.csv --resume")  # fmt: skip
-
-
-def test_a_full_disk_during_the_trials_keeps_the_finished_ones(reference, work, monkeypatch):
-    real = rn._open_append
-    monkeypatch.setattr(rn, "_open_append", lambda path: _FillsUp(real(path), fail_at=4))
-    res = run("--workers", "1")
-    assert res.exit_code == 2
-    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; 3 of 6 trials "
-                          f"are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
-    out = work / "results" / "tiny.csv"
-    assert out.read_text()[-1] != "\n"  # the failed write left a torn line
-    assert sorted({r["trial"] for r in rows(out)[:12]}) == ["0", "1", "2"]
-    prov = json.loads(rn.sidecar_paths(out)[1].read_text())
-    assert prov["complete"] is False and prov["trials_finished"] == 3
-    monkeypatch.setattr(rn, "_open_append", real)
-    res = run("--workers", "1", "--resume")
-    assert res.exit_code == 0, res.output
-    assert "3 trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
-
-
-def test_a_full_disk_while_sorting_keeps_every_row(reference, work, monkeypatch):
-    real = rn.sort_csv
-
-    def full(path, keys):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    monkeypatch.setattr(rn, "sort_csv", full)
-    res = run("--workers", "1")
-    assert res.exit_code == 2
-    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; 6 of 6 trials "
-                          f"are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
-    out = work / "results" / "tiny.csv"
-    assert len(rows(out)) == 24
-    monkeypatch.setattr(rn, "sort_csv", real)
-    res = run("--workers", "1", "--resume")
-    assert res.exit_code == 0, res.output
-    assert "6 trials kept" in res.stderr and without_timing(out) == without_timing(reference[0])
-
-
-def test_interrupt_keeps_finished_trials_and_says_how_to_resume(reference, work, monkeypatch):
-    real = engine_base.run_trial_thresholds
-
-    def interrupted_at_trial_3(setup, trial, *args, **kwargs):
-        if trial == 3:
-            raise KeyboardInterrupt
-        return real(setup, trial, *args, **kwargs)
-
-    monkeypatch.setattr(engine_base, "run_trial_thresholds", interrupted_at_trial_3)
-    res = run("--workers", "1", "--steps", "results/steps.csv")
-    assert res.exit_code == 130
-    assert res.stderr.strip().splitlines()[-1] == (
-        "interrupted after 3 of 6 trials; finish with: avp run-trials tiny.yaml --trials 6 --strategy random "
-        "--strategy planned --estimator gmm --planner merged_upper_bound --threshold 17.5 --threshold 27.5 "
-        "--out results/tiny.csv --steps results/steps.csv --resume"
-    )
-    out = work / "results" / "tiny.csv"
-    assert sorted({int(r["trial"]) for r in rows(out)}) == [0, 1, 2] and len(rows(out)) == 12
-    prov = json.loads(rn.sidecar_paths(out)[1].read_text())
-    assert prov["complete"] is False and prov["interrupted"] is True and prov["trials_finished"] == 3
-    monkeypatch.setattr(engine_base, "run_trial_thresholds", real)
-    res = run("--workers", "2", "--steps", "results/steps.csv", "--resume")
-    assert res.exit_code == 0, res.output
-    assert without_timing(out) == without_timing(reference[0])
-    assert without_timing(work / "results" / "steps.csv") == without_timing(reference[1])
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_real_kill_of_a_parallel_run_then_resume(trained, tmp_path, sig):
-    """A real `avp run-trials --workers 2` process stopped by a signal, then resumed."""
-    cfg_path, lik = trained
-    avp = Path(sys.executable).with_name("avp")
-    out, full = tmp_path / "killed.csv", tmp_path / "full.csv"
-    base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--trials", "120", "--workers", "2",
-            "--no-progress"]  # fmt: skip
-    proc = subprocess.Popen([*base, "--out", str(out)], stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 60
-    while time.time() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 20):
-        time.sleep(0.05)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "interrupted after " in err and f"--out {out} --resume" in err
-    n = len({r["trial"] for r in rows(out)})
-    assert 0 < n < 120
-    assert subprocess.run([*base, "--out", str(out), "--resume"], capture_output=True).returncode == 0
-    assert subprocess.run([*base, "--out", str(full)], capture_output=True).returncode == 0
-    assert without_timing(out) == without_timing(full)
