@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import hashlib
 import itertools
 import logging
@@ -278,18 +279,13 @@ def _runner(key: str, job: TrialJob, likelihoods: bytes) -> TrialRunner:
     if key in runners:
         runners.move_to_end(key)
         return runners[key]
-    from avp_cli.config import Config
-    from avp_cli.likelihood import LikelihoodTable
-    from avp_cli.trials import TrialSetup
-
     fd, tmp = tempfile.mkstemp(prefix="avp-likelihoods-", suffix=".npz")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(likelihoods)
-        table = LikelihoodTable.load(tmp)
+        runners[key] = TrialRunner(dataclasses.replace(job, likelihoods=tmp))  # built as the local pool's are
     finally:
         os.unlink(tmp)
-    runners[key] = TrialRunner(job, TrialSetup.build(Config.model_validate(job.config), table))
     while len(runners) > RUNNERS_KEPT:
         runners.popitem(last=False)
     return runners[key]
