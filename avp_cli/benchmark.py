@@ -47,7 +47,7 @@ def record_steps(setup: TrialSetup, n_steps: int) -> list[RecordedStep]:
     out: list[RecordedStep] = []
     for _, history in recorded_histories(setup, n_steps):
         est = setup.estimator(PAPER)
-        visits = np.zeros(setup.config.viewpoints.ring.count)
+        visits = np.zeros(setup.config.n_viewpoints)
         for viewpoint, detected in history:
             visits[viewpoint] += 1
             out.append(RecordedStep(est.belief, viewpoint, detected, visits.copy()))

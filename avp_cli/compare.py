@@ -78,7 +78,7 @@ def replay_step_ms(setup: TrialSetup, spec: MethodSpec, histories, n_steps: int)
         rng = np.random.default_rng([cfg.seed, trial])
         draw_truth(cfg, rng)
         estimator = setup.estimator(spec.method, rng.spawn(1)[0])
-        visits = np.zeros(cfg.viewpoints.ring.count)
+        visits = np.zeros(cfg.n_viewpoints)
         for viewpoint, detected in history:
             if len(out) >= n_steps:
                 return out

@@ -23,7 +23,16 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_serializer,
+    model_validator,
+)
 
 from avp_cli import methods
 from avp_cli.errors import UserError, shown
@@ -42,7 +51,7 @@ MAX_THRESHOLDS = 16  # trials.stop.angular_std_deg entries (Table I: 2)
 MAX_SAMPLES = 2_000_000  # likelihood.samples (octagon: 40 000; memory ≈ 200 bytes per sample)
 MAX_PARTICLES = 100_000  # estimator.count, per class
 MAX_MC_SAMPLES = 100_000  # planner.mc_samples
-MAX_VIEWPOINTS = 360  # viewpoints.ring.count
+MAX_VIEWPOINTS = 360  # viewpoints.ring.count, viewpoints.circle.count, len(viewpoints.poses)
 MAX_SIDES = 64  # objects[].prism.sides
 MAX_ITEMS = 64  # objects, sensors, features of one sensor, features on one face
 MAX_FILTER_COMPONENTS = 1_000  # filter.max_components, per class
@@ -119,8 +128,60 @@ class Ring(_Model):
     center: Range = (0.0, 0.0)
 
 
+class Circle(_Model):
+    """``count`` candidate poses on a circle or on an arc of it (``arc_deg`` [start, end], degrees
+    counter-clockwise from +x; a full turn spaces them 360°/count apart, a shorter arc puts the first and last
+    candidates at its ends), each looking at ``look_at`` (default ``center``). At least 2."""
+
+    count: Int = Field(ge=2, le=MAX_VIEWPOINTS)
+    radius: Positive
+    center: Range = (0.0, 0.0)
+    arc_deg: Range = (0.0, 360.0)
+    look_at: Range | None = None
+
+    @model_validator(mode="after")
+    def _arc(self) -> Circle:
+        start, end = self.arc_deg
+        if not start < end <= start + 360.0:
+            raise ValueError(f"arc_deg [{start:g}, {end:g}] needs start < end <= start + 360")
+        return self
+
+
+class Pose(_Model):
+    """One camera pose: position (m) and heading (degrees, counter-clockwise from +x)."""
+
+    x: Float
+    y: Float
+    heading_deg: Float
+
+
+VIEWPOINT_KINDS = ("ring", "circle", "poses")
+
+
 class Viewpoints(_Model):
-    ring: Ring
+    """The candidate camera poses: exactly one of ``ring`` (the paper's), ``circle`` (a circle or an arc) or
+    ``poses`` (an explicit list, at least 2); see `avp_cli.viewpoints`."""
+
+    ring: Ring | None = None
+    circle: Circle | None = None
+    poses: list[Pose] | None = Field(default=None, min_length=2, max_length=MAX_VIEWPOINTS)
+
+    @model_validator(mode="after")
+    def _exactly_one(self) -> Viewpoints:
+        given = [k for k in VIEWPOINT_KINDS if getattr(self, k) is not None]
+        if len(given) != 1:
+            got = ", ".join(given) if given else "none"
+            raise ValueError(f"give exactly one of {', '.join(VIEWPOINT_KINDS)} (got {got})")
+        return self
+
+    @property
+    def kind(self) -> str:
+        return next(k for k in VIEWPOINT_KINDS if getattr(self, k) is not None)
+
+    @model_serializer(mode="wrap")
+    def _given_only(self, handler) -> dict[str, Any]:
+        """Only the kind given (the resolved YAML and the training hash show no empty alternatives)."""
+        return {k: v for k, v in handler(self).items() if v is not None}
 
 
 class Prism(_Model):
@@ -139,21 +200,41 @@ class ObjectConfig(_Model):
     faces: dict[Int, Annotated[list[Name], Field(max_length=MAX_ITEMS)]]
 
 
+LIKELIHOOD_FRAMES = ("viewpoint", "camera")
+#: covariance_inflation when the key is not given, per frame (the viewpoint frame's is the paper's)
+DEFAULT_INFLATION = {"viewpoint": [1.0], "camera": [1.0, 1.5, 2.0, 3.0]}
+
+
 class LikelihoodConfig(_Model):
-    """Offline training: ``samples`` (state, viewpoint) pairs per fitted mixture, drawn uniformly in
-    ``region`` (linear dims, metres) × [0°, 360°); EM fits 1..``max_components`` components, chosen by BIC.
+    """Offline training (`avp_cli.training`): ``samples`` (state, viewpoint) pairs per fitted mixture; EM
+    fits 1..``max_components`` components, chosen by BIC.
+
+    ``frame`` (added key): ``viewpoint`` — the paper's: states uniform in ``region`` (linear dims, metres) ×
+    [0°, 360°) seen from every candidate viewpoint; ``camera`` (the default) — relative poses of an object
+    placed about the centre of ``trials.true_pose_region`` (normal, ``position_std`` metres per linear dim,
+    kept inside ``region``; θ uniform) and a camera drawn from the viewpoint set's support, fitted once per
+    object × feature in the camera frame and moved exactly to every candidate pose.
     ``holdout`` (added key) is the share of extra samples drawn for the calibration figures.
     ``covariance_inflation`` (added key): factors κ ≥ 1 tried on the EM covariances, the one fitting the
-    visibility indicator best kept; the default [1.0] is the paper's (the EM covariances as fitted) — wider
-    likelihoods fit the indicator's plateau better but carry less information per detection."""
+    visibility indicator best kept; default [1.0] in the viewpoint frame (the paper's EM covariances as
+    fitted), [1, 1.5, 2, 3] in the camera frame — wider likelihoods fit the indicator's plateau better but
+    carry less information per detection."""
 
     samples: Int = Field(ge=100, le=MAX_SAMPLES)
     region: dict[str, Range]
     max_components: Int = Field(ge=1, le=16)
+    frame: Literal[LIKELIHOOD_FRAMES] = "camera"  # type: ignore[valid-type]
+    position_std: Positive = 1.5
     holdout: Float = Field(default=0.25, gt=0.0, le=1.0)
-    covariance_inflation: list[Annotated[Float, Field(ge=1.0, le=10.0)]] = Field(
-        default=[1.0], min_length=1, max_length=16
+    covariance_inflation: list[Annotated[Float, Field(ge=1.0, le=10.0)]] | None = Field(
+        default=None, min_length=1, max_length=16
     )
+
+    @model_validator(mode="after")
+    def _default_inflation(self) -> LikelihoodConfig:
+        if self.covariance_inflation is None:
+            self.covariance_inflation = list(DEFAULT_INFLATION[self.frame])
+        return self
 
 
 class Prior(_Model):
@@ -260,16 +341,21 @@ class Config(_Model):
         """(F,) false-positive probability of each feature (its sensor's)."""
         return np.array([s.false_positive_probability for s in self.sensors for _ in s.detects])
 
+    def viewpoint_set(self):
+        """The candidate camera poses and their support (`avp_cli.viewpoints.ViewpointSet`)."""
+        from avp_cli.viewpoints import viewpoint_set
+
+        return viewpoint_set(self.viewpoints)
+
     def viewpoint_poses(self) -> np.ndarray:
-        """(V, 3) camera poses [x (m), y (m), heading (rad, in [0, 2π))]; viewpoint i at ring angle 2πi/V,
-        heading towards the ring centre."""
-        ring = self.viewpoints.ring
-        a = 2.0 * np.pi * np.arange(ring.count) / ring.count
-        cx, cy = ring.center
-        return np.stack(
-            [cx + ring.radius * np.cos(a), cy + ring.radius * np.sin(a), np.mod(a + np.pi, 2.0 * np.pi)],
-            axis=1,
-        )
+        """(V, 3) candidate camera poses [x (m), y (m), heading (rad, in [0, 2π))] (`avp_cli.viewpoints`)."""
+        return self.viewpoint_set().poses
+
+    @property
+    def n_viewpoints(self) -> int:
+        """V, the number of candidate viewpoints."""
+        v = self.viewpoints
+        return v.ring.count if v.ring else v.circle.count if v.circle else len(v.poses)
 
     def _in_radians(self, values: dict[str, float]) -> np.ndarray:
         v = np.array([values[n] for n in self.dim_names], dtype=float)
@@ -311,11 +397,13 @@ class Config(_Model):
     def _training_dict(self) -> dict[str, Any]:
         d = self.model_dump(mode="json")
         keys = ("seed", "state", "sensors", "camera", "viewpoints", "objects", "likelihood")
-        return {k: d[k] for k in keys}
+        return {k: d[k] for k in keys} | {"true_pose_region": d["trials"]["true_pose_region"]}
 
     def likelihood_hash(self) -> str:
         """sha256 hex of the canonical JSON of what training depends on (seed, state, sensors, camera,
-        viewpoints, objects, likelihood) — not trials, filter, planner or prior."""
+        viewpoints, objects, likelihood, and trials.true_pose_region: the camera frame samples about it and
+        every file's fidelity figures are measured in it) — not the rest of trials, filter, planner or
+        prior."""
         text = json.dumps(self._training_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -339,9 +427,17 @@ def _fmt_path(loc: tuple[Any, ...]) -> str:
 
 
 def _unwrap(annotation: Any) -> Any:
-    while typing.get_origin(annotation) is Annotated:
-        annotation = typing.get_args(annotation)[0]
-    return annotation
+    """The annotation without ``Annotated[...]`` and without ``| None``."""
+    while True:
+        if typing.get_origin(annotation) is Annotated:
+            annotation = typing.get_args(annotation)[0]
+        elif isinstance(annotation, types.UnionType):
+            given = [a for a in typing.get_args(annotation) if a is not type(None)]
+            if len(given) != 1:
+                return annotation
+            annotation = given[0]
+        else:
+            return annotation
 
 
 def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
@@ -356,7 +452,7 @@ def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
         elif typing.get_origin(ann) in (list, dict, tuple):
             args = typing.get_args(ann)
             ann = args[-1] if args else None
-        elif isinstance(ann, types.UnionType):
+        else:
             return None
     ann = _unwrap(ann)
     return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None

@@ -4,7 +4,8 @@ Each step takes the validated models and returns (dotted key path, what is wrong
 runs them in order. Besides consistency (names unique, features detected, regions with the state's linear
 dims), they refuse what cannot work: an object without features, a likelihood table over
 `MAX_TABLE_COMPONENTS` components, a trial region outside the training region, an object that does not fit
-inside the viewpoint ring, a trial region that no viewpoint can see.
+inside the viewpoint ring or circle (or could enclose a listed camera), a trial region that no viewpoint can
+see.
 """
 
 from __future__ import annotations
@@ -144,7 +145,7 @@ def _check_trials(cfg: Config) -> Problems:
 
 def _check_sizes(cfg: Config) -> Problems:
     """The likelihood table (objects × viewpoints × features × components) within `MAX_TABLE_COMPONENTS`."""
-    shape = (len(cfg.objects), cfg.viewpoints.ring.count, len(cfg.feature_names), cfg.likelihood.max_components)
+    shape = (len(cfg.objects), cfg.n_viewpoints, len(cfg.feature_names), cfg.likelihood.max_components)
     n = math.prod(shape)
     if n <= MAX_TABLE_COMPONENTS:
         return []
@@ -156,22 +157,35 @@ def _check_sizes(cfg: Config) -> Problems:
 
 
 def _check_geometry(cfg: Config) -> Problems:
-    """Every object stays inside the viewpoint ring wherever it is placed in ``trials.true_pose_region``, and
-    some point of that region is within range and aperture of some viewpoint (tested on a
-    `VISIBILITY_GRID`² grid). Assumes `_check_regions` passed."""
+    """No camera inside an object placed in ``trials.true_pose_region`` — for a ring or circle, every object
+    stays inside the circle; for listed poses, each pose is farther from the region than the object's
+    circumradius — and some point of that region is within range and aperture of some viewpoint (tested on
+    a `VISIBILITY_GRID`² grid). Assumes `_check_regions` passed."""
     errs: Problems = []
-    ring = cfg.viewpoints.ring
     (x0, x1), (y0, y1) = cfg.trials.true_pose_region["x"], cfg.trials.true_pose_region["y"]
-    reach = max(math.hypot(x - ring.center[0], y - ring.center[1]) for x in (x0, x1) for y in (y0, y1))
-    for i, o in enumerate(cfg.objects):
-        r = o.prism.circumradius
-        if reach + r >= ring.radius:
-            why = (
-                f"object '{o.name}' placed in trials.true_pose_region reaches {reach + r:.4g} m from the ring "
-                f"centre (farthest corner {reach:.4g} m + circumradius {r:g} m), not inside the viewpoint ring "
-                f"(viewpoints.ring.radius {ring.radius:g} m)"
-            )
-            errs.append((f"objects[{i}].prism.circumradius", why))
+    circle = cfg.viewpoints.ring or cfg.viewpoints.circle
+    kind = cfg.viewpoints.kind
+    if circle is not None:
+        reach = max(math.hypot(x - circle.center[0], y - circle.center[1]) for x in (x0, x1) for y in (y0, y1))
+        for i, o in enumerate(cfg.objects):
+            r = o.prism.circumradius
+            if reach + r >= circle.radius:
+                why = (
+                    f"object '{o.name}' placed in trials.true_pose_region reaches {reach + r:.4g} m from the "
+                    f"{kind} centre (farthest corner {reach:.4g} m + circumradius {r:g} m), not inside the "
+                    f"viewpoint {kind} (viewpoints.{kind}.radius {circle.radius:g} m)"
+                )
+                errs.append((f"objects[{i}].prism.circumradius", why))
+    else:
+        r_max = max(o.prism.circumradius for o in cfg.objects)
+        for j, p in enumerate(cfg.viewpoints.poses):
+            gap = math.hypot(max(x0 - p.x, 0.0, p.x - x1), max(y0 - p.y, 0.0, p.y - y1))
+            if gap <= r_max:
+                why = (
+                    f"the camera at ({p.x:g}, {p.y:g}) is {gap:.4g} m from trials.true_pose_region, within the "
+                    f"largest object circumradius {r_max:g} m: an object placed there could enclose it"
+                )
+                errs.append((f"viewpoints.poses[{j}]", why))
     g = np.linspace(0.0, 1.0, VISIBILITY_GRID)
     gx, gy = np.meshgrid(x0 + (x1 - x0) * g, y0 + (y1 - y0) * g)
     poses = cfg.viewpoint_poses()

@@ -70,6 +70,34 @@ class LikelihoodTable:
             self.periodic,
         )
 
+    def at_poses(self, poses) -> LikelihoodTable:
+        """The same likelihoods seen from other camera poses (V', 3) [x m, y m, heading rad]: every
+        camera-frame mixture of the metadata (written by `avp_cli.training`) moved exactly to each pose
+        (`avp_cli.frames.to_world_frame`), in this table's layout (C, V', F, L, …). The metadata's
+        ``viewpoints`` become ``poses``; its calibration figures are those of the trained viewpoints.
+        ValueError when the metadata holds no camera-frame mixtures (a file of an older version)."""
+        from avp_cli.frames import to_world_frame
+
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        entries = [e for e in self.metadata.get("likelihoods", []) if e.get("n_components")]
+        if not entries or any("camera_frame" not in e for e in entries):
+            raise ValueError("this likelihood file holds no camera-frame mixtures (retrain it)")
+        C, _, F, L = self.log_weights.shape
+        D = self.periodic.size
+        lw = np.full((C, len(poses), F, L), -np.inf)
+        means = np.zeros((C, len(poses), F, L, D))
+        covs = np.broadcast_to(np.eye(D), (C, len(poses), F, L, D, D)).copy()
+        for e in entries:  # object × feature likelihoods
+            c, f = self.objects.index(e["object"]), self.features.index(e["feature"])
+            cam = e["camera_frame"]
+            k = len(cam["log_weights"])
+            lw[c, :, f, :k] = cam["log_weights"]
+            means[c, :, f, :k], covs[c, :, f, :k] = to_world_frame(
+                np.asarray(cam["means"]), np.asarray(cam["covariances"]), poses
+            )
+        meta = dict(self.metadata, viewpoints=poses.tolist())
+        return LikelihoodTable(self.objects, self.features, self.floor, lw, means, covs, self.periodic, meta)
+
     def probability(self, c: int, v: int, f: int, states: np.ndarray) -> np.ndarray:
         """(N,) P(f detected | states (N, D), c, v) = floor + scaled mixture pdf."""
         return self.probabilities(c, states)[:, v, f]
@@ -223,7 +251,7 @@ def config_mismatch(table: LikelihoodTable, cfg) -> str | None:
     """What makes a sound `table` unfit for `cfg` beyond its config hash (None when it fits): the object and
     feature names, the shape (objects × viewpoints × features × components, D), the floors (the sensors'
     false-positive probabilities), the periodic dims and the viewpoint poses recorded in the metadata."""
-    want = (len(cfg.objects), cfg.viewpoints.ring.count, len(cfg.feature_names), cfg.likelihood.max_components)
+    want = (len(cfg.objects), cfg.n_viewpoints, len(cfg.feature_names), cfg.likelihood.max_components)
     if table.objects != tuple(cfg.object_names):
         return f"objects {shown(list(table.objects))}, the config has {shown(cfg.object_names)}"
     if table.features != tuple(cfg.feature_names):
@@ -239,7 +267,7 @@ def config_mismatch(table: LikelihoodTable, cfg) -> str | None:
         return f"floor {shown(table.floor.tolist())}, the sensors' false-positive probabilities {shown(fp)}"
     vps = np.asarray(table.metadata.get("viewpoints", []), dtype=float)
     if vps.shape != (want[1], 3) or not np.allclose(vps, cfg.viewpoint_poses(), rtol=0.0, atol=1e-9):
-        return "its metadata viewpoints are not the config's viewpoint ring"
+        return f"its metadata viewpoints are not the config's viewpoint {cfg.viewpoints.kind}"
     return None
 
 

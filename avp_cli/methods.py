@@ -193,6 +193,6 @@ def build_strategy(setup, method: Method):
 
     check(method)
     if method.strategy == RANDOM:
-        return RandomChooser(setup.config.viewpoints.ring.count)
+        return RandomChooser(setup.config.n_viewpoints)
     criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
     return GreedyChooser(criterion, setup.config.planner.revisit_penalty)

@@ -1,28 +1,33 @@
-"""Offline training of the feature likelihoods (paper §VI.A).
+"""Offline training of the feature likelihoods (paper §VI.A), in the viewpoint or the camera frame.
 
-For every object c and feature f:
+The sensor's response depends only on the object's pose relative to the camera, so every likelihood is one
+scaled mixture per object × feature in the camera frame (camera at the origin looking along +x), moved
+exactly to every candidate viewpoint (`avp_cli.frames`) into the table's (C, V, F, L, …) arrays.
+
+``likelihood.frame: viewpoint`` (the paper's; ``configs/octagon.yaml``):
 
 1. Sample ``ceil(samples / V)`` states uniformly in ``likelihood.region`` × [0, 2π) with
-   ``default_rng([seed, 1, c])`` and express each in the camera frame of every viewpoint (camera at the
-   origin looking along +x): ``samples`` (state, viewpoint) pairs. The sensor geometry is invariant under
-   rigid motion, so the likelihood of viewpoint v is the camera-frame likelihood moved rigidly to viewpoint
-   v; pooling the viewpoints averages the clipping by the (square) region over the ring.
-2. Keep the pairs from which f is visible; choose a working point for the angle — the centre of the emptiest
-   5° bin of the visible angles — so that the cut 0/2π lies where there is no data; fit
-   `sklearn.mixture.GaussianMixture` with 1..``max_components`` full-covariance components and keep the
-   lowest BIC; rotate the means back and wrap them to [0, 2π).
-3. Scale ("raise the weights", paper §VI.A): ĝ(q) = Σ_l a_l N(q; μ_l, κΣ_l) with amplitudes a ≥ 0 from a
-   non-negative least-squares fit of the visibility indicator at the sampled pairs, capped so that max ĝ ≤
-   1, and the covariance inflation κ among ``likelihood.covariance_inflation`` (default [1] = the paper's EM
-   covariances; angular std capped at 2 rad) with the smallest mean |ĝ − 1[visible]| (EM fits a *density*
-   to a uniform block, which is narrower and peakier than the block's indicator; a single global scale
-   would push P above 1 at the peak; wider κ fit the plateau better but carry less information). Then P(f | q, v) =
-   fp + (d − fp)·ĝ(q): log-weights log((d − fp)·a_l); components whose amplitude is 0 are dropped. See
-   `scale_to_indicator`.
-4. Calibration on held-out states (``default_rng([seed, 2, c])``, ``holdout`` × samples pairs): per
-   likelihood the mean absolute error |P_model − P_true| with P_true = d or fp from the geometry, and the
-   share of visible held-out pairs within Mahalanobis distance 2 of the nearest component (the paper's
-   Figure 3 reports 97 %).
+   ``default_rng([seed, 1, c])`` and express each in the camera frame of every viewpoint: ``samples``
+   (state, viewpoint) pairs; pooling the viewpoints averages the clipping by the (square) region.
+2. `avp_cli.fitting.fit_viewpoint_feature`: EM on the visible pairs in (x', y', θ') with a working point
+   for the angle, BIC over 1..``max_components``; amplitudes and κ fitted to the visibility indicator.
+
+``likelihood.frame: camera`` (the default):
+
+1. Draw ``samples`` object poses, the position normal about the centre of ``trials.true_pose_region`` with
+   std ``likelihood.position_std`` per linear dim truncated to ``likelihood.region``, θ uniform, and as many
+   camera poses from the viewpoint set's support (`avp_cli.viewpoints.ViewpointSet.sample`), all with
+   ``default_rng([seed, 1, c])``; the relative poses are the training pairs. Centring the sample on the
+   trials keeps the fitted position factor centred where the object stands: a uniform wide region puts the
+   centroid of the visible poses (range and cone clip it) away from the trials, and each detection then
+   pulls the estimate towards it.
+2. `avp_cli.fitting.fit_camera_feature`: EM on the aspect angle, a position factor, the bearing linearized —
+   exact Gaussians in (x', y', θ'); amplitudes and (κ, κ_xy) fitted to the indicator.
+
+Both: P(f | q, v) = fp + (d − fp)·ĝ(q) with log-weights log((d − fp)·a_l) (components of amplitude 0
+dropped), EM seeded by ``default_rng([seed, 3, c, f])``, subsamples by ``default_rng([seed, 4, c, f])``.
+Then `avp_cli.calibration` measures the fit on held-out states, over the sampling distribution and over
+``trials.true_pose_region`` (where the trials happen), and words a warning when the latter is too coarse.
 """
 
 from __future__ import annotations
@@ -30,25 +35,28 @@ from __future__ import annotations
 import math
 import platform
 import sys
-import warnings
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture as SkGaussianMixture
+from scipy.special import ndtr, ndtri
 
+from avp_cli.calibration import calibrate, fidelity_warnings
 from avp_cli.config import Config
 from avp_cli.errors import UserError
+from avp_cli.fitting import (  # noqa: F401  (the fitting steps, importable from here)
+    Fit,
+    fit_camera_feature,
+    fit_viewpoint_feature,
+    fit_wrapped_mixture,
+    scale_to_indicator,
+    working_point,
+)
+from avp_cli.frames import relative_poses, to_camera_frame, to_world_frame  # noqa: F401
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
 from avp_cli.sensors.synthetic import SyntheticSensor
 
 TWO_PI = 2.0 * np.pi
-_BINS = 72  # working-point histogram: 5° bins
-EM_POINTS = 10_000  # visible pairs given to EM (a deterministic subsample when more are visible)
-SCALE_POINTS = 10_000  # sampled pairs used to fit the amplitudes to the visibility indicator
-KAPPAS = (1.0,)  # covariance inflations tried by `scale_to_indicator` (config: likelihood.covariance_inflation)
-MAX_ANGULAR_STD = 2.0  # rad: inflation stops here (GaussianMixture.product is exact to ~1e-3 up to ~2 rad)
 
 
 def sample_states(rng: np.random.Generator, n: int, region: dict[str, tuple[float, float]]) -> np.ndarray:
@@ -58,118 +66,31 @@ def sample_states(rng: np.random.Generator, n: int, region: dict[str, tuple[floa
     return lo + (hi - lo) * rng.random((n, 3))
 
 
-def to_camera_frame(states: np.ndarray, viewpoints: np.ndarray) -> np.ndarray:
-    """(N, V, 3) states (N, 3) in the frame of each camera pose (V, 3): p' = R(−h)(p − c), θ' = θ − h
-    (wrapped).
-    """
-    d = states[:, None, :2] - viewpoints[None, :, :2]
-    ch, sh = np.cos(viewpoints[:, 2]), np.sin(viewpoints[:, 2])
-    x = ch * d[..., 0] + sh * d[..., 1]
-    y = -sh * d[..., 0] + ch * d[..., 1]
-    t = np.mod(states[:, None, 2] - viewpoints[None, :, 2], TWO_PI)
-    return np.stack([x, y, t], axis=-1)
+def sample_about(
+    rng: np.random.Generator, n: int, centre, std: float, region: dict[str, tuple[float, float]]
+) -> np.ndarray:
+    """(n, 3) states: x, y normal about ``centre`` (2,) with ``std`` (m), truncated to ``region`` (inverse
+    CDF, per dim), θ uniform in [0, 2π)."""
+    lo = np.array([region["x"][0], region["y"][0]])
+    hi = np.array([region["x"][1], region["y"][1]])
+    a, b = ndtr((lo - centre) / std), ndtr((hi - centre) / std)
+    u = rng.random((n, 3))
+    xy = centre + std * ndtri(a + (b - a) * u[:, :2])
+    return np.column_stack([np.clip(xy, lo, hi), TWO_PI * u[:, 2]])
 
 
-def to_world_frame(
-    means: np.ndarray, covs: np.ndarray, viewpoints: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Camera-frame components (L, 3), (L, 3, 3) moved to each viewpoint: (V, L, 3), (V, L, 3, 3)."""
-    ch, sh = np.cos(viewpoints[:, 2]), np.sin(viewpoints[:, 2])
-    T = np.zeros((len(viewpoints), 3, 3))
-    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1], T[:, 2, 2] = ch, -sh, sh, ch, 1.0
-    m = np.einsum("vij,lj->vli", T, means)
-    m[..., :2] += viewpoints[:, None, :2]
-    m[..., 2] = np.mod(m[..., 2] + viewpoints[:, None, 2], TWO_PI)
-    c = np.einsum("vij,ljk,vmk->vlim", T, covs, T)
-    return m, 0.5 * (c + np.swapaxes(c, -1, -2))
+def trial_centre(cfg: Config) -> np.ndarray:
+    """(2,) centre (m) of ``trials.true_pose_region``."""
+    region = cfg.trials.true_pose_region
+    return np.array([0.5 * (region["x"][0] + region["x"][1]), 0.5 * (region["y"][0] + region["y"][1])])
 
 
-def working_point(angles: np.ndarray) -> float:
-    """The centre (rad) of the emptiest 5° bin of ``angles`` (rad); ties go to the middle of the longest
-    run.
-    """
-    counts = np.bincount((np.mod(angles, TWO_PI) / TWO_PI * _BINS).astype(int) % _BINS, minlength=_BINS)
-    empty = counts == counts.min()
-    # longest circular run of minimal bins: run length ending at each bin over two laps
-    run = np.zeros(2 * _BINS, dtype=int)
-    e2 = np.concatenate([empty, empty])
-    for i in range(2 * _BINS):  # 144 histogram bins, not states
-        run[i] = run[i - 1] + 1 if e2[i] and i else int(e2[i])
-    end = int(np.argmax(np.minimum(run, _BINS)))
-    length = min(run[end], _BINS)
-    centre_bin = end - (length - 1) / 2.0
-    return float(np.mod((centre_bin + 0.5) / _BINS * TWO_PI, TWO_PI))
-
-
-def fit_wrapped_mixture(
-    X: np.ndarray, periodic: np.ndarray, max_components: int, random_state: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-    """EM fit of points X (M, D) with BIC over 1..max_components; periodic dims by a working point.
-
-    Returns normalized weights (K,), means (K, D) (periodic dims in [0, 2π)), covariances (K, D, D) and info
-    (chosen K, BIC per K, working points in rad).
-    """
-    idx = np.flatnonzero(periodic)
-    wp = np.array([working_point(X[:, i]) for i in idx])  # one per angular dim
-    Y = X.copy()
-    Y[:, idx] = np.mod(X[:, idx] - wp, TWO_PI)  # the cut now lies at the working point
-    best, bics = None, []
-    for k in range(1, max_components + 1):  # BIC over model sizes (≤ max_components fits)
-        gm = SkGaussianMixture(
-            k,
-            covariance_type="full",
-            random_state=random_state,
-            reg_covar=1e-6,
-            max_iter=200,
-            tol=1e-4,
-            init_params="k-means++",
-        )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            gm.fit(Y)
-        bics.append(float(gm.bic(Y)))
-        if best is None or bics[-1] < bics[best[0] - 1]:
-            best = (k, gm)
-    k, gm = best
-    means = gm.means_.copy()
-    means[:, idx] = np.mod(means[:, idx] + wp, TWO_PI)
-    covs = 0.5 * (gm.covariances_ + np.swapaxes(gm.covariances_, 1, 2))
-    return gm.weights_.copy(), means, covs, {"n_components": k, "bic": bics, "working_point": wp.tolist()}
-
-
-def scale_to_indicator(
-    X: np.ndarray,
-    y: np.ndarray,
-    means: np.ndarray,
-    covs: np.ndarray,
-    periodic: np.ndarray,
-    kappas: tuple[float, ...] = KAPPAS,
-) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """Turn a fitted density into ĝ(q) = Σ_l a_l N(q; μ_l, κΣ_l) ≈ 1[visible] with 0 ≤ ĝ ≤ 1.
-
-    For each inflation κ in `KAPPAS`: amplitudes a ≥ 0 by non-negative least squares of the indicator y
-    (M,) at
-    the sampled pairs X (M, D), then all divided by max(1, peak ĝ) (peak over X and the means) so that
-    P = fp + (d − fp)·ĝ stays a probability; keep the κ with the smallest mean |ĝ − y| (which is the MAE of P
-    divided by d − fp). Returns a (L,), the inflated covariances (L, D, D), κ and that error.
-    """
-    from scipy.optimize import nnls
-
-    pts = np.concatenate([X, means])
-    idx = np.flatnonzero(periodic)
-    ang_var = covs[:, idx, idx].max(axis=1) if len(idx) else np.zeros(len(covs))  # (L,)
-    best = None
-    for kappa in kappas:  # a handful of candidate widths
-        # never inflate an angular std beyond MAX_ANGULAR_STD (wrapped products stay exact, see arrays.py)
-        k_l = np.maximum(1.0, np.minimum(kappa, MAX_ANGULAR_STD**2 / np.maximum(ang_var, 1e-300)))
-        wide = k_l[:, None, None] * covs
-        A = np.exp(GaussianMixture(np.ones(len(means)), means, wide, periodic).component_logpdf(pts))  # (M+L, L)
-        a = nnls(A[: len(X)], y)[0]
-        a = a / max(1.0, float((A @ a).max()))
-        err = float(np.abs(A[: len(X)] @ a - y).mean())
-        if best is None or err < best[3]:
-            best = (a, wide, kappa, err)
-    return best
+def sampling_states(cfg: Config, rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 3) object states of the frame's sampling distribution (module docstring, step 1)."""
+    lik = cfg.likelihood
+    if lik.frame == "viewpoint":
+        return sample_states(rng, n, lik.region)
+    return sample_about(rng, n, trial_centre(cfg), lik.position_std, lik.region)
 
 
 def _versions() -> dict[str, str]:
@@ -201,41 +122,60 @@ def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable
         return _train(cfg, progress)
 
 
-@dataclass(frozen=True)
-class _Fit:
-    """One object × feature likelihood in the camera frame, scaled: ĝ(q) = Σ_l amplitudes[l] N(q; means[l],
-    covariances[l]); ``info`` is what EM and the scaling report (BIC, working point, κ, indicator error)."""
-
-    amplitudes: np.ndarray  # (k,) > 0
-    means: np.ndarray  # (k, D)
-    covariances: np.ndarray  # (k, D, D), inflated by κ
-    info: dict
-
-
 def _train(cfg: Config, progress: bool) -> LikelihoodTable:
-    """Sample, fit and place every object × feature likelihood (steps 1–3), then calibrate (step 4)."""
+    """Sample, fit and place every object × feature likelihood, then calibrate."""
     from tqdm import tqdm
 
     sensor = SyntheticSensor.from_config(cfg)
     table = _empty_table(cfg, sensor)
     carried = [np.flatnonzero(incidence.any(axis=0)) for incidence in sensor.face_features]  # per object
     bar = tqdm(total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr,
-               disable=not progress)
+               disable=not progress)  # fmt: skip
     entries: list[dict] = []
+    lik = cfg.likelihood
     with bar:
         for c, features in enumerate(carried):  # object classes
-            cam, visible = _camera_frame_samples(cfg, sensor, c)
+            poses, visible = _training_pairs(cfg, sensor, c)  # (M, 3), (M, F)
             for f in map(int, features):  # the feature types object c carries
                 bar.set_postfix_str(f"{cfg.objects[c].name}/{sensor.feature_names[f]}")
-                fit = _fit_feature(cfg, c, f, cam, visible[:, :, f].reshape(-1))
+                seed = int(np.random.default_rng([cfg.seed, 3, c, f]).integers(2**31 - 1))
+                sub = np.random.default_rng([cfg.seed, 4, c, f])  # the EM subsample first, then the scaling one
+                if lik.frame == "viewpoint":
+                    fit = fit_viewpoint_feature(poses, visible[:, f], cfg.periodic, lik.max_components,
+                                                lik.covariance_inflation, seed, sub)  # fmt: skip
+                else:
+                    fit = fit_camera_feature(poses, visible[:, f], lik.max_components, lik.covariance_inflation,
+                                             seed, sub)  # fmt: skip
                 if fit is not None:
                     _place(table, c, f, fit, sensor)
                 entries.append(_entry(cfg, sensor, c, f, fit))
                 bar.update()
             _refuse_unseen(cfg, c, entries)
-    n_hold = math.ceil(cfg.likelihood.samples * cfg.likelihood.holdout / len(sensor.viewpoints))
-    cal = calibrate(table, sensor, cfg, n_hold)
+    n_hold = math.ceil(lik.samples * lik.holdout / len(sensor.viewpoints))
+    cal = {
+        "sampling": calibrate(table, sensor, [sampling_states(cfg, np.random.default_rng([cfg.seed, 2, c]), n_hold)
+                                              for c in range(len(cfg.objects))]),
+        "trial_region": calibrate(table, sensor, [
+            sample_states(np.random.default_rng([cfg.seed, 5, c]), max(n_hold, TRIAL_HOLDOUT_MIN),
+                          cfg.trials.true_pose_region) for c in range(len(cfg.objects))]),
+    }  # fmt: skip
     return replace(table, metadata=_metadata(cfg, sensor, entries, cal))
+
+
+TRIAL_HOLDOUT_MIN = 1000  # held-out states in trials.true_pose_region per object (each seen from every viewpoint)
+
+
+def _training_pairs(cfg: Config, sensor: SyntheticSensor, c: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1 for object c: camera-frame poses (M, 3) and the visibility (M, F) of each feature there."""
+    rng = np.random.default_rng([cfg.seed, 1, c])
+    if cfg.likelihood.frame == "viewpoint":
+        n_fit = math.ceil(cfg.likelihood.samples / len(sensor.viewpoints))
+        states = sample_states(rng, n_fit, cfg.likelihood.region)
+        cam = to_camera_frame(states, sensor.viewpoints).reshape(-1, cfg.periodic.size)
+        return cam, sensor.visible(c, states).reshape(-1, len(sensor.feature_names))
+    states = sampling_states(cfg, rng, cfg.likelihood.samples)
+    rel = relative_poses(states, cfg.viewpoint_set().sample(rng, len(states)))
+    return rel, sensor.visible_from(c, rel, np.zeros(3))
 
 
 def _empty_table(cfg: Config, sensor: SyntheticSensor) -> LikelihoodTable:
@@ -254,40 +194,7 @@ def _empty_table(cfg: Config, sensor: SyntheticSensor) -> LikelihoodTable:
     )
 
 
-def _camera_frame_samples(cfg: Config, sensor: SyntheticSensor, c: int) -> tuple[np.ndarray, np.ndarray]:
-    """Step 1 for object c: (camera-frame pairs (N·V, D), visibility (N, V, F)) of ceil(samples / V) states
-    drawn with ``default_rng([seed, 1, c])``."""
-    n_fit = math.ceil(cfg.likelihood.samples / len(sensor.viewpoints))
-    states = sample_states(np.random.default_rng([cfg.seed, 1, c]), n_fit, cfg.likelihood.region)
-    cam = to_camera_frame(states, sensor.viewpoints).reshape(-1, cfg.periodic.size)
-    return cam, sensor.visible(c, states)
-
-
-def _fit_feature(cfg: Config, c: int, f: int, cam: np.ndarray, shown: np.ndarray) -> _Fit | None:
-    """Steps 2–3 for object c, feature f from the camera-frame pairs ``cam`` (M, D) and their visibility
-    ``shown`` (M,): EM on (a subsample of) the visible pairs, then the amplitudes and κ fitted to the
-    indicator on (a subsample of) all pairs; components of amplitude 0 dropped. None when f is visible at
-    fewer than 10·D pairs (the likelihood stays at its floor)."""
-    periodic = cfg.periodic
-    seed = int(np.random.default_rng([cfg.seed, 3, c, f]).integers(2**31 - 1))
-    if shown.sum() < 10 * periodic.size:
-        return None
-    sub = np.random.default_rng([cfg.seed, 4, c, f])  # the EM subsample first, then the scaling subsample
-    fit_idx = np.flatnonzero(shown)
-    if len(fit_idx) > EM_POINTS:
-        fit_idx = np.sort(sub.choice(fit_idx, EM_POINTS, replace=False))
-    _, m, S, info = fit_wrapped_mixture(cam[fit_idx], periodic, cfg.likelihood.max_components, seed)
-    scale_idx = np.arange(len(cam))
-    if len(scale_idx) > SCALE_POINTS:
-        scale_idx = np.sort(sub.choice(scale_idx, SCALE_POINTS, replace=False))
-    a, S, kappa, err = scale_to_indicator(
-        cam[scale_idx], shown[scale_idx].astype(float), m, S, periodic, tuple(cfg.likelihood.covariance_inflation)
-    )
-    keep = a > 0
-    return _Fit(a[keep], m[keep], S[keep], dict(info, covariance_inflation=kappa, indicator_l1_error=err))
-
-
-def _place(table: LikelihoodTable, c: int, f: int, fit: _Fit, sensor: SyntheticSensor) -> None:
+def _place(table: LikelihoodTable, c: int, f: int, fit: Fit, sensor: SyntheticSensor) -> None:
     """Write one fit, moved to every viewpoint, into the table's arrays: log-weights log((d − fp)·a_l)."""
     k = len(fit.amplitudes)
     d, fp = sensor.detection_probability[f], sensor.false_positive_probability[f]
@@ -297,14 +204,17 @@ def _place(table: LikelihoodTable, c: int, f: int, fit: _Fit, sensor: SyntheticS
     )
 
 
-def _entry(cfg: Config, sensor: SyntheticSensor, c: int, f: int, fit: _Fit | None) -> dict:
-    """The metadata entry of one likelihood: components, BIC, working point, scale, κ, indicator error and
-    the spread (std of the moment-matched single Gaussian, eq. 9, of the camera-frame mixture)."""
+def _entry(cfg: Config, sensor: SyntheticSensor, c: int, f: int, fit: Fit | None) -> dict:
+    """The metadata entry of one likelihood: components, BIC, working point, scale, κ, indicator error, the
+    spread (std of the moment-matched single Gaussian, eq. 9, of the camera-frame mixture) and the
+    camera-frame mixture itself (log-weights log((d − fp)·a_l), means, covariances), from which a table for
+    any camera pose can be materialized (`LikelihoodTable.at_poses`)."""
     entry = {"object": cfg.objects[c].name, "feature": sensor.feature_names[f]}
     if fit is None:
         return dict(entry, n_components=0, note="never visible in the region: P = floor")
     merged = GaussianMixture(fit.amplitudes, fit.means, fit.covariances, periodic=cfg.periodic).merged()
     sd = np.sqrt(np.diag(merged.covariances[0]))
+    d, fp = sensor.detection_probability[f], sensor.false_positive_probability[f]
     return dict(
         entry,
         n_components=len(fit.amplitudes),
@@ -312,8 +222,14 @@ def _entry(cfg: Config, sensor: SyntheticSensor, c: int, f: int, fit: _Fit | Non
         working_point_deg=float(np.rad2deg(fit.info["working_point"][0])),
         scale=float(fit.amplitudes.sum()),
         covariance_inflation=fit.info["covariance_inflation"],
+        **({"position_inflation": fit.info["position_inflation"]} if "position_inflation" in fit.info else {}),
         indicator_l1_error=fit.info["indicator_l1_error"],
         spread={"x_std_m": float(sd[0]), "y_std_m": float(sd[1]), "theta_std_deg": float(np.rad2deg(sd[2]))},
+        camera_frame={
+            "log_weights": np.log((d - fp) * fit.amplitudes).tolist(),
+            "means": fit.means.tolist(),
+            "covariances": fit.covariances.tolist(),
+        },
     )
 
 
@@ -323,83 +239,92 @@ def _refuse_unseen(cfg: Config, c: int, entries: list[dict]) -> None:
     if any(e["n_components"] for e in entries if e["object"] == name):
         return
     cam = cfg.camera
+    where = "in likelihood.region" if cfg.likelihood.frame == "viewpoint" else "about trials.true_pose_region"
     raise UserError(
         f"objects[{c}]: no feature of object '{name}' is visible from any viewpoint often enough to fit a "
-        f"likelihood (placed in likelihood.region, with camera.max_range {cam.max_range:g} m, aperture_deg "
+        f"likelihood (placed {where}, with camera.max_range {cam.max_range:g} m, aperture_deg "
         f"{cam.aperture_deg:g}, max_incidence_deg {cam.max_incidence_deg:g}): trials could learn nothing of it"
     )
 
 
-def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: dict[str, np.ndarray]) -> dict:
+def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: dict[str, dict]) -> dict:
     """The file's metadata: config hash and provenance, the per-likelihood entries with their held-out
-    calibration over the viewpoints, and the worst calibration over the fitted likelihoods."""
+    calibration over the viewpoints (sampling distribution and trial region), the worst figures over the
+    fitted likelihoods and the fidelity warnings."""
     for e in entries:
         c, f = cfg.object_names.index(e["object"]), sensor.feature_names.index(e["feature"])
-        e["calibration"] = {
-            "mae": cal["mae"][c, :, f].tolist(),
-            "coverage_2sigma": cal["coverage"][c, :, f].tolist(),
-        }
+        for key, name in (("sampling", "calibration"), ("trial_region", "trial_region")):
+            e[name] = {"mae": cal[key]["mae"][c, :, f].tolist(),
+                       "coverage_2sigma": cal[key]["coverage"][c, :, f].tolist()}  # fmt: skip
     fitted = [e for e in entries if e["n_components"]]
-    return {
+    method = {
+        "viewpoint": "EM (scikit-learn) in the camera frame pooled over viewpoints, BIC, working point, "
+        "NNLS amplitudes + covariance inflation fitted to the visibility indicator, peak <= 1",
+        "camera": "camera frame: EM (scikit-learn) on the aspect angle with BIC, a position factor, the "
+        "bearing linearized; NNLS amplitudes + inflations fitted to the visibility indicator, peak <= 1; "
+        "moved exactly to every viewpoint",
+    }[cfg.likelihood.frame]
+    meta = {
         "config_hash": cfg.likelihood_hash(),
         "config_name": cfg.name,
         "seed": cfg.seed,
         "versions": _versions(),
-        "method": "EM (scikit-learn) in the camera frame pooled over viewpoints, BIC, working point, "
-        "NNLS amplitudes + covariance inflation fitted to the visibility indicator, peak <= 1",
+        "frame": cfg.likelihood.frame,
+        "method": method,
         "dims": cfg.dim_names,
         "viewpoints": sensor.viewpoints.tolist(),
+        "trial_region": {k: list(v) for k, v in cfg.trials.true_pose_region.items()},
         "likelihoods": entries,
         "worst": {
             "mae": max(max(e["calibration"]["mae"]) for e in fitted),
             "coverage_2sigma": min(min(e["calibration"]["coverage_2sigma"]) for e in fitted),
+            "trial_region_mae": max(max(e["trial_region"]["mae"]) for e in fitted),
+            "trial_region_coverage_2sigma": _nanmin(e["trial_region"]["coverage_2sigma"] for e in fitted),
         },
     }
+    meta["warnings"] = fidelity_warnings(meta, cfg)
+    return meta
 
 
-def calibrate(
-    table: LikelihoodTable, sensor: SyntheticSensor, cfg: Config, n_states: int
-) -> dict[str, np.ndarray]:
-    """Held-out calibration: ``mae`` (C, V, F) mean |P_model − P_true| and ``coverage`` (C, V, F) share of
-    visible held-out pairs within Mahalanobis 2 of the nearest component (NaN when nothing is visible)."""
-    C, V, F, _ = table.log_weights.shape
-    mae, cov = np.zeros((C, V, F)), np.full((C, V, F), np.nan)
-    for c in range(C):
-        states = sample_states(np.random.default_rng([cfg.seed, 2, c]), n_states, cfg.likelihood.region)
-        vis = sensor.visible(c, states)
-        truth = np.where(vis, sensor.detection_probability, sensor.false_positive_probability)
-        mae[c] = np.abs(table.probabilities(c, states) - truth).mean(axis=0)
-        for v in range(V):  # likelihoods: viewpoints × features
-            for f in range(F):
-                keep = np.isfinite(table.log_weights[c, v, f])
-                if keep.any() and vis[:, v, f].any():
-                    dist = table.mixture(c, v, f).mahalanobis(states[vis[:, v, f]]).min(axis=1)
-                    cov[c, v, f] = float((dist <= 2.0).mean())
-    return {"mae": mae, "coverage": cov}
+def _nanmin(lists) -> float | None:
+    """The smallest finite value of some lists (None when there is none: nothing visible there)."""
+    values = [v for vs in lists for v in vs if v == v]
+    return min(values) if values else None
 
 
 def summary(table: LikelihoodTable) -> str:
-    """A plain-text table: one row per object × feature (components, spread, worst calibration over
-    viewpoints).
-    """
+    """A plain-text table: one row per object × feature (components, spread, worst calibration over the
+    viewpoints over the sampling distribution and over the trial region)."""
     rows = [
         f"{'object':<12} {'feature':<10} {'K':>2} {'σx m':>6} {'σy m':>6} {'σθ °':>6} "
-        f"{'MAE max':>8} {'2σ cov min':>10}"
+        f"{'MAE max':>8} {'2σ cov min':>10} {'trial MAE':>9} {'trial 2σ':>8}"
     ]
     for e in table.metadata["likelihoods"]:
         if not e["n_components"]:
             rows.append(f"{e['object']:<12} {e['feature']:<10} {0:>2}  (never visible: P = floor)")
             continue
-        s, cal = e["spread"], e["calibration"]
+        s, cal, tr = e["spread"], e["calibration"], e.get("trial_region")
+        trial = (
+            f" {max(tr['mae']):>9.3f} {_pct(_nanmin([tr['coverage_2sigma']])):>8}" if tr is not None else ""
+        )
         rows.append(
             f"{e['object']:<12} {e['feature']:<10} {e['n_components']:>2} {s['x_std_m']:>6.2f} "
             f"{s['y_std_m']:>6.2f} {s['theta_std_deg']:>6.1f} {max(cal['mae']):>8.3f} "
-            f"{min(cal['coverage_2sigma']):>10.1%}"
+            f"{_pct(min(cal['coverage_2sigma'])):>10}{trial}"
         )
     n = sum(1 for e in table.metadata["likelihoods"] if e["n_components"]) * table.n_viewpoints
     w = table.metadata["worst"]
-    rows.append(
-        f"{n} likelihoods fitted ({table.n_viewpoints} viewpoints); worst MAE {w['mae']:.3f}, "
-        f"worst 2σ coverage {w['coverage_2sigma']:.1%}"
+    line = (
+        f"{n} likelihoods fitted ({table.n_viewpoints} viewpoints, {table.metadata.get('frame', 'viewpoint')} "
+        f"frame); worst MAE {w['mae']:.3f}, worst 2σ coverage {_pct(w['coverage_2sigma'])}"
     )
-    return "\n".join(rows)
+    if "trial_region_mae" in w:
+        line += (
+            f"; in trials.true_pose_region: worst MAE {w['trial_region_mae']:.3f}, worst 2σ coverage "
+            f"{_pct(w['trial_region_coverage_2sigma'])}"
+        )
+    return "\n".join([*rows, line])
+
+
+def _pct(value: float | None) -> str:
+    return "n/a" if value is None or value != value else f"{value:.1%}"

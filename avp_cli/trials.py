@@ -59,7 +59,7 @@ def draw_truth(cfg: Config, rng: np.random.Generator) -> Truth:
             for name, periodic in zip(cfg.dim_names, cfg.periodic, strict=True)
         ]
     )
-    return Truth(obj, pose, int(rng.integers(cfg.viewpoints.ring.count)))
+    return Truth(obj, pose, int(rng.integers(cfg.n_viewpoints)))
 
 
 def run_trial(setup: TrialSetup, trial: int, method: Method, threshold_deg: float,
@@ -87,7 +87,7 @@ def run_trial_thresholds(
     strategy = setup.strategy(method)
     ang = int(np.flatnonzero(cfg.periodic)[0])
     stop = cfg.trials.stop
-    visits = np.zeros(cfg.viewpoints.ring.count)
+    visits = np.zeros(cfg.n_viewpoints)
     viewpoint = truth.start_viewpoint
     poses = setup.sensor.viewpoints
     sequence: list[int] = []

@@ -31,6 +31,7 @@ likelihood:
   region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}   # theta always covers the whole circle; wide, so the
                                            # likelihoods are broad in x-y like the paper's
   max_components: 4           # EM fits 1..max_components, the number chosen by BIC
+  frame: viewpoint            # the paper's per-viewpoint fit (reproduces Table I); new configs: camera
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
