@@ -163,6 +163,25 @@ def fit_viewpoint_feature(
     return Fit(a[keep], m[keep], S[keep], dict(info, covariance_inflation=kappa, indicator_l1_error=err))
 
 
+def l1_amplitudes(A: np.ndarray, y: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float]:
+    """Amplitudes a ≥ 0 minimizing the mean |A[:M] a − y| subject to A a ≤ 1 at every row of A (M + k, k)
+    — the sampled points, then the component means — and that error; ``start`` (a feasible solution, e.g.
+    the NNLS one scaled to peak ≤ 1) is kept when the linear program fails.
+
+    With 0 ≤ ĝ ≤ 1 and y ∈ {0, 1}, |ĝ − y| = y + (1 − 2y)ĝ is linear in a: a linear program (HiGHS) finds the
+    exact L1 optimum, which keeps the plateaus at 1 where least squares would lower them to pay for the
+    edges. This is the indicator error the calibration reports (times d − fp).
+    """
+    from scipy.optimize import linprog
+
+    M = len(y)
+    cost = ((1.0 - 2.0 * y)[:, None] * A[:M]).sum(axis=0) / M
+    res = linprog(cost, A_ub=A, b_ub=np.ones(len(A)), bounds=(0, None), method="highs")
+    a = np.maximum(res.x, 0.0) if res.status == 0 else start
+    a = a / max(1.0, float((A @ a).max()))
+    return a, float(np.abs(A[:M] @ a - y).mean())
+
+
 def aspect(rel: np.ndarray) -> np.ndarray:
     """(M,) aspect angle α = θ' − atan2(y', x') in [0, 2π) of camera-frame poses (M, 3): the object's heading
     relative to the line of sight."""
@@ -214,8 +233,8 @@ def fit_camera_feature(
     mean and covariance of their (x', y'); then for every κ in ``kappas`` (aspect variances, capped so
     that the angular std stays ≤ `MAX_ANGULAR_STD`) × κ_xy in `XY_INFLATIONS` (position covariance):
     amplitudes ≥ 0 by NNLS of the indicator on (a subsample of) all poses, divided by max(1, peak); the
-    pair with the smallest mean |ĝ − 1[visible]| is kept. ``sub`` draws the subsamples. None when f is
-    visible at fewer than 30 poses.
+    pair with the smallest mean |ĝ − 1[visible]| is kept and its amplitudes refined to the L1 optimum
+    (`l1_amplitudes`). ``sub`` draws the subsamples. None when f is visible at fewer than 30 poses.
     """
     if shown.sum() < 30:
         return None
@@ -248,6 +267,8 @@ def fit_camera_feature(
             if best is None or err < best[0]:
                 best = (err, a, c_xy, var, kappa, kx)
     err, a, c_xy, var, kappa, kx = best
+    means, _ = aspect_components(mu, c_xy, m_a, var)
+    a, err = l1_amplitudes(_aspect_densities(np.concatenate([X, means]), mu, c_xy, m_a, var), y, a)
     keep = a > 0
     means, covs = aspect_components(mu, c_xy, m_a[keep], var[keep])
     extra = {"covariance_inflation": kappa, "position_inflation": kx, "indicator_l1_error": err}

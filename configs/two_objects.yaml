@@ -36,10 +36,12 @@ objects:
       4: [green]
       5: [cross]
 likelihood:
+  frame: camera               # one fit per object x feature in the camera frame, moved to every viewpoint
   samples: 40000
+  position_std: 1.5           # m: object positions normal about the trial region's centre, inside region
   region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}
-  max_components: 4
-prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
+  max_components: 10
+prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.29, y: 0.29, theta: 180}}   # x-y: the trial region's std
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
 trials:
