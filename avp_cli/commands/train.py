@@ -1,4 +1,4 @@
-"""`avp train-likelihoods`: fit the feature likelihoods of a config offline ."""
+"""`avp train-likelihoods`: fit the feature likelihoods of a config offline."""
 
 from __future__ import annotations
 
@@ -47,10 +47,13 @@ def train_likelihoods(
         ),
     ] = False,
 ) -> None:
-    """Sample the state space, fit every object × feature × viewpoint likelihood by EM (BIC picks the number
-    of components) and write them with their calibration to one .npz file.
+    """Sample the state space, fit every object × feature likelihood by EM (BIC picks the number of
+    components) in the camera frame, move it to every viewpoint and write them with their calibration to
+    one .npz file.
 
-    Progress goes to stderr; the summary table (components, spread, worst calibration) to stdout.
+    Progress goes to stderr; the summary table (components, spread, worst calibration over the sampling
+    distribution and over trials.true_pose_region) to stdout; a warning to stderr for every likelihood whose
+    error where the trials happen exceeds 0.15.
     """
     with reported_as_exit():
         from avp_cli.config import load_config
@@ -77,6 +80,8 @@ def train_likelihoods(
         elapsed = time.perf_counter() - start
         typer.echo(summary(table))
         typer.echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
+        for line in table.metadata.get("warnings", []):  # fidelity where the trials happen
+            print(line, file=sys.stderr)
         if plot is not None:
             paths = plot_likelihoods(table, cfg, plot)
             print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)
