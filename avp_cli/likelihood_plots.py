@@ -10,13 +10,16 @@ import numpy as np
 from avp_cli.config import Config
 from avp_cli.likelihood import LikelihoodTable
 
+MAX_PLOTTED = 12  # viewpoints drawn per figure
+
 
 def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -> list[Path]:
     """One PNG ``<object>_<feature>.png`` in ``out_dir`` per fitted object × feature; returns their paths.
 
-    Left, in the x–y plane over the viewpoint ring: per viewpoint the 2σ ellipse of its likelihood
+    Left, in the x–y plane over the viewpoints: per viewpoint the 2σ ellipse of its likelihood
     moment-matched to one Gaussian (`GaussianMixture.merged`, eq. 9), and dashed the components of
-    viewpoint 0. Right, polar: the angular extent μθ ± 2σθ of the same, at radius viewpoint index + 1."""
+    viewpoint 0. Right, polar: the angular extent μθ ± 2σθ of the same, at radius viewpoint index + 1. Of
+    more than `MAX_PLOTTED` viewpoints, every k-th is drawn (at most `MAX_PLOTTED`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -27,7 +30,8 @@ def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -
     out_dir.mkdir(parents=True, exist_ok=True)
     vps = np.asarray(table.metadata["viewpoints"])
     V = len(vps)
-    colours = plt.get_cmap("tab10")(np.arange(V) % 10)
+    shown = range(0, V, -(-V // MAX_PLOTTED))  # every k-th viewpoint, k = ceil(V / MAX_PLOTTED)
+    colours = plt.get_cmap("tab20")(np.arange(V) % 20)
     paths = []
     (x0, x1), (y0, y1) = cfg.likelihood.region["x"], cfg.likelihood.region["y"]
     for c, obj in enumerate(table.objects):
@@ -40,7 +44,7 @@ def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -
             ax.add_patch(
                 Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label="region")
             )
-            for v in range(V):
+            for v in shown:  # at most MAX_PLOTTED viewpoints
                 mix = table.mixture(c, v, f)
                 merged = mix.merged()
                 parts = [(mix, 0.35, 0.8, "--")] if v == 0 else []
@@ -79,13 +83,15 @@ def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -
                     arrowprops={"arrowstyle": "->", "color": colours[v]},
                 )
                 ax.text(
-                    vps[v, 0] * 1.12, vps[v, 1] * 1.12, str(v), color=colours[v], ha="center", va="center"
+                    vps[v, 0] - 0.3 * hx, vps[v, 1] - 0.3 * hy, str(v), color=colours[v], ha="center", va="center"
                 )
-            r = cfg.viewpoints.ring.radius + 2.5
-            ax.set(xlim=(-r, r), ylim=(-r, r), aspect="equal", xlabel="x (m)", ylabel="y (m)")
+            centre = vps[:, :2].mean(axis=0)
+            r = float(np.hypot(*(vps[:, :2] - centre).T).max()) + 2.5
+            ax.set(xlim=(centre[0] - r, centre[0] + r), ylim=(centre[1] - r, centre[1] + r), aspect="equal",
+                   xlabel="x (m)", ylabel="y (m)")  # fmt: skip
             ax.set_title("2σ ellipse per viewpoint (merged; dashed: components of viewpoint 0)", fontsize=9)
             pax.set_title("angular extent μθ ± 2σθ per viewpoint (radius: viewpoint index + 1)", fontsize=9)
-            pax.set_rticks(np.arange(1, V + 1))
+            pax.set_rticks([v + 1 for v in shown])
             pax.tick_params(labelsize=7)
             fig.suptitle(f"{obj}: likelihood P({feat} detected | q, viewpoint)")
             fig.tight_layout()

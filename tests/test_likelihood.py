@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from avp_cli.cli import app
 from avp_cli.config import Config
 from avp_cli.fitting import _aspect_densities, aspect_components, fit_viewpoint_feature
-from avp_cli.frames import relative_poses, to_world_frame
+from avp_cli.frames import to_world_frame
 from avp_cli.mixture import GaussianMixture
 from avp_cli.sensors.synthetic import SyntheticSensor
 from avp_cli.training import train_likelihoods
@@ -179,16 +179,3 @@ def test_a_coarse_fit_warns_naming_the_feature_and_the_keys(tmp_path):
     assert meta["warnings"] == [line for line in result.stderr.splitlines() if line.startswith("warning:")]
     green = next(e for e in meta["likelihoods"] if e["feature"] == "green")
     assert max(green["trial_region"]["mae"]) > 0.15
-
-
-def test_relative_poses_feed_the_same_visibility_as_the_world_sensor():
-    cfg = config()
-    sensor = SyntheticSensor.from_config(cfg)
-    rng = np.random.default_rng(9)
-    q = np.column_stack([rng.uniform(-2, 2, (4000, 2)), rng.uniform(0, 2 * np.pi, 4000)])
-    cams = sensor.viewpoints[rng.integers(10, size=4000)]
-    rel = relative_poses(q, cams)
-    world = sensor.visible_from(0, q, cams)
-    assert (sensor.visible_from(0, rel, np.zeros(3)) != world).mean() < 1e-3  # rounding at the boundaries
-    v = 3
-    np.testing.assert_array_equal(sensor.visible_from(0, q, sensor.viewpoints[v]), sensor.visible(0, q)[:, v])

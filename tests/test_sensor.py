@@ -1,4 +1,4 @@
-"""Visibility geometry of the synthetic prism sensor (issue 3 §2) against hand computations."""
+"""Visibility geometry of the synthetic prism sensor against hand computations."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from avp_cli.config import load_config
+from avp_cli.frames import relative_poses
 from avp_cli.sensors.base import FeatureSensor
 from avp_cli.sensors.synthetic import SyntheticSensor
 
@@ -120,3 +121,17 @@ def test_large_batches_are_chunked_consistently():
     rng = np.random.default_rng(3)
     q = np.column_stack([rng.uniform(-2, 2, (20000, 2)), rng.uniform(0, 2 * np.pi, 20000)])
     np.testing.assert_array_equal(s.visible(0, q)[-100:], s.visible(0, q[-100:]))
+
+
+def test_paired_cameras_and_camera_frame_poses_see_what_the_ring_sees():
+    """visible_from(states, camera poses) is visible() at those viewpoints, bit for bit; the same states in
+    each camera's frame (camera at the origin looking along +x) agree up to rounding at the boundaries."""
+    sensor = SyntheticSensor.from_config(load_config(ROOT / "configs" / "octagon.yaml"))
+    rng = np.random.default_rng(9)
+    q = np.column_stack([rng.uniform(-2, 2, (4000, 2)), rng.uniform(0, 2 * np.pi, 4000)])
+    cams = sensor.viewpoints[rng.integers(10, size=4000)]
+    rel = relative_poses(q, cams)
+    world = sensor.visible_from(0, q, cams)
+    assert (sensor.visible_from(0, rel, np.zeros(3)) != world).mean() < 1e-3  # rounding at the boundaries
+    v = 3
+    np.testing.assert_array_equal(sensor.visible_from(0, q, sensor.viewpoints[v]), sensor.visible(0, q)[:, v])

@@ -1,5 +1,5 @@
-"""Offline likelihood training (issue 3 §3): wrap-around, calibration against Monte Carlo truth, determinism,
-file format and the `avp train-likelihoods` command."""
+"""Offline likelihood training: wrap-around, calibration against Monte Carlo truth (over the sampling region
+and over the trial region), determinism, file format and the `avp train-likelihoods` command."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from avp_cli.cli import app
 from avp_cli.config import load_config
+from avp_cli.frames import to_world_frame
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.sensors.synthetic import SyntheticSensor
 from avp_cli.training import fit_wrapped_mixture, train_likelihoods, working_point
@@ -119,6 +120,26 @@ def test_calibration_against_monte_carlo_truth(small):
         gap = [P[vis[:, v, f], v, f].mean() - P[~vis[:, v, f], v, f].mean() for v in range(10)]
         assert min(gap) > 0.2
     assert table.metadata["worst"]["coverage_2sigma"] > 0.9
+
+
+def test_trial_region_calibration_against_monte_carlo_truth(small):
+    """The trial-region figures in the file are honest held-out estimates over trials.true_pose_region."""
+    _, cfg, table = small
+    sensor = SyntheticSensor.from_config(cfg)
+    rng = np.random.default_rng(54321)  # independent of the training streams
+    q = np.column_stack([rng.uniform(-0.5, 0.5, (3000, 2)), rng.uniform(0, 2 * np.pi, 3000)])
+    truth = np.where(sensor.visible(0, q), sensor.detection_probability, sensor.false_positive_probability)
+    mae = np.abs(table.probabilities(0, q) - truth).mean(axis=0)  # (V, F)
+    fitted = [e for e in table.metadata["likelihoods"] if e["n_components"]]
+    stored = np.array([e["trial_region"]["mae"] for e in fitted]).T
+    np.testing.assert_allclose(stored, mae[:, [cfg.feature_names.index(e["feature"]) for e in fitted]], atol=0.03)
+    assert table.metadata["worst"]["trial_region_mae"] == pytest.approx(stored.max())
+    assert table.metadata["trial_region"] == {"x": [-0.5, 0.5], "y": [-0.5, 0.5]}
+    for e in fitted:  # the camera-frame mixture moved to viewpoint 0 is the table's
+        m, c = to_world_frame(np.array(e["camera_frame"]["means"]), np.array(e["camera_frame"]["covariances"]),
+                              sensor.viewpoints[:1])  # fmt: skip
+        f = cfg.feature_names.index(e["feature"])
+        np.testing.assert_allclose(table.means[0, 0, f, : len(m[0])], m[0], atol=1e-12)
 
 
 def test_feature_absent_from_object_is_the_floor(small):
