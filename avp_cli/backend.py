@@ -1,10 +1,10 @@
 """One filter step, the planner's scores, merged moments and the mode on either backend.
 
 `numba` runs the compiled kernels of `avp_cli.kernels`; `numpy` runs the reference implementation
-(`Belief.update` + `GaussianMixture.reduced`, `planning.planned`, `arrays.merged_moments`,
-`GaussianMixture.mode`). Both take and return a `BeliefArrays` (the belief as padded arrays) and agree
-to rounding (≤ 1e-12); what the kernels do not cover (criteria other than the merged upper bound) runs
-on numpy with a one-line note (a `BackendNote` warning, shown once per message).
+(`GmmEstimator.update`: `Belief.update` + `GaussianMixture.reduced`; `planning.gmm_entropy`;
+`arrays.merged_moments`; `GaussianMixture.mode`). Both take and return a `BeliefArrays` (the belief as
+padded arrays) and agree to rounding (≤ 1e-12); what the kernels do not cover (criteria other than the
+merged upper bound) runs on numpy with a one-line note (a `BackendNote` warning, once per message).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.arrays import PDF_SHIFTS, PRODUCT_SHIFTS, merged_moments, shift_grid
-from avp_cli.belief import Belief, FeatureLikelihood
+from avp_cli.arrays import merged_moments
+from avp_cli.belief import Belief
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
 
@@ -93,8 +93,6 @@ class _Table:
     floor: np.ndarray
     log_floor: np.ndarray
     pidx: np.ndarray
-    product_shifts: np.ndarray  # (S, P)
-    pdf_shifts: np.ndarray  # (S', P)
 
 
 _TABLES: dict[int, tuple[LikelihoodTable, _Table]] = {}
@@ -114,8 +112,6 @@ def _kernel_table(table: LikelihoodTable) -> _Table:
         floor=np.array(table.floor, dtype=float),
         log_floor=np.array(log_floor, dtype=float),
         pidx=pidx,
-        product_shifts=np.array(shift_grid(table.periodic, PRODUCT_SHIFTS)[:, pidx], order="C"),
-        pdf_shifts=np.array(shift_grid(table.periodic, PDF_SHIFTS)[:, pidx], order="C"),
     )
     if len(_TABLES) >= 8:
         _TABLES.pop(next(iter(_TABLES)))
@@ -154,22 +150,20 @@ def gmm_update(
         return state
     max_components, prune_below, merge_distance = reduction
     if backend == "numpy":
-        belief = state.to_belief()
-        for f in features:
-            likelihoods = [FeatureLikelihood(float(table.floor[f]), table.mixture(c, viewpoint, int(f)))
-                           for c in range(len(state.names))]  # fmt: skip
-            belief, _ = belief.update(likelihoods)
-            belief = belief.reduced(max_components, prune_below, merge_distance)
-        return BeliefArrays.from_belief(belief)
+        from avp_cli.estimators.gmm import GmmEstimator
+
+        estimator = GmmEstimator(state.to_belief(), table, *reduction)
+        estimator.update(viewpoint, detected)
+        return BeliefArrays.from_belief(estimator.belief)
     from avp_cli import kernels
 
     t = _kernel_table(table)
     log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
     lw, m, c, counts, totals = kernels.gmm_update(
         *_belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
-        t.covariances, t.log_floor, int(viewpoint), features, t.pidx, t.product_shifts, int(max_components),
-        log_prune, float(merge_distance**2),
-    )  # fmt: skip
+        t.covariances, t.log_floor, int(viewpoint), features, t.pidx, int(max_components), log_prune,
+        float(merge_distance**2),
+    )
     return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
 
 
@@ -187,21 +181,19 @@ def planner_scores(
         note(f"numba backend: no kernel for criterion {criterion!r}; its scores run on numpy")
         backend = "numpy"
     if backend == "numpy":
-        from avp_cli.planning.planned import estimated_posteriors, mixed_state_entropy
-        from avp_cli.planning.planned import predicted_detection_probability as predicted
+        from avp_cli.planning import gmm_entropy as reference
 
         lw, m, c = state.log_weights, state.means, state.covariances
-        probability, pairs = predicted(lw, m, c, table)
+        probability, pairs = reference.predicted_detection_probability(lw, m, c, table)
         detected = probability >= 0.5
-        post = estimated_posteriors(lw, m, c, table, detected, cap, pairs)
-        return mixed_state_entropy(*post, table.periodic, criterion), detected
+        post = reference.estimated_posteriors(lw, m, c, table, detected, cap, pairs)
+        return reference.estimated_entropy(*post, table.periodic, criterion), detected
     from avp_cli import kernels
 
     t = _kernel_table(table)
     return kernels.planner_scores(
-        *_belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
-        t.product_shifts, int(cap),
-    )  # fmt: skip
+        *_belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx, int(cap),
+    )
 
 
 def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.ndarray]:
@@ -209,7 +201,7 @@ def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.
     _check(backend)
     if backend == "numpy":
         out = [merged_moments(gm.log_weights, gm.means, gm.covariances, gm.periodic)
-               for gm in map(state.mixture, range(len(state.names)))]  # fmt: skip
+               for gm in map(state.mixture, range(len(state.names)))]
         return np.array([o[1] for o in out]), np.array([o[2] for o in out])
     from avp_cli import kernels
 
@@ -219,7 +211,7 @@ def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.
 
 
 def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 100, tol: float = 1e-9,
-         starts: int = 8) -> np.ndarray:  # fmt: skip
+         starts: int = 8) -> np.ndarray:
     """The global maximum (D,) of class c's mixture (see `GaussianMixture.mode`)."""
     _check(backend)
     if backend == "numpy":
@@ -229,9 +221,8 @@ def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 
     lw, m, cov, counts = _belief_args(state)
     n = int(counts[c])
     pidx = np.flatnonzero(state.periodic).astype(np.int64)
-    pdf = np.array(shift_grid(state.periodic, PDF_SHIFTS)[:, pidx], order="C")
-    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, pdf, int(iterations),
-                        float(tol), int(starts))  # fmt: skip
+    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, int(iterations), float(tol),
+                        int(starts))
 
 
 def pose_estimate(state: BeliefArrays, backend: str = "numba") -> tuple[int, np.ndarray]:

@@ -17,6 +17,7 @@ at several particle counts:
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -66,7 +67,7 @@ def setup_for(base: TrialSetup, spec: MethodSpec) -> TrialSetup:
     cfg = base.config.model_copy(
         update={"estimator": base.config.estimator.model_copy(update={"count": spec.particles})}
     )
-    return TrialSetup(cfg, base.table, base.sensor, base.likelihood_cache)
+    return TrialSetup(cfg, base.table, base.sensor, base.likelihood_cache, base.backend)
 
 
 def replay_step_ms(setup: TrialSetup, spec: MethodSpec, histories, n_steps: int) -> list[float]:
@@ -103,7 +104,10 @@ def _accuracy(setup: TrialSetup, spec: MethodSpec, trials: Sequence[int], thresh
 _POOL_SETUP: TrialSetup | None = None
 
 
-def _pool_init(setup: TrialSetup) -> None:
+def _pool_init(setup: TrialSetup, parent: int) -> None:
+    from avp_cli.engines.local import exit_with_parent
+
+    exit_with_parent(parent)
     global _POOL_SETUP
     _POOL_SETUP = setup
 
@@ -123,7 +127,8 @@ def _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress) -
 
     chunks = [list(range(i, min(i + 10, n_trials))) for i in range(0, n_trials, 10)]
     ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init, initargs=(base,)) as pool:
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init,
+                             initargs=(base, os.getpid())) as pool:
         futures = [[pool.submit(_pool_accuracy, spec, c, threshold_deg) for c in chunks] for spec in methods]
         out = []
         for spec, fs in zip(methods, futures, strict=True):
@@ -180,11 +185,11 @@ def compare_methods(
             progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[-1]:.2f} ms")
     acc = _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress)
     ref_i = next((i for i, s in enumerate(methods) if s.estimator == "gmm" and s.planner == "merged_upper_bound"),
-                 None)  # fmt: skip
+                 None)
     rows = []
     for i, (spec, step, a) in enumerate(zip(methods, steps, acc, strict=True)):
         row = {"estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles, "step_ms": step,
-               "ratio_to_gmm": None if ref_i is None else step / steps[ref_i]}  # fmt: skip
+               "ratio_to_gmm": None if ref_i is None else step / steps[ref_i]}
         for j, key in enumerate(METRICS):
             row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
         if ref_i is not None and i != ref_i and n_trials:
@@ -197,5 +202,5 @@ def compare_methods(
         ok = [r for r in rows if r["planner"] == planner and r["particles"] is not None and r.get("matched")]
         best = min(ok, key=lambda r: r["particles"]) if ok else None
         matched[planner] = None if best is None else {"particles": best["particles"],
-                                                      "ratio_to_gmm": best["ratio_to_gmm"]}  # fmt: skip
+                                                      "ratio_to_gmm": best["ratio_to_gmm"]}
     return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA}

@@ -7,16 +7,17 @@ A likelihood is a *scaled* Gaussian mixture above a floor (paper §VI.A):
 
 with the floor the false-positive probability and the mixture's total weight carrying the scale
 (detection − false positive)·s (see `avp_cli.training`). It is not a density in q.
+
+A file is trusted only after checks: on its own (`table_problem`: names, dtypes, shapes, finite values,
+symmetric positive definite covariances) and against the config it serves (`load_trained`: the config hash,
+then `config_mismatch`: names, shape, floors, viewpoints).
 """
 
 from __future__ import annotations
 
-import io
 import json
-import os
 import shlex
 import struct
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Sequence
@@ -25,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.arrays import LOG_2PI, PDF_SHIFTS, inv_logdet, shift_grid
-from avp_cli.errors import UserError, shown
+from avp_cli.arrays import LOG_2PI, copies_per_side, inv_logdet, shift_grid, wrap_precision
+from avp_cli.errors import MAX_SHOWN, UserError, shown
 from avp_cli.mixture import GaussianMixture
+from avp_cli.npz import save_npz
 
 FORMAT_VERSION = 1
 #: Evaluate pointwise likelihoods in blocks bounding the (states × components) temporaries.
@@ -50,17 +52,14 @@ class LikelihoodTable:
     means: np.ndarray  # (C, V, F, L, D), periodic dims in [0, 2π)
     covariances: np.ndarray  # (C, V, F, L, D, D), symmetric positive definite (pads: identity)
     periodic: np.ndarray  # (D,) bool
-    metadata: dict = field(
-        default_factory=dict
-    )  # config_hash, versions, per-likelihood components/calibration
+    metadata: dict = field(default_factory=dict)  # config_hash, versions, per-likelihood components/calibration
 
     @property
     def n_viewpoints(self) -> int:
         return self.log_weights.shape[1]
 
     def mixture(self, c: int, v: int, f: int) -> GaussianMixture:
-        """The scaled mixture (total weight = its scale, not 1) of class c, viewpoint v, feature f; pads
-        dropped
+        """The scaled mixture (total weight = its scale, not 1) of class c, viewpoint v, feature f; pads dropped
         (zero components when the object does not carry the feature)."""
         keep = np.isfinite(self.log_weights[c, v, f])
         return GaussianMixture.from_log_weights(
@@ -108,7 +107,8 @@ class LikelihoodTable:
 
     # ---- file format: one .npz (stored zip, fixed timestamps) with a JSON metadata entry -------------------
     def save(self, path: str | Path) -> None:
-        """Write atomically (temp file + os.replace); byte-identical for identical contents."""
+        """Write atomically (temp file renamed over `path`, the umask's permissions); byte-identical for
+        identical contents."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(
@@ -117,41 +117,24 @@ class LikelihoodTable:
             objects=list(self.objects),
             features=list(self.features),
         )
-        entries = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
-        entries["metadata"] = np.array(json.dumps(meta, sort_keys=True))
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
-                for name, arr in entries.items():
-                    buf = io.BytesIO()
-                    np.lib.format.write_array(buf, arr, allow_pickle=False)
-                    info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                    info.external_attr = 0o644 << 16
-                    zf.writestr(info, buf.getvalue())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        save_npz(path, {name: getattr(self, name) for name in _ARRAYS}, meta)
 
     @classmethod
     def load(cls, path: str | Path) -> LikelihoodTable:
-        """Read a file written by `save`, checked by `table_problems`; `UserError` naming the file when it is
+        """Read a file written by `save`, checked by `table_problem`; `UserError` naming the file when it is
         missing, a directory, unreadable, not such a file, or inconsistent (shapes, NaN, covariances)."""
         path = Path(path)
         if path.is_dir():
             raise UserError(f"{path}: is a directory, not a likelihood file")
         if not path.exists():
-            raise UserError(
-                f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)"
-            )
+            raise UserError(f"{path}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)")
         try:
             arrays, meta = _read_entries(path)
         except PermissionError:
             raise UserError(f"{path}: cannot read the likelihood file (permission denied)") from None
         except _NOT_AN_NPZ as exc:
-            raise UserError(
-                f"{path}: not a likelihood file written by `avp train-likelihoods` ({shown(str(exc))})"
-            ) from None
+            why = str(exc)[:MAX_SHOWN]
+            raise UserError(f"{path}: not a likelihood file written by `avp train-likelihoods` ({why})") from None
         problem = table_problem(arrays, meta)
         if problem:
             raise UserError(f"{path}: not a valid likelihood file: {problem}")
@@ -335,9 +318,9 @@ def feature_probabilities(
 ) -> np.ndarray:
     """P(f detected | states, class c, viewpoint v) → (N, V', F') for the chosen viewpoints and features.
 
-    floor + scaled wrapped mixture (2π-shifts −2..+2 per periodic dimension, as `GaussianMixture.pdf`):
-    the shifted Mahalanobis distances are expanded from the unshifted one, and the per-feature sums over
-    the components are one matrix product.
+    floor + scaled wrapped mixture (as `GaussianMixture.pdf`, the 2π-shifts each block of states needs,
+    `copies_per_side`): the shifted Mahalanobis distances are expanded from the unshifted one, and the
+    per-feature sums over the components are one matrix product.
 
     Args:
         table: the trained likelihoods.
@@ -360,14 +343,13 @@ def feature_probabilities(
     if keep.size == 0 or x.shape[0] == 0:
         return out
     means = table.means[c][np.ix_(vi, fi)].reshape(-1, dim)[keep]  # (K, D)
-    inv, logdet = inv_logdet(table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep])
+    covs = table.covariances[c][np.ix_(vi, fi)].reshape(-1, dim, dim)[keep]
+    inv, logdet = inv_logdet(covs)
     scale = np.exp(flat[keep] - 0.5 * (dim * LOG_2PI + logdet))  # (K,) weight × Gaussian normalizer
     assign = np.zeros((keep.size, vi.size * fi.size))
     assign[np.arange(keep.size), keep // n_l] = 1.0  # component → its (viewpoint, feature) cell
     pidx = np.flatnonzero(periodic)
-    ks = shift_grid(periodic, PDF_SHIFTS)[:, pidx]  # (S, P)
-    quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
-    n_s = ks.shape[0]
+    lam = wrap_precision(covs, inv, periodic) if pidx.size else None
     block = max(1, _BLOCK_ELEMENTS // keep.size)
     for start in range(0, x.shape[0], block):
         xb = x[start : start + block]
@@ -377,8 +359,11 @@ def feature_probabilities(
             d[j] = (d[j] + np.pi) % (2.0 * np.pi) - np.pi
         inv_d = [sum(inv[None, :, i, j] * d[j] for j in range(dim)) for i in range(dim)]
         maha0 = sum(d[i] * inv_d[i] for i in range(dim))  # (n, K)
+        n = copies_per_side(lam, np.sqrt(sum(inv_d[p] ** 2 for p in pidx))) if pidx.size else 0
+        ks = shift_grid(periodic, n)[:, pidx]  # (S, P)
+        quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
         g = np.zeros_like(maha0)
-        for s_ in range(n_s):  # the 5^P 2π-shifts (−2..+2) of the periodic dims
+        for s_ in range(ks.shape[0]):  # the (2n+1)^P 2π-shifts of the periodic dims
             cross = sum(ks[s_, j] * inv_d[p] for j, p in enumerate(pidx)) if pidx.size else 0.0
             g += np.exp(-0.5 * (maha0 + 2.0 * cross + quad[None, :, s_]))
         out[start : start + block] += ((g * scale) @ assign).reshape(-1, vi.size, fi.size)

@@ -41,9 +41,7 @@ def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -
             fig = plt.figure(figsize=(11, 5.2))
             ax = fig.add_subplot(1, 2, 1)
             pax = fig.add_subplot(1, 2, 2, projection="polar")
-            ax.add_patch(
-                Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label="region")
-            )
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label="region"))
             for v in shown:  # at most MAX_PLOTTED viewpoints
                 mix = table.mixture(c, v, f)
                 merged = mix.merged()
@@ -82,13 +80,11 @@ def plot_likelihoods(table: LikelihoodTable, cfg: Config, out_dir: str | Path) -
                     xytext=(vps[v, 0], vps[v, 1]),
                     arrowprops={"arrowstyle": "->", "color": colours[v]},
                 )
-                ax.text(
-                    vps[v, 0] - 0.3 * hx, vps[v, 1] - 0.3 * hy, str(v), color=colours[v], ha="center", va="center"
-                )
+                ax.text(vps[v, 0] - 0.3 * hx, vps[v, 1] - 0.3 * hy, str(v), color=colours[v], ha="center", va="center")
             centre = vps[:, :2].mean(axis=0)
             r = float(np.hypot(*(vps[:, :2] - centre).T).max()) + 2.5
             ax.set(xlim=(centre[0] - r, centre[0] + r), ylim=(centre[1] - r, centre[1] + r), aspect="equal",
-                   xlabel="x (m)", ylabel="y (m)")  # fmt: skip
+                   xlabel="x (m)", ylabel="y (m)")
             ax.set_title("2σ ellipse per viewpoint (merged; dashed: components of viewpoint 0)", fontsize=9)
             pax.set_title("angular extent μθ ± 2σθ per viewpoint (radius: viewpoint index + 1)", fontsize=9)
             pax.set_rticks([v + 1 for v in shown])

@@ -33,7 +33,6 @@ Then `avp_cli.calibration` measures the fit on held-out states, over the samplin
 from __future__ import annotations
 
 import math
-import platform
 import sys
 from dataclasses import replace
 
@@ -54,6 +53,7 @@ from avp_cli.fitting import (  # noqa: F401  (the fitting steps, importable from
 from avp_cli.frames import relative_poses, to_camera_frame, to_world_frame  # noqa: F401
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
+from avp_cli.provenance import versions
 from avp_cli.sensors.synthetic import SyntheticSensor
 
 TWO_PI = 2.0 * np.pi
@@ -93,21 +93,6 @@ def sampling_states(cfg: Config, rng: np.random.Generator, n: int) -> np.ndarray
     return sample_about(rng, n, trial_centre(cfg), lik.position_std, lik.region)
 
 
-def _versions() -> dict[str, str]:
-    import scipy
-    import sklearn
-
-    import avp_cli
-
-    return {
-        "avp_cli": avp_cli.__version__,
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "scikit-learn": sklearn.__version__,
-        "python": platform.python_version(),
-    }
-
-
 def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable:
     """Fit every object × feature likelihood of ``cfg`` (see the module docstring); returns the table with its
     calibration in ``metadata``. Deterministic for a given config and seed. Raises `UserError` (before any
@@ -130,7 +115,7 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
     table = _empty_table(cfg, sensor)
     carried = [np.flatnonzero(incidence.any(axis=0)) for incidence in sensor.face_features]  # per object
     bar = tqdm(total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr,
-               disable=not progress)  # fmt: skip
+               disable=not progress)
     entries: list[dict] = []
     lik = cfg.likelihood
     with bar:
@@ -142,10 +127,10 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
                 sub = np.random.default_rng([cfg.seed, 4, c, f])  # the EM subsample first, then the scaling one
                 if lik.frame == "viewpoint":
                     fit = fit_viewpoint_feature(poses, visible[:, f], cfg.periodic, lik.max_components,
-                                                lik.covariance_inflation, seed, sub)  # fmt: skip
+                                                lik.covariance_inflation, seed, sub)
                 else:
                     fit = fit_camera_feature(poses, visible[:, f], lik.max_components, lik.covariance_inflation,
-                                             seed, sub)  # fmt: skip
+                                             seed, sub)
                 if fit is not None:
                     _place(table, c, f, fit, sensor)
                 entries.append(_entry(cfg, sensor, c, f, fit))
@@ -158,7 +143,7 @@ def _train(cfg: Config, progress: bool) -> LikelihoodTable:
         "trial_region": calibrate(table, sensor, [
             sample_states(np.random.default_rng([cfg.seed, 5, c]), max(n_hold, TRIAL_HOLDOUT_MIN),
                           cfg.trials.true_pose_region) for c in range(len(cfg.objects))]),
-    }  # fmt: skip
+    }
     return replace(table, metadata=_metadata(cfg, sensor, entries, cal))
 
 
@@ -255,7 +240,7 @@ def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: di
         c, f = cfg.object_names.index(e["object"]), sensor.feature_names.index(e["feature"])
         for key, name in (("sampling", "calibration"), ("trial_region", "trial_region")):
             e[name] = {"mae": cal[key]["mae"][c, :, f].tolist(),
-                       "coverage_2sigma": cal[key]["coverage"][c, :, f].tolist()}  # fmt: skip
+                       "coverage_2sigma": cal[key]["coverage"][c, :, f].tolist()}
     fitted = [e for e in entries if e["n_components"]]
     method = {
         "viewpoint": "EM (scikit-learn) in the camera frame pooled over viewpoints, BIC, working point, "
@@ -268,7 +253,7 @@ def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: di
         "config_hash": cfg.likelihood_hash(),
         "config_name": cfg.name,
         "seed": cfg.seed,
-        "versions": _versions(),
+        "versions": versions(),
         "frame": cfg.likelihood.frame,
         "method": method,
         "dims": cfg.dim_names,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avp_cli.frames import mixture_at_pose, relative_poses, to_camera_frame, to_world_frame
+from avp_cli.frames import mixture_to_world, relative_poses, to_camera_frame, to_world_frame
 from avp_cli.mixture import GaussianMixture
 
 PERIODIC = np.array([False, False, True])
@@ -54,7 +54,7 @@ def test_world_pdf_is_the_camera_pdf_at_the_relative_pose():
     rng = np.random.default_rng(3)
     q = np.column_stack([rng.uniform(-2, 4, 4000), rng.uniform(-3, 3, 4000), rng.uniform(0, 2 * np.pi, 4000)])
     for pose in ([0.5, -1.0, 6.2], [-2.5, 0.0, 0.0], [2.5, 1.0, 3.5]):
-        world = mixture_at_pose(gm, pose)
+        world = mixture_to_world(gm, pose)
         cam = to_camera_frame(q, np.array([pose]))[:, 0]
         np.testing.assert_allclose(world.pdf(q), gm.pdf(cam), rtol=1e-9, atol=1e-15)
         assert np.all((world.means[:, 2] >= 0) & (world.means[:, 2] < 2 * np.pi))
@@ -66,7 +66,7 @@ def test_transform_is_exact_across_the_cut_grid_integral():
     is continuous across the cut and equals the camera marginal shifted by the heading."""
     gm = camera_mixture()
     pose = np.array([0.5, -1.0, 6.2])
-    world = mixture_at_pose(gm, pose)
+    world = mixture_to_world(gm, pose)
     np.testing.assert_allclose(np.sort(world.means[:, 2]), np.sort(np.mod([0.2 + 6.2, 5.9 + 6.2], 2 * np.pi)))
     h, n_t = 0.2, 120  # the midpoint rule converges faster than any power of h on a Gaussian
     ht = 2 * np.pi / n_t
@@ -94,13 +94,7 @@ def test_to_world_frame_batches_poses_like_one_at_a_time():
     poses = np.array([[2.5, 0.0, np.pi], [0.0, 2.5, 1.5 * np.pi], [-1.0, -1.0, 0.3]])
     m, c = to_world_frame(gm.means, gm.covariances, poses)
     for v, pose in enumerate(poses):
-        one = mixture_at_pose(gm, pose)
+        one = mixture_to_world(gm, pose)
         np.testing.assert_allclose(m[v], one.means, atol=1e-12)
         np.testing.assert_allclose(c[v], one.covariances, atol=1e-12)
         assert np.all(np.linalg.eigvalsh(c[v]) > 0)
-
-
-def test_mixture_at_pose_refuses_other_state_spaces():
-    gm = GaussianMixture(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], np.array([False, True]))
-    with pytest.raises(ValueError, match=r"\(x, y, θ\)"):
-        mixture_at_pose(gm, [0.0, 0.0, 0.0])

@@ -1,10 +1,15 @@
-"""Camera-frame likelihoods: the transformed fit against a direct per-viewpoint fit (within sampling error),
-the factored densities against the mixture they stand for, materialization at other poses, a camera that
-looks away, and the fidelity warning of a coarse fit."""
+"""The likelihood file: round trip, and every way a file on disk can be unfit — missing, a directory,
+unreadable, damaged, hand-edited (NaN weights, wrong shapes, bad covariances) or trained for another
+ring — refused with the file and what is wrong (exit 2, nothing written), or retrained by
+`avp train-likelihoods --if-needed`."""
 
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
+import random
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -12,170 +17,398 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from avp_cli import likelihood as lk
 from avp_cli.cli import app
-from avp_cli.config import Config
-from avp_cli.fitting import _aspect_densities, aspect_components, fit_viewpoint_feature
-from avp_cli.frames import to_world_frame
-from avp_cli.mixture import GaussianMixture
-from avp_cli.sensors.synthetic import SyntheticSensor
+from avp_cli.config import load_config
+from avp_cli.errors import UserError
+from avp_cli.likelihood import LikelihoodTable, load_trained
 from avp_cli.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE = yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text())
-PERIODIC = np.array([False, False, True])
-
-
-def config(**likelihood) -> Config:
-    d = copy.deepcopy(BASE)
-    d["likelihood"].update(likelihood)
-    return Config.model_validate(d)
-
-
-def camera_poses(rng, n) -> np.ndarray:
-    """(n, 3) object poses in a camera's frame: 2.5 ± 0.8 m ahead, ±0.8 m aside, θ' uniform."""
-    return np.column_stack([rng.normal(2.5, 0.8, n), rng.normal(0.0, 0.8, n), rng.uniform(0, 2 * np.pi, n)])
-
-
-def to_world(rel: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Camera-frame poses (n, 3) as world states seen from camera ``pose`` (the inverse rigid motion)."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    x = pose[0] + c * rel[:, 0] - s * rel[:, 1]
-    y = pose[1] + s * rel[:, 0] + c * rel[:, 1]
-    return np.column_stack([x, y, np.mod(rel[:, 2] + pose[2], 2 * np.pi)])
-
-
-def scaled(fit) -> GaussianMixture:
-    return GaussianMixture(fit.amplitudes, fit.means, fit.covariances, PERIODIC)
-
-
-def test_the_moved_camera_frame_fit_equals_a_direct_fit_at_the_viewpoint_within_sampling_error():
-    """Statistical test. A: the fit of camera-frame samples, moved to the pose v = (0.7 m, −1.2 m, 338°)
-    (angles cross 0/2π). B, B′: fits of world-frame samples drawn for v alone (the same distribution mapped
-    into the world, visibility from the world sensor at v), seeds differing. The mean |ĝ_A − ĝ_B| over
-    held-out world states must stay within 1.5 × the seed-to-seed difference |ĝ_B − ĝ_B′| + 0.005 (EM with
-    2 components, 20 000 pairs each); a move with the heading 10° off is more than 3 tolerances away."""
-    cfg = config()
-    pose = np.array([0.7, -1.2, np.deg2rad(338.0)])
-    sensor = SyntheticSensor.from_config(cfg)
-    world_sensor = SyntheticSensor(**{**sensor.__dict__, "viewpoints": pose[None, :]})
-    f = cfg.feature_names.index("red")
-    n = 20_000
-
-    def fit(states, visible, seed):
-        return fit_viewpoint_feature(states, visible, PERIODIC, 2, (1.0,), seed, np.random.default_rng(seed))
-
-    rel = camera_poses(np.random.default_rng(1), n)
-    a = scaled(fit(rel, sensor.visible_from(0, rel, np.zeros(3))[:, f], 11))
-    fits_b = []
-    for seed in (2, 3):
-        states = to_world(camera_poses(np.random.default_rng(seed), n), pose)
-        fits_b.append(scaled(fit(states, world_sensor.visible(0, states)[:, 0, f], 10 + seed)))
-    test = to_world(camera_poses(np.random.default_rng(4), 5000), pose)
-
-    def moved(gm, p):
-        m, c = to_world_frame(gm.means, gm.covariances, p[None, :])
-        return GaussianMixture(gm.weights, m[0], c[0], PERIODIC)
-
-    g_a = moved(a, pose).pdf(test)
-    g_b, g_b2 = (gm.pdf(test) for gm in fits_b)
-    noise = np.abs(g_b - g_b2).mean()
-    tolerance = 1.5 * noise + 0.005  # measured: noise ≈ 0.008, |A − B| ≈ 0.006–0.009
-    assert np.abs(g_a - g_b).mean() <= tolerance
-    assert np.abs(g_a - g_b2).mean() <= tolerance
-    wrong = moved(a, pose + [0.0, 0.0, np.deg2rad(10.0)]).pdf(test)
-    assert np.abs(wrong - g_b).mean() > 3 * tolerance
-
-
-def test_factored_densities_are_the_pdf_of_the_mixture_they_stand_for():
-    rng = np.random.default_rng(5)
-    mu, cov = np.array([2.3, 0.4]), np.array([[0.9, 0.2], [0.2, 1.4]])
-    mean_aspect, var_aspect = np.array([0.1, 2.0, 6.1]), np.array([0.05, 0.4, 1.2])
-    means, covs = aspect_components(mu, cov, mean_aspect, var_aspect)
-    x = np.column_stack([rng.normal(2.3, 1.2, 3000), rng.normal(0.4, 1.2, 3000), rng.uniform(0, 2 * np.pi, 3000)])
-    want = np.exp(GaussianMixture(np.ones(3), means, covs, PERIODIC).component_logpdf(x))
-    np.testing.assert_allclose(_aspect_densities(x, mu, cov, mean_aspect, var_aspect), want, rtol=1e-4, atol=1e-12)
-    # conditional on the position, the angular variance is the aspect's: Σθθ − Σθxy Σxy⁻¹ Σxyθ
-    cond = covs[:, 2, 2] - np.einsum("ki,ij,kj->k", covs[:, 2, :2], np.linalg.inv(cov), covs[:, :2, 2])
-    np.testing.assert_allclose(cond, var_aspect, rtol=1e-12)
+ARRAYS = ("floor", "log_weights", "means", "covariances", "periodic")
 
 
 @pytest.fixture(scope="module")
-def small_camera():
-    cfg = config(frame="camera", samples=8000, max_components=4)
-    return cfg, train_likelihoods(cfg)
-
-
-def test_a_table_materializes_at_any_poses(small_camera):
-    """The ring's table moved to the 72 poses of a circle of the same radius is the circle's trained table:
-    both draw the same cameras along the same circle, and the fit does not depend on the candidates."""
-    cfg, table = small_camera
-    d = copy.deepcopy(BASE)
-    d["viewpoints"] = {"circle": {"count": 72, "radius": 2.5}}
-    d["likelihood"].update(frame="camera", samples=8000, max_components=4)
-    circle = Config.model_validate(d)
-    trained = train_likelihoods(circle)
-    moved = table.at_poses(circle.viewpoint_poses())
-    np.testing.assert_array_equal(np.isfinite(moved.log_weights), np.isfinite(trained.log_weights))
-    keep = np.isfinite(trained.log_weights)
-    np.testing.assert_allclose(moved.log_weights[keep], trained.log_weights[keep], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(moved.means, trained.means, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(moved.covariances, trained.covariances, rtol=0, atol=1e-12)
-    same = table.at_poses(cfg.viewpoint_poses())
-    np.testing.assert_allclose(same.means, table.means, rtol=0, atol=1e-12)
-
-
-def test_camera_frame_training_is_calibrated_where_the_trials_happen(small_camera):
-    cfg, table = small_camera
-    sensor = SyntheticSensor.from_config(cfg)
-    rng = np.random.default_rng(77)  # independent of the training streams
-    q = np.column_stack([rng.uniform(-0.5, 0.5, (2000, 2)), rng.uniform(0, 2 * np.pi, 2000)])
-    truth = sensor.detection_probability_of(0, q)
-    mae = np.abs(table.probabilities(0, q) - truth).mean(axis=0)  # (V, F)
-    stored = np.array([e["trial_region"]["mae"] for e in table.metadata["likelihoods"]]).T
-    np.testing.assert_allclose(stored, mae, atol=0.02)
-    assert mae.max() < 0.2
-    assert table.metadata["frame"] == "camera"
-    assert table.metadata["worst"]["trial_region_mae"] == pytest.approx(stored.max())
-
-
-def test_a_camera_looking_away_expects_no_detection():
-    """Listed poses: one camera looks at the region, one stands beside it looking away; from the second the
-    predicted detection probability of every feature stays at the false-positive floor."""
-    d = copy.deepcopy(BASE)
-    d["viewpoints"] = {"poses": [{"x": 2.5, "y": 0.0, "heading_deg": 180}, {"x": 2.5, "y": 0.5, "heading_deg": 0}]}
-    d["likelihood"].update(frame="camera", samples=8000, max_components=4)
-    cfg = Config.model_validate(d)
+def trained(tmp_path_factory):
+    """(config path, config, likelihood file, table) of a tiny octagon: 4 viewpoints, 2 components."""
+    d = copy.deepcopy(yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text()))
+    d["name"] = "tiny"
+    d["viewpoints"]["ring"]["count"] = 4
+    d["likelihood"].update(samples=2000, max_components=2)
+    work = tmp_path_factory.mktemp("lik")
+    cfg_path = work / "tiny.yaml"
+    cfg_path.write_text(yaml.safe_dump(d))
+    cfg = load_config(cfg_path)
     table = train_likelihoods(cfg)
-    sensor = SyntheticSensor.from_config(cfg)
-    rng = np.random.default_rng(8)
-    q = np.column_stack([rng.uniform(-0.5, 0.5, (3000, 2)), rng.uniform(0, 2 * np.pi, 3000)])
-    assert not sensor.visible(0, q)[:, 1].any()
-    p = table.probabilities(0, q)
-    assert np.max(p[:, 1] - table.floor) < 0.02
-    towards = np.abs(p[:, 0] - sensor.detection_probability_of(0, q)[:, 0]).mean(axis=0)
-    assert towards.max() < 0.2
+    path = work / "tiny.npz"
+    table.save(path)
+    return cfg_path, cfg, path, table
 
 
-def test_a_coarse_fit_warns_naming_the_feature_and_the_keys(tmp_path):
-    """One component for a feature on four faces: its trial-region MAE exceeds 0.15 and the command says so
-    on stderr (the file is still written)."""
-    d = copy.deepcopy(BASE)
-    d["objects"][0]["faces"] = {0: ["green"], 2: ["green"], 4: ["green"], 6: ["green"], 1: ["red"]}
-    d["likelihood"].update(frame="camera", samples=6000, max_components=1)
-    path = tmp_path / "coarse.yaml"
-    path.write_text(yaml.safe_dump(d))
-    out = tmp_path / "coarse.npz"
-    result = CliRunner().invoke(app, ["train-likelihoods", str(path), "--out", str(out)])
-    assert result.exit_code == 0, result.output
-    assert out.exists()
-    lines = [line for line in result.stderr.splitlines() if line.startswith("warning: likelihood octagon/green")]
-    assert len(lines) == 1
-    assert "trials.true_pose_region" in lines[0]
-    for key in ("likelihood.max_components (now 1)", "likelihood.samples", "likelihood.position_std"):
-        assert key in lines[0]
-    from avp_cli.likelihood import LikelihoodTable
+def _entries(table: LikelihoodTable) -> dict[str, np.ndarray]:
+    meta = dict(table.metadata, format_version=lk.FORMAT_VERSION)
+    meta.update(objects=list(table.objects), features=list(table.features))
+    return {**{n: np.array(getattr(table, n)) for n in ARRAYS}, "metadata": meta}
 
-    meta = LikelihoodTable.load(out).metadata
-    assert meta["warnings"] == [line for line in result.stderr.splitlines() if line.startswith("warning:")]
-    green = next(e for e in meta["likelihoods"] if e["feature"] == "green")
-    assert max(green["trial_region"]["mae"]) > 0.15
+
+def _write(path: Path, entries: dict) -> Path:
+    """An .npz with these entries (the metadata dict as JSON), like `save` but without its guarantees."""
+    arrays = {k: v for k, v in entries.items() if k != "metadata"}
+    if "metadata" in entries:
+        arrays["metadata"] = np.array(json.dumps(entries["metadata"]))
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+    return path
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _files(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): _sha(p) for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+# ---- the file format ----------------------------------------------------------------------------------------
+def test_round_trip_keeps_every_array_and_the_metadata(trained, tmp_path):
+    _, cfg, _, table = trained
+    path = tmp_path / "l.npz"
+    table.save(path)
+    back = LikelihoodTable.load(path)
+    assert back.objects == ("octagon",) and back.features == ("red", "green", "point", "cross")
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(back, name), getattr(table, name))
+    assert back.metadata["likelihoods"] == table.metadata["likelihoods"]
+    assert back.metadata["config_hash"] == cfg.likelihood_hash()
+    covs = back.covariances
+    np.testing.assert_allclose(covs, np.swapaxes(covs, -1, -2))
+    assert np.all(np.linalg.eigvalsh(covs) > 0)
+    assert np.all((back.means[..., 2] >= 0) & (back.means[..., 2] < 2 * np.pi))
+    assert load_trained(cfg, "tiny.yaml", path).metadata == back.metadata
+
+
+def test_load_refuses_a_missing_file_and_a_foreign_one(tmp_path):
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(tmp_path / "none.npz")
+    assert str(err.value) == (
+        f"{tmp_path / 'none.npz'}: no such likelihood file (create it with `avp train-likelihoods CONFIG`)"
+    )
+    bad = tmp_path / "bad.npz"
+    bad.write_text("hello")
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(bad)
+    assert str(err.value) == f"{bad}: not a likelihood file written by `avp train-likelihoods` (File is not a zip file)"
+
+
+def test_a_directory_is_named_a_directory_not_missing(tmp_path):
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(tmp_path)
+    assert str(err.value) == f"{tmp_path}: is a directory, not a likelihood file"
+
+
+# ---- hand-edited or damaged files: refused on their own -------------------------------------------------------
+def _edit(name, change):
+    def apply(entries):
+        entries[name] = change(entries[name])
+
+    return apply
+
+
+def _at(index, value):
+    def change(arr):
+        arr = arr.copy()
+        arr[index] = value
+        return arr
+
+    return change
+
+
+EDITS = [
+    (
+        "NaN weight",
+        _edit("log_weights", _at((0, 1, 0, 0), np.nan)),
+        "log_weights is NaN or +inf (only -inf pads) at index (0, 1, 0, 0)",
+    ),
+    (
+        "+inf weight",
+        _edit("log_weights", _at((0, 3, 2, 1), np.inf)),
+        "log_weights is NaN or +inf (only -inf pads) at index (0, 3, 2, 1)",
+    ),
+    ("NaN mean", _edit("means", _at((0, 2, 1, 0, 2), np.nan)), "means is not finite at index (0, 2, 1, 0, 2)"),
+    (
+        "inf covariance",
+        _edit("covariances", _at((0, 0, 0, 0, 1, 1), np.inf)),
+        "covariances is not finite at index (0, 0, 0, 0)",
+    ),
+    (
+        "asymmetric covariance",
+        _edit("covariances", _at((0, 1, 1, 0, 0, 1), 0.3)),
+        "covariances is not symmetric at index (0, 1, 1, 0)",
+    ),
+    (
+        "negative variance",
+        _edit("covariances", _at((0, 2, 0, 1), np.diag([1.0, -1.0, 1.0]))),
+        "covariances is not positive definite at index (0, 2, 0, 1)",
+    ),
+    ("floor above 1", _edit("floor", _at(2, 1.5)), "floor is outside [0, 1] or NaN at index (2,)"),
+    ("NaN floor", _edit("floor", _at(0, np.nan)), "floor is outside [0, 1] or NaN at index (0,)"),
+    (
+        "means of 3 viewpoints",
+        _edit("means", lambda a: a[:, :3]),
+        "means has shape (1, 3, 4, 2, 3), expected (1, 4, 4, 2, 3) (1 objects and 4 features named, 2 "
+        "components, 3 dims)",
+    ),
+    (
+        "covariances 2-D",
+        _edit("covariances", lambda a: a[..., :2, :2]),
+        "covariances has shape (1, 4, 4, 2, 2, 2), expected (1, 4, 4, 2, 3, 3) (1 objects and 4 features "
+        "named, 2 components, 3 dims)",
+    ),
+    (
+        "log_weights 3-D",
+        _edit("log_weights", lambda a: a[0]),
+        "log_weights has shape (4, 4, 2), not (objects, viewpoints, features, components)",
+    ),
+    (
+        "two objects named",
+        lambda e: e["metadata"].update(objects=["octagon", "hexagon"]),
+        "log_weights has shape (1, 4, 4, 2), expected (2, 4, 4, 2) (2 objects and 4 features named, 2 "
+        "components, 3 dims)",
+    ),
+    (
+        "integer weights",
+        _edit("log_weights", lambda a: np.zeros(a.shape, dtype=int)),
+        "log_weights has dtype int64, not float",
+    ),
+    ("float periodic", _edit("periodic", lambda a: a.astype(float)), "periodic has dtype float64, not bool"),
+    ("format version", lambda e: e["metadata"].update(format_version=2), "format_version 2, this avp reads 1"),
+    (
+        "objects not a list",
+        lambda e: e["metadata"].update(objects="octagon"),
+        "metadata objects is not a list of names ('octagon')",
+    ),
+    (
+        "empty feature name",
+        lambda e: e["metadata"].update(features=["red", "", "point", "cross"]),
+        "metadata features is not a list of names (['red', '', 'point', 'cross'])",
+    ),
+]
+
+
+@pytest.mark.parametrize(("edit", "problem"), [e[1:] for e in EDITS], ids=[e[0] for e in EDITS])
+def test_a_hand_edited_file_is_refused_naming_what_is_wrong(trained, tmp_path, edit, problem):
+    _, _, _, table = trained
+    entries = _entries(table)
+    edit(entries)
+    path = _write(tmp_path / "edited.npz", entries)
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(path)
+    assert str(err.value) == f"{path}: not a valid likelihood file: {problem}"
+
+
+UNREADABLE = [
+    ("missing entry", lambda e: e.pop("means"), "\"There is no item named 'means.npy' in the archive\""),
+    ("no metadata", lambda e: e.pop("metadata"), "\"There is no item named 'metadata.npy' in the archive\""),
+    ("metadata a list", lambda e: e.update(metadata=[1, 2]), "its metadata is not a JSON object"),
+    (
+        "pickled array",
+        _edit("floor", lambda a: np.array([object()] * 4)),
+        "Object arrays cannot be loaded when allow_pickle=False",
+    ),
+]
+
+
+@pytest.mark.parametrize(("edit", "problem"), [e[1:] for e in UNREADABLE], ids=[e[0] for e in UNREADABLE])
+def test_a_file_of_another_layout_is_refused(trained, tmp_path, edit, problem):
+    _, _, _, table = trained
+    entries = _entries(table)
+    edit(entries)
+    path = tmp_path / "other.npz"
+    arrays = {k: v for k, v in entries.items() if k != "metadata"}
+    if "metadata" in entries:
+        arrays["metadata"] = np.array(json.dumps(entries["metadata"]))
+    np.savez(path, **arrays, allow_pickle=True) if "pickled" in problem else np.savez(path, **arrays)
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(path)
+    assert str(err.value) == f"{path}: not a likelihood file written by `avp train-likelihoods` ({problem})"
+
+
+def test_truncated_or_bit_flipped_files_are_refused_never_traced_back(trained, tmp_path):
+    _, _, good, _ = trained
+    data = good.read_bytes()
+    rng = random.Random(2008)
+    path = tmp_path / "damaged.npz"
+    for i in range(60):
+        damaged = bytearray(data)
+        if i % 2:
+            damaged = damaged[: rng.randrange(len(data))]
+        else:
+            for _ in range(rng.randrange(1, 4)):
+                damaged[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
+        path.write_bytes(bytes(damaged))
+        with pytest.raises(UserError) as err:
+            LikelihoodTable.load(path)
+        assert str(err.value).startswith(f"{path}: not a "), str(err.value)
+
+
+def test_an_entry_larger_than_the_limit_is_refused_before_it_is_read(trained, tmp_path, monkeypatch):
+    _, _, good, _ = trained
+    size = zipfile.ZipFile(good).getinfo("means.npy").file_size
+    monkeypatch.setattr(lk, "MAX_ENTRY_BYTES", size - 1)
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(good)
+    assert str(err.value) == (
+        f"{good}: not a likelihood file written by `avp train-likelihoods` (entry means.npy holds {size:,} bytes "
+        f"(at most {size - 1:,}))"
+    )
+
+
+def test_an_unreadable_file_says_permission_denied(trained, monkeypatch):
+    # the tests run as root, for whom chmod 000 still reads: make the open itself raise as it would
+    _, _, good, _ = trained
+    real = zipfile.ZipFile
+
+    def guarded(file, *args, **kwargs):
+        if Path(file) == good:
+            raise PermissionError(13, "Permission denied", str(file))
+        return real(file, *args, **kwargs)
+
+    monkeypatch.setattr(zipfile, "ZipFile", guarded)
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(good)
+    assert str(err.value) == f"{good}: cannot read the likelihood file (permission denied)"
+
+
+# ---- sound files that do not fit the config their hash names -------------------------------------------------
+def _drop_last_viewpoint(entries):
+    for name in ("log_weights", "means", "covariances"):
+        entries[name] = entries[name][:, :-1]
+    entries["metadata"]["viewpoints"] = entries["metadata"]["viewpoints"][:-1]
+
+
+MISFITS = [
+    (
+        "a viewpoint fewer",
+        _drop_last_viewpoint,
+        "1 × 3 × 4 × 2 (objects × viewpoints × features × components) in 3 dims, the config needs 1 × 4 × 4 × 2 in 3",
+    ),
+    (
+        "another object",
+        lambda e: e["metadata"].update(objects=["hexagon"]),
+        "objects ['hexagon'], the config has ['octagon']",
+    ),
+    (
+        "features reordered",
+        lambda e: e["metadata"].update(features=["green", "red", "point", "cross"]),
+        "features ['green', 'red', 'point', 'cross'], the config has ['red', 'green', 'point', 'cross']",
+    ),
+    (
+        "other floors",
+        _edit("floor", lambda a: np.full_like(a, 0.1)),
+        "floor [0.1, 0.1, 0.1, 0.1], the sensors' false-positive probabilities [0.05, 0.05, 0.05, 0.05]",
+    ),
+    (
+        "viewpoints moved",
+        lambda e: e["metadata"].update(viewpoints=[[2 * x, 2 * y, h] for x, y, h in e["metadata"]["viewpoints"]]),
+        "its metadata viewpoints are not the config's viewpoint ring",
+    ),
+]
+
+
+@pytest.mark.parametrize(("edit", "problem"), [e[1:] for e in MISFITS], ids=[e[0] for e in MISFITS])
+def test_right_hash_but_not_fitting_the_config_is_refused_by_run_trials(trained, tmp_path, edit, problem):
+    cfg_path, _, _, table = trained
+    entries = _entries(table)
+    edit(entries)
+    lik = _write(tmp_path / "edited.npz", entries)
+    LikelihoodTable.load(lik)  # sound on its own
+    before = _files(tmp_path)
+    args = ["--likelihoods", str(lik), "--trials", "1", "--out", str(tmp_path / "res.csv")]
+    res = CliRunner().invoke(app, ["run-trials", str(cfg_path), *args])
+    assert res.exit_code == 2, res.output
+    assert res.stderr == (
+        f"error: likelihood file {lik} does not fit the config its hash names (edited or damaged?): {problem}; "
+        f"retrain it with: avp train-likelihoods {cfg_path} --out {lik}\n"
+    )
+    assert _files(tmp_path) == before
+
+
+def test_run_trials_refuses_a_nan_weight_file_with_the_right_hash_and_writes_nothing(trained, tmp_path):
+    cfg_path, cfg, _, table = trained
+    entries = _entries(table)
+    _edit("log_weights", _at((0, 0, 1, 0), np.nan))(entries)
+    lik = _write(tmp_path / "nan.npz", entries)
+    assert entries["metadata"]["config_hash"] == cfg.likelihood_hash()
+    before = _files(tmp_path)
+    args = ["--likelihoods", str(lik), "--trials", "1", "--out", str(tmp_path / "res.csv")]
+    res = CliRunner().invoke(app, ["run-trials", str(cfg_path), *args])
+    assert res.exit_code == 2
+    assert res.stderr == (
+        f"error: {lik}: not a valid likelihood file: log_weights is NaN or +inf (only -inf pads) at index "
+        f"(0, 0, 1, 0); retrain it with: avp train-likelihoods {cfg_path} --out {lik}\n"
+    )
+    assert _files(tmp_path) == before
+
+
+def test_a_directory_as_likelihoods_is_reported_as_a_directory(trained, tmp_path):
+    cfg_path, _, _, _ = trained
+    folder = tmp_path / "likelihoods"
+    folder.mkdir()
+    for command in (["run-trials", str(cfg_path), "--out", str(tmp_path / "r.csv")], ["bench", str(cfg_path)]):
+        res = CliRunner().invoke(app, [*command, "--likelihoods", str(folder)])
+        assert res.exit_code == 2
+        assert res.stderr == f"error: likelihood file {folder} is a directory, not a likelihood file\n"
+    assert _files(tmp_path) == {}
+
+
+# ---- --if-needed retrains what it cannot use ---------------------------------------------------------------
+def _truncated(good: Path, path: Path) -> None:
+    path.write_bytes(good.read_bytes()[: len(good.read_bytes()) // 2])
+
+
+def _nan_weight(good: Path, path: Path) -> None:
+    entries = _entries(LikelihoodTable.load(good))
+    _edit("log_weights", _at((0, 0, 0, 0), np.nan))(entries)
+    _write(path, entries)
+
+
+def _misfit(good: Path, path: Path) -> None:
+    entries = _entries(LikelihoodTable.load(good))
+    _drop_last_viewpoint(entries)
+    _write(path, entries)
+
+
+RETRAIN = [
+    (
+        "garbage",
+        lambda good, path: path.write_text("not a zip"),
+        "cannot be read (not a likelihood file written by `avp train-likelihoods` (File is not a zip file))",
+    ),
+    ("truncated", _truncated, "cannot be read (not a likelihood file written by `avp train-likelihoods` ("),
+    (
+        "NaN weight",
+        _nan_weight,
+        "cannot be read (not a valid likelihood file: log_weights is NaN or +inf (only -inf pads) at index "
+        "(0, 0, 0, 0))",
+    ),
+    (
+        "wrong shapes",
+        _misfit,
+        "does not fit the config (1 × 3 × 4 × 2 (objects × viewpoints × features × "
+        "components) in 3 dims, the config needs 1 × 4 × 4 × 2 in 3)",
+    ),
+]
+
+
+@pytest.mark.parametrize(("damage", "reason"), [r[1:] for r in RETRAIN], ids=[r[0] for r in RETRAIN])
+def test_if_needed_retrains_a_file_it_cannot_use_and_says_why(trained, tmp_path, damage, reason):
+    cfg_path, cfg, good, _ = trained
+    out = tmp_path / "tiny.npz"
+    damage(good, out)
+    res = CliRunner().invoke(app, ["train-likelihoods", str(cfg_path), "--out", str(out), "--if-needed"])
+    assert res.exit_code == 0, res.output
+    assert f"{out} {reason}" in res.stderr and res.stderr.count(": retraining\n") == 1
+    assert out.read_bytes() == good.read_bytes()  # the same training as the good file, byte for byte
+    load_trained(cfg, cfg_path, out)
+    res = CliRunner().invoke(app, ["train-likelihoods", str(cfg_path), "--out", str(out), "--if-needed"])
+    assert res.exit_code == 0 and "is up to date" in res.stderr

@@ -92,7 +92,7 @@ def test_draws_from_listed_poses_are_those_poses_equally_often():
 
 def test_the_random_strategy_draws_from_the_same_set(tmp_path):
     poses = [{"x": 2.5 * np.cos(a), "y": 2.5 * np.sin(a), "heading_deg": float(np.rad2deg(a) + 180)}
-             for a in np.deg2rad([0.0, 100.0, 200.0, 290.0])]  # fmt: skip
+             for a in np.deg2rad([0.0, 100.0, 200.0, 290.0])]
     cfg = config_with({"poses": poses}, frame="camera", samples=3000, max_components=2)
     from avp_cli.training import train_likelihoods
 
@@ -148,7 +148,7 @@ BAD_SETS = [
                                                                    {"x": -3, "y": 0, "heading_deg": 180}]}),
      "camera: no viewpoint sees trials.true_pose_region: none of its points is within max_range 4.5 m (the "
      "nearest is 2.5 m from a viewpoint) and inside the 90° aperture of a viewpoint"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize(("mutate", "message"), [b[1:] for b in BAD_SETS], ids=[b[0] for b in BAD_SETS])
