@@ -43,7 +43,7 @@ def diagnose(setup, n_steps: int = 200) -> Diagnosis:
     probs, empty, all_empty, identical, same = [], [], [], [], []
     for _, history in recorded_histories(setup, n_steps):
         est = setup.estimator(PAPER)
-        visits = np.zeros(setup.config.viewpoints.ring.count)
+        visits = np.zeros(setup.config.n_viewpoints)
         for viewpoint, detected in history:
             est.update(viewpoint, detected)
             visits[viewpoint] += 1

@@ -7,6 +7,9 @@ N(T μ' + (c, h), T Σ' Tᵀ) with T = blockdiag(R(h), 1): the angle is only shi
 a wrapped Gaussian with the same covariance in θ — its mean is shifted by h and wrapped to [0, 2π), which is
 exact across the 0/2π cut (the wrapped density sums over 2π-copies anyway). Weights are unchanged (the map
 preserves volume: |det T| = 1).
+
+Batched forms for training: `to_camera_frame` (states × poses), `relative_poses` (paired states and poses) and
+`to_world_frame` (components × poses, the table's (V, L, …) layout).
 """
 
 from __future__ import annotations
@@ -80,3 +83,37 @@ def mixture_to_world(mixture: GaussianMixture, pose: np.ndarray) -> GaussianMixt
         return mixture
     m, c = components_to_world(mixture.means, mixture.covariances, pose)
     return GaussianMixture.from_log_weights(mixture.log_weights, m, c, mixture.periodic)
+
+
+def to_camera_frame(states: np.ndarray, viewpoints: np.ndarray) -> np.ndarray:
+    """(N, V, 3) states (N, 3) in the frame of each camera pose (V, 3): p' = R(−h)(p − c), θ' = θ − h
+    (wrapped)."""
+    d = states[:, None, :2] - viewpoints[None, :, :2]
+    ch, sh = np.cos(viewpoints[:, 2]), np.sin(viewpoints[:, 2])
+    x = ch * d[..., 0] + sh * d[..., 1]
+    y = -sh * d[..., 0] + ch * d[..., 1]
+    t = np.mod(states[:, None, 2] - viewpoints[None, :, 2], TWO_PI)
+    return np.stack([x, y, t], axis=-1)
+
+
+def relative_poses(states: np.ndarray, cameras: np.ndarray) -> np.ndarray:
+    """(N, 3) each state (N, 3) in the frame of its own camera pose (N, 3) (paired, not all pairs)."""
+    d = states[:, :2] - cameras[:, :2]
+    ch, sh = np.cos(cameras[:, 2]), np.sin(cameras[:, 2])
+    x = ch * d[:, 0] + sh * d[:, 1]
+    y = -sh * d[:, 0] + ch * d[:, 1]
+    return np.stack([x, y, np.mod(states[:, 2] - cameras[:, 2], TWO_PI)], axis=-1)
+
+
+def to_world_frame(means: np.ndarray, covs: np.ndarray, viewpoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame components (L, 3), (L, 3, 3) moved to each camera pose (V, 3): (V, L, 3), (V, L, 3, 3);
+    angular means wrapped to [0, 2π), covariances symmetrized (the likelihood table's layout; the same map as
+    `components_to_world`, in the arithmetic the recorded regression trials were trained with)."""
+    ch, sh = np.cos(viewpoints[:, 2]), np.sin(viewpoints[:, 2])
+    T = np.zeros((len(viewpoints), 3, 3))
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1], T[:, 2, 2] = ch, -sh, sh, ch, 1.0
+    m = np.einsum("vij,lj->vli", T, means)
+    m[..., :2] += viewpoints[:, None, :2]
+    m[..., 2] = np.mod(m[..., 2] + viewpoints[:, None, 2], TWO_PI)
+    c = np.einsum("vij,ljk,vmk->vlim", T, covs, T)
+    return m, 0.5 * (c + np.swapaxes(c, -1, -2))

@@ -232,7 +232,7 @@ def build_strategy(setup, method: Method):
     check(method)
     cfg = setup.config
     if method.strategy == RANDOM:
-        return RandomChooser(cfg.viewpoints.ring.count)
+        return RandomChooser(cfg.n_viewpoints)
     criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
     if hasattr(criterion, "choose"):  # a factory that builds its own chooser (the lookahead)
         return criterion

@@ -21,6 +21,7 @@ likelihood:
   samples: 40000
   region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}
   max_components: 4
+  frame: viewpoint            # the paper's per-viewpoint fit, as this zoo was measured
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
