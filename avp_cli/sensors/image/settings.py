@@ -236,7 +236,9 @@ class ImageConfig(_Model):
     dim_names = Config.dim_names
     periodic = Config.periodic
     object_names = Config.object_names
+    viewpoint_set = Config.viewpoint_set
     viewpoint_poses = Config.viewpoint_poses
+    n_viewpoints = Config.n_viewpoints
     prior_mixture = Config.prior_mixture
     _in_radians = Config._in_radians
     resolved_yaml = Config.resolved_yaml
