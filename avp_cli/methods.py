@@ -103,6 +103,14 @@ def _expected_entropy(setup):
                                     epsilon=cfg.planner.outcome_epsilon)
 
 
+def _sparse_expected_entropy(setup):
+    """The image experiment's criterion, built once per setup (`avp_cli.sensors.image.trials`)."""
+    if not hasattr(setup, "sparse_criterion"):
+        raise ValueError("sparse_expected_entropy plans over image feature types; it needs an image config "
+                         "(e.g. configs/jam_tin.yaml)")
+    return setup.sparse_criterion
+
+
 def _lookahead(inner: Callable):
     """A chooser of its own: the two-step lookahead over the criterion `inner` builds."""
 
@@ -146,6 +154,7 @@ ESTIMATORS: dict[str, EstimatorKind] = {
                                                       lambda cfg: cfg.filter.negative_information),
             "expected_entropy": _expected_entropy,
             "lookahead_expected_entropy": _lookahead(_expected_entropy),
+            "sparse_expected_entropy": _sparse_expected_entropy,  # image feature types (experiment B)
         },
         bounds=("merged_upper_bound", "huber_upper_bound", "huber_lower_bound"),
     ),

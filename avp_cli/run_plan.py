@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.config import MAX_TRIALS, Config, validated
+from avp_cli import experiment_kinds
+from avp_cli.config import MAX_TRIALS, Config
 from avp_cli.errors import UserError
-from avp_cli.likelihood import load_trained
 from avp_cli.methods import ESTIMATORS, STRATEGIES, Method
 from avp_cli.methods import expand as trial_methods
 from avp_cli.outputs import Input, Output, check_outputs, check_unlocked, sidecar_paths
@@ -81,7 +81,7 @@ def effective_config(
     d["trials"]["stop"]["angular_std_deg"] = [float(t) for t in thresholds]
     d["estimator"]["kind"] = estimators[0]
     d["planner"]["criterion"] = planners[0]
-    return validated(d, "the config with the command-line options")
+    return experiment_kinds.revalidated(cfg, d, "the config with the command-line options")
 
 
 # ------------------------------------------------------------------------------------------ the plan
@@ -186,6 +186,7 @@ def prepare(
         methods = trial_methods(estimators, strategies, planners)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    experiment_kinds.check_run(cfg, methods, steps_out)
 
     plan = RunPlan(
         config=effective_config(cfg, trials, strategies, thresholds, estimators, planners),
@@ -206,7 +207,7 @@ def prepare(
     )
     check_unlocked(plan.locked)
     check_outputs(run_outputs(plan), run_inputs(plan))
-    load_trained(cfg, config_path, plan.likelihoods)  # refuses a missing or stale file
+    experiment_kinds.check_trained(cfg, config_path, plan.likelihoods)  # refuses a missing or stale file
     sha = file_sha256(plan.likelihoods)
     plan = dataclasses.replace(plan, likelihood_sha256=sha, run_hash=run_hash(plan.config, sha))
     return with_resume_state(plan) if resume else plan

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli import provenance
+from avp_cli import experiment_kinds, provenance
 from avp_cli.config import Config
 from avp_cli.csvfiles import csv_line, keep_rows, sort_csv
 from avp_cli.engines import TrialJob, TrialRows, WorkerLost, local_engine
@@ -198,7 +198,7 @@ class _Run:
         from tqdm import tqdm
 
         plan = self.plan
-        job = TrialJob(plan.config.model_dump(mode="json"), str(plan.likelihoods), plan.config_hash,
+        job = TrialJob(experiment_kinds.job_config(plan.config), str(plan.likelihoods), plan.config_hash,
                        tuple(plan.combos), plan.steps_out is not None)
         with _writing(plan.out):
             res_f = _open_append(plan.out)

@@ -42,6 +42,10 @@ class TrialSetup:
         """The viewpoint strategy of `method` with the config's revisit penalty (`avp_cli.methods`)."""
         return build_strategy(self, method)
 
+    def observer(self, truth: Truth, rng: np.random.Generator):
+        """The trial's sensor: viewpoint index → detections (F,) bool, drawn from the trial's stream `rng`."""
+        return lambda viewpoint: self.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
+
 
 @dataclass(frozen=True)
 class Truth:
@@ -91,6 +95,7 @@ def run_trial_thresholds(
     rng = np.random.default_rng([cfg.seed, trial])
     truth = draw_truth(cfg, rng)
     estimator = setup.estimator(method, rng.spawn(1)[0])  # spawning draws nothing from the trial stream
+    observe = setup.observer(truth, rng)  # draws any per-trial sensor condition (the image experiment's)
     strategy = setup.strategy(method)
     ang = int(np.flatnonzero(cfg.periodic)[0])
     stop = cfg.trials.stop
@@ -120,7 +125,7 @@ def run_trial_thresholds(
         )
 
     for step in range(1, cfg.trials.max_views + 1):
-        detected = setup.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
+        detected = observe(viewpoint)
         t0 = time.perf_counter()
         estimator.update(viewpoint, detected)
         sequence.append(viewpoint)

@@ -171,11 +171,10 @@ def run_trials(
     is refused unless --resume or --force.
     """
     with reported_as_exit():
-        from avp_cli import runner
-        from avp_cli.config import load_config
+        from avp_cli import experiment_kinds, runner
         from avp_cli.likelihood import default_path
 
-        cfg = load_config(config)
+        cfg = experiment_kinds.load(config)
         if particles is not None:
             cfg = _with_particles(cfg, particles)
         plan = runner.prepare(

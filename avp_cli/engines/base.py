@@ -14,8 +14,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
-from avp_cli.config import Config
-from avp_cli.likelihood import LikelihoodTable
+from avp_cli import experiment_kinds
 from avp_cli.methods import Method
 from avp_cli.records import csv_values, result_columns, result_row, step_columns, step_rows
 from avp_cli.trials import TrialSetup, run_trial_thresholds
@@ -25,7 +24,7 @@ from avp_cli.trials import TrialSetup, run_trial_thresholds
 class TrialJob:
     """The trials of one run: the same for every trial index."""
 
-    config: dict  # the resolved config, `Config.model_dump(mode="json")`
+    config: dict  # the resolved config as data (`avp_cli.experiment_kinds.job_config`)
     likelihoods: str  # path of the likelihood file
     config_hash: str  # the value of every row's config_hash column
     combos: tuple[tuple[str, str, str, float], ...]  # (estimator, strategy, planner, threshold) of each row
@@ -45,8 +44,8 @@ class TrialRunner:
     """Runs every method × threshold of one trial of a job (all thresholds of a method in one pass)."""
 
     def __init__(self, job: TrialJob, setup: TrialSetup | None = None):
-        cfg = Config.model_validate(job.config)
-        self.setup = setup if setup is not None else TrialSetup.build(cfg, LikelihoodTable.load(job.likelihoods))
+        cfg = experiment_kinds.from_job(job.config)
+        self.setup = setup if setup is not None else experiment_kinds.trial_setup(cfg, job.likelihoods)
         self.job = job
         self.columns = result_columns(cfg)
         self.step_columns = step_columns(cfg)

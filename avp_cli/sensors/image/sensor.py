@@ -92,6 +92,14 @@ class ImageSensor:
         return Observation(g.type[s][keep], u[keep], g.v[s][keep].astype(float), (self._size_m[s] / r)[keep],
                            g.correct[s][keep])
 
+    def thinned(self, observation: Observation, rng: np.random.Generator, keep: float) -> Observation:
+        """`observation` with each match kept with probability `keep` (one uniform draw per match)."""
+        if keep >= 1.0:
+            return observation
+        k = rng.random(len(observation)) < keep
+        o = observation
+        return Observation(o.type[k], o.u[k], o.v[k], o.size[k], o.correct[k])
+
     def likelihoods(self, observation: Observation, camera_pose: np.ndarray):
         """Per detection, per class, `belief.FeatureLikelihood` over the world state (see `likelihoods`)."""
         o = observation

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, Field, PrivateAttr, ValidationError
 
 from avp_cli.config import (
@@ -40,6 +39,7 @@ from avp_cli.config import (
     _unwrap,
 )
 from avp_cli.errors import UserError
+from avp_cli.yaml_input import read_yaml
 
 Positive = Annotated[float, Field(gt=0.0)]
 NonNegative = Annotated[float, Field(ge=0.0)]
@@ -208,6 +208,28 @@ class DetectionGrid(_Model):
     variants: int = Field(default=2, ge=1, le=64)
 
 
+class Running(_Model):
+    """The running sensor's viewing conditions beyond the grid's renders: each real match of a view is
+    reported with probability ``kept_matches`` (independently, from the trial's stream) — the paper's "very
+    few features due to bad viewing conditions". It scales the correct and the false matches alike, so the
+    likelihood of a match keeps its shape (the factor cancels in Bayes' rule); the planner's predicted
+    detection probabilities are scaled by it."""
+
+    kept_matches: float = Field(default=1.0, gt=0.0, le=1.0)
+
+
+class ImagePlanning(_Model):
+    """The ``sparse_expected_entropy`` criterion (`avp_cli.planning.sparse_expected_entropy`): types predicted
+    with probability ≤ ``type_epsilon`` are left out, at most ``max_types`` per candidate view enter; the
+    belief's ``belief_components`` heaviest components per class and the ``product_components`` heaviest
+    products per class of each predicted posterior are kept."""
+
+    type_epsilon: float = Field(default=0.005, ge=0.0, lt=1.0)
+    max_types: int = Field(default=16, ge=1, le=1024)
+    belief_components: int = Field(default=8, ge=1, le=64)
+    product_components: int = Field(default=6, ge=1, le=256)
+
+
 class ImageConfig(_Model):
     """A whole image experiment. The trial sections and their accessors are `Config`'s."""
 
@@ -225,7 +247,9 @@ class ImageConfig(_Model):
     viewpoints: Viewpoints
     prior: Prior
     filter: FilterConfig = FilterConfig()
-    planner: Planner = Planner()
+    planner: Planner = Planner(criterion="sparse_expected_entropy")
+    planning: ImagePlanning = ImagePlanning()
+    running: Running = Running()
     trials: Trials
     estimator: Estimator = Estimator()
     workers: int = Field(default=2, ge=1, le=64)  # processes building the database and the grid (no effect on results)
@@ -379,34 +403,40 @@ def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
     region = cfg.trials.true_pose_region
     if sorted(region) != sorted(linear):
         errs.append(("trials.true_pose_region", f"needs exactly the keys {', '.join(linear)}"))
+    if cfg.planner.criterion != "sparse_expected_entropy":
+        errs.append(("planner.criterion", f"the image experiment plans with sparse_expected_entropy (got "
+                     f"{cfg.planner.criterion!r}): the paper's estimated observation is empty with thousands of "
+                     "rarely matched feature types"))
+    if cfg.estimator.kind != "gmm":
+        errs.append(("estimator.kind", "the image experiment runs the gmm estimator only (got "
+                     f"{cfg.estimator.kind!r})"))
+    if cfg.filter.negative_information:
+        errs.append(("filter.negative_information", "the image filter multiplies in matches only (eq. 4); "
+                     "set it to false"))
     for where, values in (("prior.mean", cfg.prior.mean), ("prior.std", cfg.prior.std)):
         if sorted(values) != sorted(cfg.dim_names):
             errs.append((where, f"needs exactly the dims {', '.join(cfg.dim_names)} as keys"))
     return errs
 
 
-def load_image_config(path: str | Path) -> ImageConfig:
-    """Read and validate an image-experiment YAML. Raises `UserError` (one line per problem, naming the file
-    and the key path)."""
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such config file") from None
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read the config file ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
-        raise UserError(f"{path}: invalid YAML at {where}: {getattr(exc, 'problem', None) or exc}") from None
+def image_validated(data: Any, source: str | Path) -> ImageConfig:
+    """`ImageConfig` of parsed YAML ``data`` after every check; `UserError` naming ``source`` and key paths.
+    Relative paths of the config resolve against ``source``'s directory."""
     if not isinstance(data, dict):
-        raise UserError(f"{path}: <top level>: the config must be a mapping of keys (see configs/jam_tin.yaml)")
+        raise UserError(f"{source}: <top level>: the config must be a mapping of keys (see configs/jam_tin.yaml)")
     try:
         cfg = ImageConfig.model_validate(data)
     except ValidationError as exc:
-        raise UserError("\n".join(": ".join((str(path), *_format(e))) for e in exc.errors())) from None
+        raise UserError("\n".join(": ".join((str(source), *_format(e))) for e in exc.errors())) from None
     errs = _check(cfg)
     if errs:
-        raise UserError("\n".join(f"{path}: {p}: {m}" for p, m in errs))
-    cfg._source = path
+        raise UserError("\n".join(f"{source}: {p}: {m}" for p, m in errs))
+    cfg._source = Path(source)
     return cfg
+
+
+def load_image_config(path: str | Path) -> ImageConfig:
+    """Read (`avp_cli.yaml_input.read_yaml`: repeated keys, alias bombs and oversized files refused) and
+    validate an image-experiment YAML. Raises `UserError` (one line per problem, naming the file and the key
+    path)."""
+    return image_validated(read_yaml(path, "config file"), Path(path))
