@@ -3,7 +3,7 @@ AVP := .venv/bin/avp
 CONFIG ?= configs/octagon.yaml
 WORKERS ?= 2
 
-.PHONY: install test test-all lint likelihoods bench table1 figures zoo clean
+.PHONY: install test test-all lint likelihoods bench table1 figures zoo experiment-b clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -56,6 +56,18 @@ zoo: .venv/installed
 	@start=$$(date +%s); sh -e $(ZOO_OUT)/plan.sh && echo "zoo: $$(( $$(date +%s) - start )) s wall" >&2
 	@mkdir -p $(ZOO_OUT)/table
 	$(PY) -m avp_cli.zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
+
+# The paper's experiment B: real SIFT features of rendered tins. Trains (renders) and builds the detection grid
+# only if missing or stale (both cached under data/), then planned vs random over EXPB_TRIALS paired trials on
+# the 10-viewpoint ring (resumes an interrupted run), Table I and the figures (6, 7, views.png, errors.png).
+EXPB_CONFIG ?= configs/jam_tin.yaml
+EXPB_OUT ?= results/experiment_b
+EXPB_TRIALS ?= 1000
+experiment-b: .venv/installed
+	$(PY) -m avp_cli.sensors.image.build $(EXPB_CONFIG) --figures $(EXPB_OUT)
+	@start=$$(date +%s); $(AVP) run-trials $(EXPB_CONFIG) --trials $(EXPB_TRIALS) --workers $(WORKERS) \
+		--out $(EXPB_OUT)/jam_tin.csv --resume && echo "experiment-b trials: $$(( $$(date +%s) - start )) s wall" >&2
+	$(AVP) report $(EXPB_OUT)/jam_tin.csv --out $(EXPB_OUT) --force
 
 clean:
 	rm -rf .venv results .pytest_cache

@@ -4,8 +4,9 @@
 
 Prints: database + likelihood time and counts (keypoints, suppressed share, physical features, types),
 the detection grid's build time (built once, then cached under data/detections/), the lookup time per
-observation and the likelihood construction time per view, matches per view (correct / false), and for N
-random trials the translational and angular error of the Gaussian-mixture belief after k random ring views
+observation and the likelihood construction time per view, matches per view (correct / false), the time of
+the sparse criterion's scores (one planned step) on the beliefs of N random trials, and for N random
+trials the translational and angular error of the Gaussian-mixture belief after k random ring views
 (all of each view's matches multiplied in, reduced after each) beside the constant guess (the prior mean).
 Writes data/likelihoods/NAME.npz (the training's default output) and the grid cache.
 """
@@ -23,16 +24,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from avp_cli.belief import Belief  # noqa: E402
-from avp_cli.sensors.image.grid import grid_path, load_or_build_grid  # noqa: E402
+from avp_cli.sensors.image.build import build  # noqa: E402
 from avp_cli.sensors.image.sensor import ImageSensor  # noqa: E402
 from avp_cli.sensors.image.settings import load_image_config  # noqa: E402
-from avp_cli.sensors.image.train import (  # noqa: E402
-    ImageModel,
-    cpu_seconds,
-    default_path,
-    summary,
-    train_image_model,
-)
+from avp_cli.sensors.image.trials import ImageTrialSetup  # noqa: E402
 
 
 def draw_trial(cfg, sensor, rng):
@@ -50,33 +45,8 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=100, help="random trials of the belief evaluation")
     args = ap.parse_args()
     cfg = load_image_config(args.config)
-    path = default_path(cfg)
-
-    model = None
-    if path.is_file() and not args.retrain:
-        model = ImageModel.load(path)
-        if model.metadata.get("config_hash") != cfg.likelihood_hash():
-            model = None
-    if model is None:
-        t0, c0 = time.perf_counter(), cpu_seconds()
-        model = train_image_model(cfg, progress=True)
-        model.save(path)
-        print(f"database + likelihoods: {time.perf_counter() - t0:.1f} s with {cfg.workers} workers, "
-              f"{cpu_seconds() - c0:.1f} CPU s (target ≤ 60 s)")
-    else:
-        print(f"database + likelihoods: up to date in {path} (measured then: "
-              f"{model.likelihoods.metadata['timings_s']['total']:.1f} s; --retrain to measure again)")
-    print(summary(model))
-
-    cached = grid_path(cfg).is_file()
-    t0, c0 = time.perf_counter(), cpu_seconds()
-    grid = load_or_build_grid(cfg, model, progress=True)
-    took = time.perf_counter() - t0
-    m = grid.metadata
-    note = f"; loaded from the cache in {took:.2f} s" if cached else f", {cpu_seconds() - c0:.0f} CPU s"
-    print(f"detection grid: {m['cells']} cells, {m['detections_per_cell']:.1f} detections "
-          f"({m['correct_per_cell']:.1f} correct) per cell; built in {m['build_s']:.1f} s with {m['workers']} "
-          f"workers (target ≤ 300 s){note}")
+    model, grid = build(args.config, retrain=args.retrain, out=sys.stdout)
+    print(f"training CPU: {model.likelihoods.metadata.get('cpu_s', {})}")
 
     sensor = ImageSensor(cfg, model, grid)
     rng = np.random.default_rng([cfg.seed, 99])
@@ -94,6 +64,7 @@ def main() -> int:
     print(f"lookup: {lookup_us:.1f} µs per observation; likelihoods of one view's matches: {lik_ms:.2f} ms; "
           f"matches per view {n.mean():.1f} ({good.mean():.1f} correct, {(n - good).mean():.1f} false)")
 
+    planning(cfg, sensor, args.trials)
     evaluate(cfg, sensor, args.trials)
     if args.figures:
         from avp_cli.sensors.image.figures import figure6, figure7
@@ -101,6 +72,40 @@ def main() -> int:
         out = Path(args.figures)
         print(f"wrote {figure6(cfg, model, out / 'figure6.png')} and {figure7(model, out / 'figure7.png')}")
     return 0
+
+
+def planning(cfg, sensor, trials: int) -> None:
+    """Time the sparse criterion's scores on the beliefs of random trials after one and two views."""
+    setup = ImageTrialSetup(cfg, sensor)
+    t0 = time.perf_counter()
+    crit = setup.sparse_criterion
+    build_s = time.perf_counter() - t0
+    f = cfg.filter
+    times, selected = [], []
+
+    class Holder:
+        belief = None
+
+    for trial in range(trials):
+        rng = np.random.default_rng([cfg.seed, trial])
+        obj, state, variant = draw_trial(cfg, sensor, rng)
+        holder = Holder()
+        holder.belief = Belief.uniform(cfg.prior_mixture(), cfg.object_names)
+        for v in rng.permutation(len(sensor.viewpoints))[:2]:
+            pose = sensor.viewpoints[v]
+            obs = sensor.thinned(sensor.observe(obj, state, pose, variant), rng, cfg.running.kept_matches)
+            for row in sensor.likelihoods(obs, pose):
+                holder.belief = holder.belief.update(row)[0].reduced(f.max_components, f.prune_below,
+                                                                     f.merge_distance)
+            t0 = time.perf_counter()
+            crit.scores(holder)
+            times.append(time.perf_counter() - t0)
+            selected.append(int((crit.outcomes(holder.belief).types >= 0).sum()))
+    n_types = crit.tables.shape[-1]
+    print(f"planning: {n_types} feature types (target ≥ 3,000), {len(sensor.viewpoints)} candidates; criterion "
+          f"tables built in {build_s:.1f} s ({crit.tables.nbytes / 1e6:.0f} MB); scores of one step: median "
+          f"{np.median(times) * 1e3:.1f} ms, p90 {np.percentile(times, 90) * 1e3:.1f} ms over {len(times)} beliefs "
+          f"(target ≤ 20 ms); {np.mean(selected):.0f} (type, candidate) outcomes per step")
 
 
 def evaluate(cfg, sensor, trials: int) -> None:
@@ -119,7 +124,8 @@ def evaluate(cfg, sensor, trials: int) -> None:
         for k in range(1, n_views + 1):
             pose = sensor.viewpoints[order[k - 1]]
             t0 = time.perf_counter()
-            for row in sensor.likelihoods(sensor.observe(obj, state, pose, variant), pose):
+            obs = sensor.thinned(sensor.observe(obj, state, pose, variant), rng, cfg.running.kept_matches)
+            for row in sensor.likelihoods(obs, pose):
                 belief, _ = belief.update(row)
                 belief = belief.reduced(f.max_components, f.prune_below, f.merge_distance)
             step_ms.append((time.perf_counter() - t0) * 1e3)

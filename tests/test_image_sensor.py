@@ -86,3 +86,53 @@ def test_the_grid_is_real_detections_and_does_not_depend_on_the_workers(tiny, tm
     obs = sensor.observe(0, np.array([0.0, 0.0, 1.0]), pose, 0)
     liks = sensor.likelihoods(obs, pose)
     assert len(liks) == len(obs) and all(len(row) == 2 for row in liks)
+
+
+def test_a_trial_draws_its_condition_once_and_thins_each_view_from_its_stream(tiny):
+    from avp_cli.sensors.image.trials import ImageTrialSetup
+    from avp_cli.trials import Truth
+
+    grid = hand_grid(tiny)
+    sensor = ImageSensor(tiny, None, grid)
+    setup = ImageTrialSetup(tiny, sensor)
+    truth = Truth(0, np.array([0.01, -0.02, 1.0]), 0)
+    rng = np.random.default_rng([7, 3])
+    observe = setup.observer(truth, rng)
+    first = [observe(v) for v in range(3)]
+    again = ImageTrialSetup(tiny, sensor).observer(truth, np.random.default_rng([7, 3]))
+    assert all(np.array_equal(a.type, again(v).type) for v, a in enumerate(first))  # a pure function of the stream
+    o = sensor.observe(0, truth.pose, sensor.viewpoints[0], 0)
+    many = type(o)(*(np.tile(x, 5000) for x in (o.type, o.u, o.v, o.size, o.correct)))
+    kept = len(sensor.thinned(many, np.random.default_rng(0), 0.2)) / len(many)
+    assert abs(kept - 0.2) < 4 * np.sqrt(0.2 * 0.8 / len(many))
+    assert sensor.thinned(o, np.random.default_rng(0), 1.0) is o
+
+
+@pytest.mark.slow
+def test_run_trials_runs_the_image_experiment_resumes_and_reports(tmp_path):
+    """Through the CLI on configs/jam_tin.yaml, when its trained model and grid are cached (make experiment-b)."""
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+    from avp_cli.sensors.image.grid import grid_path
+    from avp_cli.sensors.image.settings import load_image_config
+    from avp_cli.sensors.image.train import default_path
+
+    cfg = load_image_config(Path("configs/jam_tin.yaml"))
+    if not (default_path(cfg).is_file() and grid_path(cfg).is_file()):
+        pytest.skip("the jam tin's model and grid are not built (make experiment-b)")
+    out = tmp_path / "b.csv"
+    args = ["run-trials", "configs/jam_tin.yaml", "--workers", "1", "--no-progress", "--out", str(out),
+            "--threshold", "17.5"]
+    res = CliRunner().invoke(app, [*args, "--trials", "2"])
+    assert res.exit_code == 0, res.output
+    first = out.read_text().splitlines()
+    assert len(first) == 1 + 2 * 2  # header + 2 trials × (random, planned)
+    res = CliRunner().invoke(app, [*args, "--trials", "3", "--resume"])
+    assert res.exit_code == 0, res.output
+    lines = out.read_text().splitlines()
+    assert len(lines) == 1 + 3 * 2 and set(first) <= set(lines)
+    res = CliRunner().invoke(app, ["report", str(out)])
+    assert res.exit_code == 0 and "sparse_expected_entropy" in res.output

@@ -59,7 +59,8 @@ def monte_carlo_probability(types, b: Belief, selected: np.ndarray, n: int = 4_0
     `selected` types (0 for the others)."""
     keep = np.zeros(types.log_weights.shape[1], bool)
     keep[selected] = True
-    types = TypeLikelihoods(types.log_weights[:, keep], types.means[:, keep], types.covariances[:, keep], types.detection[keep],
+    types = TypeLikelihoods(types.log_weights[:, keep], types.means[:, keep], types.covariances[:, keep],
+                            types.detection[keep],
                             types.clutter[keep], types.counts[:, keep], types.clutter_density)
     rng = np.random.default_rng(seed)
     half_fov = np.arctan(CAM.width / 2 / CAM.focal_px)
@@ -202,3 +203,13 @@ def test_the_image_config_refuses_a_repeated_key(tmp_path):
 
     with pytest.raises(UserError, match=f"{path}.*seed"):
         load(path)
+
+
+def test_run_trials_refuses_a_photographed_object_before_writing(tmp_path):
+    d = tiny_dict()
+    d["objects"][1] = {"name": "mug", "images": {"dir": str(tmp_path), "azimuths_deg": [0, 180], "distance_m": 0.4}}
+    cfg = write_config(tmp_path, d)
+    before = sorted(tmp_path.iterdir())
+    with pytest.raises(UserError, match=r"objects\[1\] \(mug\): run-trials needs test views"):
+        prepare(cfg, tmp_path / "l.npz", out=tmp_path / "r.csv")
+    assert sorted(tmp_path.iterdir()) == before

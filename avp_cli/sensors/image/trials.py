@@ -30,6 +30,11 @@ IMAGE_CRITERIA = (SparseExpectedEntropyCriterion.name,)
 def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[ImageModel, Path]:
     """The trained model at `likelihoods` and the path of its cached detection grid, refused (`UserError`,
     with the command that makes them) if missing or made for another config."""
+    photographed = [f"objects[{i}] ({o.name})" for i, o in enumerate(cfg.objects) if o.tin is None]
+    if photographed:
+        raise UserError(f"{config_path}: {', '.join(photographed)}: run-trials needs test views of every object, "
+                        "and the detection grid renders only tins; a photographed object trains (python -m "
+                        "avp_cli.sensors.image.build) but cannot be the truth of a trial yet")
     path = Path(likelihoods)
     make = f"make experiment-b (or: python benchmarks/bench_images.py {config_path})"
     if not path.is_file():
