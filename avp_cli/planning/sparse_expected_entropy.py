@@ -20,16 +20,19 @@ the expectation instead of thresholding it, restricted to the types that matter:
    mixed-state entropy bound (class entropy + Σ_c P(c) · eq. 12 per class) of belief × likelihood, computed
    exactly on the product's components without reduction.
 3. **The expectation.** Non-detections are not multiplied in (the image filter is positive-only, eq. 4), so
-   a type's own expectation is exact: P_t h_t + (1 − P_t) h₀. Over several types the criterion is
+   one type's own expectation is exact: P_t h_t + (1 − P_t) h₀. Over the selected types, detected
+   independently, the outcome's entropy is taken as that of its most informative detection, giving
 
-       E[h | a] ≈ h₀ + Σ_t P_t(a) (h_t(a) − h₀),
+       E[h | a] = Σ_j P_j Π_{i<j} (1 − P_i) min(h_j, h₀) + Π_i (1 − P_i) h₀     (types in ascending h_j),
 
-   which by linearity of expectation is exact whenever entropy reductions add across detections, whatever
-   their joint distribution, and otherwise is the first-order term in the P_t of the enumeration over all
-   2^n detection subsets (the error is O(Σ_{s<t} P_s P_t), small at these probabilities; tests compare it
-   with that brute-force enumeration). Enumerating subsets would cost 2^n products per candidate for
-   n ≈ 30 relevant types; sampling outcomes would need hundreds of belief updates per step. Clutter matches
-   are left out of the expectation (they mostly keep the floor's share of the belief).
+   the exact expectation of min(h₀, min_{t∈o} h_t) over all 2^n detection subsets o (`expected_best`;
+   tests enumerate them). Why not the full enumeration: 2^n posterior products per candidate for n ≈ 30
+   relevant types. Why not the additive first-order form h₀ + Σ_t P_t (h_t − h₀): one match of a
+   distinctive type already lowers the entropy by ~10 nats from a broad belief, so summing over tens of
+   types predicts entropies far below anything reachable; the best-detection form is bounded and keeps
+   the ranking by the chance of at least one informative match (on 200 paired jam-tin trials both forms
+   needed the same views within ±0.3). Why not sampling outcomes: hundreds of belief updates per step.
+   Clutter matches are left out (they mostly keep the floor's share of the belief).
 
 Lower is better; the chooser adds the revisit penalty (eq. 13). Shapes: V candidates, C classes, K belief
 components, T types, L likelihood components per (class, type), M ≤ ``max_types`` selected types.
