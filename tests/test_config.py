@@ -210,7 +210,8 @@ BAD = [
         _set(("planner", "criterion"), "entropy"),
         "planner.criterion: 'entropy' is not allowed; input should be 'merged_upper_bound', "
         "'huber_upper_bound', "
-        "'huber_lower_bound', 'mutual_information', 'expected_entropy', 'lookahead_expected_entropy' or 'parzen'",
+        "'huber_lower_bound', 'mutual_information', 'expected_entropy', 'lookahead_expected_entropy', "
+        "'sparse_expected_entropy' or 'parzen'",
     ),
     (
         "unknown strategy",
