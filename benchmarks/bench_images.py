@@ -46,7 +46,6 @@ def main() -> int:
     args = ap.parse_args()
     cfg = load_image_config(args.config)
     model, grid = build(args.config, retrain=args.retrain, out=sys.stdout)
-    print(f"training CPU: {model.likelihoods.metadata.get('cpu_s', {})}")
 
     sensor = ImageSensor(cfg, model, grid)
     rng = np.random.default_rng([cfg.seed, 99])

@@ -136,3 +136,27 @@ def test_run_trials_runs_the_image_experiment_resumes_and_reports(tmp_path):
     assert len(lines) == 1 + 3 * 2 and set(first) <= set(lines)
     res = CliRunner().invoke(app, ["report", str(out)])
     assert res.exit_code == 0 and "sparse_expected_entropy" in res.output
+
+
+def test_a_jobs_config_data_gives_back_the_image_config_with_its_file(tiny):
+    from avp_cli import experiment_kinds
+
+    data = experiment_kinds.job_config(tiny)
+    back = experiment_kinds.from_job(data)
+    assert type(back) is type(tiny) and back.source == tiny.source
+    assert back.likelihood_hash() == tiny.likelihood_hash() and back.grid_hash() == tiny.grid_hash()
+    assert experiment_kinds.is_image(tiny) and not experiment_kinds.is_image(experiment_kinds.load(
+        "configs/octagon.yaml"))
+
+
+def test_the_build_step_reports_a_bad_config_and_exits_2(tmp_path, capsys):
+    from avp_cli.sensors.image.build import main
+
+    path = tmp_path / "bad.yaml"
+    write_config(tmp_path, tiny_dict(), "bad.yaml")
+    path.write_text(path.read_text().replace("views: 12", "views: 2"))
+    before = sorted(tmp_path.iterdir())
+    assert main([str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {path}: training.views:") and "greater than or equal to 4" in err
+    assert sorted(tmp_path.iterdir()) == before

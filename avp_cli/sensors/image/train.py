@@ -161,6 +161,7 @@ def summary(model: ImageModel) -> str:
              f"{cal.get('correct_matches_per_view', float('nan')):.1f} correct and "
              f"{cal.get('false_matches_per_view', float('nan')):.1f} false matches per view, detection "
              f"probability {cal.get('global_detection_probability', float('nan')):.3f} per training keypoint",
-             "times: " + ", ".join(f"{k} {v:.1f} s" for k, v in m["timings_s"].items()),
-             "CPU: " + ", ".join(f"{k} {v:.1f} s" for k, v in m.get("cpu_s", {}).items())]
+             "times: " + ", ".join(f"{k} {v:.1f} s" for k, v in m["timings_s"].items())]
+    if m.get("cpu_s"):  # files trained before CPU times were recorded have none
+        lines.append("CPU: " + ", ".join(f"{k} {v:.1f} s" for k, v in m["cpu_s"].items()))
     return "\n".join(lines)
