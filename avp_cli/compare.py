@@ -156,6 +156,7 @@ def compare_methods(
     methods: Sequence[MethodSpec] | None = None,
     progress: Callable[[str], None] | None = None,
     workers: int = 1,
+    backend: str = "numba",
 ) -> dict:
     """Rows per method and the matched-accuracy summary (see the module docstring).
 
@@ -173,8 +174,10 @@ def compare_methods(
             tests are relative to the GMM + merged_upper_bound row, measured in this run.
         progress: called with a line of text per finished method (e.g. print to stderr).
         workers: processes for the accuracy trials (the step times are always measured in this process).
+        backend: of the GMM estimator and its entropy criterion (`avp_cli.backend`); the particle filter is
+            numpy in either case.
     """
-    base = TrialSetup.build(cfg, table)
+    base = TrialSetup.build(cfg, table, backend)
     threshold_deg = cfg.trials.stop.angular_std_deg[0] if threshold_deg is None else float(threshold_deg)
     methods = list(methods) if methods is not None else default_methods(particle_counts)
     histories = recorded_histories(base, n_steps, threshold_deg)
@@ -203,4 +206,5 @@ def compare_methods(
         best = min(ok, key=lambda r: r["particles"]) if ok else None
         matched[planner] = None if best is None else {"particles": best["particles"],
                                                       "ratio_to_gmm": best["ratio_to_gmm"]}
-    return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA}
+    return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA,
+            "backend": backend}

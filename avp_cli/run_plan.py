@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from avp_cli.backend import BACKENDS
 from avp_cli.config import MAX_TRIALS, Config, validated
 from avp_cli.errors import UserError
 from avp_cli.likelihood import load_trained
@@ -109,6 +110,7 @@ class RunPlan:
     notes: tuple[str, ...] = ()  # warnings for the user (e.g. kept rows from other code)
     scanned: tuple = field(default=(), repr=False)  # `_stamp` of the files when `reuse` was found
     scheduler: str | None = None  # a Dask scheduler address or local:N (`avp_cli.engines.dask`); None: local
+    backend: str = "numba"  # of the GMM estimator and its criterion (`avp_cli.backend`); not in the config hash
 
     @property
     def config_hash(self) -> str:
@@ -146,6 +148,7 @@ def prepare(
     resume: bool = False,
     force: bool = False,
     scheduler: str | None = None,
+    backend: str = "numba",
 ) -> RunPlan:
     """Validate a run (options, outputs, likelihood file, existing files) without writing anything.
 
@@ -153,6 +156,8 @@ def prepare(
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
+    if backend not in BACKENDS:
+        raise UserError(f"--backend must be one of {', '.join(BACKENDS)} (got {backend!r})")
     source = "--trials" if trials is not None else f"{config_path}: trials.count"
     trials = cfg.trials.count if trials is None else trials
     if trials < 1:
@@ -203,6 +208,7 @@ def prepare(
         force=force,
         reuse=np.zeros(trials, dtype=bool),
         scheduler=scheduler,
+        backend=backend,
     )
     check_unlocked(plan.locked)
     check_outputs(run_outputs(plan), run_inputs(plan))

@@ -199,7 +199,7 @@ class _Run:
 
         plan = self.plan
         job = TrialJob(plan.config.model_dump(mode="json"), str(plan.likelihoods), plan.config_hash,
-                       tuple(plan.combos), plan.steps_out is not None)
+                       tuple(plan.combos), plan.steps_out is not None, plan.backend)
         with _writing(plan.out):
             res_f = _open_append(plan.out)
         stp_f = None
@@ -265,8 +265,13 @@ class _Run:
 
 
 def _engine(plan: RunPlan, job: TrialJob, todo: int):
-    """The local pool (or this process), or the Dask cluster of `plan.scheduler` (its session is open)."""
+    """The local pool (or this process), or the Dask cluster of `plan.scheduler` (its session is open).
+    Local numba kernels are compiled (or loaded from numba's disk cache) here, before the workers fork."""
     if plan.scheduler is None:
+        if plan.backend == "numba":
+            from avp_cli import kernels
+
+            kernels.warm_up()
         return local_engine(job, min(plan.workers, max(todo, 1)))
     from avp_cli.engines.dask import DaskEngine
 
@@ -302,6 +307,7 @@ def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows:
         "thresholds_deg": list(plan.thresholds),
         "workers": plan.workers,
         "scheduler": plan.scheduler,
+        "backend": plan.backend,
         "results": str(plan.out),
         "steps": None if plan.steps_out is None else str(plan.steps_out),
         "resumed": plan.resume and bool(plan.reuse.any()),

@@ -56,8 +56,19 @@ def test_bench_json_has_the_phase_medians(tiny):
     res = CliRunner().invoke(app, ["bench", str(cfg), "--likelihoods", str(lik), "--steps", "5", "--json"])
     assert res.exit_code == 0, res.stderr
     out = json.loads(res.stdout)
-    assert out["steps"] == 5
-    assert out["step_ms"] >= out["plan_ms"] > 0 and out["update_ms"] >= 0 and out["reduce_ms"] >= 0
+    assert out["steps"] == 5 and out["backend"] == "numba" and out["reduce_ms"] is None
+    for run in (out, out["numpy"]):  # the numpy reference timed in the same run
+        assert run["step_ms"] >= run["plan_ms"] > 0 and run["update_ms"] > 0 and run["estimate_ms"] > 0
+        assert run["random_step_ms"] >= max(run["update_ms"], run["estimate_ms"])  # medians of sums ≥ of parts
+    assert out["numpy"]["backend"] == "numpy" and 0 < out["numpy"]["reduce_ms"] < out["numpy"]["update_ms"]
+    assert out["speedup"]["step"] == out["numpy"]["step_ms"] / out["step_ms"]
+
+
+def test_bench_refuses_an_unknown_backend(tiny):
+    cfg, lik, _ = tiny
+    res = CliRunner().invoke(app, ["bench", str(cfg), "--likelihoods", str(lik), "--backend", "cuda"])
+    assert res.exit_code == 2
+    assert "Invalid value for '--backend': must be one of numba, numpy (got 'cuda')" in res.stderr
 
 
 def test_bench_compare_json_rows(tiny):

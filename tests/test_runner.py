@@ -80,6 +80,26 @@ def test_one_and_two_workers_give_identical_files(tiny_reference, tiny_trained, 
     assert [r["step_ms_median"] for r in rows(out)] != [r["step_ms_median"] for r in rows(ref_out)]
 
 
+def test_the_numpy_backend_gives_the_rows_of_the_numba_one(tiny_reference, tiny_trained, tmp_path):
+    """The reference run is on numba (the default); the same run on numpy: the same discrete columns, floats
+    within 1e-9, and each provenance record names its backend."""
+    ref_out, _, _ = tiny_reference
+    cfg_path, lik = tiny_trained
+    out = tmp_path / "numpy.csv"
+    res = cli.invoke(app, ["run-trials", str(cfg_path), "--likelihoods", str(lik), "--no-progress", "--workers", "1",
+                           "--trials", "6", "--backend", "numpy", "--out", str(out)])
+    assert res.exit_code == 0, res.stderr
+    got, ref = rows(out), rows(ref_out)
+    assert len(got) == len(ref) == 24
+    for g, r in zip(got, ref, strict=True):
+        for c in ("views", "viewpoint_sequence", "est_object", "stopped_by", "trial", "strategy"):
+            assert g[c] == r[c], c
+        for c in ("est_x", "est_y", "est_theta_deg", "est_std_theta_deg", "translational_error_m"):
+            assert float(g[c]) == pytest.approx(float(r[c]), abs=1e-9, rel=0), c
+    assert json.loads(out.with_name("numpy.csv.provenance.json").read_text())["backend"] == "numpy"
+    assert json.loads(ref_out.with_name(ref_out.name + ".provenance.json").read_text())["backend"] == "numba"
+
+
 def test_results_columns_and_report_reads_them(tiny_reference, tiny_trained):
     out, steps, _ = tiny_reference
     cfg = load_config(tiny_trained[0])

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from avp_cli.commands.options import Backend
 from avp_cli.errors import UserError, reported_as_exit
 
 
@@ -37,14 +38,17 @@ def bench(
     workers: Annotated[
         int, typer.Option(help="With --compare: processes for the accuracy trials (step times use one).")
     ] = 2,
+    backend: Backend = "numba",
 ) -> None:
     """Time the perception–action step phase by phase: update (eq. 1–8), reduction, planning (eq. 5, 12, 13).
 
     Steps come from real planned trials of CONFIG; each is re-run and the medians (ms, one process) are
-    printed: update_ms, reduce_ms, plan_ms, step_ms (their sum per step). With --compare, the same steps are
-    replayed into each estimator × planner and a short trial run of each gives its accuracy.
+    printed for the planned step (update + estimate + plan) and the random step (update + estimate + a uniform
+    choice). With the numba backend the same run also times numpy, for the speed-up. With --compare, the same
+    steps are replayed into each estimator × planner and a trial run of each gives its accuracy.
     """
-    from avp_cli.benchmark import bench_steps
+    from avp_cli import kernels
+    from avp_cli.benchmark import bench_backends
     from avp_cli.config import load_config
     from avp_cli.likelihood import load_trained
     from avp_cli.trials import TrialSetup
@@ -54,6 +58,8 @@ def bench(
             raise UserError(f"--steps must be ≥ 1 (got {steps})")
         cfg = load_config(config)
         table = load_trained(cfg, config, likelihoods)
+        if backend == "numba":
+            kernels.warm_up()
         if compare:
             try:
                 counts = [int(n) for n in particles.split(",") if n.strip()]
@@ -61,26 +67,34 @@ def bench(
                 raise UserError(f"--particles must be comma-separated whole numbers (got {particles!r})") from None
             if not counts or min(counts) < 1 or trials < 0 or workers < 1:
                 raise UserError("--particles needs counts ≥ 1, --trials must be ≥ 0 and --workers ≥ 1")
-            _compare(cfg, table, steps, counts, trials, workers, as_json)
+            _compare(cfg, table, steps, counts, trials, workers, as_json, backend)
             return
-        result = bench_steps(TrialSetup.build(cfg, table), steps)
+        result = bench_backends(TrialSetup.build(cfg, table, backend), steps)
     if as_json:
         print(json.dumps(result))
         return
-    print(f"step benchmark on {result['config']}: {result['steps']} steps from planned trials, medians")
-    for key, label in [("update_ms", "update (products of detected features)"), ("reduce_ms", "reduce"),
-                       ("plan_ms", "plan (all viewpoints)"), ("step_ms", "step = update + reduce + plan"),
-                       ("step_ms_p90", "step, 90th percentile")]:
-        print(f"  {label:40s} {result[key]:8.3f} ms")
-    print(f"  components after reduction (median)      {result['components_median']:8.0f}")
-    print(f"  detected features per step (mean)        {result['detected_per_step']:8.2f}")
+    runs = [result] + ([result["numpy"]] if "numpy" in result else [])
+    print(f"step benchmark on {result['config']}: {result['steps']} steps from planned trials, medians (ms, one "
+          f"process)")
+    print(f"  {'':42s}" + "".join(f"{r['backend']:>10s}" for r in runs) + ("   speed-up" if len(runs) > 1 else ""))
+    for key, label in [("update_ms", "update (products + reduction)"), ("reduce_ms", "  of which reduction"),
+                       ("estimate_ms", "estimate (class probabilities, eq. 9)"), ("plan_ms", "plan (all viewpoints)"),
+                       ("step_ms", "planned step = update + estimate + plan"), ("step_ms_p90", "  90th percentile"),
+                       ("random_step_ms", "random step = update + estimate + draw"),
+                       ("random_step_ms_p90", "  90th percentile")]:
+        cells = "".join(f"{'(in update)' if r[key] is None else f'{r[key]:.3f}':>10s}" for r in runs)
+        ratio = f"{runs[1][key] / runs[0][key]:10.1f}×" if len(runs) > 1 and runs[0][key] else ""
+        print(f"  {label:42s}{cells}{ratio}")
+    print(f"  components after reduction (median)       {result['components_median']:8.0f}")
+    print(f"  detected features per step (mean)         {result['detected_per_step']:8.2f}")
 
 
-def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool) -> None:
+def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool,
+             backend: str) -> None:
     from avp_cli.compare import METRICS, compare_methods
 
     res = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials, workers=workers,
-                          progress=lambda line: print(line, file=sys.stderr))
+                          progress=lambda line: print(line, file=sys.stderr), backend=backend)
     if as_json:
         print(json.dumps(res))
         return

@@ -10,6 +10,7 @@ from typing import Annotated
 import typer
 
 from avp_cli import methods
+from avp_cli.commands.options import Backend
 from avp_cli.errors import UserError, reported_as_exit
 
 EXIT_INTERRUPTED = 130
@@ -160,6 +161,7 @@ def run_trials(
             show_default=False,
         ),
     ] = None,
+    backend: Backend = "numba",
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar on stderr.")] = True,
 ) -> None:
     """Run every strategy × threshold over the same N trials and write one CSV row per trial × strategy ×
@@ -193,6 +195,7 @@ def run_trials(
             steps_out=steps,
             resume=resume,
             force=force,
+            backend=backend,
         )
         for note in plan.notes:
             print(f"note: {note}", file=sys.stderr)
@@ -248,6 +251,8 @@ def _resume_command(plan, likelihoods: Path | None) -> str:
         parts += ["--threshold", f"{t:g}" if float(f"{t:g}") == t else repr(t)]
     if plan.scheduler is not None:
         parts += ["--scheduler", plan.scheduler]
+    if plan.backend != "numba":
+        parts += ["--backend", plan.backend]
     parts += ["--out", str(plan.out)]
     if plan.steps_out is not None:
         parts += ["--steps", str(plan.steps_out)]

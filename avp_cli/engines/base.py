@@ -30,6 +30,7 @@ class TrialJob:
     config_hash: str  # the value of every row's config_hash column
     combos: tuple[tuple[str, str, str, float], ...]  # (estimator, strategy, planner, threshold) of each row
     record_steps: bool  # also produce the steps rows
+    backend: str = "numba"  # of the GMM estimator and its criterion (`avp_cli.backend`); rows do not depend on it
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,8 @@ class TrialRunner:
 
     def __init__(self, job: TrialJob, setup: TrialSetup | None = None):
         cfg = Config.model_validate(job.config)
-        self.setup = setup if setup is not None else TrialSetup.build(cfg, LikelihoodTable.load(job.likelihoods))
+        self.setup = setup if setup is not None else TrialSetup.build(
+            cfg, LikelihoodTable.load(job.likelihoods), job.backend)
         self.job = job
         self.columns = result_columns(cfg)
         self.step_columns = step_columns(cfg)

@@ -64,6 +64,10 @@ class GmmEstimator:
             self._arrays = BeliefArrays.from_belief(self._belief)
         return self._arrays
 
+    @arrays.setter
+    def arrays(self, arrays: BeliefArrays) -> None:
+        self._belief, self._arrays = None, arrays
+
     def likelihoods(self, viewpoint: int, feature: int) -> list[FeatureLikelihood]:
         """P(f | q, c, a) for every class c, as scaled mixtures over the false-positive floor (cached)."""
         key = (viewpoint, feature)
