@@ -13,6 +13,8 @@ at several particle counts:
   the one-sided Wilcoxon signed-rank test of "the method's value is larger" (`worse_p_*`).
 * matched accuracy: per particle planner, the smallest particle count none of whose three metrics is
   significantly worse than GMM + paper (every `worse_p` ≥ `ALPHA`); its `ratio_to_gmm` is the headline.
+  Counts run in ascending order, and a planner's larger counts are skipped once it matched (they cannot
+  change the smallest; `all_counts` runs them anyway).
 """
 
 from __future__ import annotations
@@ -157,12 +159,13 @@ def compare_methods(
     progress: Callable[[str], None] | None = None,
     workers: int = 1,
     backend: str = "numba",
+    all_counts: bool = False,
 ) -> dict:
     """Rows per method and the matched-accuracy summary (see the module docstring).
 
     Returns {"rows": [...], "matched": {planner: {particles, ratio_to_gmm} or None}, "trials", "threshold_deg",
-    "alpha"}; each row: estimator, planner, particles, step_ms, ratio_to_gmm, for each metric its mean and
-    95 % interval (`views`, `views_low`, `views_high`, …) and, but for the reference, `worse_p_<metric>`,
+    "alpha", "backend", "skipped": [{planner, particles}, …]}; each row: estimator, planner, particles,
+    step_ms, ratio_to_gmm, for each metric its mean and 95 % interval (`views`, `views_low`, `views_high`, …) and, but for the reference, `worse_p_<metric>`,
     and `matched` (no metric significantly worse than the reference).
 
     Args:
@@ -176,35 +179,57 @@ def compare_methods(
         workers: processes for the accuracy trials (the step times are always measured in this process).
         backend: of the GMM estimator and its entropy criterion (`avp_cli.backend`); the particle filter is
             numpy in either case.
+        all_counts: also run the counts above a planner's matched count (by default they are skipped and
+            listed in "skipped": the matched count is the smallest, so they cannot change it).
     """
     base = TrialSetup.build(cfg, table, backend)
     threshold_deg = cfg.trials.stop.angular_std_deg[0] if threshold_deg is None else float(threshold_deg)
     methods = list(methods) if methods is not None else default_methods(particle_counts)
     histories = recorded_histories(base, n_steps, threshold_deg)
-    steps = []
-    for spec in methods:
-        steps.append(float(np.median(replay_step_ms(setup_for(base, spec), spec, histories, n_steps))))
-        if progress is not None:
-            progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[-1]:.2f} ms")
-    acc = _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress)
-    ref_i = next((i for i, s in enumerate(methods) if s.estimator == "gmm" and s.planner == "merged_upper_bound"),
-                 None)
-    rows = []
-    for i, (spec, step, a) in enumerate(zip(methods, steps, acc, strict=True)):
-        row = {"estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles, "step_ms": step,
-               "ratio_to_gmm": None if ref_i is None else step / steps[ref_i]}
-        for j, key in enumerate(METRICS):
-            row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
-        if ref_i is not None and i != ref_i and n_trials:
-            ps = [worse_p(a[:, j] - acc[ref_i][:, j]) for j in range(len(METRICS))]
-            row.update({f"worse_p_{k}": p for k, p in zip(METRICS, ps, strict=True)})
-            row["matched"] = bool(min(ps) >= ALPHA)
-        rows.append(row)
+    is_ref = [s.estimator == "gmm" and s.planner == "merged_upper_bound" for s in methods]
+    ref_i = is_ref.index(True) if any(is_ref) else None
+    # stages: the methods without a particle count, then each count ascending (a planner already matched
+    # at a smaller count is left out of the larger ones unless all_counts)
+    counts = sorted({s.particles for s in methods if s.particles is not None})
+    stages = [[i for i, s in enumerate(methods) if s.particles is None]]
+    stages += [[i for i, s in enumerate(methods) if s.particles == n] for n in counts]
+    steps: dict[int, float] = {}
+    acc: dict[int, np.ndarray] = {}
+    matched_at: dict[str, int] = {}
+    rows: dict[int, dict] = {}
+    skipped = []
+    for stage in stages:
+        run = [i for i in stage if all_counts or methods[i].planner not in matched_at or methods[i].particles is None]
+        skipped += [methods[i] for i in stage if i not in run]
+        if not run:
+            continue
+        for i in run:
+            spec = methods[i]
+            steps[i] = float(np.median(replay_step_ms(setup_for(base, spec), spec, histories, n_steps)))
+            if progress is not None:
+                progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[i]:.2f} ms")
+        for i, a in zip(run, _all_accuracies(base, [methods[i] for i in run], n_trials, threshold_deg, workers,
+                                             progress), strict=True):
+            acc[i] = a
+        for i in run:
+            spec, a = methods[i], acc[i]
+            row = {"estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles,
+                   "step_ms": steps[i], "ratio_to_gmm": None if ref_i is None else steps[i] / steps[ref_i]}
+            for j, key in enumerate(METRICS):
+                row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
+            if ref_i is not None and i != ref_i and n_trials:
+                ps = [worse_p(a[:, j] - acc[ref_i][:, j]) for j in range(len(METRICS))]
+                row.update({f"worse_p_{k}": p for k, p in zip(METRICS, ps, strict=True)})
+                row["matched"] = bool(min(ps) >= ALPHA)
+                if row["matched"] and spec.particles is not None:
+                    matched_at.setdefault(spec.planner, spec.particles)
+            rows[i] = row
+    rows = [rows[i] for i in sorted(rows)]
     matched = {}
     for planner in dict.fromkeys(s.planner for s in methods if s.particles is not None):
-        ok = [r for r in rows if r["planner"] == planner and r["particles"] is not None and r.get("matched")]
-        best = min(ok, key=lambda r: r["particles"]) if ok else None
-        matched[planner] = None if best is None else {"particles": best["particles"],
-                                                      "ratio_to_gmm": best["ratio_to_gmm"]}
+        n = matched_at.get(planner)
+        best = next((r for r in rows if r["planner"] == planner and r["particles"] == n), None)
+        matched[planner] = None if best is None else {"particles": n, "ratio_to_gmm": best["ratio_to_gmm"]}
     return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA,
-            "backend": backend}
+            "backend": backend,
+            "skipped": [{"planner": s.planner, "particles": s.particles} for s in skipped]}

@@ -67,6 +67,21 @@ def test_accuracy_is_the_same_for_any_worker_count_and_a_copy_of_the_reference_m
     assert [one[1][f"worse_p_{k}"] for k in METRICS] == [1.0, 1.0, 1.0] and one[1]["matched"]
 
 
+def test_counts_above_the_matched_one_are_skipped_unless_all_counts(small):
+    """With 3 paired trials no method can be significantly worse (the one-sided Wilcoxon p of n = 3 is at
+    least 1/8 > ALPHA), so the smallest count matches and the larger one is skipped."""
+    cfg, table = small
+    specs = [MethodSpec("gmm", "merged_upper_bound"), MethodSpec("particles", "mutual_information", 150),
+             MethodSpec("particles", "mutual_information", 100)]
+    res = compare_methods(cfg, table, n_steps=3, n_trials=3, methods=specs)
+    assert [r["particles"] for r in res["rows"]] == [None, 100]
+    assert res["skipped"] == [{"planner": "mutual_information", "particles": 150}]
+    assert res["matched"] == {"mutual_information": {"particles": 100, "ratio_to_gmm": res["rows"][1]["ratio_to_gmm"]}}
+    every = compare_methods(cfg, table, n_steps=3, n_trials=3, methods=specs, all_counts=True)
+    assert [r["particles"] for r in every["rows"]] == [None, 150, 100] and every["skipped"] == []
+    assert every["matched"]["mutual_information"]["particles"] == 100
+
+
 def test_worse_p_is_one_sided():
     rng = np.random.default_rng(0)
     d = rng.normal(0.5, 1.0, 200)

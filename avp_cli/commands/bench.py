@@ -38,6 +38,11 @@ def bench(
     workers: Annotated[
         int, typer.Option(help="With --compare: processes for the accuracy trials (step times use one).")
     ] = 2,
+    all_counts: Annotated[
+        bool,
+        typer.Option("--all-counts", help="With --compare: also run the particle counts above a planner's "
+                     "matched count (skipped by default: they cannot change the smallest matched count)."),
+    ] = False,
     backend: Backend = "numba",
 ) -> None:
     """Time the perception–action step phase by phase: update (eq. 1–8), reduction, planning (eq. 5, 12, 13).
@@ -67,7 +72,7 @@ def bench(
                 raise UserError(f"--particles must be comma-separated whole numbers (got {particles!r})") from None
             if not counts or min(counts) < 1 or trials < 0 or workers < 1:
                 raise UserError("--particles needs counts ≥ 1, --trials must be ≥ 0 and --workers ≥ 1")
-            _compare(cfg, table, steps, counts, trials, workers, as_json, backend)
+            _compare(cfg, table, steps, counts, trials, workers, as_json, backend, all_counts)
             return
         result = bench_backends(TrialSetup.build(cfg, table, backend), steps)
     if as_json:
@@ -90,11 +95,12 @@ def bench(
 
 
 def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool,
-             backend: str) -> None:
+             backend: str, all_counts: bool) -> None:
     from avp_cli.compare import METRICS, compare_methods
 
     res = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials, workers=workers,
-                          progress=lambda line: print(line, file=sys.stderr), backend=backend)
+                          progress=lambda line: print(line, file=sys.stderr), backend=backend,
+                          all_counts=all_counts)
     if as_json:
         print(json.dumps(res))
         return
@@ -117,3 +123,6 @@ def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: in
         else:
             print(f"particles + {planner}: matched accuracy from {m['particles']} particles, "
                   f"{m['ratio_to_gmm']:.1f}× the GMM + paper step time")
+    if res["skipped"]:
+        print("skipped (above the matched count; --all-counts runs them): "
+              + ", ".join(f"{s['planner']} {s['particles']}" for s in res["skipped"]))
