@@ -165,7 +165,8 @@ def compare_methods(
 
     Returns {"rows": [...], "matched": {planner: {particles, ratio_to_gmm} or None}, "trials", "threshold_deg",
     "alpha", "backend", "skipped": [{planner, particles}, …]}; each row: estimator, planner, particles,
-    step_ms, ratio_to_gmm, for each metric its mean and 95 % interval (`views`, `views_low`, `views_high`, …) and, but for the reference, `worse_p_<metric>`,
+    step_ms, ratio_to_gmm, for each metric its mean and 95 % interval (`views`, `views_low`, `views_high`, …)
+    and, but for the reference, `worse_p_<metric>`,
     and `matched` (no metric significantly worse than the reference).
 
     Args:
