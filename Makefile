@@ -26,9 +26,13 @@ lint: .venv/installed
 likelihoods: .venv/installed
 	$(AVP) train-likelihoods $(CONFIG) --if-needed
 
+# The speed targets: per-phase step times on both backends, the Table I protocol's wall time on both, and
+# the peers at matched accuracy (200 paired trials per method; takes minutes).
 bench: likelihoods
 	$(PY) benchmarks/bench_mixture.py
 	$(AVP) bench $(CONFIG)
+	$(PY) benchmarks/bench_table1.py --workers $(WORKERS)
+	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS)
 
 # The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run.
 table1: likelihoods
