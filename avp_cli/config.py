@@ -16,8 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-import types
-import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -35,7 +33,8 @@ from pydantic import (
 )
 
 from avp_cli import methods
-from avp_cli.errors import UserError, shown
+from avp_cli.config_errors import describe, refusal
+from avp_cli.errors import UserError
 from avp_cli.yaml_input import read_yaml
 
 CRITERIA = methods.criterion_names()  # every planner criterion of any estimator (the registry's)
@@ -56,7 +55,6 @@ MAX_SIDES = 64  # objects[].prism.sides
 MAX_ITEMS = 64  # objects, sensors, features of one sensor, features on one face
 MAX_FILTER_COMPONENTS = 1_000  # filter.max_components, per class
 MIN_PRIOR_STD = 1.0e-3  # prior.std (m or degrees): narrower is a singular covariance in practice
-MAX_REPORTED = 20  # problems listed in one error message
 NAME_PATTERN = re.compile(r"[\w.-]{1,64}")
 
 
@@ -423,78 +421,10 @@ class Config(_Model):
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
 
 
-# ---- loading and error messages ---------------------------------------------------------------------------
-def _fmt_path(loc: tuple[Any, ...]) -> str:
-    out = ""
-    for part in loc:
-        if part == "[key]":  # the key itself of a mapping is wrong
-            out += " (key)"
-        elif isinstance(part, int) and out and not out.endswith("faces"):
-            out += f"[{part}]"
-        else:
-            text = str(part)
-            out += ("." if out else "") + (text if len(text) <= 64 else shown(text))
-    return out or "<top level>"
-
-
-def _unwrap(annotation: Any) -> Any:
-    """The annotation without ``Annotated[...]`` and without ``| None``."""
-    while True:
-        if typing.get_origin(annotation) is Annotated:
-            annotation = typing.get_args(annotation)[0]
-        elif isinstance(annotation, types.UnionType):
-            given = [a for a in typing.get_args(annotation) if a is not type(None)]
-            if len(given) != 1:
-                return annotation
-            annotation = given[0]
-        else:
-            return annotation
-
-
-def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
-    """The pydantic model class reached by following ``loc`` from `Config` (for listing allowed keys)."""
-    ann: Any = Config
-    for part in loc:
-        ann = _unwrap(ann)
-        if isinstance(ann, type) and issubclass(ann, BaseModel):
-            if part not in ann.model_fields:
-                return None
-            ann = ann.model_fields[part].annotation
-        elif typing.get_origin(ann) in (list, dict, tuple):
-            args = typing.get_args(ann)
-            ann = args[-1] if args else None
-        else:
-            return None
-    ann = _unwrap(ann)
-    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-
-
+# ---- loading -----------------------------------------------------------------------------------------------
 def _fmt_error(err: dict[str, Any]) -> tuple[str, str]:
-    """(dotted key path, message) of one pydantic error; offending values through the bounded `shown`."""
-    loc, kind, msg = tuple(err["loc"]), err["type"], err["msg"]
-    if kind == "extra_forbidden":
-        parent = _model_at(loc[:-1])
-        allowed = ", ".join(parent.model_fields) if parent else "?"
-        return _fmt_path(loc), f"unknown key {shown(loc[-1])} (allowed: {allowed})"
-    if kind == "missing":
-        return _fmt_path(loc), "required key is missing"
-    if kind.startswith("literal_error"):
-        return _fmt_path(loc), f"{shown(err['input'])} is not allowed; {msg[0].lower() + msg[1:]}"
-    msg = msg.removeprefix("Value error, ")
-    value = err.get("input")
-    if isinstance(value, dict | list):
-        return _fmt_path(loc), msg
-    if isinstance(value, bool) and kind == "string_type":
-        msg += "; YAML reads unquoted yes/no/on/off/true/false as booleans: quote the name"
-    return _fmt_path(loc), f"{msg} (got {shown(value)})"
-
-
-def _refuse(source: str, problems: list[tuple[str, str]]) -> UserError:
-    """One `UserError`, a line per problem (at most `MAX_REPORTED`)."""
-    lines = [f"{source}: {p}: {m}" for p, m in problems[:MAX_REPORTED]]
-    if len(problems) > MAX_REPORTED:
-        lines.append(f"{source}: ... and {len(problems) - MAX_REPORTED} more problems")
-    return UserError("\n".join(lines))
+    """(dotted key path, message) of one pydantic error of `Config` (`avp_cli.config_errors.describe`)."""
+    return describe(err, Config)
 
 
 def validated(data: Any, source: str | Path) -> Config:
@@ -504,12 +434,12 @@ def validated(data: Any, source: str | Path) -> Config:
     try:
         cfg = Config.model_validate(data)
     except ValidationError as exc:
-        raise _refuse(str(source), [_fmt_error(e) for e in exc.errors(include_url=False)]) from None
+        raise refusal(str(source), [_fmt_error(e) for e in exc.errors(include_url=False)]) from None
     from avp_cli.config_checks import check  # here: config_checks imports this module
 
     problems = check(cfg)
     if problems:
-        raise _refuse(str(source), problems)
+        raise refusal(str(source), problems)
     return cfg
 
 

@@ -14,14 +14,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import types
-import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, Field, PrivateAttr, ValidationError
+from pydantic import Field, PrivateAttr, ValidationError
 
 from avp_cli.config import (
     SYNTHETIC_DIMS,
@@ -34,11 +32,9 @@ from avp_cli.config import (
     State,
     Trials,
     Viewpoints,
-    _fmt_error,
-    _fmt_path,
     _Model,
-    _unwrap,
 )
+from avp_cli.config_errors import describe
 from avp_cli.errors import UserError
 
 Positive = Annotated[float, Field(gt=0.0)]
@@ -296,40 +292,9 @@ def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:
 
 
 # ---- loading and error messages ---------------------------------------------------------------------------
-def _plain(ann: Any) -> Any:
-    """``ann`` without ``Annotated`` and without an ``| None``."""
-    ann = _unwrap(ann)
-    if isinstance(ann, types.UnionType) or typing.get_origin(ann) is typing.Union:
-        rest = [a for a in typing.get_args(ann) if a is not type(None)]
-        if len(rest) == 1:
-            return _unwrap(rest[0])
-    return ann
-
-
-def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
-    """The model class reached by following ``loc`` from `ImageConfig` (for listing allowed keys)."""
-    ann: Any = ImageConfig
-    for part in loc:
-        ann = _plain(ann)
-        if isinstance(ann, type) and issubclass(ann, BaseModel):
-            if part not in ann.model_fields:
-                return None
-            ann = ann.model_fields[part].annotation
-        elif typing.get_origin(ann) in (list, dict, tuple):
-            ann = typing.get_args(ann)[-1]
-        else:
-            return None
-    ann = _plain(ann)
-    return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
-
-
 def _format(err: dict[str, Any]) -> tuple[str, str]:
-    loc = tuple(err["loc"])
-    if err["type"] == "extra_forbidden":
-        parent = _model_at(loc[:-1])
-        allowed = ", ".join(parent.model_fields) if parent else "?"
-        return _fmt_path(loc), f"unknown key '{loc[-1]}' (allowed: {allowed})"
-    return _fmt_error(err)
+    """(dotted key path, message) of one pydantic error of `ImageConfig` (`avp_cli.config_errors`)."""
+    return describe(err, ImageConfig)
 
 
 def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
