@@ -48,13 +48,14 @@ def bench(
     """Time the perception–action step phase by phase: update (eq. 1–8), reduction, planning (eq. 5, 12, 13).
 
     Steps come from real planned trials of CONFIG; each is re-run and the medians (ms, one process) are
-    printed for the planned step (update + estimate + plan) and the random step (update + estimate + a uniform
+    printed (BLAS on one thread, as in trials) for the planned step (update + estimate + plan) and the random step (update + estimate + a uniform
     choice). With the numba backend the same run also times numpy, for the speed-up. With --compare, the same
     steps are replayed into each estimator × planner and a trial run of each gives its accuracy.
     """
     from avp_cli import kernels
     from avp_cli.benchmark import bench_backends
     from avp_cli.config import load_config
+    from avp_cli.engines.local import one_blas_thread
     from avp_cli.likelihood import load_trained
     from avp_cli.trials import TrialSetup
 
@@ -72,9 +73,11 @@ def bench(
                 raise UserError(f"--particles must be comma-separated whole numbers (got {particles!r})") from None
             if not counts or min(counts) < 1 or trials < 0 or workers < 1:
                 raise UserError("--particles needs counts ≥ 1, --trials must be ≥ 0 and --workers ≥ 1")
-            _compare(cfg, table, steps, counts, trials, workers, as_json, backend, all_counts)
+            with one_blas_thread():  # as trials run (`avp_cli.runner`)
+                _compare(cfg, table, steps, counts, trials, workers, as_json, backend, all_counts)
             return
-        result = bench_backends(TrialSetup.build(cfg, table, backend), steps)
+        with one_blas_thread():
+            result = bench_backends(TrialSetup.build(cfg, table, backend), steps)
     if as_json:
         print(json.dumps(result))
         return
