@@ -29,6 +29,7 @@ class TrialJob:
     config_hash: str  # the value of every row's config_hash column
     combos: tuple[tuple[str, str, str, float], ...]  # (estimator, strategy, planner, threshold) of each row
     record_steps: bool  # also produce the steps rows
+    backend: str = "numba"  # of the GMM estimator and its criterion (`avp_cli.backend`); rows do not depend on it
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,7 @@ class TrialRunner:
 
     def __init__(self, job: TrialJob, setup: TrialSetup | None = None):
         cfg = experiment_kinds.from_job(job.config)
-        self.setup = setup if setup is not None else experiment_kinds.trial_setup(cfg, job.likelihoods)
+        self.setup = setup if setup is not None else experiment_kinds.trial_setup(cfg, job.likelihoods, job.backend)
         self.job = job
         self.columns = result_columns(cfg)
         self.step_columns = step_columns(cfg)

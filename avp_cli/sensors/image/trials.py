@@ -56,7 +56,7 @@ class ImageTrialSetup:
 
     config: object  # `ImageConfig`
     sensor: ImageSensor
-    backend: str = "numpy"
+    backend: str = "numpy"  # recorded only: the image estimator runs the numpy `Belief` operations
     likelihood_cache: dict = field(default_factory=dict)
     table = None  # no per-viewpoint likelihood table: the sensor's model holds the type likelihoods
 
