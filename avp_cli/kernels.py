@@ -384,6 +384,98 @@ def _copy_log(inv, inv_d, pidx, grid, g, base, maha):
     return base - 0.5 * (maha + 2.0 * cross + quad)
 
 
+@njit(cache=True, inline="always")
+def _copy_log_q(inv, inv_d, q, pidx, grid, g, base, maha):
+    """`_copy_log` of row q of the pair arrays inv (Q, D, D), inv_d (Q, D) (no array views)."""
+    n_p = pidx.shape[0]
+    cross = 0.0
+    quad = 0.0
+    for a in range(n_p):
+        ka = TWO_PI * grid[g, a]
+        cross += inv_d[q, pidx[a]] * ka
+        for b in range(n_p):
+            quad += inv[q, pidx[a], pidx[b]] * (ka * (TWO_PI * grid[g, b]))
+    return base - 0.5 * (maha + 2.0 * cross + quad)
+
+
+@njit(cache=True)
+def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d):
+    """`_pair_setup` of every pair (component k < n of class cls of m (C, K, D), c (C, K, D, D); likelihood
+    component l of the table's (cls, v, f)) into row q = k·L + l of q_base, q_maha, q_n (Q,), q_inv
+    (Q, D, D), q_d, q_inv_d (Q, D); q_n = −1 where l is padding. Returns the largest copies per side.
+
+    D = 3 with at most one periodic dim (the pose x, y, θ) runs as straight scalar code, the same
+    operations in the same order as the general path (so the same bits), without its loops and views."""
+    dim, n_l, n_p = m.shape[2], t_lw.shape[3], pidx.shape[0]
+    n_max = 0
+    if dim == 3 and n_p <= 1:
+        p = pidx[0] if n_p == 1 else -1
+        base0 = 3 * LOG_2PI
+        for k in range(n):
+            a1, b1, c1 = c[cls, k, 0, 0], c[cls, k, 0, 1], c[cls, k, 0, 2]
+            e1, f1, i1 = c[cls, k, 1, 1], c[cls, k, 1, 2], c[cls, k, 2, 2]
+            m0, m1, m2 = m[cls, k, 0], m[cls, k, 1], m[cls, k, 2]
+            for lc in range(n_l):
+                q = k * n_l + lc
+                if not np.isfinite(t_lw[cls, v, f, lc]):
+                    q_n[q] = -1
+                    continue
+                a = a1 + t_c[cls, v, f, lc, 0, 0]
+                b = b1 + t_c[cls, v, f, lc, 0, 1]
+                cc = c1 + t_c[cls, v, f, lc, 0, 2]
+                e = e1 + t_c[cls, v, f, lc, 1, 1]
+                ff = f1 + t_c[cls, v, f, lc, 1, 2]
+                ii = i1 + t_c[cls, v, f, lc, 2, 2]
+                d0 = t_m[cls, v, f, lc, 0] - m0
+                d1 = t_m[cls, v, f, lc, 1] - m1
+                d2 = t_m[cls, v, f, lc, 2] - m2
+                if p == 0:
+                    d0 = _wrap_angle(d0)
+                elif p == 1:
+                    d1 = _wrap_angle(d1)
+                elif p == 2:
+                    d2 = _wrap_angle(d2)
+                A = e * ii - ff * ff
+                B = cc * ff - b * ii
+                C = b * ff - cc * e
+                E = a * ii - cc * cc
+                F = b * cc - a * ff
+                Ii = a * e - b * b
+                det = a * A + b * B + cc * C
+                i00, i01, i02, i11, i12, i22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+                x0 = i00 * d0 + i01 * d1 + i02 * d2
+                x1 = i01 * d0 + i11 * d1 + i12 * d2
+                x2 = i02 * d0 + i12 * d1 + i22 * d2
+                q_inv[q, 0, 0], q_inv[q, 0, 1], q_inv[q, 0, 2] = i00, i01, i02
+                q_inv[q, 1, 0], q_inv[q, 1, 1], q_inv[q, 1, 2] = i01, i11, i12
+                q_inv[q, 2, 0], q_inv[q, 2, 1], q_inv[q, 2, 2] = i02, i12, i22
+                q_d[q, 0], q_d[q, 1], q_d[q, 2] = d0, d1, d2
+                q_inv_d[q, 0], q_inv_d[q, 1], q_inv_d[q, 2] = x0, x1, x2
+                q_base[q] = -0.5 * (base0 + np.log(det))
+                q_maha[q] = d0 * x0 + d1 * x1 + d2 * x2
+                copies = 0
+                if p >= 0:
+                    lam = i00 if p == 0 else (i11 if p == 1 else i22)
+                    beta = x0 if p == 0 else (x1 if p == 1 else x2)
+                    beta = np.sqrt(beta * beta)
+                    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
+                    copies = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+                q_n[q] = copies
+                n_max = max(n_max, copies)
+        return n_max
+    work = np.empty((dim, dim))
+    for k in range(n):
+        for lc in range(n_l):
+            q = k * n_l + lc
+            q_n[q] = -1
+            if np.isfinite(t_lw[cls, v, f, lc]):
+                q_base[q], q_maha[q], q_n[q] = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc],
+                                                           t_c[cls, v, f, lc], pidx, q_inv[q], q_d[q], q_inv_d[q],
+                                                           work, wrap_log)
+                n_max = max(n_max, q_n[q])
+    return n_max
+
+
 @njit(cache=True)
 def shift_grid(n_p, n):
     """The multiples k (G, P) of 2π of `arrays.shift_grid(periodic, n)` in its order (|k|₁, then
@@ -725,39 +817,55 @@ def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, f
 
 # ---- the planner ------------------------------------------------------------------------------------
 @njit(cache=True)
+def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d):
+    """Class cls's share Σ_k Σ_l Σ_copies w_k·w_l·N of the Gaussian part of P(f detected from v), over the
+    pairs `_pair_setups` set up in q_* (their copies in grid order), as log Σ exp in one pass."""
+    n_l, n_p = t_lw.shape[3], pidx.shape[0]
+    top, total = -np.inf, 0.0  # log Σ exp(terms) = top + log(total)
+    for k in range(n):
+        for lc in range(n_l):
+            q = k * n_l + lc
+            nq = q_n[q]
+            if nq < 0:
+                continue
+            w = lw[cls, k] + t_lw[cls, v, f, lc]
+            for g in range(grid.shape[0]):
+                if largest[g] > nq:
+                    if n_p == 1:  # one periodic dim: the grid's copies come in increasing |k|
+                        break
+                    continue
+                x = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
+                if x > top:
+                    total = total * np.exp(top - x) + 1.0
+                    top = x
+                elif x > top - _NEGLIGIBLE_TERM:  # below: < e⁻⁸⁰ of the sum, no exp needed
+                    total += np.exp(x - top)
+    return np.exp(top + np.log(total)) if total > 0.0 else 0.0
+
+
+@njit(cache=True)
 def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts):
     """`gmm_entropy.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
     n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     prob = np.empty((n_v, n_f))
-    grid, largest = shift_grid(n_p, 1)
-    grid_n = 1
-    inv, d, inv_d, work = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty((dim, dim))
+    grid_n = 2 if n_p == 1 else 1
+    grid, largest = shift_grid(n_p, grid_n)
+    n_q = lw.shape[1] * n_l
+    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
+    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
     for v in range(n_v):
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                top, total = -np.inf, 0.0  # log Σ exp(terms) = top + log(total), in one pass
-                for k in range(counts[cls]):
-                    for lc in range(n_l):
-                        if not np.isfinite(t_lw[cls, v, f, lc]):
-                            continue
-                        base, maha, n = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx,
-                                                    inv, d, inv_d, work, consts[1])
-                        if n > grid_n:
-                            grid, largest = shift_grid(n_p, n)
-                            grid_n = n
-                        for g in range(grid.shape[0]):
-                            if largest[g] <= n:
-                                x = (lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(inv, inv_d, pidx, grid, g, base,
-                                                                                   maha)
-                                if x > top:
-                                    total = total * np.exp(top - x) + 1.0
-                                    top = x
-                                elif x > top - _NEGLIGIBLE_TERM:  # below: < e⁻⁸⁰ of the sum, no exp needed
-                                    total += np.exp(x - top)
-                gaussian += np.exp(top + np.log(total)) if total > 0.0 else 0.0
+                n_max = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha,
+                                     q_n, q_inv, q_d, q_inv_d)
+                if n_max > grid_n:
+                    grid_n = n_max
+                    grid, largest = shift_grid(n_p, grid_n)
+                gaussian += _evidence(lw, cls, counts[cls], t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n,
+                                      q_inv, q_inv_d)
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
 
@@ -786,98 +894,114 @@ def _select(keys, n, cap, out):
 
 
 @njit(cache=True)
-def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts):
+def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, q_base, q_maha, q_n,
+                     q_inv, q_d, q_inv_d, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n):
+    """Eq. 5 for feature f and class cls, truncated: the cap heaviest of the floor part and of every product
+    copy of the mixture s_*[cls] (pairs set up in q_* by `_pair_setups`) into x_*[cls] (s_* may be x_*).
+
+    Candidates in the reference's order: floor part k (code −1 − k), then copy g of pair q = k·L + l
+    (code q); cand, keys, code, code_g hold them, chosen (cap,) the selection."""
+    n_l, n_p, dim = t_lw.shape[3], pidx.shape[0], s_m.shape[2]
+    n = s_n[cls]
+    j = 0
+    if np.isfinite(log_floor[f]):
+        for k in range(n):
+            cand[j] = s_lw[cls, k] + log_floor[f]
+            code[j] = -1 - k
+            j += 1
+    for k in range(n):
+        for lc in range(n_l):
+            q = k * n_l + lc
+            nq = q_n[q]
+            if nq < 0:
+                continue
+            w = s_lw[cls, k] + t_lw[cls, v, f, lc]
+            for g in range(grid.shape[0]):
+                if largest[g] > nq:
+                    if n_p == 1:
+                        break
+                    continue
+                cand[j] = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
+                code[j], code_g[j] = q, g
+                j += 1
+    for i in range(j):
+        keys[i] = _tie_key(cand[i], tie_scale)
+    kept = _select(keys, j, cap, chosen)
+    y_lw, y_m, y_c = np.empty(kept), np.empty((kept, dim)), np.empty((kept, dim, dim))
+    dd, gain = np.empty(dim), np.empty((dim, dim))
+    for i in range(kept):
+        e = code[chosen[i]]
+        y_lw[i] = cand[chosen[i]]
+        if e < 0:
+            for a in range(dim):
+                y_m[i, a] = s_m[cls, -1 - e, a]
+                for b in range(dim):
+                    y_c[i, a, b] = s_c[cls, -1 - e, a, b]
+            continue
+        q, g = e, code_g[chosen[i]]
+        k = q // n_l
+        for a in range(dim):
+            dd[a] = q_d[q, a]
+        for a in range(n_p):
+            dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
+        _posterior(s_m[cls, k], s_c[cls, k], q_inv[q], dd, pidx, y_m[i], y_c[i], gain)
+    for i in range(kept):
+        x_lw[cls, i] = y_lw[i]
+        for a in range(dim):
+            x_m[cls, i, a] = y_m[i, a]
+            for b in range(dim):
+                x_c[cls, i, a, b] = y_c[i, a, b]
+    x_n[cls] = kept
+
+
+@njit(cache=True)
+def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts, first, grid,
+                       largest, x_lw, x_m, x_c, x_n):
     """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
-    (F,) its estimated observation)."""
-    n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
+    (F,) its estimated observation). first = the pair arrays (F, C, Q, …) of `_pair_setups` on the belief
+    for every feature from v: the first detected feature's product reuses them; x_* is work space
+    (C, max(cap, K), …) for the estimated posterior."""
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_f, n_l = t_lw.shape[2], t_lw.shape[3]
-    width = max(cap, lw.shape[1])
-    x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
-    x_n = np.empty(n_c, dtype=np.int64)
-    for cls in range(n_c):
-        x_n[cls] = counts[cls]
-        for k in range(x_n[cls]):
-            x_lw[cls, k] = lw[cls, k]
-            _copy1(m[cls, k], x_m[cls, k])
-            _copy2(c[cls, k], x_c[cls, k])
-    grid, largest = shift_grid(n_p, 1)
-    grid_n = 1
-    size = width * (1 + n_l * grid.shape[0])
+    p_base, p_maha, p_n, p_inv, p_d, p_inv_d = first
+    width = x_lw.shape[1]
+    grid_n = largest[grid.shape[0] - 1]
+    size = max(width, k_max) * (1 + n_l * grid.shape[0])
     cand, keys = np.empty(size), np.empty(size)
     code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
     chosen = np.empty(cap, dtype=np.int64)
-    pair_inv, pair_d, pair_inv_d = np.empty((width * n_l, dim, dim)), np.empty((width * n_l, dim)), np.empty(
-        (width * n_l, dim))
-    pair_base, pair_maha = np.empty(width * n_l), np.empty(width * n_l)
-    pair_n = np.empty(width * n_l, dtype=np.int64)
-    dd = np.empty(dim)
-    work, gain = np.empty((dim, dim)), np.empty((dim, dim))
-    y_lw, y_m, y_c = np.empty(cap), np.empty((cap, dim)), np.empty((cap, dim, dim))
+    n_q = width * n_l
+    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
+    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
+    multiplied = False
     for f in range(n_f):
         if not detected[f]:
             continue
         for cls in range(n_c):
-            n = x_n[cls]
-            n_max = 0
-            for k in range(n):
-                for lc in range(n_l):
-                    q = k * n_l + lc
-                    pair_n[q] = -1
-                    if np.isfinite(t_lw[cls, v, f, lc]):
-                        pair_base[q], pair_maha[q], pair_n[q] = _pair_setup(
-                            x_m[cls, k], x_c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, pair_inv[q],
-                            pair_d[q], pair_inv_d[q], work, consts[1])
-                        n_max = max(n_max, pair_n[q])
+            if not multiplied:  # the state is still the belief: its pairs are set up
+                _feature_product(lw, m, c, counts, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], p_base[f, cls],
+                                 p_maha[f, cls], p_n[f, cls], p_inv[f, cls], p_d[f, cls], p_inv_d[f, cls], grid,
+                                 largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n)
+                continue
+            n_max = _pair_setups(x_m, x_c, cls, x_n[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n,
+                                 q_inv, q_d, q_inv_d)
             if n_max > grid_n:
-                grid, largest = shift_grid(n_p, n_max)
                 grid_n = n_max
+                grid, largest = shift_grid(n_p, grid_n)
                 size = width * (1 + n_l * grid.shape[0])
                 cand, keys = np.empty(size), np.empty(size)
                 code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-            # candidates: floor part k (code −1 − k), then product copy g of pair q = k·L + l (code q), finite only
-            j = 0
-            if np.isfinite(log_floor[f]):
-                for k in range(n):
-                    cand[j] = x_lw[cls, k] + log_floor[f]
-                    code[j] = -1 - k
-                    j += 1
-            for k in range(n):
-                for lc in range(n_l):
-                    q = k * n_l + lc
-                    if pair_n[q] < 0:
-                        continue
-                    for g in range(grid.shape[0]):
-                        if largest[g] <= pair_n[q]:
-                            cand[j] = (x_lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(
-                                pair_inv[q], pair_inv_d[q], pidx, grid, g, pair_base[q], pair_maha[q])
-                            code[j], code_g[j] = q, g
-                            j += 1
-            for i in range(j):
-                keys[i] = _tie_key(cand[i], consts[0])
-            kept = _select(keys, j, cap, chosen)
-            for i in range(kept):
-                e = code[chosen[i]]
-                y_lw[i] = cand[chosen[i]]
-                if e < 0:
-                    _copy1(x_m[cls, -1 - e], y_m[i])
-                    _copy2(x_c[cls, -1 - e], y_c[i])
-                    continue
-                q, g = e, code_g[chosen[i]]
-                k = q // n_l
-                for a in range(dim):
-                    dd[a] = pair_d[q, a]
-                for a in range(n_p):
-                    dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
-                _posterior(x_m[cls, k], x_c[cls, k], pair_inv[q], dd, pidx, y_m[i], y_c[i], gain)
-            for i in range(kept):
-                x_lw[cls, i] = y_lw[i]
-                _copy1(y_m[i], x_m[cls, i])
-                _copy2(y_c[i], x_c[cls, i])
-            x_n[cls] = kept
+            _feature_product(x_lw, x_m, x_c, x_n, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], q_base, q_maha,
+                             q_n, q_inv, q_d, q_inv_d, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m,
+                             x_c, x_n)
+        multiplied = True
     totals, h = np.empty(n_c), np.empty(n_c)
     mean, cov, inv = np.empty(dim), np.empty((dim, dim)), np.empty((dim, dim))
     for cls in range(n_c):
-        totals[cls] = _moments(x_lw[cls], x_m[cls], x_c[cls], x_n[cls], pidx, mean, cov)
+        if multiplied:
+            totals[cls] = _moments(x_lw[cls], x_m[cls], x_c[cls], x_n[cls], pidx, mean, cov)
+        else:
+            totals[cls] = _moments(lw[cls], m[cls], c[cls], counts[cls], pidx, mean, cov)
         h[cls] = 0.5 * (dim * _LOG_2PI_E + _inv_logdet(cov, inv))
     log_total = _lse(totals, n_c)
     class_term, mixed = 0.0, 0.0
@@ -892,16 +1016,40 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
 @njit(cache=True)
 def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap, consts):
     """`EntropyPlanner.scores` with the merged upper bound: (H(class) + Σ P(c)·h_c of each candidate's
-    estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log."""
-    prob = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
-    n_v, n_f = prob.shape
+    estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log.
+
+    Viewpoint by viewpoint: the pairs of the belief with every feature's likelihood are set up once, for
+    the detection probabilities (as `detection_probabilities`) and the first detected feature's product."""
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
+    n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
+    floor_scale = np.exp(_lse(lw.ravel(), lw.size))
+    n_q = k_max * n_l
+    p_base, p_maha = np.empty((n_f, n_c, n_q)), np.empty((n_f, n_c, n_q))
+    p_n = np.empty((n_f, n_c, n_q), dtype=np.int64)
+    p_inv, p_d = np.empty((n_f, n_c, n_q, dim, dim)), np.empty((n_f, n_c, n_q, dim))
+    p_inv_d = np.empty((n_f, n_c, n_q, dim))
+    first = (p_base, p_maha, p_n, p_inv, p_d, p_inv_d)
+    grid_n = 2 if n_p == 1 else 1
+    grid, largest = shift_grid(n_p, grid_n)
+    width = max(cap, k_max)
+    x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
+    x_n = np.empty(n_c, dtype=np.int64)
     detected = np.empty((n_v, n_f), dtype=np.bool_)
     scores = np.empty(n_v)
     for v in range(n_v):
         for f in range(n_f):
-            detected[v, f] = prob[v, f] >= 0.5
+            gaussian = 0.0
+            for cls in range(n_c):
+                n_max = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], p_base[f, cls],
+                                     p_maha[f, cls], p_n[f, cls], p_inv[f, cls], p_d[f, cls], p_inv_d[f, cls])
+                if n_max > grid_n:
+                    grid_n = n_max
+                    grid, largest = shift_grid(n_p, grid_n)
+                gaussian += _evidence(lw, cls, counts[cls], t_lw, v, f, pidx, grid, largest, p_base[f, cls],
+                                      p_maha[f, cls], p_n[f, cls], p_inv[f, cls], p_inv_d[f, cls])
+            detected[v, f] = floor[f] * floor_scale + gaussian >= 0.5
         scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap,
-                                       consts)
+                                       consts, first, grid, largest, x_lw, x_m, x_c, x_n)
     return scores, detected
 
 
