@@ -333,6 +333,31 @@ def _covariance_update(gain, c1, cov):
 
 
 @njit(cache=True, inline="always")
+def _gain_cov(c, cls, k, inv, q, gain, rg, cov, r):
+    """`_posterior`'s gain c₁(c₁ + c₂)⁻¹ into gain[rg] and covariance into cov[r] for c₁ = c[cls, k] and
+    (c₁ + c₂)⁻¹ = inv[q], the same operations without array views."""
+    dim = c.shape[2]
+    for i in range(dim):
+        for kk in range(dim):
+            u = c[cls, k, i, 0] * inv[q, 0, kk]
+            for j in range(1, dim):
+                u = u + c[cls, k, i, j] * inv[q, j, kk]
+            gain[rg, i, kk] = u
+    for i in range(dim):
+        for kk in range(dim):
+            u = gain[rg, i, 0] * c[cls, k, 0, kk]
+            for j in range(1, dim):
+                u = u + gain[rg, i, j] * c[cls, k, j, kk]
+            cov[r, i, kk] = c[cls, k, i, kk] - u
+    for i in range(dim):
+        for kk in range(i + 1, dim):
+            s = 0.5 * (cov[r, i, kk] + cov[r, kk, i])
+            cov[r, i, kk] = s
+            cov[r, kk, i] = s
+        cov[r, i, i] = 0.5 * (cov[r, i, i] + cov[r, i, i])
+
+
+@njit(cache=True, inline="always")
 def _pair_setup(m1, c1, m2, c2, pidx, inv, d, inv_d, s, wrap_log):
     """The shift-independent part of `arrays.pair_evidence` for one pair: (c1+c2)⁻¹ into inv, the aligned
     difference m2 − m1 into d, inv·d into inv_d (s (D, D) is work space); returns (−½(D log 2π + log|Σ|),
@@ -568,68 +593,61 @@ def merged_moments(lw, m, c, counts, pidx):
 
 
 # ---- the filter step --------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
-def _distance2(m_from, inv, m_to, pidx, d, tmp):
-    for i in range(m_from.shape[0]):
-        d[i] = m_to[i] - m_from[i]
-    for p in pidx:
-        d[p] = _wrap_angle(d[p])
-    return _quad(inv, d, tmp)
-
-
 @njit(cache=True)
-def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx, o_lw, o_m, o_c, tie_scale):
-    """`GaussianMixture.reduced` of one class (n parts) into o_*; returns the number of components.
-
-    log_prune = log(prune_below), −inf for prune_below = 0 (then only −inf weights are dropped)."""
-    dim = m.shape[1]
-    if n == 0 or not np.isfinite(total):
-        g = min(n, o_lw.shape[0])
-        for i in range(g):
-            o_lw[i] = lw[i]
-            _copy1(m[i], o_m[i])
-            _copy2(c[i], o_c[i])
-        return g
-    top = 0
-    for i in range(1, n):
-        if lw[i] > lw[top]:
-            top = i
-    prune = np.isfinite(log_prune)
-    threshold = total + log_prune
-    idx = np.empty(n, dtype=np.int64)
-    k = 0
-    for i in range(n):
-        if i == top or (lw[i] >= threshold if prune else np.isfinite(lw[i])):
-            idx[k] = i
-            k += 1
-    keys = np.empty(k)
-    for i in range(k):
-        keys[i] = _tie_key(lw[idx[i]], tie_scale)
-    order = _descending(keys, k)
-    s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
-    for i in range(k):
-        s_lw[i] = lw[idx[order[i]]]
-        _copy1(m[idx[order[i]]], s_m[i])
-        _copy2(c[idx[order[i]]], s_c[i])
-    adjust = total - _lse(s_lw, k)
-    for i in range(k):
-        s_lw[i] = s_lw[i] + adjust
-    inv = np.empty((k, dim, dim))
-    for i in range(k):
-        _inv_logdet(s_c[i], inv[i])
+def _merge(s_lw, s_m, s_c, k, max_components, merge_distance2, pidx, o_lw, o_m, o_c, tie_scale):
+    """Steps 2–3 of `GaussianMixture.reduced` on k pruned components s_* sorted by decreasing weight (and
+    rescaled): the gated groups, the cap, each group merged about its leader (`arrays.merge_groups`) into
+    o_*; returns the number of groups. A leader's distances are computed to the unassigned components only
+    (the only ones its row is read for), its inverse only when it leads."""
+    dim = s_m.shape[1]
     group = np.empty(k, dtype=np.int64)
     for j in range(k):
         group[j] = -1
     leaders = np.empty(max_components, dtype=np.int64)
     rows = np.empty((max_components, k))
-    d, tmp = np.empty(dim), np.empty(dim)
+    inv, d = np.empty((dim, dim)), np.empty(dim)
+    wrap0, wrap1, wrap2 = False, False, False
+    for p in pidx:
+        wrap0, wrap1, wrap2 = wrap0 or p == 0, wrap1 or p == 1, wrap2 or p == 2
     n_groups, n_free, first_free = 0, k, 0
     while n_groups < max_components and n_free > 0:
         while group[first_free] >= 0:
             first_free += 1
         leader = first_free
-        for j in range(k):
-            rows[n_groups, j] = _distance2(s_m[leader], inv[leader], s_m[j], pidx, d, tmp)
+        _inv_logdet(s_c[leader], inv)
+        if dim == 3:  # the loop below as scalars
+            i00, i01, i02, i10, i11, i12 = inv[0, 0], inv[0, 1], inv[0, 2], inv[1, 0], inv[1, 1], inv[1, 2]
+            i20, i21, i22 = inv[2, 0], inv[2, 1], inv[2, 2]
+            l0, l1, l2 = s_m[leader, 0], s_m[leader, 1], s_m[leader, 2]
+            for j in range(k):
+                if group[j] >= 0:
+                    continue
+                d0, d1, d2 = s_m[j, 0] - l0, s_m[j, 1] - l1, s_m[j, 2] - l2
+                if wrap0:
+                    d0 = _wrap_angle(d0)
+                if wrap1:
+                    d1 = _wrap_angle(d1)
+                if wrap2:
+                    d2 = _wrap_angle(d2)
+                q = d0 * (i00 * d0 + i01 * d1 + i02 * d2)
+                q += d1 * (i10 * d0 + i11 * d1 + i12 * d2)
+                q += d2 * (i20 * d0 + i21 * d1 + i22 * d2)
+                rows[n_groups, j] = q
+        else:
+            for j in range(k):
+                if group[j] >= 0:
+                    continue
+                for i in range(dim):
+                    d[i] = s_m[j, i] - s_m[leader, i]
+                for p in pidx:
+                    d[p] = _wrap_angle(d[p])
+                q = 0.0  # dᵀ Σ⁻¹ d as `_quad`
+                for i in range(dim):
+                    u = inv[i, 0] * d[0]
+                    for a in range(1, dim):
+                        u = u + inv[i, a] * d[a]
+                    q += d[i] * u
+                rows[n_groups, j] = q
         for j in range(k):
             if group[j] < 0 and (j == leader or rows[n_groups, j] <= merge_distance2):
                 group[j] = n_groups
@@ -645,113 +663,141 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
                     if key < best_key:
                         best, best_key = g, key
                 group[j] = best
-    # merge each group about its leader (`arrays.merge_groups`)
-    rel = np.empty(k)
+    # merge each group about its leader (`arrays.merge_groups`); members[start[g]:start[g + 1]] in index order
+    start = np.zeros(n_groups + 1, dtype=np.int64)
+    for j in range(k):
+        start[group[j] + 1] += 1
+    for g in range(n_groups):
+        start[g + 1] += start[g]
+    members, fill = np.empty(k, dtype=np.int64), start[:n_groups].copy()
+    for j in range(k):
+        members[fill[group[j]]] = j
+        fill[group[j]] += 1
+    rel = np.zeros(k)
     dev = np.empty((k, dim))
+    shift = np.empty(dim)
     for g in range(n_groups):
         lead = leaders[g]
-        for j in range(k):
-            rel[j] = np.exp(s_lw[j] - s_lw[lead]) if group[j] == g else 0.0
-        sums = _psum(rel, k)
+        for a in range(start[g], start[g + 1]):
+            j = members[a]
+            rel[j] = np.exp(s_lw[j] - s_lw[lead])
+        sums = _psum(rel, k)  # numpy's pairwise sum over the whole row (zeros outside the group)
         o_lw[g] = s_lw[lead] + np.log(sums)
-        shift = np.zeros(dim)
-        for j in range(k):
-            if group[j] == g:
-                for i in range(dim):
-                    dev[j, i] = s_m[j, i] - s_m[lead, i]
-                for p in pidx:
-                    dev[j, p] = _wrap_angle(dev[j, p])
-                w = rel[j] / sums
-                for i in range(dim):
-                    shift[i] += w * dev[j, i]
-        cov = o_c[g]
+        for i in range(dim):
+            shift[i] = 0.0
+        for a in range(start[g], start[g + 1]):
+            j = members[a]
+            for i in range(dim):
+                dev[j, i] = s_m[j, i] - s_m[lead, i]
+            for p in pidx:
+                dev[j, p] = _wrap_angle(dev[j, p])
+            w = rel[j] / sums
+            for i in range(dim):
+                shift[i] += w * dev[j, i]
         for a in range(dim):
             for b in range(dim):
-                cov[a, b] = 0.0
-        for j in range(k):
-            if group[j] == g:
-                w = rel[j] / sums
-                for a in range(dim):
-                    for b in range(dim):
-                        cov[a, b] += w * (s_c[j, a, b] + (dev[j, a] - shift[a]) * (dev[j, b] - shift[b]))
+                o_c[g, a, b] = 0.0
+        for a2 in range(start[g], start[g + 1]):
+            j = members[a2]
+            w = rel[j] / sums
+            for a in range(dim):
+                for b in range(dim):
+                    o_c[g, a, b] += w * (s_c[j, a, b] + (dev[j, a] - shift[a]) * (dev[j, b] - shift[b]))
+        for a in range(start[g], start[g + 1]):
+            rel[members[a]] = 0.0
         for a in range(dim):
             o_m[g, a] = s_m[lead, a] + shift[a]
             for b in range(a + 1, dim):
-                s = 0.5 * (cov[a, b] + cov[b, a])
-                cov[a, b] = s
-                cov[b, a] = s
-            cov[a, a] = 0.5 * (cov[a, a] + cov[a, a])
+                s = 0.5 * (o_c[g, a, b] + o_c[g, b, a])
+                o_c[g, a, b] = s
+                o_c[g, b, a] = s
+            o_c[g, a, a] = 0.5 * (o_c[g, a, a] + o_c[g, a, a])
         for p in pidx:
             o_m[g, p] = _wrap_point(o_m[g, p])
     return n_groups
 
 
 @njit(cache=True)
+def _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, pidx, grid, done, g_gain, g_mean, g_cov, out_m, out_c):
+    """Mean and covariance of product component i of class cls into out_m (D,), out_c (D, D): the
+    belief's component k (code −1 − k, the floor part) or copy code_g of pair q = k·L + l (code q, eq. 8;
+    the pair's gain, unwrapped mean and covariance computed once, in g_* (Q, …), done[q] set)."""
+    dim, n_p = m.shape[2], pidx.shape[0]
+    e = code[cls, i]
+    if e < 0:
+        for a in range(dim):
+            out_m[a] = m[cls, -1 - e, a]
+            for b in range(dim):
+                out_c[a, b] = c[cls, -1 - e, a, b]
+        return
+    q, g = e, code_g[cls, i]
+    if not done[q]:
+        k = q // n_l
+        _gain_cov(c, cls, k, q_inv[cls], q, g_gain, q, g_cov, q)
+        for a in range(dim):  # m₁ + gain · d, unwrapped (`_posterior`)
+            u = g_gain[q, a, 0] * q_d[cls, q, 0]
+            for b in range(1, dim):
+                u = u + g_gain[q, a, b] * q_d[cls, q, b]
+            g_mean[q, a] = m[cls, k, a] + u
+        done[q] = True
+    for a in range(dim):
+        out_m[a] = g_mean[q, a]
+        for b in range(dim):
+            out_c[a, b] = g_cov[q, a, b]
+    for a in range(n_p):  # the copies add gain · shift (`arrays.pair_products`)
+        for i2 in range(dim):
+            out_m[i2] = out_m[i2] + g_gain[q, i2, pidx[a]] * (TWO_PI * grid[g, a])
+    for p in pidx:
+        out_m[p] = _wrap_point(out_m[p])
+
+
+@njit(cache=True)
 def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max_components, log_prune, md2,
                     consts):
     """Feature f's `Belief.update` from viewpoint v, then `Belief.reduced`; t_* are the table arrays
-    (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term)."""
+    (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term).
+
+    The product's weights come first (floor part, then every pair's copies; the copies below
+    NEGLIGIBLE_COPY of the heaviest dropped), then the reduction's prune and order; only the components
+    that survive the prune get their means and covariances (`_component`)."""
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_l = t_lw.shape[3]
-    # the pairs' shift-independent terms, then the copies they need
-    q_inv, q_d, q_inv_d = np.empty((n_c, k_max * n_l, dim, dim)), np.empty((n_c, k_max * n_l, dim)), np.empty(
-        (n_c, k_max * n_l, dim))
-    q_base, q_maha = np.empty((n_c, k_max * n_l)), np.empty((n_c, k_max * n_l))
-    q_n = np.full((n_c, k_max * n_l), -1, dtype=np.int64)
-    work = np.empty((dim, dim))
+    n_q = k_max * n_l
+    q_inv, q_d, q_inv_d = np.empty((n_c, n_q, dim, dim)), np.empty((n_c, n_q, dim)), np.empty((n_c, n_q, dim))
+    q_base, q_maha = np.empty((n_c, n_q)), np.empty((n_c, n_q))
+    q_n = np.empty((n_c, n_q), dtype=np.int64)
     n_max = 0
     for cls in range(n_c):
-        for k in range(counts[cls]):
-            for lc in range(n_l):
-                if np.isfinite(t_lw[cls, v, f, lc]):
-                    q = k * n_l + lc
-                    q_base[cls, q], q_maha[cls, q], q_n[cls, q] = _pair_setup(
-                        m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, q_inv[cls, q],
-                        q_d[cls, q], q_inv_d[cls, q], work, consts[1])
-                    n_max = max(n_max, q_n[cls, q])
+        n_max = max(n_max, _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base[cls],
+                                        q_maha[cls], q_n[cls], q_inv[cls], q_d[cls], q_inv_d[cls]))
     grid, largest = shift_grid(n_p, n_max)
     n_s = grid.shape[0]
     size = k_max * (1 + n_l * n_s)
     p_lw = np.empty((n_c, size))
-    p_m = np.empty((n_c, size, dim))
-    p_c = np.empty((n_c, size, dim, dim))
-    first = np.zeros((n_c, size), dtype=np.bool_)
+    code, code_g = np.empty((n_c, size), dtype=np.int64), np.empty((n_c, size), dtype=np.int64)
     p_n = np.empty(n_c, dtype=np.int64)
     totals = np.empty(n_c)
-    mean0, gain = np.empty(dim), np.empty((dim, dim))
-    no_wrap = np.empty(0, dtype=np.int64)
     for cls in range(n_c):
         n, j = counts[cls], 0
         if np.isfinite(log_floor):
             for k in range(n):
                 p_lw[cls, j] = lw[cls, k] + log_floor
-                _copy1(m[cls, k], p_m[cls, j])
-                _copy2(c[cls, k], p_c[cls, j])
+                code[cls, j] = -1 - k
                 j += 1
         start = j
+        c_inv, c_inv_d = q_inv[cls], q_inv_d[cls]
         for k in range(n):
             for lc in range(n_l):
                 q = k * n_l + lc
-                if q_n[cls, q] < 0:
+                nq = q_n[cls, q]
+                if nq < 0:
                     continue
-                inv, d = q_inv[cls, q], q_d[cls, q]
-                _posterior(m[cls, k], c[cls, k], inv, d, no_wrap, mean0, p_c[cls, j], gain)  # mean0 unwrapped
-                j0 = j
+                w = lw[cls, k] + t_lw[cls, v, f, lc]
                 for g in range(n_s):
-                    if largest[g] > q_n[cls, q]:
+                    if largest[g] > nq:
                         continue
-                    log_n = _copy_log(inv, q_inv_d[cls, q], pidx, grid, g, q_base[cls, q], q_maha[cls, q])
-                    p_lw[cls, j] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n
-                    first[cls, j] = g == 0
-                    out = p_m[cls, j]
-                    _copy1(mean0, out)
-                    if j > j0:
-                        _copy2(p_c[cls, j0], p_c[cls, j])
-                    for a in range(n_p):  # the copies add gain · shift (`arrays.pair_products`)
-                        for i in range(dim):
-                            out[i] = out[i] + gain[i, pidx[a]] * (TWO_PI * grid[g, a])
-                    for p in pidx:
-                        out[p] = _wrap_point(out[p])
+                    p_lw[cls, j] = w + _copy_log_q(c_inv, c_inv_d, q, pidx, grid, g, q_base[cls, q], q_maha[cls, q])
+                    code[cls, j], code_g[cls, j] = q, g
                     j += 1
         # drop the shifted copies below NEGLIGIBLE_COPY of the heaviest product component
         top = -np.inf
@@ -759,11 +805,9 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             top = max(top, p_lw[cls, i])
         kept = start
         for i in range(start, j):
-            if first[cls, i] or not p_lw[cls, i] < top + consts[2]:
-                if kept < i:
-                    p_lw[cls, kept] = p_lw[cls, i]
-                    _copy1(p_m[cls, i], p_m[cls, kept])
-                    _copy2(p_c[cls, i], p_c[cls, kept])
+            if code_g[cls, i] == 0 or not p_lw[cls, i] < top + consts[2]:
+                p_lw[cls, kept] = p_lw[cls, i]
+                code[cls, kept], code_g[cls, kept] = code[cls, i], code_g[cls, i]
                 kept += 1
         if kept == 0:
             raise ValueError("a likelihood with zero floor and no components annihilates the belief")
@@ -788,9 +832,46 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             for a in range(dim):
                 o_c[cls, i, a, a] = 1.0
     o_n = np.empty(n_c, dtype=np.int64)
+    done = np.empty(n_q, dtype=np.bool_)
+    g_gain, g_mean, g_cov = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim, dim))
+    idx = np.empty(size, dtype=np.int64)
     for cls in range(n_c):
-        o_n[cls] = _reduce(p_lw[cls], p_m[cls], p_c[cls], p_n[cls], totals[cls], max_components, log_prune, md2,
-                           pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0])
+        for q in range(n_q):
+            done[q] = False
+        n, total = p_n[cls], totals[cls]
+        if not np.isfinite(total):  # `GaussianMixture.reduced` returns such a mixture as it is
+            for i in range(n):
+                o_lw[cls, i] = p_lw[cls, i]
+                _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, pidx, grid, done, g_gain, g_mean, g_cov,
+                           o_m[cls, i], o_c[cls, i])
+            o_n[cls] = n
+            continue
+        # step 1 of `GaussianMixture.reduced`: prune (the heaviest stays), order by decreasing tie key
+        top = 0
+        for i in range(1, n):
+            if p_lw[cls, i] > p_lw[cls, top]:
+                top = i
+        prune = np.isfinite(log_prune)
+        threshold = total + log_prune
+        k = 0
+        for i in range(n):
+            if i == top or (p_lw[cls, i] >= threshold if prune else np.isfinite(p_lw[cls, i])):
+                idx[k] = i
+                k += 1
+        keys = np.empty(k)
+        for i in range(k):
+            keys[i] = _tie_key(p_lw[cls, idx[i]], consts[0])
+        order = _descending(keys, k)
+        s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
+        for i in range(k):
+            src = idx[order[i]]
+            s_lw[i] = p_lw[cls, src]
+            _component(src, cls, code, code_g, m, c, n_l, q_inv, q_d, pidx, grid, done, g_gain, g_mean, g_cov,
+                       s_m[i], s_c[i])
+        adjust = total - _lse(s_lw, k)
+        for i in range(k):
+            s_lw[i] = s_lw[i] + adjust
+        o_n[cls] = _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0])
     for cls in range(n_c):
         totals[cls] = _lse(o_lw[cls], o_n[cls])
     log_total = _log_sum(totals, n_c)
@@ -928,7 +1009,7 @@ def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap,
         keys[i] = _tie_key(cand[i], tie_scale)
     kept = _select(keys, j, cap, chosen)
     y_lw, y_m, y_c = np.empty(kept), np.empty((kept, dim)), np.empty((kept, dim, dim))
-    dd, gain = np.empty(dim), np.empty((dim, dim))
+    dd, gain = np.empty(dim), np.empty((1, dim, dim))
     for i in range(kept):
         e = code[chosen[i]]
         y_lw[i] = cand[chosen[i]]
@@ -944,7 +1025,14 @@ def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap,
             dd[a] = q_d[q, a]
         for a in range(n_p):
             dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
-        _posterior(s_m[cls, k], s_c[cls, k], q_inv[q], dd, pidx, y_m[i], y_c[i], gain)
+        _gain_cov(s_c, cls, k, q_inv, q, gain, 0, y_c, i)  # `_posterior` without views
+        for a in range(dim):
+            u = gain[0, a, 0] * dd[0]
+            for b in range(1, dim):
+                u = u + gain[0, a, b] * dd[b]
+            y_m[i, a] = s_m[cls, k, a] + u
+        for p in pidx:
+            y_m[i, p] = _wrap_point(y_m[i, p])
     for i in range(kept):
         x_lw[cls, i] = y_lw[i]
         for a in range(dim):
