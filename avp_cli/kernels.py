@@ -424,9 +424,10 @@ def _copy_log_q(inv, inv_d, q, pidx, grid, g, base, maha):
 
 
 @njit(cache=True)
-def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d):
+def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
+                 o):
     """`_pair_setup` of every pair (component k < n of class cls of m (C, K, D), c (C, K, D, D); likelihood
-    component l of the table's (cls, v, f)) into row q = k·L + l of q_base, q_maha, q_n (Q,), q_inv
+    component l of the table's (cls, v, f)) into row o + q, q = k·L + l, of q_base, q_maha, q_n (Q,), q_inv
     (Q, D, D), q_d, q_inv_d (Q, D); q_n = −1 where l is padding. Returns the largest copies per side.
 
     D = 3 with at most one periodic dim (the pose x, y, θ) runs as straight scalar code, the same
@@ -441,7 +442,7 @@ def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_m
             e1, f1, i1 = c[cls, k, 1, 1], c[cls, k, 1, 2], c[cls, k, 2, 2]
             m0, m1, m2 = m[cls, k, 0], m[cls, k, 1], m[cls, k, 2]
             for lc in range(n_l):
-                q = k * n_l + lc
+                q = o + k * n_l + lc
                 if not np.isfinite(t_lw[cls, v, f, lc]):
                     q_n[q] = -1
                     continue
@@ -491,7 +492,7 @@ def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_m
     work = np.empty((dim, dim))
     for k in range(n):
         for lc in range(n_l):
-            q = k * n_l + lc
+            q = o + k * n_l + lc
             q_n[q] = -1
             if np.isfinite(t_lw[cls, v, f, lc]):
                 q_base[q], q_maha[q], q_n[q] = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc],
@@ -717,38 +718,40 @@ def _merge(s_lw, s_m, s_c, k, max_components, merge_distance2, pidx, o_lw, o_m, 
     return n_groups
 
 
-@njit(cache=True)
-def _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, pidx, grid, done, g_gain, g_mean, g_cov, out_m, out_c):
-    """Mean and covariance of product component i of class cls into out_m (D,), out_c (D, D): the
+@njit(cache=True, inline="always")
+def _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, o, pidx, grid, done, g_gain, g_mean, g_cov, out_m,
+               out_c, r):
+    """Mean and covariance of product component i of class cls into out_m[r] (D,), out_c[r] (D, D): the
     belief's component k (code −1 − k, the floor part) or copy code_g of pair q = k·L + l (code q, eq. 8;
-    the pair's gain, unwrapped mean and covariance computed once, in g_* (Q, …), done[q] set)."""
+    set up in row o + q of q_*; the pair's gain, unwrapped mean and covariance computed once, in g_*[q],
+    done[q] set)."""
     dim, n_p = m.shape[2], pidx.shape[0]
     e = code[cls, i]
     if e < 0:
         for a in range(dim):
-            out_m[a] = m[cls, -1 - e, a]
+            out_m[r, a] = m[cls, -1 - e, a]
             for b in range(dim):
-                out_c[a, b] = c[cls, -1 - e, a, b]
+                out_c[r, a, b] = c[cls, -1 - e, a, b]
         return
     q, g = e, code_g[cls, i]
     if not done[q]:
         k = q // n_l
-        _gain_cov(c, cls, k, q_inv[cls], q, g_gain, q, g_cov, q)
+        _gain_cov(c, cls, k, q_inv, o + q, g_gain, q, g_cov, q)
         for a in range(dim):  # m₁ + gain · d, unwrapped (`_posterior`)
-            u = g_gain[q, a, 0] * q_d[cls, q, 0]
+            u = g_gain[q, a, 0] * q_d[o + q, 0]
             for b in range(1, dim):
-                u = u + g_gain[q, a, b] * q_d[cls, q, b]
+                u = u + g_gain[q, a, b] * q_d[o + q, b]
             g_mean[q, a] = m[cls, k, a] + u
         done[q] = True
     for a in range(dim):
-        out_m[a] = g_mean[q, a]
+        out_m[r, a] = g_mean[q, a]
         for b in range(dim):
-            out_c[a, b] = g_cov[q, a, b]
+            out_c[r, a, b] = g_cov[q, a, b]
     for a in range(n_p):  # the copies add gain · shift (`arrays.pair_products`)
         for i2 in range(dim):
-            out_m[i2] = out_m[i2] + g_gain[q, i2, pidx[a]] * (TWO_PI * grid[g, a])
+            out_m[r, i2] = out_m[r, i2] + g_gain[q, i2, pidx[a]] * (TWO_PI * grid[g, a])
     for p in pidx:
-        out_m[p] = _wrap_point(out_m[p])
+        out_m[r, p] = _wrap_point(out_m[r, p])
 
 
 @njit(cache=True)
@@ -763,13 +766,13 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_l = t_lw.shape[3]
     n_q = k_max * n_l
-    q_inv, q_d, q_inv_d = np.empty((n_c, n_q, dim, dim)), np.empty((n_c, n_q, dim)), np.empty((n_c, n_q, dim))
-    q_base, q_maha = np.empty((n_c, n_q)), np.empty((n_c, n_q))
-    q_n = np.empty((n_c, n_q), dtype=np.int64)
+    rows = n_c * n_q  # class c's pairs in rows c·Q + …
+    q_inv, q_d, q_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
+    q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
     n_max = 0
     for cls in range(n_c):
-        n_max = max(n_max, _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base[cls],
-                                        q_maha[cls], q_n[cls], q_inv[cls], q_d[cls], q_inv_d[cls]))
+        n_max = max(n_max, _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base,
+                                        q_maha, q_n, q_inv, q_d, q_inv_d, cls * n_q))
     grid, largest = shift_grid(n_p, n_max)
     n_s = grid.shape[0]
     size = k_max * (1 + n_l * n_s)
@@ -785,18 +788,18 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
                 code[cls, j] = -1 - k
                 j += 1
         start = j
-        c_inv, c_inv_d = q_inv[cls], q_inv_d[cls]
+        o = cls * n_q
         for k in range(n):
             for lc in range(n_l):
                 q = k * n_l + lc
-                nq = q_n[cls, q]
+                nq = q_n[o + q]
                 if nq < 0:
                     continue
                 w = lw[cls, k] + t_lw[cls, v, f, lc]
                 for g in range(n_s):
                     if largest[g] > nq:
                         continue
-                    p_lw[cls, j] = w + _copy_log_q(c_inv, c_inv_d, q, pidx, grid, g, q_base[cls, q], q_maha[cls, q])
+                    p_lw[cls, j] = w + _copy_log_q(q_inv, q_inv_d, o + q, pidx, grid, g, q_base[o + q], q_maha[o + q])
                     code[cls, j], code_g[cls, j] = q, g
                     j += 1
         # drop the shifted copies below NEGLIGIBLE_COPY of the heaviest product component
@@ -840,10 +843,11 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             done[q] = False
         n, total = p_n[cls], totals[cls]
         if not np.isfinite(total):  # `GaussianMixture.reduced` returns such a mixture as it is
+            c_m, c_c = o_m[cls], o_c[cls]
             for i in range(n):
                 o_lw[cls, i] = p_lw[cls, i]
-                _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, pidx, grid, done, g_gain, g_mean, g_cov,
-                           o_m[cls, i], o_c[cls, i])
+                _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, cls * n_q, pidx, grid, done, g_gain, g_mean,
+                           g_cov, c_m, c_c, i)
             o_n[cls] = n
             continue
         # step 1 of `GaussianMixture.reduced`: prune (the heaviest stays), order by decreasing tie key
@@ -866,8 +870,8 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
         for i in range(k):
             src = idx[order[i]]
             s_lw[i] = p_lw[cls, src]
-            _component(src, cls, code, code_g, m, c, n_l, q_inv, q_d, pidx, grid, done, g_gain, g_mean, g_cov,
-                       s_m[i], s_c[i])
+            _component(src, cls, code, code_g, m, c, n_l, q_inv, q_d, cls * n_q, pidx, grid, done, g_gain, g_mean,
+                       g_cov, s_m, s_c, i)
         adjust = total - _lse(s_lw, k)
         for i in range(k):
             s_lw[i] = s_lw[i] + adjust
@@ -898,14 +902,14 @@ def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, f
 
 # ---- the planner ------------------------------------------------------------------------------------
 @njit(cache=True)
-def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d):
+def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, o):
     """Class cls's share Σ_k Σ_l Σ_copies w_k·w_l·N of the Gaussian part of P(f detected from v), over the
-    pairs `_pair_setups` set up in q_* (their copies in grid order), as log Σ exp in one pass."""
+    pairs `_pair_setups` set up in rows o + … of q_* (their copies in grid order), as log Σ exp in one pass."""
     n_l, n_p = t_lw.shape[3], pidx.shape[0]
     top, total = -np.inf, 0.0  # log Σ exp(terms) = top + log(total)
     for k in range(n):
         for lc in range(n_l):
-            q = k * n_l + lc
+            q = o + k * n_l + lc
             nq = q_n[q]
             if nq < 0:
                 continue
@@ -941,12 +945,12 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, const
             gaussian = 0.0
             for cls in range(n_c):
                 n_max = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha,
-                                     q_n, q_inv, q_d, q_inv_d)
+                                     q_n, q_inv, q_d, q_inv_d, 0)
                 if n_max > grid_n:
                     grid_n = n_max
                     grid, largest = shift_grid(n_p, grid_n)
                 gaussian += _evidence(lw, cls, counts[cls], t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n,
-                                      q_inv, q_inv_d)
+                                      q_inv, q_inv_d, 0)
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
 
@@ -976,9 +980,10 @@ def _select(keys, n, cap, out):
 
 @njit(cache=True)
 def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, q_base, q_maha, q_n,
-                     q_inv, q_d, q_inv_d, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n):
+                     q_inv, q_d, q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n):
     """Eq. 5 for feature f and class cls, truncated: the cap heaviest of the floor part and of every product
-    copy of the mixture s_*[cls] (pairs set up in q_* by `_pair_setups`) into x_*[cls] (s_* may be x_*).
+    copy of the mixture s_*[cls] (pairs set up in rows o + … of q_* by `_pair_setups`) into x_*[cls] (s_* may
+    be x_*).
 
     Candidates in the reference's order: floor part k (code −1 − k), then copy g of pair q = k·L + l
     (code q); cand, keys, code, code_g hold them, chosen (cap,) the selection."""
@@ -992,7 +997,7 @@ def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap,
             j += 1
     for k in range(n):
         for lc in range(n_l):
-            q = k * n_l + lc
+            q = o + k * n_l + lc
             nq = q_n[q]
             if nq < 0:
                 continue
@@ -1003,7 +1008,7 @@ def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap,
                         break
                     continue
                 cand[j] = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
-                code[j], code_g[j] = q, g
+                code[j], code_g[j] = q - o, g
                 j += 1
     for i in range(j):
         keys[i] = _tie_key(cand[i], tie_scale)
@@ -1019,8 +1024,8 @@ def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap,
                 for b in range(dim):
                     y_c[i, a, b] = s_c[cls, -1 - e, a, b]
             continue
-        q, g = e, code_g[chosen[i]]
-        k = q // n_l
+        q, g = o + e, code_g[chosen[i]]
+        k = e // n_l
         for a in range(dim):
             dd[a] = q_d[q, a]
         for a in range(n_p):
@@ -1046,12 +1051,13 @@ def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap,
 def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts, first, grid,
                        largest, x_lw, x_m, x_c, x_n):
     """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
-    (F,) its estimated observation). first = the pair arrays (F, C, Q, …) of `_pair_setups` on the belief
-    for every feature from v: the first detected feature's product reuses them; x_* is work space
+    (F,) its estimated observation). first = the pair arrays of `_pair_setups` on the belief for every
+    feature from v (rows (f·C + c)·Q + …, Q = K·L): the first detected feature's product reuses them; x_* is work space
     (C, max(cap, K), …) for the estimated posterior."""
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_f, n_l = t_lw.shape[2], t_lw.shape[3]
     p_base, p_maha, p_n, p_inv, p_d, p_inv_d = first
+    p_q = k_max * n_l
     width = x_lw.shape[1]
     grid_n = largest[grid.shape[0] - 1]
     size = max(width, k_max) * (1 + n_l * grid.shape[0])
@@ -1067,12 +1073,12 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
             continue
         for cls in range(n_c):
             if not multiplied:  # the state is still the belief: its pairs are set up
-                _feature_product(lw, m, c, counts, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], p_base[f, cls],
-                                 p_maha[f, cls], p_n[f, cls], p_inv[f, cls], p_d[f, cls], p_inv_d[f, cls], grid,
-                                 largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n)
+                _feature_product(lw, m, c, counts, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], p_base, p_maha,
+                                 p_n, p_inv, p_d, p_inv_d, (f * n_c + cls) * p_q, grid, largest, cand, keys, code,
+                                 code_g, chosen, x_lw, x_m, x_c, x_n)
                 continue
             n_max = _pair_setups(x_m, x_c, cls, x_n[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n,
-                                 q_inv, q_d, q_inv_d)
+                                 q_inv, q_d, q_inv_d, 0)
             if n_max > grid_n:
                 grid_n = n_max
                 grid, largest = shift_grid(n_p, grid_n)
@@ -1080,7 +1086,7 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
                 cand, keys = np.empty(size), np.empty(size)
                 code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
             _feature_product(x_lw, x_m, x_c, x_n, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], q_base, q_maha,
-                             q_n, q_inv, q_d, q_inv_d, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m,
+                             q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m,
                              x_c, x_n)
         multiplied = True
     totals, h = np.empty(n_c), np.empty(n_c)
@@ -1112,10 +1118,9 @@ def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     n_q = k_max * n_l
-    p_base, p_maha = np.empty((n_f, n_c, n_q)), np.empty((n_f, n_c, n_q))
-    p_n = np.empty((n_f, n_c, n_q), dtype=np.int64)
-    p_inv, p_d = np.empty((n_f, n_c, n_q, dim, dim)), np.empty((n_f, n_c, n_q, dim))
-    p_inv_d = np.empty((n_f, n_c, n_q, dim))
+    rows = n_f * n_c * n_q  # the pairs of feature f, class c in rows (f·C + c)·Q + …
+    p_base, p_maha, p_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
+    p_inv, p_d, p_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
     first = (p_base, p_maha, p_n, p_inv, p_d, p_inv_d)
     grid_n = 2 if n_p == 1 else 1
     grid, largest = shift_grid(n_p, grid_n)
@@ -1128,13 +1133,14 @@ def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                n_max = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], p_base[f, cls],
-                                     p_maha[f, cls], p_n[f, cls], p_inv[f, cls], p_d[f, cls], p_inv_d[f, cls])
+                o = (f * n_c + cls) * n_q
+                n_max = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], p_base, p_maha,
+                                     p_n, p_inv, p_d, p_inv_d, o)
                 if n_max > grid_n:
                     grid_n = n_max
                     grid, largest = shift_grid(n_p, grid_n)
-                gaussian += _evidence(lw, cls, counts[cls], t_lw, v, f, pidx, grid, largest, p_base[f, cls],
-                                      p_maha[f, cls], p_n[f, cls], p_inv[f, cls], p_inv_d[f, cls])
+                gaussian += _evidence(lw, cls, counts[cls], t_lw, v, f, pidx, grid, largest, p_base, p_maha, p_n,
+                                      p_inv, p_inv_d, o)
             detected[v, f] = floor[f] * floor_scale + gaussian >= 0.5
         scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap,
                                        consts, first, grid, largest, x_lw, x_m, x_c, x_n)
