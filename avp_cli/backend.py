@@ -9,6 +9,7 @@ merged upper bound) runs on numpy with a one-line note (a `BackendNote` warning,
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass
@@ -76,11 +77,20 @@ class BeliefArrays:
 
     @property
     def class_probabilities(self) -> np.ndarray:
-        """(C,) P(class), as `Belief.class_probabilities`."""
+        """(C,) P(class), as `Belief.class_probabilities` (a copy of the cached array)."""
+        return self._class_probabilities.copy()
+
+    @functools.cached_property
+    def _class_probabilities(self) -> np.ndarray:
         lt = [float(v) for v in self.log_totals]
         top = max(lt)
         log_sum = top + math.log(sum(math.exp(v - top) for v in lt))
         return np.exp(self.log_totals - log_sum)
+
+    @functools.cached_property
+    def pidx(self) -> np.ndarray:
+        """(P,) int64 indices of the periodic dims, as the kernels take them."""
+        return np.flatnonzero(self.periodic).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -206,8 +216,7 @@ def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.
         return np.array([o[1] for o in out]), np.array([o[2] for o in out])
     from avp_cli import kernels
 
-    pidx = np.flatnonzero(state.periodic).astype(np.int64)
-    _, means, covs = kernels.merged_moments(*_belief_args(state), pidx)
+    _, means, covs = kernels.merged_moments(*_belief_args(state), state.pidx)
     return means, covs
 
 
@@ -221,8 +230,7 @@ def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 
 
     lw, m, cov, counts = _belief_args(state)
     n = int(counts[c])
-    pidx = np.flatnonzero(state.periodic).astype(np.int64)
-    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), pidx, int(iterations), float(tol),
+    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), state.pidx, int(iterations), float(tol),
                         int(starts), kernels.constants())
 
 

@@ -21,7 +21,12 @@ not as globals, which a cached kernel would keep. `warm_up` compiles or loads ev
 
 One long module on purpose: numba invalidates a cached function only when the file defining it changes,
 so helpers split into other files could leave stale compiled callers behind. The small helpers are
-inlined (`inline="always"`: no array reference counting per call), which is what makes the kernels fast.
+inlined (`inline="always"`: no array reference counting per call), which is what makes the kernels fast;
+the per-pair quantities live in flat arrays addressed by row (no array views in the hot loops), each
+belief × likelihood pair of the planner is set up once per viewpoint (the detection probabilities and the
+first detected feature's product share it), the update builds means and covariances only for the
+components its prune keeps, and the pose case (D = 3, at most one periodic dim) runs as straight scalar
+code doing the general path's operations in the same order, so with the same bits.
 """
 
 from __future__ import annotations

@@ -177,6 +177,48 @@ def test_kernel_pdf_and_evidence_of_wide_components():
     assert prob[0, 0] == pytest.approx(overlap, rel=1e-12)
 
 
+@pytest.mark.parametrize("periodic", [[False, False, True], [True, False, False], [False, True, False],
+                                      [False, False, False], [True, False, True]])
+def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
+    """D = 3 with at most one periodic dim runs as scalar code: the same bits as the general loops (one pair
+    at a time), whichever dim is periodic; with two periodic dims the general path runs."""
+    rng = np.random.default_rng(len(periodic) + 3 * int(np.argmax(periodic)) + sum(periodic))
+    pidx = np.flatnonzero(periodic).astype(np.int64)
+    k, n_v, n_f, n_l, wrap_log = 6, 2, 2, 3, kernels.constants()[1]
+    m = rng.uniform(0.0, 2 * np.pi, (1, k, 3))
+    c = np.array([[_spd(rng, 3, 0.02, 1.5) * (40.0 if i % 3 == 0 else 1.0) for i in range(k)]])  # some wide
+    t_lw = np.log(rng.uniform(0.1, 1.0, (1, n_v, n_f, n_l)))
+    t_lw[0, 1, 0, 1] = -np.inf
+    t_m = rng.uniform(0.0, 2 * np.pi, (1, n_v, n_f, n_l, 3))
+    t_c = np.array([_spd(rng, 3, 0.05, 3.0) for _ in range(t_lw.size)]).reshape(*t_lw.shape, 3, 3)
+    rows = 2 + k * n_l  # rows from offset 2
+    for v in range(n_v):
+        for f in range(n_f):
+            q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
+            q_inv, q_d, q_inv_d = np.empty((rows, 3, 3)), np.empty((rows, 3)), np.empty((rows, 3))
+            n_max = kernels._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n,
+                                         q_inv, q_d, q_inv_d, 2)
+            assert n_max == q_n[2:].max() and (n_max > 0) == (pidx.size > 0)
+            for kk in range(k):
+                for lc in range(n_l):
+                    q = 2 + kk * n_l + lc
+                    if not np.isfinite(t_lw[0, v, f, lc]):
+                        assert q_n[q] == -1
+                        continue
+                    inv, d, inv_d = np.empty((3, 3)), np.empty(3), np.empty(3)
+                    base, maha, n = kernels._pair_setup(m[0, kk], c[0, kk], t_m[0, v, f, lc], t_c[0, v, f, lc],
+                                                        pidx, inv, d, inv_d, np.empty((3, 3)), wrap_log)
+                    assert (q_base[q], q_maha[q], q_n[q]) == (base, maha, n)
+                    for got, want in ((q_inv[q], inv), (q_d[q], d), (q_inv_d[q], inv_d)):
+                        np.testing.assert_array_equal(got, want)
+                    gain, cov = np.empty((1, 3, 3)), np.empty((4, 3, 3))
+                    kernels._gain_cov(c, 0, kk, q_inv, q, gain, 0, cov, 3)
+                    mean_ref, cov_ref, gain_ref = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+                    kernels._posterior(m[0, kk], c[0, kk], inv, d, pidx, mean_ref, cov_ref, gain_ref)
+                    np.testing.assert_array_equal(gain[0], gain_ref)
+                    np.testing.assert_array_equal(cov[3], cov_ref)
+
+
 def test_shift_grids_are_the_reference_order():
     from avp_cli.arrays import shift_grid
 
