@@ -468,15 +468,17 @@ def _copy_log_q(inv, inv_d, q, pidx, grid, g, base, maha):
 
 @njit(cache=True)
 def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
-                 o):
+                 o, lw, evidence):
     """`_pair_setup` of every pair (component k < n of class cls of m (C, K, D), c (C, K, D, D); likelihood
     component l of the table's (cls, v, f)) into row o + q, q = k·L + l, of q_base, q_maha, q_n (Q,), q_inv
-    (Q, D, D), q_d, q_inv_d (Q, D); q_n = −1 where l is padding. Returns the largest copies per side.
+    (Q, D, D), q_d, q_inv_d (Q, D); q_n = −1 where l is padding. Returns (the largest copies per side, with
+    `evidence` the class's share of P(f detected from v) as `_evidence` of these pairs with weights lw, else 0).
 
     D = 3 with at most one periodic dim (the pose x, y, θ) runs as straight scalar code, the same
     operations in the same order as the general path (so the same bits), without its loops and views."""
     dim, n_l, n_p = m.shape[2], t_lw.shape[3], pidx.shape[0]
     n_max = 0
+    top, total = -np.inf, 0.0  # the evidence's log Σ exp = top + log(total), in one pass (`_evidence`)
     if dim == 3 and n_p <= 1:
         p = pidx[0] if n_p == 1 else -1
         base0 = 3 * LOG_2PI
@@ -520,18 +522,34 @@ def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_m
                 q_inv[q, 2, 0], q_inv[q, 2, 1], q_inv[q, 2, 2] = i02, i12, i22
                 q_d[q, 0], q_d[q, 1], q_d[q, 2] = d0, d1, d2
                 q_inv_d[q, 0], q_inv_d[q, 1], q_inv_d[q, 2] = x0, x1, x2
-                q_base[q] = -0.5 * (base0 + np.log(det))
-                q_maha[q] = d0 * x0 + d1 * x1 + d2 * x2
-                copies = 0
+                base = -0.5 * (base0 + np.log(det))
+                maha = d0 * x0 + d1 * x1 + d2 * x2
+                q_base[q], q_maha[q] = base, maha
+                copies, lam, xp = 0, 0.0, 0.0
                 if p >= 0:
                     lam = i00 if p == 0 else (i11 if p == 1 else i22)
-                    beta = x0 if p == 0 else (x1 if p == 1 else x2)
-                    beta = np.sqrt(beta * beta)
+                    xp = x0 if p == 0 else (x1 if p == 1 else x2)
+                    beta = np.sqrt(xp * xp)
                     t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
                     copies = max(0, int(np.ceil(t / TWO_PI - 1.0)))
                 q_n[q] = copies
                 n_max = max(n_max, copies)
-        return n_max
+                if evidence:  # `_evidence`'s terms of this pair, copies in the grid's order 0, −1, +1, −2, …
+                    w = lw[cls, k] + t_lw[cls, v, f, lc]
+                    for g in range(2 * copies + 1):
+                        kk = (g + 1) // 2
+                        if g % 2 == 1:
+                            kk = -kk
+                        ka = TWO_PI * kk
+                        x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
+                        if x > top:
+                            total = total * np.exp(top - x) + 1.0
+                            top = x
+                        elif x > top - _NEGLIGIBLE_TERM:
+                            total += np.exp(x - top)
+        if not evidence:
+            return n_max, 0.0
+        return n_max, (np.exp(top + np.log(total)) if total > 0.0 else 0.0)
     work = np.empty((dim, dim))
     for k in range(n):
         for lc in range(n_l):
@@ -542,7 +560,10 @@ def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_m
                                                            t_c[cls, v, f, lc], pidx, q_inv[q], q_d[q], q_inv_d[q],
                                                            work, wrap_log)
                 n_max = max(n_max, q_n[q])
-    return n_max
+    if not evidence:
+        return n_max, 0.0
+    grid, largest = shift_grid(n_p, n_max)
+    return n_max, _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, o)
 
 
 @njit(cache=True)
@@ -815,7 +836,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
     n_max = 0
     for cls in range(n_c):
         n_max = max(n_max, _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base,
-                                        q_maha, q_n, q_inv, q_d, q_inv_d, cls * n_q))
+                                        q_maha, q_n, q_inv, q_d, q_inv_d, cls * n_q, lw, False)[0])
     grid, largest = shift_grid(n_p, n_max)
     n_s = grid.shape[0]
     size = k_max * (1 + n_l * n_s)
@@ -974,12 +995,10 @@ def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, 
 @njit(cache=True)
 def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts):
     """`gmm_entropy.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
-    n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
+    n_c, dim = lw.shape[0], m.shape[2]
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     prob = np.empty((n_v, n_f))
-    grid_n = 2 if n_p == 1 else 1
-    grid, largest = shift_grid(n_p, grid_n)
     n_q = lw.shape[1] * n_l
     q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
     q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
@@ -987,13 +1006,8 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, const
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                n_max = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha,
-                                     q_n, q_inv, q_d, q_inv_d, 0)
-                if n_max > grid_n:
-                    grid_n = n_max
-                    grid, largest = shift_grid(n_p, grid_n)
-                gaussian += _evidence(lw, cls, counts[cls], t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n,
-                                      q_inv, q_inv_d, 0)
+                gaussian += _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base,
+                                         q_maha, q_n, q_inv, q_d, q_inv_d, 0, lw, True)[1]
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
 
@@ -1121,7 +1135,7 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
                                  code_g, chosen, x_lw, x_m, x_c, x_n)
                 continue
             n_max = _pair_setups(x_m, x_c, cls, x_n[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n,
-                                 q_inv, q_d, q_inv_d, 0)
+                                 q_inv, q_d, q_inv_d, 0, x_lw, False)[0]
             if n_max > grid_n:
                 grid_n = n_max
                 grid, largest = shift_grid(n_p, grid_n)
@@ -1177,13 +1191,12 @@ def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap
             gaussian = 0.0
             for cls in range(n_c):
                 o = (f * n_c + cls) * n_q
-                n_max = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], p_base, p_maha,
-                                     p_n, p_inv, p_d, p_inv_d, o)
+                n_max, share = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], p_base,
+                                            p_maha, p_n, p_inv, p_d, p_inv_d, o, lw, True)
                 if n_max > grid_n:
                     grid_n = n_max
                     grid, largest = shift_grid(n_p, grid_n)
-                gaussian += _evidence(lw, cls, counts[cls], t_lw, v, f, pidx, grid, largest, p_base, p_maha, p_n,
-                                      p_inv, p_inv_d, o)
+                gaussian += share
             detected[v, f] = floor[f] * floor_scale + gaussian >= 0.5
         scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap,
                                        consts, first, grid, largest, x_lw, x_m, x_c, x_n)

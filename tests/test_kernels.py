@@ -187,6 +187,7 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
     k, n_v, n_f, n_l, wrap_log = 6, 2, 2, 3, kernels.constants()[1]
     m = rng.uniform(0.0, 2 * np.pi, (1, k, 3))
     c = np.array([[_spd(rng, 3, 0.02, 1.5) * (40.0 if i % 3 == 0 else 1.0) for i in range(k)]])  # some wide
+    lw = np.log(rng.uniform(0.01, 1.0, (1, k)))
     t_lw = np.log(rng.uniform(0.1, 1.0, (1, n_v, n_f, n_l)))
     t_lw[0, 1, 0, 1] = -np.inf
     t_m = rng.uniform(0.0, 2 * np.pi, (1, n_v, n_f, n_l, 3))
@@ -196,9 +197,14 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
         for f in range(n_f):
             q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
             q_inv, q_d, q_inv_d = np.empty((rows, 3, 3)), np.empty((rows, 3)), np.empty((rows, 3))
-            n_max = kernels._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n,
-                                         q_inv, q_d, q_inv_d, 2)
+            n_max, share = kernels._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha,
+                                                q_n, q_inv, q_d, q_inv_d, 2, lw, True)
             assert n_max == q_n[2:].max() and (n_max > 0) == (pidx.size > 0)
+            grid, largest = kernels.shift_grid(pidx.size, n_max + 1)  # a larger grid: the same terms, same order
+            assert share == kernels._evidence(lw, 0, k, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv,
+                                              q_inv_d, 2)
+            assert kernels._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv,
+                                        q_d, q_inv_d, 2, lw, False) == (n_max, 0.0)
             for kk in range(k):
                 for lc in range(n_l):
                     q = 2 + kk * n_l + lc
