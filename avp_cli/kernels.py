@@ -21,7 +21,12 @@ not as globals, which a cached kernel would keep. `warm_up` compiles or loads ev
 
 One long module on purpose: numba invalidates a cached function only when the file defining it changes,
 so helpers split into other files could leave stale compiled callers behind. The small helpers are
-inlined (`inline="always"`: no array reference counting per call), which is what makes the kernels fast.
+inlined (`inline="always"`: no array reference counting per call), which is what makes the kernels fast;
+the per-pair quantities live in flat arrays addressed by row (no array views in the hot loops), each
+belief × likelihood pair of the planner is set up once per viewpoint (the detection probabilities and the
+first detected feature's product share it), the update builds means and covariances only for the
+components its prune keeps, and the pose case (D = 3, at most one periodic dim) runs as straight scalar
+code doing the general path's operations in the same order, so with the same bits.
 """
 
 from __future__ import annotations
@@ -333,6 +338,69 @@ def _covariance_update(gain, c1, cov):
 
 
 @njit(cache=True, inline="always")
+def _gain_cov(c, cls, k, inv, q, gain, rg, cov, r):
+    """`_posterior`'s gain c₁(c₁ + c₂)⁻¹ into gain[rg] and covariance into cov[r] for c₁ = c[cls, k] and
+    (c₁ + c₂)⁻¹ = inv[q], the same operations without array views."""
+    dim = c.shape[2]
+    if dim == 3:  # the loops below as scalars
+        c00, c01, c02 = c[cls, k, 0, 0], c[cls, k, 0, 1], c[cls, k, 0, 2]
+        c10, c11, c12 = c[cls, k, 1, 0], c[cls, k, 1, 1], c[cls, k, 1, 2]
+        c20, c21, c22 = c[cls, k, 2, 0], c[cls, k, 2, 1], c[cls, k, 2, 2]
+        v00, v01, v02 = inv[q, 0, 0], inv[q, 0, 1], inv[q, 0, 2]
+        v10, v11, v12 = inv[q, 1, 0], inv[q, 1, 1], inv[q, 1, 2]
+        v20, v21, v22 = inv[q, 2, 0], inv[q, 2, 1], inv[q, 2, 2]
+        g00 = c00 * v00 + c01 * v10 + c02 * v20
+        g01 = c00 * v01 + c01 * v11 + c02 * v21
+        g02 = c00 * v02 + c01 * v12 + c02 * v22
+        g10 = c10 * v00 + c11 * v10 + c12 * v20
+        g11 = c10 * v01 + c11 * v11 + c12 * v21
+        g12 = c10 * v02 + c11 * v12 + c12 * v22
+        g20 = c20 * v00 + c21 * v10 + c22 * v20
+        g21 = c20 * v01 + c21 * v11 + c22 * v21
+        g22 = c20 * v02 + c21 * v12 + c22 * v22
+        gain[rg, 0, 0], gain[rg, 0, 1], gain[rg, 0, 2] = g00, g01, g02
+        gain[rg, 1, 0], gain[rg, 1, 1], gain[rg, 1, 2] = g10, g11, g12
+        gain[rg, 2, 0], gain[rg, 2, 1], gain[rg, 2, 2] = g20, g21, g22
+        s00 = c00 - (g00 * c00 + g01 * c10 + g02 * c20)
+        s01 = c01 - (g00 * c01 + g01 * c11 + g02 * c21)
+        s02 = c02 - (g00 * c02 + g01 * c12 + g02 * c22)
+        s10 = c10 - (g10 * c00 + g11 * c10 + g12 * c20)
+        s11 = c11 - (g10 * c01 + g11 * c11 + g12 * c21)
+        s12 = c12 - (g10 * c02 + g11 * c12 + g12 * c22)
+        s20 = c20 - (g20 * c00 + g21 * c10 + g22 * c20)
+        s21 = c21 - (g20 * c01 + g21 * c11 + g22 * c21)
+        s22 = c22 - (g20 * c02 + g21 * c12 + g22 * c22)
+        s01 = 0.5 * (s01 + s10)
+        s02 = 0.5 * (s02 + s20)
+        s12 = 0.5 * (s12 + s21)
+        s00 = 0.5 * (s00 + s00)
+        s11 = 0.5 * (s11 + s11)
+        s22 = 0.5 * (s22 + s22)
+        cov[r, 0, 0], cov[r, 0, 1], cov[r, 0, 2] = s00, s01, s02
+        cov[r, 1, 0], cov[r, 1, 1], cov[r, 1, 2] = s01, s11, s12
+        cov[r, 2, 0], cov[r, 2, 1], cov[r, 2, 2] = s02, s12, s22
+        return
+    for i in range(dim):
+        for kk in range(dim):
+            u = c[cls, k, i, 0] * inv[q, 0, kk]
+            for j in range(1, dim):
+                u = u + c[cls, k, i, j] * inv[q, j, kk]
+            gain[rg, i, kk] = u
+    for i in range(dim):
+        for kk in range(dim):
+            u = gain[rg, i, 0] * c[cls, k, 0, kk]
+            for j in range(1, dim):
+                u = u + gain[rg, i, j] * c[cls, k, j, kk]
+            cov[r, i, kk] = c[cls, k, i, kk] - u
+    for i in range(dim):
+        for kk in range(i + 1, dim):
+            s = 0.5 * (cov[r, i, kk] + cov[r, kk, i])
+            cov[r, i, kk] = s
+            cov[r, kk, i] = s
+        cov[r, i, i] = 0.5 * (cov[r, i, i] + cov[r, i, i])
+
+
+@njit(cache=True, inline="always")
 def _pair_setup(m1, c1, m2, c2, pidx, inv, d, inv_d, s, wrap_log):
     """The shift-independent part of `arrays.pair_evidence` for one pair: (c1+c2)⁻¹ into inv, the aligned
     difference m2 − m1 into d, inv·d into inv_d (s (D, D) is work space); returns (−½(D log 2π + log|Σ|),
@@ -382,6 +450,120 @@ def _copy_log(inv, inv_d, pidx, grid, g, base, maha):
         for b in range(n_p):
             quad += inv[pidx[a], pidx[b]] * (ka * (TWO_PI * grid[g, b]))
     return base - 0.5 * (maha + 2.0 * cross + quad)
+
+
+@njit(cache=True, inline="always")
+def _copy_log_q(inv, inv_d, q, pidx, grid, g, base, maha):
+    """`_copy_log` of row q of the pair arrays inv (Q, D, D), inv_d (Q, D) (no array views)."""
+    n_p = pidx.shape[0]
+    cross = 0.0
+    quad = 0.0
+    for a in range(n_p):
+        ka = TWO_PI * grid[g, a]
+        cross += inv_d[q, pidx[a]] * ka
+        for b in range(n_p):
+            quad += inv[q, pidx[a], pidx[b]] * (ka * (TWO_PI * grid[g, b]))
+    return base - 0.5 * (maha + 2.0 * cross + quad)
+
+
+@njit(cache=True)
+def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
+                 o, lw, evidence):
+    """`_pair_setup` of every pair (component k < n of class cls of m (C, K, D), c (C, K, D, D); likelihood
+    component l of the table's (cls, v, f)) into row o + q, q = k·L + l, of q_base, q_maha, q_n (Q,), q_inv
+    (Q, D, D), q_d, q_inv_d (Q, D); q_n = −1 where l is padding. Returns (the largest copies per side, with
+    `evidence` the class's share of P(f detected from v) as `_evidence` of these pairs with weights lw, else 0).
+
+    D = 3 with at most one periodic dim (the pose x, y, θ) runs as straight scalar code, the same
+    operations in the same order as the general path (so the same bits), without its loops and views."""
+    dim, n_l, n_p = m.shape[2], t_lw.shape[3], pidx.shape[0]
+    n_max = 0
+    top, total = -np.inf, 0.0  # the evidence's log Σ exp = top + log(total), in one pass (`_evidence`)
+    if dim == 3 and n_p <= 1:
+        p = pidx[0] if n_p == 1 else -1
+        base0 = 3 * LOG_2PI
+        for k in range(n):
+            a1, b1, c1 = c[cls, k, 0, 0], c[cls, k, 0, 1], c[cls, k, 0, 2]
+            e1, f1, i1 = c[cls, k, 1, 1], c[cls, k, 1, 2], c[cls, k, 2, 2]
+            m0, m1, m2 = m[cls, k, 0], m[cls, k, 1], m[cls, k, 2]
+            for lc in range(n_l):
+                q = o + k * n_l + lc
+                if not np.isfinite(t_lw[cls, v, f, lc]):
+                    q_n[q] = -1
+                    continue
+                a = a1 + t_c[cls, v, f, lc, 0, 0]
+                b = b1 + t_c[cls, v, f, lc, 0, 1]
+                cc = c1 + t_c[cls, v, f, lc, 0, 2]
+                e = e1 + t_c[cls, v, f, lc, 1, 1]
+                ff = f1 + t_c[cls, v, f, lc, 1, 2]
+                ii = i1 + t_c[cls, v, f, lc, 2, 2]
+                d0 = t_m[cls, v, f, lc, 0] - m0
+                d1 = t_m[cls, v, f, lc, 1] - m1
+                d2 = t_m[cls, v, f, lc, 2] - m2
+                if p == 0:
+                    d0 = _wrap_angle(d0)
+                elif p == 1:
+                    d1 = _wrap_angle(d1)
+                elif p == 2:
+                    d2 = _wrap_angle(d2)
+                A = e * ii - ff * ff
+                B = cc * ff - b * ii
+                C = b * ff - cc * e
+                E = a * ii - cc * cc
+                F = b * cc - a * ff
+                Ii = a * e - b * b
+                det = a * A + b * B + cc * C
+                i00, i01, i02, i11, i12, i22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+                x0 = i00 * d0 + i01 * d1 + i02 * d2
+                x1 = i01 * d0 + i11 * d1 + i12 * d2
+                x2 = i02 * d0 + i12 * d1 + i22 * d2
+                q_inv[q, 0, 0], q_inv[q, 0, 1], q_inv[q, 0, 2] = i00, i01, i02
+                q_inv[q, 1, 0], q_inv[q, 1, 1], q_inv[q, 1, 2] = i01, i11, i12
+                q_inv[q, 2, 0], q_inv[q, 2, 1], q_inv[q, 2, 2] = i02, i12, i22
+                q_d[q, 0], q_d[q, 1], q_d[q, 2] = d0, d1, d2
+                q_inv_d[q, 0], q_inv_d[q, 1], q_inv_d[q, 2] = x0, x1, x2
+                base = -0.5 * (base0 + np.log(det))
+                maha = d0 * x0 + d1 * x1 + d2 * x2
+                q_base[q], q_maha[q] = base, maha
+                copies, lam, xp = 0, 0.0, 0.0
+                if p >= 0:
+                    lam = i00 if p == 0 else (i11 if p == 1 else i22)
+                    xp = x0 if p == 0 else (x1 if p == 1 else x2)
+                    beta = np.sqrt(xp * xp)
+                    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
+                    copies = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+                q_n[q] = copies
+                n_max = max(n_max, copies)
+                if evidence:  # `_evidence`'s terms of this pair, copies in the grid's order 0, −1, +1, −2, …
+                    w = lw[cls, k] + t_lw[cls, v, f, lc]
+                    for g in range(2 * copies + 1):
+                        kk = (g + 1) // 2
+                        if g % 2 == 1:
+                            kk = -kk
+                        ka = TWO_PI * kk
+                        x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
+                        if x > top:
+                            total = total * np.exp(top - x) + 1.0
+                            top = x
+                        elif x > top - _NEGLIGIBLE_TERM:
+                            total += np.exp(x - top)
+        if not evidence:
+            return n_max, 0.0
+        return n_max, (np.exp(top + np.log(total)) if total > 0.0 else 0.0)
+    work = np.empty((dim, dim))
+    for k in range(n):
+        for lc in range(n_l):
+            q = o + k * n_l + lc
+            q_n[q] = -1
+            if np.isfinite(t_lw[cls, v, f, lc]):
+                q_base[q], q_maha[q], q_n[q] = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc],
+                                                           t_c[cls, v, f, lc], pidx, q_inv[q], q_d[q], q_inv_d[q],
+                                                           work, wrap_log)
+                n_max = max(n_max, q_n[q])
+    if not evidence:
+        return n_max, 0.0
+    grid, largest = shift_grid(n_p, n_max)
+    return n_max, _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, o)
 
 
 @njit(cache=True)
@@ -476,68 +658,61 @@ def merged_moments(lw, m, c, counts, pidx):
 
 
 # ---- the filter step --------------------------------------------------------------------------------
-@njit(cache=True, inline="always")
-def _distance2(m_from, inv, m_to, pidx, d, tmp):
-    for i in range(m_from.shape[0]):
-        d[i] = m_to[i] - m_from[i]
-    for p in pidx:
-        d[p] = _wrap_angle(d[p])
-    return _quad(inv, d, tmp)
-
-
 @njit(cache=True)
-def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx, o_lw, o_m, o_c, tie_scale):
-    """`GaussianMixture.reduced` of one class (n parts) into o_*; returns the number of components.
-
-    log_prune = log(prune_below), −inf for prune_below = 0 (then only −inf weights are dropped)."""
-    dim = m.shape[1]
-    if n == 0 or not np.isfinite(total):
-        g = min(n, o_lw.shape[0])
-        for i in range(g):
-            o_lw[i] = lw[i]
-            _copy1(m[i], o_m[i])
-            _copy2(c[i], o_c[i])
-        return g
-    top = 0
-    for i in range(1, n):
-        if lw[i] > lw[top]:
-            top = i
-    prune = np.isfinite(log_prune)
-    threshold = total + log_prune
-    idx = np.empty(n, dtype=np.int64)
-    k = 0
-    for i in range(n):
-        if i == top or (lw[i] >= threshold if prune else np.isfinite(lw[i])):
-            idx[k] = i
-            k += 1
-    keys = np.empty(k)
-    for i in range(k):
-        keys[i] = _tie_key(lw[idx[i]], tie_scale)
-    order = _descending(keys, k)
-    s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
-    for i in range(k):
-        s_lw[i] = lw[idx[order[i]]]
-        _copy1(m[idx[order[i]]], s_m[i])
-        _copy2(c[idx[order[i]]], s_c[i])
-    adjust = total - _lse(s_lw, k)
-    for i in range(k):
-        s_lw[i] = s_lw[i] + adjust
-    inv = np.empty((k, dim, dim))
-    for i in range(k):
-        _inv_logdet(s_c[i], inv[i])
+def _merge(s_lw, s_m, s_c, k, max_components, merge_distance2, pidx, o_lw, o_m, o_c, tie_scale):
+    """Steps 2–3 of `GaussianMixture.reduced` on k pruned components s_* sorted by decreasing weight (and
+    rescaled): the gated groups, the cap, each group merged about its leader (`arrays.merge_groups`) into
+    o_*; returns the number of groups. A leader's distances are computed to the unassigned components only
+    (the only ones its row is read for), its inverse only when it leads."""
+    dim = s_m.shape[1]
     group = np.empty(k, dtype=np.int64)
     for j in range(k):
         group[j] = -1
     leaders = np.empty(max_components, dtype=np.int64)
     rows = np.empty((max_components, k))
-    d, tmp = np.empty(dim), np.empty(dim)
+    inv, d = np.empty((dim, dim)), np.empty(dim)
+    wrap0, wrap1, wrap2 = False, False, False
+    for p in pidx:
+        wrap0, wrap1, wrap2 = wrap0 or p == 0, wrap1 or p == 1, wrap2 or p == 2
     n_groups, n_free, first_free = 0, k, 0
     while n_groups < max_components and n_free > 0:
         while group[first_free] >= 0:
             first_free += 1
         leader = first_free
-        for j in range(k):
-            rows[n_groups, j] = _distance2(s_m[leader], inv[leader], s_m[j], pidx, d, tmp)
+        _inv_logdet(s_c[leader], inv)
+        if dim == 3:  # the loop below as scalars
+            i00, i01, i02, i10, i11, i12 = inv[0, 0], inv[0, 1], inv[0, 2], inv[1, 0], inv[1, 1], inv[1, 2]
+            i20, i21, i22 = inv[2, 0], inv[2, 1], inv[2, 2]
+            l0, l1, l2 = s_m[leader, 0], s_m[leader, 1], s_m[leader, 2]
+            for j in range(k):
+                if group[j] >= 0:
+                    continue
+                d0, d1, d2 = s_m[j, 0] - l0, s_m[j, 1] - l1, s_m[j, 2] - l2
+                if wrap0:
+                    d0 = _wrap_angle(d0)
+                if wrap1:
+                    d1 = _wrap_angle(d1)
+                if wrap2:
+                    d2 = _wrap_angle(d2)
+                q = d0 * (i00 * d0 + i01 * d1 + i02 * d2)
+                q += d1 * (i10 * d0 + i11 * d1 + i12 * d2)
+                q += d2 * (i20 * d0 + i21 * d1 + i22 * d2)
+                rows[n_groups, j] = q
+        else:
+            for j in range(k):
+                if group[j] >= 0:
+                    continue
+                for i in range(dim):
+                    d[i] = s_m[j, i] - s_m[leader, i]
+                for p in pidx:
+                    d[p] = _wrap_angle(d[p])
+                q = 0.0  # dᵀ Σ⁻¹ d as `_quad`
+                for i in range(dim):
+                    u = inv[i, 0] * d[0]
+                    for a in range(1, dim):
+                        u = u + inv[i, a] * d[a]
+                    q += d[i] * u
+                rows[n_groups, j] = q
         for j in range(k):
             if group[j] < 0 and (j == leader or rows[n_groups, j] <= merge_distance2):
                 group[j] = n_groups
@@ -553,113 +728,143 @@ def _reduce(lw, m, c, n, total, max_components, log_prune, merge_distance2, pidx
                     if key < best_key:
                         best, best_key = g, key
                 group[j] = best
-    # merge each group about its leader (`arrays.merge_groups`)
-    rel = np.empty(k)
+    # merge each group about its leader (`arrays.merge_groups`); members[start[g]:start[g + 1]] in index order
+    start = np.zeros(n_groups + 1, dtype=np.int64)
+    for j in range(k):
+        start[group[j] + 1] += 1
+    for g in range(n_groups):
+        start[g + 1] += start[g]
+    members, fill = np.empty(k, dtype=np.int64), start[:n_groups].copy()
+    for j in range(k):
+        members[fill[group[j]]] = j
+        fill[group[j]] += 1
+    rel = np.zeros(k)
     dev = np.empty((k, dim))
+    shift = np.empty(dim)
     for g in range(n_groups):
         lead = leaders[g]
-        for j in range(k):
-            rel[j] = np.exp(s_lw[j] - s_lw[lead]) if group[j] == g else 0.0
-        sums = _psum(rel, k)
+        for a in range(start[g], start[g + 1]):
+            j = members[a]
+            rel[j] = np.exp(s_lw[j] - s_lw[lead])
+        sums = _psum(rel, k)  # numpy's pairwise sum over the whole row (zeros outside the group)
         o_lw[g] = s_lw[lead] + np.log(sums)
-        shift = np.zeros(dim)
-        for j in range(k):
-            if group[j] == g:
-                for i in range(dim):
-                    dev[j, i] = s_m[j, i] - s_m[lead, i]
-                for p in pidx:
-                    dev[j, p] = _wrap_angle(dev[j, p])
-                w = rel[j] / sums
-                for i in range(dim):
-                    shift[i] += w * dev[j, i]
-        cov = o_c[g]
+        for i in range(dim):
+            shift[i] = 0.0
+        for a in range(start[g], start[g + 1]):
+            j = members[a]
+            for i in range(dim):
+                dev[j, i] = s_m[j, i] - s_m[lead, i]
+            for p in pidx:
+                dev[j, p] = _wrap_angle(dev[j, p])
+            w = rel[j] / sums
+            for i in range(dim):
+                shift[i] += w * dev[j, i]
         for a in range(dim):
             for b in range(dim):
-                cov[a, b] = 0.0
-        for j in range(k):
-            if group[j] == g:
-                w = rel[j] / sums
-                for a in range(dim):
-                    for b in range(dim):
-                        cov[a, b] += w * (s_c[j, a, b] + (dev[j, a] - shift[a]) * (dev[j, b] - shift[b]))
+                o_c[g, a, b] = 0.0
+        for a2 in range(start[g], start[g + 1]):
+            j = members[a2]
+            w = rel[j] / sums
+            for a in range(dim):
+                for b in range(dim):
+                    o_c[g, a, b] += w * (s_c[j, a, b] + (dev[j, a] - shift[a]) * (dev[j, b] - shift[b]))
+        for a in range(start[g], start[g + 1]):
+            rel[members[a]] = 0.0
         for a in range(dim):
             o_m[g, a] = s_m[lead, a] + shift[a]
             for b in range(a + 1, dim):
-                s = 0.5 * (cov[a, b] + cov[b, a])
-                cov[a, b] = s
-                cov[b, a] = s
-            cov[a, a] = 0.5 * (cov[a, a] + cov[a, a])
+                s = 0.5 * (o_c[g, a, b] + o_c[g, b, a])
+                o_c[g, a, b] = s
+                o_c[g, b, a] = s
+            o_c[g, a, a] = 0.5 * (o_c[g, a, a] + o_c[g, a, a])
         for p in pidx:
             o_m[g, p] = _wrap_point(o_m[g, p])
     return n_groups
+
+
+@njit(cache=True, inline="always")
+def _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, o, pidx, grid, done, g_gain, g_mean, g_cov, out_m,
+               out_c, r):
+    """Mean and covariance of product component i of class cls into out_m[r] (D,), out_c[r] (D, D): the
+    belief's component k (code −1 − k, the floor part) or copy code_g of pair q = k·L + l (code q, eq. 8;
+    set up in row o + q of q_*; the pair's gain, unwrapped mean and covariance computed once, in g_*[q],
+    done[q] set)."""
+    dim, n_p = m.shape[2], pidx.shape[0]
+    e = code[cls, i]
+    if e < 0:
+        for a in range(dim):
+            out_m[r, a] = m[cls, -1 - e, a]
+            for b in range(dim):
+                out_c[r, a, b] = c[cls, -1 - e, a, b]
+        return
+    q, g = e, code_g[cls, i]
+    if not done[q]:
+        k = q // n_l
+        _gain_cov(c, cls, k, q_inv, o + q, g_gain, q, g_cov, q)
+        for a in range(dim):  # m₁ + gain · d, unwrapped (`_posterior`)
+            u = g_gain[q, a, 0] * q_d[o + q, 0]
+            for b in range(1, dim):
+                u = u + g_gain[q, a, b] * q_d[o + q, b]
+            g_mean[q, a] = m[cls, k, a] + u
+        done[q] = True
+    for a in range(dim):
+        out_m[r, a] = g_mean[q, a]
+        for b in range(dim):
+            out_c[r, a, b] = g_cov[q, a, b]
+    for a in range(n_p):  # the copies add gain · shift (`arrays.pair_products`)
+        for i2 in range(dim):
+            out_m[r, i2] = out_m[r, i2] + g_gain[q, i2, pidx[a]] * (TWO_PI * grid[g, a])
+    for p in pidx:
+        out_m[r, p] = _wrap_point(out_m[r, p])
 
 
 @njit(cache=True)
 def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max_components, log_prune, md2,
                     consts):
     """Feature f's `Belief.update` from viewpoint v, then `Belief.reduced`; t_* are the table arrays
-    (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term)."""
+    (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term).
+
+    The product's weights come first (floor part, then every pair's copies; the copies below
+    NEGLIGIBLE_COPY of the heaviest dropped), then the reduction's prune and order; only the components
+    that survive the prune get their means and covariances (`_component`)."""
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_l = t_lw.shape[3]
-    # the pairs' shift-independent terms, then the copies they need
-    q_inv, q_d, q_inv_d = np.empty((n_c, k_max * n_l, dim, dim)), np.empty((n_c, k_max * n_l, dim)), np.empty(
-        (n_c, k_max * n_l, dim))
-    q_base, q_maha = np.empty((n_c, k_max * n_l)), np.empty((n_c, k_max * n_l))
-    q_n = np.full((n_c, k_max * n_l), -1, dtype=np.int64)
-    work = np.empty((dim, dim))
+    n_q = k_max * n_l
+    rows = n_c * n_q  # class c's pairs in rows c·Q + …
+    q_inv, q_d, q_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
+    q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
     n_max = 0
     for cls in range(n_c):
-        for k in range(counts[cls]):
-            for lc in range(n_l):
-                if np.isfinite(t_lw[cls, v, f, lc]):
-                    q = k * n_l + lc
-                    q_base[cls, q], q_maha[cls, q], q_n[cls, q] = _pair_setup(
-                        m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, q_inv[cls, q],
-                        q_d[cls, q], q_inv_d[cls, q], work, consts[1])
-                    n_max = max(n_max, q_n[cls, q])
+        n_max = max(n_max, _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base,
+                                        q_maha, q_n, q_inv, q_d, q_inv_d, cls * n_q, lw, False)[0])
     grid, largest = shift_grid(n_p, n_max)
     n_s = grid.shape[0]
     size = k_max * (1 + n_l * n_s)
     p_lw = np.empty((n_c, size))
-    p_m = np.empty((n_c, size, dim))
-    p_c = np.empty((n_c, size, dim, dim))
-    first = np.zeros((n_c, size), dtype=np.bool_)
+    code, code_g = np.empty((n_c, size), dtype=np.int64), np.empty((n_c, size), dtype=np.int64)
     p_n = np.empty(n_c, dtype=np.int64)
     totals = np.empty(n_c)
-    mean0, gain = np.empty(dim), np.empty((dim, dim))
-    no_wrap = np.empty(0, dtype=np.int64)
     for cls in range(n_c):
         n, j = counts[cls], 0
         if np.isfinite(log_floor):
             for k in range(n):
                 p_lw[cls, j] = lw[cls, k] + log_floor
-                _copy1(m[cls, k], p_m[cls, j])
-                _copy2(c[cls, k], p_c[cls, j])
+                code[cls, j] = -1 - k
                 j += 1
         start = j
+        o = cls * n_q
         for k in range(n):
             for lc in range(n_l):
                 q = k * n_l + lc
-                if q_n[cls, q] < 0:
+                nq = q_n[o + q]
+                if nq < 0:
                     continue
-                inv, d = q_inv[cls, q], q_d[cls, q]
-                _posterior(m[cls, k], c[cls, k], inv, d, no_wrap, mean0, p_c[cls, j], gain)  # mean0 unwrapped
-                j0 = j
+                w = lw[cls, k] + t_lw[cls, v, f, lc]
                 for g in range(n_s):
-                    if largest[g] > q_n[cls, q]:
+                    if largest[g] > nq:
                         continue
-                    log_n = _copy_log(inv, q_inv_d[cls, q], pidx, grid, g, q_base[cls, q], q_maha[cls, q])
-                    p_lw[cls, j] = (lw[cls, k] + t_lw[cls, v, f, lc]) + log_n
-                    first[cls, j] = g == 0
-                    out = p_m[cls, j]
-                    _copy1(mean0, out)
-                    if j > j0:
-                        _copy2(p_c[cls, j0], p_c[cls, j])
-                    for a in range(n_p):  # the copies add gain · shift (`arrays.pair_products`)
-                        for i in range(dim):
-                            out[i] = out[i] + gain[i, pidx[a]] * (TWO_PI * grid[g, a])
-                    for p in pidx:
-                        out[p] = _wrap_point(out[p])
+                    p_lw[cls, j] = w + _copy_log_q(q_inv, q_inv_d, o + q, pidx, grid, g, q_base[o + q], q_maha[o + q])
+                    code[cls, j], code_g[cls, j] = q, g
                     j += 1
         # drop the shifted copies below NEGLIGIBLE_COPY of the heaviest product component
         top = -np.inf
@@ -667,11 +872,9 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             top = max(top, p_lw[cls, i])
         kept = start
         for i in range(start, j):
-            if first[cls, i] or not p_lw[cls, i] < top + consts[2]:
-                if kept < i:
-                    p_lw[cls, kept] = p_lw[cls, i]
-                    _copy1(p_m[cls, i], p_m[cls, kept])
-                    _copy2(p_c[cls, i], p_c[cls, kept])
+            if code_g[cls, i] == 0 or not p_lw[cls, i] < top + consts[2]:
+                p_lw[cls, kept] = p_lw[cls, i]
+                code[cls, kept], code_g[cls, kept] = code[cls, i], code_g[cls, i]
                 kept += 1
         if kept == 0:
             raise ValueError("a likelihood with zero floor and no components annihilates the belief")
@@ -696,9 +899,47 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             for a in range(dim):
                 o_c[cls, i, a, a] = 1.0
     o_n = np.empty(n_c, dtype=np.int64)
+    done = np.empty(n_q, dtype=np.bool_)
+    g_gain, g_mean, g_cov = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim, dim))
+    idx = np.empty(size, dtype=np.int64)
     for cls in range(n_c):
-        o_n[cls] = _reduce(p_lw[cls], p_m[cls], p_c[cls], p_n[cls], totals[cls], max_components, log_prune, md2,
-                           pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0])
+        for q in range(n_q):
+            done[q] = False
+        n, total = p_n[cls], totals[cls]
+        if not np.isfinite(total):  # `GaussianMixture.reduced` returns such a mixture as it is
+            c_m, c_c = o_m[cls], o_c[cls]
+            for i in range(n):
+                o_lw[cls, i] = p_lw[cls, i]
+                _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, cls * n_q, pidx, grid, done, g_gain, g_mean,
+                           g_cov, c_m, c_c, i)
+            o_n[cls] = n
+            continue
+        # step 1 of `GaussianMixture.reduced`: prune (the heaviest stays), order by decreasing tie key
+        top = 0
+        for i in range(1, n):
+            if p_lw[cls, i] > p_lw[cls, top]:
+                top = i
+        prune = np.isfinite(log_prune)
+        threshold = total + log_prune
+        k = 0
+        for i in range(n):
+            if i == top or (p_lw[cls, i] >= threshold if prune else np.isfinite(p_lw[cls, i])):
+                idx[k] = i
+                k += 1
+        keys = np.empty(k)
+        for i in range(k):
+            keys[i] = _tie_key(p_lw[cls, idx[i]], consts[0])
+        order = _descending(keys, k)
+        s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
+        for i in range(k):
+            src = idx[order[i]]
+            s_lw[i] = p_lw[cls, src]
+            _component(src, cls, code, code_g, m, c, n_l, q_inv, q_d, cls * n_q, pidx, grid, done, g_gain, g_mean,
+                       g_cov, s_m, s_c, i)
+        adjust = total - _lse(s_lw, k)
+        for i in range(k):
+            s_lw[i] = s_lw[i] + adjust
+        o_n[cls] = _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0])
     for cls in range(n_c):
         totals[cls] = _lse(o_lw[cls], o_n[cls])
     log_total = _log_sum(totals, n_c)
@@ -725,39 +966,48 @@ def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, f
 
 # ---- the planner ------------------------------------------------------------------------------------
 @njit(cache=True)
+def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, o):
+    """Class cls's share Σ_k Σ_l Σ_copies w_k·w_l·N of the Gaussian part of P(f detected from v), over the
+    pairs `_pair_setups` set up in rows o + … of q_* (their copies in grid order), as log Σ exp in one pass."""
+    n_l, n_p = t_lw.shape[3], pidx.shape[0]
+    top, total = -np.inf, 0.0  # log Σ exp(terms) = top + log(total)
+    for k in range(n):
+        for lc in range(n_l):
+            q = o + k * n_l + lc
+            nq = q_n[q]
+            if nq < 0:
+                continue
+            w = lw[cls, k] + t_lw[cls, v, f, lc]
+            for g in range(grid.shape[0]):
+                if largest[g] > nq:
+                    if n_p == 1:  # one periodic dim: the grid's copies come in increasing |k|
+                        break
+                    continue
+                x = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
+                if x > top:
+                    total = total * np.exp(top - x) + 1.0
+                    top = x
+                elif x > top - _NEGLIGIBLE_TERM:  # below: < e⁻⁸⁰ of the sum, no exp needed
+                    total += np.exp(x - top)
+    return np.exp(top + np.log(total)) if total > 0.0 else 0.0
+
+
+@njit(cache=True)
 def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts):
     """`gmm_entropy.predicted_detection_probability`: P(f detected from v) (V, F) of a normalized belief."""
-    n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
+    n_c, dim = lw.shape[0], m.shape[2]
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     prob = np.empty((n_v, n_f))
-    grid, largest = shift_grid(n_p, 1)
-    grid_n = 1
-    inv, d, inv_d, work = np.empty((dim, dim)), np.empty(dim), np.empty(dim), np.empty((dim, dim))
+    n_q = lw.shape[1] * n_l
+    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
+    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
     for v in range(n_v):
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                top, total = -np.inf, 0.0  # log Σ exp(terms) = top + log(total), in one pass
-                for k in range(counts[cls]):
-                    for lc in range(n_l):
-                        if not np.isfinite(t_lw[cls, v, f, lc]):
-                            continue
-                        base, maha, n = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx,
-                                                    inv, d, inv_d, work, consts[1])
-                        if n > grid_n:
-                            grid, largest = shift_grid(n_p, n)
-                            grid_n = n
-                        for g in range(grid.shape[0]):
-                            if largest[g] <= n:
-                                x = (lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(inv, inv_d, pidx, grid, g, base,
-                                                                                   maha)
-                                if x > top:
-                                    total = total * np.exp(top - x) + 1.0
-                                    top = x
-                                elif x > top - _NEGLIGIBLE_TERM:  # below: < e⁻⁸⁰ of the sum, no exp needed
-                                    total += np.exp(x - top)
-                gaussian += np.exp(top + np.log(total)) if total > 0.0 else 0.0
+                gaussian += _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base,
+                                         q_maha, q_n, q_inv, q_d, q_inv_d, 0, lw, True)[1]
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
 
@@ -786,98 +1036,123 @@ def _select(keys, n, cap, out):
 
 
 @njit(cache=True)
-def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts):
+def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, q_base, q_maha, q_n,
+                     q_inv, q_d, q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n):
+    """Eq. 5 for feature f and class cls, truncated: the cap heaviest of the floor part and of every product
+    copy of the mixture s_*[cls] (pairs set up in rows o + … of q_* by `_pair_setups`) into x_*[cls] (s_* may
+    be x_*).
+
+    Candidates in the reference's order: floor part k (code −1 − k), then copy g of pair q = k·L + l
+    (code q); cand, keys, code, code_g hold them, chosen (cap,) the selection."""
+    n_l, n_p, dim = t_lw.shape[3], pidx.shape[0], s_m.shape[2]
+    n = s_n[cls]
+    j = 0
+    if np.isfinite(log_floor[f]):
+        for k in range(n):
+            cand[j] = s_lw[cls, k] + log_floor[f]
+            code[j] = -1 - k
+            j += 1
+    for k in range(n):
+        for lc in range(n_l):
+            q = o + k * n_l + lc
+            nq = q_n[q]
+            if nq < 0:
+                continue
+            w = s_lw[cls, k] + t_lw[cls, v, f, lc]
+            for g in range(grid.shape[0]):
+                if largest[g] > nq:
+                    if n_p == 1:
+                        break
+                    continue
+                cand[j] = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
+                code[j], code_g[j] = q - o, g
+                j += 1
+    for i in range(j):
+        keys[i] = _tie_key(cand[i], tie_scale)
+    kept = _select(keys, j, cap, chosen)
+    y_lw, y_m, y_c = np.empty(kept), np.empty((kept, dim)), np.empty((kept, dim, dim))
+    dd, gain = np.empty(dim), np.empty((1, dim, dim))
+    for i in range(kept):
+        e = code[chosen[i]]
+        y_lw[i] = cand[chosen[i]]
+        if e < 0:
+            for a in range(dim):
+                y_m[i, a] = s_m[cls, -1 - e, a]
+                for b in range(dim):
+                    y_c[i, a, b] = s_c[cls, -1 - e, a, b]
+            continue
+        q, g = o + e, code_g[chosen[i]]
+        k = e // n_l
+        for a in range(dim):
+            dd[a] = q_d[q, a]
+        for a in range(n_p):
+            dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
+        _gain_cov(s_c, cls, k, q_inv, q, gain, 0, y_c, i)  # `_posterior` without views
+        for a in range(dim):
+            u = gain[0, a, 0] * dd[0]
+            for b in range(1, dim):
+                u = u + gain[0, a, b] * dd[b]
+            y_m[i, a] = s_m[cls, k, a] + u
+        for p in pidx:
+            y_m[i, p] = _wrap_point(y_m[i, p])
+    for i in range(kept):
+        x_lw[cls, i] = y_lw[i]
+        for a in range(dim):
+            x_m[cls, i, a] = y_m[i, a]
+            for b in range(dim):
+                x_c[cls, i, a, b] = y_c[i, a, b]
+    x_n[cls] = kept
+
+
+@njit(cache=True)
+def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts, first, grid,
+                       largest, x_lw, x_m, x_c, x_n):
     """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
-    (F,) its estimated observation)."""
-    n_c, dim, n_p = lw.shape[0], m.shape[2], pidx.shape[0]
+    (F,) its estimated observation). first = the pair arrays of `_pair_setups` on the belief for every
+    feature from v (rows (f·C + c)·Q + …, Q = K·L): the first detected feature's product reuses them; x_* is work space
+    (C, max(cap, K), …) for the estimated posterior."""
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_f, n_l = t_lw.shape[2], t_lw.shape[3]
-    width = max(cap, lw.shape[1])
-    x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
-    x_n = np.empty(n_c, dtype=np.int64)
-    for cls in range(n_c):
-        x_n[cls] = counts[cls]
-        for k in range(x_n[cls]):
-            x_lw[cls, k] = lw[cls, k]
-            _copy1(m[cls, k], x_m[cls, k])
-            _copy2(c[cls, k], x_c[cls, k])
-    grid, largest = shift_grid(n_p, 1)
-    grid_n = 1
-    size = width * (1 + n_l * grid.shape[0])
+    p_base, p_maha, p_n, p_inv, p_d, p_inv_d = first
+    p_q = k_max * n_l
+    width = x_lw.shape[1]
+    grid_n = largest[grid.shape[0] - 1]
+    size = max(width, k_max) * (1 + n_l * grid.shape[0])
     cand, keys = np.empty(size), np.empty(size)
     code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
     chosen = np.empty(cap, dtype=np.int64)
-    pair_inv, pair_d, pair_inv_d = np.empty((width * n_l, dim, dim)), np.empty((width * n_l, dim)), np.empty(
-        (width * n_l, dim))
-    pair_base, pair_maha = np.empty(width * n_l), np.empty(width * n_l)
-    pair_n = np.empty(width * n_l, dtype=np.int64)
-    dd = np.empty(dim)
-    work, gain = np.empty((dim, dim)), np.empty((dim, dim))
-    y_lw, y_m, y_c = np.empty(cap), np.empty((cap, dim)), np.empty((cap, dim, dim))
+    n_q = width * n_l
+    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
+    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
+    multiplied = False
     for f in range(n_f):
         if not detected[f]:
             continue
         for cls in range(n_c):
-            n = x_n[cls]
-            n_max = 0
-            for k in range(n):
-                for lc in range(n_l):
-                    q = k * n_l + lc
-                    pair_n[q] = -1
-                    if np.isfinite(t_lw[cls, v, f, lc]):
-                        pair_base[q], pair_maha[q], pair_n[q] = _pair_setup(
-                            x_m[cls, k], x_c[cls, k], t_m[cls, v, f, lc], t_c[cls, v, f, lc], pidx, pair_inv[q],
-                            pair_d[q], pair_inv_d[q], work, consts[1])
-                        n_max = max(n_max, pair_n[q])
+            if not multiplied:  # the state is still the belief: its pairs are set up
+                _feature_product(lw, m, c, counts, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], p_base, p_maha,
+                                 p_n, p_inv, p_d, p_inv_d, (f * n_c + cls) * p_q, grid, largest, cand, keys, code,
+                                 code_g, chosen, x_lw, x_m, x_c, x_n)
+                continue
+            n_max = _pair_setups(x_m, x_c, cls, x_n[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n,
+                                 q_inv, q_d, q_inv_d, 0, x_lw, False)[0]
             if n_max > grid_n:
-                grid, largest = shift_grid(n_p, n_max)
                 grid_n = n_max
+                grid, largest = shift_grid(n_p, grid_n)
                 size = width * (1 + n_l * grid.shape[0])
                 cand, keys = np.empty(size), np.empty(size)
                 code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-            # candidates: floor part k (code −1 − k), then product copy g of pair q = k·L + l (code q), finite only
-            j = 0
-            if np.isfinite(log_floor[f]):
-                for k in range(n):
-                    cand[j] = x_lw[cls, k] + log_floor[f]
-                    code[j] = -1 - k
-                    j += 1
-            for k in range(n):
-                for lc in range(n_l):
-                    q = k * n_l + lc
-                    if pair_n[q] < 0:
-                        continue
-                    for g in range(grid.shape[0]):
-                        if largest[g] <= pair_n[q]:
-                            cand[j] = (x_lw[cls, k] + t_lw[cls, v, f, lc]) + _copy_log(
-                                pair_inv[q], pair_inv_d[q], pidx, grid, g, pair_base[q], pair_maha[q])
-                            code[j], code_g[j] = q, g
-                            j += 1
-            for i in range(j):
-                keys[i] = _tie_key(cand[i], consts[0])
-            kept = _select(keys, j, cap, chosen)
-            for i in range(kept):
-                e = code[chosen[i]]
-                y_lw[i] = cand[chosen[i]]
-                if e < 0:
-                    _copy1(x_m[cls, -1 - e], y_m[i])
-                    _copy2(x_c[cls, -1 - e], y_c[i])
-                    continue
-                q, g = e, code_g[chosen[i]]
-                k = q // n_l
-                for a in range(dim):
-                    dd[a] = pair_d[q, a]
-                for a in range(n_p):
-                    dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
-                _posterior(x_m[cls, k], x_c[cls, k], pair_inv[q], dd, pidx, y_m[i], y_c[i], gain)
-            for i in range(kept):
-                x_lw[cls, i] = y_lw[i]
-                _copy1(y_m[i], x_m[cls, i])
-                _copy2(y_c[i], x_c[cls, i])
-            x_n[cls] = kept
+            _feature_product(x_lw, x_m, x_c, x_n, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], q_base, q_maha,
+                             q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m,
+                             x_c, x_n)
+        multiplied = True
     totals, h = np.empty(n_c), np.empty(n_c)
     mean, cov, inv = np.empty(dim), np.empty((dim, dim)), np.empty((dim, dim))
     for cls in range(n_c):
-        totals[cls] = _moments(x_lw[cls], x_m[cls], x_c[cls], x_n[cls], pidx, mean, cov)
+        if multiplied:
+            totals[cls] = _moments(x_lw[cls], x_m[cls], x_c[cls], x_n[cls], pidx, mean, cov)
+        else:
+            totals[cls] = _moments(lw[cls], m[cls], c[cls], counts[cls], pidx, mean, cov)
         h[cls] = 0.5 * (dim * _LOG_2PI_E + _inv_logdet(cov, inv))
     log_total = _lse(totals, n_c)
     class_term, mixed = 0.0, 0.0
@@ -892,16 +1167,39 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
 @njit(cache=True)
 def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap, consts):
     """`EntropyPlanner.scores` with the merged upper bound: (H(class) + Σ P(c)·h_c of each candidate's
-    estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log."""
-    prob = detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
-    n_v, n_f = prob.shape
+    estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log.
+
+    Viewpoint by viewpoint: the pairs of the belief with every feature's likelihood are set up once, for
+    the detection probabilities (as `detection_probabilities`) and the first detected feature's product."""
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
+    n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
+    floor_scale = np.exp(_lse(lw.ravel(), lw.size))
+    n_q = k_max * n_l
+    rows = n_f * n_c * n_q  # the pairs of feature f, class c in rows (f·C + c)·Q + …
+    p_base, p_maha, p_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
+    p_inv, p_d, p_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
+    first = (p_base, p_maha, p_n, p_inv, p_d, p_inv_d)
+    grid_n = 2 if n_p == 1 else 1
+    grid, largest = shift_grid(n_p, grid_n)
+    width = max(cap, k_max)
+    x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
+    x_n = np.empty(n_c, dtype=np.int64)
     detected = np.empty((n_v, n_f), dtype=np.bool_)
     scores = np.empty(n_v)
     for v in range(n_v):
         for f in range(n_f):
-            detected[v, f] = prob[v, f] >= 0.5
+            gaussian = 0.0
+            for cls in range(n_c):
+                o = (f * n_c + cls) * n_q
+                n_max, share = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], p_base,
+                                            p_maha, p_n, p_inv, p_d, p_inv_d, o, lw, True)
+                if n_max > grid_n:
+                    grid_n = n_max
+                    grid, largest = shift_grid(n_p, grid_n)
+                gaussian += share
+            detected[v, f] = floor[f] * floor_scale + gaussian >= 0.5
         scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap,
-                                       consts)
+                                       consts, first, grid, largest, x_lw, x_m, x_c, x_n)
     return scores, detected
 
 
