@@ -296,11 +296,14 @@ class Trials(_Model):
 
 class Estimator(_Model):
     """State estimator (added key): ``gmm`` (the paper's) or ``particles`` with ``count`` particles per
-    class.
+    class. ``point``: the pose reported for the most probable class, ``mean`` (its merged mean, eq. 9: the
+    posterior mean, the least-squares estimate) or ``mode`` (the maximum of its density, the paper's); see
+    docs/estimate.md.
     """
 
     kind: Literal[ESTIMATOR_KINDS] = "gmm"  # type: ignore[valid-type]
     count: Int = Field(default=5000, ge=1, le=MAX_PARTICLES)
+    point: Literal["mean", "mode"] = "mean"
 
 
 class Config(_Model):

@@ -55,7 +55,7 @@ def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
     return GmmEstimator(belief, setup.table, f.max_components, f.prune_below, f.merge_distance,
                         criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
                         cache=setup.likelihood_cache, backend=setup.backend,
-                        negative_information=f.negative_information)
+                        negative_information=f.negative_information, point=cfg.estimator.point)
 
 
 def _particle_estimator(setup, method: Method, rng: np.random.Generator):
@@ -63,7 +63,8 @@ def _particle_estimator(setup, method: Method, rng: np.random.Generator):
 
     cfg = setup.config
     return ParticleEstimator(cfg.prior_mixture(), cfg.object_names, setup.table, cfg.estimator.count, rng,
-                             criterion=ESTIMATORS["particles"].entropy_bound(method.planner))
+                             criterion=ESTIMATORS["particles"].entropy_bound(method.planner),
+                             point=cfg.estimator.point)
 
 
 def _gmm_entropy(bound: str):

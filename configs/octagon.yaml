@@ -34,6 +34,7 @@ likelihood:
   frame: viewpoint            # the paper's per-viewpoint fit (reproduces Table I); new configs: camera
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
+estimator: {kind: gmm, point: mode}   # the paper reports the posterior's maximum; new configs: mean (docs/estimate.md)
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
 trials:
   count: 1000

@@ -10,6 +10,9 @@ from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
 from avp_cli.negative import non_detection_update
 
+#: The pose a point estimate reports: the posterior mean or the paper's mode.
+POINTS = ("mean", "mode")
+
 
 class GmmEstimator:
     """Belief + likelihood table + reduction settings (`filter.*` of the config).
@@ -23,6 +26,7 @@ class GmmEstimator:
         backend: `numpy` (the `Belief` operations) or `numba` (the compiled kernels on `BeliefArrays`), see
             `avp_cli.backend`; the other form of the belief is built when asked for.
         negative_information: also multiply in 1 − P for every feature not detected (`avp_cli.negative`).
+        point: the pose `pose_estimate` reports, ``mean`` (merged mean, eq. 9) or ``mode`` (the paper's).
     """
 
     kind = "gmm"
@@ -38,7 +42,11 @@ class GmmEstimator:
         cache: dict | None = None,
         backend: str = "numpy",
         negative_information: bool = False,
+        point: str = "mode",
     ):
+        if point not in POINTS:
+            raise ValueError(f"unknown point estimate {point!r}; known: {', '.join(POINTS)}")
+        self.point = point
         self.backend = backend
         self.belief = belief
         self.table = table
@@ -125,6 +133,14 @@ class GmmEstimator:
         return self.belief.merged()
 
     def pose_estimate(self) -> tuple[int, np.ndarray]:
+        """(most probable class, its pose (D,)): merged mean (eq. 9) or mode of its mixture, by `point`.
+
+        The mean is the least-squares estimate under the belief; the mode jumps between the lobes of a
+        broad posterior and lands further from the truth on average (docs/estimate.md).
+        """
+        if self.point == "mean":
+            c = int(np.argmax(self.class_probabilities))
+            return c, self.merged()[0][c]
         if self.backend == "numba":
             return pose_estimate(self.arrays, "numba")
         return self.belief.pose_estimate()

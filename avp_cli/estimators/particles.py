@@ -53,6 +53,7 @@ class ParticleEstimator:
         criterion: `entropy()`: "merged_upper_bound" (eq. 12 on the weighted covariance) or "parzen".
         kde_points: at most this many particles (a systematic subsample) enter the kernel density
             estimates of `pose_estimate` and the Parzen entropy.
+        point: the pose `pose_estimate` reports, ``mean`` (the weighted mean) or ``mode`` (kernel density).
     """
 
     kind = "particles"
@@ -68,7 +69,11 @@ class ParticleEstimator:
         roughening: float = 0.5,
         criterion: str = "merged_upper_bound",
         kde_points: int = 1000,
+        point: str = "mode",
     ):
+        if point not in ("mean", "mode"):
+            raise ValueError(f"unknown point estimate {point!r}; known: mean, mode")
+        self.point = point
         if criterion not in CRITERIA:
             raise ValueError(f"unknown particle entropy criterion {criterion!r}; known: {', '.join(CRITERIA)}")
         if count < 2:
@@ -168,12 +173,15 @@ class ParticleEstimator:
         return silverman_factor(n_points, self.periodic.size) ** 2 * regularized(cov)
 
     def pose_estimate(self, mean_shift_steps: int = 30) -> tuple[int, np.ndarray]:
-        """(most probable class, mode (D,) of its particles' kernel density).
+        """(most probable class, its weighted mean (D,) when `point` is mean, else the mode (D,) of its
+        particles' kernel density).
 
         The density is evaluated at the KDE points (see `kde_sample`), the best one is refined by
         mean-shift iterations (x ← x + Σ r_j wrap(x_j − x) / Σ r_j) to the nearby local maximum.
         """
         c = int(np.argmax(self.class_probabilities))
+        if self.point == "mean":
+            return c, self.merged()[0][c]
         x, lw = self.kde_sample(c)
         bw = self.kde_bandwidth(c, x.shape[0])
         w = np.exp(lw)
