@@ -1,7 +1,8 @@
 # The paper's octagon (configs/octagon.yaml) with camera-frame likelihoods: one fit per object × feature in
 # the camera frame, moved exactly to the 10 ring viewpoints, sampled about the trial region; and a prior whose
-# x-y std matches the uniform 1 m² trial region (1/sqrt(12) = 0.29 m) instead of the paper's 1 m. See
-# docs/camera_frame.md for what each change does to views and errors.
+# x-y std matches the uniform 1 m² trial region (1/sqrt(12) = 0.29 m) instead of the paper's 1 m; the pose
+# reported is the posterior mean (estimator.point: mean, the default). See docs/estimate.md and the README's
+# "Viewpoint sets and camera-frame likelihoods" for what each change does to views and errors.
 config_version: 1
 name: octagon_camera          # names outputs
 seed: 2008                    # root seed of everything random in train and trials

@@ -40,7 +40,8 @@ likelihood:
   samples: 40000
   position_std: 1.5           # m: object positions normal about the trial region's centre, inside region
   region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}
-  max_components: 10
+  max_components: 16          # hexagon/green (faces 0, 2, 4: visible from nearly every aspect but three narrow
+                              # notches) needs the most: trial-region MAE 0.127 with 10, 0.112 with 16
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.29, y: 0.29, theta: 180}}   # x-y: the trial region's std
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
