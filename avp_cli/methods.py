@@ -51,7 +51,7 @@ def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
     from avp_cli.estimators import GmmEstimator
 
     cfg, f = setup.config, setup.config.filter
-    belief = Belief.uniform(cfg.prior_mixture(), cfg.object_names)
+    belief = Belief.uniform(setup.prior, cfg.object_names)
     return GmmEstimator(belief, setup.table, f.max_components, f.prune_below, f.merge_distance,
                         criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
                         cache=setup.likelihood_cache, backend=setup.backend,
@@ -62,7 +62,7 @@ def _particle_estimator(setup, method: Method, rng: np.random.Generator):
     from avp_cli.estimators import ParticleEstimator
 
     cfg = setup.config
-    return ParticleEstimator(cfg.prior_mixture(), cfg.object_names, setup.table, cfg.estimator.count, rng,
+    return ParticleEstimator(setup.prior, cfg.object_names, setup.table, cfg.estimator.count, rng,
                              criterion=ESTIMATORS["particles"].entropy_bound(method.planner),
                              point=cfg.estimator.point)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -29,6 +30,11 @@ class TrialSetup:
     sensor: SyntheticSensor
     likelihood_cache: dict = field(default_factory=dict)
     backend: str = "numpy"  # of the GMM estimator and its entropy criterion: numpy | numba (`avp_cli.backend`)
+
+    @cached_property
+    def prior(self):
+        """The prior of one class (`Config.prior_mixture`, a `GaussianMixture`), built once per setup."""
+        return self.config.prior_mixture()
 
     @classmethod
     def build(cls, config: Config, table: LikelihoodTable, backend: str = "numpy") -> TrialSetup:
