@@ -16,14 +16,17 @@ class ImageGmmEstimator:
     """Belief + the image sensor's likelihoods + reduction settings.
 
     Args: belief (one mixture per class, the config's class order); sensor (`ImageSensor`); max_components,
-    prune_below, merge_distance (see `GaussianMixture.reduced`); criterion: the entropy bound of `entropy()`.
+    prune_below, merge_distance (see `GaussianMixture.reduced`); criterion: the entropy bound of `entropy()`;
+    point: the reported pose, the merged mean (eq. 9) or the mode of the most probable class
+    (`estimator.point`, as `avp_cli.estimators.GmmEstimator`).
     """
 
     kind = "gmm"
 
     def __init__(self, belief: Belief, sensor, max_components: int, prune_below: float, merge_distance: float,
-                 criterion: str = "merged_upper_bound"):
+                 criterion: str = "merged_upper_bound", point: str = "mean"):
         self.belief = belief
+        self.point = point
         self.sensor = sensor
         self.reduction = (max_components, prune_below, merge_distance)
         self.criterion = criterion
@@ -44,6 +47,9 @@ class ImageGmmEstimator:
         return self.belief.merged()
 
     def pose_estimate(self) -> tuple[int, np.ndarray]:
+        if self.point == "mean":
+            c = int(np.argmax(self.class_probabilities))
+            return c, self.merged()[0][c]
         return self.belief.pose_estimate()
 
     def entropy(self) -> float:

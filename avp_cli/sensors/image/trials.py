@@ -71,7 +71,7 @@ class ImageTrialSetup:
             raise ValueError(f"the image experiment runs the gmm estimator only (got {method.estimator!r})")
         cfg, f = self.config, self.config.filter
         return ImageGmmEstimator(Belief.uniform(cfg.prior_mixture(), cfg.object_names), self.sensor,
-                                 f.max_components, f.prune_below, f.merge_distance)
+                                 f.max_components, f.prune_below, f.merge_distance, point=cfg.estimator.point)
 
     def strategy(self, method: Method):
         """The random chooser, or the greedy chooser over the sparse criterion (`avp_cli.methods`)."""
