@@ -17,7 +17,7 @@ import copy
 import itertools
 import json
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import yaml
@@ -166,7 +166,6 @@ def parse_sets(texts: Sequence[str], base: dict) -> list[Setting]:
     return settings
 
 
-
 def assign(base: dict, settings: Sequence[Setting], values: Sequence) -> dict:
     """A copy of `base` with each setting's value (a list key's scalar as a one-element list)."""
     d = copy.deepcopy(base)
@@ -176,3 +175,14 @@ def assign(base: dict, settings: Sequence[Setting], values: Sequence) -> dict:
             node = node[part]
         node[s.path[-1]] = [v] if s.is_list and not isinstance(v, list) else v
     return d
+
+
+def with_columns(base: dict, columns: Mapping[str, str]) -> dict:
+    """A copy of `base` with the values of a sweep point as its swept columns hold them (`Setting.column`);
+    ValueError for a key that `base` does not have."""
+    settings, values = [], []
+    for key, text in columns.items():
+        path, canonical, node = _resolve(base, parse_key(key))
+        settings.append(Setting(f"{key}={text}", canonical, path, (), isinstance(node, list)))
+        values.append(parse_value(text))
+    return assign(base, settings, values)

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-from tiny_run import rows, trained_tiny, tree_digests, without_timing
+from tiny_run import rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
 import avp_cli
@@ -36,11 +36,6 @@ cli = CliRunner()
 LONG = 60  # trials of the runs that are killed
 
 
-@pytest.fixture(scope="session")
-def trained(tmp_path_factory):
-    return trained_tiny(tmp_path_factory)
-
-
 @pytest.fixture(scope="module")
 def cluster():
     """A local:2 cluster (two worker processes on 127.0.0.1) for the module, shut down at its end."""
@@ -49,31 +44,11 @@ def cluster():
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory, trained):
-    """A process-pool run (2 workers) of the tiny config's 6 trials with a steps file."""
-    cfg_path, lik = trained
-    out = tmp_path_factory.mktemp("dask_ref") / "ref.csv"
-    rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, workers=2, out=out,
-                  steps_out=out.with_name("ref_steps.csv"))
-    return out, out.with_name("ref_steps.csv")
-
-
-@pytest.fixture(scope="module")
-def reference_long(tmp_path_factory, trained):
-    cfg_path, lik = trained
+def reference_long(tmp_path_factory, tiny_trained):
+    cfg_path, lik = tiny_trained
     out = tmp_path_factory.mktemp("dask_ref_long") / "ref.csv"
     rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, trials=LONG, workers=2, out=out)
     return out
-
-
-@pytest.fixture
-def work(tmp_path, trained, monkeypatch):
-    cfg_path, lik = trained
-    shutil.copy(cfg_path, tmp_path / "tiny.yaml")
-    (tmp_path / "data" / "likelihoods").mkdir(parents=True)
-    shutil.copy(lik, tmp_path / "data" / "likelihoods" / "tiny.npz")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
 
 
 def run(*args: str):
@@ -83,23 +58,23 @@ def run(*args: str):
 # ---------------------------------------------------------------------------------------------- same rows
 
 
-def test_rows_and_steps_identical_to_the_process_pool(cluster, reference, trained, tmp_path):
-    cfg_path, lik = trained
+def test_rows_and_steps_identical_to_the_process_pool(cluster, tiny_reference, tiny_trained, tmp_path):
+    cfg_path, lik = tiny_trained
     out = tmp_path / "dask.csv"
     summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, scheduler="local:2", out=out,
                             steps_out=tmp_path / "dask_steps.csv")
     assert summary.complete and summary.trials_run == 6
-    assert without_timing(out) == without_timing(reference[0])
-    assert without_timing(tmp_path / "dask_steps.csv") == without_timing(reference[1])
+    assert without_timing(out) == without_timing(tiny_reference[0])
+    assert without_timing(tmp_path / "dask_steps.csv") == without_timing(tiny_reference[1])
     prov = json.loads(rn.sidecar_paths(out)[1].read_text())
     assert prov["scheduler"] == "local:2" and prov["workers"] == 2 and prov["complete"]
 
 
-def test_resume_on_the_cluster_equals_an_uninterrupted_run(cluster, reference, work):
-    out = work / "results" / "tiny.csv"
+def test_resume_on_the_cluster_equals_an_uninterrupted_run(cluster, tiny_reference, tiny_dir):
+    out = tiny_dir / "results" / "tiny.csv"
     out.parent.mkdir()
-    shutil.copy(reference[0], out)
-    for src, dst in zip(rn.sidecar_paths(reference[0]), rn.sidecar_paths(out), strict=True):
+    shutil.copy(tiny_reference[0], out)
+    for src, dst in zip(rn.sidecar_paths(tiny_reference[0]), rn.sidecar_paths(out), strict=True):
         shutil.copy(src, dst)
     header, *body = out.read_text().splitlines(keepends=True)
     keep = [line for line in body if line.split(",")[6] in ("1", "4")]  # the trial column
@@ -107,17 +82,17 @@ def test_resume_on_the_cluster_equals_an_uninterrupted_run(cluster, reference, w
     res = run("--scheduler", "local:2", "--resume")
     assert res.exit_code == 0, res.output
     assert "2 trials kept from the earlier run" in res.stderr
-    assert without_timing(out) == without_timing(reference[0])
+    assert without_timing(out) == without_timing(tiny_reference[0])
 
 
 @pytest.mark.slow
-def test_a_sweep_on_the_cluster_equals_one_run_here(cluster, work):
+def test_a_sweep_on_the_cluster_equals_one_run_here(cluster, tiny_dir):
     args = ["sweep", "tiny.yaml", "--set", "planner.revisit_penalty=0,2", "--trials", "3", "--no-progress"]
     here = cli.invoke(app, [*args, "--workers", "1", "--out", "here.csv"])
     there = cli.invoke(app, [*args, "--scheduler", "local:2", "--out", "there.csv"])
     assert here.exit_code == 0 and there.exit_code == 0, there.output
-    assert without_timing(work / "here.csv") == without_timing(work / "there.csv")
-    assert len(rows(work / "there.csv")) == 2 * 3 * 4
+    assert without_timing(tiny_dir / "here.csv") == without_timing(tiny_dir / "there.csv")
+    assert len(rows(tiny_dir / "there.csv")) == 2 * 3 * 4
 
 
 # ---------------------------------------------------------------------------------------------- refusals
@@ -130,16 +105,16 @@ def _closed_port() -> int:
         return s.getsockname()[1]
 
 
-def test_an_unreachable_scheduler_exits_2_naming_it_and_writes_nothing(work, monkeypatch):
+def test_an_unreachable_scheduler_exits_2_naming_it_and_writes_nothing(tiny_dir, monkeypatch):
     monkeypatch.setattr(dask_engine, "CONNECT_TIMEOUT_S", 1.0)
     port = _closed_port()
-    before = tree_digests(work)
+    before = tree_digests(tiny_dir)
     res = run("--scheduler", f"tcp://127.0.0.1:{port}")
     assert res.exit_code == 2
     err = res.stderr.strip()
     assert err.startswith(f"error: --scheduler tcp://127.0.0.1:{port}: cannot reach the Dask scheduler (")
     assert err.endswith("); start it with `dask scheduler` and give its address (tcp://HOST:8786)")
-    assert tree_digests(work) == before
+    assert tree_digests(tiny_dir) == before
 
 
 @pytest.mark.parametrize("args, message", [
@@ -153,12 +128,12 @@ def test_an_unreachable_scheduler_exits_2_naming_it_and_writes_nothing(work, mon
     (["--scheduler", "local:1000"], f"--scheduler local:1000: at most local:{rn.max_workers()} (4 worker processes "
                                     f"per core; this machine has {os.cpu_count()})"),
 ])
-def test_bad_scheduler_options_exit_2_and_write_nothing(work, args, message):
-    before = tree_digests(work)
+def test_bad_scheduler_options_exit_2_and_write_nothing(tiny_dir, args, message):
+    before = tree_digests(tiny_dir)
     res = run(*args)
     assert res.exit_code == 2
     assert res.stderr.strip() == f"error: {message}"
-    assert tree_digests(work) == before
+    assert tree_digests(tiny_dir) == before
 
 
 def test_worker_identity_differences_are_named():
@@ -175,8 +150,8 @@ def test_worker_identity_differences_are_named():
     assert dask_engine.chunk_size(160, 2) == 10  # about 8 tasks per worker thread
 
 
-def test_no_dask_import_without_scheduler(trained, tmp_path):
-    cfg_path, lik = trained
+def test_no_dask_import_without_scheduler(tiny_trained, tmp_path):
+    cfg_path, lik = tiny_trained
     code = (
         "import sys\n"
         "from typer.testing import CliRunner\n"
@@ -195,9 +170,9 @@ def test_no_dask_import_without_scheduler(trained, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster, reference_long, trained,
+def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster, reference_long, tiny_trained,
                                                                          tmp_path):
-    cfg_path, lik = trained
+    cfg_path, lik = tiny_trained
     client = cluster.client
     pids = client.run(os.getpid)  # {worker address: its process id}
     out = tmp_path / "killed_worker.csv"
@@ -253,12 +228,12 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_resume_after_the_client_is_killed(cluster, reference_long, work):
+def test_resume_after_the_client_is_killed(cluster, reference_long, tiny_dir):
     """`kill -9` of `avp run-trials --scheduler local:2`: its cluster goes with it, --resume finishes the run."""
     avp = Path(sys.executable).with_name("avp")
     args = ["tiny.yaml", "--trials", str(LONG), "--no-progress"]
     proc = subprocess.Popen([str(avp), "run-trials", *args, "--scheduler", "local:2"], stderr=subprocess.DEVNULL)
-    out = work / "results" / "tiny.csv"
+    out = tiny_dir / "results" / "tiny.csv"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 1 + 3 * 4):
         time.sleep(0.05)
@@ -278,11 +253,11 @@ def test_resume_after_the_client_is_killed(cluster, reference_long, work):
 
 
 @pytest.mark.slow
-def test_a_worker_of_other_source_code_is_refused(work, monkeypatch):
+def test_a_worker_of_other_source_code_is_refused(tiny_dir, monkeypatch):
     """A real `dask worker` process running a copy of avp_cli with one changed file."""
     from distributed import Client, LocalCluster
 
-    src = work / "other" / "avp_cli"
+    src = tiny_dir / "other" / "avp_cli"
     shutil.copytree(Path(avp_cli.__file__).parent, src, ignore=shutil.ignore_patterns("__pycache__"))
     with open(src / "records.py", "a") as f:
         f.write("# another version of the code\n")
@@ -291,7 +266,7 @@ def test_a_worker_of_other_source_code_is_refused(work, monkeypatch):
         other = provenance.source_sha256()
     mine = dask_engine.identity()
     assert other != mine["source"]
-    before = {k: v for k, v in tree_digests(work).items() if not k.startswith("other/")}
+    before = {k: v for k, v in tree_digests(tiny_dir).items() if not k.startswith("other/")}
     with LocalCluster(n_workers=0, host="127.0.0.1", scheduler_port=0, dashboard_address="127.0.0.1:0") as lc:
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", lc.scheduler_address,
                                    "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard"],
@@ -311,4 +286,4 @@ def test_a_worker_of_other_source_code_is_refused(work, monkeypatch):
         f"source sha256 {other[:12]}, not avp {mine['version']} with source sha256 {mine['source'][:12]} as this "
         f"client; {dask_engine.INSTALL_HINT}"
     )
-    assert {k: v for k, v in tree_digests(work).items() if not k.startswith("other/")} == before
+    assert {k: v for k, v in tree_digests(tiny_dir).items() if not k.startswith("other/")} == before

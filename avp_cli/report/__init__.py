@@ -18,6 +18,10 @@ A *method* is the triple (estimator, strategy, planner); a *group* is (config, m
 | `render` | markdown (one column spec per table), CSV and JSON; writing the table files |
 | `trial` | one trial of a steps file and the marginals of its posteriors |
 | `figures` | the PNG figures |
+| `sweep` | the figure of a sweep (means with CI against each swept value) |
+
+The rows of a sweep (`avp sweep`: a column per swept key before `config`) are grouped by point: `config`
+names the point, `base_config` the config, and the sweep table (`sweep_table`) and figure come first.
 """
 
 from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
@@ -32,6 +36,7 @@ from avp_cli.report.figures import (
     write_figures,
 )
 from avp_cli.report.load import (
+    BASE,
     GROUP,
     METHOD,
     RANDOM,
@@ -40,6 +45,8 @@ from avp_cli.report.load import (
     load_results,
     load_steps,
     method_label,
+    point_configs,
+    swept_keys,
 )
 from avp_cli.report.render import (
     COLUMNS,
@@ -59,13 +66,16 @@ from avp_cli.report.stats import (
     mean_ci,
     paired_comparison,
     report_tables,
+    sweep_table,
     table1,
     wilcoxon_p,
     wrapped_deg,
 )
+from avp_cli.report.sweep import figure_sweep
 from avp_cli.report.trial import TrialSteps, angular_marginal, select_trial, xy_marginal
 
 __all__ = [
+    "BASE",
     "COLUMNS",
     "FIGURE_FILES",
     "FLIP_DEG",
@@ -88,6 +98,7 @@ __all__ = [
     "constant_guess",
     "figure_errors",
     "figure_posteriors",
+    "figure_sweep",
     "figure_viewpoints",
     "figure_views",
     "guess_errors",
@@ -101,10 +112,13 @@ __all__ = [
     "merged_table",
     "method_label",
     "paired_comparison",
+    "point_configs",
     "prior_guess",
     "render",
     "report_tables",
     "select_trial",
+    "sweep_table",
+    "swept_keys",
     "table1",
     "wilcoxon_p",
     "wrapped_deg",

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from avp_cli.report.load import config_path
+from avp_cli.report.load import BASE, config_path, point_configs
 from avp_cli.report.stats import wrapped_deg
 
 GUESS_COLUMNS = ("guess_translational_error_m", "guess_angular_error_deg")
@@ -87,7 +87,9 @@ def guess_errors(df: pd.DataFrame, guess: PriorGuess) -> pd.DataFrame:
 def constant_guess(df: pd.DataFrame, configs: Mapping[str, Mapping]) -> ConstantGuess:
     """The constant guess of every row of `df` (loaded results) from the resolved configs by name."""
     errors = pd.DataFrame(math.nan, index=df.index, columns=list(GUESS_COLUMNS))
+    configs = point_configs(df, configs)
     notes, left_out, known = [], [], False
+    guessed: dict[str, list[str]] = {}  # the prior mean described → the configs guessing it (one note)
     for config in sorted(set(df["config"])):
         rows = df["config"] == config
         cfg = configs.get(config)
@@ -99,10 +101,9 @@ def constant_guess(df: pd.DataFrame, configs: Mapping[str, Mapping]) -> Constant
         if isinstance(guess, PriorGuess):
             errors.loc[rows] = guess_errors(df[rows], guess).to_numpy()
             known = True
-            notes.append(
-                f"constant guess ({config}): always answering the prior mean ({guess.describe()}) on the same "
-                "trials; an error not below it means that part of the pose was not learned"
-            )
+            if guess.describe() not in guessed:
+                notes.append(guess.describe())  # replaced by its note below
+            guessed.setdefault(guess.describe(), []).append(config)
             continue
         if cfg is None:
             sources = sorted(set(df.loc[rows, "source"])) if "source" in df.columns else []
@@ -116,4 +117,24 @@ def constant_guess(df: pd.DataFrame, configs: Mapping[str, Mapping]) -> Constant
             why = f"the resolved config's prior cannot be used: {guess}"
         left_out.append(f"no constant guess for config {config}: {why}, so the baseline is left out")
         notes.append(left_out[-1])
+    for i, note in enumerate(notes):
+        if note in guessed:
+            notes[i] = (
+                f"constant guess ({_names(df, guessed[note])}): always answering the prior mean ({note}) on the "
+                "same trials; an error not below it means that part of the pose was not learned"
+            )
     return ConstantGuess(errors=errors if known else None, notes=tuple(notes), left_out=tuple(left_out))
+
+
+def _names(df: pd.DataFrame, configs: list[str]) -> str:
+    """The configs of a note, a sweep's points all among them as `NAME: its N sweep points`."""
+    points = df.groupby(BASE)["config"].unique() if BASE in df.columns else pd.Series(dtype=object)
+    names = []
+    for config in configs:
+        base = df.loc[df["config"] == config, BASE].iloc[0] if BASE in df.columns else config
+        ours = set(points.get(base, [config]))
+        if base == config or len(ours) < 2 or not ours <= set(configs):
+            names.append(config)
+        elif f"{base}: its {len(ours)} sweep points" not in names:
+            names.append(f"{base}: its {len(ours)} sweep points")
+    return ", ".join(names)

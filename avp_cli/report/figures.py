@@ -13,7 +13,8 @@ import numpy as np
 import pandas as pd
 
 from avp_cli.report.load import method_label
-from avp_cli.report.stats import FLIP_DEG, iter_groups
+from avp_cli.report.stats import FLIP_DEG, iter_groups, sweep_table
+from avp_cli.report.sweep import figure_sweep
 from avp_cli.report.trial import TrialSteps, angular_marginal, class_mixture, select_trial, xy_marginal
 
 
@@ -378,8 +379,9 @@ def _circle(center: tuple[float, float], radius: float):
     return Circle(center, radius, fill=False, ls=":", color="grey")
 
 
-FIGURE_FILES = ("views.png", "errors.png")
-"""What `write_figures` writes into its directory; with a steps table also `TRIAL_FIGURE_FILES`."""
+FIGURE_FILES = ("views.png", "errors.png", "sweep.png")
+"""What `write_figures` writes into its directory (sweep.png for the results of a sweep); with a steps table
+also `TRIAL_FIGURE_FILES`."""
 TRIAL_FIGURE_FILES = ("figure4.png", "figure5.png")
 
 
@@ -390,13 +392,16 @@ def write_figures(
     trial: int | None = None,
     configs: Mapping[str, dict] | None = None,
 ) -> list[Path]:
-    """Write `views.png` and `errors.png`; with a steps table also `figure4.png` (posterior sequence) and
-    `figure5.png` (viewpoint sequence) of one trial (see `select_trial`). Returns the paths written."""
+    """Write `views.png` and `errors.png`, for a sweep's results `sweep.png` (`report.sweep.figure_sweep`);
+    with a steps table also `figure4.png` (posterior sequence) and `figure5.png` (viewpoint sequence) of one
+    trial (see `select_trial`). Returns the paths written."""
     out_dir = Path(out_dir)
     ts = select_trial(df, steps_df, trial) if steps_df is not None else None  # validate before writing
     out_dir.mkdir(parents=True, exist_ok=True)
-    views, errors = (out_dir / name for name in FIGURE_FILES)
+    views, errors, sweep = (out_dir / name for name in FIGURE_FILES)
     paths = [figure_views(df, views), figure_errors(df, errors)]
+    if not (table := sweep_table(df)).empty:
+        paths.append(figure_sweep(table, sweep))
     if ts is not None:
         cfg = (configs or {}).get(str(ts.key["config"]))
         posteriors, sequence = (out_dir / name for name in TRIAL_FIGURE_FILES)

@@ -5,6 +5,10 @@ the CLI), never a traceback, a silently dropped row or a phantom group: a torn l
 not UTF-8, a row with the wrong number of fields, a non-numeric cell, a fractional or negative trial index
 or view count, a stop threshold that is not a finite positive number, a `class_correct` that is not a
 boolean, a trial given twice, and steps that belong to another run (their `config_hash`).
+
+A sweep's file (`avp sweep`) has a column per swept key before ``config``; each of its points is a config of
+its own here: ``config`` becomes the point (``octagon planner.revisit_penalty=0.5``, keys that a results
+column repeats left out), the name stays in ``base_config``, and ``df.attrs["swept"]`` lists the keys.
 """
 
 from __future__ import annotations
@@ -22,11 +26,19 @@ from avp_cli.outputs import sidecar_paths
 from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
 from avp_cli.yaml_input import read_yaml
 
+_THRESHOLD = "stop_angular_std_deg"
 GROUP = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg"]
 """A group of rows: one method at one threshold of one config."""
 METHOD = ["estimator", "strategy", "planner"]
 RANDOM = "random"
 HASH = "config_hash"
+BASE = "base_config"
+"""The config's name; `config` is the sweep point for the rows of a sweep."""
+SWEPT = "swept"
+"""The key of `DataFrame.attrs` that lists the swept keys, in file order."""
+#: A swept key that a results column repeats: left out of the point when every row's value is the column's.
+SAME_AS = {"trials.stop.angular_std_deg": _THRESHOLD, "trials.strategies": "strategy",
+           "estimator.kind": "estimator", "planner.criterion": "planner"}
 
 _RESULTS_TEXT = {"config", "strategy", "true_object", "est_object", "class_correct", "viewpoint_sequence", "stopped_by"}
 _STEPS_TEXT = {"config", "strategy", "detected", "class_probabilities", "posterior"}
@@ -36,7 +48,6 @@ NUMERIC_STEPS = tuple(c for c in STEPS_COLUMNS if c not in _STEPS_TEXT)
 #: Integer columns and their smallest allowed value (a fractional trial index would merge two trials).
 _WHOLE_RESULTS = {"trial": 0, "views": 1}
 _WHOLE_STEPS = {"trial": 0, "step": 1, "viewpoint": 0}
-_THRESHOLD = "stop_angular_std_deg"
 
 
 def method_label(row: Mapping) -> str:
@@ -55,6 +66,7 @@ class _Rows:
 
     def __init__(self, path: Path, what: str):
         self.path, self.what = path, what
+        self.header: list[str] = []
         self.lines = self._scan()
         self.df = self._read()
 
@@ -103,7 +115,7 @@ class _Rows:
         try:
             for number, record in self._records():
                 if fields is None:
-                    fields = len(record)
+                    fields, self.header = len(record), record
                 elif len(record) != fields:
                     raise UserError(
                         f"{path}: line {number}: has {len(record)} field{'s' * (len(record) != 1)}, the header "
@@ -128,13 +140,18 @@ class _Rows:
                 self.path,
                 keep_default_na=False,
                 na_values=["", "nan", "NaN"],
-                dtype={"detected": str, HASH: str},
+                dtype={"detected": str, HASH: str, **dict.fromkeys(self.swept, str)},
             )
         except (pd.errors.ParserError, UnicodeDecodeError, ValueError, OSError) as exc:
             raise UserError(f"{self.what} file {self.path} is not a readable CSV: {exc}") from None
         if len(df) != len(self.lines):  # pandas and csv disagree on records: name rows by position
             self.lines = np.arange(2, len(df) + 2)
         return df
+
+    @property
+    def swept(self) -> list[str]:
+        """The columns before ``config``: the swept keys of a sweep's file."""
+        return self.header[: self.header.index("config")] if "config" in self.header else []
 
     def _cell(self, row: int, column: str) -> str:
         records = self._records()
@@ -257,10 +274,12 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
         _coerce_numeric(rows, NUMERIC_RESULTS, _WHOLE_RESULTS)
         _fill_method_columns(rows.df)
         _parse_bool(rows, "class_correct")
+        _label_points(rows.df, rows.swept)
         rows.df["source"] = str(path)
         rows.df["source_line"] = rows.lines
         frames.append(rows.df)
     df = pd.concat(frames, ignore_index=True)
+    df.attrs[SWEPT] = list(dict.fromkeys(k for rows in frames for k in rows.attrs[SWEPT]))
     key = GROUP + ["trial"]
     dup = df.duplicated(key, keep=False)
     if dup.any():
@@ -272,6 +291,49 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
             "give each run once, or rename the config of a second run"
         )
     return df
+
+
+def _label_points(df: pd.DataFrame, swept: Sequence[str]) -> None:
+    """Name each row's sweep point in `config` (the name kept in `BASE`): the name, then ``key=value`` for
+    each swept key but those whose value every row's results column repeats."""
+    df[BASE] = df["config"]
+    df.attrs[SWEPT] = list(swept)
+    for key in swept:
+        df[key] = df[key].fillna("")
+        if not _repeated(df, key):
+            df["config"] = df["config"] + f" {key}=" + df[key]
+
+
+def _repeated(df: pd.DataFrame, key: str) -> bool:
+    column = SAME_AS.get(key)
+    if column is None:
+        return False
+    if column == _THRESHOLD:
+        return bool(np.isclose(pd.to_numeric(df[key], errors="coerce"), df[column]).all())
+    return bool((df[key] == df[column]).all())
+
+
+def swept_keys(df: pd.DataFrame) -> list[str]:
+    """The swept keys of loaded results (`load_results`): empty unless a file is a sweep's."""
+    return list(df.attrs.get(SWEPT, []))
+
+
+def point_configs(df: pd.DataFrame, configs: Mapping[str, dict]) -> dict[str, dict]:
+    """`configs` (by name) and the config of each sweep point of `df` that has its base config: the base
+    with the point's swept values (`avp_cli.overrides.with_columns`)."""
+    from avp_cli.overrides import with_columns
+
+    out = dict(configs)
+    swept = swept_keys(df)
+    if not swept:
+        return out
+    for (point, base), g in df.groupby(["config", BASE], sort=False):
+        if point in out or base not in configs:
+            continue
+        first = g.iloc[0]
+        with contextlib.suppress(ValueError):  # a key the base config lacks: no config for that point
+            out[point] = with_columns(configs[base], {k: first[k] for k in swept if first[k]})
+    return out
 
 
 def load_configs(paths: Sequence[Path]) -> dict[str, dict]:

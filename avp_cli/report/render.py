@@ -17,15 +17,16 @@ import numpy as np
 import pandas as pd
 
 from avp_cli.errors import UserError
-from avp_cli.report.load import GROUP, method_label
+from avp_cli.report.load import BASE, GROUP, method_label
 
 TITLES = {
+    "sweep": "Sweep: views and errors (95 % CI) per point, method and threshold",
     "table1": "Table I: views and errors per method and threshold",
     "accuracy": "Accuracy: error quantiles, flipped angles, calibration (truth within 2σ)",
     "paired": "Paired comparison with random (same trials): method − random",
 }
-TABLE_FILES = ("table1.md", "table1.csv", "paired.csv")
-"""What `write_tables` writes into its directory."""
+TABLE_FILES = ("table1.md", "table1.csv", "paired.csv", "sweep.csv")
+"""What `write_tables` writes into its directory (sweep.csv for the results of a sweep)."""
 EMPTY = {"paired": "(no planned method with a random baseline on the same trials)"}
 
 
@@ -119,12 +120,33 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
         num("paper ratio", "paper_ratio", 3, when="paper_mean_difference"),
     ),
 }
-"""The markdown columns of each table, in order."""
+"""The markdown columns of each table, in order (the sweep table's: `sweep_columns`)."""
+
+SWEEP_MEASURES = (
+    Column("trials", lambda r: str(r["trials"])),
+    Column("views (95 % CI)", lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"])),
+    Column("transl. error (m)", lambda r: _ci(r["mean_translational_error_m"], r["translational_error_ci_low"],
+                                               r["translational_error_ci_high"], 3)),
+    Column("angular error (°)", lambda r: _ci(r["mean_angular_error_deg"], r["angular_error_ci_low"],
+                                               r["angular_error_ci_high"], 1)),
+    num("median angular (°)", "median_angular_error_deg", 1),
+    pct("class accuracy", "class_accuracy"),
+)
+
+
+def sweep_columns(t: pd.DataFrame) -> tuple[Column, ...]:
+    """The sweep table's markdown columns: the config if there are several, each swept key, the method and
+    threshold, then `SWEEP_MEASURES`."""
+    names = list(t.columns)
+    swept = names[names.index(BASE) + 1 : names.index("estimator")]
+    base = (Column("config", lambda r: str(r[BASE])),) if t[BASE].nunique() > 1 else ()
+    keys = tuple(Column(k, lambda r, k=k: str(r[k]) or "–") for k in swept)
+    return (*base, *keys, *LEAD[1:], *SWEEP_MEASURES)
 
 
 def markdown_rows(name: str, t: pd.DataFrame) -> tuple[list[str], list[list[str]]]:
     """(header, rows of cells) of a table by its spec; a table without a spec shows every column as is."""
-    spec = COLUMNS.get(name)
+    spec = sweep_columns(t) if name == "sweep" else COLUMNS.get(name)
     if spec is None:
         return [str(c) for c in t.columns], [[str(v) for v in r] for r in t.itertuples(index=False)]
     shown = [c for c in spec if c.when is None or c.when in t.columns]
@@ -189,14 +211,18 @@ def render(
 def write_tables(
     tables: Mapping[str, pd.DataFrame], out_dir: Path, notes: Mapping[str, Sequence[str]] | None = None
 ) -> list[Path]:
-    """Write `table1.md` (all tables, with their notes), `table1.csv` (merged Table I) and `paired.csv`."""
+    """Write `table1.md` (all tables, with their notes), `table1.csv` (merged Table I), `paired.csv` and
+    for a sweep `sweep.csv`."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    md, csv, paired = (out_dir / name for name in TABLE_FILES)
+    md, csv, paired, sweep = (out_dir / name for name in TABLE_FILES)
     md.write_text(render(tables, "markdown", notes))
     csv.write_text(render(tables, "csv"))
     paths = [md, csv]
     if "paired" in tables:
         tables["paired"].to_csv(paired, index=False)
         paths.append(paired)
+    if "sweep" in tables:
+        tables["sweep"].to_csv(sweep, index=False)
+        paths.append(sweep)
     return paths

@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from avp_cli.report.load import GROUP, METHOD, RANDOM
+from avp_cli.report.load import BASE, GROUP, METHOD, RANDOM, swept_keys
 
 if TYPE_CHECKING:
     from avp_cli.report.baseline import ConstantGuess
@@ -206,10 +206,39 @@ def paired_comparison(df: pd.DataFrame, paper: bool = False) -> pd.DataFrame:
     return out
 
 
+MEASURES = {"views": "views", "translational_error_m": "translational_error", "angular_error_deg": "angular_error"}
+"""The sweep table's measures: results column → prefix of its CI columns."""
+
+
+def sweep_table(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per sweep point × method × threshold of the sweeps' rows of `df`, in file order: the base
+    config, the swept keys' values, trials, and views and both errors as mean with a 95 % t-interval
+    (`<prefix>_ci_low`, `<prefix>_ci_high`), the median angular error and the class accuracy. Empty when no
+    file is a sweep's."""
+    swept = swept_keys(df)
+    if not swept:
+        return pd.DataFrame()
+    keys = [BASE, *swept, *GROUP[1:]]
+    values = df[swept].fillna("")  # a key of another sweep, or a run that is no sweep's
+    points = df[values.ne("").any(axis=1)].assign(**values)
+    rows = []
+    for key, g in points.groupby(keys, sort=False):
+        row = {**dict(zip(keys, key, strict=True)), "trials": len(g)}
+        for col, prefix in MEASURES.items():
+            row[f"mean_{col}"], row[f"{prefix}_ci_low"], row[f"{prefix}_ci_high"] = mean_ci(g[col])
+        row["median_angular_error_deg"] = g["angular_error_deg"].median()
+        row["class_accuracy"] = g["class_correct"].mean()
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def report_tables(df: pd.DataFrame, paper: bool = False, guess: ConstantGuess | None = None) -> dict[str, pd.DataFrame]:
-    """The three tables of the report, in the order they are printed; `guess` (from
-    `avp_cli.report.baseline.constant_guess`) adds the constant-guess columns to Table I."""
+    """The three tables of the report, in the order they are printed, and for a sweep's rows the sweep
+    table first; `guess` (from `avp_cli.report.baseline.constant_guess`) adds the constant-guess columns to
+    Table I."""
+    sweep = sweep_table(df)
     return {
+        **({"sweep": sweep} if not sweep.empty else {}),
         "table1": table1(df, paper=paper, guess=guess.errors if guess is not None else None),
         "accuracy": accuracy_table(df),
         "paired": paired_comparison(df, paper=paper),
