@@ -150,6 +150,7 @@ class Sweep:
     scheduler: str | None
     resume: bool
     force: bool
+    backend: str = "numba"  # of every run (`avp_cli.backend`)
     plans: tuple = ()  # per run its `RunPlan`, None until its likelihoods are trained
 
 
@@ -214,7 +215,7 @@ def plan_sweep(
     out: Path | None = None, trials: int | None = None, strategies: Sequence[str] | None = None,
     thresholds: Sequence[float] | None = None, estimators: Sequence[str] | None = None,
     planners: Sequence[str] | None = None, workers: int | None = None, scheduler: str | None = None,
-    resume: bool = False, force: bool = False,
+    resume: bool = False, force: bool = False, backend: str = "numba",
 ) -> Sweep:
     """Validate a sweep (every point, its runs, outputs and likelihood files) without writing anything.
 
@@ -252,7 +253,7 @@ def plan_sweep(
     check_outputs(_outputs(out, runs, resume or force), inputs)
     sweep = Sweep(cfg, config_path, tuple(settings), tuple(points), tuple(runs), out,
                   tuple([s.key for s in settings] + result_columns(points[0].config)), workers, scheduler, resume,
-                  force)
+                  force, backend)
     # every run whose likelihoods exist is validated in full now, the others once they are trained
     plans = tuple(prepare_run(sweep, r) if r.likelihoods.exists() else None for r in runs)
     return dataclasses.replace(sweep, plans=plans)
@@ -263,7 +264,8 @@ def prepare_run(sweep: Sweep, run: SweepRun):
     from avp_cli.run_plan import prepare
 
     return prepare(run.config, run.likelihoods, config_path=sweep.config_path, out=run.out, workers=sweep.workers,
-                   scheduler=sweep.scheduler, resume=sweep.resume, force=sweep.force, **run.options)
+                   scheduler=sweep.scheduler, resume=sweep.resume, force=sweep.force, backend=sweep.backend,
+                   **run.options)
 
 
 # ------------------------------------------------------------------------------------------------ running
@@ -316,6 +318,7 @@ def _provenance(sweep: Sweep, plans: list, started: str, wall: float, complete: 
                  for r in sweep.runs],
         "scheduler": sweep.scheduler,
         "workers": sweep.workers,
+        "backend": sweep.backend,
         "results": str(sweep.out),
         "started": started,
         "wall_s": round(wall, 3),

@@ -8,6 +8,8 @@ cluster (a `session` held for the module: the runs with --scheduler local:2 use 
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import os
 import shutil
@@ -29,6 +31,7 @@ from avp_cli import runner as rn
 from avp_cli.cli import app
 from avp_cli.config import load_config
 from avp_cli.engines import dask as dask_engine
+from avp_cli.engines.base import TrialJob
 
 pytest.importorskip("distributed")
 
@@ -93,6 +96,28 @@ def test_a_sweep_on_the_cluster_equals_one_run_here(cluster, tiny_dir):
     assert here.exit_code == 0 and there.exit_code == 0, there.output
     assert without_timing(tiny_dir / "here.csv") == without_timing(tiny_dir / "there.csv")
     assert len(rows(tiny_dir / "there.csv")) == 2 * 3 * 4
+
+
+def _backend_of(key: str, job: TrialJob, data: bytes) -> str:
+    """The backend of the trial runner a worker uses for `job` (the task's view)."""
+    return dask_engine._runner(key, job, data).setup.backend
+
+
+def test_the_backend_travels_with_the_task_and_the_kernels_are_warm(cluster, tiny_trained):
+    cfg_path, lik = tiny_trained
+    sha = hashlib.sha256(lik.read_bytes()).hexdigest()
+    numba = TrialJob(load_config(cfg_path).model_dump(mode="json"), str(lik), "0" * 16,
+                     (("gmm", "planned", "merged_upper_bound", 20.0),), False, "numba")
+    numpy = dataclasses.replace(numba, backend="numpy")
+    data = cluster.likelihood_future(lik, sha)
+    (worker, *_) = cluster.client.scheduler_info()["workers"]
+    got = [cluster.client.submit(_backend_of, dask_engine.job_key(j, sha), j, data, workers=[worker], pure=False)
+           .result(timeout=120) for j in (numba, numpy, numba)]
+    assert got == ["numba", "numpy", "numba"]  # one worker keeps a runner per job and backend
+    cluster.warmed.clear()
+    said = cluster.warm_up()
+    assert said.startswith("numba kernels on 2 workers: ") and said.endswith(" s wall"), said
+    assert cluster.warmed == set(cluster.client.scheduler_info()["workers"]) and cluster.warm_up() is None
 
 
 # ---------------------------------------------------------------------------------------------- refusals

@@ -1,8 +1,9 @@
-"""The options that `avp run-trials` and `avp sweep` share, defined once (typer `Annotated` types).
+"""CLI options shared by several commands (one definition, one help text), as typer `Annotated` types.
 
     def run_trials(config: options.Config, trials: options.Trials = None, ...) -> None: ...
 
-A sweep applies each of them to every point. `--out` is each command's own (its default and files differ).
+`avp sweep` takes the options of `avp run-trials` and applies each to every point; `--out` is each command's
+own (its default and files differ). `avp bench` shares `--backend`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Annotated
 import typer
 
 from avp_cli import methods
+from avp_cli.backend import BACKENDS
 
 
 def whole_number(text: str) -> int:
@@ -146,6 +148,25 @@ Steps = Annotated[
         "entropy, posterior), for the figures of `avp report --steps`.",
         metavar="FILE",
         show_default=False,
+    ),
+]
+
+
+def _backend(value: str) -> str:
+    if value not in BACKENDS:
+        raise typer.BadParameter(f"must be one of {', '.join(BACKENDS)} (got {value!r})")
+    return value
+
+
+Backend = Annotated[
+    str,
+    typer.Option(
+        "--backend",
+        help="How the GMM estimator and its entropy criterion compute: numba (compiled kernels, "
+        "avp_cli.kernels) or numpy (the reference implementation). The rows are the same (floats within "
+        "1e-9); only the time differs. Recorded in the provenance, not part of the config hash.",
+        metavar="|".join(BACKENDS),
+        callback=_backend,
     ),
 ]
 Progress = Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar on stderr.")]

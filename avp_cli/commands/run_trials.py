@@ -40,6 +40,7 @@ def run_trials(
     resume: options.Resume = False,
     force: options.Force = False,
     steps: options.Steps = None,
+    backend: options.Backend = "numba",
     progress: options.Progress = True,
 ) -> None:
     """Run every strategy × threshold over the same N trials and write one CSV row per trial × strategy ×
@@ -71,6 +72,7 @@ def run_trials(
             steps_out=steps,
             resume=resume,
             force=force,
+            backend=backend,
         )
         for note in plan.notes:
             print(f"note: {note}", file=sys.stderr)
@@ -117,6 +119,8 @@ def _resume_command(plan, likelihoods: Path | None) -> str:
         parts += ["--threshold", f"{t:g}" if float(f"{t:g}") == t else repr(t)]
     if plan.scheduler is not None:
         parts += ["--scheduler", plan.scheduler]
+    if plan.backend != "numba":
+        parts += ["--backend", plan.backend]
     parts += ["--out", str(plan.out)]
     if plan.steps_out is not None:
         parts += ["--steps", str(plan.steps_out)]

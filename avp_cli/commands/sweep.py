@@ -44,6 +44,7 @@ def sweep(
     ] = None,
     resume: options.Resume = False,
     force: options.Force = False,
+    backend: options.Backend = "numba",
     progress: options.Progress = True,
 ) -> None:
     """Run trials for every combination of the --set values and write them to one CSV, a column per swept
@@ -65,11 +66,12 @@ def sweep(
 
         again = _resume_command(config, sets, likelihoods=likelihoods, trials=trials, strategy=strategy,
                                 threshold=threshold, estimator=estimator, planner=planner, particles=particles,
-                                workers=workers, scheduler=scheduler, out=out)
+                                workers=workers, scheduler=scheduler, out=out,
+                                backend=backend if backend != "numba" else None)
         plan = plan_sweep(options.with_particles(load_config(config), particles), sets, config_path=config,
                           likelihoods=likelihoods, out=out, trials=trials, strategies=strategy,
                           thresholds=threshold, estimators=estimator, planners=planner, workers=workers,
-                          scheduler=scheduler, resume=resume, force=force)
+                          scheduler=scheduler, resume=resume, force=force, backend=backend)
         print(f"sweep of {len(plan.points)} points in {len(plan.runs)} runs into {plan.out}", file=sys.stderr)
         try:
             summary = run_sweep(plan, progress=progress)

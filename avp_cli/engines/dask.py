@@ -13,6 +13,10 @@
   the chunk's `TrialRows`. The likelihood file's bytes travel once per cluster, as the result of a tiny
   task that holds them (so the scheduler can recompute them if the worker keeping them dies, which a
   scattered value could not survive); each worker process builds its trial setup once per job.
+* The backend (`TrialJob.backend`, numba or numpy) travels with the job, and is part of the name under which a
+  worker keeps its setup. For numba, every worker compiles its kernels or loads them from numba's disk cache
+  (`warm_kernels`) before the first task, and the client says which and how long: a compile takes minutes
+  once per machine (the cache lives beside avp_cli/kernels.py, or in ``NUMBA_CACHE_DIR``), a load seconds.
 * A killed worker's tasks are rerun by the scheduler on the others (or on the worker its nanny
   restarts); only a task that kills `distributed.scheduler.allowed-failures` workers ends the run
   (`WorkerLost`).
@@ -31,6 +35,7 @@ import logging
 import os
 import platform
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -46,6 +51,7 @@ from avp_cli.errors import UserError
 LOCAL_PREFIX = "local:"
 CONNECT_TIMEOUT_S = 10.0  # to reach a scheduler
 WORKER_WAIT_S = 60.0  # for a scheduler's (or a LocalCluster's) first worker
+WARM_UP_S = 900.0  # for the workers' numba kernels (a compile takes minutes on a loaded machine)
 MAX_CHUNK = 16  # trials per task at most (a planned octagon trial is ~0.1 s: tasks of ~1-2 s)
 CHUNKS_PER_THREAD = 8  # aim for this many tasks per worker thread, for balance and steady streaming
 IN_FLIGHT_PER_THREAD = 4  # tasks submitted per worker thread at any time (memory stays bounded)
@@ -133,6 +139,7 @@ class Session:
     client: object  # distributed.Client
     cluster: object | None = None  # distributed.LocalCluster for local:N
     likelihoods: dict[str, object] = field(default_factory=dict)  # file sha256 -> future of its bytes
+    warmed: set[str] = field(default_factory=set)  # worker addresses whose numba kernels are ready
 
     def likelihood_future(self, path: Path, sha256: str):
         """The future holding the bytes of the likelihood file `path` (read and shipped once per session)."""
@@ -145,6 +152,33 @@ class Session:
             key = f"avp-likelihoods-{sha256[:16]}-{uuid.uuid4().hex[:8]}"
             self.likelihoods[sha256] = self.client.submit(_checked_bytes, data, sha256, pure=False, key=key)
         return self.likelihoods[sha256]
+
+    def warm_up(self) -> str | None:
+        """Have each worker not yet warmed compile or load the numba kernels (`warm_kernels`), all at once
+        before the first task; returns what it took ("2 workers: loaded from numba's cache …"), None when
+        every worker was warm. A worker that does not answer within `WARM_UP_S` warms with its first task."""
+        workers = [w for w in self.client.scheduler_info()["workers"] if w not in self.warmed]
+        if not workers:
+            return None
+        futures = {self.client.submit(warm_kernels, workers=[w], allow_other_workers=False, pure=False,
+                                      key=f"avp-warm-{uuid.uuid4().hex[:12]}"): w for w in workers}
+        t0 = time.perf_counter()
+        took = []
+        for f, worker in futures.items():
+            try:
+                took.append(f.result(timeout=max(0.1, t0 + WARM_UP_S - time.perf_counter())))
+            except Exception:  # a worker that left or is too slow: its first task warms it (best effort here)
+                self.client.cancel([f])
+                continue
+            self.warmed.add(worker)
+        wall = time.perf_counter() - t0
+        if not took:
+            return None
+        compiled = sum(1 for _, n in took if n)
+        slowest = max(seconds for seconds, _ in took)
+        how = (f"compiled on {compiled} (the slowest in {slowest:.0f} s; numba's disk cache keeps them for the "
+               "next run)" if compiled else f"loaded from numba's cache (the slowest in {slowest:.1f} s)")
+        return f"numba kernels on {len(took)} worker{'s' * (len(took) > 1)}: {how}; {wall:.1f} s wall"
 
     def threads(self) -> int:
         """Worker threads the scheduler has now (at least 1)."""
@@ -267,8 +301,29 @@ def _checked_bytes(data: bytes, sha256: str) -> bytes:
 _LOCAL = threading.local()
 
 
+_WARM = threading.Lock()
+
+
+@cache
+def _warm_kernels() -> tuple[float, int]:
+    """Compile the numba kernels in this process, or load them from numba's disk cache, once: (seconds, kernels
+    compiled). Minutes for a compile, a second or two for a load (docs/cluster.md)."""
+    from avp_cli import kernels
+
+    t0 = time.perf_counter()
+    hits = kernels.warm_up()
+    return time.perf_counter() - t0, sum(1 for n in hits.values() if not n)
+
+
+def warm_kernels() -> tuple[float, int]:
+    """`_warm_kernels` for any thread of a worker (one compiles, the others wait for it)."""
+    with _WARM:
+        return _warm_kernels()
+
+
 def _runner(key: str, job: TrialJob, likelihoods: bytes) -> TrialRunner:
-    """This worker thread's runner of the job `key` (built once; the last `RUNNERS_KEPT` kept)."""
+    """This worker thread's runner of the job `key` (built once; the last `RUNNERS_KEPT` kept), its numba
+    kernels warm for the numba backend."""
     runners = getattr(_LOCAL, "runners", None)
     if runners is None:
         from avp_cli.engines.local import one_blas_thread
@@ -279,6 +334,8 @@ def _runner(key: str, job: TrialJob, likelihoods: bytes) -> TrialRunner:
     if key in runners:
         runners.move_to_end(key)
         return runners[key]
+    if job.backend == "numba":
+        warm_kernels()  # a worker that joined after `Session.warm_up`
     fd, tmp = tempfile.mkstemp(prefix="avp-likelihoods-", suffix=".npz")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -302,10 +359,10 @@ def run_chunk(key: str, job: TrialJob, likelihoods: bytes, client: dict, trials:
 
 
 def job_key(job: TrialJob, likelihood_sha256: str) -> str:
-    """A name of the job (config, likelihoods, combos, steps) under which workers keep its setup."""
+    """A name of the job (config, likelihoods, combos, steps, backend) under which workers keep its setup."""
     import json
 
-    text = json.dumps([job.config, job.config_hash, job.combos, job.record_steps], sort_keys=True)
+    text = json.dumps([job.config, job.config_hash, job.combos, job.record_steps, job.backend], sort_keys=True)
     return hashlib.sha256((text + likelihood_sha256).encode()).hexdigest()[:32]
 
 
@@ -328,6 +385,10 @@ class DaskEngine(Engine):
         self.job = job
         self.key = job_key(job, likelihood_sha256)
         self.data = self.session.likelihood_future(likelihoods, likelihood_sha256)
+        if job.backend == "numba":
+            warmed = self.session.warm_up()
+            if warmed is not None:
+                print(f"note: {warmed}", file=sys.stderr)
         self.pending: set = set()
         self.ready: collections.deque[TrialRows] = collections.deque()  # finished, not yielded yet
 
