@@ -121,6 +121,8 @@ def test_points_are_the_cartesian_product_and_row_keys_share_runs(tiny_dir):
     (["--set", "trials.stop.angular_std_deg=10,20", "--threshold", "5"],
      "--set trials.stop.angular_std_deg=10,20 and --threshold both choose trials.stop.angular_std_deg; give one of "
      "them"),
+    (["--set", "estimator.count=100,200", "--particles", "300"],
+     "--set estimator.count=100,200 and --particles both choose estimator.count; give one of them"),
     (["--set", "sensors[0].detection_probability=0.5,1.5"],
      "--set sensors[0].detection_probability=0.5,1.5: sensors[0].detection_probability: Input should be less than "
      "or equal to 1 (got 1.5)"),

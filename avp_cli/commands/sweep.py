@@ -68,6 +68,9 @@ def sweep(
                                 threshold=threshold, estimator=estimator, planner=planner, particles=particles,
                                 workers=workers, scheduler=scheduler, out=out,
                                 backend=backend if backend != "numba" else None)
+        for s in sets if particles is not None else ():
+            if s.partition("=")[0].strip() in ("estimator.count", "estimator"):
+                raise UserError(f"--set {s} and --particles both choose estimator.count; give one of them")
         plan = plan_sweep(options.with_particles(load_config(config), particles), sets, config_path=config,
                           likelihoods=likelihoods, out=out, trials=trials, strategies=strategy,
                           thresholds=threshold, estimators=estimator, planners=planner, workers=workers,

@@ -332,7 +332,8 @@ def point_configs(df: pd.DataFrame, configs: Mapping[str, dict]) -> dict[str, di
             continue
         first = g.iloc[0]
         with contextlib.suppress(ValueError):  # a key the base config lacks: no config for that point
-            out[point] = with_columns(configs[base], {k: first[k] for k in swept if first[k]})
+            out[point] = with_columns(configs[base], {k: first[k] for k in swept if isinstance(first[k], str)
+                                                      and first[k]})  # not another sweep's key
     return out
 
 
