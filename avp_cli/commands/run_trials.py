@@ -52,11 +52,10 @@ def run_trials(
     is refused unless --resume or --force.
     """
     with reported_as_exit():
-        from avp_cli import runner
-        from avp_cli.config import load_config
+        from avp_cli import experiment_kinds, runner
         from avp_cli.likelihood import default_path
 
-        cfg = options.with_particles(load_config(config), particles)
+        cfg = options.with_particles(experiment_kinds.load(config), particles)
         plan = runner.prepare(
             cfg,
             likelihoods if likelihoods is not None else default_path(cfg),
