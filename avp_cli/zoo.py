@@ -188,6 +188,64 @@ def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
                             "planner"]).drop(columns="_o").reset_index(drop=True)
 
 
+#: The targets of the zoo: the best planner's views ratio, and how far its flipped share and 2σ coverage may
+#: fall behind random's.
+TARGET_RATIO, FLIP_SLACK, COVERAGE_SLACK = 0.80, 0.005, 0.02
+_NOT_GREEDY = ("random", "lookahead_expected_entropy")
+
+
+def targets(t: pd.DataFrame) -> pd.DataFrame:
+    """Per object × threshold × scope, the best non-lookahead planner of the zoo table `t` and the targets.
+
+    Scope "any filter" picks among every planned row, "paper's filter" among those without negative
+    information. The best is the lowest views ratio among the rows whose flipped share is ≤ random's +
+    `FLIP_SLACK` and whose 2σ coverage is ≥ random's − `COVERAGE_SLACK` — random on the paper's filter,
+    the reference of the ratios; random on the row's own filter is shown beside it — or, when no row meets
+    both, the lowest ratio overall (then `meets` is False whatever its ratio).
+    """
+    rows = []
+    for (obj, thr), g in t.groupby(["object", "stop_angular_std_deg"], sort=True):
+        rnd = g[g["planner"] == "random"].set_index("negative_information")
+        if False not in rnd.index:
+            continue
+        ref = rnd.loc[False]
+        planned = g[~g["planner"].isin(_NOT_GREEDY)]
+        for scope, cand in (("any filter", planned), ("paper's filter", planned[~planned["negative_information"]])):
+            if cand.empty:
+                continue
+            sound = (cand["flipped"] <= ref["flipped"] + FLIP_SLACK) & (
+                cand["within_2sigma"] >= ref["within_2sigma"] - COVERAGE_SLACK)
+            pool = cand[sound] if sound.any() else cand
+            best = pool.loc[pool["ratio"].idxmin()]
+            own = rnd.loc[bool(best["negative_information"])] if bool(best["negative_information"]) in rnd.index \
+                else ref
+            rows.append({
+                "object": obj, "stop_angular_std_deg": thr, "scope": scope, "planner": best["planner"],
+                "negative_information": bool(best["negative_information"]), "movement_cost": best["movement_cost"],
+                "ratio": best["ratio"], "ratio_ci_high": best["ratio_ci_high"], "flipped": best["flipped"],
+                "flipped_random": ref["flipped"], "within_2sigma": best["within_2sigma"],
+                "within_2sigma_random": ref["within_2sigma"], "within_2sigma_random_own_filter": own["within_2sigma"],
+                "meets": bool(sound.any()) and best["ratio"] <= TARGET_RATIO,
+            })
+    return pd.DataFrame(rows)
+
+
+def render_targets(tt: pd.DataFrame) -> str:
+    """The targets table as markdown."""
+    header = ["object", "stop (°)", "scope", "best planner", "× random", "flipped (random)",
+              "within 2σ (random; random, same filter)", "≤ 0.80 and sound"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in tt.itertuples(index=False):
+        label = (f"{r.planner}{' + negative' if r.negative_information else ''}"
+                 f"{f' + λ {r.movement_cost:g}' if r.movement_cost else ''}")
+        lines.append("| " + " | ".join([
+            r.object, f"{r.stop_angular_std_deg:g}", r.scope, label, f"{r.ratio:.3f}",
+            f"{100 * r.flipped:.1f} % ({100 * r.flipped_random:.1f} %)",
+            f"{100 * r.within_2sigma:.1f} % ({100 * r.within_2sigma_random:.1f} %; "
+            f"{100 * r.within_2sigma_random_own_filter:.1f} %)", "yes" if r.meets else "**no**"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def render_markdown(t: pd.DataFrame) -> str:
     """The zoo table as markdown."""
     header = ["object", "stop (°)", "filter", "λ (nats/m)", "planner", "trials", "views", "× random (95 % CI)",
@@ -239,6 +297,9 @@ def table(
     with reported_as_exit():
         t = zoo_table(load_zoo(results))
         print(render_markdown(t), end="")
+        print(f"\nTargets (best non-lookahead planner ≤ {TARGET_RATIO:g}× random's views, flipped ≤ random's + "
+              f"{100 * FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * COVERAGE_SLACK:g} points):\n")
+        print(render_targets(targets(t)), end="")
         if csv is not None:
             t.to_csv(csv, index=False)
 

@@ -2,7 +2,8 @@
 
 Stated accuracy of the moment-matched update, in L1 between normalized densities (grid reference):
 exact masses and merged moments; ≤ 1e-3 for components 8× narrower than the likelihood, shrinking as they
-narrow; ≤ 6 % (measured 5.7 %) for components as wide as on the octagon after a few views (std 0.5 m and
+narrow; ≤ 13 % (measured 12.5 %) for components as wide as the likelihood's, the same across 0/2π as away
+from it; ≤ 6 % (measured 5.7 %) for components as wide as on the octagon after a few views (std 0.5 m and
 0.5 rad against a likelihood's 0.7–1.0 m, 0.6–1.0 rad); ≤ 17 % (measured 16.4 %) for the octagon's wide
 prior (8 angular components of std 45°, 1 m in x, y) against a trained likelihood (slow test). The error
 is in the shape only: the moments are exact in every case.
@@ -74,6 +75,21 @@ def test_mass_and_merged_moments_are_exact_across_the_cut():
     _, m, c = merged_moments(post.log_weights, post.means, post.covariances, P2)
     np.testing.assert_allclose(wrap_angle(m - mean), 0.0, atol=1e-6)
     np.testing.assert_allclose(c, cov, atol=1e-6)
+
+
+def test_shape_error_across_the_cut_is_that_of_the_same_belief_away_from_it():
+    # the belief and likelihood of the test above (components as wide as the likelihood's: L1 12.5 %), and
+    # the same turned by π so that nothing straddles 0/2π: the cut changes nothing (to round-off)
+    prior = _mixture([0.5, 0.3, 0.2], [[0.2, 0.1], [-0.4, 6.1], [0.6, 0.4]], [[0.6, 0.4], [0.5, 0.35], [0.7, 0.5]])
+    lik = _likelihood([[0.0, 6.2], [0.5, 0.5]], [[1.0, 0.6], [0.8, 0.5]], peak=0.45)
+    turned = prior.means + [0.0, np.pi]
+    prior_t = GaussianMixture(prior.weights, np.column_stack([turned[:, 0], np.mod(turned[:, 1], 2 * np.pi)]),
+                              prior.covariances, P2)
+    lik_t = _likelihood([[0.0, 6.2 + np.pi - 2 * np.pi], [0.5, 0.5 + np.pi]], [[1.0, 0.6], [0.8, 0.5]], peak=0.45)
+    across, _, _ = _compare(prior, lik)
+    away, _, _ = _compare(prior_t, lik_t)
+    assert across <= 0.13
+    assert across == pytest.approx(away, abs=1e-6)
 
 
 def test_shape_error_vanishes_for_components_narrower_than_the_likelihood():

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from avp_cli.config import load_config
 from avp_cli.errors import UserError
-from avp_cli.zoo import app, load_zoo, plan_commands, ratio_ci, zoo_table
+from avp_cli.zoo import app, load_zoo, plan_commands, ratio_ci, render_targets, targets, zoo_table
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = sorted((ROOT / "configs" / "zoo").glob("*.yaml"))
@@ -100,3 +100,31 @@ def test_a_missing_results_file_is_an_error_that_names_it(tmp_path):
     res = CliRunner().invoke(app, ["table", str(tmp_path / "nope.csv")])
     assert res.exit_code == 2
     assert f"results file {tmp_path / 'nope.csv'} does not exist" in res.stderr
+
+
+def _table_row(planner, neg, ratio, flipped, covered, cost=0.0):
+    return {"object": "zoo_x", "stop_angular_std_deg": 17.5, "negative_information": neg, "movement_cost": cost,
+            "planner": planner, "ratio": ratio, "ratio_ci_high": ratio + 0.03, "flipped": flipped,
+            "within_2sigma": covered}
+
+
+def test_targets_pick_the_lowest_sound_ratio_and_say_when_none_meets():
+    t = pd.DataFrame([
+        _table_row("random", False, 1.0, 0.010, 0.80),
+        _table_row("random", True, 0.85, 0.010, 0.90),
+        _table_row("merged_upper_bound", False, 0.90, 0.010, 0.80),
+        _table_row("expected_entropy", False, 0.70, 0.020, 0.80),  # lowest, but flips 1 point more than random
+        _table_row("expected_entropy", True, 0.75, 0.012, 0.785),  # sound: within both slacks
+        _table_row("mutual_information", True, 0.60, 0.0, 0.70),  # covers 10 points less
+        _table_row("lookahead_expected_entropy", False, 0.50, 0.0, 0.90),  # not a greedy planner
+    ])
+    tt = targets(t).set_index("scope")
+    best = tt.loc["any filter"]
+    assert (best["planner"], bool(best["negative_information"]), best["ratio"]) == ("expected_entropy", True, 0.75)
+    assert best["meets"] and best["within_2sigma_random_own_filter"] == 0.90
+    paper = tt.loc["paper's filter"]  # only the paper's planner is sound there, at 0.90
+    assert (paper["planner"], paper["ratio"], bool(paper["meets"])) == ("merged_upper_bound", 0.90, False)
+    t.loc[t["planner"] == "merged_upper_bound", "within_2sigma"] = 0.5  # no sound row left: the lowest ratio
+    paper = targets(t).set_index("scope").loc["paper's filter"]
+    assert (paper["planner"], paper["ratio"], bool(paper["meets"])) == ("expected_entropy", 0.70, False)
+    assert "| zoo_x | 17.5 | any filter | expected_entropy + negative | 0.750 |" in render_targets(targets(t))
