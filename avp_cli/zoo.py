@@ -106,9 +106,12 @@ def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement
 
 
 def _settings(csv: Path, config_name: str) -> tuple[bool, float]:
-    """(negative information, movement cost) of a run, from its resolved config, else from its name."""
-    side = csv.with_name(f"{csv.stem}.config.yaml")
-    if side.is_file():
+    """(negative information, movement cost) of a run, from its resolved config (`outputs.sidecar_paths`, or
+    the ``<stem>.config.yaml`` of earlier runs), else from its name."""
+    from avp_cli.outputs import sidecar_paths
+
+    side = next((p for p in (sidecar_paths(csv)[0], csv.with_name(f"{csv.stem}.config.yaml")) if p.is_file()), None)
+    if side is not None:
         d = yaml.safe_load(side.read_text())
         return bool(d["filter"].get("negative_information", False)), float(d["planner"].get("movement_cost", 0.0))
     variant = config_name.rsplit(".", 1)[-1]

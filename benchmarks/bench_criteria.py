@@ -5,8 +5,11 @@
 The steps are those of `avp bench` (paper-planned trials, replayed); at each step every criterion plans on
 the same belief, in turn (interleaved, so that a noisy machine slows all alike). Printed per criterion: the
 median planning time per step (wall, ms), the median CPU time of the process (ms; robust to other load),
-both as a ratio to the paper's criterion, and the median update time of the filter with and without
-negative information. Not a test: the figures go in the notes.
+both as a ratio to the paper's criterion (numpy), and the median update time of the filter with and without
+negative information. The paper's criterion and the filter update are also timed with the compiled numba
+kernels (`[numba]` rows; the other criteria are numpy only). Not a test: the figures go in the notes.
+
+    --lookahead-every K   time the (slow) lookahead at every K-th step only (default 5; 0: never)
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ from avp_cli.methods import Method
 from avp_cli.trials import TrialSetup
 from avp_cli.zoo import variant_config
 
-PLANNERS = ("merged_upper_bound", "expected_entropy", "mutual_information", "lookahead_expected_entropy")
+PAPER = "merged_upper_bound"
+PLANNERS = (PAPER, "expected_entropy", "mutual_information", "lookahead_expected_entropy")
 
 
 def main(argv: list[str]) -> None:
@@ -34,37 +38,47 @@ def main(argv: list[str]) -> None:
     n_steps = int(argv[argv.index("--steps") + 1]) if "--steps" in argv else 60
     cfg0 = load_config(path)
     table = load_trained(cfg0, path, default_path(cfg0))
+    every = int(argv[argv.index("--lookahead-every") + 1]) if "--lookahead-every" in argv else 5
     steps = record_steps(TrialSetup.build(cfg0, table), n_steps)
     rows = {}
     for variant in ("base", "neg"):
         setup = TrialSetup.build(variant_config(cfg0, variant, 0.0), table)
-        strategies = {p: setup.strategy(Method("gmm", "planned", p)) for p in PLANNERS}
-        est = setup.estimator(Method("gmm", "planned"))
-        wall = {p: [] for p in PLANNERS}
-        cpu = {p: [] for p in PLANNERS}
-        update = []
+        fast = TrialSetup.build(variant_config(cfg0, variant, 0.0), table, backend="numba")
+        strategies = {p: setup.strategy(Method("gmm", "planned", p)) for p in PLANNERS
+                      if every or not p.startswith("lookahead")}
+        strategies[f"{PAPER} [numba]"] = fast.strategy(Method("gmm", "planned", PAPER))
+        planned = Method("gmm", "planned")
+        estimators = {"": setup.estimator(planned), " [numba]": fast.estimator(planned)}
+        wall = {p: [] for p in strategies}
+        cpu = {p: [] for p in strategies}
+        update = {b: [] for b in estimators}
         for k, s in enumerate(steps):
-            est.belief = s.belief
+            for est in estimators.values():
+                est.belief = s.belief
             for p, strategy in strategies.items():
-                if p.startswith("lookahead") and k % 5:  # the lookahead is slow: every fifth step
+                if p.startswith("lookahead") and k % every:  # the lookahead is slow: every few steps
                     continue
+                est = estimators[" [numba]" if p.endswith("[numba]") else ""]
                 rng = np.random.default_rng([k])
                 t0, c0 = time.perf_counter(), time.process_time()
                 strategy.choose(est, s.visits, s.viewpoint, rng)
                 wall[p].append(time.perf_counter() - t0)
                 cpu[p].append(time.process_time() - c0)
-            e = copy.copy(est)
-            t0 = time.perf_counter()
-            e.update(s.viewpoint, s.detected)
-            update.append(time.perf_counter() - t0)
-        for p in PLANNERS:
+            for b, est in estimators.items():
+                e = copy.copy(est)
+                t0, c0 = time.perf_counter(), time.process_time()
+                e.update(s.viewpoint, s.detected)
+                update[b].append((time.perf_counter() - t0, time.process_time() - c0))
+        for p in strategies:
             rows[f"{p} ({variant})"] = (1e3 * np.median(wall[p]), 1e3 * np.median(cpu[p]))
-        rows[f"filter update ({variant})"] = (1e3 * np.median(update), float("nan"))
-    paper = rows["merged_upper_bound (base)"]
+        for b, times in update.items():
+            w, c = np.median(np.array(times), axis=0)
+            rows[f"filter update{b} ({variant})"] = (1e3 * w, 1e3 * c)
+    paper = rows[f"{PAPER} (base)"]
     if "--json" in argv:
         print(json.dumps({k: {"wall_ms": w, "cpu_ms": c} for k, (w, c) in rows.items()}))
         return
-    print(f"criteria on {cfg0.name}: {len(steps)} recorded steps (lookahead: every fifth), medians per step")
+    print(f"criteria on {cfg0.name}: {len(steps)} recorded steps (lookahead: every {every or '–'}), medians per step")
     print(f"{'':42s} {'wall ms':>9s} {'× paper':>8s} {'cpu ms':>9s} {'× paper':>8s}")
     for k, (w, c) in rows.items():
         print(f"  {k:40s} {w:9.2f} {w / paper[0]:8.2f} {c:9.2f} {c / paper[1]:8.2f}")

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -128,3 +129,21 @@ def test_targets_pick_the_lowest_sound_ratio_and_say_when_none_meets():
     paper = targets(t).set_index("scope").loc["paper's filter"]
     assert (paper["planner"], paper["ratio"], bool(paper["meets"])) == ("expected_entropy", 0.70, False)
     assert "| zoo_x | 17.5 | any filter | expected_entropy + negative | 0.750 |" in render_targets(targets(t))
+
+
+def test_the_filter_and_movement_cost_of_a_run_come_from_its_resolved_config(tmp_path):
+    from avp_cli.outputs import sidecar_paths
+
+    for name, neg, cost in (("zoo_x.move", False, 0.07), ("zoo_x.neg_move", True, 0.07)):
+        csv = tmp_path / f"{name}.csv"
+        _rows(name, "expected_entropy", "planned", [5, 6], [1, 1]).to_csv(csv, index=False)
+        config = {"filter": {"negative_information": neg}, "planner": {"movement_cost": cost}}
+        sidecar_paths(csv)[0].write_text(yaml.safe_dump(config))
+    old = tmp_path / "zoo_x.base.csv"  # an earlier run: the resolved config named after the stem
+    _rows("zoo_x.base", "random", "random", [5, 6], [1, 1]).to_csv(old, index=False)
+    (tmp_path / "zoo_x.base.config.yaml").write_text(yaml.safe_dump(
+        {"filter": {"negative_information": False}, "planner": {"movement_cost": 0.0}}))
+    df = load_zoo(sorted(tmp_path.glob("*.csv")))
+    got = df.groupby("config")[["negative", "movement_cost"]].first()
+    assert got.loc["zoo_x.move"].tolist() == [False, 0.07] and got.loc["zoo_x.neg_move"].tolist() == [True, 0.07]
+    assert got.loc["zoo_x.base"].tolist() == [False, 0.0] and set(df["object"]) == {"zoo_x"}

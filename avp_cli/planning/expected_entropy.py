@@ -125,7 +125,8 @@ def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
     top = np.argpartition(-all_lw, keep - 1, axis=-1)[..., :keep]  # (A, C, keep)
     new_lw = np.take_along_axis(all_lw, top, axis=-1)
     if keep < all_lw.shape[-1]:  # the kept components carry the whole product's mass
-        gap = logsumexp(all_lw, axis=-1) - logsumexp(new_lw, axis=-1)
+        with np.errstate(invalid="ignore"):  # −inf − (−inf) for a class without mass: no rescaling
+            gap = logsumexp(all_lw, axis=-1) - logsumexp(new_lw, axis=-1)
         new_lw = new_lw + np.where(np.isfinite(gap), gap, 0.0)[..., None]
     kk, ll, ss = top // (n_l * n_s), (top // n_s) % n_l, top % n_s
     ai = np.arange(len(a))[:, None, None]
