@@ -61,6 +61,28 @@ def diagnose(setup, n_steps: int = 200) -> Diagnosis:
                      float(np.mean(all_empty)), float(np.mean(identical)), float(np.mean(same)))
 
 
+def save(diagnoses: list[Diagnosis], path) -> None:
+    """Write diagnoses to one .npz (`load` reads them back), so that a figure can be redrawn without replaying."""
+    arrays = {}
+    for i, d in enumerate(diagnoses):
+        arrays[f"{i}_config"] = np.array(d.config)
+        arrays[f"{i}_probabilities"] = d.probabilities
+        arrays[f"{i}_scalars"] = np.array([d.steps, d.share_empty, d.share_all_empty, d.share_identical,
+                                           d.share_same_choice])
+    np.savez_compressed(path, **arrays)
+
+
+def load(path) -> list[Diagnosis]:
+    """The diagnoses `save` wrote, in their order."""
+    with np.load(path) as z:
+        n = len([k for k in z.files if k.endswith("_config")])
+        out = []
+        for i in range(n):
+            steps, *shares = z[f"{i}_scalars"]
+            out.append(Diagnosis(str(z[f"{i}_config"]), int(steps), z[f"{i}_probabilities"], *map(float, shares)))
+    return out
+
+
 def figure(diagnoses: list[Diagnosis], ratios: dict[str, float], path) -> None:
     """One PNG: the predicted-probability histogram of each config (left) and, per config, the share of
     candidates with an empty Ô(a) against the paper planner's views ratio to random (right)."""

@@ -309,12 +309,16 @@ def table(
 
 @app.command()
 def diagnose(
-    configs: Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)],
+    configs: Annotated[list[Path] | None, typer.Argument(help="Zoo configs (configs/zoo/*.yaml); none with --load.",
+                                                        show_default=False)] = None,
     zoo_csv: Annotated[Path | None, typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the "
                                                  "paper planner's views ratio.")] = None,
     figure: Annotated[Path | None, typer.Option(help="Write the diagnosis figure (PNG) here.")] = None,
     steps: Annotated[int, typer.Option(help="Replayed steps of paper-planned trials per config.")] = 200,
     threshold: Annotated[float, typer.Option(help="Stop threshold (°) of the ratio shown.")] = 17.5,
+    save: Annotated[Path | None, typer.Option(help="Also write the replayed diagnoses here (.npz).")] = None,
+    load: Annotated[Path | None, typer.Option(help="Read the diagnoses from a --save file instead of "
+                                              "replaying configs.")] = None,
 ) -> None:
     """Why the paper's planner gains or not (`avp_cli.diagnosis`): a markdown table, optionally a figure."""
     from avp_cli import diagnosis
@@ -329,19 +333,27 @@ def diagnose(
             sel = t[(t["planner"] == "merged_upper_bound") & ~t["negative_information"].astype(bool)
                     & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]
             ratios = dict(zip(sel["object"], sel["ratio"], strict=True))
-        found = []
+        if (load is None) == (not configs):
+            raise UserError("give either zoo configs or --load FILE (a --save of an earlier diagnosis)")
+        if load is not None and not load.is_file():
+            raise UserError(f"--load {load}: no such file (write it with --save)")
+
+        def replayed(path):
+            cfg = load_config(path)
+            return diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
+
+        found = diagnosis.load(load) if load is not None else [replayed(p) for p in configs]
         print("| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
               "same choice as expected entropy | paper × random |")
         print("|---|---|---|---|---|---|---|---|")
-        for path in configs:
-            cfg = load_config(path)
-            d = diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
-            found.append(d)
+        for d in found:
             mid = float(((d.probabilities >= 0.2) & (d.probabilities < 0.5)).mean())
-            ratio = f"{ratios[cfg.name]:.3f}" if cfg.name in ratios else "–"
-            print(f"| {cfg.name} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
+            ratio = f"{ratios[d.config]:.3f}" if d.config in ratios else "–"
+            print(f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
                   f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
                   f"{ratio} |")
+        if save is not None:
+            diagnosis.save(found, save)
         if figure is not None:
             diagnosis.figure(found, ratios, figure)
 

@@ -147,3 +147,46 @@ def test_the_filter_and_movement_cost_of_a_run_come_from_its_resolved_config(tmp
     got = df.groupby("config")[["negative", "movement_cost"]].first()
     assert got.loc["zoo_x.move"].tolist() == [False, 0.07] and got.loc["zoo_x.neg_move"].tolist() == [True, 0.07]
     assert got.loc["zoo_x.base"].tolist() == [False, 0.0] and set(df["object"]) == {"zoo_x"}
+
+
+def test_diagnosis_premise_an_empty_estimated_observation_scores_the_belief_itself(tiny_two_objects, tmp_path):
+    from avp_cli import Belief, GaussianMixture, diagnosis
+    from avp_cli.benchmark import PAPER, recorded_histories
+    from avp_cli.planning.gmm_entropy import GmmEntropyCriterion, padded, predicted_detection_probability
+
+    setup = tiny_two_objects.setup()
+    d = diagnosis.diagnose(setup, 8)
+    n_features = len(setup.table.features)
+    assert d.steps >= 8 and d.probabilities.size == d.steps * setup.config.n_viewpoints * n_features
+    assert 0 <= d.share_all_empty <= d.share_empty <= 1 and 0 < d.share_identical <= 1
+    # what the shares count: a candidate with Ô(a) = ∅ gets the belief's own entropy bound, whatever a is
+    empty_seen, empty_count, total = False, 0, 0
+    paper = GmmEntropyCriterion(cap=setup.config.filter.max_components)
+    for _, history in recorded_histories(setup, 8):
+        est = setup.estimator(PAPER)
+        for k, (viewpoint, detected) in enumerate([(None, None), *history]):  # the prior, then each update
+            if k:
+                est.update(viewpoint, detected)
+            none = ~(predicted_detection_probability(*padded(est.belief), est.table)[0] >= 0.5).any(1)
+            np.testing.assert_allclose(paper.scores(est)[none], est.entropy(), rtol=1e-9)
+            empty_seen |= none.any()
+            if k:
+                empty_count, total = empty_count + none.sum(), total + none.size
+    assert d.share_empty == pytest.approx(empty_count / total, rel=1e-12)
+    if not empty_seen:  # this small object always shows something: move the belief out of every view
+        far = [GaussianMixture(g.weights, g.means + [40.0, 0.0, 0.0], g.covariances, g.periodic)
+               for g in est.belief.mixtures]
+        est.belief = Belief(far, est.belief.names)
+        p = predicted_detection_probability(*padded(est.belief), est.table)[0]
+        assert np.all(p < 0.5)
+        np.testing.assert_allclose(paper.scores(est), est.entropy(), rtol=1e-9)
+    saved = tmp_path / "d.npz"
+    diagnosis.save([d], saved)
+    (back,) = diagnosis.load(saved)
+    assert back.config == d.config and back.steps == d.steps and back.share_empty == d.share_empty
+    np.testing.assert_array_equal(back.probabilities, d.probabilities)
+    res = CliRunner().invoke(app, ["diagnose", "--load", str(saved), "--figure", str(tmp_path / "d.png")])
+    assert res.exit_code == 0 and (tmp_path / "d.png").stat().st_size > 0
+    assert f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % |" in res.stdout
+    res = CliRunner().invoke(app, ["diagnose"])
+    assert res.exit_code == 2 and "either zoo configs or --load" in res.stderr
