@@ -249,6 +249,33 @@ def render_targets(tt: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def negative_information_effect(t: pd.DataFrame) -> pd.DataFrame:
+    """Per object × threshold × planner (no movement cost): views, errors and 2σ coverage on the paper's
+    filter and with negative information, from the zoo table `t` (rows present in both filters only)."""
+    cols = ["views", "ratio", "translational_error_m", "angular_error_deg", "flipped", "within_2sigma"]
+    still = t[t["movement_cost"] == 0]
+    key = ["object", "stop_angular_std_deg", "planner"]
+    paper = still[~still["negative_information"]].set_index(key)[cols]
+    neg = still[still["negative_information"]].set_index(key)[cols]
+    both = paper.merge(neg, left_index=True, right_index=True, suffixes=("_paper", "_negative"))
+    return both.reset_index()
+
+
+def render_negative(e: pd.DataFrame) -> str:
+    """`negative_information_effect` as markdown: each figure as paper's filter → negative information."""
+    header = ["object", "stop (°)", "planner", "views", "× random", "transl. m", "angular °", "flipped", "within 2σ"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    def pair(row, name, fmt, scale=1.0, unit=""):
+        return f"{scale * row[name + '_paper']:{fmt}} → {scale * row[name + '_negative']:{fmt}}{unit}"
+
+    for _, r in e.iterrows():
+        lines.append("| " + " | ".join([
+            r["object"], f"{r['stop_angular_std_deg']:g}", r["planner"], pair(r, "views", ".2f"),
+            pair(r, "ratio", ".3f"), pair(r, "translational_error_m", ".2f"), pair(r, "angular_error_deg", ".1f"),
+            pair(r, "flipped", ".1f", 100, " %"), pair(r, "within_2sigma", ".1f", 100, " %")]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def render_markdown(t: pd.DataFrame) -> str:
     """The zoo table as markdown."""
     header = ["object", "stop (°)", "filter", "λ (nats/m)", "planner", "trials", "views", "× random (95 % CI)",
@@ -303,6 +330,10 @@ def table(
         print(f"\nTargets (best non-lookahead planner ≤ {TARGET_RATIO:g}× random's views, flipped ≤ random's + "
               f"{100 * FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * COVERAGE_SLACK:g} points):\n")
         print(render_targets(targets(t)), end="")
+        effect = negative_information_effect(t)
+        if not effect.empty:
+            print("\nNegative information (paper's filter → negative information, no movement cost):\n")
+            print(render_negative(effect), end="")
         if csv is not None:
             t.to_csv(csv, index=False)
 

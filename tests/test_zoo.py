@@ -14,7 +14,17 @@ from typer.testing import CliRunner
 
 from avp_cli.config import load_config
 from avp_cli.errors import UserError
-from avp_cli.zoo import app, load_zoo, plan_commands, ratio_ci, render_targets, targets, zoo_table
+from avp_cli.zoo import (
+    app,
+    load_zoo,
+    negative_information_effect,
+    plan_commands,
+    ratio_ci,
+    render_negative,
+    render_targets,
+    targets,
+    zoo_table,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = sorted((ROOT / "configs" / "zoo").glob("*.yaml"))
@@ -190,3 +200,22 @@ def test_diagnosis_premise_an_empty_estimated_observation_scores_the_belief_itse
     assert f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % |" in res.stdout
     res = CliRunner().invoke(app, ["diagnose"])
     assert res.exit_code == 2 and "either zoo configs or --load" in res.stderr
+
+
+def test_negative_information_effect_pairs_each_planner_across_the_two_filters():
+    t = pd.DataFrame([
+        {**_table_row("random", False, 1.0, 0.04, 0.5), "views": 10.0, "translational_error_m": 0.7,
+         "angular_error_deg": 20.0},
+        {**_table_row("random", True, 0.8, 0.01, 0.6), "views": 8.0, "translational_error_m": 0.6,
+         "angular_error_deg": 12.0},
+        {**_table_row("expected_entropy", False, 0.7, 0.0, 0.45, cost=0.05), "views": 7.0,
+         "translational_error_m": 0.7, "angular_error_deg": 9.0},  # a movement-cost row: left out
+        {**_table_row("merged_upper_bound", False, 0.9, 0.0, 0.45), "views": 9.0, "translational_error_m": 0.7,
+         "angular_error_deg": 9.0},  # no negative-information row to pair with: left out
+    ])
+    e = negative_information_effect(t)
+    assert e["planner"].tolist() == ["random"]
+    r = e.iloc[0]
+    assert (r["views_paper"], r["views_negative"], r["within_2sigma_negative"]) == (10.0, 8.0, 0.6)
+    assert "| zoo_x | 17.5 | random | 10.00 → 8.00 | 1.000 → 0.800 | 0.70 → 0.60 | 20.0 → 12.0 | 4.0 → 1.0 % | " \
+           "50.0 → 60.0 % |" in render_negative(e)
