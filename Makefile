@@ -43,7 +43,8 @@ figures: likelihoods
 
 # The zoo: every planner × filter variant on each configs/zoo/*.yaml (trained once, cached), then one table.
 # Resumes an interrupted run; ZOO_TRIALS, ZOO_LAMBDA (movement cost, nats/m) and ZOO_LOOKAHEAD (config names
-# that also run the two-step lookahead) can be overridden. Prints the wall time.
+# that also run the two-step lookahead) can be overridden. Prints the wall time, then the diagnosis of the paper's
+# planner (docs/planners.md) with its figure.
 ZOO_CONFIGS ?= $(wildcard configs/zoo/*.yaml)
 ZOO_OUT ?= results/zoo
 ZOO_TRIALS ?= 300
@@ -56,6 +57,8 @@ zoo: .venv/installed
 	@start=$$(date +%s); sh -e $(ZOO_OUT)/plan.sh && echo "zoo: $$(( $$(date +%s) - start )) s wall" >&2
 	@mkdir -p $(ZOO_OUT)/table
 	$(PY) -m avp_cli.zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
+	$(PY) -m avp_cli.zoo diagnose $(ZOO_CONFIGS) --table $(ZOO_OUT)/table/zoo.csv --save $(ZOO_OUT)/table/diagnosis.npz \
+		--figure $(ZOO_OUT)/table/diagnosis.png | tee $(ZOO_OUT)/table/diagnosis.md
 
 clean:
 	rm -rf .venv results .pytest_cache
