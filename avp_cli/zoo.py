@@ -14,7 +14,10 @@ threshold × variant × planner: mean views and the ratio to random's views on t
 paired 95 % interval (delta method: d_i = m_i − R r_i), the translational and angular errors beside those
 of the constant guess (the prior mean), the share of flipped estimates (angular error > 90°), the 2σ
 coverage (truth within 2 merged standard deviations in every dimension), class accuracy, path length and
-the median step time.
+the median step time. Below it `table` prints the targets (`targets`: per object × threshold the best
+non-lookahead planner whose flipped share and coverage are sound against random's) and the effect of negative
+information (`negative_information_effect`). `diagnose` replays paper-planned trials (`avp_cli.diagnosis`);
+``--save``/``--load`` keep the replay so that the figure can be redrawn with a later table.
 
     python -m avp_cli.zoo plan configs/zoo/*.yaml --out results/zoo > results/zoo/plan.sh && sh results/zoo/plan.sh
     python -m avp_cli.zoo table results/zoo/*.csv
