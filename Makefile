@@ -3,7 +3,7 @@ AVP := .venv/bin/avp
 CONFIG ?= configs/octagon.yaml
 WORKERS ?= 2
 
-.PHONY: install test test-all lint likelihoods bench table1 figures zoo clean
+.PHONY: install test test-all lint likelihoods bench table1 figures zoo experiment-b clean
 
 .venv/installed: pyproject.toml
 	python3 -m venv .venv
@@ -26,9 +26,13 @@ lint: .venv/installed
 likelihoods: .venv/installed
 	$(AVP) train-likelihoods $(CONFIG) --if-needed
 
+# The speed targets: per-phase step times on both backends, the Table I protocol's wall time on both, and
+# the peers at matched accuracy (200 paired trials per method; takes minutes).
 bench: likelihoods
 	$(PY) benchmarks/bench_mixture.py
 	$(AVP) bench $(CONFIG)
+	$(PY) benchmarks/bench_table1.py --workers $(WORKERS)
+	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS)
 
 # The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run.
 table1: likelihoods
@@ -59,6 +63,18 @@ zoo: .venv/installed
 	$(PY) -m avp_cli.zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
 	$(PY) -m avp_cli.zoo diagnose $(ZOO_CONFIGS) --table $(ZOO_OUT)/table/zoo.csv --save $(ZOO_OUT)/table/diagnosis.npz \
 		--figure $(ZOO_OUT)/table/diagnosis.png | tee $(ZOO_OUT)/table/diagnosis.md
+
+# The paper's experiment B: real SIFT features of rendered tins. Trains (renders) and builds the detection grid
+# only if missing or stale (both cached under data/), then planned vs random over EXPB_TRIALS paired trials on
+# the 10-viewpoint ring (resumes an interrupted run), Table I and the figures (6, 7, views.png, errors.png).
+EXPB_CONFIG ?= configs/jam_tin.yaml
+EXPB_OUT ?= results/experiment_b
+EXPB_TRIALS ?= 1000
+experiment-b: .venv/installed
+	$(PY) -m avp_cli.sensors.image.build $(EXPB_CONFIG) --figures $(EXPB_OUT)
+	@start=$$(date +%s); $(AVP) run-trials $(EXPB_CONFIG) --trials $(EXPB_TRIALS) --workers $(WORKERS) \
+		--out $(EXPB_OUT)/jam_tin.csv --resume && echo "experiment-b trials: $$(( $$(date +%s) - start )) s wall" >&2
+	$(AVP) report $(EXPB_OUT)/jam_tin.csv --out $(EXPB_OUT) --force
 
 clean:
 	rm -rf .venv results .pytest_cache

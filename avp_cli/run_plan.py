@@ -18,9 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.config import MAX_TRIALS, Config, validated
+from avp_cli import experiment_kinds
+from avp_cli.backend import BACKENDS
+from avp_cli.config import MAX_TRIALS, Config
 from avp_cli.errors import UserError
-from avp_cli.likelihood import load_trained
 from avp_cli.methods import ESTIMATORS, STRATEGIES, Method
 from avp_cli.methods import expand as trial_methods
 from avp_cli.outputs import Input, Output, check_outputs, check_unlocked, sidecar_paths
@@ -81,7 +82,7 @@ def effective_config(
     d["trials"]["stop"]["angular_std_deg"] = [float(t) for t in thresholds]
     d["estimator"]["kind"] = estimators[0]
     d["planner"]["criterion"] = planners[0]
-    return validated(d, "the config with the command-line options")
+    return experiment_kinds.revalidated(cfg, d, "the config with the command-line options")
 
 
 # ------------------------------------------------------------------------------------------ the plan
@@ -109,6 +110,7 @@ class RunPlan:
     notes: tuple[str, ...] = ()  # warnings for the user (e.g. kept rows from other code)
     scanned: tuple = field(default=(), repr=False)  # `_stamp` of the files when `reuse` was found
     scheduler: str | None = None  # a Dask scheduler address or local:N (`avp_cli.engines.dask`); None: local
+    backend: str = "numba"  # of the GMM estimator and its criterion (`avp_cli.backend`); not in the config hash
 
     @property
     def config_hash(self) -> str:
@@ -146,6 +148,7 @@ def prepare(
     resume: bool = False,
     force: bool = False,
     scheduler: str | None = None,
+    backend: str = "numba",
 ) -> RunPlan:
     """Validate a run (options, outputs, likelihood file, existing files) without writing anything.
 
@@ -153,6 +156,8 @@ def prepare(
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
+    if backend not in BACKENDS:
+        raise UserError(f"--backend must be one of {', '.join(BACKENDS)} (got {backend!r})")
     source = "--trials" if trials is not None else f"{config_path}: trials.count"
     trials = cfg.trials.count if trials is None else trials
     if trials < 1:
@@ -186,6 +191,7 @@ def prepare(
         methods = trial_methods(estimators, strategies, planners)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    experiment_kinds.check_run(cfg, methods, steps_out)
 
     plan = RunPlan(
         config=effective_config(cfg, trials, strategies, thresholds, estimators, planners),
@@ -203,10 +209,11 @@ def prepare(
         force=force,
         reuse=np.zeros(trials, dtype=bool),
         scheduler=scheduler,
+        backend=backend,
     )
     check_unlocked(plan.locked)
     check_outputs(run_outputs(plan), run_inputs(plan))
-    load_trained(cfg, config_path, plan.likelihoods)  # refuses a missing or stale file
+    experiment_kinds.check_trained(cfg, config_path, plan.likelihoods)  # refuses a missing or stale file
     sha = file_sha256(plan.likelihoods)
     plan = dataclasses.replace(plan, likelihood_sha256=sha, run_hash=run_hash(plan.config, sha))
     return with_resume_state(plan) if resume else plan
