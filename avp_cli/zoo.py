@@ -14,7 +14,10 @@ threshold × variant × planner: mean views and the ratio to random's views on t
 paired 95 % interval (delta method: d_i = m_i − R r_i), the translational and angular errors beside those
 of the constant guess (the prior mean), the share of flipped estimates (angular error > 90°), the 2σ
 coverage (truth within 2 merged standard deviations in every dimension), class accuracy, path length and
-the median step time.
+the median step time. Below it `table` prints the targets (`targets`: per object × threshold the best
+non-lookahead planner whose flipped share and coverage are sound against random's) and the effect of negative
+information (`negative_information_effect`). `diagnose` replays paper-planned trials (`avp_cli.diagnosis`);
+``--save``/``--load`` keep the replay so that the figure can be redrawn with a later table.
 
     python -m avp_cli.zoo plan configs/zoo/*.yaml --out results/zoo > results/zoo/plan.sh && sh results/zoo/plan.sh
     python -m avp_cli.zoo table results/zoo/*.csv
@@ -106,9 +109,12 @@ def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement
 
 
 def _settings(csv: Path, config_name: str) -> tuple[bool, float]:
-    """(negative information, movement cost) of a run, from its resolved config, else from its name."""
-    side = csv.with_name(f"{csv.stem}.config.yaml")
-    if side.is_file():
+    """(negative information, movement cost) of a run, from its resolved config (`outputs.sidecar_paths`, or
+    the ``<stem>.config.yaml`` of earlier runs), else from its name."""
+    from avp_cli.outputs import sidecar_paths
+
+    side = next((p for p in (sidecar_paths(csv)[0], csv.with_name(f"{csv.stem}.config.yaml")) if p.is_file()), None)
+    if side is not None:
         d = yaml.safe_load(side.read_text())
         return bool(d["filter"].get("negative_information", False)), float(d["planner"].get("movement_cost", 0.0))
     variant = config_name.rsplit(".", 1)[-1]
@@ -188,6 +194,91 @@ def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
                             "planner"]).drop(columns="_o").reset_index(drop=True)
 
 
+#: The targets of the zoo: the best planner's views ratio, and how far its flipped share and 2σ coverage may
+#: fall behind random's.
+TARGET_RATIO, FLIP_SLACK, COVERAGE_SLACK = 0.80, 0.005, 0.02
+_NOT_GREEDY = ("random", "lookahead_expected_entropy")
+
+
+def targets(t: pd.DataFrame) -> pd.DataFrame:
+    """Per object × threshold × scope, the best non-lookahead planner of the zoo table `t` and the targets.
+
+    Scope "any filter" picks among every planned row, "paper's filter" among those without negative
+    information. The best is the lowest views ratio among the rows whose flipped share is ≤ random's +
+    `FLIP_SLACK` and whose 2σ coverage is ≥ random's − `COVERAGE_SLACK` — random on the paper's filter,
+    the reference of the ratios; random on the row's own filter is shown beside it — or, when no row meets
+    both, the lowest ratio overall (then `meets` is False whatever its ratio).
+    """
+    rows = []
+    for (obj, thr), g in t.groupby(["object", "stop_angular_std_deg"], sort=True):
+        rnd = g[g["planner"] == "random"].set_index("negative_information")
+        if False not in rnd.index:
+            continue
+        ref = rnd.loc[False]
+        planned = g[~g["planner"].isin(_NOT_GREEDY)]
+        for scope, cand in (("any filter", planned), ("paper's filter", planned[~planned["negative_information"]])):
+            if cand.empty:
+                continue
+            sound = (cand["flipped"] <= ref["flipped"] + FLIP_SLACK) & (
+                cand["within_2sigma"] >= ref["within_2sigma"] - COVERAGE_SLACK)
+            pool = cand[sound] if sound.any() else cand
+            best = pool.loc[pool["ratio"].idxmin()]
+            own = rnd.loc[bool(best["negative_information"])] if bool(best["negative_information"]) in rnd.index \
+                else ref
+            rows.append({
+                "object": obj, "stop_angular_std_deg": thr, "scope": scope, "planner": best["planner"],
+                "negative_information": bool(best["negative_information"]), "movement_cost": best["movement_cost"],
+                "ratio": best["ratio"], "ratio_ci_high": best["ratio_ci_high"], "flipped": best["flipped"],
+                "flipped_random": ref["flipped"], "within_2sigma": best["within_2sigma"],
+                "within_2sigma_random": ref["within_2sigma"], "within_2sigma_random_own_filter": own["within_2sigma"],
+                "meets": bool(sound.any()) and best["ratio"] <= TARGET_RATIO,
+            })
+    return pd.DataFrame(rows)
+
+
+def render_targets(tt: pd.DataFrame) -> str:
+    """The targets table as markdown."""
+    header = ["object", "stop (°)", "scope", "best planner", "× random", "flipped (random)",
+              "within 2σ (random; random, same filter)", "≤ 0.80 and sound"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in tt.itertuples(index=False):
+        label = (f"{r.planner}{' + negative' if r.negative_information else ''}"
+                 f"{f' + λ {r.movement_cost:g}' if r.movement_cost else ''}")
+        lines.append("| " + " | ".join([
+            r.object, f"{r.stop_angular_std_deg:g}", r.scope, label, f"{r.ratio:.3f}",
+            f"{100 * r.flipped:.1f} % ({100 * r.flipped_random:.1f} %)",
+            f"{100 * r.within_2sigma:.1f} % ({100 * r.within_2sigma_random:.1f} %; "
+            f"{100 * r.within_2sigma_random_own_filter:.1f} %)", "yes" if r.meets else "**no**"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def negative_information_effect(t: pd.DataFrame) -> pd.DataFrame:
+    """Per object × threshold × planner (no movement cost): views, errors and 2σ coverage on the paper's
+    filter and with negative information, from the zoo table `t` (rows present in both filters only)."""
+    cols = ["views", "ratio", "translational_error_m", "angular_error_deg", "flipped", "within_2sigma"]
+    still = t[t["movement_cost"] == 0]
+    key = ["object", "stop_angular_std_deg", "planner"]
+    paper = still[~still["negative_information"]].set_index(key)[cols]
+    neg = still[still["negative_information"]].set_index(key)[cols]
+    both = paper.merge(neg, left_index=True, right_index=True, suffixes=("_paper", "_negative"))
+    return both.reset_index()
+
+
+def render_negative(e: pd.DataFrame) -> str:
+    """`negative_information_effect` as markdown: each figure as paper's filter → negative information."""
+    header = ["object", "stop (°)", "planner", "views", "× random", "transl. m", "angular °", "flipped", "within 2σ"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    def pair(row, name, fmt, scale=1.0, unit=""):
+        return f"{scale * row[name + '_paper']:{fmt}} → {scale * row[name + '_negative']:{fmt}}{unit}"
+
+    for _, r in e.iterrows():
+        lines.append("| " + " | ".join([
+            r["object"], f"{r['stop_angular_std_deg']:g}", r["planner"], pair(r, "views", ".2f"),
+            pair(r, "ratio", ".3f"), pair(r, "translational_error_m", ".2f"), pair(r, "angular_error_deg", ".1f"),
+            pair(r, "flipped", ".1f", 100, " %"), pair(r, "within_2sigma", ".1f", 100, " %")]) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def render_markdown(t: pd.DataFrame) -> str:
     """The zoo table as markdown."""
     header = ["object", "stop (°)", "filter", "λ (nats/m)", "planner", "trials", "views", "× random (95 % CI)",
@@ -239,18 +330,29 @@ def table(
     with reported_as_exit():
         t = zoo_table(load_zoo(results))
         print(render_markdown(t), end="")
+        print(f"\nTargets (best non-lookahead planner ≤ {TARGET_RATIO:g}× random's views, flipped ≤ random's + "
+              f"{100 * FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * COVERAGE_SLACK:g} points):\n")
+        print(render_targets(targets(t)), end="")
+        effect = negative_information_effect(t)
+        if not effect.empty:
+            print("\nNegative information (paper's filter → negative information, no movement cost):\n")
+            print(render_negative(effect), end="")
         if csv is not None:
             t.to_csv(csv, index=False)
 
 
 @app.command()
 def diagnose(
-    configs: Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)],
+    configs: Annotated[list[Path] | None, typer.Argument(help="Zoo configs (configs/zoo/*.yaml); none with --load.",
+                                                        show_default=False)] = None,
     zoo_csv: Annotated[Path | None, typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the "
                                                  "paper planner's views ratio.")] = None,
     figure: Annotated[Path | None, typer.Option(help="Write the diagnosis figure (PNG) here.")] = None,
     steps: Annotated[int, typer.Option(help="Replayed steps of paper-planned trials per config.")] = 200,
     threshold: Annotated[float, typer.Option(help="Stop threshold (°) of the ratio shown.")] = 17.5,
+    save: Annotated[Path | None, typer.Option(help="Also write the replayed diagnoses here (.npz).")] = None,
+    load: Annotated[Path | None, typer.Option(help="Read the diagnoses from a --save file instead of "
+                                              "replaying configs.")] = None,
 ) -> None:
     """Why the paper's planner gains or not (`avp_cli.diagnosis`): a markdown table, optionally a figure."""
     from avp_cli import diagnosis
@@ -265,19 +367,27 @@ def diagnose(
             sel = t[(t["planner"] == "merged_upper_bound") & ~t["negative_information"].astype(bool)
                     & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]
             ratios = dict(zip(sel["object"], sel["ratio"], strict=True))
-        found = []
+        if (load is None) == (not configs):
+            raise UserError("give either zoo configs or --load FILE (a --save of an earlier diagnosis)")
+        if load is not None and not load.is_file():
+            raise UserError(f"--load {load}: no such file (write it with --save)")
+
+        def replayed(path):
+            cfg = load_config(path)
+            return diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
+
+        found = diagnosis.load(load) if load is not None else [replayed(p) for p in configs]
         print("| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
               "same choice as expected entropy | paper × random |")
         print("|---|---|---|---|---|---|---|---|")
-        for path in configs:
-            cfg = load_config(path)
-            d = diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
-            found.append(d)
+        for d in found:
             mid = float(((d.probabilities >= 0.2) & (d.probabilities < 0.5)).mean())
-            ratio = f"{ratios[cfg.name]:.3f}" if cfg.name in ratios else "–"
-            print(f"| {cfg.name} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
+            ratio = f"{ratios[d.config]:.3f}" if d.config in ratios else "–"
+            print(f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
                   f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
                   f"{ratio} |")
+        if save is not None:
+            diagnosis.save(found, save)
         if figure is not None:
             diagnosis.figure(found, ratios, figure)
 

@@ -8,12 +8,23 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 from scipy import stats
 from typer.testing import CliRunner
 
 from avp_cli.config import load_config
 from avp_cli.errors import UserError
-from avp_cli.zoo import app, load_zoo, plan_commands, ratio_ci, zoo_table
+from avp_cli.zoo import (
+    app,
+    load_zoo,
+    negative_information_effect,
+    plan_commands,
+    ratio_ci,
+    render_negative,
+    render_targets,
+    targets,
+    zoo_table,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = sorted((ROOT / "configs" / "zoo").glob("*.yaml"))
@@ -100,3 +111,111 @@ def test_a_missing_results_file_is_an_error_that_names_it(tmp_path):
     res = CliRunner().invoke(app, ["table", str(tmp_path / "nope.csv")])
     assert res.exit_code == 2
     assert f"results file {tmp_path / 'nope.csv'} does not exist" in res.stderr
+
+
+def _table_row(planner, neg, ratio, flipped, covered, cost=0.0):
+    return {"object": "zoo_x", "stop_angular_std_deg": 17.5, "negative_information": neg, "movement_cost": cost,
+            "planner": planner, "ratio": ratio, "ratio_ci_high": ratio + 0.03, "flipped": flipped,
+            "within_2sigma": covered}
+
+
+def test_targets_pick_the_lowest_sound_ratio_and_say_when_none_meets():
+    t = pd.DataFrame([
+        _table_row("random", False, 1.0, 0.010, 0.80),
+        _table_row("random", True, 0.85, 0.010, 0.90),
+        _table_row("merged_upper_bound", False, 0.90, 0.010, 0.80),
+        _table_row("expected_entropy", False, 0.70, 0.020, 0.80),  # lowest, but flips 1 point more than random
+        _table_row("expected_entropy", True, 0.75, 0.012, 0.785),  # sound: within both slacks
+        _table_row("mutual_information", True, 0.60, 0.0, 0.70),  # covers 10 points less
+        _table_row("lookahead_expected_entropy", False, 0.50, 0.0, 0.90),  # not a greedy planner
+    ])
+    tt = targets(t).set_index("scope")
+    best = tt.loc["any filter"]
+    assert (best["planner"], bool(best["negative_information"]), best["ratio"]) == ("expected_entropy", True, 0.75)
+    assert best["meets"] and best["within_2sigma_random_own_filter"] == 0.90
+    paper = tt.loc["paper's filter"]  # only the paper's planner is sound there, at 0.90
+    assert (paper["planner"], paper["ratio"], bool(paper["meets"])) == ("merged_upper_bound", 0.90, False)
+    t.loc[t["planner"] == "merged_upper_bound", "within_2sigma"] = 0.5  # no sound row left: the lowest ratio
+    paper = targets(t).set_index("scope").loc["paper's filter"]
+    assert (paper["planner"], paper["ratio"], bool(paper["meets"])) == ("expected_entropy", 0.70, False)
+    assert "| zoo_x | 17.5 | any filter | expected_entropy + negative | 0.750 |" in render_targets(targets(t))
+
+
+def test_the_filter_and_movement_cost_of_a_run_come_from_its_resolved_config(tmp_path):
+    from avp_cli.outputs import sidecar_paths
+
+    for name, neg, cost in (("zoo_x.move", False, 0.07), ("zoo_x.neg_move", True, 0.07)):
+        csv = tmp_path / f"{name}.csv"
+        _rows(name, "expected_entropy", "planned", [5, 6], [1, 1]).to_csv(csv, index=False)
+        config = {"filter": {"negative_information": neg}, "planner": {"movement_cost": cost}}
+        sidecar_paths(csv)[0].write_text(yaml.safe_dump(config))
+    old = tmp_path / "zoo_x.base.csv"  # an earlier run: the resolved config named after the stem
+    _rows("zoo_x.base", "random", "random", [5, 6], [1, 1]).to_csv(old, index=False)
+    (tmp_path / "zoo_x.base.config.yaml").write_text(yaml.safe_dump(
+        {"filter": {"negative_information": False}, "planner": {"movement_cost": 0.0}}))
+    df = load_zoo(sorted(tmp_path.glob("*.csv")))
+    got = df.groupby("config")[["negative", "movement_cost"]].first()
+    assert got.loc["zoo_x.move"].tolist() == [False, 0.07] and got.loc["zoo_x.neg_move"].tolist() == [True, 0.07]
+    assert got.loc["zoo_x.base"].tolist() == [False, 0.0] and set(df["object"]) == {"zoo_x"}
+
+
+def test_diagnosis_premise_an_empty_estimated_observation_scores_the_belief_itself(tiny_two_objects, tmp_path):
+    from avp_cli import Belief, GaussianMixture, diagnosis
+    from avp_cli.benchmark import PAPER, recorded_histories
+    from avp_cli.planning.gmm_entropy import GmmEntropyCriterion, padded, predicted_detection_probability
+
+    setup = tiny_two_objects.setup()
+    d = diagnosis.diagnose(setup, 8)
+    n_features = len(setup.table.features)
+    assert d.steps >= 8 and d.probabilities.size == d.steps * setup.config.n_viewpoints * n_features
+    assert 0 <= d.share_all_empty <= d.share_empty <= 1 and 0 < d.share_identical <= 1
+    # what the shares count: a candidate with Ô(a) = ∅ gets the belief's own entropy bound, whatever a is
+    empty_seen, empty_count, total = False, 0, 0
+    paper = GmmEntropyCriterion(cap=setup.config.filter.max_components)
+    for _, history in recorded_histories(setup, 8):
+        est = setup.estimator(PAPER)
+        for k, (viewpoint, detected) in enumerate([(None, None), *history]):  # the prior, then each update
+            if k:
+                est.update(viewpoint, detected)
+            none = ~(predicted_detection_probability(*padded(est.belief), est.table)[0] >= 0.5).any(1)
+            np.testing.assert_allclose(paper.scores(est)[none], est.entropy(), rtol=1e-9)
+            empty_seen |= none.any()
+            if k:
+                empty_count, total = empty_count + none.sum(), total + none.size
+    assert d.share_empty == pytest.approx(empty_count / total, rel=1e-12)
+    if not empty_seen:  # this small object always shows something: move the belief out of every view
+        far = [GaussianMixture(g.weights, g.means + [40.0, 0.0, 0.0], g.covariances, g.periodic)
+               for g in est.belief.mixtures]
+        est.belief = Belief(far, est.belief.names)
+        p = predicted_detection_probability(*padded(est.belief), est.table)[0]
+        assert np.all(p < 0.5)
+        np.testing.assert_allclose(paper.scores(est), est.entropy(), rtol=1e-9)
+    saved = tmp_path / "d.npz"
+    diagnosis.save([d], saved)
+    (back,) = diagnosis.load(saved)
+    assert back.config == d.config and back.steps == d.steps and back.share_empty == d.share_empty
+    np.testing.assert_array_equal(back.probabilities, d.probabilities)
+    res = CliRunner().invoke(app, ["diagnose", "--load", str(saved), "--figure", str(tmp_path / "d.png")])
+    assert res.exit_code == 0 and (tmp_path / "d.png").stat().st_size > 0
+    assert f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % |" in res.stdout
+    res = CliRunner().invoke(app, ["diagnose"])
+    assert res.exit_code == 2 and "either zoo configs or --load" in res.stderr
+
+
+def test_negative_information_effect_pairs_each_planner_across_the_two_filters():
+    t = pd.DataFrame([
+        {**_table_row("random", False, 1.0, 0.04, 0.5), "views": 10.0, "translational_error_m": 0.7,
+         "angular_error_deg": 20.0},
+        {**_table_row("random", True, 0.8, 0.01, 0.6), "views": 8.0, "translational_error_m": 0.6,
+         "angular_error_deg": 12.0},
+        {**_table_row("expected_entropy", False, 0.7, 0.0, 0.45, cost=0.05), "views": 7.0,
+         "translational_error_m": 0.7, "angular_error_deg": 9.0},  # a movement-cost row: left out
+        {**_table_row("merged_upper_bound", False, 0.9, 0.0, 0.45), "views": 9.0, "translational_error_m": 0.7,
+         "angular_error_deg": 9.0},  # no negative-information row to pair with: left out
+    ])
+    e = negative_information_effect(t)
+    assert e["planner"].tolist() == ["random"]
+    r = e.iloc[0]
+    assert (r["views_paper"], r["views_negative"], r["within_2sigma_negative"]) == (10.0, 8.0, 0.6)
+    assert "| zoo_x | 17.5 | random | 10.00 → 8.00 | 1.000 → 0.800 | 0.70 → 0.60 | 20.0 → 12.0 | 4.0 → 1.0 % | " \
+           "50.0 → 60.0 % |" in render_negative(e)
