@@ -9,21 +9,25 @@ WORKERS ?= 2
 	python3 -m venv .venv
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
-	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"  # compile the numba kernels once (cached on disk)
 	touch $@
 
-install: .venv/installed
+# The numba kernels compiled once into numba's disk cache, again whenever their source changes.
+.venv/kernels-compiled: .venv/installed avp_cli/kernels.py
+	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
+	touch $@
 
-test: .venv/installed
+install: .venv/installed .venv/kernels-compiled
+
+test: .venv/installed .venv/kernels-compiled
 	$(PY) -m pytest -q
 
-test-all: .venv/installed
+test-all: .venv/installed .venv/kernels-compiled
 	$(PY) -m pytest -q -m ''
 
 lint: .venv/installed
 	.venv/bin/ruff check .
 
-likelihoods: .venv/installed
+likelihoods: .venv/installed .venv/kernels-compiled
 	$(AVP) train-likelihoods $(CONFIG) --if-needed
 
 # The speed targets: per-phase step times on both backends, the Table I protocol's wall time on both, and
@@ -54,7 +58,7 @@ ZOO_OUT ?= results/zoo
 ZOO_TRIALS ?= 300
 ZOO_LAMBDA ?= 0.05
 ZOO_LOOKAHEAD ?= zoo_octagon
-zoo: .venv/installed
+zoo: .venv/installed .venv/kernels-compiled
 	@mkdir -p $(ZOO_OUT)
 	$(PY) -m avp_cli.zoo plan $(ZOO_CONFIGS) --out $(ZOO_OUT) --trials $(ZOO_TRIALS) --movement-cost $(ZOO_LAMBDA) \
 		--workers $(WORKERS) --avp $(AVP) $(foreach c,$(ZOO_LOOKAHEAD),--lookahead $(c)) > $(ZOO_OUT)/plan.sh
@@ -70,7 +74,7 @@ zoo: .venv/installed
 EXPB_CONFIG ?= configs/jam_tin.yaml
 EXPB_OUT ?= results/experiment_b
 EXPB_TRIALS ?= 1000
-experiment-b: .venv/installed
+experiment-b: .venv/installed .venv/kernels-compiled
 	$(PY) -m avp_cli.sensors.image.build $(EXPB_CONFIG) --figures $(EXPB_OUT)
 	@start=$$(date +%s); $(AVP) run-trials $(EXPB_CONFIG) --trials $(EXPB_TRIALS) --workers $(WORKERS) \
 		--out $(EXPB_OUT)/jam_tin.csv --resume && echo "experiment-b trials: $$(( $$(date +%s) - start )) s wall" >&2
