@@ -1,5 +1,8 @@
 """Config loading: the shipped configs, derived quantities, and every bad-config message (exit 2, file and
-key path, nothing written)."""
+key path, nothing written).
+
+Long on purpose: most of it is one table of (bad config, exact message) pairs, a row per validated key,
+which reads best in one place next to the schema it mirrors (`avp_cli/config.py`)."""
 
 from __future__ import annotations
 
