@@ -43,7 +43,7 @@ import numpy as np
 
 from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, wrap_angle
 from avp_cli.entropy import class_entropy, gaussian_entropy
-from avp_cli.planning.gmm_entropy import estimated_posteriors, padded, predicted_detection_probability
+from avp_cli.planning.gmm_entropy import estimated_posteriors, pad_to, padded, predicted_detection_probability
 
 _EPS = 1e-12
 
@@ -134,17 +134,6 @@ def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
     mean, cov = pair_posterior(x_m[ai, ci, kk], x_c[ai, ci, kk], inv[ai, ci, kk, ll],
                                 d[ai, ci, kk, ll] + shifts[ss], periodic)
     return new_lw, mean, cov
-
-
-def _padded_to(lw, m, c, k):
-    """Pad (…, M) mixtures to k components (−inf weights, identity covariances)."""
-    extra = k - lw.shape[-1]
-    if extra <= 0:
-        return lw, m, c
-    dim = m.shape[-1]
-    return (np.concatenate([lw, np.full((*lw.shape[:-1], extra), -np.inf)], -1),
-            np.concatenate([m, np.zeros((*m.shape[:-2], extra, dim))], -2),
-            np.concatenate([c, np.broadcast_to(np.eye(dim), (*c.shape[:-3], extra, dim, dim))], -3))
 
 
 def outcome_moments(coef, w, m, c, periodic):
@@ -248,7 +237,7 @@ class ExpectedEntropyCriterion:
         root = estimated_posteriors(lw, m, c, table, fixed_detected, self.cap, pairs)
         root_k = root[0].shape[-1]
         k = max(root_k, self.cap) if features.shape[1] else root_k  # a product keeps ≤ cap components
-        root = _padded_to(*root, k)
+        root = pad_to(*root, k)
         reuse = not fixed_detected.any()  # then G_∅ is the belief and its pair terms apply in round 1
         n_t = 2**n
         g = [np.repeat(x[:, None], n_t, axis=1) for x in root]  # (V, T, C, k, …)
@@ -269,7 +258,7 @@ class ExpectedEntropyCriterion:
             if r == 1 and reuse:
                 terms = (*(np.swapaxes(p[:, v, f], 0, 1) for p in pairs[:3]), pairs[3])
                 x = [a[:, :, : lw.shape[-1]] for a in x]  # the belief's own components, as in the pair terms
-            new = _padded_to(*times_gaussian_part(*x, table, v, f, self.cap, terms), k)
+            new = pad_to(*times_gaussian_part(*x, table, v, f, self.cap, terms), k)
             for s, value in zip(g, new, strict=True):
                 s[v, t] = value
         w = np.where(computed[..., None, None], np.exp(g[0]), 0.0)  # (V, T, C, k)

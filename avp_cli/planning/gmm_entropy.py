@@ -100,12 +100,12 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
         new_m = np.where(is_prod[..., None], mean, m1)
         new_c = np.where(is_prod[..., None, None], cov, c1)
         if keep > s_lw.shape[-1]:
-            s_lw, s_m, s_c = _pad(s_lw, s_m, s_c, keep)
-        s_lw[a], s_m[a], s_c[a] = _pad(new_lw, new_m, new_c, s_lw.shape[-1])
+            s_lw, s_m, s_c = pad_to(s_lw, s_m, s_c, keep)
+        s_lw[a], s_m[a], s_c[a] = pad_to(new_lw, new_m, new_c, s_lw.shape[-1])
     return s_lw, s_m, s_c
 
 
-def _pad(lw, m, c, k):
+def pad_to(lw, m, c, k):
     """Pad mixtures (..., M) to (..., k) components with −inf weights and identity covariances."""
     extra = k - lw.shape[-1]
     if extra <= 0:
