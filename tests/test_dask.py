@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import descendants
 from tiny_run import rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
@@ -226,24 +227,6 @@ def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster
     assert killed["pid"] not in client.run(os.getpid).values()
 
 
-def _descendants(pid: int) -> set[int]:
-    """Live processes descending from `pid` (from /proc)."""
-    parent = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if fields[0] != "Z":
-                parent[int(entry.name)] = int(fields[1])
-    out, frontier = set(), {pid}
-    while frontier:
-        frontier = {p for p, pp in parent.items() if pp in frontier} - out
-        out |= frontier
-    return out
-
-
 def _alive(pid: int) -> bool:
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
@@ -262,7 +245,7 @@ def test_resume_after_the_client_is_killed(cluster, reference_long, tiny_dir):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 1 + 3 * 4):
         time.sleep(0.05)
-    children = _descendants(proc.pid)
+    children = descendants(proc.pid)
     proc.kill()
     proc.wait(timeout=30)
     done = {r["trial"] for r in rows(out)}

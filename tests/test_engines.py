@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import children
 
 from avp_cli.config import load_config
 from avp_cli.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine
@@ -46,20 +47,6 @@ def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(tiny_trai
     assert isinstance(local_engine(job, 1), InProcessEngine)
 
 
-def _children(pid: int) -> dict[int, str]:
-    """{pid: start time} of the live processes whose parent is `pid` (from /proc)."""
-    out = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid and fields[0] != "Z":
-                out[int(entry.name)] = fields[19]
-    return out
-
-
 def _alive(pid: int, started: str) -> bool:
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -80,7 +67,7 @@ def test_pool_workers_exit_when_the_run_is_killed(tiny_trained, tmp_path):
     deadline = time.monotonic() + 60
     workers: dict[int, str] = {}
     while time.monotonic() < deadline and len(workers) < 2:
-        workers = _children(proc.pid)
+        workers = children(proc.pid)
         time.sleep(0.05)
     assert len(workers) >= 2, "the workers did not start"
     while time.monotonic() < deadline and (not out.exists() or out.read_text().count("\n") < 10):
