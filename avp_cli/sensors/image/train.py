@@ -63,16 +63,17 @@ def default_path(cfg) -> Path:
     return Path("data") / "likelihoods" / f"{cfg.name}.npz"
 
 
-def load_trained(cfg, path: str | Path | None = None) -> ImageModel:
-    """The likelihood file of `cfg`, refused (UserError) if missing or trained for another config."""
+def load_trained(cfg, path: str | Path | None, config_path: str, remedy: str) -> ImageModel:
+    """The likelihood file of `cfg` (default `default_path`), refused (`UserError` naming `remedy`, the
+    command that makes it) if missing or trained for another config."""
     path = default_path(cfg) if path is None else Path(path)
     if not path.is_file():
-        raise UserError(f"likelihood file {path} does not exist; train it for {cfg.source}")
+        raise UserError(f"image likelihood file {path} does not exist; train it with: {remedy}")
     model = ImageModel.load(path)
     got, want = str(model.metadata.get("config_hash", "")), cfg.likelihood_hash()
     if got != want:
-        raise UserError(f"likelihood file {path} is stale: trained for config hash {got[:12] or 'missing'}, "
-                        f"{cfg.source} has {want[:12]}; retrain it")
+        raise UserError(f"image likelihood file {path} is stale (trained for config hash {got[:12] or 'missing'}, "
+                        f"{config_path} has {want[:12]}); retrain it with: {remedy}")
     return model
 
 

@@ -21,7 +21,7 @@ from avp_cli.planning.sparse_expected_entropy import SparseExpectedEntropyCriter
 from avp_cli.sensors.image.estimator import ImageGmmEstimator
 from avp_cli.sensors.image.grid import DetectionGrid, grid_path
 from avp_cli.sensors.image.sensor import ImageSensor
-from avp_cli.sensors.image.train import ImageModel
+from avp_cli.sensors.image.train import ImageModel, load_trained
 
 #: The criteria the image estimator supports (the synthetic table's criteria need its per-viewpoint features).
 IMAGE_CRITERIA = (SparseExpectedEntropyCriterion.name,)
@@ -35,15 +35,8 @@ def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[Image
         raise UserError(f"{config_path}: {', '.join(photographed)}: run-trials needs test views of every object, "
                         "and the detection grid renders only tins; a photographed object trains (python -m "
                         "avp_cli.sensors.image.build) but cannot be the truth of a trial yet")
-    path = Path(likelihoods)
     make = f"make experiment-b (or: python benchmarks/bench_images.py {config_path})"
-    if not path.is_file():
-        raise UserError(f"image likelihood file {path} does not exist; train it with: {make}")
-    model = ImageModel.load(path)
-    got, want = str(model.metadata.get("config_hash", "")), cfg.likelihood_hash()
-    if got != want:
-        raise UserError(f"image likelihood file {path} is stale (trained for config hash {got[:12] or 'missing'}, "
-                        f"{config_path} has {want[:12]}); retrain it with: {make}")
+    model = load_trained(cfg, likelihoods, config_path, make)
     grid = grid_path(cfg)
     if not grid.is_file():
         raise UserError(f"the detection grid {grid} of {config_path} is not built yet; build it with: {make}")
