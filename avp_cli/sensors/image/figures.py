@@ -63,12 +63,7 @@ def figure6(cfg, model, path: str | Path, view: int = 3) -> Path:
                  f"{int((~dets.correct).sum())} false (red) matches", fontsize=9)
     for ax in axes:
         ax.set_axis_off()
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _saved(fig, path, 110)
 
 
 def figure7(model, path: str | Path) -> Path:
@@ -89,9 +84,16 @@ def figure7(model, path: str | Path) -> Path:
         ax.set(xscale="log", yscale="log", xlabel=f"{what} in the type", ylabel="number of feature types")
         ax.set_title(f"{db.n_types} types; median {np.median(sizes):.0f}, largest {top} {what}", fontsize=9)
     fig.suptitle("Feature types of the database by size (the paper's Figure 7)", fontsize=10)
+    return _saved(fig, path, 100)
+
+
+def _saved(fig, path: str | Path, dpi: int) -> Path:
+    """Write `fig` as PNG to `path` (its folder made if needed), close it, return the path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
