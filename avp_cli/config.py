@@ -283,9 +283,7 @@ class Stop(_Model):
 
 
 class Trials(_Model):
-    """Monte Carlo trials: true poses uniform in ``true_pose_region`` (linear dims, metres), angles
-    uniform.
-    """
+    """Monte Carlo trials: true poses uniform in ``true_pose_region`` (linear dims, metres), angles uniform."""
 
     count: Int = Field(ge=1, le=MAX_TRIALS)
     true_pose_region: dict[str, Range]
@@ -295,11 +293,9 @@ class Trials(_Model):
 
 
 class Estimator(_Model):
-    """State estimator (added key): ``gmm`` (the paper's) or ``particles`` with ``count`` particles per
-    class. ``point``: the pose reported for the most probable class, ``mean`` (its merged mean, eq. 9: the
-    posterior mean, the least-squares estimate) or ``mode`` (the maximum of its density, the paper's); see
-    docs/estimate.md.
-    """
+    """State estimator (added key): ``gmm`` (the paper's) or ``particles`` with ``count`` particles per class.
+    ``point``: the pose reported for the most probable class, ``mean`` (its merged mean, eq. 9: the least-squares
+    estimate) or ``mode`` (the maximum of its density, the paper's); see docs/estimate.md."""
 
     kind: Literal[ESTIMATOR_KINDS] = "gmm"  # type: ignore[valid-type]
     count: Int = Field(default=5000, ge=1, le=MAX_PARTICLES)
