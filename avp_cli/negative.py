@@ -87,3 +87,37 @@ def non_detection_update(belief: Belief, likelihoods: Sequence[FeatureLikelihood
                                          like.means, like.covariances, periodic)
         new.append(GaussianMixture.from_log_weights(lw, m, c, periodic))
     return Belief(new, belief.names)
+
+
+def gmm_non_detection(state, table, viewpoint: int, detected: np.ndarray, reduction: tuple[int, float, float],
+                      backend: str = "numba"):
+    """The `BeliefArrays` after multiplying in 1 − P for every feature *not* detected (detected (F,) bool)
+    from `viewpoint`, reduced after each (reduction = (max_components, prune_below, merge_distance)):
+    `GmmEstimator.update`'s negative information, on numpy (`non_detection_update` + `Belief.reduced`) or
+    with the compiled kernel (`avp_cli.kernels_negative.gmm_non_detection`)."""
+    from avp_cli import backend as B
+
+    missed = np.flatnonzero(~np.asarray(detected, dtype=bool)).astype(np.int64)
+    if missed.size == 0:
+        return state
+    if backend == "numpy":
+        from avp_cli.estimators.gmm import GmmEstimator
+
+        estimator = GmmEstimator(state.to_belief(), table, *reduction)
+        belief = estimator.belief
+        for f in missed:
+            belief = non_detection_update(belief, estimator.likelihoods(viewpoint, int(f))).reduced(*reduction)
+        return B.BeliefArrays.from_belief(belief)
+    if backend != "numba":
+        raise ValueError(f"unknown backend {backend!r} (known: {', '.join(B.BACKENDS)})")
+    from avp_cli import kernels, kernels_negative
+
+    t = B._kernel_table(table)
+    max_components, prune_below, merge_distance = reduction
+    log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
+    lw, m, c, counts, totals = kernels_negative.gmm_non_detection(
+        *B._belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
+        t.covariances, t.floor, int(viewpoint), missed, t.pidx, int(max_components), log_prune,
+        float(merge_distance**2), kernels.constants(), MIN_MASS_RATIO,
+    )
+    return B.BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.backend import BeliefArrays, gmm_update, merged, note, pose_estimate
+from avp_cli.backend import BeliefArrays, gmm_update, merged, pose_estimate
 from avp_cli.belief import Belief, FeatureLikelihood
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
-from avp_cli.negative import non_detection_update
+from avp_cli.negative import gmm_non_detection, non_detection_update
 
 #: The pose a point estimate reports: the posterior mean or the paper's mode.
 POINTS = ("mean", "mode")
@@ -103,19 +103,18 @@ class GmmEstimator:
 
         Reducing between features keeps every product at (max_components × (1 + 3L)) components
         instead of letting them multiply. With `negative_information`, each feature not detected then
-        multiplies in 1 − P (moment-matched, `avp_cli.negative.non_detection_update`), reduced likewise.
+        multiplies in 1 − P (moment-matched, `avp_cli.negative.non_detection_update`), reduced likewise; on
+        the numba backend both loops are compiled kernels (`avp_cli.kernels`, `avp_cli.kernels_negative`).
         """
         if self.backend == "numba":
             if np.any(detected):
-                self._arrays = gmm_update(self.arrays, self.table, viewpoint, detected, self.reduction, "numba")
-                self._belief = None
-            if not self.negative_information:
-                return
-            note("numba backend: no kernel for the non-detection update; it runs on numpy")
-        else:
-            for f in np.flatnonzero(detected):
-                belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
-                self.belief = belief.reduced(*self.reduction)
+                self.arrays = gmm_update(self.arrays, self.table, viewpoint, detected, self.reduction, "numba")
+            if self.negative_information:
+                self.arrays = gmm_non_detection(self.arrays, self.table, viewpoint, detected, self.reduction, "numba")
+            return
+        for f in np.flatnonzero(detected):
+            belief, _ = self.belief.update(self.likelihoods(viewpoint, int(f)))
+            self.belief = belief.reduced(*self.reduction)
         if self.negative_information:
             for f in np.flatnonzero(~np.asarray(detected, dtype=bool)):
                 self.belief = non_detection_update(self.belief, self.likelihoods(viewpoint, int(f))).reduced(

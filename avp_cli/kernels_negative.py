@@ -1,0 +1,281 @@
+"""Compiled (numba) kernel of the non-detection update: every missed feature of one view, each reduced.
+
+`gmm_non_detection` mirrors `GmmEstimator.update`'s negative-information loop on numpy, which stays the
+reference: for each missed feature f, `negative.non_detection_update` (per-component moment matching of
+N_k·(1 − P(f | q, a)), the module docstring of `avp_cli.negative` states the math) then `Belief.reduced`
+(prune, tie-robust order, gated merge and cap, eq. 9) and the normalization of `Belief`. It is built from
+`avp_cli.kernels`' blocks: `_pair_setups` (each belief × likelihood pair with the 2π-copies its own width
+needs), `_copy_log_q`, `_gain_cov` (gain Σ_k(Σ_k + S_l)⁻¹ and the product covariance, eq. 8), `_merge`
+(the reduction's groups) and the sums in numpy's order, so both backends agree to rounding (≤ 1e-12) and
+make the same discrete choices. Same rules as `avp_cli.kernels`: `@njit(cache=True)`, no fastmath, no
+parallel, the tunable constants passed as arguments.
+
+Stale caches. numba keys a cached function on the source of the file that defines it only, but these
+kernels compile `avp_cli.kernels`' helpers into themselves; `key_cache_on_sources` therefore stamps every
+cached dispatcher of this module (and of `avp_cli.kernels_information`) with the content hashes of
+`kernels.py`, `arrays.py` (its constants are compiled in) and the defining file: a change to any of them
+makes numba's index stale, and the next call (`avp_cli.kernels.warm_up`, run by `make` and before the
+runner forks) compiles afresh. The Makefile's ``.venv/kernels-compiled`` rule depends on every kernel file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+from numba.core.registry import CPUDispatcher
+
+from avp_cli.arrays import TWO_PI
+from avp_cli.kernels import (
+    _cholesky,
+    _copy_log_q,
+    _descending,
+    _gain_cov,
+    _log_sum,
+    _lse,
+    _merge,
+    _pair_setups,
+    _tie_key,
+    _wrap_point,
+    shift_grid,
+)
+
+#: The files every kernel of `kernels_negative` and `kernels_information` is compiled from.
+_SOURCES = ("kernels.py", "arrays.py")
+
+
+@njit(cache=True)
+def _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
+                  min_ratio, gain, pcov, mean, cov, low):
+    """`negative.non_detection_moments` of component k of class cls (pairs set up in rows k·L + l of q_*): the
+    moment-matched mean into mean (D,) and covariance into cov (D, D); returns log ρ_k (its log mass ratio)."""
+    dim, n_l, n_p = m.shape[2], t_lw.shape[3], pidx.shape[0]
+    rho_sum = 0.0
+    shift = np.zeros(dim)
+    a_pcov, a_dd = np.zeros((dim, dim)), np.zeros((dim, dim))
+    dd, delta = np.empty(dim), np.empty(dim)
+    for lc in range(n_l):
+        q = k * n_l + lc
+        nq = q_n[q]
+        if nq < 0:
+            continue
+        _gain_cov(c, cls, k, q_inv, q, gain, 0, pcov, 0)
+        for g in range(grid.shape[0]):
+            if largest[g] > nq:
+                if n_p == 1:  # one periodic dim: the grid's copies come in increasing |k|
+                    break
+                continue
+            alpha = np.exp(t_lw[cls, v, f, lc] + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q]))
+            for a in range(dim):
+                dd[a] = q_d[q, a]
+            for a in range(n_p):
+                dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
+            for a in range(dim):  # δ = gain (d + shift), `arrays.matvec`'s order
+                u = gain[0, a, 0] * dd[0]
+                for b in range(1, dim):
+                    u = u + gain[0, a, b] * dd[b]
+                delta[a] = u
+            rho_sum += alpha
+            for a in range(dim):
+                shift[a] += alpha * delta[a]
+                for b in range(dim):
+                    a_pcov[a, b] += alpha * pcov[0, a, b]
+                    a_dd[a, b] += alpha * delta[a] * delta[b]
+    rho = keep - rho_sum
+    ok = rho > min_ratio * keep
+    safe = rho if ok else min_ratio * keep
+    for a in range(dim):
+        shift[a] = -shift[a] / safe
+    for a in range(dim):
+        for b in range(dim):
+            cov[a, b] = (keep * c[cls, k, a, b] - a_pcov[a, b] - a_dd[a, b]) / safe - shift[a] * shift[b]
+    for a in range(dim):
+        for b in range(a + 1, dim):
+            s = 0.5 * (cov[a, b] + cov[b, a])
+            cov[a, b] = s
+            cov[b, a] = s
+        cov[a, a] = 0.5 * (cov[a, a] + cov[a, a])
+    if not (ok and _cholesky(cov, low)):  # indefinite after round-off, or a vanishing mass: keep the component's
+        for a in range(dim):
+            for b in range(dim):
+                cov[a, b] = c[cls, k, a, b]
+    for a in range(dim):
+        mean[a] = m[cls, k, a] + shift[a] if ok else m[cls, k, a]
+    for p in pidx:
+        mean[p] = _wrap_point(mean[p])
+    return np.log(safe)
+
+
+@njit(cache=True)
+def _reduce(p_lw, p_m, p_c, p_n, max_components, log_prune, md2, pidx, tie_scale):
+    """`Belief(...).reduced(...)` of an unnormalized belief p_* (C, K, …) with p_n (C,) components: normalize,
+    then per class `GaussianMixture.reduced` (prune with the heaviest kept, order by decreasing tie key,
+    rescale, `_merge`), then normalize again → (log-weights, means, covariances, counts, log class totals)."""
+    n_c, k_max, dim = p_lw.shape[0], p_lw.shape[1], p_m.shape[2]
+    totals = np.empty(n_c)
+    for cls in range(n_c):
+        totals[cls] = _lse(p_lw[cls], p_n[cls])
+    log_total = _log_sum(totals, n_c)
+    if not np.isfinite(log_total):
+        raise ValueError("a belief needs a positive total weight")
+    width = max_components
+    for cls in range(n_c):
+        totals[cls] = totals[cls] + -log_total
+        for i in range(p_n[cls]):
+            p_lw[cls, i] = p_lw[cls, i] + -log_total
+        if not np.isfinite(totals[cls]):
+            width = max(width, p_n[cls])
+    o_lw = np.full((n_c, width), -np.inf)
+    o_m = np.zeros((n_c, width, dim))
+    o_c = np.zeros((n_c, width, dim, dim))
+    for cls in range(n_c):
+        for i in range(width):
+            for a in range(dim):
+                o_c[cls, i, a, a] = 1.0
+    o_n = np.empty(n_c, dtype=np.int64)
+    idx = np.empty(k_max, dtype=np.int64)
+    for cls in range(n_c):
+        n, total = p_n[cls], totals[cls]
+        if not np.isfinite(total):  # `GaussianMixture.reduced` returns such a mixture as it is
+            for i in range(n):
+                o_lw[cls, i] = p_lw[cls, i]
+                for a in range(dim):
+                    o_m[cls, i, a] = p_m[cls, i, a]
+                    for b in range(dim):
+                        o_c[cls, i, a, b] = p_c[cls, i, a, b]
+            o_n[cls] = n
+            continue
+        top = 0
+        for i in range(1, n):
+            if p_lw[cls, i] > p_lw[cls, top]:
+                top = i
+        prune = np.isfinite(log_prune)
+        threshold = total + log_prune
+        k = 0
+        for i in range(n):
+            if i == top or (p_lw[cls, i] >= threshold if prune else np.isfinite(p_lw[cls, i])):
+                idx[k] = i
+                k += 1
+        keys = np.empty(k)
+        for i in range(k):
+            keys[i] = _tie_key(p_lw[cls, idx[i]], tie_scale)
+        order = _descending(keys, k)
+        s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
+        for i in range(k):
+            src = idx[order[i]]
+            s_lw[i] = p_lw[cls, src]
+            for a in range(dim):
+                s_m[i, a] = p_m[cls, src, a]
+                for b in range(dim):
+                    s_c[i, a, b] = p_c[cls, src, a, b]
+        adjust = total - _lse(s_lw, k)
+        for i in range(k):
+            s_lw[i] = s_lw[i] + adjust
+        o_n[cls] = _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], tie_scale)
+    for cls in range(n_c):
+        totals[cls] = _lse(o_lw[cls], o_n[cls])
+    log_total = _log_sum(totals, n_c)
+    for cls in range(n_c):
+        totals[cls] = totals[cls] + -log_total
+        for i in range(o_n[cls]):
+            o_lw[cls, i] = o_lw[cls, i] + -log_total
+    return o_lw, o_m, o_c, o_n, totals
+
+
+@njit(cache=True)
+def _non_detection_feature(lw, m, c, counts, t_lw, t_m, t_c, floor_f, v, f, pidx, consts, min_ratio):
+    """The unnormalized belief × (1 − P(f | q, c, v)) of `negative.non_detection_update`, component by
+    component (log-weights (C, K), means, covariances; the counts stay)."""
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
+    n_l = t_lw.shape[3]
+    keep = 1.0 - floor_f
+    n_q = k_max * n_l
+    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
+    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
+    p_lw = np.full((n_c, k_max), -np.inf)
+    p_m, p_c = m.copy(), c.copy()
+    gain, pcov = np.empty((1, dim, dim)), np.empty((1, dim, dim))
+    low = np.empty((dim, dim))
+    grid_n = 2 if n_p == 1 else 1
+    grid, largest = shift_grid(n_p, grid_n)
+    for cls in range(n_c):
+        n = counts[cls]
+        empty = True
+        for lc in range(n_l):
+            empty = empty and not np.isfinite(t_lw[cls, v, f, lc])
+        if empty:  # P = floor everywhere: a constant factor
+            scale = np.log(max(keep, min_ratio))
+            for k in range(n):
+                p_lw[cls, k] = lw[cls, k] + scale
+            continue
+        n_max = _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n, q_inv, q_d,
+                             q_inv_d, 0, lw, False)[0]
+        if n_max > grid_n:
+            grid_n = n_max
+            grid, largest = shift_grid(n_p, grid_n)
+        for k in range(n):
+            log_rho = _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv,
+                                    q_d, q_inv_d, min_ratio, gain, pcov, p_m[cls, k], p_c[cls, k], low)
+            p_lw[cls, k] = lw[cls, k] + log_rho
+    return p_lw, p_m, p_c
+
+
+@njit(cache=True)
+def gmm_non_detection(lw, m, c, counts, totals, t_lw, t_m, t_c, floor, viewpoint, features, pidx, max_components,
+                      log_prune, merge_distance2, consts, min_ratio):
+    """`GmmEstimator.update`'s negative information: for each missed feature (features (N,) int, in order)
+    the belief × (1 − P) (moment-matched, `negative.non_detection_update`), reduced and normalized → the new
+    belief (log-weights, means, covariances, counts, log class totals (C,)). t_* are the table arrays
+    (C, V, F, L, …), floor (F,) the false-positive floors; totals are the input's log class totals;
+    log_prune = log(prune_below); merge_distance2 = merge_distance²; consts = `kernels.constants()`;
+    min_ratio = `negative.MIN_MASS_RATIO`."""
+    for f in features:
+        p_lw, p_m, p_c = _non_detection_feature(lw, m, c, counts, t_lw, t_m, t_c, floor[f], viewpoint, f, pidx,
+                                                consts, min_ratio)
+        lw, m, c, counts, totals = _reduce(p_lw, p_m, p_c, counts, max_components, log_prune, merge_distance2, pidx,
+                                           consts[0])
+    return lw, m, c, counts, totals
+
+
+# ---- compilation ------------------------------------------------------------------------------------
+def source_stamp(path: str | Path) -> tuple[str, ...]:
+    """Content hashes (sha256) of the defining file `path` and of `_SOURCES` (next to it)."""
+    path = Path(path)
+    files = [path] + [path.with_name(name) for name in _SOURCES]
+    return tuple(hashlib.sha256(p.read_bytes()).hexdigest() for p in files)
+
+
+def key_cache_on_sources(namespace: dict, path: str | Path) -> None:
+    """Stamp numba's cache index of every cached dispatcher in `namespace` (a module's globals, defined in
+    `path`) with `source_stamp(path)`, so that a change to kernels.py or arrays.py invalidates it too."""
+    stamp = source_stamp(path)
+    for obj in list(namespace.values()):
+        if isinstance(obj, CPUDispatcher) and getattr(obj, "_cache", None) is not None \
+                and getattr(obj.py_func, "__module__", None) == namespace["__name__"]:
+            obj._cache._cache_file._source_stamp = stamp
+
+
+key_cache_on_sources(globals(), __file__)
+
+KERNELS = (gmm_non_detection,)
+
+
+def warm_up() -> dict[str, int]:
+    """Compile (or load from numba's cache) `gmm_non_detection` for the argument types the estimator passes;
+    returns {kernel: cache hits}."""
+    from avp_cli.kernels import constants
+
+    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
+    pidx = np.array([1], dtype=np.int64)
+    lw = np.log(np.full((n_c, k), 0.5))
+    m = np.zeros((n_c, k, dim))
+    c = np.zeros((n_c, k, dim, dim))
+    c[...] = np.eye(dim)
+    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
+    t_c[...] = np.eye(dim)
+    gmm_non_detection(lw, m, c, np.full(n_c, k, dtype=np.int64), np.zeros(n_c), np.zeros((n_c, n_v, n_f, n_l)),
+                      np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05), 0, np.zeros(1, dtype=np.int64),
+                      pidx, 4, np.log(1e-4), 0.25, constants(), 1e-9)
+    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
