@@ -11,8 +11,9 @@ WORKERS ?= 2
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $@
 
-# The numba kernels compiled once into numba's disk cache, again whenever their source changes.
-.venv/kernels-compiled: .venv/installed avp_cli/kernels.py
+# The numba kernels compiled once into numba's disk cache, again whenever their source changes (every kernel
+# file, and arrays.py whose constants they compile in; each kernel file's cache is stamped with those it uses).
+.venv/kernels-compiled: .venv/installed $(wildcard avp_cli/kernels*.py) avp_cli/arrays.py
 	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
 	touch $@
 

@@ -1327,7 +1327,8 @@ KERNELS = (gmm_update, planner_scores, detection_probabilities, merged_moments, 
 
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) every kernel for the argument types the backend passes, on tiny
-    inputs; returns {kernel: cache hits} (0 when it was compiled here). Call before forking workers."""
+    inputs, also those of `kernels_negative` and `kernels_information`; returns {kernel: cache hits} (0 when it
+    was compiled here). Call before forking workers."""
     dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
     pidx = np.array([1], dtype=np.int64)
     lw = np.log(np.full((n_c, k), 0.5))
@@ -1347,4 +1348,7 @@ def warm_up() -> dict[str, int]:
     detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
     merged_moments(lw, m, c, counts, pidx)
     mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
-    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
+    hits = {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
+    from avp_cli import kernels_information, kernels_negative  # the kernels built on these helpers
+
+    return hits | kernels_negative.warm_up() | kernels_information.warm_up()

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from avp_cli import backend as B
-from avp_cli import kernels
+from avp_cli import kernels, kernels_information, kernels_negative
 from avp_cli.arrays import descending_order, tie_key, top_indices
 from avp_cli.belief import Belief
 from avp_cli.benchmark import record_steps
@@ -299,21 +299,6 @@ def test_a_second_process_loads_the_kernels_from_the_cache():
     env = dict(os.environ, NUMBA_DEBUG_CACHE="0")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env, cwd=ROOT)
     hits = json.loads(out.stdout.strip().splitlines()[-1])
-    assert set(hits) == {k.__name__ for k in kernels.KERNELS}
+    every = (*kernels.KERNELS, *kernels_negative.KERNELS, *kernels_information.KERNELS)
+    assert set(hits) == {k.__name__ for k in every}
     assert all(v >= 1 for v in hits.values()), hits
-
-
-def test_negative_information_runs_on_numpy_after_the_kernel_update(tiny_two_objects):
-    from avp_cli.estimators import GmmEstimator
-
-    setup = tiny_two_objects.setup()
-    f = setup.config.filter
-    prior = setup.estimator(Method("gmm", "planned")).belief
-    ests = {b: GmmEstimator(prior, setup.table, f.max_components, f.prune_below, f.merge_distance, backend=b,
-                            negative_information=True) for b in B.BACKENDS}
-    detected = np.array([True, False, False, True])
-    with pytest.warns(B.BackendNote, match="no kernel for the non-detection update"):
-        ests["numba"].update(2, detected)
-    ests["numpy"].update(2, detected)
-    assert_same_belief(ests["numba"].arrays, ests["numpy"].arrays)
-    assert ests["numba"].arrays.counts.sum() > 0

@@ -39,8 +39,18 @@ def _binary_entropy(p: np.ndarray) -> np.ndarray:
     return -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
 
 
-def sample_probabilities(table, classes: np.ndarray, states: np.ndarray) -> np.ndarray:
-    """(S, V, F) P(f | state_s, class_s, a) for every sampled state, viewpoint and feature."""
+def sample_probabilities(table, classes: np.ndarray, states: np.ndarray, backend: str = "numpy") -> np.ndarray:
+    """(S, V, F) P(f | state_s, class_s, a) for every sampled state, viewpoint and feature; `backend` numba
+    runs `avp_cli.kernels_information.sample_probabilities`."""
+    if backend == "numba":
+        from avp_cli import kernels_information
+        from avp_cli.arrays import WRAP_LOG
+        from avp_cli.backend import _kernel_table
+
+        t = _kernel_table(table)
+        return kernels_information.sample_probabilities(
+            np.ascontiguousarray(classes, dtype=np.int64), np.ascontiguousarray(states, dtype=float), t.log_weights,
+            t.means, t.covariances, t.floor, t.pidx, WRAP_LOG)
     out = np.empty((states.shape[0], table.n_viewpoints, table.floor.size))
     for c in np.unique(classes):  # a loop over classes (few)
         sel = classes == c
@@ -55,6 +65,7 @@ def detection_mutual_information(
     rng: np.random.Generator | None = None,
     n_simulated: int = 1000,
     negative_information: bool = True,
+    backend: str = "numpy",
 ) -> np.ndarray:
     """I(q; O(a)) in nats for binary naive-Bayes features, per candidate → (V,); with
     `negative_information=False` the expected entropy reduction of a detections-only filter (see module).
@@ -65,10 +76,17 @@ def detection_mutual_information(
         max_enumerated_features: up to this many features P(o | a) is enumerated over all 2^F vectors
             (exact given the samples); beyond, H(O) is −mean log P(o_m | a) over `n_simulated` detection
             vectors simulated from the samples (needs `rng`).
+        backend: numba runs the enumeration as `avp_cli.kernels_information.enumerated_information` (the
+            simulated observations stay on numpy: the same rng calls on both backends).
     """
     p = np.clip(p, _EPS, 1.0 - _EPS)
     w = np.exp(log_w - logsumexp(log_w))  # (S,)
     n_s, n_v, n_f = p.shape
+    if backend == "numba" and n_f <= max_enumerated_features:
+        from avp_cli import kernels_information
+
+        p = np.ascontiguousarray(p)
+        return kernels_information.enumerated_information(p, np.log(p), np.log1p(-p), w, bool(negative_information))
     if not negative_information:
         return _detections_only_gain(p, w, max_enumerated_features, rng, n_simulated)
     conditional = np.einsum("s,sv->v", w, _binary_entropy(p).sum(-1))  # E_q H(O | q)
@@ -149,9 +167,11 @@ class MutualInformationCriterion:
         """(V,) Monte Carlo mutual information (nats) of every candidate viewpoint (or the detections-only
         expected entropy reduction)."""
         classes, states, log_w = estimator.sample(self.samples, rng)
-        p = sample_probabilities(estimator.table, classes, states)
+        # compiled sums for the GMM estimator on the numba backend; the particle filter stays vectorized numpy
+        backend = getattr(estimator, "backend", "numpy") if estimator.kind == "gmm" else "numpy"
+        p = sample_probabilities(estimator.table, classes, states, backend)
         return detection_mutual_information(p, log_w, self.max_enumerated_features, rng,
-                                            negative_information=self.negative_information)
+                                            negative_information=self.negative_information, backend=backend)
 
     def scores(self, estimator, rng: np.random.Generator) -> np.ndarray:
         return -self.information(estimator, rng)

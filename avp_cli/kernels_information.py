@@ -1,0 +1,254 @@
+"""Compiled (numba) kernels of the Monte Carlo mutual-information criterion on sampled states.
+
+`sample_probabilities` is `planning.mutual_information.sample_probabilities` (P(f | q_s, c_s, a) of every
+sampled state, viewpoint and feature: floor + the scaled wrapped mixture, `likelihood.feature_probabilities`),
+`enumerated_information` is `detection_mutual_information`'s enumeration of all 2^F detection vectors (the
+mutual information H(O) − E_q H(O | q), or the detections-only filter's expected entropy reduction). The
+states are drawn by the estimator on numpy with the same rng calls on both backends; only these sums are
+compiled, so both backends agree to rounding (≤ 1e-12). Each state × likelihood component keeps the
+2π-copies its own width needs (`arrays.copies_per_side`; numpy takes the largest of a block, the extra
+copies there are below WRAP_TOLERANCE). The outcome vectors are enumerated in numpy's order (bit f of o is
+feature f), each outcome's probability a product built by doubling over the features (no exp per outcome).
+
+Same rules and the same cache stamp as `avp_cli.kernels_negative` (`key_cache_on_sources`: a change to
+kernels.py or arrays.py recompiles these kernels).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from avp_cli.arrays import LOG_2PI, TWO_PI
+from avp_cli.kernels import _inv_logdet, _lse, _wrap_angle, shift_grid
+from avp_cli.kernels_negative import key_cache_on_sources
+
+_NEGLIGIBLE = 80.0  # a component below e⁻⁸⁰ of the floor at a state is skipped (far below rounding)
+
+
+@njit(cache=True, inline="always")
+def _wrapped_one(maha, y, lam, ipp, wrap_log):
+    """Σ_k exp(−½(maha + 2·2πk·y + (2πk)²·ipp)) over the copies k ∈ {−n..n} one periodic dim needs
+    (`arrays.copies_per_side` with λ = ipp = (Σ⁻¹)_pp, β = |y| = |(Σ⁻¹d)_p|): copy ±k is copy 0 times
+    exp(∓2πk·y)·exp(−½(2πk)²·ipp), built by products (two exps for any n; direct exps where they could
+    overflow)."""
+    e0 = np.exp(-0.5 * maha)
+    beta = abs(y)
+    if not beta > np.pi * lam - wrap_log / TWO_PI:  # then n = 0 (t ≤ 2π in `copies_per_side`)
+        return e0
+    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
+    n = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+    total = e0
+    if TWO_PI * n * beta > 600.0:
+        for k in range(1, n + 1):
+            ka = TWO_PI * k
+            quad = ka * ka * ipp
+            total += np.exp(-0.5 * (maha - 2.0 * ka * y + quad)) + np.exp(-0.5 * (maha + 2.0 * ka * y + quad))
+        return total
+    up = np.exp(TWO_PI * y)  # copy −k's factor exp(+2πk·y) is up^k, copy +k's is up^−k
+    down = 1.0 / up
+    q = np.exp(-0.5 * TWO_PI * TWO_PI * ipp)  # exp(−½(2πk)²·ipp) = q^(k²) = Π_{j ≤ k} q^(2j − 1)
+    up_k, down_k, q_k, q_odd = 1.0, 1.0, 1.0, q
+    for _ in range(n):
+        up_k *= up
+        down_k *= down
+        q_k *= q_odd
+        q_odd *= q * q
+        total += e0 * q_k * (up_k + down_k)
+    return total
+
+
+@njit(cache=True)
+def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log):
+    """(S, V, F) P(f detected | states[s] (S, D), class classes[s] (S,) int, viewpoint v): floor (F,) plus
+    Σ_l w_l N_wrapped(x; μ_l, Σ_l) over the table's components t_* (C, V, F, L, …) (−inf pads skipped).
+
+    The components' inverses, weights × normalizers and wrap precisions (`arrays.wrap_precision`) are set up
+    once, in flat rows r = ((c·V + v)·F + f)·L + l; a component whose every copy lies below e⁻⁸⁰ of the
+    floor at x (its exponent bounded below by the Mahalanobis distance of x's non-periodic part, one
+    periodic dim) is skipped."""
+    n_s, dim = states.shape
+    n_c, n_v, n_f, n_l = t_lw.shape
+    n_p = pidx.shape[0]
+    rows = n_c * n_v * n_f * n_l
+    inv = np.empty((rows, dim, dim))
+    scale, lam, cut = np.zeros(rows), np.zeros(rows), np.zeros(rows)
+    valid = np.zeros(rows, dtype=np.bool_)
+    work = np.empty((dim, dim))
+    for c in range(n_c):
+        for v in range(n_v):
+            for f in range(n_f):
+                for lc in range(n_l):
+                    r = ((c * n_v + v) * n_f + f) * n_l + lc
+                    if not np.isfinite(t_lw[c, v, f, lc]):
+                        continue
+                    valid[r] = True
+                    logdet = _inv_logdet(t_c[c, v, f, lc], work)
+                    for i in range(dim):
+                        for j in range(dim):
+                            inv[r, i, j] = work[i, j]
+                    scale[r] = np.exp(t_lw[c, v, f, lc] - 0.5 * (dim * LOG_2PI + logdet))
+                    if n_p == 1:
+                        lam[r] = work[pidx[0], pidx[0]]
+                    elif n_p > 1:
+                        trace = 0.0
+                        for p in pidx:
+                            trace += t_c[c, v, f, lc, p, p]
+                        lam[r] = 1.0 / trace
+                    # skip when ½·min exponent > 80 + log(scale / floor): every copy < e⁻⁸⁰ of the floor
+                    cut[r] = 2.0 * (_NEGLIGIBLE + np.log(scale[r]) - np.log(max(floor[f], 1e-300)))
+    grid_n = 2 if n_p == 1 else 1
+    grid, largest = shift_grid(n_p, grid_n)
+    p0 = pidx[0] if n_p == 1 else -1
+    d, inv_d = np.empty(dim), np.empty(dim)
+    out = np.empty((n_s, n_v, n_f))
+    for s in range(n_s):
+        c = classes[s]
+        for v in range(n_v):
+            for f in range(n_f):
+                acc = 0.0
+                r0 = ((c * n_v + v) * n_f + f) * n_l
+                for r in range(r0, r0 + n_l):
+                    if not valid[r]:
+                        continue
+                    lc = r - r0
+                    for i in range(dim):
+                        d[i] = states[s, i] - t_m[c, v, f, lc, i]
+                    for p in pidx:
+                        d[p] = _wrap_angle(d[p])
+                    maha = 0.0
+                    for i in range(dim):  # Σ⁻¹d and dᵀΣ⁻¹d, summed over j in order
+                        u = inv[r, i, 0] * d[0]
+                        for j in range(1, dim):
+                            u = u + inv[r, i, j] * d[j]
+                        inv_d[i] = u
+                    for i in range(dim):
+                        maha += d[i] * inv_d[i]
+                    if n_p == 1:
+                        y = inv_d[p0]
+                        if maha - y * y / lam[r] > cut[r]:
+                            continue
+                        acc += scale[r] * _wrapped_one(maha, y, lam[r], inv[r, p0, p0], wrap_log)
+                        continue
+                    n = 0
+                    if n_p:
+                        beta = 0.0
+                        for p in pidx:
+                            beta += inv_d[p] * inv_d[p]
+                        beta = np.sqrt(beta)
+                        t = (beta + np.sqrt(beta * beta + 2.0 * lam[r] * wrap_log)) / lam[r]
+                        n = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+                    if n > grid_n:
+                        grid_n = n
+                        grid, largest = shift_grid(n_p, grid_n)
+                    g_sum = 0.0
+                    for g in range(grid.shape[0]):
+                        if largest[g] > n:
+                            continue
+                        cross, quad = 0.0, 0.0
+                        for a in range(n_p):
+                            ka = TWO_PI * grid[g, a]
+                            cross += inv_d[pidx[a]] * ka
+                            for b in range(n_p):
+                                quad += inv[r, pidx[a], pidx[b]] * (ka * (TWO_PI * grid[g, b]))
+                        g_sum += np.exp(-0.5 * (maha + 2.0 * cross + quad))
+                    acc += g_sum * scale[r]
+                out[s, v, f] = floor[f] + acc
+    return out
+
+
+@njit(cache=True, inline="always")
+def _outcomes(p, lp, s, v, full, det, a):
+    """For every outcome o (bit f set: feature f detected) of sample s from viewpoint v: full[o] =
+    Π_f p^o_f (1 − p)^(1 − o_f), det[o] = Π_{f ∈ o} p_f and a[o] = Σ_{f ∈ o} log p_f, by doubling over
+    the features (products, no exp)."""
+    full[0], det[0], a[0] = 1.0, 1.0, 0.0
+    size = 1
+    for f in range(p.shape[2]):
+        pf, lf = p[s, v, f], lp[s, v, f]
+        for o in range(size):
+            full[o + size] = full[o] * pf
+            full[o] = full[o] * (1.0 - pf)
+            det[o + size] = det[o] * pf
+            a[o + size] = a[o] + lf
+        size *= 2
+
+
+@njit(cache=True)
+def enumerated_information(p, lp, lq, w, negative_information):
+    """`detection_mutual_information` enumerated over all 2^F outcomes → (V,) nats, for p (S, V, F) clipped
+    to [ε, 1 − ε], lp = log p, lq = log(1 − p) and normalized weights w (S,): with `negative_information`
+    I(q; O(a)) = H(O) − E_q H(O | q) (clipped at 0), else H(S) − Σ_o P(o | a) H(π_o^det) of the
+    detections-only filter, H(π_o^det) = log Z_o − Σ_s u_s log u_s / Z_o with u_s = w_s Π_{f ∈ o} p_sf."""
+    n_s, n_v, n_f = p.shape
+    n_o = 1 << n_f
+    out = np.empty(n_v)
+    full, det, a = np.empty(n_o), np.empty(n_o), np.empty(n_o)
+    marginal, z, t = np.empty(n_o), np.empty(n_o), np.empty(n_o)
+    log_w = np.log(np.maximum(w, 1e-300))
+    prior_h = _entropy(log_w.copy())
+    for v in range(n_v):
+        conditional = 0.0
+        for o in range(n_o):
+            marginal[o], z[o], t[o] = 0.0, 0.0, 0.0
+        for s in range(n_s):
+            _outcomes(p, lp, s, v, full, det, a)
+            for o in range(n_o):
+                marginal[o] += w[s] * full[o]
+            if negative_information:
+                h = 0.0
+                for f in range(n_f):
+                    h += -(p[s, v, f] * lp[s, v, f] + (1.0 - p[s, v, f]) * lq[s, v, f])
+                conditional += w[s] * h
+            else:
+                for o in range(n_o):
+                    u = w[s] * det[o]
+                    z[o] += u
+                    t[o] += u * (log_w[s] + a[o])
+        if negative_information:
+            h_obs = 0.0
+            for o in range(n_o):
+                if marginal[o] > 0:
+                    h_obs -= marginal[o] * np.log(marginal[o])
+            out[v] = max(h_obs - conditional, 0.0)
+        else:
+            gain = 0.0
+            for o in range(n_o):
+                gain += marginal[o] * (np.log(z[o]) - t[o] / z[o])
+            out[v] = prior_h - gain
+    return out
+
+
+@njit(cache=True)
+def _entropy(x):
+    """Entropy (nats) of the weights exp(x) (S,) normalized (`mutual_information._sample_entropy`); x is
+    overwritten."""
+    n = x.shape[0]
+    total = _lse(x, n)
+    h = 0.0
+    for s in range(n):
+        x[s] = x[s] - total
+        h -= np.exp(x[s]) * x[s]
+    return h
+
+
+key_cache_on_sources(globals(), __file__)
+
+KERNELS = (sample_probabilities, enumerated_information)
+
+
+def warm_up() -> dict[str, int]:
+    """Compile (or load from numba's cache) both kernels for the argument types the criterion passes; returns
+    {kernel: cache hits}."""
+    from avp_cli.arrays import WRAP_LOG
+
+    dim, n_c, n_v, n_f, n_l = 2, 1, 2, 2, 1
+    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
+    t_c[...] = np.eye(dim)
+    p = sample_probabilities(np.zeros(3, dtype=np.int64), np.zeros((3, dim)), np.zeros((n_c, n_v, n_f, n_l)),
+                             np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05),
+                             np.array([1], dtype=np.int64), WRAP_LOG)
+    p = np.clip(p, 1e-12, 1 - 1e-12)
+    for negative in (True, False):
+        enumerated_information(p, np.log(p), np.log1p(-p), np.full(3, 1 / 3), negative)
+    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
