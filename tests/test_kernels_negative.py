@@ -1,0 +1,216 @@
+"""The compiled non-detection update and mutual-information kernels against the numpy reference: recorded
+beliefs of real trials, generated mixtures (components across the 0/2π cut, weights down to 1e-300, D = 1…4
+with any periodic mask, wide components), whole trials on both backends, and the cache stamp that ties the
+kernels to the files they are compiled from."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+from test_kernels import assert_same_belief, problems
+
+from avp_cli import backend as B
+from avp_cli import kernels, kernels_information, kernels_negative
+from avp_cli.benchmark import record_steps
+from avp_cli.estimators import GmmEstimator
+from avp_cli.methods import Method
+from avp_cli.negative import gmm_non_detection
+from avp_cli.planning import mutual_information as MI
+from avp_cli.trials import run_trial_thresholds
+
+TOL = dict(rtol=1e-12, atol=1e-12)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compiled():
+    kernels.warm_up()
+
+
+def _both(state, table, viewpoint, detected, reduction):
+    want = gmm_non_detection(state, table, viewpoint, detected, reduction, "numpy")
+    got = gmm_non_detection(state, table, viewpoint, detected, reduction, "numba")
+    assert_same_belief(got, want)
+    return want
+
+
+# ---- the non-detection update ----------------------------------------------------------------------------
+def test_recorded_beliefs(tiny_two_objects):
+    """Every recorded belief of 30 planned steps, with the step's own misses and with every feature missed."""
+    setup = tiny_two_objects.setup()
+    f = setup.config.filter
+    reduction = (f.max_components, f.prune_below, f.merge_distance)
+    steps = record_steps(setup, 30)
+    n_missed = 0
+    for s in steps:
+        state = B.BeliefArrays.from_belief(s.belief)
+        _both(state, setup.table, s.viewpoint, s.detected, reduction)
+        n_missed += int((~s.detected).sum())
+        _both(state, setup.table, s.viewpoint, np.zeros_like(s.detected), reduction)
+    assert n_missed >= 30
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(problems())
+def test_generated_mixtures(problem):
+    state, table, viewpoint, detected, reduction, _ = problem
+    _both(state, table, viewpoint, detected, reduction)
+    _both(state, table, viewpoint, np.zeros_like(detected), reduction)
+
+
+def test_components_across_the_cut_with_tiny_weights():
+    """Belief components centred on both sides of 0/2π with weights from 1 to 1e-300, likelihood components
+    on the cut, some of them wide (several 2π-copies)."""
+    from avp_cli.belief import Belief
+    from avp_cli.likelihood import LikelihoodTable
+    from avp_cli.mixture import GaussianMixture
+
+    rng = np.random.default_rng(7)
+    periodic = np.array([False, False, True])
+    k = 9
+    m = np.column_stack([rng.normal(0, 0.3, k), rng.normal(0, 0.3, k),
+                         np.mod(rng.choice([-0.05, 0.05, 0.2, -0.2], k) + rng.normal(0, 0.02, k), 2 * np.pi)])
+    cov = np.array([np.diag([0.05, 0.05, s**2]) for s in rng.choice([0.05, 0.5, 2.5], k)])
+    lw = np.log(np.array([1.0] + list(10.0 ** rng.uniform(-300, -1, k - 1))))
+    belief = B.BeliefArrays.from_belief(Belief([GaussianMixture.from_log_weights(lw, m, cov, periodic)], ["a"]))
+    t_m = np.zeros((1, 1, 2, 2, 3))
+    t_m[..., 2] = np.mod([[[-0.1, 0.1], [6.2, 0.0]]], 2 * np.pi)
+    t_c = np.zeros((1, 1, 2, 2, 3, 3))
+    t_c[...] = np.diag([0.1, 0.1, 0.09])
+    t_c[0, 0, 1, 1, 2, 2] = 3.0**2  # wide in θ
+    t_lw = np.log(np.full((1, 1, 2, 2), 0.3))
+    table = LikelihoodTable(("a",), ("f0", "f1"), np.array([0.05, 0.1]), t_lw, t_m, t_c, periodic)
+    for reduction in ((20, 0.0, 0.5), (3, 1e-4, 0.5), (1, 1e-2, 2.0)):
+        after = _both(belief, table, 0, np.array([False, False]), reduction)
+        assert np.isfinite(after.log_weights[0, : after.counts[0]]).all()
+
+
+def test_the_estimator_uses_the_kernel_without_a_note(tiny_two_objects):
+    setup = tiny_two_objects.setup()
+    f = setup.config.filter
+    prior = setup.estimator(Method("gmm", "planned")).belief
+    ests = {b: GmmEstimator(prior, setup.table, f.max_components, f.prune_below, f.merge_distance, backend=b,
+                            negative_information=True) for b in B.BACKENDS}
+    detected = np.array([True, False, False, True])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", B.BackendNote)
+        ests["numba"].update(2, detected)
+        ests["numba"].update(0, np.zeros(4, dtype=bool))
+    ests["numpy"].update(2, detected)
+    ests["numpy"].update(0, np.zeros(4, dtype=bool))
+    assert_same_belief(ests["numba"].arrays, ests["numpy"].arrays)
+    assert ests["numba"]._belief is None  # stayed in the kernels' padded form
+
+
+# ---- the mutual-information kernels ------------------------------------------------------------------------
+def test_sample_probabilities_of_recorded_beliefs(tiny_two_objects):
+    setup = tiny_two_objects.setup()
+    est = setup.estimator(Method("gmm", "planned", "mutual_information"))
+    for i, s in enumerate(record_steps(setup, 12)):
+        est.belief = s.belief
+        classes, states, _ = est.sample(200, np.random.default_rng(i))
+        states = states + 2 * np.pi * (i % 3 - 1) * setup.table.periodic  # any representative of the angles
+        want = MI.sample_probabilities(setup.table, classes, states, "numpy")
+        np.testing.assert_allclose(MI.sample_probabilities(setup.table, classes, states, "numba"), want, **TOL)
+        assert want.min() >= setup.table.floor.min() and want.max() > 0.5
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(problems(), st.integers(0, 2**32 - 1))
+def test_sample_probabilities_of_generated_tables(problem, seed):
+    """D = 1…4, up to two periodic dims (three make numpy's copy grids slow), wide likelihood components,
+    states anywhere (also far outside [0, 2π))."""
+    _, table, _, _, _, _ = problem
+    assume(table.periodic.sum() <= 2)
+    rng = np.random.default_rng(seed)
+    n_c, dim = table.log_weights.shape[0], table.periodic.size
+    classes = rng.integers(n_c, size=30)
+    states = rng.uniform(-1.5, 1.5, (30, dim)) + table.periodic * rng.uniform(-20.0, 20.0, (30, dim))
+    want = MI.sample_probabilities(table, classes, states, "numpy")
+    np.testing.assert_allclose(MI.sample_probabilities(table, classes, states, "numba"), want, **TOL)
+
+
+@pytest.mark.parametrize("negative_information", [True, False])
+@pytest.mark.parametrize("n_f", [1, 4, 7])
+def test_enumerated_information(negative_information, n_f):
+    """Probabilities at the clip bounds, weights down to 1e-300 and one dominant sample."""
+    rng = np.random.default_rng(n_f + 10 * negative_information)
+    p = rng.uniform(0.0, 1.0, (60, 5, n_f)) ** rng.uniform(0.2, 5.0, (1, 1, n_f))
+    p[::7] = np.where(rng.random((9, 5, n_f)) < 0.5, 0.0, 1.0)
+    log_w = np.log(10.0 ** rng.uniform(-300, 0, 60))
+    log_w[3] = 5.0
+    for lw in (log_w, np.full(60, -np.log(60))):
+        want = MI.detection_mutual_information(p, lw, negative_information=negative_information)
+        got = MI.detection_mutual_information(p, lw, negative_information=negative_information, backend="numba")
+        np.testing.assert_allclose(got, want, **TOL)
+    assert np.ptp(want) > 1e-3  # the candidates differ
+
+
+def test_many_features_simulate_on_numpy_with_the_same_draws():
+    p = np.random.default_rng(1).uniform(0.05, 0.95, (40, 3, 6))
+    lw = np.full(40, -np.log(40))
+    a = MI.detection_mutual_information(p, lw, 4, np.random.default_rng(5), 300)
+    b = MI.detection_mutual_information(p, lw, 4, np.random.default_rng(5), 300, backend="numba")
+    np.testing.assert_array_equal(a, b)
+
+
+# ---- whole trials ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("negative_information", [True, False])
+def test_trials_are_the_same_on_both_backends(tiny_two_objects, negative_information):
+    """Random, the paper's planner and mutual information, with or without negative information: the same
+    views, viewpoint sequences and estimates on both backends (the MI samples are drawn by the same rng calls)."""
+    methods = [Method("gmm", "planned", "mutual_information"), Method("gmm", "random")]
+    if negative_information:
+        methods.append(Method("gmm", "planned"))
+    runs = {}
+    for backend in B.BACKENDS:
+        setup = tiny_two_objects.setup()
+        setup.backend = backend
+        filt = setup.config.filter.model_copy(update={"negative_information": negative_information})
+        setup.config = setup.config.model_copy(update={"filter": filt})
+        runs[backend] = [run_trial_thresholds(setup, t, m, [10.0, 30.0]) for t in range(5) for m in methods]
+    views = 0
+    for a, b in zip(*runs.values(), strict=True):
+        for x, y in zip(a, b, strict=True):
+            assert x.sequence == y.sequence and x.stopped_by == y.stopped_by and x.est_object == y.est_object
+            np.testing.assert_allclose(x.est_pose, y.est_pose, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(x.est_std, y.est_std, rtol=0, atol=1e-12)
+            views += len(x.sequence)
+    assert views >= 2 * len(runs["numpy"])
+
+
+# ---- the cache stamp -------------------------------------------------------------------------------------
+def _sha(path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("module", [kernels_negative, kernels_information])
+def test_cached_kernels_are_stamped_with_every_source_they_compile(module):
+    from pathlib import Path
+
+    here = Path(module.__file__)
+    want = (_sha(here), _sha(here.with_name("kernels.py")), _sha(here.with_name("arrays.py")))
+    stamped = [obj for obj in vars(module).values() if isinstance(obj, type(module.KERNELS[0]))
+               and obj.py_func.__module__ == module.__name__]
+    assert set(module.KERNELS) <= set(stamped) and len(stamped) >= 2
+    for obj in stamped:
+        assert obj._cache._cache_file._source_stamp == want
+
+
+def test_a_changed_kernels_file_changes_the_stamp(tmp_path):
+    from pathlib import Path
+
+    src = Path(kernels_negative.__file__).parent
+    for name in ("kernels_negative.py", "kernels.py", "arrays.py"):
+        shutil.copy(src / name, tmp_path / name)
+    before = kernels_negative.source_stamp(tmp_path / "kernels_negative.py")
+    assert before == kernels_negative.source_stamp(src / "kernels_negative.py")
+    with open(tmp_path / "kernels.py", "a") as fh:
+        fh.write("\n# a change\n")
+    after = kernels_negative.source_stamp(tmp_path / "kernels_negative.py")
+    assert after[0] == before[0] and after[1] != before[1]
