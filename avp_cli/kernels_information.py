@@ -59,6 +59,53 @@ def _wrapped_one(maha, y, lam, ipp, wrap_log):
 
 
 @njit(cache=True)
+def _pose_probabilities(classes, states, t_m, inv, scale, lam, cut, valid, floor, p0, wrap_log, out):
+    """`sample_probabilities` for D = 3 with one periodic dim p0: the same operations as the general loop,
+    the component's terms held in scalars while its class's states stream past, summed per (state, v, f)
+    over the components in order."""
+    n_s = states.shape[0]
+    n_c, n_v, n_f, n_l = t_m.shape[0], t_m.shape[1], t_m.shape[2], t_m.shape[3]
+    acc = np.empty(n_s)
+    for v in range(n_v):
+        for f in range(n_f):
+            for s in range(n_s):
+                acc[s] = 0.0
+            for c in range(n_c):
+                for lc in range(n_l):
+                    r = ((c * n_v + v) * n_f + f) * n_l + lc
+                    if not valid[r]:
+                        continue
+                    m0, m1, m2 = t_m[c, v, f, lc, 0], t_m[c, v, f, lc, 1], t_m[c, v, f, lc, 2]
+                    i00, i01, i02 = inv[r, 0, 0], inv[r, 0, 1], inv[r, 0, 2]
+                    i10, i11, i12 = inv[r, 1, 0], inv[r, 1, 1], inv[r, 1, 2]
+                    i20, i21, i22 = inv[r, 2, 0], inv[r, 2, 1], inv[r, 2, 2]
+                    ipp, lam_r, cut_r, scale_r = inv[r, p0, p0], lam[r], cut[r], scale[r]
+                    for s in range(n_s):
+                        if classes[s] != c:
+                            continue
+                        d0, d1, d2 = states[s, 0] - m0, states[s, 1] - m1, states[s, 2] - m2
+                        if p0 == 0:
+                            d0 = _wrap_angle(d0)
+                        elif p0 == 1:
+                            d1 = _wrap_angle(d1)
+                        else:
+                            d2 = _wrap_angle(d2)
+                        y0 = i00 * d0 + i01 * d1 + i02 * d2
+                        y1 = i10 * d0 + i11 * d1 + i12 * d2
+                        y2 = i20 * d0 + i21 * d1 + i22 * d2
+                        maha = 0.0
+                        maha += d0 * y0
+                        maha += d1 * y1
+                        maha += d2 * y2
+                        y = y0 if p0 == 0 else (y1 if p0 == 1 else y2)
+                        if maha - y * y / lam_r > cut_r:
+                            continue
+                        acc[s] += scale_r * _wrapped_one(maha, y, lam_r, ipp, wrap_log)
+            for s in range(n_s):
+                out[s, v, f] = floor[f] + acc[s]
+
+
+@njit(cache=True)
 def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log):
     """(S, V, F) P(f detected | states[s] (S, D), class classes[s] (S,) int, viewpoint v): floor (F,) plus
     Σ_l w_l N_wrapped(x; μ_l, Σ_l) over the table's components t_* (C, V, F, L, …) (−inf pads skipped).
@@ -102,6 +149,9 @@ def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log)
     p0 = pidx[0] if n_p == 1 else -1
     d, inv_d = np.empty(dim), np.empty(dim)
     out = np.empty((n_s, n_v, n_f))
+    if dim == 3 and n_p == 1:  # the pose (x, y, θ): component by component over its class's states, as scalars
+        _pose_probabilities(classes, states, t_m, inv, scale, lam, cut, valid, floor, p0, wrap_log, out)
+        return out
     for s in range(n_s):
         c = classes[s]
         for v in range(n_v):

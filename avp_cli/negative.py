@@ -26,6 +26,9 @@ The result is a proper density: ρ_k > 0 whenever 1 − P > 0 on the component's
 trained likelihoods (their peak is capped at d < 1). A component whose ρ_k falls below `MIN_MASS_RATIO`
 (a likelihood at 1, or round-off) keeps its mean and covariance at that mass ratio, and a covariance that
 round-off left indefinite is replaced by the component's own (neither is observed on trained likelihoods).
+
+`gmm_non_detection` runs every missed feature of a view with its reduction on a `BeliefArrays`, on numpy
+(this module, the reference) or with the compiled kernel `avp_cli.kernels_negative.gmm_non_detection`.
 """
 
 from __future__ import annotations

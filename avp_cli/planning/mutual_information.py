@@ -21,6 +21,11 @@ instead, so with `negative_information=False` the score is the expected entropy 
 belief, H(S) − Σ_o P(o | a) H(π_o^det), P(o | a) still the true predictive probability: the missed features
 count only through the probabilities of the outcomes, never as evidence. It is not a mutual information
 (it can be negative: a detection may spread the filter's belief) and is not clipped.
+
+Backends. For the GMM estimator on the numba backend the detection probabilities of the samples and the
+enumeration over the outcomes are compiled (`avp_cli.kernels_information`); the samples are drawn by the
+estimator on numpy with the same rng calls, so both backends score alike (≤ 1e-12). The particle filter, the
+fair peer, stays vectorized numpy.
 """
 
 from __future__ import annotations
