@@ -27,11 +27,11 @@ _NEGLIGIBLE = 80.0  # a component below e⁻⁸⁰ of the floor at a state is sk
 
 
 @njit(cache=True, inline="always")
-def _wrapped_one(maha, y, lam, ipp, wrap_log):
-    """Σ_k exp(−½(maha + 2·2πk·y + (2πk)²·ipp)) over the copies k ∈ {−n..n} one periodic dim needs
-    (`arrays.copies_per_side` with λ = ipp = (Σ⁻¹)_pp, β = |y| = |(Σ⁻¹d)_p|): copy ±k is copy 0 times
-    exp(∓2πk·y)·exp(−½(2πk)²·ipp), built by products (two exps for any n; direct exps where they could
-    overflow)."""
+def _wrapped_one(maha, y, lam, q, wrap_log):
+    """Σ_k exp(−½(maha + 2·2πk·y + (2πk)²·λ)) over the copies k ∈ {−n..n} one periodic dim needs
+    (`arrays.copies_per_side`, λ = (Σ⁻¹)_pp, β = |y| = |(Σ⁻¹d)_p|), q = exp(−½(2π)²λ): copy ±k is copy 0
+    times exp(∓2πk·y)·q^(k²), built by products (one exp more than copy 0's for any n; direct exps where
+    the products could overflow)."""
     e0 = np.exp(-0.5 * maha)
     beta = abs(y)
     if not beta > np.pi * lam - wrap_log / TWO_PI:  # then n = 0 (t ≤ 2π in `copies_per_side`)
@@ -42,13 +42,12 @@ def _wrapped_one(maha, y, lam, ipp, wrap_log):
     if TWO_PI * n * beta > 600.0:
         for k in range(1, n + 1):
             ka = TWO_PI * k
-            quad = ka * ka * ipp
+            quad = ka * ka * lam
             total += np.exp(-0.5 * (maha - 2.0 * ka * y + quad)) + np.exp(-0.5 * (maha + 2.0 * ka * y + quad))
         return total
     up = np.exp(TWO_PI * y)  # copy −k's factor exp(+2πk·y) is up^k, copy +k's is up^−k
     down = 1.0 / up
-    q = np.exp(-0.5 * TWO_PI * TWO_PI * ipp)  # exp(−½(2πk)²·ipp) = q^(k²) = Π_{j ≤ k} q^(2j − 1)
-    up_k, down_k, q_k, q_odd = 1.0, 1.0, 1.0, q
+    up_k, down_k, q_k, q_odd = 1.0, 1.0, 1.0, q  # q^(k²) = Π_{j ≤ k} q^(2j − 1)
     for _ in range(n):
         up_k *= up
         down_k *= down
@@ -59,7 +58,7 @@ def _wrapped_one(maha, y, lam, ipp, wrap_log):
 
 
 @njit(cache=True)
-def _pose_probabilities(classes, states, t_m, inv, scale, lam, cut, valid, floor, p0, wrap_log, out):
+def _pose_probabilities(classes, states, t_m, inv, scale, lam, wq, cut, valid, floor, p0, wrap_log, out):
     """`sample_probabilities` for D = 3 with one periodic dim p0: the same operations as the general loop,
     the component's terms held in scalars while its class's states stream past, summed per (state, v, f)
     over the components in order."""
@@ -79,7 +78,7 @@ def _pose_probabilities(classes, states, t_m, inv, scale, lam, cut, valid, floor
                     i00, i01, i02 = inv[r, 0, 0], inv[r, 0, 1], inv[r, 0, 2]
                     i10, i11, i12 = inv[r, 1, 0], inv[r, 1, 1], inv[r, 1, 2]
                     i20, i21, i22 = inv[r, 2, 0], inv[r, 2, 1], inv[r, 2, 2]
-                    ipp, lam_r, cut_r, scale_r = inv[r, p0, p0], lam[r], cut[r], scale[r]
+                    q_r, lam_r, cut_r, scale_r = wq[r], lam[r], cut[r], scale[r]
                     for s in range(n_s):
                         if classes[s] != c:
                             continue
@@ -100,7 +99,7 @@ def _pose_probabilities(classes, states, t_m, inv, scale, lam, cut, valid, floor
                         y = y0 if p0 == 0 else (y1 if p0 == 1 else y2)
                         if maha - y * y / lam_r > cut_r:
                             continue
-                        acc[s] += scale_r * _wrapped_one(maha, y, lam_r, ipp, wrap_log)
+                        acc[s] += scale_r * _wrapped_one(maha, y, lam_r, q_r, wrap_log)
             for s in range(n_s):
                 out[s, v, f] = floor[f] + acc[s]
 
@@ -119,7 +118,7 @@ def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log)
     n_p = pidx.shape[0]
     rows = n_c * n_v * n_f * n_l
     inv = np.empty((rows, dim, dim))
-    scale, lam, cut = np.zeros(rows), np.zeros(rows), np.zeros(rows)
+    scale, lam, cut, wq = np.zeros(rows), np.zeros(rows), np.zeros(rows), np.zeros(rows)
     valid = np.zeros(rows, dtype=np.bool_)
     work = np.empty((dim, dim))
     for c in range(n_c):
@@ -137,6 +136,7 @@ def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log)
                     scale[r] = np.exp(t_lw[c, v, f, lc] - 0.5 * (dim * LOG_2PI + logdet))
                     if n_p == 1:
                         lam[r] = work[pidx[0], pidx[0]]
+                        wq[r] = np.exp(-0.5 * TWO_PI * TWO_PI * lam[r])
                     elif n_p > 1:
                         trace = 0.0
                         for p in pidx:
@@ -150,7 +150,7 @@ def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log)
     d, inv_d = np.empty(dim), np.empty(dim)
     out = np.empty((n_s, n_v, n_f))
     if dim == 3 and n_p == 1:  # the pose (x, y, θ): component by component over its class's states, as scalars
-        _pose_probabilities(classes, states, t_m, inv, scale, lam, cut, valid, floor, p0, wrap_log, out)
+        _pose_probabilities(classes, states, t_m, inv, scale, lam, wq, cut, valid, floor, p0, wrap_log, out)
         return out
     for s in range(n_s):
         c = classes[s]
@@ -178,7 +178,7 @@ def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log)
                         y = inv_d[p0]
                         if maha - y * y / lam[r] > cut[r]:
                             continue
-                        acc += scale[r] * _wrapped_one(maha, y, lam[r], inv[r, p0, p0], wrap_log)
+                        acc += scale[r] * _wrapped_one(maha, y, lam[r], wq[r], wrap_log)
                         continue
                     n = 0
                     if n_p:
