@@ -12,7 +12,9 @@ Default CONFIG configs/zoo/square.yaml (trained first: `avp train-likelihoods CO
    without negative information, on the numba backend "before" (the non-detection update and the MI sums on
    numpy, as they ran without these kernels) and "after", trial by trial in turn: the median step time
    (update + planning, as the zoo's step ms) and the views, which must be the same (same choices).
-Not a test: the figures go in the notes.
+Not a test: the figures go in the notes. On a loaded machine run it with OPENBLAS_NUM_THREADS=1: numpy's
+BLAS threads otherwise oversubscribe the cores, slow numpy 2–3× and their spinning counts as CPU time of
+whatever runs next (the header prints the setting).
 """
 
 from __future__ import annotations
@@ -77,7 +79,8 @@ def kernel_rows(cfg, table, n_steps: int) -> None:
                 times.setdefault(f"MI scores{' (neg)' if neg else ''} [{backend}]", []).append(_timed(
                     criterion.scores, estimator, np.random.default_rng(k)))
     print(f"{len(steps)} recorded steps of {cfg.name}; missed features per step: "
-          f"{np.mean([(~s.detected).sum() for s in steps]):.2f}; load average {os.getloadavg()[0]:.1f}")
+          f"{np.mean([(~s.detected).sum() for s in steps]):.2f}; load average {os.getloadavg()[0]:.1f}; "
+          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
     print(f"{'':28} {'wall ms':>8} {'cpu ms':>8} {'numpy/numba (cpu)':>18}")
     for name, rows in times.items():
         wall, cpu = np.median(np.array(rows), axis=0)
