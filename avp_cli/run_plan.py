@@ -192,8 +192,6 @@ def prepare(
     except ValueError as exc:
         raise UserError(str(exc)) from None
     experiment_kinds.check_run(cfg, methods, steps_out)
-    if backend == "numba" and experiment_kinds.is_image(cfg):
-        backend = "numpy"  # recorded as it runs: the image estimator has no kernels
 
     plan = RunPlan(
         config=effective_config(cfg, trials, strategies, thresholds, estimators, planners),

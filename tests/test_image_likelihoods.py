@@ -158,3 +158,26 @@ def test_components_to_world_of_several_poses_equals_one_pose_at_a_time():
     for p in range(4):
         m, c = components_to_world(means, covs, poses[p])
         assert np.allclose(m_all[p], m) and np.allclose(c_all[p], c)
+
+
+def test_the_kernel_update_equals_the_belief_update_with_every_match():
+    """The numba path multiplies in the same likelihoods as `Belief.update` + `reduced`, match after match."""
+    from avp_cli.backend import BeliefArrays
+    from avp_cli.sensors.image.estimator import kernel_update
+
+    feats, lik, _ = fitted(2)
+    pose = np.array([0.5, -0.1, 2.8])  # camera pose in the world
+    rel = relative_pose(np.deg2rad(57.0), 0.52, np.deg2rad(3.0))
+    idx, u, v, s = observe(feats, rel)
+    types = idx // 2
+    prior = Belief([GaussianMixture(np.array([0.6, 0.4]), np.array([[0.0, 0.0, 1.0], [0.02, 0.01, 4.0]]),
+                                    np.array([np.diag([0.01, 0.01, 1.5])] * 2), np.array([False, False, True]))],
+                   ["tin"])
+    reduction = (8, 1e-4, 0.5)
+    want = prior
+    for row in lik.likelihoods(CAM, pose, types, u, v, s):
+        want = want.update(row)[0].reduced(*reduction)
+    got = kernel_update(BeliefArrays.from_belief(prior), lik, CAM, pose, types, u, v, s, reduction).to_belief()
+    assert len(types) > 5 and got.mixtures[0].n_components == want.mixtures[0].n_components > 1
+    for name in ("log_weights", "means", "covariances"):
+        np.testing.assert_allclose(getattr(got.mixtures[0], name), getattr(want.mixtures[0], name), atol=1e-9)

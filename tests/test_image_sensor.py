@@ -132,7 +132,7 @@ def test_run_trials_runs_the_image_experiment_resumes_and_reports(tmp_path):
     assert len(first) == 1 + 2 * 2  # header + 2 trials × (random, planned)
     import json
 
-    assert json.loads(Path(f"{out}.provenance.json").read_text())["backend"] == "numpy"  # no image kernels
+    assert json.loads(Path(f"{out}.provenance.json").read_text())["backend"] == "numba"  # the default
     res = CliRunner().invoke(app, [*args, "--trials", "3", "--resume"])
     assert res.exit_code == 0, res.output
     lines = out.read_text().splitlines()

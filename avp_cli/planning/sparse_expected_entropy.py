@@ -175,7 +175,8 @@ class SparseExpectedEntropyCriterion:
         self.half_fov = float(np.arctan((camera.width / 2.0) / camera.focal_px))
 
     def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
-        return self.outcomes(estimator.belief).expected
+        own = getattr(estimator, "padded", None)  # the image estimator's arrays, without a `Belief` round trip
+        return self.outcomes_of(*(own() if own is not None else padded(estimator.belief))).expected
 
     # ---- step 1: predicted probabilities ------------------------------------------------------------------
     def geometry(self, m: np.ndarray, c: np.ndarray):
@@ -205,7 +206,11 @@ class SparseExpectedEntropyCriterion:
     # ---- steps 2–3 ----------------------------------------------------------------------------------------
     def outcomes(self, belief) -> TypeOutcomes:
         """Every candidate's selected types, their probabilities, predicted matches and posterior entropies."""
-        lw, m, c = planning_components(*padded(belief), self.keep)  # joint weights (Σ = 1 before pruning)
+        return self.outcomes_of(*padded(belief))
+
+    def outcomes_of(self, lw: np.ndarray, m: np.ndarray, c: np.ndarray) -> TypeOutcomes:
+        """`outcomes` of the belief as padded arrays (C, K), (C, K, 3), (C, K, 3, 3) (−inf pads)."""
+        lw, m, c = planning_components(lw, m, c, self.keep)  # joint weights (Σ = 1 before pruning)
         counts, w, (alpha, sigma, r, beta) = self.predicted(lw, m, c)
         n_v, n_c, n_k, n_t = counts.shape
         expected = np.einsum("vck,vckt->vt", w, counts, dtype=np.float64)  # (V, T)

@@ -49,7 +49,7 @@ class ImageTrialSetup:
 
     config: object  # `ImageConfig`
     sensor: ImageSensor
-    backend: str = "numpy"  # recorded only: the image estimator runs the numpy `Belief` operations
+    backend: str = "numpy"  # of the estimator's update, merge and mode (`estimator.ImageGmmEstimator`)
     likelihood_cache: dict = field(default_factory=dict)
     table = None  # no per-viewpoint likelihood table: the sensor's model holds the type likelihoods
 
@@ -64,7 +64,8 @@ class ImageTrialSetup:
             raise ValueError(f"the image experiment runs the gmm estimator only (got {method.estimator!r})")
         cfg, f = self.config, self.config.filter
         return ImageGmmEstimator(Belief.uniform(cfg.prior_mixture(), cfg.object_names), self.sensor,
-                                 f.max_components, f.prune_below, f.merge_distance, point=cfg.estimator.point)
+                                 f.max_components, f.prune_below, f.merge_distance, point=cfg.estimator.point,
+                                 backend=self.backend)
 
     def strategy(self, method: Method):
         """The random chooser, or the greedy chooser over the sparse criterion (`avp_cli.methods`)."""
