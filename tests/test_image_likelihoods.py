@@ -43,19 +43,23 @@ def model(request):
     return fitted(request.param)
 
 
-@functools.cache
-def fitted(per_type):
-    """ρ per type, fitted from 36 training views at 0.4 m; types of `per_type` physical features each."""
-    feats = make_features()
+def training_keypoints(feats):
+    """z (M, 3) and physical feature (M,) of the features' keypoints in 36 training views at 0.4 m."""
     rows = []
     for az in np.deg2rad(np.arange(0, 360, 10.0)):
         idx, u, v, s = observe(feats, relative_pose(az, 0.4))
         rows.append(np.column_stack([np.full(len(idx), az), idx, CAM.bearing(u, v), s]))
     t = np.concatenate(rows)
-    z = canonical(t[:, 0], 0.4, t[:, 2], t[:, 3], F)
-    feature = t[:, 1].astype(int)
+    return canonical(t[:, 0], 0.4, t[:, 2], t[:, 3], F), t[:, 1].astype(int)
+
+
+@functools.cache
+def fitted(per_type):
+    """ρ per type, fitted from 36 training views at 0.4 m; types of `per_type` physical features each."""
+    feats = make_features()
+    z, feature = training_keypoints(feats)
     T = len(feats[0]) // per_type
-    lw, m, c, counts, info = fit_densities(z, np.zeros(len(t), int), feature // per_type, feature, T,
+    lw, m, c, counts, info = fit_densities(z, np.zeros(len(z), int), feature // per_type, feature, T,
                                            np.array([36]), MIN_STD, 3, seed=0)
     assert (info["em_fits"] > 0) == (per_type > 1)
     lik = TypeLikelihoods(lw, m, c, detection=np.full(T, 0.8), clutter=np.full(T, 0.01), counts=counts,
@@ -181,3 +185,14 @@ def test_the_kernel_update_equals_the_belief_update_with_every_match():
     assert len(types) > 5 and got.mixtures[0].n_components == want.mixtures[0].n_components > 1
     for name in ("log_weights", "means", "covariances"):
         np.testing.assert_allclose(getattr(got.mixtures[0], name), getattr(want.mixtures[0], name), atol=1e-9)
+
+
+def test_the_fit_does_not_depend_on_the_workers():
+    """The EM fits run in worker processes, each with its own seed: the same arrays as in one process."""
+    z, feature = training_keypoints(make_features())
+    args = (z, np.zeros(len(z), int), feature // 3, feature, 20, np.array([36]), MIN_STD, 3)
+    one = fit_densities(*args, seed=4, workers=1)
+    two = fit_densities(*args, seed=4, workers=2)
+    assert one[4]["em_fits"] >= 10
+    for a, b in zip(one[:4], two[:4], strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -100,6 +100,18 @@ def test_each_outcome_entropy_equals_the_filters_update_with_that_match():
         assert out.entropy[v, j] == pytest.approx(posterior.entropy(), abs=1e-6), (v, j)
 
 
+@pytest.mark.parametrize("theta_std_deg", [5.0, 40.0, 150.0])
+def test_the_compiled_posterior_entropies_equal_the_numpy_reference(theta_std_deg):
+    """With the `cap` truncation and the 2π-copies of a broad belief (several copies per side)."""
+    types = two_class_model(0.2)
+    b = belief(theta_std_deg, 0.03)
+    got = criterion(types, epsilon=0.0, max_types=12, cap=6, backend="numba").outcomes(b)
+    want = criterion(types, epsilon=0.0, max_types=12, cap=6, backend="numpy").outcomes(b)
+    assert np.array_equal(got.types, want.types) and (got.entropy < got.prior_entropy - 1e-3).any()
+    np.testing.assert_allclose(got.entropy, want.entropy, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.expected, want.expected, rtol=0, atol=1e-9)
+
+
 def test_the_predicted_match_lies_where_the_dominant_component_puts_it():
     """The predicted keypoint, back through the likelihood, peaks at the belief's dominant component."""
     types = two_class_model()

@@ -54,6 +54,7 @@ from sklearn.mixture import GaussianMixture as SkGaussianMixture
 from avp_cli.belief import FeatureLikelihood
 from avp_cli.frames import components_to_world
 from avp_cli.mixture import GaussianMixture
+from avp_cli.sensors.image.parallel import parallel_map
 from avp_cli.training import working_point
 
 TWO_PI = 2.0 * np.pi
@@ -150,8 +151,8 @@ class TypeLikelihoods:
 
 # ---- fitting ----------------------------------------------------------------------------------------------
 def fit_densities(z: np.ndarray, obj: np.ndarray, ftype: np.ndarray, feature: np.ndarray, n_types: int,
-                  n_views: np.ndarray, min_std: np.ndarray, max_components: int,
-                  seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+                  n_views: np.ndarray, min_std: np.ndarray, max_components: int, seed: int,
+                  workers: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
     """ρ_tc per class and type from training keypoints z (M, 3) with their object, type and physical feature.
 
     A physical feature's keypoints, in azimuth order, are cut into *segments* of at most `SEGMENT_VIEWS`
@@ -162,16 +163,17 @@ def fit_densities(z: np.ndarray, obj: np.ndarray, ftype: np.ndarray, feature: np
     i.e. every covariance gains diag(min_std²); the azimuth is unwrapped at its working point (the emptiest
     5° bin). For a single physical feature (most types) the components are its segments' sample moments
     (+ the same floor), weighted by their sizes: the hard-assignment fixed point of that EM, computed
-    directly (≈ 100× faster than a scikit-learn fit of a few points). n_views (C,) training views.
+    directly (≈ 100× faster than a scikit-learn fit of a few points). n_views (C,) training views. The EM
+    fits run in `workers` processes (each fit has its own seed: the result does not depend on them).
     Returns log-weights (C, T, L), means (C, T, L, 3), covariances (C, T, L, 3, 3), counts (C, T), info.
     """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):  # 3×3 BLAS calls: threads only spin (10× slower on a busy machine)
-        return _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed)
+        return _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed, workers)
 
 
-def _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed):
+def _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed, workers):
     n_obj = len(n_views)
     lw = np.full((n_obj, n_types, max_components), -np.inf)
     means = np.zeros((n_obj, n_types, max_components, 3))
@@ -183,23 +185,35 @@ def _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_compon
     z, key, segment, feature = z[order], key[order], segment[order], feature[order]
     starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     ends = np.r_[starts[1:], len(key)]
-    n_em = 0
+    fits, em_jobs = [], []
     for s0, s1 in zip(starts, ends, strict=True):  # one (class, type) group each
-        c, t = divmod(int(key[s0]), n_types)
         zs, seg = z[s0:s1], segment[s0:s1]
         n_seg = int(np.count_nonzero(np.r_[True, seg[1:] != seg[:-1]]))
         k = min(n_seg, max_components)
         if k == 1:
-            w, m, S = _moments(zs, min_std)
+            fits.append(_moments(zs, min_std))
         elif feature[s0] == feature[s1 - 1]:  # one physical feature
-            w, m, S = _segment_moments(zs, seg, min_std)
+            fits.append(_segment_moments(zs, seg, min_std))
         else:
-            w, m, S = _em(zs, seg, k, min_std, seed + int(key[s0]))
-            n_em += 1
-        counts[c, t] = len(zs)
-        lw[c, t, : len(w)] = np.log(len(zs) * TWO_PI / n_views[c] * w)
+            fits.append(None)
+            em_jobs.append((zs, seg, k, min_std, seed + int(key[s0])))
+    em = iter(parallel_map(_em_job, em_jobs, workers=workers, initializer=_no_setup, chunksize=16))
+    for s0, s1, fit in zip(starts, ends, fits, strict=True):
+        c, t = divmod(int(key[s0]), n_types)
+        w, m, S = next(em) if fit is None else fit
+        counts[c, t] = s1 - s0
+        lw[c, t, : len(w)] = np.log((s1 - s0) * TWO_PI / n_views[c] * w)
         means[c, t, : len(w)], covs[c, t, : len(w)] = m, S
-    return lw, means, covs, counts, {"groups": len(starts), "em_fits": n_em}
+    return lw, means, covs, counts, {"groups": len(starts), "em_fits": len(em_jobs)}
+
+
+def _no_setup() -> None:
+    """The EM workers need nothing set up."""
+
+
+def _em_job(job: tuple):
+    """`_em` of one (points, segments, k, min_std, seed) job (a worker runs with one BLAS thread)."""
+    return _em(*job)
 
 
 def _segments(azimuth: np.ndarray, feature: np.ndarray, max_components: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Map a function over items in worker processes (spawned, one OpenCV thread each) with a tqdm bar on stderr.
+"""Map a function over items in worker processes (spawned, one OpenCV and one BLAS thread each), tqdm on stderr.
 
 Results come back in item order, and every item carries its own seed, so they do not depend on the number of
 workers; ``workers=1`` runs in this process.
@@ -16,7 +16,11 @@ import cv2
 
 
 def _start(initializer: Callable, initargs: tuple) -> None:
+    from threadpoolctl import threadpool_limits
+
     cv2.setNumThreads(1)
+    # one BLAS/OpenMP thread too: the workers already fill the cores, extra threads only spin on a busy machine
+    _start.limits = threadpool_limits(limits=1)
     initializer(*initargs)
 
 

@@ -294,9 +294,10 @@ class ImageConfig(_Model):
                           {"calibration_distances": self.detection.distances_m})
 
     def grid_hash(self) -> str:
-        """sha256 hex of what the detection grid depends on: the database's settings and the grid's."""
-        return self._hash(("seed", "camera", "objects", "training", "features", "test", "detection"),
-                          {"database": self.likelihood_hash()})
+        """sha256 hex of what the detection grid depends on: the feature database's settings (seed, camera,
+        objects and their files, training, features), the test conditions and the grid's own; not the
+        likelihood fit or its calibration, which read the database but do not change it."""
+        return self._hash(("seed", "camera", "objects", "training", "features", "test", "detection"))
 
 
 def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:

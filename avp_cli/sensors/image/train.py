@@ -114,7 +114,7 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
     with threadpool_limits(limits=1):
         lw, means, covs, counts, fit_info = fit_densities(
             z, db.object_index, db.keypoint_type, db.feature, db.n_types, n_views, min_std,
-            cfg.likelihood.max_components, cfg.seed)
+            cfg.likelihood.max_components, cfg.seed, cfg.workers)
     t2, c2 = time.perf_counter(), cpu_seconds()
     T = db.n_types
     lik = TypeLikelihoods(lw, means, covs, np.zeros(T), np.zeros(T), counts, 1.0)

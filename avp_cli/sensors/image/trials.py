@@ -49,7 +49,7 @@ class ImageTrialSetup:
 
     config: object  # `ImageConfig`
     sensor: ImageSensor
-    backend: str = "numpy"  # of the estimator's update, merge and mode (`estimator.ImageGmmEstimator`)
+    backend: str = "numpy"  # of the estimator (update, merge, mode) and the sparse criterion's posterior entropies
     likelihood_cache: dict = field(default_factory=dict)
     table = None  # no per-viewpoint likelihood table: the sensor's model holds the type likelihoods
 
@@ -80,7 +80,7 @@ class ImageTrialSetup:
         return SparseExpectedEntropyCriterion(self.sensor.model.likelihoods, self.sensor.camera,
                                               self.sensor.viewpoints, p.type_epsilon, p.max_types,
                                               p.belief_components, p.product_components,
-                                              self.config.running.kept_matches)
+                                              self.config.running.kept_matches, self.backend)
 
     def observer(self, truth, rng: np.random.Generator):
         """The trial's sensor: its condition variant drawn now from `rng`, then viewpoint index → `Observation`
