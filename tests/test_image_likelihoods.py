@@ -187,6 +187,7 @@ def test_the_kernel_update_equals_the_belief_update_with_every_match():
         np.testing.assert_allclose(getattr(got.mixtures[0], name), getattr(want.mixtures[0], name), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_the_fit_does_not_depend_on_the_workers():
     """The EM fits run in worker processes, each with its own seed: the same arrays as in one process."""
     z, feature = training_keypoints(make_features())

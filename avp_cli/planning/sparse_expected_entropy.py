@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, WRAP_LOG, logsumexp, merged_moments, pair_evidence, pair_posterior
+from avp_cli.arrays import LOG_2PI, WRAP_LOG, logsumexp, merged_moments, pair_evidence, pair_posterior, tie_key
 from avp_cli.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.planning.gmm_entropy import padded
 
@@ -86,9 +86,11 @@ def expected_best(prob: np.ndarray, entropy: np.ndarray, h0: float) -> np.ndarra
 
 def planning_components(lw: np.ndarray, m: np.ndarray, c: np.ndarray, keep: int, relative: float = 1e-4):
     """The belief's components that matter for planning: per class the `keep` heaviest whose weight is at
-    least `relative` × the heaviest of all (joint weights, not renormalized). Padded (C, K'), −inf pads."""
+    least `relative` × the heaviest of all (joint weights, not renormalized). Padded (C, K'), −inf pads.
+    Ordered by `tie_key` (ties in index order): a belief's mirrored components weigh the same up to rounding,
+    and which of them enters must not depend on the last bits (the numba and numpy updates differ there)."""
     top = np.max(lw)
-    order = np.argsort(-lw, axis=1, kind="stable")[:, :keep]
+    order = np.argsort(-tie_key(lw), axis=1, kind="stable")[:, :keep]
     lw_k = np.take_along_axis(lw, order, 1)
     lw_k = np.where(lw_k >= top + np.log(relative), lw_k, -np.inf)
     k = max(int(np.isfinite(lw_k).sum(1).max()), 1)
