@@ -5,9 +5,9 @@
 Prints: database + likelihood time and counts (keypoints, suppressed share, physical features, types),
 the detection grid's build time (built once, then cached under data/detections/), the lookup time per
 observation and the likelihood construction time per view, matches per view (correct / false), the time of
-the sparse criterion's scores (one planned step) on the beliefs of N random trials, and for N random
-trials the translational and angular error of the Gaussian-mixture belief after k random ring views
-(all of each view's matches multiplied in, reduced after each) beside the constant guess (the prior mean).
+a planned step (update + the sparse criterion's scores) on both backends on the beliefs of N random trials,
+and for N random trials the translational and angular error of the Gaussian-mixture belief after k random
+ring views (all of each view's matches multiplied in, reduced after each) beside the constant guess.
 Writes data/likelihoods/NAME.npz (the training's default output) and the grid cache.
 """
 
@@ -74,37 +74,52 @@ def main() -> int:
 
 
 def planning(cfg, sensor, trials: int) -> None:
-    """Time the sparse criterion's scores on the beliefs of random trials after one and two views."""
-    setup = ImageTrialSetup(cfg, sensor)
+    """A planned step (the update of a view's matches + the sparse criterion's scores) on the beliefs of random
+    trials after one and two views, on both backends in the same run (wall and CPU time, and their ratio)."""
+    import copy
+
+    from avp_cli.methods import Method
+
+    setup = ImageTrialSetup(cfg, sensor, backend="numba")
     t0 = time.perf_counter()
     crit = setup.sparse_criterion
     build_s = time.perf_counter() - t0
-    f = cfg.filter
-    times, selected = [], []
-
-    class Holder:
-        belief = None
-
+    reference = copy.copy(crit)
+    reference.backend = "numpy"
+    method = Method("gmm", "planned", crit.name)
+    crit.scores(setup.estimator(method))  # compile or load the kernels before timing
+    rows = {b: {"update": [], "scores": [], "cpu": 0.0} for b in ("numba", "numpy")}
+    selected = []
     for trial in range(trials):
         rng = np.random.default_rng([cfg.seed, trial])
         obj, state, variant = draw_trial(cfg, sensor, rng)
-        holder = Holder()
-        holder.belief = Belief.uniform(cfg.prior_mixture(), cfg.object_names)
-        for v in rng.permutation(len(sensor.viewpoints))[:2]:
-            pose = sensor.viewpoints[v]
-            obs = sensor.thinned(sensor.observe(obj, state, pose, variant), rng, cfg.running.kept_matches)
-            for row in sensor.likelihoods(obs, pose):
-                holder.belief = holder.belief.update(row)[0].reduced(f.max_components, f.prune_below,
-                                                                     f.merge_distance)
-            t0 = time.perf_counter()
-            crit.scores(holder)
-            times.append(time.perf_counter() - t0)
-            selected.append(int((crit.outcomes(holder.belief).types >= 0).sum()))
+        views = [int(v) for v in rng.permutation(len(sensor.viewpoints))[:2]]
+        observed = [sensor.thinned(sensor.observe(obj, state, sensor.viewpoints[v], variant), rng,
+                                   cfg.running.kept_matches) for v in views]
+        for backend, criterion in (("numba", crit), ("numpy", reference)):
+            setup.backend = backend
+            est = setup.estimator(method)
+            r = rows[backend]
+            for v, obs in zip(views, observed, strict=True):
+                c0, t0 = time.process_time(), time.perf_counter()
+                est.update(v, obs)
+                t1 = time.perf_counter()
+                criterion.scores(est)
+                r["update"].append(t1 - t0)
+                r["scores"].append(time.perf_counter() - t1)
+                r["cpu"] += time.process_time() - c0
+                if backend == "numba":
+                    selected.append(int((crit.outcomes_of(*est.padded()).types >= 0).sum()))
     n_types = crit.tables.shape[-1]
     print(f"planning: {n_types} feature types (target ≥ 3,000), {len(sensor.viewpoints)} candidates; criterion "
-          f"tables built in {build_s:.1f} s ({crit.tables.nbytes / 1e6:.0f} MB); scores of one step: median "
-          f"{np.median(times) * 1e3:.1f} ms, p90 {np.percentile(times, 90) * 1e3:.1f} ms over {len(times)} beliefs "
-          f"(target ≤ 20 ms); {np.mean(selected):.0f} (type, candidate) outcomes per step")
+          f"tables built in {build_s:.1f} s ({crit.tables.nbytes / 1e6:.0f} MB); "
+          f"{np.mean(selected):.0f} (type, candidate) outcomes per step; {len(selected)} steps:")
+    for backend, r in rows.items():
+        step = np.add(r["update"], r["scores"]) * 1e3
+        print(f"  {backend:>5}: planned step (update + scores) median {np.median(step):.1f} ms, p90 "
+              f"{np.percentile(step, 90):.1f} ms (target ≤ 20 ms); update {np.median(r['update']) * 1e3:.1f} ms, "
+              f"scores {np.median(r['scores']) * 1e3:.1f} ms; {r['cpu'] / len(step) * 1e3:.1f} CPU ms per step")
+    print(f"  numpy ÷ numba CPU time per step: {rows['numpy']['cpu'] / rows['numba']['cpu']:.2f}")
 
 
 def evaluate(cfg, sensor, trials: int) -> None:

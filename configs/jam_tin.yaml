@@ -57,7 +57,7 @@ prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.1, y: 0.1, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: sparse_expected_entropy, revisit_penalty: 1.0}
 planning: {type_epsilon: 0.005, max_types: 16, belief_components: 8, product_components: 6}
-estimator: {point: mode}            # the reported pose: the mode, as in the run the README shows
+estimator: {point: mean}            # the reported pose: the merged mean (least squares under the belief; lower mean errors than the mode)
 running: {kept_matches: 0.2}      # very few features per view (bad viewing conditions), as in the paper
 trials:
   count: 1000
