@@ -163,3 +163,22 @@ def test_the_build_step_reports_a_bad_config_and_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith(f"error: {path}: training.views:") and "greater than or equal to 4" in err
     assert sorted(tmp_path.iterdir()) == before
+
+
+def test_the_grid_hash_follows_the_database_and_test_settings_not_the_calibration(tmp_path):
+    """Retuning the likelihood calibration reuses the grid; the database, test or grid settings rebuild it."""
+    from image_helpers import tiny_dict
+
+    base = tiny_dict()
+    ref = write_config(tmp_path, base)
+    changed = {}
+    for name, edit in {"calibration": lambda d: d["likelihood"].update(calibration_views=5, shrinkage=3.0),
+                       "features": lambda d: d["features"].update(type_distance=170),
+                       "test": lambda d: d["test"].update(noise_std=[2, 6]),
+                       "detection": lambda d: d["detection"].update(variants=2)}.items():
+        d = tiny_dict()
+        edit(d)
+        cfg = write_config(tmp_path, d, f"{name}.yaml")
+        assert cfg.likelihood_hash() != ref.likelihood_hash() or name == "detection"
+        changed[name] = cfg.grid_hash() != ref.grid_hash()
+    assert changed == {"calibration": False, "features": True, "test": True, "detection": True}
