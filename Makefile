@@ -12,8 +12,9 @@ WORKERS ?= 2
 	touch $@
 
 # The numba kernels compiled once into numba's disk cache, again whenever their source changes.
-.venv/kernels-compiled: .venv/installed avp_cli/kernels.py
+.venv/kernels-compiled: .venv/installed avp_cli/kernels.py avp_cli/planning/sparse_kernel.py
 	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
+	$(PY) -c "from avp_cli.planning import sparse_kernel; sparse_kernel.warm_up()"
 	touch $@
 
 install: .venv/installed .venv/kernels-compiled
