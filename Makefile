@@ -13,8 +13,9 @@ WORKERS ?= 2
 
 # The numba kernels compiled once into numba's disk cache, again whenever their source changes (every kernel
 # file, and arrays.py whose constants they compile in; each kernel file's cache is stamped with those it uses).
-.venv/kernels-compiled: .venv/installed $(wildcard avp_cli/kernels*.py) avp_cli/arrays.py
+.venv/kernels-compiled: .venv/installed $(wildcard avp_cli/kernels*.py) avp_cli/planning/sparse_kernel.py avp_cli/arrays.py
 	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
+	$(PY) -c "from avp_cli.planning import sparse_kernel; sparse_kernel.warm_up()"
 	touch $@
 
 install: .venv/installed .venv/kernels-compiled

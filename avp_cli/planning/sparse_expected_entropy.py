@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp, merged_moments, pair_evidence, pair_posterior
+from avp_cli.arrays import WRAP_LOG, logsumexp, merged_moments, pair_evidence, pair_posterior, tie_key
 from avp_cli.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.planning.gmm_entropy import padded
 
@@ -84,9 +84,11 @@ def expected_best(prob: np.ndarray, entropy: np.ndarray, h0: float) -> np.ndarra
 
 def planning_components(lw: np.ndarray, m: np.ndarray, c: np.ndarray, keep: int, relative: float = 1e-4):
     """The belief's components that matter for planning: per class the `keep` heaviest whose weight is at
-    least `relative` × the heaviest of all (joint weights, not renormalized). Padded (C, K'), −inf pads."""
+    least `relative` × the heaviest of all (joint weights, not renormalized). Padded (C, K'), −inf pads.
+    Ordered by `tie_key` (ties in index order): a belief's mirrored components weigh the same up to rounding,
+    and which of them enters must not depend on the last bits (the numba and numpy updates differ there)."""
     top = np.max(lw)
-    order = np.argsort(-lw, axis=1, kind="stable")[:, :keep]
+    order = np.argsort(-tie_key(lw), axis=1, kind="stable")[:, :keep]
     lw_k = np.take_along_axis(lw, order, 1)
     lw_k = np.where(lw_k >= top + np.log(relative), lw_k, -np.inf)
     k = max(int(np.isfinite(lw_k).sum(1).max()), 1)
@@ -155,14 +157,18 @@ class SparseExpectedEntropyCriterion:
         keep: belief components per class that enter (`planning_components`).
         cap: component products per class kept in each predicted posterior (their mass rescaled to the whole).
         detection_scale: factor of every predicted match rate (the running sensor's kept share of matches).
+        backend: ``numba`` (the compiled posterior entropies) or ``numpy`` (the reference).
     """
 
     name = "sparse_expected_entropy"
 
     def __init__(self, types, camera, viewpoints: np.ndarray, epsilon: float = 0.005, max_types: int = 16,
-                 keep: int = 8, cap: int = 6, detection_scale: float = 1.0):
+                 keep: int = 8, cap: int = 6, detection_scale: float = 1.0, backend: str = "numba"):
         if not 0.0 <= epsilon < 1.0 or max_types < 1 or keep < 1:
             raise ValueError(f"need 0 ≤ epsilon < 1, max_types ≥ 1 and keep ≥ 1 (got {epsilon}, {max_types}, {keep})")
+        if backend not in ("numpy", "numba"):
+            raise ValueError(f"unknown backend {backend!r} (known: numpy, numba)")
+        self.backend = backend
         self.keep, self.cap = int(keep), int(cap)
         self.types = types
         self.camera = camera
@@ -175,7 +181,8 @@ class SparseExpectedEntropyCriterion:
         self.half_fov = float(np.arctan((camera.width / 2.0) / camera.focal_px))
 
     def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
-        return self.outcomes(estimator.belief).expected
+        own = getattr(estimator, "padded", None)  # the image estimator's arrays, without a `Belief` round trip
+        return self.outcomes_of(*(own() if own is not None else padded(estimator.belief))).expected
 
     # ---- step 1: predicted probabilities ------------------------------------------------------------------
     def geometry(self, m: np.ndarray, c: np.ndarray):
@@ -205,7 +212,11 @@ class SparseExpectedEntropyCriterion:
     # ---- steps 2–3 ----------------------------------------------------------------------------------------
     def outcomes(self, belief) -> TypeOutcomes:
         """Every candidate's selected types, their probabilities, predicted matches and posterior entropies."""
-        lw, m, c = planning_components(*padded(belief), self.keep)  # joint weights (Σ = 1 before pruning)
+        return self.outcomes_of(*padded(belief))
+
+    def outcomes_of(self, lw: np.ndarray, m: np.ndarray, c: np.ndarray) -> TypeOutcomes:
+        """`outcomes` of the belief as padded arrays (C, K), (C, K, 3), (C, K, 3, 3) (−inf pads)."""
+        lw, m, c = planning_components(lw, m, c, self.keep)  # joint weights (Σ = 1 before pruning)
         counts, w, (alpha, sigma, r, beta) = self.predicted(lw, m, c)
         n_v, n_c, n_k, n_t = counts.shape
         expected = np.einsum("vck,vckt->vt", w, counts, dtype=np.float64)  # (V, T)
@@ -252,9 +263,18 @@ class SparseExpectedEntropyCriterion:
     def posterior_entropy(self, lw, m, c, viewpoint, types, u, v, size) -> np.ndarray:
         """(R,) mixed-state entropy bound of belief × the likelihood of a match (types, u, v, size) (R,) seen
         from viewpoint (R,): the floor's share of the belief plus, per class, the `cap` heaviest component
-        products (eq. 8, with their 2π copies) carrying the whole product's mass, unreduced otherwise."""
+        products (eq. 8, with their 2π copies) carrying the whole product's mass, unreduced otherwise. The
+        numba backend runs the compiled `sparse_kernel.posterior_entropies` (the same to rounding), numpy
+        the reference below."""
         floor, llw, lm, lc = self.types.match_components(self.camera, types, u, v, size)
         lm, lc = to_world(lm, lc, self.viewpoints[viewpoint])
+        if self.backend == "numba":
+            with np.errstate(divide="ignore"):
+                log_floor = np.log(floor)
+            from avp_cli.planning.sparse_kernel import posterior_entropies
+
+            return posterior_entropies(*(np.ascontiguousarray(a, dtype=float) for a in (lw, m, c, log_floor, llw, lm,
+                                                                                        lc)), self.cap, WRAP_LOG)
         bm, bc = m[None, :, :, None], c[None, :, :, None]  # (1, C, K, 1, …) against (R, C, 1, L, …)
         log_n, inv, d, shifts = pair_evidence(bm, bc, lm[:, :, None], lc[:, :, None], PERIODIC)
         n_r, n_c, n_k, n_l, n_s = log_n.shape
@@ -285,3 +305,4 @@ def _mixed_entropy(lw, m, c) -> np.ndarray:
     _, _, cov = merged_moments(safe, m, c, PERIODIC)
     h = np.where(np.isfinite(total), gaussian_entropy(cov), 0.0)
     return mixed_state_entropy(total, h)
+
