@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import settings
 
 from avp_cli.config import Config, load_config
 from avp_cli.likelihood import LikelihoodTable
@@ -19,6 +20,11 @@ from avp_cli.training import train_likelihoods
 from avp_cli.trials import TrialSetup
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# Property tests draw the same examples on every machine and run (a fresh CI clone has no example database),
+# so that a failure reproduces and a passing run means the same everywhere.
+settings.register_profile("avp", derandomize=True)
+settings.load_profile("avp")
 
 
 @dataclass(frozen=True)

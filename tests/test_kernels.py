@@ -104,6 +104,9 @@ def problems(draw):
     """A belief, a likelihood table and an observation over D = 1…4 dims with any periodic mask."""
     dim = draw(st.integers(1, 4))
     periodic = np.array(draw(st.lists(st.booleans(), min_size=dim, max_size=dim)))
+    # at most two periodic dims: the numpy reference holds (2n + 1)^P copies of every pair at once, and four
+    # wide periodic dims in the planner's products can ask it for tens of GB
+    periodic[np.flatnonzero(periodic)[2:]] = False
     seed = draw(st.integers(0, 2**32 - 1))
     n_c, n_v, n_f, n_l = (draw(st.integers(1, n)) for n in (2, 3, 3, 3))
     rng = np.random.default_rng(seed)
