@@ -41,7 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, wrap_angle
+from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, tie_key, top_indices, wrap_angle
+from avp_cli.backend import BACKENDS
 from avp_cli.entropy import class_entropy, gaussian_entropy
 from avp_cli.planning.gmm_entropy import estimated_posteriors, pad_to, padded, predicted_detection_probability
 
@@ -122,7 +123,7 @@ def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
     n_l = l_lw.shape[-1]
     all_lw = (x_lw[..., :, None, None] + l_lw[..., None, :, None] + log_n).reshape(*x_lw.shape[:2], -1)
     keep = min(cap, all_lw.shape[-1])
-    top = np.argpartition(-all_lw, keep - 1, axis=-1)[..., :keep]  # (A, C, keep)
+    top = top_indices(all_lw, keep)  # (A, C, keep), tie-robust as the kernels' selection
     new_lw = np.take_along_axis(all_lw, top, axis=-1)
     if keep < all_lw.shape[-1]:  # the kept components carry the whole product's mass
         with np.errstate(invalid="ignore"):  # −inf − (−inf) for a class without mass: no rescaling
@@ -192,18 +193,23 @@ class ExpectedEntropyCriterion:
         cap: components kept per class in each product G_T (as the paper's criterion).
         max_features: most features enumerated per candidate (2^max_features outcomes).
         epsilon: features predicted with probability ≤ ε or ≥ 1 − ε are fixed, not enumerated.
+        backend: `numpy` (this module) or `numba` (`avp_cli.kernels_expected`, the same to rounding); None: the
+            estimator's (`GmmEstimator.backend`).
     """
 
     name = "expected_entropy"
 
     def __init__(self, negative_information: bool = False, cap: int = 20, max_features: int = 6,
-                 epsilon: float = 1e-3):
+                 epsilon: float = 1e-3, backend: str | None = None):
         if max_features < 1 or not 0 <= epsilon <= 0.5:
             raise ValueError(f"need max_features ≥ 1 and 0 ≤ epsilon ≤ ½ (got {max_features}, {epsilon})")
+        if backend is not None and backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r} (known: {', '.join(BACKENDS)})")
         self.negative_information = negative_information
         self.cap = cap
         self.max_features = max_features
         self.epsilon = epsilon
+        self.backend = backend
 
     def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
         return self.outcomes(estimator).expected
@@ -212,7 +218,7 @@ class ExpectedEntropyCriterion:
         """(features (V, n) enumerated per candidate, most uncertain first, −1 pads; the fixed features'
         truncation bound (V,)) from the predicted probabilities (V, F)."""
         uncertain = (prob > self.epsilon) & (prob < 1.0 - self.epsilon)
-        rank = np.where(uncertain, binary_entropy(prob), -1.0)
+        rank = np.where(uncertain, tie_key(binary_entropy(prob)), -1.0)  # ties (after rounding) by index
         n = int(min(self.max_features, uncertain.sum(1).max(initial=0)))
         order = np.argsort(-rank, axis=1, kind="stable")[:, :n]
         features = np.where(np.take_along_axis(rank, order, 1) >= 0, order, -1)
@@ -223,6 +229,8 @@ class ExpectedEntropyCriterion:
 
     def outcomes(self, estimator) -> Outcomes:
         """Every candidate's enumerated outcomes, their probabilities and posterior entropy bounds."""
+        if (self.backend or getattr(estimator, "backend", "numpy")) == "numba":
+            return self._compiled_outcomes(estimator)
         lw, m, c = padded(estimator.belief)
         table = estimator.table
         n_v = table.n_viewpoints
@@ -279,7 +287,32 @@ class ExpectedEntropyCriterion:
             det_mass, det_cov = outcome_moments(outcome_coefficients(floors, valid, negative=False), w, g[1], g[2],
                                                 table.periodic)
             entropy = np.where(missing, _mixed_entropy(det_mass, det_cov), entropy)
-        detected = np.repeat(fixed_detected[:, None], n_t, axis=1)
-        vv, oo, jj = np.nonzero(member[None] & valid[:, None, :])
-        detected[vv, oo, features[vv, jj]] = True
-        return Outcomes(features, detected, probability, np.where(probability > 0, entropy, 0.0), truncation)
+        return _assembled(prob, features, probability, entropy, truncation)
+
+    def _compiled_outcomes(self, estimator) -> Outcomes:
+        """`outcomes` by the kernel (`kernels_expected.expected_entropy`) on the estimator's padded arrays."""
+        from avp_cli import kernels, kernels_expected
+        from avp_cli.backend import _belief_args, _kernel_table
+
+        t = _kernel_table(estimator.table)
+        prob, features, mass, entropy, truncation = kernels_expected.expected_entropy(
+            *_belief_args(estimator.arrays), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
+            int(self.cap), int(self.max_features), float(self.epsilon), bool(self.negative_information),
+            kernels.constants())
+        n = int((features >= 0).sum(1).max(initial=0))
+        mass = mass[:, : 2**n]
+        return _assembled(prob, features[:, :n], mass / mass.sum(1, keepdims=True), entropy[:, : 2**n], truncation)
+
+
+def _assembled(prob, features, probability, entropy, truncation) -> Outcomes:
+    """The `Outcomes` from the predicted probabilities (V, F), the enumerated features (V, n), P(o | a) and
+    h(o) (V, 2^n) (h only where P > 0) and the truncation bound (V,)."""
+    n_t = 2 ** features.shape[1]
+    member, _, _ = subset_bits(features.shape[1])
+    valid = features >= 0
+    fixed_detected = prob >= 0.5
+    fixed_detected[np.nonzero(valid)[0], features[valid]] = False
+    detected = np.repeat(fixed_detected[:, None], n_t, axis=1)
+    vv, oo, jj = np.nonzero(member[None] & valid[:, None, :])
+    detected[vv, oo, features[vv, jj]] = True
+    return Outcomes(features, detected, probability, np.where(probability > 0, entropy, 0.0), truncation)

@@ -1,0 +1,466 @@
+"""Compiled (numba) kernel of the expected-entropy criterion, over padded arrays.
+
+`expected_entropy` mirrors `planning.expected_entropy.ExpectedEntropyCriterion.outcomes` (the numpy
+reference and the tests' oracle; its docstring states the math): per candidate viewpoint the predicted
+detection probabilities (eq. 2), the enumerated features (the `max_features` most uncertain, ranked by the
+tie-rounded binary entropy), the root G_∅ (the belief × the fixed detected features, the paper's eq. 5
+truncated to `cap`), the lattice G_T = G_{T∖f} × g_f (each truncated to `cap` and rescaled to the whole
+product's mass), then every outcome's mass and moments (linear in the G_T) and its mixed-state entropy
+bound (eq. 9, 12), the detected-only posterior where the full one has no proper moments.
+Same rules and arrays as `avp_cli.kernels`, whose helpers it calls (`_pair_setups`, `_feature_product`,
+`_select`, `_copy_log_q`, `_gain_cov`, `_psum`, `_lse`, …): `@njit(cache=True)`, no fastmath, no parallel,
+the reference's constants as an argument.
+
+Cache: numba keys a cached function on the (mtime, size) of its own file only, so a change to kernels.py
+would leave the compiled functions here stale. `_key_on_sources` adds a digest of kernels.py and of this
+file to the stamp of every cached function here (the stamp numba compares before loading), so a change to
+either recompiles them; the Makefile's `.venv/kernels-compiled` depends on both files and `kernels.warm_up`
+compiles or loads these kernels too.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from avp_cli.kernels import (
+    _LOG_2PI_E,
+    _cholesky,
+    _copy_log_q,
+    _descending,
+    _feature_product,
+    _gain_cov,
+    _inv_logdet,
+    _lse,
+    _pair_setups,
+    _psum,
+    _select,
+    _tie_key,
+    _wrap_angle,
+    _wrap_point,
+    shift_grid,
+)
+
+_CLIP = 1e-12  # binary entropies of probabilities clipped to [_CLIP, 1 − _CLIP], as the reference
+
+
+@njit(cache=True)
+def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale, q_base, q_maha, q_n, q_inv, q_d,
+                      q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n):
+    """`expected_entropy.times_gaussian_part` for class cls: the mixture s_*[cls] × the scaled mixture g_f of
+    P(f | q, cls, v) (no floor part; pairs set up in rows o + … of q_* by `_pair_setups`), the cap heaviest
+    product copies (tie-robust, as `_feature_product`) rescaled to the whole product's mass, into x_*[cls]
+    (x_* must not be s_*). cand, keys, code, code_g, chosen are work space."""
+    n_l, n_p, dim = t_lw.shape[3], pidx.shape[0], s_m.shape[2]
+    n = s_n[cls]
+    j = 0
+    for k in range(n):
+        for lc in range(n_l):
+            q = o + k * n_l + lc
+            nq = q_n[q]
+            if nq < 0:
+                continue
+            w = s_lw[cls, k] + t_lw[cls, v, f, lc]
+            for g in range(grid.shape[0]):
+                if largest[g] > nq:
+                    if n_p == 1:
+                        break
+                    continue
+                cand[j] = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
+                code[j], code_g[j] = q - o, g
+                j += 1
+    for i in range(j):
+        keys[i] = _tie_key(cand[i], tie_scale)
+    kept = _select(keys, j, cap, chosen)
+    gap = 0.0
+    if kept < j:  # the kept components carry the whole product's mass
+        for i in range(kept):
+            keys[i] = cand[chosen[i]]
+        gap = _lse(cand, j) - _lse(keys, kept)
+        if not np.isfinite(gap):
+            gap = 0.0
+    dd, gain = np.empty(dim), np.empty((1, dim, dim))
+    xc = x_c[cls]
+    for i in range(kept):
+        e = code[chosen[i]]
+        q, g = o + e, code_g[chosen[i]]
+        k = e // n_l
+        x_lw[cls, i] = cand[chosen[i]] + gap
+        for a in range(dim):
+            dd[a] = q_d[q, a]
+        for a in range(n_p):
+            dd[pidx[a]] = dd[pidx[a]] + 2.0 * np.pi * grid[g, a]
+        _gain_cov(s_c, cls, k, q_inv, q, gain, 0, xc, i)
+        for a in range(dim):
+            u = gain[0, a, 0] * dd[0]
+            for b in range(1, dim):
+                u = u + gain[0, a, b] * dd[b]
+            x_m[cls, i, a] = s_m[cls, k, a] + u
+        for p in pidx:
+            x_m[cls, i, p] = _wrap_point(x_m[cls, i, p])
+    x_n[cls] = kept
+
+
+@njit(cache=True)
+def _binary_entropy(p):
+    p = min(max(p, _CLIP), 1.0 - _CLIP)
+    return -(p * np.log(p) + (1.0 - p) * np.log1p(-p))
+
+
+@njit(cache=True)
+def _coefficients(phi, n, negative, coef):
+    """`expected_entropy.outcome_coefficients` of one candidate with n enumerated slots (floors phi (n,)):
+    coef[o, T] for o, T < 2^n, the slots' factors multiplied in slot order."""
+    n_o = 1 << n
+    for o in range(n_o):
+        for t in range(n_o):
+            x = 1.0
+            for j in range(n):
+                det, inc = (o >> j) & 1, (t >> j) & 1
+                if det:
+                    x *= 1.0 if inc else phi[j]
+                elif inc:
+                    x *= -1.0 if negative else 0.0
+                else:
+                    x *= 1.0 - phi[j] if negative else 1.0
+            coef[o, t] = x
+
+
+@njit(cache=True)
+def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov, inv, low, dev, logm):
+    """The mixed-state entropy bound (nats) of outcome o's posterior Σ_T coef[o, T] G_T (`outcome_moments`
+    then `_mixed_entropy` of the reference), nan when a class has a negative mass, or a class with mass a
+    covariance that is not positive definite; its class masses into mass (C,).
+
+    w (T, C, W) the G_T's linear weights; sums = (Σ w, Σ w μ, Σ w (Σ + μμᵀ), Σ w Σ, Σ w sin μ_p, Σ w cos μ_p)
+    per (T, C); periodic dims about the posterior's circular mean, linear ones about 0."""
+    n_c, dim, n_p = w.shape[1], g_m.shape[3], pidx.shape[0]
+    s_w, s_m, s_mm, s_own, s_sin, s_cos = sums
+    for cls in range(n_c):
+        tot = 0.0
+        for a in range(dim):
+            first[a] = 0.0
+            for b in range(dim):
+                second[a, b] = 0.0
+        for p in range(n_p):
+            sn, cs = 0.0, 0.0
+            for t in range(n_t):
+                sn += coef[o, t] * s_sin[t, cls, p]
+                cs += coef[o, t] * s_cos[t, cls, p]
+            ref[p] = np.arctan2(sn, cs)
+        for t in range(n_t):
+            x = coef[o, t]
+            if x == 0.0:
+                continue
+            tot += x * s_w[t, cls]
+            for a in lin:
+                first[a] += x * s_m[t, cls, a]
+                for b in lin:
+                    second[a, b] += x * s_mm[t, cls, a, b]
+            for a in pidx:
+                for b in pidx:
+                    second[a, b] += x * s_own[t, cls, a, b]
+            for a in lin:
+                for b in pidx:
+                    second[a, b] += x * s_own[t, cls, a, b]
+            if n_p:
+                for k in range(g_n[t, cls]):
+                    xw = x * w[t, cls, k]
+                    for i in range(n_p):
+                        dev[i] = _wrap_angle(g_m[t, cls, k, pidx[i]] - ref[i])
+                    for i in range(n_p):
+                        wdev = xw * dev[i]
+                        first[pidx[i]] += wdev
+                        for jj in range(n_p):
+                            second[pidx[i], pidx[jj]] += wdev * dev[jj]
+                        for b in lin:
+                            second[b, pidx[i]] += wdev * g_m[t, cls, k, b]
+        for a in pidx:  # the cross block (p, l) is the transpose of (l, p)
+            for b in lin:
+                second[a, b] = second[b, a]
+        mass[cls] = tot
+        for a in range(dim):
+            for b in range(dim):
+                cov[cls, a, b] = second[a, b] / tot - (first[a] / tot) * (first[b] / tot)
+        for a in range(dim):
+            for b in range(a + 1, dim):
+                s = 0.5 * (cov[cls, a, b] + cov[cls, b, a])
+                cov[cls, a, b] = s
+                cov[cls, b, a] = s
+            cov[cls, a, a] = 0.5 * (cov[cls, a, a] + cov[cls, a, a])
+    any_positive = False
+    for cls in range(n_c):
+        logm[cls] = np.log(mass[cls]) if mass[cls] > 0.0 else -np.inf
+        if mass[cls] > 0.0:
+            any_positive = True
+            if not _cholesky(cov[cls], low):
+                return np.nan
+        elif not mass[cls] == 0.0:  # negative (or nan)
+            return np.nan
+    if not any_positive:
+        return np.nan
+    log_total = _lse(logm, n_c)
+    terms, h = np.empty(n_c), np.empty(n_c)
+    for cls in range(n_c):
+        p = np.exp(logm[cls] - log_total)
+        terms[cls] = p * np.log(p) if p > 0.0 else 0.0
+        h[cls] = p * 0.5 * (dim * _LOG_2PI_E + _inv_logdet(cov[cls], inv)) if p > 0.0 else 0.0
+    return -_psum(terms, n_c) + _psum(h, n_c)
+
+
+@njit(cache=True)
+def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, w, sums):
+    """The linear weights w (T, C, W) of the G_T and their sums per (T, C) (see `_outcome_entropy`)."""
+    n_c, dim, n_p = g_lw.shape[1], g_m.shape[3], pidx.shape[0]
+    s_w, s_m, s_mm, s_own, s_sin, s_cos = sums
+    for t in range(n_t):
+        for cls in range(n_c):
+            s_w[t, cls] = 0.0
+            for a in range(dim):
+                s_m[t, cls, a] = 0.0
+                for b in range(dim):
+                    s_mm[t, cls, a, b] = 0.0
+                    s_own[t, cls, a, b] = 0.0
+            for p in range(n_p):
+                s_sin[t, cls, p] = 0.0
+                s_cos[t, cls, p] = 0.0
+            for k in range(g_n[t, cls]):
+                x = np.exp(g_lw[t, cls, k])
+                w[t, cls, k] = x
+                s_w[t, cls] += x
+                for a in range(dim):
+                    s_m[t, cls, a] += x * g_m[t, cls, k, a]
+                    for b in range(dim):
+                        s_own[t, cls, a, b] += x * g_c[t, cls, k, a, b]
+                        s_mm[t, cls, a, b] += x * (g_c[t, cls, k, a, b] + g_m[t, cls, k, a] * g_m[t, cls, k, b])
+                for p in range(n_p):
+                    s_sin[t, cls, p] += x * np.sin(g_m[t, cls, k, pidx[p]])
+                    s_cos[t, cls, p] += x * np.cos(g_m[t, cls, k, pidx[p]])
+
+
+@njit(cache=True)
+def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap, max_features, epsilon, negative,
+                     consts):
+    """`ExpectedEntropyCriterion.outcomes` of a normalized padded belief (t_* the table's arrays, floor (F,) and
+    its log; negative: the filter multiplies in the missed features). With N = min(max_features, F):
+
+    Returns prob (V, F) the predicted detection probabilities; features (V, N) the enumerated ones, most
+    uncertain first, −1 pads; mass (V, 2^N) P(o | a) before normalization (clipped at 0; 0 for outcomes of
+    empty slots); entropy (V, 2^N) the entropy bound (nats) of the filter's posterior after o (0 where the
+    mass is 0); truncation (V,) the fixed features' bound Σ min(p, 1 − p)."""
+    n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
+    n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
+    tie_scale, wrap_log = consts[0], consts[1]
+    floor_scale = np.exp(_lse(lw.ravel(), lw.size))
+    n_max = min(max_features, n_f)
+    n_out = 1 << n_max
+    prob = np.empty((n_v, n_f))
+    features = np.full((n_v, n_max), -1, dtype=np.int64)
+    masses = np.zeros((n_v, n_out))
+    entropy = np.zeros((n_v, n_out))
+    truncation = np.zeros(n_v)
+
+    n_q = k_max * n_l  # the belief's pairs with feature f, class c in rows (f·C + c)·Q + … (as `planner_scores`)
+    rows = n_f * n_c * n_q
+    p_base, p_maha, p_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
+    p_inv, p_d, p_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
+    grid_n = 2 if n_p == 1 else 1
+    grid, largest = shift_grid(n_p, grid_n)
+    width = max(cap, k_max)
+    n_r = width * n_l  # the pairs of a lattice product
+    q_base, q_maha, q_n = np.empty(n_r), np.empty(n_r), np.empty(n_r, dtype=np.int64)
+    q_inv, q_d, q_inv_d = np.empty((n_r, dim, dim)), np.empty((n_r, dim)), np.empty((n_r, dim))
+    size = width * (1 + n_l * grid.shape[0])
+    cand, keys = np.empty(size), np.empty(size)
+    code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+    chosen = np.empty(cap, dtype=np.int64)
+
+    g_lw = np.full((n_out, n_c, width), -np.inf)  # the lattice G_T, T a bit mask of the enumerated slots
+    g_m, g_c = np.zeros((n_out, n_c, width, dim)), np.zeros((n_out, n_c, width, dim, dim))
+    g_n = np.zeros((n_out, n_c), dtype=np.int64)
+    w = np.zeros((n_out, n_c, width))
+    sums = (np.empty((n_out, n_c)), np.empty((n_out, n_c, dim)), np.empty((n_out, n_c, dim, dim)),
+            np.empty((n_out, n_c, dim, dim)), np.empty((n_out, n_c, n_p)), np.empty((n_out, n_c, n_p)))
+    coef_full, coef_det = np.empty((n_out, n_out)), np.empty((n_out, n_out))
+    periodic = np.zeros(dim, dtype=np.bool_)
+    for p in pidx:
+        periodic[p] = True
+    lin = np.empty(dim - n_p, dtype=np.int64)
+    j = 0
+    for a in range(dim):
+        if not periodic[a]:
+            lin[j] = a
+            j += 1
+    mass, first, second = np.empty(n_c), np.empty(dim), np.empty((dim, dim))
+    ref, cov = np.empty(max(n_p, 1)), np.empty((n_c, dim, dim))
+    inv, low, dev, logm = np.empty((dim, dim)), np.empty((dim, dim)), np.empty(max(n_p, 1)), np.empty(n_c)
+    rank, spare, phi = np.empty(n_f), np.empty(n_f), np.empty(max(n_max, 1))
+    fixed_detected, enumerated = np.empty(n_f, dtype=np.bool_), np.empty(n_f, dtype=np.bool_)
+
+    for v in range(n_v):
+        for f in range(n_f):  # eq. 2, the pairs kept for the first product of each feature
+            gaussian = 0.0
+            for cls in range(n_c):
+                copies, share = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, wrap_log, p_base,
+                                             p_maha, p_n, p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, lw, True)
+                if copies > grid_n:
+                    grid_n = copies
+                    grid, largest = shift_grid(n_p, grid_n)
+                gaussian += share
+            prob[v, f] = floor[f] * floor_scale + gaussian
+        size = width * (1 + n_l * grid.shape[0])
+        if size > cand.shape[0]:
+            cand, keys = np.empty(size), np.empty(size)
+            code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+
+        count = 0  # the enumerated features: the most uncertain, by tie-rounded binary entropy
+        for f in range(n_f):
+            rank[f] = -1.0
+            if epsilon < prob[v, f] < 1.0 - epsilon:
+                rank[f] = _tie_key(_binary_entropy(prob[v, f]), tie_scale)
+                count += 1
+            enumerated[f] = False
+        order = _descending(rank, n_f)
+        n = min(n_max, count)
+        for s in range(n):
+            features[v, s] = order[s]
+            enumerated[order[s]] = True
+            phi[s] = floor[order[s]]
+        for f in range(n_f):
+            spare[f] = 0.0 if enumerated[f] else min(prob[v, f], 1.0 - prob[v, f])
+            fixed_detected[f] = prob[v, f] >= 0.5 and not enumerated[f]
+        truncation[v] = _psum(spare, n_f)
+
+        root_is_belief = True  # G_∅: the belief × the fixed detected features, as the paper's eq. 5
+        for f in range(n_f):
+            if not fixed_detected[f]:
+                continue
+            for cls in range(n_c):
+                if root_is_belief:
+                    _feature_product(lw, m, c, counts, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, p_base,
+                                     p_maha, p_n, p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, grid, largest, cand,
+                                     keys, code, code_g, chosen, g_lw[0], g_m[0], g_c[0], g_n[0])
+                    continue
+                copies = _pair_setups(g_m[0], g_c[0], cls, g_n[0, cls], t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base,
+                                      q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[0], False)[0]
+                if copies > grid_n:
+                    grid_n = copies
+                    grid, largest = shift_grid(n_p, grid_n)
+                    size = width * (1 + n_l * grid.shape[0])
+                    if size > cand.shape[0]:
+                        cand, keys = np.empty(size), np.empty(size)
+                        code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                _feature_product(g_lw[0], g_m[0], g_c[0], g_n[0], cls, v, f, t_lw, log_floor, pidx, cap, tie_scale,
+                                 q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys, code, code_g,
+                                 chosen, g_lw[0], g_m[0], g_c[0], g_n[0])
+            root_is_belief = False
+        if root_is_belief:
+            for cls in range(n_c):
+                g_n[0, cls] = counts[cls]
+                for k in range(counts[cls]):
+                    g_lw[0, cls, k] = lw[cls, k]
+                    for a in range(dim):
+                        g_m[0, cls, k, a] = m[cls, k, a]
+                        for b in range(dim):
+                            g_c[0, cls, k, a, b] = c[cls, k, a, b]
+
+        n_t = 1 << n
+        for t in range(1, n_t):  # G_T = G_{T∖f} × g_f, f the slot of T's highest bit (its parent comes first)
+            top = 0
+            while (t >> (top + 1)) > 0:
+                top += 1
+            parent, f = t ^ (1 << top), features[v, top]
+            for cls in range(n_c):
+                if parent == 0 and root_is_belief:  # the belief's pairs are set up
+                    _gaussian_product(lw, m, c, counts, cls, v, f, t_lw, pidx, cap, tie_scale, p_base, p_maha, p_n,
+                                      p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, grid, largest, cand, keys, code,
+                                      code_g, chosen, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    continue
+                copies = _pair_setups(g_m[parent], g_c[parent], cls, g_n[parent, cls], t_lw, t_m, t_c, v, f, pidx,
+                                      wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[parent], False)[0]
+                if copies > grid_n:
+                    grid_n = copies
+                    grid, largest = shift_grid(n_p, grid_n)
+                    size = width * (1 + n_l * grid.shape[0])
+                    if size > cand.shape[0]:
+                        cand, keys = np.empty(size), np.empty(size)
+                        code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                _gaussian_product(g_lw[parent], g_m[parent], g_c[parent], g_n[parent], cls, v, f, t_lw, pidx, cap,
+                                  tie_scale, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys,
+                                  code, code_g, chosen, g_lw[t], g_m[t], g_c[t], g_n[t])
+
+        _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, w, sums)
+        _coefficients(phi, n, True, coef_full)
+        missing = False
+        for o in range(n_t):  # the masses P(o | a) of the full posteriors; their entropies with negative information
+            h = np.nan
+            if negative:
+                h = _outcome_entropy(coef_full, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov,
+                                     inv, low, dev, logm)
+                total = _psum(mass, n_c)
+            else:
+                total = 0.0
+                for t in range(n_t):
+                    for cls in range(n_c):
+                        total += coef_full[o, t] * sums[0][t, cls]
+            masses[v, o] = max(total, 0.0)
+            entropy[v, o] = h
+            missing = missing or (np.isnan(h) and masses[v, o] > 0.0)
+        if missing:  # the detected-only posteriors (proper mixtures)
+            _coefficients(phi, n, False, coef_det)
+            for o in range(n_t):
+                if np.isnan(entropy[v, o]) and masses[v, o] > 0.0:
+                    entropy[v, o] = _outcome_entropy(coef_det, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first,
+                                                     second, ref, cov, inv, low, dev, logm)
+        for o in range(n_t):
+            if not masses[v, o] > 0.0:
+                entropy[v, o] = 0.0
+    return prob, features, masses, entropy, truncation
+
+
+KERNELS = (expected_entropy,)
+
+
+def _key_on_sources() -> None:
+    """Add a digest of kernels.py and of this file to the source stamp numba stores with (and compares before
+    loading) every cached function here: a change to either file recompiles them (numba itself checks only
+    this file's mtime and size)."""
+    here = Path(__file__).resolve()
+    digest = hashlib.sha256()
+    for path in (here.with_name("kernels.py"), here):
+        digest.update(path.read_bytes())
+    for value in list(globals().values()):
+        if getattr(getattr(value, "py_func", None), "__module__", None) != __name__:
+            continue  # not a kernel of this file (the helpers imported from kernels.py keep their own stamp)
+        cache = getattr(value, "_cache", None)
+        cache_file = getattr(cache, "_cache_file", None)
+        if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+            cache_file._source_stamp = (cache_file._source_stamp, digest.hexdigest())
+
+
+_key_on_sources()
+
+
+def warm_up() -> dict[str, int]:
+    """Compile (or load from numba's cache) these kernels on tiny inputs; returns {kernel: cache hits}."""
+    from avp_cli.kernels import constants
+
+    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
+    pidx = np.array([1], dtype=np.int64)
+    lw = np.log(np.full((n_c, k), 0.5))
+    m = np.zeros((n_c, k, dim))
+    c = np.zeros((n_c, k, dim, dim))
+    c[...] = np.eye(dim)
+    counts = np.full(n_c, k, dtype=np.int64)
+    t_lw = np.zeros((n_c, n_v, n_f, n_l))
+    t_m = np.zeros((n_c, n_v, n_f, n_l, dim))
+    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
+    t_c[...] = np.eye(dim)
+    floor = np.full(n_f, 0.05)
+    for negative in (False, True):
+        expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, 2, 1e-3, negative,
+                         constants())
+    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
