@@ -8,7 +8,7 @@ truncated to `cap`), the lattice G_T = G_{T∖f} × g_f (each truncated to `cap`
 product's mass), then every outcome's mass and moments (linear in the G_T) and its mixed-state entropy
 bound (eq. 9, 12), the detected-only posterior where the full one has no proper moments.
 Same rules and arrays as `avp_cli.kernels`, whose helpers it calls (`_pair_setups`, `_feature_product`,
-`_select`, `_copy_log_q`, `_gain_cov`, `_psum`, `_lse`, …): `@njit(cache=True)`, no fastmath, no parallel,
+`_descending`, `_copy_log_q`, `_gain_cov`, `_psum`, `_lse`, …): `@njit(cache=True)`, no fastmath, no parallel,
 the reference's constants as an argument.
 
 Cache: numba keys a cached function on the (mtime, size) of its own file only, so a change to kernels.py
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from avp_cli.arrays import TWO_PI
 from avp_cli.kernels import (
     _LOG_2PI_E,
     _cholesky,
@@ -37,26 +38,76 @@ from avp_cli.kernels import (
     _lse,
     _pair_setups,
     _psum,
-    _select,
     _tie_key,
     _wrap_angle,
     _wrap_point,
     shift_grid,
 )
 
+_SKIP = 60.0
 _CLIP = 1e-12  # binary entropies of probabilities clipped to [_CLIP, 1 − _CLIP], as the reference
 
 
 @njit(cache=True)
+def _top(keys, n, cap, out, spare):
+    """`kernels._select` (the indices, ascending, of the cap largest keys[:n], ties to the lower index; returns
+    how many) in linear time: the cap-th largest key by a quickselect on spare (work space), then one pass."""
+    if n <= cap:
+        for i in range(n):
+            out[i] = i
+        return n
+    for i in range(n):
+        spare[i] = keys[i]
+    lo, hi, target = 0, n - 1, cap - 1  # spare[target] once spare[lo..hi] is partitioned decreasingly
+    while lo < hi:
+        a, b, c = spare[lo], spare[(lo + hi) // 2], spare[hi]
+        pivot = max(min(a, b), min(max(a, b), c))  # the median of three
+        i, j = lo, hi
+        while i <= j:
+            while spare[i] > pivot:
+                i += 1
+            while spare[j] < pivot:
+                j -= 1
+            if i <= j:
+                spare[i], spare[j] = spare[j], spare[i]
+                i += 1
+                j -= 1
+        if target <= j:
+            hi = j
+        elif target >= i:
+            lo = i
+        else:
+            break
+    threshold = spare[target]
+    ties = cap
+    for i in range(n):
+        if keys[i] > threshold:
+            ties -= 1
+    kept = 0
+    for i in range(n):
+        if keys[i] > threshold or (keys[i] == threshold and ties > 0):
+            if not keys[i] > threshold:
+                ties -= 1
+            out[kept] = i
+            kept += 1
+    return kept
+
+
+@njit(cache=True)
 def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale, q_base, q_maha, q_n, q_inv, q_d,
-                      q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n):
+                      q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, spare, dd, gain, x_lw, x_m, x_c,
+                      x_n):
     """`expected_entropy.times_gaussian_part` for class cls: the mixture s_*[cls] × the scaled mixture g_f of
     P(f | q, cls, v) (no floor part; pairs set up in rows o + … of q_* by `_pair_setups`), the cap heaviest
     product copies (tie-robust, as `_feature_product`) rescaled to the whole product's mass, into x_*[cls]
-    (x_* must not be s_*). cand, keys, code, code_g, chosen are work space."""
+    (x_* must not be s_*). cand, keys, code, code_g, chosen, spare, dd (D,), gain (1, D, D) are work space.
+
+    A copy below e⁻⁶⁰ of the heaviest one before it is left out: whether the reference keeps it or not, its
+    share of the product's mass and moments is below 10⁻²³ (far below rounding)."""
     n_l, n_p, dim = t_lw.shape[3], pidx.shape[0], s_m.shape[2]
     n = s_n[cls]
     j = 0
+    top = -np.inf
     for k in range(n):
         for lc in range(n_l):
             q = o + k * n_l + lc
@@ -64,25 +115,42 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
             if nq < 0:
                 continue
             w = s_lw[cls, k] + t_lw[cls, v, f, lc]
+            if n_p == 1:  # `_copy_log_q` of the copies 0, −1, +1, −2, … (the grid's order) as scalars
+                p = pidx[0]
+                base, maha = q_base[q], q_maha[q]
+                xp, lam = q_inv_d[q, p], q_inv[q, p, p]
+                for g in range(2 * nq + 1):
+                    kk = (g + 1) // 2
+                    if g % 2 == 1:
+                        kk = -kk
+                    ka = TWO_PI * kk
+                    x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
+                    if x > top - _SKIP:
+                        cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), q - o, g
+                        top = max(top, x)
+                        j += 1
+                continue
             for g in range(grid.shape[0]):
                 if largest[g] > nq:
-                    if n_p == 1:
-                        break
                     continue
-                cand[j] = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
-                code[j], code_g[j] = q - o, g
-                j += 1
-    for i in range(j):
-        keys[i] = _tie_key(cand[i], tie_scale)
-    kept = _select(keys, j, cap, chosen)
+                x = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
+                if x > top - _SKIP:
+                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), q - o, g
+                    top = max(top, x)
+                    j += 1
+    kept = _top(keys, j, cap, chosen, spare)
     gap = 0.0
-    if kept < j:  # the kept components carry the whole product's mass
+    if kept < j and np.isfinite(top):  # the kept components carry the whole product's mass
+        total = 0.0
+        for i in range(j):  # spare holds the terms
+            spare[i] = np.exp(cand[i] - top)
+            total += spare[i]
+        part = 0.0
         for i in range(kept):
-            keys[i] = cand[chosen[i]]
-        gap = _lse(cand, j) - _lse(keys, kept)
+            part += spare[chosen[i]]
+        gap = np.log(total) - np.log(part)
         if not np.isfinite(gap):
             gap = 0.0
-    dd, gain = np.empty(dim), np.empty((1, dim, dim))
     xc = x_c[cls]
     for i in range(kept):
         e = code[chosen[i]]
@@ -92,7 +160,7 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
         for a in range(dim):
             dd[a] = q_d[q, a]
         for a in range(n_p):
-            dd[pidx[a]] = dd[pidx[a]] + 2.0 * np.pi * grid[g, a]
+            dd[pidx[a]] = dd[pidx[a]] + TWO_PI * grid[g, a]
         _gain_cov(s_c, cls, k, q_inv, q, gain, 0, xc, i)
         for a in range(dim):
             u = gain[0, a, 0] * dd[0]
@@ -130,7 +198,8 @@ def _coefficients(phi, n, negative, coef):
 
 
 @njit(cache=True)
-def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov, inv, low, dev, logm):
+def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov, inv, low, dev, logm,
+                     terms, hc):
     """The mixed-state entropy bound (nats) of outcome o's posterior Σ_T coef[o, T] G_T (`outcome_moments`
     then `_mixed_entropy` of the reference), nan when a class has a negative mass, or a class with mass a
     covariance that is not positive definite; its class masses into mass (C,).
@@ -166,7 +235,23 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
             for a in lin:
                 for b in pidx:
                     second[a, b] += x * s_own[t, cls, a, b]
-            if n_p:
+            if n_p == 1:  # the pose case: scalar sums over the components, then × coef
+                p, r = pidx[0], ref[0]
+                s1, s2 = 0.0, 0.0
+                for b in lin:
+                    dev[b] = 0.0
+                for k in range(g_n[t, cls]):
+                    d = _wrap_angle(g_m[t, cls, k, p] - r)
+                    wd = w[t, cls, k] * d
+                    s1 += wd
+                    s2 += wd * d
+                    for b in lin:
+                        dev[b] += wd * g_m[t, cls, k, b]
+                first[p] += x * s1
+                second[p, p] += x * s2
+                for b in lin:
+                    second[b, p] += x * dev[b]
+            elif n_p:
                 for k in range(g_n[t, cls]):
                     xw = x * w[t, cls, k]
                     for i in range(n_p):
@@ -203,17 +288,17 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
     if not any_positive:
         return np.nan
     log_total = _lse(logm, n_c)
-    terms, h = np.empty(n_c), np.empty(n_c)
     for cls in range(n_c):
         p = np.exp(logm[cls] - log_total)
         terms[cls] = p * np.log(p) if p > 0.0 else 0.0
-        h[cls] = p * 0.5 * (dim * _LOG_2PI_E + _inv_logdet(cov[cls], inv)) if p > 0.0 else 0.0
-    return -_psum(terms, n_c) + _psum(h, n_c)
+        hc[cls] = p * 0.5 * (dim * _LOG_2PI_E + _inv_logdet(cov[cls], inv)) if p > 0.0 else 0.0
+    return -_psum(terms, n_c) + _psum(hc, n_c)
 
 
 @njit(cache=True)
-def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, w, sums):
-    """The linear weights w (T, C, W) of the G_T and their sums per (T, C) (see `_outcome_entropy`)."""
+def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums):
+    """The linear weights w (T, C, W) of the G_T and their sums per (T, C) that `_outcome_entropy` uses (Σ w μ
+    and Σ w (Σ + μμᵀ) in the linear dims lin, Σ w Σ in the columns of the periodic ones)."""
     n_c, dim, n_p = g_lw.shape[1], g_m.shape[3], pidx.shape[0]
     s_w, s_m, s_mm, s_own, s_sin, s_cos = sums
     for t in range(n_t):
@@ -231,11 +316,13 @@ def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, w, sums):
                 x = np.exp(g_lw[t, cls, k])
                 w[t, cls, k] = x
                 s_w[t, cls] += x
-                for a in range(dim):
+                for a in lin:
                     s_m[t, cls, a] += x * g_m[t, cls, k, a]
-                    for b in range(dim):
-                        s_own[t, cls, a, b] += x * g_c[t, cls, k, a, b]
+                    for b in lin:
                         s_mm[t, cls, a, b] += x * (g_c[t, cls, k, a, b] + g_m[t, cls, k, a] * g_m[t, cls, k, b])
+                for a in range(dim):
+                    for b in pidx:
+                        s_own[t, cls, a, b] += x * g_c[t, cls, k, a, b]
                 for p in range(n_p):
                     s_sin[t, cls, p] += x * np.sin(g_m[t, cls, k, pidx[p]])
                     s_cos[t, cls, p] += x * np.cos(g_m[t, cls, k, pidx[p]])
@@ -274,9 +361,10 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
     q_base, q_maha, q_n = np.empty(n_r), np.empty(n_r), np.empty(n_r, dtype=np.int64)
     q_inv, q_d, q_inv_d = np.empty((n_r, dim, dim)), np.empty((n_r, dim)), np.empty((n_r, dim))
     size = width * (1 + n_l * grid.shape[0])
-    cand, keys = np.empty(size), np.empty(size)
+    cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
     code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
     chosen = np.empty(cap, dtype=np.int64)
+    dd, gain = np.empty(dim), np.empty((1, dim, dim))
 
     g_lw = np.full((n_out, n_c, width), -np.inf)  # the lattice G_T, T a bit mask of the enumerated slots
     g_m, g_c = np.zeros((n_out, n_c, width, dim)), np.zeros((n_out, n_c, width, dim, dim))
@@ -296,8 +384,9 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
             j += 1
     mass, first, second = np.empty(n_c), np.empty(dim), np.empty((dim, dim))
     ref, cov = np.empty(max(n_p, 1)), np.empty((n_c, dim, dim))
-    inv, low, dev, logm = np.empty((dim, dim)), np.empty((dim, dim)), np.empty(max(n_p, 1)), np.empty(n_c)
-    rank, spare, phi = np.empty(n_f), np.empty(n_f), np.empty(max(n_max, 1))
+    inv, low, dev, logm = np.empty((dim, dim)), np.empty((dim, dim)), np.empty(dim), np.empty(n_c)
+    terms, hc = np.empty(n_c), np.empty(n_c)
+    rank, fixed_share, phi = np.empty(n_f), np.empty(n_f), np.empty(max(n_max, 1))
     fixed_detected, enumerated = np.empty(n_f, dtype=np.bool_), np.empty(n_f, dtype=np.bool_)
 
     for v in range(n_v):
@@ -313,7 +402,7 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
             prob[v, f] = floor[f] * floor_scale + gaussian
         size = width * (1 + n_l * grid.shape[0])
         if size > cand.shape[0]:
-            cand, keys = np.empty(size), np.empty(size)
+            cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
             code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
 
         count = 0  # the enumerated features: the most uncertain, by tie-rounded binary entropy
@@ -330,9 +419,9 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
             enumerated[order[s]] = True
             phi[s] = floor[order[s]]
         for f in range(n_f):
-            spare[f] = 0.0 if enumerated[f] else min(prob[v, f], 1.0 - prob[v, f])
+            fixed_share[f] = 0.0 if enumerated[f] else min(prob[v, f], 1.0 - prob[v, f])
             fixed_detected[f] = prob[v, f] >= 0.5 and not enumerated[f]
-        truncation[v] = _psum(spare, n_f)
+        truncation[v] = _psum(fixed_share, n_f)
 
         root_is_belief = True  # G_∅: the belief × the fixed detected features, as the paper's eq. 5
         for f in range(n_f):
@@ -351,7 +440,7 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                     grid, largest = shift_grid(n_p, grid_n)
                     size = width * (1 + n_l * grid.shape[0])
                     if size > cand.shape[0]:
-                        cand, keys = np.empty(size), np.empty(size)
+                        cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
                         code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
                 _feature_product(g_lw[0], g_m[0], g_c[0], g_n[0], cls, v, f, t_lw, log_floor, pidx, cap, tie_scale,
                                  q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys, code, code_g,
@@ -377,7 +466,7 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                 if parent == 0 and root_is_belief:  # the belief's pairs are set up
                     _gaussian_product(lw, m, c, counts, cls, v, f, t_lw, pidx, cap, tie_scale, p_base, p_maha, p_n,
                                       p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, grid, largest, cand, keys, code,
-                                      code_g, chosen, g_lw[t], g_m[t], g_c[t], g_n[t])
+                                      code_g, chosen, spare, dd, gain, g_lw[t], g_m[t], g_c[t], g_n[t])
                     continue
                 copies = _pair_setups(g_m[parent], g_c[parent], cls, g_n[parent, cls], t_lw, t_m, t_c, v, f, pidx,
                                       wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[parent], False)[0]
@@ -386,20 +475,20 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                     grid, largest = shift_grid(n_p, grid_n)
                     size = width * (1 + n_l * grid.shape[0])
                     if size > cand.shape[0]:
-                        cand, keys = np.empty(size), np.empty(size)
+                        cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
                         code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
                 _gaussian_product(g_lw[parent], g_m[parent], g_c[parent], g_n[parent], cls, v, f, t_lw, pidx, cap,
                                   tie_scale, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys,
-                                  code, code_g, chosen, g_lw[t], g_m[t], g_c[t], g_n[t])
+                                  code, code_g, chosen, spare, dd, gain, g_lw[t], g_m[t], g_c[t], g_n[t])
 
-        _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, w, sums)
+        _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums)
         _coefficients(phi, n, True, coef_full)
         missing = False
         for o in range(n_t):  # the masses P(o | a) of the full posteriors; their entropies with negative information
             h = np.nan
             if negative:
                 h = _outcome_entropy(coef_full, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov,
-                                     inv, low, dev, logm)
+                                     inv, low, dev, logm, terms, hc)
                 total = _psum(mass, n_c)
             else:
                 total = 0.0
@@ -414,7 +503,7 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
             for o in range(n_t):
                 if np.isnan(entropy[v, o]) and masses[v, o] > 0.0:
                     entropy[v, o] = _outcome_entropy(coef_det, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first,
-                                                     second, ref, cov, inv, low, dev, logm)
+                                                     second, ref, cov, inv, low, dev, logm, terms, hc)
         for o in range(n_t):
             if not masses[v, o] > 0.0:
                 entropy[v, o] = 0.0

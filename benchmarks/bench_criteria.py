@@ -5,15 +5,18 @@
 The steps are those of `avp bench` (paper-planned trials, replayed); at each step every criterion plans on
 the same belief, in turn (interleaved, so that a noisy machine slows all alike). Printed per criterion: the
 median planning time per step (wall, ms), the median CPU time of the process (ms; robust to other load),
-both as a ratio to the paper's criterion (numpy), and the median update time of the filter with and without
-negative information. The paper's criterion and the filter update are also timed with the compiled numba
-kernels (`[numba]` rows; the other criteria are numpy only). Not a test: the figures go in the notes.
+both as a ratio to the paper's criterion (numpy) and, last column, the CPU time as a ratio to the paper's
+criterion compiled (numba) in the same filter variant, and the median update time of the filter with and
+without negative information. The criteria with kernels (the paper's and expected_entropy) and the filter
+update are also timed on the numba backend (`[numba]` rows; the other criteria are numpy only). Not a test:
+the figures go in the notes.
 
     --lookahead-every K   time the (slow) lookahead at every K-th step only (default 5; 0: never)
 """
 
 from __future__ import annotations
 
+import argparse
 import copy
 import json
 import sys
@@ -30,15 +33,19 @@ from avp_cli.zoo import variant_config
 
 PAPER = "merged_upper_bound"
 PLANNERS = (PAPER, "expected_entropy", "mutual_information", "lookahead_expected_entropy")
+COMPILED = (PAPER, "expected_entropy")  # the criteria with a kernel (`avp_cli.backend.KERNEL_CRITERIA`)
 
 
 def main(argv: list[str]) -> None:
-    args = [a for a in argv if not a.startswith("--")]
-    path = args[0] if args else "configs/octagon.yaml"
-    n_steps = int(argv[argv.index("--steps") + 1]) if "--steps" in argv else 60
+    parser = argparse.ArgumentParser(description="Step time of every planner criterion on recorded steps.")
+    parser.add_argument("config", nargs="?", default="configs/octagon.yaml")
+    parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--lookahead-every", type=int, default=5)
+    parser.add_argument("--json", action="store_true")
+    opts = parser.parse_args(argv)
+    path, n_steps, every = opts.config, opts.steps, opts.lookahead_every
     cfg0 = load_config(path)
     table = load_trained(cfg0, path, default_path(cfg0))
-    every = int(argv[argv.index("--lookahead-every") + 1]) if "--lookahead-every" in argv else 5
     steps = record_steps(TrialSetup.build(cfg0, table), n_steps)
     rows = {}
     for variant in ("base", "neg"):
@@ -46,7 +53,8 @@ def main(argv: list[str]) -> None:
         fast = TrialSetup.build(variant_config(cfg0, variant, 0.0), table, backend="numba")
         strategies = {p: setup.strategy(Method("gmm", "planned", p)) for p in PLANNERS
                       if every or not p.startswith("lookahead")}
-        strategies[f"{PAPER} [numba]"] = fast.strategy(Method("gmm", "planned", PAPER))
+        for p in COMPILED:
+            strategies[f"{p} [numba]"] = fast.strategy(Method("gmm", "planned", p))
         planned = Method("gmm", "planned")
         estimators = {"": setup.estimator(planned), " [numba]": fast.estimator(planned)}
         wall = {p: [] for p in strategies}
@@ -75,13 +83,18 @@ def main(argv: list[str]) -> None:
             w, c = np.median(np.array(times), axis=0)
             rows[f"filter update{b} ({variant})"] = (1e3 * w, 1e3 * c)
     paper = rows[f"{PAPER} (base)"]
-    if "--json" in argv:
-        print(json.dumps({k: {"wall_ms": w, "cpu_ms": c} for k, (w, c) in rows.items()}))
+
+    def compiled_ratio(key: str) -> float:  # CPU time / the compiled paper criterion's, same variant
+        return rows[key][1] / rows[f"{PAPER} [numba] ({key.rsplit('(', 1)[1]}"][1]
+
+    if opts.json:
+        print(json.dumps({k: {"wall_ms": w, "cpu_ms": c, "cpu_x_paper_numba": compiled_ratio(k)}
+                          for k, (w, c) in rows.items()}))
         return
     print(f"criteria on {cfg0.name}: {len(steps)} recorded steps (lookahead: every {every or '–'}), medians per step")
-    print(f"{'':42s} {'wall ms':>9s} {'× paper':>8s} {'cpu ms':>9s} {'× paper':>8s}")
+    print(f"{'':42s} {'wall ms':>9s} {'× paper':>8s} {'cpu ms':>9s} {'× paper':>8s} {'cpu × paper [numba]':>20s}")
     for k, (w, c) in rows.items():
-        print(f"  {k:40s} {w:9.2f} {w / paper[0]:8.2f} {c:9.2f} {c / paper[1]:8.2f}")
+        print(f"  {k:40s} {w:9.2f} {w / paper[0]:8.2f} {c:9.2f} {c / paper[1]:8.2f} {compiled_ratio(k):20.2f}")
 
 
 if __name__ == "__main__":
