@@ -11,8 +11,9 @@ WORKERS ?= 2
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $@
 
-# The numba kernels compiled once into numba's disk cache, again whenever their source changes.
-.venv/kernels-compiled: .venv/installed avp_cli/kernels.py
+# The numba kernels compiled once into numba's disk cache, again whenever their source changes (every kernel
+# file: kernels_expected.py calls kernels.py and keys its cache on both, see its docstring).
+.venv/kernels-compiled: .venv/installed avp_cli/kernels.py avp_cli/kernels_expected.py
 	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
 	touch $@
 

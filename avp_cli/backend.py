@@ -3,8 +3,8 @@
 `numba` runs the compiled kernels of `avp_cli.kernels`; `numpy` runs the reference implementation
 (`GmmEstimator.update`: `Belief.update` + `GaussianMixture.reduced`; `planning.gmm_entropy`;
 `arrays.merged_moments`; `GaussianMixture.mode`). Both take and return a `BeliefArrays` (the belief as
-padded arrays) and agree to rounding (≤ 1e-12); what the kernels do not cover (criteria other than the
-merged upper bound) runs on numpy with a one-line note (a `BackendNote` warning, once per message).
+padded arrays) and agree to rounding (≤ 1e-12); what the kernels do not cover (criteria other than
+`KERNEL_CRITERIA`) runs on numpy with a one-line note (a `BackendNote` warning, once per message).
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
 
 BACKENDS = ("numba", "numpy")
-#: The criteria `planner_scores` computes with a kernel.
-KERNEL_CRITERIA = ("merged_upper_bound",)
+#: The criteria with a kernel on the numba backend: `planner_scores`'s merged upper bound, and expected_entropy
+#: (`ExpectedEntropyCriterion` calls `avp_cli.kernels_expected`).
+KERNEL_CRITERIA = ("merged_upper_bound", "expected_entropy")
 
 
 class BackendNote(UserWarning):
@@ -187,7 +188,7 @@ def planner_scores(
     """`EntropyPlanner.scores`: (entropy bound (V,) of each candidate's estimated posterior, estimated
     observations (V, F) bool), components capped at `cap` per class between features."""
     _check(backend)
-    if backend == "numba" and criterion not in KERNEL_CRITERIA:
+    if backend == "numba" and criterion != "merged_upper_bound":
         note(f"numba backend: no kernel for criterion {criterion!r}; its scores run on numpy")
         backend = "numpy"
     if backend == "numpy":

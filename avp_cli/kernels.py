@@ -1322,12 +1322,25 @@ def constants() -> np.ndarray:
     return np.array([arrays.TIE_SCALE, arrays.WRAP_LOG, np.log(arrays.NEGLIGIBLE_COPY)])
 
 
-KERNELS = (gmm_update, planner_scores, detection_probabilities, merged_moments, mode)
+def _all_kernels() -> tuple:
+    """These kernels and those of `avp_cli.kernels_expected` (imported on first use: it imports this module)."""
+    from avp_cli import kernels_expected
+
+    return (gmm_update, planner_scores, detection_probabilities, merged_moments, mode, *kernels_expected.KERNELS)
+
+
+def __getattr__(name: str):
+    if name == "KERNELS":  # every compiled kernel, `_all_kernels`
+        return _all_kernels()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def warm_up() -> dict[str, int]:
-    """Compile (or load from numba's cache) every kernel for the argument types the backend passes, on tiny
-    inputs; returns {kernel: cache hits} (0 when it was compiled here). Call before forking workers."""
+    """Compile (or load from numba's cache) every kernel (`KERNELS`, those of `avp_cli.kernels_expected` too)
+    for the argument types the backend passes, on tiny inputs; returns {kernel: cache hits} (0 when it was
+    compiled here). Call before forking workers."""
+    from avp_cli import kernels_expected
+
     dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
     pidx = np.array([1], dtype=np.int64)
     lw = np.log(np.full((n_c, k), 0.5))
@@ -1347,4 +1360,5 @@ def warm_up() -> dict[str, int]:
     detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
     merged_moments(lw, m, c, counts, pidx)
     mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
-    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
+    kernels_expected.warm_up()
+    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in _all_kernels()}

@@ -267,6 +267,8 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
             for b in lin:
                 second[a, b] = second[b, a]
         mass[cls] = tot
+        if tot == 0.0:  # a class without mass (p = 0) has no moments
+            continue
         for a in range(dim):
             for b in range(dim):
                 cov[cls, a, b] = second[a, b] / tot - (first[a] / tot) * (first[b] / tot)
