@@ -9,7 +9,9 @@ both as a ratio to the paper's criterion (numpy) and, last column, the CPU time 
 criterion compiled (numba) in the same filter variant, and the median update time of the filter with and
 without negative information. The criteria with kernels (the paper's and expected_entropy) and the filter
 update are also timed on the numba backend (`[numba]` rows; the other criteria are numpy only). Not a test:
-the figures go in the notes.
+the figures go in the notes. BLAS runs on one thread (`threadpool_limits`): its idle worker threads
+would otherwise spin after the numpy criteria and add their CPU time to the next criterion timed (a 2×
+inflation of the compiled expected_entropy measured).
 
     --lookahead-every K   time the (slow) lookahead at every K-th step only (default 5; 0: never)
 """
@@ -23,6 +25,7 @@ import sys
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from avp_cli.benchmark import record_steps
 from avp_cli.config import load_config
@@ -98,4 +101,5 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    with threadpool_limits(limits=1):
+        main(sys.argv[1:])
