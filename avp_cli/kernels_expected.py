@@ -9,7 +9,13 @@ product's mass), then every outcome's mass and moments (linear in the G_T) and i
 bound (eq. 9, 12), the detected-only posterior where the full one has no proper moments.
 Same rules and arrays as `avp_cli.kernels`, whose helpers it calls (`_pair_setups`, `_feature_product`,
 `_descending`, `_copy_log_q`, `_gain_cov`, `_psum`, `_lse`, …): `@njit(cache=True)`, no fastmath, no parallel,
-the reference's constants as an argument.
+the reference's constants as an argument. Two shortcuts, both below rounding: a lattice product selects its
+`cap` components by a linear-time partition (the same tie-robust choice as `kernels._select`), and leaves
+out the copies below e⁻⁶⁰ of its heaviest. Scores agree with the reference to ≤ 1e-12 (tests); a rare
+outcome's entropy with negative information is a cancellation of the signed sum (see the tests), its share
+P(o)·h(o) of the score agrees to that.
+
+Over ~450 lines because the kernel and its helpers share one file: numba's cache (below) is per file.
 
 Cache: numba keys a cached function on the (mtime, size) of its own file only, so a change to kernels.py
 would leave the compiled functions here stale. `_key_on_sources` adds a digest of kernels.py and of this
@@ -44,7 +50,7 @@ from avp_cli.kernels import (
     shift_grid,
 )
 
-_SKIP = 60.0
+_SKIP = 60.0  # a product's copies below e^−_SKIP of its heaviest are left out
 _CLIP = 1e-12  # binary entropies of probabilities clipped to [_CLIP, 1 − _CLIP], as the reference
 
 

@@ -32,6 +32,8 @@ circular mean, as `mixture.merged_moments`) follow from the G_T's components exa
 the full (signed) posterior, normalized over the outcomes; h(o) from the detected-only or the full
 posterior's moments. The only approximation is the truncation inside each G_T; a full posterior that it
 leaves with a non-positive mass or covariance (rare outcomes only) falls back to the detected-only one.
+The choices (the ranking of the features, each G_T's components) compare tie-rounded values (`tie_key`),
+so that the numba backend (`avp_cli.kernels_expected`, the same computation compiled) makes the same ones.
 """
 
 from __future__ import annotations
