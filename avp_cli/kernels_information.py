@@ -20,8 +20,8 @@ import numpy as np
 from numba import njit
 
 from avp_cli.arrays import LOG_2PI, TWO_PI
+from avp_cli.kernel_cache import key_cache_on_sources
 from avp_cli.kernels import _inv_logdet, _lse, _wrap_angle, shift_grid
-from avp_cli.kernels_negative import key_cache_on_sources
 
 _NEGLIGIBLE = 80.0  # a component below e⁻⁸⁰ of the floor at a state is skipped (far below rounding)
 

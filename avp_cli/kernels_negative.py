@@ -10,24 +10,17 @@ needs), `_copy_log_q`, `_gain_cov` (gain Σ_k(Σ_k + S_l)⁻¹ and the product c
 make the same discrete choices. Same rules as `avp_cli.kernels`: `@njit(cache=True)`, no fastmath, no
 parallel, the tunable constants passed as arguments.
 
-Stale caches. numba keys a cached function on the source of the file that defines it only, but these
-kernels compile `avp_cli.kernels`' helpers into themselves; `key_cache_on_sources` therefore stamps every
-cached dispatcher of this module (and of `avp_cli.kernels_information`) with the content hashes of
-`kernels.py`, `arrays.py` (its constants are compiled in) and the defining file: a change to any of them
-makes numba's index stale, and the next call (`avp_cli.kernels.warm_up`, run by `make` and before the
-runner forks) compiles afresh. The Makefile's ``.venv/kernels-compiled`` rule depends on every kernel file.
+Stale caches: these kernels compile `avp_cli.kernels`' helpers into themselves, so their cache is keyed on
+the content of kernels.py and arrays.py too (`avp_cli.kernel_cache`).
 """
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 import numpy as np
 from numba import njit
-from numba.core.registry import CPUDispatcher
 
 from avp_cli.arrays import TWO_PI
+from avp_cli.kernel_cache import key_cache_on_sources
 from avp_cli.kernels import (
     _cholesky,
     _copy_log_q,
@@ -42,10 +35,8 @@ from avp_cli.kernels import (
     shift_grid,
 )
 
+
 #: The files every kernel of `kernels_negative` and `kernels_information` is compiled from.
-_SOURCES = ("kernels.py", "arrays.py")
-
-
 @njit(cache=True)
 def _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
                   min_ratio, gain, pcov, mean, cov, low):
@@ -237,24 +228,6 @@ def gmm_non_detection(lw, m, c, counts, totals, t_lw, t_m, t_c, floor, viewpoint
         lw, m, c, counts, totals = _reduce(p_lw, p_m, p_c, counts, max_components, log_prune, merge_distance2, pidx,
                                            consts[0])
     return lw, m, c, counts, totals
-
-
-# ---- compilation ------------------------------------------------------------------------------------
-def source_stamp(path: str | Path) -> tuple[str, ...]:
-    """Content hashes (sha256) of the defining file `path` and of `_SOURCES` (next to it)."""
-    path = Path(path)
-    files = [path] + [path.with_name(name) for name in _SOURCES]
-    return tuple(hashlib.sha256(p.read_bytes()).hexdigest() for p in files)
-
-
-def key_cache_on_sources(namespace: dict, path: str | Path) -> None:
-    """Stamp numba's cache index of every cached dispatcher in `namespace` (a module's globals, defined in
-    `path`) with `source_stamp(path)`, so that a change to kernels.py or arrays.py invalidates it too."""
-    stamp = source_stamp(path)
-    for obj in list(namespace.values()):
-        if isinstance(obj, CPUDispatcher) and getattr(obj, "_cache", None) is not None \
-                and getattr(obj.py_func, "__module__", None) == namespace["__name__"]:
-            obj._cache._cache_file._source_stamp = stamp
 
 
 key_cache_on_sources(globals(), __file__)

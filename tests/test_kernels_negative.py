@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from test_kernels import assert_same_belief, problems
 
 from avp_cli import backend as B
-from avp_cli import kernels, kernels_information, kernels_negative
+from avp_cli import kernel_cache, kernels, kernels_expected, kernels_information, kernels_negative
 from avp_cli.benchmark import record_steps
 from avp_cli.estimators import GmmEstimator
 from avp_cli.methods import Method
@@ -189,7 +189,7 @@ def _sha(path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("module", [kernels_negative, kernels_information])
+@pytest.mark.parametrize("module", [kernels_negative, kernels_information, kernels_expected])
 def test_cached_kernels_are_stamped_with_every_source_they_compile(module):
     from pathlib import Path
 
@@ -208,9 +208,9 @@ def test_a_changed_kernels_file_changes_the_stamp(tmp_path):
     src = Path(kernels_negative.__file__).parent
     for name in ("kernels_negative.py", "kernels.py", "arrays.py"):
         shutil.copy(src / name, tmp_path / name)
-    before = kernels_negative.source_stamp(tmp_path / "kernels_negative.py")
-    assert before == kernels_negative.source_stamp(src / "kernels_negative.py")
+    before = kernel_cache.source_stamp(tmp_path / "kernels_negative.py")
+    assert before == kernel_cache.source_stamp(src / "kernels_negative.py")
     with open(tmp_path / "kernels.py", "a") as fh:
         fh.write("\n# a change\n")
-    after = kernels_negative.source_stamp(tmp_path / "kernels_negative.py")
+    after = kernel_cache.source_stamp(tmp_path / "kernels_negative.py")
     assert after[0] == before[0] and after[1] != before[1]
