@@ -31,9 +31,12 @@ ZOO = sorted((ROOT / "configs" / "zoo").glob("*.yaml"))
 
 
 def test_the_zoo_has_seven_valid_configs_and_the_papers_octagon():
+    """Seven objects, camera-frame fits; the zoo's octagon trains the likelihoods of octagon_camera.yaml."""
     cfgs = {p.stem: load_config(p) for p in ZOO}
     assert len(cfgs) >= 7 and all(c.trials.count >= 300 for c in cfgs.values())
-    assert cfgs["octagon"].likelihood_hash() == load_config(ROOT / "configs" / "octagon.yaml").likelihood_hash()
+    assert all(c.likelihood.frame == "camera" for c in cfgs.values())
+    octagon = load_config(ROOT / "configs" / "octagon_camera.yaml")
+    assert cfgs["octagon"].likelihood_hash() == octagon.likelihood_hash()
     assert len({c.likelihood_hash() for c in cfgs.values()}) == len(cfgs)  # each a different object or sensor
     assert cfgs["narrow24"].camera.aperture_deg == 50 and cfgs["narrow24"].viewpoints.ring.count == 24
     assert len(cfgs["pair_one_face"].objects) == 2

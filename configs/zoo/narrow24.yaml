@@ -19,11 +19,12 @@ objects:
     faces: {0: [green, point], 1: [green], 2: [red, cross], 3: [green], 4: [green, point], 5: [red], 6: [green],
             7: [green]}
 likelihood:
-  samples: 40000
-  region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}
-  max_components: 4
-  frame: viewpoint            # the paper's per-viewpoint fit, as this zoo was measured
-prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 1.0, y: 1.0, theta: 180}}
+  frame: camera               # one fit per object x feature in the camera frame, moved exactly to each viewpoint
+  samples: 40000              # relative (object, camera) poses sampled per object
+  position_std: 1.5           # m: object positions normal about the trial region's centre ...
+  region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}   # ... kept inside this region
+  max_components: 10          # EM fits 1..max_components aspect components, the number chosen by BIC
+prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.29, y: 0.29, theta: 180}}   # x-y: the trial region's std
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
 trials:
