@@ -94,6 +94,35 @@ class BeliefArrays:
         return np.flatnonzero(self.periodic).astype(np.int64)
 
 
+class BeliefForms:
+    """An estimator's belief held as a `Belief` or as `BeliefArrays`, whichever was set last; the other form is
+    built on demand (the numba backend works on the arrays, the numpy reference on the `Belief`)."""
+
+    _belief: Belief | None = None
+    _arrays: BeliefArrays | None = None
+
+    @property
+    def belief(self) -> Belief:
+        if self._belief is None:
+            self._belief = self._arrays.to_belief()
+        return self._belief
+
+    @belief.setter
+    def belief(self, belief: Belief) -> None:
+        self._belief, self._arrays = belief, None
+
+    @property
+    def arrays(self) -> BeliefArrays:
+        """The belief as padded arrays (the numba backend's own form)."""
+        if self._arrays is None:
+            self._arrays = BeliefArrays.from_belief(self._belief)
+        return self._arrays
+
+    @arrays.setter
+    def arrays(self, arrays: BeliefArrays) -> None:
+        self._belief, self._arrays = None, arrays
+
+
 @dataclass(frozen=True)
 class _Table:
     """A `LikelihoodTable`'s arrays as the kernels take them (C-contiguous, writable, float64)."""

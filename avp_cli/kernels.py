@@ -1337,24 +1337,28 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def tiny_problem() -> tuple:
+    """A belief and a likelihood table with every argument type the kernels take, on tiny inputs (warm-ups):
+    (lw, m, c, counts, t_lw, t_m, t_c, floor, pidx), one class of 2 components in D = 2 (the second periodic),
+    2 viewpoints × 1 feature × 1 component."""
+    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
+    c = np.zeros((n_c, k, dim, dim))
+    c[...] = np.eye(dim)
+    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
+    t_c[...] = np.eye(dim)
+    return (np.log(np.full((n_c, k), 0.5)), np.zeros((n_c, k, dim)), c, np.full(n_c, k, dtype=np.int64),
+            np.zeros((n_c, n_v, n_f, n_l)), np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05),
+            np.array([1], dtype=np.int64))
+
+
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) every kernel for the argument types the backend passes, on tiny
     inputs, also those of `kernels_expected`, `kernels_negative` and `kernels_information`; returns {kernel:
     cache hits} (0 when it was compiled here). Call before forking workers."""
     from avp_cli import kernels_expected, kernels_information, kernels_negative  # built on these helpers
 
-    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
-    pidx = np.array([1], dtype=np.int64)
-    lw = np.log(np.full((n_c, k), 0.5))
-    m = np.zeros((n_c, k, dim))
-    c = np.zeros((n_c, k, dim, dim))
-    c[...] = np.eye(dim)
-    counts = np.full(n_c, k, dtype=np.int64)
-    t_lw = np.zeros((n_c, n_v, n_f, n_l))
-    t_m = np.zeros((n_c, n_v, n_f, n_l, dim))
-    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
-    t_c[...] = np.eye(dim)
-    floor = np.full(n_f, 0.05)
+    lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
+    n_c = len(counts)
     consts = constants()
     gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
                pidx, 4, np.log(1e-4), 0.25, consts)

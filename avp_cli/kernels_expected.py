@@ -521,20 +521,9 @@ key_cache_on_sources(globals(), __file__)
 
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) these kernels on tiny inputs; returns {kernel: cache hits}."""
-    from avp_cli.kernels import constants
+    from avp_cli.kernels import constants, tiny_problem
 
-    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
-    pidx = np.array([1], dtype=np.int64)
-    lw = np.log(np.full((n_c, k), 0.5))
-    m = np.zeros((n_c, k, dim))
-    c = np.zeros((n_c, k, dim, dim))
-    c[...] = np.eye(dim)
-    counts = np.full(n_c, k, dtype=np.int64)
-    t_lw = np.zeros((n_c, n_v, n_f, n_l))
-    t_m = np.zeros((n_c, n_v, n_f, n_l, dim))
-    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
-    t_c[...] = np.eye(dim)
-    floor = np.full(n_f, 0.05)
+    lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     for negative in (False, True):
         expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, 2, 1e-3, negative,
                          constants())

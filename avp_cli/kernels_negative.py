@@ -238,17 +238,9 @@ KERNELS = (gmm_non_detection,)
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) `gmm_non_detection` for the argument types the estimator passes;
     returns {kernel: cache hits}."""
-    from avp_cli.kernels import constants
+    from avp_cli.kernels import constants, tiny_problem
 
-    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
-    pidx = np.array([1], dtype=np.int64)
-    lw = np.log(np.full((n_c, k), 0.5))
-    m = np.zeros((n_c, k, dim))
-    c = np.zeros((n_c, k, dim, dim))
-    c[...] = np.eye(dim)
-    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
-    t_c[...] = np.eye(dim)
-    gmm_non_detection(lw, m, c, np.full(n_c, k, dtype=np.int64), np.zeros(n_c), np.zeros((n_c, n_v, n_f, n_l)),
-                      np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05), 0, np.zeros(1, dtype=np.int64),
+    lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
+    gmm_non_detection(lw, m, c, counts, np.zeros(len(counts)), t_lw, t_m, t_c, floor, 0, np.zeros(1, dtype=np.int64),
                       pidx, 4, np.log(1e-4), 0.25, constants(), 1e-9)
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

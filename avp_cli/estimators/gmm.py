@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.backend import BeliefArrays, gmm_update, merged, pose_estimate
+from avp_cli.backend import BeliefForms, gmm_update, merged, pose_estimate
 from avp_cli.belief import Belief, FeatureLikelihood
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.mixture import GaussianMixture
@@ -14,7 +14,7 @@ from avp_cli.negative import gmm_non_detection, non_detection_update
 POINTS = ("mean", "mode")
 
 
-class GmmEstimator:
+class GmmEstimator(BeliefForms):
     """Belief + likelihood table + reduction settings (`filter.*` of the config).
 
     Args:
@@ -54,27 +54,6 @@ class GmmEstimator:
         self.criterion = criterion
         self.negative_information = negative_information
         self._likelihoods: dict[tuple[int, int], list[FeatureLikelihood]] = {} if cache is None else cache
-
-    @property
-    def belief(self) -> Belief:
-        if self._belief is None:
-            self._belief = self._arrays.to_belief()
-        return self._belief
-
-    @belief.setter
-    def belief(self, belief: Belief) -> None:
-        self._belief, self._arrays = belief, None
-
-    @property
-    def arrays(self) -> BeliefArrays:
-        """The belief as padded arrays (the numba backend's own form)."""
-        if self._arrays is None:
-            self._arrays = BeliefArrays.from_belief(self._belief)
-        return self._arrays
-
-    @arrays.setter
-    def arrays(self, arrays: BeliefArrays) -> None:
-        self._belief, self._arrays = None, arrays
 
     def likelihoods(self, viewpoint: int, feature: int) -> list[FeatureLikelihood]:
         """P(f | q, c, a) for every class c, as scaled mixtures over the false-positive floor (cached)."""

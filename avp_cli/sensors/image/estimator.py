@@ -17,14 +17,14 @@ from __future__ import annotations
 import numpy as np
 
 from avp_cli.arrays import wrap_point
-from avp_cli.backend import BeliefArrays, merged, pose_estimate
+from avp_cli.backend import BeliefArrays, BeliefForms, merged, pose_estimate
 from avp_cli.belief import Belief
 from avp_cli.frames import components_to_world
 
 PERIODIC = np.array([False, False, True])
 
 
-class ImageGmmEstimator:
+class ImageGmmEstimator(BeliefForms):
     """Belief + the image sensor's likelihoods + reduction settings.
 
     Args: belief (one mixture per class, the config's class order); sensor (`ImageSensor`); max_components,
@@ -46,23 +46,6 @@ class ImageGmmEstimator:
         self.reduction = (max_components, prune_below, merge_distance)
         self.criterion = criterion
         self.backend = backend
-
-    @property
-    def belief(self) -> Belief:
-        if self._belief is None:
-            self._belief = self._arrays.to_belief()
-        return self._belief
-
-    @belief.setter
-    def belief(self, belief: Belief) -> None:
-        self._belief, self._arrays = belief, None
-
-    @property
-    def arrays(self) -> BeliefArrays:
-        """The belief as padded arrays (the numba backend's own form)."""
-        if self._arrays is None:
-            self._arrays = BeliefArrays.from_belief(self._belief)
-        return self._arrays
 
     def update(self, viewpoint: int, observation) -> None:
         """Multiply in the likelihood of each match of `observation` (`sensor.Observation`) seen from
