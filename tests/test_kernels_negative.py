@@ -32,7 +32,7 @@ def compiled():
     kernels.warm_up()
 
 
-def _both(state, table, viewpoint, detected, reduction):
+def assert_backends_agree(state, table, viewpoint, detected, reduction):
     want = gmm_non_detection(state, table, viewpoint, detected, reduction, "numpy")
     got = gmm_non_detection(state, table, viewpoint, detected, reduction, "numba")
     assert_same_belief(got, want)
@@ -49,9 +49,9 @@ def test_recorded_beliefs(tiny_two_objects):
     n_missed = 0
     for s in steps:
         state = B.BeliefArrays.from_belief(s.belief)
-        _both(state, setup.table, s.viewpoint, s.detected, reduction)
+        assert_backends_agree(state, setup.table, s.viewpoint, s.detected, reduction)
         n_missed += int((~s.detected).sum())
-        _both(state, setup.table, s.viewpoint, np.zeros_like(s.detected), reduction)
+        assert_backends_agree(state, setup.table, s.viewpoint, np.zeros_like(s.detected), reduction)
     assert n_missed >= 30
 
 
@@ -59,8 +59,8 @@ def test_recorded_beliefs(tiny_two_objects):
 @given(problems())
 def test_generated_mixtures(problem):
     state, table, viewpoint, detected, reduction, _ = problem
-    _both(state, table, viewpoint, detected, reduction)
-    _both(state, table, viewpoint, np.zeros_like(detected), reduction)
+    assert_backends_agree(state, table, viewpoint, detected, reduction)
+    assert_backends_agree(state, table, viewpoint, np.zeros_like(detected), reduction)
 
 
 def test_components_across_the_cut_with_tiny_weights():
@@ -86,7 +86,7 @@ def test_components_across_the_cut_with_tiny_weights():
     t_lw = np.log(np.full((1, 1, 2, 2), 0.3))
     table = LikelihoodTable(("a",), ("f0", "f1"), np.array([0.05, 0.1]), t_lw, t_m, t_c, periodic)
     for reduction in ((20, 0.0, 0.5), (3, 1e-4, 0.5), (1, 1e-2, 2.0)):
-        after = _both(belief, table, 0, np.array([False, False]), reduction)
+        after = assert_backends_agree(belief, table, 0, np.array([False, False]), reduction)
         assert np.isfinite(after.log_weights[0, : after.counts[0]]).all()
 
 
