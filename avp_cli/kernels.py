@@ -659,6 +659,46 @@ def merged_moments(lw, m, c, counts, pidx):
 
 # ---- the filter step --------------------------------------------------------------------------------
 @njit(cache=True)
+def _kept_in_order(row_lw, n, total, log_prune, tie_scale, idx):
+    """Step 1 of `GaussianMixture.reduced` on one class's product components row_lw[:n] (log-weights, log
+    total `total`): the indices kept by the prune (the heaviest always stays; without a prune every finite
+    weight), ordered by decreasing tie key → (k,) int. idx (≥ n,) is scratch."""
+    top = 0
+    for i in range(1, n):
+        if row_lw[i] > row_lw[top]:
+            top = i
+    prune = np.isfinite(log_prune)
+    threshold = total + log_prune
+    k = 0
+    for i in range(n):
+        if i == top or (row_lw[i] >= threshold if prune else np.isfinite(row_lw[i])):
+            idx[k] = i
+            k += 1
+    keys = np.empty(k)
+    for i in range(k):
+        keys[i] = _tie_key(row_lw[idx[i]], tie_scale)
+    order = _descending(keys, k)
+    kept = np.empty(k, dtype=np.int64)
+    for i in range(k):
+        kept[i] = idx[order[i]]
+    return kept
+
+
+@njit(cache=True)
+def _normalize_classes(o_lw, o_n, totals):
+    """Normalize the reduced classes jointly (Σ_c Σ_i w = 1): log class totals (C,) into `totals`, the
+    log-weights o_lw (C, K) shifted in place."""
+    n_c = o_n.shape[0]
+    for cls in range(n_c):
+        totals[cls] = _lse(o_lw[cls], o_n[cls])
+    log_total = _log_sum(totals, n_c)
+    for cls in range(n_c):
+        totals[cls] = totals[cls] + -log_total
+        for i in range(o_n[cls]):
+            o_lw[cls, i] = o_lw[cls, i] + -log_total
+
+
+@njit(cache=True)
 def _merge(s_lw, s_m, s_c, k, max_components, merge_distance2, pidx, o_lw, o_m, o_c, tie_scale):
     """Steps 2–3 of `GaussianMixture.reduced` on k pruned components s_* sorted by decreasing weight (and
     rescaled): the gated groups, the cap, each group merged about its leader (`arrays.merge_groups`) into
@@ -914,25 +954,11 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
                            g_cov, c_m, c_c, i)
             o_n[cls] = n
             continue
-        # step 1 of `GaussianMixture.reduced`: prune (the heaviest stays), order by decreasing tie key
-        top = 0
-        for i in range(1, n):
-            if p_lw[cls, i] > p_lw[cls, top]:
-                top = i
-        prune = np.isfinite(log_prune)
-        threshold = total + log_prune
-        k = 0
-        for i in range(n):
-            if i == top or (p_lw[cls, i] >= threshold if prune else np.isfinite(p_lw[cls, i])):
-                idx[k] = i
-                k += 1
-        keys = np.empty(k)
-        for i in range(k):
-            keys[i] = _tie_key(p_lw[cls, idx[i]], consts[0])
-        order = _descending(keys, k)
+        kept = _kept_in_order(p_lw[cls], n, total, log_prune, consts[0], idx)
+        k = kept.shape[0]
         s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
         for i in range(k):
-            src = idx[order[i]]
+            src = kept[i]
             s_lw[i] = p_lw[cls, src]
             _component(src, cls, code, code_g, m, c, n_l, q_inv, q_d, cls * n_q, pidx, grid, done, g_gain, g_mean,
                        g_cov, s_m, s_c, i)
@@ -940,13 +966,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
         for i in range(k):
             s_lw[i] = s_lw[i] + adjust
         o_n[cls] = _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0])
-    for cls in range(n_c):
-        totals[cls] = _lse(o_lw[cls], o_n[cls])
-    log_total = _log_sum(totals, n_c)
-    for cls in range(n_c):
-        totals[cls] = totals[cls] + -log_total
-        for i in range(o_n[cls]):
-            o_lw[cls, i] = o_lw[cls, i] + -log_total
+    _normalize_classes(o_lw, o_n, totals)
     return o_lw, o_m, o_c, o_n, totals
 
 

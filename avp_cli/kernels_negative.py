@@ -24,13 +24,13 @@ from avp_cli.kernel_cache import key_cache_on_sources
 from avp_cli.kernels import (
     _cholesky,
     _copy_log_q,
-    _descending,
     _gain_cov,
+    _kept_in_order,
     _log_sum,
     _lse,
     _merge,
+    _normalize_classes,
     _pair_setups,
-    _tie_key,
     _wrap_point,
     shift_grid,
 )
@@ -138,24 +138,11 @@ def _reduce(p_lw, p_m, p_c, p_n, max_components, log_prune, md2, pidx, tie_scale
                         o_c[cls, i, a, b] = p_c[cls, i, a, b]
             o_n[cls] = n
             continue
-        top = 0
-        for i in range(1, n):
-            if p_lw[cls, i] > p_lw[cls, top]:
-                top = i
-        prune = np.isfinite(log_prune)
-        threshold = total + log_prune
-        k = 0
-        for i in range(n):
-            if i == top or (p_lw[cls, i] >= threshold if prune else np.isfinite(p_lw[cls, i])):
-                idx[k] = i
-                k += 1
-        keys = np.empty(k)
-        for i in range(k):
-            keys[i] = _tie_key(p_lw[cls, idx[i]], tie_scale)
-        order = _descending(keys, k)
+        kept = _kept_in_order(p_lw[cls], n, total, log_prune, tie_scale, idx)
+        k = kept.shape[0]
         s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
         for i in range(k):
-            src = idx[order[i]]
+            src = kept[i]
             s_lw[i] = p_lw[cls, src]
             for a in range(dim):
                 s_m[i, a] = p_m[cls, src, a]
@@ -165,13 +152,7 @@ def _reduce(p_lw, p_m, p_c, p_n, max_components, log_prune, md2, pidx, tie_scale
         for i in range(k):
             s_lw[i] = s_lw[i] + adjust
         o_n[cls] = _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], tie_scale)
-    for cls in range(n_c):
-        totals[cls] = _lse(o_lw[cls], o_n[cls])
-    log_total = _log_sum(totals, n_c)
-    for cls in range(n_c):
-        totals[cls] = totals[cls] + -log_total
-        for i in range(o_n[cls]):
-            o_lw[cls, i] = o_lw[cls, i] + -log_total
+    _normalize_classes(o_lw, o_n, totals)
     return o_lw, o_m, o_c, o_n, totals
 
 
