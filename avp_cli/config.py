@@ -35,6 +35,7 @@ from pydantic import (
 from avp_cli import methods
 from avp_cli.config_errors import describe, refusal
 from avp_cli.errors import UserError
+from avp_cli.planning.search import SEARCHES
 from avp_cli.yaml_input import read_yaml
 
 CRITERIA = methods.criterion_names()  # every planner criterion of any estimator (the registry's)
@@ -263,7 +264,10 @@ class Planner(_Model):
     candidate's score); ``enumerated_features`` (``expected_entropy``: most features whose detection outcomes
     are enumerated per candidate) and ``outcome_epsilon`` (features predicted with probability ≤ ε or ≥ 1 − ε
     are not enumerated); ``lookahead_candidates`` (``lookahead_expected_entropy``: first viewpoints tried, all
-    when there are at most this many, else the best by the one-step score)."""
+    when there are at most this many, else the best by the one-step score); ``search`` (which candidates the
+    criterion scores: ``exhaustive``, every one, or ``coarse_to_fine``, the middles of ``search_cells`` runs of
+    consecutive candidates, then every member of the ``search_refine`` most promising runs; see
+    `avp_cli.planning.search`)."""
 
     criterion: Literal[CRITERIA] = "merged_upper_bound"  # type: ignore[valid-type]
     revisit_penalty: Float = Field(default=1.0, ge=0.0)
@@ -272,6 +276,9 @@ class Planner(_Model):
     enumerated_features: Int = Field(default=6, ge=1, le=12)
     outcome_epsilon: Float = Field(default=1.0e-3, ge=0.0, lt=0.5)
     lookahead_candidates: Int = Field(default=12, ge=1, le=MAX_VIEWPOINTS)
+    search: Literal[SEARCHES] = "exhaustive"  # type: ignore[valid-type]
+    search_cells: Int | None = Field(default=None, ge=1, le=MAX_VIEWPOINTS)  # default √(search_refine · V)
+    search_refine: Int = Field(default=2, ge=1, le=MAX_VIEWPOINTS)
 
 
 class Stop(_Model):

@@ -143,6 +143,15 @@ def _check_trials(cfg: Config) -> Problems:
     return [("trials.strategies", f"a strategy is listed twice (allowed once each: {', '.join(STRATEGIES)})")]
 
 
+def _check_planner(cfg: Config) -> Problems:
+    """``planner.search_cells`` at most the number of candidate viewpoints."""
+    cells = cfg.planner.search_cells
+    if cells is None or cells <= cfg.n_viewpoints:
+        return []
+    return [("planner.search_cells", f"{cells} cells for {cfg.n_viewpoints} candidate viewpoints (allowed: 1 to "
+                                     f"{cfg.n_viewpoints})")]
+
+
 def _check_sizes(cfg: Config) -> Problems:
     """The likelihood table (objects × viewpoints × features × components) within `MAX_TABLE_COMPONENTS`."""
     shape = (len(cfg.objects), cfg.n_viewpoints, len(cfg.feature_names), cfg.likelihood.max_components)
@@ -209,6 +218,7 @@ def check(cfg: Config) -> Problems:
     errs = _check_dims(cfg)
     if errs:
         return errs
-    for step in (_check_sensors, _check_objects, _check_regions, _check_prior, _check_trials, _check_sizes):
+    steps = (_check_sensors, _check_objects, _check_regions, _check_prior, _check_trials, _check_planner, _check_sizes)
+    for step in steps:
         errs += step(cfg)
     return errs or _check_geometry(cfg)

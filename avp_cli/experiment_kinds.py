@@ -14,6 +14,7 @@ from typing import Any
 
 from avp_cli.config import Config, validated
 from avp_cli.errors import UserError
+from avp_cli.methods import OWN_CHOOSERS
 from avp_cli.planning.sparse_expected_entropy import SparseExpectedEntropyCriterion
 from avp_cli.yaml_input import read_yaml
 
@@ -80,8 +81,16 @@ def check_trained(cfg, config_path: str | Path, likelihoods: Path) -> None:
     load_trained(cfg, config_path, likelihoods)
 
 
-def check_run(cfg, methods, steps_out) -> None:
-    """Refuse methods or outputs that the config's kind does not support."""
+def check_run(cfg, methods, steps_out, config_path: str = "the config") -> None:
+    """Refuse methods or outputs that the config's kind does not support, and a search other than the
+    exhaustive one with a planner that chooses by itself (the lookahead) or scores the image feature types."""
+    search = cfg.planner.search
+    if search != "exhaustive":
+        for m in methods:
+            if m.strategy != "random" and (m.planner in IMAGE_CRITERIA or m.planner in OWN_CHOOSERS):
+                raise UserError(f"{config_path}: planner.search {search} applies "
+                                f"to the greedy criteria over the likelihood table, not to --planner {m.planner} "
+                                "(use planner.search: exhaustive)")
     if is_image(cfg):
         for m in methods:
             if m.estimator != "gmm":

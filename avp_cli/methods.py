@@ -172,6 +172,9 @@ ESTIMATORS: dict[str, EstimatorKind] = {
 }
 
 
+OWN_CHOOSERS = ("lookahead_expected_entropy",)  # criteria whose factory builds a chooser of its own
+
+
 def estimator_names() -> tuple[str, ...]:
     return tuple(ESTIMATORS)
 
@@ -236,8 +239,9 @@ def build_estimator(setup, method: Method, rng: np.random.Generator):
 
 def build_strategy(setup, method: Method):
     """The viewpoint strategy of `method`: the random chooser, or the greedy chooser over its criterion
-    with the config's revisit penalty and movement cost."""
+    with the config's revisit penalty, movement cost and search."""
     from avp_cli.planning.choosers import GreedyChooser, RandomChooser
+    from avp_cli.planning.search import build_search
 
     check(method)
     cfg = setup.config
@@ -246,5 +250,6 @@ def build_strategy(setup, method: Method):
     criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
     if hasattr(criterion, "choose"):  # a factory that builds its own chooser (the lookahead)
         return criterion
-    return GreedyChooser(criterion, cfg.planner.revisit_penalty, cfg.planner.movement_cost,
-                         cfg.viewpoint_poses()[:, :2])
+    p = cfg.planner
+    search = build_search(p.search, cfg.n_viewpoints, p.search_cells, p.search_refine)
+    return GreedyChooser(criterion, p.revisit_penalty, p.movement_cost, cfg.viewpoint_poses()[:, :2], search)

@@ -191,7 +191,7 @@ def prepare(
         methods = trial_methods(estimators, strategies, planners)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    experiment_kinds.check_run(cfg, methods, steps_out)
+    experiment_kinds.check_run(cfg, methods, steps_out, config_path)
 
     plan = RunPlan(
         config=effective_config(cfg, trials, strategies, thresholds, estimators, planners),

@@ -1,5 +1,6 @@
 # The octagon with camera-frame likelihoods (configs/octagon_camera.yaml) and 72 candidate viewpoints on the
-# ring's circle, 5 degrees apart: the camera-frame fit is moved exactly to each of them.
+# ring's circle, 5 degrees apart: the camera-frame fit is moved exactly to each of them. The planner scores 22
+# of them per step (planner.search: coarse_to_fine; `exhaustive` scores all 72, 3× the time).
 config_version: 1
 name: octagon_circle          # names outputs
 seed: 2008                    # root seed of everything random in train and trials
@@ -34,7 +35,10 @@ likelihood:
   max_components: 10          # EM fits 1..max_components aspect components, the number chosen by BIC
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.29, y: 0.29, theta: 180}}   # x-y: the trial region's std
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
-planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
+planner:
+  criterion: merged_upper_bound
+  revisit_penalty: 1.0
+  search: coarse_to_fine      # score the middles of 12 runs of 6 candidates, then every member of the best 2 runs
 trials:
   count: 1000
   true_pose_region: {x: [-0.5, 0.5], y: [-0.5, 0.5]}   # 1 m²; theta uniform

@@ -387,6 +387,16 @@ BAD = [
         "trials.true_pose_region.y: [-0.5, 4] reaches outside likelihood.region.y [-3.5, 3.5], where no "
         "likelihood is trained",
     ),
+    (
+        "unknown search",
+        _set(("planner", "search"), "beam"),
+        "planner.search: 'beam' is not allowed; input should be 'exhaustive' or 'coarse_to_fine'",
+    ),
+    (
+        "more search cells than candidates",
+        _set(("planner", "search_cells"), 11),
+        "planner.search_cells: 11 cells for 10 candidate viewpoints (allowed: 1 to 10)",
+    ),
     # ---- empty names
     (
         "empty object name",

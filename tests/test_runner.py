@@ -289,3 +289,17 @@ def test_estimators_and_planners_make_the_methods(tiny_dir):
         ("particles", "random", "random"),
     ]
     assert len(rows) == 2 * len(methods)
+
+
+def test_a_coarse_to_fine_search_is_refused_for_the_lookahead(tiny_dir):
+    """The lookahead chooses by itself: it cannot take another search, and says so before writing."""
+    data = yaml.safe_load((tiny_dir / "tiny.yaml").read_text())
+    data.setdefault("planner", {})["search"] = "coarse_to_fine"
+    (tiny_dir / "tiny.yaml").write_text(yaml.safe_dump(data))
+    before = listing(tiny_dir)
+    res = run("--strategy", "planned", "--planner", "expected_entropy", "--planner", "lookahead_expected_entropy")
+    assert res.exit_code == 2, res.output
+    assert res.stderr == ("error: tiny.yaml: planner.search coarse_to_fine applies to the greedy criteria over the "
+                          "likelihood table, not to --planner lookahead_expected_entropy (use planner.search: "
+                          "exhaustive)\n")
+    assert listing(tiny_dir) == before

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from avp_cli.planning.base import Criterion
+from avp_cli.planning.search import ExhaustiveSearch
 
 
 class StepCosts:
@@ -44,17 +45,19 @@ class StepCosts:
 
 class GreedyChooser:
     """argmin_a score(a) + cost(a) (eq. 13; `StepCosts`: the paper's revisit penalty, in nats per earlier
-    visit, plus the optional movement cost).
+    visit, plus the optional movement cost) over the candidates its search scores.
 
-    Args: positions (V, 2) of the viewpoints (metres), needed with a movement cost.
+    Args: positions (V, 2) of the viewpoints (metres), needed with a movement cost; search: which
+    candidates the criterion scores (`avp_cli.planning.search`; default every one).
     """
 
     name = "planned"
 
     def __init__(self, criterion: Criterion, revisit_penalty: float = 1.0, movement_cost: float = 0.0,
-                 positions: np.ndarray | None = None):
+                 positions: np.ndarray | None = None, search=None):
         self.criterion = criterion
         self.costs = StepCosts(revisit_penalty, movement_cost, positions)
+        self.search = ExhaustiveSearch() if search is None else search
 
     @property
     def planner(self) -> str:
@@ -65,7 +68,8 @@ class GreedyChooser:
         return self.costs.revisit_penalty
 
     def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
-        return int(np.argmin(self.criterion.scores(estimator, rng) + self.costs(visits, current)))
+        totals = self.search.totals(lambda e: self.criterion.scores(e, rng), estimator, self.costs(visits, current))
+        return int(np.argmin(totals))
 
 
 class RandomChooser:
