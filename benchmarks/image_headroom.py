@@ -1,13 +1,16 @@
 """How much any planner could save in the image experiment: random, the planner, and an oracle, paired.
 
-    .venv/bin/python benchmarks/image_headroom.py [CONFIG] [--trials N] [--backend numba|numpy] [--json]
+    .venv/bin/python benchmarks/image_headroom.py [CONFIG] [--trials N] [--backend numba|numpy]
+        [--conditions known|unknown] [--json]
 
 The oracle is not a strategy a robot could run: it knows the trial's truth (class, pose) and its condition
 variant (light, blur, noise, occluder). At each step it looks, from every viewpoint but the current one,
 at that viewpoint's real grid matches (thinned with a draw of its own stream, so not the draw the trial
 will make), updates a copy of the belief with them, and chooses the viewpoint whose copy stops the trial
 (most probable class ≥ the stop probability, angular std ≤ the threshold), or has the smallest angular std
-among those that do not; the revisit penalty does not apply. Its views bound from below what a myopic
+among those that do not; the revisit penalty does not apply. With ``--conditions unknown`` it knows the truth
+only: it looks under every condition variant of the grid and chooses by the share of them that stop, then
+the mean angular std. Its views bound from below what a myopic
 planner could reach on the same trials (same truths, conditions and first view: paired). Also printed: the
 share of trials that stop after the first view, before any strategy chooses. Not a test: the figures go
 in the notes. The trained model and the detection grid must exist (`make experiment-b` builds them).
@@ -43,13 +46,52 @@ class OracleChooser:
         for v in range(len(visits)):
             if v == current:
                 continue
-            probe = copy.copy(estimator)  # shares the sensor; an update replaces the belief, not edits it
-            probe.update(v, self.look(v))
-            p = probe.class_probabilities
-            c = int(np.argmax(p))
-            std = float(np.sqrt(probe.merged()[1][c, self.ang, self.ang]))
-            stops = p[c] >= self.stop.class_probability and std <= self.threshold
-            k = (not stops, std)
+            stops, stds = [], []
+            for seen in self.look(v):  # one observation per condition the oracle considers
+                probe = copy.copy(estimator)  # shares the sensor; an update replaces the belief, not edits it
+                probe.update(v, seen)
+                p = probe.class_probabilities
+                c = int(np.argmax(p))
+                stds.append(float(np.sqrt(probe.merged()[1][c, self.ang, self.ang])))
+                stops.append(p[c] >= self.stop.class_probability and stds[-1] <= self.threshold)
+            k = (-float(np.mean(stops)), float(np.mean(stds)))
+            if key is None or k < key:
+                best, key = v, k
+        return best
+
+
+class SampledChooser:
+    """A planner that could run (it knows only the belief) but uses the true sensor as its model: it draws
+    `samples` (class, pose) from the belief and, for each candidate, looks up the grid's real matches of each
+    draw under a random condition variant, updates a copy of the belief, and chooses as the oracle does (the
+    share of draws that stop, then the mean angular std). It bounds what a belief-based myopic planner with a
+    perfect sensor model reaches; ~100× the planner's step time."""
+
+    name = planner = "sampled"
+
+    def __init__(self, sensor, keep, stop, threshold_rad: float, ang: int, samples: int, rng):
+        self.sensor, self.keep, self.stop, self.threshold, self.ang = sensor, keep, stop, threshold_rad, ang
+        self.samples, self.rng = samples, rng
+
+    def choose(self, estimator, visits, current, rng):
+        belief, s, r = estimator.belief, self.sensor, self.rng
+        counts = r.multinomial(self.samples, belief.class_probabilities)
+        draws = [(c, x) for c, (gm, k) in enumerate(zip(belief.mixtures, counts, strict=True)) if k
+                 for x in gm.normalized().sample(int(k), r)]
+        variants = r.integers(s.n_variants, size=len(draws))
+        best, key = None, None
+        for v in range(len(visits)):
+            if v == current:
+                continue
+            stops, stds = [], []
+            for (c_true, x), g in zip(draws, variants, strict=True):
+                probe = copy.copy(estimator)
+                probe.update(v, s.thinned(s.observe(c_true, x, s.viewpoints[v], int(g)), r, self.keep))
+                p = probe.class_probabilities
+                c = int(np.argmax(p))
+                stds.append(float(np.sqrt(probe.merged()[1][c, self.ang, self.ang])))
+                stops.append(p[c] >= self.stop.class_probability and stds[-1] <= self.threshold)
+            k = (-float(np.mean(stops)), float(np.mean(stds)))
             if key is None or k < key:
                 best, key = v, k
         return best
@@ -59,6 +101,8 @@ class OracleSetup(ImageTrialSetup):
     """The image setup whose strategy is the oracle of the trial being run (one trial and threshold at a time)."""
 
     threshold_deg: float = 27.5
+    conditions: str = "known"
+    samples: int = 0  # draws of the sampled planner (0: not run)
 
     def observer(self, truth, rng):
         variant = self.sensor.draw_variant(rng)  # the same draw as `ImageTrialSetup.observer`
@@ -71,21 +115,28 @@ class OracleSetup(ImageTrialSetup):
             return sensor.thinned(sensor.observe(truth.object_index, truth.pose, viewpoints[viewpoint], variant),
                                   rng, keep)
 
-        def look(viewpoint: int):
-            return sensor.thinned(sensor.observe(truth.object_index, truth.pose, viewpoints[viewpoint], variant),
-                                  own, keep)
+        considered = [variant] if self.conditions == "known" else range(sensor.n_variants)
 
-        self._look = look
+        def look(viewpoint: int):
+            return [sensor.thinned(sensor.observe(truth.object_index, truth.pose, viewpoints[viewpoint], g), own, keep)
+                    for g in considered]
+
+        self._look, self._own = look, own
         return observe
 
     def estimator(self, method: Method, rng=None):
-        return super().estimator(Method("gmm", "random") if method.strategy == "oracle" else method, rng)
+        own = method.strategy in ("oracle", "sampled")
+        return super().estimator(Method("gmm", "random") if own else method, rng)
 
     def strategy(self, method: Method):
-        if method.strategy != "oracle":
+        if method.strategy not in ("oracle", "sampled"):
             return super().strategy(method)
         ang = int(np.flatnonzero(self.config.periodic)[0])
-        return OracleChooser(self._look, self.config.trials.stop, np.deg2rad(self.threshold_deg), ang)
+        stop, threshold = self.config.trials.stop, np.deg2rad(self.threshold_deg)
+        if method.strategy == "oracle":
+            return OracleChooser(self._look, stop, threshold, ang)
+        return SampledChooser(self.sensor, self.config.running.kept_matches, stop, threshold, ang, self.samples,
+                              self._own)
 
 
 def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
@@ -99,11 +150,16 @@ def main(argv: list[str]) -> None:
     ap.add_argument("config", nargs="?", default="configs/jam_tin.yaml")
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--backend", default="numba", choices=("numba", "numpy"))
+    ap.add_argument("--conditions", default="known", choices=("known", "unknown"),
+                    help="whether the oracle knows the trial's condition variant (default) or only its truth")
+    ap.add_argument("--sampled", type=int, default=0, metavar="S",
+                    help="also run the sampled planner with S belief draws per candidate (slow; default: not run)")
     ap.add_argument("--json", action="store_true")
     opts = ap.parse_args(argv)
     cfg = experiment_kinds.load(opts.config)
     base = experiment_kinds.trial_setup(cfg, default_path(cfg), opts.backend)
     setup = OracleSetup(base.config, base.sensor, base.backend)
+    setup.conditions, setup.samples = opts.conditions, opts.sampled
     if opts.backend == "numba":
         from avp_cli import kernels
 
@@ -111,6 +167,8 @@ def main(argv: list[str]) -> None:
     methods = {"random": Method("gmm", "random"),
                "planned": Method("gmm", "planned", cfg.planner.criterion),
                "oracle": Method("gmm", "oracle", "oracle")}
+    if opts.sampled:
+        methods["sampled"] = Method("gmm", "sampled", "sampled")
     out = {}
     for t in cfg.trials.stop.angular_std_deg:
         setup.threshold_deg = t
@@ -121,16 +179,14 @@ def main(argv: list[str]) -> None:
         v = {k: np.array(x, dtype=float) for k, x in views.items()}
         out[t] = {"trials": opts.trials, "first_view_stops": float(np.mean(v["random"] == 1)),
                   "views": {k: float(x.mean()) for k, x in v.items()},
-                  "planned_minus_random": _paired(v["random"], v["planned"]),
-                  "oracle_minus_random": _paired(v["random"], v["oracle"])}
+                  **{f"{k}_minus_random": _paired(v["random"], v[k]) for k in methods if k != "random"}}
     if opts.json:
         print(json.dumps(out, indent=2))
         return
     for t, r in out.items():
         print(f"stop σθ {t:g}°, {r['trials']} paired trials: {100 * r['first_view_stops']:.1f} % stop after the "
-              f"first view; mean views random {r['views']['random']:.2f}, planned {r['views']['planned']:.2f}, "
-              f"oracle {r['views']['oracle']:.2f}")
-        for k in ("planned", "oracle"):
+              f"first view; mean views " + ", ".join(f"{k} {x:.2f}" for k, x in r["views"].items()))
+        for k in (m for m in methods if m != "random"):
             d, lo, hi = r[f"{k}_minus_random"]
             print(f"  {k} − random: {d:+.3f} views [{lo:+.3f}, {hi:+.3f}]")
 
