@@ -24,13 +24,15 @@ objects:
             6: [green], 7: [green]}
 likelihood:
   frame: camera               # one fit per object x feature in the camera frame, moved exactly to each viewpoint
-  samples: 40000              # relative (object, camera) poses sampled per object
+  samples: 160000             # relative (object, camera) poses sampled per object: 4× the zoo's others, so that BIC
+                              # keeps the narrow aspect window that tells the two classes apart
   position_std: 1.5           # m: object positions normal about the trial region's centre ...
   region: {x: [-3.5, 3.5], y: [-3.5, 3.5]}   # ... kept inside this region
-  max_components: 10          # EM fits 1..max_components aspect components, the number chosen by BIC
+  max_components: 16          # EM fits 1..max_components aspect components, the number chosen by BIC (15 for point)
 prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.29, y: 0.29, theta: 180}}   # x-y: the trial region's std
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
-planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
+planner: {criterion: merged_upper_bound, revisit_penalty: 1.0,
+          mc_samples: 800}    # mutual_information: 4× the default belief samples, to find that window
 trials:
   count: 300
   true_pose_region: {x: [-0.5, 0.5], y: [-0.5, 0.5]}
