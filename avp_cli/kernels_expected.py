@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import TWO_PI
+from avp_cli.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernel_cache import key_cache_on_sources
 from avp_cli.kernels import (
     _LOG_2PI_E,
@@ -140,18 +140,7 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
                     top = max(top, x)
                     j += 1
     kept = _top(keys, j, cap, chosen, spare)
-    gap = 0.0
-    if kept < j and np.isfinite(top):  # the kept components carry the whole product's mass
-        total = 0.0
-        for i in range(j):  # spare holds the terms
-            spare[i] = np.exp(cand[i] - top)
-            total += spare[i]
-        part = 0.0
-        for i in range(kept):
-            part += spare[chosen[i]]
-        gap = np.log(total) - np.log(part)
-        if not np.isfinite(gap):
-            gap = 0.0
+    gap = _rescale(cand, j, chosen, kept, top, spare)  # the kept components carry the whole product's mass
     xc = x_c[cls]
     for i in range(kept):
         e = code[chosen[i]]
@@ -171,6 +160,166 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
         for p in pidx:
             x_m[cls, i, p] = _wrap_point(x_m[cls, i, p])
     x_n[cls] = kept
+
+
+@njit(cache=True)
+def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_scale, wrap_log, cand, keys, code,
+                  code_g, chosen, spare, x_lw, x_m, x_c, x_n):
+    """`_gaussian_product` for the pose (D = 3, periodic dim p, −1 for none) with each pair set up where it is
+    used: its log-overlap terms for the copies' weights, its inverse again only for the cap kept copies. The
+    same operations as `kernels._pair_setups`' and `kernels._gain_cov`'s scalar code and `_gaussian_product`,
+    in the same order (the same bits), without storing the pairs (code = k·L + l). Returns −1, or, when cand
+    (and keys, code, code_g, spare) cannot hold the copies, a pair's copies per side (x_* not written)."""
+    n_l = t_lw.shape[3]
+    n = s_n[cls]
+    base0 = 3 * LOG_2PI
+    j = 0
+    top = -np.inf
+    for k in range(n):
+        a1, b1, c1 = s_c[cls, k, 0, 0], s_c[cls, k, 0, 1], s_c[cls, k, 0, 2]
+        e1, f1, i1 = s_c[cls, k, 1, 1], s_c[cls, k, 1, 2], s_c[cls, k, 2, 2]
+        m0, m1, m2 = s_m[cls, k, 0], s_m[cls, k, 1], s_m[cls, k, 2]
+        for lc in range(n_l):
+            if not np.isfinite(t_lw[cls, v, f, lc]):
+                continue
+            a = a1 + t_c[cls, v, f, lc, 0, 0]
+            b = b1 + t_c[cls, v, f, lc, 0, 1]
+            cc = c1 + t_c[cls, v, f, lc, 0, 2]
+            e = e1 + t_c[cls, v, f, lc, 1, 1]
+            ff = f1 + t_c[cls, v, f, lc, 1, 2]
+            ii = i1 + t_c[cls, v, f, lc, 2, 2]
+            d0 = t_m[cls, v, f, lc, 0] - m0
+            d1 = t_m[cls, v, f, lc, 1] - m1
+            d2 = t_m[cls, v, f, lc, 2] - m2
+            if p == 0:
+                d0 = _wrap_angle(d0)
+            elif p == 1:
+                d1 = _wrap_angle(d1)
+            elif p == 2:
+                d2 = _wrap_angle(d2)
+            A = e * ii - ff * ff
+            B = cc * ff - b * ii
+            C = b * ff - cc * e
+            E = a * ii - cc * cc
+            F = b * cc - a * ff
+            Ii = a * e - b * b
+            det = a * A + b * B + cc * C
+            i00, i01, i02, i11, i12, i22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+            x0 = i00 * d0 + i01 * d1 + i02 * d2
+            x1 = i01 * d0 + i11 * d1 + i12 * d2
+            x2 = i02 * d0 + i12 * d1 + i22 * d2
+            base = -0.5 * (base0 + np.log(det))
+            maha = d0 * x0 + d1 * x1 + d2 * x2
+            w = s_lw[cls, k] + t_lw[cls, v, f, lc]
+            if p < 0:
+                x = w + (base - 0.5 * (maha + 0.0 + 0.0))
+                if j == cand.shape[0]:
+                    return 0
+                if x > top - _SKIP:
+                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), k * n_l + lc, 0
+                    top = max(top, x)
+                    j += 1
+                continue
+            lam = i00 if p == 0 else (i11 if p == 1 else i22)
+            xp = x0 if p == 0 else (x1 if p == 1 else x2)
+            beta = np.sqrt(xp * xp)
+            t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
+            copies = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+            if j + 2 * copies + 1 > cand.shape[0]:  # no room: the caller grows the work space and calls again
+                return copies
+            for g in range(2 * copies + 1):  # the grid's order 0, −1, +1, −2, …
+                kk = (g + 1) // 2
+                if g % 2 == 1:
+                    kk = -kk
+                ka = TWO_PI * kk
+                x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
+                if x > top - _SKIP:
+                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), k * n_l + lc, g
+                    top = max(top, x)
+                    j += 1
+    kept = _top(keys, j, cap, chosen, spare)
+    gap = _rescale(cand, j, chosen, kept, top, spare)
+    for r in range(kept):
+        e_ = code[chosen[r]]
+        k, lc, g = e_ // n_l, e_ % n_l, code_g[chosen[r]]
+        x_lw[cls, r] = cand[chosen[r]] + gap
+        kk = (g + 1) // 2
+        if g % 2 == 1:
+            kk = -kk
+        a1, b1, c1 = s_c[cls, k, 0, 0], s_c[cls, k, 0, 1], s_c[cls, k, 0, 2]
+        e1, f1, i1 = s_c[cls, k, 1, 1], s_c[cls, k, 1, 2], s_c[cls, k, 2, 2]
+        a = a1 + t_c[cls, v, f, lc, 0, 0]
+        b = b1 + t_c[cls, v, f, lc, 0, 1]
+        cc = c1 + t_c[cls, v, f, lc, 0, 2]
+        e = e1 + t_c[cls, v, f, lc, 1, 1]
+        ff = f1 + t_c[cls, v, f, lc, 1, 2]
+        ii = i1 + t_c[cls, v, f, lc, 2, 2]
+        d0 = t_m[cls, v, f, lc, 0] - s_m[cls, k, 0]
+        d1 = t_m[cls, v, f, lc, 1] - s_m[cls, k, 1]
+        d2 = t_m[cls, v, f, lc, 2] - s_m[cls, k, 2]
+        if p == 0:
+            d0 = _wrap_angle(d0) + TWO_PI * kk
+        elif p == 1:
+            d1 = _wrap_angle(d1) + TWO_PI * kk
+        elif p == 2:
+            d2 = _wrap_angle(d2) + TWO_PI * kk
+        A = e * ii - ff * ff
+        B = cc * ff - b * ii
+        C = b * ff - cc * e
+        E = a * ii - cc * cc
+        F = b * cc - a * ff
+        Ii = a * e - b * b
+        det = a * A + b * B + cc * C
+        v00, v01, v02, v11, v12, v22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+        c10, c20, c21 = s_c[cls, k, 1, 0], s_c[cls, k, 2, 0], s_c[cls, k, 2, 1]
+        g00 = a1 * v00 + b1 * v01 + c1 * v02  # `_gain_cov`: gain = c₁ (c₁ + c₂)⁻¹, inv symmetric
+        g01 = a1 * v01 + b1 * v11 + c1 * v12
+        g02 = a1 * v02 + b1 * v12 + c1 * v22
+        g10 = c10 * v00 + e1 * v01 + f1 * v02
+        g11 = c10 * v01 + e1 * v11 + f1 * v12
+        g12 = c10 * v02 + e1 * v12 + f1 * v22
+        g20 = c20 * v00 + c21 * v01 + i1 * v02
+        g21 = c20 * v01 + c21 * v11 + i1 * v12
+        g22 = c20 * v02 + c21 * v12 + i1 * v22
+        s00 = a1 - (g00 * a1 + g01 * c10 + g02 * c20)
+        s01 = b1 - (g00 * b1 + g01 * e1 + g02 * c21)
+        s02 = c1 - (g00 * c1 + g01 * f1 + g02 * i1)
+        s10 = c10 - (g10 * a1 + g11 * c10 + g12 * c20)
+        s11 = e1 - (g10 * b1 + g11 * e1 + g12 * c21)
+        s12 = f1 - (g10 * c1 + g11 * f1 + g12 * i1)
+        s20 = c20 - (g20 * a1 + g21 * c10 + g22 * c20)
+        s21 = c21 - (g20 * b1 + g21 * e1 + g22 * c21)
+        s22 = i1 - (g20 * c1 + g21 * f1 + g22 * i1)
+        s01 = 0.5 * (s01 + s10)
+        s02 = 0.5 * (s02 + s20)
+        s12 = 0.5 * (s12 + s21)
+        x_c[cls, r, 0, 0], x_c[cls, r, 0, 1], x_c[cls, r, 0, 2] = 0.5 * (s00 + s00), s01, s02
+        x_c[cls, r, 1, 0], x_c[cls, r, 1, 1], x_c[cls, r, 1, 2] = s01, 0.5 * (s11 + s11), s12
+        x_c[cls, r, 2, 0], x_c[cls, r, 2, 1], x_c[cls, r, 2, 2] = s02, s12, 0.5 * (s22 + s22)
+        x_m[cls, r, 0] = s_m[cls, k, 0] + (g00 * d0 + g01 * d1 + g02 * d2)
+        x_m[cls, r, 1] = s_m[cls, k, 1] + (g10 * d0 + g11 * d1 + g12 * d2)
+        x_m[cls, r, 2] = s_m[cls, k, 2] + (g20 * d0 + g21 * d1 + g22 * d2)
+        if p >= 0:
+            x_m[cls, r, p] = _wrap_point(x_m[cls, r, p])
+    x_n[cls] = kept
+    return -1
+
+
+@njit(cache=True)
+def _rescale(cand, j, chosen, kept, top, spare):
+    """The log-factor that gives the kept candidates chosen[:kept] of cand[:j] (largest top) the mass of all:
+    0 when all are kept or the mass is not finite (spare (j,) is work space)."""
+    if kept == j or not np.isfinite(top):
+        return 0.0
+    total = 0.0
+    for i in range(j):
+        spare[i] = np.exp(cand[i] - top)
+        total += spare[i]
+    part = 0.0
+    for i in range(kept):
+        part += spare[chosen[i]]
+    gap = np.log(total) - np.log(part)
+    return gap if np.isfinite(gap) else 0.0
 
 
 @njit(cache=True)
@@ -344,6 +493,8 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     tie_scale, wrap_log = consts[0], consts[1]
+    pose = dim == 3 and n_p <= 1  # the lattice products as `_pose_product`
+    pose_p = pidx[0] if n_p == 1 else -1
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     n_max = min(max_features, n_f)
     n_out = 1 << n_max
@@ -470,6 +621,17 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                     _gaussian_product(lw, m, c, counts, cls, v, f, t_lw, pidx, cap, tie_scale, p_base, p_maha, p_n,
                                       p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, grid, largest, cand, keys, code,
                                       code_g, chosen, spare, dd, gain, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    continue
+                while pose:
+                    copies = _pose_product(g_lw[parent], g_m[parent], g_c[parent], g_n[parent], cls, v, f, t_lw, t_m,
+                                           t_c, pose_p, cap, tie_scale, wrap_log, cand, keys, code, code_g, chosen,
+                                           spare, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    if copies < 0:
+                        break
+                    size = max(2 * cand.shape[0], width * n_l * (2 * copies + 1))
+                    cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
+                    code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                if pose:
                     continue
                 copies = _pair_setups(g_m[parent], g_c[parent], cls, g_n[parent, cls], t_lw, t_m, t_c, v, f, pidx,
                                       wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[parent], False)[0]

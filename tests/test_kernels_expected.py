@@ -97,15 +97,16 @@ def _spd(rng, dim, low, high):
     return (q * rng.uniform(low, high, dim)) @ q.T
 
 
-def random_problem(seed: int):
-    """A belief and likelihood table over D = 1…4 dims with a random periodic mask; a third of the angles
-    within 0.3 rad of the 0/2π cut, weights down to 1e-30, likelihood components up to 5 rad wide (with one
-    periodic dim)."""
+def random_problem(seed: int, periodic: np.ndarray | None = None):
+    """A belief and likelihood table over D = 1…4 dims with a random periodic mask (or the given one); a third
+    of the angles within 0.3 rad of the 0/2π cut, weights down to 1e-30, likelihood components up to 5 rad
+    wide (with one periodic dim)."""
     rng = np.random.default_rng(seed)
     dim = int(rng.integers(1, 5))
-    periodic = rng.random(dim) < 0.5
+    mask = rng.random(dim) < 0.5
     if rng.random() < 0.8:
-        periodic[rng.integers(dim)] = True
+        mask[rng.integers(dim)] = True
+    periodic, dim = (mask, dim) if periodic is None else (np.asarray(periodic, dtype=bool), len(periodic))
     n_c, n_v, n_f, n_l, k = (int(rng.integers(1, n + 1)) for n in (2, 3, 4, 3, 8))
 
     def means(shape):
@@ -144,6 +145,66 @@ def test_generated_mixtures(negative):
         cut += int(np.sum((angles < 0.3) | (angles > 2 * np.pi - 0.3)))
         assert_same_outcomes(belief, table, negative, cap=int(1 + seed % 12), epsilon=1e-3 * (seed % 3))
     assert cut >= 20  # components straddling 0/2π were exercised
+
+
+@pytest.mark.parametrize("negative", [False, True])
+def test_generated_poses(negative):
+    """D = 3 with the periodic dim at each place or none: the kernel's scalar pose path (`_pose_product`),
+    with likelihoods wide enough in the angle that its work space grows."""
+    for seed in range(16):
+        periodic = np.zeros(3, dtype=bool)
+        if seed % 4 < 3:
+            periodic[seed % 4] = True
+        belief, table = random_problem(100 + seed, periodic)
+        assert_same_outcomes(belief, table, negative, cap=int(2 + seed % 9))
+
+
+def test_pose_product_is_the_general_product():
+    """`_pose_product` (pairs set up where used) gives the same bits as `_pair_setups` then `_gaussian_product`
+    on every (class, viewpoint, feature) of generated poses; with too little work space it writes nothing and
+    says how many copies per side a pair needs."""
+    from avp_cli.backend import _kernel_table
+
+    ke = kernels_expected
+    calls = grown = 0
+    for seed in range(8):
+        periodic = np.zeros(3, dtype=bool)
+        if seed % 4 < 3:
+            periodic[seed % 4] = True
+        belief, table = random_problem(200 + seed, periodic)
+        lw, m, c, counts = B._belief_args(_estimator(belief, table, "numba").arrays)
+        t = _kernel_table(table)
+        n_c, k, n_l = lw.shape[0], lw.shape[1], t.log_weights.shape[3]
+        p, cap, consts = (int(t.pidx[0]) if t.pidx.size else -1), 3, kernels.constants()
+        rows = k * n_l
+        q = (np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64), np.empty((rows, 3, 3)),
+             np.empty((rows, 3)), np.empty((rows, 3)))
+        for cls, v, f in np.ndindex(n_c, t.log_weights.shape[1], t.log_weights.shape[2]):
+            copies, _ = kernels._pair_setups(m, c, cls, counts[cls], t.log_weights, t.means, t.covariances, v, f,
+                                             t.pidx, consts[1], *q, 0, lw, False)
+            grid, largest = kernels.shift_grid(t.pidx.size, max(copies, 1))
+            size = rows * grid.shape[0]
+            work = (np.empty(size), np.empty(size), np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64),
+                    np.empty(cap, dtype=np.int64), np.empty(size))
+            out = [(np.zeros((n_c, cap)), np.zeros((n_c, cap, 3)), np.zeros((n_c, cap, 3, 3)),
+                    np.zeros(n_c, dtype=np.int64)) for _ in range(2)]
+            ke._gaussian_product(lw, m, c, counts, cls, v, f, t.log_weights, t.pidx, cap, consts[0], *q, 0, grid,
+                                 largest, *work, np.empty(3), np.empty((1, 3, 3)), *out[0])
+            assert ke._pose_product(lw, m, c, counts, cls, v, f, t.log_weights, t.means, t.covariances, p, cap,
+                                    consts[0], consts[1], *work, *out[1]) == -1
+            for a, b in zip(*out, strict=True):
+                np.testing.assert_array_equal(a, b)
+            calls += int(out[1][3][cls] > 0)
+            small = (np.empty(1), np.empty(1), np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64),
+                     np.empty(cap, dtype=np.int64), np.empty(1))
+            n_before = out[1][3].copy()
+            n_pairs = counts[cls] * int(np.isfinite(t.log_weights[cls, v, f]).sum())
+            if n_pairs >= 2 or (n_pairs == 1 and copies > 0):
+                need = ke._pose_product(lw, m, c, counts, cls, v, f, t.log_weights, t.means, t.covariances, p,
+                                        cap, consts[0], consts[1], *small, *out[1])
+                assert 0 <= need <= copies and np.array_equal(out[1][3], n_before)
+                grown += 1
+    assert calls >= 20 and grown >= 20
 
 
 def test_nothing_enumerated_gives_the_papers_score(tiny_two_objects):

@@ -214,7 +214,14 @@ class ExpectedEntropyCriterion:
         self.backend = backend
 
     def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
+        """(V,) `Outcomes.expected`; on the numba backend from the kernel's arrays, without the `Outcomes`."""
+        if self._backend(estimator) == "numba":
+            _, _, probability, entropy, _ = self._compiled_arrays(estimator)
+            return (probability * np.where(probability > 0, entropy, 0.0)).sum(-1)
         return self.outcomes(estimator).expected
+
+    def _backend(self, estimator) -> str:
+        return self.backend or getattr(estimator, "backend", "numpy")
 
     def enumerated(self, prob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(features (V, n) enumerated per candidate, most uncertain first, −1 pads; the fixed features'
@@ -231,8 +238,8 @@ class ExpectedEntropyCriterion:
 
     def outcomes(self, estimator) -> Outcomes:
         """Every candidate's enumerated outcomes, their probabilities and posterior entropy bounds."""
-        if (self.backend or getattr(estimator, "backend", "numpy")) == "numba":
-            return self._compiled_outcomes(estimator)
+        if self._backend(estimator) == "numba":
+            return _assembled(*self._compiled_arrays(estimator))
         lw, m, c = padded(estimator.belief)
         table = estimator.table
         n_v = table.n_viewpoints
@@ -291,8 +298,9 @@ class ExpectedEntropyCriterion:
             entropy = np.where(missing, _mixed_entropy(det_mass, det_cov), entropy)
         return _assembled(prob, features, probability, entropy, truncation)
 
-    def _compiled_outcomes(self, estimator) -> Outcomes:
-        """`outcomes` by the kernel (`kernels_expected.expected_entropy`) on the estimator's padded arrays."""
+    def _compiled_arrays(self, estimator) -> tuple:
+        """`_assembled`'s arguments by the kernel (`kernels_expected.expected_entropy`) on the estimator's padded
+        arrays."""
         from avp_cli import kernels, kernels_expected
         from avp_cli.backend import _belief_args, _kernel_table
 
@@ -303,7 +311,7 @@ class ExpectedEntropyCriterion:
             kernels.constants())
         n = int((features >= 0).sum(1).max(initial=0))
         mass = mass[:, : 2**n]
-        return _assembled(prob, features[:, :n], mass / mass.sum(1, keepdims=True), entropy[:, : 2**n], truncation)
+        return prob, features[:, :n], mass / mass.sum(1, keepdims=True), entropy[:, : 2**n], truncation
 
 
 def _assembled(prob, features, probability, entropy, truncation) -> Outcomes:
