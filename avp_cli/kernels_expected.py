@@ -388,15 +388,27 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
             if n_p == 1:  # the pose case: scalar sums over the components, then × coef
                 p, r = pidx[0], ref[0]
                 s1, s2 = 0.0, 0.0
-                for b in lin:
-                    dev[b] = 0.0
-                for k in range(g_n[t, cls]):
-                    d = _wrap_angle(g_m[t, cls, k, p] - r)
-                    wd = w[t, cls, k] * d
-                    s1 += wd
-                    s2 += wd * d
+                if lin.shape[0] == 2:  # D = 3: the sums in scalars (the same operations)
+                    l0, l1 = lin[0], lin[1]
+                    u0, u1 = 0.0, 0.0
+                    for k in range(g_n[t, cls]):
+                        d = _wrap_angle(g_m[t, cls, k, p] - r)
+                        wd = w[t, cls, k] * d
+                        s1 += wd
+                        s2 += wd * d
+                        u0 += wd * g_m[t, cls, k, l0]
+                        u1 += wd * g_m[t, cls, k, l1]
+                    dev[l0], dev[l1] = u0, u1
+                else:
                     for b in lin:
-                        dev[b] += wd * g_m[t, cls, k, b]
+                        dev[b] = 0.0
+                    for k in range(g_n[t, cls]):
+                        d = _wrap_angle(g_m[t, cls, k, p] - r)
+                        wd = w[t, cls, k] * d
+                        s1 += wd
+                        s2 += wd * d
+                        for b in lin:
+                            dev[b] += wd * g_m[t, cls, k, b]
                 first[p] += x * s1
                 second[p, p] += x * s2
                 for b in lin:
@@ -448,6 +460,35 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
 
 
 @njit(cache=True)
+def _pose_sums(g_lw, g_m, g_c, n, t, cls, p, l0, l1, w, sums):
+    """`_moment_sums` of (T, class) = (t, cls) with n components for D = 3, periodic dim p, linear l0 < l1."""
+    s_w, s_m, s_mm, s_own, s_sin, s_cos = sums
+    sw, m0, m1, mm00, mm01, mm10, mm11 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    o0, o1, o2, sn, cs = 0.0, 0.0, 0.0, 0.0, 0.0
+    for k in range(n):
+        x = np.exp(g_lw[t, cls, k])
+        w[t, cls, k] = x
+        sw += x
+        a0, a1 = g_m[t, cls, k, l0], g_m[t, cls, k, l1]
+        m0 += x * a0
+        mm00 += x * (g_c[t, cls, k, l0, l0] + a0 * a0)
+        mm01 += x * (g_c[t, cls, k, l0, l1] + a0 * a1)
+        m1 += x * a1
+        mm10 += x * (g_c[t, cls, k, l1, l0] + a1 * a0)
+        mm11 += x * (g_c[t, cls, k, l1, l1] + a1 * a1)
+        o0 += x * g_c[t, cls, k, 0, p]
+        o1 += x * g_c[t, cls, k, 1, p]
+        o2 += x * g_c[t, cls, k, 2, p]
+        sn += x * np.sin(g_m[t, cls, k, p])
+        cs += x * np.cos(g_m[t, cls, k, p])
+    s_w[t, cls] = sw
+    s_m[t, cls, l0], s_m[t, cls, l1] = m0, m1
+    s_mm[t, cls, l0, l0], s_mm[t, cls, l0, l1], s_mm[t, cls, l1, l0], s_mm[t, cls, l1, l1] = mm00, mm01, mm10, mm11
+    s_own[t, cls, 0, p], s_own[t, cls, 1, p], s_own[t, cls, 2, p] = o0, o1, o2
+    s_sin[t, cls, 0], s_cos[t, cls, 0] = sn, cs
+
+
+@njit(cache=True)
 def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums):
     """The linear weights w (T, C, W) of the G_T and their sums per (T, C) that `_outcome_entropy` uses (Σ w μ
     and Σ w (Σ + μμᵀ) in the linear dims lin, Σ w Σ in the columns of the periodic ones)."""
@@ -464,6 +505,9 @@ def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums):
             for p in range(n_p):
                 s_sin[t, cls, p] = 0.0
                 s_cos[t, cls, p] = 0.0
+            if dim == 3 and n_p == 1:  # the pose: the sums below in scalars (the same operations)
+                _pose_sums(g_lw, g_m, g_c, g_n[t, cls], t, cls, pidx[0], lin[0], lin[1], w, sums)
+                continue
             for k in range(g_n[t, cls]):
                 x = np.exp(g_lw[t, cls, k])
                 w[t, cls, k] = x
