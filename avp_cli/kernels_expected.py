@@ -15,6 +15,15 @@ out the copies below e⁻⁶⁰ of its heaviest. Scores agree with the reference
 outcome's entropy with negative information is a cancellation of the signed sum (see the tests), its share
 P(o)·h(o) of the score agrees to that.
 
+The pose (D = 3, at most one periodic dim) runs as scalar code, the same operations in the same order as
+the general path (the same bits, tests): the lattice products from the second round on set each pair up
+where it is used (`_pose_product`; the first round reuses the belief's pairs of eq. 2), and the moment and
+deviation sums accumulate in scalars. Where the time goes on the octagon (10 candidates, 4 features
+enumerated: 15 lattice products each): ~12% the detection probabilities (the pair setups the paper's
+criterion makes too), ~70% the lattice products (~9 µs each: pair setups, copies, selection, rescaling and
+posteriors in about equal parts), the rest the moment sums and the outcomes' entropies (×2–3 with negative
+information, every G_T in every outcome).
+
 Over ~450 lines because the kernel and its helpers share one file: numba's cache (below) is per file.
 
 Cache: these kernels compile `avp_cli.kernels`' helpers into themselves, so their cache is keyed on the

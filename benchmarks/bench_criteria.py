@@ -6,7 +6,8 @@ The steps are those of `avp bench` (paper-planned trials, replayed); at each ste
 the same belief, in turn (interleaved, so that a noisy machine slows all alike). Printed per criterion: the
 median planning time per step (wall, ms), the median CPU time of the process (ms; robust to other load),
 both as a ratio to the paper's criterion (numpy) and, last column, the CPU time as a ratio to the paper's
-criterion compiled (numba) in the same filter variant, and the median update time of the filter with and
+criterion compiled (numba) in the same filter variant (compare ratios within one run: the header gives the
+machine's load average before and after), and the median update time of the filter with and
 without negative information. The criteria with kernels (the paper's and expected_entropy) and the filter
 update are also timed on the numba backend (`[numba]` rows; the other criteria are numpy only). Not a test:
 the figures go in the notes. BLAS runs on one thread (`threadpool_limits`): its idle worker threads
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import os
 import sys
 import time
 
@@ -46,6 +48,7 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--lookahead-every", type=int, default=5)
     parser.add_argument("--json", action="store_true")
     opts = parser.parse_args(argv)
+    load_before = " ".join(f"{x:.2f}" for x in os.getloadavg())  # the machine may be shared: ratios, one run
     path, n_steps, every = opts.config, opts.steps, opts.lookahead_every
     cfg0 = load_config(path)
     table = load_trained(cfg0, path, default_path(cfg0))
@@ -91,10 +94,13 @@ def main(argv: list[str]) -> None:
         return rows[key][1] / rows[f"{PAPER} [numba] ({key.rsplit('(', 1)[1]}"][1]
 
     if opts.json:
-        print(json.dumps({k: {"wall_ms": w, "cpu_ms": c, "cpu_x_paper_numba": compiled_ratio(k)}
-                          for k, (w, c) in rows.items()}))
+        print(json.dumps({"load_average": [load_before, " ".join(f"{x:.2f}" for x in os.getloadavg())],
+                          **{k: {"wall_ms": w, "cpu_ms": c, "cpu_x_paper_numba": compiled_ratio(k)}
+                             for k, (w, c) in rows.items()}}))
         return
-    print(f"criteria on {cfg0.name}: {len(steps)} recorded steps (lookahead: every {every or '–'}), medians per step")
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"criteria on {cfg0.name}: {len(steps)} recorded steps (lookahead: every {every or '–'}), medians per step;"
+          f" load average before the run {load_before}, after {load}")
     print(f"{'':42s} {'wall ms':>9s} {'× paper':>8s} {'cpu ms':>9s} {'× paper':>8s} {'cpu × paper [numba]':>20s}")
     for k, (w, c) in rows.items():
         print(f"  {k:40s} {w:9.2f} {w / paper[0]:8.2f} {c:9.2f} {c / paper[1]:8.2f} {compiled_ratio(k):20.2f}")
