@@ -55,20 +55,29 @@ from avp_cli.kernels import (
 )
 
 _SKIP = 60.0  # a product's copies below e^−_SKIP of its heaviest are left out
+_SELECT_WINDOW = 16.0  # a product's selection partitions the copies within e^16 of its heaviest first
 _CLIP = 1e-12  # binary entropies of probabilities clipped to [_CLIP, 1 − _CLIP], as the reference
 
 
 @njit(cache=True)
-def _top(keys, n, cap, out, spare):
+def _top(keys, n, cap, out, spare, low):
     """`kernels._select` (the indices, ascending, of the cap largest keys[:n], ties to the lower index; returns
-    how many) in linear time: the cap-th largest key by a quickselect on spare (work space), then one pass."""
+    how many) in linear time: the cap-th largest key by a quickselect on spare (work space), then one pass.
+    The quickselect runs on the keys above low when at least cap are (the cap-th largest is among them)."""
     if n <= cap:
         for i in range(n):
             out[i] = i
         return n
+    m = 0
     for i in range(n):
-        spare[i] = keys[i]
-    lo, hi, target = 0, n - 1, cap - 1  # spare[target] once spare[lo..hi] is partitioned decreasingly
+        if keys[i] > low:
+            spare[m] = keys[i]
+            m += 1
+    if m < cap:
+        for i in range(n):
+            spare[i] = keys[i]
+        m = n
+    lo, hi, target = 0, m - 1, cap - 1  # spare[target] once spare[lo..hi] is partitioned decreasingly
     while lo < hi:
         a, b, c = spare[lo], spare[(lo + hi) // 2], spare[hi]
         pivot = max(min(a, b), min(max(a, b), c))  # the median of three
@@ -148,7 +157,7 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
                     cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), q - o, g
                     top = max(top, x)
                     j += 1
-    kept = _top(keys, j, cap, chosen, spare)
+    kept = _top(keys, j, cap, chosen, spare, _tie_key(top - _SELECT_WINDOW, tie_scale))
     gap = _rescale(cand, j, chosen, kept, top, spare)  # the kept components carry the whole product's mass
     xc = x_c[cls]
     for i in range(kept):
@@ -246,7 +255,7 @@ def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_sc
                     cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), k * n_l + lc, g
                     top = max(top, x)
                     j += 1
-    kept = _top(keys, j, cap, chosen, spare)
+    kept = _top(keys, j, cap, chosen, spare, _tie_key(top - _SELECT_WINDOW, tie_scale))
     gap = _rescale(cand, j, chosen, kept, top, spare)
     for r in range(kept):
         e_ = code[chosen[r]]
