@@ -207,6 +207,21 @@ def test_pose_product_is_the_general_product():
     assert calls >= 20 and grown >= 20
 
 
+def test_top_is_kernels_select_for_any_window():
+    """`_top` chooses as `kernels._select` (ties to the lower index) whatever bound its quickselect starts from:
+    below every key, among them (at least cap above, or fewer: the fallback) and above every key."""
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        n, cap = int(rng.integers(1, 60)), int(rng.integers(1, 25))
+        keys = np.rint(rng.normal(0.0, 3.0, n)).astype(float)  # many ties
+        want = np.empty(cap, dtype=np.int64)
+        kept = kernels._select(keys, n, cap, want)
+        for low in (-np.inf, *rng.uniform(-8.0, 8.0, 3), np.inf):
+            got = np.empty(cap, dtype=np.int64)
+            assert kernels_expected._top(keys, n, cap, got, np.empty(n), float(low)) == kept
+            np.testing.assert_array_equal(got[:kept], want[:kept])
+
+
 def test_nothing_enumerated_gives_the_papers_score(tiny_two_objects):
     setup = tiny_two_objects.setup()
     for s in record_steps(setup, 12):
