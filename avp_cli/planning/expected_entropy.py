@@ -32,6 +32,11 @@ circular mean, as `mixture.merged_moments`) follow from the G_T's components exa
 the full (signed) posterior, normalized over the outcomes; h(o) from the detected-only or the full
 posterior's moments. The only approximation is the truncation inside each G_T; a full posterior that it
 leaves with a non-positive mass or covariance (rare outcomes only) falls back to the detected-only one.
+It is not small. Measured on the octagon's 60 recorded steps (the bench's), with the root at 20
+components: lattice products kept to 100 or 160 components instead of 20 move a step's scores by up to
+0.45 nats (median 0.17; the candidates' scores spread by a median 0.47) and change the best candidate on
+13 of 60 steps; with negative information (signed sums) on 41 of 60 (spread 0.18 nats). Fewer than 20
+change it more (10: 34 of 60, 45 with negative information).
 The choices (the ranking of the features, each G_T's components) compare tie-rounded values (`tie_key`),
 so that the numba backend (`avp_cli.kernels_expected`, the same computation compiled) makes the same ones.
 """
