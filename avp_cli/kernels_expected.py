@@ -15,6 +15,15 @@ out the copies below e⁻⁶⁰ of its heaviest. Scores agree with the reference
 outcome's entropy with negative information is a cancellation of the signed sum (see the tests), its share
 P(o)·h(o) of the score agrees to that.
 
+The pose (D = 3, at most one periodic dim) runs as scalar code, the same operations in the same order as
+the general path (the same bits, tests): the lattice products from the second round on set each pair up
+where it is used (`_pose_product`; the first round reuses the belief's pairs of eq. 2), and the moment and
+deviation sums accumulate in scalars. Where the time goes on the octagon (10 candidates, 4 features
+enumerated: 15 lattice products each): ~12% the detection probabilities (the pair setups the paper's
+criterion makes too), ~70% the lattice products (~9 µs each: pair setups, copies, selection, rescaling and
+posteriors in about equal parts), the rest the moment sums and the outcomes' entropies (×2–3 with negative
+information, every G_T in every outcome).
+
 Over ~450 lines because the kernel and its helpers share one file: numba's cache (below) is per file.
 
 Cache: these kernels compile `avp_cli.kernels`' helpers into themselves, so their cache is keyed on the
@@ -26,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import TWO_PI
+from avp_cli.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernel_cache import key_cache_on_sources
 from avp_cli.kernels import (
     _LOG_2PI_E,
@@ -46,20 +55,29 @@ from avp_cli.kernels import (
 )
 
 _SKIP = 60.0  # a product's copies below e^−_SKIP of its heaviest are left out
+_SELECT_WINDOW = 16.0  # a product's selection partitions the copies within e^16 of its heaviest first
 _CLIP = 1e-12  # binary entropies of probabilities clipped to [_CLIP, 1 − _CLIP], as the reference
 
 
 @njit(cache=True)
-def _top(keys, n, cap, out, spare):
+def _top(keys, n, cap, out, spare, low):
     """`kernels._select` (the indices, ascending, of the cap largest keys[:n], ties to the lower index; returns
-    how many) in linear time: the cap-th largest key by a quickselect on spare (work space), then one pass."""
+    how many) in linear time: the cap-th largest key by a quickselect on spare (work space), then one pass.
+    The quickselect runs on the keys above low when at least cap are (the cap-th largest is among them)."""
     if n <= cap:
         for i in range(n):
             out[i] = i
         return n
+    m = 0
     for i in range(n):
-        spare[i] = keys[i]
-    lo, hi, target = 0, n - 1, cap - 1  # spare[target] once spare[lo..hi] is partitioned decreasingly
+        if keys[i] > low:
+            spare[m] = keys[i]
+            m += 1
+    if m < cap:
+        for i in range(n):
+            spare[i] = keys[i]
+        m = n
+    lo, hi, target = 0, m - 1, cap - 1  # spare[target] once spare[lo..hi] is partitioned decreasingly
     while lo < hi:
         a, b, c = spare[lo], spare[(lo + hi) // 2], spare[hi]
         pivot = max(min(a, b), min(max(a, b), c))  # the median of three
@@ -139,19 +157,8 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
                     cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), q - o, g
                     top = max(top, x)
                     j += 1
-    kept = _top(keys, j, cap, chosen, spare)
-    gap = 0.0
-    if kept < j and np.isfinite(top):  # the kept components carry the whole product's mass
-        total = 0.0
-        for i in range(j):  # spare holds the terms
-            spare[i] = np.exp(cand[i] - top)
-            total += spare[i]
-        part = 0.0
-        for i in range(kept):
-            part += spare[chosen[i]]
-        gap = np.log(total) - np.log(part)
-        if not np.isfinite(gap):
-            gap = 0.0
+    kept = _top(keys, j, cap, chosen, spare, _tie_key(top - _SELECT_WINDOW, tie_scale))
+    gap = _rescale(cand, j, chosen, kept, top, spare)  # the kept components carry the whole product's mass
     xc = x_c[cls]
     for i in range(kept):
         e = code[chosen[i]]
@@ -171,6 +178,166 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
         for p in pidx:
             x_m[cls, i, p] = _wrap_point(x_m[cls, i, p])
     x_n[cls] = kept
+
+
+@njit(cache=True)
+def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_scale, wrap_log, cand, keys, code,
+                  code_g, chosen, spare, x_lw, x_m, x_c, x_n):
+    """`_gaussian_product` for the pose (D = 3, periodic dim p, −1 for none) with each pair set up where it is
+    used: its log-overlap terms for the copies' weights, its inverse again only for the cap kept copies. The
+    same operations as `kernels._pair_setups`' and `kernels._gain_cov`'s scalar code and `_gaussian_product`,
+    in the same order (the same bits), without storing the pairs (code = k·L + l). Returns −1, or, when cand
+    (and keys, code, code_g, spare) cannot hold the copies, a pair's copies per side (x_* not written)."""
+    n_l = t_lw.shape[3]
+    n = s_n[cls]
+    base0 = 3 * LOG_2PI
+    j = 0
+    top = -np.inf
+    for k in range(n):
+        a1, b1, c1 = s_c[cls, k, 0, 0], s_c[cls, k, 0, 1], s_c[cls, k, 0, 2]
+        e1, f1, i1 = s_c[cls, k, 1, 1], s_c[cls, k, 1, 2], s_c[cls, k, 2, 2]
+        m0, m1, m2 = s_m[cls, k, 0], s_m[cls, k, 1], s_m[cls, k, 2]
+        for lc in range(n_l):
+            if not np.isfinite(t_lw[cls, v, f, lc]):
+                continue
+            a = a1 + t_c[cls, v, f, lc, 0, 0]
+            b = b1 + t_c[cls, v, f, lc, 0, 1]
+            cc = c1 + t_c[cls, v, f, lc, 0, 2]
+            e = e1 + t_c[cls, v, f, lc, 1, 1]
+            ff = f1 + t_c[cls, v, f, lc, 1, 2]
+            ii = i1 + t_c[cls, v, f, lc, 2, 2]
+            d0 = t_m[cls, v, f, lc, 0] - m0
+            d1 = t_m[cls, v, f, lc, 1] - m1
+            d2 = t_m[cls, v, f, lc, 2] - m2
+            if p == 0:
+                d0 = _wrap_angle(d0)
+            elif p == 1:
+                d1 = _wrap_angle(d1)
+            elif p == 2:
+                d2 = _wrap_angle(d2)
+            A = e * ii - ff * ff
+            B = cc * ff - b * ii
+            C = b * ff - cc * e
+            E = a * ii - cc * cc
+            F = b * cc - a * ff
+            Ii = a * e - b * b
+            det = a * A + b * B + cc * C
+            i00, i01, i02, i11, i12, i22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+            x0 = i00 * d0 + i01 * d1 + i02 * d2
+            x1 = i01 * d0 + i11 * d1 + i12 * d2
+            x2 = i02 * d0 + i12 * d1 + i22 * d2
+            base = -0.5 * (base0 + np.log(det))
+            maha = d0 * x0 + d1 * x1 + d2 * x2
+            w = s_lw[cls, k] + t_lw[cls, v, f, lc]
+            if p < 0:
+                x = w + (base - 0.5 * (maha + 0.0 + 0.0))
+                if j == cand.shape[0]:
+                    return 0
+                if x > top - _SKIP:
+                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), k * n_l + lc, 0
+                    top = max(top, x)
+                    j += 1
+                continue
+            lam = i00 if p == 0 else (i11 if p == 1 else i22)
+            xp = x0 if p == 0 else (x1 if p == 1 else x2)
+            beta = np.sqrt(xp * xp)
+            t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
+            copies = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+            if j + 2 * copies + 1 > cand.shape[0]:  # no room: the caller grows the work space and calls again
+                return copies
+            for g in range(2 * copies + 1):  # the grid's order 0, −1, +1, −2, …
+                kk = (g + 1) // 2
+                if g % 2 == 1:
+                    kk = -kk
+                ka = TWO_PI * kk
+                x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
+                if x > top - _SKIP:
+                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), k * n_l + lc, g
+                    top = max(top, x)
+                    j += 1
+    kept = _top(keys, j, cap, chosen, spare, _tie_key(top - _SELECT_WINDOW, tie_scale))
+    gap = _rescale(cand, j, chosen, kept, top, spare)
+    for r in range(kept):
+        e_ = code[chosen[r]]
+        k, lc, g = e_ // n_l, e_ % n_l, code_g[chosen[r]]
+        x_lw[cls, r] = cand[chosen[r]] + gap
+        kk = (g + 1) // 2
+        if g % 2 == 1:
+            kk = -kk
+        a1, b1, c1 = s_c[cls, k, 0, 0], s_c[cls, k, 0, 1], s_c[cls, k, 0, 2]
+        e1, f1, i1 = s_c[cls, k, 1, 1], s_c[cls, k, 1, 2], s_c[cls, k, 2, 2]
+        a = a1 + t_c[cls, v, f, lc, 0, 0]
+        b = b1 + t_c[cls, v, f, lc, 0, 1]
+        cc = c1 + t_c[cls, v, f, lc, 0, 2]
+        e = e1 + t_c[cls, v, f, lc, 1, 1]
+        ff = f1 + t_c[cls, v, f, lc, 1, 2]
+        ii = i1 + t_c[cls, v, f, lc, 2, 2]
+        d0 = t_m[cls, v, f, lc, 0] - s_m[cls, k, 0]
+        d1 = t_m[cls, v, f, lc, 1] - s_m[cls, k, 1]
+        d2 = t_m[cls, v, f, lc, 2] - s_m[cls, k, 2]
+        if p == 0:
+            d0 = _wrap_angle(d0) + TWO_PI * kk
+        elif p == 1:
+            d1 = _wrap_angle(d1) + TWO_PI * kk
+        elif p == 2:
+            d2 = _wrap_angle(d2) + TWO_PI * kk
+        A = e * ii - ff * ff
+        B = cc * ff - b * ii
+        C = b * ff - cc * e
+        E = a * ii - cc * cc
+        F = b * cc - a * ff
+        Ii = a * e - b * b
+        det = a * A + b * B + cc * C
+        v00, v01, v02, v11, v12, v22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+        c10, c20, c21 = s_c[cls, k, 1, 0], s_c[cls, k, 2, 0], s_c[cls, k, 2, 1]
+        g00 = a1 * v00 + b1 * v01 + c1 * v02  # `_gain_cov`: gain = c₁ (c₁ + c₂)⁻¹, inv symmetric
+        g01 = a1 * v01 + b1 * v11 + c1 * v12
+        g02 = a1 * v02 + b1 * v12 + c1 * v22
+        g10 = c10 * v00 + e1 * v01 + f1 * v02
+        g11 = c10 * v01 + e1 * v11 + f1 * v12
+        g12 = c10 * v02 + e1 * v12 + f1 * v22
+        g20 = c20 * v00 + c21 * v01 + i1 * v02
+        g21 = c20 * v01 + c21 * v11 + i1 * v12
+        g22 = c20 * v02 + c21 * v12 + i1 * v22
+        s00 = a1 - (g00 * a1 + g01 * c10 + g02 * c20)
+        s01 = b1 - (g00 * b1 + g01 * e1 + g02 * c21)
+        s02 = c1 - (g00 * c1 + g01 * f1 + g02 * i1)
+        s10 = c10 - (g10 * a1 + g11 * c10 + g12 * c20)
+        s11 = e1 - (g10 * b1 + g11 * e1 + g12 * c21)
+        s12 = f1 - (g10 * c1 + g11 * f1 + g12 * i1)
+        s20 = c20 - (g20 * a1 + g21 * c10 + g22 * c20)
+        s21 = c21 - (g20 * b1 + g21 * e1 + g22 * c21)
+        s22 = i1 - (g20 * c1 + g21 * f1 + g22 * i1)
+        s01 = 0.5 * (s01 + s10)
+        s02 = 0.5 * (s02 + s20)
+        s12 = 0.5 * (s12 + s21)
+        x_c[cls, r, 0, 0], x_c[cls, r, 0, 1], x_c[cls, r, 0, 2] = 0.5 * (s00 + s00), s01, s02
+        x_c[cls, r, 1, 0], x_c[cls, r, 1, 1], x_c[cls, r, 1, 2] = s01, 0.5 * (s11 + s11), s12
+        x_c[cls, r, 2, 0], x_c[cls, r, 2, 1], x_c[cls, r, 2, 2] = s02, s12, 0.5 * (s22 + s22)
+        x_m[cls, r, 0] = s_m[cls, k, 0] + (g00 * d0 + g01 * d1 + g02 * d2)
+        x_m[cls, r, 1] = s_m[cls, k, 1] + (g10 * d0 + g11 * d1 + g12 * d2)
+        x_m[cls, r, 2] = s_m[cls, k, 2] + (g20 * d0 + g21 * d1 + g22 * d2)
+        if p >= 0:
+            x_m[cls, r, p] = _wrap_point(x_m[cls, r, p])
+    x_n[cls] = kept
+    return -1
+
+
+@njit(cache=True)
+def _rescale(cand, j, chosen, kept, top, spare):
+    """The log-factor that gives the kept candidates chosen[:kept] of cand[:j] (largest top) the mass of all:
+    0 when all are kept or the mass is not finite (spare (j,) is work space)."""
+    if kept == j or not np.isfinite(top):
+        return 0.0
+    total = 0.0
+    for i in range(j):
+        spare[i] = np.exp(cand[i] - top)
+        total += spare[i]
+    part = 0.0
+    for i in range(kept):
+        part += spare[chosen[i]]
+    gap = np.log(total) - np.log(part)
+    return gap if np.isfinite(gap) else 0.0
 
 
 @njit(cache=True)
@@ -239,15 +406,27 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
             if n_p == 1:  # the pose case: scalar sums over the components, then × coef
                 p, r = pidx[0], ref[0]
                 s1, s2 = 0.0, 0.0
-                for b in lin:
-                    dev[b] = 0.0
-                for k in range(g_n[t, cls]):
-                    d = _wrap_angle(g_m[t, cls, k, p] - r)
-                    wd = w[t, cls, k] * d
-                    s1 += wd
-                    s2 += wd * d
+                if lin.shape[0] == 2:  # D = 3: the sums in scalars (the same operations)
+                    l0, l1 = lin[0], lin[1]
+                    u0, u1 = 0.0, 0.0
+                    for k in range(g_n[t, cls]):
+                        d = _wrap_angle(g_m[t, cls, k, p] - r)
+                        wd = w[t, cls, k] * d
+                        s1 += wd
+                        s2 += wd * d
+                        u0 += wd * g_m[t, cls, k, l0]
+                        u1 += wd * g_m[t, cls, k, l1]
+                    dev[l0], dev[l1] = u0, u1
+                else:
                     for b in lin:
-                        dev[b] += wd * g_m[t, cls, k, b]
+                        dev[b] = 0.0
+                    for k in range(g_n[t, cls]):
+                        d = _wrap_angle(g_m[t, cls, k, p] - r)
+                        wd = w[t, cls, k] * d
+                        s1 += wd
+                        s2 += wd * d
+                        for b in lin:
+                            dev[b] += wd * g_m[t, cls, k, b]
                 first[p] += x * s1
                 second[p, p] += x * s2
                 for b in lin:
@@ -299,6 +478,35 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
 
 
 @njit(cache=True)
+def _pose_sums(g_lw, g_m, g_c, n, t, cls, p, l0, l1, w, sums):
+    """`_moment_sums` of (T, class) = (t, cls) with n components for D = 3, periodic dim p, linear l0 < l1."""
+    s_w, s_m, s_mm, s_own, s_sin, s_cos = sums
+    sw, m0, m1, mm00, mm01, mm10, mm11 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    o0, o1, o2, sn, cs = 0.0, 0.0, 0.0, 0.0, 0.0
+    for k in range(n):
+        x = np.exp(g_lw[t, cls, k])
+        w[t, cls, k] = x
+        sw += x
+        a0, a1 = g_m[t, cls, k, l0], g_m[t, cls, k, l1]
+        m0 += x * a0
+        mm00 += x * (g_c[t, cls, k, l0, l0] + a0 * a0)
+        mm01 += x * (g_c[t, cls, k, l0, l1] + a0 * a1)
+        m1 += x * a1
+        mm10 += x * (g_c[t, cls, k, l1, l0] + a1 * a0)
+        mm11 += x * (g_c[t, cls, k, l1, l1] + a1 * a1)
+        o0 += x * g_c[t, cls, k, 0, p]
+        o1 += x * g_c[t, cls, k, 1, p]
+        o2 += x * g_c[t, cls, k, 2, p]
+        sn += x * np.sin(g_m[t, cls, k, p])
+        cs += x * np.cos(g_m[t, cls, k, p])
+    s_w[t, cls] = sw
+    s_m[t, cls, l0], s_m[t, cls, l1] = m0, m1
+    s_mm[t, cls, l0, l0], s_mm[t, cls, l0, l1], s_mm[t, cls, l1, l0], s_mm[t, cls, l1, l1] = mm00, mm01, mm10, mm11
+    s_own[t, cls, 0, p], s_own[t, cls, 1, p], s_own[t, cls, 2, p] = o0, o1, o2
+    s_sin[t, cls, 0], s_cos[t, cls, 0] = sn, cs
+
+
+@njit(cache=True)
 def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums):
     """The linear weights w (T, C, W) of the G_T and their sums per (T, C) that `_outcome_entropy` uses (Σ w μ
     and Σ w (Σ + μμᵀ) in the linear dims lin, Σ w Σ in the columns of the periodic ones)."""
@@ -315,6 +523,9 @@ def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums):
             for p in range(n_p):
                 s_sin[t, cls, p] = 0.0
                 s_cos[t, cls, p] = 0.0
+            if dim == 3 and n_p == 1:  # the pose: the sums below in scalars (the same operations)
+                _pose_sums(g_lw, g_m, g_c, g_n[t, cls], t, cls, pidx[0], lin[0], lin[1], w, sums)
+                continue
             for k in range(g_n[t, cls]):
                 x = np.exp(g_lw[t, cls, k])
                 w[t, cls, k] = x
@@ -344,6 +555,8 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     tie_scale, wrap_log = consts[0], consts[1]
+    pose = dim == 3 and n_p <= 1  # the lattice products as `_pose_product`
+    pose_p = pidx[0] if n_p == 1 else -1
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     n_max = min(max_features, n_f)
     n_out = 1 << n_max
@@ -470,6 +683,17 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                     _gaussian_product(lw, m, c, counts, cls, v, f, t_lw, pidx, cap, tie_scale, p_base, p_maha, p_n,
                                       p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, grid, largest, cand, keys, code,
                                       code_g, chosen, spare, dd, gain, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    continue
+                while pose:
+                    copies = _pose_product(g_lw[parent], g_m[parent], g_c[parent], g_n[parent], cls, v, f, t_lw, t_m,
+                                           t_c, pose_p, cap, tie_scale, wrap_log, cand, keys, code, code_g, chosen,
+                                           spare, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    if copies < 0:
+                        break
+                    size = max(2 * cand.shape[0], width * n_l * (2 * copies + 1))
+                    cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
+                    code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                if pose:
                     continue
                 copies = _pair_setups(g_m[parent], g_c[parent], cls, g_n[parent, cls], t_lw, t_m, t_c, v, f, pidx,
                                       wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[parent], False)[0]
