@@ -466,6 +466,37 @@ def _copy_log_q(inv, inv_d, q, pidx, grid, g, base, maha):
     return base - 0.5 * (maha + 2.0 * cross + quad)
 
 
+@njit(cache=True, inline="always")
+def _pose_pair(c, m, cls, k, t_c, t_m, v, f, lc, p):
+    """One pose pair (D = 3, periodic dim p, −1 for none) as scalars: belief component k of class cls of m
+    (C, K, 3), c (C, K, 3, 3) against likelihood component lc of the table's (cls, v, f). Returns the inverse
+    of the summed covariance (i00, i01, i02, i11, i12, i22), its determinant, and the difference of the means
+    (d0, d1, d2), the periodic one wrapped to [−π, π] — `_pair_setup`'s operations in its order."""
+    a = c[cls, k, 0, 0] + t_c[cls, v, f, lc, 0, 0]
+    b = c[cls, k, 0, 1] + t_c[cls, v, f, lc, 0, 1]
+    cc = c[cls, k, 0, 2] + t_c[cls, v, f, lc, 0, 2]
+    e = c[cls, k, 1, 1] + t_c[cls, v, f, lc, 1, 1]
+    ff = c[cls, k, 1, 2] + t_c[cls, v, f, lc, 1, 2]
+    ii = c[cls, k, 2, 2] + t_c[cls, v, f, lc, 2, 2]
+    d0 = t_m[cls, v, f, lc, 0] - m[cls, k, 0]
+    d1 = t_m[cls, v, f, lc, 1] - m[cls, k, 1]
+    d2 = t_m[cls, v, f, lc, 2] - m[cls, k, 2]
+    if p == 0:
+        d0 = _wrap_angle(d0)
+    elif p == 1:
+        d1 = _wrap_angle(d1)
+    elif p == 2:
+        d2 = _wrap_angle(d2)
+    A = e * ii - ff * ff
+    B = cc * ff - b * ii
+    C = b * ff - cc * e
+    E = a * ii - cc * cc
+    F = b * cc - a * ff
+    Ii = a * e - b * b
+    det = a * A + b * B + cc * C
+    return A / det, B / det, C / det, E / det, F / det, Ii / det, det, d0, d1, d2
+
+
 @njit(cache=True)
 def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
                  o, lw, evidence):
@@ -483,37 +514,12 @@ def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_m
         p = pidx[0] if n_p == 1 else -1
         base0 = 3 * LOG_2PI
         for k in range(n):
-            a1, b1, c1 = c[cls, k, 0, 0], c[cls, k, 0, 1], c[cls, k, 0, 2]
-            e1, f1, i1 = c[cls, k, 1, 1], c[cls, k, 1, 2], c[cls, k, 2, 2]
-            m0, m1, m2 = m[cls, k, 0], m[cls, k, 1], m[cls, k, 2]
             for lc in range(n_l):
                 q = o + k * n_l + lc
                 if not np.isfinite(t_lw[cls, v, f, lc]):
                     q_n[q] = -1
                     continue
-                a = a1 + t_c[cls, v, f, lc, 0, 0]
-                b = b1 + t_c[cls, v, f, lc, 0, 1]
-                cc = c1 + t_c[cls, v, f, lc, 0, 2]
-                e = e1 + t_c[cls, v, f, lc, 1, 1]
-                ff = f1 + t_c[cls, v, f, lc, 1, 2]
-                ii = i1 + t_c[cls, v, f, lc, 2, 2]
-                d0 = t_m[cls, v, f, lc, 0] - m0
-                d1 = t_m[cls, v, f, lc, 1] - m1
-                d2 = t_m[cls, v, f, lc, 2] - m2
-                if p == 0:
-                    d0 = _wrap_angle(d0)
-                elif p == 1:
-                    d1 = _wrap_angle(d1)
-                elif p == 2:
-                    d2 = _wrap_angle(d2)
-                A = e * ii - ff * ff
-                B = cc * ff - b * ii
-                C = b * ff - cc * e
-                E = a * ii - cc * cc
-                F = b * cc - a * ff
-                Ii = a * e - b * b
-                det = a * A + b * B + cc * C
-                i00, i01, i02, i11, i12, i22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+                i00, i01, i02, i11, i12, i22, det, d0, d1, d2 = _pose_pair(c, m, cls, k, t_c, t_m, v, f, lc, p)
                 x0 = i00 * d0 + i01 * d1 + i02 * d2
                 x1 = i01 * d0 + i11 * d1 + i12 * d2
                 x2 = i02 * d0 + i12 * d1 + i22 * d2

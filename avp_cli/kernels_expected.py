@@ -47,6 +47,7 @@ from avp_cli.kernels import (
     _inv_logdet,
     _lse,
     _pair_setups,
+    _pose_pair,
     _psum,
     _tie_key,
     _wrap_angle,
@@ -194,35 +195,10 @@ def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_sc
     j = 0
     top = -np.inf
     for k in range(n):
-        a1, b1, c1 = s_c[cls, k, 0, 0], s_c[cls, k, 0, 1], s_c[cls, k, 0, 2]
-        e1, f1, i1 = s_c[cls, k, 1, 1], s_c[cls, k, 1, 2], s_c[cls, k, 2, 2]
-        m0, m1, m2 = s_m[cls, k, 0], s_m[cls, k, 1], s_m[cls, k, 2]
         for lc in range(n_l):
             if not np.isfinite(t_lw[cls, v, f, lc]):
                 continue
-            a = a1 + t_c[cls, v, f, lc, 0, 0]
-            b = b1 + t_c[cls, v, f, lc, 0, 1]
-            cc = c1 + t_c[cls, v, f, lc, 0, 2]
-            e = e1 + t_c[cls, v, f, lc, 1, 1]
-            ff = f1 + t_c[cls, v, f, lc, 1, 2]
-            ii = i1 + t_c[cls, v, f, lc, 2, 2]
-            d0 = t_m[cls, v, f, lc, 0] - m0
-            d1 = t_m[cls, v, f, lc, 1] - m1
-            d2 = t_m[cls, v, f, lc, 2] - m2
-            if p == 0:
-                d0 = _wrap_angle(d0)
-            elif p == 1:
-                d1 = _wrap_angle(d1)
-            elif p == 2:
-                d2 = _wrap_angle(d2)
-            A = e * ii - ff * ff
-            B = cc * ff - b * ii
-            C = b * ff - cc * e
-            E = a * ii - cc * cc
-            F = b * cc - a * ff
-            Ii = a * e - b * b
-            det = a * A + b * B + cc * C
-            i00, i01, i02, i11, i12, i22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+            i00, i01, i02, i11, i12, i22, det, d0, d1, d2 = _pose_pair(s_c, s_m, cls, k, t_c, t_m, v, f, lc, p)
             x0 = i00 * d0 + i01 * d1 + i02 * d2
             x1 = i01 * d0 + i11 * d1 + i12 * d2
             x2 = i02 * d0 + i12 * d1 + i22 * d2
@@ -266,29 +242,13 @@ def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_sc
             kk = -kk
         a1, b1, c1 = s_c[cls, k, 0, 0], s_c[cls, k, 0, 1], s_c[cls, k, 0, 2]
         e1, f1, i1 = s_c[cls, k, 1, 1], s_c[cls, k, 1, 2], s_c[cls, k, 2, 2]
-        a = a1 + t_c[cls, v, f, lc, 0, 0]
-        b = b1 + t_c[cls, v, f, lc, 0, 1]
-        cc = c1 + t_c[cls, v, f, lc, 0, 2]
-        e = e1 + t_c[cls, v, f, lc, 1, 1]
-        ff = f1 + t_c[cls, v, f, lc, 1, 2]
-        ii = i1 + t_c[cls, v, f, lc, 2, 2]
-        d0 = t_m[cls, v, f, lc, 0] - s_m[cls, k, 0]
-        d1 = t_m[cls, v, f, lc, 1] - s_m[cls, k, 1]
-        d2 = t_m[cls, v, f, lc, 2] - s_m[cls, k, 2]
+        v00, v01, v02, v11, v12, v22, _, d0, d1, d2 = _pose_pair(s_c, s_m, cls, k, t_c, t_m, v, f, lc, p)
         if p == 0:
-            d0 = _wrap_angle(d0) + TWO_PI * kk
+            d0 = d0 + TWO_PI * kk
         elif p == 1:
-            d1 = _wrap_angle(d1) + TWO_PI * kk
+            d1 = d1 + TWO_PI * kk
         elif p == 2:
-            d2 = _wrap_angle(d2) + TWO_PI * kk
-        A = e * ii - ff * ff
-        B = cc * ff - b * ii
-        C = b * ff - cc * e
-        E = a * ii - cc * cc
-        F = b * cc - a * ff
-        Ii = a * e - b * b
-        det = a * A + b * B + cc * C
-        v00, v01, v02, v11, v12, v22 = A / det, B / det, C / det, E / det, F / det, Ii / det
+            d2 = d2 + TWO_PI * kk
         c10, c20, c21 = s_c[cls, k, 1, 0], s_c[cls, k, 2, 0], s_c[cls, k, 2, 1]
         g00 = a1 * v00 + b1 * v01 + c1 * v02  # `_gain_cov`: gain = c₁ (c₁ + c₂)⁻¹, inv symmetric
         g01 = a1 * v01 + b1 * v11 + c1 * v12

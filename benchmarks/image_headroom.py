@@ -32,6 +32,21 @@ from avp_cli.sensors.image.trials import ImageTrialSetup
 from avp_cli.trials import run_trial_thresholds
 
 
+def _stop_key(estimator, viewpoint: int, observations, stop, threshold_rad: float, ang: int) -> tuple:
+    """(−share of `observations` from `viewpoint` whose update stops the trial, mean angular std after them):
+    smaller is better. Each updates a copy of the estimator (it shares the sensor; an update replaces the
+    belief, it does not edit it)."""
+    stops, stds = [], []
+    for seen in observations:
+        probe = copy.copy(estimator)
+        probe.update(viewpoint, seen)
+        p = probe.class_probabilities
+        c = int(np.argmax(p))
+        stds.append(float(np.sqrt(probe.merged()[1][c, ang, ang])))
+        stops.append(p[c] >= stop.class_probability and stds[-1] <= threshold_rad)
+    return -float(np.mean(stops)), float(np.mean(stds))
+
+
 class OracleChooser:
     """Chooses with the trial's truth and conditions (see the module docstring)."""
 
@@ -46,15 +61,7 @@ class OracleChooser:
         for v in range(len(visits)):
             if v == current:
                 continue
-            stops, stds = [], []
-            for seen in self.look(v):  # one observation per condition the oracle considers
-                probe = copy.copy(estimator)  # shares the sensor; an update replaces the belief, not edits it
-                probe.update(v, seen)
-                p = probe.class_probabilities
-                c = int(np.argmax(p))
-                stds.append(float(np.sqrt(probe.merged()[1][c, self.ang, self.ang])))
-                stops.append(p[c] >= self.stop.class_probability and stds[-1] <= self.threshold)
-            k = (-float(np.mean(stops)), float(np.mean(stds)))
+            k = _stop_key(estimator, v, self.look(v), self.stop, self.threshold, self.ang)
             if key is None or k < key:
                 best, key = v, k
         return best
@@ -83,15 +90,9 @@ class SampledChooser:
         for v in range(len(visits)):
             if v == current:
                 continue
-            stops, stds = [], []
-            for (c_true, x), g in zip(draws, variants, strict=True):
-                probe = copy.copy(estimator)
-                probe.update(v, s.thinned(s.observe(c_true, x, s.viewpoints[v], int(g)), r, self.keep))
-                p = probe.class_probabilities
-                c = int(np.argmax(p))
-                stds.append(float(np.sqrt(probe.merged()[1][c, self.ang, self.ang])))
-                stops.append(p[c] >= self.stop.class_probability and stds[-1] <= self.threshold)
-            k = (-float(np.mean(stops)), float(np.mean(stds)))
+            seen = [s.thinned(s.observe(c, x, s.viewpoints[v], int(g)), r, self.keep)
+                    for (c, x), g in zip(draws, variants, strict=True)]
+            k = _stop_key(estimator, v, seen, self.stop, self.threshold, self.ang)
             if key is None or k < key:
                 best, key = v, k
         return best
