@@ -257,17 +257,13 @@ class FilterConfig(_Model):
 
 
 class Planner(_Model):
-    """Next-best-view criterion (eq. 13) and the penalty (nats per earlier visit) for revisiting a viewpoint.
-    ``mc_samples`` (added key) is the number of belief samples of the ``mutual_information`` criterion on
-    the Gaussian-mixture estimator (the particle estimator uses every particle); ``parzen`` is for particles.
-    Added keys: ``movement_cost`` (nats per metre of straight-line travel between viewpoints, added to each
-    candidate's score); ``enumerated_features`` (``expected_entropy``: most features whose detection outcomes
-    are enumerated per candidate) and ``outcome_epsilon`` (features predicted with probability ≤ ε or ≥ 1 − ε
-    are not enumerated); ``lookahead_candidates`` (``lookahead_expected_entropy``: first viewpoints tried, all
-    when there are at most this many, else the best by the one-step score); ``search`` (which candidates the
-    criterion scores: ``exhaustive``, every one, or ``coarse_to_fine``, the middles of ``search_cells`` runs of
-    consecutive candidates, then every member of the ``search_refine`` most promising runs; see
-    `avp_cli.planning.search`)."""
+    """Next-best-view criterion (eq. 13; ``parzen``: particles only), revisit penalty (nats per earlier visit) and
+    added keys: ``mc_samples`` (belief samples of ``mutual_information`` on the GMM; particles use all),
+    ``movement_cost`` (nats per metre of straight-line travel, added to each candidate's score),
+    ``enumerated_features`` / ``outcome_epsilon`` (``expected_entropy``: most features enumerated per candidate;
+    features with p ≤ ε or ≥ 1 − ε are not), ``lookahead_candidates`` (first viewpoints the lookahead tries: all
+    up to this many, else the best by the one-step score), ``search`` / ``search_cells`` / ``search_refine``
+    (which candidates the criterion scores: every one, or coarse to fine; `avp_cli.planning.search`)."""
 
     criterion: Literal[CRITERIA] = "merged_upper_bound"  # type: ignore[valid-type]
     revisit_penalty: Float = Field(default=1.0, ge=0.0)
