@@ -88,9 +88,8 @@ def check_run(cfg, methods, steps_out, config_path: str = "the config") -> None:
     if search != "exhaustive":
         for m in methods:
             if m.strategy != "random" and (m.planner in IMAGE_CRITERIA or m.planner in OWN_CHOOSERS):
-                raise UserError(f"{config_path}: planner.search {search} applies "
-                                f"to the greedy criteria over the likelihood table, not to --planner {m.planner} "
-                                "(use planner.search: exhaustive)")
+                raise UserError(f"{config_path}: planner.search {search} applies to the greedy criteria over the "
+                                f"likelihood table, not to --planner {m.planner} (use planner.search: exhaustive)")
     if is_image(cfg):
         for m in methods:
             if m.estimator != "gmm":

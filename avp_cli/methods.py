@@ -248,7 +248,7 @@ def build_strategy(setup, method: Method):
     if method.strategy == RANDOM:
         return RandomChooser(cfg.n_viewpoints)
     criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
-    if hasattr(criterion, "choose"):  # a factory that builds its own chooser (the lookahead)
+    if method.planner in OWN_CHOOSERS:  # its factory built the chooser (the lookahead)
         return criterion
     p = cfg.planner
     search = build_search(p.search, cfg.n_viewpoints, p.search_cells, p.search_refine)
