@@ -39,7 +39,7 @@ from avp_cli.likelihood import default_path, load_trained, retrain_reason
 from avp_cli.methods import Method, expand
 from avp_cli.outputs import Input, Output, OutputLock, atomic_output, check_outputs, sidecar_paths, write_atomic
 from avp_cli.overrides import Setting, assign, parse_sets
-from avp_cli.records import result_columns
+from avp_cli.records import result_columns, step_columns
 from avp_cli.run_plan import cluster_workers, max_workers, row_defining
 
 HASH_DIGITS = 12  # of a trained likelihood file's config hash in its name
@@ -135,6 +135,7 @@ class SweepRun:
     likelihoods: Path
     train: bool  # its likelihood file is to be trained (and cached)
     out: Path
+    steps_out: Path | None = None  # its per-step CSV, when the sweep writes one
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,7 @@ class Sweep:
     force: bool
     backend: str = "numba"  # of every run (`avp_cli.backend`)
     plans: tuple = ()  # per run its `RunPlan`, None until its likelihoods are trained
+    steps: Path | None = None  # the combined per-step CSV (the swept keys, then the steps columns), if any
 
 
 def _union(lists) -> list:
@@ -198,15 +200,18 @@ def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, inde
     return path
 
 
-def _outputs(out: Path, runs: Sequence[SweepRun], replace: bool) -> list[Output]:
+def _outputs(out: Path, steps: Path | None, runs: Sequence[SweepRun], replace: bool) -> list[Output]:
     hint = "add --resume to finish that sweep or --force to overwrite it"
     outputs = [Output(out, "the sweep's results file", "--out", replace, hint, "CSV file"),
                *(Output(p, "a file beside --out", None, replace, hint) for p in sidecar_paths(out))]
+    if steps is not None:
+        outputs.append(Output(steps, "the sweep's steps file", "--steps", replace, hint, "CSV file"))
     for r in runs:
         if r.train:
             outputs.append(Output(r.likelihoods, f"the likelihood file of sweep run {r.index}"))
         noun = f"a file of sweep run {r.index}"
-        outputs += [Output(p, noun, None, replace, hint) for p in (r.out, *sidecar_paths(r.out))]
+        mine = (r.out, *sidecar_paths(r.out), *([r.steps_out] if r.steps_out is not None else []))
+        outputs += [Output(p, noun, None, replace, hint) for p in mine]
     return outputs
 
 
@@ -215,12 +220,13 @@ def plan_sweep(
     out: Path | None = None, trials: int | None = None, strategies: Sequence[str] | None = None,
     thresholds: Sequence[float] | None = None, estimators: Sequence[str] | None = None,
     planners: Sequence[str] | None = None, workers: int | None = None, scheduler: str | None = None,
-    resume: bool = False, force: bool = False, backend: str = "numba",
+    resume: bool = False, force: bool = False, backend: str = "numba", steps: Path | None = None,
 ) -> Sweep:
     """Validate a sweep (every point, its runs, outputs and likelihood files) without writing anything.
 
     The run-trials options (`trials` … `planners`) apply to every point; a `--set` of the key an option
-    also sets is refused."""
+    also sets is refused. With `steps`, every run also writes its per-step CSV and the sweep combines them
+    into `steps` as it combines the results."""
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
@@ -245,15 +251,18 @@ def plan_sweep(
         rc = points[members[0]].config
         lik = _likelihood_file(cfg, rc, base_lik, config_path, k + 1)
         train = not lik.exists() and all(r.likelihoods != lik for r in runs)  # the first run needing it trains
+        run_out = out.with_name(f"{out.name}.runs") / f"run-{k + 1:03d}.csv"
         runs.append(SweepRun(k + 1, rc, members, _run_options(options, [points[i].selection for i in members]),
-                             lik, train, out.with_name(f"{out.name}.runs") / f"run-{k + 1:03d}.csv"))
+                             lik, train, run_out,
+                             None if steps is None else run_out.with_name(f"run-{k + 1:03d}.steps.csv")))
     inputs = [Input(base_lik, "the likelihood file")]
     if Path(config_path).exists():
         inputs.append(Input(Path(config_path), "the config"))
-    check_outputs(_outputs(out, runs, resume or force), inputs)
+    steps = None if steps is None else Path(steps)
+    check_outputs(_outputs(out, steps, runs, resume or force), inputs)
     sweep = Sweep(cfg, config_path, tuple(settings), tuple(points), tuple(runs), out,
                   tuple([s.key for s in settings] + result_columns(points[0].config)), workers, scheduler, resume,
-                  force, backend)
+                  force, backend, steps=steps)
     # every run whose likelihoods exist is validated in full now, the others once they are trained
     plans = tuple(prepare_run(sweep, r) if r.likelihoods.exists() else None for r in runs)
     return dataclasses.replace(sweep, plans=plans)
@@ -265,7 +274,7 @@ def prepare_run(sweep: Sweep, run: SweepRun):
 
     return prepare(run.config, run.likelihoods, config_path=sweep.config_path, out=run.out, workers=sweep.workers,
                    scheduler=sweep.scheduler, resume=sweep.resume, force=sweep.force, backend=sweep.backend,
-                   **run.options)
+                   steps_out=run.steps_out, **run.options)
 
 
 # ------------------------------------------------------------------------------------------------ running
@@ -360,28 +369,40 @@ def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
 
 
 def combine(sweep: Sweep) -> int:
-    """Write OUT from the runs' files: each point's rows (in point order) after its swept values; returns
-    the rows written. Raises RuntimeError if a point's rows are not all there (a run not complete)."""
+    """Write OUT (and the steps file) from the runs' files: each point's rows (in point order) after its swept
+    values; returns the result rows written. Raises RuntimeError if a point's rows are not all there (a run
+    not complete)."""
+    total = _combined(sweep, sweep.out, sweep.columns, lambda run: run.out, per_trial=True)
+    if sweep.steps is not None:
+        swept = [s.key for s in sweep.settings]
+        _combined(sweep, sweep.steps, swept + step_columns(sweep.points[0].config), lambda run: run.steps_out,
+                  per_trial=False)
+    return total
+
+
+def _combined(sweep: Sweep, dest: Path, columns: Sequence[str], source, per_trial: bool) -> int:
+    """Write `dest` from each point's lines of its run's file `source(run)` (CSV with the method columns),
+    after the point's swept values; with `per_trial` check there is one line per trial × method × threshold."""
     keys = ("estimator", "strategy", "planner", "stop_angular_std_deg", "trial")
     total = 0
-    with atomic_output(sweep.out) as dst:
-        dst.write(csv_line(sweep.columns).encode())
+    with atomic_output(dest) as dst:
+        dst.write(csv_line(columns).encode())
         for p in sweep.points:
-            run = sweep.runs[p.run]
-            read = RowReader(read_header(run.out) or [], keys)
+            path = source(sweep.runs[p.run])
+            read = RowReader(read_header(path) or [], keys)
             sel = p.selection
             wanted = {(m.estimator, m.strategy, m.planner, t) for m in sel.methods for t in sel.thresholds}
             prefix = csv_line([s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)]).rstrip("\n")
             n = 0
-            for _, line, number in complete_lines(run.out):
+            for _, line, number in complete_lines(path):
                 vals = read(line)
                 if vals is None:
-                    raise RuntimeError(f"{run.out}: line {number} has a wrong number of fields")
+                    raise RuntimeError(f"{path}: line {number} has a wrong number of fields")
                 e, s, pl, t, trial = vals
                 if int(trial) < sel.trials and (e, s, pl, float(t)) in wanted:
                     dst.write(prefix.encode() + b"," + line)
                     n += 1
-            if n != sel.trials * len(wanted):
-                raise RuntimeError(f"{run.out} has {n} rows of a point that needs {sel.trials * len(wanted)}")
+            if per_trial and n != sel.trials * len(wanted):
+                raise RuntimeError(f"{path} has {n} rows of a point that needs {sel.trials * len(wanted)}")
             total += n
     return total

@@ -302,7 +302,7 @@ def test_sweep_takes_the_run_trials_options_with_their_help():
     commands = get_command(app).commands
     params = {name: {p.name: p for p in commands[name].params} for name in ("run-trials", "sweep")}
     run_trials, swept = params["run-trials"], params["sweep"]
-    assert set(run_trials) - set(swept) == {"steps"}  # a sweep has no steps file
+    assert set(run_trials) - set(swept) == set()  # every run-trials option, --steps too
     for name in set(run_trials) & set(swept) - {"out"}:
         assert (swept[name].opts, getattr(swept[name], "help", None)) == (
             run_trials[name].opts, getattr(run_trials[name], "help", None)), name
@@ -331,3 +331,34 @@ def test_an_interrupted_sweep_says_how_to_finish_it(tiny_dir, monkeypatch):
     res = sweep(*args, "--out", "cut.csv", "--resume")
     assert res.exit_code == 0, res.output
     assert without_timing(tiny_dir / "cut.csv") == without_timing(tiny_dir / "full.csv")
+
+
+def test_the_steps_of_each_point_equal_its_own_runs_steps(tiny_dir):
+    """--steps writes one per-step CSV: each point's step rows, after its swept value, equal to the steps file
+    of `avp run-trials --steps` on the config with that value."""
+    res = sweep("--set", "planner.revisit_penalty=0,2", "--trials", "2", "--workers", "1",
+                "--steps", "results/steps.csv")
+    assert res.exit_code == 0, res.output
+    assert "(and their steps to results/steps.csv)" in res.stderr
+    got = _strip(tiny_dir / "results" / "steps.csv", 1)
+    assert [r["planner.revisit_penalty"] for r in rows(tiny_dir / "results" / "steps.csv")][:1] == ["0"]
+    d = yaml.safe_load(Path("tiny.yaml").read_text())
+    expected = [got[0]]
+    for penalty in (0.0, 2.0):
+        d["planner"]["revisit_penalty"] = penalty
+        Path("point.yaml").write_text(yaml.safe_dump(d))
+        r = cli.invoke(app, ["run-trials", "point.yaml", "--likelihoods", "data/likelihoods/tiny.npz", "--trials",
+                             "2", "--workers", "1", "--out", f"own_{penalty}.csv", "--steps",
+                             f"own_{penalty}.steps.csv", "--no-progress"])
+        assert r.exit_code == 0, r.output
+        expected += _strip(tiny_dir / f"own_{penalty}.steps.csv", 0)[1:]
+    assert len(got) > 3 and got == expected
+
+
+def test_a_steps_file_that_is_the_results_file_is_refused(tiny_dir):
+    before = tree_digests(tiny_dir)
+    res = sweep("--set", "planner.revisit_penalty=0,2", "--trials", "2", "--out", "results/s.csv",
+                "--steps", "results/s.csv")
+    assert res.exit_code == 2, res.output
+    assert "results/s.csv" in res.stderr and "Traceback" not in res.output
+    assert tree_digests(tiny_dir) == before

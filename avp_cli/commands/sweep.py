@@ -42,6 +42,7 @@ def sweep(
                      "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it.", metavar="FILE",
                      show_default=False),
     ] = None,
+    steps: options.Steps = None,
     resume: options.Resume = False,
     force: options.Force = False,
     backend: options.Backend = "numba",
@@ -56,7 +57,8 @@ def sweep(
     beside --likelihoods. Ctrl-C keeps the finished trials; the same command
     with --resume finishes the sweep. The table of views and errors per point
     goes to stdout; `avp report FILE --out DIR` draws it against each swept
-    value (sweep.png) beside Table I per point.
+    value (sweep.png) beside Table I per point. With --steps the per-step rows
+    of every point go to one more CSV, the swept keys first.
     """
     with reported_as_exit():
         from avp_cli import report as rep
@@ -66,7 +68,7 @@ def sweep(
 
         again = _resume_command(config, sets, likelihoods=likelihoods, trials=trials, strategy=strategy,
                                 threshold=threshold, estimator=estimator, planner=planner, particles=particles,
-                                workers=workers, scheduler=scheduler, out=out,
+                                workers=workers, scheduler=scheduler, out=out, steps=steps,
                                 backend=backend if backend != "numba" else None)
         for s in sets if particles is not None else ():
             if s.partition("=")[0].strip() in ("estimator.count", "estimator"):
@@ -74,7 +76,7 @@ def sweep(
         plan = plan_sweep(options.with_particles(load_config(config), particles), sets, config_path=config,
                           likelihoods=likelihoods, out=out, trials=trials, strategies=strategy,
                           thresholds=threshold, estimators=estimator, planners=planner, workers=workers,
-                          scheduler=scheduler, resume=resume, force=force, backend=backend)
+                          scheduler=scheduler, resume=resume, force=force, backend=backend, steps=steps)
         print(f"sweep of {len(plan.points)} points in {len(plan.runs)} runs into {plan.out}", file=sys.stderr)
         try:
             summary = run_sweep(plan, progress=progress)
@@ -86,8 +88,9 @@ def sweep(
             raise UserError(f"{exc}; the finished trials are kept; once it can be written, finish with: "
                             f"{again}") from None
         trained = f", {summary.trained} likelihood file{'s' * (summary.trained > 1)} trained" if summary.trained else ""
-        print(f"wrote {summary.rows} rows ({summary.points} points, {summary.runs} runs{trained}) to {summary.out} "
-              f"in {summary.wall_s:.1f} s", file=sys.stderr)
+        also = f" (and their steps to {plan.steps})" if plan.steps is not None else ""
+        print(f"wrote {summary.rows} rows ({summary.points} points, {summary.runs} runs{trained}) to {summary.out}"
+              f"{also} in {summary.wall_s:.1f} s", file=sys.stderr)
         df = rep.load_results([summary.out])
         typer.echo(rep.render({"sweep": rep.sweep_table(df)}), nl=False)
 
