@@ -353,6 +353,9 @@ def test_the_steps_of_each_point_equal_its_own_runs_steps(tiny_dir):
         assert r.exit_code == 0, r.output
         expected += _strip(tiny_dir / f"own_{penalty}.steps.csv", 0)[1:]
     assert len(got) > 3 and got == expected
+    r = cli.invoke(app, ["report", "results/tiny_sweep.csv", "--steps", "results/steps.csv", "--out", "rep"])
+    assert r.exit_code == 0, r.output  # the steps' sweep points are the results' points
+    assert {"figure4.png", "figure5.png"} <= {p.name for p in (tiny_dir / "rep").iterdir()}
 
 
 def test_a_steps_file_that_is_the_results_file_is_refused(tiny_dir):

@@ -364,13 +364,15 @@ def config_path(results: Path) -> Path:
 
 
 def load_steps(path: Path, results: pd.DataFrame) -> pd.DataFrame:
-    """Read a steps CSV and check that it belongs to `results`: the same run (`config_hash` of each
-    config), and only configs, methods, thresholds and trials that the results have. Adds `source` and
+    """Read a steps CSV (of `avp run-trials --steps` or `avp sweep --steps`) and check that it belongs to
+    `results`: the same run (`config_hash` of each config or sweep point), and only configs, methods,
+    thresholds and trials that the results have. Adds `source` and
     `source_line` as `load_results` does."""
     rows = _Rows(Path(path), "steps")
     _check_columns(rows, STEPS_COLUMNS)
     _coerce_numeric(rows, NUMERIC_STEPS, _WHOLE_STEPS)
     _fill_method_columns(rows.df)
+    _label_points(rows.df, rows.swept)  # a sweep's steps: `config` is the point, as in its results
     df = rows.df
     df["detected"] = df["detected"].fillna("").astype(str)
     df["source"], df["source_line"] = str(path), rows.lines
