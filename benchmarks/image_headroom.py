@@ -32,11 +32,12 @@ from avp_cli.sensors.image.trials import ImageTrialSetup
 from avp_cli.trials import run_trial_thresholds
 
 
-def _stop_key(estimator, viewpoint: int, observations, stop, threshold_rad: float, ang: int) -> tuple:
-    """(−share of `observations` from `viewpoint` whose update stops the trial, mean angular std after them):
-    smaller is better. Each updates a copy of the estimator (it shares the sensor; an update replaces the
-    belief, it does not edit it)."""
-    stops, stds = [], []
+def _stop_key(estimator, viewpoint: int, observations, stop, threshold_rad: float, ang: int,
+              objective: str = "stop") -> tuple:
+    """(−share of `observations` from `viewpoint` whose update stops the trial, mean angular std after them),
+    or with `objective` "entropy" (the mean entropy bound after them,): smaller is better. Each updates a copy of
+    the estimator (it shares the sensor; an update replaces the belief, it does not edit it)."""
+    stops, stds, entropies = [], [], []
     for seen in observations:
         probe = copy.copy(estimator)
         probe.update(viewpoint, seen)
@@ -44,6 +45,10 @@ def _stop_key(estimator, viewpoint: int, observations, stop, threshold_rad: floa
         c = int(np.argmax(p))
         stds.append(float(np.sqrt(probe.merged()[1][c, ang, ang])))
         stops.append(p[c] >= stop.class_probability and stds[-1] <= threshold_rad)
+        if objective == "entropy":
+            entropies.append(probe.entropy())
+    if objective == "entropy":
+        return (float(np.mean(entropies)),)
     return -float(np.mean(stops)), float(np.mean(stds))
 
 
@@ -76,9 +81,9 @@ class SampledChooser:
 
     name = planner = "sampled"
 
-    def __init__(self, sensor, keep, stop, threshold_rad: float, ang: int, samples: int, rng):
+    def __init__(self, sensor, keep, stop, threshold_rad: float, ang: int, samples: int, rng, objective: str):
         self.sensor, self.keep, self.stop, self.threshold, self.ang = sensor, keep, stop, threshold_rad, ang
-        self.samples, self.rng = samples, rng
+        self.samples, self.rng, self.objective = samples, rng, objective
 
     def choose(self, estimator, visits, current, rng):
         belief, s, r = estimator.belief, self.sensor, self.rng
@@ -92,7 +97,7 @@ class SampledChooser:
                 continue
             seen = [s.thinned(s.observe(c, x, s.viewpoints[v], int(g)), r, self.keep)
                     for (c, x), g in zip(draws, variants, strict=True)]
-            k = _stop_key(estimator, v, seen, self.stop, self.threshold, self.ang)
+            k = _stop_key(estimator, v, seen, self.stop, self.threshold, self.ang, self.objective)
             if key is None or k < key:
                 best, key = v, k
         return best
@@ -104,6 +109,7 @@ class OracleSetup(ImageTrialSetup):
     threshold_deg: float = 27.5
     conditions: str = "known"
     samples: int = 0  # draws of the sampled planner (0: not run)
+    objective: str = "stop"  # what the sampled planner minimizes
 
     def observer(self, truth, rng):
         variant = self.sensor.draw_variant(rng)  # the same draw as `ImageTrialSetup.observer`
@@ -137,7 +143,7 @@ class OracleSetup(ImageTrialSetup):
         if method.strategy == "oracle":
             return OracleChooser(self._look, stop, threshold, ang)
         return SampledChooser(self.sensor, self.config.running.kept_matches, stop, threshold, ang, self.samples,
-                              self._own)
+                              self._own, self.objective)
 
 
 def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
@@ -155,12 +161,15 @@ def main(argv: list[str]) -> None:
                     help="whether the oracle knows the trial's condition variant (default) or only its truth")
     ap.add_argument("--sampled", type=int, default=0, metavar="S",
                     help="also run the sampled planner with S belief draws per candidate (slow; default: not run)")
+    ap.add_argument("--objective", default="stop", choices=("stop", "entropy"),
+                    help="the sampled planner's score: the share of draws that stop (default), or the mean "
+                         "entropy bound after them (what the planner's criterion approximates)")
     ap.add_argument("--json", action="store_true")
     opts = ap.parse_args(argv)
     cfg = experiment_kinds.load(opts.config)
     base = experiment_kinds.trial_setup(cfg, default_path(cfg), opts.backend)
     setup = OracleSetup(base.config, base.sensor, base.backend)
-    setup.conditions, setup.samples = opts.conditions, opts.sampled
+    setup.conditions, setup.samples, setup.objective = opts.conditions, opts.sampled, opts.objective
     if opts.backend == "numba":
         from avp_cli import kernels
 
