@@ -181,6 +181,21 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
     x_n[cls] = kept
 
 
+@njit(cache=True, inline="always")
+def _room(copies, grid_n, grid, largest, n_p, pairs, width, cand, keys, spare, code, code_g):
+    """The shift grid and the products' work space for pairs that need `copies` 2π-copies per side: grown
+    when `copies` exceeds the grid's `grid_n` (room for `width` + `pairs` × the grid's shifts), else as
+    given. Returns (grid_n, grid, largest, cand, keys, spare, code, code_g)."""
+    if copies > grid_n:
+        grid_n = copies
+        grid, largest = shift_grid(n_p, grid_n)
+        size = width + pairs * grid.shape[0]
+        if size > cand.shape[0]:
+            cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
+            code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+    return grid_n, grid, largest, cand, keys, spare, code, code_g
+
+
 @njit(cache=True)
 def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_scale, wrap_log, cand, keys, code,
                   code_g, chosen, spare, x_lw, x_m, x_c, x_n):
@@ -611,13 +626,8 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                     continue
                 copies = _pair_setups(g_m[0], g_c[0], cls, g_n[0, cls], t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base,
                                       q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[0], False)[0]
-                if copies > grid_n:
-                    grid_n = copies
-                    grid, largest = shift_grid(n_p, grid_n)
-                    size = width * (1 + n_l * grid.shape[0])
-                    if size > cand.shape[0]:
-                        cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
-                        code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                grid_n, grid, largest, cand, keys, spare, code, code_g = _room(
+                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g)
                 _feature_product(g_lw[0], g_m[0], g_c[0], g_n[0], cls, v, f, t_lw, log_floor, pidx, cap, tie_scale,
                                  q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys, code, code_g,
                                  chosen, g_lw[0], g_m[0], g_c[0], g_n[0])
@@ -657,13 +667,8 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                     continue
                 copies = _pair_setups(g_m[parent], g_c[parent], cls, g_n[parent, cls], t_lw, t_m, t_c, v, f, pidx,
                                       wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[parent], False)[0]
-                if copies > grid_n:
-                    grid_n = copies
-                    grid, largest = shift_grid(n_p, grid_n)
-                    size = width * (1 + n_l * grid.shape[0])
-                    if size > cand.shape[0]:
-                        cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
-                        code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                grid_n, grid, largest, cand, keys, spare, code, code_g = _room(
+                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g)
                 _gaussian_product(g_lw[parent], g_m[parent], g_c[parent], g_n[parent], cls, v, f, t_lw, pidx, cap,
                                   tie_scale, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys,
                                   code, code_g, chosen, spare, dd, gain, g_lw[t], g_m[t], g_c[t], g_n[t])
