@@ -258,12 +258,10 @@ class FilterConfig(_Model):
 
 class Planner(_Model):
     """Next-best-view criterion (eq. 13; ``parzen``: particles only), revisit penalty (nats per earlier visit) and
-    added keys: ``mc_samples`` (belief samples of ``mutual_information`` on the GMM; particles use all),
-    ``movement_cost`` (nats per metre of straight-line travel, added to each candidate's score),
-    ``enumerated_features`` / ``outcome_epsilon`` (``expected_entropy``: most features enumerated per candidate;
-    features with p ≤ ε or ≥ 1 − ε are not), ``lookahead_candidates`` (first viewpoints the lookahead tries: all
-    up to this many, else the best by the one-step score), ``search`` / ``search_cells`` / ``search_refine``
-    (which candidates the criterion scores: every one, or coarse to fine; `avp_cli.planning.search`)."""
+    added keys: ``mc_samples`` (``mutual_information``'s belief samples on the GMM), ``movement_cost`` (nats per
+    metre of straight-line travel), ``enumerated_features`` / ``outcome_epsilon`` (``expected_entropy``: most
+    features enumerated per candidate; p ≤ ε or ≥ 1 − ε not), ``lookahead_candidates`` (first viewpoints the
+    lookahead tries), ``search*`` (which candidates are scored: `avp_cli.planning.search`)."""
 
     criterion: Literal[CRITERIA] = "merged_upper_bound"  # type: ignore[valid-type]
     revisit_penalty: Float = Field(default=1.0, ge=0.0)
