@@ -93,18 +93,24 @@ def run_trial_thresholds(
     Up to its stop, a run with a looser threshold is the same run as with a tighter one (same stream, same
     observations and choices), so each threshold's outcome is taken at the step where that threshold stops
     the loop, and the outcomes equal those of separate runs (the wall times aside). A stopping step is timed
-    without the planning that only the still running thresholds need. The loop stops at the first step
+    without the planning that only the still running thresholds need. A strategy whose choices depend on the
+    threshold (`stop_aware`, e.g. the image criterion with a stop weight) runs once per threshold instead,
+    each run from the trial's own stream (same truth, conditions and first view). The loop stops at the first step
     where the most probable class has probability ≥ `trials.stop.class_probability` and its merged angular
     standard deviation is ≤ the threshold, or after `trials.max_views` views.
     """
     cfg = setup.config
+    stop = cfg.trials.stop
+    strategy = setup.strategy(method)
+    if getattr(strategy, "stop_aware", False):  # its choices depend on the threshold: one run each
+        if len(thresholds_deg) > 1:
+            return [run_trial_thresholds(setup, trial, method, [t], record_steps)[0] for t in thresholds_deg]
+        strategy = strategy.for_stop(stop.class_probability, np.deg2rad(thresholds_deg[0]))
     rng = np.random.default_rng([cfg.seed, trial])
     truth = draw_truth(cfg, rng)
     estimator = setup.estimator(method, rng.spawn(1)[0])  # spawning draws nothing from the trial stream
     observe = setup.observer(truth, rng)  # draws any per-trial sensor condition (the image experiment's)
-    strategy = setup.strategy(method)
     ang = int(np.flatnonzero(cfg.periodic)[0])
-    stop = cfg.trials.stop
     visits = np.zeros(cfg.n_viewpoints)
     viewpoint = truth.start_viewpoint
     poses = setup.sensor.viewpoints

@@ -112,6 +112,80 @@ def test_the_compiled_posterior_entropies_equal_the_numpy_reference(theta_std_de
     np.testing.assert_allclose(got.expected, want.expected, rtol=0, atol=1e-9)
 
 
+def test_each_outcome_stop_flag_equals_the_stop_rule_on_the_filters_update():
+    """The most probable class's probability and merged angular std of belief × each predicted match, against
+    `Belief.update` then `Belief.merged`; the thresholds sit among the outcomes so that flags differ."""
+    types = two_class_model()
+    b = belief(12.0)
+    crit = criterion(types, epsilon=0.0, max_types=4, keep=64, cap=10_000)
+    ref_p, ref_std = np.zeros((len(VIEWPOINTS), 4)), np.zeros((len(VIEWPOINTS), 4))
+    plain = crit.outcomes(b)
+    for v, j in itertools.product(range(len(VIEWPOINTS)), range(4)):
+        row = types.likelihoods(CAM, VIEWPOINTS[v], [plain.types[v, j]], [plain.u[v, j]], [plain.v[v, j]],
+                                [plain.size[v, j]])[0]
+        posterior, _ = b.update(row)
+        c = posterior.most_probable_class
+        ref_p[v, j] = posterior.class_probabilities[c]
+        ref_std[v, j] = np.sqrt(posterior.merged()[1][c, 2, 2])
+    p_stop, std_stop = np.median(ref_p), np.median(ref_std)
+    out = crit.for_stop(p_stop, std_stop).outcomes(b)
+    want = (ref_p >= p_stop) & (ref_std <= std_stop)
+    assert want.any() and not want.all()
+    assert np.array_equal(out.stops, want)
+    assert plain.stops is None and np.array_equal(out.entropy, plain.entropy)
+
+
+@pytest.mark.parametrize("theta_std_deg", [5.0, 40.0])
+def test_the_compiled_stop_statistics_equal_the_numpy_reference(theta_std_deg):
+    types = two_class_model(0.2)
+    b = belief(theta_std_deg, 0.03)
+    got, want = (criterion(types, epsilon=0.0, max_types=12, cap=6, backend=k) for k in ("numba", "numpy"))
+    out = want.outcomes(b)  # the predicted matches of every candidate
+    rows, slots = np.nonzero(out.types >= 0)
+    match = (out.types[rows, slots], out.u[rows, slots], out.v[rows, slots], out.size[rows, slots])
+    from avp_cli.planning.gmm_entropy import padded
+
+    lw, m, c = padded(b)
+    a = got.posterior_stats(lw, m, c, rows, *match)
+    r = want.posterior_stats(lw, m, c, rows, *match)
+    for x, y in zip(a, r, strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+    assert 0.5 - 1e-12 <= r[1].min() and r[1].max() > 0.6 and (r[2] > 0).all()
+
+
+def test_the_stop_probability_equals_brute_force_enumeration():
+    """P(some detected type's posterior stops) over all 2^M detection subsets."""
+    from avp_cli.planning.sparse_expected_entropy import TypeOutcomes
+
+    rng = np.random.default_rng(5)
+    prob = rng.uniform(0.0, 0.6, (3, 5))
+    stops = rng.uniform(size=(3, 5)) < 0.5
+    zeros = np.zeros((3, 5))
+    out = TypeOutcomes(np.zeros((3, 5), int), prob, zeros, zeros, zeros, zeros, 0.0, stops)
+    ref = np.zeros(3)
+    for bits in itertools.product([False, True], repeat=5):
+        o = np.array(bits)
+        ref += np.where(o, prob, 1.0 - prob).prod(1) * (o & stops).any(1)
+    np.testing.assert_allclose(out.stop_probability, ref, rtol=1e-12)
+
+
+def test_a_stop_weight_lowers_each_score_by_weight_times_the_stop_probability():
+    types = two_class_model(0.2)
+    b = belief(40.0, 0.03)
+
+    class Holder:
+        belief = b
+
+    plain = criterion(types, epsilon=0.0, max_types=12)
+    aware = criterion(types, epsilon=0.0, max_types=12, stop_weight=3.0)
+    assert not plain.stop_aware and aware.stop_aware
+    aware = aware.for_stop(0.6, np.deg2rad(30.0))
+    out = aware.outcomes(b)
+    assert (out.stop_probability > 0).any()
+    np.testing.assert_allclose(aware.scores(Holder()), plain.scores(Holder()) - 3.0 * out.stop_probability,
+                               rtol=0, atol=1e-12)
+
+
 def test_the_predicted_match_lies_where_the_dominant_component_puts_it():
     """The predicted keypoint, back through the likelihood, peaks at the belief's dominant component."""
     types = two_class_model()

@@ -84,6 +84,41 @@ def test_one_pass_over_thresholds_equals_separate_runs(tiny_two_objects, strateg
     assert len({row["views"] for row, _ in together}) > 1  # the thresholds did stop at different steps
 
 
+class _ThresholdChooser:
+    """A chooser whose step depends on the stop threshold it was made for (as a stop-aware criterion's)."""
+
+    name, planner, stop_aware = "planned", "threshold_steps", True
+
+    def __init__(self, n_viewpoints: int, made_for: list, threshold_rad: float | None = None):
+        self.n, self.made_for, self.threshold = n_viewpoints, made_for, threshold_rad
+
+    def for_stop(self, class_probability: float, angular_std_rad: float):
+        self.made_for.append(angular_std_rad)
+        return _ThresholdChooser(self.n, self.made_for, angular_std_rad)
+
+    def choose(self, estimator, visits, current, rng):
+        return (current + 1 + int(round(np.rad2deg(self.threshold))) % (self.n - 1)) % self.n
+
+
+def test_a_stop_aware_strategy_runs_once_per_threshold_from_the_trials_stream(tiny_two_objects, monkeypatch):
+    setup = tiny_two_objects.setup(stop={"class_probability": 0.5})
+    made_for = []
+    monkeypatch.setattr(setup, "strategy", lambda method: _ThresholdChooser(setup.config.n_viewpoints, made_for))
+    thresholds = [1.0, 2.0]  # below any reachable spread: each run goes to max_views, stepping by 2 or 3
+    method = Method("gmm", "planned")
+    together = run_trial_thresholds(setup, 4, method, thresholds)
+    assert np.allclose(np.rad2deg(made_for), thresholds)
+    first, n = together[0].sequence[0], setup.config.n_viewpoints
+    for t, outcome in zip(thresholds, together, strict=True):
+        step = 1 + int(t) % (n - 1)
+        assert outcome.sequence == tuple((first + i * step) % n for i in range(len(outcome.sequence)))
+        alone = run_trial_thresholds(setup, 4, method, [t])[0]
+        assert (alone.sequence, alone.est_object, alone.est_pose.tolist(), alone.true_pose.tolist()) == (
+            outcome.sequence, outcome.est_object, outcome.est_pose.tolist(), outcome.true_pose.tolist())
+    assert together[0].sequence != together[1].sequence and together[0].true_pose.tolist() == \
+        together[1].true_pose.tolist()
+
+
 def test_recorded_steps_replay_through_a_fresh_estimator(tiny_two_objects):
     """The steps' class probabilities and means are those of an estimator fed the recorded observations."""
     setup = tiny_two_objects.setup()

@@ -3,6 +3,8 @@ moving, and the random baseline of Table I."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from avp_cli.planning.base import Criterion
@@ -66,6 +68,17 @@ class GreedyChooser:
     @property
     def revisit_penalty(self) -> float:
         return self.costs.revisit_penalty
+
+    @property
+    def stop_aware(self) -> bool:
+        """Whether the criterion's scores depend on the trial's stop rule (then a trial runs per threshold)."""
+        return bool(getattr(self.criterion, "stop_aware", False))
+
+    def for_stop(self, class_probability: float, angular_std_rad: float) -> GreedyChooser:
+        """This chooser with its criterion scoring for that stop rule."""
+        out = copy.copy(self)
+        out.criterion = self.criterion.for_stop(class_probability, angular_std_rad)
+        return out
 
     def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
         totals = self.search.totals(lambda e: self.criterion.scores(e, rng), estimator, self.costs(visits, current))

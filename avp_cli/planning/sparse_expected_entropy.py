@@ -34,12 +34,27 @@ the expectation instead of thresholding it, restricted to the types that matter:
    needed the same views within ±0.3). Why not sampling outcomes: hundreds of belief updates per step.
    Clutter matches are left out (they mostly keep the floor's share of the belief).
 
+4. **The stop rule (``stop_weight`` κ > 0).** The trial stops when the most probable class has probability
+   ≥ p* and its merged angular std is ≤ σ*; the entropy does not know that rule. With κ > 0 the score is
+
+       E[h | a] − κ · P(stop | a),    P(stop | a) = 1 − Π_{t: posterior after t's match stops} (1 − P_t),
+
+   the chance that at least one selected type is matched whose predicted posterior meets the rule (each
+   type's posterior is the one of step 2, read for its class probability and angular variance). The
+   score then depends on the threshold, so a trial runs once per threshold (`for_stop`,
+   `avp_cli.trials.run_trial_thresholds`). Why both terms: before any candidate can stop the trial,
+   P(stop | a) is 0 everywhere and the entropy ranks; once one can, κ of a few nats lets a likely stop
+   outweigh the entropy's preference for what the rule ignores (position). It pays when the belief's
+   position entropy is large against its angle's (a prior wider than the truth's spread); the README's
+   experiment-B section has the figures.
+
 Lower is better; the chooser adds the revisit penalty (eq. 13). Shapes: V candidates, C classes, K belief
 components, T types, L likelihood components per (class, type), M ≤ ``max_types`` selected types.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +80,12 @@ class TypeOutcomes:
     size: np.ndarray  # (V, M) its size (px)
     entropy: np.ndarray  # (V, M) h_t(a) in nats (h₀ for pads)
     prior_entropy: float  # h₀
+    stops: np.ndarray | None = None  # (V, M) bool: the posterior after type t's match meets the stop rule
+
+    @property
+    def stop_probability(self) -> np.ndarray:
+        """(V,) P(at least one detected type's posterior meets the stop rule), detections independent."""
+        return -np.expm1(np.log1p(-np.where(self.stops, self.probability, 0.0)).sum(1))
 
     @property
     def expected(self) -> np.ndarray:
@@ -158,17 +179,21 @@ class SparseExpectedEntropyCriterion:
         cap: component products per class kept in each predicted posterior (their mass rescaled to the whole).
         detection_scale: factor of every predicted match rate (the running sensor's kept share of matches).
         backend: ``numba`` (the compiled posterior entropies) or ``numpy`` (the reference).
+        stop_weight: κ of step 4 (nats); 0 scores the expected entropy alone, independent of the stop rule.
     """
 
     name = "sparse_expected_entropy"
+    stop = None  # (class probability, angular std in rad) of the trial's stop rule, set by `for_stop`
 
     def __init__(self, types, camera, viewpoints: np.ndarray, epsilon: float = 0.005, max_types: int = 16,
-                 keep: int = 8, cap: int = 6, detection_scale: float = 1.0, backend: str = "numba"):
+                 keep: int = 8, cap: int = 6, detection_scale: float = 1.0, backend: str = "numba",
+                 stop_weight: float = 0.0):
         if not 0.0 <= epsilon < 1.0 or max_types < 1 or keep < 1:
             raise ValueError(f"need 0 ≤ epsilon < 1, max_types ≥ 1 and keep ≥ 1 (got {epsilon}, {max_types}, {keep})")
         if backend not in ("numpy", "numba"):
             raise ValueError(f"unknown backend {backend!r} (known: numpy, numba)")
         self.backend = backend
+        self.stop_weight = float(stop_weight)
         self.keep, self.cap = int(keep), int(cap)
         self.types = types
         self.camera = camera
@@ -180,9 +205,23 @@ class SparseExpectedEntropyCriterion:
             self.tables *= np.float32(detection_scale)
         self.half_fov = float(np.arctan((camera.width / 2.0) / camera.focal_px))
 
+    @property
+    def stop_aware(self) -> bool:
+        """Whether the scores depend on the stop rule (a stop weight > 0)."""
+        return self.stop_weight > 0.0
+
+    def for_stop(self, class_probability: float, angular_std_rad: float):
+        """A copy scoring E[h | a] − stop_weight · P(stop | a) for this stop rule (shares the tables)."""
+        out = copy.copy(self)
+        out.stop = (float(class_probability), float(angular_std_rad))
+        return out
+
     def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
         own = getattr(estimator, "padded", None)  # the image estimator's arrays, without a `Belief` round trip
-        return self.outcomes_of(*(own() if own is not None else padded(estimator.belief))).expected
+        o = self.outcomes_of(*(own() if own is not None else padded(estimator.belief)))
+        if self.stop is None or self.stop_weight == 0.0:
+            return o.expected
+        return o.expected - self.stop_weight * o.stop_probability
 
     # ---- step 1: predicted probabilities ------------------------------------------------------------------
     def geometry(self, m: np.ndarray, c: np.ndarray):
@@ -230,11 +269,12 @@ class SparseExpectedEntropyCriterion:
         valid = p_sel > self.epsilon
         types = np.where(valid, order, -1)
         p_sel = np.where(valid, p_sel, 0.0)
-        h0 = float(_mixed_entropy(lw[None], m[None], c[None])[0])
+        h0 = float(_stats(lw[None], m[None], c[None])[0][0])
         u = np.zeros((n_v, n_sel))
         vv = np.zeros((n_v, n_sel))
         size = np.zeros((n_v, n_sel))
         entropy = np.full((n_v, n_sel), h0)
+        stops = None if self.stop is None else np.zeros((n_v, n_sel), dtype=bool)
         rows, slots = np.nonzero(valid)
         if rows.size:
             t = order[rows, slots]
@@ -256,25 +296,34 @@ class SparseExpectedEntropyCriterion:
             u[rows, slots] = cu - cam.focal_px * np.cos(cam.pitch) * np.tan(bearing)
             vv[rows, slots] = cv
             size[rows, slots] = cam.focal_px * np.exp(loga) / rr
-            entropy[rows, slots] = self.posterior_entropy(lw, m, c, rows, t, u[rows, slots], vv[rows, slots],
-                                                          size[rows, slots])
-        return TypeOutcomes(types, p_sel, u, vv, size, entropy, h0)
+            h, p_best, var = self.posterior_stats(lw, m, c, rows, t, u[rows, slots], vv[rows, slots], size[rows, slots])
+            entropy[rows, slots] = h
+            if self.stop is not None:
+                stops[rows, slots] = (p_best >= self.stop[0]) & (var <= self.stop[1] ** 2)
+        return TypeOutcomes(types, p_sel, u, vv, size, entropy, h0, stops)
 
-    def posterior_entropy(self, lw, m, c, viewpoint, types, u, v, size) -> np.ndarray:
-        """(R,) mixed-state entropy bound of belief × the likelihood of a match (types, u, v, size) (R,) seen
-        from viewpoint (R,): the floor's share of the belief plus, per class, the `cap` heaviest component
-        products (eq. 8, with their 2π copies) carrying the whole product's mass, unreduced otherwise. The
-        numba backend runs the compiled `sparse_kernel.posterior_entropies` (the same to rounding), numpy
-        the reference below."""
-        floor, llw, lm, lc = self.types.match_components(self.camera, types, u, v, size)
-        lm, lc = to_world(lm, lc, self.viewpoints[viewpoint])
+    def posterior_stats(self, lw, m, c, viewpoint, types, u, v, size):
+        """(R,) ×3 of belief × the likelihood of a match (types, u, v, size) (R,) seen from viewpoint (R,): the
+        mixed-state entropy bound, the most probable class's probability and that class's merged angular
+        variance (rad²). The posterior keeps the floor's share of the belief plus, per class, the `cap`
+        heaviest component products (eq. 8, with their 2π copies) carrying the whole product's mass,
+        unreduced otherwise. The numba backend runs the compiled `sparse_kernel.posterior_entropies` (the
+        same to rounding), numpy the reference `_posteriors` and `_stats`."""
         if self.backend == "numba":
+            floor, llw, lm, lc = self.types.match_components(self.camera, types, u, v, size)
+            lm, lc = to_world(lm, lc, self.viewpoints[viewpoint])
             with np.errstate(divide="ignore"):
                 log_floor = np.log(floor)
             from avp_cli.planning.sparse_kernel import posterior_entropies
 
             return posterior_entropies(*(np.ascontiguousarray(a, dtype=float) for a in (lw, m, c, log_floor, llw, lm,
                                                                                         lc)), self.cap, WRAP_LOG)
+        return _stats(*self._posteriors(lw, m, c, viewpoint, types, u, v, size))
+
+    def _posteriors(self, lw, m, c, viewpoint, types, u, v, size):
+        """The predicted posteriors as padded joint mixtures (R, C, K + cap) (see `posterior_stats`)."""
+        floor, llw, lm, lc = self.types.match_components(self.camera, types, u, v, size)
+        lm, lc = to_world(lm, lc, self.viewpoints[viewpoint])
         bm, bc = m[None, :, :, None], c[None, :, :, None]  # (1, C, K, 1, …) against (R, C, 1, L, …)
         log_n, inv, d, shifts = pair_evidence(bm, bc, lm[:, :, None], lc[:, :, None], PERIODIC)
         n_r, n_c, n_k, n_l, n_s = log_n.shape
@@ -295,14 +344,17 @@ class SparseExpectedEntropyCriterion:
         all_lw = np.concatenate([base, kept], -1)
         all_m = np.concatenate([np.broadcast_to(m[None], (n_r, *m.shape)), pm], -2)
         all_c = np.concatenate([np.broadcast_to(c[None], (n_r, *c.shape)), pc], -3)
-        return _mixed_entropy(all_lw, all_m, all_c)
+        return all_lw, all_m, all_c
 
 
-def _mixed_entropy(lw, m, c) -> np.ndarray:
-    """(R,) class entropy + Σ_c P(c) h_c (eq. 12 per class) of mixtures (R, C, K) with joint log-weights."""
+def _stats(lw, m, c):
+    """(R,) ×3 of mixtures (R, C, K) with joint log-weights: class entropy + Σ_c P(c) h_c (eq. 12 per class),
+    the most probable class's probability and its merged angular variance (rad²)."""
     total = logsumexp(lw, axis=-1)  # (R, C)
     safe = np.where(np.isfinite(total)[..., None], lw, 0.0)
     _, _, cov = merged_moments(safe, m, c, PERIODIC)
     h = np.where(np.isfinite(total), gaussian_entropy(cov), 0.0)
-    return mixed_state_entropy(total, h)
-
+    p = np.exp(total - logsumexp(total, axis=-1)[:, None])
+    best = np.argmax(p, axis=1)
+    rows = np.arange(len(p))
+    return mixed_state_entropy(total, h), p[rows, best], cov[rows, best, 2, 2]

@@ -1,6 +1,7 @@
-"""The sparse criterion's hot loop compiled: the posterior entropy of the belief × one predicted match, per row.
+"""The sparse criterion's hot loop compiled: the posterior entropy of the belief × one predicted match, per row,
+with the most probable class's probability and angular variance (for the stop rule).
 
-`posterior_entropies` is `SparseExpectedEntropyCriterion.posterior_entropy`'s numpy reference (which stays the
+`posterior_entropies` is `SparseExpectedEntropyCriterion.posterior_stats`'s numpy reference (which stays the
 readable definition and the tests' oracle) as scalar numba code for the pose (x, y, θ), θ periodic: per row and
 class the pair evidences with their 2π-copies (eq. 8), the `cap` heaviest products carrying the whole product's
 mass, the floor's share of the belief, then eq. 9 + eq. 11 per class and the mixed-state entropy. It agrees with
@@ -20,15 +21,19 @@ LOG_2PI_E = LOG_2PI + 1.0
 
 @njit(cache=True)
 def posterior_entropies(lw, m, c, log_floor, llw, lm, lc, cap, wrap_log):
-    """`SparseExpectedEntropyCriterion.posterior_entropy` for rows r: belief lw (C, K), m (C, K, 3), c (C, K,
+    """`SparseExpectedEntropyCriterion.posterior_stats` for rows r: belief lw (C, K), m (C, K, 3), c (C, K,
     3, 3) (−inf pads; θ = dim 2 periodic); the match's log floor (R,) and world-frame likelihood components
     llw (R, C, L), lm (R, C, L, 3), lc (R, C, L, 3, 3). Each pair keeps the 2π-copies its own width needs
     (`arrays.copies_per_side`; the numpy reference takes the batch's largest number, the extra copies
-    weigh below e^−wrap_log of the pair's nearest). Returns (R,) entropies (nats)."""
+    weigh below e^−wrap_log of the pair's nearest). Returns (R,) ×3: the entropies (nats), the most probable
+    class's probability and that class's merged angular variance (rad²)."""
     n_r, n_c, n_l = llw.shape
     n_k = lw.shape[1]
     n_pair = n_k * n_l
     out = np.empty(n_r)
+    p_best = np.empty(n_r)
+    var_best = np.empty(n_r)
+    var_c = np.empty(n_c)
     p_inv = np.empty((n_pair, 3, 3))
     p_d = np.empty((n_pair, 3))
     top_w = np.empty(cap)
@@ -138,7 +143,7 @@ def posterior_entropies(lw, m, c, log_floor, llw, lm, lc, cap, wrap_log):
             for x in range(n):
                 top = max(top, c_lw[cls, x])
             if not np.isfinite(top):
-                totals[cls], ent[cls] = -np.inf, 0.0
+                totals[cls], ent[cls], var_c[cls] = -np.inf, 0.0, np.inf
                 continue
             ssum, sn, cs = 0.0, 0.0, 0.0
             for x in range(n):
@@ -167,6 +172,7 @@ def posterior_entropies(lw, m, c, log_floor, llw, lm, lc, cap, wrap_log):
                 0.5 * (cov[1, 2] + cov[2, 1]), cov[2, 2]
             det = a * (e * i - f * f) + b * (cc * f - b * i) + cc * (b * f - cc * e)
             ent[cls] = 0.5 * (3.0 * LOG_2PI_E + np.log(det))
+            var_c[cls] = i
         top = -np.inf
         for cls in range(n_c):
             top = max(top, totals[cls])
@@ -174,12 +180,15 @@ def posterior_entropies(lw, m, c, log_floor, llw, lm, lc, cap, wrap_log):
         for cls in range(n_c):
             ssum += np.exp(totals[cls] - top)
         h = 0.0
+        p_best[r], var_best[r] = -1.0, np.inf
         for cls in range(n_c):
             p = np.exp(totals[cls] - top) / ssum
             if p > 0:
                 h += p * (ent[cls] - np.log(p))
+            if p > p_best[r]:
+                p_best[r], var_best[r] = p, var_c[cls]
         out[r] = h
-    return out
+    return out, p_best, var_best
 
 
 def warm_up() -> None:

@@ -218,12 +218,14 @@ class ImagePlanning(_Model):
     """The ``sparse_expected_entropy`` criterion (`avp_cli.planning.sparse_expected_entropy`): types predicted
     with probability ≤ ``type_epsilon`` are left out, at most ``max_types`` per candidate view enter; the
     belief's ``belief_components`` heaviest components per class and the ``product_components`` heaviest
-    products per class of each predicted posterior are kept."""
+    products per class of each predicted posterior are kept. ``stop_weight`` (nats): the score also rewards
+    the chance that the next view stops the trial (κ of the module's step 4; 0: the expected entropy alone)."""
 
     type_epsilon: float = Field(default=0.005, ge=0.0, lt=1.0)
     max_types: int = Field(default=16, ge=1, le=1024)
     belief_components: int = Field(default=8, ge=1, le=64)
     product_components: int = Field(default=6, ge=1, le=256)
+    stop_weight: float = Field(default=0.0, ge=0.0)
 
 
 class ImageConfig(_Model):

@@ -80,7 +80,7 @@ class ImageTrialSetup:
         return SparseExpectedEntropyCriterion(self.sensor.model.likelihoods, self.sensor.camera,
                                               self.sensor.viewpoints, p.type_epsilon, p.max_types,
                                               p.belief_components, p.product_components,
-                                              self.config.running.kept_matches, self.backend)
+                                              self.config.running.kept_matches, self.backend, p.stop_weight)
 
     def observer(self, truth, rng: np.random.Generator):
         """The trial's sensor: its condition variant drawn now from `rng`, then viewpoint index → `Observation`
