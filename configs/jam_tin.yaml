@@ -53,7 +53,9 @@ detection:
   variants: 2
 viewpoints:
   ring: {count: 10, radius: 0.6, center: [0, 0]}
-prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.1, y: 0.1, theta: 180}}
+# x, y: the std of the trial region (uniform on ±0.1 m: 0.2/√12 m), so that the prior says what the trials do
+# (docs/estimate.md); theta: uniform.
+prior: {mean: {x: 0, y: 0, theta: 180}, std: {x: 0.0577, y: 0.0577, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: sparse_expected_entropy, revisit_penalty: 1.0}
 planning: {type_epsilon: 0.005, max_types: 16, belief_components: 8, product_components: 6}
