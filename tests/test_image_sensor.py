@@ -182,3 +182,43 @@ def test_the_grid_hash_follows_the_database_and_test_settings_not_the_calibratio
         assert cfg.likelihood_hash() != ref.likelihood_hash() or name == "detection"
         changed[name] = cfg.grid_hash() != ref.grid_hash()
     assert changed == {"calibration": False, "features": True, "test": True, "detection": True}
+
+
+def test_train_likelihoods_trains_an_image_config_and_keeps_it_when_up_to_date(tmp_path):
+    """`avp train-likelihoods` on an image config: the model file of that config, its counts printed, Figures 6
+    and 7; with --if-needed an up-to-date file is kept byte for byte."""
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+    from avp_cli.sensors.image.train import ImageModel, summary
+
+    cfg = write_config(tmp_path, tiny_dict(views=8))
+    out, figs = tmp_path / "model.npz", tmp_path / "figs"
+    args = ["train-likelihoods", str(cfg.source), "--out", str(out)]
+    res = CliRunner().invoke(app, [*args, "--plot", str(figs)])
+    assert res.exit_code == 0, res.output
+    model = ImageModel.load(out)
+    assert model.metadata["config_hash"] == cfg.likelihood_hash()
+    assert summary(model) in res.output and "physical features" in res.output
+    assert sorted(p.name for p in figs.iterdir()) == ["figure6.png", "figure7.png"]
+    before = out.read_bytes()
+    res = CliRunner().invoke(app, [*args, "--if-needed"])
+    assert res.exit_code == 0 and "is up to date" in res.output and out.read_bytes() == before
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2 and f"{out} already exists" in res.output and out.read_bytes() == before
+
+
+@pytest.mark.parametrize("command", ["sweep", "bench"])
+def test_sweep_and_bench_refuse_an_image_config_by_name(tmp_path, command):
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+
+    cfg = write_config(tmp_path, tiny_dict())
+    extra = ["--set", "seed=1,2", "--out", str(tmp_path / "s.csv")] if command == "sweep" else []
+    before = sorted(tmp_path.iterdir())
+    res = CliRunner().invoke(app, [command, str(cfg.source), *extra])
+    assert res.exit_code == 2
+    assert (f"{cfg.source}: an image experiment's config (it has a detection: section); avp {command} takes "
+            "synthetic configs only") in " ".join(res.output.split())
+    assert sorted(tmp_path.iterdir()) == before

@@ -55,15 +55,15 @@ def bench(
     """
     from avp_cli import kernels
     from avp_cli.benchmark import bench_backends
-    from avp_cli.config import load_config
     from avp_cli.engines.local import one_blas_thread
+    from avp_cli.experiment_kinds import load_synthetic
     from avp_cli.likelihood import load_trained
     from avp_cli.trials import TrialSetup
 
     with reported_as_exit():
         if steps < 1:
             raise UserError(f"--steps must be ≥ 1 (got {steps})")
-        cfg = load_config(config)
+        cfg = load_synthetic(config, "avp bench", f"time it with: python benchmarks/bench_images.py {config}")
         table = load_trained(cfg, config, likelihoods)
         if backend == "numba":
             kernels.warm_up()

@@ -52,20 +52,25 @@ def train_likelihoods(
 ) -> None:
     """Sample the state space, fit every object × feature likelihood by EM (BIC picks the number of
     components) in the camera frame, move it to every viewpoint and write them with their calibration to
-    one .npz file.
+    one .npz file. For an image config (experiment B): the SIFT feature database of the training views and
+    the per-type likelihoods with their calibration, its counts printed (--plot: Figures 6 and 7); the
+    running sensor's detection grid is built by `python -m avp_cli.sensors.image.build CONFIG`.
 
     Progress goes to stderr; the summary table (components, spread, worst calibration over the sampling
     distribution and over trials.true_pose_region) to stdout; a warning to stderr for every likelihood whose
     error where the trials happen exceeds 0.15.
     """
     with reported_as_exit():
-        from avp_cli.config import load_config
+        from avp_cli import experiment_kinds
         from avp_cli.likelihood import default_path, retrain_reason
         from avp_cli.likelihood_plots import plot_likelihoods
         from avp_cli.training import summary
         from avp_cli.training import train_likelihoods as train
 
-        cfg = load_config(config)
+        cfg = experiment_kinds.load(config)
+        if experiment_kinds.is_image(cfg):
+            _train_image(cfg, config, out, plot, if_needed, force)
+            return
         target = out if out is not None else default_path(cfg)
         lock = _check_outputs(config, target, plot, replace=force or if_needed)
         if if_needed and target.is_file():
@@ -98,6 +103,42 @@ def train_likelihoods(
                 raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
                                 f"likelihoods are saved in {target}") from None
             print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)
+
+
+def _train_image(cfg, config: Path, out: Path | None, plot: Path | None, if_needed: bool, force: bool) -> None:
+    """`train_likelihoods` of an image config: the feature database and type likelihoods into one file."""
+    from avp_cli.sensors.image import train as image_train
+    from avp_cli.sensors.image.build import up_to_date
+
+    target = out if out is not None else image_train.default_path(cfg)
+    lock = _check_outputs(config, target, plot, replace=force or if_needed)
+    model = up_to_date(cfg, target) if if_needed else None
+    if model is not None:
+        print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
+    else:
+        with lock:
+            start = time.perf_counter()
+            model = image_train.train_image_model(cfg, progress=True)
+            elapsed = time.perf_counter() - start
+            try:
+                model.save(target)
+            except OSError as exc:
+                kept = "the existing file is unchanged" if target.exists() else "nothing was written"
+                raise UserError(f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training "
+                                f"were not saved and {kept}") from None
+        typer.echo(f"wrote {target} in {elapsed:.1f} s with {cfg.workers} workers (config hash "
+                   f"{cfg.likelihood_hash()[:12]})")
+    typer.echo(image_train.summary(model))
+    if plot is not None:
+        from avp_cli.sensors.image.figures import figure6, figure7
+
+        try:
+            plot.mkdir(parents=True, exist_ok=True)
+            paths = [figure6(cfg, model, plot / "figure6.png"), figure7(model, plot / "figure7.png")]
+        except OSError as exc:
+            raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
+                            f"likelihoods are saved in {target}") from None
+        print(f"wrote {paths[0]} and {paths[1]}", file=sys.stderr)
 
 
 def _check_outputs(config: Path, target: Path, plot: Path | None, replace: bool):

@@ -162,7 +162,14 @@ def summary(model: ImageModel) -> str:
              f"{cal.get('correct_matches_per_view', float('nan')):.1f} correct and "
              f"{cal.get('false_matches_per_view', float('nan')):.1f} false matches per view, detection "
              f"probability {cal.get('global_detection_probability', float('nan')):.3f} per training keypoint",
-             "times: " + ", ".join(f"{k} {v:.1f} s" for k, v in m["timings_s"].items())]
+             "times: " + _phases(m["timings_s"])]
     if m.get("cpu_s"):  # files trained before CPU times were recorded have none
-        lines.append("CPU: " + ", ".join(f"{k} {v:.1f} s" for k, v in m["cpu_s"].items()))
+        lines.append("CPU: " + _phases(m["cpu_s"]))
     return "\n".join(lines)
+
+
+def _phases(seconds: dict) -> str:
+    """The phases' seconds in the order they run (a loaded file's metadata comes back with sorted keys)."""
+    order = ("database", "densities", "calibration", "total")
+    keys = [k for k in order if k in seconds] + sorted(k for k in seconds if k not in order)
+    return ", ".join(f"{k} {seconds[k]:.1f} s" for k in keys)
