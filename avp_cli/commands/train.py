@@ -86,12 +86,7 @@ def train_likelihoods(
             except UserError as exc:  # a config that validates but from which nothing can be learnt
                 raise UserError(f"{config}: {exc}") from None
             elapsed = time.perf_counter() - start
-            try:
-                table.save(target)
-            except OSError as exc:
-                kept = "the existing file is unchanged" if target.exists() else "nothing was written"
-                raise UserError(f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training "
-                                f"were not saved and {kept}") from None
+            _save(table, target, elapsed)
         typer.echo(summary(table))
         typer.echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
         for line in table.metadata.get("warnings", []):  # fidelity where the trials happen
@@ -120,12 +115,7 @@ def _train_image(cfg, config: Path, out: Path | None, plot: Path | None, if_need
             start = time.perf_counter()
             model = image_train.train_image_model(cfg, progress=True)
             elapsed = time.perf_counter() - start
-            try:
-                model.save(target)
-            except OSError as exc:
-                kept = "the existing file is unchanged" if target.exists() else "nothing was written"
-                raise UserError(f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training "
-                                f"were not saved and {kept}") from None
+            _save(model, target, elapsed)
         typer.echo(f"wrote {target} in {elapsed:.1f} s with {cfg.workers} workers (config hash "
                    f"{cfg.likelihood_hash()[:12]})")
     typer.echo(image_train.summary(model))
@@ -139,6 +129,16 @@ def _train_image(cfg, config: Path, out: Path | None, plot: Path | None, if_need
             raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
                             f"likelihoods are saved in {target}") from None
         print(f"wrote {paths[0]} and {paths[1]}", file=sys.stderr)
+
+
+def _save(trained, target: Path, elapsed: float) -> None:
+    """`trained.save(target)`; a failed write says what was lost and what was kept."""
+    try:
+        trained.save(target)
+    except OSError as exc:
+        kept = "the existing file is unchanged" if target.exists() else "nothing was written"
+        raise UserError(f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training "
+                        f"were not saved and {kept}") from None
 
 
 def _check_outputs(config: Path, target: Path, plot: Path | None, replace: bool):
