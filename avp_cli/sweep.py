@@ -13,7 +13,8 @@
   costs one pass. A run's files are ``OUT.runs/run-NNN.csv`` with their resolved config and provenance.
 * Likelihoods: a run whose training keys (`Config.likelihood_hash`) are the config's uses the given
   likelihood file; any other is trained once into ``DIR/NAME-HASH.npz`` beside it (HASH: the first 12 hex
-  digits of its config hash) and found there by later sweeps.
+  digits of its config hash) and found there by later sweeps. An image config's runs must keep its trained
+  model and detection grid (minutes of rendering each): a point that changes them is refused.
 * ``OUT`` is rebuilt from the runs' files at the end (point order, then `records.RESULT_SORT`); with
   ``OUT.config.yaml`` (the base config) and ``OUT.provenance.json`` (the points, runs and likelihood files).
   ``resume`` continues every run (`runner`), so a killed sweep finishes with the same command + ``--resume``.
@@ -31,7 +32,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from avp_cli import provenance
+from avp_cli import experiment_kinds, provenance
 from avp_cli.config import Config, validated
 from avp_cli.csvfiles import RowReader, complete_lines, csv_line, read_header
 from avp_cli.errors import UserError
@@ -84,12 +85,20 @@ def _culprits(path: str, settings: Sequence[Setting]) -> list[Setting]:
             or s.key.startswith((path + ".", path + "["))]
 
 
-def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, config_path: str) -> Config:
-    """The config of one point; `UserError` naming the ``--set`` a problem's key path is under (or every
+def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, config_path: str,
+                   like=None) -> Config:
+    """The config of one point, of the kind of `like` (default synthetic; an image config's relative paths
+    resolve against its file); `UserError` naming the ``--set`` a problem's key path is under (or every
     value of the point for a problem across keys)."""
-    mark = "\x00point"
+    data = assign(base, settings, values)
     try:
-        return validated(assign(base, settings, values), mark)
+        if like is not None and experiment_kinds.is_image(like):
+            from avp_cli.sensors.image.settings import image_validated
+
+            mark = str(like.source)
+            return image_validated(data, like.source)
+        mark = "\x00point"
+        return validated(data, mark)
     except UserError as exc:
         lines = []
         for line in str(exc).splitlines():
@@ -160,11 +169,12 @@ def _union(lists) -> list:
     return list(dict.fromkeys(v for values in lists for v in values))
 
 
-def _points(base: dict, settings: Sequence[Setting], options: dict, config_path: str) -> list[Point]:
-    """Every point, validated, with the index of its run (points differing only in rows share one)."""
+def _points(base: dict, settings: Sequence[Setting], options: dict, config_path: str, like) -> list[Point]:
+    """Every point, validated as a config of `like`'s kind, with the index of its run (points differing only
+    in rows share one)."""
     points, runs = [], {}
     for values in itertools.product(*(s.values for s in settings)):
-        pc = validate_point(base, settings, values, config_path)
+        pc = validate_point(base, settings, values, config_path, like)
         sel = selection(pc, options)
         try:
             expand(sel.estimators, sel.strategies, sel.planners)
@@ -190,7 +200,15 @@ def _run_options(options: dict, selections: Sequence[Selection]) -> dict:
 
 def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, index: int) -> Path:
     """The likelihood file of a run of config `rc` in a sweep of `cfg`: the base file, or the cache file
-    named by `rc`'s training hash (refused when it exists but does not serve `rc`)."""
+    named by `rc`'s training hash (refused when it exists but does not serve `rc`). An image config's run
+    must keep the trained model and the detection grid (their training takes minutes: not per point)."""
+    if experiment_kinds.is_image(cfg):
+        if (rc.likelihood_hash(), rc.grid_hash()) != (cfg.likelihood_hash(), cfg.grid_hash()):
+            raise UserError(f"--set: sweep run {index} changes what the trained model or the detection grid of "
+                            f"{config_path} depend on; an image sweep varies only the other keys (prior, filter, "
+                            "planner, planning, running, estimator, trials)")
+        experiment_kinds.check_trained(rc, config_path, base)
+        return base
     if rc.likelihood_hash() == cfg.likelihood_hash():
         load_trained(rc, config_path, base)
         return base
@@ -242,7 +260,7 @@ def plan_sweep(
         option, name = OPTION_KEYS.get(s.key, (None, None))
         if option is not None and options[name]:
             raise UserError(f"--set {s.text} and {option} both choose {s.key}; give one of them")
-    points = _points(base, settings, options, config_path)
+    points = _points(base, settings, options, config_path, cfg)
     out = Path("results") / f"{cfg.name}_sweep.csv" if out is None else Path(out)
     base_lik = default_path(cfg) if likelihoods is None else Path(likelihoods)
     runs: list[SweepRun] = []

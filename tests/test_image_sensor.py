@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import yaml
 from image_helpers import tiny_dict, write_config
 
 from avp_cli.frames import camera_to_world
@@ -208,8 +209,8 @@ def test_train_likelihoods_trains_an_image_config_and_keeps_it_when_up_to_date(t
     assert res.exit_code == 2 and f"{out} already exists" in res.output and out.read_bytes() == before
 
 
-@pytest.mark.parametrize("command", ["sweep", "bench"])
-def test_sweep_and_bench_refuse_an_image_config_by_name(tmp_path, command):
+@pytest.mark.parametrize("command", ["bench"])
+def test_bench_refuses_an_image_config_by_name(tmp_path, command):
     from typer.testing import CliRunner
 
     from avp_cli.cli import app
@@ -222,3 +223,65 @@ def test_sweep_and_bench_refuse_an_image_config_by_name(tmp_path, command):
     assert (f"{cfg.source}: an image experiment's config (it has a detection: section); avp {command} takes "
             "synthetic configs only") in " ".join(res.output.split())
     assert sorted(tmp_path.iterdir()) == before
+
+
+@pytest.fixture(scope="module")
+def tiny_built(tmp_path_factory):
+    """The tiny config trained and its grid built, in a working directory of its own (data/ under it)."""
+    import os
+
+    from avp_cli.sensors.image.build import build
+
+    root = tmp_path_factory.mktemp("tiny_built")
+    d = tiny_dict(views=8)
+    d["trials"]["count"] = 3
+    cwd = os.getcwd()
+    os.chdir(root)
+    try:
+        cfg = write_config(root, d)
+        build(cfg.source)
+    finally:
+        os.chdir(cwd)
+    return root, cfg
+
+
+def test_a_sweep_of_an_image_config_gives_each_points_run_trials_rows(tiny_built, monkeypatch):
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+
+    root, cfg = tiny_built
+    monkeypatch.chdir(root)
+    res = CliRunner().invoke(app, ["sweep", str(cfg.source), "--set", "planning.stop_weight=0,3", "--workers", "1",
+                                   "--no-progress", "--out", "sweep.csv"])
+    assert res.exit_code == 0, res.output
+    swept = pd.read_csv(root / "sweep.csv")
+    timing = ["step_ms_median", "step_ms_max"]
+    for weight in (0, 3):
+        d = yaml.safe_load(cfg.source.read_text())
+        d["planning"]["stop_weight"] = weight
+        own = write_config(root, d, f"w{weight}.yaml").source
+        res = CliRunner().invoke(app, ["run-trials", str(own), "--workers", "1", "--no-progress", "--out",
+                                       f"w{weight}.csv", "--likelihoods", f"data/likelihoods/{cfg.name}.npz"])
+        assert res.exit_code == 0, res.output
+        alone = pd.read_csv(root / f"w{weight}.csv").drop(columns=[*timing, "config_hash"])
+        point = swept[swept["planning.stop_weight"] == weight].drop(columns=[*timing, "config_hash",
+                                                                           "planning.stop_weight"])
+        pd.testing.assert_frame_equal(point.reset_index(drop=True), alone.reset_index(drop=True))
+    assert len(swept) == 2 * 3 * 2 * 2  # points × trials × strategies × thresholds
+
+
+def test_an_image_sweep_refuses_a_key_that_changes_the_trained_model(tiny_built, monkeypatch):
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+
+    root, cfg = tiny_built
+    monkeypatch.chdir(root)
+    before = sorted(root.rglob("*"))
+    res = CliRunner().invoke(app, ["sweep", str(cfg.source), "--set", "training.noise_std=2,3", "--out", "s.csv"])
+    assert res.exit_code == 2
+    assert (f"--set: sweep run 1 changes what the trained model or the detection grid of {cfg.source} depend on"
+            in " ".join(res.output.split()))
+    assert sorted(root.rglob("*")) == before

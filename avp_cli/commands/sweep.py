@@ -61,9 +61,8 @@ def sweep(
     of every point go to one more CSV, the swept keys first.
     """
     with reported_as_exit():
+        from avp_cli import experiment_kinds, runner
         from avp_cli import report as rep
-        from avp_cli import runner
-        from avp_cli.experiment_kinds import load_synthetic
         from avp_cli.sweep import plan_sweep, run_sweep
 
         again = _resume_command(config, sets, likelihoods=likelihoods, trials=trials, strategy=strategy,
@@ -73,8 +72,7 @@ def sweep(
         for s in sets if particles is not None else ():
             if s.partition("=")[0].strip() in ("estimator.count", "estimator"):
                 raise UserError(f"--set {s} and --particles both choose estimator.count; give one of them")
-        cfg = load_synthetic(config, "avp sweep", "run avp run-trials on a copy of it per value")
-        plan = plan_sweep(options.with_particles(cfg, particles), sets, config_path=config,
+        plan = plan_sweep(options.with_particles(experiment_kinds.load(config), particles), sets, config_path=config,
                           likelihoods=likelihoods, out=out, trials=trials, strategies=strategy,
                           thresholds=threshold, estimators=estimator, planners=planner, workers=workers,
                           scheduler=scheduler, resume=resume, force=force, backend=backend, steps=steps)

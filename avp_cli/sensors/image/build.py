@@ -35,8 +35,10 @@ def up_to_date(cfg, path: Path):
     return model if model.metadata.get("config_hash") == cfg.likelihood_hash() else None
 
 
-def build(config: str | Path, figures: str | Path | None = None, retrain: bool = False, out=sys.stderr):
-    """Steps 1–3 of the module docstring for the image config at `config`; returns (model, grid)."""
+def build(config: str | Path, figures: str | Path | None = None, retrain: bool = False, out=None):
+    """Steps 1–3 of the module docstring for the image config at `config`, reporting to `out` (default the
+    current stderr); returns (model, grid)."""
+    out = sys.stderr if out is None else out
     from avp_cli.sensors.image.grid import grid_path, load_or_build_grid
     from avp_cli.sensors.image.settings import load_image_config
     from avp_cli.sensors.image.train import cpu_seconds, default_path, summary, train_image_model
