@@ -7,11 +7,12 @@ import cv2
 import numpy as np
 import pytest
 import typer
+import yaml
 from image_helpers import tiny_dict, write_config
 from typer.testing import CliRunner
 
 from avp_cli.errors import UserError, reported_as_exit
-from avp_cli.sensors.image.photos import load_photos
+from avp_cli.sensors.image.photos import grid_azimuths_deg, load_photos
 from avp_cli.sensors.image.settings import load_image_config
 
 
@@ -108,6 +109,13 @@ def test_a_missing_folder_is_named(tmp_path):
         (lambda d: d["objects"][1].update(name="jam_tin"), "objects[1].name: duplicate object name 'jam_tin'"),
         (lambda d: d["objects"][1].pop("tin") and d["objects"][1].update(images={"dir": "p", "distance_m": 1}),
          "objects[1].images: needs 'azimuths_deg'"),
+        (lambda d: d["objects"][1].update(test_images={"dir": "t", "pattern": "{azimuth}_{distance}.png"}),
+         "objects[1].test_images: is for a photographed object (images:); a tin's test views are rendered"),
+        (lambda d: d["objects"][1].pop("tin") and d["objects"][1].update(
+            images={"dir": "p", "distance_m": 1, "azimuths_deg": [0, 90]},
+            test_images={"dir": "t", "pattern": "a{azimuth}.png"}),
+         "objects[1].test_images.pattern: must contain '{distance}' or a formatted '{distance:...}' "
+         "(got 'a{azimuth}.png')"),
     ],
 )
 def test_config_errors_name_the_key_path(tmp_path, edit, expected):
@@ -125,3 +133,87 @@ def test_the_shipped_config_loads_and_its_trial_accessors_work():
     assert cfg.path(cfg.objects[0].tin.label).is_file()
     assert cfg.viewpoint_poses().shape == (10, 3) and cfg.prior_mixture().dim == 3
     assert len(cfg.training_azimuths) == 36 and cfg.likelihood_hash() != cfg.grid_hash()
+
+
+PATTERN = "test_{azimuth:05.1f}_{distance:.2f}.png"
+
+
+@pytest.fixture(scope="module")
+def rendered_and_photographed(tmp_path_factory):
+    """The tiny config (A) and its copy (B) whose second object is photographed: B's test photographs are
+    A's grid renders of that object saved as PNG (lossless), so B's grid must hold A's matches."""
+    from avp_cli.sensors.image import grid as gridm
+    from avp_cli.sensors.image import scenes
+    from avp_cli.sensors.image.render import render
+    from avp_cli.sensors.image.train import train_image_model
+
+    root = tmp_path_factory.mktemp("photographed")
+    d = tiny_dict(views=8)
+    d["detection"]["variants"] = 1
+    cfg_a = write_config(root, d, "a.yaml")
+    model = train_image_model(cfg_a)
+    tins, camera = scenes.tins(cfg_a), scenes.test_camera(cfg_a)
+    (root / "test").mkdir()
+    (root / "train").mkdir()
+    az, dist = grid_azimuths_deg(cfg_a), cfg_a.detection.distances_m
+    cells = [(a, r) for a in az for r in dist]
+    for k, (_, pose, g, seed, _) in enumerate(it for it in gridm.grid_items(cfg_a) if it[0] == 1):
+        rng = np.random.default_rng(seed)
+        cond = scenes.with_backdrop_offset(scenes.variant_conditions(cfg_a, 1, g), rng)
+        a, r = cells[k]
+        image = render(tins[1], camera, pose, cond, rng)
+        cv2.imwrite(str(root / "test" / PATTERN.format(azimuth=a, distance=r)), image)
+    d["objects"][1] = {"name": "rocket_tin", "images": {"dir": "train", "azimuths_deg": [0, 180], "distance_m": 0.35},
+                       "test_images": {"dir": "test", "pattern": PATTERN}}
+    return cfg_a, write_config(root, d, "b.yaml"), model, root
+
+
+def test_test_photographs_of_the_renders_give_the_rendered_grid(rendered_and_photographed):
+    from avp_cli.sensors.image import grid as gridm
+
+    cfg_a, cfg_b, model, _ = rendered_and_photographed
+    ga, gb = gridm.build_grid(cfg_a, model), gridm.build_grid(cfg_b, model)
+    assert gb.objects.tolist() == ga.objects.tolist() == [0, 1]
+    for i in range(len(ga.azimuths)):
+        for j in range(len(ga.distances)):
+            for obj in (0, 1):
+                ca, cb = ga.cell_index(obj, 0, i, j), gb.cell_index(obj, 0, i, j)
+                sa, sb = slice(ga.offsets[ca], ga.offsets[ca + 1]), slice(gb.offsets[cb], gb.offsets[cb + 1])
+                for name in ("type", "u", "v", "size"):
+                    assert np.array_equal(getattr(ga, name)[sa], getattr(gb, name)[sb]), (obj, i, j, name)
+                correct_b = gb.correct[sb]
+                assert np.array_equal(ga.correct[sa], correct_b) if obj == 0 else not correct_b.any()
+    assert ga.offsets[-1] > 0 and ga.correct.any()
+
+
+def test_a_photographed_object_runs_in_trials(rendered_and_photographed):
+    from avp_cli.methods import Method
+    from avp_cli.sensors.image import grid as gridm
+    from avp_cli.sensors.image.trials import ImageTrialSetup
+    from avp_cli.trials import run_trial_thresholds
+
+    _, cfg_b, model, root = rendered_and_photographed
+    grid = gridm.build_grid(cfg_b, model)
+    grid.save(root / "grid.npz")
+    setup = ImageTrialSetup.build(cfg_b, model, root / "grid.npz")
+    outcomes = [run_trial_thresholds(setup, t, Method("gmm", "random"), [27.5])[0] for t in range(8)]
+    assert {o.true_object for o in outcomes} == {0, 1}
+    assert all(1 <= len(o.sequence) <= cfg_b.trials.max_views for o in outcomes)
+
+
+def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_and_photographed, tmp_path):
+    from avp_cli.sensors.image import grid as gridm
+
+    _, cfg_b, model, root = rendered_and_photographed
+    d = yaml.safe_load(cfg_b.source.read_text())
+    (tmp_path / "test").mkdir()
+    for p in sorted((root / "test").iterdir())[1:]:  # all but the first cell's photograph
+        (tmp_path / "test" / p.name).write_bytes(p.read_bytes())
+    first = sorted((root / "test").iterdir())[0]
+    cfg = write_config(tmp_path, d)
+    before = sorted(tmp_path.rglob("*"))
+    with pytest.raises(UserError) as err:
+        gridm.build_grid(cfg, model)
+    assert str(err.value) == (f"{cfg.source}: objects[1].test_images: {tmp_path / 'test' / first.name}: missing test "
+                              f"photograph for azimuth 15°, distance 0.5 m")
+    assert sorted(tmp_path.rglob("*")) == before

@@ -296,6 +296,7 @@ def test_run_trials_refuses_a_photographed_object_before_writing(tmp_path):
     d["objects"][1] = {"name": "mug", "images": {"dir": str(tmp_path), "azimuths_deg": [0, 180], "distance_m": 0.4}}
     cfg = write_config(tmp_path, d)
     before = sorted(tmp_path.iterdir())
-    with pytest.raises(UserError, match=r"objects\[1\] \(mug\): run-trials needs test views"):
+    with pytest.raises(UserError, match=r"objects\[1\] \(mug\): run-trials needs test views of every object; a "
+                                         r"photographed object needs test_images"):
         prepare(cfg, tmp_path / "l.npz", out=tmp_path / "r.csv")
     assert sorted(tmp_path.iterdir()) == before

@@ -124,12 +124,23 @@ def init_detector(cfg, descriptors: np.ndarray, keypoint_type: np.ndarray, featu
                   oracle=TruthOracle(feature_object, feature_type, feature_surface), variants={})
 
 
+def detect_photo(path, sift: cv2.SIFT, matcher: TypeMatcher) -> Detections:
+    """The matches of a test photograph (grey); whether they are correct is unknown (False)."""
+    kp = ft.detect(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), sift)
+    q, db = matcher.match(kp.descriptors)
+    return Detections(matcher.types[db].astype(np.int32), db.astype(np.int32), kp.xy[q, 0], kp.xy[q, 1], kp.size[q],
+                      np.zeros(len(q), dtype=bool))
+
+
 def detect_item(item) -> Detections:
-    """item = (object, relative pose (3,), condition variant, seed sequence): that view's detections; the
-    view's noise and backdrop offset come from ``default_rng(seed sequence)``."""
+    """item = (object, relative pose (3,), condition variant, seed sequence[, test photograph]): that view's
+    detections, of the photograph if one is given, else of a render whose noise and backdrop offset come
+    from ``default_rng(seed sequence)``."""
     from avp_cli.sensors.image import scenes
 
-    obj, rel_pose, variant, seed = item
+    obj, rel_pose, variant, seed = item[:4]
+    if len(item) > 4 and item[4] is not None:
+        return detect_photo(item[4], _STATE["sift"], _STATE["matcher"])
     cfg = _STATE["cfg"]
     key = (obj, variant)
     if key not in _STATE["variants"]:

@@ -4,8 +4,11 @@ Cells: every rendered object × condition variant g (``detection.variants``, dra
 × azimuth α_i = offset + i·step (``detection.azimuth_step_deg`` from ``azimuth_offset_deg``, off the training
 azimuths) × distance r_j (``detection.distances_m``); the object stands on the optical axis (bearing 0). Each
 cell is rendered with its own noise and backdrop offset (``default_rng([seed, 8, object, g, i, j])``),
-SIFT-detected and matched against the database (`detect`). The grid is built once by ``workers`` processes
-(tqdm on stderr) and cached as ``data/detections/<name>-<hash>.npz`` keyed by `ImageConfig.grid_hash`.
+SIFT-detected and matched against the database (`detect`). A photographed object with ``test_images`` takes
+its cell's photograph instead (`photos.test_photo_files`; the same one for every variant); whether its
+matches are correct is unknown (``correct`` False; the per-cell counts of correct matches are the tins').
+The grid is built once by ``workers`` processes (tqdm on stderr) and cached as
+``data/detections/<name>-<hash>.npz`` keyed by `ImageConfig.grid_hash`.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from avp_cli.errors import UserError
 from avp_cli.npz import load_npz, save_npz
 from avp_cli.sensors.image import detect
 from avp_cli.sensors.image.parallel import parallel_map
+from avp_cli.sensors.image.photos import test_photo_files
 from avp_cli.sensors.image.render import relative_pose
 
 FORMAT = "avp image detection grid"
@@ -68,14 +72,18 @@ def grid_axes(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     d = cfg.detection
     n = round(360.0 / d.azimuth_step_deg)
     az = np.mod(np.deg2rad(d.azimuth_offset_deg + d.azimuth_step_deg * np.arange(n)), 2 * np.pi)
-    objs = np.array([c for c, o in enumerate(cfg.objects) if o.tin is not None], dtype=np.int64)
+    objs = np.array([c for c, o in enumerate(cfg.objects) if o.tin is not None or o.test_images is not None],
+                    dtype=np.int64)
     return az, np.asarray(d.distances_m, dtype=float), objs
 
 
 def grid_items(cfg) -> list[tuple]:
-    """(object, relative pose, variant, seed) of every cell, in cell order."""
+    """(object, relative pose, variant, seed, test photograph or None) of every cell, in cell order (the
+    photographs checked first: `UserError` naming a missing or bad one)."""
     az, dist, objs = grid_axes(cfg)
-    return [(int(c), relative_pose(float(a), float(r)), g, [cfg.seed, 8, int(c), g, i, j])
+    photos = {int(c): test_photo_files(cfg, int(c)) for c in objs if cfg.objects[c].tin is None}
+    return [(int(c), relative_pose(float(a), float(r)), g, [cfg.seed, 8, int(c), g, i, j],
+             photos[int(c)][i * len(dist) + j] if int(c) in photos else None)
             for c in objs for g in range(cfg.detection.variants)
             for i, a in enumerate(az) for j, r in enumerate(dist)]
 
@@ -84,8 +92,8 @@ def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
     """Render, detect and match every cell (module docstring); deterministic for a config and database."""
     az, dist, objs = grid_axes(cfg)
     if len(objs) == 0:
-        raise UserError(f"{cfg.source}: objects: the detection grid needs at least one rendered object (tin); "
-                        "photographed objects have no views under test conditions")
+        raise UserError(f"{cfg.source}: objects: the detection grid needs at least one rendered object (tin) "
+                        "or a photographed one with test_images")
     t0 = time.perf_counter()
     items = grid_items(cfg)
     dets = parallel_map(detect.detect_item, items, workers=cfg.workers, initializer=detect.init_detector,
@@ -98,10 +106,11 @@ def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
         return np.concatenate([getattr(d, name) for d in dets]).astype(dtype) if dets else np.zeros(0, dtype)
 
     correct = cat("correct", bool)
+    rendered = sum(item[4] is None for item in items)
     meta = {"grid_hash": cfg.grid_hash(), "config_hash": cfg.likelihood_hash(), "cells": len(items),
             "build_s": time.perf_counter() - t0, "workers": cfg.workers,
             "detections_per_cell": float(counts.mean()) if len(counts) else 0.0,
-            "correct_per_cell": float(correct.sum() / max(len(items), 1))}
+            "correct_per_cell": float(correct.sum() / rendered) if rendered else float("nan")}
     return DetectionGrid(az, dist, objs, offsets, cat("type", np.int32), cat("u", np.float32), cat("v", np.float32),
                          cat("size", np.float32), correct, meta)
 

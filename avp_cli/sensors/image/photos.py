@@ -1,7 +1,8 @@
 """A user's turntable photographs of one object, loaded into the same pipeline as the rendered views.
 
 ``objects[i].images`` names a folder, the azimuth of each image and the camera distance; the images must
-have the training intrinsics' size. The turntable axis is taken to project onto the image's centre column
+have the training intrinsics' size. ``objects[i].test_images`` names the test photographs, one per cell of
+the detection grid, of the test intrinsics' size. The turntable axis is taken to project onto the image's centre column
 (the object stands on the optical axis), as the training views of a rendered tin do. Every problem raises
 `UserError` naming the config, the key and the file; nothing is read past the first problem and nothing is
 written.
@@ -80,3 +81,40 @@ def load_photos(cfg, index: int) -> PhotoSet:
     order = np.argsort(np.mod(az, 360.0), kind="stable")
     return PhotoSet([images[i] for i in order], np.deg2rad(np.mod(az[order], 360.0)),
                     float(cfg.objects[index].images.distance_m), [files[i] for i in order])
+
+
+def grid_azimuths_deg(cfg) -> np.ndarray:
+    """(A,) the detection grid's azimuths in degrees, [0, 360), as the test photographs' names carry them."""
+    d = cfg.detection
+    n = round(360.0 / d.azimuth_step_deg)
+    return np.round(np.mod(d.azimuth_offset_deg + d.azimuth_step_deg * np.arange(n), 360.0), 9)
+
+
+def test_photo_files(cfg, index: int) -> list[Path]:
+    """The files of ``objects[index].test_images`` in grid order (azimuth-major, then distance), each read
+    and checked against the ``camera.test`` size: `UserError` naming the key and the file at the first
+    problem."""
+    t = cfg.objects[index].test_images
+    key = f"{cfg.source}: objects[{index}].test_images"
+    folder = cfg.path(t.dir)
+    if not folder.is_dir():
+        raise UserError(f"{key}.dir: {folder}: no such folder")
+    want = (cfg.camera.test.height, cfg.camera.test.width)
+    files = []
+    for a in grid_azimuths_deg(cfg):
+        for r in cfg.detection.distances_m:
+            try:
+                path = folder / t.pattern.format(azimuth=float(a), distance=float(r))
+            except (ValueError, KeyError, IndexError) as exc:
+                raise UserError(f"{key}.pattern: {t.pattern!r} cannot format azimuth {a:g}, distance {r:g} "
+                                f"({exc})") from None
+            if not path.is_file():
+                raise UserError(f"{key}: {path}: missing test photograph for azimuth {a:g}°, distance {r:g} m")
+            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                raise UserError(f"{key}: {path}: not a readable image")
+            if img.shape != want:
+                raise UserError(f"{key}: {path}: the image is {img.shape[1]}×{img.shape[0]} pixels but "
+                                f"camera.test is {want[1]}×{want[0]}")
+            files.append(path)
+    return files

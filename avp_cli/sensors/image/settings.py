@@ -93,12 +93,25 @@ class ImageFolder(_Model):
     distance_m: Positive
 
 
+class TestPhotos(_Model):
+    """A photographed object's test views, the running sensor's detection grid: one photograph per grid cell
+    (each azimuth and distance of ``detection``), taken with the ``camera.test`` intrinsics under the
+    conditions the trials are to see, named by ``pattern`` from the cell's ``{azimuth}`` (degrees) and
+    ``{distance}`` (m), e.g. ``test_{azimuth:05.1f}_{distance:.2f}.png``. Every condition variant of the
+    grid uses the same photographs."""
+
+    dir: str
+    pattern: str
+
+
 class ImageObject(_Model):
-    """One object class: exactly one of ``tin`` (rendered) or ``images`` (a user's photographs)."""
+    """One object class: exactly one of ``tin`` (rendered) or ``images`` (a user's photographs); a
+    photographed object runs in trials with ``test_images``."""
 
     name: str
     tin: Tin | None = None
     images: ImageFolder | None = None
+    test_images: TestPhotos | None = None
 
 
 class Lighting(_Model):
@@ -282,6 +295,9 @@ class ImageConfig(_Model):
 
     def _hash(self, keys: tuple[str, ...], extra: dict[str, Any] | None = None) -> str:
         d = self.model_dump(mode="json")
+        for o in d["objects"]:  # a key added later counts only when set: the hashes of older configs stay
+            if o.get("test_images") is None:
+                o.pop("test_images", None)
         payload = {k: d[k] for k in keys}
         payload["files"] = {str(i): _file_digest(self, o) for i, o in enumerate(self.objects)}
         payload.update(extra or {})
@@ -303,14 +319,16 @@ class ImageConfig(_Model):
 
 
 def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:
-    """sha256 of an object's label PNG or of its photo folder's files (names and bytes); '' if unreadable
+    """sha256 of an object's label PNG or of its photo folders' files (names and bytes); '' if unreadable
     (loading the files reports the problem)."""
     h = hashlib.sha256()
     try:
         if obj.tin is not None:
             h.update(cfg.path(obj.tin.label).read_bytes())
-        elif obj.images is not None:
-            folder = cfg.path(obj.images.dir)
+        for d in ([] if obj.images is None else [obj.images.dir]) + \
+                ([] if obj.test_images is None else [obj.test_images.dir]):
+            folder = cfg.path(d)
+            h.update(str(d).encode() + b"\0")
             for f in sorted(p for p in folder.iterdir() if p.is_file()):
                 h.update(f.name.encode() + b"\0" + f.read_bytes())
     except OSError:
@@ -354,6 +372,14 @@ def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
                              f"'{{azimuth:...}}' (got {im.pattern!r})"))
             if im.azimuths_deg is not None and len(im.azimuths_deg) < 2:
                 errs.append((f"{where}.images.azimuths_deg", "needs at least 2 azimuths"))
+        if o.test_images is not None:
+            if o.images is None:
+                errs.append((f"{where}.test_images", "is for a photographed object (images:); a tin's test views "
+                             "are rendered"))
+            for field in ("azimuth", "distance"):
+                if "{" + field not in o.test_images.pattern:
+                    errs.append((f"{where}.test_images.pattern", f"must contain '{{{field}}}' or a formatted "
+                                 f"'{{{field}:...}}' (got {o.test_images.pattern!r})"))
     for name, value in cfg.test.model_dump().items():
         if isinstance(value, list | tuple) and len(value) == 2 and not value[0] <= value[1]:
             errs.append((f"test.{name}", f"lower bound {value[0]} must not exceed upper bound {value[1]}"))

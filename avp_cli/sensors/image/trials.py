@@ -30,11 +30,12 @@ IMAGE_CRITERIA = (SparseExpectedEntropyCriterion.name,)
 def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[ImageModel, Path]:
     """The trained model at `likelihoods` and the path of its cached detection grid, refused (`UserError`,
     with the command that makes them) if missing or made for another config."""
-    photographed = [f"objects[{i}] ({o.name})" for i, o in enumerate(cfg.objects) if o.tin is None]
-    if photographed:
-        raise UserError(f"{config_path}: {', '.join(photographed)}: run-trials needs test views of every object, "
-                        "and the detection grid renders only tins; a photographed object trains (python -m "
-                        "avp_cli.sensors.image.build) but cannot be the truth of a trial yet")
+    untested = [f"objects[{i}] ({o.name})" for i, o in enumerate(cfg.objects)
+                if o.tin is None and o.test_images is None]
+    if untested:
+        raise UserError(f"{config_path}: {', '.join(untested)}: run-trials needs test views of every object; a "
+                        "photographed object needs test_images (one photograph per detection-grid cell, see "
+                        "avp_cli/sensors/image/settings.py TestPhotos)")
     make = f"make experiment-b (or: python benchmarks/bench_images.py {config_path})"
     model = load_trained(cfg, likelihoods, config_path, make)
     grid = grid_path(cfg)
