@@ -201,7 +201,8 @@ def test_a_photographed_object_runs_in_trials(rendered_and_photographed):
     assert all(1 <= len(o.sequence) <= cfg_b.trials.max_views for o in outcomes)
 
 
-def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_and_photographed, tmp_path):
+def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_and_photographed, tmp_path,
+                                                                     monkeypatch, capsys):
     from avp_cli.sensors.image import grid as gridm
 
     _, cfg_b, model, root = rendered_and_photographed
@@ -212,8 +213,14 @@ def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_an
     first = sorted((root / "test").iterdir())[0]
     cfg = write_config(tmp_path, d)
     before = sorted(tmp_path.rglob("*"))
+    want = (f"{cfg.source}: objects[1].test_images: {tmp_path / 'test' / first.name}: missing test photograph "
+            "for azimuth 15°, distance 0.5 m")
     with pytest.raises(UserError) as err:
         gridm.build_grid(cfg, model)
-    assert str(err.value) == (f"{cfg.source}: objects[1].test_images: {tmp_path / 'test' / first.name}: missing test "
-                              f"photograph for azimuth 15°, distance 0.5 m")
+    assert str(err.value) == want
+    from avp_cli.sensors.image.build import main
+
+    monkeypatch.chdir(tmp_path)  # the build step refuses it before training (nothing written under data/)
+    assert main([str(cfg.source)]) == 2
+    assert capsys.readouterr().err == f"error: {want}\n"
     assert sorted(tmp_path.rglob("*")) == before
