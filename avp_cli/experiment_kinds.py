@@ -39,16 +39,6 @@ def load(path: str | Path):
     return validated(data, path)
 
 
-def load_synthetic(path: str | Path, command: str, instead: str) -> Config:
-    """The synthetic config at `path`; an image config is refused by name (`command` takes synthetic
-    configs only; `instead` says what to run)."""
-    data = read_yaml(path, "config file")
-    if isinstance(data, dict) and is_image(data):
-        raise UserError(f"{path}: an image experiment's config (it has a {IMAGE_SECTION}: section); {command} "
-                        f"takes synthetic configs only; {instead}")
-    return validated(data, path)
-
-
 def revalidated(cfg, data: dict, source: str):
     """`data` (an edited `cfg.model_dump(mode="json")`) validated as a config of `cfg`'s kind."""
     if is_image(cfg):

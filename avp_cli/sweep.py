@@ -10,7 +10,8 @@
 * Points that differ only in what selects rows (`run_plan.ROW_SELECTING_KEYS`: thresholds, strategies,
   estimator kind, planner criterion, trial count) share one run: its rows are those of each point's own run
   (the run hash ignores those keys, and all thresholds of a trial run in one pass), so a threshold sweep
-  costs one pass (one per threshold for a stop-aware planner, `avp_cli.trials.run_trial_thresholds`). A run's files are ``OUT.runs/run-NNN.csv`` with their resolved config and provenance.
+  costs one pass (one per threshold for a stop-aware planner, `avp_cli.trials.run_trial_thresholds`). A
+  run's files are ``OUT.runs/run-NNN.csv`` with their resolved config and provenance.
 * Likelihoods: a run whose training keys (`Config.likelihood_hash`) are the config's uses the given
   likelihood file; any other is trained once into ``DIR/NAME-HASH.npz`` beside it (HASH: the first 12 hex
   digits of its config hash) and found there by later sweeps. An image config's runs must keep its trained

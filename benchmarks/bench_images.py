@@ -24,17 +24,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from avp_cli.belief import Belief  # noqa: E402
+from avp_cli.sensors.image.bench import draw_trial, format_planning, planning_steps  # noqa: E402
 from avp_cli.sensors.image.build import build  # noqa: E402
 from avp_cli.sensors.image.sensor import ImageSensor  # noqa: E402
 from avp_cli.sensors.image.settings import load_image_config  # noqa: E402
-from avp_cli.sensors.image.trials import ImageTrialSetup  # noqa: E402
-
-
-def draw_trial(cfg, sensor, rng):
-    obj = int(rng.integers(len(cfg.objects)))
-    region = cfg.trials.true_pose_region
-    state = np.array([rng.uniform(*region["x"]), rng.uniform(*region["y"]), rng.uniform(0, 2 * np.pi)])
-    return obj, state, sensor.draw_variant(rng)
 
 
 def main() -> int:
@@ -63,7 +56,7 @@ def main() -> int:
     print(f"lookup: {lookup_us:.1f} µs per observation; likelihoods of one view's matches: {lik_ms:.2f} ms; "
           f"matches per view {n.mean():.1f} ({good.mean():.1f} correct, {(n - good).mean():.1f} false)")
 
-    planning(cfg, sensor, args.trials)
+    print(format_planning(planning_steps(cfg, sensor, args.trials)))
     evaluate(cfg, sensor, args.trials)
     if args.figures:
         from avp_cli.sensors.image.figures import figure6, figure7
@@ -71,55 +64,6 @@ def main() -> int:
         out = Path(args.figures)
         print(f"wrote {figure6(cfg, model, out / 'figure6.png')} and {figure7(model, out / 'figure7.png')}")
     return 0
-
-
-def planning(cfg, sensor, trials: int) -> None:
-    """A planned step (the update of a view's matches + the sparse criterion's scores) on the beliefs of random
-    trials after one and two views, on both backends in the same run (wall and CPU time, and their ratio)."""
-    import copy
-
-    from avp_cli.methods import Method
-
-    setup = ImageTrialSetup(cfg, sensor, backend="numba")
-    t0 = time.perf_counter()
-    crit = setup.sparse_criterion
-    build_s = time.perf_counter() - t0
-    reference = copy.copy(crit)
-    reference.backend = "numpy"
-    method = Method("gmm", "planned", crit.name)
-    crit.scores(setup.estimator(method))  # compile or load the kernels before timing
-    rows = {b: {"update": [], "scores": [], "cpu": 0.0} for b in ("numba", "numpy")}
-    selected = []
-    for trial in range(trials):
-        rng = np.random.default_rng([cfg.seed, trial])
-        obj, state, variant = draw_trial(cfg, sensor, rng)
-        views = [int(v) for v in rng.permutation(len(sensor.viewpoints))[:2]]
-        observed = [sensor.thinned(sensor.observe(obj, state, sensor.viewpoints[v], variant), rng,
-                                   cfg.running.kept_matches) for v in views]
-        for backend, criterion in (("numba", crit), ("numpy", reference)):
-            setup.backend = backend
-            est = setup.estimator(method)
-            r = rows[backend]
-            for v, obs in zip(views, observed, strict=True):
-                c0, t0 = time.process_time(), time.perf_counter()
-                est.update(v, obs)
-                t1 = time.perf_counter()
-                criterion.scores(est)
-                r["update"].append(t1 - t0)
-                r["scores"].append(time.perf_counter() - t1)
-                r["cpu"] += time.process_time() - c0
-                if backend == "numba":
-                    selected.append(int((crit.outcomes_of(*est.padded()).types >= 0).sum()))
-    n_types = crit.tables.shape[-1]
-    print(f"planning: {n_types} feature types (target ≥ 3,000), {len(sensor.viewpoints)} candidates; criterion "
-          f"tables built in {build_s:.1f} s ({crit.tables.nbytes / 1e6:.0f} MB); "
-          f"{np.mean(selected):.0f} (type, candidate) outcomes per step; {len(selected)} steps:")
-    for backend, r in rows.items():
-        step = np.add(r["update"], r["scores"]) * 1e3
-        print(f"  {backend:>5}: planned step (update + scores) median {np.median(step):.1f} ms, p90 "
-              f"{np.percentile(step, 90):.1f} ms (target ≤ 20 ms); update {np.median(r['update']) * 1e3:.1f} ms, "
-              f"scores {np.median(r['scores']) * 1e3:.1f} ms; {r['cpu'] / len(step) * 1e3:.1f} CPU ms per step")
-    print(f"  numpy ÷ numba CPU time per step: {rows['numpy']['cpu'] / rows['numba']['cpu']:.2f}")
 
 
 def evaluate(cfg, sensor, trials: int) -> None:

@@ -209,22 +209,6 @@ def test_train_likelihoods_trains_an_image_config_and_keeps_it_when_up_to_date(t
     assert res.exit_code == 2 and f"{out} already exists" in res.output and out.read_bytes() == before
 
 
-@pytest.mark.parametrize("command", ["bench"])
-def test_bench_refuses_an_image_config_by_name(tmp_path, command):
-    from typer.testing import CliRunner
-
-    from avp_cli.cli import app
-
-    cfg = write_config(tmp_path, tiny_dict())
-    extra = ["--set", "seed=1,2", "--out", str(tmp_path / "s.csv")] if command == "sweep" else []
-    before = sorted(tmp_path.iterdir())
-    res = CliRunner().invoke(app, [command, str(cfg.source), *extra])
-    assert res.exit_code == 2
-    assert (f"{cfg.source}: an image experiment's config (it has a detection: section); avp {command} takes "
-            "synthetic configs only") in " ".join(res.output.split())
-    assert sorted(tmp_path.iterdir()) == before
-
-
 @pytest.fixture(scope="module")
 def tiny_built(tmp_path_factory):
     """The tiny config trained and its grid built, in a working directory of its own (data/ under it)."""
@@ -285,3 +269,25 @@ def test_an_image_sweep_refuses_a_key_that_changes_the_trained_model(tiny_built,
     assert (f"--set: sweep run 1 changes what the trained model or the detection grid of {cfg.source} depend on"
             in " ".join(res.output.split()))
     assert sorted(root.rglob("*")) == before
+
+
+def test_bench_times_an_image_configs_planned_step_on_both_backends(tiny_built, monkeypatch):
+    import json
+
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+    from avp_cli.sensors.image.train import ImageModel
+
+    root, cfg = tiny_built
+    monkeypatch.chdir(root)
+    res = CliRunner().invoke(app, ["bench", str(cfg.source), "--steps", "6", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    n_types = ImageModel.load(root / "data" / "likelihoods" / f"{cfg.name}.npz").likelihoods.log_weights.shape[1]
+    assert (out["steps"], out["types"], out["candidates"]) == (6, n_types, cfg.n_viewpoints)
+    for backend in ("numba", "numpy"):
+        r = out[backend]
+        assert 0 < r["update_ms"] <= r["step_ms"] <= r["step_ms_p90"] and r["scores_ms"] > 0
+    res = CliRunner().invoke(app, ["bench", str(cfg.source), "--compare"])
+    assert res.exit_code == 2 and "--compare runs the synthetic sensor's peers" in res.output

@@ -46,6 +46,8 @@ def bench(
     backend: Backend = "numba",
 ) -> None:
     """Time the perception–action step phase by phase: update (eq. 1–8), reduction, planning (eq. 5, 12, 13).
+    For an image config (experiment B): the planned step (update of a view's matches + the sparse criterion's
+    scores) on numba and numpy, on the beliefs of STEPS/2 random trials after one and two views.
 
     Steps come from real planned trials of CONFIG; each is re-run and the medians (ms, one process) are
     printed (BLAS on one thread, as in trials) for the planned step (update + estimate + plan) and the random
@@ -53,17 +55,23 @@ def bench(
     the speed-up. With --compare, the same steps are replayed into each estimator × planner and a trial run
     of each gives its accuracy.
     """
-    from avp_cli import kernels
+    from avp_cli import experiment_kinds, kernels
     from avp_cli.benchmark import bench_backends
     from avp_cli.engines.local import one_blas_thread
-    from avp_cli.experiment_kinds import load_synthetic
     from avp_cli.likelihood import load_trained
     from avp_cli.trials import TrialSetup
 
     with reported_as_exit():
         if steps < 1:
             raise UserError(f"--steps must be ≥ 1 (got {steps})")
-        cfg = load_synthetic(config, "avp bench", f"time it with: python benchmarks/bench_images.py {config}")
+        cfg = experiment_kinds.load(config)
+        if experiment_kinds.is_image(cfg):
+            if compare:
+                raise UserError(f"{config}: --compare runs the synthetic sensor's peers; an image config times "
+                                "its planned step only (without --compare)")
+            with one_blas_thread():
+                _bench_image(cfg, config, likelihoods, steps, as_json)
+            return
         table = load_trained(cfg, config, likelihoods)
         if backend == "numba":
             kernels.warm_up()
@@ -96,6 +104,19 @@ def bench(
         print(f"  {label:42s}{cells}{ratio}")
     print(f"  components after reduction (median)       {result['components_median']:8.0f}")
     print(f"  detected features per step (mean)         {result['detected_per_step']:8.2f}")
+
+
+def _bench_image(cfg, config: Path, likelihoods: Path | None, steps: int, as_json: bool) -> None:
+    """The image experiment's planned step (`avp_cli.sensors.image.bench`) on both backends: `steps` steps,
+    after one and two views of steps/2 random trials; needs the trained model and the detection grid."""
+    from avp_cli.sensors.image.bench import format_planning, planning_steps
+    from avp_cli.sensors.image.grid import DetectionGrid
+    from avp_cli.sensors.image.sensor import ImageSensor
+    from avp_cli.sensors.image.trials import trained_files
+
+    model, grid = trained_files(cfg, likelihoods, str(config))
+    res = planning_steps(cfg, ImageSensor(cfg, model, DetectionGrid.load(grid)), max(1, steps // 2))
+    print(json.dumps(res) if as_json else format_planning(res))
 
 
 def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool,
