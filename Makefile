@@ -32,13 +32,20 @@ lint: .venv/installed
 likelihoods: .venv/installed .venv/kernels-compiled
 	$(AVP) train-likelihoods $(CONFIG) --if-needed
 
-# The speed targets: per-phase step times on both backends, the Table I protocol's wall time on both, and
-# the peers at matched accuracy (200 paired trials per method; takes minutes).
+# The speed targets: per-phase step times on both backends, the Table I protocol's wall time on both, the
+# peers at matched accuracy (200 paired trials per method; takes minutes), the search over 72 candidates
+# against 10 (trains the circle and camera-frame likelihoods if missing), and experiment B's planned step
+# (trains and builds its grid if missing: minutes, once).
 bench: likelihoods
 	$(PY) benchmarks/bench_mixture.py
 	$(AVP) bench $(CONFIG)
 	$(PY) benchmarks/bench_table1.py --workers $(WORKERS)
 	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS)
+	$(AVP) train-likelihoods configs/octagon_circle.yaml --if-needed
+	$(AVP) train-likelihoods configs/octagon_camera.yaml --if-needed
+	$(PY) benchmarks/bench_search.py
+	$(PY) -m avp_cli.sensors.image.build $(EXPB_CONFIG)
+	$(AVP) bench $(EXPB_CONFIG) --steps 200
 
 # The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run.
 table1: likelihoods
