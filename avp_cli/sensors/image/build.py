@@ -40,14 +40,14 @@ def build(config: str | Path, figures: str | Path | None = None, retrain: bool =
     current stderr); returns (model, grid)."""
     out = sys.stderr if out is None else out
     from avp_cli.sensors.image.grid import grid_path, load_or_build_grid
-    from avp_cli.sensors.image.photos import test_photo_files
+    from avp_cli.sensors.image.photos import grid_photo_files
     from avp_cli.sensors.image.settings import load_image_config
     from avp_cli.sensors.image.train import cpu_seconds, default_path, summary, train_image_model
 
     cfg = load_image_config(config)
     for i, o in enumerate(cfg.objects):  # bad test photographs are named before anything is trained or written
         if o.test_images is not None:
-            test_photo_files(cfg, i)
+            grid_photo_files(cfg, i)
     path = default_path(cfg)
     model = None if retrain else up_to_date(cfg, path)
     if model is None:

@@ -5,7 +5,7 @@ Cells: every rendered object × condition variant g (``detection.variants``, dra
 azimuths) × distance r_j (``detection.distances_m``); the object stands on the optical axis (bearing 0). Each
 cell is rendered with its own noise and backdrop offset (``default_rng([seed, 8, object, g, i, j])``),
 SIFT-detected and matched against the database (`detect`). A photographed object with ``test_images`` takes
-its cell's photograph instead (`photos.test_photo_files`; the same one for every variant); whether its
+its cell's photograph instead (`photos.grid_photo_files`; the same one for every variant); whether its
 matches are correct is unknown (``correct`` False; the per-cell counts of correct matches are the tins').
 The grid is built once by ``workers`` processes (tqdm on stderr) and cached as
 ``data/detections/<name>-<hash>.npz`` keyed by `ImageConfig.grid_hash`.
@@ -23,7 +23,7 @@ from avp_cli.errors import UserError
 from avp_cli.npz import load_npz, save_npz
 from avp_cli.sensors.image import detect
 from avp_cli.sensors.image.parallel import parallel_map
-from avp_cli.sensors.image.photos import test_photo_files
+from avp_cli.sensors.image.photos import grid_photo_files
 from avp_cli.sensors.image.render import relative_pose
 
 FORMAT = "avp image detection grid"
@@ -81,7 +81,7 @@ def grid_items(cfg) -> list[tuple]:
     """(object, relative pose, variant, seed, test photograph or None) of every cell, in cell order (the
     photographs checked first: `UserError` naming a missing or bad one)."""
     az, dist, objs = grid_axes(cfg)
-    photos = {int(c): test_photo_files(cfg, int(c)) for c in objs if cfg.objects[c].tin is None}
+    photos = {int(c): grid_photo_files(cfg, int(c)) for c in objs if cfg.objects[c].tin is None}
     return [(int(c), relative_pose(float(a), float(r)), g, [cfg.seed, 8, int(c), g, i, j],
              photos[int(c)][i * len(dist) + j] if int(c) in photos else None)
             for c in objs for g in range(cfg.detection.variants)

@@ -2,8 +2,8 @@
 
 ``objects[i].images`` names a folder, the azimuth of each image and the camera distance; the images must
 have the training intrinsics' size. ``objects[i].test_images`` names the test photographs, one per cell of
-the detection grid, of the test intrinsics' size. The turntable axis is taken to project onto the image's centre column
-(the object stands on the optical axis), as the training views of a rendered tin do. Every problem raises
+the detection grid, of the test intrinsics' size. The turntable axis is taken to project onto the image's
+centre column (the object stands on the optical axis), as the training views of a rendered tin do. Every problem raises
 `UserError` naming the config, the key and the file; nothing is read past the first problem and nothing is
 written.
 """
@@ -90,7 +90,7 @@ def grid_azimuths_deg(cfg) -> np.ndarray:
     return np.round(np.mod(d.azimuth_offset_deg + d.azimuth_step_deg * np.arange(n), 360.0), 9)
 
 
-def test_photo_files(cfg, index: int) -> list[Path]:
+def grid_photo_files(cfg, index: int) -> list[Path]:
     """The files of ``objects[index].test_images`` in grid order (azimuth-major, then distance), each read
     and checked against the ``camera.test`` size: `UserError` naming the key and the file at the first
     problem."""
