@@ -1,4 +1,5 @@
-"""The one place that tells the two kinds of experiment config apart for `avp run-trials`.
+"""The one place that tells the two kinds of experiment config apart (`avp run-trials`, and the loading of
+`train-likelihoods`, `sweep` and `bench`).
 
 A YAML with a ``detection:`` section (the precomputed detection grid) is an image experiment (the paper's
 §VI.B, `avp_cli.sensors.image.settings.ImageConfig`); any other is the synthetic prism sensor's
