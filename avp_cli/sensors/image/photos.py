@@ -31,6 +31,18 @@ class PhotoSet:
     paths: list[Path]
 
 
+def read_grey(path: Path, key: str, want: tuple[int, int], camera: str) -> np.ndarray:
+    """The grey image at `path`, of shape `want` (height, width) as the `camera` key says; `UserError`
+    prefixed by `key` otherwise."""
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise UserError(f"{key}: {path}: not a readable image")
+    if img.shape != want:
+        raise UserError(f"{key}: {path}: the image is {img.shape[1]}×{img.shape[0]} pixels but {camera} is "
+                        f"{want[1]}×{want[0]}")
+    return img
+
+
 def photo_files(cfg, index: int) -> tuple[list[Path], np.ndarray]:
     """The files and azimuths (degrees) of ``objects[index].images`` (checks that they exist)."""
     im = cfg.objects[index].images
@@ -69,15 +81,7 @@ def load_photos(cfg, index: int) -> PhotoSet:
     want = (cfg.camera.training.height, cfg.camera.training.width)
     if len(np.unique(np.round(np.mod(az, 360.0), 9))) != len(az):
         raise UserError(f"{key}.azimuths_deg: an azimuth is listed twice (mod 360°)")
-    images = []
-    for path in files:
-        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise UserError(f"{key}: {path}: not a readable image")
-        if img.shape != want:
-            raise UserError(f"{key}: {path}: the image is {img.shape[1]}×{img.shape[0]} pixels but "
-                            f"camera.training is {want[1]}×{want[0]}")
-        images.append(img)
+    images = [read_grey(path, key, want, "camera.training") for path in files]
     order = np.argsort(np.mod(az, 360.0), kind="stable")
     return PhotoSet([images[i] for i in order], np.deg2rad(np.mod(az[order], 360.0)),
                     float(cfg.objects[index].images.distance_m), [files[i] for i in order])
@@ -110,11 +114,6 @@ def grid_photo_files(cfg, index: int) -> list[Path]:
                                 f"({exc})") from None
             if not path.is_file():
                 raise UserError(f"{key}: {path}: missing test photograph for azimuth {a:g}°, distance {r:g} m")
-            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                raise UserError(f"{key}: {path}: not a readable image")
-            if img.shape != want:
-                raise UserError(f"{key}: {path}: the image is {img.shape[1]}×{img.shape[0]} pixels but "
-                                f"camera.test is {want[1]}×{want[0]}")
+            read_grey(path, key, want, "camera.test")
             files.append(path)
     return files
