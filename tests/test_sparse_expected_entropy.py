@@ -281,6 +281,23 @@ def test_run_trials_refuses_other_criteria_and_steps_for_an_image_config(tmp_pat
     assert sorted(tmp_path.iterdir()) == before
 
 
+@pytest.mark.parametrize("command", ["run-trials", "sweep"])
+def test_particles_are_refused_for_an_image_config(tmp_path, command):
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+
+    cfg = write_config(tmp_path, tiny_dict())
+    extra = ["--set", "planning.stop_weight=0,1"] if command == "sweep" else []
+    before = sorted(tmp_path.iterdir())
+    res = CliRunner().invoke(app, [command, str(cfg.source), *extra, "--particles", "100", "--out",
+                                   str(tmp_path / "r.csv")])
+    assert res.exit_code == 2
+    assert ("--particles 100: the image experiment runs the gmm estimator only (its config has no particle "
+            "filter)") in " ".join(res.output.split())
+    assert sorted(tmp_path.iterdir()) == before
+
+
 def test_the_image_config_refuses_a_repeated_key(tmp_path):
     path = tmp_path / "dup.yaml"
     write_config(tmp_path, tiny_dict(), "dup.yaml")

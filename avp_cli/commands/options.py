@@ -15,6 +15,7 @@ import typer
 
 from avp_cli import methods
 from avp_cli.backend import BACKENDS
+from avp_cli.errors import UserError
 
 
 def whole_number(text: str) -> int:
@@ -176,7 +177,12 @@ def with_particles(cfg, particles: int | None):
     """`cfg` with `estimator.count` set (validated like the config file's value); `cfg` itself for None."""
     if particles is None:
         return cfg
+    from avp_cli import experiment_kinds
     from avp_cli.config import validated
+
+    if experiment_kinds.is_image(cfg):
+        raise UserError(f"--particles {particles}: the image experiment runs the gmm estimator only (its "
+                        "config has no particle filter)")
 
     d = cfg.model_dump(mode="json")
     d["estimator"]["count"] = particles
