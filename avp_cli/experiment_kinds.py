@@ -99,9 +99,6 @@ def check_run(cfg, methods, steps_out, config_path: str = "the config") -> None:
                 raise UserError(f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got --planner "
                                 f"{m.planner}): the paper's estimated observation is empty with thousands of "
                                 "rarely matched feature types")
-        if steps_out is not None:
-            raise UserError("--steps is not available for the image experiment (its observations are matches, "
-                            "not the synthetic features the steps file lists)")
         return
     for m in methods:
         if m.planner in IMAGE_CRITERIA:

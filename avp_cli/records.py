@@ -63,7 +63,7 @@ class StepRecord:
     step: int  # 1, 2, …
     viewpoint: int
     viewpoint_pose: np.ndarray  # (3,) x (m), y (m), heading (rad)
-    detected: np.ndarray  # (F,) bool
+    detected: np.ndarray  # (F,) bool; for the image sensor its `Observation` (the view's matches)
     class_probabilities: np.ndarray  # (C,)
     mean: np.ndarray  # (D,) merged mean of the most probable class (eq. 9), radians in angles
     std: np.ndarray  # (D,) its standard deviations
@@ -189,6 +189,15 @@ def posterior_json(cfg: Config, s: StepRecord) -> str:
     ])
 
 
+def _detected(cfg: Config, detected) -> str:
+    """A step's observation as text: the detected features' names joined by ';', or for the image sensor's
+    matches (`sensors.image.sensor.Observation`) each as type@(u, v)/size in pixels."""
+    if hasattr(detected, "type"):
+        return ";".join(f"type {t}@({u:.0f}, {v:.0f})/{z:.1f}px" for t, u, v, z in
+                        zip(detected.type, detected.u, detected.v, detected.size, strict=True))
+    return ";".join(f for f, d in zip(cfg.feature_names, detected, strict=True) if d)
+
+
 def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
     """The steps rows (column → value, output units) of one outcome's recorded steps."""
     method = _method_values(cfg, o, config_hash)
@@ -200,7 +209,7 @@ def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
             "viewpoint_x": float(s.viewpoint_pose[0]),
             "viewpoint_y": float(s.viewpoint_pose[1]),
             "viewpoint_heading_deg": float(np.rad2deg(s.viewpoint_pose[2])),
-            "detected": ";".join(f for f, d in zip(cfg.feature_names, s.detected, strict=True) if d),
+            "detected": _detected(cfg, s.detected),
             "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, s.class_probabilities),
                                                        strict=True))),
             **_dims(cfg, "mean", s.mean),

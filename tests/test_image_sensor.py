@@ -291,3 +291,30 @@ def test_bench_times_an_image_configs_planned_step_on_both_backends(tiny_built, 
         assert 0 < r["update_ms"] <= r["step_ms"] <= r["step_ms_p90"] and r["scores_ms"] > 0
     res = CliRunner().invoke(app, ["bench", str(cfg.source), "--compare"])
     assert res.exit_code == 2 and "--compare runs the synthetic sensor's peers" in res.output
+
+
+def test_run_trials_writes_an_image_configs_steps_and_the_report_draws_them(tiny_built, monkeypatch):
+    import re
+
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+
+    root, cfg = tiny_built
+    monkeypatch.chdir(root)
+    res = CliRunner().invoke(app, ["run-trials", str(cfg.source), "--workers", "1", "--no-progress", "--strategy",
+                                   "planned", "--threshold", "27.5", "--out", "r.csv", "--steps", "s.csv"])
+    assert res.exit_code == 0, res.output
+    results, steps = pd.read_csv(root / "r.csv"), pd.read_csv(root / "s.csv", keep_default_na=False)
+    match = re.compile(r"type \d+@\(-?\d+, -?\d+\)/\d+\.\dpx")
+    for _, r in results.iterrows():
+        own = steps[steps.trial == r.trial].sort_values("step")
+        assert len(own) == r.views and own.step.tolist() == list(range(1, r.views + 1))
+        last = own.iloc[-1]
+        assert (last.mean_x, last.mean_y) == pytest.approx((r.est_x, r.est_y), abs=1e-9)  # estimator.point: mean
+        assert all(match.fullmatch(d) for text in own.detected for d in text.split(";") if d)
+    assert steps.detected.str.len().gt(0).any()
+    res = CliRunner().invoke(app, ["report", "r.csv", "--steps", "s.csv", "--out", "rep"])
+    assert res.exit_code == 0, res.output
+    assert (root / "rep" / "figure4.png").is_file() and (root / "rep" / "figure5.png").is_file()

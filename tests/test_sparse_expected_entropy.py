@@ -269,13 +269,11 @@ def test_run_trials_refuses_the_sparse_criterion_for_a_synthetic_config(tmp_path
     assert list(tmp_path.iterdir()) == []
 
 
-def test_run_trials_refuses_other_criteria_and_steps_for_an_image_config(tmp_path):
+def test_run_trials_refuses_other_criteria_for_an_image_config(tmp_path):
     cfg = write_config(tmp_path, tiny_dict())
     before = sorted(tmp_path.iterdir())
     with pytest.raises(UserError, match="plans with sparse_expected_entropy"):
         prepare(cfg, tmp_path / "l.npz", planners=["merged_upper_bound"], out=tmp_path / "r.csv")
-    with pytest.raises(UserError, match="--steps is not available"):
-        prepare(cfg, tmp_path / "l.npz", out=tmp_path / "r.csv", steps_out=tmp_path / "s.csv")
     with pytest.raises(UserError, match="does not exist"):
         prepare(cfg, tmp_path / "l.npz", out=tmp_path / "r.csv")
     assert sorted(tmp_path.iterdir()) == before

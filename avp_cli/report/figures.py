@@ -223,7 +223,7 @@ def figure_posteriors(ts: TrialSteps, steps: pd.DataFrame, cfg: Mapping | None, 
         top.set_ylim(y0, y1)
         top.set_aspect("equal")
         top.tick_params(labelsize=7)
-        detected = row["detected"].replace(";", ", ") or "nothing"
+        detected = _saw(row["detected"])
         top.set_title(
             f"step {row['step']}: viewpoint {row['viewpoint']}\nsaw {detected}\n"
             f"P({ts.best[i]}) = {_best_prob(row):.2f}",
@@ -253,6 +253,14 @@ def figure_posteriors(ts: TrialSteps, steps: pd.DataFrame, cfg: Mapping | None, 
     )
     fig.savefig(path, dpi=110)
     return path
+
+
+def _saw(detected: str, width: int = 40) -> str:
+    """A step's detections for a panel title: the names (';'-separated in the steps file) if they fit in
+    `width` characters, else their count (an image view's matches are long)."""
+    items = [d for d in detected.split(";") if d]
+    text = ", ".join(items)
+    return "nothing" if not items else text if len(text) <= width else f"{len(items)} detections"
 
 
 def _best_prob(row: pd.Series) -> float:
