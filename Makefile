@@ -12,8 +12,8 @@ WORKERS ?= 2
 	touch $@
 
 # The numba kernels compiled once into numba's disk cache, again whenever their source changes (every kernel
-# file, and arrays.py whose constants they compile in; each kernel file's cache is stamped with those it uses).
-.venv/kernels-compiled: .venv/installed $(wildcard avp_cli/kernels*.py) avp_cli/planning/sparse_kernel.py avp_cli/arrays.py
+# module of avp_cli/kernels/, and arrays.py whose constants they compile in; each kernel is stamped with them all).
+.venv/kernels-compiled: .venv/installed $(wildcard avp_cli/kernels/*.py) avp_cli/planning/sparse_kernel.py avp_cli/arrays.py
 	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
 	$(PY) -c "from avp_cli.planning import sparse_kernel; sparse_kernel.warm_up()"
 	touch $@

@@ -23,7 +23,7 @@ from avp_cli.mixture import GaussianMixture
 
 BACKENDS = ("numba", "numpy")
 #: The criteria with a kernel on the numba backend: `planner_scores`'s merged upper bound, and expected_entropy
-#: (`ExpectedEntropyCriterion` calls `avp_cli.kernels_expected`).
+#: (`ExpectedEntropyCriterion` calls `avp_cli.kernels.expected`).
 KERNEL_CRITERIA = ("merged_upper_bound", "expected_entropy")
 
 

@@ -28,7 +28,7 @@ trained likelihoods (their peak is capped at d < 1). A component whose ρ_k fall
 round-off left indefinite is replaced by the component's own (neither is observed on trained likelihoods).
 
 `gmm_non_detection` runs every missed feature of a view with its reduction on a `BeliefArrays`, on numpy
-(this module, the reference) or with the compiled kernel `avp_cli.kernels_negative.gmm_non_detection`.
+(this module, the reference) or with the compiled kernel `avp_cli.kernels.negative.gmm_non_detection`.
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def gmm_non_detection(state, table, viewpoint: int, detected: np.ndarray, reduct
     """The `BeliefArrays` after multiplying in 1 − P for every feature *not* detected (detected (F,) bool)
     from `viewpoint`, reduced after each (reduction = (max_components, prune_below, merge_distance)):
     `GmmEstimator.update`'s negative information, on numpy (`non_detection_update` + `Belief.reduced`) or
-    with the compiled kernel (`avp_cli.kernels_negative.gmm_non_detection`)."""
+    with the compiled kernel (`avp_cli.kernels.negative.gmm_non_detection`)."""
     from avp_cli import backend as B
 
     missed = np.flatnonzero(~np.asarray(detected, dtype=bool)).astype(np.int64)
@@ -113,12 +113,13 @@ def gmm_non_detection(state, table, viewpoint: int, detected: np.ndarray, reduct
         return B.BeliefArrays.from_belief(belief)
     if backend != "numba":
         raise ValueError(f"unknown backend {backend!r} (known: {', '.join(B.BACKENDS)})")
-    from avp_cli import kernels, kernels_negative
+    from avp_cli import kernels
+    from avp_cli.kernels import negative
 
     t = B._kernel_table(table)
     max_components, prune_below, merge_distance = reduction
     log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
-    lw, m, c, counts, totals = kernels_negative.gmm_non_detection(
+    lw, m, c, counts, totals = negative.gmm_non_detection(
         *B._belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
         t.covariances, t.floor, int(viewpoint), missed, t.pidx, int(max_components), log_prune,
         float(merge_distance**2), kernels.constants(), MIN_MASS_RATIO,

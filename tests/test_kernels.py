@@ -16,10 +16,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from avp_cli import backend as B
-from avp_cli import kernels, kernels_information, kernels_negative
+from avp_cli import kernels
 from avp_cli.arrays import descending_order, tie_key, top_indices
 from avp_cli.belief import Belief
 from avp_cli.benchmark import record_steps
+from avp_cli.kernels import estimates, information, matrices, negative, pairs, planner, scalars
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.methods import Method
 from avp_cli.mixture import GaussianMixture
@@ -167,7 +168,7 @@ def test_kernel_pdf_and_evidence_of_wide_components():
     for sigma in (0.3, 3.0, 100.0):
         c = np.full((1, 1, 1), sigma**2)
         inv, logdet = 1.0 / c, np.log(c[:, 0, 0])
-        got = [kernels._logpdf(np.array([x]), np.zeros(1), np.array([[0.4]]), c, inv, logdet, pidx, np.empty(1),
+        got = [estimates._logpdf(np.array([x]), np.zeros(1), np.array([[0.4]]), c, inv, logdet, pidx, np.empty(1),
                                np.empty(1), kernels.constants()[1]) for x in t]
         np.testing.assert_allclose(np.exp(got), fourier_wrapped_normal(t, 0.4, sigma), rtol=1e-12, atol=1e-15)
     # P(f) of a σ = 2.5 rad belief under a σ = 2.5 rad likelihood without floor: their overlap
@@ -200,13 +201,13 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
         for f in range(n_f):
             q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
             q_inv, q_d, q_inv_d = np.empty((rows, 3, 3)), np.empty((rows, 3)), np.empty((rows, 3))
-            n_max, share = kernels._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha,
+            n_max, share = pairs._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha,
                                                 q_n, q_inv, q_d, q_inv_d, 2, lw, True)
             assert n_max == q_n[2:].max() and (n_max > 0) == (pidx.size > 0)
             grid, largest = kernels.shift_grid(pidx.size, n_max + 1)  # a larger grid: the same terms, same order
-            assert share == kernels._evidence(lw, 0, k, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv,
+            assert share == pairs._evidence(lw, 0, k, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv,
                                               q_inv_d, 2)
-            assert kernels._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv,
+            assert pairs._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv,
                                         q_d, q_inv_d, 2, lw, False) == (n_max, 0.0)
             for kk in range(k):
                 for lc in range(n_l):
@@ -215,15 +216,15 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
                         assert q_n[q] == -1
                         continue
                     inv, d, inv_d = np.empty((3, 3)), np.empty(3), np.empty(3)
-                    base, maha, n = kernels._pair_setup(m[0, kk], c[0, kk], t_m[0, v, f, lc], t_c[0, v, f, lc],
+                    base, maha, n = pairs._pair_setup(m[0, kk], c[0, kk], t_m[0, v, f, lc], t_c[0, v, f, lc],
                                                         pidx, inv, d, inv_d, np.empty((3, 3)), wrap_log)
                     assert (q_base[q], q_maha[q], q_n[q]) == (base, maha, n)
                     for got, want in ((q_inv[q], inv), (q_d[q], d), (q_inv_d[q], inv_d)):
                         np.testing.assert_array_equal(got, want)
                     gain, cov = np.empty((1, 3, 3)), np.empty((4, 3, 3))
-                    kernels._gain_cov(c, 0, kk, q_inv, q, gain, 0, cov, 3)
+                    matrices._gain_cov(c, 0, kk, q_inv, q, gain, 0, cov, 3)
                     mean_ref, cov_ref, gain_ref = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
-                    kernels._posterior(m[0, kk], c[0, kk], inv, d, pidx, mean_ref, cov_ref, gain_ref)
+                    matrices._posterior(m[0, kk], c[0, kk], inv, d, pidx, mean_ref, cov_ref, gain_ref)
                     np.testing.assert_array_equal(gain[0], gain_ref)
                     np.testing.assert_array_equal(cov[3], cov_ref)
 
@@ -248,11 +249,11 @@ def test_tie_robust_orders_match_brute_force(values, cap):
     x = np.array(values)
     brute = sorted(range(len(x)), key=lambda i: (-tie_key(x[i]), i))
     np.testing.assert_array_equal(descending_order(x), brute)
-    np.testing.assert_array_equal(kernels._descending(tie_key(x), len(x)), brute)
+    np.testing.assert_array_equal(scalars._descending(tie_key(x), len(x)), brute)
     want = sorted(brute[:cap])
     np.testing.assert_array_equal(top_indices(x, cap), want)
     out = np.empty(cap, dtype=np.int64)
-    n = kernels._select(tie_key(x), len(x), cap, out)
+    n = planner._select(tie_key(x), len(x), cap, out)
     np.testing.assert_array_equal(out[:n], want)
 
 
@@ -279,9 +280,9 @@ def test_reduction_leaders_do_not_depend_on_the_last_bits():
 def test_pairwise_sum_is_numpys(n):
     rng = np.random.default_rng(n)
     x = rng.normal(size=n) * 10.0 ** rng.uniform(-8, 8, n)
-    assert kernels._psum(x, n) == np.sum(x)
+    assert scalars._psum(x, n) == np.sum(x)
     shift = float(x.max())
-    np.testing.assert_allclose(kernels._pairwise(x, n, shift, True), np.sum(np.exp(x - shift)), rtol=1e-14)
+    np.testing.assert_allclose(scalars._pairwise(x, n, shift, True), np.sum(np.exp(x - shift)), rtol=1e-14)
 
 
 # ---- dispatch, fallback and cache ------------------------------------------------------------------------
@@ -302,6 +303,6 @@ def test_a_second_process_loads_the_kernels_from_the_cache():
     env = dict(os.environ, NUMBA_DEBUG_CACHE="0")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env, cwd=ROOT)
     hits = json.loads(out.stdout.strip().splitlines()[-1])
-    every = (*kernels.KERNELS, *kernels_negative.KERNELS, *kernels_information.KERNELS)
+    every = (*kernels.KERNELS, *negative.KERNELS, *information.KERNELS)
     assert set(hits) == {k.__name__ for k in every}
     assert all(v >= 1 for v in hits.values()), hits

@@ -1,6 +1,6 @@
 """The expected-entropy kernel against the numpy reference: recorded steps of trained octagon and two-object
 trials, generated mixtures (components across the 0/2π cut, D = 1…4, the periodic dim anywhere), nothing
-enumerated (the paper's score), whole trials on both backends, and its cache keyed on kernels.py too."""
+enumerated (the paper's score), whole trials on both backends, and its cache keyed on every kernel source."""
 
 from __future__ import annotations
 
@@ -13,11 +13,12 @@ import pytest
 import yaml
 
 from avp_cli import backend as B
-from avp_cli import kernels, kernels_expected
+from avp_cli import kernels
 from avp_cli.belief import Belief
 from avp_cli.benchmark import record_steps
 from avp_cli.config import Config, load_config
 from avp_cli.estimators import GmmEstimator
+from avp_cli.kernels import cache, expected, lattice, pairs, planner
 from avp_cli.likelihood import LikelihoodTable
 from avp_cli.methods import Method
 from avp_cli.mixture import GaussianMixture
@@ -165,7 +166,7 @@ def test_pose_product_is_the_general_product():
     says how many copies per side a pair needs."""
     from avp_cli.backend import _kernel_table
 
-    ke = kernels_expected
+    ke = lattice
     calls = grown = 0
     for seed in range(8):
         periodic = np.zeros(3, dtype=bool)
@@ -180,7 +181,7 @@ def test_pose_product_is_the_general_product():
         q = (np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64), np.empty((rows, 3, 3)),
              np.empty((rows, 3)), np.empty((rows, 3)))
         for cls, v, f in np.ndindex(n_c, t.log_weights.shape[1], t.log_weights.shape[2]):
-            copies, _ = kernels._pair_setups(m, c, cls, counts[cls], t.log_weights, t.means, t.covariances, v, f,
+            copies, _ = pairs._pair_setups(m, c, cls, counts[cls], t.log_weights, t.means, t.covariances, v, f,
                                              t.pidx, consts[1], *q, 0, lw, False)
             grid, largest = kernels.shift_grid(t.pidx.size, max(copies, 1))
             size = rows * grid.shape[0]
@@ -215,10 +216,10 @@ def test_top_is_kernels_select_for_any_window():
         n, cap = int(rng.integers(1, 60)), int(rng.integers(1, 25))
         keys = np.rint(rng.normal(0.0, 3.0, n)).astype(float)  # many ties
         want = np.empty(cap, dtype=np.int64)
-        kept = kernels._select(keys, n, cap, want)
+        kept = planner._select(keys, n, cap, want)
         for low in (-np.inf, *rng.uniform(-8.0, 8.0, 3), np.inf):
             got = np.empty(cap, dtype=np.int64)
-            assert kernels_expected._top(keys, n, cap, got, np.empty(n), float(low)) == kept
+            assert lattice._top(keys, n, cap, got, np.empty(n), float(low)) == kept
             np.testing.assert_array_equal(got[:kept], want[:kept])
 
 
@@ -266,14 +267,18 @@ def test_no_backend_note_for_expected_entropy(tiny_two_objects):
         strategy.choose(est, np.zeros(setup.table.n_viewpoints), 0, np.random.default_rng(0))
 
 
-def test_the_cache_is_keyed_on_kernels_py_too():
-    """The stamp numba compares before loading a cached kernel holds kernels.py's digest: the cache just
-    written loads under it, and is stale under any other digest (as after an edit of kernels.py)."""
-    cache_file = kernels_expected.expected_entropy._cache._cache_file
+def test_the_cache_is_keyed_on_every_kernel_source():
+    """The stamp numba compares before loading a cached kernel holds the digest of every file it is compiled
+    from: the cache just written loads under it, and is stale when any one digest differs (as after an edit of
+    pairs.py, a helper this kernel inlines, or of arrays.py)."""
+    cache_file = expected.expected_entropy._cache._cache_file
     stamp = cache_file._source_stamp
-    assert isinstance(stamp, tuple) and len(stamp) == 3 and all(len(h) == 64 for h in stamp)
+    names = [p.name for p in cache.sources(expected.__file__)]
+    assert isinstance(stamp, tuple) and len(stamp) == len(names) and all(len(h) == 64 for h in stamp)
+    assert names[0] == "expected.py" and {"pairs.py", "lattice.py", "arrays.py"} <= set(names)
     assert cache_file._load_index()  # fresh: warm_up's compile (or load) is in the index
-    stale = copy.copy(cache_file)
-    stale._source_stamp = (stamp[0], "0" * 64, stamp[2])  # another kernels.py
-    assert stale._load_index() == {}
+    for i in range(len(stamp)):
+        stale = copy.copy(cache_file)
+        stale._source_stamp = stamp[:i] + ("0" * 64,) + stamp[i + 1:]
+        assert stale._load_index() == {}, names[i]
     assert set(kernels.warm_up()) == {k.__name__ for k in kernels.KERNELS} >= {"expected_entropy", "planner_scores"}

@@ -6,19 +6,23 @@ kernels to the files they are compiled from."""
 from __future__ import annotations
 
 import hashlib
+import importlib
 import shutil
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from numba.core.registry import CPUDispatcher
 from test_kernels import assert_same_belief, problems
 
 from avp_cli import backend as B
-from avp_cli import kernel_cache, kernels, kernels_expected, kernels_information, kernels_negative
+from avp_cli import kernels
 from avp_cli.benchmark import record_steps
 from avp_cli.estimators import GmmEstimator
+from avp_cli.kernels import cache
 from avp_cli.methods import Method
 from avp_cli.negative import gmm_non_detection
 from avp_cli.planning import mutual_information as MI
@@ -189,28 +193,40 @@ def _sha(path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("module", [kernels_negative, kernels_information, kernels_expected])
-def test_cached_kernels_are_stamped_with_every_source_they_compile(module):
-    from pathlib import Path
+MODULES = ("scalars", "matrices", "pairs", "update", "planner", "estimates", "lattice", "expected", "negative",
+           "information")
 
+
+def test_every_module_of_the_package_is_listed():
+    assert {p.stem for p in Path(kernels.__file__).parent.glob("*.py")} == {*MODULES, "__init__", "cache"}
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_cached_kernels_are_stamped_with_every_source_they_compile(name):
+    """Each cached kernel's stamp is the digests of its own file, then of the package's other files by name,
+    then of arrays.py (listed here by hand, not by `cache.sources`)."""
+    module = importlib.import_module(f"avp_cli.kernels.{name}")
     here = Path(module.__file__)
-    want = (_sha(here), _sha(here.with_name("kernels.py")), _sha(here.with_name("arrays.py")))
-    stamped = [obj for obj in vars(module).values() if isinstance(obj, type(module.KERNELS[0]))
+    others = sorted(f"{n}.py" for n in (*MODULES, "__init__", "cache") if n != name)
+    want = (_sha(here), *(_sha(here.with_name(n)) for n in others), _sha(here.parent.parent / "arrays.py"))
+    stamped = [obj for obj in vars(module).values() if isinstance(obj, CPUDispatcher)
                and obj.py_func.__module__ == module.__name__]
-    assert set(module.KERNELS) <= set(stamped) and len(stamped) >= 2
+    assert stamped and set(getattr(module, "KERNELS", ())) <= set(stamped)
     for obj in stamped:
         assert obj._cache._cache_file._source_stamp == want
 
 
-def test_a_changed_kernels_file_changes_the_stamp(tmp_path):
-    from pathlib import Path
-
-    src = Path(kernels_negative.__file__).parent
-    for name in ("kernels_negative.py", "kernels.py", "arrays.py"):
-        shutil.copy(src / name, tmp_path / name)
-    before = kernel_cache.source_stamp(tmp_path / "kernels_negative.py")
-    assert before == kernel_cache.source_stamp(src / "kernels_negative.py")
-    with open(tmp_path / "kernels.py", "a") as fh:
+def test_a_changed_or_added_kernel_file_changes_the_stamp(tmp_path):
+    src = Path(kernels.__file__).parent
+    copy = tmp_path / "avp_cli" / "kernels"
+    shutil.copytree(src, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(src.parent / "arrays.py", copy.parent / "arrays.py")
+    before = cache.source_stamp(copy / "negative.py")
+    assert before == cache.source_stamp(src / "negative.py") and len(before) == len(MODULES) + 2 + 1
+    with open(copy / "pairs.py", "a") as fh:
         fh.write("\n# a change\n")
-    after = kernel_cache.source_stamp(tmp_path / "kernels_negative.py")
-    assert after[0] == before[0] and after[1] != before[1]
+    after = cache.source_stamp(copy / "negative.py")
+    i = [p.name for p in cache.sources(copy / "negative.py")].index("pairs.py")
+    assert [a != b for a, b in zip(after, before, strict=True)] == [j == i for j in range(len(before))]
+    (copy / "zeta.py").write_text("# a new module\n")
+    assert len(cache.source_stamp(copy / "negative.py")) == len(before) + 1

@@ -16,7 +16,7 @@
 * The backend (`TrialJob.backend`, numba or numpy) travels with the job, and is part of the name under which a
   worker keeps its setup. For numba, every worker compiles its kernels or loads them from numba's disk cache
   (`warm_kernels`) before the first task, and the client says which and how long: a compile takes minutes
-  once per machine (the cache lives beside avp_cli/kernels.py, or in ``NUMBA_CACHE_DIR``), a load seconds.
+  once per machine (the cache lives beside avp_cli/kernels/, or in ``NUMBA_CACHE_DIR``), a load seconds.
 * A killed worker's tasks are rerun by the scheduler on the others (or on the worker its nanny
   restarts); only a task that kills `distributed.scheduler.allowed-failures` workers ends the run
   (`WorkerLost`).

@@ -83,7 +83,7 @@ class GmmEstimator(BeliefForms):
         Reducing between features keeps every product at (max_components × (1 + 3L)) components
         instead of letting them multiply. With `negative_information`, each feature not detected then
         multiplies in 1 − P (moment-matched, `avp_cli.negative.non_detection_update`), reduced likewise; on
-        the numba backend both loops are compiled kernels (`avp_cli.kernels`, `avp_cli.kernels_negative`).
+        the numba backend both loops are compiled kernels (`avp_cli.kernels`, `avp_cli.kernels.negative`).
         """
         if self.backend == "numba":
             if np.any(detected):

@@ -38,7 +38,7 @@ components: lattice products kept to 100 or 160 components instead of 20 move a 
 13 of 60 steps; with negative information (signed sums) on 41 of 60 (spread 0.18 nats). Fewer than 20
 change it more (10: 34 of 60, 45 with negative information).
 The choices (the ranking of the features, each G_T's components) compare tie-rounded values (`tie_key`),
-so that the numba backend (`avp_cli.kernels_expected`, the same computation compiled) makes the same ones.
+so that the numba backend (`avp_cli.kernels.expected`, the same computation compiled) makes the same ones.
 """
 
 from __future__ import annotations
@@ -200,7 +200,7 @@ class ExpectedEntropyCriterion:
         cap: components kept per class in each product G_T (as the paper's criterion).
         max_features: most features enumerated per candidate (2^max_features outcomes).
         epsilon: features predicted with probability ≤ ε or ≥ 1 − ε are fixed, not enumerated.
-        backend: `numpy` (this module) or `numba` (`avp_cli.kernels_expected`, the same to rounding); None: the
+        backend: `numpy` (this module) or `numba` (`avp_cli.kernels.expected`, the same to rounding); None: the
             estimator's (`GmmEstimator.backend`).
     """
 
@@ -304,13 +304,14 @@ class ExpectedEntropyCriterion:
         return _assembled(prob, features, probability, entropy, truncation)
 
     def _compiled_arrays(self, estimator) -> tuple:
-        """`_assembled`'s arguments by the kernel (`kernels_expected.expected_entropy`) on the estimator's padded
+        """`_assembled`'s arguments by the kernel (`kernels.expected.expected_entropy`) on the estimator's padded
         arrays."""
-        from avp_cli import kernels, kernels_expected
+        from avp_cli import kernels
         from avp_cli.backend import _belief_args, _kernel_table
+        from avp_cli.kernels import expected
 
         t = _kernel_table(estimator.table)
-        prob, features, mass, entropy, truncation = kernels_expected.expected_entropy(
+        prob, features, mass, entropy, truncation = expected.expected_entropy(
             *_belief_args(estimator.arrays), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
             int(self.cap), int(self.max_features), float(self.epsilon), bool(self.negative_information),
             kernels.constants())

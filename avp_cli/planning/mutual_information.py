@@ -23,7 +23,7 @@ count only through the probabilities of the outcomes, never as evidence. It is n
 (it can be negative: a detection may spread the filter's belief) and is not clipped.
 
 Backends. For the GMM estimator on the numba backend the detection probabilities of the samples and the
-enumeration over the outcomes are compiled (`avp_cli.kernels_information`); the samples are drawn by the
+enumeration over the outcomes are compiled (`avp_cli.kernels.information`); the samples are drawn by the
 estimator on numpy with the same rng calls, so both backends score alike (≤ 1e-12). The particle filter, the
 fair peer, stays vectorized numpy.
 """
@@ -46,14 +46,14 @@ def _binary_entropy(p: np.ndarray) -> np.ndarray:
 
 def sample_probabilities(table, classes: np.ndarray, states: np.ndarray, backend: str = "numpy") -> np.ndarray:
     """(S, V, F) P(f | state_s, class_s, a) for every sampled state, viewpoint and feature; `backend` numba
-    runs `avp_cli.kernels_information.sample_probabilities`."""
+    runs `avp_cli.kernels.information.sample_probabilities`."""
     if backend == "numba":
-        from avp_cli import kernels_information
         from avp_cli.arrays import WRAP_LOG
         from avp_cli.backend import _kernel_table
+        from avp_cli.kernels import information
 
         t = _kernel_table(table)
-        return kernels_information.sample_probabilities(
+        return information.sample_probabilities(
             np.ascontiguousarray(classes, dtype=np.int64), np.ascontiguousarray(states, dtype=float), t.log_weights,
             t.means, t.covariances, t.floor, t.pidx, WRAP_LOG)
     out = np.empty((states.shape[0], table.n_viewpoints, table.floor.size))
@@ -81,17 +81,17 @@ def detection_mutual_information(
         max_enumerated_features: up to this many features P(o | a) is enumerated over all 2^F vectors
             (exact given the samples); beyond, H(O) is −mean log P(o_m | a) over `n_simulated` detection
             vectors simulated from the samples (needs `rng`).
-        backend: numba runs the enumeration as `avp_cli.kernels_information.enumerated_information` (the
+        backend: numba runs the enumeration as `avp_cli.kernels.information.enumerated_information` (the
             simulated observations stay on numpy: the same rng calls on both backends).
     """
     p = np.clip(p, _EPS, 1.0 - _EPS)
     w = np.exp(log_w - logsumexp(log_w))  # (S,)
     n_s, n_v, n_f = p.shape
     if backend == "numba" and n_f <= max_enumerated_features:
-        from avp_cli import kernels_information
+        from avp_cli.kernels import information
 
         p = np.ascontiguousarray(p)
-        return kernels_information.enumerated_information(p, np.log(p), np.log1p(-p), w, bool(negative_information))
+        return information.enumerated_information(p, np.log(p), np.log1p(-p), w, bool(negative_information))
     if not negative_information:
         return _detections_only_gain(p, w, max_enumerated_features, rng, n_simulated)
     conditional = np.einsum("s,sv->v", w, _binary_entropy(p).sum(-1))  # E_q H(O | q)

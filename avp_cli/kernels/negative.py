@@ -4,14 +4,11 @@
 reference: for each missed feature f, `negative.non_detection_update` (per-component moment matching of
 N_k·(1 − P(f | q, a)), the module docstring of `avp_cli.negative` states the math) then `Belief.reduced`
 (prune, tie-robust order, gated merge and cap, eq. 9) and the normalization of `Belief`. It is built from
-`avp_cli.kernels`' blocks: `_pair_setups` (each belief × likelihood pair with the 2π-copies its own width
+the blocks of `avp_cli.kernels`: `_pair_setups` (each belief × likelihood pair with the 2π-copies its own width
 needs), `_copy_log_q`, `_gain_cov` (gain Σ_k(Σ_k + S_l)⁻¹ and the product covariance, eq. 8), `_merge`
 (the reduction's groups) and the sums in numpy's order, so both backends agree to rounding (≤ 1e-12) and
 make the same discrete choices. Same rules as `avp_cli.kernels`: `@njit(cache=True)`, no fastmath, no
 parallel, the tunable constants passed as arguments.
-
-Stale caches: these kernels compile `avp_cli.kernels`' helpers into themselves, so their cache is keyed on
-the content of kernels.py and arrays.py too (`avp_cli.kernel_cache`).
 """
 
 from __future__ import annotations
@@ -20,23 +17,13 @@ import numpy as np
 from numba import njit
 
 from avp_cli.arrays import TWO_PI
-from avp_cli.kernel_cache import key_cache_on_sources
-from avp_cli.kernels import (
-    _cholesky,
-    _copy_log_q,
-    _gain_cov,
-    _kept_in_order,
-    _log_sum,
-    _lse,
-    _merge,
-    _normalize_classes,
-    _pair_setups,
-    _wrap_point,
-    shift_grid,
-)
+from avp_cli.kernels.cache import key_cache_on_sources
+from avp_cli.kernels.matrices import _cholesky, _gain_cov
+from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid
+from avp_cli.kernels.scalars import _log_sum, _lse, _wrap_point
+from avp_cli.kernels.update import _kept_in_order, _merge, _normalize_classes
 
 
-#: The files every kernel of `kernels_negative` and `kernels_information` is compiled from.
 @njit(cache=True)
 def _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
                   min_ratio, gain, pcov, mean, cov, low):
@@ -210,10 +197,10 @@ def gmm_non_detection(lw, m, c, counts, totals, t_lw, t_m, t_c, floor, viewpoint
                                            consts[0])
     return lw, m, c, counts, totals
 
+KERNELS = (gmm_non_detection,)
+
 
 key_cache_on_sources(globals(), __file__)
-
-KERNELS = (gmm_non_detection,)
 
 
 def warm_up() -> dict[str, int]:

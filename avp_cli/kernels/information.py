@@ -10,8 +10,7 @@ compiled, so both backends agree to rounding (≤ 1e-12). Each state × likeliho
 copies there are below WRAP_TOLERANCE). The outcome vectors are enumerated in numpy's order (bit f of o is
 feature f), each outcome's probability a product built by doubling over the features (no exp per outcome).
 
-Same rules and the same cache stamp as `avp_cli.kernels_negative` (`key_cache_on_sources`: a change to
-kernels.py or arrays.py recompiles these kernels).
+Same rules and the same cache stamp as the other kernels (`cache.key_cache_on_sources`).
 """
 
 from __future__ import annotations
@@ -19,9 +18,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, TWO_PI
-from avp_cli.kernel_cache import key_cache_on_sources
-from avp_cli.kernels import _inv_logdet, _lse, _wrap_angle, shift_grid
+from avp_cli.arrays import LOG_2PI, TWO_PI, WRAP_LOG
+from avp_cli.kernels.cache import key_cache_on_sources
+from avp_cli.kernels.matrices import _inv_logdet
+from avp_cli.kernels.pairs import shift_grid
+from avp_cli.kernels.scalars import _lse, _wrap_angle
 
 _NEGLIGIBLE = 80.0  # a component below e⁻⁸⁰ of the floor at a state is skipped (far below rounding)
 
@@ -281,16 +282,15 @@ def _entropy(x):
         h -= np.exp(x[s]) * x[s]
     return h
 
+KERNELS = (sample_probabilities, enumerated_information)
+
 
 key_cache_on_sources(globals(), __file__)
-
-KERNELS = (sample_probabilities, enumerated_information)
 
 
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) both kernels for the argument types the criterion passes; returns
     {kernel: cache hits}."""
-    from avp_cli.arrays import WRAP_LOG
 
     dim, n_c, n_v, n_f, n_l = 2, 1, 2, 2, 1
     t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))

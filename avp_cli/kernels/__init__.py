@@ -1,0 +1,101 @@
+"""Compiled (numba) kernels of one filter step and of the planners' scores, over padded arrays.
+
+Each kernel mirrors a numpy reference, which stays the readable definition and the tests' oracle:
+`gmm_update` is `Belief.update` + `GaussianMixture.reduced` for each detected feature (eq. 1–9, as
+`GmmEstimator.update`), `planner_scores` is `planning.gmm_entropy` (predicted detection probabilities,
+estimated posteriors with the `cap` truncation, H(class) + Σ P(c)·h_c with the merged upper bound,
+eq. 2, 5, 12), `merged_moments` is `arrays.merged_moments` (eq. 9), `mode` is `GaussianMixture.mode`;
+`expected.expected_entropy`, `negative.gmm_non_detection` and `information`'s sums mirror the
+expected-entropy criterion, the non-detection update and the mutual-information criterion. They agree to
+rounding (≤ 1e-12): sums run in numpy's order where that order is fixed (pairwise sums), but numpy's SIMD
+exp/log and BLAS products differ from libm in the last bits, so every discrete choice compares rounded values
+(`arrays.tie_key`) exactly as the reference does.
+
+Modules, each built on the ones before it: `scalars` (wrapping, tie keys, sums in numpy's order), `matrices`
+(small inverses, the component product's posterior), `pairs` (belief × likelihood pairs and their 2π-copies),
+`update` (the filter step), `planner` (the paper's criterion), `estimates` (merged moments, mode), `lattice`
+and `expected` (the expected-entropy criterion), `negative` (the non-detection update), `information` (mutual
+information on sampled states); `cache` keys numba's disk cache on all of their sources.
+
+Arrays: a belief is log-weights (C, K), means (C, K, D), covariances (C, K, D, D) and counts (C,)
+(components 0..counts[c]−1 of class c are used, the rest is padding); the likelihoods are the
+`LikelihoodTable` arrays; periodic dims come as their indices pidx (P,). Each wrapped sum keeps the
+2π-copies its own width needs (`arrays.copies_per_side`, per pair or component where numpy takes the
+largest number of a batch: the extra copies there are below WRAP_TOLERANCE).
+
+`@njit(cache=True)`; no fastmath (the −inf pads need IEEE semantics), no parallel (results must not
+depend on the worker count). The reference's tunable constants come in as an argument (`constants()`),
+not as globals, which a cached kernel would keep. `warm_up` compiles or loads every kernel. The small
+helpers are inlined (`inline="always"`: no array reference counting per call), which is what makes the
+kernels fast; the per-pair quantities live in flat arrays addressed by row (no array views in the hot
+loops), and the pose case (D = 3, at most one periodic dim) runs as straight scalar code doing the general
+path's operations in the same order, so with the same bits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from avp_cli import arrays
+from avp_cli.kernels.estimates import merged_moments, mode
+from avp_cli.kernels.pairs import shift_grid
+from avp_cli.kernels.planner import detection_probabilities, planner_scores
+from avp_cli.kernels.update import gmm_update
+
+__all__ = ["constants", "detection_probabilities", "gmm_update", "merged_moments", "mode", "planner_scores",
+           "shift_grid", "tiny_problem", "warm_up"]
+
+
+def constants() -> np.ndarray:
+    """The reference's tunable constants, passed to the kernels as an argument (a cached kernel would keep
+    a module constant it was compiled with): [arrays.TIE_SCALE, arrays.WRAP_LOG, log arrays.NEGLIGIBLE_COPY]."""
+    return np.array([arrays.TIE_SCALE, arrays.WRAP_LOG, np.log(arrays.NEGLIGIBLE_COPY)])
+
+
+def _all_kernels() -> tuple:
+    """Every compiled kernel: these and those of `expected`, `negative` and `information` (imported on first
+    use, as the criteria and filters that need them do)."""
+    from avp_cli.kernels import expected, information, negative
+
+    return (gmm_update, planner_scores, detection_probabilities, merged_moments, mode, *expected.KERNELS,
+            *negative.KERNELS, *information.KERNELS)
+
+
+def __getattr__(name: str):
+    if name == "KERNELS":  # every compiled kernel, `_all_kernels`
+        return _all_kernels()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def tiny_problem() -> tuple:
+    """A belief and a likelihood table with every argument type the kernels take, on tiny inputs (warm-ups):
+    (lw, m, c, counts, t_lw, t_m, t_c, floor, pidx), one class of 2 components in D = 2 (the second periodic),
+    2 viewpoints × 1 feature × 1 component."""
+    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
+    c = np.zeros((n_c, k, dim, dim))
+    c[...] = np.eye(dim)
+    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
+    t_c[...] = np.eye(dim)
+    return (np.log(np.full((n_c, k), 0.5)), np.zeros((n_c, k, dim)), c, np.full(n_c, k, dtype=np.int64),
+            np.zeros((n_c, n_v, n_f, n_l)), np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05),
+            np.array([1], dtype=np.int64))
+
+
+def warm_up() -> dict[str, int]:
+    """Compile (or load from numba's cache) every kernel for the argument types the backend passes, on tiny
+    inputs, also those of `expected`, `negative` and `information`; returns {kernel: cache hits} (0 when it
+    was compiled here). Call before forking workers."""
+    from avp_cli.kernels import expected, information, negative
+
+    lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
+    n_c = len(counts)
+    consts = constants()
+    gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
+               pidx, 4, np.log(1e-4), 0.25, consts)
+    planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, consts)
+    detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
+    merged_moments(lw, m, c, counts, pidx)
+    mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
+    for module in (expected, negative, information):
+        module.warm_up()
+    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in _all_kernels()}
