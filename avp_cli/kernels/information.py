@@ -22,7 +22,7 @@ from avp_cli.arrays import LOG_2PI, TWO_PI, WRAP_LOG
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _inv_logdet
 from avp_cli.kernels.pairs import shift_grid
-from avp_cli.kernels.scalars import _lse, _wrap_angle
+from avp_cli.kernels.scalars import _copies_per_side, _lse, _wrap_angle
 
 _NEGLIGIBLE = 80.0  # a component below e⁻⁸⁰ of the floor at a state is skipped (far below rounding)
 
@@ -37,8 +37,7 @@ def _wrapped_one(maha, y, lam, q, wrap_log):
     beta = abs(y)
     if not beta > np.pi * lam - wrap_log / TWO_PI:  # then n = 0 (t ≤ 2π in `copies_per_side`)
         return e0
-    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
-    n = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+    n = _copies_per_side(beta, lam, wrap_log)
     total = e0
     if TWO_PI * n * beta > 600.0:
         for k in range(1, n + 1):
@@ -186,9 +185,7 @@ def sample_probabilities(classes, states, t_lw, t_m, t_c, floor, pidx, wrap_log)
                         beta = 0.0
                         for p in pidx:
                             beta += inv_d[p] * inv_d[p]
-                        beta = np.sqrt(beta)
-                        t = (beta + np.sqrt(beta * beta + 2.0 * lam[r] * wrap_log)) / lam[r]
-                        n = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+                        n = _copies_per_side(np.sqrt(beta), lam[r], wrap_log)
                     if n > grid_n:
                         grid_n = n
                         grid, largest = shift_grid(n_p, grid_n)

@@ -17,7 +17,7 @@ from avp_cli.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _gain_cov
 from avp_cli.kernels.pairs import _copy_log_q, _pose_pair, shift_grid
-from avp_cli.kernels.scalars import _tie_key, _wrap_point
+from avp_cli.kernels.scalars import _copies_per_side, _copy_log1, _copy_shift, _tie_key, _wrap_point
 
 _SKIP = 60.0  # a product's copies below e^−_SKIP of its heaviest are left out
 _SELECT_WINDOW = 16.0  # a product's selection partitions the copies within e^16 of its heaviest first
@@ -76,6 +76,20 @@ def _top(keys, n, cap, out, spare, low):
     return kept
 
 
+@njit(cache=True, inline="always")
+def _push_copies(n, w, base, maha, xp, lam, row, tie_scale, cand, keys, code, code_g, j, top):
+    """Append the copies g = 0 … 2n of one pair with one periodic dim (`_copy_log1`, the grid's order) that lie
+    within e^−`_SKIP` of the heaviest so far to cand, keys (tie keys), code (= row) and code_g (= g) from slot
+    j; returns (j, top) after them."""
+    for g in range(2 * n + 1):
+        x = _copy_log1(w, base, maha, xp, lam, _copy_shift(g))
+        if x > top - _SKIP:
+            cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), row, g
+            top = max(top, x)
+            j += 1
+    return j, top
+
+
 @njit(cache=True)
 def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale, q_base, q_maha, q_n, q_inv, q_d,
                       q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, spare, dd, gain, x_lw, x_m, x_c,
@@ -102,16 +116,7 @@ def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale
                 p = pidx[0]
                 base, maha = q_base[q], q_maha[q]
                 xp, lam = q_inv_d[q, p], q_inv[q, p, p]
-                for g in range(2 * nq + 1):
-                    kk = (g + 1) // 2
-                    if g % 2 == 1:
-                        kk = -kk
-                    ka = TWO_PI * kk
-                    x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
-                    if x > top - _SKIP:
-                        cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), q - o, g
-                        top = max(top, x)
-                        j += 1
+                j, top = _push_copies(nq, w, base, maha, xp, lam, q - o, tie_scale, cand, keys, code, code_g, j, top)
                 continue
             for g in range(grid.shape[0]):
                 if largest[g] > nq:
@@ -194,30 +199,18 @@ def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_sc
                 continue
             lam = i00 if p == 0 else (i11 if p == 1 else i22)
             xp = x0 if p == 0 else (x1 if p == 1 else x2)
-            beta = np.sqrt(xp * xp)
-            t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
-            copies = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+            copies = _copies_per_side(np.sqrt(xp * xp), lam, wrap_log)
             if j + 2 * copies + 1 > cand.shape[0]:  # no room: the caller grows the work space and calls again
                 return copies
-            for g in range(2 * copies + 1):  # the grid's order 0, −1, +1, −2, …
-                kk = (g + 1) // 2
-                if g % 2 == 1:
-                    kk = -kk
-                ka = TWO_PI * kk
-                x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
-                if x > top - _SKIP:
-                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), k * n_l + lc, g
-                    top = max(top, x)
-                    j += 1
+            j, top = _push_copies(copies, w, base, maha, xp, lam, k * n_l + lc, tie_scale, cand, keys, code, code_g, j,
+                                  top)
     kept = _top(keys, j, cap, chosen, spare, _tie_key(top - _SELECT_WINDOW, tie_scale))
     gap = _rescale(cand, j, chosen, kept, top, spare)
     for r in range(kept):
         e_ = code[chosen[r]]
         k, lc, g = e_ // n_l, e_ % n_l, code_g[chosen[r]]
         x_lw[cls, r] = cand[chosen[r]] + gap
-        kk = (g + 1) // 2
-        if g % 2 == 1:
-            kk = -kk
+        kk = _copy_shift(g)
         a1, b1, c1 = s_c[cls, k, 0, 0], s_c[cls, k, 0, 1], s_c[cls, k, 0, 2]
         e1, f1, i1 = s_c[cls, k, 1, 1], s_c[cls, k, 1, 2], s_c[cls, k, 2, 2]
         v00, v01, v02, v11, v12, v22, _, d0, d1, d2 = _pose_pair(s_c, s_m, cls, k, t_c, t_m, v, f, lc, p)

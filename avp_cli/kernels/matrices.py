@@ -51,6 +51,20 @@ def _cholesky_solve(low, b, out):
 
 
 @njit(cache=True, inline="always")
+def _sym3_inverse(a, b, c, e, f, i):
+    """Inverse of the symmetric [[a, b, c], [b, e, f], [c, f, i]] by cofactors (`arrays.inv_logdet`'s
+    order): its entries (00, 01, 02, 11, 12, 22) and the determinant."""
+    A = e * i - f * f
+    B = c * f - b * i
+    C = b * f - c * e
+    E = a * i - c * c
+    F = b * c - a * f
+    Ii = a * e - b * b
+    det = a * A + b * B + c * C
+    return A / det, B / det, C / det, E / det, F / det, Ii / det, det
+
+
+@njit(cache=True, inline="always")
 def _inv_logdet(s, inv):
     """Inverse of a symmetric positive-definite s (D, D) into inv; returns log det s (`arrays.inv_logdet`:
     cofactors up to D = 3, Cholesky above)."""
@@ -67,17 +81,10 @@ def _inv_logdet(s, inv):
         inv[1, 1] = a / det
         return np.log(det)
     if d == 3:
-        a, b, c, e, f, i = s[0, 0], s[0, 1], s[0, 2], s[1, 1], s[1, 2], s[2, 2]
-        A = e * i - f * f
-        B = c * f - b * i
-        C = b * f - c * e
-        E = a * i - c * c
-        F = b * c - a * f
-        Ii = a * e - b * b
-        det = a * A + b * B + c * C
-        inv[0, 0], inv[0, 1], inv[0, 2] = A / det, B / det, C / det
-        inv[1, 0], inv[1, 1], inv[1, 2] = B / det, E / det, F / det
-        inv[2, 0], inv[2, 1], inv[2, 2] = C / det, F / det, Ii / det
+        v00, v01, v02, v11, v12, v22, det = _sym3_inverse(s[0, 0], s[0, 1], s[0, 2], s[1, 1], s[1, 2], s[2, 2])
+        inv[0, 0], inv[0, 1], inv[0, 2] = v00, v01, v02
+        inv[1, 0], inv[1, 1], inv[1, 2] = v01, v11, v12
+        inv[2, 0], inv[2, 1], inv[2, 2] = v02, v12, v22
         return np.log(det)
     return _inv_logdet_cholesky(s, inv)
 

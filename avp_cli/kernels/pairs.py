@@ -15,8 +15,8 @@ from numba import njit
 
 from avp_cli.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
-from avp_cli.kernels.matrices import _inv_logdet, _quad
-from avp_cli.kernels.scalars import _NEGLIGIBLE_TERM, _wrap_angle
+from avp_cli.kernels.matrices import _inv_logdet, _quad, _sym3_inverse
+from avp_cli.kernels.scalars import _NEGLIGIBLE_TERM, _copies_per_side, _copy_log1, _copy_shift, _wrap_angle
 
 
 @njit(cache=True, inline="always")
@@ -52,9 +52,7 @@ def _copies(cov, inv, inv_d, pidx, wrap_log):
     beta = 0.0
     for p in pidx:
         beta += inv_d[p] * inv_d[p]
-    beta = np.sqrt(beta)
-    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
-    return max(0, int(np.ceil(t / TWO_PI - 1.0)))
+    return _copies_per_side(np.sqrt(beta), lam, wrap_log)
 
 
 @njit(cache=True, inline="always")
@@ -106,14 +104,8 @@ def _pose_pair(c, m, cls, k, t_c, t_m, v, f, lc, p):
         d1 = _wrap_angle(d1)
     elif p == 2:
         d2 = _wrap_angle(d2)
-    A = e * ii - ff * ff
-    B = cc * ff - b * ii
-    C = b * ff - cc * e
-    E = a * ii - cc * cc
-    F = b * cc - a * ff
-    Ii = a * e - b * b
-    det = a * A + b * B + cc * C
-    return A / det, B / det, C / det, E / det, F / det, Ii / det, det, d0, d1, d2
+    i00, i01, i02, i11, i12, i22, det = _sym3_inverse(a, b, cc, e, ff, ii)
+    return i00, i01, i02, i11, i12, i22, det, d0, d1, d2
 
 
 @njit(cache=True)
@@ -181,19 +173,13 @@ def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_m
                 if p >= 0:
                     lam = i00 if p == 0 else (i11 if p == 1 else i22)
                     xp = x0 if p == 0 else (x1 if p == 1 else x2)
-                    beta = np.sqrt(xp * xp)
-                    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
-                    copies = max(0, int(np.ceil(t / TWO_PI - 1.0)))
+                    copies = _copies_per_side(np.sqrt(xp * xp), lam, wrap_log)
                 q_n[q] = copies
                 n_max = max(n_max, copies)
                 if evidence:  # `_evidence`'s terms of this pair, copies in the grid's order 0, −1, +1, −2, …
                     w = lw[cls, k] + t_lw[cls, v, f, lc]
                     for g in range(2 * copies + 1):
-                        kk = (g + 1) // 2
-                        if g % 2 == 1:
-                            kk = -kk
-                        ka = TWO_PI * kk
-                        x = w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * kk))))
+                        x = _copy_log1(w, base, maha, xp, lam, _copy_shift(g))
                         if x > top:
                             total = total * np.exp(top - x) + 1.0
                             top = x

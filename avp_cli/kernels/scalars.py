@@ -31,6 +31,31 @@ def _wrap_point(a):
 
 
 @njit(cache=True, inline="always")
+def _copies_per_side(beta, lam, wrap_log):
+    """`arrays.copies_per_side`: the 2π-copies per side a wrapped sum needs, for β = |Σ⁻¹d| over its periodic
+    dims and precision λ along them (copies beyond t = (β + √(β² + 2λ·wrap_log))/λ are negligible)."""
+    t = (beta + np.sqrt(beta * beta + 2.0 * lam * wrap_log)) / lam
+    return max(0, int(np.ceil(t / TWO_PI - 1.0)))
+
+
+@njit(cache=True, inline="always")
+def _copy_shift(g):
+    """The multiple k of 2π of copy g of one periodic dim in the grid's order 0, −1, +1, −2, … (`shift_grid`)."""
+    k = (g + 1) // 2
+    if g % 2 == 1:
+        k = -k
+    return k
+
+
+@njit(cache=True, inline="always")
+def _copy_log1(w, base, maha, xp, lam, k):
+    """w + log N of the copy shifted by 2πk of a pair with one periodic dim p: base − ½(dᵀΣ⁻¹d + 2·(Σ⁻¹d)_p·2πk
+    + (Σ⁻¹)_pp·(2πk)²), with maha = dᵀΣ⁻¹d, xp = (Σ⁻¹d)_p, lam = (Σ⁻¹)_pp (`pairs._copy_log`'s terms)."""
+    ka = TWO_PI * k
+    return w + (base - 0.5 * (maha + 2.0 * (xp * ka) + lam * (ka * (TWO_PI * k))))
+
+
+@njit(cache=True, inline="always")
 def _tie_key(x, scale):
     return np.rint(x * scale)
 
