@@ -20,8 +20,8 @@ from avp_cli.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _cholesky, _gain_cov
 from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid
-from avp_cli.kernels.scalars import _log_sum, _lse, _wrap_point
-from avp_cli.kernels.update import _kept_in_order, _merge, _normalize_classes
+from avp_cli.kernels.scalars import _lse, _wrap_point
+from avp_cli.kernels.update import _kept_in_order, _merge, _normalize_classes, _normalize_products
 
 
 @njit(cache=True)
@@ -95,16 +95,7 @@ def _reduce(p_lw, p_m, p_c, p_n, max_components, log_prune, md2, pidx, tie_scale
     totals = np.empty(n_c)
     for cls in range(n_c):
         totals[cls] = _lse(p_lw[cls], p_n[cls])
-    log_total = _log_sum(totals, n_c)
-    if not np.isfinite(log_total):
-        raise ValueError("a belief needs a positive total weight")
-    width = max_components
-    for cls in range(n_c):
-        totals[cls] = totals[cls] + -log_total
-        for i in range(p_n[cls]):
-            p_lw[cls, i] = p_lw[cls, i] + -log_total
-        if not np.isfinite(totals[cls]):
-            width = max(width, p_n[cls])
+    width = _normalize_products(p_lw, p_n, totals, max_components)
     o_lw = np.full((n_c, width), -np.inf)
     o_m = np.zeros((n_c, width, dim))
     o_c = np.zeros((n_c, width, dim, dim))

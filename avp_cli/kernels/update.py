@@ -1,10 +1,11 @@
 """The filter step: `gmm_update` is `Belief.update` + `GaussianMixture.reduced` for each detected feature
 (eq. 1–9, as `GmmEstimator.update` on numpy).
 
-Per feature: every belief × likelihood pair with its 2π-copies (`pairs._pair_setups`), the prune to the
-components above `log_prune` of the class total in tie-robust order (`_kept_in_order`), the posterior of only
-the kept components (`_component`), the joint class normalisation (`_normalize_classes`), then the gated
-merge of close components and the cap (`_merge`, `Belief.reduced`).
+Per feature: every belief × likelihood pair with its 2π-copies (`pairs._pair_setups`), the products' joint
+normalisation (`_normalize_products`), per class the prune to the components above `log_prune` of the class
+total in tie-robust order (`_kept_in_order`), the posteriors of only the kept components (`_component`) and
+the gated merge of close components with the cap (`_merge`, `Belief.reduced`), then the reduced classes'
+joint normalisation (`_normalize_classes`).
 """
 
 from __future__ import annotations
@@ -43,6 +44,25 @@ def _kept_in_order(row_lw, n, total, log_prune, tie_scale, idx):
     for i in range(k):
         kept[i] = idx[order[i]]
     return kept
+
+
+@njit(cache=True, inline="always")
+def _normalize_products(p_lw, p_n, totals, max_components):
+    """Normalize the products of all classes jointly before their reduction: `totals` (C,) holds their log
+    masses on entry and the normalized log class totals on return, the log-weights p_lw (C, K) are shifted in
+    place. Returns the reduction's width: max_components, or a class's count where its total underflows."""
+    n_c = p_n.shape[0]
+    log_total = _log_sum(totals, n_c)
+    if not np.isfinite(log_total):
+        raise ValueError("a belief needs a positive total weight")
+    width = max_components
+    for cls in range(n_c):
+        totals[cls] = totals[cls] + -log_total
+        for i in range(p_n[cls]):
+            p_lw[cls, i] = p_lw[cls, i] + -log_total
+        if not np.isfinite(totals[cls]):
+            width = max(width, p_n[cls])
+    return width
 
 
 @njit(cache=True)
@@ -281,16 +301,7 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             raise ValueError("a likelihood with zero floor and no components annihilates the belief")
         p_n[cls] = kept
         totals[cls] = _lse(p_lw[cls], kept)
-    log_total = _log_sum(totals, n_c)
-    if not np.isfinite(log_total):
-        raise ValueError("a belief needs a positive total weight")
-    width = max_components
-    for cls in range(n_c):
-        totals[cls] = totals[cls] + -log_total
-        for i in range(p_n[cls]):
-            p_lw[cls, i] = p_lw[cls, i] + -log_total
-        if not np.isfinite(totals[cls]):
-            width = max(width, p_n[cls])
+    width = _normalize_products(p_lw, p_n, totals, max_components)
     o_lw = np.empty((n_c, width))
     o_m = np.zeros((n_c, width, dim))
     o_c = np.zeros((n_c, width, dim, dim))
