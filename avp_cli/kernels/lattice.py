@@ -15,7 +15,7 @@ from numba import njit
 
 from avp_cli.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
-from avp_cli.kernels.matrices import _gain_cov
+from avp_cli.kernels.matrices import _gain_cov, _gain_cov3
 from avp_cli.kernels.pairs import _copy_log_q, _pose_pair, shift_grid
 from avp_cli.kernels.scalars import _copies_per_side, _copy_log1, _copy_shift, _tie_key, _wrap_point
 
@@ -221,30 +221,11 @@ def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_sc
         elif p == 2:
             d2 = d2 + TWO_PI * kk
         c10, c20, c21 = s_c[cls, k, 1, 0], s_c[cls, k, 2, 0], s_c[cls, k, 2, 1]
-        g00 = a1 * v00 + b1 * v01 + c1 * v02  # `_gain_cov`: gain = c₁ (c₁ + c₂)⁻¹, inv symmetric
-        g01 = a1 * v01 + b1 * v11 + c1 * v12
-        g02 = a1 * v02 + b1 * v12 + c1 * v22
-        g10 = c10 * v00 + e1 * v01 + f1 * v02
-        g11 = c10 * v01 + e1 * v11 + f1 * v12
-        g12 = c10 * v02 + e1 * v12 + f1 * v22
-        g20 = c20 * v00 + c21 * v01 + i1 * v02
-        g21 = c20 * v01 + c21 * v11 + i1 * v12
-        g22 = c20 * v02 + c21 * v12 + i1 * v22
-        s00 = a1 - (g00 * a1 + g01 * c10 + g02 * c20)
-        s01 = b1 - (g00 * b1 + g01 * e1 + g02 * c21)
-        s02 = c1 - (g00 * c1 + g01 * f1 + g02 * i1)
-        s10 = c10 - (g10 * a1 + g11 * c10 + g12 * c20)
-        s11 = e1 - (g10 * b1 + g11 * e1 + g12 * c21)
-        s12 = f1 - (g10 * c1 + g11 * f1 + g12 * i1)
-        s20 = c20 - (g20 * a1 + g21 * c10 + g22 * c20)
-        s21 = c21 - (g20 * b1 + g21 * e1 + g22 * c21)
-        s22 = i1 - (g20 * c1 + g21 * f1 + g22 * i1)
-        s01 = 0.5 * (s01 + s10)
-        s02 = 0.5 * (s02 + s20)
-        s12 = 0.5 * (s12 + s21)
-        x_c[cls, r, 0, 0], x_c[cls, r, 0, 1], x_c[cls, r, 0, 2] = 0.5 * (s00 + s00), s01, s02
-        x_c[cls, r, 1, 0], x_c[cls, r, 1, 1], x_c[cls, r, 1, 2] = s01, 0.5 * (s11 + s11), s12
-        x_c[cls, r, 2, 0], x_c[cls, r, 2, 1], x_c[cls, r, 2, 2] = s02, s12, 0.5 * (s22 + s22)
+        g00, g01, g02, g10, g11, g12, g20, g21, g22, s00, s01, s02, s11, s12, s22 = _gain_cov3(  # inv symmetric
+            a1, b1, c1, c10, e1, f1, c20, c21, i1, v00, v01, v02, v01, v11, v12, v02, v12, v22)
+        x_c[cls, r, 0, 0], x_c[cls, r, 0, 1], x_c[cls, r, 0, 2] = s00, s01, s02
+        x_c[cls, r, 1, 0], x_c[cls, r, 1, 1], x_c[cls, r, 1, 2] = s01, s11, s12
+        x_c[cls, r, 2, 0], x_c[cls, r, 2, 1], x_c[cls, r, 2, 2] = s02, s12, s22
         x_m[cls, r, 0] = s_m[cls, k, 0] + (g00 * d0 + g01 * d1 + g02 * d2)
         x_m[cls, r, 1] = s_m[cls, k, 1] + (g10 * d0 + g11 * d1 + g12 * d2)
         x_m[cls, r, 2] = s_m[cls, k, 2] + (g20 * d0 + g21 * d1 + g22 * d2)

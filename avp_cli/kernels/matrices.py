@@ -172,6 +172,32 @@ def _covariance_update(gain, c1, cov):
 
 
 @njit(cache=True, inline="always")
+def _gain_cov3(c00, c01, c02, c10, c11, c12, c20, c21, c22, v00, v01, v02, v10, v11, v12, v20, v21, v22):
+    """`_gain_cov` in D = 3 as scalars: the gain G = c₁(c₁ + c₂)⁻¹ (row-major) of c₁ = [c..] and
+    (c₁ + c₂)⁻¹ = [v..], then the symmetrised covariance sym(c₁ − G c₁) as its entries 00, 01, 02, 11, 12, 22."""
+    g00 = c00 * v00 + c01 * v10 + c02 * v20
+    g01 = c00 * v01 + c01 * v11 + c02 * v21
+    g02 = c00 * v02 + c01 * v12 + c02 * v22
+    g10 = c10 * v00 + c11 * v10 + c12 * v20
+    g11 = c10 * v01 + c11 * v11 + c12 * v21
+    g12 = c10 * v02 + c11 * v12 + c12 * v22
+    g20 = c20 * v00 + c21 * v10 + c22 * v20
+    g21 = c20 * v01 + c21 * v11 + c22 * v21
+    g22 = c20 * v02 + c21 * v12 + c22 * v22
+    s00 = c00 - (g00 * c00 + g01 * c10 + g02 * c20)
+    s01 = c01 - (g00 * c01 + g01 * c11 + g02 * c21)
+    s02 = c02 - (g00 * c02 + g01 * c12 + g02 * c22)
+    s10 = c10 - (g10 * c00 + g11 * c10 + g12 * c20)
+    s11 = c11 - (g10 * c01 + g11 * c11 + g12 * c21)
+    s12 = c12 - (g10 * c02 + g11 * c12 + g12 * c22)
+    s20 = c20 - (g20 * c00 + g21 * c10 + g22 * c20)
+    s21 = c21 - (g20 * c01 + g21 * c11 + g22 * c21)
+    s22 = c22 - (g20 * c02 + g21 * c12 + g22 * c22)
+    return (g00, g01, g02, g10, g11, g12, g20, g21, g22, 0.5 * (s00 + s00), 0.5 * (s01 + s10), 0.5 * (s02 + s20),
+            0.5 * (s11 + s11), 0.5 * (s12 + s21), 0.5 * (s22 + s22))
+
+
+@njit(cache=True, inline="always")
 def _gain_cov(c, cls, k, inv, q, gain, rg, cov, r):
     """`_posterior`'s gain c₁(c₁ + c₂)⁻¹ into gain[rg] and covariance into cov[r] for c₁ = c[cls, k] and
     (c₁ + c₂)⁻¹ = inv[q], the same operations without array views."""
@@ -183,33 +209,11 @@ def _gain_cov(c, cls, k, inv, q, gain, rg, cov, r):
         v00, v01, v02 = inv[q, 0, 0], inv[q, 0, 1], inv[q, 0, 2]
         v10, v11, v12 = inv[q, 1, 0], inv[q, 1, 1], inv[q, 1, 2]
         v20, v21, v22 = inv[q, 2, 0], inv[q, 2, 1], inv[q, 2, 2]
-        g00 = c00 * v00 + c01 * v10 + c02 * v20
-        g01 = c00 * v01 + c01 * v11 + c02 * v21
-        g02 = c00 * v02 + c01 * v12 + c02 * v22
-        g10 = c10 * v00 + c11 * v10 + c12 * v20
-        g11 = c10 * v01 + c11 * v11 + c12 * v21
-        g12 = c10 * v02 + c11 * v12 + c12 * v22
-        g20 = c20 * v00 + c21 * v10 + c22 * v20
-        g21 = c20 * v01 + c21 * v11 + c22 * v21
-        g22 = c20 * v02 + c21 * v12 + c22 * v22
+        g00, g01, g02, g10, g11, g12, g20, g21, g22, s00, s01, s02, s11, s12, s22 = _gain_cov3(
+            c00, c01, c02, c10, c11, c12, c20, c21, c22, v00, v01, v02, v10, v11, v12, v20, v21, v22)
         gain[rg, 0, 0], gain[rg, 0, 1], gain[rg, 0, 2] = g00, g01, g02
         gain[rg, 1, 0], gain[rg, 1, 1], gain[rg, 1, 2] = g10, g11, g12
         gain[rg, 2, 0], gain[rg, 2, 1], gain[rg, 2, 2] = g20, g21, g22
-        s00 = c00 - (g00 * c00 + g01 * c10 + g02 * c20)
-        s01 = c01 - (g00 * c01 + g01 * c11 + g02 * c21)
-        s02 = c02 - (g00 * c02 + g01 * c12 + g02 * c22)
-        s10 = c10 - (g10 * c00 + g11 * c10 + g12 * c20)
-        s11 = c11 - (g10 * c01 + g11 * c11 + g12 * c21)
-        s12 = c12 - (g10 * c02 + g11 * c12 + g12 * c22)
-        s20 = c20 - (g20 * c00 + g21 * c10 + g22 * c20)
-        s21 = c21 - (g20 * c01 + g21 * c11 + g22 * c21)
-        s22 = c22 - (g20 * c02 + g21 * c12 + g22 * c22)
-        s01 = 0.5 * (s01 + s10)
-        s02 = 0.5 * (s02 + s20)
-        s12 = 0.5 * (s12 + s21)
-        s00 = 0.5 * (s00 + s00)
-        s11 = 0.5 * (s11 + s11)
-        s22 = 0.5 * (s22 + s22)
         cov[r, 0, 0], cov[r, 0, 1], cov[r, 0, 2] = s00, s01, s02
         cov[r, 1, 0], cov[r, 1, 1], cov[r, 1, 2] = s01, s11, s12
         cov[r, 2, 0], cov[r, 2, 1], cov[r, 2, 2] = s02, s12, s22
