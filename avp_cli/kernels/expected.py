@@ -23,7 +23,7 @@ from numba import njit
 
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.lattice import _gaussian_product, _pose_product, _room
-from avp_cli.kernels.matrices import _cholesky, _inv_logdet
+from avp_cli.kernels.matrices import _cholesky, _inv_logdet, _symmetrize
 from avp_cli.kernels.pairs import _pair_setups, shift_grid
 from avp_cli.kernels.planner import _feature_product
 from avp_cli.kernels.scalars import _LOG_2PI_E, _descending, _lse, _psum, _tie_key, _wrap_angle
@@ -143,12 +143,7 @@ def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, se
         for a in range(dim):
             for b in range(dim):
                 cov[cls, a, b] = second[a, b] / tot - (first[a] / tot) * (first[b] / tot)
-        for a in range(dim):
-            for b in range(a + 1, dim):
-                s = 0.5 * (cov[cls, a, b] + cov[cls, b, a])
-                cov[cls, a, b] = s
-                cov[cls, b, a] = s
-            cov[cls, a, a] = 0.5 * (cov[cls, a, a] + cov[cls, a, a])
+        _symmetrize(cov[cls])
     any_positive = False
     for cls in range(n_c):
         logm[cls] = np.log(mass[cls]) if mass[cls] > 0.0 else -np.inf

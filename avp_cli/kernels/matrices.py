@@ -154,6 +154,18 @@ def _posterior(m1, c1, inv, dd, pidx, mean, cov, gain):
 
 
 @njit(cache=True, inline="always")
+def _symmetrize(x):
+    """x (D, D) ← ½(x + xᵀ) in place (`arrays.symmetrize`)."""
+    d = x.shape[0]
+    for i in range(d):
+        for k in range(i + 1, d):
+            s = 0.5 * (x[i, k] + x[k, i])
+            x[i, k] = s
+            x[k, i] = s
+        x[i, i] = 0.5 * (x[i, i] + x[i, i])
+
+
+@njit(cache=True, inline="always")
 def _covariance_update(gain, c1, cov):
     """cov = sym(c1 − gain c1)."""
     d = c1.shape[0]
@@ -163,12 +175,7 @@ def _covariance_update(gain, c1, cov):
             for j in range(1, d):
                 u = u + gain[i, j] * c1[j, k]
             cov[i, k] = c1[i, k] - u
-    for i in range(d):
-        for k in range(i + 1, d):
-            s = 0.5 * (cov[i, k] + cov[k, i])
-            cov[i, k] = s
-            cov[k, i] = s
-        cov[i, i] = 0.5 * (cov[i, i] + cov[i, i])
+    _symmetrize(cov)
 
 
 @njit(cache=True, inline="always")
@@ -230,12 +237,7 @@ def _gain_cov(c, cls, k, inv, q, gain, rg, cov, r):
             for j in range(1, dim):
                 u = u + gain[rg, i, j] * c[cls, k, j, kk]
             cov[r, i, kk] = c[cls, k, i, kk] - u
-    for i in range(dim):
-        for kk in range(i + 1, dim):
-            s = 0.5 * (cov[r, i, kk] + cov[r, kk, i])
-            cov[r, i, kk] = s
-            cov[r, kk, i] = s
-        cov[r, i, i] = 0.5 * (cov[r, i, i] + cov[r, i, i])
+    _symmetrize(cov[r])
 
 
 key_cache_on_sources(globals(), __file__)

@@ -18,7 +18,7 @@ from numba import njit
 
 from avp_cli.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
-from avp_cli.kernels.matrices import _cholesky, _gain_cov
+from avp_cli.kernels.matrices import _cholesky, _gain_cov, _symmetrize
 from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid
 from avp_cli.kernels.scalars import _lse, _wrap_point
 from avp_cli.kernels.update import _kept_in_order, _merge, _normalize_classes, _normalize_products
@@ -69,12 +69,7 @@ def _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, q_base, q
     for a in range(dim):
         for b in range(dim):
             cov[a, b] = (keep * c[cls, k, a, b] - a_pcov[a, b] - a_dd[a, b]) / safe - shift[a] * shift[b]
-    for a in range(dim):
-        for b in range(a + 1, dim):
-            s = 0.5 * (cov[a, b] + cov[b, a])
-            cov[a, b] = s
-            cov[b, a] = s
-        cov[a, a] = 0.5 * (cov[a, a] + cov[a, a])
+    _symmetrize(cov)
     if not (ok and _cholesky(cov, low)):  # indefinite after round-off, or a vanishing mass: keep the component's
         for a in range(dim):
             for b in range(dim):
