@@ -13,9 +13,10 @@ exp/log and BLAS products differ from libm in the last bits, so every discrete c
 
 Modules, each built on the ones before it: `scalars` (wrapping, tie keys, sums in numpy's order), `matrices`
 (small inverses, the component product's posterior), `pairs` (belief × likelihood pairs and their 2π-copies),
-`update` (the filter step), `planner` (the paper's criterion), `estimates` (merged moments, mode), `lattice`
+`estimates` (merged moments, mode), `update` (the filter step), `planner` (the paper's criterion), `lattice`
 and `expected` (the expected-entropy criterion), `negative` (the non-detection update), `information` (mutual
-information on sampled states); `cache` keys numba's disk cache on all of their sources.
+information on sampled states); `cache` keys numba's disk cache on all of their sources. A new module ends
+with `key_cache_on_sources(globals(), __file__)` after its kernels (the tests check every module's stamp).
 
 Arrays: a belief is log-weights (C, K), means (C, K, D), covariances (C, K, D, D) and counts (C,)
 (components 0..counts[c]−1 of class c are used, the rest is padding); the likelihoods are the
