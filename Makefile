@@ -1,35 +1,59 @@
-PY := .venv/bin/python
-AVP := .venv/bin/avp
+# VENV: the virtualenv; LOCK: the pip constraints it is installed with (empty: the newest versions the ranges allow)
+VENV ?= .venv
+LOCK ?= requirements.lock
+PY := $(VENV)/bin/python
+AVP := $(VENV)/bin/avp
 CONFIG ?= configs/octagon.yaml
 WORKERS ?= 2
 
-.PHONY: install test test-all lint likelihoods bench table1 figures zoo experiment-b clean
+.PHONY: install test test-all test-latest lock versions lint likelihoods bench table1 figures zoo experiment-b clean
 
-.venv/installed: pyproject.toml
-	python3 -m venv .venv
+$(VENV)/installed: pyproject.toml $(LOCK)
+	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet $(if $(LOCK),-c $(LOCK)) -e '.[dev]'
 	touch $@
 
 # The numba kernels compiled once into numba's disk cache, again whenever their source changes (every kernel
 # module of avp_cli/kernels/, and arrays.py whose constants they compile in; each kernel is stamped with them all).
-.venv/kernels-compiled: .venv/installed $(wildcard avp_cli/kernels/*.py) avp_cli/planning/sparse_kernel.py avp_cli/arrays.py
+$(VENV)/kernels-compiled: $(VENV)/installed $(wildcard avp_cli/kernels/*.py) avp_cli/planning/sparse_kernel.py avp_cli/arrays.py
 	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
 	$(PY) -c "from avp_cli.planning import sparse_kernel; sparse_kernel.warm_up()"
 	touch $@
 
-install: .venv/installed .venv/kernels-compiled
+install: $(VENV)/installed $(VENV)/kernels-compiled
 
-test: .venv/installed .venv/kernels-compiled
+test: $(VENV)/installed $(VENV)/kernels-compiled versions
 	$(PY) -m pytest -q
 
-test-all: .venv/installed .venv/kernels-compiled
+# The versions a test run uses (the libraries of every provenance record, and numba).
+versions: $(VENV)/installed
+	@$(PY) -c "from importlib.metadata import version; from avp_cli.provenance import versions; \
+	v = dict(versions(), numba=version('numba'), llvmlite=version('llvmlite')); \
+	print('versions:', ', '.join(f'{k} {x}' for k, x in v.items()))"
+
+# The fast suite on the newest versions pyproject.toml's ranges allow (a virtualenv of its own, .venv-latest).
+test-latest:
+	$(MAKE) test VENV=.venv-latest LOCK=
+
+# requirements.lock anew: the newest versions the ranges allow, resolved in a scratch virtualenv.
+lock:
+	rm -rf .venv-lock && python3 -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet --upgrade pip
+	.venv-lock/bin/python -m pip install --quiet -e '.[dev]'
+	{ echo "# The exact versions \`make install\` installs (pip constraints), resolved from pyproject.toml's ranges"; \
+	  echo "# on $$(date -u +%F) by \`make lock\` (Python $$(.venv-lock/bin/python -c 'import platform; print(platform.python_version())'))."; \
+	  echo "# \`make test-latest\` tests the newest versions the ranges allow instead."; \
+	  .venv-lock/bin/python -m pip freeze --exclude-editable; } > requirements.lock
+	rm -rf .venv-lock
+
+test-all: $(VENV)/installed $(VENV)/kernels-compiled
 	$(PY) -m pytest -q -m ''
 
-lint: .venv/installed
-	.venv/bin/ruff check .
+lint: $(VENV)/installed
+	$(VENV)/bin/ruff check .
 
-likelihoods: .venv/installed .venv/kernels-compiled
+likelihoods: $(VENV)/installed $(VENV)/kernels-compiled
 	$(AVP) train-likelihoods $(CONFIG) --if-needed
 
 # The speed targets: per-phase step times on both backends, the Table I protocol's wall time on both, the
@@ -67,7 +91,7 @@ ZOO_OUT ?= results/zoo
 ZOO_TRIALS ?= 300
 ZOO_LAMBDA ?= 0.05
 ZOO_LOOKAHEAD ?= zoo_octagon
-zoo: .venv/installed .venv/kernels-compiled
+zoo: $(VENV)/installed $(VENV)/kernels-compiled
 	@mkdir -p $(ZOO_OUT)
 	$(PY) -m avp_cli.zoo plan $(ZOO_CONFIGS) --out $(ZOO_OUT) --trials $(ZOO_TRIALS) --movement-cost $(ZOO_LAMBDA) \
 		--workers $(WORKERS) --avp $(AVP) $(foreach c,$(ZOO_LOOKAHEAD),--lookahead $(c)) > $(ZOO_OUT)/plan.sh
@@ -83,11 +107,11 @@ zoo: .venv/installed .venv/kernels-compiled
 EXPB_CONFIG ?= configs/jam_tin.yaml
 EXPB_OUT ?= results/experiment_b
 EXPB_TRIALS ?= 1000
-experiment-b: .venv/installed .venv/kernels-compiled
+experiment-b: $(VENV)/installed $(VENV)/kernels-compiled
 	$(PY) -m avp_cli.sensors.image.build $(EXPB_CONFIG) --figures $(EXPB_OUT)
 	@start=$$(date +%s); $(AVP) run-trials $(EXPB_CONFIG) --trials $(EXPB_TRIALS) --workers $(WORKERS) \
 		--out $(EXPB_OUT)/jam_tin.csv --resume && echo "experiment-b trials: $$(( $$(date +%s) - start )) s wall" >&2
 	$(AVP) report $(EXPB_OUT)/jam_tin.csv --out $(EXPB_OUT) --force
 
 clean:
-	rm -rf .venv results .pytest_cache
+	rm -rf .venv .venv-latest results .pytest_cache

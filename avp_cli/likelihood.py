@@ -8,18 +8,15 @@ A likelihood is a *scaled* Gaussian mixture above a floor (paper §VI.A):
 with the floor the false-positive probability and the mixture's total weight carrying the scale
 (detection − false positive)·s (see `avp_cli.training`). It is not a density in q.
 
-A file is trusted only after checks: on its own (`table_problem`: names, dtypes, shapes, finite values,
+A file is trusted only after checks: its bytes (`avp_cli.npz.read_entries`: npy headers before any allocation, the
+SHA-256 of the contents), on its own (`table_problem`: names, dtypes, shapes, finite values,
 symmetric positive definite covariances) and against the config it serves (`load_trained`: the config hash,
 then `config_mismatch`: names, shape, floors, viewpoints).
 """
 
 from __future__ import annotations
 
-import json
 import shlex
-import struct
-import zipfile
-import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +26,7 @@ import numpy as np
 from avp_cli.arrays import LOG_2PI, copies_per_side, inv_logdet, shift_grid, wrap_precision
 from avp_cli.errors import MAX_SHOWN, UserError, shown
 from avp_cli.mixture import GaussianMixture
-from avp_cli.npz import save_npz
+from avp_cli.npz import NOT_AN_NPZ, read_entries, save_npz
 
 FORMAT_VERSION = 1
 #: Evaluate pointwise likelihoods in blocks bounding the (states × components) temporaries.
@@ -132,7 +129,7 @@ class LikelihoodTable:
             arrays, meta = _read_entries(path)
         except PermissionError:
             raise UserError(f"{path}: cannot read the likelihood file (permission denied)") from None
-        except _NOT_AN_NPZ as exc:
+        except NOT_AN_NPZ as exc:
             why = str(exc)[:MAX_SHOWN]
             raise UserError(f"{path}: not a likelihood file written by `avp train-likelihoods` ({why})") from None
         problem = table_problem(arrays, meta)
@@ -147,26 +144,10 @@ class LikelihoodTable:
         )
 
 
-#: what reading a damaged or foreign file can raise (truncated, bit-flipped, another format, hand-edited)
-_NOT_AN_NPZ = (OSError, EOFError, KeyError, ValueError, TypeError, zipfile.BadZipFile, zlib.error, struct.error)
-#: largest uncompressed entry accepted (a compressed "zip bomb" cannot fill the memory)
-MAX_ENTRY_BYTES = 1 << 30
-
-
 def _read_entries(path: Path) -> tuple[dict[str, np.ndarray], dict]:
-    """The arrays and the metadata of a likelihood file (no pickles, entry sizes bounded)."""
-    arrays: dict[str, np.ndarray] = {}
-    with zipfile.ZipFile(path) as zf:
-        for name in (*_ARRAYS, "metadata"):
-            info = zf.getinfo(f"{name}.npy")  # KeyError when missing
-            if info.file_size > MAX_ENTRY_BYTES:
-                raise ValueError(f"entry {name}.npy holds {info.file_size:,} bytes (at most {MAX_ENTRY_BYTES:,})")
-            with zf.open(info) as fh:
-                arrays[name] = np.lib.format.read_array(fh, allow_pickle=False)
-    meta = json.loads(str(arrays.pop("metadata")))
-    if not isinstance(meta, dict):
-        raise ValueError("its metadata is not a JSON object")
-    return arrays, meta
+    """The arrays and the metadata of a likelihood file: no pickles, each npy header checked before anything
+    is allocated, the contents against their SHA-256 (`avp_cli.npz.read_entries`)."""
+    return read_entries(path, _ARRAYS, require_digest=True)
 
 
 def table_problem(arrays: dict[str, np.ndarray], meta: dict) -> str | None:

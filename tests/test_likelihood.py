@@ -7,9 +7,12 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import io
 import json
 import random
+import struct
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +21,7 @@ import yaml
 from typer.testing import CliRunner
 
 from avp_cli import likelihood as lk
+from avp_cli import npz
 from avp_cli.cli import app
 from avp_cli.config import load_config
 from avp_cli.errors import UserError
@@ -52,10 +56,13 @@ def _entries(table: LikelihoodTable) -> dict[str, np.ndarray]:
 
 
 def _write(path: Path, entries: dict) -> Path:
-    """An .npz with these entries (the metadata dict as JSON), like `save` but without its guarantees."""
+    """An .npz with these entries (the metadata dict as JSON, with the SHA-256 of the edited contents, as a
+    careful hand-edit would), like `save` but without its other guarantees."""
     arrays = {k: v for k, v in entries.items() if k != "metadata"}
     if "metadata" in entries:
-        arrays["metadata"] = np.array(json.dumps(entries["metadata"]))
+        meta = dict(entries["metadata"])
+        meta[npz.DIGEST_KEY] = npz.content_digest(arrays, meta)
+        arrays["metadata"] = np.array(json.dumps(meta))
     with open(path, "wb") as fh:
         np.savez(fh, **arrays)
     return path
@@ -213,7 +220,7 @@ UNREADABLE = [
     (
         "pickled array",
         _edit("floor", lambda a: np.array([object()] * 4)),
-        "Object arrays cannot be loaded when allow_pickle=False",
+        "entry floor.npy declares dtype object (only plain numbers, booleans and text)",
     ),
 ]
 
@@ -233,12 +240,32 @@ def test_a_file_of_another_layout_is_refused(trained, tmp_path, edit, problem):
     assert str(err.value) == f"{path}: not a likelihood file written by `avp train-likelihoods` ({problem})"
 
 
-def test_truncated_or_bit_flipped_files_are_refused_never_traced_back(trained, tmp_path):
-    _, _, good, _ = trained
+def _refused_or_identical(path: Path, table: LikelihoodTable) -> str:
+    """"refused" when loading `path` raises the file's own message, "identical" when it loads to exactly
+    `table` (every array, dtype and metadata entry); anything else fails the test."""
+    try:
+        back = LikelihoodTable.load(path)
+    except UserError as err:
+        assert str(err).startswith(f"{path}: not a "), str(err)
+        return "refused"
+    assert (back.objects, back.features) == (table.objects, table.features)
+    for name in ARRAYS:
+        got, want = getattr(back, name), getattr(table, name)
+        assert got.dtype == want.dtype and got.shape == want.shape and got.tobytes() == want.tobytes(), name
+    assert back.metadata == LikelihoodTable.load(path.with_name("good.npz")).metadata
+    return "identical"
+
+
+def test_a_damaged_file_is_refused_or_loads_identical_never_another_table(trained, tmp_path):
+    # whatever bytes the damage hits (their positions move with the file's length, i.e. with the versions
+    # recorded in it): either a clear refusal or exactly the original table, never a traceback or other numbers
+    _, _, good, table = trained
     data = good.read_bytes()
+    (tmp_path / "good.npz").write_bytes(data)
     rng = random.Random(2008)
     path = tmp_path / "damaged.npz"
-    for i in range(60):
+    outcomes = []
+    for i in range(200):
         damaged = bytearray(data)
         if i % 2:
             damaged = damaged[: rng.randrange(len(data))]
@@ -246,20 +273,161 @@ def test_truncated_or_bit_flipped_files_are_refused_never_traced_back(trained, t
             for _ in range(rng.randrange(1, 4)):
                 damaged[rng.randrange(len(data))] ^= 1 << rng.randrange(8)
         path.write_bytes(bytes(damaged))
-        with pytest.raises(UserError) as err:
-            LikelihoodTable.load(path)
-        assert str(err.value).startswith(f"{path}: not a "), str(err.value)
+        outcomes.append(_refused_or_identical(path, table))
+    assert outcomes[1::2] == ["refused"] * 100  # every truncation is refused
+
+
+def _data_spans(path: Path) -> dict[str, tuple[int, int]]:
+    """Each entry's array data as [start, end) byte offsets in the file (after its zip and npy headers)."""
+    spans = {}
+    raw = path.read_bytes()
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26 : info.header_offset + 30])
+            start = info.header_offset + 30 + name_len + extra_len  # the stored .npy
+            with zf.open(info) as fh:
+                np.lib.format.read_magic(fh)
+                np.lib.format.read_array_header_1_0(fh)
+                header = fh.tell()
+            spans[info.filename] = (start + header, start + info.file_size)
+    return spans
+
+
+def test_a_flipped_data_byte_of_any_entry_is_refused_by_its_sha256(trained, tmp_path):
+    # a flip that keeps the npy and zip structure intact (the zip's CRC also changes nothing the reader looks at
+    # before the digest) is caught by the contents' SHA-256: first, middle and last data byte of every entry
+    _, _, good, _ = trained
+    data = good.read_bytes()
+    spans = _data_spans(good)
+    assert sorted(spans) == sorted(f"{n}.npy" for n in (*ARRAYS, "metadata"))
+    path = tmp_path / "flipped.npz"
+    for name, (start, end) in spans.items():
+        for at in (start, (start + end) // 2, end - 1):
+            damaged = bytearray(data)
+            damaged[at] ^= 0x10
+            path.write_bytes(bytes(damaged))
+            _fix_crc(path, name)  # the zip's own CRC agrees again: only the digest can tell
+            with pytest.raises(UserError) as err:
+                LikelihoodTable.load(path)
+            if name == "metadata.npy":  # the JSON itself may break first
+                assert str(err.value).startswith(f"{path}: not a likelihood file written by"), str(err.value)
+            else:
+                assert str(err.value) == (
+                    f"{path}: not a likelihood file written by `avp train-likelihoods` (its contents differ from "
+                    f"their SHA-256 (damaged))"
+                ), (name, at)
+
+
+def _fix_crc(path: Path, entry: str) -> None:
+    """Rewrite the stored CRC-32 of `entry` (local header and central directory) to match its bytes."""
+    raw = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(entry)
+        name_len, extra_len = struct.unpack("<HH", raw[info.header_offset + 26 : info.header_offset + 30])
+        start = info.header_offset + 30 + name_len + extra_len
+        crc = zlib.crc32(raw[start : start + info.compress_size])
+        old = struct.pack("<I", info.CRC)
+    raw[info.header_offset + 14 : info.header_offset + 18] = struct.pack("<I", crc)
+    at = _central_entry(raw, entry)
+    assert raw[at + 16 : at + 20] == old
+    raw[at + 16 : at + 20] = struct.pack("<I", crc)
+    path.write_bytes(bytes(raw))
+
+
+def _central_entry(raw: bytearray, entry: str) -> int:
+    """Offset of `entry`'s central-directory record."""
+    at = raw.index(b"PK\x01\x02")
+    while True:
+        name_len, extra_len, comment_len = struct.unpack("<HHH", raw[at + 28 : at + 34])
+        if raw[at + 46 : at + 46 + name_len].decode() == entry:
+            return at
+        at += 46 + name_len + extra_len + comment_len
+
+
+def test_an_old_file_without_its_sha256_is_refused_and_retrained(trained, tmp_path):
+    _, _, good, table = trained
+    entries = _entries(table)
+    arrays = {k: v for k, v in entries.items() if k != "metadata"}
+    meta = {k: v for k, v in entries["metadata"].items() if k != npz.DIGEST_KEY}
+    path = tmp_path / "old.npz"
+    np.savez(path, **arrays, metadata=np.array(json.dumps(meta)))
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(path)
+    assert str(err.value) == (
+        f"{path}: not a likelihood file written by `avp train-likelihoods` (its contents carry no SHA-256 "
+        f"(an older file))"
+    )
 
 
 def test_an_entry_larger_than_the_limit_is_refused_before_it_is_read(trained, tmp_path, monkeypatch):
     _, _, good, _ = trained
     size = zipfile.ZipFile(good).getinfo("means.npy").file_size
-    monkeypatch.setattr(lk, "MAX_ENTRY_BYTES", size - 1)
+    monkeypatch.setattr(npz, "MAX_ENTRY_BYTES", size - 1)
     with pytest.raises(UserError) as err:
         LikelihoodTable.load(good)
     assert str(err.value) == (
         f"{good}: not a likelihood file written by `avp train-likelihoods` (entry means.npy holds {size:,} bytes "
         f"(at most {size - 1:,}))"
+    )
+
+
+def _bomb(good: Path, path: Path, shape=(10**12,)) -> None:
+    """`good` with means.npy's npy header declaring `shape` (float64) over its real, small data."""
+    with zipfile.ZipFile(good) as src, zipfile.ZipFile(path, "w", zipfile.ZIP_STORED) as dst:
+        for info in src.infolist():
+            body = src.read(info)
+            if info.filename == "means.npy":
+                buf = io.BytesIO()
+                np.lib.format.write_array_header_1_0(
+                    buf, {"descr": "<f8", "fortran_order": False, "shape": shape}
+                )
+                with src.open(info) as fh:
+                    np.lib.format.read_magic(fh)
+                    np.lib.format.read_array_header_1_0(fh)
+                    body = buf.getvalue() + fh.read()
+            dst.writestr(info, body)
+
+
+def test_a_small_file_declaring_a_huge_array_is_refused_from_its_header(trained, tmp_path):
+    _, _, good, _ = trained
+    path = tmp_path / "bomb.npz"
+    _bomb(good, path)
+    assert path.stat().st_size < 2 * good.stat().st_size
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(path)
+    assert str(err.value) == (
+        f"{path}: not a likelihood file written by `avp train-likelihoods` (entry means.npy declares shape "
+        f"(1000000000000,) of float64 (8,000,000,000,000 bytes, at most {npz.MAX_ENTRY_BYTES:,}))"
+    )
+
+
+def test_run_trials_and_bench_refuse_a_huge_declared_array_and_write_nothing(trained, tmp_path):
+    cfg_path, _, good, _ = trained
+    lik = tmp_path / "bomb.npz"
+    _bomb(good, lik)
+    before = _files(tmp_path)
+    for command in (["run-trials", str(cfg_path), "--trials", "1", "--out", str(tmp_path / "r.csv")],
+                    ["bench", str(cfg_path)]):
+        res = CliRunner().invoke(app, [*command, "--likelihoods", str(lik)])
+        assert res.exit_code == 2, res.output
+        assert res.stderr == (
+            f"error: {lik}: not a likelihood file written by `avp train-likelihoods` (entry means.npy declares "
+            f"shape (1000000000000,) of float64 (8,000,000,000,000 bytes, at most {npz.MAX_ENTRY_BYTES:,})); "
+            f"retrain it with: avp train-likelihoods {cfg_path} --out {lik}\n"
+        )
+    assert _files(tmp_path) == before
+
+
+def test_an_entry_declaring_other_bytes_than_it_holds_is_refused(trained, tmp_path):
+    _, _, good, table = trained
+    path = tmp_path / "short.npz"
+    n = table.means.size
+    _bomb(good, path, shape=(n - 1,))
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(path)
+    assert str(err.value) == (
+        f"{path}: not a likelihood file written by `avp train-likelihoods` (entry means.npy declares "
+        f"{8 * (n - 1):,} bytes of data but holds {8 * n:,})"
     )
 
 
@@ -390,6 +558,12 @@ RETRAIN = [
         _nan_weight,
         "cannot be read (not a valid likelihood file: log_weights is NaN or +inf (only -inf pads) at index "
         "(0, 0, 0, 0))",
+    ),
+    (
+        "declaring a huge array",
+        _bomb,
+        "cannot be read (not a likelihood file written by `avp train-likelihoods` (entry means.npy declares shape "
+        "(1000000000000,) of float64",
     ),
     (
         "wrong shapes",
