@@ -6,7 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avp_cli.frames import mixture_to_world, relative_poses, to_camera_frame, to_world_frame
+from avp_cli.frames import (
+    camera_to_world,
+    components_to_world,
+    mixture_to_world,
+    relative_poses,
+    to_camera_frame,
+    to_world_frame,
+    world_to_camera,
+)
 from avp_cli.mixture import GaussianMixture
 
 PERIODIC = np.array([False, False, True])
@@ -46,6 +54,35 @@ def test_states_in_the_camera_frame_by_hand():
     got = to_camera_frame(states, pose)[:, 0]
     np.testing.assert_allclose(got, [[3.0, 0.0, 0.0], [3.0, -1.0, 1.5 * np.pi]], atol=1e-12)
     np.testing.assert_allclose(relative_poses(states, np.repeat(pose, 2, axis=0)), got, atol=0)
+
+
+def test_camera_states_in_the_world_frame_by_hand():
+    # the same camera (1, 2, 90°): 3 m ahead is (1, 5); 1 m to its right as well is (2, 5); θ = θ' + 90°,
+    # wrapped (270° + 90° = 0)
+    pose = np.array([1.0, 2.0, np.pi / 2])
+    got = camera_to_world(np.array([[3.0, 0.0, 0.0], [3.0, -1.0, 1.5 * np.pi]]), pose)
+    np.testing.assert_allclose(got, [[1.0, 5.0, np.pi / 2], [2.0, 5.0, 0.0]], atol=1e-12)
+    # heading 0.3 rad: p = c + R(0.3) p' with R(h) = [[cos h, −sin h], [sin h, cos h]] written out
+    c, s = np.cos(0.3), np.sin(0.3)
+    cam = np.array([[2.0, 0.5, 1.0], [-1.0, 1.5, 6.0]])
+    want = [[-1.0 + 2.0 * c - 0.5 * s, 0.5 + 2.0 * s + 0.5 * c, 1.3],
+            [-1.0 - 1.0 * c - 1.5 * s, 0.5 - 1.0 * s + 1.5 * c, 6.3 - 2 * np.pi]]
+    np.testing.assert_allclose(camera_to_world(cam, [-1.0, 0.5, 0.3]), want, atol=1e-12)
+
+
+@pytest.mark.parametrize("heading", [0.3, np.pi / 2, 2.0, 4.0, 6.1, -0.7])
+def test_camera_to_world_inverts_world_to_camera(heading):
+    """Both ways round, for (..., 3) batches; the same map as the batched and the mixture forms (a mean
+    moves as a state does)."""
+    rng = np.random.default_rng(4)
+    pose = np.array([0.7, -1.2, heading])
+    q = np.column_stack([rng.uniform(-3, 3, (12, 2)), rng.uniform(0, 2 * np.pi, 12)]).reshape(3, 4, 3)
+    np.testing.assert_allclose(world_to_camera(camera_to_world(q, pose), pose), q, atol=1e-12)
+    np.testing.assert_allclose(camera_to_world(world_to_camera(q, pose), pose), q, atol=1e-12)
+    flat = q.reshape(-1, 3)
+    np.testing.assert_allclose(world_to_camera(flat, pose), to_camera_frame(flat, pose[None])[:, 0], atol=1e-12)
+    means, _ = components_to_world(flat, np.broadcast_to(np.eye(3), (12, 3, 3)), pose)
+    np.testing.assert_allclose(camera_to_world(flat, pose), means, atol=1e-12)
 
 
 def test_world_pdf_is_the_camera_pdf_at_the_relative_pose():
