@@ -2,7 +2,8 @@
 # 10° steps, feature types, single-view features suppressed, likelihoods from the views and the keypoint
 # scales, and a running sensor under bad viewing conditions. The tins are rendered (labels made of real
 # photographs, data/labels/README.md); a second tin of another size and label makes it a two-class problem.
-# Paths are relative to this file. To use your own object, replace a `tin:` by
+# Paths are relative to this file: a copy in another folder must name the labels from there (or by absolute
+# paths); every file is checked when the config loads. To use your own object, replace a `tin:` by
 #   images: {dir: photos/my_mug, azimuths_deg: [0, 10, ..., 350], distance_m: 0.40}
 # (one photograph per azimuth, taken with the camera.training intrinsics; see avp_cli/sensors/image/photos.py).
 config_version: 1
@@ -43,8 +44,9 @@ test:                         # the bad viewing conditions of the running sensor
   ambient: [0.1, 0.25]
   blur_px: [0.8, 1.8]
   noise_std: [3, 8]
-  backdrop: true
+  backdrop: true               # a photograph: test.backdrop_texture (default: data/labels/backdrop.png)
   backdrop_blur_px: [2, 4]     # the backdrop stands far behind the tin: out of focus
+  # the card's picture: occluder.texture (default: data/labels/occluder.png); the textures' bytes enter the hashes
   occluder: {width_m: [0.03, 0.06], height_m: [0.05, 0.12], gap_m: [0.01, 0.04]}
 detection:
   azimuth_step_deg: 2.5

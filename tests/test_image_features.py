@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from image_helpers import tiny_dict, write_config
 
+from avp_cli.errors import UserError
 from avp_cli.sensors.image import database as dbm
 from avp_cli.sensors.image import features as ft
 from avp_cli.sensors.image.render import relative_pose, render, surface_points
@@ -131,3 +132,51 @@ def test_a_folder_of_photographs_goes_through_the_same_pipeline(tmp_path, tiny):
     assert per["rocket_photos"]["physical_features"] > 20
     assert np.isnan(db.feature_surface[db.feature_object == 1]).all()
     assert np.isfinite(db.feature_surface[db.feature_object == 0]).all()
+
+
+def test_feature_types_are_average_linkage_not_single_linkage():
+    """Four features on a line at 0, 100, 210 and 330 (descriptor units), cut at 150. Single linkage chains
+    them into one type (every gap ≤ 120); average linkage (by hand): {0, 1} at 100, {2, 3} at 120, then the
+    groups' mean distance (330 + 230 + 210 + 110) / 4 = 220 > 150 — two types."""
+    from scipy.cluster.hierarchy import fcluster, linkage
+
+    means = np.full((4, 128), 40.0)
+    means[:, 5] += [0.0, 100.0, 210.0, 330.0]
+    types = ft.feature_types(means, distance=150.0)
+    assert types.tolist() == [0, 0, 1, 1]
+    assert len(set(fcluster(linkage(means, "single"), 150.0, "distance"))) == 1  # the two linkages differ here
+    assert types.tolist() == (fcluster(linkage(means, "average"), 150.0, "distance") - 1).tolist()
+
+
+def test_an_object_left_with_no_feature_after_suppression_is_named_before_anything_is_fitted(tmp_path, monkeypatch):
+    """Independent noise photographs: keypoints in each, none matched in a neighbouring view, so suppression
+    leaves nothing. `avp train-likelihoods` names the object and the counts, exits 2 and writes nothing."""
+    from typer.testing import CliRunner
+
+    from avp_cli.cli import app
+
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    rng = np.random.default_rng(3)
+    images = [cv2.GaussianBlur(rng.integers(0, 255, (240, 320), dtype=np.uint8), (0, 0), 2.0) for _ in range(4)]
+    for k, img in enumerate(images):
+        cv2.imwrite(str(folder / f"v{k}.png"), img)
+    d = tiny_dict()
+    d["objects"] = [{"name": "noise", "images": {"dir": "photos", "azimuths_deg": [0, 90, 180, 270],
+                                                 "distance_m": 0.4}}]
+    cfg = write_config(tmp_path, d)
+    sift = ft.make_sift(cfg.features)
+    found = sum(len(ft.detect(img, sift)) for img in images)
+    assert found > 0
+    want = (f"{cfg.source}: objects[0] (noise): no feature is left after single-view suppression: {found} keypoints "
+            f"found in 4 training views, {found} physical features, 0 kept (a feature must be matched in two "
+            "neighbouring views: closer azimuths, a more textured or sharper object, or a lower "
+            "features.contrast_threshold)")
+    with pytest.raises(UserError) as err:
+        dbm.build_database(cfg)
+    assert str(err.value) == want
+    monkeypatch.chdir(tmp_path)
+    before = sorted(p for p in tmp_path.rglob("*") if p.is_file())
+    res = CliRunner().invoke(app, ["train-likelihoods", str(cfg.source)])
+    assert res.exit_code == 2 and res.output.endswith(f"\nerror: {want}\n")  # after the SIFT progress bar
+    assert sorted(p for p in tmp_path.rglob("*") if p.is_file()) == before  # no file written (nor a lock left)

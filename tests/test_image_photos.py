@@ -3,6 +3,8 @@ writes nothing."""
 
 from __future__ import annotations
 
+import shutil
+
 import cv2
 import numpy as np
 import pytest
@@ -16,8 +18,9 @@ from avp_cli.sensors.image.photos import grid_azimuths_deg, load_photos
 from avp_cli.sensors.image.settings import load_image_config
 
 
-def folder_config(tmp_path, images: dict, n_files: int = 4, size=(320, 240)):
-    """A tiny config whose second object is a folder of `n_files` grey PNGs named view_000.png, …"""
+def folder_yaml(tmp_path, images: dict, n_files: int = 4, size=(320, 240)):
+    """A tiny config file (written, not loaded) whose second object is a folder of `n_files` grey PNGs named
+    view_000.png, …"""
     photos = tmp_path / "photos"
     photos.mkdir()
     rng = np.random.default_rng(0)
@@ -25,7 +28,23 @@ def folder_config(tmp_path, images: dict, n_files: int = 4, size=(320, 240)):
         cv2.imwrite(str(photos / f"view_{k * 90:03d}.png"), rng.integers(0, 255, size[::-1], dtype=np.uint8))
     d = tiny_dict()
     d["objects"][1] = {"name": "mug", "images": {"dir": "photos", "distance_m": 0.4, **images}}
-    return write_config(tmp_path, d), photos
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(d, sort_keys=False))
+    return tmp_path / "tiny.yaml", photos
+
+
+def folder_config(tmp_path, images: dict, n_files: int = 4, size=(320, 240)):
+    """`folder_yaml`, loaded."""
+    path, photos = folder_yaml(tmp_path, images, n_files, size)
+    return load_image_config(path), photos
+
+
+def break_photo(victim, how):
+    if how == "delete":
+        victim.unlink()
+    elif how == "garble":
+        victim.write_bytes(b"this is not a PNG")
+    elif how == "resize":
+        cv2.imwrite(str(victim), np.zeros((80, 100), np.uint8))
 
 
 def snapshot(folder):
@@ -58,20 +77,34 @@ def test_a_pattern_names_the_files(tmp_path):
         ({"azimuths_deg": [0, 90, 90, 270]}, None, "an azimuth is listed twice"),
     ],
 )
-def test_folder_problems_name_the_file_exit_2_and_write_nothing(tmp_path, images, break_it, expected):
-    cfg, photos = folder_config(tmp_path, images)
-    victim = photos / "view_180.png"
-    if break_it == "delete":
-        victim.unlink()
-    elif break_it == "garble":
-        victim.write_bytes(b"this is not a PNG")
-    elif break_it == "resize":
-        cv2.imwrite(str(victim), np.zeros((80, 100), np.uint8))
+def test_folder_problems_name_the_file_exit_2_and_write_nothing(tmp_path, monkeypatch, images, break_it, expected):
+    """Found when the config loads: `avp train-likelihoods` exits 2 before any work."""
+    from avp_cli.cli import app
+
+    path, photos = folder_yaml(tmp_path, images)
+    break_photo(photos / "view_180.png", break_it)
+    before = snapshot(tmp_path), snapshot(photos)
+    with pytest.raises(UserError) as err:
+        load_image_config(path)
+    assert expected in str(err.value) and str(path) in str(err.value) and "objects[1].images" in str(err.value)
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(app, ["train-likelihoods", str(path)])
+    assert result.exit_code == 2 and expected in result.output
+    assert (snapshot(tmp_path), snapshot(photos)) == before
+
+
+@pytest.mark.parametrize(
+    ("break_it", "expected"),
+    [("delete", "view_180.png: missing image for azimuth 180°"), ("garble", "view_180.png: not a readable image"),
+     ("resize", "view_180.png: the image is 100×80 pixels but camera.training is 320×240")],
+)
+def test_a_photo_broken_after_the_config_loaded_is_named_when_read(tmp_path, break_it, expected):
+    cfg, photos = folder_config(tmp_path, {"azimuths_deg": [0, 90, 180, 270], "pattern": "view_{azimuth:03.0f}.png"})
+    break_photo(photos / "view_180.png", break_it)
     before = snapshot(tmp_path), snapshot(photos)
     with pytest.raises(UserError) as err:
         load_photos(cfg, 1)
-    assert expected in str(err.value) and str(tmp_path / "tiny.yaml") in str(err.value)
-    assert "objects[1].images" in str(err.value)
+    assert expected in str(err.value) and f"{tmp_path / 'tiny.yaml'}: objects[1].images" in str(err.value)
     # through the CLI's error handling: exit code 2, the message on stderr
     app = typer.Typer()
 
@@ -88,9 +121,8 @@ def test_folder_problems_name_the_file_exit_2_and_write_nothing(tmp_path, images
 def test_a_missing_folder_is_named(tmp_path):
     d = tiny_dict()
     d["objects"][1] = {"name": "mug", "images": {"dir": "nowhere", "azimuths_deg": [0, 90], "distance_m": 0.4}}
-    cfg = write_config(tmp_path, d)
     with pytest.raises(UserError, match=r"objects\[1\]\.images\.dir: .*nowhere: no such folder"):
-        load_photos(cfg, 1)
+        write_config(tmp_path, d)
 
 
 @pytest.mark.parametrize(
@@ -155,6 +187,8 @@ def rendered_and_photographed(tmp_path_factory):
     tins, camera = scenes.tins(cfg_a), scenes.test_camera(cfg_a)
     (root / "test").mkdir()
     (root / "train").mkdir()
+    for a in (0, 180):  # B's training photographs (B is not trained: its grid uses A's model)
+        cv2.imwrite(str(root / "train" / f"view_{a:03d}.png"), np.full((240, 320), 128, np.uint8))
     az, dist = grid_azimuths_deg(cfg_a), cfg_a.detection.distances_m
     cells = [(a, r) for a in az for r in dist]
     for k, (_, pose, g, seed, _) in enumerate(it for it in gridm.grid_items(cfg_a) if it[0] == 1):
@@ -207,11 +241,11 @@ def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_an
 
     _, cfg_b, model, root = rendered_and_photographed
     d = yaml.safe_load(cfg_b.source.read_text())
-    (tmp_path / "test").mkdir()
-    for p in sorted((root / "test").iterdir())[1:]:  # all but the first cell's photograph
-        (tmp_path / "test" / p.name).write_bytes(p.read_bytes())
+    shutil.copytree(root / "train", tmp_path / "train")
+    shutil.copytree(root / "test", tmp_path / "test")
     first = sorted((root / "test").iterdir())[0]
     cfg = write_config(tmp_path, d)
+    (tmp_path / "test" / first.name).unlink()  # the first cell's photograph, after the config loaded
     before = sorted(tmp_path.rglob("*"))
     want = (f"{cfg.source}: objects[1].test_images: {tmp_path / 'test' / first.name}: missing test photograph "
             "for azimuth 15°, distance 0.5 m")
@@ -220,7 +254,7 @@ def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_an
     assert str(err.value) == want
     from avp_cli.sensors.image.build import main
 
-    monkeypatch.chdir(tmp_path)  # the build step refuses it before training (nothing written under data/)
+    monkeypatch.chdir(tmp_path)  # the build step refuses it when the config loads (nothing written under data/)
     assert main([str(cfg.source)]) == 2
     assert capsys.readouterr().err == f"error: {want}\n"
     assert sorted(tmp_path.rglob("*")) == before

@@ -318,3 +318,15 @@ def test_run_trials_writes_an_image_configs_steps_and_the_report_draws_them(tiny
     res = CliRunner().invoke(app, ["report", "r.csv", "--steps", "s.csv", "--out", "rep"])
     assert res.exit_code == 0, res.output
     assert (root / "rep" / "figure4.png").is_file() and (root / "rep" / "figure5.png").is_file()
+
+
+@pytest.mark.parametrize(("above_midpoint_deg", "cell"), [(0.01, 4), (-0.01, 3)])
+def test_a_lookup_takes_the_nearer_grid_azimuth_just_past_the_midpoint(tiny, above_midpoint_deg, cell):
+    """Grid azimuths 15° + 30° i: 120° is the midpoint of cells 3 (105°) and 4 (135°); just above it the nearer
+    cell is the upper one, just below it the lower one."""
+    grid = hand_grid(tiny)
+    sensor = ImageSensor(tiny, None, grid)
+    camera_pose = np.array([0.6, 0.0, np.pi])
+    rel = relative_pose(np.deg2rad(120.0 + above_midpoint_deg), 0.5)
+    obs = sensor.observe(0, camera_to_world(rel, camera_pose), camera_pose, 0)
+    assert obs.type.tolist() == [grid.cell_index(0, 0, cell, 0)]

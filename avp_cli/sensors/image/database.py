@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from avp_cli.errors import UserError
 from avp_cli.npz import load_npz, save_npz
 from avp_cli.sensors.image import features as ft
 from avp_cli.sensors.image import scenes
@@ -167,6 +168,13 @@ def build_database(cfg, progress: bool = False) -> FeatureDatabase:
         kp = _concat(kps)
         surf = np.concatenate([r[1] for r in res]) if res else np.zeros((0, 3))
         keep = ~single
+        if not keep.any():
+            raise UserError(
+                f"{cfg.source}: objects[{c}] ({cfg.objects[c].name}): no feature is left after single-view "
+                f"suppression: {len(kp)} keypoints found in {len(az)} training views, "
+                f"{len(np.unique(feature))} physical features, 0 kept (a feature must be matched in two "
+                "neighbouring views: closer azimuths, a more textured or sharper object, or a lower "
+                "features.contrast_threshold)")
         new_id = np.full(feature.max() + 1 if len(feature) else 0, -1)
         kept_features = np.unique(feature[keep])
         new_id[kept_features] = np.arange(len(kept_features))

@@ -21,7 +21,7 @@ import numpy as np
 
 from avp_cli.errors import UserError
 from avp_cli.npz import load_npz, save_npz
-from avp_cli.sensors.image import detect
+from avp_cli.sensors.image import detect, scenes
 from avp_cli.sensors.image.parallel import parallel_map
 from avp_cli.sensors.image.photos import grid_photo_files
 from avp_cli.sensors.image.render import relative_pose
@@ -96,6 +96,7 @@ def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
                         "or a photographed one with test_images")
     t0 = time.perf_counter()
     items = grid_items(cfg)
+    scenes.decode_inputs(cfg)
     dets = parallel_map(detect.detect_item, items, workers=cfg.workers, initializer=detect.init_detector,
                         initargs=detect.detector_args(cfg, model.database), desc="detection grid",
                         progress=progress, chunksize=4)

@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from avp_cli.errors import UserError
+from avp_cli.sensors.image.inputs import check_image, read_image
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
@@ -32,15 +32,17 @@ class PhotoSet:
 
 
 def read_grey(path: Path, key: str, want: tuple[int, int], camera: str) -> np.ndarray:
-    """The grey image at `path`, of shape `want` (height, width) as the `camera` key says; `UserError`
-    prefixed by `key` otherwise."""
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise UserError(f"{key}: {path}: not a readable image")
-    if img.shape != want:
-        raise UserError(f"{key}: {path}: the image is {img.shape[1]}×{img.shape[0]} pixels but {camera} is "
-                        f"{want[1]}×{want[0]}")
-    return img
+    """The grey image at `path`, of shape `want` (height, width) as the `camera` key says (its header's size
+    checked before it is decoded, `inputs.read_image`); `UserError` prefixed by `key` otherwise."""
+    return read_image(path, key, want, camera)
+
+
+def _is_file(path: Path, key: str) -> bool:
+    """`path.is_file()`; `UserError` naming `key` if the name cannot be looked up (too long, say)."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{key}: {path}: cannot be looked up ({getattr(exc, 'strerror', None) or exc})") from None
 
 
 def photo_files(cfg, index: int) -> tuple[list[Path], np.ndarray]:
@@ -55,7 +57,10 @@ def photo_files(cfg, index: int) -> tuple[list[Path], np.ndarray]:
     else:
         az = np.rad2deg(cfg.training_azimuths)
     if im.pattern is None:
-        files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        try:
+            files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+        except OSError as exc:
+            raise UserError(f"{key}.dir: {folder}: cannot be listed ({exc.strerror or exc})") from None
         if len(files) != len(az):
             raise UserError(f"{key}.azimuths_deg: {folder} holds {len(files)} image files but azimuths_deg "
                             f"lists {len(az)} azimuths (image files end in {', '.join(IMAGE_SUFFIXES)})")
@@ -67,7 +72,7 @@ def photo_files(cfg, index: int) -> tuple[list[Path], np.ndarray]:
         except (ValueError, KeyError, IndexError) as exc:
             raise UserError(f"{key}.pattern: {im.pattern!r} cannot format azimuth {a:g} ({exc})") from None
         path = folder / name
-        if not path.is_file():
+        if not _is_file(path, key):
             raise UserError(f"{key}: {path}: missing image for azimuth {a:g}°")
         files.append(path)
     return files, az
@@ -94,10 +99,10 @@ def grid_azimuths_deg(cfg) -> np.ndarray:
     return np.round(np.mod(d.azimuth_offset_deg + d.azimuth_step_deg * np.arange(n), 360.0), 9)
 
 
-def grid_photo_files(cfg, index: int) -> list[Path]:
-    """The files of ``objects[index].test_images`` in grid order (azimuth-major, then distance), each read
-    and checked against the ``camera.test`` size: `UserError` naming the key and the file at the first
-    problem."""
+def grid_photo_files(cfg, index: int, decode: bool = True) -> list[Path]:
+    """The files of ``objects[index].test_images`` in grid order (azimuth-major, then distance), each checked
+    against the ``camera.test`` size (from its header; with `decode` also decoded): `UserError` naming the key
+    and the file at the first problem."""
     t = cfg.objects[index].test_images
     key = f"{cfg.source}: objects[{index}].test_images"
     folder = cfg.path(t.dir)
@@ -112,8 +117,8 @@ def grid_photo_files(cfg, index: int) -> list[Path]:
             except (ValueError, KeyError, IndexError) as exc:
                 raise UserError(f"{key}.pattern: {t.pattern!r} cannot format azimuth {a:g}, distance {r:g} "
                                 f"({exc})") from None
-            if not path.is_file():
+            if not _is_file(path, key):
                 raise UserError(f"{key}: {path}: missing test photograph for azimuth {a:g}°, distance {r:g} m")
-            read_grey(path, key, want, "camera.test")
+            (read_grey if decode else check_image)(path, key, want, "camera.test")
             files.append(path)
     return files

@@ -22,23 +22,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-from avp_cli.errors import UserError
+from avp_cli.sensors.image.inputs import read_image
 
 BODY, LID_SIDE, LID_TOP, CARD = 1, 2, 3, 4
 OPTICS_BLUR_PX = 0.6  # every render: the lens' point spread (Gaussian σ, pixels)
 
 
-def load_grey(path) -> np.ndarray:
-    """A PNG/JPEG file as float32 grey in [0, 1]; an unreadable file raises `UserError` naming it."""
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        what = "does not exist" if not path.exists() else "is not a readable image"
-        raise UserError(f"{path}: {what}")
-    return img.astype(np.float32) / 255.0
+def load_grey(path, key: str = "image") -> np.ndarray:
+    """A PNG/JPEG file as float32 grey in [0, 1] (its header's size bounded before decoding,
+    `inputs.read_image`); an unreadable file raises `UserError` naming `key` and the file."""
+    return read_image(Path(path), key).astype(np.float32) / 255.0
 
 
 @dataclass(frozen=True)

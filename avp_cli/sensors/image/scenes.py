@@ -2,9 +2,10 @@
 
 A *condition variant* (test views) is drawn from ``test.*`` with ``default_rng([seed, 7, object, variant])``:
 light azimuth/elevation, diffuse and ambient strengths, blur, noise, the backdrop's defocus, and an occluding
-card standing beside
-the tin at a random azimuth, fixed to the object (so in a trial it hides the same part of the tin from every
-viewpoint that looks past it). The backdrop (a photograph) is placed with an offset drawn per view.
+card standing beside the tin at a random azimuth, fixed to the object (so in a trial it hides the same part of
+the tin from every viewpoint that looks past it). The backdrop (a photograph, ``test.backdrop_texture``) is
+placed with an offset drawn per view; the card shows ``test.occluder.texture`` (both default to the shipped
+data/labels/backdrop.png and occluder.png; their bytes enter the model's and the grid's hashes).
 """
 
 from __future__ import annotations
@@ -17,21 +18,40 @@ import numpy as np
 
 from avp_cli.sensors.image.render import Card, Conditions, Light, PinholeCamera, Tin, load_grey
 
-TEXTURES = Path(__file__).resolve().parents[3] / "data" / "labels"
+
+def texture(cfg, name: str) -> np.ndarray:
+    """The test views' texture `name` (``backdrop``, ``occluder``: `ImageConfig.texture_path`) as float32 grey."""
+    path = cfg.texture_path(name)
+    key = f"{cfg.source}: " + ("test.backdrop_texture" if name == "backdrop" else "test.occluder.texture")
+    try:
+        st = path.stat()
+    except OSError:
+        return load_grey(path, key)  # raises UserError naming it
+    return _texture(path, st.st_size, st.st_mtime_ns, key)
 
 
 @cache
-def texture(name: str) -> np.ndarray:
-    """A shipped texture of data/labels/ (``backdrop.png``, ``occluder.png``) as float32 grey."""
-    return load_grey(TEXTURES / name)
+def _texture(path: Path, size: int, mtime_ns: int, key: str) -> np.ndarray:  # an edited file is read again
+    return load_grey(path, key)
 
 
 def tins(cfg) -> list[Tin | None]:
     """The rendered tin of each object (None for a photographed object); labels loaded (UserError if not)."""
     out = []
-    for o in cfg.objects:
-        out.append(None if o.tin is None else Tin.from_config(o.tin, load_grey(cfg.path(o.tin.label))))
+    for i, o in enumerate(cfg.objects):
+        out.append(None if o.tin is None else
+                   Tin.from_config(o.tin, load_grey(cfg.path(o.tin.label), f"{cfg.source}: objects[{i}].tin.label")))
     return out
+
+
+def decode_inputs(cfg) -> None:
+    """Decode every label and texture `cfg` renders with, in this process: a file whose header passed the
+    load-time check but whose pixels do not decode is named (`UserError`) before any worker starts."""
+    tins(cfg)
+    if cfg.test.backdrop:
+        texture(cfg, "backdrop")
+    if cfg.test.occluder is not None and any(o.tin is not None for o in cfg.objects):
+        texture(cfg, "occluder")
 
 
 def training_camera(cfg) -> PinholeCamera:
@@ -69,11 +89,11 @@ def variant_conditions(cfg, obj: int, variant: int) -> Conditions:
         at = float(rng.uniform(0.0, 2.0 * np.pi))
         radius = tin.radius_m + tin.lid_overhang_m + _uniform(rng, t.occluder.gap_m)
         card = Card((radius * np.cos(at), radius * np.sin(at)), at + np.pi / 2, _uniform(rng, t.occluder.width_m),
-                    _uniform(rng, t.occluder.height_m), texture("occluder.png"))
+                    _uniform(rng, t.occluder.height_m), texture(cfg, "occluder"))
     backdrop = None
     if t.backdrop:
         defocus = _uniform(rng, t.backdrop_blur_px)
-        backdrop = texture("backdrop.png")
+        backdrop = texture(cfg, "backdrop")
         backdrop = cv2.GaussianBlur(backdrop, (0, 0), defocus) if defocus > 0 else backdrop
     return Conditions(light=light, blur_px=blur, noise_std=noise, backdrop=backdrop, card=card)
 

@@ -5,8 +5,9 @@ camera, the training views, the SIFT and correspondence settings, the likelihood
 conditions" of test views and the precomputed detection grid; the trial sections (viewpoints, prior, filter,
 planner, trials, estimator) are those of `avp_cli.config.Config`, with the same models and accessors.
 
-Degrees appear only in the YAML; accessors return radians and metres. Relative paths (labels, photo folders)
-are relative to the config file's directory. A bad config raises `UserError` with one line per problem:
+Degrees appear only in the YAML; accessors return radians and metres. Relative paths (labels, textures, photo
+folders) are relative to the config file's directory; every file is checked when the config loads
+(`inputs.check_files`). A bad config raises `UserError` with one line per problem:
 ``<file>: <dotted.key.path>: <what is wrong / allowed>``.
 """
 
@@ -35,6 +36,7 @@ from avp_cli.config import (
 )
 from avp_cli.config_errors import describe
 from avp_cli.errors import UserError
+from avp_cli.sensors.image.inputs import SHIPPED, check_files, file_digest, pattern_problems, texture_digests
 from avp_cli.yaml_input import read_yaml
 
 Positive = Annotated[float, Field(gt=0.0)]
@@ -183,17 +185,20 @@ class ImageLikelihood(_Model):
 
 class Occluder(_Model):
     """A textured card standing upright beside the object, fixed to it (so it persists over a trial's views):
-    width and height (m) and its gap from the object's surface (m), each drawn uniformly from its range."""
+    width and height (m) and its gap from the object's surface (m), each drawn uniformly from its range;
+    ``texture`` a grey image file (default: the shipped data/labels/occluder.png)."""
 
     width_m: Range = (0.03, 0.06)
     height_m: Range = (0.05, 0.12)
     gap_m: Range = (0.01, 0.04)
+    texture: str | None = None
 
 
 class Degradation(_Model):
     """The bad viewing conditions of test views: each quantity drawn uniformly from its range once per
-    condition variant. A cluttered photograph backdrop (``backdrop``, defocused by ``backdrop_blur_px``: it
-    stands far behind the object) and one occluding card per variant."""
+    condition variant. A cluttered photograph backdrop (``backdrop``, the image file ``backdrop_texture``,
+    default the shipped data/labels/backdrop.png, defocused by ``backdrop_blur_px``: it stands far behind the
+    object) and one occluding card per variant."""
 
     light_azimuth_deg: Range = (-70.0, 70.0)
     light_elevation_deg: Range = (5.0, 60.0)
@@ -202,6 +207,7 @@ class Degradation(_Model):
     blur_px: Range = (0.8, 1.8)
     noise_std: Range = (3.0, 8.0)
     backdrop: bool = True
+    backdrop_texture: str | None = None
     backdrop_blur_px: Range = (2.0, 4.0)
     occluder: Occluder | None = Occluder()
 
@@ -288,6 +294,11 @@ class ImageConfig(_Model):
         p = Path(value).expanduser()
         return p if p.is_absolute() else self._source.resolve().parent / p
 
+    def texture_path(self, name: str) -> Path:
+        """The file of texture `name` (``backdrop``, ``occluder``): its config key's path, else the shipped one."""
+        value = self.test.backdrop_texture if name == "backdrop" else getattr(self.test.occluder, "texture", None)
+        return SHIPPED / f"{name}.png" if value is None else self.path(value)
+
     @property
     def training_azimuths(self) -> np.ndarray:
         """(V,) training azimuths (rad), evenly spaced from 0."""
@@ -298,22 +309,30 @@ class ImageConfig(_Model):
         for o in d["objects"]:  # a key added later counts only when set: the hashes of older configs stay
             if o.get("test_images") is None:
                 o.pop("test_images", None)
+        d["test"].pop("backdrop_texture")  # the textures count by their bytes, not their paths
+        if d["test"]["occluder"] is not None:
+            d["test"]["occluder"].pop("texture")
         payload = {k: d[k] for k in keys}
         payload["files"] = {str(i): _file_digest(self, o) for i, o in enumerate(self.objects)}
+        textures = texture_digests(self)
+        if textures:  # only textures whose bytes differ from the shipped ones: the older configs' hashes stay
+            payload["textures"] = textures
         payload.update(extra or {})
         text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
 
     def likelihood_hash(self) -> str:
         """sha256 hex of what the feature database and likelihoods depend on (seed, camera, objects and the
-        contents of their label or photo files, training, features, likelihood, test conditions, and the
-        detection grid's distances, whose range the calibration views span)."""
+        contents of their label or photo files, training, features, likelihood, test conditions and the bytes of
+        their textures (`inputs.texture_digests`), and the detection grid's distances, whose range the
+        calibration views span)."""
         return self._hash(("seed", "camera", "objects", "training", "features", "likelihood", "test"),
                           {"calibration_distances": self.detection.distances_m})
 
     def grid_hash(self) -> str:
         """sha256 hex of what the detection grid depends on: the feature database's settings (seed, camera,
-        objects and their files, training, features), the test conditions and the grid's own; not the
+        objects and their files, training, features), the test conditions and their textures' bytes, and the
+        grid's own; not the
         likelihood fit or its calibration, which read the database but do not change it."""
         return self._hash(("seed", "camera", "objects", "training", "features", "test", "detection"))
 
@@ -321,19 +340,10 @@ class ImageConfig(_Model):
 def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:
     """sha256 of an object's label PNG or of its photo folders' files (names and bytes); '' if unreadable
     (loading the files reports the problem)."""
-    h = hashlib.sha256()
-    try:
-        if obj.tin is not None:
-            h.update(cfg.path(obj.tin.label).read_bytes())
-        for d in ([] if obj.images is None else [obj.images.dir]) + \
-                ([] if obj.test_images is None else [obj.test_images.dir]):
-            folder = cfg.path(d)
-            h.update(str(d).encode() + b"\0")
-            for f in sorted(p for p in folder.iterdir() if p.is_file()):
-                h.update(f.name.encode() + b"\0" + f.read_bytes())
-    except OSError:
-        return ""
-    return h.hexdigest()
+    if obj.tin is not None:
+        return file_digest([cfg.path(obj.tin.label)])
+    return file_digest([], [(d, cfg.path(d)) for d in ([] if obj.images is None else [obj.images.dir]) +
+                            ([] if obj.test_images is None else [obj.test_images.dir])])
 
 
 # ---- loading and error messages ---------------------------------------------------------------------------
@@ -367,24 +377,24 @@ def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
             if im.azimuths_deg is None and im.pattern is None:
                 errs.append((f"{where}.images", "needs 'azimuths_deg' (one per image file of dir, in name "
                              "order), 'pattern' (file names formatted from {azimuth}), or both"))
-            if im.pattern is not None and "{azimuth" not in im.pattern:
-                errs.append((f"{where}.images.pattern", f"must contain '{{azimuth}}' or a formatted "
-                             f"'{{azimuth:...}}' (got {im.pattern!r})"))
+            if im.pattern is not None:
+                errs += [(f"{where}.images.pattern", m) for m in pattern_problems(im.pattern, ("azimuth",))]
             if im.azimuths_deg is not None and len(im.azimuths_deg) < 2:
                 errs.append((f"{where}.images.azimuths_deg", "needs at least 2 azimuths"))
+            elif im.azimuths_deg is not None and len(set(np.round(np.mod(im.azimuths_deg, 360.0), 9))) < len(
+                    im.azimuths_deg):
+                errs.append((f"{where}.images.azimuths_deg", "an azimuth is listed twice (mod 360°)"))
         if o.test_images is not None:
             if o.images is None:
                 errs.append((f"{where}.test_images", "is for a photographed object (images:); a tin's test views "
                              "are rendered"))
-            for field in ("azimuth", "distance"):
-                if "{" + field not in o.test_images.pattern:
-                    errs.append((f"{where}.test_images.pattern", f"must contain '{{{field}}}' or a formatted "
-                                 f"'{{{field}:...}}' (got {o.test_images.pattern!r})"))
+            errs += [(f"{where}.test_images.pattern", m)
+                     for m in pattern_problems(o.test_images.pattern, ("azimuth", "distance"))]
     for name, value in cfg.test.model_dump().items():
         if isinstance(value, list | tuple) and len(value) == 2 and not value[0] <= value[1]:
             errs.append((f"test.{name}", f"lower bound {value[0]} must not exceed upper bound {value[1]}"))
     if cfg.test.occluder is not None:
-        for name, (lo, hi) in cfg.test.occluder.model_dump().items():
+        for name, (lo, hi) in cfg.test.occluder.model_dump(exclude={"texture"}).items():
             if not 0 <= lo <= hi:
                 errs.append((f"test.occluder.{name}", f"needs 0 <= lower bound <= upper bound (got [{lo}, {hi}])"))
     dist = cfg.detection.distances_m
@@ -426,6 +436,7 @@ def image_validated(data: Any, source: str | Path) -> ImageConfig:
     if errs:
         raise UserError("\n".join(f"{source}: {p}: {m}" for p, m in errs))
     cfg._source = Path(source)
+    check_files(cfg)
     return cfg
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from avp_cli.errors import UserError
 from avp_cli.npz import load_npz, save_npz
 from avp_cli.sensors.image import database as dbm
-from avp_cli.sensors.image import detect
+from avp_cli.sensors.image import detect, scenes
 from avp_cli.sensors.image.likelihoods import ARRAYS as LIK_ARRAYS
 from avp_cli.sensors.image.likelihoods import TypeLikelihoods, calibrate, canonical, fit_densities
 from avp_cli.sensors.image.parallel import parallel_map
@@ -104,6 +104,7 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
     from threadpoolctl import threadpool_limits
 
     t0, c0 = time.perf_counter(), cpu_seconds()
+    scenes.decode_inputs(cfg)
     db = dbm.build_database(cfg, progress=progress)
     t1, c1 = time.perf_counter(), cpu_seconds()
     f_train = cfg.camera.training.focal_px
