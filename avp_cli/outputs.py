@@ -4,18 +4,25 @@
 expensive work and refuses, with `UserError` naming the path:
 
 * an output that is not a new path or an existing regular file (a directory, a device such as /dev/null,
-  a FIFO, a socket, a symbolic link to nothing) — such a path is never replaced;
+  a FIFO, a socket) — such a path is never replaced;
+* an output that is a symbolic link, to anything (also with `--force`): an output is never written through a
+  link, so the file it points to is never touched. A link among the folders above it is followed (only the
+  last component of the path is refused);
 * an output that is one of the command's inputs or another of its outputs (symbolic and hard links
   followed: same file, same output);
 * an existing output the user did not allow to be replaced (`--force`, or `--resume` continuing it);
 * an output that cannot be written: its directory is not a directory or not writable, its name is too long
-  for the file system, or the file system has less free space than the output needs at least.
+  for the file system, a ``..`` follows a folder that does not exist yet (``out/missing/../x.csv``: refused,
+  not resolved), or the file system has less free space than the output needs at least.
+
+A path ending in ``/`` (or ``/.``) names a folder: `file_option` (the parser of a file option on the command
+line, which sees the path as typed) refuses it.
 
 `OutputLock` holds an exclusive `fcntl.flock` on ``.<name>.lock`` beside each output (holding the PID) while
 a run lasts; a second run on the same output is refused at once, naming the holder's PID. A lock file left
 by a dead process blocks nothing (the kernel releases its lock). `atomic_output` writes a temp file beside
-the target and renames it over it; the result gets the permissions of the file it replaces, or of the umask
-for a new one.
+the target and renames it over it (never through a link); the result gets the permissions of the file it
+replaces, or of the umask for a new one.
 """
 
 from __future__ import annotations
@@ -121,12 +128,15 @@ def _special(mode: int) -> str | None:
 
 
 def _check_kind(o: Output) -> None:
+    if os.path.islink(o.path):
+        target = os.readlink(o.path)
+        if not os.path.exists(o.path):
+            raise UserError(f"{o.label} is a symbolic link to {target}, which does not exist; give a file name")
+        raise UserError(f"{o.label} is a symbolic link to {target}; outputs are never written through a link "
+                        "(remove the link or give another file name)")
     try:
         st = os.stat(o.path)
     except FileNotFoundError:
-        if os.path.islink(o.path):
-            raise UserError(f"{o.label} is a symbolic link to {os.readlink(o.path)}, which does not exist; "
-                            "give a file name") from None
         return
     except NotADirectoryError:
         return  # reported by _check_writable, naming the component that is not a directory
@@ -167,11 +177,10 @@ def _check_distinct(outputs: Sequence[Output], inputs: Sequence[Input]) -> None:
 def _nearest_directory(path: Path) -> tuple[Path, list[str]]:
     """(the nearest existing ancestor of the file `path` names, the names below it that will be created).
 
-    An existing symbolic link is followed (its target is what gets written); other paths are kept as given,
-    so that messages show them as typed."""
-    target = Path(os.path.realpath(path)) if os.path.islink(path) else Path(path)
-    missing = [target.name]
-    anc = target.parent
+    Paths are kept as given, so that messages show them as typed."""
+    path = Path(path)
+    missing = [path.name]
+    anc = path.parent
     while not _exists(anc) and anc != anc.parent:
         missing.insert(0, anc.name)
         anc = anc.parent
@@ -189,8 +198,8 @@ def _check_writable(outputs: Sequence[Output]) -> None:
     for total, anc, o in need.values():
         free = shutil.disk_usage(anc).free
         if free < total:
-            raise UserError(f"{o.label}: only {_size(free)} free on the file system of {os.path.abspath(anc)}; "
-                            f"writing needs at least {_size(total)}")
+            raise UserError(f"{o.label}: only {free:,} bytes free on the file system of {os.path.abspath(anc)}; "
+                            f"writing needs at least {total:,} bytes")
 
 
 def _creatable(path: Path, label: str) -> Path:
@@ -198,6 +207,10 @@ def _creatable(path: Path, label: str) -> Path:
     anc, missing = _nearest_directory(path)
     if not anc.is_dir():
         raise UserError(f"{label}: {anc} is not a directory")
+    if ".." in missing:
+        first = anc / missing[0]
+        raise UserError(f"{label}: {first} does not exist, so the .. after it cannot be followed (create {first} "
+                        "first, or give the path without ..)")
     if _read_only(anc):
         raise UserError(f"{label}: {anc} is on a read-only file system")
     if not os.access(anc, os.W_OK | os.X_OK):
@@ -229,12 +242,16 @@ def _pathconf(directory: Path, name: str, default: int) -> int:
     return value if value > 0 else default
 
 
-def _size(n: float) -> str:
-    for unit in ("B", "KB", "MB", "GB"):
-        if n < 1000:
-            return f"{n:.0f} {unit}"
-        n /= 1000
-    return f"{n:.1f} TB"
+def file_option(text: str) -> Path:
+    """The parser of a file option (``--out FILE``, ``--steps FILE``): the path as typed, refused (as a bad
+    parameter, exit 2) when it ends with ``/`` or ``/.``, which name a folder — `Path` would drop them."""
+    for end in ("/", "/."):
+        if text.endswith(end) and text.removesuffix(end):
+            import typer
+
+            raise typer.BadParameter(f"{text} ends with {end}, which names a folder; give a file name, e.g. "
+                                     f"{text.removesuffix(end).rstrip('/')}/results.csv")
+    return Path(text)
 
 
 # ------------------------------------------------------------------------------------------------ the lock
@@ -379,16 +396,20 @@ def umask() -> int:
 
 @contextlib.contextmanager
 def atomic_output(path: Path, mode: str = "wb") -> Iterator:
-    """A temp file beside `path`'s target (symbolic links followed), renamed over it when the block ends
-    without error and removed otherwise. Text modes write UTF-8 with "\\n" newlines. The file gets the
-    replaced file's permission bits, or ``0o666 & ~umask`` for a new file (not mkstemp's 0o600)."""
-    target = Path(os.path.realpath(path))
-    target.parent.mkdir(parents=True, exist_ok=True)
+    """A temp file beside `path`, renamed over it when the block ends without error and removed otherwise.
+    Text modes write UTF-8 with "\\n" newlines. The file gets the replaced file's permission bits, or
+    ``0o666 & ~umask`` for a new file (not mkstemp's 0o600). A `path` that is a symbolic link raises OSError
+    (ELOOP) before anything is written: its target is never written (the output policy refuses links first)."""
+    path = Path(path)
+    if os.path.islink(path):
+        raise OSError(errno.ELOOP, f"it is a symbolic link to {os.readlink(path)} (outputs are never written "
+                      "through a link)", str(path))
+    path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        perms = stat.S_IMODE(os.stat(target).st_mode)
+        perms = stat.S_IMODE(os.stat(path).st_mode)
     except FileNotFoundError:
         perms = 0o666 & ~umask()
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name[:100]}.", suffix=".tmp", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:100]}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, perms)
         text = {} if "b" in mode else {"encoding": "utf-8", "newline": ""}
@@ -396,7 +417,7 @@ def atomic_output(path: Path, mode: str = "wb") -> Iterator:
             yield f
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, target)
+        os.replace(tmp, path)  # replaces the directory entry: a link made meanwhile is replaced, not its target
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import signal
 import sys
 import threading
@@ -111,7 +112,12 @@ def _writing(path: Path) -> Iterator[None]:
 
 
 def _open_append(path: Path):
-    return open(path, "a", newline="", encoding="utf-8")
+    """`path` opened to append text; never through a symbolic link (OSError ELOOP)."""
+    return open(path, "a", newline="", encoding="utf-8", opener=_no_follow)
+
+
+def _no_follow(path: str, flags: int) -> int:
+    return os.open(path, flags | os.O_NOFOLLOW, 0o666)
 
 
 @contextlib.contextmanager

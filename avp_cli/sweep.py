@@ -18,7 +18,8 @@
   model and detection grid (minutes of rendering each): a point that changes them is refused.
 * ``OUT`` is rebuilt from the runs' files at the end (point order, then `records.RESULT_SORT`); with
   ``OUT.config.yaml`` (the base config) and ``OUT.provenance.json`` (the points, runs and likelihood files).
-  ``resume`` continues every run (`runner`), so a killed sweep finishes with the same command + ``--resume``.
+  ``resume`` continues every run (`runner`), so a killed sweep finishes with the same command + ``--resume``;
+  an existing OUT (steps file, records) that is not this sweep's is refused first (`resume.check_sweep_files`).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from avp_cli.methods import Method, expand
 from avp_cli.outputs import Input, Output, OutputLock, atomic_output, check_outputs, sidecar_paths, write_atomic
 from avp_cli.overrides import Setting, assign, parse_sets
 from avp_cli.records import result_columns, step_columns
+from avp_cli.resume import check_sweep_files
 from avp_cli.run_plan import cluster_workers, max_workers, row_defining
 
 HASH_DIGITS = 12  # of a trained likelihood file's config hash in its name
@@ -284,6 +286,8 @@ def plan_sweep(
                   force, backend, steps=steps)
     # every run whose likelihoods exist is validated in full now, the others once they are trained
     plans = tuple(prepare_run(sweep, r) if r.likelihoods.exists() else None for r in runs)
+    if resume:
+        check_sweep_files(sweep, plans)  # OUT is continued only if this sweep wrote it
     return dataclasses.replace(sweep, plans=plans)
 
 
@@ -369,12 +373,14 @@ def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
 
         cluster = session(sweep.scheduler)
     with cluster, OutputLock([(sweep.out, "--out")]):
-        header = "".join(f"# --set {s.text}\n" for s in sweep.settings)
-        write_atomic(config_yaml, header + sweep.config.resolved_yaml())
-        write_atomic(prov, json.dumps(_provenance(sweep, plans, started, 0.0, False), indent=2) + "\n")
         trained = sum(_train(r, progress) for r in sweep.runs if r.train)
         plans += [plan if plan is not None else prepare_run(sweep, r)
                   for r, plan in zip(sweep.runs, sweep.plans, strict=True)]
+        if sweep.resume:  # again, under the lock and with every run's config_hash known, before any write
+            check_sweep_files(sweep, tuple(plans))
+        header = "".join(f"# --set {s.text}\n" for s in sweep.settings)
+        write_atomic(config_yaml, header + sweep.config.resolved_yaml())
+        write_atomic(prov, json.dumps(_provenance(sweep, plans, started, 0.0, False), indent=2) + "\n")
         for r, plan in zip(sweep.runs, plans, strict=True):
             for note in plan.notes:
                 _log(f"note: sweep run {r.index}: {note}")

@@ -47,6 +47,7 @@ def assert_refused(tiny_dir: Path, args: list[str], message: str) -> None:
 RUN = ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2"]
 LIK = "data/likelihoods/tiny.npz"
 INPUT = "an input of this command; give another file name"
+LINK = "outputs are never written through a link (remove the link or give another file name)"
 
 
 # ------------------------------------------------------------------------------------------ inputs, links
@@ -59,8 +60,8 @@ INPUT = "an input of this command; give another file name"
          f"--out {LIK} is the likelihood file {LIK}, {INPUT}"),
         (None, ["--out", "tiny.yaml", "--force"], f"--out tiny.yaml is the config tiny.yaml, {INPUT}"),
         (None, ["--steps", LIK, "--force"], f"--steps {LIK} is the likelihood file {LIK}, {INPUT}"),
-        (lambda w: (w / "link.csv").symlink_to(w / LIK), ["--out", "link.csv", "--force"],
-         f"--out link.csv is the likelihood file {LIK}, {INPUT}"),
+        (lambda w: (w / "link.csv").symlink_to(LIK), ["--out", "link.csv", "--force"],
+         f"--out link.csv is a symbolic link to {LIK}; {LINK}"),
         (lambda w: os.link(w / "tiny.yaml", w / "hard.csv"), ["--out", "hard.csv", "--force"],
          f"--out hard.csv is the config tiny.yaml, {INPUT}"),
         (None, ["--steps", "results/tiny.csv.provenance.json"],
@@ -99,6 +100,8 @@ def test_run_trials_refuses_special_files_and_keeps_them(tiny_dir, kind):
             (tiny_dir / "link").symlink_to(tiny_dir / ("fifo" if kind == "symlink to fifo" else "missing"))
             path = "link"
     message = f"--out {path} is {what}, not a regular file; give a CSV file name"
+    if kind == "symlink to fifo":
+        message = f"--out link is a symbolic link to {tiny_dir / 'fifo'}; {LINK}"
     if kind == "dangling symlink":
         message = f"--out link is a symbolic link to {tiny_dir / 'missing'}, which does not exist; give a file name"
     modes = {p: os.lstat(p).st_mode for p in (path, "fifo") if os.path.lexists(p)}
@@ -175,8 +178,9 @@ def test_a_read_only_directory_is_refused(tiny_dir):
 def test_too_little_free_space_is_refused_before_any_trial(tiny_dir, monkeypatch):
     real = shutil.disk_usage
     monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=5000))
-    assert_refused(tiny_dir, RUN, f"--out results/tiny.csv: only 5 KB free on the file system of {tiny_dir}; writing "
-                           "needs at least 1 MB")
+    need = outputs.MIN_FREE_BYTES + 2 * (2 * 4) * 200  # 2 trials × 4 (strategy, threshold), 200 bytes a row
+    assert_refused(tiny_dir, RUN, f"--out results/tiny.csv: only 5,000 bytes free on the file system of {tiny_dir}; "
+                                  f"writing needs at least {need:,} bytes")
 
 
 def test_outputs_get_the_umask_permissions(tiny_dir):
@@ -204,8 +208,11 @@ def test_atomic_output_leaves_the_file_or_nothing(tmp_path):
     assert path.read_text() == "old\n" and listing(tmp_path) == {"f.txt"}
     link = tmp_path / "link.txt"
     link.symlink_to(path)
-    outputs.write_atomic(link, "new\n")  # through the link: the target is replaced, the link stays a link
-    assert link.is_symlink() and path.read_text() == "new\n" and listing(tmp_path) == {"f.txt", "link.txt"}
+    with pytest.raises(OSError) as exc:  # never through a link: the target and the link stay as they were
+        outputs.write_atomic(link, "new\n")
+    assert exc.value.errno == errno.ELOOP and exc.value.filename == str(link)
+    assert exc.value.strerror == f"it is a symbolic link to {path} (outputs are never written through a link)"
+    assert link.is_symlink() and path.read_text() == "old\n" and listing(tmp_path) == {"f.txt", "link.txt"}
 
 
 # ------------------------------------------------------------------------------------------ train-likelihoods
