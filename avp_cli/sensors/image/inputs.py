@@ -1,4 +1,5 @@
-"""Every file an image config names, checked when the config loads (before any training, rendering or grid).
+"""The checks of the files an image config names (`avp_cli.sensors.image.config_files` applies them when the
+config loads, before any training, rendering or grid), and their digests.
 
 The files: each tin's ``label``, the test views' backdrop and occluder textures (``test.backdrop_texture``,
 ``test.occluder.texture``; by default the shipped ``data/labels/backdrop.png`` and ``occluder.png``), and the
@@ -111,13 +112,21 @@ def _checked_size(path: Path, want: tuple[int, int] | None, camera: str | None) 
     return width, height
 
 
-def check_image(path: Path, key: str, want: tuple[int, int] | None = None, camera: str | None = None) -> None:
-    """`UserError` ``<key>: <path>: <problem>`` unless the image file's header is readable and its size
-    allowed (`want` (height, width): the size `camera` takes)."""
+def size_problem(path: Path, want: tuple[int, int] | None = None, camera: str | None = None) -> str | None:
+    """What is wrong with the image file's header or its declared size (`want` (height, width): the size
+    `camera` takes), or None when it is readable and allowed; nothing is decoded."""
     try:
         _checked_size(path, want, camera)
     except _Bad as exc:
-        raise UserError(f"{key}: {path}: {exc}") from None
+        return str(exc)
+    return None
+
+
+def check_image(path: Path, key: str, want: tuple[int, int] | None = None, camera: str | None = None) -> None:
+    """`UserError` ``<key>: <path>: <problem>`` unless `size_problem` finds nothing."""
+    problem = size_problem(path, want, camera)
+    if problem:
+        raise UserError(f"{key}: {path}: {problem}")
 
 
 def read_image(path: Path, key: str, want: tuple[int, int] | None = None, camera: str | None = None) -> np.ndarray:
@@ -184,44 +193,6 @@ def pattern_problems(pattern: str, fields: tuple[str, ...]) -> list[str]:
         if max(len(p.encode()) for p in Path(name).parts or [""]) > 255:
             problems.append(f"{shown(pattern)} makes file names longer than 255 bytes")
     return problems
-
-
-# ---- every file of a config -------------------------------------------------------------------------------
-def _where(cfg) -> str:
-    return f"relative paths resolve against the config file's folder {cfg.source.resolve().parent}"
-
-
-def _file(cfg, key: str, value: str | None, default: Path | None = None) -> None:
-    """Check the label or texture file `value` of `key` (None: the shipped `default`)."""
-    path = default if value is None else cfg.path(value)
-    try:
-        _checked_size(path, None, None)
-    except _Bad as exc:
-        hint = (f"; the default is the shipped {default}" if value is None
-                else f"; {_where(cfg)}" if not Path(value).expanduser().is_absolute() else "")
-        raise UserError(f"{cfg.source}: {key}: {path.resolve()}: {exc}{hint}") from None
-
-
-def check_files(cfg) -> None:
-    """Check every file `cfg` names (module docstring); `UserError` at the first problem."""
-    from avp_cli.sensors.image.photos import grid_photo_files, photo_files
-
-    for i, o in enumerate(cfg.objects):
-        if o.tin is not None:
-            _file(cfg, f"objects[{i}].tin.label", o.tin.label)
-    t = cfg.test
-    if t.backdrop or t.backdrop_texture is not None:
-        _file(cfg, "test.backdrop_texture", t.backdrop_texture, SHIPPED / "backdrop.png")
-    if t.occluder is not None and (t.occluder.texture is not None or any(o.tin for o in cfg.objects)):
-        _file(cfg, "test.occluder.texture", t.occluder.texture, SHIPPED / "occluder.png")
-    want = (cfg.camera.training.height, cfg.camera.training.width)
-    for i, o in enumerate(cfg.objects):
-        if o.images is not None:
-            files, _ = photo_files(cfg, i)
-            for path in files:
-                check_image(path, f"{cfg.source}: objects[{i}].images", want, "camera.training")
-        if o.test_images is not None:
-            grid_photo_files(cfg, i, decode=False)
 
 
 def file_digest(files: list[Path], folders: list[tuple[str, Path]] = ()) -> str:

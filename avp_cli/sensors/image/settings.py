@@ -7,7 +7,7 @@ planner, trials, estimator) are those of `avp_cli.config.Config`, with the same 
 
 Degrees appear only in the YAML; accessors return radians and metres. Relative paths (labels, textures, photo
 folders) are relative to the config file's directory; every file is checked when the config loads
-(`inputs.check_files`). A bad config raises `UserError` with one line per problem:
+(`config_files.check_files`). A bad config raises `UserError` with one line per problem:
 ``<file>: <dotted.key.path>: <what is wrong / allowed>``.
 """
 
@@ -36,7 +36,8 @@ from avp_cli.config import (
 )
 from avp_cli.config_errors import describe
 from avp_cli.errors import UserError
-from avp_cli.sensors.image.inputs import SHIPPED, check_files, file_digest, pattern_problems, texture_digests
+from avp_cli.sensors.image.config_files import check_files
+from avp_cli.sensors.image.inputs import SHIPPED, file_digest, pattern_problems, texture_digests
 from avp_cli.yaml_input import read_yaml
 
 Positive = Annotated[float, Field(gt=0.0)]
