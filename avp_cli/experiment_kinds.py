@@ -10,6 +10,7 @@ kind supports, and the trial setup a worker builds.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -70,8 +71,13 @@ def from_job(data: dict):
     return Config.model_validate(data)
 
 
+class NotTrained(UserError):
+    """The likelihood file of a (non-image) config does not exist: `avp train-likelihoods` would make it."""
+
+
 def check_trained(cfg, config_path: str | Path, likelihoods: Path) -> None:
-    """Refuse a missing or stale likelihood file (and, for images, a missing detection grid)."""
+    """Refuse a missing or stale likelihood file (and, for images, a missing detection grid); `NotTrained`
+    when the likelihood file of a non-image config does not exist (nothing at its path, not even a link)."""
     if is_image(cfg):
         from avp_cli.sensors.image.trials import trained_files
 
@@ -79,7 +85,12 @@ def check_trained(cfg, config_path: str | Path, likelihoods: Path) -> None:
         return
     from avp_cli.likelihood import load_trained
 
-    load_trained(cfg, config_path, likelihoods)
+    try:
+        load_trained(cfg, config_path, likelihoods)
+    except UserError as exc:
+        if os.path.lexists(likelihoods):
+            raise
+        raise NotTrained(str(exc)) from None
 
 
 def check_run(cfg, methods, steps_out, config_path: str = "the config") -> None:

@@ -5,8 +5,8 @@ resolved config (`Config.model_dump(mode="json")`).
   ``sensors[0].detection_probability`` (or ``sensors.0.…``), ``objects[0].faces.3``; an unknown key, an
   index out of range or a path through a number is refused with the keys allowed there.
 * Values are split at the commas outside brackets, braces and quotes, and read as numbers (int, else
-  float), else as YAML: ``true``/``false``, ``[1.0, 1.5]``, ``{x: 0}``, names. A value given twice (1 and
-  1.0 alike) is refused.
+  float), else as YAML (read as a config file is: `avp_cli.yaml_input.load_text`): ``true``/``false``,
+  ``[1.0, 1.5]``, ``{x: 0}``, names. A value given twice (1 and 1.0 alike) is refused.
 * A scalar for a key that holds a list (``trials.strategies=random,planned``) is a one-element list.
 """
 
@@ -20,9 +20,8 @@ import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-import yaml
-
 from avp_cli.errors import UserError, shown
+from avp_cli.yaml_input import YamlProblem, load_text
 
 MAX_POINTS = 4096  # points of one sweep (each is at least one trial per method)
 _SEGMENT = re.compile(r"([A-Za-z_][\w-]*)((?:\[\d+\])*)|(\d+)")
@@ -78,9 +77,9 @@ def parse_value(text: str):
         with contextlib.suppress(ValueError):
             return number(t)
     try:
-        return yaml.safe_load(t)
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{shown(t)} is not a valid value ({getattr(exc, 'problem', None) or exc})") from None
+        return load_text(t)  # the config file's limits: no alias bomb, no repeated keys
+    except YamlProblem as exc:
+        raise ValueError(f"{shown(t)} is not a valid value ({exc})") from None
 
 
 def parse_key(key: str) -> tuple[str | int, ...]:

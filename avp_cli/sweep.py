@@ -28,6 +28,7 @@ import contextlib
 import dataclasses
 import itertools
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -201,9 +202,10 @@ def _run_options(options: dict, selections: Sequence[Selection]) -> dict:
     return out
 
 
-def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, index: int) -> Path:
-    """The likelihood file of a run of config `rc` in a sweep of `cfg`: the base file, or the cache file
-    named by `rc`'s training hash (refused when it exists but does not serve `rc`). An image config's run
+def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, index: int, given: bool) -> Path:
+    """The likelihood file of a run of config `rc` in a sweep of `cfg`: the base file (a default one that is
+    missing is trained like a cache file; a `given` one must exist), or the cache file named by `rc`'s
+    training hash (refused when it exists but does not serve `rc`). An image config's run
     must keep the trained model and the detection grid (their training takes minutes: not per point)."""
     if experiment_kinds.is_image(cfg):
         if (rc.likelihood_hash(), rc.grid_hash()) != (cfg.likelihood_hash(), cfg.grid_hash()):
@@ -213,7 +215,8 @@ def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, inde
         experiment_kinds.check_trained(rc, config_path, base)
         return base
     if rc.likelihood_hash() == cfg.likelihood_hash():
-        load_trained(rc, config_path, base)
+        if given or os.path.lexists(base):
+            load_trained(rc, config_path, base)
         return base
     path = base.parent / f"{rc.name}-{rc.likelihood_hash()[:HASH_DIGITS]}.npz"
     if path.exists() and (reason := retrain_reason(rc, path)) is not None:
@@ -270,13 +273,14 @@ def plan_sweep(
     for k in range(max(p.run for p in points) + 1):
         members = tuple(i for i, p in enumerate(points) if p.run == k)
         rc = points[members[0]].config
-        lik = _likelihood_file(cfg, rc, base_lik, config_path, k + 1)
+        lik = _likelihood_file(cfg, rc, base_lik, config_path, k + 1, likelihoods is not None)
         train = not lik.exists() and all(r.likelihoods != lik for r in runs)  # the first run needing it trains
         run_out = out.with_name(f"{out.name}.runs") / f"run-{k + 1:03d}.csv"
         runs.append(SweepRun(k + 1, rc, members, _run_options(options, [points[i].selection for i in members]),
                              lik, train, run_out,
                              None if steps is None else run_out.with_name(f"run-{k + 1:03d}.steps.csv")))
-    inputs = [Input(base_lik, "the likelihood file")]
+    trained_base = any(r.train and r.likelihoods == base_lik for r in runs)
+    inputs = [] if trained_base else [Input(base_lik, "the likelihood file")]
     if Path(config_path).exists():
         inputs.append(Input(Path(config_path), "the config"))
     steps = None if steps is None else Path(steps)

@@ -5,7 +5,8 @@ line where there is one): undecodable bytes, directories and unreadable files, Y
 that repeats a key, and documents that hold more than `MAX_VALUES` values once their aliases are expanded
 (an "alias bomb" of nested ``*refs`` expands to billions of values without being long to write), that
 refer to themselves, or that nest more than `MAX_DEPTH` levels (PyYAML's parser would recurse). Anchors and
-aliases within the limits (``<<: *defaults``) work as usual.
+aliases within the limits (``<<: *defaults``) work as usual. `load_text` reads a YAML text (a ``--set`` value)
+under the same limits.
 """
 
 from __future__ import annotations
@@ -128,10 +129,13 @@ def _read_text(path: Path, what: str) -> str:
         ) from None
 
 
-def read_yaml(path: str | Path, what: str = "config file") -> Any:
-    """The Python value of the YAML file at ``path``; `UserError` naming the file (see the module docstring)."""
-    path = Path(path)
-    text = _read_text(path, what)
+class YamlProblem(ValueError):
+    """What is wrong with a YAML text, and where: "invalid YAML at line 3, column 1: duplicate key 'a' …"."""
+
+
+def load_text(text: str) -> Any:
+    """The Python value of the YAML `text`, read as `read_yaml` reads a file (no repeated keys, no alias bombs,
+    at most `MAX_DEPTH` levels); `YamlProblem` otherwise. For ``--set`` values as for config files."""
     loader = None
     try:
         loader = _StrictLoader(text)  # the reader refuses control characters here
@@ -140,14 +144,24 @@ def read_yaml(path: str | Path, what: str = "config file") -> Any:
         mark = exc.problem_mark or exc.context_mark
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
         problem = exc.problem or exc.context or "unreadable"
-        raise UserError(f"{path}: invalid YAML at {where}: {problem}") from None
+        raise YamlProblem(f"invalid YAML at {where}: {problem}") from None
     except yaml.YAMLError as exc:  # reader errors (control characters) carry a character position
         problem = str(exc).splitlines()[0]
-        raise UserError(f"{path}: invalid YAML at character {getattr(exc, 'position', '?')}: {problem}") from None
+        raise YamlProblem(f"invalid YAML at character {getattr(exc, 'position', '?')}: {problem}") from None
     except RecursionError:
-        raise UserError(f"{path}: invalid YAML: lists or mappings nested too deeply") from None
+        raise YamlProblem("invalid YAML: lists or mappings nested too deeply") from None
     except ValueError as exc:  # e.g. an integer of more than 4300 digits
-        raise UserError(f"{path}: invalid YAML: {str(exc)[:MAX_SHOWN]}") from None
+        raise YamlProblem(f"invalid YAML: {str(exc)[:MAX_SHOWN]}") from None
     finally:
         if loader is not None:
             loader.dispose()
+
+
+def read_yaml(path: str | Path, what: str = "config file") -> Any:
+    """The Python value of the YAML file at ``path``; `UserError` naming the file (see the module docstring)."""
+    path = Path(path)
+    text = _read_text(path, what)
+    try:
+        return load_text(text)
+    except YamlProblem as exc:
+        raise UserError(f"{path}: {exc}") from None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -57,10 +58,13 @@ def test_bench_json_has_the_phase_medians(tiny):
     assert res.exit_code == 0, res.stderr
     out = json.loads(res.stdout)
     assert out["steps"] == 5 and out["backend"] == "numba" and out["reduce_ms"] is None
+    phases = ("update_ms", "estimate_ms", "plan_ms", "step_ms", "step_ms_p90", "random_step_ms", "random_step_ms_p90")
     for run in (out, out["numpy"]):  # the numpy reference timed in the same run
-        assert run["step_ms"] >= run["plan_ms"] > 0 and run["update_ms"] > 0 and run["estimate_ms"] > 0
-        assert run["random_step_ms"] >= max(run["update_ms"], run["estimate_ms"])  # medians of sums ≥ of parts
-    assert out["numpy"]["backend"] == "numpy" and 0 < out["numpy"]["reduce_ms"] < out["numpy"]["update_ms"]
+        assert all(math.isfinite(run[k]) and run[k] > 0 for k in phases), run
+        # a step's time is the sum of its phases' (per step, then the median): arithmetic, not a race of timings
+        assert run["step_ms"] >= run["plan_ms"] and run["random_step_ms"] >= max(run["update_ms"], run["estimate_ms"])
+    reduce_ms = out["numpy"]["reduce_ms"]
+    assert out["numpy"]["backend"] == "numpy" and math.isfinite(reduce_ms) and reduce_ms > 0
     assert out["speedup"]["step"] == out["numpy"]["step_ms"] / out["step_ms"]
 
 

@@ -1,6 +1,7 @@
 """`avp run-trials --scheduler` and `avp sweep --scheduler` on Dask: the rows of the process pool, resume,
 a worker killed mid-run, the client killed, an unreachable scheduler and a worker of other code refused
-(exact messages, exit 2, nothing written), and no dask import without --scheduler.
+(exact messages, exit 2, nothing written), a port that answers but not as Dask refused within a bounded wait,
+the job key naming everything a worker keeps a setup by, and no dask import without --scheduler.
 
 Clusters are `distributed.LocalCluster`s on 127.0.0.1 (or a scheduler of one with a `dask worker` process on
 127.0.0.1), started and shut down by the tests; every wait is bounded. The fast tests share one local:2
@@ -8,8 +9,11 @@ cluster (a `session` held for the module: the runs with --scheduler local:2 use 
 
 from __future__ import annotations
 
+import contextlib
+import csv
 import dataclasses
 import hashlib
+import io
 import json
 import os
 import shutil
@@ -19,6 +23,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -32,7 +37,8 @@ from avp_cli import runner as rn
 from avp_cli.cli import app
 from avp_cli.config import load_config
 from avp_cli.engines import dask as dask_engine
-from avp_cli.engines.base import TrialJob
+from avp_cli.engines.base import TrialJob, TrialRunner
+from avp_cli.records import TIMING_COLUMNS, result_columns, step_columns
 
 pytest.importorskip("distributed")
 
@@ -121,6 +127,59 @@ def test_the_backend_travels_with_the_task_and_the_kernels_are_warm(cluster, tin
     assert cluster.warmed == set(cluster.client.scheduler_info()["workers"]) and cluster.warm_up() is None
 
 
+def _untimed(text: str, columns: list[str]) -> list[list[str]]:
+    """CSV lines without a header, as rows without the timing columns."""
+    keep = [i for i, c in enumerate(columns) if c not in TIMING_COLUMNS]
+    return [[r[i] for i in keep] for r in csv.reader(io.StringIO(text))]
+
+
+def _on_a_new_worker_thread(fn):
+    """`fn()` in a thread of its own, as on a fresh worker thread (no runner kept yet); its BLAS limit (held
+    for a worker thread's lifetime) released at the end."""
+    out = {}
+
+    def target():
+        try:
+            out["value"] = fn()
+        finally:
+            limits = getattr(dask_engine._LOCAL, "limits", None)
+            if limits is not None:
+                limits.__exit__(None, None, None)
+
+    thread = threading.Thread(target=target)
+    thread.start()
+    thread.join(timeout=120)
+    assert not thread.is_alive() and "value" in out
+    return out["value"]
+
+
+def test_the_job_key_tells_apart_every_part_of_a_job_and_a_worker_runs_each_job_as_asked(tiny_trained):
+    cfg_path, lik = tiny_trained
+    cfg = load_config(cfg_path)
+    sha = hashlib.sha256(lik.read_bytes()).hexdigest()
+    job = TrialJob(cfg.model_dump(mode="json"), str(lik), "0" * 16, (("gmm", "planned", "merged_upper_bound", 20.0),),
+                   False, "numba")
+    edited = cfg.model_dump(mode="json")
+    edited["planner"]["revisit_penalty"] += 1.0
+    with_steps = dataclasses.replace(job, record_steps=True)
+    variants = [job, dataclasses.replace(job, config=edited), dataclasses.replace(job, config_hash="1" * 16),
+                dataclasses.replace(job, combos=(("gmm", "random", "random", 20.0),)), with_steps,
+                dataclasses.replace(job, backend="numpy")]
+    keys = [dask_engine.job_key(j, sha) for j in variants] + [dask_engine.job_key(job, "f" * 64)]
+    assert len(set(keys)) == len(keys) == 7
+    assert dask_engine.job_key(dataclasses.replace(job, likelihoods="elsewhere.npz"), sha) == keys[0]  # bytes name it
+    # one worker thread, the same job with and without steps: each gets the rows it asks for
+    data = lik.read_bytes()
+    got = _on_a_new_worker_thread(lambda: [
+        dask_engine.run_chunk(dask_engine.job_key(j, sha), j, data, dask_engine.identity(), [2])[0]
+        for j in (job, with_steps)])
+    reference = TrialRunner(with_steps)(2)
+    columns = step_columns(cfg)
+    assert got[0].steps == "" and _untimed(reference.steps, columns)
+    assert _untimed(got[1].steps, columns) == _untimed(reference.steps, columns)
+    assert _untimed(got[1].results, result_columns(cfg)) == _untimed(reference.results, result_columns(cfg))
+
+
 # ---------------------------------------------------------------------------------------------- refusals
 
 
@@ -138,8 +197,66 @@ def test_an_unreachable_scheduler_exits_2_naming_it_and_writes_nothing(tiny_dir,
     res = run("--scheduler", f"tcp://127.0.0.1:{port}")
     assert res.exit_code == 2
     err = res.stderr.strip()
-    assert err.startswith(f"error: --scheduler tcp://127.0.0.1:{port}: cannot reach the Dask scheduler (")
+    assert err.startswith(f"error: --scheduler tcp://127.0.0.1:{port}: cannot reach the Dask scheduler (no connection "
+                          "within 1 s: ")
     assert err.endswith("); start it with `dask scheduler` and give its address (tcp://HOST:8786)")
+    assert tree_digests(tiny_dir) == before
+
+
+@contextlib.contextmanager
+def _not_a_scheduler(reply: bytes) -> Iterator[int]:
+    """A TCP server on 127.0.0.1 (a thread) that accepts every connection, sends it `reply` (b"": nothing)
+    and keeps it open until the block ends; yields its port."""
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(0.05)
+    stop, kept = threading.Event(), []
+
+    def serve():
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except TimeoutError:
+                continue
+            kept.append(conn)
+            conn.sendall(reply)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        yield server.getsockname()[1]
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+        for conn in kept:
+            conn.close()
+        server.close()
+
+
+def _bounded(fn, seconds: float):
+    """`fn()` in a thread, which must finish within `seconds`."""
+    out = {}
+    thread = threading.Thread(target=lambda: out.update(value=fn()), daemon=True)
+    thread.start()
+    thread.join(timeout=seconds)
+    assert not thread.is_alive(), f"still waiting after {seconds} s"
+    return out["value"]
+
+
+@pytest.mark.parametrize("reply, problem", [
+    (b"", "no answer within 0.5 s"),
+    (b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n", "its answer is not Dask's protocol"),
+], ids=["silent", "http"])
+@pytest.mark.parametrize("scheme", ["tcp://", ""])
+def test_a_port_that_is_not_a_dask_scheduler_is_refused_within_the_timeout(tiny_dir, monkeypatch, reply, problem,
+                                                                           scheme):
+    monkeypatch.setattr(dask_engine, "ANSWER_TIMEOUT_S", 0.5, raising=False)
+    before = tree_digests(tiny_dir)
+    with _not_a_scheduler(reply) as port:
+        address = f"{scheme}127.0.0.1:{port}"
+        res = _bounded(lambda: run("--scheduler", address), 30)
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: --scheduler {address}: what listens there is not a Dask scheduler ({problem}); "
+                          "give the address of one started with `dask scheduler` (tcp://HOST:8786)\n")
     assert tree_digests(tiny_dir) == before
 
 

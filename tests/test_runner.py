@@ -236,15 +236,11 @@ def test_counts_are_whole_numbers_with_a_bound(tiny_dir):
 
 
 def test_missing_likelihood_file_says_how_to_train(tiny_dir):
+    # a missing default file is trained first (tests/test_cli_defaults.py); one given explicitly stays an error
     os.remove(tiny_dir / "data" / "likelihoods" / "tiny.npz")
     before = listing(tiny_dir)
-    res = run()
-    assert res.exit_code == 2
-    assert res.stderr == (
-        f"error: likelihood file {Path('data/likelihoods/tiny.npz')} does not exist; "
-        "run: avp train-likelihoods tiny.yaml\n"
-    )
     res = run("--likelihoods", "other.npz")
+    assert res.exit_code == 2
     assert res.stderr == (
         "error: likelihood file other.npz does not exist; run: avp train-likelihoods tiny.yaml --out other.npz\n"
     )

@@ -16,6 +16,7 @@ import typer
 from avp_cli import methods
 from avp_cli.backend import BACKENDS
 from avp_cli.errors import UserError
+from avp_cli.outputs import file_option
 
 
 def whole_number(text: str) -> int:
@@ -42,7 +43,7 @@ Likelihoods = Annotated[
     typer.Option(
         "--likelihoods",
         help="Trained likelihood file (default: data/likelihoods/NAME.npz, where `avp train-likelihoods` "
-        "writes it). Refused if it was trained for another config.",
+        "writes it; trained first when missing). Refused if missing or trained for another config.",
         metavar="FILE",
         show_default=False,
     ),
@@ -148,6 +149,7 @@ Steps = Annotated[
         help="Also write a per-step CSV (viewpoint, detections, class probabilities, merged mean and std, "
         "entropy, posterior), for the figures of `avp report --steps`.",
         metavar="FILE",
+        parser=file_option,
         show_default=False,
     ),
 ]

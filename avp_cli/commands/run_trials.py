@@ -9,8 +9,9 @@ from typing import Annotated
 
 import typer
 
-from avp_cli.commands import options
+from avp_cli.commands import options, train
 from avp_cli.errors import UserError, reported_as_exit
+from avp_cli.outputs import file_option
 
 EXIT_INTERRUPTED = 130
 
@@ -34,6 +35,7 @@ def run_trials(
             "FILE.provenance.json are written beside it. An existing file is refused unless --resume or --force; "
             "a second run on the same file is refused while the first runs.",
             metavar="FILE",
+            parser=file_option,
             show_default=False,
         ),
     ] = None,
@@ -47,7 +49,8 @@ def run_trials(
     threshold, sorted by strategy, threshold and trial.
 
     Rows are appended as trials finish: Ctrl-C or a kill keeps the finished
-    trials, and the same command with --resume finishes the run.
+    trials, and the same command with --resume finishes the run. A missing
+    default likelihood file is trained first (as train-likelihoods does).
     Errors, progress and the summary go to stderr; an existing output file
     is refused unless --resume or --force.
     """
@@ -56,23 +59,15 @@ def run_trials(
         from avp_cli.likelihood import default_path
 
         cfg = options.with_particles(experiment_kinds.load(config), particles)
-        plan = runner.prepare(
-            cfg,
-            likelihoods if likelihoods is not None else default_path(cfg),
-            config_path=config,
-            trials=trials,
-            strategies=strategy,
-            thresholds=threshold,
-            estimators=estimator,
-            planners=planner,
-            workers=workers,
-            scheduler=scheduler,
-            out=out,
-            steps_out=steps,
-            resume=resume,
-            force=force,
-            backend=backend,
-        )
+        given = dict(config_path=config, trials=trials, strategies=strategy, thresholds=threshold,
+                     estimators=estimator, planners=planner, workers=workers, scheduler=scheduler, out=out,
+                     steps_out=steps, resume=resume, force=force, backend=backend)
+        try:
+            plan = runner.prepare(cfg, likelihoods if likelihoods is not None else default_path(cfg), **given)
+        except experiment_kinds.NotTrained:  # everything else is valid: a missing default file is trained
+            if likelihoods is not None:
+                raise
+            plan = runner.prepare(cfg, train.train_default(cfg, config, progress), **given)
         for note in plan.notes:
             print(f"note: {note}", file=sys.stderr)
         try:

@@ -12,6 +12,7 @@ import typer
 from avp_cli.commands import options
 from avp_cli.commands.run_trials import EXIT_INTERRUPTED
 from avp_cli.errors import UserError, reported_as_exit
+from avp_cli.outputs import file_option
 
 
 def sweep(
@@ -40,7 +41,7 @@ def sweep(
         Path | None,
         typer.Option("--out", help="Combined results CSV (default: results/NAME_sweep.csv); each run's files go "
                      "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it.", metavar="FILE",
-                     show_default=False),
+                     parser=file_option, show_default=False),
     ] = None,
     steps: options.Steps = None,
     resume: options.Resume = False,

@@ -10,6 +10,7 @@ from typing import Annotated
 import typer
 
 from avp_cli.errors import UserError, reported_as_exit
+from avp_cli.outputs import file_option
 
 
 def train_likelihoods(
@@ -25,6 +26,7 @@ def train_likelihoods(
             "--out",
             help="Likelihood file to write (default: data/likelihoods/NAME.npz, NAME from the config).",
             metavar="FILE",
+            parser=file_option,
             show_default=False,
         ),
     ] = None,
@@ -62,42 +64,64 @@ def train_likelihoods(
     """
     with reported_as_exit():
         from avp_cli import experiment_kinds
-        from avp_cli.likelihood import default_path, retrain_reason
-        from avp_cli.likelihood_plots import plot_likelihoods
-        from avp_cli.training import summary
-        from avp_cli.training import train_likelihoods as train
+        from avp_cli.likelihood import default_path
 
         cfg = experiment_kinds.load(config)
         if experiment_kinds.is_image(cfg):
             _train_image(cfg, config, out, plot, if_needed, force)
             return
-        target = out if out is not None else default_path(cfg)
-        lock = _check_outputs(config, target, plot, replace=force or if_needed)
-        if if_needed and target.is_file():
-            reason = retrain_reason(cfg, target)
-            if reason is None:
-                print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
-                return
-            print(f"{target} {reason}: retraining", file=sys.stderr)
-        with lock:
-            start = time.perf_counter()
-            try:
-                table = train(cfg, progress=True)
-            except UserError as exc:  # a config that validates but from which nothing can be learnt
-                raise UserError(f"{config}: {exc}") from None
-            elapsed = time.perf_counter() - start
-            _save(table, target, elapsed)
-        typer.echo(summary(table))
-        typer.echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
-        for line in table.metadata.get("warnings", []):  # fidelity where the trials happen
-            print(line, file=sys.stderr)
-        if plot is not None:
-            try:
-                paths = plot_likelihoods(table, cfg, plot)
-            except OSError as exc:
-                raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
-                                f"likelihoods are saved in {target}") from None
-            print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)
+        _train_table(cfg, config, out if out is not None else default_path(cfg), plot, if_needed, force)
+
+
+def train_default(cfg, config: Path, progress: bool = True) -> Path:
+    """Train the default likelihood file of `cfg` (`likelihood.default_path`, which does not exist) as
+    `avp train-likelihoods CONFIG --if-needed` does, saying so on stderr; its summary goes to stderr too
+    (stdout is the calling command's). Returns its path."""
+    from avp_cli.likelihood import default_path
+
+    target = default_path(cfg)
+    print(f"note: {target} does not exist: training it first, as `avp train-likelihoods {config}` does",
+          file=sys.stderr)
+    _train_table(cfg, config, target, None, if_needed=True, force=False, progress=progress,
+                 echo=lambda text: print(text, file=sys.stderr))
+    return target
+
+
+def _train_table(cfg, config: Path, target: Path, plot: Path | None, if_needed: bool, force: bool,
+                 progress: bool = True, echo=typer.echo) -> None:
+    """`train_likelihoods` of a table config into `target` (a progress bar on stderr); the summary and the
+    saved file's line via `echo`."""
+    from avp_cli.likelihood import retrain_reason
+    from avp_cli.likelihood_plots import plot_likelihoods
+    from avp_cli.training import summary
+    from avp_cli.training import train_likelihoods as train
+
+    lock = _check_outputs(config, target, plot, replace=force or if_needed)
+    if if_needed and target.is_file():
+        reason = retrain_reason(cfg, target)
+        if reason is None:
+            print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
+            return
+        print(f"{target} {reason}: retraining", file=sys.stderr)
+    with lock:
+        start = time.perf_counter()
+        try:
+            table = train(cfg, progress=progress)
+        except UserError as exc:  # a config that validates but from which nothing can be learnt
+            raise UserError(f"{config}: {exc}") from None
+        elapsed = time.perf_counter() - start
+        _save(table, target, elapsed)
+    echo(summary(table))
+    echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
+    for line in table.metadata.get("warnings", []):  # fidelity where the trials happen
+        print(line, file=sys.stderr)
+    if plot is not None:
+        try:
+            paths = plot_likelihoods(table, cfg, plot)
+        except OSError as exc:
+            raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
+                            f"likelihoods are saved in {target}") from None
+        print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)
 
 
 def _train_image(cfg, config: Path, out: Path | None, plot: Path | None, if_needed: bool, force: bool) -> None:

@@ -6,6 +6,7 @@
 
 * ``local:N`` starts a `distributed.LocalCluster` of N single-threaded worker processes bound to
   127.0.0.1 (no dashboard outside loopback); any other address is an existing scheduler.
+* An address that answers but not as Dask (an HTTP server, a silent port) is refused in bounded time (`handshake`).
 * Connecting checks every worker's avp version and source hash (and Python and the numeric libraries)
   against this process's (`provenance`), and refuses a cluster that differs: the rows must not depend on
   where they ran. Each task checks its worker again (workers may join later).
@@ -46,10 +47,12 @@ from functools import cache
 from pathlib import Path
 
 from avp_cli.engines.base import Engine, TrialJob, TrialRows, TrialRunner, WorkerLost
+from avp_cli.engines.handshake import handshake_problem
 from avp_cli.errors import UserError
 
 LOCAL_PREFIX = "local:"
 CONNECT_TIMEOUT_S = 10.0  # to reach a scheduler
+ANSWER_TIMEOUT_S = 5.0  # for what listens at its address to answer as a Dask scheduler (its handshake)
 WORKER_WAIT_S = 60.0  # for a scheduler's (or a LocalCluster's) first worker
 WARM_UP_S = 900.0  # for the workers' numba kernels (a compile takes minutes on a loaded machine)
 MAX_CHUNK = 32  # trials per task at most (an octagon Table I trial, 4 methods, is ~35 ms with numba: tasks ~1 s)
@@ -239,10 +242,14 @@ def connect(address: str) -> Session:
         s.client.register_plugin(_ignore_interrupts())  # Ctrl-C reaches them too: the client stops the run
     else:
         try:
-            client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+            problem = handshake_problem(address, CONNECT_TIMEOUT_S, ANSWER_TIMEOUT_S)
+            client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False) if problem is None else None
         except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a protocol Dask does not know
             raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler ({exc}); start it with "
                             f"`dask scheduler` and give its address (tcp://HOST:8786)") from None
+        if client is None:
+            raise UserError(f"--scheduler {address}: what listens there is not a Dask scheduler ({problem}); give "
+                            f"the address of one started with `dask scheduler` (tcp://HOST:8786)")
         s = Session(address, client)
     try:
         _wait_for_workers(s)
@@ -299,8 +306,6 @@ def _checked_bytes(data: bytes, sha256: str) -> bytes:
 
 
 _LOCAL = threading.local()
-
-
 _WARM = threading.Lock()
 
 
