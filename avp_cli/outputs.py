@@ -272,12 +272,15 @@ class OutputLock:
         by_lock = {lock_path(p): (Path(p), opt) for p, opt in paths if p is not None}
         self.targets = sorted(by_lock.items())
         self.fds: list[tuple[Path, int]] = []
+        self.made: list[Path] = []  # folders the lock created, removed again on release while still empty
 
     def __enter__(self) -> OutputLock:
         try:
             for lp, (path, option) in self.targets:
                 try:
+                    missing = [d for d in (lp.parent, *lp.parent.parents) if not d.exists()]
                     lp.parent.mkdir(parents=True, exist_ok=True)
+                    self.made += missing
                 except OSError as exc:
                     raise UserError(f"{option} {path}: cannot create {lp.parent} ({exc.strerror})") from None
                 self.fds.append((lp, _acquire(lp, path, option)))
@@ -301,6 +304,10 @@ class OutputLock:
                 pass
             finally:
                 os.close(fd)
+        for folder in sorted(self.made, key=lambda d: len(d.parts), reverse=True):  # deepest first
+            with contextlib.suppress(OSError):  # still holding something: kept
+                folder.rmdir()  # a run that wrote nothing leaves no empty folder behind
+        self.made.clear()
 
 
 def check_unlocked(paths: Sequence[tuple[Path | None, str]]) -> None:

@@ -176,7 +176,7 @@ def test_an_object_left_with_no_feature_after_suppression_is_named_before_anythi
         dbm.build_database(cfg)
     assert str(err.value) == want
     monkeypatch.chdir(tmp_path)
-    before = sorted(p for p in tmp_path.rglob("*") if p.is_file())
+    before = sorted(tmp_path.rglob("*"))
     res = CliRunner().invoke(app, ["train-likelihoods", str(cfg.source)])
     assert res.exit_code == 2 and res.output.endswith(f"\nerror: {want}\n")  # after the SIFT progress bar
-    assert sorted(p for p in tmp_path.rglob("*") if p.is_file()) == before  # no file written (nor a lock left)
+    assert sorted(tmp_path.rglob("*")) == before  # nothing written: no file, no lock, no empty data/ folder

@@ -136,6 +136,27 @@ def test_a_file_option_ending_in_a_slash_is_a_folder_and_refused(text, end, stem
     assert outputs.file_option("/") == Path("/")  # the root: refused by the policy, as a directory
 
 
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        ([*RUN, "--out", "out/trailing/"], "--out"),
+        ([*RUN, "--steps", "out/trailing/"], "--steps"),
+        ([*SWEEP, "--out", "out/trailing/"], "--out"),
+        (["train-likelihoods", "tiny.yaml", "--out", "out/trailing/"], "--out"),
+    ],
+    ids=["run --out", "run --steps", "sweep --out", "train --out"],
+)
+def test_a_trailing_slash_names_a_folder_and_is_refused(tiny_dir, args, option):
+    (tiny_dir / "out").mkdir()
+    before = tree_digests(tiny_dir)
+    res = cli.invoke(app, args)
+    assert res.exit_code == 2
+    shown = " ".join(res.stderr.replace("│", " ").split())  # the usage error's box, unwrapped
+    assert (f"Invalid value for '{option}': out/trailing/ ends with /, which names a folder; give a file name, e.g. "
+            "out/trailing/results.csv") in shown
+    assert tree_digests(tiny_dir) == before
+
+
 def test_free_space_is_shown_in_bytes_that_show_the_difference(tiny_dir, monkeypatch):
     """Free space just under what is needed: both numbers exact (with thousands separators), not both '1 MB'."""
     real = shutil.disk_usage

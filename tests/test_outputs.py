@@ -384,3 +384,13 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(tiny_trained, tmp_path)
     run_trials(load_config(cfg_path), lik, trials=6, workers=1, out=ref)
     assert len(rows(out)) == 6 * 4 and without_timing(out) == without_timing(ref)
     assert not lock.exists()
+
+
+def test_a_lock_removes_the_folders_it_made_when_nothing_was_written(tmp_path):
+    (tmp_path / "kept").mkdir()
+    with outputs.OutputLock([(tmp_path / "a" / "b" / "x.csv", "--out"), (tmp_path / "kept" / "y.csv", "--steps")]):
+        assert (tmp_path / "a" / "b").is_dir()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept"]  # a/ and a/b/ made and removed; kept/ stays
+    with outputs.OutputLock([(tmp_path / "c" / "x.csv", "--out")]):
+        (tmp_path / "c" / "x.csv").write_text("row\n")
+    assert (tmp_path / "c" / "x.csv").read_text() == "row\n"  # a folder holding an output stays
