@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from avp_cli.arrays import wrap_angle
-from avp_cli.config import Config
+from avp_cli.config import MAX_TRIALS, MAX_VIEWPOINTS, MAX_VIEWS, Config
 
 #: Columns that hold wall times: they differ between runs; everything else is reproducible.
 TIMING_COLUMNS = ("step_ms_median", "step_ms_max", "step_ms")
@@ -49,6 +49,75 @@ STEPS_COLUMNS: tuple[str, ...] = (
 
 #: Filled in when a file lacks the column; a missing `planner` is the strategy's name.
 OPTIONAL_DEFAULTS = {"estimator": "gmm"}
+
+#: The text of a boolean cell (`class_correct`): what `csv.writer` writes for Python's bools, nothing else.
+BOOLEAN_TEXT = {"True": True, "False": False}
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The values a numeric column allows: finite numbers in [low, high] (low excluded if `low_open`),
+    whole numbers only if `whole`; `what` says what they are (for messages)."""
+
+    low: float = -np.inf
+    high: float = np.inf
+    whole: bool = False
+    low_open: bool = False
+    what: str = ""
+
+    def allows(self, values: np.ndarray) -> np.ndarray:
+        """(N,) bool: which of `values` (float, NaN for missing) are allowed."""
+        v = np.asarray(values, dtype=float)
+        with np.errstate(invalid="ignore"):
+            ok = np.isfinite(v) & (v <= self.high) & ((v > self.low) if self.low_open else (v >= self.low))
+            return ok & (v == np.round(v)) if self.whole else ok
+
+    def describe(self, high: float | None = None, note: str = "") -> str:
+        """``a whole number from 1 to 1000 (views of a trial)``; `high` replaces the upper bound, `note` is
+        added in the parentheses."""
+        high = self.high if high is None else high
+        what = "; ".join(filter(None, (self.what, note)))
+        kind = "whole number" if self.whole else "finite number"
+        if np.isfinite(high):
+            low = f"above {self.low:g}" if self.low_open else f"from {self.low:g}"
+            text = f"a {kind} {low} to {high:g}"
+        elif np.isfinite(self.low):
+            text = f"a {kind} {'>' if self.low_open else '≥'} {self.low:g}"
+        else:
+            text = f"a {kind}"
+        return f"{text} ({what})" if what else text
+
+
+#: Bounds of the numeric columns of a results CSV (output units); the dimension columns by prefix
+#: (`dim_bound`). A row outside them was not written by `avp run-trials`.
+RESULT_BOUNDS: dict[str, Bound] = {
+    "trial": Bound(0, MAX_TRIALS - 1, whole=True, what="a trial index"),
+    "views": Bound(1, MAX_VIEWS, whole=True, what="views of a trial"),
+    "stop_angular_std_deg": Bound(0, np.inf, low_open=True, what="a stop threshold, degrees"),
+    "est_class_probability": Bound(0, 1, what="a probability"),
+    "translational_error_m": Bound(0, np.inf, what="a distance, metres"),
+    "angular_error_deg": Bound(0, 180, what="a wrapped angle difference, degrees"),
+    "step_ms_median": Bound(0, np.inf, what="a wall time, milliseconds"),
+    "step_ms_max": Bound(0, np.inf, what="a wall time, milliseconds"),
+    "path_length_m": Bound(0, np.inf, what="a distance, metres"),
+}
+
+#: Bounds of the numeric columns of a steps CSV that the figures use.
+STEP_BOUNDS: dict[str, Bound] = {
+    "trial": RESULT_BOUNDS["trial"],
+    "stop_angular_std_deg": RESULT_BOUNDS["stop_angular_std_deg"],
+    "step": Bound(1, MAX_VIEWS, whole=True, what="a step of a trial"),
+    "viewpoint": Bound(0, MAX_VIEWPOINTS - 1, whole=True, what="a viewpoint index"),
+}
+
+_STD = Bound(0, np.inf, what="a standard deviation")
+_VALUE = Bound()
+
+
+def dim_bound(column: str) -> Bound:
+    """The bound of a column without an entry in `RESULT_BOUNDS` / `STEP_BOUNDS`: standard deviations
+    (`est_std_*`, `std_*`) ≥ 0, any other number (poses, viewpoint positions) finite."""
+    return _STD if column.startswith(("est_std_", "std_")) else _VALUE
 
 _METHOD = ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial"]
 

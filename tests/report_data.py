@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from pathlib import Path
@@ -9,9 +10,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import yaml
+from typer.testing import CliRunner
+
+from avp_cli.cli import app
 
 RING = 10
 RADIUS = 2.5
+MAX_VIEWS = 20  # trials.max_views of the resolved config
 HASH = "0042424242424242"  # all digits with leading zeros: read as a number, it would no longer match
 
 
@@ -102,6 +107,7 @@ def resolved_config(config: str = "octagon", prior_mean=None) -> dict:
             "mean": prior_mean or {"x": 0.0, "y": 0.0, "theta": 180.0},
             "std": {"x": 1.0, "y": 1.0, "theta": 180.0},
         },
+        "trials": {"max_views": MAX_VIEWS},
         "viewpoints": {"ring": {"count": RING, "radius": RADIUS, "center": [0, 0]}},
         "objects": [
             {"name": "octagon", "prism": {"sides": 8, "circumradius": 0.3}},
@@ -194,3 +200,33 @@ def make_run(directory: Path, trials: int = 5, config: str = "octagon", seed: in
     if with_config:
         (directory / "results.csv.config.yaml").write_text(yaml.safe_dump(resolved_config(config)))
     return results_path, steps_path
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+
+
+def digest(*paths: Path) -> list[str]:
+    """SHA-256 of each file ("dir" for a directory)."""
+    return [hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir" for p in paths]
+
+
+def assert_refused(tmp_path: Path, args: list[str], message: str, inputs: tuple[Path, ...]) -> str:
+    """Run `avp report ARGS --out OUT`; assert exit 2, the message, nothing on stdout or written, inputs kept."""
+    before = digest(*inputs)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["report", *args, "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert res.stderr.startswith("error: ") and message in res.stderr, res.stderr
+    assert "Traceback" not in res.output
+    assert res.stdout == ""
+    assert not out.exists()
+    assert digest(*inputs) == before
+    return res.stderr
+
+
+def edit_cell(path: Path, row: int, column: str, value: str) -> int:
+    """Replace one cell of a CSV written by `make_run` (one line per row); return its line number."""
+    df = pd.read_csv(path, dtype=str, keep_default_na=False)
+    df.loc[row, column] = value
+    df.to_csv(path, index=False)
+    return row + 2

@@ -36,9 +36,7 @@ def test_table1_on_small_table():
     t = rep.table1(small_table()).set_index("strategy")
     planned, random = t.loc["planned"], t.loc["random"]
     assert planned["trials"] == 4 and planned["mean_views"] == pytest.approx(6.0)
-    half = 3.182446305 * math.sqrt(20 / 3) / 2
-    assert planned["views_ci_low"] == pytest.approx(6 - half, abs=1e-8)
-    assert planned["views_ci_high"] == pytest.approx(6 + half, abs=1e-8)
+    assert math.isnan(planned["views_ci_low"]) and math.isnan(planned["views_ci_high"])  # 4 < MIN_CI_N trials
     assert random["mean_views"] == pytest.approx(8.0)
     assert planned["mean_translational_error_m"] == pytest.approx(0.25)
     assert planned["mean_angular_error_deg"] == pytest.approx((2 + 4 + 6 + 170) / 4)
@@ -79,8 +77,8 @@ def test_paired_comparison_against_hand_values_and_scipy():
     half = 3.182446305 * math.sqrt(5 / 3) / 2
     assert row["pairs"] == 4
     assert row["mean_difference"] == pytest.approx(-2.5)
-    assert row["difference_ci_low"] == pytest.approx(-2.5 - half, abs=1e-8)
-    assert row["difference_ci_high"] == pytest.approx(-2.5 + half, abs=1e-8)
+    assert math.isnan(row["difference_ci_low"]) and math.isnan(row["difference_ci_high"])  # 4 < MIN_CI_N pairs
+    assert rep.mean_ci(d) == (pytest.approx(-2.5), pytest.approx(-2.5 - half), pytest.approx(-2.5 + half))
     # all four differences negative and distinct: exact two-sided p = 2 · (1/2⁴) = 0.125
     assert row["wilcoxon_p"] == pytest.approx(0.125)
     assert row["wilcoxon_p"] == pytest.approx(stats.wilcoxon(d).pvalue)
@@ -146,7 +144,7 @@ def test_marginals_integrate_to_one_and_match_a_reference():
 def test_render_formats():
     tables = rep.report_tables(small_table(), paper=True)
     md = rep.render(tables, "markdown")
-    assert "| octagon | gmm random | 17.5 | 4 | 8.00 [" in md
+    assert "| octagon | gmm random | 17.5 | 4 | 8.00 (n too small) |" in md
     assert "paper views" in md and "| 8.03 |" in md
     assert "Wilcoxon p" in md
     csv_text = rep.render(tables, "csv")

@@ -3,12 +3,9 @@ exit code 2, nothing printed on stdout and nothing written; the inputs are left 
 
 from __future__ import annotations
 
-import hashlib
-from pathlib import Path
-
 import pandas as pd
 import pytest
-from report_data import HASH, make_run, small_table
+from report_data import HASH, assert_refused, digest, edit_cell, make_run, small_table
 from typer.testing import CliRunner
 
 from avp_cli import report as rep
@@ -86,7 +83,8 @@ def test_line_numbers_count_physical_lines(tmp_path):
     lines = text.split("\n")
     (tmp_path / "r.csv").write_text("\n".join(lines[:4] + [""] + lines[4:]))
     # header 1, row 0 on lines 2–3, rows 1 and 2 on 4 and 6 (blank line 5), row 3 on line 7
-    with pytest.raises(UserError, match=r"r\.csv: line 7: views: must be a whole number ≥ 1, found '7\.5'$"):
+    expected = r"r\.csv: line 7: views: must be a whole number from 1 to 1000 \(views of a trial\), found '7\.5'$"
+    with pytest.raises(UserError, match=expected):
         rep.load_results([tmp_path / "r.csv"])
 
 
@@ -147,32 +145,6 @@ def test_select_trial_default_and_missing(tmp_path):
 # --------------------------------------------------------------------------------------------- CLI
 
 
-def _digest(*paths: Path) -> list[str]:
-    return [hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "dir" for p in paths]
-
-
-def _assert_refused(tmp_path: Path, args: list[str], message: str, inputs: tuple[Path, ...]) -> str:
-    """Run `avp report ARGS --out OUT`; assert exit 2, the message, nothing on stdout or written, inputs kept."""
-    before = _digest(*inputs)
-    out = tmp_path / "out"
-    res = runner.invoke(app, ["report", *args, "--out", str(out)])
-    assert res.exit_code == 2, res.output
-    assert res.stderr.startswith("error: ") and message in res.stderr, res.stderr
-    assert "Traceback" not in res.output
-    assert res.stdout == ""
-    assert not out.exists()
-    assert _digest(*inputs) == before
-    return res.stderr
-
-
-def _edit_cell(path: Path, row: int, column: str, value: str) -> int:
-    """Replace one cell of a CSV written by `make_run` (one line per row); return its line number."""
-    df = pd.read_csv(path, dtype=str, keep_default_na=False)
-    df.loc[row, column] = value
-    df.to_csv(path, index=False)
-    return row + 2
-
-
 @pytest.mark.parametrize(
     ("setup", "message"),
     [
@@ -200,58 +172,65 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, setup, message):
         args += ["--trial", "99"]
     elif setup == "trial_without_steps":
         args = [str(results), "--trial", "1"]
-    _assert_refused(tmp_path, args, message, (results, steps))
+    assert_refused(tmp_path, args, message, (results, steps))
 
 
 def test_cli_refuses_a_fractional_view_count(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(results, 3, "views", "7.5")
-    _assert_refused(
-        tmp_path, [str(results)], f"{results}: line {line}: views: must be a whole number ≥ 1, found '7.5'", (results,)
+    line = edit_cell(results, 3, "views", "7.5")
+    assert_refused(
+        tmp_path,
+        [str(results)],
+        f"{results}: line {line}: views: must be a whole number from 1 to 1000 (views of a trial), found '7.5'",
+        (results,),
     )
 
 
 def test_cli_refuses_a_non_numeric_trial(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(results, 5, "trial", "x")
-    _assert_refused(tmp_path, [str(results)], f"{results}: line {line}: trial: must be a number, found 'x'", (results,))
+    line = edit_cell(results, 5, "trial", "x")
+    assert_refused(tmp_path, [str(results)], f"{results}: line {line}: trial: must be a number, found 'x'", (results,))
 
 
 @pytest.mark.parametrize("value", ["nan", "", "inf", "-17.5", "0"])
 def test_cli_refuses_a_threshold_that_is_not_finite_and_positive(tmp_path, value):
     """A NaN threshold would otherwise be a phantom group of its own in every table."""
     results, _ = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(results, 2, "stop_angular_std_deg", value)
+    line = edit_cell(results, 2, "stop_angular_std_deg", value)
     expected = (
-        f"{results}: line {line}: stop_angular_std_deg: must be a finite stop threshold > 0 (degrees), found {value!r}"
+        f"{results}: line {line}: stop_angular_std_deg: must be a finite number > 0 (a stop threshold, degrees), "
+        f"found {value!r}"
     )
-    _assert_refused(tmp_path, [str(results)], expected, (results,))
+    assert_refused(tmp_path, [str(results)], expected, (results,))
 
 
 def test_cli_refuses_a_fractional_trial_index(tmp_path):
     """Trial 1.5 would otherwise be read as trial 1 and reported as a duplicate of it (or counted twice)."""
     results, _ = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(results, 4, "trial", "1.5")
-    _assert_refused(
-        tmp_path, [str(results)], f"{results}: line {line}: trial: must be a whole number ≥ 0, found '1.5'", (results,)
+    line = edit_cell(results, 4, "trial", "1.5")
+    assert_refused(
+        tmp_path,
+        [str(results)],
+        f"{results}: line {line}: trial: must be a whole number from 0 to 999999 (a trial index), found '1.5'",
+        (results,),
     )
 
 
 def test_cli_refuses_a_bad_step_cell(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(steps, 1, "step", "2.5")
-    _assert_refused(
+    line = edit_cell(steps, 1, "step", "2.5")
+    assert_refused(
         tmp_path,
         [str(results), "--steps", str(steps)],
-        f"{steps}: line {line}: step: must be a whole number ≥ 1, found '2.5'",
+        f"{steps}: line {line}: step: must be a whole number from 1 to 1000 (a step of a trial), found '2.5'",
         (results, steps),
     )
 
 
 def test_cli_refuses_a_bad_boolean(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(results, 0, "class_correct", "")
-    _assert_refused(
+    line = edit_cell(results, 0, "class_correct", "")
+    assert_refused(
         tmp_path, [str(results)], f"{results}: line {line}: class_correct: must be True or False, found ''", (results,)
     )
 
@@ -263,7 +242,7 @@ def test_cli_reports_a_torn_last_line_as_torn(tmp_path, cut):
     data = results.read_bytes()
     lines = data.count(b"\n")
     results.write_bytes(data[:-cut])
-    message = _assert_refused(tmp_path, [str(results)], f"{results}: line {lines}: the last line is torn", (results,))
+    message = assert_refused(tmp_path, [str(results)], f"{results}: line {lines}: the last line is torn", (results,))
     assert "class_correct" not in message and "--resume" in message
 
 
@@ -273,7 +252,7 @@ def test_cli_reports_a_row_with_a_wrong_field_count(tmp_path):
     lines[3] = lines[3].rsplit(",", 2)[0]  # a middle row short of two fields
     results.write_text("\n".join(lines))
     fields = len(rep.RESULTS_COLUMNS) + 3  # with config_hash, estimator and planner
-    _assert_refused(
+    assert_refused(
         tmp_path, [str(results)], f"{results}: line 4: has {fields - 2} fields, the header has {fields}", (results,)
     )
 
@@ -283,15 +262,15 @@ def test_cli_reports_undecodable_bytes(tmp_path):
     lines = results.read_bytes().split(b"\n")
     lines[2] = lines[2].replace(b"octagon", b"oct\xffgon", 1)
     results.write_bytes(b"\n".join(lines))
-    _assert_refused(tmp_path, [str(results)], f"{results}: line 3: not UTF-8 text (byte 0xff)", (results,))
+    assert_refused(tmp_path, [str(results)], f"{results}: line 3: not UTF-8 text (byte 0xff)", (results,))
 
 
 def test_cli_reports_a_directory_as_results_or_steps(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     folder = tmp_path / "folder.csv"
     folder.mkdir()
-    _assert_refused(tmp_path, [str(folder)], f"results file {folder} is a directory, not a CSV", ())
-    _assert_refused(
+    assert_refused(tmp_path, [str(folder)], f"results file {folder} is a directory, not a CSV", ())
+    assert_refused(
         tmp_path, [str(results), "--steps", str(folder)], f"steps file {folder} is a directory, not a CSV", (results,)
     )
 
@@ -299,26 +278,26 @@ def test_cli_reports_a_directory_as_results_or_steps(tmp_path):
 def test_cli_refuses_steps_of_another_run(tmp_path):
     """Same config name, methods and trials, but another config_hash: another config, seed or likelihood file."""
     results, steps = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(steps, 4, "config_hash", "ffffeeeeddddcccc")
+    line = edit_cell(steps, 4, "config_hash", "ffffeeeeddddcccc")
     expected = (
         f"{steps}: line {line}: config_hash: must be that of the results of config octagon ({HASH}), found "
         "'ffffeeeeddddcccc'; these steps are from another run"
     )
-    _assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
+    assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
 
 
 def test_cli_refuses_steps_of_an_older_run(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     pd.read_csv(steps, dtype=str).drop(columns=["config_hash"]).to_csv(steps, index=False)
     expected = f"steps file {steps} has no config_hash column: it is from an older run of avp"
-    _assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
+    assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
 
 
 def test_cli_refuses_steps_for_results_of_an_older_run(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     pd.read_csv(results, dtype=str).drop(columns=["config_hash"]).to_csv(results, index=False)
     expected = f"results file {results} has no config_hash column: it is from an older run of avp"
-    _assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
+    assert_refused(tmp_path, [str(results), "--steps", str(steps)], expected, (results, steps))
     res = runner.invoke(app, ["report", str(results)])  # without --steps an older results file is fine
     assert res.exit_code == 0 and "## Table I" in res.stdout
 
@@ -328,7 +307,7 @@ def test_cli_refuses_an_out_directory_that_would_replace_an_input(tmp_path, resu
     results, steps = make_run(tmp_path, trials=2)
     results = results.rename(tmp_path / results_name)
     steps = steps.rename(tmp_path / steps_name)
-    before = _digest(results, steps)
+    before = digest(results, steps)
     res = runner.invoke(app, ["report", str(results), "--steps", str(steps), "--out", str(tmp_path)])
     assert res.exit_code == 2 and res.stdout == ""
     hit = results if results_name == "table1.csv" else steps
@@ -336,7 +315,7 @@ def test_cli_refuses_an_out_directory_that_would_replace_an_input(tmp_path, resu
         f"error: the file written into --out {hit} is {'a results file' if hit == results else 'the steps file'} "
         f"{hit}, an input of this command; give another file name\n"
     )
-    assert _digest(results, steps) == before
+    assert digest(results, steps) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([results_name, steps_name, "results.csv.config.yaml"])
 
 
@@ -344,8 +323,8 @@ def test_cli_names_the_line_of_a_broken_posterior(tmp_path):
     results, steps = make_run(tmp_path / "run", trials=2)
     s = pd.read_csv(steps, dtype=str)
     drawn = (s["strategy"] == "planned") & (s["trial"] == "0") & (s["stop_angular_std_deg"] == "17.5")
-    line = _edit_cell(steps, int(s.index[drawn & (s["step"] == "2")][0]), "posterior", '[{"object": "octagon"')
-    _assert_refused(
+    line = edit_cell(steps, int(s.index[drawn & (s["step"] == "2")][0]), "posterior", '[{"object": "octagon"')
+    assert_refused(
         tmp_path,
         [str(results), "--steps", str(steps)],
         f"{steps}: line {line}: class_probabilities or posterior is not JSON",
@@ -355,8 +334,8 @@ def test_cli_names_the_line_of_a_broken_posterior(tmp_path):
 
 def test_cli_shows_a_huge_cell_shortened(tmp_path):
     results, _ = make_run(tmp_path / "run", trials=2)
-    line = _edit_cell(results, 1, "views", "9" * 100 + "x" * 100_000)
-    message = _assert_refused(
+    line = edit_cell(results, 1, "views", "9" * 100 + "x" * 100_000)
+    message = assert_refused(
         tmp_path, [str(results)], f"{results}: line {line}: views: must be a number, found '999", (results,)
     )
     assert len(message) < 400 and "..." in message  # elided in the middle

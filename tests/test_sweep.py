@@ -12,7 +12,6 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
-from scipy import stats as scipy_stats
 from tiny_run import digest, listing, rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
@@ -198,9 +197,8 @@ def test_each_points_rows_equal_its_own_run(tiny_dir):
     row = table[(table["planner.revisit_penalty"] == "2") & (table["strategy"] == "planned")
                 & (table["stop_angular_std_deg"] == 17.5)].iloc[0]
     assert row["mean_views"] == pytest.approx(sum(float(r["views"]) for r in mine) / 3)
-    errors = [float(r["angular_error_deg"]) for r in mine]
-    low, high = scipy_stats.t.interval(0.95, 2, loc=sum(errors) / 3, scale=scipy_stats.sem(errors))
-    assert low < high and (row["angular_error_ci_low"], row["angular_error_ci_high"]) == pytest.approx((low, high))
+    # 3 trials a point are fewer than an interval needs (report.stats.MIN_CI_N): no bounds, not a wide guess
+    assert math.isnan(row["angular_error_ci_low"]) and math.isnan(row["angular_error_ci_high"])
 
 
 def test_a_training_key_gets_its_own_likelihood_file_once(tiny_dir):

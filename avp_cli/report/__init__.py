@@ -12,13 +12,15 @@ A *method* is the triple (estimator, strategy, planner); a *group* is (config, m
 
 | module | holds |
 |---|---|
-| `load` | reading the results and steps CSVs, checked against the schema of `avp_cli.records` |
+| `load` | reading the results CSVs, checked against the schema (and bounds) of `avp_cli.records` |
+| `steps` | reading a steps CSV and checking that it belongs to the results |
 | `stats` | confidence intervals, the Wilcoxon test, Table I, accuracy and paired tables |
 | `baseline` | the constant guess: the error of always answering the prior mean |
 | `render` | markdown (one column spec per table), CSV and JSON; writing the table files |
 | `trial` | one trial of a steps file and the marginals of its posteriors |
 | `figures` | the PNG figures |
 | `sweep` | the figure of a sweep (means with CI against each swept value) |
+| `trends` | the figures of views and errors against the threshold, for results with many thresholds |
 
 The rows of a sweep (`avp sweep`: a column per swept key before `config`) are grouped by point: `config`
 names the point, `base_config` the config, and the sweep table (`sweep_table`) and figure come first.
@@ -43,7 +45,6 @@ from avp_cli.report.load import (
     config_path,
     load_configs,
     load_results,
-    load_steps,
     method_label,
     point_configs,
     swept_keys,
@@ -71,6 +72,7 @@ from avp_cli.report.stats import (
     wilcoxon_p,
     wrapped_deg,
 )
+from avp_cli.report.steps import load_steps
 from avp_cli.report.sweep import figure_sweep
 from avp_cli.report.trial import TrialSteps, angular_marginal, select_trial, xy_marginal
 

@@ -15,6 +15,7 @@ import pandas as pd
 from avp_cli.report.load import method_label
 from avp_cli.report.stats import FLIP_DEG, iter_groups, sweep_table
 from avp_cli.report.sweep import figure_sweep
+from avp_cli.report.trends import figure_errors_trend, figure_views_trend, many_thresholds
 from avp_cli.report.trial import TrialSteps, angular_marginal, class_mixture, select_trial, xy_marginal
 
 
@@ -36,10 +37,13 @@ def _method_colors(df: pd.DataFrame) -> dict[str, str]:
 
 
 def figure_views(df: pd.DataFrame, path: Path) -> Path:
-    """Distribution of the number of views: one panel per config × threshold, bars per method."""
+    """Distribution of the number of views: one panel per config × threshold, bars per method (with many
+    thresholds the mean against the threshold, `trends.figure_views_trend`)."""
+    colors = _method_colors(df)
+    if many_thresholds(df):
+        return figure_views_trend(df, path, colors)
     configs = sorted(set(df["config"]))
     thresholds = sorted(set(df["stop_angular_std_deg"]))
-    colors = _method_colors(df)
     fig = _figure(figsize=(5.2 * len(thresholds), 3.6 * len(configs) + 0.6), layout="constrained")
     axes = fig.subplots(len(configs), len(thresholds), squeeze=False)
     vmax = int(df["views"].max())
@@ -74,9 +78,12 @@ def figure_views(df: pd.DataFrame, path: Path) -> Path:
 
 
 def figure_errors(df: pd.DataFrame, path: Path) -> Path:
-    """Translational and angular error distributions, one box per method × threshold."""
+    """Translational and angular error distributions, one box per method × threshold (with many thresholds
+    the median and quartiles against the threshold, `trends.figure_errors_trend`)."""
     configs = sorted(set(df["config"]))
     colors = _method_colors(df)
+    if many_thresholds(df):
+        return figure_errors_trend(df, path, colors)
     n_groups = max(len(list(iter_groups(df[df["config"] == c]))) for c in configs)
     fig = _figure(figsize=(12, (0.45 * n_groups + 1.4) * len(configs) + 0.6), layout="constrained")
     axes = fig.subplots(len(configs), 2, squeeze=False)

@@ -23,7 +23,15 @@ import pandas as pd
 
 from avp_cli.errors import UserError, shown
 from avp_cli.outputs import sidecar_paths
-from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
+from avp_cli.records import (
+    BOOLEAN_TEXT,
+    OPTIONAL_DEFAULTS,
+    RESULT_BOUNDS,
+    RESULTS_COLUMNS,
+    STEPS_COLUMNS,
+    Bound,
+    dim_bound,
+)
 from avp_cli.yaml_input import read_yaml
 
 _THRESHOLD = "stop_angular_std_deg"
@@ -44,10 +52,8 @@ _RESULTS_TEXT = {"config", "strategy", "true_object", "est_object", "class_corre
 _STEPS_TEXT = {"config", "strategy", "detected", "class_probabilities", "posterior"}
 NUMERIC_RESULTS = tuple(c for c in RESULTS_COLUMNS if c not in _RESULTS_TEXT)
 NUMERIC_STEPS = tuple(c for c in STEPS_COLUMNS if c not in _STEPS_TEXT)
-
-#: Integer columns and their smallest allowed value (a fractional trial index would merge two trials).
-_WHOLE_RESULTS = {"trial": 0, "views": 1}
-_WHOLE_STEPS = {"trial": 0, "step": 1, "viewpoint": 0}
+_OPTIONAL_NUMERIC = ("path_length_m",)
+"""Numeric results columns that older files lack: checked when present."""
 
 
 def method_label(row: Mapping) -> str:
@@ -61,7 +67,7 @@ def method_label(row: Mapping) -> str:
 # ------------------------------------------------------------------------------------------------ one file
 
 
-class _Rows:
+class Rows:
     """The data rows of one CSV file as `pandas` reads them, with the physical line of each row."""
 
     def __init__(self, path: Path, what: str):
@@ -140,7 +146,7 @@ class _Rows:
                 self.path,
                 keep_default_na=False,
                 na_values=["", "nan", "NaN"],
-                dtype={"detected": str, HASH: str, **dict.fromkeys(self.swept, str)},
+                dtype={"detected": str, HASH: str, "class_correct": str, **dict.fromkeys(self.swept, str)},
             )
         except (pd.errors.ParserError, UnicodeDecodeError, ValueError, OSError) as exc:
             raise UserError(f"{self.what} file {self.path} is not a readable CSV: {exc}") from None
@@ -192,7 +198,7 @@ def _undecodable(path: Path) -> tuple[int, int]:
 # ------------------------------------------------------------------------------------------------ columns
 
 
-def _check_columns(rows: _Rows, required: Sequence[str]) -> None:
+def check_columns(rows: Rows, required: Sequence[str]) -> None:
     missing = [c for c in required if c not in rows.df.columns]
     if missing:
         raise UserError(
@@ -202,35 +208,59 @@ def _check_columns(rows: _Rows, required: Sequence[str]) -> None:
         )
 
 
-def _first(mask: pd.Series | np.ndarray) -> int | None:
+def first_hit(mask: pd.Series | np.ndarray) -> int | None:
     hits = np.flatnonzero(np.asarray(mask))
     return int(hits[0]) if hits.size else None
 
 
-def _coerce_numeric(rows: _Rows, columns: Sequence[str], whole: Mapping[str, int]) -> None:
-    """Numbers where numbers belong (empty cells are missing values), whole numbers ≥ their minimum in
-    `whole`, and a finite positive stop threshold: these are the keys of a row."""
+def coerce_numeric(rows: Rows, columns: Sequence[str], bounds: Mapping[str, Bound]) -> None:
+    """Numbers where numbers belong, each within its bound of the records schema (`avp_cli.records`: whole
+    numbers for indices and counts, finite values, errors ≥ 0, probabilities in [0, 1], …); the whole
+    numbers become int64 (the bounds keep them far from overflow)."""
     df = rows.df
     for col in columns:
         converted = pd.to_numeric(df[col], errors="coerce")
-        bad = _first(converted.isna() & df[col].notna())
+        bad = first_hit(converted.isna() & df[col].notna())
         if bad is not None:
             raise rows.error(bad, col, "must be a number")
-        values = converted.to_numpy(dtype=float)
-        if col in whole:
-            low = whole[col]
-            bad = _first(~np.isfinite(values) | (values != np.round(values)) | (values < low))
-            if bad is not None:
-                raise rows.error(bad, col, f"must be a whole number ≥ {low}")
-            converted = converted.astype(int)
-        elif col == _THRESHOLD:
-            bad = _first(~np.isfinite(values) | (values <= 0))
-            if bad is not None:
-                raise rows.error(bad, col, "must be a finite stop threshold > 0 (degrees)")
-        df[col] = converted
+        bound = bounds.get(col) or dim_bound(col)
+        bad = first_hit(~bound.allows(converted.to_numpy(dtype=float)))
+        if bad is not None:
+            raise rows.error(bad, col, f"must be {bound.describe()}")
+        df[col] = converted.astype(np.int64) if bound.whole else converted.astype(float)
 
 
-def _fill_method_columns(df: pd.DataFrame) -> None:
+def _check_max_views(rows: Rows) -> None:
+    """Views ≤ the config's `trials.max_views` where the resolved config beside the file records it (for a
+    sweep over `trials.max_views`, each row's swept value)."""
+    df = rows.df
+    limit = pd.Series(np.nan, index=df.index)
+    cfg = _resolved(rows.path)
+    recorded = cfg.get("trials", {}).get("max_views") if isinstance(cfg.get("trials"), dict) else None
+    if isinstance(recorded, int) and not isinstance(recorded, bool):
+        limit[df["config"].astype(str) == str(cfg.get("name"))] = recorded
+    if "trials.max_views" in rows.swept:
+        swept = pd.to_numeric(df["trials.max_views"], errors="coerce")
+        limit = swept.where(swept.notna(), limit)
+    bad = first_hit(df["views"] > limit)
+    if bad is not None:
+        high = float(limit.iloc[bad])
+        where = "its swept trials.max_views" if "trials.max_views" in rows.swept else (
+            f"the config's trials.max_views in {config_path(rows.path)}")
+        raise rows.error(bad, "views", f"must be {RESULT_BOUNDS['views'].describe(high, where)}")
+
+
+def _resolved(path: Path) -> dict:
+    """The resolved config beside a results file, {} if there is none or it is unreadable."""
+    candidate = config_path(path)
+    try:
+        cfg = read_yaml(candidate, "resolved config") if candidate.is_file() else None
+    except UserError:
+        return {}
+    return cfg if isinstance(cfg, dict) else {}
+
+
+def fill_method_columns(df: pd.DataFrame) -> None:
     for col, default in OPTIONAL_DEFAULTS.items():
         if col not in df.columns:
             df[col] = default
@@ -241,18 +271,33 @@ def _fill_method_columns(df: pd.DataFrame) -> None:
     df.loc[df["strategy"] == RANDOM, "planner"] = RANDOM
 
 
-_BOOLEANS = {"true": True, "1": True, "1.0": True, "yes": True, "false": False, "0": False, "0.0": False, "no": False}
-
-
-def _parse_bool(rows: _Rows, col: str) -> None:
-    series = rows.df[col]
-    if series.dtype == bool:
-        return
-    parsed = series.astype(str).str.strip().str.lower().map(_BOOLEANS)
-    bad = _first(parsed.isna())
+def _parse_bool(rows: Rows, col: str) -> None:
+    """`True` or `False` exactly (`records.BOOLEAN_TEXT`): a `yes`, `1` or empty cell was not written by avp."""
+    parsed = rows.df[col].map(BOOLEAN_TEXT)
+    bad = first_hit(parsed.isna())
     if bad is not None:
         raise rows.error(bad, col, "must be True or False")
     rows.df[col] = parsed.astype(bool)
+
+
+def _check_one_hash(df: pd.DataFrame) -> None:
+    """The rows of one config (or sweep point) are of one run: one `config_hash`, none empty in a file that has
+    the column (files of older versions without it are left alone)."""
+    if HASH not in df.columns:
+        return
+    hashed = df[df["_has_hash"]]
+    hashes = hashed[HASH].fillna("")
+    first = hashes.groupby(hashed["config"], sort=False).transform("first")
+    bad = first_hit(hashes != first)
+    if bad is None:
+        return
+    row = hashed.iloc[bad]
+    origin = hashed[(hashed["config"] == row["config"])].iloc[0]
+    raise UserError(
+        f"{row['source']}: line {row['source_line']}: {HASH}: must be the one hash of config {row['config']} "
+        f"({origin[HASH]}, as on line {origin['source_line']} of {origin['source']}), found {shown(hashes.iloc[bad])}; "
+        "the rows of one config must come from one run: give each run once, or rename the config of another run"
+    )
 
 
 # ------------------------------------------------------------------------------------------------ results
@@ -269,17 +314,22 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
         raise UserError("give at least one results CSV")
     frames = []
     for path in paths:
-        rows = _Rows(Path(path), "results")
-        _check_columns(rows, RESULTS_COLUMNS)
-        _coerce_numeric(rows, NUMERIC_RESULTS, _WHOLE_RESULTS)
-        _fill_method_columns(rows.df)
+        rows = Rows(Path(path), "results")
+        check_columns(rows, RESULTS_COLUMNS)
+        numeric = [*NUMERIC_RESULTS, *(c for c in _OPTIONAL_NUMERIC if c in rows.df.columns)]
+        coerce_numeric(rows, numeric, RESULT_BOUNDS)
+        fill_method_columns(rows.df)
+        _check_max_views(rows)
         _parse_bool(rows, "class_correct")
-        _label_points(rows.df, rows.swept)
+        label_points(rows.df, rows.swept)
         rows.df["source"] = str(path)
         rows.df["source_line"] = rows.lines
+        rows.df["_has_hash"] = HASH in rows.df.columns
         frames.append(rows.df)
     df = pd.concat(frames, ignore_index=True)
     df.attrs[SWEPT] = list(dict.fromkeys(k for rows in frames for k in rows.attrs[SWEPT]))
+    _check_one_hash(df)
+    del df["_has_hash"]
     key = GROUP + ["trial"]
     dup = df.duplicated(key, keep=False)
     if dup.any():
@@ -293,7 +343,7 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
     return df
 
 
-def _label_points(df: pd.DataFrame, swept: Sequence[str]) -> None:
+def label_points(df: pd.DataFrame, swept: Sequence[str]) -> None:
     """Name each row's sweep point in `config` (the name kept in `BASE`): the name, then ``key=value`` for
     each swept key but those whose value every row's results column repeats."""
     df[BASE] = df["config"]
@@ -342,12 +392,8 @@ def load_configs(paths: Sequence[Path]) -> dict[str, dict]:
     unreadable one is skipped (the report says what it leaves out for want of it)."""
     configs: dict[str, dict] = {}
     for path in paths:
-        candidate = config_path(path)
-        try:
-            cfg = read_yaml(candidate, "resolved config") if candidate.is_file() else None
-        except UserError:
-            continue
-        if isinstance(cfg, dict) and "name" in cfg:
+        cfg = _resolved(Path(path))
+        if "name" in cfg:
             configs.setdefault(str(cfg["name"]), cfg)
     return configs
 
@@ -358,82 +404,3 @@ def config_path(results: Path) -> Path:
     current = sidecar_paths(Path(results))[0]
     older = Path(results).with_name(f"{Path(results).stem}.config.yaml")
     return older if older.is_file() and not current.is_file() else current
-
-
-# ------------------------------------------------------------------------------------------------ steps
-
-
-def load_steps(path: Path, results: pd.DataFrame) -> pd.DataFrame:
-    """Read a steps CSV (of `avp run-trials --steps` or `avp sweep --steps`) and check that it belongs to
-    `results`: the same run (`config_hash` of each config or sweep point), and only configs, methods,
-    thresholds and trials that the results have. Adds `source` and
-    `source_line` as `load_results` does."""
-    rows = _Rows(Path(path), "steps")
-    _check_columns(rows, STEPS_COLUMNS)
-    _coerce_numeric(rows, NUMERIC_STEPS, _WHOLE_STEPS)
-    _fill_method_columns(rows.df)
-    _label_points(rows.df, rows.swept)  # a sweep's steps: `config` is the point, as in its results
-    df = rows.df
-    df["detected"] = df["detected"].fillna("").astype(str)
-    df["source"], df["source_line"] = str(path), rows.lines
-
-    configs = set(results["config"])
-    other = sorted(set(df["config"]) - configs)
-    if other:
-        raise UserError(
-            f"steps file {path} is of config {', '.join(other)} but the results are of "
-            f"{', '.join(sorted(configs))}; give the --steps file written by the same `avp run-trials`"
-        )
-    _check_same_run(rows, results)
-    key = GROUP + ["trial"]
-    known = set(map(tuple, round_thresholds(results)[key].itertuples(index=False)))
-    keys = round_thresholds(df)[key].drop_duplicates()
-    unknown = [k for k in map(tuple, keys.itertuples(index=False)) if k not in known]
-    if unknown:
-        c, e, s, p, t, n = unknown[0]
-        raise UserError(
-            f"steps file {path} has {len(unknown)} trial(s) that are not in the results, e.g. trial {n} of "
-            f"config {c}, {e} {s}{'' if s == p else '/' + p}, threshold {t:g}°; "
-            "give the --steps file written by the same `avp run-trials`"
-        )
-    return df
-
-
-def _check_same_run(rows: _Rows, results: pd.DataFrame) -> None:
-    """Each steps row's `config_hash` must be one the results have for its config."""
-    again = "run `avp run-trials` with --steps again to record steps that match the results"
-    if HASH not in rows.df.columns:
-        raise UserError(
-            f"steps file {rows.path} has no {HASH} column: it is from an older run of avp, whose steps cannot "
-            f"be matched to results; {again}"
-        )
-    hashes = results[HASH] if HASH in results.columns else pd.Series(np.nan, index=results.index)
-    steps = rows.df[["config", HASH]].astype(str)
-    for config in sorted(set(steps["config"])):
-        if hashes[results["config"] == config].isna().all():
-            of = results["config"] == config
-            sources = ", ".join(sorted(set(results.loc[of, "source"]))) if "source" in results else "of " + config
-            raise UserError(
-                f"results file {sources} has no {HASH} column: it is from an older run of avp, so the steps "
-                f"file {rows.path} cannot be matched to it; {again}"
-            )
-    known = pd.DataFrame({"config": results["config"], HASH: hashes})[hashes.notna()].astype(str)
-    pairs = set(map(tuple, known.drop_duplicates().itertuples(index=False)))
-    bad = _first([pair not in pairs for pair in steps.itertuples(index=False)])
-    if bad is not None:
-        config = steps["config"].iloc[bad]
-        theirs = ", ".join(sorted(set(known[known["config"] == config][HASH])))
-        raise rows.error(
-            bad,
-            HASH,
-            f"must be that of the results of config {config} ({theirs})",
-            "these steps are from another run (another config, seed or likelihood file): give the --steps "
-            "file written by the same `avp run-trials`",
-        )
-
-
-def round_thresholds(df: pd.DataFrame) -> pd.DataFrame:
-    """A copy with the thresholds rounded to 6 decimals, to match rows of two files."""
-    out = df.copy()
-    out[_THRESHOLD] = out[_THRESHOLD].round(6)
-    return out

@@ -3,12 +3,22 @@
 Each table's markdown columns are one spec (`COLUMNS`): a header and a cell formatter, and, for columns
 that are there only when the table has them (the paper's figures, the constant guess), the table column
 that shows them.
+
+A confidence interval of fewer than `MIN_CI_N` trials (pairs) is "n too small" in markdown and NaN bounds
+in the data: empty cells in CSV, null in JSON.
+
+Text cells that a spreadsheet would run as a formula (starting with ``=``, ``+``, ``-``, ``@``, a tab or a
+carriage return: a config named ``=cmd|' /C calc'!A0``) get a leading ``'`` in the CSV outputs (OWASP's
+rule); only text cells: numbers, also negative ones such as ``-0.23`` in a numeric column, and text cells
+that are a plain decimal number (a swept value ``-0.5``) stay as they are.
+The markdown escapes them with a backslash (and ``|``), so that they read as typed.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +28,7 @@ import pandas as pd
 
 from avp_cli.errors import UserError
 from avp_cli.report.load import BASE, GROUP, method_label
+from avp_cli.report.stats import MIN_CI_N
 
 TITLES = {
     "sweep": "Sweep: views and errors (95 % CI) per point, method and threshold",
@@ -28,6 +39,26 @@ TITLES = {
 TABLE_FILES = ("table1.md", "table1.csv", "paired.csv", "sweep.csv")
 """What `write_tables` writes into its directory (sweep.csv for the results of a sweep)."""
 EMPTY = {"paired": "(no planned method with a random baseline on the same trials)"}
+
+
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+"""What a spreadsheet reads as the start of a formula (OWASP, CSV injection)."""
+
+
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+"""A plain decimal number (`-0.23`, `1e-3`): a text cell that is one is a number, not a formula."""
+
+
+def formula_like(value: object) -> bool:
+    """A text cell that a spreadsheet would run: starts with a `FORMULA_START` and is no plain number."""
+    return isinstance(value, str) and value.startswith(FORMULA_START) and not _NUMBER.fullmatch(value)
+
+
+def text(value: object) -> str:
+    """A text cell of the markdown (a config, method or swept value as the file has it): a `formula_like`
+    cell escaped with a backslash; tab, CR and newline (which a table row cannot hold) as spaces."""
+    s = str(value).replace("\t", " ").replace("\r", " ").replace("\n", " ")
+    return "\\" + s if formula_like(str(value)) else s
 
 
 def _num(x: float, digits: int = 2) -> str:
@@ -44,7 +75,10 @@ def _p(x: float) -> str:
     return f"{x:.3f}" if x >= 1e-3 else f"{x:.1e}"
 
 
-def _ci(mean: float, low: float, high: float, digits: int = 2) -> str:
+def _ci(mean: float, low: float, high: float, digits: int = 2, n: int | None = None) -> str:
+    """``mean [low, high]``; ``mean (n too small)`` for fewer than `MIN_CI_N` values."""
+    if n is not None and 0 < n < MIN_CI_N:
+        return f"{_num(mean, digits)} (n too small)"
     if pd.isna(low):
         return _num(mean, digits)
     return f"{_num(mean, digits)} [{_num(low, digits)}, {_num(high, digits)}]"
@@ -70,8 +104,8 @@ def pct(header: str, col: str) -> Column:
 
 
 LEAD = (
-    Column("config", lambda r: str(r["config"])),
-    Column("method", method_label),
+    Column("config", lambda r: text(r["config"])),
+    Column("method", lambda r: text(method_label(r))),
     Column("threshold (°)", lambda r: f"{r['stop_angular_std_deg']:g}"),
 )
 
@@ -79,7 +113,8 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
     "table1": (
         *LEAD,
         Column("trials", lambda r: str(r["trials"])),
-        Column("mean views (95 % CI)", lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"])),
+        Column("mean views (95 % CI)",
+               lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"], n=r["trials"])),
         num("transl. error (m)", "mean_translational_error_m"),
         num("angular error (°)", "mean_angular_error_deg"),
         num("guess transl. (m)", "guess_translational_error_m", when="guess_translational_error_m"),
@@ -106,13 +141,13 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
     ),
     "paired": (
         *LEAD,
-        Column("baseline", lambda r: f"{r['baseline_estimator']} random"),
+        Column("baseline", lambda r: text(f"{r['baseline_estimator']} random")),
         Column("pairs", lambda r: str(r["pairs"])),
         num("views", "mean_views"),
         num("views (random)", "mean_views_random"),
         Column(
             "Δ views (95 % CI)",
-            lambda r: _ci(r["mean_difference"], r["difference_ci_low"], r["difference_ci_high"]),
+            lambda r: _ci(r["mean_difference"], r["difference_ci_low"], r["difference_ci_high"], n=r["pairs"]),
         ),
         Column("Wilcoxon p", lambda r: _p(r["wilcoxon_p"])),
         num("ratio", "ratio", 3),
@@ -124,11 +159,11 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
 
 SWEEP_MEASURES = (
     Column("trials", lambda r: str(r["trials"])),
-    Column("views (95 % CI)", lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"])),
+    Column("views (95 % CI)", lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"], n=r["trials"])),
     Column("transl. error (m)", lambda r: _ci(r["mean_translational_error_m"], r["translational_error_ci_low"],
-                                               r["translational_error_ci_high"], 3)),
+                                               r["translational_error_ci_high"], 3, n=r["trials"])),
     Column("angular error (°)", lambda r: _ci(r["mean_angular_error_deg"], r["angular_error_ci_low"],
-                                               r["angular_error_ci_high"], 1)),
+                                               r["angular_error_ci_high"], 1, n=r["trials"])),
     num("median angular (°)", "median_angular_error_deg", 1),
     pct("class accuracy", "class_accuracy"),
 )
@@ -139,8 +174,8 @@ def sweep_columns(t: pd.DataFrame) -> tuple[Column, ...]:
     threshold, then `SWEEP_MEASURES`."""
     names = list(t.columns)
     swept = names[names.index(BASE) + 1 : names.index("estimator")]
-    base = (Column("config", lambda r: str(r[BASE])),) if t[BASE].nunique() > 1 else ()
-    keys = tuple(Column(k, lambda r, k=k: str(r[k]) or "–") for k in swept)
+    base = (Column("config", lambda r: text(r[BASE])),) if t[BASE].nunique() > 1 else ()
+    keys = tuple(Column(text(k), lambda r, k=k: text(r[k]) or "–") for k in swept)
     return (*base, *keys, *LEAD[1:], *SWEEP_MEASURES)
 
 
@@ -148,9 +183,20 @@ def markdown_rows(name: str, t: pd.DataFrame) -> tuple[list[str], list[list[str]
     """(header, rows of cells) of a table by its spec; a table without a spec shows every column as is."""
     spec = sweep_columns(t) if name == "sweep" else COLUMNS.get(name)
     if spec is None:
-        return [str(c) for c in t.columns], [[str(v) for v in r] for r in t.itertuples(index=False)]
+        rows = [[text(v) if isinstance(v, str) else str(v) for v in r] for r in t.itertuples(index=False)]
+        return [text(c) for c in t.columns], rows
     shown = [c for c in spec if c.when is None or c.when in t.columns]
     return [c.header for c in shown], [[c.cell(r) for c in shown] for _, r in t.iterrows()]
+
+
+def csv_safe(t: pd.DataFrame) -> pd.DataFrame:
+    """A copy of `t` whose `formula_like` text cells begin with ``'`` (and whose formula-like column names,
+    a sweep's keys, too); numbers, negative ones too, stay as they are."""
+    out = t.rename(columns=lambda c: f"'{c}" if formula_like(c) else c)
+    for col in out.columns:
+        if not pd.api.types.is_numeric_dtype(out[col]):
+            out[col] = [f"'{v}" if formula_like(v) else v for v in out[col]]
+    return out
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
@@ -202,7 +248,7 @@ def render(
                 parts.append("".join(f"- {n}.\n" for n in notes[name]))
         return "\n".join(parts)
     if fmt == "csv":
-        return merged_table(tables).to_csv(index=False)
+        return csv_safe(merged_table(tables)).to_csv(index=False)
     if fmt == "json":
         return json.dumps({name: _json_ready(t) for name, t in tables.items()}, indent=2) + "\n"
     raise UserError(f"unknown format {fmt!r}; use markdown, csv or json")
@@ -220,9 +266,9 @@ def write_tables(
     csv.write_text(render(tables, "csv"))
     paths = [md, csv]
     if "paired" in tables:
-        tables["paired"].to_csv(paired, index=False)
+        csv_safe(tables["paired"]).to_csv(paired, index=False)
         paths.append(paired)
     if "sweep" in tables:
-        tables["sweep"].to_csv(sweep, index=False)
+        csv_safe(tables["sweep"]).to_csv(sweep, index=False)
         paths.append(sweep)
     return paths

@@ -15,7 +15,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from avp_cli.report.load import BASE, GROUP, METHOD, RANDOM, swept_keys
+from avp_cli.records import RESULT_BOUNDS
+from avp_cli.report.load import BASE, GROUP, RANDOM, swept_keys
 
 if TYPE_CHECKING:
     from avp_cli.report.baseline import ConstantGuess
@@ -33,20 +34,38 @@ PAPER_TABLE1 = pd.DataFrame(
 
 FLIP_DEG = 90.0
 """An angular error above this counts as a flipped estimate."""
+MIN_CI_N = 5
+"""The fewest values (trials, pairs) for which the report gives a confidence interval: with fewer the
+t-interval is too wide to say anything (±12.7 s/√2 for two) and the tables say "n too small" (NaN bounds:
+null in JSON, empty cells in CSV)."""
 
 
-def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and the two-sided Student-t confidence interval (nan bounds for fewer than two values)."""
+def mean_ci(
+    values: Sequence[float], level: float = 0.95, bounds: tuple[float, float] | None = None, min_n: int = 2
+) -> tuple[float, float, float]:
+    """Mean and the two-sided Student-t confidence interval, clipped to `bounds` (low, high) when the
+    quantity cannot leave them (views ≥ 1, errors ≥ 0, angles ≤ 180°); NaN bounds for fewer than `min_n`
+    values (at least 2)."""
     x = np.asarray(values, dtype=float)
     x = x[~np.isnan(x)]
     n = x.size
     if n == 0:
         return math.nan, math.nan, math.nan
     mean = float(x.mean())
-    if n < 2:
+    if n < max(min_n, 2):
         return mean, math.nan, math.nan
     half = float(stats.t.ppf(0.5 + level / 2, n - 1) * x.std(ddof=1) / math.sqrt(n))
-    return mean, mean - half, mean + half
+    low, high = mean - half, mean + half
+    if bounds is not None:
+        low, high = max(low, bounds[0]), min(high, bounds[1])
+    return mean, low, high
+
+
+def _bounded_ci(values: Sequence[float], column: str) -> tuple[float, float, float]:
+    """`mean_ci` of a results column: clipped to the column's bound in the records schema, NaN bounds for
+    fewer than `MIN_CI_N` values."""
+    bound = RESULT_BOUNDS[column]
+    return mean_ci(values, bounds=(bound.low, bound.high), min_n=MIN_CI_N)
 
 
 def wilcoxon_p(differences: Sequence[float]) -> float:
@@ -73,19 +92,19 @@ def iter_groups(df: pd.DataFrame) -> Iterator[tuple[dict, pd.DataFrame]]:
         ["config", "stop_angular_std_deg", "estimator", "_random_first", "strategy", "planner"]
     )
     keys = order[GROUP].drop_duplicates()
+    positions = df.groupby(GROUP, sort=False, dropna=False).indices  # one pass over the rows
     for key in keys.itertuples(index=False):
-        mask = (df[GROUP] == pd.Series(tuple(key), index=GROUP)).all(axis=1)
-        yield dict(zip(GROUP, key, strict=True)), df[mask]
+        yield dict(zip(GROUP, key, strict=True)), df.iloc[positions[tuple(key)]]
 
 
 def table1(df: pd.DataFrame, paper: bool = False, guess: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Table I, one row per (config, method, threshold): views with a 95 % t-interval, mean errors,
+    """Table I, one row per (config, method, threshold): views with a 95 % t-interval (`_bounded_ci`), mean errors,
     class accuracy, share stopped by `max_views`, median step time; with `guess` (per-row errors of the
     constant guess, `avp_cli.report.baseline`) its mean errors beside the method's; with `paper`, the
     paper's figures."""
     rows = []
     for key, g in iter_groups(df):
-        mean, low, high = mean_ci(g["views"])
+        mean, low, high = _bounded_ci(g["views"], "views")
         row = {
             **key,
             "trials": len(g),
@@ -158,23 +177,25 @@ def paired_comparison(df: pd.DataFrame, paper: bool = False) -> pd.DataFrame:
     another estimator (gmm first). Difference = method − random in views: mean with a paired-t 95 % CI,
     the Wilcoxon signed-rank p-value, and the ratio of mean views method / random.
     """
+    by_point: dict[tuple, dict[tuple, pd.DataFrame]] = {}  # (config, threshold) → method → rows: one pass
+    for (config, est, strategy, planner, thr), g in df.groupby(GROUP, sort=False):
+        by_point.setdefault((config, thr), {})[(est, strategy, planner)] = g
     rows = []
-    for (config, thr), g in df.groupby(["config", "stop_angular_std_deg"], sort=True):
-        randoms = g[g["strategy"] == RANDOM]
-        if randoms.empty:
+    for config, thr in sorted(by_point):
+        methods = by_point[(config, thr)]
+        random_estimators = sorted({e for e, s, _ in methods if s == RANDOM}, key=lambda e: (e != "gmm", e))
+        if not random_estimators:
             continue
-        random_estimators = sorted(set(randoms["estimator"]), key=lambda e: (e != "gmm", e))
-        methods = g[g["strategy"] != RANDOM][METHOD].drop_duplicates().sort_values(METHOD)
-        for est, strategy, planner in methods.itertuples(index=False):
+        for est, strategy, planner in sorted(k for k in methods if k[1] != RANDOM):
             base_est = est if est in random_estimators else random_estimators[0]
-            m = g[(g["estimator"] == est) & (g["strategy"] == strategy) & (g["planner"] == planner)]
-            b = randoms[randoms["estimator"] == base_est]
-            pairs = m[["trial", "views"]].merge(b[["trial", "views"]], on="trial", suffixes=("", "_random"))
-            if pairs.empty:
+            m, b = methods[(est, strategy, planner)], methods[(base_est, RANDOM, RANDOM)]
+            _, i, j = np.intersect1d(m["trial"].to_numpy(), b["trial"].to_numpy(), return_indices=True)
+            if not i.size:
                 continue
-            d = (pairs["views"] - pairs["views_random"]).to_numpy(dtype=float)
-            mean_d, low, high = mean_ci(d)
-            mean_m, mean_r = pairs["views"].mean(), pairs["views_random"].mean()
+            views, views_random = m["views"].to_numpy()[i], b["views"].to_numpy()[j]
+            d = (views - views_random).astype(float)
+            mean_d, low, high = mean_ci(d, min_n=MIN_CI_N)
+            mean_m, mean_r = float(np.mean(views)), float(np.mean(views_random))
             rows.append(
                 {
                     "config": config,
@@ -183,7 +204,7 @@ def paired_comparison(df: pd.DataFrame, paper: bool = False) -> pd.DataFrame:
                     "strategy": strategy,
                     "planner": planner,
                     "baseline_estimator": base_est,
-                    "pairs": len(pairs),
+                    "pairs": int(i.size),
                     "mean_views": mean_m,
                     "mean_views_random": mean_r,
                     "mean_difference": mean_d,
@@ -225,7 +246,7 @@ def sweep_table(df: pd.DataFrame) -> pd.DataFrame:
     for key, g in points.groupby(keys, sort=False):
         row = {**dict(zip(keys, key, strict=True)), "trials": len(g)}
         for col, prefix in MEASURES.items():
-            row[f"mean_{col}"], row[f"{prefix}_ci_low"], row[f"{prefix}_ci_high"] = mean_ci(g[col])
+            row[f"mean_{col}"], row[f"{prefix}_ci_low"], row[f"{prefix}_ci_high"] = _bounded_ci(g[col], col)
         row["median_angular_error_deg"] = g["angular_error_deg"].median()
         row["class_accuracy"] = g["class_correct"].mean()
         rows.append(row)

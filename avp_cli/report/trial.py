@@ -10,7 +10,8 @@ import numpy as np
 import pandas as pd
 
 from avp_cli.errors import UserError
-from avp_cli.report.load import GROUP, RANDOM, round_thresholds
+from avp_cli.report.load import GROUP, RANDOM
+from avp_cli.report.steps import round_thresholds
 
 
 @dataclass(frozen=True)

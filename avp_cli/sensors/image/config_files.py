@@ -1,6 +1,6 @@
-"""Every file an image config names checked when it loads, before any training, rendering or grid: each tin's
-label, the backdrop and occluder textures, the photographs of ``images`` and ``test_images`` (the checks themselves are in
-`avp_cli.sensors.image.inputs`; relative paths resolve against the config file's folder)."""
+"""Every file an image config names, checked when it loads, before any training, rendering or grid: each tin's
+label, the backdrop and occluder textures, the photographs of ``images`` and ``test_images`` (the checks
+themselves are in `avp_cli.sensors.image.inputs`; relative paths resolve against the config file's folder)."""
 
 from __future__ import annotations
 
