@@ -276,7 +276,7 @@ def test_run_trials_refuses_other_criteria_for_an_image_config(tmp_path):
         prepare(cfg, tmp_path / "l.npz", planners=["merged_upper_bound"], out=tmp_path / "r.csv")
     with pytest.raises(UserError, match="does not exist"):
         prepare(cfg, tmp_path / "l.npz", out=tmp_path / "r.csv")
-    assert sorted(tmp_path.iterdir()) == before
+    assert sorted(tmp_path.rglob("*")) == before
 
 
 @pytest.mark.parametrize("command", ["run-trials", "sweep"])
@@ -307,11 +307,17 @@ def test_the_image_config_refuses_a_repeated_key(tmp_path):
 
 
 def test_run_trials_refuses_a_photographed_object_before_writing(tmp_path):
+    import cv2
+
     d = tiny_dict()
-    d["objects"][1] = {"name": "mug", "images": {"dir": str(tmp_path), "azimuths_deg": [0, 180], "distance_m": 0.4}}
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for az in (0, 180):  # two readable photographs of the training camera's size (checked when the config loads)
+        cv2.imwrite(str(photos / f"{az:03d}.png"), np.full((240, 320), 128, np.uint8))
+    d["objects"][1] = {"name": "mug", "images": {"dir": str(photos), "azimuths_deg": [0, 180], "distance_m": 0.4}}
     cfg = write_config(tmp_path, d)
-    before = sorted(tmp_path.iterdir())
+    before = sorted(tmp_path.rglob("*"))
     with pytest.raises(UserError, match=r"objects\[1\] \(mug\): run-trials needs test views of every object; a "
                                          r"photographed object needs test_images"):
         prepare(cfg, tmp_path / "l.npz", out=tmp_path / "r.csv")
-    assert sorted(tmp_path.iterdir()) == before
+    assert sorted(tmp_path.rglob("*")) == before
