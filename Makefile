@@ -16,7 +16,7 @@ $(VENV)/installed: pyproject.toml $(LOCK)
 
 # The numba kernels compiled once into numba's disk cache, again whenever their source changes (every kernel
 # module of avp_cli/kernels/, and arrays.py whose constants they compile in; each kernel is stamped with them all).
-$(VENV)/kernels-compiled: $(VENV)/installed $(wildcard avp_cli/kernels/*.py) avp_cli/planning/sparse_kernel.py avp_cli/arrays.py
+$(VENV)/kernels-compiled: $(VENV)/installed $(wildcard avp_cli/kernels/*.py) avp_cli/planning/sparse_kernel.py avp_cli/core/arrays.py
 	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
 	$(PY) -c "from avp_cli.planning import sparse_kernel; sparse_kernel.warm_up()"
 	touch $@
@@ -28,7 +28,7 @@ test: $(VENV)/installed $(VENV)/kernels-compiled versions
 
 # The versions a test run uses (the libraries of every provenance record, and numba).
 versions: $(VENV)/installed
-	@$(PY) -c "from importlib.metadata import version; from avp_cli.provenance import versions; \
+	@$(PY) -c "from importlib.metadata import version; from avp_cli.io.provenance import versions; \
 	v = dict(versions(), numba=version('numba'), llvmlite=version('llvmlite')); \
 	print('versions:', ', '.join(f'{k} {x}' for k, x in v.items()))"
 
@@ -93,12 +93,12 @@ ZOO_LAMBDA ?= 0.05
 ZOO_LOOKAHEAD ?= zoo_octagon
 zoo: $(VENV)/installed $(VENV)/kernels-compiled
 	@mkdir -p $(ZOO_OUT)
-	$(PY) -m avp_cli.zoo plan $(ZOO_CONFIGS) --out $(ZOO_OUT) --trials $(ZOO_TRIALS) --movement-cost $(ZOO_LAMBDA) \
+	$(PY) -m avp_cli.studies.zoo plan $(ZOO_CONFIGS) --out $(ZOO_OUT) --trials $(ZOO_TRIALS) --movement-cost $(ZOO_LAMBDA) \
 		--workers $(WORKERS) --avp $(AVP) $(foreach c,$(ZOO_LOOKAHEAD),--lookahead $(c)) > $(ZOO_OUT)/plan.sh
 	@start=$$(date +%s); sh -e $(ZOO_OUT)/plan.sh && echo "zoo: $$(( $$(date +%s) - start )) s wall" >&2
 	@mkdir -p $(ZOO_OUT)/table
-	$(PY) -m avp_cli.zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
-	$(PY) -m avp_cli.zoo diagnose $(ZOO_CONFIGS) --table $(ZOO_OUT)/table/zoo.csv --save $(ZOO_OUT)/table/diagnosis.npz \
+	$(PY) -m avp_cli.studies.zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
+	$(PY) -m avp_cli.studies.zoo diagnose $(ZOO_CONFIGS) --table $(ZOO_OUT)/table/zoo.csv --save $(ZOO_OUT)/table/diagnosis.npz \
 		--figure $(ZOO_OUT)/table/diagnosis.png | tee $(ZOO_OUT)/table/diagnosis.md
 
 # The paper's experiment B: real SIFT features of rendered tins. Trains (renders) and builds the detection grid

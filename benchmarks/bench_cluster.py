@@ -102,7 +102,7 @@ def table1(trials: int, rounds: int, tmp: Path) -> None:
 
 def throughput(trials: int, rounds: int, tmp: Path) -> None:
     """In process, local:1 and local:2, alternating for `rounds` rounds: trials per second of the runs."""
-    from avp_cli.engines.dask import chunk_size
+    from avp_cli.run.engines.dask import chunk_size
 
     base = ["run-trials", CONFIG, "--trials", str(trials), "--no-progress", "--force"]
     modes = {"in process (--workers 1)": ["--workers", "1"], "local:1": ["--scheduler", "local:1"],
@@ -134,7 +134,7 @@ def _noop(x):
 
 
 def overhead(tasks: int) -> None:
-    from avp_cli.engines.dask import session
+    from avp_cli.run.engines.dask import session
 
     for n in (1, 2):
         with session(f"local:{n}") as s:
@@ -168,7 +168,7 @@ def sweep(trials: int, tmp: Path, scheduler: str | None) -> None:
 def warmup(tmp: Path, cold: bool) -> None:
     """The numba kernels on a local:2 cluster's workers: from numba's cache, or (`cold`) from an empty cache
     (a compile, as on a new worker machine)."""
-    from avp_cli.engines.dask import session
+    from avp_cli.run.engines.dask import session
 
     if cold:
         os.environ["NUMBA_CACHE_DIR"] = str(tmp / "numba")  # the worker processes read it when they import numba

@@ -29,16 +29,16 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from avp_cli.benchmark import record_steps
-from avp_cli.config import load_config
-from avp_cli.likelihood import default_path, load_trained
-from avp_cli.methods import Method
-from avp_cli.trials import TrialSetup
-from avp_cli.zoo import variant_config
+from avp_cli.config.load import load_config
+from avp_cli.models.likelihood import default_path, load_trained
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import TrialSetup
+from avp_cli.studies.benchmark import record_steps
+from avp_cli.studies.zoo import variant_config
 
 PAPER = "merged_upper_bound"
 PLANNERS = (PAPER, "expected_entropy", "mutual_information", "lookahead_expected_entropy")
-COMPILED = (PAPER, "expected_entropy")  # the criteria with a kernel (`avp_cli.backend.KERNEL_CRITERIA`)
+COMPILED = (PAPER, "expected_entropy")  # the criteria with a kernel (`avp_cli.filtering.backend.KERNEL_CRITERIA`)
 
 
 def main(argv: list[str]) -> None:

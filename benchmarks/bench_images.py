@@ -23,7 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from avp_cli.belief import Belief  # noqa: E402
+from avp_cli.filtering.belief import Belief  # noqa: E402
 from avp_cli.sensors.image.bench import draw_trial, format_planning, planning_steps  # noqa: E402
 from avp_cli.sensors.image.build import build  # noqa: E402
 from avp_cli.sensors.image.sensor import ImageSensor  # noqa: E402

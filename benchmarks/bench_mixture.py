@@ -15,9 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli import backend, entropy
-from avp_cli.arrays import merged_moments, product
-from avp_cli.mixture import GaussianMixture
+from avp_cli.core import entropy
+from avp_cli.core.arrays import merged_moments, product
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering import backend
+from avp_cli.planning import gmm_entropy
 
 PERIODIC = np.array([False, False, True])
 
@@ -92,10 +94,10 @@ def _option(name: str, default: str) -> str:
 def kernel_rows(likelihoods: str, n_steps: int) -> dict:
     """numpy and numba median ms per call of each backend function over recorded planned steps."""
     from avp_cli import kernels
-    from avp_cli.benchmark import record_steps
-    from avp_cli.config import load_config
-    from avp_cli.likelihood import LikelihoodTable
-    from avp_cli.trials import TrialSetup
+    from avp_cli.config.load import load_config
+    from avp_cli.models.likelihood import LikelihoodTable
+    from avp_cli.run.trials import TrialSetup
+    from avp_cli.studies.benchmark import record_steps
 
     if not Path(likelihoods).is_file():
         return {"note": f"(no {likelihoods}: run `make likelihoods` for the numpy vs numba figures)"}
@@ -114,7 +116,7 @@ def kernel_rows(likelihoods: str, n_steps: int) -> dict:
         "gmm_update (update + reduction of a step)": lambda b, i: backend.gmm_update(
             states[i], table, steps[i].viewpoint, steps[i].detected, reduction, b
         ),
-        "planner_scores (all 10 viewpoints)": lambda b, i: backend.planner_scores(after[i], table, cap, backend=b),
+        "planner_scores (all 10 viewpoints)": lambda b, i: gmm_entropy.planner_scores(after[i], table, cap, backend=b),
         "merged (eq. 9 per class)": lambda b, i: backend.merged(after[i], b),
         "mode": lambda b, i: backend.mode(after[i], 0, b),
     }

@@ -5,7 +5,7 @@
 Default CONFIG configs/zoo/square.yaml (trained first: `avp train-likelihoods CONFIG`). One process, one run:
 
 1. Kernels: on the same recorded steps (paper-planned trials, replayed as `avp bench` does), each step runs the
-   non-detection update of its missed features (`negative.gmm_non_detection`) and the mutual-information
+   non-detection update of its missed features (`backend.gmm_non_detection`) and the mutual-information
    scores of the GMM estimator (`MutualInformationCriterion.scores`, 200 samples, the same rng seed) on both
    backends in turn, so that a noisy machine slows both alike. Medians of wall and CPU (process) time, ms.
 2. Zoo steps: `--trials` trials (default 30) of random, the paper's planner and mutual information, with and
@@ -26,17 +26,17 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from avp_cli import backend as B
 from avp_cli import kernels
-from avp_cli.benchmark import record_steps
-from avp_cli.config import load_config
-from avp_cli.estimators import gmm as gmm_module
-from avp_cli.likelihood import default_path, load_trained
-from avp_cli.methods import Method
-from avp_cli.negative import gmm_non_detection
+from avp_cli.config.load import load_config
+from avp_cli.filtering import backend as B
+from avp_cli.filtering.backend import gmm_non_detection
+from avp_cli.filtering.estimators import gmm as gmm_module
+from avp_cli.models.likelihood import default_path, load_trained
 from avp_cli.planning import mutual_information as MI
-from avp_cli.trials import TrialSetup, run_trial_thresholds
-from avp_cli.zoo import variant_config
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import TrialSetup, run_trial_thresholds
+from avp_cli.studies.benchmark import record_steps
+from avp_cli.studies.zoo import variant_config
 
 
 def _timed(fn, *args) -> tuple[float, float]:

@@ -5,7 +5,7 @@
 
 Both configs must share everything but the viewpoints (the shipped pair does: the circle's 72 candidates
 are the ring's circle at 5° spacing, with the same camera-frame fit). Steps are recorded from paper-planned
-trials of each config (`avp_cli.benchmark.record_steps`); at each recorded step of the many-candidate config
+trials of each config (`avp_cli.studies.benchmark.record_steps`); at each recorded step of the many-candidate config
 both searches choose on the same belief, in turn (interleaved, so a noisy machine slows both alike), and
 the few-candidate config's steps are timed in the same process. Printed: the median planning time (wall
 and CPU ms) of each and its ratio to the few-candidate planning, and for the coarse-to-fine search how
@@ -23,11 +23,11 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from avp_cli.benchmark import PAPER, record_steps
-from avp_cli.config import load_config
-from avp_cli.likelihood import default_path, load_trained
+from avp_cli.config.load import load_config
+from avp_cli.models.likelihood import default_path, load_trained
 from avp_cli.planning.search import CoarseToFineSearch, ExhaustiveSearch
-from avp_cli.trials import TrialSetup
+from avp_cli.run.trials import TrialSetup
+from avp_cli.studies.benchmark import PAPER, record_steps
 
 
 def _timed(fn):

@@ -25,11 +25,11 @@ import sys
 
 import numpy as np
 
-from avp_cli import experiment_kinds
-from avp_cli.likelihood import default_path
-from avp_cli.methods import Method
+from avp_cli.models.likelihood import default_path
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import run_trial_thresholds
+from avp_cli.sensors import kinds as experiment_kinds
 from avp_cli.sensors.image.trials import ImageTrialSetup
-from avp_cli.trials import run_trial_thresholds
 
 
 def _stop_key(estimator, viewpoint: int, observations, stop, threshold_rad: float, ang: int,

@@ -26,11 +26,11 @@ import dataclasses
 
 import numpy as np
 
-from avp_cli.config import load_config
-from avp_cli.likelihood import LikelihoodTable, default_path, feature_probabilities
-from avp_cli.methods import Method
-from avp_cli.sensors.synthetic import SyntheticSensor
-from avp_cli.trials import TrialSetup, draw_truth
+from avp_cli.config.load import load_config
+from avp_cli.models.likelihood import LikelihoodTable, default_path, feature_probabilities
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import TrialSetup, draw_truth
+from avp_cli.sensors.synthetic.sensor import SyntheticSensor
 
 
 def grid(region: dict, step: float = 0.1, angle_step_deg: float = 5.0) -> np.ndarray:

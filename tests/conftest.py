@@ -14,10 +14,11 @@ import pytest
 import yaml
 from hypothesis import settings
 
-from avp_cli.config import Config, load_config
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.training import train_likelihoods
-from avp_cli.trials import TrialSetup
+from avp_cli.config.load import load_config
+from avp_cli.config.schema import Config
+from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.run.trials import TrialSetup
+from avp_cli.sensors.synthetic.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
 

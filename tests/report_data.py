@@ -12,7 +12,7 @@ import pandas as pd
 import yaml
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 
 RING = 10
 RADIUS = 2.5

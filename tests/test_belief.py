@@ -5,7 +5,7 @@ import pytest
 from scipy import stats
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.belief import FeatureLikelihood
+from avp_cli.filtering.belief import FeatureLikelihood
 
 
 def one_d(mean, std, weight=1.0):

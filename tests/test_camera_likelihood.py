@@ -12,13 +12,13 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
-from avp_cli.config import Config
-from avp_cli.fitting import _aspect_densities, aspect_components, fit_viewpoint_feature
-from avp_cli.frames import to_world_frame
-from avp_cli.mixture import GaussianMixture
-from avp_cli.sensors.synthetic import SyntheticSensor
-from avp_cli.training import train_likelihoods
+from avp_cli.cli.main import app
+from avp_cli.config.schema import Config
+from avp_cli.core.frames import to_world_frame
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.models.fitting import _aspect_densities, aspect_components, fit_viewpoint_feature
+from avp_cli.sensors.synthetic.sensor import SyntheticSensor
+from avp_cli.sensors.synthetic.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text())
@@ -173,7 +173,7 @@ def test_a_coarse_fit_warns_naming_the_feature_and_the_keys(tmp_path):
     assert "trials.true_pose_region" in lines[0]
     for key in ("likelihood.max_components (now 1)", "likelihood.samples", "likelihood.position_std"):
         assert key in lines[0]
-    from avp_cli.likelihood import LikelihoodTable
+    from avp_cli.models.likelihood import LikelihoodTable
 
     meta = LikelihoodTable.load(out).metadata
     assert meta["warnings"] == [line for line in result.stderr.splitlines() if line.startswith("warning:")]

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -101,7 +101,7 @@ def test_bench_refuses_a_missing_likelihood_file(tiny, tmp_path):
 
 def test_version_names_the_package_and_the_commit_of_the_checkout():
     import avp_cli
-    from avp_cli.provenance import git_commit
+    from avp_cli.io.provenance import git_commit
 
     res = CliRunner().invoke(app, ["--version"])
     assert res.exit_code == 0

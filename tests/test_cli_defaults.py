@@ -12,9 +12,9 @@ import pytest
 from tiny_run import rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
-from avp_cli.config import load_config
-from avp_cli.likelihood import retrain_reason
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
+from avp_cli.models.likelihood import retrain_reason
 
 cli = CliRunner()
 DEFAULT = Path("data") / "likelihoods" / "tiny.npz"

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 
 ROOT = Path(__file__).resolve().parents[1]
 AVP = Path(sys.executable).with_name("avp")  # the console script of the editable install

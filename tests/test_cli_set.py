@@ -1,4 +1,4 @@
-"""`--set` values are read as a config file is (`avp_cli.yaml_input.load_text`): the same limits (an alias
+"""`--set` values are read as a config file is (`avp_cli.io.yaml_input.load_text`): the same limits (an alias
 bomb refused at once) and the same messages, naming the --set item; exit 2, nothing written."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import pytest
 from tiny_run import tree_digests
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
+from avp_cli.cli.main import app
+from avp_cli.config.overrides import parse_value
 from avp_cli.errors import shown
-from avp_cli.overrides import parse_value
 
 
 def _flow_alias_bomb(levels: int, width: int = 10) -> str:

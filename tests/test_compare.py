@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import yaml
 
-from avp_cli.compare import METRICS, MethodSpec, compare_methods, setup_for, worse_p
-from avp_cli.config import load_config
-from avp_cli.records import rows
-from avp_cli.training import train_likelihoods
-from avp_cli.trials import TrialSetup, run_trial
+from avp_cli.config.load import load_config
+from avp_cli.run.records import rows
+from avp_cli.run.trials import TrialSetup, run_trial
+from avp_cli.sensors.synthetic.training import train_likelihoods
+from avp_cli.studies.compare import METRICS, MethodSpec, compare_methods, setup_for, worse_p
 
 ROOT = Path(__file__).resolve().parents[1]
 KEYS = ["estimator", "planner", "particles", "step_ms", "ratio_to_gmm"]

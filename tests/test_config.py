@@ -2,7 +2,7 @@
 key path, nothing written).
 
 Long on purpose: most of it is one table of (bad config, exact message) pairs, a row per validated key,
-which reads best in one place next to the schema it mirrors (`avp_cli/config.py`)."""
+which reads best in one place next to the schema it mirrors (`avp_cli/config/schema.py`)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
-from avp_cli.config import load_config, validated
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config, validated
 from avp_cli.errors import UserError
-from avp_cli.methods import criterion_names
+from avp_cli.planning.methods import criterion_names
 
 ROOT = Path(__file__).resolve().parents[1]
 OCTAGON = ROOT / "configs" / "octagon.yaml"
@@ -750,7 +750,7 @@ def test_a_camera_aimed_away_from_the_trial_region_is_refused(tmp_path):
 
 
 def test_the_command_line_overrides_are_validated_like_the_file(tmp_path):
-    from avp_cli.runner import effective_config
+    from avp_cli.run.runner import effective_config
 
     cfg = load_config(OCTAGON)
     with pytest.raises(UserError) as err:

@@ -1,4 +1,4 @@
-"""`avp_cli.csvfiles`: line iteration with torn-line detection, bounded-memory sort and row filtering."""
+"""`avp_cli.io.csvfiles`: line iteration with torn-line detection, bounded-memory sort and row filtering."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import random
 import pytest
 from tiny_run import listing
 
-from avp_cli.csvfiles import (
+from avp_cli.io.csvfiles import (
     RowReader,
     column_diff,
     complete_lines,

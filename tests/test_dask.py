@@ -32,13 +32,13 @@ from tiny_run import rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
 import avp_cli
-from avp_cli import provenance
-from avp_cli import runner as rn
-from avp_cli.cli import app
-from avp_cli.config import load_config
-from avp_cli.engines import dask as dask_engine
-from avp_cli.engines.base import TrialJob, TrialRunner
-from avp_cli.records import TIMING_COLUMNS, result_columns, step_columns
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
+from avp_cli.io import provenance
+from avp_cli.run import runner as rn
+from avp_cli.run.engines import dask as dask_engine
+from avp_cli.run.engines.base import TrialJob, TrialRunner
+from avp_cli.run.records import TIMING_COLUMNS, result_columns, step_columns
 
 pytest.importorskip("distributed")
 
@@ -298,7 +298,7 @@ def test_no_dask_import_without_scheduler(tiny_trained, tmp_path):
     code = (
         "import sys\n"
         "from typer.testing import CliRunner\n"
-        "from avp_cli.cli import app\n"
+        "from avp_cli.cli.main import app\n"
         f"r = CliRunner().invoke(app, ['run-trials', {str(cfg_path)!r}, '--likelihoods', {str(lik)!r}, '--trials', "
         f"'1', '--workers', '1', '--no-progress', '--out', {str(tmp_path / 'x.csv')!r}])\n"
         "assert r.exit_code == 0, r.output\n"

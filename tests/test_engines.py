@@ -1,4 +1,4 @@
-"""`avp_cli.engines`: the in-process and process-pool engines yield the same rows, and pool workers do not
+"""`avp_cli.run.engines`: the in-process and process-pool engines yield the same rows, and pool workers do not
 outlive a killed run."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from processes import children
 
-from avp_cli.config import load_config
-from avp_cli.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine
-from avp_cli.records import TIMING_COLUMNS, result_columns
+from avp_cli.config.load import load_config
+from avp_cli.run.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine
+from avp_cli.run.records import TIMING_COLUMNS, result_columns
 
 
 def _job(tiny_trained, steps: bool = False) -> TrialJob:

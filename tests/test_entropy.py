@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from avp_cli import GaussianMixture
-from avp_cli import entropy as H
+from avp_cli.core import entropy as H
 
 
 def test_single_gaussian_all_bounds_equal_the_closed_form():

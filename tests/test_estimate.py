@@ -10,12 +10,13 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from avp_cli.backend import BACKENDS
-from avp_cli.belief import Belief, FeatureLikelihood
-from avp_cli.cli import app
-from avp_cli.config import Config, load_config
-from avp_cli.methods import Method
-from avp_cli.mixture import GaussianMixture
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
+from avp_cli.config.schema import Config
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering.backend import BACKENDS
+from avp_cli.filtering.belief import Belief, FeatureLikelihood
+from avp_cli.planning.methods import Method
 
 PERIODIC = np.array([False, False, True])
 

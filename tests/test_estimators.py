@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from avp_cli import Belief
-from avp_cli.methods import Method
+from avp_cli.planning.methods import Method
 
 
 def _assert_same_belief(a: Belief, b: Belief) -> None:

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.arrays import wrap_angle
-from avp_cli.estimators import GmmEstimator
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.methods import Method
+from avp_cli.core.arrays import wrap_angle
+from avp_cli.filtering.estimators import GmmEstimator
+from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion, outcome_coefficients
 from avp_cli.planning.gmm_entropy import GmmEntropyCriterion
+from avp_cli.planning.methods import Method
 
 P2 = np.array([False, True])  # (x, θ)
 XS = np.linspace(-3.0, 3.0, 241)

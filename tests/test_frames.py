@@ -1,4 +1,4 @@
-"""Camera ↔ world frames (`avp_cli.frames`): the rigid motion of states and the exact transform of Gaussian
+"""Camera ↔ world frames (`avp_cli.core.frames`): the rigid motion of states and the exact transform of Gaussian
 mixtures, across the 0/2π cut, against pointwise evaluation and a grid integral."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avp_cli.frames import (
+from avp_cli.core.frames import (
     camera_to_world,
     components_to_world,
     mixture_to_world,
@@ -15,7 +15,7 @@ from avp_cli.frames import (
     to_world_frame,
     world_to_camera,
 )
-from avp_cli.mixture import GaussianMixture
+from avp_cli.core.mixture import GaussianMixture
 
 PERIODIC = np.array([False, False, True])
 

@@ -153,7 +153,7 @@ def test_an_object_left_with_no_feature_after_suppression_is_named_before_anythi
     leaves nothing. `avp train-likelihoods` names the object and the counts, exits 2 and writes nothing."""
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
 
     folder = tmp_path / "photos"
     folder.mkdir()

@@ -16,7 +16,7 @@ import yaml
 from image_helpers import LABELS, ROOT, tiny_dict, write_config
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 from avp_cli.errors import UserError
 from avp_cli.sensors.image import scenes
 from avp_cli.sensors.image import settings as settings_module

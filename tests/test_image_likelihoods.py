@@ -8,9 +8,9 @@ import functools
 import numpy as np
 import pytest
 
-from avp_cli.belief import Belief
-from avp_cli.frames import camera_to_world, components_to_world, mixture_to_world, world_to_camera
-from avp_cli.mixture import GaussianMixture
+from avp_cli.core.frames import camera_to_world, components_to_world, mixture_to_world, world_to_camera
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering.belief import Belief
 from avp_cli.sensors.image.likelihoods import TypeLikelihoods, calibrate, canonical, fit_densities
 from avp_cli.sensors.image.render import PinholeCamera, relative_pose
 
@@ -166,7 +166,7 @@ def test_components_to_world_of_several_poses_equals_one_pose_at_a_time():
 
 def test_the_kernel_update_equals_the_belief_update_with_every_match():
     """The numba path multiplies in the same likelihoods as `Belief.update` + `reduced`, match after match."""
-    from avp_cli.backend import BeliefArrays
+    from avp_cli.filtering.backend import BeliefArrays
     from avp_cli.sensors.image.estimator import kernel_update
 
     feats, lik, _ = fitted(2)

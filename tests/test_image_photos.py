@@ -79,7 +79,7 @@ def test_a_pattern_names_the_files(tmp_path):
 )
 def test_folder_problems_name_the_file_exit_2_and_write_nothing(tmp_path, monkeypatch, images, break_it, expected):
     """Found when the config loads: `avp train-likelihoods` exits 2 before any work."""
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
 
     path, photos = folder_yaml(tmp_path, images)
     break_photo(photos / "view_180.png", break_it)
@@ -221,10 +221,10 @@ def test_test_photographs_of_the_renders_give_the_rendered_grid(rendered_and_pho
 
 
 def test_a_photographed_object_runs_in_trials(rendered_and_photographed):
-    from avp_cli.methods import Method
+    from avp_cli.planning.methods import Method
+    from avp_cli.run.trials import run_trial_thresholds
     from avp_cli.sensors.image import grid as gridm
     from avp_cli.sensors.image.trials import ImageTrialSetup
-    from avp_cli.trials import run_trial_thresholds
 
     _, cfg_b, model, root = rendered_and_photographed
     grid = gridm.build_grid(cfg_b, model)

@@ -7,7 +7,7 @@ import pytest
 import yaml
 from image_helpers import tiny_dict, write_config
 
-from avp_cli.frames import camera_to_world
+from avp_cli.core.frames import camera_to_world
 from avp_cli.sensors.image import grid as gridm
 from avp_cli.sensors.image.detect import TypeMatcher
 from avp_cli.sensors.image.render import relative_pose
@@ -90,8 +90,8 @@ def test_the_grid_is_real_detections_and_does_not_depend_on_the_workers(tiny, tm
 
 
 def test_a_trial_draws_its_condition_once_and_thins_each_view_from_its_stream(tiny):
+    from avp_cli.run.trials import Truth
     from avp_cli.sensors.image.trials import ImageTrialSetup
-    from avp_cli.trials import Truth
 
     grid = hand_grid(tiny)
     sensor = ImageSensor(tiny, None, grid)
@@ -116,7 +116,7 @@ def test_run_trials_runs_the_image_experiment_resumes_and_reports(tmp_path):
 
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
     from avp_cli.sensors.image.grid import grid_path
     from avp_cli.sensors.image.settings import load_image_config
     from avp_cli.sensors.image.train import default_path
@@ -143,7 +143,7 @@ def test_run_trials_runs_the_image_experiment_resumes_and_reports(tmp_path):
 
 
 def test_a_jobs_config_data_gives_back_the_image_config_with_its_file(tiny):
-    from avp_cli import experiment_kinds
+    from avp_cli.sensors import kinds as experiment_kinds
 
     data = experiment_kinds.job_config(tiny)
     back = experiment_kinds.from_job(data)
@@ -190,7 +190,7 @@ def test_train_likelihoods_trains_an_image_config_and_keeps_it_when_up_to_date(t
     and 7; with --if-needed an up-to-date file is kept byte for byte."""
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
     from avp_cli.sensors.image.train import ImageModel, summary
 
     cfg = write_config(tmp_path, tiny_dict(views=8))
@@ -233,7 +233,7 @@ def test_a_sweep_of_an_image_config_gives_each_points_run_trials_rows(tiny_built
     import pandas as pd
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
 
     root, cfg = tiny_built
     monkeypatch.chdir(root)
@@ -259,7 +259,7 @@ def test_a_sweep_of_an_image_config_gives_each_points_run_trials_rows(tiny_built
 def test_an_image_sweep_refuses_a_key_that_changes_the_trained_model(tiny_built, monkeypatch):
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
 
     root, cfg = tiny_built
     monkeypatch.chdir(root)
@@ -276,7 +276,7 @@ def test_bench_times_an_image_configs_planned_step_on_both_backends(tiny_built, 
 
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
     from avp_cli.sensors.image.train import ImageModel
 
     root, cfg = tiny_built
@@ -299,7 +299,7 @@ def test_run_trials_writes_an_image_configs_steps_and_the_report_draws_them(tiny
     import pandas as pd
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
 
     root, cfg = tiny_built
     monkeypatch.chdir(root)

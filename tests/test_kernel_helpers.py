@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avp_cli import arrays
+from avp_cli.core import arrays
 from avp_cli.kernels import matrices, pairs, scalars
 
 

@@ -15,16 +15,17 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from avp_cli import backend as B
 from avp_cli import kernels
-from avp_cli.arrays import descending_order, tie_key, top_indices
-from avp_cli.belief import Belief
-from avp_cli.benchmark import record_steps
+from avp_cli.core.arrays import descending_order, tie_key, top_indices
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering import backend as B
+from avp_cli.filtering.belief import Belief
 from avp_cli.kernels import estimates, information, matrices, negative, pairs, planner, scalars
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.methods import Method
-from avp_cli.mixture import GaussianMixture
-from avp_cli.trials import run_trial_thresholds
+from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.planning import gmm_entropy
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import run_trial_thresholds
+from avp_cli.studies.benchmark import record_steps
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = dict(rtol=1e-12, atol=1e-12)
@@ -49,8 +50,8 @@ def assert_same_everything(state: B.BeliefArrays, table: LikelihoodTable, viewpo
     """Every kernel against numpy on one state; returns the (numpy) updated state."""
     want = B.gmm_update(state, table, viewpoint, detected, reduction, "numpy")
     assert_same_belief(B.gmm_update(state, table, viewpoint, detected, reduction, "numba"), want)
-    h_np, det_np = B.planner_scores(want, table, cap, backend="numpy")
-    h_nb, det_nb = B.planner_scores(want, table, cap, backend="numba")
+    h_np, det_np = gmm_entropy.planner_scores(want, table, cap, backend="numpy")
+    h_nb, det_nb = gmm_entropy.planner_scores(want, table, cap, backend="numba")
     np.testing.assert_array_equal(det_nb, det_np)
     np.testing.assert_allclose(h_nb, h_np, **TOL)
     for (x, y) in zip(B.merged(want, "numba"), B.merged(want, "numpy"), strict=True):
@@ -72,8 +73,8 @@ def test_recorded_steps_of_planned_trials(tiny_two_objects):
     for s in steps:
         state = B.BeliefArrays.from_belief(s.belief)
         after = assert_same_everything(state, setup.table, s.viewpoint, s.detected, reduction, cap)
-        h, _ = B.planner_scores(after, setup.table, cap, backend="numba")
-        h_np, _ = B.planner_scores(after, setup.table, cap, backend="numpy")
+        h, _ = gmm_entropy.planner_scores(after, setup.table, cap, backend="numba")
+        h_np, _ = gmm_entropy.planner_scores(after, setup.table, cap, backend="numpy")
         choices.append((int(np.argmin(h + s.visits)), int(np.argmin(h_np + s.visits))))
     assert all(a == b for a, b in choices)
 
@@ -230,7 +231,7 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
 
 
 def test_shift_grids_are_the_reference_order():
-    from avp_cli.arrays import shift_grid
+    from avp_cli.core.arrays import shift_grid
 
     for mask in ([True], [True, False, True], [True, True, True]):
         periodic = np.array(mask)
@@ -292,8 +293,8 @@ def test_unknown_backend_and_fallback_note(tiny_two_objects):
     with pytest.raises(ValueError, match=r"unknown backend 'cuda' \(known: numba, numpy\)"):
         B.merged(state, "cuda")
     with pytest.warns(B.BackendNote, match="no kernel for criterion 'huber_upper_bound'; its scores run on numpy"):
-        h, det = B.planner_scores(state, setup.table, 20, "huber_upper_bound", "numba")
-    h_np, det_np = B.planner_scores(state, setup.table, 20, "huber_upper_bound", "numpy")
+        h, det = gmm_entropy.planner_scores(state, setup.table, 20, "huber_upper_bound", "numba")
+    h_np, det_np = gmm_entropy.planner_scores(state, setup.table, 20, "huber_upper_bound", "numpy")
     np.testing.assert_array_equal(h, h_np)
     np.testing.assert_array_equal(det, det_np)
 

@@ -12,20 +12,21 @@ import numpy as np
 import pytest
 import yaml
 
-from avp_cli import backend as B
 from avp_cli import kernels
-from avp_cli.belief import Belief
-from avp_cli.benchmark import record_steps
-from avp_cli.config import Config, load_config
-from avp_cli.estimators import GmmEstimator
+from avp_cli.config.load import load_config
+from avp_cli.config.schema import Config
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering import backend as B
+from avp_cli.filtering.belief import Belief
+from avp_cli.filtering.estimators import GmmEstimator
 from avp_cli.kernels import cache, expected, lattice, pairs, planner
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.methods import Method
-from avp_cli.mixture import GaussianMixture
+from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion
 from avp_cli.planning.gmm_entropy import GmmEntropyCriterion
-from avp_cli.training import train_likelihoods
-from avp_cli.trials import TrialSetup, run_trial_thresholds
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import TrialSetup, run_trial_thresholds
+from avp_cli.sensors.synthetic.training import train_likelihoods
+from avp_cli.studies.benchmark import record_steps
 
 ROOT = Path(__file__).resolve().parents[1]
 TOL = 1e-12
@@ -164,7 +165,7 @@ def test_pose_product_is_the_general_product():
     """`_pose_product` (pairs set up where used) gives the same bits as `_pair_setups` then `_gaussian_product`
     on every (class, viewpoint, feature) of generated poses; with too little work space it writes nothing and
     says how many copies per side a pair needs."""
-    from avp_cli.backend import _kernel_table
+    from avp_cli.filtering.backend import kernel_table
 
     ke = lattice
     calls = grown = 0
@@ -173,8 +174,8 @@ def test_pose_product_is_the_general_product():
         if seed % 4 < 3:
             periodic[seed % 4] = True
         belief, table = random_problem(200 + seed, periodic)
-        lw, m, c, counts = B._belief_args(_estimator(belief, table, "numba").arrays)
-        t = _kernel_table(table)
+        lw, m, c, counts = B.belief_args(_estimator(belief, table, "numba").arrays)
+        t = kernel_table(table)
         n_c, k, n_l = lw.shape[0], lw.shape[1], t.log_weights.shape[3]
         p, cap, consts = (int(t.pidx[0]) if t.pidx.size else -1), 3, kernels.constants()
         rows = k * n_l

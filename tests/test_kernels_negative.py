@@ -18,15 +18,15 @@ from hypothesis import strategies as st
 from numba.core.registry import CPUDispatcher
 from test_kernels import assert_same_belief, problems
 
-from avp_cli import backend as B
 from avp_cli import kernels
-from avp_cli.benchmark import record_steps
-from avp_cli.estimators import GmmEstimator
+from avp_cli.filtering import backend as B
+from avp_cli.filtering.backend import gmm_non_detection
+from avp_cli.filtering.estimators import GmmEstimator
 from avp_cli.kernels import cache
-from avp_cli.methods import Method
-from avp_cli.negative import gmm_non_detection
 from avp_cli.planning import mutual_information as MI
-from avp_cli.trials import run_trial_thresholds
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import run_trial_thresholds
+from avp_cli.studies.benchmark import record_steps
 
 TOL = dict(rtol=1e-12, atol=1e-12)
 
@@ -70,9 +70,9 @@ def test_generated_mixtures(problem):
 def test_components_across_the_cut_with_tiny_weights():
     """Belief components centred on both sides of 0/2π with weights from 1 to 1e-300, likelihood components
     on the cut, some of them wide (several 2π-copies)."""
-    from avp_cli.belief import Belief
-    from avp_cli.likelihood import LikelihoodTable
-    from avp_cli.mixture import GaussianMixture
+    from avp_cli.core.mixture import GaussianMixture
+    from avp_cli.filtering.belief import Belief
+    from avp_cli.models.likelihood import LikelihoodTable
 
     rng = np.random.default_rng(7)
     periodic = np.array([False, False, True])
@@ -198,17 +198,17 @@ MODULES = ("scalars", "matrices", "pairs", "update", "planner", "estimates", "la
 
 
 def test_every_module_of_the_package_is_listed():
-    assert {p.stem for p in Path(kernels.__file__).parent.glob("*.py")} == {*MODULES, "__init__", "cache"}
+    assert {p.stem for p in Path(kernels.__file__).parent.glob("*.py")} == {*MODULES, "__init__", "cache", "warm"}
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_cached_kernels_are_stamped_with_every_source_they_compile(name):
     """Each cached kernel's stamp is the digests of its own file, then of the package's other files by name,
-    then of arrays.py (listed here by hand, not by `cache.sources`)."""
+    then of core/arrays.py (listed here by hand, not by `cache.sources`)."""
     module = importlib.import_module(f"avp_cli.kernels.{name}")
     here = Path(module.__file__)
-    others = sorted(f"{n}.py" for n in (*MODULES, "__init__", "cache") if n != name)
-    want = (_sha(here), *(_sha(here.with_name(n)) for n in others), _sha(here.parent.parent / "arrays.py"))
+    others = sorted(f"{n}.py" for n in (*MODULES, "__init__", "cache", "warm") if n != name)
+    want = (_sha(here), *(_sha(here.with_name(n)) for n in others), _sha(here.parent.parent / "core" / "arrays.py"))
     stamped = [obj for obj in vars(module).values() if isinstance(obj, CPUDispatcher)
                and obj.py_func.__module__ == module.__name__]
     assert stamped and set(getattr(module, "KERNELS", ())) <= set(stamped)
@@ -220,9 +220,10 @@ def test_a_changed_or_added_kernel_file_changes_the_stamp(tmp_path):
     src = Path(kernels.__file__).parent
     copy = tmp_path / "avp_cli" / "kernels"
     shutil.copytree(src, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copy(src.parent / "arrays.py", copy.parent / "arrays.py")
+    (copy.parent / "core").mkdir()
+    shutil.copy(src.parent / "core" / "arrays.py", copy.parent / "core" / "arrays.py")
     before = cache.source_stamp(copy / "negative.py")
-    assert before == cache.source_stamp(src / "negative.py") and len(before) == len(MODULES) + 2 + 1
+    assert before == cache.source_stamp(src / "negative.py") and len(before) == len(MODULES) + 3 + 1
     with open(copy / "pairs.py", "a") as fh:
         fh.write("\n# a change\n")
     after = cache.source_stamp(copy / "negative.py")

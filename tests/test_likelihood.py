@@ -20,13 +20,13 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from avp_cli import likelihood as lk
-from avp_cli import npz
-from avp_cli.cli import app
-from avp_cli.config import load_config
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
 from avp_cli.errors import UserError
-from avp_cli.likelihood import LikelihoodTable, load_trained
-from avp_cli.training import train_likelihoods
+from avp_cli.io import npz
+from avp_cli.models import likelihood as lk
+from avp_cli.models.likelihood import LikelihoodTable, load_trained
+from avp_cli.sensors.synthetic.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
 ARRAYS = ("floor", "log_weights", "means", "covariances", "periodic")

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.estimators import GmmEstimator
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.methods import Method
+from avp_cli.filtering.estimators import GmmEstimator
+from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.choosers import GreedyChooser, StepCosts
 from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion
 from avp_cli.planning.lookahead import LookaheadChooser
+from avp_cli.planning.methods import Method
 
 P2 = np.array([False, True])
 XS = np.linspace(-3.0, 3.0, 121)

@@ -287,7 +287,7 @@ def test_wrapped_pdf_integrates_to_one(sigma):
 
 
 def test_huber_lower_bound_of_a_wide_component_is_at_most_log_2pi():
-    from avp_cli import entropy
+    from avp_cli.core import entropy
 
     gm = gm1([1.0], [2.0], [3.0], True)
     # one component: −log N_wrapped(μ; μ, 2σ²), here from the Fourier series

@@ -5,9 +5,9 @@ import pytest
 from scipy import integrate, stats
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.estimators import GmmEstimator
-from avp_cli.estimators.particles import ParticleEstimator
-from avp_cli.likelihood import LikelihoodTable
+from avp_cli.filtering.estimators import GmmEstimator
+from avp_cli.filtering.estimators.particles import ParticleEstimator
+from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning import GreedyChooser
 from avp_cli.planning.mutual_information import MutualInformationCriterion, detection_mutual_information
 from avp_cli.planning.particle_entropy import ParticleEntropyCriterion

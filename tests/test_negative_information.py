@@ -1,4 +1,4 @@
-"""The non-detection update (avp_cli.negative) against grid posteriors, and in the estimator.
+"""The non-detection update (avp_cli.filtering.negative) against grid posteriors, and in the estimator.
 
 Stated accuracy of the moment-matched update, in L1 between normalized densities (grid reference):
 exact masses and merged moments; ≤ 1e-3 for components 8× narrower than the likelihood, shrinking as they
@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.arrays import merged_moments, wrap_angle
-from avp_cli.belief import FeatureLikelihood
-from avp_cli.methods import Method
-from avp_cli.negative import non_detection_moments, non_detection_update
+from avp_cli.core.arrays import merged_moments, wrap_angle
+from avp_cli.filtering.belief import FeatureLikelihood
+from avp_cli.filtering.negative import non_detection_moments, non_detection_update
+from avp_cli.planning.methods import Method
 
 P2 = np.array([False, True])  # (x, θ)
 XS = np.linspace(-6.0, 6.0, 481)

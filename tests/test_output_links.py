@@ -1,4 +1,4 @@
-"""Output paths the policy (`avp_cli.outputs`) refuses before anything is written: a symbolic link as the
+"""Output paths the policy (`avp_cli.io.outputs`) refuses before anything is written: a symbolic link as the
 output itself (results, files beside them, steps, likelihood file, report files; with --force too), a `..`
 after a folder that does not exist, a path ending in `/`; and the free-space message, in bytes.
 
@@ -17,8 +17,8 @@ import typer
 from tiny_run import digest, listing, tree_digests
 from typer.testing import CliRunner
 
-from avp_cli import outputs
-from avp_cli.cli import app
+from avp_cli.cli.main import app
+from avp_cli.io import outputs
 
 cli = CliRunner()
 RUN = ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2"]
@@ -88,8 +88,8 @@ def test_a_linked_folder_above_the_output_is_followed(tiny_dir, tmp_path_factory
 def test_an_append_never_follows_a_link_made_after_the_checks(tiny_dir, elsewhere, monkeypatch):
     """The results file is opened without following a link (ELOOP), also if one appears after the policy's
     checks: the run stops, naming the file, and the link's target is untouched."""
-    from avp_cli import runner
-    from avp_cli.config import load_config
+    from avp_cli.config.load import load_config
+    from avp_cli.run import runner
 
     plan = runner.prepare(load_config("tiny.yaml"), Path("data/likelihoods/tiny.npz"), trials=1, workers=1,
                           out=Path("r.csv"))

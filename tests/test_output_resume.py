@@ -15,10 +15,10 @@ import pytest
 from tiny_run import rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
-from avp_cli import sweep as sw
-from avp_cli.cli import app
-from avp_cli.config import load_config
-from avp_cli.outputs import sidecar_paths
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
+from avp_cli.io.outputs import sidecar_paths
+from avp_cli.run import sweep as sw
 
 cli = CliRunner()
 SWEEP = ["sweep", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "1", "--set",

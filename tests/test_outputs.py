@@ -1,4 +1,4 @@
-"""The output policy, the lock and atomic writes (`avp_cli.outputs`), through the real commands.
+"""The output policy, the lock and atomic writes (`avp_cli.io.outputs`), through the real commands.
 
 Every refusal is checked for its exit code (2), its exact message and that no file changed (sha256 of every
 file before and after)."""
@@ -19,13 +19,13 @@ import pytest
 from tiny_run import digest, listing, rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
-from avp_cli import outputs
-from avp_cli.cli import app
-from avp_cli.config import load_config
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
 from avp_cli.errors import UserError
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.outputs import Output, OutputLock, atomic_output, check_outputs, lock_path, sidecar_paths
-from avp_cli.runner import run_trials
+from avp_cli.io import outputs
+from avp_cli.io.outputs import Output, OutputLock, atomic_output, check_outputs, lock_path, sidecar_paths
+from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.run.runner import run_trials
 
 cli = CliRunner()
 ENOSPC = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
@@ -221,7 +221,7 @@ def test_atomic_output_leaves_the_file_or_nothing(tmp_path):
 @pytest.fixture
 def train_work(tiny_dir, monkeypatch):
     """`tiny_dir` where training is replaced by loading the trained file (the policy is what is tested)."""
-    from avp_cli import training
+    from avp_cli.sensors.synthetic import training
 
     table = LikelihoodTable.load(tiny_dir / LIK)
     calls = []
@@ -330,7 +330,7 @@ def test_an_unrelated_file_named_like_the_lock_is_kept(tiny_dir):
 
 def test_outputs_are_checked_again_under_the_lock(tiny_dir):
     """A file created between `prepare` and `execute` (by a run that has finished since) is not replaced."""
-    from avp_cli import runner
+    from avp_cli.run import runner
 
     plan = runner.prepare(load_config("tiny.yaml"), Path(LIK), trials=2, workers=1)
     (tiny_dir / "results").mkdir()
@@ -341,7 +341,7 @@ def test_outputs_are_checked_again_under_the_lock(tiny_dir):
 
 
 def test_a_resume_scans_again_under_the_lock_if_the_files_changed(tiny_dir):
-    from avp_cli import runner
+    from avp_cli.run import runner
 
     assert run().exit_code == 0
     plan = runner.prepare(load_config("tiny.yaml"), Path(LIK), trials=2, workers=1, resume=True)

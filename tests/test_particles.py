@@ -5,11 +5,11 @@ import pytest
 from scipy import stats
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.arrays import merged_moments, wrap_angle
-from avp_cli.belief import FeatureLikelihood
-from avp_cli.estimators.particles import ParticleEstimator
-from avp_cli.likelihood import LikelihoodTable, feature_probabilities
-from avp_cli.particle_stats import parzen_entropy, silverman_factor, systematic_indices, weighted_moments
+from avp_cli.core.arrays import merged_moments, wrap_angle
+from avp_cli.core.particle_stats import parzen_entropy, silverman_factor, systematic_indices, weighted_moments
+from avp_cli.filtering.belief import FeatureLikelihood
+from avp_cli.filtering.estimators.particles import ParticleEstimator
+from avp_cli.models.likelihood import LikelihoodTable, feature_probabilities
 
 PERIODIC = np.array([False, True])
 

@@ -9,9 +9,8 @@ import pytest
 from scipy import stats
 
 from avp_cli import Belief, GaussianMixture
-from avp_cli.estimators import GmmEstimator
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.methods import Method
+from avp_cli.filtering.estimators import GmmEstimator
+from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning import GreedyChooser, RandomChooser
 from avp_cli.planning.gmm_entropy import (
     GmmEntropyCriterion,
@@ -19,8 +18,9 @@ from avp_cli.planning.gmm_entropy import (
     padded,
     predicted_detection_probability,
 )
-from avp_cli.records import rows
-from avp_cli.trials import run_trial
+from avp_cli.planning.methods import Method
+from avp_cli.run.records import rows
+from avp_cli.run.trials import run_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIODIC = np.array([False, False, True])

@@ -8,12 +8,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avp_cli import backend as B
-from avp_cli.arrays import TIE_SCALE
-from avp_cli.belief import Belief
+from avp_cli.core.arrays import TIE_SCALE
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering import backend as B
+from avp_cli.filtering.belief import Belief
 from avp_cli.kernels.update import _kept_in_order
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.mixture import GaussianMixture
+from avp_cli.models.likelihood import LikelihoodTable
 
 PERIODIC = np.array([False, False, True])
 WEIGHTS = np.array([0.5, 0.25, 0.125, 0.125])  # total 1; share of the 0.25 component = prune_below exactly

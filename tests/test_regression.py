@@ -13,14 +13,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from avp_cli.backend import BACKENDS
-from avp_cli.config import load_config
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.methods import Method
-from avp_cli.records import TIMING_COLUMNS, result_row
-from avp_cli.runner import run_trials
-from avp_cli.training import train_likelihoods
-from avp_cli.trials import TrialSetup, run_trial_thresholds
+from avp_cli.config.load import load_config
+from avp_cli.filtering.backend import BACKENDS
+from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.planning.methods import Method
+from avp_cli.run.records import TIMING_COLUMNS, result_row
+from avp_cli.run.runner import run_trials
+from avp_cli.run.trials import TrialSetup, run_trial_thresholds
+from avp_cli.sensors.synthetic.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDED = ROOT / "tests" / "data" / "octagon_50_trials.csv"

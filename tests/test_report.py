@@ -13,7 +13,7 @@ from scipy import integrate, stats
 from typer.testing import CliRunner
 
 from avp_cli import report as rep
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 
 # --------------------------------------------------------------------------------------------- statistics
 

@@ -14,7 +14,7 @@ from scipy import integrate
 from typer.testing import CliRunner
 
 from avp_cli import report as rep
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 
 
 def _uniform_trials(n: int, seed: int = 1, half: float = 0.5) -> pd.DataFrame:

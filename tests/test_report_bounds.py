@@ -1,4 +1,4 @@
-"""`avp report` checks every cell against the bounds of the records schema (`avp_cli.records`): a value that
+"""`avp report` checks every cell against the bounds of the records schema (`avp_cli.run.records`): a value that
 `avp run-trials` cannot have written is refused naming the file, line, column and value (exit 2, nothing
 written), never averaged into a table."""
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from report_data import HASH, MAX_VIEWS, assert_refused, edit_cell, make_run, small_table
 
-from avp_cli import records
 from avp_cli import report as rep
 from avp_cli.errors import UserError
+from avp_cli.run import records
 
 
 @pytest.mark.parametrize(
@@ -87,7 +87,7 @@ def test_two_files_of_one_config_with_two_hashes_are_refused(tmp_path):
 
 
 def test_the_bounds_are_the_records_schemas():
-    """Every numeric column of a results file has its bound in `avp_cli.records`, and the writer's values
+    """Every numeric column of a results file has its bound in `avp_cli.run.records`, and the writer's values
     (a real row of the recorded 50-trial run) are within them."""
     from pathlib import Path
 

@@ -9,7 +9,7 @@ from report_data import HASH, assert_refused, digest, edit_cell, make_run, small
 from typer.testing import CliRunner
 
 from avp_cli import report as rep
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 from avp_cli.errors import UserError
 
 runner = CliRunner()
@@ -19,7 +19,7 @@ runner = CliRunner()
 
 
 def test_the_report_reads_the_writers_schema():
-    from avp_cli import records
+    from avp_cli.run import records
 
     assert rep.RESULTS_COLUMNS is records.RESULTS_COLUMNS and rep.STEPS_COLUMNS is records.STEPS_COLUMNS
     assert rep.OPTIONAL_DEFAULTS is records.OPTIONAL_DEFAULTS

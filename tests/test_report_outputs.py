@@ -15,7 +15,7 @@ from scipy import stats
 from typer.testing import CliRunner
 
 from avp_cli import report as rep
-from avp_cli.cli import app
+from avp_cli.cli.main import app
 from avp_cli.report.stats import MIN_CI_N
 from avp_cli.report.trends import MAX_THRESHOLD_PANELS, many_thresholds
 

@@ -26,9 +26,9 @@ from tiny_run import (
 )
 from typer.testing import CliRunner
 
-from avp_cli import runner as rn
-from avp_cli.cli import app
-from avp_cli.engines import base as engine_base
+from avp_cli.cli.main import app
+from avp_cli.run import runner as rn
+from avp_cli.run.engines import base as engine_base
 
 cli = CliRunner()
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.belief import Belief
-from avp_cli.estimators import GmmEstimator
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.mixture import GaussianMixture
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering.belief import Belief
+from avp_cli.filtering.estimators import GmmEstimator
+from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning import GreedyChooser
 from avp_cli.planning.choosers import StepCosts
 from avp_cli.planning.gmm_entropy import GmmEntropyCriterion

@@ -1,4 +1,4 @@
-"""`avp run-trials` and `avp_cli.runner`: paired seeding, worker-count independence, stale/missing likelihoods,
+"""`avp run-trials` and `avp_cli.run.runner`: paired seeding, worker-count independence, stale/missing likelihoods,
 bad input and sizes (exact messages, exit 2, nothing written), the steps file and the provenance record.
 
 Resume, interrupts and failed writes are tested in test_resume.py, the output policy and the lock in
@@ -16,12 +16,12 @@ import yaml
 from tiny_run import listing, rows, tiny_config_dict, without_timing
 from typer.testing import CliRunner
 
-from avp_cli import runner as rn
-from avp_cli.cli import app
-from avp_cli.config import load_config
-from avp_cli.provenance import file_sha256
-from avp_cli.records import result_columns, step_columns
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
+from avp_cli.io.provenance import file_sha256
 from avp_cli.report import RESULTS_COLUMNS, STEPS_COLUMNS, load_results, load_steps
+from avp_cli.run import runner as rn
+from avp_cli.run.records import result_columns, step_columns
 
 cli = CliRunner()
 

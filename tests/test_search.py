@@ -7,7 +7,7 @@ import pytest
 from test_planning import belief_mixture, random_table
 
 from avp_cli import Belief
-from avp_cli.estimators import GmmEstimator
+from avp_cli.filtering.estimators import GmmEstimator
 from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion
 from avp_cli.planning.gmm_entropy import GmmEntropyCriterion
 from avp_cli.planning.search import (

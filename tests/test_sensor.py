@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avp_cli.config import load_config
-from avp_cli.frames import relative_poses
+from avp_cli.config.load import load_config
+from avp_cli.core.frames import relative_poses
 from avp_cli.sensors.base import FeatureSensor
-from avp_cli.sensors.synthetic import SyntheticSensor
+from avp_cli.sensors.synthetic.sensor import SyntheticSensor
 
 ROOT = Path(__file__).resolve().parents[1]
 R = 0.3

@@ -11,20 +11,20 @@ import pytest
 from image_helpers import tiny_dict, write_config
 from test_image_likelihoods import CAM, fitted
 
-from avp_cli import methods
-from avp_cli.belief import Belief
-from avp_cli.config import load_config
+from avp_cli.config.load import load_config
+from avp_cli.config.viewpoints import ring_poses
+from avp_cli.core.mixture import GaussianMixture
 from avp_cli.errors import UserError
-from avp_cli.mixture import GaussianMixture
+from avp_cli.filtering.belief import Belief
+from avp_cli.planning import methods
 from avp_cli.planning.sparse_expected_entropy import (
     LEVELS_DEG,
     SparseExpectedEntropyCriterion,
     azimuth_tables,
     expected_best,
 )
-from avp_cli.run_plan import prepare
+from avp_cli.run.plan import prepare
 from avp_cli.sensors.image.likelihoods import TypeLikelihoods
-from avp_cli.viewpoints import ring_poses
 
 PERIODIC = np.array([False, False, True])
 VIEWPOINTS = ring_poses(8, 0.5)
@@ -283,7 +283,7 @@ def test_run_trials_refuses_other_criteria_for_an_image_config(tmp_path):
 def test_particles_are_refused_for_an_image_config(tmp_path, command):
     from typer.testing import CliRunner
 
-    from avp_cli.cli import app
+    from avp_cli.cli.main import app
 
     cfg = write_config(tmp_path, tiny_dict())
     extra = ["--set", "planning.stop_weight=0,1"] if command == "sweep" else []
@@ -300,7 +300,7 @@ def test_the_image_config_refuses_a_repeated_key(tmp_path):
     path = tmp_path / "dup.yaml"
     write_config(tmp_path, tiny_dict(), "dup.yaml")
     path.write_text(path.read_text() + "seed: 3\n")
-    from avp_cli.experiment_kinds import load
+    from avp_cli.sensors.kinds import load
 
     with pytest.raises(UserError, match=f"{path}.*seed"):
         load(path)

@@ -1,4 +1,4 @@
-"""`avp sweep`, `avp_cli.sweep` and `avp_cli.overrides`: --set parsing, bad --set (exact messages, exit 2,
+"""`avp sweep`, `avp_cli.run.sweep` and `avp_cli.config.overrides`: --set parsing, bad --set (exact messages, exit 2,
 nothing written), the rows of each point equal to its own `avp run-trials`, likelihoods tiny_trained only for a
 changed training key, resume of the whole sweep, and the sweep's report."""
 
@@ -15,14 +15,14 @@ import yaml
 from tiny_run import digest, listing, rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
-from avp_cli import overrides as ov
 from avp_cli import report as rep
-from avp_cli import sweep as sw
-from avp_cli.cli import app
-from avp_cli.config import load_config
+from avp_cli.cli.main import app
+from avp_cli.config import overrides as ov
+from avp_cli.config.load import load_config
 from avp_cli.errors import UserError
-from avp_cli.likelihood import LikelihoodTable
-from avp_cli.records import TIMING_COLUMNS
+from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.run import sweep as sw
+from avp_cli.run.records import TIMING_COLUMNS
 
 cli = CliRunner()
 
@@ -307,7 +307,7 @@ def test_sweep_takes_the_run_trials_options_with_their_help():
 
 
 def test_an_interrupted_sweep_says_how_to_finish_it(tiny_dir, monkeypatch):
-    from avp_cli.engines import base as engine_base
+    from avp_cli.run.engines import base as engine_base
 
     real = engine_base.run_trial_thresholds
 

@@ -12,11 +12,11 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
-from avp_cli.config import load_config
-from avp_cli.frames import to_world_frame
-from avp_cli.sensors.synthetic import SyntheticSensor
-from avp_cli.training import fit_wrapped_mixture, train_likelihoods, working_point
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
+from avp_cli.core.frames import to_world_frame
+from avp_cli.sensors.synthetic.sensor import SyntheticSensor
+from avp_cli.sensors.synthetic.training import fit_wrapped_mixture, train_likelihoods, working_point
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text())

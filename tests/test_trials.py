@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avp_cli import methods
-from avp_cli.methods import ESTIMATORS, Method
-from avp_cli.records import rows
-from avp_cli.trials import run_trial, run_trial_thresholds
+from avp_cli.planning import methods
+from avp_cli.planning.methods import ESTIMATORS, Method
+from avp_cli.run.records import rows
+from avp_cli.run.trials import run_trial, run_trial_thresholds
 
 
 def _rows(setup, *args, **kw):

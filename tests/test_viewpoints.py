@@ -1,4 +1,4 @@
-"""Viewpoint sets (`avp_cli.viewpoints`): ring, circle/arc and listed poses by hand; draws from their
+"""Viewpoint sets (`avp_cli.config.viewpoints`): ring, circle/arc and listed poses by hand; draws from their
 support; the random strategy over the set; bad sets stop with exit 2, the key path and nothing written."""
 
 from __future__ import annotations
@@ -12,12 +12,13 @@ import yaml
 from scipy import stats
 from typer.testing import CliRunner
 
-from avp_cli.cli import app
-from avp_cli.config import Config, load_config
-from avp_cli.methods import Method
+from avp_cli.cli.main import app
+from avp_cli.config.load import load_config
+from avp_cli.config.schema import Config
+from avp_cli.config.viewpoints import ViewpointSet, viewpoint_set
 from avp_cli.planning.choosers import RandomChooser
-from avp_cli.trials import TrialSetup, run_trial
-from avp_cli.viewpoints import ViewpointSet, viewpoint_set
+from avp_cli.planning.methods import Method
+from avp_cli.run.trials import TrialSetup, run_trial
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "configs" / "octagon.yaml").read_text())
@@ -94,7 +95,7 @@ def test_the_random_strategy_draws_from_the_same_set(tmp_path):
     poses = [{"x": 2.5 * np.cos(a), "y": 2.5 * np.sin(a), "heading_deg": float(np.rad2deg(a) + 180)}
              for a in np.deg2rad([0.0, 100.0, 200.0, 290.0])]
     cfg = config_with({"poses": poses}, frame="camera", samples=3000, max_components=2)
-    from avp_cli.training import train_likelihoods
+    from avp_cli.sensors.synthetic.training import train_likelihoods
 
     setup = TrialSetup.build(cfg, train_likelihoods(cfg))
     seen = set()

@@ -12,9 +12,9 @@ import yaml
 from scipy import stats
 from typer.testing import CliRunner
 
-from avp_cli.config import load_config
+from avp_cli.config.load import load_config
 from avp_cli.errors import UserError
-from avp_cli.zoo import (
+from avp_cli.studies.zoo import (
     app,
     load_zoo,
     negative_information_effect,
@@ -145,7 +145,7 @@ def test_targets_pick_the_lowest_sound_ratio_and_say_when_none_meets():
 
 
 def test_the_filter_and_movement_cost_of_a_run_come_from_its_resolved_config(tmp_path):
-    from avp_cli.outputs import sidecar_paths
+    from avp_cli.io.outputs import sidecar_paths
 
     for name, neg, cost in (("zoo_x.move", False, 0.07), ("zoo_x.neg_move", True, 0.07)):
         csv = tmp_path / f"{name}.csv"
@@ -163,9 +163,10 @@ def test_the_filter_and_movement_cost_of_a_run_come_from_its_resolved_config(tmp
 
 
 def test_diagnosis_premise_an_empty_estimated_observation_scores_the_belief_itself(tiny_two_objects, tmp_path):
-    from avp_cli import Belief, GaussianMixture, diagnosis
-    from avp_cli.benchmark import PAPER, recorded_histories
+    from avp_cli import Belief, GaussianMixture
     from avp_cli.planning.gmm_entropy import GmmEntropyCriterion, padded, predicted_detection_probability
+    from avp_cli.studies import diagnosis
+    from avp_cli.studies.benchmark import PAPER, recorded_histories
 
     setup = tiny_two_objects.setup()
     d = diagnosis.diagnose(setup, 8)

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import yaml
 
-from avp_cli.config import load_config
-from avp_cli.records import TIMING_COLUMNS
-from avp_cli.training import train_likelihoods
+from avp_cli.config.load import load_config
+from avp_cli.run.records import TIMING_COLUMNS
+from avp_cli.sensors.synthetic.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
 _TRAINED: dict[Path, tuple[Path, Path]] = {}
@@ -51,7 +51,7 @@ def trained_tiny(tmp_path_factory) -> tuple[Path, Path]:
 def reference_run(tmp_path_factory) -> tuple:
     """(results, steps, summary) of an uninterrupted run of the tiny config: trials 0..5, both strategies, both
     thresholds, with a steps file, 2 workers; once per session."""
-    from avp_cli.runner import run_trials
+    from avp_cli.run.runner import run_trials
 
     key = tmp_path_factory.getbasetemp()
     if key not in _REFERENCE:

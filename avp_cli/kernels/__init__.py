@@ -37,20 +37,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli import arrays
 from avp_cli.kernels.estimates import merged_moments, mode
 from avp_cli.kernels.pairs import shift_grid
 from avp_cli.kernels.planner import detection_probabilities, planner_scores
 from avp_cli.kernels.update import gmm_update
+from avp_cli.kernels.warm import constants, tiny_problem
 
 __all__ = ["constants", "detection_probabilities", "gmm_update", "merged_moments", "mode", "planner_scores",
            "shift_grid", "tiny_problem", "warm_up"]
-
-
-def constants() -> np.ndarray:
-    """The reference's tunable constants, passed to the kernels as an argument (a cached kernel would keep
-    a module constant it was compiled with): [arrays.TIE_SCALE, arrays.WRAP_LOG, log arrays.NEGLIGIBLE_COPY]."""
-    return np.array([arrays.TIE_SCALE, arrays.WRAP_LOG, np.log(arrays.NEGLIGIBLE_COPY)])
 
 
 def _all_kernels() -> tuple:
@@ -66,20 +60,6 @@ def __getattr__(name: str):
     if name == "KERNELS":  # every compiled kernel, `_all_kernels`
         return _all_kernels()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def tiny_problem() -> tuple:
-    """A belief and a likelihood table with every argument type the kernels take, on tiny inputs (warm-ups):
-    (lw, m, c, counts, t_lw, t_m, t_c, floor, pidx), one class of 2 components in D = 2 (the second periodic),
-    2 viewpoints × 1 feature × 1 component."""
-    dim, n_c, k, n_v, n_f, n_l = 2, 1, 2, 2, 1, 1
-    c = np.zeros((n_c, k, dim, dim))
-    c[...] = np.eye(dim)
-    t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
-    t_c[...] = np.eye(dim)
-    return (np.log(np.full((n_c, k), 0.5)), np.zeros((n_c, k, dim)), c, np.full(n_c, k, dtype=np.int64),
-            np.zeros((n_c, n_v, n_f, n_l)), np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05),
-            np.array([1], dtype=np.int64))
 
 
 def warm_up() -> dict[str, int]:

@@ -1,10 +1,10 @@
 """numba's disk cache keyed on the content of every source a kernel compiles in.
 
 numba keys a cached function on the (mtime, size) of the file that defines it, and nothing else. The kernels
-inline their neighbours' helpers (`inline="always"`) and compile in `avp_cli.arrays`' constants, so after an
+inline their neighbours' helpers (`inline="always"`) and compile in `avp_cli.core.arrays`' constants, so after an
 edit of one of those files a kernel would load a stale compiled version. `key_cache_on_sources` replaces that
 stamp, for every cached kernel defined in a module of this package, by the sha256 of the module's file, of the
-package's other modules and of arrays.py: an edit of any of them recompiles on the next use (and in `make`'s
+package's other modules and of core/arrays.py: an edit of any of them recompiles on the next use (and in `make`'s
 `.venv/kernels-compiled`). It sets numba's private `_cache._cache_file._source_stamp` (numba 0.60–0.68); the
 tests check that the stamp is what numba compares before loading a cached kernel.
 """
@@ -19,10 +19,10 @@ from numba.core.registry import CPUDispatcher
 
 def sources(path: str | Path) -> list[Path]:
     """The files a kernel defined in `path` is compiled from: `path`, the other modules beside it (sorted by
-    name) and arrays.py of the package above."""
+    name) and core/arrays.py of the package above."""
     path = Path(path)
     return [path, *sorted(p for p in path.parent.glob("*.py") if p.name != path.name),
-            path.parent.parent / "arrays.py"]
+            path.parent.parent / "core" / "arrays.py"]
 
 
 def source_stamp(path: str | Path) -> tuple[str, ...]:

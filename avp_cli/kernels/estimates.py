@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, TWO_PI
+from avp_cli.core.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _cholesky, _cholesky_solve, _inv_logdet, _matvec, _quad
 from avp_cli.kernels.pairs import _copies, shift_grid

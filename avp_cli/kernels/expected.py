@@ -421,7 +421,7 @@ key_cache_on_sources(globals(), __file__)
 
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) these kernels on tiny inputs; returns {kernel: cache hits}."""
-    from avp_cli.kernels import constants, tiny_problem
+    from avp_cli.kernels.warm import constants, tiny_problem
 
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     for negative in (False, True):

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, TWO_PI, WRAP_LOG
+from avp_cli.core.arrays import LOG_2PI, TWO_PI, WRAP_LOG
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _inv_logdet
 from avp_cli.kernels.pairs import shift_grid

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, TWO_PI
+from avp_cli.core.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _gain_cov, _gain_cov3
 from avp_cli.kernels.pairs import _copy_log_q, _pose_pair, shift_grid

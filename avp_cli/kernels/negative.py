@@ -2,7 +2,7 @@
 
 `gmm_non_detection` mirrors `GmmEstimator.update`'s negative-information loop on numpy, which stays the
 reference: for each missed feature f, `negative.non_detection_update` (per-component moment matching of
-N_k·(1 − P(f | q, a)), the module docstring of `avp_cli.negative` states the math) then `Belief.reduced`
+N_k·(1 − P(f | q, a)), the module docstring of `avp_cli.filtering.negative` states the math) then `Belief.reduced`
 (prune, tie-robust order, gated merge and cap, eq. 9) and the normalization of `Belief`. It is built from
 the blocks of `avp_cli.kernels`: `_pair_setups` (each belief × likelihood pair with the 2π-copies its own width
 needs), `_copy_log_q`, `_gain_cov` (gain Σ_k(Σ_k + S_l)⁻¹ and the product covariance, eq. 8), `_merge`
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import TWO_PI
+from avp_cli.core.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _cholesky, _gain_cov, _symmetrize
 from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid
@@ -192,7 +192,7 @@ key_cache_on_sources(globals(), __file__)
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) `gmm_non_detection` for the argument types the estimator passes;
     returns {kernel: cache hits}."""
-    from avp_cli.kernels import constants, tiny_problem
+    from avp_cli.kernels.warm import constants, tiny_problem
 
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     gmm_non_detection(lw, m, c, counts, np.zeros(len(counts)), t_lw, t_m, t_c, floor, 0, np.zeros(1, dtype=np.int64),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, TWO_PI
+from avp_cli.core.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _inv_logdet, _quad, _sym3_inverse
 from avp_cli.kernels.scalars import _NEGLIGIBLE_TERM, _copies_per_side, _copy_log1, _copy_shift, _wrap_angle

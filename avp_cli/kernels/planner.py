@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import TWO_PI
+from avp_cli.core.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.estimates import _moments
 from avp_cli.kernels.matrices import _gain_cov, _inv_logdet

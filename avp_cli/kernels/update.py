@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import TWO_PI
+from avp_cli.core.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _gain_cov, _inv_logdet
 from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid

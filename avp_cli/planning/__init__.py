@@ -2,7 +2,7 @@
 
 `choosers` (the greedy rule of eq. 13 and the random baseline), `gmm_entropy` (the paper's criterion),
 `particle_entropy` (the same on particles), `mutual_information` (Monte Carlo, either estimator), `search`
-(which candidates a greedy chooser scores: all, or coarse to fine). Names and factories: `avp_cli.methods`.
+(which candidates a greedy chooser scores: all, or coarse to fine). Names and factories: `avp_cli.planning.methods`.
 """
 
 from avp_cli.planning.base import Criterion, Strategy

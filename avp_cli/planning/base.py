@@ -3,7 +3,7 @@
 A criterion knows the estimator's representation and computes one number per candidate viewpoint, lower
 is better (an expected entropy in nats, or minus an information gain). A chooser turns scores into the
 next viewpoint (greedy argmin plus a revisit penalty) or, for the random baseline, draws one without a
-criterion. `avp_cli.methods` names every criterion once and builds the pairs.
+criterion. `avp_cli.planning.methods` names every criterion once and builds the pairs.
 """
 
 from __future__ import annotations

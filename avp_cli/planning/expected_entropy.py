@@ -8,7 +8,7 @@ expectation over the outcomes instead:
 
 with h the mixed-state entropy bound (eq. 12 per class: the Gaussian of the merged moments, eq. 9) of the
 posterior *the filter will hold*: the belief × the detected features' likelihoods (eq. 5), and, when the
-filter uses negative information, × 1 − P of the missed ones too (`avp_cli.negative`), so that criterion
+filter uses negative information, × 1 − P of the missed ones too (`avp_cli.filtering.negative`), so that criterion
 and filter agree.
 
 Enumeration. Per candidate the features whose predicted probability lies in (ε, 1 − ε) are enumerated, the
@@ -48,9 +48,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, tie_key, top_indices, wrap_angle
-from avp_cli.backend import BACKENDS
-from avp_cli.entropy import class_entropy, gaussian_entropy
+from avp_cli.core.arrays import logsumexp, pair_evidence, pair_posterior, tie_key, top_indices, wrap_angle
+from avp_cli.core.entropy import class_entropy, gaussian_entropy
+from avp_cli.filtering.backend import BACKENDS
 from avp_cli.planning.gmm_entropy import estimated_posteriors, pad_to, padded, predicted_detection_probability
 
 _EPS = 1e-12
@@ -307,12 +307,12 @@ class ExpectedEntropyCriterion:
         """`_assembled`'s arguments by the kernel (`kernels.expected.expected_entropy`) on the estimator's padded
         arrays."""
         from avp_cli import kernels
-        from avp_cli.backend import _belief_args, _kernel_table
+        from avp_cli.filtering.backend import belief_args, kernel_table
         from avp_cli.kernels import expected
 
-        t = _kernel_table(estimator.table)
+        t = kernel_table(estimator.table)
         prob, features, mass, entropy, truncation = expected.expected_entropy(
-            *_belief_args(estimator.arrays), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
+            *belief_args(estimator.arrays), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
             int(self.cap), int(self.max_features), float(self.epsilon), bool(self.negative_information),
             kernels.constants())
         n = int((features >= 0).sum(1).max(initial=0))

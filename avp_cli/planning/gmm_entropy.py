@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp, pair_evidence, pair_posterior, top_indices
-from avp_cli.backend import planner_scores
-from avp_cli.belief import Belief
-from avp_cli.entropy import BATCHED_CRITERIA, mixed_state_entropy
-from avp_cli.likelihood import LikelihoodTable
+from avp_cli.core.arrays import logsumexp, pair_evidence, pair_posterior, top_indices
+from avp_cli.core.entropy import BATCHED_CRITERIA, mixed_state_entropy
+from avp_cli.filtering.backend import BeliefArrays, belief_args, check_backend, kernel_table, note
+from avp_cli.filtering.belief import Belief
+from avp_cli.models.likelihood import LikelihoodTable
 
 
 def padded(belief: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,14 +122,43 @@ def estimated_entropy(lw, m, c, periodic, bound: str) -> np.ndarray:
     return mixed_state_entropy(logsumexp(lw, axis=-1), BATCHED_CRITERIA[bound](lw, m, c, periodic))
 
 
+def planner_scores(
+    state: BeliefArrays,
+    table: LikelihoodTable,
+    cap: int,
+    criterion: str = "merged_upper_bound",
+    backend: str = "numba",
+) -> tuple[np.ndarray, np.ndarray]:
+    """`GmmEntropyCriterion.estimated` on either backend (the functions above, or
+    `avp_cli.kernels.planner_scores`): (entropy bound (V,) of each candidate's estimated posterior, estimated
+    observations (V, F) bool), components capped at `cap` per class between features."""
+    check_backend(backend)
+    if backend == "numba" and criterion != "merged_upper_bound":
+        note(f"numba backend: no kernel for criterion {criterion!r}; its scores run on numpy")
+        backend = "numpy"
+    if backend == "numpy":
+        lw, m, c = state.log_weights, state.means, state.covariances
+        probability, pairs = predicted_detection_probability(lw, m, c, table)
+        detected = probability >= 0.5
+        post = estimated_posteriors(lw, m, c, table, detected, cap, pairs)
+        return estimated_entropy(*post, table.periodic, criterion), detected
+    from avp_cli import kernels
+
+    t = kernel_table(table)
+    return kernels.planner_scores(
+        *belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx, int(cap),
+        kernels.constants(),
+    )
+
+
 class GmmEntropyCriterion:
     """The paper's score of every candidate: the entropy bound of its estimated posterior (eq. 5, 12).
 
     Args:
         bound: entropy bound per class (`merged_upper_bound` is the paper's eq. 12, `huber_upper_bound`,
-            `huber_lower_bound`; see `avp_cli.entropy.BATCHED_CRITERIA`).
+            `huber_lower_bound`; see `avp_cli.core.entropy.BATCHED_CRITERIA`).
         cap: components kept per class between the features of one estimated observation.
-        backend: `numpy` (the functions above) or `numba` (`avp_cli.kernels`), see `avp_cli.backend`.
+        backend: `numpy` (the functions above) or `numba` (`avp_cli.kernels`), see `avp_cli.filtering.backend`.
     """
 
     def __init__(self, bound: str = "merged_upper_bound", cap: int = 40, backend: str = "numpy"):

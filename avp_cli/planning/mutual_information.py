@@ -32,8 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp
-from avp_cli.likelihood import feature_probabilities
+from avp_cli.core.arrays import logsumexp
+from avp_cli.models.likelihood import feature_probabilities
 
 _EPS = 1e-12
 _SIM_BLOCK = 4_000_000  # elements of one block of simulated-observation likelihoods
@@ -48,11 +48,11 @@ def sample_probabilities(table, classes: np.ndarray, states: np.ndarray, backend
     """(S, V, F) P(f | state_s, class_s, a) for every sampled state, viewpoint and feature; `backend` numba
     runs `avp_cli.kernels.information.sample_probabilities`."""
     if backend == "numba":
-        from avp_cli.arrays import WRAP_LOG
-        from avp_cli.backend import _kernel_table
+        from avp_cli.core.arrays import WRAP_LOG
+        from avp_cli.filtering.backend import kernel_table
         from avp_cli.kernels import information
 
-        t = _kernel_table(table)
+        t = kernel_table(table)
         return information.sample_probabilities(
             np.ascontiguousarray(classes, dtype=np.int64), np.ascontiguousarray(states, dtype=float), t.log_weights,
             t.means, t.covariances, t.floor, t.pidx, WRAP_LOG)

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.arrays import logsumexp
-from avp_cli.entropy import gaussian_entropy, mixed_state_entropy
-from avp_cli.likelihood import feature_probabilities
-from avp_cli.particle_stats import parzen_entropy, weighted_moments
+from avp_cli.core.arrays import logsumexp
+from avp_cli.core.entropy import gaussian_entropy, mixed_state_entropy
+from avp_cli.core.particle_stats import parzen_entropy, weighted_moments
+from avp_cli.models.likelihood import feature_probabilities
 
 BOUNDS = ("merged_upper_bound", "parzen")
 

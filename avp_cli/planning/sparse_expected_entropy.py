@@ -42,7 +42,7 @@ the expectation instead of thresholding it, restricted to the types that matter:
    the chance that at least one selected type is matched whose predicted posterior meets the rule (each
    type's posterior is the one of step 2, read for its class probability and angular variance). The
    score then depends on the threshold, so a trial runs once per threshold (`for_stop`,
-   `avp_cli.trials.run_trial_thresholds`). Why both terms: before any candidate can stop the trial,
+   `avp_cli.run.trials.run_trial_thresholds`). Why both terms: before any candidate can stop the trial,
    P(stop | a) is 0 everywhere and the entropy ranks; once one can, κ of a few nats lets a likely stop
    outweigh the entropy's preference for what the rule ignores (position). It pays when the belief's
    position entropy is large against its angle's (a prior wider than the truth's spread); the README's
@@ -59,8 +59,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avp_cli.arrays import WRAP_LOG, logsumexp, merged_moments, pair_evidence, pair_posterior, tie_key
-from avp_cli.entropy import gaussian_entropy, mixed_state_entropy
+from avp_cli.core.arrays import WRAP_LOG, logsumexp, merged_moments, pair_evidence, pair_posterior, tie_key
+from avp_cli.core.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.planning.gmm_entropy import padded
 
 TWO_PI = 2.0 * np.pi

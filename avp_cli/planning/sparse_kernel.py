@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from avp_cli.arrays import LOG_2PI, TWO_PI, WRAP_LOG
+from avp_cli.core.arrays import LOG_2PI, TWO_PI, WRAP_LOG
 
 LOG_2PI_E = LOG_2PI + 1.0
 

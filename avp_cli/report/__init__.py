@@ -12,7 +12,7 @@ A *method* is the triple (estimator, strategy, planner); a *group* is (config, m
 
 | module | holds |
 |---|---|
-| `load` | reading the results CSVs, checked against the schema (and bounds) of `avp_cli.records` |
+| `load` | reading the results CSVs, checked against the schema (and bounds) of `avp_cli.run.records` |
 | `steps` | reading a steps CSV and checking that it belongs to the results |
 | `stats` | confidence intervals, the Wilcoxon test, Table I, accuracy and paired tables |
 | `baseline` | the constant guess: the error of always answering the prior mean |
@@ -26,7 +26,6 @@ The rows of a sweep (`avp sweep`: a column per swept key before `config`) are gr
 names the point, `base_config` the config, and the sweep table (`sweep_table`) and figure come first.
 """
 
-from avp_cli.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
 from avp_cli.report.baseline import GUESS_COLUMNS, ConstantGuess, constant_guess, guess_errors, prior_guess
 from avp_cli.report.figures import (
     FIGURE_FILES,
@@ -75,6 +74,7 @@ from avp_cli.report.stats import (
 from avp_cli.report.steps import load_steps
 from avp_cli.report.sweep import figure_sweep
 from avp_cli.report.trial import TrialSteps, angular_marginal, select_trial, xy_marginal
+from avp_cli.run.records import OPTIONAL_DEFAULTS, RESULTS_COLUMNS, STEPS_COLUMNS
 
 __all__ = [
     "BASE",

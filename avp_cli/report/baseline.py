@@ -2,7 +2,7 @@
 
 A method whose mean translational (angular) error is not below the constant guess's has not learned the
 position (angle) at all. The guess is the `prior.mean` of the resolved config written beside the results
-(degrees for angles); the errors are measured as `avp_cli.records` measures the methods': the Euclidean
+(degrees for angles); the errors are measured as `avp_cli.run.records` measures the methods': the Euclidean
 distance over the linear dimensions (m) and the wrapped difference of the first angular dimension (°).
 For true positions uniform on a square of side a around the guess the expected translational error is
 a·(√2 + asinh 1)/6 ≈ 0.383 a; for a uniform angle the angular error is 90° whatever the guess.

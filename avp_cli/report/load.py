@@ -1,4 +1,4 @@
-"""Reading the CSVs of a run and checking them against the schema of `avp_cli.records`.
+"""Reading the CSVs of a run and checking them against the schema of `avp_cli.run.records`.
 
 Every problem with a file is a `UserError` of the form ``file: line N: column: what is wrong`` (exit 2 at
 the CLI), never a traceback, a silently dropped row or a phantom group: a torn last line, bytes that are
@@ -22,8 +22,9 @@ import numpy as np
 import pandas as pd
 
 from avp_cli.errors import UserError, shown
-from avp_cli.outputs import sidecar_paths
-from avp_cli.records import (
+from avp_cli.io.outputs import sidecar_paths
+from avp_cli.io.yaml_input import read_yaml
+from avp_cli.run.records import (
     BOOLEAN_TEXT,
     OPTIONAL_DEFAULTS,
     RESULT_BOUNDS,
@@ -32,7 +33,6 @@ from avp_cli.records import (
     Bound,
     dim_bound,
 )
-from avp_cli.yaml_input import read_yaml
 
 _THRESHOLD = "stop_angular_std_deg"
 GROUP = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg"]
@@ -214,7 +214,7 @@ def first_hit(mask: pd.Series | np.ndarray) -> int | None:
 
 
 def coerce_numeric(rows: Rows, columns: Sequence[str], bounds: Mapping[str, Bound]) -> None:
-    """Numbers where numbers belong, each within its bound of the records schema (`avp_cli.records`: whole
+    """Numbers where numbers belong, each within its bound of the records schema (`avp_cli.run.records`: whole
     numbers for indices and counts, finite values, errors ≥ 0, probabilities in [0, 1], …); the whole
     numbers become int64 (the bounds keep them far from overflow)."""
     df = rows.df
@@ -370,8 +370,8 @@ def swept_keys(df: pd.DataFrame) -> list[str]:
 
 def point_configs(df: pd.DataFrame, configs: Mapping[str, dict]) -> dict[str, dict]:
     """`configs` (by name) and the config of each sweep point of `df` that has its base config: the base
-    with the point's swept values (`avp_cli.overrides.with_columns`)."""
-    from avp_cli.overrides import with_columns
+    with the point's swept values (`avp_cli.config.overrides.with_columns`)."""
+    from avp_cli.config.overrides import with_columns
 
     out = dict(configs)
     swept = swept_keys(df)
@@ -399,7 +399,7 @@ def load_configs(paths: Sequence[Path]) -> dict[str, dict]:
 
 
 def config_path(results: Path) -> Path:
-    """The resolved config of a results file: `<name>.config.yaml` beside it (`avp_cli.outputs.sidecar_paths`),
+    """The resolved config of a results file: `<name>.config.yaml` beside it (`avp_cli.io.outputs.sidecar_paths`),
     or `<stem>.config.yaml` as older versions wrote it, if only that exists."""
     current = sidecar_paths(Path(results))[0]
     older = Path(results).with_name(f"{Path(results).stem}.config.yaml")

@@ -9,17 +9,13 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Iterator, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
-from avp_cli.records import RESULT_BOUNDS
 from avp_cli.report.load import BASE, GROUP, RANDOM, swept_keys
-
-if TYPE_CHECKING:
-    from avp_cli.report.baseline import ConstantGuess
+from avp_cli.run.records import RESULT_BOUNDS
 
 PAPER_TABLE1 = pd.DataFrame(
     {
@@ -253,7 +249,7 @@ def sweep_table(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def report_tables(df: pd.DataFrame, paper: bool = False, guess: ConstantGuess | None = None) -> dict[str, pd.DataFrame]:
+def report_tables(df: pd.DataFrame, paper: bool = False, guess=None) -> dict[str, pd.DataFrame]:
     """The three tables of the report, in the order they are printed, and for a sweep's rows the sweep
     table first; `guess` (from `avp_cli.report.baseline.constant_guess`) adds the constant-guess columns to
     Table I."""

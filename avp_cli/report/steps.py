@@ -10,7 +10,6 @@ import numpy as np
 import pandas as pd
 
 from avp_cli.errors import UserError
-from avp_cli.records import STEP_BOUNDS, STEPS_COLUMNS
 from avp_cli.report.load import (
     GROUP,
     HASH,
@@ -22,6 +21,7 @@ from avp_cli.report.load import (
     first_hit,
     label_points,
 )
+from avp_cli.run.records import STEP_BOUNDS, STEPS_COLUMNS
 
 _THRESHOLD = "stop_angular_std_deg"
 

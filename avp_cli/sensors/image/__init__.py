@@ -6,7 +6,7 @@ calibration; saved with `ImageModel.save` to `train.default_path`) → `grid.loa
 detections of degraded renders on a grid of relative poses, cached) → `sensor.ImageSensor`: a trial draws
 ``variant = sensor.draw_variant(rng)`` once, then per view ``obs = sensor.observe(obj, state, camera_pose,
 variant)`` and ``sensor.likelihoods(obs, camera_pose)``, per detection a list (one per class) of
-`avp_cli.belief.FeatureLikelihood` for `Belief.update`. `figures` draws the paper's Figures 6 and 7.
+`avp_cli.filtering.belief.FeatureLikelihood` for `Belief.update`. `figures` draws the paper's Figures 6 and 7.
 
 Modules: `render` (pinhole camera, ray-cast tin, shading), `scenes` (tins, training and test conditions),
 `photos` (a user's turntable folder), `features` (SIFT, correspondences, suppression, types), `database`,

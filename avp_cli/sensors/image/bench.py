@@ -28,7 +28,7 @@ def planning_steps(cfg, sensor, trials: int) -> dict:
     ``step_ms`` (median), ``step_ms_p90``, ``update_ms``, ``scores_ms`` (medians) and ``cpu_ms`` (mean), and
     ``types``, ``candidates``, ``tables_s`` / ``tables_mb`` (the criterion's azimuth tables), ``outcomes``
     (selected (type, candidate) pairs per step, mean), ``steps`` and ``cpu_ratio`` (numpy ÷ numba)."""
-    from avp_cli.methods import Method
+    from avp_cli.planning.methods import Method
     from avp_cli.sensors.image.trials import ImageTrialSetup
 
     setup = ImageTrialSetup(cfg, sensor, backend="numba")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from avp_cli.errors import UserError
-from avp_cli.npz import load_npz, save_npz
+from avp_cli.io.npz import load_npz, save_npz
 from avp_cli.sensors.image import features as ft
 from avp_cli.sensors.image import scenes
 from avp_cli.sensors.image.parallel import parallel_map

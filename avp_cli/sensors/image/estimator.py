@@ -2,7 +2,7 @@
 
 Each match of a view (`sensor.ImageSensor.likelihoods`: per class λ_t + a scaled mixture over the world
 state) is multiplied in (eq. 1, the positive-only naive Bayes of eq. 4), the belief reduced after each
-product (`filter.*` of the config), as `avp_cli.estimators.GmmEstimator` does with the synthetic table.
+product (`filter.*` of the config), as `avp_cli.filtering.estimators.GmmEstimator` does with the synthetic table.
 
 Two backends compute the same belief (to rounding; the discrete choices compare rounded values, so the same
 components survive): ``numpy`` runs `Belief.update` + `Belief.reduced` on the `FeatureLikelihood` rows;
@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.arrays import wrap_point
-from avp_cli.backend import BeliefArrays, BeliefForms, merged, pose_estimate
-from avp_cli.belief import Belief
-from avp_cli.frames import components_to_world
+from avp_cli.core.arrays import wrap_point
+from avp_cli.core.frames import components_to_world
+from avp_cli.filtering.backend import BeliefArrays, BeliefForms, merged, pose_estimate
+from avp_cli.filtering.belief import Belief
 
 PERIODIC = np.array([False, False, True])
 
@@ -30,7 +30,7 @@ class ImageGmmEstimator(BeliefForms):
     Args: belief (one mixture per class, the config's class order); sensor (`ImageSensor`); max_components,
     prune_below, merge_distance (see `GaussianMixture.reduced`); criterion: the entropy bound of `entropy()`;
     point: the reported pose, the merged mean (eq. 9) or the mode of the most probable class
-    (`estimator.point`, as `avp_cli.estimators.GmmEstimator`); backend: ``numpy`` or ``numba`` (module
+    (`estimator.point`, as `avp_cli.filtering.estimators.GmmEstimator`); backend: ``numpy`` or ``numba`` (module
     docstring); the other form of the belief is built when asked for.
     """
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from avp_cli.errors import UserError
-from avp_cli.npz import load_npz, save_npz
+from avp_cli.io.npz import load_npz, save_npz
 from avp_cli.sensors.image import detect, scenes
 from avp_cli.sensors.image.parallel import parallel_map
 from avp_cli.sensors.image.photos import grid_photo_files

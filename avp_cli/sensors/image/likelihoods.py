@@ -29,7 +29,7 @@ Each component k of ρ_tc (mean μ_k, covariance Σ_k) is mapped to q' exactly a
 β* = b − atan(ℓ_k / r*), θ'* = β* + π − α_k — and linearly around it: with J = ∂z/∂q' (|det J| = sec²(b−β)/r),
 N(z(q'); μ_k, Σ_k) ≈ N(q'; q'*, J⁻¹ Σ_k J⁻ᵀ) / |det J|, so the weight gains the factor (p_t/κ) · r*² · |∂b/∂u|.
 L is the floor λ_t plus a scaled Gaussian mixture over q' — `belief.FeatureLikelihood`'s form — and
-`avp_cli.frames` moves it to the world frame of the camera pose; the belief update is the existing product.
+`avp_cli.core.frames` moves it to the world frame of the camera pose; the belief update is the existing product.
 So the column fixes the object's bearing (through ℓ), the size its distance (through a), and the type's
 azimuth range with the ℓ–α correlation its orientation: position is observable. Unmatched types contribute
 nothing (the paper's positive-only naive Bayes, eq. 4).
@@ -51,11 +51,11 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture as SkGaussianMixture
 
-from avp_cli.belief import FeatureLikelihood
-from avp_cli.frames import components_to_world
-from avp_cli.mixture import GaussianMixture
+from avp_cli.core.frames import components_to_world
+from avp_cli.core.mixture import GaussianMixture
+from avp_cli.filtering.belief import FeatureLikelihood
 from avp_cli.sensors.image.parallel import parallel_map
-from avp_cli.training import working_point
+from avp_cli.sensors.synthetic.training import working_point
 
 TWO_PI = 2.0 * np.pi
 PERIODIC = np.array([False, False, True])  # the state (x, y, θ)

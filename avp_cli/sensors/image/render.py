@@ -6,7 +6,7 @@ tilted down by ``pitch``. A pixel (u, v) (OpenCV convention: the centre of the t
 along ``fwd + a·left + b·up`` with a = −(u − c_u)/f, b = −(v − c_v)/f, fwd = (cos p, 0, −sin p),
 up = (sin p, 0, cos p), left = (0, 1, 0). The *object* frame has its origin on the table at the tin's axis,
 z up, x along the object's orientation θ. An object at relative pose (x', y', θ') (its pose in the
-camera-planar frame, see `avp_cli.frames`) is seen from azimuth α = β + π − θ' (β = atan2(y', x')): the
+camera-planar frame, see `avp_cli.core.frames`) is seen from azimuth α = β + π − θ' (β = atan2(y', x')): the
 direction of the camera in the object frame.
 
 The tin is a body cylinder (radius R, height H) under a lid cylinder (radius R + overhang, height h_lid) with

@@ -2,7 +2,7 @@
 
 A trial draws its condition variant once (`draw_variant`): the light, blur, noise and the occluding card fixed
 to the object then hold for all its views. Observing object c at world pose q from camera pose a: the
-relative pose q' = (r cos β, r sin β, θ') (as `avp_cli.frames.world_to_camera`, in scalars) gives the azimuth
+relative pose q' = (r cos β, r sin β, θ') (as `avp_cli.core.frames.world_to_camera`, in scalars) gives the azimuth
 α = β + π − θ'; the cell with the nearest grid azimuth and the nearest grid distance r_j (in log) is looked
 up, and its real detections — rendered with the object on the optical axis at r_j — are moved to the exact
 pose: a keypoint of bearing b_g (lateral offset ℓ = r_j tan b_g) is seen at bearing β + atan(ℓ / r) in its own

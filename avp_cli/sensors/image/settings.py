@@ -3,7 +3,7 @@
 An image config describes the objects (a rendered tin, or a user's folder of turntable photographs), the
 camera, the training views, the SIFT and correspondence settings, the likelihood fit, the "bad viewing
 conditions" of test views and the precomputed detection grid; the trial sections (viewpoints, prior, filter,
-planner, trials, estimator) are those of `avp_cli.config.Config`, with the same models and accessors.
+planner, trials, estimator) are those of `avp_cli.config.schema.Config`, with the same models and accessors.
 
 Degrees appear only in the YAML; accessors return radians and metres. Relative paths (labels, textures, photo
 folders) are relative to the config file's directory; every file is checked when the config loads
@@ -21,7 +21,8 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError
 
-from avp_cli.config import (
+from avp_cli.config.messages import describe
+from avp_cli.config.schema import (
     SYNTHETIC_DIMS,
     Config,
     Dim,
@@ -34,11 +35,10 @@ from avp_cli.config import (
     Viewpoints,
     _Model,
 )
-from avp_cli.config_errors import describe
 from avp_cli.errors import UserError
+from avp_cli.io.yaml_input import read_yaml
 from avp_cli.sensors.image.config_files import check_files
 from avp_cli.sensors.image.inputs import SHIPPED, file_digest, pattern_problems, texture_digests
-from avp_cli.yaml_input import read_yaml
 
 Positive = Annotated[float, Field(gt=0.0)]
 NonNegative = Annotated[float, Field(ge=0.0)]
@@ -349,7 +349,7 @@ def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:
 
 # ---- loading and error messages ---------------------------------------------------------------------------
 def _format(err: dict[str, Any]) -> tuple[str, str]:
-    """(dotted key path, message) of one pydantic error of `ImageConfig` (`avp_cli.config_errors`)."""
+    """(dotted key path, message) of one pydantic error of `ImageConfig` (`avp_cli.config.messages`)."""
     return describe(err, ImageConfig)
 
 
@@ -442,7 +442,7 @@ def image_validated(data: Any, source: str | Path) -> ImageConfig:
 
 
 def load_image_config(path: str | Path) -> ImageConfig:
-    """Read (`avp_cli.yaml_input.read_yaml`: repeated keys, alias bombs and oversized files refused) and
+    """Read (`avp_cli.io.yaml_input.read_yaml`: repeated keys, alias bombs and oversized files refused) and
     validate an image-experiment YAML. Raises `UserError` (one line per problem, naming the file and the key
     path)."""
     return image_validated(read_yaml(path, "config file"), Path(path))

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from avp_cli.errors import UserError
-from avp_cli.npz import load_npz, save_npz
+from avp_cli.io.npz import load_npz, save_npz
 from avp_cli.sensors.image import database as dbm
 from avp_cli.sensors.image import detect, scenes
 from avp_cli.sensors.image.likelihoods import ARRAYS as LIK_ARRAYS

@@ -1,7 +1,7 @@
 """What a trial of the image experiment needs, built once per process: the config, the running sensor (the
 trained model and the cached detection grid), and the estimator and strategies of its methods.
 
-`avp_cli.trials.run_trial_thresholds` runs it like the synthetic setup: `observer` draws the trial's condition
+`avp_cli.run.trials.run_trial_thresholds` runs it like the synthetic setup: `observer` draws the trial's condition
 variant (light, blur, noise, occluder) once from the trial's stream, right after the truth, so that every
 method of a trial sees the same conditions (the paired design).
 """
@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from avp_cli.belief import Belief
 from avp_cli.errors import UserError
-from avp_cli.methods import Method, build_strategy, check
+from avp_cli.filtering.belief import Belief
+from avp_cli.planning.methods import Method, build_strategy, check
 from avp_cli.planning.sparse_expected_entropy import SparseExpectedEntropyCriterion
 from avp_cli.sensors.image.estimator import ImageGmmEstimator
 from avp_cli.sensors.image.grid import DetectionGrid, grid_path
@@ -46,7 +46,7 @@ def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[Image
 
 @dataclass
 class ImageTrialSetup:
-    """The resolved image config and its running sensor; `estimator`/`strategy` as `avp_cli.trials.TrialSetup`."""
+    """The resolved image config and its running sensor; `estimator`/`strategy` as `avp_cli.run.trials.TrialSetup`."""
 
     config: object  # `ImageConfig`
     sensor: ImageSensor
@@ -69,7 +69,7 @@ class ImageTrialSetup:
                                  backend=self.backend)
 
     def strategy(self, method: Method):
-        """The random chooser, or the greedy chooser over the sparse criterion (`avp_cli.methods`)."""
+        """The random chooser, or the greedy chooser over the sparse criterion (`avp_cli.planning.methods`)."""
         if method.strategy != "random" and method.planner not in IMAGE_CRITERIA:
             raise ValueError(f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got {method.planner!r})")
         return build_strategy(self, method)

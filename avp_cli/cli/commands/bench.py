@@ -1,0 +1,154 @@
+"""`avp bench`: per-phase step timings on realistic states (and, with --compare, the peers at matched accuracy)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from avp_cli.cli.commands.options import Backend
+from avp_cli.errors import UserError, reported_as_exit
+
+
+def bench(
+    config: Annotated[Path, typer.Argument(help="Experiment config (YAML).")],
+    likelihoods: Annotated[
+        Path | None, typer.Option(help="Trained likelihood file (default: data/likelihoods/<name>.npz).")
+    ] = None,
+    steps: Annotated[int, typer.Option(help="Realistic steps to time, taken from planned trials.")] = 300,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of a table.")] = False,
+    compare: Annotated[
+        bool,
+        typer.Option(
+            "--compare",
+            help="Compare the peers on the same steps: GMM + paper criterion, GMM + MC mutual information, "
+            "particles + Parzen entropy, particles + MC mutual information (step ms, ratio to the GMM, accuracy "
+            "with 95 % CIs, paired tests against the GMM, the smallest particle count of matched accuracy).",
+        ),
+    ] = False,
+    particles: Annotated[
+        str, typer.Option(help="With --compare: particle counts, comma-separated.", metavar="N,N,…")
+    ] = "250,500,1000,2000,5000",
+    trials: Annotated[
+        int, typer.Option(help="With --compare: paired trials per method for the accuracy columns.", metavar="N")
+    ] = 200,
+    workers: Annotated[
+        int, typer.Option(help="With --compare: processes for the accuracy trials (step times use one).")
+    ] = 2,
+    all_counts: Annotated[
+        bool,
+        typer.Option("--all-counts", help="With --compare: also run the particle counts above a planner's "
+                     "matched count (skipped by default: they cannot change the smallest matched count)."),
+    ] = False,
+    backend: Backend = "numba",
+) -> None:
+    """Time the perception–action step phase by phase: update (eq. 1–8), reduction, planning (eq. 5, 12, 13).
+    For an image config (experiment B): the planned step (update of a view's matches + the sparse criterion's
+    scores) on numba and numpy, on the beliefs of STEPS/2 random trials after one and two views.
+
+    Steps come from real planned trials of CONFIG; each is re-run and the medians (ms, one process) are
+    printed (BLAS on one thread, as in trials) for the planned step (update + estimate + plan) and the random
+    step (update + estimate + a uniform choice). With the numba backend the same run also times numpy, for
+    the speed-up. With --compare, the same steps are replayed into each estimator × planner and a trial run
+    of each gives its accuracy.
+    """
+    from avp_cli import kernels
+    from avp_cli.models.likelihood import load_trained
+    from avp_cli.run.engines.local import one_blas_thread
+    from avp_cli.run.trials import TrialSetup
+    from avp_cli.sensors import kinds as experiment_kinds
+    from avp_cli.studies.benchmark import bench_backends
+
+    with reported_as_exit():
+        if steps < 1:
+            raise UserError(f"--steps must be ≥ 1 (got {steps})")
+        cfg = experiment_kinds.load(config)
+        if experiment_kinds.is_image(cfg):
+            if compare:
+                raise UserError(f"{config}: --compare runs the synthetic sensor's peers; an image config times "
+                                "its planned step only (without --compare)")
+            with one_blas_thread():
+                _bench_image(cfg, config, likelihoods, steps, as_json)
+            return
+        table = load_trained(cfg, config, likelihoods)
+        if backend == "numba":
+            kernels.warm_up()
+        if compare:
+            try:
+                counts = [int(n) for n in particles.split(",") if n.strip()]
+            except ValueError:
+                raise UserError(f"--particles must be comma-separated whole numbers (got {particles!r})") from None
+            if not counts or min(counts) < 1 or trials < 0 or workers < 1:
+                raise UserError("--particles needs counts ≥ 1, --trials must be ≥ 0 and --workers ≥ 1")
+            with one_blas_thread():  # as trials run (`avp_cli.run.runner`)
+                _compare(cfg, table, steps, counts, trials, workers, as_json, backend, all_counts)
+            return
+        with one_blas_thread():
+            result = bench_backends(TrialSetup.build(cfg, table, backend), steps)
+    if as_json:
+        print(json.dumps(result))
+        return
+    runs = [result] + ([result["numpy"]] if "numpy" in result else [])
+    print(f"step benchmark on {result['config']}: {result['steps']} steps from planned trials, medians (ms, one "
+          f"process)")
+    print(f"  {'':42s}" + "".join(f"{r['backend']:>10s}" for r in runs) + ("   speed-up" if len(runs) > 1 else ""))
+    for key, label in [("update_ms", "update (products + reduction)"), ("reduce_ms", "  of which reduction"),
+                       ("estimate_ms", "estimate (class probabilities, eq. 9)"), ("plan_ms", "plan (all viewpoints)"),
+                       ("step_ms", "planned step = update + estimate + plan"), ("step_ms_p90", "  90th percentile"),
+                       ("random_step_ms", "random step = update + estimate + draw"),
+                       ("random_step_ms_p90", "  90th percentile")]:
+        cells = "".join(f"{'(in update)' if r[key] is None else f'{r[key]:.3f}':>10s}" for r in runs)
+        ratio = f"{runs[1][key] / runs[0][key]:10.1f}×" if len(runs) > 1 and runs[0][key] else ""
+        print(f"  {label:42s}{cells}{ratio}")
+    print(f"  components after reduction (median)       {result['components_median']:8.0f}")
+    print(f"  detected features per step (mean)         {result['detected_per_step']:8.2f}")
+
+
+def _bench_image(cfg, config: Path, likelihoods: Path | None, steps: int, as_json: bool) -> None:
+    """The image experiment's planned step (`avp_cli.sensors.image.bench`) on both backends: `steps` steps,
+    after one and two views of steps/2 random trials; needs the trained model and the detection grid."""
+    from avp_cli.sensors.image.bench import format_planning, planning_steps
+    from avp_cli.sensors.image.grid import DetectionGrid
+    from avp_cli.sensors.image.sensor import ImageSensor
+    from avp_cli.sensors.image.trials import trained_files
+
+    model, grid = trained_files(cfg, likelihoods, str(config))
+    res = planning_steps(cfg, ImageSensor(cfg, model, DetectionGrid.load(grid)), max(1, steps // 2))
+    print(json.dumps(res) if as_json else format_planning(res))
+
+
+def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool,
+             backend: str, all_counts: bool) -> None:
+    from avp_cli.studies.compare import METRICS, compare_methods
+
+    res = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials, workers=workers,
+                          progress=lambda line: print(line, file=sys.stderr), backend=backend,
+                          all_counts=all_counts)
+    if as_json:
+        print(json.dumps(res))
+        return
+    print(f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} paired trials "
+          f"(stop at {res['threshold_deg']:g}°), mean [95 % CI]; p: one-sided Wilcoxon signed-rank test that "
+          f"the method is worse than GMM + merged_upper_bound on the same trials")
+    print("| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) "
+          "| p views / transl. / angular | matched |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in res["rows"]:
+        cells = [f"{r[k]:.3g} [{r[k + '_low']:.3g}, {r[k + '_high']:.3g}]" for k in METRICS]
+        ps = " / ".join(f"{r['worse_p_' + k]:.2g}" for k in METRICS) if "worse_p_views" in r else "reference"
+        ratio = "" if r["ratio_to_gmm"] is None else f"{r['ratio_to_gmm']:.1f}"
+        print(f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | {ratio} | "
+              f"{' | '.join(cells)} | {ps} | {'yes' if r.get('matched') else ''} |")
+    for planner, m in res["matched"].items():
+        if m is None:
+            print(f"particles + {planner}: no count up to {max(counts)} matches GMM + paper's accuracy "
+                  f"(α = {res['alpha']:g})")
+        else:
+            print(f"particles + {planner}: matched accuracy from {m['particles']} particles, "
+                  f"{m['ratio_to_gmm']:.1f}× the GMM + paper step time")
+    if res["skipped"]:
+        print("skipped (above the matched count; --all-counts runs them): "
+              + ", ".join(f"{s['planner']} {s['particles']}" for s in res["skipped"]))

@@ -1,0 +1,123 @@
+"""`avp run-trials`: the perception–action loop over many trials in parallel, CSV out."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from avp_cli.cli.commands import options, train
+from avp_cli.errors import UserError, reported_as_exit
+from avp_cli.io.outputs import file_option
+
+EXIT_INTERRUPTED = 130
+
+
+def run_trials(
+    config: options.Config,
+    likelihoods: options.Likelihoods = None,
+    trials: options.Trials = None,
+    strategy: options.Strategy = None,
+    threshold: options.Threshold = None,
+    estimator: options.Estimator = None,
+    planner: options.Planner = None,
+    particles: options.Particles = None,
+    workers: options.Workers = None,
+    scheduler: options.Scheduler = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="Results CSV (default: results/NAME.csv); FILE.config.yaml (the resolved config) and "
+            "FILE.provenance.json are written beside it. An existing file is refused unless --resume or --force; "
+            "a second run on the same file is refused while the first runs.",
+            metavar="FILE",
+            parser=file_option,
+            show_default=False,
+        ),
+    ] = None,
+    resume: options.Resume = False,
+    force: options.Force = False,
+    steps: options.Steps = None,
+    backend: options.Backend = "numba",
+    progress: options.Progress = True,
+) -> None:
+    """Run every strategy × threshold over the same N trials and write one CSV row per trial × strategy ×
+    threshold, sorted by strategy, threshold and trial.
+
+    Rows are appended as trials finish: Ctrl-C or a kill keeps the finished
+    trials, and the same command with --resume finishes the run. A missing
+    default likelihood file is trained first (as train-likelihoods does).
+    Errors, progress and the summary go to stderr; an existing output file
+    is refused unless --resume or --force.
+    """
+    with reported_as_exit():
+        from avp_cli.models.likelihood import default_path
+        from avp_cli.run import runner
+        from avp_cli.sensors import kinds as experiment_kinds
+
+        cfg = options.with_particles(experiment_kinds.load(config), particles)
+        given = dict(config_path=config, trials=trials, strategies=strategy, thresholds=threshold,
+                     estimators=estimator, planners=planner, workers=workers, scheduler=scheduler, out=out,
+                     steps_out=steps, resume=resume, force=force, backend=backend)
+        try:
+            plan = runner.prepare(cfg, likelihoods if likelihoods is not None else default_path(cfg), **given)
+        except experiment_kinds.NotTrained:  # everything else is valid: a missing default file is trained
+            if likelihoods is not None:
+                raise
+            plan = runner.prepare(cfg, train.train_default(cfg, config, progress), **given)
+        for note in plan.notes:
+            print(f"note: {note}", file=sys.stderr)
+        try:
+            summary = runner.execute(plan, progress=progress)
+        except (runner.Interrupted, runner.WorkerDied) as exc:
+            s = exc.summary
+            done = s.trials_run + s.trials_reused
+            what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
+            print(f"{what} after {done} of {s.trials} trials; finish with: {_resume_command(plan, likelihoods)}",
+                  file=sys.stderr)
+            raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
+        except runner.WriteFailed as exc:
+            s = exc.summary
+            kept = f"{s.trials_run + s.trials_reused} of {s.trials} trials are finished in {plan.out}"
+            raise UserError(f"{exc}; {kept}; once it can be written, finish with: "
+                            f"{_resume_command(plan, likelihoods)}") from None
+        per_trial = len(plan.combos)
+        steps_note = f" and {summary.step_rows} step rows to {summary.steps_out}" if summary.steps_out else ""
+        reused = f", {summary.trials_reused} trials kept from the earlier run" if summary.trials_reused else ""
+        print(
+            f"wrote {summary.rows} rows ({summary.trials} trials × {per_trial} strategy/threshold) to "
+            f"{summary.out}{steps_note} in {summary.wall_s:.1f} s{reused}",
+            file=sys.stderr,
+        )
+
+
+def _resume_command(plan, likelihoods: Path | None) -> str:
+    """The command line that finishes `plan` (every selection spelled out)."""
+    parts = ["avp", "run-trials", plan.config_path]
+    if likelihoods is not None:
+        parts += ["--likelihoods", str(plan.likelihoods)]
+    parts += ["--trials", str(plan.trials)]
+    for option, values in (
+        ("--strategy", [m.strategy for m in plan.methods]),
+        ("--estimator", [m.estimator for m in plan.methods]),
+        ("--planner", [m.planner for m in plan.methods if m.strategy != "random"]),
+    ):
+        for v in dict.fromkeys(values):
+            parts += [option, v]
+    if any(m.estimator == "particles" for m in plan.methods):
+        parts += ["--particles", str(plan.config.estimator.count)]
+    for t in plan.thresholds:
+        parts += ["--threshold", f"{t:g}" if float(f"{t:g}") == t else repr(t)]
+    if plan.scheduler is not None:
+        parts += ["--scheduler", plan.scheduler]
+    if plan.backend != "numba":
+        parts += ["--backend", plan.backend]
+    parts += ["--out", str(plan.out)]
+    if plan.steps_out is not None:
+        parts += ["--steps", str(plan.steps_out)]
+    parts += ["--resume"]
+    return shlex.join(parts)

@@ -1,0 +1,108 @@
+"""`avp sweep`: run-trials over the Cartesian product of config values, one CSV with a column per swept key."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from avp_cli.cli.commands import options
+from avp_cli.cli.commands.run_trials import EXIT_INTERRUPTED
+from avp_cli.errors import UserError, reported_as_exit
+from avp_cli.io.outputs import file_option
+
+
+def sweep(
+    config: options.Config,
+    sets: Annotated[
+        list[str],
+        typer.Option(
+            "--set",
+            help="KEY=V1,V2,… : a config key path (planner.revisit_penalty, trials.stop.angular_std_deg, "
+            "sensors[0].detection_probability) and its values (numbers, true/false, names, \\[lists]); repeat for "
+            "several keys: every combination is a point. A scalar for a list key is a one-element list.",
+            metavar="KEY=VALUES",
+            show_default=False,
+        ),
+    ],
+    likelihoods: options.Likelihoods = None,
+    trials: options.Trials = None,
+    strategy: options.Strategy = None,
+    threshold: options.Threshold = None,
+    estimator: options.Estimator = None,
+    planner: options.Planner = None,
+    particles: options.Particles = None,
+    workers: options.Workers = None,
+    scheduler: options.Scheduler = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Combined results CSV (default: results/NAME_sweep.csv); each run's files go "
+                     "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it.", metavar="FILE",
+                     parser=file_option, show_default=False),
+    ] = None,
+    steps: options.Steps = None,
+    resume: options.Resume = False,
+    force: options.Force = False,
+    backend: options.Backend = "numba",
+    progress: options.Progress = True,
+) -> None:
+    """Run trials for every combination of the --set values and write them to one CSV, a column per swept
+    key before the run-trials columns, points in --set order.
+
+    Each point is validated like a config; points that differ only in thresholds,
+    strategies, estimator or planner share one run. A point that changes a
+    training key gets its own likelihood file, trained once into NAME-HASH.npz
+    beside --likelihoods. Ctrl-C keeps the finished trials; the same command
+    with --resume finishes the sweep. The table of views and errors per point
+    goes to stdout; `avp report FILE --out DIR` draws it against each swept
+    value (sweep.png) beside Table I per point. With --steps the per-step rows
+    of every point go to one more CSV, the swept keys first.
+    """
+    with reported_as_exit():
+        from avp_cli import report as rep
+        from avp_cli.run import runner
+        from avp_cli.run.sweep import plan_sweep, run_sweep
+        from avp_cli.sensors import kinds as experiment_kinds
+
+        again = _resume_command(config, sets, likelihoods=likelihoods, trials=trials, strategy=strategy,
+                                threshold=threshold, estimator=estimator, planner=planner, particles=particles,
+                                workers=workers, scheduler=scheduler, out=out, steps=steps,
+                                backend=backend if backend != "numba" else None)
+        for s in sets if particles is not None else ():
+            if s.partition("=")[0].strip() in ("estimator.count", "estimator"):
+                raise UserError(f"--set {s} and --particles both choose estimator.count; give one of them")
+        plan = plan_sweep(options.with_particles(experiment_kinds.load(config), particles), sets, config_path=config,
+                          likelihoods=likelihoods, out=out, trials=trials, strategies=strategy,
+                          thresholds=threshold, estimators=estimator, planners=planner, workers=workers,
+                          scheduler=scheduler, resume=resume, force=force, backend=backend, steps=steps)
+        print(f"sweep of {len(plan.points)} points in {len(plan.runs)} runs into {plan.out}", file=sys.stderr)
+        try:
+            summary = run_sweep(plan, progress=progress)
+        except (runner.Interrupted, runner.WorkerDied) as exc:
+            what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
+            print(f"{what}; finish the sweep with: {again}", file=sys.stderr)
+            raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
+        except runner.WriteFailed as exc:
+            raise UserError(f"{exc}; the finished trials are kept; once it can be written, finish with: "
+                            f"{again}") from None
+        trained = f", {summary.trained} likelihood file{'s' * (summary.trained > 1)} trained" if summary.trained else ""
+        also = f" (and their steps to {plan.steps})" if plan.steps is not None else ""
+        print(f"wrote {summary.rows} rows ({summary.points} points, {summary.runs} runs{trained}) to {summary.out}"
+              f"{also} in {summary.wall_s:.1f} s", file=sys.stderr)
+        df = rep.load_results([summary.out])
+        typer.echo(rep.render({"sweep": rep.sweep_table(df)}), nl=False)
+
+
+def _resume_command(config: Path, sets: list[str], **given) -> str:
+    """The command that finishes this sweep: its arguments, then --resume."""
+    parts = ["avp", "sweep", str(config)]
+    for s in sets:
+        parts += ["--set", s]
+    for name, value in given.items():
+        for v in value if isinstance(value, list) else [value]:
+            if v is not None:
+                parts += [f"--{name}", f"{v:g}" if isinstance(v, float) else str(v)]
+    return shlex.join([*parts, "--resume"])

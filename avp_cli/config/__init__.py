@@ -1,0 +1,11 @@
+"""A synthetic experiment's config: the pydantic schema (`schema`), the cross-field checks (`checks`), reading
+and validating a file (`load`), messages with key paths shared by every schema (`messages`), ``KEY=VALUE``
+overrides (`overrides`), the candidate viewpoint sets (`viewpoints`). Imports the layers below it
+(`core` … `planning`: the method names); no numpy maths of its own.
+
+`Config`, `load_config` and `validated` are importable from here."""
+
+from avp_cli.config.load import load_config, validated
+from avp_cli.config.schema import Config
+
+__all__ = ["Config", "load_config", "validated"]

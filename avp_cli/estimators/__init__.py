@@ -1,7 +1,0 @@
-"""State estimators behind one interface: the Gaussian-mixture belief (the paper's) and the particle filter."""
-
-from avp_cli.estimators.base import Estimator
-from avp_cli.estimators.gmm import GmmEstimator
-from avp_cli.estimators.particles import ParticleEstimator
-
-__all__ = ["Estimator", "GmmEstimator", "ParticleEstimator"]

@@ -1,0 +1,255 @@
+"""The registry of methods: estimator kinds, the planner criteria each supports, the strategies — named once.
+
+A method is (estimator, strategy, planner): `random` is a chooser without criterion (its planner is
+"random"); `planned` is the greedy chooser (eq. 13) over a criterion of the estimator's kind. The config
+validation, `runner.prepare`, the trial loop, the CLI help texts and `bench --compare` read these tables,
+so adding a criterion is one factory plus one line in its estimator's `criteria`:
+
+    ESTIMATORS["gmm"].criteria["my_criterion"] = lambda setup: MyCriterion(setup.config.filter.max_components)
+
+A factory takes the trial setup (`avp_cli.run.trials.TrialSetup`: the resolved config, the likelihood table
+and its caches) and returns a `avp_cli.planning.base.Criterion`, or a whole `Strategy` when the criterion
+needs the choice's context (the two-step lookahead). Classes are imported inside the factories,
+so that importing this module (as `config.py` does) costs nothing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+RANDOM = "random"
+PLANNED = "planned"
+STRATEGIES = (RANDOM, PLANNED)
+PAPER_CRITERION = "merged_upper_bound"  # eq. 12
+
+
+@dataclass(frozen=True)
+class Method:
+    """What a trial runs: an estimator, a strategy and, for `planned`, its criterion.
+
+    The planner of `random` is always "random" and that of `planned` defaults to the paper's criterion, so
+    `Method("gmm", "random")` equals `Method("gmm", "random", "random")`.
+    """
+
+    estimator: str
+    strategy: str
+    planner: str | None = None
+
+    def __post_init__(self):
+        planner = RANDOM if self.strategy == RANDOM else (self.planner or PAPER_CRITERION)
+        object.__setattr__(self, "planner", planner)
+
+
+# ------------------------------------------------------------------------------------------------ factories
+
+
+def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
+    from avp_cli.filtering.belief import Belief
+    from avp_cli.filtering.estimators import GmmEstimator
+
+    cfg, f = setup.config, setup.config.filter
+    belief = Belief.uniform(setup.prior, cfg.object_names)
+    return GmmEstimator(belief, setup.table, f.max_components, f.prune_below, f.merge_distance,
+                        criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
+                        cache=setup.likelihood_cache, backend=setup.backend,
+                        negative_information=f.negative_information, point=cfg.estimator.point)
+
+
+def _particle_estimator(setup, method: Method, rng: np.random.Generator):
+    from avp_cli.filtering.estimators import ParticleEstimator
+
+    cfg = setup.config
+    return ParticleEstimator(setup.prior, cfg.object_names, setup.table, cfg.estimator.count, rng,
+                             criterion=ESTIMATORS["particles"].entropy_bound(method.planner),
+                             point=cfg.estimator.point)
+
+
+def _gmm_entropy(bound: str):
+    def build(setup):
+        from avp_cli.planning.gmm_entropy import GmmEntropyCriterion
+
+        return GmmEntropyCriterion(bound, cap=setup.config.filter.max_components, backend=setup.backend)
+
+    return build
+
+
+def _particle_entropy(bound: str):
+    def build(setup):
+        from avp_cli.planning.particle_entropy import ParticleEntropyCriterion
+
+        return ParticleEntropyCriterion(bound)
+
+    return build
+
+
+def _mutual_information(samples: Callable, negative_information: Callable):
+    def build(setup):
+        from avp_cli.planning.mutual_information import MutualInformationCriterion
+
+        cfg = setup.config
+        return MutualInformationCriterion(samples(cfg), negative_information=negative_information(cfg))
+
+    return build
+
+
+def _expected_entropy(setup):
+    from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion
+
+    cfg = setup.config
+    return ExpectedEntropyCriterion(cfg.filter.negative_information, cap=cfg.filter.max_components,
+                                    max_features=cfg.planner.enumerated_features,
+                                    epsilon=cfg.planner.outcome_epsilon)
+
+
+def _sparse_expected_entropy(setup):
+    """The image experiment's criterion, built once per setup (`avp_cli.sensors.image.trials`)."""
+    if not hasattr(setup, "sparse_criterion"):
+        raise ValueError("sparse_expected_entropy plans over image feature types; it needs an image config "
+                         "(e.g. configs/jam_tin.yaml)")
+    return setup.sparse_criterion
+
+
+def _lookahead(inner: Callable):
+    """A chooser of its own: the two-step lookahead over the criterion `inner` builds."""
+
+    def build(setup):
+        from avp_cli.planning.choosers import StepCosts
+        from avp_cli.planning.lookahead import LookaheadChooser
+
+        cfg = setup.config
+        costs = StepCosts(cfg.planner.revisit_penalty, cfg.planner.movement_cost, cfg.viewpoint_poses()[:, :2])
+        criterion = inner(setup)
+        outcomes = criterion if hasattr(criterion, "outcomes") else _expected_entropy(setup)
+        return LookaheadChooser(criterion, outcomes, costs, cfg.planner.lookahead_candidates)
+
+    return build
+
+
+# ------------------------------------------------------------------------------------------------ the tables
+
+
+@dataclass(frozen=True)
+class EstimatorKind:
+    """One estimator: its factory, the criteria it supports (first the paper's), and the entropy bounds
+    its own `entropy()` can report (the planner's bound when it is one of them, else the first)."""
+
+    build: Callable  # (setup, method, rng) -> Estimator
+    criteria: dict[str, Callable] = field(default_factory=dict)  # name -> (setup) -> Criterion
+    bounds: tuple[str, ...] = (PAPER_CRITERION,)
+
+    def entropy_bound(self, planner: str) -> str:
+        return planner if planner in self.bounds else self.bounds[0]
+
+
+ESTIMATORS: dict[str, EstimatorKind] = {
+    "gmm": EstimatorKind(
+        _gmm_estimator,
+        {
+            "merged_upper_bound": _gmm_entropy("merged_upper_bound"),
+            "huber_upper_bound": _gmm_entropy("huber_upper_bound"),
+            "huber_lower_bound": _gmm_entropy("huber_lower_bound"),
+            "mutual_information": _mutual_information(lambda cfg: cfg.planner.mc_samples,
+                                                      lambda cfg: cfg.filter.negative_information),
+            "expected_entropy": _expected_entropy,
+            "lookahead_expected_entropy": _lookahead(_expected_entropy),
+            "sparse_expected_entropy": _sparse_expected_entropy,  # image feature types (experiment B)
+        },
+        bounds=("merged_upper_bound", "huber_upper_bound", "huber_lower_bound"),
+    ),
+    "particles": EstimatorKind(
+        _particle_estimator,
+        {
+            "merged_upper_bound": _particle_entropy("merged_upper_bound"),
+            "parzen": _particle_entropy("parzen"),
+            # every particle, weighted; the particle filter never multiplies in non-detections
+            "mutual_information": _mutual_information(lambda cfg: None, lambda cfg: False),
+        },
+        bounds=("merged_upper_bound", "parzen"),
+    ),
+}
+
+
+OWN_CHOOSERS = ("lookahead_expected_entropy",)  # criteria whose factory builds a chooser of its own
+
+
+def estimator_names() -> tuple[str, ...]:
+    return tuple(ESTIMATORS)
+
+
+def criterion_names() -> tuple[str, ...]:
+    """Every criterion of any estimator, in registry order (the paper's first)."""
+    return tuple(dict.fromkeys(c for kind in ESTIMATORS.values() for c in kind.criteria))
+
+
+def criteria_of(estimator: str) -> tuple[str, ...]:
+    return tuple(ESTIMATORS[estimator].criteria)
+
+
+def criteria_help() -> str:
+    """Each criterion with the estimators that support it, for help texts: "merged_upper_bound (gmm, …), …"."""
+    return ", ".join(f"{c} ({', '.join(e for e, k in ESTIMATORS.items() if c in k.criteria)})"
+                     for c in criterion_names())
+
+
+# ------------------------------------------------------------------------------------------------ lookups
+
+
+def check(method: Method) -> None:
+    """Raise ValueError, naming what is known, for an unknown estimator, strategy or criterion."""
+    if method.estimator not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {method.estimator!r} (known: {', '.join(ESTIMATORS)})")
+    if method.strategy not in STRATEGIES:
+        raise ValueError(f"unknown strategy {method.strategy!r} (known: {', '.join(STRATEGIES)})")
+    if method.strategy == PLANNED and method.planner not in ESTIMATORS[method.estimator].criteria:
+        raise ValueError(f"planner {method.planner!r} is not available for estimator {method.estimator!r} "
+                         f"(known: {', '.join(criteria_of(method.estimator))})")
+
+
+def expand(estimators: Sequence[str], strategies: Sequence[str], planners: Sequence[str]) -> list[Method]:
+    """Every valid (estimator, strategy, planner): random once per estimator, planned with each given planner
+    the estimator supports. Raises ValueError for an unknown name or a planner no given estimator supports."""
+    for e in estimators:
+        check(Method(e, RANDOM))
+    for s in strategies:
+        if s not in STRATEGIES:
+            raise ValueError(f"unknown strategy {s!r} (known: {', '.join(STRATEGIES)})")
+    for p in planners:
+        if not any(p in ESTIMATORS[e].criteria for e in estimators):
+            known = sorted({q for e in estimators for q in ESTIMATORS[e].criteria})
+            raise ValueError(f"planner {p!r} is not available for estimator {', '.join(estimators)} "
+                             f"(known: {', '.join(known)})")
+    out = []
+    for e in estimators:
+        for s in strategies:
+            if s == RANDOM:
+                out.append(Method(e, RANDOM))
+            else:
+                out += [Method(e, s, p) for p in planners if p in ESTIMATORS[e].criteria]
+    return out
+
+
+def build_estimator(setup, method: Method, rng: np.random.Generator):
+    """A fresh estimator of `method` at the prior; `rng` drives a sampling estimator."""
+    check(method)
+    return ESTIMATORS[method.estimator].build(setup, method, rng)
+
+
+def build_strategy(setup, method: Method):
+    """The viewpoint strategy of `method`: the random chooser, or the greedy chooser over its criterion
+    with the config's revisit penalty, movement cost and search."""
+    from avp_cli.planning.choosers import GreedyChooser, RandomChooser
+    from avp_cli.planning.search import build_search
+
+    check(method)
+    cfg = setup.config
+    if method.strategy == RANDOM:
+        return RandomChooser(cfg.n_viewpoints)
+    criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
+    if method.planner in OWN_CHOOSERS:  # its factory built the chooser (the lookahead)
+        return criterion
+    p = cfg.planner
+    search = build_search(p.search, cfg.n_viewpoints, p.search_cells, p.search_refine)
+    return GreedyChooser(criterion, p.revisit_penalty, p.movement_cost, cfg.viewpoint_poses()[:, :2], search)

@@ -1,0 +1,137 @@
+"""Engines on this machine: in this process, or a pool of worker processes.
+
+The pool keeps at most `window` trials in flight (submitted as earlier ones finish), so memory does not grow
+with the number of trials. Workers ignore Ctrl-C (the parent stops the pool), run single-threaded BLAS (no
+oversubscription, the same floating-point paths whatever the worker count) and exit when their parent dies
+(Linux: ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watching the parent PID), so a ``kill -9`` of a
+run leaves no orphans.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+from avp_cli.run.engines.base import Engine, TrialJob, TrialRows, TrialRunner, WorkerLost
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+PARENT_POLL_S = 0.5  # the watchdog's period where prctl is not available
+
+
+def one_blas_thread():
+    """A context in which BLAS runs one thread (threadpoolctl; a no-op context without it)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a scikit-learn dependency
+        return contextlib.nullcontext()
+    return threadpool_limits(1)
+
+
+class InProcessEngine(Engine):
+    """Trials one after the other in the calling process."""
+
+    def __init__(self, job: TrialJob, runner: TrialRunner | None = None):
+        self.runner = runner if runner is not None else TrialRunner(job)
+
+    def run(self, trials: Sequence[int]) -> Iterator[TrialRows]:
+        for t in trials:
+            yield self.runner(t)
+
+
+# ------------------------------------------------------------------------------------------------ workers
+
+_RUNNER: TrialRunner | None = None
+_LIMITS = None  # the worker's BLAS thread limit, held for its lifetime
+
+
+def exit_with_parent(parent: int) -> None:
+    """Make this process die when process `parent` does (SIGKILL from the kernel on Linux, else a daemon
+    thread polling `os.getppid`)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
+                if os.getppid() != parent:  # the parent died before prctl took effect
+                    os._exit(1)
+                return
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="avp-parent-watch").start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def _init_worker(job: TrialJob, parent: int) -> None:
+    exit_with_parent(parent)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler (inherited by fork)
+    global _RUNNER, _LIMITS
+    _LIMITS = one_blas_thread()
+    _LIMITS.__enter__()
+    _RUNNER = TrialRunner(job)
+
+
+def _work(trial: int) -> TrialRows:
+    assert _RUNNER is not None, "worker not initialized"
+    return _RUNNER(trial)
+
+
+class ProcessPoolEngine(Engine):
+    """`workers` processes (forked on Linux), at most `window` trials in flight."""
+
+    def __init__(self, job: TrialJob, workers: int, window: int):
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+        self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                            initargs=(job, os.getpid()))
+        self.window = window
+        self.pending: set[Future] = set()  # submitted, not yet finished
+        self.ready: list[Future] = []  # finished, not yet yielded
+
+    def run(self, trials: Sequence[int]) -> Iterator[TrialRows]:
+        it = iter(trials)
+        try:
+            for t in it:
+                self.pending.add(self.executor.submit(_work, t))
+                if len(self.pending) >= self.window:
+                    break
+            while self.pending:
+                done, self.pending = wait(self.pending, return_when=FIRST_COMPLETED)
+                self.ready = sorted(done, key=lambda f: f.result().trial if f.exception() is None else -1)
+                while self.ready:
+                    rows = self.ready[0].result()
+                    self.ready.pop(0)
+                    yield rows
+                    nxt = next(it, None)
+                    if nxt is not None:
+                        self.pending.add(self.executor.submit(_work, nxt))
+        except BrokenProcessPool as exc:
+            raise WorkerLost(str(exc)) from exc
+
+    def finished(self) -> list[TrialRows]:
+        done = [*self.ready, *(f for f in self.pending if f.done())]
+        return [f.result() for f in done if not f.cancelled() and f.exception() is None]
+
+    def close(self, cancel: bool = False) -> None:
+        if not cancel:
+            self.executor.shutdown(wait=True)
+            return
+        processes = list(getattr(self.executor, "_processes", {}).values())
+        self.executor.shutdown(wait=False, cancel_futures=True)
+        for p in processes:
+            with contextlib.suppress(Exception):
+                p.terminate()
+        for p in processes:
+            with contextlib.suppress(Exception):
+                p.join(timeout=5)

@@ -1,0 +1,66 @@
+"""The synthetic kind's trial setup: the resolved config, the likelihood table and the simulated sensor,
+built once per process (`TrialSetup`), and the truth a trial draws first from its stream (`draw_truth`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from avp_cli.config.schema import Config
+from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.planning.methods import Method, build_estimator, build_strategy
+from avp_cli.sensors.synthetic.sensor import SyntheticSensor
+
+
+@dataclass
+class TrialSetup:
+    """Everything a trial needs, built once per process from the resolved config and the likelihoods."""
+
+    config: Config
+    table: LikelihoodTable
+    sensor: SyntheticSensor
+    likelihood_cache: dict = field(default_factory=dict)
+    backend: str = "numpy"  # of the GMM estimator and its criterion: numpy | numba (`avp_cli.filtering.backend`)
+
+    @cached_property
+    def prior(self):
+        """The prior of one class (`Config.prior_mixture`, a `GaussianMixture`), built once per setup."""
+        return self.config.prior_mixture()
+
+    @classmethod
+    def build(cls, config: Config, table: LikelihoodTable, backend: str = "numpy") -> TrialSetup:
+        return cls(config, table, SyntheticSensor.from_config(config), backend=backend)
+
+    def estimator(self, method: Method, rng: np.random.Generator | None = None):
+        """A fresh estimator at the prior (`avp_cli.planning.methods`); `rng` drives a particle filter."""
+        return build_estimator(self, method, np.random.default_rng([self.config.seed]) if rng is None else rng)
+
+    def strategy(self, method: Method):
+        """The viewpoint strategy of `method` with the config's revisit penalty (`avp_cli.planning.methods`)."""
+        return build_strategy(self, method)
+
+    def observer(self, truth: Truth, rng: np.random.Generator):
+        """The trial's sensor: viewpoint index → detections (F,) bool, drawn from the trial's stream `rng`."""
+        return lambda viewpoint: self.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
+
+
+@dataclass(frozen=True)
+class Truth:
+    object_index: int
+    pose: np.ndarray  # (D,) metres / radians
+    start_viewpoint: int
+
+
+def draw_truth(cfg: Config, rng: np.random.Generator) -> Truth:
+    """True class uniform over objects, position uniform in `trials.true_pose_region`, angles uniform, start uniform."""
+    obj = int(rng.integers(len(cfg.objects)))
+    region = cfg.trials.true_pose_region
+    pose = np.array(
+        [
+            rng.uniform(0.0, 2 * np.pi) if periodic else rng.uniform(*region[name])
+            for name, periodic in zip(cfg.dim_names, cfg.periodic, strict=True)
+        ]
+    )
+    return Truth(obj, pose, int(rng.integers(cfg.n_viewpoints)))

@@ -1,0 +1,2 @@
+"""Studies built on the runner and the report: the peer comparison at matched accuracy (`compare`), step
+timings (`benchmark`), the zoo of objects (`zoo`), the planner diagnosis (`diagnosis`)."""

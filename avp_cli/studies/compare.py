@@ -1,0 +1,236 @@
+"""The peers side by side: step time and accuracy of each estimator × planner, at matched accuracy.
+
+`compare_methods` (behind `avp bench CONFIG --compare`) measures the paper's GMM + entropy bound, the
+GMM + Monte Carlo mutual information, and particles + Parzen entropy / + Monte Carlo mutual information
+at several particle counts:
+
+* `step_ms`: the median wall time of one step (update + merged moments + planning) over the *same* steps
+  for every method: the observation histories of GMM + paper trials (trial 0, 1, … until `n_steps` steps),
+  replayed into each method's estimator, each step planned;
+* `views`, `translational_error_m`, `angular_error_deg`: means with 95 % Student-t intervals over trials
+  0..n_trials−1 of the method itself, at the first configured threshold. Trial i has the same truth for
+  every method (`trials.run_trial`), so each method is compared with GMM + paper *paired*: for every metric
+  the one-sided Wilcoxon signed-rank test of "the method's value is larger" (`worse_p_*`).
+* matched accuracy: per particle planner, the smallest particle count none of whose three metrics is
+  significantly worse than GMM + paper (every `worse_p` ≥ `ALPHA`); its `ratio_to_gmm` is the headline.
+  Counts run in ascending order, and a planner's larger counts are skipped once it matched (they cannot
+  change the smallest; `all_counts` runs them anyway).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from avp_cli.config.schema import Config
+from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.planning.methods import Method
+from avp_cli.report import mean_ci
+from avp_cli.run.records import result_row
+from avp_cli.run.trials import TrialSetup, draw_truth, run_trial
+from avp_cli.studies.benchmark import recorded_histories
+
+DEFAULT_PARTICLE_COUNTS = (250, 500, 1000, 2000, 5000)
+METRICS = ("views", "translational_error_m", "angular_error_deg")
+ALPHA = 0.05  # one-sided level of "significantly worse"
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One compared method: estimator kind, planner criterion, particle count (None for the GMM)."""
+
+    estimator: str  # "gmm" | "particles"
+    planner: str  # "merged_upper_bound" | "mutual_information" | "parzen"
+    particles: int | None = None
+
+    @property
+    def method(self) -> Method:
+        return Method(self.estimator, "planned", self.planner)
+
+
+def default_methods(particle_counts: Sequence[int] = DEFAULT_PARTICLE_COUNTS) -> list[MethodSpec]:
+    """GMM + paper, GMM + MC MI, then per count particles + Parzen and particles + MC MI."""
+    out = [MethodSpec("gmm", "merged_upper_bound"), MethodSpec("gmm", "mutual_information")]
+    for n in particle_counts:
+        out += [MethodSpec("particles", "parzen", int(n)), MethodSpec("particles", "mutual_information", int(n))]
+    return out
+
+
+def setup_for(base: TrialSetup, spec: MethodSpec) -> TrialSetup:
+    """`base` with the particle count of `spec` (the same table, sensor and likelihood cache)."""
+    if spec.particles is None:
+        return base
+    cfg = base.config.model_copy(
+        update={"estimator": base.config.estimator.model_copy(update={"count": spec.particles})}
+    )
+    return TrialSetup(cfg, base.table, base.sensor, base.likelihood_cache, base.backend)
+
+
+def replay_step_ms(setup: TrialSetup, spec: MethodSpec, histories, n_steps: int) -> list[float]:
+    """Wall times (ms) of update + merged + planning on the first n_steps recorded steps, replayed."""
+    cfg = setup.config
+    strategy = setup.strategy(spec.method)
+    out: list[float] = []
+    for trial, history in histories:
+        rng = np.random.default_rng([cfg.seed, trial])
+        draw_truth(cfg, rng)
+        estimator = setup.estimator(spec.method, rng.spawn(1)[0])
+        visits = np.zeros(cfg.n_viewpoints)
+        for viewpoint, detected in history:
+            if len(out) >= n_steps:
+                return out
+            t0 = time.perf_counter()
+            estimator.update(viewpoint, detected)
+            visits[viewpoint] += 1
+            estimator.merged()
+            strategy.choose(estimator, visits, viewpoint, rng)
+            out.append(1e3 * (time.perf_counter() - t0))
+    return out
+
+
+def _accuracy(setup: TrialSetup, spec: MethodSpec, trials: Sequence[int], threshold_deg: float) -> np.ndarray:
+    """(len(trials), 3) views, translational error (m), angular error (°) of `spec` on the given trials."""
+    out = []
+    for t in trials:
+        row = result_row(setup.config, run_trial(setup, t, spec.method, threshold_deg))
+        out.append([row[k] for k in METRICS])
+    return np.array(out, dtype=float).reshape(-1, len(METRICS))
+
+
+_POOL_SETUP: TrialSetup | None = None
+
+
+def _pool_init(setup: TrialSetup, parent: int) -> None:
+    from avp_cli.run.engines.local import exit_with_parent
+
+    exit_with_parent(parent)
+    global _POOL_SETUP
+    _POOL_SETUP = setup
+
+
+def _pool_accuracy(spec: MethodSpec, trials: list[int], threshold_deg: float) -> np.ndarray:
+    assert _POOL_SETUP is not None
+    return _accuracy(setup_for(_POOL_SETUP, spec), spec, trials, threshold_deg)
+
+
+def _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress) -> list[np.ndarray]:
+    """Per method its (n_trials, 3) metrics; trials in chunks over `workers` processes (same values)."""
+    if n_trials == 0:
+        return [np.zeros((0, len(METRICS))) for _ in methods]
+    if workers <= 1:
+        return [_accuracy(setup_for(base, spec), spec, range(n_trials), threshold_deg) for spec in methods]
+    import multiprocessing
+
+    chunks = [list(range(i, min(i + 10, n_trials))) for i in range(0, n_trials, 10)]
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init,
+                             initargs=(base, os.getpid())) as pool:
+        futures = [[pool.submit(_pool_accuracy, spec, c, threshold_deg) for c in chunks] for spec in methods]
+        out = []
+        for spec, fs in zip(methods, futures, strict=True):
+            out.append(np.concatenate([f.result() for f in fs]))
+            if progress is not None:
+                progress(f"accuracy {spec.estimator} {spec.planner} {spec.particles or ''}: {n_trials} trials")
+        return out
+
+
+def worse_p(diff: np.ndarray) -> float:
+    """One-sided Wilcoxon signed-rank p-value of "the differences are positive" (1.0 when all are zero)."""
+    diff = diff[diff != 0]
+    if diff.size == 0:
+        return 1.0
+    return float(stats.wilcoxon(diff, alternative="greater").pvalue)
+
+
+def compare_methods(
+    cfg: Config,
+    table: LikelihoodTable,
+    n_steps: int = 200,
+    particle_counts: Sequence[int] = DEFAULT_PARTICLE_COUNTS,
+    n_trials: int = 200,
+    threshold_deg: float | None = None,
+    methods: Sequence[MethodSpec] | None = None,
+    progress: Callable[[str], None] | None = None,
+    workers: int = 1,
+    backend: str = "numba",
+    all_counts: bool = False,
+) -> dict:
+    """Rows per method and the matched-accuracy summary (see the module docstring).
+
+    Returns {"rows": [...], "matched": {planner: {particles, ratio_to_gmm} or None}, "trials", "threshold_deg",
+    "alpha", "backend", "skipped": [{planner, particles}, …]}; each row: estimator, planner, particles,
+    step_ms, ratio_to_gmm, for each metric its mean and 95 % interval (`views`, `views_low`, `views_high`, …)
+    and, but for the reference, `worse_p_<metric>`,
+    and `matched` (no metric significantly worse than the reference).
+
+    Args:
+        n_steps: steps timed per method (the same recorded steps for all).
+        particle_counts: particle counts of the particle methods (ignored when `methods` is given).
+        n_trials: trials 0..n_trials−1 per method for the accuracy columns (0: skip, NaN columns).
+        threshold_deg: stop threshold (default: the first of `trials.stop.angular_std_deg`).
+        methods: explicit list (default `default_methods(particle_counts)`); `ratio_to_gmm` and the paired
+            tests are relative to the GMM + merged_upper_bound row, measured in this run.
+        progress: called with a line of text per finished method (e.g. print to stderr).
+        workers: processes for the accuracy trials (the step times are always measured in this process).
+        backend: of the GMM estimator and its entropy criterion (`avp_cli.filtering.backend`); the particle filter is
+            numpy in either case.
+        all_counts: also run the counts above a planner's matched count (by default they are skipped and
+            listed in "skipped": the matched count is the smallest, so they cannot change it).
+    """
+    base = TrialSetup.build(cfg, table, backend)
+    threshold_deg = cfg.trials.stop.angular_std_deg[0] if threshold_deg is None else float(threshold_deg)
+    methods = list(methods) if methods is not None else default_methods(particle_counts)
+    histories = recorded_histories(base, n_steps, threshold_deg)
+    is_ref = [s.estimator == "gmm" and s.planner == "merged_upper_bound" for s in methods]
+    ref_i = is_ref.index(True) if any(is_ref) else None
+    # stages: the methods without a particle count, then each count ascending (a planner already matched
+    # at a smaller count is left out of the larger ones unless all_counts)
+    counts = sorted({s.particles for s in methods if s.particles is not None})
+    stages = [[i for i, s in enumerate(methods) if s.particles is None]]
+    stages += [[i for i, s in enumerate(methods) if s.particles == n] for n in counts]
+    steps: dict[int, float] = {}
+    acc: dict[int, np.ndarray] = {}
+    matched_at: dict[str, int] = {}
+    rows: dict[int, dict] = {}
+    skipped = []
+    for stage in stages:
+        run = [i for i in stage if all_counts or methods[i].planner not in matched_at or methods[i].particles is None]
+        skipped += [methods[i] for i in stage if i not in run]
+        if not run:
+            continue
+        for i in run:
+            spec = methods[i]
+            steps[i] = float(np.median(replay_step_ms(setup_for(base, spec), spec, histories, n_steps)))
+            if progress is not None:
+                progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[i]:.2f} ms")
+        for i, a in zip(run, _all_accuracies(base, [methods[i] for i in run], n_trials, threshold_deg, workers,
+                                             progress), strict=True):
+            acc[i] = a
+        for i in run:
+            spec, a = methods[i], acc[i]
+            row = {"estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles,
+                   "step_ms": steps[i], "ratio_to_gmm": None if ref_i is None else steps[i] / steps[ref_i]}
+            for j, key in enumerate(METRICS):
+                row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
+            if ref_i is not None and i != ref_i and n_trials:
+                ps = [worse_p(a[:, j] - acc[ref_i][:, j]) for j in range(len(METRICS))]
+                row.update({f"worse_p_{k}": p for k, p in zip(METRICS, ps, strict=True)})
+                row["matched"] = bool(min(ps) >= ALPHA)
+                if row["matched"] and spec.particles is not None:
+                    matched_at.setdefault(spec.planner, spec.particles)
+            rows[i] = row
+    rows = [rows[i] for i in sorted(rows)]
+    matched = {}
+    for planner in dict.fromkeys(s.planner for s in methods if s.particles is not None):
+        n = matched_at.get(planner)
+        best = next((r for r in rows if r["planner"] == planner and r["particles"] == n), None)
+        matched[planner] = None if best is None else {"particles": n, "ratio_to_gmm": best["ratio_to_gmm"]}
+    return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA,
+            "backend": backend,
+            "skipped": [{"planner": s.planner, "particles": s.particles} for s in skipped]}

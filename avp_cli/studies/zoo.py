@@ -1,0 +1,397 @@
+"""The zoo: every planner on several objects, one table (`make zoo`).
+
+A zoo config (``configs/zoo/*.yaml``) is an ordinary experiment config. `plan` writes, per config, the
+variants of the filter and the chooser into ``<out>/configs/`` — ``<name>.base`` (the paper's filter),
+``<name>.neg`` (`filter.negative_information`), ``<name>.move`` (`planner.movement_cost`) and
+``<name>.neg_move`` — and prints the shell commands that train each config once (``avp train-likelihoods
+--if-needed``) and run the planners of each variant with ``avp run-trials`` (`VARIANT_PLANNERS`; random in
+the two filters, since the random chooser ignores the movement cost). The variants share the trained
+likelihoods (training does not depend on the filter or planner keys) and the trials: trial i has the same
+truth in every variant, so every row is paired with random on the paper's filter.
+
+`zoo_table` reads the results CSVs (and the resolved configs next to them) and gives one row per object ×
+threshold × variant × planner: mean views and the ratio to random's views on the same trials with a
+paired 95 % interval (delta method: d_i = m_i − R r_i), the translational and angular errors beside those
+of the constant guess (the prior mean), the share of flipped estimates (angular error > 90°), the 2σ
+coverage (truth within 2 merged standard deviations in every dimension), class accuracy, path length and
+the median step time. Below it `table` prints the targets (`targets`: per object × threshold the best
+non-lookahead planner whose flipped share and coverage are sound against random's) and the effect of negative
+information (`negative_information_effect`). `diagnose` replays paper-planned trials (`avp_cli.studies.diagnosis`);
+``--save``/``--load`` keep the replay so that the figure can be redrawn with a later table.
+
+    python -m avp_cli.studies.zoo plan configs/zoo/*.yaml --out results/zoo > results/zoo/plan.sh
+    sh results/zoo/plan.sh
+    python -m avp_cli.studies.zoo table results/zoo/*.csv
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import pandas as pd
+import typer
+import yaml
+from scipy import stats
+
+from avp_cli.errors import UserError, reported_as_exit
+
+#: Planned criteria run in each variant (random runs in "base" and "neg").
+VARIANT_PLANNERS = {
+    "base": ("merged_upper_bound", "expected_entropy", "mutual_information"),
+    "neg": ("merged_upper_bound", "expected_entropy", "mutual_information"),
+    "move": ("merged_upper_bound", "expected_entropy"),
+    "neg_move": ("expected_entropy",),
+}
+WITH_RANDOM = ("base", "neg")
+FLIP_DEG = 90.0
+_KEY = ["object", "stop_angular_std_deg"]
+
+
+def variant_config(cfg, variant: str, movement_cost: float):
+    """The config `cfg` as variant `variant` (named ``<name>.<variant>``)."""
+    negative = variant in ("neg", "neg_move")
+    cost = movement_cost if variant in ("move", "neg_move") else 0.0
+    return cfg.model_copy(update={
+        "name": f"{cfg.name}.{variant}",
+        "filter": cfg.filter.model_copy(update={"negative_information": negative}),
+        "planner": cfg.planner.model_copy(update={"movement_cost": cost}),
+    })
+
+
+def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int,
+                  avp: str = "avp", lookahead: Sequence[str] = (), lookahead_trials: int = 60,
+                  lookahead_candidates: int = 4) -> list[str]:
+    """Write the variant configs into ``out/configs`` and return the shell commands of the zoo.
+
+    `lookahead`: config names (e.g. ``zoo_octagon``) whose base variant also runs the two-step lookahead on
+    its first `lookahead_trials` trials, searching the `lookahead_candidates` best first viewpoints (its own
+    config file, same config name; a step costs about candidates × outcomes expected-entropy evaluations).
+    """
+    from avp_cli.config.load import load_config
+    from avp_cli.models.likelihood import default_path
+
+    if movement_cost < 0 or trials < 1 or workers < 1:
+        raise UserError("--movement-cost must be ≥ 0, --trials and --workers ≥ 1")
+    (out / "configs").mkdir(parents=True, exist_ok=True)
+    lines, last = [], []  # the lookahead runs go last
+    for path in config_paths:
+        cfg = load_config(path)
+        lik = default_path(cfg)
+        lines.append(shlex.join([avp, "train-likelihoods", str(path), "--if-needed"]))
+        for variant, planners in VARIANT_PLANNERS.items():
+            v = variant_config(cfg, variant, movement_cost)
+            vpath = out / "configs" / f"{v.name}.yaml"
+            vpath.write_text(v.resolved_yaml())
+            strategies = ["random", "planned"] if variant in WITH_RANDOM else ["planned"]
+            runs = [(planners, strategies, trials, out / f"{v.name}.csv")]
+            if variant == "base" and cfg.name in lookahead:
+                la = v.model_copy(update={"planner": v.planner.model_copy(
+                    update={"lookahead_candidates": lookahead_candidates})})
+                la_path = out / "configs" / f"{v.name}.lookahead.yaml"
+                la_path.write_text(la.resolved_yaml())
+                runs.append((("lookahead_expected_entropy",), ["planned"], min(trials, lookahead_trials),
+                             out / f"{v.name}.lookahead.csv", la_path))
+            for names, strats, n, csv, *where in runs:
+                args = [avp, "run-trials", str(where[0] if where else vpath), "--likelihoods", str(lik),
+                        "--trials", str(n)]
+                args += [a for s in strats for a in ("--strategy", s)]
+                args += [a for p in names for a in ("--planner", p)]
+                args += ["--workers", str(workers), "--out", str(csv), "--resume", "--no-progress"]
+                (last if where else lines).append(shlex.join(args))
+    return lines + last
+
+
+# ------------------------------------------------------------------------------------------------ the table
+
+
+def _settings(csv: Path, config_name: str) -> tuple[bool, float]:
+    """(negative information, movement cost) of a run, from its resolved config (`outputs.sidecar_paths`, or
+    the ``<stem>.config.yaml`` of earlier runs), else from its name."""
+    from avp_cli.io.outputs import sidecar_paths
+
+    side = next((p for p in (sidecar_paths(csv)[0], csv.with_name(f"{csv.stem}.config.yaml")) if p.is_file()), None)
+    if side is not None:
+        d = yaml.safe_load(side.read_text())
+        return bool(d["filter"].get("negative_information", False)), float(d["planner"].get("movement_cost", 0.0))
+    variant = config_name.rsplit(".", 1)[-1]
+    return variant in ("neg", "neg_move"), math.nan if variant in ("move", "neg_move") else 0.0
+
+
+def load_zoo(paths: Sequence[Path]) -> pd.DataFrame:
+    """The rows of every results CSV, with `object` (the config name before its variant), `negative` and
+    `movement_cost` columns."""
+    frames = []
+    for p in map(Path, paths):
+        if not p.is_file():
+            raise UserError(f"results file {p} does not exist; run `make zoo` first")
+        df = pd.read_csv(p)
+        for name in df["config"].unique():
+            neg, cost = _settings(p, name)
+            part = df[df["config"] == name].copy()
+            part["object"] = name.rsplit(".", 1)[0] if "." in name else name
+            part["negative"] = neg
+            part["movement_cost"] = cost
+            frames.append(part)
+    if not frames:
+        raise UserError("no results files given")
+    return pd.concat(frames, ignore_index=True)
+
+
+def _within_2sigma(g: pd.DataFrame) -> pd.Series:
+    dtheta = (g["true_theta_deg"] - g["est_theta_deg"] + 180.0) % 360.0 - 180.0
+    return ((g["true_x"] - g["est_x"]).abs() <= 2 * g["est_std_x"]) & (
+        (g["true_y"] - g["est_y"]).abs() <= 2 * g["est_std_y"]) & (dtheta.abs() <= 2 * g["est_std_theta_deg"])
+
+
+def ratio_ci(method: np.ndarray, random: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Ratio of mean views method / random on paired trials and its delta-method interval."""
+    n = method.size
+    r = method.mean() / random.mean()
+    if n < 2:
+        return r, math.nan, math.nan
+    d = method - r * random
+    half = stats.t.ppf(0.5 + level / 2, n - 1) * d.std(ddof=1) / math.sqrt(n) / random.mean()
+    return r, r - half, r + half
+
+
+def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per object × threshold × (filter, movement cost, planner): see the module docstring."""
+    rows = []
+    for (obj, thr), g in df.groupby(_KEY, sort=True):
+        base = g[(g["strategy"] == "random") & ~g["negative"]].drop_duplicates("trial").set_index("trial")
+        if base.empty:
+            continue
+        guess_t = float(np.hypot(base["true_x"], base["true_y"]).mean())  # the prior mean (0, 0)
+        guess_a = float((((base["true_theta_deg"] - 180.0) + 180.0) % 360.0 - 180.0).abs().mean())
+        methods = g[["negative", "movement_cost", "planner"]].drop_duplicates()
+        for neg, cost, planner in methods.itertuples(index=False):
+            m = g[(g["negative"] == neg) & (g["movement_cost"] == cost) & (g["planner"] == planner)]
+            m = m.drop_duplicates("trial").set_index("trial")
+            common = m.index.intersection(base.index)
+            mm, bb = m.loc[common], base.loc[common]
+            r, lo, hi = ratio_ci(mm["views"].to_numpy(float), bb["views"].to_numpy(float))
+            rows.append({
+                "object": obj, "stop_angular_std_deg": thr, "negative_information": bool(neg),
+                "movement_cost": cost, "planner": planner, "trials": len(common), "views": mm["views"].mean(),
+                "views_random": bb["views"].mean(), "ratio": r, "ratio_ci_low": lo, "ratio_ci_high": hi,
+                "translational_error_m": mm["translational_error_m"].mean(), "guess_translational_m": guess_t,
+                "angular_error_deg": mm["angular_error_deg"].mean(), "guess_angular_deg": guess_a,
+                "flipped": (mm["angular_error_deg"] > FLIP_DEG).mean(),
+                "within_2sigma": _within_2sigma(mm).mean(), "class_accuracy": mm["class_correct"].mean(),
+                "path_length_m": mm["path_length_m"].mean() if "path_length_m" in mm else math.nan,
+                "step_ms": mm["step_ms_median"].median(),
+            })
+    out = pd.DataFrame(rows)
+    if out.empty:
+        raise UserError("no object has random rows on the paper's filter to compare with")
+    order = {"random": 0, "merged_upper_bound": 1}
+    out["_o"] = out["planner"].map(lambda p: order.get(p, 2))
+    return out.sort_values(["object", "stop_angular_std_deg", "negative_information", "movement_cost", "_o",
+                            "planner"]).drop(columns="_o").reset_index(drop=True)
+
+
+#: The targets of the zoo: the best planner's views ratio, and how far its flipped share and 2σ coverage may
+#: fall behind random's.
+TARGET_RATIO, FLIP_SLACK, COVERAGE_SLACK = 0.80, 0.005, 0.02
+_NOT_GREEDY = ("random", "lookahead_expected_entropy")
+
+
+def targets(t: pd.DataFrame) -> pd.DataFrame:
+    """Per object × threshold × scope, the best non-lookahead planner of the zoo table `t` and the targets.
+
+    Scope "any filter" picks among every planned row, "paper's filter" among those without negative
+    information. The best is the lowest views ratio among the rows whose flipped share is ≤ random's +
+    `FLIP_SLACK` and whose 2σ coverage is ≥ random's − `COVERAGE_SLACK` — random on the paper's filter,
+    the reference of the ratios; random on the row's own filter is shown beside it — or, when no row meets
+    both, the lowest ratio overall (then `meets` is False whatever its ratio).
+    """
+    rows = []
+    for (obj, thr), g in t.groupby(["object", "stop_angular_std_deg"], sort=True):
+        rnd = g[g["planner"] == "random"].set_index("negative_information")
+        if False not in rnd.index:
+            continue
+        ref = rnd.loc[False]
+        planned = g[~g["planner"].isin(_NOT_GREEDY)]
+        for scope, cand in (("any filter", planned), ("paper's filter", planned[~planned["negative_information"]])):
+            if cand.empty:
+                continue
+            sound = (cand["flipped"] <= ref["flipped"] + FLIP_SLACK) & (
+                cand["within_2sigma"] >= ref["within_2sigma"] - COVERAGE_SLACK)
+            pool = cand[sound] if sound.any() else cand
+            best = pool.loc[pool["ratio"].idxmin()]
+            own = rnd.loc[bool(best["negative_information"])] if bool(best["negative_information"]) in rnd.index \
+                else ref
+            rows.append({
+                "object": obj, "stop_angular_std_deg": thr, "scope": scope, "planner": best["planner"],
+                "negative_information": bool(best["negative_information"]), "movement_cost": best["movement_cost"],
+                "ratio": best["ratio"], "ratio_ci_high": best["ratio_ci_high"], "flipped": best["flipped"],
+                "flipped_random": ref["flipped"], "within_2sigma": best["within_2sigma"],
+                "within_2sigma_random": ref["within_2sigma"], "within_2sigma_random_own_filter": own["within_2sigma"],
+                "meets": bool(sound.any()) and best["ratio"] <= TARGET_RATIO,
+            })
+    return pd.DataFrame(rows)
+
+
+def render_targets(tt: pd.DataFrame) -> str:
+    """The targets table as markdown."""
+    header = ["object", "stop (°)", "scope", "best planner", "× random", "flipped (random)",
+              "within 2σ (random; random, same filter)", "≤ 0.80 and sound"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in tt.itertuples(index=False):
+        label = (f"{r.planner}{' + negative' if r.negative_information else ''}"
+                 f"{f' + λ {r.movement_cost:g}' if r.movement_cost else ''}")
+        lines.append("| " + " | ".join([
+            r.object, f"{r.stop_angular_std_deg:g}", r.scope, label, f"{r.ratio:.3f}",
+            f"{100 * r.flipped:.1f} % ({100 * r.flipped_random:.1f} %)",
+            f"{100 * r.within_2sigma:.1f} % ({100 * r.within_2sigma_random:.1f} %; "
+            f"{100 * r.within_2sigma_random_own_filter:.1f} %)", "yes" if r.meets else "**no**"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def negative_information_effect(t: pd.DataFrame) -> pd.DataFrame:
+    """Per object × threshold × planner (no movement cost): views, errors and 2σ coverage on the paper's
+    filter and with negative information, from the zoo table `t` (rows present in both filters only)."""
+    cols = ["views", "ratio", "translational_error_m", "angular_error_deg", "flipped", "within_2sigma"]
+    still = t[t["movement_cost"] == 0]
+    key = ["object", "stop_angular_std_deg", "planner"]
+    paper = still[~still["negative_information"]].set_index(key)[cols]
+    neg = still[still["negative_information"]].set_index(key)[cols]
+    both = paper.merge(neg, left_index=True, right_index=True, suffixes=("_paper", "_negative"))
+    return both.reset_index()
+
+
+def render_negative(e: pd.DataFrame) -> str:
+    """`negative_information_effect` as markdown: each figure as paper's filter → negative information."""
+    header = ["object", "stop (°)", "planner", "views", "× random", "transl. m", "angular °", "flipped", "within 2σ"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    def pair(row, name, fmt, scale=1.0, unit=""):
+        return f"{scale * row[name + '_paper']:{fmt}} → {scale * row[name + '_negative']:{fmt}}{unit}"
+
+    for _, r in e.iterrows():
+        lines.append("| " + " | ".join([
+            r["object"], f"{r['stop_angular_std_deg']:g}", r["planner"], pair(r, "views", ".2f"),
+            pair(r, "ratio", ".3f"), pair(r, "translational_error_m", ".2f"), pair(r, "angular_error_deg", ".1f"),
+            pair(r, "flipped", ".1f", 100, " %"), pair(r, "within_2sigma", ".1f", 100, " %")]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def render_markdown(t: pd.DataFrame) -> str:
+    """The zoo table as markdown."""
+    header = ["object", "stop (°)", "filter", "λ (nats/m)", "planner", "trials", "views", "× random (95 % CI)",
+              "transl. m (guess)", "angular ° (guess)", "flipped", "within 2σ", "class acc.", "path m", "step ms"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in t.itertuples(index=False):
+        lines.append("| " + " | ".join([
+            r.object, f"{r.stop_angular_std_deg:g}", "negative" if r.negative_information else "paper",
+            f"{r.movement_cost:g}", r.planner, str(r.trials), f"{r.views:.2f}",
+            f"{r.ratio:.3f} [{r.ratio_ci_low:.3f}, {r.ratio_ci_high:.3f}]",
+            f"{r.translational_error_m:.2f} ({r.guess_translational_m:.2f})",
+            f"{r.angular_error_deg:.1f} ({r.guess_angular_deg:.1f})", f"{100 * r.flipped:.1f} %",
+            f"{100 * r.within_2sigma:.1f} %", f"{100 * r.class_accuracy:.1f} %", f"{r.path_length_m:.1f}",
+            f"{r.step_ms:.1f}"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------ commands
+
+app = typer.Typer(add_completion=False, help="The zoo of objects (make zoo).")
+
+
+@app.command()
+def plan(
+    configs: Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)],
+    out: Annotated[Path, typer.Option(help="Directory for the variant configs and the results.")] = Path(
+        "results/zoo"),
+    trials: Annotated[int, typer.Option(help="Trials per config.")] = 300,
+    movement_cost: Annotated[float, typer.Option(help="λ of the move variants, nats per metre.")] = 0.05,
+    workers: Annotated[int, typer.Option(help="Worker processes of each run.")] = 2,
+    avp: Annotated[str, typer.Option(help="The avp executable.")] = "avp",
+    lookahead: Annotated[list[str] | None, typer.Option(help="Config names that also run the lookahead.")] = None,
+    lookahead_trials: Annotated[int, typer.Option(help="Trials of the lookahead runs.")] = 60,
+    lookahead_candidates: Annotated[int, typer.Option(help="First viewpoints the lookahead searches.")] = 4,
+) -> None:
+    """Write the variant configs and print the shell commands of the zoo (one per line)."""
+    with reported_as_exit():
+        for line in plan_commands(configs, out, trials, movement_cost, workers, avp, lookahead or (),
+                                  lookahead_trials, lookahead_candidates):
+            print(line)
+
+
+@app.command()
+def table(
+    results: Annotated[list[Path], typer.Argument(help="Results CSVs of the zoo.", show_default=False)],
+    csv: Annotated[Path | None, typer.Option(help="Also write the table as CSV.")] = None,
+) -> None:
+    """Print the zoo table (markdown) of the results CSVs."""
+    with reported_as_exit():
+        t = zoo_table(load_zoo(results))
+        print(render_markdown(t), end="")
+        print(f"\nTargets (best non-lookahead planner ≤ {TARGET_RATIO:g}× random's views, flipped ≤ random's + "
+              f"{100 * FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * COVERAGE_SLACK:g} points):\n")
+        print(render_targets(targets(t)), end="")
+        effect = negative_information_effect(t)
+        if not effect.empty:
+            print("\nNegative information (paper's filter → negative information, no movement cost):\n")
+            print(render_negative(effect), end="")
+        if csv is not None:
+            t.to_csv(csv, index=False)
+
+
+@app.command()
+def diagnose(
+    configs: Annotated[list[Path] | None, typer.Argument(help="Zoo configs (configs/zoo/*.yaml); none with --load.",
+                                                        show_default=False)] = None,
+    zoo_csv: Annotated[Path | None, typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the "
+                                                 "paper planner's views ratio.")] = None,
+    figure: Annotated[Path | None, typer.Option(help="Write the diagnosis figure (PNG) here.")] = None,
+    steps: Annotated[int, typer.Option(help="Replayed steps of paper-planned trials per config.")] = 200,
+    threshold: Annotated[float, typer.Option(help="Stop threshold (°) of the ratio shown.")] = 17.5,
+    save: Annotated[Path | None, typer.Option(help="Also write the replayed diagnoses here (.npz).")] = None,
+    load: Annotated[Path | None, typer.Option(help="Read the diagnoses from a --save file instead of "
+                                              "replaying configs.")] = None,
+) -> None:
+    """Why the paper's planner gains or not (`avp_cli.studies.diagnosis`): a markdown table, optionally a figure."""
+    from avp_cli.config.load import load_config
+    from avp_cli.models.likelihood import load_trained
+    from avp_cli.run.trials import TrialSetup
+    from avp_cli.studies import diagnosis
+
+    with reported_as_exit():
+        ratios = {}
+        if zoo_csv is not None:
+            t = pd.read_csv(zoo_csv)
+            sel = t[(t["planner"] == "merged_upper_bound") & ~t["negative_information"].astype(bool)
+                    & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]
+            ratios = dict(zip(sel["object"], sel["ratio"], strict=True))
+        if (load is None) == (not configs):
+            raise UserError("give either zoo configs or --load FILE (a --save of an earlier diagnosis)")
+        if load is not None and not load.is_file():
+            raise UserError(f"--load {load}: no such file (write it with --save)")
+
+        def replayed(path):
+            cfg = load_config(path)
+            return diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
+
+        found = diagnosis.load(load) if load is not None else [replayed(p) for p in configs]
+        print("| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
+              "same choice as expected entropy | paper × random |")
+        print("|---|---|---|---|---|---|---|---|")
+        for d in found:
+            mid = float(((d.probabilities >= 0.2) & (d.probabilities < 0.5)).mean())
+            ratio = f"{ratios[d.config]:.3f}" if d.config in ratios else "–"
+            print(f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
+                  f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
+                  f"{ratio} |")
+        if save is not None:
+            diagnosis.save(found, save)
+        if figure is not None:
+            diagnosis.figure(found, ratios, figure)
+
+
+if __name__ == "__main__":
+    app()
