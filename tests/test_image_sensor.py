@@ -149,8 +149,9 @@ def test_a_jobs_config_data_gives_back_the_image_config_with_its_file(tiny):
     back = experiment_kinds.from_job(data)
     assert type(back) is type(tiny) and back.source == tiny.source
     assert back.likelihood_hash() == tiny.likelihood_hash() and back.grid_hash() == tiny.grid_hash()
-    assert experiment_kinds.is_image(tiny) and not experiment_kinds.is_image(experiment_kinds.load(
-        "configs/octagon.yaml"))
+    assert experiment_kinds.kind_of(tiny) is experiment_kinds.KINDS["image"]
+    synthetic = experiment_kinds.load("configs/octagon.yaml")
+    assert experiment_kinds.kind_of(synthetic) is experiment_kinds.KINDS["synthetic"]
 
 
 def test_the_build_step_reports_a_bad_config_and_exits_2(tmp_path, capsys):

@@ -19,6 +19,7 @@ import numpy as np
 
 from avp_cli.config.schema import MAX_TRIALS, MAX_VIEWPOINTS, MAX_VIEWS, Config
 from avp_cli.core.arrays import wrap_angle
+from avp_cli.sensors.kinds import kind_of
 
 #: Columns that hold wall times: they differ between runs; everything else is reproducible.
 TIMING_COLUMNS = ("step_ms_median", "step_ms_max", "step_ms")
@@ -258,18 +259,10 @@ def posterior_json(cfg: Config, s: StepRecord) -> str:
     ])
 
 
-def _detected(cfg: Config, detected) -> str:
-    """A step's observation as text: the detected features' names joined by ';', or for the image sensor's
-    matches (`sensors.image.sensor.Observation`) each as type@(u, v)/size in pixels."""
-    if hasattr(detected, "type"):
-        return ";".join(f"type {t}@({u:.0f}, {v:.0f})/{z:.1f}px" for t, u, v, z in
-                        zip(detected.type, detected.u, detected.v, detected.size, strict=True))
-    return ";".join(f for f, d in zip(cfg.feature_names, detected, strict=True) if d)
-
-
 def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
     """The steps rows (column → value, output units) of one outcome's recorded steps."""
     method = _method_values(cfg, o, config_hash)
+    observed = kind_of(cfg).observation_text  # the `detected` cell: the kind's text of an observation
     return [
         {
             **method,
@@ -278,7 +271,7 @@ def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
             "viewpoint_x": float(s.viewpoint_pose[0]),
             "viewpoint_y": float(s.viewpoint_pose[1]),
             "viewpoint_heading_deg": float(np.rad2deg(s.viewpoint_pose[2])),
-            "detected": _detected(cfg, s.detected),
+            "detected": observed(cfg, s.detected),
             "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, s.class_probabilities),
                                                        strict=True))),
             **_dims(cfg, "mean", s.mean),

@@ -28,28 +28,25 @@ import contextlib
 import dataclasses
 import itertools
 import json
-import os
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from avp_cli.config.load import validated
 from avp_cli.config.overrides import Setting, assign, parse_sets
 from avp_cli.config.schema import Config
 from avp_cli.errors import UserError
 from avp_cli.io import provenance
 from avp_cli.io.csvfiles import RowReader, complete_lines, csv_line, read_header
 from avp_cli.io.outputs import Input, Output, OutputLock, atomic_output, check_outputs, sidecar_paths, write_atomic
-from avp_cli.models.likelihood import default_path, load_trained, retrain_reason
 from avp_cli.planning.methods import Method, expand
 from avp_cli.run.plan import cluster_workers, max_workers, row_defining
 from avp_cli.run.records import result_columns, step_columns
 from avp_cli.run.resume import check_sweep_files
 from avp_cli.sensors import kinds as experiment_kinds
+from avp_cli.sensors.synthetic.kind import HASH_DIGITS  # noqa: F401  (of a cache file's name, importable here)
 
-HASH_DIGITS = 12  # of a trained likelihood file's config hash in its name
 #: --set keys that a run-trials option also sets: key -> (option, its `plan_sweep` argument).
 OPTION_KEYS = {
     "trials.count": ("--trials", "trials"),
@@ -97,14 +94,11 @@ def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, co
     resolve against its file); `UserError` naming the ``--set`` a problem's key path is under (or every
     value of the point for a problem across keys)."""
     data = assign(base, settings, values)
+    kind = experiment_kinds.KINDS[experiment_kinds.DEFAULT] if like is None else experiment_kinds.kind_of(like)
+    file = None if like is None else kind.source_of(like)
+    mark = "\x00point" if file is None else str(file)
     try:
-        if like is not None and experiment_kinds.is_image(like):
-            from avp_cli.sensors.image.settings import image_validated
-
-            mark = str(like.source)
-            return image_validated(data, like.source)
-        mark = "\x00point"
-        return validated(data, mark)
+        return kind.validated(data, mark if file is None else file)
     except UserError as exc:
         lines = []
         for line in str(exc).splitlines():
@@ -205,25 +199,10 @@ def _run_options(options: dict, selections: Sequence[Selection]) -> dict:
 
 
 def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, index: int, given: bool) -> Path:
-    """The likelihood file of a run of config `rc` in a sweep of `cfg`: the base file (a default one that is
-    missing is trained like a cache file; a `given` one must exist), or the cache file named by `rc`'s
-    training hash (refused when it exists but does not serve `rc`). An image config's run
-    must keep the trained model and the detection grid (their training takes minutes: not per point)."""
-    if experiment_kinds.is_image(cfg):
-        if (rc.likelihood_hash(), rc.grid_hash()) != (cfg.likelihood_hash(), cfg.grid_hash()):
-            raise UserError(f"--set: sweep run {index} changes what the trained model or the detection grid of "
-                            f"{config_path} depend on; an image sweep varies only the other keys (prior, filter, "
-                            "planner, planning, running, estimator, trials)")
-        experiment_kinds.check_trained(rc, config_path, base)
-        return base
-    if rc.likelihood_hash() == cfg.likelihood_hash():
-        if given or os.path.lexists(base):
-            load_trained(rc, config_path, base)
-        return base
-    path = base.parent / f"{rc.name}-{rc.likelihood_hash()[:HASH_DIGITS]}.npz"
-    if path.exists() and (reason := retrain_reason(rc, path)) is not None:
-        raise UserError(f"{path} (the likelihoods of sweep run {index}) {reason}; delete it to retrain it")
-    return path
+    """The likelihood file of a run of config `rc` in a sweep of `cfg` (`ExperimentKind.sweep_likelihoods`:
+    for the synthetic kind the base file or a cache file named by `rc`'s training hash; an image config's
+    runs keep its trained model and detection grid)."""
+    return experiment_kinds.kind_of(cfg).sweep_likelihoods(cfg, rc, base, config_path, index, given)
 
 
 def _outputs(out: Path, steps: Path | None, runs: Sequence[SweepRun], replace: bool) -> list[Output]:
@@ -270,7 +249,7 @@ def plan_sweep(
             raise UserError(f"--set {s.text} and {option} both choose {s.key}; give one of them")
     points = _points(base, settings, options, config_path, cfg)
     out = Path("results") / f"{cfg.name}_sweep.csv" if out is None else Path(out)
-    base_lik = default_path(cfg) if likelihoods is None else Path(likelihoods)
+    base_lik = experiment_kinds.kind_of(cfg).default_likelihoods(cfg) if likelihoods is None else Path(likelihoods)
     runs: list[SweepRun] = []
     for k in range(max(p.run for p in points) + 1):
         members = tuple(i for i, p in enumerate(points) if p.run == k)
@@ -325,14 +304,13 @@ def _log(message: str) -> None:
 
 def _train(run: SweepRun, progress: bool) -> bool:
     """Train and save the likelihoods of `run` unless another sweep did meanwhile; True if trained."""
-    from avp_cli.sensors.synthetic.training import train_likelihoods
-
+    kind = experiment_kinds.kind_of(run.config)
     with OutputLock([(run.likelihoods, "--likelihoods")]):
-        if run.likelihoods.exists() and retrain_reason(run.config, run.likelihoods) is None:
+        if run.likelihoods.exists() and kind.stale(run.config, run.likelihoods) is None:
             return False
         if progress:
             _log(f"sweep run {run.index}: training its likelihoods into {run.likelihoods}")
-        train_likelihoods(run.config, progress=progress).save(run.likelihoods)
+        kind.fit(run.config, progress=progress).save(run.likelihoods)
     return True
 
 

@@ -56,24 +56,24 @@ def bench(
     of each gives its accuracy.
     """
     from avp_cli import kernels
-    from avp_cli.models.likelihood import load_trained
     from avp_cli.run.engines.local import one_blas_thread
-    from avp_cli.run.trials import TrialSetup
-    from avp_cli.sensors import kinds as experiment_kinds
+    from avp_cli.sensors.kinds import kind_of, load
     from avp_cli.studies.benchmark import bench_backends
 
     with reported_as_exit():
         if steps < 1:
             raise UserError(f"--steps must be ≥ 1 (got {steps})")
-        cfg = experiment_kinds.load(config)
-        if experiment_kinds.is_image(cfg):
-            if compare:
-                raise UserError(f"{config}: --compare runs the synthetic sensor's peers; an image config times "
-                                "its planned step only (without --compare)")
-            with one_blas_thread():
-                _bench_image(cfg, config, likelihoods, steps, as_json)
+        cfg = load(config)
+        kind = kind_of(cfg)
+        with one_blas_thread():
+            own = kind.bench(cfg, config, likelihoods, steps, compare, backend)
+        if own is not None:  # the kind's own benchmark
+            print(json.dumps(own[0]) if as_json else own[1])
             return
-        table = load_trained(cfg, config, likelihoods)
+        if compare and not kind.peers:
+            raise UserError(f"{config}: --compare runs the synthetic sensor's peers; a {kind.name} config times "
+                            "its steps only (without --compare)")
+        setup = kind.bench_setup(cfg, config, likelihoods, backend)
         if backend == "numba":
             kernels.warm_up()
         if compare:
@@ -84,10 +84,10 @@ def bench(
             if not counts or min(counts) < 1 or trials < 0 or workers < 1:
                 raise UserError("--particles needs counts ≥ 1, --trials must be ≥ 0 and --workers ≥ 1")
             with one_blas_thread():  # as trials run (`avp_cli.run.runner`)
-                _compare(cfg, table, steps, counts, trials, workers, as_json, backend, all_counts)
+                _compare(cfg, setup.table, steps, counts, trials, workers, as_json, backend, all_counts)
             return
         with one_blas_thread():
-            result = bench_backends(TrialSetup.build(cfg, table, backend), steps)
+            result = bench_backends(setup, steps)
     if as_json:
         print(json.dumps(result))
         return
@@ -105,19 +105,6 @@ def bench(
         print(f"  {label:42s}{cells}{ratio}")
     print(f"  components after reduction (median)       {result['components_median']:8.0f}")
     print(f"  detected features per step (mean)         {result['detected_per_step']:8.2f}")
-
-
-def _bench_image(cfg, config: Path, likelihoods: Path | None, steps: int, as_json: bool) -> None:
-    """The image experiment's planned step (`avp_cli.sensors.image.bench`) on both backends: `steps` steps,
-    after one and two views of steps/2 random trials; needs the trained model and the detection grid."""
-    from avp_cli.sensors.image.bench import format_planning, planning_steps
-    from avp_cli.sensors.image.grid import DetectionGrid
-    from avp_cli.sensors.image.sensor import ImageSensor
-    from avp_cli.sensors.image.trials import trained_files
-
-    model, grid = trained_files(cfg, likelihoods, str(config))
-    res = planning_steps(cfg, ImageSensor(cfg, model, DetectionGrid.load(grid)), max(1, steps // 2))
-    print(json.dumps(res) if as_json else format_planning(res))
 
 
 def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool,

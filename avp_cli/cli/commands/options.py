@@ -13,7 +13,6 @@ from typing import Annotated
 
 import typer
 
-from avp_cli.errors import UserError
 from avp_cli.filtering.backend import BACKENDS
 from avp_cli.io.outputs import file_option
 from avp_cli.planning import methods
@@ -179,13 +178,6 @@ def with_particles(cfg, particles: int | None):
     """`cfg` with `estimator.count` set (validated like the config file's value); `cfg` itself for None."""
     if particles is None:
         return cfg
-    from avp_cli.config.load import validated
-    from avp_cli.sensors import kinds as experiment_kinds
+    from avp_cli.sensors.kinds import kind_of
 
-    if experiment_kinds.is_image(cfg):
-        raise UserError(f"--particles {particles}: the image experiment runs the gmm estimator only (its "
-                        "config has no particle filter)")
-
-    d = cfg.model_dump(mode="json")
-    d["estimator"]["count"] = particles
-    return validated(d, f"--particles {particles}")
+    return kind_of(cfg).with_particles(cfg, particles)

@@ -55,16 +55,16 @@ def run_trials(
     is refused unless --resume or --force.
     """
     with reported_as_exit():
-        from avp_cli.models.likelihood import default_path
         from avp_cli.run import runner
         from avp_cli.sensors import kinds as experiment_kinds
 
         cfg = options.with_particles(experiment_kinds.load(config), particles)
+        default = experiment_kinds.kind_of(cfg).default_likelihoods(cfg)
         given = dict(config_path=config, trials=trials, strategies=strategy, thresholds=threshold,
                      estimators=estimator, planners=planner, workers=workers, scheduler=scheduler, out=out,
                      steps_out=steps, resume=resume, force=force, backend=backend)
         try:
-            plan = runner.prepare(cfg, likelihoods if likelihoods is not None else default_path(cfg), **given)
+            plan = runner.prepare(cfg, likelihoods if likelihoods is not None else default, **given)
         except experiment_kinds.NotTrained:  # everything else is valid: a missing default file is trained
             if likelihoods is not None:
                 raise

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 from typing import Annotated
 
@@ -11,6 +10,7 @@ import typer
 
 from avp_cli.errors import UserError, reported_as_exit
 from avp_cli.io.outputs import file_option
+from avp_cli.sensors.base import Training
 
 
 def train_likelihoods(
@@ -56,103 +56,36 @@ def train_likelihoods(
     components) in the camera frame, move it to every viewpoint and write them with their calibration to
     one .npz file. For an image config (experiment B): the SIFT feature database of the training views and
     the per-type likelihoods with their calibration, its counts printed (--plot: Figures 6 and 7); the
-    running sensor's detection grid is built by `python -m avp_cli.sensors.image.build CONFIG`.
+    running sensor's detection grid is built by `avp build CONFIG`.
 
     Progress goes to stderr; the summary table (components, spread, worst calibration over the sampling
     distribution and over trials.true_pose_region) to stdout; a warning to stderr for every likelihood whose
     error where the trials happen exceeds 0.15.
     """
     with reported_as_exit():
-        from avp_cli.models.likelihood import default_path
-        from avp_cli.sensors import kinds as experiment_kinds
+        from avp_cli.sensors.kinds import kind_of, load
 
-        cfg = experiment_kinds.load(config)
-        if experiment_kinds.is_image(cfg):
-            _train_image(cfg, config, out, plot, if_needed, force)
-            return
-        _train_table(cfg, config, out if out is not None else default_path(cfg), plot, if_needed, force)
+        cfg = load(config)
+        kind = kind_of(cfg)
+        target = out if out is not None else kind.default_likelihoods(cfg)
+        lock = _check_outputs(config, target, plot, replace=force or if_needed)
+        kind.train(cfg, Training(config, target, plot, if_needed, lock, _save, echo=typer.echo))
 
 
 def train_default(cfg, config: Path, progress: bool = True) -> Path:
-    """Train the default likelihood file of `cfg` (`likelihood.default_path`, which does not exist) as
-    `avp train-likelihoods CONFIG --if-needed` does, saying so on stderr; its summary goes to stderr too
-    (stdout is the calling command's). Returns its path."""
-    from avp_cli.models.likelihood import default_path
+    """Train the default likelihood file of `cfg` (`ExperimentKind.default_likelihoods`, which does not
+    exist) as `avp train-likelihoods CONFIG --if-needed` does, saying so on stderr; its summary goes to stderr
+    too (stdout is the calling command's). Returns its path."""
+    from avp_cli.sensors.kinds import kind_of
 
-    target = default_path(cfg)
+    kind = kind_of(cfg)
+    target = kind.default_likelihoods(cfg)
     print(f"note: {target} does not exist: training it first, as `avp train-likelihoods {config}` does",
           file=sys.stderr)
-    _train_table(cfg, config, target, None, if_needed=True, force=False, progress=progress,
-                 echo=lambda text: print(text, file=sys.stderr))
+    lock = _check_outputs(config, target, None, replace=True)
+    echo = lambda text: print(text, file=sys.stderr)  # noqa: E731
+    kind.train(cfg, Training(config, target, None, True, lock, _save, echo=echo, progress=progress))
     return target
-
-
-def _train_table(cfg, config: Path, target: Path, plot: Path | None, if_needed: bool, force: bool,
-                 progress: bool = True, echo=typer.echo) -> None:
-    """`train_likelihoods` of a table config into `target` (a progress bar on stderr); the summary and the
-    saved file's line via `echo`."""
-    from avp_cli.models.likelihood import retrain_reason
-    from avp_cli.models.plots import plot_likelihoods
-    from avp_cli.sensors.synthetic.training import summary
-    from avp_cli.sensors.synthetic.training import train_likelihoods as train
-
-    lock = _check_outputs(config, target, plot, replace=force or if_needed)
-    if if_needed and target.is_file():
-        reason = retrain_reason(cfg, target)
-        if reason is None:
-            print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
-            return
-        print(f"{target} {reason}: retraining", file=sys.stderr)
-    with lock:
-        start = time.perf_counter()
-        try:
-            table = train(cfg, progress=progress)
-        except UserError as exc:  # a config that validates but from which nothing can be learnt
-            raise UserError(f"{config}: {exc}") from None
-        elapsed = time.perf_counter() - start
-        _save(table, target, elapsed)
-    echo(summary(table))
-    echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
-    for line in table.metadata.get("warnings", []):  # fidelity where the trials happen
-        print(line, file=sys.stderr)
-    if plot is not None:
-        try:
-            paths = plot_likelihoods(table, cfg, plot)
-        except OSError as exc:
-            raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
-                            f"likelihoods are saved in {target}") from None
-        print(f"wrote {len(paths)} figures to {plot}", file=sys.stderr)
-
-
-def _train_image(cfg, config: Path, out: Path | None, plot: Path | None, if_needed: bool, force: bool) -> None:
-    """`train_likelihoods` of an image config: the feature database and type likelihoods into one file."""
-    from avp_cli.sensors.image import train as image_train
-    from avp_cli.sensors.image.build import up_to_date
-
-    target = out if out is not None else image_train.default_path(cfg)
-    lock = _check_outputs(config, target, plot, replace=force or if_needed)
-    model = up_to_date(cfg, target) if if_needed else None
-    if model is not None:
-        print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
-    else:
-        with lock:
-            start = time.perf_counter()
-            model = image_train.train_image_model(cfg, progress=True)
-            elapsed = time.perf_counter() - start
-            _save(model, target, elapsed)
-        typer.echo(f"wrote {target} in {elapsed:.1f} s with {cfg.workers} workers (config hash "
-                   f"{cfg.likelihood_hash()[:12]})")
-    typer.echo(image_train.summary(model))
-    if plot is not None:
-        from avp_cli.sensors.image.figures import figure6, figure7
-
-        try:
-            plot.mkdir(parents=True, exist_ok=True)
-            paths = [figure6(cfg, model, plot / "figure6.png"), figure7(model, plot / "figure7.png")]
-        except OSError as exc:
-            raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
-                            f"likelihoods are saved in {target}") from None
-        print(f"wrote {paths[0]} and {paths[1]}", file=sys.stderr)
 
 
 def _save(trained, target: Path, elapsed: float) -> None:

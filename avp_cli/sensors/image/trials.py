@@ -18,13 +18,11 @@ from avp_cli.errors import UserError
 from avp_cli.filtering.belief import Belief
 from avp_cli.planning.methods import Method, build_strategy, check
 from avp_cli.planning.sparse_expected_entropy import SparseExpectedEntropyCriterion
+from avp_cli.sensors.image import IMAGE_CRITERIA
 from avp_cli.sensors.image.estimator import ImageGmmEstimator
 from avp_cli.sensors.image.grid import DetectionGrid, grid_path
 from avp_cli.sensors.image.sensor import ImageSensor
 from avp_cli.sensors.image.train import ImageModel, load_trained
-
-#: The criteria the image estimator supports (the synthetic table's criteria need its per-viewpoint features).
-IMAGE_CRITERIA = (SparseExpectedEntropyCriterion.name,)
 
 
 def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[ImageModel, Path]:

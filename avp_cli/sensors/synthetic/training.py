@@ -93,10 +93,13 @@ def sampling_states(cfg: Config, rng: np.random.Generator, n: int) -> np.ndarray
     return sample_about(rng, n, trial_centre(cfg), lik.position_std, lik.region)
 
 
-def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable:
-    """Fit every object × feature likelihood of ``cfg`` (see the module docstring); returns the table with its
-    calibration in ``metadata``. Deterministic for a given config and seed. Raises `UserError` (before any
-    file is written) when some object is never seen from any viewpoint: nothing could be learnt about it.
+def train_likelihoods(cfg: Config, *, progress: bool = False,
+                      sensor: SyntheticSensor | None = None) -> LikelihoodTable:
+    """Fit every object × feature likelihood of ``cfg`` (see the module docstring) to ``sensor`` (default the
+    config's `SyntheticSensor`; an experiment kind's may differ in its detection probabilities); returns the
+    table with its calibration in ``metadata``. Deterministic for a given config and seed. Raises `UserError`
+    (before any file is written) when some object is never seen from any viewpoint: nothing could be learnt
+    about it.
 
     BLAS runs single-threaded here: EM works on 3×3 matrices, where a multi-threaded BLAS only spins (5×
     slower on a busy 2-core machine) and thread counts could change the last bits of the result.
@@ -104,14 +107,13 @@ def train_likelihoods(cfg: Config, *, progress: bool = False) -> LikelihoodTable
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        return _train(cfg, progress)
+        return _train(cfg, progress, SyntheticSensor.from_config(cfg) if sensor is None else sensor)
 
 
-def _train(cfg: Config, progress: bool) -> LikelihoodTable:
+def _train(cfg: Config, progress: bool, sensor: SyntheticSensor) -> LikelihoodTable:
     """Sample, fit and place every object × feature likelihood, then calibrate."""
     from tqdm import tqdm
 
-    sensor = SyntheticSensor.from_config(cfg)
     table = _empty_table(cfg, sensor)
     carried = [np.flatnonzero(incidence.any(axis=0)) for incidence in sensor.face_features]  # per object
     bar = tqdm(total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr,

@@ -30,8 +30,10 @@ class TrialSetup:
         return self.config.prior_mixture()
 
     @classmethod
-    def build(cls, config: Config, table: LikelihoodTable, backend: str = "numpy") -> TrialSetup:
-        return cls(config, table, SyntheticSensor.from_config(config), backend=backend)
+    def build(cls, config: Config, table: LikelihoodTable, backend: str = "numpy",
+              sensor: SyntheticSensor | None = None) -> TrialSetup:
+        """The setup of `config` and `table` observing `sensor` (default the config's `SyntheticSensor`)."""
+        return cls(config, table, SyntheticSensor.from_config(config) if sensor is None else sensor, backend=backend)
 
     def estimator(self, method: Method, rng: np.random.Generator | None = None):
         """A fresh estimator at the prior (`avp_cli.planning.methods`); `rng` drives a particle filter."""
