@@ -12,10 +12,10 @@ import yaml
 from scipy import stats
 from typer.testing import CliRunner
 
+from avp_cli.cli.commands.zoo import app
 from avp_cli.config.load import load_config
 from avp_cli.errors import UserError
 from avp_cli.studies.zoo import (
-    app,
     load_zoo,
     negative_information_effect,
     plan_commands,

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from avp_cli.cli.commands import bench, report, run_trials, sweep, train
+from avp_cli.cli.commands import bench, build, report, run_trials, sweep, train, zoo
 from avp_cli.errors import EXIT_USAGE
 
 
@@ -72,7 +72,7 @@ class _App(typer.Typer):
 
 app = _App(
     help="Active object detection experiments: train feature likelihoods, run planned and random "
-    "viewpoint trials, and report the paper's Table I.",
+    "viewpoint trials, and report the paper's Table I; build an image experiment, run the zoo.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -103,3 +103,5 @@ app.command("train-likelihoods")(train.train_likelihoods)
 app.command("run-trials")(run_trials.run_trials)
 app.command("bench")(bench.bench)
 app.command("sweep")(sweep.sweep)
+app.command("build")(build.build)
+app.add_typer(zoo.app, name="zoo")

@@ -1,13 +1,15 @@
 """The zoo: every planner on several objects, one table (`make zoo`).
 
-A zoo config (``configs/zoo/*.yaml``) is an ordinary experiment config. `plan` writes, per config, the
+A zoo config (``configs/zoo/*.yaml``) is an ordinary experiment config. `zoo_steps` writes, per config, the
 variants of the filter and the chooser into ``<out>/configs/`` — ``<name>.base`` (the paper's filter),
 ``<name>.neg`` (`filter.negative_information`), ``<name>.move`` (`planner.movement_cost`) and
-``<name>.neg_move`` — and prints the shell commands that train each config once (``avp train-likelihoods
---if-needed``) and run the planners of each variant with ``avp run-trials`` (`VARIANT_PLANNERS`; random in
-the two filters, since the random chooser ignores the movement cost). The variants share the trained
-likelihoods (training does not depend on the filter or planner keys) and the trials: trial i has the same
-truth in every variant, so every row is paired with random on the paper's filter.
+``<name>.neg_move`` — and returns the steps that train each config once (`Training`: ``avp train-likelihoods
+--if-needed``) and run the planners of each variant (`ZooRun`: ``avp run-trials … --resume`` into
+``<out>/<name>.<variant>.csv``; `VARIANT_PLANNERS`; random in the two filters, since the random chooser ignores
+the movement cost). ``avp zoo run`` executes them in-process, ``avp zoo plan`` prints them as shell commands
+(`plan_commands`). The variants share the trained likelihoods (training does not depend on the filter or
+planner keys) and the trials: trial i has the same truth in every variant, so every row is paired with random
+on the paper's filter.
 
 `zoo_table` reads the results CSVs (and the resolved configs next to them) and gives one row per object ×
 threshold × variant × planner: mean views and the ratio to random's views on the same trials with a
@@ -19,9 +21,10 @@ non-lookahead planner whose flipped share and coverage are sound against random'
 information (`negative_information_effect`). `diagnose` replays paper-planned trials (`avp_cli.studies.diagnosis`);
 ``--save``/``--load`` keep the replay so that the figure can be redrawn with a later table.
 
-    python -m avp_cli.studies.zoo plan configs/zoo/*.yaml --out results/zoo > results/zoo/plan.sh
-    sh results/zoo/plan.sh
-    python -m avp_cli.studies.zoo table results/zoo/*.csv
+    avp zoo run configs/zoo/*.yaml --out results/zoo
+    avp zoo table results/zoo/*.csv
+
+The commands are `avp_cli.cli.commands.zoo` (``python -m avp_cli.zoo`` is the same app).
 """
 
 from __future__ import annotations
@@ -29,16 +32,15 @@ from __future__ import annotations
 import math
 import shlex
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
 import pandas as pd
-import typer
 import yaml
 from scipy import stats
 
-from avp_cli.errors import UserError, reported_as_exit
+from avp_cli.errors import UserError
 
 #: Planned criteria run in each variant (random runs in "base" and "neg").
 VARIANT_PLANNERS = {
@@ -63,47 +65,83 @@ def variant_config(cfg, variant: str, movement_cost: float):
     })
 
 
-def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int,
-                  avp: str = "avp", lookahead: Sequence[str] = (), lookahead_trials: int = 60,
-                  lookahead_candidates: int = 4) -> list[str]:
-    """Write the variant configs into ``out/configs`` and return the shell commands of the zoo.
+@dataclass(frozen=True)
+class Training:
+    """``avp train-likelihoods CONFIG --if-needed``: the likelihoods that every variant of `config` shares."""
+
+    config: Path
+
+    def command(self, avp: str = "avp", workers: int = 2) -> str:
+        return shlex.join([avp, "train-likelihoods", str(self.config), "--if-needed"])
+
+
+@dataclass(frozen=True)
+class ZooRun:
+    """One ``avp run-trials … --resume`` of the zoo: `planners` × `strategies` on `trials` trials of the
+    variant config `config`, with the likelihoods `likelihoods`, into the results CSV `out`."""
+
+    config: Path
+    likelihoods: Path
+    planners: tuple[str, ...]
+    strategies: tuple[str, ...]
+    trials: int
+    out: Path
+
+    def command(self, avp: str = "avp", workers: int = 2) -> str:
+        args = [avp, "run-trials", str(self.config), "--likelihoods", str(self.likelihoods), "--trials",
+                str(self.trials)]
+        args += [a for s in self.strategies for a in ("--strategy", s)]
+        args += [a for p in self.planners for a in ("--planner", p)]
+        args += ["--workers", str(workers), "--out", str(self.out), "--resume", "--no-progress"]
+        return shlex.join(args)
+
+
+def zoo_steps(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int = 1,
+              lookahead: Sequence[str] = (), lookahead_trials: int = 60,
+              lookahead_candidates: int = 4) -> list[Training | ZooRun]:
+    """Write the variant configs into ``out/configs`` and return the zoo's steps in order: per config its
+    `Training`, then the `ZooRun` of each variant; the lookahead runs last.
 
     `lookahead`: config names (e.g. ``zoo_octagon``) whose base variant also runs the two-step lookahead on
     its first `lookahead_trials` trials, searching the `lookahead_candidates` best first viewpoints (its own
     config file, same config name; a step costs about candidates × outcomes expected-entropy evaluations).
+    Every config is loaded (and a bad one refused) before anything is written.
     """
     from avp_cli.config.load import load_config
     from avp_cli.models.likelihood import default_path
 
     if movement_cost < 0 or trials < 1 or workers < 1:
         raise UserError("--movement-cost must be ≥ 0, --trials and --workers ≥ 1")
+    cfgs = [(Path(path), load_config(path)) for path in config_paths]
     (out / "configs").mkdir(parents=True, exist_ok=True)
-    lines, last = [], []  # the lookahead runs go last
-    for path in config_paths:
-        cfg = load_config(path)
+    steps, last = [], []  # the lookahead runs go last
+    for path, cfg in cfgs:
         lik = default_path(cfg)
-        lines.append(shlex.join([avp, "train-likelihoods", str(path), "--if-needed"]))
+        steps.append(Training(path))
         for variant, planners in VARIANT_PLANNERS.items():
             v = variant_config(cfg, variant, movement_cost)
             vpath = out / "configs" / f"{v.name}.yaml"
             vpath.write_text(v.resolved_yaml())
-            strategies = ["random", "planned"] if variant in WITH_RANDOM else ["planned"]
-            runs = [(planners, strategies, trials, out / f"{v.name}.csv")]
+            strategies = ("random", "planned") if variant in WITH_RANDOM else ("planned",)
+            steps.append(ZooRun(vpath, lik, planners, strategies, trials, out / f"{v.name}.csv"))
             if variant == "base" and cfg.name in lookahead:
                 la = v.model_copy(update={"planner": v.planner.model_copy(
                     update={"lookahead_candidates": lookahead_candidates})})
                 la_path = out / "configs" / f"{v.name}.lookahead.yaml"
                 la_path.write_text(la.resolved_yaml())
-                runs.append((("lookahead_expected_entropy",), ["planned"], min(trials, lookahead_trials),
-                             out / f"{v.name}.lookahead.csv", la_path))
-            for names, strats, n, csv, *where in runs:
-                args = [avp, "run-trials", str(where[0] if where else vpath), "--likelihoods", str(lik),
-                        "--trials", str(n)]
-                args += [a for s in strats for a in ("--strategy", s)]
-                args += [a for p in names for a in ("--planner", p)]
-                args += ["--workers", str(workers), "--out", str(csv), "--resume", "--no-progress"]
-                (last if where else lines).append(shlex.join(args))
-    return lines + last
+                last.append(ZooRun(la_path, lik, ("lookahead_expected_entropy",), ("planned",),
+                                   min(trials, lookahead_trials), out / f"{v.name}.lookahead.csv"))
+    return steps + last
+
+
+def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int,
+                  avp: str = "avp", lookahead: Sequence[str] = (), lookahead_trials: int = 60,
+                  lookahead_candidates: int = 4) -> list[str]:
+    """Write the variant configs into ``out/configs`` and return the shell commands of the zoo's steps
+    (`zoo_steps`), each run with `workers` worker processes."""
+    steps = zoo_steps(config_paths, out, trials, movement_cost, workers, lookahead, lookahead_trials,
+                      lookahead_candidates)
+    return [s.command(avp, workers) for s in steps]
 
 
 # ------------------------------------------------------------------------------------------------ the table
@@ -295,103 +333,3 @@ def render_markdown(t: pd.DataFrame) -> str:
             f"{100 * r.within_2sigma:.1f} %", f"{100 * r.class_accuracy:.1f} %", f"{r.path_length_m:.1f}",
             f"{r.step_ms:.1f}"]) + " |")
     return "\n".join(lines) + "\n"
-
-
-# ------------------------------------------------------------------------------------------------ commands
-
-app = typer.Typer(add_completion=False, help="The zoo of objects (make zoo).")
-
-
-@app.command()
-def plan(
-    configs: Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)],
-    out: Annotated[Path, typer.Option(help="Directory for the variant configs and the results.")] = Path(
-        "results/zoo"),
-    trials: Annotated[int, typer.Option(help="Trials per config.")] = 300,
-    movement_cost: Annotated[float, typer.Option(help="λ of the move variants, nats per metre.")] = 0.05,
-    workers: Annotated[int, typer.Option(help="Worker processes of each run.")] = 2,
-    avp: Annotated[str, typer.Option(help="The avp executable.")] = "avp",
-    lookahead: Annotated[list[str] | None, typer.Option(help="Config names that also run the lookahead.")] = None,
-    lookahead_trials: Annotated[int, typer.Option(help="Trials of the lookahead runs.")] = 60,
-    lookahead_candidates: Annotated[int, typer.Option(help="First viewpoints the lookahead searches.")] = 4,
-) -> None:
-    """Write the variant configs and print the shell commands of the zoo (one per line)."""
-    with reported_as_exit():
-        for line in plan_commands(configs, out, trials, movement_cost, workers, avp, lookahead or (),
-                                  lookahead_trials, lookahead_candidates):
-            print(line)
-
-
-@app.command()
-def table(
-    results: Annotated[list[Path], typer.Argument(help="Results CSVs of the zoo.", show_default=False)],
-    csv: Annotated[Path | None, typer.Option(help="Also write the table as CSV.")] = None,
-) -> None:
-    """Print the zoo table (markdown) of the results CSVs."""
-    with reported_as_exit():
-        t = zoo_table(load_zoo(results))
-        print(render_markdown(t), end="")
-        print(f"\nTargets (best non-lookahead planner ≤ {TARGET_RATIO:g}× random's views, flipped ≤ random's + "
-              f"{100 * FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * COVERAGE_SLACK:g} points):\n")
-        print(render_targets(targets(t)), end="")
-        effect = negative_information_effect(t)
-        if not effect.empty:
-            print("\nNegative information (paper's filter → negative information, no movement cost):\n")
-            print(render_negative(effect), end="")
-        if csv is not None:
-            t.to_csv(csv, index=False)
-
-
-@app.command()
-def diagnose(
-    configs: Annotated[list[Path] | None, typer.Argument(help="Zoo configs (configs/zoo/*.yaml); none with --load.",
-                                                        show_default=False)] = None,
-    zoo_csv: Annotated[Path | None, typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the "
-                                                 "paper planner's views ratio.")] = None,
-    figure: Annotated[Path | None, typer.Option(help="Write the diagnosis figure (PNG) here.")] = None,
-    steps: Annotated[int, typer.Option(help="Replayed steps of paper-planned trials per config.")] = 200,
-    threshold: Annotated[float, typer.Option(help="Stop threshold (°) of the ratio shown.")] = 17.5,
-    save: Annotated[Path | None, typer.Option(help="Also write the replayed diagnoses here (.npz).")] = None,
-    load: Annotated[Path | None, typer.Option(help="Read the diagnoses from a --save file instead of "
-                                              "replaying configs.")] = None,
-) -> None:
-    """Why the paper's planner gains or not (`avp_cli.studies.diagnosis`): a markdown table, optionally a figure."""
-    from avp_cli.config.load import load_config
-    from avp_cli.models.likelihood import load_trained
-    from avp_cli.run.trials import TrialSetup
-    from avp_cli.studies import diagnosis
-
-    with reported_as_exit():
-        ratios = {}
-        if zoo_csv is not None:
-            t = pd.read_csv(zoo_csv)
-            sel = t[(t["planner"] == "merged_upper_bound") & ~t["negative_information"].astype(bool)
-                    & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]
-            ratios = dict(zip(sel["object"], sel["ratio"], strict=True))
-        if (load is None) == (not configs):
-            raise UserError("give either zoo configs or --load FILE (a --save of an earlier diagnosis)")
-        if load is not None and not load.is_file():
-            raise UserError(f"--load {load}: no such file (write it with --save)")
-
-        def replayed(path):
-            cfg = load_config(path)
-            return diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
-
-        found = diagnosis.load(load) if load is not None else [replayed(p) for p in configs]
-        print("| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
-              "same choice as expected entropy | paper × random |")
-        print("|---|---|---|---|---|---|---|---|")
-        for d in found:
-            mid = float(((d.probabilities >= 0.2) & (d.probabilities < 0.5)).mean())
-            ratio = f"{ratios[d.config]:.3f}" if d.config in ratios else "–"
-            print(f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
-                  f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
-                  f"{ratio} |")
-        if save is not None:
-            diagnosis.save(found, save)
-        if figure is not None:
-            diagnosis.figure(found, ratios, figure)
-
-
-if __name__ == "__main__":
-    app()

@@ -1,6 +1,8 @@
 """Make what an image experiment's trials need, each only if missing or stale, and print what it cost:
 
-    python -m avp_cli.sensors.image.build CONFIG [--figures DIR] [--retrain]
+    avp build CONFIG [--figures DIR] [--retrain]
+
+(`avp_cli.cli.commands.build`; ``python -m avp_cli.sensors.image.build`` is the same command, `main`.)
 
 1. the trained model (feature database + type likelihoods, `train.train_image_model`) at
    data/likelihoods/NAME.npz, retrained when its config hash differs (renders the training and
@@ -80,6 +82,7 @@ def build(config: str | Path, figures: str | Path | None = None, retrain: bool =
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m avp_cli.sensors.image.build``: `build` with the options of ``avp build``; exit code 2 on error."""
     ap = argparse.ArgumentParser(prog="python -m avp_cli.sensors.image.build", description=__doc__.splitlines()[0])
     ap.add_argument("config")
     ap.add_argument("--figures", metavar="DIR", help="also write Figures 6 and 7 into DIR")
