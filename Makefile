@@ -50,8 +50,10 @@ lock:
 test-all: $(VENV)/installed $(VENV)/kernels-compiled
 	$(PY) -m pytest -q -m ''
 
+# ruff on everything; mypy on the layers it checks (core, io, models, filtering, planning: [tool.mypy] in pyproject.toml)
 lint: $(VENV)/installed
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 
 likelihoods: $(VENV)/installed $(VENV)/kernels-compiled
 	$(AVP) train-likelihoods $(CONFIG) --if-needed
@@ -68,7 +70,7 @@ bench: likelihoods
 	$(AVP) train-likelihoods configs/octagon_circle.yaml --if-needed
 	$(AVP) train-likelihoods configs/octagon_camera.yaml --if-needed
 	$(PY) benchmarks/bench_search.py
-	$(PY) -m avp_cli.sensors.image.build $(EXPB_CONFIG)
+	$(AVP) build $(EXPB_CONFIG)
 	$(AVP) bench $(EXPB_CONFIG) --steps 200
 
 # The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run.
@@ -92,13 +94,11 @@ ZOO_TRIALS ?= 300
 ZOO_LAMBDA ?= 0.05
 ZOO_LOOKAHEAD ?= zoo_octagon
 zoo: $(VENV)/installed $(VENV)/kernels-compiled
-	@mkdir -p $(ZOO_OUT)
-	$(PY) -m avp_cli.studies.zoo plan $(ZOO_CONFIGS) --out $(ZOO_OUT) --trials $(ZOO_TRIALS) --movement-cost $(ZOO_LAMBDA) \
-		--workers $(WORKERS) --avp $(AVP) $(foreach c,$(ZOO_LOOKAHEAD),--lookahead $(c)) > $(ZOO_OUT)/plan.sh
-	@start=$$(date +%s); sh -e $(ZOO_OUT)/plan.sh && echo "zoo: $$(( $$(date +%s) - start )) s wall" >&2
+	$(AVP) zoo run $(ZOO_CONFIGS) --out $(ZOO_OUT) --trials $(ZOO_TRIALS) --movement-cost $(ZOO_LAMBDA) \
+		--workers $(WORKERS) $(foreach c,$(ZOO_LOOKAHEAD),--lookahead $(c)) --no-progress
 	@mkdir -p $(ZOO_OUT)/table
-	$(PY) -m avp_cli.studies.zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
-	$(PY) -m avp_cli.studies.zoo diagnose $(ZOO_CONFIGS) --table $(ZOO_OUT)/table/zoo.csv --save $(ZOO_OUT)/table/diagnosis.npz \
+	$(AVP) zoo table $(ZOO_OUT)/*.csv --csv $(ZOO_OUT)/table/zoo.csv | tee $(ZOO_OUT)/table/zoo.md
+	$(AVP) zoo diagnose $(ZOO_CONFIGS) --table $(ZOO_OUT)/table/zoo.csv --save $(ZOO_OUT)/table/diagnosis.npz \
 		--figure $(ZOO_OUT)/table/diagnosis.png | tee $(ZOO_OUT)/table/diagnosis.md
 
 # The paper's experiment B: real SIFT features of rendered tins. Trains (renders) and builds the detection grid
@@ -108,10 +108,10 @@ EXPB_CONFIG ?= configs/jam_tin.yaml
 EXPB_OUT ?= results/experiment_b
 EXPB_TRIALS ?= 1000
 experiment-b: $(VENV)/installed $(VENV)/kernels-compiled
-	$(PY) -m avp_cli.sensors.image.build $(EXPB_CONFIG) --figures $(EXPB_OUT)
+	$(AVP) build $(EXPB_CONFIG) --figures $(EXPB_OUT)
 	@start=$$(date +%s); $(AVP) run-trials $(EXPB_CONFIG) --trials $(EXPB_TRIALS) --workers $(WORKERS) \
 		--out $(EXPB_OUT)/jam_tin.csv --resume && echo "experiment-b trials: $$(( $$(date +%s) - start )) s wall" >&2
 	$(AVP) report $(EXPB_OUT)/jam_tin.csv --out $(EXPB_OUT) --force
 
 clean:
-	rm -rf .venv .venv-latest results .pytest_cache
+	rm -rf .venv .venv-latest results .pytest_cache .mypy_cache

@@ -320,7 +320,9 @@ def merged_moments(lw, m, c, periodic):
     return moments_about(lw, m, c, periodic, circular_reference(lw, m, periodic))
 
 
-def merge_groups(lw, m, c, periodic, group, leaders):
+def merge_groups(
+    lw: np.ndarray, m: np.ndarray, c: np.ndarray, periodic: np.ndarray, group: np.ndarray, leaders: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Merge components into groups moment-preservingly (eq. 9), periodic dims about each leader.
 
     Args: one mixture lw (K,), m (K, D), c (K, D, D); periodic (D,) bool; group (K,) int, the group of

@@ -279,7 +279,8 @@ class GaussianMixture:
         block = distance2(np.arange(n_block))
         group = np.full(k, -1)
         free = np.ones(k, dtype=bool)
-        leaders, rows = [], []
+        leaders: list[int] = []
+        rows: list[np.ndarray] = []
         while len(leaders) < max_components and free.any():  # at most max_components groups
             leader = int(np.argmax(free))
             row = block[leader] if leader < n_block else distance2(np.array([leader]))[0]
@@ -289,10 +290,9 @@ class GaussianMixture:
             leaders.append(leader)
             rows.append(row)
             free &= ~members
-        leaders = np.asarray(leaders)
         if free.any():
             group[free] = nearest(np.stack(rows)[:, free])
-        return GaussianMixture.from_log_weights(*merge_groups(lw, m, c, p, group, leaders), p)
+        return GaussianMixture.from_log_weights(*merge_groups(lw, m, c, p, group, np.asarray(leaders)), p)
 
     # -- sampling and point estimates ---------------------------------------------------------
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -106,6 +106,7 @@ class BeliefForms:
     @property
     def belief(self) -> Belief:
         if self._belief is None:
+            assert self._arrays is not None  # one of the two forms is always set
             self._belief = self._arrays.to_belief()
         return self._belief
 
@@ -117,6 +118,7 @@ class BeliefForms:
     def arrays(self) -> BeliefArrays:
         """The belief as padded arrays (the numba backend's own form)."""
         if self._arrays is None:
+            assert self._belief is not None  # one of the two forms is always set
             self._arrays = BeliefArrays.from_belief(self._belief)
         return self._arrays
 
@@ -150,7 +152,9 @@ def kernel_table(table: LikelihoodTable) -> _Table:
     with np.errstate(divide="ignore"):
         log_floor = np.log(table.floor)
     arrays = _Table(
-        *(np.array(a, dtype=float, order="C") for a in (table.log_weights, table.means, table.covariances)),
+        log_weights=np.array(table.log_weights, dtype=float, order="C"),
+        means=np.array(table.means, dtype=float, order="C"),
+        covariances=np.array(table.covariances, dtype=float, order="C"),
         floor=np.array(table.floor, dtype=float),
         log_floor=np.array(log_floor, dtype=float),
         pidx=pidx,
@@ -166,7 +170,7 @@ def check_backend(backend: str) -> None:
         raise ValueError(f"unknown backend {backend!r} (known: {', '.join(BACKENDS)})")
 
 
-def belief_args(state: BeliefArrays):
+def belief_args(state: BeliefArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return (
         np.ascontiguousarray(state.log_weights, dtype=float),
         np.ascontiguousarray(state.means, dtype=float),

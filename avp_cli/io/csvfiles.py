@@ -124,7 +124,7 @@ def sort_csv(path: Path, keys: Sequence[tuple[str, type]]) -> int:
         lengths.append(len(line))
     sort_keys = []
     for j, (_, kind) in enumerate(keys):
-        a = np.frombuffer(cols[j], dtype=np.float64 if kind is float else np.int64)
+        a: np.ndarray = np.frombuffer(cols[j], dtype=np.float64 if kind is float else np.int64)
         if kind is str:  # first-seen codes → ranks in string order
             names = sorted(codes[j])
             rank = np.empty(len(names), dtype=np.int64)

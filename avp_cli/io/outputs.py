@@ -39,6 +39,7 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from avp_cli.errors import UserError
 
@@ -169,8 +170,8 @@ def _check_distinct(outputs: Sequence[Output], inputs: Sequence[Input]) -> None:
             if other == ident:
                 raise UserError(f"{o.label} is {i.noun} {i.path}, an input of this command; give another file name")
         if ident in seen:
-            named, other = (o, seen[ident]) if o.option or not seen[ident].option else (seen[ident], o)
-            raise UserError(f"{named.label} is {other.noun}; give another file name")
+            named, clash = (o, seen[ident]) if o.option or not seen[ident].option else (seen[ident], o)
+            raise UserError(f"{named.label} is {clash.noun}; give another file name")
         seen[ident] = o
 
 
@@ -419,7 +420,7 @@ def atomic_output(path: Path, mode: str = "wb") -> Iterator:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:100]}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, perms)
-        text = {} if "b" in mode else {"encoding": "utf-8", "newline": ""}
+        text: dict[str, Any] = {} if "b" in mode else {"encoding": "utf-8", "newline": ""}
         with os.fdopen(fd, mode, **text) as f:
             yield f
             f.flush()

@@ -81,7 +81,8 @@ def fit_wrapped_mixture(
     wp = np.array([working_point(X[:, i]) for i in idx])  # one per angular dim
     Y = X.copy()
     Y[:, idx] = np.mod(X[:, idx] - wp, TWO_PI)  # the cut now lies at the working point
-    best, bics = None, []
+    best: tuple[int, SkGaussianMixture] | None = None
+    bics: list[float] = []
     for k in range(1, max_components + 1):  # BIC over model sizes (≤ max_components fits)
         gm = SkGaussianMixture(
             k,
@@ -98,6 +99,7 @@ def fit_wrapped_mixture(
         bics.append(float(gm.bic(Y)))
         if best is None or bics[-1] < bics[best[0] - 1]:
             best = (k, gm)
+    assert best is not None  # max_components ≥ 1 fits
     k, gm = best
     means = gm.means_.copy()
     means[:, idx] = np.mod(means[:, idx] + wp, TWO_PI)
@@ -124,7 +126,7 @@ def scale_to_indicator(
     pts = np.concatenate([X, means])
     idx = np.flatnonzero(periodic)
     ang_var = covs[:, idx, idx].max(axis=1) if len(idx) else np.zeros(len(covs))  # (L,)
-    best = None
+    best: tuple[np.ndarray, np.ndarray, float, float] | None = None
     for kappa in kappas:  # a handful of candidate widths
         # never inflate an angular std beyond MAX_ANGULAR_STD (wrapped products stay exact, see arrays.py)
         k_l = np.maximum(1.0, np.minimum(kappa, MAX_ANGULAR_STD**2 / np.maximum(ang_var, 1e-300)))
@@ -135,6 +137,7 @@ def scale_to_indicator(
         err = float(np.abs(A[: len(X)] @ a - y).mean())
         if best is None or err < best[3]:
             best = (a, wide, kappa, err)
+    assert best is not None  # kappas is not empty
     return best
 
 
@@ -253,7 +256,7 @@ def fit_camera_feature(
         scale_idx = np.sort(sub.choice(scale_idx, SCALE_POINTS, replace=False))
     X, y = rel[scale_idx], shown[scale_idx].astype(float)
     g = np.array([-mu[1], mu[0]]) / (mu @ mu)
-    best = None
+    best: tuple[float, np.ndarray, np.ndarray, np.ndarray, float, float] | None = None
     for kx in XY_INFLATIONS:  # a few widths of the position factor
         c_xy = kx * cov_xy
         room = max(MAX_ANGULAR_STD**2 - g @ c_xy @ g, 0.0)  # what the bearing leaves of the angular variance
@@ -266,6 +269,7 @@ def fit_camera_feature(
             err = float(np.abs(A[: len(X)] @ a - y).mean())
             if best is None or err < best[0]:
                 best = (err, a, c_xy, var, kappa, kx)
+    assert best is not None  # kappas and XY_INFLATIONS are not empty
     err, a, c_xy, var, kappa, kx = best
     means, _ = aspect_components(mu, c_xy, m_a, var)
     a, err = l1_amplitudes(_aspect_densities(np.concatenate([X, means]), mu, c_xy, m_a, var), y, a)

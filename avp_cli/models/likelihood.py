@@ -340,7 +340,7 @@ def feature_probabilities(
             d[j] = (d[j] + np.pi) % (2.0 * np.pi) - np.pi
         inv_d = [sum(inv[None, :, i, j] * d[j] for j in range(dim)) for i in range(dim)]
         maha0 = sum(d[i] * inv_d[i] for i in range(dim))  # (n, K)
-        n = copies_per_side(lam, np.sqrt(sum(inv_d[p] ** 2 for p in pidx))) if pidx.size else 0
+        n = copies_per_side(lam, np.sqrt(sum(inv_d[p] ** 2 for p in pidx))) if lam is not None else 0
         ks = shift_grid(periodic, n)[:, pidx]  # (S, P)
         quad = np.einsum("sp,kpq,sq->ks", ks, inv[:, pidx[:, None], pidx], ks)  # (K, S)
         g = np.zeros_like(maha0)

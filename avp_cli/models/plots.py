@@ -4,10 +4,14 @@ feature (`avp train-likelihoods --plot DIR`)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from avp_cli.models.likelihood import LikelihoodTable
+
+if TYPE_CHECKING:
+    from matplotlib.projections.polar import PolarAxes
 
 MAX_PLOTTED = 12  # viewpoints drawn per figure
 
@@ -39,7 +43,7 @@ def plot_likelihoods(table: LikelihoodTable, cfg, out_dir: str | Path) -> list[P
                 continue
             fig = plt.figure(figsize=(11, 5.2))
             ax = fig.add_subplot(1, 2, 1)
-            pax = fig.add_subplot(1, 2, 2, projection="polar")
+            pax = cast("PolarAxes", fig.add_subplot(1, 2, 2, projection="polar"))
             ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="grey", label="region"))
             for v in shown:  # at most MAX_PLOTTED viewpoints
                 mix = table.mixture(c, v, f)

@@ -22,6 +22,22 @@ class Criterion(Protocol):
         """(V,) score of each candidate viewpoint in nats, lower is better; `rng` for Monte Carlo criteria."""
 
 
+class DeterministicCriterion(Protocol):
+    """A criterion that draws nothing: its scores need no `rng` (None is allowed)."""
+
+    name: str
+
+    def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
+        """(V,) score of each candidate viewpoint in nats, lower is better."""
+
+
+class StopAwareCriterion(Criterion, Protocol):
+    """A criterion whose scores depend on the trial's stop rule (its `stop_aware` is true)."""
+
+    def for_stop(self, class_probability: float, angular_std_rad: float) -> Criterion:
+        """A copy scoring for that stop rule (class probability, merged angular std in rad)."""
+
+
 class Strategy(Protocol):
     """Chooses the next viewpoint from the current estimate."""
 

@@ -4,10 +4,11 @@ moving, and the random baseline of Table I."""
 from __future__ import annotations
 
 import copy
+from typing import cast
 
 import numpy as np
 
-from avp_cli.planning.base import Criterion
+from avp_cli.planning.base import Criterion, StopAwareCriterion
 from avp_cli.planning.search import ExhaustiveSearch
 
 
@@ -31,7 +32,7 @@ class StepCosts:
             raise ValueError("a movement cost needs the viewpoint positions")
         self.revisit_penalty = float(revisit_penalty)
         self.movement_cost = float(movement_cost)
-        self.distances = None
+        self.distances: np.ndarray | None = None
         if positions is not None:
             p = np.asarray(positions, dtype=float)
             self.distances = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(-1))  # (V, V) metres
@@ -41,6 +42,7 @@ class StepCosts:
         if self.movement_cost == 0:
             return self.revisit_penalty * visits
         lam = self.movement_cost
+        assert self.distances is not None  # positions are required with a movement cost
         penalty = self.revisit_penalty + 2.0 * lam * self.distances.max()
         return penalty * visits + lam * self.distances[current]
 
@@ -75,9 +77,9 @@ class GreedyChooser:
         return bool(getattr(self.criterion, "stop_aware", False))
 
     def for_stop(self, class_probability: float, angular_std_rad: float) -> GreedyChooser:
-        """This chooser with its criterion scoring for that stop rule."""
+        """This chooser with its criterion scoring for that stop rule (only for a `stop_aware` criterion)."""
         out = copy.copy(self)
-        out.criterion = self.criterion.for_stop(class_probability, angular_std_rad)
+        out.criterion = cast(StopAwareCriterion, self.criterion).for_stop(class_probability, angular_std_rad)
         return out
 
     def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:

@@ -109,7 +109,9 @@ def outcome_coefficients(floors: np.ndarray, valid: np.ndarray, negative: bool) 
     return factor.prod(-1)
 
 
-def times_gaussian_part(x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None):
+def times_gaussian_part(
+    x_lw, x_m, x_c, table, a, f, cap: int, pair_terms=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mixtures x (A, C, M, …) times the scaled mixture g of P(f_i | q, c, a_i) (the floor left out), for each
     row i; each class truncated to its `cap` heaviest components, rescaled to the whole product's mass.
 
@@ -280,7 +282,8 @@ class ExpectedEntropyCriterion:
             if r == 1 and reuse:
                 terms = (*(np.swapaxes(p[:, v, f], 0, 1) for p in pairs[:3]), pairs[3])
                 x = [a[:, :, : lw.shape[-1]] for a in x]  # the belief's own components, as in the pair terms
-            new = pad_to(*times_gaussian_part(*x, table, v, f, self.cap, terms), k)
+            x_lw, x_m, x_c = x
+            new = pad_to(*times_gaussian_part(x_lw, x_m, x_c, table, v, f, self.cap, terms), k)
             for s, value in zip(g, new, strict=True):
                 s[v, t] = value
         w = np.where(computed[..., None, None], np.exp(g[0]), 0.0)  # (V, T, C, k)

@@ -53,7 +53,9 @@ def predicted_detection_probability(lw, m, c, table: LikelihoodTable):
     return table.floor[None, :] * np.exp(logsumexp(lw)) + gaussian_part, (log_n, inv, d, shifts)
 
 
-def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray, cap: int, pairs=None):
+def estimated_posteriors(
+    lw, m, c, table: LikelihoodTable, detected: np.ndarray, cap: int, pairs=None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 5 for every candidate viewpoint: the belief × Π_{f ∈ Ô(a)} P(f | q, a), unnormalized.
 
     Args: the belief as padded arrays (C, K, …); detected (V, F) bool, the estimated observations;
@@ -105,7 +107,7 @@ def estimated_posteriors(lw, m, c, table: LikelihoodTable, detected: np.ndarray,
     return s_lw, s_m, s_c
 
 
-def pad_to(lw, m, c, k):
+def pad_to(lw: np.ndarray, m: np.ndarray, c: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pad mixtures (..., M) to (..., k) components with −inf weights and identity covariances."""
     extra = k - lw.shape[-1]
     if extra <= 0:

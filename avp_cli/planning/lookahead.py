@@ -24,7 +24,7 @@ import copy
 
 import numpy as np
 
-from avp_cli.planning.base import Criterion
+from avp_cli.planning.base import DeterministicCriterion
 from avp_cli.planning.choosers import StepCosts
 
 #: Default probability mass of a first step's least likely outcomes left out of J.
@@ -36,7 +36,8 @@ class LookaheadChooser:
     (the Gaussian-mixture one: a shallow copy is updated per outcome).
 
     Args:
-        criterion: the inner criterion (scores of the second step, and the greedy order of the first).
+        criterion: the inner criterion (scores of the second step, and the greedy order of the first); it
+            draws nothing, so `values` needs no `rng`.
         outcomes: gives `outcomes(estimator)`: the first step's outcomes and their probabilities
             (`ExpectedEntropyCriterion`; the inner criterion itself when it is one).
         costs: the revisit penalty and movement cost of both steps.
@@ -46,7 +47,7 @@ class LookaheadChooser:
 
     name = "planned"
 
-    def __init__(self, criterion: Criterion, outcomes, costs: StepCosts, candidates: int = 12,
+    def __init__(self, criterion: DeterministicCriterion, outcomes, costs: StepCosts, candidates: int = 12,
                  dropped: float = DROPPED_MASS):
         if candidates < 1 or not 0 <= dropped < 1:
             raise ValueError(f"need candidates ≥ 1 and 0 ≤ dropped < 1 (got {candidates}, {dropped})")

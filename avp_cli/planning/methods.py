@@ -52,6 +52,7 @@ def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
 
     cfg, f = setup.config, setup.config.filter
     belief = Belief.uniform(setup.prior, cfg.object_names)
+    assert method.planner is not None  # set by Method.__post_init__
     return GmmEstimator(belief, setup.table, f.max_components, f.prune_below, f.merge_distance,
                         criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
                         cache=setup.likelihood_cache, backend=setup.backend,
@@ -62,6 +63,7 @@ def _particle_estimator(setup, method: Method, rng: np.random.Generator):
     from avp_cli.filtering.estimators import ParticleEstimator
 
     cfg = setup.config
+    assert method.planner is not None  # set by Method.__post_init__
     return ParticleEstimator(setup.prior, cfg.object_names, setup.table, cfg.estimator.count, rng,
                              criterion=ESTIMATORS["particles"].entropy_bound(method.planner),
                              point=cfg.estimator.point)
@@ -247,6 +249,7 @@ def build_strategy(setup, method: Method):
     cfg = setup.config
     if method.strategy == RANDOM:
         return RandomChooser(cfg.n_viewpoints)
+    assert method.planner is not None  # set by Method.__post_init__
     criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
     if method.planner in OWN_CHOOSERS:  # its factory built the chooser (the lookahead)
         return criterion

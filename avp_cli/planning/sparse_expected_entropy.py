@@ -85,6 +85,7 @@ class TypeOutcomes:
     @property
     def stop_probability(self) -> np.ndarray:
         """(V,) P(at least one detected type's posterior meets the stop rule), detections independent."""
+        assert self.stops is not None  # the outcomes of a stop-aware criterion (`for_stop`)
         return -np.expm1(np.log1p(-np.where(self.stops, self.probability, 0.0)).sum(1))
 
     @property
@@ -183,7 +184,8 @@ class SparseExpectedEntropyCriterion:
     """
 
     name = "sparse_expected_entropy"
-    stop = None  # (class probability, angular std in rad) of the trial's stop rule, set by `for_stop`
+    #: (class probability, angular std in rad) of the trial's stop rule, set by `for_stop`
+    stop: tuple[float, float] | None = None
 
     def __init__(self, types, camera, viewpoints: np.ndarray, epsilon: float = 0.005, max_types: int = 16,
                  keep: int = 8, cap: int = 6, detection_scale: float = 1.0, backend: str = "numba",
@@ -298,7 +300,7 @@ class SparseExpectedEntropyCriterion:
             size[rows, slots] = cam.focal_px * np.exp(loga) / rr
             h, p_best, var = self.posterior_stats(lw, m, c, rows, t, u[rows, slots], vv[rows, slots], size[rows, slots])
             entropy[rows, slots] = h
-            if self.stop is not None:
+            if stops is not None and self.stop is not None:
                 stops[rows, slots] = (p_best >= self.stop[0]) & (var <= self.stop[1] ** 2)
         return TypeOutcomes(types, p_sel, u, vv, size, entropy, h0, stops)
 
