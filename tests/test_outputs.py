@@ -225,7 +225,8 @@ def train_work(tiny_dir, monkeypatch):
 
     table = LikelihoodTable.load(tiny_dir / LIK)
     calls = []
-    monkeypatch.setattr(training, "train_likelihoods", lambda cfg, progress=False, sensor=None: calls.append(1) or table)
+    monkeypatch.setattr(training, "train_likelihoods",
+                        lambda cfg, progress=False, sensor=None: calls.append(1) or table)
     return tiny_dir, calls
 
 
