@@ -1,5 +1,6 @@
-"""`avp_cli.run.engines`: the in-process and process-pool engines yield the same rows, and pool workers do not
-outlive a killed run."""
+"""`avp_cli.run.engines`: the in-process and process-pool engines yield the same rows, the one process pool's
+workers (run-trials', bench --compare's) ignore Ctrl-C and run one BLAS thread, and they do not outlive a killed
+run."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 from processes import children
 
 from avp_cli.config.load import load_config
-from avp_cli.run.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine
+from avp_cli.run.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine, process_pool
 from avp_cli.run.records import TIMING_COLUMNS, result_columns
 
 
@@ -45,6 +46,27 @@ def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(tiny_trai
     assert {r.trial: _reproducible(r.results, columns) for r in got} == here
     assert all(len(rows) == len(job.combos) for rows in here.values())
     assert isinstance(local_engine(job, 1), InProcessEngine)
+
+
+_GIVEN = None
+
+
+def _given(value) -> None:
+    global _GIVEN
+    _GIVEN = value
+
+
+def _worker_state(_) -> tuple:
+    from threadpoolctl import threadpool_info
+
+    return _GIVEN, signal.getsignal(signal.SIGINT) == signal.SIG_IGN, {p["num_threads"] for p in threadpool_info()}
+
+
+def test_process_pool_workers_run_their_initializer_ignore_ctrl_c_and_one_blas_thread():
+    with process_pool(2, _given, ("set up",)) as pool:
+        states = list(pool.map(_worker_state, range(4)))
+    assert states == [("set up", True, {1})] * 4
+    assert _GIVEN is None and signal.getsignal(signal.SIGINT) != signal.SIG_IGN  # this process untouched
 
 
 def _alive(pid: int, started: str) -> bool:

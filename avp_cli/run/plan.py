@@ -25,6 +25,7 @@ from avp_cli.io.outputs import Input, Output, check_outputs, check_unlocked, sid
 from avp_cli.io.provenance import file_sha256, source_sha256
 from avp_cli.planning.methods import ESTIMATORS, STRATEGIES, Method
 from avp_cli.planning.methods import expand as trial_methods
+from avp_cli.run.engines import engine_kind, engine_name
 from avp_cli.run.resume import reusable_trials
 from avp_cli.sensors import kinds as experiment_kinds
 
@@ -38,14 +39,8 @@ ROW_SELECTING_KEYS = (
     ("planner", "criterion"),
 )
 HASH_CHARS = 16  # hex digits of the run hash stored in every row (the provenance has all 64)
-WORKERS_PER_CORE = 4  # the most worker processes per core (each holds a trial setup)
 RESULT_ROW_BYTES, STEP_ROW_BYTES = 200, 300  # lower bounds of a row's size, for the free-space check
 _STAMP_BYTES = 1 << 16
-
-
-def max_workers() -> int:
-    """The most worker processes a run may ask for on this machine."""
-    return WORKERS_PER_CORE * (os.cpu_count() or 1)
 
 
 # ------------------------------------------------------------------------------------------ hashes, config
@@ -100,7 +95,7 @@ class RunPlan:
     methods: tuple[Method, ...]  # (estimator, strategy, planner); random has planner "random"
     thresholds: tuple[float, ...]
     trials: int
-    workers: int  # local worker processes (0: those of a remote `scheduler`)
+    workers: int  # worker processes (`EngineKind.check`; 0: those of a remote scheduler)
     out: Path
     steps_out: Path | None
     resume: bool
@@ -109,7 +104,8 @@ class RunPlan:
     previous_provenance: list = field(default_factory=list, repr=False)
     notes: tuple[str, ...] = ()  # warnings for the user (e.g. kept rows from other code)
     scanned: tuple = field(default=(), repr=False)  # `_stamp` of the files when `reuse` was found
-    scheduler: str | None = None  # a Dask scheduler address or local:N (`avp_cli.run.engines.dask`); None: local
+    engine: str = "local"  # the name of its engine (`avp_cli.run.engines.ENGINES`)
+    address: str | None = None  # of the engine's connection (--scheduler: a Dask scheduler or local:N)
     backend: str = "numba"  # of the GMM estimator and its criterion (`avp_cli.filtering.backend`); not hashed
 
     @property
@@ -149,10 +145,13 @@ def prepare(
     force: bool = False,
     scheduler: str | None = None,
     backend: str = "numba",
+    engine: str | None = None,
 ) -> RunPlan:
     """Validate a run (options, outputs, likelihood file, existing files) without writing anything.
 
-    Raises `UserError` with one message saying what to do."""
+    `scheduler` is the address of the engine's connection (``--scheduler``), `engine` a name of
+    `avp_cli.run.engines.ENGINES` (default: `engine_name(scheduler)`). Raises `UserError` with one message
+    saying what to do."""
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
@@ -164,15 +163,8 @@ def prepare(
         raise UserError(f"{source} must be at least 1 (got {trials})")
     if trials > MAX_TRIALS:
         raise UserError(f"{source} must be at most {MAX_TRIALS} (got {trials}); split a larger study into runs")
-    if scheduler is not None:
-        workers = cluster_workers(scheduler, workers)
-    else:
-        workers = (os.cpu_count() or 1) if workers is None else workers
-        if workers < 1:
-            raise UserError(f"--workers must be at least 1 (got {workers})")
-        if workers > max_workers():
-            raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this "
-                            f"machine has {os.cpu_count() or 1}; got {workers})")
+    engine = engine_name(scheduler) if engine is None else engine
+    workers = engine_kind(engine).check(scheduler, workers)
     strategies = _dedupe(cfg.trials.strategies if not strategies else strategies)
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown:
@@ -208,7 +200,8 @@ def prepare(
         resume=resume,
         force=force,
         reuse=np.zeros(trials, dtype=bool),
-        scheduler=scheduler,
+        engine=engine,
+        address=scheduler,
         backend=backend,
     )
     check_unlocked(plan.locked)
@@ -217,22 +210,6 @@ def prepare(
     sha = file_sha256(plan.likelihoods)
     plan = dataclasses.replace(plan, likelihood_sha256=sha, run_hash=run_hash(plan.config, sha))
     return with_resume_state(plan) if resume else plan
-
-
-def cluster_workers(scheduler: str, workers: int | None) -> int:
-    """The worker processes of a run on a cluster: N of local:N (bounded like --workers), else 0 (those the
-    scheduler has). Checks the address's form only: connecting is `execute`'s."""
-    from avp_cli.run.engines.dask import check_address, local_workers  # imports no dask
-
-    if workers is not None:
-        raise UserError("--workers sizes the local process pool and --scheduler runs on a Dask cluster; give one "
-                        "of them (local:N starts N worker processes here)")
-    check_address(scheduler)
-    n = local_workers(scheduler)
-    if n is not None and n > max_workers():
-        raise UserError(f"--scheduler {scheduler}: at most local:{max_workers()} ({WORKERS_PER_CORE} worker "
-                        f"processes per core; this machine has {os.cpu_count() or 1})")
-    return 0 if n is None else n
 
 
 def run_inputs(plan: RunPlan) -> list[Input]:

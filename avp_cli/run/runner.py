@@ -6,9 +6,9 @@
 * `prepare` (`avp_cli.run.plan`) validates everything and writes nothing.
 * `execute` holds an exclusive lock on the results and steps files for its lifetime (a second run on them
   is refused at once, naming the holder's PID), re-checks the outputs under it, then runs the trials on an
-  engine (`avp_cli.run.engines`: one trial index is one work unit, every method × threshold of it) — the local
-  pool, or with ``scheduler`` a Dask cluster (`avp_cli.run.engines.dask`), connected and checked before
-  anything is written.
+  engine (`avp_cli.run.engines`: one trial index is one work unit, every method × threshold of it): the one
+  `plan.engine` names, its connection (the cluster of ``scheduler``) opened and checked before anything is
+  written.
 * Rows are appended as trials finish (header first, flushed after each trial; the steps rows of a trial
   before its result rows). At the end both files are rewritten sorted by `records.RESULT_SORT` /
   `records.STEP_SORT` in bounded memory (`csvfiles.sort_csv`) and replaced atomically.
@@ -41,13 +41,12 @@ from avp_cli.io import provenance
 from avp_cli.io.csvfiles import csv_line, keep_rows, sort_csv
 from avp_cli.io.outputs import OutputLock, check_outputs, sidecar_paths, write_atomic
 from avp_cli.io.provenance import file_sha256
-from avp_cli.run.engines import TrialJob, TrialRows, WorkerLost, local_engine
+from avp_cli.run.engines import TrialJob, TrialRows, WorkerLost, engine_kind, max_workers
 from avp_cli.run.engines.local import one_blas_thread
 from avp_cli.run.plan import (
     HASH_CHARS,
     RunPlan,
     effective_config,
-    max_workers,
     prepare,
     run_hash,
     run_inputs,
@@ -221,7 +220,9 @@ class _Run:
                     stp_f = _open_append(plan.steps_out)
             with _sigterm_as_interrupt(), one_blas_thread():
                 try:
-                    engine = _engine(plan, job, len(self.todo))
+                    engine = engine_kind(plan.engine).engine(job, address=plan.address, workers=plan.workers,
+                                                             todo=len(self.todo),
+                                                             likelihood_sha256=plan.likelihood_sha256)
                     for rows in engine.run(self.todo):
                         self.write(rows, res_f, stp_f)
                     clean = True
@@ -271,29 +272,6 @@ class _Run:
         return True
 
 
-def _engine(plan: RunPlan, job: TrialJob, todo: int):
-    """The local pool (or this process), or the Dask cluster of `plan.scheduler` (its session is open).
-    Local numba kernels are compiled (or loaded from numba's disk cache) here, before the workers fork."""
-    if plan.scheduler is None:
-        if plan.backend == "numba":
-            from avp_cli import kernels
-
-            kernels.warm_up()
-        return local_engine(job, min(plan.workers, max(todo, 1)))
-    from avp_cli.run.engines.dask import DaskEngine
-
-    return DaskEngine(job, plan.scheduler, plan.likelihoods, plan.likelihood_sha256)
-
-
-def _cluster(plan: RunPlan):
-    """A context holding the Dask session of `plan.scheduler` (connected and checked before any write)."""
-    if plan.scheduler is None:
-        return contextlib.nullcontext()
-    from avp_cli.run.engines.dask import session
-
-    return session(plan.scheduler)
-
-
 def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows: int, complete: bool,
                 interrupted: bool) -> dict:
     cfg = plan.config
@@ -313,7 +291,7 @@ def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows:
         ],
         "thresholds_deg": list(plan.thresholds),
         "workers": plan.workers,
-        "scheduler": plan.scheduler,
+        "scheduler": plan.address,
         "backend": plan.backend,
         "results": str(plan.out),
         "steps": None if plan.steps_out is None else str(plan.steps_out),
@@ -336,7 +314,7 @@ def execute(plan: RunPlan, progress: bool = False) -> RunSummary:
     changed since `prepare` in a way it would refuse; `Interrupted` on Ctrl-C/SIGTERM, `WorkerDied` if a
     worker is killed and `WriteFailed` if a write fails — each after the finished rows are safely in the
     files (resume to finish)."""
-    with _cluster(plan), OutputLock(plan.locked):
+    with engine_kind(plan.engine).open(plan.address), OutputLock(plan.locked):
         check_outputs(run_outputs(plan), run_inputs(plan))  # again, under the lock: another run may have finished
         if plan.resume:
             plan = with_resume_state(plan)

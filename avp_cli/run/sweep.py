@@ -24,7 +24,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import itertools
 import json
@@ -41,7 +40,8 @@ from avp_cli.io import provenance
 from avp_cli.io.csvfiles import RowReader, complete_lines, csv_line, read_header
 from avp_cli.io.outputs import Input, Output, OutputLock, atomic_output, check_outputs, sidecar_paths, write_atomic
 from avp_cli.planning.methods import Method, expand
-from avp_cli.run.plan import cluster_workers, max_workers, row_defining
+from avp_cli.run.engines import engine_kind, engine_name
+from avp_cli.run.plan import row_defining
 from avp_cli.run.records import result_columns, step_columns
 from avp_cli.run.resume import check_sweep_files
 from avp_cli.sensors import kinds as experiment_kinds
@@ -157,12 +157,13 @@ class Sweep:
     out: Path
     columns: tuple[str, ...]  # of OUT: the swept keys, then the results columns
     workers: int | None
-    scheduler: str | None
+    scheduler: str | None  # the address of the engine's connection (--scheduler)
     resume: bool
     force: bool
     backend: str = "numba"  # of every run (`avp_cli.filtering.backend`)
     plans: tuple = ()  # per run its `RunPlan`, None until its likelihoods are trained
     steps: Path | None = None  # the combined per-step CSV (the swept keys, then the steps columns), if any
+    engine: str = "local"  # the name of every run's engine (`avp_cli.run.engines.ENGINES`)
 
 
 def _union(lists) -> list:
@@ -226,19 +227,18 @@ def plan_sweep(
     thresholds: Sequence[float] | None = None, estimators: Sequence[str] | None = None,
     planners: Sequence[str] | None = None, workers: int | None = None, scheduler: str | None = None,
     resume: bool = False, force: bool = False, backend: str = "numba", steps: Path | None = None,
+    engine: str | None = None,
 ) -> Sweep:
     """Validate a sweep (every point, its runs, outputs and likelihood files) without writing anything.
 
     The run-trials options (`trials` … `planners`) apply to every point; a `--set` of the key an option
     also sets is refused. With `steps`, every run also writes its per-step CSV and the sweep combines them
-    into `steps` as it combines the results."""
+    into `steps` as it combines the results. `scheduler` and `engine` choose the engine as in `plan.prepare`."""
     config_path = str(config_path)
     if resume and force:
         raise UserError("--resume keeps the finished trials and --force overwrites them; give one of them")
-    if scheduler is not None:
-        cluster_workers(scheduler, workers)
-    elif workers is not None and not 1 <= workers <= max_workers():
-        raise UserError(f"--workers must be from 1 to {max_workers()} (got {workers})")
+    engine = engine_name(scheduler) if engine is None else engine
+    engine_kind(engine).check(scheduler, workers)
     base = cfg.model_dump(mode="json")
     settings = parse_sets(sets, base)
     options = {"trials": trials, "strategies": strategies, "thresholds": thresholds, "estimators": estimators,
@@ -268,7 +268,7 @@ def plan_sweep(
     check_outputs(_outputs(out, steps, runs, resume or force), inputs)
     sweep = Sweep(cfg, config_path, tuple(settings), tuple(points), tuple(runs), out,
                   tuple([s.key for s in settings] + result_columns(points[0].config)), workers, scheduler, resume,
-                  force, backend, steps=steps)
+                  force, backend, steps=steps, engine=engine)
     # every run whose likelihoods exist is validated in full now, the others once they are trained
     plans = tuple(prepare_run(sweep, r) if r.likelihoods.exists() else None for r in runs)
     if resume:
@@ -281,8 +281,8 @@ def prepare_run(sweep: Sweep, run: SweepRun):
     from avp_cli.run.plan import prepare
 
     return prepare(run.config, run.likelihoods, config_path=sweep.config_path, out=run.out, workers=sweep.workers,
-                   scheduler=sweep.scheduler, resume=sweep.resume, force=sweep.force, backend=sweep.backend,
-                   steps_out=run.steps_out, **run.options)
+                   scheduler=sweep.scheduler, engine=sweep.engine, resume=sweep.resume, force=sweep.force,
+                   backend=sweep.backend, steps_out=run.steps_out, **run.options)
 
 
 # ------------------------------------------------------------------------------------------------ running
@@ -351,12 +351,7 @@ def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
     t0, started = time.perf_counter(), provenance.now()
     config_yaml, prov = sidecar_paths(sweep.out)
     plans: list = []
-    cluster = contextlib.nullcontext()
-    if sweep.scheduler is not None:
-        from avp_cli.run.engines.dask import session
-
-        cluster = session(sweep.scheduler)
-    with cluster, OutputLock([(sweep.out, "--out")]):
+    with engine_kind(sweep.engine).open(sweep.scheduler), OutputLock([(sweep.out, "--out")]):
         trained = sum(_train(r, progress) for r in sweep.runs if r.train)
         plans += [plan if plan is not None else prepare_run(sweep, r)
                   for r, plan in zip(sweep.runs, sweep.plans, strict=True)]

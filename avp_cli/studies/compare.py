@@ -19,10 +19,8 @@ at several particle counts:
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +30,7 @@ from avp_cli.config.schema import Config
 from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.methods import Method
 from avp_cli.report import mean_ci
+from avp_cli.run.engines import process_pool
 from avp_cli.run.records import result_row
 from avp_cli.run.trials import TrialSetup, draw_truth, run_trial
 from avp_cli.studies.benchmark import recorded_histories
@@ -106,10 +105,7 @@ def _accuracy(setup: TrialSetup, spec: MethodSpec, trials: Sequence[int], thresh
 _POOL_SETUP: TrialSetup | None = None
 
 
-def _pool_init(setup: TrialSetup, parent: int) -> None:
-    from avp_cli.run.engines.local import exit_with_parent
-
-    exit_with_parent(parent)
+def _pool_init(setup: TrialSetup) -> None:
     global _POOL_SETUP
     _POOL_SETUP = setup
 
@@ -120,24 +116,26 @@ def _pool_accuracy(spec: MethodSpec, trials: list[int], threshold_deg: float) ->
 
 
 def _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress) -> list[np.ndarray]:
-    """Per method its (n_trials, 3) metrics; trials in chunks over `workers` processes (same values)."""
+    """Per method its (n_trials, 3) metrics; trials in chunks over `workers` processes of the local engine's
+    pool (`avp_cli.run.engines.process_pool`; same values)."""
     if n_trials == 0:
         return [np.zeros((0, len(METRICS))) for _ in methods]
     if workers <= 1:
         return [_accuracy(setup_for(base, spec), spec, range(n_trials), threshold_deg) for spec in methods]
-    import multiprocessing
-
     chunks = [list(range(i, min(i + 10, n_trials))) for i in range(0, n_trials, 10)]
-    ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_pool_init,
-                             initargs=(base, os.getpid())) as pool:
+    pool = process_pool(workers, _pool_init, (base,))
+    try:
         futures = [[pool.submit(_pool_accuracy, spec, c, threshold_deg) for c in chunks] for spec in methods]
         out = []
         for spec, fs in zip(methods, futures, strict=True):
             out.append(np.concatenate([f.result() for f in fs]))
             if progress is not None:
                 progress(f"accuracy {spec.estimator} {spec.planner} {spec.particles or ''}: {n_trials} trials")
-        return out
+    except BaseException:  # Ctrl-C (the workers ignore it) or a failed chunk: the queued chunks are dropped
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+    return out
 
 
 def worse_p(diff: np.ndarray) -> float:

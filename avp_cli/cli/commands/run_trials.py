@@ -112,8 +112,8 @@ def _resume_command(plan, likelihoods: Path | None) -> str:
         parts += ["--particles", str(plan.config.estimator.count)]
     for t in plan.thresholds:
         parts += ["--threshold", f"{t:g}" if float(f"{t:g}") == t else repr(t)]
-    if plan.scheduler is not None:
-        parts += ["--scheduler", plan.scheduler]
+    if plan.address is not None:
+        parts += ["--scheduler", plan.address]
     if plan.backend != "numba":
         parts += ["--backend", plan.backend]
     parts += ["--out", str(plan.out)]

@@ -1,17 +1,43 @@
-"""Execution engines: "run these trial indices, yield finished rows" (`Engine`), here or on a pool."""
+"""Execution engines: "run these trial indices, yield finished rows" (`Engine`), here or on a cluster.
 
-from avp_cli.run.engines.base import Engine, TrialJob, TrialRows, TrialRunner, WorkerLost
-from avp_cli.run.engines.local import InProcessEngine, ProcessPoolEngine
+`ENGINES` names every kind of engine (`EngineKind`: its check, its connection, its engines); a run's plan
+carries the name, chosen once from the command line by `engine_name`. A new engine is one module with its
+`EngineKind` and one line here. Nothing here imports dask.
+"""
 
-IN_FLIGHT_PER_WORKER = 4  # trials submitted per worker process at any time
+from avp_cli.errors import UserError
+from avp_cli.run.engines.base import Engine, EngineKind, TrialJob, TrialRows, TrialRunner, WorkerLost
+from avp_cli.run.engines.dask import DASK
+from avp_cli.run.engines.local import (
+    IN_FLIGHT_PER_WORKER,
+    LOCAL,
+    InProcessEngine,
+    ProcessPoolEngine,
+    local_engine,
+    max_workers,
+    process_pool,
+)
+
+#: every engine by name
+ENGINES: dict[str, EngineKind] = {
+    "local": LOCAL,
+    "dask": DASK,
+}
 
 
-def local_engine(job: TrialJob, workers: int) -> Engine:
-    """In this process for one worker, else a pool of `workers` processes."""
-    if workers == 1:
-        return InProcessEngine(job)
-    return ProcessPoolEngine(job, workers, IN_FLIGHT_PER_WORKER * workers)
+def engine_name(scheduler: str | None) -> str:
+    """The engine of the command-line options: ``--scheduler`` absent → local, else dask."""
+    return "local" if scheduler is None else "dask"
 
 
-__all__ = ["Engine", "InProcessEngine", "ProcessPoolEngine", "TrialJob", "TrialRows", "TrialRunner",
-           "WorkerLost", "local_engine"]
+def engine_kind(name: str) -> EngineKind:
+    """The engine named `name`; `UserError` naming the known ones."""
+    try:
+        return ENGINES[name]
+    except KeyError:
+        raise UserError(f"unknown engine {name!r} (known: {', '.join(ENGINES)})") from None
+
+
+__all__ = ["ENGINES", "IN_FLIGHT_PER_WORKER", "Engine", "EngineKind", "InProcessEngine", "ProcessPoolEngine",
+           "TrialJob", "TrialRows", "TrialRunner", "WorkerLost", "engine_kind", "engine_name", "local_engine",
+           "max_workers", "process_pool"]

@@ -1,4 +1,5 @@
-"""The engine interface: run these trial indices of one job, yield each trial's finished rows.
+"""The engine interface: run these trial indices of one job, yield each trial's finished rows (`Engine`), and
+the kind of engine a run is given by name (`EngineKind`: its check, its connection, its engines).
 
 A job (`TrialJob`) is everything a trial needs, small and picklable: it is sent once to each worker, which
 builds its `TrialRunner` (the `TrialSetup` of the config and likelihood file) once. An engine decides only
@@ -8,10 +9,12 @@ depend on the engine or its number of workers.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 
 from avp_cli.planning.methods import Method
@@ -88,3 +91,30 @@ class Engine(ABC):
 
     def close(self, cancel: bool = False) -> None:  # noqa: B027 - engines without workers need nothing
         """Release the workers; `cancel` stops the trials still running instead of waiting for them."""
+
+
+class EngineKind(ABC):
+    """A kind of engine (an entry of `avp_cli.run.engines.ENGINES`): where a run's trials go.
+
+    ``check`` validates a run's options before anything is written or connected; ``open`` holds the
+    connection (a client, a pool) for a run or a sweep's runs; ``engine`` runs one job's trials inside it.
+    The rows do not depend on the kind."""
+
+    name: str
+
+    @abstractmethod
+    def check(self, address: str | None, workers: int | None) -> int:
+        """The worker processes of a run given `address` (``--scheduler``) and `workers` (``--workers``, None:
+        not given): `UserError` naming the option when they are not allowed. Connects nowhere, writes nothing."""
+
+    def open(self, address: str | None) -> AbstractContextManager[object]:
+        """A context holding the connection of `address` for its block (every wait bounded), connected and
+        checked before it is entered; `UserError` when it cannot be. Inside an open block of the same address it
+        reuses that connection (a sweep holds one for all its runs). None by default (nothing to hold)."""
+        return contextlib.nullcontext()
+
+    @abstractmethod
+    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int,
+               likelihood_sha256: str) -> Engine:
+        """The engine of `job` (inside `open(address)`): `workers` as `check` returned them, `todo` trials to
+        run, `likelihood_sha256` of the file `job.likelihoods`."""

@@ -34,7 +34,6 @@ import hashlib
 import itertools
 import logging
 import os
-import platform
 import signal
 import sys
 import tempfile
@@ -47,10 +46,10 @@ from functools import cache
 from pathlib import Path
 
 from avp_cli.errors import UserError
-from avp_cli.run.engines.base import Engine, TrialJob, TrialRows, TrialRunner, WorkerLost
-from avp_cli.run.engines.handshake import handshake_problem
+from avp_cli.run.engines.base import Engine, EngineKind, TrialJob, TrialRows, TrialRunner, WorkerLost
+from avp_cli.run.engines.handshake import check_address, handshake_problem, local_workers
+from avp_cli.run.engines.identity import INSTALL_HINT, WorkerMismatch, identity, identity_problem
 
-LOCAL_PREFIX = "local:"
 CONNECT_TIMEOUT_S = 10.0  # to reach a scheduler
 ANSWER_TIMEOUT_S = 5.0  # for what listens at its address to answer as a Dask scheduler (its handshake)
 WORKER_WAIT_S = 60.0  # for a scheduler's (or a LocalCluster's) first worker
@@ -60,74 +59,6 @@ CHUNKS_PER_THREAD = 8  # aim for this many tasks per worker thread, for balance 
 IN_FLIGHT_PER_THREAD = 4  # tasks submitted per worker thread at any time (memory stays bounded)
 REFRESH_S = 5.0  # how often the number of worker threads is asked again (workers join and leave)
 RUNNERS_KEPT = 4  # trial setups a worker thread keeps (a sweep runs several jobs in turn)
-#: What a worker must share with the client for its rows to be the client's: distribution names.
-NUMERIC_LIBRARIES = ("numpy", "scipy", "scikit-learn", "numba")
-INSTALL_HINT = "install avp-cli[cluster] (dask[distributed]) from the same avp source there (see docs/cluster.md)"
-
-
-# ------------------------------------------------------------------------------------------------ addresses
-
-
-def local_workers(address: str) -> int | None:
-    """N of ``local:N`` (checked: a whole number ≥ 1), None for a scheduler address."""
-    if not address.startswith(LOCAL_PREFIX):
-        return None
-    text = address[len(LOCAL_PREFIX):]
-    if not text.isdigit() or int(text) < 1:
-        raise UserError(f"--scheduler {address}: local:N needs a whole number N ≥ 1 of worker processes "
-                        f"(e.g. local:2)")
-    return int(text)
-
-
-def check_address(address: str) -> None:
-    """Refuse an address that is neither ``local:N`` nor ``[protocol://]host:port`` (no connection made)."""
-    if local_workers(address) is not None:
-        return
-    rest = address.split("://", 1)[1] if "://" in address else address
-    host, _, port = rest.rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() for c in address):
-        raise UserError(f"--scheduler {address}: give a Dask scheduler address such as tcp://10.0.0.5:8786, or "
-                        f"local:N to start N worker processes on this machine")
-
-
-# ------------------------------------------------------------------------------------------------ identity
-
-
-@cache
-def identity() -> dict:
-    """What makes this process's rows: avp version and source hash, Python, the numeric libraries."""
-    from avp_cli.io import provenance
-
-    libs = provenance.library_versions()
-    numeric = {name: _version(name) if name not in libs else libs[name] for name in NUMERIC_LIBRARIES}
-    return {"avp": provenance.VERSION, "version": provenance.version_string(), "source": provenance.source_sha256(),
-            "python": platform.python_version(), "libraries": numeric}
-
-
-def _version(name: str) -> str | None:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return None
-
-
-def identity_problem(worker: dict, client: dict) -> str | None:
-    """How a worker's `identity` differs from the client's in what makes rows (None when it does not)."""
-    if (worker["avp"], worker["source"]) != (client["avp"], client["source"]):
-        return (f"runs avp {worker['version']} with source sha256 {worker['source'][:12]}, not avp "
-                f"{client['version']} with source sha256 {client['source'][:12]} as this client")
-    if worker["python"] != client["python"]:
-        return f"runs Python {worker['python']}, not {client['python']} as this client"
-    for name in NUMERIC_LIBRARIES:
-        if worker["libraries"].get(name) != client["libraries"].get(name):
-            return f"has {name} {worker['libraries'].get(name)}, not {client['libraries'].get(name)} as this client"
-    return None
-
-
-class WorkerMismatch(Exception):
-    """A task found that its worker would not make this client's rows (see `identity_problem`)."""
 
 
 # ------------------------------------------------------------------------------------------------ sessions
@@ -446,3 +377,37 @@ class DaskEngine(Engine):
             with contextlib.suppress(Exception):
                 self.session.client.cancel(list(self.pending))
         self.pending.clear()
+
+
+class DaskEngines(EngineKind):
+    """``--scheduler ADDRESS``: a Dask cluster (`session`), its workers those of local:N or the scheduler's."""
+
+    name = "dask"
+
+    def check(self, address: str | None, workers: int | None) -> int:
+        """N of local:N (bounded like --workers), else 0 (those the scheduler has); the address's form only."""
+        from avp_cli.run.engines.local import WORKERS_PER_CORE, max_workers
+
+        if workers is not None:
+            raise UserError("--workers sizes the local process pool and --scheduler runs on a Dask cluster; give "
+                            "one of them (local:N starts N worker processes here)")
+        if address is None:
+            raise UserError("--scheduler: give a Dask scheduler address such as tcp://10.0.0.5:8786, or local:N")
+        check_address(address)
+        n = local_workers(address)
+        if n is not None and n > max_workers():
+            raise UserError(f"--scheduler {address}: at most local:{max_workers()} ({WORKERS_PER_CORE} worker "
+                            f"processes per core; this machine has {os.cpu_count() or 1})")
+        return 0 if n is None else n
+
+    def open(self, address: str | None) -> contextlib.AbstractContextManager[Session]:
+        assert address is not None, "checked by `check`"
+        return session(address)
+
+    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int,
+               likelihood_sha256: str) -> Engine:
+        assert address is not None, "checked by `check`"
+        return DaskEngine(job, address, Path(job.likelihoods), likelihood_sha256)
+
+
+DASK = DaskEngines()

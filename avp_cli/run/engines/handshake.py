@@ -1,4 +1,5 @@
-"""Whether what answers at an address is a Dask scheduler, every wait bounded (`handshake_problem`).
+"""Dask addresses: their form (`check_address`, `local_workers`), and whether what answers at one is a Dask
+scheduler, every wait bounded (`handshake_problem`).
 
 `distributed.Client` reads a scheduler's handshake with no timeout: a port that accepts and stays silent keeps
 it waiting for ever, and an HTTP server's bytes end in a MemoryError. This reads the handshake the same way
@@ -11,7 +12,32 @@ from __future__ import annotations
 import re
 import time
 
+from avp_cli.errors import UserError
+
+LOCAL_PREFIX = "local:"
 CONNECT_RETRY_S = 0.2  # between attempts to connect (a scheduler that is starting)
+
+
+def local_workers(address: str) -> int | None:
+    """N of ``local:N`` (checked: a whole number ≥ 1), None for a scheduler address."""
+    if not address.startswith(LOCAL_PREFIX):
+        return None
+    text = address[len(LOCAL_PREFIX):]
+    if not text.isdigit() or int(text) < 1:
+        raise UserError(f"--scheduler {address}: local:N needs a whole number N ≥ 1 of worker processes "
+                        f"(e.g. local:2)")
+    return int(text)
+
+
+def check_address(address: str) -> None:
+    """Refuse an address that is neither ``local:N`` nor ``[protocol://]host:port`` (no connection made)."""
+    if local_workers(address) is not None:
+        return
+    rest = address.split("://", 1)[1] if "://" in address else address
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() for c in address):
+        raise UserError(f"--scheduler {address}: give a Dask scheduler address such as tcp://10.0.0.5:8786, or "
+                        f"local:N to start N worker processes on this machine")
 
 
 def handshake_problem(address: str, connect_s: float, answer_s: float) -> str | None:

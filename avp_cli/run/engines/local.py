@@ -1,10 +1,11 @@
-"""Engines on this machine: in this process, or a pool of worker processes.
+"""The local engine (`LOCAL`, ``--workers N``): trials in this process, or on a pool of worker processes.
 
-The pool keeps at most `window` trials in flight (submitted as earlier ones finish), so memory does not grow
-with the number of trials. Workers ignore Ctrl-C (the parent stops the pool), run single-threaded BLAS (no
-oversubscription, the same floating-point paths whatever the worker count) and exit when their parent dies
-(Linux: ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watching the parent PID), so a ``kill -9`` of a
-run leaves no orphans.
+The project's one process pool is `process_pool` (the trial engine's and `avp bench --compare`'s): its workers
+ignore Ctrl-C (the parent stops the pool), run single-threaded BLAS (no oversubscription, the same
+floating-point paths whatever the worker count) and exit when their parent dies (Linux:
+``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watching the parent PID), so a ``kill -9`` of a run leaves no
+orphans. The trial engine keeps at most `window` trials in flight (submitted as earlier ones finish), so
+memory does not grow with the number of trials.
 """
 
 from __future__ import annotations
@@ -16,14 +17,22 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
-from avp_cli.run.engines.base import Engine, TrialJob, TrialRows, TrialRunner, WorkerLost
+from avp_cli.errors import UserError
+from avp_cli.run.engines.base import Engine, EngineKind, TrialJob, TrialRows, TrialRunner, WorkerLost
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 PARENT_POLL_S = 0.5  # the watchdog's period where prctl is not available
+WORKERS_PER_CORE = 4  # the most worker processes per core (each holds a trial setup)
+IN_FLIGHT_PER_WORKER = 4  # trials submitted per worker process at any time
+
+
+def max_workers() -> int:
+    """The most worker processes a run may ask for on this machine."""
+    return WORKERS_PER_CORE * (os.cpu_count() or 1)
 
 
 def one_blas_thread():
@@ -71,13 +80,28 @@ def _watch_parent(parent: int) -> None:
     os._exit(1)
 
 
-def _init_worker(job: TrialJob, parent: int) -> None:
+def _init_worker(parent: int, initializer: Callable, initargs: tuple) -> None:
     exit_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops the pool
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler (inherited by fork)
-    global _RUNNER, _LIMITS
+    global _LIMITS
     _LIMITS = one_blas_thread()
     _LIMITS.__enter__()
+    initializer(*initargs)
+
+
+def process_pool(workers: int, initializer: Callable, initargs: tuple = ()) -> ProcessPoolExecutor:
+    """`workers` worker processes (forked on Linux) as described above, each running `initializer(*initargs)`
+    once before its first task."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(os.getpid(), initializer, initargs))
+
+
+def _set_runner(job: TrialJob) -> None:
+    global _RUNNER
     _RUNNER = TrialRunner(job)
 
 
@@ -87,14 +111,10 @@ def _work(trial: int) -> TrialRows:
 
 
 class ProcessPoolEngine(Engine):
-    """`workers` processes (forked on Linux), at most `window` trials in flight."""
+    """`workers` processes of `process_pool`, at most `window` trials in flight."""
 
     def __init__(self, job: TrialJob, workers: int, window: int):
-        import multiprocessing
-
-        ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
-        self.executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                                            initargs=(job, os.getpid()))
+        self.executor = process_pool(workers, _set_runner, (job,))
         self.window = window
         self.pending: set[Future] = set()  # submitted, not yet finished
         self.ready: list[Future] = []  # finished, not yet yielded
@@ -135,3 +155,37 @@ class ProcessPoolEngine(Engine):
         for p in processes:
             with contextlib.suppress(Exception):
                 p.join(timeout=5)
+
+
+def local_engine(job: TrialJob, workers: int) -> Engine:
+    """In this process for one worker, else a pool of `workers` processes."""
+    if workers == 1:
+        return InProcessEngine(job)
+    return ProcessPoolEngine(job, workers, IN_FLIGHT_PER_WORKER * workers)
+
+
+class LocalEngines(EngineKind):
+    """``--workers N``: N processes of this machine (1: this process); no connection to hold."""
+
+    name = "local"
+
+    def check(self, address: str | None, workers: int | None) -> int:
+        workers = (os.cpu_count() or 1) if workers is None else workers
+        if workers < 1:
+            raise UserError(f"--workers must be at least 1 (got {workers})")
+        if workers > max_workers():
+            raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this "
+                            f"machine has {os.cpu_count() or 1}; got {workers})")
+        return workers
+
+    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int,
+               likelihood_sha256: str) -> Engine:
+        """Numba kernels compiled (or loaded from numba's disk cache) here first, before the workers fork."""
+        if job.backend == "numba":
+            from avp_cli import kernels
+
+            kernels.warm_up()
+        return local_engine(job, min(workers, max(todo, 1)))
+
+
+LOCAL = LocalEngines()
