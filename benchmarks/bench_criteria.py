@@ -38,7 +38,7 @@ from avp_cli.studies.zoo import variant_config
 
 PAPER = "merged_upper_bound"
 PLANNERS = (PAPER, "expected_entropy", "mutual_information", "lookahead_expected_entropy")
-COMPILED = (PAPER, "expected_entropy")  # the criteria with a kernel (`avp_cli.filtering.backend.KERNEL_CRITERIA`)
+COMPILED = (PAPER, "expected_entropy")  # the criteria with a kernel (`gmm_entropy.planner_scores`, `kernels.expected`)
 
 
 def main(argv: list[str]) -> None:

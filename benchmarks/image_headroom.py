@@ -55,6 +55,8 @@ def _stop_key(estimator, viewpoint: int, observations, stop, threshold_rad: floa
 class OracleChooser:
     """Chooses with the trial's truth and conditions (see the module docstring)."""
 
+    stop_aware = False  # `run_trial_thresholds` asks every strategy
+
     name = "oracle"
     planner = "oracle"
 
@@ -78,6 +80,8 @@ class SampledChooser:
     draw under a random condition variant, updates a copy of the belief, and chooses as the oracle does (the
     share of draws that stop, then the mean angular std). It bounds what a belief-based myopic planner with a
     perfect sensor model reaches; ~100× the planner's step time."""
+
+    stop_aware = False  # `run_trial_thresholds` asks every strategy
 
     name = planner = "sampled"
 

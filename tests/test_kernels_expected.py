@@ -260,7 +260,6 @@ def test_whole_trials_choose_the_same_viewpoints_on_both_backends(tiny_two_objec
 
 def test_no_backend_note_for_expected_entropy(tiny_two_objects):
     setup = TrialSetup.build(tiny_two_objects.config, tiny_two_objects.table, backend="numba")
-    assert "expected_entropy" in B.KERNEL_CRITERIA
     est = setup.estimator(Method("gmm", "planned"))
     strategy = setup.strategy(Method("gmm", "planned", "expected_entropy"))
     with warnings.catch_warnings():

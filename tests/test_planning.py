@@ -12,6 +12,7 @@ from avp_cli import Belief, GaussianMixture
 from avp_cli.filtering.estimators import GmmEstimator
 from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning import GreedyChooser, RandomChooser
+from avp_cli.planning.base import Criterion
 from avp_cli.planning.gmm_entropy import (
     GmmEntropyCriterion,
     estimated_posteriors,
@@ -159,7 +160,7 @@ def test_scores_of_a_two_class_belief_equal_the_entropy_of_the_updated_belief():
             assert h[a] == pytest.approx(post.entropy(bound), rel=1e-9, abs=1e-9)
 
 
-class _RandomScores:
+class _RandomScores(Criterion):
     """A criterion with random scores in [0, 5) nats (drawn from the chooser's rng)."""
 
     name = "random_scores"

@@ -17,6 +17,7 @@ from avp_cli.core.mixture import GaussianMixture
 from avp_cli.errors import UserError
 from avp_cli.filtering.belief import Belief
 from avp_cli.planning import methods
+from avp_cli.planning.gmm_entropy import padded
 from avp_cli.planning.sparse_expected_entropy import (
     LEVELS_DEG,
     SparseExpectedEntropyCriterion,
@@ -173,8 +174,9 @@ def test_a_stop_weight_lowers_each_score_by_weight_times_the_stop_probability():
     types = two_class_model(0.2)
     b = belief(40.0, 0.03)
 
-    class Holder:
-        belief = b
+    class Holder:  # the image estimator's view: its belief as padded arrays
+        def padded(self):
+            return padded(b)
 
     plain = criterion(types, epsilon=0.0, max_types=12)
     aware = criterion(types, epsilon=0.0, max_types=12, stop_weight=3.0)
@@ -223,8 +225,9 @@ def test_one_type_scores_its_exact_expectation():
     crit = criterion(types, epsilon=0.0, max_types=1, keep=64, cap=10_000)
     out = crit.outcomes(b)
 
-    class Holder:
-        belief = b
+    class Holder:  # the image estimator's view: its belief as padded arrays
+        def padded(self):
+            return padded(b)
 
     scores = crit.scores(Holder())
     for v in range(len(VIEWPOINTS)):
@@ -256,10 +259,10 @@ def test_the_convolved_tables_equal_direct_evaluation():
     np.testing.assert_allclose(tables[:, -1].mean(1), tables[:, 0].mean(1), rtol=1e-4)  # uniform = average
 
 
-def test_the_criterion_is_registered_for_the_gmm_estimator():
+def test_the_criterion_is_registered_for_the_gmm_estimator(tiny_two_objects):
     assert "sparse_expected_entropy" in methods.criteria_of("gmm")
     with pytest.raises(ValueError, match="needs an image config"):
-        methods.ESTIMATORS["gmm"].criteria["sparse_expected_entropy"](object())
+        methods.ESTIMATORS["gmm"].criteria["sparse_expected_entropy"].build(tiny_two_objects.setup())
 
 
 def test_run_trials_refuses_the_sparse_criterion_for_a_synthetic_config(tmp_path):

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from avp_cli.planning import methods
-from avp_cli.planning.methods import ESTIMATORS, Method
+from avp_cli.planning.base import Criterion
+from avp_cli.planning.methods import ESTIMATORS, Entry, Method
 from avp_cli.run.records import rows
 from avp_cli.run.trials import run_trial, run_trial_thresholds
 
@@ -154,7 +155,7 @@ def test_expand_runs_each_estimator_with_the_criteria_it_supports():
         methods.expand(["kalman"], ["random"], ["merged_upper_bound"])
 
 
-class _LowestIndex:
+class _LowestIndex(Criterion):
     """A toy criterion: scores each viewpoint by its index (with the revisit penalty it sweeps the ring)."""
 
     name = "toy_next"
@@ -164,7 +165,7 @@ class _LowestIndex:
 
 
 def test_a_criterion_added_by_one_registry_line_runs_in_trials(tiny_two_objects, monkeypatch):
-    monkeypatch.setitem(ESTIMATORS["gmm"].criteria, "toy_next", lambda setup: _LowestIndex())
+    monkeypatch.setitem(ESTIMATORS["gmm"].criteria, "toy_next", Entry(lambda setup: _LowestIndex()))
     assert "toy_next" in methods.criterion_names()
     setup = tiny_two_objects.setup()
     out = run_trial(setup, 0, Method("gmm", "planned", "toy_next"), 1e-6)

@@ -3,8 +3,9 @@
 `numba` runs the compiled kernels of `avp_cli.kernels`; `numpy` runs the reference implementation
 (`GmmEstimator.update`: `Belief.update` + `GaussianMixture.reduced`; `planning.gmm_entropy`;
 `arrays.merged_moments`; `GaussianMixture.mode`). Both take and return a `BeliefArrays` (the belief as
-padded arrays) and agree to rounding (≤ 1e-12); what the kernels do not cover (criteria other than
-`KERNEL_CRITERIA`) runs on numpy with a one-line note (a `BackendNote` warning, once per message).
+padded arrays) and agree to rounding (≤ 1e-12); what the kernels do not cover (the entropy bounds other
+than the merged upper bound in `planning.gmm_entropy.planner_scores`) runs on numpy with a one-line note (a
+`BackendNote` warning, once per message).
 """
 
 from __future__ import annotations
@@ -24,9 +25,6 @@ from avp_cli.filtering.update import detection_update, feature_likelihoods, non_
 from avp_cli.models.likelihood import LikelihoodTable
 
 BACKENDS = ("numba", "numpy")
-#: The criteria with a kernel on the numba backend: `planner_scores`'s merged upper bound, and expected_entropy
-#: (`ExpectedEntropyCriterion` calls `avp_cli.kernels.expected`).
-KERNEL_CRITERIA = ("merged_upper_bound", "expected_entropy")
 
 
 class BackendNote(UserWarning):

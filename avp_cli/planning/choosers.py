@@ -4,11 +4,10 @@ moving, and the random baseline of Table I."""
 from __future__ import annotations
 
 import copy
-from typing import cast
 
 import numpy as np
 
-from avp_cli.planning.base import Criterion, StopAwareCriterion
+from avp_cli.planning.base import Chooser, Criterion
 from avp_cli.planning.search import ExhaustiveSearch
 
 
@@ -47,7 +46,7 @@ class StepCosts:
         return penalty * visits + lam * self.distances[current]
 
 
-class GreedyChooser:
+class GreedyChooser(Chooser):
     """argmin_a score(a) + cost(a) (eq. 13; `StepCosts`: the paper's revisit penalty, in nats per earlier
     visit, plus the optional movement cost) over the candidates its search scores.
 
@@ -74,12 +73,12 @@ class GreedyChooser:
     @property
     def stop_aware(self) -> bool:
         """Whether the criterion's scores depend on the trial's stop rule (then a trial runs per threshold)."""
-        return bool(getattr(self.criterion, "stop_aware", False))
+        return self.criterion.stop_aware
 
     def for_stop(self, class_probability: float, angular_std_rad: float) -> GreedyChooser:
         """This chooser with its criterion scoring for that stop rule (only for a `stop_aware` criterion)."""
         out = copy.copy(self)
-        out.criterion = cast(StopAwareCriterion, self.criterion).for_stop(class_probability, angular_std_rad)
+        out.criterion = self.criterion.for_stop(class_probability, angular_std_rad)
         return out
 
     def choose(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
@@ -87,7 +86,7 @@ class GreedyChooser:
         return int(np.argmin(totals))
 
 
-class RandomChooser:
+class RandomChooser(Chooser):
     """Uniformly among the viewpoints other than the current one (no criterion)."""
 
     name = "random"

@@ -51,6 +51,7 @@ import numpy as np
 from avp_cli.core.arrays import logsumexp, pair_evidence, pair_posterior, tie_key, top_indices, wrap_angle
 from avp_cli.core.entropy import class_entropy, gaussian_entropy
 from avp_cli.filtering.backend import BACKENDS
+from avp_cli.planning.base import Criterion, GmmView
 from avp_cli.planning.gmm_entropy import estimated_posteriors, pad_to, padded, predicted_detection_probability
 
 _EPS = 1e-12
@@ -194,7 +195,7 @@ def _mixed_entropy(mass, cov):
     return np.where(ok, h, np.nan)
 
 
-class ExpectedEntropyCriterion:
+class ExpectedEntropyCriterion(Criterion):
     """Σ_o P(o | a) h(posterior after o) for every candidate (see the module docstring).
 
     Args:
@@ -207,6 +208,7 @@ class ExpectedEntropyCriterion:
     """
 
     name = "expected_entropy"
+    provides_outcomes = True  # `outcomes`: what the two-step lookahead branches on
 
     def __init__(self, negative_information: bool = False, cap: int = 20, max_features: int = 6,
                  epsilon: float = 1e-3, backend: str | None = None):
@@ -220,15 +222,15 @@ class ExpectedEntropyCriterion:
         self.epsilon = epsilon
         self.backend = backend
 
-    def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
+    def scores(self, estimator: GmmView, rng: np.random.Generator | None = None) -> np.ndarray:
         """(V,) `Outcomes.expected`; on the numba backend from the kernel's arrays, without the `Outcomes`."""
         if self._backend(estimator) == "numba":
             _, _, probability, entropy, _ = self._compiled_arrays(estimator)
             return (probability * np.where(probability > 0, entropy, 0.0)).sum(-1)
         return self.outcomes(estimator).expected
 
-    def _backend(self, estimator) -> str:
-        return self.backend or getattr(estimator, "backend", "numpy")
+    def _backend(self, estimator: GmmView) -> str:
+        return self.backend or estimator.backend
 
     def enumerated(self, prob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(features (V, n) enumerated per candidate, most uncertain first, −1 pads; the fixed features'
@@ -243,7 +245,7 @@ class ExpectedEntropyCriterion:
         fixed[rows, features[rows, slots]] = False
         return features, np.where(fixed, np.minimum(prob, 1.0 - prob), 0.0).sum(1)
 
-    def outcomes(self, estimator) -> Outcomes:
+    def outcomes(self, estimator: GmmView) -> Outcomes:
         """Every candidate's enumerated outcomes, their probabilities and posterior entropy bounds."""
         if self._backend(estimator) == "numba":
             return _assembled(*self._compiled_arrays(estimator))
@@ -306,7 +308,7 @@ class ExpectedEntropyCriterion:
             entropy = np.where(missing, _mixed_entropy(det_mass, det_cov), entropy)
         return _assembled(prob, features, probability, entropy, truncation)
 
-    def _compiled_arrays(self, estimator) -> tuple:
+    def _compiled_arrays(self, estimator: GmmView) -> tuple:
         """`_assembled`'s arguments by the kernel (`kernels.expected.expected_entropy`) on the estimator's padded
         arrays."""
         from avp_cli import kernels

@@ -17,6 +17,7 @@ from avp_cli.core.entropy import BATCHED_CRITERIA, mixed_state_entropy
 from avp_cli.filtering.backend import BeliefArrays, belief_args, check_backend, kernel_table, note
 from avp_cli.filtering.belief import Belief
 from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.planning.base import Criterion, GmmView
 
 
 def padded(belief: Belief) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -153,7 +154,7 @@ def planner_scores(
     )
 
 
-class GmmEntropyCriterion:
+class GmmEntropyCriterion(Criterion):
     """The paper's score of every candidate: the entropy bound of its estimated posterior (eq. 5, 12).
 
     Args:
@@ -170,9 +171,9 @@ class GmmEntropyCriterion:
         self.cap = cap
         self.backend = backend
 
-    def estimated(self, estimator) -> tuple[np.ndarray, np.ndarray]:
+    def estimated(self, estimator: GmmView) -> tuple[np.ndarray, np.ndarray]:
         """(entropy bound (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
         return planner_scores(estimator.arrays, estimator.table, self.cap, self.name, self.backend)
 
-    def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
+    def scores(self, estimator: GmmView, rng: np.random.Generator | None = None) -> np.ndarray:
         return self.estimated(estimator)[0]

@@ -24,22 +24,22 @@ import copy
 
 import numpy as np
 
-from avp_cli.planning.base import DeterministicCriterion
+from avp_cli.planning.base import Chooser, DeterministicCriterion, OutcomeModel
 from avp_cli.planning.choosers import StepCosts
 
 #: Default probability mass of a first step's least likely outcomes left out of J.
 DROPPED_MASS = 0.02
 
 
-class LookaheadChooser:
+class LookaheadChooser(Chooser):
     """argmin_{a₁} J(a₁) (see the module docstring), for an estimator whose `update` rebinds its state
     (the Gaussian-mixture one: a shallow copy is updated per outcome).
 
     Args:
         criterion: the inner criterion (scores of the second step, and the greedy order of the first); it
             draws nothing, so `values` needs no `rng`.
-        outcomes: gives `outcomes(estimator)`: the first step's outcomes and their probabilities
-            (`ExpectedEntropyCriterion`; the inner criterion itself when it is one).
+        outcomes: gives `outcomes(estimator)`: the first step's outcomes and their probabilities (a criterion
+            with `provides_outcomes`, `ExpectedEntropyCriterion`; the inner criterion itself when it is one).
         costs: the revisit penalty and movement cost of both steps.
         candidates: first viewpoints searched (all when there are at most this many).
         dropped: probability mass of each first step's least likely outcomes left out.
@@ -47,8 +47,8 @@ class LookaheadChooser:
 
     name = "planned"
 
-    def __init__(self, criterion: DeterministicCriterion, outcomes, costs: StepCosts, candidates: int = 12,
-                 dropped: float = DROPPED_MASS):
+    def __init__(self, criterion: DeterministicCriterion, outcomes: OutcomeModel, costs: StepCosts,
+                 candidates: int = 12, dropped: float = DROPPED_MASS):
         if candidates < 1 or not 0 <= dropped < 1:
             raise ValueError(f"need candidates ≥ 1 and 0 ≤ dropped < 1 (got {candidates}, {dropped})")
         self.criterion = criterion

@@ -3,14 +3,16 @@
 A method is (estimator, strategy, planner): `random` is a chooser without criterion (its planner is
 "random"); `planned` is the greedy chooser (eq. 13) over a criterion of the estimator's kind. The config
 validation, `runner.prepare`, the trial loop, the CLI help texts and `bench --compare` read these tables,
-so adding a criterion is one factory plus one line in its estimator's `criteria`:
+so adding a criterion is one module (a `avp_cli.planning.base.Criterion`) plus one line in its estimator's
+`criteria`:
 
-    ESTIMATORS["gmm"].criteria["my_criterion"] = lambda setup: MyCriterion(setup.config.filter.max_components)
+    ESTIMATORS["gmm"].criteria["my_criterion"] = Entry(lambda setup: MyCriterion(setup.config.filter.max_components))
 
-A factory takes the trial setup (`avp_cli.run.trials.TrialSetup`: the resolved config, the likelihood table
-and its caches) and returns a `avp_cli.planning.base.Criterion`, or a whole `Strategy` when the criterion
-needs the choice's context (the two-step lookahead). Classes are imported inside the factories,
-so that importing this module (as `config.py` does) costs nothing.
+An entry's factory takes the trial setup (`avp_cli.run.trials.TrialSetup`: the resolved config, the likelihood
+table and its caches) and returns a `Criterion` — or, for an entry with `own_chooser`, a whole `Strategy`, when
+the criterion needs the choice's context (the two-step lookahead). What a criterion needs beyond that it
+declares itself (`Criterion.stop_aware`, `Criterion.provides_outcomes`). Classes are imported inside the
+factories, so that importing this module (as `config.py` does) costs little.
 """
 
 from __future__ import annotations
@@ -19,6 +21,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from avp_cli.core.entropy import BATCHED_CRITERIA
+from avp_cli.filtering.estimators.particles import CRITERIA as PARTICLE_BOUNDS
+from avp_cli.planning.base import Criterion
 
 RANDOM = "random"
 PLANNED = "planned"
@@ -107,8 +113,9 @@ def _expected_entropy(setup):
 
 
 def _sparse_expected_entropy(setup):
-    """The image experiment's criterion, built once per setup (`avp_cli.sensors.image.trials`)."""
-    if not hasattr(setup, "sparse_criterion"):
+    """The image experiment's criterion, built once per setup (`avp_cli.sensors.image.trials`, whose setup has
+    no likelihood table: the sensor's model holds the type likelihoods)."""
+    if setup.table is not None:
         raise ValueError("sparse_expected_entropy plans over image feature types; it needs an image config "
                          "(e.g. configs/jam_tin.yaml)")
     return setup.sparse_criterion
@@ -124,7 +131,7 @@ def _lookahead(inner: Callable):
         cfg = setup.config
         costs = StepCosts(cfg.planner.revisit_penalty, cfg.planner.movement_cost, cfg.viewpoint_poses()[:, :2])
         criterion = inner(setup)
-        outcomes = criterion if hasattr(criterion, "outcomes") else _expected_entropy(setup)
+        outcomes = criterion if criterion.provides_outcomes else _expected_entropy(setup)
         return LookaheadChooser(criterion, outcomes, costs, cfg.planner.lookahead_candidates)
 
     return build
@@ -134,12 +141,20 @@ def _lookahead(inner: Callable):
 
 
 @dataclass(frozen=True)
+class Entry:
+    """One criterion of an estimator: its factory and whether that builds a chooser of its own."""
+
+    build: Callable  # (setup) -> Criterion, or the whole Strategy when `own_chooser`
+    own_chooser: bool = False  # the factory builds the strategy (it chooses by itself: the lookahead)
+
+
+@dataclass(frozen=True)
 class EstimatorKind:
     """One estimator: its factory, the criteria it supports (first the paper's), and the entropy bounds
     its own `entropy()` can report (the planner's bound when it is one of them, else the first)."""
 
     build: Callable  # (setup, method, rng) -> Estimator
-    criteria: dict[str, Callable] = field(default_factory=dict)  # name -> (setup) -> Criterion
+    criteria: dict[str, Entry] = field(default_factory=dict)  # name -> its entry
     bounds: tuple[str, ...] = (PAPER_CRITERION,)
 
     def entropy_bound(self, planner: str) -> str:
@@ -150,31 +165,28 @@ ESTIMATORS: dict[str, EstimatorKind] = {
     "gmm": EstimatorKind(
         _gmm_estimator,
         {
-            "merged_upper_bound": _gmm_entropy("merged_upper_bound"),
-            "huber_upper_bound": _gmm_entropy("huber_upper_bound"),
-            "huber_lower_bound": _gmm_entropy("huber_lower_bound"),
-            "mutual_information": _mutual_information(lambda cfg: cfg.planner.mc_samples,
-                                                      lambda cfg: cfg.filter.negative_information),
-            "expected_entropy": _expected_entropy,
-            "lookahead_expected_entropy": _lookahead(_expected_entropy),
-            "sparse_expected_entropy": _sparse_expected_entropy,  # image feature types (experiment B)
+            "merged_upper_bound": Entry(_gmm_entropy("merged_upper_bound")),
+            "huber_upper_bound": Entry(_gmm_entropy("huber_upper_bound")),
+            "huber_lower_bound": Entry(_gmm_entropy("huber_lower_bound")),
+            "mutual_information": Entry(_mutual_information(lambda cfg: cfg.planner.mc_samples,
+                                                            lambda cfg: cfg.filter.negative_information)),
+            "expected_entropy": Entry(_expected_entropy),
+            "lookahead_expected_entropy": Entry(_lookahead(_expected_entropy), own_chooser=True),
+            "sparse_expected_entropy": Entry(_sparse_expected_entropy),  # image feature types (experiment B)
         },
-        bounds=("merged_upper_bound", "huber_upper_bound", "huber_lower_bound"),
+        bounds=tuple(BATCHED_CRITERIA),
     ),
     "particles": EstimatorKind(
         _particle_estimator,
         {
-            "merged_upper_bound": _particle_entropy("merged_upper_bound"),
-            "parzen": _particle_entropy("parzen"),
+            "merged_upper_bound": Entry(_particle_entropy("merged_upper_bound")),
+            "parzen": Entry(_particle_entropy("parzen")),
             # every particle, weighted; the particle filter never multiplies in non-detections
-            "mutual_information": _mutual_information(lambda cfg: None, lambda cfg: False),
+            "mutual_information": Entry(_mutual_information(lambda cfg: None, lambda cfg: False)),
         },
-        bounds=("merged_upper_bound", "parzen"),
+        bounds=PARTICLE_BOUNDS,
     ),
 }
-
-
-OWN_CHOOSERS = ("lookahead_expected_entropy",)  # criteria whose factory builds a chooser of its own
 
 
 def estimator_names() -> tuple[str, ...]:
@@ -188,6 +200,11 @@ def criterion_names() -> tuple[str, ...]:
 
 def criteria_of(estimator: str) -> tuple[str, ...]:
     return tuple(ESTIMATORS[estimator].criteria)
+
+
+def own_choosers() -> tuple[str, ...]:
+    """The criteria of any estimator whose entry builds a chooser of its own (the lookahead), registry order."""
+    return tuple(dict.fromkeys(c for kind in ESTIMATORS.values() for c, e in kind.criteria.items() if e.own_chooser))
 
 
 def criteria_help() -> str:
@@ -250,9 +267,13 @@ def build_strategy(setup, method: Method):
     if method.strategy == RANDOM:
         return RandomChooser(cfg.n_viewpoints)
     assert method.planner is not None  # set by Method.__post_init__
-    criterion = ESTIMATORS[method.estimator].criteria[method.planner](setup)
-    if method.planner in OWN_CHOOSERS:  # its factory built the chooser (the lookahead)
+    entry = ESTIMATORS[method.estimator].criteria[method.planner]
+    criterion = entry.build(setup)
+    if entry.own_chooser:  # its factory built the chooser (the lookahead)
         return criterion
+    if not isinstance(criterion, Criterion):
+        raise TypeError(f"the factory of criterion {method.planner!r} of estimator {method.estimator!r} returned a "
+                        f"{type(criterion).__name__}, not an avp_cli.planning.base.Criterion")
     p = cfg.planner
     search = build_search(p.search, cfg.n_viewpoints, p.search_cells, p.search_refine)
     return GreedyChooser(criterion, p.revisit_penalty, p.movement_cost, cfg.viewpoint_poses()[:, :2], search)

@@ -30,10 +30,13 @@ fair peer, stays vectorized numpy.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from avp_cli.core.arrays import logsumexp
 from avp_cli.models.likelihood import feature_probabilities
+from avp_cli.planning.base import Criterion, EstimatorView, GmmView
 
 _EPS = 1e-12
 _SIM_BLOCK = 4_000_000  # elements of one block of simulated-observation likelihoods
@@ -146,7 +149,7 @@ def _detections_only_gain(p, w, max_enumerated_features, rng, n_simulated) -> np
     return prior_h - h / n_simulated
 
 
-class MutualInformationCriterion:
+class MutualInformationCriterion(Criterion):
     """Score −I(q; O(a)) (nats) of every candidate: maximizing I is minimizing the expected posterior entropy
     h(q) − I(a), so the greedy chooser's revisit penalty enters as in the paper's rule (eq. 13).
 
@@ -168,15 +171,15 @@ class MutualInformationCriterion:
         self.max_enumerated_features = max_enumerated_features
         self.negative_information = negative_information
 
-    def information(self, estimator, rng: np.random.Generator) -> np.ndarray:
+    def information(self, estimator: EstimatorView, rng: np.random.Generator) -> np.ndarray:
         """(V,) Monte Carlo mutual information (nats) of every candidate viewpoint (or the detections-only
         expected entropy reduction)."""
         classes, states, log_w = estimator.sample(self.samples, rng)
         # compiled sums for the GMM estimator on the numba backend; the particle filter stays vectorized numpy
-        backend = getattr(estimator, "backend", "numpy") if estimator.kind == "gmm" else "numpy"
+        backend = cast(GmmView, estimator).backend if estimator.kind == "gmm" else "numpy"
         p = sample_probabilities(estimator.table, classes, states, backend)
         return detection_mutual_information(p, log_w, self.max_enumerated_features, rng,
                                             negative_information=self.negative_information, backend=backend)
 
-    def scores(self, estimator, rng: np.random.Generator) -> np.ndarray:
+    def scores(self, estimator: EstimatorView, rng: np.random.Generator) -> np.ndarray:
         return -self.information(estimator, rng)

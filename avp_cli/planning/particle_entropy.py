@@ -13,12 +13,14 @@ import numpy as np
 from avp_cli.core.arrays import logsumexp
 from avp_cli.core.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.core.particle_stats import parzen_entropy, weighted_moments
+from avp_cli.filtering.estimators.particles import CRITERIA as BOUNDS
 from avp_cli.models.likelihood import feature_probabilities
+from avp_cli.planning.base import Criterion, ParticleView
 
-BOUNDS = ("merged_upper_bound", "parzen")
+__all__ = ["BOUNDS", "ParticleEntropyCriterion"]  # BOUNDS: those the estimator's own `entropy()` reports
 
 
-class ParticleEntropyCriterion:
+class ParticleEntropyCriterion(Criterion):
     """The paper's score (eq. 5, 12) on a `ParticleEstimator`.
 
     Args:
@@ -32,7 +34,7 @@ class ParticleEntropyCriterion:
             raise ValueError(f"unknown particle entropy bound {bound!r}; known: {', '.join(BOUNDS)}")
         self.name = bound
 
-    def estimated(self, estimator) -> tuple[np.ndarray, np.ndarray]:
+    def estimated(self, estimator: ParticleView) -> tuple[np.ndarray, np.ndarray]:
         """(entropy (V,) of each candidate's estimated posterior, estimated observations (V, F))."""
         table, x, lw = estimator.table, estimator.particles, estimator.log_weights
         n_c = lw.shape[0]
@@ -51,5 +53,5 @@ class ParticleEntropyCriterion:
                 h[:, c] = parzen_entropy(x[c][idx], base[None] + loglik[:, c, idx], bw, estimator.periodic)
         return mixed_state_entropy(mass, h), detected
 
-    def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
+    def scores(self, estimator: ParticleView, rng: np.random.Generator | None = None) -> np.ndarray:
         return self.estimated(estimator)[0]

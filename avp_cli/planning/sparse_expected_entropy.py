@@ -61,6 +61,7 @@ import numpy as np
 
 from avp_cli.core.arrays import WRAP_LOG, logsumexp, merged_moments, pair_evidence, pair_posterior, tie_key
 from avp_cli.core.entropy import gaussian_entropy, mixed_state_entropy
+from avp_cli.planning.base import Criterion, PaddedView
 from avp_cli.planning.gmm_entropy import padded
 
 TWO_PI = 2.0 * np.pi
@@ -167,7 +168,7 @@ def to_world(means: np.ndarray, covariances: np.ndarray, poses: np.ndarray):
     return m, 0.5 * (c + np.swapaxes(c, -1, -2))
 
 
-class SparseExpectedEntropyCriterion:
+class SparseExpectedEntropyCriterion(Criterion):
     """E[h | a] over the types with non-negligible predicted probability (see the module docstring).
 
     Args:
@@ -196,6 +197,7 @@ class SparseExpectedEntropyCriterion:
             raise ValueError(f"unknown backend {backend!r} (known: numpy, numba)")
         self.backend = backend
         self.stop_weight = float(stop_weight)
+        self.stop_aware = self.stop_weight > 0.0  # then the scores depend on the stop rule (`for_stop`)
         self.keep, self.cap = int(keep), int(cap)
         self.types = types
         self.camera = camera
@@ -207,20 +209,14 @@ class SparseExpectedEntropyCriterion:
             self.tables *= np.float32(detection_scale)
         self.half_fov = float(np.arctan((camera.width / 2.0) / camera.focal_px))
 
-    @property
-    def stop_aware(self) -> bool:
-        """Whether the scores depend on the stop rule (a stop weight > 0)."""
-        return self.stop_weight > 0.0
-
-    def for_stop(self, class_probability: float, angular_std_rad: float):
+    def for_stop(self, class_probability: float, angular_std_rad: float) -> SparseExpectedEntropyCriterion:
         """A copy scoring E[h | a] − stop_weight · P(stop | a) for this stop rule (shares the tables)."""
         out = copy.copy(self)
         out.stop = (float(class_probability), float(angular_std_rad))
         return out
 
-    def scores(self, estimator, rng: np.random.Generator | None = None) -> np.ndarray:
-        own = getattr(estimator, "padded", None)  # the image estimator's arrays, without a `Belief` round trip
-        o = self.outcomes_of(*(own() if own is not None else padded(estimator.belief)))
+    def scores(self, estimator: PaddedView, rng: np.random.Generator | None = None) -> np.ndarray:
+        o = self.outcomes_of(*estimator.padded())  # the image estimator's arrays, without a `Belief` round trip
         if self.stop is None or self.stop_weight == 0.0:
             return o.expected
         return o.expected - self.stop_weight * o.stop_probability

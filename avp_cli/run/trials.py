@@ -50,7 +50,7 @@ def run_trial_thresholds(
     cfg = setup.config
     stop = cfg.trials.stop
     strategy = setup.strategy(method)
-    if getattr(strategy, "stop_aware", False):  # its choices depend on the threshold: one run each
+    if strategy.stop_aware:  # its choices depend on the threshold: one run each
         if len(thresholds_deg) > 1:
             return [run_trial_thresholds(setup, trial, method, [t], record_steps)[0] for t in thresholds_deg]
         strategy = strategy.for_stop(stop.class_probability, np.deg2rad(thresholds_deg[0]))

@@ -16,7 +16,7 @@ from typing import Any
 
 from avp_cli.errors import UserError
 from avp_cli.io.yaml_input import read_yaml
-from avp_cli.planning.methods import OWN_CHOOSERS
+from avp_cli.planning.methods import own_choosers
 from avp_cli.sensors.base import ExperimentKind, NotTrained
 from avp_cli.sensors.image.kind import ImageKind
 from avp_cli.sensors.synthetic.kind import SyntheticKind
@@ -75,10 +75,11 @@ def check_run(cfg, methods, steps_out, config_path: str = "the config") -> None:
     or is a kind's own criterion, a criterion of another kind, and what the config's kind does not run."""
     own = kind_of(cfg)
     criteria = {p: k for k in KINDS.values() for p in k.criteria}
+    chooses_itself = own_choosers()
     search = cfg.planner.search
     if search != "exhaustive":
         for m in methods:
-            if m.strategy != "random" and (m.planner in criteria or m.planner in OWN_CHOOSERS):
+            if m.strategy != "random" and (m.planner in criteria or m.planner in chooses_itself):
                 raise UserError(f"{config_path}: planner.search {search} applies to the greedy criteria over the "
                                 f"likelihood table, not to --planner {m.planner} (use planner.search: exhaustive)")
     for m in methods:

@@ -41,6 +41,7 @@ import yaml
 from scipy import stats
 
 from avp_cli.errors import UserError
+from avp_cli.planning.methods import RANDOM, own_choosers
 
 #: Planned criteria run in each variant (random runs in "base" and "neg").
 VARIANT_PLANNERS = {
@@ -236,7 +237,7 @@ def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
 #: The targets of the zoo: the best planner's views ratio, and how far its flipped share and 2σ coverage may
 #: fall behind random's.
 TARGET_RATIO, FLIP_SLACK, COVERAGE_SLACK = 0.80, 0.005, 0.02
-_NOT_GREEDY = ("random", "lookahead_expected_entropy")
+_NOT_GREEDY = (RANDOM, *own_choosers())  # the random rows and the criteria that choose by themselves
 
 
 def targets(t: pd.DataFrame) -> pd.DataFrame:
