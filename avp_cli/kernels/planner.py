@@ -194,8 +194,9 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
 
 @njit(cache=True)
 def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap, consts):
-    """`EntropyPlanner.scores` with the merged upper bound: (H(class) + Σ P(c)·h_c of each candidate's
-    estimated posterior (V,), estimated observations (V, F) bool); floor (F,) and its log.
+    """`GmmEntropyCriterion.estimated` (`planning.gmm_entropy`) with the merged upper bound: (H(class) +
+    Σ P(c)·h_c of each candidate's estimated posterior (V,), estimated observations (V, F) bool); floor (F,)
+    and its log.
 
     Viewpoint by viewpoint: the pairs of the belief with every feature's likelihood are set up once, for
     the detection probabilities (as `detection_probabilities`) and the first detected feature's product."""

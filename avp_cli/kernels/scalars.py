@@ -67,13 +67,6 @@ def _copy1(src, dst):
 
 
 @njit(cache=True, inline="always")
-def _copy2(src, dst):
-    for i in range(src.shape[0]):
-        for j in range(src.shape[1]):
-            dst[i, j] = src[i, j]
-
-
-@njit(cache=True, inline="always")
 def _term(v, shift, expo):
     return np.exp(v - shift) if expo else v
 

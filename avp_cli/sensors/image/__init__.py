@@ -10,8 +10,9 @@ variant)`` and ``sensor.likelihoods(obs, camera_pose)``, per detection a list (o
 
 Modules: `render` (pinhole camera, ray-cast tin, shading), `scenes` (tins, training and test conditions),
 `photos` (a user's turntable folder), `features` (SIFT, correspondences, suppression, types), `database`,
-`likelihoods`, `detect` (test-time matching), `grid`, `sensor`, `train`, `figures`, `parallel`, `store`;
-`kind` is the experiment kind (`avp_cli.sensors.kinds`).
+`likelihoods`, `detect` (test-time matching), `grid`, `sensor`, `estimator`, `trials`, `train`, `build`,
+`bench`, `figures`, `parallel`, `inputs` and `config_files` (the files a config names), `settings` (the
+schema); `kind` is the experiment kind (`avp_cli.sensors.kinds`).
 """
 
 from avp_cli.planning.sparse_expected_entropy import SparseExpectedEntropyCriterion

@@ -42,10 +42,6 @@ class Keypoints:
     def __len__(self) -> int:
         return len(self.size)
 
-    def take(self, idx: np.ndarray) -> Keypoints:
-        return Keypoints(self.xy[idx], self.size[idx], self.angle[idx], self.response[idx], self.octave[idx],
-                         self.descriptors[idx])
-
 
 def make_sift(features) -> cv2.SIFT:
     """`cv2.SIFT_create` with the settings of `settings.Features`."""

@@ -59,7 +59,6 @@ from avp_cli.sensors.synthetic.training import working_point
 
 TWO_PI = 2.0 * np.pi
 PERIODIC = np.array([False, False, True])  # the state (x, y, θ)
-Z_PERIODIC = np.array([True, False, False])  # z = (α, ℓ, a)
 SEGMENT_VIEWS = 4  # a physical feature's component spans at most this many consecutive training views
 ARRAYS = ("log_weights", "means", "covariances", "detection", "clutter", "counts")
 
