@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from avp_cli.report.load import method_label
+from avp_cli.report.load import method_label, printable
 from avp_cli.report.stats import FLIP_DEG, iter_groups, sweep_table
 from avp_cli.report.sweep import figure_sweep
 from avp_cli.report.trends import figure_errors_trend, figure_views_trend, many_thresholds
@@ -64,7 +64,7 @@ def figure_views(df: pd.DataFrame, path: Path) -> Path:
                     label=f"{label} (mean {g['views'].mean():.2f})",
                 )
                 ax.axvline(g["views"].mean(), color=colors[label], ls="--", lw=1)
-            ax.set_title(f"{config}: stop at σθ ≤ {thr:g}°")
+            ax.set_title(f"{printable(config)}: stop at σθ ≤ {thr:g}°")
             ax.set_xlabel("number of views")
             ax.set_ylabel("share of trials")
             ax.set_xticks(range(1, vmax + 1))
@@ -109,14 +109,14 @@ def figure_errors(df: pd.DataFrame, path: Path) -> Path:
                 patch.set_facecolor(colors[method_label(key)])
                 patch.set_alpha(0.6)
             ax.set_xlabel(unit)
-            ax.set_title(f"{config}: {unit.split(' (')[0]}")
+            ax.set_title(f"{printable(config)}: {unit.split(' (')[0]}")
             if col == "angular_error_deg":
                 if any(len(x) and x.max() > FLIP_DEG for x in data):
                     ax.set_xscale("symlog", linthresh=10.0, linscale=1.0)
                     ax.axvline(FLIP_DEG, color="grey", ls=":", lw=1)
                     ax.set_xlim(0, 200)
                     ax.set_xlabel(f"{unit}; linear below 10°, log above")
-                    ax.set_title(f"{config}: angular error (dotted: {FLIP_DEG:g}° flip)")
+                    ax.set_title(f"{printable(config)}: angular error (dotted: {FLIP_DEG:g}° flip)")
                 else:
                     ax.set_xlim(left=0)
             ax.grid(axis="x", alpha=0.3)

@@ -26,12 +26,13 @@ from avp_cli.io.outputs import sidecar_paths
 from avp_cli.io.yaml_input import read_yaml
 from avp_cli.run.records import (
     BOOLEAN_TEXT,
+    NUMBER_KINDS,
     OPTIONAL_DEFAULTS,
     RESULT_BOUNDS,
     RESULTS_COLUMNS,
     STEPS_COLUMNS,
     Bound,
-    dim_bound,
+    column,
 )
 
 _THRESHOLD = "stop_angular_std_deg"
@@ -48,12 +49,16 @@ SWEPT = "swept"
 SAME_AS = {"trials.stop.angular_std_deg": _THRESHOLD, "trials.strategies": "strategy",
            "estimator.kind": "estimator", "planner.criterion": "planner"}
 
-_RESULTS_TEXT = {"config", "strategy", "true_object", "est_object", "class_correct", "viewpoint_sequence", "stopped_by"}
-_STEPS_TEXT = {"config", "strategy", "detected", "class_probabilities", "posterior"}
-NUMERIC_RESULTS = tuple(c for c in RESULTS_COLUMNS if c not in _RESULTS_TEXT)
-NUMERIC_STEPS = tuple(c for c in STEPS_COLUMNS if c not in _STEPS_TEXT)
+NUMERIC_RESULTS = tuple(c for c in RESULTS_COLUMNS if column(c).kind in NUMBER_KINDS)
+NUMERIC_STEPS = tuple(c for c in STEPS_COLUMNS if column(c).kind in NUMBER_KINDS)
 _OPTIONAL_NUMERIC = ("path_length_m",)
 """Numeric results columns that older files lack: checked when present."""
+
+
+def printable(text) -> str:
+    """`text` with every non-printable character (tab, CR, newline, …) shown as a space: a config name read from
+    a CSV, fit for a figure's title."""
+    return "".join(ch if ch.isprintable() else " " for ch in str(text))
 
 
 def method_label(row: Mapping) -> str:
@@ -146,7 +151,7 @@ class Rows:
                 self.path,
                 keep_default_na=False,
                 na_values=["", "nan", "NaN"],
-                dtype={"detected": str, HASH: str, "class_correct": str, **dict.fromkeys(self.swept, str)},
+                dtype={**cell_dtypes(self.header), **dict.fromkeys(self.swept, str)},
             )
         except (pd.errors.ParserError, UnicodeDecodeError, ValueError, OSError) as exc:
             raise UserError(f"{self.what} file {self.path} is not a readable CSV: {exc}") from None
@@ -166,6 +171,12 @@ class Rows:
             if i == row:
                 return record[header.index(column)]
         return str(self.df[column].iloc[row])
+
+
+def cell_dtypes(header: Sequence[str]) -> dict[str, type]:
+    """`pandas.read_csv` dtypes of the columns of `header` that do not hold numbers in the records schema
+    (`avp_cli.run.records.column`): read as text, booleans parsed by `parse_bools`."""
+    return {c: str for c in header if column(c).kind not in NUMBER_KINDS}
 
 
 @contextlib.contextmanager
@@ -213,7 +224,7 @@ def first_hit(mask: pd.Series | np.ndarray) -> int | None:
     return int(hits[0]) if hits.size else None
 
 
-def coerce_numeric(rows: Rows, columns: Sequence[str], bounds: Mapping[str, Bound]) -> None:
+def coerce_numeric(rows: Rows, columns: Sequence[str]) -> None:
     """Numbers where numbers belong, each within its bound of the records schema (`avp_cli.run.records`: whole
     numbers for indices and counts, finite values, errors ≥ 0, probabilities in [0, 1], …); the whole
     numbers become int64 (the bounds keep them far from overflow)."""
@@ -223,7 +234,7 @@ def coerce_numeric(rows: Rows, columns: Sequence[str], bounds: Mapping[str, Boun
         bad = first_hit(converted.isna() & df[col].notna())
         if bad is not None:
             raise rows.error(bad, col, "must be a number")
-        bound = bounds.get(col) or dim_bound(col)
+        bound = column(col).bound or Bound()
         bad = first_hit(~bound.allows(converted.to_numpy(dtype=float)))
         if bad is not None:
             raise rows.error(bad, col, f"must be {bound.describe()}")
@@ -271,13 +282,15 @@ def fill_method_columns(df: pd.DataFrame) -> None:
     df.loc[df["strategy"] == RANDOM, "planner"] = RANDOM
 
 
-def _parse_bool(rows: Rows, col: str) -> None:
-    """`True` or `False` exactly (`records.BOOLEAN_TEXT`): a `yes`, `1` or empty cell was not written by avp."""
-    parsed = rows.df[col].map(BOOLEAN_TEXT)
-    bad = first_hit(parsed.isna())
-    if bad is not None:
-        raise rows.error(bad, col, "must be True or False")
-    rows.df[col] = parsed.astype(bool)
+def parse_bools(rows: Rows) -> None:
+    """The boolean columns of the records schema (`class_correct`): `True` or `False` exactly
+    (`records.BOOLEAN_TEXT`); a `yes`, `1` or empty cell was not written by avp."""
+    for col in [c for c in rows.df.columns if column(c).kind == "bool"]:
+        parsed = rows.df[col].map(BOOLEAN_TEXT)
+        bad = first_hit(parsed.isna())
+        if bad is not None:
+            raise rows.error(bad, col, "must be True or False")
+        rows.df[col] = parsed.astype(bool)
 
 
 def _check_one_hash(df: pd.DataFrame) -> None:
@@ -314,20 +327,11 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
         raise UserError("give at least one results CSV")
     frames = []
     for path in paths:
-        rows = Rows(Path(path), "results")
-        check_columns(rows, RESULTS_COLUMNS)
-        numeric = [*NUMERIC_RESULTS, *(c for c in _OPTIONAL_NUMERIC if c in rows.df.columns)]
-        coerce_numeric(rows, numeric, RESULT_BOUNDS)
-        fill_method_columns(rows.df)
-        _check_max_views(rows)
-        _parse_bool(rows, "class_correct")
-        label_points(rows.df, rows.swept)
-        rows.df["source"] = str(path)
-        rows.df["source_line"] = rows.lines
-        rows.df["_has_hash"] = HASH in rows.df.columns
-        frames.append(rows.df)
+        df = read_results(Path(path))
+        df["_has_hash"] = HASH in df.columns
+        frames.append(df)
     df = pd.concat(frames, ignore_index=True)
-    df.attrs[SWEPT] = list(dict.fromkeys(k for rows in frames for k in rows.attrs[SWEPT]))
+    df.attrs[SWEPT] = list(dict.fromkeys(k for f in frames for k in f.attrs[SWEPT]))
     _check_one_hash(df)
     del df["_has_hash"]
     key = GROUP + ["trial"]
@@ -341,6 +345,30 @@ def load_results(paths: Sequence[Path]) -> pd.DataFrame:
             "give each run once, or rename the config of a second run"
         )
     return df
+
+
+def read_results(path: Path) -> pd.DataFrame:
+    """One results CSV, each cell checked against the records schema (as `load_results` checks it, without
+    the checks across files), with the columns `source` and `source_line`."""
+    rows = Rows(path, "results")
+    check_columns(rows, RESULTS_COLUMNS)
+    coerce_numeric(rows, [*NUMERIC_RESULTS, *(c for c in _OPTIONAL_NUMERIC if c in rows.df.columns)])
+    fill_method_columns(rows.df)
+    _check_max_views(rows)
+    parse_bools(rows)
+    label_points(rows.df, rows.swept)
+    rows.df["source"] = str(path)
+    rows.df["source_line"] = rows.lines
+    return rows.df
+
+
+def read_typed(path: Path, what: str = "results") -> pd.DataFrame:
+    """A CSV of a run read with the cell types of the records schema, without the checks of `read_results`
+    (for tables of partial files): text columns as text, booleans `True`/`False` exactly, numbers as pandas
+    reads them. `UserError` for an unreadable file or a bad boolean (file, line, column)."""
+    rows = Rows(path, what)
+    parse_bools(rows)
+    return rows.df
 
 
 def label_points(df: pd.DataFrame, swept: Sequence[str]) -> None:

@@ -1,5 +1,7 @@
-"""Statistics of the loaded results: confidence intervals, the Wilcoxon test, Table I, the accuracy
-table and the paired comparison of each planned method with random on the same trials.
+"""Statistics of the loaded results: confidence intervals (of means and of ratios of paired means), the
+Wilcoxon tests, the 2σ coverage, Table I, the accuracy table and the paired comparison of each planned
+method with random on the same trials; the zoo (`avp_cli.studies.zoo`) and the peer comparison
+(`avp_cli.studies.compare`) use them too.
 
 Pure functions of DataFrames (as `avp_cli.report.load` returns them); nothing here reads or writes files.
 """
@@ -77,9 +79,40 @@ def wilcoxon_p(differences: Sequence[float]) -> float:
         return float(stats.wilcoxon(d).pvalue)
 
 
+def wilcoxon_greater_p(differences: np.ndarray) -> float:
+    """One-sided Wilcoxon signed-rank p-value of "the differences are positive"; zeros are dropped first (so
+    that small samples without them get the exact distribution), 1.0 when every difference is zero."""
+    d = np.asarray(differences)
+    d = d[d != 0]
+    if d.size == 0:
+        return 1.0
+    return float(stats.wilcoxon(d, alternative="greater").pvalue)
+
+
+def ratio_ci(method: np.ndarray, baseline: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Ratio R of the means method / baseline of paired values (N,) and its delta-method t-interval: the
+    interval of the mean of d_i = m_i − R b_i, divided by the baseline's mean; NaN bounds for N < 2."""
+    n = method.size
+    r = method.mean() / baseline.mean()
+    if n < 2:
+        return r, math.nan, math.nan
+    d = method - r * baseline
+    half = stats.t.ppf(0.5 + level / 2, n - 1) * d.std(ddof=1) / math.sqrt(n) / baseline.mean()
+    return r, r - half, r + half
+
+
 def wrapped_deg(delta: np.ndarray | pd.Series) -> np.ndarray:
     """An angle difference in degrees wrapped to [-180, 180)."""
     return (np.asarray(delta, dtype=float) + 180.0) % 360.0 - 180.0
+
+
+def within_2sigma(g: pd.DataFrame) -> tuple[pd.Series, pd.Series, pd.Series]:
+    """Per row of results `g`: whether the truth lies within 2 merged standard deviations of the final
+    estimate in x, in y and in θ (the wrapped difference)."""
+    within_x = (g["true_x"] - g["est_x"]).abs() <= 2 * g["est_std_x"]
+    within_y = (g["true_y"] - g["est_y"]).abs() <= 2 * g["est_std_y"]
+    within_t = np.abs(wrapped_deg(g["true_theta_deg"] - g["est_theta_deg"])) <= 2 * g["est_std_theta_deg"]
+    return within_x, within_y, within_t
 
 
 def iter_groups(df: pd.DataFrame) -> Iterator[tuple[dict, pd.DataFrame]]:
@@ -145,9 +178,7 @@ def accuracy_table(df: pd.DataFrame) -> pd.DataFrame:
     share of trials whose truth lies within 2σ of the final merged estimate, per dimension and jointly."""
     rows = []
     for key, g in iter_groups(df):
-        within_x = (g["true_x"] - g["est_x"]).abs() <= 2 * g["est_std_x"]
-        within_y = (g["true_y"] - g["est_y"]).abs() <= 2 * g["est_std_y"]
-        within_t = np.abs(wrapped_deg(g["true_theta_deg"] - g["est_theta_deg"])) <= 2 * g["est_std_theta_deg"]
+        within_x, within_y, within_t = within_2sigma(g)
         rows.append(
             {
                 **key,

@@ -21,7 +21,7 @@ from avp_cli.report.load import (
     first_hit,
     label_points,
 )
-from avp_cli.run.records import STEP_BOUNDS, STEPS_COLUMNS
+from avp_cli.run.records import STEPS_COLUMNS
 
 _THRESHOLD = "stop_angular_std_deg"
 
@@ -33,7 +33,7 @@ def load_steps(path: Path, results: pd.DataFrame) -> pd.DataFrame:
     `source_line` as `load_results` does."""
     rows = Rows(Path(path), "steps")
     check_columns(rows, STEPS_COLUMNS)
-    coerce_numeric(rows, NUMERIC_STEPS, STEP_BOUNDS)
+    coerce_numeric(rows, NUMERIC_STEPS)
     fill_method_columns(rows.df)
     label_points(rows.df, rows.swept)  # a sweep's steps: `config` is the point, as in its results
     df = rows.df

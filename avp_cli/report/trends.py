@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from avp_cli.report.load import METHOD, method_label
+from avp_cli.report.load import METHOD, method_label, printable
 from avp_cli.report.stats import table1
 
 MAX_THRESHOLD_PANELS = 6
@@ -47,7 +47,7 @@ def figure_views_trend(df: pd.DataFrame, path: Path, colors: dict[str, str]) -> 
             bars = np.nan_to_num(np.abs(g[["views_ci_low", "views_ci_high"]].to_numpy(dtype=float).T - mean))
             ax.errorbar(g["stop_angular_std_deg"], mean, yerr=bars, marker="o", ms=3, capsize=2, lw=1.2,
                         color=colors.get(label), label=label)
-        ax.set_title(f"{config}: mean views against the stop threshold")
+        ax.set_title(f"{printable(config)}: mean views against the stop threshold")
         ax.set_xlabel("stop threshold σθ (°)")
         ax.set_ylabel("mean views")
         ax.grid(alpha=0.3)
@@ -76,7 +76,7 @@ def figure_errors_trend(df: pd.DataFrame, path: Path, colors: dict[str, str]) ->
                 x = g["stop_angular_std_deg"].to_numpy(dtype=float)
                 ax.plot(x, g[f"{col}_0.5"], marker="o", ms=3, lw=1.2, color=colors.get(label), label=label)
                 ax.fill_between(x, g[f"{col}_0.25"], g[f"{col}_0.75"], color=colors.get(label), alpha=0.2)
-            ax.set_title(f"{config}: {unit.split(' (')[0]}")
+            ax.set_title(f"{printable(config)}: {unit.split(' (')[0]}")
             ax.set_xlabel("stop threshold σθ (°)")
             ax.set_ylabel(f"median {unit}")
             ax.grid(alpha=0.3)

@@ -1,8 +1,9 @@
 """The CSV files of a run: their columns, sort keys, and the conversion of trial records into rows.
 
 The trial loop (`avp_cli.run.trials`) returns records in SI units (metres, radians, seconds); this module is the
-only place that knows the files' columns and units (degrees for angles, milliseconds for wall times), so
-the writer (`avp_cli.run.runner`) and the reader (`avp_cli.report`) cannot drift apart.
+only place that knows the files' columns, their cell types and bounds (`SCHEMA`) and units (degrees for angles,
+milliseconds for wall times), so the writer (`avp_cli.run.runner`) and the readers (`avp_cli.run.resume`,
+`avp_cli.report`, the zoo) cannot drift apart.
 
 * results CSV: one row per trial × method × stop threshold (`result_columns`);
 * steps CSV (``--steps``): one row per view of each of those (`step_columns`); each row carries the
@@ -89,38 +90,84 @@ class Bound:
         return f"{text} ({what})" if what else text
 
 
-#: Bounds of the numeric columns of a results CSV (output units); the dimension columns by prefix
-#: (`dim_bound`). A row outside them was not written by `avp run-trials`.
-RESULT_BOUNDS: dict[str, Bound] = {
-    "trial": Bound(0, MAX_TRIALS - 1, whole=True, what="a trial index"),
-    "views": Bound(1, MAX_VIEWS, whole=True, what="views of a trial"),
-    "stop_angular_std_deg": Bound(0, np.inf, low_open=True, what="a stop threshold, degrees"),
-    "est_class_probability": Bound(0, 1, what="a probability"),
-    "translational_error_m": Bound(0, np.inf, what="a distance, metres"),
-    "angular_error_deg": Bound(0, 180, what="a wrapped angle difference, degrees"),
-    "step_ms_median": Bound(0, np.inf, what="a wall time, milliseconds"),
-    "step_ms_max": Bound(0, np.inf, what="a wall time, milliseconds"),
-    "path_length_m": Bound(0, np.inf, what="a distance, metres"),
-}
-
-#: Bounds of the numeric columns of a steps CSV that the figures use.
-STEP_BOUNDS: dict[str, Bound] = {
-    "trial": RESULT_BOUNDS["trial"],
-    "stop_angular_std_deg": RESULT_BOUNDS["stop_angular_std_deg"],
-    "step": Bound(1, MAX_VIEWS, whole=True, what="a step of a trial"),
-    "viewpoint": Bound(0, MAX_VIEWPOINTS - 1, whole=True, what="a viewpoint index"),
-}
-
 _STD = Bound(0, np.inf, what="a standard deviation")
 _VALUE = Bound()
 
 
 def dim_bound(column: str) -> Bound:
-    """The bound of a column without an entry in `RESULT_BOUNDS` / `STEP_BOUNDS`: standard deviations
+    """The bound of a column without an entry in `SCHEMA` (the dimension columns): standard deviations
     (`est_std_*`, `std_*`) ≥ 0, any other number (poses, viewpoint positions) finite."""
     return _STD if column.startswith(("est_std_", "std_")) else _VALUE
 
+
+#: The kinds of cell: numbers (`int` whole, `float`), `bool` (`BOOLEAN_TEXT`), and text: `text` (any),
+#: `json` (JSON within the column's `brackets`), `viewpoints` (viewpoint numbers joined by ``-``).
+KINDS = ("int", "float", "bool", "text", "json", "viewpoints")
+NUMBER_KINDS = ("int", "float")
+
+
+@dataclass(frozen=True)
+class Column:
+    """What the cells of one column hold: their `kind` (`KINDS`), for numbers the values allowed (`bound`;
+    whole numbers exactly for ``int``), for ``json`` the opening and closing bracket."""
+
+    kind: str
+    bound: Bound | None = None
+    brackets: str = ""
+
+
+_TEXT = Column("text")
+_TIME = Bound(0, np.inf, what="a wall time, milliseconds")
+_TRIAL = Bound(0, MAX_TRIALS - 1, whole=True, what="a trial index")
+_THRESHOLD = Bound(0, np.inf, low_open=True, what="a stop threshold, degrees")
+_DISTANCE = Bound(0, np.inf, what="a distance, metres")
+
+#: Every column of the results and steps CSVs (`result_columns`, `step_columns`) but the dimension columns
+#: (`true_*`, `est_*`, `est_std_*`, `mean_*`, `std_*`: floats within `dim_bound`), in output units; the one
+#: schema that the writer's rows, `avp_cli.run.resume` and `avp_cli.report.load` share. A row outside it was
+#: not written by `avp run-trials`.
+SCHEMA: dict[str, Column] = {
+    **dict.fromkeys(("config", "config_hash", "estimator", "strategy", "planner", "true_object", "est_object",
+                     "stopped_by", "detected"), _TEXT),
+    "stop_angular_std_deg": Column("float", _THRESHOLD),
+    "trial": Column("int", _TRIAL),
+    "est_class_probability": Column("float", Bound(0, 1, what="a probability")),
+    "class_correct": Column("bool"),
+    "views": Column("int", Bound(1, MAX_VIEWS, whole=True, what="views of a trial")),
+    "viewpoint_sequence": Column("viewpoints"),
+    "translational_error_m": Column("float", _DISTANCE),
+    "angular_error_deg": Column("float", Bound(0, 180, what="a wrapped angle difference, degrees")),
+    "step_ms_median": Column("float", _TIME),
+    "step_ms_max": Column("float", _TIME),
+    "path_length_m": Column("float", _DISTANCE),
+    "step": Column("int", Bound(1, MAX_VIEWS, whole=True, what="a step of a trial")),
+    "viewpoint": Column("int", Bound(0, MAX_VIEWPOINTS - 1, whole=True, what="a viewpoint index")),
+    "viewpoint_x": Column("float", _VALUE),
+    "viewpoint_y": Column("float", _VALUE),
+    "viewpoint_heading_deg": Column("float", _VALUE),
+    "class_probabilities": Column("json", brackets="{}"),
+    "entropy": Column("float", _VALUE),
+    "step_ms": Column("float", _TIME),
+    "posterior": Column("json", brackets="[]"),
+}
+
+
+def column(name: str) -> Column:
+    """The schema of column `name`: its `SCHEMA` entry, else (a dimension column) a float within `dim_bound`."""
+    return SCHEMA.get(name) or Column("float", dim_bound(name))
+
+
 _METHOD = ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial"]
+_RESULT_FIXED = (*_METHOD, "true_object", "est_object", "est_class_probability", "class_correct", "views",
+                 "viewpoint_sequence", "translational_error_m", "angular_error_deg", "stopped_by", "step_ms_median",
+                 "step_ms_max", "path_length_m")
+_STEP_FIXED = (*_METHOD, "step", "viewpoint", "viewpoint_x", "viewpoint_y", "viewpoint_heading_deg", "detected",
+               "class_probabilities", "entropy", "step_ms", "posterior")
+
+#: Bounds of the numeric columns of a results CSV (of `SCHEMA`; the dimension columns by `dim_bound`).
+RESULT_BOUNDS: dict[str, Bound] = {c: b for c in _RESULT_FIXED if (b := SCHEMA[c].bound) is not None}
+#: Bounds of the numeric columns of a steps CSV (of `SCHEMA`; the dimension columns by `dim_bound`).
+STEP_BOUNDS: dict[str, Bound] = {c: b for c in _STEP_FIXED if (b := SCHEMA[c].bound) is not None}
 
 
 # ------------------------------------------------------------------------------------------------ records

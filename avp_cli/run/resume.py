@@ -27,15 +27,8 @@ import numpy as np
 from avp_cli.errors import UserError
 from avp_cli.io.csvfiles import column_diff, complete_lines, is_torn, numbered_lines, read_header, split_fields
 from avp_cli.io.outputs import sidecar_paths
-from avp_cli.run.records import result_columns, step_columns
+from avp_cli.run.records import BOOLEAN_TEXT, column, result_columns, step_columns
 
-#: Cell types of the columns of `records.result_columns` and `records.step_columns`; any other column
-#: holds a float. Integer columns map to their smallest allowed value.
-TEXT_COLUMNS = frozenset({"config", "config_hash", "estimator", "strategy", "planner", "true_object", "est_object",
-                          "stopped_by", "detected"})
-INT_COLUMNS = {"trial": 0, "views": 1, "step": 1, "viewpoint": 0}
-BOOL_COLUMNS = frozenset({"class_correct"})
-JSON_COLUMNS = {"class_probabilities": "{}", "posterior": "[]"}  # column -> its opening and closing bracket
 _SHOWN = 40  # characters of a bad cell quoted in a message
 
 
@@ -72,9 +65,9 @@ def _parse_float(name: str) -> Callable[[str], object]:
 
 def _parse_bool(name: str) -> Callable[[str], object]:
     def parse(v: str) -> bool:
-        if v not in ("True", "False"):
+        if v not in BOOLEAN_TEXT:
             raise _BadLine(f"column {name} must be True or False (got {_show(v)})")
-        return v == "True"
+        return BOOLEAN_TEXT[v]
 
     return parse
 
@@ -89,15 +82,19 @@ def _parse_json(name: str, brackets: str) -> Callable[[str], object]:
 
 
 def _parser(name: str) -> Callable[[str], object]:
-    if name in TEXT_COLUMNS:
+    """The parser of a column's cells, by its kind in the records schema (`avp_cli.run.records.column`);
+    whole numbers are checked against the lower end of their bound only (the report checks the rest)."""
+    col = column(name)
+    if col.kind == "text":
         return str
-    if name in INT_COLUMNS:
-        return _parse_int(name, INT_COLUMNS[name])
-    if name in BOOL_COLUMNS:
+    if col.kind == "int":
+        assert col.bound is not None
+        return _parse_int(name, int(col.bound.low))
+    if col.kind == "bool":
         return _parse_bool(name)
-    if name in JSON_COLUMNS:
-        return _parse_json(name, JSON_COLUMNS[name])
-    if name == "viewpoint_sequence":
+    if col.kind == "json":
+        return _parse_json(name, col.brackets)
+    if col.kind == "viewpoints":
         return _parse_sequence
     return _parse_float(name)
 
@@ -118,7 +115,7 @@ class _Lines:
 
     def __init__(self, columns: list[str]):
         self.n = len(columns)
-        self.checks = [(i, _parser(c)) for i, c in enumerate(columns) if c not in TEXT_COLUMNS]
+        self.checks = [(i, _parser(c)) for i, c in enumerate(columns) if column(c).kind != "text"]
         self.key = [columns.index(c) for c in _KEY]
         self.views = columns.index("views") if "views" in columns else None
         self.sequence = columns.index("viewpoint_sequence") if "viewpoint_sequence" in columns else None

@@ -24,12 +24,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from avp_cli.config.schema import Config
 from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.methods import Method
-from avp_cli.report import mean_ci
+from avp_cli.report.stats import mean_ci
+from avp_cli.report.stats import wilcoxon_greater_p as worse_p  # p of "the method is worse than the reference"
 from avp_cli.run.engines import process_pool
 from avp_cli.run.records import result_row
 from avp_cli.run.trials import TrialSetup, draw_truth, run_trial
@@ -136,14 +136,6 @@ def _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress) -
         raise
     pool.shutdown()
     return out
-
-
-def worse_p(diff: np.ndarray) -> float:
-    """One-sided Wilcoxon signed-rank p-value of "the differences are positive" (1.0 when all are zero)."""
-    diff = diff[diff != 0]
-    if diff.size == 0:
-        return 1.0
-    return float(stats.wilcoxon(diff, alternative="greater").pvalue)
 
 
 def compare_methods(

@@ -35,13 +35,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import yaml
-from scipy import stats
 
 from avp_cli.errors import UserError
 from avp_cli.planning.methods import RANDOM, own_choosers
+from avp_cli.report.baseline import GUESS_COLUMNS, constant_guess, guess_errors, prior_guess
+from avp_cli.report.load import load_configs, read_typed
+from avp_cli.report.stats import FLIP_DEG, ratio_ci, within_2sigma
 
 #: Planned criteria run in each variant (random runs in "base" and "neg").
 VARIANT_PLANNERS = {
@@ -51,8 +52,11 @@ VARIANT_PLANNERS = {
     "neg_move": ("expected_entropy",),
 }
 WITH_RANDOM = ("base", "neg")
-FLIP_DEG = 90.0
 _KEY = ["object", "stop_angular_std_deg"]
+#: The prior mean of the zoo configs (configs/zoo/*.yaml): the constant guess of a file without a resolved
+#: config beside it.
+ZOO_PRIOR = {"state": {"dims": [{"name": "x"}, {"name": "y"}, {"name": "theta", "kind": "angular"}]},
+             "prior": {"mean": {"x": 0.0, "y": 0.0, "theta": 180.0}}}
 
 
 def variant_config(cfg, variant: str, movement_cost: float):
@@ -162,13 +166,17 @@ def _settings(csv: Path, config_name: str) -> tuple[bool, float]:
 
 
 def load_zoo(paths: Sequence[Path]) -> pd.DataFrame:
-    """The rows of every results CSV, with `object` (the config name before its variant), `negative` and
-    `movement_cost` columns."""
+    """The rows of every results CSV, read with the records schema's cell types
+    (`avp_cli.report.load.read_typed`), with `object` (the config name before its variant), `negative` and
+    `movement_cost` columns and the errors of the constant guess (`avp_cli.report.baseline`: the prior mean
+    of the resolved config beside each file, `ZOO_PRIOR` for a config without one, which
+    `df.attrs["guess_notes"]` then names)."""
     frames = []
     for p in map(Path, paths):
         if not p.is_file():
             raise UserError(f"results file {p} does not exist; run `make zoo` first")
-        df = pd.read_csv(p)
+        df = read_typed(p)
+        df["source"] = str(p)
         for name in df["config"].unique():
             neg, cost = _settings(p, name)
             part = df[df["config"] == name].copy()
@@ -178,24 +186,25 @@ def load_zoo(paths: Sequence[Path]) -> pd.DataFrame:
             frames.append(part)
     if not frames:
         raise UserError("no results files given")
-    return pd.concat(frames, ignore_index=True)
+    out = pd.concat(frames, ignore_index=True)
+    guess = constant_guess(out, load_configs(paths))
+    out[list(GUESS_COLUMNS)] = guess.errors if guess.errors is not None else math.nan
+    assumed = out[list(GUESS_COLUMNS)].isna().all(axis=1)
+    default = prior_guess(ZOO_PRIOR)
+    assert not isinstance(default, str)
+    if assumed.any():
+        out.loc[assumed, list(GUESS_COLUMNS)] = guess_errors(out[assumed], default).to_numpy()
+    configs = sorted(set(out.loc[assumed, "config"]))
+    out.attrs["guess_notes"] = tuple(f"no resolved config with a prior beside the results of config {c}: its "
+                                     f"constant guess is the zoo's prior mean ({default.describe()})"
+                                     for c in configs)
+    return out
 
 
-def _within_2sigma(g: pd.DataFrame) -> pd.Series:
-    dtheta = (g["true_theta_deg"] - g["est_theta_deg"] + 180.0) % 360.0 - 180.0
-    return ((g["true_x"] - g["est_x"]).abs() <= 2 * g["est_std_x"]) & (
-        (g["true_y"] - g["est_y"]).abs() <= 2 * g["est_std_y"]) & (dtheta.abs() <= 2 * g["est_std_theta_deg"])
-
-
-def ratio_ci(method: np.ndarray, random: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
-    """Ratio of mean views method / random on paired trials and its delta-method interval."""
-    n = method.size
-    r = method.mean() / random.mean()
-    if n < 2:
-        return r, math.nan, math.nan
-    d = method - r * random
-    half = stats.t.ppf(0.5 + level / 2, n - 1) * d.std(ddof=1) / math.sqrt(n) / random.mean()
-    return r, r - half, r + half
+def _within_all(g: pd.DataFrame) -> pd.Series:
+    """Per row: the truth within 2 merged standard deviations in every dimension (`within_2sigma`)."""
+    x, y, t = within_2sigma(g)
+    return x & y & t
 
 
 def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
@@ -205,8 +214,7 @@ def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
         base = g[(g["strategy"] == "random") & ~g["negative"]].drop_duplicates("trial").set_index("trial")
         if base.empty:
             continue
-        guess_t = float(np.hypot(base["true_x"], base["true_y"]).mean())  # the prior mean (0, 0)
-        guess_a = float((((base["true_theta_deg"] - 180.0) + 180.0) % 360.0 - 180.0).abs().mean())
+        guess_t, guess_a = (float(base[c].mean()) for c in GUESS_COLUMNS)  # the prior mean's errors
         methods = g[["negative", "movement_cost", "planner"]].drop_duplicates()
         for neg, cost, planner in methods.itertuples(index=False):
             m = g[(g["negative"] == neg) & (g["movement_cost"] == cost) & (g["planner"] == planner)]
@@ -221,7 +229,7 @@ def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
                 "translational_error_m": mm["translational_error_m"].mean(), "guess_translational_m": guess_t,
                 "angular_error_deg": mm["angular_error_deg"].mean(), "guess_angular_deg": guess_a,
                 "flipped": (mm["angular_error_deg"] > FLIP_DEG).mean(),
-                "within_2sigma": _within_2sigma(mm).mean(), "class_accuracy": mm["class_correct"].mean(),
+                "within_2sigma": _within_all(mm).mean(), "class_accuracy": mm["class_correct"].mean(),
                 "path_length_m": mm["path_length_m"].mean() if "path_length_m" in mm else math.nan,
                 "step_ms": mm["step_ms_median"].median(),
             })

@@ -129,7 +129,10 @@ def table(
 ) -> None:
     """Print the zoo table (markdown) of the results CSVs."""
     with reported_as_exit():
-        t = zoo.zoo_table(zoo.load_zoo(results))
+        rows = zoo.load_zoo(results)
+        for note in rows.attrs["guess_notes"]:
+            typer.echo(f"note: {note}", err=True)
+        t = zoo.zoo_table(rows)
         print(zoo.render_markdown(t), end="")
         print(f"\nTargets (best non-lookahead planner ≤ {zoo.TARGET_RATIO:g}× random's views, flipped ≤ random's + "
               f"{100 * zoo.FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * zoo.COVERAGE_SLACK:g} points):\n")
