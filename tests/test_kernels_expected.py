@@ -263,8 +263,9 @@ def test_no_backend_note_for_expected_entropy(tiny_two_objects):
     est = setup.estimator(Method("gmm", "planned"))
     strategy = setup.strategy(Method("gmm", "planned", "expected_entropy"))
     with warnings.catch_warnings():
-        warnings.simplefilter("error", B.BackendNote)
-        strategy.choose(est, np.zeros(setup.table.n_viewpoints), 0, np.random.default_rng(0))
+        warnings.simplefilter("error", B.BackendNote)  # a note would raise here
+        choice = strategy.choose(est, np.zeros(setup.table.n_viewpoints), 0, np.random.default_rng(0))
+    assert 0 <= int(choice) < setup.table.n_viewpoints
 
 
 def test_the_cache_is_keyed_on_every_kernel_source():
