@@ -15,7 +15,19 @@ from avp_cli.filtering.belief import Belief
 from avp_cli.io.provenance import VERSION as __version__
 
 #: the layers, lowest first; `errors` lies below them all, the modules directly in avp_cli/ above them all
-LAYERS = ("core", "kernels", "io", "models", "filtering", "planning", "config", "sensors", "run", "report",
-          "studies", "cli")
+LAYERS = (
+    "core",
+    "kernels",
+    "io",
+    "models",
+    "filtering",
+    "planning",
+    "config",
+    "sensors",
+    "run",
+    "report",
+    "studies",
+    "cli",
+)
 
 __all__ = ["Belief", "GaussianMixture", "LAYERS", "__version__", "entropy"]

@@ -90,9 +90,11 @@ def table1(trials: int, rounds: int, tmp: Path) -> None:
     same = reproducible(pool) == reproducible(dask)
     print(f"Table I run, {trials} trials × 4 methods/thresholds, {rounds} alternating pairs (median, all)")
     for name, label in (("pool", "--workers 2        "), ("dask", "--scheduler local:2")):
-        print(f"  {label}: {_median(walls[name]):7.1f} s wall {[round(w, 1) for w in walls[name]]}, trials "
-              f"{_median(runs[name]):.1f} s, CPU {_median(cpu[name]):.1f} s "
-              f"{[round(c, 1) for c in cpu[name]]}")
+        print(
+            f"  {label}: {_median(walls[name]):7.1f} s wall {[round(w, 1) for w in walls[name]]}, trials "
+            f"{_median(runs[name]):.1f} s, CPU {_median(cpu[name]):.1f} s "
+            f"{[round(c, 1) for c in cpu[name]]}"
+        )
     for what, d in (("wall", walls), ("trials' own wall", runs), ("CPU", cpu)):
         ratios = [b / a for b, a in zip(d["dask"], d["pool"], strict=True)]
         each = ", ".join(f"{100 * (r - 1):+.1f} %" for r in ratios)
@@ -105,8 +107,11 @@ def throughput(trials: int, rounds: int, tmp: Path) -> None:
     from avp_cli.run.engines.dask import chunk_size
 
     base = ["run-trials", CONFIG, "--trials", str(trials), "--no-progress", "--force"]
-    modes = {"in process (--workers 1)": ["--workers", "1"], "local:1": ["--scheduler", "local:1"],
-             "local:2": ["--scheduler", "local:2"]}
+    modes = {
+        "in process (--workers 1)": ["--workers", "1"],
+        "local:1": ["--scheduler", "local:1"],
+        "local:2": ["--scheduler", "local:2"],
+    }
     rates: dict[str, list[float]] = {m: [] for m in modes}
     cpu: dict[str, list[float]] = {m: [] for m in modes}
     warm: dict[str, list[float]] = {m: [] for m in modes}
@@ -117,16 +122,22 @@ def throughput(trials: int, rounds: int, tmp: Path) -> None:
             rates[m].append(trials / (run_wall(out) - WARM[-1]))
             cpu[m].append(CPU[-1])
             warm[m].append(WARM[-1])
-    print(f"{trials} Table I trials (4 methods/thresholds each), {rounds} alternating rounds; trials/s of the run "
-          f"itself (from its provenance: no start-up, no cluster start) without the workers' numba warm-up")
+    print(
+        f"{trials} Table I trials (4 methods/thresholds each), {rounds} alternating rounds; trials/s of the run "
+        f"itself (from its provenance: no start-up, no cluster start) without the workers' numba warm-up"
+    )
     for m, r in rates.items():
-        print(f"  {m:25s}: {_median(r):6.2f} trials/s {[round(x, 2) for x in r]}; warm-up {_median(warm[m]):.1f} s; "
-              f"CPU of the command {_median(cpu[m]):.1f} s ({1e3 * _median(cpu[m]) / trials:.0f} ms per trial)")
+        print(
+            f"  {m:25s}: {_median(r):6.2f} trials/s {[round(x, 2) for x in r]}; warm-up {_median(warm[m]):.1f} s; "
+            f"CPU of the command {_median(cpu[m]):.1f} s ({1e3 * _median(cpu[m]) / trials:.0f} ms per trial)"
+        )
     med = {m: _median(r) for m, r in rates.items()}
     tasks = -(-trials // chunk_size(trials, 1))
     per_task = (1 / med["local:1"] - 1 / med["in process (--workers 1)"]) * trials / tasks
-    print(f"  local:2 / local:1: {med['local:2'] / med['local:1']:.2f}×; local:1 vs in process: "
-          f"{1e3 * per_task:+.0f} ms per task ({tasks} tasks of {chunk_size(trials, 1)} trials)")
+    print(
+        f"  local:2 / local:1: {med['local:2'] / med['local:1']:.2f}×; local:1 vs in process: "
+        f"{1e3 * per_task:+.0f} ms per task ({tasks} tasks of {chunk_size(trials, 1)} trials)"
+    )
 
 
 def _noop(x):
@@ -143,25 +154,43 @@ def overhead(tasks: int) -> None:
             futures = s.client.map(_noop, range(tasks), pure=False)
             s.client.gather(futures)
             dt = time.perf_counter() - t0
-            print(f"local:{n}: {tasks} no-op tasks in {dt:.2f} s: {1e3 * dt / tasks:.2f} ms per task "
-                  f"({tasks / dt:.0f} tasks/s through one scheduler)")
+            print(
+                f"local:{n}: {tasks} no-op tasks in {dt:.2f} s: {1e3 * dt / tasks:.2f} ms per task "
+                f"({tasks / dt:.0f} tasks/s through one scheduler)"
+            )
 
 
 def sweep(trials: int, tmp: Path, scheduler: str | None) -> None:
     out = tmp / "sweep.csv"
-    args = ["sweep", CONFIG, "--set", "planner.revisit_penalty=0,0.5,1,2", "--set",
-            "trials.stop.angular_std_deg=10,17.5,27.5", "--set", "trials.strategies=random,planned", "--trials",
-            str(trials), "--no-progress", "--out", str(out), "--force"]
+    args = [
+        "sweep",
+        CONFIG,
+        "--set",
+        "planner.revisit_penalty=0,0.5,1,2",
+        "--set",
+        "trials.stop.angular_std_deg=10,17.5,27.5",
+        "--set",
+        "trials.strategies=random,planned",
+        "--trials",
+        str(trials),
+        "--no-progress",
+        "--out",
+        str(out),
+        "--force",
+    ]
     args += ["--scheduler", scheduler] if scheduler else ["--workers", "2"]
     wall = timed(args)
     rows = sum(1 for _ in out.open()) - 1
     runs = json.loads(out.with_name(out.name + ".provenance.json").read_text())["runs"]
     own = [run_wall(Path(r["results"])) for r in runs]
-    print(f"24-point sweep (4 penalties × 3 thresholds × 2 strategies, {trials} trials each, {' '.join(BACKEND)}, "
-          f"{scheduler or '--workers 2'}): {wall:.1f} s wall (the {len(runs)} runs' own: "
-          f"{', '.join(f'{w:.1f}' for w in own)} s), CPU {CPU[-1]:.1f} s, {rows} rows")
-    report = subprocess.run([AVP, "report", str(out), "--out", str(tmp / "report"), "--force"], capture_output=True,
-                            text=True)
+    print(
+        f"24-point sweep (4 penalties × 3 thresholds × 2 strategies, {trials} trials each, {' '.join(BACKEND)}, "
+        f"{scheduler or '--workers 2'}): {wall:.1f} s wall (the {len(runs)} runs' own: "
+        f"{', '.join(f'{w:.1f}' for w in own)} s), CPU {CPU[-1]:.1f} s, {rows} rows"
+    )
+    report = subprocess.run(
+        [AVP, "report", str(out), "--out", str(tmp / "report"), "--force"], capture_output=True, text=True
+    )
     print(report.stdout.split("\n## Table I")[0])
 
 

@@ -57,8 +57,9 @@ def main(argv: list[str]) -> None:
     for variant in ("base", "neg"):
         setup = TrialSetup.build(variant_config(cfg0, variant, 0.0), table)
         fast = TrialSetup.build(variant_config(cfg0, variant, 0.0), table, backend="numba")
-        strategies = {p: setup.strategy(Method("gmm", "planned", p)) for p in PLANNERS
-                      if every or not p.startswith("lookahead")}
+        strategies = {
+            p: setup.strategy(Method("gmm", "planned", p)) for p in PLANNERS if every or not p.startswith("lookahead")
+        }
         for p in COMPILED:
             strategies[f"{p} [numba]"] = fast.strategy(Method("gmm", "planned", p))
         planned = Method("gmm", "planned")
@@ -94,13 +95,23 @@ def main(argv: list[str]) -> None:
         return rows[key][1] / rows[f"{PAPER} [numba] ({key.rsplit('(', 1)[1]}"][1]
 
     if opts.json:
-        print(json.dumps({"load_average": [load_before, " ".join(f"{x:.2f}" for x in os.getloadavg())],
-                          **{k: {"wall_ms": w, "cpu_ms": c, "cpu_x_paper_numba": compiled_ratio(k)}
-                             for k, (w, c) in rows.items()}}))
+        print(
+            json.dumps(
+                {
+                    "load_average": [load_before, " ".join(f"{x:.2f}" for x in os.getloadavg())],
+                    **{
+                        k: {"wall_ms": w, "cpu_ms": c, "cpu_x_paper_numba": compiled_ratio(k)}
+                        for k, (w, c) in rows.items()
+                    },
+                }
+            )
+        )
         return
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    print(f"criteria on {cfg0.name}: {len(steps)} recorded steps (lookahead: every {every or '–'}), medians per step;"
-          f" load average before the run {load_before}, after {load}")
+    print(
+        f"criteria on {cfg0.name}: {len(steps)} recorded steps (lookahead: every {every or '–'}), medians per step;"
+        f" load average before the run {load_before}, after {load}"
+    )
     print(f"{'':42s} {'wall ms':>9s} {'× paper':>8s} {'cpu ms':>9s} {'× paper':>8s} {'cpu × paper [numba]':>20s}")
     for k, (w, c) in rows.items():
         print(f"  {k:40s} {w:9.2f} {w / paper[0]:8.2f} {c:9.2f} {c / paper[1]:8.2f} {compiled_ratio(k):20.2f}")

@@ -53,8 +53,10 @@ def main() -> int:
     lik_ms = (time.perf_counter() - t0) / 300 * 1e3
     n = np.array([len(o) for o in obs])
     good = np.array([o.correct.sum() for o in obs])
-    print(f"lookup: {lookup_us:.1f} µs per observation; likelihoods of one view's matches: {lik_ms:.2f} ms; "
-          f"matches per view {n.mean():.1f} ({good.mean():.1f} correct, {(n - good).mean():.1f} false)")
+    print(
+        f"lookup: {lookup_us:.1f} µs per observation; likelihoods of one view's matches: {lik_ms:.2f} ms; "
+        f"matches per view {n.mean():.1f} ({good.mean():.1f} correct, {(n - good).mean():.1f} false)"
+    )
 
     print(format_planning(planning_steps(cfg, sensor, args.trials)))
     evaluate(cfg, sensor, args.trials)
@@ -91,18 +93,26 @@ def evaluate(cfg, sensor, trials: int) -> None:
                 c, est = belief.pose_estimate()
                 ang = abs((est[2] - state[2] + np.pi) % (2 * np.pi) - np.pi)
                 rows[k].append((np.hypot(*(est[:2] - state[:2])), np.rad2deg(ang), c == obj))
-        rows.setdefault("guess", []).append((np.hypot(*(guess[:2] - state[:2])),
-                                             np.rad2deg(abs((guess[2] - state[2] + np.pi) % (2 * np.pi) - np.pi)),
-                                             False))
+        rows.setdefault("guess", []).append(
+            (
+                np.hypot(*(guess[:2] - state[:2])),
+                np.rad2deg(abs((guess[2] - state[2] + np.pi) % (2 * np.pi) - np.pi)),
+                False,
+            )
+        )
     print(f"belief after k random views, {trials} trials (update of one view: median {np.median(step_ms):.1f} ms):")
-    print(f"{'views':>8} {'transl. mean m':>15} {'median m':>9} {'angle median °':>15} {'p90 °':>7} "
-          f"{'flipped':>8} {'class ok':>9}")
+    print(
+        f"{'views':>8} {'transl. mean m':>15} {'median m':>9} {'angle median °':>15} {'p90 °':>7} "
+        f"{'flipped':>8} {'class ok':>9}"
+    )
     for k, r in rows.items():
         a = np.array(r, dtype=float)
         label = "constant" if k == "guess" else str(k)
         cls = "" if k == "guess" else f"{a[:, 2].mean():>9.1%}"
-        print(f"{label:>8} {a[:, 0].mean():>15.3f} {np.median(a[:, 0]):>9.3f} {np.median(a[:, 1]):>15.1f} "
-              f"{np.percentile(a[:, 1], 90):>7.1f} {np.mean(a[:, 1] > 90):>8.1%} {cls}")
+        print(
+            f"{label:>8} {a[:, 0].mean():>15.3f} {np.median(a[:, 0]):>9.3f} {np.median(a[:, 1]):>15.1f} "
+            f"{np.percentile(a[:, 1], 90):>7.1f} {np.mean(a[:, 1] > 90):>8.1%} {cls}"
+        )
 
 
 if __name__ == "__main__":

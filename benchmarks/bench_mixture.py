@@ -80,8 +80,10 @@ def main() -> None:
     if "note" in kernels:
         print(kernels["note"])
         return
-    print(f"\nkernels on {kernels['steps']} recorded octagon steps (median ms per call; warm_up "
-          f"{kernels['warm_up_s']:.2f} s, cache hits {kernels['cache_hits']})")
+    print(
+        f"\nkernels on {kernels['steps']} recorded octagon steps (median ms per call; warm_up "
+        f"{kernels['warm_up_s']:.2f} s, cache hits {kernels['cache_hits']})"
+    )
     print(f"{'function':40s} {'numpy':>9s} {'numba':>9s} {'ratio':>7s}")
     for name, (t_np, t_nb) in kernels["ms"].items():
         print(f"{name:40s} {t_np:9.4f} {t_nb:9.4f} {t_np / t_nb:7.1f}")
@@ -110,8 +112,10 @@ def kernel_rows(likelihoods: str, n_steps: int) -> dict:
     reduction, cap = (f.max_components, f.prune_below, f.merge_distance), f.max_components
     steps = record_steps(TrialSetup.build(cfg, table), n_steps)
     states = [backend.BeliefArrays.from_belief(s.belief) for s in steps]
-    after = [backend.gmm_update(x, table, s.viewpoint, s.detected, reduction, "numpy")
-             for x, s in zip(states, steps, strict=True)]
+    after = [
+        backend.gmm_update(x, table, s.viewpoint, s.detected, reduction, "numpy")
+        for x, s in zip(states, steps, strict=True)
+    ]
     calls = {
         "gmm_update (update + reduction of a step)": lambda b, i: backend.gmm_update(
             states[i], table, steps[i].viewpoint, steps[i].detected, reduction, b

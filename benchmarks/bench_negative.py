@@ -72,15 +72,19 @@ def kernel_rows(cfg, table, n_steps: int) -> None:
             state = B.BeliefArrays.from_belief(s.belief)
             for backend in B.BACKENDS:
                 if not neg:
-                    times.setdefault(f"non-detection update [{backend}]", []).append(_timed(
-                        gmm_non_detection, state, table, s.viewpoint, s.detected, reduction, backend))
+                    times.setdefault(f"non-detection update [{backend}]", []).append(
+                        _timed(gmm_non_detection, state, table, s.viewpoint, s.detected, reduction, backend)
+                    )
                 estimator.backend = backend
                 estimator.arrays = state
-                times.setdefault(f"MI scores{' (neg)' if neg else ''} [{backend}]", []).append(_timed(
-                    criterion.scores, estimator, np.random.default_rng(k)))
-    print(f"{len(steps)} recorded steps of {cfg.name}; missed features per step: "
-          f"{np.mean([(~s.detected).sum() for s in steps]):.2f}; load average {os.getloadavg()[0]:.1f}; "
-          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
+                times.setdefault(f"MI scores{' (neg)' if neg else ''} [{backend}]", []).append(
+                    _timed(criterion.scores, estimator, np.random.default_rng(k))
+                )
+    print(
+        f"{len(steps)} recorded steps of {cfg.name}; missed features per step: "
+        f"{np.mean([(~s.detected).sum() for s in steps]):.2f}; load average {os.getloadavg()[0]:.1f}; "
+        f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}"
+    )
     print(f"{'':28} {'wall ms':>8} {'cpu ms':>8} {'numpy/numba (cpu)':>18}")
     for name, rows in times.items():
         wall, cpu = np.median(np.array(rows), axis=0)
@@ -93,8 +97,10 @@ def kernel_rows(cfg, table, n_steps: int) -> None:
 def zoo_rows(cfg, table, n_trials: int) -> None:
     thresholds = list(cfg.trials.stop.angular_std_deg)
     methods = [Method("gmm", "random"), Method("gmm", "planned"), Method("gmm", "planned", "mutual_information")]
-    print(f"\n{n_trials} trials of {cfg.name} per row, numba backend, thresholds {thresholds}; "
-          f"median step ms (update + planning); load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"\n{n_trials} trials of {cfg.name} per row, numba backend, thresholds {thresholds}; "
+        f"median step ms (update + planning); load average {os.getloadavg()[0]:.1f}"
+    )
     print(f"{'':34} {'before':>8} {'after':>8} {'ratio':>6}  same views")
     for variant in ("base", "neg"):
         setup = TrialSetup.build(variant_config(cfg, variant, 0.0), table, backend="numba")

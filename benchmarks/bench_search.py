@@ -63,8 +63,10 @@ def main(argv: list[str]) -> None:
     times = {k: ([], []) for k in (*searches, "few")}
     same, regret = [], []
     with threadpool_limits(1):
-        for setup, recorded, key in ((many, record_steps(many, opts.steps), None),
-                                     (few, record_steps(few, opts.steps), "few")):
+        for setup, recorded, key in (
+            (many, record_steps(many, opts.steps), None),
+            (few, record_steps(few, opts.steps), "few"),
+        ):
             est = setup.estimator(PAPER)
             for s in recorded:
                 est.belief = s.belief
@@ -77,8 +79,11 @@ def main(argv: list[str]) -> None:
                 costs = chooser.costs(s.visits, s.viewpoint)
                 totals = {}
                 for name, search in searches.items():
-                    out, w, c = _timed(lambda search=search, costs=costs, est=est: search.totals(
-                        lambda e: chooser.criterion.scores(e, None), est, costs))
+                    out, w, c = _timed(
+                        lambda search=search, costs=costs, est=est: search.totals(
+                            lambda e: chooser.criterion.scores(e, None), est, costs
+                        )
+                    )
                     totals[name] = out
                     times[name][0].append(w)
                     times[name][1].append(c)
@@ -89,27 +94,36 @@ def main(argv: list[str]) -> None:
     lost = np.array(regret)[~np.array(same)]
     c2f = searches["coarse_to_fine"]
     result = {
-        "many": opts.many, "few": opts.few, "backend": opts.backend, "steps": len(same),
+        "many": opts.many,
+        "few": opts.few,
+        "backend": opts.backend,
+        "steps": len(same),
         "candidates": {"many": n_v, "few": few.config.n_viewpoints},
-        "scored_coarse_to_fine": int(len(c2f.middles) + sum(sorted(map(len, c2f.rests))[-c2f.refine:])),
+        "scored_coarse_to_fine": int(len(c2f.middles) + sum(sorted(map(len, c2f.rests))[-c2f.refine :])),
         "plan_ms": {k: {"wall": w, "cpu": c, "cpu_ratio_to_few": c / med["few"][1]} for k, (w, c) in med.items()},
         "same_choice": float(np.mean(same)),
-        "regret_nats_when_different": {"median": float(np.median(lost)) if lost.size else 0.0,
-                                       "max": float(lost.max()) if lost.size else 0.0},
+        "regret_nats_when_different": {
+            "median": float(np.median(lost)) if lost.size else 0.0,
+            "max": float(lost.max()) if lost.size else 0.0,
+        },
     }
     if opts.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"planning on {opts.backend}, medians over {len(same)} steps of {opts.many} ({n_v} candidates) and "
-          f"{len(times['few'][0])} of {opts.few} ({few.config.n_viewpoints})")
+    print(
+        f"planning on {opts.backend}, medians over {len(same)} steps of {opts.many} ({n_v} candidates) and "
+        f"{len(times['few'][0])} of {opts.few} ({few.config.n_viewpoints})"
+    )
     print(f"  {'':<28}{'wall ms':>10}{'cpu ms':>10}{'cpu × few':>11}")
     for k, (w, c) in med.items():
         label = f"{few.config.n_viewpoints} candidates" if k == "few" else f"{n_v} candidates, {k}"
         print(f"  {label:<28}{w:>10.2f}{c:>10.2f}{c / med['few'][1]:>11.2f}")
     r = result["regret_nats_when_different"]
-    print(f"coarse_to_fine scores ≤ {result['scored_coarse_to_fine']} of {n_v} candidates; chose as well as the "
-          f"exhaustive search at {100 * result['same_choice']:.1f} % of the steps; otherwise gave up "
-          f"{r['median']:.3f} nats (median), {r['max']:.3f} (worst) of score + cost")
+    print(
+        f"coarse_to_fine scores ≤ {result['scored_coarse_to_fine']} of {n_v} candidates; chose as well as the "
+        f"exhaustive search at {100 * result['same_choice']:.1f} % of the steps; otherwise gave up "
+        f"{r['median']:.3f} nats (median), {r['max']:.3f} (worst) of score + cost"
+    )
 
 
 if __name__ == "__main__":

@@ -42,19 +42,41 @@ def main() -> None:
         outs = {b: Path(tmp) / f"{b}.csv" for b in walls}
         for _ in range(a.rounds):
             for b, out in outs.items():
-                walls[b].append(timed(["run-trials", CONFIG, "--trials", str(a.trials), "--workers", str(a.workers),
-                                       "--backend", b, "--no-progress", "--force", "--out", str(out)]))
+                walls[b].append(
+                    timed(
+                        [
+                            "run-trials",
+                            CONFIG,
+                            "--trials",
+                            str(a.trials),
+                            "--workers",
+                            str(a.workers),
+                            "--backend",
+                            b,
+                            "--no-progress",
+                            "--force",
+                            "--out",
+                            str(out),
+                        ]
+                    )
+                )
                 runs[b].append(run_wall(out))
                 cpu[b].append(CPU[-1])
         same = discrete(outs["numba"]) == discrete(outs["numpy"])
-    print(f"Table I protocol: {a.trials} trials × 4 strategy/threshold, --workers {a.workers}, {a.rounds} alternating "
-          f"rounds (median [all])")
+    print(
+        f"Table I protocol: {a.trials} trials × 4 strategy/threshold, --workers {a.workers}, {a.rounds} alternating "
+        f"rounds (median [all])"
+    )
     for b in walls:
-        print(f"  --backend {b:5s}: {_median(walls[b]):6.1f} s wall {[round(w, 1) for w in walls[b]]}, trials "
-              f"{_median(runs[b]):.1f} s, CPU {_median(cpu[b]):.1f} s")
-    print(f"  numpy / numba: {_median(walls['numpy']) / _median(walls['numba']):.1f}× wall, "
-          f"{_median(cpu['numpy']) / _median(cpu['numba']):.1f}× CPU; views, sequences, classes, stops identical: "
-          f"{same}")
+        print(
+            f"  --backend {b:5s}: {_median(walls[b]):6.1f} s wall {[round(w, 1) for w in walls[b]]}, trials "
+            f"{_median(runs[b]):.1f} s, CPU {_median(cpu[b]):.1f} s"
+        )
+    print(
+        f"  numpy / numba: {_median(walls['numpy']) / _median(walls['numba']):.1f}× wall, "
+        f"{_median(cpu['numpy']) / _median(cpu['numba']):.1f}× CPU; views, sequences, classes, stops identical: "
+        f"{same}"
+    )
 
 
 if __name__ == "__main__":

@@ -32,8 +32,9 @@ from avp_cli.sensors import kinds as experiment_kinds
 from avp_cli.sensors.image.trials import ImageTrialSetup
 
 
-def _stop_key(estimator, viewpoint: int, observations, stop, threshold_rad: float, ang: int,
-              objective: str = "stop") -> tuple:
+def _stop_key(
+    estimator, viewpoint: int, observations, stop, threshold_rad: float, ang: int, objective: str = "stop"
+) -> tuple:
     """(−share of `observations` from `viewpoint` whose update stops the trial, mean angular std after them),
     or with `objective` "entropy" (the mean entropy bound after them,): smaller is better. Each updates a copy of
     the estimator (it shares the sensor; an update replaces the belief, it does not edit it)."""
@@ -92,15 +93,21 @@ class SampledChooser:
     def choose(self, estimator, visits, current, rng):
         belief, s, r = estimator.belief, self.sensor, self.rng
         counts = r.multinomial(self.samples, belief.class_probabilities)
-        draws = [(c, x) for c, (gm, k) in enumerate(zip(belief.mixtures, counts, strict=True)) if k
-                 for x in gm.normalized().sample(int(k), r)]
+        draws = [
+            (c, x)
+            for c, (gm, k) in enumerate(zip(belief.mixtures, counts, strict=True))
+            if k
+            for x in gm.normalized().sample(int(k), r)
+        ]
         variants = r.integers(s.n_variants, size=len(draws))
         best, key = None, None
         for v in range(len(visits)):
             if v == current:
                 continue
-            seen = [s.thinned(s.observe(c, x, s.viewpoints[v], int(g)), r, self.keep)
-                    for (c, x), g in zip(draws, variants, strict=True)]
+            seen = [
+                s.thinned(s.observe(c, x, s.viewpoints[v], int(g)), r, self.keep)
+                for (c, x), g in zip(draws, variants, strict=True)
+            ]
             k = _stop_key(estimator, v, seen, self.stop, self.threshold, self.ang, self.objective)
             if key is None or k < key:
                 best, key = v, k
@@ -119,18 +126,22 @@ class OracleSetup(ImageTrialSetup):
         variant = self.sensor.draw_variant(rng)  # the same draw as `ImageTrialSetup.observer`
         sensor, viewpoints, keep = self.sensor, self.sensor.viewpoints, self.config.running.kept_matches
         # a stream of its own, seeded by the truth: the trial's stream stays as in the product's runs
-        own = np.random.default_rng([self.config.seed, 7, *np.frombuffer(np.asarray(truth.pose, float).tobytes(),
-                                                                         dtype=np.uint32)])
+        own = np.random.default_rng(
+            [self.config.seed, 7, *np.frombuffer(np.asarray(truth.pose, float).tobytes(), dtype=np.uint32)]
+        )
 
         def observe(viewpoint: int):
-            return sensor.thinned(sensor.observe(truth.object_index, truth.pose, viewpoints[viewpoint], variant),
-                                  rng, keep)
+            return sensor.thinned(
+                sensor.observe(truth.object_index, truth.pose, viewpoints[viewpoint], variant), rng, keep
+            )
 
         considered = [variant] if self.conditions == "known" else range(sensor.n_variants)
 
         def look(viewpoint: int):
-            return [sensor.thinned(sensor.observe(truth.object_index, truth.pose, viewpoints[viewpoint], g), own, keep)
-                    for g in considered]
+            return [
+                sensor.thinned(sensor.observe(truth.object_index, truth.pose, viewpoints[viewpoint], g), own, keep)
+                for g in considered
+            ]
 
         self._look, self._own = look, own
         return observe
@@ -146,8 +157,9 @@ class OracleSetup(ImageTrialSetup):
         stop, threshold = self.config.trials.stop, np.deg2rad(self.threshold_deg)
         if method.strategy == "oracle":
             return OracleChooser(self._look, stop, threshold, ang)
-        return SampledChooser(self.sensor, self.config.running.kept_matches, stop, threshold, ang, self.samples,
-                              self._own, self.objective)
+        return SampledChooser(
+            self.sensor, self.config.running.kept_matches, stop, threshold, ang, self.samples, self._own, self.objective
+        )
 
 
 def _paired(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
@@ -161,13 +173,26 @@ def main(argv: list[str]) -> None:
     ap.add_argument("config", nargs="?", default="configs/jam_tin.yaml")
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--backend", default="numba", choices=("numba", "numpy"))
-    ap.add_argument("--conditions", default="known", choices=("known", "unknown"),
-                    help="whether the oracle knows the trial's condition variant (default) or only its truth")
-    ap.add_argument("--sampled", type=int, default=0, metavar="S",
-                    help="also run the sampled planner with S belief draws per candidate (slow; default: not run)")
-    ap.add_argument("--objective", default="stop", choices=("stop", "entropy"),
-                    help="the sampled planner's score: the share of draws that stop (default), or the mean "
-                         "entropy bound after them (what the planner's criterion approximates)")
+    ap.add_argument(
+        "--conditions",
+        default="known",
+        choices=("known", "unknown"),
+        help="whether the oracle knows the trial's condition variant (default) or only its truth",
+    )
+    ap.add_argument(
+        "--sampled",
+        type=int,
+        default=0,
+        metavar="S",
+        help="also run the sampled planner with S belief draws per candidate (slow; default: not run)",
+    )
+    ap.add_argument(
+        "--objective",
+        default="stop",
+        choices=("stop", "entropy"),
+        help="the sampled planner's score: the share of draws that stop (default), or the mean "
+        "entropy bound after them (what the planner's criterion approximates)",
+    )
     ap.add_argument("--json", action="store_true")
     opts = ap.parse_args(argv)
     cfg = experiment_kinds.load(opts.config)
@@ -178,9 +203,11 @@ def main(argv: list[str]) -> None:
         from avp_cli import kernels
 
         kernels.warm_up()
-    methods = {"random": Method("gmm", "random"),
-               "planned": Method("gmm", "planned", cfg.planner.criterion),
-               "oracle": Method("gmm", "oracle", "oracle")}
+    methods = {
+        "random": Method("gmm", "random"),
+        "planned": Method("gmm", "planned", cfg.planner.criterion),
+        "oracle": Method("gmm", "oracle", "oracle"),
+    }
     if opts.sampled:
         methods["sampled"] = Method("gmm", "sampled", "sampled")
     out = {}
@@ -191,15 +218,20 @@ def main(argv: list[str]) -> None:
             for k, m in methods.items():
                 views[k].append(len(run_trial_thresholds(setup, i, m, [t])[0].sequence))
         v = {k: np.array(x, dtype=float) for k, x in views.items()}
-        out[t] = {"trials": opts.trials, "first_view_stops": float(np.mean(v["random"] == 1)),
-                  "views": {k: float(x.mean()) for k, x in v.items()},
-                  **{f"{k}_minus_random": _paired(v["random"], v[k]) for k in methods if k != "random"}}
+        out[t] = {
+            "trials": opts.trials,
+            "first_view_stops": float(np.mean(v["random"] == 1)),
+            "views": {k: float(x.mean()) for k, x in v.items()},
+            **{f"{k}_minus_random": _paired(v["random"], v[k]) for k in methods if k != "random"},
+        }
     if opts.json:
         print(json.dumps(out, indent=2))
         return
     for t, r in out.items():
-        print(f"stop σθ {t:g}°, {r['trials']} paired trials: {100 * r['first_view_stops']:.1f} % stop after the "
-              f"first view; mean views " + ", ".join(f"{k} {x:.2f}" for k, x in r["views"].items()))
+        print(
+            f"stop σθ {t:g}°, {r['trials']} paired trials: {100 * r['first_view_stops']:.1f} % stop after the "
+            f"first view; mean views " + ", ".join(f"{k} {x:.2f}" for k, x in r["views"].items())
+        )
         for k in (m for m in methods if m != "random"):
             d, lo, hi = r[f"{k}_minus_random"]
             print(f"  {k} − random: {d:+.3f} views [{lo:+.3f}, {hi:+.3f}]")

@@ -33,8 +33,10 @@ def _strip(images: list[np.ndarray], width: int) -> np.ndarray:
     """The images scaled to HEIGHT rows, side by side, then scaled to `width` columns."""
     import cv2
 
-    parts = [cv2.resize(im, (round(im.shape[1] * HEIGHT / im.shape[0]), HEIGHT), interpolation=cv2.INTER_AREA)
-             for im in images]
+    parts = [
+        cv2.resize(im, (round(im.shape[1] * HEIGHT / im.shape[0]), HEIGHT), interpolation=cv2.INTER_AREA)
+        for im in images
+    ]
     return cv2.resize(np.concatenate(parts, axis=1), (width, HEIGHT), interpolation=cv2.INTER_AREA)
 
 

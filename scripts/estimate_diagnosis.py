@@ -56,8 +56,12 @@ def main() -> None:
     ap.add_argument("config")
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--views", type=int, default=8)
-    ap.add_argument("--truth", choices=["region", "prior"], default="region",
-                    help="truths uniform in trials.true_pose_region (as the trials) or from the prior's x-y")
+    ap.add_argument(
+        "--truth",
+        choices=["region", "prior"],
+        default="region",
+        help="truths uniform in trials.true_pose_region (as the trials) or from the prior's x-y",
+    )
     args = ap.parse_args()
     cfg = load_config(args.config)
     table = LikelihoodTable.load(default_path(cfg))
@@ -67,11 +71,19 @@ def main() -> None:
     p_true = [sensor.detection_probability_of(c, g) for c in range(n_c)]  # (N, V, F) each
     p_fit = [feature_probabilities(table, c, g) for c in range(n_c)]
     region = cfg.trials.true_pose_region
-    inside = (g[:, 0] >= region["x"][0]) & (g[:, 0] <= region["x"][1]) & (g[:, 1] >= region["y"][0]) & (
-        g[:, 1] <= region["y"][1])
+    inside = (
+        (g[:, 0] >= region["x"][0])
+        & (g[:, 0] <= region["x"][1])
+        & (g[:, 1] >= region["y"][0])
+        & (g[:, 1] <= region["y"][1])
+    )
     priors = {"config prior": cfg.prior_mixture().logpdf(g), "trial region": np.where(inside, 0.0, -np.inf)}
-    likelihoods = {"true, detections and misses": (p_true, True), "true, detections only": (p_true, False),
-                   "fitted, detections only": (p_fit, False), "fitted, detections and misses": (p_fit, True)}
+    likelihoods = {
+        "true, detections and misses": (p_true, True),
+        "true, detections only": (p_true, False),
+        "fitted, detections only": (p_fit, False),
+        "fitted, detections and misses": (p_fit, True),
+    }
     setup = TrialSetup.build(cfg, table, "numpy")
     errors: dict[str, list[tuple[float, float]]] = {}
 
@@ -79,8 +91,9 @@ def main() -> None:
         d_ang = abs((est[2] - truth[2] + np.pi) % (2 * np.pi) - np.pi)
         errors.setdefault(name, []).append((float(np.hypot(*(est[:2] - truth[:2]))), float(np.rad2deg(d_ang))))
 
-    guess = np.where(cfg.periodic, np.deg2rad([cfg.prior.mean[n] for n in cfg.dim_names]),
-                     [cfg.prior.mean[n] for n in cfg.dim_names])
+    guess = np.where(
+        cfg.periodic, np.deg2rad([cfg.prior.mean[n] for n in cfg.dim_names]), [cfg.prior.mean[n] for n in cfg.dim_names]
+    )
     for trial in range(args.trials):
         rng = np.random.default_rng([cfg.seed, trial])
         truth = draw_truth(cfg, rng)
@@ -112,8 +125,10 @@ def main() -> None:
                 mean, top = point_estimates(log_lik[k] + lp, g)
                 score(f"grid: {k}; {pn}; mean", mean, truth.pose)
                 score(f"grid: {k}; {pn}; maximum", top, truth.pose)
-    print(f"{cfg.name}: {args.trials} trials × {args.views} random views, truths from the "
-          f"{'trial region' if args.truth == 'region' else 'prior'}; mean translational (m) and angular (°) error")
+    print(
+        f"{cfg.name}: {args.trials} trials × {args.views} random views, truths from the "
+        f"{'trial region' if args.truth == 'region' else 'prior'}; mean translational (m) and angular (°) error"
+    )
     for name, e in errors.items():
         e = np.array(e)
         print(f"  {name:70s} {e[:, 0].mean():6.3f}  {e[:, 1].mean():7.2f}")

@@ -77,14 +77,30 @@ def test_bench_refuses_an_unknown_backend(tiny):
 
 def test_bench_compare_json_rows(tiny):
     cfg, lik, _ = tiny
-    args = ["bench", str(cfg), "--likelihoods", str(lik), "--compare", "--steps", "4", "--trials", "1",
-            "--particles", "60", "--workers", "1", "--json"]
+    args = [
+        "bench",
+        str(cfg),
+        "--likelihoods",
+        str(lik),
+        "--compare",
+        "--steps",
+        "4",
+        "--trials",
+        "1",
+        "--particles",
+        "60",
+        "--workers",
+        "1",
+        "--json",
+    ]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.stderr
     rows = json.loads(res.stdout)["rows"]
     assert [(r["estimator"], r["planner"], r["particles"]) for r in rows] == [
-        ("gmm", "merged_upper_bound", None), ("gmm", "mutual_information", None),
-        ("particles", "parzen", 60), ("particles", "mutual_information", 60),
+        ("gmm", "merged_upper_bound", None),
+        ("gmm", "mutual_information", None),
+        ("particles", "parzen", 60),
+        ("particles", "mutual_information", 60),
     ]
     assert rows[0]["ratio_to_gmm"] == 1.0
 

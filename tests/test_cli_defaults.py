@@ -37,35 +37,56 @@ def test_run_trials_trains_the_missing_default_file_first_with_a_progress_bar(fr
     assert res.stdout == ""  # the training summary went to stderr with the rest
     assert retrain_reason(load_config(fresh / "tiny.yaml"), DEFAULT) is None
     # the rows are those of the same run on the likelihoods `avp train-likelihoods` trained
-    again = cli.invoke(app, ["run-trials", "tiny.yaml", "--trials", "2", "--workers", "1", "--no-progress",
-                             "--likelihoods", str(tiny_trained[1]), "--out", "given.csv"])
+    again = cli.invoke(
+        app,
+        [
+            "run-trials",
+            "tiny.yaml",
+            "--trials",
+            "2",
+            "--workers",
+            "1",
+            "--no-progress",
+            "--likelihoods",
+            str(tiny_trained[1]),
+            "--out",
+            "given.csv",
+        ],
+    )
     assert again.exit_code == 0, again.output
     assert len(rows(fresh / "results" / "tiny.csv")) == 2 * 4
     assert without_timing(fresh / "results" / "tiny.csv") == without_timing(fresh / "given.csv")  # config_hash too
     # now it exists: no second training
-    third = cli.invoke(app, ["run-trials", "tiny.yaml", "--trials", "1", "--workers", "1", "--no-progress",
-                             "--out", "third.csv"])
+    third = cli.invoke(
+        app, ["run-trials", "tiny.yaml", "--trials", "1", "--workers", "1", "--no-progress", "--out", "third.csv"]
+    )
     assert third.exit_code == 0 and "does not exist" not in third.stderr
 
 
-@pytest.mark.parametrize("command", [["run-trials", "tiny.yaml"],
-                                     ["sweep", "tiny.yaml", "--set", "planner.revisit_penalty=0,2"]])
+@pytest.mark.parametrize(
+    "command", [["run-trials", "tiny.yaml"], ["sweep", "tiny.yaml", "--set", "planner.revisit_penalty=0,2"]]
+)
 def test_a_missing_likelihoods_file_given_explicitly_stays_an_error(fresh, command):
     before = tree_digests(fresh)
     res = cli.invoke(app, [*command, "--trials", "2", "--workers", "1", "--likelihoods", "nope.npz"])
     assert res.exit_code == 2
     assert res.stderr == (
-        "error: likelihood file nope.npz does not exist; run: avp train-likelihoods tiny.yaml --out nope.npz\n")
+        "error: likelihood file nope.npz does not exist; run: avp train-likelihoods tiny.yaml --out nope.npz\n"
+    )
     assert tree_digests(fresh) == before
 
 
-@pytest.mark.parametrize("command, message", [
-    (["run-trials", "tiny.yaml", "--threshold", "-1"],
-     "--threshold must be a positive angle in degrees (got -1)"),
-    (["sweep", "tiny.yaml", "--set", "planner.revisit_penalty=0,-1"],
-     "--set planner.revisit_penalty=0,-1: planner.revisit_penalty: Input should be greater than or equal to 0 "
-     "(got -1)"),
-])
+@pytest.mark.parametrize(
+    "command, message",
+    [
+        (["run-trials", "tiny.yaml", "--threshold", "-1"], "--threshold must be a positive angle in degrees (got -1)"),
+        (
+            ["sweep", "tiny.yaml", "--set", "planner.revisit_penalty=0,-1"],
+            "--set planner.revisit_penalty=0,-1: planner.revisit_penalty: Input should be greater than or equal to 0 "
+            "(got -1)",
+        ),
+    ],
+)
 def test_a_refused_run_trains_nothing(fresh, command, message):
     before = tree_digests(fresh)
     res = cli.invoke(app, [*command, "--workers", "1"])

@@ -37,5 +37,6 @@ def test_a_set_value_is_read_by_the_config_files_reader():
     assert parse_value("{x: 0, y: [1, 2]}") == {"x": 0, "y": [1, 2]}
     with pytest.raises(ValueError) as err:
         parse_value("{a: 1, a: 2}")
-    assert str(err.value) == ("'{a: 1, a: 2}' is not a valid value (invalid YAML at line 1, column 8: duplicate key "
-                              "'a' (first at line 1))")
+    assert str(err.value) == (
+        "'{a: 1, a: 2}' is not a valid value (invalid YAML at line 1, column 8: duplicate key 'a' (first at line 1))"
+    )

@@ -24,14 +24,17 @@ def snapshot(root: Path) -> list:
     return sorted((str(p.relative_to(root)), p.stat().st_size) for p in root.rglob("*"))
 
 
-@pytest.mark.parametrize(("args", "shown"), [
-    (["zoo", "--help"], ["plan", "run", "table", "diagnose"]),
-    (["zoo", "run", "--help"], ["--out", "--trials", "--movement-cost", "--workers", "--lookahead", "--progress"]),
-    (["zoo", "plan", "--help"], ["--out", "--avp", "--lookahead-candidates"]),
-    (["zoo", "table", "--help"], ["--csv"]),
-    (["zoo", "diagnose", "--help"], ["--table", "--figure", "--save", "--load"]),
-    (["build", "--help"], ["CONFIG", "--figures", "--retrain"]),
-])
+@pytest.mark.parametrize(
+    ("args", "shown"),
+    [
+        (["zoo", "--help"], ["plan", "run", "table", "diagnose"]),
+        (["zoo", "run", "--help"], ["--out", "--trials", "--movement-cost", "--workers", "--lookahead", "--progress"]),
+        (["zoo", "plan", "--help"], ["--out", "--avp", "--lookahead-candidates"]),
+        (["zoo", "table", "--help"], ["--csv"]),
+        (["zoo", "diagnose", "--help"], ["--table", "--figure", "--save", "--load"]),
+        (["build", "--help"], ["CONFIG", "--figures", "--retrain"]),
+    ],
+)
 def test_the_help_of_each_command_names_its_options(args, shown):
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
@@ -48,8 +51,9 @@ def test_the_older_entry_points_are_the_same_commands():
     assert old.app is commands.app and old.zoo_table is study.zoo_table and old.plan_commands is study.plan_commands
     res = subprocess.run([PY, "-m", "avp_cli.zoo", "run", "--help"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "--movement-cost" in res.stdout
-    res = subprocess.run([PY, "-m", "avp_cli.sensors.image.build", "--help"], capture_output=True, text=True,
-                         timeout=120)
+    res = subprocess.run(
+        [PY, "-m", "avp_cli.sensors.image.build", "--help"], capture_output=True, text=True, timeout=120
+    )
     assert res.returncode == 0 and "--figures" in res.stdout and "--retrain" in res.stdout
 
 
@@ -61,8 +65,10 @@ def test_build_refuses_a_bad_config_naming_it_like_its_module_entry_point(tmp_pa
     (tmp_path / "mine").mkdir()
     cfg = tmp_path / "mine" / "jam_tin.yaml"
     shutil.copy(ROOT / "configs" / "jam_tin.yaml", cfg)
-    want = (f"error: {cfg}: objects[0].tin.label: {tmp_path / 'data' / 'labels' / 'jam.png'}: no such file; "
-            f"relative paths resolve against the config file's folder {tmp_path / 'mine'}\n")
+    want = (
+        f"error: {cfg}: objects[0].tin.label: {tmp_path / 'data' / 'labels' / 'jam.png'}: no such file; "
+        f"relative paths resolve against the config file's folder {tmp_path / 'mine'}\n"
+    )
     monkeypatch.chdir(tmp_path)
     before = snapshot(tmp_path)
     res = CliRunner().invoke(app, ["build", str(cfg), "--figures", str(tmp_path / "figures")])

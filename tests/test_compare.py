@@ -58,8 +58,11 @@ def test_compare_rows_have_the_documented_columns_and_reference(small):
 
 def test_accuracy_is_the_same_for_any_worker_count_and_a_copy_of_the_reference_matches(small):
     cfg, table = small
-    specs = [MethodSpec("gmm", "merged_upper_bound"), MethodSpec("gmm", "merged_upper_bound"),
-             MethodSpec("particles", "mutual_information", 200)]
+    specs = [
+        MethodSpec("gmm", "merged_upper_bound"),
+        MethodSpec("gmm", "merged_upper_bound"),
+        MethodSpec("particles", "mutual_information", 200),
+    ]
     one = compare_methods(cfg, table, n_steps=3, n_trials=12, methods=specs, workers=1)["rows"]
     two = compare_methods(cfg, table, n_steps=3, n_trials=12, methods=specs, workers=2)["rows"]
     for a, b in zip(one, two, strict=True):
@@ -71,8 +74,11 @@ def test_counts_above_the_matched_one_are_skipped_unless_all_counts(small):
     """With 3 paired trials no method can be significantly worse (the one-sided Wilcoxon p of n = 3 is at
     least 1/8 > ALPHA), so the smallest count matches and the larger one is skipped."""
     cfg, table = small
-    specs = [MethodSpec("gmm", "merged_upper_bound"), MethodSpec("particles", "mutual_information", 150),
-             MethodSpec("particles", "mutual_information", 100)]
+    specs = [
+        MethodSpec("gmm", "merged_upper_bound"),
+        MethodSpec("particles", "mutual_information", 150),
+        MethodSpec("particles", "mutual_information", 100),
+    ]
     res = compare_methods(cfg, table, n_steps=3, n_trials=3, methods=specs)
     assert [r["particles"] for r in res["rows"]] == [None, 100]
     assert res["skipped"] == [{"planner": "mutual_information", "particles": 150}]

@@ -27,8 +27,9 @@ BASE = yaml.safe_load(OCTAGON.read_text())
 IMAGE_CONFIGS = ("jam_tin.yaml",)  # the image experiment's schema (`avp_cli.sensors.image.settings`)
 
 
-@pytest.mark.parametrize("path", sorted(p for p in (ROOT / "configs").glob("*.yaml") if p.name not in IMAGE_CONFIGS),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize(
+    "path", sorted(p for p in (ROOT / "configs").glob("*.yaml") if p.name not in IMAGE_CONFIGS), ids=lambda p: p.name
+)
 def test_every_shipped_config_loads(path):
     cfg = load_config(path)
     assert cfg.name == path.stem

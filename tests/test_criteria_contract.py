@@ -22,24 +22,30 @@ from avp_cli.planning.particle_entropy import BOUNDS, ParticleEntropyCriterion
 from avp_cli.run.trials import run_trial_thresholds
 from avp_cli.sensors import kinds
 
-TABLE_CRITERIA = [(e, c) for e, kind in ESTIMATORS.items() for c, entry in kind.criteria.items()
-                  if not entry.own_chooser and c != "sparse_expected_entropy"]  # the image one needs an image setup
+TABLE_CRITERIA = [
+    (e, c)
+    for e, kind in ESTIMATORS.items()
+    for c, entry in kind.criteria.items()
+    if not entry.own_chooser and c != "sparse_expected_entropy"
+]  # the image one needs an image setup
 
 
 @pytest.mark.parametrize(("estimator", "name"), TABLE_CRITERIA)
 def test_every_registered_criterion_is_a_criterion_declaring_its_needs(tiny_two_objects, estimator, name):
     setup = tiny_two_objects.setup()
     cfg = setup.config
-    setup = dataclasses.replace(setup, config=cfg.model_copy(update={"estimator": cfg.estimator.model_copy(
-        update={"count": 100})}))  # few particles: the scores are only checked for shape
+    setup = dataclasses.replace(
+        setup, config=cfg.model_copy(update={"estimator": cfg.estimator.model_copy(update={"count": 100})})
+    )  # few particles: the scores are only checked for shape
     strategy = build_strategy(setup, Method(estimator, "planned", name))
     criterion = strategy.criterion
     assert isinstance(strategy, GreedyChooser) and isinstance(criterion, Criterion)
     assert criterion.name == name == strategy.planner
     assert criterion.stop_aware is False and strategy.stop_aware is False
     assert criterion.provides_outcomes is (name == "expected_entropy")
-    scores = criterion.scores(setup.estimator(Method(estimator, "planned", name), np.random.default_rng(0)),
-                              np.random.default_rng(1))
+    scores = criterion.scores(
+        setup.estimator(Method(estimator, "planned", name), np.random.default_rng(0)), np.random.default_rng(1)
+    )
     assert scores.shape == (setup.config.n_viewpoints,) and np.isfinite(scores).all()
 
 
@@ -58,8 +64,10 @@ def test_the_entry_not_a_list_says_which_criterion_chooses_by_itself(tiny_two_ob
     coarse = cfg.model_copy(update={"planner": cfg.planner.model_copy(update={"search": "coarse_to_fine"})})
     with pytest.raises(UserError) as err:
         kinds.check_run(coarse, [Method("gmm", "planned", "toy_own")], None, "toy.yaml")
-    assert str(err.value) == ("toy.yaml: planner.search coarse_to_fine applies to the greedy criteria over the "
-                              "likelihood table, not to --planner toy_own (use planner.search: exhaustive)")
+    assert str(err.value) == (
+        "toy.yaml: planner.search coarse_to_fine applies to the greedy criteria over the "
+        "likelihood table, not to --planner toy_own (use planner.search: exhaustive)"
+    )
 
 
 class _NotACriterion:
@@ -73,8 +81,10 @@ def test_a_factory_that_returns_no_criterion_is_refused_by_name(tiny_two_objects
     monkeypatch.setitem(ESTIMATORS["gmm"].criteria, "loose", Entry(lambda setup: _NotACriterion()))
     with pytest.raises(TypeError) as err:
         build_strategy(tiny_two_objects.setup(), Method("gmm", "planned", "loose"))
-    assert str(err.value) == ("the factory of criterion 'loose' of estimator 'gmm' returned a _NotACriterion, not "
-                              "an avp_cli.planning.base.Criterion")
+    assert str(err.value) == (
+        "the factory of criterion 'loose' of estimator 'gmm' returned a _NotACriterion, not "
+        "an avp_cli.planning.base.Criterion"
+    )
 
 
 def test_what_does_not_depend_on_the_stop_rule_refuses_for_stop():

@@ -35,8 +35,10 @@ def test_sort_csv_streams_quoted_fields(tmp_path):
 def test_sort_csv_matches_a_sort_of_the_parsed_rows(tmp_path):
     """Against an independent reference: csv.reader + sorted() on typed keys, ties kept in file order."""
     rng = random.Random(7)
-    body = [[rng.choice("abc"), str(rng.randint(-5, 5)), repr(rng.choice([0.5, 1e-3, 2.0, 17.5])), f"r{i}"]
-            for i in range(300)]
+    body = [
+        [rng.choice("abc"), str(rng.randint(-5, 5)), repr(rng.choice([0.5, 1e-3, 2.0, 17.5])), f"r{i}"]
+        for i in range(300)
+    ]
     path = tmp_path / "x.csv"
     path.write_text(csv_line(["s", "i", "f", "id"]) + "".join(csv_line(r) for r in body))
     assert sort_csv(path, (("s", str), ("f", float), ("i", int))) == 300

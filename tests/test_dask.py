@@ -71,8 +71,14 @@ def run(*args: str):
 def test_rows_and_steps_identical_to_the_process_pool(cluster, tiny_reference, tiny_trained, tmp_path):
     cfg_path, lik = tiny_trained
     out = tmp_path / "dask.csv"
-    summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, scheduler="local:2", out=out,
-                            steps_out=tmp_path / "dask_steps.csv")
+    summary = rn.run_trials(
+        load_config(cfg_path),
+        lik,
+        config_path=cfg_path,
+        scheduler="local:2",
+        out=out,
+        steps_out=tmp_path / "dask_steps.csv",
+    )
     assert summary.complete and summary.trials_run == 6
     assert without_timing(out) == without_timing(tiny_reference[0])
     assert without_timing(tmp_path / "dask_steps.csv") == without_timing(tiny_reference[1])
@@ -113,13 +119,23 @@ def _backend_of(key: str, job: TrialJob, data: bytes) -> str:
 def test_the_backend_travels_with_the_task_and_the_kernels_are_warm(cluster, tiny_trained):
     cfg_path, lik = tiny_trained
     sha = hashlib.sha256(lik.read_bytes()).hexdigest()
-    numba = TrialJob(load_config(cfg_path).model_dump(mode="json"), str(lik), "0" * 16,
-                     (("gmm", "planned", "merged_upper_bound", 20.0),), False, "numba")
+    numba = TrialJob(
+        load_config(cfg_path).model_dump(mode="json"),
+        str(lik),
+        "0" * 16,
+        (("gmm", "planned", "merged_upper_bound", 20.0),),
+        False,
+        "numba",
+    )
     numpy = dataclasses.replace(numba, backend="numpy")
     data = cluster.likelihood_future(lik, sha)
     (worker, *_) = cluster.client.scheduler_info()["workers"]
-    got = [cluster.client.submit(_backend_of, dask_engine.job_key(j, sha), j, data, workers=[worker], pure=False)
-           .result(timeout=120) for j in (numba, numpy, numba)]
+    got = [
+        cluster.client.submit(_backend_of, dask_engine.job_key(j, sha), j, data, workers=[worker], pure=False).result(
+            timeout=120
+        )
+        for j in (numba, numpy, numba)
+    ]
     assert got == ["numba", "numpy", "numba"]  # one worker keeps a runner per job and backend
     cluster.warmed.clear()
     said = cluster.warm_up()
@@ -157,22 +173,36 @@ def test_the_job_key_tells_apart_every_part_of_a_job_and_a_worker_runs_each_job_
     cfg_path, lik = tiny_trained
     cfg = load_config(cfg_path)
     sha = hashlib.sha256(lik.read_bytes()).hexdigest()
-    job = TrialJob(cfg.model_dump(mode="json"), str(lik), "0" * 16, (("gmm", "planned", "merged_upper_bound", 20.0),),
-                   False, "numba")
+    job = TrialJob(
+        cfg.model_dump(mode="json"),
+        str(lik),
+        "0" * 16,
+        (("gmm", "planned", "merged_upper_bound", 20.0),),
+        False,
+        "numba",
+    )
     edited = cfg.model_dump(mode="json")
     edited["planner"]["revisit_penalty"] += 1.0
     with_steps = dataclasses.replace(job, record_steps=True)
-    variants = [job, dataclasses.replace(job, config=edited), dataclasses.replace(job, config_hash="1" * 16),
-                dataclasses.replace(job, combos=(("gmm", "random", "random", 20.0),)), with_steps,
-                dataclasses.replace(job, backend="numpy")]
+    variants = [
+        job,
+        dataclasses.replace(job, config=edited),
+        dataclasses.replace(job, config_hash="1" * 16),
+        dataclasses.replace(job, combos=(("gmm", "random", "random", 20.0),)),
+        with_steps,
+        dataclasses.replace(job, backend="numpy"),
+    ]
     keys = [dask_engine.job_key(j, sha) for j in variants] + [dask_engine.job_key(job, "f" * 64)]
     assert len(set(keys)) == len(keys) == 7
     assert dask_engine.job_key(dataclasses.replace(job, likelihoods="elsewhere.npz"), sha) == keys[0]  # bytes name it
     # one worker thread, the same job with and without steps: each gets the rows it asks for
     data = lik.read_bytes()
-    got = _on_a_new_worker_thread(lambda: [
-        dask_engine.run_chunk(dask_engine.job_key(j, sha), j, data, dask_engine.identity(), [2])[0]
-        for j in (job, with_steps)])
+    got = _on_a_new_worker_thread(
+        lambda: [
+            dask_engine.run_chunk(dask_engine.job_key(j, sha), j, data, dask_engine.identity(), [2])[0]
+            for j in (job, with_steps)
+        ]
+    )
     reference = TrialRunner(with_steps)(2)
     columns = step_columns(cfg)
     assert got[0].steps == "" and _untimed(reference.steps, columns)
@@ -197,8 +227,9 @@ def test_an_unreachable_scheduler_exits_2_naming_it_and_writes_nothing(tiny_dir,
     res = run("--scheduler", f"tcp://127.0.0.1:{port}")
     assert res.exit_code == 2
     err = res.stderr.strip()
-    assert err.startswith(f"error: --scheduler tcp://127.0.0.1:{port}: cannot reach the Dask scheduler (no connection "
-                          "within 1 s: ")
+    assert err.startswith(
+        f"error: --scheduler tcp://127.0.0.1:{port}: cannot reach the Dask scheduler (no connection within 1 s: "
+    )
     assert err.endswith("); start it with `dask scheduler` and give its address (tcp://HOST:8786)")
     assert tree_digests(tiny_dir) == before
 
@@ -242,35 +273,56 @@ def _bounded(fn, seconds: float):
     return out["value"]
 
 
-@pytest.mark.parametrize("reply, problem", [
-    (b"", "no answer within 0.5 s"),
-    (b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n", "its answer is not Dask's protocol"),
-], ids=["silent", "http"])
+@pytest.mark.parametrize(
+    "reply, problem",
+    [
+        (b"", "no answer within 0.5 s"),
+        (b"HTTP/1.0 400 Bad Request\r\nContent-Length: 0\r\n\r\n", "its answer is not Dask's protocol"),
+    ],
+    ids=["silent", "http"],
+)
 @pytest.mark.parametrize("scheme", ["tcp://", ""])
-def test_a_port_that_is_not_a_dask_scheduler_is_refused_within_the_timeout(tiny_dir, monkeypatch, reply, problem,
-                                                                           scheme):
+def test_a_port_that_is_not_a_dask_scheduler_is_refused_within_the_timeout(
+    tiny_dir, monkeypatch, reply, problem, scheme
+):
     monkeypatch.setattr(dask_engine, "ANSWER_TIMEOUT_S", 0.5, raising=False)
     before = tree_digests(tiny_dir)
     with _not_a_scheduler(reply) as port:
         address = f"{scheme}127.0.0.1:{port}"
         res = _bounded(lambda: run("--scheduler", address), 30)
     assert res.exit_code == 2
-    assert res.stderr == (f"error: --scheduler {address}: what listens there is not a Dask scheduler ({problem}); "
-                          "give the address of one started with `dask scheduler` (tcp://HOST:8786)\n")
+    assert res.stderr == (
+        f"error: --scheduler {address}: what listens there is not a Dask scheduler ({problem}); "
+        "give the address of one started with `dask scheduler` (tcp://HOST:8786)\n"
+    )
     assert tree_digests(tiny_dir) == before
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--scheduler", "local:0"], "--scheduler local:0: local:N needs a whole number N ≥ 1 of worker processes "
-                                 "(e.g. local:2)"),
-    (["--scheduler", "10.0.0.5"], "--scheduler 10.0.0.5: give a Dask scheduler address such as tcp://10.0.0.5:8786, "
-                                  "or local:N to start N worker processes on this machine"),
-    (["--scheduler", "local:2", "--workers", "2"], "--workers sizes the local process pool and --scheduler runs on a "
-                                                   "Dask cluster; give one of them (local:N starts N worker "
-                                                   "processes here)"),
-    (["--scheduler", "local:1000"], f"--scheduler local:1000: at most local:{rn.max_workers()} (4 worker processes "
-                                    f"per core; this machine has {os.cpu_count()})"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (
+            ["--scheduler", "local:0"],
+            "--scheduler local:0: local:N needs a whole number N ≥ 1 of worker processes (e.g. local:2)",
+        ),
+        (
+            ["--scheduler", "10.0.0.5"],
+            "--scheduler 10.0.0.5: give a Dask scheduler address such as tcp://10.0.0.5:8786, "
+            "or local:N to start N worker processes on this machine",
+        ),
+        (
+            ["--scheduler", "local:2", "--workers", "2"],
+            "--workers sizes the local process pool and --scheduler runs on a "
+            "Dask cluster; give one of them (local:N starts N worker "
+            "processes here)",
+        ),
+        (
+            ["--scheduler", "local:1000"],
+            f"--scheduler local:1000: at most local:{rn.max_workers()} (4 worker processes "
+            f"per core; this machine has {os.cpu_count()})",
+        ),
+    ],
+)
 def test_bad_scheduler_options_exit_2_and_write_nothing(tiny_dir, args, message):
     before = tree_digests(tiny_dir)
     res = run(*args)
@@ -285,10 +337,12 @@ def test_worker_identity_differences_are_named():
     other = {**mine, "source": "f" * 64, "version": "0.0.9"}
     assert dask_engine.identity_problem(other, mine) == (
         f"runs avp 0.0.9 with source sha256 ffffffffffff, not avp {mine['version']} with source sha256 "
-        f"{mine['source'][:12]} as this client")
+        f"{mine['source'][:12]} as this client"
+    )
     numpy = {**mine, "libraries": {**mine["libraries"], "numpy": "1.0.0"}}
     assert dask_engine.identity_problem(numpy, mine) == (
-        f"has numpy 1.0.0, not {mine['libraries']['numpy']} as this client")
+        f"has numpy 1.0.0, not {mine['libraries']['numpy']} as this client"
+    )
     assert dask_engine.chunk_size(1000, 2) == dask_engine.MAX_CHUNK and dask_engine.chunk_size(6, 2) == 1
     assert dask_engine.chunk_size(160, 2) == 10  # about 8 tasks per worker thread
 
@@ -313,8 +367,9 @@ def test_no_dask_import_without_scheduler(tiny_trained, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster, reference_long, tiny_trained,
-                                                                         tmp_path):
+def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(
+    cluster, reference_long, tiny_trained, tmp_path
+):
     cfg_path, lik = tiny_trained
     client = cluster.client
     pids = client.run(os.getpid)  # {worker address: its process id}
@@ -334,8 +389,7 @@ def test_a_worker_killed_mid_run_leaves_the_file_of_an_uninterrupted_run(cluster
 
     watcher = threading.Thread(target=kill_a_busy_worker, daemon=True)
     watcher.start()
-    summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, trials=LONG, scheduler="local:2",
-                            out=out)
+    summary = rn.run_trials(load_config(cfg_path), lik, config_path=cfg_path, trials=LONG, scheduler="local:2", out=out)
     watcher.join(timeout=10)
     assert killed and killed["rows"] < LONG * 4, "the worker was not killed during the run"
     assert summary.complete and summary.trials_run == LONG
@@ -393,10 +447,23 @@ def test_a_worker_of_other_source_code_is_refused(tiny_dir, monkeypatch):
     assert other != mine["source"]
     before = {k: v for k, v in tree_digests(tiny_dir).items() if not k.startswith("other/")}
     with LocalCluster(n_workers=0, host="127.0.0.1", scheduler_port=0, dashboard_address="127.0.0.1:0") as lc:
-        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", lc.scheduler_address,
-                                   "--nthreads", "1", "--no-nanny", "--host", "127.0.0.1", "--no-dashboard"],
-                                  env={**os.environ, "PYTHONPATH": str(src.parent)}, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL)
+        worker = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "distributed.cli.dask_worker",
+                lc.scheduler_address,
+                "--nthreads",
+                "1",
+                "--no-nanny",
+                "--host",
+                "127.0.0.1",
+                "--no-dashboard",
+            ],
+            env={**os.environ, "PYTHONPATH": str(src.parent)},
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         try:
             with Client(lc, set_as_default=False) as c:
                 c.wait_for_workers(1, timeout=120)

@@ -22,8 +22,11 @@ from avp_cli.run.records import TIMING_COLUMNS, result_columns
 def _job(tiny_trained, steps: bool = False) -> TrialJob:
     cfg_path, lik = tiny_trained
     cfg = load_config(cfg_path)
-    combos = (("gmm", "random", "random", 20.0), ("gmm", "planned", "merged_upper_bound", 20.0),
-              ("gmm", "planned", "merged_upper_bound", 35.0))
+    combos = (
+        ("gmm", "random", "random", 20.0),
+        ("gmm", "planned", "merged_upper_bound", 20.0),
+        ("gmm", "planned", "merged_upper_bound", 35.0),
+    )
     return TrialJob(cfg.model_dump(mode="json"), str(lik), "0" * 16, combos, steps)
 
 
@@ -83,9 +86,23 @@ def test_pool_workers_exit_when_the_run_is_killed(tiny_trained, tmp_path):
     cfg_path, lik = tiny_trained
     avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "killed.csv"
-    proc = subprocess.Popen([str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--trials", "100000",
-                             "--workers", "2", "--no-progress", "--out", str(out)],
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            str(avp),
+            "run-trials",
+            str(cfg_path),
+            "--likelihoods",
+            str(lik),
+            "--trials",
+            "100000",
+            "--workers",
+            "2",
+            "--no-progress",
+            "--out",
+            str(out),
+        ],
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 60
     workers: dict[int, str] = {}
     while time.monotonic() < deadline and len(workers) < 2:

@@ -81,8 +81,9 @@ def test_one_value_chooses_the_engine():
     assert str(err.value) == "unknown engine 'toy' (known: local, dask)"
 
 
-def test_a_registered_engine_runs_run_trials_with_the_rows_of_the_local_pool(toy, tiny_reference, tiny_trained,
-                                                                             tmp_path):
+def test_a_registered_engine_runs_run_trials_with_the_rows_of_the_local_pool(
+    toy, tiny_reference, tiny_trained, tmp_path
+):
     ref_out, ref_steps, _ = tiny_reference
     cfg_path, lik = tiny_trained
     out, steps = tmp_path / "toy.csv", tmp_path / "toy_steps.csv"
@@ -122,8 +123,9 @@ def test_a_sweep_holds_one_connection_for_its_runs_and_makes_the_local_rows(toy,
 
 
 def test_sweep_workers_are_checked_by_the_local_engine_before_any_write(tiny_dir):
-    res = cli.invoke(app, ["sweep", "tiny.yaml", "--no-progress", "--set", "planner.revisit_penalty=0,1",
-                           "--workers", "0"])
+    res = cli.invoke(
+        app, ["sweep", "tiny.yaml", "--no-progress", "--set", "planner.revisit_penalty=0,1", "--workers", "0"]
+    )
     assert res.exit_code == 2
     assert res.stderr == "error: --workers must be at least 1 (got 0)\n"
     assert not (tiny_dir / "results").exists()

@@ -63,7 +63,8 @@ def test_point_mean_reports_the_merged_mean_and_mode_the_maximum(tiny_two_object
     ests = {}
     for point in ("mean", "mode"):
         setup.config = setup.config.model_copy(
-            update={"estimator": setup.config.estimator.model_copy(update={"point": point})})
+            update={"estimator": setup.config.estimator.model_copy(update={"point": point})}
+        )
         est = setup.estimator(Method("gmm", "random"))
         assert est.point == point
         for v, det in ((0, [True, False, True, False]), (4, [False, True, False, False]), (7, [True] * 4)):
@@ -83,7 +84,8 @@ def test_point_mean_reports_the_merged_mean_and_mode_the_maximum(tiny_two_object
 def test_the_particle_estimator_reports_its_weighted_mean(tiny_two_objects):
     setup = tiny_two_objects.setup()
     setup.config = setup.config.model_copy(
-        update={"estimator": setup.config.estimator.model_copy(update={"point": "mean", "count": 500})})
+        update={"estimator": setup.config.estimator.model_copy(update={"point": "mean", "count": 500})}
+    )
     est = setup.estimator(Method("particles", "random"), np.random.default_rng(3))
     est.update(2, np.array([True, True, False, False]))
     c, pose = est.pose_estimate()

@@ -26,9 +26,16 @@ def small_table(rng, n_c=2, n_v=2, n_f=3, n_l=2, floor=0.05) -> LikelihoodTable:
     means = np.stack([rng.uniform(-1, 1, shape), rng.uniform(0, 2 * np.pi, shape)], -1)
     stds = np.stack([rng.uniform(0.6, 1.2, shape), rng.uniform(0.5, 0.9, shape)], -1)
     lw = np.log(0.85 / n_l) + np.log(2 * np.pi) + np.log(stds).sum(-1)
-    return LikelihoodTable(tuple(f"o{i}" for i in range(n_c)), tuple(f"f{i}" for i in range(n_f)),
-                           np.full(n_f, floor), lw, means, np.einsum("...i,ij->...ij", stds**2, np.eye(2)), P2,
-                           {})
+    return LikelihoodTable(
+        tuple(f"o{i}" for i in range(n_c)),
+        tuple(f"f{i}" for i in range(n_f)),
+        np.full(n_f, floor),
+        lw,
+        means,
+        np.einsum("...i,ij->...ij", stds**2, np.eye(2)),
+        P2,
+        {},
+    )
 
 
 def small_belief(rng, n_c=2, k=3) -> Belief:
@@ -122,8 +129,16 @@ def test_a_feature_of_probability_exactly_zero_or_one_gives_the_papers_single_ou
     """P(f | q) ≡ floor (no components): one outcome only, and its score is the paper's."""
     rng = np.random.default_rng(3)
     table = small_table(rng, n_c=2, n_v=3, n_f=1)
-    table = LikelihoodTable(table.objects, table.features, np.array([floor]),
-                            np.full(table.log_weights.shape, -np.inf), table.means, table.covariances, P2, {})
+    table = LikelihoodTable(
+        table.objects,
+        table.features,
+        np.array([floor]),
+        np.full(table.log_weights.shape, -np.inf),
+        table.means,
+        table.covariances,
+        P2,
+        {},
+    )
     est = _estimator(table, small_belief(rng))
     out = ExpectedEntropyCriterion().outcomes(est)
     assert out.features.shape[1] == 0 and out.probability.shape == (3, 1)
@@ -136,13 +151,22 @@ def test_a_certain_feature_beside_uncertain_ones_is_fixed_and_the_rest_enumerate
     base = small_table(rng, n_c=1, n_v=2, n_f=3)
     lw = base.log_weights.copy()
     lw[:, :, 2] = -np.inf  # feature 2: P ≡ 0, never detected
-    table = LikelihoodTable(base.objects, base.features, np.array([0.05, 0.05, 0.0]), lw, base.means,
-                            base.covariances, P2, {})
+    table = LikelihoodTable(
+        base.objects, base.features, np.array([0.05, 0.05, 0.0]), lw, base.means, base.covariances, P2, {}
+    )
     belief = small_belief(rng, n_c=1)
     out = ExpectedEntropyCriterion(cap=100_000).outcomes(_estimator(table, belief))
     assert sorted(out.features[0].tolist()) == [0, 1] and not out.detected[..., 2].any()
-    two = LikelihoodTable(base.objects, base.features[:2], base.floor[:2], base.log_weights[:, :, :2],
-                          base.means[:, :, :2], base.covariances[:, :, :2], P2, {})
+    two = LikelihoodTable(
+        base.objects,
+        base.features[:2],
+        base.floor[:2],
+        base.log_weights[:, :, :2],
+        base.means[:, :, :2],
+        base.covariances[:, :, :2],
+        P2,
+        {},
+    )
     np.testing.assert_allclose(out.expected, brute_force(two, belief, negative=False), atol=2e-5)
 
 

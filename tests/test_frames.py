@@ -65,8 +65,10 @@ def test_camera_states_in_the_world_frame_by_hand():
     # heading 0.3 rad: p = c + R(0.3) p' with R(h) = [[cos h, −sin h], [sin h, cos h]] written out
     c, s = np.cos(0.3), np.sin(0.3)
     cam = np.array([[2.0, 0.5, 1.0], [-1.0, 1.5, 6.0]])
-    want = [[-1.0 + 2.0 * c - 0.5 * s, 0.5 + 2.0 * s + 0.5 * c, 1.3],
-            [-1.0 - 1.0 * c - 1.5 * s, 0.5 - 1.0 * s + 1.5 * c, 6.3 - 2 * np.pi]]
+    want = [
+        [-1.0 + 2.0 * c - 0.5 * s, 0.5 + 2.0 * s + 0.5 * c, 1.3],
+        [-1.0 - 1.0 * c - 1.5 * s, 0.5 - 1.0 * s + 1.5 * c, 6.3 - 2 * np.pi],
+    ]
     np.testing.assert_allclose(camera_to_world(cam, [-1.0, 0.5, 0.3]), want, atol=1e-12)
 
 

@@ -16,8 +16,9 @@ from avp_cli.sensors.image.scenes import tins, training_camera, training_conditi
 
 def fake_keypoints(n, descriptors, size=None):
     size = np.full(n, 4.0) if size is None else np.asarray(size, float)
-    return ft.Keypoints(np.zeros((n, 2)), size, np.zeros(n), np.zeros(n), np.zeros(n, np.int32),
-                        np.asarray(descriptors, np.float32))
+    return ft.Keypoints(
+        np.zeros((n, 2)), size, np.zeros(n), np.zeros(n), np.zeros(n, np.int32), np.asarray(descriptors, np.float32)
+    )
 
 
 def test_suppression_removes_exactly_the_single_view_features():
@@ -125,8 +126,10 @@ def test_a_folder_of_photographs_goes_through_the_same_pipeline(tmp_path, tiny):
         img = render(tin, cam, relative_pose(az, tiny.training.distance_m), cond, np.random.default_rng(k))
         cv2.imwrite(str(folder / f"v{k:02d}.png"), img)
     d = tiny_dict(views=12)
-    d["objects"][1] = {"name": "rocket_photos",
-                       "images": {"dir": str(folder), "azimuths_deg": list(range(0, 360, 30)), "distance_m": 0.35}}
+    d["objects"][1] = {
+        "name": "rocket_photos",
+        "images": {"dir": str(folder), "azimuths_deg": list(range(0, 360, 30)), "distance_m": 0.35},
+    }
     db = dbm.build_database(write_config(tmp_path, d))
     per = {o["object"]: o for o in db.counts["per_object"]}
     assert per["rocket_photos"]["physical_features"] > 20
@@ -162,16 +165,19 @@ def test_an_object_left_with_no_feature_after_suppression_is_named_before_anythi
     for k, img in enumerate(images):
         cv2.imwrite(str(folder / f"v{k}.png"), img)
     d = tiny_dict()
-    d["objects"] = [{"name": "noise", "images": {"dir": "photos", "azimuths_deg": [0, 90, 180, 270],
-                                                 "distance_m": 0.4}}]
+    d["objects"] = [
+        {"name": "noise", "images": {"dir": "photos", "azimuths_deg": [0, 90, 180, 270], "distance_m": 0.4}}
+    ]
     cfg = write_config(tmp_path, d)
     sift = ft.make_sift(cfg.features)
     found = sum(len(ft.detect(img, sift)) for img in images)
     assert found > 0
-    want = (f"{cfg.source}: objects[0] (noise): no feature is left after single-view suppression: {found} keypoints "
-            f"found in 4 training views, {found} physical features, 0 kept (a feature must be matched in two "
-            "neighbouring views: closer azimuths, a more textured or sharper object, or a lower "
-            "features.contrast_threshold)")
+    want = (
+        f"{cfg.source}: objects[0] (noise): no feature is left after single-view suppression: {found} keypoints "
+        f"found in 4 training views, {found} physical features, 0 kept (a feature must be matched in two "
+        "neighbouring views: closer azimuths, a more textured or sharper object, or a lower "
+        "features.contrast_threshold)"
+    )
     with pytest.raises(UserError) as err:
         dbm.build_database(cfg)
     assert str(err.value) == want

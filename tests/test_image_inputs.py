@@ -24,8 +24,10 @@ from avp_cli.sensors.image.grid import grid_path
 from avp_cli.sensors.image.settings import load_image_config
 
 LIMIT = "(allowed: 1 to 67108864 = 8192×8192 pixels)"
-SHIPPED_HASHES = ("4ed97b114cf65d41cb7e3454994192eb78408ca100aacc2d1b8ba5ceecd6d1eb",  # likelihood_hash
-                  "8b24a12b27ab332403537d74a32a96d2c1ea8b4e98ed4894ebf2fc1177f118da")  # grid_hash
+SHIPPED_HASHES = (
+    "4ed97b114cf65d41cb7e3454994192eb78408ca100aacc2d1b8ba5ceecd6d1eb",  # likelihood_hash
+    "8b24a12b27ab332403537d74a32a96d2c1ea8b4e98ed4894ebf2fc1177f118da",
+)  # grid_hash
 
 
 def png_header(width: int, height: int) -> bytes:
@@ -61,11 +63,17 @@ def test_a_copied_config_whose_labels_are_missing_is_refused_at_load_by_every_co
     (tmp_path / "mine").mkdir()
     cfg = tmp_path / "mine" / "jam_tin.yaml"
     shutil.copy(ROOT / "configs" / "jam_tin.yaml", cfg)
-    want = (f"{cfg}: objects[0].tin.label: {tmp_path / 'data' / 'labels' / 'jam.png'}: no such file; relative "
-            f"paths resolve against the config file's folder {tmp_path / 'mine'}")
+    want = (
+        f"{cfg}: objects[0].tin.label: {tmp_path / 'data' / 'labels' / 'jam.png'}: no such file; relative "
+        f"paths resolve against the config file's folder {tmp_path / 'mine'}"
+    )
     before = snapshot(tmp_path)
-    for args in (["train-likelihoods", str(cfg)], ["run-trials", str(cfg), "--trials", "1"],
-                 ["bench", str(cfg)], ["sweep", str(cfg), "--set", "prior.std.x=0.05,0.1"]):
+    for args in (
+        ["train-likelihoods", str(cfg)],
+        ["run-trials", str(cfg), "--trials", "1"],
+        ["bench", str(cfg)],
+        ["sweep", str(cfg), "--set", "prior.std.x=0.05,0.1"],
+    ):
         res = run_cli(args, tmp_path, monkeypatch)
         assert (res.exit_code, res.output) == (2, f"error: {want}\n"), args
     from avp_cli.sensors.image.build import main
@@ -75,7 +83,8 @@ def test_a_copied_config_whose_labels_are_missing_is_refused_at_load_by_every_co
 
 
 def test_the_shipped_config_resolves_its_labels_from_its_own_folder_whatever_the_working_directory(
-        tmp_path, monkeypatch):
+    tmp_path, monkeypatch
+):
     monkeypatch.chdir(tmp_path)
     cfg = load_image_config(ROOT / "configs" / "jam_tin.yaml")
     assert cfg.path(cfg.objects[0].tin.label).resolve() == LABELS / "jam.png"
@@ -84,13 +93,20 @@ def test_the_shipped_config_resolves_its_labels_from_its_own_folder_whatever_the
 
 @pytest.mark.parametrize(
     ("make", "problem"),
-    [(lambda p: p.mkdir(), "is a folder, not an image file"),
-     (lambda p: p.write_bytes(b"plain text, not an image"), "not a readable image (PNG, JPEG, TIFF, BMP, ...)"),
-     (lambda p: p.write_bytes(png_header(100000, 100000) + png_iend()),
-      f"the image declares 100000×100000 pixels {LIMIT}"),
-     (lambda p: p.write_bytes(png_header(30000, 30000) + png_iend()), f"the image declares 30000×30000 pixels {LIMIT}"),
-     (lambda p: p.write_bytes(jpeg_header(65000, 65000)), f"the image declares 65000×65000 pixels {LIMIT}"),
-     (lambda p: p.write_bytes(b"\x89PNG\r\n\x1a\n"), "not a readable image (a PNG without its IHDR header)")],
+    [
+        (lambda p: p.mkdir(), "is a folder, not an image file"),
+        (lambda p: p.write_bytes(b"plain text, not an image"), "not a readable image (PNG, JPEG, TIFF, BMP, ...)"),
+        (
+            lambda p: p.write_bytes(png_header(100000, 100000) + png_iend()),
+            f"the image declares 100000×100000 pixels {LIMIT}",
+        ),
+        (
+            lambda p: p.write_bytes(png_header(30000, 30000) + png_iend()),
+            f"the image declares 30000×30000 pixels {LIMIT}",
+        ),
+        (lambda p: p.write_bytes(jpeg_header(65000, 65000)), f"the image declares 65000×65000 pixels {LIMIT}"),
+        (lambda p: p.write_bytes(b"\x89PNG\r\n\x1a\n"), "not a readable image (a PNG without its IHDR header)"),
+    ],
 )
 def test_a_bad_label_is_named_with_its_key_and_resolved_path(tmp_path, make, problem):
     make(tmp_path / "label.png")
@@ -98,13 +114,16 @@ def test_a_bad_label_is_named_with_its_key_and_resolved_path(tmp_path, make, pro
     d["objects"][1]["tin"]["label"] = "label.png"
     with pytest.raises(UserError) as err:
         write_config(tmp_path, d)
-    assert str(err.value) == (f"{tmp_path / 'tiny.yaml'}: objects[1].tin.label: {tmp_path / 'label.png'}: {problem}; "
-                              f"relative paths resolve against the config file's folder {tmp_path}")
+    assert str(err.value) == (
+        f"{tmp_path / 'tiny.yaml'}: objects[1].tin.label: {tmp_path / 'label.png'}: {problem}; "
+        f"relative paths resolve against the config file's folder {tmp_path}"
+    )
 
 
 def test_header_sizes_are_refused_without_decoding(tmp_path, monkeypatch):
     """A header declaring 30000×30000 (an 875 KB PNG would decode to 0.9 GB) is refused from its header alone:
     no decoder is called."""
+
     def no_decoding(*args, **kwargs):
         raise AssertionError("an image was decoded")
 
@@ -117,15 +136,20 @@ def test_header_sizes_are_refused_without_decoding(tmp_path, monkeypatch):
 
 
 def test_a_bmp_declaring_a_huge_size_is_refused_by_pillows_lazy_open(tmp_path):
-    bmp = b"BM" + struct.pack("<IHHI", 1078, 0, 0, 1078) + struct.pack("<IiiHHIIiiII", 40, 100000, 100000, 1, 8, 0,
-                                                                       0, 2835, 2835, 256, 0)
+    bmp = (
+        b"BM"
+        + struct.pack("<IHHI", 1078, 0, 0, 1078)
+        + struct.pack("<IiiHHIIiiII", 40, 100000, 100000, 1, 8, 0, 0, 2835, 2835, 256, 0)
+    )
     (tmp_path / "label.bmp").write_bytes(bmp)
     d = tiny_dict()
     d["objects"][0]["tin"]["label"] = "label.bmp"
     with pytest.raises(UserError) as err:
         write_config(tmp_path, d)
-    assert f"objects[0].tin.label: {tmp_path / 'label.bmp'}: declares more than 178956970 pixels (at most " \
-           "67108864 = 8192×8192 allowed)" in str(err.value)
+    assert (
+        f"objects[0].tin.label: {tmp_path / 'label.bmp'}: declares more than 178956970 pixels (at most "
+        "67108864 = 8192×8192 allowed)" in str(err.value)
+    )
 
 
 # ---- the backdrop and occluder textures ----------------------------------------------------------------------
@@ -180,8 +204,10 @@ def test_a_missing_texture_is_named_by_its_key(tmp_path):
     d["test"]["occluder"]["texture"] = "cards/none.png"
     with pytest.raises(UserError) as err:
         write_config(tmp_path, d)
-    assert str(err.value) == (f"{tmp_path / 'tiny.yaml'}: test.occluder.texture: {tmp_path / 'cards' / 'none.png'}: "
-                              f"no such file; relative paths resolve against the config file's folder {tmp_path}")
+    assert str(err.value) == (
+        f"{tmp_path / 'tiny.yaml'}: test.occluder.texture: {tmp_path / 'cards' / 'none.png'}: "
+        f"no such file; relative paths resolve against the config file's folder {tmp_path}"
+    )
 
 
 # ---- photographs and patterns ----------------------------------------------------------------------------------
@@ -191,8 +217,7 @@ def photo_dict(tmp_path, n=4, size=(320, 240)) -> dict:
     for k in range(n):
         cv2.imwrite(str(tmp_path / "photos" / f"view_{k * 90:03d}.png"), rng.integers(0, 255, size[::-1], np.uint8))
     d = tiny_dict()
-    d["objects"][1] = {"name": "mug", "images": {"dir": "photos", "distance_m": 0.4,
-                                                 "azimuths_deg": [0, 90, 180, 270]}}
+    d["objects"][1] = {"name": "mug", "images": {"dir": "photos", "distance_m": 0.4, "azimuths_deg": [0, 90, 180, 270]}}
     return d
 
 
@@ -203,8 +228,10 @@ def test_a_photograph_declaring_a_huge_size_is_refused_at_load(tmp_path, monkeyp
     before = snapshot(tmp_path)
     res = run_cli(["train-likelihoods", str(tmp_path / "tiny.yaml")], tmp_path, monkeypatch)
     assert res.exit_code == 2
-    assert res.output == (f"error: {tmp_path / 'tiny.yaml'}: objects[1].images: {tmp_path / 'photos' / 'view_180.png'}"
-                          f": the image declares 100000×100000 pixels {LIMIT}\n")
+    assert res.output == (
+        f"error: {tmp_path / 'tiny.yaml'}: objects[1].images: {tmp_path / 'photos' / 'view_180.png'}"
+        f": the image declares 100000×100000 pixels {LIMIT}\n"
+    )
     assert snapshot(tmp_path) == before
 
 
@@ -217,33 +244,53 @@ def test_a_photograph_whose_pixels_do_not_decode_is_named_before_training(tmp_pa
     cfg = write_config(tmp_path, d)  # the header is fine: the load-time check passes
     with pytest.raises(UserError) as err:
         train_image_model(cfg)
-    assert str(err.value) == (f"{cfg.source}: objects[1].images: {tmp_path / 'photos' / 'view_090.png'}: not a "
-                              "readable image (its pixel data cannot be decoded)")
+    assert str(err.value) == (
+        f"{cfg.source}: objects[1].images: {tmp_path / 'photos' / 'view_090.png'}: not a "
+        "readable image (its pixel data cannot be decoded)"
+    )
 
 
-ALLOWED_T = ("(allowed: {azimuth} and {distance}, each optionally with a float format such as ':05.1f' of width <= 32 "
-             "and precision <= 12)")
-ALLOWED_I = ("(allowed: {azimuth}, each optionally with a float format such as ':05.1f' of width <= 32 and "
-             "precision <= 12)")
+ALLOWED_T = (
+    "(allowed: {azimuth} and {distance}, each optionally with a float format such as ':05.1f' of width <= 32 "
+    "and precision <= 12)"
+)
+ALLOWED_I = (
+    "(allowed: {azimuth}, each optionally with a float format such as ':05.1f' of width <= 32 and precision <= 12)"
+)
 
 
 @pytest.mark.parametrize(
     ("where", "pattern", "message"),
-    [("images", "{azimuth:0300.0f}.png", f"'{{azimuth:0300.0f}}': width 300 is more than 32 {ALLOWED_I}"),
-     ("images", "{azimuth:>900000000}", f"'{{azimuth:>900000000}}': width 900000000 is more than 32 {ALLOWED_I}"),
-     ("images", "{azimuth.__class__}", f"'{{azimuth.__class__}}': attribute access and indexing are not allowed "
-      f"{ALLOWED_I}"),
-     ("images", "v{azimuth}_{distance}.png", f"'{{distance}}': unknown field {ALLOWED_I}"),
-     ("images", "v{azimuth!r}.png", f"'{{azimuth!r}}': conversions (!r, !s, !a) are not allowed {ALLOWED_I}"),
-     ("images", "v{azimuth:d}.png", f"'{{azimuth:d}}': 'd' is not a float format spec {ALLOWED_I}"),
-     ("images", "v{0}{azimuth}.png", f"'{{0}}': positional fields are not allowed {ALLOWED_I}"),
-     ("images", "view_{azimuth", "'view_{azimuth' is not a format string (expected '}' before end of string; "
-      "literal braces are written {{ and }})"),
-     ("images", "x" * 300 + "{azimuth}", "makes file names longer than 255 bytes"),
-     ("test_images", "t{azimuth}_{distance[0]}.png", f"'{{distance[0]}}': attribute access and indexing are not "
-      f"allowed {ALLOWED_T}"),
-     ("test_images", "t{azimuth:.1f}_{distance:.20f}.png", f"'{{distance:.20f}}': precision 20 is more than 12 "
-      f"{ALLOWED_T}")],
+    [
+        ("images", "{azimuth:0300.0f}.png", f"'{{azimuth:0300.0f}}': width 300 is more than 32 {ALLOWED_I}"),
+        ("images", "{azimuth:>900000000}", f"'{{azimuth:>900000000}}': width 900000000 is more than 32 {ALLOWED_I}"),
+        (
+            "images",
+            "{azimuth.__class__}",
+            f"'{{azimuth.__class__}}': attribute access and indexing are not allowed {ALLOWED_I}",
+        ),
+        ("images", "v{azimuth}_{distance}.png", f"'{{distance}}': unknown field {ALLOWED_I}"),
+        ("images", "v{azimuth!r}.png", f"'{{azimuth!r}}': conversions (!r, !s, !a) are not allowed {ALLOWED_I}"),
+        ("images", "v{azimuth:d}.png", f"'{{azimuth:d}}': 'd' is not a float format spec {ALLOWED_I}"),
+        ("images", "v{0}{azimuth}.png", f"'{{0}}': positional fields are not allowed {ALLOWED_I}"),
+        (
+            "images",
+            "view_{azimuth",
+            "'view_{azimuth' is not a format string (expected '}' before end of string; "
+            "literal braces are written {{ and }})",
+        ),
+        ("images", "x" * 300 + "{azimuth}", "makes file names longer than 255 bytes"),
+        (
+            "test_images",
+            "t{azimuth}_{distance[0]}.png",
+            f"'{{distance[0]}}': attribute access and indexing are not allowed {ALLOWED_T}",
+        ),
+        (
+            "test_images",
+            "t{azimuth:.1f}_{distance:.20f}.png",
+            f"'{{distance:.20f}}': precision 20 is more than 12 {ALLOWED_T}",
+        ),
+    ],
 )
 def test_patterns_are_validated_at_load(tmp_path, where, pattern, message):
     d = photo_dict(tmp_path)

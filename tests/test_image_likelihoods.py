@@ -59,11 +59,13 @@ def fitted(per_type):
     feats = make_features()
     z, feature = training_keypoints(feats)
     T = len(feats[0]) // per_type
-    lw, m, c, counts, info = fit_densities(z, np.zeros(len(z), int), feature // per_type, feature, T,
-                                           np.array([36]), MIN_STD, 3, seed=0)
+    lw, m, c, counts, info = fit_densities(
+        z, np.zeros(len(z), int), feature // per_type, feature, T, np.array([36]), MIN_STD, 3, seed=0
+    )
     assert (info["em_fits"] > 0) == (per_type > 1)
-    lik = TypeLikelihoods(lw, m, c, detection=np.full(T, 0.8), clutter=np.full(T, 0.01), counts=counts,
-                          clutter_density=1.0 / (640 * 3.0))
+    lik = TypeLikelihoods(
+        lw, m, c, detection=np.full(T, 0.8), clutter=np.full(T, 0.01), counts=counts, clutter_density=1.0 / (640 * 3.0)
+    )
     return feats, lik, per_type
 
 
@@ -76,10 +78,12 @@ def test_the_filter_recovers_a_known_pose_from_synthetic_keypoints(model, azimut
     idx, u, v, s = observe(feats, true_rel)
     assert len(idx) >= 10
     # a broad prior: 8 components around the circle, ±5 cm about a point 4 cm off the truth
-    prior = GaussianMixture(np.ones(8), np.column_stack([np.full(8, truth[0] + 0.03), np.full(8, truth[1] - 0.03),
-                                                         2 * np.pi * np.arange(8) / 8]),
-                            np.broadcast_to(np.diag([0.05**2, 0.05**2, (2 * np.pi / 8) ** 2]), (8, 3, 3)),
-                            periodic=[False, False, True])
+    prior = GaussianMixture(
+        np.ones(8),
+        np.column_stack([np.full(8, truth[0] + 0.03), np.full(8, truth[1] - 0.03), 2 * np.pi * np.arange(8) / 8]),
+        np.broadcast_to(np.diag([0.05**2, 0.05**2, (2 * np.pi / 8) ** 2]), (8, 3, 3)),
+        periodic=[False, False, True],
+    )
     belief = Belief([prior], ["tin"])
     for row in lik.likelihoods(CAM, camera_pose, idx // per_type, u, v, s):  # one match at a time (eq. 4)
         belief, _ = belief.update(row)
@@ -103,16 +107,21 @@ def test_the_linearized_components_match_the_exact_change_of_variables():
     rng = np.random.default_rng(5)
     for i in range(0, len(idx), 3):
         best = int(np.nanargmax(np.where(np.isfinite(lw[i, 0]), lw[i, 0], -np.inf)))
-        gm = GaussianMixture.from_log_weights(lw[i, 0][[best]], means[i, 0][[best]], covs[i, 0][[best]],
-                                              [False, False, True])
+        gm = GaussianMixture.from_log_weights(
+            lw[i, 0][[best]], means[i, 0][[best]], covs[i, 0][[best]], [False, False, True]
+        )
         pts = np.vstack([means[i, 0, best], rng.multivariate_normal(means[i, 0, best], 0.05 * covs[i, 0, best], 20)])
         approx = gm.pdf(pts)
         # exact: z(q') for this observation, the fitted ρ component at z, times the Jacobians
         b = CAM.bearing(u[i], v[i])
         r, beta = np.hypot(pts[:, 0], pts[:, 1]), np.arctan2(pts[:, 1], pts[:, 0])
         z = np.stack([np.mod(beta + np.pi - pts[:, 2], 2 * np.pi), r * np.tan(b - beta), np.log(r * s[i] / F)], 1)
-        rho = GaussianMixture.from_log_weights(lik.log_weights[0, idx[i]][[best]], lik.means[0, idx[i]][[best]],
-                                               lik.covariances[0, idx[i]][[best]], [True, False, False]).pdf(z)
+        rho = GaussianMixture.from_log_weights(
+            lik.log_weights[0, idx[i]][[best]],
+            lik.means[0, idx[i]][[best]],
+            lik.covariances[0, idx[i]][[best]],
+            [True, False, False],
+        ).pdf(z)
         dldu = r / np.cos(b - beta) ** 2 * CAM.bearing_per_pixel(u[i], v[i])
         exact = lik.detection[idx[i]] / lik.clutter_density * dldu * rho
         assert np.isclose(approx[0], exact[0], rtol=1e-9)  # the expansion point: exact
@@ -146,8 +155,7 @@ def test_camera_to_world_is_exact_for_mixtures_across_the_cut():
     gm = GaussianMixture([0.3, 1.2], means, covs, periodic=[False, False, True])
     pose = np.array([1.0, -2.0, 6.1])  # a heading just below 2π: θ = θ' + h crosses the cut
     world = mixture_to_world(gm, pose)
-    pts_cam = np.column_stack([rng.uniform(0.2, 1.0, 200), rng.uniform(-0.5, 0.5, 200),
-                               rng.uniform(0, 2 * np.pi, 200)])
+    pts_cam = np.column_stack([rng.uniform(0.2, 1.0, 200), rng.uniform(-0.5, 0.5, 200), rng.uniform(0, 2 * np.pi, 200)])
     assert np.allclose(world.pdf(camera_to_world(pts_cam, pose)), gm.pdf(pts_cam), rtol=1e-10, atol=1e-300)
     assert np.allclose(world_to_camera(camera_to_world(pts_cam, pose), pose), pts_cam, atol=1e-12)
     assert np.isclose(world.total_weight, gm.total_weight)
@@ -174,9 +182,17 @@ def test_the_kernel_update_equals_the_belief_update_with_every_match():
     rel = relative_pose(np.deg2rad(57.0), 0.52, np.deg2rad(3.0))
     idx, u, v, s = observe(feats, rel)
     types = idx // 2
-    prior = Belief([GaussianMixture(np.array([0.6, 0.4]), np.array([[0.0, 0.0, 1.0], [0.02, 0.01, 4.0]]),
-                                    np.array([np.diag([0.01, 0.01, 1.5])] * 2), np.array([False, False, True]))],
-                   ["tin"])
+    prior = Belief(
+        [
+            GaussianMixture(
+                np.array([0.6, 0.4]),
+                np.array([[0.0, 0.0, 1.0], [0.02, 0.01, 4.0]]),
+                np.array([np.diag([0.01, 0.01, 1.5])] * 2),
+                np.array([False, False, True]),
+            )
+        ],
+        ["tin"],
+    )
     reduction = (8, 1e-4, 0.5)
     want = prior
     for row in lik.likelihoods(CAM, pose, types, u, v, s):

@@ -69,11 +69,17 @@ def test_a_pattern_names_the_files(tmp_path):
     ("images", "break_it", "expected"),
     [
         ({"azimuths_deg": [0, 90, 180]}, None, "holds 4 image files but azimuths_deg lists 3 azimuths"),
-        ({"azimuths_deg": [0, 90, 180, 270], "pattern": "view_{azimuth:03.0f}.png"}, "delete",
-         "view_180.png: missing image for azimuth 180°"),
+        (
+            {"azimuths_deg": [0, 90, 180, 270], "pattern": "view_{azimuth:03.0f}.png"},
+            "delete",
+            "view_180.png: missing image for azimuth 180°",
+        ),
         ({"azimuths_deg": [0, 90, 180, 270]}, "garble", "view_180.png: not a readable image"),
-        ({"azimuths_deg": [0, 90, 180, 270]}, "resize", "view_180.png: the image is 100×80 pixels but camera.training "
-         "is 320×240"),
+        (
+            {"azimuths_deg": [0, 90, 180, 270]},
+            "resize",
+            "view_180.png: the image is 100×80 pixels but camera.training is 320×240",
+        ),
         ({"azimuths_deg": [0, 90, 90, 270]}, None, "an azimuth is listed twice"),
     ],
 )
@@ -95,8 +101,11 @@ def test_folder_problems_name_the_file_exit_2_and_write_nothing(tmp_path, monkey
 
 @pytest.mark.parametrize(
     ("break_it", "expected"),
-    [("delete", "view_180.png: missing image for azimuth 180°"), ("garble", "view_180.png: not a readable image"),
-     ("resize", "view_180.png: the image is 100×80 pixels but camera.training is 320×240")],
+    [
+        ("delete", "view_180.png: missing image for azimuth 180°"),
+        ("garble", "view_180.png: not a readable image"),
+        ("resize", "view_180.png: the image is 100×80 pixels but camera.training is 320×240"),
+    ],
 )
 def test_a_photo_broken_after_the_config_loaded_is_named_when_read(tmp_path, break_it, expected):
     cfg, photos = folder_config(tmp_path, {"azimuths_deg": [0, 90, 180, 270], "pattern": "view_{azimuth:03.0f}.png"})
@@ -128,26 +137,42 @@ def test_a_missing_folder_is_named(tmp_path):
 @pytest.mark.parametrize(
     ("edit", "expected"),
     [
-        (lambda d: d["objects"][0].update(images={"dir": "x", "distance_m": 1, "azimuths_deg": [0, 1]}),
-         "objects[0]: needs exactly one of 'tin' (a rendered tin) or 'images'"),
-        (lambda d: d["objects"][0]["tin"].update(colour=3),
-         "objects[0].tin.colour: unknown key 'colour' (allowed: radius_m, body_height_m"),
-        (lambda d: d["camera"].update(lens=1), "camera.lens: unknown key 'lens' (allowed: height_m, pitch_deg, "
-         "training, test)"),
+        (
+            lambda d: d["objects"][0].update(images={"dir": "x", "distance_m": 1, "azimuths_deg": [0, 1]}),
+            "objects[0]: needs exactly one of 'tin' (a rendered tin) or 'images'",
+        ),
+        (
+            lambda d: d["objects"][0]["tin"].update(colour=3),
+            "objects[0].tin.colour: unknown key 'colour' (allowed: radius_m, body_height_m",
+        ),
+        (
+            lambda d: d["camera"].update(lens=1),
+            "camera.lens: unknown key 'lens' (allowed: height_m, pitch_deg, training, test)",
+        ),
         (lambda d: d["objects"][0]["tin"].update(label_top_m=0.5), "objects[0].tin.label_top_m: the label band"),
         (lambda d: d["detection"].update(distances_m=[0.6, 0.5]), "detection.distances_m: must be strictly increasing"),
         (lambda d: d["detection"].update(azimuth_step_deg=7), "detection.azimuth_step_deg: must divide 360"),
         (lambda d: d["test"].update(blur_px=[2, 1]), "test.blur_px: lower bound 2"),
         (lambda d: d["objects"][1].update(name="jam_tin"), "objects[1].name: duplicate object name 'jam_tin'"),
-        (lambda d: d["objects"][1].pop("tin") and d["objects"][1].update(images={"dir": "p", "distance_m": 1}),
-         "objects[1].images: needs 'azimuths_deg'"),
-        (lambda d: d["objects"][1].update(test_images={"dir": "t", "pattern": "{azimuth}_{distance}.png"}),
-         "objects[1].test_images: is for a photographed object (images:); a tin's test views are rendered"),
-        (lambda d: d["objects"][1].pop("tin") and d["objects"][1].update(
-            images={"dir": "p", "distance_m": 1, "azimuths_deg": [0, 90]},
-            test_images={"dir": "t", "pattern": "a{azimuth}.png"}),
-         "objects[1].test_images.pattern: must contain '{distance}' or a formatted '{distance:...}' "
-         "(got 'a{azimuth}.png')"),
+        (
+            lambda d: d["objects"][1].pop("tin") and d["objects"][1].update(images={"dir": "p", "distance_m": 1}),
+            "objects[1].images: needs 'azimuths_deg'",
+        ),
+        (
+            lambda d: d["objects"][1].update(test_images={"dir": "t", "pattern": "{azimuth}_{distance}.png"}),
+            "objects[1].test_images: is for a photographed object (images:); a tin's test views are rendered",
+        ),
+        (
+            lambda d: (
+                d["objects"][1].pop("tin")
+                and d["objects"][1].update(
+                    images={"dir": "p", "distance_m": 1, "azimuths_deg": [0, 90]},
+                    test_images={"dir": "t", "pattern": "a{azimuth}.png"},
+                )
+            ),
+            "objects[1].test_images.pattern: must contain '{distance}' or a formatted '{distance:...}' "
+            "(got 'a{azimuth}.png')",
+        ),
     ],
 )
 def test_config_errors_name_the_key_path(tmp_path, edit, expected):
@@ -197,8 +222,11 @@ def rendered_and_photographed(tmp_path_factory):
         a, r = cells[k]
         image = render(tins[1], camera, pose, cond, rng)
         cv2.imwrite(str(root / "test" / PATTERN.format(azimuth=a, distance=r)), image)
-    d["objects"][1] = {"name": "rocket_tin", "images": {"dir": "train", "azimuths_deg": [0, 180], "distance_m": 0.35},
-                       "test_images": {"dir": "test", "pattern": PATTERN}}
+    d["objects"][1] = {
+        "name": "rocket_tin",
+        "images": {"dir": "train", "azimuths_deg": [0, 180], "distance_m": 0.35},
+        "test_images": {"dir": "test", "pattern": PATTERN},
+    }
     return cfg_a, write_config(root, d, "b.yaml"), model, root
 
 
@@ -235,8 +263,9 @@ def test_a_photographed_object_runs_in_trials(rendered_and_photographed):
     assert all(1 <= len(o.sequence) <= cfg_b.trials.max_views for o in outcomes)
 
 
-def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_and_photographed, tmp_path,
-                                                                     monkeypatch, capsys):
+def test_a_missing_test_photograph_is_named_before_anything_is_built(
+    rendered_and_photographed, tmp_path, monkeypatch, capsys
+):
     from avp_cli.sensors.image import grid as gridm
 
     _, cfg_b, model, root = rendered_and_photographed
@@ -247,8 +276,10 @@ def test_a_missing_test_photograph_is_named_before_anything_is_built(rendered_an
     cfg = write_config(tmp_path, d)
     (tmp_path / "test" / first.name).unlink()  # the first cell's photograph, after the config loaded
     before = sorted(tmp_path.rglob("*"))
-    want = (f"{cfg.source}: objects[1].test_images: {tmp_path / 'test' / first.name}: missing test photograph "
-            "for azimuth 15°, distance 0.5 m")
+    want = (
+        f"{cfg.source}: objects[1].test_images: {tmp_path / 'test' / first.name}: missing test photograph "
+        "for azimuth 15°, distance 0.5 m"
+    )
     with pytest.raises(UserError) as err:
         gridm.build_grid(cfg, model)
     assert str(err.value) == want

@@ -34,8 +34,18 @@ def dot_label(rows=200, cols=800, at=(100, 300), half=8):
 
 
 def tin_with(label, seam=0.0):
-    return Tin(radius=0.04, body_height=0.1, lid_height=0.01, lid_radius=0.042, label=label, label_bottom=0.02,
-               label_top=0.08, seam=seam, body_grey=0.0, lid_grey=0.0)
+    return Tin(
+        radius=0.04,
+        body_height=0.1,
+        lid_height=0.01,
+        lid_radius=0.042,
+        label=label,
+        label_bottom=0.02,
+        label_top=0.08,
+        seam=seam,
+        body_grey=0.0,
+        lid_grey=0.0,
+    )
 
 
 def bright_centroid(img, threshold=64):
@@ -53,8 +63,13 @@ def test_a_label_dot_appears_at_its_hand_projected_pixel(offset_deg, bearing_deg
     # seen from `offset_deg` beside the dot's own azimuth, off the optical axis by `bearing_deg`
     pose = relative_pose(psi + np.deg2rad(offset_deg), 0.5, np.deg2rad(bearing_deg))
     cam = PinholeCamera(W, H, F, height_m=0.05, pitch=0.0)
-    img = render(tin, cam, pose, Conditions(Light(0.0, 0.0, 1.0, 0.0), noise_std=0.0, backdrop_grey=0.0),
-                 np.random.default_rng(0))
+    img = render(
+        tin,
+        cam,
+        pose,
+        Conditions(Light(0.0, 0.0, 1.0, 0.0), noise_std=0.0, backdrop_grey=0.0),
+        np.random.default_rng(0),
+    )
     want = hand_project([0.04 * np.cos(psi), 0.04 * np.sin(psi), z], pose, 0.05, F, W, H)
     assert np.allclose(bright_centroid(img), want, atol=0.25)
 
@@ -66,10 +81,18 @@ def test_the_label_seam_sits_at_its_configured_azimuth():
     tin = tin_with(lab, seam)
     cam = PinholeCamera(W, H, F, height_m=0.05, pitch=0.0)
     # the camera at the seam's azimuth: the seam projects onto the centre column
-    img = render(tin, cam, relative_pose(seam, 0.5), Conditions(Light(0.0, 0.0, 1.0, 0.0), noise_std=0.0),
-                 np.random.default_rng(0)).astype(float)
-    row = int(round(hand_project([0.04 * np.cos(seam), 0.04 * np.sin(seam), 0.05], relative_pose(seam, 0.5),
-                                 0.05, F, W, H)[1]))
+    img = render(
+        tin,
+        cam,
+        relative_pose(seam, 0.5),
+        Conditions(Light(0.0, 0.0, 1.0, 0.0), noise_std=0.0),
+        np.random.default_rng(0),
+    ).astype(float)
+    row = int(
+        round(
+            hand_project([0.04 * np.cos(seam), 0.04 * np.sin(seam), 0.05], relative_pose(seam, 0.5), 0.05, F, W, H)[1]
+        )
+    )
     cu = (W - 1) / 2
     # label columns increase to the viewer's right: white (end of the label) left of the seam, black right
     assert img[row, int(cu) - 4] > 200 and img[row, int(cu) + 5] < 60

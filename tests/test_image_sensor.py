@@ -35,9 +35,17 @@ def hand_grid(cfg):
     az, dist, objs = gridm.grid_axes(cfg)
     n = len(objs) * cfg.detection.variants * len(az) * len(dist)
     cu, cv = (cfg.camera.test.width - 1) / 2, (cfg.camera.test.height - 1) / 2
-    return gridm.DetectionGrid(az, dist, objs, np.arange(n + 1), np.arange(n, dtype=np.int32),
-                               np.full(n, cu + 10.0, np.float32), np.full(n, cv, np.float32),
-                               np.full(n, 8.0, np.float32), np.ones(n, bool))
+    return gridm.DetectionGrid(
+        az,
+        dist,
+        objs,
+        np.arange(n + 1),
+        np.arange(n, dtype=np.int32),
+        np.full(n, cu + 10.0, np.float32),
+        np.full(n, cv, np.float32),
+        np.full(n, 8.0, np.float32),
+        np.ones(n, bool),
+    )
 
 
 def test_a_lookup_takes_the_nearest_cell_and_moves_its_detections_to_the_exact_pose(tiny):
@@ -125,8 +133,17 @@ def test_run_trials_runs_the_image_experiment_resumes_and_reports(tmp_path):
     if not (default_path(cfg).is_file() and grid_path(cfg).is_file()):
         pytest.skip("the jam tin's model and grid are not built (make experiment-b)")
     out = tmp_path / "b.csv"
-    args = ["run-trials", "configs/jam_tin.yaml", "--workers", "1", "--no-progress", "--out", str(out),
-            "--threshold", "17.5"]
+    args = [
+        "run-trials",
+        "configs/jam_tin.yaml",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+        "--threshold",
+        "17.5",
+    ]
     res = CliRunner().invoke(app, [*args, "--trials", "2"])
     assert res.exit_code == 0, res.output
     first = out.read_text().splitlines()
@@ -174,10 +191,12 @@ def test_the_grid_hash_follows_the_database_and_test_settings_not_the_calibratio
     base = tiny_dict()
     ref = write_config(tmp_path, base)
     changed = {}
-    for name, edit in {"calibration": lambda d: d["likelihood"].update(calibration_views=5, shrinkage=3.0),
-                       "features": lambda d: d["features"].update(type_distance=170),
-                       "test": lambda d: d["test"].update(noise_std=[2, 6]),
-                       "detection": lambda d: d["detection"].update(variants=2)}.items():
+    for name, edit in {
+        "calibration": lambda d: d["likelihood"].update(calibration_views=5, shrinkage=3.0),
+        "features": lambda d: d["features"].update(type_distance=170),
+        "test": lambda d: d["test"].update(noise_std=[2, 6]),
+        "detection": lambda d: d["detection"].update(variants=2),
+    }.items():
         d = tiny_dict()
         edit(d)
         cfg = write_config(tmp_path, d, f"{name}.yaml")
@@ -238,8 +257,20 @@ def test_a_sweep_of_an_image_config_gives_each_points_run_trials_rows(tiny_built
 
     root, cfg = tiny_built
     monkeypatch.chdir(root)
-    res = CliRunner().invoke(app, ["sweep", str(cfg.source), "--set", "planning.stop_weight=0,3", "--workers", "1",
-                                   "--no-progress", "--out", "sweep.csv"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "sweep",
+            str(cfg.source),
+            "--set",
+            "planning.stop_weight=0,3",
+            "--workers",
+            "1",
+            "--no-progress",
+            "--out",
+            "sweep.csv",
+        ],
+    )
     assert res.exit_code == 0, res.output
     swept = pd.read_csv(root / "sweep.csv")
     timing = ["step_ms_median", "step_ms_max"]
@@ -247,12 +278,25 @@ def test_a_sweep_of_an_image_config_gives_each_points_run_trials_rows(tiny_built
         d = yaml.safe_load(cfg.source.read_text())
         d["planning"]["stop_weight"] = weight
         own = write_config(root, d, f"w{weight}.yaml").source
-        res = CliRunner().invoke(app, ["run-trials", str(own), "--workers", "1", "--no-progress", "--out",
-                                       f"w{weight}.csv", "--likelihoods", f"data/likelihoods/{cfg.name}.npz"])
+        res = CliRunner().invoke(
+            app,
+            [
+                "run-trials",
+                str(own),
+                "--workers",
+                "1",
+                "--no-progress",
+                "--out",
+                f"w{weight}.csv",
+                "--likelihoods",
+                f"data/likelihoods/{cfg.name}.npz",
+            ],
+        )
         assert res.exit_code == 0, res.output
         alone = pd.read_csv(root / f"w{weight}.csv").drop(columns=[*timing, "config_hash"])
-        point = swept[swept["planning.stop_weight"] == weight].drop(columns=[*timing, "config_hash",
-                                                                           "planning.stop_weight"])
+        point = swept[swept["planning.stop_weight"] == weight].drop(
+            columns=[*timing, "config_hash", "planning.stop_weight"]
+        )
         pd.testing.assert_frame_equal(point.reset_index(drop=True), alone.reset_index(drop=True))
     assert len(swept) == 2 * 3 * 2 * 2  # points × trials × strategies × thresholds
 
@@ -267,8 +311,10 @@ def test_an_image_sweep_refuses_a_key_that_changes_the_trained_model(tiny_built,
     before = sorted(root.rglob("*"))
     res = CliRunner().invoke(app, ["sweep", str(cfg.source), "--set", "training.noise_std=2,3", "--out", "s.csv"])
     assert res.exit_code == 2
-    assert (f"--set: sweep run 1 changes what the trained model or the detection grid of {cfg.source} depend on"
-            in " ".join(res.output.split()))
+    assert (
+        f"--set: sweep run 1 changes what the trained model or the detection grid of {cfg.source} depend on"
+        in " ".join(res.output.split())
+    )
     assert sorted(root.rglob("*")) == before
 
 
@@ -304,8 +350,24 @@ def test_run_trials_writes_an_image_configs_steps_and_the_report_draws_them(tiny
 
     root, cfg = tiny_built
     monkeypatch.chdir(root)
-    res = CliRunner().invoke(app, ["run-trials", str(cfg.source), "--workers", "1", "--no-progress", "--strategy",
-                                   "planned", "--threshold", "27.5", "--out", "r.csv", "--steps", "s.csv"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "run-trials",
+            str(cfg.source),
+            "--workers",
+            "1",
+            "--no-progress",
+            "--strategy",
+            "planned",
+            "--threshold",
+            "27.5",
+            "--out",
+            "r.csv",
+            "--steps",
+            "s.csv",
+        ],
+    )
     assert res.exit_code == 0, res.output
     results, steps = pd.read_csv(root / "r.csv"), pd.read_csv(root / "s.csv", keep_default_na=False)
     match = re.compile(r"type \d+@\(-?\d+, -?\d+\)/\d+\.\dpx")

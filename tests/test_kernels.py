@@ -45,8 +45,9 @@ def assert_same_belief(a: B.BeliefArrays, b: B.BeliefArrays) -> None:
         np.testing.assert_allclose(a.covariances[c, :n], b.covariances[c, :n], **TOL)
 
 
-def assert_same_everything(state: B.BeliefArrays, table: LikelihoodTable, viewpoint: int, detected: np.ndarray,
-                           reduction, cap: int) -> B.BeliefArrays:
+def assert_same_everything(
+    state: B.BeliefArrays, table: LikelihoodTable, viewpoint: int, detected: np.ndarray, reduction, cap: int
+) -> B.BeliefArrays:
     """Every kernel against numpy on one state; returns the (numpy) updated state."""
     want = B.gmm_update(state, table, viewpoint, detected, reduction, "numpy")
     assert_same_belief(B.gmm_update(state, table, viewpoint, detected, reduction, "numba"), want)
@@ -54,7 +55,7 @@ def assert_same_everything(state: B.BeliefArrays, table: LikelihoodTable, viewpo
     h_nb, det_nb = gmm_entropy.planner_scores(want, table, cap, backend="numba")
     np.testing.assert_array_equal(det_nb, det_np)
     np.testing.assert_allclose(h_nb, h_np, **TOL)
-    for (x, y) in zip(B.merged(want, "numba"), B.merged(want, "numpy"), strict=True):
+    for x, y in zip(B.merged(want, "numba"), B.merged(want, "numpy"), strict=True):
         np.testing.assert_allclose(x, y, **TOL)
     np.testing.assert_allclose(want.class_probabilities, want.to_belief().class_probabilities, **TOL)
     c = int(np.argmax(want.class_probabilities))
@@ -85,8 +86,11 @@ def test_whole_trials_are_the_same_on_both_backends(tiny_two_objects):
     for backend in B.BACKENDS:
         setup = tiny_two_objects.setup()
         setup.backend = backend
-        runs[backend] = [run_trial_thresholds(setup, t, Method("gmm", s), [10.0, 30.0])
-                         for t in range(6) for s in ("planned", "random")]
+        runs[backend] = [
+            run_trial_thresholds(setup, t, Method("gmm", s), [10.0, 30.0])
+            for t in range(6)
+            for s in ("planned", "random")
+        ]
     assert cfg.trials.max_views == 6
     for a, b in zip(*runs.values(), strict=True):
         for x, y in zip(a, b, strict=True):
@@ -129,17 +133,25 @@ def problems(draw):
     wide = 1.0 + 99.0 * periodic * (periodic.sum() == 1) * (rng.random((n_c, k, dim)) < 0.2)
     cov = np.array([[_spd(rng, dim, 0.02, 1.5) for _ in range(k)] for _ in range(n_c)])
     cov = cov * np.sqrt(wide[..., :, None] * wide[..., None, :])
-    mixtures = [GaussianMixture.from_log_weights(lw[c, : counts[c]], m[c, : counts[c]], cov[c, : counts[c]], periodic)
-                for c in range(n_c)]
+    mixtures = [
+        GaussianMixture.from_log_weights(lw[c, : counts[c]], m[c, : counts[c]], cov[c, : counts[c]], periodic)
+        for c in range(n_c)
+    ]
     belief = B.BeliefArrays.from_belief(Belief(mixtures, [str(c) for c in range(n_c)]))
     t_lw = np.log(rng.uniform(0.05, 1.0, (n_c, n_v, n_f, n_l)) * 0.5)
     t_lw[rng.random(t_lw.shape) < 0.25] = -np.inf  # padding and features an object does not carry
     t_cov = np.array([_spd(rng, dim, 0.05, 3.0) for _ in range(t_lw.size)]).reshape(*t_lw.shape, dim, dim)
     t_wide = 1.0 + 24.0 * periodic * (periodic.sum() == 1) * (rng.random((*t_lw.shape, dim)) < 0.2)
     t_cov = t_cov * np.sqrt(t_wide[..., :, None] * t_wide[..., None, :])
-    table = LikelihoodTable(tuple(map(str, range(n_c))), tuple(map(str, range(n_f))),
-                            rng.uniform(0.0, 0.2, n_f) * (rng.random(n_f) < 0.8), t_lw, means(t_lw.shape), t_cov,
-                            periodic)
+    table = LikelihoodTable(
+        tuple(map(str, range(n_c))),
+        tuple(map(str, range(n_f))),
+        rng.uniform(0.0, 0.2, n_f) * (rng.random(n_f) < 0.8),
+        t_lw,
+        means(t_lw.shape),
+        t_cov,
+        periodic,
+    )
     detected = rng.random(n_f) < 0.7
     reduction = (int(rng.integers(1, 8)), float(rng.choice([0.0, 1e-4, 1e-2])), float(rng.uniform(0.2, 2.0)))
     return belief, table, int(rng.integers(n_v)), detected, reduction, int(rng.integers(1, 30))
@@ -169,21 +181,37 @@ def test_kernel_pdf_and_evidence_of_wide_components():
     for sigma in (0.3, 3.0, 100.0):
         c = np.full((1, 1, 1), sigma**2)
         inv, logdet = 1.0 / c, np.log(c[:, 0, 0])
-        got = [estimates._logpdf(np.array([x]), np.zeros(1), np.array([[0.4]]), c, inv, logdet, pidx, np.empty(1),
-                               np.empty(1), kernels.constants()[1]) for x in t]
+        got = [
+            estimates._logpdf(
+                np.array([x]),
+                np.zeros(1),
+                np.array([[0.4]]),
+                c,
+                inv,
+                logdet,
+                pidx,
+                np.empty(1),
+                np.empty(1),
+                kernels.constants()[1],
+            )
+            for x in t
+        ]
         np.testing.assert_allclose(np.exp(got), fourier_wrapped_normal(t, 0.4, sigma), rtol=1e-12, atol=1e-15)
     # P(f) of a σ = 2.5 rad belief under a σ = 2.5 rad likelihood without floor: their overlap
     lw, m, c = np.zeros((1, 1)), np.array([[[0.3]]]), np.full((1, 1, 1, 1), 2.5**2)
     t_lw, t_m, t_c = np.zeros((1, 1, 1, 1)), np.full((1, 1, 1, 1, 1), 2.0), np.full((1, 1, 1, 1, 1, 1), 2.5**2)
-    prob = kernels.detection_probabilities(lw, m, c, np.ones(1, dtype=np.int64), t_lw, t_m, t_c, np.zeros(1), pidx,
-                                           kernels.constants())
+    prob = kernels.detection_probabilities(
+        lw, m, c, np.ones(1, dtype=np.int64), t_lw, t_m, t_c, np.zeros(1), pidx, kernels.constants()
+    )
     g = periodic_grid(4096)
     overlap = (fourier_wrapped_normal(g, 0.3, 2.5) * fourier_wrapped_normal(g, 2.0, 2.5)).sum() * (2 * np.pi / g.size)
     assert prob[0, 0] == pytest.approx(overlap, rel=1e-12)
 
 
-@pytest.mark.parametrize("periodic", [[False, False, True], [True, False, False], [False, True, False],
-                                      [False, False, False], [True, False, True]])
+@pytest.mark.parametrize(
+    "periodic",
+    [[False, False, True], [True, False, False], [False, True, False], [False, False, False], [True, False, True]],
+)
 def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
     """D = 3 with at most one periodic dim runs as scalar code: the same bits as the general loops (one pair
     at a time), whichever dim is periodic; with two periodic dims the general path runs."""
@@ -202,14 +230,17 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
         for f in range(n_f):
             q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
             q_inv, q_d, q_inv_d = np.empty((rows, 3, 3)), np.empty((rows, 3)), np.empty((rows, 3))
-            n_max, share = pairs._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha,
-                                                q_n, q_inv, q_d, q_inv_d, 2, lw, True)
+            n_max, share = pairs._pair_setups(
+                m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 2, lw, True
+            )
             assert n_max == q_n[2:].max() and (n_max > 0) == (pidx.size > 0)
             grid, largest = kernels.shift_grid(pidx.size, n_max + 1)  # a larger grid: the same terms, same order
-            assert share == pairs._evidence(lw, 0, k, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv,
-                                              q_inv_d, 2)
-            assert pairs._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv,
-                                        q_d, q_inv_d, 2, lw, False) == (n_max, 0.0)
+            assert share == pairs._evidence(
+                lw, 0, k, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, 2
+            )
+            assert pairs._pair_setups(
+                m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 2, lw, False
+            ) == (n_max, 0.0)
             for kk in range(k):
                 for lc in range(n_l):
                     q = 2 + kk * n_l + lc
@@ -217,8 +248,18 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
                         assert q_n[q] == -1
                         continue
                     inv, d, inv_d = np.empty((3, 3)), np.empty(3), np.empty(3)
-                    base, maha, n = pairs._pair_setup(m[0, kk], c[0, kk], t_m[0, v, f, lc], t_c[0, v, f, lc],
-                                                        pidx, inv, d, inv_d, np.empty((3, 3)), wrap_log)
+                    base, maha, n = pairs._pair_setup(
+                        m[0, kk],
+                        c[0, kk],
+                        t_m[0, v, f, lc],
+                        t_c[0, v, f, lc],
+                        pidx,
+                        inv,
+                        d,
+                        inv_d,
+                        np.empty((3, 3)),
+                        wrap_log,
+                    )
                     assert (q_base[q], q_maha[q], q_n[q]) == (base, maha, n)
                     for got, want in ((q_inv[q], inv), (q_d[q], d), (q_inv_d[q], inv_d)):
                         np.testing.assert_array_equal(got, want)
@@ -244,8 +285,10 @@ def test_shift_grids_are_the_reference_order():
 
 # ---- orders and sums -----------------------------------------------------------------------------------
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.sampled_from([-3.0, -1.0, -1.0 + 1e-13, -1.0 - 4e-14, 0.0, -np.inf, -2.5]), min_size=1,
-                max_size=60), st.integers(1, 70))
+@given(
+    st.lists(st.sampled_from([-3.0, -1.0, -1.0 + 1e-13, -1.0 - 4e-14, 0.0, -np.inf, -2.5]), min_size=1, max_size=60),
+    st.integers(1, 70),
+)
 def test_tie_robust_orders_match_brute_force(values, cap):
     x = np.array(values)
     brute = sorted(range(len(x)), key=lambda i: (-tie_key(x[i]), i))

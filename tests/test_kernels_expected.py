@@ -59,10 +59,12 @@ def assert_same_outcomes(belief, table, negative: bool, cap: int = 20, **kw):
     With negative information an outcome's posterior is a signed sum of the G_T (coefficients −1 for the
     missed features), so a rare outcome's moments come from the cancellation of terms up to 1/P(o) times
     larger: there the summand P(o)·h(o) of the score is compared (its rounding is that of the terms)."""
-    want = ExpectedEntropyCriterion(negative, cap=cap, backend="numpy", **kw).outcomes(_estimator(belief, table,
-                                                                                                  "numpy"))
-    got = ExpectedEntropyCriterion(negative, cap=cap, backend="numba", **kw).outcomes(_estimator(belief, table,
-                                                                                                 "numba"))
+    want = ExpectedEntropyCriterion(negative, cap=cap, backend="numpy", **kw).outcomes(
+        _estimator(belief, table, "numpy")
+    )
+    got = ExpectedEntropyCriterion(negative, cap=cap, backend="numba", **kw).outcomes(
+        _estimator(belief, table, "numba")
+    )
     np.testing.assert_array_equal(got.features, want.features)
     np.testing.assert_array_equal(got.detected, want.detected)
     for name in ("probability", "truncation", "expected"):
@@ -121,8 +123,9 @@ def random_problem(seed: int, periodic: np.ndarray | None = None):
     for _ in range(n_c):
         n = int(rng.integers(1, k + 1))
         covs = np.array([_spd(rng, dim, 0.02, 0.8) for _ in range(n)])
-        mixtures.append(GaussianMixture.from_log_weights(np.log(10.0 ** rng.uniform(-30, 0, n)), means((n,)), covs,
-                                                         periodic))
+        mixtures.append(
+            GaussianMixture.from_log_weights(np.log(10.0 ** rng.uniform(-30, 0, n)), means((n,)), covs, periodic)
+        )
     belief = Belief(mixtures, [str(c) for c in range(n_c)])
     shape = (n_c, n_v, n_f, n_l)
     t_lw = np.log(rng.uniform(0.1, 1.0, shape) * 2.0 / n_l)  # peaks of P up to ~0.9
@@ -132,8 +135,9 @@ def random_problem(seed: int, periodic: np.ndarray | None = None):
     t_cov = t_cov * np.sqrt(wide[..., :, None] * wide[..., None, :])
     t_lw = t_lw + 0.5 * np.log(np.linalg.det(2 * np.pi * t_cov))  # component peaks of the given heights
     floor = rng.uniform(0.0, 0.1, n_f) * (rng.random(n_f) < 0.8)
-    table = LikelihoodTable(tuple(map(str, range(n_c))), tuple(map(str, range(n_f))), floor, t_lw, means(shape),
-                            t_cov, periodic)
+    table = LikelihoodTable(
+        tuple(map(str, range(n_c))), tuple(map(str, range(n_f))), floor, t_lw, means(shape), t_cov, periodic
+    )
     return belief, table
 
 
@@ -179,31 +183,111 @@ def test_pose_product_is_the_general_product():
         n_c, k, n_l = lw.shape[0], lw.shape[1], t.log_weights.shape[3]
         p, cap, consts = (int(t.pidx[0]) if t.pidx.size else -1), 3, kernels.constants()
         rows = k * n_l
-        q = (np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64), np.empty((rows, 3, 3)),
-             np.empty((rows, 3)), np.empty((rows, 3)))
+        q = (
+            np.empty(rows),
+            np.empty(rows),
+            np.empty(rows, dtype=np.int64),
+            np.empty((rows, 3, 3)),
+            np.empty((rows, 3)),
+            np.empty((rows, 3)),
+        )
         for cls, v, f in np.ndindex(n_c, t.log_weights.shape[1], t.log_weights.shape[2]):
-            copies, _ = pairs._pair_setups(m, c, cls, counts[cls], t.log_weights, t.means, t.covariances, v, f,
-                                             t.pidx, consts[1], *q, 0, lw, False)
+            copies, _ = pairs._pair_setups(
+                m, c, cls, counts[cls], t.log_weights, t.means, t.covariances, v, f, t.pidx, consts[1], *q, 0, lw, False
+            )
             grid, largest = kernels.shift_grid(t.pidx.size, max(copies, 1))
             size = rows * grid.shape[0]
-            work = (np.empty(size), np.empty(size), np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64),
-                    np.empty(cap, dtype=np.int64), np.empty(size))
-            out = [(np.zeros((n_c, cap)), np.zeros((n_c, cap, 3)), np.zeros((n_c, cap, 3, 3)),
-                    np.zeros(n_c, dtype=np.int64)) for _ in range(2)]
-            ke._gaussian_product(lw, m, c, counts, cls, v, f, t.log_weights, t.pidx, cap, consts[0], *q, 0, grid,
-                                 largest, *work, np.empty(3), np.empty((1, 3, 3)), *out[0])
-            assert ke._pose_product(lw, m, c, counts, cls, v, f, t.log_weights, t.means, t.covariances, p, cap,
-                                    consts[0], consts[1], *work, *out[1]) == -1
+            work = (
+                np.empty(size),
+                np.empty(size),
+                np.empty(size, dtype=np.int64),
+                np.empty(size, dtype=np.int64),
+                np.empty(cap, dtype=np.int64),
+                np.empty(size),
+            )
+            out = [
+                (
+                    np.zeros((n_c, cap)),
+                    np.zeros((n_c, cap, 3)),
+                    np.zeros((n_c, cap, 3, 3)),
+                    np.zeros(n_c, dtype=np.int64),
+                )
+                for _ in range(2)
+            ]
+            ke._gaussian_product(
+                lw,
+                m,
+                c,
+                counts,
+                cls,
+                v,
+                f,
+                t.log_weights,
+                t.pidx,
+                cap,
+                consts[0],
+                *q,
+                0,
+                grid,
+                largest,
+                *work,
+                np.empty(3),
+                np.empty((1, 3, 3)),
+                *out[0],
+            )
+            assert (
+                ke._pose_product(
+                    lw,
+                    m,
+                    c,
+                    counts,
+                    cls,
+                    v,
+                    f,
+                    t.log_weights,
+                    t.means,
+                    t.covariances,
+                    p,
+                    cap,
+                    consts[0],
+                    consts[1],
+                    *work,
+                    *out[1],
+                )
+                == -1
+            )
             for a, b in zip(*out, strict=True):
                 np.testing.assert_array_equal(a, b)
             calls += int(out[1][3][cls] > 0)
-            small = (np.empty(1), np.empty(1), np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64),
-                     np.empty(cap, dtype=np.int64), np.empty(1))
+            small = (
+                np.empty(1),
+                np.empty(1),
+                np.empty(1, dtype=np.int64),
+                np.empty(1, dtype=np.int64),
+                np.empty(cap, dtype=np.int64),
+                np.empty(1),
+            )
             n_before = out[1][3].copy()
             n_pairs = counts[cls] * int(np.isfinite(t.log_weights[cls, v, f]).sum())
             if n_pairs >= 2 or (n_pairs == 1 and copies > 0):
-                need = ke._pose_product(lw, m, c, counts, cls, v, f, t.log_weights, t.means, t.covariances, p,
-                                        cap, consts[0], consts[1], *small, *out[1])
+                need = ke._pose_product(
+                    lw,
+                    m,
+                    c,
+                    counts,
+                    cls,
+                    v,
+                    f,
+                    t.log_weights,
+                    t.means,
+                    t.covariances,
+                    p,
+                    cap,
+                    consts[0],
+                    consts[1],
+                    *small,
+                    *out[1],
+                )
                 assert 0 <= need <= copies and np.array_equal(out[1][3], n_before)
                 grown += 1
     assert calls >= 20 and grown >= 20
@@ -233,8 +317,12 @@ def test_nothing_enumerated_gives_the_papers_score(tiny_two_objects):
             assert out.features.shape[1] == 0 and out.probability.shape == (setup.table.n_viewpoints, 1)
             paper = GmmEntropyCriterion(cap=20, backend="numba").scores(est)
             np.testing.assert_allclose(out.expected, paper, rtol=0, atol=TOL)
-            np.testing.assert_allclose(out.expected, GmmEntropyCriterion(cap=20).scores(_estimator(
-                s.belief, setup.table, "numpy")), rtol=0, atol=TOL)
+            np.testing.assert_allclose(
+                out.expected,
+                GmmEntropyCriterion(cap=20).scores(_estimator(s.belief, setup.table, "numpy")),
+                rtol=0,
+                atol=TOL,
+            )
 
 
 @pytest.mark.parametrize("negative", [False, True])
@@ -247,8 +335,9 @@ def test_whole_trials_choose_the_same_viewpoints_on_both_backends(tiny_two_objec
         setup = TrialSetup.build(cfg, tiny_two_objects.table, backend=backend)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", B.BackendNote)  # the non-detection update runs on numpy
-            runs[backend] = [run_trial_thresholds(setup, t, Method("gmm", "planned", "expected_entropy"), [10.0])
-                             for t in range(5)]
+            runs[backend] = [
+                run_trial_thresholds(setup, t, Method("gmm", "planned", "expected_entropy"), [10.0]) for t in range(5)
+            ]
     views = 0
     for a, b in zip(*runs.values(), strict=True):
         for x, y in zip(a, b, strict=True):
@@ -280,6 +369,6 @@ def test_the_cache_is_keyed_on_every_kernel_source():
     assert cache_file._load_index()  # fresh: warm_up's compile (or load) is in the index
     for i in range(len(stamp)):
         stale = copy.copy(cache_file)
-        stale._source_stamp = stamp[:i] + ("0" * 64,) + stamp[i + 1:]
+        stale._source_stamp = stamp[:i] + ("0" * 64,) + stamp[i + 1 :]
         assert stale._load_index() == {}, names[i]
     assert set(kernels.warm_up()) == {k.__name__ for k in kernels.KERNELS} >= {"expected_entropy", "planner_scores"}

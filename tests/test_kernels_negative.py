@@ -77,8 +77,13 @@ def test_components_across_the_cut_with_tiny_weights():
     rng = np.random.default_rng(7)
     periodic = np.array([False, False, True])
     k = 9
-    m = np.column_stack([rng.normal(0, 0.3, k), rng.normal(0, 0.3, k),
-                         np.mod(rng.choice([-0.05, 0.05, 0.2, -0.2], k) + rng.normal(0, 0.02, k), 2 * np.pi)])
+    m = np.column_stack(
+        [
+            rng.normal(0, 0.3, k),
+            rng.normal(0, 0.3, k),
+            np.mod(rng.choice([-0.05, 0.05, 0.2, -0.2], k) + rng.normal(0, 0.02, k), 2 * np.pi),
+        ]
+    )
     cov = np.array([np.diag([0.05, 0.05, s**2]) for s in rng.choice([0.05, 0.5, 2.5], k)])
     lw = np.log(np.array([1.0] + list(10.0 ** rng.uniform(-300, -1, k - 1))))
     belief = B.BeliefArrays.from_belief(Belief([GaussianMixture.from_log_weights(lw, m, cov, periodic)], ["a"]))
@@ -98,8 +103,12 @@ def test_the_estimator_uses_the_kernel_without_a_note(tiny_two_objects):
     setup = tiny_two_objects.setup()
     f = setup.config.filter
     prior = setup.estimator(Method("gmm", "planned")).belief
-    ests = {b: GmmEstimator(prior, setup.table, f.max_components, f.prune_below, f.merge_distance, backend=b,
-                            negative_information=True) for b in B.BACKENDS}
+    ests = {
+        b: GmmEstimator(
+            prior, setup.table, f.max_components, f.prune_below, f.merge_distance, backend=b, negative_information=True
+        )
+        for b in B.BACKENDS
+    }
     detected = np.array([True, False, False, True])
     with warnings.catch_warnings():
         warnings.simplefilter("error", B.BackendNote)
@@ -193,8 +202,18 @@ def _sha(path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-MODULES = ("scalars", "matrices", "pairs", "update", "planner", "estimates", "lattice", "expected", "negative",
-           "information")
+MODULES = (
+    "scalars",
+    "matrices",
+    "pairs",
+    "update",
+    "planner",
+    "estimates",
+    "lattice",
+    "expected",
+    "negative",
+    "information",
+)
 
 
 def test_every_module_of_the_package_is_listed():
@@ -209,8 +228,11 @@ def test_cached_kernels_are_stamped_with_every_source_they_compile(name):
     here = Path(module.__file__)
     others = sorted(f"{n}.py" for n in (*MODULES, "__init__", "cache", "warm") if n != name)
     want = (_sha(here), *(_sha(here.with_name(n)) for n in others), _sha(here.parent.parent / "core" / "arrays.py"))
-    stamped = [obj for obj in vars(module).values() if isinstance(obj, CPUDispatcher)
-               and obj.py_func.__module__ == module.__name__]
+    stamped = [
+        obj
+        for obj in vars(module).values()
+        if isinstance(obj, CPUDispatcher) and obj.py_func.__module__ == module.__name__
+    ]
     assert stamped and set(getattr(module, "KERNELS", ())) <= set(stamped)
     for obj in stamped:
         assert obj._cache._cache_file._source_stamp == want

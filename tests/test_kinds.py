@@ -63,9 +63,11 @@ def test_without_its_registry_line_the_toy_section_is_an_unknown_key(tmp_path):
     path = write(tmp_path / "toy.yaml", toy_dict())
     with pytest.raises(UserError) as exc:
         kinds.load(path)
-    assert str(exc.value) == (f"{path}: toy: unknown key 'toy' (allowed: config_version, name, seed, state, "
-                              "sensors, camera, viewpoints, objects, likelihood, prior, filter, planner, trials, "
-                              "estimator)")
+    assert str(exc.value) == (
+        f"{path}: toy: unknown key 'toy' (allowed: config_version, name, seed, state, "
+        "sensors, camera, viewpoints, objects, likelihood, prior, filter, planner, trials, "
+        "estimator)"
+    )
 
 
 def test_a_kinds_config_goes_to_a_worker_and_back_and_trains_on_its_own_section(toy, tmp_path):
@@ -83,15 +85,19 @@ def test_an_edited_kind_config_is_validated_by_its_kind(toy, tmp_path):
         kinds.revalidated(cfg, d, "--set toy.miss=0.95")
     assert str(exc.value).splitlines() == [
         f"--set toy.miss=0.95: toy.miss: 0.95 leaves sensors[{i}] detecting a visible feature no more often than "
-        "an invisible one" for i in (0, 1)]
+        "an invisible one"
+        for i in (0, 1)
+    ]
 
 
 def test_a_criterion_of_another_kind_is_refused_with_what_it_needs(toy, tmp_path):
     cfg = kinds.load(write(tmp_path / "toy.yaml", toy_dict()))
     with pytest.raises(UserError) as exc:
         kinds.check_run(cfg, [Method("gmm", "planned", "sparse_expected_entropy")], None, "toy.yaml")
-    assert str(exc.value) == ("--planner sparse_expected_entropy plans over image feature types; it needs an image "
-                              "config (e.g. configs/jam_tin.yaml)")
+    assert str(exc.value) == (
+        "--planner sparse_expected_entropy plans over image feature types; it needs an image "
+        "config (e.g. configs/jam_tin.yaml)"
+    )
 
 
 def test_the_toy_sensor_is_what_training_fits(toy, tmp_path):
@@ -129,8 +135,23 @@ def test_the_toy_kind_runs_through_every_command(toy, tmp_path):
     assert f"wrote {lik}" in res.output
     assert LikelihoodTable.load(lik).metadata["config_hash"] == cfg.likelihood_hash()
 
-    _invoke(["run-trials", str(path), "--likelihoods", str(lik), "--trials", "3", "--workers", "1", "--out",
-             str(out), "--steps", str(steps), "--no-progress"])
+    _invoke(
+        [
+            "run-trials",
+            str(path),
+            "--likelihoods",
+            str(lik),
+            "--trials",
+            "3",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+            "--steps",
+            str(steps),
+            "--no-progress",
+        ]
+    )
     rows, step_rows = _rows(out), _rows(steps)
     assert list(rows[0]) == result_columns(cfg) and list(step_rows[0]) == step_columns(cfg)
     combos = {(r["strategy"], r["stop_angular_std_deg"]) for r in rows}
@@ -146,12 +167,33 @@ def test_the_toy_kind_runs_through_every_command(toy, tmp_path):
         assert r["detected"] == ";".join(f for f, d in zip(cfg.feature_names, detected, strict=True) if d)
 
     sweep = tmp_path / "sweep.csv"
-    res = _invoke(["sweep", str(path), "--set", f"toy.miss={MISS},0.5", "--likelihoods", str(lik), "--trials", "2",
-                   "--strategy", "planned", "--workers", "1", "--out", str(sweep), "--no-progress"])
+    res = _invoke(
+        [
+            "sweep",
+            str(path),
+            "--set",
+            f"toy.miss={MISS},0.5",
+            "--likelihoods",
+            str(lik),
+            "--trials",
+            "2",
+            "--strategy",
+            "planned",
+            "--workers",
+            "1",
+            "--out",
+            str(sweep),
+            "--no-progress",
+        ]
+    )
     swept = _rows(sweep)
     assert list(swept[0]) == ["toy.miss", *result_columns(cfg)]
     assert sorted((r["toy.miss"], r["trial"]) for r in swept if r["stop_angular_std_deg"] == "17.5") == [
-        ("0.5", "0"), ("0.5", "1"), (str(MISS), "0"), (str(MISS), "1")]
+        ("0.5", "0"),
+        ("0.5", "1"),
+        (str(MISS), "0"),
+        (str(MISS), "1"),
+    ]
     assert len(swept) == 2 * 2 * 2  # points × trials × thresholds
     other = toy.validated(toy_dict(0.5), path)
     trained = tmp_path / f"toy-{other.likelihood_hash()[:12]}.npz"  # the point's own table, beside --likelihoods
@@ -165,8 +207,11 @@ def test_the_toy_kind_runs_through_every_command(toy, tmp_path):
     bench = json.loads(res.stdout)
     assert bench["config"] == "toy" and bench["steps"] >= 4 and bench["step_ms"] > 0
     res = CliRunner().invoke(app, ["bench", str(path), "--likelihoods", str(lik), "--compare"])
-    assert res.exit_code == 2 and ("--compare runs the synthetic sensor's peers; a toy config times its steps "
-                                   "only (without --compare)") in res.output
+    assert (
+        res.exit_code == 2
+        and ("--compare runs the synthetic sensor's peers; a toy config times its steps only (without --compare)")
+        in res.output
+    )
 
     res = _invoke(["report", str(out)])
     table = [line for line in res.stdout.splitlines() if line.startswith("| toy | gmm ")]
@@ -180,8 +225,9 @@ def test_run_trials_trains_a_missing_default_file_with_the_kinds_sensor(toy, tmp
     path = write(tmp_path / "toy.yaml", toy_dict())
     res = _invoke(["run-trials", str(path), "--trials", "1", "--workers", "1", "--out", "toy.csv", "--no-progress"])
     lik = tmp_path / "data" / "likelihoods" / "toy.npz"
-    assert (f"note: data/likelihoods/toy.npz does not exist: training it first, as `avp train-likelihoods {path}` "
-            "does") in res.output
+    assert (
+        f"note: data/likelihoods/toy.npz does not exist: training it first, as `avp train-likelihoods {path}` does"
+    ) in res.output
     cfg = kinds.load(path)
     table = LikelihoodTable.load(lik)
     assert table.metadata["config_hash"] == cfg.likelihood_hash()

@@ -29,8 +29,12 @@ def imports(path: Path, known: set[str]) -> set[str]:
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.split(".")[0] == "avp_cli"}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0 \
-                and node.module.split(".")[0] == "avp_cli":
+        elif (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.level == 0
+            and node.module.split(".")[0] == "avp_cli"
+        ):
             subs = {f"{node.module}.{a.name}" for a in node.names} & known
             found |= subs or {node.module}
     return {m for m in found if m in known}
@@ -51,15 +55,20 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_every_module_lies_in_a_declared_layer():
-    flat = sorted(m for m in modules() if m.count(".") == 1 and m not in BOTTOM | SHIMS
-                  and m.split(".")[1] not in avp_cli.LAYERS)
+    flat = sorted(
+        m for m in modules() if m.count(".") == 1 and m not in BOTTOM | SHIMS and m.split(".")[1] not in avp_cli.LAYERS
+    )
     assert flat == []
     assert len(BOTTOM | SHIMS - {"avp_cli"}) <= 4  # at most four modules directly in avp_cli/
 
 
 def test_imports_only_go_down():
-    up = sorted(f"{a} -> {b}" for a, bs in graph().items() for b in bs
-                if b != "avp_cli" and layer(b) > layer(a) and a not in SHIMS)
+    up = sorted(
+        f"{a} -> {b}"
+        for a, bs in graph().items()
+        for b in bs
+        if b != "avp_cli" and layer(b) > layer(a) and a not in SHIMS
+    )
     up += sorted(f"{a} -> avp_cli" for a, bs in graph().items() if "avp_cli" in bs and a not in SHIMS)
     assert up == []
 
@@ -73,7 +82,7 @@ def test_no_import_circles():
         state[m] = 1
         for n in sorted(g[m]):
             if state.get(n) == 1:
-                circles.append(" -> ".join([*path[path.index(n):], n]))
+                circles.append(" -> ".join([*path[path.index(n) :], n]))
             elif n not in state:
                 visit(n, [*path, n])
         state[m] = 2

@@ -241,7 +241,7 @@ def test_a_file_of_another_layout_is_refused(trained, tmp_path, edit, problem):
 
 
 def _refused_or_identical(path: Path, table: LikelihoodTable) -> str:
-    """"refused" when loading `path` raises the file's own message, "identical" when it loads to exactly
+    """ "refused" when loading `path` raises the file's own message, "identical" when it loads to exactly
     `table` (every array, dtype and metadata entry); anything else fails the test."""
     try:
         back = LikelihoodTable.load(path)
@@ -378,9 +378,7 @@ def _bomb(good: Path, path: Path, shape=(10**12,)) -> None:
             body = src.read(info)
             if info.filename == "means.npy":
                 buf = io.BytesIO()
-                np.lib.format.write_array_header_1_0(
-                    buf, {"descr": "<f8", "fortran_order": False, "shape": shape}
-                )
+                np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": shape})
                 with src.open(info) as fh:
                     np.lib.format.read_magic(fh)
                     np.lib.format.read_array_header_1_0(fh)
@@ -406,8 +404,10 @@ def test_run_trials_and_bench_refuse_a_huge_declared_array_and_write_nothing(tra
     lik = tmp_path / "bomb.npz"
     _bomb(good, lik)
     before = _files(tmp_path)
-    for command in (["run-trials", str(cfg_path), "--trials", "1", "--out", str(tmp_path / "r.csv")],
-                    ["bench", str(cfg_path)]):
+    for command in (
+        ["run-trials", str(cfg_path), "--trials", "1", "--out", str(tmp_path / "r.csv")],
+        ["bench", str(cfg_path)],
+    ):
         res = CliRunner().invoke(app, [*command, "--likelihoods", str(lik)])
         assert res.exit_code == 2, res.output
         assert res.stderr == (

@@ -28,8 +28,16 @@ def random_case(rng, n_v=4, n_f=2, n_l=1, k=3):
     means = np.stack([rng.uniform(-1, 1, shape), rng.uniform(0, 2 * np.pi, shape)], -1)
     stds = np.stack([rng.uniform(0.5, 1.0, shape), rng.uniform(0.4, 0.9, shape)], -1)
     lw = np.log(0.85 / n_l) + np.log(2 * np.pi) + np.log(stds).sum(-1)
-    table = LikelihoodTable(("o",), tuple(f"f{i}" for i in range(n_f)), np.full(n_f, 0.05), lw, means,
-                            np.einsum("...i,ij->...ij", stds**2, np.eye(2)), P2, {})
+    table = LikelihoodTable(
+        ("o",),
+        tuple(f"f{i}" for i in range(n_f)),
+        np.full(n_f, 0.05),
+        lw,
+        means,
+        np.einsum("...i,ij->...ij", stds**2, np.eye(2)),
+        P2,
+        {},
+    )
     m = np.column_stack([rng.uniform(-0.6, 0.6, k), rng.uniform(0, 2 * np.pi, k)])
     c = np.array([np.diag([rng.uniform(0.2, 0.5) ** 2, rng.uniform(0.2, 0.6) ** 2]) for _ in range(k)])
     belief = Belief([GaussianMixture(rng.uniform(0.3, 1, k), m, c, P2)])

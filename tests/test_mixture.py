@@ -274,8 +274,9 @@ def test_a_very_wide_wrapped_normal_is_uniform():
 def test_wrapped_pdf_against_the_fourier_series(sigma):
     t = np.linspace(0, TWO_PI, 73)
     # the series cancels down to ~1e-16 absolute in the tails of a narrow component
-    np.testing.assert_allclose(gm1([1.0], [0.4], [sigma], True).pdf(t[:, None]), fourier_wrapped_normal(t, 0.4, sigma),
-                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        gm1([1.0], [0.4], [sigma], True).pdf(t[:, None]), fourier_wrapped_normal(t, 0.4, sigma), rtol=1e-12, atol=1e-15
+    )
 
 
 @pytest.mark.parametrize("sigma", np.geomspace(0.01, 100.0, 9))
@@ -291,8 +292,9 @@ def test_huber_lower_bound_of_a_wide_component_is_at_most_log_2pi():
 
     gm = gm1([1.0], [2.0], [3.0], True)
     # one component: −log N_wrapped(μ; μ, 2σ²), here from the Fourier series
-    assert entropy.huber_lower_bound(gm) == pytest.approx(-np.log(fourier_wrapped_normal(0.0, 0.0, 3.0 * np.sqrt(2))),
-                                                         rel=1e-12)
+    assert entropy.huber_lower_bound(gm) == pytest.approx(
+        -np.log(fourier_wrapped_normal(0.0, 0.0, 3.0 * np.sqrt(2))), rel=1e-12
+    )
     t = periodic_grid(4096)
     p = fourier_wrapped_normal(t, 2.0, 3.0)
     true_entropy = -(p * np.log(p)).sum() * (TWO_PI / t.size)

@@ -50,8 +50,9 @@ def _compare(prior: GaussianMixture, lik: FeatureLikelihood):
     """(L1 distance of the normalized densities, unnormalized posterior, exact grid density) of one
     non-detection."""
     g = lik.mixture
-    lw, m, c = non_detection_moments(prior.log_weights, prior.means, prior.covariances, lik.floor, g.log_weights,
-                                     g.means, g.covariances, P2)
+    lw, m, c = non_detection_moments(
+        prior.log_weights, prior.means, prior.covariances, lik.floor, g.log_weights, g.means, g.covariances, P2
+    )
     post = GaussianMixture.from_log_weights(lw, m, c, P2)
     exact = prior.pdf(GRID) * (1.0 - lik.probability(GRID))
     approx = post.pdf(GRID)
@@ -83,8 +84,9 @@ def test_shape_error_across_the_cut_is_that_of_the_same_belief_away_from_it():
     prior = _mixture([0.5, 0.3, 0.2], [[0.2, 0.1], [-0.4, 6.1], [0.6, 0.4]], [[0.6, 0.4], [0.5, 0.35], [0.7, 0.5]])
     lik = _likelihood([[0.0, 6.2], [0.5, 0.5]], [[1.0, 0.6], [0.8, 0.5]], peak=0.45)
     turned = prior.means + [0.0, np.pi]
-    prior_t = GaussianMixture(prior.weights, np.column_stack([turned[:, 0], np.mod(turned[:, 1], 2 * np.pi)]),
-                              prior.covariances, P2)
+    prior_t = GaussianMixture(
+        prior.weights, np.column_stack([turned[:, 0], np.mod(turned[:, 1], 2 * np.pi)]), prior.covariances, P2
+    )
     lik_t = _likelihood([[0.0, 6.2 + np.pi - 2 * np.pi], [0.5, 0.5 + np.pi]], [[1.0, 0.6], [0.8, 0.5]], peak=0.45)
     across, _, _ = _compare(prior, lik)
     away, _, _ = _compare(prior_t, lik_t)
@@ -118,11 +120,17 @@ def test_stays_a_proper_density_after_reduction():
     rng = np.random.default_rng(11)
     for _ in range(20):
         k = int(rng.integers(1, 12))
-        prior = _mixture(rng.uniform(0.1, 1, k), np.column_stack([rng.normal(0, 1, k), rng.uniform(0, 2 * np.pi, k)]),
-                         rng.uniform(0.1, 2.0, (k, 2)))
+        prior = _mixture(
+            rng.uniform(0.1, 1, k),
+            np.column_stack([rng.normal(0, 1, k), rng.uniform(0, 2 * np.pi, k)]),
+            rng.uniform(0.1, 2.0, (k, 2)),
+        )
         n_l = int(rng.integers(1, 4))
-        lik = _likelihood(np.column_stack([rng.normal(0, 1, n_l), rng.uniform(0, 2 * np.pi, n_l)]),
-                          rng.uniform(0.2, 1.5, (n_l, 2)), peak=0.9 / n_l)
+        lik = _likelihood(
+            np.column_stack([rng.normal(0, 1, n_l), rng.uniform(0, 2 * np.pi, n_l)]),
+            rng.uniform(0.2, 1.5, (n_l, 2)),
+            peak=0.9 / n_l,
+        )
         post = non_detection_update(Belief([prior]), [lik]).reduced(5, 1e-4, 0.5).mixtures[0]
         assert np.all(post.weights >= 0) and post.total_weight > 0
         assert np.all(np.linalg.eigvalsh(post.covariances) > 0)

@@ -22,8 +22,17 @@ from avp_cli.io import outputs
 
 cli = CliRunner()
 RUN = ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2"]
-SWEEP = ["sweep", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "1", "--set",
-         "planner.revisit_penalty=0,1"]
+SWEEP = [
+    "sweep",
+    "tiny.yaml",
+    "--no-progress",
+    "--workers",
+    "1",
+    "--trials",
+    "1",
+    "--set",
+    "planner.revisit_penalty=0,1",
+]
 LINK = "outputs are never written through a link (remove the link or give another file name)"
 
 
@@ -52,21 +61,37 @@ def elsewhere(tmp_path_factory) -> Path:
     [
         ("link.csv", [*RUN, "--out", "link.csv", "--force"], "--out link.csv"),
         ("link.csv", [*RUN, "--out", "link.csv", "--resume"], "--out link.csv"),
-        ("results/tiny.csv.provenance.json", [*RUN, "--force"],
-         "the run's provenance record results/tiny.csv.provenance.json"),
+        (
+            "results/tiny.csv.provenance.json",
+            [*RUN, "--force"],
+            "the run's provenance record results/tiny.csv.provenance.json",
+        ),
         ("results/tiny.csv.config.yaml", [*RUN, "--force"], "the run's resolved config results/tiny.csv.config.yaml"),
         ("s.csv", [*RUN, "--steps", "s.csv", "--force"], "--steps s.csv"),
         ("sw.csv", [*SWEEP, "--out", "sw.csv", "--force"], "--out sw.csv"),
         ("sw.csv.config.yaml", [*SWEEP, "--out", "sw.csv", "--force"], "a file beside --out sw.csv.config.yaml"),
         ("lik.npz", ["train-likelihoods", "tiny.yaml", "--out", "lik.npz", "--force"], "--out lik.npz"),
-        ("rep/table1.md", ["report", "data/r.csv", "--out", "rep", "--force"],
-         "the file written into --out rep/table1.md"),
+        (
+            "rep/table1.md",
+            ["report", "data/r.csv", "--out", "rep", "--force"],
+            "the file written into --out rep/table1.md",
+        ),
     ],
-    ids=["run --out", "run --out --resume", "provenance", "resolved config", "steps", "sweep --out",
-         "sweep sidecar", "train --out", "report --out file"],
+    ids=[
+        "run --out",
+        "run --out --resume",
+        "provenance",
+        "resolved config",
+        "steps",
+        "sweep --out",
+        "sweep sidecar",
+        "train --out",
+        "report --out file",
+    ],
 )
-def test_an_output_that_is_a_link_is_refused_and_its_target_kept(tiny_dir, tiny_reference, elsewhere, link, args,
-                                                                 label):
+def test_an_output_that_is_a_link_is_refused_and_its_target_kept(
+    tiny_dir, tiny_reference, elsewhere, link, args, label
+):
     (tiny_dir / "results").mkdir()
     (tiny_dir / "rep").mkdir()
     shutil.copy(tiny_reference[0], tiny_dir / "data" / "r.csv")  # the input of `report`
@@ -91,8 +116,9 @@ def test_an_append_never_follows_a_link_made_after_the_checks(tiny_dir, elsewher
     from avp_cli.config.load import load_config
     from avp_cli.run import runner
 
-    plan = runner.prepare(load_config("tiny.yaml"), Path("data/likelihoods/tiny.npz"), trials=1, workers=1,
-                          out=Path("r.csv"))
+    plan = runner.prepare(
+        load_config("tiny.yaml"), Path("data/likelihoods/tiny.npz"), trials=1, workers=1, out=Path("r.csv")
+    )
     before = digest(elsewhere)
     real_start = runner._Run.start
 
@@ -113,9 +139,12 @@ def test_an_append_never_follows_a_link_made_after_the_checks(tiny_dir, elsewher
 
 def test_a_dotdot_after_a_missing_folder_is_refused_before_any_trial(tiny_dir):
     (tiny_dir / "out").mkdir()
-    assert_refused(tiny_dir, [*RUN, "--out", "out/missing/../x.csv"],
-                   "--out out/missing/../x.csv: out/missing does not exist, so the .. after it cannot be followed "
-                   "(create out/missing first, or give the path without ..)")
+    assert_refused(
+        tiny_dir,
+        [*RUN, "--out", "out/missing/../x.csv"],
+        "--out out/missing/../x.csv: out/missing does not exist, so the .. after it cannot be followed "
+        "(create out/missing first, or give the path without ..)",
+    )
     assert listing(tiny_dir / "out") == set()
 
 
@@ -126,8 +155,10 @@ def test_a_dotdot_after_an_existing_folder_is_followed(tiny_dir):
     assert listing(tiny_dir / "out") == {"here", "x.csv", "x.csv.config.yaml", "x.csv.provenance.json"}
 
 
-@pytest.mark.parametrize("text, end, stem", [("out/trailing/", "/", "out/trailing"), ("r.csv/", "/", "r.csv"),
-                                             ("out//", "/", "out"), ("out/.", "/.", "out")])
+@pytest.mark.parametrize(
+    "text, end, stem",
+    [("out/trailing/", "/", "out/trailing"), ("r.csv/", "/", "r.csv"), ("out//", "/", "out"), ("out/.", "/.", "out")],
+)
 def test_a_file_option_ending_in_a_slash_is_a_folder_and_refused(text, end, stem):
     with pytest.raises(typer.BadParameter) as exc:
         outputs.file_option(text)
@@ -152,8 +183,10 @@ def test_a_trailing_slash_names_a_folder_and_is_refused(tiny_dir, args, option):
     res = cli.invoke(app, args)
     assert res.exit_code == 2
     shown = " ".join(res.stderr.replace("│", " ").split())  # the usage error's box, unwrapped
-    assert (f"Invalid value for '{option}': out/trailing/ ends with /, which names a folder; give a file name, e.g. "
-            "out/trailing/results.csv") in shown
+    assert (
+        f"Invalid value for '{option}': out/trailing/ ends with /, which names a folder; give a file name, e.g. "
+        "out/trailing/results.csv"
+    ) in shown
     assert tree_digests(tiny_dir) == before
 
 
@@ -162,8 +195,12 @@ def test_free_space_is_shown_in_bytes_that_show_the_difference(tiny_dir, monkeyp
     real = shutil.disk_usage
     need = outputs.MIN_FREE_BYTES + 2 * (2 * 4) * 200  # 2 trials × 4 (strategy, threshold), 200 bytes a row
     monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=need - 1))
-    assert_refused(tiny_dir, RUN, f"--out results/tiny.csv: only {need - 1:,} bytes free on the file system of "
-                                  f"{tiny_dir}; writing needs at least {need:,} bytes")
+    assert_refused(
+        tiny_dir,
+        RUN,
+        f"--out results/tiny.csv: only {need - 1:,} bytes free on the file system of "
+        f"{tiny_dir}; writing needs at least {need:,} bytes",
+    )
     assert f"{need - 1:,}" == "1,051,775"
     monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=need))
     assert cli.invoke(app, RUN).exit_code == 0

@@ -56,16 +56,24 @@ LINK = "outputs are never written through a link (remove the link or give anothe
 @pytest.mark.parametrize(
     "make, args, message",
     [
-        (None, ["--likelihoods", LIK, "--out", LIK, "--force"],
-         f"--out {LIK} is the likelihood file {LIK}, {INPUT}"),
+        (None, ["--likelihoods", LIK, "--out", LIK, "--force"], f"--out {LIK} is the likelihood file {LIK}, {INPUT}"),
         (None, ["--out", "tiny.yaml", "--force"], f"--out tiny.yaml is the config tiny.yaml, {INPUT}"),
         (None, ["--steps", LIK, "--force"], f"--steps {LIK} is the likelihood file {LIK}, {INPUT}"),
-        (lambda w: (w / "link.csv").symlink_to(LIK), ["--out", "link.csv", "--force"],
-         f"--out link.csv is a symbolic link to {LIK}; {LINK}"),
-        (lambda w: os.link(w / "tiny.yaml", w / "hard.csv"), ["--out", "hard.csv", "--force"],
-         f"--out hard.csv is the config tiny.yaml, {INPUT}"),
-        (None, ["--steps", "results/tiny.csv.provenance.json"],
-         "--steps results/tiny.csv.provenance.json is the run's provenance record; give another file name"),
+        (
+            lambda w: (w / "link.csv").symlink_to(LIK),
+            ["--out", "link.csv", "--force"],
+            f"--out link.csv is a symbolic link to {LIK}; {LINK}",
+        ),
+        (
+            lambda w: os.link(w / "tiny.yaml", w / "hard.csv"),
+            ["--out", "hard.csv", "--force"],
+            f"--out hard.csv is the config tiny.yaml, {INPUT}",
+        ),
+        (
+            None,
+            ["--steps", "results/tiny.csv.provenance.json"],
+            "--steps results/tiny.csv.provenance.json is the run's provenance record; give another file name",
+        ),
     ],
     ids=["out=likelihoods", "out=config", "steps=likelihoods", "symlink", "hard link", "steps=sidecar"],
 )
@@ -122,8 +130,11 @@ def test_sidecars_never_replace_an_unrelated_file(tiny_dir):
     (tiny_dir / "results").mkdir()
     (tiny_dir / "results" / "tiny.csv.config.yaml").write_text("my notes\n")
     assert_refused(
-        tiny_dir, RUN, "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
-                       "overwrite it, or give another --out")
+        tiny_dir,
+        RUN,
+        "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
+        "overwrite it, or give another --out",
+    )
 
 
 def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
@@ -153,10 +164,15 @@ def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
     "out, message",
     [
         ("tiny.yaml/r.csv", "--out tiny.yaml/r.csv: tiny.yaml is not a directory"),
-        ("x" * 300 + ".csv", f"--out {'x' * 300}.csv: the name {'x' * 40}… is too long (304 bytes; this file system "
-                             "allows 255)"),
-        ("y" * 245 + ".csv", f"the run's resolved config {'y' * 245}.csv.config.yaml: the name {'y' * 40}… is too "
-                             "long (261 bytes; this file system allows 255)"),
+        (
+            "x" * 300 + ".csv",
+            f"--out {'x' * 300}.csv: the name {'x' * 40}… is too long (304 bytes; this file system allows 255)",
+        ),
+        (
+            "y" * 245 + ".csv",
+            f"the run's resolved config {'y' * 245}.csv.config.yaml: the name {'y' * 40}… is too "
+            "long (261 bytes; this file system allows 255)",
+        ),
     ],
     ids=["parent is a file", "name too long", "sidecar name too long"],
 )
@@ -170,7 +186,8 @@ def test_a_read_only_directory_is_refused(tiny_dir):
     os.chmod(tiny_dir / "ro", 0o555)
     try:
         assert_refused(
-            tiny_dir, [*RUN, "--out", "ro/r.csv"], "--out ro/r.csv: cannot create files in ro (permission denied)")
+            tiny_dir, [*RUN, "--out", "ro/r.csv"], "--out ro/r.csv: cannot create files in ro (permission denied)"
+        )
     finally:
         os.chmod(tiny_dir / "ro", 0o755)
 
@@ -179,8 +196,12 @@ def test_too_little_free_space_is_refused_before_any_trial(tiny_dir, monkeypatch
     real = shutil.disk_usage
     monkeypatch.setattr(outputs.shutil, "disk_usage", lambda p: real(p)._replace(free=5000))
     need = outputs.MIN_FREE_BYTES + 2 * (2 * 4) * 200  # 2 trials × 4 (strategy, threshold), 200 bytes a row
-    assert_refused(tiny_dir, RUN, f"--out results/tiny.csv: only 5,000 bytes free on the file system of {tiny_dir}; "
-                                  f"writing needs at least {need:,} bytes")
+    assert_refused(
+        tiny_dir,
+        RUN,
+        f"--out results/tiny.csv: only 5,000 bytes free on the file system of {tiny_dir}; "
+        f"writing needs at least {need:,} bytes",
+    )
 
 
 def test_outputs_get_the_umask_permissions(tiny_dir):
@@ -225,24 +246,31 @@ def train_work(tiny_dir, monkeypatch):
 
     table = LikelihoodTable.load(tiny_dir / LIK)
     calls = []
-    monkeypatch.setattr(training, "train_likelihoods",
-                        lambda cfg, progress=False, sensor=None: calls.append(1) or table)
+    monkeypatch.setattr(
+        training, "train_likelihoods", lambda cfg, progress=False, sensor=None: calls.append(1) or table
+    )
     return tiny_dir, calls
 
 
 @pytest.mark.parametrize("extra", [[], ["--force"], ["--if-needed"]])
 def test_train_never_writes_its_config(train_work, extra):
     tiny_dir, calls = train_work
-    assert_refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
-            f"--out tiny.yaml is the config tiny.yaml, {INPUT}")
+    assert_refused(
+        tiny_dir,
+        ["train-likelihoods", "tiny.yaml", "--out", "tiny.yaml", *extra],
+        f"--out tiny.yaml is the config tiny.yaml, {INPUT}",
+    )
     assert calls == []
 
 
 def test_train_refuses_an_existing_out_without_force(train_work):
     tiny_dir, calls = train_work
     (tiny_dir / "old.npz").write_bytes(b"an older file\n")
-    assert_refused(tiny_dir, ["train-likelihoods", "tiny.yaml", "--out", "old.npz"],
-            "old.npz already exists; add --force to overwrite it, or --if-needed to keep it when it is up to date")
+    assert_refused(
+        tiny_dir,
+        ["train-likelihoods", "tiny.yaml", "--out", "old.npz"],
+        "old.npz already exists; add --force to overwrite it, or --if-needed to keep it when it is up to date",
+    )
     res = cli.invoke(app, ["train-likelihoods", "tiny.yaml", "--out", "old.npz", "--force"])
     assert res.exit_code == 0, res.output
     assert LikelihoodTable.load(tiny_dir / "old.npz").metadata == LikelihoodTable.load(tiny_dir / LIK).metadata
@@ -254,8 +282,10 @@ def test_train_refuses_an_existing_out_without_force(train_work):
     [
         (["--out", "tiny.yaml/x.npz"], "--out tiny.yaml/x.npz: tiny.yaml is not a directory"),
         (["--out", "data"], "--out data is a directory; give a .npz file name"),
-        (["--out", "x.npz", "--plot", "tiny.yaml"], "--plot tiny.yaml is a file; give a directory (it is created "
-                                                    "if missing)"),
+        (
+            ["--out", "x.npz", "--plot", "tiny.yaml"],
+            "--plot tiny.yaml is a file; give a directory (it is created if missing)",
+        ),
         (["--out", "x.npz", "--plot", "tiny.yaml/plots"], "--plot tiny.yaml/plots: tiny.yaml is not a directory"),
     ],
 )
@@ -287,10 +317,16 @@ def test_report_out_never_writes_its_inputs(tiny_dir):
     assert run().exit_code == 0
     (tiny_dir / "rep").mkdir()
     shutil.copy(tiny_dir / "results" / "tiny.csv", tiny_dir / "rep" / "table1.csv")
-    assert_refused(tiny_dir, ["report", "rep/table1.csv", "--out", "rep"],
-            f"the file written into --out rep/table1.csv is a results file rep/table1.csv, {INPUT}")
-    assert_refused(tiny_dir, ["report", "results/tiny.csv", "--out", "tiny.yaml"],
-            "--out tiny.yaml is a file; give a directory (it is created if missing)")
+    assert_refused(
+        tiny_dir,
+        ["report", "rep/table1.csv", "--out", "rep"],
+        f"the file written into --out rep/table1.csv is a results file rep/table1.csv, {INPUT}",
+    )
+    assert_refused(
+        tiny_dir,
+        ["report", "results/tiny.csv", "--out", "tiny.yaml"],
+        "--out tiny.yaml is a file; give a directory (it is created if missing)",
+    )
 
 
 # ------------------------------------------------------------------------------------------ the lock
@@ -325,8 +361,10 @@ def test_an_unrelated_file_named_like_the_lock_is_kept(tiny_dir):
     (tiny_dir / "results").mkdir()
     (tiny_dir / "results" / ".tiny.csv.lock").write_text("my notes\n")
     assert_refused(
-        tiny_dir, RUN, f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or "
-                           "give another --out")
+        tiny_dir,
+        RUN,
+        f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or give another --out",
+    )
 
 
 def test_outputs_are_checked_again_under_the_lock(tiny_dir):
@@ -361,8 +399,20 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(tiny_trained, tmp_path)
     cfg_path, lik = tiny_trained
     avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "r.csv"
-    base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--workers", "1", "--no-progress",
-            "--trials", "6", "--out", str(out)]
+    base = [
+        str(avp),
+        "run-trials",
+        str(cfg_path),
+        "--likelihoods",
+        str(lik),
+        "--workers",
+        "1",
+        "--no-progress",
+        "--trials",
+        "6",
+        "--out",
+        str(out),
+    ]
     first = subprocess.Popen(base, stderr=subprocess.PIPE, text=True)
     lock = lock_path(out)
     deadline = time.monotonic() + 60
@@ -371,8 +421,9 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(tiny_trained, tmp_path)
     first.send_signal(signal.SIGSTOP)  # hold it inside its run while the second ones start
     try:
         assert lock.exists(), "the first run finished before it could be held"
-        seconds = [subprocess.Popen([*base, extra], stderr=subprocess.PIPE, text=True)
-                   for extra in ("--force", "--resume")]
+        seconds = [
+            subprocess.Popen([*base, extra], stderr=subprocess.PIPE, text=True) for extra in ("--force", "--resume")
+        ]
         for second in seconds:
             _, err = second.communicate(timeout=60)
             assert second.returncode == 2

@@ -63,11 +63,20 @@ def test_feature_probabilities_match_the_mixture_pdf():
     x = np.random.default_rng(0).uniform([-3, 0], [3, 2 * np.pi], size=(300, 2))
     n_v, n_f = table.log_weights.shape[1:3]
     for c in range(2):
-        ref = np.stack([
-            np.stack([table.floor[f] + (table.mixture(c, v, f).pdf(x) if table.mixture(c, v, f).n_components
-                                        else np.zeros(len(x))) for f in range(n_f)], -1)
-            for v in range(n_v)
-        ], 1)  # (N, V, F) through GaussianMixture.pdf
+        ref = np.stack(
+            [
+                np.stack(
+                    [
+                        table.floor[f]
+                        + (table.mixture(c, v, f).pdf(x) if table.mixture(c, v, f).n_components else np.zeros(len(x)))
+                        for f in range(n_f)
+                    ],
+                    -1,
+                )
+                for v in range(n_v)
+            ],
+            1,
+        )  # (N, V, F) through GaussianMixture.pdf
         np.testing.assert_allclose(feature_probabilities(table, c, x), ref, rtol=1e-10, atol=1e-15)
         np.testing.assert_allclose(feature_probabilities(table, c, x, [1], [1, 0]), ref[:, [1]][:, :, [1, 0]])
     # a class without the feature gets exactly the floor

@@ -42,8 +42,14 @@ def random_table(rng, n_v=3, n_f=2, n_l=2, n_c=1, peak=0.4) -> LikelihoodTable:
     # weight = peak height × normalizing constant of the component
     lw = np.log(peak) + 0.5 * (3 * np.log(2 * np.pi) + np.log(stds**2).sum(-1))
     return LikelihoodTable(
-        objects=tuple(f"o{i}" for i in range(n_c)), features=tuple(f"f{i}" for i in range(n_f)),
-        floor=np.full(n_f, 0.05), log_weights=lw, means=means, covariances=covs, periodic=PERIODIC, metadata={},
+        objects=tuple(f"o{i}" for i in range(n_c)),
+        features=tuple(f"f{i}" for i in range(n_f)),
+        floor=np.full(n_f, 0.05),
+        log_weights=lw,
+        means=means,
+        covariances=covs,
+        periodic=PERIODIC,
+        metadata={},
     )
 
 
@@ -121,9 +127,14 @@ def test_identical_viewpoints_rank_by_visits():
     rng = np.random.default_rng(6)
     one = random_table(rng, n_v=1)
     same = LikelihoodTable(
-        objects=one.objects, features=one.features, floor=one.floor,
-        log_weights=np.repeat(one.log_weights, 4, axis=1), means=np.repeat(one.means, 4, axis=1),
-        covariances=np.repeat(one.covariances, 4, axis=1), periodic=PERIODIC, metadata={},
+        objects=one.objects,
+        features=one.features,
+        floor=one.floor,
+        log_weights=np.repeat(one.log_weights, 4, axis=1),
+        means=np.repeat(one.means, 4, axis=1),
+        covariances=np.repeat(one.covariances, 4, axis=1),
+        periodic=PERIODIC,
+        metadata={},
     )
     est = planner_estimator(same, Belief([belief_mixture(rng)], ["o0"]))
     h, _ = GmmEntropyCriterion().estimated(est)
@@ -147,8 +158,13 @@ def test_scores_of_a_two_class_belief_equal_the_entropy_of_the_updated_belief():
     table = random_table(rng, n_v=4, n_f=3, n_l=1, n_c=2, peak=0.9)
     means = table.means[:, :2, 0, 0]  # near the likelihood peaks, so that features are predicted
     covs = np.array([np.diag([0.02, 0.02, 0.02])] * 2)
-    belief = Belief([GaussianMixture([0.7, 0.3], means[0], covs, PERIODIC),
-                     GaussianMixture([0.5, 0.5], means[1], covs, PERIODIC).scaled(np.log(0.4))], ["o0", "o1"])
+    belief = Belief(
+        [
+            GaussianMixture([0.7, 0.3], means[0], covs, PERIODIC),
+            GaussianMixture([0.5, 0.5], means[1], covs, PERIODIC).scaled(np.log(0.4)),
+        ],
+        ["o0", "o1"],
+    )
     est = planner_estimator(table, belief)
     for bound in ("merged_upper_bound", "huber_upper_bound"):
         h, detected = GmmEntropyCriterion(bound, cap=10_000).estimated(est)
@@ -245,6 +261,7 @@ def test_mutual_information_without_negative_information_credits_detections_only
     rng = np.random.default_rng(0)
     many = rng.uniform(0.05, 0.95, (30, 3, 4))
     exact = detection_mutual_information(many, np.zeros(30), negative_information=False)
-    sim = detection_mutual_information(many, np.zeros(30), max_enumerated_features=0, rng=rng, n_simulated=20000,
-                                       negative_information=False)
+    sim = detection_mutual_information(
+        many, np.zeros(30), max_enumerated_features=0, rng=rng, n_simulated=20000, negative_information=False
+    )
     np.testing.assert_allclose(sim, exact, atol=0.03)

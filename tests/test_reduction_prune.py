@@ -34,9 +34,14 @@ def floor_only_table() -> LikelihoodTable:
     """One feature whose likelihood is its floor 1 everywhere (no components): the product is the belief
     itself, and the update is the reduction alone."""
     return LikelihoodTable(
-        objects=("o0",), features=("f0",), floor=np.array([1.0]), log_weights=np.full((1, 1, 1, 1), -np.inf),
-        means=np.zeros((1, 1, 1, 1, 3)), covariances=np.broadcast_to(np.eye(3), (1, 1, 1, 1, 3, 3)).copy(),
-        periodic=PERIODIC, metadata={},
+        objects=("o0",),
+        features=("f0",),
+        floor=np.array([1.0]),
+        log_weights=np.full((1, 1, 1, 1), -np.inf),
+        means=np.zeros((1, 1, 1, 1, 3)),
+        covariances=np.broadcast_to(np.eye(3), (1, 1, 1, 1, 3, 3)).copy(),
+        periodic=PERIODIC,
+        metadata={},
     )
 
 

@@ -24,8 +24,20 @@ from avp_cli.sensors.synthetic.training import train_likelihoods
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDED = ROOT / "tests" / "data" / "octagon_50_trials.csv"
-EXACT = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial", "true_object",
-         "est_object", "class_correct", "views", "viewpoint_sequence", "stopped_by"]
+EXACT = [
+    "config",
+    "estimator",
+    "strategy",
+    "planner",
+    "stop_angular_std_deg",
+    "trial",
+    "true_object",
+    "est_object",
+    "class_correct",
+    "views",
+    "viewpoint_sequence",
+    "stopped_by",
+]
 KEY = ["strategy", "estimator", "planner", "stop_angular_std_deg", "trial"]
 
 
@@ -49,8 +61,12 @@ def rerun(request, octagon):
         return pd.read_csv(out).sort_values(KEY, ignore_index=True)
     setup = TrialSetup.build(cfg, LikelihoodTable.load(lik), request.param)
     thresholds = cfg.trials.stop.angular_std_deg
-    rows = [result_row(cfg, o) for trial in range(50) for strategy in ("random", "planned")
-            for o in run_trial_thresholds(setup, trial, Method("gmm", strategy), thresholds)]
+    rows = [
+        result_row(cfg, o)
+        for trial in range(50)
+        for strategy in ("random", "planned")
+        for o in run_trial_thresholds(setup, trial, Method("gmm", strategy), thresholds)
+    ]
     return pd.DataFrame(rows).sort_values(KEY, ignore_index=True)
 
 

@@ -52,8 +52,13 @@ def test_an_interval_near_a_bound_is_clipped_to_it():
     """Five trials, views 1, 1, 1, 1, 9: the t-interval reaches below 1 view; the angular errors' above 180°."""
     views = [1, 1, 1, 1, 9]
     angles = [179.0, 179.5, 100.0, 180.0, 178.0]
-    df = pd.concat([_table(views, views).iloc[[i]].assign(angular_error_deg=a) for i, a in
-                    zip(range(0, 10, 2), angles, strict=True)], ignore_index=True)
+    df = pd.concat(
+        [
+            _table(views, views).iloc[[i]].assign(angular_error_deg=a)
+            for i, a in zip(range(0, 10, 2), angles, strict=True)
+        ],
+        ignore_index=True,
+    )
     df = pd.concat([df.assign(**{"planner.revisit_penalty": "0"})[["planner.revisit_penalty", *df.columns]]])
     mean, low, high = stats.tmean(views), *stats.t.interval(0.95, 4, loc=np.mean(views), scale=stats.sem(views))
     assert low < 1 < high
@@ -92,8 +97,11 @@ def test_formula_text_cells_are_neutralised_in_csv_and_escaped_in_markdown(tmp_p
     out = tmp_path / "out"
     res = runner.invoke(app, ["report", str(tmp_path / "r.csv"), "--out", str(out)])
     assert res.exit_code == 0, res.output
-    for csv_text in ((out / "table1.csv").read_text(), (out / "paired.csv").read_text(),
-                     runner.invoke(app, ["report", str(tmp_path / "r.csv"), "-f", "csv"]).stdout):
+    for csv_text in (
+        (out / "table1.csv").read_text(),
+        (out / "paired.csv").read_text(),
+        runner.invoke(app, ["report", str(tmp_path / "r.csv"), "-f", "csv"]).stdout,
+    ):
         back = pd.read_csv(io.StringIO(csv_text), keep_default_na=False)
         assert set(back["config"]) == {"'" + name}
     md = (out / "table1.md").read_text()

@@ -166,8 +166,10 @@ def test_resume_refuses_rows_this_run_would_not_produce(tiny_reference, tiny_dir
     _copy_reference(tiny_reference, tiny_dir)
     res = run("--workers", "1", "--resume", "--strategy", "random")
     assert res.exit_code == 2
-    assert res.stderr.startswith(f"error: cannot resume {Path('results/tiny.csv')}: it has results rows this "
-                                 "run would not produce, e.g. gmm planned/merged_upper_bound at threshold 17.5°")
+    assert res.stderr.startswith(
+        f"error: cannot resume {Path('results/tiny.csv')}: it has results rows this "
+        "run would not produce, e.g. gmm planned/merged_upper_bound at threshold 17.5°"
+    )
     res = run("--workers", "1", "--resume", "--trials", "3")
     assert "e.g. trial 3 (this run has trials 0..2)" in res.stderr and res.exit_code == 2
 
@@ -223,8 +225,16 @@ def _edit_cell(path: Path, line: int, column: str, value: str) -> None:
         ("steps", 8, "step", "x", "column step must be a whole number ≥ 1 (got 'x')"),
         ("steps", 9, "posterior", "oops", "column posterior must be JSON in [] (got 'oops')"),
     ],
-    ids=["views 7.5", "last line views 7.5", "trial x", "bool", "empty float", "views vs sequence", "step x",
-         "posterior"],
+    ids=[
+        "views 7.5",
+        "last line views 7.5",
+        "trial x",
+        "bool",
+        "empty float",
+        "views vs sequence",
+        "step x",
+        "posterior",
+    ],
 )
 def test_resume_refuses_hand_edited_cells(tiny_reference, tiny_dir, which, line, column, value, message):
     out, steps = _copy_reference(tiny_reference, tiny_dir)
@@ -237,8 +247,9 @@ def test_resume_refuses_hand_edited_cells(tiny_reference, tiny_dir, which, line,
     assert res.exit_code == 2
     option = "--out" if which == "out" else "--steps"
     shown = Path("results/tiny.csv") if which == "out" else steps
-    assert res.stderr == (f"error: cannot resume {shown}: line {line}: {message}; use another {option}, or --force "
-                          "to overwrite it\n")
+    assert res.stderr == (
+        f"error: cannot resume {shown}: line {line}: {message}; use another {option}, or --force to overwrite it\n"
+    )
     assert tree_digests(tiny_dir / "results") == before
 
 
@@ -252,17 +263,36 @@ def test_resume_refuses_a_steps_file_of_another_run(tiny_reference, tiny_dir):
     d = tiny_config_dict()
     d["trials"]["max_views"] = 2  # another config, same likelihoods
     (tiny_dir / "other.yaml").write_text(yaml.safe_dump(d))
-    res = cli.invoke(app, ["run-trials", "other.yaml", "--likelihoods", "data/likelihoods/tiny.npz", "--no-progress",
-                           "--workers", "1", "--out", "new.csv", "--steps", str(steps), "--resume"])
+    res = cli.invoke(
+        app,
+        [
+            "run-trials",
+            "other.yaml",
+            "--likelihoods",
+            "data/likelihoods/tiny.npz",
+            "--no-progress",
+            "--workers",
+            "1",
+            "--out",
+            "new.csv",
+            "--steps",
+            str(steps),
+            "--resume",
+        ],
+    )
     assert res.exit_code == 2
     theirs = rows(steps)[0]["config_hash"]
-    assert res.stderr.startswith(f"error: cannot resume {steps}: it was written with another config or likelihood "
-                                 f"file (config_hash {theirs}, this run's ")
+    assert res.stderr.startswith(
+        f"error: cannot resume {steps}: it was written with another config or likelihood "
+        f"file (config_hash {theirs}, this run's "
+    )
     assert res.stderr.endswith("); use another --steps, or --force to overwrite it\n")
     res = run("--workers", "1", "--trials", "2", "--out", "new.csv", "--steps", str(steps), "--resume")
     assert res.exit_code == 2
-    assert res.stderr.startswith(f"error: cannot resume {steps}: it has steps rows this run would not produce, e.g. "
-                                 "trial 2 (this run has trials 0..1)")
+    assert res.stderr.startswith(
+        f"error: cannot resume {steps}: it has steps rows this run would not produce, e.g. "
+        "trial 2 (this run has trials 0..1)"
+    )
     assert digest(steps) == before and not (tiny_dir / "new.csv").exists()
 
 
@@ -287,8 +317,10 @@ class _FillsUp:
         self.f.close()
 
 
-RESUME = ("finish with: avp run-trials tiny.yaml --trials 6 --strategy random --strategy planned --estimator gmm "
-          "--planner merged_upper_bound --threshold 17.5 --threshold 27.5 --out results/tiny.csv --resume")
+RESUME = (
+    "finish with: avp run-trials tiny.yaml --trials 6 --strategy random --strategy planned --estimator gmm "
+    "--planner merged_upper_bound --threshold 17.5 --threshold 27.5 --out results/tiny.csv --resume"
+)
 
 
 def _sort_on_a_full_disk(path, keys):
@@ -310,8 +342,10 @@ def test_a_full_disk_keeps_the_finished_trials(tiny_reference, tiny_dir, monkeyp
     monkeypatch.setattr(rn, name, failing(real))
     res = run("--workers", "1")
     assert res.exit_code == 2
-    assert res.stderr == (f"error: cannot write {Path('results/tiny.csv')}: No space left on device; {finished} of "
-                          f"6 trials are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n")
+    assert res.stderr == (
+        f"error: cannot write {Path('results/tiny.csv')}: No space left on device; {finished} of "
+        f"6 trials are finished in {Path('results/tiny.csv')}; once it can be written, {RESUME}\n"
+    )
     out = tiny_dir / "results" / "tiny.csv"
     assert {r["trial"] for r in rows(out)[: 4 * finished]} == {str(t) for t in range(finished)}
     assert out.read_text().endswith("\n") == (finished == 6)  # a write cut short leaves a torn line
@@ -357,8 +391,18 @@ def test_real_kill_of_a_parallel_run_then_resume(tiny_trained, tmp_path, sig):
     cfg_path, lik = tiny_trained
     avp = Path(sys.executable).with_name("avp")
     out, full = tmp_path / "killed.csv", tmp_path / "full.csv"
-    base = [str(avp), "run-trials", str(cfg_path), "--likelihoods", str(lik), "--trials", "120", "--workers", "2",
-            "--no-progress"]
+    base = [
+        str(avp),
+        "run-trials",
+        str(cfg_path),
+        "--likelihoods",
+        str(lik),
+        "--trials",
+        "120",
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
     proc = subprocess.Popen([*base, "--out", str(out)], stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
     while time.time() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 20):

@@ -22,8 +22,9 @@ def test_step_costs_charge_every_visit_by_hand():
     visits = np.array([2.0, 1.0, 0.0])
     np.testing.assert_array_equal(StepCosts(0.5)(visits, 0), [1.0, 0.5, 0.0])
     # with λ = 0.25 nats/m: (0.5 + 2·0.25·5) per visit + 0.25 × the distance from viewpoint 1 (3, 0, 5 m)
-    np.testing.assert_allclose(StepCosts(0.5, 0.25, POSITIONS)(visits, 1), [3.0 * 2 + 0.75, 3.0 + 0.0, 1.25],
-                               rtol=1e-15)
+    np.testing.assert_allclose(
+        StepCosts(0.5, 0.25, POSITIONS)(visits, 1), [3.0 * 2 + 0.75, 3.0 + 0.0, 1.25], rtol=1e-15
+    )
 
 
 def three_viewpoint_estimator() -> GmmEstimator:
@@ -34,8 +35,16 @@ def three_viewpoint_estimator() -> GmmEstimator:
     means = np.array([[[[[0.3 + d, 0.0, 1.0]]] for d in offsets]])  # (C, V, F, L, D) = (1, 3, 1, 1, 3)
     covs = np.broadcast_to(np.diag([0.1, 0.1, 0.2]), (1, 3, 1, 1, 3, 3)).copy()
     lw = np.full((1, 3, 1, 1), np.log(0.9) + 0.5 * (3 * np.log(2 * np.pi) + np.log(0.1 * 0.1 * 0.2)))  # peak 0.9
-    table = LikelihoodTable(objects=("o0",), features=("f0",), floor=np.array([0.05]), log_weights=lw, means=means,
-                            covariances=covs, periodic=PERIODIC, metadata={})
+    table = LikelihoodTable(
+        objects=("o0",),
+        features=("f0",),
+        floor=np.array([0.05]),
+        log_weights=lw,
+        means=means,
+        covariances=covs,
+        periodic=PERIODIC,
+        metadata={},
+    )
     belief = Belief([GaussianMixture([1.0], [[0.3, 0.0, 1.0]], [np.diag([0.02, 0.02, 0.02])], PERIODIC)], ["o0"])
     return GmmEstimator(belief, table, max_components=10, prune_below=1e-4, merge_distance=0.5)
 

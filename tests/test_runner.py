@@ -64,8 +64,10 @@ def test_rows_sorted_by_strategy_threshold_trial(tiny_reference):
     assert keys == sorted(keys)
     assert keys[0] == ("planned", "gmm", "merged_upper_bound", 17.5, 0)
     assert keys[-1] == ("random", "gmm", "random", 27.5, 5)
-    sk = [(r["estimator"], r["strategy"], r["planner"], float(r["stop_angular_std_deg"]), int(r["trial"]),
-           int(r["step"])) for r in rows(steps)]
+    sk = [
+        (r["estimator"], r["strategy"], r["planner"], float(r["stop_angular_std_deg"]), int(r["trial"]), int(r["step"]))
+        for r in rows(steps)
+    ]
     assert sk == sorted(sk)
 
 
@@ -86,8 +88,24 @@ def test_the_numpy_backend_gives_the_rows_of_the_numba_one(tiny_reference, tiny_
     ref_out, _, _ = tiny_reference
     cfg_path, lik = tiny_trained
     out = tmp_path / "numpy.csv"
-    res = cli.invoke(app, ["run-trials", str(cfg_path), "--likelihoods", str(lik), "--no-progress", "--workers", "1",
-                           "--trials", "6", "--backend", "numpy", "--out", str(out)])
+    res = cli.invoke(
+        app,
+        [
+            "run-trials",
+            str(cfg_path),
+            "--likelihoods",
+            str(lik),
+            "--no-progress",
+            "--workers",
+            "1",
+            "--trials",
+            "6",
+            "--backend",
+            "numpy",
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 0, res.stderr
     got, ref = rows(out), rows(ref_out)
     assert len(got) == len(ref) == 24
@@ -122,8 +140,12 @@ def test_steps_file_columns_and_one_row_per_view(tiny_reference, tiny_trained):
     srows = rows(steps)
     assert summary.step_rows == len(srows)
     for r in rows(out):
-        mine = [s for s in srows if (s["strategy"], s["stop_angular_std_deg"], s["trial"])
-                == (r["strategy"], r["stop_angular_std_deg"], r["trial"])]
+        mine = [
+            s
+            for s in srows
+            if (s["strategy"], s["stop_angular_std_deg"], s["trial"])
+            == (r["strategy"], r["stop_angular_std_deg"], r["trial"])
+        ]
         assert [int(s["step"]) for s in mine] == list(range(1, int(r["views"]) + 1))
         assert "-".join(s["viewpoint"] for s in mine) == r["viewpoint_sequence"]
         probs = json.loads(mine[-1]["class_probabilities"])
@@ -136,9 +158,26 @@ def test_provenance_and_resolved_config(tiny_reference, tiny_trained):
     config_yaml, prov_path = rn.sidecar_paths(out)
     assert config_yaml.name == "ref.csv.config.yaml" and prov_path.name == "ref.csv.provenance.json"
     prov = json.loads(prov_path.read_text())
-    for key in ("avp_version", "git_commit", "python", "libraries", "seed", "config_hash", "likelihood_file",
-                "likelihood_sha256", "trials", "methods", "thresholds_deg", "workers", "started", "ended",
-                "complete", "results", "steps", "source_sha256"):
+    for key in (
+        "avp_version",
+        "git_commit",
+        "python",
+        "libraries",
+        "seed",
+        "config_hash",
+        "likelihood_file",
+        "likelihood_sha256",
+        "trials",
+        "methods",
+        "thresholds_deg",
+        "workers",
+        "started",
+        "ended",
+        "complete",
+        "results",
+        "steps",
+        "source_sha256",
+    ):
         assert key in prov, key
     assert set(prov["libraries"]) >= {"numpy", "scipy", "scikit-learn", "pandas"}
     assert prov["complete"] is True and prov["interrupted"] is False
@@ -209,12 +248,19 @@ def test_cli_default_paths_and_summary(tiny_dir):
         (["--resume", "--force"], "--resume keeps the finished trials and --force overwrites them; give one of them"),
         (["--out", "data"], "--out data is a directory; give a CSV file name"),
         (["--steps", "results/tiny.csv"], "--steps results/tiny.csv is the results file; give another file name"),
-        (["--trials", "1000000000000"], "--trials must be at most 1000000 (got 1000000000000); split a larger "
-                                        "study into runs"),
-        (["--workers", "1000000"], f"--workers must be at most {rn.max_workers()} (4 per core; this machine has "
-                                   f"{os.cpu_count()}; got 1000000)"),
-        (["--particles", "1e10"], "--particles 10000000000: estimator.count: Input should be less than or equal to "
-                                  "100000 (got 10000000000)"),
+        (
+            ["--trials", "1000000000000"],
+            "--trials must be at most 1000000 (got 1000000000000); split a larger study into runs",
+        ),
+        (
+            ["--workers", "1000000"],
+            f"--workers must be at most {rn.max_workers()} (4 per core; this machine has "
+            f"{os.cpu_count()}; got 1000000)",
+        ),
+        (
+            ["--particles", "1e10"],
+            "--particles 10000000000: estimator.count: Input should be less than or equal to 100000 (got 10000000000)",
+        ),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tiny_dir, args, message):
@@ -254,8 +300,10 @@ def test_stale_likelihood_file_is_refused(tiny_dir):
     before = listing(tiny_dir)
     res = run()
     assert res.exit_code == 2
-    assert res.stderr.startswith(f"error: likelihood file {Path('data/likelihoods/tiny.npz')} is stale: it was "
-                                 "trained for another config (its config hash ")
+    assert res.stderr.startswith(
+        f"error: likelihood file {Path('data/likelihoods/tiny.npz')} is stale: it was "
+        "trained for another config (its config hash "
+    )
     assert res.stderr.endswith("; retrain it with: avp train-likelihoods tiny.yaml\n")
     assert listing(tiny_dir) == before
 
@@ -273,15 +321,36 @@ def test_planner_without_its_estimator_is_refused(tiny_dir):
 
 
 def test_estimators_and_planners_make_the_methods(tiny_dir):
-    res = run("--estimator", "gmm", "--estimator", "particles", "--particles", "50", "--planner",
-              "merged_upper_bound", "--planner", "parzen", "--strategy", "random", "--strategy", "planned",
-              "--threshold", "30", "--trials", "2", "--workers", "1")
+    res = run(
+        "--estimator",
+        "gmm",
+        "--estimator",
+        "particles",
+        "--particles",
+        "50",
+        "--planner",
+        "merged_upper_bound",
+        "--planner",
+        "parzen",
+        "--strategy",
+        "random",
+        "--strategy",
+        "planned",
+        "--threshold",
+        "30",
+        "--trials",
+        "2",
+        "--workers",
+        "1",
+    )
     assert res.exit_code == 0, res.stderr
     rows = list(csv.DictReader((tiny_dir / "results" / "tiny.csv").open()))
     methods = sorted({(r["estimator"], r["strategy"], r["planner"]) for r in rows})
     assert methods == [
-        ("gmm", "planned", "merged_upper_bound"), ("gmm", "random", "random"),
-        ("particles", "planned", "merged_upper_bound"), ("particles", "planned", "parzen"),
+        ("gmm", "planned", "merged_upper_bound"),
+        ("gmm", "random", "random"),
+        ("particles", "planned", "merged_upper_bound"),
+        ("particles", "planned", "parzen"),
         ("particles", "random", "random"),
     ]
     assert len(rows) == 2 * len(methods)
@@ -295,7 +364,9 @@ def test_a_coarse_to_fine_search_is_refused_for_the_lookahead(tiny_dir):
     before = listing(tiny_dir)
     res = run("--strategy", "planned", "--planner", "expected_entropy", "--planner", "lookahead_expected_entropy")
     assert res.exit_code == 2, res.output
-    assert res.stderr == ("error: tiny.yaml: planner.search coarse_to_fine applies to the greedy criteria over the "
-                          "likelihood table, not to --planner lookahead_expected_entropy (use planner.search: "
-                          "exhaustive)\n")
+    assert res.stderr == (
+        "error: tiny.yaml: planner.search coarse_to_fine applies to the greedy criteria over the "
+        "likelihood table, not to --planner lookahead_expected_entropy (use planner.search: "
+        "exhaustive)\n"
+    )
     assert listing(tiny_dir) == before

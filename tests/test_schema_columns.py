@@ -21,13 +21,36 @@ PYTHON_TYPES = {"int": int, "float": float, "bool": bool, "text": str, "json": s
 def _outcome(cfg) -> Outcome:
     pose = np.array([0.1, -0.2, 3.0])
     detected = np.arange(len(cfg.feature_names)) % 2 == 0
-    step = StepRecord(step=1, viewpoint=7, viewpoint_pose=np.array([1.0, 0.5, 0.2]), detected=detected,
-                      class_probabilities=np.array([1.0]), mean=pose, std=np.array([0.1, 0.1, 0.2]), entropy=-1.5,
-                      posterior=[(np.ones(1), pose[None], np.eye(3)[None])], seconds=0.002)
-    return Outcome(trial=3, estimator="gmm", strategy="planned", planner="merged_upper_bound", threshold_deg=17.5,
-                   true_object=0, true_pose=pose, est_object=0, est_class_probability=0.9, est_pose=pose + 0.05,
-                   est_std=np.array([0.2, 0.2, 0.3]), sequence=(7,), stopped_by="threshold",
-                   step_seconds=np.array([0.002]), steps=(step,), path_length_m=1.25)
+    step = StepRecord(
+        step=1,
+        viewpoint=7,
+        viewpoint_pose=np.array([1.0, 0.5, 0.2]),
+        detected=detected,
+        class_probabilities=np.array([1.0]),
+        mean=pose,
+        std=np.array([0.1, 0.1, 0.2]),
+        entropy=-1.5,
+        posterior=[(np.ones(1), pose[None], np.eye(3)[None])],
+        seconds=0.002,
+    )
+    return Outcome(
+        trial=3,
+        estimator="gmm",
+        strategy="planned",
+        planner="merged_upper_bound",
+        threshold_deg=17.5,
+        true_object=0,
+        true_pose=pose,
+        est_object=0,
+        est_class_probability=0.9,
+        est_pose=pose + 0.05,
+        est_std=np.array([0.2, 0.2, 0.3]),
+        sequence=(7,),
+        stopped_by="threshold",
+        step_seconds=np.array([0.002]),
+        steps=(step,),
+        path_length_m=1.25,
+    )
 
 
 def test_every_column_of_both_files_has_its_kind_and_the_writers_cells_are_of_it():
@@ -55,8 +78,10 @@ def test_the_report_and_resume_read_the_same_kinds():
         numeric = name in load.NUMERIC_RESULTS or name in load.NUMERIC_STEPS
         assert (parsed is str) == (column(name).kind == "text"), name
         assert numeric == (column(name).kind in records.NUMBER_KINDS), name
-    assert load.cell_dtypes(["class_correct", "views", "config_hash", "est_x"]) == {"class_correct": str,
-                                                                                   "config_hash": str}
+    assert load.cell_dtypes(["class_correct", "views", "config_hash", "est_x"]) == {
+        "class_correct": str,
+        "config_hash": str,
+    }
 
 
 def _zoo_file(tmp_path, **changes):
@@ -81,9 +106,13 @@ def test_the_zoo_guess_is_the_resolved_configs_prior_mean(tmp_path):
     """With a resolved config beside the file the guess is its prior mean (the report's baseline), not the
     zoo's default (0, 0, 180°)."""
     path = _zoo_file(tmp_path, true_x=0.5, true_y=0.0, true_theta_deg=90.0)
-    cfg = {"name": "zoo_x.base", "state": {"dims": [{"name": "x"}, {"name": "y"},
-                                                    {"name": "theta", "kind": "angular"}]},
-           "prior": {"mean": {"x": 0.5, "y": 0.0, "theta": 100.0}}, "filter": {}, "planner": {}}
+    cfg = {
+        "name": "zoo_x.base",
+        "state": {"dims": [{"name": "x"}, {"name": "y"}, {"name": "theta", "kind": "angular"}]},
+        "prior": {"mean": {"x": 0.5, "y": 0.0, "theta": 100.0}},
+        "filter": {},
+        "planner": {},
+    }
     load.config_path(path).write_text(__import__("yaml").safe_dump(cfg))
     df = zoo.load_zoo([path])
     assert df.attrs["guess_notes"] == ()
@@ -93,15 +122,27 @@ def test_the_zoo_guess_is_the_resolved_configs_prior_mean(tmp_path):
     df = zoo.load_zoo([path])  # no resolved config: the zoo's prior mean, and a note saying so
     np.testing.assert_allclose(df["guess_translational_error_m"], 0.5)
     np.testing.assert_allclose(df["guess_angular_error_deg"], 90.0)
-    assert df.attrs["guess_notes"] == ("no resolved config with a prior beside the results of config zoo_x.base: "
-                                       "its constant guess is the zoo's prior mean (x = 0, y = 0, theta = 180°)",)
+    assert df.attrs["guess_notes"] == (
+        "no resolved config with a prior beside the results of config zoo_x.base: "
+        "its constant guess is the zoo's prior mean (x = 0, y = 0, theta = 180°)",
+    )
 
 
 def test_the_studies_use_the_reports_statistics():
     assert zoo.ratio_ci is stats.ratio_ci and compare.worse_p is stats.wilcoxon_greater_p
     assert zoo.FLIP_DEG is stats.FLIP_DEG
-    g = pd.DataFrame({"true_x": [0.0, 0.0], "est_x": [0.3, 0.5], "est_std_x": [0.2, 0.2], "true_y": 0.0,
-                      "est_y": 0.0, "est_std_y": 1.0, "true_theta_deg": [359.0, 10.0], "est_theta_deg": [1.0, 50.0],
-                      "est_std_theta_deg": [1.0, 1.0]})
+    g = pd.DataFrame(
+        {
+            "true_x": [0.0, 0.0],
+            "est_x": [0.3, 0.5],
+            "est_std_x": [0.2, 0.2],
+            "true_y": 0.0,
+            "est_y": 0.0,
+            "est_std_y": 1.0,
+            "true_theta_deg": [359.0, 10.0],
+            "est_theta_deg": [1.0, 50.0],
+            "est_std_theta_deg": [1.0, 1.0],
+        }
+    )
     x, y, t = stats.within_2sigma(g)  # 359° vs 1°: 2° apart, within 2 × 1°
     assert list(x) == [True, False] and list(y) == [True, True] and list(t) == [True, False]

@@ -53,8 +53,12 @@ def test_bad_cell_counts_are_refused():
 
 @pytest.mark.parametrize(
     "criterion",
-    [GmmEntropyCriterion(backend="numpy"), GmmEntropyCriterion(backend="numba"),
-     ExpectedEntropyCriterion(False, cap=20, max_features=3), ExpectedEntropyCriterion(True, cap=20, max_features=3)],
+    [
+        GmmEntropyCriterion(backend="numpy"),
+        GmmEntropyCriterion(backend="numba"),
+        ExpectedEntropyCriterion(False, cap=20, max_features=3),
+        ExpectedEntropyCriterion(True, cap=20, max_features=3),
+    ],
     ids=["paper-numpy", "paper-numba", "expected", "expected-negative"],
 )
 def test_a_subset_scores_as_the_same_candidates_of_the_whole_set(criterion):
@@ -93,8 +97,11 @@ def test_coarse_to_fine_with_every_cell_refined_is_the_exhaustive_search():
     criterion = GmmEntropyCriterion()
     costs = np.linspace(0.0, 0.3, 10)
     score = lambda e: criterion.scores(e, None)  # noqa: E731
-    np.testing.assert_allclose(CoarseToFineSearch(10, cells=4, refine=4).totals(score, est, costs),
-                               ExhaustiveSearch().totals(score, est, costs), rtol=1e-12)
+    np.testing.assert_allclose(
+        CoarseToFineSearch(10, cells=4, refine=4).totals(score, est, costs),
+        ExhaustiveSearch().totals(score, est, costs),
+        rtol=1e-12,
+    )
 
 
 def test_the_sub_tables_follow_a_new_table():

@@ -55,9 +55,7 @@ def test_incidence_limit(delta_deg, seen):
     assert one_camera().visible(0, q[None])[0, 0, 0] == seen
 
 
-@pytest.mark.parametrize(
-    ("bearing_deg", "seen"), [(44.9, True), (-44.9, True), (45.1, False), (-45.1, False)]
-)
+@pytest.mark.parametrize(("bearing_deg", "seen"), [(44.9, True), (-44.9, True), (45.1, False), (-45.1, False)])
 def test_cone_edge(bearing_deg, seen):
     b = np.deg2rad(bearing_deg)
     point = 2.0 * np.array([np.cos(b), np.sin(b)])

@@ -37,9 +37,15 @@ def two_class_model(detection: float = 0.02) -> TypeLikelihoods:
     turned = lik.means.copy()
     turned[..., 0] = np.mod(turned[..., 0] + np.pi / 2, 2 * np.pi)
     n_t = lik.log_weights.shape[1]
-    return TypeLikelihoods(np.concatenate([lik.log_weights, lik.log_weights]), np.concatenate([lik.means, turned]),
-                           np.concatenate([lik.covariances, lik.covariances]), np.full(n_t, detection),
-                           np.full(n_t, 0.01), np.concatenate([lik.counts, lik.counts]), lik.clutter_density)
+    return TypeLikelihoods(
+        np.concatenate([lik.log_weights, lik.log_weights]),
+        np.concatenate([lik.means, turned]),
+        np.concatenate([lik.covariances, lik.covariances]),
+        np.full(n_t, detection),
+        np.full(n_t, 0.01),
+        np.concatenate([lik.counts, lik.counts]),
+        lik.clutter_density,
+    )
 
 
 def belief(theta_std_deg: float, pos_std: float = 0.01) -> Belief:
@@ -60,9 +66,15 @@ def monte_carlo_probability(types, b: Belief, selected: np.ndarray, n: int = 4_0
     `selected` types (0 for the others)."""
     keep = np.zeros(types.log_weights.shape[1], bool)
     keep[selected] = True
-    types = TypeLikelihoods(types.log_weights[:, keep], types.means[:, keep], types.covariances[:, keep],
-                            types.detection[keep],
-                            types.clutter[keep], types.counts[:, keep], types.clutter_density)
+    types = TypeLikelihoods(
+        types.log_weights[:, keep],
+        types.means[:, keep],
+        types.covariances[:, keep],
+        types.detection[keep],
+        types.clutter[keep],
+        types.counts[:, keep],
+        types.clutter_density,
+    )
     rng = np.random.default_rng(seed)
     half_fov = np.arctan(CAM.width / 2 / CAM.focal_px)
     out = np.zeros((len(VIEWPOINTS), keep.size))
@@ -122,8 +134,9 @@ def test_each_outcome_stop_flag_equals_the_stop_rule_on_the_filters_update():
     ref_p, ref_std = np.zeros((len(VIEWPOINTS), 4)), np.zeros((len(VIEWPOINTS), 4))
     plain = crit.outcomes(b)
     for v, j in itertools.product(range(len(VIEWPOINTS)), range(4)):
-        row = types.likelihoods(CAM, VIEWPOINTS[v], [plain.types[v, j]], [plain.u[v, j]], [plain.v[v, j]],
-                                [plain.size[v, j]])[0]
+        row = types.likelihoods(
+            CAM, VIEWPOINTS[v], [plain.types[v, j]], [plain.u[v, j]], [plain.v[v, j]], [plain.size[v, j]]
+        )[0]
         posterior, _ = b.update(row)
         c = posterior.most_probable_class
         ref_p[v, j] = posterior.class_probabilities[c]
@@ -184,8 +197,9 @@ def test_a_stop_weight_lowers_each_score_by_weight_times_the_stop_probability():
     aware = aware.for_stop(0.6, np.deg2rad(30.0))
     out = aware.outcomes(b)
     assert (out.stop_probability > 0).any()
-    np.testing.assert_allclose(aware.scores(Holder()), plain.scores(Holder()) - 3.0 * out.stop_probability,
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        aware.scores(Holder()), plain.scores(Holder()) - 3.0 * out.stop_probability, rtol=0, atol=1e-12
+    )
 
 
 def test_the_predicted_match_lies_where_the_dominant_component_puts_it():
@@ -194,8 +208,9 @@ def test_the_predicted_match_lies_where_the_dominant_component_puts_it():
     b = belief(3.0, pos_std=0.002)
     out = criterion(types, epsilon=0.0, max_types=1, keep=64, cap=10_000).outcomes(b)
     for v in range(len(VIEWPOINTS)):
-        row = types.likelihoods(CAM, VIEWPOINTS[v], [out.types[v, 0]], [out.u[v, 0]], [out.v[v, 0]],
-                                [out.size[v, 0]])[0]
+        row = types.likelihoods(CAM, VIEWPOINTS[v], [out.types[v, 0]], [out.u[v, 0]], [out.v[v, 0]], [out.size[v, 0]])[
+            0
+        ]
         posterior, _ = b.update(row)
         c, mode = posterior.pose_estimate()
         dists = [np.hypot(*(gm.means[:, :2] - mode[:2]).T).min() for gm in b.mixtures]
@@ -250,8 +265,15 @@ def test_the_convolved_tables_equal_direct_evaluation():
     tables = azimuth_tables(types)
     alpha = 2 * np.pi * (np.arange(360) + 0.5) / 360
     for level, s in enumerate(LEVELS_DEG):
-        widened = TypeLikelihoods(types.log_weights, types.means, types.covariances.copy(), types.detection,
-                                  types.clutter, types.counts, types.clutter_density)
+        widened = TypeLikelihoods(
+            types.log_weights,
+            types.means,
+            types.covariances.copy(),
+            types.detection,
+            types.clutter,
+            types.counts,
+            types.clutter_density,
+        )
         widened.covariances[..., 0, 0] += np.deg2rad(s) ** 2
         for c in range(2):
             ref = widened.expected_counts(alpha, c) * types.detection
@@ -291,11 +313,13 @@ def test_particles_are_refused_for_an_image_config(tmp_path, command):
     cfg = write_config(tmp_path, tiny_dict())
     extra = ["--set", "planning.stop_weight=0,1"] if command == "sweep" else []
     before = sorted(tmp_path.iterdir())
-    res = CliRunner().invoke(app, [command, str(cfg.source), *extra, "--particles", "100", "--out",
-                                   str(tmp_path / "r.csv")])
+    res = CliRunner().invoke(
+        app, [command, str(cfg.source), *extra, "--particles", "100", "--out", str(tmp_path / "r.csv")]
+    )
     assert res.exit_code == 2
-    assert ("--particles 100: the image experiment runs the gmm estimator only (its config has no particle "
-            "filter)") in " ".join(res.output.split())
+    assert (
+        "--particles 100: the image experiment runs the gmm estimator only (its config has no particle filter)"
+    ) in " ".join(res.output.split())
     assert sorted(tmp_path.iterdir()) == before
 
 
@@ -320,7 +344,10 @@ def test_run_trials_refuses_a_photographed_object_before_writing(tmp_path):
     d["objects"][1] = {"name": "mug", "images": {"dir": str(photos), "azimuths_deg": [0, 180], "distance_m": 0.4}}
     cfg = write_config(tmp_path, d)
     before = sorted(tmp_path.rglob("*"))
-    with pytest.raises(UserError, match=r"objects\[1\] \(mug\): run-trials needs test views of every object; a "
-                                         r"photographed object needs test_images"):
+    with pytest.raises(
+        UserError,
+        match=r"objects\[1\] \(mug\): run-trials needs test views of every object; a "
+        r"photographed object needs test_images",
+    ):
         prepare(cfg, tmp_path / "l.npz", out=tmp_path / "r.csv")
     assert sorted(tmp_path.rglob("*")) == before

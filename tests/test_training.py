@@ -133,8 +133,9 @@ def test_trial_region_calibration_against_monte_carlo_truth(small):
     assert table.metadata["worst"]["trial_region_mae"] == pytest.approx(stored.max())
     assert table.metadata["trial_region"] == {"x": [-0.5, 0.5], "y": [-0.5, 0.5]}
     for e in fitted:  # the camera-frame mixture moved to viewpoint 0 is the table's
-        m, c = to_world_frame(np.array(e["camera_frame"]["means"]), np.array(e["camera_frame"]["covariances"]),
-                              sensor.viewpoints[:1])
+        m, c = to_world_frame(
+            np.array(e["camera_frame"]["means"]), np.array(e["camera_frame"]["covariances"]), sensor.viewpoints[:1]
+        )
         f = cfg.feature_names.index(e["feature"])
         np.testing.assert_allclose(table.means[0, 0, f, : len(m[0])], m[0], atol=1e-12)
 

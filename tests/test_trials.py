@@ -76,9 +76,7 @@ def test_one_pass_over_thresholds_equals_separate_runs(tiny_two_objects, strateg
     timing = ("step_ms_median", "step_ms_max", "step_ms")
     for threshold, (row, steps) in zip(thresholds, together, strict=True):
         alone, alone_steps = _rows(setup, 3, method, threshold, record_steps=True)
-        assert {k: v for k, v in row.items() if k not in timing} == {
-            k: v for k, v in alone.items() if k not in timing
-        }
+        assert {k: v for k, v in row.items() if k not in timing} == {k: v for k, v in alone.items() if k not in timing}
         assert [{k: v for k, v in s.items() if k != "step_ms"} for s in steps] == [
             {k: v for k, v in s.items() if k != "step_ms"} for s in alone_steps
         ]
@@ -115,9 +113,15 @@ def test_a_stop_aware_strategy_runs_once_per_threshold_from_the_trials_stream(ti
         assert outcome.sequence == tuple((first + i * step) % n for i in range(len(outcome.sequence)))
         alone = run_trial_thresholds(setup, 4, method, [t])[0]
         assert (alone.sequence, alone.est_object, alone.est_pose.tolist(), alone.true_pose.tolist()) == (
-            outcome.sequence, outcome.est_object, outcome.est_pose.tolist(), outcome.true_pose.tolist())
-    assert together[0].sequence != together[1].sequence and together[0].true_pose.tolist() == \
-        together[1].true_pose.tolist()
+            outcome.sequence,
+            outcome.est_object,
+            outcome.est_pose.tolist(),
+            outcome.true_pose.tolist(),
+        )
+    assert (
+        together[0].sequence != together[1].sequence
+        and together[0].true_pose.tolist() == together[1].true_pose.tolist()
+    )
 
 
 def test_recorded_steps_replay_through_a_fresh_estimator(tiny_two_objects):
@@ -145,8 +149,10 @@ def test_random_and_planned_methods_are_normalized():
 def test_expand_runs_each_estimator_with_the_criteria_it_supports():
     got = methods.expand(["gmm", "particles"], ["random", "planned"], ["parzen", "mutual_information"])
     assert got == [
-        Method("gmm", "random"), Method("gmm", "planned", "mutual_information"),
-        Method("particles", "random"), Method("particles", "planned", "parzen"),
+        Method("gmm", "random"),
+        Method("gmm", "planned", "mutual_information"),
+        Method("particles", "random"),
+        Method("particles", "planned", "parzen"),
         Method("particles", "planned", "mutual_information"),
     ]
     with pytest.raises(ValueError, match=r"planner 'parzen' is not available for estimator gmm \(known: "):

@@ -92,8 +92,10 @@ def test_draws_from_listed_poses_are_those_poses_equally_often():
 
 
 def test_the_random_strategy_draws_from_the_same_set(tmp_path):
-    poses = [{"x": 2.5 * np.cos(a), "y": 2.5 * np.sin(a), "heading_deg": float(np.rad2deg(a) + 180)}
-             for a in np.deg2rad([0.0, 100.0, 200.0, 290.0])]
+    poses = [
+        {"x": 2.5 * np.cos(a), "y": 2.5 * np.sin(a), "heading_deg": float(np.rad2deg(a) + 180)}
+        for a in np.deg2rad([0.0, 100.0, 200.0, 290.0])
+    ]
     cfg = config_with({"poses": poses}, frame="camera", samples=3000, max_components=2)
     from avp_cli.sensors.synthetic.training import train_likelihoods
 
@@ -122,33 +124,58 @@ def _set(path, value):
 
 
 BAD_SETS = [
-    ("empty pose list", _set(("viewpoints",), {"poses": []}),
-     "viewpoints.poses: List should have at least 2 items after validation, not 0"),
-    ("circle count 0", _set(("viewpoints",), {"circle": {"count": 0, "radius": 2.5}}),
-     "viewpoints.circle.count: Input should be greater than or equal to 2 (got 0)"),
-    ("NaN coordinate", _set(("viewpoints",), {"poses": [{"x": float("nan"), "y": 0, "heading_deg": 0},
-                                                         {"x": 3, "y": 0, "heading_deg": 180}]}),
-     "viewpoints.poses[0].x: Input should be a finite number (got nan)"),
-    ("unknown circle key", _set(("viewpoints",), {"circle": {"count": 8, "radius": 2.5, "radus": 2}}),
-     "viewpoints.circle.radus: unknown key 'radus' (allowed: count, radius, center, arc_deg, look_at)"),
-    ("unknown pose key", _set(("viewpoints",), {"poses": [{"x": 3, "y": 0, "heading": 180},
-                                                          {"x": -3, "y": 0, "heading_deg": 0}]}),
-     "viewpoints.poses[0].heading_deg: required key is missing\n{cfg}: viewpoints.poses[0].heading: unknown key "
-     "'heading' (allowed: x, y, heading_deg)"),
-    ("two kinds", _set(("viewpoints", "circle"), {"count": 8, "radius": 2.5}),
-     "viewpoints: give exactly one of ring, circle, poses (got ring, circle)"),
-    ("no kind", _set(("viewpoints",), {}),
-     "viewpoints: give exactly one of ring, circle, poses (got none)"),
-    ("backwards arc", _set(("viewpoints",), {"circle": {"count": 8, "radius": 2.5, "arc_deg": [90, 10]}}),
-     "viewpoints.circle: arc_deg [90, 10] needs start < end <= start + 360"),
-    ("camera inside the region", _set(("viewpoints",), {"poses": [{"x": 0.6, "y": 0, "heading_deg": 0},
-                                                                  {"x": -3, "y": 0, "heading_deg": 0}]}),
-     "viewpoints.poses[0]: the camera at (0.6, 0) is 0.1 m from trials.true_pose_region, within the largest "
-     "object circumradius 0.3 m: an object placed there could enclose it"),
-    ("no camera sees the region", _set(("viewpoints",), {"poses": [{"x": 3, "y": 0, "heading_deg": 0},
-                                                                   {"x": -3, "y": 0, "heading_deg": 180}]}),
-     "camera: no viewpoint sees trials.true_pose_region: none of its points is within max_range 4.5 m (the "
-     "nearest is 2.5 m from a viewpoint) and inside the 90° aperture of a viewpoint"),
+    (
+        "empty pose list",
+        _set(("viewpoints",), {"poses": []}),
+        "viewpoints.poses: List should have at least 2 items after validation, not 0",
+    ),
+    (
+        "circle count 0",
+        _set(("viewpoints",), {"circle": {"count": 0, "radius": 2.5}}),
+        "viewpoints.circle.count: Input should be greater than or equal to 2 (got 0)",
+    ),
+    (
+        "NaN coordinate",
+        _set(
+            ("viewpoints",),
+            {"poses": [{"x": float("nan"), "y": 0, "heading_deg": 0}, {"x": 3, "y": 0, "heading_deg": 180}]},
+        ),
+        "viewpoints.poses[0].x: Input should be a finite number (got nan)",
+    ),
+    (
+        "unknown circle key",
+        _set(("viewpoints",), {"circle": {"count": 8, "radius": 2.5, "radus": 2}}),
+        "viewpoints.circle.radus: unknown key 'radus' (allowed: count, radius, center, arc_deg, look_at)",
+    ),
+    (
+        "unknown pose key",
+        _set(("viewpoints",), {"poses": [{"x": 3, "y": 0, "heading": 180}, {"x": -3, "y": 0, "heading_deg": 0}]}),
+        "viewpoints.poses[0].heading_deg: required key is missing\n{cfg}: viewpoints.poses[0].heading: unknown key "
+        "'heading' (allowed: x, y, heading_deg)",
+    ),
+    (
+        "two kinds",
+        _set(("viewpoints", "circle"), {"count": 8, "radius": 2.5}),
+        "viewpoints: give exactly one of ring, circle, poses (got ring, circle)",
+    ),
+    ("no kind", _set(("viewpoints",), {}), "viewpoints: give exactly one of ring, circle, poses (got none)"),
+    (
+        "backwards arc",
+        _set(("viewpoints",), {"circle": {"count": 8, "radius": 2.5, "arc_deg": [90, 10]}}),
+        "viewpoints.circle: arc_deg [90, 10] needs start < end <= start + 360",
+    ),
+    (
+        "camera inside the region",
+        _set(("viewpoints",), {"poses": [{"x": 0.6, "y": 0, "heading_deg": 0}, {"x": -3, "y": 0, "heading_deg": 0}]}),
+        "viewpoints.poses[0]: the camera at (0.6, 0) is 0.1 m from trials.true_pose_region, within the largest "
+        "object circumradius 0.3 m: an object placed there could enclose it",
+    ),
+    (
+        "no camera sees the region",
+        _set(("viewpoints",), {"poses": [{"x": 3, "y": 0, "heading_deg": 0}, {"x": -3, "y": 0, "heading_deg": 180}]}),
+        "camera: no viewpoint sees trials.true_pose_region: none of its points is within max_range 4.5 m (the "
+        "nearest is 2.5 m from a viewpoint) and inside the 90° aperture of a viewpoint",
+    ),
 ]
 
 

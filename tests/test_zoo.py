@@ -43,11 +43,23 @@ def test_the_zoo_has_seven_valid_configs_and_the_papers_octagon():
 
 
 def test_plan_writes_the_variants_and_the_commands(tmp_path):
-    lines = plan_commands([ROOT / "configs/zoo/square.yaml", ROOT / "configs/zoo/octagon.yaml"], tmp_path, 300,
-                          0.07, 2, avp="avp", lookahead=["zoo_octagon"], lookahead_trials=50)
+    lines = plan_commands(
+        [ROOT / "configs/zoo/square.yaml", ROOT / "configs/zoo/octagon.yaml"],
+        tmp_path,
+        300,
+        0.07,
+        2,
+        avp="avp",
+        lookahead=["zoo_octagon"],
+        lookahead_trials=50,
+    )
     base = load_config(ROOT / "configs/zoo/square.yaml")
-    for variant, neg, cost in [("base", False, 0.0), ("neg", True, 0.0), ("move", False, 0.07),
-                               ("neg_move", True, 0.07)]:
+    for variant, neg, cost in [
+        ("base", False, 0.0),
+        ("neg", True, 0.0),
+        ("move", False, 0.07),
+        ("neg_move", True, 0.07),
+    ]:
         v = load_config(tmp_path / "configs" / f"zoo_square.{variant}.yaml")
         assert v.name == f"zoo_square.{variant}"
         assert (v.filter.negative_information, v.planner.movement_cost) == (neg, cost)
@@ -71,29 +83,60 @@ def test_ratio_interval_against_a_paired_bootstrap():
     method = np.maximum(1, np.round(0.8 * random + rng.normal(0, 1.5, 400)))
     r, lo, hi = ratio_ci(method, random)
     assert r == pytest.approx(method.mean() / random.mean())
-    boot = stats.bootstrap((method, random), lambda m, b: m.mean() / b.mean(), paired=True, n_resamples=4000,
-                           random_state=1, method="percentile").confidence_interval
+    boot = stats.bootstrap(
+        (method, random),
+        lambda m, b: m.mean() / b.mean(),
+        paired=True,
+        n_resamples=4000,
+        random_state=1,
+        method="percentile",
+    ).confidence_interval
     assert lo == pytest.approx(boot.low, abs=0.01) and hi == pytest.approx(boot.high, abs=0.01)
     assert ratio_ci(2 * random, random) == pytest.approx((2.0, 2.0, 2.0))
 
 
 def _rows(config, planner, strategy, views, theta_err, std_theta=10.0):
     n = len(views)
-    return pd.DataFrame({
-        "config": config, "estimator": "gmm", "strategy": strategy, "planner": planner,
-        "stop_angular_std_deg": 17.5, "trial": np.arange(n), "views": views, "true_x": 0.3, "true_y": -0.4,
-        "true_theta_deg": 100.0, "est_x": 0.1, "est_y": -0.4, "est_theta_deg": 100.0 + np.asarray(theta_err),
-        "est_std_x": 0.2, "est_std_y": 0.2, "est_std_theta_deg": std_theta, "class_correct": True,
-        "translational_error_m": 0.2, "angular_error_deg": np.abs(theta_err), "path_length_m": 3.0,
-        "step_ms_median": 5.0,
-    })
+    return pd.DataFrame(
+        {
+            "config": config,
+            "estimator": "gmm",
+            "strategy": strategy,
+            "planner": planner,
+            "stop_angular_std_deg": 17.5,
+            "trial": np.arange(n),
+            "views": views,
+            "true_x": 0.3,
+            "true_y": -0.4,
+            "true_theta_deg": 100.0,
+            "est_x": 0.1,
+            "est_y": -0.4,
+            "est_theta_deg": 100.0 + np.asarray(theta_err),
+            "est_std_x": 0.2,
+            "est_std_y": 0.2,
+            "est_std_theta_deg": std_theta,
+            "class_correct": True,
+            "translational_error_m": 0.2,
+            "angular_error_deg": np.abs(theta_err),
+            "path_length_m": 3.0,
+            "step_ms_median": 5.0,
+        }
+    )
 
 
 def test_zoo_table_pairs_every_variant_with_random_on_the_papers_filter(tmp_path):
-    base = pd.concat([_rows("zoo_x.base", "random", "random", [10, 8, 6, 12], [5, 150, 5, 5]),
-                      _rows("zoo_x.base", "merged_upper_bound", "planned", [8, 8, 5, 9], [5, 5, 25, 5])])
-    neg = pd.concat([_rows("zoo_x.neg", "random", "random", [9, 7, 6, 10], [5, 5, 5, 5]),
-                     _rows("zoo_x.neg", "expected_entropy", "planned", [5, 6, 4, 5], [1, 1, 1, 1])])
+    base = pd.concat(
+        [
+            _rows("zoo_x.base", "random", "random", [10, 8, 6, 12], [5, 150, 5, 5]),
+            _rows("zoo_x.base", "merged_upper_bound", "planned", [8, 8, 5, 9], [5, 5, 25, 5]),
+        ]
+    )
+    neg = pd.concat(
+        [
+            _rows("zoo_x.neg", "random", "random", [9, 7, 6, 10], [5, 5, 5, 5]),
+            _rows("zoo_x.neg", "expected_entropy", "planned", [5, 6, 4, 5], [1, 1, 1, 1]),
+        ]
+    )
     base.to_csv(tmp_path / "zoo_x.base.csv", index=False)
     neg.to_csv(tmp_path / "zoo_x.neg.csv", index=False)
     t = zoo_table(load_zoo([tmp_path / "zoo_x.base.csv", tmp_path / "zoo_x.neg.csv"]))
@@ -117,21 +160,31 @@ def test_a_missing_results_file_is_an_error_that_names_it(tmp_path):
 
 
 def _table_row(planner, neg, ratio, flipped, covered, cost=0.0):
-    return {"object": "zoo_x", "stop_angular_std_deg": 17.5, "negative_information": neg, "movement_cost": cost,
-            "planner": planner, "ratio": ratio, "ratio_ci_high": ratio + 0.03, "flipped": flipped,
-            "within_2sigma": covered}
+    return {
+        "object": "zoo_x",
+        "stop_angular_std_deg": 17.5,
+        "negative_information": neg,
+        "movement_cost": cost,
+        "planner": planner,
+        "ratio": ratio,
+        "ratio_ci_high": ratio + 0.03,
+        "flipped": flipped,
+        "within_2sigma": covered,
+    }
 
 
 def test_targets_pick_the_lowest_sound_ratio_and_say_when_none_meets():
-    t = pd.DataFrame([
-        _table_row("random", False, 1.0, 0.010, 0.80),
-        _table_row("random", True, 0.85, 0.010, 0.90),
-        _table_row("merged_upper_bound", False, 0.90, 0.010, 0.80),
-        _table_row("expected_entropy", False, 0.70, 0.020, 0.80),  # lowest, but flips 1 point more than random
-        _table_row("expected_entropy", True, 0.75, 0.012, 0.785),  # sound: within both slacks
-        _table_row("mutual_information", True, 0.60, 0.0, 0.70),  # covers 10 points less
-        _table_row("lookahead_expected_entropy", False, 0.50, 0.0, 0.90),  # not a greedy planner
-    ])
+    t = pd.DataFrame(
+        [
+            _table_row("random", False, 1.0, 0.010, 0.80),
+            _table_row("random", True, 0.85, 0.010, 0.90),
+            _table_row("merged_upper_bound", False, 0.90, 0.010, 0.80),
+            _table_row("expected_entropy", False, 0.70, 0.020, 0.80),  # lowest, but flips 1 point more than random
+            _table_row("expected_entropy", True, 0.75, 0.012, 0.785),  # sound: within both slacks
+            _table_row("mutual_information", True, 0.60, 0.0, 0.70),  # covers 10 points less
+            _table_row("lookahead_expected_entropy", False, 0.50, 0.0, 0.90),  # not a greedy planner
+        ]
+    )
     tt = targets(t).set_index("scope")
     best = tt.loc["any filter"]
     assert (best["planner"], bool(best["negative_information"]), best["ratio"]) == ("expected_entropy", True, 0.75)
@@ -154,8 +207,9 @@ def test_the_filter_and_movement_cost_of_a_run_come_from_its_resolved_config(tmp
         sidecar_paths(csv)[0].write_text(yaml.safe_dump(config))
     old = tmp_path / "zoo_x.base.csv"  # an earlier run: the resolved config named after the stem
     _rows("zoo_x.base", "random", "random", [5, 6], [1, 1]).to_csv(old, index=False)
-    (tmp_path / "zoo_x.base.config.yaml").write_text(yaml.safe_dump(
-        {"filter": {"negative_information": False}, "planner": {"movement_cost": 0.0}}))
+    (tmp_path / "zoo_x.base.config.yaml").write_text(
+        yaml.safe_dump({"filter": {"negative_information": False}, "planner": {"movement_cost": 0.0}})
+    )
     df = load_zoo(sorted(tmp_path.glob("*.csv")))
     got = df.groupby("config")[["negative", "movement_cost"]].first()
     assert got.loc["zoo_x.move"].tolist() == [False, 0.07] and got.loc["zoo_x.neg_move"].tolist() == [True, 0.07]
@@ -188,8 +242,10 @@ def test_diagnosis_premise_an_empty_estimated_observation_scores_the_belief_itse
                 empty_count, total = empty_count + none.sum(), total + none.size
     assert d.share_empty == pytest.approx(empty_count / total, rel=1e-12)
     if not empty_seen:  # this small object always shows something: move the belief out of every view
-        far = [GaussianMixture(g.weights, g.means + [40.0, 0.0, 0.0], g.covariances, g.periodic)
-               for g in est.belief.mixtures]
+        far = [
+            GaussianMixture(g.weights, g.means + [40.0, 0.0, 0.0], g.covariances, g.periodic)
+            for g in est.belief.mixtures
+        ]
         est.belief = Belief(far, est.belief.names)
         p = predicted_detection_probability(*padded(est.belief), est.table)[0]
         assert np.all(p < 0.5)
@@ -207,19 +263,39 @@ def test_diagnosis_premise_an_empty_estimated_observation_scores_the_belief_itse
 
 
 def test_negative_information_effect_pairs_each_planner_across_the_two_filters():
-    t = pd.DataFrame([
-        {**_table_row("random", False, 1.0, 0.04, 0.5), "views": 10.0, "translational_error_m": 0.7,
-         "angular_error_deg": 20.0},
-        {**_table_row("random", True, 0.8, 0.01, 0.6), "views": 8.0, "translational_error_m": 0.6,
-         "angular_error_deg": 12.0},
-        {**_table_row("expected_entropy", False, 0.7, 0.0, 0.45, cost=0.05), "views": 7.0,
-         "translational_error_m": 0.7, "angular_error_deg": 9.0},  # a movement-cost row: left out
-        {**_table_row("merged_upper_bound", False, 0.9, 0.0, 0.45), "views": 9.0, "translational_error_m": 0.7,
-         "angular_error_deg": 9.0},  # no negative-information row to pair with: left out
-    ])
+    t = pd.DataFrame(
+        [
+            {
+                **_table_row("random", False, 1.0, 0.04, 0.5),
+                "views": 10.0,
+                "translational_error_m": 0.7,
+                "angular_error_deg": 20.0,
+            },
+            {
+                **_table_row("random", True, 0.8, 0.01, 0.6),
+                "views": 8.0,
+                "translational_error_m": 0.6,
+                "angular_error_deg": 12.0,
+            },
+            {
+                **_table_row("expected_entropy", False, 0.7, 0.0, 0.45, cost=0.05),
+                "views": 7.0,
+                "translational_error_m": 0.7,
+                "angular_error_deg": 9.0,
+            },  # a movement-cost row: left out
+            {
+                **_table_row("merged_upper_bound", False, 0.9, 0.0, 0.45),
+                "views": 9.0,
+                "translational_error_m": 0.7,
+                "angular_error_deg": 9.0,
+            },  # no negative-information row to pair with: left out
+        ]
+    )
     e = negative_information_effect(t)
     assert e["planner"].tolist() == ["random"]
     r = e.iloc[0]
     assert (r["views_paper"], r["views_negative"], r["within_2sigma_negative"]) == (10.0, 8.0, 0.6)
-    assert "| zoo_x | 17.5 | random | 10.00 → 8.00 | 1.000 → 0.800 | 0.70 → 0.60 | 20.0 → 12.0 | 4.0 → 1.0 % | " \
-           "50.0 → 60.0 % |" in render_negative(e)
+    assert (
+        "| zoo_x | 17.5 | random | 10.00 → 8.00 | 1.000 → 0.800 | 0.70 → 0.60 | 20.0 → 12.0 | 4.0 → 1.0 % | "
+        "50.0 → 60.0 % |" in render_negative(e)
+    )

@@ -42,8 +42,9 @@ def _watched_stdout() -> _Stdout | None:
         fd = out.fileno()
     except (AttributeError, OSError, ValueError):
         return None
-    return _Stdout(open(fd, "wb", closefd=False), encoding=out.encoding, errors=out.errors,
-                   line_buffering=out.line_buffering)
+    return _Stdout(
+        open(fd, "wb", closefd=False), encoding=out.encoding, errors=out.errors, line_buffering=out.line_buffering
+    )
 
 
 class _App(typer.Typer):
@@ -91,8 +92,12 @@ def _print_version(value: bool) -> None:
 def main(
     version: Annotated[
         bool,
-        typer.Option("--version", callback=_print_version, is_eager=True,
-                     help="Print the package version (and the git commit of a checkout) and exit."),
+        typer.Option(
+            "--version",
+            callback=_print_version,
+            is_eager=True,
+            help="Print the package version (and the git commit of a checkout) and exit.",
+        ),
     ] = False,
 ) -> None:
     """avp — fast parametric viewpoint estimation for active object detection."""

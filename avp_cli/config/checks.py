@@ -148,8 +148,12 @@ def _check_planner(cfg: Config) -> Problems:
     cells = cfg.planner.search_cells
     if cells is None or cells <= cfg.n_viewpoints:
         return []
-    return [("planner.search_cells", f"{cells} cells for {cfg.n_viewpoints} candidate viewpoints (allowed: 1 to "
-                                     f"{cfg.n_viewpoints})")]
+    return [
+        (
+            "planner.search_cells",
+            f"{cells} cells for {cfg.n_viewpoints} candidate viewpoints (allowed: 1 to {cfg.n_viewpoints})",
+        )
+    ]
 
 
 def _check_sizes(cfg: Config) -> Problems:

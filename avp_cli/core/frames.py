@@ -36,8 +36,10 @@ def world_to_camera(states: np.ndarray, pose: np.ndarray) -> np.ndarray:
     pose = np.asarray(pose, dtype=float)
     d = states[..., :2] - pose[:2]
     c, s = np.cos(pose[2]), np.sin(pose[2])
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1],
-                     np.mod(states[..., 2] - pose[2], TWO_PI)], axis=-1)
+    return np.stack(
+        [c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], np.mod(states[..., 2] - pose[2], TWO_PI)],
+        axis=-1,
+    )
 
 
 def camera_to_world(states: np.ndarray, pose: np.ndarray) -> np.ndarray:
@@ -46,12 +48,12 @@ def camera_to_world(states: np.ndarray, pose: np.ndarray) -> np.ndarray:
     pose = np.asarray(pose, dtype=float)
     c, s = np.cos(pose[2]), np.sin(pose[2])
     x, y = states[..., 0], states[..., 1]
-    return np.stack([pose[0] + c * x - s * y, pose[1] + s * x + c * y,
-                     np.mod(states[..., 2] + pose[2], TWO_PI)], axis=-1)
+    return np.stack(
+        [pose[0] + c * x - s * y, pose[1] + s * x + c * y, np.mod(states[..., 2] + pose[2], TWO_PI)], axis=-1
+    )
 
 
-def components_to_world(means: np.ndarray, covariances: np.ndarray,
-                        poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def components_to_world(means: np.ndarray, covariances: np.ndarray, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera-frame components to the world frame of each camera pose.
 
     Args:

@@ -195,22 +195,34 @@ def gmm_update(
     max_components, prune_below, merge_distance = reduction
     if backend == "numpy":
         likelihoods = functools.partial(feature_likelihoods, table)
-        return BeliefArrays.from_belief(detection_update(state.to_belief(), likelihoods, viewpoint, detected,
-                                                         reduction))
+        return BeliefArrays.from_belief(
+            detection_update(state.to_belief(), likelihoods, viewpoint, detected, reduction)
+        )
     from avp_cli import kernels
 
     t = kernel_table(table)
     log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
     lw, m, c, counts, totals = kernels.gmm_update(
-        *belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
-        t.covariances, t.log_floor, int(viewpoint), features, t.pidx, int(max_components), log_prune,
-        float(merge_distance**2), kernels.constants(),
+        *belief_args(state),
+        np.ascontiguousarray(state.log_totals, dtype=float),
+        t.log_weights,
+        t.means,
+        t.covariances,
+        t.log_floor,
+        int(viewpoint),
+        features,
+        t.pidx,
+        int(max_components),
+        log_prune,
+        float(merge_distance**2),
+        kernels.constants(),
     )
     return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
 
 
-def gmm_non_detection(state, table, viewpoint: int, detected: np.ndarray, reduction: tuple[int, float, float],
-                      backend: str = "numba"):
+def gmm_non_detection(
+    state, table, viewpoint: int, detected: np.ndarray, reduction: tuple[int, float, float], backend: str = "numba"
+):
     """The `BeliefArrays` after multiplying in 1 − P for every feature *not* detected (detected (F,) bool)
     from `viewpoint`, reduced after each (reduction = (max_components, prune_below, merge_distance)):
     `GmmEstimator.update`'s negative information, on numpy (`avp_cli.filtering.update.non_detection`) or
@@ -221,8 +233,7 @@ def gmm_non_detection(state, table, viewpoint: int, detected: np.ndarray, reduct
     check_backend(backend)
     if backend == "numpy":
         likelihoods = functools.partial(feature_likelihoods, table)
-        return BeliefArrays.from_belief(non_detection(state.to_belief(), likelihoods, viewpoint, detected,
-                                                      reduction))
+        return BeliefArrays.from_belief(non_detection(state.to_belief(), likelihoods, viewpoint, detected, reduction))
     from avp_cli import kernels
     from avp_cli.kernels import negative
 
@@ -230,9 +241,20 @@ def gmm_non_detection(state, table, viewpoint: int, detected: np.ndarray, reduct
     max_components, prune_below, merge_distance = reduction
     log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
     lw, m, c, counts, totals = negative.gmm_non_detection(
-        *belief_args(state), np.ascontiguousarray(state.log_totals, dtype=float), t.log_weights, t.means,
-        t.covariances, t.floor, int(viewpoint), missed, t.pidx, int(max_components), log_prune,
-        float(merge_distance**2), kernels.constants(), negative_moments.MIN_MASS_RATIO,
+        *belief_args(state),
+        np.ascontiguousarray(state.log_totals, dtype=float),
+        t.log_weights,
+        t.means,
+        t.covariances,
+        t.floor,
+        int(viewpoint),
+        missed,
+        t.pidx,
+        int(max_components),
+        log_prune,
+        float(merge_distance**2),
+        kernels.constants(),
+        negative_moments.MIN_MASS_RATIO,
     )
     return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
 
@@ -241,8 +263,10 @@ def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.
     """Per-class merged mean (C, D) and covariance (C, D, D) (eq. 9), as `Belief.merged`."""
     check_backend(backend)
     if backend == "numpy":
-        out = [merged_moments(gm.log_weights, gm.means, gm.covariances, gm.periodic)
-               for gm in map(state.mixture, range(len(state.names)))]
+        out = [
+            merged_moments(gm.log_weights, gm.means, gm.covariances, gm.periodic)
+            for gm in map(state.mixture, range(len(state.names)))
+        ]
         return np.array([o[1] for o in out]), np.array([o[2] for o in out])
     from avp_cli import kernels
 
@@ -250,8 +274,9 @@ def merged(state: BeliefArrays, backend: str = "numba") -> tuple[np.ndarray, np.
     return means, covs
 
 
-def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 100, tol: float = 1e-9,
-         starts: int = 8) -> np.ndarray:
+def mode(
+    state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 100, tol: float = 1e-9, starts: int = 8
+) -> np.ndarray:
     """The global maximum (D,) of class c's mixture (see `GaussianMixture.mode`)."""
     check_backend(backend)
     if backend == "numpy":
@@ -260,8 +285,16 @@ def mode(state: BeliefArrays, c: int, backend: str = "numba", iterations: int = 
 
     lw, m, cov, counts = belief_args(state)
     n = int(counts[c])
-    return kernels.mode(lw[c, :n].copy(), m[c, :n].copy(), cov[c, :n].copy(), state.pidx, int(iterations), float(tol),
-                        int(starts), kernels.constants())
+    return kernels.mode(
+        lw[c, :n].copy(),
+        m[c, :n].copy(),
+        cov[c, :n].copy(),
+        state.pidx,
+        int(iterations),
+        float(tol),
+        int(starts),
+        kernels.constants(),
+    )
 
 
 def pose_estimate(state: BeliefArrays, backend: str = "numba") -> tuple[int, np.ndarray]:

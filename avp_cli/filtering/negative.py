@@ -56,8 +56,9 @@ def non_detection_moments(lw, m, c, floor, l_lw, l_m, l_c, periodic):
     """
     keep_mass = 1.0 - np.asarray(floor, dtype=float)[..., None]  # (..., 1)
     # (..., K, L, S), (..., K, L, D, D), (..., K, L, D), (S, D)
-    log_n, inv, d, shifts = pair_evidence(m[..., :, None, :], c[..., :, None, :, :], l_m[..., None, :, :],
-                                  l_c[..., None, :, :, :], periodic)
+    log_n, inv, d, shifts = pair_evidence(
+        m[..., :, None, :], c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
+    )
     gain = matmul(c[..., :, None, :, :], inv)  # (..., K, L, D, D)
     delta = matvec(gain[..., None, :, :], d[..., None, :] + shifts)  # (..., K, L, S, D)
     pcov = symmetrize(c[..., :, None, :, :] - matmul(gain, c[..., :, None, :, :]))  # (..., K, L, D, D)
@@ -66,8 +67,11 @@ def non_detection_moments(lw, m, c, floor, l_lw, l_m, l_c, periodic):
     ok = rho > MIN_MASS_RATIO * keep_mass
     safe = np.where(ok, rho, MIN_MASS_RATIO * keep_mass)
     shift = -np.einsum("...kls,...klsd->...kd", alpha, delta) / safe[..., None]
-    second = (keep_mass[..., None, None] * c - np.einsum("...kls,...klde->...kde", alpha, pcov)
-              - np.einsum("...kls,...klsd,...klse->...kde", alpha, delta, delta))
+    second = (
+        keep_mass[..., None, None] * c
+        - np.einsum("...kls,...klde->...kde", alpha, pcov)
+        - np.einsum("...kls,...klsd,...klse->...kde", alpha, delta, delta)
+    )
     cov = symmetrize(second / safe[..., None, None] - shift[..., :, None] * shift[..., None, :])
     definite = np.linalg.eigvalsh(cov)[..., 0] > 0
     cov = np.where((ok & definite)[..., None, None], cov, c)
@@ -75,9 +79,7 @@ def non_detection_moments(lw, m, c, floor, l_lw, l_m, l_c, periodic):
 
 
 def non_detection_update(belief: Belief, likelihoods: Sequence[FeatureLikelihood]) -> Belief:
-    """The belief × (1 − P(f | q, c, a)) for one missed feature (one likelihood per class), unreduced.
-
-    """
+    """The belief × (1 − P(f | q, c, a)) for one missed feature (one likelihood per class), unreduced."""
     if len(likelihoods) != belief.n_classes:
         raise ValueError(f"{len(likelihoods)} likelihoods for {belief.n_classes} classes")
     periodic = belief.periodic
@@ -87,7 +89,15 @@ def non_detection_update(belief: Belief, likelihoods: Sequence[FeatureLikelihood
         if like.n_components == 0:  # P = floor everywhere: a constant factor
             new.append(gm.scaled(np.log(max(1.0 - lik.floor, MIN_MASS_RATIO))))
             continue
-        lw, m, c = non_detection_moments(gm.log_weights, gm.means, gm.covariances, lik.floor, like.log_weights,
-                                         like.means, like.covariances, periodic)
+        lw, m, c = non_detection_moments(
+            gm.log_weights,
+            gm.means,
+            gm.covariances,
+            lik.floor,
+            like.log_weights,
+            like.means,
+            like.covariances,
+            periodic,
+        )
         new.append(GaussianMixture.from_log_weights(lw, m, c, periodic))
     return Belief(new, belief.names)

@@ -35,8 +35,9 @@ def feature_likelihoods(table: LikelihoodTable, viewpoint: int, feature: int) ->
     return out
 
 
-def detection_update(belief: Belief, likelihoods: Likelihoods, viewpoint: int, detected: np.ndarray,
-                     reduction: tuple[int, float, float]) -> Belief:
+def detection_update(
+    belief: Belief, likelihoods: Likelihoods, viewpoint: int, detected: np.ndarray, reduction: tuple[int, float, float]
+) -> Belief:
     """`belief` × the likelihood of each detected feature (detected (F,) bool) from `viewpoint`, in feature
     order, reduced after each (reduction = (max_components, prune_below, merge_distance))."""
     for f in np.flatnonzero(detected):
@@ -45,8 +46,9 @@ def detection_update(belief: Belief, likelihoods: Likelihoods, viewpoint: int, d
     return belief
 
 
-def non_detection(belief: Belief, likelihoods: Likelihoods, viewpoint: int, detected: np.ndarray,
-                  reduction: tuple[int, float, float]) -> Belief:
+def non_detection(
+    belief: Belief, likelihoods: Likelihoods, viewpoint: int, detected: np.ndarray, reduction: tuple[int, float, float]
+) -> Belief:
     """`belief` × (1 − P) of each feature *not* detected from `viewpoint` (moment-matched,
     `non_detection_update`), in feature order, reduced after each."""
     for f in np.flatnonzero(~np.asarray(detected, dtype=bool)):

@@ -121,8 +121,12 @@ def _exists(path: Path) -> bool:
 
 
 def _special(mode: int) -> str | None:
-    for test, name in ((stat.S_ISCHR, "character device"), (stat.S_ISBLK, "block device"),
-                       (stat.S_ISFIFO, "FIFO"), (stat.S_ISSOCK, "socket")):
+    for test, name in (
+        (stat.S_ISCHR, "character device"),
+        (stat.S_ISBLK, "block device"),
+        (stat.S_ISFIFO, "FIFO"),
+        (stat.S_ISSOCK, "socket"),
+    ):
         if test(mode):
             return name
     return None
@@ -133,8 +137,10 @@ def _check_kind(o: Output) -> None:
         target = os.readlink(o.path)
         if not os.path.exists(o.path):
             raise UserError(f"{o.label} is a symbolic link to {target}, which does not exist; give a file name")
-        raise UserError(f"{o.label} is a symbolic link to {target}; outputs are never written through a link "
-                        "(remove the link or give another file name)")
+        raise UserError(
+            f"{o.label} is a symbolic link to {target}; outputs are never written through a link "
+            "(remove the link or give another file name)"
+        )
     try:
         st = os.stat(o.path)
     except FileNotFoundError:
@@ -199,8 +205,10 @@ def _check_writable(outputs: Sequence[Output]) -> None:
     for total, anc, o in need.values():
         free = shutil.disk_usage(anc).free
         if free < total:
-            raise UserError(f"{o.label}: only {free:,} bytes free on the file system of {os.path.abspath(anc)}; "
-                            f"writing needs at least {total:,} bytes")
+            raise UserError(
+                f"{o.label}: only {free:,} bytes free on the file system of {os.path.abspath(anc)}; "
+                f"writing needs at least {total:,} bytes"
+            )
 
 
 def _creatable(path: Path, label: str) -> Path:
@@ -210,8 +218,10 @@ def _creatable(path: Path, label: str) -> Path:
         raise UserError(f"{label}: {anc} is not a directory")
     if ".." in missing:
         first = anc / missing[0]
-        raise UserError(f"{label}: {first} does not exist, so the .. after it cannot be followed (create {first} "
-                        "first, or give the path without ..)")
+        raise UserError(
+            f"{label}: {first} does not exist, so the .. after it cannot be followed (create {first} "
+            "first, or give the path without ..)"
+        )
     if _read_only(anc):
         raise UserError(f"{label}: {anc} is on a read-only file system")
     if not os.access(anc, os.W_OK | os.X_OK):
@@ -220,8 +230,9 @@ def _creatable(path: Path, label: str) -> Path:
     for name in missing:
         n = len(os.fsencode(name))
         if n > name_max:
-            raise UserError(f"{label}: the name {name[:40]}… is too long ({n} bytes; this file system allows "
-                            f"{name_max})")
+            raise UserError(
+                f"{label}: the name {name[:40]}… is too long ({n} bytes; this file system allows {name_max})"
+            )
     path_max = _pathconf(anc, "PC_PATH_MAX", 4096)
     if len(os.fsencode(os.path.abspath(path))) >= path_max:
         raise UserError(f"{label}: the path is too long (this system allows {path_max - 1} bytes)")
@@ -250,8 +261,10 @@ def file_option(text: str) -> Path:
         if text.endswith(end) and text.removesuffix(end):
             import typer
 
-            raise typer.BadParameter(f"{text} ends with {end}, which names a folder; give a file name, e.g. "
-                                     f"{text.removesuffix(end).rstrip('/')}/results.csv")
+            raise typer.BadParameter(
+                f"{text} ends with {end}, which names a folder; give a file name, e.g. "
+                f"{text.removesuffix(end).rstrip('/')}/results.csv"
+            )
     return Path(text)
 
 
@@ -349,8 +362,9 @@ def _read_pid(fd: int) -> str:
 
 
 def _in_use(path: Path, option: str, pid: str) -> UserError:
-    return UserError(f"{path} is in use by another avp run (PID {pid}); wait for it to finish, or give "
-                     f"another {option}")
+    return UserError(
+        f"{path} is in use by another avp run (PID {pid}); wait for it to finish, or give another {option}"
+    )
 
 
 def _acquire(lp: Path, path: Path, option: str) -> int:
@@ -410,8 +424,11 @@ def atomic_output(path: Path, mode: str = "wb") -> Iterator:
     (ELOOP) before anything is written: its target is never written (the output policy refuses links first)."""
     path = Path(path)
     if os.path.islink(path):
-        raise OSError(errno.ELOOP, f"it is a symbolic link to {os.readlink(path)} (outputs are never written "
-                      "through a link)", str(path))
+        raise OSError(
+            errno.ELOOP,
+            f"it is a symbolic link to {os.readlink(path)} (outputs are never written through a link)",
+            str(path),
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
         perms = stat.S_IMODE(os.stat(path).st_mode)

@@ -35,11 +35,16 @@ def git_commit() -> tuple[str | None, bool | None]:
     """(HEAD commit, whether tracked files differ from it) of the checkout avp runs from; (None, None)
     outside a git checkout or without git."""
     try:
-        head = subprocess.run(["git", "-C", str(_SOURCE), "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=5, check=True).stdout.strip()
-        status = subprocess.run(["git", "--no-optional-locks", "-C", str(_SOURCE), "status", "--porcelain",
-                                 "--untracked-files=no"], capture_output=True, text=True, timeout=5,
-                                check=True).stdout
+        head = subprocess.run(
+            ["git", "-C", str(_SOURCE), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "--no-optional-locks", "-C", str(_SOURCE), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return None, None
     return head or None, bool(status.strip())

@@ -43,8 +43,17 @@ from avp_cli.kernels.planner import detection_probabilities, planner_scores
 from avp_cli.kernels.update import gmm_update
 from avp_cli.kernels.warm import constants, tiny_problem
 
-__all__ = ["constants", "detection_probabilities", "gmm_update", "merged_moments", "mode", "planner_scores",
-           "shift_grid", "tiny_problem", "warm_up"]
+__all__ = [
+    "constants",
+    "detection_probabilities",
+    "gmm_update",
+    "merged_moments",
+    "mode",
+    "planner_scores",
+    "shift_grid",
+    "tiny_problem",
+    "warm_up",
+]
 
 
 def _all_kernels() -> tuple:
@@ -52,8 +61,16 @@ def _all_kernels() -> tuple:
     use, as the criteria and filters that need them do)."""
     from avp_cli.kernels import expected, information, negative
 
-    return (gmm_update, planner_scores, detection_probabilities, merged_moments, mode, *expected.KERNELS,
-            *negative.KERNELS, *information.KERNELS)
+    return (
+        gmm_update,
+        planner_scores,
+        detection_probabilities,
+        merged_moments,
+        mode,
+        *expected.KERNELS,
+        *negative.KERNELS,
+        *information.KERNELS,
+    )
 
 
 def __getattr__(name: str):
@@ -71,8 +88,24 @@ def warm_up() -> dict[str, int]:
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     n_c = len(counts)
     consts = constants()
-    gmm_update(lw, m, c, counts, np.zeros(n_c), t_lw, t_m, t_c, np.log(floor), 0, np.zeros(1, dtype=np.int64),
-               pidx, 4, np.log(1e-4), 0.25, consts)
+    gmm_update(
+        lw,
+        m,
+        c,
+        counts,
+        np.zeros(n_c),
+        t_lw,
+        t_m,
+        t_c,
+        np.log(floor),
+        0,
+        np.zeros(1, dtype=np.int64),
+        pidx,
+        4,
+        np.log(1e-4),
+        0.25,
+        consts,
+    )
     planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, consts)
     detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
     merged_moments(lw, m, c, counts, pidx)

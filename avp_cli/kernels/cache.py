@@ -21,8 +21,11 @@ def sources(path: str | Path) -> list[Path]:
     """The files a kernel defined in `path` is compiled from: `path`, the other modules beside it (sorted by
     name) and core/arrays.py of the package above."""
     path = Path(path)
-    return [path, *sorted(p for p in path.parent.glob("*.py") if p.name != path.name),
-            path.parent.parent / "core" / "arrays.py"]
+    return [
+        path,
+        *sorted(p for p in path.parent.glob("*.py") if p.name != path.name),
+        path.parent.parent / "core" / "arrays.py",
+    ]
 
 
 def source_stamp(path: str | Path) -> tuple[str, ...]:
@@ -35,6 +38,9 @@ def key_cache_on_sources(namespace: dict, path: str | Path) -> None:
     `path`) with `source_stamp(path)`."""
     stamp = source_stamp(path)
     for obj in list(namespace.values()):
-        if isinstance(obj, CPUDispatcher) and getattr(obj, "_cache", None) is not None \
-                and getattr(obj.py_func, "__module__", None) == namespace["__name__"]:
+        if (
+            isinstance(obj, CPUDispatcher)
+            and getattr(obj, "_cache", None) is not None
+            and getattr(obj.py_func, "__module__", None) == namespace["__name__"]
+        ):
             obj._cache._cache_file._source_stamp = stamp

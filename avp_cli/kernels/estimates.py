@@ -77,7 +77,6 @@ def merged_moments(lw, m, c, counts, pidx):
     return totals, means, covs
 
 
-
 @njit(cache=True)
 def _logpdf(x, lw, m, c, inv, logdet, pidx, d, tmp, wrap_log):
     """log Σ_k w_k N_wrapped(x; μ_k, Σ_k) (`GaussianMixture.logpdf`), each component with the 2π-copies it

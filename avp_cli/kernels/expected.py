@@ -57,8 +57,9 @@ def _coefficients(phi, n, negative, coef):
 
 
 @njit(cache=True)
-def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov, inv, low, dev, logm,
-                     terms, hc):
+def _outcome_entropy(
+    coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov, inv, low, dev, logm, terms, hc
+):
     """The mixed-state entropy bound (nats) of outcome o's posterior Σ_T coef[o, T] G_T (`outcome_moments`
     then `_mixed_entropy` of the reference), nan when a class has a negative mass, or a class with mass a
     covariance that is not positive definite; its class masses into mass (C,).
@@ -229,8 +230,9 @@ def _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums):
 
 
 @njit(cache=True)
-def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap, max_features, epsilon, negative,
-                     consts):
+def expected_entropy(
+    lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap, max_features, epsilon, negative, consts
+):
     """`ExpectedEntropyCriterion.outcomes` of a normalized padded belief (t_* the table's arrays, floor (F,) and
     its log; negative: the filter multiplies in the missed features). With N = min(max_features, F):
 
@@ -272,8 +274,14 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
     g_m, g_c = np.zeros((n_out, n_c, width, dim)), np.zeros((n_out, n_c, width, dim, dim))
     g_n = np.zeros((n_out, n_c), dtype=np.int64)
     w = np.zeros((n_out, n_c, width))
-    sums = (np.empty((n_out, n_c)), np.empty((n_out, n_c, dim)), np.empty((n_out, n_c, dim, dim)),
-            np.empty((n_out, n_c, dim, dim)), np.empty((n_out, n_c, n_p)), np.empty((n_out, n_c, n_p)))
+    sums = (
+        np.empty((n_out, n_c)),
+        np.empty((n_out, n_c, dim)),
+        np.empty((n_out, n_c, dim, dim)),
+        np.empty((n_out, n_c, dim, dim)),
+        np.empty((n_out, n_c, n_p)),
+        np.empty((n_out, n_c, n_p)),
+    )
     coef_full, coef_det = np.empty((n_out, n_out)), np.empty((n_out, n_out))
     periodic = np.zeros(dim, dtype=np.bool_)
     for p in pidx:
@@ -295,8 +303,28 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
         for f in range(n_f):  # eq. 2, the pairs kept for the first product of each feature
             gaussian = 0.0
             for cls in range(n_c):
-                copies, share = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, wrap_log, p_base,
-                                             p_maha, p_n, p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, lw, True)
+                copies, share = _pair_setups(
+                    m,
+                    c,
+                    cls,
+                    counts[cls],
+                    t_lw,
+                    t_m,
+                    t_c,
+                    v,
+                    f,
+                    pidx,
+                    wrap_log,
+                    p_base,
+                    p_maha,
+                    p_n,
+                    p_inv,
+                    p_d,
+                    p_inv_d,
+                    (f * n_c + cls) * n_q,
+                    lw,
+                    True,
+                )
                 if copies > grid_n:
                     grid_n = copies
                     grid, largest = shift_grid(n_p, grid_n)
@@ -331,17 +359,96 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                 continue
             for cls in range(n_c):
                 if root_is_belief:
-                    _feature_product(lw, m, c, counts, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, p_base,
-                                     p_maha, p_n, p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, grid, largest, cand,
-                                     keys, code, code_g, chosen, g_lw[0], g_m[0], g_c[0], g_n[0])
+                    _feature_product(
+                        lw,
+                        m,
+                        c,
+                        counts,
+                        cls,
+                        v,
+                        f,
+                        t_lw,
+                        log_floor,
+                        pidx,
+                        cap,
+                        tie_scale,
+                        p_base,
+                        p_maha,
+                        p_n,
+                        p_inv,
+                        p_d,
+                        p_inv_d,
+                        (f * n_c + cls) * n_q,
+                        grid,
+                        largest,
+                        cand,
+                        keys,
+                        code,
+                        code_g,
+                        chosen,
+                        g_lw[0],
+                        g_m[0],
+                        g_c[0],
+                        g_n[0],
+                    )
                     continue
-                copies = _pair_setups(g_m[0], g_c[0], cls, g_n[0, cls], t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base,
-                                      q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[0], False)[0]
+                copies = _pair_setups(
+                    g_m[0],
+                    g_c[0],
+                    cls,
+                    g_n[0, cls],
+                    t_lw,
+                    t_m,
+                    t_c,
+                    v,
+                    f,
+                    pidx,
+                    wrap_log,
+                    q_base,
+                    q_maha,
+                    q_n,
+                    q_inv,
+                    q_d,
+                    q_inv_d,
+                    0,
+                    g_lw[0],
+                    False,
+                )[0]
                 grid_n, grid, largest, cand, keys, spare, code, code_g = _room(
-                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g)
-                _feature_product(g_lw[0], g_m[0], g_c[0], g_n[0], cls, v, f, t_lw, log_floor, pidx, cap, tie_scale,
-                                 q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys, code, code_g,
-                                 chosen, g_lw[0], g_m[0], g_c[0], g_n[0])
+                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g
+                )
+                _feature_product(
+                    g_lw[0],
+                    g_m[0],
+                    g_c[0],
+                    g_n[0],
+                    cls,
+                    v,
+                    f,
+                    t_lw,
+                    log_floor,
+                    pidx,
+                    cap,
+                    tie_scale,
+                    q_base,
+                    q_maha,
+                    q_n,
+                    q_inv,
+                    q_d,
+                    q_inv_d,
+                    0,
+                    grid,
+                    largest,
+                    cand,
+                    keys,
+                    code,
+                    code_g,
+                    chosen,
+                    g_lw[0],
+                    g_m[0],
+                    g_c[0],
+                    g_n[0],
+                )
             root_is_belief = False
         if root_is_belief:
             for cls in range(n_c):
@@ -361,14 +468,68 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
             parent, f = t ^ (1 << top), features[v, top]
             for cls in range(n_c):
                 if parent == 0 and root_is_belief:  # the belief's pairs are set up
-                    _gaussian_product(lw, m, c, counts, cls, v, f, t_lw, pidx, cap, tie_scale, p_base, p_maha, p_n,
-                                      p_inv, p_d, p_inv_d, (f * n_c + cls) * n_q, grid, largest, cand, keys, code,
-                                      code_g, chosen, spare, dd, gain, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    _gaussian_product(
+                        lw,
+                        m,
+                        c,
+                        counts,
+                        cls,
+                        v,
+                        f,
+                        t_lw,
+                        pidx,
+                        cap,
+                        tie_scale,
+                        p_base,
+                        p_maha,
+                        p_n,
+                        p_inv,
+                        p_d,
+                        p_inv_d,
+                        (f * n_c + cls) * n_q,
+                        grid,
+                        largest,
+                        cand,
+                        keys,
+                        code,
+                        code_g,
+                        chosen,
+                        spare,
+                        dd,
+                        gain,
+                        g_lw[t],
+                        g_m[t],
+                        g_c[t],
+                        g_n[t],
+                    )
                     continue
                 while pose:
-                    copies = _pose_product(g_lw[parent], g_m[parent], g_c[parent], g_n[parent], cls, v, f, t_lw, t_m,
-                                           t_c, pose_p, cap, tie_scale, wrap_log, cand, keys, code, code_g, chosen,
-                                           spare, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    copies = _pose_product(
+                        g_lw[parent],
+                        g_m[parent],
+                        g_c[parent],
+                        g_n[parent],
+                        cls,
+                        v,
+                        f,
+                        t_lw,
+                        t_m,
+                        t_c,
+                        pose_p,
+                        cap,
+                        tie_scale,
+                        wrap_log,
+                        cand,
+                        keys,
+                        code,
+                        code_g,
+                        chosen,
+                        spare,
+                        g_lw[t],
+                        g_m[t],
+                        g_c[t],
+                        g_n[t],
+                    )
                     if copies < 0:
                         break
                     size = max(2 * cand.shape[0], width * n_l * (2 * copies + 1))
@@ -376,13 +537,65 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
                     code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
                 if pose:
                     continue
-                copies = _pair_setups(g_m[parent], g_c[parent], cls, g_n[parent, cls], t_lw, t_m, t_c, v, f, pidx,
-                                      wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, g_lw[parent], False)[0]
+                copies = _pair_setups(
+                    g_m[parent],
+                    g_c[parent],
+                    cls,
+                    g_n[parent, cls],
+                    t_lw,
+                    t_m,
+                    t_c,
+                    v,
+                    f,
+                    pidx,
+                    wrap_log,
+                    q_base,
+                    q_maha,
+                    q_n,
+                    q_inv,
+                    q_d,
+                    q_inv_d,
+                    0,
+                    g_lw[parent],
+                    False,
+                )[0]
                 grid_n, grid, largest, cand, keys, spare, code, code_g = _room(
-                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g)
-                _gaussian_product(g_lw[parent], g_m[parent], g_c[parent], g_n[parent], cls, v, f, t_lw, pidx, cap,
-                                  tie_scale, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys,
-                                  code, code_g, chosen, spare, dd, gain, g_lw[t], g_m[t], g_c[t], g_n[t])
+                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g
+                )
+                _gaussian_product(
+                    g_lw[parent],
+                    g_m[parent],
+                    g_c[parent],
+                    g_n[parent],
+                    cls,
+                    v,
+                    f,
+                    t_lw,
+                    pidx,
+                    cap,
+                    tie_scale,
+                    q_base,
+                    q_maha,
+                    q_n,
+                    q_inv,
+                    q_d,
+                    q_inv_d,
+                    0,
+                    grid,
+                    largest,
+                    cand,
+                    keys,
+                    code,
+                    code_g,
+                    chosen,
+                    spare,
+                    dd,
+                    gain,
+                    g_lw[t],
+                    g_m[t],
+                    g_c[t],
+                    g_n[t],
+                )
 
         _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums)
         _coefficients(phi, n, True, coef_full)
@@ -390,8 +603,28 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
         for o in range(n_t):  # the masses P(o | a) of the full posteriors; their entropies with negative information
             h = np.nan
             if negative:
-                h = _outcome_entropy(coef_full, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov,
-                                     inv, low, dev, logm, terms, hc)
+                h = _outcome_entropy(
+                    coef_full,
+                    o,
+                    n_t,
+                    w,
+                    g_m,
+                    g_n,
+                    sums,
+                    pidx,
+                    lin,
+                    mass,
+                    first,
+                    second,
+                    ref,
+                    cov,
+                    inv,
+                    low,
+                    dev,
+                    logm,
+                    terms,
+                    hc,
+                )
                 total = _psum(mass, n_c)
             else:
                 total = 0.0
@@ -405,8 +638,28 @@ def expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, c
             _coefficients(phi, n, False, coef_det)
             for o in range(n_t):
                 if np.isnan(entropy[v, o]) and masses[v, o] > 0.0:
-                    entropy[v, o] = _outcome_entropy(coef_det, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first,
-                                                     second, ref, cov, inv, low, dev, logm, terms, hc)
+                    entropy[v, o] = _outcome_entropy(
+                        coef_det,
+                        o,
+                        n_t,
+                        w,
+                        g_m,
+                        g_n,
+                        sums,
+                        pidx,
+                        lin,
+                        mass,
+                        first,
+                        second,
+                        ref,
+                        cov,
+                        inv,
+                        low,
+                        dev,
+                        logm,
+                        terms,
+                        hc,
+                    )
         for o in range(n_t):
             if not masses[v, o] > 0.0:
                 entropy[v, o] = 0.0
@@ -425,6 +678,7 @@ def warm_up() -> dict[str, int]:
 
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     for negative in (False, True):
-        expected_entropy(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, 2, 1e-3, negative,
-                         constants())
+        expected_entropy(
+            lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, 2, 1e-3, negative, constants()
+        )
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

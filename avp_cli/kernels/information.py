@@ -279,6 +279,7 @@ def _entropy(x):
         h -= np.exp(x[s]) * x[s]
     return h
 
+
 KERNELS = (sample_probabilities, enumerated_information)
 
 
@@ -292,9 +293,16 @@ def warm_up() -> dict[str, int]:
     dim, n_c, n_v, n_f, n_l = 2, 1, 2, 2, 1
     t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
     t_c[...] = np.eye(dim)
-    p = sample_probabilities(np.zeros(3, dtype=np.int64), np.zeros((3, dim)), np.zeros((n_c, n_v, n_f, n_l)),
-                             np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05),
-                             np.array([1], dtype=np.int64), WRAP_LOG)
+    p = sample_probabilities(
+        np.zeros(3, dtype=np.int64),
+        np.zeros((3, dim)),
+        np.zeros((n_c, n_v, n_f, n_l)),
+        np.zeros((n_c, n_v, n_f, n_l, dim)),
+        t_c,
+        np.full(n_f, 0.05),
+        np.array([1], dtype=np.int64),
+        WRAP_LOG,
+    )
     p = np.clip(p, 1e-12, 1 - 1e-12)
     for negative in (True, False):
         enumerated_information(p, np.log(p), np.log1p(-p), np.full(3, 1 / 3), negative)

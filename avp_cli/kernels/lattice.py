@@ -91,9 +91,40 @@ def _push_copies(n, w, base, maha, xp, lam, row, tie_scale, cand, keys, code, co
 
 
 @njit(cache=True)
-def _gaussian_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, pidx, cap, tie_scale, q_base, q_maha, q_n, q_inv, q_d,
-                      q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, spare, dd, gain, x_lw, x_m, x_c,
-                      x_n):
+def _gaussian_product(
+    s_lw,
+    s_m,
+    s_c,
+    s_n,
+    cls,
+    v,
+    f,
+    t_lw,
+    pidx,
+    cap,
+    tie_scale,
+    q_base,
+    q_maha,
+    q_n,
+    q_inv,
+    q_d,
+    q_inv_d,
+    o,
+    grid,
+    largest,
+    cand,
+    keys,
+    code,
+    code_g,
+    chosen,
+    spare,
+    dd,
+    gain,
+    x_lw,
+    x_m,
+    x_c,
+    x_n,
+):
     """`expected_entropy.times_gaussian_part` for class cls: the mixture s_*[cls] × the scaled mixture g_f of
     P(f | q, cls, v) (no floor part; pairs set up in rows o + … of q_* by `_pair_setups`), the cap heaviest
     product copies (tie-robust, as `_feature_product`) rescaled to the whole product's mass, into x_*[cls]
@@ -165,8 +196,32 @@ def _room(copies, grid_n, grid, largest, n_p, pairs, width, cand, keys, spare, c
 
 
 @njit(cache=True)
-def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_scale, wrap_log, cand, keys, code,
-                  code_g, chosen, spare, x_lw, x_m, x_c, x_n):
+def _pose_product(
+    s_lw,
+    s_m,
+    s_c,
+    s_n,
+    cls,
+    v,
+    f,
+    t_lw,
+    t_m,
+    t_c,
+    p,
+    cap,
+    tie_scale,
+    wrap_log,
+    cand,
+    keys,
+    code,
+    code_g,
+    chosen,
+    spare,
+    x_lw,
+    x_m,
+    x_c,
+    x_n,
+):
     """`_gaussian_product` for the pose (D = 3, periodic dim p, −1 for none) with each pair set up where it is
     used: its log-overlap terms for the copies' weights, its inverse again only for the cap kept copies. The
     same operations as `pairs._pair_setups`' and `matrices._gain_cov`'s scalar code and `_gaussian_product`,
@@ -202,8 +257,9 @@ def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_sc
             copies = _copies_per_side(np.sqrt(xp * xp), lam, wrap_log)
             if j + 2 * copies + 1 > cand.shape[0]:  # no room: the caller grows the work space and calls again
                 return copies
-            j, top = _push_copies(copies, w, base, maha, xp, lam, k * n_l + lc, tie_scale, cand, keys, code, code_g, j,
-                                  top)
+            j, top = _push_copies(
+                copies, w, base, maha, xp, lam, k * n_l + lc, tie_scale, cand, keys, code, code_g, j, top
+            )
     kept = _top(keys, j, cap, chosen, spare, _tie_key(top - _SELECT_WINDOW, tie_scale))
     gap = _rescale(cand, j, chosen, kept, top, spare)
     for r in range(kept):
@@ -222,7 +278,8 @@ def _pose_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, t_m, t_c, p, cap, tie_sc
             d2 = d2 + TWO_PI * kk
         c10, c20, c21 = s_c[cls, k, 1, 0], s_c[cls, k, 2, 0], s_c[cls, k, 2, 1]
         g00, g01, g02, g10, g11, g12, g20, g21, g22, s00, s01, s02, s11, s12, s22 = _gain_cov3(  # inv symmetric
-            a1, b1, c1, c10, e1, f1, c20, c21, i1, v00, v01, v02, v01, v11, v12, v02, v12, v22)
+            a1, b1, c1, c10, e1, f1, c20, c21, i1, v00, v01, v02, v01, v11, v12, v02, v12, v22
+        )
         x_c[cls, r, 0, 0], x_c[cls, r, 0, 1], x_c[cls, r, 0, 2] = s00, s01, s02
         x_c[cls, r, 1, 0], x_c[cls, r, 1, 1], x_c[cls, r, 1, 2] = s01, s11, s12
         x_c[cls, r, 2, 0], x_c[cls, r, 2, 1], x_c[cls, r, 2, 2] = s02, s12, s22

@@ -200,8 +200,23 @@ def _gain_cov3(c00, c01, c02, c10, c11, c12, c20, c21, c22, v00, v01, v02, v10, 
     s20 = c20 - (g20 * c00 + g21 * c10 + g22 * c20)
     s21 = c21 - (g20 * c01 + g21 * c11 + g22 * c21)
     s22 = c22 - (g20 * c02 + g21 * c12 + g22 * c22)
-    return (g00, g01, g02, g10, g11, g12, g20, g21, g22, 0.5 * (s00 + s00), 0.5 * (s01 + s10), 0.5 * (s02 + s20),
-            0.5 * (s11 + s11), 0.5 * (s12 + s21), 0.5 * (s22 + s22))
+    return (
+        g00,
+        g01,
+        g02,
+        g10,
+        g11,
+        g12,
+        g20,
+        g21,
+        g22,
+        0.5 * (s00 + s00),
+        0.5 * (s01 + s10),
+        0.5 * (s02 + s20),
+        0.5 * (s11 + s11),
+        0.5 * (s12 + s21),
+        0.5 * (s22 + s22),
+    )
 
 
 @njit(cache=True, inline="always")
@@ -217,7 +232,8 @@ def _gain_cov(c, cls, k, inv, q, gain, rg, cov, r):
         v10, v11, v12 = inv[q, 1, 0], inv[q, 1, 1], inv[q, 1, 2]
         v20, v21, v22 = inv[q, 2, 0], inv[q, 2, 1], inv[q, 2, 2]
         g00, g01, g02, g10, g11, g12, g20, g21, g22, s00, s01, s02, s11, s12, s22 = _gain_cov3(
-            c00, c01, c02, c10, c11, c12, c20, c21, c22, v00, v01, v02, v10, v11, v12, v20, v21, v22)
+            c00, c01, c02, c10, c11, c12, c20, c21, c22, v00, v01, v02, v10, v11, v12, v20, v21, v22
+        )
         gain[rg, 0, 0], gain[rg, 0, 1], gain[rg, 0, 2] = g00, g01, g02
         gain[rg, 1, 0], gain[rg, 1, 1], gain[rg, 1, 2] = g10, g11, g12
         gain[rg, 2, 0], gain[rg, 2, 1], gain[rg, 2, 2] = g20, g21, g22

@@ -25,8 +25,31 @@ from avp_cli.kernels.update import _kept_in_order, _merge, _normalize_classes, _
 
 
 @njit(cache=True)
-def _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
-                  min_ratio, gain, pcov, mean, cov, low):
+def _moment_match(
+    m,
+    c,
+    cls,
+    k,
+    keep,
+    t_lw,
+    v,
+    f,
+    pidx,
+    grid,
+    largest,
+    q_base,
+    q_maha,
+    q_n,
+    q_inv,
+    q_d,
+    q_inv_d,
+    min_ratio,
+    gain,
+    pcov,
+    mean,
+    cov,
+    low,
+):
     """`negative.non_detection_moments` of component k of class cls (pairs set up in rows k·L + l of q_*): the
     moment-matched mean into mean (D,) and covariance into cov (D, D); returns log ρ_k (its log mass ratio)."""
     dim, n_l, n_p = m.shape[2], t_lw.shape[3], pidx.shape[0]
@@ -155,21 +178,62 @@ def _non_detection_feature(lw, m, c, counts, t_lw, t_m, t_c, floor_f, v, f, pidx
             for k in range(n):
                 p_lw[cls, k] = lw[cls, k] + scale
             continue
-        n_max = _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n, q_inv, q_d,
-                             q_inv_d, 0, lw, False)[0]
+        n_max = _pair_setups(
+            m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, lw, False
+        )[0]
         if n_max > grid_n:
             grid_n = n_max
             grid, largest = shift_grid(n_p, grid_n)
         for k in range(n):
-            log_rho = _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv,
-                                    q_d, q_inv_d, min_ratio, gain, pcov, p_m[cls, k], p_c[cls, k], low)
+            log_rho = _moment_match(
+                m,
+                c,
+                cls,
+                k,
+                keep,
+                t_lw,
+                v,
+                f,
+                pidx,
+                grid,
+                largest,
+                q_base,
+                q_maha,
+                q_n,
+                q_inv,
+                q_d,
+                q_inv_d,
+                min_ratio,
+                gain,
+                pcov,
+                p_m[cls, k],
+                p_c[cls, k],
+                low,
+            )
             p_lw[cls, k] = lw[cls, k] + log_rho
     return p_lw, p_m, p_c
 
 
 @njit(cache=True)
-def gmm_non_detection(lw, m, c, counts, totals, t_lw, t_m, t_c, floor, viewpoint, features, pidx, max_components,
-                      log_prune, merge_distance2, consts, min_ratio):
+def gmm_non_detection(
+    lw,
+    m,
+    c,
+    counts,
+    totals,
+    t_lw,
+    t_m,
+    t_c,
+    floor,
+    viewpoint,
+    features,
+    pidx,
+    max_components,
+    log_prune,
+    merge_distance2,
+    consts,
+    min_ratio,
+):
     """`GmmEstimator.update`'s negative information: for each missed feature (features (N,) int, in order)
     the belief × (1 − P) (moment-matched, `negative.non_detection_update`), reduced and normalized → the new
     belief (log-weights, means, covariances, counts, log class totals (C,)). t_* are the table arrays
@@ -177,11 +241,14 @@ def gmm_non_detection(lw, m, c, counts, totals, t_lw, t_m, t_c, floor, viewpoint
     log_prune = log(prune_below); merge_distance2 = merge_distance²; consts = `kernels.constants()`;
     min_ratio = `negative.MIN_MASS_RATIO`."""
     for f in features:
-        p_lw, p_m, p_c = _non_detection_feature(lw, m, c, counts, t_lw, t_m, t_c, floor[f], viewpoint, f, pidx,
-                                                consts, min_ratio)
-        lw, m, c, counts, totals = _reduce(p_lw, p_m, p_c, counts, max_components, log_prune, merge_distance2, pidx,
-                                           consts[0])
+        p_lw, p_m, p_c = _non_detection_feature(
+            lw, m, c, counts, t_lw, t_m, t_c, floor[f], viewpoint, f, pidx, consts, min_ratio
+        )
+        lw, m, c, counts, totals = _reduce(
+            p_lw, p_m, p_c, counts, max_components, log_prune, merge_distance2, pidx, consts[0]
+        )
     return lw, m, c, counts, totals
+
 
 KERNELS = (gmm_non_detection,)
 
@@ -195,6 +262,23 @@ def warm_up() -> dict[str, int]:
     from avp_cli.kernels.warm import constants, tiny_problem
 
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
-    gmm_non_detection(lw, m, c, counts, np.zeros(len(counts)), t_lw, t_m, t_c, floor, 0, np.zeros(1, dtype=np.int64),
-                      pidx, 4, np.log(1e-4), 0.25, constants(), 1e-9)
+    gmm_non_detection(
+        lw,
+        m,
+        c,
+        counts,
+        np.zeros(len(counts)),
+        t_lw,
+        t_m,
+        t_c,
+        floor,
+        0,
+        np.zeros(1, dtype=np.int64),
+        pidx,
+        4,
+        np.log(1e-4),
+        0.25,
+        constants(),
+        1e-9,
+    )
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

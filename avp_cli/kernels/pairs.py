@@ -136,8 +136,9 @@ def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, 
 
 
 @njit(cache=True)
-def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d,
-                 o, lw, evidence):
+def _pair_setups(
+    m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, o, lw, evidence
+):
     """`_pair_setup` of every pair (component k < n of class cls of m (C, K, D), c (C, K, D, D); likelihood
     component l of the table's (cls, v, f)) into row o + q, q = k·L + l, of q_base, q_maha, q_n (Q,), q_inv
     (Q, D, D), q_d, q_inv_d (Q, D); q_n = −1 where l is padding. Returns (the largest copies per side, with
@@ -194,9 +195,18 @@ def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_m
             q = o + k * n_l + lc
             q_n[q] = -1
             if np.isfinite(t_lw[cls, v, f, lc]):
-                q_base[q], q_maha[q], q_n[q] = _pair_setup(m[cls, k], c[cls, k], t_m[cls, v, f, lc],
-                                                           t_c[cls, v, f, lc], pidx, q_inv[q], q_d[q], q_inv_d[q],
-                                                           work, wrap_log)
+                q_base[q], q_maha[q], q_n[q] = _pair_setup(
+                    m[cls, k],
+                    c[cls, k],
+                    t_m[cls, v, f, lc],
+                    t_c[cls, v, f, lc],
+                    pidx,
+                    q_inv[q],
+                    q_d[q],
+                    q_inv_d[q],
+                    work,
+                    wrap_log,
+                )
                 n_max = max(n_max, q_n[q])
     if not evidence:
         return n_max, 0.0

@@ -34,8 +34,28 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, const
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
-                gaussian += _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base,
-                                         q_maha, q_n, q_inv, q_d, q_inv_d, 0, lw, True)[1]
+                gaussian += _pair_setups(
+                    m,
+                    c,
+                    cls,
+                    counts[cls],
+                    t_lw,
+                    t_m,
+                    t_c,
+                    v,
+                    f,
+                    pidx,
+                    consts[1],
+                    q_base,
+                    q_maha,
+                    q_n,
+                    q_inv,
+                    q_d,
+                    q_inv_d,
+                    0,
+                    lw,
+                    True,
+                )[1]
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
 
@@ -64,8 +84,38 @@ def _select(keys, n, cap, out):
 
 
 @njit(cache=True)
-def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, q_base, q_maha, q_n,
-                     q_inv, q_d, q_inv_d, o, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m, x_c, x_n):
+def _feature_product(
+    s_lw,
+    s_m,
+    s_c,
+    s_n,
+    cls,
+    v,
+    f,
+    t_lw,
+    log_floor,
+    pidx,
+    cap,
+    tie_scale,
+    q_base,
+    q_maha,
+    q_n,
+    q_inv,
+    q_d,
+    q_inv_d,
+    o,
+    grid,
+    largest,
+    cand,
+    keys,
+    code,
+    code_g,
+    chosen,
+    x_lw,
+    x_m,
+    x_c,
+    x_n,
+):
     """Eq. 5 for feature f and class cls, truncated: the cap heaviest of the floor part and of every product
     copy of the mixture s_*[cls] (pairs set up in rows o + … of q_* by `_pair_setups`) into x_*[cls] (s_* may
     be x_*).
@@ -133,8 +183,28 @@ def _feature_product(s_lw, s_m, s_c, s_n, cls, v, f, t_lw, log_floor, pidx, cap,
 
 
 @njit(cache=True)
-def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts, first, grid,
-                       largest, x_lw, x_m, x_c, x_n):
+def _estimated_entropy(
+    lw,
+    m,
+    c,
+    counts,
+    t_lw,
+    t_m,
+    t_c,
+    log_floor,
+    v,
+    detected,
+    pidx,
+    cap,
+    consts,
+    first,
+    grid,
+    largest,
+    x_lw,
+    x_m,
+    x_c,
+    x_n,
+):
     """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
     (F,) its estimated observation). first = the pair arrays of `_pair_setups` on the belief for every
     feature from v (rows (f·C + c)·Q + …, Q = K·L): the first detected feature's product reuses them; x_* is work space
@@ -158,21 +228,99 @@ def _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected,
             continue
         for cls in range(n_c):
             if not multiplied:  # the state is still the belief: its pairs are set up
-                _feature_product(lw, m, c, counts, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], p_base, p_maha,
-                                 p_n, p_inv, p_d, p_inv_d, (f * n_c + cls) * p_q, grid, largest, cand, keys, code,
-                                 code_g, chosen, x_lw, x_m, x_c, x_n)
+                _feature_product(
+                    lw,
+                    m,
+                    c,
+                    counts,
+                    cls,
+                    v,
+                    f,
+                    t_lw,
+                    log_floor,
+                    pidx,
+                    cap,
+                    consts[0],
+                    p_base,
+                    p_maha,
+                    p_n,
+                    p_inv,
+                    p_d,
+                    p_inv_d,
+                    (f * n_c + cls) * p_q,
+                    grid,
+                    largest,
+                    cand,
+                    keys,
+                    code,
+                    code_g,
+                    chosen,
+                    x_lw,
+                    x_m,
+                    x_c,
+                    x_n,
+                )
                 continue
-            n_max = _pair_setups(x_m, x_c, cls, x_n[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n,
-                                 q_inv, q_d, q_inv_d, 0, x_lw, False)[0]
+            n_max = _pair_setups(
+                x_m,
+                x_c,
+                cls,
+                x_n[cls],
+                t_lw,
+                t_m,
+                t_c,
+                v,
+                f,
+                pidx,
+                consts[1],
+                q_base,
+                q_maha,
+                q_n,
+                q_inv,
+                q_d,
+                q_inv_d,
+                0,
+                x_lw,
+                False,
+            )[0]
             if n_max > grid_n:
                 grid_n = n_max
                 grid, largest = shift_grid(n_p, grid_n)
                 size = width * (1 + n_l * grid.shape[0])
                 cand, keys = np.empty(size), np.empty(size)
                 code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-            _feature_product(x_lw, x_m, x_c, x_n, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], q_base, q_maha,
-                             q_n, q_inv, q_d, q_inv_d, 0, grid, largest, cand, keys, code, code_g, chosen, x_lw, x_m,
-                             x_c, x_n)
+            _feature_product(
+                x_lw,
+                x_m,
+                x_c,
+                x_n,
+                cls,
+                v,
+                f,
+                t_lw,
+                log_floor,
+                pidx,
+                cap,
+                consts[0],
+                q_base,
+                q_maha,
+                q_n,
+                q_inv,
+                q_d,
+                q_inv_d,
+                0,
+                grid,
+                largest,
+                cand,
+                keys,
+                code,
+                code_g,
+                chosen,
+                x_lw,
+                x_m,
+                x_c,
+                x_n,
+            )
         multiplied = True
     totals, h = np.empty(n_c), np.empty(n_c)
     mean, cov, inv = np.empty(dim), np.empty((dim, dim)), np.empty((dim, dim))
@@ -220,15 +368,55 @@ def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap
             gaussian = 0.0
             for cls in range(n_c):
                 o = (f * n_c + cls) * n_q
-                n_max, share = _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], p_base,
-                                            p_maha, p_n, p_inv, p_d, p_inv_d, o, lw, True)
+                n_max, share = _pair_setups(
+                    m,
+                    c,
+                    cls,
+                    counts[cls],
+                    t_lw,
+                    t_m,
+                    t_c,
+                    v,
+                    f,
+                    pidx,
+                    consts[1],
+                    p_base,
+                    p_maha,
+                    p_n,
+                    p_inv,
+                    p_d,
+                    p_inv_d,
+                    o,
+                    lw,
+                    True,
+                )
                 if n_max > grid_n:
                     grid_n = n_max
                     grid, largest = shift_grid(n_p, grid_n)
                 gaussian += share
             detected[v, f] = floor[f] * floor_scale + gaussian >= 0.5
-        scores[v] = _estimated_entropy(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap,
-                                       consts, first, grid, largest, x_lw, x_m, x_c, x_n)
+        scores[v] = _estimated_entropy(
+            lw,
+            m,
+            c,
+            counts,
+            t_lw,
+            t_m,
+            t_c,
+            log_floor,
+            v,
+            detected[v],
+            pidx,
+            cap,
+            consts,
+            first,
+            grid,
+            largest,
+            x_lw,
+            x_m,
+            x_c,
+            x_n,
+        )
     return scores, detected
 
 

@@ -204,8 +204,9 @@ def _merge(s_lw, s_m, s_c, k, max_components, merge_distance2, pidx, o_lw, o_m, 
 
 
 @njit(cache=True, inline="always")
-def _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, o, pidx, grid, done, g_gain, g_mean, g_cov, out_m,
-               out_c, r):
+def _component(
+    i, cls, code, code_g, m, c, n_l, q_inv, q_d, o, pidx, grid, done, g_gain, g_mean, g_cov, out_m, out_c, r
+):
     """Mean and covariance of product component i of class cls into out_m[r] (D,), out_c[r] (D, D): the
     belief's component k (code −1 − k, the floor part) or copy code_g of pair q = k·L + l (code q, eq. 8;
     set up in row o + q of q_*; the pair's gain, unwrapped mean and covariance computed once, in g_*[q],
@@ -240,8 +241,7 @@ def _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, o, pidx, grid, done,
 
 
 @njit(cache=True)
-def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max_components, log_prune, md2,
-                    consts):
+def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max_components, log_prune, md2, consts):
     """Feature f's `Belief.update` from viewpoint v, then `Belief.reduced`; t_* are the table arrays
     (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term).
 
@@ -256,8 +256,31 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
     q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
     n_max = 0
     for cls in range(n_c):
-        n_max = max(n_max, _pair_setups(m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], q_base,
-                                        q_maha, q_n, q_inv, q_d, q_inv_d, cls * n_q, lw, False)[0])
+        n_max = max(
+            n_max,
+            _pair_setups(
+                m,
+                c,
+                cls,
+                counts[cls],
+                t_lw,
+                t_m,
+                t_c,
+                v,
+                f,
+                pidx,
+                consts[1],
+                q_base,
+                q_maha,
+                q_n,
+                q_inv,
+                q_d,
+                q_inv_d,
+                cls * n_q,
+                lw,
+                False,
+            )[0],
+        )
     grid, largest = shift_grid(n_p, n_max)
     n_s = grid.shape[0]
     size = k_max * (1 + n_l * n_s)
@@ -322,8 +345,27 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
             c_m, c_c = o_m[cls], o_c[cls]
             for i in range(n):
                 o_lw[cls, i] = p_lw[cls, i]
-                _component(i, cls, code, code_g, m, c, n_l, q_inv, q_d, cls * n_q, pidx, grid, done, g_gain, g_mean,
-                           g_cov, c_m, c_c, i)
+                _component(
+                    i,
+                    cls,
+                    code,
+                    code_g,
+                    m,
+                    c,
+                    n_l,
+                    q_inv,
+                    q_d,
+                    cls * n_q,
+                    pidx,
+                    grid,
+                    done,
+                    g_gain,
+                    g_mean,
+                    g_cov,
+                    c_m,
+                    c_c,
+                    i,
+                )
             o_n[cls] = n
             continue
         kept = _kept_in_order(p_lw[cls], n, total, log_prune, consts[0], idx)
@@ -332,8 +374,27 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
         for i in range(k):
             src = kept[i]
             s_lw[i] = p_lw[cls, src]
-            _component(src, cls, code, code_g, m, c, n_l, q_inv, q_d, cls * n_q, pidx, grid, done, g_gain, g_mean,
-                       g_cov, s_m, s_c, i)
+            _component(
+                src,
+                cls,
+                code,
+                code_g,
+                m,
+                c,
+                n_l,
+                q_inv,
+                q_d,
+                cls * n_q,
+                pidx,
+                grid,
+                done,
+                g_gain,
+                g_mean,
+                g_cov,
+                s_m,
+                s_c,
+                i,
+            )
         adjust = total - _lse(s_lw, k)
         for i in range(k):
             s_lw[i] = s_lw[i] + adjust
@@ -343,16 +404,47 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
 
 
 @njit(cache=True)
-def gmm_update(lw, m, c, counts, totals, t_lw, t_m, t_c, log_floor, viewpoint, features, pidx, max_components,
-               log_prune, merge_distance2, consts):
+def gmm_update(
+    lw,
+    m,
+    c,
+    counts,
+    totals,
+    t_lw,
+    t_m,
+    t_c,
+    log_floor,
+    viewpoint,
+    features,
+    pidx,
+    max_components,
+    log_prune,
+    merge_distance2,
+    consts,
+):
     """`GmmEstimator.update`: multiply in each detected feature's likelihood (features (N,) int, in
     order) and reduce after each → the new belief (log-weights, means, covariances, counts, log class
     totals (C,)). t_* are the table arrays (C, V, F, L, …), log_floor (F,) the log floors; totals are
     the input's log class totals; log_prune = log(prune_below); merge_distance2 = merge_distance²;
     consts = `constants()`."""
     for f in features:
-        lw, m, c, counts, totals = _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor[f], viewpoint, f, pidx,
-                                                   max_components, log_prune, merge_distance2, consts)
+        lw, m, c, counts, totals = _update_feature(
+            lw,
+            m,
+            c,
+            counts,
+            t_lw,
+            t_m,
+            t_c,
+            log_floor[f],
+            viewpoint,
+            f,
+            pidx,
+            max_components,
+            log_prune,
+            merge_distance2,
+            consts,
+        )
     return lw, m, c, counts, totals
 
 

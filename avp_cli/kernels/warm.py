@@ -23,6 +23,14 @@ def tiny_problem() -> tuple:
     c[...] = np.eye(dim)
     t_c = np.zeros((n_c, n_v, n_f, n_l, dim, dim))
     t_c[...] = np.eye(dim)
-    return (np.log(np.full((n_c, k), 0.5)), np.zeros((n_c, k, dim)), c, np.full(n_c, k, dtype=np.int64),
-            np.zeros((n_c, n_v, n_f, n_l)), np.zeros((n_c, n_v, n_f, n_l, dim)), t_c, np.full(n_f, 0.05),
-            np.array([1], dtype=np.int64))
+    return (
+        np.log(np.full((n_c, k), 0.5)),
+        np.zeros((n_c, k, dim)),
+        c,
+        np.full(n_c, k, dtype=np.int64),
+        np.zeros((n_c, n_v, n_f, n_l)),
+        np.zeros((n_c, n_v, n_f, n_l, dim)),
+        t_c,
+        np.full(n_f, 0.05),
+        np.array([1], dtype=np.int64),
+    )

@@ -142,7 +142,12 @@ def scale_to_indicator(
 
 
 def fit_viewpoint_feature(
-    cam: np.ndarray, shown: np.ndarray, periodic: np.ndarray, max_components: int, kappas, seed: int,
+    cam: np.ndarray,
+    shown: np.ndarray,
+    periodic: np.ndarray,
+    max_components: int,
+    kappas,
+    seed: int,
     sub: np.random.Generator,
 ) -> Fit | None:
     """The paper's fit from camera-frame pairs ``cam`` (M, D) and their visibility ``shown`` (M,): EM
@@ -159,9 +164,7 @@ def fit_viewpoint_feature(
     scale_idx = np.arange(len(cam))
     if len(scale_idx) > SCALE_POINTS:
         scale_idx = np.sort(sub.choice(scale_idx, SCALE_POINTS, replace=False))
-    a, S, kappa, err = scale_to_indicator(
-        cam[scale_idx], shown[scale_idx].astype(float), m, S, periodic, tuple(kappas)
-    )
+    a, S, kappa, err = scale_to_indicator(cam[scale_idx], shown[scale_idx].astype(float), m, S, periodic, tuple(kappas))
     keep = a > 0
     return Fit(a[keep], m[keep], S[keep], dict(info, covariance_inflation=kappa, indicator_l1_error=err))
 

@@ -86,8 +86,13 @@ def plot_likelihoods(table: LikelihoodTable, cfg, out_dir: str | Path) -> list[P
                 ax.text(vps[v, 0] - 0.3 * hx, vps[v, 1] - 0.3 * hy, str(v), color=colours[v], ha="center", va="center")
             centre = vps[:, :2].mean(axis=0)
             r = float(np.hypot(*(vps[:, :2] - centre).T).max()) + 2.5
-            ax.set(xlim=(centre[0] - r, centre[0] + r), ylim=(centre[1] - r, centre[1] + r), aspect="equal",
-                   xlabel="x (m)", ylabel="y (m)")
+            ax.set(
+                xlim=(centre[0] - r, centre[0] + r),
+                ylim=(centre[1] - r, centre[1] + r),
+                aspect="equal",
+                xlabel="x (m)",
+                ylabel="y (m)",
+            )
             ax.set_title("2σ ellipse per viewpoint (merged; dashed: components of viewpoint 0)", fontsize=9)
             pax.set_title("angular extent μθ ± 2σθ per viewpoint (radius: viewpoint index + 1)", fontsize=9)
             pax.set_rticks([v + 1 for v in shown])

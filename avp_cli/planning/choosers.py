@@ -56,8 +56,14 @@ class GreedyChooser(Chooser):
 
     name = "planned"
 
-    def __init__(self, criterion: Criterion, revisit_penalty: float = 1.0, movement_cost: float = 0.0,
-                 positions: np.ndarray | None = None, search=None):
+    def __init__(
+        self,
+        criterion: Criterion,
+        revisit_penalty: float = 1.0,
+        movement_cost: float = 0.0,
+        positions: np.ndarray | None = None,
+        search=None,
+    ):
         self.criterion = criterion
         self.costs = StepCosts(revisit_penalty, movement_cost, positions)
         self.search = ExhaustiveSearch() if search is None else search

@@ -126,8 +126,9 @@ def times_gaussian_part(
     if pair_terms is None:
         l_m = np.swapaxes(table.means[:, a, f], 0, 1)
         l_c = np.swapaxes(table.covariances[:, a, f], 0, 1)
-        pair_terms = pair_evidence(x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :],
-                                    l_c[..., None, :, :, :], periodic)
+        pair_terms = pair_evidence(
+            x_m[..., :, None, :], x_c[..., :, None, :, :], l_m[..., None, :, :], l_c[..., None, :, :, :], periodic
+        )
     log_n, inv, d, shifts = pair_terms  # (A, C, M, L, S), (A, C, M, L, D, D), (A, C, M, L, D), (S, D)
     n_s = shifts.shape[0]
     n_l = l_lw.shape[-1]
@@ -142,8 +143,9 @@ def times_gaussian_part(
     kk, ll, ss = top // (n_l * n_s), (top // n_s) % n_l, top % n_s
     ai = np.arange(len(a))[:, None, None]
     ci = np.arange(x_lw.shape[1])[None, :, None]
-    mean, cov = pair_posterior(x_m[ai, ci, kk], x_c[ai, ci, kk], inv[ai, ci, kk, ll],
-                                d[ai, ci, kk, ll] + shifts[ss], periodic)
+    mean, cov = pair_posterior(
+        x_m[ai, ci, kk], x_c[ai, ci, kk], inv[ai, ci, kk, ll], d[ai, ci, kk, ll] + shifts[ss], periodic
+    )
     return new_lw, mean, cov
 
 
@@ -163,14 +165,15 @@ def outcome_moments(coef, w, m, c, periodic):
     second = np.einsum("vot,vtcde->vocde", coef, per_t)
     if pidx.size:
         ang = m[..., pidx]  # (V, T, C, M, P)
-        ref = np.arctan2(np.einsum("vot,vtcp->vocp", coef, np.einsum("vtcm,vtcmp->vtcp", w, np.sin(ang))),
-                         np.einsum("vot,vtcp->vocp", coef, np.einsum("vtcm,vtcmp->vtcp", w, np.cos(ang))))
+        ref = np.arctan2(
+            np.einsum("vot,vtcp->vocp", coef, np.einsum("vtcm,vtcmp->vtcp", w, np.sin(ang))),
+            np.einsum("vot,vtcp->vocp", coef, np.einsum("vtcm,vtcmp->vtcp", w, np.cos(ang))),
+        )
         dev = wrap_angle(ang[:, None] - ref[:, :, None, :, None, :])  # (V, O, T, C, M, P) about each reference
         wdev = (coef[..., None, None] * w[:, None])[..., None] * dev  # coef · w · dev
         first[..., pidx] = wdev.sum((2, 4))
         own = np.einsum("vot,vtcde->vocde", coef, np.einsum("vtcm,vtcmde->vtcde", w, c))  # Σ coef w Σ_k
-        second[..., pidx[:, None], pidx] = own[..., pidx[:, None], pidx] + np.einsum("votcmp,votcmq->vocpq", wdev,
-                                                                                    dev)
+        second[..., pidx[:, None], pidx] = own[..., pidx[:, None], pidx] + np.einsum("votcmp,votcmq->vocpq", wdev, dev)
         cross = own[..., lin[:, None], pidx] + np.einsum("votcmp,vtcml->voclp", wdev, m[..., lin])
         second[..., lin[:, None], pidx] = cross
         second[..., pidx[:, None], lin] = np.swapaxes(cross, -1, -2)
@@ -190,8 +193,9 @@ def _mixed_entropy(mass, cov):
     ok = np.all((positive & definite) | (mass == 0), axis=-1) & positive.any(-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         class_term, p = class_entropy(np.log(np.maximum(mass, 0.0)))
-        h = class_term + np.where(p > 0, p * gaussian_entropy(np.where((positive & definite)[..., None, None],
-                                                                          cov, eye)), 0.0).sum(-1)
+        h = class_term + np.where(
+            p > 0, p * gaussian_entropy(np.where((positive & definite)[..., None, None], cov, eye)), 0.0
+        ).sum(-1)
     return np.where(ok, h, np.nan)
 
 
@@ -210,8 +214,14 @@ class ExpectedEntropyCriterion(Criterion):
     name = "expected_entropy"
     provides_outcomes = True  # `outcomes`: what the two-step lookahead branches on
 
-    def __init__(self, negative_information: bool = False, cap: int = 20, max_features: int = 6,
-                 epsilon: float = 1e-3, backend: str | None = None):
+    def __init__(
+        self,
+        negative_information: bool = False,
+        cap: int = 20,
+        max_features: int = 6,
+        epsilon: float = 1e-3,
+        backend: str | None = None,
+    ):
         if max_features < 1 or not 0 <= epsilon <= 0.5:
             raise ValueError(f"need max_features ≥ 1 and 0 ≤ epsilon ≤ ½ (got {max_features}, {epsilon})")
         if backend is not None and backend not in BACKENDS:
@@ -303,8 +313,9 @@ class ExpectedEntropyCriterion(Criterion):
         probability = probability / probability.sum(1, keepdims=True)
         missing = np.isnan(entropy) & (probability > 0)
         if missing.any():  # the detected-only posteriors (proper mixtures)
-            det_mass, det_cov = outcome_moments(outcome_coefficients(floors, valid, negative=False), w, g[1], g[2],
-                                                table.periodic)
+            det_mass, det_cov = outcome_moments(
+                outcome_coefficients(floors, valid, negative=False), w, g[1], g[2], table.periodic
+            )
             entropy = np.where(missing, _mixed_entropy(det_mass, det_cov), entropy)
         return _assembled(prob, features, probability, entropy, truncation)
 
@@ -317,9 +328,19 @@ class ExpectedEntropyCriterion(Criterion):
 
         t = kernel_table(estimator.table)
         prob, features, mass, entropy, truncation = expected.expected_entropy(
-            *belief_args(estimator.arrays), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx,
-            int(self.cap), int(self.max_features), float(self.epsilon), bool(self.negative_information),
-            kernels.constants())
+            *belief_args(estimator.arrays),
+            t.log_weights,
+            t.means,
+            t.covariances,
+            t.floor,
+            t.log_floor,
+            t.pidx,
+            int(self.cap),
+            int(self.max_features),
+            float(self.epsilon),
+            bool(self.negative_information),
+            kernels.constants(),
+        )
         n = int((features >= 0).sum(1).max(initial=0))
         mass = mass[:, : 2**n]
         return prob, features[:, :n], mass / mass.sum(1, keepdims=True), entropy[:, : 2**n], truncation

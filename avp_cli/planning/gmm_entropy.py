@@ -149,7 +149,14 @@ def planner_scores(
 
     t = kernel_table(table)
     return kernels.planner_scores(
-        *belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx, int(cap),
+        *belief_args(state),
+        t.log_weights,
+        t.means,
+        t.covariances,
+        t.floor,
+        t.log_floor,
+        t.pidx,
+        int(cap),
         kernels.constants(),
     )
 

@@ -47,8 +47,14 @@ class LookaheadChooser(Chooser):
 
     name = "planned"
 
-    def __init__(self, criterion: DeterministicCriterion, outcomes: OutcomeModel, costs: StepCosts,
-                 candidates: int = 12, dropped: float = DROPPED_MASS):
+    def __init__(
+        self,
+        criterion: DeterministicCriterion,
+        outcomes: OutcomeModel,
+        costs: StepCosts,
+        candidates: int = 12,
+        dropped: float = DROPPED_MASS,
+    ):
         if candidates < 1 or not 0 <= dropped < 1:
             raise ValueError(f"need candidates ≥ 1 and 0 ≤ dropped < 1 (got {candidates}, {dropped})")
         self.criterion = criterion

@@ -59,10 +59,18 @@ def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
     cfg, f = setup.config, setup.config.filter
     belief = Belief.uniform(setup.prior, cfg.object_names)
     assert method.planner is not None  # set by Method.__post_init__
-    return GmmEstimator(belief, setup.table, f.max_components, f.prune_below, f.merge_distance,
-                        criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
-                        cache=setup.likelihood_cache, backend=setup.backend,
-                        negative_information=f.negative_information, point=cfg.estimator.point)
+    return GmmEstimator(
+        belief,
+        setup.table,
+        f.max_components,
+        f.prune_below,
+        f.merge_distance,
+        criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
+        cache=setup.likelihood_cache,
+        backend=setup.backend,
+        negative_information=f.negative_information,
+        point=cfg.estimator.point,
+    )
 
 
 def _particle_estimator(setup, method: Method, rng: np.random.Generator):
@@ -70,9 +78,15 @@ def _particle_estimator(setup, method: Method, rng: np.random.Generator):
 
     cfg = setup.config
     assert method.planner is not None  # set by Method.__post_init__
-    return ParticleEstimator(setup.prior, cfg.object_names, setup.table, cfg.estimator.count, rng,
-                             criterion=ESTIMATORS["particles"].entropy_bound(method.planner),
-                             point=cfg.estimator.point)
+    return ParticleEstimator(
+        setup.prior,
+        cfg.object_names,
+        setup.table,
+        cfg.estimator.count,
+        rng,
+        criterion=ESTIMATORS["particles"].entropy_bound(method.planner),
+        point=cfg.estimator.point,
+    )
 
 
 def _gmm_entropy(bound: str):
@@ -107,17 +121,22 @@ def _expected_entropy(setup):
     from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion
 
     cfg = setup.config
-    return ExpectedEntropyCriterion(cfg.filter.negative_information, cap=cfg.filter.max_components,
-                                    max_features=cfg.planner.enumerated_features,
-                                    epsilon=cfg.planner.outcome_epsilon)
+    return ExpectedEntropyCriterion(
+        cfg.filter.negative_information,
+        cap=cfg.filter.max_components,
+        max_features=cfg.planner.enumerated_features,
+        epsilon=cfg.planner.outcome_epsilon,
+    )
 
 
 def _sparse_expected_entropy(setup):
     """The image experiment's criterion, built once per setup (`avp_cli.sensors.image.trials`, whose setup has
     no likelihood table: the sensor's model holds the type likelihoods)."""
     if setup.table is not None:
-        raise ValueError("sparse_expected_entropy plans over image feature types; it needs an image config "
-                         "(e.g. configs/jam_tin.yaml)")
+        raise ValueError(
+            "sparse_expected_entropy plans over image feature types; it needs an image config "
+            "(e.g. configs/jam_tin.yaml)"
+        )
     return setup.sparse_criterion
 
 
@@ -168,8 +187,9 @@ ESTIMATORS: dict[str, EstimatorKind] = {
             "merged_upper_bound": Entry(_gmm_entropy("merged_upper_bound")),
             "huber_upper_bound": Entry(_gmm_entropy("huber_upper_bound")),
             "huber_lower_bound": Entry(_gmm_entropy("huber_lower_bound")),
-            "mutual_information": Entry(_mutual_information(lambda cfg: cfg.planner.mc_samples,
-                                                            lambda cfg: cfg.filter.negative_information)),
+            "mutual_information": Entry(
+                _mutual_information(lambda cfg: cfg.planner.mc_samples, lambda cfg: cfg.filter.negative_information)
+            ),
             "expected_entropy": Entry(_expected_entropy),
             "lookahead_expected_entropy": Entry(_lookahead(_expected_entropy), own_chooser=True),
             "sparse_expected_entropy": Entry(_sparse_expected_entropy),  # image feature types (experiment B)
@@ -209,8 +229,9 @@ def own_choosers() -> tuple[str, ...]:
 
 def criteria_help() -> str:
     """Each criterion with the estimators that support it, for help texts: "merged_upper_bound (gmm, …), …"."""
-    return ", ".join(f"{c} ({', '.join(e for e, k in ESTIMATORS.items() if c in k.criteria)})"
-                     for c in criterion_names())
+    return ", ".join(
+        f"{c} ({', '.join(e for e, k in ESTIMATORS.items() if c in k.criteria)})" for c in criterion_names()
+    )
 
 
 # ------------------------------------------------------------------------------------------------ lookups
@@ -223,8 +244,10 @@ def check(method: Method) -> None:
     if method.strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {method.strategy!r} (known: {', '.join(STRATEGIES)})")
     if method.strategy == PLANNED and method.planner not in ESTIMATORS[method.estimator].criteria:
-        raise ValueError(f"planner {method.planner!r} is not available for estimator {method.estimator!r} "
-                         f"(known: {', '.join(criteria_of(method.estimator))})")
+        raise ValueError(
+            f"planner {method.planner!r} is not available for estimator {method.estimator!r} "
+            f"(known: {', '.join(criteria_of(method.estimator))})"
+        )
 
 
 def expand(estimators: Sequence[str], strategies: Sequence[str], planners: Sequence[str]) -> list[Method]:
@@ -238,8 +261,9 @@ def expand(estimators: Sequence[str], strategies: Sequence[str], planners: Seque
     for p in planners:
         if not any(p in ESTIMATORS[e].criteria for e in estimators):
             known = sorted({q for e in estimators for q in ESTIMATORS[e].criteria})
-            raise ValueError(f"planner {p!r} is not available for estimator {', '.join(estimators)} "
-                             f"(known: {', '.join(known)})")
+            raise ValueError(
+                f"planner {p!r} is not available for estimator {', '.join(estimators)} (known: {', '.join(known)})"
+            )
     out = []
     for e in estimators:
         for s in strategies:
@@ -272,8 +296,10 @@ def build_strategy(setup, method: Method):
     if entry.own_chooser:  # its factory built the chooser (the lookahead)
         return criterion
     if not isinstance(criterion, Criterion):
-        raise TypeError(f"the factory of criterion {method.planner!r} of estimator {method.estimator!r} returned a "
-                        f"{type(criterion).__name__}, not an avp_cli.planning.base.Criterion")
+        raise TypeError(
+            f"the factory of criterion {method.planner!r} of estimator {method.estimator!r} returned a "
+            f"{type(criterion).__name__}, not an avp_cli.planning.base.Criterion"
+        )
     p = cfg.planner
     search = build_search(p.search, cfg.n_viewpoints, p.search_cells, p.search_refine)
     return GreedyChooser(criterion, p.revisit_penalty, p.movement_cost, cfg.viewpoint_poses()[:, :2], search)

@@ -57,8 +57,15 @@ def sample_probabilities(table, classes: np.ndarray, states: np.ndarray, backend
 
         t = kernel_table(table)
         return information.sample_probabilities(
-            np.ascontiguousarray(classes, dtype=np.int64), np.ascontiguousarray(states, dtype=float), t.log_weights,
-            t.means, t.covariances, t.floor, t.pidx, WRAP_LOG)
+            np.ascontiguousarray(classes, dtype=np.int64),
+            np.ascontiguousarray(states, dtype=float),
+            t.log_weights,
+            t.means,
+            t.covariances,
+            t.floor,
+            t.pidx,
+            WRAP_LOG,
+        )
     out = np.empty((states.shape[0], table.n_viewpoints, table.floor.size))
     for c in np.unique(classes):  # a loop over classes (few)
         sel = classes == c
@@ -163,8 +170,7 @@ class MutualInformationCriterion(Criterion):
 
     name = "mutual_information"
 
-    def __init__(self, samples: int | None = 200, max_enumerated_features: int = 12,
-                 negative_information: bool = True):
+    def __init__(self, samples: int | None = 200, max_enumerated_features: int = 12, negative_information: bool = True):
         if samples is not None and samples < 1:
             raise ValueError(f"samples must be ≥ 1 (or None for every particle), got {samples}")
         self.samples = samples
@@ -178,8 +184,9 @@ class MutualInformationCriterion(Criterion):
         # compiled sums for the GMM estimator on the numba backend; the particle filter stays vectorized numpy
         backend = cast(GmmView, estimator).backend if estimator.kind == "gmm" else "numpy"
         p = sample_probabilities(estimator.table, classes, states, backend)
-        return detection_mutual_information(p, log_w, self.max_enumerated_features, rng,
-                                            negative_information=self.negative_information, backend=backend)
+        return detection_mutual_information(
+            p, log_w, self.max_enumerated_features, rng, negative_information=self.negative_information, backend=backend
+        )
 
     def scores(self, estimator: EstimatorView, rng: np.random.Generator) -> np.ndarray:
         return -self.information(estimator, rng)

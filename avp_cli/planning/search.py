@@ -57,9 +57,12 @@ class OnCandidates:
 def sub_table(table, candidates: np.ndarray):
     """`table` with only the viewpoints `candidates` (V',), in that order; metadata shared."""
     idx = np.asarray(candidates, dtype=np.int64)
-    return dataclasses.replace(table, log_weights=np.ascontiguousarray(table.log_weights[:, idx]),
-                               means=np.ascontiguousarray(table.means[:, idx]),
-                               covariances=np.ascontiguousarray(table.covariances[:, idx]))
+    return dataclasses.replace(
+        table,
+        log_weights=np.ascontiguousarray(table.log_weights[:, idx]),
+        means=np.ascontiguousarray(table.means[:, idx]),
+        covariances=np.ascontiguousarray(table.covariances[:, idx]),
+    )
 
 
 class ExhaustiveSearch:

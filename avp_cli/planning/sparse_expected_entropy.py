@@ -157,8 +157,13 @@ def to_world(means: np.ndarray, covariances: np.ndarray, poses: np.ndarray):
     """Camera-frame components (R, …, 3), (R, …, 3, 3) to the world frame of each row's camera pose (R, 3)."""
     h = poses[:, 2]
     rot = np.zeros((len(h), 3, 3))
-    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = np.cos(h), -np.sin(h), np.sin(h), \
-        np.cos(h), 1.0
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = (
+        np.cos(h),
+        -np.sin(h),
+        np.sin(h),
+        np.cos(h),
+        1.0,
+    )
     extra = (None,) * (means.ndim - 2)
     r = rot[(slice(None), *extra)]
     m = np.einsum("...ij,...j->...i", r, means)
@@ -188,9 +193,19 @@ class SparseExpectedEntropyCriterion(Criterion):
     #: (class probability, angular std in rad) of the trial's stop rule, set by `for_stop`
     stop: tuple[float, float] | None = None
 
-    def __init__(self, types, camera, viewpoints: np.ndarray, epsilon: float = 0.005, max_types: int = 16,
-                 keep: int = 8, cap: int = 6, detection_scale: float = 1.0, backend: str = "numba",
-                 stop_weight: float = 0.0):
+    def __init__(
+        self,
+        types,
+        camera,
+        viewpoints: np.ndarray,
+        epsilon: float = 0.005,
+        max_types: int = 16,
+        keep: int = 8,
+        cap: int = 6,
+        detection_scale: float = 1.0,
+        backend: str = "numba",
+        stop_weight: float = 0.0,
+    ):
         if not 0.0 <= epsilon < 1.0 or max_types < 1 or keep < 1:
             raise ValueError(f"need 0 ≤ epsilon < 1, max_types ≥ 1 and keep ≥ 1 (got {epsilon}, {max_types}, {keep})")
         if backend not in ("numpy", "numba"):
@@ -259,8 +274,9 @@ class SparseExpectedEntropyCriterion(Criterion):
         expected = np.einsum("vck,vckt->vt", w, counts, dtype=np.float64)  # (V, T)
         prob = -np.expm1(-expected)
         n_sel = int(min(self.max_types, n_t))
-        order = np.argpartition(-prob, n_sel - 1, axis=1)[:, :n_sel] if n_sel < n_t else np.tile(np.arange(n_t),
-                                                                                                (n_v, 1))
+        order = (
+            np.argpartition(-prob, n_sel - 1, axis=1)[:, :n_sel] if n_sel < n_t else np.tile(np.arange(n_t), (n_v, 1))
+        )
         ranked = np.argsort(-np.take_along_axis(prob, order, 1), axis=1, kind="stable")
         order = np.take_along_axis(order, ranked, 1)  # (V, M), most probable first
         p_sel = np.take_along_axis(prob, order, 1)
@@ -314,8 +330,9 @@ class SparseExpectedEntropyCriterion(Criterion):
                 log_floor = np.log(floor)
             from avp_cli.planning.sparse_kernel import posterior_entropies
 
-            return posterior_entropies(*(np.ascontiguousarray(a, dtype=float) for a in (lw, m, c, log_floor, llw, lm,
-                                                                                        lc)), self.cap, WRAP_LOG)
+            return posterior_entropies(
+                *(np.ascontiguousarray(a, dtype=float) for a in (lw, m, c, log_floor, llw, lm, lc)), self.cap, WRAP_LOG
+            )
         return _stats(*self._posteriors(lw, m, c, viewpoint, types, u, v, size))
 
     def _posteriors(self, lw, m, c, viewpoint, types, u, v, size):
@@ -334,9 +351,13 @@ class SparseExpectedEntropyCriterion(Criterion):
         kept = kept + np.where(np.isfinite(gap), gap, 0.0)[..., None]
         kk, ll, ss = top // (n_l * n_s), (top // n_s) % n_l, top % n_s
         ri, ci = np.arange(n_r)[:, None, None], np.arange(n_c)[None, :, None]
-        pm, pc = pair_posterior(np.broadcast_to(m[None], (n_r, *m.shape))[ri, ci, kk],
-                                np.broadcast_to(c[None], (n_r, *c.shape))[ri, ci, kk], inv[ri, ci, kk, ll],
-                                d[ri, ci, kk, ll] + shifts[ss], PERIODIC)
+        pm, pc = pair_posterior(
+            np.broadcast_to(m[None], (n_r, *m.shape))[ri, ci, kk],
+            np.broadcast_to(c[None], (n_r, *c.shape))[ri, ci, kk],
+            inv[ri, ci, kk, ll],
+            d[ri, ci, kk, ll] + shifts[ss],
+            PERIODIC,
+        )
         with np.errstate(divide="ignore"):
             base = lw[None] + np.log(floor)[:, None, None]  # (R, C, K): the floor keeps the belief's share
         all_lw = np.concatenate([base, kept], -1)

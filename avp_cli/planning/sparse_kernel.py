@@ -122,13 +122,19 @@ def posterior_entropies(lw, m, c, log_floor, llw, lm, lc, cap, wrap_log):
                     dd = (p_d[q, 0], p_d[q, 1], p_d[q, 2] + top_s[x])
                     for y in range(3):  # eq. 8: gain Σ₁(Σ₁+Σ₂)⁻¹, mean μ₁ + gain·(d + shift), Σ₁ − gain Σ₁
                         for z in range(3):
-                            gain[y, z] = c[cls, k, y, 0] * p_inv[q, 0, z] + c[cls, k, y, 1] * p_inv[q, 1, z] \
+                            gain[y, z] = (
+                                c[cls, k, y, 0] * p_inv[q, 0, z]
+                                + c[cls, k, y, 1] * p_inv[q, 1, z]
                                 + c[cls, k, y, 2] * p_inv[q, 2, z]
+                            )
                     for y in range(3):
                         c_m[cls, j, y] = m[cls, k, y] + gain[y, 0] * dd[0] + gain[y, 1] * dd[1] + gain[y, 2] * dd[2]
                         for z in range(3):
-                            cov[y, z] = c[cls, k, y, z] - (gain[y, 0] * c[cls, k, 0, z] + gain[y, 1] * c[cls, k, 1, z]
-                                                           + gain[y, 2] * c[cls, k, 2, z])
+                            cov[y, z] = c[cls, k, y, z] - (
+                                gain[y, 0] * c[cls, k, 0, z]
+                                + gain[y, 1] * c[cls, k, 1, z]
+                                + gain[y, 2] * c[cls, k, 2, z]
+                            )
                     th = c_m[cls, j, 2] - TWO_PI * np.floor(c_m[cls, j, 2] * (1.0 / TWO_PI))
                     c_m[cls, j, 2] = 0.0 if th >= TWO_PI else th
                     for y in range(3):
@@ -168,8 +174,14 @@ def posterior_entropies(lw, m, c, log_floor, llw, lm, lc, cap, wrap_log):
                 for y in range(3):
                     for z in range(3):
                         cov[y, z] += wn[x] * ((dev[x, y] - mu[y]) * (dev[x, z] - mu[z]) + c_c[cls, x, y, z])
-            a, b, cc, e, f, i = cov[0, 0], 0.5 * (cov[0, 1] + cov[1, 0]), 0.5 * (cov[0, 2] + cov[2, 0]), cov[1, 1], \
-                0.5 * (cov[1, 2] + cov[2, 1]), cov[2, 2]
+            a, b, cc, e, f, i = (
+                cov[0, 0],
+                0.5 * (cov[0, 1] + cov[1, 0]),
+                0.5 * (cov[0, 2] + cov[2, 0]),
+                cov[1, 1],
+                0.5 * (cov[1, 2] + cov[2, 1]),
+                cov[2, 2],
+            )
             det = a * (e * i - f * f) + b * (cc * f - b * i) + cc * (b * f - cc * e)
             ent[cls] = 0.5 * (3.0 * LOG_2PI_E + np.log(det))
             var_c[cls] = i
@@ -194,5 +206,14 @@ def posterior_entropies(lw, m, c, log_floor, llw, lm, lc, cap, wrap_log):
 def warm_up() -> None:
     """Compile (or load from numba's disk cache) `posterior_entropies` on tiny inputs of the types it gets."""
     eye = np.broadcast_to(np.eye(3), (1, 1, 1, 1, 3, 3)).copy()
-    posterior_entropies(np.zeros((1, 1)), np.zeros((1, 1, 3)), eye[0, 0].copy(), np.zeros(1), np.zeros((1, 1, 1)),
-                         np.zeros((1, 1, 1, 3)), eye[0].copy(), 2, WRAP_LOG)
+    posterior_entropies(
+        np.zeros((1, 1)),
+        np.zeros((1, 1, 3)),
+        eye[0, 0].copy(),
+        np.zeros(1),
+        np.zeros((1, 1, 1)),
+        np.zeros((1, 1, 1, 3)),
+        eye[0].copy(),
+        2,
+        WRAP_LOG,
+    )

@@ -46,8 +46,12 @@ BASE = "base_config"
 SWEPT = "swept"
 """The key of `DataFrame.attrs` that lists the swept keys, in file order."""
 #: A swept key that a results column repeats: left out of the point when every row's value is the column's.
-SAME_AS = {"trials.stop.angular_std_deg": _THRESHOLD, "trials.strategies": "strategy",
-           "estimator.kind": "estimator", "planner.criterion": "planner"}
+SAME_AS = {
+    "trials.stop.angular_std_deg": _THRESHOLD,
+    "trials.strategies": "strategy",
+    "estimator.kind": "estimator",
+    "planner.criterion": "planner",
+}
 
 NUMERIC_RESULTS = tuple(c for c in RESULTS_COLUMNS if column(c).kind in NUMBER_KINDS)
 NUMERIC_STEPS = tuple(c for c in STEPS_COLUMNS if column(c).kind in NUMBER_KINDS)
@@ -256,8 +260,11 @@ def _check_max_views(rows: Rows) -> None:
     bad = first_hit(df["views"] > limit)
     if bad is not None:
         high = float(limit.iloc[bad])
-        where = "its swept trials.max_views" if "trials.max_views" in rows.swept else (
-            f"the config's trials.max_views in {config_path(rows.path)}")
+        where = (
+            "its swept trials.max_views"
+            if "trials.max_views" in rows.swept
+            else (f"the config's trials.max_views in {config_path(rows.path)}")
+        )
         raise rows.error(bad, "views", f"must be {RESULT_BOUNDS['views'].describe(high, where)}")
 
 
@@ -410,8 +417,9 @@ def point_configs(df: pd.DataFrame, configs: Mapping[str, dict]) -> dict[str, di
             continue
         first = g.iloc[0]
         with contextlib.suppress(ValueError):  # a key the base config lacks: no config for that point
-            out[point] = with_columns(configs[base], {k: first[k] for k in swept if isinstance(first[k], str)
-                                                      and first[k]})  # not another sweep's key
+            out[point] = with_columns(
+                configs[base], {k: first[k] for k in swept if isinstance(first[k], str) and first[k]}
+            )  # not another sweep's key
     return out
 
 

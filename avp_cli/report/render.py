@@ -113,8 +113,9 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
     "table1": (
         *LEAD,
         Column("trials", lambda r: str(r["trials"])),
-        Column("mean views (95 % CI)",
-               lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"], n=r["trials"])),
+        Column(
+            "mean views (95 % CI)", lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"], n=r["trials"])
+        ),
         num("transl. error (m)", "mean_translational_error_m"),
         num("angular error (°)", "mean_angular_error_deg"),
         num("guess transl. (m)", "guess_translational_error_m", when="guess_translational_error_m"),
@@ -160,10 +161,22 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
 SWEEP_MEASURES = (
     Column("trials", lambda r: str(r["trials"])),
     Column("views (95 % CI)", lambda r: _ci(r["mean_views"], r["views_ci_low"], r["views_ci_high"], n=r["trials"])),
-    Column("transl. error (m)", lambda r: _ci(r["mean_translational_error_m"], r["translational_error_ci_low"],
-                                               r["translational_error_ci_high"], 3, n=r["trials"])),
-    Column("angular error (°)", lambda r: _ci(r["mean_angular_error_deg"], r["angular_error_ci_low"],
-                                               r["angular_error_ci_high"], 1, n=r["trials"])),
+    Column(
+        "transl. error (m)",
+        lambda r: _ci(
+            r["mean_translational_error_m"],
+            r["translational_error_ci_low"],
+            r["translational_error_ci_high"],
+            3,
+            n=r["trials"],
+        ),
+    ),
+    Column(
+        "angular error (°)",
+        lambda r: _ci(
+            r["mean_angular_error_deg"], r["angular_error_ci_low"], r["angular_error_ci_high"], 1, n=r["trials"]
+        ),
+    ),
     num("median angular (°)", "median_angular_error_deg", 1),
     pct("class accuracy", "class_accuracy"),
 )

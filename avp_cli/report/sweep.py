@@ -18,8 +18,11 @@ import pandas as pd
 from avp_cli.report.load import BASE, GROUP, SAME_AS
 from avp_cli.report.stats import MEASURES
 
-LABELS = {"views": "views", "translational_error_m": "translational error (m)",
-          "angular_error_deg": "angular error (°)"}
+LABELS = {
+    "views": "views",
+    "translational_error_m": "translational error (m)",
+    "angular_error_deg": "angular error (°)",
+}
 METHOD_KEYS = GROUP[1:]  # estimator, strategy, planner, threshold
 
 
@@ -78,8 +81,16 @@ def figure_sweep(table: pd.DataFrame, path: Path, swept: Sequence[str] | None = 
             for n, (line, g) in enumerate(lines):
                 mean = g[f"mean_{col}"].to_numpy(dtype=float)
                 bars = np.abs(g[[f"{prefix}_ci_low", f"{prefix}_ci_high"]].to_numpy(dtype=float).T - mean)
-                ax.errorbar(_x(g[key], labels) + spread * (n - (len(lines) - 1) / 2), mean, yerr=bars, marker="o",
-                            ms=4, capsize=3, lw=1.2, label=_line_label(dict(zip(others, line, strict=True)), table))
+                ax.errorbar(
+                    _x(g[key], labels) + spread * (n - (len(lines) - 1) / 2),
+                    mean,
+                    yerr=bars,
+                    marker="o",
+                    ms=4,
+                    capsize=3,
+                    lw=1.2,
+                    label=_line_label(dict(zip(others, line, strict=True)), table),
+                )
             if labels is not None:
                 ax.set_xticks(range(len(labels)), labels)
             ax.set_xlabel(key)

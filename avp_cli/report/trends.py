@@ -45,8 +45,17 @@ def figure_views_trend(df: pd.DataFrame, path: Path, colors: dict[str, str]) -> 
         for label, g in _lines(t, config):
             mean = g["mean_views"].to_numpy(dtype=float)
             bars = np.nan_to_num(np.abs(g[["views_ci_low", "views_ci_high"]].to_numpy(dtype=float).T - mean))
-            ax.errorbar(g["stop_angular_std_deg"], mean, yerr=bars, marker="o", ms=3, capsize=2, lw=1.2,
-                        color=colors.get(label), label=label)
+            ax.errorbar(
+                g["stop_angular_std_deg"],
+                mean,
+                yerr=bars,
+                marker="o",
+                ms=3,
+                capsize=2,
+                lw=1.2,
+                color=colors.get(label),
+                label=label,
+            )
         ax.set_title(f"{printable(config)}: mean views against the stop threshold")
         ax.set_xlabel("stop threshold σθ (°)")
         ax.set_ylabel("mean views")

@@ -66,7 +66,11 @@ def run_hash(cfg: Config, likelihood_sha256: str) -> str:
 
 
 def effective_config(
-    cfg: Config, trials: int, strategies: Sequence[str], thresholds: Sequence[float], estimators: Sequence[str],
+    cfg: Config,
+    trials: int,
+    strategies: Sequence[str],
+    thresholds: Sequence[float],
+    estimators: Sequence[str],
     planners: Sequence[str],
 ) -> Config:
     """The config as run: the command-line selections written into `trials.*`, `estimator.kind` and
@@ -228,10 +232,13 @@ def run_outputs(plan: RunPlan) -> list[Output]:
     beside = "add --force to overwrite it, or give another --out"
     outs = [Output(plan.out, "the results file", "--out", replace, hint, "CSV file", 2 * rows * RESULT_ROW_BYTES)]
     if plan.steps_out is not None:
-        outs.append(Output(plan.steps_out, "the steps file", "--steps", replace, hint, "CSV file",
-                           2 * rows * STEP_ROW_BYTES))
-    outs += [Output(config_yaml, "the run's resolved config", None, replace, beside),
-             Output(prov, "the run's provenance record", None, replace, beside)]
+        outs.append(
+            Output(plan.steps_out, "the steps file", "--steps", replace, hint, "CSV file", 2 * rows * STEP_ROW_BYTES)
+        )
+    outs += [
+        Output(config_yaml, "the run's resolved config", None, replace, beside),
+        Output(prov, "the run's provenance record", None, replace, beside),
+    ]
     return outs
 
 

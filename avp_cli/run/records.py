@@ -26,27 +26,62 @@ from avp_cli.sensors.kinds import kind_of
 TIMING_COLUMNS = ("step_ms_median", "step_ms_max", "step_ms")
 
 #: Sort keys (column, type) of the finished files.
-RESULT_SORT = (("strategy", str), ("estimator", str), ("planner", str), ("stop_angular_std_deg", float),
-               ("trial", int))
-STEP_SORT = (("estimator", str), ("strategy", str), ("planner", str), ("stop_angular_std_deg", float),
-             ("trial", int), ("step", int))
+RESULT_SORT = (("strategy", str), ("estimator", str), ("planner", str), ("stop_angular_std_deg", float), ("trial", int))
+STEP_SORT = (
+    ("estimator", str),
+    ("strategy", str),
+    ("planner", str),
+    ("stop_angular_std_deg", float),
+    ("trial", int),
+    ("step", int),
+)
 
 #: Columns a results CSV must have whatever the config (the synthetic x, y, θ state); `estimator` and
 #: `planner` may be missing in files of older versions (see `OPTIONAL_DEFAULTS`).
 RESULTS_COLUMNS: tuple[str, ...] = (
-    "config", "strategy", "stop_angular_std_deg", "trial",
-    "true_object", "true_x", "true_y", "true_theta_deg",
-    "est_object", "est_class_probability", "est_x", "est_y", "est_theta_deg",
-    "est_std_x", "est_std_y", "est_std_theta_deg",
-    "class_correct", "views", "viewpoint_sequence", "translational_error_m", "angular_error_deg",
-    "stopped_by", "step_ms_median", "step_ms_max",
+    "config",
+    "strategy",
+    "stop_angular_std_deg",
+    "trial",
+    "true_object",
+    "true_x",
+    "true_y",
+    "true_theta_deg",
+    "est_object",
+    "est_class_probability",
+    "est_x",
+    "est_y",
+    "est_theta_deg",
+    "est_std_x",
+    "est_std_y",
+    "est_std_theta_deg",
+    "class_correct",
+    "views",
+    "viewpoint_sequence",
+    "translational_error_m",
+    "angular_error_deg",
+    "stopped_by",
+    "step_ms_median",
+    "step_ms_max",
 )
 
 #: Columns of a steps CSV that the figures use (other columns are allowed and ignored).
 STEPS_COLUMNS: tuple[str, ...] = (
-    "config", "strategy", "stop_angular_std_deg", "trial", "step",
-    "viewpoint", "viewpoint_x", "viewpoint_y", "viewpoint_heading_deg", "detected",
-    "class_probabilities", "mean_x", "mean_y", "mean_theta_deg", "posterior",
+    "config",
+    "strategy",
+    "stop_angular_std_deg",
+    "trial",
+    "step",
+    "viewpoint",
+    "viewpoint_x",
+    "viewpoint_y",
+    "viewpoint_heading_deg",
+    "detected",
+    "class_probabilities",
+    "mean_x",
+    "mean_y",
+    "mean_theta_deg",
+    "posterior",
 )
 
 #: Filled in when a file lacks the column; a missing `planner` is the strategy's name.
@@ -127,8 +162,20 @@ _DISTANCE = Bound(0, np.inf, what="a distance, metres")
 #: schema that the writer's rows, `avp_cli.run.resume` and `avp_cli.report.load` share. A row outside it was
 #: not written by `avp run-trials`.
 SCHEMA: dict[str, Column] = {
-    **dict.fromkeys(("config", "config_hash", "estimator", "strategy", "planner", "true_object", "est_object",
-                     "stopped_by", "detected"), _TEXT),
+    **dict.fromkeys(
+        (
+            "config",
+            "config_hash",
+            "estimator",
+            "strategy",
+            "planner",
+            "true_object",
+            "est_object",
+            "stopped_by",
+            "detected",
+        ),
+        _TEXT,
+    ),
     "stop_angular_std_deg": Column("float", _THRESHOLD),
     "trial": Column("int", _TRIAL),
     "est_class_probability": Column("float", Bound(0, 1, what="a probability")),
@@ -158,11 +205,34 @@ def column(name: str) -> Column:
 
 
 _METHOD = ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial"]
-_RESULT_FIXED = (*_METHOD, "true_object", "est_object", "est_class_probability", "class_correct", "views",
-                 "viewpoint_sequence", "translational_error_m", "angular_error_deg", "stopped_by", "step_ms_median",
-                 "step_ms_max", "path_length_m")
-_STEP_FIXED = (*_METHOD, "step", "viewpoint", "viewpoint_x", "viewpoint_y", "viewpoint_heading_deg", "detected",
-               "class_probabilities", "entropy", "step_ms", "posterior")
+_RESULT_FIXED = (
+    *_METHOD,
+    "true_object",
+    "est_object",
+    "est_class_probability",
+    "class_correct",
+    "views",
+    "viewpoint_sequence",
+    "translational_error_m",
+    "angular_error_deg",
+    "stopped_by",
+    "step_ms_median",
+    "step_ms_max",
+    "path_length_m",
+)
+_STEP_FIXED = (
+    *_METHOD,
+    "step",
+    "viewpoint",
+    "viewpoint_x",
+    "viewpoint_y",
+    "viewpoint_heading_deg",
+    "detected",
+    "class_probabilities",
+    "entropy",
+    "step_ms",
+    "posterior",
+)
 
 #: Bounds of the numeric columns of a results CSV (of `SCHEMA`; the dimension columns by `dim_bound`).
 RESULT_BOUNDS: dict[str, Bound] = {c: b for c in _RESULT_FIXED if (b := SCHEMA[c].bound) is not None}
@@ -236,8 +306,17 @@ def result_columns(cfg: Config) -> list[str]:
         + ["est_object", "est_class_probability"]
         + _dim_columns(cfg, "est")
         + _dim_columns(cfg, "est_std")
-        + ["class_correct", "views", "viewpoint_sequence", "translational_error_m", "angular_error_deg",
-           "stopped_by", "step_ms_median", "step_ms_max", "path_length_m"]
+        + [
+            "class_correct",
+            "views",
+            "viewpoint_sequence",
+            "translational_error_m",
+            "angular_error_deg",
+            "stopped_by",
+            "step_ms_median",
+            "step_ms_max",
+            "path_length_m",
+        ]
     )
 
 
@@ -245,8 +324,15 @@ def step_columns(cfg: Config) -> list[str]:
     """The columns of the per-step CSV (``--steps``), in order."""
     return (
         _METHOD
-        + ["step", "viewpoint", "viewpoint_x", "viewpoint_y", "viewpoint_heading_deg", "detected",
-           "class_probabilities"]
+        + [
+            "step",
+            "viewpoint",
+            "viewpoint_x",
+            "viewpoint_y",
+            "viewpoint_heading_deg",
+            "detected",
+            "class_probabilities",
+        ]
         + _dim_columns(cfg, "mean")
         + _dim_columns(cfg, "std")
         + ["entropy", "step_ms", "posterior"]
@@ -269,8 +355,15 @@ def angular_error(cfg: Config, outcome: Outcome) -> float:
 
 
 def _method_values(cfg: Config, o: Outcome, config_hash: str) -> dict:
-    return {"config": cfg.name, "config_hash": config_hash, "estimator": o.estimator, "strategy": o.strategy,
-            "planner": o.planner, "stop_angular_std_deg": o.threshold_deg, "trial": o.trial}
+    return {
+        "config": cfg.name,
+        "config_hash": config_hash,
+        "estimator": o.estimator,
+        "strategy": o.strategy,
+        "planner": o.planner,
+        "stop_angular_std_deg": o.threshold_deg,
+        "trial": o.trial,
+    }
 
 
 def result_row(cfg: Config, o: Outcome, config_hash: str = "") -> dict:
@@ -299,11 +392,18 @@ def result_row(cfg: Config, o: Outcome, config_hash: str = "") -> dict:
 
 def posterior_json(cfg: Config, s: StepRecord) -> str:
     """The step's posterior as JSON: per class {object, probability, weights, means, covariances}."""
-    return json.dumps([
-        {"object": name, "probability": float(p), "weights": w.tolist(), "means": m.tolist(),
-         "covariances": c.tolist()}
-        for name, p, (w, m, c) in zip(cfg.object_names, s.class_probabilities, s.posterior, strict=True)
-    ])
+    return json.dumps(
+        [
+            {
+                "object": name,
+                "probability": float(p),
+                "weights": w.tolist(),
+                "means": m.tolist(),
+                "covariances": c.tolist(),
+            }
+            for name, p, (w, m, c) in zip(cfg.object_names, s.class_probabilities, s.posterior, strict=True)
+        ]
+    )
 
 
 def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
@@ -319,8 +419,9 @@ def step_rows(cfg: Config, o: Outcome, config_hash: str = "") -> list[dict]:
             "viewpoint_y": float(s.viewpoint_pose[1]),
             "viewpoint_heading_deg": float(np.rad2deg(s.viewpoint_pose[2])),
             "detected": observed(cfg, s.detected),
-            "class_probabilities": json.dumps(dict(zip(cfg.object_names, map(float, s.class_probabilities),
-                                                       strict=True))),
+            "class_probabilities": json.dumps(
+                dict(zip(cfg.object_names, map(float, s.class_probabilities), strict=True))
+            ),
             **_dims(cfg, "mean", s.mean),
             **_dims(cfg, "std", s.std, is_std=True),
             "entropy": s.entropy,

@@ -127,8 +127,9 @@ class _Lines:
         """(the values of `_KEY`, typed; the row's views or None) — or `_BadLine`."""
         fields = split_fields(line)
         if len(fields) != self.n:
-            raise _BadLine(f"it has {len(fields)} fields, expected {self.n}; the file was not written by "
-                           "`avp run-trials` alone")
+            raise _BadLine(
+                f"it has {len(fields)} fields, expected {self.n}; the file was not written by `avp run-trials` alone"
+            )
         values: list = list(fields)
         for i, parse in self.checks:
             values[i] = parse(fields[i])
@@ -140,8 +141,9 @@ class _Lines:
         if self.classes is not None:  # derived: a kept row must say what its true and estimated class say
             correct, true, est = (values[i] for i in self.classes)
             if correct != (true == est):
-                raise _BadLine(f"column class_correct is {correct} but true_object is {_show(true)} and est_object "
-                               f"{_show(est)}")
+                raise _BadLine(
+                    f"column class_correct is {correct} but true_object is {_show(true)} and est_object {_show(est)}"
+                )
         views = None
         if self.views is not None:
             views, seq = values[self.views], values[self.sequence]  # type: ignore[index]
@@ -166,8 +168,10 @@ def _scan(plan, path: Path, option: str, what: str, columns: list[str]) -> _Scan
         return _Scan(counts, views)
     again = f"use another {option}, or --force to overwrite it"
     if header != columns:
-        raise UserError(f"cannot resume {path}: its columns differ from this run's {what} columns "
-                        f"({column_diff(header, columns)}); {again}")
+        raise UserError(
+            f"cannot resume {path}: its columns differ from this run's {what} columns "
+            f"({column_diff(header, columns)}); {again}"
+        )
     parse = _Lines(header)
     name, chash = plan.config.name, plan.config_hash
     for _, line, number, last in numbered_lines(path):
@@ -178,23 +182,32 @@ def _scan(plan, path: Path, option: str, what: str, columns: list[str]) -> _Scan
         except _BadLine as exc:
             raise UserError(f"cannot resume {path}: line {number}: {exc}; {again}") from None
         if config != name:
-            raise UserError(f"cannot resume {path}: it holds {what} of config {config!r}, this run is of "
-                            f"{name!r}; {again}")
+            raise UserError(
+                f"cannot resume {path}: it holds {what} of config {config!r}, this run is of {name!r}; {again}"
+            )
         if chash_row != chash:
-            raise UserError(f"cannot resume {path}: it was written with another config or likelihood file "
-                            f"(config_hash {chash_row}, this run's {chash}); {again}")
+            raise UserError(
+                f"cannot resume {path}: it was written with another config or likelihood file "
+                f"(config_hash {chash_row}, this run's {chash}); {again}"
+            )
         k = index.get((est, strat, planner, thr))
         if k is None or not t < plan.trials:
-            example = (f"trial {t} (this run has trials 0..{plan.trials - 1})" if k is not None
-                       else f"{est} {strat}/{planner} at threshold {thr:g}°")
-            raise UserError(f"cannot resume {path}: it has {what} rows this run would not produce, e.g. {example}; "
-                            f"resume with the options of the first run (see {sidecar_paths(plan.out)[1].name}) "
-                            f"or {again}")
+            example = (
+                f"trial {t} (this run has trials 0..{plan.trials - 1})"
+                if k is not None
+                else f"{est} {strat}/{planner} at threshold {thr:g}°"
+            )
+            raise UserError(
+                f"cannot resume {path}: it has {what} rows this run would not produce, e.g. {example}; "
+                f"resume with the options of the first run (see {sidecar_paths(plan.out)[1].name}) "
+                f"or {again}"
+            )
         counts[t, k] += 1
         if nviews is not None:
             if counts[t, k] > 1:
-                raise UserError(f"cannot resume {path}: line {number} repeats trial {t} of {est} {strat} at "
-                                f"{thr:g}°; {again}")
+                raise UserError(
+                    f"cannot resume {path}: line {number} repeats trial {t} of {est} {strat} at {thr:g}°; {again}"
+                )
             views[t, k] = nviews
     return _Scan(counts, views)
 
@@ -210,8 +223,10 @@ def reusable_trials(plan) -> np.ndarray:
     """(trials,) bool: the trials whose rows the existing files of `plan` hold completely (see the module
     docstring). Raises `UserError` when a file does not belong to this run."""
     if "sweep" in _written_by(plan.out):
-        raise UserError(f"cannot resume {plan.out}: the files beside it are a sweep's (finish it with `avp sweep "
-                        "… --resume`); use another --out, or --force to overwrite it")
+        raise UserError(
+            f"cannot resume {plan.out}: the files beside it are a sweep's (finish it with `avp sweep "
+            "… --resume`); use another --out, or --force to overwrite it"
+        )
     results = _scan_file(plan, plan.out, "--out", "results", result_columns(plan.config))
     done = (results.counts == 1).all(axis=1)
     if plan.steps_out is not None:
@@ -239,8 +254,15 @@ def _written_by(out: Path) -> set[str]:
         record = json.loads(data)
     except ValueError:
         record = None
-    kinds.add("other" if not isinstance(record, dict) else "sweep" if "sweep" in record
-              else "run-trials" if "config_hash" in record else "other")
+    kinds.add(
+        "other"
+        if not isinstance(record, dict)
+        else "sweep"
+        if "sweep" in record
+        else "run-trials"
+        if "config_hash" in record
+        else "other"
+    )
     return kinds
 
 
@@ -268,16 +290,20 @@ def check_sweep_files(sweep, plans: tuple) -> None:
     kinds = _written_by(sweep.out)
     if kinds - {"sweep"}:
         what = "`avp run-trials`" if kinds - {"sweep"} == {"run-trials"} else "no avp sweep"
-        raise UserError(f"cannot resume {sweep.out}: the records beside it ({config_yaml.name}, {prov.name}) were "
-                        f"written by {what}, not by a sweep; a results file is only continued by the run that "
-                        f"wrote it; {again}")
+        raise UserError(
+            f"cannot resume {sweep.out}: the records beside it ({config_yaml.name}, {prov.name}) were "
+            f"written by {what}, not by a sweep; a results file is only continued by the run that "
+            f"wrote it; {again}"
+        )
     try:
         keys = [s["key"] for s in json.loads(_read(sweep.out, prov) or b"{}")["sweep"]]
     except (KeyError, TypeError):
         keys = None
     if keys is not None and keys != swept:
-        raise UserError(f"cannot resume {sweep.out}: it is a sweep of --set {', '.join(map(str, keys))} (see "
-                        f"{prov.name}), this sweep sets {', '.join(swept)}; {again}")
+        raise UserError(
+            f"cannot resume {sweep.out}: it is a sweep of --set {', '.join(map(str, keys))} (see "
+            f"{prov.name}), this sweep sets {', '.join(swept)}; {again}"
+        )
 
 
 def _check_sweep_csv(sweep, plans: tuple, path: Path, option: str, what: str, columns: list[str]) -> None:
@@ -289,31 +315,41 @@ def _check_sweep_csv(sweep, plans: tuple, path: Path, option: str, what: str, co
             return  # no file, or nothing in it to keep
         n = len(sweep.settings)
         if header == columns[n:]:
-            raise UserError(f"cannot resume {path}: it is a {what} file of `avp run-trials`, not of a sweep; a "
-                            f"{what} file is only continued by the run that wrote it; {again}")
+            raise UserError(
+                f"cannot resume {path}: it is a {what} file of `avp run-trials`, not of a sweep; a "
+                f"{what} file is only continued by the run that wrote it; {again}"
+            )
         if header != columns:
-            raise UserError(f"cannot resume {path}: its columns differ from this sweep's {what} columns "
-                            f"({column_diff(header, columns)}); {again}")
-        points = {tuple(s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)): p
-                  for p in sweep.points}
+            raise UserError(
+                f"cannot resume {path}: its columns differ from this sweep's {what} columns "
+                f"({column_diff(header, columns)}); {again}"
+            )
+        points = {tuple(s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)): p for p in sweep.points}
         ci, hi = header.index("config"), header.index("config_hash")
         for _, line, number in complete_lines(path):
             fields = split_fields(line)
             if len(fields) != len(header):
-                raise UserError(f"cannot resume {path}: line {number}: it has {len(fields)} fields, expected "
-                                f"{len(header)}; {again}")
+                raise UserError(
+                    f"cannot resume {path}: line {number}: it has {len(fields)} fields, expected {len(header)}; {again}"
+                )
             point = points.get(tuple(fields[:n]))
             if point is None:
                 values = " ".join(f"{k}={v}" for k, v in zip(header[:n], fields[:n], strict=True))
-                raise UserError(f"cannot resume {path}: line {number}: {values} is not a point of this sweep; "
-                                f"resume with the --set values of the first sweep or {again}")
+                raise UserError(
+                    f"cannot resume {path}: line {number}: {values} is not a point of this sweep; "
+                    f"resume with the --set values of the first sweep or {again}"
+                )
             name, plan = sweep.runs[point.run].config.name, plans[point.run] if plans else None
             if fields[ci] != name:
-                raise UserError(f"cannot resume {path}: line {number}: it holds {what} of config {fields[ci]!r}, "
-                                f"this sweep is of {name!r}; {again}")
+                raise UserError(
+                    f"cannot resume {path}: line {number}: it holds {what} of config {fields[ci]!r}, "
+                    f"this sweep is of {name!r}; {again}"
+                )
             if plan is not None and fields[hi] != plan.config_hash:
-                raise UserError(f"cannot resume {path}: line {number}: it was written with another config or "
-                                f"likelihood file (config_hash {fields[hi]}, this sweep's {plan.config_hash}); "
-                                f"{again}")
+                raise UserError(
+                    f"cannot resume {path}: line {number}: it was written with another config or "
+                    f"likelihood file (config_hash {fields[hi]}, this sweep's {plan.config_hash}); "
+                    f"{again}"
+                )
     except OSError as exc:
         raise UserError(f"cannot resume {path}: cannot read it ({exc.strerror or exc})") from None

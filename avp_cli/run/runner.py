@@ -152,12 +152,22 @@ class _Run:
 
     def summary(self, complete: bool) -> RunSummary:
         p = self.plan
-        return RunSummary(p.out, p.steps_out, self.rows, self.step_rows, p.trials, self.trials_run, self.reused,
-                          time.perf_counter() - self.t0, complete)
+        return RunSummary(
+            p.out,
+            p.steps_out,
+            self.rows,
+            self.step_rows,
+            p.trials,
+            self.trials_run,
+            self.reused,
+            time.perf_counter() - self.t0,
+            complete,
+        )
 
     def record(self, complete: bool, interrupted: bool) -> None:
-        prov = _provenance(self.plan, self.started, time.perf_counter() - self.t0, self.trials_run, self.rows,
-                           complete, interrupted)
+        prov = _provenance(
+            self.plan, self.started, time.perf_counter() - self.t0, self.trials_run, self.rows, complete, interrupted
+        )
         with _writing(self.provenance_path):
             write_atomic(self.provenance_path, json.dumps(prov, indent=2) + "\n")
 
@@ -204,25 +214,42 @@ class _Run:
         from tqdm import tqdm
 
         plan = self.plan
-        job = TrialJob(experiment_kinds.job_config(plan.config), str(plan.likelihoods), plan.config_hash,
-                       tuple(plan.combos), plan.steps_out is not None, plan.backend)
+        job = TrialJob(
+            experiment_kinds.job_config(plan.config),
+            str(plan.likelihoods),
+            plan.config_hash,
+            tuple(plan.combos),
+            plan.steps_out is not None,
+            plan.backend,
+        )
         with _writing(plan.out):
             res_f = _open_append(plan.out)
         stp_f = None
         engine = None
         clean = False
-        self.bar = tqdm(total=plan.trials, initial=self.reused, desc=f"run-trials {plan.config.name}",
-                        unit="trial", file=sys.stderr, disable=not self.progress, dynamic_ncols=True,
-                        mininterval=0.5)
+        self.bar = tqdm(
+            total=plan.trials,
+            initial=self.reused,
+            desc=f"run-trials {plan.config.name}",
+            unit="trial",
+            file=sys.stderr,
+            disable=not self.progress,
+            dynamic_ncols=True,
+            mininterval=0.5,
+        )
         try:
             if plan.steps_out is not None:
                 with _writing(plan.steps_out):
                     stp_f = _open_append(plan.steps_out)
             with _sigterm_as_interrupt(), one_blas_thread():
                 try:
-                    engine = engine_kind(plan.engine).engine(job, address=plan.address, workers=plan.workers,
-                                                             todo=len(self.todo),
-                                                             likelihood_sha256=plan.likelihood_sha256)
+                    engine = engine_kind(plan.engine).engine(
+                        job,
+                        address=plan.address,
+                        workers=plan.workers,
+                        todo=len(self.todo),
+                        likelihood_sha256=plan.likelihood_sha256,
+                    )
                     for rows in engine.run(self.todo):
                         self.write(rows, res_f, stp_f)
                     clean = True
@@ -272,8 +299,9 @@ class _Run:
         return True
 
 
-def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows: int, complete: bool,
-                interrupted: bool) -> dict:
+def _provenance(
+    plan: RunPlan, started: str, wall: float, trials_run: int, rows: int, complete: bool, interrupted: bool
+) -> dict:
     cfg = plan.config
     return {
         **provenance.environment(),
@@ -286,9 +314,7 @@ def _provenance(plan: RunPlan, started: str, wall: float, trials_run: int, rows:
         "likelihood_sha256": plan.likelihood_sha256,
         "likelihood_config_hash": cfg.likelihood_hash(),
         "trials": plan.trials,
-        "methods": [
-            {"estimator": m.estimator, "strategy": m.strategy, "planner": m.planner} for m in plan.methods
-        ],
+        "methods": [{"estimator": m.estimator, "strategy": m.strategy, "planner": m.planner} for m in plan.methods],
         "thresholds_deg": list(plan.thresholds),
         "workers": plan.workers,
         "scheduler": plan.address,

@@ -84,12 +84,14 @@ class Point:
 
 
 def _culprits(path: str, settings: Sequence[Setting]) -> list[Setting]:
-    return [s for s in settings if path == s.key or path.startswith((s.key + ".", s.key + "["))
-            or s.key.startswith((path + ".", path + "["))]
+    return [
+        s
+        for s in settings
+        if path == s.key or path.startswith((s.key + ".", s.key + "[")) or s.key.startswith((path + ".", path + "["))
+    ]
 
 
-def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, config_path: str,
-                   like=None) -> Config:
+def validate_point(base: dict, settings: Sequence[Setting], values: Sequence, config_path: str, like=None) -> Config:
     """The config of one point, of the kind of `like` (default synthetic; an image config's relative paths
     resolve against its file); `UserError` naming the ``--set`` a problem's key path is under (or every
     value of the point for a problem across keys)."""
@@ -185,8 +187,9 @@ def _points(base: dict, settings: Sequence[Setting], options: dict, config_path:
         points.append(Point(tuple(values), pc, sel, runs.setdefault(_row_key(pc), len(runs))))
     columns = result_columns(points[0].config)
     if any(result_columns(p.config) != columns for p in points):
-        raise UserError("--set: the points have different results columns (state dims, objects); sweep them in "
-                        "separate sweeps")
+        raise UserError(
+            "--set: the points have different results columns (state dims, objects); sweep them in separate sweeps"
+        )
     return points
 
 
@@ -208,8 +211,10 @@ def _likelihood_file(cfg: Config, rc: Config, base: Path, config_path: str, inde
 
 def _outputs(out: Path, steps: Path | None, runs: Sequence[SweepRun], replace: bool) -> list[Output]:
     hint = "add --resume to finish that sweep or --force to overwrite it"
-    outputs = [Output(out, "the sweep's results file", "--out", replace, hint, "CSV file"),
-               *(Output(p, "a file beside --out", None, replace, hint) for p in sidecar_paths(out))]
+    outputs = [
+        Output(out, "the sweep's results file", "--out", replace, hint, "CSV file"),
+        *(Output(p, "a file beside --out", None, replace, hint) for p in sidecar_paths(out)),
+    ]
     if steps is not None:
         outputs.append(Output(steps, "the sweep's steps file", "--steps", replace, hint, "CSV file"))
     for r in runs:
@@ -222,11 +227,23 @@ def _outputs(out: Path, steps: Path | None, runs: Sequence[SweepRun], replace: b
 
 
 def plan_sweep(
-    cfg: Config, sets: Sequence[str], *, config_path: str | Path = "CONFIG", likelihoods: Path | None = None,
-    out: Path | None = None, trials: int | None = None, strategies: Sequence[str] | None = None,
-    thresholds: Sequence[float] | None = None, estimators: Sequence[str] | None = None,
-    planners: Sequence[str] | None = None, workers: int | None = None, scheduler: str | None = None,
-    resume: bool = False, force: bool = False, backend: str = "numba", steps: Path | None = None,
+    cfg: Config,
+    sets: Sequence[str],
+    *,
+    config_path: str | Path = "CONFIG",
+    likelihoods: Path | None = None,
+    out: Path | None = None,
+    trials: int | None = None,
+    strategies: Sequence[str] | None = None,
+    thresholds: Sequence[float] | None = None,
+    estimators: Sequence[str] | None = None,
+    planners: Sequence[str] | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    resume: bool = False,
+    force: bool = False,
+    backend: str = "numba",
+    steps: Path | None = None,
     engine: str | None = None,
 ) -> Sweep:
     """Validate a sweep (every point, its runs, outputs and likelihood files) without writing anything.
@@ -241,8 +258,13 @@ def plan_sweep(
     engine_kind(engine).check(scheduler, workers)
     base = cfg.model_dump(mode="json")
     settings = parse_sets(sets, base)
-    options = {"trials": trials, "strategies": strategies, "thresholds": thresholds, "estimators": estimators,
-               "planners": planners}
+    options = {
+        "trials": trials,
+        "strategies": strategies,
+        "thresholds": thresholds,
+        "estimators": estimators,
+        "planners": planners,
+    }
     for s in settings:
         option, name = OPTION_KEYS.get(s.key, (None, None))
         if option is not None and options[name]:
@@ -257,18 +279,40 @@ def plan_sweep(
         lik = _likelihood_file(cfg, rc, base_lik, config_path, k + 1, likelihoods is not None)
         train = not lik.exists() and all(r.likelihoods != lik for r in runs)  # the first run needing it trains
         run_out = out.with_name(f"{out.name}.runs") / f"run-{k + 1:03d}.csv"
-        runs.append(SweepRun(k + 1, rc, members, _run_options(options, [points[i].selection for i in members]),
-                             lik, train, run_out,
-                             None if steps is None else run_out.with_name(f"run-{k + 1:03d}.steps.csv")))
+        runs.append(
+            SweepRun(
+                k + 1,
+                rc,
+                members,
+                _run_options(options, [points[i].selection for i in members]),
+                lik,
+                train,
+                run_out,
+                None if steps is None else run_out.with_name(f"run-{k + 1:03d}.steps.csv"),
+            )
+        )
     trained_base = any(r.train and r.likelihoods == base_lik for r in runs)
     inputs = [] if trained_base else [Input(base_lik, "the likelihood file")]
     if Path(config_path).exists():
         inputs.append(Input(Path(config_path), "the config"))
     steps = None if steps is None else Path(steps)
     check_outputs(_outputs(out, steps, runs, resume or force), inputs)
-    sweep = Sweep(cfg, config_path, tuple(settings), tuple(points), tuple(runs), out,
-                  tuple([s.key for s in settings] + result_columns(points[0].config)), workers, scheduler, resume,
-                  force, backend, steps=steps, engine=engine)
+    sweep = Sweep(
+        cfg,
+        config_path,
+        tuple(settings),
+        tuple(points),
+        tuple(runs),
+        out,
+        tuple([s.key for s in settings] + result_columns(points[0].config)),
+        workers,
+        scheduler,
+        resume,
+        force,
+        backend,
+        steps=steps,
+        engine=engine,
+    )
     # every run whose likelihoods exist is validated in full now, the others once they are trained
     plans = tuple(prepare_run(sweep, r) if r.likelihoods.exists() else None for r in runs)
     if resume:
@@ -280,9 +324,20 @@ def prepare_run(sweep: Sweep, run: SweepRun):
     """The `runner.RunPlan` of one run of `sweep` (its likelihood file must exist)."""
     from avp_cli.run.plan import prepare
 
-    return prepare(run.config, run.likelihoods, config_path=sweep.config_path, out=run.out, workers=sweep.workers,
-                   scheduler=sweep.scheduler, engine=sweep.engine, resume=sweep.resume, force=sweep.force,
-                   backend=sweep.backend, steps_out=run.steps_out, **run.options)
+    return prepare(
+        run.config,
+        run.likelihoods,
+        config_path=sweep.config_path,
+        out=run.out,
+        workers=sweep.workers,
+        scheduler=sweep.scheduler,
+        engine=sweep.engine,
+        resume=sweep.resume,
+        force=sweep.force,
+        backend=sweep.backend,
+        steps_out=run.steps_out,
+        **run.options,
+    )
 
 
 # ------------------------------------------------------------------------------------------------ running
@@ -316,8 +371,10 @@ def _train(run: SweepRun, progress: bool) -> bool:
 
 def _describe(sweep: Sweep, run: SweepRun) -> str:
     """The swept values of a run's points: "planner.revisit_penalty=0.5 trials.stop.angular_std_deg=10,20"."""
-    return " ".join(f"{s.key}=" + ",".join(dict.fromkeys(s.column(sweep.points[i].values[j]) for i in run.points))
-                    for j, s in enumerate(sweep.settings))
+    return " ".join(
+        f"{s.key}=" + ",".join(dict.fromkeys(s.column(sweep.points[i].values[j]) for i in run.points))
+        for j, s in enumerate(sweep.settings)
+    )
 
 
 def _provenance(sweep: Sweep, plans: list, started: str, wall: float, complete: bool) -> dict:
@@ -326,12 +383,20 @@ def _provenance(sweep: Sweep, plans: list, started: str, wall: float, complete: 
         "config": sweep.config.name,
         "config_file": sweep.config_path,
         "sweep": [{"key": s.key, "values": [s.column(v) for v in s.values]} for s in sweep.settings],
-        "points": [{"values": {s.key: s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)},
-                    "run": p.run + 1} for p in sweep.points],
-        "runs": [{"run": r.index, "results": str(r.out), "likelihood_file": str(r.likelihoods),
-                  "likelihood_config_hash": r.config.likelihood_hash(),
-                  "config_hash_column": plans[r.index - 1].config_hash if len(plans) >= r.index else None}
-                 for r in sweep.runs],
+        "points": [
+            {"values": {s.key: s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)}, "run": p.run + 1}
+            for p in sweep.points
+        ],
+        "runs": [
+            {
+                "run": r.index,
+                "results": str(r.out),
+                "likelihood_file": str(r.likelihoods),
+                "likelihood_config_hash": r.config.likelihood_hash(),
+                "config_hash_column": plans[r.index - 1].config_hash if len(plans) >= r.index else None,
+            }
+            for r in sweep.runs
+        ],
         "scheduler": sweep.scheduler,
         "workers": sweep.workers,
         "backend": sweep.backend,
@@ -353,8 +418,9 @@ def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
     plans: list = []
     with engine_kind(sweep.engine).open(sweep.scheduler), OutputLock([(sweep.out, "--out")]):
         trained = sum(_train(r, progress) for r in sweep.runs if r.train)
-        plans += [plan if plan is not None else prepare_run(sweep, r)
-                  for r, plan in zip(sweep.runs, sweep.plans, strict=True)]
+        plans += [
+            plan if plan is not None else prepare_run(sweep, r) for r, plan in zip(sweep.runs, sweep.plans, strict=True)
+        ]
         if sweep.resume:  # again, under the lock and with every run's config_hash known, before any write
             check_sweep_files(sweep, tuple(plans))
         header = "".join(f"# --set {s.text}\n" for s in sweep.settings)
@@ -367,8 +433,9 @@ def run_sweep(sweep: Sweep, progress: bool = False) -> SweepSummary:
                 _log(f"sweep run {r.index}/{len(sweep.runs)}: {_describe(sweep, r)}")
             runner.execute(plan, progress=progress)
         rows = combine(sweep)
-        write_atomic(prov, json.dumps(_provenance(sweep, plans, started, time.perf_counter() - t0, True),
-                                      indent=2) + "\n")
+        write_atomic(
+            prov, json.dumps(_provenance(sweep, plans, started, time.perf_counter() - t0, True), indent=2) + "\n"
+        )
     return SweepSummary(sweep.out, rows, len(sweep.points), len(sweep.runs), trained, time.perf_counter() - t0)
 
 
@@ -379,8 +446,9 @@ def combine(sweep: Sweep) -> int:
     total = _combined(sweep, sweep.out, sweep.columns, lambda run: run.out, per_trial=True)
     if sweep.steps is not None:
         swept = [s.key for s in sweep.settings]
-        _combined(sweep, sweep.steps, swept + step_columns(sweep.points[0].config), lambda run: run.steps_out,
-                  per_trial=False)
+        _combined(
+            sweep, sweep.steps, swept + step_columns(sweep.points[0].config), lambda run: run.steps_out, per_trial=False
+        )
     return total
 
 

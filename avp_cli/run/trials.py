@@ -27,8 +27,9 @@ def path_length(poses: np.ndarray, sequence: Sequence[int]) -> float:
     return float(np.sqrt(((xy[1:] - xy[:-1]) ** 2).sum(-1)).sum())
 
 
-def run_trial(setup: TrialSetup, trial: int, method: Method, threshold_deg: float,
-              record_steps: bool = False) -> Outcome:
+def run_trial(
+    setup: TrialSetup, trial: int, method: Method, threshold_deg: float, record_steps: bool = False
+) -> Outcome:
     """Run trial `trial` with one method and stop threshold (degrees) → its outcome."""
     return run_trial_thresholds(setup, trial, method, [threshold_deg], record_steps)[0]
 
@@ -75,13 +76,24 @@ def run_trial_thresholds(
         est_class, est_pose = estimator.pose_estimate()
         _, covs = estimator.merged()
         return Outcome(
-            trial=trial, estimator=method.estimator, strategy=method.strategy, planner=strategy.planner,
-            threshold_deg=thresholds_deg[k], true_object=truth.object_index, true_pose=truth.pose,
-            est_object=est_class, est_class_probability=float(estimator.class_probabilities[est_class]),
-            est_pose=est_pose, est_std=np.sqrt(np.diagonal(covs[est_class])), sequence=tuple(sequence),
-            path_length_m=path_length(poses, sequence), stopped_by=stopped_by, step_seconds=times,
+            trial=trial,
+            estimator=method.estimator,
+            strategy=method.strategy,
+            planner=strategy.planner,
+            threshold_deg=thresholds_deg[k],
+            true_object=truth.object_index,
+            true_pose=truth.pose,
+            est_object=est_class,
+            est_class_probability=float(estimator.class_probabilities[est_class]),
+            est_pose=est_pose,
+            est_std=np.sqrt(np.diagonal(covs[est_class])),
+            sequence=tuple(sequence),
+            path_length_m=path_length(poses, sequence),
+            stopped_by=stopped_by,
+            step_seconds=times,
             steps=tuple(StepRecord(**s, seconds=float(t)) for s, t in zip(steps, times, strict=True))
-            if record_steps else (),
+            if record_steps
+            else (),
         )
 
     for step in range(1, cfg.trials.max_views + 1):
@@ -96,11 +108,19 @@ def run_trial_thresholds(
         std = np.sqrt(np.diagonal(covs[best]))
         update_s.append(time.perf_counter() - t0)
         if record_steps:
-            steps.append({
-                "step": step, "viewpoint": viewpoint, "viewpoint_pose": poses[viewpoint], "detected": detected,
-                "class_probabilities": p, "mean": means[best], "std": std, "entropy": estimator.entropy(),
-                "posterior": estimator.posterior(),
-            })
+            steps.append(
+                {
+                    "step": step,
+                    "viewpoint": viewpoint,
+                    "viewpoint_pose": poses[viewpoint],
+                    "detected": detected,
+                    "class_probabilities": p,
+                    "mean": means[best],
+                    "std": std,
+                    "entropy": estimator.entropy(),
+                    "posterior": estimator.posterior(),
+                }
+            )
         confident = p[best] >= stop.class_probability
         for k in list(pending):
             if confident and std[ang] <= np.deg2rad(thresholds_deg[k]):

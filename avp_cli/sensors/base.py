@@ -37,9 +37,7 @@ class FeatureSensor(Protocol):
         """(N, V, F) true P(f detected | q, viewpoint) = d_f where visible else fp_f."""
         ...
 
-    def observe(
-        self, obj_index: int, state: np.ndarray, viewpoint: int, rng: np.random.Generator
-    ) -> np.ndarray:
+    def observe(self, obj_index: int, state: np.ndarray, viewpoint: int, rng: np.random.Generator) -> np.ndarray:
         """(F,) bool: one simulated detection per feature from ``viewpoint``."""
         ...
 
@@ -147,8 +145,9 @@ class ExperimentKind:
         ``estimator(method, rng)``, ``strategy(method)`` and ``observer(truth, rng)`` → viewpoint → detection."""
         raise NotImplementedError
 
-    def bench(self, cfg, config_path: Path, likelihoods: Path | None, steps: int, compare: bool,
-              backend: str) -> tuple[dict, str] | None:
+    def bench(
+        self, cfg, config_path: Path, likelihoods: Path | None, steps: int, compare: bool, backend: str
+    ) -> tuple[dict, str] | None:
         """The kind's own `avp bench`: (result as JSON data, its text); None when its trials are timed by the
         step benchmark (`avp_cli.studies.benchmark`) on `bench_setup`."""
         return None

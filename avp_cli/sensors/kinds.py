@@ -21,8 +21,19 @@ from avp_cli.sensors.base import ExperimentKind, NotTrained
 from avp_cli.sensors.image.kind import ImageKind
 from avp_cli.sensors.synthetic.kind import SyntheticKind
 
-__all__ = ["DEFAULT", "KINDS", "NotTrained", "check_run", "check_trained", "from_job", "job_config", "kind_of",
-           "load", "revalidated", "trial_setup"]
+__all__ = [
+    "DEFAULT",
+    "KINDS",
+    "NotTrained",
+    "check_run",
+    "check_trained",
+    "from_job",
+    "job_config",
+    "kind_of",
+    "load",
+    "revalidated",
+    "trial_setup",
+]
 
 DEFAULT = "synthetic"  # the kind of a config that no other kind claims
 KINDS: dict[str, ExperimentKind] = {"synthetic": SyntheticKind(), "image": ImageKind()}
@@ -80,8 +91,10 @@ def check_run(cfg, methods, steps_out, config_path: str = "the config") -> None:
     if search != "exhaustive":
         for m in methods:
             if m.strategy != "random" and (m.planner in criteria or m.planner in chooses_itself):
-                raise UserError(f"{config_path}: planner.search {search} applies to the greedy criteria over the "
-                                f"likelihood table, not to --planner {m.planner} (use planner.search: exhaustive)")
+                raise UserError(
+                    f"{config_path}: planner.search {search} applies to the greedy criteria over the "
+                    f"likelihood table, not to --planner {m.planner} (use planner.search: exhaustive)"
+                )
     for m in methods:
         owner = criteria.get(m.planner)
         if owner is not None and owner is not own:

@@ -110,8 +110,9 @@ def bench_steps(setup: TrialSetup, n_steps: int = 300, repeat: int = 3) -> dict:
         phases["estimate"].append(_median_ms(lambda: (est.class_probabilities, est.merged()), repeat))
         phases["plan"].append(_median_ms(lambda s=s: planner.choose(est, s.visits, s.viewpoint, None), repeat))
         phases["choose"].append(_median_ms(lambda s=s: randomly.choose(est, s.visits, s.viewpoint, rng), repeat))
-        phases["components"].append(float(est.arrays.counts.sum() if numba else
-                                          sum(gm.n_components for gm in est.belief.mixtures)))
+        phases["components"].append(
+            float(est.arrays.counts.sum() if numba else sum(gm.n_components for gm in est.belief.mixtures))
+        )
     a = {k: np.array(v) for k, v in phases.items()}
     planned = a["update"] + a["estimate"] + a["plan"]
     random = a["update"] + a["estimate"] + a["choose"]
@@ -140,6 +141,8 @@ def bench_backends(setup: TrialSetup, n_steps: int = 300, repeat: int = 3) -> di
     if setup.backend != "numpy":
         ref = bench_steps(dataclasses.replace(setup, backend="numpy"), n_steps, repeat)
         result["numpy"] = ref
-        result["speedup"] = {"step": ref["step_ms"] / result["step_ms"],
-                             "random_step": ref["random_step_ms"] / result["random_step_ms"]}
+        result["speedup"] = {
+            "step": ref["step_ms"] / result["step_ms"],
+            "random_step": ref["random_step_ms"] / result["random_step_ms"],
+        }
     return result

@@ -199,13 +199,21 @@ def compare_methods(
             steps[i] = float(np.median(replay_step_ms(setup_for(base, spec), spec, histories, n_steps)))
             if progress is not None:
                 progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[i]:.2f} ms")
-        for i, a in zip(run, _all_accuracies(base, [methods[i] for i in run], n_trials, threshold_deg, workers,
-                                             progress), strict=True):
+        for i, a in zip(
+            run,
+            _all_accuracies(base, [methods[i] for i in run], n_trials, threshold_deg, workers, progress),
+            strict=True,
+        ):
             acc[i] = a
         for i in run:
             spec, a = methods[i], acc[i]
-            row = {"estimator": spec.estimator, "planner": spec.planner, "particles": spec.particles,
-                   "step_ms": steps[i], "ratio_to_gmm": None if ref_i is None else steps[i] / steps[ref_i]}
+            row = {
+                "estimator": spec.estimator,
+                "planner": spec.planner,
+                "particles": spec.particles,
+                "step_ms": steps[i],
+                "ratio_to_gmm": None if ref_i is None else steps[i] / steps[ref_i],
+            }
             for j, key in enumerate(METRICS):
                 row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
             if ref_i is not None and i != ref_i and n_trials:
@@ -221,6 +229,12 @@ def compare_methods(
         n = matched_at.get(planner)
         best = next((r for r in rows if r["planner"] == planner and r["particles"] == n), None)
         matched[planner] = None if best is None else {"particles": n, "ratio_to_gmm": best["ratio_to_gmm"]}
-    return {"rows": rows, "matched": matched, "trials": n_trials, "threshold_deg": threshold_deg, "alpha": ALPHA,
-            "backend": backend,
-            "skipped": [{"planner": s.planner, "particles": s.particles} for s in skipped]}
+    return {
+        "rows": rows,
+        "matched": matched,
+        "trials": n_trials,
+        "threshold_deg": threshold_deg,
+        "alpha": ALPHA,
+        "backend": backend,
+        "skipped": [{"planner": s.planner, "particles": s.particles} for s in skipped],
+    }

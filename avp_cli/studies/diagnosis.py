@@ -37,8 +37,10 @@ class Diagnosis:
 
 def diagnose(setup, n_steps: int = 200) -> Diagnosis:
     """Replay ≥ `n_steps` steps of paper-planned trials of `setup` and measure the above."""
-    paper, expected = GmmEntropyCriterion(cap=setup.config.filter.max_components), ExpectedEntropyCriterion(
-        cap=setup.config.filter.max_components)
+    paper, expected = (
+        GmmEntropyCriterion(cap=setup.config.filter.max_components),
+        ExpectedEntropyCriterion(cap=setup.config.filter.max_components),
+    )
     penalty = setup.config.planner.revisit_penalty
     probs, empty, all_empty, identical, same = [], [], [], [], []
     for _, history in recorded_histories(setup, n_steps):
@@ -57,8 +59,15 @@ def diagnose(setup, n_steps: int = 200) -> Diagnosis:
             a = int(np.argmin(paper.scores(est) + penalty * visits))
             b = int(np.argmin(expected.scores(est) + penalty * visits))
             same.append(float(a == b))
-    return Diagnosis(setup.config.name, len(empty), np.concatenate(probs), float(np.mean(empty)),
-                     float(np.mean(all_empty)), float(np.mean(identical)), float(np.mean(same)))
+    return Diagnosis(
+        setup.config.name,
+        len(empty),
+        np.concatenate(probs),
+        float(np.mean(empty)),
+        float(np.mean(all_empty)),
+        float(np.mean(identical)),
+        float(np.mean(same)),
+    )
 
 
 def save(diagnoses: list[Diagnosis], path) -> None:
@@ -67,8 +76,9 @@ def save(diagnoses: list[Diagnosis], path) -> None:
     for i, d in enumerate(diagnoses):
         arrays[f"{i}_config"] = np.array(d.config)
         arrays[f"{i}_probabilities"] = d.probabilities
-        arrays[f"{i}_scalars"] = np.array([d.steps, d.share_empty, d.share_all_empty, d.share_identical,
-                                           d.share_same_choice])
+        arrays[f"{i}_scalars"] = np.array(
+            [d.steps, d.share_empty, d.share_all_empty, d.share_identical, d.share_same_choice]
+        )
     np.savez_compressed(path, **arrays)
 
 
@@ -97,16 +107,23 @@ def figure(diagnoses: list[Diagnosis], ratios: dict[str, float], path) -> None:
         left.hist(d.probabilities, bins=bins, density=True, histtype="step", lw=1.4, label=d.config)
     left.axvline(0.5, color="k", ls="--", lw=1)
     left.text(0.51, left.get_ylim()[1] * 0.92, "Ô(a) threshold", fontsize=8)
-    left.set(xlabel="predicted detection probability p_f(a) (all candidates, features, steps)", ylabel="density",
-             title="What the paper's planner predicts")
+    left.set(
+        xlabel="predicted detection probability p_f(a) (all candidates, features, steps)",
+        ylabel="density",
+        title="What the paper's planner predicts",
+    )
     left.legend(fontsize=7)
     for d in diagnoses:
         if d.config in ratios:
             right.scatter(d.share_empty, ratios[d.config], s=30)
-            right.annotate(d.config, (d.share_empty, ratios[d.config]), fontsize=7, xytext=(4, 3),
-                           textcoords="offset points")
+            right.annotate(
+                d.config, (d.share_empty, ratios[d.config]), fontsize=7, xytext=(4, 3), textcoords="offset points"
+            )
     right.axhline(1.0, color="k", lw=0.8, ls=":")
-    right.set(xlabel="share of candidates with an empty Ô(a) (same score: the prior's)",
-              ylabel="paper planner's views / random's", title="No predicted feature, no preference")
+    right.set(
+        xlabel="share of candidates with an empty Ô(a) (same score: the prior's)",
+        ylabel="paper planner's views / random's",
+        title="No predicted feature, no preference",
+    )
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -55,19 +55,23 @@ WITH_RANDOM = ("base", "neg")
 _KEY = ["object", "stop_angular_std_deg"]
 #: The prior mean of the zoo configs (configs/zoo/*.yaml): the constant guess of a file without a resolved
 #: config beside it.
-ZOO_PRIOR = {"state": {"dims": [{"name": "x"}, {"name": "y"}, {"name": "theta", "kind": "angular"}]},
-             "prior": {"mean": {"x": 0.0, "y": 0.0, "theta": 180.0}}}
+ZOO_PRIOR = {
+    "state": {"dims": [{"name": "x"}, {"name": "y"}, {"name": "theta", "kind": "angular"}]},
+    "prior": {"mean": {"x": 0.0, "y": 0.0, "theta": 180.0}},
+}
 
 
 def variant_config(cfg, variant: str, movement_cost: float):
     """The config `cfg` as variant `variant` (named ``<name>.<variant>``)."""
     negative = variant in ("neg", "neg_move")
     cost = movement_cost if variant in ("move", "neg_move") else 0.0
-    return cfg.model_copy(update={
-        "name": f"{cfg.name}.{variant}",
-        "filter": cfg.filter.model_copy(update={"negative_information": negative}),
-        "planner": cfg.planner.model_copy(update={"movement_cost": cost}),
-    })
+    return cfg.model_copy(
+        update={
+            "name": f"{cfg.name}.{variant}",
+            "filter": cfg.filter.model_copy(update={"negative_information": negative}),
+            "planner": cfg.planner.model_copy(update={"movement_cost": cost}),
+        }
+    )
 
 
 @dataclass(frozen=True)
@@ -93,17 +97,31 @@ class ZooRun:
     out: Path
 
     def command(self, avp: str = "avp", workers: int = 2) -> str:
-        args = [avp, "run-trials", str(self.config), "--likelihoods", str(self.likelihoods), "--trials",
-                str(self.trials)]
+        args = [
+            avp,
+            "run-trials",
+            str(self.config),
+            "--likelihoods",
+            str(self.likelihoods),
+            "--trials",
+            str(self.trials),
+        ]
         args += [a for s in self.strategies for a in ("--strategy", s)]
         args += [a for p in self.planners for a in ("--planner", p)]
         args += ["--workers", str(workers), "--out", str(self.out), "--resume", "--no-progress"]
         return shlex.join(args)
 
 
-def zoo_steps(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int = 1,
-              lookahead: Sequence[str] = (), lookahead_trials: int = 60,
-              lookahead_candidates: int = 4) -> list[Training | ZooRun]:
+def zoo_steps(
+    config_paths: Sequence[Path],
+    out: Path,
+    trials: int,
+    movement_cost: float,
+    workers: int = 1,
+    lookahead: Sequence[str] = (),
+    lookahead_trials: int = 60,
+    lookahead_candidates: int = 4,
+) -> list[Training | ZooRun]:
     """Write the variant configs into ``out/configs`` and return the zoo's steps in order: per config its
     `Training`, then the `ZooRun` of each variant; the lookahead runs last.
 
@@ -130,22 +148,40 @@ def zoo_steps(config_paths: Sequence[Path], out: Path, trials: int, movement_cos
             strategies = ("random", "planned") if variant in WITH_RANDOM else ("planned",)
             steps.append(ZooRun(vpath, lik, planners, strategies, trials, out / f"{v.name}.csv"))
             if variant == "base" and cfg.name in lookahead:
-                la = v.model_copy(update={"planner": v.planner.model_copy(
-                    update={"lookahead_candidates": lookahead_candidates})})
+                la = v.model_copy(
+                    update={"planner": v.planner.model_copy(update={"lookahead_candidates": lookahead_candidates})}
+                )
                 la_path = out / "configs" / f"{v.name}.lookahead.yaml"
                 la_path.write_text(la.resolved_yaml())
-                last.append(ZooRun(la_path, lik, ("lookahead_expected_entropy",), ("planned",),
-                                   min(trials, lookahead_trials), out / f"{v.name}.lookahead.csv"))
+                last.append(
+                    ZooRun(
+                        la_path,
+                        lik,
+                        ("lookahead_expected_entropy",),
+                        ("planned",),
+                        min(trials, lookahead_trials),
+                        out / f"{v.name}.lookahead.csv",
+                    )
+                )
     return steps + last
 
 
-def plan_commands(config_paths: Sequence[Path], out: Path, trials: int, movement_cost: float, workers: int,
-                  avp: str = "avp", lookahead: Sequence[str] = (), lookahead_trials: int = 60,
-                  lookahead_candidates: int = 4) -> list[str]:
+def plan_commands(
+    config_paths: Sequence[Path],
+    out: Path,
+    trials: int,
+    movement_cost: float,
+    workers: int,
+    avp: str = "avp",
+    lookahead: Sequence[str] = (),
+    lookahead_trials: int = 60,
+    lookahead_candidates: int = 4,
+) -> list[str]:
     """Write the variant configs into ``out/configs`` and return the shell commands of the zoo's steps
     (`zoo_steps`), each run with `workers` worker processes."""
-    steps = zoo_steps(config_paths, out, trials, movement_cost, workers, lookahead, lookahead_trials,
-                      lookahead_candidates)
+    steps = zoo_steps(
+        config_paths, out, trials, movement_cost, workers, lookahead, lookahead_trials, lookahead_candidates
+    )
     return [s.command(avp, workers) for s in steps]
 
 
@@ -195,9 +231,11 @@ def load_zoo(paths: Sequence[Path]) -> pd.DataFrame:
     if assumed.any():
         out.loc[assumed, list(GUESS_COLUMNS)] = guess_errors(out[assumed], default).to_numpy()
     configs = sorted(set(out.loc[assumed, "config"]))
-    out.attrs["guess_notes"] = tuple(f"no resolved config with a prior beside the results of config {c}: its "
-                                     f"constant guess is the zoo's prior mean ({default.describe()})"
-                                     for c in configs)
+    out.attrs["guess_notes"] = tuple(
+        f"no resolved config with a prior beside the results of config {c}: its "
+        f"constant guess is the zoo's prior mean ({default.describe()})"
+        for c in configs
+    )
     return out
 
 
@@ -222,24 +260,40 @@ def zoo_table(df: pd.DataFrame) -> pd.DataFrame:
             common = m.index.intersection(base.index)
             mm, bb = m.loc[common], base.loc[common]
             r, lo, hi = ratio_ci(mm["views"].to_numpy(float), bb["views"].to_numpy(float))
-            rows.append({
-                "object": obj, "stop_angular_std_deg": thr, "negative_information": bool(neg),
-                "movement_cost": cost, "planner": planner, "trials": len(common), "views": mm["views"].mean(),
-                "views_random": bb["views"].mean(), "ratio": r, "ratio_ci_low": lo, "ratio_ci_high": hi,
-                "translational_error_m": mm["translational_error_m"].mean(), "guess_translational_m": guess_t,
-                "angular_error_deg": mm["angular_error_deg"].mean(), "guess_angular_deg": guess_a,
-                "flipped": (mm["angular_error_deg"] > FLIP_DEG).mean(),
-                "within_2sigma": _within_all(mm).mean(), "class_accuracy": mm["class_correct"].mean(),
-                "path_length_m": mm["path_length_m"].mean() if "path_length_m" in mm else math.nan,
-                "step_ms": mm["step_ms_median"].median(),
-            })
+            rows.append(
+                {
+                    "object": obj,
+                    "stop_angular_std_deg": thr,
+                    "negative_information": bool(neg),
+                    "movement_cost": cost,
+                    "planner": planner,
+                    "trials": len(common),
+                    "views": mm["views"].mean(),
+                    "views_random": bb["views"].mean(),
+                    "ratio": r,
+                    "ratio_ci_low": lo,
+                    "ratio_ci_high": hi,
+                    "translational_error_m": mm["translational_error_m"].mean(),
+                    "guess_translational_m": guess_t,
+                    "angular_error_deg": mm["angular_error_deg"].mean(),
+                    "guess_angular_deg": guess_a,
+                    "flipped": (mm["angular_error_deg"] > FLIP_DEG).mean(),
+                    "within_2sigma": _within_all(mm).mean(),
+                    "class_accuracy": mm["class_correct"].mean(),
+                    "path_length_m": mm["path_length_m"].mean() if "path_length_m" in mm else math.nan,
+                    "step_ms": mm["step_ms_median"].median(),
+                }
+            )
     out = pd.DataFrame(rows)
     if out.empty:
         raise UserError("no object has random rows on the paper's filter to compare with")
     order = {"random": 0, "merged_upper_bound": 1}
     out["_o"] = out["planner"].map(lambda p: order.get(p, 2))
-    return out.sort_values(["object", "stop_angular_std_deg", "negative_information", "movement_cost", "_o",
-                            "planner"]).drop(columns="_o").reset_index(drop=True)
+    return (
+        out.sort_values(["object", "stop_angular_std_deg", "negative_information", "movement_cost", "_o", "planner"])
+        .drop(columns="_o")
+        .reset_index(drop=True)
+    )
 
 
 #: The targets of the zoo: the best planner's views ratio, and how far its flipped share and 2σ coverage may
@@ -268,35 +322,69 @@ def targets(t: pd.DataFrame) -> pd.DataFrame:
             if cand.empty:
                 continue
             sound = (cand["flipped"] <= ref["flipped"] + FLIP_SLACK) & (
-                cand["within_2sigma"] >= ref["within_2sigma"] - COVERAGE_SLACK)
+                cand["within_2sigma"] >= ref["within_2sigma"] - COVERAGE_SLACK
+            )
             pool = cand[sound] if sound.any() else cand
             best = pool.loc[pool["ratio"].idxmin()]
-            own = rnd.loc[bool(best["negative_information"])] if bool(best["negative_information"]) in rnd.index \
-                else ref
-            rows.append({
-                "object": obj, "stop_angular_std_deg": thr, "scope": scope, "planner": best["planner"],
-                "negative_information": bool(best["negative_information"]), "movement_cost": best["movement_cost"],
-                "ratio": best["ratio"], "ratio_ci_high": best["ratio_ci_high"], "flipped": best["flipped"],
-                "flipped_random": ref["flipped"], "within_2sigma": best["within_2sigma"],
-                "within_2sigma_random": ref["within_2sigma"], "within_2sigma_random_own_filter": own["within_2sigma"],
-                "meets": bool(sound.any()) and best["ratio"] <= TARGET_RATIO,
-            })
+            own = (
+                rnd.loc[bool(best["negative_information"])] if bool(best["negative_information"]) in rnd.index else ref
+            )
+            rows.append(
+                {
+                    "object": obj,
+                    "stop_angular_std_deg": thr,
+                    "scope": scope,
+                    "planner": best["planner"],
+                    "negative_information": bool(best["negative_information"]),
+                    "movement_cost": best["movement_cost"],
+                    "ratio": best["ratio"],
+                    "ratio_ci_high": best["ratio_ci_high"],
+                    "flipped": best["flipped"],
+                    "flipped_random": ref["flipped"],
+                    "within_2sigma": best["within_2sigma"],
+                    "within_2sigma_random": ref["within_2sigma"],
+                    "within_2sigma_random_own_filter": own["within_2sigma"],
+                    "meets": bool(sound.any()) and best["ratio"] <= TARGET_RATIO,
+                }
+            )
     return pd.DataFrame(rows)
 
 
 def render_targets(tt: pd.DataFrame) -> str:
     """The targets table as markdown."""
-    header = ["object", "stop (°)", "scope", "best planner", "× random", "flipped (random)",
-              "within 2σ (random; random, same filter)", "≤ 0.80 and sound"]
+    header = [
+        "object",
+        "stop (°)",
+        "scope",
+        "best planner",
+        "× random",
+        "flipped (random)",
+        "within 2σ (random; random, same filter)",
+        "≤ 0.80 and sound",
+    ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in tt.itertuples(index=False):
-        label = (f"{r.planner}{' + negative' if r.negative_information else ''}"
-                 f"{f' + λ {r.movement_cost:g}' if r.movement_cost else ''}")
-        lines.append("| " + " | ".join([
-            r.object, f"{r.stop_angular_std_deg:g}", r.scope, label, f"{r.ratio:.3f}",
-            f"{100 * r.flipped:.1f} % ({100 * r.flipped_random:.1f} %)",
-            f"{100 * r.within_2sigma:.1f} % ({100 * r.within_2sigma_random:.1f} %; "
-            f"{100 * r.within_2sigma_random_own_filter:.1f} %)", "yes" if r.meets else "**no**"]) + " |")
+        label = (
+            f"{r.planner}{' + negative' if r.negative_information else ''}"
+            f"{f' + λ {r.movement_cost:g}' if r.movement_cost else ''}"
+        )
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    r.object,
+                    f"{r.stop_angular_std_deg:g}",
+                    r.scope,
+                    label,
+                    f"{r.ratio:.3f}",
+                    f"{100 * r.flipped:.1f} % ({100 * r.flipped_random:.1f} %)",
+                    f"{100 * r.within_2sigma:.1f} % ({100 * r.within_2sigma_random:.1f} %; "
+                    f"{100 * r.within_2sigma_random_own_filter:.1f} %)",
+                    "yes" if r.meets else "**no**",
+                ]
+            )
+            + " |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -316,29 +404,73 @@ def render_negative(e: pd.DataFrame) -> str:
     """`negative_information_effect` as markdown: each figure as paper's filter → negative information."""
     header = ["object", "stop (°)", "planner", "views", "× random", "transl. m", "angular °", "flipped", "within 2σ"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+
     def pair(row, name, fmt, scale=1.0, unit=""):
         return f"{scale * row[name + '_paper']:{fmt}} → {scale * row[name + '_negative']:{fmt}}{unit}"
 
     for _, r in e.iterrows():
-        lines.append("| " + " | ".join([
-            r["object"], f"{r['stop_angular_std_deg']:g}", r["planner"], pair(r, "views", ".2f"),
-            pair(r, "ratio", ".3f"), pair(r, "translational_error_m", ".2f"), pair(r, "angular_error_deg", ".1f"),
-            pair(r, "flipped", ".1f", 100, " %"), pair(r, "within_2sigma", ".1f", 100, " %")]) + " |")
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    r["object"],
+                    f"{r['stop_angular_std_deg']:g}",
+                    r["planner"],
+                    pair(r, "views", ".2f"),
+                    pair(r, "ratio", ".3f"),
+                    pair(r, "translational_error_m", ".2f"),
+                    pair(r, "angular_error_deg", ".1f"),
+                    pair(r, "flipped", ".1f", 100, " %"),
+                    pair(r, "within_2sigma", ".1f", 100, " %"),
+                ]
+            )
+            + " |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def render_markdown(t: pd.DataFrame) -> str:
     """The zoo table as markdown."""
-    header = ["object", "stop (°)", "filter", "λ (nats/m)", "planner", "trials", "views", "× random (95 % CI)",
-              "transl. m (guess)", "angular ° (guess)", "flipped", "within 2σ", "class acc.", "path m", "step ms"]
+    header = [
+        "object",
+        "stop (°)",
+        "filter",
+        "λ (nats/m)",
+        "planner",
+        "trials",
+        "views",
+        "× random (95 % CI)",
+        "transl. m (guess)",
+        "angular ° (guess)",
+        "flipped",
+        "within 2σ",
+        "class acc.",
+        "path m",
+        "step ms",
+    ]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in t.itertuples(index=False):
-        lines.append("| " + " | ".join([
-            r.object, f"{r.stop_angular_std_deg:g}", "negative" if r.negative_information else "paper",
-            f"{r.movement_cost:g}", r.planner, str(r.trials), f"{r.views:.2f}",
-            f"{r.ratio:.3f} [{r.ratio_ci_low:.3f}, {r.ratio_ci_high:.3f}]",
-            f"{r.translational_error_m:.2f} ({r.guess_translational_m:.2f})",
-            f"{r.angular_error_deg:.1f} ({r.guess_angular_deg:.1f})", f"{100 * r.flipped:.1f} %",
-            f"{100 * r.within_2sigma:.1f} %", f"{100 * r.class_accuracy:.1f} %", f"{r.path_length_m:.1f}",
-            f"{r.step_ms:.1f}"]) + " |")
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    r.object,
+                    f"{r.stop_angular_std_deg:g}",
+                    "negative" if r.negative_information else "paper",
+                    f"{r.movement_cost:g}",
+                    r.planner,
+                    str(r.trials),
+                    f"{r.views:.2f}",
+                    f"{r.ratio:.3f} [{r.ratio_ci_low:.3f}, {r.ratio_ci_high:.3f}]",
+                    f"{r.translational_error_m:.2f} ({r.guess_translational_m:.2f})",
+                    f"{r.angular_error_deg:.1f} ({r.guess_angular_deg:.1f})",
+                    f"{100 * r.flipped:.1f} %",
+                    f"{100 * r.within_2sigma:.1f} %",
+                    f"{100 * r.class_accuracy:.1f} %",
+                    f"{r.path_length_m:.1f}",
+                    f"{r.step_ms:.1f}",
+                ]
+            )
+            + " |"
+        )
     return "\n".join(lines) + "\n"

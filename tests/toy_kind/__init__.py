@@ -52,8 +52,12 @@ def toy_validated(data: Any, source: str | Path) -> ToyConfig:
     else:
         for i, s in enumerate(cfg.sensors):
             if s.detection_probability * (1.0 - miss) <= s.false_positive_probability:
-                problems.append(("toy.miss", f"{miss:g} leaves sensors[{i}] detecting a visible feature no more "
-                                 "often than an invisible one"))
+                problems.append(
+                    (
+                        "toy.miss",
+                        f"{miss:g} leaves sensors[{i}] detecting a visible feature no more often than an invisible one",
+                    )
+                )
     if problems:
         raise refusal(str(source), problems)
     return cfg

@@ -40,8 +40,11 @@ def bench(
     ] = 2,
     all_counts: Annotated[
         bool,
-        typer.Option("--all-counts", help="With --compare: also run the particle counts above a planner's "
-                     "matched count (skipped by default: they cannot change the smallest matched count)."),
+        typer.Option(
+            "--all-counts",
+            help="With --compare: also run the particle counts above a planner's "
+            "matched count (skipped by default: they cannot change the smallest matched count).",
+        ),
     ] = False,
     backend: Backend = "numba",
 ) -> None:
@@ -71,8 +74,10 @@ def bench(
             print(json.dumps(own[0]) if as_json else own[1])
             return
         if compare and not kind.peers:
-            raise UserError(f"{config}: --compare runs the synthetic sensor's peers; a {kind.name} config times "
-                            "its steps only (without --compare)")
+            raise UserError(
+                f"{config}: --compare runs the synthetic sensor's peers; a {kind.name} config times "
+                "its steps only (without --compare)"
+            )
         setup = kind.bench_setup(cfg, config, likelihoods, backend)
         if backend == "numba":
             kernels.warm_up()
@@ -92,14 +97,20 @@ def bench(
         print(json.dumps(result))
         return
     runs = [result] + ([result["numpy"]] if "numpy" in result else [])
-    print(f"step benchmark on {result['config']}: {result['steps']} steps from planned trials, medians (ms, one "
-          f"process)")
+    print(
+        f"step benchmark on {result['config']}: {result['steps']} steps from planned trials, medians (ms, one process)"
+    )
     print(f"  {'':42s}" + "".join(f"{r['backend']:>10s}" for r in runs) + ("   speed-up" if len(runs) > 1 else ""))
-    for key, label in [("update_ms", "update (products + reduction)"), ("reduce_ms", "  of which reduction"),
-                       ("estimate_ms", "estimate (class probabilities, eq. 9)"), ("plan_ms", "plan (all viewpoints)"),
-                       ("step_ms", "planned step = update + estimate + plan"), ("step_ms_p90", "  90th percentile"),
-                       ("random_step_ms", "random step = update + estimate + draw"),
-                       ("random_step_ms_p90", "  90th percentile")]:
+    for key, label in [
+        ("update_ms", "update (products + reduction)"),
+        ("reduce_ms", "  of which reduction"),
+        ("estimate_ms", "estimate (class probabilities, eq. 9)"),
+        ("plan_ms", "plan (all viewpoints)"),
+        ("step_ms", "planned step = update + estimate + plan"),
+        ("step_ms_p90", "  90th percentile"),
+        ("random_step_ms", "random step = update + estimate + draw"),
+        ("random_step_ms_p90", "  90th percentile"),
+    ]:
         cells = "".join(f"{'(in update)' if r[key] is None else f'{r[key]:.3f}':>10s}" for r in runs)
         ratio = f"{runs[1][key] / runs[0][key]:10.1f}×" if len(runs) > 1 and runs[0][key] else ""
         print(f"  {label:42s}{cells}{ratio}")
@@ -107,35 +118,56 @@ def bench(
     print(f"  detected features per step (mean)         {result['detected_per_step']:8.2f}")
 
 
-def _compare(cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool,
-             backend: str, all_counts: bool) -> None:
+def _compare(
+    cfg, table, steps: int, counts: list[int], trials: int, workers: int, as_json: bool, backend: str, all_counts: bool
+) -> None:
     from avp_cli.studies.compare import METRICS, compare_methods
 
-    res = compare_methods(cfg, table, n_steps=steps, particle_counts=counts, n_trials=trials, workers=workers,
-                          progress=lambda line: print(line, file=sys.stderr), backend=backend,
-                          all_counts=all_counts)
+    res = compare_methods(
+        cfg,
+        table,
+        n_steps=steps,
+        particle_counts=counts,
+        n_trials=trials,
+        workers=workers,
+        progress=lambda line: print(line, file=sys.stderr),
+        backend=backend,
+        all_counts=all_counts,
+    )
     if as_json:
         print(json.dumps(res))
         return
-    print(f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} paired trials "
-          f"(stop at {res['threshold_deg']:g}°), mean [95 % CI]; p: one-sided Wilcoxon signed-rank test that "
-          f"the method is worse than GMM + merged_upper_bound on the same trials")
-    print("| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) "
-          "| p views / transl. / angular | matched |")
+    print(
+        f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} paired trials "
+        f"(stop at {res['threshold_deg']:g}°), mean [95 % CI]; p: one-sided Wilcoxon signed-rank test that "
+        f"the method is worse than GMM + merged_upper_bound on the same trials"
+    )
+    print(
+        "| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) "
+        "| p views / transl. / angular | matched |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in res["rows"]:
         cells = [f"{r[k]:.3g} [{r[k + '_low']:.3g}, {r[k + '_high']:.3g}]" for k in METRICS]
         ps = " / ".join(f"{r['worse_p_' + k]:.2g}" for k in METRICS) if "worse_p_views" in r else "reference"
         ratio = "" if r["ratio_to_gmm"] is None else f"{r['ratio_to_gmm']:.1f}"
-        print(f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | {ratio} | "
-              f"{' | '.join(cells)} | {ps} | {'yes' if r.get('matched') else ''} |")
+        print(
+            f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | {ratio} | "
+            f"{' | '.join(cells)} | {ps} | {'yes' if r.get('matched') else ''} |"
+        )
     for planner, m in res["matched"].items():
         if m is None:
-            print(f"particles + {planner}: no count up to {max(counts)} matches GMM + paper's accuracy "
-                  f"(α = {res['alpha']:g})")
+            print(
+                f"particles + {planner}: no count up to {max(counts)} matches GMM + paper's accuracy "
+                f"(α = {res['alpha']:g})"
+            )
         else:
-            print(f"particles + {planner}: matched accuracy from {m['particles']} particles, "
-                  f"{m['ratio_to_gmm']:.1f}× the GMM + paper step time")
+            print(
+                f"particles + {planner}: matched accuracy from {m['particles']} particles, "
+                f"{m['ratio_to_gmm']:.1f}× the GMM + paper step time"
+            )
     if res["skipped"]:
-        print("skipped (above the matched count; --all-counts runs them): "
-              + ", ".join(f"{s['planner']} {s['particles']}" for s in res["skipped"]))
+        print(
+            "skipped (above the matched count; --all-counts runs them): "
+            + ", ".join(f"{s['planner']} {s['particles']}" for s in res["skipped"])
+        )

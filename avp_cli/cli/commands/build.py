@@ -13,13 +13,18 @@ from avp_cli.errors import reported_as_exit
 def build(
     config: Annotated[
         Path,
-        typer.Argument(help="Image experiment config (YAML), e.g. configs/jam_tin.yaml.", metavar="CONFIG",
-                       show_default=False),
+        typer.Argument(
+            help="Image experiment config (YAML), e.g. configs/jam_tin.yaml.", metavar="CONFIG", show_default=False
+        ),
     ],
     figures: Annotated[
         Path | None,
-        typer.Option("--figures", help="Also write Figures 6 and 7 into DIR (DIR/figure6.png, DIR/figure7.png, "
-                     "replaced).", metavar="DIR", show_default=False),
+        typer.Option(
+            "--figures",
+            help="Also write Figures 6 and 7 into DIR (DIR/figure6.png, DIR/figure7.png, replaced).",
+            metavar="DIR",
+            show_default=False,
+        ),
     ] = None,
     retrain: Annotated[bool, typer.Option("--retrain", help="Train even if the model is up to date.")] = False,
 ) -> None:

@@ -62,8 +62,7 @@ Strategy = Annotated[
     list[str] | None,
     typer.Option(
         "--strategy",
-        help=f"Viewpoint strategy: {' or '.join(methods.STRATEGIES)}; repeat for several (default: "
-        "trials.strategies).",
+        help=f"Viewpoint strategy: {' or '.join(methods.STRATEGIES)}; repeat for several (default: trials.strategies).",
         metavar="S",
         show_default=False,
     ),
@@ -139,8 +138,9 @@ Resume = Annotated[
         "set.",
     ),
 ]
-Force = Annotated[bool, typer.Option("--force", help="Overwrite an existing --out (and --steps) and the files "
-                                     "beside it.")]
+Force = Annotated[
+    bool, typer.Option("--force", help="Overwrite an existing --out (and --steps) and the files beside it.")
+]
 Steps = Annotated[
     Path | None,
     typer.Option(

@@ -60,9 +60,21 @@ def run_trials(
 
         cfg = options.with_particles(experiment_kinds.load(config), particles)
         default = experiment_kinds.kind_of(cfg).default_likelihoods(cfg)
-        given = dict(config_path=config, trials=trials, strategies=strategy, thresholds=threshold,
-                     estimators=estimator, planners=planner, workers=workers, scheduler=scheduler, out=out,
-                     steps_out=steps, resume=resume, force=force, backend=backend)
+        given = dict(
+            config_path=config,
+            trials=trials,
+            strategies=strategy,
+            thresholds=threshold,
+            estimators=estimator,
+            planners=planner,
+            workers=workers,
+            scheduler=scheduler,
+            out=out,
+            steps_out=steps,
+            resume=resume,
+            force=force,
+            backend=backend,
+        )
         try:
             plan = runner.prepare(cfg, likelihoods if likelihoods is not None else default, **given)
         except experiment_kinds.NotTrained:  # everything else is valid: a missing default file is trained
@@ -77,14 +89,17 @@ def run_trials(
             s = exc.summary
             done = s.trials_run + s.trials_reused
             what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
-            print(f"{what} after {done} of {s.trials} trials; finish with: {_resume_command(plan, likelihoods)}",
-                  file=sys.stderr)
+            print(
+                f"{what} after {done} of {s.trials} trials; finish with: {_resume_command(plan, likelihoods)}",
+                file=sys.stderr,
+            )
             raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
         except runner.WriteFailed as exc:
             s = exc.summary
             kept = f"{s.trials_run + s.trials_reused} of {s.trials} trials are finished in {plan.out}"
-            raise UserError(f"{exc}; {kept}; once it can be written, finish with: "
-                            f"{_resume_command(plan, likelihoods)}") from None
+            raise UserError(
+                f"{exc}; {kept}; once it can be written, finish with: {_resume_command(plan, likelihoods)}"
+            ) from None
         per_trial = len(plan.combos)
         steps_note = f" and {summary.step_rows} step rows to {summary.steps_out}" if summary.steps_out else ""
         reused = f", {summary.trials_reused} trials kept from the earlier run" if summary.trials_reused else ""

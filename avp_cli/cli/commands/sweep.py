@@ -39,9 +39,14 @@ def sweep(
     scheduler: options.Scheduler = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", help="Combined results CSV (default: results/NAME_sweep.csv); each run's files go "
-                     "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it.", metavar="FILE",
-                     parser=file_option, show_default=False),
+        typer.Option(
+            "--out",
+            help="Combined results CSV (default: results/NAME_sweep.csv); each run's files go "
+            "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it.",
+            metavar="FILE",
+            parser=file_option,
+            show_default=False,
+        ),
     ] = None,
     steps: options.Steps = None,
     resume: options.Resume = False,
@@ -67,17 +72,43 @@ def sweep(
         from avp_cli.run.sweep import plan_sweep, run_sweep
         from avp_cli.sensors import kinds as experiment_kinds
 
-        again = _resume_command(config, sets, likelihoods=likelihoods, trials=trials, strategy=strategy,
-                                threshold=threshold, estimator=estimator, planner=planner, particles=particles,
-                                workers=workers, scheduler=scheduler, out=out, steps=steps,
-                                backend=backend if backend != "numba" else None)
+        again = _resume_command(
+            config,
+            sets,
+            likelihoods=likelihoods,
+            trials=trials,
+            strategy=strategy,
+            threshold=threshold,
+            estimator=estimator,
+            planner=planner,
+            particles=particles,
+            workers=workers,
+            scheduler=scheduler,
+            out=out,
+            steps=steps,
+            backend=backend if backend != "numba" else None,
+        )
         for s in sets if particles is not None else ():
             if s.partition("=")[0].strip() in ("estimator.count", "estimator"):
                 raise UserError(f"--set {s} and --particles both choose estimator.count; give one of them")
-        plan = plan_sweep(options.with_particles(experiment_kinds.load(config), particles), sets, config_path=config,
-                          likelihoods=likelihoods, out=out, trials=trials, strategies=strategy,
-                          thresholds=threshold, estimators=estimator, planners=planner, workers=workers,
-                          scheduler=scheduler, resume=resume, force=force, backend=backend, steps=steps)
+        plan = plan_sweep(
+            options.with_particles(experiment_kinds.load(config), particles),
+            sets,
+            config_path=config,
+            likelihoods=likelihoods,
+            out=out,
+            trials=trials,
+            strategies=strategy,
+            thresholds=threshold,
+            estimators=estimator,
+            planners=planner,
+            workers=workers,
+            scheduler=scheduler,
+            resume=resume,
+            force=force,
+            backend=backend,
+            steps=steps,
+        )
         print(f"sweep of {len(plan.points)} points in {len(plan.runs)} runs into {plan.out}", file=sys.stderr)
         try:
             summary = run_sweep(plan, progress=progress)
@@ -86,12 +117,16 @@ def sweep(
             print(f"{what}; finish the sweep with: {again}", file=sys.stderr)
             raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
         except runner.WriteFailed as exc:
-            raise UserError(f"{exc}; the finished trials are kept; once it can be written, finish with: "
-                            f"{again}") from None
+            raise UserError(
+                f"{exc}; the finished trials are kept; once it can be written, finish with: {again}"
+            ) from None
         trained = f", {summary.trained} likelihood file{'s' * (summary.trained > 1)} trained" if summary.trained else ""
         also = f" (and their steps to {plan.steps})" if plan.steps is not None else ""
-        print(f"wrote {summary.rows} rows ({summary.points} points, {summary.runs} runs{trained}) to {summary.out}"
-              f"{also} in {summary.wall_s:.1f} s", file=sys.stderr)
+        print(
+            f"wrote {summary.rows} rows ({summary.points} points, {summary.runs} runs{trained}) to {summary.out}"
+            f"{also} in {summary.wall_s:.1f} s",
+            file=sys.stderr,
+        )
         df = rep.load_results([summary.out])
         typer.echo(rep.render({"sweep": rep.sweep_table(df)}), nl=False)
 

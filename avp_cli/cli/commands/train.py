@@ -80,8 +80,9 @@ def train_default(cfg, config: Path, progress: bool = True) -> Path:
 
     kind = kind_of(cfg)
     target = kind.default_likelihoods(cfg)
-    print(f"note: {target} does not exist: training it first, as `avp train-likelihoods {config}` does",
-          file=sys.stderr)
+    print(
+        f"note: {target} does not exist: training it first, as `avp train-likelihoods {config}` does", file=sys.stderr
+    )
     lock = _check_outputs(config, target, None, replace=True)
     echo = lambda text: print(text, file=sys.stderr)  # noqa: E731
     kind.train(cfg, Training(config, target, None, True, lock, _save, echo=echo, progress=progress))
@@ -94,8 +95,9 @@ def _save(trained, target: Path, elapsed: float) -> None:
         trained.save(target)
     except OSError as exc:
         kept = "the existing file is unchanged" if target.exists() else "nothing was written"
-        raise UserError(f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training "
-                        f"were not saved and {kept}") from None
+        raise UserError(
+            f"cannot write {target}: {exc.strerror or exc}; the {elapsed:.1f} s of training were not saved and {kept}"
+        ) from None
 
 
 def _check_outputs(config: Path, target: Path, plot: Path | None, replace: bool):

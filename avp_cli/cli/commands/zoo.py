@@ -22,8 +22,11 @@ from avp_cli.cli.commands.run_trials import EXIT_INTERRUPTED
 from avp_cli.errors import UserError, reported_as_exit
 from avp_cli.studies import zoo
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="The zoo of objects (make zoo): every planner "
-                  "× filter variant on each zoo config, then one table.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="The zoo of objects (make zoo): every planner × filter variant on each zoo config, then one table.",
+)
 
 Configs = Annotated[list[Path], typer.Argument(help="Zoo configs (configs/zoo/*.yaml).", show_default=False)]
 Out = Annotated[Path, typer.Option(help="Directory for the variant configs and the results.")]
@@ -50,8 +53,9 @@ def plan(
     """Write the variant configs and print the shell commands of the zoo (one per line; `run` executes the
     same steps without a shell)."""
     with reported_as_exit():
-        for line in zoo.plan_commands(configs, out, trials, movement_cost, workers, avp, lookahead or (),
-                                      lookahead_trials, lookahead_candidates):
+        for line in zoo.plan_commands(
+            configs, out, trials, movement_cost, workers, avp, lookahead or (), lookahead_trials, lookahead_candidates
+        ):
             print(line)
 
 
@@ -75,12 +79,14 @@ def run(
     from avp_cli.run import runner
     from avp_cli.sensors import kinds as experiment_kinds
 
-    again = _again(configs, out, trials, movement_cost, workers, lookahead or (), lookahead_trials,
-                   lookahead_candidates)
+    again = _again(
+        configs, out, trials, movement_cost, workers, lookahead or (), lookahead_trials, lookahead_candidates
+    )
     start = time.perf_counter()
     with reported_as_exit():
-        steps = zoo.zoo_steps(configs, out, trials, movement_cost, workers, lookahead or (), lookahead_trials,
-                              lookahead_candidates)
+        steps = zoo.zoo_steps(
+            configs, out, trials, movement_cost, workers, lookahead or (), lookahead_trials, lookahead_candidates
+        )
         runs = [s for s in steps if isinstance(s, zoo.ZooRun)]
         kept = 0
         for step in steps:
@@ -88,9 +94,17 @@ def run(
                 train.train_likelihoods(step.config, if_needed=True)
                 continue
             cfg = experiment_kinds.load(step.config)
-            plan = runner.prepare(cfg, step.likelihoods, config_path=step.config, trials=step.trials,
-                                  strategies=list(step.strategies), planners=list(step.planners), workers=workers,
-                                  out=step.out, resume=True)
+            plan = runner.prepare(
+                cfg,
+                step.likelihoods,
+                config_path=step.config,
+                trials=step.trials,
+                strategies=list(step.strategies),
+                planners=list(step.planners),
+                workers=workers,
+                out=step.out,
+                resume=True,
+            )
             for note in plan.notes:
                 print(f"note: {note}", file=sys.stderr)
             try:
@@ -98,24 +112,43 @@ def run(
             except (runner.Interrupted, runner.WorkerDied) as exc:
                 what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
                 done = exc.summary.trials_run + exc.summary.trials_reused
-                print(f"{what} after {done} of {step.trials} trials of {step.out}; finish the zoo with: {again}",
-                      file=sys.stderr)
+                print(
+                    f"{what} after {done} of {step.trials} trials of {step.out}; finish the zoo with: {again}",
+                    file=sys.stderr,
+                )
                 raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
             except runner.WriteFailed as exc:
-                raise UserError(f"{exc}; the finished trials are kept; once it can be written, finish the zoo "
-                                f"with: {again}") from None
+                raise UserError(
+                    f"{exc}; the finished trials are kept; once it can be written, finish the zoo with: {again}"
+                ) from None
             kept += summary.trials_reused == summary.trials
-            print(f"zoo run {runs.index(step) + 1}/{len(runs)}: {summary.rows} rows to {summary.out} in "
-                  f"{summary.wall_s:.1f} s" + (f", {summary.trials_reused} trials kept" if summary.trials_reused
-                                               else ""), file=sys.stderr)
-        print(f"zoo: {len(runs)} runs ({kept} already finished) into {out} in {time.perf_counter() - start:.0f} s "
-              "wall", file=sys.stderr)
+            print(
+                f"zoo run {runs.index(step) + 1}/{len(runs)}: {summary.rows} rows to {summary.out} in "
+                f"{summary.wall_s:.1f} s" + (f", {summary.trials_reused} trials kept" if summary.trials_reused else ""),
+                file=sys.stderr,
+            )
+        print(
+            f"zoo: {len(runs)} runs ({kept} already finished) into {out} in {time.perf_counter() - start:.0f} s wall",
+            file=sys.stderr,
+        )
 
 
 def _again(configs, out, trials, movement_cost, workers, lookahead, lookahead_trials, lookahead_candidates) -> str:
     """The `avp zoo run` command line of these arguments (which finishes the zoo)."""
-    parts = ["avp", "zoo", "run", *map(str, configs), "--out", str(out), "--trials", str(trials),
-             "--movement-cost", f"{movement_cost:g}", "--workers", str(workers)]
+    parts = [
+        "avp",
+        "zoo",
+        "run",
+        *map(str, configs),
+        "--out",
+        str(out),
+        "--trials",
+        str(trials),
+        "--movement-cost",
+        f"{movement_cost:g}",
+        "--workers",
+        str(workers),
+    ]
     for name in lookahead:
         parts += ["--lookahead", name]
     parts += ["--lookahead-trials", str(lookahead_trials), "--lookahead-candidates", str(lookahead_candidates)]
@@ -134,8 +167,10 @@ def table(
             typer.echo(f"note: {note}", err=True)
         t = zoo.zoo_table(rows)
         print(zoo.render_markdown(t), end="")
-        print(f"\nTargets (best non-lookahead planner ≤ {zoo.TARGET_RATIO:g}× random's views, flipped ≤ random's + "
-              f"{100 * zoo.FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * zoo.COVERAGE_SLACK:g} points):\n")
+        print(
+            f"\nTargets (best non-lookahead planner ≤ {zoo.TARGET_RATIO:g}× random's views, flipped ≤ random's + "
+            f"{100 * zoo.FLIP_SLACK:g} point, within 2σ ≥ random's − {100 * zoo.COVERAGE_SLACK:g} points):\n"
+        )
         print(zoo.render_targets(zoo.targets(t)), end="")
         effect = zoo.negative_information_effect(t)
         if not effect.empty:
@@ -147,16 +182,21 @@ def table(
 
 @app.command()
 def diagnose(
-    configs: Annotated[list[Path] | None, typer.Argument(help="Zoo configs (configs/zoo/*.yaml); none with --load.",
-                                                        show_default=False)] = None,
-    zoo_csv: Annotated[Path | None, typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the "
-                                                 "paper planner's views ratio.")] = None,
+    configs: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Zoo configs (configs/zoo/*.yaml); none with --load.", show_default=False),
+    ] = None,
+    zoo_csv: Annotated[
+        Path | None,
+        typer.Option("--table", help="The zoo table CSV (`table --csv`): adds the paper planner's views ratio."),
+    ] = None,
     figure: Annotated[Path | None, typer.Option(help="Write the diagnosis figure (PNG) here.")] = None,
     steps: Annotated[int, typer.Option(help="Replayed steps of paper-planned trials per config.")] = 200,
     threshold: Annotated[float, typer.Option(help="Stop threshold (°) of the ratio shown.")] = 17.5,
     save: Annotated[Path | None, typer.Option(help="Also write the replayed diagnoses here (.npz).")] = None,
-    load: Annotated[Path | None, typer.Option(help="Read the diagnoses from a --save file instead of "
-                                              "replaying configs.")] = None,
+    load: Annotated[
+        Path | None, typer.Option(help="Read the diagnoses from a --save file instead of replaying configs.")
+    ] = None,
 ) -> None:
     """Why the paper's planner gains or not (`avp_cli.studies.diagnosis`): a markdown table, optionally a figure."""
     from avp_cli.config.load import load_config
@@ -168,8 +208,12 @@ def diagnose(
         ratios = {}
         if zoo_csv is not None:
             t = pd.read_csv(zoo_csv)
-            sel = t[(t["planner"] == "merged_upper_bound") & ~t["negative_information"].astype(bool)
-                    & (t["movement_cost"] == 0) & np.isclose(t["stop_angular_std_deg"], threshold)]
+            sel = t[
+                (t["planner"] == "merged_upper_bound")
+                & ~t["negative_information"].astype(bool)
+                & (t["movement_cost"] == 0)
+                & np.isclose(t["stop_angular_std_deg"], threshold)
+            ]
             ratios = dict(zip(sel["object"], sel["ratio"], strict=True))
         if (load is None) == (not configs):
             raise UserError("give either zoo configs or --load FILE (a --save of an earlier diagnosis)")
@@ -181,15 +225,19 @@ def diagnose(
             return diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
 
         found = diagnosis.load(load) if load is not None else [replayed(p) for p in configs]
-        print("| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
-              "same choice as expected entropy | paper × random |")
+        print(
+            "| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
+            "same choice as expected entropy | paper × random |"
+        )
         print("|---|---|---|---|---|---|---|---|")
         for d in found:
             mid = float(((d.probabilities >= 0.2) & (d.probabilities < 0.5)).mean())
             ratio = f"{ratios[d.config]:.3f}" if d.config in ratios else "–"
-            print(f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
-                  f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
-                  f"{ratio} |")
+            print(
+                f"| {d.config} | {d.steps} | {100 * d.share_empty:.0f} % | {100 * d.share_all_empty:.0f} % | "
+                f"{100 * d.share_identical:.0f} % | {100 * mid:.0f} % | {100 * d.share_same_choice:.0f} % | "
+                f"{ratio} |"
+            )
         if save is not None:
             diagnosis.save(found, save)
         if figure is not None:

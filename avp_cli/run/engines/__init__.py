@@ -38,6 +38,20 @@ def engine_kind(name: str) -> EngineKind:
         raise UserError(f"unknown engine {name!r} (known: {', '.join(ENGINES)})") from None
 
 
-__all__ = ["ENGINES", "IN_FLIGHT_PER_WORKER", "Engine", "EngineKind", "InProcessEngine", "ProcessPoolEngine",
-           "TrialJob", "TrialRows", "TrialRunner", "WorkerLost", "engine_kind", "engine_name", "local_engine",
-           "max_workers", "process_pool"]
+__all__ = [
+    "ENGINES",
+    "IN_FLIGHT_PER_WORKER",
+    "Engine",
+    "EngineKind",
+    "InProcessEngine",
+    "ProcessPoolEngine",
+    "TrialJob",
+    "TrialRows",
+    "TrialRunner",
+    "WorkerLost",
+    "engine_kind",
+    "engine_name",
+    "local_engine",
+    "max_workers",
+    "process_pool",
+]

@@ -114,7 +114,6 @@ class EngineKind(ABC):
         return contextlib.nullcontext()
 
     @abstractmethod
-    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int,
-               likelihood_sha256: str) -> Engine:
+    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int, likelihood_sha256: str) -> Engine:
         """The engine of `job` (inside `open(address)`): `workers` as `check` returned them, `todo` trials to
         run, `likelihood_sha256` of the file `job.likelihoods`."""

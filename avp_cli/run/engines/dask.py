@@ -80,8 +80,10 @@ class Session:
             data = Path(path).read_bytes()
             got = hashlib.sha256(data).hexdigest()
             if got != sha256:
-                raise UserError(f"likelihood file {path} changed since the run was prepared (sha256 {got[:12]}, "
-                                f"expected {sha256[:12]}); start the run again")
+                raise UserError(
+                    f"likelihood file {path} changed since the run was prepared (sha256 {got[:12]}, "
+                    f"expected {sha256[:12]}); start the run again"
+                )
             key = f"avp-likelihoods-{sha256[:16]}-{uuid.uuid4().hex[:8]}"
             self.likelihoods[sha256] = self.client.submit(_checked_bytes, data, sha256, pure=False, key=key)
         return self.likelihoods[sha256]
@@ -93,8 +95,16 @@ class Session:
         workers = [w for w in self.client.scheduler_info()["workers"] if w not in self.warmed]
         if not workers:
             return None
-        futures = {self.client.submit(warm_kernels, workers=[w], allow_other_workers=False, pure=False,
-                                      key=f"avp-warm-{uuid.uuid4().hex[:12]}"): w for w in workers}
+        futures = {
+            self.client.submit(
+                warm_kernels,
+                workers=[w],
+                allow_other_workers=False,
+                pure=False,
+                key=f"avp-warm-{uuid.uuid4().hex[:12]}",
+            ): w
+            for w in workers
+        }
         t0 = time.perf_counter()
         took = []
         for f, worker in futures.items():
@@ -109,8 +119,11 @@ class Session:
             return None
         compiled = sum(1 for _, n in took if n)
         slowest = max(seconds for seconds, _ in took)
-        how = (f"compiled on {compiled} (the slowest in {slowest:.0f} s; numba's disk cache keeps them for the "
-               "next run)" if compiled else f"loaded from numba's cache (the slowest in {slowest:.1f} s)")
+        how = (
+            f"compiled on {compiled} (the slowest in {slowest:.0f} s; numba's disk cache keeps them for the next run)"
+            if compiled
+            else f"loaded from numba's cache (the slowest in {slowest:.1f} s)"
+        )
         return f"numba kernels on {len(took)} worker{'s' * (len(took) > 1)}: {how}; {wall:.1f} s wall"
 
     def threads(self) -> int:
@@ -163,9 +176,15 @@ def connect(address: str) -> Session:
     n = local_workers(address)
     if n is not None:
         try:
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   scheduler_port=0, dashboard_address="127.0.0.1:0",
-                                   silence_logs=logging.ERROR)
+            cluster = LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                scheduler_port=0,
+                dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,
+            )
         except Exception as exc:  # a worker process that cannot start (memory, limits)
             raise UserError(f"--scheduler {address}: cannot start the local cluster ({exc})") from None
         s = Session(address, Client(cluster, set_as_default=False), cluster)
@@ -175,11 +194,15 @@ def connect(address: str) -> Session:
             problem = handshake_problem(address, CONNECT_TIMEOUT_S, ANSWER_TIMEOUT_S)
             client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False) if problem is None else None
         except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a protocol Dask does not know
-            raise UserError(f"--scheduler {address}: cannot reach the Dask scheduler ({exc}); start it with "
-                            f"`dask scheduler` and give its address (tcp://HOST:8786)") from None
+            raise UserError(
+                f"--scheduler {address}: cannot reach the Dask scheduler ({exc}); start it with "
+                f"`dask scheduler` and give its address (tcp://HOST:8786)"
+            ) from None
         if client is None:
-            raise UserError(f"--scheduler {address}: what listens there is not a Dask scheduler ({problem}); give "
-                            f"the address of one started with `dask scheduler` (tcp://HOST:8786)")
+            raise UserError(
+                f"--scheduler {address}: what listens there is not a Dask scheduler ({problem}); give "
+                f"the address of one started with `dask scheduler` (tcp://HOST:8786)"
+            )
         s = Session(address, client)
     try:
         _wait_for_workers(s)
@@ -207,8 +230,10 @@ def _wait_for_workers(s: Session) -> None:
     try:
         s.client.wait_for_workers(local_workers(s.address) or 1, timeout=WORKER_WAIT_S)
     except (OSError, TimeoutError):
-        raise UserError(f"--scheduler {s.address}: the scheduler has no workers after {WORKER_WAIT_S:g} s; start "
-                        f"them with `dask worker {s.address} --nthreads 1 --nworkers N`") from None
+        raise UserError(
+            f"--scheduler {s.address}: the scheduler has no workers after {WORKER_WAIT_S:g} s; start "
+            f"them with `dask worker {s.address} --nthreads 1 --nworkers N`"
+        ) from None
 
 
 def check_workers(s: Session) -> None:
@@ -329,8 +354,9 @@ class DaskEngine(Engine):
 
     def _submit(self, chunk: Sequence[int]):
         key = f"avp-trials-{chunk[0]}-{chunk[-1]}-{uuid.uuid4().hex[:8]}"
-        f = self.session.client.submit(run_chunk, self.key, self.job, self.data, identity(), list(chunk),
-                                       pure=False, key=key)
+        f = self.session.client.submit(
+            run_chunk, self.key, self.job, self.data, identity(), list(chunk), pure=False, key=key
+        )
         self.pending.add(f)
         return f
 
@@ -342,7 +368,7 @@ class DaskEngine(Engine):
             return
         threads = self.session.threads()
         size = chunk_size(len(trials), threads)
-        chunks = (trials[i:i + size] for i in range(0, len(trials), size))
+        chunks = (trials[i : i + size] for i in range(0, len(trials), size))
         first = [self._submit(c) for c in itertools.islice(chunks, IN_FLIGHT_PER_THREAD * threads)]
         done = as_completed(first, loop=self.session.client.loop)
         asked = time.monotonic()
@@ -389,23 +415,26 @@ class DaskEngines(EngineKind):
         from avp_cli.run.engines.local import WORKERS_PER_CORE, max_workers
 
         if workers is not None:
-            raise UserError("--workers sizes the local process pool and --scheduler runs on a Dask cluster; give "
-                            "one of them (local:N starts N worker processes here)")
+            raise UserError(
+                "--workers sizes the local process pool and --scheduler runs on a Dask cluster; give "
+                "one of them (local:N starts N worker processes here)"
+            )
         if address is None:
             raise UserError("--scheduler: give a Dask scheduler address such as tcp://10.0.0.5:8786, or local:N")
         check_address(address)
         n = local_workers(address)
         if n is not None and n > max_workers():
-            raise UserError(f"--scheduler {address}: at most local:{max_workers()} ({WORKERS_PER_CORE} worker "
-                            f"processes per core; this machine has {os.cpu_count() or 1})")
+            raise UserError(
+                f"--scheduler {address}: at most local:{max_workers()} ({WORKERS_PER_CORE} worker "
+                f"processes per core; this machine has {os.cpu_count() or 1})"
+            )
         return 0 if n is None else n
 
     def open(self, address: str | None) -> contextlib.AbstractContextManager[Session]:
         assert address is not None, "checked by `check`"
         return session(address)
 
-    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int,
-               likelihood_sha256: str) -> Engine:
+    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int, likelihood_sha256: str) -> Engine:
         assert address is not None, "checked by `check`"
         return DaskEngine(job, address, Path(job.likelihoods), likelihood_sha256)
 

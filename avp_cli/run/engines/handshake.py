@@ -22,10 +22,9 @@ def local_workers(address: str) -> int | None:
     """N of ``local:N`` (checked: a whole number ≥ 1), None for a scheduler address."""
     if not address.startswith(LOCAL_PREFIX):
         return None
-    text = address[len(LOCAL_PREFIX):]
+    text = address[len(LOCAL_PREFIX) :]
     if not text.isdigit() or int(text) < 1:
-        raise UserError(f"--scheduler {address}: local:N needs a whole number N ≥ 1 of worker processes "
-                        f"(e.g. local:2)")
+        raise UserError(f"--scheduler {address}: local:N needs a whole number N ≥ 1 of worker processes (e.g. local:2)")
     return int(text)
 
 
@@ -36,8 +35,10 @@ def check_address(address: str) -> None:
     rest = address.split("://", 1)[1] if "://" in address else address
     host, _, port = rest.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() for c in address):
-        raise UserError(f"--scheduler {address}: give a Dask scheduler address such as tcp://10.0.0.5:8786, or "
-                        f"local:N to start N worker processes on this machine")
+        raise UserError(
+            f"--scheduler {address}: give a Dask scheduler address such as tcp://10.0.0.5:8786, or "
+            f"local:N to start N worker processes on this machine"
+        )
 
 
 def handshake_problem(address: str, connect_s: float, answer_s: float) -> str | None:

@@ -18,8 +18,13 @@ def identity() -> dict:
 
     libs = provenance.library_versions()
     numeric = {name: _version(name) if name not in libs else libs[name] for name in NUMERIC_LIBRARIES}
-    return {"avp": provenance.VERSION, "version": provenance.version_string(), "source": provenance.source_sha256(),
-            "python": platform.python_version(), "libraries": numeric}
+    return {
+        "avp": provenance.VERSION,
+        "version": provenance.version_string(),
+        "source": provenance.source_sha256(),
+        "python": platform.python_version(),
+        "libraries": numeric,
+    }
 
 
 def _version(name: str) -> str | None:
@@ -34,8 +39,10 @@ def _version(name: str) -> str | None:
 def identity_problem(worker: dict, client: dict) -> str | None:
     """How a worker's `identity` differs from the client's in what makes rows (None when it does not)."""
     if (worker["avp"], worker["source"]) != (client["avp"], client["source"]):
-        return (f"runs avp {worker['version']} with source sha256 {worker['source'][:12]}, not avp "
-                f"{client['version']} with source sha256 {client['source'][:12]} as this client")
+        return (
+            f"runs avp {worker['version']} with source sha256 {worker['source'][:12]}, not avp "
+            f"{client['version']} with source sha256 {client['source'][:12]} as this client"
+        )
     if worker["python"] != client["python"]:
         return f"runs Python {worker['python']}, not {client['python']} as this client"
     for name in NUMERIC_LIBRARIES:

@@ -96,8 +96,9 @@ def process_pool(workers: int, initializer: Callable, initargs: tuple = ()) -> P
     import multiprocessing
 
     ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
-    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
-                               initargs=(os.getpid(), initializer, initargs))
+    return ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), initializer, initargs)
+    )
 
 
 def _set_runner(job: TrialJob) -> None:
@@ -174,12 +175,13 @@ class LocalEngines(EngineKind):
         if workers < 1:
             raise UserError(f"--workers must be at least 1 (got {workers})")
         if workers > max_workers():
-            raise UserError(f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this "
-                            f"machine has {os.cpu_count() or 1}; got {workers})")
+            raise UserError(
+                f"--workers must be at most {max_workers()} ({WORKERS_PER_CORE} per core; this "
+                f"machine has {os.cpu_count() or 1}; got {workers})"
+            )
         return workers
 
-    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int,
-               likelihood_sha256: str) -> Engine:
+    def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int, likelihood_sha256: str) -> Engine:
         """Numba kernels compiled (or loaded from numba's disk cache) here first, before the workers fork."""
         if job.backend == "numba":
             from avp_cli import kernels

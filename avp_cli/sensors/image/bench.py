@@ -45,8 +45,10 @@ def planning_steps(cfg, sensor, trials: int) -> dict:
         rng = np.random.default_rng([cfg.seed, trial])
         obj, state, variant = draw_trial(cfg, sensor, rng)
         views = [int(v) for v in rng.permutation(len(sensor.viewpoints))[:2]]
-        observed = [sensor.thinned(sensor.observe(obj, state, sensor.viewpoints[v], variant), rng,
-                                   cfg.running.kept_matches) for v in views]
+        observed = [
+            sensor.thinned(sensor.observe(obj, state, sensor.viewpoints[v], variant), rng, cfg.running.kept_matches)
+            for v in views
+        ]
         for backend, criterion in (("numba", crit), ("numpy", reference)):
             setup.backend = backend
             est = setup.estimator(method)
@@ -61,27 +63,41 @@ def planning_steps(cfg, sensor, trials: int) -> dict:
                 r["cpu"] += time.process_time() - c0
                 if backend == "numba":
                     selected.append(int((crit.outcomes_of(*est.padded()).types >= 0).sum()))
-    out = {"config": cfg.name, "types": int(crit.tables.shape[-1]), "candidates": len(sensor.viewpoints),
-           "tables_s": tables_s, "tables_mb": crit.tables.nbytes / 1e6, "steps": len(selected),
-           "outcomes": float(np.mean(selected)) if selected else 0.0}
+    out = {
+        "config": cfg.name,
+        "types": int(crit.tables.shape[-1]),
+        "candidates": len(sensor.viewpoints),
+        "tables_s": tables_s,
+        "tables_mb": crit.tables.nbytes / 1e6,
+        "steps": len(selected),
+        "outcomes": float(np.mean(selected)) if selected else 0.0,
+    }
     for backend, r in rows.items():
         step = np.add(r["update"], r["scores"]) * 1e3
-        out[backend] = {"step_ms": float(np.median(step)), "step_ms_p90": float(np.percentile(step, 90)),
-                        "update_ms": float(np.median(r["update"]) * 1e3),
-                        "scores_ms": float(np.median(r["scores"]) * 1e3), "cpu_ms": r["cpu"] / len(step) * 1e3}
+        out[backend] = {
+            "step_ms": float(np.median(step)),
+            "step_ms_p90": float(np.percentile(step, 90)),
+            "update_ms": float(np.median(r["update"]) * 1e3),
+            "scores_ms": float(np.median(r["scores"]) * 1e3),
+            "cpu_ms": r["cpu"] / len(step) * 1e3,
+        }
     out["cpu_ratio"] = rows["numpy"]["cpu"] / rows["numba"]["cpu"]
     return out
 
 
 def format_planning(res: dict) -> str:
     """`planning_steps`'s figures as text."""
-    lines = [f"planning: {res['types']} feature types (target ≥ 3,000), {res['candidates']} candidates; criterion "
-             f"tables built in {res['tables_s']:.1f} s ({res['tables_mb']:.0f} MB); {res['outcomes']:.0f} (type, "
-             f"candidate) outcomes per step; {res['steps']} steps:"]
+    lines = [
+        f"planning: {res['types']} feature types (target ≥ 3,000), {res['candidates']} candidates; criterion "
+        f"tables built in {res['tables_s']:.1f} s ({res['tables_mb']:.0f} MB); {res['outcomes']:.0f} (type, "
+        f"candidate) outcomes per step; {res['steps']} steps:"
+    ]
     for backend in ("numba", "numpy"):
         r = res[backend]
-        lines.append(f"  {backend:>5}: planned step (update + scores) median {r['step_ms']:.1f} ms, p90 "
-                     f"{r['step_ms_p90']:.1f} ms (target ≤ 20 ms); update {r['update_ms']:.1f} ms, scores "
-                     f"{r['scores_ms']:.1f} ms; {r['cpu_ms']:.1f} CPU ms per step")
+        lines.append(
+            f"  {backend:>5}: planned step (update + scores) median {r['step_ms']:.1f} ms, p90 "
+            f"{r['step_ms_p90']:.1f} ms (target ≤ 20 ms); update {r['update_ms']:.1f} ms, scores "
+            f"{r['scores_ms']:.1f} ms; {r['cpu_ms']:.1f} CPU ms per step"
+        )
     lines.append(f"  numpy ÷ numba CPU time per step: {res['cpu_ratio']:.2f}")
     return "\n".join(lines)

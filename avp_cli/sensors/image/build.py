@@ -57,8 +57,11 @@ def build(config: str | Path, figures: str | Path | None = None, retrain: bool =
         model = train_image_model(cfg, progress=True)
         path.parent.mkdir(parents=True, exist_ok=True)
         model.save(path)
-        print(f"database + likelihoods: {time.perf_counter() - t0:.1f} s wall with {cfg.workers} workers, "
-              f"{cpu_seconds() - c0:.1f} CPU s → {path}", file=out)
+        print(
+            f"database + likelihoods: {time.perf_counter() - t0:.1f} s wall with {cfg.workers} workers, "
+            f"{cpu_seconds() - c0:.1f} CPU s → {path}",
+            file=out,
+        )
     else:
         took = model.likelihoods.metadata["timings_s"]["total"]
         print(f"database + likelihoods: up to date in {path} (trained in {took:.1f} s)", file=out)
@@ -67,11 +70,17 @@ def build(config: str | Path, figures: str | Path | None = None, retrain: bool =
     t0 = time.perf_counter()
     grid = load_or_build_grid(cfg, model, progress=True)
     m = grid.metadata
-    state = (f"cached, loaded in {time.perf_counter() - t0:.2f} s" if cached
-             else f"built in {time.perf_counter() - t0:.1f} s")
-    print(f"detection grid: {m['cells']} cells, {m['detections_per_cell']:.1f} detections "
-          f"({m['correct_per_cell']:.1f} correct) per cell; {state} (first build took {m['build_s']:.1f} s with "
-          f"{m['workers']} workers) → {grid_path(cfg)}", file=out)
+    state = (
+        f"cached, loaded in {time.perf_counter() - t0:.2f} s"
+        if cached
+        else f"built in {time.perf_counter() - t0:.1f} s"
+    )
+    print(
+        f"detection grid: {m['cells']} cells, {m['detections_per_cell']:.1f} detections "
+        f"({m['correct_per_cell']:.1f} correct) per cell; {state} (first build took {m['build_s']:.1f} s with "
+        f"{m['workers']} workers) → {grid_path(cfg)}",
+        file=out,
+    )
     if figures is not None:
         from avp_cli.sensors.image.figures import figure6, figure7
 

@@ -20,8 +20,13 @@ def _file(cfg, key: str, value: str | None, default: Path | None = None) -> None
     path = default if value is None else cfg.path(value)
     problem = size_problem(path)
     if problem:
-        hint = (f"; the default is the shipped {default}" if value is None
-                else f"; {_where(cfg)}" if not Path(value).expanduser().is_absolute() else "")
+        hint = (
+            f"; the default is the shipped {default}"
+            if value is None
+            else f"; {_where(cfg)}"
+            if not Path(value).expanduser().is_absolute()
+            else ""
+        )
         raise UserError(f"{cfg.source}: {key}: {path.resolve()}: {problem}{hint}")
 
 

@@ -26,8 +26,18 @@ from avp_cli.sensors.image.photos import load_photos
 from avp_cli.sensors.image.render import relative_pose, render, scene_box, surface_points
 
 FORMAT = "avp image feature database"
-KEYPOINT_ARRAYS = ("object_index", "view", "azimuth", "distance", "xy", "size", "angle", "bearing", "descriptors",
-                   "feature")
+KEYPOINT_ARRAYS = (
+    "object_index",
+    "view",
+    "azimuth",
+    "distance",
+    "xy",
+    "size",
+    "angle",
+    "bearing",
+    "descriptors",
+    "feature",
+)
 FEATURE_ARRAYS = ("feature_object", "feature_type", "feature_surface", "feature_descriptor")
 CROP_MARGIN_PX = 48  # SIFT runs on the tin's image box + this margin of the plain training backdrop
 SUPPRESSED_ARRAYS = ("suppressed_object", "suppressed_view", "suppressed_xy", "suppressed_size")
@@ -96,8 +106,13 @@ _STATE: dict = {}
 
 
 def _init(cfg) -> None:
-    _STATE.update(cfg=cfg, tins=scenes.tins(cfg), sift=ft.make_sift(cfg.features),
-                  camera=scenes.training_camera(cfg), conditions=scenes.training_conditions(cfg))
+    _STATE.update(
+        cfg=cfg,
+        tins=scenes.tins(cfg),
+        sift=ft.make_sift(cfg.features),
+        camera=scenes.training_camera(cfg),
+        conditions=scenes.training_conditions(cfg),
+    )
 
 
 def _view(item) -> tuple[ft.Keypoints, np.ndarray]:
@@ -111,7 +126,7 @@ def _view(item) -> tuple[ft.Keypoints, np.ndarray]:
     image = render(tin, cam, pose, _STATE["conditions"], np.random.default_rng([cfg.seed, 10, obj, k]))
     u0, u1, v0, v1 = scene_box(tin, cam, pose, None)
     u0, v0 = (max(x - CROP_MARGIN_PX, 0) // 64 * 64 for x in (u0, v0))  # keep the pyramid's sampling phase
-    crop = image[v0:v1 + CROP_MARGIN_PX, u0:u1 + CROP_MARGIN_PX]
+    crop = image[v0 : v1 + CROP_MARGIN_PX, u0 : u1 + CROP_MARGIN_PX]
     kp = ft.detect(crop, _STATE["sift"])
     kp = ft.Keypoints(kp.xy + [u0, v0], kp.size, kp.angle, kp.response, kp.octave, kp.descriptors)
     return kp, surface_points(tin, cam, pose, kp.xy)
@@ -144,21 +159,29 @@ def build_database(cfg, progress: bool = False) -> FeatureDatabase:
     t0 = time.perf_counter()
     views = [training_images(cfg, c) for c in range(len(cfg.objects))]
     items = [(c, k, float(az[k]), imgs[k]) for c, (az, _, imgs) in enumerate(views) for k in range(len(az))]
-    results = parallel_map(_view, items, workers=cfg.workers, initializer=_init, initargs=(cfg,),
-                           desc="SIFT on training views", progress=progress)
+    results = parallel_map(
+        _view,
+        items,
+        workers=cfg.workers,
+        initializer=_init,
+        initargs=(cfg,),
+        desc="SIFT on training views",
+        progress=progress,
+    )
     t_sift = time.perf_counter() - t0
     f = cfg.features
     parts, per_object, next_feature, start = [], [], 0, 0
     for c, (az, dist, _) in enumerate(views):
-        res = results[start:start + len(az)]
+        res = results[start : start + len(az)]
         start += len(az)
         kps = [r[0] for r in res]
         offsets = np.concatenate([[0], np.cumsum([len(k) for k in kps])])
         edges = []
         for a, b in neighbour_pairs(az):
             if cfg.objects[c].tin is not None:
-                ia, ib = ft.match_by_surface(res[a][1], res[b][1], kps[a], kps[b], f.surface_tolerance_m,
-                                             f.descriptor_max_distance)
+                ia, ib = ft.match_by_surface(
+                    res[a][1], res[b][1], kps[a], kps[b], f.surface_tolerance_m, f.descriptor_max_distance
+                )
             else:
                 ia, ib = ft.match_turntable(kps[a], kps[b], f.ratio, f.ransac_px, cfg.seed + 1000 * c + a)
             edges.append((ia + offsets[a], ib + offsets[b]))
@@ -174,23 +197,42 @@ def build_database(cfg, progress: bool = False) -> FeatureDatabase:
                 f"suppression: {len(kp)} keypoints found in {len(az)} training views, "
                 f"{len(np.unique(feature))} physical features, 0 kept (a feature must be matched in two "
                 "neighbouring views: closer azimuths, a more textured or sharper object, or a lower "
-                "features.contrast_threshold)")
+                "features.contrast_threshold)"
+            )
         new_id = np.full(feature.max() + 1 if len(feature) else 0, -1)
         kept_features = np.unique(feature[keep])
         new_id[kept_features] = np.arange(len(kept_features))
         cam = scenes.training_camera(cfg)
-        parts.append(dict(
-            object_index=np.full(keep.sum(), c, np.int16), view=view[keep].astype(np.int16),
-            azimuth=az[view[keep]], distance=np.full(keep.sum(), dist), xy=kp.xy[keep].astype(np.float32),
-            size=kp.size[keep].astype(np.float32), angle=kp.angle[keep].astype(np.float32),
-            bearing=cam.bearing(kp.xy[keep, 0], kp.xy[keep, 1]), descriptors=kp.descriptors[keep],
-            feature=(new_id[feature[keep]] + next_feature).astype(np.int32), surface=surf[keep],
-            suppressed_object=np.full(single.sum(), c, np.int16), suppressed_view=view[single].astype(np.int16),
-            suppressed_xy=kp.xy[single].astype(np.float32), suppressed_size=kp.size[single].astype(np.float32)))
-        per_object.append({"object": cfg.objects[c].name, "views": len(az), "keypoints": len(kp),
-                           "off_object": int((~np.isfinite(surf).all(1)).sum()) if cfg.objects[c].tin else 0,
-                           "suppressed": int(single.sum()), "physical_features": len(kept_features),
-                           "correspondences": int(sum(len(e[0]) for e in edges))})
+        parts.append(
+            dict(
+                object_index=np.full(keep.sum(), c, np.int16),
+                view=view[keep].astype(np.int16),
+                azimuth=az[view[keep]],
+                distance=np.full(keep.sum(), dist),
+                xy=kp.xy[keep].astype(np.float32),
+                size=kp.size[keep].astype(np.float32),
+                angle=kp.angle[keep].astype(np.float32),
+                bearing=cam.bearing(kp.xy[keep, 0], kp.xy[keep, 1]),
+                descriptors=kp.descriptors[keep],
+                feature=(new_id[feature[keep]] + next_feature).astype(np.int32),
+                surface=surf[keep],
+                suppressed_object=np.full(single.sum(), c, np.int16),
+                suppressed_view=view[single].astype(np.int16),
+                suppressed_xy=kp.xy[single].astype(np.float32),
+                suppressed_size=kp.size[single].astype(np.float32),
+            )
+        )
+        per_object.append(
+            {
+                "object": cfg.objects[c].name,
+                "views": len(az),
+                "keypoints": len(kp),
+                "off_object": int((~np.isfinite(surf).all(1)).sum()) if cfg.objects[c].tin else 0,
+                "suppressed": int(single.sum()),
+                "physical_features": len(kept_features),
+                "correspondences": int(sum(len(e[0]) for e in edges)),
+            }
+        )
         next_feature += len(kept_features)
     t1 = time.perf_counter()
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
@@ -203,28 +245,52 @@ def build_database(cfg, progress: bool = False) -> FeatureDatabase:
     t_types = time.perf_counter() - t1
     n_kp = sum(p["keypoints"] for p in per_object)
     n_sup = sum(p["suppressed"] for p in per_object)
-    counts = {"keypoints": n_kp, "suppressed": n_sup, "suppressed_share": n_sup / max(n_kp, 1),
-              "physical_features": n_feat, "types": int(ftype.max()) + 1 if n_feat else 0,
-              "kept_keypoints": int(len(cat["feature"])), "per_object": per_object}
-    meta = {"config_hash": cfg.likelihood_hash(), "config_name": cfg.name, "counts": counts,
-            "timings_s": {"render_and_sift": t_sift, "correspondences": t1 - t0 - t_sift, "types": t_types}}
+    counts = {
+        "keypoints": n_kp,
+        "suppressed": n_sup,
+        "suppressed_share": n_sup / max(n_kp, 1),
+        "physical_features": n_feat,
+        "types": int(ftype.max()) + 1 if n_feat else 0,
+        "kept_keypoints": int(len(cat["feature"])),
+        "per_object": per_object,
+    }
+    meta = {
+        "config_hash": cfg.likelihood_hash(),
+        "config_name": cfg.name,
+        "counts": counts,
+        "timings_s": {"render_and_sift": t_sift, "correspondences": t1 - t0 - t_sift, "types": t_types},
+    }
     cat["descriptors"] = np.clip(np.rint(cat["descriptors"]), 0, 255).astype(np.uint8)
-    return FeatureDatabase(**cat, feature_object=feature_object, feature_type=ftype.astype(np.int32),
-                           feature_surface=surface, feature_descriptor=desc, metadata=meta)
+    return FeatureDatabase(
+        **cat,
+        feature_object=feature_object,
+        feature_type=ftype.astype(np.int32),
+        feature_surface=surface,
+        feature_descriptor=desc,
+        metadata=meta,
+    )
 
 
 def _concat(kps: list[ft.Keypoints]) -> ft.Keypoints:
-    return ft.Keypoints(*(np.concatenate([getattr(k, n) for k in kps]) for n in
-                          ("xy", "size", "angle", "response", "octave", "descriptors")))
+    return ft.Keypoints(
+        *(
+            np.concatenate([getattr(k, n) for k in kps])
+            for n in ("xy", "size", "angle", "response", "octave", "descriptors")
+        )
+    )
 
 
 def summary(db: FeatureDatabase) -> str:
     """Counts as text: keypoints, suppressed (share), physical features, types, per object."""
     c = db.counts
-    lines = [f"{c['keypoints']} keypoints in the training views, {c['suppressed']} ({c['suppressed_share']:.1%}) "
-             f"suppressed as seen in a single view, {c['physical_features']} physical features, "
-             f"{c['types']} feature types"]
+    lines = [
+        f"{c['keypoints']} keypoints in the training views, {c['suppressed']} ({c['suppressed_share']:.1%}) "
+        f"suppressed as seen in a single view, {c['physical_features']} physical features, "
+        f"{c['types']} feature types"
+    ]
     for o in c["per_object"]:
-        lines.append(f"  {o['object']}: {o['views']} views, {o['keypoints']} keypoints, {o['suppressed']} "
-                     f"suppressed, {o['physical_features']} physical features")
+        lines.append(
+            f"  {o['object']}: {o['views']} views, {o['keypoints']} keypoints, {o['suppressed']} "
+            f"suppressed, {o['physical_features']} physical features"
+        )
     return "\n".join(lines)

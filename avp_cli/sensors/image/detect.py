@@ -96,40 +96,72 @@ class TruthOracle:
         return out
 
 
-def detect_view(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Conditions,
-                rng: np.random.Generator, sift: cv2.SIFT, matcher: TypeMatcher, oracle: TruthOracle,
-                obj: int) -> Detections:
+def detect_view(
+    tin: Tin,
+    camera: PinholeCamera,
+    rel_pose: np.ndarray,
+    conditions: Conditions,
+    rng: np.random.Generator,
+    sift: cv2.SIFT,
+    matcher: TypeMatcher,
+    oracle: TruthOracle,
+    obj: int,
+) -> Detections:
     """Render object `obj` (its `tin`) at `rel_pose` under `conditions`, detect SIFT keypoints, match them."""
     image = render(tin, camera, rel_pose, conditions, rng)
     kp = ft.detect(image, sift)
     q, db = matcher.match(kp.descriptors)
     types = matcher.types[db]
     surf = surface_points(tin, camera, rel_pose, kp.xy[q], conditions.card)
-    return Detections(types.astype(np.int32), db.astype(np.int32), kp.xy[q, 0], kp.xy[q, 1], kp.size[q],
-                      oracle.correct(obj, surf, types))
+    return Detections(
+        types.astype(np.int32),
+        db.astype(np.int32),
+        kp.xy[q, 0],
+        kp.xy[q, 1],
+        kp.size[q],
+        oracle.correct(obj, surf, types),
+    )
 
 
 # ---- worker side: one test view per item (calibration views, grid cells) --------------------------------
 _STATE: dict = {}
 
 
-def init_detector(cfg, descriptors: np.ndarray, keypoint_type: np.ndarray, feature_object: np.ndarray,
-                  feature_type: np.ndarray, feature_surface: np.ndarray) -> None:
+def init_detector(
+    cfg,
+    descriptors: np.ndarray,
+    keypoint_type: np.ndarray,
+    feature_object: np.ndarray,
+    feature_type: np.ndarray,
+    feature_surface: np.ndarray,
+) -> None:
     """Per process: the tins, the test camera, SIFT, the FLANN index and the truth oracle of a database."""
     from avp_cli.sensors.image import scenes
 
     _STATE.clear()
-    _STATE.update(cfg=cfg, tins=scenes.tins(cfg), camera=scenes.test_camera(cfg), sift=ft.make_sift(cfg.features),
-                  matcher=TypeMatcher(descriptors, keypoint_type, cfg.features.match_ratio, cfg.seed),
-                  oracle=TruthOracle(feature_object, feature_type, feature_surface), variants={})
+    _STATE.update(
+        cfg=cfg,
+        tins=scenes.tins(cfg),
+        camera=scenes.test_camera(cfg),
+        sift=ft.make_sift(cfg.features),
+        matcher=TypeMatcher(descriptors, keypoint_type, cfg.features.match_ratio, cfg.seed),
+        oracle=TruthOracle(feature_object, feature_type, feature_surface),
+        variants={},
+    )
 
 
 def detect_photo(path, sift: cv2.SIFT, matcher: TypeMatcher) -> Detections:
     """The matches of a test photograph (grey); whether they are correct is unknown (False)."""
     kp = ft.detect(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), sift)
     q, db = matcher.match(kp.descriptors)
-    return Detections(matcher.types[db].astype(np.int32), db.astype(np.int32), kp.xy[q, 0], kp.xy[q, 1], kp.size[q],
-                      np.zeros(len(q), dtype=bool))
+    return Detections(
+        matcher.types[db].astype(np.int32),
+        db.astype(np.int32),
+        kp.xy[q, 0],
+        kp.xy[q, 1],
+        kp.size[q],
+        np.zeros(len(q), dtype=bool),
+    )
 
 
 def detect_item(item) -> Detections:
@@ -147,8 +179,17 @@ def detect_item(item) -> Detections:
         _STATE["variants"][key] = scenes.variant_conditions(cfg, obj, variant)
     rng = np.random.default_rng(seed)
     conditions = scenes.with_backdrop_offset(_STATE["variants"][key], rng)
-    return detect_view(_STATE["tins"][obj], _STATE["camera"], np.asarray(rel_pose), conditions, rng, _STATE["sift"],
-                       _STATE["matcher"], _STATE["oracle"], obj)
+    return detect_view(
+        _STATE["tins"][obj],
+        _STATE["camera"],
+        np.asarray(rel_pose),
+        conditions,
+        rng,
+        _STATE["sift"],
+        _STATE["matcher"],
+        _STATE["oracle"],
+        obj,
+    )
 
 
 def detector_args(cfg, db) -> tuple:

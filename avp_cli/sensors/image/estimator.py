@@ -36,8 +36,17 @@ class ImageGmmEstimator(BeliefForms):
 
     kind = "gmm"
 
-    def __init__(self, belief: Belief, sensor, max_components: int, prune_below: float, merge_distance: float,
-                 criterion: str = "merged_upper_bound", point: str = "mean", backend: str = "numpy"):
+    def __init__(
+        self,
+        belief: Belief,
+        sensor,
+        max_components: int,
+        prune_below: float,
+        merge_distance: float,
+        criterion: str = "merged_upper_bound",
+        point: str = "mean",
+        backend: str = "numpy",
+    ):
         if backend not in ("numpy", "numba"):
             raise ValueError(f"unknown backend {backend!r} (known: numpy, numba)")
         self.belief = belief
@@ -54,8 +63,17 @@ class ImageGmmEstimator(BeliefForms):
         if self.backend == "numba":
             if len(observation):
                 o = observation
-                self._arrays = kernel_update(self.arrays, self.sensor.model.likelihoods, self.sensor.camera, pose,
-                                             o.type, o.u, o.v, o.size, self.reduction)
+                self._arrays = kernel_update(
+                    self.arrays,
+                    self.sensor.model.likelihoods,
+                    self.sensor.camera,
+                    pose,
+                    o.type,
+                    o.u,
+                    o.v,
+                    o.size,
+                    self.reduction,
+                )
                 self._belief = None
             return
         for row in self.sensor.likelihoods(observation, pose):
@@ -98,8 +116,17 @@ class ImageGmmEstimator(BeliefForms):
         return [(gm.normalized().weights, gm.means, gm.covariances) for gm in self.belief.mixtures]
 
 
-def kernel_update(state: BeliefArrays, types, camera, camera_pose: np.ndarray, match_type, u, v, size,
-                  reduction: tuple[int, float, float]) -> BeliefArrays:
+def kernel_update(
+    state: BeliefArrays,
+    types,
+    camera,
+    camera_pose: np.ndarray,
+    match_type,
+    u,
+    v,
+    size,
+    reduction: tuple[int, float, float],
+) -> BeliefArrays:
     """`ImageGmmEstimator.update` on the numba kernel: n ≥ 1 matches (types (n,), pixel u, v (n,), size (n,)
     px) seen by `camera` from `camera_pose` (3,), with the likelihoods of `types` (`TypeLikelihoods`), laid
     out as a table of one viewpoint and n features (module docstring), multiplied in in order, reduced after
@@ -116,9 +143,21 @@ def kernel_update(state: BeliefArrays, types, camera, camera_pose: np.ndarray, m
     max_components, prune_below, merge_distance = reduction
     log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
     out = kernels.gmm_update(
-        np.ascontiguousarray(state.log_weights, dtype=float), np.ascontiguousarray(state.means, dtype=float),
-        np.ascontiguousarray(state.covariances, dtype=float), np.ascontiguousarray(state.counts, dtype=np.int64),
-        np.ascontiguousarray(state.log_totals, dtype=float), t_lw, t_m, t_c, log_floor, 0,
-        np.arange(len(floor), dtype=np.int64), state.pidx, int(max_components), log_prune,
-        float(merge_distance**2), kernels.constants())
+        np.ascontiguousarray(state.log_weights, dtype=float),
+        np.ascontiguousarray(state.means, dtype=float),
+        np.ascontiguousarray(state.covariances, dtype=float),
+        np.ascontiguousarray(state.counts, dtype=np.int64),
+        np.ascontiguousarray(state.log_totals, dtype=float),
+        t_lw,
+        t_m,
+        t_c,
+        log_floor,
+        0,
+        np.arange(len(floor), dtype=np.int64),
+        state.pidx,
+        int(max_components),
+        log_prune,
+        float(merge_distance**2),
+        kernels.constants(),
+    )
     return BeliefArrays(*out, state.periodic, state.names)

@@ -45,8 +45,9 @@ class Keypoints:
 
 def make_sift(features) -> cv2.SIFT:
     """`cv2.SIFT_create` with the settings of `settings.Features`."""
-    return cv2.SIFT_create(0, features.n_octave_layers, features.contrast_threshold, features.edge_threshold,
-                           features.sigma)
+    return cv2.SIFT_create(
+        0, features.n_octave_layers, features.contrast_threshold, features.edge_threshold, features.sigma
+    )
 
 
 def detect(image: np.ndarray, sift: cv2.SIFT) -> Keypoints:
@@ -54,14 +55,26 @@ def detect(image: np.ndarray, sift: cv2.SIFT) -> Keypoints:
     order does not depend on OpenCV's threading."""
     kps, desc = sift.detectAndCompute(image, None)
     if not kps:
-        return Keypoints(np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, np.int32),
-                         np.zeros((0, DESCRIPTOR_SIZE), np.float32))
+        return Keypoints(
+            np.zeros((0, 2)),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0, np.int32),
+            np.zeros((0, DESCRIPTOR_SIZE), np.float32),
+        )
     xy = np.array([k.pt for k in kps], dtype=float)
     size = np.array([k.size for k in kps], dtype=float)
     angle = np.array([k.angle for k in kps], dtype=float)
     order = np.lexsort((angle, size, xy[:, 0], xy[:, 1]))
-    return Keypoints(xy[order], size[order], angle[order], np.array([k.response for k in kps])[order],
-                     np.array([k.octave for k in kps], dtype=np.int32)[order], desc[order].astype(np.float32))
+    return Keypoints(
+        xy[order],
+        size[order],
+        angle[order],
+        np.array([k.response for k in kps])[order],
+        np.array([k.octave for k in kps], dtype=np.int32)[order],
+        desc[order].astype(np.float32),
+    )
 
 
 def _mutual_best(i: np.ndarray, j: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -77,8 +90,14 @@ def _mutual_best(i: np.ndarray, j: np.ndarray, d: np.ndarray) -> tuple[np.ndarra
     return i[both], j[both]
 
 
-def match_by_surface(surf_a: np.ndarray, surf_b: np.ndarray, kp_a: Keypoints, kp_b: Keypoints,
-                     tolerance: float, max_descriptor_distance: float) -> tuple[np.ndarray, np.ndarray]:
+def match_by_surface(
+    surf_a: np.ndarray,
+    surf_b: np.ndarray,
+    kp_a: Keypoints,
+    kp_b: Keypoints,
+    tolerance: float,
+    max_descriptor_distance: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Correspondences (ia, ib) between two views of a rendered object.
 
     surf_a (Na, 3), surf_b (Nb, 3): object-frame surface points of the keypoints (NaN: not on the object).
@@ -98,8 +117,9 @@ def match_by_surface(surf_a: np.ndarray, surf_b: np.ndarray, kp_a: Keypoints, kp
     return _mutual_best(ia[keep], ib[keep], d[keep])
 
 
-def match_turntable(kp_a: Keypoints, kp_b: Keypoints, ratio: float, ransac_px: float,
-                    seed: int) -> tuple[np.ndarray, np.ndarray]:
+def match_turntable(
+    kp_a: Keypoints, kp_b: Keypoints, ratio: float, ransac_px: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Correspondences (ia, ib) between two photographs of a turntable: mutual nearest neighbours (exact L2)
     passing the ratio test both ways, sizes within `SCALE_RATIO`, then the inliers of a RANSAC fundamental
     matrix (`ransac_px` pixels; OpenCV's RNG seeded with `seed`) that also move like their 6 nearest
@@ -114,8 +134,11 @@ def match_turntable(kp_a: Keypoints, kp_b: Keypoints, ratio: float, ransac_px: f
     fwd = bf.knnMatch(kp_a.descriptors, kp_b.descriptors, k=2)
     bwd = bf.knnMatch(kp_b.descriptors, kp_a.descriptors, k=2)
     back = {m[0].queryIdx: m[0].trainIdx for m in bwd if len(m) == 2 and m[0].distance < ratio * m[1].distance}
-    pairs = [(m[0].queryIdx, m[0].trainIdx) for m in fwd
-             if len(m) == 2 and m[0].distance < ratio * m[1].distance and back.get(m[0].trainIdx) == m[0].queryIdx]
+    pairs = [
+        (m[0].queryIdx, m[0].trainIdx)
+        for m in fwd
+        if len(m) == 2 and m[0].distance < ratio * m[1].distance and back.get(m[0].trainIdx) == m[0].queryIdx
+    ]
     if len(pairs) < 8:
         return np.zeros(0, int), np.zeros(0, int)
     ia, ib = np.array(pairs).T

@@ -27,15 +27,20 @@ def figure6(cfg, model, path: str | Path, view: int = 3) -> Path:
     db = model.database
     obj = int(next(c for c, o in enumerate(cfg.objects) if o.tin is not None))
     tin = scenes.tins(cfg)[obj]
-    train_img = render(tin, scenes.training_camera(cfg), relative_pose(cfg.training_azimuths[view],
-                       cfg.training.distance_m), scenes.training_conditions(cfg),
-                       np.random.default_rng([cfg.seed, 10, obj, view]))
+    train_img = render(
+        tin,
+        scenes.training_camera(cfg),
+        relative_pose(cfg.training_azimuths[view], cfg.training.distance_m),
+        scenes.training_conditions(cfg),
+        np.random.default_rng([cfg.seed, 10, obj, view]),
+    )
     detect.init_detector(*detect.detector_args(cfg, db))
     pose = relative_pose(cfg.training_azimuths[view] + np.deg2rad(5.0), float(np.mean(cfg.detection.distances_m)))
     seed = [cfg.seed, 9, obj, view]
     dets = detect.detect_item((obj, pose, CALIBRATION_VARIANTS - 1, seed))
-    conditions = scenes.with_backdrop_offset(scenes.variant_conditions(cfg, obj, CALIBRATION_VARIANTS - 1),
-                                             np.random.default_rng(seed))
+    conditions = scenes.with_backdrop_offset(
+        scenes.variant_conditions(cfg, obj, CALIBRATION_VARIANTS - 1), np.random.default_rng(seed)
+    )
     test_img = render(tin, scenes.test_camera(cfg), pose, conditions, np.random.default_rng(seed))
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.6), gridspec_kw={"width_ratios": [1, 1]})
@@ -49,18 +54,24 @@ def figure6(cfg, model, path: str | Path, view: int = 3) -> Path:
     sup = (db.suppressed_object == obj) & (db.suppressed_view == view)
     ax.plot(db.suppressed_xy[sup, 0], db.suppressed_xy[sup, 1], "x", color="0.7", ms=3, mew=0.6)
     c = db.counts
-    ax.set_title(f"(a) training view {view} of {cfg.objects[obj].name}: {sel.sum()} database features "
-                 f"(colour = type), {sup.sum()} suppressed (×)\nall views: {c['keypoints']} keypoints, "
-                 f"{c['suppressed_share']:.0%} suppressed, {c['physical_features']} physical features, "
-                 f"{c['types']} types", fontsize=9)
+    ax.set_title(
+        f"(a) training view {view} of {cfg.objects[obj].name}: {sel.sum()} database features "
+        f"(colour = type), {sup.sum()} suppressed (×)\nall views: {c['keypoints']} keypoints, "
+        f"{c['suppressed_share']:.0%} suppressed, {c['physical_features']} physical features, "
+        f"{c['types']} types",
+        fontsize=9,
+    )
     ax = axes[1]
     ax.imshow(test_img, cmap="gray", vmin=0, vmax=255)
     for ok, colour in ((False, "red"), (True, "lime")):
         m = dets.correct == ok
         for x, y, s in zip(dets.u[m], dets.v[m], dets.size[m], strict=True):
             ax.add_patch(plt.Circle((x, y), max(s / 2, 2.0), fill=False, color=colour, lw=1.0))
-    ax.set_title(f"(b) a test view under bad conditions: {int(dets.correct.sum())} correct (green) and "
-                 f"{int((~dets.correct).sum())} false (red) matches", fontsize=9)
+    ax.set_title(
+        f"(b) a test view under bad conditions: {int(dets.correct.sum())} correct (green) and "
+        f"{int((~dets.correct).sum())} false (red) matches",
+        fontsize=9,
+    )
     for ax in axes:
         ax.set_axis_off()
     return _saved(fig, path, 110)

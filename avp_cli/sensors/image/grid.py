@@ -72,8 +72,9 @@ def grid_axes(cfg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     d = cfg.detection
     n = round(360.0 / d.azimuth_step_deg)
     az = np.mod(np.deg2rad(d.azimuth_offset_deg + d.azimuth_step_deg * np.arange(n)), 2 * np.pi)
-    objs = np.array([c for c, o in enumerate(cfg.objects) if o.tin is not None or o.test_images is not None],
-                    dtype=np.int64)
+    objs = np.array(
+        [c for c, o in enumerate(cfg.objects) if o.tin is not None or o.test_images is not None], dtype=np.int64
+    )
     return az, np.asarray(d.distances_m, dtype=float), objs
 
 
@@ -82,24 +83,42 @@ def grid_items(cfg) -> list[tuple]:
     photographs checked first: `UserError` naming a missing or bad one)."""
     az, dist, objs = grid_axes(cfg)
     photos = {int(c): grid_photo_files(cfg, int(c)) for c in objs if cfg.objects[c].tin is None}
-    return [(int(c), relative_pose(float(a), float(r)), g, [cfg.seed, 8, int(c), g, i, j],
-             photos[int(c)][i * len(dist) + j] if int(c) in photos else None)
-            for c in objs for g in range(cfg.detection.variants)
-            for i, a in enumerate(az) for j, r in enumerate(dist)]
+    return [
+        (
+            int(c),
+            relative_pose(float(a), float(r)),
+            g,
+            [cfg.seed, 8, int(c), g, i, j],
+            photos[int(c)][i * len(dist) + j] if int(c) in photos else None,
+        )
+        for c in objs
+        for g in range(cfg.detection.variants)
+        for i, a in enumerate(az)
+        for j, r in enumerate(dist)
+    ]
 
 
 def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
     """Render, detect and match every cell (module docstring); deterministic for a config and database."""
     az, dist, objs = grid_axes(cfg)
     if len(objs) == 0:
-        raise UserError(f"{cfg.source}: objects: the detection grid needs at least one rendered object (tin) "
-                        "or a photographed one with test_images")
+        raise UserError(
+            f"{cfg.source}: objects: the detection grid needs at least one rendered object (tin) "
+            "or a photographed one with test_images"
+        )
     t0 = time.perf_counter()
     items = grid_items(cfg)
     scenes.decode_inputs(cfg)
-    dets = parallel_map(detect.detect_item, items, workers=cfg.workers, initializer=detect.init_detector,
-                        initargs=detect.detector_args(cfg, model.database), desc="detection grid",
-                        progress=progress, chunksize=4)
+    dets = parallel_map(
+        detect.detect_item,
+        items,
+        workers=cfg.workers,
+        initializer=detect.init_detector,
+        initargs=detect.detector_args(cfg, model.database),
+        desc="detection grid",
+        progress=progress,
+        chunksize=4,
+    )
     counts = np.array([len(d) for d in dets])
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
@@ -108,12 +127,27 @@ def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
 
     correct = cat("correct", bool)
     rendered = sum(item[4] is None for item in items)
-    meta = {"grid_hash": cfg.grid_hash(), "config_hash": cfg.likelihood_hash(), "cells": len(items),
-            "build_s": time.perf_counter() - t0, "workers": cfg.workers,
-            "detections_per_cell": float(counts.mean()) if len(counts) else 0.0,
-            "correct_per_cell": float(correct.sum() / rendered) if rendered else float("nan")}
-    return DetectionGrid(az, dist, objs, offsets, cat("type", np.int32), cat("u", np.float32), cat("v", np.float32),
-                         cat("size", np.float32), correct, meta)
+    meta = {
+        "grid_hash": cfg.grid_hash(),
+        "config_hash": cfg.likelihood_hash(),
+        "cells": len(items),
+        "build_s": time.perf_counter() - t0,
+        "workers": cfg.workers,
+        "detections_per_cell": float(counts.mean()) if len(counts) else 0.0,
+        "correct_per_cell": float(correct.sum() / rendered) if rendered else float("nan"),
+    }
+    return DetectionGrid(
+        az,
+        dist,
+        objs,
+        offsets,
+        cat("type", np.int32),
+        cat("u", np.float32),
+        cat("v", np.float32),
+        cat("size", np.float32),
+        correct,
+        meta,
+    )
 
 
 def load_or_build_grid(cfg, model, progress: bool = False, path: str | Path | None = None) -> DetectionGrid:

@@ -95,8 +95,10 @@ def declared_size(path: Path) -> tuple[int, int]:
             with Image.open(path) as im:  # lazy: reads the header only
                 return im.size
     except Image.DecompressionBombError:
-        raise _Bad(f"declares more than {Image.MAX_IMAGE_PIXELS * 2} pixels (at most {MAX_PIXELS} = "
-                   f"{MAX_SIDE}×{MAX_SIDE} allowed)") from None
+        raise _Bad(
+            f"declares more than {Image.MAX_IMAGE_PIXELS * 2} pixels (at most {MAX_PIXELS} = "
+            f"{MAX_SIDE}×{MAX_SIDE} allowed)"
+        ) from None
     except (OSError, ValueError, SyntaxError):
         raise _Bad("not a readable image (PNG, JPEG, TIFF, BMP, ...)") from None
 
@@ -105,8 +107,9 @@ def _checked_size(path: Path, want: tuple[int, int] | None, camera: str | None) 
     """Header size of `path` within `MAX_PIXELS` (and equal to `want` (height, width) when given)."""
     width, height = declared_size(path)
     if width < 1 or height < 1 or width * height > MAX_PIXELS:
-        raise _Bad(f"the image declares {width}×{height} pixels (allowed: 1 to {MAX_PIXELS} = "
-                   f"{MAX_SIDE}×{MAX_SIDE} pixels)")
+        raise _Bad(
+            f"the image declares {width}×{height} pixels (allowed: 1 to {MAX_PIXELS} = {MAX_SIDE}×{MAX_SIDE} pixels)"
+        )
     if want is not None and (height, width) != tuple(want):
         raise _Bad(f"the image is {width}×{height} pixels but {camera} is {want[1]}×{want[0]}")
     return width, height
@@ -152,8 +155,10 @@ def _digits(digits: str) -> str:
 def pattern_problems(pattern: str, fields: tuple[str, ...]) -> list[str]:
     """What is wrong with a file-name `pattern` whose replacement fields may be only `fields` (each required),
     each with at most a float format spec of width ≤ `MAX_WIDTH` and precision ≤ `MAX_PRECISION`."""
-    allowed = (f"allowed: {' and '.join('{' + f + '}' for f in fields)}, each optionally with a float format such "
-               f"as ':05.1f' of width <= {MAX_WIDTH} and precision <= {MAX_PRECISION}")
+    allowed = (
+        f"allowed: {' and '.join('{' + f + '}' for f in fields)}, each optionally with a float format such "
+        f"as ':05.1f' of width <= {MAX_WIDTH} and precision <= {MAX_PRECISION}"
+    )
     try:
         parts = list(string.Formatter().parse(pattern))
     except ValueError as exc:
@@ -167,9 +172,13 @@ def pattern_problems(pattern: str, fields: tuple[str, ...]) -> list[str]:
         field = "{" + name + (f"!{conversion}" if conversion else "") + (f":{spec}" if spec else "") + "}"
         seen.add(re.split(r"[.\[]", name)[0])
         if name not in fields:
-            what = ("attribute access and indexing are not allowed" if name.split(".")[0].split("[")[0] in fields
-                    else "positional fields are not allowed" if name == "" or name.isdigit()
-                    else "unknown field")
+            what = (
+                "attribute access and indexing are not allowed"
+                if name.split(".")[0].split("[")[0] in fields
+                else "positional fields are not allowed"
+                if name == "" or name.isdigit()
+                else "unknown field"
+            )
             problems.append(f"{shown(field)}: {what} ({allowed})")
             continue
         if conversion:
@@ -178,8 +187,11 @@ def pattern_problems(pattern: str, fields: tuple[str, ...]) -> list[str]:
         if m is None:
             problems.append(f"{shown(field)}: {shown(spec)} is not a float format spec ({allowed})")
         else:
-            too_big = [f"{what} {_digits(m[what])} is more than {bound}" for what, bound in
-                       (("width", MAX_WIDTH), ("precision", MAX_PRECISION)) if _number(m[what]) > bound]
+            too_big = [
+                f"{what} {_digits(m[what])} is more than {bound}"
+                for what, bound in (("width", MAX_WIDTH), ("precision", MAX_PRECISION))
+                if _number(m[what]) > bound
+            ]
             if too_big:
                 problems.append(f"{shown(field)}: {', '.join(too_big)} ({allowed})")
     for f in fields:
@@ -214,8 +226,10 @@ def file_digest(files: list[Path], folders: list[tuple[str, Path]] = ()) -> str:
 
 
 #: sha256 of the textures shipped in data/labels/ when the hashes began to cover the textures' bytes
-SHIPPED_TEXTURES = {"backdrop": "6bea73e91651b56264cd6c255c84021e4b37e16e7c897e61088588231d0aec0d",
-                    "occluder": "230398afe58b060356319b7fdad2dd83e6e7c9403aa8faee5cd4726a04d27e95"}
+SHIPPED_TEXTURES = {
+    "backdrop": "6bea73e91651b56264cd6c255c84021e4b37e16e7c897e61088588231d0aec0d",
+    "occluder": "230398afe58b060356319b7fdad2dd83e6e7c9403aa8faee5cd4726a04d27e95",
+}
 
 
 def texture_digests(cfg) -> dict[str, str]:

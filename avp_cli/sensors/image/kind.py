@@ -45,8 +45,10 @@ class ImageKind(ExperimentKind):
         return cfg.source
 
     def with_particles(self, cfg, particles: int):
-        raise UserError(f"--particles {particles}: the image experiment runs the gmm estimator only (its "
-                        "config has no particle filter)")
+        raise UserError(
+            f"--particles {particles}: the image experiment runs the gmm estimator only (its "
+            "config has no particle filter)"
+        )
 
     def job_config(self, cfg) -> dict:
         """The dump with the file's path (the config's relative paths resolve against it)."""
@@ -90,8 +92,10 @@ class ImageKind(ExperimentKind):
                 model = self.fit(cfg, progress=request.progress)
                 elapsed = time.perf_counter() - start
                 request.save(model, target, elapsed)
-            request.echo(f"wrote {target} in {elapsed:.1f} s with {cfg.workers} workers (config hash "
-                         f"{cfg.likelihood_hash()[:12]})")
+            request.echo(
+                f"wrote {target} in {elapsed:.1f} s with {cfg.workers} workers (config hash "
+                f"{cfg.likelihood_hash()[:12]})"
+            )
         request.echo(image_train.summary(model))
         if request.plot is not None:
             from avp_cli.sensors.image.figures import figure6, figure7
@@ -101,8 +105,10 @@ class ImageKind(ExperimentKind):
                 plot.mkdir(parents=True, exist_ok=True)
                 paths = [figure6(cfg, model, plot / "figure6.png"), figure7(model, plot / "figure7.png")]
             except OSError as exc:
-                raise UserError(f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
-                                f"likelihoods are saved in {target}") from None
+                raise UserError(
+                    f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
+                    f"likelihoods are saved in {target}"
+                ) from None
             print(f"wrote {paths[0]} and {paths[1]}", file=sys.stderr)
 
     def check_run(self, cfg, methods, steps_out, config_path: str) -> None:
@@ -110,9 +116,11 @@ class ImageKind(ExperimentKind):
             if m.estimator != "gmm":
                 raise UserError(f"the image experiment runs the gmm estimator only (got --estimator {m.estimator})")
             if m.strategy != "random" and m.planner not in IMAGE_CRITERIA:
-                raise UserError(f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got --planner "
-                                f"{m.planner}): the paper's estimated observation is empty with thousands of "
-                                "rarely matched feature types")
+                raise UserError(
+                    f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got --planner "
+                    f"{m.planner}): the paper's estimated observation is empty with thousands of "
+                    "rarely matched feature types"
+                )
 
     def trial_setup(self, cfg, likelihoods: str | Path, backend: str = "numpy"):
         from avp_cli.sensors.image.trials import ImageTrialSetup, trained_files
@@ -120,13 +128,16 @@ class ImageKind(ExperimentKind):
         model, grid = trained_files(cfg, likelihoods, str(cfg.source))
         return ImageTrialSetup.build(cfg, model, grid, backend)
 
-    def bench(self, cfg, config_path: Path, likelihoods: Path | None, steps: int, compare: bool,
-              backend: str) -> tuple[dict, str]:
+    def bench(
+        self, cfg, config_path: Path, likelihoods: Path | None, steps: int, compare: bool, backend: str
+    ) -> tuple[dict, str]:
         """The planned step (`avp_cli.sensors.image.bench`) on both backends: `steps` steps, after one and two
         views of steps/2 random trials; needs the trained model and the detection grid."""
         if compare:
-            raise UserError(f"{config_path}: --compare runs the synthetic sensor's peers; an image config times "
-                            "its planned step only (without --compare)")
+            raise UserError(
+                f"{config_path}: --compare runs the synthetic sensor's peers; an image config times "
+                "its planned step only (without --compare)"
+            )
         from avp_cli.sensors.image.bench import format_planning, planning_steps
         from avp_cli.sensors.image.grid import DetectionGrid
         from avp_cli.sensors.image.sensor import ImageSensor
@@ -140,13 +151,17 @@ class ImageKind(ExperimentKind):
         """The base files, which a point must keep: an image sweep varies only what the trained model and the
         detection grid do not depend on (their training takes minutes: not per point)."""
         if (cfg.likelihood_hash(), cfg.grid_hash()) != (base.likelihood_hash(), base.grid_hash()):
-            raise UserError(f"--set: sweep run {index} changes what the trained model or the detection grid of "
-                            f"{config_path} depend on; an image sweep varies only the other keys (prior, filter, "
-                            "planner, planning, running, estimator, trials)")
+            raise UserError(
+                f"--set: sweep run {index} changes what the trained model or the detection grid of "
+                f"{config_path} depend on; an image sweep varies only the other keys (prior, filter, "
+                "planner, planning, running, estimator, trials)"
+            )
         self.check_trained(cfg, config_path, base_file)
         return base_file
 
     def observation_text(self, cfg, detected) -> str:
         """Each match (`avp_cli.sensors.image.sensor.Observation`) as type@(u, v)/size in pixels, joined by ';'."""
-        return ";".join(f"type {t}@({u:.0f}, {v:.0f})/{z:.1f}px" for t, u, v, z in
-                        zip(detected.type, detected.u, detected.v, detected.size, strict=True))
+        return ";".join(
+            f"type {t}@({u:.0f}, {v:.0f})/{z:.1f}px"
+            for t, u, v, z in zip(detected.type, detected.u, detected.v, detected.size, strict=True)
+        )

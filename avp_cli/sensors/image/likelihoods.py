@@ -66,8 +66,10 @@ ARRAYS = ("log_weights", "means", "covariances", "detection", "clutter", "counts
 def canonical(azimuth, distance, bearing, size, focal_px) -> np.ndarray:
     """(M, 3) z = (α, ℓ, a) of training keypoints: view azimuth (rad), lateral offset distance·tan(bearing)
     (m), log(distance·size/focal) (log m)."""
-    return np.stack([np.mod(azimuth, TWO_PI), distance * np.tan(bearing),
-                     np.log(distance * np.asarray(size, float) / focal_px)], axis=-1)
+    return np.stack(
+        [np.mod(azimuth, TWO_PI), distance * np.tan(bearing), np.log(distance * np.asarray(size, float) / focal_px)],
+        axis=-1,
+    )
 
 
 @dataclass(frozen=True)
@@ -142,16 +144,29 @@ class TypeLikelihoods:
             row = []
             for c in range(lw.shape[1]):  # classes
                 keep = np.isfinite(lw[i, c])
-                row.append(FeatureLikelihood(float(floor[i]), GaussianMixture.from_log_weights(
-                    lw[i, c][keep], mw[i, c][keep], sw[i, c][keep], PERIODIC)))
+                row.append(
+                    FeatureLikelihood(
+                        float(floor[i]),
+                        GaussianMixture.from_log_weights(lw[i, c][keep], mw[i, c][keep], sw[i, c][keep], PERIODIC),
+                    )
+                )
             out.append(row)
         return out
 
 
 # ---- fitting ----------------------------------------------------------------------------------------------
-def fit_densities(z: np.ndarray, obj: np.ndarray, ftype: np.ndarray, feature: np.ndarray, n_types: int,
-                  n_views: np.ndarray, min_std: np.ndarray, max_components: int, seed: int,
-                  workers: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+def fit_densities(
+    z: np.ndarray,
+    obj: np.ndarray,
+    ftype: np.ndarray,
+    feature: np.ndarray,
+    n_types: int,
+    n_views: np.ndarray,
+    min_std: np.ndarray,
+    max_components: int,
+    seed: int,
+    workers: int = 1,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
     """ρ_tc per class and type from training keypoints z (M, 3) with their object, type and physical feature.
 
     A physical feature's keypoints, in azimuth order, are cut into *segments* of at most `SEGMENT_VIEWS`
@@ -229,7 +244,7 @@ def _segments(azimuth: np.ndarray, feature: np.ndarray, max_components: int) -> 
     first = np.r_[0, np.cumsum(n)[:-1]]
     rank[order] = np.arange(len(feature)) - first[inverse[order]]
     pieces = np.minimum(np.ceil(n / SEGMENT_VIEWS), max_components).astype(np.int64)  # per feature
-    out[:] = (ids[inverse] * 64 + rank * pieces[inverse] // n[inverse])
+    out[:] = ids[inverse] * 64 + rank * pieces[inverse] // n[inverse]
     return out
 
 
@@ -264,8 +279,16 @@ def _em(z: np.ndarray, segment: np.ndarray, k: int, min_std: np.ndarray, seed: i
         init = np.zeros((k, 3))
         np.add.at(init, inverse, y)
         init /= np.bincount(inverse, minlength=k)[:, None]
-    gm = SkGaussianMixture(k, covariance_type="full", reg_covar=1.0, max_iter=100, tol=1e-4,
-                           means_init=init, init_params="k-means++", random_state=seed % (2**31))
+    gm = SkGaussianMixture(
+        k,
+        covariance_type="full",
+        reg_covar=1.0,
+        max_iter=100,
+        tol=1e-4,
+        means_init=init,
+        init_params="k-means++",
+        random_state=seed % (2**31),
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         gm.fit(y)
@@ -275,8 +298,14 @@ def _em(z: np.ndarray, segment: np.ndarray, k: int, min_std: np.ndarray, seed: i
     return gm.weights_, m, 0.5 * (S + np.swapaxes(S, 1, 2))
 
 
-def calibrate(expected: np.ndarray, hits: np.ndarray, false: np.ndarray, n_views: int,
-              type_keypoints: np.ndarray, shrinkage: float) -> tuple[np.ndarray, np.ndarray, dict]:
+def calibrate(
+    expected: np.ndarray,
+    hits: np.ndarray,
+    false: np.ndarray,
+    n_views: int,
+    type_keypoints: np.ndarray,
+    shrinkage: float,
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Detection probability (T,) and clutter rate (T,) from calibration counts (see the module docstring).
 
     expected (T,) O_t, hits (T,) H_t, false (T,) F_t over `n_views` views; type_keypoints (T,) m_t.
@@ -285,7 +314,10 @@ def calibrate(expected: np.ndarray, hits: np.ndarray, false: np.ndarray, n_views
     lam_bar = false.sum() / max(n_views, 1) * type_keypoints / max(type_keypoints.sum(), 1)
     p = np.clip((hits + shrinkage * p_bar) / (expected + shrinkage), 0.0, 1.0)
     lam = (false + shrinkage * lam_bar) / (n_views + shrinkage)
-    info = {"global_detection_probability": float(p_bar),
-            "false_matches_per_view": float(false.sum() / max(n_views, 1)),
-            "correct_matches_per_view": float(hits.sum() / max(n_views, 1)), "views": int(n_views)}
+    info = {
+        "global_detection_probability": float(p_bar),
+        "false_matches_per_view": float(false.sum() / max(n_views, 1)),
+        "correct_matches_per_view": float(hits.sum() / max(n_views, 1)),
+        "views": int(n_views),
+    }
     return p, lam, info

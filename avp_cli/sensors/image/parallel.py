@@ -24,8 +24,17 @@ def _start(initializer: Callable, initargs: tuple) -> None:
     initializer(*initargs)
 
 
-def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], *, workers: int, initializer: Callable,
-                 initargs: tuple = (), desc: str = "", progress: bool = False, chunksize: int = 1) -> list[Any]:
+def parallel_map(
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    *,
+    workers: int,
+    initializer: Callable,
+    initargs: tuple = (),
+    desc: str = "",
+    progress: bool = False,
+    chunksize: int = 1,
+) -> list[Any]:
     """[fn(item) for item in items] after `initializer(*initargs)` in each process."""
     from tqdm import tqdm
 
@@ -38,8 +47,12 @@ def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], *, workers: int
                 out.append(fn(item))
                 bar.update()
             return out
-        with ProcessPoolExecutor(min(workers, len(items)), mp_context=get_context("spawn"),
-                                 initializer=_start, initargs=(initializer, initargs)) as pool:
+        with ProcessPoolExecutor(
+            min(workers, len(items)),
+            mp_context=get_context("spawn"),
+            initializer=_start,
+            initargs=(initializer, initargs),
+        ) as pool:
             out = []
             for res in pool.map(fn, items, chunksize=chunksize):
                 out.append(res)

@@ -62,8 +62,10 @@ def photo_files(cfg, index: int) -> tuple[list[Path], np.ndarray]:
         except OSError as exc:
             raise UserError(f"{key}.dir: {folder}: cannot be listed ({exc.strerror or exc})") from None
         if len(files) != len(az):
-            raise UserError(f"{key}.azimuths_deg: {folder} holds {len(files)} image files but azimuths_deg "
-                            f"lists {len(az)} azimuths (image files end in {', '.join(IMAGE_SUFFIXES)})")
+            raise UserError(
+                f"{key}.azimuths_deg: {folder} holds {len(files)} image files but azimuths_deg "
+                f"lists {len(az)} azimuths (image files end in {', '.join(IMAGE_SUFFIXES)})"
+            )
         return files, az
     files = []
     for a in az:
@@ -88,8 +90,12 @@ def load_photos(cfg, index: int) -> PhotoSet:
         raise UserError(f"{key}.azimuths_deg: an azimuth is listed twice (mod 360°)")
     images = [read_grey(path, key, want, "camera.training") for path in files]
     order = np.argsort(np.mod(az, 360.0), kind="stable")
-    return PhotoSet([images[i] for i in order], np.deg2rad(np.mod(az[order], 360.0)),
-                    float(cfg.objects[index].images.distance_m), [files[i] for i in order])
+    return PhotoSet(
+        [images[i] for i in order],
+        np.deg2rad(np.mod(az[order], 360.0)),
+        float(cfg.objects[index].images.distance_m),
+        [files[i] for i in order],
+    )
 
 
 def grid_azimuths_deg(cfg) -> np.ndarray:
@@ -115,8 +121,9 @@ def grid_photo_files(cfg, index: int, decode: bool = True) -> list[Path]:
             try:
                 path = folder / t.pattern.format(azimuth=float(a), distance=float(r))
             except (ValueError, KeyError, IndexError) as exc:
-                raise UserError(f"{key}.pattern: {t.pattern!r} cannot format azimuth {a:g}, distance {r:g} "
-                                f"({exc})") from None
+                raise UserError(
+                    f"{key}.pattern: {t.pattern!r} cannot format azimuth {a:g}, distance {r:g} ({exc})"
+                ) from None
             if not _is_file(path, key):
                 raise UserError(f"{key}: {path}: missing test photograph for azimuth {a:g}°, distance {r:g} m")
             (read_grey if decode else check_image)(path, key, want, "camera.test")

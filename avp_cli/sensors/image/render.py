@@ -53,8 +53,13 @@ class PinholeCamera:
     @classmethod
     def from_config(cls, intrinsics, camera) -> PinholeCamera:
         """From `settings.Intrinsics` and `settings.ImageCamera`."""
-        return cls(intrinsics.width, intrinsics.height, float(intrinsics.focal_px), float(camera.height_m),
-                   float(np.deg2rad(camera.pitch_deg)))
+        return cls(
+            intrinsics.width,
+            intrinsics.height,
+            float(intrinsics.focal_px),
+            float(camera.height_m),
+            float(np.deg2rad(camera.pitch_deg)),
+        )
 
     @property
     def centre(self) -> tuple[float, float]:
@@ -111,9 +116,18 @@ class Tin:
     @classmethod
     def from_config(cls, tin, label: np.ndarray) -> Tin:
         """From a `settings.Tin` and its loaded label."""
-        return cls(tin.radius_m, tin.body_height_m, tin.lid_height_m, tin.radius_m + tin.lid_overhang_m, label,
-                   tin.label_bottom_m, tin.label_top_m, float(np.deg2rad(tin.label_seam_deg)), tin.body_grey,
-                   tin.lid_grey)
+        return cls(
+            tin.radius_m,
+            tin.body_height_m,
+            tin.lid_height_m,
+            tin.radius_m + tin.lid_overhang_m,
+            label,
+            tin.label_bottom_m,
+            tin.label_top_m,
+            float(np.deg2rad(tin.label_seam_deg)),
+            tin.body_grey,
+            tin.lid_grey,
+        )
 
     @property
     def top(self) -> float:
@@ -173,8 +187,9 @@ class Conditions:
 def relative_pose(azimuth: float, distance: float, bearing: float = 0.0) -> np.ndarray:
     """(3,) object pose (x', y', θ') in the camera-planar frame seen from `azimuth` at `distance` and
     `bearing` (rad, m)."""
-    return np.array([distance * np.cos(bearing), distance * np.sin(bearing),
-                     np.mod(bearing + np.pi - azimuth, 2.0 * np.pi)])
+    return np.array(
+        [distance * np.cos(bearing), distance * np.sin(bearing), np.mod(bearing + np.pi - azimuth, 2.0 * np.pi)]
+    )
 
 
 def _to_object(rel_pose: np.ndarray, camera: PinholeCamera, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -222,8 +237,9 @@ def intersect(tin: Tin, origin: np.ndarray, dirs: np.ndarray, card: Card | None 
     return t, surface, card_st
 
 
-def surface_points(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, uv: np.ndarray,
-                   card: Card | None = None) -> np.ndarray:
+def surface_points(
+    tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, uv: np.ndarray, card: Card | None = None
+) -> np.ndarray:
     """Back-projection: the object-frame points (N, 3) of the tin seen through pixels uv (N, 2) of a view of
     the tin at `rel_pose`; NaN where the ray misses the tin or meets the card first."""
     uv = np.asarray(uv, dtype=float).reshape(-1, 2)
@@ -294,8 +310,9 @@ def _scaled(label: np.ndarray, octaves: float) -> np.ndarray:
     return _MIPS[key]
 
 
-def render(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Conditions,
-           rng: np.random.Generator) -> np.ndarray:
+def render(
+    tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Conditions, rng: np.random.Generator
+) -> np.ndarray:
     """(height, width) uint8 grey image of `tin` at `rel_pose` (x', y', θ') under `conditions`."""
     img = _backdrop(camera, conditions)
     box = scene_box(tin, camera, rel_pose, conditions.card)
@@ -307,8 +324,17 @@ def render(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Co
         hit = surface > 0
         if hit.any():
             patch = img[v0:v1, u0:u1]
-            patch[hit] = _shade(tin, camera, rel_pose, conditions, origin, dirs[hit], t[hit], surface[hit],
-                                None if card_st is None else card_st[hit])
+            patch[hit] = _shade(
+                tin,
+                camera,
+                rel_pose,
+                conditions,
+                origin,
+                dirs[hit],
+                t[hit],
+                surface[hit],
+                None if card_st is None else card_st[hit],
+            )
     sigma = float(np.hypot(OPTICS_BLUR_PX, conditions.blur_px))
     img = cv2.GaussianBlur(img, (0, 0), sigma)
     if conditions.noise_std > 0:
@@ -338,8 +364,17 @@ def _sample(tex: np.ndarray, col: np.ndarray, row: np.ndarray, border: int) -> n
     return cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=border).reshape(-1)[:n]
 
 
-def _shade(tin: Tin, camera: PinholeCamera, rel_pose: np.ndarray, conditions: Conditions, origin: np.ndarray,
-           dirs: np.ndarray, t: np.ndarray, surface: np.ndarray, card_st: np.ndarray | None) -> np.ndarray:
+def _shade(
+    tin: Tin,
+    camera: PinholeCamera,
+    rel_pose: np.ndarray,
+    conditions: Conditions,
+    origin: np.ndarray,
+    dirs: np.ndarray,
+    t: np.ndarray,
+    surface: np.ndarray,
+    card_st: np.ndarray | None,
+) -> np.ndarray:
     """Grey values (n,) of the n hit rays (dirs (n, 3), t (n,), surface (n,) > 0, card coordinates (n, 2)):
     albedo × (ambient + diffuse · max(0, n·l)); the card is lit from either side."""
     th = rel_pose[2]

@@ -39,8 +39,11 @@ def tins(cfg) -> list[Tin | None]:
     """The rendered tin of each object (None for a photographed object); labels loaded (UserError if not)."""
     out = []
     for i, o in enumerate(cfg.objects):
-        out.append(None if o.tin is None else
-                   Tin.from_config(o.tin, load_grey(cfg.path(o.tin.label), f"{cfg.source}: objects[{i}].tin.label")))
+        out.append(
+            None
+            if o.tin is None
+            else Tin.from_config(o.tin, load_grey(cfg.path(o.tin.label), f"{cfg.source}: objects[{i}].tin.label"))
+        )
     return out
 
 
@@ -65,8 +68,12 @@ def test_camera(cfg) -> PinholeCamera:
 def training_conditions(cfg) -> Conditions:
     """The training views' light, noise and plain backdrop."""
     t = cfg.training
-    light = Light(float(np.deg2rad(t.light.azimuth_deg)), float(np.deg2rad(t.light.elevation_deg)),
-                  t.light.diffuse, t.light.ambient)
+    light = Light(
+        float(np.deg2rad(t.light.azimuth_deg)),
+        float(np.deg2rad(t.light.elevation_deg)),
+        t.light.diffuse,
+        t.light.ambient,
+    )
     return Conditions(light=light, noise_std=t.noise_std, backdrop_grey=t.backdrop_grey)
 
 
@@ -79,17 +86,25 @@ def variant_conditions(cfg, obj: int, variant: int) -> Conditions:
     """Condition variant `variant` of object `obj` (see the module docstring); backdrop offset (0, 0)."""
     rng = np.random.default_rng([cfg.seed, 7, obj, variant])
     t = cfg.test
-    light = Light(float(np.deg2rad(_uniform(rng, t.light_azimuth_deg))),
-                  float(np.deg2rad(_uniform(rng, t.light_elevation_deg))),
-                  _uniform(rng, t.diffuse), _uniform(rng, t.ambient))
+    light = Light(
+        float(np.deg2rad(_uniform(rng, t.light_azimuth_deg))),
+        float(np.deg2rad(_uniform(rng, t.light_elevation_deg))),
+        _uniform(rng, t.diffuse),
+        _uniform(rng, t.ambient),
+    )
     blur, noise = _uniform(rng, t.blur_px), _uniform(rng, t.noise_std)
     card = None
     tin = cfg.objects[obj].tin
     if t.occluder is not None and tin is not None:
         at = float(rng.uniform(0.0, 2.0 * np.pi))
         radius = tin.radius_m + tin.lid_overhang_m + _uniform(rng, t.occluder.gap_m)
-        card = Card((radius * np.cos(at), radius * np.sin(at)), at + np.pi / 2, _uniform(rng, t.occluder.width_m),
-                    _uniform(rng, t.occluder.height_m), texture(cfg, "occluder"))
+        card = Card(
+            (radius * np.cos(at), radius * np.sin(at)),
+            at + np.pi / 2,
+            _uniform(rng, t.occluder.width_m),
+            _uniform(rng, t.occluder.height_m),
+            texture(cfg, "occluder"),
+        )
     backdrop = None
     if t.backdrop:
         defocus = _uniform(rng, t.backdrop_blur_px)

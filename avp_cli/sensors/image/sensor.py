@@ -89,8 +89,9 @@ class ImageSensor:
         u = self._cu - np.tan(b) * self._row[s]
         keep = (np.abs(b) < np.pi / 2) & (u >= 0) & (u <= self._u_max)
         g = self.grid
-        return Observation(g.type[s][keep], u[keep], g.v[s][keep].astype(float), (self._size_m[s] / r)[keep],
-                           g.correct[s][keep])
+        return Observation(
+            g.type[s][keep], u[keep], g.v[s][keep].astype(float), (self._size_m[s] / r)[keep], g.correct[s][keep]
+        )
 
     def thinned(self, observation: Observation, rng: np.random.Generator, keep: float) -> Observation:
         """`observation` with each match kept with probability `keep` (one uniform draw per match)."""

@@ -327,8 +327,10 @@ class ImageConfig(_Model):
         contents of their label or photo files, training, features, likelihood, test conditions and the bytes of
         their textures (`inputs.texture_digests`), and the detection grid's distances, whose range the
         calibration views span)."""
-        return self._hash(("seed", "camera", "objects", "training", "features", "likelihood", "test"),
-                          {"calibration_distances": self.detection.distances_m})
+        return self._hash(
+            ("seed", "camera", "objects", "training", "features", "likelihood", "test"),
+            {"calibration_distances": self.detection.distances_m},
+        )
 
     def grid_hash(self) -> str:
         """sha256 hex of what the detection grid depends on: the feature database's settings (seed, camera,
@@ -343,8 +345,14 @@ def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:
     (loading the files reports the problem)."""
     if obj.tin is not None:
         return file_digest([cfg.path(obj.tin.label)])
-    return file_digest([], [(d, cfg.path(d)) for d in ([] if obj.images is None else [obj.images.dir]) +
-                            ([] if obj.test_images is None else [obj.test_images.dir])])
+    return file_digest(
+        [],
+        [
+            (d, cfg.path(d))
+            for d in ([] if obj.images is None else [obj.images.dir])
+            + ([] if obj.test_images is None else [obj.test_images.dir])
+        ],
+    )
 
 
 # ---- loading and error messages ---------------------------------------------------------------------------
@@ -358,8 +366,12 @@ def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
     errs: list[tuple[str, str]] = []
     dims = tuple((d.name, d.kind) for d in cfg.state.dims)
     if dims != SYNTHETIC_DIMS:
-        errs.append(("state.dims", "the image sensor needs exactly the dims x (linear), y (linear), "
-                     "theta (angular) in this order"))
+        errs.append(
+            (
+                "state.dims",
+                "the image sensor needs exactly the dims x (linear), y (linear), theta (angular) in this order",
+            )
+        )
         return errs
     for i, o in enumerate(cfg.objects):
         where = f"objects[{i}]"
@@ -370,27 +382,41 @@ def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
         if o.tin is not None:
             t = o.tin
             if not t.label_bottom_m < t.label_top_m <= t.body_height_m:
-                errs.append((f"{where}.tin.label_top_m", f"the label band must satisfy label_bottom_m "
-                             f"({t.label_bottom_m}) < label_top_m ({t.label_top_m}) <= body_height_m "
-                             f"({t.body_height_m})"))
+                errs.append(
+                    (
+                        f"{where}.tin.label_top_m",
+                        f"the label band must satisfy label_bottom_m "
+                        f"({t.label_bottom_m}) < label_top_m ({t.label_top_m}) <= body_height_m "
+                        f"({t.body_height_m})",
+                    )
+                )
         if o.images is not None:
             im = o.images
             if im.azimuths_deg is None and im.pattern is None:
-                errs.append((f"{where}.images", "needs 'azimuths_deg' (one per image file of dir, in name "
-                             "order), 'pattern' (file names formatted from {azimuth}), or both"))
+                errs.append(
+                    (
+                        f"{where}.images",
+                        "needs 'azimuths_deg' (one per image file of dir, in name "
+                        "order), 'pattern' (file names formatted from {azimuth}), or both",
+                    )
+                )
             if im.pattern is not None:
                 errs += [(f"{where}.images.pattern", m) for m in pattern_problems(im.pattern, ("azimuth",))]
             if im.azimuths_deg is not None and len(im.azimuths_deg) < 2:
                 errs.append((f"{where}.images.azimuths_deg", "needs at least 2 azimuths"))
             elif im.azimuths_deg is not None and len(set(np.round(np.mod(im.azimuths_deg, 360.0), 9))) < len(
-                    im.azimuths_deg):
+                im.azimuths_deg
+            ):
                 errs.append((f"{where}.images.azimuths_deg", "an azimuth is listed twice (mod 360°)"))
         if o.test_images is not None:
             if o.images is None:
-                errs.append((f"{where}.test_images", "is for a photographed object (images:); a tin's test views "
-                             "are rendered"))
-            errs += [(f"{where}.test_images.pattern", m)
-                     for m in pattern_problems(o.test_images.pattern, ("azimuth", "distance"))]
+                errs.append(
+                    (f"{where}.test_images", "is for a photographed object (images:); a tin's test views are rendered")
+                )
+            errs += [
+                (f"{where}.test_images.pattern", m)
+                for m in pattern_problems(o.test_images.pattern, ("azimuth", "distance"))
+            ]
     for name, value in cfg.test.model_dump().items():
         if isinstance(value, list | tuple) and len(value) == 2 and not value[0] <= value[1]:
             errs.append((f"test.{name}", f"lower bound {value[0]} must not exceed upper bound {value[1]}"))
@@ -409,15 +435,22 @@ def _check(cfg: ImageConfig) -> list[tuple[str, str]]:
     if sorted(region) != sorted(linear):
         errs.append(("trials.true_pose_region", f"needs exactly the keys {', '.join(linear)}"))
     if cfg.planner.criterion != "sparse_expected_entropy":
-        errs.append(("planner.criterion", f"the image experiment plans with sparse_expected_entropy (got "
-                     f"{cfg.planner.criterion!r}): the paper's estimated observation is empty with thousands of "
-                     "rarely matched feature types"))
+        errs.append(
+            (
+                "planner.criterion",
+                f"the image experiment plans with sparse_expected_entropy (got "
+                f"{cfg.planner.criterion!r}): the paper's estimated observation is empty with thousands of "
+                "rarely matched feature types",
+            )
+        )
     if cfg.estimator.kind != "gmm":
-        errs.append(("estimator.kind", "the image experiment runs the gmm estimator only (got "
-                     f"{cfg.estimator.kind!r})"))
+        errs.append(
+            ("estimator.kind", f"the image experiment runs the gmm estimator only (got {cfg.estimator.kind!r})")
+        )
     if cfg.filter.negative_information:
-        errs.append(("filter.negative_information", "the image filter multiplies in matches only (eq. 4); "
-                     "set it to false"))
+        errs.append(
+            ("filter.negative_information", "the image filter multiplies in matches only (eq. 4); set it to false")
+        )
     for where, values in (("prior.mean", cfg.prior.mean), ("prior.std", cfg.prior.std)):
         if sorted(values) != sorted(cfg.dim_names):
             errs.append((where, f"needs exactly the dims {', '.join(cfg.dim_names)} as keys"))

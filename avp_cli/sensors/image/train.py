@@ -37,9 +37,14 @@ class ImageModel:
 
     @property
     def metadata(self) -> dict:
-        return {"format": FORMAT, "config_hash": self.database.metadata["config_hash"],
-                "database": self.database.metadata, "likelihoods": self.likelihoods.metadata,
-                "clutter_density": self.likelihoods.clutter_density, "counts": self.database.counts}
+        return {
+            "format": FORMAT,
+            "config_hash": self.database.metadata["config_hash"],
+            "database": self.database.metadata,
+            "likelihoods": self.likelihoods.metadata,
+            "clutter_density": self.likelihoods.clutter_density,
+            "counts": self.database.counts,
+        }
 
     def save(self, path: str | Path) -> None:
         arrays = {f"db_{k}": v for k, v in self.database.arrays().items()}
@@ -53,8 +58,11 @@ class ImageModel:
         if meta.get("format") != FORMAT:
             raise UserError(f"{path}: not an image likelihood file (format {meta.get('format')!r})")
         db = dbm.FeatureDatabase(**{k: arrays[f"db_{k}"] for k in dbm.ARRAYS}, metadata=meta["database"])
-        lik = TypeLikelihoods(**{k: arrays[f"lik_{k}"] for k in LIK_ARRAYS},
-                              clutter_density=float(meta["clutter_density"]), metadata=meta["likelihoods"])
+        lik = TypeLikelihoods(
+            **{k: arrays[f"lik_{k}"] for k in LIK_ARRAYS},
+            clutter_density=float(meta["clutter_density"]),
+            metadata=meta["likelihoods"],
+        )
         return cls(db, lik)
 
 
@@ -72,8 +80,10 @@ def load_trained(cfg, path: str | Path | None, config_path: str, remedy: str) ->
     model = ImageModel.load(path)
     got, want = str(model.metadata.get("config_hash", "")), cfg.likelihood_hash()
     if got != want:
-        raise UserError(f"image likelihood file {path} is stale (trained for config hash {got[:12] or 'missing'}, "
-                        f"{config_path} has {want[:12]}); retrain it with: {remedy}")
+        raise UserError(
+            f"image likelihood file {path} is stale (trained for config hash {got[:12] or 'missing'}, "
+            f"{config_path} has {want[:12]}); retrain it with: {remedy}"
+        )
     return model
 
 
@@ -114,14 +124,30 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
     min_std = np.array([np.deg2rad(ms.azimuth_deg), ms.lateral_m, ms.log_size])
     with threadpool_limits(limits=1):
         lw, means, covs, counts, fit_info = fit_densities(
-            z, db.object_index, db.keypoint_type, db.feature, db.n_types, n_views, min_std,
-            cfg.likelihood.max_components, cfg.seed, cfg.workers)
+            z,
+            db.object_index,
+            db.keypoint_type,
+            db.feature,
+            db.n_types,
+            n_views,
+            min_std,
+            cfg.likelihood.max_components,
+            cfg.seed,
+            cfg.workers,
+        )
     t2, c2 = time.perf_counter(), cpu_seconds()
     T = db.n_types
     lik = TypeLikelihoods(lw, means, covs, np.zeros(T), np.zeros(T), counts, 1.0)
     items = calibration_items(cfg)
-    dets = parallel_map(detect.detect_item, items, workers=cfg.workers, initializer=detect.init_detector,
-                        initargs=detect.detector_args(cfg, db), desc="calibration views", progress=progress)
+    dets = parallel_map(
+        detect.detect_item,
+        items,
+        workers=cfg.workers,
+        initializer=detect.init_detector,
+        initargs=detect.detector_args(cfg, db),
+        desc="calibration views",
+        progress=progress,
+    )
     expected, hits, false = np.zeros(T), np.zeros(T), np.zeros(T)
     sizes = []
     for (c, pose, _, _), d in zip(items, dets, strict=True):
@@ -143,12 +169,17 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
         log_range = float(np.log(cfg.camera.test.width / 8.0))
     kappa = 1.0 / (cfg.camera.test.width * max(log_range, 1e-3))
     t3, c3 = time.perf_counter(), cpu_seconds()
-    meta = {"config_hash": cfg.likelihood_hash(), "fit": fit_info, "calibration": cal,
-            "log_size_range": log_range, "min_std": min_std.tolist(),
-            "timings_s": {"database": t1 - t0, "densities": t2 - t1, "calibration": t3 - t2, "total": t3 - t0},
-            "cpu_s": {"database": c1 - c0, "densities": c2 - c1, "calibration": c3 - c2, "total": c3 - c0},
-            "detection_probability": {"median": float(np.median(p)), "mean": float(np.mean(p))},
-            "clutter_per_view": float(lam.sum())}
+    meta = {
+        "config_hash": cfg.likelihood_hash(),
+        "fit": fit_info,
+        "calibration": cal,
+        "log_size_range": log_range,
+        "min_std": min_std.tolist(),
+        "timings_s": {"database": t1 - t0, "densities": t2 - t1, "calibration": t3 - t2, "total": t3 - t0},
+        "cpu_s": {"database": c1 - c0, "densities": c2 - c1, "calibration": c3 - c2, "total": c3 - c0},
+        "detection_probability": {"median": float(np.median(p)), "mean": float(np.mean(p))},
+        "clutter_per_view": float(lam.sum()),
+    }
     lik = TypeLikelihoods(lw, means, covs, p, lam, counts, kappa, meta)
     return ImageModel(db, lik)
 
@@ -157,13 +188,15 @@ def summary(model: ImageModel) -> str:
     """The database counts and the likelihood fit as text."""
     m = model.likelihoods.metadata
     cal = m["calibration"]
-    lines = [dbm.summary(model.database),
-             f"{m['fit']['groups']} type likelihoods (class × type), {m['fit']['em_fits']} by EM with more than one "
-             f"component; calibration on {cal['views']} degraded views: "
-             f"{cal.get('correct_matches_per_view', float('nan')):.1f} correct and "
-             f"{cal.get('false_matches_per_view', float('nan')):.1f} false matches per view, detection "
-             f"probability {cal.get('global_detection_probability', float('nan')):.3f} per training keypoint",
-             "times: " + _phases(m["timings_s"])]
+    lines = [
+        dbm.summary(model.database),
+        f"{m['fit']['groups']} type likelihoods (class × type), {m['fit']['em_fits']} by EM with more than one "
+        f"component; calibration on {cal['views']} degraded views: "
+        f"{cal.get('correct_matches_per_view', float('nan')):.1f} correct and "
+        f"{cal.get('false_matches_per_view', float('nan')):.1f} false matches per view, detection "
+        f"probability {cal.get('global_detection_probability', float('nan')):.3f} per training keypoint",
+        "times: " + _phases(m["timings_s"]),
+    ]
     if m.get("cpu_s"):  # files trained before CPU times were recorded have none
         lines.append("CPU: " + _phases(m["cpu_s"]))
     return "\n".join(lines)

@@ -28,12 +28,15 @@ from avp_cli.sensors.image.train import ImageModel, load_trained
 def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[ImageModel, Path]:
     """The trained model at `likelihoods` and the path of its cached detection grid, refused (`UserError`,
     with the command that makes them) if missing or made for another config."""
-    untested = [f"objects[{i}] ({o.name})" for i, o in enumerate(cfg.objects)
-                if o.tin is None and o.test_images is None]
+    untested = [
+        f"objects[{i}] ({o.name})" for i, o in enumerate(cfg.objects) if o.tin is None and o.test_images is None
+    ]
     if untested:
-        raise UserError(f"{config_path}: {', '.join(untested)}: run-trials needs test views of every object; a "
-                        "photographed object needs test_images (one photograph per detection-grid cell, see "
-                        "avp_cli/sensors/image/settings.py TestPhotos)")
+        raise UserError(
+            f"{config_path}: {', '.join(untested)}: run-trials needs test views of every object; a "
+            "photographed object needs test_images (one photograph per detection-grid cell, see "
+            "avp_cli/sensors/image/settings.py TestPhotos)"
+        )
     make = f"make experiment-b (or: python benchmarks/bench_images.py {config_path})"
     model = load_trained(cfg, likelihoods, config_path, make)
     grid = grid_path(cfg)
@@ -62,9 +65,15 @@ class ImageTrialSetup:
         if method.estimator != "gmm":
             raise ValueError(f"the image experiment runs the gmm estimator only (got {method.estimator!r})")
         cfg, f = self.config, self.config.filter
-        return ImageGmmEstimator(Belief.uniform(cfg.prior_mixture(), cfg.object_names), self.sensor,
-                                 f.max_components, f.prune_below, f.merge_distance, point=cfg.estimator.point,
-                                 backend=self.backend)
+        return ImageGmmEstimator(
+            Belief.uniform(cfg.prior_mixture(), cfg.object_names),
+            self.sensor,
+            f.max_components,
+            f.prune_below,
+            f.merge_distance,
+            point=cfg.estimator.point,
+            backend=self.backend,
+        )
 
     def strategy(self, method: Method):
         """The random chooser, or the greedy chooser over the sparse criterion (`avp_cli.planning.methods`)."""
@@ -76,10 +85,18 @@ class ImageTrialSetup:
     def sparse_criterion(self):
         """The `SparseExpectedEntropyCriterion` of this sensor, built once (its azimuth tables take seconds)."""
         p = self.config.planning
-        return SparseExpectedEntropyCriterion(self.sensor.model.likelihoods, self.sensor.camera,
-                                              self.sensor.viewpoints, p.type_epsilon, p.max_types,
-                                              p.belief_components, p.product_components,
-                                              self.config.running.kept_matches, self.backend, p.stop_weight)
+        return SparseExpectedEntropyCriterion(
+            self.sensor.model.likelihoods,
+            self.sensor.camera,
+            self.sensor.viewpoints,
+            p.type_epsilon,
+            p.max_types,
+            p.belief_components,
+            p.product_components,
+            self.config.running.kept_matches,
+            self.backend,
+            p.stop_weight,
+        )
 
     def observer(self, truth, rng: np.random.Generator):
         """The trial's sensor: its condition variant drawn now from `rng`, then viewpoint index → `Observation`

@@ -90,8 +90,10 @@ class SyntheticKind(ExperimentKind):
             try:
                 paths = plot_likelihoods(table, cfg, request.plot)
             except OSError as exc:
-                raise UserError(f"cannot write the figures into --plot {request.plot}: {exc.strerror or exc}; the "
-                                f"likelihoods are saved in {target}") from None
+                raise UserError(
+                    f"cannot write the figures into --plot {request.plot}: {exc.strerror or exc}; the "
+                    f"likelihoods are saved in {target}"
+                ) from None
             print(f"wrote {len(paths)} figures to {request.plot}", file=sys.stderr)
 
     def setup(self, cfg, table, backend: str = "numpy"):

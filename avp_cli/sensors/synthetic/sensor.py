@@ -113,13 +113,9 @@ class SyntheticSensor:
 
     def detection_probability_of(self, obj_index: int, states: np.ndarray) -> np.ndarray:
         """(N, V, F) true detection probability: d_f where visible, fp_f elsewhere."""
-        return np.where(
-            self.visible(obj_index, states), self.detection_probability, self.false_positive_probability
-        )
+        return np.where(self.visible(obj_index, states), self.detection_probability, self.false_positive_probability)
 
-    def observe(
-        self, obj_index: int, state: np.ndarray, viewpoint: int, rng: np.random.Generator
-    ) -> np.ndarray:
+    def observe(self, obj_index: int, state: np.ndarray, viewpoint: int, rng: np.random.Generator) -> np.ndarray:
         """(F,) bool: one Bernoulli draw per feature for object ``obj_index`` at ``state`` (3,) from
         ``viewpoint``.
         """

@@ -93,8 +93,7 @@ def sampling_states(cfg: Config, rng: np.random.Generator, n: int) -> np.ndarray
     return sample_about(rng, n, trial_centre(cfg), lik.position_std, lik.region)
 
 
-def train_likelihoods(cfg: Config, *, progress: bool = False,
-                      sensor: SyntheticSensor | None = None) -> LikelihoodTable:
+def train_likelihoods(cfg: Config, *, progress: bool = False, sensor: SyntheticSensor | None = None) -> LikelihoodTable:
     """Fit every object × feature likelihood of ``cfg`` (see the module docstring) to ``sensor`` (default the
     config's `SyntheticSensor`; an experiment kind's may differ in its detection probabilities); returns the
     table with its calibration in ``metadata``. Deterministic for a given config and seed. Raises `UserError`
@@ -116,8 +115,9 @@ def _train(cfg: Config, progress: bool, sensor: SyntheticSensor) -> LikelihoodTa
 
     table = _empty_table(cfg, sensor)
     carried = [np.flatnonzero(incidence.any(axis=0)) for incidence in sensor.face_features]  # per object
-    bar = tqdm(total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr,
-               disable=not progress)
+    bar = tqdm(
+        total=sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr, disable=not progress
+    )
     entries: list[dict] = []
     lik = cfg.likelihood
     with bar:
@@ -128,11 +128,13 @@ def _train(cfg: Config, progress: bool, sensor: SyntheticSensor) -> LikelihoodTa
                 seed = int(np.random.default_rng([cfg.seed, 3, c, f]).integers(2**31 - 1))
                 sub = np.random.default_rng([cfg.seed, 4, c, f])  # the EM subsample first, then the scaling one
                 if lik.frame == "viewpoint":
-                    fit = fit_viewpoint_feature(poses, visible[:, f], cfg.periodic, lik.max_components,
-                                                lik.covariance_inflation, seed, sub)
+                    fit = fit_viewpoint_feature(
+                        poses, visible[:, f], cfg.periodic, lik.max_components, lik.covariance_inflation, seed, sub
+                    )
                 else:
-                    fit = fit_camera_feature(poses, visible[:, f], lik.max_components, lik.covariance_inflation,
-                                             seed, sub)
+                    fit = fit_camera_feature(
+                        poses, visible[:, f], lik.max_components, lik.covariance_inflation, seed, sub
+                    )
                 if fit is not None:
                     _place(table, c, f, fit, sensor)
                 entries.append(_entry(cfg, sensor, c, f, fit))
@@ -140,11 +142,21 @@ def _train(cfg: Config, progress: bool, sensor: SyntheticSensor) -> LikelihoodTa
             _refuse_unseen(cfg, c, entries)
     n_hold = math.ceil(lik.samples * lik.holdout / len(sensor.viewpoints))
     cal = {
-        "sampling": calibrate(table, sensor, [sampling_states(cfg, np.random.default_rng([cfg.seed, 2, c]), n_hold)
-                                              for c in range(len(cfg.objects))]),
-        "trial_region": calibrate(table, sensor, [
-            sample_states(np.random.default_rng([cfg.seed, 5, c]), max(n_hold, TRIAL_HOLDOUT_MIN),
-                          cfg.trials.true_pose_region) for c in range(len(cfg.objects))]),
+        "sampling": calibrate(
+            table,
+            sensor,
+            [sampling_states(cfg, np.random.default_rng([cfg.seed, 2, c]), n_hold) for c in range(len(cfg.objects))],
+        ),
+        "trial_region": calibrate(
+            table,
+            sensor,
+            [
+                sample_states(
+                    np.random.default_rng([cfg.seed, 5, c]), max(n_hold, TRIAL_HOLDOUT_MIN), cfg.trials.true_pose_region
+                )
+                for c in range(len(cfg.objects))
+            ],
+        ),
     }
     return replace(table, metadata=_metadata(cfg, sensor, entries, cal))
 
@@ -241,8 +253,10 @@ def _metadata(cfg: Config, sensor: SyntheticSensor, entries: list[dict], cal: di
     for e in entries:
         c, f = cfg.object_names.index(e["object"]), sensor.feature_names.index(e["feature"])
         for key, name in (("sampling", "calibration"), ("trial_region", "trial_region")):
-            e[name] = {"mae": cal[key]["mae"][c, :, f].tolist(),
-                       "coverage_2sigma": cal[key]["coverage"][c, :, f].tolist()}
+            e[name] = {
+                "mae": cal[key]["mae"][c, :, f].tolist(),
+                "coverage_2sigma": cal[key]["coverage"][c, :, f].tolist(),
+            }
     fitted = [e for e in entries if e["n_components"]]
     method = {
         "viewpoint": "EM (scikit-learn) in the camera frame pooled over viewpoints, BIC, working point, "
@@ -291,9 +305,7 @@ def summary(table: LikelihoodTable) -> str:
             rows.append(f"{e['object']:<12} {e['feature']:<10} {0:>2}  (never visible: P = floor)")
             continue
         s, cal, tr = e["spread"], e["calibration"], e.get("trial_region")
-        trial = (
-            f" {max(tr['mae']):>9.3f} {_pct(_nanmin([tr['coverage_2sigma']])):>8}" if tr is not None else ""
-        )
+        trial = f" {max(tr['mae']):>9.3f} {_pct(_nanmin([tr['coverage_2sigma']])):>8}" if tr is not None else ""
         rows.append(
             f"{e['object']:<12} {e['feature']:<10} {e['n_components']:>2} {s['x_std_m']:>6.2f} "
             f"{s['y_std_m']:>6.2f} {s['theta_std_deg']:>6.1f} {max(cal['mae']):>8.3f} "

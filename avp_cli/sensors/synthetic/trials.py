@@ -30,8 +30,9 @@ class TrialSetup:
         return self.config.prior_mixture()
 
     @classmethod
-    def build(cls, config: Config, table: LikelihoodTable, backend: str = "numpy",
-              sensor: SyntheticSensor | None = None) -> TrialSetup:
+    def build(
+        cls, config: Config, table: LikelihoodTable, backend: str = "numpy", sensor: SyntheticSensor | None = None
+    ) -> TrialSetup:
         """The setup of `config` and `table` observing `sensor` (default the config's `SyntheticSensor`)."""
         return cls(config, table, SyntheticSensor.from_config(config) if sensor is None else sensor, backend=backend)
 
