@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from helpers import ROOT
 from hypothesis import settings
 
 from avp_cli.config.load import load_config
@@ -19,8 +20,6 @@ from avp_cli.config.schema import Config
 from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.run.trials import TrialSetup
 from avp_cli.sensors.synthetic.training import train_likelihoods
-
-ROOT = Path(__file__).resolve().parents[1]
 
 # Property tests draw the same examples on every machine and run (a fresh CI clone has no example database),
 # so that a failure reproduces and a passing run means the same everywhere.
@@ -67,13 +66,13 @@ def tiny_two_objects(tmp_path_factory) -> Trained:
     return _trained(tmp_path_factory, "two_objects", samples=3000, max_components=2)
 
 
-# ---- the runner's tiny config (tests/tiny_run.py): run-trials, resume, outputs, engines
+# ---- the runner's tiny config (tests/helpers/tiny_run.py): run-trials, resume, outputs, engines
 
 
 @pytest.fixture(scope="session")
 def tiny_trained(tmp_path_factory) -> tuple[Path, Path]:
     """(config path, likelihood path) of `tiny_run.tiny_config_dict`, trained once per session."""
-    from tiny_run import trained_tiny
+    from helpers.tiny_run import trained_tiny
 
     return trained_tiny(tmp_path_factory)
 
@@ -81,7 +80,7 @@ def tiny_trained(tmp_path_factory) -> tuple[Path, Path]:
 @pytest.fixture
 def tiny_dir(tmp_path, tiny_trained, monkeypatch) -> Path:
     """The working directory, with tiny.yaml and data/likelihoods/tiny.npz (the default paths)."""
-    from tiny_run import tiny_work
+    from helpers.tiny_run import tiny_work
 
     return tiny_work(tmp_path, tiny_trained, monkeypatch)
 
@@ -89,6 +88,6 @@ def tiny_dir(tmp_path, tiny_trained, monkeypatch) -> Path:
 @pytest.fixture(scope="session")
 def tiny_reference(tmp_path_factory, tiny_trained) -> tuple:
     """(results, steps, summary) of an uninterrupted run of trials 0..5 with a steps file, 2 workers."""
-    from tiny_run import reference_run
+    from helpers.tiny_run import reference_run
 
     return reference_run(tmp_path_factory)

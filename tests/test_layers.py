@@ -3,41 +3,13 @@ to its own layer or a lower one (`avp_cli.LAYERS`), and no files import each oth
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
+from helpers.imports import graph, imports, modules
 
 import avp_cli
 
-PACKAGE = Path(avp_cli.__file__).parent
 #: the modules directly in avp_cli/: the errors below every layer, the documented names' shims above them all
 BOTTOM = {"avp_cli.errors"}
 SHIMS = {"avp_cli", "avp_cli.trials", "avp_cli.runner", "avp_cli.zoo"}
-
-
-def module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
-    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
-
-
-def modules() -> dict[str, Path]:
-    return {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
-
-
-def imports(path: Path, known: set[str]) -> set[str]:
-    """The avp_cli modules `path` imports anywhere in it (``from a import b`` counts b when it is a module)."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            found |= {a.name for a in node.names if a.name.split(".")[0] == "avp_cli"}
-        elif (
-            isinstance(node, ast.ImportFrom)
-            and node.module
-            and node.level == 0
-            and node.module.split(".")[0] == "avp_cli"
-        ):
-            subs = {f"{node.module}.{a.name}" for a in node.names} & known
-            found |= subs or {node.module}
-    return {m for m in found if m in known}
 
 
 def layer(module: str) -> float:
@@ -47,11 +19,6 @@ def layer(module: str) -> float:
     if module in SHIMS:
         return float("inf")
     return avp_cli.LAYERS.index(module.split(".")[1])
-
-
-def graph() -> dict[str, set[str]]:
-    mods = modules()
-    return {m: imports(p, set(mods)) - {m} for m, p in mods.items()}
 
 
 def test_every_module_lies_in_a_declared_layer():

@@ -17,7 +17,7 @@ in each component's frame, with the 2π copies of every pair (as `GaussianMixtur
 masses — hence P(class | non-detection) — and every component's moments are those of the exact posterior,
 the merged moments (eq. 9) and the paper's entropy bound (eq. 12) exact up to the truncated 2π copies; only
 the shape inside each component is approximated (a component wider than the likelihood gets one Gaussian
-where the exact posterior has a dip). `tests/test_negative_information.py` states that error in L1 against
+where the exact posterior has a dip). `tests/filtering/test_negative_information.py` states that error in L1 against
 a grid posterior. (A moment-preserving split of wide components before the product lowers the unreduced
 error, but the reduction back to `filter.max_components` then merges the pieces coarsely and the reduced
 belief comes out worse — 19 % against 2.6 % L1 on an octagon belief — so there is no split.)

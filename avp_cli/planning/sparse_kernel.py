@@ -5,7 +5,7 @@ with the most probable class's probability and angular variance (for the stop ru
 readable definition and the tests' oracle) as scalar numba code for the pose (x, y, θ), θ periodic: per row and
 class the pair evidences with their 2π-copies (eq. 8), the `cap` heaviest products carrying the whole product's
 mass, the floor's share of the belief, then eq. 9 + eq. 11 per class and the mixed-state entropy. It agrees with
-the reference to ~1e-12 (tests/test_sparse_expected_entropy.py). `@njit(cache=True)`, no fastmath (−inf pads),
+the reference to ~1e-12 (tests/planning/test_sparse_expected_entropy.py). `@njit(cache=True)`, no fastmath (−inf pads),
 no parallel; one module so that numba's cache follows its source.
 """
 

@@ -1,0 +1,122 @@
+"""`avp_cli.run.engines`: the in-process and process-pool engines yield the same rows, the one process pool's
+workers (run-trials', bench --compare's) ignore Ctrl-C and run one BLAS thread, and they do not outlive a killed
+run."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from helpers.processes import children
+
+from avp_cli.config.load import load_config
+from avp_cli.run.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine, process_pool
+from avp_cli.run.records import TIMING_COLUMNS, result_columns
+
+
+def _job(tiny_trained, steps: bool = False) -> TrialJob:
+    cfg_path, lik = tiny_trained
+    cfg = load_config(cfg_path)
+    combos = (
+        ("gmm", "random", "random", 20.0),
+        ("gmm", "planned", "merged_upper_bound", 20.0),
+        ("gmm", "planned", "merged_upper_bound", 35.0),
+    )
+    return TrialJob(cfg.model_dump(mode="json"), str(lik), "0" * 16, combos, steps)
+
+
+def _reproducible(text: str, columns: list[str]) -> list[list[str]]:
+    keep = [i for i, c in enumerate(columns) if c not in TIMING_COLUMNS]
+    return [[f[i] for i in keep] for f in (line.split(",") for line in text.splitlines())]
+
+
+def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(tiny_trained):
+    job = _job(tiny_trained)
+    columns = result_columns(load_config(tiny_trained[0]))
+    trials = [4, 0, 3, 1, 2]
+    here = {r.trial: _reproducible(r.results, columns) for r in InProcessEngine(job).run(trials)}
+    pool = ProcessPoolEngine(job, workers=2, window=3)
+    try:
+        got = list(pool.run(trials))
+    finally:
+        pool.close()
+    assert sorted(r.trial for r in got) == sorted(trials)
+    assert {r.trial: _reproducible(r.results, columns) for r in got} == here
+    assert all(len(rows) == len(job.combos) for rows in here.values())
+    assert isinstance(local_engine(job, 1), InProcessEngine)
+
+
+_GIVEN = None
+
+
+def _given(value) -> None:
+    global _GIVEN
+    _GIVEN = value
+
+
+def _worker_state(_) -> tuple:
+    from threadpoolctl import threadpool_info
+
+    return _GIVEN, signal.getsignal(signal.SIGINT) == signal.SIG_IGN, {p["num_threads"] for p in threadpool_info()}
+
+
+def test_process_pool_workers_run_their_initializer_ignore_ctrl_c_and_one_blas_thread():
+    with process_pool(2, _given, ("set up",)) as pool:
+        states = list(pool.map(_worker_state, range(4)))
+    assert states == [("set up", True, {1})] * 4
+    assert _GIVEN is None and signal.getsignal(signal.SIGINT) != signal.SIG_IGN  # this process untouched
+
+
+def _alive(pid: int, started: str) -> bool:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return fields[19] == started and fields[0] != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_pool_workers_exit_when_the_run_is_killed(tiny_trained, tmp_path):
+    """`kill -9` of a real `avp run-trials --workers 2`: its workers are gone within seconds (no orphans)."""
+    cfg_path, lik = tiny_trained
+    avp = Path(sys.executable).with_name("avp")
+    out = tmp_path / "killed.csv"
+    proc = subprocess.Popen(
+        [
+            str(avp),
+            "run-trials",
+            str(cfg_path),
+            "--likelihoods",
+            str(lik),
+            "--trials",
+            "100000",
+            "--workers",
+            "2",
+            "--no-progress",
+            "--out",
+            str(out),
+        ],
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 60
+    workers: dict[int, str] = {}
+    while time.monotonic() < deadline and len(workers) < 2:
+        workers = children(proc.pid)
+        time.sleep(0.05)
+    assert len(workers) >= 2, "the workers did not start"
+    while time.monotonic() < deadline and (not out.exists() or out.read_text().count("\n") < 10):
+        time.sleep(0.05)  # trials are running in the workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(p, s) for p, s in workers.items()):
+        time.sleep(0.05)
+    orphans = [p for p, s in workers.items() if _alive(p, s)]
+    for p in orphans:  # do not leave them running if the test fails
+        os.kill(p, signal.SIGKILL)
+    assert orphans == []
