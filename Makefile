@@ -50,7 +50,7 @@ lock:
 test-all: $(VENV)/installed $(VENV)/kernels-compiled
 	$(PY) -m pytest -q -m ''
 
-# ruff (the checks, and the house style: `ruff format`) on everything; mypy on the layers it checks (core, io, models, filtering, planning: [tool.mypy] in pyproject.toml)
+# ruff (the checks, and the house style: `ruff format`) on everything; mypy on the whole package, every layer ([tool.mypy] in pyproject.toml)
 lint: $(VENV)/installed
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .

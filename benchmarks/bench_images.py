@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from avp_cli.filtering.belief import Belief  # noqa: E402
+from avp_cli.run.engines import map_tasks  # noqa: E402
 from avp_cli.sensors.image.bench import draw_trial, format_planning, planning_steps  # noqa: E402
 from avp_cli.sensors.image.build import build  # noqa: E402
 from avp_cli.sensors.image.sensor import ImageSensor  # noqa: E402
@@ -38,7 +39,7 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=100, help="random trials of the belief evaluation")
     args = ap.parse_args()
     cfg = load_image_config(args.config)
-    model, grid = build(args.config, retrain=args.retrain, out=sys.stdout)
+    model, grid = build(args.config, retrain=args.retrain, out=sys.stdout, map_tasks=map_tasks)
 
     sensor = ImageSensor(cfg, model, grid)
     rng = np.random.default_rng([cfg.seed, 99])

@@ -117,7 +117,7 @@ def zoo_rows(cfg, table, n_trials: int) -> None:
                     steps[when] += [float(x) for o in out[-1:] for x in o.step_seconds]
                     views[when].append([o.sequence for o in out])
             b, a = (1e3 * float(np.median(steps[w])) for w in ("before", "after"))
-            name = f"{method.strategy} {method.planner or ''}".strip() + (" + negative" if variant == "neg" else "")
+            name = f"{method.strategy} {method.criterion or ''}".strip() + (" + negative" if variant == "neg" else "")
             print(f"{name:34} {b:8.2f} {a:8.2f} {b / a:6.1f}  {views['before'] == views['after']}")
 
 

@@ -59,7 +59,7 @@ class OracleChooser:
     stop_aware = False  # `run_trial_thresholds` asks every strategy
 
     name = "oracle"
-    planner = "oracle"
+    criterion_name = "oracle"
 
     def __init__(self, look, stop, threshold_rad: float, ang: int):
         self.look, self.stop, self.threshold, self.ang = look, stop, threshold_rad, ang
@@ -84,7 +84,7 @@ class SampledChooser:
 
     stop_aware = False  # `run_trial_thresholds` asks every strategy
 
-    name = planner = "sampled"
+    name = criterion_name = "sampled"
 
     def __init__(self, sensor, keep, stop, threshold_rad: float, ang: int, samples: int, rng, objective: str):
         self.sensor, self.keep, self.stop, self.threshold, self.ang = sensor, keep, stop, threshold_rad, ang

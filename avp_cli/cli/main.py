@@ -43,7 +43,10 @@ def _watched_stdout() -> _Stdout | None:
     except (AttributeError, OSError, ValueError):
         return None
     return _Stdout(
-        open(fd, "wb", closefd=False), encoding=out.encoding, errors=out.errors, line_buffering=out.line_buffering
+        open(fd, "wb", closefd=False),
+        encoding=out.encoding,
+        errors=out.errors,
+        line_buffering=bool(out.line_buffering),  # typeshed's TextIO says int; TextIOWrapper takes it as a bool
     )
 
 

@@ -1,7 +1,8 @@
-"""A synthetic experiment's config: the pydantic schema (`schema`), the cross-field checks (`checks`), reading
-and validating a file (`load`), messages with key paths shared by every schema (`messages`), ``KEY=VALUE``
-overrides (`overrides`), the candidate viewpoint sets (`viewpoints`). Imports the layers below it
-(`core` … `planning`: the method names); no numpy maths of its own.
+"""A synthetic experiment's config: the pydantic schema (`schema`; with the base model and the trial sections'
+accessors every kind's config shares), the cross-field checks (`checks`), reading and validating a file
+(`load`), messages with key paths shared by every schema (`messages`), ``KEY=VALUE`` overrides
+(`overrides`), the candidate viewpoint sets (`viewpoints`). Imports `core`, `io` and `planning` (the method
+names) only.
 
 `Config`, `load_config` and `validated` are importable from here."""
 

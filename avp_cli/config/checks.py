@@ -190,6 +190,7 @@ def _check_geometry(cfg: Config) -> Problems:
                 )
                 errs.append((f"objects[{i}].prism.circumradius", why))
     else:
+        assert cfg.viewpoints.poses is not None  # exactly one of ring, circle, poses (`Viewpoints`)
         r_max = max(o.prism.circumradius for o in cfg.objects)
         for j, p in enumerate(cfg.viewpoints.poses):
             gap = math.hypot(max(x0 - p.x, 0.0, p.x - x1), max(y0 - p.y, 0.0, p.y - y1))

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from pydantic import ValidationError
+from pydantic_core import ErrorDetails
 
 from avp_cli.config.checks import check
 from avp_cli.config.messages import describe, refusal
@@ -15,7 +16,7 @@ from avp_cli.errors import UserError
 from avp_cli.io.yaml_input import read_yaml
 
 
-def _fmt_error(err: dict[str, Any]) -> tuple[str, str]:
+def _fmt_error(err: ErrorDetails) -> tuple[str, str]:
     """(dotted key path, message) of one pydantic error of `Config` (`avp_cli.config.messages.describe`)."""
     return describe(err, Config)
 

@@ -13,6 +13,7 @@ import typing
 from typing import Annotated, Any
 
 from pydantic import BaseModel
+from pydantic_core import ErrorDetails
 
 from avp_cli.errors import UserError, shown
 
@@ -65,7 +66,7 @@ def model_at(root: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | N
     return ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
 
 
-def describe(err: dict[str, Any], root: type[BaseModel]) -> tuple[str, str]:
+def describe(err: ErrorDetails, root: type[BaseModel]) -> tuple[str, str]:
     """(dotted key path, message) of one pydantic error of a ``root`` model; values through `shown`."""
     loc, kind, msg = tuple(err["loc"]), err["type"], err["msg"]
     if kind == "extra_forbidden":

@@ -16,7 +16,8 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from typing import Annotated, Any, Literal
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Protocol
 
 import numpy as np
 import yaml
@@ -36,7 +37,11 @@ from avp_cli.planning.search import SEARCHES
 CRITERIA = methods.criterion_names()  # every planner criterion of any estimator (the registry's)
 STRATEGIES = methods.STRATEGIES
 ESTIMATOR_KINDS = methods.estimator_names()
-SYNTHETIC_DIMS = (("x", "linear"), ("y", "linear"), ("theta", "angular"))
+SYNTHETIC_DIMS: tuple[tuple[str, Literal["linear", "angular"]], ...] = (
+    ("x", "linear"),
+    ("y", "linear"),
+    ("theta", "angular"),
+)
 
 # ---- bounds -----------------------------------------------------------------------------------------------
 MAX_MAGNITUDE = 1.0e6  # any number (metres, degrees, nats): squares and products stay far from overflow
@@ -75,11 +80,13 @@ Positive = Annotated[Float, Field(gt=0.0)]
 Range = tuple[Float, Float]
 
 
-class _Model(BaseModel):
+class ConfigModel(BaseModel):
+    """The base of every config model (any kind's): unknown keys, ``.nan`` and ``.inf`` are refused."""
+
     model_config = ConfigDict(extra="forbid", strict=False, allow_inf_nan=False)
 
 
-class Dim(_Model):
+class Dim(ConfigModel):
     """One continuous state dimension: ``linear`` (metres) or ``angular`` (degrees in YAML, radians
     inside).
     """
@@ -88,13 +95,13 @@ class Dim(_Model):
     kind: Literal["linear", "angular"]
 
 
-class State(_Model):
+class State(ConfigModel):
     """The continuous part of the state, shared by every object class."""
 
     dims: list[Dim] = Field(max_length=MAX_ITEMS)
 
 
-class SensorConfig(_Model):
+class SensorConfig(ConfigModel):
     """A binary feature detector: reports each feature type in ``detects`` with ``detection_probability``
     when visible, with ``false_positive_probability`` when not."""
 
@@ -104,7 +111,7 @@ class SensorConfig(_Model):
     false_positive_probability: Probability
 
 
-class Camera(_Model):
+class Camera(ConfigModel):
     """View cone (full aperture, degrees, in (0, 180)), range (m) and the largest angle (degrees) between a
     face's outward normal and the direction to the camera at which the face is still seen."""
 
@@ -113,7 +120,7 @@ class Camera(_Model):
     max_incidence_deg: Float = Field(gt=0.0, le=90.0)
 
 
-class Ring(_Model):
+class Ring(ConfigModel):
     """``count`` viewpoints evenly spaced on a circle; viewpoint 0 at angle 0; each looks at the centre. At
     least 2: the random baseline moves to another viewpoint, a planner chooses among them."""
 
@@ -122,7 +129,7 @@ class Ring(_Model):
     center: Range = (0.0, 0.0)
 
 
-class Circle(_Model):
+class Circle(ConfigModel):
     """``count`` candidate poses on a circle or on an arc of it (``arc_deg`` [start, end], degrees
     counter-clockwise from +x; a full turn spaces them 360°/count apart, a shorter arc puts the first and last
     candidates at its ends), each looking at ``look_at`` (default ``center``). At least 2."""
@@ -141,7 +148,7 @@ class Circle(_Model):
         return self
 
 
-class Pose(_Model):
+class Pose(ConfigModel):
     """One camera pose: position (m) and heading (degrees, counter-clockwise from +x)."""
 
     x: Float
@@ -152,7 +159,7 @@ class Pose(_Model):
 VIEWPOINT_KINDS = ("ring", "circle", "poses")
 
 
-class Viewpoints(_Model):
+class Viewpoints(ConfigModel):
     """The candidate camera poses: exactly one of ``ring`` (the paper's), ``circle`` (a circle or an arc) or
     ``poses`` (an explicit list, at least 2); see `avp_cli.config.viewpoints`."""
 
@@ -178,14 +185,14 @@ class Viewpoints(_Model):
         return {k: v for k, v in handler(self).items() if v is not None}
 
 
-class Prism(_Model):
+class Prism(ConfigModel):
     """A regular prism seen from above: ``sides`` faces, circumradius in metres."""
 
     sides: Int = Field(ge=3, le=MAX_SIDES)
     circumradius: Positive
 
 
-class ObjectConfig(_Model):
+class ObjectConfig(ConfigModel):
     """One object class. ``faces`` maps face index (0..sides-1) to the feature names on that face; face k's
     outward normal points along theta + k·360°/sides. At least one face carries a feature."""
 
@@ -199,7 +206,7 @@ LIKELIHOOD_FRAMES = ("viewpoint", "camera")
 DEFAULT_INFLATION = {"viewpoint": [1.0], "camera": [1.0, 1.5, 2.0, 3.0]}
 
 
-class LikelihoodConfig(_Model):
+class LikelihoodConfig(ConfigModel):
     """Offline training (`avp_cli.sensors.synthetic.training`): ``samples`` (state, viewpoint) pairs per fitted
     mixture; EM fits 1..``max_components`` components, chosen by BIC.
 
@@ -231,7 +238,7 @@ class LikelihoodConfig(_Model):
         return self
 
 
-class Prior(_Model):
+class Prior(ConfigModel):
     """Initial belief per class: mean and std per dimension (degrees for angles). ``angular_components``
     (added key): when an angular std is ≥ 60°, the angular part is that many components spread evenly around
     the circle (a "uniform" angle is badly served by one wide Gaussian)."""
@@ -241,7 +248,7 @@ class Prior(_Model):
     angular_components: Int = Field(default=8, ge=2, le=64)
 
 
-class FilterConfig(_Model):
+class FilterConfig(ConfigModel):
     """Mixture reduction after each real update (paper §IV.D). ``negative_information`` (added key): also
     multiply in 1 − P(f | q, a) for every feature not detected (`avp_cli.filtering.negative`); false is the paper's."""
 
@@ -251,7 +258,7 @@ class FilterConfig(_Model):
     negative_information: bool = False
 
 
-class Planner(_Model):
+class Planner(ConfigModel):
     """Next-best-view criterion (eq. 13; ``parzen``: particles only), revisit penalty (nats per earlier visit) and
     added keys: ``mc_samples`` (``mutual_information``'s belief samples on the GMM), ``movement_cost`` (nats per
     metre of straight-line travel), ``enumerated_features`` / ``outcome_epsilon`` (``expected_entropy``: most
@@ -270,7 +277,7 @@ class Planner(_Model):
     search_refine: Int = Field(default=2, ge=1, le=MAX_VIEWPOINTS)
 
 
-class Stop(_Model):
+class Stop(ConfigModel):
     """Stop when every angular std of the merged posterior (degrees, one experiment per threshold) is below
     the threshold and the best class probability reaches ``class_probability``."""
 
@@ -278,7 +285,7 @@ class Stop(_Model):
     class_probability: Float = Field(default=0.95, gt=0.0, le=1.0)
 
 
-class Trials(_Model):
+class Trials(ConfigModel):
     """Monte Carlo trials: true poses uniform in ``true_pose_region`` (linear dims, metres), angles uniform."""
 
     count: Int = Field(ge=1, le=MAX_TRIALS)
@@ -288,7 +295,7 @@ class Trials(_Model):
     strategies: list[Literal[STRATEGIES]] = Field(min_length=1, max_length=8)  # type: ignore[valid-type]
 
 
-class Estimator(_Model):
+class Estimator(ConfigModel):
     """State estimator (added key): ``gmm`` (the paper's) or ``particles`` with ``count`` particles per class.
     ``point``: the pose reported for the most probable class, ``mean`` (its merged mean, eq. 9: the least-squares
     estimate) or ``mode`` (the maximum of its density, the paper's); see docs/estimate.md."""
@@ -298,25 +305,23 @@ class Estimator(_Model):
     point: Literal["mean", "mode"] = "mean"
 
 
-class Config(_Model):
-    """A whole experiment. Accessors convert to radians and metres."""
+class _Named(Protocol):
+    @property
+    def name(self) -> str: ...
 
-    config_version: Annotated[Literal[1], _NO_BOOL]
-    name: Name
-    seed: Int = Field(ge=0)
-    state: State
-    sensors: list[SensorConfig] = Field(max_length=MAX_ITEMS)
-    camera: Camera
-    viewpoints: Viewpoints
-    objects: list[ObjectConfig] = Field(max_length=MAX_ITEMS)
-    likelihood: LikelihoodConfig
-    prior: Prior
-    filter: FilterConfig = FilterConfig()
-    planner: Planner = Planner()
-    trials: Trials
-    estimator: Estimator = Estimator()
 
-    # ---- derived quantities (radians, metres) -------------------------------------------------------------
+class TrialSections:
+    """The accessors of the sections every kind's config shares (``state``, ``objects``, ``viewpoints``,
+    ``prior``), in radians and metres: mixed into `Config` and into each kind's config model."""
+
+    if TYPE_CHECKING:  # the fields of the models it is mixed into (declared here they would become fields)
+        state: State
+        objects: Sequence[_Named]
+        viewpoints: Viewpoints
+        prior: Prior
+
+        def model_dump(self, *, mode: str = ...) -> dict[str, Any]: ...
+
     @property
     def dim_names(self) -> list[str]:
         return [d.name for d in self.state.dims]
@@ -327,23 +332,8 @@ class Config(_Model):
         return np.array([d.kind == "angular" for d in self.state.dims], dtype=bool)
 
     @property
-    def feature_names(self) -> list[str]:
-        """All feature types, in sensor order then ``detects`` order."""
-        return [f for s in self.sensors for f in s.detects]
-
-    @property
     def object_names(self) -> list[str]:
         return [o.name for o in self.objects]
-
-    @property
-    def detection_probability(self) -> np.ndarray:
-        """(F,) detection probability of each feature (its sensor's)."""
-        return np.array([s.detection_probability for s in self.sensors for _ in s.detects])
-
-    @property
-    def false_positive_probability(self) -> np.ndarray:
-        """(F,) false-positive probability of each feature (its sensor's)."""
-        return np.array([s.false_positive_probability for s in self.sensors for _ in s.detects])
 
     def viewpoint_set(self):
         """The candidate camera poses and their support (`avp_cli.config.viewpoints.ViewpointSet`)."""
@@ -359,7 +349,12 @@ class Config(_Model):
     def n_viewpoints(self) -> int:
         """V, the number of candidate viewpoints."""
         v = self.viewpoints
-        return v.ring.count if v.ring else v.circle.count if v.circle else len(v.poses)
+        if v.ring:
+            return v.ring.count
+        if v.circle:
+            return v.circle.count
+        assert v.poses is not None  # exactly one of ring, circle, poses (`Viewpoints`)
+        return len(v.poses)
 
     def _in_radians(self, values: dict[str, float]) -> np.ndarray:
         v = np.array([values[n] for n in self.dim_names], dtype=float)
@@ -398,6 +393,45 @@ class Config(_Model):
         means = np.where(self.periodic, np.mod(means, 2.0 * np.pi), means)
         return GaussianMixture(w, means, covs, periodic=self.periodic)
 
+    def resolved_yaml(self) -> str:
+        """The config with every default filled in, as YAML."""
+        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)
+
+
+class Config(ConfigModel, TrialSections):
+    """A whole synthetic experiment. Accessors (those of `TrialSections` too) convert to radians and metres."""
+
+    config_version: Annotated[Literal[1], _NO_BOOL]
+    name: Name
+    seed: Int = Field(ge=0)
+    state: State
+    sensors: list[SensorConfig] = Field(max_length=MAX_ITEMS)
+    camera: Camera
+    viewpoints: Viewpoints
+    objects: list[ObjectConfig] = Field(max_length=MAX_ITEMS)
+    likelihood: LikelihoodConfig
+    prior: Prior
+    filter: FilterConfig = FilterConfig()
+    planner: Planner = Planner()
+    trials: Trials
+    estimator: Estimator = Estimator()
+
+    # ---- derived quantities (radians, metres) -------------------------------------------------------------
+    @property
+    def feature_names(self) -> list[str]:
+        """All feature types, in sensor order then ``detects`` order."""
+        return [f for s in self.sensors for f in s.detects]
+
+    @property
+    def detection_probability(self) -> np.ndarray:
+        """(F,) detection probability of each feature (its sensor's)."""
+        return np.array([s.detection_probability for s in self.sensors for _ in s.detects])
+
+    @property
+    def false_positive_probability(self) -> np.ndarray:
+        """(F,) false-positive probability of each feature (its sensor's)."""
+        return np.array([s.false_positive_probability for s in self.sensors for _ in s.detects])
+
     def _training_dict(self) -> dict[str, Any]:
         d = self.model_dump(mode="json")
         keys = ("seed", "state", "sensors", "camera", "viewpoints", "objects", "likelihood")
@@ -410,7 +444,3 @@ class Config(_Model):
         prior."""
         text = json.dumps(self._training_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
-
-    def resolved_yaml(self) -> str:
-        """The config with every default filled in, as YAML."""
-        return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False)

@@ -70,6 +70,7 @@ class ViewpointSet:
         the listed poses."""
         if self.arc is None:
             return self.poses[rng.integers(len(self.poses), size=n)]
+        assert self.radius is not None  # set with `arc`, for a ring or circle
         angles = self.arc[0] + (self.arc[1] - self.arc[0]) * rng.random(n)
         return on_circle(angles, self.radius, self.center, self.look_at)
 

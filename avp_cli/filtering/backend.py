@@ -177,6 +177,18 @@ def belief_args(state: BeliefArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray
     )
 
 
+_A = np.ndarray
+ScoringArgs = tuple[_A, _A, _A, _A, _A, _A, _A, _A, _A, _A]  # `scoring_args`: the belief's 4 arrays, the table's 6
+
+
+def scoring_args(state: BeliefArrays, table: LikelihoodTable) -> ScoringArgs:
+    """The belief and the whole table as the planning kernels take them (`kernels.planner_scores`,
+    `kernels.expected.expected_entropy`): `belief_args`, then the table's log-weights, means, covariances,
+    floor, log floor and periodic dimensions."""
+    t = kernel_table(table)
+    return (*belief_args(state), t.log_weights, t.means, t.covariances, t.floor, t.log_floor, t.pidx)
+
+
 def gmm_update(
     state: BeliefArrays,
     table: LikelihoodTable,
@@ -192,29 +204,49 @@ def gmm_update(
     features = np.flatnonzero(detected).astype(np.int64)
     if features.size == 0:
         return state
-    max_components, prune_below, merge_distance = reduction
     if backend == "numpy":
         likelihoods = functools.partial(feature_likelihoods, table)
         return BeliefArrays.from_belief(
             detection_update(state.to_belief(), likelihoods, viewpoint, detected, reduction)
         )
+    t = kernel_table(table)
+    return kernel_update(state, t.log_weights, t.means, t.covariances, t.log_floor, viewpoint, features, reduction)
+
+
+def reduction_args(reduction: tuple[int, float, float]) -> tuple[int, float, float]:
+    """(max_components, prune_below, merge_distance) as the kernels take them: (cap, log prune level or −inf
+    for none, squared merge distance)."""
+    max_components, prune_below, merge_distance = reduction
+    log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
+    return int(max_components), log_prune, float(merge_distance**2)
+
+
+def kernel_update(
+    state: BeliefArrays,
+    t_lw: np.ndarray,
+    t_m: np.ndarray,
+    t_c: np.ndarray,
+    log_floor: np.ndarray,
+    viewpoint: int,
+    features: np.ndarray,
+    reduction: tuple[int, float, float],
+) -> BeliefArrays:
+    """`avp_cli.kernels.gmm_update` of `state` with the likelihoods of `features` (int64) from `viewpoint` of a
+    table in the kernel's layout (log-weights (C, V, F, L), means (C, V, F, L, D), covariances
+    (C, V, F, L, D, D), log floor (F,); C-contiguous float64), reduced after each product."""
     from avp_cli import kernels
 
-    t = kernel_table(table)
-    log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
     lw, m, c, counts, totals = kernels.gmm_update(
         *belief_args(state),
         np.ascontiguousarray(state.log_totals, dtype=float),
-        t.log_weights,
-        t.means,
-        t.covariances,
-        t.log_floor,
+        t_lw,
+        t_m,
+        t_c,
+        log_floor,
         int(viewpoint),
         features,
-        t.pidx,
-        int(max_components),
-        log_prune,
-        float(merge_distance**2),
+        state.pidx,
+        *reduction_args(reduction),
         kernels.constants(),
     )
     return BeliefArrays(lw, m, c, counts, totals, state.periodic, state.names)
@@ -238,8 +270,6 @@ def gmm_non_detection(
     from avp_cli.kernels import negative
 
     t = kernel_table(table)
-    max_components, prune_below, merge_distance = reduction
-    log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
     lw, m, c, counts, totals = negative.gmm_non_detection(
         *belief_args(state),
         np.ascontiguousarray(state.log_totals, dtype=float),
@@ -250,9 +280,7 @@ def gmm_non_detection(
         int(viewpoint),
         missed,
         t.pidx,
-        int(max_components),
-        log_prune,
-        float(merge_distance**2),
+        *reduction_args(reduction),
         kernels.constants(),
         negative_moments.MIN_MASS_RATIO,
     )

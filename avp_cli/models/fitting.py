@@ -215,7 +215,7 @@ def aspect_components(
     return means, covs
 
 
-def _aspect_densities(X: np.ndarray, mu, cov_xy, mean_aspect, var_aspect) -> np.ndarray:
+def aspect_densities(X: np.ndarray, mu, cov_xy, mean_aspect, var_aspect) -> np.ndarray:
     """(M, k) pdf of the `aspect_components` at camera-frame points X (M, 3), factored: N(xy) times the
     wrapped conditional N(θ' − β₀ − g·(xy − mu); μα_k, σ_k²) (3 nearest 2π-copies; exact to < 1e-9 for
     σ_k ≤ `MAX_ANGULAR_STD`)."""
@@ -266,7 +266,7 @@ def fit_camera_feature(
         for kappa in kappas:  # a handful of aspect widths
             var = np.maximum(v_a, np.minimum(kappa * v_a, room))
             means, _ = aspect_components(mu, c_xy, m_a, var)
-            A = _aspect_densities(np.concatenate([X, means]), mu, c_xy, m_a, var)  # (M + k, k)
+            A = aspect_densities(np.concatenate([X, means]), mu, c_xy, m_a, var)  # (M + k, k)
             a = nnls(A[: len(X)], y)[0]
             a = a / max(1.0, float((A @ a).max()))
             err = float(np.abs(A[: len(X)] @ a - y).mean())
@@ -275,7 +275,7 @@ def fit_camera_feature(
     assert best is not None  # kappas and XY_INFLATIONS are not empty
     err, a, c_xy, var, kappa, kx = best
     means, _ = aspect_components(mu, c_xy, m_a, var)
-    a, err = l1_amplitudes(_aspect_densities(np.concatenate([X, means]), mu, c_xy, m_a, var), y, a)
+    a, err = l1_amplitudes(aspect_densities(np.concatenate([X, means]), mu, c_xy, m_a, var), y, a)
     keep = a > 0
     means, covs = aspect_components(mu, c_xy, m_a[keep], var[keep])
     extra = {"covariance_inflation": kappa, "position_inflation": kx, "indicator_l1_error": err}

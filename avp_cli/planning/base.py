@@ -146,7 +146,7 @@ class Strategy(Protocol):
     """Chooses the next viewpoint from the current estimate."""
 
     name: str  # the strategy ("random", "planned")
-    planner: str  # the criterion it ranks by ("random" for none)
+    criterion_name: str  # the registry name of the criterion it ranks by ("random" for none)
     stop_aware: bool  # whether its choices depend on the trial's stop rule (then `for_stop`)
 
     def for_stop(self, class_probability: float, angular_std_rad: float) -> Strategy:

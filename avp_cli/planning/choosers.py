@@ -69,7 +69,7 @@ class GreedyChooser(Chooser):
         self.search = ExhaustiveSearch() if search is None else search
 
     @property
-    def planner(self) -> str:
+    def criterion_name(self) -> str:
         return self.criterion.name
 
     @property
@@ -96,7 +96,7 @@ class RandomChooser(Chooser):
     """Uniformly among the viewpoints other than the current one (no criterion)."""
 
     name = "random"
-    planner = "random"
+    criterion_name = "random"
 
     def __init__(self, n_viewpoints: int):
         if n_viewpoints < 2:

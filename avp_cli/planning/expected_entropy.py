@@ -323,18 +323,11 @@ class ExpectedEntropyCriterion(Criterion):
         """`_assembled`'s arguments by the kernel (`kernels.expected.expected_entropy`) on the estimator's padded
         arrays."""
         from avp_cli import kernels
-        from avp_cli.filtering.backend import belief_args, kernel_table
+        from avp_cli.filtering.backend import scoring_args
         from avp_cli.kernels import expected
 
-        t = kernel_table(estimator.table)
         prob, features, mass, entropy, truncation = expected.expected_entropy(
-            *belief_args(estimator.arrays),
-            t.log_weights,
-            t.means,
-            t.covariances,
-            t.floor,
-            t.log_floor,
-            t.pidx,
+            *scoring_args(estimator.arrays, estimator.table),
             int(self.cap),
             int(self.max_features),
             float(self.epsilon),

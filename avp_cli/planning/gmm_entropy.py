@@ -14,7 +14,7 @@ import numpy as np
 
 from avp_cli.core.arrays import logsumexp, pair_evidence, pair_posterior, top_indices
 from avp_cli.core.entropy import BATCHED_CRITERIA, mixed_state_entropy
-from avp_cli.filtering.backend import BeliefArrays, belief_args, check_backend, kernel_table, note
+from avp_cli.filtering.backend import BeliefArrays, check_backend, note, scoring_args
 from avp_cli.filtering.belief import Belief
 from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.base import Criterion, GmmView
@@ -147,18 +147,7 @@ def planner_scores(
         return estimated_entropy(*post, table.periodic, criterion), detected
     from avp_cli import kernels
 
-    t = kernel_table(table)
-    return kernels.planner_scores(
-        *belief_args(state),
-        t.log_weights,
-        t.means,
-        t.covariances,
-        t.floor,
-        t.log_floor,
-        t.pidx,
-        int(cap),
-        kernels.constants(),
-    )
+    return kernels.planner_scores(*scoring_args(state, table), int(cap), kernels.constants())
 
 
 class GmmEntropyCriterion(Criterion):

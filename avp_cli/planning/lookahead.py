@@ -64,7 +64,7 @@ class LookaheadChooser(Chooser):
         self.dropped = float(dropped)
 
     @property
-    def planner(self) -> str:
+    def criterion_name(self) -> str:
         return f"lookahead_{self.criterion.name}"
 
     def values(self, estimator, visits: np.ndarray, current: int, rng: np.random.Generator | None = None):

@@ -1,7 +1,8 @@
-"""The registry of methods: estimator kinds, the planner criteria each supports, the strategies — named once.
+"""The registry of methods: estimator kinds, the criteria each supports, the strategies — named once.
 
-A method is (estimator, strategy, planner): `random` is a chooser without criterion (its planner is
-"random"); `planned` is the greedy chooser (eq. 13) over a criterion of the estimator's kind. The config
+A method is (estimator, strategy, criterion): `random` is a chooser without criterion (its criterion is
+"random"); `planned` is the greedy chooser (eq. 13) over a criterion of the estimator's kind. The CSV column
+and the CLI flag keep their older name, ``planner`` / ``--planner`` (compatibility). The config
 validation, `runner.prepare`, the trial loop, the CLI help texts and `bench --compare` read these tables,
 so adding a criterion is one module (a `avp_cli.planning.base.Criterion`) plus one line in its estimator's
 `criteria`:
@@ -36,17 +37,17 @@ PAPER_CRITERION = "merged_upper_bound"  # eq. 12
 class Method:
     """What a trial runs: an estimator, a strategy and, for `planned`, its criterion.
 
-    The planner of `random` is always "random" and that of `planned` defaults to the paper's criterion, so
+    The criterion of `random` is always "random" and that of `planned` defaults to the paper's, so
     `Method("gmm", "random")` equals `Method("gmm", "random", "random")`.
     """
 
     estimator: str
     strategy: str
-    planner: str | None = None
+    criterion: str = ""  # "" (or None): the strategy's default
 
     def __post_init__(self):
-        planner = RANDOM if self.strategy == RANDOM else (self.planner or PAPER_CRITERION)
-        object.__setattr__(self, "planner", planner)
+        criterion = RANDOM if self.strategy == RANDOM else (self.criterion or PAPER_CRITERION)
+        object.__setattr__(self, "criterion", criterion)
 
 
 # ------------------------------------------------------------------------------------------------ factories
@@ -58,14 +59,14 @@ def _gmm_estimator(setup, method: Method, rng: np.random.Generator):
 
     cfg, f = setup.config, setup.config.filter
     belief = Belief.uniform(setup.prior, cfg.object_names)
-    assert method.planner is not None  # set by Method.__post_init__
+    assert method.criterion is not None  # set by Method.__post_init__
     return GmmEstimator(
         belief,
         setup.table,
         f.max_components,
         f.prune_below,
         f.merge_distance,
-        criterion=ESTIMATORS["gmm"].entropy_bound(method.planner),
+        criterion=ESTIMATORS["gmm"].entropy_bound(method.criterion),
         cache=setup.likelihood_cache,
         backend=setup.backend,
         negative_information=f.negative_information,
@@ -77,14 +78,14 @@ def _particle_estimator(setup, method: Method, rng: np.random.Generator):
     from avp_cli.filtering.estimators import ParticleEstimator
 
     cfg = setup.config
-    assert method.planner is not None  # set by Method.__post_init__
+    assert method.criterion is not None  # set by Method.__post_init__
     return ParticleEstimator(
         setup.prior,
         cfg.object_names,
         setup.table,
         cfg.estimator.count,
         rng,
-        criterion=ESTIMATORS["particles"].entropy_bound(method.planner),
+        criterion=ESTIMATORS["particles"].entropy_bound(method.criterion),
         point=cfg.estimator.point,
     )
 
@@ -170,14 +171,14 @@ class Entry:
 @dataclass(frozen=True)
 class EstimatorKind:
     """One estimator: its factory, the criteria it supports (first the paper's), and the entropy bounds
-    its own `entropy()` can report (the planner's bound when it is one of them, else the first)."""
+    its own `entropy()` can report (the criterion's bound when it is one of them, else the first)."""
 
     build: Callable  # (setup, method, rng) -> Estimator
     criteria: dict[str, Entry] = field(default_factory=dict)  # name -> its entry
     bounds: tuple[str, ...] = (PAPER_CRITERION,)
 
-    def entropy_bound(self, planner: str) -> str:
-        return planner if planner in self.bounds else self.bounds[0]
+    def entropy_bound(self, criterion: str) -> str:
+        return criterion if criterion in self.bounds else self.bounds[0]
 
 
 ESTIMATORS: dict[str, EstimatorKind] = {
@@ -243,22 +244,23 @@ def check(method: Method) -> None:
         raise ValueError(f"unknown estimator {method.estimator!r} (known: {', '.join(ESTIMATORS)})")
     if method.strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {method.strategy!r} (known: {', '.join(STRATEGIES)})")
-    if method.strategy == PLANNED and method.planner not in ESTIMATORS[method.estimator].criteria:
+    if method.strategy == PLANNED and method.criterion not in ESTIMATORS[method.estimator].criteria:
         raise ValueError(
-            f"planner {method.planner!r} is not available for estimator {method.estimator!r} "
+            f"planner {method.criterion!r} is not available for estimator {method.estimator!r} "
             f"(known: {', '.join(criteria_of(method.estimator))})"
         )
 
 
-def expand(estimators: Sequence[str], strategies: Sequence[str], planners: Sequence[str]) -> list[Method]:
-    """Every valid (estimator, strategy, planner): random once per estimator, planned with each given planner
-    the estimator supports. Raises ValueError for an unknown name or a planner no given estimator supports."""
+def expand(estimators: Sequence[str], strategies: Sequence[str], criteria: Sequence[str]) -> list[Method]:
+    """Every valid (estimator, strategy, criterion): random once per estimator, planned with each given
+    criterion the estimator supports. Raises ValueError for an unknown name or a criterion no given estimator
+    supports (the message says "planner", the name of the CLI flag)."""
     for e in estimators:
         check(Method(e, RANDOM))
     for s in strategies:
         if s not in STRATEGIES:
             raise ValueError(f"unknown strategy {s!r} (known: {', '.join(STRATEGIES)})")
-    for p in planners:
+    for p in criteria:
         if not any(p in ESTIMATORS[e].criteria for e in estimators):
             known = sorted({q for e in estimators for q in ESTIMATORS[e].criteria})
             raise ValueError(
@@ -270,7 +272,7 @@ def expand(estimators: Sequence[str], strategies: Sequence[str], planners: Seque
             if s == RANDOM:
                 out.append(Method(e, RANDOM))
             else:
-                out += [Method(e, s, p) for p in planners if p in ESTIMATORS[e].criteria]
+                out += [Method(e, s, p) for p in criteria if p in ESTIMATORS[e].criteria]
     return out
 
 
@@ -290,14 +292,14 @@ def build_strategy(setup, method: Method):
     cfg = setup.config
     if method.strategy == RANDOM:
         return RandomChooser(cfg.n_viewpoints)
-    assert method.planner is not None  # set by Method.__post_init__
-    entry = ESTIMATORS[method.estimator].criteria[method.planner]
+    assert method.criterion is not None  # set by Method.__post_init__
+    entry = ESTIMATORS[method.estimator].criteria[method.criterion]
     criterion = entry.build(setup)
     if entry.own_chooser:  # its factory built the chooser (the lookahead)
         return criterion
     if not isinstance(criterion, Criterion):
         raise TypeError(
-            f"the factory of criterion {method.planner!r} of estimator {method.estimator!r} returned a "
+            f"the factory of criterion {method.criterion!r} of estimator {method.estimator!r} returned a "
             f"{type(criterion).__name__}, not an avp_cli.planning.base.Criterion"
         )
     p = cfg.planner

@@ -1,7 +1,8 @@
 """Statistics, tables and figures from the CSVs that `avp run-trials` writes.
 
 Everything here reads CSV (and, if present, the resolved config YAML next to a results file); it knows
-nothing of the filter's internals. The functions are pure apart from the loaders and the writers:
+nothing of the filter's internals: imports `io`, `config` (overrides of a sweep point) and `run` (the records
+schema) only. The functions are pure apart from the loaders and the writers:
 
     paths = [Path("results/octagon.csv")]
     df = load_results(paths)

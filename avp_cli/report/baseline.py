@@ -84,7 +84,7 @@ def guess_errors(df: pd.DataFrame, guess: PriorGuess) -> pd.DataFrame:
     return pd.DataFrame({GUESS_COLUMNS[0]: transl, GUESS_COLUMNS[1]: angular}, index=df.index)
 
 
-def constant_guess(df: pd.DataFrame, configs: Mapping[str, Mapping]) -> ConstantGuess:
+def constant_guess(df: pd.DataFrame, configs: Mapping[str, dict]) -> ConstantGuess:
     """The constant guess of every row of `df` (loaded results) from the resolved configs by name."""
     errors = pd.DataFrame(math.nan, index=df.index, columns=list(GUESS_COLUMNS))
     configs = point_configs(df, configs)

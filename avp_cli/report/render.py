@@ -188,8 +188,13 @@ def sweep_columns(t: pd.DataFrame) -> tuple[Column, ...]:
     names = list(t.columns)
     swept = names[names.index(BASE) + 1 : names.index("estimator")]
     base = (Column("config", lambda r: text(r[BASE])),) if t[BASE].nunique() > 1 else ()
-    keys = tuple(Column(text(k), lambda r, k=k: text(r[k]) or "–") for k in swept)
+    keys = tuple(Column(text(k), _swept_cell(k)) for k in swept)
     return (*base, *keys, *LEAD[1:], *SWEEP_MEASURES)
+
+
+def _swept_cell(key: str) -> Callable[[pd.Series], str]:
+    """The cell of the swept key `key` ("–" for a point that does not set it)."""
+    return lambda r: text(r[key]) or "–"
 
 
 def markdown_rows(name: str, t: pd.DataFrame) -> tuple[list[str], list[list[str]]]:

@@ -39,7 +39,10 @@ null in JSON, empty cells in CSV)."""
 
 
 def mean_ci(
-    values: Sequence[float], level: float = 0.95, bounds: tuple[float, float] | None = None, min_n: int = 2
+    values: Sequence[float] | np.ndarray,
+    level: float = 0.95,
+    bounds: tuple[float, float] | None = None,
+    min_n: int = 2,
 ) -> tuple[float, float, float]:
     """Mean and the two-sided Student-t confidence interval, clipped to `bounds` (low, high) when the
     quantity cannot leave them (views ≥ 1, errors ≥ 0, angles ≤ 180°); NaN bounds for fewer than `min_n`
@@ -165,7 +168,7 @@ def _paper_rows(strategy: str, threshold: float) -> pd.DataFrame:
 
 def _with_paper(out: pd.DataFrame) -> pd.DataFrame:
     paper_cols = [c for c in PAPER_TABLE1.columns if c.startswith("paper_")]
-    values = {c: [] for c in paper_cols}
+    values: dict[str, list[float]] = {c: [] for c in paper_cols}
     for _, row in out.iterrows():
         match = _paper_rows(row["strategy"], row["stop_angular_std_deg"])
         for c in paper_cols:

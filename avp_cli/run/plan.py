@@ -119,7 +119,7 @@ class RunPlan:
     @property
     def combos(self) -> list[tuple[str, str, str, float]]:
         """(estimator, strategy, planner, threshold) of every row of one trial, in run order."""
-        return [(m.estimator, m.strategy, m.planner, t) for m in self.methods for t in self.thresholds]
+        return [(m.estimator, m.strategy, m.criterion, t) for m in self.methods for t in self.thresholds]
 
     @property
     def locked(self) -> list[tuple[Path | None, str]]:
@@ -250,7 +250,7 @@ def with_resume_state(plan: RunPlan) -> RunPlan:
         return plan
     reuse = reusable_trials(plan)
     prev = previous_provenance(plan.out) if reuse.any() else []
-    notes = ()
+    notes: tuple[str, ...] = ()
     if prev and prev[-1].get("source_sha256") not in (None, source_sha256()):
         notes = (
             f"the avp source code changed since {plan.out} was started; the {int(reuse.sum())} kept trials "
@@ -259,10 +259,10 @@ def with_resume_state(plan: RunPlan) -> RunPlan:
     return dataclasses.replace(plan, reuse=reuse, previous_provenance=prev, notes=notes, scanned=stamp)
 
 
-def _stamp(plan: RunPlan) -> tuple:
+def _stamp(plan: RunPlan) -> tuple[tuple[int, int, int, int, str] | None, ...]:
     """What identifies the contents of the files a resume reads: (device, inode, size, mtime, digest of the
     first and last 64 KiB) of each — a rewrite, an append or an edit changes it."""
-    out = []
+    out: list[tuple[int, int, int, int, str] | None] = []
     for path in (plan.out, plan.steps_out, sidecar_paths(plan.out)[1]):
         if path is None:
             out.append(None)

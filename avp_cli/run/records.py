@@ -204,12 +204,22 @@ def column(name: str) -> Column:
     return SCHEMA.get(name) or Column("float", dim_bound(name))
 
 
-_METHOD = ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial"]
-_RESULT_FIXED = (
+_METHOD = ("config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial")
+
+
+class _Dims(str):
+    """A place in a column layout for one column per state dimension: PREFIX_NAME, PREFIX_NAME_deg for angles."""
+
+
+#: the results CSV's columns in order (`result_columns`), `_Dims` standing for the dimension columns
+_RESULT_LAYOUT = (
     *_METHOD,
     "true_object",
+    _Dims("true"),
     "est_object",
     "est_class_probability",
+    _Dims("est"),
+    _Dims("est_std"),
     "class_correct",
     "views",
     "viewpoint_sequence",
@@ -220,7 +230,8 @@ _RESULT_FIXED = (
     "step_ms_max",
     "path_length_m",
 )
-_STEP_FIXED = (
+#: the per-step CSV's columns in order (`step_columns`)
+_STEP_LAYOUT = (
     *_METHOD,
     "step",
     "viewpoint",
@@ -229,10 +240,14 @@ _STEP_FIXED = (
     "viewpoint_heading_deg",
     "detected",
     "class_probabilities",
+    _Dims("mean"),
+    _Dims("std"),
     "entropy",
     "step_ms",
     "posterior",
 )
+_RESULT_FIXED = tuple(c for c in _RESULT_LAYOUT if not isinstance(c, _Dims))
+_STEP_FIXED = tuple(c for c in _STEP_LAYOUT if not isinstance(c, _Dims))
 
 #: Bounds of the numeric columns of a results CSV (of `SCHEMA`; the dimension columns by `dim_bound`).
 RESULT_BOUNDS: dict[str, Bound] = {c: b for c in _RESULT_FIXED if (b := SCHEMA[c].bound) is not None}
@@ -298,45 +313,18 @@ def _dims(cfg: Config, prefix: str, values: np.ndarray, is_std: bool = False) ->
     return dict(zip(_dim_columns(cfg, prefix), _to_output(cfg, values, is_std), strict=True))
 
 
+def _columns(cfg: Config, layout: tuple[str, ...]) -> list[str]:
+    return [n for c in layout for n in (_dim_columns(cfg, c) if isinstance(c, _Dims) else [c])]
+
+
 def result_columns(cfg: Config) -> list[str]:
     """The columns of the results CSV, in order."""
-    return (
-        ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial", "true_object"]
-        + _dim_columns(cfg, "true")
-        + ["est_object", "est_class_probability"]
-        + _dim_columns(cfg, "est")
-        + _dim_columns(cfg, "est_std")
-        + [
-            "class_correct",
-            "views",
-            "viewpoint_sequence",
-            "translational_error_m",
-            "angular_error_deg",
-            "stopped_by",
-            "step_ms_median",
-            "step_ms_max",
-            "path_length_m",
-        ]
-    )
+    return _columns(cfg, _RESULT_LAYOUT)
 
 
 def step_columns(cfg: Config) -> list[str]:
     """The columns of the per-step CSV (``--steps``), in order."""
-    return (
-        _METHOD
-        + [
-            "step",
-            "viewpoint",
-            "viewpoint_x",
-            "viewpoint_y",
-            "viewpoint_heading_deg",
-            "detected",
-            "class_probabilities",
-        ]
-        + _dim_columns(cfg, "mean")
-        + _dim_columns(cfg, "std")
-        + ["entropy", "step_ms", "posterior"]
-    )
+    return _columns(cfg, _STEP_LAYOUT)
 
 
 # ------------------------------------------------------------------------------------------------ rows

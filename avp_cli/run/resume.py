@@ -81,7 +81,7 @@ def _parse_json(name: str, brackets: str) -> Callable[[str], object]:
     return parse
 
 
-def _parser(name: str) -> Callable[[str], object]:
+def cell_parser(name: str) -> Callable[[str], object]:
     """The parser of a column's cells, by its kind in the records schema (`avp_cli.run.records.column`);
     whole numbers are checked against the lower end of their bound only (the report checks the rest)."""
     col = column(name)
@@ -115,7 +115,7 @@ class _Lines:
 
     def __init__(self, columns: list[str]):
         self.n = len(columns)
-        self.checks = [(i, _parser(c)) for i, c in enumerate(columns) if column(c).kind != "text"]
+        self.checks = [(i, cell_parser(c)) for i, c in enumerate(columns) if column(c).kind != "text"]
         self.key = [columns.index(c) for c in _KEY]
         self.views = columns.index("views") if "views" in columns else None
         self.sequence = columns.index("viewpoint_sequence") if "viewpoint_sequence" in columns else None

@@ -33,6 +33,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -55,6 +56,9 @@ from avp_cli.run.plan import (
 )
 from avp_cli.run.records import RESULT_SORT, STEP_SORT, result_columns, step_columns
 from avp_cli.sensors import kinds as experiment_kinds
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 
 @dataclass(frozen=True)
@@ -137,7 +141,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-class _Run:
+class Execution:
     """One execution of a plan under its lock: the files, the trials on an engine, the final sort, and the
     provenance record (rewritten at the start, on a stop and at the end)."""
 
@@ -148,7 +152,7 @@ class _Run:
         self.todo = [int(t) for t in np.flatnonzero(~plan.reuse)]
         self.reused = int(plan.reuse.sum())
         self.rows = self.step_rows = self.trials_run = 0
-        self.bar = None
+        self.bar: tqdm | None = None  # the progress bar while `trials` runs
 
     def summary(self, complete: bool) -> RunSummary:
         p = self.plan
@@ -274,6 +278,7 @@ class _Run:
     def write(self, rows: TrialRows, res_f, stp_f) -> None:
         """Append one trial: steps first, so a trial with results has all its steps."""
         if stp_f is not None and rows.steps:
+            assert self.plan.steps_out is not None  # stp_f is its file
             with _writing(self.plan.steps_out):
                 stp_f.write(rows.steps)
                 stp_f.flush()
@@ -283,6 +288,7 @@ class _Run:
             res_f.flush()
         self.rows += rows.results.count("\n")
         self.trials_run += 1
+        assert self.bar is not None  # `write` runs inside `trials`
         self.bar.update(1)
 
     def sort(self) -> bool:
@@ -314,7 +320,7 @@ def _provenance(
         "likelihood_sha256": plan.likelihood_sha256,
         "likelihood_config_hash": cfg.likelihood_hash(),
         "trials": plan.trials,
-        "methods": [{"estimator": m.estimator, "strategy": m.strategy, "planner": m.planner} for m in plan.methods],
+        "methods": [{"estimator": m.estimator, "strategy": m.strategy, "planner": m.criterion} for m in plan.methods],
         "thresholds_deg": list(plan.thresholds),
         "workers": plan.workers,
         "scheduler": plan.address,
@@ -344,7 +350,7 @@ def execute(plan: RunPlan, progress: bool = False) -> RunSummary:
         check_outputs(run_outputs(plan), run_inputs(plan))  # again, under the lock: another run may have finished
         if plan.resume:
             plan = with_resume_state(plan)
-        return _Run(plan, progress).run()
+        return Execution(plan, progress).run()
 
 
 def run_trials(cfg: Config, likelihoods: Path, *, progress: bool = False, **options) -> RunSummary:

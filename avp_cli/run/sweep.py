@@ -175,7 +175,8 @@ def _union(lists) -> list:
 def _points(base: dict, settings: Sequence[Setting], options: dict, config_path: str, like) -> list[Point]:
     """Every point, validated as a config of `like`'s kind, with the index of its run (points differing only
     in rows share one)."""
-    points, runs = [], {}
+    points: list[Point] = []
+    runs: dict[str, int] = {}  # `_row_key` -> index of its run
     for values in itertools.product(*(s.values for s in settings)):
         pc = validate_point(base, settings, values, config_path, like)
         sel = selection(pc, options)
@@ -266,8 +267,8 @@ def plan_sweep(
         "planners": planners,
     }
     for s in settings:
-        option, name = OPTION_KEYS.get(s.key, (None, None))
-        if option is not None and options[name]:
+        option, name = OPTION_KEYS.get(s.key, ("", ""))
+        if option and options[name]:
             raise UserError(f"--set {s.text} and {option} both choose {s.key}; give one of them")
     points = _points(base, settings, options, config_path, cfg)
     out = Path("results") / f"{cfg.name}_sweep.csv" if out is None else Path(out)
@@ -463,7 +464,7 @@ def _combined(sweep: Sweep, dest: Path, columns: Sequence[str], source, per_tria
             path = source(sweep.runs[p.run])
             read = RowReader(read_header(path) or [], keys)
             sel = p.selection
-            wanted = {(m.estimator, m.strategy, m.planner, t) for m in sel.methods for t in sel.thresholds}
+            wanted = {(m.estimator, m.strategy, m.criterion, t) for m in sel.methods for t in sel.thresholds}
             prefix = csv_line([s.column(v) for s, v in zip(sweep.settings, p.values, strict=True)]).rstrip("\n")
             n = 0
             for _, line, number in complete_lines(path):

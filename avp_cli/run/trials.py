@@ -79,7 +79,7 @@ def run_trial_thresholds(
             trial=trial,
             estimator=method.estimator,
             strategy=method.strategy,
-            planner=strategy.planner,
+            planner=strategy.criterion_name,
             threshold_deg=thresholds_deg[k],
             true_object=truth.object_index,
             true_pose=truth.pose,

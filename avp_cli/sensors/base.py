@@ -3,6 +3,8 @@ experiment kind's (`ExperimentKind`, the hooks the commands call; registered in 
 
 from __future__ import annotations
 
+import sys
+import time
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -10,6 +12,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from pydantic import BaseModel
 
 from avp_cli.errors import UserError
 
@@ -60,6 +63,33 @@ class Training:
     save: Callable[[Any, Path, float], None]  # (trained, target, elapsed s): writes it, words a failed write
     echo: Callable[[str], None] = print  # the summary lines (the command's stdout)
     progress: bool = True  # a progress bar on stderr
+    map_tasks: Callable | None = None  # a pool's ordered map (`avp_cli.run.engines.map_tasks`; None: in process)
+
+    def say_up_to_date(self, cfg) -> None:
+        """The note (stderr) that ``target`` is kept: trained for `cfg` already."""
+        print(f"{self.target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
+
+    def fit_and_save(self, fit: Callable[[], Any]) -> tuple[Any, float]:
+        """Holding the lock: ``fit()``, then `save` of it into ``target``; (what it trained, its wall seconds)."""
+        with self.lock:
+            start = time.perf_counter()
+            trained = fit()
+            elapsed = time.perf_counter() - start
+            self.save(trained, self.target, elapsed)
+        return trained, elapsed
+
+    def draw(self, figures: Callable[[Path], str]) -> None:
+        """``figures(plot)`` (it makes the directory and returns what it wrote, said on stderr); a failed write
+        says that the likelihoods are saved all the same."""
+        assert self.plot is not None
+        try:
+            wrote = figures(self.plot)
+        except OSError as exc:
+            raise UserError(
+                f"cannot write the figures into --plot {self.plot}: {exc.strerror or exc}; the "
+                f"likelihoods are saved in {self.target}"
+            ) from None
+        print(f"wrote {wrote}", file=sys.stderr)
 
 
 class ExperimentKind:
@@ -71,10 +101,15 @@ class ExperimentKind:
     state accessors of `avp_cli.config.schema.Config`)."""
 
     name: str = ""
-    config_type: type = object  # the class of its validated configs (`kinds.kind_of` picks a kind by it)
     criteria: tuple[str, ...] = ()  # planner criteria only this kind plans with
     criteria_need: str = ""  # why another kind's config cannot use them ("--planner P <criteria_need>")
     peers: bool = False  # `avp bench --compare` applies (`avp_cli.studies.compare` builds the synthetic sensor)
+
+    @property
+    def config_type(self) -> type[BaseModel]:
+        """The class of its validated configs (`kinds.kind_of` picks a kind by it); a kind sets it (a class
+        attribute, or a property that imports the class when asked)."""
+        return BaseModel
 
     def claims(self, data: dict) -> bool:
         """True when the YAML mapping (or a job's config data) `data` is a config of this kind."""

@@ -90,15 +90,15 @@ def check_run(cfg, methods, steps_out, config_path: str = "the config") -> None:
     search = cfg.planner.search
     if search != "exhaustive":
         for m in methods:
-            if m.strategy != "random" and (m.planner in criteria or m.planner in chooses_itself):
+            if m.strategy != "random" and (m.criterion in criteria or m.criterion in chooses_itself):
                 raise UserError(
                     f"{config_path}: planner.search {search} applies to the greedy criteria over the "
-                    f"likelihood table, not to --planner {m.planner} (use planner.search: exhaustive)"
+                    f"likelihood table, not to --planner {m.criterion} (use planner.search: exhaustive)"
                 )
     for m in methods:
-        owner = criteria.get(m.planner)
+        owner = criteria.get(m.criterion)
         if owner is not None and owner is not own:
-            raise UserError(f"--planner {m.planner} {owner.criteria_need}")
+            raise UserError(f"--planner {m.criterion} {owner.criteria_need}")
     own.check_run(cfg, methods, steps_out, config_path)
 
 

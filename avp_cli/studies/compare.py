@@ -30,7 +30,7 @@ from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.methods import Method
 from avp_cli.report.stats import mean_ci
 from avp_cli.report.stats import wilcoxon_greater_p as worse_p  # p of "the method is worse than the reference"
-from avp_cli.run.engines import process_pool
+from avp_cli.run.engines import map_tasks
 from avp_cli.run.records import result_row
 from avp_cli.run.trials import TrialSetup, draw_truth, run_trial
 from avp_cli.studies.benchmark import recorded_histories
@@ -45,12 +45,12 @@ class MethodSpec:
     """One compared method: estimator kind, planner criterion, particle count (None for the GMM)."""
 
     estimator: str  # "gmm" | "particles"
-    planner: str  # "merged_upper_bound" | "mutual_information" | "parzen"
+    criterion: str  # "merged_upper_bound" | "mutual_information" | "parzen" (its rows' column "planner")
     particles: int | None = None
 
     @property
     def method(self) -> Method:
-        return Method(self.estimator, "planned", self.planner)
+        return Method(self.estimator, "planned", self.criterion)
 
 
 def default_methods(particle_counts: Sequence[int] = DEFAULT_PARTICLE_COUNTS) -> list[MethodSpec]:
@@ -110,31 +110,28 @@ def _pool_init(setup: TrialSetup) -> None:
     _POOL_SETUP = setup
 
 
-def _pool_accuracy(spec: MethodSpec, trials: list[int], threshold_deg: float) -> np.ndarray:
+def _pool_accuracy(job: tuple[MethodSpec, list[int], float]) -> np.ndarray:
+    spec, trials, threshold_deg = job
     assert _POOL_SETUP is not None
     return _accuracy(setup_for(_POOL_SETUP, spec), spec, trials, threshold_deg)
 
 
 def _all_accuracies(base, methods, n_trials, threshold_deg, workers, progress) -> list[np.ndarray]:
     """Per method its (n_trials, 3) metrics; trials in chunks over `workers` processes of the local engine's
-    pool (`avp_cli.run.engines.process_pool`; same values)."""
+    pool (`avp_cli.run.engines.map_tasks`; same values)."""
     if n_trials == 0:
         return [np.zeros((0, len(METRICS))) for _ in methods]
     if workers <= 1:
         return [_accuracy(setup_for(base, spec), spec, range(n_trials), threshold_deg) for spec in methods]
     chunks = [list(range(i, min(i + 10, n_trials))) for i in range(0, n_trials, 10)]
-    pool = process_pool(workers, _pool_init, (base,))
-    try:
-        futures = [[pool.submit(_pool_accuracy, spec, c, threshold_deg) for c in chunks] for spec in methods]
-        out = []
-        for spec, fs in zip(methods, futures, strict=True):
-            out.append(np.concatenate([f.result() for f in fs]))
-            if progress is not None:
-                progress(f"accuracy {spec.estimator} {spec.planner} {spec.particles or ''}: {n_trials} trials")
-    except BaseException:  # Ctrl-C (the workers ignore it) or a failed chunk: the queued chunks are dropped
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown()
+    jobs = [(spec, c, threshold_deg) for spec in methods for c in chunks]
+    results = map_tasks(_pool_accuracy, jobs, workers=workers, initializer=_pool_init, initargs=(base,))
+    out = []
+    for spec in methods:  # Ctrl-C (the workers ignore it) or a failed chunk: map_tasks drops the queued ones
+        out.append(np.concatenate([next(results) for _ in chunks]))
+        if progress is not None:
+            progress(f"accuracy {spec.estimator} {spec.criterion} {spec.particles or ''}: {n_trials} trials")
+    next(results, None)  # past the last result: the pool shuts down
     return out
 
 
@@ -177,7 +174,7 @@ def compare_methods(
     threshold_deg = cfg.trials.stop.angular_std_deg[0] if threshold_deg is None else float(threshold_deg)
     methods = list(methods) if methods is not None else default_methods(particle_counts)
     histories = recorded_histories(base, n_steps, threshold_deg)
-    is_ref = [s.estimator == "gmm" and s.planner == "merged_upper_bound" for s in methods]
+    is_ref = [s.estimator == "gmm" and s.criterion == "merged_upper_bound" for s in methods]
     ref_i = is_ref.index(True) if any(is_ref) else None
     # stages: the methods without a particle count, then each count ascending (a planner already matched
     # at a smaller count is left out of the larger ones unless all_counts)
@@ -187,10 +184,10 @@ def compare_methods(
     steps: dict[int, float] = {}
     acc: dict[int, np.ndarray] = {}
     matched_at: dict[str, int] = {}
-    rows: dict[int, dict] = {}
+    row_of: dict[int, dict] = {}  # method index -> its row
     skipped = []
     for stage in stages:
-        run = [i for i in stage if all_counts or methods[i].planner not in matched_at or methods[i].particles is None]
+        run = [i for i in stage if all_counts or methods[i].criterion not in matched_at or methods[i].particles is None]
         skipped += [methods[i] for i in stage if i not in run]
         if not run:
             continue
@@ -198,7 +195,7 @@ def compare_methods(
             spec = methods[i]
             steps[i] = float(np.median(replay_step_ms(setup_for(base, spec), spec, histories, n_steps)))
             if progress is not None:
-                progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[i]:.2f} ms")
+                progress(f"step time {spec.estimator} {spec.criterion} {spec.particles or ''}: {steps[i]:.2f} ms")
         for i, a in zip(
             run,
             _all_accuracies(base, [methods[i] for i in run], n_trials, threshold_deg, workers, progress),
@@ -209,7 +206,7 @@ def compare_methods(
             spec, a = methods[i], acc[i]
             row = {
                 "estimator": spec.estimator,
-                "planner": spec.planner,
+                "planner": spec.criterion,
                 "particles": spec.particles,
                 "step_ms": steps[i],
                 "ratio_to_gmm": None if ref_i is None else steps[i] / steps[ref_i],
@@ -221,11 +218,11 @@ def compare_methods(
                 row.update({f"worse_p_{k}": p for k, p in zip(METRICS, ps, strict=True)})
                 row["matched"] = bool(min(ps) >= ALPHA)
                 if row["matched"] and spec.particles is not None:
-                    matched_at.setdefault(spec.planner, spec.particles)
-            rows[i] = row
-    rows = [rows[i] for i in sorted(rows)]
+                    matched_at.setdefault(spec.criterion, spec.particles)
+            row_of[i] = row
+    rows = [row_of[i] for i in sorted(row_of)]
     matched = {}
-    for planner in dict.fromkeys(s.planner for s in methods if s.particles is not None):
+    for planner in dict.fromkeys(s.criterion for s in methods if s.particles is not None):
         n = matched_at.get(planner)
         best = next((r for r in rows if r["planner"] == planner and r["particles"] == n), None)
         matched[planner] = None if best is None else {"particles": n, "ratio_to_gmm": best["ratio_to_gmm"]}
@@ -236,5 +233,5 @@ def compare_methods(
         "threshold_deg": threshold_deg,
         "alpha": ALPHA,
         "backend": backend,
-        "skipped": [{"planner": s.planner, "particles": s.particles} for s in skipped],
+        "skipped": [{"planner": s.criterion, "particles": s.particles} for s in skipped],
     }

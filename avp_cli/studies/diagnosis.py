@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -72,7 +73,7 @@ def diagnose(setup, n_steps: int = 200) -> Diagnosis:
 
 def save(diagnoses: list[Diagnosis], path) -> None:
     """Write diagnoses to one .npz (`load` reads them back), so that a figure can be redrawn without replaying."""
-    arrays = {}
+    arrays: dict[str, Any] = {}  # arrays (Any: numpy's stubs would match a key to `allow_pickle`)
     for i, d in enumerate(diagnoses):
         arrays[f"{i}_config"] = np.array(d.config)
         arrays[f"{i}_probabilities"] = d.probabilities

@@ -137,7 +137,8 @@ def zoo_steps(
         raise UserError("--movement-cost must be ≥ 0, --trials and --workers ≥ 1")
     cfgs = [(Path(path), load_config(path)) for path in config_paths]
     (out / "configs").mkdir(parents=True, exist_ok=True)
-    steps, last = [], []  # the lookahead runs go last
+    steps: list[Training | ZooRun] = []
+    last: list[ZooRun] = []  # the lookahead runs go last
     for path, cfg in cfgs:
         lik = default_path(cfg)
         steps.append(Training(path))
@@ -362,30 +363,26 @@ def render_targets(tt: pd.DataFrame) -> str:
         "within 2σ (random; random, same filter)",
         "≤ 0.80 and sound",
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    cells = []
     for r in tt.itertuples(index=False):
         label = (
             f"{r.planner}{' + negative' if r.negative_information else ''}"
             f"{f' + λ {r.movement_cost:g}' if r.movement_cost else ''}"
         )
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    r.object,
-                    f"{r.stop_angular_std_deg:g}",
-                    r.scope,
-                    label,
-                    f"{r.ratio:.3f}",
-                    f"{100 * r.flipped:.1f} % ({100 * r.flipped_random:.1f} %)",
-                    f"{100 * r.within_2sigma:.1f} % ({100 * r.within_2sigma_random:.1f} %; "
-                    f"{100 * r.within_2sigma_random_own_filter:.1f} %)",
-                    "yes" if r.meets else "**no**",
-                ]
-            )
-            + " |"
+        cells.append(
+            [
+                r.object,
+                f"{r.stop_angular_std_deg:g}",
+                r.scope,
+                label,
+                f"{r.ratio:.3f}",
+                f"{100 * r.flipped:.1f} % ({100 * r.flipped_random:.1f} %)",
+                f"{100 * r.within_2sigma:.1f} % ({100 * r.within_2sigma_random:.1f} %; "
+                f"{100 * r.within_2sigma_random_own_filter:.1f} %)",
+                "yes" if r.meets else "**no**",
+            ]
         )
-    return "\n".join(lines) + "\n"
+    return markdown_table(header, cells)
 
 
 def negative_information_effect(t: pd.DataFrame) -> pd.DataFrame:
@@ -403,30 +400,26 @@ def negative_information_effect(t: pd.DataFrame) -> pd.DataFrame:
 def render_negative(e: pd.DataFrame) -> str:
     """`negative_information_effect` as markdown: each figure as paper's filter → negative information."""
     header = ["object", "stop (°)", "planner", "views", "× random", "transl. m", "angular °", "flipped", "within 2σ"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
     def pair(row, name, fmt, scale=1.0, unit=""):
         return f"{scale * row[name + '_paper']:{fmt}} → {scale * row[name + '_negative']:{fmt}}{unit}"
 
+    cells = []
     for _, r in e.iterrows():
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    r["object"],
-                    f"{r['stop_angular_std_deg']:g}",
-                    r["planner"],
-                    pair(r, "views", ".2f"),
-                    pair(r, "ratio", ".3f"),
-                    pair(r, "translational_error_m", ".2f"),
-                    pair(r, "angular_error_deg", ".1f"),
-                    pair(r, "flipped", ".1f", 100, " %"),
-                    pair(r, "within_2sigma", ".1f", 100, " %"),
-                ]
-            )
-            + " |"
+        cells.append(
+            [
+                r["object"],
+                f"{r['stop_angular_std_deg']:g}",
+                r["planner"],
+                pair(r, "views", ".2f"),
+                pair(r, "ratio", ".3f"),
+                pair(r, "translational_error_m", ".2f"),
+                pair(r, "angular_error_deg", ".1f"),
+                pair(r, "flipped", ".1f", 100, " %"),
+                pair(r, "within_2sigma", ".1f", 100, " %"),
+            ]
         )
-    return "\n".join(lines) + "\n"
+    return markdown_table(header, cells)
 
 
 def render_markdown(t: pd.DataFrame) -> str:
@@ -448,29 +441,33 @@ def render_markdown(t: pd.DataFrame) -> str:
         "path m",
         "step ms",
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    cells = []
     for r in t.itertuples(index=False):
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    r.object,
-                    f"{r.stop_angular_std_deg:g}",
-                    "negative" if r.negative_information else "paper",
-                    f"{r.movement_cost:g}",
-                    r.planner,
-                    str(r.trials),
-                    f"{r.views:.2f}",
-                    f"{r.ratio:.3f} [{r.ratio_ci_low:.3f}, {r.ratio_ci_high:.3f}]",
-                    f"{r.translational_error_m:.2f} ({r.guess_translational_m:.2f})",
-                    f"{r.angular_error_deg:.1f} ({r.guess_angular_deg:.1f})",
-                    f"{100 * r.flipped:.1f} %",
-                    f"{100 * r.within_2sigma:.1f} %",
-                    f"{100 * r.class_accuracy:.1f} %",
-                    f"{r.path_length_m:.1f}",
-                    f"{r.step_ms:.1f}",
-                ]
-            )
-            + " |"
+        cells.append(
+            [
+                r.object,
+                f"{r.stop_angular_std_deg:g}",
+                "negative" if r.negative_information else "paper",
+                f"{r.movement_cost:g}",
+                r.planner,
+                str(r.trials),
+                f"{r.views:.2f}",
+                f"{r.ratio:.3f} [{r.ratio_ci_low:.3f}, {r.ratio_ci_high:.3f}]",
+                f"{r.translational_error_m:.2f} ({r.guess_translational_m:.2f})",
+                f"{r.angular_error_deg:.1f} ({r.guess_angular_deg:.1f})",
+                f"{100 * r.flipped:.1f} %",
+                f"{100 * r.within_2sigma:.1f} %",
+                f"{100 * r.class_accuracy:.1f} %",
+                f"{r.path_length_m:.1f}",
+                f"{r.step_ms:.1f}",
+            ]
         )
-    return "\n".join(lines) + "\n"
+    return markdown_table(header, cells)
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    """A markdown table: the header, its rule, a line per row of cells."""
+    lines = [header, *rows]
+    out = ["| " + " | ".join(cells) + " |" for cells in lines]
+    out.insert(1, "|" + "---|" * len(header))
+    return "\n".join(out) + "\n"

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +12,7 @@ import pandas as pd
 import pytest
 import yaml
 from helpers import ROOT
+from helpers.image import copied_jam_tin
 from typer.testing import CliRunner
 
 from avp_cli.cli.main import app
@@ -62,13 +62,8 @@ def test_build_refuses_a_bad_config_naming_it_like_its_module_entry_point(tmp_pa
     avp_cli.sensors.image.build`, exits 2 and writes nothing; so does a config that does not exist."""
     from avp_cli.sensors.image.build import main
 
-    (tmp_path / "mine").mkdir()
-    cfg = tmp_path / "mine" / "jam_tin.yaml"
-    shutil.copy(ROOT / "configs" / "jam_tin.yaml", cfg)
-    want = (
-        f"error: {cfg}: objects[0].tin.label: {tmp_path / 'data' / 'labels' / 'jam.png'}: no such file; "
-        f"relative paths resolve against the config file's folder {tmp_path / 'mine'}\n"
-    )
+    cfg, message = copied_jam_tin(tmp_path)
+    want = f"error: {message}\n"
     monkeypatch.chdir(tmp_path)
     before = snapshot(tmp_path)
     res = CliRunner().invoke(app, ["build", str(cfg), "--figures", str(tmp_path / "figures")])

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import yaml
 from helpers import ROOT
+from helpers.mutations import assert_training_refused
+from helpers.mutations import set_at as _set
 from typer.testing import CliRunner
 
 from avp_cli.cli.main import app
@@ -122,18 +124,6 @@ def _load(tmp_path, data):
     p = tmp_path / "c.yaml"
     p.write_text(yaml.safe_dump(data))
     return load_config(p)
-
-
-def _set(path, value):
-    """A mutation setting data[path] = value (path: tuple of keys / indices)."""
-
-    def mutate(data):
-        node = data
-        for k in path[:-1]:
-            node = node[k]
-        node[path[-1]] = value
-
-    return mutate
 
 
 BAD = [
@@ -441,17 +431,7 @@ BAD = [
 
 @pytest.mark.parametrize(("mutate", "message"), [b[1:] for b in BAD], ids=[b[0] for b in BAD])
 def test_bad_config_stops_with_its_message_and_writes_nothing(tmp_path, mutate, message):
-    data = copy.deepcopy(BASE)
-    mutate(data)
-    cfg = tmp_path / "bad.yaml"
-    cfg.write_text(yaml.safe_dump(data, sort_keys=False))
-    out = tmp_path / "out.npz"
-    result = CliRunner().invoke(app, ["train-likelihoods", str(cfg), "--out", str(out)])
-    assert result.exit_code == 2, result.output
-    assert result.stderr == f"error: {cfg}: {message}\n"
-    assert "Traceback" not in result.output
-    assert not out.exists()
-    assert list(tmp_path.iterdir()) == [cfg]
+    assert_training_refused(tmp_path, BASE, mutate, message.replace("{", "{{").replace("}", "}}"))
 
 
 def test_unknown_top_level_key_lists_the_allowed_keys(tmp_path):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import yaml
 from helpers import ROOT
+from helpers.mutations import assert_training_refused
+from helpers.mutations import set_at as _set
 from scipy import stats
-from typer.testing import CliRunner
 
-from avp_cli.cli.main import app
 from avp_cli.config.load import load_config
 from avp_cli.config.schema import Config
 from avp_cli.config.viewpoints import ViewpointSet, viewpoint_set
@@ -112,16 +112,6 @@ def test_the_random_strategy_draws_from_the_same_set(tmp_path):
     assert sorted(set(picks)) == [0, 2, 3]
 
 
-def _set(path, value):
-    def mutate(d):
-        node = d
-        for key in path[:-1]:
-            node = node[key]
-        node[path[-1]] = value
-
-    return mutate
-
-
 BAD_SETS = [
     (
         "empty pose list",
@@ -180,15 +170,7 @@ BAD_SETS = [
 
 @pytest.mark.parametrize(("mutate", "message"), [b[1:] for b in BAD_SETS], ids=[b[0] for b in BAD_SETS])
 def test_a_bad_viewpoint_set_stops_with_its_key_path_and_writes_nothing(tmp_path, mutate, message):
-    data = copy.deepcopy(BASE)
-    mutate(data)
-    cfg = tmp_path / "bad.yaml"
-    cfg.write_text(yaml.safe_dump(data, sort_keys=False))
-    out = tmp_path / "lik" / "out.npz"
-    result = CliRunner().invoke(app, ["train-likelihoods", str(cfg), "--out", str(out)])
-    assert result.exit_code == 2, result.output
-    assert result.stderr == f"error: {cfg}: {message.format(cfg=cfg)}\n"
-    assert list(tmp_path.iterdir()) == [cfg]
+    assert_training_refused(tmp_path, BASE, mutate, message)
 
 
 def test_shipped_circle_config_has_72_candidates():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import shutil
 from pathlib import Path
 
 import yaml
@@ -12,6 +13,19 @@ from helpers import ROOT
 
 LABELS = ROOT / "data" / "labels"
 BASE = yaml.safe_load((ROOT / "configs" / "jam_tin.yaml").read_text())
+
+
+def copied_jam_tin(tmp_path: Path) -> tuple[Path, str]:
+    """configs/jam_tin.yaml copied to tmp_path/mine/ (the README's setup step), whose relative labels then
+    resolve to tmp_path/data/labels/, missing: (the copy, the load error every command gives for it)."""
+    (tmp_path / "mine").mkdir()
+    cfg = tmp_path / "mine" / "jam_tin.yaml"
+    shutil.copy(ROOT / "configs" / "jam_tin.yaml", cfg)
+    message = (
+        f"{cfg}: objects[0].tin.label: {tmp_path / 'data' / 'labels' / 'jam.png'}: no such file; relative "
+        f"paths resolve against the config file's folder {tmp_path / 'mine'}"
+    )
+    return cfg, message
 
 
 def tiny_dict(views: int = 12) -> dict:

@@ -224,6 +224,17 @@ def assert_refused(tmp_path: Path, args: list[str], message: str, inputs: tuple[
     return res.stderr
 
 
+def assert_bad_cell_refused(tmp_path: Path, in_steps: bool, row: int, column: str, value: str, problem: str) -> None:
+    """A `make_run` of 2 trials with one cell of its results (or, `in_steps`, its steps) file set to `value`:
+    `avp report` (with ``--steps``) refuses it with ``FILE: line N: COLUMN: PROBLEM, found 'VALUE'``."""
+    results, steps = make_run(tmp_path / "run", trials=2)
+    edited = steps if in_steps else results
+    line = edit_cell(edited, row, column, value)
+    inputs = (results, steps) if in_steps else (results,)
+    args = [str(results), "--steps", str(steps)] if in_steps else [str(results)]
+    assert_refused(tmp_path, args, f"{edited}: line {line}: {column}: {problem}, found {value!r}", inputs)
+
+
 def edit_cell(path: Path, row: int, column: str, value: str) -> int:
     """Replace one cell of a CSV written by `make_run` (one line per row); return its line number."""
     df = pd.read_csv(path, dtype=str, keep_default_na=False)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import typer
+from helpers.commands import RUN, SWEEP, assert_refused
 from helpers.tiny_run import digest, listing, tree_digests
 from typer.testing import CliRunner
 
@@ -21,28 +22,7 @@ from avp_cli.cli.main import app
 from avp_cli.io import outputs
 
 cli = CliRunner()
-RUN = ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2"]
-SWEEP = [
-    "sweep",
-    "tiny.yaml",
-    "--no-progress",
-    "--workers",
-    "1",
-    "--trials",
-    "1",
-    "--set",
-    "planner.revisit_penalty=0,1",
-]
 LINK = "outputs are never written through a link (remove the link or give another file name)"
-
-
-def assert_refused(work: Path, args: list[str], message: str, outside: Path | None = None) -> None:
-    """`args` exit 2 with `error: message`, and no file under `work` (nor `outside`) changes."""
-    before = tree_digests(work), None if outside is None else digest(outside)
-    res = cli.invoke(app, args)
-    assert res.exit_code == 2, res.output
-    assert res.stderr == f"error: {message}\n"
-    assert (tree_digests(work), None if outside is None else digest(outside)) == before
 
 
 @pytest.fixture
@@ -120,14 +100,14 @@ def test_an_append_never_follows_a_link_made_after_the_checks(tiny_dir, elsewher
         load_config("tiny.yaml"), Path("data/likelihoods/tiny.npz"), trials=1, workers=1, out=Path("r.csv")
     )
     before = digest(elsewhere)
-    real_start = runner._Run.start
+    real_start = runner.Execution.start
 
     def start_then_link(self):
         real_start(self)
         os.replace("r.csv", "r.old")
         os.symlink(elsewhere, "r.csv")
 
-    monkeypatch.setattr(runner._Run, "start", start_then_link)
+    monkeypatch.setattr(runner.Execution, "start", start_then_link)
     with pytest.raises(runner.WriteFailed) as exc:
         runner.execute(plan)
     assert exc.value.path == Path("r.csv") and exc.value.cause.errno == errno.ELOOP

@@ -12,7 +12,8 @@ import shutil
 from pathlib import Path
 
 import pytest
-from helpers.tiny_run import rows, tree_digests, without_timing
+from helpers.commands import SWEEP, assert_refused
+from helpers.tiny_run import rows, without_timing
 from typer.testing import CliRunner
 
 from avp_cli.cli.main import app
@@ -21,26 +22,7 @@ from avp_cli.io.outputs import sidecar_paths
 from avp_cli.run import sweep as sw
 
 cli = CliRunner()
-SWEEP = [
-    "sweep",
-    "tiny.yaml",
-    "--no-progress",
-    "--workers",
-    "1",
-    "--trials",
-    "1",
-    "--set",
-    "planner.revisit_penalty=0,1",
-]
 AGAIN = "use another --out, or --force to overwrite it"
-
-
-def assert_refused(work: Path, args: list[str], message: str) -> None:
-    before = tree_digests(work)
-    res = cli.invoke(app, args)
-    assert res.exit_code == 2, res.output
-    assert res.stderr == f"error: {message}\n"
-    assert tree_digests(work) == before  # also: nothing created (no OUT.runs/, no lock file left)
 
 
 def _copy_run(tiny_reference, work: Path, name: str) -> Path:

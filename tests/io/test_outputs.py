@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.commands import RUN, assert_refused, real_run_trials
 from helpers.tiny_run import digest, listing, rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
@@ -35,16 +36,6 @@ def run(*args: str):
     return cli.invoke(app, ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2", *args])
 
 
-def assert_refused(tiny_dir: Path, args: list[str], message: str) -> None:
-    """`args` exit 2 with `error: message` and leave every file under `tiny_dir` as it was."""
-    before = tree_digests(tiny_dir)
-    res = cli.invoke(app, args)
-    assert res.exit_code == 2, res.output
-    assert res.stderr == f"error: {message}\n"
-    assert tree_digests(tiny_dir) == before
-
-
-RUN = ["run-trials", "tiny.yaml", "--no-progress", "--workers", "1", "--trials", "2"]
 LIK = "data/likelihoods/tiny.npz"
 INPUT = "an input of this command; give another file name"
 LINK = "outputs are never written through a link (remove the link or give another file name)"
@@ -397,22 +388,8 @@ def test_a_second_run_on_the_same_out_is_refused_at_once(tiny_trained, tmp_path)
     """Two real `avp run-trials` processes on one --out: the second (with --force, or --resume) is refused
     while the first runs, naming its PID; the first then completes with all its rows."""
     cfg_path, lik = tiny_trained
-    avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "r.csv"
-    base = [
-        str(avp),
-        "run-trials",
-        str(cfg_path),
-        "--likelihoods",
-        str(lik),
-        "--workers",
-        "1",
-        "--no-progress",
-        "--trials",
-        "6",
-        "--out",
-        str(out),
-    ]
+    base = real_run_trials(tiny_trained, "--workers", "1", "--no-progress", "--trials", "6", "--out", str(out))
     first = subprocess.Popen(base, stderr=subprocess.PIPE, text=True)
     lock = lock_path(out)
     deadline = time.monotonic() + 60

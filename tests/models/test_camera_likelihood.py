@@ -16,7 +16,7 @@ from avp_cli.cli.main import app
 from avp_cli.config.schema import Config
 from avp_cli.core.frames import to_world_frame
 from avp_cli.core.mixture import GaussianMixture
-from avp_cli.models.fitting import _aspect_densities, aspect_components, fit_viewpoint_feature
+from avp_cli.models.fitting import aspect_components, aspect_densities, fit_viewpoint_feature
 from avp_cli.sensors.synthetic.sensor import SyntheticSensor
 from avp_cli.sensors.synthetic.training import train_likelihoods
 
@@ -92,7 +92,7 @@ def test_factored_densities_are_the_pdf_of_the_mixture_they_stand_for():
     means, covs = aspect_components(mu, cov, mean_aspect, var_aspect)
     x = np.column_stack([rng.normal(2.3, 1.2, 3000), rng.normal(0.4, 1.2, 3000), rng.uniform(0, 2 * np.pi, 3000)])
     want = np.exp(GaussianMixture(np.ones(3), means, covs, PERIODIC).component_logpdf(x))
-    np.testing.assert_allclose(_aspect_densities(x, mu, cov, mean_aspect, var_aspect), want, rtol=1e-4, atol=1e-12)
+    np.testing.assert_allclose(aspect_densities(x, mu, cov, mean_aspect, var_aspect), want, rtol=1e-4, atol=1e-12)
     # conditional on the position, the angular variance is the aspect's: Σθθ − Σθxy Σxy⁻¹ Σxyθ
     cond = covs[:, 2, 2] - np.einsum("ki,ij,kj->k", covs[:, 2, :2], np.linalg.inv(cov), covs[:, :2, 2])
     np.testing.assert_allclose(cond, var_aspect, rtol=1e-12)

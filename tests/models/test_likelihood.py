@@ -55,6 +55,24 @@ def _entries(table: LikelihoodTable) -> dict[str, np.ndarray]:
     return {**{n: np.array(getattr(table, n)) for n in ARRAYS}, "metadata": meta}
 
 
+def _edited(table: LikelihoodTable, edit, path: Path) -> Path:
+    """`table` written to `path` after `edit` of its entries (`_write`)."""
+    entries = _entries(table)
+    edit(entries)
+    return _write(path, entries)
+
+
+def _cases(cases: list[tuple]):
+    """`pytest.mark.parametrize` of (id, edit, problem) cases."""
+    return pytest.mark.parametrize(("edit", "problem"), [c[1:] for c in cases], ids=[c[0] for c in cases])
+
+
+def _run_trials_on(cfg_path: Path, lik: Path, tmp_path: Path):
+    """`avp run-trials CONFIG --likelihoods LIK` of one trial into tmp_path/res.csv."""
+    args = ["--likelihoods", str(lik), "--trials", "1", "--out", str(tmp_path / "res.csv")]
+    return CliRunner().invoke(app, ["run-trials", str(cfg_path), *args])
+
+
 def _write(path: Path, entries: dict) -> Path:
     """An .npz with these entries (the metadata dict as JSON, with the SHA-256 of the edited contents, as a
     careful hand-edit would), like `save` but without its other guarantees."""
@@ -202,12 +220,9 @@ EDITS = [
 ]
 
 
-@pytest.mark.parametrize(("edit", "problem"), [e[1:] for e in EDITS], ids=[e[0] for e in EDITS])
+@_cases(EDITS)
 def test_a_hand_edited_file_is_refused_naming_what_is_wrong(trained, tmp_path, edit, problem):
-    _, _, _, table = trained
-    entries = _entries(table)
-    edit(entries)
-    path = _write(tmp_path / "edited.npz", entries)
+    path = _edited(trained[3], edit, tmp_path / "edited.npz")
     with pytest.raises(UserError) as err:
         LikelihoodTable.load(path)
     assert str(err.value) == f"{path}: not a valid likelihood file: {problem}"
@@ -225,7 +240,7 @@ UNREADABLE = [
 ]
 
 
-@pytest.mark.parametrize(("edit", "problem"), [e[1:] for e in UNREADABLE], ids=[e[0] for e in UNREADABLE])
+@_cases(UNREADABLE)
 def test_a_file_of_another_layout_is_refused(trained, tmp_path, edit, problem):
     _, _, _, table = trained
     entries = _entries(table)
@@ -483,16 +498,13 @@ MISFITS = [
 ]
 
 
-@pytest.mark.parametrize(("edit", "problem"), [e[1:] for e in MISFITS], ids=[e[0] for e in MISFITS])
+@_cases(MISFITS)
 def test_right_hash_but_not_fitting_the_config_is_refused_by_run_trials(trained, tmp_path, edit, problem):
     cfg_path, _, _, table = trained
-    entries = _entries(table)
-    edit(entries)
-    lik = _write(tmp_path / "edited.npz", entries)
+    lik = _edited(table, edit, tmp_path / "edited.npz")
     LikelihoodTable.load(lik)  # sound on its own
     before = _files(tmp_path)
-    args = ["--likelihoods", str(lik), "--trials", "1", "--out", str(tmp_path / "res.csv")]
-    res = CliRunner().invoke(app, ["run-trials", str(cfg_path), *args])
+    res = _run_trials_on(cfg_path, lik, tmp_path)
     assert res.exit_code == 2, res.output
     assert res.stderr == (
         f"error: likelihood file {lik} does not fit the config its hash names (edited or damaged?): {problem}; "
@@ -503,13 +515,10 @@ def test_right_hash_but_not_fitting_the_config_is_refused_by_run_trials(trained,
 
 def test_run_trials_refuses_a_nan_weight_file_with_the_right_hash_and_writes_nothing(trained, tmp_path):
     cfg_path, cfg, _, table = trained
-    entries = _entries(table)
-    _edit("log_weights", _at((0, 0, 1, 0), np.nan))(entries)
-    lik = _write(tmp_path / "nan.npz", entries)
-    assert entries["metadata"]["config_hash"] == cfg.likelihood_hash()
+    lik = _edited(table, _edit("log_weights", _at((0, 0, 1, 0), np.nan)), tmp_path / "nan.npz")
+    assert table.metadata["config_hash"] == cfg.likelihood_hash()
     before = _files(tmp_path)
-    args = ["--likelihoods", str(lik), "--trials", "1", "--out", str(tmp_path / "res.csv")]
-    res = CliRunner().invoke(app, ["run-trials", str(cfg_path), *args])
+    res = _run_trials_on(cfg_path, lik, tmp_path)
     assert res.exit_code == 2
     assert res.stderr == (
         f"error: {lik}: not a valid likelihood file: log_weights is NaN or +inf (only -inf pads) at index "
@@ -535,15 +544,11 @@ def _truncated(good: Path, path: Path) -> None:
 
 
 def _nan_weight(good: Path, path: Path) -> None:
-    entries = _entries(LikelihoodTable.load(good))
-    _edit("log_weights", _at((0, 0, 0, 0), np.nan))(entries)
-    _write(path, entries)
+    _edited(LikelihoodTable.load(good), _edit("log_weights", _at((0, 0, 0, 0), np.nan)), path)
 
 
 def _misfit(good: Path, path: Path) -> None:
-    entries = _entries(LikelihoodTable.load(good))
-    _drop_last_viewpoint(entries)
-    _write(path, entries)
+    _edited(LikelihoodTable.load(good), _drop_last_viewpoint, path)
 
 
 RETRAIN = [

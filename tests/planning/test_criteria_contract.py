@@ -40,7 +40,7 @@ def test_every_registered_criterion_is_a_criterion_declaring_its_needs(tiny_two_
     strategy = build_strategy(setup, Method(estimator, "planned", name))
     criterion = strategy.criterion
     assert isinstance(strategy, GreedyChooser) and isinstance(criterion, Criterion)
-    assert criterion.name == name == strategy.planner
+    assert criterion.name == name == strategy.criterion_name
     assert criterion.stop_aware is False and strategy.stop_aware is False
     assert criterion.provides_outcomes is (name == "expected_entropy")
     scores = criterion.scores(

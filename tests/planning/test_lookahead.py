@@ -109,7 +109,7 @@ def test_registry_builds_the_lookahead_as_its_own_chooser(tiny_two_objects):
     setup = tiny_two_objects.setup()
     method = Method("gmm", "planned", "lookahead_expected_entropy")
     strategy = setup.strategy(method)
-    assert isinstance(strategy, LookaheadChooser) and strategy.planner == "lookahead_expected_entropy"
+    assert isinstance(strategy, LookaheadChooser) and strategy.criterion_name == "lookahead_expected_entropy"
     assert strategy.outcome_model is strategy.criterion
     assert strategy.candidates == setup.config.planner.lookahead_candidates
     strategy.candidates = 2  # keep the test short: two first viewpoints

@@ -7,7 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers import DATA
-from helpers.report_data import HASH, MAX_VIEWS, assert_refused, edit_cell, make_run, small_table
+from helpers.report_data import (
+    HASH,
+    MAX_VIEWS,
+    assert_bad_cell_refused,
+    assert_refused,
+    edit_cell,
+    make_run,
+    small_table,
+)
 
 from avp_cli import report as rep
 from avp_cli.errors import UserError
@@ -102,11 +110,5 @@ def test_the_bounds_are_the_records_schemas():
 
 
 def test_steps_cells_are_checked_too(tmp_path):
-    results, steps = make_run(tmp_path / "run", trials=2)
-    line = edit_cell(steps, 2, "viewpoint", "360")
-    assert_refused(
-        tmp_path,
-        [str(results), "--steps", str(steps)],
-        f"{steps}: line {line}: viewpoint: must be a whole number from 0 to 359 (a viewpoint index), found '360'",
-        (results, steps),
-    )
+    problem = "must be a whole number from 0 to 359 (a viewpoint index)"
+    assert_bad_cell_refused(tmp_path, True, 2, "viewpoint", "360", problem)

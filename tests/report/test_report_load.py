@@ -3,9 +3,11 @@ exit code 2, nothing printed on stdout and nothing written; the inputs are left 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
-from helpers.report_data import HASH, assert_refused, digest, edit_cell, make_run, small_table
+from helpers.report_data import HASH, assert_bad_cell_refused, assert_refused, digest, edit_cell, make_run, small_table
 from typer.testing import CliRunner
 
 from avp_cli import report as rep
@@ -57,19 +59,20 @@ def test_optional_method_columns_default(tmp_path):
     assert set(df["planner"]) == {"random", "planned"}
 
 
+def _small_table_with(path: Path, row: int, column: str, value: str) -> Path:
+    """`small_table` written to `path` with one cell replaced."""
+    df = small_table()
+    df[column] = df[column].astype(object)
+    df.loc[row, column] = value
+    df.to_csv(path, index=False)
+    return path
+
+
 def test_non_numeric_and_bad_bool(tmp_path):
-    df = small_table()
-    df["views"] = df["views"].astype(object)
-    df.loc[2, "views"] = "many"
-    df.to_csv(tmp_path / "r.csv", index=False)
     with pytest.raises(UserError, match=r"r\.csv: line 4: views: must be a number, found 'many'$"):
-        rep.load_results([tmp_path / "r.csv"])
-    df = small_table()
-    df["class_correct"] = df["class_correct"].astype(object)
-    df.loc[0, "class_correct"] = "maybe"
-    df.to_csv(tmp_path / "b.csv", index=False)
+        rep.load_results([_small_table_with(tmp_path / "r.csv", 2, "views", "many")])
     with pytest.raises(UserError, match=r"b\.csv: line 2: class_correct: must be True or False, found 'maybe'$"):
-        rep.load_results([tmp_path / "b.csv"])
+        rep.load_results([_small_table_with(tmp_path / "b.csv", 0, "class_correct", "maybe")])
 
 
 def test_line_numbers_count_physical_lines(tmp_path):
@@ -175,56 +178,23 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, setup, message):
     assert_refused(tmp_path, args, message, (results, steps))
 
 
-def test_cli_refuses_a_fractional_view_count(tmp_path):
-    results, _ = make_run(tmp_path / "run", trials=2)
-    line = edit_cell(results, 3, "views", "7.5")
-    assert_refused(
-        tmp_path,
-        [str(results)],
-        f"{results}: line {line}: views: must be a whole number from 1 to 1000 (views of a trial), found '7.5'",
-        (results,),
-    )
-
-
-def test_cli_refuses_a_non_numeric_trial(tmp_path):
-    results, _ = make_run(tmp_path / "run", trials=2)
-    line = edit_cell(results, 5, "trial", "x")
-    assert_refused(tmp_path, [str(results)], f"{results}: line {line}: trial: must be a number, found 'x'", (results,))
-
-
-@pytest.mark.parametrize("value", ["nan", "", "inf", "-17.5", "0"])
-def test_cli_refuses_a_threshold_that_is_not_finite_and_positive(tmp_path, value):
-    """A NaN threshold would otherwise be a phantom group of its own in every table."""
-    results, _ = make_run(tmp_path / "run", trials=2)
-    line = edit_cell(results, 2, "stop_angular_std_deg", value)
-    expected = (
-        f"{results}: line {line}: stop_angular_std_deg: must be a finite number > 0 (a stop threshold, degrees), "
-        f"found {value!r}"
-    )
-    assert_refused(tmp_path, [str(results)], expected, (results,))
-
-
-def test_cli_refuses_a_fractional_trial_index(tmp_path):
-    """Trial 1.5 would otherwise be read as trial 1 and reported as a duplicate of it (or counted twice)."""
-    results, _ = make_run(tmp_path / "run", trials=2)
-    line = edit_cell(results, 4, "trial", "1.5")
-    assert_refused(
-        tmp_path,
-        [str(results)],
-        f"{results}: line {line}: trial: must be a whole number from 0 to 999999 (a trial index), found '1.5'",
-        (results,),
-    )
-
-
-def test_cli_refuses_a_bad_step_cell(tmp_path):
-    results, steps = make_run(tmp_path / "run", trials=2)
-    line = edit_cell(steps, 1, "step", "2.5")
-    assert_refused(
-        tmp_path,
-        [str(results), "--steps", str(steps)],
-        f"{steps}: line {line}: step: must be a whole number from 1 to 1000 (a step of a trial), found '2.5'",
-        (results, steps),
-    )
+@pytest.mark.parametrize(
+    "in_steps, row, column, value, problem",
+    [
+        (False, 3, "views", "7.5", "must be a whole number from 1 to 1000 (views of a trial)"),
+        (False, 5, "trial", "x", "must be a number"),
+        # a NaN threshold would otherwise be a phantom group of its own in every table
+        *[
+            (False, 2, "stop_angular_std_deg", v, "must be a finite number > 0 (a stop threshold, degrees)")
+            for v in ["nan", "", "inf", "-17.5", "0"]
+        ],
+        # trial 1.5 would otherwise be read as trial 1 and reported as a duplicate of it (or counted twice)
+        (False, 4, "trial", "1.5", "must be a whole number from 0 to 999999 (a trial index)"),
+        (True, 1, "step", "2.5", "must be a whole number from 1 to 1000 (a step of a trial)"),
+    ],
+)
+def test_cli_refuses_a_bad_cell_naming_file_line_and_column(tmp_path, in_steps, row, column, value, problem):
+    assert_bad_cell_refused(tmp_path, in_steps, row, column, value, problem)
 
 
 def test_cli_refuses_a_bad_boolean(tmp_path):

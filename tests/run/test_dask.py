@@ -113,7 +113,7 @@ def test_a_sweep_on_the_cluster_equals_one_run_here(cluster, tiny_dir):
 
 def _backend_of(key: str, job: TrialJob, data: bytes) -> str:
     """The backend of the trial runner a worker uses for `job` (the task's view)."""
-    return dask_engine._runner(key, job, data).setup.backend
+    return dask_engine.worker_runner(key, job, data).setup.backend
 
 
 def test_the_backend_travels_with_the_task_and_the_kernels_are_warm(cluster, tiny_trained):
@@ -158,9 +158,7 @@ def _on_a_new_worker_thread(fn):
         try:
             out["value"] = fn()
         finally:
-            limits = getattr(dask_engine._LOCAL, "limits", None)
-            if limits is not None:
-                limits.__exit__(None, None, None)
+            dask_engine.release_thread_limits()
 
     thread = threading.Thread(target=target)
     thread.start()

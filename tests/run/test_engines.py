@@ -1,9 +1,10 @@
 """`avp_cli.run.engines`: the in-process and process-pool engines yield the same rows, the one process pool's
-workers (run-trials', bench --compare's) ignore Ctrl-C and run one BLAS thread, and they do not outlive a killed
-run."""
+workers (run-trials', bench --compare's, the image build's) ignore Ctrl-C and run one BLAS thread, they do not
+outlive a killed run or a failed task, and they are the only processes the package makes."""
 
 from __future__ import annotations
 
+import ast
 import os
 import signal
 import subprocess
@@ -12,10 +13,12 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.commands import real_run_trials
 from helpers.processes import children
 
+import avp_cli
 from avp_cli.config.load import load_config
-from avp_cli.run.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine, process_pool
+from avp_cli.run.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine, map_tasks, process_pool
 from avp_cli.run.records import TIMING_COLUMNS, result_columns
 
 
@@ -72,6 +75,61 @@ def test_process_pool_workers_run_their_initializer_ignore_ctrl_c_and_one_blas_t
     assert _GIVEN is None and signal.getsignal(signal.SIGINT) != signal.SIG_IGN  # this process untouched
 
 
+_SET_AT_RUN_TIME: int | None = None
+
+
+def _worker_origin(item: int) -> tuple:
+    """(item, the parent's run-time mark as this worker sees it, its initializer's value, Ctrl-C ignored)."""
+    return item, _SET_AT_RUN_TIME, _GIVEN, signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+@pytest.mark.parametrize("spawn", [False, True])
+def test_map_tasks_gives_the_results_in_item_order_and_spawns_fresh_interpreters(spawn, monkeypatch):
+    """Forked workers inherit what the parent set at run time; spawned ones (the image build's) start afresh."""
+    monkeypatch.setattr(sys.modules[__name__], "_SET_AT_RUN_TIME", os.getpid())
+    got = list(map_tasks(_worker_origin, range(7), workers=2, initializer=_given, initargs=("set",), spawn=spawn))
+    mark = None if spawn else os.getpid()
+    assert got == [(i, mark, "set", True) for i in range(7)]
+
+
+def _pid_or_fail(item: int) -> int:
+    if item == 3:
+        raise ValueError("item 3 fails")
+    return os.getpid()
+
+
+def test_map_tasks_ends_its_workers_when_a_task_fails():
+    results = map_tasks(_pid_or_fail, range(50), workers=2, initializer=_given, initargs=(None,))
+    pids = {next(results) for _ in range(3)}
+    with pytest.raises(ValueError, match="^item 3 fails$"):
+        next(results)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(Path(f"/proc/{p}").exists() for p in pids):
+        time.sleep(0.05)
+    assert not [p for p in pids if Path(f"/proc/{p}").exists() and _state(p) != "Z"]
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "gone"
+
+
+def test_the_package_makes_processes_in_one_place():
+    """One construction of a process pool (or process) in avp_cli: `process_pool` of the local engine."""
+    made = {"ProcessPoolExecutor", "Pool", "Process", "get_context", "set_start_method", "fork", "spawnv"}
+    root = Path(avp_cli.__file__).parent
+    sites = []
+    for f in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(node, ast.Call):
+                name = getattr(node.func, "attr", getattr(node.func, "id", None))
+                if name in made:
+                    sites.append((str(f.relative_to(root)), name))
+    assert sites == [("run/engines/local.py", "ProcessPoolExecutor"), ("run/engines/local.py", "get_context")]
+
+
 def _alive(pid: int, started: str) -> bool:
     try:
         fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -83,24 +141,9 @@ def _alive(pid: int, started: str) -> bool:
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_pool_workers_exit_when_the_run_is_killed(tiny_trained, tmp_path):
     """`kill -9` of a real `avp run-trials --workers 2`: its workers are gone within seconds (no orphans)."""
-    cfg_path, lik = tiny_trained
-    avp = Path(sys.executable).with_name("avp")
     out = tmp_path / "killed.csv"
     proc = subprocess.Popen(
-        [
-            str(avp),
-            "run-trials",
-            str(cfg_path),
-            "--likelihoods",
-            str(lik),
-            "--trials",
-            "100000",
-            "--workers",
-            "2",
-            "--no-progress",
-            "--out",
-            str(out),
-        ],
+        real_run_trials(tiny_trained, "--trials", "100000", "--workers", "2", "--no-progress", "--out", str(out)),
         stderr=subprocess.DEVNULL,
     )
     deadline = time.monotonic() + 60

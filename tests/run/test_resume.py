@@ -11,12 +11,12 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import yaml
+from helpers.commands import interrupt_at, real_run_trials
 from helpers.tiny_run import (
     digest,
     rows,
@@ -358,14 +358,7 @@ def test_a_full_disk_keeps_the_finished_trials(tiny_reference, tiny_dir, monkeyp
 
 
 def test_interrupt_keeps_finished_trials_and_says_how_to_resume(tiny_reference, tiny_dir, monkeypatch):
-    real = engine_base.run_trial_thresholds
-
-    def interrupted_at_trial_3(setup, trial, *args, **kwargs):
-        if trial == 3:
-            raise KeyboardInterrupt
-        return real(setup, trial, *args, **kwargs)
-
-    monkeypatch.setattr(engine_base, "run_trial_thresholds", interrupted_at_trial_3)
+    real = interrupt_at(monkeypatch, 3)
     res = run("--workers", "1", "--steps", "results/steps.csv")
     assert res.exit_code == 130
     assert res.stderr.strip().splitlines()[-1] == (
@@ -388,21 +381,8 @@ def test_interrupt_keeps_finished_trials_and_says_how_to_resume(tiny_reference, 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_real_kill_of_a_parallel_run_then_resume(tiny_trained, tmp_path, sig):
     """A real `avp run-trials --workers 2` process stopped by a signal, then resumed."""
-    cfg_path, lik = tiny_trained
-    avp = Path(sys.executable).with_name("avp")
     out, full = tmp_path / "killed.csv", tmp_path / "full.csv"
-    base = [
-        str(avp),
-        "run-trials",
-        str(cfg_path),
-        "--likelihoods",
-        str(lik),
-        "--trials",
-        "120",
-        "--workers",
-        "2",
-        "--no-progress",
-    ]
+    base = real_run_trials(tiny_trained, "--trials", "120", "--workers", "2", "--no-progress")
     proc = subprocess.Popen([*base, "--out", str(out)], stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
     while time.time() < deadline and (not out.exists() or len(out.read_text().splitlines()) < 20):

@@ -74,7 +74,7 @@ def test_every_column_of_both_files_has_its_kind_and_the_writers_cells_are_of_it
 def test_the_report_and_resume_read_the_same_kinds():
     """Text for the report is text for resume; the report's numbers are the ones resume parses as numbers."""
     for name in [*records.RESULTS_COLUMNS, *records.STEPS_COLUMNS, "config_hash", "estimator", "planner"]:
-        parsed = resume._parser(name)
+        parsed = resume.cell_parser(name)
         numeric = name in load.NUMERIC_RESULTS or name in load.NUMERIC_STEPS
         assert (parsed is str) == (column(name).kind == "text"), name
         assert numeric == (column(name).kind in records.NUMBER_KINDS), name

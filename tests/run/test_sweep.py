@@ -12,6 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
+from helpers.commands import interrupt_at
 from helpers.tiny_run import digest, listing, rows, tree_digests, without_timing
 from typer.testing import CliRunner
 
@@ -215,6 +216,17 @@ def _strip(path: Path, drop: int) -> list[list[str]]:
     return [[r[i] for i in keep] for r in table]
 
 
+def _run_point(penalty: float, *args: str) -> None:
+    """`avp run-trials` of tiny.yaml with planner.revisit_penalty = `penalty` (written as point.yaml), on the
+    tiny config's likelihoods, in this process."""
+    d = yaml.safe_load(Path("tiny.yaml").read_text())
+    d["planner"]["revisit_penalty"] = penalty
+    Path("point.yaml").write_text(yaml.safe_dump(d))
+    common = ["--likelihoods", "data/likelihoods/tiny.npz", "--workers", "1", "--no-progress"]
+    r = cli.invoke(app, ["run-trials", "point.yaml", *common, *args])
+    assert r.exit_code == 0, r.output
+
+
 def test_each_points_rows_equal_its_own_run(tiny_dir):
     """A sweep over a penalty × thresholds (one run per penalty) gives, for each point, the rows of
     `avp run-trials` on the config with that value at that threshold."""
@@ -234,32 +246,11 @@ def test_each_points_rows_equal_its_own_run(tiny_dir):
     got = _strip(out, 2)
     swept = [(r["planner.revisit_penalty"], r["trials.stop.angular_std_deg"]) for r in rows(out)]
     assert list(dict.fromkeys(swept)) == [("0", "17.5"), ("0", "27.5"), ("2", "17.5"), ("2", "27.5")]
-    d = yaml.safe_load(Path("tiny.yaml").read_text())
     expected = [got[0]]
     for penalty in (0.0, 2.0):
-        d["planner"]["revisit_penalty"] = penalty
-        Path("point.yaml").write_text(yaml.safe_dump(d))
         for t in ("17.5", "27.5"):
             own = tiny_dir / f"own_{penalty}_{t}.csv"
-            r = cli.invoke(
-                app,
-                [
-                    "run-trials",
-                    "point.yaml",
-                    "--likelihoods",
-                    "data/likelihoods/tiny.npz",
-                    "--trials",
-                    "3",
-                    "--threshold",
-                    t,
-                    "--workers",
-                    "1",
-                    "--out",
-                    str(own),
-                    "--no-progress",
-                ],
-            )
-            assert r.exit_code == 0, r.output
+            _run_point(penalty, "--trials", "3", "--threshold", t, "--out", str(own))
             expected += _strip(own, 0)[1:]
     assert got == expected
     table = rep.sweep_table(rep.load_results([out]))
@@ -345,6 +336,16 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_file(tiny_dir):
     assert without_timing(tiny_dir / "killed.csv") == without_timing(tiny_dir / "full.csv")
     run2_prov = json.loads((tiny_dir / "killed.csv.runs" / "run-002.csv.provenance.json").read_text())
     assert run2_prov["trials_reused"] == 2 and run2_prov["trials_run"] == 3 and run2_prov["complete"]
+
+
+def test_ctrl_c_during_a_sweep_exits_130_and_says_the_command_that_finishes_it(tiny_dir, monkeypatch):
+    interrupt_at(monkeypatch, 1)
+    res = sweep("--set", "planner.revisit_penalty=0,1", "--trials", "2", "--workers", "1", "--out", "s.csv")
+    assert res.exit_code == 130
+    assert res.stderr.strip().splitlines()[-1] == (
+        "interrupted; finish the sweep with: avp sweep tiny.yaml --set planner.revisit_penalty=0,1 --trials 2 "
+        "--workers 1 --out s.csv --resume"
+    )
 
 
 def test_report_of_a_sweep_groups_by_point_with_each_points_constant_guess(tiny_dir):
@@ -459,30 +460,9 @@ def test_the_steps_of_each_point_equal_its_own_runs_steps(tiny_dir):
     assert "(and their steps to results/steps.csv)" in res.stderr
     got = _strip(tiny_dir / "results" / "steps.csv", 1)
     assert [r["planner.revisit_penalty"] for r in rows(tiny_dir / "results" / "steps.csv")][:1] == ["0"]
-    d = yaml.safe_load(Path("tiny.yaml").read_text())
     expected = [got[0]]
     for penalty in (0.0, 2.0):
-        d["planner"]["revisit_penalty"] = penalty
-        Path("point.yaml").write_text(yaml.safe_dump(d))
-        r = cli.invoke(
-            app,
-            [
-                "run-trials",
-                "point.yaml",
-                "--likelihoods",
-                "data/likelihoods/tiny.npz",
-                "--trials",
-                "2",
-                "--workers",
-                "1",
-                "--out",
-                f"own_{penalty}.csv",
-                "--steps",
-                f"own_{penalty}.steps.csv",
-                "--no-progress",
-            ],
-        )
-        assert r.exit_code == 0, r.output
+        _run_point(penalty, "--trials", "2", "--out", f"own_{penalty}.csv", "--steps", f"own_{penalty}.steps.csv")
         expected += _strip(tiny_dir / f"own_{penalty}.steps.csv", 0)[1:]
     assert len(got) > 3 and got == expected
     r = cli.invoke(app, ["report", "results/tiny_sweep.csv", "--steps", "results/steps.csv", "--out", "rep"])

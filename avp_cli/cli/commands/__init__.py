@@ -1,1 +1,2 @@
-"""One module per `avp` command."""
+"""One module per `avp` command (the `cli` layer: may import every other), and their shared options
+(`options`)."""

@@ -7,16 +7,12 @@ from typing import Annotated
 
 import typer
 
+from avp_cli.cli.commands import options
 from avp_cli.errors import reported_as_exit
 
 
 def build(
-    config: Annotated[
-        Path,
-        typer.Argument(
-            help="Image experiment config (YAML), e.g. configs/jam_tin.yaml.", metavar="CONFIG", show_default=False
-        ),
-    ],
+    config: Annotated[Path, options.config_argument("Image experiment config (YAML), e.g. configs/jam_tin.yaml.")],
     figures: Annotated[
         Path | None,
         typer.Option(
@@ -34,9 +30,10 @@ def build(
     with --figures DIR, Figures 6 and 7.
 
     A bad config or an unreadable photo folder prints one line naming the file and exits 2.
-    `python -m avp_cli.sensors.image.build` is the same command.
+    `python -m avp_cli.sensors.image.build` is the same command, in one process.
     """
+    from avp_cli.run.engines import map_tasks
     from avp_cli.sensors.image.build import build as build_image
 
     with reported_as_exit():
-        build_image(config, figures, retrain)
+        build_image(config, figures, retrain, map_tasks=map_tasks)

@@ -9,7 +9,7 @@ own (its default and files differ). `avp bench` shares `--backend`.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -33,100 +33,97 @@ def whole_number(text: str) -> int:
     return int(value)
 
 
-Config = Annotated[
-    Path,
-    typer.Argument(help="Experiment config (YAML), e.g. configs/octagon.yaml.", metavar="CONFIG", show_default=False),
-]
+def config_argument(help: str) -> Any:
+    """The CONFIG argument of a command (a YAML path)."""
+    return typer.Argument(help=help, metavar="CONFIG", show_default=False)
+
+
+def out_option(help: str) -> Any:
+    """A command's ``--out FILE`` (its own help and default; `file_option` refuses a directory)."""
+    return typer.Option("--out", help=help, metavar="FILE", parser=file_option, show_default=False)
+
+
+def _count(flag: str, help: str) -> Any:
+    """An optional whole-number option ``FLAG N`` (1000, 1_000 or 1e3)."""
+    return typer.Option(flag, help=help, metavar="N", parser=whole_number, show_default=False)
+
+
+def _named(flag: str, help: str, metavar: str) -> Any:
+    """An option ``FLAG METAVAR`` whose default the help text names (the config's value)."""
+    return typer.Option(flag, help=help, metavar=metavar, show_default=False)
+
+
+Config = Annotated[Path, config_argument("Experiment config (YAML), e.g. configs/octagon.yaml.")]
 Likelihoods = Annotated[
     Path | None,
-    typer.Option(
+    _named(
         "--likelihoods",
-        help="Trained likelihood file (default: data/likelihoods/NAME.npz, where `avp train-likelihoods` "
+        "Trained likelihood file (default: data/likelihoods/NAME.npz, where `avp train-likelihoods` "
         "writes it; trained first when missing). Refused if missing or trained for another config.",
-        metavar="FILE",
-        show_default=False,
+        "FILE",
     ),
 ]
 Trials = Annotated[
     int | None,
-    typer.Option(
+    _count(
         "--trials",
-        help="Number of trials, numbered 0..N-1 (default: trials.count of the config). Trial i has the "
+        "Number of trials, numbered 0..N-1 (default: trials.count of the config). Trial i has the "
         "same truth and starting viewpoint under every strategy and threshold.",
-        metavar="N",
-        parser=whole_number,
-        show_default=False,
     ),
 ]
 Strategy = Annotated[
     list[str] | None,
-    typer.Option(
+    _named(
         "--strategy",
-        help=f"Viewpoint strategy: {' or '.join(methods.STRATEGIES)}; repeat for several (default: trials.strategies).",
-        metavar="S",
-        show_default=False,
+        f"Viewpoint strategy: {' or '.join(methods.STRATEGIES)}; repeat for several (default: trials.strategies).",
+        "S",
     ),
 ]
 Threshold = Annotated[
     list[float] | None,
-    typer.Option(
+    _named(
         "--threshold",
-        help="Stop threshold on the merged angular std in degrees (> 0); repeat for several (default: "
+        "Stop threshold on the merged angular std in degrees (> 0); repeat for several (default: "
         "trials.stop.angular_std_deg).",
-        metavar="DEG",
-        show_default=False,
+        "DEG",
     ),
 ]
 Estimator = Annotated[
     list[str] | None,
-    typer.Option(
+    _named(
         "--estimator",
-        help=f"State estimator: {' or '.join(methods.estimator_names())} (gmm is the paper's); repeat for "
+        f"State estimator: {' or '.join(methods.estimator_names())} (gmm is the paper's); repeat for "
         "several (default: estimator.kind).",
-        metavar="|".join(methods.estimator_names()),
-        show_default=False,
+        "|".join(methods.estimator_names()),
     ),
 ]
 Planner = Annotated[
     list[str] | None,
-    typer.Option(
+    _named(
         "--planner",
-        help="Criterion of the planned strategy, repeat for several (default: planner.criterion; "
+        "Criterion of the planned strategy, repeat for several (default: planner.criterion; "
         f"{methods.PAPER_CRITERION} is the paper's eq. 12): {methods.criteria_help()}. Each estimator runs "
         "the ones it supports.",
-        metavar="P",
-        show_default=False,
+        "P",
     ),
 ]
 Particles = Annotated[
-    int | None,
-    typer.Option(
-        "--particles",
-        help="Particles per class of the particle estimator (default: estimator.count).",
-        metavar="N",
-        parser=whole_number,
-        show_default=False,
-    ),
+    int | None, _count("--particles", "Particles per class of the particle estimator (default: estimator.count).")
 ]
 Workers = Annotated[
     int | None,
-    typer.Option(
-        "--workers",
-        help="Worker processes (default: all cores); 1 runs in this process. The results do not depend on it.",
-        metavar="N",
-        parser=whole_number,
-        show_default=False,
+    _count(
+        "--workers", "Worker processes (default: all cores); 1 runs in this process. The results do not depend on it."
     ),
 ]
 Scheduler = Annotated[
     str | None,
-    typer.Option(
+    _named(
         "--scheduler",
-        help="Run the trials on a Dask cluster: a scheduler address (tcp://HOST:8786, started with `dask "
+        "Run the trials on a Dask cluster: a scheduler address (tcp://HOST:8786, started with `dask "
         "scheduler`), or local:N to start N worker processes on this machine (127.0.0.1 only). Needs "
         "avp-cli\\[cluster]; workers must run the same avp source. The results do not depend on it.",
-        metavar="ADDRESS",
-        show_default=False,
+        "ADDRESS",
     ),
 ]
 Resume = Annotated[

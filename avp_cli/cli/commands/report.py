@@ -77,10 +77,10 @@ def report(
         if out is not None:
             from avp_cli.io.outputs import Input, check_directory
 
-            written = [*rep.TABLE_FILES, *rep.FIGURE_FILES, *rep.TRIAL_FIGURE_FILES]
+            names = [*rep.TABLE_FILES, *rep.FIGURE_FILES, *rep.TRIAL_FIGURE_FILES]
             inputs = [Input(p, "a results file") for p in results]
             inputs += [Input(steps, "the steps file")] if steps is not None else []
-            check_directory(out, "--out", written, inputs, replace=force)
+            check_directory(out, "--out", names, inputs, replace=force)
         df = rep.load_results(results)
         steps_df = rep.load_steps(steps, df) if steps is not None else None
         if steps_df is not None:

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
+import functools
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
 from avp_cli.cli.commands import options, train
 from avp_cli.errors import UserError, reported_as_exit
-from avp_cli.io.outputs import file_option
 
 EXIT_INTERRUPTED = 130
 
@@ -29,14 +29,10 @@ def run_trials(
     scheduler: options.Scheduler = None,
     out: Annotated[
         Path | None,
-        typer.Option(
-            "--out",
-            help="Results CSV (default: results/NAME.csv); FILE.config.yaml (the resolved config) and "
+        options.out_option(
+            "Results CSV (default: results/NAME.csv); FILE.config.yaml (the resolved config) and "
             "FILE.provenance.json are written beside it. An existing file is refused unless --resume or --force; "
-            "a second run on the same file is refused while the first runs.",
-            metavar="FILE",
-            parser=file_option,
-            show_default=False,
+            "a second run on the same file is refused while the first runs."
         ),
     ] = None,
     resume: options.Resume = False,
@@ -60,7 +56,8 @@ def run_trials(
 
         cfg = options.with_particles(experiment_kinds.load(config), particles)
         default = experiment_kinds.kind_of(cfg).default_likelihoods(cfg)
-        given = dict(
+        prepare = functools.partial(
+            runner.prepare,
             config_path=config,
             trials=trials,
             strategies=strategy,
@@ -76,11 +73,11 @@ def run_trials(
             backend=backend,
         )
         try:
-            plan = runner.prepare(cfg, likelihoods if likelihoods is not None else default, **given)
+            plan = prepare(cfg, likelihoods if likelihoods is not None else default)
         except experiment_kinds.NotTrained:  # everything else is valid: a missing default file is trained
             if likelihoods is not None:
                 raise
-            plan = runner.prepare(cfg, train.train_default(cfg, config, progress), **given)
+            plan = prepare(cfg, train.train_default(cfg, config, progress))
         for note in plan.notes:
             print(f"note: {note}", file=sys.stderr)
         try:
@@ -88,12 +85,8 @@ def run_trials(
         except (runner.Interrupted, runner.WorkerDied) as exc:
             s = exc.summary
             done = s.trials_run + s.trials_reused
-            what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
-            print(
-                f"{what} after {done} of {s.trials} trials; finish with: {_resume_command(plan, likelihoods)}",
-                file=sys.stderr,
-            )
-            raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
+            again = _resume_command(plan, likelihoods)
+            stopped(exc, f" after {done} of {s.trials} trials; finish with: {again}")
         except runner.WriteFailed as exc:
             s = exc.summary
             kept = f"{s.trials_run + s.trials_reused} of {s.trials} trials are finished in {plan.out}"
@@ -110,6 +103,16 @@ def run_trials(
         )
 
 
+def stopped(exc: Exception, rest: str) -> NoReturn:
+    """Say on stderr why a run stopped (Ctrl-C, `runner.Interrupted`; a lost worker, `runner.WorkerDied`)
+    followed by `rest` (how to finish it), then exit 130 or 1."""
+    from avp_cli.run import runner
+
+    interrupted = isinstance(exc, runner.Interrupted)
+    print(f"{'interrupted' if interrupted else f'a worker process died ({exc})'}{rest}", file=sys.stderr)
+    raise typer.Exit(EXIT_INTERRUPTED if interrupted else 1) from None
+
+
 def _resume_command(plan, likelihoods: Path | None) -> str:
     """The command line that finishes `plan` (every selection spelled out)."""
     parts = ["avp", "run-trials", plan.config_path]
@@ -119,7 +122,7 @@ def _resume_command(plan, likelihoods: Path | None) -> str:
     for option, values in (
         ("--strategy", [m.strategy for m in plan.methods]),
         ("--estimator", [m.estimator for m in plan.methods]),
-        ("--planner", [m.planner for m in plan.methods if m.strategy != "random"]),
+        ("--planner", [m.criterion for m in plan.methods if m.strategy != "random"]),
     ):
         for v in dict.fromkeys(values):
             parts += [option, v]

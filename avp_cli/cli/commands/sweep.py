@@ -10,9 +10,8 @@ from typing import Annotated
 import typer
 
 from avp_cli.cli.commands import options
-from avp_cli.cli.commands.run_trials import EXIT_INTERRUPTED
+from avp_cli.cli.commands.run_trials import stopped
 from avp_cli.errors import UserError, reported_as_exit
-from avp_cli.io.outputs import file_option
 
 
 def sweep(
@@ -39,13 +38,9 @@ def sweep(
     scheduler: options.Scheduler = None,
     out: Annotated[
         Path | None,
-        typer.Option(
-            "--out",
-            help="Combined results CSV (default: results/NAME_sweep.csv); each run's files go "
-            "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it.",
-            metavar="FILE",
-            parser=file_option,
-            show_default=False,
+        options.out_option(
+            "Combined results CSV (default: results/NAME_sweep.csv); each run's files go "
+            "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it."
         ),
     ] = None,
     steps: options.Steps = None,
@@ -113,9 +108,7 @@ def sweep(
         try:
             summary = run_sweep(plan, progress=progress)
         except (runner.Interrupted, runner.WorkerDied) as exc:
-            what = "interrupted" if isinstance(exc, runner.Interrupted) else f"a worker process died ({exc})"
-            print(f"{what}; finish the sweep with: {again}", file=sys.stderr)
-            raise typer.Exit(EXIT_INTERRUPTED if isinstance(exc, runner.Interrupted) else 1) from None
+            stopped(exc, f"; finish the sweep with: {again}")
         except runner.WriteFailed as exc:
             raise UserError(
                 f"{exc}; the finished trials are kept; once it can be written, finish with: {again}"

@@ -8,27 +8,16 @@ from typing import Annotated
 
 import typer
 
+from avp_cli.cli.commands import options
 from avp_cli.errors import UserError, reported_as_exit
-from avp_cli.io.outputs import file_option
 from avp_cli.sensors.base import Training
 
 
 def train_likelihoods(
-    config: Annotated[
-        Path,
-        typer.Argument(
-            help="Experiment config (YAML), e.g. configs/octagon.yaml.", metavar="CONFIG", show_default=False
-        ),
-    ],
+    config: options.Config,
     out: Annotated[
         Path | None,
-        typer.Option(
-            "--out",
-            help="Likelihood file to write (default: data/likelihoods/NAME.npz, NAME from the config).",
-            metavar="FILE",
-            parser=file_option,
-            show_default=False,
-        ),
+        options.out_option("Likelihood file to write (default: data/likelihoods/NAME.npz, NAME from the config)."),
     ] = None,
     plot: Annotated[
         Path | None,
@@ -63,19 +52,21 @@ def train_likelihoods(
     error where the trials happen exceeds 0.15.
     """
     with reported_as_exit():
+        from avp_cli.run.engines import map_tasks
         from avp_cli.sensors.kinds import kind_of, load
 
         cfg = load(config)
         kind = kind_of(cfg)
         target = out if out is not None else kind.default_likelihoods(cfg)
         lock = _check_outputs(config, target, plot, replace=force or if_needed)
-        kind.train(cfg, Training(config, target, plot, if_needed, lock, _save, echo=typer.echo))
+        kind.train(cfg, Training(config, target, plot, if_needed, lock, _save, echo=typer.echo, map_tasks=map_tasks))
 
 
 def train_default(cfg, config: Path, progress: bool = True) -> Path:
     """Train the default likelihood file of `cfg` (`ExperimentKind.default_likelihoods`, which does not
     exist) as `avp train-likelihoods CONFIG --if-needed` does, saying so on stderr; its summary goes to stderr
     too (stdout is the calling command's). Returns its path."""
+    from avp_cli.run.engines import map_tasks
     from avp_cli.sensors.kinds import kind_of
 
     kind = kind_of(cfg)
@@ -85,7 +76,8 @@ def train_default(cfg, config: Path, progress: bool = True) -> Path:
     )
     lock = _check_outputs(config, target, None, replace=True)
     echo = lambda text: print(text, file=sys.stderr)  # noqa: E731
-    kind.train(cfg, Training(config, target, None, True, lock, _save, echo=echo, progress=progress))
+    request = Training(config, target, None, True, lock, _save, echo=echo, progress=progress, map_tasks=map_tasks)
+    kind.train(cfg, request)
     return target
 
 

@@ -224,7 +224,11 @@ def diagnose(
             cfg = load_config(path)
             return diagnosis.diagnose(TrialSetup.build(cfg, load_trained(cfg, path)), steps)
 
-        found = diagnosis.load(load) if load is not None else [replayed(p) for p in configs]
+        if load is not None:
+            found = diagnosis.load(load)
+        else:
+            assert configs  # given, without --load (checked above)
+            found = [replayed(p) for p in configs]
         print(
             "| config | steps | empty Ô(a) | all candidates empty | most common Ô(a) | p in [0.2, 0.5) | "
             "same choice as expected entropy | paper × random |"

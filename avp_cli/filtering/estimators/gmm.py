@@ -4,16 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from avp_cli.filtering.backend import BeliefForms, gmm_non_detection, gmm_update, merged, pose_estimate
+from avp_cli.filtering.backend import gmm_non_detection, gmm_update
 from avp_cli.filtering.belief import Belief, FeatureLikelihood
+from avp_cli.filtering.estimators.base import GmmShell
 from avp_cli.filtering.update import detection_update, feature_likelihoods, non_detection
 from avp_cli.models.likelihood import LikelihoodTable
 
-#: The pose a point estimate reports: the posterior mean or the paper's mode.
-POINTS = ("mean", "mode")
 
-
-class GmmEstimator(BeliefForms):
+class GmmEstimator(GmmShell):
     """Belief + likelihood table + reduction settings (`filter.*` of the config).
 
     Args:
@@ -28,8 +26,6 @@ class GmmEstimator(BeliefForms):
         point: the pose `pose_estimate` reports, ``mean`` (merged mean, eq. 9) or ``mode`` (the paper's).
     """
 
-    kind = "gmm"
-
     def __init__(
         self,
         belief: Belief,
@@ -43,14 +39,8 @@ class GmmEstimator(BeliefForms):
         negative_information: bool = False,
         point: str = "mode",
     ):
-        if point not in POINTS:
-            raise ValueError(f"unknown point estimate {point!r}; known: {', '.join(POINTS)}")
-        self.point = point
-        self.backend = backend
-        self.belief = belief
+        super().__init__(belief, (max_components, prune_below, merge_distance), criterion, point, backend)
         self.table = table
-        self.reduction = (max_components, prune_below, merge_distance)
-        self.criterion = criterion
         self.negative_information = negative_information
         self._likelihoods: dict[tuple[int, int], list[FeatureLikelihood]] = {} if cache is None else cache
 
@@ -78,47 +68,3 @@ class GmmEstimator(BeliefForms):
         self.belief = detection_update(self.belief, self.likelihoods, viewpoint, detected, self.reduction)
         if self.negative_information:
             self.belief = non_detection(self.belief, self.likelihoods, viewpoint, detected, self.reduction)
-
-    @property
-    def class_probabilities(self) -> np.ndarray:
-        if self.backend == "numba":
-            return self.arrays.class_probabilities
-        return self.belief.class_probabilities
-
-    def merged(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.backend == "numba":
-            return merged(self.arrays, "numba")
-        return self.belief.merged()
-
-    def pose_estimate(self) -> tuple[int, np.ndarray]:
-        """(most probable class, its pose (D,)): merged mean (eq. 9) or mode of its mixture, by `point`.
-
-        The mean is the least-squares estimate under the belief; the mode jumps between the lobes of a
-        broad posterior and lands further from the truth on average (docs/estimate.md).
-        """
-        if self.point == "mean":
-            c = int(np.argmax(self.class_probabilities))
-            return c, self.merged()[0][c]
-        if self.backend == "numba":
-            return pose_estimate(self.arrays, "numba")
-        return self.belief.pose_estimate()
-
-    def entropy(self) -> float:
-        return self.belief.entropy(self.criterion)
-
-    def sample(self, n: int | None, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """n states of the joint belief → (classes (n,), poses (n, D), log-weights (n,), equal).
-
-        Class counts are multinomial in the class probabilities, poses `GaussianMixture.sample` of each
-        class's normalized mixture; n None means 200.
-        """
-        belief = self.belief
-        n = 200 if n is None else n
-        counts = rng.multinomial(n, belief.class_probabilities)
-        states = [gm.normalized().sample(int(k), rng) for gm, k in zip(belief.mixtures, counts, strict=True) if k]
-        classes = np.repeat(np.arange(belief.n_classes), counts)
-        return classes, np.concatenate(states), np.full(n, -np.log(n))
-
-    def posterior(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Per class its normalized mixture: (weights (K,), means (K, D), covariances (K, D, D))."""
-        return [(gm.normalized().weights, gm.means, gm.covariances) for gm in self.belief.mixtures]

@@ -2,7 +2,8 @@
 
 `ENGINES` names every kind of engine (`EngineKind`: its check, its connection, its engines); a run's plan
 carries the name, chosen once from the command line by `engine_name`. A new engine is one module with its
-`EngineKind` and one line here. Nothing here imports dask.
+`EngineKind` and one line here. Nothing here imports dask. Imports `io`, `kernels`, `planning`, `sensors` and
+the rest of `run` (its records and trials) only.
 """
 
 from avp_cli.errors import UserError
@@ -14,8 +15,10 @@ from avp_cli.run.engines.local import (
     InProcessEngine,
     ProcessPoolEngine,
     local_engine,
+    map_tasks,
     max_workers,
     process_pool,
+    stop_pool,
 )
 
 #: every engine by name
@@ -53,5 +56,7 @@ __all__ = [
     "engine_name",
     "local_engine",
     "max_workers",
+    "map_tasks",
     "process_pool",
+    "stop_pool",
 ]

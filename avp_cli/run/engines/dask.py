@@ -44,11 +44,15 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from avp_cli.errors import UserError
 from avp_cli.run.engines.base import Engine, EngineKind, TrialJob, TrialRows, TrialRunner, WorkerLost
 from avp_cli.run.engines.handshake import check_address, handshake_problem, local_workers
 from avp_cli.run.engines.identity import INSTALL_HINT, WorkerMismatch, identity, identity_problem
+
+if TYPE_CHECKING:  # the types only: dask is imported when a session opens
+    from distributed import Client, Future, LocalCluster
 
 CONNECT_TIMEOUT_S = 10.0  # to reach a scheduler
 ANSWER_TIMEOUT_S = 5.0  # for what listens at its address to answer as a Dask scheduler (its handshake)
@@ -69,12 +73,12 @@ class Session:
     """A client connected to a cluster (and the `LocalCluster` it started for ``local:N``)."""
 
     address: str  # as given
-    client: object  # distributed.Client
-    cluster: object | None = None  # distributed.LocalCluster for local:N
-    likelihoods: dict[str, object] = field(default_factory=dict)  # file sha256 -> future of its bytes
+    client: Client
+    cluster: LocalCluster | None = None  # for local:N
+    likelihoods: dict[str, Future] = field(default_factory=dict)  # file sha256 -> future of its bytes
     warmed: set[str] = field(default_factory=set)  # worker addresses whose numba kernels are ready
 
-    def likelihood_future(self, path: Path, sha256: str):
+    def likelihood_future(self, path: Path, sha256: str) -> Future:
         """The future holding the bytes of the likelihood file `path` (read and shipped once per session)."""
         if sha256 not in self.likelihoods:
             data = Path(path).read_bytes()
@@ -281,7 +285,7 @@ def warm_kernels() -> tuple[float, int]:
         return _warm_kernels()
 
 
-def _runner(key: str, job: TrialJob, likelihoods: bytes) -> TrialRunner:
+def worker_runner(key: str, job: TrialJob, likelihoods: bytes) -> TrialRunner:
     """This worker thread's runner of the job `key` (built once; the last `RUNNERS_KEPT` kept), its numba
     kernels warm for the numba backend."""
     runners = getattr(_LOCAL, "runners", None)
@@ -308,13 +312,21 @@ def _runner(key: str, job: TrialJob, likelihoods: bytes) -> TrialRunner:
     return runners[key]
 
 
+def release_thread_limits() -> None:
+    """Give back the BLAS limit this worker thread holds for its lifetime (taken by its first `worker_runner`),
+    as a thread that ends does."""
+    limits = getattr(_LOCAL, "limits", None)
+    if limits is not None:
+        limits.__exit__(None, None, None)
+
+
 def run_chunk(key: str, job: TrialJob, likelihoods: bytes, client: dict, trials: Sequence[int]) -> list[TrialRows]:
     """The task: the rows of `trials` of `job`, on a worker that makes the same rows as `client`
     (`identity`), else `WorkerMismatch`."""
     problem = identity_problem(identity(), client)
     if problem is not None:
         raise WorkerMismatch(f"a worker that joined the cluster {problem}; {INSTALL_HINT}")
-    runner = _runner(key, job, likelihoods)
+    runner = worker_runner(key, job, likelihoods)
     return [runner(int(t)) for t in trials]
 
 
@@ -349,10 +361,10 @@ class DaskEngine(Engine):
             warmed = self.session.warm_up()
             if warmed is not None:
                 print(f"note: {warmed}", file=sys.stderr)
-        self.pending: set = set()
+        self.pending: set[Future] = set()
         self.ready: collections.deque[TrialRows] = collections.deque()  # finished, not yielded yet
 
-    def _submit(self, chunk: Sequence[int]):
+    def _submit(self, chunk: Sequence[int]) -> Future:
         key = f"avp-trials-{chunk[0]}-{chunk[-1]}-{uuid.uuid4().hex[:8]}"
         f = self.session.client.submit(
             run_chunk, self.key, self.job, self.data, identity(), list(chunk), pure=False, key=key

@@ -1,11 +1,14 @@
 """The local engine (`LOCAL`, ``--workers N``): trials in this process, or on a pool of worker processes.
 
-The project's one process pool is `process_pool` (the trial engine's and `avp bench --compare`'s): its workers
-ignore Ctrl-C (the parent stops the pool), run single-threaded BLAS (no oversubscription, the same
-floating-point paths whatever the worker count) and exit when their parent dies (Linux:
-``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watching the parent PID), so a ``kill -9`` of a run leaves no
-orphans. The trial engine keeps at most `window` trials in flight (submitted as earlier ones finish), so
-memory does not grow with the number of trials.
+The project's one process pool is `process_pool` (the trial engine's, and through `map_tasks` that of
+`avp bench --compare` and of the image experiment's build, which the commands hand it): its workers ignore
+Ctrl-C (the parent stops the pool), run single-threaded BLAS (no oversubscription, the same floating-point
+paths whatever the worker count) and exit when their parent dies (Linux: ``prctl(PR_SET_PDEATHSIG)``;
+elsewhere a thread watching the parent PID), so a ``kill -9`` of a run leaves no orphans. Workers are forked
+on Linux, or spawned (``spawn=True``: a fresh interpreter) for work with a library that does not survive a
+fork, as OpenCV (its thread pool and allocator state, once the parent has used them). The trial engine keeps
+at most `window` trials in flight (submitted as earlier ones finish), so memory does not grow with the
+number of trials.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
@@ -90,15 +93,52 @@ def _init_worker(parent: int, initializer: Callable, initargs: tuple) -> None:
     initializer(*initargs)
 
 
-def process_pool(workers: int, initializer: Callable, initargs: tuple = ()) -> ProcessPoolExecutor:
-    """`workers` worker processes (forked on Linux) as described above, each running `initializer(*initargs)`
-    once before its first task."""
+def process_pool(workers: int, initializer: Callable, initargs: tuple = (), spawn: bool = False) -> ProcessPoolExecutor:
+    """`workers` worker processes (forked on Linux; spawned with `spawn`) as described above, each running
+    `initializer(*initargs)` once before its first task (spawned: both picklable)."""
     import multiprocessing
 
-    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+    method = "spawn" if spawn else ("fork" if sys.platform.startswith("linux") else None)
     return ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), initializer, initargs)
+        workers,
+        mp_context=multiprocessing.get_context(method),
+        initializer=_init_worker,
+        initargs=(os.getpid(), initializer, initargs),
     )
+
+
+def stop_pool(executor: ProcessPoolExecutor) -> None:
+    """Drop the pool's queued tasks and end its workers now (Ctrl-C, a failed task, a caller that stops)."""
+    processes = list((getattr(executor, "_processes", None) or {}).values())
+    executor.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    for p in processes:
+        with contextlib.suppress(Exception):
+            p.join(timeout=5)
+
+
+def map_tasks(
+    fn: Callable,
+    items: Iterable,
+    *,
+    workers: int,
+    initializer: Callable,
+    initargs: tuple = (),
+    chunksize: int = 1,
+    spawn: bool = False,
+) -> Iterator:
+    """fn(item) of every item, in item order, on `process_pool(workers, initializer, initargs, spawn)` (`fn`
+    and the items picklable). An error, Ctrl-C or a caller that stops iterating drops the queued items and ends
+    the workers; the pool is shut down when the last result is taken."""
+    pool = process_pool(workers, initializer, initargs, spawn)
+    try:
+        yield from pool.map(fn, items, chunksize=chunksize)
+    except BaseException:
+        stop_pool(pool)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _set_runner(job: TrialJob) -> None:
@@ -145,17 +185,10 @@ class ProcessPoolEngine(Engine):
         return [f.result() for f in done if not f.cancelled() and f.exception() is None]
 
     def close(self, cancel: bool = False) -> None:
-        if not cancel:
+        if cancel:
+            stop_pool(self.executor)
+        else:
             self.executor.shutdown(wait=True)
-            return
-        processes = list(getattr(self.executor, "_processes", {}).values())
-        self.executor.shutdown(wait=False, cancel_futures=True)
-        for p in processes:
-            with contextlib.suppress(Exception):
-                p.terminate()
-        for p in processes:
-            with contextlib.suppress(Exception):
-                p.join(timeout=5)
 
 
 def local_engine(job: TrialJob, workers: int) -> Engine:

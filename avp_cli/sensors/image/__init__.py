@@ -12,7 +12,8 @@ Modules: `render` (pinhole camera, ray-cast tin, shading), `scenes` (tins, train
 `photos` (a user's turntable folder), `features` (SIFT, correspondences, suppression, types), `database`,
 `likelihoods`, `detect` (test-time matching), `grid`, `sensor`, `estimator`, `trials`, `train`, `build`,
 `bench`, `figures`, `parallel`, `inputs` and `config_files` (the files a config names), `settings` (the
-schema); `kind` is the experiment kind (`avp_cli.sensors.kinds`).
+schema); `kind` is the experiment kind (`avp_cli.sensors.kinds`). Imports `core`, `kernels`, `io`,
+`filtering`, `planning`, `config` and the rest of `sensors` only.
 """
 
 from avp_cli.planning.sparse_expected_entropy import SparseExpectedEntropyCriterion

@@ -11,8 +11,17 @@ from __future__ import annotations
 
 import copy
 import time
+from typing import TypedDict
 
 import numpy as np
+
+
+class _Times(TypedDict):
+    """One backend's timings: per step the update's and the scores' wall seconds, and the CPU seconds in all."""
+
+    update: list[float]
+    scores: list[float]
+    cpu: float
 
 
 def draw_trial(cfg, sensor, rng: np.random.Generator) -> tuple[int, np.ndarray, int]:
@@ -39,7 +48,7 @@ def planning_steps(cfg, sensor, trials: int) -> dict:
     reference.backend = "numpy"
     method = Method("gmm", "planned", crit.name)
     crit.scores(setup.estimator(method))  # compile or load the kernels before timing
-    rows = {b: {"update": [], "scores": [], "cpu": 0.0} for b in ("numba", "numpy")}
+    rows: dict[str, _Times] = {b: {"update": [], "scores": [], "cpu": 0.0} for b in ("numba", "numpy")}
     selected = []
     for trial in range(trials):
         rng = np.random.default_rng([cfg.seed, trial])

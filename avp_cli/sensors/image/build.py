@@ -2,7 +2,8 @@
 
     avp build CONFIG [--figures DIR] [--retrain]
 
-(`avp_cli.cli.commands.build`; ``python -m avp_cli.sensors.image.build`` is the same command, `main`.)
+(`avp_cli.cli.commands.build`, on `config.workers` processes of the local engine's pool; ``python -m
+avp_cli.sensors.image.build`` is the same command, `main`, in this process: `sensors` lies below the engines.)
 
 1. the trained model (feature database + type likelihoods, `train.train_image_model`) at
    data/likelihoods/NAME.npz, retrained when its config hash differs (renders the training and
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 from avp_cli.errors import UserError
+from avp_cli.sensors.image.parallel import MapTasks
 
 
 def up_to_date(cfg, path: Path):
@@ -37,9 +39,15 @@ def up_to_date(cfg, path: Path):
     return model if model.metadata.get("config_hash") == cfg.likelihood_hash() else None
 
 
-def build(config: str | Path, figures: str | Path | None = None, retrain: bool = False, out=None):
+def build(
+    config: str | Path,
+    figures: str | Path | None = None,
+    retrain: bool = False,
+    out=None,
+    map_tasks: MapTasks | None = None,
+):
     """Steps 1–3 of the module docstring for the image config at `config`, reporting to `out` (default the
-    current stderr); returns (model, grid)."""
+    current stderr), rendering and matching on `map_tasks` (`parallel.parallel_map`); returns (model, grid)."""
     out = sys.stderr if out is None else out
     from avp_cli.sensors.image.grid import grid_path, load_or_build_grid
     from avp_cli.sensors.image.photos import grid_photo_files
@@ -51,14 +59,15 @@ def build(config: str | Path, figures: str | Path | None = None, retrain: bool =
         if o.test_images is not None:
             grid_photo_files(cfg, i)
     path = default_path(cfg)
+    workers = cfg.workers if map_tasks is not None else 1
     model = None if retrain else up_to_date(cfg, path)
     if model is None:
         t0, c0 = time.perf_counter(), cpu_seconds()
-        model = train_image_model(cfg, progress=True)
+        model = train_image_model(cfg, progress=True, map_tasks=map_tasks)
         path.parent.mkdir(parents=True, exist_ok=True)
         model.save(path)
         print(
-            f"database + likelihoods: {time.perf_counter() - t0:.1f} s wall with {cfg.workers} workers, "
+            f"database + likelihoods: {time.perf_counter() - t0:.1f} s wall with {workers} workers, "
             f"{cpu_seconds() - c0:.1f} CPU s → {path}",
             file=out,
         )
@@ -68,7 +77,7 @@ def build(config: str | Path, figures: str | Path | None = None, retrain: bool =
     print(summary(model), file=out)
     cached = grid_path(cfg).is_file()
     t0 = time.perf_counter()
-    grid = load_or_build_grid(cfg, model, progress=True)
+    grid = load_or_build_grid(cfg, model, progress=True, map_tasks=map_tasks)
     m = grid.metadata
     state = (
         f"cached, loaded in {time.perf_counter() - t0:.2f} s"

@@ -18,6 +18,7 @@ def _where(cfg) -> str:
 def _file(cfg, key: str, value: str | None, default: Path | None = None) -> None:
     """Check the label or texture file `value` of `key` (None: the shipped `default`)."""
     path = default if value is None else cfg.path(value)
+    assert path is not None  # a value, or the shipped default of a key that may be left out
     problem = size_problem(path)
     if problem:
         hint = (

@@ -12,6 +12,7 @@ shared by all objects. Views are processed by ``workers`` processes; the result 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,7 +22,7 @@ from avp_cli.errors import UserError
 from avp_cli.io.npz import load_npz, save_npz
 from avp_cli.sensors.image import features as ft
 from avp_cli.sensors.image import scenes
-from avp_cli.sensors.image.parallel import parallel_map
+from avp_cli.sensors.image.parallel import MapTasks, parallel_map
 from avp_cli.sensors.image.photos import load_photos
 from avp_cli.sensors.image.render import relative_pose, render, scene_box, surface_points
 
@@ -124,7 +125,9 @@ def _view(item) -> tuple[ft.Keypoints, np.ndarray]:
         return kp, np.full((len(kp), 3), np.nan)
     pose = relative_pose(azimuth, cfg.training.distance_m)
     image = render(tin, cam, pose, _STATE["conditions"], np.random.default_rng([cfg.seed, 10, obj, k]))
-    u0, u1, v0, v1 = scene_box(tin, cam, pose, None)
+    box = scene_box(tin, cam, pose, None)
+    assert box is not None  # a training view looks at the tin
+    u0, u1, v0, v1 = box
     u0, v0 = (max(x - CROP_MARGIN_PX, 0) // 64 * 64 for x in (u0, v0))  # keep the pyramid's sampling phase
     crop = image[v0 : v1 + CROP_MARGIN_PX, u0 : u1 + CROP_MARGIN_PX]
     kp = ft.detect(crop, _STATE["sift"])
@@ -132,7 +135,7 @@ def _view(item) -> tuple[ft.Keypoints, np.ndarray]:
     return kp, surface_points(tin, cam, pose, kp.xy)
 
 
-def training_images(cfg, obj: int) -> tuple[np.ndarray, float, list[np.ndarray | None]]:
+def training_images(cfg, obj: int) -> tuple[np.ndarray, float, Sequence[np.ndarray | None]]:
     """(azimuths (V,) rad, distance m, images) of object `obj`: None images for a tin (rendered in the
     workers), the grey photographs otherwise."""
     if cfg.objects[obj].tin is not None:
@@ -154,8 +157,9 @@ def neighbour_pairs(azimuths: np.ndarray) -> list[tuple[int, int]]:
     return pairs
 
 
-def build_database(cfg, progress: bool = False) -> FeatureDatabase:
-    """The feature database of `cfg` (module docstring), with counts and timings in ``metadata``."""
+def build_database(cfg, progress: bool = False, map_tasks: MapTasks | None = None) -> FeatureDatabase:
+    """The feature database of `cfg` (module docstring), with counts and timings in ``metadata``; views on
+    `map_tasks` (`parallel.parallel_map`)."""
     t0 = time.perf_counter()
     views = [training_images(cfg, c) for c in range(len(cfg.objects))]
     items = [(c, k, float(az[k]), imgs[k]) for c, (az, _, imgs) in enumerate(views) for k in range(len(az))]
@@ -167,6 +171,7 @@ def build_database(cfg, progress: bool = False) -> FeatureDatabase:
         initargs=(cfg,),
         desc="SIFT on training views",
         progress=progress,
+        map_tasks=map_tasks,
     )
     t_sift = time.perf_counter() - t0
     f = cfg.features

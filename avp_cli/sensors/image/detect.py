@@ -45,9 +45,9 @@ class TypeMatcher:
         res = self._flann.knnMatch(np.ascontiguousarray(descriptors, dtype=np.float32), k=k)
         idx = np.full((len(res), k), -1)
         dist = np.full((len(res), k), np.inf)
-        for q, row in enumerate(res):  # unpack OpenCV's DMatch lists
+        for r, row in enumerate(res):  # unpack OpenCV's DMatch lists
             for j, m in enumerate(row):
-                idx[q, j], dist[q, j] = m.trainIdx, m.distance
+                idx[r, j], dist[r, j] = m.trainIdx, m.distance
         ok = idx[:, 0] >= 0
         t = np.where(idx >= 0, self.types[np.maximum(idx, 0)], -1)
         other = (t != t[:, :1]) & (idx >= 0)
@@ -60,11 +60,10 @@ class TypeMatcher:
 
 @dataclass(frozen=True)
 class Detections:
-    """The matches of one view: type (n,), database keypoint (n,), pixel u, v (n,), size (n,) px, correct
-    (n,) bool."""
+    """The matches of one view: type (n,), pixel u, v (n,), size (n,) px; correct (n,) bool is ground truth
+    (calibration, diagnostics: the filter never reads it). The running sensor's `sensor.Observation`."""
 
     type: np.ndarray
-    db_index: np.ndarray
     u: np.ndarray
     v: np.ndarray
     size: np.ndarray
@@ -87,9 +86,11 @@ class TruthOracle:
         """(n,) bool: a physical feature of type types[i] of object `obj` lies within TRUE_MATCH_M of
         surface[i] (n, 3; NaN: not on the object)."""
         out = np.zeros(len(types), dtype=bool)
-        if obj >= len(self._per_object) or self._per_object[obj][0] is None:
+        if obj >= len(self._per_object):
             return out
         tree, ftypes = self._per_object[obj]
+        if tree is None:
+            return out
         ok = np.flatnonzero(np.isfinite(surface).all(1))
         for i, near in zip(ok, tree.query_ball_point(surface[ok], TRUE_MATCH_M), strict=True):
             out[i] = bool(np.any(ftypes[near] == types[i]))
@@ -115,7 +116,6 @@ def detect_view(
     surf = surface_points(tin, camera, rel_pose, kp.xy[q], conditions.card)
     return Detections(
         types.astype(np.int32),
-        db.astype(np.int32),
         kp.xy[q, 0],
         kp.xy[q, 1],
         kp.size[q],
@@ -152,11 +152,12 @@ def init_detector(
 
 def detect_photo(path, sift: cv2.SIFT, matcher: TypeMatcher) -> Detections:
     """The matches of a test photograph (grey); whether they are correct is unknown (False)."""
-    kp = ft.detect(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE), sift)
+    grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    assert grey is not None  # a photograph checked when the config loaded (`config_files.check_files`)
+    kp = ft.detect(grey, sift)
     q, db = matcher.match(kp.descriptors)
     return Detections(
         matcher.types[db].astype(np.int32),
-        db.astype(np.int32),
         kp.xy[q, 0],
         kp.xy[q, 1],
         kp.size[q],

@@ -18,13 +18,15 @@ import numpy as np
 
 from avp_cli.core.arrays import wrap_point
 from avp_cli.core.frames import components_to_world
-from avp_cli.filtering.backend import BeliefArrays, BeliefForms, merged, pose_estimate
+from avp_cli.filtering import backend as gmm_backend
+from avp_cli.filtering.backend import BeliefArrays
 from avp_cli.filtering.belief import Belief
+from avp_cli.filtering.estimators.base import GmmShell
 
 PERIODIC = np.array([False, False, True])
 
 
-class ImageGmmEstimator(BeliefForms):
+class ImageGmmEstimator(GmmShell):
     """Belief + the image sensor's likelihoods + reduction settings.
 
     Args: belief (one mixture per class, the config's class order); sensor (`ImageSensor`); max_components,
@@ -33,8 +35,6 @@ class ImageGmmEstimator(BeliefForms):
     (`estimator.point`, as `avp_cli.filtering.estimators.GmmEstimator`); backend: ``numpy`` or ``numba`` (module
     docstring); the other form of the belief is built when asked for.
     """
-
-    kind = "gmm"
 
     def __init__(
         self,
@@ -47,14 +47,8 @@ class ImageGmmEstimator(BeliefForms):
         point: str = "mean",
         backend: str = "numpy",
     ):
-        if backend not in ("numpy", "numba"):
-            raise ValueError(f"unknown backend {backend!r} (known: numpy, numba)")
-        self.belief = belief
-        self.point = point
+        super().__init__(belief, (max_components, prune_below, merge_distance), criterion, point, backend)
         self.sensor = sensor
-        self.reduction = (max_components, prune_below, merge_distance)
-        self.criterion = criterion
-        self.backend = backend
 
     def update(self, viewpoint: int, observation) -> None:
         """Multiply in the likelihood of each match of `observation` (`sensor.Observation`) seen from
@@ -80,25 +74,6 @@ class ImageGmmEstimator(BeliefForms):
             belief, _ = self.belief.update(row)
             self.belief = belief.reduced(*self.reduction)
 
-    @property
-    def class_probabilities(self) -> np.ndarray:
-        if self.backend == "numba":
-            return self.arrays.class_probabilities
-        return self.belief.class_probabilities
-
-    def merged(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.backend == "numba":
-            return merged(self.arrays, "numba")
-        return self.belief.merged()
-
-    def pose_estimate(self) -> tuple[int, np.ndarray]:
-        if self.point == "mean":
-            c = int(np.argmax(self.class_probabilities))
-            return c, self.merged()[0][c]
-        if self.backend == "numba":
-            return pose_estimate(self.arrays, "numba")
-        return self.belief.pose_estimate()
-
     def padded(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The belief as log-weights (C, K), means (C, K, 3), covariances (C, K, 3, 3), −inf pads."""
         if self.backend == "numba":
@@ -107,13 +82,6 @@ class ImageGmmEstimator(BeliefForms):
         from avp_cli.planning.gmm_entropy import padded
 
         return padded(self.belief)
-
-    def entropy(self) -> float:
-        return self.belief.entropy(self.criterion)
-
-    def posterior(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Per class its normalized mixture: (weights (K,), means (K, D), covariances (K, D, D))."""
-        return [(gm.normalized().weights, gm.means, gm.covariances) for gm in self.belief.mixtures]
 
 
 def kernel_update(
@@ -131,8 +99,6 @@ def kernel_update(
     px) seen by `camera` from `camera_pose` (3,), with the likelihoods of `types` (`TypeLikelihoods`), laid
     out as a table of one viewpoint and n features (module docstring), multiplied in in order, reduced after
     each (reduction = (max_components, prune_below, merge_distance))."""
-    from avp_cli import kernels
-
     floor, lw, m, s = types.match_components(camera, match_type, u, v, size)
     mw, sw = components_to_world(m, s, np.asarray(camera_pose, dtype=float))  # (n, C, L, 3), (n, C, L, 3, 3)
     t_lw = np.ascontiguousarray(np.moveaxis(lw, 0, 1)[:, None], dtype=float)  # (C, 1, n, L)
@@ -140,24 +106,5 @@ def kernel_update(
     t_c = np.ascontiguousarray(np.moveaxis(sw, 0, 1)[:, None], dtype=float)
     with np.errstate(divide="ignore"):
         log_floor = np.log(np.asarray(floor, dtype=float))
-    max_components, prune_below, merge_distance = reduction
-    log_prune = float(np.log(prune_below)) if prune_below > 0 else -np.inf
-    out = kernels.gmm_update(
-        np.ascontiguousarray(state.log_weights, dtype=float),
-        np.ascontiguousarray(state.means, dtype=float),
-        np.ascontiguousarray(state.covariances, dtype=float),
-        np.ascontiguousarray(state.counts, dtype=np.int64),
-        np.ascontiguousarray(state.log_totals, dtype=float),
-        t_lw,
-        t_m,
-        t_c,
-        log_floor,
-        0,
-        np.arange(len(floor), dtype=np.int64),
-        state.pidx,
-        int(max_components),
-        log_prune,
-        float(merge_distance**2),
-        kernels.constants(),
-    )
-    return BeliefArrays(*out, state.periodic, state.names)
+    features = np.arange(len(floor), dtype=np.int64)
+    return gmm_backend.kernel_update(state, t_lw, t_m, t_c, log_floor, 0, features, reduction)

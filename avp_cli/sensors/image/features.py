@@ -44,8 +44,8 @@ class Keypoints:
 
 
 def make_sift(features) -> cv2.SIFT:
-    """`cv2.SIFT_create` with the settings of `settings.Features`."""
-    return cv2.SIFT_create(
+    """`cv2.SIFT.create` (`cv2.SIFT_create`) with the settings of `settings.Features`."""
+    return cv2.SIFT.create(
         0, features.n_octave_layers, features.contrast_threshold, features.edge_threshold, features.sigma
     )
 
@@ -77,7 +77,7 @@ def detect(image: np.ndarray, sift: cv2.SIFT) -> Keypoints:
     )
 
 
-def _mutual_best(i: np.ndarray, j: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def mutual_best(i: np.ndarray, j: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The candidate pairs (i, j) with distance d that are each other's nearest: per i the smallest d, per j
     the smallest d, kept where both agree (ties broken by index)."""
     if len(i) == 0:
@@ -114,7 +114,7 @@ def match_by_surface(
     ratio = kp_a.size[ia] / kp_b.size[ib]
     d = np.linalg.norm(kp_a.descriptors[ia] - kp_b.descriptors[ib], axis=1)
     keep = (ratio <= SCALE_RATIO) & (ratio >= 1 / SCALE_RATIO) & (d <= max_descriptor_distance)
-    return _mutual_best(ia[keep], ib[keep], d[keep])
+    return mutual_best(ia[keep], ib[keep], d[keep])
 
 
 def match_turntable(

@@ -27,6 +27,7 @@ def figure6(cfg, model, path: str | Path, view: int = 3) -> Path:
     db = model.database
     obj = int(next(c for c, o in enumerate(cfg.objects) if o.tin is not None))
     tin = scenes.tins(cfg)[obj]
+    assert tin is not None  # a rendered object
     train_img = render(
         tin,
         scenes.training_camera(cfg),

@@ -22,7 +22,7 @@ import numpy as np
 from avp_cli.errors import UserError
 from avp_cli.io.npz import load_npz, save_npz
 from avp_cli.sensors.image import detect, scenes
-from avp_cli.sensors.image.parallel import parallel_map
+from avp_cli.sensors.image.parallel import MapTasks, parallel_map
 from avp_cli.sensors.image.photos import grid_photo_files
 from avp_cli.sensors.image.render import relative_pose
 
@@ -98,8 +98,9 @@ def grid_items(cfg) -> list[tuple]:
     ]
 
 
-def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
-    """Render, detect and match every cell (module docstring); deterministic for a config and database."""
+def build_grid(cfg, model, progress: bool = False, map_tasks: MapTasks | None = None) -> DetectionGrid:
+    """Render, detect and match every cell (module docstring), on `map_tasks` (`parallel.parallel_map`);
+    deterministic for a config and database."""
     az, dist, objs = grid_axes(cfg)
     if len(objs) == 0:
         raise UserError(
@@ -118,6 +119,7 @@ def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
         desc="detection grid",
         progress=progress,
         chunksize=4,
+        map_tasks=map_tasks,
     )
     counts = np.array([len(d) for d in dets])
     offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -132,7 +134,7 @@ def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
         "config_hash": cfg.likelihood_hash(),
         "cells": len(items),
         "build_s": time.perf_counter() - t0,
-        "workers": cfg.workers,
+        "workers": cfg.workers if map_tasks is not None else 1,
         "detections_per_cell": float(counts.mean()) if len(counts) else 0.0,
         "correct_per_cell": float(correct.sum() / rendered) if rendered else float("nan"),
     }
@@ -150,7 +152,9 @@ def build_grid(cfg, model, progress: bool = False) -> DetectionGrid:
     )
 
 
-def load_or_build_grid(cfg, model, progress: bool = False, path: str | Path | None = None) -> DetectionGrid:
+def load_or_build_grid(
+    cfg, model, progress: bool = False, path: str | Path | None = None, map_tasks: MapTasks | None = None
+) -> DetectionGrid:
     """The cached grid of `cfg` if its hash matches, else built and cached (the cache file is ours: it is
     named by the hash, so no other file is replaced)."""
     path = grid_path(cfg) if path is None else Path(path)
@@ -158,6 +162,6 @@ def load_or_build_grid(cfg, model, progress: bool = False, path: str | Path | No
         grid = DetectionGrid.load(path)
         if grid.metadata.get("grid_hash") == cfg.grid_hash():
             return grid
-    grid = build_grid(cfg, model, progress)
+    grid = build_grid(cfg, model, progress, map_tasks)
     grid.save(path)
     return grid

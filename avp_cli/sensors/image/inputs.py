@@ -15,6 +15,7 @@ from __future__ import annotations
 import re
 import string
 import struct
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -95,6 +96,7 @@ def declared_size(path: Path) -> tuple[int, int]:
             with Image.open(path) as im:  # lazy: reads the header only
                 return im.size
     except Image.DecompressionBombError:
+        assert Image.MAX_IMAGE_PIXELS is not None  # the error is raised only under a limit
         raise _Bad(
             f"declares more than {Image.MAX_IMAGE_PIXELS * 2} pixels (at most {MAX_PIXELS} = "
             f"{MAX_SIDE}×{MAX_SIDE} allowed)"
@@ -207,7 +209,7 @@ def pattern_problems(pattern: str, fields: tuple[str, ...]) -> list[str]:
     return problems
 
 
-def file_digest(files: list[Path], folders: list[tuple[str, Path]] = ()) -> str:
+def file_digest(files: list[Path], folders: Sequence[tuple[str, Path]] = ()) -> str:
     """sha256 hex of the bytes of `files` and of every file in `folders` ((config value, folder): the value,
     then each file's name and bytes in name order); '' if one cannot be read (checking reports it)."""
     import hashlib

@@ -7,14 +7,15 @@ The image modules are imported by the hooks that need them: loading the registry
 
 from __future__ import annotations
 
-import sys
-import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from avp_cli.errors import UserError
 from avp_cli.sensors.base import ExperimentKind, Training
 from avp_cli.sensors.image import IMAGE_CRITERIA
+
+if TYPE_CHECKING:  # at run time imported when asked (loading the registry stays cheap)
+    from avp_cli.sensors.image.settings import ImageConfig
 
 SECTION = "detection"  # the section that makes a YAML an image config
 _SOURCE = "_source"  # the config file's path, carried in a job's config data (image paths are relative to it)
@@ -28,7 +29,7 @@ class ImageKind(ExperimentKind):
     criteria_need = "plans over image feature types; it needs an image config (e.g. configs/jam_tin.yaml)"
 
     @property
-    def config_type(self) -> type:
+    def config_type(self) -> type[ImageConfig]:
         from avp_cli.sensors.image.settings import ImageConfig
 
         return ImageConfig
@@ -71,10 +72,11 @@ class ImageKind(ExperimentKind):
 
         return None if up_to_date(cfg, path) is not None else "is stale"
 
-    def fit(self, cfg, progress: bool = False):
+    def fit(self, cfg, progress: bool = False, map_tasks=None):
+        """The trained model; renders and matches on `map_tasks` (`parallel.parallel_map`; None: here)."""
         from avp_cli.sensors.image.train import train_image_model
 
-        return train_image_model(cfg, progress=progress)
+        return train_image_model(cfg, progress=progress, map_tasks=map_tasks)
 
     def train(self, cfg, request: Training) -> None:
         """The feature database and type likelihoods into one file, its counts printed (``plot``: Figures 6
@@ -85,13 +87,11 @@ class ImageKind(ExperimentKind):
         target = request.target
         model = up_to_date(cfg, target) if request.if_needed else None
         if model is not None:
-            print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
+            request.say_up_to_date(cfg)
         else:
-            with request.lock:
-                start = time.perf_counter()
-                model = self.fit(cfg, progress=request.progress)
-                elapsed = time.perf_counter() - start
-                request.save(model, target, elapsed)
+            model, elapsed = request.fit_and_save(
+                lambda: self.fit(cfg, progress=request.progress, map_tasks=request.map_tasks)
+            )
             request.echo(
                 f"wrote {target} in {elapsed:.1f} s with {cfg.workers} workers (config hash "
                 f"{cfg.likelihood_hash()[:12]})"
@@ -100,25 +100,20 @@ class ImageKind(ExperimentKind):
         if request.plot is not None:
             from avp_cli.sensors.image.figures import figure6, figure7
 
-            plot = request.plot
-            try:
+            def figures(plot: Path) -> str:
                 plot.mkdir(parents=True, exist_ok=True)
-                paths = [figure6(cfg, model, plot / "figure6.png"), figure7(model, plot / "figure7.png")]
-            except OSError as exc:
-                raise UserError(
-                    f"cannot write the figures into --plot {plot}: {exc.strerror or exc}; the "
-                    f"likelihoods are saved in {target}"
-                ) from None
-            print(f"wrote {paths[0]} and {paths[1]}", file=sys.stderr)
+                return f"{figure6(cfg, model, plot / 'figure6.png')} and {figure7(model, plot / 'figure7.png')}"
+
+            request.draw(figures)
 
     def check_run(self, cfg, methods, steps_out, config_path: str) -> None:
         for m in methods:
             if m.estimator != "gmm":
                 raise UserError(f"the image experiment runs the gmm estimator only (got --estimator {m.estimator})")
-            if m.strategy != "random" and m.planner not in IMAGE_CRITERIA:
+            if m.strategy != "random" and m.criterion not in IMAGE_CRITERIA:
                 raise UserError(
                     f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got --planner "
-                    f"{m.planner}): the paper's estimated observation is empty with thousands of "
+                    f"{m.criterion}): the paper's estimated observation is empty with thousands of "
                     "rarely matched feature types"
                 )
 

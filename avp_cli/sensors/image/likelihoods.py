@@ -54,7 +54,7 @@ from sklearn.mixture import GaussianMixture as SkGaussianMixture
 from avp_cli.core.frames import components_to_world
 from avp_cli.core.mixture import GaussianMixture
 from avp_cli.filtering.belief import FeatureLikelihood
-from avp_cli.sensors.image.parallel import parallel_map
+from avp_cli.sensors.image.parallel import MapTasks, parallel_map
 from avp_cli.sensors.synthetic.training import working_point
 
 TWO_PI = 2.0 * np.pi
@@ -166,6 +166,7 @@ def fit_densities(
     max_components: int,
     seed: int,
     workers: int = 1,
+    map_tasks: MapTasks | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
     """ρ_tc per class and type from training keypoints z (M, 3) with their object, type and physical feature.
 
@@ -178,16 +179,18 @@ def fit_densities(
     5° bin). For a single physical feature (most types) the components are its segments' sample moments
     (+ the same floor), weighted by their sizes: the hard-assignment fixed point of that EM, computed
     directly (≈ 100× faster than a scikit-learn fit of a few points). n_views (C,) training views. The EM
-    fits run in `workers` processes (each fit has its own seed: the result does not depend on them).
+    fits run in `workers` processes of `map_tasks` (each fit has its own seed: the result does not depend on them).
     Returns log-weights (C, T, L), means (C, T, L, 3), covariances (C, T, L, 3, 3), counts (C, T), info.
     """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):  # 3×3 BLAS calls: threads only spin (10× slower on a busy machine)
-        return _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed, workers)
+        return _fit_densities(
+            z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed, workers, map_tasks
+        )
 
 
-def _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed, workers):
+def _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_components, seed, workers, map_tasks):
     n_obj = len(n_views)
     lw = np.full((n_obj, n_types, max_components), -np.inf)
     means = np.zeros((n_obj, n_types, max_components, 3))
@@ -211,7 +214,7 @@ def _fit_densities(z, obj, ftype, feature, n_types, n_views, min_std, max_compon
         else:
             fits.append(None)
             em_jobs.append((zs, seg, k, min_std, seed + int(key[s0])))
-    em = iter(parallel_map(_em_job, em_jobs, workers=workers, initializer=_no_setup, chunksize=16))
+    em = iter(parallel_map(_em_job, em_jobs, workers=workers, initializer=_no_setup, chunksize=16, map_tasks=map_tasks))
     for s0, s1, fit in zip(starts, ends, fits, strict=True):
         c, t = divmod(int(key[s0]), n_types)
         w, m, S = next(em) if fit is None else fit

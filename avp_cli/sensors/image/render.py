@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
@@ -336,7 +337,7 @@ def render(
                 None if card_st is None else card_st[hit],
             )
     sigma = float(np.hypot(OPTICS_BLUR_PX, conditions.blur_px))
-    img = cv2.GaussianBlur(img, (0, 0), sigma)
+    img = cast(np.ndarray, cv2.GaussianBlur(img, (0, 0), sigma))  # float32 (opencv's stubs say integer)
     if conditions.noise_std > 0:
         img += np.float32(conditions.noise_std / 255.0) * rng.standard_normal(img.shape, dtype=np.float32)
     return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
@@ -404,6 +405,7 @@ def _shade(
     lam = np.maximum(0.0, normal @ light)
     if card.any():
         cd = conditions.card
+        assert cd is not None and card_st is not None  # rays hit a card only when there is one
         cs, cz = card_st[card, 0], card_st[card, 1]
         tex = cd.texture
         col = (np.clip(cs, 0, 1) * (tex.shape[1] - 1)).astype(np.float32)

@@ -14,28 +14,16 @@ training views.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from avp_cli.sensors.image import scenes
+from avp_cli.sensors.image.detect import Detections
 from avp_cli.sensors.image.grid import DetectionGrid
 from avp_cli.sensors.image.train import ImageModel
 
-
-@dataclass(frozen=True)
-class Observation:
-    """One view's detections: type (n,), pixel u, v (n,), size (n,) px; correct (n,) is ground truth for
-    diagnostics only (the filter never reads it)."""
-
-    type: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-    size: np.ndarray
-    correct: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.type)
+#: one view's detections, as the grid's cells hold them (`detect.Detections`)
+Observation = Detections
 
 
 class ImageSensor:

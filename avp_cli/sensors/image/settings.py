@@ -20,11 +20,12 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError
+from pydantic_core import ErrorDetails
 
 from avp_cli.config.messages import describe
 from avp_cli.config.schema import (
     SYNTHETIC_DIMS,
-    Config,
+    ConfigModel,
     Dim,
     Estimator,
     FilterConfig,
@@ -32,8 +33,8 @@ from avp_cli.config.schema import (
     Prior,
     State,
     Trials,
+    TrialSections,
     Viewpoints,
-    _Model,
 )
 from avp_cli.errors import UserError
 from avp_cli.io.yaml_input import read_yaml
@@ -46,7 +47,7 @@ Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 Range = tuple[float, float]
 
 
-class Intrinsics(_Model):
+class Intrinsics(ConfigModel):
     """A pinhole camera: image size (pixels) and focal length (pixels); the principal point is the centre."""
 
     width: int = Field(ge=16, le=8192)
@@ -54,7 +55,7 @@ class Intrinsics(_Model):
     focal_px: Positive
 
 
-class ImageCamera(_Model):
+class ImageCamera(ConfigModel):
     """The camera's optical centre ``height_m`` above the table, tilted down by ``pitch_deg``; ``training``
     intrinsics for the training views (and a user's photographs), ``test`` for the running sensor."""
 
@@ -64,7 +65,7 @@ class ImageCamera(_Model):
     test: Intrinsics
 
 
-class Tin(_Model):
+class Tin(ConfigModel):
     """A rendered tin standing on the table: a body cylinder and a lid cylinder (radius + overhang) on top.
 
     The label (a grey PNG) wraps the body between ``label_bottom_m`` and ``label_top_m``; its column 0 (the
@@ -83,7 +84,7 @@ class Tin(_Model):
     lid_grey: Unit = 0.45
 
 
-class ImageFolder(_Model):
+class ImageFolder(ConfigModel):
     """A user's turntable photographs of one object, taken from ``distance_m`` with the training intrinsics.
 
     ``azimuths_deg`` lists the azimuth of each image (the files of ``dir`` in name order, or the names
@@ -96,7 +97,7 @@ class ImageFolder(_Model):
     distance_m: Positive
 
 
-class TestPhotos(_Model):
+class TestPhotos(ConfigModel):
     """A photographed object's test views, the running sensor's detection grid: one photograph per grid cell
     (each azimuth and distance of ``detection``), taken with the ``camera.test`` intrinsics under the
     conditions the trials are to see, named by ``pattern`` from the cell's ``{azimuth}`` (degrees) and
@@ -107,7 +108,7 @@ class TestPhotos(_Model):
     pattern: str
 
 
-class ImageObject(_Model):
+class ImageObject(ConfigModel):
     """One object class: exactly one of ``tin`` (rendered) or ``images`` (a user's photographs); a
     photographed object runs in trials with ``test_images``."""
 
@@ -117,7 +118,7 @@ class ImageObject(_Model):
     test_images: TestPhotos | None = None
 
 
-class Lighting(_Model):
+class Lighting(ConfigModel):
     """A distant light in the camera frame: azimuth (0° = from the camera, positive to its left) and
     elevation (degrees), diffuse and ambient strengths (Lambertian shading)."""
 
@@ -127,7 +128,7 @@ class Lighting(_Model):
     ambient: NonNegative = 0.3
 
 
-class Training(_Model):
+class Training(ConfigModel):
     """``views`` training views evenly spaced in azimuth (the paper: 36, 10° steps) from ``distance_m``,
     lit by ``light``, with Gaussian pixel noise of ``noise_std`` grey levels, on a plain backdrop."""
 
@@ -138,7 +139,7 @@ class Training(_Model):
     backdrop_grey: Unit = 0.3
 
 
-class Features(_Model):
+class Features(ConfigModel):
     """SIFT (``cv2.SIFT_create``) and the grouping into physical features and feature types.
 
     ``surface_tolerance_m``: two keypoints of neighbouring rendered views are the same physical feature when
@@ -160,7 +161,7 @@ class Features(_Model):
     match_ratio: float = Field(default=0.8, gt=0.0, le=1.0)
 
 
-class MinStd(_Model):
+class MinStd(ConfigModel):
     """Floors of the fitted standard deviations: azimuth (degrees), lateral offset (m), log keypoint size."""
 
     azimuth_deg: Positive = 3.0
@@ -168,7 +169,7 @@ class MinStd(_Model):
     log_size: Positive = 0.15
 
 
-class ImageLikelihood(_Model):
+class ImageLikelihood(ConfigModel):
     """Per feature type and class, EM (scikit-learn) fits up to ``max_components`` components over (azimuth,
     lateral offset, log size); ``min_std`` floors their spread. ``calibration_views`` degraded renders per
     tin (other azimuths and seeds than the detection grid) measure the detection probability and clutter
@@ -184,7 +185,7 @@ class ImageLikelihood(_Model):
     clutter_per_view: Positive = 5.0
 
 
-class Occluder(_Model):
+class Occluder(ConfigModel):
     """A textured card standing upright beside the object, fixed to it (so it persists over a trial's views):
     width and height (m) and its gap from the object's surface (m), each drawn uniformly from its range;
     ``texture`` a grey image file (default: the shipped data/labels/occluder.png)."""
@@ -195,7 +196,7 @@ class Occluder(_Model):
     texture: str | None = None
 
 
-class Degradation(_Model):
+class Degradation(ConfigModel):
     """The bad viewing conditions of test views: each quantity drawn uniformly from its range once per
     condition variant. A cluttered photograph backdrop (``backdrop``, the image file ``backdrop_texture``,
     default the shipped data/labels/backdrop.png, defocused by ``backdrop_blur_px``: it stands far behind the
@@ -213,7 +214,7 @@ class Degradation(_Model):
     occluder: Occluder | None = Occluder()
 
 
-class DetectionGrid(_Model):
+class DetectionGrid(ConfigModel):
     """Real detections precomputed on relative poses: azimuths every ``azimuth_step_deg`` from
     ``azimuth_offset_deg`` (off the training azimuths) × ``distances_m`` × ``variants`` condition variants,
     cached under data/detections/."""
@@ -224,7 +225,7 @@ class DetectionGrid(_Model):
     variants: int = Field(default=2, ge=1, le=64)
 
 
-class Running(_Model):
+class Running(ConfigModel):
     """The running sensor's viewing conditions beyond the grid's renders: each real match of a view is
     reported with probability ``kept_matches`` (independently, from the trial's stream) — the paper's "very
     few features due to bad viewing conditions". It scales the correct and the false matches alike, so the
@@ -234,7 +235,7 @@ class Running(_Model):
     kept_matches: float = Field(default=1.0, gt=0.0, le=1.0)
 
 
-class ImagePlanning(_Model):
+class ImagePlanning(ConfigModel):
     """The ``sparse_expected_entropy`` criterion (`avp_cli.planning.sparse_expected_entropy`): types predicted
     with probability ≤ ``type_epsilon`` are left out, at most ``max_types`` per candidate view enter; the
     belief's ``belief_components`` heaviest components per class and the ``product_components`` heaviest
@@ -248,8 +249,8 @@ class ImagePlanning(_Model):
     stop_weight: float = Field(default=0.0, ge=0.0)
 
 
-class ImageConfig(_Model):
-    """A whole image experiment. The trial sections and their accessors are `Config`'s."""
+class ImageConfig(ConfigModel, TrialSections):
+    """A whole image experiment. The trial sections are `Config`'s models, their accessors `TrialSections`'."""
 
     config_version: Literal[1]
     name: str = Field(pattern=r"^[A-Za-z0-9_.-]+$")
@@ -273,17 +274,6 @@ class ImageConfig(_Model):
     workers: int = Field(default=2, ge=1, le=64)  # processes building the database and the grid (no effect on results)
 
     _source: Path = PrivateAttr(default=Path("<config>"))
-
-    # the trial sections' accessors, shared with the synthetic experiment's config
-    dim_names = Config.dim_names
-    periodic = Config.periodic
-    object_names = Config.object_names
-    viewpoint_set = Config.viewpoint_set
-    viewpoint_poses = Config.viewpoint_poses
-    n_viewpoints = Config.n_viewpoints
-    prior_mixture = Config.prior_mixture
-    _in_radians = Config._in_radians
-    resolved_yaml = Config.resolved_yaml
 
     @property
     def source(self) -> Path:
@@ -356,7 +346,7 @@ def _file_digest(cfg: ImageConfig, obj: ImageObject) -> str:
 
 
 # ---- loading and error messages ---------------------------------------------------------------------------
-def _format(err: dict[str, Any]) -> tuple[str, str]:
+def _format(err: ErrorDetails) -> tuple[str, str]:
     """(dotted key path, message) of one pydantic error of `ImageConfig` (`avp_cli.config.messages`)."""
     return describe(err, ImageConfig)
 

@@ -21,7 +21,7 @@ from avp_cli.sensors.image import database as dbm
 from avp_cli.sensors.image import detect, scenes
 from avp_cli.sensors.image.likelihoods import ARRAYS as LIK_ARRAYS
 from avp_cli.sensors.image.likelihoods import TypeLikelihoods, calibrate, canonical, fit_densities
-from avp_cli.sensors.image.parallel import parallel_map
+from avp_cli.sensors.image.parallel import MapTasks, parallel_map
 from avp_cli.sensors.image.render import relative_pose
 
 FORMAT = "avp image likelihoods"
@@ -109,13 +109,14 @@ def cpu_seconds() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def train_image_model(cfg, progress: bool = False) -> ImageModel:
-    """Database, likelihoods and calibration of `cfg` (module docstring). Deterministic for a config."""
+def train_image_model(cfg, progress: bool = False, map_tasks: MapTasks | None = None) -> ImageModel:
+    """Database, likelihoods and calibration of `cfg` (module docstring), `cfg.workers` processes of
+    `map_tasks` (`parallel.parallel_map`; none: this process). Deterministic for a config."""
     from threadpoolctl import threadpool_limits
 
     t0, c0 = time.perf_counter(), cpu_seconds()
     scenes.decode_inputs(cfg)
-    db = dbm.build_database(cfg, progress=progress)
+    db = dbm.build_database(cfg, progress=progress, map_tasks=map_tasks)
     t1, c1 = time.perf_counter(), cpu_seconds()
     f_train = cfg.camera.training.focal_px
     z = canonical(db.azimuth, db.distance, db.bearing, db.size, f_train)
@@ -134,6 +135,7 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
             cfg.likelihood.max_components,
             cfg.seed,
             cfg.workers,
+            map_tasks,
         )
     t2, c2 = time.perf_counter(), cpu_seconds()
     T = db.n_types
@@ -147,17 +149,18 @@ def train_image_model(cfg, progress: bool = False) -> ImageModel:
         initargs=detect.detector_args(cfg, db),
         desc="calibration views",
         progress=progress,
+        map_tasks=map_tasks,
     )
     expected, hits, false = np.zeros(T), np.zeros(T), np.zeros(T)
-    sizes = []
+    view_sizes: list[np.ndarray] = []
     for (c, pose, _, _), d in zip(items, dets, strict=True):
         azimuth = np.mod(np.arctan2(pose[1], pose[0]) + np.pi - pose[2], 2 * np.pi)
         expected += lik.expected_counts(np.array([azimuth]), c)[0]
         np.add.at(hits, d.type[d.correct], 1)
         np.add.at(false, d.type[~d.correct], 1)
-        sizes.append(d.size)
+        view_sizes.append(d.size)
     type_kp = np.bincount(db.keypoint_type, minlength=T).astype(float)
-    sizes = np.concatenate(sizes) if sizes else np.zeros(0)
+    sizes = np.concatenate(view_sizes) if view_sizes else np.zeros(0)
     if len(items) and len(sizes) >= 2:
         p, lam, cal = calibrate(expected, hits, false, len(items), type_kp, cfg.likelihood.shrinkage)
         lo, hi = np.quantile(sizes, [0.005, 0.995])

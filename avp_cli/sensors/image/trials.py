@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,10 +25,13 @@ from avp_cli.sensors.image.grid import DetectionGrid, grid_path
 from avp_cli.sensors.image.sensor import ImageSensor
 from avp_cli.sensors.image.train import ImageModel, load_trained
 
+if TYPE_CHECKING:
+    from avp_cli.sensors.image.settings import ImageConfig
 
-def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[ImageModel, Path]:
-    """The trained model at `likelihoods` and the path of its cached detection grid, refused (`UserError`,
-    with the command that makes them) if missing or made for another config."""
+
+def trained_files(cfg, likelihoods: str | Path | None, config_path: str) -> tuple[ImageModel, Path]:
+    """The trained model at `likelihoods` (None: `train.default_path`) and the path of its cached detection
+    grid, refused (`UserError`, with the command that makes them) if missing or made for another config."""
     untested = [
         f"objects[{i}] ({o.name})" for i, o in enumerate(cfg.objects) if o.tin is None and o.test_images is None
     ]
@@ -49,7 +53,7 @@ def trained_files(cfg, likelihoods: str | Path, config_path: str) -> tuple[Image
 class ImageTrialSetup:
     """The resolved image config and its running sensor; `estimator`/`strategy` as `avp_cli.run.trials.TrialSetup`."""
 
-    config: object  # `ImageConfig`
+    config: ImageConfig
     sensor: ImageSensor
     backend: str = "numpy"  # of the estimator (update, merge, mode) and the sparse criterion's posterior entropies
     likelihood_cache: dict = field(default_factory=dict)
@@ -77,8 +81,8 @@ class ImageTrialSetup:
 
     def strategy(self, method: Method):
         """The random chooser, or the greedy chooser over the sparse criterion (`avp_cli.planning.methods`)."""
-        if method.strategy != "random" and method.planner not in IMAGE_CRITERIA:
-            raise ValueError(f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got {method.planner!r})")
+        if method.strategy != "random" and method.criterion not in IMAGE_CRITERIA:
+            raise ValueError(f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got {method.criterion!r})")
         return build_strategy(self, method)
 
     @cached_property

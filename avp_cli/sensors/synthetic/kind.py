@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -71,30 +70,23 @@ class SyntheticKind(ExperimentKind):
         if request.if_needed and target.is_file():
             reason = self.stale(cfg, target)
             if reason is None:
-                print(f"{target} is up to date (config hash {cfg.likelihood_hash()[:12]})", file=sys.stderr)
+                request.say_up_to_date(cfg)
                 return
             print(f"{target} {reason}: retraining", file=sys.stderr)
-        with request.lock:
-            start = time.perf_counter()
+
+        def fit():
             try:
-                table = self.fit(cfg, progress=request.progress)
+                return self.fit(cfg, progress=request.progress)
             except UserError as exc:  # a config that validates but from which nothing can be learnt
                 raise UserError(f"{request.config_path}: {exc}") from None
-            elapsed = time.perf_counter() - start
-            request.save(table, target, elapsed)
+
+        table, elapsed = request.fit_and_save(fit)
         request.echo(summary(table))
         request.echo(f"wrote {target} in {elapsed:.1f} s (config hash {table.metadata['config_hash'][:12]})")
         for line in table.metadata.get("warnings", []):  # fidelity where the trials happen
             print(line, file=sys.stderr)
         if request.plot is not None:
-            try:
-                paths = plot_likelihoods(table, cfg, request.plot)
-            except OSError as exc:
-                raise UserError(
-                    f"cannot write the figures into --plot {request.plot}: {exc.strerror or exc}; the "
-                    f"likelihoods are saved in {target}"
-                ) from None
-            print(f"wrote {len(paths)} figures to {request.plot}", file=sys.stderr)
+            request.draw(lambda plot: f"{len(plot_likelihoods(table, cfg, plot))} figures to {plot}")
 
     def setup(self, cfg, table, backend: str = "numpy"):
         """The `TrialSetup` of `cfg` with the likelihood table `table` and this kind's sensor."""

@@ -16,14 +16,14 @@ from pydantic import ValidationError
 
 from avp_cli.config.checks import check
 from avp_cli.config.messages import describe, refusal
-from avp_cli.config.schema import Config, _Model
+from avp_cli.config.schema import Config, ConfigModel
 from avp_cli.errors import UserError
 from avp_cli.sensors.synthetic.kind import SyntheticKind
 
 SECTION = "toy"
 
 
-class ToySettings(_Model):
+class ToySettings(ConfigModel):
     miss: float  # probability in [0, 1) that the detector misses a visible feature
 
 

@@ -40,7 +40,7 @@ def test_mutual_best_keeps_only_pairs_that_choose_each_other():
     j = np.array([0, 1, 0, 1, 1])
     d = np.array([1.0, 2.0, 0.5, 3.0, 0.1])
     # 0→0 (1.0), 1→0 (0.5), 2→1 (0.1); 0←1 (0.5), 1←2 (0.1): mutual are (1, 0) and (2, 1)
-    a, b = ft._mutual_best(i, j, d)
+    a, b = ft.mutual_best(i, j, d)
     assert sorted(zip(a.tolist(), b.tolist(), strict=True)) == [(1, 0), (2, 1)]
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 from helpers import ROOT
-from helpers.image import LABELS, tiny_dict, write_config
+from helpers.image import LABELS, copied_jam_tin, tiny_dict, write_config
 from typer.testing import CliRunner
 
 from avp_cli.cli.main import app
@@ -61,13 +61,7 @@ def run_cli(args, cwd, monkeypatch):
 def test_a_copied_config_whose_labels_are_missing_is_refused_at_load_by_every_command(tmp_path, monkeypatch):
     """The README's setup step: copy configs/jam_tin.yaml elsewhere. Its relative labels resolve against the
     copy's folder; each command refuses it at load, naming the key and the resolved path, before any work."""
-    (tmp_path / "mine").mkdir()
-    cfg = tmp_path / "mine" / "jam_tin.yaml"
-    shutil.copy(ROOT / "configs" / "jam_tin.yaml", cfg)
-    want = (
-        f"{cfg}: objects[0].tin.label: {tmp_path / 'data' / 'labels' / 'jam.png'}: no such file; relative "
-        f"paths resolve against the config file's folder {tmp_path / 'mine'}"
-    )
+    cfg, want = copied_jam_tin(tmp_path)
     before = snapshot(tmp_path)
     for args in (
         ["train-likelihoods", str(cfg)],

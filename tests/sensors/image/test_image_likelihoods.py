@@ -156,10 +156,12 @@ def test_the_kernel_update_equals_the_belief_update_with_every_match():
 @pytest.mark.slow
 def test_the_fit_does_not_depend_on_the_workers():
     """The EM fits run in worker processes, each with its own seed: the same arrays as in one process."""
+    from avp_cli.run.engines import map_tasks
+
     z, feature = training_keypoints(make_features())
     args = (z, np.zeros(len(z), int), feature // 3, feature, 20, np.array([36]), MIN_STD, 3)
     one = fit_densities(*args, seed=4, workers=1)
-    two = fit_densities(*args, seed=4, workers=2)
+    two = fit_densities(*args, seed=4, workers=2, map_tasks=map_tasks)
     assert one[4]["em_fits"] >= 10
     for a, b in zip(one[:4], two[:4], strict=True):
         np.testing.assert_array_equal(a, b)

@@ -79,16 +79,30 @@ def test_objects_out_of_view_give_no_detections(tiny):
 
 
 @pytest.mark.slow
-def test_the_grid_is_real_detections_and_does_not_depend_on_the_workers(tiny, tmp_path):
-    from avp_cli.sensors.image.train import train_image_model
+def test_the_model_and_grid_are_real_detections_and_do_not_depend_on_the_workers(tiny, tmp_path):
+    """Trained and built in this process, then on 2 spawned workers of the local engine's pool (as `avp
+    build` and `avp train-likelihoods` do): the same arrays, and what was saved is the same but for timings."""
+    from avp_cli.run.engines import map_tasks
+    from avp_cli.sensors.image.train import ImageModel, train_image_model
 
     model = train_image_model(tiny)
     one = gridm.build_grid(tiny, model)
     d = tiny_dict(views=12)
     d["workers"] = 2
-    two = gridm.build_grid(write_config(tmp_path, d), model)
+    cfg2 = write_config(tmp_path, d)
+    model2 = train_image_model(cfg2, map_tasks=map_tasks)
+    two = gridm.build_grid(cfg2, model, map_tasks=map_tasks)
     for name in gridm.ARRAYS:
         assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    assert (one.metadata["workers"], two.metadata["workers"]) == (1, 2)
+    model.save(tmp_path / "one.npz")
+    model2.save(tmp_path / "two.npz")
+    saved = [np.load(tmp_path / f"{n}.npz") for n in ("one", "two")]
+    assert sorted(saved[0].files) == sorted(saved[1].files) and len(saved[0].files) > 5
+    for name in saved[0].files:
+        if name != "metadata":  # its timings differ
+            assert np.array_equal(saved[0][name], saved[1][name]), name
+    assert ImageModel.load(tmp_path / "two.npz").database.n_types == model.database.n_types
     assert one.offsets[-1] > 0 and one.correct.any() and (~one.correct).any()
     sensor = ImageSensor(tiny, model, one)
     pose = sensor.viewpoints[0]
