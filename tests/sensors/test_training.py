@@ -178,8 +178,11 @@ def test_cli_trains_writes_the_file_and_figures(small, tmp_path):
     assert "30 likelihoods fitted" in result.stdout
     assert sorted(p.name for p in plots.iterdir()) == [
         "octagon_green.png",
+        "octagon_green_fit.png",
         "octagon_point.png",
+        "octagon_point_fit.png",
         "octagon_red.png",
+        "octagon_red_fit.png",
     ]
 
 

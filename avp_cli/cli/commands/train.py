@@ -34,8 +34,10 @@ def train_likelihoods(
         Path | None,
         typer.Option(
             "--plot",
-            help="Also write one PNG per object × feature "
-            "(2σ ellipses over the viewpoint ring, angular extent) into DIR.",
+            help="Also write into DIR, per object × feature, the fitted detection probability against the "
+            "sensor's true one (over θ at the trial region's centre per viewpoint, over x–y at a fixed θ; the "
+            "trial-region MAE in the title: NAME_FEATURE_fit.png) and the 2σ extents per viewpoint "
+            "(NAME_FEATURE.png).",
             metavar="DIR",
             show_default=False,
         ),

@@ -63,8 +63,10 @@ class SyntheticKind(ExperimentKind):
 
     def train(self, cfg, request: Training) -> None:
         """The table, its summary (components, spread, worst calibration) and its fidelity warnings (stderr);
-        with ``plot`` one PNG per object × feature."""
+        with ``plot`` two PNGs per object × feature: the fit against the sensor (`fit.write_fit_figures`) and the
+        2σ extents (`avp_cli.models.plots.plot_likelihoods`)."""
         from avp_cli.models.plots import plot_likelihoods
+        from avp_cli.sensors.synthetic.fit import write_fit_figures
         from avp_cli.sensors.synthetic.training import summary
 
         target = request.target
@@ -88,7 +90,8 @@ class SyntheticKind(ExperimentKind):
             print(line, file=sys.stderr)
         if request.plot is not None:
             try:
-                paths = plot_likelihoods(table, cfg, request.plot)
+                paths = write_fit_figures(cfg, table, request.plot, self.sensor(cfg))
+                paths += plot_likelihoods(table, cfg, request.plot)
             except OSError as exc:
                 raise UserError(
                     f"cannot write the figures into --plot {request.plot}: {exc.strerror or exc}; the "
