@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from avp_cli.cli.commands import bench, build, report, run_trials, sweep, train, zoo
+from avp_cli.cli.commands import bench, build, config_reference, report, run_trials, sweep, train, zoo
 from avp_cli.errors import EXIT_USAGE
 
 
@@ -109,4 +109,5 @@ app.command("run-trials")(run_trials.run_trials)
 app.command("bench")(bench.bench)
 app.command("sweep")(sweep.sweep)
 app.command("build")(build.build)
+app.command("config-reference")(config_reference.config_reference)
 app.add_typer(zoo.app, name="zoo")
