@@ -6,7 +6,7 @@ AVP := $(VENV)/bin/avp
 CONFIG ?= configs/octagon.yaml
 WORKERS ?= 2
 
-.PHONY: install test test-all test-latest lock versions lint likelihoods bench table1 figures zoo experiment-b clean
+.PHONY: install test test-all test-latest lock versions lint likelihoods bench table1 test-browser figures zoo experiment-b clean
 
 $(VENV)/installed: pyproject.toml $(LOCK)
 	python3 -m venv $(VENV)
@@ -74,10 +74,30 @@ bench: likelihoods
 	$(AVP) build $(EXPB_CONFIG)
 	$(AVP) bench $(EXPB_CONFIG) --steps 200
 
-# The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run.
+# The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run. The report's
+# tables and figures, and all of them in one page, results/table1/report.html (docs/report.md).
 table1: likelihoods
 	$(AVP) run-trials $(CONFIG) --workers $(WORKERS) --out results/octagon.csv --resume
-	$(AVP) report results/octagon.csv --paper --out results/table1 --force
+	$(AVP) report results/octagon.csv --paper --out results/table1 --force --html
+
+# The HTML report in a real browser (not part of `make test`): installs Debian's chromium if it is missing, makes
+# a small Table I run with steps and a small sweep, writes their report.html and opens each in headless Chromium
+# (and results/table1/report.html if `make table1` wrote it); fails on a console error, a request that leaves
+# the file, a figure not drawn or an image not shown. Screenshots of every section in BROWSER_OUT/screenshots.
+BROWSER_OUT ?= results/browser
+BROWSER_TRIALS ?= 40
+test-browser: likelihoods
+	@command -v chromium >/dev/null || { if [ "$$(id -u)" = 0 ]; then apt-get update -q && apt-get install -y -q chromium; \
+		else sudo apt-get update -q && sudo apt-get install -y -q chromium; fi; }
+	$(AVP) run-trials $(CONFIG) --trials $(BROWSER_TRIALS) --workers $(WORKERS) --out $(BROWSER_OUT)/table1/results.csv \
+		--steps $(BROWSER_OUT)/table1/steps.csv --force --no-progress
+	$(AVP) report $(BROWSER_OUT)/table1/results.csv --steps $(BROWSER_OUT)/table1/steps.csv --paper \
+		--out $(BROWSER_OUT)/table1 --force --html > /dev/null
+	$(AVP) sweep $(CONFIG) --set planner.revisit_penalty=0,0.5,2 --trials $(BROWSER_TRIALS) --threshold 17.5 \
+		--workers $(WORKERS) --out $(BROWSER_OUT)/sweep.csv --force --no-progress > /dev/null
+	$(AVP) report $(BROWSER_OUT)/sweep.csv --out $(BROWSER_OUT)/sweep --force --html > /dev/null
+	$(PY) tests/browser/check_reports.py --screenshots $(BROWSER_OUT)/screenshots \
+		$(BROWSER_OUT)/table1/report.html $(BROWSER_OUT)/sweep/report.html $(wildcard results/table1/report.html)
 
 # Figures 4 and 5 of the paper for one planned trial, plus the distributions of the Table I run if present.
 figures: likelihoods
