@@ -75,10 +75,12 @@ bench: likelihoods
 	$(AVP) bench $(EXPB_CONFIG) --steps 200
 
 # The paper's Table I: 1000 trials × {random, planned} × {17.5°, 27.5°}; resumes an interrupted run. The report's
-# tables and figures, and all of them in one page, results/table1/report.html (docs/report.md).
+# tables and figures, and all of them with the likelihood fit figures in one page, results/table1/report.html
+# (docs/report.md).
+TABLE1_LIKELIHOODS ?= data/likelihoods/$(basename $(notdir $(CONFIG))).npz
 table1: likelihoods
 	$(AVP) run-trials $(CONFIG) --workers $(WORKERS) --out results/octagon.csv --resume
-	$(AVP) report results/octagon.csv --paper --out results/table1 --force --html
+	$(AVP) report results/octagon.csv --paper --out results/table1 --force --html --likelihoods $(TABLE1_LIKELIHOODS)
 
 # The HTML report in a real browser (not part of `make test`): installs Debian's chromium if it is missing, makes
 # a small Table I run with steps and a small sweep, writes their report.html and opens each in headless Chromium

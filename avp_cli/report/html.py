@@ -264,7 +264,14 @@ def build_html(page: ReportPage) -> str:
         )
         sections.append(("zoo", "Zoo", zoo))
     if page.likelihood_figures:
-        body = "\n".join(_png(p, f"Likelihood fit: {Path(p).stem}.") for p in page.likelihood_figures)
+        body = "\n".join(
+            _png(
+                p,
+                f"{Path(p).stem.removesuffix('_fit')}: the fitted detection probability (line) against the "
+                "sensor's true one (dashed) over θ per viewpoint, and over x–y at one θ.",
+            )
+            for p in page.likelihood_figures
+        )
         sections.append(("likelihoods", "Likelihood fits", body))
     sections.append(("config", "Config", _config_section(page)))
     sections.append(("provenance", "Provenance", _provenance_section(page)))

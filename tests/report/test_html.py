@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import ROOT
 from helpers.report_data import make_run, row
 from typer.testing import CliRunner
 
@@ -331,4 +332,26 @@ def test_a_likelihood_file_adds_the_fit_figures_train_likelihoods_draws(tiny_two
     assert "likelihoods" in page.sections
     assert sorted(p.name for p in out.iterdir()) == sorted(
         ["errors.png", HTML_FILE, "paired.csv", "table1.csv", "table1.md", "views.png"]
+    )
+
+
+def test_a_missing_likelihood_file_is_refused_before_anything_is_written(tmp_path):
+    results, _ = make_run(tmp_path / "run", trials=3, with_config=False)
+    (results.parent / "results.csv.config.yaml").write_text((ROOT / "configs" / "octagon.yaml").read_text())
+    missing = tmp_path / "nope.npz"
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["report", str(results), "--out", str(out), "--html", "--likelihoods", str(missing)])
+    assert res.exit_code == 2 and res.stdout == ""
+    assert res.stderr.startswith(f"error: likelihood file {missing} does not exist; run: avp train-likelihoods ")
+    assert not out.exists()
+
+
+def test_likelihoods_without_a_resolved_config_are_refused(tmp_path):
+    results, _ = make_run(tmp_path / "run", trials=3, with_config=False)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["report", str(results), "--out", str(out), "--html", "--likelihoods", "x.npz"])
+    assert res.exit_code == 2 and not out.exists()
+    assert res.stderr == (
+        "error: --likelihoods x.npz: the fit figures need the run's resolved config beside its results "
+        f"(looked for {results.parent / 'results.csv.config.yaml'})\n"
     )
