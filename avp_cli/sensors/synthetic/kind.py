@@ -62,8 +62,8 @@ class SyntheticKind(ExperimentKind):
 
     def train(self, cfg, request: Training) -> None:
         """The table, its summary (components, spread, worst calibration) and its fidelity warnings (stderr);
-        with ``plot`` one PNG per object × feature."""
-        from avp_cli.models.plots import plot_likelihoods
+        with ``plot`` two PNGs per object × feature: the fit against the sensor (`fit.write_fit_figures`) and the
+        2σ extents (`avp_cli.models.plots.plot_likelihoods`)."""
         from avp_cli.sensors.synthetic.training import summary
 
         target = request.target
@@ -86,7 +86,14 @@ class SyntheticKind(ExperimentKind):
         for line in table.metadata.get("warnings", []):  # fidelity where the trials happen
             print(line, file=sys.stderr)
         if request.plot is not None:
-            request.draw(lambda plot: f"{len(plot_likelihoods(table, cfg, plot))} figures to {plot}")
+            request.draw(lambda plot: f"{len(self._figures(cfg, table, plot))} figures to {plot}")
+
+    def _figures(self, cfg, table, plot: Path) -> list[Path]:
+        """The fit figures (fitted against true detection probability) and the 2σ figures, written into `plot`."""
+        from avp_cli.models.plots import plot_likelihoods
+        from avp_cli.sensors.synthetic.fit import write_fit_figures
+
+        return write_fit_figures(cfg, table, plot, self.sensor(cfg)) + plot_likelihoods(table, cfg, plot)
 
     def setup(self, cfg, table, backend: str = "numpy"):
         """The `TrialSetup` of `cfg` with the likelihood table `table` and this kind's sensor."""
