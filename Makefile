@@ -6,7 +6,7 @@ AVP := $(VENV)/bin/avp
 CONFIG ?= configs/octagon.yaml
 WORKERS ?= 2
 
-.PHONY: install test test-all test-latest lock versions lint likelihoods bench table1 test-browser figures zoo experiment-b clean
+.PHONY: install test test-all test-latest lock versions lint likelihoods bench table1 test-browser figures zoo experiment-b clean docs
 
 $(VENV)/installed: pyproject.toml $(LOCK)
 	python3 -m venv $(VENV)
@@ -138,3 +138,7 @@ experiment-b: $(VENV)/installed $(VENV)/kernels-compiled
 
 clean:
 	rm -rf .venv .venv-latest results .pytest_cache .mypy_cache
+
+# docs/config.md, the config reference generated from the schemas (tests/docs/test_config_reference.py fails when it is stale)
+docs: $(VENV)/installed
+	$(AVP) config-reference > docs/config.md.tmp && mv docs/config.md.tmp docs/config.md
