@@ -60,14 +60,16 @@ likelihoods: $(VENV)/installed $(VENV)/kernels-compiled
 	$(AVP) train-likelihoods $(CONFIG) --if-needed
 
 # The speed targets: per-phase step times on both backends, the Table I protocol's wall time on both, the
-# peers at matched accuracy (200 paired trials per method; takes minutes), the search over 72 candidates
+# peers at matched accuracy on each backend (compiled vs compiled, then numpy vs numpy; 200 paired trials per
+# method; takes minutes), the search over 72 candidates
 # against 10 (trains the circle and camera-frame likelihoods if missing), and experiment B's planned step
 # (trains and builds its grid if missing: minutes, once).
 bench: likelihoods
 	$(PY) benchmarks/bench_mixture.py
 	$(AVP) bench $(CONFIG)
 	$(PY) benchmarks/bench_table1.py --workers $(WORKERS)
-	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS)
+	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS) --backend numba
+	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS) --backend numpy
 	$(AVP) train-likelihoods configs/octagon_circle.yaml --if-needed
 	$(AVP) train-likelihoods configs/octagon_camera.yaml --if-needed
 	$(PY) benchmarks/bench_search.py

@@ -6,17 +6,19 @@ Each kernel mirrors a numpy reference, which stays the readable definition and t
 estimated posteriors with the `cap` truncation, H(class) + Σ P(c)·h_c with the merged upper bound,
 eq. 2, 5, 12), `merged_moments` is `arrays.merged_moments` (eq. 9), `mode` is `GaussianMixture.mode`;
 `expected.expected_entropy`, `negative.gmm_non_detection` and `information`'s sums mirror the
-expected-entropy criterion, the non-detection update and the mutual-information criterion. They agree to
-rounding (≤ 1e-12): sums run in numpy's order where that order is fixed (pairwise sums), but numpy's SIMD
-exp/log and BLAS products differ from libm in the last bits, so every discrete choice compares rounded values
-(`arrays.tie_key`) exactly as the reference does.
+expected-entropy criterion, the non-detection update and the mutual-information criterion (`particles`, the
+particle filter's step, moments, mode, Parzen entropy and the mixture sampling of the peers, says its own
+rules). They agree to rounding (≤ 1e-12): sums run in numpy's order where that order is fixed (pairwise sums),
+but numpy's SIMD exp/log and BLAS products differ from libm in the last bits, so every discrete choice compares
+rounded values (`arrays.tie_key`) exactly as the reference does.
 
 Modules, each built on the ones before it: `scalars` (wrapping, tie keys, sums in numpy's order), `matrices`
 (small inverses, the component product's posterior), `pairs` (belief × likelihood pairs and their 2π-copies),
 `estimates` (merged moments, mode), `update` (the filter step), `planner` (the paper's criterion), `lattice`
 and `expected` (the expected-entropy criterion), `negative` (the non-detection update), `information` (mutual
-information on sampled states); `cache` keys numba's disk cache on all of their sources. A new module ends
-with `key_cache_on_sources(globals(), __file__)` after its kernels (the tests check every module's stamp).
+information on sampled states), `particles` (the sampling-based peers); `cache` keys numba's disk cache on all
+of their sources. A new module ends with `key_cache_on_sources(globals(), __file__)` after its kernels (the
+tests check every module's stamp).
 
 Arrays: a belief is log-weights (C, K), means (C, K, D), covariances (C, K, D, D) and counts (C,)
 (components 0..counts[c]−1 of class c are used, the rest is padding); the likelihoods are the
@@ -57,9 +59,9 @@ __all__ = [
 
 
 def _all_kernels() -> tuple:
-    """Every compiled kernel: these and those of `expected`, `negative` and `information` (imported on first
-    use, as the criteria and filters that need them do)."""
-    from avp_cli.kernels import expected, information, negative
+    """Every compiled kernel: these and those of `expected`, `negative`, `information` and `particles` (imported
+    on first use, as the criteria and filters that need them do)."""
+    from avp_cli.kernels import expected, information, negative, particles
 
     return (
         gmm_update,
@@ -70,6 +72,7 @@ def _all_kernels() -> tuple:
         *expected.KERNELS,
         *negative.KERNELS,
         *information.KERNELS,
+        *particles.KERNELS,
     )
 
 
@@ -81,9 +84,9 @@ def __getattr__(name: str):
 
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) every kernel for the argument types the backend passes, on tiny
-    inputs, also those of `expected`, `negative` and `information`; returns {kernel: cache hits} (0 when it
-    was compiled here). Call before forking workers."""
-    from avp_cli.kernels import expected, information, negative
+    inputs, also those of `expected`, `negative`, `information` and `particles`; returns {kernel: cache hits}
+    (0 when it was compiled here). Call before forking workers."""
+    from avp_cli.kernels import expected, information, negative, particles
 
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     n_c = len(counts)
@@ -110,6 +113,6 @@ def warm_up() -> dict[str, int]:
     detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
     merged_moments(lw, m, c, counts, pidx)
     mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
-    for module in (expected, negative, information):
+    for module in (expected, negative, information, particles):
         module.warm_up()
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in _all_kernels()}

@@ -22,10 +22,10 @@ belief, H(S) − Σ_o P(o | a) H(π_o^det), P(o | a) still the true predictive p
 count only through the probabilities of the outcomes, never as evidence. It is not a mutual information
 (it can be negative: a detection may spread the filter's belief) and is not clipped.
 
-Backends. For the GMM estimator on the numba backend the detection probabilities of the samples and the
-enumeration over the outcomes are compiled (`avp_cli.kernels.information`); the samples are drawn by the
-estimator on numpy with the same rng calls, so both backends score alike (≤ 1e-12). The particle filter, the
-fair peer, stays vectorized numpy.
+Backends. On the numba backend (either estimator's `backend`) the detection probabilities of the samples and
+the enumeration over the outcomes are compiled (`avp_cli.kernels.information`), and so is the transform of a
+Gaussian-mixture belief's samples (`avp_cli.kernels.particles.gmm_sample`: components and normals drawn with
+numpy by the same rng calls as `GmmEstimator.sample`), so both backends score alike (≤ 1e-12).
 """
 
 from __future__ import annotations
@@ -71,6 +71,36 @@ def sample_probabilities(table, classes: np.ndarray, states: np.ndarray, backend
         sel = classes == c
         out[sel] = feature_probabilities(table, int(c), states[sel])
     return out
+
+
+def gmm_sample(
+    estimator: GmmView, n: int | None, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`GmmEstimator.sample` with the points transformed by the compiled `kernels.particles.gmm_sample`: the
+    same rng calls (the class counts, then per class the uniforms of `Generator.choice`'s components and the
+    normals), so the same samples to rounding."""
+    from avp_cli.kernels import particles
+
+    belief = estimator.belief
+    n = 200 if n is None else n
+    counts = rng.multinomial(n, belief.class_probabilities)
+    states = []
+    for gm, k in zip(belief.mixtures, counts, strict=True):
+        if not k:
+            continue
+        gm = gm.normalized()
+        w = np.exp(gm.log_weights - gm.log_total_weight)
+        cdf = (w / w.sum()).cumsum()
+        cdf /= cdf[-1]  # as `Generator.choice(K, size=k, p=…)`: searchsorted(cdf, random(k), "right")
+        u = rng.random(int(k))
+        z = rng.standard_normal((int(k), gm.dim))
+        states.append(
+            particles.gmm_sample(
+                cdf, u, np.ascontiguousarray(gm.means), np.ascontiguousarray(gm.covariances), z, gm.periodic
+            )
+        )
+    classes = np.repeat(np.arange(belief.n_classes), counts)
+    return classes, np.concatenate(states), np.full(n, -np.log(n))
 
 
 def detection_mutual_information(
@@ -180,9 +210,11 @@ class MutualInformationCriterion(Criterion):
     def information(self, estimator: EstimatorView, rng: np.random.Generator) -> np.ndarray:
         """(V,) Monte Carlo mutual information (nats) of every candidate viewpoint (or the detections-only
         expected entropy reduction)."""
-        classes, states, log_w = estimator.sample(self.samples, rng)
-        # compiled sums for the GMM estimator on the numba backend; the particle filter stays vectorized numpy
-        backend = cast(GmmView, estimator).backend if estimator.kind == "gmm" else "numpy"
+        backend = getattr(estimator, "backend", "numpy")
+        if backend == "numba" and estimator.kind == "gmm":
+            classes, states, log_w = gmm_sample(cast(GmmView, estimator), self.samples, rng)
+        else:
+            classes, states, log_w = estimator.sample(self.samples, rng)
         p = sample_probabilities(estimator.table, classes, states, backend)
         return detection_mutual_information(
             p, log_w, self.max_enumerated_features, rng, negative_information=self.negative_information, backend=backend

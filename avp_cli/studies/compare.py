@@ -2,11 +2,15 @@
 
 `compare_methods` (behind `avp bench CONFIG --compare`) measures the paper's GMM + entropy bound, the
 GMM + Monte Carlo mutual information, and particles + Parzen entropy / + Monte Carlo mutual information
-at several particle counts:
+at several particle counts, every method on the same backend (numba: the compiled GMM and the compiled peers,
+`avp_cli.kernels.particles`; numpy: the numpy references of both), so the ratios compare the methods, not the
+implementations:
 
 * `step_ms`: the median wall time of one step (update + merged moments + planning) over the *same* steps
   for every method: the observation histories of GMM + paper trials (trial 0, 1, … until `n_steps` steps),
-  replayed into each method's estimator, each step planned;
+  replayed into each method's estimator, each step planned; `ratio_to_gmm` the ratio of the medians to the
+  GMM + paper's, `mean_ratio_to_gmm` [`ratio_low`, `ratio_high`] the ratio of the mean step times with its
+  95 % delta-method interval over the paired steps (`report.stats.ratio_ci`);
 * `views`, `translational_error_m`, `angular_error_deg`: means with 95 % Student-t intervals over trials
   0..n_trials−1 of the method itself, at the first configured threshold. Trial i has the same truth for
   every method (`trials.run_trial`), so each method is compared with GMM + paper *paired*: for every metric
@@ -28,7 +32,7 @@ import numpy as np
 from avp_cli.config.schema import Config
 from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.methods import Method
-from avp_cli.report.stats import mean_ci
+from avp_cli.report.stats import mean_ci, ratio_ci
 from avp_cli.report.stats import wilcoxon_greater_p as worse_p  # p of "the method is worse than the reference"
 from avp_cli.run.engines import process_pool
 from avp_cli.run.records import result_row
@@ -80,6 +84,11 @@ def replay_step_ms(setup: TrialSetup, spec: MethodSpec, histories, n_steps: int)
         rng = np.random.default_rng([cfg.seed, trial])
         draw_truth(cfg, rng)
         estimator = setup.estimator(spec.method, rng.spawn(1)[0])
+        if getattr(estimator, "backend", setup.backend) != setup.backend:
+            raise ValueError(
+                f"the {spec.estimator} estimator runs on {estimator.backend}, not on {setup.backend}: "
+                "every compared method must run on the same backend"
+            )
         visits = np.zeros(cfg.n_viewpoints)
         for viewpoint, detected in history:
             if len(out) >= n_steps:
@@ -153,9 +162,10 @@ def compare_methods(
 ) -> dict:
     """Rows per method and the matched-accuracy summary (see the module docstring).
 
-    Returns {"rows": [...], "matched": {planner: {particles, ratio_to_gmm} or None}, "trials", "threshold_deg",
-    "alpha", "backend", "skipped": [{planner, particles}, …]}; each row: estimator, planner, particles,
-    step_ms, ratio_to_gmm, for each metric its mean and 95 % interval (`views`, `views_low`, `views_high`, …)
+    Returns {"rows": [...], "matched": {planner: {particles, ratio_to_gmm, mean_ratio_to_gmm, ratio_low,
+    ratio_high} or None}, "trials", "threshold_deg", "alpha", "backend", "skipped": [{planner, particles}, …]};
+    each row: estimator, planner, particles, step_ms, ratio_to_gmm, mean_ratio_to_gmm, ratio_low, ratio_high
+    (None without the reference), for each metric its mean and 95 % interval (`views`, `views_low`, `views_high`, …)
     and, but for the reference, `worse_p_<metric>`,
     and `matched` (no metric significantly worse than the reference).
 
@@ -168,8 +178,8 @@ def compare_methods(
             tests are relative to the GMM + merged_upper_bound row, measured in this run.
         progress: called with a line of text per finished method (e.g. print to stderr).
         workers: processes for the accuracy trials (the step times are always measured in this process).
-        backend: of the GMM estimator and its entropy criterion (`avp_cli.filtering.backend`); the particle filter is
-            numpy in either case.
+        backend: of every method, estimators and criteria (`avp_cli.filtering.backend`); a method whose estimator
+            runs on another backend is refused (ValueError).
         all_counts: also run the counts above a planner's matched count (by default they are skipped and
             listed in "skipped": the matched count is the smallest, so they cannot change it).
     """
@@ -185,6 +195,7 @@ def compare_methods(
     stages = [[i for i, s in enumerate(methods) if s.particles is None]]
     stages += [[i for i, s in enumerate(methods) if s.particles == n] for n in counts]
     steps: dict[int, float] = {}
+    times: dict[int, np.ndarray] = {}
     acc: dict[int, np.ndarray] = {}
     matched_at: dict[str, int] = {}
     rows: dict[int, dict] = {}
@@ -196,7 +207,8 @@ def compare_methods(
             continue
         for i in run:
             spec = methods[i]
-            steps[i] = float(np.median(replay_step_ms(setup_for(base, spec), spec, histories, n_steps)))
+            times[i] = np.array(replay_step_ms(setup_for(base, spec), spec, histories, n_steps))
+            steps[i] = float(np.median(times[i]))
             if progress is not None:
                 progress(f"step time {spec.estimator} {spec.planner} {spec.particles or ''}: {steps[i]:.2f} ms")
         for i, a in zip(
@@ -214,6 +226,8 @@ def compare_methods(
                 "step_ms": steps[i],
                 "ratio_to_gmm": None if ref_i is None else steps[i] / steps[ref_i],
             }
+            r, low, high = (None, None, None) if ref_i is None else ratio_ci(times[i], times[ref_i])
+            row.update(mean_ratio_to_gmm=r, ratio_low=low, ratio_high=high)
             for j, key in enumerate(METRICS):
                 row[key], row[f"{key}_low"], row[f"{key}_high"] = mean_ci(a[:, j])
             if ref_i is not None and i != ref_i and n_trials:
@@ -228,7 +242,8 @@ def compare_methods(
     for planner in dict.fromkeys(s.planner for s in methods if s.particles is not None):
         n = matched_at.get(planner)
         best = next((r for r in rows if r["planner"] == planner and r["particles"] == n), None)
-        matched[planner] = None if best is None else {"particles": n, "ratio_to_gmm": best["ratio_to_gmm"]}
+        ratios = ("ratio_to_gmm", "mean_ratio_to_gmm", "ratio_low", "ratio_high")
+        matched[planner] = None if best is None else {"particles": n, **{k: best[k] for k in ratios}}
     return {
         "rows": rows,
         "matched": matched,

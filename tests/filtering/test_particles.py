@@ -7,6 +7,7 @@ from scipy import stats
 from avp_cli import Belief, GaussianMixture
 from avp_cli.core.arrays import merged_moments, wrap_angle
 from avp_cli.core.particle_stats import parzen_entropy, silverman_factor, systematic_indices, weighted_moments
+from avp_cli.filtering.backend import BACKENDS
 from avp_cli.filtering.belief import FeatureLikelihood
 from avp_cli.filtering.estimators.particles import ParticleEstimator
 from avp_cli.models.likelihood import LikelihoodTable, feature_probabilities
@@ -83,11 +84,14 @@ def test_feature_probabilities_match_the_mixture_pdf():
     assert np.all(feature_probabilities(table, 1, x, [0], [1]) == 0.1)
 
 
-def test_single_feature_update_agrees_with_the_gaussian_mixture_filter():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_single_feature_update_agrees_with_the_gaussian_mixture_filter(backend):
     table = _table()
     prior = _prior()
     n = 20000
-    est = ParticleEstimator(prior, table.objects, table, n, np.random.default_rng(1), resample_threshold=0.0)
+    est = ParticleEstimator(
+        prior, table.objects, table, n, np.random.default_rng(1), resample_threshold=0.0, backend=backend
+    )
     est.update(0, np.array([True, False]))
     likelihoods = [FeatureLikelihood(float(table.floor[0]), table.mixture(c, 0, 0)) for c in range(2)]
     gmm, _ = Belief.uniform(prior, table.objects).update(likelihoods)
@@ -138,7 +142,8 @@ def test_predicted_detection_probability_agrees_with_the_gaussian_mixture_planne
     assert np.all(np.abs(pred - ref) <= 4 * se + 1e-12)
 
 
-def test_systematic_resampling_preserves_the_weighted_mean():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_systematic_resampling_preserves_the_weighted_mean(backend):
     table = _table()
     n = 5000
     for roughening in (0.0, 0.5):
@@ -150,6 +155,7 @@ def test_systematic_resampling_preserves_the_weighted_mean():
             np.random.default_rng(3),
             resample_threshold=0.0,
             roughening=roughening,
+            backend=backend,
         )
         est.update(0, np.array([True, True]))
         mass = est.class_probabilities.copy()
@@ -172,10 +178,12 @@ def test_systematic_indices_follow_the_weights():
     assert np.bincount(idx, minlength=4).tolist() == [4, 2, 1, 1]
 
 
-def test_roughening_keeps_angles_in_range_across_the_cut():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_roughening_keeps_angles_in_range_across_the_cut(backend):
     table = _table()
+    prior = _prior(theta=0.02, theta_std=0.05)
     est = ParticleEstimator(
-        _prior(theta=0.02, theta_std=0.05), table.objects, table, 4000, np.random.default_rng(4), roughening=3.0
+        prior, table.objects, table, 4000, np.random.default_rng(4), roughening=3.0, backend=backend
     )
     est.resample_class(0)
     theta = est.particles[0, :, 1]
@@ -183,9 +191,11 @@ def test_roughening_keeps_angles_in_range_across_the_cut():
     assert (theta > 6.0).any() and (theta < 0.3).any()  # some were jittered across the cut, and wrapped
 
 
-def test_degenerate_weights_trigger_resampling_and_an_informative_update_does():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_degenerate_weights_trigger_resampling_and_an_informative_update_does(backend):
     table = _table(n_classes=1)
-    est = ParticleEstimator(_prior(), table.objects, table, 2000, np.random.default_rng(5), resample_threshold=0.9)
+    rng = np.random.default_rng(5)
+    est = ParticleEstimator(_prior(), table.objects, table, 2000, rng, resample_threshold=0.9, backend=backend)
     est.update(0, np.array([True, True]))
     assert est.resample_count == 1
     est.update(0, np.zeros(2, bool))  # a non-detection carries no update
@@ -211,12 +221,13 @@ def test_deterministic_for_a_seed():
     assert not np.array_equal(a.particles, c.particles)
 
 
-def test_pose_estimate_is_the_heavier_mode_across_the_cut():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_pose_estimate_is_the_heavier_mode_across_the_cut(backend):
     table = _table(n_classes=1)
     prior = GaussianMixture(
         [0.65, 0.35], [[-2.0, 0.05], [2.0, 3.0]], [np.diag([0.09, 0.04]), np.diag([0.09, 0.04])], PERIODIC
     )
-    est = ParticleEstimator(prior, table.objects, table, 5000, np.random.default_rng(6))
+    est = ParticleEstimator(prior, table.objects, table, 5000, np.random.default_rng(6), backend=backend)
     c, mode = est.pose_estimate()
     assert c == 0
     assert mode[0] == pytest.approx(-2.0, abs=0.1)
@@ -225,19 +236,20 @@ def test_pose_estimate_is_the_heavier_mode_across_the_cut():
     assert abs(est.merged()[0][0, 0] - (-2.0)) > 0.5
 
 
-def test_entropies_agree_with_the_gaussian_closed_form():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_entropies_agree_with_the_gaussian_closed_form(backend):
     table = _table(n_classes=1)
     cov = np.diag([0.5, 0.3])
     prior = GaussianMixture([1.0], [[0.0, 2.0]], [cov], PERIODIC)
     exact = stats.multivariate_normal(np.zeros(2), cov).entropy()
-    est = ParticleEstimator(prior, table.objects, table, 1000, np.random.default_rng(9))
+    est = ParticleEstimator(prior, table.objects, table, 1000, np.random.default_rng(9), backend=backend)
     assert est.entropy() == pytest.approx(exact, abs=0.1)  # merged bound on the sample covariance
     est.criterion = "parzen"
     assert est.entropy() == pytest.approx(exact, abs=0.15)  # resubstitution KDE: a small, known bias
     # batched Parzen: the same value for every copy of the weights
     x, lw = est.kde_sample(0)
     h = parzen_entropy(x, np.stack([lw, lw]), est.kde_bandwidth(0, x.shape[0]), PERIODIC)
-    assert h[0] == h[1] == pytest.approx(est.entropy())
+    assert h[0] == h[1] == pytest.approx(est.entropy(), rel=1e-12)
 
 
 def test_bad_arguments_say_what_is_allowed():

@@ -213,6 +213,7 @@ MODULES = (
     "expected",
     "negative",
     "information",
+    "particles",
 )
 
 

@@ -5,6 +5,7 @@ import pytest
 from scipy import integrate, stats
 
 from avp_cli import Belief, GaussianMixture
+from avp_cli.filtering.backend import BACKENDS
 from avp_cli.filtering.estimators import GmmEstimator
 from avp_cli.filtering.estimators.particles import ParticleEstimator
 from avp_cli.models.likelihood import LikelihoodTable
@@ -54,10 +55,11 @@ def _lik(table, v, f, x):
     return table.floor[f] + np.exp(table.log_weights[0, v, f, 0]) * dens
 
 
-def test_gmm_monte_carlo_mutual_information_matches_quadrature():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_gmm_monte_carlo_mutual_information_matches_quadrature(backend):
     table = _linear_table()
     prior = GaussianMixture([1.0], [[0.0]], [[[1.0]]])
-    est = GmmEstimator(Belief.uniform(prior, ["o"]), table, 10, 1e-4, 0.5)
+    est = GmmEstimator(Belief.uniform(prior, ["o"]), table, 10, 1e-4, 0.5, backend=backend)
     n = 20000
     mi = MutualInformationCriterion(samples=n).information(est, np.random.default_rng(0))
 
@@ -82,10 +84,11 @@ def test_gmm_monte_carlo_mutual_information_matches_quadrature():
         assert mi[v] == pytest.approx(exact, abs=4 * se)
 
 
-def test_particle_mutual_information_on_a_two_point_belief_by_hand():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_particle_mutual_information_on_a_two_point_belief_by_hand(backend):
     table = _two_feature_table()
     prior = GaussianMixture([1.0], [[0.0, 1.0]], [np.diag([1.0, 1.0])], [False, True])
-    est = ParticleEstimator(prior, ["o"], table, 10, np.random.default_rng(0))
+    est = ParticleEstimator(prior, ["o"], table, 10, np.random.default_rng(0), backend=backend)
     a, b = np.array([0.1, 6.2]), np.array([1.1, 2.9])  # a near the 0/2π cut
     est.particles[0] = np.where(np.arange(10)[:, None] < 7, a, b)
     est.log_weights[0] = np.log(np.where(np.arange(10) < 7, 0.1, 0.1))  # 0.7 on a, 0.3 on b
@@ -141,13 +144,13 @@ def test_mutual_information_planner_is_deterministic_and_penalizes_revisits():
     assert planner.choose(est, visits, 0, np.random.default_rng(5)) == 1 - best
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("criterion", ["merged_upper_bound", "parzen"])
-def test_particle_entropy_planner_scores_equal_the_estimated_posterior_entropy(criterion):
+def test_particle_entropy_planner_scores_equal_the_estimated_posterior_entropy(criterion, backend):
     table = _two_feature_table()
     prior = GaussianMixture([1.0], [[0.0, 1.0]], [np.diag([1.0, 1.5])], [False, True])
-    est = ParticleEstimator(
-        prior, ["o"], table, 800, np.random.default_rng(3), resample_threshold=0.0, criterion=criterion
-    )
+    rng = np.random.default_rng(3)
+    est = ParticleEstimator(prior, ["o"], table, 800, rng, resample_threshold=0.0, criterion=criterion, backend=backend)
     h, detected = ParticleEntropyCriterion(criterion).estimated(est)
     # the estimated observation: predicted detection probability ≥ 0.5, by the table's own evaluator
     w = np.exp(est.log_weights[0])

@@ -16,7 +16,7 @@ from avp_cli.run.trials import TrialSetup, run_trial
 from avp_cli.sensors.synthetic.training import train_likelihoods
 from avp_cli.studies.compare import METRICS, MethodSpec, compare_methods, setup_for, worse_p
 
-KEYS = ["estimator", "planner", "particles", "step_ms", "ratio_to_gmm"]
+KEYS = ["estimator", "planner", "particles", "step_ms", "ratio_to_gmm", "mean_ratio_to_gmm", "ratio_low", "ratio_high"]
 KEYS += [f"{k}{s}" for k in ("views", "translational_error_m", "angular_error_deg") for s in ("", "_low", "_high")]
 
 
@@ -49,6 +49,8 @@ def test_compare_rows_have_the_documented_columns_and_reference(small):
     assert list(rows[0]) == KEYS
     assert all(list(r) == KEYS + [f"worse_p_{k}" for k in METRICS] + ["matched"] for r in rows[1:])
     assert rows[0]["ratio_to_gmm"] == 1.0
+    assert (rows[0]["mean_ratio_to_gmm"], rows[0]["ratio_low"], rows[0]["ratio_high"]) == (1.0, 1.0, 1.0)
+    assert all(r["ratio_low"] < r["mean_ratio_to_gmm"] < r["ratio_high"] for r in rows[1:])
     assert all(r["step_ms"] > 0 and math.isfinite(r["ratio_to_gmm"]) for r in rows)
     assert len({r["step_ms"] for r in rows}) == len(rows)
     assert all(1 <= r["views_low"] <= r["views"] <= r["views_high"] <= 4 for r in rows)
@@ -81,7 +83,8 @@ def test_counts_above_the_matched_one_are_skipped_unless_all_counts(small):
     res = compare_methods(cfg, table, n_steps=3, n_trials=3, methods=specs)
     assert [r["particles"] for r in res["rows"]] == [None, 100]
     assert res["skipped"] == [{"planner": "mutual_information", "particles": 150}]
-    assert res["matched"] == {"mutual_information": {"particles": 100, "ratio_to_gmm": res["rows"][1]["ratio_to_gmm"]}}
+    ratios = ("ratio_to_gmm", "mean_ratio_to_gmm", "ratio_low", "ratio_high")
+    assert res["matched"] == {"mutual_information": {"particles": 100, **{k: res["rows"][1][k] for k in ratios}}}
     every = compare_methods(cfg, table, n_steps=3, n_trials=3, methods=specs, all_counts=True)
     assert [r["particles"] for r in every["rows"]] == [None, 150, 100] and every["skipped"] == []
     assert every["matched"]["mutual_information"]["particles"] == 100
@@ -112,3 +115,20 @@ def test_method_trials_are_deterministic_and_share_the_truth(small):
     g, sg = run(MethodSpec("gmm", "merged_upper_bound"))
     assert (sg[0]["viewpoint"], sg[0]["detected"]) == (sa[0]["viewpoint"], sa[0]["detected"])
     assert g["true_x"] == a["true_x"]
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_every_compared_method_runs_on_the_chosen_backend(small, backend):
+    """The particle estimator of the replayed steps is on the compare's backend (else the ratio would compare
+    implementations), and the accuracy columns do not depend on it (the same trials on both backends)."""
+    cfg, table = small
+    base = TrialSetup.build(cfg, table, backend)
+    spec = MethodSpec("particles", "mutual_information", 200)
+    assert setup_for(base, spec).estimator(spec.method, np.random.default_rng(0)).backend == backend
+    res = compare_methods(cfg, table, n_steps=3, n_trials=4, methods=[MethodSpec("gmm", "merged_upper_bound"), spec])
+    assert res["backend"] == "numba"
+    other = compare_methods(
+        cfg, table, n_steps=3, n_trials=4, methods=[MethodSpec("gmm", "merged_upper_bound"), spec], backend=backend
+    )
+    for a, b in zip(res["rows"], other["rows"], strict=True):
+        assert [a[k] for k in METRICS] == pytest.approx([b[k] for k in METRICS], abs=1e-9)

@@ -24,9 +24,10 @@ def bench(
         bool,
         typer.Option(
             "--compare",
-            help="Compare the peers on the same steps: GMM + paper criterion, GMM + MC mutual information, "
-            "particles + Parzen entropy, particles + MC mutual information (step ms, ratio to the GMM, accuracy "
-            "with 95 % CIs, paired tests against the GMM, the smallest particle count of matched accuracy).",
+            help="Compare the peers on the same steps, every one on --backend: GMM + paper criterion, GMM + MC "
+            "mutual information, particles + Parzen entropy, particles + MC mutual information (step ms, ratio to "
+            "the GMM + paper on the same backend with its 95 % CI, accuracy with 95 % CIs, paired tests against "
+            "the GMM, the smallest particle count of matched accuracy).",
         ),
     ] = False,
     particles: Annotated[
@@ -55,8 +56,8 @@ def bench(
     Steps come from real planned trials of CONFIG; each is re-run and the medians (ms, one process) are
     printed (BLAS on one thread, as in trials) for the planned step (update + estimate + plan) and the random
     step (update + estimate + a uniform choice). With the numba backend the same run also times numpy, for
-    the speed-up. With --compare, the same steps are replayed into each estimator × planner and a trial run
-    of each gives its accuracy.
+    the speed-up. With --compare, the same steps are replayed into each estimator × planner, all on --backend
+    (numba: compiled vs compiled; numpy: numpy vs numpy), and a trial run of each gives its accuracy.
     """
     from avp_cli import kernels
     from avp_cli.run.engines.local import one_blas_thread
@@ -137,20 +138,23 @@ def _compare(
     if as_json:
         print(json.dumps(res))
         return
+    footing = "compiled vs compiled (numba)" if backend == "numba" else "numpy vs numpy"
     print(
-        f"peers on {cfg.name}: {steps} replayed steps each; accuracy over {trials} paired trials "
-        f"(stop at {res['threshold_deg']:g}°), mean [95 % CI]; p: one-sided Wilcoxon signed-rank test that "
-        f"the method is worse than GMM + merged_upper_bound on the same trials"
+        f"peers on {cfg.name}, every method on the {backend} backend ({footing}): {steps} replayed steps each, "
+        f"step ms their median, × GMM the ratio of medians to GMM + merged_upper_bound [the ratio of means, "
+        f"95 % CI]; accuracy over {trials} paired trials (stop at {res['threshold_deg']:g}°), mean [95 % CI]; "
+        f"p: one-sided Wilcoxon signed-rank test that the method is worse than GMM + merged_upper_bound on the "
+        f"same trials"
     )
     print(
-        "| estimator | planner | particles | step ms | × GMM | views | transl. error (m) | angular error (°) "
-        "| p views / transl. / angular | matched |"
+        "| estimator | planner | particles | step ms | × GMM [mean, 95 % CI] | views | transl. error (m) "
+        "| angular error (°) | p views / transl. / angular | matched |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in res["rows"]:
         cells = [f"{r[k]:.3g} [{r[k + '_low']:.3g}, {r[k + '_high']:.3g}]" for k in METRICS]
         ps = " / ".join(f"{r['worse_p_' + k]:.2g}" for k in METRICS) if "worse_p_views" in r else "reference"
-        ratio = "" if r["ratio_to_gmm"] is None else f"{r['ratio_to_gmm']:.1f}"
+        ratio = "" if r["ratio_to_gmm"] is None else f"{r['ratio_to_gmm']:.1f} {_ratio_ci(r)}"
         print(
             f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | {ratio} | "
             f"{' | '.join(cells)} | {ps} | {'yes' if r.get('matched') else ''} |"
@@ -163,11 +167,16 @@ def _compare(
             )
         else:
             print(
-                f"particles + {planner}: matched accuracy from {m['particles']} particles, "
-                f"{m['ratio_to_gmm']:.1f}× the GMM + paper step time"
+                f"particles + {planner} ({footing}): matched accuracy from {m['particles']} particles, "
+                f"{m['ratio_to_gmm']:.1f}× the GMM + paper step time (mean ratio {_ratio_ci(m)})"
             )
     if res["skipped"]:
         print(
             "skipped (above the matched count; --all-counts runs them): "
             + ", ".join(f"{s['planner']} {s['particles']}" for s in res["skipped"])
         )
+
+
+def _ratio_ci(r: dict) -> str:
+    """ "[mean ratio, low–high]" of a row or matched entry (its ratio of mean step times and 95 % CI)."""
+    return f"[{r['mean_ratio_to_gmm']:.2f}, {r['ratio_low']:.2f}–{r['ratio_high']:.2f}]"

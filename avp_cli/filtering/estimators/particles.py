@@ -14,6 +14,11 @@ h = (4 / (N (D + 2)))^(1/(D + 4)) Silverman's factor, angles wrapped back to [0,
 Pose estimate: the mode of a Gaussian kernel density of the particles (bandwidth Silverman's factor ×
 the weighted covariance), evaluated at (a systematic subsample of) the particles, the best refined by
 mean-shift. Moments (eq. 9 on particles): weighted circular mean and wrapped deviations in angles.
+
+Backends: `numpy` is the reference; `numba` runs the likelihoods, the normalization and effective sample sizes,
+the resampling and roughening, the moments, the mode and the Parzen entropy as the compiled kernels of
+`avp_cli.kernels.particles`, drawing the same random numbers with the same `rng` calls (the offset, then the
+normals), so both backends give the same trials (floats to rounding).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from avp_cli.core.arrays import inv_logdet, logsumexp, wrap_diff, wrap_point
+from avp_cli.core.arrays import WRAP_LOG, inv_logdet, logsumexp, wrap_diff, wrap_point
 from avp_cli.core.entropy import gaussian_entropy, mixed_state_entropy
 from avp_cli.core.mixture import GaussianMixture
 from avp_cli.core.particle_stats import (
@@ -34,9 +39,28 @@ from avp_cli.core.particle_stats import (
     systematic_indices,
     weighted_moments,
 )
+from avp_cli.filtering.backend import check_backend, kernel_table
 from avp_cli.models.likelihood import LikelihoodTable, feature_probabilities
 
 CRITERIA = ("merged_upper_bound", "parzen")
+ZERO_LIKELIHOOD = "the observation has zero likelihood at every particle (a zero false-positive floor?)"
+
+
+def _kernels():
+    """`avp_cli.kernels.particles`, imported on first use (importing this module stays cheap)."""
+    from avp_cli.kernels import particles
+
+    return particles
+
+
+def parzen(x: np.ndarray, lw: np.ndarray, bandwidth: np.ndarray, periodic: np.ndarray, backend: str) -> np.ndarray:
+    """`particle_stats.parzen_entropy` of points x (M, D) for weight sets lw (..., M) → (...), on `backend`."""
+    if backend == "numba":
+        inv, logdet = inv_logdet(regularized(bandwidth))
+        sets = np.ascontiguousarray(np.reshape(lw, (-1, lw.shape[-1])), dtype=float)
+        h = _kernels().parzen_entropy(np.ascontiguousarray(x), sets, inv, float(logdet), periodic)
+        return h.reshape(lw.shape[:-1])
+    return parzen_entropy(x, lw, bandwidth, periodic)
 
 
 class ParticleEstimator:
@@ -54,6 +78,7 @@ class ParticleEstimator:
         kde_points: at most this many particles (a systematic subsample) enter the kernel density
             estimates of `pose_estimate` and the Parzen entropy.
         point: the pose `pose_estimate` reports, ``mean`` (the weighted mean) or ``mode`` (kernel density).
+        backend: ``numpy`` (the reference) or ``numba`` (the compiled kernels, see the module docstring).
     """
 
     kind = "particles"
@@ -70,10 +95,13 @@ class ParticleEstimator:
         criterion: str = "merged_upper_bound",
         kde_points: int = 1000,
         point: str = "mode",
+        backend: str = "numpy",
     ):
         if point not in ("mean", "mode"):
             raise ValueError(f"unknown point estimate {point!r}; known: mean, mode")
         self.point = point
+        check_backend(backend)
+        self.backend = backend
         if criterion not in CRITERIA:
             raise ValueError(f"unknown particle entropy criterion {criterion!r}; known: {', '.join(CRITERIA)}")
         if count < 2:
@@ -102,6 +130,18 @@ class ParticleEstimator:
         out = np.zeros(self.log_weights.shape)
         if feats.size == 0:
             return out
+        if self.backend == "numba":
+            t = kernel_table(self.table)
+            v = slice(viewpoint, viewpoint + 1)
+            return _kernels().log_likelihood(
+                np.ascontiguousarray(self.particles),
+                np.ascontiguousarray(t.log_weights[:, v][:, :, feats]),
+                np.ascontiguousarray(t.means[:, v][:, :, feats]),
+                np.ascontiguousarray(t.covariances[:, v][:, :, feats]),
+                np.ascontiguousarray(t.floor[feats]),
+                t.pidx,
+                WRAP_LOG,
+            )
         for c in range(len(self.names)):  # a loop over classes (few), not particles
             p = feature_probabilities(self.table, c, self.particles[c], [viewpoint], feats)[:, 0, :]
             with np.errstate(divide="ignore"):
@@ -110,10 +150,19 @@ class ParticleEstimator:
 
     def update(self, viewpoint: int, detected: np.ndarray) -> None:
         """Multiply the particle weights by the detected features' likelihoods, normalize, resample if degenerate."""
-        lw = self.log_weights + self.log_likelihood(viewpoint, np.asarray(detected, dtype=bool))
+        ll = self.log_likelihood(viewpoint, np.asarray(detected, dtype=bool))
+        if self.backend == "numba":
+            lw, total, mass, ess = _kernels().reweigh(self.log_weights, ll)
+            if not np.isfinite(total):
+                raise ValueError(ZERO_LIKELIHOOD)
+            self.log_weights = lw
+            for c in np.flatnonzero(np.isfinite(mass) & (ess < self.resample_threshold * self.count)):
+                self.resample_class(int(c))
+            return
+        lw = self.log_weights + ll
         total = logsumexp(lw)
         if not np.isfinite(total):
-            raise ValueError("the observation has zero likelihood at every particle (a zero false-positive floor?)")
+            raise ValueError(ZERO_LIKELIHOOD)
         self.log_weights = lw - total
         self._resample_degenerate()
 
@@ -129,6 +178,15 @@ class ParticleEstimator:
         n, dim = self.count, self.periodic.size
         lw = self.log_weights[c]
         mass = logsumexp(lw)
+        if self.backend == "numba":  # the same draws in the same order: the offset, then the normals
+            offset = float(self.rng.random())
+            scale = self.roughening * silverman_factor(n, dim) if self.roughening > 0 else 0.0
+            z = self.rng.standard_normal((n, dim)) if self.roughening > 0 else np.zeros((0, dim))
+            x = _kernels().resample(np.ascontiguousarray(self.particles[c]), lw.copy(), offset, z, scale, self.periodic)
+            self.particles[c] = x
+            self.log_weights[c] = mass - np.log(n)
+            self.resample_count += 1
+            return
         _, _, cov = weighted_moments(lw, self.particles[c], self.periodic)
         x = self.particles[c][systematic_indices(lw, n, float(self.rng.random()))]
         if self.roughening > 0:
@@ -147,6 +205,9 @@ class ParticleEstimator:
 
     def merged(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-class weighted mean (C, D) and covariance (C, D, D) (eq. 9 on the particles)."""
+        if self.backend == "numba":
+            _, mean, cov = _kernels().point_moments(self.log_weights[None], self.particles, self.periodic)
+            return mean[0], cov[0]
         _, mean, cov = weighted_moments(self.log_weights, self.particles, self.periodic)
         return mean, cov
 
@@ -169,7 +230,11 @@ class ParticleEstimator:
 
     def kde_bandwidth(self, c: int, n_points: int) -> np.ndarray:
         """(D, D) Gaussian kernel covariance: Silverman's factor² × the class's weighted covariance."""
-        _, _, cov = weighted_moments(self.log_weights[c], self.particles[c], self.periodic)
+        if self.backend == "numba":
+            cov = _kernels().point_moments(self.log_weights[None, c : c + 1], self.particles[c : c + 1], self.periodic)
+            cov = cov[2][0, 0]
+        else:
+            _, _, cov = weighted_moments(self.log_weights[c], self.particles[c], self.periodic)
         return silverman_factor(n_points, self.periodic.size) ** 2 * regularized(cov)
 
     def pose_estimate(self, mean_shift_steps: int = 30) -> tuple[int, np.ndarray]:
@@ -185,6 +250,10 @@ class ParticleEstimator:
         x, lw = self.kde_sample(c)
         bw = self.kde_bandwidth(c, x.shape[0])
         w = np.exp(lw)
+        if self.backend == "numba":
+            inv, logdet = inv_logdet(regularized(bw))
+            x = np.ascontiguousarray(x)
+            return c, _kernels().kde_mode(x, w, inv, float(logdet), self.periodic, mean_shift_steps)
         dens = w @ kde_kernel_matrix(x, x, bw, self.periodic)
         best = x[int(np.argmax(dens))].copy()
         inv, _ = inv_logdet(regularized(bw))
@@ -207,7 +276,7 @@ class ParticleEstimator:
             h = np.empty(len(self.names))
             for c in range(len(self.names)):
                 x, lw = self.kde_sample(c)
-                h[c] = parzen_entropy(x, lw, self.kde_bandwidth(c, x.shape[0]), self.periodic)
+                h[c] = parzen(x, lw, self.kde_bandwidth(c, x.shape[0]), self.periodic, self.backend)
         return float(mixed_state_entropy(logsumexp(self.log_weights, axis=-1), h))
 
     def sample(self, n: int | None, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
