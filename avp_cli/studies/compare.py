@@ -241,7 +241,7 @@ def compare_methods(
     matched = {}
     for planner in dict.fromkeys(s.planner for s in methods if s.particles is not None):
         n = matched_at.get(planner)
-        best = next((r for r in rows if r["planner"] == planner and r["particles"] == n), None)
+        best = None if n is None else next(r for r in rows if r["planner"] == planner and r["particles"] == n)
         ratios = ("ratio_to_gmm", "mean_ratio_to_gmm", "ratio_low", "ratio_high")
         matched[planner] = None if best is None else {"particles": n, **{k: best[k] for k in ratios}}
     return {

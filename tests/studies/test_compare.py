@@ -88,6 +88,10 @@ def test_counts_above_the_matched_one_are_skipped_unless_all_counts(small):
     every = compare_methods(cfg, table, n_steps=3, n_trials=3, methods=specs, all_counts=True)
     assert [r["particles"] for r in every["rows"]] == [None, 150, 100] and every["skipped"] == []
     assert every["matched"]["mutual_information"]["particles"] == 100
+    # without trials nothing matches (the GMM row of the same planner is not a particle count)
+    specs.insert(1, MethodSpec("gmm", "mutual_information"))
+    timed = compare_methods(cfg, table, n_steps=3, n_trials=0, methods=specs)
+    assert timed["matched"] == {"mutual_information": None} and len(timed["rows"]) == 4
 
 
 def test_worse_p_is_one_sided():

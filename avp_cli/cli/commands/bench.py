@@ -153,13 +153,17 @@ def _compare(
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in res["rows"]:
         cells = [f"{r[k]:.3g} [{r[k + '_low']:.3g}, {r[k + '_high']:.3g}]" for k in METRICS]
-        ps = " / ".join(f"{r['worse_p_' + k]:.2g}" for k in METRICS) if "worse_p_views" in r else "reference"
+        reference = r["estimator"] == "gmm" and r["planner"] == "merged_upper_bound"
+        ps = " / ".join(f"{r['worse_p_' + k]:.2g}" for k in METRICS) if "worse_p_views" in r else ""
+        ps = "reference" if reference else ps
         ratio = "" if r["ratio_to_gmm"] is None else f"{r['ratio_to_gmm']:.1f} {_ratio_ci(r)}"
         print(
             f"| {r['estimator']} | {r['planner']} | {r['particles'] or ''} | {r['step_ms']:.2f} | {ratio} | "
             f"{' | '.join(cells)} | {ps} | {'yes' if r.get('matched') else ''} |"
         )
     for planner, m in res["matched"].items():
+        if not trials:
+            continue  # no accuracy, no matched count
         if m is None:
             print(
                 f"particles + {planner}: no count up to {max(counts)} matches GMM + paper's accuracy "
