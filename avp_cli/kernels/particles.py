@@ -396,4 +396,4 @@ def warm_up() -> dict[str, int]:
     parzen_entropy(x[0].copy(), lw.copy(), inv, 0.0, periodic)
     estimated_observation(np.full((n_c, n_p, 2, n_f), 0.5), lw)
     gmm_sample(np.ones(1), np.full(2, 0.5), np.zeros((1, dim)), np.eye(dim)[None].copy(), np.zeros((2, dim)), periodic)
-    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
+    return {kernel.py_func.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

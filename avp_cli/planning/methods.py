@@ -87,6 +87,7 @@ def _particle_estimator(setup, method: Method, rng: np.random.Generator):
         rng,
         criterion=ESTIMATORS["particles"].entropy_bound(method.criterion),
         point=cfg.estimator.point,
+        backend=setup.backend,
     )
 
 
