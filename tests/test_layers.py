@@ -3,6 +3,9 @@ to its own layer or a lower one (`avp_cli.LAYERS`), and no files import each oth
 
 from __future__ import annotations
 
+import ast
+from pathlib import Path
+
 from helpers.imports import graph, imports, modules
 
 import avp_cli
@@ -66,3 +69,15 @@ def test_the_check_sees_an_import_that_runs_up(tmp_path):
     bad.write_text("def f():\n    from avp_cli.run import runner\n")
     assert imports(bad, set(modules())) == {"avp_cli.run.runner"}
     assert layer("avp_cli.run.runner") > layer("avp_cli.core.arrays")
+
+
+def test_no_test_imports_another_test_module():
+    """Shared test code lives in tests/helpers (imported as helpers.*), never in a test module another imports."""
+    tests = Path(__file__).parent
+    found = []
+    for path in sorted(tests.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            names += [node.module] if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 else []
+            found += [f"{path.relative_to(tests)}: {n}" for n in names if n.split(".")[0].startswith("test_")]
+    assert found == []

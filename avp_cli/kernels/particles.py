@@ -389,6 +389,7 @@ def warm_up() -> dict[str, int]:
     t = (np.zeros((n_c, 1, n_f, n_l)), np.zeros((n_c, 1, n_f, n_l, dim)), t_c, np.full(n_f, 0.05))
     ll = log_likelihood(x, *t, pidx, WRAP_LOG)
     reweigh(lw, ll)
+    systematic_indices(lw[0].copy(), n_p, 0.5)
     point_moments(lw[None], x, periodic)
     resample(x[0].copy(), lw[0].copy(), 0.5, np.zeros((n_p, dim)), 0.1, periodic)
     inv = np.eye(dim)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers.wrapped import fourier_wrapped_normal, periodic_grid
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate, stats
@@ -254,15 +255,6 @@ def test_reduced_preserves_the_overall_mean_and_covariance(gm, cap, gate):
 
 
 # ---- wrapped sums exact for any width ------------------------------------------------------------------
-def fourier_wrapped_normal(t, mu, sigma):
-    """Independent reference (the theta-function series): (1/2π)(1 + 2 Σ_p e^{−p²σ²/2} cos p(t − μ))."""
-    p = np.arange(1, int(12.0 / sigma) + 40)
-    terms = np.exp(-0.5 * (p * sigma) ** 2) * np.cos(np.outer(np.asarray(t) - mu, p))
-    return (1.0 + 2.0 * terms.sum(-1)) / TWO_PI
-
-
-def periodic_grid(n):
-    return np.arange(n) * (TWO_PI / n)  # the trapezoid rule on it is spectrally accurate for smooth periodic f
 
 
 def test_a_very_wide_wrapped_normal_is_uniform():

@@ -107,7 +107,7 @@ def test_generated_mixtures(problem):
 
 # ---- wide components: the copies each sum needs -----------------------------------------------------------
 def test_kernel_pdf_and_evidence_of_wide_components():
-    from test_mixture import fourier_wrapped_normal, periodic_grid
+    from helpers.wrapped import fourier_wrapped_normal, periodic_grid
 
     pidx = np.array([0], dtype=np.int64)
     t = np.linspace(0.0, 2 * np.pi, 25)
