@@ -142,7 +142,9 @@ def batch_copies(cov, inv, inv_d, periodic) -> int:
 def inv_logdet(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse (..., D, D) and log-determinant (...) of symmetric positive-definite matrices (..., D, D).
 
-    Cofactors for D ≤ 3, LAPACK above.
+    Cofactors for D ≤ 3, LAPACK above. `kernels.matrices._inv_logdet` / `_sym3_inverse` repeat these
+    cofactors in the same order on one matrix as scalars (what the compiled kernels inline); this batched
+    form stays the reference and the tests' oracle.
     """
     d = s.shape[-1]
     if d == 1:

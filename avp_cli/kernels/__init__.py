@@ -29,8 +29,9 @@ depend on the worker count). The reference's tunable constants come in as an arg
 not as globals, which a cached kernel would keep. `warm_up` compiles or loads every kernel. The small
 helpers are inlined (`inline="always"`: no array reference counting per call), which is what makes the
 kernels fast; the per-pair quantities live in flat arrays addressed by row (no array views in the hot
-loops), and the pose case (D = 3, at most one periodic dim) runs as straight scalar code doing the general
-path's operations in the same order, so with the same bits.
+loops; passed as one tuple, `pairs._pair_arrays`, as are a product's work space, `pairs._candidates`, and a
+mixture, (log-weights, means, covariances, counts)), and the pose case (D = 3, at most one periodic dim) runs
+as straight scalar code doing the general path's operations in the same order, so with the same bits.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from avp_cli.kernels.estimates import merged_moments, mode
 from avp_cli.kernels.pairs import shift_grid
 from avp_cli.kernels.planner import detection_probabilities, planner_scores
 from avp_cli.kernels.update import gmm_update
-from avp_cli.kernels.warm import constants, tiny_problem
+from avp_cli.kernels.warm import constants, tiny_problem, update_arguments
 
 __all__ = [
     "constants",
@@ -86,26 +87,8 @@ def warm_up() -> dict[str, int]:
     from avp_cli.kernels import expected, information, negative
 
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
-    n_c = len(counts)
     consts = constants()
-    gmm_update(
-        lw,
-        m,
-        c,
-        counts,
-        np.zeros(n_c),
-        t_lw,
-        t_m,
-        t_c,
-        np.log(floor),
-        0,
-        np.zeros(1, dtype=np.int64),
-        pidx,
-        4,
-        np.log(1e-4),
-        0.25,
-        consts,
-    )
+    gmm_update(*update_arguments(True), consts)
     planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, consts)
     detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
     merged_moments(lw, m, c, counts, pidx)

@@ -22,9 +22,9 @@ import numpy as np
 from numba import njit
 
 from avp_cli.kernels.cache import key_cache_on_sources
-from avp_cli.kernels.lattice import _gaussian_product, _pose_product, _room
+from avp_cli.kernels.lattice import _gaussian_product, _pose_product
 from avp_cli.kernels.matrices import _cholesky, _inv_logdet, _symmetrize
-from avp_cli.kernels.pairs import _pair_setups, shift_grid
+from avp_cli.kernels.pairs import _candidates, _pair_arrays, _pair_setups, _room, shift_grid
 from avp_cli.kernels.planner import _feature_product
 from avp_cli.kernels.scalars import _LOG_2PI_E, _descending, _lse, _psum, _tie_key, _wrap_angle
 
@@ -57,17 +57,17 @@ def _coefficients(phi, n, negative, coef):
 
 
 @njit(cache=True)
-def _outcome_entropy(
-    coef, o, n_t, w, g_m, g_n, sums, pidx, lin, mass, first, second, ref, cov, inv, low, dev, logm, terms, hc
-):
+def _outcome_entropy(coef, o, n_t, w, g_m, g_n, sums, pidx, lin, scratch):
     """The mixed-state entropy bound (nats) of outcome o's posterior Σ_T coef[o, T] G_T (`outcome_moments`
     then `_mixed_entropy` of the reference), nan when a class has a negative mass, or a class with mass a
-    covariance that is not positive definite; its class masses into mass (C,).
+    covariance that is not positive definite; its class masses into mass (C,), the first of scratch =
+    (mass, first, second, ref, cov, inv, low, dev, logm, terms, hc) (`_scratch`, work space).
 
     w (T, C, W) the G_T's linear weights; sums = (Σ w, Σ w μ, Σ w (Σ + μμᵀ), Σ w Σ, Σ w sin μ_p, Σ w cos μ_p)
     per (T, C); periodic dims about the posterior's circular mean, linear ones about 0."""
     n_c, dim, n_p = w.shape[1], g_m.shape[3], pidx.shape[0]
     s_w, s_m, s_mm, s_own, s_sin, s_cos = sums
+    mass, first, second, ref, cov, inv, low, dev, logm, terms, hc = scratch
     for cls in range(n_c):
         tot = 0.0
         for a in range(dim):
@@ -165,6 +165,16 @@ def _outcome_entropy(
 
 
 @njit(cache=True)
+def _scratch(n_c, dim, n_p):
+    """`_outcome_entropy`'s work space: (mass (C,), first (D,), second (D, D), ref (max(P, 1),), cov (C, D, D),
+    inv, low (D, D), dev (D,), logm, terms, hc (C,))."""
+    mass, first, second = np.empty(n_c), np.empty(dim), np.empty((dim, dim))
+    ref, cov = np.empty(max(n_p, 1)), np.empty((n_c, dim, dim))
+    inv, low, dev, logm = np.empty((dim, dim)), np.empty((dim, dim)), np.empty(dim), np.empty(n_c)
+    return mass, first, second, ref, cov, inv, low, dev, logm, np.empty(n_c), np.empty(n_c)
+
+
+@njit(cache=True)
 def _pose_sums(g_lw, g_m, g_c, n, t, cls, p, l0, l1, w, sums):
     """`_moment_sums` of (T, class) = (t, cls) with n components for D = 3, periodic dim p, linear l0 < l1."""
     s_w, s_m, s_mm, s_own, s_sin, s_cos = sums
@@ -255,19 +265,13 @@ def expected_entropy(
     truncation = np.zeros(n_v)
 
     n_q = k_max * n_l  # the belief's pairs with feature f, class c in rows (f·C + c)·Q + … (as `planner_scores`)
-    rows = n_f * n_c * n_q
-    p_base, p_maha, p_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
-    p_inv, p_d, p_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
+    first = _pair_arrays(n_f * n_c * n_q, dim)
     grid_n = 2 if n_p == 1 else 1
     grid, largest = shift_grid(n_p, grid_n)
     width = max(cap, k_max)
     n_r = width * n_l  # the pairs of a lattice product
-    q_base, q_maha, q_n = np.empty(n_r), np.empty(n_r), np.empty(n_r, dtype=np.int64)
-    q_inv, q_d, q_inv_d = np.empty((n_r, dim, dim)), np.empty((n_r, dim)), np.empty((n_r, dim))
-    size = width * (1 + n_l * grid.shape[0])
-    cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
-    code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-    chosen = np.empty(cap, dtype=np.int64)
+    pairs = _pair_arrays(n_r, dim)
+    work = _candidates(width * (1 + n_l * grid.shape[0]), np.empty(cap, dtype=np.int64))
     dd, gain = np.empty(dim), np.empty((1, dim, dim))
 
     g_lw = np.full((n_out, n_c, width), -np.inf)  # the lattice G_T, T a bit mask of the enumerated slots
@@ -292,10 +296,9 @@ def expected_entropy(
         if not periodic[a]:
             lin[j] = a
             j += 1
-    mass, first, second = np.empty(n_c), np.empty(dim), np.empty((dim, dim))
-    ref, cov = np.empty(max(n_p, 1)), np.empty((n_c, dim, dim))
-    inv, low, dev, logm = np.empty((dim, dim)), np.empty((dim, dim)), np.empty(dim), np.empty(n_c)
-    terms, hc = np.empty(n_c), np.empty(n_c)
+    scratch = _scratch(n_c, dim, n_p)
+    mass = scratch[0]
+    belief = (lw, m, c, counts)
     rank, fixed_share, phi = np.empty(n_f), np.empty(n_f), np.empty(max(n_max, 1))
     fixed_detected, enumerated = np.empty(n_f, dtype=np.bool_), np.empty(n_f, dtype=np.bool_)
 
@@ -303,27 +306,9 @@ def expected_entropy(
         for f in range(n_f):  # eq. 2, the pairs kept for the first product of each feature
             gaussian = 0.0
             for cls in range(n_c):
+                o = (f * n_c + cls) * n_q
                 copies, share = _pair_setups(
-                    m,
-                    c,
-                    cls,
-                    counts[cls],
-                    t_lw,
-                    t_m,
-                    t_c,
-                    v,
-                    f,
-                    pidx,
-                    wrap_log,
-                    p_base,
-                    p_maha,
-                    p_n,
-                    p_inv,
-                    p_d,
-                    p_inv_d,
-                    (f * n_c + cls) * n_q,
-                    lw,
-                    True,
+                    m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, wrap_log, first, o, lw, True
                 )
                 if copies > grid_n:
                     grid_n = copies
@@ -331,9 +316,8 @@ def expected_entropy(
                 gaussian += share
             prob[v, f] = floor[f] * floor_scale + gaussian
         size = width * (1 + n_l * grid.shape[0])
-        if size > cand.shape[0]:
-            cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
-            code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+        if size > work[0].shape[0]:
+            work = _candidates(size, work[4])
 
         count = 0  # the enumerated features: the most uncertain, by tie-rounded binary entropy
         for f in range(n_f):
@@ -354,100 +338,23 @@ def expected_entropy(
         truncation[v] = _psum(fixed_share, n_f)
 
         root_is_belief = True  # G_∅: the belief × the fixed detected features, as the paper's eq. 5
+        g0 = (g_lw[0], g_m[0], g_c[0], g_n[0])
         for f in range(n_f):
             if not fixed_detected[f]:
                 continue
             for cls in range(n_c):
                 if root_is_belief:
+                    o = (f * n_c + cls) * n_q
                     _feature_product(
-                        lw,
-                        m,
-                        c,
-                        counts,
-                        cls,
-                        v,
-                        f,
-                        t_lw,
-                        log_floor,
-                        pidx,
-                        cap,
-                        tie_scale,
-                        p_base,
-                        p_maha,
-                        p_n,
-                        p_inv,
-                        p_d,
-                        p_inv_d,
-                        (f * n_c + cls) * n_q,
-                        grid,
-                        largest,
-                        cand,
-                        keys,
-                        code,
-                        code_g,
-                        chosen,
-                        g_lw[0],
-                        g_m[0],
-                        g_c[0],
-                        g_n[0],
+                        belief, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, first, o, grid, largest, work, g0
                     )
                     continue
                 copies = _pair_setups(
-                    g_m[0],
-                    g_c[0],
-                    cls,
-                    g_n[0, cls],
-                    t_lw,
-                    t_m,
-                    t_c,
-                    v,
-                    f,
-                    pidx,
-                    wrap_log,
-                    q_base,
-                    q_maha,
-                    q_n,
-                    q_inv,
-                    q_d,
-                    q_inv_d,
-                    0,
-                    g_lw[0],
-                    False,
+                    g_m[0], g_c[0], cls, g_n[0, cls], t_lw, t_m, t_c, v, f, pidx, wrap_log, pairs, 0, g_lw[0], False
                 )[0]
-                grid_n, grid, largest, cand, keys, spare, code, code_g = _room(
-                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g
-                )
+                grid_n, grid, largest, work = _room(copies, grid_n, grid, largest, n_p, n_r, width, work)
                 _feature_product(
-                    g_lw[0],
-                    g_m[0],
-                    g_c[0],
-                    g_n[0],
-                    cls,
-                    v,
-                    f,
-                    t_lw,
-                    log_floor,
-                    pidx,
-                    cap,
-                    tie_scale,
-                    q_base,
-                    q_maha,
-                    q_n,
-                    q_inv,
-                    q_d,
-                    q_inv_d,
-                    0,
-                    grid,
-                    largest,
-                    cand,
-                    keys,
-                    code,
-                    code_g,
-                    chosen,
-                    g_lw[0],
-                    g_m[0],
-                    g_c[0],
-                    g_n[0],
+                    g0, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, pairs, 0, grid, largest, work, g0
                 )
             root_is_belief = False
         if root_is_belief:
@@ -466,75 +373,21 @@ def expected_entropy(
             while (t >> (top + 1)) > 0:
                 top += 1
             parent, f = t ^ (1 << top), features[v, top]
+            g_parent, g_t = (g_lw[parent], g_m[parent], g_c[parent], g_n[parent]), (g_lw[t], g_m[t], g_c[t], g_n[t])
             for cls in range(n_c):
                 if parent == 0 and root_is_belief:  # the belief's pairs are set up
+                    o = (f * n_c + cls) * n_q
                     _gaussian_product(
-                        lw,
-                        m,
-                        c,
-                        counts,
-                        cls,
-                        v,
-                        f,
-                        t_lw,
-                        pidx,
-                        cap,
-                        tie_scale,
-                        p_base,
-                        p_maha,
-                        p_n,
-                        p_inv,
-                        p_d,
-                        p_inv_d,
-                        (f * n_c + cls) * n_q,
-                        grid,
-                        largest,
-                        cand,
-                        keys,
-                        code,
-                        code_g,
-                        chosen,
-                        spare,
-                        dd,
-                        gain,
-                        g_lw[t],
-                        g_m[t],
-                        g_c[t],
-                        g_n[t],
+                        belief, cls, v, f, t_lw, pidx, cap, tie_scale, first, o, grid, largest, work, dd, gain, g_t
                     )
                     continue
                 while pose:
                     copies = _pose_product(
-                        g_lw[parent],
-                        g_m[parent],
-                        g_c[parent],
-                        g_n[parent],
-                        cls,
-                        v,
-                        f,
-                        t_lw,
-                        t_m,
-                        t_c,
-                        pose_p,
-                        cap,
-                        tie_scale,
-                        wrap_log,
-                        cand,
-                        keys,
-                        code,
-                        code_g,
-                        chosen,
-                        spare,
-                        g_lw[t],
-                        g_m[t],
-                        g_c[t],
-                        g_n[t],
+                        g_parent, cls, v, f, t_lw, t_m, t_c, pose_p, cap, tie_scale, wrap_log, work, g_t
                     )
                     if copies < 0:
                         break
-                    size = max(2 * cand.shape[0], width * n_l * (2 * copies + 1))
-                    cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
-                    code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+                    work = _candidates(max(2 * work[0].shape[0], n_r * (2 * copies + 1)), work[4])
                 if pose:
                     continue
                 copies = _pair_setups(
@@ -549,52 +402,14 @@ def expected_entropy(
                     f,
                     pidx,
                     wrap_log,
-                    q_base,
-                    q_maha,
-                    q_n,
-                    q_inv,
-                    q_d,
-                    q_inv_d,
+                    pairs,
                     0,
                     g_lw[parent],
                     False,
                 )[0]
-                grid_n, grid, largest, cand, keys, spare, code, code_g = _room(
-                    copies, grid_n, grid, largest, n_p, width * n_l, width, cand, keys, spare, code, code_g
-                )
+                grid_n, grid, largest, work = _room(copies, grid_n, grid, largest, n_p, n_r, width, work)
                 _gaussian_product(
-                    g_lw[parent],
-                    g_m[parent],
-                    g_c[parent],
-                    g_n[parent],
-                    cls,
-                    v,
-                    f,
-                    t_lw,
-                    pidx,
-                    cap,
-                    tie_scale,
-                    q_base,
-                    q_maha,
-                    q_n,
-                    q_inv,
-                    q_d,
-                    q_inv_d,
-                    0,
-                    grid,
-                    largest,
-                    cand,
-                    keys,
-                    code,
-                    code_g,
-                    chosen,
-                    spare,
-                    dd,
-                    gain,
-                    g_lw[t],
-                    g_m[t],
-                    g_c[t],
-                    g_n[t],
+                    g_parent, cls, v, f, t_lw, pidx, cap, tie_scale, pairs, 0, grid, largest, work, dd, gain, g_t
                 )
 
         _moment_sums(g_lw, g_m, g_c, g_n, n_t, pidx, lin, w, sums)
@@ -603,28 +418,7 @@ def expected_entropy(
         for o in range(n_t):  # the masses P(o | a) of the full posteriors; their entropies with negative information
             h = np.nan
             if negative:
-                h = _outcome_entropy(
-                    coef_full,
-                    o,
-                    n_t,
-                    w,
-                    g_m,
-                    g_n,
-                    sums,
-                    pidx,
-                    lin,
-                    mass,
-                    first,
-                    second,
-                    ref,
-                    cov,
-                    inv,
-                    low,
-                    dev,
-                    logm,
-                    terms,
-                    hc,
-                )
+                h = _outcome_entropy(coef_full, o, n_t, w, g_m, g_n, sums, pidx, lin, scratch)
                 total = _psum(mass, n_c)
             else:
                 total = 0.0
@@ -638,28 +432,7 @@ def expected_entropy(
             _coefficients(phi, n, False, coef_det)
             for o in range(n_t):
                 if np.isnan(entropy[v, o]) and masses[v, o] > 0.0:
-                    entropy[v, o] = _outcome_entropy(
-                        coef_det,
-                        o,
-                        n_t,
-                        w,
-                        g_m,
-                        g_n,
-                        sums,
-                        pidx,
-                        lin,
-                        mass,
-                        first,
-                        second,
-                        ref,
-                        cov,
-                        inv,
-                        low,
-                        dev,
-                        logm,
-                        terms,
-                        hc,
-                    )
+                    entropy[v, o] = _outcome_entropy(coef_det, o, n_t, w, g_m, g_n, sums, pidx, lin, scratch)
         for o in range(n_t):
             if not masses[v, o] > 0.0:
                 entropy[v, o] = 0.0

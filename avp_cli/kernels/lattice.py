@@ -2,10 +2,10 @@
 
 `_gaussian_product` (the general path) and `_pose_product` (D = 3, at most one periodic dim, as scalars, each
 pair set up where it is used: the same operations in the same order as the general path, so the same bits)
-multiply a mixture by one feature's likelihood with the 2π-copies each pair needs, leave out the copies below
-e^−`_SKIP` of the heaviest, select the `cap` heaviest by a linear-time partition (`_top`: the same tie-robust
-choice as `planner._select`, on the copies within e^`_SELECT_WINDOW` of the heaviest first), and rescale the
-kept ones to the whole product's mass (`_rescale`). `_room` grows the work space a product needs.
+multiply a mixture by one feature's likelihood with the 2π-copies each pair needs (`pairs._copy_logs`), leave
+out the copies below e^−`_SKIP` of the heaviest before them (`_skip_light`), select the `cap` heaviest by a
+linear-time partition (`_top`: the same tie-robust choice as `planner._select`, on the copies within
+e^`_SELECT_WINDOW` of the heaviest first), and rescale the kept ones to the whole product's mass (`_rescale`).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from numba import njit
 from avp_cli.core.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _gain_cov, _gain_cov3
-from avp_cli.kernels.pairs import _copy_log_q, _pose_pair, shift_grid
+from avp_cli.kernels.pairs import _copy_logs, _pose_pair
 from avp_cli.kernels.scalars import _copies_per_side, _copy_log1, _copy_shift, _tie_key, _wrap_point
 
 _SKIP = 60.0  # a product's copies below e^−_SKIP of its heaviest are left out
@@ -91,72 +91,22 @@ def _push_copies(n, w, base, maha, xp, lam, row, tie_scale, cand, keys, code, co
 
 
 @njit(cache=True)
-def _gaussian_product(
-    s_lw,
-    s_m,
-    s_c,
-    s_n,
-    cls,
-    v,
-    f,
-    t_lw,
-    pidx,
-    cap,
-    tie_scale,
-    q_base,
-    q_maha,
-    q_n,
-    q_inv,
-    q_d,
-    q_inv_d,
-    o,
-    grid,
-    largest,
-    cand,
-    keys,
-    code,
-    code_g,
-    chosen,
-    spare,
-    dd,
-    gain,
-    x_lw,
-    x_m,
-    x_c,
-    x_n,
-):
-    """`expected_entropy.times_gaussian_part` for class cls: the mixture s_*[cls] × the scaled mixture g_f of
-    P(f | q, cls, v) (no floor part; pairs set up in rows o + … of q_* by `_pair_setups`), the cap heaviest
-    product copies (tie-robust, as `_feature_product`) rescaled to the whole product's mass, into x_*[cls]
-    (x_* must not be s_*). cand, keys, code, code_g, chosen, spare, dd (D,), gain (1, D, D) are work space.
+def _gaussian_product(s, cls, v, f, t_lw, pidx, cap, tie_scale, pairs, o, grid, largest, work, dd, gain, x):
+    """`expected_entropy.times_gaussian_part` for class cls: the mixture s = (lw, m, c, n)[cls] × the scaled
+    mixture g_f of P(f | q, cls, v) (no floor part; pairs set up in rows o + … of `pairs` by `_pair_setups`), the
+    cap heaviest product copies (tie-robust, as `_feature_product`) rescaled to the whole product's mass, into
+    x = (lw, m, c, n)[cls] (x must not be s). work = (cand, keys, code, code_g, chosen, spare) (`_candidates`), dd
+    (D,), gain (1, D, D) are work space.
 
     A copy below e⁻⁶⁰ of the heaviest one before it is left out: whether the reference keeps it or not, its
     share of the product's mass and moments is below 10⁻²³ (far below rounding)."""
+    s_lw, s_m, s_c, s_n = s
+    x_lw, x_m, x_c, x_n = x
+    cand, keys, code, code_g, chosen, spare = work
+    q_d, q_inv = pairs[4], pairs[3]
     n_l, n_p, dim = t_lw.shape[3], pidx.shape[0], s_m.shape[2]
-    n = s_n[cls]
-    j = 0
-    top = -np.inf
-    for k in range(n):
-        for lc in range(n_l):
-            q = o + k * n_l + lc
-            nq = q_n[q]
-            if nq < 0:
-                continue
-            w = s_lw[cls, k] + t_lw[cls, v, f, lc]
-            if n_p == 1:  # `_copy_log_q` of the copies 0, −1, +1, −2, … (the grid's order) as scalars
-                p = pidx[0]
-                base, maha = q_base[q], q_maha[q]
-                xp, lam = q_inv_d[q, p], q_inv[q, p, p]
-                j, top = _push_copies(nq, w, base, maha, xp, lam, q - o, tie_scale, cand, keys, code, code_g, j, top)
-                continue
-            for g in range(grid.shape[0]):
-                if largest[g] > nq:
-                    continue
-                x = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
-                if x > top - _SKIP:
-                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), q - o, g
-                    top = max(top, x)
-                    j += 1
+    j = _copy_logs(s_lw, cls, s_n[cls], -np.inf, t_lw, v, f, pidx, grid, largest, pairs, o, cand, code, code_g)
+    j, top = _skip_light(cand, keys, code, code_g, j, tie_scale)
     kept = _top(keys, j, cap, chosen, spare, _tie_key(top - _SELECT_WINDOW, tie_scale))
     gap = _rescale(cand, j, chosen, kept, top, spare)  # the kept components carry the whole product's mass
     xc = x_c[cls]
@@ -181,52 +131,30 @@ def _gaussian_product(
 
 
 @njit(cache=True, inline="always")
-def _room(copies, grid_n, grid, largest, n_p, pairs, width, cand, keys, spare, code, code_g):
-    """The shift grid and the products' work space for pairs that need `copies` 2π-copies per side: grown
-    when `copies` exceeds the grid's `grid_n` (room for `width` + `pairs` × the grid's shifts), else as
-    given. Returns (grid_n, grid, largest, cand, keys, spare, code, code_g)."""
-    if copies > grid_n:
-        grid_n = copies
-        grid, largest = shift_grid(n_p, grid_n)
-        size = width + pairs * grid.shape[0]
-        if size > cand.shape[0]:
-            cand, keys, spare = np.empty(size), np.empty(size), np.empty(size)
-            code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-    return grid_n, grid, largest, cand, keys, spare, code, code_g
+def _skip_light(cand, keys, code, code_g, j, tie_scale):
+    """Keep, in order, the candidates cand[:j] (with code, code_g) that lie within e^−`_SKIP` of the heaviest
+    before them, their tie keys into keys; returns (how many, the heaviest)."""
+    top = -np.inf
+    kept = 0
+    for i in range(j):
+        x = cand[i]
+        if x > top - _SKIP:
+            cand[kept], keys[kept], code[kept], code_g[kept] = x, _tie_key(x, tie_scale), code[i], code_g[i]
+            top = max(top, x)
+            kept += 1
+    return kept, top
 
 
 @njit(cache=True)
-def _pose_product(
-    s_lw,
-    s_m,
-    s_c,
-    s_n,
-    cls,
-    v,
-    f,
-    t_lw,
-    t_m,
-    t_c,
-    p,
-    cap,
-    tie_scale,
-    wrap_log,
-    cand,
-    keys,
-    code,
-    code_g,
-    chosen,
-    spare,
-    x_lw,
-    x_m,
-    x_c,
-    x_n,
-):
+def _pose_product(s, cls, v, f, t_lw, t_m, t_c, p, cap, tie_scale, wrap_log, work, x):
     """`_gaussian_product` for the pose (D = 3, periodic dim p, −1 for none) with each pair set up where it is
     used: its log-overlap terms for the copies' weights, its inverse again only for the cap kept copies. The
     same operations as `pairs._pair_setups`' and `matrices._gain_cov`'s scalar code and `_gaussian_product`,
-    in the same order (the same bits), without storing the pairs (code = k·L + l). Returns −1, or, when cand
-    (and keys, code, code_g, spare) cannot hold the copies, a pair's copies per side (x_* not written)."""
+    in the same order (the same bits), without storing the pairs (code = k·L + l). Returns −1, or, when the
+    work space cannot hold the copies, a pair's copies per side (x not written)."""
+    s_lw, s_m, s_c, s_n = s
+    x_lw, x_m, x_c, x_n = x
+    cand, keys, code, code_g, chosen, spare = work
     n_l = t_lw.shape[3]
     n = s_n[cls]
     base0 = 3 * LOG_2PI
@@ -244,12 +172,12 @@ def _pose_product(
             maha = d0 * x0 + d1 * x1 + d2 * x2
             w = s_lw[cls, k] + t_lw[cls, v, f, lc]
             if p < 0:
-                x = w + (base - 0.5 * (maha + 0.0 + 0.0))
+                y = w + (base - 0.5 * (maha + 0.0 + 0.0))
                 if j == cand.shape[0]:
                     return 0
-                if x > top - _SKIP:
-                    cand[j], keys[j], code[j], code_g[j] = x, _tie_key(x, tie_scale), k * n_l + lc, 0
-                    top = max(top, x)
+                if y > top - _SKIP:
+                    cand[j], keys[j], code[j], code_g[j] = y, _tie_key(y, tie_scale), k * n_l + lc, 0
+                    top = max(top, y)
                     j += 1
                 continue
             lam = i00 if p == 0 else (i11 if p == 1 else i22)

@@ -53,7 +53,9 @@ def _cholesky_solve(low, b, out):
 @njit(cache=True, inline="always")
 def _sym3_inverse(a, b, c, e, f, i):
     """Inverse of the symmetric [[a, b, c], [b, e, f], [c, f, i]] by cofactors (`arrays.inv_logdet`'s
-    order): its entries (00, 01, 02, 11, 12, 22) and the determinant."""
+    order): its entries (00, 01, 02, 11, 12, 22) and the determinant. The numba mirror of the batched numpy
+    cofactors of `arrays.inv_logdet` (the reference): one matrix as scalars, the same operations, so the
+    same bits."""
     A = e * i - f * f
     B = c * f - b * i
     C = b * f - c * e
@@ -139,12 +141,7 @@ def _posterior(m1, c1, inv, dd, pidx, mean, cov, gain):
     """`arrays.pair_posterior` for one pair: mean (D,) and covariance (D, D) of N(m1, c1)·N(m1 + dd, ·);
     the gain c1 (c1 + c2)⁻¹ into gain (D, D)."""
     d = m1.shape[0]
-    for i in range(d):
-        for k in range(d):
-            u = c1[i, 0] * inv[0, k]
-            for j in range(1, d):
-                u = u + c1[i, j] * inv[j, k]
-            gain[i, k] = u
+    _matmul(c1, inv, gain)
     _matvec(gain, dd, mean)
     for i in range(d):
         mean[i] = m1[i] + mean[i]
@@ -169,13 +166,23 @@ def _symmetrize(x):
 def _covariance_update(gain, c1, cov):
     """cov = sym(c1 − gain c1)."""
     d = c1.shape[0]
+    _matmul(gain, c1, cov)
     for i in range(d):
         for k in range(d):
-            u = gain[i, 0] * c1[0, k]
-            for j in range(1, d):
-                u = u + gain[i, j] * c1[j, k]
-            cov[i, k] = c1[i, k] - u
+            cov[i, k] = c1[i, k] - cov[i, k]
     _symmetrize(cov)
+
+
+@njit(cache=True, inline="always")
+def _matmul(a, b, out):
+    """out = a b (D, D), each entry summed over j in order (`arrays.matmul`); out must not be a or b."""
+    d = a.shape[0]
+    for i in range(d):
+        for k in range(d):
+            u = a[i, 0] * b[0, k]
+            for j in range(1, d):
+                u = u + a[i, j] * b[j, k]
+            out[i, k] = u
 
 
 @njit(cache=True, inline="always")

@@ -19,40 +19,19 @@ from numba import njit
 from avp_cli.core.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _cholesky, _gain_cov, _symmetrize
-from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid
+from avp_cli.kernels.pairs import _copy_log_q, _pair_arrays, _pair_setups, shift_grid
 from avp_cli.kernels.scalars import _lse, _wrap_point
-from avp_cli.kernels.update import _kept_in_order, _merge, _normalize_classes, _normalize_products
+from avp_cli.kernels.update import _kept_in_order, _normalize_classes, _normalize_products, _padded, _rescaled_merge
 
 
 @njit(cache=True)
-def _moment_match(
-    m,
-    c,
-    cls,
-    k,
-    keep,
-    t_lw,
-    v,
-    f,
-    pidx,
-    grid,
-    largest,
-    q_base,
-    q_maha,
-    q_n,
-    q_inv,
-    q_d,
-    q_inv_d,
-    min_ratio,
-    gain,
-    pcov,
-    mean,
-    cov,
-    low,
-):
-    """`negative.non_detection_moments` of component k of class cls (pairs set up in rows k·L + l of q_*): the
-    moment-matched mean into mean (D,) and covariance into cov (D, D); returns log ρ_k (its log mass ratio)."""
+def _moment_match(m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, pairs, min_ratio, gain, pcov, mean, cov, low):
+    """`negative.non_detection_moments` of component k of class cls (pairs set up in rows k·L + l of `pairs`): the
+    moment-matched mean into mean (D,) and covariance into cov (D, D); returns log ρ_k (its log mass ratio).
+    Its loop over the copies is `pairs._copy_logs`' without the component's weight, with the pair's gain set
+    up per likelihood component."""
     dim, n_l, n_p = m.shape[2], t_lw.shape[3], pidx.shape[0]
+    q_base, q_maha, q_n, q_inv, q_d, q_inv_d = pairs
     rho_sum = 0.0
     shift = np.zeros(dim)
     a_pcov, a_dd = np.zeros((dim, dim)), np.zeros((dim, dim))
@@ -114,13 +93,7 @@ def _reduce(p_lw, p_m, p_c, p_n, max_components, log_prune, md2, pidx, tie_scale
     for cls in range(n_c):
         totals[cls] = _lse(p_lw[cls], p_n[cls])
     width = _normalize_products(p_lw, p_n, totals, max_components)
-    o_lw = np.full((n_c, width), -np.inf)
-    o_m = np.zeros((n_c, width, dim))
-    o_c = np.zeros((n_c, width, dim, dim))
-    for cls in range(n_c):
-        for i in range(width):
-            for a in range(dim):
-                o_c[cls, i, a, a] = 1.0
+    o_lw, o_m, o_c = _padded(n_c, width, dim)
     o_n = np.empty(n_c, dtype=np.int64)
     idx = np.empty(k_max, dtype=np.int64)
     for cls in range(n_c):
@@ -144,10 +117,9 @@ def _reduce(p_lw, p_m, p_c, p_n, max_components, log_prune, md2, pidx, tie_scale
                 s_m[i, a] = p_m[cls, src, a]
                 for b in range(dim):
                     s_c[i, a, b] = p_c[cls, src, a, b]
-        adjust = total - _lse(s_lw, k)
-        for i in range(k):
-            s_lw[i] = s_lw[i] + adjust
-        o_n[cls] = _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], tie_scale)
+        o_n[cls] = _rescaled_merge(
+            s_lw, s_m, s_c, k, total, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], tie_scale
+        )
     _normalize_classes(o_lw, o_n, totals)
     return o_lw, o_m, o_c, o_n, totals
 
@@ -160,8 +132,7 @@ def _non_detection_feature(lw, m, c, counts, t_lw, t_m, t_c, floor_f, v, f, pidx
     n_l = t_lw.shape[3]
     keep = 1.0 - floor_f
     n_q = k_max * n_l
-    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
-    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
+    pairs = _pair_arrays(n_q, dim)
     p_lw = np.full((n_c, k_max), -np.inf)
     p_m, p_c = m.copy(), c.copy()
     gain, pcov = np.empty((1, dim, dim)), np.empty((1, dim, dim))
@@ -178,37 +149,14 @@ def _non_detection_feature(lw, m, c, counts, t_lw, t_m, t_c, floor_f, v, f, pidx
             for k in range(n):
                 p_lw[cls, k] = lw[cls, k] + scale
             continue
-        n_max = _pair_setups(
-            m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, consts[1], q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 0, lw, False
-        )[0]
+        n_max = _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, consts[1], pairs, 0, lw, False)[0]
         if n_max > grid_n:
             grid_n = n_max
             grid, largest = shift_grid(n_p, grid_n)
         for k in range(n):
+            mean, cov = p_m[cls, k], p_c[cls, k]
             log_rho = _moment_match(
-                m,
-                c,
-                cls,
-                k,
-                keep,
-                t_lw,
-                v,
-                f,
-                pidx,
-                grid,
-                largest,
-                q_base,
-                q_maha,
-                q_n,
-                q_inv,
-                q_d,
-                q_inv_d,
-                min_ratio,
-                gain,
-                pcov,
-                p_m[cls, k],
-                p_c[cls, k],
-                low,
+                m, c, cls, k, keep, t_lw, v, f, pidx, grid, largest, pairs, min_ratio, gain, pcov, mean, cov, low
             )
             p_lw[cls, k] = lw[cls, k] + log_rho
     return p_lw, p_m, p_c
@@ -239,7 +187,8 @@ def gmm_non_detection(
     belief (log-weights, means, covariances, counts, log class totals (C,)). t_* are the table arrays
     (C, V, F, L, …), floor (F,) the false-positive floors; totals are the input's log class totals;
     log_prune = log(prune_below); merge_distance2 = merge_distance²; consts = `kernels.constants()`;
-    min_ratio = `negative.MIN_MASS_RATIO`."""
+    min_ratio = `negative.MIN_MASS_RATIO`. Its arguments are `update.gmm_update`'s (the backend passes both the
+    same belief, table and reduction; floors here, their logs there) and min_ratio."""
     for f in features:
         p_lw, p_m, p_c = _non_detection_feature(
             lw, m, c, counts, t_lw, t_m, t_c, floor[f], viewpoint, f, pidx, consts, min_ratio
@@ -259,26 +208,7 @@ key_cache_on_sources(globals(), __file__)
 def warm_up() -> dict[str, int]:
     """Compile (or load from numba's cache) `gmm_non_detection` for the argument types the estimator passes;
     returns {kernel: cache hits}."""
-    from avp_cli.kernels.warm import constants, tiny_problem
+    from avp_cli.kernels.warm import constants, update_arguments
 
-    lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
-    gmm_non_detection(
-        lw,
-        m,
-        c,
-        counts,
-        np.zeros(len(counts)),
-        t_lw,
-        t_m,
-        t_c,
-        floor,
-        0,
-        np.zeros(1, dtype=np.int64),
-        pidx,
-        4,
-        np.log(1e-4),
-        0.25,
-        constants(),
-        1e-9,
-    )
+    gmm_non_detection(*update_arguments(False), constants(), 1e-9)
     return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

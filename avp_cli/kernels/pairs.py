@@ -3,9 +3,11 @@
 `_pair_setup` is the shift-independent part of `arrays.pair_evidence` for one pair ((c₁ + c₂)⁻¹, the aligned
 difference, the log normaliser); `_copies` the 2π-copies its own width needs (`arrays.copies_per_side`);
 `_copy_log` / `_copy_log_q` one copy's log evidence; `_pose_pair` the pose case (D = 3, at most one periodic
-dim) as scalars; `_pair_setups` every pair of one feature at one viewpoint, into flat arrays addressed by row,
-with the class's evidence share of eq. 2 on the way (`_evidence`); `shift_grid` the lattice of 2π shifts over
-the periodic dims in `arrays`' order (0, −1, +1, −2, …).
+dim) as scalars; `_pair_setups` every pair of one feature at one viewpoint, into the flat arrays `_pair_arrays`
+makes (a tuple `pairs` = (base, maha, n, inv, d, inv_d), addressed by row), with the class's evidence share of
+eq. 2 on the way (`_evidence`); `_copy_logs` the log-weights of every copy of those pairs in the reference's
+order (the candidates of every product); `shift_grid` the lattice of 2π shifts over the periodic dims in
+`arrays`' order (0, −1, +1, −2, …).
 """
 
 from __future__ import annotations
@@ -109,11 +111,57 @@ def _pose_pair(c, m, cls, k, t_c, t_m, v, f, lc, p):
 
 
 @njit(cache=True)
-def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, o):
-    """Class cls's share Σ_k Σ_l Σ_copies w_k·w_l·N of the Gaussian part of P(f detected from v), over the
-    pairs `_pair_setups` set up in rows o + … of q_* (their copies in grid order), as log Σ exp in one pass."""
+def _pair_arrays(rows, dim):
+    """Room for `rows` pairs in D = dim: the tuple `pairs` = (base, maha, n (rows,), inv (rows, D, D), d,
+    inv_d (rows, D)) that `_pair_setups` fills."""
+    return (
+        np.empty(rows),
+        np.empty(rows),
+        np.empty(rows, dtype=np.int64),
+        np.empty((rows, dim, dim)),
+        np.empty((rows, dim)),
+        np.empty((rows, dim)),
+    )
+
+
+@njit(cache=True, inline="always")
+def _copy_component(m, c, cls, k, out_m, out_c, r):
+    """Component k of class cls of m (C, K, D), c (C, K, D, D) into out_m[r], out_c[r] (a product's floor part)."""
+    for a in range(m.shape[2]):
+        out_m[r, a] = m[cls, k, a]
+        for b in range(m.shape[2]):
+            out_c[r, a, b] = c[cls, k, a, b]
+
+
+@njit(cache=True)
+def _candidates(size, chosen):
+    """Work space of a product's candidates: the tuple `work` = (cand, keys (size,), code, code_g (size,) int,
+    chosen (the selection, kept as given), spare (size,))."""
+    return (
+        np.empty(size),
+        np.empty(size),
+        np.empty(size, dtype=np.int64),
+        np.empty(size, dtype=np.int64),
+        chosen,
+        np.empty(size),
+    )
+
+
+@njit(cache=True)
+def _copy_logs(lw, cls, n, log_floor, t_lw, v, f, pidx, grid, largest, pairs, o, out, code, code_g):
+    """The log-weights of a product's components in the reference's order into out, returns how many: with
+    a finite log_floor first the floor part w_k + log_floor of component k < n of class cls (weights lw; code
+    −1 − k), then w_k + w_l + log N of every copy of the pairs set up in rows o + … of `pairs` (likelihood
+    component l of the table's (cls, v, f); k, l, then the grid's order; code = k·L + l, code_g = the copy's
+    grid row)."""
+    q_base, q_maha, q_n, q_inv, _, q_inv_d = pairs
     n_l, n_p = t_lw.shape[3], pidx.shape[0]
-    top, total = -np.inf, 0.0  # log Σ exp(terms) = top + log(total)
+    j = 0
+    if np.isfinite(log_floor):
+        for k in range(n):
+            out[j] = lw[cls, k] + log_floor
+            code[j] = -1 - k
+            j += 1
     for k in range(n):
         for lc in range(n_l):
             q = o + k * n_l + lc
@@ -126,27 +174,62 @@ def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, 
                     if n_p == 1:  # one periodic dim: the grid's copies come in increasing |k|
                         break
                     continue
-                x = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
-                if x > top:
-                    total = total * np.exp(top - x) + 1.0
-                    top = x
-                elif x > top - _NEGLIGIBLE_TERM:  # below: < e⁻⁸⁰ of the sum, no exp needed
-                    total += np.exp(x - top)
-    return np.exp(top + np.log(total)) if total > 0.0 else 0.0
+                out[j] = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
+                code[j], code_g[j] = q - o, g
+                j += 1
+    return j
+
+
+@njit(cache=True, inline="always")
+def _room(copies, grid_n, grid, largest, n_p, n_pairs, width, work):
+    """The shift grid and the products' work space (`_candidates`) for pairs that need `copies` 2π-copies per
+    side: grown when `copies` exceeds the grid's `grid_n` (room for `width` + `n_pairs` × the grid's shifts),
+    else as given. Returns (grid_n, grid, largest, work)."""
+    if copies > grid_n:
+        grid_n = copies
+        grid, largest = shift_grid(n_p, grid_n)
+        size = width + n_pairs * grid.shape[0]
+        if size > work[0].shape[0]:
+            work = _candidates(size, work[4])
+    return grid_n, grid, largest, work
 
 
 @njit(cache=True)
-def _pair_setups(
-    m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, o, lw, evidence
-):
+def _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, pairs, o):
+    """Class cls's share Σ_k Σ_l Σ_copies w_k·w_l·N of the Gaussian part of P(f detected from v), over the
+    pairs `_pair_setups` set up in rows o + … of `pairs` (their copies in grid order, `_copy_logs`), as
+    log Σ exp in one pass."""
+    size = n * t_lw.shape[3] * grid.shape[0]
+    x, code = np.empty(size), np.empty(size, dtype=np.int64)
+    j = _copy_logs(lw, cls, n, -np.inf, t_lw, v, f, pidx, grid, largest, pairs, o, x, code, code)  # codes unused
+    top, total = -np.inf, 0.0  # log Σ exp = top + log(total)
+    for i in range(j):
+        total, top = _accumulate(total, top, x[i])
+    return np.exp(top + np.log(total)) if total > 0.0 else 0.0
+
+
+@njit(cache=True, inline="always")
+def _accumulate(total, top, x):
+    """One term x of a one-pass log Σ exp = top + log(total): returns (total, top) after it (terms below e⁻⁸⁰
+    of the largest so far are skipped: no exp needed)."""
+    if x > top:
+        return total * np.exp(top - x) + 1.0, x
+    if x > top - _NEGLIGIBLE_TERM:
+        return total + np.exp(x - top), top
+    return total, top
+
+
+@njit(cache=True)
+def _pair_setups(m, c, cls, n, t_lw, t_m, t_c, v, f, pidx, wrap_log, pairs, o, lw, evidence):
     """`_pair_setup` of every pair (component k < n of class cls of m (C, K, D), c (C, K, D, D); likelihood
-    component l of the table's (cls, v, f)) into row o + q, q = k·L + l, of q_base, q_maha, q_n (Q,), q_inv
-    (Q, D, D), q_d, q_inv_d (Q, D); q_n = −1 where l is padding. Returns (the largest copies per side, with
+    component l of the table's (cls, v, f)) into row o + q, q = k·L + l, of `pairs` = (q_base, q_maha, q_n (Q,),
+    q_inv (Q, D, D), q_d, q_inv_d (Q, D)); q_n = −1 where l is padding. Returns (the largest copies per side, with
     `evidence` the class's share of P(f detected from v) as `_evidence` of these pairs with weights lw, else 0).
 
     D = 3 with at most one periodic dim (the pose x, y, θ) runs as straight scalar code, the same
     operations in the same order as the general path (so the same bits), without its loops and views."""
     dim, n_l, n_p = m.shape[2], t_lw.shape[3], pidx.shape[0]
+    q_base, q_maha, q_n, q_inv, q_d, q_inv_d = pairs
     n_max = 0
     top, total = -np.inf, 0.0  # the evidence's log Σ exp = top + log(total), in one pass (`_evidence`)
     if dim == 3 and n_p <= 1:
@@ -180,12 +263,7 @@ def _pair_setups(
                 if evidence:  # `_evidence`'s terms of this pair, copies in the grid's order 0, −1, +1, −2, …
                     w = lw[cls, k] + t_lw[cls, v, f, lc]
                     for g in range(2 * copies + 1):
-                        x = _copy_log1(w, base, maha, xp, lam, _copy_shift(g))
-                        if x > top:
-                            total = total * np.exp(top - x) + 1.0
-                            top = x
-                        elif x > top - _NEGLIGIBLE_TERM:
-                            total += np.exp(x - top)
+                        total, top = _accumulate(total, top, _copy_log1(w, base, maha, xp, lam, _copy_shift(g)))
         if not evidence:
             return n_max, 0.0
         return n_max, (np.exp(top + np.log(total)) if total > 0.0 else 0.0)
@@ -211,7 +289,7 @@ def _pair_setups(
     if not evidence:
         return n_max, 0.0
     grid, largest = shift_grid(n_p, n_max)
-    return n_max, _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, o)
+    return n_max, _evidence(lw, cls, n, t_lw, v, f, pidx, grid, largest, pairs, o)
 
 
 @njit(cache=True)

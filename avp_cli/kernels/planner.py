@@ -16,7 +16,15 @@ from avp_cli.core.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.estimates import _moments
 from avp_cli.kernels.matrices import _gain_cov, _inv_logdet
-from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid
+from avp_cli.kernels.pairs import (
+    _candidates,
+    _copy_component,
+    _copy_logs,
+    _pair_arrays,
+    _pair_setups,
+    _room,
+    shift_grid,
+)
 from avp_cli.kernels.scalars import _LOG_2PI_E, _lse, _tie_key, _wrap_point
 
 
@@ -27,34 +35,13 @@ def detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, const
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     prob = np.empty((n_v, n_f))
-    n_q = lw.shape[1] * n_l
-    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
-    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
+    pairs = _pair_arrays(lw.shape[1] * n_l, dim)
     for v in range(n_v):
         for f in range(n_f):
             gaussian = 0.0
             for cls in range(n_c):
                 gaussian += _pair_setups(
-                    m,
-                    c,
-                    cls,
-                    counts[cls],
-                    t_lw,
-                    t_m,
-                    t_c,
-                    v,
-                    f,
-                    pidx,
-                    consts[1],
-                    q_base,
-                    q_maha,
-                    q_n,
-                    q_inv,
-                    q_d,
-                    q_inv_d,
-                    0,
-                    lw,
-                    True,
+                    m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], pairs, 0, lw, True
                 )[1]
             prob[v, f] = floor[f] * floor_scale + gaussian
     return prob
@@ -84,67 +71,20 @@ def _select(keys, n, cap, out):
 
 
 @njit(cache=True)
-def _feature_product(
-    s_lw,
-    s_m,
-    s_c,
-    s_n,
-    cls,
-    v,
-    f,
-    t_lw,
-    log_floor,
-    pidx,
-    cap,
-    tie_scale,
-    q_base,
-    q_maha,
-    q_n,
-    q_inv,
-    q_d,
-    q_inv_d,
-    o,
-    grid,
-    largest,
-    cand,
-    keys,
-    code,
-    code_g,
-    chosen,
-    x_lw,
-    x_m,
-    x_c,
-    x_n,
-):
+def _feature_product(s, cls, v, f, t_lw, log_floor, pidx, cap, tie_scale, pairs, o, grid, largest, work, x):
     """Eq. 5 for feature f and class cls, truncated: the cap heaviest of the floor part and of every product
-    copy of the mixture s_*[cls] (pairs set up in rows o + … of q_* by `_pair_setups`) into x_*[cls] (s_* may
-    be x_*).
+    copy of the mixture s = (lw, m, c, n)[cls] (pairs set up in rows o + … of `pairs` by `_pair_setups`) into
+    x = (lw, m, c, n)[cls] (s may be x).
 
-    Candidates in the reference's order: floor part k (code −1 − k), then copy g of pair q = k·L + l
-    (code q); cand, keys, code, code_g hold them, chosen (cap,) the selection."""
+    Candidates in the reference's order (`_copy_logs`): floor part k (code −1 − k), then copy g of pair
+    q = k·L + l (code q); work = (cand, keys, code, code_g, chosen, _) (`_candidates`) holds them and the
+    selection."""
+    s_lw, s_m, s_c, s_n = s
+    x_lw, x_m, x_c, x_n = x
+    cand, keys, code, code_g, chosen, _ = work
+    q_inv, q_d = pairs[3], pairs[4]
     n_l, n_p, dim = t_lw.shape[3], pidx.shape[0], s_m.shape[2]
-    n = s_n[cls]
-    j = 0
-    if np.isfinite(log_floor[f]):
-        for k in range(n):
-            cand[j] = s_lw[cls, k] + log_floor[f]
-            code[j] = -1 - k
-            j += 1
-    for k in range(n):
-        for lc in range(n_l):
-            q = o + k * n_l + lc
-            nq = q_n[q]
-            if nq < 0:
-                continue
-            w = s_lw[cls, k] + t_lw[cls, v, f, lc]
-            for g in range(grid.shape[0]):
-                if largest[g] > nq:
-                    if n_p == 1:
-                        break
-                    continue
-                cand[j] = w + _copy_log_q(q_inv, q_inv_d, q, pidx, grid, g, q_base[q], q_maha[q])
-                code[j], code_g[j] = q - o, g
-                j += 1
+    j = _copy_logs(s_lw, cls, s_n[cls], log_floor[f], t_lw, v, f, pidx, grid, largest, pairs, o, cand, code, code_g)
     for i in range(j):
         keys[i] = _tie_key(cand[i], tie_scale)
     kept = _select(keys, j, cap, chosen)
@@ -154,10 +94,7 @@ def _feature_product(
         e = code[chosen[i]]
         y_lw[i] = cand[chosen[i]]
         if e < 0:
-            for a in range(dim):
-                y_m[i, a] = s_m[cls, -1 - e, a]
-                for b in range(dim):
-                    y_c[i, a, b] = s_c[cls, -1 - e, a, b]
+            _copy_component(s_m, s_c, cls, -1 - e, y_m, y_c, i)
             continue
         q, g = o + e, code_g[chosen[i]]
         k = e // n_l
@@ -183,144 +120,36 @@ def _feature_product(
 
 
 @njit(cache=True)
-def _estimated_entropy(
-    lw,
-    m,
-    c,
-    counts,
-    t_lw,
-    t_m,
-    t_c,
-    log_floor,
-    v,
-    detected,
-    pidx,
-    cap,
-    consts,
-    first,
-    grid,
-    largest,
-    x_lw,
-    x_m,
-    x_c,
-    x_n,
-):
-    """Eq. 5 then the mixed-state merged upper bound of candidate v (t_* are the table's arrays, detected
-    (F,) its estimated observation). first = the pair arrays of `_pair_setups` on the belief for every
-    feature from v (rows (f·C + c)·Q + …, Q = K·L): the first detected feature's product reuses them; x_* is work space
-    (C, max(cap, K), …) for the estimated posterior."""
+def _estimated_entropy(belief, t_lw, t_m, t_c, log_floor, v, detected, pidx, cap, consts, first, grid, largest, x):
+    """Eq. 5 then the mixed-state merged upper bound of candidate v of belief = (lw, m, c, counts) (t_* are the
+    table's arrays, detected (F,) its estimated observation). first = the pairs of `_pair_setups` on the
+    belief for every feature from v (rows (f·C + c)·Q + …, Q = K·L): the first detected feature's product
+    reuses them; x = (lw, m, c, n) (C, max(cap, K), …) is work space for the estimated posterior."""
+    lw, m, c, counts = belief
+    x_lw, x_m, x_c, x_n = x
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_f, n_l = t_lw.shape[2], t_lw.shape[3]
-    p_base, p_maha, p_n, p_inv, p_d, p_inv_d = first
     p_q = k_max * n_l
     width = x_lw.shape[1]
     grid_n = largest[grid.shape[0] - 1]
-    size = max(width, k_max) * (1 + n_l * grid.shape[0])
-    cand, keys = np.empty(size), np.empty(size)
-    code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-    chosen = np.empty(cap, dtype=np.int64)
-    n_q = width * n_l
-    q_base, q_maha, q_n = np.empty(n_q), np.empty(n_q), np.empty(n_q, dtype=np.int64)
-    q_inv, q_d, q_inv_d = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim))
+    work = _candidates(max(width, k_max) * (1 + n_l * grid.shape[0]), np.empty(cap, dtype=np.int64))
+    pairs = _pair_arrays(width * n_l, dim)
     multiplied = False
     for f in range(n_f):
         if not detected[f]:
             continue
         for cls in range(n_c):
             if not multiplied:  # the state is still the belief: its pairs are set up
+                o = (f * n_c + cls) * p_q
                 _feature_product(
-                    lw,
-                    m,
-                    c,
-                    counts,
-                    cls,
-                    v,
-                    f,
-                    t_lw,
-                    log_floor,
-                    pidx,
-                    cap,
-                    consts[0],
-                    p_base,
-                    p_maha,
-                    p_n,
-                    p_inv,
-                    p_d,
-                    p_inv_d,
-                    (f * n_c + cls) * p_q,
-                    grid,
-                    largest,
-                    cand,
-                    keys,
-                    code,
-                    code_g,
-                    chosen,
-                    x_lw,
-                    x_m,
-                    x_c,
-                    x_n,
+                    belief, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], first, o, grid, largest, work, x
                 )
                 continue
-            n_max = _pair_setups(
-                x_m,
-                x_c,
-                cls,
-                x_n[cls],
-                t_lw,
-                t_m,
-                t_c,
-                v,
-                f,
-                pidx,
-                consts[1],
-                q_base,
-                q_maha,
-                q_n,
-                q_inv,
-                q_d,
-                q_inv_d,
-                0,
-                x_lw,
-                False,
-            )[0]
-            if n_max > grid_n:
-                grid_n = n_max
-                grid, largest = shift_grid(n_p, grid_n)
-                size = width * (1 + n_l * grid.shape[0])
-                cand, keys = np.empty(size), np.empty(size)
-                code, code_g = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-            _feature_product(
-                x_lw,
-                x_m,
-                x_c,
-                x_n,
-                cls,
-                v,
-                f,
-                t_lw,
-                log_floor,
-                pidx,
-                cap,
-                consts[0],
-                q_base,
-                q_maha,
-                q_n,
-                q_inv,
-                q_d,
-                q_inv_d,
-                0,
-                grid,
-                largest,
-                cand,
-                keys,
-                code,
-                code_g,
-                chosen,
-                x_lw,
-                x_m,
-                x_c,
-                x_n,
-            )
+            n_max = _pair_setups(x_m, x_c, cls, x_n[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], pairs, 0, x_lw, False)[
+                0
+            ]
+            grid_n, grid, largest, work = _room(n_max, grid_n, grid, largest, n_p, width * n_l, width, work)
+            _feature_product(x, cls, v, f, t_lw, log_floor, pidx, cap, consts[0], pairs, 0, grid, largest, work, x)
         multiplied = True
     totals, h = np.empty(n_c), np.empty(n_c)
     mean, cov, inv = np.empty(dim), np.empty((dim, dim)), np.empty((dim, dim))
@@ -352,15 +181,17 @@ def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap
     n_v, n_f, n_l = t_lw.shape[1], t_lw.shape[2], t_lw.shape[3]
     floor_scale = np.exp(_lse(lw.ravel(), lw.size))
     n_q = k_max * n_l
-    rows = n_f * n_c * n_q  # the pairs of feature f, class c in rows (f·C + c)·Q + …
-    p_base, p_maha, p_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
-    p_inv, p_d, p_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
-    first = (p_base, p_maha, p_n, p_inv, p_d, p_inv_d)
+    first = _pair_arrays(n_f * n_c * n_q, dim)  # the pairs of feature f, class c in rows (f·C + c)·Q + …
     grid_n = 2 if n_p == 1 else 1
     grid, largest = shift_grid(n_p, grid_n)
     width = max(cap, k_max)
-    x_lw, x_m, x_c = np.empty((n_c, width)), np.empty((n_c, width, dim)), np.empty((n_c, width, dim, dim))
-    x_n = np.empty(n_c, dtype=np.int64)
+    x = (
+        np.empty((n_c, width)),
+        np.empty((n_c, width, dim)),
+        np.empty((n_c, width, dim, dim)),
+        np.empty(n_c, dtype=np.int64),
+    )
+    belief = (lw, m, c, counts)
     detected = np.empty((n_v, n_f), dtype=np.bool_)
     scores = np.empty(n_v)
     for v in range(n_v):
@@ -369,26 +200,7 @@ def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap
             for cls in range(n_c):
                 o = (f * n_c + cls) * n_q
                 n_max, share = _pair_setups(
-                    m,
-                    c,
-                    cls,
-                    counts[cls],
-                    t_lw,
-                    t_m,
-                    t_c,
-                    v,
-                    f,
-                    pidx,
-                    consts[1],
-                    p_base,
-                    p_maha,
-                    p_n,
-                    p_inv,
-                    p_d,
-                    p_inv_d,
-                    o,
-                    lw,
-                    True,
+                    m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], first, o, lw, True
                 )
                 if n_max > grid_n:
                     grid_n = n_max
@@ -396,26 +208,7 @@ def planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, log_floor, pidx, cap
                 gaussian += share
             detected[v, f] = floor[f] * floor_scale + gaussian >= 0.5
         scores[v] = _estimated_entropy(
-            lw,
-            m,
-            c,
-            counts,
-            t_lw,
-            t_m,
-            t_c,
-            log_floor,
-            v,
-            detected[v],
-            pidx,
-            cap,
-            consts,
-            first,
-            grid,
-            largest,
-            x_lw,
-            x_m,
-            x_c,
-            x_n,
+            belief, t_lw, t_m, t_c, log_floor, v, detected[v], pidx, cap, consts, first, grid, largest, x
         )
     return scores, detected
 

@@ -16,7 +16,7 @@ from numba import njit
 from avp_cli.core.arrays import TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.matrices import _gain_cov, _inv_logdet
-from avp_cli.kernels.pairs import _copy_log_q, _pair_setups, shift_grid
+from avp_cli.kernels.pairs import _copy_component, _copy_logs, _pair_arrays, _pair_setups, shift_grid
 from avp_cli.kernels.scalars import _descending, _log_sum, _lse, _psum, _tie_key, _wrap_angle, _wrap_point
 
 
@@ -204,20 +204,17 @@ def _merge(s_lw, s_m, s_c, k, max_components, merge_distance2, pidx, o_lw, o_m, 
 
 
 @njit(cache=True, inline="always")
-def _component(
-    i, cls, code, code_g, m, c, n_l, q_inv, q_d, o, pidx, grid, done, g_gain, g_mean, g_cov, out_m, out_c, r
-):
+def _component(i, cls, code, code_g, m, c, n_l, pairs, o, pidx, grid, done, posteriors, out_m, out_c, r):
     """Mean and covariance of product component i of class cls into out_m[r] (D,), out_c[r] (D, D): the
     belief's component k (code −1 − k, the floor part) or copy code_g of pair q = k·L + l (code q, eq. 8;
-    set up in row o + q of q_*; the pair's gain, unwrapped mean and covariance computed once, in g_*[q],
-    done[q] set)."""
+    set up in row o + q of `pairs`; the pair's gain, unwrapped mean and covariance computed once, in
+    posteriors = (gain, mean, cov)[q], done[q] set)."""
     dim, n_p = m.shape[2], pidx.shape[0]
+    q_inv, q_d = pairs[3], pairs[4]
+    g_gain, g_mean, g_cov = posteriors
     e = code[cls, i]
     if e < 0:
-        for a in range(dim):
-            out_m[r, a] = m[cls, -1 - e, a]
-            for b in range(dim):
-                out_c[r, a, b] = c[cls, -1 - e, a, b]
+        _copy_component(m, c, cls, -1 - e, out_m, out_c, r)
         return
     q, g = e, code_g[cls, i]
     if not done[q]:
@@ -245,71 +242,31 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
     """Feature f's `Belief.update` from viewpoint v, then `Belief.reduced`; t_* are the table arrays
     (C, V, F, L, …), log_floor the log of the feature's false-positive floor (−inf: no floor term).
 
-    The product's weights come first (floor part, then every pair's copies; the copies below
+    The product's weights come first (floor part, then every pair's copies, `_copy_logs`; the copies below
     NEGLIGIBLE_COPY of the heaviest dropped), then the reduction's prune and order; only the components
     that survive the prune get their means and covariances (`_component`)."""
     n_c, k_max, dim, n_p = lw.shape[0], lw.shape[1], m.shape[2], pidx.shape[0]
     n_l = t_lw.shape[3]
     n_q = k_max * n_l
-    rows = n_c * n_q  # class c's pairs in rows c·Q + …
-    q_inv, q_d, q_inv_d = np.empty((rows, dim, dim)), np.empty((rows, dim)), np.empty((rows, dim))
-    q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
+    pairs = _pair_arrays(n_c * n_q, dim)  # class c's pairs in rows c·Q + …
     n_max = 0
     for cls in range(n_c):
-        n_max = max(
-            n_max,
-            _pair_setups(
-                m,
-                c,
-                cls,
-                counts[cls],
-                t_lw,
-                t_m,
-                t_c,
-                v,
-                f,
-                pidx,
-                consts[1],
-                q_base,
-                q_maha,
-                q_n,
-                q_inv,
-                q_d,
-                q_inv_d,
-                cls * n_q,
-                lw,
-                False,
-            )[0],
+        copies = _pair_setups(
+            m, c, cls, counts[cls], t_lw, t_m, t_c, v, f, pidx, consts[1], pairs, cls * n_q, lw, False
         )
+        n_max = max(n_max, copies[0])
     grid, largest = shift_grid(n_p, n_max)
-    n_s = grid.shape[0]
-    size = k_max * (1 + n_l * n_s)
+    size = k_max * (1 + n_l * grid.shape[0])
     p_lw = np.empty((n_c, size))
     code, code_g = np.empty((n_c, size), dtype=np.int64), np.empty((n_c, size), dtype=np.int64)
     p_n = np.empty(n_c, dtype=np.int64)
     totals = np.empty(n_c)
     for cls in range(n_c):
-        n, j = counts[cls], 0
-        if np.isfinite(log_floor):
-            for k in range(n):
-                p_lw[cls, j] = lw[cls, k] + log_floor
-                code[cls, j] = -1 - k
-                j += 1
-        start = j
-        o = cls * n_q
-        for k in range(n):
-            for lc in range(n_l):
-                q = k * n_l + lc
-                nq = q_n[o + q]
-                if nq < 0:
-                    continue
-                w = lw[cls, k] + t_lw[cls, v, f, lc]
-                for g in range(n_s):
-                    if largest[g] > nq:
-                        continue
-                    p_lw[cls, j] = w + _copy_log_q(q_inv, q_inv_d, o + q, pidx, grid, g, q_base[o + q], q_maha[o + q])
-                    code[cls, j], code_g[cls, j] = q, g
-                    j += 1
+        o, row_lw, row_code, row_g = cls * n_q, p_lw[cls], code[cls], code_g[cls]
+        j = _copy_logs(
+            lw, cls, counts[cls], log_floor, t_lw, v, f, pidx, grid, largest, pairs, o, row_lw, row_code, row_g
+        )
+        start = counts[cls] if np.isfinite(log_floor) else 0
         # drop the shifted copies below NEGLIGIBLE_COPY of the heaviest product component
         top = -np.inf
         for i in range(start, j):
@@ -325,82 +282,58 @@ def _update_feature(lw, m, c, counts, t_lw, t_m, t_c, log_floor, v, f, pidx, max
         p_n[cls] = kept
         totals[cls] = _lse(p_lw[cls], kept)
     width = _normalize_products(p_lw, p_n, totals, max_components)
-    o_lw = np.empty((n_c, width))
-    o_m = np.zeros((n_c, width, dim))
-    o_c = np.zeros((n_c, width, dim, dim))
-    for cls in range(n_c):
-        for i in range(width):
-            o_lw[cls, i] = -np.inf
-            for a in range(dim):
-                o_c[cls, i, a, a] = 1.0
+    o_lw, o_m, o_c = _padded(n_c, width, dim)
     o_n = np.empty(n_c, dtype=np.int64)
     done = np.empty(n_q, dtype=np.bool_)
-    g_gain, g_mean, g_cov = np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim, dim))
+    posteriors = (np.empty((n_q, dim, dim)), np.empty((n_q, dim)), np.empty((n_q, dim, dim)))
     idx = np.empty(size, dtype=np.int64)
     for cls in range(n_c):
         for q in range(n_q):
             done[q] = False
         n, total = p_n[cls], totals[cls]
+        o = cls * n_q
         if not np.isfinite(total):  # `GaussianMixture.reduced` returns such a mixture as it is
             c_m, c_c = o_m[cls], o_c[cls]
             for i in range(n):
                 o_lw[cls, i] = p_lw[cls, i]
-                _component(
-                    i,
-                    cls,
-                    code,
-                    code_g,
-                    m,
-                    c,
-                    n_l,
-                    q_inv,
-                    q_d,
-                    cls * n_q,
-                    pidx,
-                    grid,
-                    done,
-                    g_gain,
-                    g_mean,
-                    g_cov,
-                    c_m,
-                    c_c,
-                    i,
-                )
+                _component(i, cls, code, code_g, m, c, n_l, pairs, o, pidx, grid, done, posteriors, c_m, c_c, i)
             o_n[cls] = n
             continue
         kept = _kept_in_order(p_lw[cls], n, total, log_prune, consts[0], idx)
         k = kept.shape[0]
         s_lw, s_m, s_c = np.empty(k), np.empty((k, dim)), np.empty((k, dim, dim))
         for i in range(k):
-            src = kept[i]
-            s_lw[i] = p_lw[cls, src]
-            _component(
-                src,
-                cls,
-                code,
-                code_g,
-                m,
-                c,
-                n_l,
-                q_inv,
-                q_d,
-                cls * n_q,
-                pidx,
-                grid,
-                done,
-                g_gain,
-                g_mean,
-                g_cov,
-                s_m,
-                s_c,
-                i,
-            )
-        adjust = total - _lse(s_lw, k)
-        for i in range(k):
-            s_lw[i] = s_lw[i] + adjust
-        o_n[cls] = _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0])
+            s_lw[i] = p_lw[cls, kept[i]]
+            _component(kept[i], cls, code, code_g, m, c, n_l, pairs, o, pidx, grid, done, posteriors, s_m, s_c, i)
+        o_n[cls] = _rescaled_merge(
+            s_lw, s_m, s_c, k, total, max_components, md2, pidx, o_lw[cls], o_m[cls], o_c[cls], consts[0]
+        )
     _normalize_classes(o_lw, o_n, totals)
     return o_lw, o_m, o_c, o_n, totals
+
+
+@njit(cache=True, inline="always")
+def _padded(n_c, width, dim):
+    """The reduced belief's arrays (C, width, …) before it is written: log-weights −inf, means 0,
+    covariances the identity."""
+    o_lw = np.full((n_c, width), -np.inf)
+    o_m = np.zeros((n_c, width, dim))
+    o_c = np.zeros((n_c, width, dim, dim))
+    for cls in range(n_c):
+        for i in range(width):
+            for a in range(dim):
+                o_c[cls, i, a, a] = 1.0
+    return o_lw, o_m, o_c
+
+
+@njit(cache=True, inline="always")
+def _rescaled_merge(s_lw, s_m, s_c, k, total, max_components, md2, pidx, o_lw, o_m, o_c, tie_scale):
+    """`_merge` of the k pruned components s_* after rescaling their log-weights to the class total `total`
+    (`GaussianMixture.reduced`); returns the number of groups."""
+    adjust = total - _lse(s_lw, k)
+    for i in range(k):
+        s_lw[i] = s_lw[i] + adjust
+    return _merge(s_lw, s_m, s_c, k, max_components, md2, pidx, o_lw, o_m, o_c, tie_scale)
 
 
 @njit(cache=True)

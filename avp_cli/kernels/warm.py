@@ -1,5 +1,6 @@
 """What every kernel module's warm-up and the backend pass besides the arrays: the reference's tunable
-constants (`constants`) and tiny inputs of every argument type (`tiny_problem`). Compiles nothing."""
+constants (`constants`) and tiny inputs of every argument type (`tiny_problem`, and the filter updates'
+arguments on them, `update_arguments`). Compiles nothing."""
 
 from __future__ import annotations
 
@@ -34,3 +35,13 @@ def tiny_problem() -> tuple:
         np.full(n_f, 0.05),
         np.array([1], dtype=np.int64),
     )
+
+
+def update_arguments(floor_logs: bool) -> tuple:
+    """The arguments before `constants()` that `gmm_update` (floor_logs: the floors' logs) and
+    `gmm_non_detection` (the floors) take, on `tiny_problem`: (lw, m, c, counts, log totals, t_lw, t_m, t_c,
+    floors, viewpoint 0, features [0], pidx, max_components 4, log(prune_below) = log 10⁻⁴, merge_distance² 0.25)."""
+    lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
+    floors = np.log(floor) if floor_logs else floor
+    zero = np.zeros(1, dtype=np.int64)
+    return (lw, m, c, counts, np.zeros(len(counts)), t_lw, t_m, t_c, floors, 0, zero, pidx, 4, np.log(1e-4), 0.25)

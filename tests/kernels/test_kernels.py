@@ -161,24 +161,18 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
     rows = 2 + k * n_l  # rows from offset 2
     for v in range(n_v):
         for f in range(n_f):
-            q_base, q_maha, q_n = np.empty(rows), np.empty(rows), np.empty(rows, dtype=np.int64)
-            q_inv, q_d, q_inv_d = np.empty((rows, 3, 3)), np.empty((rows, 3)), np.empty((rows, 3))
-            n_max, share = pairs._pair_setups(
-                m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 2, lw, True
-            )
+            q = pairs._pair_arrays(rows, 3)
+            q_base, q_maha, q_n, q_inv, q_d, q_inv_d = q
+            n_max, share = pairs._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q, 2, lw, True)
             assert n_max == q_n[2:].max() and (n_max > 0) == (pidx.size > 0)
             grid, largest = kernels.shift_grid(pidx.size, n_max + 1)  # a larger grid: the same terms, same order
-            assert share == pairs._evidence(
-                lw, 0, k, t_lw, v, f, pidx, grid, largest, q_base, q_maha, q_n, q_inv, q_inv_d, 2
-            )
-            assert pairs._pair_setups(
-                m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q_base, q_maha, q_n, q_inv, q_d, q_inv_d, 2, lw, False
-            ) == (n_max, 0.0)
+            assert share == pairs._evidence(lw, 0, k, t_lw, v, f, pidx, grid, largest, q, 2)
+            assert pairs._pair_setups(m, c, 0, k, t_lw, t_m, t_c, v, f, pidx, wrap_log, q, 2, lw, False) == (n_max, 0.0)
             for kk in range(k):
                 for lc in range(n_l):
-                    q = 2 + kk * n_l + lc
+                    r = 2 + kk * n_l + lc
                     if not np.isfinite(t_lw[0, v, f, lc]):
-                        assert q_n[q] == -1
+                        assert q_n[r] == -1
                         continue
                     inv, d, inv_d = np.empty((3, 3)), np.empty(3), np.empty(3)
                     base, maha, n = pairs._pair_setup(
@@ -193,11 +187,11 @@ def test_scalar_pose_paths_give_the_bits_of_the_general_ones(periodic):
                         np.empty((3, 3)),
                         wrap_log,
                     )
-                    assert (q_base[q], q_maha[q], q_n[q]) == (base, maha, n)
-                    for got, want in ((q_inv[q], inv), (q_d[q], d), (q_inv_d[q], inv_d)):
+                    assert (q_base[r], q_maha[r], q_n[r]) == (base, maha, n)
+                    for got, want in ((q_inv[r], inv), (q_d[r], d), (q_inv_d[r], inv_d)):
                         np.testing.assert_array_equal(got, want)
                     gain, cov = np.empty((1, 3, 3)), np.empty((4, 3, 3))
-                    matrices._gain_cov(c, 0, kk, q_inv, q, gain, 0, cov, 3)
+                    matrices._gain_cov(c, 0, kk, q_inv, r, gain, 0, cov, 3)
                     mean_ref, cov_ref, gain_ref = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
                     matrices._posterior(m[0, kk], c[0, kk], inv, d, pidx, mean_ref, cov_ref, gain_ref)
                     np.testing.assert_array_equal(gain[0], gain_ref)

@@ -182,28 +182,12 @@ def test_pose_product_is_the_general_product():
         n_c, k, n_l = lw.shape[0], lw.shape[1], t.log_weights.shape[3]
         p, cap, consts = (int(t.pidx[0]) if t.pidx.size else -1), 3, kernels.constants()
         rows = k * n_l
-        q = (
-            np.empty(rows),
-            np.empty(rows),
-            np.empty(rows, dtype=np.int64),
-            np.empty((rows, 3, 3)),
-            np.empty((rows, 3)),
-            np.empty((rows, 3)),
-        )
+        q = pairs._pair_arrays(rows, 3)
         for cls, v, f in np.ndindex(n_c, t.log_weights.shape[1], t.log_weights.shape[2]):
-            copies, _ = pairs._pair_setups(
-                m, c, cls, counts[cls], t.log_weights, t.means, t.covariances, v, f, t.pidx, consts[1], *q, 0, lw, False
-            )
+            t_args = (t.log_weights, t.means, t.covariances)
+            copies, _ = pairs._pair_setups(m, c, cls, counts[cls], *t_args, v, f, t.pidx, consts[1], q, 0, lw, False)
             grid, largest = kernels.shift_grid(t.pidx.size, max(copies, 1))
-            size = rows * grid.shape[0]
-            work = (
-                np.empty(size),
-                np.empty(size),
-                np.empty(size, dtype=np.int64),
-                np.empty(size, dtype=np.int64),
-                np.empty(cap, dtype=np.int64),
-                np.empty(size),
-            )
+            work = pairs._candidates(rows * grid.shape[0], np.empty(cap, dtype=np.int64))
             out = [
                 (
                     np.zeros((n_c, cap)),
@@ -213,80 +197,21 @@ def test_pose_product_is_the_general_product():
                 )
                 for _ in range(2)
             ]
+            belief = (lw, m, c, counts)
+            dd, gain = np.empty(3), np.empty((1, 3, 3))
             ke._gaussian_product(
-                lw,
-                m,
-                c,
-                counts,
-                cls,
-                v,
-                f,
-                t.log_weights,
-                t.pidx,
-                cap,
-                consts[0],
-                *q,
-                0,
-                grid,
-                largest,
-                *work,
-                np.empty(3),
-                np.empty((1, 3, 3)),
-                *out[0],
+                belief, cls, v, f, t.log_weights, t.pidx, cap, consts[0], q, 0, grid, largest, work, dd, gain, out[0]
             )
-            assert (
-                ke._pose_product(
-                    lw,
-                    m,
-                    c,
-                    counts,
-                    cls,
-                    v,
-                    f,
-                    t.log_weights,
-                    t.means,
-                    t.covariances,
-                    p,
-                    cap,
-                    consts[0],
-                    consts[1],
-                    *work,
-                    *out[1],
-                )
-                == -1
-            )
+            pose_args = (cls, v, f, *t_args, p, cap, consts[0], consts[1])
+            assert ke._pose_product(belief, *pose_args, work, out[1]) == -1
             for a, b in zip(*out, strict=True):
                 np.testing.assert_array_equal(a, b)
             calls += int(out[1][3][cls] > 0)
-            small = (
-                np.empty(1),
-                np.empty(1),
-                np.empty(1, dtype=np.int64),
-                np.empty(1, dtype=np.int64),
-                np.empty(cap, dtype=np.int64),
-                np.empty(1),
-            )
+            small = pairs._candidates(1, np.empty(cap, dtype=np.int64))
             n_before = out[1][3].copy()
             n_pairs = counts[cls] * int(np.isfinite(t.log_weights[cls, v, f]).sum())
             if n_pairs >= 2 or (n_pairs == 1 and copies > 0):
-                need = ke._pose_product(
-                    lw,
-                    m,
-                    c,
-                    counts,
-                    cls,
-                    v,
-                    f,
-                    t.log_weights,
-                    t.means,
-                    t.covariances,
-                    p,
-                    cap,
-                    consts[0],
-                    consts[1],
-                    *small,
-                    *out[1],
-                )
+                need = ke._pose_product(belief, *pose_args, small, out[1])
                 assert 0 <= need <= copies and np.array_equal(out[1][3], n_before)
                 grown += 1
     assert calls >= 20 and grown >= 20
