@@ -1,4 +1,5 @@
-"""Compiled (numba) kernels of one filter step and of the planners' scores, over padded arrays.
+"""Compiled (numba) kernels of one filter step and of the planners' scores, over padded arrays (imports `core`
+only, besides its own modules).
 
 Each kernel mirrors a numpy reference, which stays the readable definition and the tests' oracle:
 `gmm_update` is `Belief.update` + `GaussianMixture.reduced` for each detected feature (eq. 1–9, as
@@ -98,4 +99,4 @@ def warm_up() -> dict[str, int]:
     mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
     for module in (expected, negative, information, particles):
         module.warm_up()
-    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in _all_kernels()}
+    return {kernel.py_func.__name__: sum(kernel.stats.cache_hits.values()) for kernel in _all_kernels()}

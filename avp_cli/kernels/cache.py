@@ -43,4 +43,4 @@ def key_cache_on_sources(namespace: dict, path: str | Path) -> None:
             and getattr(obj, "_cache", None) is not None
             and getattr(obj.py_func, "__module__", None) == namespace["__name__"]
         ):
-            obj._cache._cache_file._source_stamp = stamp
+            obj._cache._cache_file._source_stamp = stamp  # type: ignore[attr-defined]  # numba's stubs omit the dispatcher's private cache

@@ -454,4 +454,4 @@ def warm_up() -> dict[str, int]:
         expected_entropy(
             lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, 2, 1e-3, negative, constants()
         )
-    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
+    return {kernel.py_func.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

@@ -306,4 +306,4 @@ def warm_up() -> dict[str, int]:
     p = np.clip(p, 1e-12, 1 - 1e-12)
     for negative in (True, False):
         enumerated_information(p, np.log(p), np.log1p(-p), np.full(3, 1 / 3), negative)
-    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
+    return {kernel.py_func.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

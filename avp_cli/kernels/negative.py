@@ -211,4 +211,4 @@ def warm_up() -> dict[str, int]:
     from avp_cli.kernels.warm import constants, update_arguments
 
     gmm_non_detection(*update_arguments(False), constants(), 1e-9)
-    return {kernel.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}
+    return {kernel.py_func.__name__: sum(kernel.stats.cache_hits.values()) for kernel in KERNELS}

@@ -37,11 +37,47 @@ def tiny_problem() -> tuple:
     )
 
 
-def update_arguments(floor_logs: bool) -> tuple:
+#: the arguments before `constants()` of `gmm_update` and `gmm_non_detection`
+UpdateArguments = tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    int,
+    np.ndarray,
+    np.ndarray,
+    int,
+    float,
+    float,
+]
+
+
+def update_arguments(floor_logs: bool) -> UpdateArguments:
     """The arguments before `constants()` that `gmm_update` (floor_logs: the floors' logs) and
     `gmm_non_detection` (the floors) take, on `tiny_problem`: (lw, m, c, counts, log totals, t_lw, t_m, t_c,
     floors, viewpoint 0, features [0], pidx, max_components 4, log(prune_below) = log 10⁻⁴, merge_distance² 0.25)."""
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     floors = np.log(floor) if floor_logs else floor
     zero = np.zeros(1, dtype=np.int64)
-    return (lw, m, c, counts, np.zeros(len(counts)), t_lw, t_m, t_c, floors, 0, zero, pidx, 4, np.log(1e-4), 0.25)
+    return (
+        lw,
+        m,
+        c,
+        counts,
+        np.zeros(len(counts)),
+        t_lw,
+        t_m,
+        t_c,
+        floors,
+        0,
+        zero,
+        pidx,
+        4,
+        float(np.log(1e-4)),
+        0.25,
+    )
