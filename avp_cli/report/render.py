@@ -121,6 +121,7 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
         num("guess transl. (m)", "guess_translational_error_m", when="guess_translational_error_m"),
         num("guess angular (°)", "guess_angular_error_deg", when="guess_angular_error_deg"),
         pct("class accuracy", "class_accuracy"),
+        Column("object class accuracy", lambda r: _pct(r["object_accuracy"]), when="object_accuracy"),
         pct("stopped by max_views", "share_max_views"),
         num("step ms (median)", "step_ms_median", 3),
         num("paper views", "paper_mean_views", when="paper_mean_views"),

@@ -148,6 +148,8 @@ def table1(df: pd.DataFrame, paper: bool = False, guess: pd.DataFrame | None = N
         row.update(
             {
                 "class_accuracy": g["class_correct"].mean(),
+                # a kind whose classes are hypotheses (the table-top's class × stable pose): the class alone
+                **({"object_accuracy": g["object_correct"].mean()} if "object_correct" in g else {}),
                 "share_max_views": (g["stopped_by"].astype(str) == "max_views").mean(),
                 "step_ms_median": g["step_ms_median"].median(),
                 "step_ms_max": g["step_ms_max"].max(),

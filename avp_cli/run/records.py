@@ -196,6 +196,9 @@ SCHEMA: dict[str, Column] = {
     "entropy": Column("float", _VALUE),
     "step_ms": Column("float", _TIME),
     "posterior": Column("json", brackets="[]"),
+    # a kind's own columns (`ExperimentKind.result_columns`): the table-top kind's class and stable pose
+    **dict.fromkeys(("true_class", "true_rest", "est_class", "est_rest"), _TEXT),
+    "object_correct": Column("bool"),
 }
 
 
@@ -317,6 +320,7 @@ def result_columns(cfg: Config) -> list[str]:
             "step_ms_max",
             "path_length_m",
         ]
+        + kind_of(cfg).result_columns(cfg)
     )
 
 
@@ -387,6 +391,7 @@ def result_row(cfg: Config, o: Outcome, config_hash: str = "") -> dict:
         "step_ms_median": float(np.median(ms)),
         "step_ms_max": float(np.max(ms)),
         "path_length_m": float(o.path_length_m),
+        **kind_of(cfg).result_values(cfg, o),
     }
 
 

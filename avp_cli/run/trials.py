@@ -56,7 +56,8 @@ def run_trial_thresholds(
             return [run_trial_thresholds(setup, trial, method, [t], record_steps)[0] for t in thresholds_deg]
         strategy = strategy.for_stop(stop.class_probability, np.deg2rad(thresholds_deg[0]))
     rng = np.random.default_rng([cfg.seed, trial])
-    truth = draw_truth(cfg, rng)
+    own_truth = getattr(setup, "draw_truth", None)  # a kind's setup may draw its own truth (the table-top's)
+    truth = own_truth(rng) if own_truth is not None else draw_truth(cfg, rng)
     estimator = setup.estimator(method, rng.spawn(1)[0])  # spawning draws nothing from the trial stream
     observe = setup.observer(truth, rng)  # draws any per-trial sensor condition (the image experiment's)
     ang = int(np.flatnonzero(cfg.periodic)[0])
@@ -88,7 +89,7 @@ def run_trial_thresholds(
             est_pose=est_pose,
             est_std=np.sqrt(np.diagonal(covs[est_class])),
             sequence=tuple(sequence),
-            path_length_m=path_length(poses, sequence),
+            path_length_m=setup.path_length(sequence) if hasattr(setup, "path_length") else path_length(poses, sequence),
             stopped_by=stopped_by,
             step_seconds=times,
             steps=tuple(StepRecord(**s, seconds=float(t)) for s, t in zip(steps, times, strict=True))

@@ -161,6 +161,14 @@ class ExperimentKind:
         `base_file` (`given`: named by --likelihoods); `UserError` for a point this kind cannot sweep."""
         raise NotImplementedError
 
+    def result_columns(self, cfg) -> list[str]:
+        """The kind's own columns of the results CSV, after the common ones (none by default)."""
+        return []
+
+    def result_values(self, cfg, outcome) -> dict:
+        """The cells of `result_columns` for one outcome (`avp_cli.run.records.Outcome`)."""
+        return {}
+
     def observation_text(self, cfg, detected) -> str:
         """A step's observation as the steps CSV's ``detected`` cell."""
         raise NotImplementedError

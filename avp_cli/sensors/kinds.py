@@ -20,6 +20,7 @@ from avp_cli.planning.methods import own_choosers
 from avp_cli.sensors.base import ExperimentKind, NotTrained
 from avp_cli.sensors.image.kind import ImageKind
 from avp_cli.sensors.synthetic.kind import SyntheticKind
+from avp_cli.sensors.tabletop.kind import TabletopKind
 
 __all__ = [
     "DEFAULT",
@@ -36,7 +37,7 @@ __all__ = [
 ]
 
 DEFAULT = "synthetic"  # the kind of a config that no other kind claims
-KINDS: dict[str, ExperimentKind] = {"synthetic": SyntheticKind(), "image": ImageKind()}
+KINDS: dict[str, ExperimentKind] = {"synthetic": SyntheticKind(), "image": ImageKind(), "tabletop": TabletopKind()}
 
 
 def kind_of(config: Any) -> ExperimentKind:
