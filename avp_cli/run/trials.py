@@ -64,6 +64,7 @@ def run_trial_thresholds(
     visits = np.zeros(cfg.n_viewpoints)
     viewpoint = truth.start_viewpoint
     poses = setup.sensor.viewpoints
+    walked = getattr(setup, "path_length", lambda seq: path_length(poses, seq))  # a kind's own (on a sphere)
     sequence: list[int] = []
     update_s: list[float] = []
     plan_s: list[float] = []
@@ -89,7 +90,7 @@ def run_trial_thresholds(
             est_pose=est_pose,
             est_std=np.sqrt(np.diagonal(covs[est_class])),
             sequence=tuple(sequence),
-            path_length_m=setup.path_length(sequence) if hasattr(setup, "path_length") else path_length(poses, sequence),
+            path_length_m=walked(sequence),
             stopped_by=stopped_by,
             step_seconds=times,
             steps=tuple(StepRecord(**s, seconds=float(t)) for s, t in zip(steps, times, strict=True))

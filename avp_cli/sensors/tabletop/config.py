@@ -160,7 +160,9 @@ class TabletopConfig(Config):
         e = np.deg2rad(np.repeat(h.elevations_deg, h.per_ring))
         ring = np.repeat(np.arange(len(h.elevations_deg)), h.per_ring)
         az = np.tile(2.0 * np.pi * np.arange(h.per_ring) / h.per_ring, len(h.elevations_deg))
-        pos = np.asarray(h.center) + h.radius_m * np.stack([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)], 1)
+        pos = np.asarray(h.center) + h.radius_m * np.stack(
+            [np.cos(e) * np.cos(az), np.cos(e) * np.sin(az), np.sin(e)], 1
+        )
         return pos, ring, az
 
     def viewpoint_poses(self) -> np.ndarray:  # type: ignore[override]
@@ -208,9 +210,14 @@ def check(cfg: TabletopConfig) -> list[tuple[str, str]]:
         body = solid(o)
         for face, feats in o.faces.items():
             if face not in body.labels:
-                errs.append((f"objects[{i}].faces.{face}", f"not a face of a {_shape_text(o)} (faces: {_listed(body.labels)})"))
+                errs.append(
+                    (f"objects[{i}].faces.{face}", f"not a face of a {_shape_text(o)} (faces: {_listed(body.labels)})")
+                )
             errs += [
-                (f"objects[{i}].faces.{face}[{j}]", f"feature '{f}' is not detected by any sensor (detected: {_listed(cfg.feature_names)})")
+                (
+                    f"objects[{i}].faces.{face}[{j}]",
+                    f"feature '{f}' is not detected by any sensor (detected: {_listed(cfg.feature_names)})",
+                )
                 for j, f in enumerate(feats)
                 if f not in detected
             ]
@@ -218,22 +225,36 @@ def check(cfg: TabletopConfig) -> list[tuple[str, str]]:
             errs.append((f"objects[{i}].faces", f"object '{o.name}' carries no feature; put one on a face"))
         for j, face in enumerate(o.rests_on):
             if face not in body.labels:
-                errs.append((f"objects[{i}].rests_on[{j}]", f"'{face}' is not a face of a {_shape_text(o)} (faces: {_listed(body.labels)})"))
-            elif face in o.rests_on[:j]:
-                errs.append((f"objects[{i}].rests_on[{j}]", f"face '{face}' is listed twice"))
-            elif (height := body.height_resting_on(face)) >= radius:
                 errs.append(
                     (
-                        f"objects[{i}].{o.shape}",
-                        f"object '{o.name}' resting on face {face} stands {height:.4g} m tall, not below "
-                        f"viewpoints.hemisphere.radius_m {radius:g}",
+                        f"objects[{i}].rests_on[{j}]",
+                        f"'{face}' is not a face of a {_shape_text(o)} (faces: {_listed(body.labels)})",
                     )
                 )
+            elif face in o.rests_on[:j]:
+                errs.append((f"objects[{i}].rests_on[{j}]", f"face '{face}' is listed twice"))
+        heights = {face: body.height_resting_on(face) for face in o.rests_on if face in body.labels}
+        if heights and (height := max(heights.values())) >= radius:
+            face = max(heights, key=heights.__getitem__)  # the first tallest stable pose
+            why = (
+                f"object '{o.name}' resting on face {face} stands {height:.4g} m tall, not below "
+                f"viewpoints.hemisphere.radius_m {radius:g}"
+            )
+            errs.append((f"objects[{i}].{o.shape}", why))
     region = cfg.trials.true_pose_region
     if sorted(region) != ["x", "y", "z"]:
-        errs.append(("trials.true_pose_region", f"needs exactly the keys x, y, z (z: the table's height); got {_listed(region)}"))
+        errs.append(
+            (
+                "trials.true_pose_region",
+                f"needs exactly the keys x, y, z (z: the table's height); got {_listed(region)}",
+            )
+        )
     else:
-        errs += [(f"trials.true_pose_region.{k}", f"lower bound {lo} must be below upper bound {hi}") for k, (lo, hi) in region.items() if not lo < hi]
+        errs += [
+            (f"trials.true_pose_region.{k}", f"lower bound {lo} must be below upper bound {hi}")
+            for k, (lo, hi) in region.items()
+            if not lo < hi
+        ]
     return errs
 
 

@@ -34,12 +34,15 @@ def load_table(cfg: TabletopConfig, config_path: str | Path, path: Path):
     got = str(table.metadata.get("config_hash", ""))
     if got != cfg.likelihood_hash():
         raise UserError(
-            f"likelihood file {path} is stale: it was trained for another config (its config hash {got[:12] or 'missing'}, "
-            f"this config's {cfg.likelihood_hash()[:12]}); retrain it with: {cmd}"
+            f"likelihood file {path} is stale: it was trained for another config (its config hash "
+            f"{got[:12] or 'missing'}, this config's {cfg.likelihood_hash()[:12]}); retrain it with: {cmd}"
         )
-    want = (len(cfg.object_names), cfg.n_viewpoints, len(cfg.feature_names), cfg.likelihood.max_components)
-    if table.log_weights.shape != want or table.objects != tuple(cfg.object_names):
-        raise UserError(f"likelihood file {path} does not fit the config its hash names (edited or damaged?); retrain it with: {cmd}")
+    want = (len(cfg.object_names), cfg.n_viewpoints, len(cfg.feature_names))
+    if table.log_weights.shape[:3] != want or table.objects != tuple(cfg.object_names) or table.periodic.size != 4:
+        raise UserError(
+            f"likelihood file {path} does not fit the config its hash names (edited or damaged?); retrain it "
+            f"with: {cmd}"
+        )
     return table
 
 

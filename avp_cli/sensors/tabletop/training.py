@@ -143,44 +143,74 @@ def train_tabletop(cfg: TabletopConfig, *, progress: bool = False) -> Likelihood
 
     sensor = TabletopSensor.from_config(cfg)
     R, H, F = len(cfg.viewpoints.hemisphere.elevations_deg), len(sensor.hypotheses), len(sensor.feature_names)
-    V, L = len(sensor.positions), cfg.likelihood.max_components
-    lw = np.full((H, V, F, L), -np.inf)
-    means = np.zeros((H, V, F, L, 4))
-    covs = np.broadcast_to(np.eye(4), (H, V, F, L, 4, 4)).copy()
+    V = len(sensor.positions)
+    fits: list[tuple[int, int, int, Fit]] = []
     carried = [np.flatnonzero(hyp.incidence.any(axis=0)) for hyp in sensor.hypotheses]
     centre = np.asarray(cfg.viewpoints.hemisphere.center[:2], dtype=float)
     entries = []
-    bar = tqdm(total=R * sum(map(len, carried)), desc="fitting likelihoods", unit="mixture", file=sys.stderr, disable=not progress)
+    bar = tqdm(
+        total=R * sum(map(len, carried)),
+        desc="fitting likelihoods",
+        unit="mixture",
+        file=sys.stderr,
+        disable=not progress,
+    )
     with threadpool_limits(limits=1), bar:
         for h, feats in enumerate(carried):
             for ring in range(R):
-                on_ring = np.flatnonzero(sensor.ring == ring)
                 for f in map(int, feats):
                     fit, n_visible = fit_ring(cfg, sensor, ring, h, f)
-                    entry = {"object": cfg.object_names[h], "feature": sensor.feature_names[f], "ring": ring, "visible": n_visible}
+                    entry = {
+                        "object": cfg.object_names[h],
+                        "feature": sensor.feature_names[f],
+                        "ring": ring,
+                        "visible": n_visible,
+                    }
                     if fit is not None:
                         d, fp = sensor.detection_probability[f], sensor.false_positive_probability[f]
-                        k = len(fit.amplitudes)
-                        lw[h, on_ring, f, :k] = np.log((d - fp) * fit.amplitudes)
-                        means[h, on_ring, f, :k], covs[h, on_ring, f, :k] = to_viewpoint(
-                            fit.means, fit.covariances, centre, sensor.azimuth[on_ring]
-                        )
+                        fits.append((h, ring, f, fit))
                         entry.update(
-                            n_components=k,
+                            n_components=len(fit.amplitudes),
                             covariance_inflation=fit.info["covariance_inflation"],
+                            position_inflation=fit.info["position_inflation"],
                             indicator_l1_error=fit.info["indicator_l1_error"],
-                            camera_frame={"log_weights": lw[h, on_ring[0], f, :k].tolist(), "means": fit.means.tolist(), "covariances": fit.covariances.tolist()},
+                            camera_frame={
+                                "log_weights": np.log((d - fp) * fit.amplitudes).tolist(),
+                                "means": fit.means.tolist(),
+                                "covariances": fit.covariances.tolist(),
+                            },
                         )
                     else:
                         entry.update(n_components=0, note="visible at too few training states: P = floor")
                     entries.append(entry)
                     bar.update()
-            if not np.isfinite(lw[h]).any():
+            if not any(fit_h == h for fit_h, *_ in fits):
                 raise UserError(
                     f"hypothesis {cfg.object_names[h]}: no feature is visible from any viewpoint often enough to fit "
-                    "a likelihood (check camera.aperture_deg, camera.max_range, viewpoints.hemisphere): trials could learn nothing of it"
+                    "a likelihood (check camera.aperture_deg, camera.max_range, viewpoints.hemisphere): trials could "
+                    "learn nothing of it"
                 )
-    table = LikelihoodTable(tuple(cfg.object_names), tuple(sensor.feature_names), sensor.false_positive_probability.astype(float), lw, means, covs, PERIODIC.copy(), {})
+    L = max(len(fit.amplitudes) for *_, fit in fits)  # a wide yaw component spread may exceed max_components
+    lw = np.full((H, V, F, L), -np.inf)
+    means = np.zeros((H, V, F, L, 4))
+    covs = np.broadcast_to(np.eye(4), (H, V, F, L, 4, 4)).copy()
+    for h, ring, f, fit in fits:  # each fit moved to the azimuths of its ring
+        on_ring, k = np.flatnonzero(sensor.ring == ring), len(fit.amplitudes)
+        d, fp = sensor.detection_probability[f], sensor.false_positive_probability[f]
+        lw[h, on_ring, f, :k] = np.log((d - fp) * fit.amplitudes)
+        means[h, on_ring, f, :k], covs[h, on_ring, f, :k] = to_viewpoint(
+            fit.means, fit.covariances, centre, sensor.azimuth[on_ring]
+        )
+    table = LikelihoodTable(
+        tuple(cfg.object_names),
+        tuple(sensor.feature_names),
+        sensor.false_positive_probability.astype(float),
+        lw,
+        means,
+        covs,
+        PERIODIC.copy(),
+        {},
+    )
     region = cfg.trials.true_pose_region
     lo = np.array([region["x"][0], region["y"][0], region["z"][0], 0.0])
     hi = np.array([region["x"][1], region["y"][1], region["z"][1], TWO_PI])
@@ -190,7 +220,10 @@ def train_tabletop(cfg: TabletopConfig, *, progress: bool = False) -> Likelihood
     for e in entries:
         h, f = cfg.object_names.index(e["object"]), sensor.feature_names.index(e["feature"])
         on_ring = sensor.ring == e["ring"]
-        e["trial_region"] = {"mae": cal["mae"][h, on_ring, f].tolist(), "coverage_2sigma": cal["coverage"][h, on_ring, f].tolist()}
+        e["trial_region"] = {
+            "mae": cal["mae"][h, on_ring, f].tolist(),
+            "coverage_2sigma": cal["coverage"][h, on_ring, f].tolist(),
+        }
     fitted = [e for e in entries if e["n_components"]]
     meta = {
         "config_hash": cfg.likelihood_hash(),
@@ -213,7 +246,8 @@ def train_tabletop(cfg: TabletopConfig, *, progress: bool = False) -> Likelihood
     meta["warnings"] = [
         f"warning: likelihood {e['object']}/{e['feature']} ring {e['ring']}: mean absolute error "
         f"{max(e['trial_region']['mae']):.3f} of P(detected) over trials.true_pose_region (above {WARN_MAE:g}); try "
-        f"likelihood.max_components (now {cfg.likelihood.max_components}) or likelihood.samples (now {cfg.likelihood.samples})"
+        f"likelihood.max_components (now {cfg.likelihood.max_components}) or likelihood.samples (now "
+        f"{cfg.likelihood.samples})"
         for e in fitted
         if max(e["trial_region"]["mae"]) > WARN_MAE
     ]
@@ -227,7 +261,10 @@ def summary(table: LikelihoodTable) -> str:
         tr = e["trial_region"]
         cov = [c for c in tr["coverage_2sigma"] if c == c]
         cov_text = f"{min(cov):.1%}" if cov else "n/a"
-        rows.append(f"{e['object']:<18} {e['feature']:<10} {e['ring']:>4} {e['n_components']:>2} {max(tr['mae']):>9.3f} {cov_text:>7}")
+        rows.append(
+            f"{e['object']:<18} {e['feature']:<10} {e['ring']:>4} {e['n_components']:>2} "
+            f"{max(tr['mae']):>9.3f} {cov_text:>7}"
+        )
     m = table.metadata
     rows.append(
         f"{m['fits']} mixtures fitted (rings × hypotheses × features), moved to {table.n_viewpoints} viewpoints; "

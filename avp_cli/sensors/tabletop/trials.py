@@ -23,7 +23,14 @@ class TabletopSetup(TrialSetup):
         c = int(rng.integers(len(cfg.objects)))
         r = int(rng.integers(len(cfg.objects[c].rests_on)))
         region = cfg.trials.true_pose_region
-        pose = np.array([rng.uniform(*region["x"]), rng.uniform(*region["y"]), rng.uniform(*region["z"]), rng.uniform(0.0, 2 * np.pi)])
+        pose = np.array(
+            [
+                rng.uniform(*region["x"]),
+                rng.uniform(*region["y"]),
+                rng.uniform(*region["z"]),
+                rng.uniform(0.0, 2 * np.pi),
+            ]
+        )
         h = sum(len(o.rests_on) for o in cfg.objects[:c]) + r
         return Truth(h, pose, int(rng.integers(cfg.n_viewpoints)))
 
