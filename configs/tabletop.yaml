@@ -1,6 +1,6 @@
 # Objects resting on a table in their stable poses, seen from 36 viewpoints on a hemisphere (docs/tabletop.md).
-# The hypotheses are class × stable pose (<object>@<face>); the state of each is (x, y, z, yaw): the position
-# on the table, the table's height and the rotation about the vertical.
+# The hypotheses are class × stable pose (<object>@<face>); the state of each is (x, y, z, theta): the position
+# on the table, the table's height and the yaw theta (the rotation about the vertical).
 config_version: 1
 name: tabletop
 seed: 2010
@@ -27,7 +27,7 @@ objects:                      # faces: lateral 0..S-1 (box: +x, +y, -x, -y), top
 likelihood:
   samples: 20000              # camera-frame states per elevation ring × hypothesis
   max_components: 4           # EM fits 1..4 components, chosen by BIC
-prior: {mean: {x: 0, y: 0, z: 0, yaw: 180}, std: {x: 0.15, y: 0.15, z: 0.03, yaw: 180}}
+prior: {mean: {x: 0, y: 0, z: 0, theta: 180}, std: {x: 0.15, y: 0.15, z: 0.03, theta: 180}}
 filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
 trials:

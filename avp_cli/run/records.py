@@ -196,15 +196,20 @@ SCHEMA: dict[str, Column] = {
     "entropy": Column("float", _VALUE),
     "step_ms": Column("float", _TIME),
     "posterior": Column("json", brackets="[]"),
-    # a kind's own columns (`ExperimentKind.result_columns`): the table-top kind's class and stable pose
+}
+
+#: The columns only some kinds write (`ExperimentKind.result_columns`): the table-top kind's class and stable
+#: pose of the truth and the estimate, and whether the class alone is right.
+KIND_COLUMNS: dict[str, Column] = {
     **dict.fromkeys(("true_class", "true_rest", "est_class", "est_rest"), _TEXT),
     "object_correct": Column("bool"),
 }
 
 
 def column(name: str) -> Column:
-    """The schema of column `name`: its `SCHEMA` entry, else (a dimension column) a float within `dim_bound`."""
-    return SCHEMA.get(name) or Column("float", dim_bound(name))
+    """The schema of column `name`: its `SCHEMA` or `KIND_COLUMNS` entry, else (a dimension column) a float
+    within `dim_bound`."""
+    return SCHEMA.get(name) or KIND_COLUMNS.get(name) or Column("float", dim_bound(name))
 
 
 _METHOD = ["config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial"]

@@ -1,8 +1,8 @@
 """The table-top config (a YAML with a ``tabletop:`` section): convex objects resting on a table in their
 stable poses, a frustum camera on a hemisphere of viewpoints.
 
-The state of every hypothesis is (x, y, z, yaw): x, y the object's position on the table (m), z the height of
-the table's surface (m; the object's centre is at z plus its stable pose's centre height), yaw the rotation
+The state of every hypothesis is (x, y, z, θ): x, y the object's position on the table (m), z the height of
+the table's surface (m; the object's centre is at z plus its stable pose's centre height), θ (``theta``) the yaw
 about the vertical (degrees in YAML). The hypotheses (the belief's labels, `object_names`) are class × stable
 pose, named ``<object>@<face>``. Degrees only in the YAML; accessors return radians and metres.
 """
@@ -35,7 +35,7 @@ from avp_cli.config.schema import (
 from avp_cli.errors import UserError
 
 SECTION = "tabletop"  # the section that makes a YAML a table-top config
-DIMS = (("x", "linear"), ("y", "linear"), ("z", "linear"), ("yaw", "angular"))
+DIMS = (("x", "linear"), ("y", "linear"), ("z", "linear"), ("theta", "angular"))  # theta: the yaw about the vertical
 SEPARATOR = "@"  # hypothesis label: <object>@<resting face>
 
 
@@ -198,7 +198,7 @@ def check(cfg: TabletopConfig) -> list[tuple[str, str]]:
     dims = tuple((d.name, d.kind) for d in cfg.state.dims)
     if dims != DIMS:
         got = _listed(f"{n} ({k})" for n, k in dims)
-        return [("state.dims", f"the table-top kind needs exactly x, y, z (linear), yaw (angular); got {got}")]
+        return [("state.dims", f"the table-top kind needs exactly x, y, z (linear), theta (angular, the yaw); got {got}")]
     errs = _check_sensors(cfg) + _check_prior(cfg) + _check_trials(cfg) + _check_planner(cfg)
     if not cfg.objects:
         errs.append(("objects", "the object list is empty (at least one object class is required)"))

@@ -24,7 +24,7 @@ def test_the_shipped_config_is_a_tabletop_config_with_class_times_pose_hypothese
     assert cfg.object_names == [
         "box@bottom", "box@1", "box@0", "can@bottom", "can@top", "can@0", "wedge@2", "wedge@bottom"
     ]  # fmt: skip
-    assert cfg.dim_names == ["x", "y", "z", "yaw"] and cfg.periodic.tolist() == [False, False, False, True]
+    assert cfg.dim_names == ["x", "y", "z", "theta"] and cfg.periodic.tolist() == [False, False, False, True]
     assert cfg.n_viewpoints == 36 and cfg.viewpoint_poses().shape == (36, 3)
     assert kinds.from_job(kinds.job_config(cfg)) == cfg
 
@@ -109,3 +109,9 @@ def test_a_taller_object_names_each_stable_pose_it_is_too_tall_in(tmp_path):
         "t.yaml: objects[0].box: object 'box' resting on face 0 stands 1.2 m tall, not below "
         "viewpoints.hemisphere.radius_m 1"
     )
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs" / "zoo3d").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_zoo3d_config_loads_as_a_tabletop_config(path):
+    cfg = kinds.load(path)
+    assert type(cfg) is TabletopConfig and cfg.name == path.stem
