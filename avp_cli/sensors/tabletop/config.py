@@ -198,7 +198,8 @@ def check(cfg: TabletopConfig) -> list[tuple[str, str]]:
     dims = tuple((d.name, d.kind) for d in cfg.state.dims)
     if dims != DIMS:
         got = _listed(f"{n} ({k})" for n, k in dims)
-        return [("state.dims", f"the table-top kind needs exactly x, y, z (linear), theta (angular, the yaw); got {got}")]
+        why = f"the table-top kind needs exactly x, y, z (linear), theta (angular, the yaw); got {got}"
+        return [("state.dims", why)]
     errs = _check_sensors(cfg) + _check_prior(cfg) + _check_trials(cfg) + _check_planner(cfg)
     if not cfg.objects:
         errs.append(("objects", "the object list is empty (at least one object class is required)"))
