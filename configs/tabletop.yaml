@@ -28,7 +28,8 @@ likelihood:
   samples: 20000              # camera-frame states per elevation ring × hypothesis
   max_components: 4           # EM fits 1..4 components, chosen by BIC
 prior: {mean: {x: 0, y: 0, z: 0, theta: 180}, std: {x: 0.15, y: 0.15, z: 0.03, theta: 180}}
-filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5}
+filter: {max_components: 20, prune_below: 1.0e-4, merge_distance: 0.5, negative_information: true}   # non-detections refute
+                              # the hypotheses whose features are a superset of the seen ones
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
 trials:
   count: 1000

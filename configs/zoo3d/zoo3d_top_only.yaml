@@ -49,7 +49,7 @@ likelihood: {samples: 20000, max_components: 4}
 prior:
   mean: {x: 0, y: 0, z: 0, theta: 180}
   std: {x: 0.15, y: 0.15, z: 0.03, theta: 180}
-filter: {max_components: 20, prune_below: 0.0001, merge_distance: 0.5}
+filter: {max_components: 20, prune_below: 0.0001, merge_distance: 0.5, negative_information: true}
 planner: {criterion: merged_upper_bound, revisit_penalty: 1.0}
 trials:
   count: 1000

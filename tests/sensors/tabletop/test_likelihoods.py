@@ -90,11 +90,14 @@ def test_the_trained_table_at_every_azimuth_is_close_to_the_true_detection_proba
             assert (on_ring.max(axis=0) - on_ring.min(axis=0)).max() <= 0.03
 
 
-def test_the_stable_pose_posterior_is_brute_force_bayes():
+@pytest.mark.parametrize("negative", [False, True], ids=["detections-only", "with-non-detections"])
+def test_the_stable_pose_posterior_is_brute_force_bayes(negative):
     """One view's update of the GMM belief over class × stable pose against Bayes by Monte Carlo: p(h | z) ∝
-    p(h) E_{q ~ prior}[Π_f P(z_f | q, h, v)] with 400 000 prior samples (the paper's update: detected features
-    only), for each observation of the two features from two viewpoints."""
+    p(h) E_{q ~ prior}[Π_f P(z_f | q, h, v)] with 400 000 prior samples — the paper's update multiplies in the
+    detected features only, with ``negative_information`` also 1 − P for each feature not detected — for each
+    observation of the two features from two viewpoints."""
     cfg = small_config()
+    cfg = cfg.model_copy(update={"filter": cfg.filter.model_copy(update={"negative_information": negative})})
     table = train_tabletop(cfg)
     setup = kinds.KINDS["tabletop"].setup(cfg, table, "numpy")
     q = cfg.prior_mixture().sample(400_000, np.random.default_rng(1))
@@ -104,5 +107,6 @@ def test_the_stable_pose_posterior_is_brute_force_bayes():
             z = np.array([*detected, False, False])
             est = setup.estimator(Method("gmm", "planned"))
             est.update(v, z)
-            evidence = np.array([np.prod(np.where(z, p, 1.0), axis=1).mean() for p in probs])
+            missed = (lambda p: 1.0 - p) if negative else (lambda p: 1.0)
+            evidence = np.array([np.prod(np.where(z, p, missed(p)), axis=1).mean() for p in probs])
             np.testing.assert_allclose(est.class_probabilities, evidence / evidence.sum(), atol=5e-3)
