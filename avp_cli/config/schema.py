@@ -312,13 +312,14 @@ class _Named(Protocol):
 
 class TrialSections:
     """The accessors of the sections every kind's config shares (``state``, ``objects``, ``viewpoints``,
-    ``prior``), in radians and metres: mixed into `Config` and into each kind's config model."""
+    ``prior``, ``trials``), in radians and metres: mixed into `Config` and into each kind's config model."""
 
     if TYPE_CHECKING:  # the fields of the models it is mixed into (declared here they would become fields)
         state: State
         objects: Sequence[_Named]
         viewpoints: Viewpoints
         prior: Prior
+        trials: Trials
 
         def model_dump(self, *, mode: str = ...) -> dict[str, Any]: ...
 

@@ -198,10 +198,18 @@ SCHEMA: dict[str, Column] = {
     "posterior": Column("json", brackets="[]"),
 }
 
+#: The columns only some kinds write (`ExperimentKind.result_columns`): the table-top kind's class and stable
+#: pose of the truth and the estimate, and whether the class alone is right.
+KIND_COLUMNS: dict[str, Column] = {
+    **dict.fromkeys(("true_class", "true_rest", "est_class", "est_rest"), _TEXT),
+    "object_correct": Column("bool"),
+}
+
 
 def column(name: str) -> Column:
-    """The schema of column `name`: its `SCHEMA` entry, else (a dimension column) a float within `dim_bound`."""
-    return SCHEMA.get(name) or Column("float", dim_bound(name))
+    """The schema of column `name`: its `SCHEMA` or `KIND_COLUMNS` entry, else (a dimension column) a float
+    within `dim_bound`."""
+    return SCHEMA.get(name) or KIND_COLUMNS.get(name) or Column("float", dim_bound(name))
 
 
 _METHOD = ("config", "config_hash", "estimator", "strategy", "planner", "stop_angular_std_deg", "trial")
@@ -319,7 +327,7 @@ def _columns(cfg: Config, layout: tuple[str, ...]) -> list[str]:
 
 def result_columns(cfg: Config) -> list[str]:
     """The columns of the results CSV, in order."""
-    return _columns(cfg, _RESULT_LAYOUT)
+    return _columns(cfg, _RESULT_LAYOUT) + kind_of(cfg).result_columns(cfg)
 
 
 def step_columns(cfg: Config) -> list[str]:
@@ -375,6 +383,7 @@ def result_row(cfg: Config, o: Outcome, config_hash: str = "") -> dict:
         "step_ms_median": float(np.median(ms)),
         "step_ms_max": float(np.max(ms)),
         "path_length_m": float(o.path_length_m),
+        **kind_of(cfg).result_values(cfg, o),
     }
 
 

@@ -16,15 +16,9 @@ import numpy as np
 
 from avp_cli.planning.methods import Method
 from avp_cli.run.records import Outcome, StepRecord
-from avp_cli.sensors.synthetic.trials import TrialSetup, Truth, draw_truth
+from avp_cli.sensors.synthetic.trials import TrialSetup, Truth, draw_truth, path_length
 
 __all__ = ["TrialSetup", "Truth", "draw_truth", "path_length", "run_trial", "run_trial_thresholds"]
-
-
-def path_length(poses: np.ndarray, sequence: Sequence[int]) -> float:
-    """Metres travelled along straight lines between the positions (V, ≥2) of consecutive viewpoints."""
-    xy = poses[np.asarray(sequence, dtype=int), :2]
-    return float(np.sqrt(((xy[1:] - xy[:-1]) ** 2).sum(-1)).sum())
 
 
 def run_trial(
@@ -56,7 +50,7 @@ def run_trial_thresholds(
             return [run_trial_thresholds(setup, trial, method, [t], record_steps)[0] for t in thresholds_deg]
         strategy = strategy.for_stop(stop.class_probability, np.deg2rad(thresholds_deg[0]))
     rng = np.random.default_rng([cfg.seed, trial])
-    truth = draw_truth(cfg, rng)
+    truth = setup.draw_truth(rng)
     estimator = setup.estimator(method, rng.spawn(1)[0])  # spawning draws nothing from the trial stream
     observe = setup.observer(truth, rng)  # draws any per-trial sensor condition (the image experiment's)
     ang = int(np.flatnonzero(cfg.periodic)[0])
@@ -88,7 +82,7 @@ def run_trial_thresholds(
             est_pose=est_pose,
             est_std=np.sqrt(np.diagonal(covs[est_class])),
             sequence=tuple(sequence),
-            path_length_m=path_length(poses, sequence),
+            path_length_m=setup.path_length(sequence),
             stopped_by=stopped_by,
             step_seconds=times,
             steps=tuple(StepRecord(**s, seconds=float(t)) for s, t in zip(steps, times, strict=True))

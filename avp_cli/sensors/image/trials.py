@@ -8,6 +8,7 @@ method of a trial sees the same conditions (the paired design).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -24,6 +25,7 @@ from avp_cli.sensors.image.estimator import ImageGmmEstimator
 from avp_cli.sensors.image.grid import DetectionGrid, grid_path
 from avp_cli.sensors.image.sensor import ImageSensor
 from avp_cli.sensors.image.train import ImageModel, load_trained
+from avp_cli.sensors.synthetic.trials import Truth, draw_truth, path_length
 
 if TYPE_CHECKING:
     from avp_cli.sensors.image.settings import ImageConfig
@@ -101,6 +103,14 @@ class ImageTrialSetup:
             self.backend,
             p.stop_weight,
         )
+
+    def draw_truth(self, rng: np.random.Generator) -> Truth:
+        """The trial's truth, drawn as the synthetic kind's (`avp_cli.sensors.synthetic.trials.draw_truth`)."""
+        return draw_truth(self.config, rng)
+
+    def path_length(self, sequence: Sequence[int]) -> float:
+        """Metres walked along `sequence`, straight between the viewpoints' positions."""
+        return path_length(self.sensor.viewpoints, sequence)
 
     def observer(self, truth, rng: np.random.Generator):
         """The trial's sensor: its condition variant drawn now from `rng`, then viewpoint index → `Observation`

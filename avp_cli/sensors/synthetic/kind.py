@@ -25,7 +25,7 @@ class SyntheticKind(ExperimentKind):
     """The prism sensor's configs (the paper's §VI.A): one likelihood table per config."""
 
     name = "synthetic"
-    config_type = Config
+    config_type: type[Config] = Config
     peers = True
 
     def claims(self, data: dict) -> bool:

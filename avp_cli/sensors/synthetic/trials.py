@@ -1,14 +1,17 @@
 """The synthetic kind's trial setup: the resolved config, the likelihood table and the simulated sensor,
-built once per process (`TrialSetup`), and the truth a trial draws first from its stream (`draw_truth`)."""
+built once per process (`TrialSetup`), the truth a trial draws first from its stream (`draw_truth`) and the
+path a viewpoint sequence walks (`path_length`). A kind whose truth or path differs overrides the setup's
+`draw_truth` / `path_length` (the table-top's)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
-from avp_cli.config.schema import Config
+from avp_cli.config.schema import Config, TrialSections
 from avp_cli.models.likelihood import LikelihoodTable
 from avp_cli.planning.methods import Method, build_estimator, build_strategy
 from avp_cli.sensors.synthetic.sensor import SyntheticSensor
@@ -48,6 +51,14 @@ class TrialSetup:
         """The trial's sensor: viewpoint index → detections (F,) bool, drawn from the trial's stream `rng`."""
         return lambda viewpoint: self.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
 
+    def draw_truth(self, rng: np.random.Generator) -> Truth:
+        """The trial's truth, the first draws of its stream (`draw_truth`)."""
+        return draw_truth(self.config, rng)
+
+    def path_length(self, sequence: Sequence[int]) -> float:
+        """Metres walked along `sequence` (`path_length` between the viewpoints' positions)."""
+        return path_length(self.sensor.viewpoints, sequence)
+
 
 @dataclass(frozen=True)
 class Truth:
@@ -56,7 +67,7 @@ class Truth:
     start_viewpoint: int
 
 
-def draw_truth(cfg: Config, rng: np.random.Generator) -> Truth:
+def draw_truth(cfg: TrialSections, rng: np.random.Generator) -> Truth:
     """True class uniform over objects, position uniform in `trials.true_pose_region`, angles uniform, start uniform."""
     obj = int(rng.integers(len(cfg.objects)))
     region = cfg.trials.true_pose_region
@@ -67,3 +78,9 @@ def draw_truth(cfg: Config, rng: np.random.Generator) -> Truth:
         ]
     )
     return Truth(obj, pose, int(rng.integers(cfg.n_viewpoints)))
+
+
+def path_length(poses: np.ndarray, sequence: Sequence[int]) -> float:
+    """Metres travelled along straight lines between the positions (V, ≥2) of consecutive viewpoints."""
+    xy = poses[np.asarray(sequence, dtype=int), :2]
+    return float(np.sqrt(((xy[1:] - xy[:-1]) ** 2).sum(-1)).sum())
