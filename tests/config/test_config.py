@@ -27,7 +27,7 @@ BASE = yaml.safe_load(OCTAGON.read_text())
 
 
 IMAGE_CONFIGS = ("jam_tin.yaml",)  # the image experiment's schema (`avp_cli.sensors.image.settings`)
-OTHER_KINDS = (*IMAGE_CONFIGS, "tabletop.yaml")  # tabletop: tests/sensors/tabletop/test_config.py
+OTHER_KINDS = (*IMAGE_CONFIGS, "tabletop.yaml")  # tabletop: tests/sensors/tabletop/test_tabletop_config.py
 
 
 @pytest.mark.parametrize(
