@@ -111,15 +111,19 @@ class SyntheticKind(ExperimentKind):
 
         return self.setup(cfg, load_trained(cfg, config_path, likelihoods), backend)
 
+    def load_trained(self, cfg, config_path: str | Path, path: Path):
+        """The trained file of `cfg` at `path`; `UserError` (naming `config_path`) when it does not serve `cfg`."""
+        from avp_cli.models.likelihood import load_trained
+
+        return load_trained(cfg, config_path, path)
+
     def sweep_likelihoods(self, base, cfg, base_file: Path, config_path: str, index: int, given: bool) -> Path:
         """The base file when `cfg` trains like `base` (a default one that is missing is trained like a cache
         file; a `given` one must exist), else the cache file ``DIR/NAME-HASH.npz`` beside it (refused when it
         exists but does not serve `cfg`)."""
-        from avp_cli.models.likelihood import load_trained
-
         if cfg.likelihood_hash() == base.likelihood_hash():
             if given or os.path.lexists(base_file):
-                load_trained(cfg, config_path, base_file)
+                self.load_trained(cfg, config_path, base_file)
             return base_file
         path = base_file.parent / f"{cfg.name}-{cfg.likelihood_hash()[:HASH_DIGITS]}.npz"
         if path.exists() and (reason := self.stale(cfg, path)) is not None:

@@ -14,7 +14,7 @@ from typing import Any
 
 from avp_cli.errors import UserError
 from avp_cli.sensors.base import NotTrained, Training
-from avp_cli.sensors.synthetic.kind import HASH_DIGITS, SyntheticKind
+from avp_cli.sensors.synthetic.kind import SyntheticKind
 from avp_cli.sensors.tabletop.config import SECTION, SEPARATOR, TabletopConfig, validated
 
 #: The extra results columns of a table-top run: the class and the stable pose of the truth and of the
@@ -116,15 +116,8 @@ class TabletopKind(SyntheticKind):
         path = self.default_likelihoods(cfg) if likelihoods is None else Path(likelihoods)
         return self.setup(cfg, load_table(cfg, config_path, path), backend)
 
-    def sweep_likelihoods(self, base, cfg, base_file: Path, config_path: str, index: int, given: bool) -> Path:
-        if cfg.likelihood_hash() == base.likelihood_hash():
-            if given or os.path.lexists(base_file):
-                load_table(cfg, config_path, base_file)
-            return base_file
-        path = base_file.parent / f"{cfg.name}-{cfg.likelihood_hash()[:HASH_DIGITS]}.npz"
-        if path.exists() and (reason := self.stale(cfg, path)) is not None:
-            raise UserError(f"{path} (the likelihoods of sweep run {index}) {reason}; delete it to retrain it")
-        return path
+    def load_trained(self, cfg, config_path: str | Path, path: Path):
+        return load_table(cfg, config_path, path)
 
     def result_columns(self, cfg) -> list[str]:
         return list(EXTRA_COLUMNS)
