@@ -3,13 +3,18 @@
     def run_trials(config: options.Config, trials: options.Trials = None, ...) -> None: ...
 
 `avp sweep` takes the options of `avp run-trials` and applies each to every point; `--out` is each command's
-own (its default and files differ). `avp bench` shares `--backend`.
+own (its default and files differ). `avp bench` shares `--backend`. A group of options two commands share in
+the same order is one dataclass (`RunOptions`), spelled out into the command's parameters by `gathered`.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import inspect
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar, get_type_hints
 
 import typer
 
@@ -178,3 +183,72 @@ def with_particles(cfg, particles: int | None):
     from avp_cli.sensors.kinds import kind_of
 
     return kind_of(cfg).with_particles(cfg, particles)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """The options of `avp run-trials` that `avp sweep` applies to every point, in their --help order."""
+
+    likelihoods: Likelihoods = None
+    trials: Trials = None
+    strategy: Strategy = None
+    threshold: Threshold = None
+    estimator: Estimator = None
+    planner: Planner = None
+    particles: Particles = None
+    workers: Workers = None
+    scheduler: Scheduler = None
+
+    def selection(self) -> dict[str, Any]:
+        """The keyword arguments of `runner.prepare` and `plan_sweep` that these options choose."""
+        return {
+            "trials": self.trials,
+            "strategies": self.strategy,
+            "thresholds": self.threshold,
+            "estimators": self.estimator,
+            "planners": self.planner,
+            "workers": self.workers,
+            "scheduler": self.scheduler,
+        }
+
+    def load(self, config: Path):
+        """The config at `config` with `--particles` applied."""
+        from avp_cli.sensors import kinds
+
+        return with_particles(kinds.load(config), self.particles)
+
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def gathered(command: F) -> F:
+    """`command` as typer sees it: each parameter annotated by a dataclass (`RunOptions`, `zoo.Variants`) is
+    replaced, in its place, by that dataclass's fields (their `Annotated` types and defaults); the command is
+    called with them gathered into one instance again."""
+    hints = get_type_hints(command, include_extras=True)
+    groups: dict[str, Any] = {n: t for n, t in hints.items() if isinstance(t, type) and dataclasses.is_dataclass(t)}
+    params: list[inspect.Parameter] = []
+    for p in inspect.signature(command).parameters.values():
+        if p.name not in groups:
+            params.append(p.replace(annotation=hints[p.name]))
+            continue
+        types = get_type_hints(groups[p.name], include_extras=True)
+        params += [
+            inspect.Parameter(
+                f.name,
+                p.kind,
+                default=inspect.Parameter.empty if f.default is dataclasses.MISSING else f.default,
+                annotation=types[f.name],
+            )
+            for f in dataclasses.fields(groups[p.name])
+        ]
+
+    @functools.wraps(command)
+    def spelled_out(**given: Any) -> Any:
+        for name, group in groups.items():
+            given[name] = group(**{f.name: given.pop(f.name) for f in dataclasses.fields(group)})
+        return command(**given)
+
+    spelled_out.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    spelled_out.__annotations__ = {p.name: p.annotation for p in params}
+    return spelled_out  # type: ignore[return-value]

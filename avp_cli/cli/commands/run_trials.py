@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import shlex
 import sys
 from pathlib import Path
@@ -16,17 +15,10 @@ from avp_cli.errors import UserError, reported_as_exit
 EXIT_INTERRUPTED = 130
 
 
+@options.gathered
 def run_trials(
     config: options.Config,
-    likelihoods: options.Likelihoods = None,
-    trials: options.Trials = None,
-    strategy: options.Strategy = None,
-    threshold: options.Threshold = None,
-    estimator: options.Estimator = None,
-    planner: options.Planner = None,
-    particles: options.Particles = None,
-    workers: options.Workers = None,
-    scheduler: options.Scheduler = None,
+    run: options.RunOptions,
     out: Annotated[
         Path | None,
         options.out_option(
@@ -54,30 +46,29 @@ def run_trials(
         from avp_cli.run import runner
         from avp_cli.sensors import kinds as experiment_kinds
 
-        cfg = options.with_particles(experiment_kinds.load(config), particles)
+        cfg = run.load(config)
+        likelihoods = run.likelihoods
         default = experiment_kinds.kind_of(cfg).default_likelihoods(cfg)
-        prepare = functools.partial(
-            runner.prepare,
-            config_path=config,
-            trials=trials,
-            strategies=strategy,
-            thresholds=threshold,
-            estimators=estimator,
-            planners=planner,
-            workers=workers,
-            scheduler=scheduler,
-            out=out,
-            steps_out=steps,
-            resume=resume,
-            force=force,
-            backend=backend,
-        )
+
+        def prepare(trained: Path) -> runner.RunPlan:
+            return runner.prepare(
+                cfg,
+                trained,
+                config_path=config,
+                **run.selection(),
+                out=out,
+                steps_out=steps,
+                resume=resume,
+                force=force,
+                backend=backend,
+            )
+
         try:
-            plan = prepare(cfg, likelihoods if likelihoods is not None else default)
+            plan = prepare(likelihoods if likelihoods is not None else default)
         except experiment_kinds.NotTrained:  # everything else is valid: a missing default file is trained
             if likelihoods is not None:
                 raise
-            plan = prepare(cfg, train.train_default(cfg, config, progress))
+            plan = prepare(train.train_default(cfg, config, progress))
         for note in plan.notes:
             print(f"note: {note}", file=sys.stderr)
         try:

@@ -14,6 +14,7 @@ from avp_cli.cli.commands.run_trials import stopped
 from avp_cli.errors import UserError, reported_as_exit
 
 
+@options.gathered
 def sweep(
     config: options.Config,
     sets: Annotated[
@@ -27,15 +28,7 @@ def sweep(
             show_default=False,
         ),
     ],
-    likelihoods: options.Likelihoods = None,
-    trials: options.Trials = None,
-    strategy: options.Strategy = None,
-    threshold: options.Threshold = None,
-    estimator: options.Estimator = None,
-    planner: options.Planner = None,
-    particles: options.Particles = None,
-    workers: options.Workers = None,
-    scheduler: options.Scheduler = None,
+    run: options.RunOptions,
     out: Annotated[
         Path | None,
         options.out_option(
@@ -65,40 +58,20 @@ def sweep(
         from avp_cli import report as rep
         from avp_cli.run import runner
         from avp_cli.run.sweep import plan_sweep, run_sweep
-        from avp_cli.sensors import kinds as experiment_kinds
 
         again = _resume_command(
-            config,
-            sets,
-            likelihoods=likelihoods,
-            trials=trials,
-            strategy=strategy,
-            threshold=threshold,
-            estimator=estimator,
-            planner=planner,
-            particles=particles,
-            workers=workers,
-            scheduler=scheduler,
-            out=out,
-            steps=steps,
-            backend=backend if backend != "numba" else None,
+            config, sets, **vars(run), out=out, steps=steps, backend=backend if backend != "numba" else None
         )
-        for s in sets if particles is not None else ():
+        for s in sets if run.particles is not None else ():
             if s.partition("=")[0].strip() in ("estimator.count", "estimator"):
                 raise UserError(f"--set {s} and --particles both choose estimator.count; give one of them")
         plan = plan_sweep(
-            options.with_particles(experiment_kinds.load(config), particles),
+            run.load(config),
             sets,
             config_path=config,
-            likelihoods=likelihoods,
+            likelihoods=run.likelihoods,
             out=out,
-            trials=trials,
-            strategies=strategy,
-            thresholds=threshold,
-            estimators=estimator,
-            planners=planner,
-            workers=workers,
-            scheduler=scheduler,
+            **run.selection(),
             resume=resume,
             force=force,
             backend=backend,

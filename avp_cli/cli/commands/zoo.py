@@ -7,6 +7,7 @@ files are those of the shell commands `plan` prints, and running it again finish
 
 from __future__ import annotations
 
+import dataclasses
 import shlex
 import sys
 import time
@@ -38,39 +39,51 @@ LookaheadTrials = Annotated[int, typer.Option(help="Trials of the lookahead runs
 LookaheadCandidates = Annotated[int, typer.Option(help="First viewpoints the lookahead searches.")]
 
 
+@dataclasses.dataclass(frozen=True)
+class Variants:
+    """The options `plan` and `run` share before `--avp`: the configs and their variants' runs."""
+
+    configs: Configs
+    out: Out = Path("results/zoo")
+    trials: Trials = 300
+    movement_cost: MovementCost = 0.05
+    workers: Workers = 2
+
+    def args(self) -> tuple[list[Path], Path, int, float, int]:
+        """The leading arguments of `zoo.plan_commands` and `zoo.zoo_steps`."""
+        return self.configs, self.out, self.trials, self.movement_cost, self.workers
+
+
+@dataclasses.dataclass(frozen=True)
+class Lookaheads:
+    """The options `plan` and `run` share after `--avp`: which configs also run the lookahead, and how."""
+
+    lookahead: Lookahead = None
+    lookahead_trials: LookaheadTrials = 60
+    lookahead_candidates: LookaheadCandidates = 4
+
+    def args(self) -> tuple[list[str] | tuple[()], int, int]:
+        """The lookahead arguments of `zoo.plan_commands` and `zoo.zoo_steps`."""
+        return self.lookahead or (), self.lookahead_trials, self.lookahead_candidates
+
+
 @app.command()
+@options.gathered
 def plan(
-    configs: Configs,
-    out: Out = Path("results/zoo"),
-    trials: Trials = 300,
-    movement_cost: MovementCost = 0.05,
-    workers: Workers = 2,
+    variants: Variants,
     avp: Annotated[str, typer.Option(help="The avp executable.")] = "avp",
-    lookahead: Lookahead = None,
-    lookahead_trials: LookaheadTrials = 60,
-    lookahead_candidates: LookaheadCandidates = 4,
+    lookaheads: Lookaheads = Lookaheads(),
 ) -> None:
     """Write the variant configs and print the shell commands of the zoo (one per line; `run` executes the
     same steps without a shell)."""
     with reported_as_exit():
-        for line in zoo.plan_commands(
-            configs, out, trials, movement_cost, workers, avp, lookahead or (), lookahead_trials, lookahead_candidates
-        ):
+        for line in zoo.plan_commands(*variants.args(), avp, *lookaheads.args()):
             print(line)
 
 
 @app.command()
-def run(
-    configs: Configs,
-    out: Out = Path("results/zoo"),
-    trials: Trials = 300,
-    movement_cost: MovementCost = 0.05,
-    workers: Workers = 2,
-    lookahead: Lookahead = None,
-    lookahead_trials: LookaheadTrials = 60,
-    lookahead_candidates: LookaheadCandidates = 4,
-    progress: options.Progress = True,
-) -> None:
+@options.gathered
+def run(variants: Variants, lookaheads: Lookaheads = Lookaheads(), progress: options.Progress = True) -> None:
     """Write the variant configs, train each config's likelihoods if needed and run every variant's planners
     into OUT/NAME.VARIANT.csv (the files of `plan`'s commands), finished trials kept: the same command
     finishes an interrupted zoo. Training summaries go to stdout; progress, notes and each run's line to
@@ -79,14 +92,11 @@ def run(
     from avp_cli.run import runner
     from avp_cli.sensors import kinds as experiment_kinds
 
-    again = _again(
-        configs, out, trials, movement_cost, workers, lookahead or (), lookahead_trials, lookahead_candidates
-    )
+    again = _again(*variants.args(), *lookaheads.args())
+    out, workers = variants.out, variants.workers
     start = time.perf_counter()
     with reported_as_exit():
-        steps = zoo.zoo_steps(
-            configs, out, trials, movement_cost, workers, lookahead or (), lookahead_trials, lookahead_candidates
-        )
+        steps = zoo.zoo_steps(*variants.args(), *lookaheads.args())
         runs = [s for s in steps if isinstance(s, zoo.ZooRun)]
         kept = 0
         for step in steps:
