@@ -67,10 +67,19 @@ def _cases(cases: list[tuple]):
     return pytest.mark.parametrize(("edit", "problem"), [c[1:] for c in cases], ids=[c[0] for c in cases])
 
 
-def _run_trials_on(cfg_path: Path, lik: Path, tmp_path: Path):
-    """`avp run-trials CONFIG --likelihoods LIK` of one trial into tmp_path/res.csv."""
+def _run_trials_refuses(cfg_path: Path, lik: Path, tmp_path: Path, problem: str) -> None:
+    """`avp run-trials CONFIG --likelihoods LIK` of one trial into tmp_path/res.csv exits 2 saying `problem`
+    (and how to retrain LIK) and writes nothing."""
+    before = _files(tmp_path)
     args = ["--likelihoods", str(lik), "--trials", "1", "--out", str(tmp_path / "res.csv")]
-    return CliRunner().invoke(app, ["run-trials", str(cfg_path), *args])
+    _assert_refused(CliRunner().invoke(app, ["run-trials", str(cfg_path), *args]), cfg_path, lik, problem)
+    assert _files(tmp_path) == before
+
+
+def _assert_refused(res, cfg_path: Path, lik: Path, problem: str) -> None:
+    """`res` (a command given `--likelihoods LIK`) exited 2 saying `problem` and how to retrain LIK."""
+    assert res.exit_code == 2, res.output
+    assert res.stderr == f"error: {problem}; retrain it with: avp train-likelihoods {cfg_path} --out {lik}\n"
 
 
 def _write(path: Path, entries: dict) -> Path:
@@ -401,14 +410,20 @@ def _bomb(good: Path, path: Path, shape=(10**12,)) -> None:
             dst.writestr(info, body)
 
 
+def _refusal(good: Path, path: Path, **bomb) -> str:
+    """The message `LikelihoodTable.load` refuses `path` with, `good` rewritten there by `_bomb`."""
+    _bomb(good, path, **bomb)
+    with pytest.raises(UserError) as err:
+        LikelihoodTable.load(path)
+    return str(err.value)
+
+
 def test_a_small_file_declaring_a_huge_array_is_refused_from_its_header(trained, tmp_path):
     _, _, good, _ = trained
     path = tmp_path / "bomb.npz"
-    _bomb(good, path)
+    message = _refusal(good, path)
     assert path.stat().st_size < 2 * good.stat().st_size
-    with pytest.raises(UserError) as err:
-        LikelihoodTable.load(path)
-    assert str(err.value) == (
+    assert message == (
         f"{path}: not a likelihood file written by `avp train-likelihoods` (entry means.npy declares shape "
         f"(1000000000000,) of float64 (8,000,000,000,000 bytes, at most {npz.MAX_ENTRY_BYTES:,}))"
     )
@@ -424,12 +439,11 @@ def test_run_trials_and_bench_refuse_a_huge_declared_array_and_write_nothing(tra
         ["bench", str(cfg_path)],
     ):
         res = CliRunner().invoke(app, [*command, "--likelihoods", str(lik)])
-        assert res.exit_code == 2, res.output
-        assert res.stderr == (
-            f"error: {lik}: not a likelihood file written by `avp train-likelihoods` (entry means.npy declares "
-            f"shape (1000000000000,) of float64 (8,000,000,000,000 bytes, at most {npz.MAX_ENTRY_BYTES:,})); "
-            f"retrain it with: avp train-likelihoods {cfg_path} --out {lik}\n"
+        problem = (
+            f"{lik}: not a likelihood file written by `avp train-likelihoods` (entry means.npy declares "
+            f"shape (1000000000000,) of float64 (8,000,000,000,000 bytes, at most {npz.MAX_ENTRY_BYTES:,}))"
         )
+        _assert_refused(res, cfg_path, lik, problem)
     assert _files(tmp_path) == before
 
 
@@ -437,10 +451,7 @@ def test_an_entry_declaring_other_bytes_than_it_holds_is_refused(trained, tmp_pa
     _, _, good, table = trained
     path = tmp_path / "short.npz"
     n = table.means.size
-    _bomb(good, path, shape=(n - 1,))
-    with pytest.raises(UserError) as err:
-        LikelihoodTable.load(path)
-    assert str(err.value) == (
+    assert _refusal(good, path, shape=(n - 1,)) == (
         f"{path}: not a likelihood file written by `avp train-likelihoods` (entry means.npy declares "
         f"{8 * (n - 1):,} bytes of data but holds {8 * n:,})"
     )
@@ -503,28 +514,16 @@ def test_right_hash_but_not_fitting_the_config_is_refused_by_run_trials(trained,
     cfg_path, _, _, table = trained
     lik = _edited(table, edit, tmp_path / "edited.npz")
     LikelihoodTable.load(lik)  # sound on its own
-    before = _files(tmp_path)
-    res = _run_trials_on(cfg_path, lik, tmp_path)
-    assert res.exit_code == 2, res.output
-    assert res.stderr == (
-        f"error: likelihood file {lik} does not fit the config its hash names (edited or damaged?): {problem}; "
-        f"retrain it with: avp train-likelihoods {cfg_path} --out {lik}\n"
-    )
-    assert _files(tmp_path) == before
+    why = f"likelihood file {lik} does not fit the config its hash names (edited or damaged?): {problem}"
+    _run_trials_refuses(cfg_path, lik, tmp_path, why)
 
 
 def test_run_trials_refuses_a_nan_weight_file_with_the_right_hash_and_writes_nothing(trained, tmp_path):
     cfg_path, cfg, _, table = trained
     lik = _edited(table, _edit("log_weights", _at((0, 0, 1, 0), np.nan)), tmp_path / "nan.npz")
     assert table.metadata["config_hash"] == cfg.likelihood_hash()
-    before = _files(tmp_path)
-    res = _run_trials_on(cfg_path, lik, tmp_path)
-    assert res.exit_code == 2
-    assert res.stderr == (
-        f"error: {lik}: not a valid likelihood file: log_weights is NaN or +inf (only -inf pads) at index "
-        f"(0, 0, 1, 0); retrain it with: avp train-likelihoods {cfg_path} --out {lik}\n"
-    )
-    assert _files(tmp_path) == before
+    problem = f"{lik}: not a valid likelihood file: log_weights is NaN or +inf (only -inf pads) at index (0, 0, 1, 0)"
+    _run_trials_refuses(cfg_path, lik, tmp_path, problem)
 
 
 def test_a_directory_as_likelihoods_is_reported_as_a_directory(trained, tmp_path):
