@@ -78,3 +78,16 @@ def problems(draw):
     detected = rng.random(n_f) < 0.7
     reduction = (int(rng.integers(1, 8)), float(rng.choice([0.0, 1e-4, 1e-2])), float(rng.uniform(0.2, 2.0)))
     return belief, table, int(rng.integers(n_v)), detected, reduction, int(rng.integers(1, 30))
+
+
+def assert_same_trials(runs: dict, atol: float) -> None:
+    """`runs` (backend → the `run_trial_thresholds` results of the same trials) agree on both backends: the same
+    sequences, stops and objects, poses and stds within `atol`; and the trials took views (≥ 2 per trial)."""
+    views = 0
+    for a, b in zip(runs["numpy"], runs["numba"], strict=True):
+        for x, y in zip(a, b, strict=True):
+            assert x.sequence == y.sequence and x.stopped_by == y.stopped_by and x.est_object == y.est_object
+            np.testing.assert_allclose(x.est_pose, y.est_pose, rtol=0, atol=atol)
+            np.testing.assert_allclose(x.est_std, y.est_std, rtol=0, atol=atol)
+            views += len(x.sequence)
+    assert views >= 2 * len(runs["numpy"])

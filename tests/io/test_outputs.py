@@ -117,15 +117,20 @@ def test_policy_refuses_dev_null():
 # ------------------------------------------------------------------------------------------ files beside results
 
 
-def test_sidecars_never_replace_an_unrelated_file(tiny_dir):
+def _refused_over_notes(tiny_dir, name: str, message: str) -> None:
+    """With the user's notes at results/NAME, `avp run-trials` of the tiny config is refused with `message` and
+    changes no file."""
     (tiny_dir / "results").mkdir()
-    (tiny_dir / "results" / "tiny.csv.config.yaml").write_text("my notes\n")
-    assert_refused(
-        tiny_dir,
-        RUN,
+    (tiny_dir / "results" / name).write_text("my notes\n")
+    assert_refused(tiny_dir, RUN, message)
+
+
+def test_sidecars_never_replace_an_unrelated_file(tiny_dir):
+    message = (
         "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
-        "overwrite it, or give another --out",
+        "overwrite it, or give another --out"
     )
+    _refused_over_notes(tiny_dir, "tiny.csv.config.yaml", message)
 
 
 def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
@@ -349,13 +354,9 @@ def test_a_stale_lock_does_not_block(tiny_dir):
 
 
 def test_an_unrelated_file_named_like_the_lock_is_kept(tiny_dir):
-    (tiny_dir / "results").mkdir()
-    (tiny_dir / "results" / ".tiny.csv.lock").write_text("my notes\n")
-    assert_refused(
-        tiny_dir,
-        RUN,
-        f"{lock_path(Path('results/tiny.csv'))} exists and is not an avp lock file; remove it or give another --out",
-    )
+    lock = lock_path(Path("results/tiny.csv"))
+    message = f"{lock} exists and is not an avp lock file; remove it or give another --out"
+    _refused_over_notes(tiny_dir, ".tiny.csv.lock", message)
 
 
 def test_outputs_are_checked_again_under_the_lock(tiny_dir):

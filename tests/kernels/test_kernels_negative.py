@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers.kernels import assert_same_belief, problems
+from helpers.kernels import assert_same_belief, assert_same_trials, problems
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from numba.core.registry import CPUDispatcher
@@ -187,14 +187,7 @@ def test_trials_are_the_same_on_both_backends(tiny_two_objects, negative_informa
         filt = setup.config.filter.model_copy(update={"negative_information": negative_information})
         setup.config = setup.config.model_copy(update={"filter": filt})
         runs[backend] = [run_trial_thresholds(setup, t, m, [10.0, 30.0]) for t in range(5) for m in methods]
-    views = 0
-    for a, b in zip(*runs.values(), strict=True):
-        for x, y in zip(a, b, strict=True):
-            assert x.sequence == y.sequence and x.stopped_by == y.stopped_by and x.est_object == y.est_object
-            np.testing.assert_allclose(x.est_pose, y.est_pose, rtol=0, atol=1e-12)
-            np.testing.assert_allclose(x.est_std, y.est_std, rtol=0, atol=1e-12)
-            views += len(x.sequence)
-    assert views >= 2 * len(runs["numpy"])
+    assert_same_trials(runs, atol=1e-12)
 
 
 # ---- the cache stamp -------------------------------------------------------------------------------------

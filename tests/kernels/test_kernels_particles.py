@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.kernels import assert_same_trials
 from scipy import stats
 
 from avp_cli import Belief, GaussianMixture
@@ -173,11 +174,4 @@ def test_trials_of_every_peer_are_the_same_on_both_backends(tiny_two_objects):
         setup.config = cfg.model_copy(update={"estimator": cfg.estimator.model_copy(update={"count": 300})})
         assert setup.estimator(PEERS[0], np.random.default_rng(0)).backend == backend
         runs[backend] = [run_trial_thresholds(setup, t, m, [10.0, 30.0]) for t in range(4) for m in PEERS]
-    views = 0
-    for a, b in zip(runs["numpy"], runs["numba"], strict=True):
-        for x, y in zip(a, b, strict=True):
-            assert x.sequence == y.sequence and x.stopped_by == y.stopped_by and x.est_object == y.est_object
-            np.testing.assert_allclose(x.est_pose, y.est_pose, rtol=0, atol=1e-9)
-            np.testing.assert_allclose(x.est_std, y.est_std, rtol=0, atol=1e-9)
-            views += len(x.sequence)
-    assert views >= 2 * len(runs["numpy"])
+    assert_same_trials(runs, atol=1e-9)

@@ -263,50 +263,30 @@ def tiny_built(tmp_path_factory):
     return root, cfg
 
 
-def test_a_sweep_of_an_image_config_gives_each_points_run_trials_rows(tiny_built, monkeypatch):
-    import pandas as pd
+def _avp_in_process(command: str, config, *args: str) -> None:
+    """`avp COMMAND CONFIG --workers 1 --no-progress ARGS` (in the current directory), asserted to succeed."""
     from typer.testing import CliRunner
 
     from avp_cli.cli.main import app
 
+    res = CliRunner().invoke(app, [command, str(config), "--workers", "1", "--no-progress", *args])
+    assert res.exit_code == 0, res.output
+
+
+def test_a_sweep_of_an_image_config_gives_each_points_run_trials_rows(tiny_built, monkeypatch):
+    import pandas as pd
+
     root, cfg = tiny_built
     monkeypatch.chdir(root)
-    res = CliRunner().invoke(
-        app,
-        [
-            "sweep",
-            str(cfg.source),
-            "--set",
-            "planning.stop_weight=0,3",
-            "--workers",
-            "1",
-            "--no-progress",
-            "--out",
-            "sweep.csv",
-        ],
-    )
-    assert res.exit_code == 0, res.output
+    _avp_in_process("sweep", cfg.source, "--set", "planning.stop_weight=0,3", "--out", "sweep.csv")
     swept = pd.read_csv(root / "sweep.csv")
     timing = ["step_ms_median", "step_ms_max"]
     for weight in (0, 3):
         d = yaml.safe_load(cfg.source.read_text())
         d["planning"]["stop_weight"] = weight
         own = write_config(root, d, f"w{weight}.yaml").source
-        res = CliRunner().invoke(
-            app,
-            [
-                "run-trials",
-                str(own),
-                "--workers",
-                "1",
-                "--no-progress",
-                "--out",
-                f"w{weight}.csv",
-                "--likelihoods",
-                f"data/likelihoods/{cfg.name}.npz",
-            ],
-        )
-        assert res.exit_code == 0, res.output
+        lik = f"data/likelihoods/{cfg.name}.npz"
+        _avp_in_process("run-trials", own, "--out", f"w{weight}.csv", "--likelihoods", lik)
         alone = pd.read_csv(root / f"w{weight}.csv").drop(columns=[*timing, "config_hash"])
         point = swept[swept["planning.stop_weight"] == weight].drop(
             columns=[*timing, "config_hash", "planning.stop_weight"]
@@ -364,25 +344,8 @@ def test_run_trials_writes_an_image_configs_steps_and_the_report_draws_them(tiny
 
     root, cfg = tiny_built
     monkeypatch.chdir(root)
-    res = CliRunner().invoke(
-        app,
-        [
-            "run-trials",
-            str(cfg.source),
-            "--workers",
-            "1",
-            "--no-progress",
-            "--strategy",
-            "planned",
-            "--threshold",
-            "27.5",
-            "--out",
-            "r.csv",
-            "--steps",
-            "s.csv",
-        ],
-    )
-    assert res.exit_code == 0, res.output
+    choice = ["--strategy", "planned", "--threshold", "27.5"]
+    _avp_in_process("run-trials", cfg.source, *choice, "--out", "r.csv", "--steps", "s.csv")
     results, steps = pd.read_csv(root / "r.csv"), pd.read_csv(root / "s.csv", keep_default_na=False)
     match = re.compile(r"type \d+@\(-?\d+, -?\d+\)/\d+\.\dpx")
     for _, r in results.iterrows():
