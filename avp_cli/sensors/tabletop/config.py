@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BeforeValidator, Field, ValidationError, model_validator
+from pydantic import BeforeValidator, Field, model_validator
 
 from avp_cli.config.checks import _check_planner, _check_prior, _check_sensors, _check_trials, _listed
-from avp_cli.config.messages import describe, refusal
+from avp_cli.config.load import validated_as
 from avp_cli.config.schema import (
     MAX_ITEMS,
     MAX_SAMPLES,
@@ -32,7 +32,6 @@ from avp_cli.config.schema import (
     Positive,
     State,
 )
-from avp_cli.errors import UserError
 
 SECTION = "tabletop"  # the section that makes a YAML a table-top config
 DIMS = (("x", "linear"), ("y", "linear"), ("z", "linear"), ("theta", "angular"))  # theta: the yaw about the vertical
@@ -178,16 +177,7 @@ class TabletopConfig(Config):
 def validated(data: Any, source: str | Path) -> TabletopConfig:
     """`TabletopConfig` of the parsed YAML ``data`` after every check; `UserError` naming ``source`` and the key
     paths (one line per problem)."""
-    if not isinstance(data, dict):
-        raise UserError(f"{source}: <top level>: the config must be a mapping of keys (see configs/tabletop.yaml)")
-    try:
-        cfg = TabletopConfig.model_validate(data)
-    except ValidationError as exc:
-        raise refusal(str(source), [describe(e, TabletopConfig) for e in exc.errors(include_url=False)]) from None
-    problems = check(cfg)
-    if problems:
-        raise refusal(str(source), problems)
-    return cfg
+    return validated_as(TabletopConfig, data, source, check, "configs/tabletop.yaml")
 
 
 def check(cfg: TabletopConfig) -> list[tuple[str, str]]:

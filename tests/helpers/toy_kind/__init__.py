@@ -12,12 +12,9 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
 from avp_cli.config.checks import check
-from avp_cli.config.messages import describe, refusal
+from avp_cli.config.load import validated_as
 from avp_cli.config.schema import Config, ConfigModel
-from avp_cli.errors import UserError
 from avp_cli.sensors.synthetic.kind import SyntheticKind
 
 SECTION = "toy"
@@ -39,12 +36,11 @@ class ToyConfig(Config):
 def toy_validated(data: Any, source: str | Path) -> ToyConfig:
     """`ToyConfig` of the parsed YAML `data` after the synthetic checks and the toy's; `UserError` naming
     `source` and the key paths."""
-    if not isinstance(data, dict):
-        raise UserError(f"{source}: <top level>: the config must be a mapping of keys")
-    try:
-        cfg = ToyConfig.model_validate(data)
-    except ValidationError as exc:
-        raise refusal(str(source), [describe(e, ToyConfig) for e in exc.errors(include_url=False)]) from None
+    return validated_as(ToyConfig, data, source, _toy_checks)
+
+
+def _toy_checks(cfg: ToyConfig) -> list[tuple[str, str]]:
+    """The synthetic checks, then the toy's: ``toy.miss`` in [0, 1) and leaving every sensor informative."""
     problems = check(cfg)
     miss = cfg.toy.miss
     if not 0.0 <= miss < 1.0:
@@ -58,9 +54,7 @@ def toy_validated(data: Any, source: str | Path) -> ToyConfig:
                         f"{miss:g} leaves sensors[{i}] detecting a visible feature no more often than an invisible one",
                     )
                 )
-    if problems:
-        raise refusal(str(source), problems)
-    return cfg
+    return problems
 
 
 class ToyKind(SyntheticKind):
