@@ -28,6 +28,7 @@ from numba import njit
 from avp_cli.core.arrays import LOG_2PI, TWO_PI
 from avp_cli.kernels.cache import key_cache_on_sources
 from avp_cli.kernels.information import sample_probabilities
+from avp_cli.kernels.matrices import _cholesky as _lower_cholesky
 from avp_cli.kernels.scalars import _lse, _psum, _wrap_angle, _wrap_point
 
 
@@ -157,21 +158,11 @@ def point_moments(lw, x, periodic):
 
 @njit(cache=True, inline="always")
 def _cholesky(a, out):
-    """Lower Cholesky factor of a symmetric positive-definite (D, D) matrix a, into out."""
-    dim = a.shape[0]
-    for i in range(dim):
-        for j in range(dim):
-            out[i, j] = 0.0
-    for j in range(dim):
-        s = a[j, j]
-        for k in range(j):
-            s -= out[j, k] * out[j, k]
-        out[j, j] = np.sqrt(s)
-        for i in range(j + 1, dim):
-            s = a[i, j]
-            for k in range(j):
-                s -= out[i, k] * out[j, k]
-            out[i, j] = s / out[j, j]
+    """Lower Cholesky factor of a symmetric positive-definite (D, D) matrix a, into out (`matrices._cholesky`);
+    NaN throughout if a is not positive definite (the callers' matrices are: a ridged covariance, a mixture's
+    validated covariances)."""
+    if not _lower_cholesky(a, out):
+        out[:, :] = np.nan
 
 
 @njit(cache=True)
