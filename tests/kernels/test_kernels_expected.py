@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import warnings
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -15,12 +16,14 @@ from helpers import ROOT
 from avp_cli import kernels
 from avp_cli.config.load import load_config
 from avp_cli.config.schema import Config
+from avp_cli.core.arrays import wrap_angle
 from avp_cli.core.mixture import GaussianMixture
 from avp_cli.filtering import backend as B
 from avp_cli.filtering.belief import Belief
 from avp_cli.filtering.estimators import GmmEstimator
 from avp_cli.kernels import cache, expected, lattice, pairs, planner
 from avp_cli.models.likelihood import LikelihoodTable
+from avp_cli.planning import expected_entropy as ee
 from avp_cli.planning.expected_entropy import ExpectedEntropyCriterion
 from avp_cli.planning.gmm_entropy import GmmEntropyCriterion
 from avp_cli.planning.methods import Method
@@ -51,27 +54,72 @@ def _estimator(belief, table, backend):
     return GmmEstimator(belief, table, max_components=20, prune_below=1e-4, merge_distance=0.5, backend=backend)
 
 
+def entropy_rounding(coef, w, m, c, periodic, mass, cov) -> np.ndarray:
+    """(V, O) first-order bound on the rounding error (nats) of the entropy bound h(o) that `outcome_moments`'
+    results (mass, cov) give, from its arguments.
+
+    Each class's covariance Σ = S/m − μμᵀ comes from signed sums of n = T·M terms coef·w·(Σ_k + δδᵀ) (δ the
+    component mean about 0 in linear dims, about the posterior's circular mean in periodic ones): its entries
+    are off by at most 3γκ‖S̄‖ (γ = nε, κ = Σ|coef·w| / m the cancellation, ‖S̄‖ the largest entry of the
+    |coef·w|-weighted Σ_k + |δ||δ|ᵀ per unit of that weight), so ½ log det Σ by at most ½D‖Σ⁻¹‖₂ times that,
+    and the class entropy by γκ(1 + |log p|). nan where a class with mass has no positive-definite Σ."""
+    a = np.abs(coef)
+    n_t, n_m, dim = w.shape[1], w.shape[3], m.shape[-1]
+    gamma = n_t * n_m * np.finfo(float).eps
+    pidx = np.flatnonzero(periodic)
+    ref = np.arctan2(
+        np.einsum("vot,vtcm,vtcmp->vocp", coef, w, np.sin(m[..., pidx])),
+        np.einsum("vot,vtcm,vtcmp->vocp", coef, w, np.cos(m[..., pidx])),
+    )  # (V, O, C, P)
+    delta = np.broadcast_to(np.abs(m)[:, None], (*coef.shape[:2], *m.shape[1:])).copy()  # (V, O, T, C, M, D)
+    delta[..., pidx] = np.abs(wrap_angle(m[:, None][..., pidx] - ref[:, :, None, :, None, :]))
+    weight = a[..., None, None] * w[:, None]  # (V, O, T, C, M)
+    absolute = weight.sum((2, 4))  # (V, O, C)
+    second = np.einsum("votcm,votcmde->vocde", weight, np.abs(c)[:, None] + delta[..., :, None] * delta[..., None, :])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = absolute / np.abs(mass)
+        s_bar = (second / absolute[..., None, None]).max((-1, -2))
+        eig = np.linalg.eigvalsh(np.where((mass > 0)[..., None, None], cov, np.eye(dim)))[..., 0]
+        p = np.clip(mass, 0.0, None) / np.clip(mass, 0.0, None).sum(-1, keepdims=True)
+        per_class = 0.5 * dim / eig * 3 * gamma * kappa * s_bar + gamma * kappa * (1 + np.abs(np.log(p)))
+    per_class = np.where(mass > 0, np.where(eig > 0, per_class, np.nan), 0.0)
+    return (p * per_class).sum(-1)
+
+
 def assert_same_outcomes(belief, table, negative: bool, cap: int = 20, **kw):
     """Kernel vs numpy on one belief: the same enumerated features and detections, probabilities, entropies
     and scores within 1e-12 (absolute: probabilities and nats). Returns the numpy outcomes.
 
     With negative information an outcome's posterior is a signed sum of the G_T (coefficients −1 for the
     missed features), so a rare outcome's moments come from the cancellation of terms up to 1/P(o) times
-    larger: there the summand P(o)·h(o) of the score is compared (its rounding is that of the terms)."""
-    want = ExpectedEntropyCriterion(negative, cap=cap, backend="numpy", **kw).outcomes(
-        _estimator(belief, table, "numpy")
-    )
+    larger, and a posterior covariance close to singular takes its log-determinant from them: there the
+    summand P(o)·h(o) of the score is compared, within 1e-12 plus P(o) times the reference's own first-order
+    rounding bound on h(o) (`entropy_rounding`)."""
+    with mock.patch.object(ee, "outcome_moments", wraps=ee.outcome_moments) as moments:
+        want = ExpectedEntropyCriterion(negative, cap=cap, backend="numpy", **kw).outcomes(
+            _estimator(belief, table, "numpy")
+        )
     got = ExpectedEntropyCriterion(negative, cap=cap, backend="numba", **kw).outcomes(
         _estimator(belief, table, "numba")
     )
     np.testing.assert_array_equal(got.features, want.features)
     np.testing.assert_array_equal(got.detected, want.detected)
-    for name in ("probability", "truncation", "expected"):
+    for name in ("probability", "truncation"):
         np.testing.assert_allclose(getattr(got, name), getattr(want, name), rtol=0, atol=TOL, err_msg=name)
     if negative:
-        np.testing.assert_allclose(got.probability * got.entropy, want.probability * want.entropy, rtol=0, atol=TOL)
+        # the full posteriors, then the detected-only ones that outcomes without a proper full one fall back to
+        full, *fallback = (
+            entropy_rounding(*call.args, *ee.outcome_moments(*call.args)) for call in moments.call_args_list
+        )
+        bound = full
+        for b in fallback:
+            bound = np.where(np.isnan(bound), b, bound)
+        slack = TOL + want.probability * np.nan_to_num(bound, nan=0.0)  # no bound: 1e-12 (outcomes of empty slots)
+        assert np.all(np.abs(got.probability * got.entropy - want.probability * want.entropy) <= slack)
+        assert np.all(np.abs(got.expected - want.expected) <= slack.sum(-1))
     else:
         np.testing.assert_allclose(got.entropy, want.entropy, rtol=0, atol=TOL)
+        np.testing.assert_allclose(got.expected, want.expected, rtol=0, atol=TOL)
     return want
 
 
