@@ -36,54 +36,6 @@ STEP_SORT = (
     ("step", int),
 )
 
-#: Columns a results CSV must have whatever the config (the synthetic x, y, θ state); `estimator` and
-#: `planner` may be missing in files of older versions (see `OPTIONAL_DEFAULTS`).
-RESULTS_COLUMNS: tuple[str, ...] = (
-    "config",
-    "strategy",
-    "stop_angular_std_deg",
-    "trial",
-    "true_object",
-    "true_x",
-    "true_y",
-    "true_theta_deg",
-    "est_object",
-    "est_class_probability",
-    "est_x",
-    "est_y",
-    "est_theta_deg",
-    "est_std_x",
-    "est_std_y",
-    "est_std_theta_deg",
-    "class_correct",
-    "views",
-    "viewpoint_sequence",
-    "translational_error_m",
-    "angular_error_deg",
-    "stopped_by",
-    "step_ms_median",
-    "step_ms_max",
-)
-
-#: Columns of a steps CSV that the figures use (other columns are allowed and ignored).
-STEPS_COLUMNS: tuple[str, ...] = (
-    "config",
-    "strategy",
-    "stop_angular_std_deg",
-    "trial",
-    "step",
-    "viewpoint",
-    "viewpoint_x",
-    "viewpoint_y",
-    "viewpoint_heading_deg",
-    "detected",
-    "class_probabilities",
-    "mean_x",
-    "mean_y",
-    "mean_theta_deg",
-    "posterior",
-)
-
 #: Filled in when a file lacks the column; a missing `planner` is the strategy's name.
 OPTIONAL_DEFAULTS = {"estimator": "gmm"}
 
@@ -253,6 +205,21 @@ _STEP_LAYOUT = (
     "entropy",
     "step_ms",
     "posterior",
+)
+
+
+def _synthetic(layout: tuple[str, ...], leave_out: set[str]) -> tuple[str, ...]:
+    """The layout's columns for the synthetic (x, y, θ) state, in order, without `leave_out`."""
+    names = (n for c in layout for n in ((f"{c}_x", f"{c}_y", f"{c}_theta_deg") if isinstance(c, _Dims) else (c,)))
+    return tuple(n for n in names if n not in leave_out)
+
+
+#: Columns a results CSV must have whatever the config (the synthetic x, y, θ state); `estimator` and
+#: `planner` may be missing in files of older versions (see `OPTIONAL_DEFAULTS`), as may the hash and path length.
+RESULTS_COLUMNS = _synthetic(_RESULT_LAYOUT, {"config_hash", "estimator", "planner", "path_length_m"})
+#: Columns of a steps CSV that the figures use (other columns are allowed and ignored).
+STEPS_COLUMNS = _synthetic(
+    _STEP_LAYOUT, {"config_hash", "estimator", "planner", "std_x", "std_y", "std_theta_deg", "entropy", "step_ms"}
 )
 _RESULT_FIXED = tuple(c for c in _RESULT_LAYOUT if not isinstance(c, _Dims))
 _STEP_FIXED = tuple(c for c in _STEP_LAYOUT if not isinstance(c, _Dims))

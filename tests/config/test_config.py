@@ -127,6 +127,13 @@ def _load(tmp_path, data):
     return load_config(p)
 
 
+def _bound(name: str, key: str, value, relation: str) -> tuple:
+    """A row of `BAD`: the key path `key` (dots and [i]) set to a number outside its bound, and pydantic's
+    message for it (\"Input should be `relation` (got value)\")."""
+    path = tuple(int(k) if k.isdigit() else k for k in key.replace("[", ".").replace("]", "").split("."))
+    return name, _set(path, value), f"{key}: Input should be {relation} (got {value!r})"
+
+
 BAD = [
     (
         "unknown key",
@@ -138,46 +145,14 @@ BAD = [
         _set(("camera", "max_range"), "far"),
         "camera.max_range: Input should be a valid number, unable to parse string as a number (got 'far')",
     ),
-    (
-        "probability above 1",
-        _set(("sensors", 0, "detection_probability"), 1.5),
-        "sensors[0].detection_probability: Input should be less than or equal to 1 (got 1.5)",
-    ),
-    (
-        "probability below 0",
-        _set(("sensors", 1, "false_positive_probability"), -0.1),
-        "sensors[1].false_positive_probability: Input should be greater than or equal to 0 (got -0.1)",
-    ),
-    (
-        "aperture 180",
-        _set(("camera", "aperture_deg"), 180),
-        "camera.aperture_deg: Input should be less than 180 (got 180)",
-    ),
-    (
-        "aperture 0",
-        _set(("camera", "aperture_deg"), 0),
-        "camera.aperture_deg: Input should be greater than 0 (got 0)",
-    ),
-    (
-        "negative std",
-        _set(("prior", "std", "x"), -1),
-        "prior.std.x: Input should be greater than or equal to 0.001 (got -1)",
-    ),
-    (
-        "negative radius",
-        _set(("objects", 0, "prism", "circumradius"), -0.3),
-        "objects[0].prism.circumradius: Input should be greater than 0 (got -0.3)",
-    ),
-    (
-        "negative ring radius",
-        _set(("viewpoints", "ring", "radius"), -2.5),
-        "viewpoints.ring.radius: Input should be greater than 0 (got -2.5)",
-    ),
-    (
-        "negative range",
-        _set(("camera", "max_range"), -4.5),
-        "camera.max_range: Input should be greater than 0 (got -4.5)",
-    ),
+    _bound("probability above 1", "sensors[0].detection_probability", 1.5, "less than or equal to 1"),
+    _bound("probability below 0", "sensors[1].false_positive_probability", -0.1, "greater than or equal to 0"),
+    _bound("aperture 180", "camera.aperture_deg", 180, "less than 180"),
+    _bound("aperture 0", "camera.aperture_deg", 0, "greater than 0"),
+    _bound("negative std", "prior.std.x", -1, "greater than or equal to 0.001"),
+    _bound("negative radius", "objects[0].prism.circumradius", -0.3, "greater than 0"),
+    _bound("negative ring radius", "viewpoints.ring.radius", -2.5, "greater than 0"),
+    _bound("negative range", "camera.max_range", -4.5, "greater than 0"),
     (
         "face index out of range",
         _set(("objects", 0, "faces", 9), ["red"]),
@@ -278,57 +253,25 @@ BAD = [
         _set(("config_version",), True),
         "config_version: a number is required, not true/false (got True)",
     ),
-    (
-        "huge magnitude",
-        _set(("camera", "max_range"), 1e300),
-        "camera.max_range: Input should be less than or equal to 1000000 (got 1e+300)",
-    ),
+    _bound("huge magnitude", "camera.max_range", 1e300, "less than or equal to 1000000"),
     # ---- sizes with an upper bound
-    (
-        "trials",
-        _set(("trials", "count"), 10**12),
-        "trials.count: Input should be less than or equal to 1000000 (got 1000000000000)",
-    ),
-    (
-        "samples",
-        _set(("likelihood", "samples"), 10**10),
-        "likelihood.samples: Input should be less than or equal to 2000000 (got 10000000000)",
-    ),
+    _bound("trials", "trials.count", 10**12, "less than or equal to 1000000"),
+    _bound("samples", "likelihood.samples", 10**10, "less than or equal to 2000000"),
     (
         "particles",
         _set(("estimator",), {"kind": "particles", "count": 10**10}),
         "estimator.count: Input should be less than or equal to 100000 (got 10000000000)",
     ),
-    (
-        "components",
-        _set(("likelihood", "max_components"), 17),
-        "likelihood.max_components: Input should be less than or equal to 16 (got 17)",
-    ),
-    (
-        "filter components",
-        _set(("filter", "max_components"), 5000),
-        "filter.max_components: Input should be less than or equal to 1000 (got 5000)",
-    ),
+    _bound("components", "likelihood.max_components", 17, "less than or equal to 16"),
+    _bound("filter components", "filter.max_components", 5000, "less than or equal to 1000"),
     (
         "thresholds",
         _set(("trials", "stop", "angular_std_deg"), [10.0] * 17),
         "trials.stop.angular_std_deg: List should have at most 16 items after validation, not 17",
     ),
-    (
-        "max views",
-        _set(("trials", "max_views"), 10**6),
-        "trials.max_views: Input should be less than or equal to 1000 (got 1000000)",
-    ),
-    (
-        "viewpoints",
-        _set(("viewpoints", "ring", "count"), 1000),
-        "viewpoints.ring.count: Input should be less than or equal to 360 (got 1000)",
-    ),
-    (
-        "mc samples",
-        _set(("planner", "mc_samples"), 10**7),
-        "planner.mc_samples: Input should be less than or equal to 100000 (got 10000000)",
-    ),
+    _bound("max views", "trials.max_views", 10**6, "less than or equal to 1000"),
+    _bound("viewpoints", "viewpoints.ring.count", 1000, "less than or equal to 360"),
+    _bound("mc samples", "planner.mc_samples", 10**7, "less than or equal to 100000"),
     (
         "likelihood table",
         lambda d: (
@@ -341,11 +284,7 @@ BAD = [
         "16 components = 1,474,560 mixture components, above the limit 1,000,000",
     ),
     # ---- geometry that cannot work
-    (
-        "one viewpoint",
-        _set(("viewpoints", "ring", "count"), 1),
-        "viewpoints.ring.count: Input should be greater than or equal to 2 (got 1)",
-    ),
+    _bound("one viewpoint", "viewpoints.ring.count", 1, "greater than or equal to 2"),
     (
         "object without features",
         _set(("objects", 0, "faces"), {0: [], 3: []}),

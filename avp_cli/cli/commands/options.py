@@ -218,6 +218,22 @@ class RunOptions:
         return with_particles(kinds.load(config), self.particles)
 
 
+@dataclasses.dataclass(frozen=True)
+class RunControls:
+    """The options after --out that `avp run-trials` and `avp sweep` share, in their --help order: what becomes
+    of an existing output (--resume, --force), the per-step CSV, the backend and the progress bar."""
+
+    resume: Resume = False
+    force: Force = False
+    steps: Steps = None
+    backend: Backend = "numba"
+    progress: Progress = True
+
+    def writing(self) -> dict[str, Any]:
+        """--resume, --force and --backend as the keyword arguments of `runner.prepare` and `plan_sweep`."""
+        return {"resume": self.resume, "force": self.force, "backend": self.backend}
+
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 

@@ -27,11 +27,8 @@ def run_trials(
             "a second run on the same file is refused while the first runs."
         ),
     ] = None,
-    resume: options.Resume = False,
-    force: options.Force = False,
-    steps: options.Steps = None,
-    backend: options.Backend = "numba",
-    progress: options.Progress = True,
+    *,
+    controls: options.RunControls,
 ) -> None:
     """Run every strategy × threshold over the same N trials and write one CSV row per trial × strategy ×
     threshold, sorted by strategy, threshold and trial.
@@ -57,10 +54,8 @@ def run_trials(
                 config_path=config,
                 **run.selection(),
                 out=out,
-                steps_out=steps,
-                resume=resume,
-                force=force,
-                backend=backend,
+                steps_out=controls.steps,
+                **controls.writing(),
             )
 
         try:
@@ -68,11 +63,11 @@ def run_trials(
         except experiment_kinds.NotTrained:  # everything else is valid: a missing default file is trained
             if likelihoods is not None:
                 raise
-            plan = prepare(train.train_default(cfg, config, progress))
+            plan = prepare(train.train_default(cfg, config, controls.progress))
         for note in plan.notes:
             print(f"note: {note}", file=sys.stderr)
         try:
-            summary = runner.execute(plan, progress=progress)
+            summary = runner.execute(plan, progress=controls.progress)
         except (runner.Interrupted, runner.WorkerDied) as exc:
             s = exc.summary
             done = s.trials_run + s.trials_reused

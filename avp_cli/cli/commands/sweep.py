@@ -36,11 +36,8 @@ def sweep(
             "to FILE.runs/, FILE.config.yaml and FILE.provenance.json beside it."
         ),
     ] = None,
-    steps: options.Steps = None,
-    resume: options.Resume = False,
-    force: options.Force = False,
-    backend: options.Backend = "numba",
-    progress: options.Progress = True,
+    *,
+    controls: options.RunControls,
 ) -> None:
     """Run trials for every combination of the --set values and write them to one CSV, a column per swept
     key before the run-trials columns, points in --set order.
@@ -60,7 +57,12 @@ def sweep(
         from avp_cli.run.sweep import plan_sweep, run_sweep
 
         again = _resume_command(
-            config, sets, **vars(run), out=out, steps=steps, backend=backend if backend != "numba" else None
+            config,
+            sets,
+            **vars(run),
+            out=out,
+            steps=controls.steps,
+            backend=controls.backend if controls.backend != "numba" else None,
         )
         for s in sets if run.particles is not None else ():
             if s.partition("=")[0].strip() in ("estimator.count", "estimator"):
@@ -72,14 +74,12 @@ def sweep(
             likelihoods=run.likelihoods,
             out=out,
             **run.selection(),
-            resume=resume,
-            force=force,
-            backend=backend,
-            steps=steps,
+            **controls.writing(),
+            steps=controls.steps,
         )
         print(f"sweep of {len(plan.points)} points in {len(plan.runs)} runs into {plan.out}", file=sys.stderr)
         try:
-            summary = run_sweep(plan, progress=progress)
+            summary = run_sweep(plan, progress=controls.progress)
         except (runner.Interrupted, runner.WorkerDied) as exc:
             stopped(exc, f"; finish the sweep with: {again}")
         except runner.WriteFailed as exc:
