@@ -69,10 +69,16 @@ def _worker_state(_) -> tuple:
 
 
 def test_process_pool_workers_run_their_initializer_ignore_ctrl_c_and_one_blas_thread():
-    with process_pool(2, _given, ("set up",)) as pool:
-        states = list(pool.map(_worker_state, range(4)))
+    # Ctrl-C handled here whatever the shell gave this process (a background job starts with it ignored)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with process_pool(2, _given, ("set up",)) as pool:
+            states = list(pool.map(_worker_state, range(4)))
+        after = signal.getsignal(signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert states == [("set up", True, {1})] * 4
-    assert _GIVEN is None and signal.getsignal(signal.SIGINT) != signal.SIG_IGN  # this process untouched
+    assert _GIVEN is None and after is signal.default_int_handler  # this process untouched
 
 
 _SET_AT_RUN_TIME: int | None = None
