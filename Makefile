@@ -67,6 +67,7 @@ likelihoods: $(VENV)/installed $(VENV)/kernels-compiled
 bench: likelihoods
 	$(PY) benchmarks/bench_mixture.py
 	$(AVP) bench $(CONFIG)
+	$(AVP) bench $(CONFIG) --profile
 	$(PY) benchmarks/bench_table1.py --workers $(WORKERS)
 	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS) --backend numba
 	$(AVP) bench $(CONFIG) --compare --workers $(WORKERS) --backend numpy

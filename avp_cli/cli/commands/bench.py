@@ -33,8 +33,21 @@ def bench(
     particles: Annotated[
         str, typer.Option(help="With --compare: particle counts, comma-separated.", metavar="N,N,…")
     ] = "250,500,1000,2000,5000",
+    profile: Annotated[
+        bool,
+        typer.Option(
+            "--profile",
+            help="Split a trial's time into setup, sensor, update, estimate, plan, record and the loop's glue, over "
+            "--trials trials of each of the config's methods (all its thresholds in one pass, as a run), one process.",
+        ),
+    ] = False,
     trials: Annotated[
-        int, typer.Option(help="With --compare: paired trials per method for the accuracy columns.", metavar="N")
+        int,
+        typer.Option(
+            help="With --compare: paired trials per method for the accuracy columns; with --profile: trials per "
+            "method.",
+            metavar="N",
+        ),
     ] = 200,
     workers: Annotated[
         int, typer.Option(help="With --compare: processes for the accuracy trials (step times use one).")
@@ -69,6 +82,9 @@ def bench(
             raise UserError(f"--steps must be ≥ 1 (got {steps})")
         cfg = load(config)
         kind = kind_of(cfg)
+        if profile:
+            _profile(kind, cfg, config, likelihoods, trials, as_json, backend)
+            return
         with one_blas_thread():
             own = kind.bench(cfg, config, likelihoods, steps, compare, backend)
         if own is not None:  # the kind's own benchmark
@@ -117,6 +133,28 @@ def bench(
         print(f"  {label:42s}{cells}{ratio}")
     print(f"  components after reduction (median)       {result['components_median']:8.0f}")
     print(f"  detected features per step (mean)         {result['detected_per_step']:8.2f}")
+
+
+def _profile(kind, cfg, config: Path, likelihoods: Path | None, trials: int, as_json: bool, backend: str) -> None:
+    from avp_cli import kernels
+    from avp_cli.planning.methods import expand
+    from avp_cli.run.engines.local import one_blas_thread
+    from avp_cli.studies.profile import profile_trials, render_profile
+
+    if trials < 1:
+        raise UserError(f"--trials must be ≥ 1 with --profile (got {trials})")
+    try:
+        setup = kind.bench_setup(cfg, config, likelihoods, backend)
+    except UserError:
+        raise UserError(
+            f"{config}: --profile times synthetic and table-top configs, not a {kind.name} config"
+        ) from None
+    if backend == "numba":
+        kernels.warm_up()
+    methods = expand([cfg.estimator.kind], cfg.trials.strategies, [cfg.planner.criterion])
+    with one_blas_thread():  # as trials run (`avp_cli.run.runner`)
+        result = profile_trials(setup, methods, cfg.trials.stop.angular_std_deg, trials)
+    print(json.dumps({**result, "backend": backend}) if as_json else render_profile(result))
 
 
 def _compare(
