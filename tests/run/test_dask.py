@@ -341,8 +341,6 @@ def test_worker_identity_differences_are_named():
     assert dask_engine.identity_problem(numpy, mine) == (
         f"has numpy 1.0.0, not {mine['libraries']['numpy']} as this client"
     )
-    assert dask_engine.chunk_size(1000, 2) == dask_engine.MAX_CHUNK and dask_engine.chunk_size(6, 2) == 1
-    assert dask_engine.chunk_size(160, 2) == 10  # about 8 tasks per worker thread
 
 
 def test_no_dask_import_without_scheduler(tiny_trained, tmp_path):

@@ -19,6 +19,7 @@ from helpers.processes import children
 import avp_cli
 from avp_cli.config.load import load_config
 from avp_cli.run.engines import InProcessEngine, ProcessPoolEngine, TrialJob, local_engine, map_tasks, process_pool
+from avp_cli.run.engines.base import MAX_CHUNK, chunk_size
 from avp_cli.run.records import TIMING_COLUMNS, result_columns
 
 
@@ -38,12 +39,13 @@ def _reproducible(text: str, columns: list[str]) -> list[list[str]]:
     return [[f[i] for i in keep] for f in (line.split(",") for line in text.splitlines())]
 
 
-def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(tiny_trained):
+@pytest.mark.parametrize("chunk", [None, 2, 3])
+def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(tiny_trained, chunk):
     job = _job(tiny_trained)
     columns = result_columns(load_config(tiny_trained[0]))
     trials = [4, 0, 3, 1, 2]
     here = {r.trial: _reproducible(r.results, columns) for r in InProcessEngine(job).run(trials)}
-    pool = ProcessPoolEngine(job, workers=2, window=3)
+    pool = ProcessPoolEngine(job, workers=2, window=2, chunk=chunk)
     try:
         got = list(pool.run(trials))
     finally:
@@ -52,6 +54,11 @@ def test_pool_and_in_process_yield_every_trial_once_with_the_same_rows(tiny_trai
     assert {r.trial: _reproducible(r.results, columns) for r in got} == here
     assert all(len(rows) == len(job.combos) for rows in here.values())
     assert isinstance(local_engine(job, 1), InProcessEngine)
+
+
+def test_chunks_are_about_eight_per_worker_of_one_to_32_trials():
+    assert chunk_size(1000, 2) == MAX_CHUNK == 32 and chunk_size(6, 2) == 1 and chunk_size(0, 2) == 1
+    assert chunk_size(160, 2) == 10 and chunk_size(160, 0) == 20
 
 
 _GIVEN = None

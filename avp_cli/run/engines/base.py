@@ -22,6 +22,15 @@ from avp_cli.run.records import csv_values, result_columns, result_row, step_col
 from avp_cli.run.trials import TrialSetup, run_trial_thresholds
 from avp_cli.sensors import kinds as experiment_kinds
 
+MAX_CHUNK = 32  # trials per task at most (an octagon Table I trial, 4 methods, is ~5 ms with numba: tasks ≤ 0.2 s)
+CHUNKS_PER_THREAD = 8  # aim for this many tasks per worker, for balance and steady streaming
+
+
+def chunk_size(trials: int, threads: int) -> int:
+    """Trials per task: about `CHUNKS_PER_THREAD` tasks per worker (process or thread), 1 to `MAX_CHUNK` trials
+    each, so that a task's hand-over costs little beside its trials."""
+    return max(1, min(MAX_CHUNK, trials // (CHUNKS_PER_THREAD * max(threads, 1))))
+
 
 @dataclass(frozen=True)
 class TrialJob:

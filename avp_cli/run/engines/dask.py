@@ -47,7 +47,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from avp_cli.errors import UserError
-from avp_cli.run.engines.base import Engine, EngineKind, TrialJob, TrialRows, TrialRunner, WorkerLost
+from avp_cli.run.engines.base import (
+    Engine,
+    EngineKind,
+    TrialJob,
+    TrialRows,
+    TrialRunner,
+    WorkerLost,
+    chunk_size,
+)
 from avp_cli.run.engines.handshake import check_address, handshake_problem, local_workers
 from avp_cli.run.engines.identity import INSTALL_HINT, WorkerMismatch, identity, identity_problem
 
@@ -58,8 +66,6 @@ CONNECT_TIMEOUT_S = 10.0  # to reach a scheduler
 ANSWER_TIMEOUT_S = 5.0  # for what listens at its address to answer as a Dask scheduler (its handshake)
 WORKER_WAIT_S = 60.0  # for a scheduler's (or a LocalCluster's) first worker
 WARM_UP_S = 900.0  # for the workers' numba kernels (a compile takes minutes on a loaded machine)
-MAX_CHUNK = 32  # trials per task at most (an octagon Table I trial, 4 methods, is ~35 ms with numba: tasks ~1 s)
-CHUNKS_PER_THREAD = 8  # aim for this many tasks per worker thread, for balance and steady streaming
 IN_FLIGHT_PER_THREAD = 4  # tasks submitted per worker thread at any time (memory stays bounded)
 REFRESH_S = 5.0  # how often the number of worker threads is asked again (workers join and leave)
 RUNNERS_KEPT = 4  # trial setups a worker thread keeps (a sweep runs several jobs in turn)
@@ -336,11 +342,6 @@ def job_key(job: TrialJob, likelihood_sha256: str) -> str:
 
     text = json.dumps([job.config, job.config_hash, job.combos, job.record_steps, job.backend], sort_keys=True)
     return hashlib.sha256((text + likelihood_sha256).encode()).hexdigest()[:32]
-
-
-def chunk_size(trials: int, threads: int) -> int:
-    """Trials per task: about `CHUNKS_PER_THREAD` tasks per worker thread, 1 to `MAX_CHUNK` trials each."""
-    return max(1, min(MAX_CHUNK, trials // (CHUNKS_PER_THREAD * max(threads, 1))))
 
 
 # ------------------------------------------------------------------------------------------------ the engine

@@ -7,8 +7,10 @@ paths whatever the worker count) and exit when their parent dies (Linux: ``prctl
 elsewhere a thread watching the parent PID), so a ``kill -9`` of a run leaves no orphans. Workers are forked
 on Linux, or spawned (``spawn=True``: a fresh interpreter) for work with a library that does not survive a
 fork, as OpenCV (its thread pool and allocator state, once the parent has used them). The trial engine keeps
-at most `window` trials in flight (submitted as earlier ones finish), so memory does not grow with the
-number of trials.
+at most `window` tasks in flight (submitted as earlier ones finish), so memory does not grow with the
+number of trials; a task is a chunk of consecutive trials (`chunk_size`, as the Dask engine's), so that two
+workers keep two cores busy on short trials. An interrupted run redoes on --resume the trials of its
+unfinished chunks.
 """
 
 from __future__ import annotations
@@ -25,12 +27,12 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 
 from avp_cli.errors import UserError
-from avp_cli.run.engines.base import Engine, EngineKind, TrialJob, TrialRows, TrialRunner, WorkerLost
+from avp_cli.run.engines.base import Engine, EngineKind, TrialJob, TrialRows, TrialRunner, WorkerLost, chunk_size
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 PARENT_POLL_S = 0.5  # the watchdog's period where prctl is not available
 WORKERS_PER_CORE = 4  # the most worker processes per core (each holds a trial setup)
-IN_FLIGHT_PER_WORKER = 4  # trials submitted per worker process at any time
+IN_FLIGHT_PER_WORKER = 4  # tasks (chunks of trials) submitted per worker process at any time
 
 
 def max_workers() -> int:
@@ -146,43 +148,44 @@ def _set_runner(job: TrialJob) -> None:
     _RUNNER = TrialRunner(job)
 
 
-def _work(trial: int) -> TrialRows:
+def _work(trials: list[int]) -> list[TrialRows]:
     assert _RUNNER is not None, "worker not initialized"
-    return _RUNNER(trial)
+    return [_RUNNER(t) for t in trials]
 
 
 class ProcessPoolEngine(Engine):
-    """`workers` processes of `process_pool`, at most `window` trials in flight."""
+    """`workers` processes of `process_pool`, at most `window` chunks of trials in flight (`chunk` trials
+    each; default `chunk_size` of the trials and workers)."""
 
-    def __init__(self, job: TrialJob, workers: int, window: int):
+    def __init__(self, job: TrialJob, workers: int, window: int, chunk: int | None = None):
         self.executor = process_pool(workers, _set_runner, (job,))
-        self.window = window
+        self.workers, self.window, self.chunk = workers, window, chunk
         self.pending: set[Future] = set()  # submitted, not yet finished
-        self.ready: list[Future] = []  # finished, not yet yielded
+        self.ready: list[TrialRows] = []  # finished, not yet yielded
 
     def run(self, trials: Sequence[int]) -> Iterator[TrialRows]:
-        it = iter(trials)
+        size = chunk_size(len(trials), self.workers) if self.chunk is None else self.chunk
+        chunks = (list(trials[i : i + size]) for i in range(0, len(trials), size))
         try:
-            for t in it:
-                self.pending.add(self.executor.submit(_work, t))
+            for c in chunks:
+                self.pending.add(self.executor.submit(_work, c))
                 if len(self.pending) >= self.window:
                     break
             while self.pending:
                 done, self.pending = wait(self.pending, return_when=FIRST_COMPLETED)
-                self.ready = sorted(done, key=lambda f: f.result().trial if f.exception() is None else -1)
-                while self.ready:
-                    rows = self.ready[0].result()
-                    self.ready.pop(0)
-                    yield rows
-                    nxt = next(it, None)
+                self.ready = sorted((r for f in done for r in f.result()), key=lambda r: r.trial)
+                for _ in done:
+                    nxt = next(chunks, None)
                     if nxt is not None:
                         self.pending.add(self.executor.submit(_work, nxt))
+                while self.ready:
+                    yield self.ready.pop(0)
         except BrokenProcessPool as exc:
             raise WorkerLost(str(exc)) from exc
 
     def finished(self) -> list[TrialRows]:
-        done = [*self.ready, *(f for f in self.pending if f.done())]
-        return [f.result() for f in done if not f.cancelled() and f.exception() is None]
+        done = [f for f in self.pending if f.done() and not f.cancelled() and f.exception() is None]
+        return [*self.ready, *(r for f in done for r in f.result())]
 
     def close(self, cancel: bool = False) -> None:
         if cancel:
