@@ -14,11 +14,13 @@ $(VENV)/installed: pyproject.toml $(LOCK)
 	$(PY) -m pip install --quiet $(if $(LOCK),-c $(LOCK)) -e '.[dev]'
 	touch $@
 
-# The numba kernels compiled once into numba's disk cache, again whenever their source changes (every kernel
-# module of avp_cli/kernels/, and arrays.py whose constants they compile in; each kernel is stamped with them all).
-$(VENV)/kernels-compiled: $(VENV)/installed $(wildcard avp_cli/kernels/*.py) avp_cli/planning/sparse_kernel.py avp_cli/core/arrays.py
-	$(PY) -c "from avp_cli import kernels; kernels.warm_up()"
-	$(PY) -c "from avp_cli.planning import sparse_kernel; sparse_kernel.warm_up()"
+# The paper's path of the numba kernels (the GMM update, estimates and criterion: what `make table1` calls)
+# compiled once into numba's disk cache, again whenever their source changes (every kernel module of
+# avp_cli/kernels/, and arrays.py whose constants they compile in; each kernel is stamped with them all). The
+# other kernels compile on first use, into the same cache (a run compiles those of its methods before its
+# workers start).
+$(VENV)/kernels-compiled: $(VENV)/installed $(wildcard avp_cli/kernels/*.py) avp_cli/core/arrays.py
+	$(PY) -c "from avp_cli import kernels; kernels.warm_up(('update', 'estimates', 'planner'))"
 	touch $@
 
 install: $(VENV)/installed $(VENV)/kernels-compiled

@@ -39,6 +39,8 @@ as straight scalar code doing the general path's operations in the same order, s
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from avp_cli.kernels.estimates import merged_moments, mode
@@ -57,25 +59,36 @@ __all__ = [
     "shift_grid",
     "tiny_problem",
     "warm_up",
+    "GROUPS",
 ]
 
 
-def _all_kernels() -> tuple:
-    """Every compiled kernel: these and those of `expected`, `negative`, `information` and `particles` (imported
-    on first use, as the criteria and filters that need them do)."""
+def _group_kernels() -> dict[str, tuple]:
+    """The kernels of each group (`GROUPS`), imported on first use as the criteria and filters that need them
+    do."""
     from avp_cli.kernels import expected, information, negative, particles
 
-    return (
-        gmm_update,
-        planner_scores,
-        detection_probabilities,
-        merged_moments,
-        mode,
-        *expected.KERNELS,
-        *negative.KERNELS,
-        *information.KERNELS,
-        *particles.KERNELS,
-    )
+    return {
+        "update": (gmm_update,),
+        "estimates": (merged_moments, mode),
+        "planner": (planner_scores,),
+        "expected": expected.KERNELS,
+        "negative": negative.KERNELS,
+        "information": information.KERNELS,
+        "particles": particles.KERNELS,
+        "tests": (detection_probabilities,),
+    }
+
+
+#: The groups of kernels a run compiles only when its methods call them (`planning.methods.kernel_groups`):
+#: the GMM filter's update and estimates, the paper's criterion, the expected-entropy criterion, the
+#: non-detection update, mutual information, the particle peers; "tests" is a kernel only the tests call.
+GROUPS = ("update", "estimates", "planner", "expected", "negative", "information", "particles", "tests")
+
+
+def _all_kernels() -> tuple:
+    """Every compiled kernel, group by group."""
+    return tuple(k for group in _group_kernels().values() for k in group)
 
 
 def __getattr__(name: str):
@@ -84,19 +97,37 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def warm_up() -> dict[str, int]:
-    """Compile (or load from numba's cache) every kernel for the argument types the backend passes, on tiny
-    inputs, also those of `expected`, `negative`, `information` and `particles`; returns {kernel: cache hits}
-    (0 when it was compiled here). Call before forking workers."""
+def _warm(group: str) -> None:
+    """Call the kernels of `group` on tiny inputs (compiling them, or loading them from numba's cache)."""
     from avp_cli.kernels import expected, information, negative, particles
 
     lw, m, c, counts, t_lw, t_m, t_c, floor, pidx = tiny_problem()
     consts = constants()
-    gmm_update(*update_arguments(True), consts)
-    planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, consts)
-    detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
-    merged_moments(lw, m, c, counts, pidx)
-    mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
-    for module in (expected, negative, information, particles):
-        module.warm_up()
-    return {kernel.py_func.__name__: sum(kernel.stats.cache_hits.values()) for kernel in _all_kernels()}
+    if group == "update":
+        gmm_update(*update_arguments(True), consts)
+    elif group == "estimates":
+        merged_moments(lw, m, c, counts, pidx)
+        mode(lw[0].copy(), m[0].copy(), c[0].copy(), pidx, 100, 1e-9, 8, consts)
+    elif group == "planner":
+        planner_scores(lw, m, c, counts, t_lw, t_m, t_c, floor, np.log(floor), pidx, 4, consts)
+    elif group == "tests":
+        detection_probabilities(lw, m, c, counts, t_lw, t_m, t_c, floor, pidx, consts)
+    else:
+        {"expected": expected, "negative": negative, "information": information, "particles": particles}[
+            group
+        ].warm_up()
+
+
+def warm_up(groups: Iterable[str] | None = None) -> dict[str, int]:
+    """Compile (or load from numba's cache) the kernels of `groups` (`GROUPS`; default all) for the argument
+    types the backend passes, on tiny inputs; returns {kernel: cache hits} of those kernels (0 when it was
+    compiled here). Call before forking workers. A cold compile of all takes ≈ 130 CPU-s, of the paper's
+    path (update, estimates, planner) ≈ 48 (docs/performance.md)."""
+    chosen = GROUPS if groups is None else tuple(g for g in GROUPS if g in set(groups))
+    unknown = set(groups or ()) - set(GROUPS)
+    if unknown:
+        raise ValueError(f"unknown kernel groups {sorted(unknown)} (known: {', '.join(GROUPS)})")
+    for group in chosen:
+        _warm(group)
+    of = _group_kernels()
+    return {k.py_func.__name__: sum(k.stats.cache_hits.values()) for g in chosen for k in of[g]}

@@ -167,6 +167,7 @@ class Entry:
 
     build: Callable  # (setup) -> Criterion, or the whole Strategy when `own_chooser`
     own_chooser: bool = False  # the factory builds the strategy (it chooses by itself: the lookahead)
+    kernels: tuple[str, ...] = ()  # the groups of numba kernels it calls (`kernel_groups`)
 
 
 @dataclass(frozen=True)
@@ -177,6 +178,7 @@ class EstimatorKind:
     build: Callable  # (setup, method, rng) -> Estimator
     criteria: dict[str, Entry] = field(default_factory=dict)  # name -> its entry
     bounds: tuple[str, ...] = (PAPER_CRITERION,)
+    kernels: tuple[str, ...] = ()  # the groups of numba kernels its filter calls (`avp_cli.kernels.GROUPS`)
 
     def entropy_bound(self, criterion: str) -> str:
         return criterion if criterion in self.bounds else self.bounds[0]
@@ -186,27 +188,33 @@ ESTIMATORS: dict[str, EstimatorKind] = {
     "gmm": EstimatorKind(
         _gmm_estimator,
         {
-            "merged_upper_bound": Entry(_gmm_entropy("merged_upper_bound")),
-            "huber_upper_bound": Entry(_gmm_entropy("huber_upper_bound")),
+            "merged_upper_bound": Entry(_gmm_entropy("merged_upper_bound"), kernels=("planner",)),
+            "huber_upper_bound": Entry(_gmm_entropy("huber_upper_bound")),  # numpy only (no kernel)
             "huber_lower_bound": Entry(_gmm_entropy("huber_lower_bound")),
             "mutual_information": Entry(
-                _mutual_information(lambda cfg: cfg.planner.mc_samples, lambda cfg: cfg.filter.negative_information)
+                _mutual_information(lambda cfg: cfg.planner.mc_samples, lambda cfg: cfg.filter.negative_information),
+                kernels=("information", "particles"),
             ),
-            "expected_entropy": Entry(_expected_entropy),
-            "lookahead_expected_entropy": Entry(_lookahead(_expected_entropy), own_chooser=True),
-            "sparse_expected_entropy": Entry(_sparse_expected_entropy),  # image feature types (experiment B)
+            "expected_entropy": Entry(_expected_entropy, kernels=("expected",)),
+            "lookahead_expected_entropy": Entry(_lookahead(_expected_entropy), own_chooser=True, kernels=("expected",)),
+            # image feature types (experiment B); its kernel is `planning.sparse_kernel`'s
+            "sparse_expected_entropy": Entry(_sparse_expected_entropy, kernels=("sparse",)),
         },
         bounds=tuple(BATCHED_CRITERIA),
+        kernels=("update", "estimates"),
     ),
     "particles": EstimatorKind(
         _particle_estimator,
         {
-            "merged_upper_bound": Entry(_particle_entropy("merged_upper_bound")),
-            "parzen": Entry(_particle_entropy("parzen")),
+            "merged_upper_bound": Entry(_particle_entropy("merged_upper_bound"), kernels=("particles",)),
+            "parzen": Entry(_particle_entropy("parzen"), kernels=("particles",)),
             # every particle, weighted; the particle filter never multiplies in non-detections
-            "mutual_information": Entry(_mutual_information(lambda cfg: None, lambda cfg: False)),
+            "mutual_information": Entry(
+                _mutual_information(lambda cfg: None, lambda cfg: False), kernels=("information", "particles")
+            ),
         },
         bounds=PARTICLE_BOUNDS,
+        kernels=("particles", "information"),  # its likelihoods of the sampled states: `sample_probabilities`
     ),
 }
 
@@ -227,6 +235,33 @@ def criteria_of(estimator: str) -> tuple[str, ...]:
 def own_choosers() -> tuple[str, ...]:
     """The criteria of any estimator whose entry builds a chooser of its own (the lookahead), registry order."""
     return tuple(dict.fromkeys(c for kind in ESTIMATORS.values() for c, e in kind.criteria.items() if e.own_chooser))
+
+
+def kernel_groups(methods: Sequence[Method], negative_information: bool) -> tuple[str, ...]:
+    """The groups of numba kernels that trials of `methods` call on the numba backend (`avp_cli.kernels.GROUPS`,
+    and "sparse" for the image criterion): each estimator's filter (with the non-detection update when the GMM
+    filter uses negative information) and each planned method's criterion; `warm_kernels` compiles them."""
+    groups: list[str] = []
+    for m in methods:
+        kind = ESTIMATORS[m.estimator]
+        groups += kind.kernels
+        if m.estimator == "gmm" and negative_information:
+            groups.append("negative")
+        if m.strategy == PLANNED:
+            groups += kind.criteria[m.criterion].kernels
+    return tuple(dict.fromkeys(groups))
+
+
+def warm_kernels(groups: Sequence[str]) -> None:
+    """Compile (or load from numba's cache) the kernel groups of `kernel_groups`: those of `avp_cli.kernels`,
+    and "sparse", the image criterion's (`avp_cli.planning.sparse_kernel`)."""
+    from avp_cli import kernels
+
+    kernels.warm_up([g for g in groups if g != "sparse"])
+    if "sparse" in groups:
+        from avp_cli.planning import sparse_kernel
+
+        sparse_kernel.warm_up()
 
 
 def criteria_help() -> str:

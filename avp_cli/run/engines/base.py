@@ -17,7 +17,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
 
-from avp_cli.planning.methods import Method
+from avp_cli.planning.methods import Method, kernel_groups
 from avp_cli.run.records import csv_values, result_columns, result_row, step_columns, step_rows
 from avp_cli.run.trials import TrialSetup, run_trial_thresholds
 from avp_cli.sensors import kinds as experiment_kinds
@@ -42,6 +42,14 @@ class TrialJob:
     combos: tuple[tuple[str, str, str, float], ...]  # (estimator, strategy, planner, threshold) of each row
     record_steps: bool  # also produce the steps rows
     backend: str = "numba"  # of the GMM estimator and its criterion (`avp_cli.filtering.backend`); same rows
+
+    def kernel_groups(self) -> tuple[str, ...]:
+        """The numba kernel groups its trials call (`planning.methods.kernel_groups`; none on numpy)."""
+        if self.backend != "numba":
+            return ()
+        methods = [Method(e, s, p) for e, s, p, _ in self.combos]
+        negative = bool((self.config.get("filter") or {}).get("negative_information", False))
+        return kernel_groups(methods, negative)
 
 
 @dataclass(frozen=True)

@@ -218,11 +218,11 @@ class LocalEngines(EngineKind):
         return workers
 
     def engine(self, job: TrialJob, *, address: str | None, workers: int, todo: int, likelihood_sha256: str) -> Engine:
-        """Numba kernels compiled (or loaded from numba's disk cache) here first, before the workers fork."""
-        if job.backend == "numba":
-            from avp_cli import kernels
+        """The numba kernels the job calls compiled (or loaded from numba's disk cache) here first, before the
+        workers fork."""
+        from avp_cli.planning.methods import warm_kernels
 
-            kernels.warm_up()
+        warm_kernels(job.kernel_groups())
         return local_engine(job, min(workers, max(todo, 1)))
 
 
