@@ -136,22 +136,19 @@ def bench(
 
 
 def _profile(kind, cfg, config: Path, likelihoods: Path | None, trials: int, as_json: bool, backend: str) -> None:
-    from avp_cli import kernels
-    from avp_cli.planning.methods import expand
+    from avp_cli.planning.methods import expand, kernel_groups, warm_kernels
     from avp_cli.run.engines.local import one_blas_thread
+    from avp_cli.sensors.base import ExperimentKind
     from avp_cli.studies.profile import profile_trials, render_profile
 
     if trials < 1:
         raise UserError(f"--trials must be ≥ 1 with --profile (got {trials})")
-    try:
-        setup = kind.bench_setup(cfg, config, likelihoods, backend)
-    except UserError:
-        raise UserError(
-            f"{config}: --profile times synthetic and table-top configs, not a {kind.name} config"
-        ) from None
-    if backend == "numba":
-        kernels.warm_up()
+    if type(kind).bench_setup is ExperimentKind.bench_setup:  # the kind replays no trial setup (the image kind)
+        raise UserError(f"{config}: --profile times synthetic and table-top configs, not {kind.name} configs")
+    setup = kind.bench_setup(cfg, config, likelihoods, backend)
     methods = expand([cfg.estimator.kind], cfg.trials.strategies, [cfg.planner.criterion])
+    if backend == "numba":  # the kernels its methods call, compiled before the timing
+        warm_kernels(kernel_groups(methods, bool(getattr(cfg.filter, "negative_information", False))))
     with one_blas_thread():  # as trials run (`avp_cli.run.runner`)
         result = profile_trials(setup, methods, cfg.trials.stop.angular_std_deg, trials)
     print(json.dumps({**result, "backend": backend}) if as_json else render_profile(result))
