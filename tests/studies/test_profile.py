@@ -1,11 +1,13 @@
 """The trial profile: the timed trial loop makes the same draws and choices as a plain one, every phase is
-a share of the total, and `avp bench --profile` prints the split."""
+a share of the total, and `avp bench --profile` prints the split
+(refusing what it cannot split)."""
 
 from __future__ import annotations
 
 import json
 
 import numpy as np
+from helpers import ROOT
 from typer.testing import CliRunner
 
 from avp_cli.cli.main import app
@@ -55,7 +57,7 @@ def test_the_phases_add_up_to_the_total(tiny_two_objects):
     assert planned["phases_ms"]["plan"] > random["phases_ms"]["plan"]  # a criterion over every candidate
 
 
-def test_bench_profile_prints_the_split_and_refuses_zero_trials(tiny_two_objects, tmp_path):
+def test_bench_profile_prints_the_split_and_refuses_zero_trials_and_image_configs(tiny_two_objects, tmp_path):
     t = tiny_two_objects
     result = CliRunner().invoke(
         app,
@@ -69,3 +71,8 @@ def test_bench_profile_prints_the_split_and_refuses_zero_trials(tiny_two_objects
     bad = CliRunner().invoke(app, ["bench", str(t.config_path), "--profile", "--trials", "0"])
     assert bad.exit_code == 2
     assert bad.stderr == "error: --trials must be ≥ 1 with --profile (got 0)\n"
+
+    image = ROOT / "configs" / "jam_tin.yaml"
+    bad = CliRunner().invoke(app, ["bench", str(image), "--profile"])
+    assert bad.exit_code == 2
+    assert bad.stderr == f"error: {image}: --profile times synthetic and table-top configs, not image configs\n"
