@@ -145,12 +145,18 @@ class OutcomeModel(Protocol):
 class Strategy(Protocol):
     """Chooses the next viewpoint from the current estimate."""
 
-    name: str  # the strategy ("random", "planned")
+    name: str  # the strategy ("random", "planned", "oracle")
     criterion_name: str  # the registry name of the criterion it ranks by ("random" for none)
     stop_aware: bool  # whether its choices depend on the trial's stop rule (then `for_stop`)
+    knows_truth: bool  # whether it reads the trial's truth (the oracle of headroom studies; then `for_truth`)
 
     def for_stop(self, class_probability: float, angular_std_rad: float) -> Strategy:
         """This strategy choosing for that stop rule (only when `stop_aware`)."""
+        ...
+
+    def for_truth(self, probabilities: np.ndarray) -> Strategy:
+        """This strategy for a trial whose true detection probabilities are `probabilities` (V, F) (only when
+        `knows_truth`)."""
         ...
 
     def choose(self, estimator: Any, visits: np.ndarray, current: int, rng: np.random.Generator) -> int:
@@ -171,3 +177,9 @@ class Chooser:
     def for_stop(self, class_probability: float, angular_std_rad: float) -> Chooser:
         """This chooser choosing for that stop rule; only when `stop_aware`."""
         raise TypeError(f"the {self.name} chooser does not depend on the stop rule (its stop_aware is false)")
+
+    knows_truth = False  # a chooser reads only the estimate, unless it is the oracle
+
+    def for_truth(self, probabilities: np.ndarray) -> Chooser:
+        """This chooser for a trial of that truth; only when `knows_truth`."""
+        raise TypeError(f"the {self.name} chooser does not read the truth (its knows_truth is false)")

@@ -29,7 +29,8 @@ from avp_cli.planning.base import Criterion
 
 RANDOM = "random"
 PLANNED = "planned"
-STRATEGIES = (RANDOM, PLANNED)
+ORACLE = "oracle"  # knows the truth (`avp_cli.planning.oracle`): headroom studies only, no robot could run it
+STRATEGIES = (RANDOM, PLANNED, ORACLE)
 PAPER_CRITERION = "merged_upper_bound"  # eq. 12
 
 
@@ -37,8 +38,8 @@ PAPER_CRITERION = "merged_upper_bound"  # eq. 12
 class Method:
     """What a trial runs: an estimator, a strategy and, for `planned`, its criterion.
 
-    The criterion of `random` is always "random" and that of `planned` defaults to the paper's, so
-    `Method("gmm", "random")` equals `Method("gmm", "random", "random")`.
+    The criterion of `random` is always "random" (of `oracle` "oracle") and that of `planned` defaults to the
+    paper's, so `Method("gmm", "random")` equals `Method("gmm", "random", "random")`.
     """
 
     estimator: str
@@ -46,7 +47,7 @@ class Method:
     criterion: str = ""  # "" (or None): the strategy's default
 
     def __post_init__(self):
-        criterion = RANDOM if self.strategy == RANDOM else (self.criterion or PAPER_CRITERION)
+        criterion = self.strategy if self.strategy in (RANDOM, ORACLE) else (self.criterion or PAPER_CRITERION)
         object.__setattr__(self, "criterion", criterion)
 
 
@@ -280,6 +281,11 @@ def check(method: Method) -> None:
         raise ValueError(f"unknown estimator {method.estimator!r} (known: {', '.join(ESTIMATORS)})")
     if method.strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {method.strategy!r} (known: {', '.join(STRATEGIES)})")
+    if method.strategy == ORACLE and method.estimator != "gmm":
+        raise ValueError(
+            f"the oracle strategy runs on the gmm estimator (its belief is copied per outcome), "
+            f"not {method.estimator!r}"
+        )
     if method.strategy == PLANNED and method.criterion not in ESTIMATORS[method.estimator].criteria:
         raise ValueError(
             f"planner {method.criterion!r} is not available for estimator {method.estimator!r} "
@@ -305,8 +311,9 @@ def expand(estimators: Sequence[str], strategies: Sequence[str], criteria: Seque
     out = []
     for e in estimators:
         for s in strategies:
-            if s == RANDOM:
-                out.append(Method(e, RANDOM))
+            if s in (RANDOM, ORACLE):
+                check(Method(e, s))
+                out.append(Method(e, s))
             else:
                 out += [Method(e, s, p) for p in criteria if p in ESTIMATORS[e].criteria]
     return out
@@ -328,6 +335,11 @@ def build_strategy(setup, method: Method):
     cfg = setup.config
     if method.strategy == RANDOM:
         return RandomChooser(cfg.n_viewpoints)
+    if method.strategy == ORACLE:
+        from avp_cli.planning.oracle import OracleChooser
+
+        p = cfg.planner
+        return OracleChooser(int(np.flatnonzero(cfg.periodic)[0]), p.enumerated_features, p.outcome_epsilon)
     assert method.criterion is not None  # set by Method.__post_init__
     entry = ESTIMATORS[method.estimator].criteria[method.criterion]
     criterion = entry.build(setup)

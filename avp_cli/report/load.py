@@ -24,6 +24,7 @@ import pandas as pd
 from avp_cli.errors import UserError, shown
 from avp_cli.io.outputs import sidecar_paths
 from avp_cli.io.yaml_input import read_yaml
+from avp_cli.planning.methods import ORACLE, RANDOM
 from avp_cli.run.records import (
     BOOLEAN_TEXT,
     NUMBER_KINDS,
@@ -39,7 +40,6 @@ _THRESHOLD = "stop_angular_std_deg"
 GROUP = ["config", "estimator", "strategy", "planner", "stop_angular_std_deg"]
 """A group of rows: one method at one threshold of one config."""
 METHOD = ["estimator", "strategy", "planner"]
-RANDOM = "random"
 HASH = "config_hash"
 BASE = "base_config"
 """The config's name; `config` is the sweep point for the rows of a sweep."""
@@ -66,11 +66,12 @@ def printable(text) -> str:
 
 
 def method_label(row: Mapping) -> str:
-    """`estimator strategy`, with `/planner` when the planner is not the strategy's name."""
+    """`estimator strategy`, with `/planner` when the planner is not the strategy's name; the oracle marked as
+    knowing the truth (no robot could run it)."""
     label = f"{row['estimator']} {row['strategy']}"
     if row["strategy"] != RANDOM and row["planner"] != row["strategy"]:
         label += f"/{row['planner']}"
-    return label
+    return label + " (knows the truth)" if row["strategy"] == ORACLE else label
 
 
 # ------------------------------------------------------------------------------------------------ one file

@@ -53,6 +53,8 @@ def run_trial_thresholds(
     truth = setup.draw_truth(rng)
     estimator = setup.estimator(method, rng.spawn(1)[0])  # spawning draws nothing from the trial stream
     observe = setup.observer(truth, rng)  # draws any per-trial sensor condition (the image experiment's)
+    if strategy.knows_truth:  # the oracle of headroom studies (no robot could run it): the true P(detected)
+        strategy = strategy.for_truth(setup.true_detection_probabilities(truth))
     ang = int(np.flatnonzero(cfg.periodic)[0])
     visits = np.zeros(cfg.n_viewpoints)
     viewpoint = truth.start_viewpoint

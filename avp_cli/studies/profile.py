@@ -85,6 +85,9 @@ class _TimedStrategy:
     def for_stop(self, *args: Any) -> _TimedStrategy:
         return _TimedStrategy(self._inner.for_stop(*args), self._clock)
 
+    def for_truth(self, *args: Any) -> _TimedStrategy:
+        return _TimedStrategy(self._inner.for_truth(*args), self._clock)
+
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
 

@@ -186,7 +186,7 @@ BAD = [
     (
         "unknown strategy",
         _set(("trials", "strategies"), ["random", "greedy"]),
-        "trials.strategies[1]: 'greedy' is not allowed; input should be 'random' or 'planned'",
+        "trials.strategies[1]: 'greedy' is not allowed; input should be 'random', 'planned' or 'oracle'",
     ),
     (
         "stop threshold 0",

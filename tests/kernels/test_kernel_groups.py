@@ -1,5 +1,5 @@
 """The kernel groups a run compiles before its workers start are exactly those its methods call: every
-method of the registry (the GMM filter with and without negative information, the particle filter) runs
+method of the registry (the GMM filter with and without negative information, the particle filter, the oracle) runs
 trials on the numba backend with each compiled entry point recording its calls."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 from avp_cli import kernels
 from avp_cli.config.schema import Config
 from avp_cli.filtering.backend import BackendNote
-from avp_cli.planning.methods import ESTIMATORS, RANDOM, Method, kernel_groups
+from avp_cli.planning.methods import ESTIMATORS, ORACLE, RANDOM, Method, kernel_groups
 from avp_cli.run.trials import TrialSetup, run_trial_thresholds
 
 CASES = [
@@ -23,7 +23,7 @@ CASES = [
     for criterion in kind.criteria
     if criterion != "sparse_expected_entropy"  # the image kind's (tests/sensors/image)
     for negative in ((False, True) if estimator == "gmm" else (False,))
-]
+] + [("gmm", ORACLE, False), ("gmm", ORACLE, True)]  # the oracle: the filter's update per outcome
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -56,7 +56,8 @@ def test_a_run_warms_the_kernels_its_methods_call(tiny_two_objects, monkeypatch,
     if estimator == "particles":
         d["estimator"] = {"kind": "particles", "count": 200}
     setup = TrialSetup.build(Config.model_validate(d), tiny_two_objects.table, backend="numba")
-    methods = [Method(estimator, RANDOM), Method(estimator, "planned", criterion)]
+    planned = Method(estimator, ORACLE) if criterion == ORACLE else Method(estimator, "planned", criterion)
+    methods = [Method(estimator, RANDOM), planned]
     called = _record_calls(monkeypatch)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BackendNote)  # the Huber bounds have no kernel: they say so, and run on numpy

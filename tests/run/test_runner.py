@@ -242,8 +242,11 @@ def test_cli_default_paths_and_summary(tiny_dir):
         (["--threshold", "-5"], "--threshold must be a positive angle in degrees (got -5)"),
         (["--threshold", "0"], "--threshold must be a positive angle in degrees (got 0)"),
         (["--threshold", "nan"], "--threshold must be a positive angle in degrees (got nan)"),
-        (["--strategy", "greedy"], "unknown strategy 'greedy' (known: random, planned)"),
-        (["--strategy", "random", "--strategy", "Planned"], "unknown strategy 'Planned' (known: random, planned)"),
+        (["--strategy", "greedy"], "unknown strategy 'greedy' (known: random, planned, oracle)"),
+        (
+            ["--strategy", "random", "--strategy", "Planned"],
+            "unknown strategy 'Planned' (known: random, planned, oracle)",
+        ),
         (["--estimator", "kalman"], "unknown estimator 'kalman' (known: gmm, particles)"),
         (["--resume", "--force"], "--resume keeps the finished trials and --force overwrites them; give one of them"),
         (["--out", "data"], "--out data is a directory; give a CSV file name"),

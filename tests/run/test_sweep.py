@@ -152,8 +152,7 @@ def test_points_are_the_cartesian_product_and_row_keys_share_runs(tiny_dir):
         (
             ["--set", "trials.strategies=random,plan"],
             "--set trials.strategies=random,plan: trials.strategies[0]: 'plan' is not allowed; input should be "
-            "'random' or "
-            "'planned'",
+            "'random', 'planned' or 'oracle'",
         ),
         (
             ["--set", "trials.stop.angular_std_deg=10,20", "--threshold", "5"],

@@ -86,7 +86,7 @@ def test_one_pass_over_thresholds_equals_separate_runs(tiny_two_objects, strateg
 class _ThresholdChooser:
     """A chooser whose step depends on the stop threshold it was made for (as a stop-aware criterion's)."""
 
-    name, criterion_name, stop_aware = "planned", "threshold_steps", True
+    name, criterion_name, stop_aware, knows_truth = "planned", "threshold_steps", True, False
 
     def __init__(self, n_viewpoints: int, made_for: list, threshold_rad: float | None = None):
         self.n, self.made_for, self.threshold = n_viewpoints, made_for, threshold_rad

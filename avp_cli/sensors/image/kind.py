@@ -110,6 +110,11 @@ class ImageKind(ExperimentKind):
         for m in methods:
             if m.estimator != "gmm":
                 raise UserError(f"the image experiment runs the gmm estimator only (got --estimator {m.estimator})")
+            if m.strategy == "oracle":
+                raise UserError(
+                    "the oracle strategy reads the sensor's true detection probabilities, which the image "
+                    "experiment's matches do not have (synthetic and table-top configs)"
+                )
             if m.strategy != "random" and m.criterion not in IMAGE_CRITERIA:
                 raise UserError(
                     f"the image experiment plans with {', '.join(IMAGE_CRITERIA)} (got --planner "

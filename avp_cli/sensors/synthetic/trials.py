@@ -51,6 +51,11 @@ class TrialSetup:
         """The trial's sensor: viewpoint index → detections (F,) bool, drawn from the trial's stream `rng`."""
         return lambda viewpoint: self.sensor.observe(truth.object_index, truth.pose, viewpoint, rng)
 
+    def true_detection_probabilities(self, truth: Truth) -> np.ndarray:
+        """(V, F) the sensor's probability of detecting each feature from each viewpoint at the truth (what
+        only the oracle strategy reads)."""
+        return self.sensor.detection_probability_of(truth.object_index, np.asarray(truth.pose, dtype=float)[None])[0]
+
     def draw_truth(self, rng: np.random.Generator) -> Truth:
         """The trial's truth, the first draws of its stream (`draw_truth`)."""
         return draw_truth(self.config, rng)
