@@ -249,7 +249,7 @@ def build_html(page: ReportPage) -> str:
         if "sweep.png" in figures:
             body += _png(figures["sweep.png"])
         sections.append(("sweep", "Sweep", body))
-    for name in ("table1", "paired", "accuracy"):
+    for name in ("table1", "paired", "accuracy", "headroom"):
         if name in tables:
             notes = page.notes.get(name, ())
             sections.append((name, TITLES[name].split(":")[0], _table_section(name, tables[name], notes)))

@@ -35,9 +35,11 @@ TITLES = {
     "table1": "Table I: views and errors per method and threshold",
     "accuracy": "Accuracy: error quantiles, flipped angles, calibration (truth within 2σ)",
     "paired": "Paired comparison with random (same trials): method − random",
+    "headroom": "Headroom: each planner's share of what the oracle (it knows the truth) saves over random",
 }
-TABLE_FILES = ("table1.md", "table1.csv", "paired.csv", "sweep.csv")
-"""What `write_tables` writes into its directory (sweep.csv for the results of a sweep)."""
+TABLE_FILES = ("table1.md", "table1.csv", "paired.csv", "sweep.csv", "headroom.csv")
+"""What `write_tables` writes into its directory (sweep.csv for the results of a sweep, headroom.csv for results
+with an oracle's)."""
 EMPTY = {"paired": "(no planned method with a random baseline on the same trials)"}
 
 
@@ -155,6 +157,22 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
         num("ratio", "ratio", 3),
         num("paper Δ views", "paper_mean_difference", when="paper_mean_difference"),
         num("paper ratio", "paper_ratio", 3, when="paper_mean_difference"),
+    ),
+    "headroom": (
+        *LEAD,
+        Column("pairs", lambda r: str(r["pairs"])),
+        num("views (random)", "mean_views_random"),
+        num("views (oracle)", "mean_views_oracle"),
+        num("views", "mean_views"),
+        Column(
+            "oracle × random (95 % CI)",
+            lambda r: _ci(r["oracle_ratio"], r["oracle_ratio_ci_low"], r["oracle_ratio_ci_high"], 3, n=r["pairs"]),
+        ),
+        num("× random", "ratio", 3),
+        Column(
+            "share of the oracle's gain (95 % CI)",
+            lambda r: _ci(r["share"], r["share_ci_low"], r["share_ci_high"], 3, n=r["pairs"]),
+        ),
     ),
 }
 """The markdown columns of each table, in order (the sweep table's: `sweep_columns`)."""
@@ -276,18 +294,19 @@ def render(
 def write_tables(
     tables: Mapping[str, pd.DataFrame], out_dir: Path, notes: Mapping[str, Sequence[str]] | None = None
 ) -> list[Path]:
-    """Write `table1.md` (all tables, with their notes), `table1.csv` (merged Table I), `paired.csv` and
-    for a sweep `sweep.csv`."""
+    """Write `table1.md` (all tables, with their notes), `table1.csv` (merged Table I), `paired.csv`, for a
+    sweep `sweep.csv` and with an oracle `headroom.csv`."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    md, csv, paired, sweep = (out_dir / name for name in TABLE_FILES)
+    md, csv, paired, sweep, room = (out_dir / name for name in TABLE_FILES)
     md.write_text(render(tables, "markdown", notes))
     csv.write_text(render(tables, "csv"))
     paths = [md, csv]
     if "paired" in tables:
         csv_safe(tables["paired"]).to_csv(paired, index=False)
         paths.append(paired)
-    if "sweep" in tables:
-        csv_safe(tables["sweep"]).to_csv(sweep, index=False)
-        paths.append(sweep)
+    for name, path in (("sweep", sweep), ("headroom", room)):
+        if name in tables:
+            csv_safe(tables[name]).to_csv(path, index=False)
+            paths.append(path)
     return paths

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from avp_cli.planning.methods import ORACLE, PLANNED
 from avp_cli.report.load import BASE, GROUP, RANDOM, swept_keys
 from avp_cli.run.records import RESULT_BOUNDS
 
@@ -285,14 +286,56 @@ def sweep_table(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def headroom(df: pd.DataFrame) -> pd.DataFrame:
+    """How much of what any planner could save each planned method takes: per config and threshold where the
+    oracle ran (`avp_cli.planning.oracle`, it knows the truth), each planned method of the oracle's estimator
+    beside the random strategy and the oracle of that estimator, on the trials all three ran: their mean
+    views, the oracle × random ratio and the method's share of the oracle's gain, (random − method) /
+    (random − oracle), each with its delta-method 95 % CI (`ratio_ci`). Empty without oracle rows."""
+    rows = []
+    keys = ["config", "stop_angular_std_deg", "estimator"]
+    for (config, thr, est), g in df[df["strategy"] == ORACLE].groupby(keys, sort=True):
+        point = df[(df["config"] == config) & (df["stop_angular_std_deg"] == thr) & (df["estimator"] == est)]
+        rnd = point[point["strategy"] == RANDOM]
+        for planner, m in point[point["strategy"] == PLANNED].groupby("planner", sort=True):
+            common = np.intersect1d(np.intersect1d(g["trial"], rnd["trial"]), m["trial"])
+            if not common.size:
+                continue
+            r, o, p = (x.set_index("trial").loc[common, "views"].to_numpy(dtype=float) for x in (rnd, g, m))
+            ratio, ratio_low, ratio_high = ratio_ci(o, r)
+            share, share_low, share_high = ratio_ci(r - p, r - o) if (r - o).mean() > 0 else (math.nan,) * 3
+            rows.append(
+                {
+                    "config": config,
+                    "stop_angular_std_deg": thr,
+                    "estimator": est,
+                    "strategy": PLANNED,
+                    "planner": planner,
+                    "pairs": int(common.size),
+                    "mean_views_random": float(r.mean()),
+                    "mean_views_oracle": float(o.mean()),
+                    "mean_views": float(p.mean()),
+                    "oracle_ratio": ratio,
+                    "oracle_ratio_ci_low": ratio_low,
+                    "oracle_ratio_ci_high": ratio_high,
+                    "ratio": float(p.mean() / r.mean()),
+                    "share": share,
+                    "share_ci_low": share_low,
+                    "share_ci_high": share_high,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
 def report_tables(df: pd.DataFrame, paper: bool = False, guess=None) -> dict[str, pd.DataFrame]:
     """The three tables of the report, in the order they are printed, and for a sweep's rows the sweep
-    table first; `guess` (from `avp_cli.report.baseline.constant_guess`) adds the constant-guess columns to
-    Table I."""
+    table first, with an oracle's rows the headroom table last; `guess` (from
+    `avp_cli.report.baseline.constant_guess`) adds the constant-guess columns to Table I."""
     sweep = sweep_table(df)
     return {
         **({"sweep": sweep} if not sweep.empty else {}),
         "table1": table1(df, paper=paper, guess=guess.errors if guess is not None else None),
         "accuracy": accuracy_table(df),
         "paired": paired_comparison(df, paper=paper),
+        **({"headroom": room} if not (room := headroom(df)).empty else {}),
     }
