@@ -132,6 +132,12 @@ def _expected_entropy(setup):
     )
 
 
+def _stop_expected_entropy(setup):
+    from avp_cli.planning.stop_probability import StopAwareExpectedEntropy
+
+    return StopAwareExpectedEntropy(_expected_entropy(setup), int(np.flatnonzero(setup.config.periodic)[0]))
+
+
 def _sparse_expected_entropy(setup):
     """The image experiment's criterion, built once per setup (`avp_cli.sensors.image.trials`, whose setup has
     no likelihood table: the sensor's model holds the type likelihoods)."""
@@ -198,6 +204,7 @@ ESTIMATORS: dict[str, EstimatorKind] = {
             ),
             "expected_entropy": Entry(_expected_entropy, kernels=("expected",)),
             "lookahead_expected_entropy": Entry(_lookahead(_expected_entropy), own_chooser=True, kernels=("expected",)),
+            "stop_expected_entropy": Entry(_stop_expected_entropy, kernels=("expected",)),
             # image feature types (experiment B); its kernel is `planning.sparse_kernel`'s
             "sparse_expected_entropy": Entry(_sparse_expected_entropy, kernels=("sparse",)),
         },

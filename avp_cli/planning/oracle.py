@@ -23,6 +23,7 @@ import numpy as np
 
 from avp_cli.planning.base import Chooser
 from avp_cli.planning.expected_entropy import binary_entropy, subset_bits
+from avp_cli.planning.stop_probability import stops_after
 
 _TIE = 1e-12  # probabilities of stopping closer than this are equal
 
@@ -71,15 +72,11 @@ class OracleChooser(Chooser):
 
     def after(self, estimator, viewpoint: int, detected: np.ndarray) -> tuple[bool, float]:
         """Whether the stop rule holds after the filter's update with `detected` from `viewpoint`, and the
-        merged angular std (rad) of the most probable class then."""
+        merged angular std (rad) of the most probable class then (`stop_probability.stops_after`)."""
         assert self.class_probability is not None and self.angular_std_rad is not None, "for_stop first"
-        est = copy.copy(estimator)
-        est.update(int(viewpoint), detected)
-        p = est.class_probabilities
-        best = int(np.argmax(p))
-        _, covs = est.merged()
-        std = float(np.sqrt(covs[best][self.angular_dim, self.angular_dim]))
-        return bool(p[best] >= self.class_probability and std <= self.angular_std_rad), std
+        return stops_after(
+            estimator, viewpoint, detected, (self.angular_dim, self.class_probability, self.angular_std_rad)
+        )
 
     def stop_probabilities(self, estimator) -> tuple[np.ndarray, np.ndarray]:
         """(V,) P(stop | a) and (V,) the expected angular std (rad) after a, under the true probabilities."""

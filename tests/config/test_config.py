@@ -181,7 +181,7 @@ BAD = [
         "planner.criterion: 'entropy' is not allowed; input should be 'merged_upper_bound', "
         "'huber_upper_bound', "
         "'huber_lower_bound', 'mutual_information', 'expected_entropy', 'lookahead_expected_entropy', "
-        "'sparse_expected_entropy' or 'parzen'",
+        "'stop_expected_entropy', 'sparse_expected_entropy' or 'parzen'",
     ),
     (
         "unknown strategy",
@@ -616,8 +616,9 @@ def test_aliases_under_the_limit_reach_pydantic_but_the_message_stays_short(tmp_
     criterion = next(line for line in lines if ": planner.criterion: " in line)
     assert criterion.startswith(f"{cfg}: planner.criterion: [[[[...], [...], [...], [...], [...], [...], ...], ")
     names = [repr(c) for c in criterion_names()]
-    assert criterion.endswith(f"is not allowed; input should be {', '.join(names[:-1])} or {names[-1]}")
-    assert len(criterion) < len(str(cfg)) + 450
+    allowed = f"is not allowed; input should be {', '.join(names[:-1])} or {names[-1]}"
+    assert criterion.endswith(allowed)
+    assert len(criterion) < len(str(cfg)) + len(allowed) + 250  # the key and 10^4 values shown in under 250 characters
 
 
 def test_a_long_value_is_shown_elided(tmp_path):
@@ -627,7 +628,10 @@ def test_a_long_value_is_shown_elided(tmp_path):
         _load(tmp_path, data)
     message = str(err.value)
     assert message.startswith(f"{tmp_path / 'c.yaml'}: planner.criterion: 'xxxxxxxxxxxx")
-    assert "..." in message and len(message) < 400
+    names = [repr(c) for c in criterion_names()]
+    allowed = f"is not allowed; input should be {', '.join(names[:-1])} or {names[-1]}"
+    assert message.endswith(allowed)
+    assert "..." in message and len(message) < len(str(tmp_path / "c.yaml")) + len(allowed) + 120  # 10^5 x's elided
 
 
 def test_anchors_and_merge_keys_within_the_limit_still_work(tmp_path):

@@ -41,8 +41,11 @@ def test_every_registered_criterion_is_a_criterion_declaring_its_needs(tiny_two_
     criterion = strategy.criterion
     assert isinstance(strategy, GreedyChooser) and isinstance(criterion, Criterion)
     assert criterion.name == name == strategy.criterion_name
-    assert criterion.stop_aware is False and strategy.stop_aware is False
+    stop_aware = name == "stop_expected_entropy"  # its scores weigh the chance of stopping by the rule
+    assert criterion.stop_aware is stop_aware and strategy.stop_aware is stop_aware
     assert criterion.provides_outcomes is (name == "expected_entropy")
+    if stop_aware:
+        criterion = criterion.for_stop(0.95, np.deg2rad(17.5))
     scores = criterion.scores(
         setup.estimator(Method(estimator, "planned", name), np.random.default_rng(0)), np.random.default_rng(1)
     )

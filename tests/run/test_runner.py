@@ -318,7 +318,7 @@ def test_planner_without_its_estimator_is_refused(tiny_dir):
     assert res.stderr == (
         "error: planner 'parzen' is not available for estimator gmm (known: expected_entropy, huber_lower_bound, "
         "huber_upper_bound, lookahead_expected_entropy, merged_upper_bound, mutual_information, "
-        "sparse_expected_entropy)\n"
+        "sparse_expected_entropy, stop_expected_entropy)\n"
     )
     assert listing(tiny_dir) == before
 

@@ -364,7 +364,8 @@ def test_report_of_a_sweep_groups_by_point_with_each_points_constant_guess(tiny_
     assert report.exit_code == 0, report.output
     assert report.stdout.startswith(res.stdout)  # the sweep prints the report's first table, the sweep table
     assert res.stdout.splitlines()[2].startswith("| prior.mean.x | trials.stop.angular_std_deg | method |")
-    assert sorted(p.name for p in (tiny_dir / "rep").iterdir()) == sorted([*rep.TABLE_FILES, *rep.FIGURE_FILES])
+    tables = [f for f in rep.TABLE_FILES if f != "headroom.csv"]  # written only for results with an oracle
+    assert sorted(p.name for p in (tiny_dir / "rep").iterdir()) == sorted([*tables, *rep.FIGURE_FILES])
     table1 = pd.read_csv(tiny_dir / "rep" / "table1.csv")
     # a point per prior mean; the swept threshold is the threshold column's, so it does not name the point
     assert list(dict.fromkeys(table1["config"])) == ["tiny prior.mean.x=0", "tiny prior.mean.x=0.25"]
