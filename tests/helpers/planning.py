@@ -35,3 +35,24 @@ def belief_mixture(rng, k=3) -> GaussianMixture:
     means = np.column_stack([rng.uniform(-0.5, 0.5, (k, 2)), rng.uniform(0, 2 * np.pi, k)])
     covs = np.array([np.diag(rng.uniform(0.1, 0.5, 3)) for _ in range(k)])
     return GaussianMixture(rng.uniform(0.2, 1, k), means, covs, PERIODIC)
+
+
+def after_views(trained, trial: int = 3, views: int = 2, step: int = 3):
+    """(setup on numba, truth, GMM filter) of trial `trial` of a trained config (`conftest.Trained`) after `views`
+    observations of its own stream, from its first viewpoint on in strides of `step`: a belief where some
+    candidates can stop a trial at 0.5 / 30° and others cannot (the oracle's and the stop criterion's tests)."""
+    from avp_cli.config.schema import Config
+    from avp_cli.planning.methods import Method
+    from avp_cli.run.trials import TrialSetup
+
+    cfg = Config.model_validate(trained.data)
+    setup = TrialSetup.build(cfg, trained.table, backend="numba")
+    rng = np.random.default_rng([cfg.seed, trial])
+    truth = setup.draw_truth(rng)
+    est = setup.estimator(Method("gmm", "random"), rng)
+    observe = setup.observer(truth, rng)
+    v = truth.start_viewpoint
+    for _ in range(views):
+        est.update(v, observe(v))
+        v = (v + step) % cfg.n_viewpoints
+    return setup, truth, est

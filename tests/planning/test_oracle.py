@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from helpers import ROOT
+from helpers.planning import after_views
 from typer.testing import CliRunner
 
 from avp_cli.cli.main import app
@@ -31,16 +32,7 @@ def test_outcomes_enumerate_the_most_uncertain_features_with_the_true_probabilit
 @pytest.fixture(scope="module")
 def two_steps_in(tiny_two_objects):
     """An oracle for trial 3 of the two-object config (stop rule 0.5 / 30°) and the filter after two views."""
-    cfg = Config.model_validate(tiny_two_objects.data)
-    setup = TrialSetup.build(cfg, tiny_two_objects.table, backend="numba")
-    rng = np.random.default_rng([cfg.seed, 3])
-    truth = setup.draw_truth(rng)
-    est = setup.estimator(Method("gmm", "random"), rng)
-    observe = setup.observer(truth, rng)
-    v = truth.start_viewpoint
-    for _ in range(2):
-        est.update(v, observe(v))
-        v = (v + 3) % cfg.n_viewpoints
+    setup, truth, est = after_views(tiny_two_objects)
     strategy = setup.strategy(Method("gmm", "oracle"))
     oracle = strategy.for_stop(0.5, np.deg2rad(30.0)).for_truth(setup.true_detection_probabilities(truth))
     return oracle, est

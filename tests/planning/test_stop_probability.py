@@ -6,28 +6,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.planning import after_views
 
-from avp_cli.config.schema import Config
 from avp_cli.planning.methods import Method
 from avp_cli.planning.mutual_information import sample_probabilities
 from avp_cli.planning.stop_probability import STOP_WEIGHT, stops_after
-from avp_cli.run.trials import TrialSetup
 
 
 @pytest.fixture(scope="module")
 def after_two_views(tiny_two_objects):
     """The criterion for the stop rule 0.5 / 30° and the filter of trial 3 of the two-object config after two
     views (as the oracle's test: some candidates can stop the trial, others not)."""
-    cfg = Config.model_validate(tiny_two_objects.data)
-    setup = TrialSetup.build(cfg, tiny_two_objects.table, backend="numba")
-    rng = np.random.default_rng([cfg.seed, 3])
-    truth = setup.draw_truth(rng)
-    est = setup.estimator(Method("gmm", "random"), rng)
-    observe = setup.observer(truth, rng)
-    v = truth.start_viewpoint
-    for _ in range(2):
-        est.update(v, observe(v))
-        v = (v + 3) % cfg.n_viewpoints
+    setup, _, est = after_views(tiny_two_objects)
     criterion = setup.strategy(Method("gmm", "planned", "stop_expected_entropy")).criterion
     return criterion.for_stop(0.5, np.deg2rad(30.0)), est, setup
 
