@@ -23,6 +23,9 @@ a run lasts; a second run on the same output is refused at once, naming the hold
 by a dead process blocks nothing (the kernel releases its lock). `atomic_output` writes a temp file beside
 the target and renames it over it (never through a link); the result gets the permissions of the file it
 replaces, or of the umask for a new one.
+
+Long on purpose (≈ 455 lines): the whole output policy in one place, beside `docs/guarantees.md`, which
+names each rule's test.
 """
 
 from __future__ import annotations

@@ -14,6 +14,9 @@ Where the time goes on the octagon (10 candidates, 4 features enumerated: 15 lat
 detection probabilities (the pair setups the paper's criterion makes too), ~70% the lattice products (~9 µs
 each: pair setups, copies, selection, rescaling and posteriors in about equal parts), the rest the moment sums
 and the outcomes' entropies (×2–3 with negative information, every G_T in every outcome).
+
+Long on purpose (≈ 460 lines): one compiled kernel with the helpers only it uses; the lattice products it
+shares with nothing else already live in `lattice`.
 """
 
 from __future__ import annotations

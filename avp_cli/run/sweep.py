@@ -20,6 +20,9 @@
   ``OUT.config.yaml`` (the base config) and ``OUT.provenance.json`` (the points, runs and likelihood files).
   ``resume`` continues every run (`runner`), so a killed sweep finishes with the same command + ``--resume``;
   an existing OUT (steps file, records) that is not this sweep's is refused first (`resume.check_sweep_files`).
+
+Long on purpose (≈ 480 lines): planning a sweep (its points, runs, outputs and likelihood files) and running
+it share the `Sweep` plan and its checks; the option parsing lives in `config.overrides`.
 """
 
 from __future__ import annotations

@@ -25,6 +25,9 @@ information (`negative_information_effect`). `diagnose` replays paper-planned tr
     avp zoo table results/zoo/*.csv
 
 The commands are `avp_cli.cli.commands.zoo` (``python -m avp_cli.zoo`` is the same app).
+
+Long on purpose (≈ 470 lines): the zoo's variants, its steps and its two tables are one study and use the
+same variant and column names; its statistics are `report.stats`'.
 """
 
 from __future__ import annotations

@@ -117,7 +117,7 @@ def test_policy_refuses_dev_null():
 # ------------------------------------------------------------------------------------------ files beside results
 
 
-def _refused_over_notes(tiny_dir, name: str, message: str) -> None:
+def _assert_refused_over_notes(tiny_dir, name: str, message: str) -> None:
     """With the user's notes at results/NAME, `avp run-trials` of the tiny config is refused with `message` and
     changes no file."""
     (tiny_dir / "results").mkdir()
@@ -130,7 +130,7 @@ def test_sidecars_never_replace_an_unrelated_file(tiny_dir):
         "results/tiny.csv.config.yaml already exists (the run's resolved config); add --force to "
         "overwrite it, or give another --out"
     )
-    _refused_over_notes(tiny_dir, "tiny.csv.config.yaml", message)
+    _assert_refused_over_notes(tiny_dir, "tiny.csv.config.yaml", message)
 
 
 def test_outputs_of_one_stem_have_their_own_sidecars(tiny_dir):
@@ -356,7 +356,7 @@ def test_a_stale_lock_does_not_block(tiny_dir):
 def test_an_unrelated_file_named_like_the_lock_is_kept(tiny_dir):
     lock = lock_path(Path("results/tiny.csv"))
     message = f"{lock} exists and is not an avp lock file; remove it or give another --out"
-    _refused_over_notes(tiny_dir, ".tiny.csv.lock", message)
+    _assert_refused_over_notes(tiny_dir, ".tiny.csv.lock", message)
 
 
 def test_outputs_are_checked_again_under_the_lock(tiny_dir):

@@ -67,7 +67,7 @@ def _cases(cases: list[tuple]):
     return pytest.mark.parametrize(("edit", "problem"), [c[1:] for c in cases], ids=[c[0] for c in cases])
 
 
-def _run_trials_refuses(cfg_path: Path, lik: Path, tmp_path: Path, problem: str) -> None:
+def _assert_run_trials_refuses(cfg_path: Path, lik: Path, tmp_path: Path, problem: str) -> None:
     """`avp run-trials CONFIG --likelihoods LIK` of one trial into tmp_path/res.csv exits 2 saying `problem`
     (and how to retrain LIK) and writes nothing."""
     before = _files(tmp_path)
@@ -515,7 +515,7 @@ def test_right_hash_but_not_fitting_the_config_is_refused_by_run_trials(trained,
     lik = _edited(table, edit, tmp_path / "edited.npz")
     LikelihoodTable.load(lik)  # sound on its own
     why = f"likelihood file {lik} does not fit the config its hash names (edited or damaged?): {problem}"
-    _run_trials_refuses(cfg_path, lik, tmp_path, why)
+    _assert_run_trials_refuses(cfg_path, lik, tmp_path, why)
 
 
 def test_run_trials_refuses_a_nan_weight_file_with_the_right_hash_and_writes_nothing(trained, tmp_path):
@@ -523,7 +523,7 @@ def test_run_trials_refuses_a_nan_weight_file_with_the_right_hash_and_writes_not
     lik = _edited(table, _edit("log_weights", _at((0, 0, 1, 0), np.nan)), tmp_path / "nan.npz")
     assert table.metadata["config_hash"] == cfg.likelihood_hash()
     problem = f"{lik}: not a valid likelihood file: log_weights is NaN or +inf (only -inf pads) at index (0, 0, 1, 0)"
-    _run_trials_refuses(cfg_path, lik, tmp_path, problem)
+    _assert_run_trials_refuses(cfg_path, lik, tmp_path, problem)
 
 
 def test_a_directory_as_likelihoods_is_reported_as_a_directory(trained, tmp_path):

@@ -23,6 +23,9 @@
   (`WorkerLost`).
 
 Nothing here imports dask until a session is opened, so the local path starts as fast as before.
+
+Long on purpose (≈ 455 lines): one engine — its session, worker state, handshake checks and task
+streaming share the client and its lock; the handshake and identity checks already live in their own modules.
 """
 
 from __future__ import annotations
