@@ -9,10 +9,10 @@ Degrees appear only in the YAML; accessors return radians and metres. Relative p
 folders) are relative to the config file's directory; every file is checked when the config loads
 (`config_files.check_files`). A bad config raises `UserError` with one line per problem:
 ``<file>: <dotted.key.path>: <what is wrong / allowed>``.
-
-Long on purpose (≈ 470 lines): one schema, read best beside itself (each model next to the models it
-nests), as `config/schema.py` is for the synthetic kind.
 """
+
+# Long on purpose (≈ 470 lines): one schema, read best beside itself (each model next to the models it nests),
+# as `config/schema.py` is for the synthetic kind. (A comment, not the docstring: docs/config.md shows that.)
 
 from __future__ import annotations
 
