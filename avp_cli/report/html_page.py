@@ -32,7 +32,7 @@ h2 { border-bottom: 2px solid #24384f; padding-bottom: 3px; margin-top: 36px; }
 h3 { margin: 22px 0 6px; }
 table { border-collapse: collapse; margin: 8px 0 4px; font-size: 13px; }
 th, td { border: 1px solid #d8dde3; padding: 3px 6px; text-align: right; white-space: nowrap; }
-th { background: #eef1f5; white-space: normal; vertical-align: bottom; max-width: 7.5em; }
+th { background: #eef1f5; white-space: normal; overflow-wrap: anywhere; vertical-align: bottom; max-width: 7.5em; }
 td.text, th.text { text-align: left; }
 tr:nth-child(even) td { background: #fafbfc; }
 .scroll { overflow-x: auto; }
