@@ -26,6 +26,12 @@ CASES = [
 ] + [("gmm", ORACLE, False), ("gmm", ORACLE, True)]  # the oracle: the filter's update per outcome
 
 
+def test_the_group_names_are_those_of_the_kernel_table():
+    assert tuple(kernels._group_kernels()) == kernels.GROUPS
+    with pytest.raises(ValueError, match=r"unknown kernel groups \['nope'\]"):
+        kernels.warm_up(["nope"])
+
+
 @pytest.fixture(scope="module", autouse=True)
 def compiled():
     kernels.warm_up()  # every kernel compiled before the entry points are wrapped
